@@ -1,0 +1,44 @@
+"""``layoutmvs bench ...``: benchmarks that print one JSON object."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="benchmarks (print JSON)")
+    bsub = p.add_subparsers(dest="bench", metavar="WHAT")
+    bsub.required = True
+
+    g = bsub.add_parser("geometry", help="layout homography vs sphere sweep volume: time and peak memory")
+    g.add_argument("--batch", type=int, default=1)
+    g.add_argument("--views", type=int, default=3, help="source views K")
+    g.add_argument("--channels", type=int, default=32)
+    g.add_argument("--height", type=int, default=128, help="reference/source height H (width 2H)")
+    g.add_argument("--depths", type=int, default=64, help="hypotheses D")
+    g.add_argument("--repeats", type=int, default=7)
+    g.add_argument("--chunk", type=int, default=None, help="hypotheses per chunk (default: all)")
+    g.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    g.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
+    g.add_argument("--seed", type=int, default=0)
+    g.set_defaults(func=_geometry)
+
+
+def _geometry(args: argparse.Namespace) -> int:
+    from layoutmvs.eval.benchmarks import bench_geometry
+
+    result = bench_geometry(
+        batch=args.batch,
+        views=args.views,
+        channels=args.channels,
+        height=args.height,
+        depths=args.depths,
+        repeats=args.repeats,
+        chunk_size=args.chunk,
+        threads=args.threads,
+        memory=not args.no_memory,
+        seed=args.seed,
+    )
+    print(json.dumps(result, indent=2))
+    return 0

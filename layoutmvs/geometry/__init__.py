@@ -1,0 +1,71 @@
+"""Differentiable geometry for calibrated equirectangular panoramas, on top of kornia.
+
+Frames and conventions: see :mod:`layoutmvs.geometry.camera` (and DESIGN.md).
+This package imports nothing else of layoutmvs.
+"""
+
+from .camera import (
+    EquirectangularCamera,
+    angles_to_pixel,
+    bearing_grid,
+    bearing_to_normalized,
+    bearing_to_pixel,
+    normalized_to_pixel,
+    pixel_grid,
+    pixel_to_angles,
+    pixel_to_bearing,
+    pixel_to_normalized,
+    project_points,
+    unproject_points,
+)
+from .checks import check_equirect_size, check_se3, check_shape, check_unit
+from .plane import plane_from_points, point_plane_distance, ray_plane_range, transform_plane
+from .sampling import circular_pad_width, sample_equirect
+from .se3 import invert_pose, relative_pose, rotation_translation, se3_exp, transform_points, yaw_pose
+from .sweep import (
+    element_hypothesis_map,
+    element_normal_map,
+    layout_homography_grids,
+    plane_sweep_grids,
+    sphere_sweep_grids,
+    sweep_volume,
+    warp_volume,
+)
+
+__all__ = [
+    "EquirectangularCamera",
+    "angles_to_pixel",
+    "bearing_grid",
+    "bearing_to_normalized",
+    "bearing_to_pixel",
+    "check_equirect_size",
+    "check_se3",
+    "check_shape",
+    "check_unit",
+    "circular_pad_width",
+    "element_hypothesis_map",
+    "element_normal_map",
+    "invert_pose",
+    "layout_homography_grids",
+    "normalized_to_pixel",
+    "pixel_grid",
+    "pixel_to_angles",
+    "pixel_to_bearing",
+    "pixel_to_normalized",
+    "plane_from_points",
+    "plane_sweep_grids",
+    "point_plane_distance",
+    "project_points",
+    "ray_plane_range",
+    "relative_pose",
+    "rotation_translation",
+    "sample_equirect",
+    "se3_exp",
+    "sphere_sweep_grids",
+    "sweep_volume",
+    "transform_plane",
+    "transform_points",
+    "unproject_points",
+    "warp_volume",
+    "yaw_pose",
+]

@@ -1,0 +1,62 @@
+"""Seam-correct sampling of equirectangular images and feature maps.
+
+``grid_sample`` treats the left and right image borders as edges; on a
+panorama they are the same meridian. Sampling here wraps longitude: the
+image is padded circularly by one (bilinear, nearest) or two (bicubic)
+columns and the horizontal coordinate is taken modulo the width, so a sample
+at ``u = 0.1`` blends columns ``W - 1`` and ``0`` exactly as one at
+``u = 10.1`` blends columns 9 and 10. Rows are clamped at the poles.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from .checks import check_shape
+
+__all__ = ["sample_equirect", "circular_pad_width"]
+
+_PAD = {"bilinear": 1, "nearest": 1, "bicubic": 2}
+
+
+def circular_pad_width(x: torch.Tensor, pad: int) -> torch.Tensor:
+    """Pad ``(B, C, H, W)`` circularly along the width by ``pad`` columns each side -> ``(B, C, H, W + 2 pad)``.
+
+    The padding that convolutions over panoramas need so the seam is not an edge.
+    """
+    check_shape(x, ["B", "C", "H", "W"], "x")
+    if pad < 0 or pad > x.shape[-1]:
+        raise ValueError(f"pad: must be in [0, W={x.shape[-1]}], got {pad}")
+    if pad == 0:
+        return x
+    return torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
+
+
+def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "bilinear") -> torch.Tensor:
+    """Sample an equirectangular image at normalised coordinates, wrapping across the seam.
+
+    Args:
+        image: panorama or feature map ``(B, C, H, W)``.
+        grid: normalised coordinates ``(B, Ho, Wo, 2)`` as ``(x, y)`` in the
+            ``align_corners=False`` convention (``x = 2u/W - 1``); any ``x`` is
+            wrapped into ``[-1, 1)``.
+        mode: ``"bilinear"``, ``"nearest"`` or ``"bicubic"``.
+
+    Returns:
+        samples ``(B, C, Ho, Wo)``; differentiable with respect to ``image``
+        and ``grid`` (bilinear, bicubic).
+    """
+    check_shape(image, ["B", "C", "H", "W"], "image")
+    check_shape(grid, [image.shape[0], "Ho", "Wo", 2], "grid")
+    if mode not in _PAD:
+        raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")
+    if grid.dtype != image.dtype:
+        raise ValueError(f"grid: dtype {grid.dtype} differs from image dtype {image.dtype}")
+    width = image.shape[-1]
+    pad = _PAD[mode]
+    padded = circular_pad_width(image, pad)
+    u = torch.remainder((grid[..., 0] + 1.0) * (0.5 * width), width)
+    x = (u + pad) * (2.0 / (width + 2 * pad)) - 1.0
+    wrapped = torch.stack([x, grid[..., 1]], dim=-1)
+    return F.grid_sample(padded, wrapped, mode=mode, padding_mode="border", align_corners=False)
