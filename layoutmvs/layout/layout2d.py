@@ -4,9 +4,11 @@ A layout is a list of wall corners, each a column ``u`` with the rows where
 the ceiling-wall (``v_ceiling``) and floor-wall (``v_floor``) boundaries pass
 through it, in pixels of an image of size ``height x width`` (``width = 2 *
 height``; pixel conventions of :mod:`layoutmvs.geometry.camera`). Corners are
-sorted by increasing ``u`` (a turn to the right, i.e. clockwise seen from
-above); wall ``i`` runs from corner ``i`` to corner ``(i + 1) % N``, the last
-one across the seam. Optional per-column boundaries ``(W,)`` give the
+in the order of the room's walls, going the way ``u`` increases (a turn to the
+right, i.e. clockwise seen from above), starting at the corner of smallest
+``u``; wall ``i`` runs from corner ``i`` to corner ``(i + 1) % N``. When every
+wall is visible from the camera, ``u`` increases monotonically; occluded
+corners (non-convex rooms) may break that. Optional per-column boundaries ``(W,)`` give the
 continuous row of each boundary at every column centre ``u = j + 0.5``.
 """
 
@@ -23,7 +25,7 @@ __all__ = ["Layout2D"]
 class Layout2D:
     """Attributes:
     corners: ``(N, 3)`` float64 ``(u, v_ceiling, v_floor)`` in pixels, ``N >= 3``,
-        sorted by ``u`` in ``[0, width)``; ``v_ceiling < height / 2 < v_floor``.
+        in wall order (see the module docstring), ``u`` in ``[0, width)``; ``v_ceiling < height / 2 < v_floor``.
     height, width: the image size the pixels refer to.
     occluded: ``(N,)`` bool, true for corners hidden from the camera by
         another wall (their position is still the true one).
