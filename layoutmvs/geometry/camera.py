@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 
 import torch
-from kornia.utils import create_meshgrid
+from kornia.geometry import create_meshgrid
 
 from .checks import check_equirect_size, check_shape
 

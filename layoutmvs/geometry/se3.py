@@ -83,4 +83,6 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     Differentiable; useful to optimise or gradcheck with respect to a pose.
     """
     check_shape(xi, ["B", 6], "xi")
-    return Se3.exp(xi).matrix()
+    T = Se3.exp(xi).matrix()
+    # kornia's Se3 keeps its parts as parameters, so the matrix asks for a gradient even for a constant twist.
+    return T if xi.requires_grad else T.detach()

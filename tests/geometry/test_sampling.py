@@ -1,0 +1,91 @@
+"""Seam-correct sampling, checked against hand-computed bilinear blends."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from layoutmvs.geometry import circular_pad_width, pixel_to_normalized, sample_equirect
+
+H, W = 8, 16
+
+
+def _grid_at(uv: torch.Tensor) -> torch.Tensor:
+    """(N, 2) pixel coords -> (1, 1, N, 2) normalised grid."""
+    return pixel_to_normalized(uv, H, W)[None, None]
+
+
+def test_seam_blends_last_and_first_column(dtype):
+    img = torch.arange(W, dtype=dtype).repeat(1, 1, H, 1)  # value = column index
+    # u = 0.25 lies between the centre of column W-1 (u = -0.5 == W - 0.5) and column 0 (u = 0.5).
+    uv = torch.tensor([[0.25, 4.0], [W - 0.25, 4.0], [0.5, 4.0], [10.25, 4.0]], dtype=dtype)
+    out = sample_equirect(img, _grid_at(uv))[0, 0, 0]
+    # hand: 0.25 of the way back from col 0 to col W-1 -> 0.75*0 + 0.25*(W-1)
+    expected = torch.tensor([0.25 * (W - 1), 0.75 * (W - 1), 0.0, 0.75 * 10 + 0.25 * 9], dtype=dtype)
+    torch.testing.assert_close(out, expected)
+
+
+def test_continuity_across_seam(dtype):
+    # A smooth periodic function of longitude, sampled densely across the seam.
+    u = torch.arange(W, dtype=dtype) + 0.5
+    theta = math.pi * (1 - 2 * u / W)
+    img = torch.cos(theta).repeat(1, 1, H, 1)
+    us = torch.linspace(-2.0, 2.0, 81, dtype=dtype)  # crosses u = 0 (== W)
+    uv = torch.stack([us, torch.full_like(us, 4.0)], -1)
+    out = sample_equirect(img, _grid_at(uv))[0, 0, 0]
+    steps = (out[1:] - out[:-1]).abs()
+    assert steps.max() < 0.05  # no jump at the seam (a border-padded sampler jumps by ~0.2 there)
+    # Samples at u and u + W coincide.
+    out_shift = sample_equirect(img, _grid_at(uv + torch.tensor([W, 0.0], dtype=dtype)))[0, 0, 0]
+    torch.testing.assert_close(out, out_shift)
+
+
+def test_matches_grid_sample_inside(dtype):
+    img = torch.randn(2, 3, H, W, dtype=dtype)
+    uv = torch.rand(2, 5, 7, 2, dtype=dtype) * torch.tensor([W - 2, H - 2], dtype=dtype) + 1.0
+    g = pixel_to_normalized(uv, H, W)
+    ours = sample_equirect(img, g)
+    ref = torch.nn.functional.grid_sample(img, g, align_corners=False)
+    torch.testing.assert_close(ours, ref)
+    assert ours.shape == (2, 3, 5, 7)
+
+
+@pytest.mark.parametrize("mode", ["nearest", "bicubic"])
+def test_other_modes_wrap(mode):
+    img = torch.arange(W, dtype=torch.float64).repeat(1, 1, H, 1)
+    uv = torch.tensor([[W + 3.5, 4.0]], dtype=torch.float64)  # same as u = 3.5
+    out = sample_equirect(img, _grid_at(uv), mode=mode)
+    assert out.item() == pytest.approx(3.0)
+
+
+def test_gradcheck():
+    img = torch.randn(1, 2, H, W, dtype=torch.float64, requires_grad=True)
+    uv = torch.tensor([[[0.3, 3.2], [15.9, 5.1], [7.3, 2.2]]], dtype=torch.float64)
+    grid = pixel_to_normalized(uv, H, W)[:, None].clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(sample_equirect, (img, grid))
+
+
+def test_circular_pad():
+    x = torch.arange(W, dtype=torch.float32).repeat(1, 1, H, 1)
+    p = circular_pad_width(x, 2)
+    assert p.shape == (1, 1, H, W + 4)
+    assert p[0, 0, 0, :3].tolist() == [W - 2, W - 1, 0]
+    assert p[0, 0, 0, -3:].tolist() == [W - 1, 0, 1]
+    with pytest.raises(ValueError, match="pad"):
+        circular_pad_width(x, W + 1)
+
+
+def test_bad_input():
+    img = torch.zeros(1, 1, H, W)
+    with pytest.raises(ValueError, match="image"):
+        sample_equirect(torch.zeros(H, W), torch.zeros(1, 1, 1, 2))
+    with pytest.raises(ValueError, match="grid"):
+        sample_equirect(img, torch.zeros(1, 1, 1, 3))
+    with pytest.raises(ValueError, match="grid"):
+        sample_equirect(img, torch.zeros(2, 1, 1, 2))
+    with pytest.raises(ValueError, match="mode"):
+        sample_equirect(img, torch.zeros(1, 1, 1, 2), mode="lanczos")
+    with pytest.raises(ValueError, match="dtype"):
+        sample_equirect(img, torch.zeros(1, 1, 1, 2, dtype=torch.float64))
