@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     g.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
     g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     g.set_defaults(func=_geometry)
 
 
@@ -39,6 +40,7 @@ def _geometry(args: argparse.Namespace) -> int:
         threads=args.threads,
         memory=not args.no_memory,
         seed=args.seed,
+        device=args.device,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -59,7 +59,9 @@ def box_room_elements(
     return normals, distances, index
 
 
-def _inputs(batch: int, views: int, channels: int, height: int, depths: int, seed: int) -> dict[str, Any]:
+def _inputs(
+    batch: int, views: int, channels: int, height: int, depths: int, seed: int, device: str = "cpu"
+) -> dict[str, Any]:
     gen = torch.Generator().manual_seed(seed)
     width = 2 * height
     normals, _, index = box_room_elements(height, width, (5.0, 4.0), 2.8, (2.2, 1.7, 1.5))
@@ -67,15 +69,14 @@ def _inputs(batch: int, views: int, channels: int, height: int, depths: int, see
     offset = (torch.rand(batch, views, 3, generator=gen) - 0.5) * torch.tensor([1.5, 1.5, 0.2])
     T_world_src = yaw_pose(yaw, offset)
     T_world_ref = yaw_pose(torch.zeros(batch), torch.zeros(batch, 3))
-    return {
+    tensors = {
         "features": torch.randn(batch, views, channels, height, width, generator=gen),
         "normals": normals[None].expand(batch, -1, -1).contiguous(),
         "index": index[None].expand(batch, -1, -1).contiguous(),
         "hyp": torch.linspace(0.3, 10.0, depths)[None].expand(batch, -1).contiguous(),
         "T_src_ref": relative_pose(T_world_src, T_world_ref),
-        "height": height,
-        "width": width,
     }
+    return {**{k: v.to(device) for k, v in tensors.items()}, "height": height, "width": width}
 
 
 def _run(variant: str, x: dict[str, Any], chunk_size: int | None) -> torch.Tensor:
@@ -125,6 +126,11 @@ def _peak_memory(variant: str, cfg: dict[str, Any], chunk_size: int | None) -> d
     return out
 
 
+def _sig(x: float, digits: int = 4) -> float:
+    """``x`` rounded to ``digits`` significant digits (keeps tiny timings meaningful)."""
+    return float(f"{x:.{digits}g}")
+
+
 def bench_geometry(
     batch: int = 1,
     views: int = 3,
@@ -136,12 +142,14 @@ def bench_geometry(
     threads: int | None = None,
     memory: bool = True,
     seed: int = 0,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Time building and sampling the layout-homography volume against the sphere-sweep volume.
 
     Both produce a ``(B, K, C, D, H, W)`` volume from the same source features
     and hypotheses; the layout variant gathers per-pixel normals from a box
-    room's six layout elements.
+    room's six layout elements. On a CUDA ``device`` the peak memory is the
+    allocator's peak (``torch.cuda.max_memory_allocated``) instead of the RSS.
     """
     if repeats < 1:
         raise ValueError(f"repeats: must be >= 1, got {repeats}")
@@ -149,30 +157,43 @@ def bench_geometry(
     if threads:
         torch.set_num_threads(threads)
     cfg = {"batch": batch, "views": views, "channels": channels, "height": height, "depths": depths, "seed": seed}
-    x = _inputs(**cfg)
+    x = _inputs(**cfg, device=device)
+    cuda = torch.device(device).type == "cuda"
+    sync = torch.cuda.synchronize if cuda else (lambda: None)
     times: dict[str, list[float]] = {"layout": [], "sphere": []}
+    gpu_peak: dict[str, float] = {}
     with torch.no_grad():
         for variant in times:  # warm-up
             _run(variant, x, chunk_size)
         for _ in range(repeats):
             for variant in times:
+                sync()
+                if cuda:
+                    torch.cuda.reset_peak_memory_stats()
                 t0 = time.perf_counter()
                 _run(variant, x, chunk_size)
+                sync()
                 times[variant].append(time.perf_counter() - t0)
+                if cuda:
+                    gpu_peak[variant] = torch.cuda.max_memory_allocated() / 2**20
     layout_s = statistics.median(times["layout"])
     sphere_s = statistics.median(times["sphere"])
     result: dict[str, Any] = {
         "benchmark": "geometry",
         "config": {**cfg, "width": 2 * height, "repeats": repeats, "chunk_size": chunk_size,
-                   "threads": torch.get_num_threads(), "device": "cpu", "torch": torch.__version__,
+                   "threads": torch.get_num_threads(), "device": device, "torch": torch.__version__,
                    "machine": platform.machine()},
-        "layout_s": round(layout_s, 4),
-        "sphere_s": round(sphere_s, 4),
+        "layout_s": _sig(layout_s),
+        "sphere_s": _sig(sphere_s),
         "ratio": round(layout_s / sphere_s, 3),
-        "layout_s_all": [round(t, 4) for t in times["layout"]],
-        "sphere_s_all": [round(t, 4) for t in times["sphere"]],
+        "layout_s_all": [_sig(t) for t in times["layout"]],
+        "sphere_s_all": [_sig(t) for t in times["sphere"]],
     }
-    if memory:
+    if cuda:
+        result["device_name"] = torch.cuda.get_device_name()
+        for variant, mb in gpu_peak.items():
+            result[f"{variant}_peak_gpu_mb"] = round(mb, 1)
+    elif memory:
         for variant in ("layout", "sphere"):
             mem = _peak_memory(variant, {**cfg, "threads": threads}, chunk_size)
             result[f"{variant}_peak_rss_mb"] = round(mem["peak_rss_mb"], 1)
