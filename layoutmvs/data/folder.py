@@ -1,0 +1,689 @@
+"""Read and write the scene folder of DESIGN.md.
+
+Layout of a folder::
+
+    scene/
+      scene.json             version 1, units "m", panoramas, rooms
+      rgb/<id>.png           equirectangular RGB (uint8), W = 2H
+      semantic/<id>.png      optional, uint8 class ids (H, W)
+      depth/<id>.png         optional, uint16 range in millimetres, 0 = unknown
+      layout_depth/<id>.png  optional, uint16 layout range in millimetres
+      layout/<id>.json       optional, a HorizonNet inference JSON (2D layout)
+
+Conventions of this reader/writer (beyond DESIGN.md):
+
+- ``scene.json`` may also hold ``"name"`` (the scene's name; default: the
+  folder name) and ``"metadata"`` (a JSON object); both are written when set.
+  Unknown keys are ignored on read.
+- A panorama's ``"image"`` is a path relative to the folder (default
+  ``rgb/<id>.png``); it must stay inside the folder. The optional maps are
+  found at their conventional paths. ``write_scene`` always writes
+  ``rgb/<id>.png``.
+- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``,
+  unique even ignoring case (case-insensitive file systems).
+- Room polygons may be clockwise or counter-clockwise in the file; the
+  :class:`Room` gets them counter-clockwise (seen from above). A clockwise
+  polygon ``[c0, c1, ..., cN-1]`` becomes ``[c0, cN-1, ..., c1]`` (the first
+  corner stays first). A closing point equal to the first is dropped.
+  ``write_scene`` writes counter-clockwise polygons.
+- With ``load_images=False`` nothing is decoded, but every file's existence
+  and size are checked from the PNG header (cheap: Pillow reads the header
+  only), so the same size errors are raised as with ``load_images=True``.
+  The file paths are kept in ``panorama.image_path`` and
+  ``panorama.extras["files"]`` (a dict ``kind -> Path`` for ``"semantic"``,
+  ``"depth"``, ``"layout_depth"``, ``"layout"`` when present), and
+  :func:`load_panorama` decodes them later. ``layout/<id>.json`` is small and
+  is always parsed.
+- ``panorama.extras["layout"]`` holds the 2D layout (:class:`Layout2D`) and
+  ``panorama.extras["layout_info"]`` the dict returned by
+  :func:`~layoutmvs.data.layout_io.read_horizonnet_json` (``z0``/``z1`` when
+  present); ``write_scene`` writes ``layout/<id>.json`` when
+  ``extras["layout"]`` is a :class:`Layout2D` (with ``z0``/``z1`` from
+  ``extras["layout_info"]``). Other extras are not written.
+- Range maps in metres are stored as uint16 millimetres: rounded, clipped to
+  65535 (65.535 m), and values ``<= 0`` or not finite are stored as 0
+  (unknown). On read, 0 stays 0.
+- Writing is deterministic (same scene, same bytes): fixed JSON key order and
+  formatting, PNGs through Pillow with a fixed compression level and no
+  metadata chunks (no timestamps).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+from shapely.geometry import LinearRing, Point, Polygon
+
+from layoutmvs.geometry.checks import check_se3
+from layoutmvs.layout.layout2d import Layout2D
+
+from .layout_io import read_horizonnet_json, write_horizonnet_json
+from .scene import Panorama, Room, Scene
+
+__all__ = [
+    "SceneFormatError",
+    "read_scene",
+    "write_scene",
+    "load_panorama",
+    "validate_scene",
+    "SCENE_VERSION",
+    "MAP_KINDS",
+]
+
+SCENE_VERSION = 1
+#: The optional per-panorama maps and their folders (besides ``rgb/``).
+MAP_KINDS = ("semantic", "depth", "layout_depth")
+_ID_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_SE3_ATOL = 1e-4
+_PNG_COMPRESS_LEVEL = 6
+
+
+class SceneFormatError(ValueError):
+    """A scene folder (or an in-memory scene being written) breaks the format.
+
+    The message starts with the file and the field, e.g.
+    ``scene.json: panoramas[2].T_world_cam: not an SE(3) pose ...``.
+    """
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Small parsing helpers (JSON -> values, with messages naming the field)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _err(field: str, msg: str) -> SceneFormatError:
+    return SceneFormatError(f"scene.json: {field}: {msg}")
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _number(x: object, field: str) -> float:
+    if not _is_number(x) or not math.isfinite(float(x)):  # type: ignore[arg-type]
+        raise _err(field, f"expected a finite number, got {x!r}")
+    return float(x)  # type: ignore[arg-type]
+
+
+def _matrix(x: object, rows: int | None, cols: int, field: str) -> np.ndarray:
+    ok = isinstance(x, list) and all(
+        isinstance(r, list) and len(r) == cols and all(_is_number(c) for c in r) for r in x
+    )
+    if ok and rows is not None and len(x) != rows:  # type: ignore[arg-type]
+        ok = False
+    if not ok:
+        shape = f"{rows}x{cols}" if rows is not None else f"Nx{cols}"
+        raise _err(field, f"expected a {shape} list of number lists")
+    return np.asarray(x, dtype=np.float64).reshape(-1, cols)
+
+
+def _check_pano_id(pid: object, field: str) -> str:
+    if not isinstance(pid, str) or not _ID_RE.match(pid) or pid in (".", ".."):
+        raise _err(
+            field,
+            f"invalid panorama id {pid!r}: ids are file names, use only [A-Za-z0-9_.-] "
+            "(no path separators, not '.' or '..')",
+        )
+    return pid
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Structural validation (shared by read and write)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _check_pose(T: np.ndarray, field: str) -> None:
+    T = np.asarray(T)
+    if T.shape != (4, 4):
+        raise _err(field, f"expected a 4x4 matrix, got shape {T.shape}")
+    try:
+        check_se3(torch.as_tensor(np.asarray(T, dtype=np.float64)), field, atol=_SE3_ATOL)
+    except (ValueError, TypeError) as e:
+        msg = str(e)
+        msg = msg[len(field) + 2 :] if msg.startswith(field + ": ") else msg
+        raise _err(field, msg) from None
+
+
+def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
+    """Validate a floor polygon ``(N, 2)`` and return it counter-clockwise (a copy)."""
+    p = np.asarray(poly, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise _err(field, f"expected an Nx2 list of [x, y], got shape {p.shape}")
+    if len(p) >= 2 and np.array_equal(p[0], p[-1]):
+        p = p[:-1]
+    if len(p) < 3:
+        raise _err(field, f"a room polygon needs at least 3 corners, got {len(p)}")
+    if not np.isfinite(p).all():
+        raise _err(field, "contains NaN or Inf")
+    if np.any(np.all(p == np.roll(p, -1, axis=0), axis=1)):
+        raise _err(field, "the polygon repeats a corner (a zero-length wall)")
+    ring = LinearRing(p)
+    poly_s = Polygon(p)
+    if not ring.is_simple or not poly_s.is_valid:
+        raise _err(field, "the polygon self-intersects (or repeats a corner); it must be simple")
+    x, y = p[:, 0], p[:, 1]
+    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    if not area2 or poly_s.area <= 0.0:
+        raise _err(field, "the polygon has zero area")
+    if area2 < 0:
+        p = np.concatenate([p[:1], p[:0:-1]], axis=0)
+    return np.ascontiguousarray(p.copy())
+
+
+def validate_scene(scene: Scene) -> None:
+    """Check the structure of an in-memory scene (what ``scene.json`` holds).
+
+    Checks panorama ids (file-name safe, unique), room ids (unique), poses
+    (4x4 SE(3) within 1e-4), room references, room polygons (>= 3 corners,
+    simple, non-zero area; either orientation), ``ceiling_z > floor_z``, and
+    that every camera with a room stands inside it (xy strictly inside the
+    floor polygon, ``floor_z < z < ceiling_z``). Images are not checked here.
+
+    Raises:
+        SceneFormatError: naming the field, e.g. ``scene.json: panoramas[2].T_world_cam: ...``.
+    """
+    rooms: dict[str, tuple[Room, np.ndarray]] = {}
+    for i, r in enumerate(scene.rooms):
+        f = f"rooms[{i}]"
+        if not isinstance(r.id, str) or not r.id:
+            raise _err(f"{f}.id", f"expected a non-empty string, got {r.id!r}")
+        if r.id in rooms:
+            raise _err(f"{f}.id", f"duplicate room id {r.id!r}")
+        fz = _number(r.floor_z, f"{f}.floor_z")
+        cz = _number(r.ceiling_z, f"{f}.ceiling_z")
+        if cz <= fz:
+            raise _err(f"{f}.ceiling_z", f"ceiling_z = {cz} must be above floor_z = {fz}")
+        rooms[r.id] = (r, _ccw_polygon(r.floor_polygon, f"{f}.floor_polygon"))
+    seen: dict[str, str] = {}
+    for i, p in enumerate(scene.panoramas):
+        f = f"panoramas[{i}]"
+        pid = _check_pano_id(p.id, f"{f}.id")
+        if pid.lower() in seen:
+            other = seen[pid.lower()]
+            what = "duplicate panorama id" if other == pid else "panorama ids that differ only by case"
+            raise _err(f"{f}.id", f"{what} {pid!r} / {other!r} (ids are file names)")
+        seen[pid.lower()] = pid
+        _check_pose(p.T_world_cam, f"{f}.T_world_cam")
+        if p.room is None:
+            continue
+        if p.room not in rooms:
+            raise _err(f"{f}.room", f"unknown room {p.room!r} (rooms: {sorted(rooms)})")
+        room, poly = rooms[p.room]
+        x, y, z = (float(c) for c in np.asarray(p.T_world_cam)[:3, 3])
+        where = f"camera at ({x:.3f}, {y:.3f}, {z:.3f}) is outside its room {room.id!r}"
+        if not Polygon(poly).contains(Point(x, y)):
+            raise _err(f, f"{where}: xy is not inside the floor polygon")
+        if not room.floor_z < z < room.ceiling_z:
+            raise _err(
+                f,
+                f"{where}: z is not strictly between floor_z = {room.floor_z} and "
+                f"ceiling_z = {room.ceiling_z}",
+            )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PNG I/O
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _png_size(path: Path, name: str) -> tuple[int, int]:
+    """``(H, W)`` from the PNG header (nothing decoded)."""
+    try:
+        with Image.open(path) as im:
+            if im.format != "PNG":
+                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
+            w, h = im.size
+    except FileNotFoundError:
+        raise SceneFormatError(f"{name}: file not found") from None
+    except (OSError, Image.DecompressionBombError) as e:
+        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
+    return int(h), int(w)
+
+
+def _read_png(path: Path, name: str, kind: str) -> np.ndarray:
+    """Decode a PNG: ``kind`` "rgb" -> (H, W, 3) uint8, "semantic" -> (H, W) uint8, else (H, W) uint16."""
+    try:
+        with Image.open(path) as im:
+            if im.format != "PNG":
+                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
+            im.load()
+            mode = im.mode
+            if kind == "rgb":
+                if mode not in ("RGB", "RGBA", "L", "LA", "P", "PA", "1"):
+                    raise SceneFormatError(f"{name}: expected an 8-bit RGB/grey image, got mode {mode}")
+                arr = np.asarray(im if mode == "RGB" else im.convert("RGB"), dtype=np.uint8)
+            elif kind == "semantic":
+                if mode not in ("L", "P"):
+                    raise SceneFormatError(
+                        f"{name}: expected an 8-bit single-channel image of class ids, got mode {mode}"
+                    )
+                arr = np.asarray(im, dtype=np.uint8)
+            else:
+                if mode not in ("I;16", "I;16B", "I;16L", "I"):
+                    raise SceneFormatError(
+                        f"{name}: expected a 16-bit greyscale PNG (range in mm), got mode {mode}"
+                    )
+                raw = np.asarray(im)
+                if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
+                    raise SceneFormatError(f"{name}: values outside the uint16 range")
+                arr = raw.astype(np.uint16)
+    except FileNotFoundError:
+        raise SceneFormatError(f"{name}: file not found") from None
+    except (OSError, Image.DecompressionBombError) as e:
+        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
+    return np.ascontiguousarray(arr)
+
+
+def _write_png(path: Path, arr: np.ndarray) -> None:
+    """Write a uint8 (H, W) / (H, W, 3) or uint16 (H, W) array as a PNG, byte-deterministically."""
+    if arr.dtype != np.uint16:
+        arr = arr.astype(np.uint8, copy=False)
+    im = Image.fromarray(np.ascontiguousarray(arr))
+    with open(path, "wb") as f:
+        im.save(f, format="PNG", compress_level=_PNG_COMPRESS_LEVEL, optimize=False)
+
+
+def _metres_to_mm(depth: np.ndarray) -> np.ndarray:
+    d = np.asarray(depth, dtype=np.float64)
+    good = np.isfinite(d) & (d > 0)
+    mm = np.where(good, np.clip(np.rint(np.where(good, d, 0.0) * 1000.0), 0, 65535), 0)
+    return mm.astype(np.uint16)
+
+
+def _mm_to_metres(mm: np.ndarray) -> np.ndarray:
+    return (mm.astype(np.float32) / np.float32(1000.0)).astype(np.float32)
+
+
+def _size_msg(name: str, h: int, w: int) -> str:
+    return f"{name}: image is {w}x{h}, an equirectangular panorama must be 2:1 (width = 2 * height)"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Reading
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _rel_path(root: Path, rel: object, field: str) -> Path:
+    if not isinstance(rel, str) or not rel:
+        raise _err(field, f"expected a relative path string, got {rel!r}")
+    p = Path(rel)
+    if p.is_absolute() or ".." in p.parts or "\\" in rel:
+        raise _err(field, f"{rel!r} must be a relative path inside the scene folder")
+    return root / p
+
+
+def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
+    sj = root / "scene.json"
+    if not root.is_dir():
+        raise SceneFormatError(f"{root}: not a directory (expected a scene folder)")
+    if not sj.is_file():
+        raise SceneFormatError(f"scene.json: missing in {root}")
+    try:
+        data = json.loads(sj.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SceneFormatError(f"scene.json: not valid JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise SceneFormatError("scene.json: expected a JSON object at the top level")
+    version = data.get("version")
+    if isinstance(version, bool) or version != SCENE_VERSION or not isinstance(version, int):
+        raise _err("version", f"unsupported version {version!r} (this reader knows version {SCENE_VERSION})")
+    if data.get("units") != "m":
+        raise _err("units", f'expected "m", got {data.get("units")!r}')
+    name = data.get("name", root.name)
+    if not isinstance(name, str):
+        raise _err("name", f"expected a string, got {name!r}")
+    metadata = data.get("metadata", {})
+    if not isinstance(metadata, dict):
+        raise _err("metadata", "expected a JSON object")
+    rooms_j = data.get("rooms", [])
+    if not isinstance(rooms_j, list):
+        raise _err("rooms", "expected a list")
+    rooms: list[Room] = []
+    for i, r in enumerate(rooms_j):
+        f = f"rooms[{i}]"
+        if not isinstance(r, dict):
+            raise _err(f, "expected an object")
+        for key in ("id", "floor_z", "ceiling_z", "floor_polygon"):
+            if key not in r:
+                raise _err(f, f"missing key {key!r}")
+        if not isinstance(r["id"], str) or not r["id"]:
+            raise _err(f"{f}.id", f"expected a non-empty string, got {r['id']!r}")
+        poly = _matrix(r["floor_polygon"], None, 2, f"{f}.floor_polygon")
+        rooms.append(
+            Room(
+                id=r["id"],
+                floor_z=_number(r["floor_z"], f"{f}.floor_z"),
+                ceiling_z=_number(r["ceiling_z"], f"{f}.ceiling_z"),
+                floor_polygon=_ccw_polygon(poly, f"{f}.floor_polygon"),
+            )
+        )
+    panos_j = data.get("panoramas")
+    if not isinstance(panos_j, list):
+        raise _err("panoramas", "missing or not a list")
+    panos: list[Panorama] = []
+    images: list[Path] = []
+    for i, p in enumerate(panos_j):
+        f = f"panoramas[{i}]"
+        if not isinstance(p, dict):
+            raise _err(f, "expected an object")
+        for key in ("id", "T_world_cam"):
+            if key not in p:
+                raise _err(f, f"missing key {key!r}")
+        pid = _check_pano_id(p["id"], f"{f}.id")
+        T = _matrix(p["T_world_cam"], 4, 4, f"{f}.T_world_cam")
+        room = p.get("room")
+        if room is not None and not isinstance(room, str):
+            raise _err(f"{f}.room", f"expected a room id string or null, got {room!r}")
+        images.append(_rel_path(root, p.get("image", f"rgb/{pid}.png"), f"{f}.image"))
+        panos.append(Panorama(id=pid, T_world_cam=T, room=room))
+    return Scene(name=name, panoramas=panos, rooms=rooms, metadata=metadata), images
+
+
+def _rel_name(root: Path, path: Path) -> str:
+    try:
+        return path.relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _map_files(root: Path, pid: str) -> dict[str, Path]:
+    files = {kind: root / kind / f"{pid}.png" for kind in MAP_KINDS}
+    files["layout"] = root / "layout" / f"{pid}.json"
+    return {k: v for k, v in files.items() if v.is_file()}
+
+
+def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
+    """Decode the images of a panorama read with ``load_images=False`` (in place).
+
+    Loads ``pano.image`` from ``pano.image_path`` and each map in
+    ``pano.extras["files"]`` (``"semantic"`` -> ``(H, W)`` uint8,
+    ``"depth"``/``"layout_depth"`` -> ``(H, W)`` float32 metres, 0 unknown),
+    validating sizes against the image. Arrays already loaded are kept.
+
+    Args:
+        pano: the panorama.
+        root: the scene folder, only used to name files in errors.
+
+    Returns:
+        ``pano`` itself.
+
+    Raises:
+        SceneFormatError: a file is missing, unreadable, or of the wrong size/type.
+    """
+    base = Path(root) if root is not None else None
+
+    def nm(p: Path) -> str:
+        return _rel_name(base, p) if base is not None else str(p)
+
+    if pano.image is None:
+        if pano.image_path is None:
+            raise SceneFormatError(f"panorama {pano.id!r}: no image and no image_path")
+        name = nm(Path(pano.image_path))
+        img = _read_png(Path(pano.image_path), name, "rgb")
+        h, w = img.shape[:2]
+        if w != 2 * h:
+            raise SceneFormatError(_size_msg(name, h, w))
+        pano.image = img
+    h, w = pano.image.shape[:2]
+    files: dict[str, Path] = pano.extras.get("files", {})
+    for kind in MAP_KINDS:
+        if getattr(pano, kind) is not None or kind not in files:
+            continue
+        name = nm(files[kind])
+        arr = _read_png(files[kind], name, kind)
+        if arr.shape != (h, w):
+            raise SceneFormatError(
+                f"{name}: map is {arr.shape[1]}x{arr.shape[0]} but the image is {w}x{h}; sizes must match"
+            )
+        setattr(pano, kind, arr if kind == "semantic" else _mm_to_metres(arr))
+    return pano
+
+
+def read_scene(path: str | Path, load_images: bool = True) -> Scene:
+    """Read a scene folder (see the module docstring and DESIGN.md).
+
+    Args:
+        path: the scene folder (holding ``scene.json``).
+        load_images: decode the PNGs (``image`` ``(H, W, 3)`` uint8 RGB, alpha
+            dropped, grey expanded to 3 channels; ``semantic`` ``(H, W)`` uint8;
+            ``depth``/``layout_depth`` ``(H, W)`` float32 metres, 0 = unknown).
+            When false only paths are set (``image_path``,
+            ``extras["files"]``); sizes are still validated from the PNG
+            headers. Use :func:`load_panorama` to decode later.
+
+    Returns:
+        The :class:`Scene` (rooms with counter-clockwise polygons). Each
+        panorama has ``image_path`` set; ``extras["layout"]`` /
+        ``extras["layout_info"]`` when ``layout/<id>.json`` exists.
+
+    Raises:
+        SceneFormatError: naming the file and the field that break the format.
+    """
+    root = Path(path)
+    scene, images = _parse_scene_json(root)
+    validate_scene(scene)
+    for pano, img_path in zip(scene.panoramas, images, strict=True):
+        pano.image_path = img_path
+        name = _rel_name(root, img_path)
+        if not img_path.is_file():
+            raise SceneFormatError(f"{name}: image file not found (panorama {pano.id!r})")
+        files = _map_files(root, pano.id)
+        pano.extras["files"] = files
+        if load_images:
+            load_panorama(pano, root)
+            h, w = pano.image.shape[:2]  # type: ignore[union-attr]
+        else:
+            h, w = _png_size(img_path, name)
+            if w != 2 * h:
+                raise SceneFormatError(_size_msg(name, h, w))
+            for kind in MAP_KINDS:
+                if kind in files:
+                    mname = _rel_name(root, files[kind])
+                    mh, mw = _png_size(files[kind], mname)
+                    if (mh, mw) != (h, w):
+                        raise SceneFormatError(
+                            f"{mname}: map is {mw}x{mh} but the image is {w}x{h}; sizes must match"
+                        )
+        if "layout" in files:
+            lname = _rel_name(root, files["layout"])
+            try:
+                layout, info = read_horizonnet_json(files["layout"], h, w, source=lname)
+            except ValueError as e:
+                raise SceneFormatError(str(e)) from None
+            pano.extras["layout"] = layout
+            pano.extras["layout_info"] = info
+    return scene
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _fmt_json(obj: Any) -> str:
+    return json.dumps(obj, indent=2, ensure_ascii=True, allow_nan=False) + "\n"
+
+
+def _scene_json(scene: Scene) -> str:
+    rooms = []
+    for i, r in enumerate(scene.rooms):
+        poly = _ccw_polygon(r.floor_polygon, f"rooms[{i}].floor_polygon")
+        rooms.append(
+            {
+                "id": r.id,
+                "floor_z": float(r.floor_z),
+                "ceiling_z": float(r.ceiling_z),
+                "floor_polygon": [[float(x), float(y)] for x, y in poly],
+            }
+        )
+    panos = []
+    for p in scene.panoramas:
+        entry: dict[str, Any] = {
+            "id": p.id,
+            "image": f"rgb/{p.id}.png",
+            "T_world_cam": [[float(c) for c in row] for row in np.asarray(p.T_world_cam, dtype=np.float64)],
+        }
+        if p.room is not None:
+            entry["room"] = p.room
+        panos.append(entry)
+    out: dict[str, Any] = {"version": SCENE_VERSION, "units": "m", "name": scene.name}
+    if scene.metadata:
+        out["metadata"] = scene.metadata
+    out["panoramas"] = panos
+    out["rooms"] = rooms
+    try:
+        return _fmt_json(out)
+    except (TypeError, ValueError) as e:
+        raise _err("metadata", f"not JSON-serialisable ({e})") from None
+
+
+def _image_for_write(p: Panorama, name: str) -> np.ndarray:
+    img = p.image
+    if img is None:
+        if p.image_path is None:
+            raise SceneFormatError(f"{name}: panorama {p.id!r} has no image (None) and no image_path")
+        img = _read_png(Path(p.image_path), str(p.image_path), "rgb")
+    img = np.asarray(img)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        raise SceneFormatError(f"{name}: image must be (H, W, 3) uint8 RGB, got {img.dtype} {img.shape}")
+    h, w = img.shape[:2]
+    if h <= 0 or w != 2 * h:
+        raise SceneFormatError(_size_msg(name, h, w))
+    return img
+
+
+def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndarray | None:
+    arr = getattr(p, kind)
+    if arr is None:
+        src = p.extras.get("files", {}).get(kind)
+        if src is None:
+            return None
+        raw = _read_png(Path(src), str(src), kind)
+        arr = raw if kind == "semantic" else _mm_to_metres(raw)
+    arr = np.asarray(arr)
+    if arr.shape != (h, w):
+        raise SceneFormatError(f"{name}: map is {arr.shape} but the image is ({h}, {w}); sizes must match")
+    if kind == "semantic":
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise SceneFormatError(f"{name}: class ids must be integers, got {arr.dtype}")
+        if arr.size and (arr.min() < 0 or arr.max() > 255):
+            raise SceneFormatError(f"{name}: class ids must be in [0, 255]")
+        return arr.astype(np.uint8)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise SceneFormatError(f"{name}: expected a real-valued range map in metres, got {arr.dtype}")
+    return _metres_to_mm(arr)
+
+
+def _write_scene_files(scene: Scene, tmp: Path) -> None:
+    scene_json = _scene_json(scene)  # fails early on unserialisable metadata
+    (tmp / "rgb").mkdir()
+    for p in scene.panoramas:
+        rgb_name = f"rgb/{p.id}.png"
+        img = _image_for_write(p, rgb_name)
+        h, w = img.shape[:2]
+        _write_png(tmp / rgb_name, img)
+        for kind in MAP_KINDS:
+            name = f"{kind}/{p.id}.png"
+            arr = _map_for_write(p, kind, h, w, name)
+            if arr is not None:
+                (tmp / kind).mkdir(exist_ok=True)
+                _write_png(tmp / name, arr)
+        layout = p.extras.get("layout")
+        if isinstance(layout, Layout2D):
+            name = f"layout/{p.id}.json"
+            if (layout.height, layout.width) != (h, w):
+                raise SceneFormatError(
+                    f"{name}: the layout is for a {layout.width}x{layout.height} image "
+                    f"but the image is {w}x{h}"
+                )
+            info = p.extras.get("layout_info") or {}
+            (tmp / "layout").mkdir(exist_ok=True)
+            write_horizonnet_json(layout, tmp / name, z0=info.get("z0"), z1=info.get("z1"))
+    (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
+
+
+@contextmanager
+def _temp_sibling(path: Path, tag: str) -> Iterator[Path]:
+    """A fresh sibling directory of ``path``, removed on exit unless it was renamed away."""
+    tmp = path.parent / f".{path.name}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    tmp.mkdir()
+    try:
+        yield tmp
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _replaceable(path: Path) -> bool:
+    if not path.is_dir() or path.is_symlink():
+        return False
+    return (path / "scene.json").is_file() or not any(path.iterdir())
+
+
+def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path:
+    """Write ``scene`` as a scene folder, atomically and deterministically.
+
+    The scene is validated first (:func:`validate_scene`, then every image and
+    map while writing); everything is written into a temporary sibling folder
+    that is renamed to ``path`` at the end, so a failure leaves neither
+    ``path`` nor the temporary folder behind. Panoramas read with
+    ``load_images=False`` are decoded from their source files.
+
+    Args:
+        scene: the scene; ``image`` ``(H, W, 3)`` uint8 with ``W = 2H``,
+            ``semantic`` ``(H, W)`` integer ids in ``[0, 255]``, ``depth`` /
+            ``layout_depth`` ``(H, W)`` metres (stored as uint16 mm, see the
+            module docstring), ``extras["layout"]`` an optional :class:`Layout2D`.
+        path: the folder to create.
+        overwrite: replace an existing scene folder (only after the new one is
+            complete). For safety only a directory holding ``scene.json``, or an
+            empty one, is replaced.
+
+    Returns:
+        ``path`` as a :class:`Path`.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is false (or it is
+            not a scene folder).
+        SceneFormatError: the scene breaks the format (message names file and field).
+    """
+    path = Path(path)
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
+        if not _replaceable(path):
+            raise FileExistsError(
+                f"{path}: exists and is not a scene folder (no scene.json); refusing to replace it"
+            )
+    validate_scene(scene)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with _temp_sibling(path, "tmp") as tmp:
+        _write_scene_files(scene, tmp)
+        if path.exists():
+            if not overwrite:
+                raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
+            if not _replaceable(path):
+                raise FileExistsError(f"{path}: exists and is not a scene folder; refusing to replace it")
+            old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+            os.replace(path, old)
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                os.replace(old, path)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    return path

@@ -1,0 +1,392 @@
+"""2D layouts from other tools, read and written as :class:`~layoutmvs.layout.layout2d.Layout2D`.
+
+Two formats of HorizonNet (Sun et al., CVPR 2019; repository ``sunset1995/HorizonNet``):
+
+**Inference JSON** (what ``inference.py`` writes)::
+
+    {"z0": 50.0, "z1": -55.16, "uv": [[u, v], [u, v], ...]}
+
+``uv`` holds ``2 N`` points normalised to ``[0, 1]``: ceiling/floor pairs that
+share ``u``, ceiling first, then floor, alternating (``uv[2i]`` is the
+ceiling-wall corner and ``uv[2i + 1]`` the floor-wall corner of wall corner
+``i``), in the order of the room's walls. HorizonNet produces them in order of
+increasing image column. ``z0`` and ``z1`` are the z of the ceiling plane and
+of the floor plane in a camera-centred frame of *arbitrary* scale: HorizonNet
+fixes ``z0 = 50`` (ceiling 50 units above the camera) and estimates ``z1 < 0``
+(floor, same units), so ``-z1 / z0`` is the ratio camera height / ceiling
+distance; neither is metric. Both may be missing (other tools write ``uv``
+only). Note that HorizonNet itself derives its *floor* corners from the
+ceiling ones (``post_proc.infer_coory``); other tools do the opposite
+(floor boundary only, ceiling mirrored about the horizon, ``v_ceil = H -
+v_floor``). Such a mirrored ceiling is detected and reported.
+
+**``label_cor`` txt** (HorizonNet / LayoutNet ground truth)::
+
+    x y
+    x y
+    ...
+
+one pixel pair per line, ceiling and floor alternating, ceiling first (HorizonNet's
+``dataset.py`` asserts ``x_ceil == x_floor`` and ``y_ceil <= y_floor`` for
+every pair). The original PanoContext/Stanford labels hold integers, HorizonNet's
+own converters write one decimal (``%.1f``) and its reader parses floats; this
+module reads any of them and writes floats with ``decimals`` decimals (default
+6, so a round trip is exact to 1e-6 px; ``decimals=0`` writes integers, exact
+to 0.5 px).
+
+**Pixel convention.** This module maps file coordinates to the project's
+pixels (DESIGN.md: the centre of pixel ``j`` is at ``j + 0.5``) as
+``u_px = u * W + pixel_offset`` (JSON) and ``u_px = x + pixel_offset``
+(label_cor), same for ``v``. The default ``pixel_offset = 0`` is DESIGN.md's
+rule ``u_px = u * W``. HorizonNet's code itself places pixel centres at
+integers (``coory2v(y) = -((y + 0.5) / H - 0.5) * pi``), so for sub-pixel
+exactness with HorizonNet's own files pass ``pixel_offset=0.5``.
+
+**Order.** :class:`Layout2D` wants the corners in wall order going the way
+``u`` increases, starting at the smallest ``u``. On read the corners are (1)
+reversed if the file lists them the other way (the sum of the wrapped steps
+of ``u`` around the loop is negative: the file goes counter-clockwise seen
+from above), then (2) rotated cyclically so that the smallest ``u`` comes
+first; ``u`` is wrapped into ``[0, W)``. The cyclic order (and hence which
+corners bound which wall) is kept. Occlusion flags are not stored by either
+format: read layouts have ``occluded`` all false, and writing drops them.
+
+Writes are atomic (a temporary file in the same folder, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from layoutmvs.layout.layout2d import Layout2D
+
+__all__ = [
+    "read_horizonnet_json",
+    "write_horizonnet_json",
+    "read_label_cor",
+    "write_label_cor",
+    "layout_from_corner_pairs",
+]
+
+Trust = Literal["both", "floor"]
+
+#: Tolerance (pixels) for a ceiling/floor pair sharing ``u`` and for mirrored-ceiling detection.
+PAIR_TOL_PX = 1.0
+
+
+def _wrap_diff(d: np.ndarray, width: float) -> np.ndarray:
+    """Wrap column differences into ``[-W/2, W/2)``."""
+    return (d + width / 2.0) % width - width / 2.0
+
+
+def layout_from_corner_pairs(
+    points: np.ndarray,
+    height: int,
+    width: int,
+    *,
+    trust: Trust = "both",
+    source: str = "layout",
+) -> tuple[Layout2D, dict[str, Any]]:
+    """Build a :class:`Layout2D` from alternating ceiling/floor corner pixels.
+
+    Args:
+        points: ``(2N, 2)`` pixel ``(u, v)`` in the project's convention,
+            ``points[2i]`` the ceiling corner and ``points[2i + 1]`` the floor
+            corner of wall corner ``i``, in wall order (either direction).
+        height, width: image size (``width == 2 * height``).
+        trust: ``"both"`` (the corner's ``u`` is the mean of the pair's) or
+            ``"floor"`` (the floor corner's ``u`` is used, and the returned
+            info says the floor is the reliable part; nothing is re-derived).
+        source: the name used in error messages (a file name).
+
+    Returns:
+        The layout (corners reordered as described in the module docstring)
+        and an info dict with ``"trust"`` and ``"mirrored_ceiling"`` (true when
+        ``v_ceil = H - v_floor`` within 1 px for every corner).
+
+    Raises:
+        ValueError: naming ``source`` and the problem (odd count, < 3 corners,
+            NaN, ``v`` outside ``[0, H]``, a pair not sharing ``u``, ceiling not
+            above floor, or a corner on the wrong side of the horizon).
+    """
+    if trust not in ("both", "floor"):
+        raise ValueError(f"{source}: trust must be 'both' or 'floor', got {trust!r}")
+    height, width = int(height), int(width)
+    if height <= 0 or width != 2 * height:
+        raise ValueError(f"{source}: image size must be 2:1, got height={height}, width={width}")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"{source}: expected a list of (u, v) pairs, got an array of shape {pts.shape}")
+    if len(pts) % 2:
+        raise ValueError(
+            f"{source}: odd number of points ({len(pts)}); corners must come as ceiling/floor pairs"
+        )
+    n = len(pts) // 2
+    if n < 3:
+        raise ValueError(f"{source}: {n} corner(s); a layout needs at least 3 (6 points)")
+    if not np.isfinite(pts).all():
+        bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
+        raise ValueError(f"{source}: point {bad} is NaN or infinite")
+    v = pts[:, 1]
+    out = np.flatnonzero((v < 0.0) | (v > height))
+    if len(out):
+        i = int(out[0])
+        raise ValueError(f"{source}: point {i} has v = {v[i]:.3f} px, outside [0, {height}]")
+    ceil, floor = pts[0::2], pts[1::2]
+    du = _wrap_diff(ceil[:, 0] - floor[:, 0], width)
+    bad_pair = np.flatnonzero(np.abs(du) > PAIR_TOL_PX)
+    if len(bad_pair):
+        i = int(bad_pair[0])
+        raise ValueError(
+            f"{source}: corner {i}: ceiling u = {ceil[i, 0]:.3f} and floor u = {floor[i, 0]:.3f} px "
+            f"differ by more than {PAIR_TOL_PX} px (points must be ceiling/floor pairs that share u)"
+        )
+    not_above = np.flatnonzero(ceil[:, 1] >= floor[:, 1])
+    if len(not_above):
+        i = int(not_above[0])
+        raise ValueError(
+            f"{source}: corner {i}: ceiling v = {ceil[i, 1]:.3f} px is not above floor v = "
+            f"{floor[i, 1]:.3f} px (expected ceiling first, then floor, in each pair)"
+        )
+    half = height / 2.0
+    wrong = np.flatnonzero((ceil[:, 1] >= half) | (floor[:, 1] <= half))
+    if len(wrong):
+        i = int(wrong[0])
+        raise ValueError(
+            f"{source}: corner {i}: expected ceiling v < H/2 = {half} (the horizon) < floor v, got "
+            f"v_ceil = {ceil[i, 1]:.3f}, v_floor = {floor[i, 1]:.3f} px"
+        )
+    u = floor[:, 0] if trust == "floor" else floor[:, 0] + du / 2.0
+    u = np.mod(u, width)
+    u[u >= width] = 0.0  # np.mod can round up to exactly ``width``
+    corners = np.stack([u, ceil[:, 1], floor[:, 1]], axis=1)
+    # Direction: the wrapped steps around the loop add up to +W when u increases, -W otherwise.
+    steps = _wrap_diff(np.roll(u, -1) - u, width)
+    if steps.sum() < 0:
+        corners = corners[::-1]
+    start = int(np.argmin(corners[:, 0]))
+    corners = np.roll(corners, -start, axis=0)
+    mirrored = bool(np.all(np.abs(ceil[:, 1] - (height - floor[:, 1])) <= PAIR_TOL_PX))
+    layout = Layout2D(np.ascontiguousarray(corners), height, width)
+    return layout, {"trust": trust, "mirrored_ceiling": mirrored}
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary sibling file and ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _finite_number(x: object, source: str, key: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(float(x)):
+        raise ValueError(f"{source}: {key} must be a finite number, got {x!r}")
+    return float(x)
+
+
+def read_horizonnet_json(
+    path_or_dict: str | os.PathLike[str] | Mapping[str, Any],
+    height: int,
+    width: int,
+    *,
+    trust: Trust = "both",
+    pixel_offset: float = 0.0,
+    source: str | None = None,
+) -> tuple[Layout2D, dict[str, Any]]:
+    """Read a HorizonNet inference JSON (see the module docstring).
+
+    Args:
+        path_or_dict: a file path, or the already-parsed JSON object.
+        height, width: size (pixels) of the panorama the layout refers to;
+            ``u_px = u * width + pixel_offset``, ``v_px = v * height + pixel_offset``.
+        trust: ``"both"`` or ``"floor"`` (floor corners are the reliable part;
+            nothing is re-derived, the returned dict records it).
+        pixel_offset: added to file pixel coordinates (0.5 for HorizonNet's
+            integer-centred pixels; 0 is DESIGN.md's convention).
+        source: name used in error messages (default: the path, or ``"layout JSON"``).
+
+    Returns:
+        ``(layout, info)``: the :class:`Layout2D` (corners ``(N, 3)`` in pixels,
+        wall order starting at the smallest ``u``) and a dict with ``"trust"``,
+        ``"mirrored_ceiling"`` (bool) and ``"z0"`` / ``"z1"`` (HorizonNet's
+        ceiling and floor z, arbitrary units) when the file has them.
+
+    Raises:
+        ValueError: naming the file and what is wrong.
+    """
+    if isinstance(path_or_dict, Mapping):
+        data: Any = path_or_dict
+        name = source or "layout JSON"
+    else:
+        name = source or str(path_or_dict)
+        try:
+            with open(path_or_dict, encoding="utf-8") as f:
+                data = json.load(f)
+        except FileNotFoundError:
+            raise ValueError(f"{name}: file not found") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{name}: not valid JSON ({e})") from None
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{name}: expected a JSON object with a 'uv' list, got {type(data).__name__}")
+    if "uv" not in data:
+        raise ValueError(f"{name}: missing key 'uv'")
+    uv = data["uv"]
+    if not isinstance(uv, list) or not all(
+        isinstance(p, list | tuple)
+        and len(p) == 2
+        and all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+        for p in uv
+    ):
+        raise ValueError(f"{name}: 'uv' must be a list of [u, v] number pairs")
+    arr = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    pts = np.empty_like(arr)
+    pts[:, 0] = arr[:, 0] * width + pixel_offset
+    pts[:, 1] = arr[:, 1] * height + pixel_offset
+    layout, info = layout_from_corner_pairs(pts, height, width, trust=trust, source=name)
+    for key in ("z0", "z1"):
+        if key in data and data[key] is not None:
+            info[key] = _finite_number(data[key], name, key)
+    return layout, info
+
+
+def _layout_pairs(layout: Layout2D, pixel_offset: float) -> np.ndarray:
+    """``(2N, 2)`` file-pixel ``(u, v)``, ceiling then floor per corner, in the layout's order."""
+    c = layout.corners
+    u = np.mod(c[:, 0] - pixel_offset, layout.width)
+    pts = np.empty((2 * len(c), 2), dtype=np.float64)
+    pts[0::2, 0] = u
+    pts[1::2, 0] = u
+    pts[0::2, 1] = c[:, 1] - pixel_offset
+    pts[1::2, 1] = c[:, 2] - pixel_offset
+    return pts
+
+
+def write_horizonnet_json(
+    layout: Layout2D,
+    path: str | os.PathLike[str],
+    z0: float | None = None,
+    z1: float | None = None,
+    *,
+    pixel_offset: float = 0.0,
+) -> Path:
+    """Write ``layout`` as a HorizonNet inference JSON (atomically).
+
+    Args:
+        layout: the layout; its corners ``(N, 3)`` pixels are written in their
+            order as ``2N`` normalised ``[u, v]`` (ceiling, then floor).
+        path: the output file.
+        z0, z1: optional ceiling / floor z (HorizonNet's arbitrary units),
+            written when given.
+        pixel_offset: subtracted from the pixels before normalising (see
+            :func:`read_horizonnet_json`).
+
+    Returns:
+        The path written. Keys are written in HorizonNet's order (``z0``,
+        ``z1``, ``uv``) with full float precision, so a round trip reproduces
+        the corners to ~1e-12 px.
+    """
+    pts = _layout_pairs(layout, pixel_offset)
+    out: dict[str, Any] = {}
+    if z0 is not None:
+        out["z0"] = _finite_number(z0, str(path), "z0")
+    if z1 is not None:
+        out["z1"] = _finite_number(z1, str(path), "z1")
+    out["uv"] = [[float(u) / layout.width, float(v) / layout.height] for u, v in pts]
+    path = Path(path)
+    _atomic_write_text(path, json.dumps(out, allow_nan=False) + "\n")
+    return path
+
+
+def read_label_cor(
+    path: str | os.PathLike[str],
+    height: int,
+    width: int,
+    *,
+    trust: Trust = "both",
+    pixel_offset: float = 0.0,
+) -> Layout2D:
+    """Read a HorizonNet/LayoutNet ``label_cor`` txt file (see the module docstring).
+
+    Args:
+        path: the file: one ``x y`` pixel pair per line (integers or floats;
+            extra columns are ignored, blank lines skipped), ceiling first.
+        height, width: the panorama size in pixels.
+        trust: as in :func:`read_horizonnet_json`.
+        pixel_offset: added to the file's pixels (0.5 for HorizonNet's
+            integer-centred pixels).
+
+    Returns:
+        The :class:`Layout2D` (corners ``(N, 3)`` pixels, wall order starting at the smallest ``u``).
+
+    Raises:
+        ValueError: naming the file (and line) and what is wrong.
+    """
+    name = str(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except FileNotFoundError:
+        raise ValueError(f"{name}: file not found") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{name}: not a text file ({e})") from None
+    rows: list[tuple[float, float]] = []
+    for lineno, line in enumerate(lines, start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) < 2:
+            raise ValueError(f"{name}: line {lineno}: expected 'x y', got {line.strip()!r}")
+        try:
+            x, y = float(fields[0]), float(fields[1])
+        except ValueError:
+            raise ValueError(f"{name}: line {lineno}: expected two numbers, got {line.strip()!r}") from None
+        rows.append((x + pixel_offset, y + pixel_offset))
+    pts = np.asarray(rows, dtype=np.float64).reshape(-1, 2)
+    layout, _ = layout_from_corner_pairs(pts, height, width, trust=trust, source=name)
+    return layout
+
+
+def write_label_cor(
+    layout: Layout2D,
+    path: str | os.PathLike[str],
+    *,
+    pixel_offset: float = 0.0,
+    decimals: int = 6,
+) -> Path:
+    """Write ``layout`` as a ``label_cor`` txt file (atomically).
+
+    Args:
+        layout: the layout; each corner gives two lines, ceiling then floor.
+        path: the output file.
+        pixel_offset: subtracted from the pixels (see :func:`read_label_cor`).
+        decimals: decimals per number (6: round trip to 1e-6 px; 0: integers
+            as in the original LayoutNet labels, round trip to 0.5 px).
+
+    Returns:
+        The path written.
+    """
+    if int(decimals) < 0:
+        raise ValueError(f"decimals must be >= 0, got {decimals}")
+    pts = _layout_pairs(layout, pixel_offset)
+    if decimals == 0:
+        pts = np.rint(pts)
+        pts[:, 0] = np.mod(pts[:, 0], layout.width)
+    text = "".join(f"{u:.{int(decimals)}f} {v:.{int(decimals)}f}\n" for u, v in pts)
+    path = Path(path)
+    _atomic_write_text(path, text)
+    return path
