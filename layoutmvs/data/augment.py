@@ -1,0 +1,272 @@
+r"""Geometry-true augmentation of multi-view samples (see :mod:`layoutmvs.data.multiview`).
+
+A *sample* is the dict :class:`~layoutmvs.data.multiview.MultiViewDataset` returns: ``V = 1 + K``
+views, reference first, with ``image`` ``(V, 3, H, W)``, per-pixel maps ``semantic`` / ``depth`` /
+``layout_depth`` ``(V, H, W)``, poses ``T_world_cam`` ``(V, 4, 4)``, relative poses ``T_src_ref``
+``(K, 4, 4)`` and optionally ``layout_corners`` ``(V, Nmax, 3)`` (NaN-padded ``(u, v_ceiling,
+v_floor)`` pixels), ``layout_num_corners`` ``(V,)`` and ``layout_occluded`` ``(V, Nmax)``.
+Every transform here keeps the sample *geometrically true*: pixels, poses and layouts move together,
+so projecting a world point with the new pose lands on the pixel that now shows it.
+
+Conventions (DESIGN.md: longitude :math:`\theta(u) = \pi (1 - 2u/W)`):
+
+* **Roll** by ``s`` columns: ``new[..., j] = old[..., (j - s) mod W]`` (``torch.roll(x, s, -1)``).
+  The new pixel ``u`` shows what the old pixel ``u - s`` showed, and
+  :math:`\theta(u - s) = \theta(u) + 2\pi s / W`, so the old bearing is the new one turned by
+  :math:`\delta = 2\pi s / W` about ``+z``: ``R_new = R_old Rz(delta)``, i.e.
+  ``T_new = T_old @ yaw_pose(+2 pi s / W)``. A world point then projects ``s`` columns to the right
+  (``u_new = u_old + s mod W``). Layout corners: ``u -> (u + s) mod W``, then re-ordered
+  (a cyclic shift, wall order kept) to start at the smallest ``u``.
+* **Flip** (all views of a sample together): ``u -> W - u`` (``torch.flip(x, [-1])``, pixel centre
+  ``j + 0.5 -> W - (j + 0.5)``), which is :math:`\theta \to -\theta`, a mirror of the camera ``y``
+  axis. It is realised as a mirror of the *world*, ``X' = M X`` with ``M = diag(1, -1, 1)``; the
+  poses become ``T' = M T M`` (``M`` as ``diag(1, -1, 1, 1)``), which keeps the rotations proper
+  (``det = +1``), mirrors the camera centres (``t' = M t``) and keeps relative geometry consistent
+  across the views. Heights (``floor_z``, ``ceiling_z``, ``camera_height``) are unchanged. Layout
+  corners: ``u -> W - u`` (``W`` wraps to 0), their order *reverses* (the mirror turns the
+  clockwise wall order round) and is rotated to start at the smallest ``u`` again, so the
+  :class:`~layoutmvs.layout.layout2d.Layout2D` convention holds.
+* **Photometric jitter** (per view, image only): gamma, then contrast about the view's mean, then
+  brightness, clipped to ``[0, 1]``.
+
+``T_src_ref`` is recomputed from the new ``T_world_cam`` after every geometric change.
+Randomness comes only from the ``numpy.random.Generator`` passed in, so a sample's augmentation is
+a function of the dataset's ``(seed, epoch, index)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from layoutmvs.geometry import relative_pose
+
+__all__ = [
+    "Augment",
+    "roll_pose",
+    "flip_pose",
+    "roll_layout_corners",
+    "flip_layout_corners",
+    "roll_sample",
+    "flip_sample",
+    "photometric_jitter",
+    "recompute_relative_poses",
+]
+
+#: per-pixel keys moved with the image columns.
+PIXEL_KEYS = ("image", "semantic", "depth", "layout_depth")
+
+
+def roll_pose(T_world_cam: torch.Tensor, shift: torch.Tensor | Sequence[float], width: int) -> torch.Tensor:
+    """Poses of panoramas rolled right by ``shift`` columns.
+
+    Args:
+        T_world_cam: ``(V, 4, 4)`` camera-to-world poses.
+        shift: ``(V,)`` columns (any real number; positive rolls the image right).
+        width: image width ``W`` the shift refers to.
+
+    Returns:
+        ``(V, 4, 4)`` ``T_world_cam @ yaw_pose(2 pi shift / W)``, same dtype as the input.
+    """
+    T64 = T_world_cam.to(torch.float64)
+    delta = 2.0 * math.pi * torch.as_tensor(shift, dtype=torch.float64) / width
+    c, s = torch.cos(delta), torch.sin(delta)
+    Rz = torch.zeros(T64.shape[0], 4, 4, dtype=torch.float64)
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -s, s, c
+    Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
+    return (T64 @ Rz).to(T_world_cam.dtype)
+
+
+def flip_pose(T_world_cam: torch.Tensor) -> torch.Tensor:
+    """Poses ``(*, 4, 4)`` in the world mirrored by ``M = diag(1, -1, 1, 1)``: ``M T M`` (proper)."""
+    M = torch.diag(torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=T_world_cam.dtype, device=T_world_cam.device))
+    return M @ T_world_cam @ M
+
+
+def _start_at_smallest_u(corners: np.ndarray, occluded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    k = int(np.argmin(corners[:, 0]))
+    return np.roll(corners, -k, axis=0), np.roll(occluded, -k)
+
+
+def roll_layout_corners(
+    corners: np.ndarray, shift: float, width: int, occluded: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Corners ``(N, 3)`` ``(u, v_ceiling, v_floor)`` of a panorama rolled right by ``shift`` columns.
+
+    Returns:
+        ``(corners, occluded)``: ``u -> (u + shift) mod W``, cyclically re-ordered to start at the
+        smallest ``u`` (wall order unchanged); ``occluded`` ``(N,)`` bool follows the corners.
+    """
+    c = np.array(corners, dtype=np.float64)
+    occ = np.zeros(len(c), bool) if occluded is None else np.asarray(occluded, bool).copy()
+    c[:, 0] = np.mod(c[:, 0] + shift, width)
+    return _start_at_smallest_u(c, occ)
+
+
+def flip_layout_corners(
+    corners: np.ndarray, width: int, occluded: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Corners ``(N, 3)`` of a horizontally flipped panorama (``u -> W - u``).
+
+    Returns:
+        ``(corners, occluded)``: mirrored ``u`` (``W`` wraps to 0), wall order reversed and rotated
+        to start at the smallest ``u``.
+    """
+    c = np.array(corners, dtype=np.float64)[::-1].copy()
+    occ = (np.zeros(len(c), bool) if occluded is None else np.asarray(occluded, bool))[::-1].copy()
+    c[:, 0] = np.mod(width - c[:, 0], width)
+    return _start_at_smallest_u(c, occ)
+
+
+def recompute_relative_poses(sample: dict[str, Any]) -> None:
+    """Set ``sample["T_src_ref"]`` ``(K, 4, 4)`` from ``sample["T_world_cam"]`` ``(1 + K, 4, 4)`` in place."""
+    T = sample["T_world_cam"].to(torch.float64)
+    if T.shape[0] < 2:
+        sample["T_src_ref"] = T.new_zeros(0, 4, 4).to(sample["T_world_cam"].dtype)
+        return
+    rel = relative_pose(T[None, 1:], T[None, 0])[0]
+    sample["T_src_ref"] = rel.to(sample["T_world_cam"].dtype)
+
+
+def _layout_arrays(sample: dict[str, Any], v: int) -> tuple[np.ndarray, np.ndarray]:
+    n = int(sample["layout_num_corners"][v])
+    corners = sample["layout_corners"][v, :n].to(torch.float64).numpy()
+    occ_t = sample.get("layout_occluded")
+    occ = np.zeros(n, bool) if occ_t is None else occ_t[v, :n].numpy()
+    return corners, occ
+
+
+def _set_layout(sample: dict[str, Any], v: int, corners: np.ndarray, occ: np.ndarray) -> None:
+    n = len(corners)
+    sample["layout_corners"][v, :n] = torch.from_numpy(corners).to(sample["layout_corners"].dtype)
+    if "layout_occluded" in sample:
+        sample["layout_occluded"][v, :n] = torch.from_numpy(occ)
+
+
+def roll_sample(sample: dict[str, Any], shifts: Sequence[int] | torch.Tensor) -> dict[str, Any]:
+    """Roll each view ``i`` of a sample right by ``shifts[i]`` whole columns (a new dict; input untouched).
+
+    Args:
+        sample: a multi-view sample (module docstring).
+        shifts: ``(V,)`` integer column shifts.
+
+    Returns:
+        the rolled sample with poses, ``T_src_ref`` and layout corners updated.
+    """
+    out = dict(sample)
+    shifts = [int(s) for s in torch.as_tensor(shifts).reshape(-1).tolist()]
+    V, W = sample["image"].shape[0], sample["image"].shape[-1]
+    if len(shifts) != V:
+        raise ValueError(f"shifts: expected {V} values (one per view), got {len(shifts)}")
+    for key in PIXEL_KEYS:
+        if key in sample:
+            out[key] = torch.stack([torch.roll(sample[key][v], shifts[v], dims=-1) for v in range(V)])
+    out["T_world_cam"] = roll_pose(sample["T_world_cam"], shifts, W)
+    recompute_relative_poses(out)
+    if "layout_corners" in sample:
+        out["layout_corners"] = sample["layout_corners"].clone()
+        if "layout_occluded" in sample:
+            out["layout_occluded"] = sample["layout_occluded"].clone()
+        for v in range(V):
+            if int(sample["layout_num_corners"][v]) > 0:
+                c, occ = _layout_arrays(sample, v)
+                _set_layout(out, v, *roll_layout_corners(c, shifts[v], W, occ))
+    return out
+
+
+def flip_sample(sample: dict[str, Any]) -> dict[str, Any]:
+    """Mirror every view of a sample horizontally (``u -> W - u``) and the world with it (a new dict).
+
+    Poses become ``M T M`` with ``M = diag(1, -1, 1, 1)``; see the module docstring.
+    """
+    out = dict(sample)
+    V, W = sample["image"].shape[0], sample["image"].shape[-1]
+    for key in PIXEL_KEYS:
+        if key in sample:
+            out[key] = torch.flip(sample[key], dims=[-1])
+    out["T_world_cam"] = flip_pose(sample["T_world_cam"])
+    recompute_relative_poses(out)
+    if "layout_corners" in sample:
+        out["layout_corners"] = sample["layout_corners"].clone()
+        if "layout_occluded" in sample:
+            out["layout_occluded"] = sample["layout_occluded"].clone()
+        for v in range(V):
+            if int(sample["layout_num_corners"][v]) > 0:
+                c, occ = _layout_arrays(sample, v)
+                _set_layout(out, v, *flip_layout_corners(c, W, occ))
+    return out
+
+
+def photometric_jitter(
+    image: torch.Tensor,
+    rng: np.random.Generator,
+    brightness: float = 0.1,
+    contrast: float = 0.2,
+    gamma: tuple[float, float] = (0.8, 1.25),
+) -> torch.Tensor:
+    """Per-view gamma, contrast and brightness jitter.
+
+    Args:
+        image: ``(V, 3, H, W)`` float in ``[0, 1]``.
+        rng: the source of randomness.
+        brightness: additive offset drawn from ``U(-brightness, brightness)``.
+        contrast: factor drawn from ``U(1 - contrast, 1 + contrast)``, applied about the view's mean.
+        gamma: exponent drawn log-uniformly from ``[gamma[0], gamma[1]]``.
+
+    Returns:
+        ``(V, 3, H, W)`` jittered image, clipped to ``[0, 1]``.
+    """
+    V = image.shape[0]
+    g = np.exp(rng.uniform(math.log(gamma[0]), math.log(gamma[1]), V))
+    c = rng.uniform(1.0 - contrast, 1.0 + contrast, V)
+    b = rng.uniform(-brightness, brightness, V)
+    shape = (V, 1, 1, 1)
+    g_t, c_t, b_t = (torch.as_tensor(x, dtype=image.dtype).reshape(shape) for x in (g, c, b))
+    out = image.clamp(0.0, 1.0) ** g_t
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)
+    out = (out - mean) * c_t + mean + b_t
+    return out.clamp(0.0, 1.0)
+
+
+@dataclass
+class Augment:
+    """Random, geometry-true augmentation of a whole multi-view sample.
+
+    Attributes:
+        roll: roll each view by an independent uniform whole number of columns in ``[0, W)``.
+        flip: mirror all views together with probability ``flip_prob``.
+        flip_prob: probability of the flip.
+        photometric: per-view gamma / contrast / brightness jitter of the image.
+        brightness, contrast, gamma: jitter ranges (see :func:`photometric_jitter`).
+
+    Call it as ``augment(sample, rng)`` with a ``numpy.random.Generator``; the draws happen in a
+    fixed order (flip, shifts, photometric), so the same generator state gives the same sample.
+    """
+
+    roll: bool = True
+    flip: bool = True
+    flip_prob: float = 0.5
+    photometric: bool = True
+    brightness: float = 0.1
+    contrast: float = 0.2
+    gamma: tuple[float, float] = (0.8, 1.25)
+
+    def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+        V, W = sample["image"].shape[0], sample["image"].shape[-1]
+        do_flip = bool(rng.random() < self.flip_prob)
+        shifts = rng.integers(0, W, size=V)
+        out = dict(sample)
+        if self.flip and do_flip:
+            out = flip_sample(out)
+        if self.roll:
+            out = roll_sample(out, shifts.tolist())
+        if self.photometric:
+            out["image"] = photometric_jitter(
+                out["image"], rng, self.brightness, self.contrast, tuple(self.gamma)
+            )
+        return out
