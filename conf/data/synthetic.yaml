@@ -6,7 +6,7 @@ root: data/synthetic
 num_sources: 2
 height: 128
 batch_size: 4
-num_workers: 4
+num_workers: 2
 view_selection: nearest   # nearest | random (training only; val/test always nearest)
 allow_fewer: false        # true: drop references with fewer than num_sources room-mates
 splits: [0.8, 0.1, 0.1]

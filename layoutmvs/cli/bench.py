@@ -25,6 +25,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     g.set_defaults(func=_geometry)
 
+    r = bsub.add_parser("render", help="synthetic renderer throughput (panoramas/s, every output map)")
+    r.add_argument("--height", type=int, default=256, help="panorama height H (width 2H)")
+    r.add_argument("--supersample", type=int, default=2, help="RGB supersampling factor")
+    r.add_argument("--rooms", type=int, default=4)
+    r.add_argument("--views", type=int, default=3, help="views per room")
+    r.add_argument("--repeats", type=int, default=5)
+    r.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
+    r.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=_render)
+
 
 def _geometry(args: argparse.Namespace) -> int:
     from layoutmvs.eval.benchmarks import bench_geometry
@@ -41,6 +52,23 @@ def _geometry(args: argparse.Namespace) -> int:
         memory=not args.no_memory,
         seed=args.seed,
         device=args.device,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from layoutmvs.eval.bench_render import bench_render
+
+    result = bench_render(
+        height=args.height,
+        supersample=args.supersample,
+        rooms=args.rooms,
+        views=args.views,
+        repeats=args.repeats,
+        preset=args.preset,
+        threads=args.threads,
+        seed=args.seed,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -1,0 +1,38 @@
+"""Synthetic multi-view rooms: random floor plans, furniture, materials, a vectorised ray caster, a generator.
+
+* :mod:`.rooms` -- floor polygons (rectangle, L, T, U, rectilinear, non-Manhattan), doors/windows,
+  furniture, cameras;
+* :mod:`.materials` -- periodic textures in metres (scikit-image photos, procedural, flat), shading;
+* :mod:`.render` -- :func:`render_view`: RGB, semantic, range, layout range, element index, 2D layout, planes;
+* :mod:`.generate` -- :func:`generate_scene` / :func:`generate_scenes` (``layoutmvs generate``);
+* :mod:`.preview` -- colourised maps for looking at the results.
+"""
+
+from .generate import PRESETS, GeneratorConfig, generate_scene, generate_scenes, random_look, scene_rng
+from .materials import Material, flat_material, photo_texture, procedural_texture, random_material
+from .render import Look, ViewRender, render_view
+from .rooms import SHAPES, Box, Cylinder, Opening, SyntheticRoom, random_cameras, random_room
+
+__all__ = [
+    "PRESETS",
+    "SHAPES",
+    "Box",
+    "Cylinder",
+    "GeneratorConfig",
+    "Look",
+    "Material",
+    "Opening",
+    "SyntheticRoom",
+    "ViewRender",
+    "flat_material",
+    "generate_scene",
+    "generate_scenes",
+    "photo_texture",
+    "procedural_texture",
+    "random_cameras",
+    "random_look",
+    "random_material",
+    "random_room",
+    "render_view",
+    "scene_rng",
+]

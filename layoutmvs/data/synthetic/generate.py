@@ -1,0 +1,261 @@
+"""Synthetic scenes: random room + materials + cameras -> rendered :class:`~layoutmvs.data.scene.Scene`.
+
+Every scene is a pure function of ``(seed, index)`` and the settings: its
+generator is ``numpy.random.default_rng([seed, index])``, so scenes do not
+depend on how many workers render them or in which order.
+
+Presets:
+
+* ``textured``: photographic + procedural textures, light clutter (1-4 pieces);
+* ``textureless``: flat paint (shading only), light clutter;
+* ``furnished``: textured, heavy clutter (5-12 pieces);
+* ``mixed``: one of the above at random per scene.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from shapely.geometry import Polygon
+
+from layoutmvs.data.scene import Panorama, Room, Scene
+
+from .materials import flat_material, procedural_texture, random_material
+from .render import Look, render_view
+from .rooms import SHAPES, SyntheticRoom, random_cameras, random_room
+
+__all__ = ["PRESETS", "GeneratorConfig", "scene_rng", "random_look", "generate_scene", "generate_scenes"]
+
+PRESETS = ("textured", "textureless", "furnished", "mixed")
+_FURNITURE = {"textured": (1, 4), "textureless": (1, 4), "furnished": (5, 12)}
+
+
+@dataclass
+class GeneratorConfig:
+    """Settings of the generator (stored in ``Scene.metadata["generator"]``).
+
+    Attributes:
+        preset: one of :data:`PRESETS`.
+        height: panorama height (width ``2 * height``), even.
+        views_min, views_max: panoramas per room (inclusive).
+        supersample: RGB supersampling factor ``s`` (``s x s`` samples per pixel).
+        per_view_height: draw a camera height per view (default: one per scene).
+        jitter: per-view exposure / white-balance jitter amplitude (0 = off).
+        shapes: shape families to draw from (default: all of :data:`~.rooms.SHAPES`).
+        smooth_textures: procedural, low-frequency textures only (photo-consistency checks).
+    """
+
+    preset: str = "textured"
+    height: int = 256
+    views_min: int = 2
+    views_max: int = 6
+    supersample: int = 2
+    per_view_height: bool = False
+    jitter: float = 0.0
+    shapes: tuple[str, ...] = SHAPES
+    smooth_textures: bool = False
+
+    def validate(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset: expected one of {PRESETS}, got {self.preset!r}")
+        if self.height < 16 or self.height % 2:
+            raise ValueError(f"height: must be an even number >= 16, got {self.height}")
+        if not 1 <= self.views_min <= self.views_max:
+            raise ValueError(
+                f"views: need 1 <= views_min <= views_max, got {self.views_min}, {self.views_max}"
+            )
+        if self.supersample < 1:
+            raise ValueError(f"supersample: must be >= 1, got {self.supersample}")
+        if self.jitter < 0:
+            raise ValueError(f"jitter: must be >= 0, got {self.jitter}")
+        for s in self.shapes:
+            if s not in SHAPES:
+                raise ValueError(f"shapes: {s!r} is not one of {SHAPES}")
+
+
+def scene_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of scene ``index`` of a run seeded with ``seed``."""
+    return np.random.default_rng([int(seed), int(index)])
+
+
+def random_look(rng: np.random.Generator, room: SyntheticRoom, style: str, smooth: bool = False) -> Look:
+    """Materials and light for ``room``: ``style`` is ``"textured"`` or ``"flat"``."""
+    if smooth:
+
+        def mat(_kind: str):
+            return procedural_texture(rng, "noise", smooth=True)
+    elif style == "flat":
+
+        def mat(_kind: str):
+            return random_material(rng, "flat")
+    else:
+
+        def mat(kind: str):
+            if kind == "ceiling":
+                return (
+                    random_material(rng, "flat") if rng.random() < 0.6 else random_material(rng, "procedural")
+                )
+            return random_material(rng, "textured")
+
+    wall, floor, ceiling = mat("wall"), mat("floor"), mat("ceiling")
+    door = (
+        flat_material(rng.uniform(0.2, 0.5, 3))
+        if style == "flat" or smooth
+        else (procedural_texture(rng, "wood"))
+    )
+    window = flat_material(
+        np.clip(np.array([0.8, 0.88, 0.97]) + rng.uniform(-0.05, 0.03, 3), 0, 1), emissive=True
+    )
+    objects = [mat("object") for _ in room.objects]
+    poly = Polygon(room.polygon)
+    p = poly.representative_point() if not poly.convex_hull.equals(poly) else poly.centroid
+    light = np.array([p.x, p.y, room.ceiling_z - 0.3])
+    return Look(wall, floor, ceiling, door, window, objects, light)
+
+
+def _yaw_pose(yaw: float, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    c, s = math.cos(yaw), math.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = t
+    return T
+
+
+def generate_scene(
+    seed: int, index: int, config: GeneratorConfig | None = None, name: str | None = None
+) -> Scene:
+    """Draw and render scene ``index`` of a run seeded ``seed``.
+
+    Returns:
+        A :class:`Scene` with one room ``"r0"`` and panoramas ``"p0" ...`` carrying
+        image, semantic, depth, layout_depth and ``extras["layout"]`` (Layout2D),
+        ``extras["element_index"]`` (int16 ``(H, W)``), ``extras["element_planes"]``
+        (float64 ``(E, 4)``); ``metadata`` holds the settings and the scene seed.
+    """
+    config = config or GeneratorConfig()
+    config.validate()
+    rng = scene_rng(seed, index)
+    preset = str(rng.choice(PRESETS[:3])) if config.preset == "mixed" else config.preset
+    views = int(rng.integers(config.views_min, config.views_max + 1))
+    for _attempt in range(50):
+        shape = str(rng.choice(list(config.shapes)))
+        room = random_room(rng, shape, furniture=_FURNITURE[preset])
+        while True:
+            cams = random_cameras(
+                rng, room.polygon, room.objects, views, per_view_height=config.per_view_height
+            )
+            if cams is not None or not room.objects:
+                break
+            room.objects.pop()  # too cluttered for the cameras: remove a piece and retry
+        if cams is not None:
+            break
+    else:
+        raise RuntimeError(f"scene {index}: could not place {views} cameras")
+    look = random_look(rng, room, "flat" if preset == "textureless" else "textured", config.smooth_textures)
+    panoramas = []
+    for v, c in enumerate(cams):
+        T = _yaw_pose(float(rng.uniform(-math.pi, math.pi)), c)
+        if config.jitter > 0:
+            exposure = float(math.exp(rng.uniform(-config.jitter, config.jitter)))
+            wb = tuple(float(x) for x in 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3))
+        else:
+            exposure, wb = 1.0, (1.0, 1.0, 1.0)
+        out = render_view(room, look, T, config.height, config.supersample, exposure, wb)
+        panoramas.append(
+            Panorama(
+                id=f"p{v}",
+                T_world_cam=T,
+                room="r0",
+                image=out.image,
+                semantic=out.semantic,
+                depth=out.depth,
+                layout_depth=out.layout_depth,
+                extras={
+                    "layout": out.layout,
+                    "element_index": out.element_index,
+                    "element_planes": out.element_planes,
+                },
+            )
+        )
+    settings = asdict(config)
+    settings["shapes"] = list(config.shapes)
+    metadata: dict[str, Any] = {
+        "generator": "layoutmvs.data.synthetic",
+        "settings": settings,
+        "seed": int(seed),
+        "index": int(index),
+        "scene_seed": [int(seed), int(index)],
+        "preset": preset,
+        "shape": room.shape,
+        "openings": [asdict(o) for o in room.openings],
+        "objects": [_object_meta(o) for o in room.objects],
+        "materials": {k: getattr(look, k).name for k in ("wall", "floor", "ceiling", "door", "window")},
+    }
+    room_gt = Room("r0", room.floor_z, room.ceiling_z, room.polygon.copy())
+    return Scene(name or f"scene_{index:05d}", panoramas, [room_gt], metadata)
+
+
+def _object_meta(o: Any) -> dict[str, Any]:
+    d = asdict(o)
+    d["type"] = type(o).__name__.lower()
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def _scene_job(job: tuple[int, int, GeneratorConfig, str, bool]) -> str:
+    seed, index, config, out_dir, overwrite = job
+    from layoutmvs.data.folder import write_scene
+
+    torch.set_num_threads(1)
+    scene = generate_scene(seed, index, config)
+    return str(write_scene(scene, Path(out_dir) / scene.name, overwrite=overwrite))
+
+
+def generate_scenes(
+    out_dir: str | Path,
+    scenes: int,
+    seed: int,
+    config: GeneratorConfig | None = None,
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> list[Path]:
+    """Generate and write ``scenes`` scene folders ``out_dir/scene_00000 ...`` (parallel over ``workers``).
+
+    The bytes written depend on ``(seed, index, config)`` only, not on ``workers``.
+    """
+    from tqdm import tqdm
+
+    config = config or GeneratorConfig()
+    config.validate()
+    if scenes < 1:
+        raise ValueError(f"scenes: must be >= 1, got {scenes}")
+    if workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(seed, i, config, str(out), overwrite) for i in range(scenes)]
+    bar = tqdm(total=scenes, desc="generate", unit="scene", disable=not progress)
+    paths: list[Path] = []
+    if workers == 1:
+        threads = torch.get_num_threads()
+        try:
+            for job in jobs:
+                paths.append(Path(_scene_job(job)))
+                bar.update()
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(workers, scenes)) as pool:
+            for p in pool.imap(_scene_job, jobs):
+                paths.append(Path(p))
+                bar.update()
+    bar.close()
+    return paths
