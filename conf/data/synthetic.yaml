@@ -8,7 +8,7 @@ height: 128
 batch_size: 4
 num_workers: 2
 view_selection: nearest   # nearest | random (training only; val/test always nearest)
-allow_fewer: false        # true: drop references with fewer than num_sources room-mates
+allow_fewer: true         # drop references with fewer than num_sources room-mates (listed in dataset.skipped)
 splits: [0.8, 0.1, 0.1]
 split_salt: ""
 augment: true
