@@ -168,15 +168,21 @@ def roll_sample(sample: dict[str, Any], shifts: Sequence[int] | torch.Tensor) ->
             out[key] = torch.stack([torch.roll(sample[key][v], shifts[v], dims=-1) for v in range(V)])
     out["T_world_cam"] = roll_pose(sample["T_world_cam"], shifts, W)
     recompute_relative_poses(out)
-    if "layout_corners" in sample:
-        out["layout_corners"] = sample["layout_corners"].clone()
-        if "layout_occluded" in sample:
-            out["layout_occluded"] = sample["layout_occluded"].clone()
-        for v in range(V):
-            if int(sample["layout_num_corners"][v]) > 0:
-                c, occ = _layout_arrays(sample, v)
-                _set_layout(out, v, *roll_layout_corners(c, shifts[v], W, occ))
+    _map_layouts(sample, out, lambda v, c, occ: roll_layout_corners(c, shifts[v], W, occ))
     return out
+
+
+def _map_layouts(sample: dict[str, Any], out: dict[str, Any], fn: Any) -> None:
+    """Apply ``fn(view, corners, occluded) -> (corners, occluded)`` to every view's layout, into ``out``."""
+    if "layout_corners" not in sample:
+        return
+    out["layout_corners"] = sample["layout_corners"].clone()
+    if "layout_occluded" in sample:
+        out["layout_occluded"] = sample["layout_occluded"].clone()
+    for v in range(sample["layout_corners"].shape[0]):
+        if int(sample["layout_num_corners"][v]) > 0:
+            c, occ = _layout_arrays(sample, v)
+            _set_layout(out, v, *fn(v, c, occ))
 
 
 def flip_sample(sample: dict[str, Any]) -> dict[str, Any]:
@@ -185,20 +191,13 @@ def flip_sample(sample: dict[str, Any]) -> dict[str, Any]:
     Poses become ``M T M`` with ``M = diag(1, -1, 1, 1)``; see the module docstring.
     """
     out = dict(sample)
-    V, W = sample["image"].shape[0], sample["image"].shape[-1]
+    W = sample["image"].shape[-1]
     for key in PIXEL_KEYS:
         if key in sample:
             out[key] = torch.flip(sample[key], dims=[-1])
     out["T_world_cam"] = flip_pose(sample["T_world_cam"])
     recompute_relative_poses(out)
-    if "layout_corners" in sample:
-        out["layout_corners"] = sample["layout_corners"].clone()
-        if "layout_occluded" in sample:
-            out["layout_occluded"] = sample["layout_occluded"].clone()
-        for v in range(V):
-            if int(sample["layout_num_corners"][v]) > 0:
-                c, occ = _layout_arrays(sample, v)
-                _set_layout(out, v, *flip_layout_corners(c, W, occ))
+    _map_layouts(sample, out, lambda v, c, occ: flip_layout_corners(c, W, occ))
     return out
 
 

@@ -39,7 +39,6 @@ other name and indices past the label list (``#0D0D0D`` = missing) ``-> 0``.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .jsonfile import read_json_file
 from .scene import Panorama, Room, Scene
 
 __all__ = [
@@ -101,12 +101,7 @@ _LABEL_FILE = "semantic_labels.json"
 def read_s2d3d_labels(path: str | os.PathLike[str]) -> list[str]:
     """The label list of ``semantic_labels.json`` (strings ``class_instance_roomType_roomNum_area``)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"2D-3D-S label file not found: {path}")
-    try:
-        labels = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    labels = read_json_file(path, "2D-3D-S label file")
     if not isinstance(labels, list) or not all(isinstance(s, str) for s in labels):
         raise ValueError(f"{path}: expected a JSON list of label strings")
     return labels
@@ -197,15 +192,7 @@ def _matrix(value: Any, path: Path, field: str, shapes: Iterable[tuple[int, int]
 
 
 def _load_pose_json(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise FileNotFoundError(f"2D-3D-S pose file not found: {path}")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not valid JSON ({err})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object")
-    return data
+    return read_json_file(path, "2D-3D-S pose file", expect=dict)
 
 
 def _pose_from_json(data: dict[str, Any], path: Path) -> np.ndarray:

@@ -41,7 +41,6 @@ ZInD's ``u`` (which uses ``W - 1`` instead of ``W``, ZInD's pixel convention).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import warnings
@@ -52,6 +51,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..layout.layout2d import Layout2D
+from .jsonfile import read_json_file
 from .scene import Panorama, Room, Scene
 
 __all__ = [
@@ -312,12 +312,7 @@ def read_zind(
         raise ValueError(f"group: expected 'room' or 'floor', got {group!r}")
     if image_height is not None and int(image_height) <= 0:
         raise ValueError(f"image_height: must be positive, got {image_height}")
-    if not path.is_file():
-        raise FileNotFoundError(f"ZInD annotation file not found: {path}")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    data = read_json_file(path, "ZInD annotation file")
     root = Path(images_root) if images_root is not None else path.parent
     tour = path.parent.name or path.stem
 
