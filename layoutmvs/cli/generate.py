@@ -21,12 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--views-max", type=int, default=6)
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--supersample", type=int, default=2, help="RGB supersampling factor s (s x s per pixel)")
-    p.add_argument(
-        "--per-view-height", action="store_true", help="a camera height per view (default: per scene)"
-    )
-    p.add_argument(
-        "--jitter", type=float, default=0.0, help="per-view exposure/white-balance jitter (0 = off)"
-    )
+    p.add_argument("--per-view-height", action="store_true", help="a camera height per view (default: per scene)")
+    p.add_argument("--jitter", type=float, default=0.0, help="per-view exposure/white-balance jitter (0 = off)")
     p.add_argument("--overwrite", action="store_true", help="replace existing scene folders")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_generate)
@@ -42,9 +38,7 @@ def _generate(args: argparse.Namespace) -> int:
     if args.height < 16 or args.height % 2:
         raise ValueError(f"--height must be an even number >= 16 (width = 2 * height), got {args.height}")
     if not 1 <= args.views_min <= args.views_max:
-        raise ValueError(
-            f"--views-min/--views-max: need 1 <= min <= max, got {args.views_min}, {args.views_max}"
-        )
+        raise ValueError(f"--views-min/--views-max: need 1 <= min <= max, got {args.views_min}, {args.views_max}")
     if args.supersample < 1:
         raise ValueError(f"--supersample must be >= 1, got {args.supersample}")
     config = GeneratorConfig(

@@ -265,7 +265,5 @@ class Augment:
         if self.roll:
             out = roll_sample(out, shifts.tolist())
         if self.photometric:
-            out["image"] = photometric_jitter(
-                out["image"], rng, self.brightness, self.contrast, tuple(self.gamma)
-            )
+            out["image"] = photometric_jitter(out["image"], rng, self.brightness, self.contrast, tuple(self.gamma))
         return out

@@ -228,8 +228,7 @@ def validate_scene(scene: Scene) -> None:
         if not room.floor_z < z < room.ceiling_z:
             raise _err(
                 f,
-                f"{where}: z is not strictly between floor_z = {room.floor_z} and "
-                f"ceiling_z = {room.ceiling_z}",
+                f"{where}: z is not strictly between floor_z = {room.floor_z} and ceiling_z = {room.ceiling_z}",
             )
 
 
@@ -272,9 +271,7 @@ def _read_png(path: Path, name: str, kind: str) -> np.ndarray:
                 arr = np.asarray(im, dtype=np.uint8)
             else:
                 if mode not in ("I;16", "I;16B", "I;16L", "I"):
-                    raise SceneFormatError(
-                        f"{name}: expected a 16-bit greyscale PNG (range in mm), got mode {mode}"
-                    )
+                    raise SceneFormatError(f"{name}: expected a 16-bit greyscale PNG (range in mm), got mode {mode}")
                 raw = np.asarray(im)
                 if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
                     raise SceneFormatError(f"{name}: values outside the uint16 range")
@@ -493,9 +490,7 @@ def read_scene(path: str | Path, load_images: bool = True) -> Scene:
                     mname = _rel_name(root, files[kind])
                     mh, mw = _png_size(files[kind], mname)
                     if (mh, mw) != (h, w):
-                        raise SceneFormatError(
-                            f"{mname}: map is {mw}x{mh} but the image is {w}x{h}; sizes must match"
-                        )
+                        raise SceneFormatError(f"{mname}: map is {mw}x{mh} but the image is {w}x{h}; sizes must match")
         if "layout" in files:
             lname = _rel_name(root, files["layout"])
             try:
@@ -605,8 +600,7 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
             name = f"layout/{p.id}.json"
             if (layout.height, layout.width) != (h, w):
                 raise SceneFormatError(
-                    f"{name}: the layout is for a {layout.width}x{layout.height} image "
-                    f"but the image is {w}x{h}"
+                    f"{name}: the layout is for a {layout.width}x{layout.height} image but the image is {w}x{h}"
                 )
             info = p.extras.get("layout_info") or {}
             (tmp / "layout").mkdir(exist_ok=True)
@@ -664,9 +658,7 @@ def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path
         if not overwrite:
             raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
         if not _replaceable(path):
-            raise FileExistsError(
-                f"{path}: exists and is not a scene folder (no scene.json); refusing to replace it"
-            )
+            raise FileExistsError(f"{path}: exists and is not a scene folder (no scene.json); refusing to replace it")
     validate_scene(scene)
     path.parent.mkdir(parents=True, exist_ok=True)
     with _temp_sibling(path, "tmp") as tmp:

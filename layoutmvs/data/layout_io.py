@@ -126,9 +126,7 @@ def layout_from_corner_pairs(
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"{source}: expected a list of (u, v) pairs, got an array of shape {pts.shape}")
     if len(pts) % 2:
-        raise ValueError(
-            f"{source}: odd number of points ({len(pts)}); corners must come as ceiling/floor pairs"
-        )
+        raise ValueError(f"{source}: odd number of points ({len(pts)}); corners must come as ceiling/floor pairs")
     n = len(pts) // 2
     if n < 3:
         raise ValueError(f"{source}: {n} corner(s); a layout needs at least 3 (6 points)")

@@ -422,9 +422,7 @@ class MultiViewDataset(Dataset):
             image = p.image
             if image is None:
                 if p.image_path is None:
-                    raise ValueError(
-                        f"scene {scene.name!r}: panorama {p.id!r} has no image and no image_path"
-                    )
+                    raise ValueError(f"scene {scene.name!r}: panorama {p.id!r} has no image and no image_path")
                 image = _load_array_image(Path(p.image_path))
             layout = p.extras.get("layout")
             corners = occ = None
@@ -435,9 +433,7 @@ class MultiViewDataset(Dataset):
                 image=resize_image(image, H),
                 semantic=None if p.semantic is None else resize_nearest(np.asarray(p.semantic, np.uint8), H),
                 depth=None if p.depth is None else resize_range(p.depth, H, self.range_resize),
-                layout_depth=(
-                    None if p.layout_depth is None else resize_range(p.layout_depth, H, self.range_resize)
-                ),
+                layout_depth=(None if p.layout_depth is None else resize_range(p.layout_depth, H, self.range_resize)),
                 layout=corners,
                 occluded=occ,
             )
@@ -468,10 +464,7 @@ class MultiViewDataset(Dataset):
             files = set(z.files)
             views: dict[str, _ViewData] = {}
             for k, pid in enumerate(z["pano_ids"].tolist()):
-                get = {
-                    n: (z[f"{k}.{n}"] if f"{k}.{n}" in files else None)
-                    for n in _ViewData.__dataclass_fields__
-                }
+                get = {n: (z[f"{k}.{n}"] if f"{k}.{n}" in files else None) for n in _ViewData.__dataclass_fields__}
                 views[str(pid)] = _ViewData(**get)
         return views
 

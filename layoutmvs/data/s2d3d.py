@@ -123,9 +123,7 @@ def _read_png(path: Path, what: str) -> np.ndarray:
         raise ValueError(f"{path}: cannot read the {what} image ({err})") from None
 
 
-def read_s2d3d_semantic(
-    path: str | os.PathLike[str], labels: Sequence[str] | str | os.PathLike[str]
-) -> np.ndarray:
+def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | str | os.PathLike[str]) -> np.ndarray:
     """Read a 2D-3D-S semantic PNG as DESIGN.md class ids.
 
     Args:
@@ -153,9 +151,7 @@ def read_s2d3d_depth(path: str | os.PathLike[str]) -> np.ndarray:
     path = Path(path)
     raw = _read_png(path, "depth")
     if raw.ndim != 2 or raw.dtype != np.uint16:
-        raise ValueError(
-            f"{path}: expected a single-channel uint16 depth image, got shape {raw.shape}, {raw.dtype}"
-        )
+        raise ValueError(f"{path}: expected a single-channel uint16 depth image, got shape {raw.shape}, {raw.dtype}")
     depth = raw.astype(np.float32) / np.float32(DEPTH_SCALE)
     depth[raw == DEPTH_MISSING] = 0.0
     return depth
@@ -168,9 +164,7 @@ def _read_rgb(path: Path) -> np.ndarray:
     if img.ndim != 3 or img.shape[2] not in (3, 4) or img.dtype != np.uint8:
         raise ValueError(f"{path}: expected an 8-bit RGB image, got shape {img.shape}, {img.dtype}")
     if img.shape[1] != 2 * img.shape[0]:
-        raise ValueError(
-            f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}"
-        )
+        raise ValueError(f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}")
     return np.ascontiguousarray(img[..., :3])
 
 
@@ -313,9 +307,7 @@ def read_s2d3d_area(
     for pose_path in pose_files:
         stem = pose_path.name[: -len(f"{_SUFFIX}_pose.json")]
         data = _load_pose_json(pose_path)
-        uuid = str(
-            data.get("camera_uuid", data.get("point_uuid", stem.split("_")[1] if "_" in stem else stem))
-        )
+        uuid = str(data.get("camera_uuid", data.get("point_uuid", stem.split("_")[1] if "_" in stem else stem)))
         if wanted is not None:
             hits = wanted & {stem, uuid}
             if not hits:

@@ -258,9 +258,7 @@ def _load_image(path: Path) -> np.ndarray:
     if img.dtype != np.uint8:
         raise ValueError(f"{path}: expected 8-bit RGB, got dtype {img.dtype}")
     if img.shape[1] != 2 * img.shape[0]:
-        raise ValueError(
-            f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}"
-        )
+        raise ValueError(f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}")
     return img
 
 
@@ -351,18 +349,14 @@ def read_zind(
             for partial_id in sorted(complete):
                 partial = complete[partial_id]
                 if not isinstance(partial, Mapping):
-                    raise ValueError(
-                        f"{_where(path, 'merger', floor_id, complete_id, partial_id)}: expected an object"
-                    )
+                    raise ValueError(f"{_where(path, 'merger', floor_id, complete_id, partial_id)}: expected an object")
                 raw_room: Room | None = None
                 for pano_id in sorted(partial):
                     where = ("merger", floor_id, complete_id, partial_id, pano_id)
                     pano = partial[pano_id]
                     inside = _get(pano, "is_inside", path, *where)
                     if not isinstance(inside, bool):
-                        raise ValueError(
-                            f"{_where(path, *where, 'is_inside')}: expected a boolean, got {inside!r}"
-                        )
+                        raise ValueError(f"{_where(path, *where, 'is_inside')}: expected a boolean, got {inside!r}")
                     if not inside:
                         skipped.append(f"{floor_id}/{complete_id}/{partial_id}/{pano_id}")
                         continue
@@ -457,14 +451,10 @@ def _read_pano(
     if cam_h <= 0:
         raise ValueError(f"{_where(path, *where, 'camera_height')}: must be > 0, got {cam_h}")
     if ceil_h <= cam_h:
-        raise ValueError(
-            f"{_where(path, *where, 'ceiling_height')}: must exceed camera_height ({cam_h}), got {ceil_h}"
-        )
+        raise ValueError(f"{_where(path, *where, 'ceiling_height')}: must exceed camera_height ({cam_h}), got {ceil_h}")
     image_rel = _get(pano, "image_path", path, *where)
     if not isinstance(image_rel, str) or not image_rel:
-        raise ValueError(
-            f"{_where(path, *where, 'image_path')}: expected a non-empty string, got {image_rel!r}"
-        )
+        raise ValueError(f"{_where(path, *where, 'image_path')}: expected a non-empty string, got {image_rel!r}")
 
     def world(key: str) -> np.ndarray:
         lay = _get(pano, key, path, *where)

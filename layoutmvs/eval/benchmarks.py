@@ -112,8 +112,7 @@ def _peak_child(queue: mp.Queue, variant: str, cfg: dict[str, Any], chunk_size: 
     with torch.no_grad():
         vol = _run(variant, x, chunk_size)
     after = _peak_rss_mb()
-    queue.put({"peak_rss_mb": after, "volume_mb": vol.numel() * vol.element_size() / 2**20,
-               "rise_mb": after - before})
+    queue.put({"peak_rss_mb": after, "volume_mb": vol.numel() * vol.element_size() / 2**20, "rise_mb": after - before})
 
 
 def _peak_memory(variant: str, cfg: dict[str, Any], chunk_size: int | None) -> dict[str, float]:
@@ -180,9 +179,16 @@ def bench_geometry(
     sphere_s = statistics.median(times["sphere"])
     result: dict[str, Any] = {
         "benchmark": "geometry",
-        "config": {**cfg, "width": 2 * height, "repeats": repeats, "chunk_size": chunk_size,
-                   "threads": torch.get_num_threads(), "device": device, "torch": torch.__version__,
-                   "machine": platform.machine()},
+        "config": {
+            **cfg,
+            "width": 2 * height,
+            "repeats": repeats,
+            "chunk_size": chunk_size,
+            "threads": torch.get_num_threads(),
+            "device": device,
+            "torch": torch.__version__,
+            "machine": platform.machine(),
+        },
         "layout_s": _sig(layout_s),
         "sphere_s": _sig(sphere_s),
         "ratio": round(layout_s / sphere_s, 3),

@@ -63,9 +63,7 @@ def _gather(values: torch.Tensor, element_index: torch.Tensor) -> tuple[torch.Te
     return out * mask[:, None].to(out.dtype), mask
 
 
-def element_normal_map(
-    element_normals: torch.Tensor, element_index: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
+def element_normal_map(element_normals: torch.Tensor, element_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-pixel plane normals from per-element normals.
 
     Args:

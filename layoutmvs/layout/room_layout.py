@@ -216,9 +216,7 @@ def room_to_layout2d(
     )
 
 
-def room_element_planes(
-    polygon_xy: ArrayLike, floor_z: float, ceiling_z: float, T_world_cam: ArrayLike
-) -> np.ndarray:
+def room_element_planes(polygon_xy: ArrayLike, floor_z: float, ceiling_z: float, T_world_cam: ArrayLike) -> np.ndarray:
     """Planes of the view's layout elements in the camera frame.
 
     Returns:
@@ -312,9 +310,7 @@ def layout_raycast(
     z = zc + r[None, :] * tan_p  # (H, W)
     is_wall = (z >= floor_z) & (z <= ceiling_z)
     up = (phi >= 0)[:, None].expand(height, width)
-    fc_range = torch.where(
-        up, (ceiling_z - zc) / sin_p.clamp_min(1e-12), (zc - floor_z) / (-sin_p).clamp_min(1e-12)
-    )
+    fc_range = torch.where(up, (ceiling_z - zc) / sin_p.clamp_min(1e-12), (zc - floor_z) / (-sin_p).clamp_min(1e-12))
     rng = torch.where(is_wall, r[None, :] / cos_p, fc_range)
     # polygon wall k runs from vertex k to k+1; layout wall i runs from order[i] to order[i]-1, i.e. polygon
     # wall order[i]-1; so layout wall of polygon wall k is the i with order[i] = k + 1.

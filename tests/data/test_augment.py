@@ -133,9 +133,7 @@ def test_roll_sample_content_and_geometry() -> None:
         assert out[key].dtype == sample[key].dtype
     assert out["T_world_cam"].dtype == torch.float32
     assert not torch.equal(out["image"], sample["image"])  # the input is not modified ...
-    torch.testing.assert_close(
-        roll_sample(sample, [0, 0, 0])["image"], sample["image"]
-    )  # ... and 0 is a no-op
+    torch.testing.assert_close(roll_sample(sample, [0, 0, 0])["image"], sample["image"])  # ... and 0 is a no-op
 
 
 def test_roll_layout_corners_follow_the_pose() -> None:
@@ -195,9 +193,7 @@ def test_flip_sample_content_geometry_and_layout() -> None:
         assert np.all(np.diff(got[:, 0]) > 0)
         old = sample["layout_corners"][v].double().numpy()
         occ_old = sample["layout_occluded"][v].numpy()
-        for n in range(
-            4
-        ):  # wall order reversed: mirrored corner n is some old corner, consecutive walls kept
+        for n in range(4):  # wall order reversed: mirrored corner n is some old corner, consecutive walls kept
             k = int(np.argmin(np.abs(np.mod(W - old[:, 0], W) - got[n, 0])))
             np.testing.assert_allclose(got[n, 1:], old[k, 1:], atol=1e-5)
             assert bool(out["layout_occluded"][v][n]) == bool(occ_old[k])

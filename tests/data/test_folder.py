@@ -329,9 +329,7 @@ def test_missing_image(scene_dir: Path, load_images: bool) -> None:
 @pytest.mark.parametrize("load_images", [True, False])
 def test_image_not_2_to_1(scene_dir: Path, load_images: bool) -> None:
     Image.fromarray(np.zeros((30, 64, 3), np.uint8)).save(scene_dir / "rgb" / "p1.png")
-    with pytest.raises(
-        SceneFormatError, match=r"rgb/p1\.png: image is 64x30, an equirectangular panorama must be 2:1"
-    ):
+    with pytest.raises(SceneFormatError, match=r"rgb/p1\.png: image is 64x30, an equirectangular panorama must be 2:1"):
         read_scene(scene_dir, load_images=load_images)
 
 
@@ -408,9 +406,7 @@ BAD_SCENES: list[tuple[str, Callable[[Scene], None], str]] = [
 ]
 
 
-@pytest.mark.parametrize(
-    ("mutate", "match"), [(m, r) for _, m, r in BAD_SCENES], ids=[n for n, _, _ in BAD_SCENES]
-)
+@pytest.mark.parametrize(("mutate", "match"), [(m, r) for _, m, r in BAD_SCENES], ids=[n for n, _, _ in BAD_SCENES])
 def test_bad_scene_on_write(tmp_path: Path, mutate: Callable[[Scene], None], match: str) -> None:
     s = _scene()
     mutate(s)

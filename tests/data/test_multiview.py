@@ -283,9 +283,7 @@ def test_cache_builds_once(monkeypatch: pytest.MonkeyPatch) -> None:
     assert nocache.loads == 2 and len(calls) == 6  # only the sample's V = 3 views, each time
 
 
-@pytest.mark.skipif(
-    not HAVE_FOLDER, reason="layoutmvs.data.folder (read_scene/write_scene) is not in the tree yet"
-)
+@pytest.mark.skipif(not HAVE_FOLDER, reason="layoutmvs.data.folder (read_scene/write_scene) is not in the tree yet")
 def test_folder_scenes_and_disk_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from layoutmvs.data.folder import write_scene
 
@@ -412,9 +410,7 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
             write_scene(sc, tmp_path / sc.name)
         dm = instantiate(cfg, root=str(tmp_path), num_workers=0, height=16, batch_size=2)
     else:
-        dm = instantiate(cfg, _partial_=True)(
-            root=None, scenes=scenes, num_workers=0, height=16, batch_size=2
-        )
+        dm = instantiate(cfg, _partial_=True)(root=None, scenes=scenes, num_workers=0, height=16, batch_size=2)
     assert isinstance(dm, MultiViewDataModule)
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))

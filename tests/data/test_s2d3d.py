@@ -232,9 +232,7 @@ def test_depth(tmp_path: Path) -> None:
     _png(path, raw)
     depth = read_s2d3d_depth(path)
     assert depth.dtype == np.float32 and depth.shape == (8, 16)
-    np.testing.assert_allclose(
-        depth[:2, :4], [[1.0, 0.5, 0.0, 0.0], [1 / 512, 65534 / 512, 2.0, 5.0]], rtol=1e-6
-    )
+    np.testing.assert_allclose(depth[:2, :4], [[1.0, 0.5, 0.0, 0.0], [1 / 512, 65534 / 512, 2.0, 5.0]], rtol=1e-6)
     bad = tmp_path / "depth8.png"
     _png(bad, np.zeros((8, 16), dtype=np.uint8))
     with pytest.raises(ValueError, match="uint16"):
@@ -255,9 +253,7 @@ def test_area_with_images(area: Path) -> None:
     a, b = scene.panoramas
     assert a.image.shape == (8, 16, 3) and a.image.dtype == np.uint8  # alpha dropped
     assert b.image.shape == (8, 16, 3)
-    assert (
-        a.semantic[0, 0] == 1 and a.semantic[4, 0] == 3 and a.semantic[4, 9] == 4 and a.semantic[4, 13] == 3
-    )
+    assert a.semantic[0, 0] == 1 and a.semantic[4, 0] == 3 and a.semantic[4, 9] == 4 and a.semantic[4, 13] == 3
     assert a.semantic[7, 3] == 2 and a.semantic[7, 0] == 0 and a.semantic[7, 1] == 6
     assert a.depth[0, 0] == 0.0 and a.depth[3, 3] == pytest.approx(2.0)
     assert b.semantic is None and b.depth is None

@@ -39,9 +39,7 @@ def world_bearings(T: np.ndarray, h: int) -> np.ndarray:
     w = 2 * h
     theta = np.pi * (1 - 2 * (np.arange(w) + 0.5) / w)[None, :]
     phi = np.pi * (0.5 - (np.arange(h) + 0.5) / h)[:, None]
-    b = np.stack(
-        np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1
-    )
+    b = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1)
     return b @ T[:3, :3].T
 
 
@@ -338,9 +336,7 @@ def test_corners_land_on_rendered_boundaries(scenes) -> None:
             row = ei[H // 2]
             changes = set(np.flatnonzero(row != np.roll(row, -1)).tolist())
             visible = {
-                int(np.floor(u - 0.5)) % W
-                for u, occ in zip(lay.corners[:, 0], lay.occluded, strict=True)
-                if not occ
+                int(np.floor(u - 0.5)) % W for u, occ in zip(lay.corners[:, 0], lay.occluded, strict=True) if not occ
             }
             assert changes == visible
             v = np.arange(H)[:, None] + 0.5
@@ -356,9 +352,7 @@ def test_photometric_consistency_between_views() -> None:
     the co-visible pixels of every pair (measured: ~0.45 and <= 1.7); the residual
     is bilinear resampling and 8-bit rounding (silhouette pixels reach ~110).
     """
-    cfg = GeneratorConfig(
-        preset="furnished", height=128, supersample=1, views_min=3, views_max=3, smooth_textures=True
-    )
+    cfg = GeneratorConfig(preset="furnished", height=128, supersample=1, views_min=3, views_max=3, smooth_textures=True)
     scene = generate_scene(3, 0, cfg)
     h, w = 128, 256
     checked = 0

@@ -341,9 +341,7 @@ def test_real_not_mirrored(real_scenes) -> None:
     data = json.loads(REAL.read_text())
     for p in scene.panoramas[:5]:
         z = p.extras["zind"]
-        t = data["merger"][z["floor"]][z["complete_room"]][z["partial_room"]][z["pano"]][
-            "floor_plan_transformation"
-        ]
+        t = data["merger"][z["floor"]][z["complete_room"]][z["partial_room"]][z["pano"]]["floor_plan_transformation"]
         a = math.radians(t["rotation"])
         R = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
         m = scene.metadata["scale_meters_per_coordinate"]

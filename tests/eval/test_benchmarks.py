@@ -12,8 +12,9 @@ from layoutmvs.eval.benchmarks import box_room_elements
 
 
 def test_bench_geometry_prints_json(capsys):
-    rc = main(["bench", "geometry", "--height", "16", "--depths", "4", "--channels", "2", "--repeats", "2",
-               "--no-memory"])
+    rc = main(
+        ["bench", "geometry", "--height", "16", "--depths", "4", "--channels", "2", "--repeats", "2", "--no-memory"]
+    )
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("layout_s", "sphere_s", "ratio"):

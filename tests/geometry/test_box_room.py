@@ -70,8 +70,9 @@ def random_pair(rng: np.random.Generator):
     size = np.array([rng.uniform(3.5, 6.0), rng.uniform(3.0, 5.5), rng.uniform(2.4, 3.2)])
     margin = 0.6
     while True:
-        ref = np.array([rng.uniform(margin, size[0] - margin), rng.uniform(margin, size[1] - margin),
-                        rng.uniform(1.0, 1.7)])
+        ref = np.array(
+            [rng.uniform(margin, size[0] - margin), rng.uniform(margin, size[1] - margin), rng.uniform(1.0, 1.7)]
+        )
         ang = rng.uniform(0, 2 * np.pi)
         step = rng.uniform(0.6, 1.5)
         src = ref + np.array([step * np.cos(ang), step * np.sin(ang), rng.uniform(-0.2, 0.2)])
@@ -100,8 +101,12 @@ def setup_pair(seed: int):
     normals, dists = true_planes(size, c_ref, yaw_ref)
     t = lambda a, dt=torch.float64: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)  # noqa: E731
     return {
-        "ref": t(ref_img), "src": t(src_img), "index": t(ref_idx, torch.int64)[None],
-        "normals": t(normals)[None], "dists": dists, "T_src_ref": t(T_src_ref)[None, None],
+        "ref": t(ref_img),
+        "src": t(src_img),
+        "index": t(ref_idx, torch.int64)[None],
+        "normals": t(normals)[None],
+        "dists": dists,
+        "T_src_ref": t(T_src_ref)[None, None],
     }
 
 
@@ -148,8 +153,7 @@ def test_true_plane_grids_match_independent_projection():
         v = np.arange(H) + 0.5
         theta = np.pi * (1 - 2 * u[None, :] / W)
         phi = np.pi * (0.5 - v[:, None] / H)
-        b_cam = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta),
-                                             np.sin(phi)), -1)
+        b_cam = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1)
         b = b_cam @ yaw_matrix(yaw_ref).T
         bounds = [(2, size[2]), (2, 0.0), (0, size[0]), (1, size[1]), (0, 0.0), (1, 0.0)]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -175,9 +179,7 @@ def test_photometric_minimum_at_true_distance(dtype):
     misses = []
     for seed in range(20):
         p = setup_pair(100 + seed)
-        grids, valid = layout_homography_grids(
-            p["normals"].to(dtype), p["index"], hyp[None], p["T_src_ref"].to(dtype)
-        )
+        grids, valid = layout_homography_grids(p["normals"].to(dtype), p["index"], hyp[None], p["T_src_ref"].to(dtype))
         vol = warp_volume(p["src"].to(dtype)[None, None], grids, valid)[0, 0]  # (3, D, H, W)
         err = (vol - p["ref"].to(dtype)[:, None]).abs().mean(0)  # (D, H, W)
         for e in range(6):

@@ -108,16 +108,18 @@ def test_normalized_coordinates(dtype):
     d = torch.randn(20, 3, dtype=dtype)
     for h in (8, 32, 100):
         torch.testing.assert_close(
-            bearing_to_normalized(d), pixel_to_normalized(bearing_to_pixel(d, h, 2 * h), h, 2 * h),
-            atol=1e-5, rtol=0,
+            bearing_to_normalized(d),
+            pixel_to_normalized(bearing_to_pixel(d, h, 2 * h), h, 2 * h),
+            atol=1e-5,
+            rtol=0,
         )
 
 
 def test_gradcheck_projection():
-    pts = (torch.randn(6, 3, dtype=torch.float64) + torch.tensor([2.0, 0.5, 0.0], dtype=torch.float64))
+    pts = torch.randn(6, 3, dtype=torch.float64) + torch.tensor([2.0, 0.5, 0.0], dtype=torch.float64)
     pts.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda p: project_points(p, H, W)[0], (pts,))
-    uv = (torch.rand(5, 2, dtype=torch.float64) * torch.tensor([W, H - 2], dtype=torch.float64) + 1)
+    uv = torch.rand(5, 2, dtype=torch.float64) * torch.tensor([W, H - 2], dtype=torch.float64) + 1
     uv.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda x: pixel_to_bearing(x, H, W), (uv,))
 

@@ -32,13 +32,13 @@ def _elements(batch: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tenso
     pixel faces its plane.
     """
     c = 1 / math.sqrt(2)
-    normals = torch.tensor(
-        [[0, 0, 1], [0, 0, -1], [-c, c, 0], [c, c, 0], [c, -c, 0], [-c, -c, 0]], dtype=dtype
-    )[None].repeat(batch, 1, 1)
+    normals = torch.tensor([[0, 0, 1], [0, 0, -1], [-c, c, 0], [c, c, 0], [c, -c, 0], [-c, -c, 0]], dtype=dtype)[
+        None
+    ].repeat(batch, 1, 1)
     index = torch.empty(batch, H, W, dtype=torch.int64)
     index[:, : H // 4] = 0
     index[:, -H // 4 :] = 1
-    quarter = (torch.arange(W) // (W // 4) + 2)  # walls 2..5 by column quarter (not physical, just a partition)
+    quarter = torch.arange(W) // (W // 4) + 2  # walls 2..5 by column quarter (not physical, just a partition)
     index[:, H // 4 : -H // 4] = quarter
     return normals, index
 
@@ -126,7 +126,7 @@ def test_validity_mask():
     away = normals.clone()
     away[0, 2:] = -away[0, 2:]
     _, valid_away = layout_homography_grids(away, index, hyp, T_src_ref)
-    walls = (index[0] >= 2)
+    walls = index[0] >= 2
     assert not valid_away[0, 0, :, walls].any() and valid_away[0, 0, :, 1:][:, ~walls[1:]].all()
     # Ceiling at distance 1 with the source exactly 1 m above the reference: the pixel straight up
     # would land on the source centre (range 0) -> invalid. Use a single-pixel sweep to hit it exactly.

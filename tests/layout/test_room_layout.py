@@ -44,9 +44,7 @@ def world_bearings(T: np.ndarray, H: int) -> np.ndarray:
     v = np.arange(H) + 0.5
     theta = np.pi * (1 - 2 * u / W)[None, :]
     phi = np.pi * (0.5 - v / H)[:, None]
-    b = np.stack(
-        np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1
-    )
+    b = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1)
     return b @ T[:3, :3].T
 
 
@@ -138,11 +136,7 @@ def test_layout2d_corners_and_boundaries(case: int) -> None:
     assert np.argmin(lay.corners[:, 0]) == 0
     signed = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
     ordered = poly[order]
-    assert (
-        np.sum(ordered[:, 0] * np.roll(ordered[:, 1], -1) - np.roll(ordered[:, 0], -1) * ordered[:, 1])
-        < 0
-        < signed
-    )
+    assert np.sum(ordered[:, 0] * np.roll(ordered[:, 1], -1) - np.roll(ordered[:, 0], -1) * ordered[:, 1]) < 0 < signed
     # occlusion flags against shapely visibility
     c = T[:2, 3]
     expect = np.array([not _visible(poly, c, poly[k]) for k in order])

@@ -66,9 +66,7 @@ class GeneratorConfig:
         if self.height < 16 or self.height % 2:
             raise ValueError(f"height: must be an even number >= 16, got {self.height}")
         if not 1 <= self.views_min <= self.views_max:
-            raise ValueError(
-                f"views: need 1 <= views_min <= views_max, got {self.views_min}, {self.views_max}"
-            )
+            raise ValueError(f"views: need 1 <= views_min <= views_max, got {self.views_min}, {self.views_max}")
         if self.supersample < 1:
             raise ValueError(f"supersample: must be >= 1, got {self.supersample}")
         if self.jitter < 0:
@@ -97,20 +95,12 @@ def random_look(rng: np.random.Generator, room: SyntheticRoom, style: str, smoot
 
         def mat(kind: str):
             if kind == "ceiling":
-                return (
-                    random_material(rng, "flat") if rng.random() < 0.6 else random_material(rng, "procedural")
-                )
+                return random_material(rng, "flat") if rng.random() < 0.6 else random_material(rng, "procedural")
             return random_material(rng, "textured")
 
     wall, floor, ceiling = mat("wall"), mat("floor"), mat("ceiling")
-    door = (
-        flat_material(rng.uniform(0.2, 0.5, 3))
-        if style == "flat" or smooth
-        else (procedural_texture(rng, "wood"))
-    )
-    window = flat_material(
-        np.clip(np.array([0.8, 0.88, 0.97]) + rng.uniform(-0.05, 0.03, 3), 0, 1), emissive=True
-    )
+    door = flat_material(rng.uniform(0.2, 0.5, 3)) if style == "flat" or smooth else (procedural_texture(rng, "wood"))
+    window = flat_material(np.clip(np.array([0.8, 0.88, 0.97]) + rng.uniform(-0.05, 0.03, 3), 0, 1), emissive=True)
     objects = [mat("object") for _ in room.objects]
     poly = Polygon(room.polygon)
     p = poly.representative_point() if not poly.convex_hull.equals(poly) else poly.centroid
@@ -126,9 +116,7 @@ def _yaw_pose(yaw: float, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def generate_scene(
-    seed: int, index: int, config: GeneratorConfig | None = None, name: str | None = None
-) -> Scene:
+def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None, name: str | None = None) -> Scene:
     """Draw and render scene ``index`` of a run seeded ``seed``.
 
     Returns:
@@ -146,9 +134,7 @@ def generate_scene(
         shape = str(rng.choice(list(config.shapes)))
         room = random_room(rng, shape, furniture=_FURNITURE[preset])
         while True:
-            cams = random_cameras(
-                rng, room.polygon, room.objects, views, per_view_height=config.per_view_height
-            )
+            cams = random_cameras(rng, room.polygon, room.objects, views, per_view_height=config.per_view_height)
             if cams is not None or not room.objects:
                 break
             room.objects.pop()  # too cluttered for the cameras: remove a piece and retry

@@ -220,9 +220,7 @@ def _cast(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: int,
             if appearance:
                 nx[:, sl].copy_(torch.where(closer, torch.where(side, n_obj[sl, 0][None, :], 0.0), nx[:, sl]))
                 ny[:, sl].copy_(torch.where(closer, torch.where(side, n_obj[sl, 1][None, :], 0.0), ny[:, sl]))
-                nz[:, sl].copy_(
-                    torch.where(closer, torch.where(side, 0.0, torch.where(top, 1.0, -1.0)), nz[:, sl])
-                )
+                nz[:, sl].copy_(torch.where(closer, torch.where(side, 0.0, torch.where(top, 1.0, -1.0)), nz[:, sl]))
                 px = o[0] + r_obj * dirs[sl, 0][None, :]
                 py = o[1] + r_obj * dirs[sl, 1][None, :]
                 s0[:, sl].copy_(torch.where(closer, torch.where(side, along[sl][None, :], px), s0[:, sl]))
@@ -254,9 +252,7 @@ def _colour(cast: _Cast, look: Look, num_surfaces: int) -> torch.Tensor:
     lx, ly, lz = (float(v) for v in look.light)
     dx, dy, dz = lx - cast.points[0], ly - cast.points[1], lz - cast.points[2]
     dist2 = dx * dx + dy * dy + dz * dz
-    cos = (dx * cast.normal[0] + dy * cast.normal[1] + dz * cast.normal[2]) * torch.rsqrt(
-        dist2.clamp_min(1e-12)
-    )
+    cos = (dx * cast.normal[0] + dy * cast.normal[1] + dz * cast.normal[2]) * torch.rsqrt(dist2.clamp_min(1e-12))
     shading = (look.ambient + look.diffuse * cos.clamp_min(0.0) / (1.0 + 0.05 * dist2)).reshape(-1)
     s0, s1 = cast.st[0].reshape(-1), cast.st[1].reshape(-1)
     rgb = torch.empty(H * W, 3, dtype=torch.float32)
