@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .checks import check_shape
+from .checks import check_equirect_size, check_shape
 
 __all__ = ["sample_equirect", "circular_pad_width"]
 
@@ -37,7 +37,7 @@ def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "biline
     """Sample an equirectangular image at normalised coordinates, wrapping across the seam.
 
     Args:
-        image: panorama or feature map ``(B, C, H, W)``.
+        image: panorama or feature map ``(B, C, H, W)`` with ``W = 2H``.
         grid: normalised coordinates ``(B, Ho, Wo, 2)`` as ``(x, y)`` in the
             ``align_corners=False`` convention (``x = 2u/W - 1``); any ``x`` is
             wrapped into ``[-1, 1)``.
@@ -48,6 +48,7 @@ def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "biline
         and ``grid`` (bilinear, bicubic).
     """
     check_shape(image, ["B", "C", "H", "W"], "image")
+    check_equirect_size(image.shape[-2], image.shape[-1], "image")
     check_shape(grid, [image.shape[0], "Ho", "Wo", 2], "grid")
     if mode not in _PAD:
         raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")

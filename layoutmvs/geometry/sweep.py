@@ -26,7 +26,7 @@ from collections.abc import Callable
 import torch
 
 from .camera import bearing_grid, bearing_to_normalized
-from .checks import check_se3, check_shape, check_unit
+from .checks import check_equirect_size, check_se3, check_shape, check_unit
 from .sampling import sample_equirect
 
 __all__ = [
@@ -225,6 +225,7 @@ def warp_volume(
     """
     check_shape(src_features, ["B", "K", "C", "Hs", "Ws"], "src_features")
     B, K, C, Hs, Ws = src_features.shape
+    check_equirect_size(Hs, Ws, "src_features")
     check_shape(grids, [B, K, "D", "H", "W", 2], "grids")
     D, H, W = grids.shape[2:5]
     if valid is not None:

@@ -87,5 +87,7 @@ def test_bad_input():
         sample_equirect(img, torch.zeros(2, 1, 1, 2))
     with pytest.raises(ValueError, match="mode"):
         sample_equirect(img, torch.zeros(1, 1, 1, 2), mode="lanczos")
+    with pytest.raises(ValueError, match="image: an equirectangular panorama must be 2:1"):
+        sample_equirect(torch.zeros(1, 1, H, H), torch.zeros(1, 1, 1, 2))
     with pytest.raises(ValueError, match="dtype"):
         sample_equirect(img, torch.zeros(1, 1, 1, 2, dtype=torch.float64))

@@ -227,6 +227,9 @@ def test_bad_input():
         sweep_volume(torch.zeros(1, 1, 1, H, W), bearing_grid(H, W), None, torch.ones(2), T)
     with pytest.raises(ValueError, match="grids"):
         warp_volume(torch.zeros(1, 1, 1, H, W), torch.zeros(1, 2, 1, H, W, 2))
+    with pytest.raises(ValueError, match="src_features: an equirectangular panorama must be 2:1"):
+        g, v = sphere_sweep_grids(H, W, hyp, T)
+        warp_volume(torch.zeros(1, 1, 1, H, H), g, v)
     with pytest.raises(ValueError, match="chunk_size"):
         g, v = sphere_sweep_grids(H, W, hyp, T)
         warp_volume(torch.zeros(1, 1, 1, H, W), g, v, chunk_size=0)
