@@ -35,12 +35,6 @@ def _generate(args: argparse.Namespace) -> int:
         raise ValueError(f"--scenes must be >= 1, got {args.scenes}")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.height < 16 or args.height % 2:
-        raise ValueError(f"--height must be an even number >= 16 (width = 2 * height), got {args.height}")
-    if not 1 <= args.views_min <= args.views_max:
-        raise ValueError(f"--views-min/--views-max: need 1 <= min <= max, got {args.views_min}, {args.views_max}")
-    if args.supersample < 1:
-        raise ValueError(f"--supersample must be >= 1, got {args.supersample}")
     config = GeneratorConfig(
         preset=args.preset,
         height=args.height,
@@ -50,6 +44,7 @@ def _generate(args: argparse.Namespace) -> int:
         per_view_height=args.per_view_height,
         jitter=args.jitter,
     )
+    config.validate()  # height, views, supersample, jitter: errors name the setting
     paths = generate_scenes(
         args.out,
         args.scenes,

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError, TypeError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, KeyError) as exc:
         # Bad input: a clear one-line message, no traceback.
         print(f"layoutmvs {args.command}: error: {exc}", file=sys.stderr)
         return 2
