@@ -69,6 +69,7 @@ from shapely.geometry import LinearRing, Point, Polygon
 from layoutmvs.geometry.checks import check_se3
 from layoutmvs.layout.layout2d import Layout2D
 
+from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
 from .scene import Panorama, Room, Scene
 
@@ -328,11 +329,9 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
     if not sj.is_file():
         raise SceneFormatError(f"scene.json: missing in {root}")
     try:
-        data = json.loads(sj.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SceneFormatError(f"scene.json: not valid JSON ({e})") from None
-    if not isinstance(data, dict):
-        raise SceneFormatError("scene.json: expected a JSON object at the top level")
+        data = read_json_file(sj, "scene.json", expect=dict)
+    except ValueError as e:  # name the file as the rest of this module does: relative to the scene folder
+        raise SceneFormatError(str(e).replace(str(sj), "scene.json", 1)) from None
     version = data.get("version")
     if isinstance(version, bool) or version != SCENE_VERSION or not isinstance(version, int):
         raise _err("version", f"unsupported version {version!r} (this reader knows version {SCENE_VERSION})")
