@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.geometry import relative_pose
+from layoutmvs.geometry import relative_pose, yaw_pose
 
 __all__ = [
     "Augment",
@@ -74,11 +74,8 @@ def roll_pose(T_world_cam: torch.Tensor, shift: torch.Tensor | Sequence[float], 
         ``(V, 4, 4)`` ``T_world_cam @ yaw_pose(2 pi shift / W)``, same dtype as the input.
     """
     T64 = T_world_cam.to(torch.float64)
-    delta = 2.0 * math.pi * torch.as_tensor(shift, dtype=torch.float64) / width
-    c, s = torch.cos(delta), torch.sin(delta)
-    Rz = torch.zeros(T64.shape[0], 4, 4, dtype=torch.float64)
-    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -s, s, c
-    Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
+    delta = 2.0 * math.pi * torch.as_tensor(shift, dtype=torch.float64).reshape(T64.shape[0]) / width
+    Rz = yaw_pose(delta, torch.zeros(T64.shape[0], 3, dtype=torch.float64))
     return (T64 @ Rz).to(T_world_cam.dtype)
 
 

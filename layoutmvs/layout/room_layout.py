@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from layoutmvs.geometry import check_equirect_size, pixel_to_angles, project_points
+from layoutmvs.geometry import angles_to_pixel, check_equirect_size, invert_pose, pixel_to_angles, project_points
 
 from .layout2d import Layout2D
 
@@ -152,15 +152,6 @@ def layout_wall_order(polygon_xy: ArrayLike, T_world_cam: ArrayLike) -> np.ndarr
     return (k0 - np.arange(n)) % n
 
 
-def _world_to_cam(T_world_cam: ArrayLike) -> torch.Tensor:
-    T = _as_tensor(T_world_cam)
-    R, t = T[:3, :3], T[:3, 3]
-    inv = torch.eye(4, dtype=torch.float64)
-    inv[:3, :3] = R.T
-    inv[:3, 3] = -R.T @ t
-    return inv
-
-
 def room_to_layout2d(
     polygon_xy: ArrayLike, floor_z: float, ceiling_z: float, T_world_cam: ArrayLike, height: int, width: int
 ) -> Layout2D:
@@ -191,7 +182,7 @@ def room_to_layout2d(
         ],
         0,
     )
-    Tcw = _world_to_cam(T_world_cam)
+    Tcw = invert_pose(_as_tensor(T_world_cam))
     pc = pts @ Tcw[:3, :3].T + Tcw[:3, 3]
     uv, _ = project_points(pc, height, width)
     corners = torch.stack([uv[:n, 0], uv[:n, 1], uv[n:, 1]], dim=-1)[torch.as_tensor(order)]
@@ -204,8 +195,9 @@ def room_to_layout2d(
     r_col, wall_col, _ = wall_hits(poly, c[:2], column_directions(width, yaw))
     if (wall_col < 0).any():
         raise ValueError("camera is not inside the room polygon (some columns see no wall)")
-    v_ceil = height * (0.5 - torch.atan2(ceiling_z - torch.tensor(c[2]), r_col) / math.pi)
-    v_floor = height * (0.5 - torch.atan2(floor_z - torch.tensor(c[2]), r_col) / math.pi)
+    lon = torch.zeros_like(r_col)  # only the rows are wanted
+    v_ceil = angles_to_pixel(lon, torch.atan2(ceiling_z - torch.tensor(c[2]), r_col), height, width)[:, 1]
+    v_floor = angles_to_pixel(lon, torch.atan2(floor_z - torch.tensor(c[2]), r_col), height, width)[:, 1]
     return Layout2D(
         corners.numpy(),
         height,

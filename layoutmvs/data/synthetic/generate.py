@@ -24,6 +24,7 @@ import torch
 from shapely.geometry import Polygon
 
 from layoutmvs.data.scene import Panorama, Room, Scene
+from layoutmvs.geometry import yaw_pose
 
 from .materials import flat_material, procedural_texture, random_material
 from .render import Look, render_view
@@ -109,11 +110,8 @@ def random_look(rng: np.random.Generator, room: SyntheticRoom, style: str, smoot
 
 
 def _yaw_pose(yaw: float, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    c, s = math.cos(yaw), math.sin(yaw)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = t
-    return T
+    """``(4, 4)`` float64 numpy pose: :func:`layoutmvs.geometry.yaw_pose` for one camera."""
+    return yaw_pose(torch.tensor(yaw, dtype=torch.float64), torch.as_tensor(t, dtype=torch.float64)).numpy()
 
 
 def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None, name: str | None = None) -> Scene:
