@@ -85,6 +85,13 @@ def _get(obj: Mapping[str, Any], key: str, path: Path, *where: str) -> Any:
     return obj[key]
 
 
+def _object(value: Any, path: Path, *where: str) -> Mapping[str, Any]:
+    """``value`` if it is a JSON object, else a ValueError naming where it sits."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{_where(path, *where)}: expected an object")
+    return value
+
+
 def _number(value: Any, path: Path, *where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{_where(path, *where)}: expected a number, got {value!r}")
@@ -315,17 +322,13 @@ def read_zind(
     tour = path.parent.name or path.stem
 
     scales = _get(data, "scale_meters_per_coordinate", path)
-    merger = _get(data, "merger", path)
-    if not isinstance(merger, Mapping):
-        raise ValueError(f"{_where(path, 'merger')}: expected an object")
+    merger = _object(_get(data, "merger", path), path, "merger")
     layout_key = _LAYOUT_KEYS[layout]
 
     skipped: list[str] = []
     scenes: list[Scene] = []
     for floor_id in sorted(merger):
-        floor = merger[floor_id]
-        if not isinstance(floor, Mapping):
-            raise ValueError(f"{_where(path, 'merger', floor_id)}: expected an object")
+        floor = _object(merger[floor_id], path, "merger", floor_id)
         m_raw = _get(scales, floor_id, path, "scale_meters_per_coordinate")
         if m_raw is None:
             raise ValueError(
@@ -339,17 +342,13 @@ def read_zind(
         floor_panos: list[Panorama] = []
         floor_rooms: list[Room] = []
         for complete_id in sorted(floor):
-            complete = floor[complete_id]
-            if not isinstance(complete, Mapping):
-                raise ValueError(f"{_where(path, 'merger', floor_id, complete_id)}: expected an object")
+            complete = _object(floor[complete_id], path, "merger", floor_id, complete_id)
             panos: list[Panorama] = []
             rooms: list[Room] = []
             complete_polys: list[np.ndarray] = []
             complete_ceilings: list[float] = []
             for partial_id in sorted(complete):
-                partial = complete[partial_id]
-                if not isinstance(partial, Mapping):
-                    raise ValueError(f"{_where(path, 'merger', floor_id, complete_id, partial_id)}: expected an object")
+                partial = _object(complete[partial_id], path, "merger", floor_id, complete_id, partial_id)
                 raw_room: Room | None = None
                 for pano_id in sorted(partial):
                     where = ("merger", floor_id, complete_id, partial_id, pano_id)
