@@ -89,6 +89,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from layoutmvs.geometry import relative_pose
 
 from .augment import Augment
+from .images import read_rgb_panorama
 from .scene import Panorama, Scene
 
 __all__ = [
@@ -224,15 +225,6 @@ def _newest_mtime_ns(folder: Path) -> int:
         for name in filenames:
             newest = max(newest, os.stat(os.path.join(dirpath, name)).st_mtime_ns)
     return newest
-
-
-def _load_array_image(path: Path) -> np.ndarray:
-    from skimage.io import imread
-
-    img = np.asarray(imread(str(path)))
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=2)
-    return img[..., :3]
 
 
 @dataclass
@@ -423,7 +415,7 @@ class MultiViewDataset(Dataset):
             if image is None:
                 if p.image_path is None:
                     raise ValueError(f"scene {scene.name!r}: panorama {p.id!r} has no image and no image_path")
-                image = _load_array_image(Path(p.image_path))
+                image = read_rgb_panorama(p.image_path)
             layout = p.extras.get("layout")
             corners = occ = None
             if layout is not None:

@@ -51,6 +51,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..layout.layout2d import Layout2D
+from .images import read_rgb_panorama
 from .jsonfile import read_json_file
 from .scene import Panorama, Room, Scene
 
@@ -252,21 +253,7 @@ def polygon_layout2d(
 
 
 def _load_image(path: Path) -> np.ndarray:
-    from skimage import io
-
-    if not path.is_file():
-        raise FileNotFoundError(f"ZInD panorama image not found: {path}")
-    img = np.asarray(io.imread(str(path)))
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=-1)
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise ValueError(f"{path}: expected an RGB image, got shape {img.shape}")
-    img = img[..., :3]
-    if img.dtype != np.uint8:
-        raise ValueError(f"{path}: expected 8-bit RGB, got dtype {img.dtype}")
-    if img.shape[1] != 2 * img.shape[0]:
-        raise ValueError(f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}")
-    return img
+    return read_rgb_panorama(path, "ZInD panorama image")
 
 
 def read_zind(
