@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Modules that provide subcommands, in the order they appear in --help.
-_SUBCOMMAND_MODULES = ["layoutmvs.cli.bench", "layoutmvs.cli.generate"]
+_SUBCOMMAND_MODULES = ["layoutmvs.cli.bench", "layoutmvs.cli.generate", "layoutmvs.cli.train"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -265,7 +265,7 @@ class MultiViewDataset(Dataset):
     Args:
         scenes: a list of :class:`Scene` objects and/or scene-folder paths, or one root folder
             (a scene folder, or a folder of scene folders, see :func:`find_scene_folders`).
-        num_sources: ``K >= 1``.
+        num_sources: ``K >= 0`` (``0``: single-view samples, one per panorama, ``V = 1``).
         height: target image height ``H`` (even); the width is ``2H``.
         view_selection: ``"nearest"`` or ``"random"``.
         augment: called as ``augment(sample, rng)`` (e.g. :class:`~layoutmvs.data.augment.Augment`);
@@ -296,8 +296,8 @@ class MultiViewDataset(Dataset):
         cache_dir: str | Path | None = None,
         range_resize: str = "nearest",
     ) -> None:
-        if int(num_sources) < 1:
-            raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
+        if int(num_sources) < 0:
+            raise ValueError(f"num_sources: expected >= 0, got {num_sources}")
         if view_selection not in ("nearest", "random"):
             raise ValueError(f"view_selection: expected 'nearest' or 'random', got {view_selection!r}")
         if range_resize not in ("nearest", "min"):

@@ -119,8 +119,9 @@ def _check_inputs(
     if mode not in ("manhattan", "general"):
         raise ValueError(f"mode: expected 'manhattan' or 'general', got {mode!r}")
     if not 3 <= min_corners <= max_corners:
-        raise ValueError(f"min_corners, max_corners: expected 3 <= min_corners <= max_corners, got {min_corners}, "
-                         f"{max_corners}")
+        raise ValueError(
+            f"min_corners, max_corners: expected 3 <= min_corners <= max_corners, got {min_corners}, {max_corners}"
+        )
     if nms_radius is not None and (int(nms_radius) != nms_radius or nms_radius < 0):
         raise ValueError(f"nms_radius: expected None or an integer >= 0, got {nms_radius}")
     if not math.isfinite(peak_threshold):
@@ -230,8 +231,9 @@ def _roll_to_smallest_u(corners: np.ndarray) -> np.ndarray:
     return np.roll(corners, -int(np.argmin(corners[:, 0])), axis=0)
 
 
-def floor_polygon_xy(layout: Layout2D | np.ndarray, height: int | None = None, width: int | None = None,
-                     camera_height: float = 1.0) -> np.ndarray:
+def floor_polygon_xy(
+    layout: Layout2D | np.ndarray, height: int | None = None, width: int | None = None, camera_height: float = 1.0
+) -> np.ndarray:
     """The floor corners of a 2D layout lifted to the floor plane, camera frame xy (m).
 
     Args:
@@ -352,8 +354,12 @@ def _fit_manhattan(xy: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, float
     costs = _yaw_cost(grid, pts, wts)
     psi0 = float(grid[int(np.argmin(costs))])
     step = float(np.deg2rad(1.0))
-    res = minimize_scalar(lambda p: float(_yaw_cost(p, pts, wts)[0]), bounds=(psi0 - step, psi0 + step),
-                          method="bounded", options={"xatol": 1e-8})
+    res = minimize_scalar(
+        lambda p: float(_yaw_cost(p, pts, wts)[0]),
+        bounds=(psi0 - step, psi0 + step),
+        method="bounded",
+        options={"xatol": 1e-8},
+    )
     psi = float(res.x) if np.isfinite(res.fun) and res.fun <= costs.min() else psi0
     psi = psi % (math.pi / 2)
 
@@ -398,8 +404,9 @@ def _fit_manhattan(xy: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, float
         corners_rot[k, prev[0]] = prev[1]
         corners_rot[k, cur[0]] = cur[1]
     c, s = math.cos(psi), math.sin(psi)
-    corners_xy = np.stack([c * corners_rot[:, 0] - s * corners_rot[:, 1],
-                           s * corners_rot[:, 0] + c * corners_rot[:, 1]], axis=1)
+    corners_xy = np.stack(
+        [c * corners_rot[:, 0] - s * corners_rot[:, 1], s * corners_rot[:, 0] + c * corners_rot[:, 1]], axis=1
+    )
     # drop consecutive duplicates (zero-length walls)
     scale = max(float(np.abs(corners_xy).max()), 1e-9)
     keep = np.linalg.norm(corners_xy - np.roll(corners_xy, 1, axis=0), axis=1) > 1e-9 * scale
@@ -427,8 +434,9 @@ def _hull_corners(xy: np.ndarray, max_corners: int) -> np.ndarray:
         tol = 0.01 * math.sqrt(hull.area)
         for _ in range(12):
             simp = hull.simplify(tol, preserve_topology=True)
-            if not (isinstance(simp, Polygon) and simp.is_valid and len(simp.exterior.coords) >= 4
-                    and simp.contains(origin)):
+            if not (
+                isinstance(simp, Polygon) and simp.is_valid and len(simp.exterior.coords) >= 4 and simp.contains(origin)
+            ):
                 break
             best = simp
             if len(simp.exterior.coords) - 1 <= max_corners:
@@ -488,8 +496,9 @@ def postprocess(
     Raises:
         ValueError: malformed or non-finite arguments (the message starts with the argument's name).
     """
-    b, corner_arr = _check_inputs(boundary, corner, height, width, mode, min_corners, max_corners, nms_radius,
-                                  peak_threshold, camera_height)
+    b, corner_arr = _check_inputs(
+        boundary, corner, height, width, mode, min_corners, max_corners, nms_radius, peak_threshold, camera_height
+    )
     height, width = int(height), int(width)
     wc = b.shape[1]
     lo, hi = MIN_ELEVATION, math.pi / 2 - MIN_ELEVATION

@@ -202,7 +202,7 @@ def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="height"):
         MultiViewDataset([make_scene()], height=15)
     with pytest.raises(ValueError, match="num_sources"):
-        MultiViewDataset([make_scene()], num_sources=0)
+        MultiViewDataset([make_scene()], num_sources=-1)
     with pytest.raises(ValueError, match="view_selection"):
         MultiViewDataset([make_scene()], view_selection="far")
     with pytest.raises(IndexError):

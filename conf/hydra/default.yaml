@@ -1,0 +1,13 @@
+# Where Hydra puts each run (see https://hydra.cc/docs/configure_hydra/workdir/).
+# Every run writes its composed config to <output_dir>/.hydra/ and its log to <output_dir>/<task_name>.log.
+run:
+  dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}
+sweep:
+  dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  subdir: ${hydra.job.num}
+job:
+  chdir: false
+job_logging:
+  handlers:
+    file:
+      filename: ${hydra.runtime.output_dir}/${task_name}.log

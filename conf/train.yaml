@@ -1,0 +1,37 @@
+# Training entry point: `layoutmvs train [-m] [overrides...]` (layoutmvs/cli/train.py).
+# Order matters: each later entry overrides the earlier ones, the experiment comes last,
+# and command-line overrides win over everything.
+defaults:
+  - _self_
+  - data: synthetic
+  - model: layout
+  - callbacks: default
+  - logger: csv
+  - trainer: cpu
+  - hydra: default
+  # e.g. `layoutmvs train experiment=layout_sp`
+  - experiment: null
+
+# The name of the run (folder under paths.log_dir); experiments set their own.
+task_name: train
+
+# Seed of pytorch_lightning.seed_everything (python, numpy, torch, and the DataLoader workers).
+seed: 0
+
+# Checkpoint to resume training from, e.g. outputs/layout/runs/<date>/checkpoints/last.ckpt
+# (`last` resumes from last.ckpt of the ModelCheckpoint's folder, i.e. with the same hydra.run.dir).
+ckpt_path: null
+
+# Also run the test split with the best checkpoint after fitting.
+test: false
+
+# A metric from the returned metrics that the Hydra app returns (for sweepers), e.g. val/iou_2d.
+optimized_metric: null
+
+paths:
+  # Relative to the directory `layoutmvs train` runs in, unless $LAYOUTMVS_ROOT anchors them.
+  root_dir: ${oc.env:LAYOUTMVS_ROOT,.}
+  data_dir: ${paths.root_dir}/data
+  log_dir: ${paths.root_dir}/outputs   # git-ignored
+  # This run's folder (Hydra: hydra.run.dir, or the sweep's job folder in multirun).
+  output_dir: ${hydra:runtime.output_dir}

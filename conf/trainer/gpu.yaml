@@ -1,0 +1,8 @@
+# One GPU. CUDA has no deterministic kernels for some backward passes used here (index/scatter
+# additions of the column resampling), so determinism is "warn" instead of an error.
+defaults:
+  - cpu
+
+accelerator: gpu
+devices: 1
+deterministic: warn

@@ -1,0 +1,374 @@
+"""Training of the monocular 2D layout module (paper Sec. 3.2) and of the scale-prediction (SP) baseline.
+
+:class:`LayoutSystem` composes a :class:`~layoutmvs.models.layout_net.LayoutNet` and, for the SP
+baseline (DuLa-Net style), a :class:`~layoutmvs.models.scale_head.ScaleHead`; both arrive already
+built (Hydra's recursive instantiation, ``conf/model/layout.yaml``), so the modules stay small and
+the losses, metrics, logging and optimisers live here.
+
+**Batches** are :func:`~layoutmvs.data.multiview.collate_multiview` batches: ``image (B, V, 3, H, W)``
+with the reference view first (``V = 1`` for single-view samples, ``num_sources=0``), and the 2D
+layouts as ``layout_corners (B, V, Nmax, 3)`` (NaN padding), ``layout_num_corners (B, V)``,
+``layout_occluded (B, V, Nmax)``. Only the reference view ``[:, 0]`` is used.
+
+**Targets** per sample: the reference corners become a :class:`~layoutmvs.layout.layout2d.Layout2D`
+at the batch's ``H x W``, and :func:`~layoutmvs.layout.targets.horizonnet_targets` gives the boundary
+latitudes ``(2, Wc)`` and the soft corner target ``(Wc,)`` at the network's output width ``Wc``.
+Samples without a (liftable) layout get an all-zero column mask, so they do not count.
+
+**Losses**: :func:`~layoutmvs.models.losses.layout_loss` (paper eq. (1)), plus
+``scale_weight * scale_loss`` on the true room height ``ceiling_z - floor_z`` when a scale head is
+present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``corner_bce``,
+``scale_l1``).
+
+**Validation metrics** (and ``test/...`` the same way): each prediction is post-processed
+(:func:`~layoutmvs.layout.postprocess.postprocess`, ``postprocess`` mode, Manhattan by default);
+
+* ``iou_2d`` / ``iou_3d``: the predicted layout lifted with the **true** camera height
+  (:func:`~layoutmvs.layout.lift.layout_to_room`) against the true layout lifted the same way (the
+  true room in the camera frame); a prediction that cannot be lifted scores 0 and counts in
+  ``lift_failure``;
+* ``corner_error``: :func:`~layoutmvs.eval.metrics.corner_error` (fraction of the image diagonal);
+* ``postprocess_fallback``: share of predictions where post-processing left the requested mode;
+* ``scale_error_fixed``: ``|1.6 m - true camera height|`` (the fixed-camera-height baseline);
+* with a scale head, ``scale_error``: ``|h - true camera height|`` with
+  ``h = camera_height_from_room_height(predicted layout, predicted room height)`` (falling back to
+  the fixed height when the predicted layout cannot be lifted).
+
+**Checkpoints** hold the weights; the modules' settings are the run's Hydra config
+(``<run>/.hydra/config.yaml``). :func:`load_from_run` rebuilds a trained system from both.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytorch_lightning as pl
+import torch
+from torch import nn
+
+from layoutmvs.eval.metrics import corner_error, iou_2d, iou_3d, scale_error
+from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room
+from layoutmvs.layout.postprocess import postprocess
+from layoutmvs.layout.targets import horizonnet_targets
+from layoutmvs.models.losses import layout_loss, scale_loss
+
+__all__ = ["LayoutSystem", "reference_layouts", "load_from_run"]
+
+OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
+SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
+
+_POSTPROCESS_MODES = ("manhattan", "general")
+
+
+def reference_layouts(batch: dict[str, Any]) -> list[Layout2D | None]:
+    """The reference view's 2D layout of every sample of a batch (``None`` where it has none).
+
+    Args:
+        batch: a :func:`~layoutmvs.data.multiview.collate_multiview` batch; uses ``image (B, V, 3, H, W)``,
+            ``layout_corners (B, V, Nmax, 3)``, ``layout_num_corners (B, V)``, ``layout_occluded (B, V, Nmax)``.
+
+    Returns:
+        ``B`` entries: a :class:`Layout2D` in pixels of the batch's ``H x W``, or ``None`` for a sample with
+        fewer than 3 reference corners (or no layout keys at all).
+    """
+    B = batch["image"].shape[0]
+    H, W = batch["image"].shape[-2:]
+    if "layout_corners" not in batch:
+        return [None] * B
+    corners = batch["layout_corners"][:, 0].detach().cpu().double().numpy()  # (B, Nmax, 3)
+    num = batch["layout_num_corners"][:, 0].detach().cpu().numpy()  # (B,)
+    occ = batch.get("layout_occluded")
+    occ = None if occ is None else occ[:, 0].detach().cpu().numpy()
+    out: list[Layout2D | None] = []
+    for b in range(B):
+        n = int(num[b])
+        if n < 3 or not np.isfinite(corners[b, :n]).all():
+            out.append(None)
+            continue
+        try:
+            out.append(Layout2D(corners[b, :n], int(H), int(W), None if occ is None else occ[b, :n]))
+        except ValueError:
+            out.append(None)
+    return out
+
+
+class LayoutSystem(pl.LightningModule):
+    """2D layout network (+ optional room-height head for the SP baseline): losses, metrics, optimiser.
+
+    Args:
+        net: the layout network (``images (B, 3, H, W)`` -> ``boundary (B, 2, Wc)``, ``corner (B, 1, Wc)``,
+            ``feature (B, C)``), e.g. :class:`~layoutmvs.models.layout_net.LayoutNet`.
+        optimizer: a factory ``optimizer(params) -> Optimizer`` (Hydra ``_partial_: true``, e.g. AdamW).
+        scheduler: optional factory ``scheduler(optimizer) -> LRScheduler`` (Hydra ``_partial_: true``).
+        scale_head: optional ``feature (B, C) -> room height (B,)`` (m) module (SP baseline), e.g.
+            :class:`~layoutmvs.models.scale_head.ScaleHead`.
+        corner_weight: weight of the corner BCE in the layout loss.
+        scale_weight: weight of the room-height L1 (only with a scale head).
+        postprocess: post-processing mode of validation/test predictions, ``"manhattan"`` or ``"general"``.
+        fixed_camera_height: camera height (m) of the fixed-height scale baseline that is logged too.
+        scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps.
+        scheduler_monitor: metric a ``ReduceLROnPlateau``-style scheduler watches.
+
+    ``forward(images)`` returns the net's dict, plus ``room_height (B,)`` with a scale head.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        optimizer: OptimizerFactory,
+        scheduler: SchedulerFactory | None = None,
+        scale_head: nn.Module | None = None,
+        corner_weight: float = 1.0,
+        scale_weight: float = 1.0,
+        postprocess: str = "manhattan",
+        fixed_camera_height: float = 1.6,
+        scheduler_interval: str = "epoch",
+        scheduler_monitor: str = "val/loss",
+    ) -> None:
+        super().__init__()
+        if postprocess not in _POSTPROCESS_MODES:
+            raise ValueError(f"postprocess: expected one of {_POSTPROCESS_MODES}, got {postprocess!r}")
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(f"scheduler_interval: expected 'epoch' or 'step', got {scheduler_interval!r}")
+        if not (math.isfinite(fixed_camera_height) and fixed_camera_height > 0):
+            raise ValueError(f"fixed_camera_height: expected a positive number, got {fixed_camera_height}")
+        # The modules are checkpointed as weights and the factories are not serialisable: the Hydra config
+        # (logged by `layoutmvs train`) is the record of what they were.
+        self.save_hyperparameters(ignore=["net", "scale_head", "optimizer", "scheduler"], logger=False)
+        self.net = net
+        self.scale_head = scale_head
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.corner_weight = float(corner_weight)
+        self.scale_weight = float(scale_weight)
+        self.postprocess_mode = postprocess
+        self.fixed_camera_height = float(fixed_camera_height)
+        self.scheduler_interval = scheduler_interval
+        self.scheduler_monitor = scheduler_monitor
+
+    # ------------------------------------------------------------------ model
+
+    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``images (B, 3, H, W)`` in ``[0, 1]`` -> the net's outputs (+ ``room_height (B,)`` with a scale head)."""
+        out = dict(self.net(images))
+        if self.scale_head is not None:
+            out["room_height"] = self.scale_head(out["feature"])
+        return out
+
+    # ---------------------------------------------------------------- targets
+
+    def build_targets(self, layouts: list[Layout2D | None], width: int) -> dict[str, torch.Tensor]:
+        """Loss targets at ``width`` network columns for the batch's reference layouts.
+
+        Returns:
+            ``boundary (B, 2, width)`` rad, ``corner (B, 1, width)`` in ``[0, 1]`` and ``mask (B, width)`` bool
+            (all False for a sample without a layout, or whose layout cannot be lifted), on ``self.device``.
+        """
+        B = len(layouts)
+        boundary = np.zeros((B, 2, width), np.float32)
+        corner = np.zeros((B, 1, width), np.float32)
+        mask = np.zeros((B, width), bool)
+        for b, lay in enumerate(layouts):
+            if lay is None:
+                continue
+            try:
+                boundary[b], corner[b, 0] = horizonnet_targets(lay, width=width)
+            except ValueError:
+                continue  # not liftable (e.g. a corrupt layout): the sample does not count
+            mask[b] = True
+        return {
+            "boundary": torch.from_numpy(boundary).to(self.device),
+            "corner": torch.from_numpy(corner).to(self.device),
+            "mask": torch.from_numpy(mask).to(self.device),
+        }
+
+    @staticmethod
+    def room_heights(batch: dict[str, Any]) -> torch.Tensor:
+        """True floor-to-ceiling heights ``(B,)`` (m) of the reference views (NaN without a room)."""
+        return (batch["ceiling_z"][:, 0] - batch["floor_z"][:, 0]).float()
+
+    # ------------------------------------------------------------------ steps
+
+    def _shared_step(
+        self, batch: dict[str, Any]
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], list[Layout2D | None]]:
+        images = batch["image"][:, 0]
+        out = self(images)
+        layouts = reference_layouts(batch)
+        target = self.build_targets(layouts, out["boundary"].shape[-1])
+        losses = layout_loss(out, target, corner_weight=self.corner_weight)
+        total = losses["loss"]
+        if self.scale_head is not None:
+            true_h = self.room_heights(batch).to(out["room_height"])
+            ok = torch.isfinite(true_h) & (true_h > 0)
+            if bool(ok.any()):
+                l_scale = scale_loss(out["room_height"][ok], true_h[ok])
+            else:
+                l_scale = out["room_height"].sum() * 0.0  # keeps the graph (no room: nothing to learn)
+            losses["scale_l1"] = l_scale
+            total = total + self.scale_weight * l_scale
+        losses["loss"] = total
+        return out, losses, layouts
+
+    def _log_losses(self, stage: str, losses: dict[str, torch.Tensor], batch_size: int) -> None:
+        train = stage == "train"
+        for name, value in losses.items():
+            self.log(
+                f"{stage}/{name}",
+                value.detach(),
+                on_step=train,
+                on_epoch=True,
+                prog_bar=name == "loss",
+                batch_size=batch_size,
+                sync_dist=True,  # a no-op on one device; epoch means over all ranks with DDP
+            )
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        """Layout loss (+ scale loss) of the reference views; logs ``train/...``."""
+        _out, losses, _ = self._shared_step(batch)
+        self._log_losses("train", losses, batch["image"].shape[0])
+        return losses["loss"]
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """Losses and layout / scale metrics of the reference views; logs ``val/...``."""
+        self._eval_step("val", batch)
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """As :meth:`validation_step`, logged as ``test/...``."""
+        self._eval_step("test", batch)
+
+    def _eval_step(self, stage: str, batch: dict[str, Any]) -> None:
+        out, losses, layouts = self._shared_step(batch)
+        self._log_losses(stage, losses, batch["image"].shape[0])
+        metrics = self.layout_metrics(out, batch, layouts)
+        for name, values in metrics.items():
+            if values:
+                self.log(
+                    f"{stage}/{name}",
+                    float(np.mean(values)),
+                    on_step=False,
+                    on_epoch=True,
+                    prog_bar=name == "iou_2d",
+                    batch_size=len(values),
+                    sync_dist=True,
+                )
+
+    # ---------------------------------------------------------------- metrics
+
+    @torch.no_grad()
+    def layout_metrics(
+        self, out: dict[str, torch.Tensor], batch: dict[str, Any], layouts: list[Layout2D | None] | None = None
+    ) -> dict[str, list[float]]:
+        """Per-sample metrics of post-processed predictions (see the module docstring).
+
+        Args:
+            out: :meth:`forward` outputs for the batch's reference images.
+            batch: the batch (true layouts, ``camera_height``, ``floor_z``, ``ceiling_z``).
+            layouts: :func:`reference_layouts` of the batch (computed when ``None``).
+
+        Returns:
+            lists of per-sample values, keys ``iou_2d``, ``iou_3d``, ``corner_error``, ``lift_failure``
+            (0/1), ``postprocess_fallback`` (0/1), ``scale_error_fixed`` and, with a scale head,
+            ``scale_error``. Samples without a true layout or a valid true camera height are left out.
+        """
+        layouts = reference_layouts(batch) if layouts is None else layouts
+        H, W = (int(s) for s in batch["image"].shape[-2:])
+        boundary = out["boundary"].detach().float().cpu().double().numpy()
+        corner_prob = torch.sigmoid(out["corner"].detach().float())[:, 0].cpu().double().numpy()
+        cam_h = batch["camera_height"][:, 0].detach().cpu().double().numpy()
+        room_h = None if "room_height" not in out else out["room_height"].detach().cpu().double().numpy()
+        keys = ["iou_2d", "iou_3d", "corner_error", "lift_failure", "postprocess_fallback", "scale_error_fixed"]
+        if room_h is not None:
+            keys.append("scale_error")
+        metrics: dict[str, list[float]] = {k: [] for k in keys}
+        for b, true_layout in enumerate(layouts):
+            h_true = float(cam_h[b])
+            if true_layout is None or not (math.isfinite(h_true) and h_true > 0):
+                continue
+            try:
+                true_room = layout_to_room(true_layout, h_true)
+            except ValueError:
+                continue  # a true layout that cannot be lifted: no reference to compare with
+            pred_layout, info = postprocess(
+                boundary[b], corner_prob[b], H, W, mode=self.postprocess_mode, return_info=True
+            )
+            metrics["postprocess_fallback"].append(float(info["method"] != self.postprocess_mode))
+            metrics["corner_error"].append(corner_error(pred_layout.corners, true_layout.corners, H, W))
+            metrics["scale_error_fixed"].append(scale_error(self.fixed_camera_height, h_true))
+            try:
+                pred_room = layout_to_room(pred_layout, h_true)
+                i2 = iou_2d(pred_room.polygon_xy, true_room.polygon_xy)
+                i3 = iou_3d(
+                    pred_room.polygon_xy,
+                    pred_room.floor_z,
+                    pred_room.ceiling_z,
+                    true_room.polygon_xy,
+                    true_room.floor_z,
+                    true_room.ceiling_z,
+                )
+                failed = False
+            except ValueError:
+                i2 = i3 = 0.0
+                failed = True
+            metrics["iou_2d"].append(i2)
+            metrics["iou_3d"].append(i3)
+            metrics["lift_failure"].append(float(failed))
+            if room_h is not None:
+                h_pred = self.fixed_camera_height
+                if not failed and math.isfinite(float(room_h[b])) and room_h[b] > 0:
+                    try:
+                        h_pred = camera_height_from_room_height(pred_layout, float(room_h[b]))
+                    except ValueError:
+                        h_pred = self.fixed_camera_height
+                metrics["scale_error"].append(scale_error(h_pred, h_true))
+        return metrics
+
+    # ------------------------------------------------------------- optimisers
+
+    def configure_optimizers(self) -> Any:
+        """The optimizer from its factory; with a scheduler factory, Lightning's dict form."""
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {
+                "scheduler": scheduler,
+                "interval": self.scheduler_interval,
+                "monitor": self.scheduler_monitor,
+            },
+        }
+
+
+def load_from_run(
+    checkpoint: str | Path, config: str | Path | None = None, map_location: str = "cpu"
+) -> pl.LightningModule:
+    """Rebuild a trained system from a checkpoint of ``layoutmvs train`` and the run's composed config.
+
+    Args:
+        checkpoint: a ``.ckpt`` file, e.g. ``<run>/checkpoints/last.ckpt``.
+        config: the run's config (default ``<run>/.hydra/config.yaml``, two folders above the checkpoint).
+        map_location: where to load the weights.
+
+    Returns:
+        the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
+    """
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    ckpt = Path(checkpoint)
+    cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"checkpoint: no file {str(ckpt)!r}")
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"config: no run config {str(cfg_path)!r} (pass config=...)")
+    model = instantiate(OmegaConf.load(cfg_path).model)
+    state = torch.load(ckpt, map_location=map_location, weights_only=False)  # our own file (Lightning format)
+    model.load_state_dict(state["state_dict"])
+    return model.eval()
