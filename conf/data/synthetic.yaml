@@ -23,3 +23,5 @@ seed: 0
 pin_memory: false
 persistent_workers: true  # only applies when num_workers > 0
 drop_last: false
+val_root: null            # a folder of scene folders that is the whole val split (e.g. a fixed benchmark)
+test_root: null

@@ -678,6 +678,8 @@ class MultiViewDataModule(pl.LightningDataModule):
         view_selection: ``"nearest"`` or ``"random"`` for training; val/test always use nearest.
         allow_fewer: drop references with fewer than ``K`` candidates instead of raising.
         splits: train/val/test fractions.
+        val_root, test_root: optional folders whose scenes form the whole val (test) split, e.g. a
+            fixed benchmark split; the scenes of ``root`` that the hash puts in that split then train.
         split_salt: a string mixed into the split hash (a different, equally stable partition).
         augment: augment the training set; ``augment_roll`` / ``augment_flip`` /
             ``augment_photometric`` / ``flip_prob`` configure it.
@@ -710,6 +712,8 @@ class MultiViewDataModule(pl.LightningDataModule):
         pin_memory: bool = False,
         persistent_workers: bool = True,
         drop_last: bool = False,
+        val_root: str | Path | None = None,
+        test_root: str | Path | None = None,
     ) -> None:
         super().__init__()
         if (root is None) == (scenes is None):
@@ -736,6 +740,9 @@ class MultiViewDataModule(pl.LightningDataModule):
         self.pin_memory = bool(pin_memory)
         self.persistent_workers = bool(persistent_workers)
         self.drop_last = bool(drop_last)
+        self.fixed_roots = {
+            split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None
+        }
         self.datasets: dict[str, MultiViewDataset] = {}
         self._split_items: dict[str, list[Scene | Path]] | None = None
 
@@ -752,6 +759,9 @@ class MultiViewDataModule(pl.LightningDataModule):
                 for path in find_scene_folders(self.root):
                     scene = _read_scene(path, load_images=False)
                     items[split_of(scene, self.splits, self.split_salt)].append(path)
+            for split, fixed in self.fixed_roots.items():
+                items["train"].extend(items[split])
+                items[split] = list(find_scene_folders(fixed))
             self._split_items = items
         return self._split_items
 

@@ -415,3 +415,21 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
     assert batch["image"].shape == (2, 3, 3, 16, 32)
+
+
+def test_fixed_val_root_replaces_the_hashed_val_split(tmp_path) -> None:
+    folder = pytest.importorskip("layoutmvs.data.folder")
+    train_root, val_root = tmp_path / "train", tmp_path / "val"
+    for i in range(6):
+        scene = make_scene()
+        scene.name = f"s{i}"
+        scene.metadata["seed"] = i
+        folder.write_scene(scene, train_root / f"s{i}")
+    held_out = make_scene()
+    held_out.metadata["seed"] = 99
+    folder.write_scene(held_out, val_root / "v0")
+    plain = MultiViewDataModule(root=train_root, num_sources=1, height=16).split_items()
+    fixed = MultiViewDataModule(root=train_root, num_sources=1, height=16, val_root=val_root).split_items()
+    assert [p.name for p in fixed["val"]] == ["v0"]
+    assert sorted(p.name for p in fixed["train"]) == sorted(p.name for p in plain["train"] + plain["val"])
+    assert fixed["test"] == plain["test"]
