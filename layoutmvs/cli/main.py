@@ -12,7 +12,12 @@ import importlib
 import sys
 
 # Modules that provide subcommands, in the order they appear in --help.
-_SUBCOMMAND_MODULES = ["layoutmvs.cli.bench", "layoutmvs.cli.generate", "layoutmvs.cli.train"]
+_SUBCOMMAND_MODULES = [
+    "layoutmvs.cli.bench",
+    "layoutmvs.cli.generate",
+    "layoutmvs.cli.train",
+    "layoutmvs.cli.evaluate_layout",
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

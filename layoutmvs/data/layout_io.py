@@ -48,8 +48,10 @@ reversed if the file lists them the other way (the sum of the wrapped steps
 of ``u`` around the loop is negative: the file goes counter-clockwise seen
 from above), then (2) rotated cyclically so that the smallest ``u`` comes
 first; ``u`` is wrapped into ``[0, W)``. The cyclic order (and hence which
-corners bound which wall) is kept. Occlusion flags are not stored by either
-format: read layouts have ``occluded`` all false, and writing drops them.
+corners bound which wall) is kept. Occlusion flags: HorizonNet's JSON has
+none; this project adds an optional ``"occluded": [bool, ...]`` (one per
+corner, in the file's order) when some corner is occluded, which other tools
+ignore. Without it, and from label_cor, read layouts have ``occluded`` all false.
 
 Writes are atomic (a temporary file in the same folder, then ``os.replace``).
 """
@@ -94,6 +96,7 @@ def layout_from_corner_pairs(
     *,
     trust: Trust = "both",
     source: str = "layout",
+    occluded: np.ndarray | None = None,
 ) -> tuple[Layout2D, dict[str, Any]]:
     """Build a :class:`Layout2D` from alternating ceiling/floor corner pixels.
 
@@ -106,6 +109,8 @@ def layout_from_corner_pairs(
             ``"floor"`` (the floor corner's ``u`` is used, and the returned
             info says the floor is the reliable part; nothing is re-derived).
         source: the name used in error messages (a file name).
+        occluded: optional ``(N,)`` bool per corner, in the order of ``points``;
+            reordered with the corners.
 
     Returns:
         The layout (corners reordered as described in the module docstring)
@@ -166,14 +171,17 @@ def layout_from_corner_pairs(
     u = np.mod(u, width)
     u[u >= width] = 0.0  # np.mod can round up to exactly ``width``
     corners = np.stack([u, ceil[:, 1], floor[:, 1]], axis=1)
+    occ = np.zeros(n, dtype=bool) if occluded is None else np.asarray(occluded, dtype=bool).reshape(-1)
+    if occ.shape != (n,):
+        raise ValueError(f"{source}: 'occluded' must have one flag per corner ({n}), got {occ.size}")
     # Direction: the wrapped steps around the loop add up to +W when u increases, -W otherwise.
     steps = _wrap_diff(np.roll(u, -1) - u, width)
     if steps.sum() < 0:
-        corners = corners[::-1]
+        corners, occ = corners[::-1], occ[::-1]
     start = int(np.argmin(corners[:, 0]))
-    corners = np.roll(corners, -start, axis=0)
+    corners, occ = np.roll(corners, -start, axis=0), np.roll(occ, -start)
     mirrored = bool(np.all(np.abs(ceil[:, 1] - (height - floor[:, 1])) <= PAIR_TOL_PX))
-    layout = Layout2D(np.ascontiguousarray(corners), height, width)
+    layout = Layout2D(np.ascontiguousarray(corners), height, width, occluded=np.ascontiguousarray(occ))
     return layout, {"trust": trust, "mirrored_ceiling": mirrored}
 
 
@@ -255,7 +263,10 @@ def read_horizonnet_json(
     pts = np.empty_like(arr)
     pts[:, 0] = arr[:, 0] * width + pixel_offset
     pts[:, 1] = arr[:, 1] * height + pixel_offset
-    layout, info = layout_from_corner_pairs(pts, height, width, trust=trust, source=name)
+    occluded = data.get("occluded")
+    if occluded is not None and not (isinstance(occluded, list) and all(isinstance(o, bool) for o in occluded)):
+        raise ValueError(f"{name}: 'occluded' must be a list of true/false, one per corner")
+    layout, info = layout_from_corner_pairs(pts, height, width, trust=trust, source=name, occluded=occluded)
     for key in ("z0", "z1"):
         if key in data and data[key] is not None:
             info[key] = _finite_number(data[key], name, key)
@@ -295,7 +306,7 @@ def write_horizonnet_json(
 
     Returns:
         The path written. Keys are written in HorizonNet's order (``z0``,
-        ``z1``, ``uv``) with full float precision, so a round trip reproduces
+        ``z1``, ``uv``, then ``occluded`` when some corner is occluded) with full float precision, so a round trip reproduces
         the corners to ~1e-12 px.
     """
     pts = _layout_pairs(layout, pixel_offset)
@@ -305,6 +316,8 @@ def write_horizonnet_json(
     if z1 is not None:
         out["z1"] = _finite_number(z1, str(path), "z1")
     out["uv"] = [[float(u) / layout.width, float(v) / layout.height] for u, v in pts]
+    if layout.occluded.any():  # this project's extension; HorizonNet ignores it
+        out["occluded"] = [bool(o) for o in layout.occluded]
     path = Path(path)
     _atomic_write_text(path, json.dumps(out, allow_nan=False) + "\n")
     return path

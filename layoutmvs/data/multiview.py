@@ -740,9 +740,7 @@ class MultiViewDataModule(pl.LightningDataModule):
         self.pin_memory = bool(pin_memory)
         self.persistent_workers = bool(persistent_workers)
         self.drop_last = bool(drop_last)
-        self.fixed_roots = {
-            split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None
-        }
+        self.fixed_roots = {split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None}
         self.datasets: dict[str, MultiViewDataset] = {}
         self._split_items: dict[str, list[Scene | Path]] | None = None
 

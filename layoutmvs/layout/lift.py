@@ -48,7 +48,14 @@ from shapely.validation import explain_validity
 from layoutmvs.geometry import bearing_grid, element_hypothesis_map, element_normal_map, ray_plane_range
 
 from .layout2d import Layout2D
-from .room_layout import layout_wall_order, room_element_planes, room_layout_range, room_to_layout2d
+from .room_layout import (
+    column_directions,
+    layout_wall_order,
+    room_element_planes,
+    room_layout_range,
+    room_to_layout2d,
+    wall_hits,
+)
 
 __all__ = [
     "LiftedRoom",
@@ -59,6 +66,7 @@ __all__ = [
     "layout_maps",
     "corners_to_boundaries",
     "layout_with_boundaries",
+    "visible_floor_polygon",
     "wall_intersections",
     "metric_layout_from_distances",
     "range_from_planes",
@@ -272,6 +280,20 @@ def layout_with_boundaries(layout: Layout2D) -> Layout2D:
         ceiling_boundary=vc,
         floor_boundary=vf,
     )
+
+
+def visible_floor_polygon(layout: Layout2D, camera_height: float = 1.0) -> np.ndarray:
+    """The part of the floor the camera sees of the lifted room: ``(W, 2)`` camera-frame xy (m).
+
+    Vertex ``j`` is where the ray of column centre ``j`` first meets a wall (the floor boundary lifted
+    column by column), so walls hidden behind others are cut off, as in ZInD's ``layout_visible``.
+    A single panorama's 2D layout can only recover this region; compare predictions with it as well
+    as with the whole room.
+    """
+    room = layout_to_room(layout, camera_height)
+    dirs = column_directions(layout.width, 0.0)  # the camera frame: yaw 0
+    r, _, _ = wall_hits(room.polygon_xy, np.zeros(2), dirs)
+    return (dirs * r[:, None]).numpy()
 
 
 def wall_intersections(wall_normals: torch.Tensor, wall_distances: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:

@@ -27,6 +27,9 @@ present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``c
   (:func:`~layoutmvs.layout.lift.layout_to_room`) against the true layout lifted the same way (the
   true room in the camera frame); a prediction that cannot be lifted scores 0 and counts in
   ``lift_failure``;
+* ``iou_2d_visible``: the same prediction against the part of the room the camera sees
+  (:func:`~layoutmvs.layout.lift.visible_floor_polygon`; walls hidden behind others cut off), all a
+  single view's layout can recover in L / T / U rooms;
 * ``corner_error``: :func:`~layoutmvs.eval.metrics.corner_error` (fraction of the image diagonal);
 * ``postprocess_fallback``: share of predictions where post-processing left the requested mode;
 * ``scale_error_fixed``: ``|1.6 m - true camera height|`` (the fixed-camera-height baseline);
@@ -52,7 +55,7 @@ from torch import nn
 
 from layoutmvs.eval.metrics import corner_error, iou_2d, iou_3d, scale_error
 from layoutmvs.layout.layout2d import Layout2D
-from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room
+from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room, visible_floor_polygon
 from layoutmvs.layout.postprocess import postprocess
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.losses import layout_loss, scale_loss
@@ -282,7 +285,15 @@ class LayoutSystem(pl.LightningModule):
         corner_prob = torch.sigmoid(out["corner"].detach().float())[:, 0].cpu().double().numpy()
         cam_h = batch["camera_height"][:, 0].detach().cpu().double().numpy()
         room_h = None if "room_height" not in out else out["room_height"].detach().cpu().double().numpy()
-        keys = ["iou_2d", "iou_3d", "corner_error", "lift_failure", "postprocess_fallback", "scale_error_fixed"]
+        keys = [
+            "iou_2d",
+            "iou_2d_visible",
+            "iou_3d",
+            "corner_error",
+            "lift_failure",
+            "postprocess_fallback",
+            "scale_error_fixed",
+        ]
         if room_h is not None:
             keys.append("scale_error")
         metrics: dict[str, list[float]] = {k: [] for k in keys}
@@ -292,6 +303,7 @@ class LayoutSystem(pl.LightningModule):
                 continue
             try:
                 true_room = layout_to_room(true_layout, h_true)
+                true_visible = visible_floor_polygon(true_layout, h_true)
             except ValueError:
                 continue  # a true layout that cannot be lifted: no reference to compare with
             pred_layout, info = postprocess(
@@ -303,6 +315,7 @@ class LayoutSystem(pl.LightningModule):
             try:
                 pred_room = layout_to_room(pred_layout, h_true)
                 i2 = iou_2d(pred_room.polygon_xy, true_room.polygon_xy)
+                i2v = iou_2d(pred_room.polygon_xy, true_visible)
                 i3 = iou_3d(
                     pred_room.polygon_xy,
                     pred_room.floor_z,
@@ -313,9 +326,10 @@ class LayoutSystem(pl.LightningModule):
                 )
                 failed = False
             except ValueError:
-                i2 = i3 = 0.0
+                i2 = i2v = i3 = 0.0
                 failed = True
             metrics["iou_2d"].append(i2)
+            metrics["iou_2d_visible"].append(i2v)
             metrics["iou_3d"].append(i3)
             metrics["lift_failure"].append(float(failed))
             if room_h is not None:

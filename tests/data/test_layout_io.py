@@ -264,3 +264,26 @@ def test_corner_pairs_helper_shape_errors() -> None:
         layout_from_corner_pairs(np.zeros((6, 2)), 32, 32)
     with pytest.raises(ValueError, match="shape"):
         layout_from_corner_pairs(np.zeros((6, 3)), H, W)
+
+
+def test_occlusion_flags_round_trip_and_follow_reordering(tmp_path) -> None:
+    H, W = 64, 128
+    corners = np.array([[10.0, 20.0, 44.0], [40.0, 22.0, 42.0], [35.0, 25.0, 40.0], [90.0, 21.0, 43.0]])
+    lay = Layout2D(corners, H, W, occluded=np.array([False, True, True, False]))
+    path = write_horizonnet_json(lay, tmp_path / "occ.json")
+    back, _ = read_horizonnet_json(path, H, W)
+    np.testing.assert_allclose(back.corners, corners, atol=1e-9)
+    assert back.occluded.tolist() == [False, True, True, False]
+    # A file listing the corners the other way round, starting elsewhere: the flags move with their corners.
+    data = json.loads(path.read_text())
+    pairs = [data["uv"][2 * i : 2 * i + 2] for i in range(4)]
+    order = [2, 1, 0, 3]
+    rev = {"uv": [p for i in order for p in pairs[i]], "occluded": [data["occluded"][i] for i in order]}
+    back2, _ = read_horizonnet_json(rev, H, W)
+    np.testing.assert_allclose(back2.corners, corners, atol=1e-9)
+    assert back2.occluded.tolist() == [False, True, True, False]
+    # Files without occlusion flags (HorizonNet's own) stay loadable; bad flags are named.
+    no_flags = write_horizonnet_json(Layout2D(corners, H, W), tmp_path / "plain.json")
+    assert "occluded" not in json.loads(no_flags.read_text())
+    with pytest.raises(ValueError, match="occluded"):
+        read_horizonnet_json({"uv": data["uv"], "occluded": [True]}, H, W)

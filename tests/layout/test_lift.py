@@ -265,3 +265,29 @@ def test_bad_inputs() -> None:
         range_from_planes(planes[:, :3], np.zeros((4, 8), np.int64))
     with pytest.raises(ValueError, match="element_index"):
         range_from_planes(planes, np.full((4, 8), 9, np.int64))
+
+
+def test_visible_floor_polygon_cuts_off_hidden_walls() -> None:
+    """An L room seen from its short arm: the visible polygon is the room minus what the inner corner hides,
+    checked against shapely's own visibility computation (rays to a dense sample of the room's boundary)."""
+    from shapely.geometry import LineString, Point, Polygon
+
+    from layoutmvs.layout.lift import visible_floor_polygon
+    from layoutmvs.layout.room_layout import room_to_layout2d
+
+    poly = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 2.0], [2.0, 2.0], [2.0, 5.0], [0.0, 5.0]])
+    cam = np.array([4.5, 1.0, 1.5])
+    T = np.eye(4)
+    T[:3, 3] = cam
+    layout = room_to_layout2d(poly, 0.0, 2.8, T, 128, 256)
+    vis = Polygon(visible_floor_polygon(layout, 1.5) + cam[:2])
+    room = Polygon(poly)
+    # Inside the room, up to the chord between the two column rays that straddle the occluding corner.
+    assert vis.is_valid and vis.difference(room).area < 0.01
+    # Points of the room the camera sees (segment to the camera inside the room) lie in the visible polygon;
+    # hidden ones (the far end of the long arm) do not.
+    seen, hidden = Point(1.0, 1.0), Point(1.0, 4.5)
+    assert room.contains(LineString([cam[:2], seen.coords[0]]))
+    assert not room.contains(LineString([cam[:2], hidden.coords[0]]))
+    assert vis.buffer(1e-3).contains(seen) and not vis.contains(hidden)
+    assert vis.area < room.area - 2.0

@@ -1,0 +1,71 @@
+"""Evaluation of a trained 2D layout module (and its monocular scale baselines) on scene folders."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader
+
+__all__ = ["evaluate_layout"]
+
+
+def evaluate_layout(
+    checkpoint: str | Path | None,
+    data: str | Path,
+    height: int = 128,
+    batch_size: int = 8,
+    postprocess: str | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Mean and median 2D / 3D IoU (true camera height), corner error and the scale errors of the
+    fixed-1.6 m and SP baselines over every panorama of the scene folders under ``data``.
+
+    Args:
+        checkpoint: a file of :func:`~layoutmvs.systems.checkpoint.export_checkpoint` (``None``: the shipped one).
+        data: a scene folder or a folder of scene folders with 2D layouts (``layout/<id>.json``).
+        height: input height the network runs at (width ``2 * height``).
+        batch_size: panoramas per forward pass.
+        postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
+        seed: torch seed (inference is deterministic; kept for the entry-point convention).
+    """
+    from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
+    from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
+
+    torch.manual_seed(seed)
+    path = shipped_checkpoint() if checkpoint is None else Path(checkpoint)
+    model = load_checkpoint(path)
+    if postprocess is not None:
+        if postprocess not in ("manhattan", "general"):
+            raise ValueError(f"postprocess: expected 'manhattan' or 'general', got {postprocess!r}")
+        model.postprocess_mode = postprocess
+    dataset = MultiViewDataset(Path(data), num_sources=0, height=height)
+    if len(dataset) == 0:
+        raise ValueError(f"data: no panorama found under {str(data)!r}")
+    loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate_multiview)
+    values: dict[str, list[float]] = {}
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for batch in loader:
+            out = model(batch["image"][:, 0])
+            for key, vals in model.layout_metrics(out, batch).items():
+                values.setdefault(key, []).extend(vals)
+    elapsed = time.perf_counter() - t0
+    summary: dict[str, Any] = {
+        "checkpoint": str(path),
+        "data": str(data),
+        "height": height,
+        "panoramas": len(dataset),
+        "postprocess": model.postprocess_mode,
+        "s_per_pano": round(elapsed / len(dataset), 4),
+    }
+    for key, vals in values.items():
+        finite = [v for v in vals if math.isfinite(v)]
+        if finite:
+            summary[f"{key}_mean"] = round(statistics.fmean(finite), 4)
+            summary[f"{key}_median"] = round(statistics.median(finite), 4)
+    return summary
