@@ -306,8 +306,8 @@ def write_horizonnet_json(
 
     Returns:
         The path written. Keys are written in HorizonNet's order (``z0``,
-        ``z1``, ``uv``, then ``occluded`` when some corner is occluded) with full float precision, so a round trip reproduces
-        the corners to ~1e-12 px.
+        ``z1``, ``uv``, then ``occluded`` when some corner is occluded) with
+        full float precision, so a round trip reproduces the corners to ~1e-12 px.
     """
     pts = _layout_pairs(layout, pixel_offset)
     out: dict[str, Any] = {}
