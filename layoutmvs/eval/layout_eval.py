@@ -14,6 +14,15 @@ from torch.utils.data import DataLoader
 __all__ = ["evaluate_layout"]
 
 
+def _oracle_outputs(model: Any, batch: dict[str, Any], out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The network outputs with boundary and corner replaced by the batch's true targets."""
+    from layoutmvs.systems.layout import reference_layouts
+
+    targets = model.build_targets(reference_layouts(batch), out["boundary"].shape[-1])
+    corner = targets["corner"].clamp(1e-6, 1 - 1e-6)
+    return {**out, "boundary": targets["boundary"], "corner": torch.log(corner) - torch.log1p(-corner)}
+
+
 def evaluate_layout(
     checkpoint: str | Path | None,
     data: str | Path,
@@ -21,6 +30,7 @@ def evaluate_layout(
     batch_size: int = 8,
     postprocess: str | None = None,
     seed: int = 0,
+    oracle: bool = False,
 ) -> dict[str, Any]:
     """Mean and median 2D / 3D IoU (true camera height), corner error and the scale errors of the
     fixed-1.6 m and SP baselines over every panorama of the scene folders under ``data``.
@@ -32,6 +42,8 @@ def evaluate_layout(
         batch_size: panoramas per forward pass.
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
         seed: torch seed (inference is deterministic; kept for the entry-point convention).
+        oracle: replace the network's outputs by the true training targets (boundaries and soft
+            corners), so the figures are the ceiling that post-processing and the metric allow.
     """
     from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
@@ -52,6 +64,8 @@ def evaluate_layout(
     with torch.no_grad():
         for batch in loader:
             out = model(batch["image"][:, 0])
+            if oracle:
+                out = _oracle_outputs(model, batch, out)
             for key, vals in model.layout_metrics(out, batch).items():
                 values.setdefault(key, []).extend(vals)
     elapsed = time.perf_counter() - t0
@@ -61,6 +75,7 @@ def evaluate_layout(
         "height": height,
         "panoramas": len(dataset),
         "postprocess": model.postprocess_mode,
+        "oracle": oracle,
         "s_per_pano": round(elapsed / len(dataset), 4),
     }
     for key, vals in values.items():

@@ -74,3 +74,9 @@ def test_shipped_checkpoint_runs_and_is_accurate(tmp_path: Path, capsys: pytest.
     assert result["panoramas"] == 9
     assert result["iou_2d_mean"] > 0.7, result
     assert result["scale_error_mean"] < result["scale_error_fixed_mean"] + 0.2, result
+    # The oracle (true targets instead of the network) bounds what post-processing allows: near-perfect
+    # on the visible part of the room, and at least as good as the network.
+    assert main(["evaluate-layout", str(tmp_path / "scenes"), "--height", "128", "--oracle"]) == 0
+    oracle = json.loads(capsys.readouterr().out)
+    assert oracle["oracle"] is True and oracle["iou_2d_visible_mean"] > 0.85, oracle
+    assert oracle["iou_2d_visible_mean"] >= result["iou_2d_visible_mean"] - 0.02
