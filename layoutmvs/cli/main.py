@@ -17,6 +17,8 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.generate",
     "layoutmvs.cli.train",
     "layoutmvs.cli.evaluate_layout",
+    "layoutmvs.cli.reconstruct",
+    "layoutmvs.cli.evaluate",
 ]
 
 

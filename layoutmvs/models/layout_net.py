@@ -321,7 +321,9 @@ class LayoutNet(nn.Module):
         - ``corner (B, 1, W)``: corner logits per column (apply a sigmoid for
           a probability);
         - ``feature (B, channels[-1])``: globally average-pooled deepest encoder
-          features (the input of :class:`~layoutmvs.models.scale_head.ScaleHead`).
+          features (the input of :class:`~layoutmvs.models.scale_head.ScaleHead`);
+        - ``feature_map (B, channels[0], H/4, W/4)``: the first encoder stage (stride 4),
+          which the MVS module can share (``feature_source="layout"`` of the MVLayout system).
 
     The default configuration has 1,509,235 parameters with the LSTM,
     1,508,979 with the 1D convs and 1,575,795 with the transformer (the
@@ -405,4 +407,5 @@ class LayoutNet(nn.Module):
             "boundary": out[:, :2],
             "corner": out[:, 2:],
             "feature": feats[-1].mean(dim=(-2, -1)),
+            "feature_map": feats[0],
         }

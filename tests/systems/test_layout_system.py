@@ -24,7 +24,8 @@ from layoutmvs.models.scale_head import ScaleHead
 from layoutmvs.systems.layout import LayoutSystem, reference_layouts
 
 CONF = conf_dir()
-EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
+# The layout module's experiments (the MVS ones are tested in test_mvlayout_system.py).
+EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("layout*.yaml"))
 TINY = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
 # A small, fast model and loader for every run here.
 SMALL = [

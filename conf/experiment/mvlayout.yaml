@@ -1,0 +1,19 @@
+# @package _global_
+# MVLayoutNet, the full model (paper Table 1 "Ours", Table 3 row 3: c^s user-specified and c^a on):
+#   layoutmvs train experiment=mvlayout
+#   layoutmvs train -m experiment=mvlayout model.semantic=none,user,learned
+defaults:
+  - override /data: synthetic
+  - override /model: mvlayout
+
+task_name: mvlayout
+
+data:
+  root: ${paths.data_dir}/synthetic
+  num_sources: 2
+  view_selection: random
+
+callbacks:
+  model_checkpoint:
+    monitor: val/depth_rmse
+    mode: min

@@ -1,0 +1,12 @@
+# @package _global_
+# Table 2 "Learned sem": c^s from an MLP on the semantic features, no attention.
+#   layoutmvs train experiment=mvlayout_learned_sem
+defaults:
+  - mvlayout
+  - _self_
+
+task_name: mvlayout_learned_sem
+
+model:
+  semantic: learned
+  attention: false

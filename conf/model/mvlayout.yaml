@@ -1,0 +1,61 @@
+# The MVS module of MVLayoutNet (paper Sec. 3.3-3.5): layout cost volume -> 3D U-Net -> one depth
+# probability curve and one plane distance per layout element, pixels weighted by c = c^a * c^s.
+# Switches (Hydra overrides): model.mvs.sweep=layout|sphere, model.semantic=none|user|learned,
+# model.attention=true|false, model.feature_source=own|layout, model.freeze_layout=true|false.
+_target_: layoutmvs.systems.mvlayout.MVLayoutSystem
+
+mvs:
+  _target_: layoutmvs.models.mvs.LayoutMVS
+  feature_net:
+    _target_: layoutmvs.models.mvs.FeatureNet
+    out_channels: 16
+    base: 8
+  feature_channels: 16
+  regularizer_base: 8
+  num_hypotheses: 32         # D (a multiple of 4)
+  d_min: 0.3                 # metres
+  d_max: 10.0
+  spacing: linear            # linear | inverse
+  sweep: layout              # layout (layout homography) | sphere (sphere sweep ablation)
+  chunk_size: 16
+
+# Self-attention confidence c^a (a four-layer CNN, learned only through the depth loss).
+attention: true
+attention_head:
+  _target_: layoutmvs.models.confidence.AttentionHead
+  hidden: 16
+
+# Semantic confidence c^s: none (1) | user (1 for ceiling, floor, wall) | learned (an MLP).
+semantic: user
+semantic_source: predicted   # predicted (the semantic head) | given (the data's label maps)
+semantic_head:
+  _target_: layoutmvs.models.confidence.SemanticHead
+  base: 16
+semantic_mlp:
+  _target_: layoutmvs.models.confidence.SemanticMLP
+  feature_channels: ${model.semantic_head.base}
+  hidden: 16
+
+# The layout network inside the system (null: none; the 2D layouts then come from the data in training
+# and from the layout checkpoint at reconstruction time). See experiment=mvlayout_e2e.
+layout_net: null
+feature_source: own          # own (the MVS feature net) | layout (the layout net's stride-4 stage)
+freeze_layout: true
+layout_init: null            # null | shipped | path of an exported checkpoint
+
+depth_loss: element          # element (eq. 5) | pixel (the MVSNet baseline, needs mvs.sweep=sphere)
+depth_weight: 1.0
+semantic_weight: 0.5
+layout_weight: 1.0
+corner_weight: 1.0
+
+optimizer:
+  _target_: torch.optim.AdamW
+  _partial_: true
+  lr: 1.0e-3
+  weight_decay: 1.0e-4
+scheduler:
+  _target_: torch.optim.lr_scheduler.CosineAnnealingLR
+  _partial_: true
+  T_max: ${trainer.max_epochs}
+scheduler_interval: epoch

@@ -1,0 +1,34 @@
+"""``layoutmvs evaluate``: depth RMSE, scale error, coherency, 2D / 3D IoU of a reconstruction."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a reconstruction against the scene's ground-truth rooms (JSON)",
+        description="Compare PRED_DIR (written by `layoutmvs reconstruct`) with the rooms of SCENE_DIR: per "
+        "panorama and mean depth RMSE, scale error, coherency, 2D / 3D IoU and delta1. Prints the method and the "
+        "means as JSON; --out writes everything (per panorama, mean, median).",
+    )
+    p.add_argument("pred_dir", metavar="PRED_DIR", help="output folder of `layoutmvs reconstruct`")
+    p.add_argument("scene_dir", metavar="SCENE_DIR", help="the scene folder, with rooms")
+    p.add_argument("--out", default=None, metavar="metrics.json", help="write the full result here")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
+
+    result = evaluate_reconstruction(args.pred_dir, args.scene_dir)
+    if args.out is not None:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    brief = {"method": result["method"], "scene": result["scene_name"], "count": result["count"], **result["mean"]}
+    print(json.dumps(brief, indent=2, allow_nan=False))
+    return 0

@@ -1,0 +1,91 @@
+"""``layoutmvs reconstruct``: metric 3D layouts of every panorama of a scene folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import textwrap
+from typing import Any
+
+
+def _option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
+    key, sep, value = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=128), got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.fusion.reconstruct import available_methods, method_spec
+
+    methods = available_methods()
+    lines = [f"{m}: {method_spec(m).description}" for m in methods]
+    p = sub.add_parser(
+        "reconstruct",
+        help="reconstruct the metric 3D layout of every panorama of a scene folder",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=textwrap.fill(
+            "For every panorama of SCENE_DIR: its 2D layout (the layout network's prediction, or "
+            "--layouts DIR/<pano id>.json in HorizonNet's inference JSON format; panoramas without a file get the "
+            "prediction), its K nearest source views of the same room, and one plane per layout element from "
+            "--method. Writes OUT_DIR/<pano id>.json (camera height, floor / ceiling z, world floor polygon, "
+            "world element planes), OUT_DIR/<pano id>.layout_depth.png (uint16 mm at the input's size) and "
+            "OUT_DIR/summary.json. Everything is checked before anything runs; OUT_DIR appears only when "
+            "the run is complete.",
+            width=100,
+        )
+        + "\n\nmethods:\n  "
+        + "\n  ".join(lines),
+    )
+    p.add_argument("scene_dir", metavar="SCENE_DIR", help="a scene folder (scene.json, rgb/, ...)")
+    p.add_argument("--out", required=True, metavar="OUT_DIR", help="output folder (must not exist or be empty)")
+    p.add_argument("--layouts", default=None, metavar="DIR", help="folder of 2D layouts <pano id>.json")
+    p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
+    p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
+    p.add_argument("--layout-ckpt", default=None, metavar="PATH", help="layout network checkpoint (default: shipped)")
+    p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "-o",
+        "--option",
+        action="append",
+        type=_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a method option, e.g. -o height=128 -o num_hypotheses=48 (repeatable; values parsed as JSON)",
+    )
+    p.add_argument("--no-semantic", action="store_true", help="do not give the scene's semantic maps to the method")
+    p.add_argument("--overwrite", action="store_true", help="replace a previous reconstruction in OUT_DIR")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.fusion.reconstruct import reconstruct_scene
+
+    options = dict(args.option)
+    summary = reconstruct_scene(
+        args.scene_dir,
+        args.out,
+        method=args.method,
+        layouts_dir=args.layouts,
+        ckpt=args.ckpt,
+        layout_ckpt=args.layout_ckpt,
+        sources=args.sources,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+        seed=args.seed,
+        use_semantic=not args.no_semantic,
+        **options,
+    )
+    n = len(summary["panoramas"])
+    print(
+        f"wrote {n} panorama(s) to {args.out} (method {summary['method']}, "
+        f"{summary['timings']['s_per_view']:.3f} s per view)"
+    )
+    return 0

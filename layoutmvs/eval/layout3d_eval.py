@@ -1,0 +1,258 @@
+"""Evaluation of ``layoutmvs reconstruct`` outputs against a scene's ground-truth rooms (DESIGN.md, "Metrics").
+
+Per panorama of the scene (every panorama must have a room and a prediction):
+
+* ``depth_rmse`` (m): the predicted layout range (``PRED/<id>.layout_depth.png``) against the true
+  layout range -- the scene's ``layout_depth/<id>.png`` when present, else the room rendered with
+  :func:`~layoutmvs.layout.room_layout.room_layout_range` at the image size -- over the pixels where
+  the truth is known (> 0); a predicted 0 (unknown) there counts as a range of 0;
+* ``delta1``: share of those pixels with ``max(pred / gt, gt / pred) < 1.25``;
+* ``scale_error`` (m): ``|camera_height - (cam_z - room.floor_z)|``;
+* ``coherency`` (m): :func:`~layoutmvs.eval.metrics.coherency` of the predicted ranges over the
+  ordered pairs of panoramas of the same room; per panorama the mean over its partners (as the
+  reference); ``None`` for a panorama alone in its room;
+* ``iou_2d`` / ``iou_3d``: the predicted world floor polygon (and ``floor_z`` / ``ceiling_z``) against
+  the room's; a prediction whose polygon is not simple scores 0 (``invalid_polygon`` true).
+
+``mean`` and ``median`` are over the panoramas with a value. :func:`merge_results` pools the
+panoramas of several scenes (one method); :func:`summarise` makes a markdown table of methods.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+
+from layoutmvs.data.folder import read_scene
+from layoutmvs.data.jsonfile import read_json_file
+from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
+from layoutmvs.layout.room_layout import room_layout_range
+
+__all__ = ["METRICS", "evaluate_reconstruction", "merge_results", "summarise"]
+
+#: Per-panorama metrics, in table order (``delta1`` is not in the paper's table).
+METRICS = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d", "delta1")
+_HEADERS = {
+    "depth_rmse": "Depth RMSE (m)",
+    "scale_error": "Scale error (m)",
+    "coherency": "Coherency (m)",
+    "iou_2d": "2D IoU",
+    "iou_3d": "3D IoU",
+    "delta1": "delta1",
+}
+_TABLE = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d")
+_RECORD_KEYS = ("camera_height", "floor_z", "ceiling_z", "floor_polygon")
+
+
+def _read_range_png(path: Path, name: str, shape: tuple[int, int]) -> torch.Tensor:
+    """A uint16 millimetre PNG as ``(H, W)`` float64 metres (0 = unknown), checked against ``shape``."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{name}: file not found")
+    try:
+        with Image.open(path) as im:
+            im.load()
+            arr = np.asarray(im)
+    except OSError as e:
+        raise ValueError(f"{name}: cannot read the image ({e})") from None
+    if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name}: expected a single-channel 16-bit PNG (millimetres), got {arr.dtype} {arr.shape}")
+    if arr.shape != shape:
+        raise ValueError(f"{name}: is {arr.shape[1]}x{arr.shape[0]} but the panorama is {shape[1]}x{shape[0]}")
+    return torch.from_numpy(arr.astype(np.float64) / 1000.0)
+
+
+def _read_record(path: Path) -> dict[str, Any]:
+    rec = read_json_file(path, "reconstruction record", dict)
+    for key in _RECORD_KEYS:
+        if key not in rec:
+            raise ValueError(f"{path}: missing key {key!r}")
+    for key in ("camera_height", "floor_z", "ceiling_z"):
+        v = rec[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+            raise ValueError(f"{path}: {key} must be a finite number, got {v!r}")
+    return rec
+
+
+def _stats(rows: Sequence[Mapping[str, Any]]) -> tuple[dict[str, float | None], dict[str, float | None]]:
+    mean: dict[str, float | None] = {}
+    median: dict[str, float | None] = {}
+    for key in METRICS:
+        vals = [float(r[key]) for r in rows if r.get(key) is not None and math.isfinite(float(r[key]))]
+        mean[key] = statistics.fmean(vals) if vals else None
+        median[key] = statistics.median(vals) if vals else None
+    return mean, median
+
+
+def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict[str, Any]:
+    """Metrics of a reconstruction (see the module docstring).
+
+    Args:
+        pred_dir: an output folder of :func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`
+            (``<id>.json``, ``<id>.layout_depth.png``, ``summary.json``).
+        scene_dir: the scene folder it was made from, with rooms.
+
+    Returns:
+        ``{"scene", "scene_name", "pred_dir", "method", "count", "panoramas": [per panorama: "pano_id",
+        "scene", the metrics, "camera_height", "true_camera_height", "invalid_polygon"], "mean", "median"}``.
+
+    Raises:
+        FileNotFoundError: no ``summary.json`` (an unfinished run) or a panorama's prediction is missing.
+        ValueError: a scene without rooms, a panorama without a room, a malformed prediction.
+    """
+    pred, root = Path(pred_dir), Path(scene_dir)
+    if not pred.is_dir():
+        raise FileNotFoundError(f"prediction folder {str(pred)!r}: no such folder")
+    summary_path = pred / "summary.json"
+    if not summary_path.is_file():
+        raise FileNotFoundError(f"{summary_path}: not found; {str(pred)!r} is not a finished reconstruction")
+    summary = read_json_file(summary_path, "reconstruction summary", dict)
+    scene = read_scene(root, load_images=False)
+    if not scene.rooms:
+        raise ValueError(
+            f"scene {scene.name!r} ({root}) has no ground-truth rooms in scene.json; there is nothing to compare with"
+        )
+    for p in scene.panoramas:
+        if p.room is None:
+            raise ValueError(f"panorama {p.id!r} of scene {scene.name!r} has no room; cannot evaluate it")
+    rows: list[dict[str, Any]] = []
+    ranges: dict[str, torch.Tensor] = {}
+    for p in scene.panoramas:
+        room = scene.room(p.room)  # type: ignore[arg-type]
+        rec = _read_record(pred / f"{p.id}.json")
+        with Image.open(p.image_path) as im:  # type: ignore[arg-type]
+            W, H = im.size
+        pred_range = _read_range_png(pred / f"{p.id}.layout_depth.png", str(pred / f"{p.id}.layout_depth.png"), (H, W))
+        files = p.extras.get("files", {})
+        if "layout_depth" in files:
+            gt = _read_range_png(files["layout_depth"], str(files["layout_depth"]), (H, W))
+        else:
+            gt, _ = room_layout_range(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam, H, W)
+        ranges[p.id] = pred_range
+        true_h = float(p.T_world_cam[2, 3]) - room.floor_z
+        row: dict[str, Any] = {
+            "pano_id": p.id,
+            "scene": scene.name,
+            "depth_rmse": depth_rmse(pred_range, gt),
+            "delta1": delta1(pred_range, gt),
+            "scale_error": scale_error(rec["camera_height"], true_h),
+            "camera_height": float(rec["camera_height"]),
+            "true_camera_height": true_h,
+            "coherency": None,
+            "invalid_polygon": False,
+        }
+        try:
+            poly = np.asarray(rec["floor_polygon"], dtype=np.float64)
+            row["iou_2d"] = iou_2d(poly, room.floor_polygon)
+            row["iou_3d"] = iou_3d(
+                poly, rec["floor_z"], rec["ceiling_z"], room.floor_polygon, room.floor_z, room.ceiling_z
+            )
+        except ValueError:
+            row["iou_2d"], row["iou_3d"], row["invalid_polygon"] = 0.0, 0.0, True
+        rows.append(row)
+    by_id = {p.id: p for p in scene.panoramas}
+    for row in rows:
+        ref = by_id[row["pano_id"]]
+        T_ref = torch.as_tensor(ref.T_world_cam, dtype=torch.float64)
+        vals = []
+        for other in scene.panoramas:
+            if other.id == ref.id or other.room != ref.room:
+                continue
+            try:
+                vals.append(
+                    coherency(
+                        ranges[ref.id],
+                        ranges[other.id],
+                        T_ref,
+                        torch.as_tensor(other.T_world_cam, dtype=torch.float64),
+                    )
+                )
+            except ValueError:
+                continue  # no covisible pixel with both predictions
+        row["coherency"] = statistics.fmean(vals) if vals else None
+    mean, median = _stats(rows)
+    return {
+        "scene": str(root),
+        "scene_name": scene.name,
+        "pred_dir": str(pred),
+        "method": summary.get("method"),
+        "count": len(rows),
+        "panoramas": rows,
+        "mean": mean,
+        "median": median,
+    }
+
+
+def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = None) -> dict[str, Any]:
+    """Pool the panoramas of several :func:`evaluate_reconstruction` results (e.g. one method on many scenes).
+
+    Args:
+        results: the per-scene results.
+        method: the name to give the pooled result (default: the results' common ``method``).
+
+    Returns:
+        ``{"method", "scenes", "count", "panoramas", "mean", "median"}`` over all panoramas.
+    """
+    if not results:
+        raise ValueError("results: nothing to merge")
+    rows = [row for r in results for row in r["panoramas"]]
+    if method is None:
+        names = {r.get("method") for r in results}
+        method = names.pop() if len(names) == 1 else "mixed"
+    mean, median = _stats(rows)
+    return {
+        "method": method,
+        "scenes": len(results),
+        "count": len(rows),
+        "panoramas": rows,
+        "mean": mean,
+        "median": median,
+    }
+
+
+def _fmt(value: Any, digits: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{float(value):.{digits}f}"
+
+
+def summarise(
+    results: Sequence[Mapping[str, Any]],
+    names: Sequence[str] | None = None,
+    stat: str = "mean",
+    digits: int = 3,
+    columns: Sequence[str] = _TABLE,
+) -> str:
+    """A markdown table like the paper's: one row per result (method), columns depth RMSE, scale error,
+    coherency, 2D IoU, 3D IoU.
+
+    Args:
+        results: results of :func:`evaluate_reconstruction` or :func:`merge_results`.
+        names: row names (default each result's ``method``).
+        stat: ``"mean"`` or ``"median"``.
+        digits: decimals.
+        columns: which of :data:`METRICS`, in order.
+
+    Returns:
+        The table (lines joined by ``\\n``, ending with a newline); ``-`` where a value is missing.
+    """
+    if stat not in ("mean", "median"):
+        raise ValueError(f"stat: expected 'mean' or 'median', got {stat!r}")
+    bad = [c for c in columns if c not in METRICS]
+    if bad:
+        raise ValueError(f"columns: unknown {bad}; choose from {list(METRICS)}")
+    if names is not None and len(names) != len(results):
+        raise ValueError(f"names: {len(names)} names for {len(results)} results")
+    header = ["Method", *(_HEADERS[c] for c in columns)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * len(columns)) + "|"]
+    for i, r in enumerate(results):
+        name = names[i] if names is not None else str(r.get("method") or f"result {i}")
+        values = r.get(stat) or {}
+        lines.append("| " + " | ".join([name, *(_fmt(values.get(c), digits) for c in columns)]) + " |")
+    return "\n".join(lines) + "\n"

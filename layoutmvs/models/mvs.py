@@ -1,0 +1,455 @@
+r"""The MVS module of MVLayoutNet (paper Sec. 3.3): layout cost volume, regularisation, 1D compression.
+
+Pipeline of :class:`LayoutMVS` for a reference panorama and ``K`` source panoramas:
+
+1. :class:`FeatureNet` (shared by all views): a small circularly padded CNN, stride 4,
+   ``(B, 3, H, W)`` -> ``(B, C, H/4, W/4)``.
+2. The *layout cost volume*: every reference pixel ``p`` of layout element ``j`` is warped into the
+   sources by the homography of its element's plane at each hypothesis distance ``d`` (paper eq. 2,
+   :func:`~layoutmvs.geometry.sweep.sweep_volume` with the per-pixel element normals), and the
+   source features meet the reference's in a **variance cost** over the views (MVSNet), computed
+   chunk by chunk over the hypotheses (:func:`variance_cost`); one more channel holds the share of
+   source views that see the point. With ``sweep="sphere"`` the same volume is a sphere sweep over
+   ranges (the ablation, and the pixel MVSNet baseline).
+3. :class:`CostRegularizer3D`, a 3D U-Net (circular along the width), gives one logit per voxel; a
+   softmax over the ``D`` hypotheses gives ``Prob(p, d)``.
+4. **1D compression** (eq. 3, renormalised): with pixel confidences ``c_p``,
+
+   .. math:: \mathrm{Prob}(E_j, d) = \frac{\sum_{p \in P_j} c_p \, \mathrm{Prob}(p, d)}{\sum_{p \in P_j} c_p},
+
+   which is eq. 3's ``sum_p c_p / |P_j| Prob(p, d)`` divided by its own sum over ``d``
+   (:func:`compress_elements`); **regression** (eq. 4) ``D(E_j) = sum_d Prob(E_j, d) d``
+   (:func:`regress_distance`).
+
+   With ``sweep="sphere"`` the hypotheses are ranges, so there is no shared ``d`` axis per element:
+   each pixel regresses its range ``r_p = sum_d Prob(p, d) r_d`` (soft argmin), which the element's
+   fixed normal turns into a plane distance ``r_p (n_j . b_p)``, and the element distance is the
+   confidence-weighted mean of those (a differentiable plane fit of fixed orientation).
+
+Hypotheses (:func:`depth_hypotheses`): ``D`` values in ``[d_min, d_max]`` (default 0.3-10 m),
+linear or uniform in inverse depth. Shapes: ``B`` batch, ``V = 1 + K`` views (reference first),
+``E`` elements, ``D`` hypotheses, ``h x w = H/4 x W/4`` the cost volume's size.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from layoutmvs.geometry import bearing_grid, element_normal_map
+from layoutmvs.geometry.checks import check_shape
+from layoutmvs.geometry.sweep import sweep_volume
+
+from .layout_net import IMAGENET_MEAN, IMAGENET_STD, CircularConv2d
+
+__all__ = [
+    "depth_hypotheses",
+    "FeatureNet",
+    "CircularConv3d",
+    "CostRegularizer3D",
+    "variance_cost",
+    "wrap_upsample",
+    "compress_elements",
+    "element_mean",
+    "regress_distance",
+    "LayoutMVS",
+    "SWEEPS",
+]
+
+SWEEPS = ("layout", "sphere")
+_SPACINGS = ("linear", "inverse")
+
+
+def depth_hypotheses(
+    d_min: float = 0.3,
+    d_max: float = 10.0,
+    num: int = 48,
+    spacing: str = "linear",
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """``num`` increasing hypothesis distances in ``[d_min, d_max]`` (m), ``(num,)``.
+
+    ``spacing="linear"``: equal steps; ``"inverse"``: equal steps in ``1 / d`` (denser near the camera).
+    """
+    if spacing not in _SPACINGS:
+        raise ValueError(f"spacing: expected one of {_SPACINGS}, got {spacing!r}")
+    if not (0 < d_min < d_max):
+        raise ValueError(f"d_min, d_max: need 0 < d_min < d_max, got {d_min}, {d_max}")
+    if int(num) < 2:
+        raise ValueError(f"num: need at least 2 hypotheses, got {num}")
+    t = torch.linspace(0.0, 1.0, int(num), device=device, dtype=torch.float64)
+    if spacing == "linear":
+        d = d_min + (d_max - d_min) * t
+    else:
+        d = 1.0 / (1.0 / d_min + (1.0 / d_max - 1.0 / d_min) * t)
+    return d.to(dtype)
+
+
+def wrap_upsample(x: torch.Tensor, scale: tuple[int, ...]) -> torch.Tensor:
+    """(Bi/tri)linear upsampling by whole factors that wraps around the width (the panorama's seam).
+
+    Args:
+        x: ``(B, C, H, W)`` or ``(B, C, D, H, W)``.
+        scale: one whole factor per spatial axis (``(sH, sW)`` or ``(sD, sH, sW)``).
+
+    Returns:
+        ``(B, C, sH H, sW W)`` (or 5D): the same as upsampling a periodic signal, so a roll of the input
+        by ``k`` columns rolls the output by ``sW k`` columns.
+    """
+    if x.dim() not in (4, 5) or len(scale) != x.dim() - 2:
+        raise ValueError(f"x: expected 4D/5D with one scale per spatial axis, got {tuple(x.shape)}, {scale}")
+    sw = int(scale[-1])
+    mode = "bilinear" if x.dim() == 4 else "trilinear"
+    pad = (1, 1) + (0, 0) * (x.dim() - 3)
+    y = F.interpolate(F.pad(x, pad, mode="circular"), scale_factor=tuple(float(s) for s in scale), mode=mode)
+    return y[..., sw:-sw]
+
+
+def _gn(channels: int) -> nn.GroupNorm:
+    return nn.GroupNorm(min(4, channels), channels)
+
+
+class _Block2d(nn.Sequential):
+    def __init__(self, c_in: int, c_out: int, stride: int = 1) -> None:
+        super().__init__(CircularConv2d(c_in, c_out, 3, stride=stride), _gn(c_out), nn.ReLU(inplace=True))
+
+
+class FeatureNet(nn.Module):
+    """Shared 2D feature network at 1/4 resolution, padded circularly along the width.
+
+    Args:
+        out_channels: ``C`` of the output features.
+        base: channels of the first stage (the stages have ``base``, ``2 base``, ``4 base``).
+
+    Forward: ``images (B, 3, H, W)`` in ``[0, 1]`` (``H``, ``W`` multiples of 4) -> ``(B, C, H/4, W/4)``.
+    """
+
+    stride = 4
+
+    def __init__(self, out_channels: int = 16, base: int = 8) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.body = nn.Sequential(
+            _Block2d(3, base),
+            _Block2d(base, base),
+            _Block2d(base, 2 * base, stride=2),
+            _Block2d(2 * base, 2 * base),
+            _Block2d(2 * base, 4 * base, stride=2),
+            _Block2d(4 * base, 4 * base),
+        )
+        self.out = nn.Conv2d(4 * base, out_channels, 1)
+        self.out_channels = int(out_channels)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` -> ``(B, C, H/4, W/4)``."""
+        check_shape(images, ["B", 3, "H", "W"], "images")
+        if images.shape[-1] % 4 or images.shape[-2] % 4:
+            raise ValueError(f"images: H and W must be multiples of 4, got {tuple(images.shape[-2:])}")
+        x = (images - self.mean.to(images.dtype)) / self.std.to(images.dtype)
+        return self.out(self.body(x))
+
+
+class CircularConv3d(nn.Module):
+    """3D convolution over ``(D, H, W)`` padded circularly along ``W`` and with zeros along ``D`` and ``H``.
+
+    ``(B, C_in, D, H, W)`` -> ``(B, C_out, D', H', W')``.
+    """
+
+    def __init__(
+        self, c_in: int, c_out: int, kernel_size: int = 3, stride: int | tuple[int, int, int] = 1, bias: bool = False
+    ) -> None:
+        super().__init__()
+        if kernel_size % 2 != 1:
+            raise ValueError(f"kernel_size: must be odd, got {kernel_size}")
+        self.pad = kernel_size // 2
+        p = self.pad
+        self.conv = nn.Conv3d(c_in, c_out, kernel_size, stride=stride, padding=(p, p, 0), bias=bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C_in, D, H, W)`` -> ``(B, C_out, D', H', W')``."""
+        if self.pad:
+            x = F.pad(x, (self.pad, self.pad, 0, 0, 0, 0), mode="circular")
+        return self.conv(x)
+
+
+class _Block3d(nn.Sequential):
+    def __init__(self, c_in: int, c_out: int, stride: int | tuple[int, int, int] = 1) -> None:
+        super().__init__(CircularConv3d(c_in, c_out, 3, stride=stride), _gn(c_out), nn.ReLU(inplace=True))
+
+
+class CostRegularizer3D(nn.Module):
+    """A small 3D U-Net over the cost volume.
+
+    The first level halves the image axes (not the hypotheses), two more levels halve all three axes,
+    the decoder goes back up (trilinear + skip connections) and the logits are upsampled trilinearly
+    to the cost volume's size: the 3D convolutions run on at most a quarter of its voxels.
+
+    Args:
+        in_channels: channels of the cost volume.
+        base: channels of the first level (then ``2 base``, ``4 base``).
+
+    Forward: ``(B, C, D, h, w)`` with ``D`` a multiple of 4 and ``h``, ``w`` multiples of 8 -> logits
+    ``(B, D, h, w)``.
+    """
+
+    def __init__(self, in_channels: int, base: int = 8) -> None:
+        super().__init__()
+        self.enc0 = _Block3d(in_channels, base, stride=(1, 2, 2))
+        self.enc1 = nn.Sequential(_Block3d(base, 2 * base, stride=2), _Block3d(2 * base, 2 * base))
+        self.enc2 = nn.Sequential(_Block3d(2 * base, 4 * base, stride=2), _Block3d(4 * base, 4 * base))
+        self.dec1 = _Block3d(4 * base + 2 * base, 2 * base)
+        self.dec0 = _Block3d(2 * base + base, base)
+        self.out = CircularConv3d(base, 1, 3, bias=True)
+
+    def forward(self, cost: torch.Tensor) -> torch.Tensor:
+        """``(B, C, D, h, w)`` -> ``(B, D, h, w)`` logits."""
+        check_shape(cost, ["B", "C", "D", "h", "w"], "cost")
+        D, h, w = cost.shape[2:]
+        if D % 4 or h % 8 or w % 8:
+            raise ValueError(f"cost: D must be a multiple of 4 and h, w multiples of 8, got {(D, h, w)}")
+        x0 = self.enc0(cost)
+        x1 = self.enc1(x0)
+        x2 = self.enc2(x1)
+        y1 = self.dec1(torch.cat([wrap_upsample(x2, (2, 2, 2)), x1], dim=1))
+        y0 = self.dec0(torch.cat([wrap_upsample(y1, (2, 2, 2)), x0], dim=1))
+        logits = self.out(y0)  # (B, 1, D, h/2, w/2)
+        return wrap_upsample(logits, (1, 2, 2))[:, 0]
+
+
+def variance_cost(ref: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """MVSNet's variance cost over the reference and the sources that see each voxel.
+
+    Args:
+        ref: reference features ``(B, C, h, w)``.
+        warped: source features warped into the reference ``(B, K, C, d, h, w)``.
+        valid: ``(B, K, d, h, w)`` where the warp is valid (invalid sources do not count).
+        eps: guards the division by the view count.
+
+    Returns:
+        ``(B, C + 1, d, h, w)``: the per-channel variance over the ``1 + k`` views that see the voxel
+        (0 where no source does) and, as the last channel, the share ``k / K`` of sources that see it.
+    """
+    check_shape(ref, ["B", "C", "h", "w"], "ref")
+    B, C, h, w = ref.shape
+    check_shape(warped, [B, "K", C, "d", h, w], "warped")
+    K, d = warped.shape[1], warped.shape[3]
+    check_shape(valid, [B, K, d, h, w], "valid")
+    m = valid[:, :, None].to(warped.dtype)  # (B, K, 1, d, h, w)
+    count = 1.0 + m.sum(1)  # (B, 1, d, h, w)
+    r = ref[:, :, None]  # (B, C, 1, h, w)
+    s1 = r + (warped * m).sum(1)
+    s2 = r * r + (warped * warped * m).sum(1)
+    mean = s1 / count.clamp_min(eps)
+    var = (s2 / count.clamp_min(eps) - mean * mean).clamp_min(0.0)
+    return torch.cat([var, (count - 1.0) / K], dim=1)
+
+
+def compress_elements(
+    prob: torch.Tensor,
+    element_index: torch.Tensor,
+    num_elements: int,
+    confidence: torch.Tensor | None = None,
+    eps: float = 1e-8,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Paper eq. 3, renormalised: one probability curve per layout element.
+
+    Args:
+        prob: per-pixel probabilities over the hypotheses ``(B, D, h, w)`` (each pixel sums to 1).
+        element_index: ``(B, h, w)`` integers in ``[-1, E)`` (-1: no element).
+        num_elements: ``E``.
+        confidence: optional pixel confidences ``(B, 1, h, w)`` or ``(B, h, w)``, ``>= 0`` (default 1).
+        eps: an element whose confidences sum to less than this gets a uniform curve.
+
+    Returns:
+        ``(element_prob (B, E, D), weight (B, E))``: curves that sum to 1 over ``D`` and the summed
+        confidence of each element's pixels (0 for an element with no pixel).
+    """
+    check_shape(prob, ["B", "D", "h", "w"], "prob")
+    B, D, h, w = prob.shape
+    check_shape(element_index, [B, h, w], "element_index")
+    if confidence is None:
+        conf = prob.new_ones(B, h, w)
+    else:
+        conf = confidence[:, 0] if confidence.dim() == 4 else confidence
+        check_shape(conf, [B, h, w], "confidence")
+    idx = element_index.long()
+    inside = idx >= 0
+    c = torch.where(inside, conf.to(prob.dtype), torch.zeros_like(conf, dtype=prob.dtype)).reshape(B, 1, h * w)
+    slot = idx.clamp_min(0).reshape(B, 1, h * w)
+    summed = prob.new_zeros(B, D, num_elements).scatter_add_(2, slot.expand(B, D, h * w), prob.reshape(B, D, -1) * c)
+    weight = prob.new_zeros(B, 1, num_elements).scatter_add_(2, slot, c)[:, 0]  # (B, E)
+    curves = summed.transpose(1, 2)  # (B, E, D)
+    uniform = torch.full_like(curves, 1.0 / D)
+    ok = (weight > eps)[..., None]
+    curves = torch.where(ok, curves / weight.clamp_min(eps)[..., None], uniform)
+    return curves, weight
+
+
+def element_mean(
+    values: torch.Tensor,
+    element_index: torch.Tensor,
+    num_elements: int,
+    confidence: torch.Tensor | None = None,
+    eps: float = 1e-8,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Confidence-weighted mean of a per-pixel value over each element's pixels.
+
+    Args:
+        values: ``(B, h, w)``.
+        element_index, num_elements, confidence, eps: see :func:`compress_elements`.
+
+    Returns:
+        ``(mean (B, E), weight (B, E))``; the mean is NaN for an element whose weight is below ``eps``.
+    """
+    check_shape(values, ["B", "h", "w"], "values")
+    curves, weight = compress_elements(values[:, None], element_index, num_elements, confidence, eps)
+    mean = curves[..., 0]
+    return torch.where(weight > eps, mean, torch.full_like(mean, float("nan"))), weight
+
+
+def regress_distance(element_prob: torch.Tensor, hypotheses: torch.Tensor) -> torch.Tensor:
+    """Paper eq. 4: ``D(E_j) = sum_d Prob(E_j, d) d``.
+
+    Args:
+        element_prob: ``(B, E, D)`` curves (summing to 1 over ``D``).
+        hypotheses: ``(D,)`` or ``(B, D)`` distances (m).
+
+    Returns:
+        ``(B, E)`` distances (m).
+    """
+    check_shape(element_prob, ["B", "E", "D"], "element_prob")
+    B, _, D = element_prob.shape
+    hyp = hypotheses if hypotheses.dim() == 2 else hypotheses[None].expand(B, D)
+    check_shape(hyp, [B, D], "hypotheses")
+    return (element_prob * hyp[:, None, :].to(element_prob.dtype)).sum(-1)
+
+
+class LayoutMVS(nn.Module):
+    """Layout cost volume -> 3D U-Net -> per-element distance (see the module docstring).
+
+    Args:
+        feature_net: ``(N, 3, H, W)`` -> ``(N, C, H/4, W/4)`` (e.g. :class:`FeatureNet`); ``None`` when the
+            caller passes features (``forward(..., features=...)``), e.g. shared with the layout network.
+        feature_channels: ``C`` (needed when ``feature_net`` is ``None``).
+        regularizer_base: channels of the first U-Net level.
+        num_hypotheses, d_min, d_max, spacing: the hypotheses (:func:`depth_hypotheses`).
+        sweep: ``"layout"`` (layout homography, ours) or ``"sphere"`` (sphere sweep over ranges).
+        chunk_size: hypotheses warped at a time (bounds the memory of the warped volume).
+        eps: ray/plane threshold of the warp.
+    """
+
+    def __init__(
+        self,
+        feature_net: nn.Module | None = None,
+        feature_channels: int = 16,
+        regularizer_base: int = 8,
+        num_hypotheses: int = 48,
+        d_min: float = 0.3,
+        d_max: float = 10.0,
+        spacing: str = "linear",
+        sweep: str = "layout",
+        chunk_size: int | None = 16,
+        eps: float = 1e-6,
+    ) -> None:
+        super().__init__()
+        if sweep not in SWEEPS:
+            raise ValueError(f"sweep: expected one of {SWEEPS}, got {sweep!r}")
+        if int(num_hypotheses) % 4:
+            raise ValueError(f"num_hypotheses: must be a multiple of 4 (the U-Net halves D twice): {num_hypotheses}")
+        depth_hypotheses(d_min, d_max, num_hypotheses, spacing)  # validates
+        self.feature_net = feature_net
+        self.feature_channels = int(getattr(feature_net, "out_channels", feature_channels))
+        self.regularizer = CostRegularizer3D(self.feature_channels + 1, regularizer_base)
+        self.num_hypotheses = int(num_hypotheses)
+        self.d_min, self.d_max, self.spacing = float(d_min), float(d_max), spacing
+        self.sweep = sweep
+        self.chunk_size = chunk_size
+        self.eps = float(eps)
+
+    def hypotheses(self, device: torch.device | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """The ``(D,)`` hypothesis distances (m)."""
+        return depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
+
+    def forward(
+        self,
+        images: torch.Tensor | None,
+        T_src_ref: torch.Tensor,
+        element_normals: torch.Tensor,
+        element_index: torch.Tensor,
+        confidence: torch.Tensor | None = None,
+        features: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Per-element distances of the reference view.
+
+        Args:
+            images: ``(B, V, 3, H, W)`` reference first (``V = 1 + K``); may be ``None`` with ``features``.
+            T_src_ref: ``(B, K, 4, 4)`` reference-to-source transforms.
+            element_normals: ``(B, E, 3)`` unit normals (reference frame).
+            element_index: ``(B, h, w)`` at the features' size (``H/4 x W/4``), -1 for none.
+            confidence: optional ``(B, 1, h, w)`` pixel confidences ``c_p >= 0``.
+            features: optional precomputed ``(B, V, C, h, w)`` features (skips the feature net).
+
+        Returns:
+            dict: ``prob (B, D, h, w)``, ``element_prob (B, E, D)``, ``element_distance (B, E)`` (m),
+            ``element_weight (B, E)`` (summed confidence), ``hypotheses (D,)``, and with
+            ``sweep="sphere"`` also ``pixel_range (B, h, w)`` (m).
+        """
+        if features is None:
+            if images is None or self.feature_net is None:
+                raise ValueError("images: needed (with a feature_net) when no features are given")
+            check_shape(images, ["B", "V", 3, "H", "W"], "images")
+            B, V = images.shape[:2]
+            features = self.feature_net(images.flatten(0, 1))
+            features = features.reshape(B, V, *features.shape[1:])
+        check_shape(features, ["B", "V", self.feature_channels, "h", "w"], "features")
+        B, V, C, h, w = features.shape
+        if V < 2:
+            raise ValueError(f"features: need a reference and at least one source view, got V = {V}")
+        check_shape(T_src_ref, [B, V - 1, 4, 4], "T_src_ref")
+        check_shape(element_normals, [B, "E", 3], "element_normals")
+        check_shape(element_index, [B, h, w], "element_index")
+        E = element_normals.shape[1]
+        dtype = features.dtype
+        hyp = self.hypotheses(features.device, dtype)
+        normals_map, _ = element_normal_map(element_normals.to(dtype), element_index)
+        bearings = bearing_grid(h, w, device=features.device, dtype=dtype).expand(B, 3, h, w)
+        ref = features[:, 0]
+        src = features[:, 1:]
+
+        def reduce(vol: torch.Tensor, valid: torch.Tensor, _sl: slice) -> torch.Tensor:
+            return variance_cost(ref, vol, valid)
+
+        normals = normals_map if self.sweep == "layout" else None
+        cost, _valid = sweep_volume(
+            src,
+            bearings,
+            normals,
+            hyp[None].expand(B, -1),
+            T_src_ref.to(dtype),
+            chunk_size=self.chunk_size,
+            reduce=reduce,
+            eps=self.eps,
+        )
+        logits = self.regularizer(cost)  # (B, D, h, w)
+        prob = torch.softmax(logits, dim=1)
+        out: dict[str, torch.Tensor] = {"prob": prob, "hypotheses": hyp}
+        if self.sweep == "layout":
+            element_prob, weight = compress_elements(prob, element_index, E, confidence)
+            out["element_prob"] = element_prob
+            out["element_distance"] = regress_distance(element_prob, hyp)
+            out["element_weight"] = weight
+        else:
+            pixel_range = (prob * hyp[None, :, None, None]).sum(1)  # (B, h, w)
+            cos = (bearings * normals_map).sum(1)  # (B, h, w); 0 where no element
+            plane_d = pixel_range * cos
+            conf = prob.new_ones(B, h, w) if confidence is None else confidence.reshape(B, h, w).to(dtype)
+            conf = torch.where(cos > self.eps, conf, torch.zeros_like(conf))
+            mean_d, weight = element_mean(plane_d, element_index, E, conf)
+            out["pixel_range"] = pixel_range
+            out["element_distance"] = mean_d
+            out["element_weight"] = weight
+            out["element_prob"] = compress_elements(prob, element_index, E, conf)[0]
+        return out

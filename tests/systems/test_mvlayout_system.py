@@ -1,0 +1,148 @@
+"""MVLayoutSystem (layoutmvs.systems.mvlayout) and the experiment configs that build it."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from layoutmvs.cli.train import conf_dir, train
+from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+from layoutmvs.models.mvs import FeatureNet, LayoutMVS
+from layoutmvs.systems.mvlayout import MVLayoutSystem
+
+CONF = conf_dir()
+EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("mv*.yaml"))
+TINY = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
+SMALL = [
+    "data.height=64",
+    "data.num_workers=0",
+    "data.batch_size=2",
+    "model.mvs.num_hypotheses=8",
+    "trainer.log_every_n_steps=1",
+]
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two training scenes (seed 0) and one validation scene (seed 9) at 64 x 128, 3 views each."""
+    root = tmp_path_factory.mktemp("tiny_mvs")
+    generate_scenes(root / "a", 2, seed=0, config=TINY, progress=False)
+    generate_scenes(root / "b", 1, seed=9, config=TINY, progress=False)
+    return root
+
+
+@pytest.fixture(autouse=True)
+def _restore_global_state() -> Iterator[None]:
+    env = dict(os.environ)
+    det = torch.are_deterministic_algorithms_enabled()
+    yield
+    torch.use_deterministic_algorithms(det)
+    os.environ.clear()
+    os.environ.update(env)
+
+
+def _compose(experiment: str, root: Path, out: Path, *extra: str) -> DictConfig:
+    overrides = [f"experiment={experiment}", f"data.root={root}", f"paths.root_dir={out}", f"paths.output_dir={out}"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("train", overrides=[*overrides, *SMALL, *extra])
+
+
+def test_the_paper_rows_have_experiments() -> None:
+    assert {"mvlayout", "mvlayout_nosem", "mvlayout_learned_sem", "mvlayout_user_sem", "mvlayout_attention",
+            "mvlayout_sphere", "mvlayout_e2e", "mvlayout_frozen", "mvsnet"} <= set(EXPERIMENTS)  # fmt: skip
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_instantiates_with_its_switches(experiment: str, tmp_path: Path) -> None:
+    cfg = _compose(experiment, tmp_path / "data", tmp_path / "out")
+    model = instantiate(cfg.model)
+    assert isinstance(model, MVLayoutSystem) and isinstance(model.mvs, LayoutMVS)
+    assert cfg.data.num_sources == 2
+    assert (model.attention_head is not None) == bool(cfg.model.attention)
+    assert (model.semantic_head is not None) == (cfg.model.semantic != "none")
+    assert (model.semantic_mlp is not None) == (cfg.model.semantic == "learned")
+    assert model.mvs.sweep == cfg.model.mvs.sweep
+    if experiment == "mvsnet":
+        assert model.depth_loss == "pixel" and model.mvs.sweep == "sphere"
+    if experiment in ("mvlayout_e2e", "mvlayout_frozen"):
+        assert model.layout_net is not None and model.feature_proj is not None and model.mvs.feature_net is None
+        trainable = any(p.requires_grad for p in model.layout_net.parameters())
+        assert trainable == (experiment == "mvlayout_e2e")
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_fast_dev_run_every_experiment(experiment: str, data_root: Path, tmp_path: Path) -> None:
+    cfg = _compose(experiment, data_root, tmp_path, "trainer.fast_dev_run=true")
+    metrics = train(cfg)
+    assert torch.isfinite(torch.tensor(metrics["train/loss"]))
+    assert "val/depth_rmse" in metrics and metrics["val/depth_rmse"] > 0
+
+
+def test_sweep_over_semantic_modes_from_the_command_line(data_root: Path, tmp_path: Path) -> None:
+    from layoutmvs.cli.main import main
+
+    code = main(
+        [
+            "train",
+            "-m",
+            "experiment=mvlayout",
+            "model.semantic=none,user,learned",
+            "trainer.fast_dev_run=true",
+            f"data.root={data_root}",
+            f"paths.log_dir={tmp_path}",
+            *SMALL,
+        ]
+    )
+    assert code == 0
+    (sweep,) = (tmp_path / "mvlayout" / "multiruns").iterdir()
+    jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
+    assert jobs == ["0", "1", "2"]
+
+
+def _batch(root: Path) -> dict:
+    ds = MultiViewDataset(root / "a", num_sources=2, height=64)
+    return collate_multiview([ds[0], ds[1]])
+
+
+def test_a_few_steps_on_one_batch_reduce_the_element_error(data_root: Path) -> None:
+    torch.manual_seed(0)
+    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, d_max=8.0)
+    model = MVLayoutSystem(mvs, attention=False, semantic="none")
+    batch = _batch(data_root)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(12):
+        _out, loss, _ = model._shared_step(batch)
+        opt.zero_grad()
+        loss["loss"].backward()
+        opt.step()
+        losses.append(loss["depth_l1"].item())
+    assert min(losses[-3:]) < 0.8 * losses[0], losses
+
+
+def test_same_seed_same_first_loss(data_root: Path, tmp_path: Path) -> None:
+    a = train(_compose("mvlayout", data_root, tmp_path / "a", "trainer.fast_dev_run=true", "seed=3"))
+    b = train(_compose("mvlayout", data_root, tmp_path / "b", "trainer.fast_dev_run=true", "seed=3"))
+    assert a["train/loss"] == b["train/loss"]
+
+
+def test_bad_arguments() -> None:
+    mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8)
+    with pytest.raises(ValueError, match="pixel"):
+        MVLayoutSystem(mvs, depth_loss="pixel", attention=False, semantic="none")
+    with pytest.raises(ValueError, match="semantic_mlp"):
+        MVLayoutSystem(mvs, attention=False, semantic="learned", semantic_head=torch.nn.Identity())
+    with pytest.raises(ValueError, match="attention_head"):
+        MVLayoutSystem(mvs, attention=True, semantic="none")
+    with pytest.raises(ValueError, match="semantic"):
+        MVLayoutSystem(mvs, attention=False, semantic="always")
+    with pytest.raises(ValueError, match="layout_net"):
+        MVLayoutSystem(mvs, attention=False, semantic="none", feature_source="layout")
