@@ -36,6 +36,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed", type=int, default=0)
     r.set_defaults(func=_render)
 
+    i = bsub.add_parser("infer", help="learned layout MVS: seconds per view (the whole learned method)")
+    i.add_argument("--height", type=int, default=256, help="input height H (width 2H), a multiple of 32")
+    i.add_argument("--sources", type=int, default=3, help="source views K")
+    i.add_argument("--hypotheses", type=int, default=48, help="hypotheses D (ignored with --ckpt)")
+    i.add_argument("--repeats", type=int, default=5)
+    i.add_argument("--ckpt", default=None, help="an exported checkpoint (default: conf/model/mvlayout.yaml)")
+    i.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    i.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    i.add_argument("--seed", type=int, default=0)
+    i.set_defaults(func=_infer)
+
 
 def _geometry(args: argparse.Namespace) -> int:
     from layoutmvs.eval.benchmarks import bench_geometry
@@ -68,6 +79,23 @@ def _render(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         preset=args.preset,
         threads=args.threads,
+        seed=args.seed,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _infer(args: argparse.Namespace) -> int:
+    from layoutmvs.eval.bench_infer import bench_infer
+
+    result = bench_infer(
+        height=args.height,
+        sources=args.sources,
+        hypotheses=args.hypotheses,
+        repeats=args.repeats,
+        ckpt=args.ckpt,
+        threads=args.threads,
+        device=args.device,
         seed=args.seed,
     )
     print(json.dumps(result, indent=2))

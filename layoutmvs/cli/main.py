@@ -19,6 +19,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.evaluate_layout",
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.evaluate",
+    "layoutmvs.cli.demo",
 ]
 
 

@@ -26,7 +26,9 @@ weights reject a checkpoint. Built in:
   every panorama for it, also where the 2D layout comes from a file);
 * ``photometric``: the training-free layout cost volume on the images,
   :func:`layoutmvs.models.photometric.photometric_element_distances`, at a working height (option
-  ``height``, default 256, or the input height when smaller); other options go to that function.
+  ``height``, default 256, or the input height when smaller); other options go to that function;
+* ``learned`` and ``mvsnet-pf`` (:mod:`layoutmvs.fusion.learned`): MVLayoutNet's MVS module and the
+  pixel MVSNet + plane-fit baseline, from a checkpoint (default: the shipped one).
 
 **Layouts.** Without ``layouts_dir`` every 2D layout is predicted by :class:`LayoutPredictor` (the
 shipped ``layout_sp.pt`` unless ``layout_ckpt`` names another). With ``layouts_dir``, the panoramas
@@ -532,6 +534,18 @@ register_method(
     "photometric",
     _photometric_factory,
     description="training-free layout cost volume on image patches (no learned weights)",
+)
+register_method(
+    "learned",
+    "layoutmvs.fusion.learned:learned_method",
+    description="MVLayoutNet: learned layout cost volume, one regressed distance per element (shipped mvlayout.pt)",
+    uses_checkpoint=True,
+)
+register_method(
+    "mvsnet-pf",
+    "layoutmvs.fusion.learned:mvsnet_pf_method",
+    description="pixel MVSNet (sphere sweep) + fixed-orientation plane fit per element (shipped mvsnet.pt)",
+    uses_checkpoint=True,
 )
 
 

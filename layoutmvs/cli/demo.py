@@ -1,0 +1,52 @@
+"""``layoutmvs demo``: generate synthetic rooms, reconstruct them with every method, evaluate, print the table.
+
+The default is a small run (2 rooms of 3 panoramas at 256 x 512, a few minutes on two CPU cores);
+``--rooms 50 --views 3 4`` is the README's benchmark.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.eval.demo import DEMO_METHODS
+
+    p = sub.add_parser("demo", help="synthetic rooms -> every method -> metrics table and a picture")
+    p.add_argument("--out", default="outputs/demo", help="output folder (default: outputs/demo)")
+    p.add_argument("--rooms", type=int, default=2, help="rooms (scenes) to generate")
+    p.add_argument("--views", type=int, nargs=2, default=(3, 3), metavar=("MIN", "MAX"), help="panoramas per room")
+    p.add_argument("--height", type=int, default=256, help="panorama height (width 2x)")
+    p.add_argument("--preset", default="furnished", choices=["furnished", "textured", "textureless", "mixed"])
+    p.add_argument("--methods", nargs="+", default=list(DEMO_METHODS), help="reconstruction methods")
+    p.add_argument("--layouts", choices=["predicted", "true"], default="predicted", help="2D layouts to use")
+    p.add_argument("--sources", type=int, default=3, help="source views per reference")
+    p.add_argument("--workers", type=int, default=1, help="generator processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.eval.demo import compare_methods
+
+    result = compare_methods(
+        args.out,
+        rooms=args.rooms,
+        views=tuple(args.views),
+        height=args.height,
+        preset=args.preset,
+        seed=args.seed,
+        methods=args.methods,
+        layouts=args.layouts,
+        sources=args.sources,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+    )
+    print(result["table"])
+    print(json.dumps({"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}))
+    print(f"wrote {args.out}/table.md, metrics.json and reconstruction.png")
+    return 0

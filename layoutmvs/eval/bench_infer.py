@@ -1,0 +1,109 @@
+"""``layoutmvs bench infer``: seconds per view of the learned layout MVS at a given input size.
+
+One synthetic room (furnished, ``1 + K`` panoramas at ``height x 2 height``) gives a reference view,
+its ``K`` sources and its true 2D layout; the timed call is the whole ``learned`` method on it
+(element maps from the 2D layout, semantic and attention heads, feature net on all views, layout
+cost volume, 3D U-Net, compression, regression), run at the input's own resolution (no resizing).
+The network is the architecture of ``conf/model/mvlayout.yaml`` with ``D`` hypotheses (weights do
+not change the time), or a given checkpoint. Median of ``repeats`` after one warm-up call.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["bench_infer"]
+
+
+def _model(ckpt: str | Path | None, hypotheses: int) -> Any:
+    if ckpt is not None:
+        from layoutmvs.systems.checkpoint import load_checkpoint
+
+        return load_checkpoint(ckpt)
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    from layoutmvs.cli.train import conf_dir
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["experiment=mvlayout", f"model.mvs.num_hypotheses={hypotheses}"])
+    return instantiate(cfg.model, optimizer=None).eval()
+
+
+def bench_infer(
+    height: int = 256,
+    sources: int = 3,
+    hypotheses: int = 48,
+    repeats: int = 5,
+    ckpt: str | Path | None = None,
+    threads: int | None = None,
+    device: str = "cpu",
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Time the learned method per view (see the module docstring); returns the JSON-able result."""
+    import numpy as np
+
+    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+    from layoutmvs.fusion.learned import _run
+    from layoutmvs.geometry import relative_pose
+
+    if height % 32:
+        raise ValueError(f"height: must be a multiple of 32, got {height}")
+    if sources < 1 or repeats < 1:
+        raise ValueError(f"sources and repeats: must be >= 1, got {sources}, {repeats}")
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    torch.manual_seed(seed)
+    config = GeneratorConfig(preset="furnished", height=height, views_min=1 + sources, views_max=1 + sources)
+    scene = generate_scene(seed, 0, config)
+    panos = scene.panoramas[: 1 + sources]
+    from layoutmvs.fusion.reconstruct import ViewInput
+
+    T = torch.from_numpy(np.stack([p.T_world_cam for p in panos])).double()
+    imgs = torch.stack([torch.from_numpy(np.asarray(p.image)).permute(2, 0, 1).float() / 255.0 for p in panos])
+    view = ViewInput(
+        pano_id=panos[0].id,
+        image=imgs[0],
+        sources=imgs[1:],
+        T_src_ref=relative_pose(T[None, 1:], T[None, 0])[0],
+        T_world_cam=T[0],
+        layout=panos[0].extras["layout"],
+    )
+    model = _model(ckpt, hypotheses).to(device)
+
+    class _OnDevice:
+        """Moves the inputs to ``device`` inside the timed call."""
+
+        def __call__(self, images, T_src_ref, normals, index, labels=None):  # noqa: ANN001
+            to = {"device": device}
+            out = model(images.to(**to), T_src_ref.to(**to), normals.to(**to), index.to(**to), None)
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            return out
+
+    runner = _OnDevice()
+    _run(runner, view, height)  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _run(runner, view, height)
+        times.append(time.perf_counter() - t0)
+    name = torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu"
+    return {
+        "s_per_view": round(statistics.median(times), 4),
+        "times_s": [round(t, 4) for t in times],
+        "height": height,
+        "width": 2 * height,
+        "sources": sources,
+        "hypotheses": int(model.mvs.num_hypotheses),
+        "cost_volume": [int(model.mvs.num_hypotheses), height // 4, height // 2],
+        "checkpoint": None if ckpt is None else str(ckpt),
+        "device": name,
+        "threads": torch.get_num_threads(),
+        "repeats": repeats,
+    }

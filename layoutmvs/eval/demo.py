@@ -1,0 +1,191 @@
+"""``layoutmvs demo`` and the method comparison behind the README's table (paper Table 1 / Table 4 style).
+
+:func:`compare_methods` generates a fixed synthetic test split (seeded scene folders), reconstructs
+every scene with every method (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`), evaluates
+each against the ground truth (:func:`~layoutmvs.eval.layout3d_eval.evaluate_reconstruction`), pools
+the panoramas per method and writes
+
+* ``OUT/table.md``: the markdown table (mean over panoramas; the medians in a second table);
+* ``OUT/metrics.json``: the pooled results, the settings and the timings;
+* ``OUT/reconstruction.png``: a top view of the first scene: the true room (black) and each method's
+  per-view floor polygons (one colour per method), with the cameras;
+* ``OUT/scenes/``: the generated scenes; ``OUT/pred/<method>/<scene>/``: every reconstruction.
+
+2D layouts: ``layouts="predicted"`` (the shipped layout network on every panorama: the full pipeline)
+or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale part).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["compare_methods", "DEMO_METHODS", "draw_top_view"]
+
+DEMO_METHODS = ("mono", "mono-sp", "mvsnet-pf", "photometric", "learned")
+_COLOURS = {
+    "mono": (230, 159, 0),
+    "mono-sp": (86, 180, 233),
+    "mvsnet-pf": (0, 158, 115),
+    "photometric": (204, 121, 167),
+    "learned": (213, 94, 0),
+}
+
+
+def draw_top_view(scene_dir: Path, pred_dirs: dict[str, Path], out: Path, size: int = 640) -> Path:
+    """Top view (PNG) of a scene's true rooms and each method's per-view floor polygons (world xy)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    from layoutmvs.data.folder import read_scene
+
+    scene = read_scene(scene_dir, load_images=False)
+    polys: list[tuple[Any, tuple[int, int, int], int]] = []
+    for room in scene.rooms:
+        polys.append((np.asarray(room.floor_polygon, float), (0, 0, 0), 3))
+    for method, folder in pred_dirs.items():
+        for p in scene.panoramas:
+            rec = json.loads((folder / f"{p.id}.json").read_text())
+            polys.append((np.asarray(rec["floor_polygon"], float), _COLOURS.get(method, (128, 128, 128)), 1))
+    cams = np.array([p.T_world_cam[:2, 3] for p in scene.panoramas])
+    pts = np.concatenate([p for p, _, _ in polys] + [cams])
+    lo, hi = pts.min(0), pts.max(0)
+    margin = 40
+    scale = (size - 2 * margin) / max(float((hi - lo).max()), 1e-6)
+    legend_h = 18 * (len(pred_dirs) + 1) + 10
+    img = Image.new("RGB", (size, size + legend_h), (255, 255, 255))
+    draw = ImageDraw.Draw(img)
+
+    def px(xy: Any) -> list[tuple[float, float]]:
+        q = (np.asarray(xy) - lo) * scale + margin
+        return [(float(x), float(size - y)) for x, y in q]  # +y up in the picture
+
+    for poly, colour, width in polys:
+        pts_px = px(poly)
+        draw.line(pts_px + pts_px[:1], fill=colour, width=width)
+    for x, y in px(cams):
+        draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(200, 0, 0))
+    y0 = size + 5
+    draw.text((10, y0), "black: true room; red dots: cameras", fill=(0, 0, 0))
+    for i, method in enumerate(pred_dirs):
+        draw.text((10, y0 + 18 * (i + 1)), method, fill=_COLOURS.get(method, (128, 128, 128)))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out
+
+
+def compare_methods(
+    out_dir: str | Path,
+    rooms: int = 2,
+    views: tuple[int, int] = (3, 3),
+    height: int = 256,
+    preset: str = "furnished",
+    seed: int = 0,
+    methods: Sequence[str] = DEMO_METHODS,
+    layouts: str = "predicted",
+    sources: int = 3,
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+    method_options: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """Generate, reconstruct with every method, evaluate, tabulate (see the module docstring).
+
+    Args:
+        out_dir: the output folder (must not exist or be empty, unless ``overwrite``).
+        rooms: scenes to generate (one room each).
+        views: ``(min, max)`` panoramas per room.
+        height: panorama height (width ``2 height``).
+        preset: the generator preset (``furnished``, ``textured``, ``textureless``, ``mixed``).
+        seed: the generator seed (scene ``i`` is seeded from ``(seed, i)``); also the reconstruction seed.
+        methods: registered reconstruction methods.
+        layouts: ``"predicted"`` or ``"true"`` 2D layouts.
+        sources: source views per reference.
+        workers: generator processes.
+        overwrite: replace an existing ``out_dir``.
+        progress: progress bars.
+        method_options: per-method options for :func:`~layoutmvs.fusion.reconstruct.make_method`.
+
+    Returns:
+        the content of ``metrics.json`` (with ``table`` the markdown table).
+    """
+    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+    from layoutmvs.fusion.reconstruct import available_methods, reconstruct_scene
+
+    if layouts not in ("predicted", "true"):
+        raise ValueError(f"layouts: expected 'predicted' or 'true', got {layouts!r}")
+    unknown = [m for m in methods if m not in available_methods()]
+    if unknown:
+        raise ValueError(f"methods: unknown {unknown}; choose from {available_methods()}")
+    if not methods:
+        raise ValueError("methods: need at least one")
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise FileExistsError(f"out: {str(out)!r} exists and is not empty (pass --overwrite)")
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        config = GeneratorConfig(preset=preset, height=int(height), views_min=int(views[0]), views_max=int(views[1]))
+        t0 = time.perf_counter()
+        scenes = generate_scenes(work / "scenes", rooms, seed=seed, config=config, workers=workers, progress=progress)
+        t_gen = time.perf_counter() - t0
+        pooled, timings = [], {}
+        for method in methods:
+            t0 = time.perf_counter()
+            per_scene = []
+            for scene in scenes:
+                pred = work / "pred" / method / scene.name
+                reconstruct_scene(
+                    scene,
+                    pred,
+                    method=method,
+                    layouts_dir=scene / "layout" if layouts == "true" else None,
+                    sources=sources,
+                    seed=seed,
+                    progress=False,
+                    **(method_options or {}).get(method, {}),
+                )
+                per_scene.append(evaluate_reconstruction(pred, scene))
+            timings[method] = time.perf_counter() - t0
+            pooled.append(merge_results(per_scene, method=method))
+            if progress:
+                print(f"[demo] {method}: {len(scenes)} scenes in {timings[method]:.1f} s", flush=True)
+        views_total = pooled[0]["count"]
+        table = summarise(pooled) + "\n\nMedians:\n\n" + summarise(pooled, stat="median")
+        result = {
+            "settings": {
+                "rooms": rooms,
+                "views": list(views),
+                "height": height,
+                "preset": preset,
+                "seed": seed,
+                "layouts": layouts,
+                "sources": sources,
+                "methods": list(methods),
+            },
+            "panoramas": views_total,
+            "generate_s": round(t_gen, 2),
+            "reconstruct_s": {m: round(t, 2) for m, t in timings.items()},
+            "s_per_view": {m: round(t / max(views_total, 1), 3) for m, t in timings.items()},
+            "results": {r["method"]: {"mean": r["mean"], "median": r["median"], "count": r["count"]} for r in pooled},
+            "table": table,
+        }
+        (work / "table.md").write_text(table + "\n")
+        (work / "metrics.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+        draw_top_view(scenes[0], {m: work / "pred" / m / scenes[0].name for m in methods}, work / "reconstruction.png")
+        if out.exists():
+            out.rmdir()
+        os.replace(work, out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return result
