@@ -45,6 +45,7 @@ layout_init: null            # null | shipped | path of an exported checkpoint
 
 depth_loss: element          # element (eq. 5) | pixel (the MVSNet baseline, needs mvs.sweep=sphere)
 depth_weight: 1.0
+aux_pixel_weight: 0.0         # > 0: an auxiliary dense per-pixel L1 (not in the paper; the shipped recipe uses 1.0)
 semantic_weight: 0.5
 layout_weight: 1.0
 corner_weight: 1.0

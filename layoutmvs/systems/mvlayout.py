@@ -21,7 +21,8 @@ Unused modules are dropped at construction, so the weights match the switches.
 regressed distance has a target: the true element distance (paper eq. 5). At inference
 (``layoutmvs reconstruct``) the elements come from the predicted or given 2D layout.
 
-**Losses**: ``depth_weight * L1`` over the valid elements (``depth_loss="element"``, eq. 5), or, for
+**Losses**: ``depth_weight * L1`` over the valid elements (``depth_loss="element"``, eq. 5; plus, when
+``aux_pixel_weight > 0``, a dense per-pixel auxiliary L1, see :meth:`MVLayoutSystem._pixel_aux`), or, for
 the pixel MVSNet baseline (``depth_loss="pixel"``, ``mvs.sweep="sphere"``), L1 of the per-pixel range
 against the true depth map inside the hypothesis range; plus ``semantic_weight * CE`` of the semantic
 head on the synthetic labels, plus ``layout_weight *`` eq. 1 when the layout net is trained (eq. 6).
@@ -33,6 +34,7 @@ at the cost volume's resolution.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -43,6 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from layoutmvs.geometry import element_hypothesis_map
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
@@ -98,6 +101,10 @@ class MVLayoutSystem(pl.LightningModule):
         layout_init: ``None``, ``"shipped"`` or a checkpoint path for the layout net's weights.
         depth_loss: ``"element"`` (eq. 5) or ``"pixel"`` (MVSNet baseline).
         depth_weight, semantic_weight, layout_weight, corner_weight: loss weights.
+        aux_pixel_weight: weight of an auxiliary dense loss (not in the paper; 0 = off): the L1 of each
+            layout pixel's expected plane distance against its element's true distance (see
+            :meth:`_pixel_aux`). It gives the 3D U-Net a target per pixel instead of one per element,
+            which makes short CPU trainings converge much faster.
         scheduler_interval: ``"epoch"`` or ``"step"``.
     """
 
@@ -118,6 +125,7 @@ class MVLayoutSystem(pl.LightningModule):
         layout_init: str | None = None,
         depth_loss: str = "element",
         depth_weight: float = 1.0,
+        aux_pixel_weight: float = 0.0,
         semantic_weight: float = 0.5,
         layout_weight: float = 1.0,
         corner_weight: float = 1.0,
@@ -161,6 +169,9 @@ class MVLayoutSystem(pl.LightningModule):
         self.freeze_layout = bool(freeze_layout)
         self.depth_loss = depth_loss
         self.depth_weight, self.semantic_weight = float(depth_weight), float(semantic_weight)
+        if not (math.isfinite(aux_pixel_weight) and aux_pixel_weight >= 0):
+            raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {aux_pixel_weight}")
+        self.aux_pixel_weight = float(aux_pixel_weight)
         self.layout_weight, self.corner_weight = float(layout_weight), float(corner_weight)
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.scheduler_interval = scheduler_interval
@@ -279,11 +290,15 @@ class MVLayoutSystem(pl.LightningModule):
             ok &= torch.isfinite(out["element_distance"])
             pred = out["element_distance"]
             losses["depth_l1"] = (pred[ok] - target[ok]).abs().mean() if bool(ok.any()) else zero
+            if self.aux_pixel_weight > 0:
+                losses["pixel_aux_l1"] = self._pixel_aux(out, el, batch, h)
         else:
             depth = resize_range_nearest(batch["depth"][:, 0], h).to(out["pixel_range"])
             ok = (depth >= self.mvs.d_min) & (depth <= self.mvs.d_max) & batch["has_depth"][:, 0, None, None]
             losses["depth_l1"] = (out["pixel_range"][ok] - depth[ok]).abs().mean() if bool(ok.any()) else zero
         total = self.depth_weight * losses["depth_l1"]
+        if "pixel_aux_l1" in losses:
+            total = total + self.aux_pixel_weight * losses["pixel_aux_l1"]
         if self.semantic_head is not None and "semantic_logits" in out:
             has = batch["has_semantic"][:, 0]
             if bool(has.any()):
@@ -295,6 +310,26 @@ class MVLayoutSystem(pl.LightningModule):
             total = total + self.layout_weight * losses["layout"]
         losses["loss"] = total
         return out, losses, el
+
+    def _pixel_aux(
+        self, out: dict[str, torch.Tensor], el: dict[str, torch.Tensor], batch: dict[str, Any], h: int
+    ) -> torch.Tensor:
+        """Auxiliary dense loss: L1 of each layout pixel's expected plane distance ``sum_d Prob(p, d) d``.
+
+        Only pixels that see their layout element count (true depth within 5 % of the true layout
+        range, so not furniture), with the element's true distance as the target.
+        """
+        prob, hyp = out["prob"], out["hypotheses"]
+        pixel_d = (prob * hyp[None, :, None, None]).sum(1)  # (B, h, w)
+        target = element_hypothesis_map(el["distances"].nan_to_num(0.0)[..., None], el["index"])[:, 0]
+        depth = resize_range_nearest(batch["depth"][:, 0], h).to(pixel_d)
+        lay = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pixel_d)
+        sees = (depth > 0) & (lay > 0) & ((depth - lay).abs() <= 0.05 * lay)
+        ok = (el["index"] >= 0) & (target > 0) & sees
+        ok &= (batch["has_depth"] & batch["has_layout_depth"])[:, 0, None, None]
+        if not bool(ok.any()):
+            return pixel_d.sum() * 0.0
+        return (pixel_d[ok] - target[ok]).abs().mean()
 
     def _log(self, stage: str, values: dict[str, torch.Tensor | float], batch_size: int) -> None:
         for name, value in values.items():

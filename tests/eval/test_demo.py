@@ -1,0 +1,50 @@
+"""``layoutmvs demo`` (layoutmvs.eval.demo) and ``layoutmvs bench infer`` on tiny settings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from layoutmvs.cli.main import main
+from layoutmvs.eval.bench_infer import bench_infer
+from layoutmvs.eval.demo import compare_methods
+
+
+def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "demo"
+    code = main(
+        ["demo", "--out", str(out), "--rooms", "1", "--height", "64", "--methods", "mono", "mono-sp", "--no-progress"]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "| mono |" in printed and "| mono-sp |" in printed
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["panoramas"] == 3 and set(metrics["results"]) == {"mono", "mono-sp"}
+    # mono's scale error is |1.6 m - the true camera height| whatever its layout: check against the scenes.
+    from layoutmvs.data.folder import read_scene
+
+    (scene_dir,) = sorted((out / "scenes").iterdir())
+    scene = read_scene(scene_dir, load_images=False)
+    floor = scene.rooms[0].floor_z
+    errors = [abs(1.6 - (p.T_world_cam[2, 3] - floor)) for p in scene.panoramas]
+    assert metrics["results"]["mono"]["mean"]["scale_error"] == pytest.approx(sum(errors) / 3, abs=1e-6)
+    assert (out / "reconstruction.png").stat().st_size > 1000 and (out / "table.md").is_file()
+
+
+def test_demo_bad_input_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    with pytest.raises(ValueError, match="unknown"):
+        compare_methods(out, rooms=1, height=64, methods=["mono", "magic"], progress=False)
+    with pytest.raises(ValueError, match="layouts"):
+        compare_methods(out, rooms=1, height=64, layouts="guessed", progress=False)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_bench_infer_reports_seconds_per_view() -> None:
+    result = bench_infer(height=64, sources=2, hypotheses=8, repeats=1)
+    assert result["s_per_view"] > 0 and result["cost_volume"] == [8, 16, 32]
+    assert result["width"] == 128 and result["sources"] == 2
+    with pytest.raises(ValueError, match="multiple of 32"):
+        bench_infer(height=48)

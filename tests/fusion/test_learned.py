@@ -1,0 +1,87 @@
+"""The learned reconstruction methods (layoutmvs.fusion.learned) on an exported checkpoint of a tiny system."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from layoutmvs.data.folder import write_scene
+from layoutmvs.data.layout_io import write_horizonnet_json
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.fusion.reconstruct import reconstruct_scene
+from layoutmvs.systems.checkpoint import FORMAT
+
+TINY = GeneratorConfig(preset="textured", height=64, supersample=1, views_min=3, views_max=3)
+
+
+def _export(path: Path, sweep: str) -> Path:
+    """A tiny untrained MVLayoutSystem in the shipped-checkpoint format (config + weights)."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    cfg = {
+        "_target_": "layoutmvs.systems.mvlayout.MVLayoutSystem",
+        "mvs": {
+            "_target_": "layoutmvs.models.mvs.LayoutMVS",
+            "feature_net": {"_target_": "layoutmvs.models.mvs.FeatureNet", "out_channels": 4, "base": 4},
+            "feature_channels": 4,
+            "regularizer_base": 4,
+            "num_hypotheses": 8,
+            "sweep": sweep,
+        },
+        "attention": False,
+        "semantic": "none",
+        "depth_loss": "element" if sweep == "layout" else "pixel",
+    }
+    torch.manual_seed(0)
+    model = instantiate(OmegaConf.create(cfg), optimizer=None)
+    payload = {"format": FORMAT, "model": cfg, "state_dict": model.state_dict(), "meta": {"input_height": 64}}
+    torch.save(payload, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def scene_and_layouts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("learned")
+    scene = generate_scene(5, 0, TINY)
+    write_scene(scene, root / "scene")
+    lay = root / "layouts"
+    lay.mkdir()
+    for p in scene.panoramas:
+        write_horizonnet_json(p.extras["layout"], lay / f"{p.id}.json")
+    return root / "scene", lay
+
+
+@pytest.mark.parametrize(("method", "sweep"), [("learned", "layout"), ("mvsnet-pf", "sphere")])
+def test_learned_methods_reconstruct_with_a_checkpoint(
+    method: str, sweep: str, scene_and_layouts: tuple[Path, Path], tmp_path: Path
+) -> None:
+    scene, layouts = scene_and_layouts
+    ckpt = _export(tmp_path / f"{method}.pt", sweep)
+    out = tmp_path / "out"
+    summary = reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=ckpt, progress=False)
+    assert summary["method"] == method
+    recs = [json.loads(p.read_text()) for p in sorted(out.glob("*.json")) if p.name != "summary.json"]
+    assert len(recs) == 3
+    for rec in recs:
+        assert rec["method"] == method and 0.3 <= rec["camera_height"] <= 10.0
+        assert rec["ceiling_z"] > rec["floor_z"]
+        d = np.array([e["distance"] for e in rec["elements"]])
+        assert np.isfinite(d).all()
+        conf = np.array([e["confidence"] for e in rec["elements"]])
+        assert ((conf >= 0) & (conf <= 1)).all()
+
+
+def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path, Path], tmp_path: Path) -> None:
+    scene, layouts = scene_and_layouts
+    ckpt = _export(tmp_path / "pixel.pt", "sphere")
+    with pytest.raises(ValueError, match="mvsnet-pf"):
+        reconstruct_scene(scene, tmp_path / "o", method="learned", layouts_dir=layouts, ckpt=ckpt, progress=False)
+    assert not (tmp_path / "o").exists()
+    ckpt = _export(tmp_path / "layout.pt", "layout")
+    with pytest.raises(ValueError, match="not a pixel MVSNet"):
+        reconstruct_scene(scene, tmp_path / "o", method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt, progress=False)
