@@ -13,6 +13,13 @@ data:
   num_sources: 2
   view_selection: random
 
+# The shipped recipe's settings (inherited by every mvlayout_* ablation, so rows differ by one switch):
+# ceiling/floor hypotheses in [0.3, 5] m (walls 0.3-10 m) and the auxiliary dense pixel loss.
+model:
+  mvs:
+    horizontal_d_max: 5.0
+  aux_pixel_weight: 1.0
+
 callbacks:
   model_checkpoint:
     monitor: val/depth_rmse

@@ -17,6 +17,7 @@ mvs:
   d_max: 10.0
   spacing: linear            # linear | inverse
   sweep: layout              # layout (layout homography) | sphere (sphere sweep ablation)
+  horizontal_d_max: null     # e.g. 5.0: ceiling and floor hypotheses in [d_min, 5 m] (layout sweep only)
   chunk_size: 16
 
 # Self-attention confidence c^a (a four-layer CNN, learned only through the depth loss).

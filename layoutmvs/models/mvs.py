@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from layoutmvs.geometry import bearing_grid, element_normal_map
+from layoutmvs.geometry import bearing_grid, element_hypothesis_map, element_normal_map
 from layoutmvs.geometry.checks import check_shape
 from layoutmvs.geometry.sweep import sweep_volume
 
@@ -315,13 +315,16 @@ def regress_distance(element_prob: torch.Tensor, hypotheses: torch.Tensor) -> to
 
     Args:
         element_prob: ``(B, E, D)`` curves (summing to 1 over ``D``).
-        hypotheses: ``(D,)`` or ``(B, D)`` distances (m).
+        hypotheses: ``(D,)``, ``(B, D)`` or per element ``(B, E, D)`` distances (m).
 
     Returns:
         ``(B, E)`` distances (m).
     """
     check_shape(element_prob, ["B", "E", "D"], "element_prob")
-    B, _, D = element_prob.shape
+    B, E, D = element_prob.shape
+    if hypotheses.dim() == 3:
+        check_shape(hypotheses, [B, E, D], "hypotheses")
+        return (element_prob * hypotheses.to(element_prob.dtype)).sum(-1)
     hyp = hypotheses if hypotheses.dim() == 2 else hypotheses[None].expand(B, D)
     check_shape(hyp, [B, D], "hypotheses")
     return (element_prob * hyp[:, None, :].to(element_prob.dtype)).sum(-1)
@@ -337,6 +340,10 @@ class LayoutMVS(nn.Module):
         regularizer_base: channels of the first U-Net level.
         num_hypotheses, d_min, d_max, spacing: the hypotheses (:func:`depth_hypotheses`).
         sweep: ``"layout"`` (layout homography, ours) or ``"sphere"`` (sphere sweep over ranges).
+        horizontal_d_max: with the layout sweep, an optional own range ``[d_min, horizontal_d_max]`` for
+            the horizontal elements (ceiling and floor, ``|n_z| > 0.9``), whose distances (the camera's
+            height above the floor and below the ceiling) are much smaller than a wall's: the same ``D``
+            hypotheses then sample them more finely. ``None``: one range for all.
         chunk_size: hypotheses warped at a time (bounds the memory of the warped volume).
         eps: ray/plane threshold of the warp.
     """
@@ -353,6 +360,7 @@ class LayoutMVS(nn.Module):
         sweep: str = "layout",
         chunk_size: int | None = 16,
         eps: float = 1e-6,
+        horizontal_d_max: float | None = None,
     ) -> None:
         super().__init__()
         if sweep not in SWEEPS:
@@ -360,6 +368,9 @@ class LayoutMVS(nn.Module):
         if int(num_hypotheses) % 4:
             raise ValueError(f"num_hypotheses: must be a multiple of 4 (the U-Net halves D twice): {num_hypotheses}")
         depth_hypotheses(d_min, d_max, num_hypotheses, spacing)  # validates
+        if horizontal_d_max is not None:
+            depth_hypotheses(d_min, horizontal_d_max, num_hypotheses, spacing)
+        self.horizontal_d_max = None if horizontal_d_max is None else float(horizontal_d_max)
         self.feature_net = feature_net
         self.feature_channels = int(getattr(feature_net, "out_channels", feature_channels))
         self.regularizer = CostRegularizer3D(self.feature_channels + 1, regularizer_base)
@@ -370,8 +381,19 @@ class LayoutMVS(nn.Module):
         self.eps = float(eps)
 
     def hypotheses(self, device: torch.device | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """The ``(D,)`` hypothesis distances (m)."""
+        """The ``(D,)`` hypothesis distances (m) (of the walls, with ``horizontal_d_max``)."""
         return depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
+
+    def element_hypotheses(self, element_normals: torch.Tensor) -> torch.Tensor:
+        """Per-element hypotheses ``(B, E, D)`` (m) for normals ``(B, E, 3)`` (see ``horizontal_d_max``)."""
+        dtype, device = element_normals.dtype, element_normals.device
+        B, E = element_normals.shape[:2]
+        walls = self.hypotheses(device, dtype)[None, None].expand(B, E, -1)
+        if self.horizontal_d_max is None:
+            return walls
+        flat = depth_hypotheses(self.d_min, self.horizontal_d_max, self.num_hypotheses, self.spacing, device, dtype)
+        horizontal = (element_normals[..., 2].abs() > 0.9)[..., None]
+        return torch.where(horizontal, flat[None, None].expand(B, E, -1), walls)
 
     def forward(
         self,
@@ -394,7 +416,8 @@ class LayoutMVS(nn.Module):
 
         Returns:
             dict: ``prob (B, D, h, w)``, ``element_prob (B, E, D)``, ``element_distance (B, E)`` (m),
-            ``element_weight (B, E)`` (summed confidence), ``hypotheses (D,)``, and with
+            ``element_weight (B, E)`` (summed confidence), ``hypotheses (D,)``, ``element_hypotheses
+            (B, E, D)``, ``pixel_hypotheses`` (``(B, D, h, w)``, or ``(1, D, 1, 1)`` when shared), and with
             ``sweep="sphere"`` also ``pixel_range (B, h, w)`` (m).
         """
         if features is None:
@@ -414,6 +437,16 @@ class LayoutMVS(nn.Module):
         E = element_normals.shape[1]
         dtype = features.dtype
         hyp = self.hypotheses(features.device, dtype)
+        per_element = self.sweep == "layout" and self.horizontal_d_max is not None
+        if per_element:
+            hyp_e = self.element_hypotheses(element_normals.to(dtype))  # (B, E, D)
+            pixel_hyp = element_hypothesis_map(hyp_e, element_index)  # (B, D, h, w), 0 off the layout
+            pixel_hyp = torch.where(element_index[:, None] >= 0, pixel_hyp, hyp[None, :, None, None])
+            sweep_d = pixel_hyp
+        else:
+            hyp_e = hyp[None, None].expand(B, E, -1)
+            pixel_hyp = hyp[None, :, None, None]
+            sweep_d = hyp[None].expand(B, -1)
         normals_map, _ = element_normal_map(element_normals.to(dtype), element_index)
         bearings = bearing_grid(h, w, device=features.device, dtype=dtype).expand(B, 3, h, w)
         ref = features[:, 0]
@@ -427,7 +460,7 @@ class LayoutMVS(nn.Module):
             src,
             bearings,
             normals,
-            hyp[None].expand(B, -1),
+            sweep_d,
             T_src_ref.to(dtype),
             chunk_size=self.chunk_size,
             reduce=reduce,
@@ -435,11 +468,12 @@ class LayoutMVS(nn.Module):
         )
         logits = self.regularizer(cost)  # (B, D, h, w)
         prob = torch.softmax(logits, dim=1)
-        out: dict[str, torch.Tensor] = {"prob": prob, "hypotheses": hyp}
+        out: dict[str, torch.Tensor] = {"prob": prob, "hypotheses": hyp, "element_hypotheses": hyp_e}
+        out["pixel_hypotheses"] = pixel_hyp
         if self.sweep == "layout":
             element_prob, weight = compress_elements(prob, element_index, E, confidence)
             out["element_prob"] = element_prob
-            out["element_distance"] = regress_distance(element_prob, hyp)
+            out["element_distance"] = regress_distance(element_prob, hyp_e)
             out["element_weight"] = weight
         else:
             pixel_range = (prob * hyp[None, :, None, None]).sum(1)  # (B, h, w)

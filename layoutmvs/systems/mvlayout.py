@@ -317,13 +317,17 @@ class MVLayoutSystem(pl.LightningModule):
         """Auxiliary dense loss: L1 of each layout pixel's expected plane distance ``sum_d Prob(p, d) d``.
 
         Only pixels that see their layout element count (true depth within 5 % of the true layout
-        range, so not furniture), with the element's true distance as the target.
+        range, so not furniture), with the element's true distance as the target (with the sphere
+        sweep, whose hypotheses are ranges: the true layout range).
         """
-        prob, hyp = out["prob"], out["hypotheses"]
-        pixel_d = (prob * hyp[None, :, None, None]).sum(1)  # (B, h, w)
-        target = element_hypothesis_map(el["distances"].nan_to_num(0.0)[..., None], el["index"])[:, 0]
+        prob = out["prob"]
+        pixel_d = (prob * out["pixel_hypotheses"]).sum(1)  # (B, h, w)
         depth = resize_range_nearest(batch["depth"][:, 0], h).to(pixel_d)
         lay = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pixel_d)
+        if self.mvs.sweep == "sphere":  # hypotheses are ranges: the target is the layout range
+            target = lay
+        else:
+            target = element_hypothesis_map(el["distances"].nan_to_num(0.0)[..., None], el["index"])[:, 0]
         sees = (depth > 0) & (lay > 0) & ((depth - lay).abs() <= 0.05 * lay)
         ok = (el["index"] >= 0) & (target > 0) & sees
         ok &= (batch["has_depth"] & batch["has_layout_depth"])[:, 0, None, None]

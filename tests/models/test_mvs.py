@@ -212,3 +212,23 @@ def test_layout_mvs_bad_input() -> None:
         net(images, T.repeat(1, 2, 1, 1), normals, torch.zeros(1, 8, 16, dtype=torch.long))
     with pytest.raises(ValueError, match="at least one source"):
         net(images[:, :1], T[:, :0], normals, torch.zeros(1, 8, 16, dtype=torch.long))
+
+
+def test_horizontal_elements_get_their_own_hypothesis_range() -> None:
+    net = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, d_min=0.5, d_max=8.0,
+                    horizontal_d_max=4.0)  # fmt: skip
+    normals = torch.tensor([[[0.0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 1, 0], [-1, 0, 0]]])
+    hyp = net.element_hypotheses(normals)
+    assert torch.allclose(hyp[0, 0], torch.linspace(0.5, 4.0, 8)) and torch.allclose(hyp[0, 1], hyp[0, 0])
+    assert torch.allclose(hyp[0, 2], torch.linspace(0.5, 8.0, 8)) and torch.allclose(hyp[0, 4], hyp[0, 2])
+    # eq. 4 with per-element hypotheses: a one-hot curve returns its element's own hypothesis.
+    curves = torch.zeros(1, 5, 8)
+    curves[0, :, 3] = 1.0
+    assert torch.allclose(regress_distance(curves, hyp)[0], torch.tensor([2.0, 2.0, 3.7142857, 3.7142857, 3.7142857]))
+    torch.manual_seed(0)
+    with torch.no_grad():
+        out = net.eval()(torch.rand(1, 2, 3, 32, 64), torch.eye(4).view(1, 1, 4, 4), normals,
+                         torch.randint(0, 5, (1, 8, 16)))  # fmt: skip
+    d = out["element_distance"][0]
+    assert (d[:2] <= 4.0).all() and (d[2:] > 0.5).all()
+    assert out["pixel_hypotheses"].shape == (1, 8, 8, 16)
