@@ -142,7 +142,7 @@ def plane_sweep_grids(
         valid = hits & (dist > 0)
     scale = scale.expand(B, dist.shape[1], H, W)
     R, t = T_src_ref[..., :3, :3], T_src_ref[..., :3, 3]
-    rotated = torch.einsum("bkij,bjhw->bkhwi", R, bearings)  # (B, K, H, W, 3)
+    rotated = torch.einsum("bkij,bjhw->bkhwi", R, bearings).contiguous()  # (B, K, H, W, 3), xyz innermost
     points = scale[:, None, :, :, :, None] * rotated[:, :, None] + t[:, :, None, None, None, :]
     grids = bearing_to_normalized(points)  # (B, K, D, H, W, 2)
     src_range = torch.linalg.vector_norm(points, dim=-1)

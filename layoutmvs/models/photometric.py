@@ -1,0 +1,600 @@
+r"""Training-free photometric layout MVS: the layout cost volume on image patches, no learned weights.
+
+The same layout cost volume as :class:`~layoutmvs.models.mvs.LayoutMVS` (every reference pixel of
+layout element ``j`` warped into the source panoramas by the homography of element ``j``'s plane at
+each hypothesis distance ``d``, :func:`~layoutmvs.geometry.sweep.layout_homography_grids`), but the
+similarity is a zero-normalised cross-correlation (NCC) of small grey-level patches
+(:func:`ncc_cost`) instead of a learned feature variance. So it runs on any real capture that has
+calibrated poses and 2D layouts, on a CPU.
+
+:func:`photometric_element_distances`:
+
+1. Images are converted to the element index map's size ``h x 2h`` (area averaging when shrinking)
+   and to grey levels (mean over the colour channels).
+2. Per pixel and hypothesis: ``cost = 1 - mean NCC`` over the source views that see the whole
+   ``window x window`` patch.
+3. Per pixel a weight ``w_p = pixel_weight x texture x purity x (count > 0)``: the texture weight
+   is 0 where the reference patch's standard deviation is below ``texture_threshold`` and ramps to
+   1 at twice the threshold; ``purity`` drops pixels whose patch straddles two elements (those
+   neighbours are warped by another plane). Per element a cost curve over the hypotheses is the
+   weighted mean of its pixels' costs (the paper's eq. 3 compression with the weights as ``c_p``).
+4. The distance is the curve's argmin with parabolic sub-bin refinement; the coarse pass runs on
+   slightly blurred images (``coarse_blur``), so that textures finer than the spacing of the
+   hypotheses (in pixels of disparity) do not alias the curve. A second pass on the sharp images,
+   with ``refine_hypotheses`` per-element hypotheses spanning +-1.5 coarse bins around the coarse
+   minimum, refines it (argmin + parabola again).
+5. An element is **measured** when its curve is trustworthy: enough weight (``min_pixels``),
+   contrast (``median - min >= min_contrast``), a unique minimum (no local minimum farther than 2
+   bins from the argmin, separated from it by a ridge, within ``uniqueness_margin x contrast`` of
+   the minimum), a minimum inside the range (not on its first or last bin), and -- with
+   ``consistency_tol`` -- a scale ``distance / unit_distance`` that agrees with the best-supported
+   scale of the other measured elements (:func:`consistent_elements`; catches walls the sources
+   do not see, occluded by furniture or by other walls). Other (valid) elements are **inferred**:
+   they keep the 2D layout's shape at the scale the measured ones give
+   (:func:`scale_inferred_elements`): real rooms have white walls.
+
+Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
+images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
+from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
+
+from .mvs import depth_hypotheses
+
+__all__ = [
+    "ncc_cost",
+    "box_filter",
+    "gaussian_blur",
+    "photometric_element_distances",
+    "scale_inferred_elements",
+    "consistent_elements",
+]
+
+_SPACINGS = ("linear", "inverse")
+
+
+def _pad_panorama(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Pad ``(N, C, h, w)`` by ``r``: circularly along the width, replicating along the height."""
+    if r > x.shape[-1]:
+        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {x.shape[-1]})")
+    x = torch.cat([x[..., -r:], x, x[..., :r]], dim=-1)
+    return F.pad(x, (0, 0, r, r), mode="replicate")
+
+
+def box_filter(x: torch.Tensor, window: int) -> torch.Tensor:
+    """Mean over ``window x window`` neighbourhoods of panorama maps ``(N, C, h, w)`` -> ``(N, C, h, w)``.
+
+    Circular padding along the width (the seam is no edge), replicate padding along the height.
+    """
+    check_shape(x, ["N", "C", "h", "w"], "x")
+    r = int(window) // 2
+    if r == 0:
+        return x
+    return F.avg_pool2d(_pad_panorama(x, r), int(window), stride=1)
+
+
+def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian blur of panorama maps ``(N, C, h, w)`` (``sigma`` in pixels; circular along the width)."""
+    check_shape(x, ["N", "C", "h", "w"], "x")
+    if sigma <= 0:
+        return x
+    r = max(1, int(math.ceil(3.0 * sigma)))
+    t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    N, C, h, w = x.shape
+    y = _pad_panorama(x.reshape(N * C, 1, h, w), r)
+    y = F.conv2d(y, k.reshape(1, 1, 1, -1))
+    y = F.conv2d(y, k.reshape(1, 1, -1, 1))
+    return y.reshape(N, C, h, w)
+
+
+def _patch_pure(index: torch.Tensor, window: int) -> torch.Tensor:
+    """``(B, h, w)`` bool: every pixel of the ``window x window`` patch has the centre's element index."""
+    r = int(window) // 2
+    if r == 0:
+        return torch.ones_like(index, dtype=torch.bool)
+    f = index.to(torch.float32)[:, None]  # small integers: exact
+    hi = F.max_pool2d(_pad_panorama(f, r), int(window), stride=1)
+    lo = -F.max_pool2d(_pad_panorama(-f, r), int(window), stride=1)
+    return (hi == lo)[:, 0]
+
+
+def _check_window(window: int) -> None:
+    if int(window) < 1 or int(window) % 2 == 0:
+        raise ValueError(f"window: expected a positive odd integer, got {window}")
+
+
+def _patch_stats(gray: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Patch mean and variance (clamped at 0) of ``(N, 1, h, w)`` maps."""
+    mean = box_filter(gray, window)
+    var = (box_filter(gray * gray, window) - mean * mean).clamp_min(0.0)
+    return mean, var
+
+
+def ncc_cost(
+    ref: torch.Tensor,
+    warped: torch.Tensor,
+    valid: torch.Tensor,
+    window: int = 5,
+    eps: float = 1e-4,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Patch NCC cost of a reference image against warped source views.
+
+    Both images are turned into grey levels (the mean over ``C``); for every pixel and hypothesis
+    the zero-normalised cross-correlation of the ``window x window`` patches (box filter, circular
+    along the width, replicate along the height) is
+
+    .. math:: \mathrm{NCC} = \frac{E[rs] - E[r]E[s]}{\sqrt{(\mathrm{var}\, r + \epsilon)(\mathrm{var}\, s + \epsilon)}}
+
+    (``eps`` damps low-contrast patches towards 0). A source counts for a pixel only where every
+    sample of its patch is valid.
+
+    Args:
+        ref: reference image ``(B, C, h, w)``.
+        warped: source views sampled at the reference pixels ``(B, K, C, d, h, w)``
+            (:func:`~layoutmvs.geometry.sweep.warp_volume`).
+        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        window: patch side (odd).
+        eps: variance regulariser (grey levels in ``[0, 1]``).
+
+    Returns:
+        ``(cost, count)``: ``cost (B, d, h, w)`` = 1 - mean NCC over the valid sources, in
+        ``[0, 2]``, 1 where no source is valid; ``count (B, d, h, w)`` the number of valid sources
+        (float, integer-valued).
+    """
+    check_shape(ref, ["B", "C", "h", "w"], "ref")
+    B, C, h, w = ref.shape
+    check_shape(warped, [B, "K", C, "d", h, w], "warped")
+    K, d = warped.shape[1], warped.shape[3]
+    check_shape(valid, [B, K, d, h, w], "valid")
+    _check_window(window)
+    r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
+    mr, vr = _patch_stats(r, window)
+    s = warped.mean(2).reshape(B * K * d, 1, h, w)
+    ms, vs = _patch_stats(s, window)
+    rs = box_filter(s * r.expand(B, K * d, h, w).reshape(B * K * d, 1, h, w), window)
+    shape = (B, K, d, h, w)
+    ms, vs, rs = ms.reshape(shape), vs.reshape(shape), rs.reshape(shape)
+    mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
+    ncc = ((rs - mr * ms) / torch.sqrt((vr + eps) * (vs + eps))).clamp(-1.0, 1.0)
+    if bool(valid.all()):
+        patch_ok = torch.ones(shape, dtype=torch.bool, device=ref.device)
+    else:  # every sample of the patch is valid
+        frac = box_filter(valid.to(ref.dtype).reshape(B * K * d, 1, h, w), window).reshape(shape)
+        patch_ok = frac > 1.0 - 0.5 / (window * window)
+    count = patch_ok.sum(1).to(ref.dtype)
+    total = torch.where(patch_ok, ncc, torch.zeros_like(ncc)).sum(1)
+    cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
+    return cost, count
+
+
+def _resize(x: torch.Tensor, h: int) -> torch.Tensor:
+    """``(N, C, H, 2H)`` -> ``(N, C, h, 2h)``: area averaging when shrinking, bilinear when enlarging."""
+    if x.shape[-2] == h:
+        return x
+    if x.shape[-2] > h:
+        return F.interpolate(x, size=(h, 2 * h), mode="area")
+    return F.interpolate(x, size=(h, 2 * h), mode="bilinear", align_corners=False)
+
+
+def _element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -> torch.Tensor:
+    """Sum ``values (B, D, h, w)`` over each element's pixels -> ``(B, E, D)`` (``index`` -1 pixels must be 0)."""
+    B, D = values.shape[:2]
+    flat = index.reshape(B, 1, -1).clamp_min(0).expand(B, D, -1)
+    out = values.new_zeros(B, D, num_elements)
+    out.scatter_add_(2, flat, values.reshape(B, D, -1))
+    return out.permute(0, 2, 1)
+
+
+def _element_curves(
+    ref: torch.Tensor,
+    src: torch.Tensor,
+    T_src_ref: torch.Tensor,
+    normals: torch.Tensor,
+    index: torch.Tensor,
+    hypotheses: torch.Tensor,
+    weight: torch.Tensor,
+    window: int,
+    chunk_size: int,
+    ncc_eps: float,
+    truncation: float | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weighted per-element cost sums over the hypotheses.
+
+    Args:
+        hypotheses: ``(B, D)`` shared or ``(B, E, D)`` per element.
+        weight: ``(B, h, w)`` pixel weights (0 outside any element).
+
+    Returns:
+        ``(num, den)``, each ``(B, E, D)``: sum of ``w_p cost_p`` and of ``w_p`` over the element's
+        pixels with at least one valid source.
+    """
+    E = normals.shape[1]
+    D = hypotheses.shape[-1]
+    nums, dens = [], []
+    for start in range(0, D, chunk_size):
+        hyp = hypotheses[..., start : start + chunk_size]
+        grids, valid = layout_homography_grids(normals, index, hyp, T_src_ref)
+        warped = warp_volume(src, grids, valid)
+        cost, count = ncc_cost(ref, warped, valid, window=window, eps=ncc_eps)
+        if truncation is not None:
+            cost = cost.clamp_max(truncation)
+        w = weight[:, None] * (count > 0).to(weight.dtype)
+        nums.append(_element_sum(w * cost, index, E))
+        dens.append(_element_sum(w, index, E))
+    return torch.cat(nums, -1), torch.cat(dens, -1)
+
+
+def _subbin(curve: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Argmin ``(…,)`` long and fractional index ``(…,)`` of curves ``(…, D)`` (parabola through 3 bins)."""
+    D = curve.shape[-1]
+    a = curve.argmin(-1)
+    if D < 3:
+        return a, a.to(curve.dtype)
+    inner = a.clamp(1, D - 2)
+    c0 = curve.gather(-1, inner[..., None])[..., 0]
+    cm = curve.gather(-1, (inner - 1)[..., None])[..., 0]
+    cp = curve.gather(-1, (inner + 1)[..., None])[..., 0]
+    den = cm - 2.0 * c0 + cp
+    delta = torch.where(den > 0, 0.5 * (cm - cp) / den.clamp_min(1e-12), torch.zeros_like(den)).clamp(-0.5, 0.5)
+    at_edge = (a == 0) | (a == D - 1)
+    frac = a.to(curve.dtype) + torch.where(at_edge, torch.zeros_like(delta), delta)
+    return a, frac
+
+
+def _index_value(hyps: torch.Tensor, frac: torch.Tensor, inverse: bool) -> torch.Tensor:
+    """Hypothesis value at a fractional index: ``hyps (…, D)``, ``frac (…)`` -> ``(…)``.
+
+    Linear interpolation between neighbouring bins, in ``1 / d`` when ``inverse`` (the domain where
+    such hypotheses are evenly spaced); ``frac`` is clamped to ``[0, D - 1]``.
+    """
+    D = hyps.shape[-1]
+    g = 1.0 / hyps if inverse else hyps
+    f = frac.clamp(0.0, D - 1.0)
+    i0 = f.floor().long().clamp(0, max(D - 2, 0))
+    t = (f - i0.to(f.dtype))[..., None]
+    g0 = g.gather(-1, i0[..., None])
+    g1 = g.gather(-1, (i0 + 1).clamp_max(D - 1)[..., None])
+    v = (g0 * (1.0 - t) + g1 * t)[..., 0]
+    return 1.0 / v if inverse else v
+
+
+def _curve_quality(
+    curve: torch.Tensor, margin: float, eps: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Contrast, uniqueness and the gap to the best competing minimum of curves ``(B, E, D)``.
+
+    A competing minimum is a local minimum more than 2 bins from the argmin that is separated from
+    it by a ridge (some bin between them above ``min + margin * contrast``).
+
+    Returns:
+        ``(argmin (B, E) long, contrast (B, E), unique (B, E) bool, gap (B, E) in [0, 1])``: ``gap``
+        is (best competing minimum - min) / contrast, clamped, 1 without a competitor.
+    """
+    D = curve.shape[-1]
+    a = curve.argmin(-1)
+    cmin = curve.min(-1).values
+    contrast = curve.median(-1).values - cmin
+    pad = torch.full_like(curve[..., :1], float("inf"))
+    left = torch.cat([pad, curve[..., :-1]], -1)
+    right = torch.cat([curve[..., 1:], pad], -1)
+    local_min = (curve <= left) & (curve <= right)
+    thr = (cmin + margin * contrast)[..., None]
+    above = (curve > thr).to(torch.int64)
+    csum = above.cumsum(-1)  # inclusive count of ridge bins up to i
+    i = torch.arange(D, device=curve.device)
+    ca = csum.gather(-1, a[..., None])  # (B, E, 1)
+    above_a = above.gather(-1, a[..., None])
+    # ridge bins strictly between i and a: for i > a, csum[i-1] - csum[a]; for i < a, csum[a-1] - csum[i]
+    prev = torch.cat([torch.zeros_like(csum[..., :1]), csum[..., :-1]], -1)  # csum[i - 1]
+    between_right = prev - ca
+    between_left = (ca - above_a) - csum
+    ridge = torch.where(i > a[..., None], between_right, between_left) > 0
+    far = (i - a[..., None]).abs() > 2
+    competitor = local_min & far & ridge
+    best = torch.where(competitor, curve, torch.full_like(curve, float("inf"))).min(-1).values
+    gap = ((best - cmin) / contrast.clamp_min(eps)).clamp(0.0, 1.0)
+    gap = torch.where(torch.isfinite(best), gap, torch.ones_like(gap))
+    unique = ~(competitor & (curve <= thr)).any(-1)
+    return a, contrast, unique, gap
+
+
+def _weighted_median(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Weighted median along the last axis ``(B, E)`` -> ``(B,)`` (NaN where all weights are 0).
+
+    Where the cumulative weight hits one half exactly between two values (e.g. two values of equal
+    weight), their mean is returned, so equal weights give the ordinary median.
+    """
+    w = torch.where(weights > 0, weights, torch.zeros_like(weights))
+    v = torch.where(w > 0, values, torch.full_like(values, float("inf")))
+    order = v.argsort(-1)
+    vs, ws = v.gather(-1, order), w.gather(-1, order)
+    total = ws.sum(-1, keepdim=True)
+    cw = ws.cumsum(-1) / total.clamp_min(torch.finfo(ws.dtype).tiny)
+    tol = 1e-6
+    E = values.shape[-1]
+    lo = (cw < 0.5 - tol).sum(-1, keepdim=True).clamp_max(E - 1)
+    hi = (cw <= 0.5 + tol).sum(-1, keepdim=True).clamp_max(E - 1)
+    hi = torch.where(ws.gather(-1, hi) > 0, hi, lo)  # never step onto a zero-weight (padding) entry
+    med = 0.5 * (vs.gather(-1, lo) + vs.gather(-1, hi))[..., 0]
+    return torch.where(total[..., 0] > 0, med, torch.full_like(med, float("nan")))
+
+
+def scale_inferred_elements(
+    distance: torch.Tensor,
+    measured: torch.Tensor,
+    confidence: torch.Tensor,
+    unit_distances: torch.Tensor,
+    element_valid: torch.Tensor,
+    fallback_camera_height: float = 1.6,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Give the inferred elements the 2D layout's shape at the measured elements' scale.
+
+    ``scale`` = weighted median over the measured elements of ``distance / unit_distance`` (weights
+    their confidence; equal weights where all measured confidences are 0); with no measured element
+    ``scale = fallback_camera_height`` (unit distances are at camera height 1). Inferred (valid, not
+    measured) elements get ``scale * unit_distance``, measured ones keep their distance, invalid
+    ones get NaN.
+
+    Args:
+        distance: ``(B, E)`` measured distances (m; anything where not measured).
+        measured: ``(B, E)`` bool.
+        confidence: ``(B, E)`` weights of the measured elements (>= 0).
+        unit_distances: ``(B, E)`` distances at camera height 1 (the 2D layout's shape).
+        element_valid: ``(B, E)`` bool.
+        fallback_camera_height: camera height (m) used without any measured element.
+
+    Returns:
+        ``(distance (B, E), scale (B,))``.
+    """
+    check_shape(distance, ["B", "E"], "distance")
+    B, E = distance.shape
+    for name, t in (
+        ("measured", measured),
+        ("confidence", confidence),
+        ("unit_distances", unit_distances),
+        ("element_valid", element_valid),
+    ):
+        check_shape(t, [B, E], name)
+    if not fallback_camera_height > 0:
+        raise ValueError(f"fallback_camera_height: must be positive, got {fallback_camera_height}")
+    valid = element_valid.bool()
+    meas = measured.bool() & valid & torch.isfinite(distance) & torch.isfinite(unit_distances) & (unit_distances > 0)
+    ratio = distance / torch.where(meas, unit_distances, torch.ones_like(unit_distances))
+    w = torch.where(meas, confidence.clamp_min(0.0), torch.zeros_like(confidence))
+    no_conf = (w.sum(-1, keepdim=True) <= 0) & meas.any(-1, keepdim=True)
+    w = torch.where(no_conf & meas, torch.ones_like(w), w)
+    scale = _weighted_median(ratio, w)
+    scale = torch.where(meas.any(-1), scale, torch.full_like(scale, float(fallback_camera_height)))
+    inferred = scale[:, None] * unit_distances
+    out = torch.where(meas, distance, inferred)
+    out = torch.where(valid, out, torch.full_like(out, float("nan")))
+    return out, scale
+
+
+def consistent_elements(
+    distance: torch.Tensor,
+    measured: torch.Tensor,
+    confidence: torch.Tensor,
+    unit_distances: torch.Tensor,
+    tol: float = 0.15,
+) -> torch.Tensor:
+    """The measured elements that agree with the best-supported scale of the 2D layout.
+
+    Every measured element ``i`` proposes the scale ``s_i = distance_i / unit_distance_i``; its
+    support is the confidence of the measured elements ``j`` with ``|s_j / s_i - 1| <= tol`` (ties
+    go to the more confident proposer). The elements that agree with the best proposal are
+    consistent; the others (an occluded wall, an aliased floor ...) contradict the layout's shape by
+    more than ``tol`` and should be inferred instead. With a single measured element it is consistent.
+
+    Args:
+        distance, measured, confidence, unit_distances: ``(B, E)``.
+        tol: relative tolerance on the scale.
+
+    Returns:
+        ``(B, E)`` bool, false wherever ``measured`` is.
+    """
+    check_shape(distance, ["B", "E"], "distance")
+    B, E = distance.shape
+    for name, t in (("measured", measured), ("confidence", confidence), ("unit_distances", unit_distances)):
+        check_shape(t, [B, E], name)
+    meas = measured.bool() & torch.isfinite(distance) & torch.isfinite(unit_distances) & (unit_distances > 0)
+    ratio = torch.where(meas, distance / torch.where(meas, unit_distances, torch.ones_like(unit_distances)), 1.0)
+    w = torch.where(meas, confidence.clamp_min(0.0), torch.zeros_like(confidence))
+    w = torch.where(meas & (w.sum(-1, keepdim=True) <= 0), torch.ones_like(w), w)
+    agree = ((ratio[:, None, :] / ratio[:, :, None] - 1.0).abs() <= tol) & meas[:, None, :] & meas[:, :, None]
+    support = (agree.to(w.dtype) * w[:, None, :]).sum(-1) + 1e-3 * w
+    support = torch.where(meas, support, torch.full_like(support, -1.0))
+    best = support.argmax(-1)
+    return agree.gather(1, best[:, None, None].expand(B, 1, E))[:, 0] & meas
+
+
+@torch.no_grad()
+def photometric_element_distances(
+    ref_image: torch.Tensor,
+    src_images: torch.Tensor,
+    T_src_ref: torch.Tensor,
+    element_normals: torch.Tensor,
+    element_index: torch.Tensor,
+    unit_distances: torch.Tensor,
+    element_valid: torch.Tensor,
+    pixel_weight: torch.Tensor | None = None,
+    d_min: float = 0.3,
+    d_max: float = 10.0,
+    num_hypotheses: int = 64,
+    spacing: str = "inverse",
+    refine_hypotheses: int = 16,
+    window: int = 5,
+    min_pixels: int = 20,
+    min_contrast: float = 0.15,
+    texture_threshold: float = 0.01,
+    fallback_camera_height: float = 1.6,
+    chunk_size: int = 8,
+    uniqueness_margin: float = 0.25,
+    coarse_blur: float = 1.0,
+    truncation: float | None = None,
+    consistency_tol: float | None = 0.15,
+    ncc_eps: float = 1e-4,
+    eps: float = 1e-6,
+) -> dict[str, torch.Tensor]:
+    """Per-element plane distances from photo-consistency alone (see the module docstring).
+
+    Args:
+        ref_image: reference panorama ``(B, 3, H, W)``, float in ``[0, 1]``.
+        src_images: source panoramas ``(B, K, 3, H, W)``.
+        T_src_ref: ``(B, K, 4, 4)`` reference-to-source transforms.
+        element_normals: ``(B, E, 3)`` unit normals (reference frame) of the layout elements
+            (:func:`~layoutmvs.layout.elements.batch_elements`).
+        element_index: ``(B, h, w)`` element of each pixel (-1 none), ``w = 2h``; the cost is
+            computed at this size (the images are resized to it).
+        unit_distances: ``(B, E)`` element distances at camera height 1 (the 2D layout's shape).
+        element_valid: ``(B, E)`` bool, false for padding elements.
+        pixel_weight: optional ``(B, h, w)`` weights in ``[0, 1]`` (e.g. the user semantic
+            confidence: 1 on ceiling, floor, wall); default 1.
+        d_min, d_max, num_hypotheses, spacing: the coarse hypotheses
+            (:func:`~layoutmvs.models.mvs.depth_hypotheses`, ``"linear"`` or ``"inverse"``).
+        refine_hypotheses: hypotheses per element of the second pass, spanning +-1.5 coarse bins
+            around the coarse minimum (0 or 1: no second pass).
+        window: NCC patch side (odd).
+        min_pixels: least total pixel weight of a measured element.
+        min_contrast: least ``median - min`` of a measured element's coarse curve (cost units, the
+            cost lies in ``[0, 2]``).
+        texture_threshold: reference patch standard deviation (grey levels in ``[0, 1]``) below
+            which a pixel has no weight; the weight ramps to 1 at twice this value.
+        fallback_camera_height: scale (m) when no element is measured.
+        chunk_size: hypotheses warped at a time (bounds memory).
+        uniqueness_margin: a competing local minimum within this fraction of the contrast above
+            the minimum makes the curve ambiguous.
+        coarse_blur: standard deviation (pixels of the element map) of the Gaussian blur of the
+            images in the coarse pass (0: none); the fine pass uses the sharp images.
+        truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
+        consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
+            than this fraction from the best-supported scale become inferred
+            (:func:`consistent_elements`; ``None``: off). Loosen it for 2D layouts that are
+            themselves unreliable.
+        ncc_eps: variance regulariser of :func:`ncc_cost`.
+        eps: small positive number (divisions).
+
+    Returns:
+        dict with ``distance (B, E)`` (m, NaN for invalid elements), ``measured (B, E)`` bool,
+        ``confidence (B, E)`` in ``[0, 1]`` (0 where not measured), ``cost (B, E, D)`` the coarse
+        curves (on the blurred images; 1 where an element has no weight), ``hypotheses (D,)``, ``scale (B,)`` (the
+        distance per unit distance of the inferred elements), ``weight (B, E)`` (each element's
+        pixel weight) and ``contrast (B, E)``. Not differentiable (runs under ``no_grad``).
+    """
+    check_shape(ref_image, ["B", 3, "H", "W"], "ref_image")
+    B, _, H, W = ref_image.shape
+    check_equirect_size(H, W, "ref_image")
+    if not torch.is_floating_point(ref_image):
+        raise TypeError(f"ref_image: expected a floating-point tensor, got {ref_image.dtype}")
+    check_shape(src_images, [B, "K", 3, H, W], "src_images")
+    K = src_images.shape[1]
+    if K < 1:
+        raise ValueError("src_images: need at least one source view (K >= 1)")
+    check_shape(T_src_ref, [B, K, 4, 4], "T_src_ref")
+    check_se3(T_src_ref, "T_src_ref")
+    check_shape(element_normals, [B, "E", 3], "element_normals")
+    check_unit(element_normals, "element_normals")
+    E = element_normals.shape[1]
+    check_shape(element_index, [B, "h", "w"], "element_index")
+    h, w = element_index.shape[1:]
+    check_equirect_size(h, w, "element_index")
+    if torch.is_floating_point(element_index) or element_index.dtype == torch.bool:
+        raise TypeError(f"element_index: expected an integer tensor, got {element_index.dtype}")
+    check_shape(unit_distances, [B, E], "unit_distances")
+    check_shape(element_valid, [B, E], "element_valid")
+    if pixel_weight is not None:
+        check_shape(pixel_weight, [B, h, w], "pixel_weight")
+    if spacing not in _SPACINGS:
+        raise ValueError(f"spacing: expected one of {_SPACINGS}, got {spacing!r}")
+    if int(num_hypotheses) < 3:
+        raise ValueError(f"num_hypotheses: need at least 3, got {num_hypotheses}")
+    if int(chunk_size) < 1:
+        raise ValueError(f"chunk_size: must be a positive integer, got {chunk_size}")
+    _check_window(window)
+    if int(window) > h:
+        raise ValueError(f"window: {window} exceeds the element map's height {h}")
+
+    dtype, device = ref_image.dtype, ref_image.device
+    chunk = int(chunk_size)
+    ref = _resize(ref_image, h)
+    src = _resize(src_images.to(dtype).reshape(B * K, 3, H, W), h).reshape(B, K, 3, h, w)
+    T = T_src_ref.to(dtype)
+    normals = element_normals.to(dtype)
+    index = element_index.long()
+    valid_e = element_valid.bool()
+
+    # pixel weights: user weight x texture x patch purity x belongs to a valid element
+    gray = ref.mean(1, keepdim=True)
+    _, var = _patch_stats(gray, window)
+    std = var.sqrt()[:, 0]
+    t = float(texture_threshold)
+    texture = ((std - t) / t).clamp(0.0, 1.0) if t > 0 else torch.ones_like(std)
+    pure = _patch_pure(index, window)
+    in_elem = (index >= 0) & valid_e.gather(1, index.clamp_min(0).reshape(B, -1)).reshape(B, h, w)
+    weight = texture * (pure & in_elem).to(dtype)
+    if pixel_weight is not None:
+        weight = weight * pixel_weight.to(dtype).clamp(0.0, 1.0)
+
+    # coarse pass: hypotheses shared by all elements
+    hyps = depth_hypotheses(d_min, d_max, int(num_hypotheses), spacing, device=device, dtype=dtype)
+    D = hyps.shape[0]
+    if coarse_blur > 0:
+        cref = gaussian_blur(ref, coarse_blur)
+        csrc = gaussian_blur(src.reshape(B * K, 3, h, w), coarse_blur).reshape(B, K, 3, h, w)
+    else:
+        cref, csrc = ref, src
+    num, den = _element_curves(
+        cref, csrc, T, normals, index, hyps.expand(B, D), weight, window, chunk, ncc_eps, truncation
+    )
+    curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
+    mass = den.mean(-1)
+    _, frac = _subbin(curve)
+    coarse = _index_value(hyps.expand(B, E, D), frac, spacing == "inverse")
+    distance = coarse
+
+    # fine pass: per-element hypotheses around the coarse minimum
+    R = int(refine_hypotheses)
+    if R >= 2:
+        inv = spacing == "inverse"
+        lo_d = _index_value(hyps.expand(B, E, D), frac - 1.5, inv)
+        hi_d = _index_value(hyps.expand(B, E, D), frac + 1.5, inv)
+        s = torch.linspace(0.0, 1.0, R, device=device, dtype=dtype)
+        fine_h = lo_d[..., None] + (hi_d - lo_d)[..., None] * s
+        fine_h = torch.where(valid_e[..., None], fine_h, torch.ones_like(fine_h))
+        fnum, fden = _element_curves(ref, src, T, normals, index, fine_h, weight, window, chunk, ncc_eps, truncation)
+        fcurve = torch.where(fden > 0, fnum / fden.clamp_min(eps), torch.ones_like(fnum))
+        _, ffrac = _subbin(fcurve)
+        fine = _index_value(fine_h, ffrac, False)
+        distance = torch.where(fden.sum(-1) > 0, fine, coarse)
+
+    amin, contrast, unique, gap = _curve_quality(curve, float(uniqueness_margin), eps)
+    inside = (amin > 0) & (amin < D - 1)  # a minimum on the range's edge may lie beyond it
+    measured = valid_e & (mass >= float(min_pixels)) & (contrast >= float(min_contrast)) & unique & inside
+    mc = max(float(min_contrast), eps)
+    confidence = (contrast / (contrast + mc)) * (mass / (mass + float(max(min_pixels, 1)))) * gap
+    confidence = torch.where(measured, confidence.clamp(0.0, 1.0), torch.zeros_like(confidence))
+    unit = unit_distances.to(dtype)
+    if consistency_tol is not None:
+        measured = measured & consistent_elements(distance, measured, confidence, unit, float(consistency_tol))
+        confidence = torch.where(measured, confidence, torch.zeros_like(confidence))
+    distance, scale = scale_inferred_elements(distance, measured, confidence, unit, valid_e, fallback_camera_height)
+    return {
+        "distance": distance,
+        "measured": measured,
+        "confidence": confidence,
+        "cost": curve,
+        "hypotheses": hyps,
+        "scale": scale,
+        "weight": mass,
+        "contrast": contrast,
+    }
