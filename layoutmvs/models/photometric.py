@@ -18,7 +18,10 @@ calibrated poses and 2D layouts, on a CPU.
    1 at twice the threshold; ``purity`` drops pixels whose patch straddles two elements (those
    neighbours are warped by another plane). Per element a cost curve over the hypotheses is the
    weighted mean of its pixels' costs (the paper's eq. 3 compression with the weights as ``c_p``).
-4. The distance is the curve's argmin with parabolic sub-bin refinement; the coarse pass runs on
+4. Coarse hypotheses: by default per element, ``unit_distance_j * s`` for log-spaced scales ``s``
+   (``scale_range``, camera heights), so every element gets the same fine relative step; or one
+   shared range ``[d_min, d_max]``. The distance is the curve's argmin with parabolic sub-bin
+   refinement; the coarse pass runs on
    slightly blurred images (``coarse_blur``), so that textures finer than the spacing of the
    hypotheses (in pixels of disparity) do not alias the curve. A second pass on the sharp images,
    with ``refine_hypotheses`` per-element hypotheses spanning +-1.5 coarse bins around the coarse
@@ -432,6 +435,7 @@ def photometric_element_distances(
     d_max: float = 10.0,
     num_hypotheses: int = 64,
     spacing: str = "inverse",
+    scale_range: tuple[float, float] | None = (0.5, 3.0),
     refine_hypotheses: int = 16,
     window: int = 5,
     min_pixels: int = 20,
@@ -461,7 +465,15 @@ def photometric_element_distances(
         pixel_weight: optional ``(B, h, w)`` weights in ``[0, 1]`` (e.g. the user semantic
             confidence: 1 on ceiling, floor, wall); default 1.
         d_min, d_max, num_hypotheses, spacing: the coarse hypotheses
-            (:func:`~layoutmvs.models.mvs.depth_hypotheses`, ``"linear"`` or ``"inverse"``).
+            (:func:`~layoutmvs.models.mvs.depth_hypotheses`, ``"linear"`` or ``"inverse"``), used
+            when ``scale_range`` is ``None``.
+        scale_range: ``(s_min, s_max)`` (m): the coarse hypotheses of element ``j`` are
+            ``unit_distance_j * s`` for ``num_hypotheses`` scales ``s`` spaced evenly in ``log s``
+            (camera heights; the 2D layout's shape centres each element's search, the curves
+            stay per element). Log spacing gives every element the same *relative* step (about
+            2.9 % for 64 hypotheses over ``(0.5, 3)``), far finer than one range shared by a
+            0.5 m ceiling and an 8 m wall; ``d_min``/``d_max``/``spacing`` are then unused.
+            ``None``: the shared ``[d_min, d_max]`` hypotheses.
         refine_hypotheses: hypotheses per element of the second pass, spanning +-1.5 coarse bins
             around the coarse minimum (0 or 1: no second pass).
         window: NCC patch side (odd).
@@ -487,7 +499,8 @@ def photometric_element_distances(
     Returns:
         dict with ``distance (B, E)`` (m, NaN for invalid elements), ``measured (B, E)`` bool,
         ``confidence (B, E)`` in ``[0, 1]`` (0 where not measured), ``cost (B, E, D)`` the coarse
-        curves (on the blurred images; 1 where an element has no weight), ``hypotheses (D,)``, ``scale (B,)`` (the
+        curves (on the blurred images; 1 where an element has no weight), ``hypotheses (D,)`` (the
+        shared distances, or the scales with ``scale_range``), ``element_hypotheses (B, E, D)``, ``scale (B,)`` (the
         distance per unit distance of the inferred elements), ``weight (B, E)`` (each element's
         pixel weight) and ``contrast (B, E)``. Not differentiable (runs under ``no_grad``).
     """
@@ -545,29 +558,38 @@ def photometric_element_distances(
     if pixel_weight is not None:
         weight = weight * pixel_weight.to(dtype).clamp(0.0, 1.0)
 
-    # coarse pass: hypotheses shared by all elements
-    hyps = depth_hypotheses(d_min, d_max, int(num_hypotheses), spacing, device=device, dtype=dtype)
+    # coarse pass: per-element hypotheses from the layout's shape, or hypotheses shared by all elements
+    if scale_range is not None:
+        s_lo, s_hi = (float(x) for x in scale_range)
+        if not 0 < s_lo < s_hi:
+            raise ValueError(f"scale_range: need 0 < s_min < s_max, got {scale_range}")
+        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(num_hypotheses), device=device, dtype=dtype)
+        unit_ok = torch.where(valid_e & (unit_distances > 0), unit_distances.to(dtype), torch.ones_like(hyps[:1]))
+        coarse_h = unit_ok[..., None] * hyps  # (B, E, D)
+        inverse = False
+    else:
+        hyps = depth_hypotheses(d_min, d_max, int(num_hypotheses), spacing, device=device, dtype=dtype)
+        coarse_h = hyps.expand(B, E, -1)
+        inverse = spacing == "inverse"
     D = hyps.shape[0]
     if coarse_blur > 0:
         cref = gaussian_blur(ref, coarse_blur)
         csrc = gaussian_blur(src.reshape(B * K, 3, h, w), coarse_blur).reshape(B, K, 3, h, w)
     else:
         cref, csrc = ref, src
-    num, den = _element_curves(
-        cref, csrc, T, normals, index, hyps.expand(B, D), weight, window, chunk, ncc_eps, truncation
-    )
+    coarse_arg = coarse_h if scale_range is not None else hyps.expand(B, D)
+    num, den = _element_curves(cref, csrc, T, normals, index, coarse_arg, weight, window, chunk, ncc_eps, truncation)
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
     mass = den.mean(-1)
     _, frac = _subbin(curve)
-    coarse = _index_value(hyps.expand(B, E, D), frac, spacing == "inverse")
+    coarse = _index_value(coarse_h, frac, inverse)
     distance = coarse
 
     # fine pass: per-element hypotheses around the coarse minimum
     R = int(refine_hypotheses)
     if R >= 2:
-        inv = spacing == "inverse"
-        lo_d = _index_value(hyps.expand(B, E, D), frac - 1.5, inv)
-        hi_d = _index_value(hyps.expand(B, E, D), frac + 1.5, inv)
+        lo_d = _index_value(coarse_h, frac - 1.5, inverse)
+        hi_d = _index_value(coarse_h, frac + 1.5, inverse)
         s = torch.linspace(0.0, 1.0, R, device=device, dtype=dtype)
         fine_h = lo_d[..., None] + (hi_d - lo_d)[..., None] * s
         fine_h = torch.where(valid_e[..., None], fine_h, torch.ones_like(fine_h))
@@ -594,6 +616,7 @@ def photometric_element_distances(
         "confidence": confidence,
         "cost": curve,
         "hypotheses": hyps,
+        "element_hypotheses": coarse_h,
         "scale": scale,
         "weight": mass,
         "contrast": contrast,
