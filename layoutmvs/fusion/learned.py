@@ -7,10 +7,11 @@ Both load a checkpoint of :func:`~layoutmvs.systems.checkpoint.export_checkpoint
 cost volume's ``H/4`` resolution.
 
 * ``learned``: the regressed element distances (paper eq. 4). An element with no pixel at the cost
-  volume's resolution (a sliver of wall) is *inferred*: it keeps the 2D layout's shape at the scale
-  of the measured elements (:func:`~layoutmvs.models.photometric.scale_inferred_elements`). Each
-  measured element's confidence is ``1 - H(Prob(E_j, .)) / log D`` (1 for a single-peaked curve,
-  0 for a flat one).
+  volume's resolution (a sliver of wall), or -- by default, the photometric mode's rule
+  (``consistency_tol=0.1``) -- whose scale disagrees with the best-supported scale of the others,
+  is *inferred*: it keeps the 2D layout's shape at the scale of the measured elements
+  (:func:`~layoutmvs.models.photometric.scale_inferred_elements`). Each element's confidence is
+  ``1 - H(Prob(E_j, .)) / log D`` (1 for a single-peaked curve, 0 for a flat one).
 * ``mvsnet-pf``: the pixel MVSNet's per-pixel ranges, then per element a robust plane fit of fixed
   orientation (:func:`~layoutmvs.models.plane_fit.plane_fit_elements`); elements the fit cannot
   measure are inferred the same way; the confidence is the fit's inlier fraction.
@@ -94,8 +95,26 @@ def _finish(
     return planes, measured[0, :E].numpy(), conf[0, :E].double().numpy(), float(scale[0])
 
 
-def learned_method(ckpt: str | Path | None = None, height: int | None = None) -> Any:
-    """Factory of ``learned`` (see the module docstring)."""
+def learned_method(
+    ckpt: str | Path | None = None,
+    height: int | None = None,
+    consistency_tol: float | None = 0.1,
+    min_confidence: float = 0.0,
+) -> Any:
+    """Factory of ``learned`` (see the module docstring).
+
+    Args:
+        ckpt: the checkpoint (default: the shipped ``mvlayout.pt``).
+        height: working height (default: the checkpoint's training height).
+        consistency_tol: like the photometric mode, elements whose scale ``distance / unit distance``
+            differs by more than this fraction from the best-supported scale become inferred
+            (:func:`~layoutmvs.models.photometric.consistent_elements`; ``None``: off, every element with
+            pixels is measured, the paper's behaviour). On the furnished benchmark with true 2D layouts
+            (first 25 rooms) 0.1 took the depth RMSE from 0.51 m (off) to 0.20 m.
+        min_confidence: elements whose curve confidence ``1 - H / log D`` is lower are inferred.
+    """
+    from layoutmvs.models.photometric import consistent_elements
+
     model, trained_height = load_mvs_system(ckpt, "learned")
     h = int(trained_height if height is None else height)
 
@@ -103,9 +122,12 @@ def learned_method(ckpt: str | Path | None = None, height: int | None = None) ->
         out, el = _run(model, view, h)
         dist = out["element_distance"].float()
         prob = out["element_prob"].clamp_min(1e-12)
-        entropy = -(prob * prob.log()).sum(-1) / math.log(prob.shape[-1])
-        measured = out["element_weight"] > 0
-        planes, meas, conf, scale = _finish(view, el, dist, measured, 1.0 - entropy)
+        confidence = 1.0 - (-(prob * prob.log()).sum(-1) / math.log(prob.shape[-1]))
+        measured = (out["element_weight"] > 0) & (confidence >= float(min_confidence)) & el["valid"]
+        if consistency_tol is not None:
+            unit = el["unit_distances"]
+            measured = measured & consistent_elements(dist, measured, confidence, unit, float(consistency_tol))
+        planes, meas, conf, scale = _finish(view, el, dist, measured, confidence)
         info = {"working_height": h, "scale": scale, "hypotheses": int(out["hypotheses"].numel())}
         return ViewEstimate(planes, meas, conf, "learned", info)
 

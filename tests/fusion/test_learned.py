@@ -85,3 +85,25 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path
     ckpt = _export(tmp_path / "layout.pt", "layout")
     with pytest.raises(ValueError, match="not a pixel MVSNet"):
         reconstruct_scene(scene, tmp_path / "o", method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt, progress=False)
+
+
+@pytest.mark.parametrize("method", ["learned", "mvsnet-pf"])
+def test_the_shipped_checkpoints_load_and_reconstruct(
+    method: str, scene_and_layouts: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from layoutmvs.fusion.learned import load_mvs_system
+
+    model, height = load_mvs_system(None, method)
+    assert height == 128 and model.checkpoint_meta.get("recipe", "").startswith("layoutmvs train experiment=")
+    scene, layouts = scene_and_layouts
+    out = tmp_path / "out"
+    reconstruct_scene(scene, out, method=method, layouts_dir=layouts, progress=False)
+    from layoutmvs.data.folder import read_scene
+
+    truth = read_scene(scene, load_images=False)
+    floor = truth.rooms[0].floor_z
+    for p in truth.panoramas:
+        rec = json.loads((out / f"{p.id}.json").read_text())
+        # A trained model on a textured room: the camera height within 0.5 m of the truth (untrained
+        # weights give the middle of the 0.3-5 m range, about 2.6 m).
+        assert abs(rec["camera_height"] - (p.T_world_cam[2, 3] - floor)) < 0.5
