@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -14,3 +18,29 @@ def dtype(request: pytest.FixtureRequest) -> torch.dtype:
 @pytest.fixture(autouse=True)
 def _seed() -> None:
     torch.manual_seed(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two training scenes (seed 0) and one validation scene (seed 9: the val split) at 64 x 128, 3 views each.
+
+    Shared read-only by the training tests (generated once per session).
+    """
+    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+
+    tiny = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
+    root = tmp_path_factory.mktemp("tiny")
+    generate_scenes(root / "a", 2, seed=0, config=tiny, progress=False)
+    generate_scenes(root / "b", 1, seed=9, config=tiny, progress=False)
+    return root
+
+
+@pytest.fixture()
+def restore_global_state() -> Iterator[None]:
+    """seed_everything / Trainer(deterministic=True) set process-wide state: put it back."""
+    env = dict(os.environ)
+    det = torch.are_deterministic_algorithms_enabled()
+    yield
+    torch.use_deterministic_algorithms(det)
+    os.environ.clear()
+    os.environ.update(env)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -13,10 +11,8 @@ import yaml
 
 from layoutmvs.cli.main import main
 from layoutmvs.cli.train import CONF_ENV, conf_dir
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
 from layoutmvs.systems.layout import LayoutSystem, load_from_run
 
-TINY = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
 SMALL = [
     "data.height=64",
     "data.num_workers=0",
@@ -31,24 +27,13 @@ SMALL = [
 DIRPATH_CHANGED = "ignore:The dirpath has changed from:UserWarning"
 
 
-@pytest.fixture(scope="module")
-def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two training scenes (seed 0) and one validation scene (seed 9: the val split) at 64 x 128."""
-    root = tmp_path_factory.mktemp("tiny")
-    generate_scenes(root / "a", 2, seed=0, config=TINY, progress=False)
-    generate_scenes(root / "b", 1, seed=9, config=TINY, progress=False)
-    return root
+pytestmark = pytest.mark.usefixtures("restore_global_state")
 
 
-@pytest.fixture(autouse=True)
-def _restore_global_state() -> Iterator[None]:
-    """seed_everything / Trainer(deterministic=True) set process-wide state: put it back."""
-    env = dict(os.environ)
-    det = torch.are_deterministic_algorithms_enabled()
-    yield
-    torch.use_deterministic_algorithms(det)
-    os.environ.clear()
-    os.environ.update(env)
+@pytest.fixture()
+def data_root(tiny_data_root: Path) -> Path:
+    """The session's tiny training data (tests/conftest.py)."""
+    return tiny_data_root
 
 
 def _train(*args: str) -> int:

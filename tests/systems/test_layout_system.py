@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +15,7 @@ from omegaconf import DictConfig
 from layoutmvs.cli.train import conf_dir, train
 from layoutmvs.data.multiview import MultiViewDataset, collate_multiview, split_of
 from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene, generate_scenes
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.layout_net import LayoutNet
 from layoutmvs.models.scale_head import ScaleHead
@@ -26,7 +24,6 @@ from layoutmvs.systems.layout import LayoutSystem, reference_layouts
 CONF = conf_dir()
 # The layout module's experiments (the MVS ones are tested in test_mvlayout_system.py).
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("layout*.yaml"))
-TINY = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
 # A small, fast model and loader for every run here.
 SMALL = [
     "data.height=64",
@@ -38,29 +35,15 @@ SMALL = [
 ]
 
 
-def _tiny_dataset(root: Path) -> Path:
-    """Two training scenes (seed 0) and one validation scene (seed 9) at 64 x 128, 3 views each."""
-    generate_scenes(root / "a", 2, seed=0, config=TINY, progress=False)
-    generate_scenes(root / "b", 1, seed=9, config=TINY, progress=False)
+pytestmark = pytest.mark.usefixtures("restore_global_state")
+
+
+@pytest.fixture()
+def data_root(tiny_data_root: Path) -> Path:
+    """The session's tiny data (tests/conftest.py): scene seeds 0 and 9 fall in the train and val splits."""
     splits = {split_of(Scene("x", [], metadata={"seed": s})) for s in (0, 9)}
     assert splits == {"train", "val"}
-    return root
-
-
-@pytest.fixture(scope="module")
-def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _tiny_dataset(tmp_path_factory.mktemp("tiny"))
-
-
-@pytest.fixture(autouse=True)
-def _restore_global_state() -> Iterator[None]:
-    """seed_everything / Trainer(deterministic=True) set process-wide state: put it back."""
-    env = dict(os.environ)
-    det = torch.are_deterministic_algorithms_enabled()
-    yield
-    torch.use_deterministic_algorithms(det)
-    os.environ.clear()
-    os.environ.update(env)
+    return tiny_data_root
 
 
 def _compose(experiment: str, root: Path, out: Path, *extra: str) -> DictConfig:

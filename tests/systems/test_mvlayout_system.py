@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -14,13 +12,11 @@ from omegaconf import DictConfig
 
 from layoutmvs.cli.train import conf_dir, train
 from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
 from layoutmvs.systems.mvlayout import MVLayoutSystem
 
 CONF = conf_dir()
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("mv*.yaml"))
-TINY = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
 SMALL = [
     "data.height=64",
     "data.num_workers=0",
@@ -30,23 +26,13 @@ SMALL = [
 ]
 
 
-@pytest.fixture(scope="module")
-def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two training scenes (seed 0) and one validation scene (seed 9) at 64 x 128, 3 views each."""
-    root = tmp_path_factory.mktemp("tiny_mvs")
-    generate_scenes(root / "a", 2, seed=0, config=TINY, progress=False)
-    generate_scenes(root / "b", 1, seed=9, config=TINY, progress=False)
-    return root
+pytestmark = pytest.mark.usefixtures("restore_global_state")
 
 
-@pytest.fixture(autouse=True)
-def _restore_global_state() -> Iterator[None]:
-    env = dict(os.environ)
-    det = torch.are_deterministic_algorithms_enabled()
-    yield
-    torch.use_deterministic_algorithms(det)
-    os.environ.clear()
-    os.environ.update(env)
+@pytest.fixture()
+def data_root(tiny_data_root: Path) -> Path:
+    """The session's tiny training data (tests/conftest.py)."""
+    return tiny_data_root
 
 
 def _compose(experiment: str, root: Path, out: Path, *extra: str) -> DictConfig:
