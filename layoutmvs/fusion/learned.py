@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from .reconstruct import ViewEstimate, ViewInput
 
@@ -52,17 +51,9 @@ def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:
     return model, height
 
 
-def _resize(x: torch.Tensor, height: int) -> torch.Tensor:
-    """``(N, 3, H, 2H)`` -> ``(N, 3, height, 2 height)`` (area when shrinking, bilinear when enlarging)."""
-    if x.shape[-2] == height:
-        return x
-    if x.shape[-2] > height:
-        return F.interpolate(x, size=(height, 2 * height), mode="area")
-    return F.interpolate(x, size=(height, 2 * height), mode="bilinear", align_corners=False)
-
-
 def _run(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     from layoutmvs.models.confidence import labels_to_resolution
+    from layoutmvs.models.photometric import resize_panorama
 
     if height % 32:
         raise ValueError(f"height: the working height must be a multiple of 32, got {height}")
@@ -70,7 +61,7 @@ def _run(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.Tens
     if not bool(el["valid"].any()):
         raise ValueError(f"panorama {view.pano_id!r}: its 2D layout cannot be lifted to a room")
     images = torch.cat([view.image[None], view.sources], dim=0).float()
-    images = _resize(images, height)[None]  # (1, V, 3, h, 2h)
+    images = resize_panorama(images, height)[None]  # (1, V, 3, h, 2h)
     labels = None
     if view.semantic is not None:
         labels = labels_to_resolution(view.semantic[None].long(), height // 4)

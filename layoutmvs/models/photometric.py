@@ -53,6 +53,7 @@ from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 from .mvs import depth_hypotheses
 
 __all__ = [
+    "resize_panorama",
     "ncc_cost",
     "box_filter",
     "gaussian_blur",
@@ -180,7 +181,7 @@ def ncc_cost(
     return cost, count
 
 
-def _resize(x: torch.Tensor, h: int) -> torch.Tensor:
+def resize_panorama(x: torch.Tensor, h: int) -> torch.Tensor:
     """``(N, C, H, 2H)`` -> ``(N, C, h, 2h)``: area averaging when shrinking, bilinear when enlarging."""
     if x.shape[-2] == h:
         return x
@@ -539,8 +540,8 @@ def photometric_element_distances(
 
     dtype, device = ref_image.dtype, ref_image.device
     chunk = int(chunk_size)
-    ref = _resize(ref_image, h)
-    src = _resize(src_images.to(dtype).reshape(B * K, 3, H, W), h).reshape(B, K, 3, h, w)
+    ref = resize_panorama(ref_image, h)
+    src = resize_panorama(src_images.to(dtype).reshape(B * K, 3, H, W), h).reshape(B, K, 3, h, w)
     T = T_src_ref.to(dtype)
     normals = element_normals.to(dtype)
     index = element_index.long()

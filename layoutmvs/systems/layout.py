@@ -60,7 +60,7 @@ from layoutmvs.layout.postprocess import postprocess
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.losses import layout_loss, scale_loss
 
-__all__ = ["LayoutSystem", "reference_layouts", "load_from_run"]
+__all__ = ["LayoutSystem", "layout_targets", "reference_layouts", "load_from_run"]
 
 OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
 SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
@@ -98,6 +98,34 @@ def reference_layouts(batch: dict[str, Any]) -> list[Layout2D | None]:
         except ValueError:
             out.append(None)
     return out
+
+
+def layout_targets(
+    layouts: list[Layout2D | None], width: int, device: torch.device | str | None = None
+) -> dict[str, torch.Tensor]:
+    """Loss targets of eq. (1) at ``width`` network columns for ``B`` reference layouts.
+
+    Returns:
+        ``boundary (B, 2, width)`` rad, ``corner (B, 1, width)`` in ``[0, 1]`` and ``mask (B, width)`` bool
+        (all False for a sample without a layout, or whose layout cannot be lifted), on ``device``.
+    """
+    B = len(layouts)
+    boundary = np.zeros((B, 2, width), np.float32)
+    corner = np.zeros((B, 1, width), np.float32)
+    mask = np.zeros((B, width), bool)
+    for b, lay in enumerate(layouts):
+        if lay is None:
+            continue
+        try:
+            boundary[b], corner[b, 0] = horizonnet_targets(lay, width=width)
+        except ValueError:
+            continue  # not liftable (e.g. a corrupt layout): the sample does not count
+        mask[b] = True
+    return {
+        "boundary": torch.from_numpy(boundary).to(device),
+        "corner": torch.from_numpy(corner).to(device),
+        "mask": torch.from_numpy(mask).to(device),
+    }
 
 
 class LayoutSystem(pl.LightningModule):
@@ -172,23 +200,7 @@ class LayoutSystem(pl.LightningModule):
             ``boundary (B, 2, width)`` rad, ``corner (B, 1, width)`` in ``[0, 1]`` and ``mask (B, width)`` bool
             (all False for a sample without a layout, or whose layout cannot be lifted), on ``self.device``.
         """
-        B = len(layouts)
-        boundary = np.zeros((B, 2, width), np.float32)
-        corner = np.zeros((B, 1, width), np.float32)
-        mask = np.zeros((B, width), bool)
-        for b, lay in enumerate(layouts):
-            if lay is None:
-                continue
-            try:
-                boundary[b], corner[b, 0] = horizonnet_targets(lay, width=width)
-            except ValueError:
-                continue  # not liftable (e.g. a corrupt layout): the sample does not count
-            mask[b] = True
-        return {
-            "boundary": torch.from_numpy(boundary).to(self.device),
-            "corner": torch.from_numpy(corner).to(self.device),
-            "mask": torch.from_numpy(mask).to(self.device),
-        }
+        return layout_targets(layouts, width, self.device)
 
     @staticmethod
     def room_heights(batch: dict[str, Any]) -> torch.Tensor:

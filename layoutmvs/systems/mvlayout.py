@@ -39,7 +39,6 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytorch_lightning as pl
 import torch
 import torch.nn.functional as F
@@ -49,11 +48,10 @@ from layoutmvs.geometry import element_hypothesis_map
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
-from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.confidence import SEMANTIC_MODES, labels_to_resolution, semantic_confidence
 from layoutmvs.models.losses import layout_loss
 
-from .layout import reference_layouts
+from .layout import layout_targets, reference_layouts
 
 __all__ = ["MVLayoutSystem", "resize_range_nearest"]
 
@@ -257,24 +255,7 @@ class MVLayoutSystem(pl.LightningModule):
         return el, layouts
 
     def _layout_loss(self, out: dict[str, torch.Tensor], layouts: list[Layout2D | None]) -> torch.Tensor:
-        width = out["boundary"].shape[-1]
-        B = len(layouts)
-        boundary = np.zeros((B, 2, width), np.float32)
-        corner = np.zeros((B, 1, width), np.float32)
-        mask = np.zeros((B, width), bool)
-        for b, lay in enumerate(layouts):
-            if lay is None:
-                continue
-            try:
-                boundary[b], corner[b, 0] = horizonnet_targets(lay, width=width)
-            except ValueError:
-                continue
-            mask[b] = True
-        target = {
-            "boundary": torch.from_numpy(boundary).to(self.device),
-            "corner": torch.from_numpy(corner).to(self.device),
-            "mask": torch.from_numpy(mask).to(self.device),
-        }
+        target = layout_targets(layouts, out["boundary"].shape[-1], self.device)
         return layout_loss(out, target, corner_weight=self.corner_weight)["loss"]
 
     def _shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict]:
