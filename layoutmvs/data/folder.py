@@ -78,6 +78,7 @@ __all__ = [
     "read_scene",
     "write_scene",
     "load_panorama",
+    "replace_folder",
     "validate_scene",
     "SCENE_VERSION",
     "MAP_KINDS",
@@ -667,14 +668,26 @@ def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path
                 raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
             if not _replaceable(path):
                 raise FileExistsError(f"{path}: exists and is not a scene folder; refusing to replace it")
-            old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:12]}"
-            os.replace(path, old)
-            try:
-                os.replace(tmp, path)
-            except BaseException:
-                os.replace(old, path)
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        replace_folder(tmp, path)
     return path
+
+
+def replace_folder(tmp: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
+    """Rename the finished folder ``tmp`` to ``path``, swapping out an existing ``path`` atomically.
+
+    An existing ``path`` is first renamed aside, ``tmp`` takes its place and only then is the old one
+    deleted; if the second rename fails the old folder is put back. Callers check that ``path`` may
+    be replaced.
+    """
+    tmp, path = Path(tmp), Path(path)
+    if not path.exists():
+        os.replace(tmp, path)
+        return
+    old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    os.replace(path, old)
+    try:
+        os.replace(tmp, path)
+    except BaseException:
+        os.replace(old, path)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
