@@ -11,7 +11,7 @@ import json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from layoutmvs.eval.demo import DEMO_METHODS
+    from layoutmvs.eval.demo import DEMO_METHODS, FUSED_METHODS
 
     p = sub.add_parser("demo", help="synthetic rooms -> every method -> metrics table and a picture")
     p.add_argument("--out", default="outputs/demo", help="output folder (default: outputs/demo)")
@@ -23,6 +23,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layouts", choices=["predicted", "true"], default="predicted", help="2D layouts to use")
     p.add_argument("--sources", type=int, default=3, help="source views per reference")
     p.add_argument("--workers", type=int, default=1, help="generator processes")
+    p.add_argument(
+        "--fuse",
+        nargs="*",
+        default=list(FUSED_METHODS),
+        metavar="METHOD",
+        help="methods whose reconstructions are also fused into one scene per room (`<method>+fusion` rows; "
+        "`--fuse` alone: none)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-progress", action="store_true")
@@ -45,6 +53,7 @@ def _run(args: argparse.Namespace) -> int:
         workers=args.workers,
         overwrite=args.overwrite,
         progress=not args.no_progress,
+        fuse=args.fuse,
     )
     print(result["table"])
     print(json.dumps({"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}))

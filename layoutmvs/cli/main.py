@@ -18,6 +18,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.train",
     "layoutmvs.cli.evaluate_layout",
     "layoutmvs.cli.reconstruct",
+    "layoutmvs.cli.fuse",
     "layoutmvs.cli.evaluate",
     "layoutmvs.cli.demo",
 ]

@@ -9,7 +9,12 @@ the panoramas per method and writes
 * ``OUT/metrics.json``: the pooled results, the settings and the timings;
 * ``OUT/reconstruction.png``: a top view of the first scene: the true room (black) and each method's
   per-view floor polygons (one colour per method), with the cameras;
-* ``OUT/scenes/``: the generated scenes; ``OUT/pred/<method>/<scene>/``: every reconstruction.
+* ``OUT/scenes/``: the generated scenes; ``OUT/pred/<method>/<scene>/``: every reconstruction;
+* ``OUT/fused/<method>/<scene>/``: the fused reconstructions (:mod:`layoutmvs.fusion.fuse`) of the
+  methods in ``fuse``, scored as ``<method>+fusion`` rows (with the fused rooms' 2D IoU).
+
+:func:`fuse_benchmark` fuses the reconstructions of an existing ``OUT`` again with other fusion
+settings (``layoutmvs fuse --bench OUT``), without reconstructing anything.
 
 2D layouts: ``layouts="predicted"`` (the shipped layout network on every panorama: the full pipeline)
 or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale part).
@@ -26,9 +31,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["compare_methods", "DEMO_METHODS", "draw_top_view"]
+__all__ = ["compare_methods", "fuse_benchmark", "DEMO_METHODS", "FUSED_METHODS", "draw_top_view"]
 
 DEMO_METHODS = ("mono", "mono-sp", "mvsnet-pf", "photometric", "learned")
+#: Methods whose reconstructions the demo also fuses (``<method>+fusion`` rows).
+FUSED_METHODS = ("mono-sp", "mvsnet-pf", "photometric", "learned")
 _COLOURS = {
     "mono": (230, 159, 0),
     "mono-sp": (86, 180, 233),
@@ -94,6 +101,8 @@ def compare_methods(
     overwrite: bool = False,
     progress: bool = True,
     method_options: dict[str, dict[str, Any]] | None = None,
+    fuse: Sequence[str] = FUSED_METHODS,
+    fuse_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Generate, reconstruct with every method, evaluate, tabulate (see the module docstring).
 
@@ -111,6 +120,8 @@ def compare_methods(
         overwrite: replace an existing ``out_dir``.
         progress: progress bars.
         method_options: per-method options for :func:`~layoutmvs.fusion.reconstruct.make_method`.
+        fuse: methods (among ``methods``; others are skipped) whose reconstructions are also fused.
+        fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
 
     Returns:
         the content of ``metrics.json`` (with ``table`` the markdown table).
@@ -159,8 +170,12 @@ def compare_methods(
             pooled.append(merge_results(per_scene, method=method))
             if progress:
                 print(f"[demo] {method}: {len(scenes)} scenes in {timings[method]:.1f} s", flush=True)
+        fused = _fuse_all(work, [s.name for s in scenes], [m for m in methods if m in fuse], "fused", fuse_options)
+        pooled += fused
         views_total = pooled[0]["count"]
         table = summarise(pooled) + "\n\nMedians:\n\n" + summarise(pooled, stat="median")
+        if fused:
+            table += "\nFused rooms (one polygon per room, against the true room):\n\n" + _room_lines(fused) + "\n"
         result = {
             "settings": {
                 "rooms": rooms,
@@ -171,12 +186,14 @@ def compare_methods(
                 "layouts": layouts,
                 "sources": sources,
                 "methods": list(methods),
+                "fuse": [m for m in methods if m in fuse],
+                "fuse_options": dict(fuse_options or {}),
             },
             "panoramas": views_total,
             "generate_s": round(t_gen, 2),
             "reconstruct_s": {m: round(t, 2) for m, t in timings.items()},
             "s_per_view": {m: round(t / max(views_total, 1), 3) for m, t in timings.items()},
-            "results": {r["method"]: {"mean": r["mean"], "median": r["median"], "count": r["count"]} for r in pooled},
+            "results": {r["method"]: _brief(r) for r in pooled},
             "table": table,
         }
         (work / "table.md").write_text(table + "\n")
@@ -188,4 +205,90 @@ def compare_methods(
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
+    return result
+
+
+def _brief(r: dict[str, Any]) -> dict[str, Any]:
+    out = {"mean": r["mean"], "median": r["median"], "count": r["count"]}
+    if "room_mean" in r:
+        out["room_mean"] = r["room_mean"]
+    return out
+
+
+def _room_lines(fused: Sequence[dict[str, Any]]) -> str:
+    return "\n".join(
+        f"- {r['method']}: fused rooms' 2D IoU {r['room_mean']['iou_2d']:.3f}, 3D IoU {r['room_mean']['iou_3d']:.3f}"
+        for r in fused
+    )
+
+
+def _fuse_all(
+    root: Path, scene_names: Sequence[str], methods: Sequence[str], tag: str, fuse_options: dict[str, Any] | None
+) -> list[dict[str, Any]]:
+    """Fuse ``root/pred/<method>/<scene>`` into ``root/<tag>/<method>/<scene>``, evaluate, pool per method."""
+    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results
+    from layoutmvs.fusion.fuse import fuse_reconstruction
+
+    pooled = []
+    for method in methods:
+        per_scene = []
+        for name in scene_names:
+            out = root / tag / method / name
+            fuse_reconstruction(root / "pred" / method / name, out, overwrite=True, **(fuse_options or {}))
+            per_scene.append(evaluate_reconstruction(out, root / "scenes" / name))
+        pooled.append(merge_results(per_scene, method=f"{method}+fusion"))
+    return pooled
+
+
+def fuse_benchmark(
+    bench_dir: str | Path,
+    methods: Sequence[str] | None = None,
+    tag: str = "fused",
+    **fuse_options: Any,
+) -> dict[str, Any]:
+    """Fuse an existing :func:`compare_methods` output again (other settings), evaluate, tabulate.
+
+    Args:
+        bench_dir: a :func:`compare_methods` output folder (``scenes/``, ``pred/<method>/<scene>/``).
+        methods: methods to fuse (default: every method under ``pred/``).
+        tag: the fused reconstructions go to ``bench_dir/<tag>/<method>/<scene>`` (replaced), the
+            results to ``bench_dir/<tag>.json`` and ``bench_dir/<tag>.md``.
+        fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
+
+    Returns:
+        ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
+    """
+    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+
+    root = Path(bench_dir)
+    if not (root / "scenes").is_dir() or not (root / "pred").is_dir():
+        raise FileNotFoundError(f"bench_dir {str(root)!r}: expected a `layoutmvs demo` output (scenes/ and pred/)")
+    if not tag or tag in ("scenes", "pred") or "/" in tag or tag.startswith("."):
+        raise ValueError(f"tag: {tag!r} is not a usable folder name (nor 'scenes' / 'pred')")
+    have = sorted(p.name for p in (root / "pred").iterdir() if p.is_dir())
+    methods = list(methods) if methods else have
+    missing = [m for m in methods if m not in have]
+    if missing:
+        raise ValueError(f"methods: {missing} have no reconstructions under {root / 'pred'} (there: {have})")
+    scene_names = sorted(p.name for p in (root / "scenes").iterdir() if (p / "scene.json").is_file())
+    base = []
+    for method in methods:
+        base.append(
+            merge_results(
+                [evaluate_reconstruction(root / "pred" / method / n, root / "scenes" / n) for n in scene_names],
+                method=method,
+            )
+        )
+    fused = _fuse_all(root, scene_names, methods, tag, fuse_options)
+    rows = [r for pair in zip(base, fused, strict=True) for r in pair]
+    table = summarise(rows) + "\nMedians:\n\n" + summarise(rows, stat="median")
+    table += "\nFused rooms (one polygon per room, against the true room):\n\n" + _room_lines(fused) + "\n"
+    result = {
+        "settings": {"bench_dir": str(root), "methods": methods, "tag": tag, "fuse_options": fuse_options},
+        "scenes": len(scene_names),
+        "results": {r["method"]: _brief(r) for r in rows},
+        "table": table,
+    }
+    (root / f"{tag}.md").write_text(table)
+    (root / f"{tag}.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
     return result

@@ -14,6 +14,10 @@ Per panorama of the scene (every panorama must have a room and a prediction):
 * ``iou_2d`` / ``iou_3d``: the predicted world floor polygon (and ``floor_z`` / ``ceiling_z``) against
   the room's; a prediction whose polygon is not simple scores 0 (``invalid_polygon`` true).
 
+When the prediction folder is a fused reconstruction (:mod:`layoutmvs.fusion.fuse`, with
+``scene_layout.json``), ``rooms`` scores the fused scene: per true room the best 2D / 3D IoU over the
+fused rooms (0 when none overlaps), and ``room_mean`` their means.
+
 ``mean`` and ``median`` are over the panoramas with a value. :func:`merge_results` pools the
 panoramas of several scenes (one method); :func:`summarise` makes a markdown table of methods.
 """
@@ -35,7 +39,7 @@ from layoutmvs.data.jsonfile import read_json_file
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.layout.room_layout import room_layout_range
 
-__all__ = ["METRICS", "evaluate_reconstruction", "merge_results", "summarise"]
+__all__ = ["METRICS", "evaluate_reconstruction", "evaluate_scene_layout", "merge_results", "summarise"]
 
 #: Per-panorama metrics, in table order (``delta1`` is not in the paper's table).
 METRICS = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d", "delta1")
@@ -177,7 +181,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
                 continue  # no covisible pixel with both predictions
         row["coherency"] = statistics.fmean(vals) if vals else None
     mean, median = _stats(rows)
-    return {
+    out: dict[str, Any] = {
         "scene": str(root),
         "scene_name": scene.name,
         "pred_dir": str(pred),
@@ -187,6 +191,41 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         "mean": mean,
         "median": median,
     }
+    if (pred / "scene_layout.json").is_file():
+        fused = read_json_file(pred / "scene_layout.json", "fused scene layout", dict)
+        out["rooms"] = evaluate_scene_layout(fused, scene)
+        out["room_mean"] = _room_mean(out["rooms"])
+    return out
+
+
+def evaluate_scene_layout(scene_layout: Mapping[str, Any], scene: Any) -> list[dict[str, Any]]:
+    """Per true room of ``scene``: the best 2D and 3D IoU over the fused rooms of ``scene_layout``.
+
+    Returns:
+        ``[{"room", "iou_2d", "iou_3d", "fused_room"}]`` (``fused_room`` ``None`` and IoUs 0 when no fused
+        room overlaps it).
+    """
+    rooms = scene_layout.get("rooms")
+    if not isinstance(rooms, list):
+        raise ValueError("fused scene layout: expected a 'rooms' list")
+    out = []
+    for room in scene.rooms:
+        best: dict[str, Any] = {"room": room.id, "iou_2d": 0.0, "iou_3d": 0.0, "fused_room": None}
+        for fr in rooms:
+            try:
+                poly = np.asarray(fr["floor_polygon"], dtype=np.float64)
+                i2 = iou_2d(poly, room.floor_polygon)
+                i3 = iou_3d(poly, fr["floor_z"], fr["ceiling_z"], room.floor_polygon, room.floor_z, room.ceiling_z)
+            except (ValueError, KeyError, TypeError):
+                continue
+            if i2 > best["iou_2d"]:
+                best = {"room": room.id, "iou_2d": i2, "iou_3d": i3, "fused_room": fr.get("id")}
+        out.append(best)
+    return out
+
+
+def _room_mean(rooms: Sequence[Mapping[str, Any]]) -> dict[str, float | None]:
+    return {k: (statistics.fmean(r[k] for r in rooms) if rooms else None) for k in ("iou_2d", "iou_3d")}
 
 
 def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = None) -> dict[str, Any]:
@@ -206,7 +245,7 @@ def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = Non
         names = {r.get("method") for r in results}
         method = names.pop() if len(names) == 1 else "mixed"
     mean, median = _stats(rows)
-    return {
+    out: dict[str, Any] = {
         "method": method,
         "scenes": len(results),
         "count": len(rows),
@@ -214,6 +253,10 @@ def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = Non
         "mean": mean,
         "median": median,
     }
+    if all("rooms" in r for r in results):
+        out["rooms"] = [room for r in results for room in r["rooms"]]
+        out["room_mean"] = _room_mean(out["rooms"])
+    return out
 
 
 def _fmt(value: Any, digits: int) -> str:

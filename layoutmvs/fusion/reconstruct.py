@@ -85,6 +85,7 @@ __all__ = [
     "select_sources",
     "user_pixel_weight",
     "estimate_to_record",
+    "record_from_estimate",
     "estimate_layout_range",
     "range_to_mm",
     "layout_to_json",
@@ -700,8 +701,8 @@ def layout_to_json(layout: Layout2D) -> dict[str, Any]:
     return out
 
 
-def _check_estimate(view: ViewInput, est: ViewEstimate, layout: Layout2D) -> None:
-    who = f"panorama {view.pano_id!r}, method {est.method!r}"
+def _check_estimate(pano_id: str, est: ViewEstimate, layout: Layout2D) -> None:
+    who = f"panorama {pano_id!r}, method {est.method!r}"
     E = 2 + layout.num_corners
     if est.num_elements != E:
         raise ValueError(f"{who}: {est.num_elements} planes for a layout of {E} elements (ceiling, floor, walls)")
@@ -741,12 +742,40 @@ def estimate_to_record(
     layout: Layout2D | None = None,
     layout_source: str | None = None,
 ) -> dict[str, Any]:
-    """The ``OUT/<id>.json`` record (DESIGN.md, "Reconstruction output").
+    """The ``OUT/<id>.json`` record of a view (DESIGN.md, "Reconstruction output").
+
+    :func:`record_from_estimate` with the view's id, pose, image size and source ids; ``layout``
+    defaults to ``view.layout``.
+    """
+    return record_from_estimate(
+        view.pano_id,
+        view.T_world_cam,
+        (view.height, view.width),
+        estimate,
+        view.layout if layout is None else layout,
+        source_ids=view.source_ids,
+        layout_source=layout_source,
+    )
+
+
+def record_from_estimate(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+) -> dict[str, Any]:
+    """The ``OUT/<id>.json`` record (DESIGN.md, "Reconstruction output") of camera-frame planes.
 
     Args:
-        view: the view (its pose ``T_world_cam``, id, image size).
+        pano_id: the panorama's id.
+        T_world_cam: ``(4, 4)`` pose of the panorama (numpy or torch).
+        image_size: ``(H, W)`` of the input panorama.
         estimate: the method's camera-frame planes.
-        layout: the 2D layout the planes belong to (default ``view.layout``).
+        layout: the 2D layout the planes belong to.
+        source_ids: the source panoramas used.
         layout_source: ``"file"`` / ``"network"``, recorded when given.
 
     Returns:
@@ -769,9 +798,8 @@ def estimate_to_record(
     from layoutmvs.geometry.plane import transform_plane
     from layoutmvs.layout.lift import layout_to_room, metric_layout_from_distances
 
-    layout = view.layout if layout is None else layout
-    _check_estimate(view, estimate, layout)
-    T = torch.as_tensor(_to_numpy(view.T_world_cam), dtype=torch.float64)
+    _check_estimate(pano_id, estimate, layout)
+    T = torch.as_tensor(_to_numpy(T_world_cam), dtype=torch.float64)
     planes = estimate.planes
     d0, d1 = float(planes[0, 3]), float(planes[1, 3])
     cam_z = float(T[2, 3])
@@ -782,7 +810,7 @@ def estimate_to_record(
         try:
             room = layout_to_room(layout, d1)
         except ValueError as e:
-            raise ValueError(f"panorama {view.pano_id!r}: {e}") from None
+            raise ValueError(f"panorama {pano_id!r}: {e}") from None
         source = "layout"
     xyz = np.concatenate([room.polygon_xy, np.full((len(room.polygon_xy), 1), -d1)], axis=1)
     Tn = T.numpy()
@@ -803,7 +831,7 @@ def estimate_to_record(
             }
         )
     record: dict[str, Any] = {
-        "pano_id": view.pano_id,
+        "pano_id": pano_id,
         "method": estimate.method,
         "camera_height": d1,
         "floor_z": cam_z - d1,
@@ -812,9 +840,9 @@ def estimate_to_record(
         "polygon_source": source,
         "elements": elements,
         "layout": layout_to_json(layout),
-        "image_size": [view.height, view.width],
+        "image_size": [int(image_size[0]), int(image_size[1])],
         "T_world_cam": [[float(c) for c in row] for row in Tn],
-        "source_ids": list(view.source_ids),
+        "source_ids": list(source_ids),
         "method_info": _jsonable(estimate.info),
     }
     if layout_source is not None:

@@ -21,7 +21,10 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
     printed = capsys.readouterr().out
     assert "| mono |" in printed and "| mono-sp |" in printed
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["panoramas"] == 3 and set(metrics["results"]) == {"mono", "mono-sp"}
+    # mono-sp is among the fused methods by default (mono is not)
+    assert metrics["panoramas"] == 3 and set(metrics["results"]) == {"mono", "mono-sp", "mono-sp+fusion"}
+    assert "| mono-sp+fusion |" in printed and "Fused rooms" in printed
+    assert 0.0 <= metrics["results"]["mono-sp+fusion"]["room_mean"]["iou_2d"] <= 1.0
     # mono's scale error is |1.6 m - the true camera height| whatever its layout: check against the scenes.
     from layoutmvs.data.folder import read_scene
 
@@ -31,6 +34,20 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
     errors = [abs(1.6 - (p.T_world_cam[2, 3] - floor)) for p in scene.panoramas]
     assert metrics["results"]["mono"]["mean"]["scale_error"] == pytest.approx(sum(errors) / 3, abs=1e-6)
     assert (out / "reconstruction.png").stat().st_size > 1000 and (out / "table.md").is_file()
+
+    # re-fusing the benchmark with tol = 0 fuses nothing (no two views measured the same plane exactly):
+    # the fused rows equal the base rows
+    from layoutmvs.eval.demo import fuse_benchmark
+
+    again = fuse_benchmark(out, methods=["mono"], tag="tol0", tol=0.0)
+    base, fused = again["results"]["mono"]["mean"], again["results"]["mono+fusion"]["mean"]
+    for key in ("depth_rmse", "scale_error", "iou_2d"):
+        assert fused[key] == pytest.approx(base[key], abs=1e-9)
+    assert (out / "tol0.md").is_file() and len(list((out / "tol0" / "mono").iterdir())) == 1
+    with pytest.raises(ValueError, match="no reconstructions"):
+        fuse_benchmark(out, methods=["learned"])
+    with pytest.raises(ValueError, match="tag"):
+        fuse_benchmark(out, tag="pred")
 
 
 def test_demo_bad_input_writes_nothing(tmp_path: Path) -> None:

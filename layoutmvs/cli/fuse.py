@@ -1,0 +1,77 @@
+"""``layoutmvs fuse``: fuse the per-view layouts of a reconstruction into one scene (paper Sec. 3.5)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def _add_options(p: argparse.ArgumentParser) -> None:
+    from layoutmvs.fusion.fuse import FUSION_MODES
+
+    p.add_argument("--tol", type=float, default=0.1, help="distance (m) under which elements fuse (paper: 0.1)")
+    p.add_argument("--angle-tol", type=float, default=10.0, help="largest angle (deg) between fused walls")
+    p.add_argument("--min-overlap", type=float, default=0.3, help="smallest overlap of fused walls (of the shorter)")
+    p.add_argument("--room-overlap", type=float, default=0.5, help="floor-polygon overlap that puts views in one room")
+    p.add_argument("--inferred-weight", type=float, default=0.25, help="weight factor of inferred elements")
+    p.add_argument(
+        "--room-vote", type=float, default=0.0, help="fraction of views that must cover a room point (0: union)"
+    )
+    p.add_argument(
+        "--mode",
+        choices=FUSION_MODES,
+        default="elements",
+        help="elements: per-view layouts with fused planes; room: every view rendered from its fused room",
+    )
+
+
+def _options(args: argparse.Namespace) -> dict:
+    return {
+        "tol": args.tol,
+        "angle_tol": args.angle_tol,
+        "min_overlap": args.min_overlap,
+        "room_overlap": args.room_overlap,
+        "inferred_weight": args.inferred_weight,
+        "room_vote": args.room_vote,
+        "mode": args.mode,
+    }
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fuse",
+        help="fuse a reconstruction's per-view layouts into one scene (JSON, OBJ mesh, SVG floor plan)",
+        description="Fuse PRED_DIR (written by `layoutmvs reconstruct`) into OUT_DIR: the per-view records with "
+        "fused planes (evaluate them with `layoutmvs evaluate OUT_DIR SCENE_DIR`), scene_layout.json, "
+        "scene_layout.obj and floor_plan.svg. With --bench DIR instead, re-fuse every reconstruction of a "
+        "`layoutmvs demo` output and print the table (base and fused rows).",
+    )
+    p.add_argument(
+        "pred_dir", metavar="PRED_DIR", nargs="?", default=None, help="output folder of `layoutmvs reconstruct`"
+    )
+    p.add_argument("--out", default=None, metavar="OUT_DIR", help="output folder (required with PRED_DIR)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing OUT_DIR")
+    p.add_argument("--bench", default=None, metavar="DEMO_DIR", help="a `layoutmvs demo` output to re-fuse")
+    p.add_argument("--methods", nargs="+", default=None, help="with --bench: methods to fuse (default: all)")
+    p.add_argument("--tag", default="fused", help="with --bench: DEMO_DIR/<tag>/ and <tag>.json / .md")
+    _add_options(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if (args.pred_dir is None) == (args.bench is None):
+        raise ValueError("give either PRED_DIR (with --out) or --bench DEMO_DIR")
+    if args.bench is not None:
+        from layoutmvs.eval.demo import fuse_benchmark
+
+        result = fuse_benchmark(args.bench, methods=args.methods, tag=args.tag, **_options(args))
+        print(result["table"])
+        print(f"wrote {args.bench}/{args.tag}.md and {args.tag}.json")
+        return 0
+    if args.out is None:
+        raise ValueError("--out: required with PRED_DIR")
+    from layoutmvs.fusion.fuse import fuse_reconstruction
+
+    summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **_options(args))
+    print(json.dumps({"out": args.out, "method": summary["method"], **summary["fusion"]}, indent=2))
+    return 0

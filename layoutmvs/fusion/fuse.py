@@ -1,0 +1,687 @@
+"""Multi-view layout fusion (paper Sec. 3.5) and scene export: the engine behind ``layoutmvs fuse``.
+
+A reconstruction folder (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`) holds one metric
+layout per panorama, each in the world frame. The views of one room see the same floor, ceiling and
+walls, but each view measured them on its own, so their planes disagree by the per-view errors.
+Fusion turns the per-view layouts into one scene:
+
+1. **Rooms.** Two views belong to the same room when their floor polygons overlap by at least
+   ``room_overlap`` of the smaller one (union-find over the views).
+2. **Element clusters.** Within a room, elements of the same kind are fused when they are close
+   (the paper: "fused if they are close and visible to both views given a depth threshold (0.1 m)"):
+   floors (ceilings) whose heights differ by at most ``tol``; walls whose normals differ by at most
+   ``angle_tol`` degrees, whose segment midpoint lies within ``tol`` of the cluster's plane, and whose
+   segments overlap along the wall (both views see the same stretch of it) by at least
+   ``min_overlap`` of the shorter one. Clusters grow greedily, heaviest element first (weight: the
+   method's confidence, times ``inferred_weight`` for elements the method did not measure), so a
+   chain of small steps cannot drift further than ``tol`` from the cluster's plane.
+   A fused plane is the weighted mean of its members (normal; offset through the segment midpoints).
+3. **Per-view layouts.** Every element of a cluster seen by two or more views takes the fused plane
+   (elements alone in their cluster keep their own); each view is re-written as a record of
+   DESIGN.md's "Reconstruction output" with its own 2D layout, so ``layoutmvs evaluate`` scores the
+   fused layouts like any reconstruction. With ``mode="room"`` each view's layout depth and floor
+   polygon are instead those of its fused room (the one scene, seen from the view).
+4. **Scene.** Per room: floor and ceiling height (the heaviest cluster), the walls (fused planes with
+   the stretch the views saw), and the floor polygon, the union of the room's fused per-view
+   polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
+   per polygon edge) and a floor plan ``floor_plan.svg``.
+
+The output folder has the reconstruction's files (``<id>.json``, ``<id>.layout_depth.png``,
+``summary.json`` last) plus the scene files, written to a temporary sibling and renamed into place:
+it is either absent or complete.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "FusionResult",
+    "fuse_records",
+    "fuse_reconstruction",
+    "read_reconstruction",
+    "scene_mesh_obj",
+    "floor_plan_svg",
+    "FUSION_MODES",
+]
+
+#: ``elements``: the paper's element fusion; ``room``: each view rendered from its fused room.
+FUSION_MODES = ("elements", "room")
+
+_KIND_ORDER = {"ceiling": 0, "floor": 1, "wall": 2}
+
+
+@dataclass
+class _Element:
+    view: int
+    index: int
+    kind: str
+    normal: np.ndarray  # (3,) world
+    distance: float  # world: n . X = d
+    weight: float
+    segment: np.ndarray | None = None  # (2, 2) world xy, walls only
+
+    @property
+    def midpoint(self) -> np.ndarray:
+        assert self.segment is not None
+        return self.segment.mean(axis=0)
+
+
+@dataclass
+class _Cluster:
+    kind: str
+    room: int
+    members: list[_Element] = field(default_factory=list)
+    normal: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    distance: float = 0.0
+    extent: tuple[float, float] = (0.0, 0.0)  # walls: interval along the wall direction
+
+    @property
+    def views(self) -> list[int]:
+        return sorted({m.view for m in self.members})
+
+    @property
+    def weight(self) -> float:
+        return float(sum(m.weight for m in self.members))
+
+    @property
+    def direction(self) -> np.ndarray:
+        """Unit xy direction along a wall (normal rotated by +90 degrees)."""
+        return np.array([-self.normal[1], self.normal[0]])
+
+    def update(self) -> None:
+        w = np.array([m.weight for m in self.members])
+        if self.kind == "wall":
+            n = np.sum([m.weight * m.normal for m in self.members], axis=0)
+            n[2] = 0.0
+            n = n / max(np.linalg.norm(n), 1e-12)
+            self.normal = n
+            mids = np.stack([m.midpoint for m in self.members])
+            self.distance = float(np.sum(w * (mids @ n[:2])) / w.sum())
+            t = np.concatenate([m.segment @ self.direction for m in self.members])  # type: ignore[operator]
+            self.extent = (float(t.min()), float(t.max()))
+        else:
+            self.normal = self.members[0].normal.copy()
+            self.distance = float(np.sum(w * np.array([m.distance for m in self.members])) / w.sum())
+
+
+@dataclass
+class FusionResult:
+    """What :func:`fuse_records` returns.
+
+    Attributes:
+        records: the fused per-view records (DESIGN.md's "Reconstruction output", plus ``"fusion"``).
+        layout_ranges: per view, ``(H, W)`` float64 layout range (m) of the fused layout.
+        scene: the ``scene_layout.json`` content (``rooms``, ``settings``, ``stats``).
+    """
+
+    records: list[dict[str, Any]]
+    layout_ranges: list[np.ndarray]
+    scene: dict[str, Any]
+
+
+def _union_find(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b in pairs:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = [find(i) for i in range(n)]
+    labels: dict[int, int] = {}
+    return [labels.setdefault(r, len(labels)) for r in roots]
+
+
+def _polygon(xy: Any) -> Any:
+    from shapely.geometry import Polygon
+
+    poly = Polygon(np.asarray(xy, dtype=np.float64))
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    return poly
+
+
+def _largest(geom: Any) -> Any:
+    if geom.geom_type == "Polygon":
+        return geom
+    parts = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+    if not parts:
+        raise ValueError("fusion: the room's union of floor polygons is empty")
+    return max(parts, key=lambda g: g.area)
+
+
+def _voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -> Any:
+    """The region inside more than ``vote`` of ``polys`` (by count): faces of their arrangement, voted.
+
+    ``vote = 0`` is the union. The faces come from polygonising the noded boundaries, so the result is
+    exact (no raster).
+    """
+    from shapely.ops import polygonize, unary_union
+
+    good = [p for p in polys if p.area > 0] or list(polys)
+    if vote <= 0 or len(good) <= 1:
+        return unary_union(good)
+    need = math.floor(vote * len(good)) + 1
+    lines = unary_union([p.exterior for p in good])
+    faces = [f for f in polygonize(lines) if f.area > 1e-9]
+    keep = [f for f in faces if sum(p.contains(f.representative_point()) for p in good) >= need]
+    if not keep:  # no point is inside enough polygons: fall back to the heaviest view's own
+        return good[int(np.argmax(weights[: len(good)]))]
+    return unary_union(keep)
+
+
+def _check_record(rec: Any, name: str) -> None:
+    if not isinstance(rec, Mapping):
+        raise ValueError(f"{name}: expected a JSON object, got {type(rec).__name__}")
+    for key in ("pano_id", "method", "elements", "layout", "image_size", "T_world_cam", "floor_polygon"):
+        if key not in rec:
+            raise ValueError(f"{name}: missing key {key!r} (not a layoutmvs reconstruction record)")
+    T = np.asarray(rec["T_world_cam"], dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"{name}: 'T_world_cam' must be a finite 4 x 4 matrix")
+    size = rec["image_size"]
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(s, int) and s > 0 for s in size)):
+        raise ValueError(f"{name}: 'image_size' must be [H, W] positive integers")
+    els = rec["elements"]
+    if not isinstance(els, list) or len(els) < 5:
+        raise ValueError(f"{name}: 'elements' must list the ceiling, the floor and at least 3 walls")
+    for k, el in enumerate(els):
+        want = ("ceiling", "floor")[k] if k < 2 else "wall"
+        if not isinstance(el, Mapping) or el.get("kind") != want:
+            raise ValueError(f"{name}: element {k} must be a {want!r} element")
+        if el.get("frame", "world") != "world":
+            raise ValueError(f"{name}: element {k} is not in the world frame")
+        n = np.asarray(el.get("normal"), dtype=np.float64)
+        if n.shape != (3,) or not np.isfinite(n).all() or abs(np.linalg.norm(n) - 1) > 1e-3:
+            raise ValueError(f"{name}: element {k}: 'normal' must be a unit 3-vector")
+        d = el.get("distance")
+        if not isinstance(d, int | float) or not math.isfinite(d):
+            raise ValueError(f"{name}: element {k}: 'distance' must be a finite number")
+
+
+def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray) -> np.ndarray:
+    """World xy endpoints of layout wall ``wall``: the corner columns' rays cut by the wall's plane.
+
+    Where a ray grazes the wall (``n . ray < 0.05``) or meets it behind the camera, the corner from
+    the consecutive walls' intersection (``corners``, world xy) is used instead.
+    """
+    N = layout.num_corners
+    c = T[:2, 3]
+    out = np.empty((2, 2))
+    for j, k in enumerate((wall, (wall + 1) % N)):
+        theta = math.pi * (1.0 - 2.0 * float(layout.corners[k, 0]) / layout.width)
+        ray = T[:2, :2] @ np.array([math.cos(theta), math.sin(theta)])  # gravity-aligned pose: yaw only
+        den = float(n[:2] @ ray)
+        t = (d - float(n[:2] @ c)) / den if den > 0.05 else -1.0
+        out[j] = c + t * ray if t > 0 else corners[k]
+    return out
+
+
+def _weight(el: Mapping[str, Any], inferred_weight: float) -> float:
+    conf = float(el.get("confidence", 0.0) or 0.0)
+    w = conf if conf > 0 else 1.0
+    return w * (1.0 if el.get("measured", False) else inferred_weight) + 1e-6
+
+
+def _match_flat(el: _Element, cl: _Cluster, tol: float) -> float | None:
+    gap = abs(el.distance - cl.distance)
+    return gap if gap <= tol else None
+
+
+def _match_wall(el: _Element, cl: _Cluster, tol: float, cos_tol: float, min_overlap: float) -> float | None:
+    if float(el.normal[:2] @ cl.normal[:2]) < cos_tol:
+        return None
+    gap = abs(float(el.midpoint @ cl.normal[:2]) - cl.distance)
+    if gap > tol:
+        return None
+    t = el.segment @ cl.direction  # type: ignore[operator]
+    lo, hi = float(t.min()), float(t.max())
+    overlap = min(hi, cl.extent[1]) - max(lo, cl.extent[0])
+    shorter = min(hi - lo, cl.extent[1] - cl.extent[0])
+    if shorter <= 1e-6 or overlap < min_overlap * shorter:
+        return None
+    return gap
+
+
+def fuse_records(
+    records: Sequence[Mapping[str, Any]],
+    tol: float = 0.1,
+    angle_tol: float = 10.0,
+    min_overlap: float = 0.3,
+    room_overlap: float = 0.5,
+    inferred_weight: float = 0.25,
+    mode: str = "elements",
+    room_vote: float = 0.0,
+) -> FusionResult:
+    """Fuse the per-view layouts of one scene (see the module docstring).
+
+    Args:
+        records: the per-view records of one reconstruction (``OUT/<id>.json`` contents), world frame.
+        tol: distance threshold (m) for fusing two elements (the paper's 0.1 m).
+        angle_tol: largest angle (degrees) between the normals of two walls that fuse.
+        min_overlap: smallest overlap of two walls' segments, as a fraction of the shorter one.
+        room_overlap: smallest overlap of two views' floor polygons (fraction of the smaller) for the
+            views to be in one room.
+        inferred_weight: weight factor of elements the method inferred rather than measured.
+        mode: ``"elements"`` (per-view layouts with fused planes) or ``"room"`` (every view rendered
+            from its fused room).
+        room_vote: a point of the floor is in the fused room when the fused floor polygons of more
+            than this fraction of the room's views (by count) contain it; 0 is their union, 0.5 a majority.
+
+    Returns:
+        :class:`FusionResult`.
+
+    Raises:
+        ValueError: no record, duplicate ids, a malformed record, or a bad parameter (named).
+    """
+    import torch
+
+    from layoutmvs.data.layout_io import read_horizonnet_json
+    from layoutmvs.fusion.reconstruct import (
+        ViewEstimate,
+        estimate_layout_range,
+        record_from_estimate,
+    )
+    from layoutmvs.layout.lift import wall_intersections
+    from layoutmvs.layout.room_layout import room_layout_range
+
+    if not records:
+        raise ValueError("records: need at least one per-view record to fuse")
+    for name, val, lo in (("tol", tol, 0.0), ("min_overlap", min_overlap, 0.0), ("room_overlap", room_overlap, 0.0)):
+        if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
+            raise ValueError(f"{name}: expected a finite number >= {lo}, got {val!r}")
+    if not (0.0 <= angle_tol < 90.0):
+        raise ValueError(f"angle_tol: expected degrees in [0, 90), got {angle_tol!r}")
+    if not (0.0 < inferred_weight <= 1.0):
+        raise ValueError(f"inferred_weight: expected a number in (0, 1], got {inferred_weight!r}")
+    if not (0.0 <= room_vote < 1.0):
+        raise ValueError(f"room_vote: expected a fraction in [0, 1), got {room_vote!r}")
+    if mode not in FUSION_MODES:
+        raise ValueError(f"mode: expected one of {FUSION_MODES}, got {mode!r}")
+    ids = [str(r.get("pano_id")) if isinstance(r, Mapping) else "?" for r in records]
+    for i, rec in enumerate(records):
+        _check_record(rec, f"record {ids[i]!r}")
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ValueError(f"records: duplicate panorama ids {dup}")
+
+    # --- parse the views ---------------------------------------------------------------------------
+    views = []
+    elements: list[_Element] = []
+    for v, rec in enumerate(records):
+        H, W = rec["image_size"]
+        layout, _ = read_horizonnet_json(rec["layout"], H, W, source=f"record {ids[v]!r}: layout")
+        if 2 + layout.num_corners != len(rec["elements"]):
+            raise ValueError(
+                f"record {ids[v]!r}: {len(rec['elements'])} elements for a 2D layout of {layout.num_corners} corners"
+            )
+        T = np.asarray(rec["T_world_cam"], dtype=np.float64)
+        n_w = np.array([e["normal"] for e in rec["elements"]], dtype=np.float64)
+        d_w = np.array([e["distance"] for e in rec["elements"]], dtype=np.float64)
+        corners = wall_intersections(torch.from_numpy(n_w[2:]), torch.from_numpy(d_w[2:])).numpy()
+        poly = _polygon(rec["floor_polygon"])
+        views.append({"T": T, "layout": layout, "n": n_w, "d": d_w, "poly": poly, "H": H, "W": W})
+        for k, el in enumerate(rec["elements"]):
+            seg = _wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
+            elements.append(_Element(v, k, el["kind"], n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
+
+    # --- rooms -------------------------------------------------------------------------------------
+    pairs = []
+    for a in range(len(views)):
+        for b in range(a + 1, len(views)):
+            pa, pb = views[a]["poly"], views[b]["poly"]
+            small = min(pa.area, pb.area)
+            if small > 0 and pa.intersection(pb).area >= room_overlap * small:
+                pairs.append((a, b))
+    room_of = _union_find(len(views), pairs)
+
+    # --- greedy clustering, heaviest first ---------------------------------------------------------
+    cos_tol = math.cos(math.radians(angle_tol))
+    order = sorted(elements, key=lambda e: (-e.weight, e.view, e.index))
+    clusters: list[_Cluster] = []
+    cluster_of: dict[tuple[int, int], int] = {}
+    for el in order:
+        best, best_gap = None, math.inf
+        for c, cl in enumerate(clusters):
+            if cl.kind != el.kind or cl.room != room_of[el.view]:
+                continue
+            if el.kind == "wall":
+                gap = _match_wall(el, cl, tol, cos_tol, min_overlap)
+            else:
+                gap = _match_flat(el, cl, tol)
+            if gap is not None and gap < best_gap:
+                best, best_gap = c, gap
+        if best is None:
+            clusters.append(_Cluster(el.kind, room_of[el.view]))
+            best = len(clusters) - 1
+        clusters[best].members.append(el)
+        clusters[best].update()
+        cluster_of[(el.view, el.index)] = best
+
+    # --- fused per-view layouts --------------------------------------------------------------------
+    out_records: list[dict[str, Any]] = []
+    ranges: list[np.ndarray] = []
+    fused_count = 0
+    for v, rec in enumerate(records):
+        view = views[v]
+        T = view["T"]
+        R, t = T[:3, :3], T[:3, 3]
+        planes = np.empty((len(rec["elements"]), 4))
+        cl_ids, n_views, fused_flags = [], [], []
+        for k in range(planes.shape[0]):
+            cl = clusters[cluster_of[(v, k)]]
+            n_w, d_w = view["n"][k], view["d"][k]
+            fused = len(cl.views) >= 2
+            if fused:
+                n_w, d_w = cl.normal, cl.distance
+            n_c = R.T @ n_w
+            d_c = d_w - float(n_w @ t)
+            if fused and d_c <= 0.05:  # the fused plane is not in front of this camera: keep the view's own
+                n_w, d_w, fused = view["n"][k], view["d"][k], False
+                n_c, d_c = R.T @ n_w, d_w - float(n_w @ t)
+            n_c = n_c / np.linalg.norm(n_c)
+            if k < 2:
+                n_c = np.array([0.0, 0.0, 1.0 if k == 0 else -1.0])
+            else:
+                n_c[2] = 0.0
+                n_c = n_c / np.linalg.norm(n_c)
+            planes[k] = [*n_c, d_c]
+            cl_ids.append(cluster_of[(v, k)])
+            n_views.append(len(cl.views))
+            fused_flags.append(bool(fused))
+            fused_count += int(fused)
+        els = rec["elements"]
+        measured = [
+            bool(els[k].get("measured", False))
+            or (
+                fused_flags[k]
+                and any(records[m.view]["elements"][m.index].get("measured") for m in clusters[c].members)
+            )
+            for k, c in enumerate(cl_ids)
+        ]
+        confidence = [float(els[k].get("confidence", 0.0) or 0.0) for k in range(len(els))]
+        est = ViewEstimate(
+            planes=planes,
+            measured=np.array(measured),
+            confidence=np.array(confidence),
+            method=f"{rec['method']}+fusion",
+            info=dict(rec.get("method_info") or {}),
+        )
+        new = record_from_estimate(
+            rec["pano_id"],
+            T,
+            (view["H"], view["W"]),
+            est,
+            view["layout"],
+            source_ids=list(rec.get("source_ids", [])),
+            layout_source=rec.get("layout_source"),
+        )
+        new["fusion"] = {"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags}
+        out_records.append(new)
+        ranges.append(estimate_layout_range(est, view["layout"]).numpy())
+
+    # --- rooms of the scene ------------------------------------------------------------------------
+    from shapely.geometry.polygon import orient
+
+    rooms = []
+    for r in range(max(room_of) + 1):
+        members = [v for v in range(len(views)) if room_of[v] == r]
+        polys = [_polygon(out_records[v]["floor_polygon"]) for v in members]
+        weights = [sum(e.weight for e in elements if e.view == v) for v in members]
+        union = _largest(_voted_polygon(polys, weights, room_vote))
+        union = orient(union.simplify(0.01, preserve_topology=True), sign=1.0)
+        flat = {kind: [c for c in clusters if c.room == r and c.kind == kind] for kind in ("floor", "ceiling")}
+        floor = max(flat["floor"], key=lambda c: (len(c.views), c.weight))
+        ceiling = max(flat["ceiling"], key=lambda c: (len(c.views), c.weight))
+        walls = []
+        for c, cl in enumerate(clusters):
+            if cl.room != r or cl.kind != "wall":
+                continue
+            p0 = cl.normal[:2] * cl.distance + cl.direction * cl.extent[0]
+            p1 = cl.normal[:2] * cl.distance + cl.direction * cl.extent[1]
+            walls.append(
+                {
+                    "cluster": c,
+                    "normal": [float(x) for x in cl.normal],
+                    "distance": cl.distance,
+                    "segment": [[float(x) for x in p0], [float(x) for x in p1]],
+                    "views": [ids[v] for v in cl.views],
+                    "weight": cl.weight,
+                }
+            )
+        rooms.append(
+            {
+                "id": f"room{r}",
+                "views": [ids[v] for v in members],
+                "floor_z": -floor.distance,
+                "ceiling_z": ceiling.distance,
+                "floor_polygon": [[float(x), float(y)] for x, y in list(union.exterior.coords)[:-1]],
+                "walls": walls,
+            }
+        )
+    if mode == "room":
+        for v, new in enumerate(out_records):
+            room = rooms[room_of[v]]
+            poly = np.asarray(room["floor_polygon"])
+            T = views[v]["T"]
+            try:
+                rng, _ = room_layout_range(poly, room["floor_z"], room["ceiling_z"], T, views[v]["H"], views[v]["W"])
+            except ValueError:  # the camera is outside its voted room: keep the view's fused elements
+                new["fusion"]["room_render"] = False
+                continue
+            new["fusion"]["room_render"] = True
+            ranges[v] = rng.numpy()
+            cam_z = float(views[v]["T"][2, 3])
+            new["floor_polygon"] = room["floor_polygon"]
+            new["polygon_source"] = "fusion"
+            new["floor_z"], new["ceiling_z"] = room["floor_z"], room["ceiling_z"]
+            new["camera_height"] = cam_z - room["floor_z"]
+    scene = {
+        "version": 1,
+        "units": "m",
+        "frame": "world",
+        "rooms": rooms,
+        "settings": {
+            "tol": tol,
+            "angle_tol": angle_tol,
+            "min_overlap": min_overlap,
+            "room_overlap": room_overlap,
+            "inferred_weight": inferred_weight,
+            "mode": mode,
+            "room_vote": room_vote,
+        },
+        "stats": {
+            "views": len(views),
+            "rooms": len(rooms),
+            "elements": len(elements),
+            "clusters": len(clusters),
+            "fused_elements": fused_count,
+        },
+    }
+    return FusionResult(out_records, ranges, scene)
+
+
+def read_reconstruction(pred_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``(summary, records)`` of a finished reconstruction folder (records in the summary's order).
+
+    Raises:
+        FileNotFoundError: no folder, no ``summary.json`` (an unfinished run), a missing record.
+        ValueError: a file that is not valid JSON.
+    """
+    pred = Path(pred_dir)
+    if not pred.is_dir():
+        raise FileNotFoundError(f"reconstruction folder {str(pred)!r}: no such folder")
+    path = pred / "summary.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found; {str(pred)!r} is not a finished reconstruction")
+
+    def load(p: Path) -> Any:
+        try:
+            return json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{p}: not found (the summary lists this panorama)") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{p}: not valid JSON ({e})") from None
+
+    summary = load(path)
+    if not isinstance(summary, dict) or not isinstance(summary.get("panoramas"), list):
+        raise ValueError(f"{path}: expected a reconstruction summary with a 'panoramas' list")
+    records = [load(pred / f"{p['id']}.json") for p in summary["panoramas"]]
+    return summary, records
+
+
+def scene_mesh_obj(scene: Mapping[str, Any]) -> str:
+    """Wavefront OBJ text of the fused rooms: floor and ceiling (triangulated), one quad per polygon edge.
+
+    Faces are wound so their normals point into the room (seen from inside, as a viewer should).
+    """
+    import shapely
+    from shapely.geometry import Polygon
+
+    lines = ["# layoutmvs fused scene layout (metres, world frame, z up)"]
+    base = 1
+    for room in scene["rooms"]:
+        poly = np.asarray(room["floor_polygon"], dtype=np.float64)
+        z0, z1 = float(room["floor_z"]), float(room["ceiling_z"])
+        n = len(poly)
+        lines.append(f"o {room['id']}")
+        for x, y in poly:
+            lines.append(f"v {x:.6f} {y:.6f} {z0:.6f}")
+        for x, y in poly:
+            lines.append(f"v {x:.6f} {y:.6f} {z1:.6f}")
+        index = {(round(float(x), 9), round(float(y), 9)): i for i, (x, y) in enumerate(poly)}
+        tris = shapely.constrained_delaunay_triangles(Polygon(poly))
+        for tri in getattr(tris, "geoms", []):
+            pts = np.asarray(tri.exterior.coords)[:3]
+            ids = [index.get((round(float(x), 9), round(float(y), 9))) for x, y in pts]
+            if any(i is None for i in ids):
+                continue
+            a, b, c = ids
+            (ux, uy), (vx, vy) = poly[b] - poly[a], poly[c] - poly[a]
+            if ux * vy - uy * vx < 0:
+                b, c = c, b
+            lines.append(f"f {base + a} {base + b} {base + c}")  # floor, normal +z (into the room)
+            lines.append(f"f {base + n + a} {base + n + c} {base + n + b}")  # ceiling, normal -z
+        for i in range(n):
+            j = (i + 1) % n
+            # the polygon is counter-clockwise: the inside is to the left of edge i -> j
+            lines.append(f"f {base + i} {base + n + i} {base + n + j} {base + j}")
+        base += 2 * n
+    return "\n".join(lines) + "\n"
+
+
+def floor_plan_svg(
+    scene: Mapping[str, Any], cameras: Mapping[str, Sequence[float]] | None = None, px_per_m: float = 60.0
+) -> str:
+    """SVG text of the fused floor plan: room polygons, wall planes' seen stretches, camera positions."""
+    pts = [p for room in scene["rooms"] for p in room["floor_polygon"]]
+    pts += [list(c) for c in (cameras or {}).values()]
+    xy = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - 0.5, xy.max(axis=0) + 0.5
+    w, h = (hi - lo) * px_per_m
+
+    def p(x: float, y: float) -> str:  # y up in the world, down in SVG
+        return f"{(x - lo[0]) * px_per_m:.1f},{(hi[1] - y) * px_per_m:.1f}"
+
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" viewBox="0 0 {w:.0f} {h:.0f}">',
+        f'<rect width="{w:.0f}" height="{h:.0f}" fill="white"/>',
+    ]
+    for room in scene["rooms"]:
+        ring = " ".join(p(x, y) for x, y in room["floor_polygon"])
+        out.append(
+            f'<polygon points="{ring}" fill="#dde8f5" stroke="#1f4e8c" stroke-width="2">'
+            f"<title>{room['id']}</title></polygon>"
+        )
+        for wall in room["walls"]:
+            (x0, y0), (x1, y1) = wall["segment"]
+            a, b = p(x0, y0).split(","), p(x1, y1).split(",")
+            out.append(
+                f'<line x1="{a[0]}" y1="{a[1]}" x2="{b[0]}" y2="{b[1]}" '
+                'stroke="#c0392b" stroke-width="1" opacity="0.6"/>'
+            )
+    for name, (x, y) in (cameras or {}).items():
+        cx, cy = p(x, y).split(",")
+        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{name}</title></circle>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
+def fuse_reconstruction(
+    pred_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    overwrite: bool = False,
+    **options: Any,
+) -> dict[str, Any]:
+    """Fuse a reconstruction folder into ``out_dir`` (see the module docstring).
+
+    Args:
+        pred_dir: a finished reconstruction (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`).
+        out_dir: the output folder (created; replaced only with ``overwrite``); must differ from ``pred_dir``.
+        overwrite: replace an existing reconstruction in ``out_dir``.
+        options: :func:`fuse_records` parameters (``tol``, ``angle_tol``, ``min_overlap``, ``room_overlap``,
+            ``inferred_weight``, ``mode``).
+
+    Returns:
+        The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
+        ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
+    """
+    from layoutmvs.data.folder import replace_folder
+    from layoutmvs.fusion.reconstruct import _check_out_dir, _write_json, _write_png16, range_to_mm
+
+    pred, out = Path(pred_dir), Path(out_dir)
+    if pred.resolve() == out.resolve():
+        raise ValueError(f"out: {str(out)!r} is the reconstruction being fused; choose another folder")
+    _check_out_dir(out, overwrite)
+    summary, records = read_reconstruction(pred)
+    result = fuse_records(records, **options)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp.mkdir()
+    try:
+        per_pano = []
+        for rec, rng, old in zip(result.records, result.layout_ranges, summary["panoramas"], strict=True):
+            _write_json(tmp / f"{rec['pano_id']}.json", rec)
+            _write_png16(tmp / f"{rec['pano_id']}.layout_depth.png", range_to_mm(rng))
+            per_pano.append(
+                {
+                    **old,
+                    "camera_height": rec["camera_height"],
+                    "floor_z": rec["floor_z"],
+                    "ceiling_z": rec["ceiling_z"],
+                }
+            )
+        _write_json(tmp / "scene_layout.json", result.scene)
+        (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
+        cams = {rec["pano_id"]: rec["T_world_cam"][0][3:4] + rec["T_world_cam"][1][3:4] for rec in result.records}
+        (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")
+        new_summary = {
+            **summary,
+            "method": f"{summary.get('method')}+fusion",
+            "panoramas": per_pano,
+            "fusion": {**result.scene["settings"], **result.scene["stats"]},
+            "source_reconstruction": str(pred),
+        }
+        _write_json(tmp / "summary.json", new_summary)
+        _check_out_dir(out, overwrite)
+        replace_folder(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return new_summary
