@@ -149,11 +149,17 @@ def _union_find(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
 
 
 def _polygon(xy: Any) -> Any:
+    """A valid shapely polygon of ``xy``, snapped to a 1 micrometre grid (GEOS overlays of nearly
+    coincident edges, which fused views produce, are robust on a fixed grid)."""
+    import shapely
     from shapely.geometry import Polygon
 
-    poly = Polygon(np.asarray(xy, dtype=np.float64))
+    poly = shapely.set_precision(Polygon(np.asarray(xy, dtype=np.float64)), 1e-6)
     if not poly.is_valid:
-        poly = poly.buffer(0)
+        poly = shapely.make_valid(poly)
+    if poly.geom_type != "Polygon":
+        parts = [g for g in getattr(poly, "geoms", []) if g.geom_type == "Polygon"]
+        poly = max(parts, key=lambda g: g.area) if parts else Polygon()
     return poly
 
 
@@ -172,18 +178,26 @@ def _voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) 
     ``vote = 0`` is the union. The faces come from polygonising the noded boundaries, so the result is
     exact (no raster).
     """
-    from shapely.ops import polygonize, unary_union
+    import shapely
+    from shapely.errors import GEOSException
+    from shapely.ops import polygonize
 
-    good = [p for p in polys if p.area > 0] or list(polys)
-    if vote <= 0 or len(good) <= 1:
-        return unary_union(good)
-    need = math.floor(vote * len(good)) + 1
-    lines = unary_union([p.exterior for p in good])
-    faces = [f for f in polygonize(lines) if f.area > 1e-9]
-    keep = [f for f in faces if sum(p.contains(f.representative_point()) for p in good) >= need]
-    if not keep:  # no point is inside enough polygons: fall back to the heaviest view's own
-        return good[int(np.argmax(weights[: len(good)]))]
-    return unary_union(keep)
+    good = [p for p in polys if p.area > 0]
+    if not good:
+        raise ValueError("fusion: every view of the room has an empty floor polygon")
+    heaviest = good[int(np.argmax([w for p, w in zip(polys, weights, strict=True) if p.area > 0]))]
+    try:
+        if vote <= 0 or len(good) <= 1:
+            return shapely.union_all(good, grid_size=1e-6)
+        need = math.floor(vote * len(good)) + 1
+        lines = shapely.union_all([p.exterior for p in good], grid_size=1e-6)
+        faces = [f for f in polygonize(lines) if f.area > 1e-9]
+        keep = [f for f in faces if sum(p.contains(f.representative_point()) for p in good) >= need]
+        if not keep:  # no point is inside enough polygons: fall back to the heaviest view's own
+            return heaviest
+        return shapely.union_all(keep, grid_size=1e-6)
+    except GEOSException:  # a degenerate overlay even on the grid: the heaviest view's polygon
+        return heaviest
 
 
 def _check_record(rec: Any, name: str) -> None:

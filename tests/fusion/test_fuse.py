@@ -267,3 +267,35 @@ def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.C
     assert printed["mode"] == "room" and printed["rooms"] == 1
     assert main(["fuse", str(pred)]) == 2  # no --out
     assert "--out" in capsys.readouterr().err
+
+
+def test_fusion_never_raises_on_noisy_views() -> None:
+    """Random per-view wall offsets and rotations (up to 0.5 m / 8 degrees), L-shaped and box rooms,
+    every mode: fusion returns valid records and a simple room polygon containing no NaN."""
+    rng = np.random.default_rng(0)
+    ell = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 2.0], [2.0, 2.0], [2.0, 4.0], [0.0, 4.0]])
+    cams = {"box": [(1.0, 1.0), (3.0, 2.0), (2.0, 0.6)], "ell": [(1.0, 1.0), (4.0, 1.0), (1.0, 3.0)]}
+    for trial in range(12):
+        name = "box" if trial % 2 else "ell"
+        poly = BOX if name == "box" else ell
+        recs = []
+        for v, (x, y) in enumerate(cams[name]):
+            T = _pose(float(rng.uniform(-3, 3)), x, y, float(rng.uniform(1.0, 1.8)))
+            layout = room_to_layout2d(poly, FLOOR, CEIL, T, H, 2 * H)
+            planes = layout_element_planes(layout, float(T[2, 3]))
+            planes[:2, 3] *= float(rng.uniform(0.8, 1.25))
+            a = np.radians(rng.uniform(-8, 8, planes.shape[0] - 2))
+            n = planes[2:, :2].copy()
+            planes[2:, 0] = np.cos(a) * n[:, 0] - np.sin(a) * n[:, 1]
+            planes[2:, 1] = np.sin(a) * n[:, 0] + np.cos(a) * n[:, 1]
+            planes[2:, 3] = np.maximum(planes[2:, 3] + rng.normal(0, 0.5, planes.shape[0] - 2), 0.2)
+            E = planes.shape[0]
+            est = ViewEstimate(planes, rng.random(E) > 0.3, rng.random(E), "noisy")
+            recs.append(record_from_estimate(f"p{v}", T, (H, 2 * H), est, layout))
+        for opts in ({"tol": 0.1}, {"tol": 0.5, "mode": "room"}, {"tol": 0.3, "room_vote": 0.5}):
+            res = fuse_records(recs, **opts)
+            assert len(res.records) == 3 and all(np.isfinite(r).all() for r in res.layout_ranges)
+            for room in res.scene["rooms"]:
+                poly_r = Polygon(room["floor_polygon"])
+                assert poly_r.is_valid and poly_r.area > 0 and math.isfinite(room["floor_z"])
+            json.dumps(res.scene, allow_nan=False)
