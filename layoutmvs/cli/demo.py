@@ -31,10 +31,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="methods whose reconstructions are also fused into one scene per room (`<method>+fusion` rows; "
         "`--fuse` alone: none)",
     )
+    p.add_argument(
+        "--ckpt",
+        action="append",
+        default=[],
+        metavar="METHOD=PATH",
+        help="a checkpoint for a method with weights, e.g. --ckpt learned=outputs/x/model.pt (repeatable; "
+        "default: the shipped ones)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)
+
+
+def _ckpts(items: list[str]) -> dict[str, dict[str, str]]:
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        method, sep, path = item.partition("=")
+        if not sep or not method or not path:
+            raise ValueError(f"--ckpt: expected METHOD=PATH, got {item!r}")
+        out[method] = {"ckpt": path}
+    return out
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -54,6 +72,7 @@ def _run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         progress=not args.no_progress,
         fuse=args.fuse,
+        method_options=_ckpts(args.ckpt),
     )
     print(result["table"])
     print(json.dumps({"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}))

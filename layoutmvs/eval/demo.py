@@ -137,6 +137,9 @@ def compare_methods(
         raise ValueError(f"methods: unknown {unknown}; choose from {available_methods()}")
     if not methods:
         raise ValueError("methods: need at least one")
+    stray = sorted(set(method_options or {}) - set(methods))
+    if stray:
+        raise ValueError(f"method_options: given for {stray}, which are not among the methods {list(methods)}")
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         if not overwrite:
@@ -188,6 +191,7 @@ def compare_methods(
                 "methods": list(methods),
                 "fuse": [m for m in methods if m in fuse],
                 "fuse_options": dict(fuse_options or {}),
+                "method_options": {m: {k: str(v) for k, v in o.items()} for m, o in (method_options or {}).items()},
             },
             "panoramas": views_total,
             "generate_s": round(t_gen, 2),

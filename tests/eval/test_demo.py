@@ -56,6 +56,9 @@ def test_demo_bad_input_writes_nothing(tmp_path: Path) -> None:
         compare_methods(out, rooms=1, height=64, methods=["mono", "magic"], progress=False)
     with pytest.raises(ValueError, match="layouts"):
         compare_methods(out, rooms=1, height=64, layouts="guessed", progress=False)
+    with pytest.raises(ValueError, match="method_options.*learned"):
+        compare_methods(out, rooms=1, height=64, methods=["mono"], method_options={"learned": {}}, progress=False)
+    assert main(["demo", "--out", str(out), "--methods", "mono", "--ckpt", "learned"]) == 2
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
