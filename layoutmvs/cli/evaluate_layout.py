@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--postprocess", choices=["manhattan", "general"], default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--oracle", action="store_true", help="use the true targets instead of the network's outputs")
+    p.add_argument("--tta", action="store_true", help="test-time augmentation: mirror + 3 yaw shifts, averaged")
     p.set_defaults(func=_run)
 
 
@@ -28,7 +29,7 @@ def _run(args: argparse.Namespace) -> int:
     from layoutmvs.eval.layout_eval import evaluate_layout
 
     result = evaluate_layout(
-        args.checkpoint, args.data, args.height, args.batch_size, args.postprocess, args.seed, args.oracle
+        args.checkpoint, args.data, args.height, args.batch_size, args.postprocess, args.seed, args.oracle, args.tta
     )
     print(json.dumps(result, indent=2))
     return 0

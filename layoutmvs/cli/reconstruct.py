@@ -49,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
     p.add_argument("--layout-ckpt", default=None, metavar="PATH", help="layout network checkpoint (default: shipped)")
     p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
+    p.add_argument(
+        "--layout-tta", action="store_true", help="layout network with test-time augmentation (mirror + 3 yaw shifts)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "-o",
@@ -81,6 +84,7 @@ def _run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         seed=args.seed,
         use_semantic=not args.no_semantic,
+        layout_tta=args.layout_tta,
         **options,
     )
     n = len(summary["panoramas"])

@@ -31,6 +31,8 @@ def evaluate_layout(
     postprocess: str | None = None,
     seed: int = 0,
     oracle: bool = False,
+    tta: bool = False,
+    tta_shifts: int = 3,
 ) -> dict[str, Any]:
     """Mean and median 2D / 3D IoU (true camera height), corner error and the scale errors of the
     fixed-1.6 m and SP baselines over every panorama of the scene folders under ``data``.
@@ -44,9 +46,13 @@ def evaluate_layout(
         seed: torch seed (inference is deterministic; kept for the entry-point convention).
         oracle: replace the network's outputs by the true training targets (boundaries and soft
             corners), so the figures are the ceiling that post-processing and the metric allow.
+        tta: test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`: mirror and
+            ``tta_shifts`` yaw shifts, outputs averaged).
+        tta_shifts: extra yaw shifts with ``tta``.
     """
     from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
+    from layoutmvs.systems.layout import augmented_forward
 
     torch.manual_seed(seed)
     path = shipped_checkpoint() if checkpoint is None else Path(checkpoint)
@@ -63,7 +69,8 @@ def evaluate_layout(
     t0 = time.perf_counter()
     with torch.no_grad():
         for batch in loader:
-            out = model(batch["image"][:, 0])
+            images = batch["image"][:, 0]
+            out = augmented_forward(model, images, shifts=tta_shifts) if tta else model(images)
             if oracle:
                 out = _oracle_outputs(model, batch, out)
             for key, vals in model.layout_metrics(out, batch).items():
@@ -76,6 +83,7 @@ def evaluate_layout(
         "panoramas": len(dataset),
         "postprocess": model.postprocess_mode,
         "oracle": oracle,
+        "tta": bool(tta),
         "s_per_pano": round(elapsed / len(dataset), 4),
     }
     for key, vals in values.items():

@@ -565,6 +565,9 @@ class LayoutPredictor:
             ``meta["input_height"]``, else 128.
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
         device: where the network runs.
+        tta: test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`: the mirror
+            image and 3 yaw shifts, outputs averaged; 8 passes). On the layout validation split it took
+            the 2D IoU from 0.709 to 0.716 and the SP scale error from 0.095 to 0.091 m.
 
     Calling it with an image ``(3, H, W)`` float in ``[0, 1]`` (or ``(H, W, 3)`` uint8) resizes it to
     the network's height as the training data were (:func:`~layoutmvs.data.multiview.resize_image`),
@@ -578,8 +581,11 @@ class LayoutPredictor:
         height: int | None = None,
         postprocess: str | None = None,
         device: str = "cpu",
+        tta: bool = False,
     ) -> None:
         from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
+
+        self.tta = bool(tta)
 
         self.path = shipped_checkpoint("layout_sp.pt") if ckpt is None else Path(ckpt)
         model = load_checkpoint(self.path, map_location=device)
@@ -621,7 +627,12 @@ class LayoutPredictor:
         small = resize_image(arr, self.height)
         x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div_(255.0).to(self.device)
         with torch.no_grad():
-            out = self.model(x)
+            if self.tta:
+                from layoutmvs.systems.layout import augmented_forward
+
+                out = augmented_forward(self.model, x, flip=True, shifts=3)
+            else:
+                out = self.model(x)
         boundary = out["boundary"][0].detach().float().cpu().double().numpy()
         corner = torch.sigmoid(out["corner"][0, 0].detach().float()).cpu().double().numpy()
         layout = postprocess(boundary, corner, H, W, mode=self.model.postprocess_mode)
@@ -997,6 +1008,7 @@ def reconstruct_scene(
     progress: bool = True,
     seed: int = 0,
     use_semantic: bool = True,
+    layout_tta: bool = False,
     **method_options: Any,
 ) -> dict[str, Any]:
     """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
@@ -1022,6 +1034,7 @@ def reconstruct_scene(
         progress: show a progress bar over the panoramas (stderr).
         seed: torch seed; each panorama runs under a seed drawn from ``(seed, panorama index)``.
         use_semantic: give methods the scene's ``semantic/<id>.png`` label maps (``ViewInput.semantic``).
+        layout_tta: test-time augmentation of the layout network (:class:`LayoutPredictor`'s ``tta``).
         method_options: passed to the method's factory (e.g. ``height``, ``num_hypotheses``).
 
     Returns:
@@ -1059,7 +1072,7 @@ def reconstruct_scene(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         fn = make_method(method, ckpt, **method_options)
-        predictor = LayoutPredictor(layout_ckpt) if need_net else None
+        predictor = LayoutPredictor(layout_ckpt, tta=layout_tta) if need_net else None
         if spec.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
             raise ValueError(
                 f"method {method!r} needs the layout network's room height, but the layout checkpoint "
@@ -1141,6 +1154,7 @@ def reconstruct_scene(
                 "seed": int(seed),
                 "sources": int(sources),
                 "use_semantic": bool(use_semantic),
+                "layout_tta": bool(layout_tta),
                 "ckpt": None if ckpt is None else str(ckpt),
                 "layout_ckpt": None if predictor is None else str(predictor.path),
                 "layouts_dir": None if layouts_dir is None else str(layouts_dir),

@@ -128,6 +128,53 @@ def layout_targets(
     }
 
 
+def augmented_forward(model: Any, images: torch.Tensor, flip: bool = True, shifts: int = 0) -> dict[str, torch.Tensor]:
+    """Test-time augmentation of a layout network (HorizonNet's ``--flip`` / ``--rotate``).
+
+    Runs ``model`` on the panoramas, their mirror images (``flip``) and ``shifts`` extra circular
+    shifts by ``k W / (shifts + 1)`` columns (yaw rotations), maps every output back to the original
+    columns and averages: boundaries (rad), corner probabilities (returned as the logit of the mean)
+    and ``room_height`` when the model has a scale head.
+
+    Args:
+        model: a callable ``images (B, 3, H, W) -> {"boundary" (B, 2, W), "corner" (B, 1, W), ...}``.
+        images: ``(B, 3, H, W)`` in ``[0, 1]``.
+        flip: also run the mirrored panoramas (column ``j`` <-> ``W - 1 - j``).
+        shifts: number of extra yaw shifts (0: none).
+
+    Returns:
+        The un-augmented pass's outputs with ``boundary``, ``corner`` (and ``room_height``) averaged.
+    """
+    if images.dim() != 4:
+        raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
+    if int(shifts) < 0:
+        raise ValueError(f"shifts: expected >= 0, got {shifts}")
+    W = int(images.shape[-1])
+    offsets = [round(k * W / (int(shifts) + 1)) for k in range(int(shifts) + 1)]
+    base, bounds, probs, heights = None, [], [], []
+    for mirrored in (False, True) if flip else (False,):
+        for s in offsets:
+            x = images.flip(-1) if mirrored else images
+            out = model(torch.roll(x, s, dims=-1) if s else x)
+            if base is None:
+                base = dict(out)
+            b = torch.roll(out["boundary"], -s, dims=-1) if s else out["boundary"]
+            c = torch.sigmoid(torch.roll(out["corner"], -s, dims=-1) if s else out["corner"])
+            if mirrored:
+                b, c = b.flip(-1), c.flip(-1)
+            bounds.append(b)
+            probs.append(c)
+            if "room_height" in out:
+                heights.append(out["room_height"])
+    assert base is not None
+    p = torch.stack(probs).mean(0).clamp(1e-6, 1 - 1e-6)
+    base["boundary"] = torch.stack(bounds).mean(0)
+    base["corner"] = torch.log(p) - torch.log1p(-p)
+    if heights:
+        base["room_height"] = torch.stack(heights).mean(0)
+    return base
+
+
 class LayoutSystem(pl.LightningModule):
     """2D layout network (+ optional room-height head for the SP baseline): losses, metrics, optimiser.
 

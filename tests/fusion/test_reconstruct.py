@@ -494,3 +494,16 @@ def test_reads_the_scene_written_by_the_generator(scene_dir: Path) -> None:
     """The fixture scene is what the other tests assume: 3 panoramas of one room, 64 x 128."""
     scene = read_scene(scene_dir, load_images=False)
     assert [p.id for p in scene.panoramas] == ["p0", "p1", "p2"] and len(scene.rooms) == 1
+
+
+def test_layout_predictor_with_test_time_augmentation(scene_mem: Scene) -> None:
+    from layoutmvs.fusion.reconstruct import LayoutPredictor
+    from layoutmvs.layout.lift import layout_to_room
+
+    img = scene_mem.panoramas[0].image
+    plain, tta = LayoutPredictor(), LayoutPredictor(tta=True)
+    (lay0, rh0), (lay1, rh1) = plain(img), tta(img)
+    assert (lay1.height, lay1.width) == img.shape[:2] and lay1.num_corners >= 4
+    layout_to_room(lay1, 1.0)  # a liftable layout
+    assert rh0 is not None and rh1 is not None and abs(rh1 - rh0) < 0.5
+    assert rh1 != rh0  # the augmented passes changed the estimate

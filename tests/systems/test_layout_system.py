@@ -229,3 +229,39 @@ def test_bad_arguments() -> None:
         LayoutSystem(net, optimizer=torch.optim.AdamW, postprocess="round")
     with pytest.raises(ValueError, match="scheduler_interval"):
         LayoutSystem(net, optimizer=torch.optim.AdamW, scheduler_interval="week")
+
+
+def test_augmented_forward_undoes_the_mirror_and_the_shifts() -> None:
+    from layoutmvs.systems.layout import augmented_forward
+
+    W = 16
+    images = torch.rand(2, 3, 8, W)
+
+    def equivariant(x: torch.Tensor) -> dict[str, torch.Tensor]:
+        # per-column statistics of the image: a mirror / shift of the input moves the outputs with it
+        col = x[:, 0].mean(dim=1, keepdim=True)
+        return {
+            "boundary": torch.cat([col, -col], dim=1),
+            "corner": x[:, 1:2].mean(dim=2) - 0.5,
+            "room_height": x.mean(dim=(1, 2, 3)),
+        }
+
+    plain = equivariant(images)
+    out = augmented_forward(equivariant, images, flip=True, shifts=3)
+    assert torch.allclose(out["boundary"], plain["boundary"], atol=1e-6)
+    assert torch.allclose(out["corner"], plain["corner"], atol=1e-5)
+    assert torch.allclose(out["room_height"], plain["room_height"], atol=1e-6)
+
+    def column_index(x: torch.Tensor) -> dict[str, torch.Tensor]:
+        j = torch.arange(W, dtype=x.dtype).expand(x.shape[0], 1, W)
+        return {"boundary": torch.cat([j, j], dim=1), "corner": torch.zeros(x.shape[0], 1, W)}
+
+    # mirror only: column j averages j and W - 1 - j, i.e. (W - 1) / 2 everywhere
+    out = augmented_forward(column_index, images, flip=True, shifts=0)
+    assert torch.allclose(out["boundary"], torch.full((2, 2, W), (W - 1) / 2))
+    # shifts by 0 and W/2, no mirror: column j averages j and (j - W/2) mod W, by hand
+    out = augmented_forward(column_index, images, flip=False, shifts=1)
+    j = torch.arange(W, dtype=torch.float32)
+    assert torch.allclose(out["boundary"][0, 0], (j + (j - W // 2) % W) / 2)
+    with pytest.raises(ValueError, match="shifts"):
+        augmented_forward(column_index, images, shifts=-1)
