@@ -502,7 +502,7 @@ def test_layout_predictor_with_test_time_augmentation(scene_mem: Scene) -> None:
 
     img = scene_mem.panoramas[0].image
     plain, tta = LayoutPredictor(), LayoutPredictor(tta=True)
-    (lay0, rh0), (lay1, rh1) = plain(img), tta(img)
+    (_, rh0), (lay1, rh1) = plain(img), tta(img)
     assert (lay1.height, lay1.width) == img.shape[:2] and lay1.num_corners >= 4
     layout_to_room(lay1, 1.0)  # a liftable layout
     assert rh0 is not None and rh1 is not None and abs(rh1 - rh0) < 0.5
