@@ -120,6 +120,11 @@ def train(cfg: Any) -> dict[str, float]:
     datamodule = instantiate(cfg.data)
     log.info("model: %s", cfg.model._target_)
     model = instantiate(cfg.model)
+    if cfg.get("init_from"):
+        from layoutmvs.systems.checkpoint import load_weights
+
+        log.info("weights from: %s", cfg.init_from)
+        load_weights(model, cfg.init_from)
     loggers = _instantiate_all(cfg.get("logger"), "logger")
     callbacks = _instantiate_all(cfg.get("callbacks"), "callbacks")
     if not loggers:

@@ -91,3 +91,35 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> pl.Lightning
     model.load_state_dict(payload["state_dict"])
     model.checkpoint_meta = payload.get("meta", {})
     return model.eval()
+
+
+def load_weights(model: torch.nn.Module, path: str | Path) -> torch.nn.Module:
+    """Copy the weights of ``path`` into ``model`` (fine-tuning: new optimizer, new schedule).
+
+    Args:
+        model: the freshly built system.
+        path: an exported checkpoint (:func:`export_checkpoint`) or a Lightning ``.ckpt`` of a run.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: neither format, or weights that do not fit ``model`` (missing / unexpected keys or
+            other shapes, named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"init_from: no checkpoint file {str(path)!r}")
+    payload = torch.load(path, map_location="cpu", weights_only=False)  # our own files
+    if not isinstance(payload, dict) or not isinstance(payload.get("state_dict"), dict):
+        raise ValueError(f"init_from: {str(path)!r} is neither an exported checkpoint nor a Lightning .ckpt")
+    state = payload["state_dict"]
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    if missing or unexpected or shapes:
+        raise ValueError(
+            f"init_from: {str(path)!r} does not fit the model: missing {missing[:5]}, unexpected {unexpected[:5]}, "
+            f"other shapes {shapes[:5]} (first 5 of each)"
+        )
+    model.load_state_dict(state)
+    return model

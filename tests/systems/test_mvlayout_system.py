@@ -132,3 +132,27 @@ def test_bad_arguments() -> None:
         MVLayoutSystem(mvs, attention=False, semantic="always")
     with pytest.raises(ValueError, match="layout_net"):
         MVLayoutSystem(mvs, attention=False, semantic="none", feature_source="layout")
+
+
+def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path) -> None:
+    from layoutmvs.systems.checkpoint import shipped_checkpoint
+
+    scratch = train(_compose("mvlayout", data_root, tmp_path / "a", "trainer.fast_dev_run=true", "seed=3"))
+    ship = shipped_checkpoint("mvlayout.pt")
+    tuned = train(
+        _compose("mvlayout", data_root, tmp_path / "b", "trainer.fast_dev_run=true", "seed=3", f"init_from={ship}")
+    )
+    # the trained weights start far below a random initialisation on the same batch
+    assert tuned["train/loss"] < 0.7 * scratch["train/loss"]
+    with pytest.raises(ValueError, match="does not fit the model"):
+        train(
+            _compose(
+                "mvlayout",
+                data_root,
+                tmp_path / "c",
+                "trainer.fast_dev_run=true",
+                f"init_from={shipped_checkpoint('layout_sp.pt')}",
+            )
+        )
+    with pytest.raises(FileNotFoundError, match="init_from"):
+        train(_compose("mvlayout", data_root, tmp_path / "d", "trainer.fast_dev_run=true", "init_from=nope.pt"))
