@@ -87,17 +87,24 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path
         reconstruct_scene(scene, tmp_path / "o", method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt, progress=False)
 
 
-@pytest.mark.parametrize("method", ["learned", "mvsnet-pf"])
+@pytest.mark.parametrize(
+    ("method", "ckpt"), [("learned", None), ("mvsnet-pf", None), ("learned", "mvlayout_sphere.pt")]
+)
 def test_the_shipped_checkpoints_load_and_reconstruct(
-    method: str, scene_and_layouts: tuple[Path, Path], tmp_path: Path
+    method: str, ckpt: str | None, scene_and_layouts: tuple[Path, Path], tmp_path: Path
 ) -> None:
     from layoutmvs.fusion.learned import load_mvs_system
+    from layoutmvs.systems.checkpoint import shipped_checkpoint
 
-    model, height = load_mvs_system(None, method)
-    assert height == 128 and model.checkpoint_meta.get("recipe", "").startswith("layoutmvs train experiment=")
+    path = None if ckpt is None else shipped_checkpoint(ckpt)
+    model, height = load_mvs_system(path, method)
+    recipe = model.checkpoint_meta.get("recipe", "")
+    assert height == 128 and recipe.startswith("layoutmvs train ") and "experiment=" in recipe
+    if ckpt == "mvlayout_sphere.pt":
+        assert model.mvs.sweep == "sphere" and model.depth_loss == "element"
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"
-    reconstruct_scene(scene, out, method=method, layouts_dir=layouts, progress=False)
+    reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=path, progress=False)
     from layoutmvs.data.folder import read_scene
 
     truth = read_scene(scene, load_images=False)
