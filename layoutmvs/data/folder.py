@@ -79,6 +79,7 @@ __all__ = [
     "write_scene",
     "load_panorama",
     "replace_folder",
+    "temp_sibling",
     "validate_scene",
     "SCENE_VERSION",
     "MAP_KINDS",
@@ -609,8 +610,9 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
 
 
 @contextmanager
-def _temp_sibling(path: Path, tag: str) -> Iterator[Path]:
-    """A fresh sibling directory of ``path``, removed on exit unless it was renamed away."""
+def temp_sibling(path: Path, tag: str = "tmp") -> Iterator[Path]:
+    """A fresh hidden sibling directory of ``path`` (``.<name>.<tag>-<pid>-<random>``) to write a folder
+    into before :func:`replace_folder` renames it to ``path``; removed on exit unless it was renamed away."""
     tmp = path.parent / f".{path.name}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:12]}"
     tmp.mkdir()
     try:
@@ -661,7 +663,7 @@ def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path
             raise FileExistsError(f"{path}: exists and is not a scene folder (no scene.json); refusing to replace it")
     validate_scene(scene)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with _temp_sibling(path, "tmp") as tmp:
+    with temp_sibling(path, "tmp") as tmp:
         _write_scene_files(scene, tmp)
         if path.exists():
             if not overwrite:

@@ -33,11 +33,8 @@ it is either absent or complete.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
-import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,8 +54,6 @@ __all__ = [
 
 #: ``elements``: the paper's element fusion; ``room``: each view rendered from its fused room.
 FUSION_MODES = ("elements", "room")
-
-_KIND_ORDER = {"ceiling": 0, "floor": 1, "wall": 2}
 
 
 @dataclass
@@ -157,19 +152,17 @@ def _polygon(xy: Any) -> Any:
     poly = shapely.set_precision(Polygon(np.asarray(xy, dtype=np.float64)), 1e-6)
     if not poly.is_valid:
         poly = shapely.make_valid(poly)
-    if poly.geom_type != "Polygon":
-        parts = [g for g in getattr(poly, "geoms", []) if g.geom_type == "Polygon"]
-        poly = max(parts, key=lambda g: g.area) if parts else Polygon()
-    return poly
+    return _largest(poly)
 
 
 def _largest(geom: Any) -> Any:
+    """``geom`` if it is a polygon, else its largest polygon part (an empty polygon when it has none)."""
+    from shapely.geometry import Polygon
+
     if geom.geom_type == "Polygon":
         return geom
     parts = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
-    if not parts:
-        raise ValueError("fusion: the room's union of floor polygons is empty")
-    return max(parts, key=lambda g: g.area)
+    return max(parts, key=lambda g: g.area) if parts else Polygon()
 
 
 def _voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -> Any:
@@ -390,7 +383,7 @@ def fuse_records(
 
     # --- fused per-view layouts --------------------------------------------------------------------
     out_records: list[dict[str, Any]] = []
-    ranges: list[np.ndarray] = []
+    estimates: list[Any] = []
     fused_count = 0
     for v, rec in enumerate(records):
         view = views[v]
@@ -448,7 +441,7 @@ def fuse_records(
         )
         new["fusion"] = {"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags}
         out_records.append(new)
-        ranges.append(estimate_layout_range(est, view["layout"]).numpy())
+        estimates.append(est)
 
     # --- rooms of the scene ------------------------------------------------------------------------
     from shapely.geometry.polygon import orient
@@ -459,6 +452,8 @@ def fuse_records(
         polys = [_polygon(out_records[v]["floor_polygon"]) for v in members]
         weights = [sum(e.weight for e in elements if e.view == v) for v in members]
         union = _largest(_voted_polygon(polys, weights, room_vote))
+        if union.is_empty:
+            raise ValueError("fusion: the room's union of floor polygons is empty")
         union = orient(union.simplify(0.01, preserve_topology=True), sign=1.0)
         flat = {kind: [c for c in clusters if c.room == r and c.kind == kind] for kind in ("floor", "ceiling")}
         floor = max(flat["floor"], key=lambda c: (len(c.views), c.weight))
@@ -489,23 +484,25 @@ def fuse_records(
                 "walls": walls,
             }
         )
-    if mode == "room":
-        for v, new in enumerate(out_records):
+    ranges: list[np.ndarray] = []
+    for v, new in enumerate(out_records):
+        view = views[v]
+        if mode == "room":
             room = rooms[room_of[v]]
             poly = np.asarray(room["floor_polygon"])
-            T = views[v]["T"]
             try:
-                rng, _ = room_layout_range(poly, room["floor_z"], room["ceiling_z"], T, views[v]["H"], views[v]["W"])
+                rng, _ = room_layout_range(poly, room["floor_z"], room["ceiling_z"], view["T"], view["H"], view["W"])
             except ValueError:  # the camera is outside its voted room: keep the view's fused elements
                 new["fusion"]["room_render"] = False
+            else:
+                new["fusion"]["room_render"] = True
+                ranges.append(rng.numpy())
+                new["floor_polygon"] = room["floor_polygon"]
+                new["polygon_source"] = "fusion"
+                new["floor_z"], new["ceiling_z"] = room["floor_z"], room["ceiling_z"]
+                new["camera_height"] = float(view["T"][2, 3]) - room["floor_z"]
                 continue
-            new["fusion"]["room_render"] = True
-            ranges[v] = rng.numpy()
-            cam_z = float(views[v]["T"][2, 3])
-            new["floor_polygon"] = room["floor_polygon"]
-            new["polygon_source"] = "fusion"
-            new["floor_z"], new["ceiling_z"] = room["floor_z"], room["ceiling_z"]
-            new["camera_height"] = cam_z - room["floor_z"]
+        ranges.append(estimate_layout_range(estimates[v], view["layout"]).numpy())
     scene = {
         "version": 1,
         "units": "m",
@@ -538,25 +535,21 @@ def read_reconstruction(pred_dir: str | os.PathLike[str]) -> tuple[dict[str, Any
         FileNotFoundError: no folder, no ``summary.json`` (an unfinished run), a missing record.
         ValueError: a file that is not valid JSON.
     """
+    from layoutmvs.data.jsonfile import read_json_file
+
     pred = Path(pred_dir)
     if not pred.is_dir():
         raise FileNotFoundError(f"reconstruction folder {str(pred)!r}: no such folder")
     path = pred / "summary.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found; {str(pred)!r} is not a finished reconstruction")
-
-    def load(p: Path) -> Any:
-        try:
-            return json.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise FileNotFoundError(f"{p}: not found (the summary lists this panorama)") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"{p}: not valid JSON ({e})") from None
-
-    summary = load(path)
-    if not isinstance(summary, dict) or not isinstance(summary.get("panoramas"), list):
+    summary = read_json_file(path, "reconstruction summary", dict)
+    if not isinstance(summary.get("panoramas"), list):
         raise ValueError(f"{path}: expected a reconstruction summary with a 'panoramas' list")
-    records = [load(pred / f"{p['id']}.json") for p in summary["panoramas"]]
+    records = [
+        read_json_file(pred / f"{p['id']}.json", "reconstruction record (the summary lists it)", dict)
+        for p in summary["panoramas"]
+    ]
     return summary, records
 
 
@@ -656,7 +649,7 @@ def fuse_reconstruction(
         The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
         ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
     """
-    from layoutmvs.data.folder import replace_folder
+    from layoutmvs.data.folder import replace_folder, temp_sibling
     from layoutmvs.fusion.reconstruct import _check_out_dir, _write_json, _write_png16, range_to_mm
 
     pred, out = Path(pred_dir), Path(out_dir)
@@ -665,10 +658,8 @@ def fuse_reconstruction(
     _check_out_dir(out, overwrite)
     summary, records = read_reconstruction(pred)
     result = fuse_records(records, **options)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:12]}"
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp.mkdir()
-    try:
+    with temp_sibling(out, "tmp") as tmp:
         per_pano = []
         for rec, rng, old in zip(result.records, result.layout_ranges, summary["panoramas"], strict=True):
             _write_json(tmp / f"{rec['pano_id']}.json", rec)
@@ -683,7 +674,7 @@ def fuse_reconstruction(
             )
         _write_json(tmp / "scene_layout.json", result.scene)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
-        cams = {rec["pano_id"]: rec["T_world_cam"][0][3:4] + rec["T_world_cam"][1][3:4] for rec in result.records}
+        cams = {rec["pano_id"]: [rec["T_world_cam"][0][3], rec["T_world_cam"][1][3]] for rec in result.records}
         (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")
         new_summary = {
             **summary,
@@ -695,7 +686,4 @@ def fuse_reconstruction(
         _write_json(tmp / "summary.json", new_summary)
         _check_out_dir(out, overwrite)
         replace_folder(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return new_summary

@@ -54,9 +54,7 @@ import inspect
 import json
 import math
 import os
-import shutil
 import time
-import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -1049,7 +1047,7 @@ def reconstruct_scene(
     import torch
     from tqdm.auto import tqdm
 
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.data.folder import read_scene, replace_folder, temp_sibling
 
     t_start = time.perf_counter()
     spec = method_spec(method)
@@ -1080,10 +1078,8 @@ def reconstruct_scene(
             )
         t_setup = time.perf_counter() - t_start
 
-        tmp = out.parent / f".{out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:12]}"
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp.mkdir()
-        try:
+        with temp_sibling(out, "tmp") as tmp:
             per_pano: list[dict[str, Any]] = []
             bar = tqdm(scene.panoramas, desc=f"reconstruct ({method})", unit="pano", disable=not progress)
             for i, pano in enumerate(bar):
@@ -1167,15 +1163,5 @@ def reconstruct_scene(
             }
             _write_json(tmp / "summary.json", summary)
             _check_out_dir(out, overwrite)  # again: something may have appeared there meanwhile
-            _move_into_place(tmp, out)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+            replace_folder(tmp, out)
     return summary
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """Rename ``tmp`` to ``out``, replacing an empty folder or a previous reconstruction."""
-    from layoutmvs.data.folder import replace_folder
-
-    replace_folder(tmp, out)
