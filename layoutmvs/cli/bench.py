@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _geometry(args: argparse.Namespace) -> int:
-    from layoutmvs.eval.benchmarks import bench_geometry
+    from layoutmvs.bench.geometry import bench_geometry
 
     result = bench_geometry(
         batch=args.batch,
@@ -69,7 +69,7 @@ def _geometry(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from layoutmvs.eval.bench_render import bench_render
+    from layoutmvs.bench.render import bench_render
 
     result = bench_render(
         height=args.height,
@@ -86,7 +86,7 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _infer(args: argparse.Namespace) -> int:
-    from layoutmvs.eval.bench_infer import bench_infer
+    from layoutmvs.bench.infer import bench_infer
 
     result = bench_infer(
         height=args.height,

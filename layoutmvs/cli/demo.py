@@ -11,7 +11,7 @@ import json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from layoutmvs.eval.demo import DEMO_METHODS, FUSED_METHODS
+    from layoutmvs.pipeline.demo import DEMO_METHODS, FUSED_METHODS
 
     p = sub.add_parser("demo", help="synthetic rooms -> every method -> metrics table and a picture")
     p.add_argument("--out", default="outputs/demo", help="output folder (default: outputs/demo)")
@@ -40,7 +40,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "default: the shipped ones)",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing --out (only a demo output that layoutmvs wrote, holding nothing else)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)
 
@@ -56,7 +60,7 @@ def _ckpts(items: list[str]) -> dict[str, dict[str, str]]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.eval.demo import compare_methods
+    from layoutmvs.pipeline.demo import compare_methods
 
     result = compare_methods(
         args.out,

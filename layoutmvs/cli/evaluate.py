@@ -26,9 +26,20 @@ def _run(args: argparse.Namespace) -> int:
 
     result = evaluate_reconstruction(args.pred_dir, args.scene_dir)
     if args.out is not None:
+        import os
+
         out = Path(args.out)
+        if out.is_dir():
+            raise ValueError(f"--out {str(out)!r}: is a folder; name the JSON file to write")
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+        try:
+            tmp.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
     brief = {"method": result["method"], "scene": result["scene_name"], "count": result["count"], **result["mean"]}
+    if result["failed"]:
+        brief["failed"] = result["failed"]
     print(json.dumps(brief, indent=2, allow_nan=False))
     return 0

@@ -62,7 +62,7 @@ def _run(args: argparse.Namespace) -> int:
     if (args.pred_dir is None) == (args.bench is None):
         raise ValueError("give either PRED_DIR (with --out) or --bench DEMO_DIR")
     if args.bench is not None:
-        from layoutmvs.eval.demo import fuse_benchmark
+        from layoutmvs.pipeline.demo import fuse_benchmark
 
         result = fuse_benchmark(args.bench, methods=args.methods, tag=args.tag, **_options(args))
         print(result["table"])

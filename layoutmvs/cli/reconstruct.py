@@ -14,6 +14,8 @@ def _option(text: str) -> tuple[str, Any]:
     key = key.strip().replace("-", "_")
     if not sep or not key.isidentifier():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=128), got {text!r}")
+    if any(c in value for c in "\n\r\0"):
+        raise argparse.ArgumentTypeError(f"option {key}: the value holds a control character")
     try:
         return key, json.loads(value)
     except json.JSONDecodeError:
@@ -21,7 +23,7 @@ def _option(text: str) -> tuple[str, Any]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from layoutmvs.fusion.reconstruct import available_methods, method_spec
+    from layoutmvs.methods.registry import available_methods, method_spec
 
     methods = available_methods()
     lines = [f"{m}: {method_spec(m).description}" for m in methods]
@@ -33,10 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "For every panorama of SCENE_DIR: its 2D layout (the layout network's prediction, or "
             "--layouts DIR/<pano id>.json in HorizonNet's inference JSON format; panoramas without a file get the "
             "prediction), its K nearest source views of the same room, and one plane per layout element from "
-            "--method. Writes OUT_DIR/<pano id>.json (camera height, floor / ceiling z, world floor polygon, "
-            "world element planes), OUT_DIR/<pano id>.layout_depth.png (uint16 mm at the input's size) and "
+            "--method. Writes OUT_DIR/views/<pano id>.json (camera height, floor / ceiling z, world floor polygon, "
+            "world element planes), OUT_DIR/views/<pano id>.layout_depth.png (uint16 mm at the input's size) and "
             "OUT_DIR/summary.json. Everything is checked before anything runs; OUT_DIR appears only when "
-            "the run is complete.",
+            "the run is complete. A panorama that fails is listed in summary.json and the others are written "
+            "(exit code 3); --strict aborts instead.",
             width=100,
         )
         + "\n\nmethods:\n  "
@@ -63,13 +66,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a method option, e.g. -o height=128 -o num_hypotheses=48 (repeatable; values parsed as JSON)",
     )
     p.add_argument("--no-semantic", action="store_true", help="do not give the scene's semantic maps to the method")
-    p.add_argument("--overwrite", action="store_true", help="replace a previous reconstruction in OUT_DIR")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a previous reconstruction in OUT_DIR (only one that layoutmvs wrote, holding nothing else)",
+    )
+    p.add_argument("--strict", action="store_true", help="abort (writing nothing) when any panorama fails")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.fusion.reconstruct import reconstruct_scene
+    from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     options = dict(args.option)
     summary = reconstruct_scene(
@@ -85,11 +93,19 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         use_semantic=not args.no_semantic,
         layout_tta=args.layout_tta,
+        strict=args.strict,
         **options,
     )
+    import sys
+
+    for line in summary["warnings"]:
+        print(f"layoutmvs reconstruct: warning: {line}", file=sys.stderr)
+    for f in summary["failed"]:
+        print(f"layoutmvs reconstruct: failed: {f['error']}", file=sys.stderr)
     n = len(summary["panoramas"])
     print(
         f"wrote {n} panorama(s) to {args.out} (method {summary['method']}, "
         f"{summary['timings']['s_per_view']:.3f} s per view)"
+        + (f"; {len(summary['failed'])} failed (listed in summary.json)" if summary["failed"] else "")
     )
-    return 0
+    return 3 if summary["failed"] else 0

@@ -52,12 +52,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import shutil
-import uuid
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +66,8 @@ from layoutmvs.layout.layout2d import Layout2D
 
 from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
+from .outdir import check_output, staged_output
+from .png16 import metres_to_mm, mm_to_metres, write_png
 from .scene import Panorama, Room, Scene
 
 __all__ = [
@@ -78,19 +75,20 @@ __all__ = [
     "read_scene",
     "write_scene",
     "load_panorama",
-    "replace_folder",
-    "temp_sibling",
     "validate_scene",
     "SCENE_VERSION",
     "MAP_KINDS",
+    "MAX_PANORAMA_WIDTH",
 ]
 
 SCENE_VERSION = 1
 #: The optional per-panorama maps and their folders (besides ``rgb/``).
 MAP_KINDS = ("semantic", "depth", "layout_depth")
-_ID_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _SE3_ATOL = 1e-4
-_PNG_COMPRESS_LEVEL = 6
+#: The widest panorama read (width; height ``width / 2``): larger images are refused before decoding.
+MAX_PANORAMA_WIDTH = 8192
+MAX_PANORAMA_PIXELS = MAX_PANORAMA_WIDTH * MAX_PANORAMA_WIDTH // 2
 
 
 class SceneFormatError(ValueError):
@@ -133,7 +131,7 @@ def _matrix(x: object, rows: int | None, cols: int, field: str) -> np.ndarray:
 
 
 def _check_pano_id(pid: object, field: str) -> str:
-    if not isinstance(pid, str) or not _ID_RE.match(pid) or pid in (".", ".."):
+    if not isinstance(pid, str) or not _ID_RE.fullmatch(pid) or pid in (".", ".."):
         raise _err(
             field,
             f"invalid panorama id {pid!r}: ids are file names, use only [A-Za-z0-9_.-] "
@@ -240,6 +238,14 @@ def validate_scene(scene: Scene) -> None:
 # ----------------------------------------------------------------------------------------------------------
 
 
+def _check_pixels(name: str, w: int, h: int) -> None:
+    if w * h > MAX_PANORAMA_PIXELS:
+        raise SceneFormatError(
+            f"{name}: image is {w}x{h}, larger than the {MAX_PANORAMA_WIDTH}x{MAX_PANORAMA_WIDTH // 2} "
+            "this tool reads; downscale it first"
+        )
+
+
 def _png_size(path: Path, name: str) -> tuple[int, int]:
     """``(H, W)`` from the PNG header (nothing decoded)."""
     try:
@@ -247,6 +253,7 @@ def _png_size(path: Path, name: str) -> tuple[int, int]:
             if im.format != "PNG":
                 raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
             w, h = im.size
+            _check_pixels(name, w, h)
     except FileNotFoundError:
         raise SceneFormatError(f"{name}: file not found") from None
     except (OSError, Image.DecompressionBombError) as e:
@@ -260,6 +267,7 @@ def _read_png(path: Path, name: str, kind: str) -> np.ndarray:
         with Image.open(path) as im:
             if im.format != "PNG":
                 raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
+            _check_pixels(name, *im.size)
             im.load()
             mode = im.mode
             if kind == "rgb":
@@ -284,26 +292,6 @@ def _read_png(path: Path, name: str, kind: str) -> np.ndarray:
     except (OSError, Image.DecompressionBombError) as e:
         raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
     return np.ascontiguousarray(arr)
-
-
-def _write_png(path: Path, arr: np.ndarray) -> None:
-    """Write a uint8 (H, W) / (H, W, 3) or uint16 (H, W) array as a PNG, byte-deterministically."""
-    if arr.dtype != np.uint16:
-        arr = arr.astype(np.uint8, copy=False)
-    im = Image.fromarray(np.ascontiguousarray(arr))
-    with open(path, "wb") as f:
-        im.save(f, format="PNG", compress_level=_PNG_COMPRESS_LEVEL, optimize=False)
-
-
-def _metres_to_mm(depth: np.ndarray) -> np.ndarray:
-    d = np.asarray(depth, dtype=np.float64)
-    good = np.isfinite(d) & (d > 0)
-    mm = np.where(good, np.clip(np.rint(np.where(good, d, 0.0) * 1000.0), 0, 65535), 0)
-    return mm.astype(np.uint16)
-
-
-def _mm_to_metres(mm: np.ndarray) -> np.ndarray:
-    return (mm.astype(np.float32) / np.float32(1000.0)).astype(np.float32)
 
 
 def _size_msg(name: str, h: int, w: int) -> str:
@@ -445,7 +433,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
             raise SceneFormatError(
                 f"{name}: map is {arr.shape[1]}x{arr.shape[0]} but the image is {w}x{h}; sizes must match"
             )
-        setattr(pano, kind, arr if kind == "semantic" else _mm_to_metres(arr))
+        setattr(pano, kind, arr if kind == "semantic" else mm_to_metres(arr))
     return pano
 
 
@@ -567,7 +555,7 @@ def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndar
         if src is None:
             return None
         raw = _read_png(Path(src), str(src), kind)
-        arr = raw if kind == "semantic" else _mm_to_metres(raw)
+        arr = raw if kind == "semantic" else mm_to_metres(raw)
     arr = np.asarray(arr)
     if arr.shape != (h, w):
         raise SceneFormatError(f"{name}: map is {arr.shape} but the image is ({h}, {w}); sizes must match")
@@ -579,7 +567,7 @@ def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndar
         return arr.astype(np.uint8)
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise SceneFormatError(f"{name}: expected a real-valued range map in metres, got {arr.dtype}")
-    return _metres_to_mm(arr)
+    return metres_to_mm(arr)
 
 
 def _write_scene_files(scene: Scene, tmp: Path) -> None:
@@ -589,13 +577,13 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
         rgb_name = f"rgb/{p.id}.png"
         img = _image_for_write(p, rgb_name)
         h, w = img.shape[:2]
-        _write_png(tmp / rgb_name, img)
+        write_png(tmp / rgb_name, img)
         for kind in MAP_KINDS:
             name = f"{kind}/{p.id}.png"
             arr = _map_for_write(p, kind, h, w, name)
             if arr is not None:
                 (tmp / kind).mkdir(exist_ok=True)
-                _write_png(tmp / name, arr)
+                write_png(tmp / name, arr)
         layout = p.extras.get("layout")
         if isinstance(layout, Layout2D):
             name = f"layout/{p.id}.json"
@@ -607,25 +595,6 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
             (tmp / "layout").mkdir(exist_ok=True)
             write_horizonnet_json(layout, tmp / name, z0=info.get("z0"), z1=info.get("z1"))
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
-
-
-@contextmanager
-def temp_sibling(path: Path, tag: str = "tmp") -> Iterator[Path]:
-    """A fresh hidden sibling directory of ``path`` (``.<name>.<tag>-<pid>-<random>``) to write a folder
-    into before :func:`replace_folder` renames it to ``path``; removed on exit unless it was renamed away."""
-    tmp = path.parent / f".{path.name}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:12]}"
-    tmp.mkdir()
-    try:
-        yield tmp
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _replaceable(path: Path) -> bool:
-    if not path.is_dir() or path.is_symlink():
-        return False
-    return (path / "scene.json").is_file() or not any(path.iterdir())
 
 
 def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path:
@@ -644,52 +613,20 @@ def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path
             module docstring), ``extras["layout"]`` an optional :class:`Layout2D`.
         path: the folder to create.
         overwrite: replace an existing scene folder (only after the new one is
-            complete). For safety only a directory holding ``scene.json``, or an
-            empty one, is replaced.
+            complete). Only a scene folder that layoutmvs wrote and that holds
+            nothing else is replaced (:func:`~layoutmvs.data.outdir.check_output`).
 
     Returns:
         ``path`` as a :class:`Path`.
 
     Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false (or it is
-            not a scene folder).
+        FileExistsError: ``path`` exists and ``overwrite`` is false, or it is
+            not a scene folder that layoutmvs wrote holding nothing else.
         SceneFormatError: the scene breaks the format (message names file and field).
     """
     path = Path(path)
-    if path.exists() or path.is_symlink():
-        if not overwrite:
-            raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
-        if not _replaceable(path):
-            raise FileExistsError(f"{path}: exists and is not a scene folder (no scene.json); refusing to replace it")
+    check_output(path, "scene", overwrite, what="scene folder")
     validate_scene(scene)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with temp_sibling(path, "tmp") as tmp:
+    with staged_output(path, "scene", overwrite, what="scene folder") as tmp:
         _write_scene_files(scene, tmp)
-        if path.exists():
-            if not overwrite:
-                raise FileExistsError(f"{path}: already exists (pass overwrite=True to replace it)")
-            if not _replaceable(path):
-                raise FileExistsError(f"{path}: exists and is not a scene folder; refusing to replace it")
-        replace_folder(tmp, path)
     return path
-
-
-def replace_folder(tmp: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
-    """Rename the finished folder ``tmp`` to ``path``, swapping out an existing ``path`` atomically.
-
-    An existing ``path`` is first renamed aside, ``tmp`` takes its place and only then is the old one
-    deleted; if the second rename fails the old folder is put back. Callers check that ``path`` may
-    be replaced.
-    """
-    tmp, path = Path(tmp), Path(path)
-    if not path.exists():
-        os.replace(tmp, path)
-        return
-    old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:12]}"
-    os.replace(path, old)
-    try:
-        os.replace(tmp, path)
-    except BaseException:
-        os.replace(old, path)
-        raise
-    shutil.rmtree(old, ignore_errors=True)

@@ -83,10 +83,9 @@ from typing import Any
 import numpy as np
 import pytorch_lightning as pl
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from layoutmvs.geometry import relative_pose
+from layoutmvs.geometry import relative_pose, resize_equirect
 
 from .augment import Augment
 from .images import read_rgb_panorama
@@ -135,14 +134,7 @@ def resize_image(image: np.ndarray, height: int) -> np.ndarray:
         x = torch.tensor(img).permute(2, 0, 1)[None].float()  # a copy: the input may be read-only
     else:
         x = torch.tensor(img, dtype=torch.float32).permute(2, 0, 1)[None] * 255.0
-    h, w = img.shape[:2]
-    H, W = height, 2 * height
-    if (h, w) == (H, W):
-        y = x
-    elif h % H == 0 and w % W == 0:
-        y = F.interpolate(x, size=(H, W), mode="area")
-    else:
-        y = F.interpolate(x, size=(H, W), mode="bilinear", align_corners=False, antialias=H < h)
+    y = resize_equirect(x, int(height))
     out = y[0].permute(1, 2, 0).round_().clamp_(0, 255).to(torch.uint8).numpy()
     return np.ascontiguousarray(out)
 

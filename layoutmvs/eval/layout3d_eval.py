@@ -32,10 +32,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image
 
 from layoutmvs.data.folder import read_scene
 from layoutmvs.data.jsonfile import read_json_file
+from layoutmvs.data.png16 import read_range_png
+from layoutmvs.data.records import check_scene_identity, read_reconstruction, read_view_range
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.layout.room_layout import room_layout_range
 
@@ -52,36 +53,6 @@ _HEADERS = {
     "delta1": "delta1",
 }
 _TABLE = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d")
-_RECORD_KEYS = ("camera_height", "floor_z", "ceiling_z", "floor_polygon")
-
-
-def _read_range_png(path: Path, name: str, shape: tuple[int, int]) -> torch.Tensor:
-    """A uint16 millimetre PNG as ``(H, W)`` float64 metres (0 = unknown), checked against ``shape``."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{name}: file not found")
-    try:
-        with Image.open(path) as im:
-            im.load()
-            arr = np.asarray(im)
-    except OSError as e:
-        raise ValueError(f"{name}: cannot read the image ({e})") from None
-    if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name}: expected a single-channel 16-bit PNG (millimetres), got {arr.dtype} {arr.shape}")
-    if arr.shape != shape:
-        raise ValueError(f"{name}: is {arr.shape[1]}x{arr.shape[0]} but the panorama is {shape[1]}x{shape[0]}")
-    return torch.from_numpy(arr.astype(np.float64) / 1000.0)
-
-
-def _read_record(path: Path) -> dict[str, Any]:
-    rec = read_json_file(path, "reconstruction record", dict)
-    for key in _RECORD_KEYS:
-        if key not in rec:
-            raise ValueError(f"{path}: missing key {key!r}")
-    for key in ("camera_height", "floor_z", "ceiling_z"):
-        v = rec[key]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-            raise ValueError(f"{path}: {key} must be a finite number, got {v!r}")
-    return rec
 
 
 def _stats(rows: Sequence[Mapping[str, Any]]) -> tuple[dict[str, float | None], dict[str, float | None]]:
@@ -98,8 +69,8 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     """Metrics of a reconstruction (see the module docstring).
 
     Args:
-        pred_dir: an output folder of :func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`
-            (``<id>.json``, ``<id>.layout_depth.png``, ``summary.json``).
+        pred_dir: an output folder of :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`
+            (:mod:`layoutmvs.data.records`).
         scene_dir: the scene folder it was made from, with rooms.
 
     Returns:
@@ -111,13 +82,9 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         ValueError: a scene without rooms, a panorama without a room, a malformed prediction.
     """
     pred, root = Path(pred_dir), Path(scene_dir)
-    if not pred.is_dir():
-        raise FileNotFoundError(f"prediction folder {str(pred)!r}: no such folder")
-    summary_path = pred / "summary.json"
-    if not summary_path.is_file():
-        raise FileNotFoundError(f"{summary_path}: not found; {str(pred)!r} is not a finished reconstruction")
-    summary = read_json_file(summary_path, "reconstruction summary", dict)
+    summary, records = read_reconstruction(pred)
     scene = read_scene(root, load_images=False)
+    check_scene_identity(summary, scene, f"reconstruction {str(pred)!r}")
     if not scene.rooms:
         raise ValueError(
             f"scene {scene.name!r} ({root}) has no ground-truth rooms in scene.json; there is nothing to compare with"
@@ -125,17 +92,22 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     for p in scene.panoramas:
         if p.room is None:
             raise ValueError(f"panorama {p.id!r} of scene {scene.name!r} has no room; cannot evaluate it")
+    by_record = {r["pano_id"]: r for r in records}
+    failed = [f.get("id") for f in summary.get("failed", []) if isinstance(f, dict)]
     rows: list[dict[str, Any]] = []
     ranges: dict[str, torch.Tensor] = {}
     for p in scene.panoramas:
+        if p.id not in by_record:
+            if p.id in failed:
+                continue  # the run recorded it as failed: listed in the result, not scored
+            raise ValueError(f"reconstruction {str(pred)!r}: no record of panorama {p.id!r}")
         room = scene.room(p.room)  # type: ignore[arg-type]
-        rec = _read_record(pred / f"{p.id}.json")
-        with Image.open(p.image_path) as im:  # type: ignore[arg-type]
-            W, H = im.size
-        pred_range = _read_range_png(pred / f"{p.id}.layout_depth.png", str(pred / f"{p.id}.layout_depth.png"), (H, W))
+        rec = by_record[p.id]
+        H, W = rec["image_size"]
+        pred_range = torch.from_numpy(read_view_range(pred, p.id, (H, W)))
         files = p.extras.get("files", {})
         if "layout_depth" in files:
-            gt = _read_range_png(files["layout_depth"], str(files["layout_depth"]), (H, W))
+            gt = torch.from_numpy(read_range_png(files["layout_depth"], str(files["layout_depth"]), (H, W)))
         else:
             gt, _ = room_layout_range(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam, H, W)
         ranges[p.id] = pred_range
@@ -166,7 +138,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         T_ref = torch.as_tensor(ref.T_world_cam, dtype=torch.float64)
         vals = []
         for other in scene.panoramas:
-            if other.id == ref.id or other.room != ref.room:
+            if other.id == ref.id or other.room != ref.room or other.id not in ranges:
                 continue
             try:
                 vals.append(
@@ -187,6 +159,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         "pred_dir": str(pred),
         "method": summary.get("method"),
         "count": len(rows),
+        "failed": failed,
         "panoramas": rows,
         "mean": mean,
         "median": median,
@@ -249,6 +222,7 @@ def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = Non
         "method": method,
         "scenes": len(results),
         "count": len(rows),
+        "failed": [f for r in results for f in r.get("failed", [])],
         "panoramas": rows,
         "mean": mean,
         "median": median,

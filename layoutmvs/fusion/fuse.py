@@ -1,12 +1,12 @@
 """Multi-view layout fusion (paper Sec. 3.5) and scene export: the engine behind ``layoutmvs fuse``.
 
-A reconstruction folder (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`) holds one metric
+A reconstruction folder (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`) holds one metric
 layout per panorama, each in the world frame. The views of one room see the same floor, ceiling and
 walls, but each view measured them on its own, so their planes disagree by the per-view errors.
 Fusion turns the per-view layouts into one scene:
 
 1. **Rooms.** Two views belong to the same room when their floor polygons overlap by at least
-   ``room_overlap`` of the smaller one (union-find over the views).
+   ``room_overlap`` of the smaller one (connected components of the overlap graph, scipy).
 2. **Element clusters.** Within a room, elements of the same kind are fused when they are close
    (the paper: "fused if they are close and visible to both views given a depth threshold (0.1 m)"):
    floors (ceilings) whose heights differ by at most ``tol``; walls whose normals differ by at most
@@ -18,7 +18,7 @@ Fusion turns the per-view layouts into one scene:
    A fused plane is the weighted mean of its members (normal; offset through the segment midpoints).
 3. **Per-view layouts.** Every element of a cluster seen by two or more views takes the fused plane
    (elements alone in their cluster keep their own); each view is re-written as a record of
-   DESIGN.md's "Reconstruction output" with its own 2D layout, so ``layoutmvs evaluate`` scores the
+   docs/design.md's "Reconstruction output" with its own 2D layout, so ``layoutmvs evaluate`` scores the
    fused layouts like any reconstruction. With ``mode="room"`` each view's layout depth and floor
    polygon are instead those of its fused room (the one scene, seen from the view).
 4. **Scene.** Per room: floor and ceiling height (the heaviest cluster), the walls (fused planes with
@@ -26,9 +26,10 @@ Fusion turns the per-view layouts into one scene:
    polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
    per polygon edge) and a floor plan ``floor_plan.svg``.
 
-The output folder has the reconstruction's files (``<id>.json``, ``<id>.layout_depth.png``,
-``summary.json`` last) plus the scene files, written to a temporary sibling and renamed into place:
-it is either absent or complete.
+The output folder has the reconstruction's files (``views/<id>.json``, ``views/<id>.layout_depth.png``,
+``summary.json``; :mod:`layoutmvs.data.records`) plus the scene files (export: :mod:`layoutmvs.fusion.export`),
+written to a staging folder and swapped into place (:mod:`layoutmvs.data.outdir`): it is either
+absent or complete.
 """
 
 from __future__ import annotations
@@ -42,13 +43,12 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.data.records import check_record
+
 __all__ = [
     "FusionResult",
     "fuse_records",
     "fuse_reconstruction",
-    "read_reconstruction",
-    "scene_mesh_obj",
-    "floor_plan_svg",
     "FUSION_MODES",
 ]
 
@@ -115,7 +115,7 @@ class FusionResult:
     """What :func:`fuse_records` returns.
 
     Attributes:
-        records: the fused per-view records (DESIGN.md's "Reconstruction output", plus ``"fusion"``).
+        records: the fused per-view records (docs/design.md's "Reconstruction output", plus ``"fusion"``).
         layout_ranges: per view, ``(H, W)`` float64 layout range (m) of the fused layout.
         scene: the ``scene_layout.json`` content (``rooms``, ``settings``, ``stats``).
     """
@@ -125,22 +125,16 @@ class FusionResult:
     scene: dict[str, Any]
 
 
-def _union_find(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
-    parent = list(range(n))
+def _components(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
+    """Connected-component label of each of ``n`` nodes (labels in order of each component's first node)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
 
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for a, b in pairs:
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    roots = [find(i) for i in range(n)]
-    labels: dict[int, int] = {}
-    return [labels.setdefault(r, len(labels)) for r in roots]
+    rows = [a for a, _ in pairs]
+    cols = [b for _, b in pairs]
+    graph = coo_matrix((np.ones(len(pairs)), (rows, cols)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return [int(x) for x in labels]
 
 
 def _polygon(xy: Any) -> Any:
@@ -191,35 +185,6 @@ def _voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) 
         return shapely.union_all(keep, grid_size=1e-6)
     except GEOSException:  # a degenerate overlay even on the grid: the heaviest view's polygon
         return heaviest
-
-
-def _check_record(rec: Any, name: str) -> None:
-    if not isinstance(rec, Mapping):
-        raise ValueError(f"{name}: expected a JSON object, got {type(rec).__name__}")
-    for key in ("pano_id", "method", "elements", "layout", "image_size", "T_world_cam", "floor_polygon"):
-        if key not in rec:
-            raise ValueError(f"{name}: missing key {key!r} (not a layoutmvs reconstruction record)")
-    T = np.asarray(rec["T_world_cam"], dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"{name}: 'T_world_cam' must be a finite 4 x 4 matrix")
-    size = rec["image_size"]
-    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(s, int) and s > 0 for s in size)):
-        raise ValueError(f"{name}: 'image_size' must be [H, W] positive integers")
-    els = rec["elements"]
-    if not isinstance(els, list) or len(els) < 5:
-        raise ValueError(f"{name}: 'elements' must list the ceiling, the floor and at least 3 walls")
-    for k, el in enumerate(els):
-        want = ("ceiling", "floor")[k] if k < 2 else "wall"
-        if not isinstance(el, Mapping) or el.get("kind") != want:
-            raise ValueError(f"{name}: element {k} must be a {want!r} element")
-        if el.get("frame", "world") != "world":
-            raise ValueError(f"{name}: element {k} is not in the world frame")
-        n = np.asarray(el.get("normal"), dtype=np.float64)
-        if n.shape != (3,) or not np.isfinite(n).all() or abs(np.linalg.norm(n) - 1) > 1e-3:
-            raise ValueError(f"{name}: element {k}: 'normal' must be a unit 3-vector")
-        d = el.get("distance")
-        if not isinstance(d, int | float) or not math.isfinite(d):
-            raise ValueError(f"{name}: element {k}: 'distance' must be a finite number")
 
 
 def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray) -> np.ndarray:
@@ -300,13 +265,10 @@ def fuse_records(
     import torch
 
     from layoutmvs.data.layout_io import read_horizonnet_json
-    from layoutmvs.fusion.reconstruct import (
-        ViewEstimate,
-        estimate_layout_range,
-        record_from_estimate,
-    )
     from layoutmvs.layout.lift import wall_intersections
     from layoutmvs.layout.room_layout import room_layout_range
+    from layoutmvs.methods.base import ViewEstimate
+    from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
 
     if not records:
         raise ValueError("records: need at least one per-view record to fuse")
@@ -323,7 +285,7 @@ def fuse_records(
         raise ValueError(f"mode: expected one of {FUSION_MODES}, got {mode!r}")
     ids = [str(r.get("pano_id")) if isinstance(r, Mapping) else "?" for r in records]
     for i, rec in enumerate(records):
-        _check_record(rec, f"record {ids[i]!r}")
+        check_record(rec, f"record {ids[i]!r}")
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
         raise ValueError(f"records: duplicate panorama ids {dup}")
@@ -356,7 +318,7 @@ def fuse_records(
             small = min(pa.area, pb.area)
             if small > 0 and pa.intersection(pb).area >= room_overlap * small:
                 pairs.append((a, b))
-    room_of = _union_find(len(views), pairs)
+    room_of = _components(len(views), pairs)
 
     # --- greedy clustering, heaviest first ---------------------------------------------------------
     cos_tol = math.cos(math.radians(angle_tol))
@@ -528,108 +490,6 @@ def fuse_records(
     return FusionResult(out_records, ranges, scene)
 
 
-def read_reconstruction(pred_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """``(summary, records)`` of a finished reconstruction folder (records in the summary's order).
-
-    Raises:
-        FileNotFoundError: no folder, no ``summary.json`` (an unfinished run), a missing record.
-        ValueError: a file that is not valid JSON.
-    """
-    from layoutmvs.data.jsonfile import read_json_file
-
-    pred = Path(pred_dir)
-    if not pred.is_dir():
-        raise FileNotFoundError(f"reconstruction folder {str(pred)!r}: no such folder")
-    path = pred / "summary.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: not found; {str(pred)!r} is not a finished reconstruction")
-    summary = read_json_file(path, "reconstruction summary", dict)
-    if not isinstance(summary.get("panoramas"), list):
-        raise ValueError(f"{path}: expected a reconstruction summary with a 'panoramas' list")
-    records = [
-        read_json_file(pred / f"{p['id']}.json", "reconstruction record (the summary lists it)", dict)
-        for p in summary["panoramas"]
-    ]
-    return summary, records
-
-
-def scene_mesh_obj(scene: Mapping[str, Any]) -> str:
-    """Wavefront OBJ text of the fused rooms: floor and ceiling (triangulated), one quad per polygon edge.
-
-    Faces are wound so their normals point into the room (seen from inside, as a viewer should).
-    """
-    import shapely
-    from shapely.geometry import Polygon
-
-    lines = ["# layoutmvs fused scene layout (metres, world frame, z up)"]
-    base = 1
-    for room in scene["rooms"]:
-        poly = np.asarray(room["floor_polygon"], dtype=np.float64)
-        z0, z1 = float(room["floor_z"]), float(room["ceiling_z"])
-        n = len(poly)
-        lines.append(f"o {room['id']}")
-        for x, y in poly:
-            lines.append(f"v {x:.6f} {y:.6f} {z0:.6f}")
-        for x, y in poly:
-            lines.append(f"v {x:.6f} {y:.6f} {z1:.6f}")
-        index = {(round(float(x), 9), round(float(y), 9)): i for i, (x, y) in enumerate(poly)}
-        tris = shapely.constrained_delaunay_triangles(Polygon(poly))
-        for tri in getattr(tris, "geoms", []):
-            pts = np.asarray(tri.exterior.coords)[:3]
-            ids = [index.get((round(float(x), 9), round(float(y), 9))) for x, y in pts]
-            if any(i is None for i in ids):
-                continue
-            a, b, c = ids
-            (ux, uy), (vx, vy) = poly[b] - poly[a], poly[c] - poly[a]
-            if ux * vy - uy * vx < 0:
-                b, c = c, b
-            lines.append(f"f {base + a} {base + b} {base + c}")  # floor, normal +z (into the room)
-            lines.append(f"f {base + n + a} {base + n + c} {base + n + b}")  # ceiling, normal -z
-        for i in range(n):
-            j = (i + 1) % n
-            # the polygon is counter-clockwise: the inside is to the left of edge i -> j
-            lines.append(f"f {base + i} {base + n + i} {base + n + j} {base + j}")
-        base += 2 * n
-    return "\n".join(lines) + "\n"
-
-
-def floor_plan_svg(
-    scene: Mapping[str, Any], cameras: Mapping[str, Sequence[float]] | None = None, px_per_m: float = 60.0
-) -> str:
-    """SVG text of the fused floor plan: room polygons, wall planes' seen stretches, camera positions."""
-    pts = [p for room in scene["rooms"] for p in room["floor_polygon"]]
-    pts += [list(c) for c in (cameras or {}).values()]
-    xy = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-    lo, hi = xy.min(axis=0) - 0.5, xy.max(axis=0) + 0.5
-    w, h = (hi - lo) * px_per_m
-
-    def p(x: float, y: float) -> str:  # y up in the world, down in SVG
-        return f"{(x - lo[0]) * px_per_m:.1f},{(hi[1] - y) * px_per_m:.1f}"
-
-    out = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" viewBox="0 0 {w:.0f} {h:.0f}">',
-        f'<rect width="{w:.0f}" height="{h:.0f}" fill="white"/>',
-    ]
-    for room in scene["rooms"]:
-        ring = " ".join(p(x, y) for x, y in room["floor_polygon"])
-        out.append(
-            f'<polygon points="{ring}" fill="#dde8f5" stroke="#1f4e8c" stroke-width="2">'
-            f"<title>{room['id']}</title></polygon>"
-        )
-        for wall in room["walls"]:
-            (x0, y0), (x1, y1) = wall["segment"]
-            a, b = p(x0, y0).split(","), p(x1, y1).split(",")
-            out.append(
-                f'<line x1="{a[0]}" y1="{a[1]}" x2="{b[0]}" y2="{b[1]}" '
-                'stroke="#c0392b" stroke-width="1" opacity="0.6"/>'
-            )
-    for name, (x, y) in (cameras or {}).items():
-        cx, cy = p(x, y).split(",")
-        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{name}</title></circle>')
-    out.append("</svg>")
-    return "\n".join(out) + "\n"
-
-
 def fuse_reconstruction(
     pred_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
@@ -639,7 +499,7 @@ def fuse_reconstruction(
     """Fuse a reconstruction folder into ``out_dir`` (see the module docstring).
 
     Args:
-        pred_dir: a finished reconstruction (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`).
+        pred_dir: a finished reconstruction (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`).
         out_dir: the output folder (created; replaced only with ``overwrite``); must differ from ``pred_dir``.
         overwrite: replace an existing reconstruction in ``out_dir``.
         options: :func:`fuse_records` parameters (``tol``, ``angle_tol``, ``min_overlap``, ``room_overlap``,
@@ -649,30 +509,28 @@ def fuse_reconstruction(
         The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
         ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
     """
-    from layoutmvs.data.folder import replace_folder, temp_sibling
-    from layoutmvs.fusion.reconstruct import _check_out_dir, _write_json, _write_png16, range_to_mm
+    from layoutmvs.data.outdir import staged_output
+    from layoutmvs.data.records import read_reconstruction, write_json, write_summary, write_view
+
+    from .export import floor_plan_svg, scene_mesh_obj
 
     pred, out = Path(pred_dir), Path(out_dir)
-    if pred.resolve() == out.resolve():
-        raise ValueError(f"out: {str(out)!r} is the reconstruction being fused; choose another folder")
-    _check_out_dir(out, overwrite)
     summary, records = read_reconstruction(pred)
     result = fuse_records(records, **options)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with temp_sibling(out, "tmp") as tmp:
+    with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
-        for rec, rng, old in zip(result.records, result.layout_ranges, summary["panoramas"], strict=True):
-            _write_json(tmp / f"{rec['pano_id']}.json", rec)
-            _write_png16(tmp / f"{rec['pano_id']}.layout_depth.png", range_to_mm(rng))
+        by_id = {p["id"]: p for p in summary["panoramas"]}
+        for rec, rng in zip(result.records, result.layout_ranges, strict=True):
+            write_view(tmp, rec, rng)
             per_pano.append(
                 {
-                    **old,
+                    **by_id[rec["pano_id"]],
                     "camera_height": rec["camera_height"],
                     "floor_z": rec["floor_z"],
                     "ceiling_z": rec["ceiling_z"],
                 }
             )
-        _write_json(tmp / "scene_layout.json", result.scene)
+        write_json(tmp / "scene_layout.json", result.scene)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
         cams = {rec["pano_id"]: [rec["T_world_cam"][0][3], rec["T_world_cam"][1][3]] for rec in result.records}
         (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")
@@ -683,7 +541,5 @@ def fuse_reconstruction(
             "fusion": {**result.scene["settings"], **result.scene["stats"]},
             "source_reconstruction": str(pred),
         }
-        _write_json(tmp / "summary.json", new_summary)
-        _check_out_dir(out, overwrite)
-        replace_folder(tmp, out)
+        write_summary(tmp, new_summary)
     return new_summary

@@ -20,7 +20,7 @@ from .camera import (
 )
 from .checks import check_equirect_size, check_se3, check_shape, check_unit
 from .plane import plane_from_points, point_plane_distance, ray_plane_range, transform_plane
-from .sampling import circular_pad_width, sample_equirect
+from .sampling import circular_pad_width, resize_equirect, sample_equirect
 from .se3 import invert_pose, relative_pose, rotation_translation, se3_exp, transform_points, yaw_pose
 from .sweep import (
     element_hypothesis_map,
@@ -60,6 +60,7 @@ __all__ = [
     "relative_pose",
     "rotation_translation",
     "sample_equirect",
+    "resize_equirect",
     "se3_exp",
     "sphere_sweep_grids",
     "sweep_volume",

@@ -15,7 +15,7 @@ import torch.nn.functional as F
 
 from .checks import check_equirect_size, check_shape
 
-__all__ = ["sample_equirect", "circular_pad_width"]
+__all__ = ["sample_equirect", "circular_pad_width", "resize_equirect"]
 
 _PAD = {"bilinear": 1, "nearest": 1, "bicubic": 2}
 
@@ -61,3 +61,34 @@ def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "biline
     x = (u + pad) * (2.0 / (width + 2 * pad)) - 1.0
     wrapped = torch.stack([x, grid[..., 1]], dim=-1)
     return F.grid_sample(padded, wrapped, mode=mode, padding_mode="border", align_corners=False)
+
+
+def resize_equirect(image: torch.Tensor, height: int) -> torch.Tensor:
+    """Resize equirectangular images ``(B, C, H, W)`` (``W = 2H``) to ``(B, C, height, 2 height)``.
+
+    The one resize of the package (every reconstruction method and the data module use it):
+    area averaging when both sides shrink by whole factors, else bilinear (``align_corners=False``)
+    with anti-aliasing when shrinking. A float result is not clamped; callers holding images in
+    ``[0, 1]`` may clamp.
+
+    Args:
+        image: ``(B, C, H, W)`` floating tensor.
+        height: the target height (the width is ``2 height``), ``>= 1``.
+
+    Returns:
+        ``(B, C, height, 2 height)``, same dtype and device; ``image`` itself when the size matches.
+    """
+    check_shape(image, ["B", "C", "H", "W"], "image")
+    check_equirect_size(image.shape[-2], image.shape[-1], "image")
+    if not image.is_floating_point():
+        raise ValueError(f"image: expected a floating dtype, got {image.dtype}")
+    height = int(height)
+    if height < 1:
+        raise ValueError(f"height: expected a positive integer, got {height}")
+    h, w = int(image.shape[-2]), int(image.shape[-1])
+    H, W = height, 2 * height
+    if (h, w) == (H, W):
+        return image
+    if h % H == 0 and w % W == 0:
+        return F.interpolate(image, size=(H, W), mode="area")
+    return F.interpolate(image, size=(H, W), mode="bilinear", align_corners=False, antialias=H < h)

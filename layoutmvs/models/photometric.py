@@ -34,7 +34,7 @@ calibrated poses and 2D layouts, on a CPU.
    scale of the other measured elements (:func:`consistent_elements`; catches walls the sources
    do not see, occluded by furniture or by other walls). Other (valid) elements are **inferred**:
    they keep the 2D layout's shape at the scale the measured ones give
-   (:func:`scale_inferred_elements`): real rooms have white walls.
+   (:func:`~layoutmvs.models.scale_rule.scale_inferred_elements`): real rooms have white walls.
 
 Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
 images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
@@ -43,23 +43,24 @@ images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
 from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
+from layoutmvs.geometry.sampling import resize_equirect
 from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 
 from .mvs import depth_hypotheses
+from .scale_rule import consistent_elements, scale_inferred_elements
 
 __all__ = [
-    "resize_panorama",
     "ncc_cost",
     "box_filter",
     "gaussian_blur",
+    "PhotometricConfig",
     "photometric_element_distances",
-    "scale_inferred_elements",
-    "consistent_elements",
 ]
 
 _SPACINGS = ("linear", "inverse")
@@ -179,15 +180,6 @@ def ncc_cost(
     total = torch.where(patch_ok, ncc, torch.zeros_like(ncc)).sum(1)
     cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
     return cost, count
-
-
-def resize_panorama(x: torch.Tensor, h: int) -> torch.Tensor:
-    """``(N, C, H, 2H)`` -> ``(N, C, h, 2h)``: area averaging when shrinking, bilinear when enlarging."""
-    if x.shape[-2] == h:
-        return x
-    if x.shape[-2] > h:
-        return F.interpolate(x, size=(h, 2 * h), mode="area")
-    return F.interpolate(x, size=(h, 2 * h), mode="bilinear", align_corners=False)
 
 
 def _element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -> torch.Tensor:
@@ -312,159 +304,11 @@ def _curve_quality(
     return a, contrast, unique, gap
 
 
-def _weighted_median(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Weighted median along the last axis ``(B, E)`` -> ``(B,)`` (NaN where all weights are 0).
+@dataclass(frozen=True)
+class PhotometricConfig:
+    """The settings of :func:`photometric_element_distances` (checked on construction).
 
-    Where the cumulative weight hits one half exactly between two values (e.g. two values of equal
-    weight), their mean is returned, so equal weights give the ordinary median.
-    """
-    w = torch.where(weights > 0, weights, torch.zeros_like(weights))
-    v = torch.where(w > 0, values, torch.full_like(values, float("inf")))
-    order = v.argsort(-1)
-    vs, ws = v.gather(-1, order), w.gather(-1, order)
-    total = ws.sum(-1, keepdim=True)
-    cw = ws.cumsum(-1) / total.clamp_min(torch.finfo(ws.dtype).tiny)
-    tol = 1e-6
-    E = values.shape[-1]
-    lo = (cw < 0.5 - tol).sum(-1, keepdim=True).clamp_max(E - 1)
-    hi = (cw <= 0.5 + tol).sum(-1, keepdim=True).clamp_max(E - 1)
-    hi = torch.where(ws.gather(-1, hi) > 0, hi, lo)  # never step onto a zero-weight (padding) entry
-    med = 0.5 * (vs.gather(-1, lo) + vs.gather(-1, hi))[..., 0]
-    return torch.where(total[..., 0] > 0, med, torch.full_like(med, float("nan")))
-
-
-def scale_inferred_elements(
-    distance: torch.Tensor,
-    measured: torch.Tensor,
-    confidence: torch.Tensor,
-    unit_distances: torch.Tensor,
-    element_valid: torch.Tensor,
-    fallback_camera_height: float = 1.6,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Give the inferred elements the 2D layout's shape at the measured elements' scale.
-
-    ``scale`` = weighted median over the measured elements of ``distance / unit_distance`` (weights
-    their confidence; equal weights where all measured confidences are 0); with no measured element
-    ``scale = fallback_camera_height`` (unit distances are at camera height 1). Inferred (valid, not
-    measured) elements get ``scale * unit_distance``, measured ones keep their distance, invalid
-    ones get NaN.
-
-    Args:
-        distance: ``(B, E)`` measured distances (m; anything where not measured).
-        measured: ``(B, E)`` bool.
-        confidence: ``(B, E)`` weights of the measured elements (>= 0).
-        unit_distances: ``(B, E)`` distances at camera height 1 (the 2D layout's shape).
-        element_valid: ``(B, E)`` bool.
-        fallback_camera_height: camera height (m) used without any measured element.
-
-    Returns:
-        ``(distance (B, E), scale (B,))``.
-    """
-    check_shape(distance, ["B", "E"], "distance")
-    B, E = distance.shape
-    for name, t in (
-        ("measured", measured),
-        ("confidence", confidence),
-        ("unit_distances", unit_distances),
-        ("element_valid", element_valid),
-    ):
-        check_shape(t, [B, E], name)
-    if not fallback_camera_height > 0:
-        raise ValueError(f"fallback_camera_height: must be positive, got {fallback_camera_height}")
-    valid = element_valid.bool()
-    meas = measured.bool() & valid & torch.isfinite(distance) & torch.isfinite(unit_distances) & (unit_distances > 0)
-    ratio = distance / torch.where(meas, unit_distances, torch.ones_like(unit_distances))
-    w = torch.where(meas, confidence.clamp_min(0.0), torch.zeros_like(confidence))
-    no_conf = (w.sum(-1, keepdim=True) <= 0) & meas.any(-1, keepdim=True)
-    w = torch.where(no_conf & meas, torch.ones_like(w), w)
-    scale = _weighted_median(ratio, w)
-    scale = torch.where(meas.any(-1), scale, torch.full_like(scale, float(fallback_camera_height)))
-    inferred = scale[:, None] * unit_distances
-    out = torch.where(meas, distance, inferred)
-    out = torch.where(valid, out, torch.full_like(out, float("nan")))
-    return out, scale
-
-
-def consistent_elements(
-    distance: torch.Tensor,
-    measured: torch.Tensor,
-    confidence: torch.Tensor,
-    unit_distances: torch.Tensor,
-    tol: float = 0.15,
-) -> torch.Tensor:
-    """The measured elements that agree with the best-supported scale of the 2D layout.
-
-    Every measured element ``i`` proposes the scale ``s_i = distance_i / unit_distance_i``; its
-    support is the confidence of the measured elements ``j`` with ``|s_j / s_i - 1| <= tol`` (ties
-    go to the more confident proposer). The elements that agree with the best proposal are
-    consistent; the others (an occluded wall, an aliased floor ...) contradict the layout's shape by
-    more than ``tol`` and should be inferred instead. With a single measured element it is consistent.
-
-    Args:
-        distance, measured, confidence, unit_distances: ``(B, E)``.
-        tol: relative tolerance on the scale.
-
-    Returns:
-        ``(B, E)`` bool, false wherever ``measured`` is.
-    """
-    check_shape(distance, ["B", "E"], "distance")
-    B, E = distance.shape
-    for name, t in (("measured", measured), ("confidence", confidence), ("unit_distances", unit_distances)):
-        check_shape(t, [B, E], name)
-    meas = measured.bool() & torch.isfinite(distance) & torch.isfinite(unit_distances) & (unit_distances > 0)
-    ratio = torch.where(meas, distance / torch.where(meas, unit_distances, torch.ones_like(unit_distances)), 1.0)
-    w = torch.where(meas, confidence.clamp_min(0.0), torch.zeros_like(confidence))
-    w = torch.where(meas & (w.sum(-1, keepdim=True) <= 0), torch.ones_like(w), w)
-    agree = ((ratio[:, None, :] / ratio[:, :, None] - 1.0).abs() <= tol) & meas[:, None, :] & meas[:, :, None]
-    support = (agree.to(w.dtype) * w[:, None, :]).sum(-1) + 1e-3 * w
-    support = torch.where(meas, support, torch.full_like(support, -1.0))
-    best = support.argmax(-1)
-    return agree.gather(1, best[:, None, None].expand(B, 1, E))[:, 0] & meas
-
-
-@torch.no_grad()
-def photometric_element_distances(
-    ref_image: torch.Tensor,
-    src_images: torch.Tensor,
-    T_src_ref: torch.Tensor,
-    element_normals: torch.Tensor,
-    element_index: torch.Tensor,
-    unit_distances: torch.Tensor,
-    element_valid: torch.Tensor,
-    pixel_weight: torch.Tensor | None = None,
-    d_min: float = 0.3,
-    d_max: float = 10.0,
-    num_hypotheses: int = 64,
-    spacing: str = "inverse",
-    scale_range: tuple[float, float] | None = (0.5, 3.0),
-    refine_hypotheses: int = 16,
-    window: int = 5,
-    min_pixels: int = 20,
-    min_contrast: float = 0.15,
-    texture_threshold: float = 0.01,
-    fallback_camera_height: float = 1.6,
-    chunk_size: int = 8,
-    uniqueness_margin: float = 0.25,
-    coarse_blur: float = 1.0,
-    truncation: float | None = None,
-    consistency_tol: float | None = 0.15,
-    ncc_eps: float = 1e-4,
-    eps: float = 1e-6,
-) -> dict[str, torch.Tensor]:
-    """Per-element plane distances from photo-consistency alone (see the module docstring).
-
-    Args:
-        ref_image: reference panorama ``(B, 3, H, W)``, float in ``[0, 1]``.
-        src_images: source panoramas ``(B, K, 3, H, W)``.
-        T_src_ref: ``(B, K, 4, 4)`` reference-to-source transforms.
-        element_normals: ``(B, E, 3)`` unit normals (reference frame) of the layout elements
-            (:func:`~layoutmvs.layout.elements.batch_elements`).
-        element_index: ``(B, h, w)`` element of each pixel (-1 none), ``w = 2h``; the cost is
-            computed at this size (the images are resized to it).
-        unit_distances: ``(B, E)`` element distances at camera height 1 (the 2D layout's shape).
-        element_valid: ``(B, E)`` bool, false for padding elements.
-        pixel_weight: optional ``(B, h, w)`` weights in ``[0, 1]`` (e.g. the user semantic
-            confidence: 1 on ceiling, floor, wall); default 1.
+    Attributes:
         d_min, d_max, num_hypotheses, spacing: the coarse hypotheses
             (:func:`~layoutmvs.models.mvs.depth_hypotheses`, ``"linear"`` or ``"inverse"``), used
             when ``scale_range`` is ``None``.
@@ -492,10 +336,79 @@ def photometric_element_distances(
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
         consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
             than this fraction from the best-supported scale become inferred
-            (:func:`consistent_elements`; ``None``: off). Loosen it for 2D layouts that are
-            themselves unreliable.
+            (:func:`~layoutmvs.models.scale_rule.consistent_elements`; ``None``: off). Loosen it for
+            2D layouts that are themselves unreliable.
         ncc_eps: variance regulariser of :func:`ncc_cost`.
         eps: small positive number (divisions).
+    """
+
+    d_min: float = 0.3
+    d_max: float = 10.0
+    num_hypotheses: int = 64
+    spacing: str = "inverse"
+    scale_range: tuple[float, float] | None = (0.5, 3.0)
+    refine_hypotheses: int = 16
+    window: int = 5
+    min_pixels: int = 20
+    min_contrast: float = 0.15
+    texture_threshold: float = 0.01
+    fallback_camera_height: float = 1.6
+    chunk_size: int = 8
+    uniqueness_margin: float = 0.25
+    coarse_blur: float = 1.0
+    truncation: float | None = None
+    consistency_tol: float | None = 0.15
+    ncc_eps: float = 1e-4
+    eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.spacing not in _SPACINGS:
+            raise ValueError(f"spacing: expected one of {_SPACINGS}, got {self.spacing!r}")
+        if int(self.num_hypotheses) < 3:
+            raise ValueError(f"num_hypotheses: need at least 3, got {self.num_hypotheses}")
+        if int(self.chunk_size) < 1:
+            raise ValueError(f"chunk_size: must be a positive integer, got {self.chunk_size}")
+        _check_window(self.window)
+        if self.scale_range is not None:
+            if len(self.scale_range) != 2:
+                raise ValueError(f"scale_range: expected (s_min, s_max), got {self.scale_range!r}")
+            s_lo, s_hi = (float(x) for x in self.scale_range)
+            if not 0 < s_lo < s_hi:
+                raise ValueError(f"scale_range: need 0 < s_min < s_max, got {self.scale_range}")
+            object.__setattr__(self, "scale_range", (s_lo, s_hi))
+        if not 0 < float(self.d_min) < float(self.d_max):
+            raise ValueError(f"d_min, d_max: need 0 < d_min < d_max, got {self.d_min}, {self.d_max}")
+        if not float(self.fallback_camera_height) > 0:
+            raise ValueError(f"fallback_camera_height: must be positive, got {self.fallback_camera_height}")
+
+
+@torch.no_grad()
+def photometric_element_distances(
+    ref_image: torch.Tensor,
+    src_images: torch.Tensor,
+    T_src_ref: torch.Tensor,
+    element_normals: torch.Tensor,
+    element_index: torch.Tensor,
+    unit_distances: torch.Tensor,
+    element_valid: torch.Tensor,
+    pixel_weight: torch.Tensor | None = None,
+    config: PhotometricConfig | None = None,
+) -> dict[str, torch.Tensor]:
+    """Per-element plane distances from photo-consistency alone (see the module docstring).
+
+    Args:
+        ref_image: reference panorama ``(B, 3, H, W)``, float in ``[0, 1]``.
+        src_images: source panoramas ``(B, K, 3, H, W)``.
+        T_src_ref: ``(B, K, 4, 4)`` reference-to-source transforms.
+        element_normals: ``(B, E, 3)`` unit normals (reference frame) of the layout elements
+            (:func:`~layoutmvs.layout.elements.batch_elements`).
+        element_index: ``(B, h, w)`` element of each pixel (-1 none), ``w = 2h``; the cost is
+            computed at this size (the images are resized to it).
+        unit_distances: ``(B, E)`` element distances at camera height 1 (the 2D layout's shape).
+        element_valid: ``(B, E)`` bool, false for padding elements.
+        pixel_weight: optional ``(B, h, w)`` weights in ``[0, 1]`` (e.g. the user semantic
+            confidence: 1 on ceiling, floor, wall); default 1.
+        config: the settings (:class:`PhotometricConfig`; default ``PhotometricConfig()``).
 
     Returns:
         dict with ``distance (B, E)`` (m, NaN for invalid elements), ``measured (B, E)`` bool,
@@ -528,20 +441,16 @@ def photometric_element_distances(
     check_shape(element_valid, [B, E], "element_valid")
     if pixel_weight is not None:
         check_shape(pixel_weight, [B, h, w], "pixel_weight")
-    if spacing not in _SPACINGS:
-        raise ValueError(f"spacing: expected one of {_SPACINGS}, got {spacing!r}")
-    if int(num_hypotheses) < 3:
-        raise ValueError(f"num_hypotheses: need at least 3, got {num_hypotheses}")
-    if int(chunk_size) < 1:
-        raise ValueError(f"chunk_size: must be a positive integer, got {chunk_size}")
-    _check_window(window)
-    if int(window) > h:
-        raise ValueError(f"window: {window} exceeds the element map's height {h}")
+    c = PhotometricConfig() if config is None else config
+    if not isinstance(c, PhotometricConfig):
+        raise TypeError(f"config: expected a PhotometricConfig, got {type(c).__name__}")
+    if int(c.window) > h:
+        raise ValueError(f"window: {c.window} exceeds the element map's height {h}")
 
+    window, chunk, eps, ncc_eps, truncation = int(c.window), int(c.chunk_size), c.eps, c.ncc_eps, c.truncation
     dtype, device = ref_image.dtype, ref_image.device
-    chunk = int(chunk_size)
-    ref = resize_panorama(ref_image, h)
-    src = resize_panorama(src_images.to(dtype).reshape(B * K, 3, H, W), h).reshape(B, K, 3, h, w)
+    ref = resize_equirect(ref_image, h)
+    src = resize_equirect(src_images.to(dtype).reshape(B * K, 3, H, W), h).reshape(B, K, 3, h, w)
     T = T_src_ref.to(dtype)
     normals = element_normals.to(dtype)
     index = element_index.long()
@@ -551,7 +460,7 @@ def photometric_element_distances(
     gray = ref.mean(1, keepdim=True)
     _, var = _patch_stats(gray, window)
     std = var.sqrt()[:, 0]
-    t = float(texture_threshold)
+    t = float(c.texture_threshold)
     texture = ((std - t) / t).clamp(0.0, 1.0) if t > 0 else torch.ones_like(std)
     pure = _patch_pure(index, window)
     in_elem = (index >= 0) & valid_e.gather(1, index.clamp_min(0).reshape(B, -1)).reshape(B, h, w)
@@ -560,25 +469,23 @@ def photometric_element_distances(
         weight = weight * pixel_weight.to(dtype).clamp(0.0, 1.0)
 
     # coarse pass: per-element hypotheses from the layout's shape, or hypotheses shared by all elements
-    if scale_range is not None:
-        s_lo, s_hi = (float(x) for x in scale_range)
-        if not 0 < s_lo < s_hi:
-            raise ValueError(f"scale_range: need 0 < s_min < s_max, got {scale_range}")
-        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(num_hypotheses), device=device, dtype=dtype)
+    if c.scale_range is not None:
+        s_lo, s_hi = c.scale_range
+        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(c.num_hypotheses), device=device, dtype=dtype)
         unit_ok = torch.where(valid_e & (unit_distances > 0), unit_distances.to(dtype), torch.ones_like(hyps[:1]))
         coarse_h = unit_ok[..., None] * hyps  # (B, E, D)
         inverse = False
     else:
-        hyps = depth_hypotheses(d_min, d_max, int(num_hypotheses), spacing, device=device, dtype=dtype)
+        hyps = depth_hypotheses(c.d_min, c.d_max, int(c.num_hypotheses), c.spacing, device=device, dtype=dtype)
         coarse_h = hyps.expand(B, E, -1)
-        inverse = spacing == "inverse"
+        inverse = c.spacing == "inverse"
     D = hyps.shape[0]
-    if coarse_blur > 0:
-        cref = gaussian_blur(ref, coarse_blur)
-        csrc = gaussian_blur(src.reshape(B * K, 3, h, w), coarse_blur).reshape(B, K, 3, h, w)
+    if c.coarse_blur > 0:
+        cref = gaussian_blur(ref, c.coarse_blur)
+        csrc = gaussian_blur(src.reshape(B * K, 3, h, w), c.coarse_blur).reshape(B, K, 3, h, w)
     else:
         cref, csrc = ref, src
-    coarse_arg = coarse_h if scale_range is not None else hyps.expand(B, D)
+    coarse_arg = coarse_h if c.scale_range is not None else hyps.expand(B, D)
     num, den = _element_curves(cref, csrc, T, normals, index, coarse_arg, weight, window, chunk, ncc_eps, truncation)
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
     mass = den.mean(-1)
@@ -587,7 +494,7 @@ def photometric_element_distances(
     distance = coarse
 
     # fine pass: per-element hypotheses around the coarse minimum
-    R = int(refine_hypotheses)
+    R = int(c.refine_hypotheses)
     if R >= 2:
         lo_d = _index_value(coarse_h, frac - 1.5, inverse)
         hi_d = _index_value(coarse_h, frac + 1.5, inverse)
@@ -600,17 +507,17 @@ def photometric_element_distances(
         fine = _index_value(fine_h, ffrac, False)
         distance = torch.where(fden.sum(-1) > 0, fine, coarse)
 
-    amin, contrast, unique, gap = _curve_quality(curve, float(uniqueness_margin), eps)
+    amin, contrast, unique, gap = _curve_quality(curve, float(c.uniqueness_margin), eps)
     inside = (amin > 0) & (amin < D - 1)  # a minimum on the range's edge may lie beyond it
-    measured = valid_e & (mass >= float(min_pixels)) & (contrast >= float(min_contrast)) & unique & inside
-    mc = max(float(min_contrast), eps)
-    confidence = (contrast / (contrast + mc)) * (mass / (mass + float(max(min_pixels, 1)))) * gap
+    measured = valid_e & (mass >= float(c.min_pixels)) & (contrast >= float(c.min_contrast)) & unique & inside
+    mc = max(float(c.min_contrast), eps)
+    confidence = (contrast / (contrast + mc)) * (mass / (mass + float(max(c.min_pixels, 1)))) * gap
     confidence = torch.where(measured, confidence.clamp(0.0, 1.0), torch.zeros_like(confidence))
     unit = unit_distances.to(dtype)
-    if consistency_tol is not None:
-        measured = measured & consistent_elements(distance, measured, confidence, unit, float(consistency_tol))
+    if c.consistency_tol is not None:
+        measured = measured & consistent_elements(distance, measured, confidence, unit, float(c.consistency_tol))
         confidence = torch.where(measured, confidence, torch.zeros_like(confidence))
-    distance, scale = scale_inferred_elements(distance, measured, confidence, unit, valid_e, fallback_camera_height)
+    distance, scale = scale_inferred_elements(distance, measured, confidence, unit, valid_e, c.fallback_camera_height)
     return {
         "distance": distance,
         "measured": measured,

@@ -36,7 +36,7 @@ def test_reconstruct_then_evaluate(scene: tuple[Path, Path], tmp_path: Path, cap
     assert "wrote 3 panorama(s)" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     assert summary["options"] == {"camera_height": 1.5} and summary["seed"] == 3 and summary["sources"] == 1
-    assert all(len(p["source_ids"]) == 1 and p["camera_height"] == 1.5 for p in summary["panoramas"])
+    assert all(p["source_ids"] == [] and p["camera_height"] == 1.5 for p in summary["panoramas"])  # mono: no source
     metrics = tmp_path / "m" / "metrics.json"
     assert main(["evaluate", str(out), str(scene_dir), "--out", str(metrics)]) == 0
     printed = json.loads(capsys.readouterr().out)
@@ -64,7 +64,7 @@ def test_bad_inputs_exit_2_and_write_nothing(
     err = capsys.readouterr().err
     assert err.startswith("layoutmvs reconstruct: error: ") and "p1.json" in err and "'uv'" in err
     assert main([*base, "--layouts", str(layouts), "-o", "nope=1"]) == 2
-    assert "bad options" in capsys.readouterr().err
+    assert "unknown option" in capsys.readouterr().err
     assert not out.exists()
     with pytest.raises(SystemExit) as e:  # argparse: choices come from the registry
         main(["reconstruct", str(scene_dir), "--out", str(out), "--method", "nope"])

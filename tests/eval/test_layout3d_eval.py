@@ -46,17 +46,37 @@ def _scene(tmp_path: Path, layout_depth: bool) -> tuple[Path, Scene]:
 
 
 def _write_pred(out: Path, pid: str, cam_h: float, poly, floor_z: float, ceiling_z: float, rng: np.ndarray) -> None:
-    out.mkdir(exist_ok=True)
+    """A hand-made record of panorama ``pid`` of the scene at ``out/../scene`` (and the summary listing the records)."""
+    from layoutmvs.data.folder import read_scene
+    from layoutmvs.data.records import scene_identity
+
+    scene = read_scene(out.parent / "scene", load_images=False)
+    T = {p.id: p.T_world_cam for p in scene.panoramas}
+    (out / "views").mkdir(parents=True, exist_ok=True)
+    walls = [{"kind": "wall", "normal": [1.0, 0.0, 0.0], "distance": 1.0, "frame": "world"}] * 3
     rec = {
+        "pano_id": pid,
+        "method": "fake",
         "camera_height": cam_h,
         "floor_z": floor_z,
         "ceiling_z": ceiling_z,
         "floor_polygon": np.asarray(poly).tolist(),
+        "elements": [
+            {"kind": "ceiling", "normal": [0.0, 0.0, 1.0], "distance": ceiling_z, "frame": "world"},
+            {"kind": "floor", "normal": [0.0, 0.0, -1.0], "distance": -floor_z, "frame": "world"},
+            *walls,
+        ],
+        "layout": {"uv": []},
+        "image_size": [H, W],
+        "T_world_cam": np.asarray(T[pid]).tolist(),
     }
-    (out / f"{pid}.json").write_text(json.dumps(rec))
+    (out / "views" / f"{pid}.json").write_text(json.dumps(rec))
     mm = np.clip(np.rint(np.asarray(rng, np.float64) * 1000), 0, 65535).astype(np.uint16)
-    Image.fromarray(mm).save(out / f"{pid}.layout_depth.png")
-    (out / "summary.json").write_text(json.dumps({"method": "fake"}))
+    Image.fromarray(mm).save(out / "views" / f"{pid}.layout_depth.png")
+    ids = sorted(p.stem for p in (out / "views").glob("*.json"))
+    ident = scene_identity(scene.name, [(p.id, p.T_world_cam, (H, W)) for p in scene.panoramas if p.id in ids])
+    summary = {"method": "fake", "panoramas": [{"id": i} for i in ids], "scene_identity": ident}
+    (out / "summary.json").write_text(json.dumps(summary))
 
 
 def test_metrics_against_hand_computed_values(tmp_path: Path) -> None:
@@ -117,7 +137,7 @@ def test_errors_name_the_problem(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="summary.json: not found"):
         evaluate_reconstruction(pred, scene_dir)
     _write_pred(pred, "a", 1.5, RECT, 0.0, 2.8, np.full((H, W), 2.0))
-    with pytest.raises(FileNotFoundError, match=r"b\.json"):
+    with pytest.raises(ValueError, match=r"holds no prediction for panorama\(s\) \['b', 'c'\]"):
         evaluate_reconstruction(pred, scene_dir)
     _write_pred(pred, "b", 1.5, RECT, 0.0, 2.8, np.full((H, W // 2), 2.0))
     _write_pred(pred, "c", 1.2, SIDE, 0.0, 2.5, np.full((H, W), 2.0))
@@ -135,7 +155,7 @@ def test_errors_name_the_problem(tmp_path: Path) -> None:
         ],
         scene.rooms,
     )
-    with pytest.raises(ValueError, match="panorama 'z'.*has no room"):
+    with pytest.raises(ValueError, match=r"was made from another scene: panorama\(s\) \['b', 'c'\] are not in scene 'some'"):
         evaluate_reconstruction(pred, write_scene(some, tmp_path / "some"))
 
 

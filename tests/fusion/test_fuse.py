@@ -21,15 +21,12 @@ from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-from layoutmvs.fusion.fuse import floor_plan_svg, fuse_reconstruction, fuse_records, scene_mesh_obj
-from layoutmvs.fusion.reconstruct import (
-    ViewEstimate,
-    ViewInput,
-    reconstruct_scene,
-    record_from_estimate,
-    register_method,
-    unregister_method,
-)
+from layoutmvs.data.records import range_path, record_path
+from layoutmvs.fusion.export import floor_plan_svg, scene_mesh_obj
+from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
+from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregister_method
+from layoutmvs.methods.records import record_from_estimate
+from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
 
@@ -215,7 +212,7 @@ def noisy_oracle(tiny_scene):
     """A fake method: the true planes with the floor 10 cm too low or too high, alternating by view."""
     _, _, heights = tiny_scene
 
-    def factory(ckpt=None):
+    def factory(options=None, ckpt=None):
         def method(view: ViewInput) -> ViewEstimate:
             i = sorted(heights).index(view.pano_id)
             planes = view.layout_planes(heights[view.pano_id] + (0.05 if i % 2 else -0.05))
@@ -247,7 +244,7 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
     assert fused["mean"]["depth_rmse"] < base["mean"]["depth_rmse"]
     assert fused["room_mean"]["iou_2d"] > 0.95 and "rooms" not in base
     # bad input: nothing written
-    with pytest.raises(ValueError, match="is the reconstruction being fused"):
+    with pytest.raises(FileExistsError, match="is the input"):
         fuse_reconstruction(pred, pred)
     with pytest.raises(FileExistsError):
         fuse_reconstruction(pred, out)

@@ -23,14 +23,20 @@ from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.models.photometric import (
+    PhotometricConfig,
     _curve_quality,
     _index_value,
     _subbin,
-    consistent_elements,
     ncc_cost,
     photometric_element_distances,
-    scale_inferred_elements,
 )
+from layoutmvs.models.scale_rule import consistent_elements, scale_inferred_elements
+
+
+def _pe(*args, pixel_weight=None, **settings):
+    """photometric_element_distances with its settings as keywords (built into a PhotometricConfig)."""
+    return photometric_element_distances(*args, pixel_weight=pixel_weight, config=PhotometricConfig(**settings))
+
 
 # ----------------------------------------------------------------------------------------------------------- ncc
 
@@ -227,7 +233,7 @@ def _box_inputs(h: int = BOX_H):
 def test_box_room_distances_are_recovered():
     imgs, src, T_src_ref, planes, index, unit = _box_inputs()
     valid = torch.ones(3, 6, dtype=torch.bool)
-    out = photometric_element_distances(imgs, src, T_src_ref, planes[..., :3], index, unit, valid)
+    out = _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid)
     assert out["cost"].shape == (3, 6, 64) and out["hypotheses"].shape == (64,)
     rel = (out["distance"] - planes[..., 3]) / planes[..., 3]
     # measured at BOX_H = 64: |rel| 0.0001-0.005 over the 18 elements, all of them measured
@@ -242,7 +248,7 @@ def test_box_room_flat_images_are_inferred():
     valid = torch.ones(3, 6, dtype=torch.bool)
     valid[2, 5] = False  # a padding element: NaN
     flat = torch.full_like(imgs, 0.6)
-    out = photometric_element_distances(
+    out = _pe(
         flat,
         flat[torch.tensor([[1, 2], [0, 2], [0, 1]])],
         T_src_ref,
@@ -266,14 +272,14 @@ def test_pixel_weight_and_float64():
     args = (imgs, src, T_src_ref, planes[..., :3], index, unit, valid)
     kw = dict(num_hypotheses=32, refine_hypotheses=8)
     # a zero weight on the floor's pixels: the floor is inferred from the walls and the ceiling
-    out = photometric_element_distances(*args, pixel_weight=(index != 1).float(), **kw)
+    out = _pe(*args, pixel_weight=(index != 1).float(), **kw)
     assert (out["weight"][:, 1] == 0).all() and not out["measured"][:, 1].any()
     assert torch.allclose(out["distance"][:, 1], out["scale"] * unit[:, 1])
     assert torch.allclose(out["distance"][:, 1], planes[:, 1, 3], rtol=0.02)
     # float64 gives the same answer as float32 (measured: 4e-5 m apart)
     one = [a[:1] for a in args]
-    d32 = photometric_element_distances(*one, **kw)
-    d64 = photometric_element_distances(*[a.double() if torch.is_floating_point(a) else a for a in one], **kw)
+    d32 = _pe(*one, **kw)
+    d64 = _pe(*[a.double() if torch.is_floating_point(a) else a for a in one], **kw)
     assert d64["distance"].dtype == torch.float64
     assert torch.equal(d64["measured"], d32["measured"])
     assert torch.allclose(d64["distance"], d32["distance"].double(), atol=1e-3)
@@ -285,13 +291,11 @@ def test_resizing_and_batch_consistency():
     kw = dict(num_hypotheses=24, refine_hypotheses=6)
     big = F.interpolate(imgs, scale_factor=2, mode="nearest")  # 64 x 128 images on a 32 x 64 element map
     big_src = F.interpolate(src.flatten(0, 1), scale_factor=2, mode="nearest").reshape(3, 2, 3, 64, 128)
-    whole = photometric_element_distances(big, big_src, T_src_ref, planes[..., :3], index, unit, valid, **kw)
-    small = photometric_element_distances(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, **kw)
+    whole = _pe(big, big_src, T_src_ref, planes[..., :3], index, unit, valid, **kw)
+    small = _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, **kw)
     for key in ("distance", "measured", "cost", "scale"):
         assert torch.allclose(whole[key].float(), small[key].float(), atol=1e-5, equal_nan=True), key
-    one = photometric_element_distances(
-        imgs[1:2], src[1:2], T_src_ref[1:2], planes[1:2, :, :3], index[1:2], unit[1:2], valid[1:2], **kw
-    )
+    one = _pe(imgs[1:2], src[1:2], T_src_ref[1:2], planes[1:2, :, :3], index[1:2], unit[1:2], valid[1:2], **kw)
     for key in ("distance", "measured", "cost", "confidence"):
         assert torch.allclose(one[key].float(), small[key][1:2].float(), atol=1e-5, equal_nan=True), key
 
@@ -306,7 +310,7 @@ def test_bad_inputs_name_the_argument():
         if i is not None:
             a[i] = value
         with pytest.raises(exc, match=name):
-            photometric_element_distances(*a, **kw)
+            _pe(*a, **kw)
 
     call(0, imgs[:, :2], "ref_image")
     call(1, src[:, :, :, :-2], "src_images")
@@ -340,7 +344,7 @@ def _scene_inputs(preset: str, index: int, ref: int = 0):
 
 def test_synthetic_textured_room_floor_and_scale():
     args, el, height = _scene_inputs("textured", 2)
-    out = photometric_element_distances(*args, el["normals"], el["index"], el["unit_distances"], el["valid"], **SYN_KW)
+    out = _pe(*args, el["normals"], el["index"], el["unit_distances"], el["valid"], **SYN_KW)
     # measured at SYN_H = 128 (seed 0, scene 2, view 0 against views 1, 2): floor error 0.0006 m, scale error
     # 0.0038 m, 6 of 6 elements measured, max relative error of a measured element 0.016 (scenes 0 and 5: floor
     # errors 0.003 and 0.008 m)
@@ -355,7 +359,7 @@ def test_synthetic_textured_room_floor_and_scale():
 
 def test_synthetic_flat_paint_room_falls_back_to_the_scale_rule():
     args, el, height = _scene_inputs("textureless", 2)
-    out = photometric_element_distances(*args, el["normals"], el["index"], el["unit_distances"], el["valid"], **SYN_KW)
+    out = _pe(*args, el["normals"], el["index"], el["unit_distances"], el["valid"], **SYN_KW)
     v = el["valid"]
     assert torch.isfinite(out["distance"][v]).all() and (out["distance"][v] > 0).all()
     inferred = v & ~out["measured"]

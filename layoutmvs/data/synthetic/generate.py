@@ -220,7 +220,13 @@ def generate_scenes(
         raise ValueError(f"scenes: must be >= 1, got {scenes}")
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
+    from layoutmvs.data.outdir import check_output
+
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"out: {str(out)!r} exists and is not a folder")
+    for i in range(scenes):  # every scene folder is checked before any is written
+        check_output(out / f"scene_{i:05d}", "scene", overwrite, what="scene folder")
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(seed, i, config, str(out), overwrite) for i in range(scenes)]
     bar = tqdm(total=scenes, desc="generate", unit="scene", disable=not progress)

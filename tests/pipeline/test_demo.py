@@ -1,4 +1,4 @@
-"""``layoutmvs demo`` (layoutmvs.eval.demo) and ``layoutmvs bench infer`` on tiny settings."""
+"""``layoutmvs demo`` (layoutmvs.pipeline.demo) and ``layoutmvs bench infer`` on tiny settings."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.eval.bench_infer import bench_infer
-from layoutmvs.eval.demo import compare_methods
+from layoutmvs.bench.infer import bench_infer
+from layoutmvs.pipeline.demo import compare_methods
 
 
 def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -37,7 +37,7 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
 
     # re-fusing the benchmark with tol = 0 fuses nothing (no two views measured the same plane exactly):
     # the fused rows equal the base rows
-    from layoutmvs.eval.demo import fuse_benchmark
+    from layoutmvs.pipeline.demo import fuse_benchmark
 
     again = fuse_benchmark(out, methods=["mono"], tag="tol0", tol=0.0)
     base, fused = again["results"]["mono"]["mean"], again["results"]["mono+fusion"]["mean"]

@@ -1,7 +1,7 @@
 """``layoutmvs demo`` and the method comparison behind the README's table (paper Table 1 / Table 4 style).
 
 :func:`compare_methods` generates a fixed synthetic test split (seeded scene folders), reconstructs
-every scene with every method (:func:`~layoutmvs.fusion.reconstruct.reconstruct_scene`), evaluates
+every scene with every method (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`), evaluates
 each against the ground truth (:func:`~layoutmvs.eval.layout3d_eval.evaluate_reconstruction`), pools
 the panoramas per method and writes
 
@@ -23,9 +23,6 @@ or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale p
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -51,14 +48,14 @@ def draw_top_view(scene_dir: Path, pred_dirs: dict[str, Path], out: Path, size: 
     from PIL import Image, ImageDraw
 
     from layoutmvs.data.folder import read_scene
+    from layoutmvs.data.records import read_reconstruction
 
     scene = read_scene(scene_dir, load_images=False)
     polys: list[tuple[Any, tuple[int, int, int], int]] = []
     for room in scene.rooms:
         polys.append((np.asarray(room.floor_polygon, float), (0, 0, 0), 3))
     for method, folder in pred_dirs.items():
-        for p in scene.panoramas:
-            rec = json.loads((folder / f"{p.id}.json").read_text())
+        for rec in read_reconstruction(folder)[1]:
             polys.append((np.asarray(rec["floor_polygon"], float), _COLOURS.get(method, (128, 128, 128)), 1))
     cams = np.array([p.T_world_cam[:2, 3] for p in scene.panoramas])
     pts = np.concatenate([p for p, _, _ in polys] + [cams])
@@ -119,7 +116,7 @@ def compare_methods(
         workers: generator processes.
         overwrite: replace an existing ``out_dir``.
         progress: progress bars.
-        method_options: per-method options for :func:`~layoutmvs.fusion.reconstruct.make_method`.
+        method_options: per-method options for :func:`~layoutmvs.methods.registry.make_method`.
         fuse: methods (among ``methods``; others are skipped) whose reconstructions are also fused.
         fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
 
@@ -128,7 +125,8 @@ def compare_methods(
     """
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
-    from layoutmvs.fusion.reconstruct import available_methods, reconstruct_scene
+    from layoutmvs.methods.registry import available_methods
+    from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     if layouts not in ("predicted", "true"):
         raise ValueError(f"layouts: expected 'predicted' or 'true', got {layouts!r}")
@@ -140,14 +138,11 @@ def compare_methods(
     stray = sorted(set(method_options or {}) - set(methods))
     if stray:
         raise ValueError(f"method_options: given for {stray}, which are not among the methods {list(methods)}")
+    from layoutmvs.data.outdir import staged_output
+
     out = Path(out_dir)
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise FileExistsError(f"out: {str(out)!r} exists and is not empty (pass --overwrite)")
-        shutil.rmtree(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    ckpts = [o.get("ckpt") for o in (method_options or {}).values()]
+    with staged_output(out, "demo", overwrite, inputs=ckpts) as work:
         config = GeneratorConfig(preset=preset, height=int(height), views_min=int(views[0]), views_max=int(views[1]))
         t0 = time.perf_counter()
         scenes = generate_scenes(work / "scenes", rooms, seed=seed, config=config, workers=workers, progress=progress)
@@ -203,12 +198,6 @@ def compare_methods(
         (work / "table.md").write_text(table + "\n")
         (work / "metrics.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
         draw_top_view(scenes[0], {m: work / "pred" / m / scenes[0].name for m in methods}, work / "reconstruction.png")
-        if out.exists():
-            out.rmdir()
-        os.replace(work, out)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
     return result
 
 
@@ -262,11 +251,16 @@ def fuse_benchmark(
     Returns:
         ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
     """
+    from layoutmvs.data.outdir import check_output, read_manifest, write_manifest
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
 
     root = Path(bench_dir)
     if not (root / "scenes").is_dir() or not (root / "pred").is_dir():
         raise FileNotFoundError(f"bench_dir {str(root)!r}: expected a `layoutmvs demo` output (scenes/ and pred/)")
+    manifest = read_manifest(root)
+    if manifest is None or manifest["layoutmvs_output"] != "demo":
+        raise ValueError(f"bench_dir {str(root)!r}: is not a folder that `layoutmvs demo` wrote (no demo manifest)")
+    check_output(root, "demo", overwrite=True, what="bench_dir")  # it holds nothing the user added
     if not tag or tag in ("scenes", "pred") or "/" in tag or tag.startswith("."):
         raise ValueError(f"tag: {tag!r} is not a usable folder name (nor 'scenes' / 'pred')")
     have = sorted(p.name for p in (root / "pred").iterdir() if p.is_dir())
@@ -295,4 +289,5 @@ def fuse_benchmark(
     }
     (root / f"{tag}.md").write_text(table)
     (root / f"{tag}.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    write_manifest(root, "demo")  # the demo folder now also holds what this wrote
     return result

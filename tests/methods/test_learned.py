@@ -12,7 +12,7 @@ import torch
 from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
-from layoutmvs.fusion.reconstruct import reconstruct_scene
+from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.systems.checkpoint import FORMAT
 
 TINY = GeneratorConfig(preset="textured", height=64, supersample=1, views_min=3, views_max=3)
@@ -65,7 +65,7 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
     out = tmp_path / "out"
     summary = reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=ckpt, progress=False)
     assert summary["method"] == method
-    recs = [json.loads(p.read_text()) for p in sorted(out.glob("*.json")) if p.name != "summary.json"]
+    recs = [json.loads(p.read_text()) for p in sorted((out / "views").glob("*.json"))]
     assert len(recs) == 3
     for rec in recs:
         assert rec["method"] == method and 0.3 <= rec["camera_height"] <= 10.0
@@ -93,7 +93,7 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path
 def test_the_shipped_checkpoints_load_and_reconstruct(
     method: str, ckpt: str | None, scene_and_layouts: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    from layoutmvs.fusion.learned import load_mvs_system
+    from layoutmvs.methods.mvs_common import load_mvs_system
     from layoutmvs.systems.checkpoint import shipped_checkpoint
 
     path = None if ckpt is None else shipped_checkpoint(ckpt)
@@ -110,7 +110,7 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
     truth = read_scene(scene, load_images=False)
     floor = truth.rooms[0].floor_z
     for p in truth.panoramas:
-        rec = json.loads((out / f"{p.id}.json").read_text())
+        rec = json.loads((out / "views" / f"{p.id}.json").read_text())
         # A trained model on a textured room: the camera height within 0.5 m of the truth (untrained
         # weights give the middle of the 0.3-5 m range, about 2.6 m).
         assert abs(rec["camera_height"] - (p.T_world_cam[2, 3] - floor)) < 0.5

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -15,22 +16,22 @@ from PIL import Image
 
 from layoutmvs.data.folder import SceneFormatError, read_scene, write_scene
 from layoutmvs.data.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.data.records import range_path, record_path
 from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-from layoutmvs.fusion import reconstruct as rc
-from layoutmvs.fusion.reconstruct import (
+from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
+from layoutmvs.methods import (
     ViewEstimate,
     ViewInput,
     available_methods,
-    estimate_to_record,
     make_method,
-    reconstruct_scene,
     register_method,
-    select_sources,
     unregister_method,
 )
-from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
+from layoutmvs.methods.mono import MonoOptions, make_mono
+from layoutmvs.methods.records import estimate_to_record
+from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
@@ -63,8 +64,14 @@ def _true_heights(scene: Scene) -> dict[str, float]:
     return {p.id: float(p.T_world_cam[2, 3] - room.floor_z) for p in scene.panoramas}
 
 
-def _oracle_factory(ckpt: object = None, heights: dict[str, float] | None = None):
+@dataclasses.dataclass(frozen=True)
+class OracleOptions:
+    heights: dict | None = None
+
+
+def _oracle_factory(options: OracleOptions, ckpt: object = None):
     """A fake method: the true 2D layout lifted at the true camera height (the planes of the truth)."""
+    heights = options.heights
     assert heights is not None
 
     def oracle(view: ViewInput) -> ViewEstimate:
@@ -77,7 +84,7 @@ def _oracle_factory(ckpt: object = None, heights: dict[str, float] | None = None
 
 @pytest.fixture()
 def oracle_method():
-    register_method("oracle-test", _oracle_factory, replace=True)
+    register_method("oracle-test", _oracle_factory, options=OracleOptions, replace=True)
     yield "oracle-test"
     unregister_method("oracle-test")
 
@@ -116,14 +123,14 @@ def test_registry_lists_builtins_and_checks_options() -> None:
     assert {"mono", "mono-sp", "photometric"} <= set(available_methods())
     with pytest.raises(ValueError, match="unknown method 'nope'.*mono"):
         make_method("nope")
-    with pytest.raises(ValueError, match="bad options.*camera_height"):
+    with pytest.raises(ValueError, match="unknown option.*camera_height"):
         make_method("mono", height=3)
     with pytest.raises(ValueError, match="no learned weights"):
         make_method("mono", ckpt="x.pt")
     with pytest.raises(ValueError, match="already registered"):
-        register_method("mono", rc._mono_factory)
+        register_method("mono", make_mono)
     # a lazy "module:attribute" factory is imported only when the method is made
-    register_method("mono-lazy", "layoutmvs.fusion.reconstruct:_mono_factory")
+    register_method("mono-lazy", "layoutmvs.methods.mono:make_mono", options=MonoOptions)
     try:
         assert "mono-lazy" in available_methods()
         assert callable(make_method("mono-lazy", camera_height=2.0))
@@ -221,7 +228,7 @@ def test_oracle_record_matches_the_true_room(scene_mem: Scene) -> None:
     room = scene_mem.rooms[0]
     heights = _true_heights(scene_mem)
     view = _view(scene_mem, 0)
-    rec = estimate_to_record(view, _oracle_factory(heights=heights)(view))
+    rec = estimate_to_record(view, _oracle_factory(OracleOptions(heights))(view))
     assert rec["floor_z"] == pytest.approx(room.floor_z, abs=1e-9)
     assert rec["ceiling_z"] == pytest.approx(room.ceiling_z, abs=1e-6)
     # a world point on the true floor satisfies the floor plane's equation; true corners lie on the walls
@@ -269,15 +276,18 @@ def test_record_falls_back_to_the_layout_polygon(scene_mem: Scene) -> None:
 
 
 def test_scene_run_writes_records_and_depth(mono_out: Path, scene_mem: Scene) -> None:
-    names = sorted(p.name for p in mono_out.iterdir())
+    names = sorted(p.relative_to(mono_out).as_posix() for p in mono_out.rglob("*") if p.is_file())
     ids = [p.id for p in scene_mem.panoramas]
-    assert names == sorted([f"{i}.json" for i in ids] + [f"{i}.layout_depth.png" for i in ids] + ["summary.json"])
+    per_view = [f"views/{i}.json" for i in ids] + [f"views/{i}.layout_depth.png" for i in ids]
+    assert names == sorted(per_view + ["summary.json", ".layoutmvs-output.json"])
+    manifest = json.loads((mono_out / ".layoutmvs-output.json").read_text())
+    assert manifest["layoutmvs_output"] == "reconstruction" and manifest["files"] == sorted(per_view + ["summary.json"])
     assert _siblings(mono_out) == []
     summary = json.loads((mono_out / "summary.json").read_text())
     assert summary["method"] == "mono" and summary["seed"] == 0 and summary["sources"] == 3
     assert [p["id"] for p in summary["panoramas"]] == ids
     assert all(p["camera_height"] == 1.6 and p["layout_source"] == "file" for p in summary["panoramas"])
-    assert all(len(p["source_ids"]) == 2 for p in summary["panoramas"])  # K = 3 asked, 2 in the room
+    assert all(p["source_ids"] == [] for p in summary["panoramas"])  # mono uses no source view
     assert {"total_s", "setup_s", "s_per_view"} <= set(summary["timings"])
     # the depth PNG (mm) is d / (n . b) per pixel centre, computed here from DESIGN.md's bearing formula
     for p in scene_mem.panoramas:
@@ -292,20 +302,22 @@ def test_scene_run_writes_records_and_depth(mono_out: Path, scene_mem: Scene) ->
         pl = planes[np.clip(index, 0, None)]
         want = np.where(index >= 0, pl[..., 3] / np.einsum("hwc,hwc->hw", pl[..., :3], b), 0.0)
         want_mm = np.rint(want * 1000)
-        got = np.asarray(Image.open(mono_out / f"{p.id}.layout_depth.png")).astype(np.float64)
+        got = np.asarray(Image.open(range_path(mono_out, p.id))).astype(np.float64)
         assert got.shape == (64, 128) == p.image.shape[:2]
         assert np.abs(got - want_mm).max() <= 1.0  # rounding ties only
         assert (got == want_mm).mean() > 0.999
-        rec = json.loads((mono_out / f"{p.id}.json").read_text())
+        rec = json.loads((record_path(mono_out, p.id)).read_text())
         assert rec["camera_height"] == 1.6 and rec["layout_source"] == "file"
 
 
 def test_same_seed_same_bytes(mono_out: Path, scene_dir: Path, true_layouts: Path, tmp_path: Path) -> None:
     out = tmp_path / "again"
     reconstruct_scene(scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False, seed=0)
-    for f in sorted(mono_out.iterdir()):
+    files = sorted(f.relative_to(mono_out) for f in mono_out.rglob("*") if f.is_file())
+    assert len(files) == 8
+    for f in files:
         if f.name != "summary.json":
-            assert (out / f.name).read_bytes() == f.read_bytes(), f.name
+            assert (out / f).read_bytes() == (mono_out / f).read_bytes(), f.name
     a = json.loads((mono_out / "summary.json").read_text())
     b = json.loads((out / "summary.json").read_text())
     a.pop("timings"), b.pop("timings")
@@ -348,12 +360,12 @@ def test_layout_network_and_mono_sp(scene_dir: Path, scene_mem: Scene, true_layo
     summary = reconstruct_scene(scene_dir, out, method="mono-sp", layouts_dir=layouts, progress=False)
     assert [p["layout_source"] for p in summary["panoramas"]] == ["file", "network", "network"]
     for p in summary["panoramas"]:
-        rec = json.loads((out / f"{p['id']}.json").read_text())
+        rec = json.loads((record_path(out, p["id"])).read_text())
         layout, _ = read_horizonnet_json(rec["layout"], 64, 128)
         room_h = rec["method_info"]["room_height"]
         assert 1.0 < room_h < 6.0
         assert rec["camera_height"] == pytest.approx(camera_height_from_room_height(layout, room_h), rel=1e-6)
-    p0 = json.loads((out / "p0.json").read_text())
+    p0 = json.loads((record_path(out, "p0")).read_text())
     back, _ = read_horizonnet_json(p0["layout"], 64, 128)
     assert np.allclose(back.corners, scene_mem.panoramas[0].extras["layout"].corners, atol=1e-9)
 
@@ -378,11 +390,11 @@ def test_photometric_runs_end_to_end(scene_dir: Path, scene_mem: Scene, true_lay
     )
     assert summary["options"] == {"height": 32, "num_hypotheses": 16, "refine_hypotheses": 4}
     for p in summary["panoramas"]:
-        rec = json.loads((out / f"{p['id']}.json").read_text())
+        rec = json.loads((record_path(out, p["id"])).read_text())
         assert math.isfinite(rec["camera_height"]) and rec["camera_height"] > 0
         assert all(math.isfinite(e["distance"]) for e in rec["elements"])
         assert rec["method"] == "photometric" and rec["method_info"]["working_height"] == 32
-        depth = np.asarray(Image.open(out / f"{p['id']}.layout_depth.png"))
+        depth = np.asarray(Image.open(range_path(out, p["id"])))
         assert depth.shape == (64, 128) and (depth > 0).mean() > 0.99
 
 
@@ -410,7 +422,13 @@ def test_no_source_view(scene_mem: Scene, tmp_path: Path, true_layouts: Path) ->
     panos = [Panorama(p.id, p.T_world_cam, "r1" if p.id == "p2" else "r0", p.image) for p in scene_mem.panoramas]
     lonely = Scene("lonely", panos, [room, Room("r1", room.floor_z, room.ceiling_z, room.floor_polygon)])
     scene = write_scene(lonely, tmp_path / "lonely")
-    _assert_fails(tmp_path, ValueError, "panorama 'p2': no source view", scene, layouts_dir=true_layouts)
+    _assert_fails(
+        tmp_path, ValueError, "panorama 'p2': no source view", scene, layouts_dir=true_layouts, method="photometric"
+    )
+    # methods that need no source reconstruct a lonely panorama (and single-panorama scenes)
+    out = tmp_path / "mono"
+    summary = reconstruct_scene(scene, out, method="mono", layouts_dir=true_layouts, progress=False)
+    assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["panoramas"][2]["source_ids"] == []
 
 
 def test_layout_for_unknown_panorama(scene_dir: Path, true_layouts: Path, tmp_path: Path) -> None:
@@ -441,7 +459,7 @@ def test_other_bad_inputs(scene_dir: Path, tmp_path: Path, true_layouts: Path) -
     _assert_fails(tmp_path, ValueError, "unknown method 'nope'; choose one of", scene_dir, method="nope")
     _assert_fails(tmp_path, FileNotFoundError, "no such folder", tmp_path / "missing")
     _assert_fails(tmp_path, FileNotFoundError, "--layouts", scene_dir, layouts_dir=tmp_path / "nolayouts")
-    _assert_fails(tmp_path, ValueError, "bad options", scene_dir, layouts_dir=true_layouts, height=3)
+    _assert_fails(tmp_path, ValueError, "unknown option", scene_dir, layouts_dir=true_layouts, height=3)
     _assert_fails(tmp_path, ValueError, "K >= 1", scene_dir, layouts_dir=true_layouts, sources=0)
     tilted = _copy_scene(scene_dir, tmp_path)
     meta = json.loads((tilted / "scene.json").read_text())
@@ -462,7 +480,7 @@ def test_out_dir_rules(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> N
     reconstruct_scene(
         scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False, overwrite=True, camera_height=1.2
     )
-    assert json.loads((out / "p0.json").read_text())["camera_height"] == 1.2
+    assert json.loads((record_path(out, "p0")).read_text())["camera_height"] == 1.2
     assert json.loads((out / "summary.json").read_text())["options"] == {"camera_height": 1.2}
     other = tmp_path / "other"
     other.mkdir()
@@ -472,8 +490,19 @@ def test_out_dir_rules(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> N
     assert (other / "keep.txt").read_text() == "mine"
 
 
-def test_failure_mid_run_leaves_nothing(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
-    def factory(ckpt: object = None):
+def _flaky_factory(options: object = None, ckpt: object = None):
+    mono = make_method("mono")
+
+    def flaky(view: ViewInput) -> ViewEstimate:
+        if view.pano_id == "p2":
+            raise ValueError("panorama 'p2': boom")
+        return mono(view)
+
+    return flaky
+
+
+def test_failure_mid_run_leaves_nothing_when_strict(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
+    def factory(options: object = None, ckpt: object = None):
         mono = make_method("mono")
 
         def flaky(view: ViewInput) -> ViewEstimate:
@@ -485,9 +514,28 @@ def test_failure_mid_run_leaves_nothing(scene_dir: Path, tmp_path: Path, true_la
 
     register_method("flaky-test", factory)
     try:
-        _assert_fails(tmp_path, ValueError, "boom", scene_dir, method="flaky-test", layouts_dir=true_layouts)
+        _assert_fails(
+            tmp_path, ValueError, "boom", scene_dir, method="flaky-test", layouts_dir=true_layouts, strict=True
+        )
     finally:
         unregister_method("flaky-test")
+
+
+def test_one_failing_view_does_not_lose_the_others(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
+    register_method("flaky-test", _flaky_factory)
+    try:
+        out = tmp_path / "partial"
+        summary = reconstruct_scene(scene_dir, out, method="flaky-test", layouts_dir=true_layouts, progress=False)
+    finally:
+        unregister_method("flaky-test")
+    assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1"]
+    assert summary["failed"] == [{"id": "p2", "error": "panorama 'p2': boom"}]
+    assert json.loads(record_path(out, "p2").read_text())["status"] == "failed"
+    assert record_path(out, "p0").is_file() and range_path(out, "p1").is_file() and not range_path(out, "p2").exists()
+    from layoutmvs.data.records import read_reconstruction
+
+    _, records = read_reconstruction(out)
+    assert [r["pano_id"] for r in records] == ["p0", "p1"]
 
 
 def test_reads_the_scene_written_by_the_generator(scene_dir: Path) -> None:
@@ -497,8 +545,8 @@ def test_reads_the_scene_written_by_the_generator(scene_dir: Path) -> None:
 
 
 def test_layout_predictor_with_test_time_augmentation(scene_mem: Scene) -> None:
-    from layoutmvs.fusion.reconstruct import LayoutPredictor
     from layoutmvs.layout.lift import layout_to_room
+    from layoutmvs.systems.layout_predict import LayoutPredictor
 
     img = scene_mem.panoramas[0].image
     plain, tta = LayoutPredictor(), LayoutPredictor(tta=True)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from layoutmvs.cli.main import main
-from layoutmvs.eval.benchmarks import box_room_elements
+from layoutmvs.bench.geometry import box_room_elements
 
 
 def test_bench_geometry_prints_json(capsys):

@@ -49,8 +49,8 @@ def bench_infer(
     import numpy as np
 
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
-    from layoutmvs.fusion.learned import _run
     from layoutmvs.geometry import relative_pose
+    from layoutmvs.methods.mvs_common import run_mvs
 
     if height % 32:
         raise ValueError(f"height: must be a multiple of 32, got {height}")
@@ -62,7 +62,7 @@ def bench_infer(
     config = GeneratorConfig(preset="furnished", height=height, views_min=1 + sources, views_max=1 + sources)
     scene = generate_scene(seed, 0, config)
     panos = scene.panoramas[: 1 + sources]
-    from layoutmvs.fusion.reconstruct import ViewInput
+    from layoutmvs.methods.base import ViewInput
 
     T = torch.from_numpy(np.stack([p.T_world_cam for p in panos])).double()
     imgs = torch.stack([torch.from_numpy(np.asarray(p.image)).permute(2, 0, 1).float() / 255.0 for p in panos])
@@ -87,11 +87,11 @@ def bench_infer(
             return out
 
     runner = _OnDevice()
-    _run(runner, view, height)  # warm-up
+    run_mvs(runner, view, height)  # warm-up
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        _run(runner, view, height)
+        run_mvs(runner, view, height)
         times.append(time.perf_counter() - t0)
     name = torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu"
     return {

@@ -1,0 +1,87 @@
+"""Export of a fused scene (``scene_layout.json``'s rooms): a Wavefront OBJ mesh and an SVG floor plan."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["scene_mesh_obj", "floor_plan_svg"]
+
+
+def scene_mesh_obj(scene: Mapping[str, Any]) -> str:
+    """Wavefront OBJ text of the fused rooms: floor and ceiling (triangulated), one quad per polygon edge.
+
+    Faces are wound so their normals point into the room (seen from inside, as a viewer should).
+    """
+    import shapely
+    from shapely.geometry import Polygon
+
+    lines = ["# layoutmvs fused scene layout (metres, world frame, z up)"]
+    base = 1
+    for room in scene["rooms"]:
+        poly = np.asarray(room["floor_polygon"], dtype=np.float64)
+        z0, z1 = float(room["floor_z"]), float(room["ceiling_z"])
+        n = len(poly)
+        lines.append(f"o {room['id']}")
+        for x, y in poly:
+            lines.append(f"v {x:.6f} {y:.6f} {z0:.6f}")
+        for x, y in poly:
+            lines.append(f"v {x:.6f} {y:.6f} {z1:.6f}")
+        index = {(round(float(x), 9), round(float(y), 9)): i for i, (x, y) in enumerate(poly)}
+        tris = shapely.constrained_delaunay_triangles(Polygon(poly))
+        for tri in getattr(tris, "geoms", []):
+            pts = np.asarray(tri.exterior.coords)[:3]
+            ids = [index.get((round(float(x), 9), round(float(y), 9))) for x, y in pts]
+            if any(i is None for i in ids):
+                continue
+            a, b, c = ids
+            (ux, uy), (vx, vy) = poly[b] - poly[a], poly[c] - poly[a]
+            if ux * vy - uy * vx < 0:
+                b, c = c, b
+            lines.append(f"f {base + a} {base + b} {base + c}")  # floor, normal +z (into the room)
+            lines.append(f"f {base + n + a} {base + n + c} {base + n + b}")  # ceiling, normal -z
+        for i in range(n):
+            j = (i + 1) % n
+            # the polygon is counter-clockwise: the inside is to the left of edge i -> j
+            lines.append(f"f {base + i} {base + n + i} {base + n + j} {base + j}")
+        base += 2 * n
+    return "\n".join(lines) + "\n"
+
+
+def floor_plan_svg(
+    scene: Mapping[str, Any], cameras: Mapping[str, Sequence[float]] | None = None, px_per_m: float = 60.0
+) -> str:
+    """SVG text of the fused floor plan: room polygons, wall planes' seen stretches, camera positions."""
+    pts = [p for room in scene["rooms"] for p in room["floor_polygon"]]
+    pts += [list(c) for c in (cameras or {}).values()]
+    xy = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - 0.5, xy.max(axis=0) + 0.5
+    w, h = (hi - lo) * px_per_m
+
+    def p(x: float, y: float) -> str:  # y up in the world, down in SVG
+        return f"{(x - lo[0]) * px_per_m:.1f},{(hi[1] - y) * px_per_m:.1f}"
+
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" viewBox="0 0 {w:.0f} {h:.0f}">',
+        f'<rect width="{w:.0f}" height="{h:.0f}" fill="white"/>',
+    ]
+    for room in scene["rooms"]:
+        ring = " ".join(p(x, y) for x, y in room["floor_polygon"])
+        out.append(
+            f'<polygon points="{ring}" fill="#dde8f5" stroke="#1f4e8c" stroke-width="2">'
+            f"<title>{room['id']}</title></polygon>"
+        )
+        for wall in room["walls"]:
+            (x0, y0), (x1, y1) = wall["segment"]
+            a, b = p(x0, y0).split(","), p(x1, y1).split(",")
+            out.append(
+                f'<line x1="{a[0]}" y1="{a[1]}" x2="{b[0]}" y2="{b[1]}" '
+                'stroke="#c0392b" stroke-width="1" opacity="0.6"/>'
+            )
+    for name, (x, y) in (cameras or {}).items():
+        cx, cy = p(x, y).split(",")
+        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{name}</title></circle>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"

@@ -1,0 +1,77 @@
+"""``learned``: MVLayoutNet's MVS module, one regressed distance per layout element (paper eq. 4).
+
+Loads an :class:`~layoutmvs.systems.mvlayout.MVLayoutSystem` checkpoint once (default: the shipped
+one, :data:`~layoutmvs.methods.mvs_common.SHIPPED_CHECKPOINTS`) and runs it on each view at the
+checkpoint's training height (option ``height``). An element with no pixel at the cost volume's
+resolution (a sliver of wall), or -- by default, the photometric mode's rule (``consistency_tol``)
+-- whose scale disagrees with the best-supported scale of the others, is *inferred*: it keeps the 2D
+layout's shape at the scale of the measured elements. Each element's confidence is
+``1 - H(Prob(E_j, .)) / log D`` (1 for a single-peaked curve, 0 for a flat one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .base import ViewEstimate, ViewInput
+from .mvs_common import finish_estimate, load_mvs_system, run_mvs
+
+__all__ = ["LearnedOptions", "make_learned"]
+
+
+@dataclass(frozen=True)
+class LearnedOptions:
+    """Options of ``learned``.
+
+    Attributes:
+        height: working height, a multiple of 32 (default: the checkpoint's training height).
+        consistency_tol: elements whose scale ``distance / unit distance`` differs by more than this
+            fraction from the best-supported scale become inferred
+            (:func:`~layoutmvs.models.scale_rule.consistent_elements`; ``None``: off, every element with
+            pixels is measured, the paper's behaviour).
+        min_confidence: elements whose curve confidence ``1 - H / log D`` is lower are inferred.
+    """
+
+    height: int | None = None
+    consistency_tol: float | None = 0.1
+    min_confidence: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.height is not None and (int(self.height) < 32 or int(self.height) % 32):
+            raise ValueError(f"option height: expected a positive multiple of 32, got {self.height}")
+        if self.consistency_tol is not None and not float(self.consistency_tol) > 0:
+            raise ValueError(f"option consistency_tol: expected a positive number or null, got {self.consistency_tol}")
+
+
+class _Learned:
+    def __init__(self, options: LearnedOptions, ckpt: Any) -> None:
+        self.model, trained_height = load_mvs_system(ckpt, "learned")
+        self.height = int(trained_height if options.height is None else options.height)
+        self.options = options
+
+    def working_height(self, height: int) -> int:
+        """The checkpoint's height (or the option's), whatever the input's."""
+        return self.height
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:
+        from layoutmvs.models.scale_rule import consistent_elements
+
+        o = self.options
+        out, el = run_mvs(self.model, view, self.height)
+        dist = out["element_distance"].float()
+        prob = out["element_prob"].clamp_min(1e-12)
+        confidence = 1.0 - (-(prob * prob.log()).sum(-1) / math.log(prob.shape[-1]))
+        measured = (out["element_weight"] > 0) & (confidence >= float(o.min_confidence)) & el["valid"]
+        if o.consistency_tol is not None:
+            unit = el["unit_distances"]
+            measured = measured & consistent_elements(dist, measured, confidence, unit, float(o.consistency_tol))
+        planes, meas, conf, scale = finish_estimate(view, el, dist, measured, confidence)
+        info = {"working_height": self.height, "scale": scale, "hypotheses": int(out["hypotheses"].numel())}
+        return ViewEstimate(planes, meas, conf, "learned", info)
+
+
+def make_learned(options: LearnedOptions, ckpt: Any = None) -> _Learned:
+    """Factory of ``learned``."""
+    return _Learned(options, ckpt)

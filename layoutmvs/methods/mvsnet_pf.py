@@ -1,0 +1,60 @@
+"""``mvsnet-pf``: the pixel MVSNet baseline (sphere sweep) + a fixed-orientation plane fit per element.
+
+The pixel MVSNet's per-pixel ranges, then per element a robust plane fit of fixed orientation
+(:func:`~layoutmvs.models.plane_fit.plane_fit_elements`); elements the fit cannot measure keep the
+2D layout's shape at the scale of the measured ones; the confidence is the fit's inlier fraction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .base import ViewEstimate, ViewInput
+from .mvs_common import finish_estimate, load_mvs_system, run_mvs
+
+__all__ = ["MVSNetPFOptions", "make_mvsnet_pf"]
+
+
+@dataclass(frozen=True)
+class MVSNetPFOptions:
+    """Options of ``mvsnet-pf``.
+
+    Attributes:
+        height: working height, a multiple of 32 (default: the checkpoint's training height).
+        tol: the plane fit's relative inlier band.
+    """
+
+    height: int | None = None
+    tol: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.height is not None and (int(self.height) < 32 or int(self.height) % 32):
+            raise ValueError(f"option height: expected a positive multiple of 32, got {self.height}")
+        if not float(self.tol) > 0:
+            raise ValueError(f"option tol: expected a positive number, got {self.tol}")
+
+
+class _MVSNetPF:
+    def __init__(self, options: MVSNetPFOptions, ckpt: Any) -> None:
+        self.model, trained_height = load_mvs_system(ckpt, "mvsnet-pf")
+        self.height = int(trained_height if options.height is None else options.height)
+        self.tol = float(options.tol)
+
+    def working_height(self, height: int) -> int:
+        """The checkpoint's height (or the option's), whatever the input's."""
+        return self.height
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:
+        from layoutmvs.models.plane_fit import plane_fit_elements
+
+        out, el = run_mvs(self.model, view, self.height)
+        fit = plane_fit_elements(out["pixel_range"].double(), el["normals"].double(), el["index"], tol=self.tol)
+        dist = fit["distance"].float()
+        planes, meas, conf, scale = finish_estimate(view, el, dist, fit["measured"], fit["inlier_fraction"].float())
+        return ViewEstimate(planes, meas, conf, "mvsnet-pf", {"working_height": self.height, "scale": scale})
+
+
+def make_mvsnet_pf(options: MVSNetPFOptions, ckpt: Any = None) -> _MVSNetPF:
+    """Factory of ``mvsnet-pf``."""
+    return _MVSNetPF(options, ckpt)

@@ -1,0 +1,96 @@
+"""``photometric``: the training-free layout cost volume on the images (no learned weights).
+
+Runs :func:`~layoutmvs.models.photometric.photometric_element_distances` at a working height
+(option ``height``, default 256, or the input height when smaller); its other options are the fields
+of :class:`~layoutmvs.models.photometric.PhotometricConfig`. An element without a distance keeps the
+2D layout's shape at the scale found.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from layoutmvs.models.photometric import PhotometricConfig
+
+from .base import ViewEstimate, ViewInput, even_height
+
+__all__ = ["PhotometricOptions", "make_photometric"]
+
+
+@dataclass(frozen=True)
+class PhotometricOptions(PhotometricConfig):
+    """Options of ``photometric``: ``height`` (the working height, even) and every
+    :class:`~layoutmvs.models.photometric.PhotometricConfig` field."""
+
+    height: int = 256
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if int(self.height) < 2 or int(self.height) % 2:
+            raise ValueError(f"option height: expected a positive even number, got {self.height}")
+
+    def config(self) -> PhotometricConfig:
+        """The :class:`PhotometricConfig` part."""
+        names = [f.name for f in dataclasses.fields(PhotometricConfig)]
+        return PhotometricConfig(**{n: getattr(self, n) for n in names})
+
+
+class _Photometric:
+    def __init__(self, options: PhotometricOptions) -> None:
+        self.height = int(options.height)
+        self.config = options.config()
+
+    def working_height(self, height: int) -> int:
+        """The height the views are resized to: ``min(height, options.height)``, even."""
+        return even_height(height, self.height)
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:
+        import torch
+
+        from layoutmvs.geometry.sampling import resize_equirect
+        from layoutmvs.models.photometric import photometric_element_distances
+
+        h = self.working_height(view.height)
+        el = view.elements(h)
+        if not bool(el["valid"].any()):
+            raise ValueError(f"panorama {view.pano_id!r}: its 2D layout cannot be lifted to a room")
+        E = view.num_elements
+        ref = resize_equirect(view.image[None].float(), h).clamp_(0.0, 1.0)  # (1, 3, h, 2h)
+        src = resize_equirect(view.sources.float(), h).clamp_(0.0, 1.0)[None]  # (1, K, 3, h, 2h)
+        out = photometric_element_distances(
+            ref,
+            src,
+            view.T_src_ref[None].to(ref.dtype),
+            el["normals"],
+            el["index"],
+            el["unit_distances"],
+            el["valid"],
+            pixel_weight=view.pixel_weight(h),
+            config=self.config,
+        )
+        dist = out["distance"][0, :E].detach().double().cpu()
+        measured = out["measured"][0, :E].detach().bool().cpu()
+        conf = out["confidence"][0, :E].detach().double().cpu()
+        scale = float(out["scale"][0]) if "scale" in out else math.nan
+        unit = torch.as_tensor(view.layout_planes(1.0)[:, 3])
+        bad = ~torch.isfinite(dist)
+        if bool(bad.any()):  # an element without a distance keeps the layout's shape at the found scale
+            if not (math.isfinite(scale) and scale > 0):
+                raise ValueError(
+                    f"panorama {view.pano_id!r}: the photometric method found no scale (elements {bad.nonzero()[:, 0]})"
+                )
+            dist = torch.where(bad, unit * scale, dist)
+            measured = measured & ~bad
+        conf = torch.where(torch.isfinite(conf), conf, torch.zeros_like(conf))
+        planes = np.concatenate([view.layout_planes(1.0)[:, :3], dist.numpy()[:, None]], axis=1)
+        info = {"scale": scale if math.isfinite(scale) else None, "working_height": h}
+        return ViewEstimate(planes, measured.numpy(), conf.numpy(), "photometric", info)
+
+
+def make_photometric(options: PhotometricOptions, ckpt: object = None) -> _Photometric:
+    """Factory of ``photometric``."""
+    return _Photometric(options)

@@ -1,0 +1,213 @@
+"""From a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
+
+:func:`record_from_estimate` lifts a method's camera-frame planes to the metric layout of a view:
+camera height, floor / ceiling z, the world floor polygon, the world element planes;
+:func:`estimate_layout_range` renders its layout range. Writing and reading the files is
+:mod:`layoutmvs.data.records`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from layoutmvs.layout.layout2d import Layout2D
+
+from .base import ViewEstimate, ViewInput, to_numpy
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+__all__ = [
+    "ELEMENT_KINDS",
+    "layout_to_json",
+    "jsonable",
+    "estimate_to_record",
+    "record_from_estimate",
+    "estimate_layout_range",
+]
+
+#: ``kind`` of elements 0 and 1; elements ``2..`` are walls.
+ELEMENT_KINDS = ("ceiling", "floor")
+
+
+def layout_to_json(layout: Layout2D) -> dict[str, Any]:
+    """HorizonNet's inference JSON of ``layout`` as a dict (what :func:`~layoutmvs.data.layout_io.write_horizonnet_json`
+    writes): ``{"uv": [[u, v], ...]}`` normalised, ceiling then floor per corner, plus ``"occluded"`` when
+    some corner is occluded."""
+    out: dict[str, Any] = {"uv": []}
+    for u, vc, vf in layout.corners:
+        uu = float(np.mod(u, layout.width)) / layout.width
+        out["uv"].append([uu, float(vc) / layout.height])
+        out["uv"].append([uu, float(vf) / layout.height])
+    if layout.occluded.any():
+        out["occluded"] = [bool(o) for o in layout.occluded]
+    return out
+
+
+def _check_estimate(pano_id: str, est: ViewEstimate, layout: Layout2D) -> None:
+    who = f"panorama {pano_id!r}, method {est.method!r}"
+    E = 2 + layout.num_corners
+    if est.num_elements != E:
+        raise ValueError(f"{who}: {est.num_elements} planes for a layout of {E} elements (ceiling, floor, walls)")
+    n = est.planes[:, :3]
+    norm = np.linalg.norm(n, axis=1)
+    if np.any(np.abs(norm - 1.0) > 1e-4):
+        raise ValueError(f"{who}: plane normals must be unit vectors (norms {np.round(norm, 4).tolist()})")
+    if not (np.allclose(n[0], [0, 0, 1], atol=1e-3) and np.allclose(n[1], [0, 0, -1], atol=1e-3)):
+        raise ValueError(f"{who}: element 0 must be the ceiling (n = +z) and element 1 the floor (n = -z)")
+    d0, d1 = est.planes[0, 3], est.planes[1, 3]
+    if not (d0 > 0 and d1 > 0):
+        raise ValueError(f"{who}: ceiling and floor distances must be positive, got {d0:.4g} and {d1:.4g} m")
+
+
+def jsonable(x: Any) -> Any:
+    """``x`` with numpy / torch values made plain Python (non-finite floats -> ``None``)."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if x is None or isinstance(x, bool | int | float | str):
+        return x
+    return repr(x)
+
+
+def estimate_to_record(
+    view: ViewInput,
+    estimate: ViewEstimate,
+    layout: Layout2D | None = None,
+    layout_source: str | None = None,
+) -> dict[str, Any]:
+    """The ``OUT/views/<id>.json`` record of a view (docs/design.md, "Reconstruction output").
+
+    :func:`record_from_estimate` with the view's id, pose, image size and source ids; ``layout``
+    defaults to ``view.layout``.
+    """
+    return record_from_estimate(
+        view.pano_id,
+        view.T_world_cam,
+        (view.height, view.width),
+        estimate,
+        view.layout if layout is None else layout,
+        source_ids=view.source_ids,
+        layout_source=layout_source,
+    )
+
+
+def record_from_estimate(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+) -> dict[str, Any]:
+    """The ``OUT/views/<id>.json`` record (docs/design.md, "Reconstruction output") of camera-frame planes.
+
+    Args:
+        pano_id: the panorama's id.
+        T_world_cam: ``(4, 4)`` pose of the panorama (numpy or torch).
+        image_size: ``(H, W)`` of the input panorama.
+        estimate: the method's camera-frame planes.
+        layout: the 2D layout the planes belong to.
+        source_ids: the source panoramas used.
+        layout_source: ``"file"`` / ``"network"``, recorded when given.
+
+    Returns:
+        A JSON-serialisable dict with ``pano_id``, ``method``, ``camera_height`` (``d_1``), ``floor_z``
+        (``cam_z - d_1``), ``ceiling_z`` (``cam_z + d_0``), ``floor_polygon`` (world xy, counter-clockwise,
+        the consecutive walls' intersections of :func:`~layoutmvs.layout.lift.metric_layout_from_distances`,
+        or, when those do not form a simple polygon around the camera, the 2D layout lifted at ``d_1``),
+        ``polygon_source`` (``"walls"`` / ``"layout"``), ``elements`` (one
+        ``{"kind", "normal", "distance", "frame": "world", "measured", "confidence"}`` per element in
+        element order; world planes ``n_w . X = d_w`` with ``n_w = R n``, ``d_w = d + n_w . t`` -- in the
+        world frame ``d_w`` may be <= 0), ``layout`` (HorizonNet JSON, :func:`layout_to_json`),
+        ``image_size`` ``[H, W]``, ``T_world_cam``, ``source_ids``, ``method_info`` and ``layout_source``.
+
+    Raises:
+        ValueError: planes that do not fit the layout (count, orientation of ceiling / floor, non-positive
+            ceiling or floor distance), naming the panorama and the method.
+    """
+    import torch
+
+    from layoutmvs.geometry.plane import transform_plane
+    from layoutmvs.layout.lift import layout_to_room, metric_layout_from_distances
+
+    _check_estimate(pano_id, estimate, layout)
+    T = torch.as_tensor(to_numpy(T_world_cam), dtype=torch.float64)
+    planes = estimate.planes
+    d0, d1 = float(planes[0, 3]), float(planes[1, 3])
+    cam_z = float(T[2, 3])
+    try:
+        room = metric_layout_from_distances(planes[:, :3], planes[:, 3])
+        source = "walls"
+    except ValueError:
+        try:
+            room = layout_to_room(layout, d1)
+        except ValueError as e:
+            raise ValueError(f"panorama {pano_id!r}: {e}") from None
+        source = "layout"
+    xyz = np.concatenate([room.polygon_xy, np.full((len(room.polygon_xy), 1), -d1)], axis=1)
+    Tn = T.numpy()
+    world_xy = (xyz @ Tn[:3, :3].T + Tn[:3, 3])[:, :2]
+    normals = torch.as_tensor(planes[None, :, :3])
+    normals = normals / torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
+    n_w, d_w = transform_plane(normals, torch.as_tensor(planes[None, :, 3]), T[None])
+    elements = []
+    for e in range(estimate.num_elements):
+        elements.append(
+            {
+                "kind": ELEMENT_KINDS[e] if e < 2 else "wall",
+                "normal": [float(c) for c in n_w[0, e]],
+                "distance": float(d_w[0, e]),
+                "frame": "world",
+                "measured": bool(estimate.measured[e]),
+                "confidence": float(estimate.confidence[e]),
+            }
+        )
+    record: dict[str, Any] = {
+        "pano_id": pano_id,
+        "method": estimate.method,
+        "camera_height": d1,
+        "floor_z": cam_z - d1,
+        "ceiling_z": cam_z + d0,
+        "floor_polygon": [[float(x), float(y)] for x, y in world_xy],
+        "polygon_source": source,
+        "elements": elements,
+        "layout": layout_to_json(layout),
+        "image_size": [int(image_size[0]), int(image_size[1])],
+        "T_world_cam": [[float(c) for c in row] for row in Tn],
+        "source_ids": list(source_ids),
+        "method_info": jsonable(estimate.info),
+    }
+    if layout_source is not None:
+        record["layout_source"] = layout_source
+    return record
+
+
+def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int | None = None) -> torch.Tensor:
+    """Layout range ``(H, W)`` float64 (m) of the estimate's camera-frame planes, 0 where unknown.
+
+    Each pixel takes the plane of its element in the 2D layout's element index map
+    (:func:`~layoutmvs.layout.lift.layout_maps` at ``height x 2 height``, default the layout's size),
+    and its range is :func:`~layoutmvs.layout.lift.range_from_planes`.
+    """
+    import torch
+
+    from layoutmvs.layout.lift import layout_maps, range_from_planes
+
+    lay = layout if height is None or int(height) == layout.height else layout.resized(int(height))
+    _, index = layout_maps(lay, 1.0, dtype=torch.float64)
+    return range_from_planes(torch.as_tensor(estimate.planes, dtype=torch.float64), index)

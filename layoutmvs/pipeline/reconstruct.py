@@ -1,0 +1,469 @@
+"""Per-view metric 3D layouts of a scene folder: the engine behind ``layoutmvs reconstruct``.
+
+Three stages, each its own function:
+
+1. :func:`plan_reconstruction` checks everything before any method runs and before anything is
+   written: the method and its options (the factory runs: checkpoints load), the output folder
+   (:func:`~layoutmvs.data.outdir.check_output`: never an input, never a folder layoutmvs did not
+   write), the scene folder, gravity-aligned poses, every layout file, the source views of every
+   panorama, the images (decoded one at a time and resized at once to the method's working height,
+   so memory stays bounded on large panoramas) and the layout network when it is needed.
+2. :func:`reconstruct_view` runs the method on one panorama and builds its record
+   (:func:`~layoutmvs.pipeline.records.record_from_estimate`). Sources closer to the reference than
+   :data:`MIN_BASELINE` give no parallax and are dropped; a view left without a usable source falls
+   back to the 2D layout at the fixed camera height and says so in its record.
+3. :func:`reconstruct_scene` loops over the panoramas and writes the folder
+   (:mod:`layoutmvs.data.records`) atomically. A panorama that fails is recorded as failed
+   (``summary["failed"]`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are
+   written; ``strict=True`` makes the first failure abort the run with nothing written.
+
+**Layouts.** Without ``layouts_dir`` every 2D layout is predicted by
+:class:`~layoutmvs.systems.layout_predict.LayoutPredictor`. With ``layouts_dir``, the panoramas that
+have ``<layouts_dir>/<pano id>.json`` (HorizonNet's inference JSON) use it and the others are predicted;
+``"layout_source"`` (``"file"`` / ``"network"``) says which.
+
+The per-panorama files are byte-identical for the same inputs and seed; ``summary.json`` differs only
+in its ``"timings"``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from layoutmvs.data.outdir import check_output, staged_output
+from layoutmvs.data.records import scene_identity, write_json, write_summary, write_view
+from layoutmvs.data.scene import Scene
+from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.methods.base import ViewEstimate, ViewInput
+from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
+from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
+from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
+
+__all__ = [
+    "MIN_BASELINE",
+    "ReconstructionPlan",
+    "PreparedView",
+    "plan_reconstruction",
+    "reconstruct_view",
+    "reconstruct_scene",
+    "select_sources",
+    "ViewFailed",
+]
+
+#: Sources closer than this (m) to the reference are dropped: at 512 px width a floor 1.6 m below moves
+#: by less than 2.5 px, too little parallax for any hypothesis range.
+MIN_BASELINE = 0.05
+
+
+class ViewFailed(ValueError):
+    """One panorama could not be reconstructed (the message names it and says why)."""
+
+
+@dataclass
+class PreparedView:
+    """One panorama, decoded and at the method's working size."""
+
+    id: str
+    image: torch.Tensor  # (3, h, 2h) float32
+    size: tuple[int, int]  # the input's (H, W)
+    T_world_cam: np.ndarray
+    layout: Layout2D  # pixels of the input's size
+    layout_source: str
+    room_height: float | None
+    semantic: torch.Tensor | None  # (h, 2h) int64
+
+
+@dataclass
+class ReconstructionPlan:
+    """Everything :func:`reconstruct_view` needs, checked by :func:`plan_reconstruction`."""
+
+    scene: Scene
+    root: Path
+    out: Path
+    method: str
+    spec: MethodSpec
+    fn: Any
+    views: list[PreparedView]
+    sources: list[list[int]]
+    seed: int
+    inputs: list[Any] = field(default_factory=list)
+    layout_ckpt: str | None = None
+    setup_s: float = 0.0
+
+
+def select_sources(scene: Scene, pano_index: int, k: int, required: bool = True) -> list[int]:
+    """The ``k`` source views of panorama ``pano_index``: indices into ``scene.panoramas``.
+
+    The other panoramas of the same room (``room=None`` panoramas form one group per scene), nearest
+    camera centre first, ties by panorama id; fewer than ``k`` there -> all of them.
+
+    Raises:
+        ValueError: ``k < 1``, or (``required``) the panorama has no other panorama in its room (naming it).
+    """
+    if int(k) < 1:
+        raise ValueError(f"sources: expected K >= 1, got {k}")
+    panos = scene.panoramas
+    ref = panos[pano_index]
+    c = np.asarray(ref.T_world_cam, dtype=np.float64)[:3, 3]
+    cand = [i for i, p in enumerate(panos) if i != pano_index and p.room == ref.room]
+    if not cand and required:
+        where = f"room {ref.room!r}" if ref.room is not None else "the scene (panoramas without a room)"
+        raise ValueError(
+            f"panorama {ref.id!r}: no source view: it is the only panorama of {where} in scene {scene.name!r}; "
+            "multi-view reconstruction needs at least one other panorama of the same room (or use mono / mono-sp)"
+        )
+    dist = {i: float(np.linalg.norm(np.asarray(panos[i].T_world_cam)[:3, 3] - c)) for i in cand}
+    cand.sort(key=lambda i: (dist[i], panos[i].id))
+    return cand[: int(k)]
+
+
+def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
+    """Parse every ``*.json`` of ``layouts_dir``; each must name a panorama of ``scene``."""
+    from PIL import Image
+
+    from layoutmvs.data.layout_io import read_horizonnet_json
+    from layoutmvs.layout.lift import layout_to_room
+
+    if not layouts_dir.is_dir():
+        raise FileNotFoundError(f"--layouts {str(layouts_dir)!r}: no such folder")
+    by_id = {p.id: p for p in scene.panoramas}
+    out: dict[str, Layout2D] = {}
+    for path in sorted(layouts_dir.iterdir()):
+        if path.suffix.lower() != ".json" or not path.is_file():
+            continue
+        pid = path.stem
+        if pid not in by_id:
+            raise ValueError(
+                f"{path}: layout file for an unknown panorama {pid!r}; scene {scene.name!r} has "
+                f"{', '.join(sorted(by_id))}"
+            )
+        with Image.open(by_id[pid].image_path) as im:  # the header only (read_scene checked the file)
+            w, h = im.size
+        try:
+            layout, _info = read_horizonnet_json(path, h, w, source=str(path))
+            layout_to_room(layout, 1.0)
+        except ValueError as e:
+            msg = str(e)
+            raise ValueError(msg if msg.startswith(str(path)) else f"{path}: malformed layout: {msg}") from None
+        out[pid] = layout
+    return out
+
+
+def _check_gravity(scene: Scene) -> None:
+    from layoutmvs.layout.room_layout import camera_yaw_position
+
+    for p in scene.panoramas:
+        try:
+            camera_yaw_position(p.T_world_cam, atol=1e-4)
+        except ValueError as e:
+            raise ValueError(f"panorama {p.id!r}: {e} (layouts need gravity-aligned panoramas)") from None
+
+
+def _prepare_view(
+    pano: Any, root: Path, fn: Any, predictor: Any, spec: MethodSpec, file_layouts: dict, use_semantic: bool
+) -> PreparedView:
+    """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
+    from layoutmvs.data.folder import load_panorama
+    from layoutmvs.data.multiview import resize_nearest
+    from layoutmvs.geometry.sampling import resize_equirect
+
+    files = pano.extras.get("files", {})
+    pano.extras["files"] = {k: v for k, v in files.items() if k == "semantic" and use_semantic}
+    try:
+        load_panorama(pano, root)
+    finally:
+        pano.extras["files"] = files
+    img = pano.image
+    H, W = (int(s) for s in img.shape[:2])
+    working = getattr(fn, "working_height", None)
+    h = int(working(H)) if callable(working) else H
+    room_height, layout, source = None, file_layouts.get(pano.id), "file"
+    if predictor is not None and (spec.needs_room_height or layout is None):
+        pred_layout, room_height = predictor(img)
+        if layout is None:
+            layout, source = pred_layout, "network"
+    x = torch.tensor(img).permute(2, 0, 1)[None].float().div_(255.0)
+    image = resize_equirect(x, h).clamp_(0.0, 1.0)[0] if h != H else x[0]
+    semantic = None
+    if use_semantic and pano.semantic is not None:
+        sem = pano.semantic if h == H else resize_nearest(pano.semantic, h)
+        semantic = torch.from_numpy(sem.astype(np.int64))
+    pano.image, pano.semantic = None, None  # the full-size arrays are not kept
+    T = np.asarray(pano.T_world_cam, dtype=np.float64)
+    return PreparedView(pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic)
+
+
+def plan_reconstruction(
+    scene_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    method: str = "photometric",
+    layouts_dir: str | os.PathLike[str] | None = None,
+    ckpt: str | os.PathLike[str] | None = None,
+    layout_ckpt: str | os.PathLike[str] | None = None,
+    sources: int = 3,
+    overwrite: bool = False,
+    seed: int = 0,
+    use_semantic: bool = True,
+    layout_tta: bool = False,
+    **method_options: Any,
+) -> ReconstructionPlan:
+    """Stage 1: check every input and prepare the views (see the module docstring)."""
+    from layoutmvs.data.folder import read_scene
+
+    t_start = time.perf_counter()
+    spec = method_spec(method)
+    if int(sources) < 1:
+        raise ValueError(f"sources: expected K >= 1, got {sources}")
+    root, out = Path(scene_dir), Path(out_dir)
+    inputs = [root, layouts_dir, ckpt, layout_ckpt]
+    check_output(out, "reconstruction", overwrite, inputs)
+    if not root.is_dir():
+        raise FileNotFoundError(f"scene folder {str(root)!r}: no such folder")
+    if not (root / "scene.json").is_file():
+        raise FileNotFoundError(f"scene folder {str(root)!r}: no scene.json")
+    scene = read_scene(root, load_images=False)
+    if not scene.panoramas:
+        raise ValueError(f"{root / 'scene.json'}: the scene has no panorama")
+    _check_gravity(scene)
+    file_layouts = _read_layouts(Path(layouts_dir), scene) if layouts_dir is not None else {}
+    src_index = [
+        select_sources(scene, i, sources, required=spec.needs_sources) if spec.needs_sources else []
+        for i in range(len(scene.panoramas))
+    ]
+    need_net = spec.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        fn = make_method(method, ckpt, **method_options)
+        predictor = None
+        if need_net:
+            from layoutmvs.systems.layout_predict import LayoutPredictor
+
+            predictor = LayoutPredictor(layout_ckpt, tta=layout_tta)
+        if spec.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
+            raise ValueError(
+                f"method {method!r} needs the layout network's room height, but the layout checkpoint "
+                f"{str(predictor.path)!r} has no scale head"  # type: ignore[union-attr]
+            )
+        views = [_prepare_view(p, root, fn, predictor, spec, file_layouts, use_semantic) for p in scene.panoramas]
+    return ReconstructionPlan(
+        scene=scene,
+        root=root,
+        out=out,
+        method=method,
+        spec=spec,
+        fn=fn,
+        views=views,
+        sources=src_index,
+        seed=int(seed),
+        inputs=inputs,
+        layout_ckpt=None if predictor is None else str(predictor.path),
+        setup_s=time.perf_counter() - t_start,
+    )
+
+
+def _view_seed(seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
+def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, Any], torch.Tensor, list[str]]:
+    """Stage 2: ``(record, layout range (H, W) m, warnings)`` of panorama ``index``.
+
+    Raises:
+        ViewFailed: the method cannot reconstruct this panorama (the message names it and says why).
+    """
+    v = plan.views[index]
+    h = int(v.image.shape[-2])
+    warnings: list[str] = []
+    srcs = [plan.views[j] for j in plan.sources[index]]
+    c = v.T_world_cam[:3, 3]
+    near = [s.id for s in srcs if float(np.linalg.norm(s.T_world_cam[:3, 3] - c)) < MIN_BASELINE]
+    usable = [s for s in srcs if s.id not in near]
+    T_ref = torch.as_tensor(v.T_world_cam, dtype=torch.float64)
+    if usable:
+        T_src = torch.stack([torch.as_tensor(s.T_world_cam, dtype=torch.float64) for s in usable])
+        src_imgs = torch.stack([s.image for s in usable])
+    else:
+        T_src = torch.zeros(0, 4, 4, dtype=torch.float64)
+        src_imgs = torch.zeros(0, 3, h, 2 * h)
+    layout = v.layout.resized(h) if v.layout.height != h else v.layout
+    view = ViewInput(
+        pano_id=v.id,
+        image=v.image,
+        sources=src_imgs,
+        T_src_ref=torch.linalg.inv(T_src) @ T_ref if usable else T_src,
+        T_world_cam=T_ref,
+        layout=layout,
+        room_height=v.room_height,
+        semantic=v.semantic,
+        source_ids=tuple(s.id for s in usable),
+        T_world_src=T_src,
+        scene_name=plan.scene.name,
+        image_size=v.size,
+    )
+    torch.manual_seed(_view_seed(plan.seed, index))
+    if plan.spec.needs_sources and not usable:
+        reason = f"every source ({', '.join(near)}) is within {MIN_BASELINE} m of the reference: no parallax"
+        warnings.append(f"panorama {v.id!r}: {reason}; fell back to the 2D layout at {FIXED_CAMERA_HEIGHT} m")
+        info = {"fallback": "mono", "fallback_reason": reason, "camera_height_source": "fixed"}
+        estimate = layout_at_height(view, FIXED_CAMERA_HEIGHT, plan.method, info)
+    else:
+        if near:
+            warnings.append(f"panorama {v.id!r}: dropped source(s) {near} within {MIN_BASELINE} m (no parallax)")
+        try:
+            estimate = plan.fn(view)
+        except ValueError as e:
+            msg = str(e)
+            raise ViewFailed(msg if repr(v.id) in msg else f"panorama {v.id!r} (method {plan.method!r}): {msg}") from e
+        if not isinstance(estimate, ViewEstimate):
+            raise TypeError(f"method {plan.method!r} returned {type(estimate).__name__}, not a ViewEstimate")
+        if near:
+            estimate.info["dropped_sources"] = near
+    try:
+        record = record_from_estimate(
+            v.id, T_ref, v.size, estimate, v.layout, source_ids=view.source_ids, layout_source=v.layout_source
+        )
+    except ValueError as e:
+        raise ViewFailed(str(e)) from e
+    return record, estimate_layout_range(estimate, v.layout), warnings
+
+
+def _jsonable_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in sorted(options.items()):
+        try:
+            json.dumps(v, allow_nan=False)
+            out[k] = v
+        except (TypeError, ValueError):
+            out[k] = repr(v)
+    return out
+
+
+def reconstruct_scene(
+    scene_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    method: str = "photometric",
+    layouts_dir: str | os.PathLike[str] | None = None,
+    ckpt: str | os.PathLike[str] | None = None,
+    layout_ckpt: str | os.PathLike[str] | None = None,
+    sources: int = 3,
+    overwrite: bool = False,
+    progress: bool = True,
+    seed: int = 0,
+    use_semantic: bool = True,
+    layout_tta: bool = False,
+    strict: bool = False,
+    **method_options: Any,
+) -> dict[str, Any]:
+    """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
+
+    Args:
+        scene_dir: the scene folder.
+        out_dir: the output folder (created; replaced only with ``overwrite``, and only a reconstruction
+            that layoutmvs wrote holding nothing else).
+        method: a registered method (:func:`~layoutmvs.methods.registry.available_methods`).
+        layouts_dir: folder of HorizonNet JSON 2D layouts ``<pano id>.json``; panoramas without one
+            get the layout network's prediction.
+        ckpt: the method's checkpoint (only for methods with weights).
+        layout_ckpt: the layout network's checkpoint (default the shipped one).
+        sources: ``K``, source views per panorama (the nearest of its room; fewer when the room has fewer).
+        overwrite: replace an existing reconstruction in ``out_dir``.
+        progress: show a progress bar over the panoramas (stderr).
+        seed: torch seed; each panorama runs under a seed drawn from ``(seed, panorama index)``.
+        use_semantic: give methods the scene's ``semantic/<id>.png`` label maps (``ViewInput.semantic``).
+        layout_tta: test-time augmentation of the layout network.
+        strict: the first panorama that fails aborts the run (nothing is written); by default it is
+            recorded as failed and the others are written.
+        method_options: the method's options (its options dataclass; e.g. ``height``, ``num_hypotheses``).
+
+    Returns:
+        The summary (also ``out_dir/summary.json``): ``method``, ``scene``, ``scene_name``,
+        ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``, ``layout_ckpt``, ``layouts_dir``,
+        ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``, ``floor_z``, ``ceiling_z``,
+        ``source_ids``, ``layout_source``, ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
+        ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
+
+    Raises:
+        ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.
+    """
+    from tqdm.auto import tqdm
+
+    t_start = time.perf_counter()
+    plan = plan_reconstruction(
+        scene_dir,
+        out_dir,
+        method,
+        layouts_dir,
+        ckpt,
+        layout_ckpt,
+        sources,
+        overwrite,
+        seed,
+        use_semantic,
+        layout_tta,
+        **method_options,
+    )
+    per_pano: list[dict[str, Any]] = []
+    failed: list[dict[str, str]] = []
+    warnings: list[str] = []
+    with torch.random.fork_rng(devices=[]), staged_output(plan.out, "reconstruction", overwrite, plan.inputs) as tmp:
+        (tmp / "views").mkdir()
+        bar = tqdm(range(len(plan.views)), desc=f"reconstruct ({method})", unit="pano", disable=not progress)
+        for i in bar:
+            t0 = time.perf_counter()
+            pid = plan.views[i].id
+            try:
+                record, rng, warn = reconstruct_view(plan, i)
+            except ViewFailed as e:
+                if strict:
+                    raise
+                failed.append({"id": pid, "error": str(e)})
+                write_json(tmp / "views" / f"{pid}.json", {"pano_id": pid, "status": "failed", "error": str(e)})
+                continue
+            warnings += warn
+            write_view(tmp, record, rng)
+            per_pano.append(
+                {
+                    "id": pid,
+                    "camera_height": record["camera_height"],
+                    "floor_z": record["floor_z"],
+                    "ceiling_z": record["ceiling_z"],
+                    "source_ids": record["source_ids"],
+                    "layout_source": record.get("layout_source"),
+                    "seconds": round(time.perf_counter() - t0, 4),
+                }
+            )
+        bar.close()
+        run_s = sum(p["seconds"] for p in per_pano)
+        summary = {
+            "method": method,
+            "scene": str(plan.root),
+            "scene_name": plan.scene.name,
+            "scene_identity": scene_identity(plan.scene.name, [(v.id, v.T_world_cam, v.size) for v in plan.views]),
+            "options": _jsonable_options(method_options),
+            "seed": int(seed),
+            "sources": int(sources),
+            "use_semantic": bool(use_semantic),
+            "layout_tta": bool(layout_tta),
+            "ckpt": None if ckpt is None else str(ckpt),
+            "layout_ckpt": plan.layout_ckpt,
+            "layouts_dir": None if layouts_dir is None else str(layouts_dir),
+            "panoramas": per_pano,
+            "failed": failed,
+            "warnings": warnings,
+            "timings": {
+                "total_s": round(time.perf_counter() - t_start, 4),
+                "setup_s": round(plan.setup_s, 4),
+                "s_per_view": round(run_s / max(len(per_pano), 1), 4),
+            },
+        }
+        write_summary(tmp, summary)
+    return summary
