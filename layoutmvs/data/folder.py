@@ -53,6 +53,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -249,7 +250,10 @@ def _check_pixels(name: str, w: int, h: int) -> None:
 def _png_size(path: Path, name: str) -> tuple[int, int]:
     """``(H, W)`` from the PNG header (nothing decoded)."""
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():  # the size is checked here, against MAX_PANORAMA_WIDTH
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
             if im.format != "PNG":
                 raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
             w, h = im.size

@@ -260,6 +260,13 @@ def read_horizonnet_json(
     ):
         raise ValueError(f"{name}: 'uv' must be a list of [u, v] number pairs")
     arr = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1) | (arr < 0).any(axis=1) | (arr > 1).any(axis=1))
+    if bad.size:  # the file's own units: normalised coordinates in [0, 1]
+        i = int(bad[0])
+        raise ValueError(
+            f"{name}: uv[{i}] = [{arr[i, 0]:.6g}, {arr[i, 1]:.6g}] is outside [0, 1] "
+            "(HorizonNet's u and v are normalised by the image width and height)"
+        )
     pts = np.empty_like(arr)
     pts[:, 0] = arr[:, 0] * width + pixel_offset
     pts[:, 1] = arr[:, 1] * height + pixel_offset
