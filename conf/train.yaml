@@ -22,8 +22,9 @@ seed: 0
 # (`last` resumes from last.ckpt of the ModelCheckpoint's folder, i.e. with the same hydra.run.dir).
 ckpt_path: null
 
-# Weights to start from (fine-tuning: a new optimizer and schedule, epoch 0), an exported .pt or a run's
-# .ckpt, e.g. layoutmvs/checkpoints/mvlayout.pt. Unlike ckpt_path, nothing else is restored.
+# Weights to start from (fine-tuning: a new optimizer and schedule, epoch 0), an exported
+# .safetensors or a run's .ckpt, e.g. layoutmvs/checkpoints/mvlayout.safetensors. Unlike ckpt_path,
+# nothing else is restored.
 init_from: null
 
 # Also run the test split with the best checkpoint after fitting.

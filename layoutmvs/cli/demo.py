@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="METHOD=PATH",
-        help="a checkpoint for a method with weights, e.g. --ckpt learned=outputs/x/model.pt (repeatable; "
+        help="a checkpoint for a method with weights, e.g. --ckpt learned=outputs/x/model.safetensors (repeatable; "
         "default: the shipped ones)",
     )
     p.add_argument("--seed", type=int, default=0)

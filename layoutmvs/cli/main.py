@@ -21,6 +21,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.fuse",
     "layoutmvs.cli.evaluate",
     "layoutmvs.cli.demo",
+    "layoutmvs.cli.checkpoint",
 ]
 
 

@@ -1,8 +1,8 @@
 """The learned reconstruction methods: MVLayoutNet's MVS module (``learned``) and the pixel MVSNet + PF baseline.
 
 Both load a checkpoint of :func:`~layoutmvs.systems.checkpoint.export_checkpoint` holding an
-:class:`~layoutmvs.systems.mvlayout.MVLayoutSystem` (default: the shipped ``mvlayout.pt`` /
-``mvsnet.pt``) once, and run it on each view at the checkpoint's training height (its
+:class:`~layoutmvs.systems.mvlayout.MVLayoutSystem` (default: the shipped ``mvlayout.safetensors`` /
+``mvsnet.safetensors``) once, and run it on each view at the checkpoint's training height (its
 ``meta["input_height"]``; option ``height``), the reference's 2D layout giving the elements at the
 cost volume's ``H/4`` resolution.
 
@@ -30,7 +30,7 @@ from .reconstruct import ViewEstimate, ViewInput
 
 __all__ = ["learned_method", "mvsnet_pf_method", "load_mvs_system"]
 
-_DEFAULT_CKPT = {"learned": "mvlayout.pt", "mvsnet-pf": "mvsnet.pt"}
+_DEFAULT_CKPT = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
 
 
 def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:
@@ -95,7 +95,7 @@ def learned_method(
     """Factory of ``learned`` (see the module docstring).
 
     Args:
-        ckpt: the checkpoint (default: the shipped ``mvlayout.pt``).
+        ckpt: the checkpoint (default: the shipped ``mvlayout.safetensors``).
         height: working height (default: the checkpoint's training height).
         consistency_tol: like the photometric mode, elements whose scale ``distance / unit distance``
             differs by more than this fraction from the best-supported scale become inferred

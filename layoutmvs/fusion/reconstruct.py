@@ -9,7 +9,7 @@ layout element (camera frame); this module lifts that to the metric layout of DE
 Methods are built by *factories* kept in a registry::
 
     register_method("learned", "layoutmvs.systems.mvlayout:learned_method", description="...")
-    method = make_method("learned", ckpt="model.pt", height=256)   # the factory runs once per run
+    method = make_method("learned", ckpt="model.safetensors", height=256)   # the factory runs once per run
     estimate = method(view)
 
 A factory is called as ``factory(ckpt=<path or None>, **options)`` and returns the method (load
@@ -31,7 +31,7 @@ weights reject a checkpoint. Built in:
   pixel MVSNet + plane-fit baseline, from a checkpoint (default: the shipped one).
 
 **Layouts.** Without ``layouts_dir`` every 2D layout is predicted by :class:`LayoutPredictor` (the
-shipped ``layout_sp.pt`` unless ``layout_ckpt`` names another). With ``layouts_dir``, the panoramas
+shipped ``layout_sp.safetensors`` unless ``layout_ckpt`` names another). With ``layouts_dir``, the panoramas
 that have ``<layouts_dir>/<pano id>.json`` (HorizonNet's inference JSON) use it and the others get a
 predicted layout; which one each panorama used is written as ``"layout_source"`` (``"file"`` /
 ``"network"``) in its record and in ``summary.json``. The scene folder's own ``layout/`` (ground truth
@@ -537,13 +537,14 @@ register_method(
 register_method(
     "learned",
     "layoutmvs.fusion.learned:learned_method",
-    description="MVLayoutNet: learned layout cost volume, one regressed distance per element (shipped mvlayout.pt)",
+    description="MVLayoutNet: learned layout cost volume, one regressed distance per element "
+    "(shipped mvlayout.safetensors)",
     uses_checkpoint=True,
 )
 register_method(
     "mvsnet-pf",
     "layoutmvs.fusion.learned:mvsnet_pf_method",
-    description="pixel MVSNet (sphere sweep) + fixed-orientation plane fit per element (shipped mvsnet.pt)",
+    description="pixel MVSNet (sphere sweep) + fixed-orientation plane fit per element (shipped mvsnet.safetensors)",
     uses_checkpoint=True,
 )
 
@@ -558,7 +559,7 @@ class LayoutPredictor:
 
     Args:
         ckpt: a file of :func:`~layoutmvs.systems.checkpoint.export_checkpoint` holding a
-            :class:`~layoutmvs.systems.layout.LayoutSystem` (default: the shipped ``layout_sp.pt``).
+            :class:`~layoutmvs.systems.layout.LayoutSystem` (default: the shipped ``layout_sp.safetensors``).
         height: the network's input height (width ``2 * height``); default the checkpoint's
             ``meta["input_height"]``, else 128.
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
@@ -585,7 +586,7 @@ class LayoutPredictor:
 
         self.tta = bool(tta)
 
-        self.path = shipped_checkpoint("layout_sp.pt") if ckpt is None else Path(ckpt)
+        self.path = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
         model = load_checkpoint(self.path, map_location=device)
         if not hasattr(model, "postprocess_mode"):
             raise ValueError(f"layout checkpoint: {str(self.path)!r} is not a layout system (LayoutSystem)")
@@ -1025,7 +1026,7 @@ def reconstruct_scene(
         layouts_dir: folder of HorizonNet JSON 2D layouts ``<pano id>.json``; panoramas without one
             get the layout network's prediction.
         ckpt: the method's checkpoint (only for methods with weights).
-        layout_ckpt: the layout network's checkpoint (default the shipped ``layout_sp.pt``); used for
+        layout_ckpt: the layout network's checkpoint (default the shipped ``layout_sp.safetensors``); used for
             panoramas without a layout file and, for methods that need it, the SP room height.
         sources: ``K``, source views per panorama (the nearest of its room; fewer when the room has fewer).
         overwrite: replace an existing reconstruction in ``out_dir``.

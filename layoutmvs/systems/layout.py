@@ -431,9 +431,15 @@ def load_from_run(
 
     Returns:
         the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
+
+    The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
+    (tensors and plain data only); the config's ``_target_`` entries must pass the allowlist of
+    :func:`~layoutmvs.systems.checkpoint.check_config` before anything is built.
     """
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
+
+    from layoutmvs.systems.checkpoint import check_config, read_run_state_dict
 
     ckpt = Path(checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
@@ -441,7 +447,12 @@ def load_from_run(
         raise FileNotFoundError(f"checkpoint: no file {str(ckpt)!r}")
     if not cfg_path.is_file():
         raise FileNotFoundError(f"config: no run config {str(cfg_path)!r} (pass config=...)")
-    model = instantiate(OmegaConf.load(cfg_path).model)
-    state = torch.load(ckpt, map_location=map_location, weights_only=False)  # our own file (Lightning format)
-    model.load_state_dict(state["state_dict"])
+    cfg = OmegaConf.load(cfg_path)
+    if "model" not in cfg:
+        raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
+    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    check_config(model_cfg, f"config: {str(cfg_path)!r}")
+    state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)
+    model = instantiate(OmegaConf.create(model_cfg))
+    model.load_state_dict(state)
     return model.eval()

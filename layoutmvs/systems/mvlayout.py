@@ -69,15 +69,13 @@ def resize_range_nearest(depth: torch.Tensor, height: int) -> torch.Tensor:
 
 
 def _load_layout_weights(net: nn.Module, source: str) -> None:
-    from layoutmvs.systems.checkpoint import shipped_checkpoint
+    """Load the ``net.*`` weights of a layout checkpoint (``"shipped"``, an exported file or a run ``.ckpt``)."""
+    from layoutmvs.systems.checkpoint import read_state_dict, shipped_checkpoint
 
     path = shipped_checkpoint() if source == "shipped" else Path(source)
     if not path.is_file():
         raise FileNotFoundError(f"layout_init: no file {str(path)!r}")
-    payload = torch.load(path, map_location="cpu", weights_only=False)
-    state = payload.get("state_dict", payload) if isinstance(payload, dict) else None
-    if not isinstance(state, dict):
-        raise ValueError(f"layout_init: {str(path)!r} holds no state_dict")
+    state = read_state_dict(path, "layout_init")  # never unpickles an exported file
     sub = {k[len("net.") :]: v for k, v in state.items() if k.startswith("net.")}
     if not sub:
         raise ValueError(f"layout_init: {str(path)!r} has no layout-network weights (keys 'net.*')")

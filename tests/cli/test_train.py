@@ -77,7 +77,7 @@ def test_resume_from_last_checkpoint_continues_the_epochs(data_root: Path, tmp_p
     first, second = tmp_path / "first", tmp_path / "second"
     assert _train(*common, "trainer.max_epochs=1", f"hydra.run.dir={first}") == 0
     last = first / "checkpoints" / "last.ckpt"
-    ckpt1 = torch.load(last, map_location="cpu", weights_only=False)
+    ckpt1 = torch.load(last, map_location="cpu", weights_only=True)
     assert ckpt1["epoch"] == 0 and ckpt1["global_step"] == 3  # 6 training panoramas, batches of 2
     assert list((first / "checkpoints").glob("best-*.ckpt")), "the best checkpoint on val/iou_2d"
     metrics = (first / "csv" / "version_0" / "metrics.csv").read_text()
@@ -89,7 +89,7 @@ def test_resume_from_last_checkpoint_continues_the_epochs(data_root: Path, tmp_p
         torch.testing.assert_close(value, ckpt1["state_dict"][name])
 
     assert _train(*common, "trainer.max_epochs=2", f"ckpt_path={last}", f"hydra.run.dir={second}") == 0
-    ckpt2 = torch.load(second / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    ckpt2 = torch.load(second / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt2["epoch"] == 1 and ckpt2["global_step"] == 2 * ckpt1["global_step"]
     log = (second / "csv" / "version_0" / "metrics.csv").read_text().splitlines()
     epochs = {row.split(",")[0] for row in log[1:]} - {""}

@@ -13,7 +13,7 @@ from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.fusion.reconstruct import reconstruct_scene
-from layoutmvs.systems.checkpoint import FORMAT
+from layoutmvs.systems.checkpoint import write_checkpoint
 
 TINY = GeneratorConfig(preset="textured", height=64, supersample=1, views_min=3, views_max=3)
 
@@ -39,9 +39,7 @@ def _export(path: Path, sweep: str) -> Path:
     }
     torch.manual_seed(0)
     model = instantiate(OmegaConf.create(cfg), optimizer=None)
-    payload = {"format": FORMAT, "model": cfg, "state_dict": model.state_dict(), "meta": {"input_height": 64}}
-    torch.save(payload, path)
-    return path
+    return write_checkpoint(path, cfg, model.state_dict(), {"input_height": 64})
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +59,7 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
     method: str, sweep: str, scene_and_layouts: tuple[Path, Path], tmp_path: Path
 ) -> None:
     scene, layouts = scene_and_layouts
-    ckpt = _export(tmp_path / f"{method}.pt", sweep)
+    ckpt = _export(tmp_path / f"{method}.safetensors", sweep)
     out = tmp_path / "out"
     summary = reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=ckpt, progress=False)
     assert summary["method"] == method
@@ -78,17 +76,17 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
 
 def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path, Path], tmp_path: Path) -> None:
     scene, layouts = scene_and_layouts
-    ckpt = _export(tmp_path / "pixel.pt", "sphere")
+    ckpt = _export(tmp_path / "pixel.safetensors", "sphere")
     with pytest.raises(ValueError, match="mvsnet-pf"):
         reconstruct_scene(scene, tmp_path / "o", method="learned", layouts_dir=layouts, ckpt=ckpt, progress=False)
     assert not (tmp_path / "o").exists()
-    ckpt = _export(tmp_path / "layout.pt", "layout")
+    ckpt = _export(tmp_path / "layout.safetensors", "layout")
     with pytest.raises(ValueError, match="not a pixel MVSNet"):
         reconstruct_scene(scene, tmp_path / "o", method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt, progress=False)
 
 
 @pytest.mark.parametrize(
-    ("method", "ckpt"), [("learned", None), ("mvsnet-pf", None), ("learned", "mvlayout_sphere.pt")]
+    ("method", "ckpt"), [("learned", None), ("mvsnet-pf", None), ("learned", "mvlayout_sphere.safetensors")]
 )
 def test_the_shipped_checkpoints_load_and_reconstruct(
     method: str, ckpt: str | None, scene_and_layouts: tuple[Path, Path], tmp_path: Path
@@ -100,7 +98,7 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
     model, height = load_mvs_system(path, method)
     recipe = model.checkpoint_meta.get("recipe", "")
     assert height == 128 and recipe.startswith("layoutmvs train ") and "experiment=" in recipe
-    if ckpt == "mvlayout_sphere.pt":
+    if ckpt == "mvlayout_sphere.safetensors":
         assert model.mvs.sweep == "sphere" and model.depth_loss == "element"
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"

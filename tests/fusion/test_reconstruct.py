@@ -119,7 +119,7 @@ def test_registry_lists_builtins_and_checks_options() -> None:
     with pytest.raises(ValueError, match="bad options.*camera_height"):
         make_method("mono", height=3)
     with pytest.raises(ValueError, match="no learned weights"):
-        make_method("mono", ckpt="x.pt")
+        make_method("mono", ckpt="x.safetensors")
     with pytest.raises(ValueError, match="already registered"):
         register_method("mono", rc._mono_factory)
     # a lazy "module:attribute" factory is imported only when the method is made

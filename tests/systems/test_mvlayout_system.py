@@ -138,7 +138,7 @@ def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path)
     from layoutmvs.systems.checkpoint import shipped_checkpoint
 
     scratch = train(_compose("mvlayout", data_root, tmp_path / "a", "trainer.fast_dev_run=true", "seed=3"))
-    ship = shipped_checkpoint("mvlayout.pt")
+    ship = shipped_checkpoint("mvlayout.safetensors")
     tuned = train(
         _compose("mvlayout", data_root, tmp_path / "b", "trainer.fast_dev_run=true", "seed=3", f"init_from={ship}")
     )
@@ -151,8 +151,10 @@ def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path)
                 data_root,
                 tmp_path / "c",
                 "trainer.fast_dev_run=true",
-                f"init_from={shipped_checkpoint('layout_sp.pt')}",
+                f"init_from={shipped_checkpoint('layout_sp.safetensors')}",
             )
         )
     with pytest.raises(FileNotFoundError, match="init_from"):
-        train(_compose("mvlayout", data_root, tmp_path / "d", "trainer.fast_dev_run=true", "init_from=nope.pt"))
+        train(
+            _compose("mvlayout", data_root, tmp_path / "d", "trainer.fast_dev_run=true", "init_from=nope.safetensors")
+        )
