@@ -19,6 +19,7 @@ Lightning's DDP launcher restarts the job in its worker processes (it re-runs ``
 from __future__ import annotations
 
 import argparse
+import inspect
 import logging
 import math
 import os
@@ -136,12 +137,15 @@ def train(cfg: Any) -> dict[str, float]:
     ckpt_path = cfg.get("ckpt_path")
     if ckpt_path not in (None, "last", "best") and not Path(ckpt_path).is_file():
         raise FileNotFoundError(f"ckpt_path: no checkpoint file {str(ckpt_path)!r}")
-    trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt_path)
+    # A resume file is the user's own run output; still, read it as tensors and plain data only (Lightning
+    # leaves the default to torch.load, which unpickles anything before torch 2.6).
+    safe = {"weights_only": True} if "weights_only" in inspect.signature(trainer.fit).parameters else {}
+    trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt_path, **safe)
     metrics = _floats(trainer.callback_metrics)
 
     if cfg.get("test"):
         best = next((c.best_model_path for c in trainer.checkpoint_callbacks if isinstance(c, ModelCheckpoint)), "")
-        trainer.test(model=model, datamodule=datamodule, ckpt_path=best or None)
+        trainer.test(model=model, datamodule=datamodule, ckpt_path=best or None, **safe)
         metrics.update(_floats(trainer.callback_metrics))
     metrics["epoch"] = float(trainer.current_epoch)
     metrics["global_step"] = float(trainer.global_step)

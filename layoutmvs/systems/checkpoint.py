@@ -23,19 +23,25 @@ and lists, ``_partial_`` nodes included) and accepts only ``_target_`` names und
 ``torch.nn.`` and ``torch.optim.`` (``torch.optim.lr_scheduler.`` included) that resolve to a class or
 function *defined* in those packages (``layoutmvs.x.os.system`` is refused), and no ``${...}``
 interpolation (a resolver such as ``oc.create`` could make new nodes). Anything else is a
-``ValueError`` naming the key path and the target.
+``ValueError`` naming the key path and the target. The same check guards a run's config in
+:func:`~layoutmvs.systems.layout.load_from_run`. (It bounds *what* may be called, not the arguments:
+any class or function of those packages may be named, with the file's arguments.)
 
 **Old pickle checkpoints** (``layoutmvs-checkpoint-v1``, the ``.pt`` files of ``torch.save``) are
-recognised by their magic bytes (zip ``PK\\x03\\x04`` or pickle ``\\x80``) and refused unread, with the
+recognised by their magic bytes (zip ``PK\\x03\\x04`` or pickle ``\\x80``; a safetensors header length
+may start with ``0x80`` too, so a plausible safetensors header wins) and refused unread, with the
 command that converts them once: ``layoutmvs convert-checkpoint OLD NEW`` (:func:`convert_checkpoint`,
 the only place that unpickles an exported checkpoint, with ``torch.load(weights_only=True)``, on files
 you trust).
 
-**Lightning run checkpoints** (``<run>/checkpoints/*.ckpt``) are the user's own training output: they
-are read (by :func:`export_checkpoint`, :func:`~layoutmvs.systems.layout.load_from_run` and
-:func:`load_weights`) only with ``torch.load(weights_only=True)``, which rebuilds tensors and plain
-data (dicts, lists, strings, numbers) and refuses any other global; a ``.ckpt`` from elsewhere is not
-a safe format to exchange: export it with ``layoutmvs export-checkpoint`` instead.
+**Lightning run checkpoints** (``<run>/checkpoints/*.ckpt``, recognised by their suffix) are the user's
+own training output, and may be nothing else: they are read (by :func:`export_checkpoint`,
+:func:`~layoutmvs.systems.layout.load_from_run`, :func:`load_weights` for ``init_from``, the layout
+net's ``layout_init`` and the resume of ``layoutmvs train ckpt_path=...``) only with
+``torch.load(weights_only=True)``, which rebuilds tensors and plain data (dicts, lists, strings,
+numbers) and refuses any other global; the checkpoints Lightning writes for these systems need no
+extra safe globals. A ``.ckpt`` is not a format to exchange: export it with
+``layoutmvs export-checkpoint`` and share the ``.safetensors`` file.
 """
 
 from __future__ import annotations
