@@ -22,7 +22,7 @@ from .base import ViewInput
 __all__ = ["load_mvs_system", "run_mvs", "finish_estimate", "SHIPPED_CHECKPOINTS"]
 
 #: The shipped checkpoint of each learned method.
-SHIPPED_CHECKPOINTS = {"learned": "mvlayout.pt", "mvsnet-pf": "mvsnet.pt"}
+SHIPPED_CHECKPOINTS = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
 
 
 def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:

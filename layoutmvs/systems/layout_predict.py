@@ -25,7 +25,7 @@ class LayoutPredictor:
 
     Args:
         ckpt: a file of :func:`~layoutmvs.systems.checkpoint.export_checkpoint` holding a
-            :class:`~layoutmvs.systems.layout.LayoutSystem` (default: the shipped ``layout_sp.pt``).
+            :class:`~layoutmvs.systems.layout.LayoutSystem` (default: the shipped ``layout_sp.safetensors``).
         height: the network's input height (width ``2 * height``); default the checkpoint's
             ``meta["input_height"]``, else 128.
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
@@ -52,7 +52,7 @@ class LayoutPredictor:
 
         self.tta = bool(tta)
 
-        self.path = shipped_checkpoint("layout_sp.pt") if ckpt is None else Path(ckpt)
+        self.path = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
         model = load_checkpoint(self.path, map_location=device)
         if not hasattr(model, "postprocess_mode"):
             raise ValueError(f"layout checkpoint: {str(self.path)!r} is not a layout system (LayoutSystem)")

@@ -155,7 +155,7 @@ def test_scene_without_rooms_or_maps(tmp_path: Path) -> None:
         p.extras.clear()
     s.metadata = {}
     out = write_scene(s, tmp_path / "bare")
-    assert sorted(_files(out)) == ["rgb/p0.png", "rgb/p1.png", "scene.json"]
+    assert sorted(_files(out)) == [".layoutmvs-output.json", "rgb/p0.png", "rgb/p1.png", "scene.json"]
     got = read_scene(out)
     assert got.rooms == [] and got.panoramas[0].room is None and got.panoramas[0].depth is None
     assert "room" not in json.loads((out / "scene.json").read_text())["panoramas"][0]
@@ -424,7 +424,7 @@ def test_validate_scene_accepts_good_scene() -> None:
 
 
 def test_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    real = folder._write_png
+    real = folder.write_png
     calls = {"n": 0}
 
     def flaky(path: Path, arr: np.ndarray) -> None:
@@ -434,7 +434,7 @@ def test_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
             raise OSError("disk full")
         real(path, arr)
 
-    monkeypatch.setattr(folder, "_write_png", flaky)
+    monkeypatch.setattr(folder, "write_png", flaky)
     target = tmp_path / "out"
     with pytest.raises(OSError, match="disk full"):
         write_scene(_scene(), target)
@@ -449,7 +449,7 @@ def test_failed_overwrite_keeps_old(scene_dir: Path, monkeypatch: pytest.MonkeyP
     def boom(path: Path, arr: np.ndarray) -> None:
         raise OSError("disk full")
 
-    monkeypatch.setattr(folder, "_write_png", boom)
+    monkeypatch.setattr(folder, "write_png", boom)
     with pytest.raises(OSError, match="disk full"):
         write_scene(_scene(seed=1), scene_dir, overwrite=True)
     assert _files(scene_dir) == before
@@ -461,9 +461,12 @@ def test_existing_folder_needs_overwrite(scene_dir: Path) -> None:
     with pytest.raises(FileExistsError, match=str(scene_dir)):
         write_scene(_scene(seed=1), scene_dir)
     assert _files(scene_dir) == before
-    (scene_dir / "stale.txt").write_text("old file")
+    (scene_dir / "stale.txt").write_text("old file")  # a file layoutmvs did not write: never deleted
+    with pytest.raises(FileExistsError, match="stale.txt"):
+        write_scene(_scene(seed=1), scene_dir, overwrite=True)
+    assert (scene_dir / "stale.txt").read_text() == "old file"
+    (scene_dir / "stale.txt").unlink()
     write_scene(_scene(seed=1), scene_dir, overwrite=True)
-    assert not (scene_dir / "stale.txt").exists()
     assert _files(scene_dir) != before
     np.testing.assert_array_equal(read_scene(scene_dir).panoramas[0].image, _scene(seed=1).panoramas[0].image)
     assert _siblings(scene_dir) == ["scene"]
@@ -473,7 +476,7 @@ def test_overwrite_refuses_non_scene_folder(tmp_path: Path) -> None:
     other = tmp_path / "docs"
     other.mkdir()
     (other / "notes.txt").write_text("precious")
-    with pytest.raises(FileExistsError, match="not a scene folder"):
+    with pytest.raises(FileExistsError, match="was not written by layoutmvs"):
         write_scene(_scene(), other, overwrite=True)
     assert (other / "notes.txt").read_text() == "precious"
     empty = tmp_path / "empty"
