@@ -10,6 +10,27 @@ import pytest
 import torch
 
 
+def pytest_addoption(parser: pytest.Parser) -> None:
+    """``--device`` / ``--dtype``: what the device- and dtype-parametrised tests run on (tests/geometry).
+
+    They must be registered here, in the root conftest, for pytest to accept them on any command line.
+    """
+    group = parser.getgroup("layoutmvs")
+    group.addoption(
+        "--device",
+        default="cpu",
+        help="comma-separated torch devices for tests taking a `device` argument (tests/geometry), e.g. "
+        "'cpu', 'cuda', 'cuda:1', 'cpu,cuda', or 'all' (cpu plus cuda/mps where available); "
+        "unavailable devices are skipped. Default: cpu.",
+    )
+    group.addoption(
+        "--dtype",
+        default="float32,float64",
+        help="comma-separated floating dtypes for the `dtype` argument of tests/geometry: float16, bfloat16, "
+        "float32, float64 or 'all'. Default: float32,float64 (the other folders keep their own dtype fixture).",
+    )
+
+
 @pytest.fixture(params=[torch.float32, torch.float64], ids=["float32", "float64"])
 def dtype(request: pytest.FixtureRequest) -> torch.dtype:
     return request.param

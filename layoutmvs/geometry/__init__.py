@@ -5,7 +5,6 @@ This package imports nothing else of layoutmvs.
 """
 
 from .camera import (
-    EquirectangularCamera,
     angles_to_pixel,
     bearing_grid,
     bearing_to_normalized,
@@ -18,10 +17,10 @@ from .camera import (
     project_points,
     unproject_points,
 )
-from .checks import check_equirect_size, check_se3, check_shape, check_unit
+from .checks import check_equirect_size, check_floating, check_se3, check_shape, check_unit
 from .plane import plane_from_points, point_plane_distance, ray_plane_range, transform_plane
 from .sampling import circular_pad_width, sample_equirect
-from .se3 import invert_pose, relative_pose, rotation_translation, se3_exp, transform_points, yaw_pose
+from .se3 import invert_pose, relative_pose, se3_exp, transform_points, yaw_pose
 from .sweep import (
     element_hypothesis_map,
     element_normal_map,
@@ -33,12 +32,12 @@ from .sweep import (
 )
 
 __all__ = [
-    "EquirectangularCamera",
     "angles_to_pixel",
     "bearing_grid",
     "bearing_to_normalized",
     "bearing_to_pixel",
     "check_equirect_size",
+    "check_floating",
     "check_se3",
     "check_shape",
     "check_unit",
@@ -58,7 +57,6 @@ __all__ = [
     "project_points",
     "ray_plane_range",
     "relative_pose",
-    "rotation_translation",
     "sample_equirect",
     "se3_exp",
     "sphere_sweep_grids",

@@ -21,9 +21,11 @@ follows them, see DESIGN.md):
 * **Normalised coordinates** for :func:`torch.nn.functional.grid_sample` with
   ``align_corners=False``: ``x = 2u/W - 1``, ``y = 2v/H - 1``.
 
-The functions are batch-agnostic (any leading dimensions), differentiable and
-dtype/device-agnostic. :class:`EquirectangularCamera` is a thin object that
-implements projection and unprojection only on top of them.
+The functions are batch-agnostic (any leading dimensions), differentiable,
+dtype/device-agnostic and compile without graph breaks
+(``torch.compile(..., fullgraph=True)``). Points are in the camera frame; move
+world points there with :func:`~layoutmvs.geometry.se3.transform_points` and
+``inv(T_world_cam)`` first.
 """
 
 from __future__ import annotations
@@ -33,10 +35,9 @@ import math
 import torch
 from kornia.geometry import create_meshgrid
 
-from .checks import check_equirect_size, check_shape
+from .checks import check_equirect_size, check_floating, check_shape
 
 __all__ = [
-    "EquirectangularCamera",
     "pixel_to_bearing",
     "bearing_to_pixel",
     "project_points",
@@ -63,6 +64,7 @@ def pixel_to_angles(uv: torch.Tensor, height: int, width: int) -> tuple[torch.Te
         ``(theta, phi)``, each ``(*)``, in radians.
     """
     check_shape(uv, ["*", 2], "uv")
+    check_floating(uv, "uv")
     check_equirect_size(height, width)
     theta = math.pi * (1.0 - 2.0 * uv[..., 0] / width)
     phi = math.pi * (0.5 - uv[..., 1] / height)
@@ -74,6 +76,10 @@ def angles_to_pixel(theta: torch.Tensor, phi: torch.Tensor, height: int, width: 
 
     ``u`` is wrapped into ``[0, W)``.
     """
+    check_floating(theta, "theta")
+    check_floating(phi, "phi")
+    if phi.shape != theta.shape:
+        raise ValueError(f"phi: expected the shape of theta {tuple(theta.shape)}, got {tuple(phi.shape)}")
     check_equirect_size(height, width)
     u = torch.remainder(0.5 * width * (1.0 - theta / math.pi), width)
     v = height * (0.5 - phi / math.pi)
@@ -114,6 +120,7 @@ def bearing_to_pixel(bearings: torch.Tensor, height: int, width: int, eps: float
         pixel coordinates ``(*, 2)``, ``u`` in ``[0, W)``, ``v`` in ``[0, H]``.
     """
     check_shape(bearings, ["*", 3], "bearings")
+    check_floating(bearings, "bearings")
     x, y, z = bearings.unbind(-1)
     theta = torch.atan2(y, x)
     horizontal = torch.sqrt(x * x + y * y + eps * eps)
@@ -136,6 +143,7 @@ def project_points(
         ``(uv, range)``: pixel coordinates ``(*, 2)`` and Euclidean range ``(*)``.
     """
     check_shape(points, ["*", 3], "points")
+    check_floating(points, "points")
     uv = bearing_to_pixel(points, height, width, eps)
     rng = torch.linalg.vector_norm(points, dim=-1)
     return uv, rng
@@ -144,6 +152,7 @@ def project_points(
 def unproject_points(uv: torch.Tensor, ranges: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Points ``(*, 3)`` at ``ranges`` ``(*)`` along the bearings of pixels ``uv`` ``(*, 2)``."""
     check_shape(uv, ["*", 2], "uv")
+    check_floating(ranges, "ranges")
     if ranges.shape != uv.shape[:-1]:
         raise ValueError(f"ranges: expected shape {tuple(uv.shape[:-1])}, got {tuple(ranges.shape)}")
     return pixel_to_bearing(uv, height, width) * ranges[..., None]
@@ -169,6 +178,7 @@ def bearing_grid(
 def pixel_to_normalized(uv: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Pixel coordinates ``(*, 2)`` -> grid_sample coordinates ``(*, 2)`` (``align_corners=False``)."""
     check_shape(uv, ["*", 2], "uv")
+    check_floating(uv, "uv")
     scale = uv.new_tensor([2.0 / width, 2.0 / height])
     return uv * scale - 1.0
 
@@ -176,6 +186,7 @@ def pixel_to_normalized(uv: torch.Tensor, height: int, width: int) -> torch.Tens
 def normalized_to_pixel(grid: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """grid_sample coordinates ``(*, 2)`` -> pixel coordinates ``(*, 2)`` (inverse of the above)."""
     check_shape(grid, ["*", 2], "grid")
+    check_floating(grid, "grid")
     scale = grid.new_tensor([0.5 * width, 0.5 * height])
     return (grid + 1.0) * scale
 
@@ -189,39 +200,8 @@ def bearing_to_normalized(bearings: torch.Tensor, eps: float = 1e-12) -> torch.T
     :func:`bearing_to_pixel`.
     """
     check_shape(bearings, ["*", 3], "bearings")
+    check_floating(bearings, "bearings")
     x, y, z = bearings.unbind(-1)
     theta = torch.atan2(y, x)
     phi = torch.atan2(z, torch.sqrt(x * x + y * y + eps * eps))
     return torch.stack([theta * (-1.0 / math.pi), phi * (-2.0 / math.pi)], dim=-1)
-
-
-class EquirectangularCamera:
-    """An equirectangular camera of a given image size (see the module docstring for the frames).
-
-    Args:
-        height: image height ``H``; the width is ``2H``.
-
-    Example:
-        >>> cam = EquirectangularCamera(128)
-        >>> uv, r = cam.project(torch.tensor([[2.0, -2.0, 0.0]]))  # forward-right
-        >>> bool(uv[0, 0] > cam.width / 2)
-        True
-    """
-
-    def __init__(self, height: int) -> None:
-        self.height = int(height)
-        self.width = 2 * self.height
-        check_equirect_size(self.height, self.width)
-
-    def __repr__(self) -> str:
-        return f"EquirectangularCamera(height={self.height}, width={self.width})"
-
-    def project(self, points: torch.Tensor, eps: float = 1e-12) -> tuple[torch.Tensor, torch.Tensor]:
-        """Camera-frame points ``(*, 3)`` -> pixels ``(*, 2)`` and ranges ``(*)``."""
-        return project_points(points, self.height, self.width, eps)
-
-    def unproject(self, uv: torch.Tensor, ranges: torch.Tensor | None = None) -> torch.Tensor:
-        """Pixels ``(*, 2)`` -> unit bearings ``(*, 3)``, or points when ``ranges`` ``(*)`` is given."""
-        if ranges is None:
-            return pixel_to_bearing(uv, self.height, self.width)
-        return unproject_points(uv, ranges, self.height, self.width)

@@ -2,8 +2,11 @@
 
 Every check raises ``ValueError`` (or ``TypeError`` for a non-tensor) whose
 message starts with the name of the offending argument, so a caller can tell
-at once which input is wrong. The checks are cheap tensor reductions; they are
-skipped under ``torch.compile``.
+at once which input is wrong. Checks of shapes, dtypes and sizes look at
+metadata only, so they also run (and cost nothing) inside ``torch.compile``.
+Checks of values (:func:`check_se3`'s rotation block, :func:`check_unit`) are
+cheap tensor reductions that need the data on the host; they are skipped while
+compiling (``torch.compiler.is_compiling()``) so that they cause no graph break.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ __all__ = [
     "check_equirect_size",
     "check_se3",
     "check_unit",
-    "check_same_device_dtype",
+    "check_floating",
 ]
 
 
@@ -30,6 +33,13 @@ def check_tensor(x: object, name: str) -> None:
     """Raise ``TypeError`` unless ``x`` is a ``torch.Tensor``."""
     if not isinstance(x, torch.Tensor):
         raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+
+
+def check_floating(x: object, name: str) -> None:
+    """Raise ``TypeError`` unless ``x`` is a floating-point ``torch.Tensor``."""
+    check_tensor(x, name)
+    if not torch.is_floating_point(x):  # type: ignore[arg-type]
+        raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")  # type: ignore[union-attr]
 
 
 def check_shape(x: torch.Tensor, shape: Sequence[int | str | None], name: str) -> None:
@@ -78,8 +88,7 @@ def check_se3(T: torch.Tensor, name: str, atol: float = 1e-4) -> None:
     must be ``[0, 0, 0, 1]``, each within ``atol``.
     """
     check_shape(T, ["*", 4, 4], name)
-    if not torch.is_floating_point(T):
-        raise TypeError(f"{name}: expected a floating-point tensor, got {T.dtype}")
+    check_floating(T, name)
     if _compiling() or T.numel() == 0:
         return
     with torch.no_grad():
@@ -100,19 +109,10 @@ def check_se3(T: torch.Tensor, name: str, atol: float = 1e-4) -> None:
 
 def check_unit(v: torch.Tensor, name: str, atol: float = 1e-4, dim: int = -1) -> None:
     """Check that ``v`` holds unit vectors along ``dim`` (within ``atol``)."""
-    check_tensor(v, name)
+    check_floating(v, name)
     if _compiling() or v.numel() == 0:
         return
     with torch.no_grad():
         err = (torch.linalg.vector_norm(v, dim=dim) - 1.0).abs()
         if not torch.isfinite(err).all() or err.amax() > atol:
             raise ValueError(f"{name}: expected unit vectors (|n| = 1 within {atol}), max error {err.amax():.3e}")
-
-
-def check_same_device_dtype(ref: torch.Tensor, **others: torch.Tensor) -> None:
-    """Raise unless every tensor in ``others`` shares ``ref``'s device and dtype."""
-    for name, t in others.items():
-        if t.device != ref.device:
-            raise ValueError(f"{name}: expected device {ref.device}, got {t.device}")
-        if t.dtype != ref.dtype:
-            raise ValueError(f"{name}: expected dtype {ref.dtype}, got {t.dtype}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 from kornia.geometry.plane import fit_plane
 
-from .checks import check_se3, check_shape, check_unit
+from .checks import check_floating, check_se3, check_shape, check_unit
 
 __all__ = ["ray_plane_range", "transform_plane", "plane_from_points", "point_plane_distance"]
 
@@ -35,6 +35,9 @@ def ray_plane_range(
     """
     check_shape(bearings, ["*", 3], "bearings")
     check_shape(normals, ["*", 3], "normals")
+    check_floating(bearings, "bearings")
+    check_floating(normals, "normals")
+    check_floating(distances, "distances")
     cos = (bearings * normals).sum(-1)
     valid = cos > eps
     safe = torch.where(valid, cos, torch.ones_like(cos))
@@ -60,6 +63,7 @@ def transform_plane(
     check_shape(normals, ["B", "N", 3], "normals")
     check_shape(distances, [normals.shape[0], normals.shape[1]], "distances")
     check_shape(T_b_a, [normals.shape[0], 4, 4], "T_b_a")
+    check_floating(distances, "distances")
     check_se3(T_b_a, "T_b_a")
     check_unit(normals, "normals")
     R, t = T_b_a[:, :3, :3], T_b_a[:, :3, 3]
@@ -81,6 +85,7 @@ def plane_from_points(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
         ``(normals, distances)``: ``(B, 3)`` unit normals and ``(B,)`` distances.
     """
     check_shape(points, ["B", "N", 3], "points")
+    check_floating(points, "points")
     if points.shape[1] < 3:
         raise ValueError(f"points: need at least 3 points per plane, got {points.shape[1]}")
     plane = fit_plane(points)
@@ -93,4 +98,8 @@ def plane_from_points(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
 def point_plane_distance(points: torch.Tensor, normals: torch.Tensor, distances: torch.Tensor) -> torch.Tensor:
     """Signed distance ``n . X - d`` ``(*)`` of points ``(*, 3)`` to planes (broadcast)."""
     check_shape(points, ["*", 3], "points")
+    check_shape(normals, ["*", 3], "normals")
+    check_floating(points, "points")
+    check_floating(normals, "normals")
+    check_floating(distances, "distances")
     return (points * normals).sum(-1) - distances

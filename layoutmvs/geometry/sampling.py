@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .checks import check_equirect_size, check_shape
+from .checks import check_equirect_size, check_floating, check_shape
 
 __all__ = ["sample_equirect", "circular_pad_width"]
 
@@ -50,6 +50,7 @@ def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "biline
     check_shape(image, ["B", "C", "H", "W"], "image")
     check_equirect_size(image.shape[-2], image.shape[-1], "image")
     check_shape(grid, [image.shape[0], "Ho", "Wo", 2], "grid")
+    check_floating(image, "image")
     if mode not in _PAD:
         raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")
     if grid.dtype != image.dtype:

@@ -26,7 +26,7 @@ from collections.abc import Callable
 import torch
 
 from .camera import bearing_grid, bearing_to_normalized
-from .checks import check_equirect_size, check_se3, check_shape, check_unit
+from .checks import check_equirect_size, check_floating, check_se3, check_shape, check_unit
 from .sampling import sample_equirect
 
 __all__ = [
@@ -43,14 +43,27 @@ __all__ = [
 SweepReduce = Callable[[torch.Tensor, torch.Tensor, slice], torch.Tensor]
 
 
+_INDEX_DTYPES = (torch.int64, torch.int32, torch.int16, torch.uint8, torch.int8)
+
+
 def _check_index(element_index: torch.Tensor, num_elements: int) -> None:
+    """Shape and dtype of an element index map; its value range in eager mode only.
+
+    The range check reads the data back to the host (a graph break under
+    ``torch.compile``), so it is skipped while compiling, like the value checks
+    of :mod:`~layoutmvs.geometry.checks`. Out-of-range indices then fail in
+    ``torch.gather`` instead.
+    """
     check_shape(element_index, ["B", "H", "W"], "element_index")
-    if element_index.dtype not in (torch.int64, torch.int32, torch.int16, torch.uint8, torch.int8):
+    if element_index.dtype not in _INDEX_DTYPES:
         raise TypeError(f"element_index: expected an integer tensor, got {element_index.dtype}")
-    if element_index.numel() and (element_index.max() >= num_elements or element_index.min() < -1):
+    if torch.compiler.is_compiling() or element_index.numel() == 0:
+        return
+    lo, hi = torch.aminmax(element_index)
+    lo, hi = int(lo), int(hi)
+    if hi >= num_elements or lo < -1:
         raise ValueError(
-            f"element_index: values must lie in [-1, {num_elements - 1}] (E = {num_elements}), "
-            f"got [{int(element_index.min())}, {int(element_index.max())}]"
+            f"element_index: values must lie in [-1, {num_elements - 1}] (E = {num_elements}), got [{lo}, {hi}]"
         )
 
 
@@ -86,7 +99,8 @@ def element_normal_map(element_normals: torch.Tensor, element_index: torch.Tenso
 
 def element_hypothesis_map(hypotheses: torch.Tensor, element_index: torch.Tensor) -> torch.Tensor:
     """Per-pixel hypotheses ``(B, D, H, W)`` from per-element ones ``(B, E, D)`` (0 where index is -1)."""
-    check_shape(hypotheses, ["B", "E", "D"], "distances")
+    check_shape(hypotheses, ["B", "E", "D"], "hypotheses")
+    check_floating(hypotheses, "hypotheses")
     _check_index(element_index, hypotheses.shape[1])
     check_shape(element_index, [hypotheses.shape[0], "H", "W"], "element_index")
     return _gather(hypotheses, element_index)[0]
@@ -123,8 +137,10 @@ def plane_sweep_grids(
     """
     check_shape(bearings, ["B", 3, "H", "W"], "bearings")
     B, _, H, W = bearings.shape
+    check_floating(bearings, "bearings")
     check_shape(T_src_ref, [B, "K", 4, 4], "T_src_ref")
     check_se3(T_src_ref, "T_src_ref")
+    check_floating(distances, "distances")
     if distances.dim() == 2:
         check_shape(distances, [B, "D"], "distances")
         dist = distances[:, :, None, None]
@@ -136,6 +152,7 @@ def plane_sweep_grids(
         valid = (dist > 0).expand(B, dist.shape[1], H, W)
     else:
         check_shape(normals, [B, 3, H, W], "normals")
+        check_floating(normals, "normals")
         cos = (bearings * normals).sum(1, keepdim=True)  # (B, 1, H, W)
         hits = cos > eps
         scale = dist / torch.where(hits, cos, torch.ones_like(cos))
@@ -175,7 +192,11 @@ def layout_homography_grids(
     """
     normals, mask = element_normal_map(element_normals, element_index)
     B, H, W = element_index.shape
+    check_floating(distances, "distances")
+    if distances.dim() not in (2, 3):
+        raise ValueError(f"distances: expected shape (B, D) or (B, E, D), got {tuple(distances.shape)}")
     if distances.dim() == 3:
+        check_shape(distances, [B, element_normals.shape[1], "D"], "distances")
         distances = element_hypothesis_map(distances, element_index)
     bearings = bearing_grid(H, W, device=normals.device, dtype=normals.dtype).expand(B, 3, H, W)
     grids, valid = plane_sweep_grids(bearings, normals, distances, T_src_ref, eps=eps, min_range=min_range)
@@ -187,9 +208,22 @@ def sphere_sweep_grids(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Sphere sweep: reference pixels at ranges ``(B, D)`` (or ``(B, D, H, W)``).
 
+    Args:
+        height: reference image height ``H``.
+        width: reference image width ``W = 2H``.
+        ranges: range hypotheses shared by all pixels ``(B, D)`` or per pixel ``(B, D, H, W)``.
+        T_src_ref: ``(B, K, 4, 4)`` reference-to-source transforms.
+        min_range: see :func:`plane_sweep_grids`.
+
     Returns:
         ``(grids, valid)``: ``(B, K, D, H, W, 2)`` and ``(B, K, D, H, W)``.
     """
+    check_floating(ranges, "ranges")
+    check_equirect_size(height, width)
+    if ranges.dim() == 2:
+        check_shape(ranges, ["B", "D"], "ranges")
+    else:
+        check_shape(ranges, ["B", "D", height, width], "ranges")
     bearings = bearing_grid(height, width, device=ranges.device, dtype=ranges.dtype)
     bearings = bearings.expand(ranges.shape[0], 3, height, width)
     return plane_sweep_grids(bearings, None, ranges, T_src_ref, min_range=min_range)
@@ -226,10 +260,13 @@ def warp_volume(
     check_shape(src_features, ["B", "K", "C", "Hs", "Ws"], "src_features")
     B, K, C, Hs, Ws = src_features.shape
     check_equirect_size(Hs, Ws, "src_features")
+    check_floating(src_features, "src_features")
     check_shape(grids, [B, K, "D", "H", "W", 2], "grids")
     D, H, W = grids.shape[2:5]
     if valid is not None:
         check_shape(valid, [B, K, D, H, W], "valid")
+        if valid.dtype != torch.bool:
+            raise TypeError(f"valid: expected a boolean mask, got {valid.dtype}")
     step = _check_chunk(chunk_size, D)
     feats = src_features.reshape(B * K, C, Hs, Ws)
     out = src_features.new_empty(B, K, C, D, H, W) if step < D else None
@@ -280,6 +317,7 @@ def sweep_volume(
         reduction) and the ``(B, K, D, H, W)`` validity mask.
     """
     check_shape(src_features, ["B", "K", "C", "Hs", "Ws"], "src_features")
+    check_floating(distances, "distances")
     if distances.dim() not in (2, 4) or distances.shape[0] != src_features.shape[0]:
         raise ValueError(f"distances: expected shape (B, D) or (B, D, H, W), got {tuple(distances.shape)}")
     D = distances.shape[1]
