@@ -25,8 +25,16 @@ __all__ = [
 ]
 
 
+_LOW_PRECISION = (torch.float16, torch.bfloat16)
+
+
 def _compiling() -> bool:
     return torch.compiler.is_compiling()
+
+
+def _dtype_atol(atol: float, dtype: torch.dtype) -> float:
+    """``atol``, raised to eight ulps of ``dtype`` (matters for float16 / bfloat16 only)."""
+    return max(atol, 8 * torch.finfo(dtype).eps)
 
 
 def check_tensor(x: object, name: str) -> None:
@@ -85,13 +93,16 @@ def check_se3(T: torch.Tensor, name: str, atol: float = 1e-4) -> None:
     """Check that ``T`` is a batch of rigid transforms ``(*, 4, 4)``.
 
     The rotation block must be orthonormal with determinant +1 and the last row
-    must be ``[0, 0, 0, 1]``, each within ``atol``.
+    must be ``[0, 0, 0, 1]``, each within ``atol`` (at least a few ulps of
+    ``T``'s dtype, so half-precision poses pass; they are checked in float32).
     """
     check_shape(T, ["*", 4, 4], name)
     check_floating(T, name)
     if _compiling() or T.numel() == 0:
         return
+    atol = _dtype_atol(atol, T.dtype)
     with torch.no_grad():
+        T = T.float() if T.dtype in _LOW_PRECISION else T
         if not torch.isfinite(T).all():
             raise ValueError(f"{name}: pose contains NaN or Inf")
         R = T[..., :3, :3]
@@ -108,11 +119,13 @@ def check_se3(T: torch.Tensor, name: str, atol: float = 1e-4) -> None:
 
 
 def check_unit(v: torch.Tensor, name: str, atol: float = 1e-4, dim: int = -1) -> None:
-    """Check that ``v`` holds unit vectors along ``dim`` (within ``atol``)."""
+    """Check that ``v`` holds unit vectors along ``dim`` (within ``atol``, at least a few ulps of its dtype)."""
     check_floating(v, name)
     if _compiling() or v.numel() == 0:
         return
+    atol = _dtype_atol(atol, v.dtype)
     with torch.no_grad():
+        v = v.float() if v.dtype in _LOW_PRECISION else v
         err = (torch.linalg.vector_norm(v, dim=dim) - 1.0).abs()
         if not torch.isfinite(err).all() or err.amax() > atol:
             raise ValueError(f"{name}: expected unit vectors (|n| = 1 within {atol}), max error {err.amax():.3e}")

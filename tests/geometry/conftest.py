@@ -72,6 +72,7 @@ def _pinned(metafunc: pytest.Metafunc, name: str) -> bool:
     return False
 
 
+@pytest.hookimpl(tryfirst=True)  # before the root `dtype` fixture's own params are applied: ours replace them
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if "device" in metafunc.fixturenames and not _pinned(metafunc, "device"):
         params = []

@@ -1,4 +1,4 @@
-"""Seam-correct sampling, checked against hand-computed bilinear blends."""
+"""Seam-correct sampling, checked against hand-computed bilinear blends, and the per-op contract."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from geometry_base import BaseTester, assert_close
 
 from layoutmvs.geometry import circular_pad_width, pixel_to_normalized, sample_equirect
 
@@ -24,10 +25,11 @@ def test_seam_blends_last_and_first_column(dtype):
     out = sample_equirect(img, _grid_at(uv))[0, 0, 0]
     # hand: 0.25 of the way back from col 0 to col W-1 -> 0.75*0 + 0.25*(W-1)
     expected = torch.tensor([0.25 * (W - 1), 0.75 * (W - 1), 0.0, 0.75 * 10 + 0.25 * 9], dtype=dtype)
-    torch.testing.assert_close(out, expected)
+    assert_close(out, expected, low_tolerance=dtype in (torch.float16, torch.bfloat16))  # half: coordinates round
 
 
 def test_continuity_across_seam(dtype):
+    BaseTester.skip_low_precision(dtype, "u + W is not exactly representable next to u in half precision")
     # A smooth periodic function of longitude, sampled densely across the seam.
     u = torch.arange(W, dtype=dtype) + 0.5
     theta = math.pi * (1 - 2 * u / W)
@@ -48,7 +50,7 @@ def test_matches_grid_sample_inside(dtype):
     g = pixel_to_normalized(uv, H, W)
     ours = sample_equirect(img, g)
     ref = torch.nn.functional.grid_sample(img, g, align_corners=False)
-    torch.testing.assert_close(ours, ref)
+    assert_close(ours, ref, low_tolerance=dtype in (torch.float16, torch.bfloat16))
     assert ours.shape == (2, 3, 5, 7)
 
 
@@ -91,3 +93,74 @@ def test_bad_input():
         sample_equirect(torch.zeros(1, 1, H, H), torch.zeros(1, 1, 1, 2))
     with pytest.raises(ValueError, match="dtype"):
         sample_equirect(img, torch.zeros(1, 1, 1, 2, dtype=torch.float64))
+
+
+BATCH_SIZES = [1, 2, 5]
+
+
+class TestCircularPadWidth(BaseTester):
+    op = staticmethod(circular_pad_width)
+
+    def test_smoke(self, device, dtype):
+        x = torch.arange(W, device=device).to(dtype).repeat(1, 1, H, 1)
+        p = circular_pad_width(x, 1)
+        assert p.shape == (1, 1, H, W + 2) and p.dtype == dtype
+        assert p[0, 0, 0, 0] == W - 1 and p[0, 0, 0, -1] == 0
+        assert circular_pad_width(x, 0) is x
+
+    @pytest.mark.parametrize("batch_size", BATCH_SIZES)
+    def test_cardinality(self, batch_size, device, dtype):
+        x = torch.randn(batch_size, 3, H, W, device=device, dtype=dtype)
+        p = circular_pad_width(x, 3)
+        assert p.shape == (batch_size, 3, H, W + 6)
+        assert torch.equal(p[..., 3:-3], x)
+
+    def test_exception(self):
+        x = torch.zeros(1, 1, H, W)
+        with pytest.raises(ValueError, match="pad: must be in"):
+            circular_pad_width(x, -1)
+        with pytest.raises(ValueError, match="x: expected shape"):
+            circular_pad_width(torch.zeros(H, W), 1)
+        with pytest.raises(TypeError, match="x: expected a torch.Tensor"):
+            circular_pad_width([[0.0]], 1)  # type: ignore[arg-type]
+
+    def test_gradcheck(self, device):
+        self.gradcheck(lambda x: circular_pad_width(x, 2), (torch.randn(1, 2, 3, 6, device=device),))
+
+    def test_dynamo(self, device, dtype):
+        self.check_compiled(circular_pad_width, torch.randn(2, 3, H, W, device=device, dtype=dtype), 2)
+
+
+class TestSampleEquirect(BaseTester):
+    op = staticmethod(sample_equirect)
+
+    def test_smoke(self, device, dtype):
+        img = torch.arange(W, device=device).to(dtype).repeat(1, 1, H, 1)
+        uv = torch.tensor([[W + 3.5, 4.0]], device=device, dtype=dtype)  # same as u = 3.5: column 3
+        out = sample_equirect(img, pixel_to_normalized(uv, H, W)[None, None])
+        self.assert_close(out, torch.tensor([[[[3.0]]]], device=device, dtype=dtype))
+
+    @pytest.mark.parametrize("batch_size", BATCH_SIZES)
+    @pytest.mark.parametrize("mode", ["bilinear", "nearest", "bicubic"])
+    def test_cardinality(self, batch_size, mode, device, dtype):
+        img = torch.randn(batch_size, 3, H, W, device=device, dtype=dtype)
+        grid = torch.rand(batch_size, 5, 7, 2, device=device, dtype=dtype) * 4 - 2  # x beyond [-1, 1) wraps
+        out = sample_equirect(img, grid, mode=mode)
+        assert out.shape == (batch_size, 3, 5, 7) and out.dtype == dtype
+
+    def test_exception(self):
+        test_bad_input()
+        with pytest.raises(TypeError, match="image: expected a floating-point tensor"):
+            sample_equirect(torch.zeros(1, 1, H, W, dtype=torch.int64), torch.zeros(1, 1, 1, 2))
+
+    def test_gradcheck(self, device):
+        img = torch.randn(1, 2, H, W, device=device)
+        uv = torch.tensor([[[0.3, 3.2], [15.9, 5.1], [7.3, 2.2]]], device=device)
+        self.gradcheck(sample_equirect, (img, pixel_to_normalized(uv, H, W)[:, None]))
+        self.gradcheck(
+            lambda i, g: sample_equirect(i, g, mode="bicubic"), (img, pixel_to_normalized(uv, H, W)[:, None])
+        )
+
+    def test_dynamo(self, device, dtype):
+        img = torch.randn(2, 3, H, W, device=device, dtype=dtype)
+        self.check_compiled(sample_equirect, img, torch.rand(2, 4, 5, 2, device=device, dtype=dtype) * 2 - 1)
