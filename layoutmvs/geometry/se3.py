@@ -9,8 +9,8 @@ A pose ``T_a_b`` maps points of frame B into frame A: ``X_a = R X_b + t``.
 from __future__ import annotations
 
 import torch
-from kornia.geometry.liegroup import Se3
 from kornia.geometry import linalg as _kornia_linalg
+from kornia.geometry.liegroup import Se3
 
 from .checks import check_floating, check_se3, check_shape
 

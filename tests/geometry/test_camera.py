@@ -407,7 +407,9 @@ class TestPixelToNormalized(BaseTester):
 
     def test_smoke(self, device, dtype):
         uv = torch.tensor([[0.0, 0.0], [W / 2, H / 2]], device=device, dtype=dtype)
-        self.assert_close(pixel_to_normalized(uv, H, W), torch.tensor([[-1.0, -1.0], [0.0, 0.0]], device=device).to(dtype))
+        self.assert_close(
+            pixel_to_normalized(uv, H, W), torch.tensor([[-1.0, -1.0], [0.0, 0.0]], device=device).to(dtype)
+        )
 
     @pytest.mark.parametrize("batch_size", BATCH_SIZES)
     def test_cardinality(self, batch_size, device, dtype):

@@ -47,30 +47,11 @@ def test_invert_pose():
     torch.testing.assert_close(invert_pose(T) @ T, torch.eye(4, dtype=torch.float64).expand(4, 4, 4))
 
 
-def test_check_se3_rejects_and_names_argument():
-    good = torch.eye(4)
-    check_se3(good, "pose")
-    scaled = good.clone()
+def test_relative_pose_names_bad_pose():
+    scaled = torch.eye(4)
     scaled[0, 0] = 1.1
-    with pytest.raises(ValueError, match="pose: not an SE\\(3\\) pose: rotation block is not orthonormal"):
-        check_se3(scaled, "pose")
-    mirror = torch.diag(torch.tensor([1.0, -1.0, 1.0, 1.0]))
-    with pytest.raises(ValueError, match="pose: .*determinant"):
-        check_se3(mirror, "pose")
-    last = good.clone()
-    last[3, 0] = 0.5
-    with pytest.raises(ValueError, match="pose: .*last row"):
-        check_se3(last, "pose")
-    with pytest.raises(ValueError, match="pose: expected shape"):
-        check_se3(torch.eye(3), "pose")
-    nan = good.clone()
-    nan[0, 3] = float("nan")
-    with pytest.raises(ValueError, match="pose: pose contains NaN"):
-        check_se3(nan, "pose")
-    with pytest.raises(TypeError, match="pose"):
-        check_se3(torch.eye(4, dtype=torch.int64), "pose")
     with pytest.raises(ValueError, match="T_world_src"):
-        relative_pose(scaled[None, None], good[None])
+        relative_pose(scaled[None, None], torch.eye(4)[None])
 
 
 class TestInvertPose(BaseTester):

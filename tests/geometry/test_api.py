@@ -1,0 +1,35 @@
+"""The public API of layoutmvs.geometry: every export has its per-op tester (geometry_base.BaseTester)."""
+
+from __future__ import annotations
+
+import importlib
+
+import geometry_base
+
+import layoutmvs.geometry as geometry
+
+TEST_MODULES = ["test_camera", "test_checks", "test_plane", "test_sampling", "test_se3", "test_sweep"]
+
+
+def _testers() -> dict[str, type]:
+    for name in TEST_MODULES:
+        importlib.import_module(name)
+    found = {}
+    stack = list(geometry_base.BaseTester.__subclasses__())
+    while stack:
+        cls = stack.pop()
+        stack.extend(cls.__subclasses__())
+        if cls.op is not None:
+            found[cls.op.__name__] = cls
+    return found
+
+
+def test_every_export_has_a_tester():
+    missing = sorted(set(geometry.__all__) - set(_testers()))
+    assert not missing, f"public ops without a BaseTester subclass: {missing}"
+
+
+def test_exports_exist_and_are_documented():
+    for name in geometry.__all__:
+        obj = getattr(geometry, name)
+        assert callable(obj) and obj.__doc__, name
