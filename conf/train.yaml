@@ -1,5 +1,7 @@
-# Training entry point: `layoutmvs train [-m] [overrides...]` (layoutmvs/cli/train.py).
-# Order matters: each later entry overrides the earlier ones, the experiment comes last,
+# The primary config of the training app (layoutmvs/train.py):
+#   layoutmvs train [-m] [overrides...]          (or: python -m layoutmvs.train [-m] [overrides...])
+# Shipped in the wheel as the package layoutmvs.conf; Hydra reads it as pkg://layoutmvs.conf.
+# Order matters: each later entry overrides the earlier ones (experiment, then sweep, then debug),
 # and command-line overrides win over everything.
 defaults:
   - _self_
@@ -7,10 +9,20 @@ defaults:
   - model: layout
   - callbacks: default
   - logger: csv
-  - trainer: cpu
+  - trainer: cpu            # cpu | gpu | ddp (GPUs) | ddp_cpu (2 CPU processes, gloo)
   - hydra: default
   # e.g. `layoutmvs train experiment=layout_sp`
   - experiment: null
+  # a sweep's parameters and shared budget, with -m: `layoutmvs train -m sweep=ablation data.root=...`
+  - sweep: null
+  # debugging setups (conf/debug/): `debug=fdr` (fast_dev_run), `debug=overfit`, `debug=limit`, `debug=default`
+  - debug: null
+
+hydra:
+  # $LAYOUTMVS_CONF: an extra config folder, searched after the shipped configs (it adds configs, e.g. your
+  # own experiment/*.yaml; a shipped config of the same name wins). Unset: the shipped configs again (a no-op).
+  searchpath:
+    - ${oc.env:LAYOUTMVS_CONF,pkg://layoutmvs.conf}
 
 # The name of the run (folder under paths.log_dir); experiments set their own.
 task_name: train

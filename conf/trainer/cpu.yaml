@@ -1,4 +1,4 @@
-# Lightning Trainer on the CPU (the callbacks and loggers are added by layoutmvs.cli.train).
+# Lightning Trainer on the CPU (the callbacks and loggers are added by layoutmvs.train.train).
 _target_: pytorch_lightning.Trainer
 default_root_dir: ${paths.output_dir}
 accelerator: cpu

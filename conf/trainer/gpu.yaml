@@ -6,3 +6,5 @@ defaults:
 accelerator: gpu
 devices: 1
 deterministic: warn
+# bf16 autocast (weights and optimizer in float32); 32-true for full precision.
+precision: bf16-mixed

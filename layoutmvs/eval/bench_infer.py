@@ -25,13 +25,11 @@ def _model(ckpt: str | Path | None, hypotheses: int) -> Any:
         from layoutmvs.systems.checkpoint import load_checkpoint
 
         return load_checkpoint(ckpt)
-    from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
-    from layoutmvs.cli.train import conf_dir
+    from layoutmvs.train import compose_config
 
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["experiment=mvlayout", f"model.mvs.num_hypotheses={hypotheses}"])
+    cfg = compose_config(["experiment=mvlayout", f"model.mvs.num_hypotheses={hypotheses}"])
     return instantiate(cfg.model, optimizer=None).eval()
 
 
