@@ -191,8 +191,15 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    return (ConfigError, ValueError, FileNotFoundError, NotADirectoryError, KeyError, HydraException,
-            OmegaConfBaseException)
+    return (
+        ConfigError,
+        ValueError,
+        FileNotFoundError,
+        NotADirectoryError,
+        KeyError,
+        HydraException,
+        OmegaConfBaseException,
+    )
 
 
 # --------------------------------------------------------------------------------------------- the job
@@ -284,6 +291,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     callbacks = _instantiate_all(cfg.get("callbacks"), "callbacks")
     if not loggers:
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
+
     class TrainingBatches(pl.Callback):
         """Counts the training batches this process runs (a fit that runs none is an error)."""
 

@@ -236,7 +236,9 @@ def test_ablation_sweep_runs_with_the_swept_keys_replaced(data_root: Path, tmp_p
     )
     assert code == 0
     for seed in (0, 1):
-        config = yaml.safe_load((tmp_path / "ablation" / "layout" / f"seed_{seed}" / ".hydra" / "config.yaml").read_text())
+        config = yaml.safe_load(
+            (tmp_path / "ablation" / "layout" / f"seed_{seed}" / ".hydra" / "config.yaml").read_text()
+        )
         assert config["seed"] == seed and config["trainer"]["limit_train_batches"] == 150
 
 
@@ -294,9 +296,7 @@ def test_a_run_that_trains_no_batch_fails(data_root: Path, tmp_path: Path, capsy
     assert len(err.splitlines()) == 1 and "no training batch ran" in err and "limit_train_batches=0" in err
 
 
-def test_debug_env_shows_the_exception(
-    data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_debug_env_shows_the_exception(data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """``LAYOUTMVS_DEBUG=1``: the errors are raised, not turned into one line."""
     monkeypatch.setenv(DEBUG_ENV, "1")
     with pytest.raises(MissingConfigException):
@@ -327,9 +327,19 @@ def test_submitit_local_launcher_runs_two_jobs(data_root: Path, tmp_path: Path) 
     sweep = tmp_path / "sweep"
     out = _run(
         [
-            "-m", "layoutmvs.cli.main", "train", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
-            "experiment=layout", "model.net.sequence=lstm,conv", "trainer.fast_dev_run=true", f"data.root={data_root}",
-            f"hydra.sweep.dir={sweep}", *[o for o in SMALL if not o.startswith("model.net.sequence")], *QUIET,
+            "-m",
+            "layoutmvs.cli.main",
+            "train",
+            "-m",
+            "hydra/launcher=submitit_local",
+            "hydra.launcher.timeout_min=10",
+            "experiment=layout",
+            "model.net.sequence=lstm,conv",
+            "trainer.fast_dev_run=true",
+            f"data.root={data_root}",
+            f"hydra.sweep.dir={sweep}",
+            *[o for o in SMALL if not o.startswith("model.net.sequence")],
+            *QUIET,
         ],  # fmt: skip
         cwd=tmp_path,
     )
@@ -386,10 +396,19 @@ def test_ddp_cpu_two_processes_keep_the_same_weights(entry: str, data_root: Path
     run.mkdir()
     out = _run(
         [
-            "-m", *entry.split(), "experiment=layout", "trainer=ddp_cpu", f"data.root={data_root}",
-            "trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1",
-            "+callbacks.rank_weights._target_=rank_weights.RankWeights", f"+callbacks.rank_weights.out={run}",
-            f"hydra.run.dir={run}", *SMALL, *QUIET,
+            "-m",
+            *entry.split(),
+            "experiment=layout",
+            "trainer=ddp_cpu",
+            f"data.root={data_root}",
+            "trainer.max_epochs=1",
+            "trainer.limit_train_batches=2",
+            "trainer.limit_val_batches=1",
+            "+callbacks.rank_weights._target_=rank_weights.RankWeights",
+            f"+callbacks.rank_weights.out={run}",
+            f"hydra.run.dir={run}",
+            *SMALL,
+            *QUIET,
         ],  # fmt: skip
         cwd=tmp_path,
         env=_env(helper, OMP_NUM_THREADS="1"),
