@@ -44,7 +44,7 @@ def bench_render(
     Returns:
         JSON-ready dict with ``panos_per_s`` (median), ``s_per_pano`` and the config.
     """
-    from layoutmvs.data.synthetic.generate import _FURNITURE, random_look
+    from layoutmvs.data.synthetic.generate import FURNITURE, random_look
     from layoutmvs.data.synthetic.render import render_view
     from layoutmvs.data.synthetic.rooms import SHAPES, random_cameras, random_room
 
@@ -52,8 +52,8 @@ def bench_render(
         raise ValueError(f"height: must be a positive even number, got {height}")
     if min(rooms, views, repeats, supersample) < 1:
         raise ValueError("rooms, views, repeats and supersample must be >= 1")
-    if preset not in _FURNITURE:
-        raise ValueError(f"preset: expected one of {sorted(_FURNITURE)}, got {preset!r}")
+    if preset not in FURNITURE:
+        raise ValueError(f"preset: expected one of {sorted(FURNITURE)}, got {preset!r}")
     old_threads = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
@@ -63,7 +63,7 @@ def bench_render(
         for i in range(rooms):
             rng = np.random.default_rng([seed, i])
             while True:
-                room = random_room(rng, SHAPES[i % len(SHAPES)], furniture=_FURNITURE[preset])
+                room = random_room(rng, SHAPES[i % len(SHAPES)], furniture=FURNITURE[preset])
                 cams = random_cameras(rng, room.polygon, room.objects, views)
                 if cams is not None:
                     break

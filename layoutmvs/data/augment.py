@@ -8,7 +8,7 @@ v_floor)`` pixels), ``layout_num_corners`` ``(V,)`` and ``layout_occluded`` ``(V
 Every transform here keeps the sample *geometrically true*: pixels, poses and layouts move together,
 so projecting a world point with the new pose lands on the pixel that now shows it.
 
-Conventions (DESIGN.md: longitude :math:`\theta(u) = \pi (1 - 2u/W)`):
+Conventions (docs/design.md: longitude :math:`\theta(u) = \pi (1 - 2u/W)`):
 
 * **Roll** by ``s`` columns: ``new[..., j] = old[..., (j - s) mod W]`` (``torch.roll(x, s, -1)``).
   The new pixel ``u`` shows what the old pixel ``u - s`` showed, and

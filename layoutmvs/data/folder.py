@@ -1,4 +1,4 @@
-"""Read and write the scene folder of DESIGN.md.
+"""Read and write the scene folder of docs/design.md.
 
 Layout of a folder::
 
@@ -10,7 +10,7 @@ Layout of a folder::
       layout_depth/<id>.png  optional, uint16 layout range in millimetres
       layout/<id>.json       optional, a HorizonNet inference JSON (2D layout)
 
-Conventions of this reader/writer (beyond DESIGN.md):
+Conventions of this reader/writer (beyond docs/design.md):
 
 - ``scene.json`` may also hold ``"name"`` (the scene's name; default: the
   folder name) and ``"metadata"`` (a JSON object); both are written when set.
@@ -442,7 +442,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
 
 
 def read_scene(path: str | Path, load_images: bool = True) -> Scene:
-    """Read a scene folder (see the module docstring and DESIGN.md).
+    """Read a scene folder (see the module docstring and docs/design.md).
 
     Args:
         path: the scene folder (holding ``scene.json``).

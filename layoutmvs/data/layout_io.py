@@ -35,9 +35,9 @@ module reads any of them and writes floats with ``decimals`` decimals (default
 to 0.5 px).
 
 **Pixel convention.** This module maps file coordinates to the project's
-pixels (DESIGN.md: the centre of pixel ``j`` is at ``j + 0.5``) as
+pixels (docs/design.md: the centre of pixel ``j`` is at ``j + 0.5``) as
 ``u_px = u * W + pixel_offset`` (JSON) and ``u_px = x + pixel_offset``
-(label_cor), same for ``v``. The default ``pixel_offset = 0`` is DESIGN.md's
+(label_cor), same for ``v``. The default ``pixel_offset = 0`` is docs/design.md's
 rule ``u_px = u * W``. HorizonNet's code itself places pixel centres at
 integers (``coory2v(y) = -((y + 0.5) / H - 0.5) * pi``), so for sub-pixel
 exactness with HorizonNet's own files pass ``pixel_offset=0.5``.
@@ -223,7 +223,7 @@ def read_horizonnet_json(
         trust: ``"both"`` or ``"floor"`` (floor corners are the reliable part;
             nothing is re-derived, the returned dict records it).
         pixel_offset: added to file pixel coordinates (0.5 for HorizonNet's
-            integer-centred pixels; 0 is DESIGN.md's convention).
+            integer-centred pixels; 0 is docs/design.md's convention).
         source: name used in error messages (default: the path, or ``"layout JSON"``).
 
     Returns:

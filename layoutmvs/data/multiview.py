@@ -1,7 +1,7 @@
 """Multi-view samples for MVS training: a reference panorama and its ``K`` source panoramas.
 
 :class:`MultiViewDataset` turns scenes (in-memory :class:`~layoutmvs.data.scene.Scene` objects or
-scene folders, DESIGN.md) into samples; :func:`collate_multiview` batches them;
+scene folders, docs/design.md) into samples; :func:`collate_multiview` batches them;
 :class:`MultiViewDataModule` splits a dataset folder into train/val/test by scene and builds the
 loaders (Hydra: ``conf/data/synthetic.yaml``).
 
@@ -15,7 +15,7 @@ key                  shape             dtype   meaning
 image                (V, 3, H, W)      float32 RGB in [0, 1]
 T_world_cam          (V, 4, 4)         float32 camera-to-world poses
 T_src_ref            (K, 4, 4)         float32 ``inv(T_world_src) @ T_world_ref``
-semantic             (V, H, W)         int64   DESIGN.md classes, 0 where absent
+semantic             (V, H, W)         int64   docs/design.md classes, 0 where absent
 depth                (V, H, W)         float32 range (m), 0 = unknown
 layout_depth         (V, H, W)         float32 layout range (m), 0 = unknown
 has_semantic         (V,)              bool    the view has a semantic map

@@ -19,7 +19,7 @@ Pose convention (settled here; see ``tests/data/test_s2d3d.py``):
   otherwise). World: the area frame, metres, +z up.
 * The equirectangular panorama of that camera has its centre column along the
   camera's forward axis ``+z_cv``, turns right (towards ``+x_cv``) as ``u``
-  grows and has ``-y_cv`` up. DESIGN.md's camera frame (``+x`` centre column,
+  grows and has ``-y_cv`` up. docs/design.md's camera frame (``+x`` centre column,
   ``+y`` left, ``+z`` up) is therefore ``x = z_cv, y = -x_cv, z = -y_cv``, i.e.
   ``X_cv = R_CV_CAM @ X_cam`` with :data:`R_CV_CAM` below, and
   ``T_world_cam = [R^T @ R_CV_CAM | -R^T t]``. For a level camera this is a yaw
@@ -30,7 +30,7 @@ Pose convention (settled here; see ``tests/data/test_s2d3d.py``):
   this project), so if a real panorama turns out mirrored or rotated, fix
   :data:`R_CV_CAM` only.
 
-Semantic classes (DESIGN.md): ``ceiling -> 1``, ``floor -> 2``, ``wall -> 3``,
+Semantic classes (docs/design.md): ``ceiling -> 1``, ``floor -> 2``, ``wall -> 3``,
 ``beam -> 3`` and ``column -> 3`` (structural parts of the room shell, seen as
 wall planes by a layout), ``door -> 4``, ``window -> 5``, ``table``, ``chair``,
 ``sofa``, ``bookcase``, ``board``, ``clutter -> 6`` (object), ``<UNK>``, any
@@ -62,7 +62,7 @@ __all__ = [
     "DEPTH_MISSING",
 ]
 
-#: DESIGN.md camera frame -> OpenCV frame of ``camera_rt_matrix``: ``X_cv = R_CV_CAM @ X_cam``.
+#: docs/design.md camera frame -> OpenCV frame of ``camera_rt_matrix``: ``X_cv = R_CV_CAM @ X_cam``.
 R_CV_CAM = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 #: Depth PNG units per metre.
@@ -70,7 +70,7 @@ DEPTH_SCALE = 512.0
 #: Depth PNG value of a missing pixel.
 DEPTH_MISSING = 65535
 
-#: 2D-3D-S class name -> DESIGN.md class id (0 unknown, 1 ceiling, 2 floor, 3 wall, 4 door, 5 window,
+#: 2D-3D-S class name -> docs/design.md class id (0 unknown, 1 ceiling, 2 floor, 3 wall, 4 door, 5 window,
 #: 6 object).
 S2D3D_CLASS_MAP: dict[str, int] = {
     "<UNK>": 0,
@@ -108,7 +108,7 @@ def read_s2d3d_labels(path: str | os.PathLike[str]) -> list[str]:
 
 
 def s2d3d_label_classes(labels: Sequence[str]) -> np.ndarray:
-    """Lookup table ``(len(labels),)`` uint8: label index -> DESIGN.md class id (see the module docstring)."""
+    """Lookup table ``(len(labels),)`` uint8: label index -> docs/design.md class id (see the module docstring)."""
     return np.array([S2D3D_CLASS_MAP.get(s.split("_", 1)[0], 0) for s in labels], dtype=np.uint8)
 
 
@@ -124,7 +124,7 @@ def _read_png(path: Path, what: str) -> np.ndarray:
 
 
 def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | str | os.PathLike[str]) -> np.ndarray:
-    """Read a 2D-3D-S semantic PNG as DESIGN.md class ids.
+    """Read a 2D-3D-S semantic PNG as docs/design.md class ids.
 
     Args:
         path: the ``*_semantic.png`` (``(H, W, 3)`` or ``(H, W, 4)`` uint8; each
@@ -225,7 +225,7 @@ def _pose_from_json(data: dict[str, Any], path: Path) -> np.ndarray:
 
 
 def read_s2d3d_pose(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read a 2D-3D-S panorama pose JSON as DESIGN.md's ``T_world_cam``.
+    """Read a 2D-3D-S panorama pose JSON as docs/design.md's ``T_world_cam``.
 
     Args:
         path: the ``*_pose.json`` with ``camera_rt_matrix`` (3x4 world -> OpenCV
@@ -233,7 +233,7 @@ def read_s2d3d_pose(path: str | os.PathLike[str]) -> np.ndarray:
 
     Returns:
         ``(4, 4)`` float64 ``T_world_cam`` (world: the area frame, metres, +z up;
-        camera: DESIGN.md's ``+x`` centre column, ``+y`` left, ``+z`` up).
+        camera: docs/design.md's ``+x`` centre column, ``+y`` left, ``+z`` up).
 
     Raises:
         FileNotFoundError: the file is missing.
@@ -283,7 +283,7 @@ def read_s2d3d_area(
     Returns:
         one scene named after the area; panoramas sorted by id with
         ``T_world_cam`` (see :func:`read_s2d3d_pose`), ``image`` ``(H, W, 3)``
-        uint8, ``semantic`` ``(H, W)`` uint8 DESIGN.md classes, ``depth``
+        uint8, ``semantic`` ``(H, W)`` uint8 docs/design.md classes, ``depth``
         ``(H, W)`` float32 range in metres (0 unknown), and extras
         ``"s2d3d_room"`` (the pose's ``room``) and ``"camera_uuid"``.
 

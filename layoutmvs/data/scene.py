@@ -1,8 +1,8 @@
 """The in-memory scene: panoramas with poses and optional maps, rooms (the ground-truth layout).
 
-This is what the scene folder (DESIGN.md), the synthetic generator and the
+This is what the scene folder (docs/design.md), the synthetic generator and the
 dataset readers (ZInD, 2D-3D-S) all produce. Arrays are numpy; torch tensors
-are made by the data modules. Units are metres; frames follow DESIGN.md
+are made by the data modules. Units are metres; frames follow docs/design.md
 (world +z up, ``T_world_cam`` maps camera points to the world).
 """
 
@@ -56,7 +56,7 @@ class Panorama:
         room: id of the room the camera stands in, or ``None``.
         image: ``(H, W, 3)`` uint8 RGB with ``W = 2H``, or ``None`` until loaded.
         image_path: where the image lives on disk (``None`` for in-memory scenes).
-        semantic: optional ``(H, W)`` uint8 class ids (DESIGN.md's classes).
+        semantic: optional ``(H, W)`` uint8 class ids (docs/design.md's classes).
         depth: optional ``(H, W)`` float32 range in metres, 0 where unknown.
         layout_depth: optional ``(H, W)`` float32 layout range in metres, 0 where unknown.
         extras: anything else a source provides (2D layout, element maps, ...).

@@ -22,11 +22,11 @@ Frames (verified against ZInD's own ``code/transformations.py`` and the sample t
   local xy by ``a``, so the floor frame is left-handed too (ZInD draws its
   floor plans with image rows along ``+y_f``, i.e. y pointing down).
   Metres = floor units * ``scale_meters_per_coordinate[floor]``.
-* **World (DESIGN.md)**: right-handed, +z up, metres:
+* **World (docs/design.md)**: right-handed, +z up, metres:
   ``x_w = m x_f``, ``y_w = -m y_f`` (the mirror that makes the frame
   right-handed), ``z_w = m s (z_l + camera_height)`` (the floor of every room at
   ``z = 0``).
-* **Camera (DESIGN.md)**: ``+x`` centre column, ``+y`` left, ``+z`` up, so
+* **Camera (docs/design.md)**: ``+x`` centre column, ``+y`` left, ``+z`` up, so
   ``x_c = y_l``, ``y_c = x_l``, ``z_c = z_l`` (up to the scale ``m s``).
 
 Composing, the camera-to-world rotation is the yaw ``b = -(a + pi/2)``:
@@ -34,7 +34,7 @@ Composing, the camera-to-world rotation is the yaw ``b = -(a + pi/2)``:
 ``P = [[0, 1], [1, 0]]`` (camera -> local), ``R2(a)`` the local -> floor
 rotation and ``F = diag(1, -1)`` (floor -> world); both reflections cancel,
 so ``T_world_cam`` is a proper SE(3) yaw pose with translation ``(m t_x, -m t_y,
-m s camera_height)``. The DESIGN.md longitude of a point is then ``theta_d =
+m s camera_height)``. The docs/design.md longitude of a point is then ``theta_d =
 -theta_zind``, so ``u_design = W (theta_zind + pi) / (2 pi)``: the same column as
 ZInD's ``u`` (which uses ``W - 1`` instead of ``W``, ZInD's pixel convention).
 """
@@ -148,7 +148,7 @@ def _ccw(poly: np.ndarray) -> np.ndarray:
 def zind_local_to_world(
     points: np.ndarray, rotation_deg: float, scale: float, translation: np.ndarray, meters_per_unit: float
 ) -> np.ndarray:
-    """Map ZInD pano-local xy (camera-height units) to DESIGN.md world xy (metres).
+    """Map ZInD pano-local xy (camera-height units) to docs/design.md world xy (metres).
 
     Args:
         points: ``(N, 2)`` local xy.
@@ -200,7 +200,7 @@ def polygon_layout2d(
     ceiling_z: float,
     height: int,
 ) -> Layout2D:
-    """The 2D layout of a room polygon seen from a panorama (DESIGN.md camera model).
+    """The 2D layout of a room polygon seen from a panorama (docs/design.md camera model).
 
     Args:
         polygon_world: ``(N, 2)`` world xy of the floor corners (m), any orientation.
@@ -264,7 +264,7 @@ def read_zind(
     load_images: bool = False,
     image_height: int | None = None,
 ) -> list[Scene]:
-    """Read one ZInD tour (``zind_data.json``) into DESIGN.md scenes.
+    """Read one ZInD tour (``zind_data.json``) into docs/design.md scenes.
 
     Args:
         path: the tour's ``zind_data.json``.

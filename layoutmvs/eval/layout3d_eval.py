@@ -1,4 +1,4 @@
-"""Evaluation of ``layoutmvs reconstruct`` outputs against a scene's ground-truth rooms (DESIGN.md, "Metrics").
+"""Evaluation of ``layoutmvs reconstruct`` outputs against a scene's ground-truth rooms (docs/design.md, "Metrics").
 
 Per panorama of the scene (every panorama must have a room and a prediction):
 

@@ -1,4 +1,4 @@
-"""The paper's metrics (DESIGN.md, "Metrics"), as pure functions.
+"""The paper's metrics (docs/design.md, "Metrics"), as pure functions.
 
 * depth RMSE: root mean square of (predicted - true) layout range over the
   panorama's pixels with a known true range, in metres;

@@ -1,6 +1,6 @@
 """Differentiable geometry for calibrated equirectangular panoramas, on top of kornia.
 
-Frames and conventions: see :mod:`layoutmvs.geometry.camera` (and DESIGN.md).
+Frames and conventions: see :mod:`layoutmvs.geometry.camera` (and docs/design.md).
 This package imports nothing else of layoutmvs.
 """
 

@@ -1,7 +1,7 @@
 r"""The equirectangular (360°) camera.
 
 Coordinate systems (defined once here; every op of :mod:`layoutmvs.geometry`
-follows them, see DESIGN.md):
+follows them, see docs/design.md):
 
 * **Camera frame**: origin at the optical centre, ``+x`` towards the centre
   column of the image, ``+y`` to the left, ``+z`` up. Right-handed.

@@ -1,4 +1,4 @@
-"""Planes in the ``(n, d)`` convention of DESIGN.md.
+"""Planes in the ``(n, d)`` convention of docs/design.md.
 
 A plane in a frame is a unit normal ``n`` and a distance ``d > 0`` with
 ``n . X = d`` for its points. ``n`` points from the frame's origin (the camera)

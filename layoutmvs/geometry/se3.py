@@ -1,4 +1,4 @@
-"""SE(3) helpers for panorama poses (``T_world_cam`` as in DESIGN.md).
+"""SE(3) helpers for panorama poses (``T_world_cam`` as in docs/design.md).
 
 Thin wrappers over kornia (``inverse_transformation``, ``compose_transformations``,
 ``transform_points``, ``liegroup.Se3``) that add the project's argument checks

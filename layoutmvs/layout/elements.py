@@ -5,7 +5,7 @@ scale (:func:`~layoutmvs.layout.lift.layout_element_planes` with ``camera_height
 module needs, per reference view and at the resolution of its cost volume:
 
 * ``normals (B, E, 3)``: unit normals in the reference camera frame, element 0 the ceiling
-  (``+z``), 1 the floor (``-z``), ``2 + i`` layout wall ``i`` (DESIGN.md);
+  (``+z``), 1 the floor (``-z``), ``2 + i`` layout wall ``i`` (docs/design.md);
 * ``index (B, h, w)`` int64: the element each pixel sees, -1 for none;
 * ``unit_distances (B, E)``: the plane distances at camera height 1 (the 2D layout's shape);
 * ``valid (B, E)`` bool: the element exists (``E`` is padded to the batch's largest layout);

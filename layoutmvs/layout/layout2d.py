@@ -1,4 +1,4 @@
-"""The 2D (image-space) layout of one panorama, HorizonNet-style (see DESIGN.md).
+"""The 2D (image-space) layout of one panorama, HorizonNet-style (see docs/design.md).
 
 A layout is a list of wall corners, each a column ``u`` with the rows where
 the ceiling-wall (``v_ceiling``) and floor-wall (``v_floor``) boundaries pass

@@ -1,7 +1,7 @@
 """From a 2D layout (image space) to a 3D room in the camera frame, and from plane distances back to a room.
 
 All functions assume a gravity-aligned panorama and work in the **camera
-frame** (DESIGN.md: camera at the origin, ``+x`` towards the image centre
+frame** (docs/design.md: camera at the origin, ``+x`` towards the image centre
 column, ``+y`` left, ``+z`` up). Units are metres and radians.
 
 Lifting (:func:`layout_to_room`): the floor corners are the reliable part of a

@@ -4,7 +4,7 @@ The network predicts, at ``Wc`` column centres ``u_j = (j + 0.5) * width / Wc``,
 the latitude (rad) of the ceiling-wall and floor-wall boundaries and the
 probability that a wall-wall corner lies in the column. :func:`postprocess`
 turns that into a list of corners ``(u, v_ceiling, v_floor)`` in pixels of a
-``height x width`` panorama (DESIGN.md conventions: ``theta(u) = pi (1 - 2u/W)``,
+``height x width`` panorama (docs/design.md conventions: ``theta(u) = pi (1 - 2u/W)``,
 ``phi(v) = pi (1/2 - v/H)``), following the steps of HorizonNet's
 ``misc/post_proc.py`` / ``inference.py`` (re-implemented here):
 

@@ -4,7 +4,7 @@ Pure, vectorised functions (torch; numpy inputs are accepted) shared by the
 synthetic renderer and the layout module:
 
 * :func:`wall_hits` -- first wall hit of horizontal rays (2D ray / segment tests);
-* :func:`layout_wall_order` -- the view's wall order (DESIGN.md / :class:`Layout2D`):
+* :func:`layout_wall_order` -- the view's wall order (docs/design.md / :class:`Layout2D`):
   corners go the way ``u`` increases (clockwise seen from above, i.e. the
   reverse of the counter-clockwise floor polygon), starting at the corner of
   smallest ``u``;
@@ -16,7 +16,7 @@ synthetic renderer and the layout module:
 The camera must be gravity-aligned (``T_world_cam`` a yaw about +z plus a
 translation): walls are vertical, so the wall a pixel sees depends on its
 column only, and every map is a per-column 2D problem broadcast over rows.
-Units are metres; frames and pixels follow DESIGN.md.
+Units are metres; frames and pixels follow docs/design.md.
 """
 
 from __future__ import annotations

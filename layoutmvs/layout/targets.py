@@ -1,9 +1,9 @@
 """HorizonNet-style training targets of a 2D layout, and the row <-> latitude helpers of post-processing.
 
-Targets per image column (column centres ``u = j + 0.5``, DESIGN.md pixels):
+Targets per image column (column centres ``u = j + 0.5``, docs/design.md pixels):
 
 * **boundary** ``(2, W)``: latitudes (rad) of the ceiling-wall (row 0) and floor-wall (row 1)
-  boundaries, ``phi(v) = pi (1/2 - v / H)`` (DESIGN.md), so the ceiling boundary is positive and the
+  boundaries, ``phi(v) = pi (1/2 - v / H)`` (docs/design.md), so the ceiling boundary is positive and the
   floor boundary negative. The boundaries follow the projected 3D wall lines of the lifted layout
   (:func:`layoutmvs.layout.lift.corners_to_boundaries`), not straight image lines between corners.
   (HorizonNet's own ``bon`` uses the opposite sign, ``((v + 0.5) / H - 0.5) pi`` with integer ``v``.)

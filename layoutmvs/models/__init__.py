@@ -1,1 +1,10 @@
-"""See DESIGN.md for what lives here."""
+"""nn.Modules and tensor functions, tensor in and tensor out (no losses' bookkeeping, no logging).
+
+The layout network (:mod:`~layoutmvs.models.layout_net`), the room-height head (``scale_head``), the
+MVS module (:mod:`~layoutmvs.models.mvs`), semantic / attention confidences (``confidence``), the
+plane fit of the MVSNet baseline (``plane_fit``), the training-free photometric cost
+(:mod:`~layoutmvs.models.photometric`, :class:`~layoutmvs.models.photometric.PhotometricConfig`), the
+scale rule shared by the multi-view methods (``scale_rule``) and the losses.
+
+Imports: geometry, layout and data; never systems or above.
+"""

@@ -4,7 +4,7 @@
   sigmoid, at the cost volume's 1/4 resolution. It has no target of its own: it learns only through
   the depth loss (the compression of eq. 3 is renormalised, so only relative weights matter).
 * :class:`SemanticHead`: a small segmentation network (the paper uses HoHoNet) trained on the
-  DESIGN.md classes (0 unknown, 1 ceiling, 2 floor, 3 wall, 4 door, 5 window, 6 object), giving
+  docs/design.md classes (0 unknown, 1 ceiling, 2 floor, 3 wall, 4 door, 5 window, 6 object), giving
   logits and features at 1/4 resolution.
 * :func:`semantic_confidence`, the semantic confidence ``c^s``: ``"none"`` (1 everywhere), ``"user"``
   (1 for ceiling, floor and wall, 0 otherwise -- on predicted logits the soft version, the
@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 NUM_CLASSES = 7
-#: Classes that belong to the layout (DESIGN.md): ceiling, floor, wall.
+#: Classes that belong to the layout (docs/design.md): ceiling, floor, wall.
 LAYOUT_CLASSES = (1, 2, 3)
 SEMANTIC_MODES = ("none", "user", "learned")
 
@@ -92,7 +92,7 @@ class SemanticHead(nn.Module):
 
     Args:
         base: channels of the first stage; the encoder reaches stride 16 and the decoder returns to 4.
-        num_classes: classes (DESIGN.md: 7).
+        num_classes: classes (docs/design.md: 7).
     """
 
     def __init__(self, base: int = 16, num_classes: int = NUM_CLASSES) -> None:

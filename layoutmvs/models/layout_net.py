@@ -20,7 +20,7 @@ pretrained weights):
 4. per-column heads at ``W / step`` columns, upsampled to ``W`` columns with
    wrap-around linear interpolation.
 
-Conventions (DESIGN.md): latitude ``phi(v) = pi * (1/2 - v / H)`` in radians,
+Conventions (docs/design.md): latitude ``phi(v) = pi * (1/2 - v / H)`` in radians,
 so the ceiling boundary (row 0 of ``boundary``) is positive and the floor
 boundary (row 1) is negative. Because every layer is circular along the width
 and all column resampling wraps, rolling the input by a multiple of 32 columns

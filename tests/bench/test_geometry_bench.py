@@ -7,8 +7,8 @@ import json
 import pytest
 import torch
 
-from layoutmvs.cli.main import main
 from layoutmvs.bench.geometry import box_room_elements
+from layoutmvs.cli.main import main
 
 
 def test_bench_geometry_prints_json(capsys):

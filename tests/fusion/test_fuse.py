@@ -21,14 +21,13 @@ from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-from layoutmvs.data.records import range_path, record_path
 from layoutmvs.fusion.export import floor_plan_svg, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
+from layoutmvs.layout.lift import layout_element_planes
+from layoutmvs.layout.room_layout import room_to_layout2d
 from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregister_method
 from layoutmvs.methods.records import record_from_estimate
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.layout.lift import layout_element_planes
-from layoutmvs.layout.room_layout import room_to_layout2d
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # 4 x 3 m, counter-clockwise
 FLOOR, CEIL = 0.0, 2.8

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from layoutmvs.cli.main import main
 from layoutmvs.bench.infer import bench_infer
+from layoutmvs.cli.main import main
 from layoutmvs.pipeline.demo import compare_methods
 
 

@@ -33,7 +33,8 @@ from .rooms import SHAPES, SyntheticRoom, random_cameras, random_room
 __all__ = ["PRESETS", "GeneratorConfig", "scene_rng", "random_look", "generate_scene", "generate_scenes"]
 
 PRESETS = ("textured", "textureless", "furnished", "mixed")
-_FURNITURE = {"textured": (1, 4), "textureless": (1, 4), "furnished": (5, 12)}
+#: Furniture count range per preset.
+FURNITURE = {"textured": (1, 4), "textureless": (1, 4), "furnished": (5, 12)}
 
 
 @dataclass
@@ -130,7 +131,7 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
     views = int(rng.integers(config.views_min, config.views_max + 1))
     for _attempt in range(50):
         shape = str(rng.choice(list(config.shapes)))
-        room = random_room(rng, shape, furniture=_FURNITURE[preset])
+        room = random_room(rng, shape, furniture=FURNITURE[preset])
         while True:
             cams = random_cameras(rng, room.polygon, room.objects, views, per_view_height=config.per_view_height)
             if cams is not None or not room.objects:

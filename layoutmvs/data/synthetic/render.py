@@ -8,7 +8,7 @@ object's entry/exit distances, then broadcast over rows with
 walls' openings and objects only.
 
 Outputs per view (:class:`ViewRender`): RGB (supersampled ``s x s`` and box
-filtered), semantic classes (DESIGN.md), full range, layout range (clutter
+filtered), semantic classes (docs/design.md), full range, layout range (clutter
 ignored), element index map, the ground-truth :class:`Layout2D` and the
 element planes ``(E, 4)`` in the camera frame.
 """
@@ -37,7 +37,7 @@ __all__ = ["Look", "ViewRender", "render_view", "SEMANTIC_OF_SURFACE"]
 
 # surface codes of the renderer: 0 ceiling, 1 floor, 2 wall, 3 door, 4 window, 5 + k object k
 _CEIL, _FLOOR, _WALL, _DOOR, _WINDOW, _OBJ = 0, 1, 2, 3, 4, 5
-SEMANTIC_OF_SURFACE = (1, 2, 3, 4, 5)  # surface code -> DESIGN.md class; objects -> 6
+SEMANTIC_OF_SURFACE = (1, 2, 3, 4, 5)  # surface code -> docs/design.md class; objects -> 6
 
 
 @dataclass

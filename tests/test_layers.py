@@ -1,0 +1,106 @@
+"""The package layers of docs/design.md: imports run one way, and no private name crosses a module."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import layoutmvs
+
+ROOT = Path(layoutmvs.__file__).resolve().parent
+
+#: docs/design.md, "Package layers and allowed imports".
+LAYERS = {
+    "geometry": 0,
+    "layout": 1,
+    "data": 2,
+    "eval.metrics": 2,
+    "models": 3,
+    "systems": 4,
+    "checkpoints": 4,
+    "methods": 5,
+    "fusion": 6,
+    "eval": 6,
+    "pipeline": 7,
+    "bench": 8,
+    "train": 8,
+    "cli": 9,
+}
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")[1:]  # drop "layoutmvs"
+    for n in (2, 1):
+        key = ".".join(parts[:n])
+        if key in LAYERS:
+            return LAYERS[key]
+    return -1  # layoutmvs/__init__.py
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in ROOT.rglob("*.py"):
+        rel = path.relative_to(ROOT.parent).with_suffix("")
+        parts = list(rel.parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("layoutmvs"):
+                    found.append((a.name, [], node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith("layoutmvs"):
+                found.append((target, [a.name for a in node.names], node.lineno))
+    return found
+
+
+def test_imports_run_one_way():
+    bad = []
+    for module, path in _modules().items():
+        me = _layer(module)
+        for target, _, line in _imports(module, path):
+            if _layer(target) > me:
+                bad.append(f"{module}:{line} (layer {me}) imports {target} (layer {_layer(target)})")
+    assert not bad, "\n".join(bad)
+
+
+def test_no_private_name_crosses_a_module():
+    bad = []
+    for module, path in _modules().items():
+        for target, names, line in _imports(module, path):
+            if target == module:
+                continue
+            for name in names:
+                if name.startswith("_") and not name.startswith("__"):
+                    bad.append(f"{module}:{line} imports {target}.{name}")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_layer_table_knows_every_package():
+    packages = {p.name for p in ROOT.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
+    assert packages <= set(LAYERS), packages - set(LAYERS)
+
+
+def test_nothing_refers_outside_the_repository():
+    repo = ROOT.parent
+    hits = []
+    for path in [*ROOT.rglob("*.py"), repo / "README.md", *(repo / "docs").glob("*.md")]:
+        text = path.read_text(encoding="utf-8")
+        if "../shared/DESIGN.md" in text or "DESIGN.md" in text:
+            hits.append(str(path.relative_to(repo)))
+    assert not hits, hits
