@@ -8,7 +8,7 @@ import pytest
 import torch
 from geometry_base import BaseTester, assert_close
 
-from layoutmvs.geometry import circular_pad_width, pixel_to_normalized, sample_equirect
+from layoutmvs.geometry import circular_pad_width, pixel_to_normalized, resize_equirect, sample_equirect
 
 H, W = 8, 16
 
@@ -164,3 +164,45 @@ class TestSampleEquirect(BaseTester):
     def test_dynamo(self, device, dtype):
         img = torch.randn(2, 3, H, W, device=device, dtype=dtype)
         self.check_compiled(sample_equirect, img, torch.rand(2, 4, 5, 2, device=device, dtype=dtype) * 2 - 1)
+
+
+class TestResizeEquirect(BaseTester):
+    op = staticmethod(resize_equirect)
+
+    def test_smoke(self, device, dtype):
+        self.skip_low_precision(dtype, "interpolate's antialias kernels are float32/float64 on the CPU")
+        x = torch.rand(1, 3, 16, 32, device=device, dtype=dtype)
+        assert resize_equirect(x, 16) is x
+        half = resize_equirect(x, 8)  # a whole factor: area averaging, checked against a reshape mean
+        want = x.reshape(1, 3, 8, 2, 16, 2).mean(dim=(3, 5))
+        self.assert_close(half, want)
+        odd = resize_equirect(x, 6)  # not a whole factor: anti-aliased bilinear, a mean-preserving blur
+        assert odd.shape == (1, 3, 6, 12) and odd.dtype == dtype
+        self.assert_close(odd.mean(), x.mean(), rtol=0.05, atol=0.05)
+        up = resize_equirect(x, 32)
+        assert up.shape == (1, 3, 32, 64)
+
+    @pytest.mark.parametrize("batch_size", BATCH_SIZES)
+    def test_cardinality(self, batch_size, device, dtype):
+        self.skip_low_precision(dtype, "interpolate's antialias kernels are float32/float64 on the CPU")
+        x = torch.rand(batch_size, 2, 16, 32, device=device, dtype=dtype)
+        y = resize_equirect(x, 6)
+        assert y.shape == (batch_size, 2, 6, 12)
+        self.assert_close(y[-1:], resize_equirect(x[-1:], 6))
+
+    def test_exception(self):
+        with pytest.raises(ValueError, match="image: expected shape"):
+            resize_equirect(torch.zeros(16, 32), 8)
+        with pytest.raises(ValueError, match="image"):
+            resize_equirect(torch.zeros(1, 3, 16, 30), 8)
+        with pytest.raises(ValueError, match="floating dtype"):
+            resize_equirect(torch.zeros(1, 3, 16, 32, dtype=torch.uint8), 8)
+        with pytest.raises(ValueError, match="height"):
+            resize_equirect(torch.zeros(1, 3, 16, 32), 0)
+
+    def test_gradcheck(self, device):
+        self.gradcheck(lambda x: resize_equirect(x, 4), (torch.rand(1, 1, 8, 16, device=device),))
+
+    def test_dynamo(self, device, dtype):
+        self.skip_low_precision(dtype, "interpolate's antialias kernels are float32/float64 on the CPU")
+        self.check_compiled(resize_equirect, torch.rand(2, 3, 16, 32, device=device, dtype=dtype), 8)
