@@ -300,7 +300,7 @@ def test_debug_env_shows_the_exception(data_root: Path, tmp_path: Path, monkeypa
     """``LAYOUTMVS_DEBUG=1``: the errors are raised, not turned into one line."""
     monkeypatch.setenv(DEBUG_ENV, "1")
     with pytest.raises(MissingConfigException):
-        _train("experiment=nope")
+        run(["experiment=nope"])
     with pytest.raises(ConfigError, match="data.batch_size"):
         run(["experiment=layout", f"data.root={data_root}", "data.batch_size=0", f"hydra.run.dir={tmp_path}"])
 
