@@ -103,10 +103,9 @@ def test_decreasing_u_order_is_reversed() -> None:
 
 def test_u_wrapped_into_range() -> None:
     c = _layout().corners.copy()
-    c[0, 0] = 3.25 + W  # u = 1.05 in normalised units
-    back, _ = read_horizonnet_json({"uv": _uv(c)}, H, W)
-    assert back.corners[:, 0].min() >= 0 and back.corners[:, 0].max() < W
-    np.testing.assert_allclose(back.corners, _layout().corners, atol=1e-9)
+    c[0, 0] = 3.25 + W  # u = 1.05 in normalised units: outside [0, 1], an error in the file's units
+    with pytest.raises(ValueError, match=r"uv\[0\] = \[1.05.* is outside \[0, 1\]"):
+        read_horizonnet_json({"uv": _uv(c)}, H, W)
 
 
 def test_pair_u_mean_and_trust_floor() -> None:
@@ -152,8 +151,8 @@ def test_mirrored_ceiling_detected() -> None:
         (lambda uv: uv[:-1], "odd number of points"),
         (lambda uv: uv[:4], "2 corner"),
         (lambda uv: [[uv[0][0] + 2 / W, uv[0][1]]] + uv[1:], "differ by more than 1"),
-        (lambda uv: [[float("nan"), uv[0][1]]] + uv[1:], "NaN"),
-        (lambda uv: uv[:3] + [[uv[3][0], 1.2]] + uv[4:], r"outside \[0, 32\]"),
+        (lambda uv: [[float("nan"), uv[0][1]]] + uv[1:], r"outside \[0, 1\]"),
+        (lambda uv: uv[:3] + [[uv[3][0], 1.2]] + uv[4:], r"outside \[0, 1\]"),
         (lambda uv: [uv[1], uv[0]] + uv[2:], "not above floor"),
         (lambda uv: [[uv[0][0], 0.6]] + uv[1:], "horizon"),
     ],
