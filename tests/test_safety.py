@@ -355,3 +355,65 @@ def test_internal_errors_are_one_line_with_exit_1(monkeypatch, tmp_path: Path, c
     assert main(["reconstruct", str(tmp_path), "--out", str(tmp_path / "o")]) == 1
     line = _one_error_line(capsys.readouterr().err)
     assert "internal error: ZeroDivisionError: a bug" in line and "--debug" in line
+
+
+# ------------------------------------------------------------------------------------------- found by the fuzz tests
+
+
+@pytest.mark.parametrize("key", ["seed", "sources", "strict", "overwrite", "method", "out_dir", "scene_dir"])
+def test_options_named_like_parameters_are_method_options(key, scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
+    assert _recon(scene_dir, tmp_path / "o", layouts, "-o", f"{key}=1") == 2
+    assert f"unknown option(s) ['{key}']" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("value", ["-1", "100000000000000000000000", "x"])
+def test_bad_seeds_name_the_option(value, scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _recon(scene_dir, tmp_path / "o", layouts, "--seed", value)
+    assert exc.value.code == 2 and "--seed: expected an integer in [0, 2**32)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "want"),
+    [
+        ("confidence", [1.0], "'confidence' must be a finite number"),
+        ("floor_polygon", 1e308, "floor_polygon|beyond"),
+        ("layout", None, "'layout' must be a HorizonNet JSON object"),
+        ("source_ids", None, "'source_ids' must be a list"),
+        ("method_info", -1, "'method_info' must be a JSON object"),
+    ],
+)
+def test_malformed_records_are_input_errors(field, value, want, scene_dir, layouts, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _recon(scene_dir, out, layouts) == 0
+    rec = json.loads(record_path(out, "p0").read_text())
+    if field == "confidence":
+        rec["elements"][0]["confidence"] = value
+    elif field == "floor_polygon":
+        rec["floor_polygon"][0][0] = value
+    else:
+        rec[field] = value
+    record_path(out, "p0").write_text(json.dumps(rec))
+    capsys.readouterr()
+    assert main(["fuse", str(out), "--out", str(tmp_path / "fused")]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert any(w in line for w in want.split("|")), line
+    assert not (tmp_path / "fused").exists()
+
+
+def test_a_malformed_failed_list_is_an_input_error(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
+    out = tmp_path / "out"
+    assert _recon(scene_dir, out, layouts) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    summary["failed"] = None
+    (out / "summary.json").write_text(json.dumps(summary))
+    capsys.readouterr()
+    assert main(["evaluate", str(out), str(scene_dir)]) == 2
+    assert "'failed' must be a list" in _one_error_line(capsys.readouterr().err)
+
+
+def test_camera_heights_outside_a_room_are_refused(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
+    for value in ("1e200", "1e-300"):
+        assert _recon(scene_dir, tmp_path / "o", layouts, "-o", f"camera_height={value}") == 2
+        assert "option camera_height" in _one_error_line(capsys.readouterr().err)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from layoutmvs.cli.options import seed_type
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks (print JSON)")
@@ -21,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--chunk", type=int, default=None, help="hypotheses per chunk (default: all)")
     g.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     g.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_type, default=0)
     g.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     g.set_defaults(func=_geometry)
 
@@ -33,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--repeats", type=int, default=5)
     r.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
     r.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=seed_type, default=0)
     r.set_defaults(func=_render)
 
     i = bsub.add_parser("infer", help="learned layout MVS: seconds per view (the whole learned method)")
@@ -44,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--ckpt", default=None, help="an exported checkpoint (default: conf/model/mvlayout.yaml)")
     i.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     i.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
-    i.add_argument("--seed", type=int, default=0)
+    i.add_argument("--seed", type=seed_type, default=0)
     i.set_defaults(func=_infer)
 
 

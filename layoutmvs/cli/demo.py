@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from layoutmvs.cli.options import seed_type
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from layoutmvs.pipeline.demo import DEMO_METHODS, FUSED_METHODS
@@ -39,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a checkpoint for a method with weights, e.g. --ckpt learned=outputs/x/model.safetensors (repeatable; "
         "default: the shipped ones)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0)
     p.add_argument(
         "--overwrite",
         action="store_true",

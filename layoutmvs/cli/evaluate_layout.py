@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from layoutmvs.cli.options import seed_type
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -19,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=int, default=128, help="network input height (width 2H)")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--postprocess", choices=["manhattan", "general"], default=None)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0)
     p.add_argument("--oracle", action="store_true", help="use the true targets instead of the network's outputs")
     p.add_argument("--tta", action="store_true", help="test-time augmentation: mirror + 3 yaw shifts, averaged")
     p.set_defaults(func=_run)

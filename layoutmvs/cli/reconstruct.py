@@ -7,6 +7,8 @@ import json
 import textwrap
 from typing import Any
 
+from layoutmvs.cli.options import seed_type
+
 
 def _option(text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
@@ -55,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--layout-tta", action="store_true", help="layout network with test-time augmentation (mirror + 3 yaw shifts)"
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
     p.add_argument(
         "-o",
         "--option",
@@ -94,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
         use_semantic=not args.no_semantic,
         layout_tta=args.layout_tta,
         strict=args.strict,
-        **options,
+        options=options,
     )
     import sys
 

@@ -63,6 +63,8 @@ RECORD_KEYS = (
     "T_world_cam",
 )
 _POSE_ATOL = 1e-6
+#: Coordinates (m) beyond which a record is not a room (keeps the polygon library's arithmetic finite).
+_MAX_COORD = 1e6
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> None:
@@ -119,6 +121,18 @@ def check_record(rec: Any, name: str) -> None:
         poly = np.zeros(0)
     if poly.ndim != 2 or poly.shape[1:] != (2,) or len(poly) < 3 or not np.isfinite(poly).all():
         raise ValueError(f"{name}: 'floor_polygon' must be a list of at least 3 finite [x, y] points")
+    if np.abs(poly).max() > _MAX_COORD or np.abs(T[:3, 3]).max() > _MAX_COORD:
+        raise ValueError(f"{name}: coordinates beyond {_MAX_COORD:g} m (not a room)")
+    if not isinstance(rec["layout"], Mapping) or not isinstance(rec["layout"].get("uv"), list):
+        raise ValueError(f"{name}: 'layout' must be a HorizonNet JSON object with a 'uv' list")
+    ids = rec.get("source_ids", [])
+    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+        raise ValueError(f"{name}: 'source_ids' must be a list of panorama ids")
+    if not isinstance(rec.get("method_info", {}), Mapping):
+        raise ValueError(f"{name}: 'method_info' must be a JSON object")
+    for key in ("polygon_source", "layout_source"):
+        if key in rec and rec[key] is not None and not isinstance(rec[key], str):
+            raise ValueError(f"{name}: {key!r} must be a string")
     els = rec["elements"]
     if not isinstance(els, list) or len(els) < 5:
         raise ValueError(f"{name}: 'elements' must list the ceiling, the floor and at least 3 walls")
@@ -135,8 +149,13 @@ def check_record(rec: Any, name: str) -> None:
         if n.shape != (3,) or not np.isfinite(n).all() or abs(np.linalg.norm(n) - 1) > 1e-3:
             raise ValueError(f"{name}: element {k}: 'normal' must be a unit 3-vector")
         d = el.get("distance")
-        if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d):
-            raise ValueError(f"{name}: element {k}: 'distance' must be a finite number")
+        if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d) or abs(d) > _MAX_COORD:
+            raise ValueError(f"{name}: element {k}: 'distance' must be a finite number (m)")
+        c = el.get("confidence", 0.0)
+        if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
+            raise ValueError(f"{name}: element {k}: 'confidence' must be a finite number")
+        if not isinstance(el.get("measured", False), bool):
+            raise ValueError(f"{name}: element {k}: 'measured' must be true or false")
 
 
 def scene_identity(name: str, panoramas: Sequence[tuple[str, Any, tuple[int, int]]]) -> dict[str, Any]:
@@ -223,6 +242,9 @@ def read_reconstruction(folder: str | os.PathLike[str]) -> tuple[dict[str, Any],
         isinstance(p, Mapping) and isinstance(p.get("id"), str) for p in summary["panoramas"]
     ):
         raise ValueError(f"{path}: expected a reconstruction summary with a 'panoramas' list of {{'id': ...}}")
+    failed = summary.get("failed", [])
+    if not isinstance(failed, list) or not all(isinstance(f, Mapping) and isinstance(f.get("id"), str) for f in failed):
+        raise ValueError(f"{path}: 'failed' must be a list of {{'id': ..., 'error': ...}}")
     ident = _identity_map(summary.get("scene_identity"), str(path))
     records = []
     for p in summary["panoramas"]:

@@ -27,8 +27,8 @@ class MonoOptions:
 
     def __post_init__(self) -> None:
         h = float(self.camera_height)
-        if not (math.isfinite(h) and h > 0):
-            raise ValueError(f"option camera_height: expected a positive number (m), got {self.camera_height!r}")
+        if not (math.isfinite(h) and 0.05 <= h <= 50.0):
+            raise ValueError(f"option camera_height: expected a height in [0.05, 50] m, got {self.camera_height!r}")
 
 
 def layout_at_height(view: ViewInput, camera_height: float, method: str, info: dict) -> ViewEstimate:

@@ -165,13 +165,14 @@ def method_spec(name: str) -> MethodSpec:
     return _REGISTRY[name]
 
 
-def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, **options: Any) -> Method:
+def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, *, options: Any = None, **more: Any) -> Method:
     """Build the method ``name`` (once per run): options checked, then ``factory(options, ckpt)``.
 
     Raises:
         ValueError: an unknown method, an unknown option or a bad value (naming it), a checkpoint for a
             method without weights; whatever the factory raises for bad input.
     """
+    options = {**dict(options or {}), **more}
     spec = method_spec(name)
     if ckpt is not None and not spec.uses_checkpoint:
         raise ValueError(f"method {name!r} has no learned weights; do not pass a checkpoint (got {str(ckpt)!r})")

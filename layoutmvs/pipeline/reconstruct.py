@@ -214,7 +214,7 @@ def plan_reconstruction(
     seed: int = 0,
     use_semantic: bool = True,
     layout_tta: bool = False,
-    **method_options: Any,
+    options: Mapping[str, Any] | None = None,
 ) -> ReconstructionPlan:
     """Stage 1: check every input and prepare the views (see the module docstring)."""
     from layoutmvs.data.folder import read_scene
@@ -242,7 +242,7 @@ def plan_reconstruction(
     need_net = spec.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
-        fn = make_method(method, ckpt, **method_options)
+        fn = make_method(method, ckpt, options=options)
         predictor = None
         if need_net:
             from layoutmvs.systems.layout_predict import LayoutPredictor
@@ -361,6 +361,7 @@ def reconstruct_scene(
     use_semantic: bool = True,
     layout_tta: bool = False,
     strict: bool = False,
+    options: Mapping[str, Any] | None = None,
     **method_options: Any,
 ) -> dict[str, Any]:
     """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
@@ -382,7 +383,9 @@ def reconstruct_scene(
         layout_tta: test-time augmentation of the layout network.
         strict: the first panorama that fails aborts the run (nothing is written); by default it is
             recorded as failed and the others are written.
-        method_options: the method's options (its options dataclass; e.g. ``height``, ``num_hypotheses``).
+        options: the method's options as a mapping (what ``-o KEY=VALUE`` gives; any key, also one
+            named like a parameter here, goes to the method, which rejects what it does not take).
+        method_options: more of the method's options as keywords (e.g. ``height``, ``num_hypotheses``).
 
     Returns:
         The summary (also ``out_dir/summary.json``): ``method``, ``scene``, ``scene_name``,
@@ -397,6 +400,7 @@ def reconstruct_scene(
     from tqdm.auto import tqdm
 
     t_start = time.perf_counter()
+    method_options = {**dict(options or {}), **method_options}
     plan = plan_reconstruction(
         scene_dir,
         out_dir,
@@ -409,7 +413,7 @@ def reconstruct_scene(
         seed,
         use_semantic,
         layout_tta,
-        **method_options,
+        options=method_options,
     )
     per_pano: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
