@@ -25,7 +25,7 @@ def _folders(root: Path, prefix: str, suffixes: tuple[str, ...]) -> set[str]:
 def test_every_package_folder_is_listed() -> None:
     setuptools = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert setuptools["package-dir"] == {"layoutmvs": "layoutmvs", "layoutmvs.conf": "conf"}
-    expected = _folders(REPO / "layoutmvs", "layoutmvs", (".py", ".pt")) | _folders(
+    expected = _folders(REPO / "layoutmvs", "layoutmvs", (".py", ".safetensors")) | _folders(
         REPO / "conf", "layoutmvs.conf", (".py", ".yaml")
     )
     assert set(setuptools["packages"]) == expected

@@ -175,11 +175,9 @@ def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
     poly_s = Polygon(p)
     if not ring.is_simple or not poly_s.is_valid:
         raise _err(field, "the polygon self-intersects (or repeats a corner); it must be simple")
-    x, y = p[:, 0], p[:, 1]
-    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-    if not area2 or poly_s.area <= 0.0:
+    if poly_s.area <= 0.0:
         raise _err(field, "the polygon has zero area")
-    if area2 < 0:
+    if not ring.is_ccw:
         p = np.concatenate([p[:1], p[:0:-1]], axis=0)
     return np.ascontiguousarray(p.copy())
 

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from shapely.geometry import LinearRing, Polygon
 
 from ..layout.layout2d import Layout2D
 from .images import read_rgb_panorama
@@ -125,19 +126,14 @@ def _clean_polygon(poly: np.ndarray, path: Path, *where: str) -> np.ndarray:
         poly = poly[:-1]
     if len(poly) < 3:
         raise ValueError(f"{_where(path, *where)}: a room polygon needs at least 3 distinct vertices")
-    if abs(_signed_area(poly)) < 1e-12:
+    if Polygon(poly).area < 1e-12:
         raise ValueError(f"{_where(path, *where)}: degenerate polygon (zero area)")
     return poly
 
 
-def _signed_area(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
 def _ccw(poly: np.ndarray) -> np.ndarray:
     """The polygon ``(N, 2)`` in counter-clockwise order (right-handed xy seen from above)."""
-    return poly if _signed_area(poly) > 0 else poly[::-1].copy()
+    return poly if LinearRing(poly).is_ccw else poly[::-1].copy()
 
 
 # --------------------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from shapely.geometry import Point, Polygon
+from shapely.geometry import LinearRing, Point, Polygon
 from shapely.validation import explain_validity
 
 from layoutmvs.geometry import bearing_grid, element_hypothesis_map, element_normal_map, ray_plane_range
@@ -128,8 +128,7 @@ def _check_simple(poly: np.ndarray, what: str) -> None:
     shape = Polygon(poly)
     if not shape.is_valid:
         raise ValueError(f"{what}: the lifted floor polygon is not simple ({explain_validity(shape)})")
-    x, y = poly[:, 0], poly[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) <= 0:
+    if shape.area <= 0 or not LinearRing(poly).is_ccw:
         raise ValueError(
             f"{what}: the lifted floor polygon is not counter-clockwise (layout corners must go the way u increases)"
         )
