@@ -261,13 +261,19 @@ def mutate(data: st.DataObject, raw: bytes, label: str) -> bytes:
 # ---------------------------------------------------------------------------------------------- targets
 
 
-def fuzz_scene_json(valid: Valid, data: st.DataObject) -> None:
+def _fuzz_reconstruct_input(valid: Valid, data: st.DataObject, which: str) -> None:
+    """Mutate one input file of reconstruct (``which``: "scene" -> scene.json, "layout" -> a layout file), run it."""
     with tempfile.TemporaryDirectory(prefix="fuzz-") as d:
         tmp = Path(d)
         root, layouts = tmp / "scene", tmp / "layouts"
         shutil.copytree(valid.root, root)
         shutil.copytree(valid.layouts, layouts)
-        (root / "scene.json").write_bytes(mutate(data, (root / "scene.json").read_bytes(), "scene.json"))
+        if which == "scene":
+            f, label = root / "scene.json", "scene.json"
+        else:
+            pid = data.draw(st.sampled_from(valid.ids), label="layout of")
+            f, label = layouts / f"{pid}.json", f"layouts/{pid}.json"
+        f.write_bytes(mutate(data, f.read_bytes(), label))
         before = snapshot(tmp)
         out = tmp / "out"
         argv = reconstruct_argv(root, out, layouts)
@@ -276,25 +282,14 @@ def fuzz_scene_json(valid: Valid, data: st.DataObject) -> None:
         after = snapshot(tmp)
         assert {k: v for k, v in after.items() if not k.startswith("out/")} == before, "inputs changed"
         assert not staging_left(tmp)
+
+
+def fuzz_scene_json(valid: Valid, data: st.DataObject) -> None:
+    _fuzz_reconstruct_input(valid, data, "scene")
 
 
 def fuzz_layout_json(valid: Valid, data: st.DataObject) -> None:
-    with tempfile.TemporaryDirectory(prefix="fuzz-") as d:
-        tmp = Path(d)
-        root, layouts = tmp / "scene", tmp / "layouts"
-        shutil.copytree(valid.root, root)
-        shutil.copytree(valid.layouts, layouts)
-        pid = data.draw(st.sampled_from(valid.ids), label="layout of")
-        f = layouts / f"{pid}.json"
-        f.write_bytes(mutate(data, f.read_bytes(), f"layouts/{pid}.json"))
-        before = snapshot(tmp)
-        out = tmp / "out"
-        argv = reconstruct_argv(root, out, layouts)
-        code, err = run_cli(argv)
-        check_run(argv, code, err, {0, 2, 3}, out, reconstruction_complete)
-        after = snapshot(tmp)
-        assert {k: v for k, v in after.items() if not k.startswith("out/")} == before, "inputs changed"
-        assert not staging_left(tmp)
+    _fuzz_reconstruct_input(valid, data, "layout")
 
 
 def fuzz_record_json(valid: Valid, data: st.DataObject) -> None:

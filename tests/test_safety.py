@@ -259,33 +259,45 @@ def test_huge_panoramas_are_refused_up_front(scene_dir: Path, tmp_path: Path, ca
     assert "16384x8192, larger than the 8192x4096" in _one_error_line(capsys.readouterr().err)
 
 
-@pytest.mark.slow
-def test_an_8192_panorama_reconstructs_within_3_gb(tmp_path: Path):
-    """Peak RSS of reconstructing a scene with one 8192 x 4096 panorama, every method, in a fresh process."""
-    script = f"""
-import json, resource, sys
+_BIG_SCENE = """
+import sys
 import numpy as np
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
-from layoutmvs.data.folder import write_scene
-from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from PIL import Image
+from layoutmvs.data.folder import write_scene
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, views_min=3, views_max=3))
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))
 p.semantic = p.depth = p.layout_depth = None
 p.extras.pop("layout", None)
-root = write_scene(scene, {str(tmp_path)!r} + "/scene")
-del scene, p
-peaks = {{}}
-for m in sys.argv[1:]:
-    reconstruct_scene(root, {str(tmp_path)!r} + "/out_" + m, method=m, progress=False)
-    peaks[m] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps(peaks))
+write_scene(scene, sys.argv[1])
 """
-    methods = ["mono", "mono-sp", "photometric", "learned", "mvsnet-pf"]
-    res = subprocess.run([sys.executable, "-c", script, *methods], capture_output=True, text=True, timeout=1800)
+
+_PEAK = """
+import json, resource, sys
+from layoutmvs.pipeline.reconstruct import reconstruct_scene
+reconstruct_scene(sys.argv[1], sys.argv[2], method=sys.argv[3], progress=False)
+print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+"""
+
+
+def peak_rss_mb(scene: Path, out: Path, method: str) -> float:
+    """Peak resident memory (MB) of reconstructing ``scene`` with ``method`` in a fresh process."""
+    res = subprocess.run(
+        [sys.executable, "-c", _PEAK, str(scene), str(out), method], capture_output=True, text=True, timeout=1800
+    )
     assert res.returncode == 0, res.stderr[-2000:]
-    peaks = json.loads(res.stdout.strip().splitlines()[-1])
+    return float(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_an_8192_panorama_reconstructs_within_3_gb(tmp_path: Path):
+    """Peak RSS of reconstructing a scene with one 8192 x 4096 panorama, every method, each in a fresh process."""
+    scene = tmp_path / "scene"
+    res = subprocess.run([sys.executable, "-c", _BIG_SCENE, str(scene)], capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    peaks = {m: peak_rss_mb(scene, tmp_path / m, m) for m in ("mono", "mono-sp", "photometric", "learned", "mvsnet-pf")}
+    print(json.dumps(peaks))
     assert max(peaks.values()) <= 3072, peaks
 
 

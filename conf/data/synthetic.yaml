@@ -1,7 +1,7 @@
 # Multi-view samples from a folder of synthetic scene folders (layoutmvs.data.multiview).
 # Splits are by a hash of each scene's metadata seed (its name when it has none): stable when
 # scenes are added. Only the training loader shuffles and augments.
-_target_: layoutmvs.data.multiview.MultiViewDataModule
+_target_: layoutmvs.data.datamodule.MultiViewDataModule
 root: data/synthetic
 num_sources: 2
 height: 128

@@ -54,9 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="layoutmvs",
         description="Metric 3D room layouts from several calibrated 360-degree panoramas (MVLayoutNet).",
     )
-    parser.add_argument(
-        "--debug", action="store_true", help="show the traceback of an error (also: LAYOUTMVS_DEBUG=1)"
-    )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (also: LAYOUTMVS_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in _SUBCOMMAND_MODULES:

@@ -53,13 +53,11 @@ from __future__ import annotations
 import json
 import math
 import re
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image
 from shapely.geometry import LinearRing, Point, Polygon
 
 from layoutmvs.geometry.checks import check_se3
@@ -68,8 +66,8 @@ from layoutmvs.layout.layout2d import Layout2D
 from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
 from .outdir import check_output, staged_output
-from .png16 import metres_to_mm, mm_to_metres, write_png
-from .scene import Panorama, Room, Scene
+from .png16 import metres_to_mm, mm_to_metres, png_size, read_png, write_png
+from .scene import Panorama, Room, Scene, SceneFormatError
 
 __all__ = [
     "SceneFormatError",
@@ -79,7 +77,6 @@ __all__ = [
     "validate_scene",
     "SCENE_VERSION",
     "MAP_KINDS",
-    "MAX_PANORAMA_WIDTH",
 ]
 
 SCENE_VERSION = 1
@@ -87,17 +84,6 @@ SCENE_VERSION = 1
 MAP_KINDS = ("semantic", "depth", "layout_depth")
 _ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _SE3_ATOL = 1e-4
-#: The widest panorama read (width; height ``width / 2``): larger images are refused before decoding.
-MAX_PANORAMA_WIDTH = 8192
-MAX_PANORAMA_PIXELS = MAX_PANORAMA_WIDTH * MAX_PANORAMA_WIDTH // 2
-
-
-class SceneFormatError(ValueError):
-    """A scene folder (or an in-memory scene being written) breaks the format.
-
-    The message starts with the file and the field, e.g.
-    ``scene.json: panoramas[2].T_world_cam: not an SE(3) pose ...``.
-    """
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -237,65 +223,6 @@ def validate_scene(scene: Scene) -> None:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _check_pixels(name: str, w: int, h: int) -> None:
-    if w * h > MAX_PANORAMA_PIXELS:
-        raise SceneFormatError(
-            f"{name}: image is {w}x{h}, larger than the {MAX_PANORAMA_WIDTH}x{MAX_PANORAMA_WIDTH // 2} "
-            "this tool reads; downscale it first"
-        )
-
-
-def _png_size(path: Path, name: str) -> tuple[int, int]:
-    """``(H, W)`` from the PNG header (nothing decoded)."""
-    try:
-        with warnings.catch_warnings():  # the size is checked here, against MAX_PANORAMA_WIDTH
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            im = Image.open(path)
-        with im:
-            if im.format != "PNG":
-                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
-            w, h = im.size
-            _check_pixels(name, w, h)
-    except FileNotFoundError:
-        raise SceneFormatError(f"{name}: file not found") from None
-    except (OSError, Image.DecompressionBombError) as e:
-        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
-    return int(h), int(w)
-
-
-def _read_png(path: Path, name: str, kind: str) -> np.ndarray:
-    """Decode a PNG: ``kind`` "rgb" -> (H, W, 3) uint8, "semantic" -> (H, W) uint8, else (H, W) uint16."""
-    try:
-        with Image.open(path) as im:
-            if im.format != "PNG":
-                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
-            _check_pixels(name, *im.size)
-            im.load()
-            mode = im.mode
-            if kind == "rgb":
-                if mode not in ("RGB", "RGBA", "L", "LA", "P", "PA", "1"):
-                    raise SceneFormatError(f"{name}: expected an 8-bit RGB/grey image, got mode {mode}")
-                arr = np.asarray(im if mode == "RGB" else im.convert("RGB"), dtype=np.uint8)
-            elif kind == "semantic":
-                if mode not in ("L", "P"):
-                    raise SceneFormatError(
-                        f"{name}: expected an 8-bit single-channel image of class ids, got mode {mode}"
-                    )
-                arr = np.asarray(im, dtype=np.uint8)
-            else:
-                if mode not in ("I;16", "I;16B", "I;16L", "I"):
-                    raise SceneFormatError(f"{name}: expected a 16-bit greyscale PNG (range in mm), got mode {mode}")
-                raw = np.asarray(im)
-                if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
-                    raise SceneFormatError(f"{name}: values outside the uint16 range")
-                arr = raw.astype(np.uint16)
-    except FileNotFoundError:
-        raise SceneFormatError(f"{name}: file not found") from None
-    except (OSError, Image.DecompressionBombError) as e:
-        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
-    return np.ascontiguousarray(arr)
-
-
 def _size_msg(name: str, h: int, w: int) -> str:
     return f"{name}: image is {w}x{h}, an equirectangular panorama must be 2:1 (width = 2 * height)"
 
@@ -419,7 +346,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
         if pano.image_path is None:
             raise SceneFormatError(f"panorama {pano.id!r}: no image and no image_path")
         name = nm(Path(pano.image_path))
-        img = _read_png(Path(pano.image_path), name, "rgb")
+        img = read_png(Path(pano.image_path), name, "rgb")
         h, w = img.shape[:2]
         if w != 2 * h:
             raise SceneFormatError(_size_msg(name, h, w))
@@ -430,7 +357,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
         if getattr(pano, kind) is not None or kind not in files:
             continue
         name = nm(files[kind])
-        arr = _read_png(files[kind], name, kind)
+        arr = read_png(files[kind], name, kind)
         if arr.shape != (h, w):
             raise SceneFormatError(
                 f"{name}: map is {arr.shape[1]}x{arr.shape[0]} but the image is {w}x{h}; sizes must match"
@@ -473,13 +400,13 @@ def read_scene(path: str | Path, load_images: bool = True) -> Scene:
             load_panorama(pano, root)
             h, w = pano.image.shape[:2]  # type: ignore[union-attr]
         else:
-            h, w = _png_size(img_path, name)
+            h, w = png_size(img_path, name)
             if w != 2 * h:
                 raise SceneFormatError(_size_msg(name, h, w))
             for kind in MAP_KINDS:
                 if kind in files:
                     mname = _rel_name(root, files[kind])
-                    mh, mw = _png_size(files[kind], mname)
+                    mh, mw = png_size(files[kind], mname)
                     if (mh, mw) != (h, w):
                         raise SceneFormatError(f"{mname}: map is {mw}x{mh} but the image is {w}x{h}; sizes must match")
         if "layout" in files:
@@ -540,7 +467,7 @@ def _image_for_write(p: Panorama, name: str) -> np.ndarray:
     if img is None:
         if p.image_path is None:
             raise SceneFormatError(f"{name}: panorama {p.id!r} has no image (None) and no image_path")
-        img = _read_png(Path(p.image_path), str(p.image_path), "rgb")
+        img = read_png(Path(p.image_path), str(p.image_path), "rgb")
     img = np.asarray(img)
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
         raise SceneFormatError(f"{name}: image must be (H, W, 3) uint8 RGB, got {img.dtype} {img.shape}")
@@ -556,7 +483,7 @@ def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndar
         src = p.extras.get("files", {}).get(kind)
         if src is None:
             return None
-        raw = _read_png(Path(src), str(src), kind)
+        raw = read_png(Path(src), str(src), kind)
         arr = raw if kind == "semantic" else mm_to_metres(raw)
     arr = np.asarray(arr)
     if arr.shape != (h, w):

@@ -75,32 +75,27 @@ import hashlib
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytorch_lightning as pl
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import Dataset
 
-from layoutmvs.geometry import relative_pose, resize_equirect
+from layoutmvs.geometry import relative_pose
 
-from .augment import Augment
 from .images import read_rgb_panorama
+from .resize import resize_image, resize_nearest, resize_range
 from .scene import Panorama, Scene
 
 __all__ = [
     "MultiViewDataset",
-    "MultiViewDataModule",
-    "EpochSampler",
-    "collate_multiview",
-    "split_of",
     "find_scene_folders",
-    "resize_image",
-    "resize_nearest",
-    "resize_range",
+    "read_scene_folder",
+    "check_height",
+    "SPLITS",
 ]
 
 SPLITS = ("train", "val", "test")
@@ -110,79 +105,14 @@ _CACHE_VERSION = 1
 # ----------------------------------------------------------------------------------------- resizing
 
 
-def _check_height(height: int) -> int:
+def check_height(height: int) -> int:
     height = int(height)
     if height <= 0 or height % 2:
         raise ValueError(f"height: expected a positive even number, got {height}")
     return height
 
 
-def resize_image(image: np.ndarray, height: int) -> np.ndarray:
-    """Resize an equirectangular RGB image with anti-aliasing (see the module docstring).
-
-    Args:
-        image: ``(h, w, 3)`` uint8 (or float in [0, 1]) with ``w = 2h``.
-        height: target height ``H``; the width is ``2H``.
-
-    Returns:
-        ``(H, 2H, 3)`` uint8.
-    """
-    img = np.asarray(image)
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"image: expected shape (h, w, 3), got {img.shape}")
-    if img.dtype == np.uint8:
-        x = torch.tensor(img).permute(2, 0, 1)[None].float()  # a copy: the input may be read-only
-    else:
-        x = torch.tensor(img, dtype=torch.float32).permute(2, 0, 1)[None] * 255.0
-    y = resize_equirect(x, int(height))
-    out = y[0].permute(1, 2, 0).round_().clamp_(0, 255).to(torch.uint8).numpy()
-    return np.ascontiguousarray(out)
-
-
-def _nearest_index(n_in: int, n_out: int) -> np.ndarray:
-    """Source index under each target pixel centre: ``floor((i + 0.5) * n_in / n_out)``."""
-    return np.minimum(((np.arange(n_out) + 0.5) * n_in / n_out).astype(np.int64), n_in - 1)
-
-
-def resize_nearest(array: np.ndarray, height: int) -> np.ndarray:
-    """Nearest-neighbour resize of a ``(h, w)`` map (class ids, element ids) to ``(H, 2H)``, dtype kept."""
-    a = np.asarray(array)
-    if a.ndim != 2:
-        raise ValueError(f"map: expected shape (h, w), got {a.shape}")
-    rows = _nearest_index(a.shape[0], height)
-    cols = _nearest_index(a.shape[1], 2 * height)
-    return np.ascontiguousarray(a[rows[:, None], cols[None, :]])
-
-
-def resize_range(array: np.ndarray, height: int, mode: str = "nearest") -> np.ndarray:
-    """Resize a ``(h, w)`` range map (m, 0 = unknown) to ``(H, 2H)`` float32 without averaging.
-
-    Args:
-        array: the range map.
-        height: target height ``H``.
-        mode: ``"nearest"`` or ``"min"`` (minimum of the valid values per block for whole
-            downscale factors, nearest otherwise).
-    """
-    a = np.asarray(array, dtype=np.float32)
-    if a.ndim != 2:
-        raise ValueError(f"range map: expected shape (h, w), got {a.shape}")
-    if mode not in ("nearest", "min"):
-        raise ValueError(f"range_resize: expected 'nearest' or 'min', got {mode!r}")
-    h, w = a.shape
-    H, W = height, 2 * height
-    if mode == "min" and h % H == 0 and w % W == 0 and (h, w) != (H, W):
-        fh, fw = h // H, w // W
-        blocks = np.where(a > 0, a, np.inf).reshape(H, fh, W, fw)
-        out = blocks.min(axis=(1, 3))
-        out[~np.isfinite(out)] = 0.0
-        return out.astype(np.float32)
-    return resize_nearest(a, height).astype(np.float32)
-
-
-# ------------------------------------------------------------------------------------ scene access
-
-
-def _read_scene(path: Path, load_images: bool) -> Scene:
+def read_scene_folder(path: Path, load_images: bool) -> Scene:
     """``layoutmvs.data.folder.read_scene``, imported lazily (the folder reader is optional here)."""
     try:
         from .folder import read_scene
@@ -295,7 +225,7 @@ class MultiViewDataset(Dataset):
         if range_resize not in ("nearest", "min"):
             raise ValueError(f"range_resize: expected 'nearest' or 'min', got {range_resize!r}")
         self.num_sources = int(num_sources)
-        self.height = _check_height(height)
+        self.height = check_height(height)
         self.width = 2 * self.height
         self.view_selection = view_selection
         self.augment = augment
@@ -319,7 +249,7 @@ class MultiViewDataset(Dataset):
                 self._entries.append(_SceneEntry(item, None))
             elif isinstance(item, str | Path):
                 path = Path(item)
-                self._entries.append(_SceneEntry(_read_scene(path, load_images=False), path))
+                self._entries.append(_SceneEntry(read_scene_folder(path, load_images=False), path))
             else:
                 raise TypeError(f"scenes: expected Scene objects or paths, got {type(item).__name__}")
         self._samples: list[_SampleIndex] = []
@@ -554,261 +484,3 @@ class MultiViewDataset(Dataset):
 
 
 # ------------------------------------------------------------------------------------------ collate
-
-_LAYOUT_PAD = {"layout_corners": math.nan, "layout_occluded": False}
-
-
-def collate_multiview(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Batch samples: tensors are stacked (``(B, ...)``), strings and id lists become lists.
-
-    ``layout_corners`` ``(B, V, Nmax, 3)`` / ``layout_occluded`` ``(B, V, Nmax)`` are padded to the
-    batch's largest ``Nmax`` (NaN / False); samples without a layout get ``layout_num_corners = 0``.
-    """
-    if not batch:
-        raise ValueError("collate_multiview: empty batch")
-    out: dict[str, Any] = {}
-    has_layout = any("layout_corners" in b for b in batch)
-    keys = list(batch[0].keys())
-    if has_layout:
-        keys += [k for k in ("layout_corners", "layout_num_corners", "layout_occluded") if k not in keys]
-    for key in keys:
-        if key in _LAYOUT_PAD:
-            V = batch[0]["image"].shape[0]
-            n_max = max((b[key].shape[1] for b in batch if key in b), default=0)
-            tail = (3,) if key == "layout_corners" else ()
-            dtype = torch.float32 if key == "layout_corners" else torch.bool
-            padded = torch.full((len(batch), V, n_max, *tail), _LAYOUT_PAD[key], dtype=dtype)
-            for i, b in enumerate(batch):
-                if key in b:
-                    padded[i, :, : b[key].shape[1]] = b[key]
-            out[key] = padded
-        elif key == "layout_num_corners":
-            V = batch[0]["image"].shape[0]
-            out[key] = torch.stack([b.get(key, torch.zeros(V, dtype=torch.int64)) for b in batch])
-        elif isinstance(batch[0][key], torch.Tensor):
-            out[key] = torch.stack([b[key] for b in batch])
-        else:
-            out[key] = [b[key] for b in batch]
-    return out
-
-
-# ------------------------------------------------------------------------------------------ sampler
-
-
-class EpochSampler(Sampler):
-    """Yields ``(epoch, index)`` keys for :class:`MultiViewDataset`; shuffled per epoch when asked.
-
-    The order of epoch ``e`` is ``torch.randperm`` under a generator seeded from ``(seed, e)``.
-    Lightning calls :meth:`set_epoch` at the start of every epoch.
-    """
-
-    def __init__(self, length: int, shuffle: bool = False, seed: int = 0) -> None:
-        self.length = int(length)
-        self.shuffle = bool(shuffle)
-        self.seed = int(seed)
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-
-    def __len__(self) -> int:
-        return self.length
-
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        if self.shuffle:
-            state = np.random.SeedSequence([self.seed, self.epoch]).generate_state(2, np.uint32)
-            g = torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
-            order = torch.randperm(self.length, generator=g).tolist()
-        else:
-            order = list(range(self.length))
-        for i in order:
-            yield (self.epoch, i)
-
-
-# ------------------------------------------------------------------------------------------- splits
-
-
-def split_of(scene: Scene, fractions: Sequence[float] = (0.8, 0.1, 0.1), salt: str = "") -> str:
-    """The split (``"train"``, ``"val"`` or ``"test"``) of a scene, from its own identity only.
-
-    The key is ``"seed:<metadata['seed']>"`` when the scene has a seed, else ``"name:<scene.name>"``;
-    ``sha256(salt + key)`` read as a number in ``[0, 1)`` is compared with the cumulative
-    ``fractions`` (normalised to sum 1). The assignment of a scene never depends on the other
-    scenes, so adding scenes never moves one, and scenes that share a seed share a split.
-    """
-    fr = np.asarray([float(f) for f in fractions], dtype=np.float64)
-    if fr.shape != (3,) or (fr < 0).any() or fr.sum() <= 0:
-        raise ValueError(f"splits: expected three non-negative fractions, got {list(fractions)}")
-    fr = fr / fr.sum()
-    seed = scene.metadata.get("seed")
-    key = f"seed:{seed}" if seed is not None else f"name:{scene.name}"
-    x = int(hashlib.sha256((salt + key).encode()).hexdigest()[:15], 16) / float(16**15)
-    edges = np.cumsum(fr)
-    for name, edge in zip(SPLITS, edges, strict=True):
-        if x < edge:
-            return name
-    return SPLITS[int(np.flatnonzero(fr > 0)[-1])]
-
-
-# --------------------------------------------------------------------------------------- datamodule
-
-
-class MultiViewDataModule(pl.LightningDataModule):
-    """Train/val/test multi-view loaders from a folder of scene folders (or scenes given directly).
-
-    Scenes are split with :func:`split_of` (by scene seed, else name; stable when scenes are
-    added). Only the training loader shuffles (:class:`EpochSampler`, seeded by ``seed``) and
-    augments (:class:`~layoutmvs.data.augment.Augment`, when ``augment``).
-
-    Args:
-        root: a scene folder or a folder of scene folders (needs ``layoutmvs.data.folder``).
-        scenes: in-memory scenes (or paths) instead of ``root``.
-        num_sources: ``K`` source views per sample.
-        height: image height ``H`` (even); width ``2H``.
-        batch_size: samples per batch.
-        num_workers: DataLoader workers (``persistent_workers`` only applies when > 0).
-        view_selection: ``"nearest"`` or ``"random"`` for training; val/test always use nearest.
-        allow_fewer: drop references with fewer than ``K`` candidates instead of raising.
-        splits: train/val/test fractions.
-        val_root, test_root: optional folders whose scenes form the whole val (test) split, e.g. a
-            fixed benchmark split; the scenes of ``root`` that the hash puts in that split then train.
-        split_salt: a string mixed into the split hash (a different, equally stable partition).
-        augment: augment the training set; ``augment_roll`` / ``augment_flip`` /
-            ``augment_photometric`` / ``flip_prob`` configure it.
-        cache, cache_dir, range_resize: see :class:`MultiViewDataset`.
-        seed: seed of the sampler and of the per-sample generators.
-        pin_memory, persistent_workers, drop_last: DataLoader options (drop_last for train only).
-    """
-
-    def __init__(
-        self,
-        root: str | Path | None = None,
-        scenes: Sequence[Scene | str | Path] | None = None,
-        num_sources: int = 2,
-        height: int = 128,
-        batch_size: int = 4,
-        num_workers: int = 0,
-        view_selection: str = "nearest",
-        allow_fewer: bool = False,
-        splits: Sequence[float] = (0.8, 0.1, 0.1),
-        split_salt: str = "",
-        augment: bool = True,
-        augment_roll: bool = True,
-        augment_flip: bool = True,
-        augment_photometric: bool = True,
-        flip_prob: float = 0.5,
-        cache: bool = True,
-        cache_dir: str | Path | None = None,
-        range_resize: str = "nearest",
-        seed: int = 0,
-        pin_memory: bool = False,
-        persistent_workers: bool = True,
-        drop_last: bool = False,
-        val_root: str | Path | None = None,
-        test_root: str | Path | None = None,
-    ) -> None:
-        super().__init__()
-        if (root is None) == (scenes is None):
-            raise ValueError("MultiViewDataModule: give exactly one of root and scenes")
-        self.root = None if root is None else Path(root)
-        self._given = None if scenes is None else list(scenes)
-        self.num_sources = int(num_sources)
-        self.height = _check_height(height)
-        self.batch_size = int(batch_size)
-        self.num_workers = int(num_workers)
-        self.view_selection = view_selection
-        self.allow_fewer = bool(allow_fewer)
-        self.splits = tuple(float(f) for f in splits)
-        self.split_salt = str(split_salt)
-        self.augment = bool(augment)
-        self.augment_roll = bool(augment_roll)
-        self.augment_flip = bool(augment_flip)
-        self.augment_photometric = bool(augment_photometric)
-        self.flip_prob = float(flip_prob)
-        self.cache = bool(cache)
-        self.cache_dir = cache_dir
-        self.range_resize = range_resize
-        self.seed = int(seed)
-        self.pin_memory = bool(pin_memory)
-        self.persistent_workers = bool(persistent_workers)
-        self.drop_last = bool(drop_last)
-        self.fixed_roots = {split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None}
-        self.datasets: dict[str, MultiViewDataset] = {}
-        self._split_items: dict[str, list[Scene | Path]] | None = None
-
-    def split_items(self) -> dict[str, list[Scene | Path]]:
-        """Scenes (or scene folders) per split, in a stable order (folder order / given order)."""
-        if self._split_items is None:
-            items: dict[str, list[Scene | Path]] = {s: [] for s in SPLITS}
-            if self._given is not None:
-                for item in self._given:
-                    scene = item if isinstance(item, Scene) else _read_scene(Path(item), load_images=False)
-                    items[split_of(scene, self.splits, self.split_salt)].append(item)
-            else:
-                assert self.root is not None
-                for path in find_scene_folders(self.root):
-                    scene = _read_scene(path, load_images=False)
-                    items[split_of(scene, self.splits, self.split_salt)].append(path)
-            for split, fixed in self.fixed_roots.items():
-                items["train"].extend(items[split])
-                items[split] = list(find_scene_folders(fixed))
-            self._split_items = items
-        return self._split_items
-
-    def _make(self, split: str) -> MultiViewDataset:
-        train = split == "train"
-        aug = (
-            Augment(
-                roll=self.augment_roll,
-                flip=self.augment_flip,
-                flip_prob=self.flip_prob,
-                photometric=self.augment_photometric,
-            )
-            if train and self.augment
-            else None
-        )
-        return MultiViewDataset(
-            self.split_items()[split],
-            num_sources=self.num_sources,
-            height=self.height,
-            view_selection=self.view_selection if train else "nearest",
-            augment=aug,
-            cache=self.cache,
-            seed=self.seed,
-            allow_fewer=self.allow_fewer,
-            cache_dir=self.cache_dir,
-            range_resize=self.range_resize,
-        )
-
-    def setup(self, stage: str | None = None) -> None:
-        """Build the datasets a stage needs (``fit``: train + val; ``validate``; ``test``; ``predict``
-        and ``None``: all)."""
-        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(stage or "", SPLITS)
-        for split in wanted:
-            if split not in self.datasets:
-                self.datasets[split] = self._make(split)
-
-    def _loader(self, split: str) -> DataLoader:
-        if split not in self.datasets:
-            self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
-        ds = self.datasets[split]
-        train = split == "train"
-        return DataLoader(
-            ds,
-            batch_size=self.batch_size,
-            sampler=EpochSampler(len(ds), shuffle=train, seed=self.seed),
-            collate_fn=collate_multiview,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.persistent_workers and self.num_workers > 0,
-            drop_last=self.drop_last and train,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train")
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val")
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test")

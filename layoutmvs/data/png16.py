@@ -8,15 +8,30 @@ reconstruction) are stored as uint16 millimetres: rounded, clipped to 65535 (65.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-__all__ = ["PNG_COMPRESS_LEVEL", "metres_to_mm", "mm_to_metres", "write_png", "read_range_png"]
+from .scene import SceneFormatError
+
+__all__ = [
+    "PNG_COMPRESS_LEVEL",
+    "MAX_PANORAMA_WIDTH",
+    "metres_to_mm",
+    "mm_to_metres",
+    "write_png",
+    "png_size",
+    "read_png",
+    "read_range_png",
+]
 
 #: zlib level of every PNG the project writes (fixed, so the bytes are deterministic).
 PNG_COMPRESS_LEVEL = 6
+#: The widest panorama read (width; height ``width / 2``): larger images are refused before decoding.
+MAX_PANORAMA_WIDTH = 8192
+MAX_PANORAMA_PIXELS = MAX_PANORAMA_WIDTH * MAX_PANORAMA_WIDTH // 2
 
 
 def metres_to_mm(depth: np.ndarray) -> np.ndarray:
@@ -71,3 +86,62 @@ def read_range_png(path: str | os.PathLike[str], name: str, shape: tuple[int, in
     if shape is not None and arr.shape != tuple(shape):
         raise ValueError(f"{name}: is {arr.shape[1]}x{arr.shape[0]} but the panorama is {shape[1]}x{shape[0]}")
     return mm_to_metres(arr.astype(np.uint16), np.float64)
+
+
+def check_pixels(name: str, w: int, h: int) -> None:
+    if w * h > MAX_PANORAMA_PIXELS:
+        raise SceneFormatError(
+            f"{name}: image is {w}x{h}, larger than the {MAX_PANORAMA_WIDTH}x{MAX_PANORAMA_WIDTH // 2} "
+            "this tool reads; downscale it first"
+        )
+
+
+def png_size(path: Path, name: str) -> tuple[int, int]:
+    """``(H, W)`` from the PNG header (nothing decoded)."""
+    try:
+        with warnings.catch_warnings():  # the size is checked here, against MAX_PANORAMA_WIDTH
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
+            if im.format != "PNG":
+                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
+            w, h = im.size
+            check_pixels(name, w, h)
+    except FileNotFoundError:
+        raise SceneFormatError(f"{name}: file not found") from None
+    except (OSError, Image.DecompressionBombError) as e:
+        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
+    return int(h), int(w)
+
+
+def read_png(path: Path, name: str, kind: str) -> np.ndarray:
+    """Decode a PNG: ``kind`` "rgb" -> (H, W, 3) uint8, "semantic" -> (H, W) uint8, else (H, W) uint16."""
+    try:
+        with Image.open(path) as im:
+            if im.format != "PNG":
+                raise SceneFormatError(f"{name}: not a PNG file (format {im.format})")
+            check_pixels(name, *im.size)
+            im.load()
+            mode = im.mode
+            if kind == "rgb":
+                if mode not in ("RGB", "RGBA", "L", "LA", "P", "PA", "1"):
+                    raise SceneFormatError(f"{name}: expected an 8-bit RGB/grey image, got mode {mode}")
+                arr = np.asarray(im if mode == "RGB" else im.convert("RGB"), dtype=np.uint8)
+            elif kind == "semantic":
+                if mode not in ("L", "P"):
+                    raise SceneFormatError(
+                        f"{name}: expected an 8-bit single-channel image of class ids, got mode {mode}"
+                    )
+                arr = np.asarray(im, dtype=np.uint8)
+            else:
+                if mode not in ("I;16", "I;16B", "I;16L", "I"):
+                    raise SceneFormatError(f"{name}: expected a 16-bit greyscale PNG (range in mm), got mode {mode}")
+                raw = np.asarray(im)
+                if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
+                    raise SceneFormatError(f"{name}: values outside the uint16 range")
+                arr = raw.astype(np.uint16)
+    except FileNotFoundError:
+        raise SceneFormatError(f"{name}: file not found") from None
+    except (OSError, Image.DecompressionBombError) as e:
+        raise SceneFormatError(f"{name}: cannot read the image ({e})") from None
+    return np.ascontiguousarray(arr)

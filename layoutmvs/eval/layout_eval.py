@@ -50,7 +50,8 @@ def evaluate_layout(
             ``tta_shifts`` yaw shifts, outputs averaged).
         tta_shifts: extra yaw shifts with ``tta``.
     """
-    from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
+    from layoutmvs.data.datamodule import collate_multiview
+    from layoutmvs.data.multiview import MultiViewDataset
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
     from layoutmvs.systems.layout import augmented_forward
 

@@ -215,7 +215,7 @@ def user_pixel_weight(semantic: torch.Tensor | np.ndarray, height: int | None = 
     """
     import torch
 
-    from layoutmvs.data.multiview import resize_nearest
+    from layoutmvs.data.resize import resize_nearest
 
     sem = np.asarray(to_numpy(semantic))
     if sem.ndim != 2:

@@ -173,7 +173,7 @@ def _prepare_view(
 ) -> PreparedView:
     """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
     from layoutmvs.data.folder import load_panorama
-    from layoutmvs.data.multiview import resize_nearest
+    from layoutmvs.data.resize import resize_nearest
     from layoutmvs.geometry.sampling import resize_equirect
 
     files = pano.extras.get("files", {})

@@ -5,7 +5,7 @@ baseline (DuLa-Net style), a :class:`~layoutmvs.models.scale_head.ScaleHead`; bo
 built (Hydra's recursive instantiation, ``conf/model/layout.yaml``), so the modules stay small and
 the losses, metrics, logging and optimisers live here.
 
-**Batches** are :func:`~layoutmvs.data.multiview.collate_multiview` batches: ``image (B, V, 3, H, W)``
+**Batches** are :func:`~layoutmvs.data.datamodule.collate_multiview` batches: ``image (B, V, 3, H, W)``
 with the reference view first (``V = 1`` for single-view samples, ``num_sources=0``), and the 2D
 layouts as ``layout_corners (B, V, Nmax, 3)`` (NaN padding), ``layout_num_corners (B, V)``,
 ``layout_occluded (B, V, Nmax)``. Only the reference view ``[:, 0]`` is used.
@@ -72,7 +72,7 @@ def reference_layouts(batch: dict[str, Any]) -> list[Layout2D | None]:
     """The reference view's 2D layout of every sample of a batch (``None`` where it has none).
 
     Args:
-        batch: a :func:`~layoutmvs.data.multiview.collate_multiview` batch; uses ``image (B, V, 3, H, W)``,
+        batch: a :func:`~layoutmvs.data.datamodule.collate_multiview` batch; uses ``image (B, V, 3, H, W)``,
             ``layout_corners (B, V, Nmax, 3)``, ``layout_num_corners (B, V)``, ``layout_occluded (B, V, Nmax)``.
 
     Returns:

@@ -35,7 +35,7 @@ class LayoutPredictor:
             the 2D IoU from 0.709 to 0.716 and the SP scale error from 0.095 to 0.091 m.
 
     Calling it with an image ``(3, H, W)`` float in ``[0, 1]`` (or ``(H, W, 3)`` uint8) resizes it to
-    the network's height as the training data were (:func:`~layoutmvs.data.multiview.resize_image`),
+    the network's height as the training data were (:func:`~layoutmvs.data.resize.resize_image`),
     runs the network and post-processes like :mod:`layoutmvs.eval.layout_eval`, returning the
     :class:`Layout2D` in pixels of ``H x W`` and the SP room height (m; ``None`` without a scale head).
     """
@@ -75,7 +75,7 @@ class LayoutPredictor:
     def __call__(self, image: np.ndarray | torch.Tensor) -> tuple[Layout2D, float | None]:
         import torch
 
-        from layoutmvs.data.multiview import resize_image
+        from layoutmvs.data.resize import resize_image
         from layoutmvs.layout.postprocess import postprocess
 
         if isinstance(image, torch.Tensor):

@@ -112,8 +112,8 @@ def test_scene_json_layout(scene_dir: Path) -> None:
         "room": "r0",
     }
     assert sorted(_files(scene_dir)) == [
-        ".layoutmvs-output.json", "depth/p0.png", "depth/p1.png", "layout/p0.json", "layout_depth/p0.png", "layout_depth/p1.png",
-        "rgb/p0.png", "rgb/p1.png", "scene.json", "semantic/p0.png", "semantic/p1.png",
+        ".layoutmvs-output.json", "depth/p0.png", "depth/p1.png", "layout/p0.json", "layout_depth/p0.png",
+        "layout_depth/p1.png", "rgb/p0.png", "rgb/p1.png", "scene.json", "semantic/p0.png", "semantic/p1.png",
     ]  # fmt: skip
     with Image.open(scene_dir / "depth" / "p0.png") as im:
         assert im.mode.startswith("I;16")

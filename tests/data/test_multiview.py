@@ -13,15 +13,9 @@ import torch
 
 from layoutmvs.data import multiview as mv
 from layoutmvs.data.augment import Augment
-from layoutmvs.data.multiview import (
-    EpochSampler,
-    MultiViewDataModule,
-    MultiViewDataset,
-    collate_multiview,
-    resize_image,
-    resize_range,
-    split_of,
-)
+from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, collate_multiview, split_of
+from layoutmvs.data.multiview import MultiViewDataset
+from layoutmvs.data.resize import resize_image, resize_range
 from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.layout.layout2d import Layout2D
 
@@ -400,7 +394,7 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
     from omegaconf import OmegaConf
 
     cfg = OmegaConf.load(CONF / "data" / "synthetic.yaml")
-    assert cfg._target_ == "layoutmvs.data.multiview.MultiViewDataModule"
+    assert cfg._target_ == "layoutmvs.data.datamodule.MultiViewDataModule"
     assert cfg.root == "data/synthetic"
     scenes = _module_scenes()
     if HAVE_FOLDER:

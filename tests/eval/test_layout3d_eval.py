@@ -155,7 +155,9 @@ def test_errors_name_the_problem(tmp_path: Path) -> None:
         ],
         scene.rooms,
     )
-    with pytest.raises(ValueError, match=r"was made from another scene: panorama\(s\) \['b', 'c'\] are not in scene 'some'"):
+    with pytest.raises(
+        ValueError, match=r"was made from another scene: panorama\(s\) \['b', 'c'\] are not in scene 'some'"
+    ):
         evaluate_reconstruction(pred, write_scene(some, tmp_path / "some"))
 
 

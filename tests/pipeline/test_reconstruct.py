@@ -502,17 +502,7 @@ def _flaky_factory(options: object = None, ckpt: object = None):
 
 
 def test_failure_mid_run_leaves_nothing_when_strict(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
-    def factory(options: object = None, ckpt: object = None):
-        mono = make_method("mono")
-
-        def flaky(view: ViewInput) -> ViewEstimate:
-            if view.pano_id == "p2":
-                raise ValueError("panorama 'p2': boom")
-            return mono(view)
-
-        return flaky
-
-    register_method("flaky-test", factory)
+    register_method("flaky-test", _flaky_factory)
     try:
         _assert_fails(
             tmp_path, ValueError, "boom", scene_dir, method="flaky-test", layouts_dir=true_layouts, strict=True

@@ -13,7 +13,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from layoutmvs.cli.train import conf_dir, train
-from layoutmvs.data.multiview import MultiViewDataset, collate_multiview, split_of
+from layoutmvs.data.datamodule import collate_multiview, split_of
+from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.scene import Scene
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.layout.targets import horizonnet_targets

@@ -11,7 +11,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from layoutmvs.cli.train import conf_dir, train
-from layoutmvs.data.multiview import MultiViewDataset, collate_multiview
+from layoutmvs.data.datamodule import collate_multiview
+from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
 from layoutmvs.systems.mvlayout import MVLayoutSystem
 

@@ -1,0 +1,285 @@
+"""Batches of multi-view samples: the collate function, the epoch-seeded sampler, the split and the data module.
+
+:class:`MultiViewDataModule` (config ``conf/data/synthetic.yaml``) builds one
+:class:`~layoutmvs.data.multiview.MultiViewDataset` per split (train / val / test by a hash of each
+scene's seed, :func:`split_of`), batches with :func:`collate_multiview` and samples with
+:class:`EpochSampler`, so that samples stay the same whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytorch_lightning as pl
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from .augment import Augment
+from .multiview import SPLITS, MultiViewDataset, check_height, find_scene_folders, read_scene_folder
+from .scene import Scene
+
+__all__ = ["MultiViewDataModule", "EpochSampler", "collate_multiview", "split_of"]
+
+
+_LAYOUT_PAD = {"layout_corners": math.nan, "layout_occluded": False}
+
+
+def collate_multiview(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Batch samples: tensors are stacked (``(B, ...)``), strings and id lists become lists.
+
+    ``layout_corners`` ``(B, V, Nmax, 3)`` / ``layout_occluded`` ``(B, V, Nmax)`` are padded to the
+    batch's largest ``Nmax`` (NaN / False); samples without a layout get ``layout_num_corners = 0``.
+    """
+    if not batch:
+        raise ValueError("collate_multiview: empty batch")
+    out: dict[str, Any] = {}
+    has_layout = any("layout_corners" in b for b in batch)
+    keys = list(batch[0].keys())
+    if has_layout:
+        keys += [k for k in ("layout_corners", "layout_num_corners", "layout_occluded") if k not in keys]
+    for key in keys:
+        if key in _LAYOUT_PAD:
+            V = batch[0]["image"].shape[0]
+            n_max = max((b[key].shape[1] for b in batch if key in b), default=0)
+            tail = (3,) if key == "layout_corners" else ()
+            dtype = torch.float32 if key == "layout_corners" else torch.bool
+            padded = torch.full((len(batch), V, n_max, *tail), _LAYOUT_PAD[key], dtype=dtype)
+            for i, b in enumerate(batch):
+                if key in b:
+                    padded[i, :, : b[key].shape[1]] = b[key]
+            out[key] = padded
+        elif key == "layout_num_corners":
+            V = batch[0]["image"].shape[0]
+            out[key] = torch.stack([b.get(key, torch.zeros(V, dtype=torch.int64)) for b in batch])
+        elif isinstance(batch[0][key], torch.Tensor):
+            out[key] = torch.stack([b[key] for b in batch])
+        else:
+            out[key] = [b[key] for b in batch]
+    return out
+
+
+# ------------------------------------------------------------------------------------------ sampler
+
+
+class EpochSampler(Sampler):
+    """Yields ``(epoch, index)`` keys for :class:`MultiViewDataset`; shuffled per epoch when asked.
+
+    The order of epoch ``e`` is ``torch.randperm`` under a generator seeded from ``(seed, e)``.
+    Lightning calls :meth:`set_epoch` at the start of every epoch.
+    """
+
+    def __init__(self, length: int, shuffle: bool = False, seed: int = 0) -> None:
+        self.length = int(length)
+        self.shuffle = bool(shuffle)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        if self.shuffle:
+            state = np.random.SeedSequence([self.seed, self.epoch]).generate_state(2, np.uint32)
+            g = torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+            order = torch.randperm(self.length, generator=g).tolist()
+        else:
+            order = list(range(self.length))
+        for i in order:
+            yield (self.epoch, i)
+
+
+# ------------------------------------------------------------------------------------------- splits
+
+
+def split_of(scene: Scene, fractions: Sequence[float] = (0.8, 0.1, 0.1), salt: str = "") -> str:
+    """The split (``"train"``, ``"val"`` or ``"test"``) of a scene, from its own identity only.
+
+    The key is ``"seed:<metadata['seed']>"`` when the scene has a seed, else ``"name:<scene.name>"``;
+    ``sha256(salt + key)`` read as a number in ``[0, 1)`` is compared with the cumulative
+    ``fractions`` (normalised to sum 1). The assignment of a scene never depends on the other
+    scenes, so adding scenes never moves one, and scenes that share a seed share a split.
+    """
+    fr = np.asarray([float(f) for f in fractions], dtype=np.float64)
+    if fr.shape != (3,) or (fr < 0).any() or fr.sum() <= 0:
+        raise ValueError(f"splits: expected three non-negative fractions, got {list(fractions)}")
+    fr = fr / fr.sum()
+    seed = scene.metadata.get("seed")
+    key = f"seed:{seed}" if seed is not None else f"name:{scene.name}"
+    x = int(hashlib.sha256((salt + key).encode()).hexdigest()[:15], 16) / float(16**15)
+    edges = np.cumsum(fr)
+    for name, edge in zip(SPLITS, edges, strict=True):
+        if x < edge:
+            return name
+    return SPLITS[int(np.flatnonzero(fr > 0)[-1])]
+
+
+# --------------------------------------------------------------------------------------- datamodule
+
+
+class MultiViewDataModule(pl.LightningDataModule):
+    """Train/val/test multi-view loaders from a folder of scene folders (or scenes given directly).
+
+    Scenes are split with :func:`split_of` (by scene seed, else name; stable when scenes are
+    added). Only the training loader shuffles (:class:`EpochSampler`, seeded by ``seed``) and
+    augments (:class:`~layoutmvs.data.augment.Augment`, when ``augment``).
+
+    Args:
+        root: a scene folder or a folder of scene folders (needs ``layoutmvs.data.folder``).
+        scenes: in-memory scenes (or paths) instead of ``root``.
+        num_sources: ``K`` source views per sample.
+        height: image height ``H`` (even); width ``2H``.
+        batch_size: samples per batch.
+        num_workers: DataLoader workers (``persistent_workers`` only applies when > 0).
+        view_selection: ``"nearest"`` or ``"random"`` for training; val/test always use nearest.
+        allow_fewer: drop references with fewer than ``K`` candidates instead of raising.
+        splits: train/val/test fractions.
+        val_root, test_root: optional folders whose scenes form the whole val (test) split, e.g. a
+            fixed benchmark split; the scenes of ``root`` that the hash puts in that split then train.
+        split_salt: a string mixed into the split hash (a different, equally stable partition).
+        augment: augment the training set; ``augment_roll`` / ``augment_flip`` /
+            ``augment_photometric`` / ``flip_prob`` configure it.
+        cache, cache_dir, range_resize: see :class:`MultiViewDataset`.
+        seed: seed of the sampler and of the per-sample generators.
+        pin_memory, persistent_workers, drop_last: DataLoader options (drop_last for train only).
+    """
+
+    def __init__(
+        self,
+        root: str | Path | None = None,
+        scenes: Sequence[Scene | str | Path] | None = None,
+        num_sources: int = 2,
+        height: int = 128,
+        batch_size: int = 4,
+        num_workers: int = 0,
+        view_selection: str = "nearest",
+        allow_fewer: bool = False,
+        splits: Sequence[float] = (0.8, 0.1, 0.1),
+        split_salt: str = "",
+        augment: bool = True,
+        augment_roll: bool = True,
+        augment_flip: bool = True,
+        augment_photometric: bool = True,
+        flip_prob: float = 0.5,
+        cache: bool = True,
+        cache_dir: str | Path | None = None,
+        range_resize: str = "nearest",
+        seed: int = 0,
+        pin_memory: bool = False,
+        persistent_workers: bool = True,
+        drop_last: bool = False,
+        val_root: str | Path | None = None,
+        test_root: str | Path | None = None,
+    ) -> None:
+        super().__init__()
+        if (root is None) == (scenes is None):
+            raise ValueError("MultiViewDataModule: give exactly one of root and scenes")
+        self.root = None if root is None else Path(root)
+        self._given = None if scenes is None else list(scenes)
+        self.num_sources = int(num_sources)
+        self.height = check_height(height)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self.view_selection = view_selection
+        self.allow_fewer = bool(allow_fewer)
+        self.splits = tuple(float(f) for f in splits)
+        self.split_salt = str(split_salt)
+        self.augment = bool(augment)
+        self.augment_roll = bool(augment_roll)
+        self.augment_flip = bool(augment_flip)
+        self.augment_photometric = bool(augment_photometric)
+        self.flip_prob = float(flip_prob)
+        self.cache = bool(cache)
+        self.cache_dir = cache_dir
+        self.range_resize = range_resize
+        self.seed = int(seed)
+        self.pin_memory = bool(pin_memory)
+        self.persistent_workers = bool(persistent_workers)
+        self.drop_last = bool(drop_last)
+        self.fixed_roots = {split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None}
+        self.datasets: dict[str, MultiViewDataset] = {}
+        self._split_items: dict[str, list[Scene | Path]] | None = None
+
+    def split_items(self) -> dict[str, list[Scene | Path]]:
+        """Scenes (or scene folders) per split, in a stable order (folder order / given order)."""
+        if self._split_items is None:
+            items: dict[str, list[Scene | Path]] = {s: [] for s in SPLITS}
+            if self._given is not None:
+                for item in self._given:
+                    scene = item if isinstance(item, Scene) else read_scene_folder(Path(item), load_images=False)
+                    items[split_of(scene, self.splits, self.split_salt)].append(item)
+            else:
+                assert self.root is not None
+                for path in find_scene_folders(self.root):
+                    scene = read_scene_folder(path, load_images=False)
+                    items[split_of(scene, self.splits, self.split_salt)].append(path)
+            for split, fixed in self.fixed_roots.items():
+                items["train"].extend(items[split])
+                items[split] = list(find_scene_folders(fixed))
+            self._split_items = items
+        return self._split_items
+
+    def _make(self, split: str) -> MultiViewDataset:
+        train = split == "train"
+        aug = (
+            Augment(
+                roll=self.augment_roll,
+                flip=self.augment_flip,
+                flip_prob=self.flip_prob,
+                photometric=self.augment_photometric,
+            )
+            if train and self.augment
+            else None
+        )
+        return MultiViewDataset(
+            self.split_items()[split],
+            num_sources=self.num_sources,
+            height=self.height,
+            view_selection=self.view_selection if train else "nearest",
+            augment=aug,
+            cache=self.cache,
+            seed=self.seed,
+            allow_fewer=self.allow_fewer,
+            cache_dir=self.cache_dir,
+            range_resize=self.range_resize,
+        )
+
+    def setup(self, stage: str | None = None) -> None:
+        """Build the datasets a stage needs (``fit``: train + val; ``validate``; ``test``; ``predict``
+        and ``None``: all)."""
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(stage or "", SPLITS)
+        for split in wanted:
+            if split not in self.datasets:
+                self.datasets[split] = self._make(split)
+
+    def _loader(self, split: str) -> DataLoader:
+        if split not in self.datasets:
+            self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
+        ds = self.datasets[split]
+        train = split == "train"
+        return DataLoader(
+            ds,
+            batch_size=self.batch_size,
+            sampler=EpochSampler(len(ds), shuffle=train, seed=self.seed),
+            collate_fn=collate_multiview,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers and self.num_workers > 0,
+            drop_last=self.drop_last and train,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train")
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test")
