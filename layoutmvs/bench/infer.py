@@ -77,9 +77,9 @@ def bench_infer(
     class _OnDevice:
         """Moves the inputs to ``device`` inside the timed call."""
 
-        def __call__(self, images, T_src_ref, normals, index, labels=None):  # noqa: ANN001
-            to = {"device": device}
-            out = model(images.to(**to), T_src_ref.to(**to), normals.to(**to), index.to(**to), None)
+        def predict_step(self, batch):  # noqa: ANN001
+            moved = {k: (v.to(device) if v is not None else None) for k, v in batch.items()}
+            out = model.predict_step({**moved, "semantic": None})
             if device.startswith("cuda"):
                 torch.cuda.synchronize()
             return out

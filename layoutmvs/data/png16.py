@@ -38,10 +38,18 @@ def metres_to_mm(depth: np.ndarray) -> np.ndarray:
     """``(H, W)`` metres -> uint16 millimetres (see the module docstring); tensors are accepted."""
     if hasattr(depth, "detach"):
         depth = depth.detach().cpu().numpy()
-    d = np.asarray(depth, dtype=np.float64)
-    good = np.isfinite(d) & (d > 0)
-    mm = np.where(good, np.clip(np.rint(np.where(good, d, 0.0) * 1000.0), 0, 65535), 0)
-    return mm.astype(np.uint16)
+    d = np.asarray(depth)
+    out = np.zeros(d.shape, dtype=np.uint16)
+    rows = max(1, (1 << 20) // max(1, d.shape[-1])) if d.ndim >= 1 else 1
+    for r0 in range(0, max(1, d.shape[0] if d.ndim else 1), rows):  # blocks of rows: bounded temporaries
+        block = np.asarray(d[r0 : r0 + rows] if d.ndim else d, dtype=np.float64)
+        good = np.isfinite(block) & (block > 0)
+        mm = np.where(good, np.clip(np.rint(np.where(good, block, 0.0) * 1000.0), 0, 65535), 0)
+        if d.ndim:
+            out[r0 : r0 + rows] = mm
+        else:
+            out[...] = mm
+    return out
 
 
 def mm_to_metres(mm: np.ndarray, dtype: type = np.float32) -> np.ndarray:

@@ -45,7 +45,13 @@ import torch
 from shapely.geometry import LinearRing, Point, Polygon
 from shapely.validation import explain_validity
 
-from layoutmvs.geometry import bearing_grid, element_hypothesis_map, element_normal_map, ray_plane_range
+from layoutmvs.geometry import (
+    bearing_grid,
+    element_hypothesis_map,
+    element_normal_map,
+    pixel_to_bearing,
+    ray_plane_range,
+)
 
 from .layout2d import Layout2D
 from .room_layout import (
@@ -233,16 +239,19 @@ def layout_element_planes(layout: Layout2D, camera_height: float = 1.0) -> np.nd
 
 
 def layout_maps(
-    layout: Layout2D, camera_height: float = 1.0, dtype: torch.dtype = torch.float32
+    layout: Layout2D,
+    camera_height: float = 1.0,
+    dtype: torch.dtype = torch.float32,
+    rows: tuple[int, int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Layout range and element index maps at the layout's image size.
+    """Layout range and element index maps at the layout's image size (``rows=(r0, r1)``: those rows only).
 
     Returns:
         ``(range, element_index)``: ``(H, W)`` range (m, ``dtype``) to the lifted bare room and
         ``(H, W)`` int64 element indices (0 ceiling, 1 floor, ``2 + i`` layout wall ``i``).
     """
     room = layout_to_room(layout, camera_height)
-    rng, elem = room_layout_range(*_room_args(room), layout.height, layout.width, dtype=torch.float64)
+    rng, elem = room_layout_range(*_room_args(room), layout.height, layout.width, dtype=torch.float64, rows=rows)
     perm = torch.as_tensor(_layout_order_perm(room))
     inv = torch.empty_like(perm)
     inv[perm] = torch.arange(len(perm))  # room wall j -> layout wall inv[j]
@@ -372,7 +381,9 @@ def metric_layout_from_distances(normals: ArrayLike, distances: ArrayLike, eps: 
     return LiftedRoom(poly, -float(d[1]), cz, np.full(num, cz), idx)
 
 
-def range_from_planes(planes: ArrayLike, element_index: ArrayLike, eps: float = 1e-6) -> torch.Tensor:
+def range_from_planes(
+    planes: ArrayLike, element_index: ArrayLike, eps: float = 1e-6, rows: tuple[int, int, int] | None = None
+) -> torch.Tensor:
     """Layout range through per-element planes (differentiable in ``planes``).
 
     Each pixel centre's bearing meets its element's plane at ``d / (n . b)``
@@ -382,6 +393,8 @@ def range_from_planes(planes: ArrayLike, element_index: ArrayLike, eps: float = 
         planes: ``(E, 4)`` or ``(B, E, 4)`` rows ``(n, d)`` in the camera frame (unit ``n``, m).
         element_index: ``(H, W)`` or ``(B, H, W)`` integers in ``[-1, E)``, ``W = 2H``.
         eps: a ray must satisfy ``n . b > eps``.
+        rows: ``(r0, r1, H)``: ``element_index`` holds the rows ``r0 <= v < r1`` of an ``H``-row
+            panorama (a strip; default: the whole image, ``W = 2H``).
 
     Returns:
         range ``(H, W)`` or ``(B, H, W)`` (m), 0 where the index is -1 or the ray misses the plane;
@@ -400,7 +413,16 @@ def range_from_planes(planes: ArrayLike, element_index: ArrayLike, eps: float = 
     B, H, W = idx.shape
     normals, mask = element_normal_map(p[..., :3], idx)  # (B, 3, H, W)
     dist = element_hypothesis_map(p[..., 3:], idx)[:, 0]  # (B, H, W)
-    bearings = bearing_grid(H, W, device=p.device, dtype=p.dtype).expand(B, 3, H, W)
+    if rows is None:
+        bearings = bearing_grid(H, W, device=p.device, dtype=p.dtype).expand(B, 3, H, W)
+    else:
+        r0, r1, full = (int(x) for x in rows)
+        if r1 - r0 != H or not 0 <= r0 < r1 <= full or W != 2 * full:
+            raise ValueError(f"rows: {rows} does not fit element_index of shape {tuple(idx.shape)}")
+        v = torch.arange(r0, r1, device=p.device, dtype=p.dtype) + 0.5
+        u = torch.arange(W, device=p.device, dtype=p.dtype) + 0.5
+        uv = torch.stack(torch.meshgrid(u, v, indexing="xy"), dim=-1)  # (H, W, 2) as (u, v)
+        bearings = pixel_to_bearing(uv, full, W).permute(2, 0, 1)[None].expand(B, 3, H, W)
     rng, valid = ray_plane_range(bearings.permute(0, 2, 3, 1), normals.permute(0, 2, 3, 1), dist, eps)
     out = torch.where(valid & mask, rng, torch.zeros_like(rng))
     return out if batched else out[0]

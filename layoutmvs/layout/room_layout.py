@@ -276,8 +276,12 @@ def layout_raycast(
     height: int,
     width: int,
     dtype: torch.dtype = torch.float64,
+    rows: tuple[int, int] | None = None,
 ) -> LayoutRays:
     """Cast every pixel-centre ray of a ``height x width`` panorama against the bare room.
+
+    ``rows=(r0, r1)`` casts only the rows ``r0 <= v < r1`` (a strip, for bounded memory on large
+    panoramas): the per-pixel outputs are then ``(r1 - r0, W)``.
 
     A column's ray meets the first wall of its azimuth at horizontal distance
     ``r`` and height ``z = z_cam + r tan(phi)``; when that lies between floor
@@ -297,17 +301,23 @@ def layout_raycast(
     if (wall < 0).any():
         raise ValueError("camera is not inside the room polygon (some columns see no wall)")
     phi = _row_angles(height, dtype)
+    if rows is not None:
+        r0, r1 = int(rows[0]), int(rows[1])
+        if not 0 <= r0 < r1 <= height:
+            raise ValueError(f"rows: expected 0 <= r0 < r1 <= {height}, got {rows}")
+        phi = phi[r0:r1]
+    nrows = int(phi.shape[0])
     sin_p, cos_p, tan_p = torch.sin(phi)[:, None], torch.cos(phi)[:, None], torch.tan(phi)[:, None]
     zc = float(c[2])
     z = zc + r[None, :] * tan_p  # (H, W)
     is_wall = (z >= floor_z) & (z <= ceiling_z)
-    up = (phi >= 0)[:, None].expand(height, width)
+    up = (phi >= 0)[:, None].expand(nrows, width)
     fc_range = torch.where(up, (ceiling_z - zc) / sin_p.clamp_min(1e-12), (zc - floor_z) / (-sin_p).clamp_min(1e-12))
     rng = torch.where(is_wall, r[None, :] / cos_p, fc_range)
     # polygon wall k runs from vertex k to k+1; layout wall i runs from order[i] to order[i]-1, i.e. polygon
     # wall order[i]-1; so layout wall of polygon wall k is the i with order[i] = k + 1.
     poly_to_layout = torch.as_tensor(np.argsort(order)[(np.arange(n) + 1) % n])
-    elem_wall = (2 + poly_to_layout[wall])[None, :].expand(height, width)
+    elem_wall = (2 + poly_to_layout[wall])[None, :].expand(nrows, width)
     element = torch.where(is_wall, elem_wall, torch.where(up, 0, 1))
     return LayoutRays(rng, element, r, wall, along, phi, dirs, order)
 
@@ -320,10 +330,11 @@ def room_layout_range(
     height: int,
     width: int,
     dtype: torch.dtype = torch.float64,
+    rows: tuple[int, int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Layout range ``(H, W)`` (m) and element index map ``(H, W)`` int64 of a bare room.
 
-    See :func:`layout_raycast` (this returns its ``range`` and ``element``).
+    See :func:`layout_raycast` (this returns its ``range`` and ``element``; ``rows``: a strip of rows).
     """
-    rays = layout_raycast(polygon_xy, floor_z, ceiling_z, T_world_cam, height, width, dtype)
+    rays = layout_raycast(polygon_xy, floor_z, ceiling_z, T_world_cam, height, width, dtype, rows)
     return rays.range, rays.element

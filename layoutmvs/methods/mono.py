@@ -9,7 +9,7 @@ import numpy as np
 
 from .base import ViewEstimate, ViewInput
 
-__all__ = ["FIXED_CAMERA_HEIGHT", "MonoOptions", "make_mono"]
+__all__ = ["FIXED_CAMERA_HEIGHT", "MonoOptions", "make_mono", "layout_at_height", "single_view_height"]
 
 #: Camera height (m) of the ``mono`` baseline.
 FIXED_CAMERA_HEIGHT = 1.6
@@ -38,11 +38,24 @@ def layout_at_height(view: ViewInput, camera_height: float, method: str, info: d
     return ViewEstimate(planes, np.zeros(E, bool), np.zeros(E), method, info)
 
 
-def make_mono(options: MonoOptions, ckpt: object = None) -> object:
+#: The images of the single-view methods are not looked at: views are kept this small.
+SINGLE_VIEW_HEIGHT = 64
+
+
+def single_view_height(height: int) -> int:
+    """The working height of a method that reads only the 2D layout (the images are not used)."""
+    return min(int(height), SINGLE_VIEW_HEIGHT)
+
+
+class _Mono:
+    def __init__(self, camera_height: float) -> None:
+        self.camera_height = float(camera_height)
+        self.working_height = single_view_height
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:
+        return layout_at_height(view, self.camera_height, "mono", {"camera_height_source": "fixed"})
+
+
+def make_mono(options: MonoOptions, ckpt: object = None) -> _Mono:
     """Factory of ``mono``."""
-    h = float(options.camera_height)
-
-    def mono(view: ViewInput) -> ViewEstimate:
-        return layout_at_height(view, h, "mono", {"camera_height_source": "fixed"})
-
-    return mono
+    return _Mono(options.camera_height)

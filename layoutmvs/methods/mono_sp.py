@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .base import ViewEstimate, ViewInput
-from .mono import layout_at_height
+from .mono import layout_at_height, single_view_height
 
 __all__ = ["MonoSPOptions", "make_mono_sp"]
 
@@ -35,4 +35,5 @@ def make_mono_sp(options: MonoSPOptions, ckpt: object = None) -> object:
         info = {"camera_height_source": "room_height", "room_height": float(view.room_height)}
         return layout_at_height(view, h, "mono-sp", info)
 
+    mono_sp.working_height = single_view_height  # type: ignore[attr-defined]
     return mono_sp

@@ -59,7 +59,14 @@ def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.T
     if view.semantic is not None:
         labels = labels_to_resolution(view.semantic[None].long(), height // 4)
     with torch.no_grad():
-        out = model(images, view.T_src_ref[None].float(), el["normals"], el["index"], labels)
+        batch = {
+            "image": images,
+            "T_src_ref": view.T_src_ref[None].float(),
+            "element_normals": el["normals"],
+            "element_index": el["index"],
+            "semantic": labels,
+        }
+        out = model.predict_step(batch)
     return out, el
 
 

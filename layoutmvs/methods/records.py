@@ -30,6 +30,8 @@ __all__ = [
     "estimate_layout_range",
 ]
 
+#: Pixels rendered at a time by :func:`estimate_layout_range` (2048 x 1024 in one go, larger images in strips).
+RANGE_STRIP_PIXELS = 2048 * 1024
 #: ``kind`` of elements 0 and 1; elements ``2..`` are walls.
 ELEMENT_KINDS = ("ceiling", "floor")
 
@@ -202,12 +204,23 @@ def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int 
 
     Each pixel takes the plane of its element in the 2D layout's element index map
     (:func:`~layoutmvs.layout.lift.layout_maps` at ``height x 2 height``, default the layout's size),
-    and its range is :func:`~layoutmvs.layout.lift.range_from_planes`.
+    and its range is :func:`~layoutmvs.layout.lift.range_from_planes`. Rendered in strips of
+    :data:`RANGE_STRIP_PIXELS` pixels, so memory stays bounded on large panoramas.
     """
     import torch
 
     from layoutmvs.layout.lift import layout_maps, range_from_planes
 
     lay = layout if height is None or int(height) == layout.height else layout.resized(int(height))
-    _, index = layout_maps(lay, 1.0, dtype=torch.float64)
-    return range_from_planes(torch.as_tensor(estimate.planes, dtype=torch.float64), index)
+    planes = torch.as_tensor(estimate.planes, dtype=torch.float64)
+    H, W = lay.height, lay.width
+    if H * W <= RANGE_STRIP_PIXELS:
+        _, index = layout_maps(lay, 1.0, dtype=torch.float64)
+        return range_from_planes(planes, index)
+    out = torch.zeros(H, W, dtype=torch.float64)
+    step = max(1, RANGE_STRIP_PIXELS // W)
+    for r0 in range(0, H, step):
+        r1 = min(H, r0 + step)
+        _, index = layout_maps(lay, 1.0, dtype=torch.float64, rows=(r0, r1))
+        out[r0:r1] = range_from_planes(planes, index, rows=(r0, r1, H))
+    return out

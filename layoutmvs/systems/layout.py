@@ -44,7 +44,6 @@ present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``c
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -60,10 +59,10 @@ from layoutmvs.layout.postprocess import postprocess
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.losses import layout_loss, scale_loss
 
+from .base import BaseSystem, OptimizerFactory, SchedulerFactory
+
 __all__ = ["LayoutSystem", "layout_targets", "reference_layouts", "load_from_run"]
 
-OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
-SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
 
 _POSTPROCESS_MODES = ("manhattan", "general")
 
@@ -175,7 +174,7 @@ def augmented_forward(model: Any, images: torch.Tensor, flip: bool = True, shift
     return base
 
 
-class LayoutSystem(pl.LightningModule):
+class LayoutSystem(BaseSystem):
     """2D layout network (+ optional room-height head for the SP baseline): losses, metrics, optimiser.
 
     Args:
@@ -208,11 +207,9 @@ class LayoutSystem(pl.LightningModule):
         scheduler_interval: str = "epoch",
         scheduler_monitor: str = "val/loss",
     ) -> None:
-        super().__init__()
+        super().__init__(optimizer, scheduler, scheduler_interval, scheduler_monitor, prog_bar=("loss", "iou_2d"))
         if postprocess not in _POSTPROCESS_MODES:
             raise ValueError(f"postprocess: expected one of {_POSTPROCESS_MODES}, got {postprocess!r}")
-        if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(f"scheduler_interval: expected 'epoch' or 'step', got {scheduler_interval!r}")
         if not (math.isfinite(fixed_camera_height) and fixed_camera_height > 0):
             raise ValueError(f"fixed_camera_height: expected a positive number, got {fixed_camera_height}")
         # The modules are checkpointed as weights and the factories are not serialisable: the Hydra config
@@ -220,14 +217,10 @@ class LayoutSystem(pl.LightningModule):
         self.save_hyperparameters(ignore=["net", "scale_head", "optimizer", "scheduler"], logger=False)
         self.net = net
         self.scale_head = scale_head
-        self.optimizer_factory = optimizer
-        self.scheduler_factory = scheduler
         self.corner_weight = float(corner_weight)
         self.scale_weight = float(scale_weight)
         self.postprocess_mode = postprocess
         self.fixed_camera_height = float(fixed_camera_height)
-        self.scheduler_interval = scheduler_interval
-        self.scheduler_monitor = scheduler_monitor
 
     # ------------------------------------------------------------------ model
 
@@ -256,7 +249,7 @@ class LayoutSystem(pl.LightningModule):
 
     # ------------------------------------------------------------------ steps
 
-    def _shared_step(
+    def shared_step(
         self, batch: dict[str, Any]
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], list[Layout2D | None]]:
         images = batch["image"][:, 0]
@@ -277,48 +270,17 @@ class LayoutSystem(pl.LightningModule):
         losses["loss"] = total
         return out, losses, layouts
 
-    def _log_losses(self, stage: str, losses: dict[str, torch.Tensor], batch_size: int) -> None:
-        train = stage == "train"
-        for name, value in losses.items():
-            self.log(
-                f"{stage}/{name}",
-                value.detach(),
-                on_step=train,
-                on_epoch=True,
-                prog_bar=name == "loss",
-                batch_size=batch_size,
-                sync_dist=True,  # a no-op on one device; epoch means over all ranks with DDP
-            )
-
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        """Layout loss (+ scale loss) of the reference views; logs ``train/...``."""
-        _out, losses, _ = self._shared_step(batch)
-        self._log_losses("train", losses, batch["image"].shape[0])
-        return losses["loss"]
-
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        """Losses and layout / scale metrics of the reference views; logs ``val/...``."""
-        self._eval_step("val", batch)
-
-    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        """As :meth:`validation_step`, logged as ``test/...``."""
-        self._eval_step("test", batch)
-
-    def _eval_step(self, stage: str, batch: dict[str, Any]) -> None:
-        out, losses, layouts = self._shared_step(batch)
-        self._log_losses(stage, losses, batch["image"].shape[0])
+    def eval_metrics(
+        self, out: dict[str, torch.Tensor], batch: dict[str, Any], layouts: list[Layout2D | None]
+    ) -> dict[str, tuple[float, int]]:
+        """Means of :meth:`layout_metrics` (2D / 3D IoU, corner error, scale errors), each over its samples."""
         metrics = self.layout_metrics(out, batch, layouts)
-        for name, values in metrics.items():
-            if values:
-                self.log(
-                    f"{stage}/{name}",
-                    float(np.mean(values)),
-                    on_step=False,
-                    on_epoch=True,
-                    prog_bar=name == "iou_2d",
-                    batch_size=len(values),
-                    sync_dist=True,
-                )
+        return {name: (float(np.mean(values)), len(values)) for name, values in metrics.items() if values}
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
+        """The network's outputs for the reference views ``batch["image"][:, 0]`` (or ``(B, 3, H, W)`` images)."""
+        images = batch["image"]
+        return self(images[:, 0] if images.ndim == 5 else images)
 
     # ---------------------------------------------------------------- metrics
 
@@ -400,23 +362,6 @@ class LayoutSystem(pl.LightningModule):
                         h_pred = self.fixed_camera_height
                 metrics["scale_error"].append(scale_error(h_pred, h_true))
         return metrics
-
-    # ------------------------------------------------------------- optimisers
-
-    def configure_optimizers(self) -> Any:
-        """The optimizer from its factory; with a scheduler factory, Lightning's dict form."""
-        optimizer = self.optimizer_factory(params=self.parameters())
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer=optimizer)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {
-                "scheduler": scheduler,
-                "interval": self.scheduler_interval,
-                "monitor": self.scheduler_monitor,
-            },
-        }
 
 
 def load_from_run(

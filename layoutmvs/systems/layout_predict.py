@@ -97,7 +97,7 @@ class LayoutPredictor:
 
                 out = augmented_forward(self.model, x, flip=True, shifts=3)
             else:
-                out = self.model(x)
+                out = self.model.predict_step({"image": x})
         boundary = out["boundary"][0].detach().float().cpu().double().numpy()
         corner = torch.sigmoid(out["corner"][0, 0].detach().float()).cpu().double().numpy()
         layout = postprocess(boundary, corner, H, W, mode=self.model.postprocess_mode)

@@ -35,11 +35,9 @@ at the cost volume's resolution.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-import pytorch_lightning as pl
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -51,12 +49,11 @@ from layoutmvs.layout.lift import range_from_planes
 from layoutmvs.models.confidence import SEMANTIC_MODES, labels_to_resolution, semantic_confidence
 from layoutmvs.models.losses import layout_loss
 
+from .base import BaseSystem, OptimizerFactory, SchedulerFactory
 from .layout import layout_targets, reference_layouts
 
 __all__ = ["MVLayoutSystem", "resize_range_nearest"]
 
-OptimizerFactory = Callable[[Iterable[nn.Parameter]], torch.optim.Optimizer]
-SchedulerFactory = Callable[[torch.optim.Optimizer], Any]
 
 _DEPTH_LOSSES = ("element", "pixel")
 _FEATURE_SOURCES = ("own", "layout")
@@ -82,7 +79,7 @@ def _load_layout_weights(net: nn.Module, source: str) -> None:
     net.load_state_dict(sub)
 
 
-class MVLayoutSystem(pl.LightningModule):
+class MVLayoutSystem(BaseSystem):
     """The MVLayoutNet MVS module with its confidences (see the module docstring).
 
     Args:
@@ -127,7 +124,7 @@ class MVLayoutSystem(pl.LightningModule):
         corner_weight: float = 1.0,
         scheduler_interval: str = "epoch",
     ) -> None:
-        super().__init__()
+        super().__init__(optimizer, scheduler, scheduler_interval, None, prog_bar=("loss", "scale_error"))
         if semantic not in SEMANTIC_MODES:
             raise ValueError(f"semantic: expected one of {SEMANTIC_MODES}, got {semantic!r}")
         if semantic_source not in _SEMANTIC_SOURCES:
@@ -147,8 +144,6 @@ class MVLayoutSystem(pl.LightningModule):
             raise ValueError("semantic='learned' needs a semantic_mlp")
         if feature_source == "layout" and layout_net is None:
             raise ValueError("feature_source='layout' needs a layout_net")
-        if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(f"scheduler_interval: expected 'epoch' or 'step', got {scheduler_interval!r}")
         self.save_hyperparameters(
             ignore=["mvs", "attention_head", "semantic_head", "semantic_mlp", "layout_net", "optimizer", "scheduler"],
             logger=False,
@@ -169,8 +164,6 @@ class MVLayoutSystem(pl.LightningModule):
             raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {aux_pixel_weight}")
         self.aux_pixel_weight = float(aux_pixel_weight)
         self.layout_weight, self.corner_weight = float(layout_weight), float(corner_weight)
-        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
-        self.scheduler_interval = scheduler_interval
         self.feature_proj: nn.Module | None = None
         if feature_source == "layout":
             self.feature_proj = nn.Conv2d(int(layout_net.channels[0]), int(mvs.feature_channels), 1)
@@ -256,7 +249,7 @@ class MVLayoutSystem(pl.LightningModule):
         target = layout_targets(layouts, out["boundary"].shape[-1], self.device)
         return layout_loss(out, target, corner_weight=self.corner_weight)["loss"]
 
-    def _shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict]:
+    def shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict]:
         el, layouts = self._elements(batch)
         h = el["index"].shape[-2]
         labels = labels_to_resolution(batch["semantic"][:, 0], h)
@@ -314,42 +307,20 @@ class MVLayoutSystem(pl.LightningModule):
             return pixel_d.sum() * 0.0
         return (pixel_d[ok] - target[ok]).abs().mean()
 
-    def _log(self, stage: str, values: dict[str, torch.Tensor | float], batch_size: int) -> None:
-        for name, value in values.items():
-            v = value.detach() if isinstance(value, torch.Tensor) else torch.tensor(float(value))
-            self.log(
-                f"{stage}/{name}",
-                v,
-                on_step=stage == "train",
-                on_epoch=True,
-                prog_bar=name in ("loss", "scale_error"),
-                batch_size=batch_size,
-                sync_dist=True,
-            )
-
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        _out, losses, _ = self._shared_step(batch)
-        self._log("train", losses, batch["image"].shape[0])
-        return losses["loss"]
-
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        self._eval_step("val", batch)
-
-    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        self._eval_step("test", batch)
-
-    def _eval_step(self, stage: str, batch: dict[str, Any]) -> None:
-        out, losses, el = self._shared_step(batch)
-        B = batch["image"].shape[0]
-        metrics: dict[str, torch.Tensor | float] = dict(losses)
+    def eval_metrics(
+        self, out: dict[str, torch.Tensor], batch: dict[str, Any], el: dict[str, torch.Tensor]
+    ) -> dict[str, tuple[torch.Tensor, int]]:
+        """``element_l1``, ``scale_error`` (floor) and ``depth_rmse`` (layout range), at the cost volume's size."""
+        B = int(batch["image"].shape[0])
+        metrics: dict[str, tuple[torch.Tensor, int]] = {}
         pred = out["element_distance"]  # the pixel baseline: its weighted-mean plane fit
         target = el["distances"]
         ok = el["valid"] & torch.isfinite(target) & torch.isfinite(pred)
         if bool(ok.any()):
-            metrics["element_l1"] = (pred[ok] - target[ok]).abs().mean()
+            metrics["element_l1"] = ((pred[ok] - target[ok]).abs().mean(), B)
         floor_ok = ok[:, 1]
         if bool(floor_ok.any()):
-            metrics["scale_error"] = (pred[floor_ok, 1] - target[floor_ok, 1]).abs().mean()
+            metrics["scale_error"] = ((pred[floor_ok, 1] - target[floor_ok, 1]).abs().mean(), B)
         h = el["index"].shape[-2]
         gt = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pred)
         filled = torch.where(torch.isfinite(pred), pred, el["unit_distances"] * 1.6)
@@ -357,17 +328,12 @@ class MVLayoutSystem(pl.LightningModule):
         rng = range_from_planes(planes, el["index"])
         mask = (gt > 0) & (rng > 0) & batch["has_layout_depth"][:, 0, None, None]
         if bool(mask.any()):
-            metrics["depth_rmse"] = torch.sqrt(((rng - gt)[mask] ** 2).mean())
-        self._log(stage, metrics, B)
+            metrics["depth_rmse"] = (torch.sqrt(((rng - gt)[mask] ** 2).mean()), B)
+        return metrics
 
-    # -------------------------------------------------------------- optimiser
-
-    def configure_optimizers(self) -> Any:
-        if self.optimizer_factory is None:
-            raise ValueError("optimizer: no optimizer factory was given (an inference-only system)")
-        params = [p for p in self.parameters() if p.requires_grad]
-        opt = self.optimizer_factory(params)
-        if self.scheduler_factory is None:
-            return opt
-        scheduler = {"scheduler": self.scheduler_factory(opt), "interval": self.scheduler_interval}
-        return {"optimizer": opt, "lr_scheduler": scheduler}
+    def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
+        """The MVS outputs of a batch: ``image (B, V, 3, H, W)``, ``T_src_ref``, ``element_normals``,
+        ``element_index`` and optional ``semantic`` (label maps at the element map's size)."""
+        return self(
+            batch["image"], batch["T_src_ref"], batch["element_normals"], batch["element_index"], batch.get("semantic")
+        )

@@ -174,7 +174,7 @@ def test_targets_follow_the_reference_layout_and_mask_missing_ones() -> None:
 def test_training_step_loss_and_gradients() -> None:
     batch = _batch()
     system = _small_system(scale_head=ScaleHead(16, hidden=8), scale_weight=0.5)
-    _out, losses, _ = system._shared_step(batch)
+    _out, losses, _ = system.shared_step(batch)
     assert set(losses) == {"loss", "boundary_l1", "corner_bce", "scale_l1"}
     expect = losses["boundary_l1"] + losses["corner_bce"] + 0.5 * losses["scale_l1"]
     torch.testing.assert_close(losses["loss"], expect)
@@ -183,7 +183,7 @@ def test_training_step_loss_and_gradients() -> None:
     assert all(p.grad is not None for p in system.net.head.parameters())
     # no layout in the batch: the layout terms vanish but stay differentiable
     del batch["layout_corners"], batch["layout_num_corners"], batch["layout_occluded"]
-    _out, losses, _ = system._shared_step(batch)
+    _out, losses, _ = system.shared_step(batch)
     assert float(losses["boundary_l1"].detach()) == 0.0 and losses["loss"].requires_grad
 
 

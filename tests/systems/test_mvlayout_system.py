@@ -107,7 +107,7 @@ def test_a_few_steps_on_one_batch_reduce_the_element_error(data_root: Path) -> N
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(12):
-        _out, loss, _ = model._shared_step(batch)
+        _out, loss, _ = model.shared_step(batch)
         opt.zero_grad()
         loss["loss"].backward()
         opt.step()
