@@ -45,6 +45,8 @@ import numpy as np
 
 from layoutmvs.data.records import check_record
 
+from .polygons import as_polygon, components, largest_part, voted_polygon
+
 __all__ = [
     "FusionResult",
     "fuse_records",
@@ -125,68 +127,6 @@ class FusionResult:
     scene: dict[str, Any]
 
 
-def _components(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
-    """Connected-component label of each of ``n`` nodes (labels in order of each component's first node)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    rows = [a for a, _ in pairs]
-    cols = [b for _, b in pairs]
-    graph = coo_matrix((np.ones(len(pairs)), (rows, cols)), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    return [int(x) for x in labels]
-
-
-def _polygon(xy: Any) -> Any:
-    """A valid shapely polygon of ``xy``, snapped to a 1 micrometre grid (GEOS overlays of nearly
-    coincident edges, which fused views produce, are robust on a fixed grid)."""
-    import shapely
-    from shapely.geometry import Polygon
-
-    poly = shapely.set_precision(Polygon(np.asarray(xy, dtype=np.float64)), 1e-6)
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly)
-    return _largest(poly)
-
-
-def _largest(geom: Any) -> Any:
-    """``geom`` if it is a polygon, else its largest polygon part (an empty polygon when it has none)."""
-    from shapely.geometry import Polygon
-
-    if geom.geom_type == "Polygon":
-        return geom
-    parts = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
-    return max(parts, key=lambda g: g.area) if parts else Polygon()
-
-
-def _voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -> Any:
-    """The region inside more than ``vote`` of ``polys`` (by count): faces of their arrangement, voted.
-
-    ``vote = 0`` is the union. The faces come from polygonising the noded boundaries, so the result is
-    exact (no raster).
-    """
-    import shapely
-    from shapely.errors import GEOSException
-    from shapely.ops import polygonize
-
-    good = [p for p in polys if p.area > 0]
-    if not good:
-        raise ValueError("fusion: every view of the room has an empty floor polygon")
-    heaviest = good[int(np.argmax([w for p, w in zip(polys, weights, strict=True) if p.area > 0]))]
-    try:
-        if vote <= 0 or len(good) <= 1:
-            return shapely.union_all(good, grid_size=1e-6)
-        need = math.floor(vote * len(good)) + 1
-        lines = shapely.union_all([p.exterior for p in good], grid_size=1e-6)
-        faces = [f for f in polygonize(lines) if f.area > 1e-9]
-        keep = [f for f in faces if sum(p.contains(f.representative_point()) for p in good) >= need]
-        if not keep:  # no point is inside enough polygons: fall back to the heaviest view's own
-            return heaviest
-        return shapely.union_all(keep, grid_size=1e-6)
-    except GEOSException:  # a degenerate overlay even on the grid: the heaviest view's polygon
-        return heaviest
-
-
 def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray) -> np.ndarray:
     """World xy endpoints of layout wall ``wall``: the corner columns' rays cut by the wall's plane.
 
@@ -262,16 +202,60 @@ def fuse_records(
     Raises:
         ValueError: no record, duplicate ids, a malformed record, or a bad parameter (named).
     """
-    import torch
-
-    from layoutmvs.data.layout_io import read_horizonnet_json
-    from layoutmvs.layout.lift import wall_intersections
-    from layoutmvs.layout.room_layout import room_layout_range
-    from layoutmvs.methods.base import ViewEstimate
-    from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
-
+    _check_settings(tol, angle_tol, min_overlap, room_overlap, inferred_weight, mode, room_vote)
     if not records:
         raise ValueError("records: need at least one per-view record to fuse")
+    ids = [str(r.get("pano_id")) if isinstance(r, Mapping) else "?" for r in records]
+    for i, rec in enumerate(records):
+        check_record(rec, f"record {ids[i]!r}")
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ValueError(f"records: duplicate panorama ids {dup}")
+    views, elements = _parse_views(records, ids, inferred_weight)
+    room_of = _rooms_of(views, room_overlap)
+    clusters, cluster_of = _cluster(elements, room_of, tol, angle_tol, min_overlap)
+    out_records, estimates, fused_count = [], [], 0
+    for v, rec in enumerate(records):
+        new, est, n = _fused_view(v, rec, views[v], records, clusters, cluster_of, mode)
+        out_records.append(new)
+        estimates.append(est)
+        fused_count += n
+    rooms = _scene_rooms(views, elements, clusters, room_of, out_records, ids, room_vote)
+    ranges = _render_ranges(views, rooms, room_of, out_records, estimates, mode)
+    scene = {
+        "version": 1,
+        "units": "m",
+        "frame": "world",
+        "rooms": rooms,
+        "settings": {
+            "tol": tol,
+            "angle_tol": angle_tol,
+            "min_overlap": min_overlap,
+            "room_overlap": room_overlap,
+            "inferred_weight": inferred_weight,
+            "mode": mode,
+            "room_vote": room_vote,
+        },
+        "stats": {
+            "views": len(views),
+            "rooms": len(rooms),
+            "elements": len(elements),
+            "clusters": len(clusters),
+            "fused_elements": fused_count,
+        },
+    }
+    return FusionResult(out_records, ranges, scene)
+
+
+def _check_settings(
+    tol: float,
+    angle_tol: float,
+    min_overlap: float,
+    room_overlap: float,
+    inferred_weight: float,
+    mode: str,
+    room_vote: float,
+) -> None:
     for name, val, lo in (("tol", tol, 0.0), ("min_overlap", min_overlap, 0.0), ("room_overlap", room_overlap, 0.0)):
         if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
             raise ValueError(f"{name}: expected a finite number >= {lo}, got {val!r}")
@@ -283,14 +267,17 @@ def fuse_records(
         raise ValueError(f"room_vote: expected a fraction in [0, 1), got {room_vote!r}")
     if mode not in FUSION_MODES:
         raise ValueError(f"mode: expected one of {FUSION_MODES}, got {mode!r}")
-    ids = [str(r.get("pano_id")) if isinstance(r, Mapping) else "?" for r in records]
-    for i, rec in enumerate(records):
-        check_record(rec, f"record {ids[i]!r}")
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise ValueError(f"records: duplicate panorama ids {dup}")
 
-    # --- parse the views ---------------------------------------------------------------------------
+
+def _parse_views(
+    records: Sequence[Mapping[str, Any]], ids: Sequence[str], inferred_weight: float
+) -> tuple[list[dict[str, Any]], list[_Element]]:
+    """Stage 1: each view's layout, world planes and floor polygon, and every element with its wall segment."""
+    import torch
+
+    from layoutmvs.data.layout_io import read_horizonnet_json
+    from layoutmvs.layout.lift import wall_intersections
+
     views = []
     elements: list[_Element] = []
     for v, rec in enumerate(records):
@@ -304,13 +291,16 @@ def fuse_records(
         n_w = np.array([e["normal"] for e in rec["elements"]], dtype=np.float64)
         d_w = np.array([e["distance"] for e in rec["elements"]], dtype=np.float64)
         corners = wall_intersections(torch.from_numpy(n_w[2:]), torch.from_numpy(d_w[2:])).numpy()
-        poly = _polygon(rec["floor_polygon"])
+        poly = as_polygon(rec["floor_polygon"])
         views.append({"T": T, "layout": layout, "n": n_w, "d": d_w, "poly": poly, "H": H, "W": W})
         for k, el in enumerate(rec["elements"]):
             seg = _wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
             elements.append(_Element(v, k, el["kind"], n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
+    return views, elements
 
-    # --- rooms -------------------------------------------------------------------------------------
+
+def _rooms_of(views: Sequence[Mapping[str, Any]], room_overlap: float) -> list[int]:
+    """Stage 2: the room of each view (floor polygons overlapping by ``room_overlap`` of the smaller)."""
     pairs = []
     for a in range(len(views)):
         for b in range(a + 1, len(views)):
@@ -318,9 +308,13 @@ def fuse_records(
             small = min(pa.area, pb.area)
             if small > 0 and pa.intersection(pb).area >= room_overlap * small:
                 pairs.append((a, b))
-    room_of = _components(len(views), pairs)
+    return components(len(views), pairs)
 
-    # --- greedy clustering, heaviest first ---------------------------------------------------------
+
+def _cluster(
+    elements: Sequence[_Element], room_of: Sequence[int], tol: float, angle_tol: float, min_overlap: float
+) -> tuple[list[_Cluster], dict[tuple[int, int], int]]:
+    """Stage 3: greedy clustering, heaviest element first, within each room and kind."""
     cos_tol = math.cos(math.radians(angle_tol))
     order = sorted(elements, key=lambda e: (-e.weight, e.view, e.index))
     clusters: list[_Cluster] = []
@@ -342,78 +336,94 @@ def fuse_records(
         clusters[best].members.append(el)
         clusters[best].update()
         cluster_of[(el.view, el.index)] = best
+    return clusters, cluster_of
 
-    # --- fused per-view layouts --------------------------------------------------------------------
-    out_records: list[dict[str, Any]] = []
-    estimates: list[Any] = []
+
+def _fused_view(
+    v: int,
+    rec: Mapping[str, Any],
+    view: Mapping[str, Any],
+    records: Sequence[Mapping[str, Any]],
+    clusters: Sequence[_Cluster],
+    cluster_of: Mapping[tuple[int, int], int],
+    mode: str,
+) -> tuple[dict[str, Any], Any, int]:
+    """Stage 4: view ``v`` rewritten with the fused planes of its clusters: ``(record, estimate, fused count)``."""
+    from layoutmvs.methods.base import ViewEstimate
+    from layoutmvs.methods.records import record_from_estimate
+
+    T = view["T"]
+    R, t = T[:3, :3], T[:3, 3]
+    planes = np.empty((len(rec["elements"]), 4))
+    cl_ids, n_views, fused_flags = [], [], []
     fused_count = 0
-    for v, rec in enumerate(records):
-        view = views[v]
-        T = view["T"]
-        R, t = T[:3, :3], T[:3, 3]
-        planes = np.empty((len(rec["elements"]), 4))
-        cl_ids, n_views, fused_flags = [], [], []
-        for k in range(planes.shape[0]):
-            cl = clusters[cluster_of[(v, k)]]
-            n_w, d_w = view["n"][k], view["d"][k]
-            fused = len(cl.views) >= 2
-            if fused:
-                n_w, d_w = cl.normal, cl.distance
-            n_c = R.T @ n_w
-            d_c = d_w - float(n_w @ t)
-            if fused and d_c <= 0.05:  # the fused plane is not in front of this camera: keep the view's own
-                n_w, d_w, fused = view["n"][k], view["d"][k], False
-                n_c, d_c = R.T @ n_w, d_w - float(n_w @ t)
+    for k in range(planes.shape[0]):
+        cl = clusters[cluster_of[(v, k)]]
+        n_w, d_w = view["n"][k], view["d"][k]
+        fused = len(cl.views) >= 2
+        if fused:
+            n_w, d_w = cl.normal, cl.distance
+        n_c = R.T @ n_w
+        d_c = d_w - float(n_w @ t)
+        if fused and d_c <= 0.05:  # the fused plane is not in front of this camera: keep the view's own
+            n_w, d_w, fused = view["n"][k], view["d"][k], False
+            n_c, d_c = R.T @ n_w, d_w - float(n_w @ t)
+        n_c = n_c / np.linalg.norm(n_c)
+        if k < 2:
+            n_c = np.array([0.0, 0.0, 1.0 if k == 0 else -1.0])
+        else:
+            n_c[2] = 0.0
             n_c = n_c / np.linalg.norm(n_c)
-            if k < 2:
-                n_c = np.array([0.0, 0.0, 1.0 if k == 0 else -1.0])
-            else:
-                n_c[2] = 0.0
-                n_c = n_c / np.linalg.norm(n_c)
-            planes[k] = [*n_c, d_c]
-            cl_ids.append(cluster_of[(v, k)])
-            n_views.append(len(cl.views))
-            fused_flags.append(bool(fused))
-            fused_count += int(fused)
-        els = rec["elements"]
-        measured = [
-            bool(els[k].get("measured", False))
-            or (
-                fused_flags[k]
-                and any(records[m.view]["elements"][m.index].get("measured") for m in clusters[c].members)
-            )
-            for k, c in enumerate(cl_ids)
-        ]
-        confidence = [float(els[k].get("confidence", 0.0) or 0.0) for k in range(len(els))]
-        est = ViewEstimate(
-            planes=planes,
-            measured=np.array(measured),
-            confidence=np.array(confidence),
-            method=f"{rec['method']}+fusion",
-            info=dict(rec.get("method_info") or {}),
-        )
-        new = record_from_estimate(
-            rec["pano_id"],
-            T,
-            (view["H"], view["W"]),
-            est,
-            view["layout"],
-            source_ids=list(rec.get("source_ids", [])),
-            layout_source=rec.get("layout_source"),
-        )
-        new["fusion"] = {"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags}
-        out_records.append(new)
-        estimates.append(est)
+        planes[k] = [*n_c, d_c]
+        cl_ids.append(cluster_of[(v, k)])
+        n_views.append(len(cl.views))
+        fused_flags.append(bool(fused))
+        fused_count += int(fused)
+    els = rec["elements"]
+    measured = [
+        bool(els[k].get("measured", False))
+        or (fused_flags[k] and any(records[m.view]["elements"][m.index].get("measured") for m in clusters[c].members))
+        for k, c in enumerate(cl_ids)
+    ]
+    confidence = [float(els[k].get("confidence", 0.0) or 0.0) for k in range(len(els))]
+    est = ViewEstimate(
+        planes=planes,
+        measured=np.array(measured),
+        confidence=np.array(confidence),
+        method=f"{rec['method']}+fusion",
+        info=dict(rec.get("method_info") or {}),
+    )
+    new = record_from_estimate(
+        rec["pano_id"],
+        T,
+        (view["H"], view["W"]),
+        est,
+        view["layout"],
+        source_ids=list(rec.get("source_ids", [])),
+        layout_source=rec.get("layout_source"),
+    )
+    new["fusion"] = {"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags}
+    return new, est, fused_count
 
-    # --- rooms of the scene ------------------------------------------------------------------------
+
+def _scene_rooms(
+    views: Sequence[Mapping[str, Any]],
+    elements: Sequence[_Element],
+    clusters: Sequence[_Cluster],
+    room_of: Sequence[int],
+    out_records: Sequence[Mapping[str, Any]],
+    ids: Sequence[str],
+    room_vote: float,
+) -> list[dict[str, Any]]:
+    """Stage 5: per room its floor / ceiling height, floor polygon (union or vote) and walls."""
     from shapely.geometry.polygon import orient
 
     rooms = []
     for r in range(max(room_of) + 1):
         members = [v for v in range(len(views)) if room_of[v] == r]
-        polys = [_polygon(out_records[v]["floor_polygon"]) for v in members]
+        polys = [as_polygon(out_records[v]["floor_polygon"]) for v in members]
         weights = [sum(e.weight for e in elements if e.view == v) for v in members]
-        union = _largest(_voted_polygon(polys, weights, room_vote))
+        union = largest_part(voted_polygon(polys, weights, room_vote))
         if union.is_empty:
             raise ValueError("fusion: the room's union of floor polygons is empty")
         union = orient(union.simplify(0.01, preserve_topology=True), sign=1.0)
@@ -446,6 +456,21 @@ def fuse_records(
                 "walls": walls,
             }
         )
+    return rooms
+
+
+def _render_ranges(
+    views: Sequence[Mapping[str, Any]],
+    rooms: Sequence[Mapping[str, Any]],
+    room_of: Sequence[int],
+    out_records: Sequence[dict[str, Any]],
+    estimates: Sequence[Any],
+    mode: str,
+) -> list[np.ndarray]:
+    """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room."""
+    from layoutmvs.layout.room_layout import room_layout_range
+    from layoutmvs.methods.records import estimate_layout_range
+
     ranges: list[np.ndarray] = []
     for v, new in enumerate(out_records):
         view = views[v]
@@ -465,29 +490,7 @@ def fuse_records(
                 new["camera_height"] = float(view["T"][2, 3]) - room["floor_z"]
                 continue
         ranges.append(estimate_layout_range(estimates[v], view["layout"]).numpy())
-    scene = {
-        "version": 1,
-        "units": "m",
-        "frame": "world",
-        "rooms": rooms,
-        "settings": {
-            "tol": tol,
-            "angle_tol": angle_tol,
-            "min_overlap": min_overlap,
-            "room_overlap": room_overlap,
-            "inferred_weight": inferred_weight,
-            "mode": mode,
-            "room_vote": room_vote,
-        },
-        "stats": {
-            "views": len(views),
-            "rooms": len(rooms),
-            "elements": len(elements),
-            "clusters": len(clusters),
-            "fused_elements": fused_count,
-        },
-    }
-    return FusionResult(out_records, ranges, scene)
+    return ranges
 
 
 def fuse_reconstruction(

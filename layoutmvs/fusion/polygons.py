@@ -1,0 +1,73 @@
+"""Polygon and graph helpers of fusion: floor polygons on a fine grid, their union or vote, rooms as components."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["components", "as_polygon", "largest_part", "voted_polygon"]
+
+
+def components(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
+    """Connected-component label of each of ``n`` nodes (labels in order of each component's first node)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows = [a for a, _ in pairs]
+    cols = [b for _, b in pairs]
+    graph = coo_matrix((np.ones(len(pairs)), (rows, cols)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return [int(x) for x in labels]
+
+
+def as_polygon(xy: Any) -> Any:
+    """A valid shapely polygon of ``xy``, snapped to a 1 micrometre grid (GEOS overlays of nearly
+    coincident edges, which fused views produce, are robust on a fixed grid)."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    poly = shapely.set_precision(Polygon(np.asarray(xy, dtype=np.float64)), 1e-6)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    return largest_part(poly)
+
+
+def largest_part(geom: Any) -> Any:
+    """``geom`` if it is a polygon, else its largest polygon part (an empty polygon when it has none)."""
+    from shapely.geometry import Polygon
+
+    if geom.geom_type == "Polygon":
+        return geom
+    parts = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+    return max(parts, key=lambda g: g.area) if parts else Polygon()
+
+
+def voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -> Any:
+    """The region inside more than ``vote`` of ``polys`` (by count): faces of their arrangement, voted.
+
+    ``vote = 0`` is the union. The faces come from polygonising the noded boundaries, so the result is
+    exact (no raster).
+    """
+    import shapely
+    from shapely.errors import GEOSException
+    from shapely.ops import polygonize
+
+    good = [p for p in polys if p.area > 0]
+    if not good:
+        raise ValueError("fusion: every view of the room has an empty floor polygon")
+    heaviest = good[int(np.argmax([w for p, w in zip(polys, weights, strict=True) if p.area > 0]))]
+    try:
+        if vote <= 0 or len(good) <= 1:
+            return shapely.union_all(good, grid_size=1e-6)
+        need = math.floor(vote * len(good)) + 1
+        lines = shapely.union_all([p.exterior for p in good], grid_size=1e-6)
+        faces = [f for f in polygonize(lines) if f.area > 1e-9]
+        keep = [f for f in faces if sum(p.contains(f.representative_point()) for p in good) >= need]
+        if not keep:  # no point is inside enough polygons: fall back to the heaviest view's own
+            return heaviest
+        return shapely.union_all(keep, grid_size=1e-6)
+    except GEOSException:  # a degenerate overlay even on the grid: the heaviest view's polygon
+        return heaviest
