@@ -456,29 +456,8 @@ def photometric_element_distances(
     index = element_index.long()
     valid_e = element_valid.bool()
 
-    # pixel weights: user weight x texture x patch purity x belongs to a valid element
-    gray = ref.mean(1, keepdim=True)
-    _, var = _patch_stats(gray, window)
-    std = var.sqrt()[:, 0]
-    t = float(c.texture_threshold)
-    texture = ((std - t) / t).clamp(0.0, 1.0) if t > 0 else torch.ones_like(std)
-    pure = _patch_pure(index, window)
-    in_elem = (index >= 0) & valid_e.gather(1, index.clamp_min(0).reshape(B, -1)).reshape(B, h, w)
-    weight = texture * (pure & in_elem).to(dtype)
-    if pixel_weight is not None:
-        weight = weight * pixel_weight.to(dtype).clamp(0.0, 1.0)
-
-    # coarse pass: per-element hypotheses from the layout's shape, or hypotheses shared by all elements
-    if c.scale_range is not None:
-        s_lo, s_hi = c.scale_range
-        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(c.num_hypotheses), device=device, dtype=dtype)
-        unit_ok = torch.where(valid_e & (unit_distances > 0), unit_distances.to(dtype), torch.ones_like(hyps[:1]))
-        coarse_h = unit_ok[..., None] * hyps  # (B, E, D)
-        inverse = False
-    else:
-        hyps = depth_hypotheses(c.d_min, c.d_max, int(c.num_hypotheses), c.spacing, device=device, dtype=dtype)
-        coarse_h = hyps.expand(B, E, -1)
-        inverse = c.spacing == "inverse"
+    weight = _pixel_weights(ref, index, valid_e, pixel_weight, c)
+    hyps, coarse_h, inverse = _coarse_hypotheses(unit_distances, valid_e, c, B, E, device, dtype)
     D = hyps.shape[0]
     if c.coarse_blur > 0:
         cref = gaussian_blur(ref, c.coarse_blur)
@@ -490,29 +469,10 @@ def photometric_element_distances(
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
     mass = den.mean(-1)
     _, frac = _subbin(curve)
-    coarse = _index_value(coarse_h, frac, inverse)
-    distance = coarse
-
-    # fine pass: per-element hypotheses around the coarse minimum
-    R = int(c.refine_hypotheses)
-    if R >= 2:
-        lo_d = _index_value(coarse_h, frac - 1.5, inverse)
-        hi_d = _index_value(coarse_h, frac + 1.5, inverse)
-        s = torch.linspace(0.0, 1.0, R, device=device, dtype=dtype)
-        fine_h = lo_d[..., None] + (hi_d - lo_d)[..., None] * s
-        fine_h = torch.where(valid_e[..., None], fine_h, torch.ones_like(fine_h))
-        fnum, fden = _element_curves(ref, src, T, normals, index, fine_h, weight, window, chunk, ncc_eps, truncation)
-        fcurve = torch.where(fden > 0, fnum / fden.clamp_min(eps), torch.ones_like(fnum))
-        _, ffrac = _subbin(fcurve)
-        fine = _index_value(fine_h, ffrac, False)
-        distance = torch.where(fden.sum(-1) > 0, fine, coarse)
-
-    amin, contrast, unique, gap = _curve_quality(curve, float(c.uniqueness_margin), eps)
-    inside = (amin > 0) & (amin < D - 1)  # a minimum on the range's edge may lie beyond it
-    measured = valid_e & (mass >= float(c.min_pixels)) & (contrast >= float(c.min_contrast)) & unique & inside
-    mc = max(float(c.min_contrast), eps)
-    confidence = (contrast / (contrast + mc)) * (mass / (mass + float(max(c.min_pixels, 1)))) * gap
-    confidence = torch.where(measured, confidence.clamp(0.0, 1.0), torch.zeros_like(confidence))
+    distance = _index_value(coarse_h, frac, inverse)
+    if int(c.refine_hypotheses) >= 2:
+        distance = _fine_pass(ref, src, T, normals, index, weight, coarse_h, frac, inverse, valid_e, distance, c)
+    measured, confidence, contrast = _measured_elements(curve, mass, valid_e, c)
     unit = unit_distances.to(dtype)
     if c.consistency_tol is not None:
         measured = measured & consistent_elements(distance, measured, confidence, unit, float(c.consistency_tol))
@@ -529,3 +489,88 @@ def photometric_element_distances(
         "weight": mass,
         "contrast": contrast,
     }
+
+
+def _pixel_weights(
+    ref: torch.Tensor,
+    index: torch.Tensor,
+    valid_e: torch.Tensor,
+    pixel_weight: torch.Tensor | None,
+    c: PhotometricConfig,
+) -> torch.Tensor:
+    """Per-pixel weights ``(B, h, w)``: user weight x texture x patch purity x belongs to a valid element."""
+    B, _, h, w = ref.shape
+    gray = ref.mean(1, keepdim=True)
+    _, var = _patch_stats(gray, int(c.window))
+    std = var.sqrt()[:, 0]
+    t = float(c.texture_threshold)
+    texture = ((std - t) / t).clamp(0.0, 1.0) if t > 0 else torch.ones_like(std)
+    pure = _patch_pure(index, int(c.window))
+    in_elem = (index >= 0) & valid_e.gather(1, index.clamp_min(0).reshape(B, -1)).reshape(B, h, w)
+    weight = texture * (pure & in_elem).to(ref.dtype)
+    if pixel_weight is not None:
+        weight = weight * pixel_weight.to(ref.dtype).clamp(0.0, 1.0)
+    return weight
+
+
+def _coarse_hypotheses(
+    unit_distances: torch.Tensor,
+    valid_e: torch.Tensor,
+    c: PhotometricConfig,
+    B: int,
+    E: int,
+    device: torch.device,
+    dtype: torch.dtype,
+) -> tuple[torch.Tensor, torch.Tensor, bool]:
+    """``(hypotheses (D,), per-element hypotheses (B, E, D), inverse spacing)`` of the coarse pass:
+    per element from the layout's shape (``scale_range``), or shared by all elements."""
+    if c.scale_range is not None:
+        s_lo, s_hi = c.scale_range
+        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(c.num_hypotheses), device=device, dtype=dtype)
+        unit_ok = torch.where(valid_e & (unit_distances > 0), unit_distances.to(dtype), torch.ones_like(hyps[:1]))
+        return hyps, unit_ok[..., None] * hyps, False
+    hyps = depth_hypotheses(c.d_min, c.d_max, int(c.num_hypotheses), c.spacing, device=device, dtype=dtype)
+    return hyps, hyps.expand(B, E, -1), c.spacing == "inverse"
+
+
+def _fine_pass(
+    ref: torch.Tensor,
+    src: torch.Tensor,
+    T: torch.Tensor,
+    normals: torch.Tensor,
+    index: torch.Tensor,
+    weight: torch.Tensor,
+    coarse_h: torch.Tensor,
+    frac: torch.Tensor,
+    inverse: bool,
+    valid_e: torch.Tensor,
+    coarse: torch.Tensor,
+    c: PhotometricConfig,
+) -> torch.Tensor:
+    """Distances ``(B, E)`` refined on the sharp images, ``refine_hypotheses`` around the coarse minimum."""
+    R = int(c.refine_hypotheses)
+    lo_d = _index_value(coarse_h, frac - 1.5, inverse)
+    hi_d = _index_value(coarse_h, frac + 1.5, inverse)
+    s = torch.linspace(0.0, 1.0, R, device=ref.device, dtype=ref.dtype)
+    fine_h = lo_d[..., None] + (hi_d - lo_d)[..., None] * s
+    fine_h = torch.where(valid_e[..., None], fine_h, torch.ones_like(fine_h))
+    args = (int(c.window), int(c.chunk_size), c.ncc_eps, c.truncation)
+    fnum, fden = _element_curves(ref, src, T, normals, index, fine_h, weight, *args)
+    fcurve = torch.where(fden > 0, fnum / fden.clamp_min(c.eps), torch.ones_like(fnum))
+    _, ffrac = _subbin(fcurve)
+    fine = _index_value(fine_h, ffrac, False)
+    return torch.where(fden.sum(-1) > 0, fine, coarse)
+
+
+def _measured_elements(
+    curve: torch.Tensor, mass: torch.Tensor, valid_e: torch.Tensor, c: PhotometricConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(measured, confidence, contrast)`` per element from its coarse curve (weight, contrast, uniqueness)."""
+    D = curve.shape[-1]
+    amin, contrast, unique, gap = _curve_quality(curve, float(c.uniqueness_margin), c.eps)
+    inside = (amin > 0) & (amin < D - 1)  # a minimum on the range's edge may lie beyond it
+    measured = valid_e & (mass >= float(c.min_pixels)) & (contrast >= float(c.min_contrast)) & unique & inside
+    mc = max(float(c.min_contrast), c.eps)
+    confidence = (contrast / (contrast + mc)) * (mass / (mass + float(max(c.min_pixels, 1)))) * gap
+    confidence = torch.where(measured, confidence.clamp(0.0, 1.0), torch.zeros_like(confidence))
+    return measured, confidence, contrast
