@@ -1,4 +1,4 @@
-"""``layoutmvs demo`` and the method comparison behind the README's table (paper Table 1 / Table 4 style).
+"""``layoutmvs demo`` and the method comparison behind the benchmark tables (paper Table 1 / Table 4 style).
 
 :func:`compare_methods` generates a fixed synthetic test split (seeded scene folders), reconstructs
 every scene with every method (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`), evaluates

@@ -4,7 +4,7 @@ A Lightning checkpoint of ``layoutmvs train`` holds weights and optimiser state,
 Hydra config to rebuild the modules. :func:`export_checkpoint` keeps what inference needs: the
 resolved ``model`` config (without optimiser and scheduler) and the weights, in one ``.safetensors``
 file; :func:`load_checkpoint` rebuilds the system from it alone. The recipes that made the shipped
-files are in the README.
+files are in docs/training.md.
 
 **Format** (``layoutmvs-checkpoint-v2``): a `safetensors <https://github.com/huggingface/safetensors>`_
 file. Its tensors are the system's ``state_dict``; its ``__metadata__`` header (string to string) holds

@@ -31,8 +31,7 @@ class LayoutPredictor:
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
         device: where the network runs.
         tta: test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`: the mirror
-            image and 3 yaw shifts, outputs averaged; 8 passes). On the layout validation split it took
-            the 2D IoU from 0.709 to 0.716 and the SP scale error from 0.095 to 0.091 m.
+            image and 3 yaw shifts, outputs averaged; 8 passes; its measured effect is in docs/training.md).
 
     Calling it with an image ``(3, H, W)`` float in ``[0, 1]`` (or ``(H, W, 3)`` uint8) resizes it to
     the network's height as the training data were (:func:`~layoutmvs.data.resize.resize_image`),

@@ -545,3 +545,30 @@ def test_layout_predictor_with_test_time_augmentation(scene_mem: Scene) -> None:
     layout_to_room(lay1, 1.0)  # a liftable layout
     assert rh0 is not None and rh1 is not None and abs(rh1 - rh0) < 0.5
     assert rh1 != rh0  # the augmented passes changed the estimate
+
+
+def test_third_party_methods_come_from_entry_points(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A package's entry point in the group ``layoutmvs.methods`` registers its method; a broken one is skipped."""
+    import importlib.metadata as md
+    import sys
+    import types
+
+    from layoutmvs.methods import registry
+    from layoutmvs.methods.registry import ENTRY_POINT_GROUP, MethodSpec
+
+    plugin = types.ModuleType("fake_plugin")
+    plugin.SPEC = MethodSpec("plugin-mono", "layoutmvs.methods.mono:make_mono", options=MonoOptions, needs_sources=False)
+    monkeypatch.setitem(sys.modules, "fake_plugin", plugin)
+    eps = [
+        md.EntryPoint("plugin-mono", "fake_plugin:SPEC", ENTRY_POINT_GROUP),
+        md.EntryPoint("broken", "fake_plugin:NOPE", ENTRY_POINT_GROUP),
+    ]
+    monkeypatch.setattr(md, "entry_points", lambda group=None: eps if group == ENTRY_POINT_GROUP else [])
+    monkeypatch.setattr(registry, "_ENTRY_POINTS_LOADED", False)
+    try:
+        with pytest.warns(UserWarning, match="skipping method entry point 'broken'"):
+            names = available_methods()
+        assert "plugin-mono" in names and "broken" not in names
+        assert callable(make_method("plugin-mono", camera_height=2.0))
+    finally:
+        registry._REGISTRY.pop("plugin-mono", None)
