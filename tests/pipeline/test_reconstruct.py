@@ -557,7 +557,9 @@ def test_third_party_methods_come_from_entry_points(monkeypatch: pytest.MonkeyPa
     from layoutmvs.methods.registry import ENTRY_POINT_GROUP, MethodSpec
 
     plugin = types.ModuleType("fake_plugin")
-    plugin.SPEC = MethodSpec("plugin-mono", "layoutmvs.methods.mono:make_mono", options=MonoOptions, needs_sources=False)
+    plugin.SPEC = MethodSpec(
+        "plugin-mono", "layoutmvs.methods.mono:make_mono", options=MonoOptions, needs_sources=False
+    )
     monkeypatch.setitem(sys.modules, "fake_plugin", plugin)
     eps = [
         md.EntryPoint("plugin-mono", "fake_plugin:SPEC", ENTRY_POINT_GROUP),
