@@ -74,6 +74,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="replace a previous reconstruction in OUT_DIR (only one that layoutmvs wrote, holding nothing else)",
     )
     p.add_argument("--strict", action="store_true", help="abort (writing nothing) when any panorama fails")
+    p.add_argument(
+        "--no-floor-consensus",
+        action="store_true",
+        help="measure each view's scale on its own (default: one floor / ceiling height per room across views)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run)
 
@@ -96,6 +101,7 @@ def _run(args: argparse.Namespace) -> int:
         use_semantic=not args.no_semantic,
         layout_tta=args.layout_tta,
         strict=args.strict,
+        floor_consensus=not args.no_floor_consensus,
         options=options,
     )
     import sys

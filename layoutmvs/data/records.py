@@ -179,9 +179,15 @@ def _identity_map(identity: Any, where: str) -> dict[str, tuple[np.ndarray, tupl
     out = {}
     for p in identity["panoramas"]:
         try:
-            out[str(p["id"])] = (np.asarray(p["T_world_cam"], dtype=np.float64), tuple(int(s) for s in p["image_size"]))
-        except (KeyError, TypeError, ValueError):
-            raise ValueError(f"{where}: a malformed 'scene_identity' entry {p!r}") from None
+            T = np.asarray(p["T_world_cam"], dtype=np.float64)
+            size = tuple(int(s) for s in p["image_size"])
+            ok = T.shape == (4, 4) and bool(np.isfinite(T).all()) and len(size) == 2 and min(size) > 0
+            ok = ok and isinstance(p["id"], str)
+        except (KeyError, TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise ValueError(f"{where}: a malformed 'scene_identity' entry (id, 4 x 4 T_world_cam, [H, W] image_size)")
+        out[p["id"]] = (T, size)
     return out
 
 

@@ -166,6 +166,9 @@ class ViewEstimate:
         confidence: ``(E,)`` float64, the method's confidence per element (0 when it has none).
         method: the method's name.
         info: JSON-serialisable extras (numbers, strings, lists, dicts), written as ``"method_info"``.
+        evidence: what the method saw, for the floor consensus across views (not written):
+            ``"curves"``: ``{element: (distances (D,), cost (D,))}`` (lower cost is better) for the
+            ceiling (0) and the floor (1); ``"weight"``: per-element support of those curves.
 
     Torch tensors are accepted and converted to numpy.
     """
@@ -175,6 +178,7 @@ class ViewEstimate:
     confidence: np.ndarray
     method: str
     info: dict[str, Any] = field(default_factory=dict)
+    evidence: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.planes = np.array(to_numpy(self.planes), dtype=np.float64)

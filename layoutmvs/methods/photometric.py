@@ -23,13 +23,18 @@ __all__ = ["PhotometricOptions", "make_photometric"]
 
 @dataclass(frozen=True)
 class PhotometricOptions(PhotometricConfig):
-    """Options of ``photometric``: ``height`` (the working height, even) and every
+    """Options of ``photometric``: ``height`` (the working height, even), ``nadir_mask_deg`` (the cap
+    around the nadir, in degrees, whose pixels are not matched: the tripod or mount of a real capture,
+    which moves with the camera and would vote for "no parallax"; 0 = off) and every
     :class:`~layoutmvs.models.photometric.PhotometricConfig` field."""
 
     height: int = 256
+    nadir_mask_deg: float = 20.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not 0.0 <= float(self.nadir_mask_deg) < 90.0:
+            raise ValueError(f"option nadir_mask_deg: expected degrees in [0, 90), got {self.nadir_mask_deg}")
         if int(self.height) < 2 or int(self.height) % 2:
             raise ValueError(f"option height: expected a positive even number, got {self.height}")
 
@@ -42,6 +47,7 @@ class PhotometricOptions(PhotometricConfig):
 class _Photometric:
     def __init__(self, options: PhotometricOptions) -> None:
         self.height = int(options.height)
+        self.nadir_mask_deg = float(options.nadir_mask_deg)
         self.config = options.config()
 
     def working_height(self, height: int) -> int:
@@ -69,7 +75,7 @@ class _Photometric:
             el["index"],
             el["unit_distances"],
             el["valid"],
-            pixel_weight=view.pixel_weight(h),
+            pixel_weight=self._pixel_weight(view, h),
             config=self.config,
         )
         dist = out["distance"][0, :E].detach().double().cpu()
@@ -88,7 +94,26 @@ class _Photometric:
         conf = torch.where(torch.isfinite(conf), conf, torch.zeros_like(conf))
         planes = np.concatenate([view.layout_planes(1.0)[:, :3], dist.numpy()[:, None]], axis=1)
         info = {"scale": scale if math.isfinite(scale) else None, "working_height": h}
-        return ViewEstimate(planes, measured.numpy(), conf.numpy(), "photometric", info)
+        est = ViewEstimate(planes, measured.numpy(), conf.numpy(), "photometric", info)
+        # the ceiling's and the floor's cost curves, for the floor consensus across views (not written)
+        hyps, cost = out["element_hypotheses"][0, :2].double().cpu(), out["cost"][0, :2].double().cpu()
+        est.evidence = {
+            "curves": {k: (hyps[k].numpy(), cost[k].numpy()) for k in (0, 1)},
+            "weight": out["weight"][0, :2].double().cpu().numpy(),
+        }
+        return est
+
+    def _pixel_weight(self, view: ViewInput, h: int):  # noqa: ANN202
+        """The user-semantic weights times the nadir mask (``(1, h, 2h)``, ``None`` when neither applies)."""
+        import torch
+
+        weight = view.pixel_weight(h)
+        if self.nadir_mask_deg <= 0:
+            return weight
+        v = torch.arange(h, dtype=torch.float32) + 0.5
+        phi = math.pi * (0.5 - v / h)  # latitude of each row (docs/design.md)
+        keep = (phi > -math.pi / 2 + math.radians(self.nadir_mask_deg)).float()[:, None].expand(h, 2 * h)
+        return keep[None] if weight is None else weight * keep[None]
 
 
 def make_photometric(options: PhotometricOptions, ckpt: object = None) -> _Photometric:

@@ -28,6 +28,7 @@ in its ``"timings"``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -274,8 +275,8 @@ def _view_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
-def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, Any], torch.Tensor, list[str]]:
-    """Stage 2: ``(record, layout range (H, W) m, warnings)`` of panorama ``index``.
+def estimate_view(plan: ReconstructionPlan, index: int) -> tuple[ViewEstimate, tuple[str, ...], list[str]]:
+    """Stage 2: ``(estimate, source ids used, warnings)`` of panorama ``index`` (the method's planes).
 
     Raises:
         ViewFailed: the method cannot reconstruct this panorama (the message names it and says why).
@@ -327,13 +328,76 @@ def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, An
             raise TypeError(f"method {plan.method!r} returned {type(estimate).__name__}, not a ViewEstimate")
         if near:
             estimate.info["dropped_sources"] = near
+    return estimate, view.source_ids, warnings
+
+
+def record_view(
+    plan: ReconstructionPlan, index: int, estimate: ViewEstimate, source_ids: tuple[str, ...]
+) -> tuple[dict[str, Any], torch.Tensor]:
+    """Stage 3: ``(record, layout range (H, W) m)`` of panorama ``index`` from its (final) estimate.
+
+    Raises:
+        ViewFailed: the planes do not make a room around the camera (the message says why).
+    """
+    v = plan.views[index]
     try:
         record = record_from_estimate(
-            v.id, T_ref, v.size, estimate, v.layout, source_ids=view.source_ids, layout_source=v.layout_source
+            v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids=source_ids, layout_source=v.layout_source
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
-    return record, estimate_layout_range(estimate, v.layout), warnings
+    return record, estimate_layout_range(estimate, v.layout)
+
+
+def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, Any], torch.Tensor, list[str]]:
+    """:func:`estimate_view` then :func:`record_view`, without the floor consensus."""
+    estimate, source_ids, warnings = estimate_view(plan, index)
+    record, rng = record_view(plan, index, estimate, source_ids)
+    return record, rng, warnings
+
+
+def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], tol: float) -> list[dict[str, Any]]:
+    """The floor consensus over the estimated views (:mod:`layoutmvs.pipeline.consensus`), applied in place."""
+    from layoutmvs.layout.lift import layout_element_planes
+
+    from .consensus import ConsensusView, apply_consensus, floor_consensus
+
+    idx = sorted(estimates)
+    cviews = []
+    for i in idx:
+        v, est = plan.views[i], estimates[i]
+        pano = plan.scene.panoramas[i]
+        cviews.append(
+            ConsensusView(
+                id=v.id,
+                room=pano.room,
+                cam_z=float(v.T_world_cam[2, 3]),
+                planes=est.planes,
+                measured=est.measured,
+                confidence=est.confidence,
+                unit=layout_element_planes(v.layout, 1.0)[:, 3],
+                curves=dict(est.evidence.get("curves", {})),
+                weight=est.evidence.get("weight"),
+            )
+        )
+    groups = floor_consensus(cviews, tol=tol)
+    by_id = {c.id: (i, c) for i, c in zip(idx, cviews, strict=True)}
+    for g in groups:
+        for pid in g["views"]:
+            i, c = by_id[pid]
+            changed = apply_consensus(c, g["floor_z"], g["ceiling_z"], tol=tol)
+            est = estimates[i]
+            if changed is None:
+                continue
+            planes, measured, conf, info = changed
+            estimates[i] = dataclasses.replace(
+                est,
+                planes=planes,
+                measured=measured,
+                confidence=conf,
+                info={**est.info, "floor_consensus": {"applied": True, **info}},
+            )
+    return groups
 
 
 def _jsonable_options(options: Mapping[str, Any]) -> dict[str, Any]:
@@ -362,6 +426,8 @@ def reconstruct_scene(
     layout_tta: bool = False,
     strict: bool = False,
     options: Mapping[str, Any] | None = None,
+    floor_consensus: bool = True,
+    consensus_tol: float = 0.05,
     **method_options: Any,
 ) -> dict[str, Any]:
     """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
@@ -383,6 +449,10 @@ def reconstruct_scene(
         layout_tta: test-time augmentation of the layout network.
         strict: the first panorama that fails aborts the run (nothing is written); by default it is
             recorded as failed and the others are written.
+        floor_consensus: estimate one floor (and ceiling) height per room across views and measure every
+            view at that scale (:mod:`layoutmvs.pipeline.consensus`); ``False``: each view on its own.
+        consensus_tol: relative tolerance of the consensus (outlier views, elements that keep their own
+            distance).
         options: the method's options as a mapping (what ``-o KEY=VALUE`` gives; any key, also one
             named like a parameter here, goes to the method, which rejects what it does not take).
         method_options: more of the method's options as keywords (e.g. ``height``, ``num_hypotheses``).
@@ -418,21 +488,40 @@ def reconstruct_scene(
     per_pano: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
     warnings: list[str] = []
+    estimates: dict[int, ViewEstimate] = {}
+    sources_used: dict[int, tuple[str, ...]] = {}
+    seconds: dict[int, float] = {}
     with torch.random.fork_rng(devices=[]), staged_output(plan.out, "reconstruction", overwrite, plan.inputs) as tmp:
         (tmp / "views").mkdir()
+
+        def fail(i: int, e: Exception) -> None:
+            pid = plan.views[i].id
+            failed.append({"id": pid, "error": str(e)})
+            write_json(tmp / "views" / f"{pid}.json", {"pano_id": pid, "status": "failed", "error": str(e)})
+
         bar = tqdm(range(len(plan.views)), desc=f"reconstruct ({method})", unit="pano", disable=not progress)
         for i in bar:
             t0 = time.perf_counter()
-            pid = plan.views[i].id
             try:
-                record, rng, warn = reconstruct_view(plan, i)
+                estimates[i], sources_used[i], warn = estimate_view(plan, i)
             except ViewFailed as e:
                 if strict:
                     raise
-                failed.append({"id": pid, "error": str(e)})
-                write_json(tmp / "views" / f"{pid}.json", {"pano_id": pid, "status": "failed", "error": str(e)})
+                fail(i, e)
                 continue
             warnings += warn
+            seconds[i] = time.perf_counter() - t0
+        bar.close()
+        groups = _consensus(plan, estimates, consensus_tol) if floor_consensus and estimates else []
+        for i in sorted(estimates):
+            pid = plan.views[i].id
+            try:
+                record, rng = record_view(plan, i, estimates[i], sources_used[i])
+            except ViewFailed as e:
+                if strict:
+                    raise
+                fail(i, e)
+                continue
             write_view(tmp, record, rng)
             per_pano.append(
                 {
@@ -442,10 +531,10 @@ def reconstruct_scene(
                     "ceiling_z": record["ceiling_z"],
                     "source_ids": record["source_ids"],
                     "layout_source": record.get("layout_source"),
-                    "seconds": round(time.perf_counter() - t0, 4),
+                    "seconds": round(seconds[i], 4),
                 }
             )
-        bar.close()
+        failed.sort(key=lambda f: [v.id for v in plan.views].index(f["id"]))
         run_s = sum(p["seconds"] for p in per_pano)
         summary = {
             "method": method,
@@ -463,6 +552,7 @@ def reconstruct_scene(
             "panoramas": per_pano,
             "failed": failed,
             "warnings": warnings,
+            "floor_consensus": groups if floor_consensus else None,
             "timings": {
                 "total_s": round(time.perf_counter() - t_start, 4),
                 "setup_s": round(plan.setup_s, 4),
