@@ -35,6 +35,7 @@ EXIT_SIGINT, EXIT_PIPE, EXIT_SIGTERM = 130, 141, 143
 _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.bench",
     "layoutmvs.cli.generate",
+    "layoutmvs.cli.importer",
     "layoutmvs.cli.train",
     "layoutmvs.cli.evaluate_layout",
     "layoutmvs.cli.reconstruct",

@@ -138,8 +138,8 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
     by_id = {p.id: p for p in scene.panoramas}
     out: dict[str, Layout2D] = {}
     for path in sorted(layouts_dir.iterdir()):
-        if path.suffix.lower() != ".json" or not path.is_file():
-            continue
+        if path.suffix.lower() != ".json" or not path.is_file() or path.name.startswith("."):
+            continue  # hidden files: the manifest of a folder `layoutmvs import layouts` wrote
         pid = path.stem
         if pid not in by_id:
             raise ValueError(

@@ -1,0 +1,493 @@
+r"""Importers: real datasets, one's own captures and other tools' 2D layouts into this project's folders.
+
+Everything here writes through :func:`~layoutmvs.data.outdir.staged_output` (scene folders through
+:func:`~layoutmvs.data.folder.write_scene`, manifest kind ``"scene"``; layout folders with kind
+``"layouts"``), so an output is either absent or complete, ``overwrite`` replaces only a folder of the
+same kind that layoutmvs wrote, and an output never equals, contains or lies inside an input.
+
+**ZInD** (:func:`import_zind`): a tour folder holding ``zind_data.json`` and ``panos/`` (the JSON's
+``image_path`` values are relative to the tour folder). Annotations come from
+:func:`~layoutmvs.data.zind.read_zind`; the images (JPEG) are decoded here and each panorama's
+``layout/<id>.json`` is recomputed at its image's size. One scene folder per complete room
+(``<floor>_<complete room>``) or per floor (``<floor>``).
+
+**Pose files** (:func:`read_pose_file`, :func:`import_poses`), for one's own captures. JSON::
+
+    {"units": "m",
+     "panoramas": [
+       {"image": "a.jpg", "id": "a", "x": 0.0, "y": 0.0, "z": 1.5, "yaw_deg": 0.0, "room": "r0"},
+       {"image": "b.jpg", "T_world_cam": [[1, 0, 0, 3.5], [0, 1, 0, 0], [0, 0, 1, 1.5], [0, 0, 0, 1]]}
+     ]}
+
+or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]`` (any column order, one panorama a row).
+A pose is either a full ``T_world_cam`` (4x4, camera to world, docs/design.md frames: camera +x = the
+image's centre column, +y left, +z up; world +z up) or a levelled tripod ``x, y, z, yaw_deg``: the
+rotation is ``yaw_deg`` degrees about +z (counter-clockwise seen from above), then the translation
+``(x, y, z)``. ``image`` is relative to the panoramas folder; ``id`` defaults to the image's file stem
+with every run of characters outside ``[A-Za-z0-9_.-]`` replaced by ``_``; ``room`` is an optional
+group label, kept in ``metadata.pano_rooms`` (a capture has no room geometry, so the scene has no
+rooms). ``units`` (``m``, ``cm``, ``mm``, ``ft`` or ``camera-heights``; default ``m``; a command-line
+``--units`` wins) multiplies the translations into metres; ``camera-heights`` keeps the numbers and
+records ``metadata.units_note``. Errors name the file, the entry (``panoramas[i]``) or row (``row n``,
+the header being row 1) and the field. Images must be 2:1 equirectangular panoramas.
+
+**2D layouts** (:func:`import_layouts`), written as ``OUT/<id>.json`` HorizonNet inference JSON
+(what ``layoutmvs reconstruct --layouts OUT`` reads):
+
+* ``horizonnet``: ``<id>.json`` inference JSON or ``<id>.txt`` ``label_cor`` (pixels of a
+  ``height`` x ``2 height`` image);
+* ``panoannotator``: PanoAnnotator's JSON (also what LGT-Net's ``xyz2json`` writes):
+  ``cameraHeight``, ``layoutHeight`` (floor to ceiling) and ``layoutPoints.points[*]`` with
+  ``coords`` (normalised ``[u, v]`` on the horizon, ``v = 0.5``) and ``xyz`` (metres; ``xyz[1]`` is
+  the vertical axis and is ignored). Checked against LGT-Net's demo (every ``coords`` u is reproduced
+  to 1e-9 by ``u = atan2(x, -z) / (2 pi) + 1/2``): PanoAnnotator's horizontal axes are
+  ``x_cam = -z``, ``y_cam = -x`` in docs/design.md's camera frame. Each corner's floor row follows
+  from the horizontal distance ``r = hypot(x, z)`` and the floor ``cameraHeight`` below the camera,
+  its ceiling row from ``layoutHeight - cameraHeight`` above it;
+* ``lgtnet``: LGT-Net's output: PanoAnnotator JSON (above) or HorizonNet-style ``{"uv": ...}``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..layout.layout2d import Layout2D
+from .folder import write_scene
+from .images import read_rgb_panorama
+from .layout_io import layout_from_corner_pairs, read_horizonnet_json, read_label_cor, write_horizonnet_json
+from .outdir import check_output, staged_output
+from .scene import Panorama, Scene
+
+__all__ = [
+    "UNITS",
+    "PoseEntry",
+    "sanitise_id",
+    "import_zind",
+    "import_s2d3d",
+    "read_pose_file",
+    "import_poses",
+    "panoannotator_layout",
+    "import_layouts",
+    "LAYOUT_FORMATS",
+]
+
+#: Length units of pose files -> metres per unit (``camera-heights`` is kept as is).
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "ft": 0.3048, "camera-heights": 1.0}
+LAYOUT_FORMATS = ("horizonnet", "lgtnet", "panoannotator")
+_ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
+
+
+def sanitise_id(stem: str) -> str:
+    """A panorama id from a file stem: runs outside ``[A-Za-z0-9_.-]`` become ``_`` (never ``.``/``..``/empty)."""
+    pid = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem)
+    return pid if pid not in ("", ".", "..") else "pano"
+
+
+# --------------------------------------------------------------------------------------------
+# ZInD and 2D-3D-S
+# --------------------------------------------------------------------------------------------
+
+
+def import_zind(
+    tour_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    layout: str = "visible",
+    group: str = "room",
+    overwrite: bool = False,
+    skip_missing: bool = False,
+) -> tuple[list[Path], list[str]]:
+    """Write a ZInD tour as scene folders ``out/<floor>_<complete room>`` (or ``out/<floor>``).
+
+    Args:
+        tour_dir: the tour folder (``zind_data.json``, ``panos/``).
+        out: the parent folder of the scene folders.
+        layout, group: as in :func:`~layoutmvs.data.zind.read_zind`.
+        overwrite: replace scene folders that layoutmvs wrote (every one is checked before any is written).
+        skip_missing: leave out panoramas whose image is missing (a warning line each) instead of refusing.
+
+    Returns:
+        ``(paths, warnings)``: the scene folders written and one-line warnings.
+
+    Raises:
+        FileNotFoundError: no ``zind_data.json``, or a missing image (the first one) without ``skip_missing``.
+        ValueError: malformed annotations or images; FileExistsError: a target folder is in the way.
+    """
+    from .zind import polygon_layout2d, read_zind
+
+    tour_dir, out = Path(tour_dir), Path(out)
+    ann = tour_dir / "zind_data.json"
+    if not ann.is_file():
+        raise FileNotFoundError(f"{tour_dir}: no zind_data.json (expected a ZInD tour folder)")
+    check_output(out, "scene", overwrite, inputs=[tour_dir])  # only the input relations matter here
+    notes: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scenes = read_zind(ann, images_root=tour_dir, layout=layout, group=group, load_images=False)  # type: ignore[arg-type]
+    notes.extend(" ".join(str(w.message).split()) for w in caught)
+
+    kept: list[tuple[Scene, Path]] = []
+    for scene in scenes:
+        panos = []
+        for p in scene.panoramas:
+            assert p.image_path is not None
+            if p.image_path.is_file():
+                panos.append(p)
+            elif skip_missing:
+                notes.append(f"skipped panorama {p.id!r} of {scene.name}: image not found: {p.image_path}")
+            else:
+                raise FileNotFoundError(
+                    f"ZInD panorama image not found: {p.image_path} (pass --skip-missing to leave it out)"
+                )
+        if not panos:
+            notes.append(f"skipped scene {scene.name}: none of its panorama images exists")
+            continue
+        scene.panoramas = panos
+        kept.append((scene, out / sanitise_id(scene.name.split("/", 1)[-1].replace("/", "_"))))
+    if not kept:
+        raise ValueError(f"{ann}: no panorama to import")
+    for _scene, target in kept:  # every target before writing any
+        check_output(target, "scene", overwrite, inputs=[tour_dir], what="scene folder")
+    paths = []
+    for scene, target in kept:
+        for p in scene.panoramas:
+            assert p.image_path is not None
+            p.image = read_rgb_panorama(p.image_path, "ZInD panorama image")
+            h = p.image.shape[0]
+            p.extras["layout"] = polygon_layout2d(
+                p.extras["layout_polygon_world"], p.T_world_cam, 0.0, p.extras["ceiling_height"], h
+            )
+        scene.metadata["tour_dir"] = str(tour_dir)
+        paths.append(write_scene(scene, target, overwrite=overwrite))
+        for p in scene.panoramas:
+            p.image = None  # one scene's images in memory at a time
+    return paths, notes
+
+
+def import_s2d3d(area_dir: str | os.PathLike[str], out: str | os.PathLike[str], overwrite: bool = False) -> Path:
+    """Write one 2D-3D-S area (:func:`~layoutmvs.data.s2d3d.read_s2d3d_area`) as the scene folder ``out``."""
+    from .s2d3d import read_s2d3d_area
+
+    check_output(out, "scene", overwrite, inputs=[area_dir], what="--out")
+    scene = read_s2d3d_area(area_dir)
+    return write_scene(scene, out, overwrite=overwrite)
+
+
+# --------------------------------------------------------------------------------------------
+# pose files
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class PoseEntry:
+    """One panorama of a pose file: its image (relative to the panoramas folder), id, pose (in the file's
+    units), optional room label and where it was written (``panoramas[i]`` or ``row n``)."""
+
+    image: str
+    id: str
+    T_world_cam: np.ndarray
+    room: str | None
+    where: str
+
+
+def _num(value: Any, where: str) -> float:
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            raise ValueError(f"{where}: expected a number, got {value!r}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
+        raise ValueError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _yaw_pose(x: float, y: float, z: float, yaw_deg: float) -> np.ndarray:
+    a = math.radians(yaw_deg)
+    T = np.eye(4)
+    T[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def _matrix_pose(value: Any, where: str) -> np.ndarray:
+    try:
+        T = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: expected a 4x4 matrix of numbers") from None
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"{where}: expected a finite 4x4 matrix, got shape {T.shape}")
+    R = T[:3, :3]
+    if (
+        np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-6
+        or np.abs(R.T @ R - np.eye(3)).max() > 1e-4
+        or abs(np.linalg.det(R) - 1) > 1e-4
+    ):
+        raise ValueError(f"{where}: not an SE(3) pose (rotation must be orthonormal with det 1, last row 0 0 0 1)")
+    return T
+
+
+def _entry(raw: Mapping[str, Any], where: str, csv_row: bool) -> PoseEntry:
+    def field(key: str) -> str:
+        return f"{where}: {key}" if csv_row else f"{where}.{key}"
+
+    image = raw.get("image")
+    if not isinstance(image, str) or not image.strip():
+        raise ValueError(f"{field('image')}: expected a non-empty file name, got {image!r}")
+    pid = raw.get("id")
+    if pid is None or pid == "":
+        pid = sanitise_id(Path(image).stem)
+    elif not isinstance(pid, str) or not _ID_RE.fullmatch(pid) or pid in (".", ".."):
+        raise ValueError(f"{field('id')}: {pid!r} must match [A-Za-z0-9_.-]+ (it names files)")
+    room = raw.get("room")
+    if room == "":
+        room = None
+    if room is not None and not isinstance(room, str):
+        raise ValueError(f"{field('room')}: expected a string, got {room!r}")
+    if not csv_row and "T_world_cam" in raw:
+        T = _matrix_pose(raw["T_world_cam"], field("T_world_cam"))
+    else:
+        vals = []
+        for key in ("x", "y", "z", "yaw_deg"):
+            if key not in raw or raw[key] is None:
+                raise ValueError(f"{field(key)}: missing (give x, y, z, yaw_deg or T_world_cam)")
+            vals.append(_num(raw[key], field(key)))
+        T = _yaw_pose(*vals)
+    return PoseEntry(image=image.strip(), id=pid, T_world_cam=T, room=room, where=where)
+
+
+def read_pose_file(path: str | os.PathLike[str]) -> tuple[list[PoseEntry], str | None]:
+    """Read a pose file (JSON or CSV, see the module docstring).
+
+    Returns:
+        ``(entries, units)``: poses in the file's units and the file's ``units`` (``None`` when absent;
+        CSV files have none).
+
+    Raises:
+        FileNotFoundError: no such file. ValueError: naming the file, the entry or row and the field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"pose file not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not a UTF-8 text file ({e})") from None
+    entries: list[PoseEntry] = []
+    units: str | None = None
+    if path.suffix.lower() == ".csv" or not text.lstrip().startswith("{"):
+        reader = csv.DictReader(text.splitlines())
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        missing = [k for k in ("image", "x", "y", "z", "yaw_deg") if k not in header]
+        if missing:
+            raise ValueError(f"{path}: row 1 (header): missing column(s) {', '.join(missing)}")
+        reader.fieldnames = header
+        for row in reader:
+            where = f"{path}: row {reader.line_num}"
+            if None in row:
+                raise ValueError(f"{where}: more fields than the header has")
+            if not any((v or "").strip() for v in row.values()):
+                continue
+            entries.append(_entry({k: (v or "").strip() for k, v in row.items()}, where, csv_row=True))
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not valid JSON ({e})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("panoramas"), list):
+            raise ValueError(f"{path}: panoramas: expected a list of panorama entries")
+        if "units" in data:
+            units = data["units"]
+            if units not in UNITS:
+                raise ValueError(f"{path}: units: expected one of {', '.join(UNITS)}, got {units!r}")
+        for i, raw in enumerate(data["panoramas"]):
+            where = f"{path}: panoramas[{i}]"
+            if not isinstance(raw, dict):
+                raise ValueError(f"{where}: expected an object")
+            entries.append(_entry(raw, where, csv_row=False))
+    if not entries:
+        raise ValueError(f"{path}: no panoramas")
+    seen: dict[str, PoseEntry] = {}
+    for e in entries:
+        other = seen.get(e.id.lower())
+        if other is not None:
+            raise ValueError(f"{e.where}: id {e.id!r} is already used by {other.where.split(': ', 1)[-1]}")
+        seen[e.id.lower()] = e
+    return entries, units
+
+
+def import_poses(
+    panos_dir: str | os.PathLike[str],
+    poses_file: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    units: str | None = None,
+    name: str | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write one's own captures (panoramas + a pose file) as the scene folder ``out``.
+
+    Args:
+        panos_dir: the folder the pose file's ``image`` names are relative to.
+        poses_file: the pose file (module docstring).
+        out: the scene folder to write.
+        units: overrides the file's ``units`` (default ``m``).
+        name: the scene's name (default: the name of ``panos_dir``).
+        overwrite: replace a scene folder that layoutmvs wrote.
+    """
+    panos_dir, poses_file, out = Path(panos_dir), Path(poses_file), Path(out)
+    if not panos_dir.is_dir():
+        raise FileNotFoundError(f"panoramas folder not found: {panos_dir}")
+    check_output(out, "scene", overwrite, inputs=[panos_dir, poses_file])
+    entries, file_units = read_pose_file(poses_file)
+    unit = units or file_units or "m"
+    if unit not in UNITS:
+        raise ValueError(f"--units: expected one of {', '.join(UNITS)}, got {unit!r}")
+    factor = UNITS[unit]
+    panos = []
+    for e in entries:
+        image_path = panos_dir / e.image
+        if not image_path.is_file():
+            raise FileNotFoundError(f"{e.where}: image: not found: {image_path}")
+        image = read_rgb_panorama(image_path, "panorama image")
+        T = e.T_world_cam.copy()
+        T[:3, 3] *= factor
+        panos.append(Panorama(id=e.id, T_world_cam=T, image=image, image_path=image_path))
+    meta: dict[str, Any] = {"source": "poses", "poses_file": str(poses_file), "units": unit}
+    if unit == "camera-heights":
+        meta["units_note"] = (
+            "lengths are in camera heights (the pose file's numbers, not metres): metric scale is what "
+            "the reconstruction recovers"
+        )
+    rooms = {e.id: e.room for e in entries if e.room is not None}
+    if rooms:
+        meta["pano_rooms"] = rooms
+    scene = Scene(name=name or panos_dir.resolve().name, panoramas=panos, metadata=meta)
+    return write_scene(scene, out, overwrite=overwrite)
+
+
+# --------------------------------------------------------------------------------------------
+# 2D layouts
+# --------------------------------------------------------------------------------------------
+
+
+def panoannotator_layout(data: Mapping[str, Any], height: int = 512, source: str = "PanoAnnotator JSON") -> Layout2D:
+    """The 2D layout ``(height x 2 height)`` of a PanoAnnotator / LGT-Net JSON (module docstring)."""
+
+    def num(obj: Any, key: str, where: str) -> float:
+        if not isinstance(obj, Mapping) or key not in obj:
+            raise ValueError(f"{source}: {where}{key}: missing")
+        return _num(obj[key], f"{source}: {where}{key}")
+
+    cam_h = num(data, "cameraHeight", "")
+    lay_h = num(data, "layoutHeight", "")
+    if cam_h <= 0:
+        raise ValueError(f"{source}: cameraHeight: must be > 0, got {cam_h}")
+    if lay_h <= cam_h:
+        raise ValueError(f"{source}: layoutHeight: must exceed cameraHeight ({cam_h}), got {lay_h}")
+    lp = data.get("layoutPoints")
+    points = lp.get("points") if isinstance(lp, Mapping) else None
+    if not isinstance(points, list) or len(points) < 3:
+        raise ValueError(f"{source}: layoutPoints.points: expected a list of at least 3 corners")
+    width = 2 * height
+    pts = []
+    for i, p in enumerate(points):
+        where = f"layoutPoints.points[{i}]."
+        xyz = p.get("xyz") if isinstance(p, Mapping) else None
+        if not isinstance(xyz, list) or len(xyz) != 3:
+            raise ValueError(f"{source}: {where}xyz: expected [x, y, z]")
+        x, _, z = (_num(c, f"{source}: {where}xyz") for c in xyz)
+        r = math.hypot(x, z)
+        if r < 1e-9:
+            raise ValueError(f"{source}: {where}xyz: a corner at the camera's position")
+        theta = math.atan2(-x, -z)  # docs/design.md longitude: x_cam = -z, y_cam = -x
+        u = (width * (1.0 - theta / math.pi) / 2.0) % width
+        v_ceil = height * (0.5 - math.atan2(lay_h - cam_h, r) / math.pi)
+        v_floor = height * (0.5 + math.atan2(cam_h, r) / math.pi)
+        pts += [[u, v_ceil], [u, v_floor]]
+    layout, _ = layout_from_corner_pairs(np.asarray(pts), height, width, source=source)
+    return layout
+
+
+def _read_one_layout(fmt: str, path: Path, height: int) -> tuple[Layout2D, dict[str, Any]]:
+    width = 2 * height
+    if fmt == "horizonnet" and path.suffix.lower() == ".txt":
+        return read_label_cor(path, height, width), {}
+    if fmt == "horizonnet":
+        return read_horizonnet_json(path, height, width)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable JSON file ({e})") from None
+    if fmt == "lgtnet" and isinstance(data, dict) and "uv" in data:
+        return read_horizonnet_json(data, height, width, source=str(path))
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object")
+    return panoannotator_layout(data, height, source=str(path)), {}
+
+
+def import_layouts(
+    fmt: str,
+    src: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    overwrite: bool = False,
+    pano_id: str | None = None,
+    height: int = 512,
+) -> list[Path]:
+    """Convert other tools' 2D layouts into ``out/<id>.json`` HorizonNet inference JSON.
+
+    Args:
+        fmt: one of :data:`LAYOUT_FORMATS` (module docstring).
+        src: a file or a folder of files (``*.json``; ``horizonnet`` also ``*.txt``).
+        out: the layouts folder to write (manifest kind ``"layouts"``).
+        overwrite: replace a layouts folder that layoutmvs wrote.
+        pano_id: the id of a single file (default: its sanitised stem; not allowed for a folder).
+        height: image height for ``label_cor`` pixels (the output is normalised, so the size only
+            matters for ``label_cor`` input).
+
+    Returns:
+        the files written (their final paths).
+    """
+    if fmt not in LAYOUT_FORMATS:
+        raise ValueError(f"layout format: expected one of {', '.join(LAYOUT_FORMATS)}, got {fmt!r}")
+    if height < 2:
+        raise ValueError(f"--height: must be >= 2, got {height}")
+    src, out = Path(src), Path(out)
+    suffixes = (".json", ".txt") if fmt == "horizonnet" else (".json",)
+    if src.is_dir():
+        if pano_id is not None:
+            raise ValueError(f"--id: only for a single file, but {src} is a folder")
+        files: Sequence[Path] = sorted(
+            p for p in src.iterdir() if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith(".")
+        )
+        if not files:
+            raise ValueError(f"{src}: no layout files ({' or '.join('*' + s for s in suffixes)})")
+    elif src.is_file():
+        files = [src]
+    else:
+        raise FileNotFoundError(f"layout source not found: {src}")
+    if pano_id is not None and (not _ID_RE.fullmatch(pano_id) or pano_id in (".", "..")):
+        raise ValueError(f"--id: {pano_id!r} must match [A-Za-z0-9_.-]+ (it names a file)")
+    check_output(out, "layouts", overwrite, inputs=[src])
+    layouts: dict[str, tuple[Layout2D, dict[str, Any], Path]] = {}
+    for path in files:
+        pid = pano_id or sanitise_id(path.stem)
+        if pid.lower() in layouts:
+            raise ValueError(f"{path}: id {pid!r} is also given by {layouts[pid.lower()][2]}")
+        layout, info = _read_one_layout(fmt, path, height)
+        layouts[pid.lower()] = (layout, info, path)
+    written = []
+    with staged_output(out, "layouts", overwrite, inputs=[src]) as tmp:
+        for layout, info, path in layouts.values():
+            pid = pano_id or sanitise_id(path.stem)
+            write_horizonnet_json(layout, tmp / f"{pid}.json", z0=info.get("z0"), z1=info.get("z1"))
+            written.append(out / f"{pid}.json")
+    return written
