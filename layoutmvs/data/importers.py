@@ -99,6 +99,16 @@ def sanitise_id(stem: str) -> str:
 # --------------------------------------------------------------------------------------------
 
 
+def _check_parent(out: Path, inp: Path) -> None:
+    """The parent folder of several outputs must not equal, contain or lie inside the input."""
+    o, i = out.resolve(), inp.resolve()
+    if o == i or i in o.parents or o in i.parents:
+        rel = "is" if o == i else ("lies inside" if i in o.parents else "contains")
+        raise FileExistsError(f"--out {str(out)!r}: {rel} the input {str(inp)!r}; choose another folder")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {str(out)!r}: exists and is not a folder")
+
+
 def import_zind(
     tour_dir: str | os.PathLike[str],
     out: str | os.PathLike[str],
@@ -129,7 +139,7 @@ def import_zind(
     ann = tour_dir / "zind_data.json"
     if not ann.is_file():
         raise FileNotFoundError(f"{tour_dir}: no zind_data.json (expected a ZInD tour folder)")
-    check_output(out, "scene", overwrite, inputs=[tour_dir])  # only the input relations matter here
+    _check_parent(out, tour_dir)
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
