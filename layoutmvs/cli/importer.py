@@ -44,8 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = isub.add_parser(
         "poses",
         help="own panoramas + a pose file (JSON or CSV) -> one scene folder",
-        description="POSES_FILE: JSON {\"panoramas\": [{\"image\", \"id\"?, \"T_world_cam\" | \"x\", \"y\", \"z\", "
-        "\"yaw_deg\", \"room\"?}], \"units\"?} or CSV with the header image,x,y,z,yaw_deg[,room][,id] "
+        description='POSES_FILE: JSON {"panoramas": [{"image", "id"?, "T_world_cam" | "x", "y", "z", '
+        '"yaw_deg", "room"?}], "units"?} or CSV with the header image,x,y,z,yaw_deg[,room][,id] '
         "(docs/design.md, 'Pose files for layoutmvs import poses').",
     )
     q.add_argument("panos_dir", metavar="PANOS_DIR")
