@@ -295,3 +295,18 @@ def test_labels_malformed(tmp_path: Path) -> None:
         read_s2d3d_labels(path)
     with pytest.raises(FileNotFoundError, match="missing.json"):
         read_s2d3d_labels(tmp_path / "missing.json")
+
+
+def test_import_s2d3d_cli(area: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from layoutmvs.cli.main import main
+    from layoutmvs.data.folder import read_scene
+    from layoutmvs.data.s2d3d import read_s2d3d_area
+
+    out = tmp_path / "scene"
+    assert main(["import", "s2d3d", str(area), "--out", str(out)]) == 0
+    scene, want = read_scene(out), read_s2d3d_area(area)
+    assert [p.id for p in scene.panoramas] == [p.id for p in want.panoramas]
+    for p, q in zip(scene.panoramas, want.panoramas, strict=True):
+        np.testing.assert_allclose(p.T_world_cam, q.T_world_cam, atol=1e-12)
+    assert main(["import", "s2d3d", str(area), "--out", str(area / "inside")]) == 2
+    assert "inside the input" in capsys.readouterr().err
