@@ -102,9 +102,20 @@ def _check_geometry(ns: dict[str, Any], tmp_path: Path) -> None:
     assert abs(ns["best_height"] - ns["true_height"]) <= ns["step"] * (1 + 1e-6)
 
 
+def _check_real(ns: dict[str, Any], tmp_path: Path) -> None:
+    if not ns["AVAILABLE"]:
+        pytest.skip(f"the real fixture {ns['FIXTURE']} is absent")
+    heights = ns["camera_heights"]
+    assert len(heights) == 2 and all(abs(h - 1.0) <= 0.02 for h in heights.values()), heights
+    assert (tmp_path / "real_capture_outputs" / "fused" / "floor_plan.svg").is_file()
+    assert len(ns["overlays"]) == 2 and ns["overlays"][0].shape == (1024, 2048, 3)
+    assert (tmp_path / "real_capture_outputs" / "layouts.png").is_file()
+
+
 CHECKS: dict[str, Callable[[dict[str, Any], Path], None]] = {
     "explore_reconstruction.ipynb": _check_explore,
     "geometry_ops.ipynb": _check_geometry,
+    "real_capture.ipynb": _check_real,
 }
 
 
