@@ -1,0 +1,232 @@
+"""Clean up messy 2D layouts from other tools before anything lifts them.
+
+Layout tools write near-duplicate corners, corners in the wrong direction or not starting at the
+smallest ``u``, ``u`` outside ``[0, W)`` and rows on a pole or on the horizon. :func:`sanitize_layout`
+returns a layout that the rest of the project can use at every working height, and a JSON-able
+report of what it changed. A layout that needs none of it comes back as the same object (so a clean
+layout's JSON is byte-identical and the synthetic benchmarks do not move).
+
+Steps, in order (tolerances are fractions of the image, i.e. angles, so they do not depend on the
+image size):
+
+1. ``u`` wrapped into ``[0, W)`` (``wrapped_u``: how many corners).
+2. Rows clamped into ``[m, H/2 - m]`` (ceiling) and ``[H/2 + m, H - m]`` (floor), ``m =``
+   :data:`ROW_MARGIN` ``* H`` (0.45 deg), away from the poles and the horizon (``clamped_v``: how many
+   values). A corner whose ceiling row is below the horizon *and* floor row above it has the two swapped
+   (``swapped_rows``); a floor row above the horizon (or a ceiling row below it) by more than the margin
+   is an error: nothing says where that corner is.
+3. Wall order (:class:`~layoutmvs.layout.layout2d.Layout2D`): reversed when the corners go the way ``u``
+   decreases (the wrapped steps of ``u`` around the loop add up to ``-W``), rotated to start at the
+   smallest ``u``; when no corner is occluded the corners are sorted by ``u`` (a convex view: ``u``
+   increases along the walls). Occluded corners (non-convex rooms) may legitimately break the monotony,
+   so their cyclic order is kept (``reordered``).
+4. Near-duplicate corners are merged: consecutive corners (also across the seam) closer than
+   :data:`MERGE_FRAC` ``* W`` pixels (0.5 % of 360 deg = 1.8 deg) both in ``u`` and in the floor row
+   (the reliable part), the closest pair first (``merged_corners``: groups of input corner indices).
+   The merged corner is the mean of the two (``u`` averaged on the circle), occluded only if both were;
+   when one is visible and the other occluded it takes the visible one's position (what the image shows).
+   Two corners close in ``u`` only (a wall seen edge-on, or the depth step of a non-convex room next to
+   an occluded corner) are a real wall and are kept: true synthetic layouts have walls 0.26 % of the
+   width wide whose floor rows differ by tens of pixels.
+5. Walls whose floor length lifted at camera height 1 is below :data:`MIN_WALL_FRAC` of the room size
+   (the square root of the lifted floor area) are dropped by merging their two corners
+   (``dropped_walls``: pairs of input corner indices).
+6. The result is checked: :func:`~layoutmvs.layout.lift.layout_to_room` at the input size and
+   :func:`~layoutmvs.layout.elements.layout_elements` at every height of :data:`CHECK_HEIGHTS` (the
+   methods' working heights, and the MVS methods' quarter-size element maps).
+
+Why 1.8 deg: two corners that close bound a wall under 0.64 columns wide and under 1.3 rows deep at
+the smallest working image (64 x 128, 2.8 deg a column): no pixel would see it, and no method can
+measure it. A real narrow wall seen square-on is wider: a 10 cm jamb face from 3 m subtends 1.9 deg, a
+30 cm pillar side 5.7 deg. And it is an angle, so the result does not depend on the image size.
+
+Failures raise ``ValueError`` with one line naming the problem (e.g. fewer than 3 distinct corners).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .elements import layout_elements
+from .layout2d import Layout2D
+from .lift import layout_to_room
+
+__all__ = ["sanitize_layout", "MERGE_FRAC", "MIN_WALL_FRAC", "ROW_MARGIN", "CHECK_HEIGHTS"]
+
+#: Consecutive corners closer than this fraction of the width in ``u`` and floor row are merged (1.8 deg).
+MERGE_FRAC = 0.005
+#: Walls shorter (lifted, floor) than this fraction of the room size are dropped.
+MIN_WALL_FRAC = 0.01
+#: Rows are kept this fraction of the height away from the poles and the horizon (0.45 deg).
+ROW_MARGIN = 0.0025
+#: Heights at which the result must give layout elements.
+CHECK_HEIGHTS = (32, 64, 128, 256, 512)
+
+
+def _wrap(d: np.ndarray | float, width: float) -> np.ndarray:
+    """Differences of ``u`` wrapped into ``[-W/2, W/2)``."""
+    return (np.asarray(d, dtype=np.float64) + width / 2.0) % width - width / 2.0
+
+
+def _clamp_rows(c: np.ndarray, H: int) -> tuple[int, int]:
+    """Swap / clamp rows in place (step 2); returns ``(swapped, clamped)`` counts."""
+    m, half = ROW_MARGIN * H, H / 2.0
+    swap = (c[:, 1] > half) & (c[:, 2] < half)
+    c[swap, 1:] = c[swap, 2:0:-1]
+    bad_c = np.flatnonzero(c[:, 1] > half + m)
+    bad_f = np.flatnonzero(c[:, 2] < half - m)
+    if bad_f.size or bad_c.size:
+        i = int(bad_f[0] if bad_f.size else bad_c[0])
+        raise ValueError(
+            f"layout: corner {i}: expected ceiling row < H/2 = {half:g} < floor row, got v_ceiling = "
+            f"{c[i, 1]:.3f}, v_floor = {c[i, 2]:.3f} px"
+        )
+    lo = np.array([m, half + m])
+    hi = np.array([half - m, H - m])
+    new = np.clip(c[:, 1:], lo, hi)
+    clamped = int((new != c[:, 1:]).sum())
+    c[:, 1:] = new
+    return int(swap.sum()), clamped
+
+
+def _floor_xy(c: np.ndarray, H: int, W: int) -> np.ndarray:
+    """Floor corners ``(N, 2)`` at camera height 1 (the lifting of :mod:`layoutmvs.layout.lift`)."""
+    theta = math.pi * (1.0 - 2.0 * c[:, 0] / W)
+    r = 1.0 / np.tan(-math.pi * (0.5 - c[:, 2] / H))
+    return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
+
+
+class _Corners:
+    """Working corners with the input indices each one stands for."""
+
+    def __init__(self, c: np.ndarray, occ: np.ndarray, W: int) -> None:
+        self.c, self.occ, self.W = c, occ, W
+        self.groups: list[list[int]] = [[i] for i in range(len(c))]
+
+    def __len__(self) -> int:
+        return len(self.c)
+
+    def take(self, idx: np.ndarray) -> None:
+        self.c, self.occ = self.c[idx], self.occ[idx]
+        self.groups = [self.groups[int(i)] for i in idx]
+
+    def merge(self, i: int) -> None:
+        """Merge corner ``i`` with corner ``i + 1`` (cyclic) into one at ``i``'s place in the order."""
+        j = (i + 1) % len(self)
+        a, b = self.c[i], self.c[j]
+        if self.occ[i] != self.occ[j]:
+            new = (b if self.occ[i] else a).copy()
+        else:
+            new = (a + b) / 2.0
+            new[0] = (a[0] + _wrap(b[0] - a[0], self.W) / 2.0) % self.W
+        self.c[i], self.occ[i] = new, self.occ[i] and self.occ[j]
+        self.groups[i] = sorted(self.groups[i] + self.groups[j])
+        keep = np.array([k for k in range(len(self)) if k != j])
+        self.take(keep)
+
+    def steps(self) -> np.ndarray:
+        """Wrapped ``u`` step from each corner to the next ``(N,)``."""
+        return _wrap(np.roll(self.c[:, 0], -1) - self.c[:, 0], self.W)
+
+
+def _too_few(n: int, what: str) -> ValueError:
+    return ValueError(f"layout: fewer than 3 distinct corners ({n}) after {what}")
+
+
+def _check(layout: Layout2D, heights: tuple[int, ...]) -> None:
+    where = f"{layout.height} x {layout.width}"
+    try:
+        layout_to_room(layout, 1.0)
+        for h in heights:
+            where = f"{h} x {2 * h}"
+            layout_elements(layout, int(h))
+    except ValueError as e:
+        raise ValueError(f"layout: cannot be lifted to a room at {where} after sanitizing ({e})") from None
+
+
+def sanitize_layout(
+    layout: Layout2D,
+    merge_frac: float = MERGE_FRAC,
+    min_wall_frac: float = MIN_WALL_FRAC,
+    check_heights: tuple[int, ...] = CHECK_HEIGHTS,
+) -> tuple[Layout2D, dict[str, Any]]:
+    """A clean copy of ``layout`` and a report of what changed (see the module docstring).
+
+    Args:
+        layout: the 2D layout (any image size).
+        merge_frac: consecutive corners closer than ``merge_frac * width`` pixels in ``u`` and in the floor
+            row are merged.
+        min_wall_frac: walls shorter than this fraction of the lifted room size are dropped.
+        check_heights: the heights at which the result must give layout elements.
+
+    Returns:
+        ``(layout, report)``: ``layout`` itself when nothing changed; ``report`` a JSON-able dict with
+        ``merged_corners`` (groups of input corner indices), ``dropped_walls`` (input corner index
+        pairs), ``reordered`` (bool), ``wrapped_u``, ``swapped_rows``, ``clamped_v`` (counts) and
+        ``changed`` (bool).
+
+    Raises:
+        ValueError: one line naming the problem (too few corners left, rows on the wrong side of the
+            horizon, a result that still cannot be lifted).
+    """
+    H, W = layout.height, layout.width
+    c = layout.corners.copy()
+    u = np.mod(c[:, 0], W)
+    u[u >= W] = 0.0
+    wrapped = int((u != c[:, 0]).sum())
+    c[:, 0] = u
+    swapped, clamped = _clamp_rows(c, H)
+    cs = _Corners(c, layout.occluded.copy(), W)
+    # step 3: wall order
+    n = len(cs)
+    if cs.steps().sum() < 0:
+        cs.take(np.arange(n)[::-1])
+    if not cs.occ.any():
+        cs.take(np.argsort(cs.c[:, 0], kind="stable"))
+    cs.take(np.roll(np.arange(n), -int(np.argmin(cs.c[:, 0]))))
+    reordered = cs.groups != [[i] for i in range(n)]
+    # step 4: merge corners close in u, the closest pair first
+    tol = float(merge_frac) * W
+    while len(cs) >= 3:
+        gap = np.maximum(np.abs(cs.steps()), np.abs(np.roll(cs.c[:, 2], -1) - cs.c[:, 2]))
+        i = int(np.argmin(gap))
+        if gap[i] >= tol:
+            break
+        cs.merge(i)
+    merged = [g for g in cs.groups if len(g) > 1]
+    if len(cs) < 3:
+        raise _too_few(len(cs), f"merging corners closer than {merge_frac:.2%} of the width ({tol:.3g} px)")
+    # step 5: walls too short in 3D
+    dropped: list[list[int]] = []
+    while len(cs) > 3:
+        xy = _floor_xy(cs.c, H, W)
+        x, y = xy[:, 0], xy[:, 1]
+        size = math.sqrt(abs(0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))))
+        length = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
+        i = int(np.argmin(length))
+        if not length[i] < float(min_wall_frac) * size:
+            break
+        dropped.append([cs.groups[i][-1], cs.groups[(i + 1) % len(cs)][0]])
+        cs.merge(i)
+    if dropped:
+        merged = [g for g in cs.groups if len(g) > 1]
+    start = int(np.argmin(cs.c[:, 0]))
+    if start:
+        cs.take(np.roll(np.arange(len(cs)), -start))
+        reordered = True
+    changed = bool(wrapped or swapped or clamped or reordered or merged or dropped)
+    report = {
+        "merged_corners": merged,
+        "dropped_walls": dropped,
+        "reordered": bool(reordered),
+        "wrapped_u": wrapped,
+        "swapped_rows": swapped,
+        "clamped_v": clamped,
+        "changed": changed,
+    }
+    out = Layout2D(np.ascontiguousarray(cs.c), H, W, np.ascontiguousarray(cs.occ)) if changed else layout
+    _check(out, tuple(check_heights))
+    return out, report
