@@ -20,7 +20,11 @@ Three stages, each its own function:
 **Layouts.** Without ``layouts_dir`` every 2D layout is predicted by
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`. With ``layouts_dir``, the panoramas that
 have ``<layouts_dir>/<pano id>.json`` (HorizonNet's inference JSON) use it and the others are predicted;
-``"layout_source"`` (``"file"`` / ``"network"``) says which.
+``"layout_source"`` (``"file"`` / ``"network"``) says which. Every layout, from a file or from the
+network, goes through :func:`~layoutmvs.layout.sanitize.sanitize_layout` before anything else uses it;
+when that changed it, the view's record has ``"layout_sanitized"`` (the report) and its summary entry
+``"layout_sanitized": true``. A layout file that is not a layout (bad JSON, odd point count, ...) stops
+the run up front; a layout that even sanitizing cannot make usable fails that panorama only.
 
 The per-panorama files are byte-identical for the same inputs and seed; ``summary.json`` differs only
 in its ``"timings"``.
@@ -76,10 +80,12 @@ class PreparedView:
     image: torch.Tensor  # (3, h, 2h) float32
     size: tuple[int, int]  # the input's (H, W)
     T_world_cam: np.ndarray
-    layout: Layout2D  # pixels of the input's size
+    layout: Layout2D | None  # pixels of the input's size, sanitized; None when that failed
     layout_source: str
     room_height: float | None
     semantic: torch.Tensor | None  # (h, 2h) int64
+    layout_sanitized: dict[str, Any] | None = None  # sanitize_layout's report when it changed the layout
+    layout_error: str | None = None  # why the layout is unusable (the view fails)
 
 
 @dataclass
@@ -127,11 +133,14 @@ def select_sources(scene: Scene, pano_index: int, k: int, required: bool = True)
 
 
 def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
-    """Parse every ``*.json`` of ``layouts_dir``; each must name a panorama of ``scene``."""
+    """Parse every ``*.json`` of ``layouts_dir``; each must name a panorama of ``scene``.
+
+    Only a file that is not a layout is an error here; whether the layout can be lifted is
+    :func:`_sanitized`'s (per panorama) question.
+    """
     from PIL import Image
 
     from layoutmvs.data.layout_io import read_horizonnet_json
-    from layoutmvs.layout.lift import layout_to_room
 
     if not layouts_dir.is_dir():
         raise FileNotFoundError(f"--layouts {str(layouts_dir)!r}: no such folder")
@@ -150,7 +159,6 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
             w, h = im.size
         try:
             layout, _info = read_horizonnet_json(path, h, w, source=str(path))
-            layout_to_room(layout, 1.0)
         except ValueError as e:
             msg = str(e)
             raise ValueError(msg if msg.startswith(str(path)) else f"{path}: malformed layout: {msg}") from None
@@ -166,6 +174,17 @@ def _check_gravity(scene: Scene) -> None:
             camera_yaw_position(p.T_world_cam, atol=1e-4)
         except ValueError as e:
             raise ValueError(f"panorama {p.id!r}: {e} (layouts need gravity-aligned panoramas)") from None
+
+
+def _sanitized(layout: Layout2D, pano_id: str, source: str) -> tuple[Layout2D | None, dict | None, str | None]:
+    """``(layout, report when it changed, error)`` of :func:`~layoutmvs.layout.sanitize.sanitize_layout`."""
+    from layoutmvs.layout.sanitize import sanitize_layout
+
+    try:
+        clean, report = sanitize_layout(layout)
+    except ValueError as e:
+        return None, None, f"panorama {pano_id!r}: unusable 2D layout (from {source}): {e}"
+    return clean, (report if report["changed"] else None), None
 
 
 def _prepare_view(
@@ -199,7 +218,10 @@ def _prepare_view(
         semantic = torch.from_numpy(sem.astype(np.int64))
     pano.image, pano.semantic = None, None  # the full-size arrays are not kept
     T = np.asarray(pano.T_world_cam, dtype=np.float64)
-    return PreparedView(pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic)
+    layout, report, error = _sanitized(layout, pano.id, "the layout file" if source == "file" else "the network")
+    return PreparedView(
+        pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic, report, error
+    )
 
 
 def plan_reconstruction(
@@ -281,6 +303,8 @@ def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, An
         ViewFailed: the method cannot reconstruct this panorama (the message names it and says why).
     """
     v = plan.views[index]
+    if v.layout is None:
+        raise ViewFailed(v.layout_error or f"panorama {v.id!r}: no usable 2D layout")
     h = int(v.image.shape[-2])
     warnings: list[str] = []
     srcs = [plan.views[j] for j in plan.sources[index]]
@@ -333,6 +357,8 @@ def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, An
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
+    if v.layout_sanitized is not None:
+        record["layout_sanitized"] = v.layout_sanitized
     return record, estimate_layout_range(estimate, v.layout), warnings
 
 
@@ -391,7 +417,7 @@ def reconstruct_scene(
         The summary (also ``out_dir/summary.json``): ``method``, ``scene``, ``scene_name``,
         ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``, ``layout_ckpt``, ``layouts_dir``,
         ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``, ``floor_z``, ``ceiling_z``,
-        ``source_ids``, ``layout_source``, ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
+        ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool), ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
         ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
 
     Raises:
@@ -442,6 +468,7 @@ def reconstruct_scene(
                     "ceiling_z": record["ceiling_z"],
                     "source_ids": record["source_ids"],
                     "layout_source": record.get("layout_source"),
+                    "layout_sanitized": "layout_sanitized" in record,
                     "seconds": round(time.perf_counter() - t0, 4),
                 }
             )
