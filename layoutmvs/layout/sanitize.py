@@ -31,9 +31,10 @@ image size):
 5. Walls whose floor length lifted at camera height 1 is below :data:`MIN_WALL_FRAC` of the room size
    (the square root of the lifted floor area) are dropped by merging their two corners
    (``dropped_walls``: pairs of input corner indices).
-6. The result is checked: :func:`~layoutmvs.layout.lift.layout_to_room` at the input size and
-   :func:`~layoutmvs.layout.elements.layout_elements` at every height of :data:`CHECK_HEIGHTS` (the
-   methods' working heights, and the MVS methods' quarter-size element maps).
+6. The result is checked: :func:`~layoutmvs.layout.lift.layout_to_room` at the input size and at
+   every height of :data:`LIFT_HEIGHTS`, :func:`~layoutmvs.layout.elements.layout_elements` at every
+   height of ``check_heights`` (default :data:`CHECK_HEIGHTS`: the small working heights and the MVS
+   methods' quarter-size element maps; the pipeline adds the method's working height).
 
 Why 1.8 deg: two corners that close bound a wall under 0.64 columns wide and under 1.3 rows deep at
 the smallest working image (64 x 128, 2.8 deg a column): no pixel would see it, and no method can
@@ -54,7 +55,7 @@ from .elements import layout_elements
 from .layout2d import Layout2D
 from .lift import layout_to_room
 
-__all__ = ["sanitize_layout", "MERGE_FRAC", "MIN_WALL_FRAC", "ROW_MARGIN", "CHECK_HEIGHTS"]
+__all__ = ["sanitize_layout", "MERGE_FRAC", "MIN_WALL_FRAC", "ROW_MARGIN", "CHECK_HEIGHTS", "LIFT_HEIGHTS"]
 
 #: Consecutive corners closer than this fraction of the width in ``u`` and floor row are merged (1.8 deg).
 MERGE_FRAC = 0.005
@@ -62,8 +63,11 @@ MERGE_FRAC = 0.005
 MIN_WALL_FRAC = 0.01
 #: Rows are kept this fraction of the height away from the poles and the horizon (0.45 deg).
 ROW_MARGIN = 0.0025
-#: Heights at which the result must give layout elements.
-CHECK_HEIGHTS = (32, 64, 128, 256, 512)
+#: Heights at which the result must give layout elements (element maps above 128 rows cost 0.3 s each;
+#: the pipeline adds its working height, tests/layout/test_sanitize.py checks 256 and 512).
+CHECK_HEIGHTS = (32, 64, 128)
+#: Heights at which the result must lift (cheap).
+LIFT_HEIGHTS = (32, 64, 128, 256, 512)
 
 
 def _wrap(d: np.ndarray | float, width: float) -> np.ndarray:
@@ -140,6 +144,9 @@ def _check(layout: Layout2D, heights: tuple[int, ...]) -> None:
     where = f"{layout.height} x {layout.width}"
     try:
         layout_to_room(layout, 1.0)
+        for h in LIFT_HEIGHTS:
+            where = f"{h} x {2 * h}"
+            layout_to_room(layout.resized(h), 1.0)
         for h in heights:
             where = f"{h} x {2 * h}"
             layout_elements(layout, int(h))

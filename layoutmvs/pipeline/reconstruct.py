@@ -176,12 +176,18 @@ def _check_gravity(scene: Scene) -> None:
             raise ValueError(f"panorama {p.id!r}: {e} (layouts need gravity-aligned panoramas)") from None
 
 
-def _sanitized(layout: Layout2D, pano_id: str, source: str) -> tuple[Layout2D | None, dict | None, str | None]:
-    """``(layout, report when it changed, error)`` of :func:`~layoutmvs.layout.sanitize.sanitize_layout`."""
-    from layoutmvs.layout.sanitize import sanitize_layout
+def _sanitized(
+    layout: Layout2D, pano_id: str, source: str, height: int
+) -> tuple[Layout2D | None, dict | None, str | None]:
+    """``(layout, report when it changed, error)`` of :func:`~layoutmvs.layout.sanitize.sanitize_layout`.
 
+    Checked at the method's working height ``height`` and at its quarter (the MVS methods' element maps) too.
+    """
+    from layoutmvs.layout.sanitize import CHECK_HEIGHTS, sanitize_layout
+
+    extra = {h for h in (height, height // 4) if h >= 2 and h % 2 == 0}
     try:
-        clean, report = sanitize_layout(layout)
+        clean, report = sanitize_layout(layout, check_heights=tuple(sorted(set(CHECK_HEIGHTS) | extra)))
     except ValueError as e:
         return None, None, f"panorama {pano_id!r}: unusable 2D layout (from {source}): {e}"
     return clean, (report if report["changed"] else None), None
@@ -218,7 +224,7 @@ def _prepare_view(
         semantic = torch.from_numpy(sem.astype(np.int64))
     pano.image, pano.semantic = None, None  # the full-size arrays are not kept
     T = np.asarray(pano.T_world_cam, dtype=np.float64)
-    layout, report, error = _sanitized(layout, pano.id, "the layout file" if source == "file" else "the network")
+    layout, report, error = _sanitized(layout, pano.id, "the layout file" if source == "file" else "the network", h)
     return PreparedView(
         pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic, report, error
     )

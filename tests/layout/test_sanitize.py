@@ -220,7 +220,7 @@ def test_corner_pairs_then_sanitize() -> None:
 
 @st.composite
 def messy_layouts(draw) -> Layout2D:
-    height = draw(st.sampled_from([64, 128, 512, 1000]))
+    height = draw(st.sampled_from([64, 96, 128, 250]))
     base = _box(height)
     c = base.corners.copy()
     W = 2 * height

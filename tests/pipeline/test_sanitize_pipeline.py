@@ -1,0 +1,102 @@
+"""Messy layout files: ``reconstruct`` sanitizes them, says so, and fails only the view it cannot fix."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from layoutmvs.data.folder import write_scene
+from layoutmvs.data.layout_io import write_horizonnet_json
+from layoutmvs.data.records import record_path
+from layoutmvs.data.scene import Scene
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.pipeline.reconstruct import reconstruct_scene
+
+TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
+HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
+
+
+@pytest.fixture(scope="module")
+def scene_mem() -> Scene:
+    return generate_scene(0, 0, TINY)
+
+
+@pytest.fixture(scope="module")
+def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_scene(scene_mem, tmp_path_factory.mktemp("scene") / "s0")
+
+
+def _messy(layout: Layout2D) -> Layout2D:
+    """``layout`` with a near-duplicate of corner 1 (0.0001 apart in normalised u), listed the other way round."""
+    c = layout.corners.copy()
+    dup = c[1] + [0.0001 * layout.width, 0.1, -0.1]
+    c = np.insert(c, 2, dup, axis=0)[::-1]
+    return Layout2D(c, layout.height, layout.width)
+
+
+@pytest.fixture(scope="module")
+def messy_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("layouts")
+    for p in scene_mem.panoramas:
+        lay = p.extras["layout"]
+        write_horizonnet_json(_messy(lay) if p.id == "p1" else lay, d / f"{p.id}.json")
+    return d
+
+
+def _check(out: Path, summary: dict, scene_mem: Scene) -> None:
+    assert summary["failed"] == []
+    assert [p["id"] for p in summary["panoramas"]] == [p.id for p in scene_mem.panoramas]
+    assert {p["id"]: p["layout_sanitized"] for p in summary["panoramas"]} == {"p0": False, "p1": True, "p2": False}
+    for p in scene_mem.panoramas:
+        rec = json.loads(record_path(out, p.id).read_text())
+        n = p.extras["layout"].num_corners
+        assert len(rec["layout"]["uv"]) == 2 * n and len(rec["elements"]) == 2 + n
+        if p.id == "p1":
+            rep = rec["layout_sanitized"]
+            assert rep["changed"] and rep["merged_corners"] == [[1, 2]]  # the reader already restored the order
+        else:
+            assert "layout_sanitized" not in rec
+
+
+@pytest.mark.parametrize(
+    "method, options",
+    [
+        ("mono", {}),
+        pytest.param(
+            "photometric",
+            {"height": 32, "num_hypotheses": 16, "refine_hypotheses": 4},
+            marks=pytest.mark.skipif(not HAS_PHOTOMETRIC, reason="no photometric model"),
+        ),
+    ],
+)
+def test_messy_layout_file_reconstructs_every_view(
+    scene_dir: Path, scene_mem: Scene, messy_layouts: Path, tmp_path: Path, method: str, options: dict
+) -> None:
+    out = tmp_path / method
+    summary = reconstruct_scene(scene_dir, out, method=method, layouts_dir=messy_layouts, progress=False, **options)
+    _check(out, summary, scene_mem)
+
+
+def test_unsanitizable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene, tmp_path: Path) -> None:
+    """Occluded corners keep their order; one that makes the floor polygon cross itself fails its view."""
+    d = tmp_path / "layouts"
+    d.mkdir()
+    for p in scene_mem.panoramas:
+        lay = p.extras["layout"]
+        if p.id == "p1":
+            c = lay.corners.copy()
+            c[[1, 2]] = c[[2, 1]]
+            lay = Layout2D(c, lay.height, lay.width, occluded=np.eye(len(c), dtype=bool)[1])
+        write_horizonnet_json(lay, d / f"{p.id}.json")
+    out = tmp_path / "out"
+    summary = reconstruct_scene(scene_dir, out, method="mono", layouts_dir=d, progress=False)
+    assert [p["id"] for p in summary["panoramas"]] == ["p0", "p2"]
+    assert [f["id"] for f in summary["failed"]] == ["p1"]
+    err = summary["failed"][0]["error"]
+    assert err.startswith("panorama 'p1': unusable 2D layout (from the layout file): layout: ") and "\n" not in err
+    assert json.loads(record_path(out, "p1").read_text())["status"] == "failed"
