@@ -225,9 +225,7 @@ def _prepare_view(
     pano.image, pano.semantic = None, None  # the full-size arrays are not kept
     T = np.asarray(pano.T_world_cam, dtype=np.float64)
     layout, report, error = _sanitized(layout, pano.id, "the layout file" if source == "file" else "the network", h)
-    return PreparedView(
-        pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic, report, error
-    )
+    return PreparedView(pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic, report, error)
 
 
 def plan_reconstruction(
@@ -423,8 +421,8 @@ def reconstruct_scene(
         The summary (also ``out_dir/summary.json``): ``method``, ``scene``, ``scene_name``,
         ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``, ``layout_ckpt``, ``layouts_dir``,
         ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``, ``floor_z``, ``ceiling_z``,
-        ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool), ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
-        ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
+        ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool), ``seconds``), ``failed`` (``id``,
+        ``error``), ``warnings``, ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.

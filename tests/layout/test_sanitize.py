@@ -64,7 +64,12 @@ def _json_bytes(layout: Layout2D) -> bytes:
 
 
 def test_near_duplicate_corners_measured_failure() -> None:
-    """Two corners 0.0001 apart in normalised u (what a real tour had): merged, valid at every height."""
+    """Two corners 0.0001 apart in normalised u (what a real tour had): merged, valid at every height.
+
+    The tour's failure at the working size did not reproduce with this lifting code (the layout below,
+    and some 3,000 fuzzed variants, also lift at 128 x 256 before sanitizing), so only the repair is
+    asserted, not the failure.
+    """
     box = _box(512)
     c = box.corners.copy()
     dup = c[1].copy()
