@@ -1,8 +1,9 @@
-"""Benchmarks that print JSON (``layoutmvs bench geometry | render | infer``): speed and memory, measured side by side.
+"""Benchmarks that print JSON (``layoutmvs bench geometry | render | infer | photometric``): speed and memory, measured side by side.
 
 * :mod:`~layoutmvs.bench.geometry`: the layout homography against the sphere sweep (time, peak RSS);
 * :mod:`~layoutmvs.bench.render`: synthetic panoramas per second;
-* :mod:`~layoutmvs.bench.infer`: the learned method's seconds per view.
+* :mod:`~layoutmvs.bench.infer`: the learned method's seconds per view;
+* :mod:`~layoutmvs.bench.photometric`: the training-free photometric method's seconds per view.
 
 Imports: anything of layoutmvs but cli.
 """

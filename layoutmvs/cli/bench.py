@@ -49,6 +49,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--seed", type=seed_type, default=0)
     i.set_defaults(func=_infer)
 
+    from layoutmvs.cli.reconstruct import _option
+
+    ph = bsub.add_parser("photometric", help="training-free photometric method: seconds per view")
+    ph.add_argument("--height", type=int, default=512, help="input height H (width 2H)")
+    ph.add_argument("--sources", type=int, default=3, help="source views K")
+    ph.add_argument("--repeats", type=int, default=5)
+    ph.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
+    ph.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ph.add_argument("--seed", type=seed_type, default=0)
+    ph.add_argument(
+        "-o",
+        "--option",
+        action="append",
+        type=_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a method option, e.g. -o height=512 (repeatable; values parsed as JSON)",
+    )
+    ph.set_defaults(func=_photometric)
+
 
 def _geometry(args: argparse.Namespace) -> int:
     from layoutmvs.bench.geometry import bench_geometry
@@ -99,6 +119,22 @@ def _infer(args: argparse.Namespace) -> int:
         threads=args.threads,
         device=args.device,
         seed=args.seed,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _photometric(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.photometric import bench_photometric
+
+    result = bench_photometric(
+        height=args.height,
+        sources=args.sources,
+        repeats=args.repeats,
+        seed=args.seed,
+        threads=args.threads,
+        preset=args.preset,
+        **dict(args.option),
     )
     print(json.dumps(result, indent=2))
     return 0
