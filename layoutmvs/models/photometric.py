@@ -49,8 +49,9 @@ import torch
 import torch.nn.functional as F
 
 from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
-from layoutmvs.geometry.sampling import resize_equirect
-from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
+from layoutmvs.geometry.camera import bearing_grid
+from layoutmvs.geometry.sampling import circular_pad_width, resize_equirect
+from layoutmvs.geometry.sweep import element_hypothesis_map, element_normal_map
 
 from .mvs import depth_hypotheses
 from .scale_rule import consistent_elements, scale_inferred_elements
@@ -191,6 +192,115 @@ def _element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -
     return out.permute(0, 2, 1)
 
 
+def _ncc_gray(
+    r: torch.Tensor,
+    mr: torch.Tensor,
+    vr: torch.Tensor,
+    s: torch.Tensor,
+    valid: torch.Tensor,
+    window: int,
+    eps: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`ncc_cost` on grey levels with the reference statistics given (computed once per call).
+
+    Args:
+        r, mr, vr: reference grey levels, patch mean and variance, each ``(B, 1, h, w)``.
+        s: warped source grey levels ``(B, K, d, h, w)``.
+        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+
+    The patch sums of ``s``, ``s^2``, ``s r`` (and of ``valid``) go through one box filter.
+    """
+    B, K, d, h, w = s.shape
+    shape = (B, K, d, h, w)
+    all_valid = bool(valid.all())
+    s4 = s.reshape(B, K * d, h, w)
+    maps = [s4, s4 * s4, s4 * r]
+    if not all_valid:
+        maps.append(valid.reshape(B, K * d, h, w).to(s.dtype))
+    n = len(maps)
+    stats = box_filter(torch.stack(maps, 2).reshape(B * K * d, n, h, w), window).reshape(B, K, d, n, h, w)
+    ms, ss, rs = stats[:, :, :, 0], stats[:, :, :, 1], stats[:, :, :, 2]
+    vs = (ss - ms * ms).clamp_min(0.0)
+    mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
+    ncc = ((rs - mr * ms) / torch.sqrt((vr + eps) * (vs + eps))).clamp(-1.0, 1.0)
+    if all_valid:
+        patch_ok = torch.ones(shape, dtype=torch.bool, device=s.device)
+    else:  # every sample of the patch is valid
+        patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)
+    count = patch_ok.sum(1).to(s.dtype)
+    total = torch.where(patch_ok, ncc, torch.zeros_like(ncc)).sum(1)
+    cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
+    return cost, count
+
+
+class _GreyWarper:
+    """Layout-homography warp of grey source images, coordinate planes kept apart.
+
+    The same samples as :func:`~layoutmvs.geometry.sweep.layout_homography_grids` followed by
+    :func:`~layoutmvs.geometry.sweep.warp_volume` (to float rounding), with fewer temporaries: the
+    per-pixel geometry (element normals, rotated bearings, ray-plane cosines) is computed once per
+    call instead of once per chunk, the point coordinates are separate contiguous planes (no
+    ``(..., 3)`` interleaving), the range test is done on squared norms and the seam wrap of
+    :func:`~layoutmvs.geometry.sampling.sample_equirect` is folded into the sampling coordinates.
+    """
+
+    def __init__(
+        self,
+        src: torch.Tensor,
+        normals: torch.Tensor,
+        index: torch.Tensor,
+        T_src_ref: torch.Tensor,
+        eps: float = 1e-6,
+        min_range: float = 1e-3,
+    ) -> None:
+        B, K, _, hs, ws = src.shape
+        _, h, w = index.shape
+        self.B, self.K, self.h, self.w, self.ws = B, K, h, w, ws
+        self.index = index
+        nmap, mask = element_normal_map(normals, index)  # (B, 3, h, w), (B, h, w)
+        bearings = bearing_grid(h, w, device=normals.device, dtype=normals.dtype).expand(B, 3, h, w)
+        cos = (bearings * nmap).sum(1)  # (B, h, w)
+        hits = cos > eps
+        self.inv_cos = torch.where(hits, 1.0 / torch.where(hits, cos, torch.ones_like(cos)), torch.zeros_like(cos))
+        self.pix_ok = hits & mask  # (B, h, w)
+        R, t = T_src_ref[..., :3, :3], T_src_ref[..., :3, 3]
+        self.rot = torch.einsum("bkij,bjhw->bkihw", R, bearings).contiguous()  # (B, K, 3, h, w)
+        self.t = t  # (B, K, 3)
+        self.min_range2 = float(min_range) ** 2
+        self.padded = circular_pad_width(src.reshape(B * K, 1, hs, ws), 1)  # (B K, 1, hs, ws + 2)
+
+    def __call__(self, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Warped grey levels ``(B, K, d, h, w)`` and validity ``(B, K, d, h, w)`` at hypotheses
+        ``(B, d)`` shared or ``(B, E, d)`` per element."""
+        B, K, h, w = self.B, self.K, self.h, self.w
+        if hyp.dim() == 3:
+            dist = element_hypothesis_map(hyp, self.index)  # (B, d, h, w)
+        else:
+            dist = hyp[:, :, None, None].expand(B, hyp.shape[1], h, w)
+        d = dist.shape[1]
+        scale = (dist * self.inv_cos[:, None])[:, None]  # (B, 1, d, h, w)
+        rot, t = self.rot[:, :, :, None], self.t[:, :, :, None, None, None]  # (B, K, 3, 1, h, w)
+        x = (scale * rot[:, :, 0]).add_(t[:, :, 0])  # (B, K, d, h, w)
+        y = (scale * rot[:, :, 1]).add_(t[:, :, 1])
+        z = (scale * rot[:, :, 2]).add_(t[:, :, 2])
+        rho2 = x * x
+        rho2.addcmul_(y, y)
+        theta = torch.atan2(y, x)
+        del x, y
+        valid = (dist > 0)[:, None] & self.pix_ok[:, None, None]
+        valid = valid & (torch.addcmul(rho2, z, z) > self.min_range2)
+        phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
+        del z, rho2
+        # sample_equirect's coordinates: x = -theta / pi wrapped into [-1, 1), then into the padded image
+        ws, pad = self.ws, 1
+        u = torch.remainder(theta.mul_(-0.5 * ws / math.pi).add_(0.5 * ws), ws)
+        grid = torch.stack([u.add_(pad).mul_(2.0 / (ws + 2 * pad)).sub_(1.0), phi.mul_(-2.0 / math.pi)], dim=-1)
+        out = F.grid_sample(
+            self.padded, grid.reshape(B * K, d * h, w, 2), mode="bilinear", padding_mode="border", align_corners=False
+        ).reshape(B, K, d, h, w)
+        return out.masked_fill_(~valid, 0.0), valid
+
+
 def _element_curves(
     ref: torch.Tensor,
     src: torch.Tensor,
@@ -206,7 +316,11 @@ def _element_curves(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Weighted per-element cost sums over the hypotheses.
 
+    The images are turned into grey levels before warping (bilinear sampling and the masking are
+    linear, so this equals :func:`ncc_cost`'s mean over the warped colour channels, to rounding).
+
     Args:
+        ref: ``(B, C, h, w)``; src: ``(B, K, C, h, w)``.
         hypotheses: ``(B, D)`` shared or ``(B, E, D)`` per element.
         weight: ``(B, h, w)`` pixel weights (0 outside any element).
 
@@ -214,14 +328,16 @@ def _element_curves(
         ``(num, den)``, each ``(B, E, D)``: sum of ``w_p cost_p`` and of ``w_p`` over the element's
         pixels with at least one valid source.
     """
+    _check_window(window)
     E = normals.shape[1]
     D = hypotheses.shape[-1]
+    r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
+    mr, vr = _patch_stats(r, window)
+    warp = _GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
-        hyp = hypotheses[..., start : start + chunk_size]
-        grids, valid = layout_homography_grids(normals, index, hyp, T_src_ref)
-        warped = warp_volume(src, grids, valid)
-        cost, count = ncc_cost(ref, warped, valid, window=window, eps=ncc_eps)
+        warped, valid = warp(hypotheses[..., start : start + chunk_size])
+        cost, count = _ncc_gray(r, mr, vr, warped, valid, window, ncc_eps)
         if truncation is not None:
             cost = cost.clamp_max(truncation)
         w = weight[:, None] * (count > 0).to(weight.dtype)
