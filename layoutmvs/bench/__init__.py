@@ -1,4 +1,6 @@
-"""Benchmarks that print JSON (``layoutmvs bench geometry | render | infer | photometric``): speed and memory, measured side by side.
+"""Benchmarks that print JSON (``layoutmvs bench geometry | render | infer | photometric``): speed, memory.
+
+Measured side by side:
 
 * :mod:`~layoutmvs.bench.geometry`: the layout homography against the sphere sweep (time, peak RSS);
 * :mod:`~layoutmvs.bench.render`: synthetic panoramas per second;

@@ -15,6 +15,7 @@ from __future__ import annotations
 import platform
 import statistics
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -64,7 +65,8 @@ def bench_photometric(
     seed: int = 0,
     threads: int | None = None,
     preset: str = "furnished",
-    **options: Any,
+    options: Mapping[str, Any] | None = None,
+    **more: Any,
 ) -> dict[str, Any]:
     """Time the ``photometric`` method per view (see the module docstring); returns the JSON-able result.
 
@@ -75,11 +77,13 @@ def bench_photometric(
         seed: seed of the room.
         threads: torch threads (default: torch's).
         preset: ``"textured"``, ``"textureless"`` or ``"furnished"``.
-        options: options of the ``photometric`` method (``height``, :class:`PhotometricConfig` fields).
+        options, more: options of the ``photometric`` method (``options={"height": 512}`` for the
+            working height; :class:`PhotometricConfig` fields also as keywords).
     """
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
     from layoutmvs.methods.registry import make_method
 
+    options = {**dict(options or {}), **more}
     if height < 2 or height % 2:
         raise ValueError(f"height: must be a positive even number, got {height}")
     if sources < 1 or repeats < 1:
@@ -91,7 +95,7 @@ def bench_photometric(
         torch.manual_seed(seed)
         config = GeneratorConfig(preset=preset, height=height, views_min=1 + sources, views_max=1 + sources)
         scene = generate_scene(seed, 0, config)
-        fn = make_method("photometric", **options)
+        fn = make_method("photometric", options=options)
         h = int(fn.working_height(height))
         view, true_height = synthetic_view(scene, h, sources)
         estimate = fn(view)  # warm-up

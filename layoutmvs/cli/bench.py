@@ -134,7 +134,7 @@ def _photometric(args: argparse.Namespace) -> int:
         seed=args.seed,
         threads=args.threads,
         preset=args.preset,
-        **dict(args.option),
+        options=dict(args.option),
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
 from layoutmvs.geometry.camera import bearing_grid
+from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
 from layoutmvs.geometry.sampling import circular_pad_width, resize_equirect
 from layoutmvs.geometry.sweep import element_hypothesis_map, element_normal_map
 
@@ -192,6 +192,38 @@ def _element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -
     return out.permute(0, 2, 1)
 
 
+def _padded_box_stats(maps: list[torch.Tensor], window: int) -> torch.Tensor:
+    """:func:`box_filter` of several ``(N, h, w)`` maps at once -> ``(N, len(maps), h, w)``.
+
+    The maps are written straight into one padded buffer (circular along the width, replicate
+    along the height, as :func:`box_filter`), so there is no separate stacking and padding copy.
+    """
+    N, h, w = maps[0].shape
+    r = int(window) // 2
+    if r == 0:
+        return torch.stack(maps, 1)
+    if r > w:
+        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {w})")
+    buf = maps[0].new_empty(N, len(maps), h + 2 * r, w + 2 * r)
+    for c, m in enumerate(maps):
+        buf[:, c, r : r + h, r : r + w] = m
+    rows = buf[:, :, r : r + h]
+    rows[..., :r] = rows[..., w : w + r]
+    rows[..., r + w :] = rows[..., r : 2 * r]
+    buf[:, :, :r] = buf[:, :, r : r + 1]
+    buf[:, :, r + h :] = buf[:, :, r + h - 1 : r + h]
+    return F.avg_pool2d(buf, int(window), stride=1)
+
+
+def _patch_all(mask: torch.Tensor, window: int) -> torch.Tensor:
+    """``(N, h, w)`` bool: every pixel of the ``window x window`` patch is true (padding as :func:`box_filter`)."""
+    r = int(window) // 2
+    if r == 0:
+        return mask
+    f = (~mask).to(torch.float32)[:, None]
+    return F.max_pool2d(_pad_panorama(f, r), int(window), stride=1)[:, 0] == 0
+
+
 def _ncc_gray(
     r: torch.Tensor,
     mr: torch.Tensor,
@@ -200,6 +232,8 @@ def _ncc_gray(
     valid: torch.Tensor,
     window: int,
     eps: float,
+    pix_ok: torch.Tensor | None = None,
+    patch_pix_ok: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`ncc_cost` on grey levels with the reference statistics given (computed once per call).
 
@@ -207,28 +241,41 @@ def _ncc_gray(
         r, mr, vr: reference grey levels, patch mean and variance, each ``(B, 1, h, w)``.
         s: warped source grey levels ``(B, K, d, h, w)``.
         valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        pix_ok, patch_pix_ok: optional ``(B, h, w)``: a per-pixel part of ``valid`` shared by every
+            source and hypothesis, and :func:`_patch_all` of it. Where ``valid`` is exactly
+            ``pix_ok`` everywhere, the patch test is ``patch_pix_ok`` (no box filter of ``valid``).
 
-    The patch sums of ``s``, ``s^2``, ``s r`` (and of ``valid``) go through one box filter.
+    The patch sums of ``s``, ``s^2``, ``s r`` (and of ``valid`` when needed) go through one box filter.
     """
     B, K, d, h, w = s.shape
     shape = (B, K, d, h, w)
     all_valid = bool(valid.all())
-    s4 = s.reshape(B, K * d, h, w)
-    maps = [s4, s4 * s4, s4 * r]
-    if not all_valid:
-        maps.append(valid.reshape(B, K * d, h, w).to(s.dtype))
-    n = len(maps)
-    stats = box_filter(torch.stack(maps, 2).reshape(B * K * d, n, h, w), window).reshape(B, K, d, n, h, w)
+    shared = (
+        not all_valid
+        and pix_ok is not None
+        and patch_pix_ok is not None
+        and bool((valid == pix_ok[:, None, None]).all())
+    )
+    s3 = s.reshape(B * K * d, h, w)
+    rr = r.reshape(B, 1, h, w).expand(B, K * d, h, w).reshape(B * K * d, h, w)
+    maps = [s3, s3 * s3, s3 * rr]
+    if not (all_valid or shared):
+        maps.append(valid.reshape(B * K * d, h, w).to(s.dtype))
+    stats = _padded_box_stats(maps, window).reshape(B, K, d, len(maps), h, w)
     ms, ss, rs = stats[:, :, :, 0], stats[:, :, :, 1], stats[:, :, :, 2]
-    vs = (ss - ms * ms).clamp_min(0.0)
+    vs = (ss - ms * ms).clamp_min_(0.0)
     mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
-    ncc = ((rs - mr * ms) / torch.sqrt((vr + eps) * (vs + eps))).clamp(-1.0, 1.0)
+    ncc = ((rs - mr * ms) / torch.sqrt((vs + eps) * (vr + eps))).clamp_(-1.0, 1.0)
     if all_valid:
-        patch_ok = torch.ones(shape, dtype=torch.bool, device=s.device)
-    else:  # every sample of the patch is valid
-        patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)
-    count = patch_ok.sum(1).to(s.dtype)
-    total = torch.where(patch_ok, ncc, torch.zeros_like(ncc)).sum(1)
+        count = torch.full((B, d, h, w), float(K), dtype=s.dtype, device=s.device)
+        total = ncc.sum(1)
+    else:
+        if shared:  # every sample of the patch is valid
+            patch_ok = patch_pix_ok[:, None, None].expand(shape)
+        else:
+            patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)
+        count = patch_ok.sum(1).to(s.dtype)
+        total = ncc.masked_fill_(~patch_ok, 0.0).sum(1)
     cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
     return cost, count
 
@@ -334,10 +381,11 @@ def _element_curves(
     r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
     mr, vr = _patch_stats(r, window)
     warp = _GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    patch_pix_ok = _patch_all(warp.pix_ok, window)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
         warped, valid = warp(hypotheses[..., start : start + chunk_size])
-        cost, count = _ncc_gray(r, mr, vr, warped, valid, window, ncc_eps)
+        cost, count = _ncc_gray(r, mr, vr, warped, valid, window, ncc_eps, warp.pix_ok, patch_pix_ok)
         if truncation is not None:
             cost = cost.clamp_max(truncation)
         w = weight[:, None] * (count > 0).to(weight.dtype)
@@ -449,6 +497,10 @@ class PhotometricConfig:
             the minimum makes the curve ambiguous.
         coarse_blur: standard deviation (pixels of the element map) of the Gaussian blur of the
             images in the coarse pass (0: none); the fine pass uses the sharp images.
+        coarse_downsample: the coarse pass runs on images and an element map this many times
+            smaller (area averaging; a block on two elements belongs to none; ``coarse_blur`` is
+            divided by it), the fine pass at full size: about 2.5x faster at 2 (1: off, the default;
+            the element map's height must be a multiple of it).
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
         consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
             than this fraction from the best-supported scale become inferred
@@ -472,6 +524,7 @@ class PhotometricConfig:
     chunk_size: int = 8
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0
+    coarse_downsample: int = 1
     truncation: float | None = None
     consistency_tol: float | None = 0.15
     ncc_eps: float = 1e-4
@@ -482,6 +535,8 @@ class PhotometricConfig:
             raise ValueError(f"spacing: expected one of {_SPACINGS}, got {self.spacing!r}")
         if int(self.num_hypotheses) < 3:
             raise ValueError(f"num_hypotheses: need at least 3, got {self.num_hypotheses}")
+        if int(self.coarse_downsample) < 1:
+            raise ValueError(f"coarse_downsample: must be a positive integer, got {self.coarse_downsample}")
         if int(self.chunk_size) < 1:
             raise ValueError(f"chunk_size: must be a positive integer, got {self.chunk_size}")
         _check_window(self.window)
@@ -575,15 +630,27 @@ def photometric_element_distances(
     weight = _pixel_weights(ref, index, valid_e, pixel_weight, c)
     hyps, coarse_h, inverse = _coarse_hypotheses(unit_distances, valid_e, c, B, E, device, dtype)
     D = hyps.shape[0]
-    if c.coarse_blur > 0:
-        cref = gaussian_blur(ref, c.coarse_blur)
-        csrc = gaussian_blur(src.reshape(B * K, 3, h, w), c.coarse_blur).reshape(B, K, 3, h, w)
+    f = int(c.coarse_downsample)
+    if f > 1 and (h % f or h // f < window):
+        raise ValueError(f"coarse_downsample: {f} does not divide the element map's height {h} into >= window rows")
+    if f > 1:  # the coarse pass on images, element map and weights f times smaller
+        hc = h // f
+        cref = resize_equirect(ref, hc)
+        csrc = resize_equirect(src.reshape(B * K, 3, h, w), hc).reshape(B, K, 3, hc, 2 * hc)
+        cindex = _downsample_index(index, f)
+        cpw = None if pixel_weight is None else F.avg_pool2d(pixel_weight.to(dtype)[:, None], f)[:, 0]
+        cweight = _pixel_weights(cref, cindex, valid_e, cpw, c)
+        sigma = c.coarse_blur / f
     else:
-        cref, csrc = ref, src
+        cref, csrc, cindex, cweight, sigma = ref, src, index, weight, c.coarse_blur
+    if sigma > 0:
+        hc = cref.shape[-2]
+        cref = gaussian_blur(cref, sigma)
+        csrc = gaussian_blur(csrc.reshape(B * K, 3, hc, 2 * hc), sigma).reshape(B, K, 3, hc, 2 * hc)
     coarse_arg = coarse_h if c.scale_range is not None else hyps.expand(B, D)
-    num, den = _element_curves(cref, csrc, T, normals, index, coarse_arg, weight, window, chunk, ncc_eps, truncation)
+    num, den = _element_curves(cref, csrc, T, normals, cindex, coarse_arg, cweight, window, chunk, ncc_eps, truncation)
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
-    mass = den.mean(-1)
+    mass = den.mean(-1) * float(f * f)  # in pixels of the element map
     _, frac = _subbin(curve)
     distance = _index_value(coarse_h, frac, inverse)
     if int(c.refine_hypotheses) >= 2:
@@ -627,6 +694,15 @@ def _pixel_weights(
     if pixel_weight is not None:
         weight = weight * pixel_weight.to(ref.dtype).clamp(0.0, 1.0)
     return weight
+
+
+def _downsample_index(index: torch.Tensor, f: int) -> torch.Tensor:
+    """Element index ``(B, h, w)`` -> ``(B, h / f, w / f)``: a block's element where all its ``f x f``
+    pixels agree, else -1 (none)."""
+    x = index.to(torch.float32)[:, None]  # small integers: exact
+    hi = F.max_pool2d(x, f)
+    lo = -F.max_pool2d(-x, f)
+    return torch.where(hi == lo, hi, torch.full_like(hi, -1.0))[:, 0].long()
 
 
 def _coarse_hypotheses(

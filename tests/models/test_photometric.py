@@ -21,12 +21,20 @@ import torch.nn.functional as F
 
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
+from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.models.photometric import (
     PhotometricConfig,
     _curve_quality,
+    _downsample_index,
+    _GreyWarper,
     _index_value,
+    _ncc_gray,
+    _padded_box_stats,
+    _patch_all,
+    _patch_stats,
     _subbin,
+    box_filter,
     ncc_cost,
     photometric_element_distances,
 )
@@ -371,3 +379,60 @@ def test_synthetic_flat_paint_room_falls_back_to_the_scale_rule():
     assert out["weight"][0][v[0]].sum() < 0.35 * pixels[v[0]].sum()
     # shading, door and window edges still fix the scale (measured: 0.002 m here, <= 0.018 m over scenes 0-5)
     assert abs(out["scale"][0].item() - height) < 0.05
+
+
+# ------------------------------------------------------------------------------------------- fast internals
+
+
+def test_padded_box_stats_and_patch_all_match_box_filter():
+    gen = torch.Generator().manual_seed(5)
+    maps = [torch.rand(3, 10, 20, generator=gen) for _ in range(3)]
+    for window in (1, 3, 5):
+        fast = _padded_box_stats(maps, window)
+        slow = box_filter(torch.stack(maps, 1), window)
+        assert torch.allclose(fast, slow, atol=1e-6), window
+    mask = torch.rand(2, 10, 20, generator=gen) > 0.1
+    frac = box_filter(mask.float()[:, None], 5)[:, 0]
+    assert torch.equal(_patch_all(mask, 5), frac > 1.0 - 0.5 / 25)
+
+
+def test_grey_warper_and_ncc_gray_match_the_reference_path():
+    imgs, src, T_src_ref, planes, index, unit = _box_inputs(32)
+    normals = planes[..., :3]
+    hyp = unit[..., None] * torch.tensor([0.8, 1.4, 2.0, 2.6])  # (B, E, d)
+    grids, valid = layout_homography_grids(normals, index, hyp, T_src_ref)
+    warped = warp_volume(src, grids, valid)  # (B, K, 3, d, h, w)
+    warper = _GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    grey, valid2 = warper(hyp)
+    assert torch.equal(valid, valid2)
+    assert torch.allclose(grey, warped.mean(2), atol=1e-5)
+    shared, _ = warper(torch.tensor([[1.0, 2.0]]).expand(3, 2))  # hypotheses shared by all elements
+    assert shared.shape == (3, 2, 2, 32, 64)
+    cost, count = ncc_cost(imgs, warped, valid)
+    r = imgs.mean(1, keepdim=True)
+    mr, vr = _patch_stats(r, 5)
+    for pix in (None, warper.pix_ok):  # the box filter of valid, and the shared per-pixel shortcut
+        patch = None if pix is None else _patch_all(pix, 5)
+        c2, n2 = _ncc_gray(r, mr, vr, grey, valid, 5, 1e-4, pix, patch)
+        assert torch.allclose(c2, cost, atol=1e-4) and torch.equal(n2, count)
+    everywhere = torch.ones_like(valid)
+    c3, n3 = _ncc_gray(r, mr, vr, grey, everywhere, 5, 1e-4)
+    c4, n4 = ncc_cost(imgs, warped, everywhere)
+    assert torch.allclose(c3, c4, atol=1e-4) and torch.equal(n3, n4)
+
+
+def test_downsample_index():
+    index = torch.tensor([[[0, 0, 1, 1], [0, 0, 1, -1]]])
+    assert _downsample_index(index, 2).tolist() == [[[0, -1]]]
+
+
+def test_coarse_downsample_option():
+    imgs, src, T_src_ref, planes, index, unit = _box_inputs()
+    valid = torch.ones(3, 6, dtype=torch.bool)
+    out = _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, coarse_downsample=2)
+    rel = (out["distance"] - planes[..., 3]) / planes[..., 3]
+    assert out["measured"].all() and rel.abs().max() < 0.02, rel
+    with pytest.raises(ValueError, match="coarse_downsample"):
+        PhotometricConfig(coarse_downsample=0)
+    with pytest.raises(ValueError, match="coarse_downsample"):
+        _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, coarse_downsample=3)
