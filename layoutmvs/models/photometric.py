@@ -36,6 +36,12 @@ calibrated poses and 2D layouts, on a CPU.
    they keep the 2D layout's shape at the scale the measured ones give
    (:func:`~layoutmvs.models.scale_rule.scale_inferred_elements`): real rooms have white walls.
 
+Speed: the images are turned into grey levels before warping (bilinear sampling is linear: the
+same as the mean of the warped colours, to float rounding), the per-pixel warp geometry and the
+reference patch statistics are computed once per call, the patch validity comes from the per-pixel
+element mask (one erosion) where no other sample is invalid, and the source patch sums share one
+padded box filter.
+
 Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
 images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
 """
@@ -499,8 +505,10 @@ class PhotometricConfig:
             images in the coarse pass (0: none); the fine pass uses the sharp images.
         coarse_downsample: the coarse pass runs on images and an element map this many times
             smaller (area averaging; a block on two elements belongs to none; ``coarse_blur`` is
-            divided by it), the fine pass at full size: about 2.5x faster at 2 (1: off, the default;
-            the element map's height must be a multiple of it).
+            divided by it), the fine pass at full size (1: off, the default; the element map's
+            height must be a multiple of it). At 2 about 1.5-3x faster, but not as accurate: on 8
+            furnished synthetic rooms at 256 rows (K = 2) the floor distance's median / p90 error
+            was 0.0011 / 0.32 m against 0.0007 / 0.26 m with 1.
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
         consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
             than this fraction from the best-supported scale become inferred
