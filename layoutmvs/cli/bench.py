@@ -4,8 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from layoutmvs.cli.options import seed_type
+
+
+def _method_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
+    key, sep, value = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=512), got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,8 +62,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--seed", type=seed_type, default=0)
     i.set_defaults(func=_infer)
 
-    from layoutmvs.cli.reconstruct import _option
-
     ph = bsub.add_parser("photometric", help="training-free photometric method: seconds per view")
     ph.add_argument("--height", type=int, default=512, help="input height H (width 2H)")
     ph.add_argument("--sources", type=int, default=3, help="source views K")
@@ -62,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-o",
         "--option",
         action="append",
-        type=_option,
+        type=_method_option,
         default=[],
         metavar="KEY=VALUE",
         help="a method option, e.g. -o height=512 (repeatable; values parsed as JSON)",
