@@ -506,7 +506,7 @@ class PhotometricConfig:
         coarse_downsample: the coarse pass runs on images and an element map this many times
             smaller (area averaging; a block on two elements belongs to none; ``coarse_blur`` is
             divided by it), the fine pass at full size (1: off, the default; the element map's
-            height must be a multiple of it). At 2 about 1.5-3x faster, but not as accurate: on 8
+            height must be a multiple of it). At 2 about 2.5-3x faster, but not as accurate: on 8
             furnished synthetic rooms at 256 rows (K = 2) the floor distance's median / p90 error
             was 0.0011 / 0.32 m against 0.0007 / 0.26 m with 1.
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
