@@ -4,8 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from layoutmvs.cli.options import seed_type
+
+
+def _method_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
+    key, sep, value = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=512), got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,6 +61,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     i.add_argument("--seed", type=seed_type, default=0)
     i.set_defaults(func=_infer)
+
+    ph = bsub.add_parser("photometric", help="training-free photometric method: seconds per view")
+    ph.add_argument("--height", type=int, default=512, help="input height H (width 2H)")
+    ph.add_argument("--sources", type=int, default=3, help="source views K")
+    ph.add_argument("--repeats", type=int, default=5)
+    ph.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
+    ph.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ph.add_argument("--seed", type=seed_type, default=0)
+    ph.add_argument(
+        "-o",
+        "--option",
+        action="append",
+        type=_method_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a method option, e.g. -o height=512 (repeatable; values parsed as JSON)",
+    )
+    ph.set_defaults(func=_photometric)
 
 
 def _geometry(args: argparse.Namespace) -> int:
@@ -99,6 +130,22 @@ def _infer(args: argparse.Namespace) -> int:
         threads=args.threads,
         device=args.device,
         seed=args.seed,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _photometric(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.photometric import bench_photometric
+
+    result = bench_photometric(
+        height=args.height,
+        sources=args.sources,
+        repeats=args.repeats,
+        seed=args.seed,
+        threads=args.threads,
+        preset=args.preset,
+        options=dict(args.option),
     )
     print(json.dumps(result, indent=2))
     return 0

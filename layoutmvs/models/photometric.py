@@ -36,6 +36,12 @@ calibrated poses and 2D layouts, on a CPU.
    they keep the 2D layout's shape at the scale the measured ones give
    (:func:`~layoutmvs.models.scale_rule.scale_inferred_elements`): real rooms have white walls.
 
+Speed: the images are turned into grey levels before warping (bilinear sampling is linear: the
+same as the mean of the warped colours, to float rounding), the per-pixel warp geometry and the
+reference patch statistics are computed once per call, the patch validity comes from the per-pixel
+element mask (one erosion) where no other sample is invalid, and the source patch sums share one
+padded box filter.
+
 Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
 images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
 """
@@ -48,9 +54,10 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from layoutmvs.geometry.camera import bearing_grid
 from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
-from layoutmvs.geometry.sampling import resize_equirect
-from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
+from layoutmvs.geometry.sampling import circular_pad_width, resize_equirect
+from layoutmvs.geometry.sweep import element_hypothesis_map, element_normal_map
 
 from .mvs import depth_hypotheses
 from .scale_rule import consistent_elements, scale_inferred_elements
@@ -191,6 +198,162 @@ def _element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -
     return out.permute(0, 2, 1)
 
 
+def _padded_box_stats(maps: list[torch.Tensor], window: int) -> torch.Tensor:
+    """:func:`box_filter` of several ``(N, h, w)`` maps at once -> ``(N, len(maps), h, w)``.
+
+    The maps are written straight into one padded buffer (circular along the width, replicate
+    along the height, as :func:`box_filter`), so there is no separate stacking and padding copy.
+    """
+    N, h, w = maps[0].shape
+    r = int(window) // 2
+    if r == 0:
+        return torch.stack(maps, 1)
+    if r > w:
+        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {w})")
+    buf = maps[0].new_empty(N, len(maps), h + 2 * r, w + 2 * r)
+    for c, m in enumerate(maps):
+        buf[:, c, r : r + h, r : r + w] = m
+    rows = buf[:, :, r : r + h]
+    rows[..., :r] = rows[..., w : w + r]
+    rows[..., r + w :] = rows[..., r : 2 * r]
+    buf[:, :, :r] = buf[:, :, r : r + 1]
+    buf[:, :, r + h :] = buf[:, :, r + h - 1 : r + h]
+    return F.avg_pool2d(buf, int(window), stride=1)
+
+
+def _patch_all(mask: torch.Tensor, window: int) -> torch.Tensor:
+    """``(N, h, w)`` bool: every pixel of the ``window x window`` patch is true (padding as :func:`box_filter`)."""
+    r = int(window) // 2
+    if r == 0:
+        return mask
+    f = (~mask).to(torch.float32)[:, None]
+    return F.max_pool2d(_pad_panorama(f, r), int(window), stride=1)[:, 0] == 0
+
+
+def _ncc_gray(
+    r: torch.Tensor,
+    mr: torch.Tensor,
+    vr: torch.Tensor,
+    s: torch.Tensor,
+    valid: torch.Tensor,
+    window: int,
+    eps: float,
+    pix_ok: torch.Tensor | None = None,
+    patch_pix_ok: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`ncc_cost` on grey levels with the reference statistics given (computed once per call).
+
+    Args:
+        r, mr, vr: reference grey levels, patch mean and variance, each ``(B, 1, h, w)``.
+        s: warped source grey levels ``(B, K, d, h, w)``.
+        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        pix_ok, patch_pix_ok: optional ``(B, h, w)``: a per-pixel part of ``valid`` shared by every
+            source and hypothesis, and :func:`_patch_all` of it. Where ``valid`` is exactly
+            ``pix_ok`` everywhere, the patch test is ``patch_pix_ok`` (no box filter of ``valid``).
+
+    The patch sums of ``s``, ``s^2``, ``s r`` (and of ``valid`` when needed) go through one box filter.
+    """
+    B, K, d, h, w = s.shape
+    shape = (B, K, d, h, w)
+    all_valid = bool(valid.all())
+    shared = (
+        not all_valid
+        and pix_ok is not None
+        and patch_pix_ok is not None
+        and bool((valid == pix_ok[:, None, None]).all())
+    )
+    s3 = s.reshape(B * K * d, h, w)
+    rr = r.reshape(B, 1, h, w).expand(B, K * d, h, w).reshape(B * K * d, h, w)
+    maps = [s3, s3 * s3, s3 * rr]
+    if not (all_valid or shared):
+        maps.append(valid.reshape(B * K * d, h, w).to(s.dtype))
+    stats = _padded_box_stats(maps, window).reshape(B, K, d, len(maps), h, w)
+    ms, ss, rs = stats[:, :, :, 0], stats[:, :, :, 1], stats[:, :, :, 2]
+    vs = (ss - ms * ms).clamp_min_(0.0)
+    mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
+    ncc = ((rs - mr * ms) / torch.sqrt((vs + eps) * (vr + eps))).clamp_(-1.0, 1.0)
+    if all_valid:
+        count = torch.full((B, d, h, w), float(K), dtype=s.dtype, device=s.device)
+        total = ncc.sum(1)
+    else:
+        if shared:  # every sample of the patch is valid
+            patch_ok = patch_pix_ok[:, None, None].expand(shape)
+        else:
+            patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)
+        count = patch_ok.sum(1).to(s.dtype)
+        total = ncc.masked_fill_(~patch_ok, 0.0).sum(1)
+    cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
+    return cost, count
+
+
+class _GreyWarper:
+    """Layout-homography warp of grey source images, coordinate planes kept apart.
+
+    The same samples as :func:`~layoutmvs.geometry.sweep.layout_homography_grids` followed by
+    :func:`~layoutmvs.geometry.sweep.warp_volume` (to float rounding), with fewer temporaries: the
+    per-pixel geometry (element normals, rotated bearings, ray-plane cosines) is computed once per
+    call instead of once per chunk, the point coordinates are separate contiguous planes (no
+    ``(..., 3)`` interleaving), the range test is done on squared norms and the seam wrap of
+    :func:`~layoutmvs.geometry.sampling.sample_equirect` is folded into the sampling coordinates.
+    """
+
+    def __init__(
+        self,
+        src: torch.Tensor,
+        normals: torch.Tensor,
+        index: torch.Tensor,
+        T_src_ref: torch.Tensor,
+        eps: float = 1e-6,
+        min_range: float = 1e-3,
+    ) -> None:
+        B, K, _, hs, ws = src.shape
+        _, h, w = index.shape
+        self.B, self.K, self.h, self.w, self.ws = B, K, h, w, ws
+        self.index = index
+        nmap, mask = element_normal_map(normals, index)  # (B, 3, h, w), (B, h, w)
+        bearings = bearing_grid(h, w, device=normals.device, dtype=normals.dtype).expand(B, 3, h, w)
+        cos = (bearings * nmap).sum(1)  # (B, h, w)
+        hits = cos > eps
+        self.inv_cos = torch.where(hits, 1.0 / torch.where(hits, cos, torch.ones_like(cos)), torch.zeros_like(cos))
+        self.pix_ok = hits & mask  # (B, h, w)
+        R, t = T_src_ref[..., :3, :3], T_src_ref[..., :3, 3]
+        self.rot = torch.einsum("bkij,bjhw->bkihw", R, bearings).contiguous()  # (B, K, 3, h, w)
+        self.t = t  # (B, K, 3)
+        self.min_range2 = float(min_range) ** 2
+        self.padded = circular_pad_width(src.reshape(B * K, 1, hs, ws), 1)  # (B K, 1, hs, ws + 2)
+
+    def __call__(self, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Warped grey levels ``(B, K, d, h, w)`` and validity ``(B, K, d, h, w)`` at hypotheses
+        ``(B, d)`` shared or ``(B, E, d)`` per element."""
+        B, K, h, w = self.B, self.K, self.h, self.w
+        if hyp.dim() == 3:
+            dist = element_hypothesis_map(hyp, self.index)  # (B, d, h, w)
+        else:
+            dist = hyp[:, :, None, None].expand(B, hyp.shape[1], h, w)
+        d = dist.shape[1]
+        scale = (dist * self.inv_cos[:, None])[:, None]  # (B, 1, d, h, w)
+        rot, t = self.rot[:, :, :, None], self.t[:, :, :, None, None, None]  # (B, K, 3, 1, h, w)
+        x = (scale * rot[:, :, 0]).add_(t[:, :, 0])  # (B, K, d, h, w)
+        y = (scale * rot[:, :, 1]).add_(t[:, :, 1])
+        z = (scale * rot[:, :, 2]).add_(t[:, :, 2])
+        rho2 = x * x
+        rho2.addcmul_(y, y)
+        theta = torch.atan2(y, x)
+        del x, y
+        valid = (dist > 0)[:, None] & self.pix_ok[:, None, None]
+        valid = valid & (torch.addcmul(rho2, z, z) > self.min_range2)
+        phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
+        del z, rho2
+        # sample_equirect's coordinates: x = -theta / pi wrapped into [-1, 1), then into the padded image
+        ws, pad = self.ws, 1
+        u = torch.remainder(theta.mul_(-0.5 * ws / math.pi).add_(0.5 * ws), ws)
+        grid = torch.stack([u.add_(pad).mul_(2.0 / (ws + 2 * pad)).sub_(1.0), phi.mul_(-2.0 / math.pi)], dim=-1)
+        out = F.grid_sample(
+            self.padded, grid.reshape(B * K, d * h, w, 2), mode="bilinear", padding_mode="border", align_corners=False
+        ).reshape(B, K, d, h, w)
+        return out.masked_fill_(~valid, 0.0), valid
+
+
 def _element_curves(
     ref: torch.Tensor,
     src: torch.Tensor,
@@ -206,7 +369,11 @@ def _element_curves(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Weighted per-element cost sums over the hypotheses.
 
+    The images are turned into grey levels before warping (bilinear sampling and the masking are
+    linear, so this equals :func:`ncc_cost`'s mean over the warped colour channels, to rounding).
+
     Args:
+        ref: ``(B, C, h, w)``; src: ``(B, K, C, h, w)``.
         hypotheses: ``(B, D)`` shared or ``(B, E, D)`` per element.
         weight: ``(B, h, w)`` pixel weights (0 outside any element).
 
@@ -214,14 +381,17 @@ def _element_curves(
         ``(num, den)``, each ``(B, E, D)``: sum of ``w_p cost_p`` and of ``w_p`` over the element's
         pixels with at least one valid source.
     """
+    _check_window(window)
     E = normals.shape[1]
     D = hypotheses.shape[-1]
+    r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
+    mr, vr = _patch_stats(r, window)
+    warp = _GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    patch_pix_ok = _patch_all(warp.pix_ok, window)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
-        hyp = hypotheses[..., start : start + chunk_size]
-        grids, valid = layout_homography_grids(normals, index, hyp, T_src_ref)
-        warped = warp_volume(src, grids, valid)
-        cost, count = ncc_cost(ref, warped, valid, window=window, eps=ncc_eps)
+        warped, valid = warp(hypotheses[..., start : start + chunk_size])
+        cost, count = _ncc_gray(r, mr, vr, warped, valid, window, ncc_eps, warp.pix_ok, patch_pix_ok)
         if truncation is not None:
             cost = cost.clamp_max(truncation)
         w = weight[:, None] * (count > 0).to(weight.dtype)
@@ -333,6 +503,12 @@ class PhotometricConfig:
             the minimum makes the curve ambiguous.
         coarse_blur: standard deviation (pixels of the element map) of the Gaussian blur of the
             images in the coarse pass (0: none); the fine pass uses the sharp images.
+        coarse_downsample: the coarse pass runs on images and an element map this many times
+            smaller (area averaging; a block on two elements belongs to none; ``coarse_blur`` is
+            divided by it), the fine pass at full size (1: off, the default; the element map's
+            height must be a multiple of it). At 2 about 2.5-3x faster, but not as accurate: on 8
+            furnished synthetic rooms at 256 rows (K = 2) the floor distance's median / p90 error
+            was 0.0011 / 0.32 m against 0.0007 / 0.26 m with 1.
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
         consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
             than this fraction from the best-supported scale become inferred
@@ -356,6 +532,7 @@ class PhotometricConfig:
     chunk_size: int = 8
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0
+    coarse_downsample: int = 1
     truncation: float | None = None
     consistency_tol: float | None = 0.15
     ncc_eps: float = 1e-4
@@ -366,6 +543,8 @@ class PhotometricConfig:
             raise ValueError(f"spacing: expected one of {_SPACINGS}, got {self.spacing!r}")
         if int(self.num_hypotheses) < 3:
             raise ValueError(f"num_hypotheses: need at least 3, got {self.num_hypotheses}")
+        if int(self.coarse_downsample) < 1:
+            raise ValueError(f"coarse_downsample: must be a positive integer, got {self.coarse_downsample}")
         if int(self.chunk_size) < 1:
             raise ValueError(f"chunk_size: must be a positive integer, got {self.chunk_size}")
         _check_window(self.window)
@@ -459,15 +638,27 @@ def photometric_element_distances(
     weight = _pixel_weights(ref, index, valid_e, pixel_weight, c)
     hyps, coarse_h, inverse = _coarse_hypotheses(unit_distances, valid_e, c, B, E, device, dtype)
     D = hyps.shape[0]
-    if c.coarse_blur > 0:
-        cref = gaussian_blur(ref, c.coarse_blur)
-        csrc = gaussian_blur(src.reshape(B * K, 3, h, w), c.coarse_blur).reshape(B, K, 3, h, w)
+    f = int(c.coarse_downsample)
+    if f > 1 and (h % f or h // f < window):
+        raise ValueError(f"coarse_downsample: {f} does not divide the element map's height {h} into >= window rows")
+    if f > 1:  # the coarse pass on images, element map and weights f times smaller
+        hc = h // f
+        cref = resize_equirect(ref, hc)
+        csrc = resize_equirect(src.reshape(B * K, 3, h, w), hc).reshape(B, K, 3, hc, 2 * hc)
+        cindex = _downsample_index(index, f)
+        cpw = None if pixel_weight is None else F.avg_pool2d(pixel_weight.to(dtype)[:, None], f)[:, 0]
+        cweight = _pixel_weights(cref, cindex, valid_e, cpw, c)
+        sigma = c.coarse_blur / f
     else:
-        cref, csrc = ref, src
+        cref, csrc, cindex, cweight, sigma = ref, src, index, weight, c.coarse_blur
+    if sigma > 0:
+        hc = cref.shape[-2]
+        cref = gaussian_blur(cref, sigma)
+        csrc = gaussian_blur(csrc.reshape(B * K, 3, hc, 2 * hc), sigma).reshape(B, K, 3, hc, 2 * hc)
     coarse_arg = coarse_h if c.scale_range is not None else hyps.expand(B, D)
-    num, den = _element_curves(cref, csrc, T, normals, index, coarse_arg, weight, window, chunk, ncc_eps, truncation)
+    num, den = _element_curves(cref, csrc, T, normals, cindex, coarse_arg, cweight, window, chunk, ncc_eps, truncation)
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))
-    mass = den.mean(-1)
+    mass = den.mean(-1) * float(f * f)  # in pixels of the element map
     _, frac = _subbin(curve)
     distance = _index_value(coarse_h, frac, inverse)
     if int(c.refine_hypotheses) >= 2:
@@ -511,6 +702,15 @@ def _pixel_weights(
     if pixel_weight is not None:
         weight = weight * pixel_weight.to(ref.dtype).clamp(0.0, 1.0)
     return weight
+
+
+def _downsample_index(index: torch.Tensor, f: int) -> torch.Tensor:
+    """Element index ``(B, h, w)`` -> ``(B, h / f, w / f)``: a block's element where all its ``f x f``
+    pixels agree, else -1 (none)."""
+    x = index.to(torch.float32)[:, None]  # small integers: exact
+    hi = F.max_pool2d(x, f)
+    lo = -F.max_pool2d(-x, f)
+    return torch.where(hi == lo, hi, torch.full_like(hi, -1.0))[:, 0].long()
 
 
 def _coarse_hypotheses(
