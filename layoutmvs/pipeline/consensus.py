@@ -13,13 +13,16 @@ is estimated once per group of views:
    normalised per view (0 at the view's best, 1 at its median) and summed with the view's support
    weight, so flat (textureless, occluded) curves carry little. A method without curves contributes
    its floor height if it measured it, with its confidence.
-3. **Robustness.** Each view's own best height is a candidate; the candidate that the most views
-   agree with (within ``tol`` of their camera height) picks the views used, the others are outliers.
-   Then the minimum of the used views' summed curves (parabolic refinement), or the weighted median of
-   their measured heights, is the consensus.
+3. **Robustness.** Every view's own estimate (its floor, measured or inferred from its other
+   elements) and every view's curve minimum is a candidate; the one the most views agree with (within
+   ``tol`` of their camera height) wins, ties going to the candidate backed by more measured evidence
+   (a periodic floor texture can put every view's floor curve at the same wrong height, while the
+   walls and the ceiling put the views right). A curve candidate is refined on the agreeing views'
+   summed curves near it; an estimate candidate becomes the confidence-weighted median of the views'
+   estimates. Views that agree are "used", the others "outliers".
 4. **Apply.** Each view's floor distance becomes ``z_cam - z_floor``; its scale is that camera
-   height. Elements the method measured that agree with the new scale (within ``tol``) keep their own
-   distances; the others, and the inferred ones, take the 2D layout's shape at the new scale. The
+   height. Elements the method measured that agree with the new scale (within 15 %, the photometric
+   mode's consistency rule) keep their own distances; the others, and the inferred ones, take the 2D layout's shape at the new scale. The
    ceiling gets the same treatment when enough views support it.
 
 The estimate per group (views used, outliers, spread, floor / ceiling z) is reported in
@@ -83,103 +86,133 @@ def _element_z(view: ConsensusView, k: int, d: float | np.ndarray) -> float | np
     return view.cam_z + d if k == 0 else view.cam_z - d
 
 
-def _best_z(view: ConsensusView, k: int) -> float | None:
-    """The view's own height of element ``k``: its curve's minimum, or its measured distance."""
-    if k in view.curves:
-        d, cost = view.curves[k]
-        return float(_element_z(view, k, float(d[int(np.argmin(cost))])))
-    if view.measured[k]:
-        return float(_element_z(view, k, float(view.planes[k, 3])))
-    return None
+def _final_z(view: ConsensusView, k: int) -> float:
+    """The height of element ``k`` in the view's own estimate (measured, or inferred from its other elements)."""
+    return float(_element_z(view, k, float(view.planes[k, 3])))
 
 
-def _estimate(views: Sequence[ConsensusView], members: Sequence[int], k: int) -> float | None:
-    """The consensus height of element ``k`` over ``members`` (see the module docstring), or ``None``."""
-    curved = [i for i in members if k in views[i].curves and np.isfinite(views[i].curves[k][1]).all()]
-    if curved:
-        lo = min(float(np.min(_element_z(views[i], k, views[i].curves[k][0]))) for i in curved)
-        hi = max(float(np.max(_element_z(views[i], k, views[i].curves[k][0]))) for i in curved)
-        grid = np.linspace(lo, hi, _GRID)
-        total = np.zeros_like(grid)
-        wsum = 0.0
-        for i in curved:
-            d, cost = views[i].curves[k]
-            z = _element_z(views[i], k, d)
-            c = _normalised(cost)
-            order = np.argsort(z)
-            w = float(views[i].weight[k]) if views[i].weight is not None else 1.0
-            if not np.isfinite(w) or w <= 0:
-                continue
-            w = np.sqrt(w)  # support counts, but a large view must not drown the others
-            total += w * np.interp(grid, z[order], c[order], left=1.0, right=1.0)
-            wsum += w
-        if wsum > 0:
-            j = int(np.argmin(total))
-            if 0 < j < len(grid) - 1:
-                a, b, c = total[j - 1], total[j], total[j + 1]
-                den = a - 2 * b + c
-                off = 0.5 * (a - c) / den if den > 1e-12 else 0.0
-                return float(grid[j] + np.clip(off, -0.5, 0.5) * (grid[1] - grid[0]))
-            return float(grid[j])
-    zs, ws = [], []
-    for i in members:
-        if views[i].measured[k] and views[i].confidence[k] > 0:
-            zs.append(float(_element_z(views[i], k, float(views[i].planes[k, 3]))))
-            ws.append(float(views[i].confidence[k]))
-    if not zs:
+def _curve_z(view: ConsensusView, k: int) -> float | None:
+    """The minimum of the view's cost curve of element ``k`` (``None`` without a curve)."""
+    if k not in view.curves or not np.isfinite(view.curves[k][1]).all():
         return None
-    order = np.argsort(zs)
-    cum = np.cumsum(np.asarray(ws)[order])
-    return float(np.asarray(zs)[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
+    d, cost = view.curves[k]
+    return float(_element_z(view, k, float(d[int(np.argmin(cost))])))
 
 
-def _agreeing(views: Sequence[ConsensusView], members: Sequence[int], k: int, tol: float) -> list[int]:
-    """The largest set of views whose own heights of element ``k`` agree within ``tol`` (relative).
+def _support(view: ConsensusView) -> float:
+    """How much the view's own scale is worth: the summed confidence of the elements it measured."""
+    return float(np.sum(np.where(view.measured, view.confidence, 0.0)))
 
-    Every view's own best height is a candidate; the candidate that the most views agree with wins
-    (ties: the larger summed support weight), so one confident outlier cannot pull the consensus.
-    Views without evidence of their own are kept (they take the consensus, they do not vote).
+
+def _agree(view: ConsensusView, z: float | None, c: float, tol: float) -> bool:
+    return z is not None and abs(z - c) <= tol * max(abs(view.cam_z - c), 1e-6)
+
+
+def _curve_sum(views: Sequence[ConsensusView], members: Sequence[int], k: int, lo: float, hi: float) -> float | None:
+    """The minimum in ``[lo, hi]`` of the members' normalised, support-weighted cost curves of element ``k``."""
+    grid = np.linspace(lo, hi, _GRID)
+    total = np.zeros_like(grid)
+    wsum = 0.0
+    for i in members:
+        if k not in views[i].curves:
+            continue
+        d, cost = views[i].curves[k]
+        z = _element_z(views[i], k, d)
+        order = np.argsort(z)
+        w = float(views[i].weight[k]) if views[i].weight is not None else 1.0
+        if not np.isfinite(w) or w <= 0:
+            continue
+        w = np.sqrt(w)  # support counts, but a large view must not drown the others
+        total += w * np.interp(grid, z[order], _normalised(cost)[order], left=1.0, right=1.0)
+        wsum += w
+    if wsum <= 0:
+        return None
+    j = int(np.argmin(total))
+    if 0 < j < len(grid) - 1:
+        a, b, c = total[j - 1], total[j], total[j + 1]
+        den = a - 2 * b + c
+        off = 0.5 * (a - c) / den if den > 1e-12 else 0.0
+        return float(grid[j] + np.clip(off, -0.5, 0.5) * (grid[1] - grid[0]))
+    return float(grid[j])
+
+
+def _weighted_median(values: Sequence[float], weights: Sequence[float]) -> float:
+    order = np.argsort(values)
+    w = np.asarray(weights, dtype=np.float64)[order]
+    if w.sum() <= 0:
+        w = np.ones_like(w)
+    cum = np.cumsum(w)
+    return float(np.asarray(values)[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
+
+
+def _element_consensus(
+    views: Sequence[ConsensusView], members: Sequence[int], k: int, tol: float
+) -> tuple[float | None, list[int], str]:
+    """``(height, views that agree with it, source)`` of element ``k`` over ``members``.
+
+    Candidates are every view's own height (``final``, its estimate) and its curve's minimum
+    (``curve``). The candidate that the most views agree with wins (a view agrees when its estimate or
+    its curve lies within ``tol`` of the candidate's camera height); ties go to the candidate whose
+    agreeing views carry more support (the confidence of what they measured; a curve counts only where
+    the method measured that element). A winning curve candidate is refined on the agreeing views'
+    summed curves within ``tol`` of it; a winning estimate is the weighted median of every view's
+    estimate (robust to the outliers, and not biased towards one noisy view).
     """
-    own = {i: _best_z(views[i], k) for i in members}
-    voters = [i for i in members if own[i] is not None]
-    if not voters:
-        return []
-    best, best_key = [], (-1, -1.0)
-    for c in (own[i] for i in voters):
-        agree = [i for i in voters if abs(own[i] - c) <= tol * max(abs(views[i].cam_z - c), 1e-6)]
-        w = sum(float(views[i].weight[k]) if views[i].weight is not None else 1.0 for i in agree)
-        key = (len(agree), w)
-        if key > best_key:
-            best, best_key = agree, key
-    return [i for i in members if i in best]
+    finals = {i: _final_z(views[i], k) for i in members}
+    curves = {i: _curve_z(views[i], k) for i in members}
+    candidates = [(finals[i], "final") for i in members] + [(c, "curve") for c in curves.values() if c is not None]
+    best, best_key = None, None
+    for c, kind in candidates:
+        agree = [i for i in members if _agree(views[i], finals[i], c, tol) or _agree(views[i], curves[i], c, tol)]
+        w = 0.0
+        for i in agree:
+            if _agree(views[i], finals[i], c, tol):
+                w += _support(views[i])
+            if _agree(views[i], curves[i], c, tol) and views[i].measured[k]:
+                w += float(views[i].confidence[k])
+        key = (len(agree), w, kind == "final")
+        if best_key is None or key > best_key:
+            best, best_key = (c, kind, agree), key
+    if best is None:
+        return None, [], "none"
+    c, kind, agree = best
+    if kind == "curve":
+        h = max(abs(np.mean([views[i].cam_z for i in agree]) - c), 1e-6)
+        z = _curve_sum(views, [i for i in agree if _agree(views[i], curves[i], c, tol)], k, c - tol * h, c + tol * h)
+        return (c if z is None else z), agree, "curves"
+    has_support = [i for i in members if _support(views[i]) > 0]
+    if not has_support:  # nothing measured anywhere: the views' own heights are guesses, leave them
+        return None, [], "none"
+    z = _weighted_median([finals[i] for i in has_support], [_support(views[i]) for i in has_support])
+    agree = [i for i in members if _agree(views[i], finals[i], z, tol) or _agree(views[i], curves[i], z, tol)]
+    return z, agree, "estimates"
 
 
 def floor_consensus(views: Sequence[ConsensusView], tol: float = 0.05) -> list[dict[str, Any]]:
     """Per group: ``{"views", "used", "outliers", "floor_z", "ceiling_z", "spread", "source"}``.
 
-    ``spread`` is the median absolute deviation (pose units) of the used views' own floor heights from
-    the consensus; ``floor_z`` / ``ceiling_z`` are ``None`` when no view of the group gives evidence.
+    ``used`` are the views that agree with the floor, ``outliers`` the others; ``spread`` is the median
+    absolute deviation (pose units) of the used views' own floor heights from the consensus;
+    ``floor_z`` / ``ceiling_z`` are ``None`` when the group gives no evidence.
     """
     out = []
     for members in group_views(views):
         entry: dict[str, Any] = {"views": [views[i].id for i in members]}
         for k, name in ((1, "floor_z"), (0, "ceiling_z")):
-            used = _agreeing(views, members, k, tol)
-            z = _estimate(views, used, k) if used else None
+            z, used, source = _element_consensus(views, members, k, tol)
             entry[name] = z
             if k == 1:
                 entry["used"] = [views[i].id for i in used]
-                entry["outliers"] = [views[i].id for i in members if i not in used and _best_z(views[i], k) is not None]
-                own = [_best_z(views[i], k) for i in used]
-                own = [o for o in own if o is not None]
+                entry["outliers"] = [views[i].id for i in members if i not in used] if z is not None else []
+                own = [_final_z(views[i], k) for i in used]
                 entry["spread"] = float(np.median(np.abs(np.asarray(own) - z))) if own and z is not None else None
-                entry["source"] = "curves" if any(1 in views[i].curves for i in used) else "measured"
+                entry["source"] = source
         out.append(entry)
     return out
 
 
 def apply_consensus(
-    view: ConsensusView, floor_z: float | None, ceiling_z: float | None, tol: float = 0.05
+    view: ConsensusView, floor_z: float | None, ceiling_z: float | None, tol: float = 0.15
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]] | None:
     """The view's planes, measured flags and confidences at the consensus scale (``None``: no change).
 

@@ -30,7 +30,7 @@ def test_one_floor_for_the_room_and_the_outlier_is_left_out():
     views = [_view("a", 4.5, 1.5), _view("b", 4.4, 1.4), _view("c", 4.5, 0.9, weight=400.0), _view("d", 4.6, 1.6)]
     (group,) = floor_consensus(views)
     assert group["floor_z"] == pytest.approx(3.0, abs=0.02)
-    assert group["outliers"] == ["c"] and group["used"] == ["a", "b", "d"] and group["source"] == "curves"
+    assert group["outliers"] == ["c"] and group["used"] == ["a", "b", "d"] and group["source"] == "estimates"
     planes, measured, conf, info = apply_consensus(views[2], group["floor_z"], None)
     assert planes[1, 3] == pytest.approx(1.5, abs=0.02) and measured[1]
     assert info["rescaled_elements"] == [0, 2, 3, 4, 5]  # its walls disagreed with the new scale
@@ -94,3 +94,27 @@ def test_real_pair_camera_height_within_2_percent(tmp_path: Path):
     alone = reconstruct_scene(scene, tmp_path / "alone", method="photometric", progress=False, floor_consensus=False)
     worst = max(abs(p["camera_height"] - 1.0) for p in alone["panoramas"])
     assert worst > 0.1  # each view on its own is far off: the consensus is what makes it right
+
+
+def test_a_floor_curve_wrong_in_every_view_does_not_beat_the_estimates():
+    """A periodic floor texture can put every view's floor curve at the same wrong height; the views' own
+    estimates (the walls and the ceiling measured, the floor inferred from them) agree and win the tie."""
+    views = []
+    for pid in ("a", "b", "c"):
+        v = _view(pid, 1.0, 0.91)  # the estimates: camera height 0.91
+        d, _ = v.curves[1]
+        v.curves[1] = (d, (np.log(d) - np.log(2.13)) ** 2)  # every curve: 2.13
+        v.measured[1] = False  # the method did not trust its floor curve
+        views.append(v)
+    (group,) = floor_consensus(views)
+    assert group["floor_z"] == pytest.approx(0.09, abs=0.01) and group["source"] == "estimates"
+
+
+def test_curves_that_agree_beat_estimates_that_do_not():
+    """zind_pair_1050's case: each view's own scale is off in its own way, their floor curves agree."""
+    views = [_view("a", 1.0, 1.41), _view("b", 1.0, 0.71)]
+    for v in views:
+        d, _ = v.curves[1]
+        v.curves[1] = (d, (np.log(d) - np.log(1.0)) ** 2)
+    (group,) = floor_consensus(views)
+    assert group["floor_z"] == pytest.approx(0.0, abs=0.02) and group["source"] == "curves"
