@@ -22,8 +22,8 @@ is estimated once per group of views:
    estimates. Views that agree are "used", the others "outliers".
 4. **Apply.** Each view's floor distance becomes ``z_cam - z_floor``; its scale is that camera
    height. Elements the method measured that agree with the new scale (within 15 %, the photometric
-   mode's consistency rule) keep their own distances; the others, and the inferred ones, take the 2D layout's shape at the new scale. The
-   ceiling gets the same treatment when enough views support it.
+   mode's consistency rule) keep their own distances; the others, and the inferred ones, take the 2D
+   layout's shape at the new scale. The ceiling gets the same treatment when enough views support it.
 
 The estimate per group (views used, outliers, spread, floor / ceiling z) is reported in
 ``summary.json`` (``"floor_consensus"``).
