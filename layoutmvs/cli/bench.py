@@ -4,21 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
 
-from layoutmvs.cli.options import seed_type
-
-
-def _method_option(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
-    key, sep, value = text.partition("=")
-    key = key.strip().replace("-", "_")
-    if not sep or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=512), got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
+from layoutmvs.cli.options import key_value, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -73,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-o",
         "--option",
         action="append",
-        type=_method_option,
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="a method option, e.g. -o height=512 (repeatable; values parsed as JSON)",

@@ -7,21 +7,9 @@ config and provenance as JSON in the header; loading it runs no code).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from typing import Any
 
-
-def _meta_item(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
-    key, sep, value = text.partition("=")
-    key = key.strip()
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. input_height=128), got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
+from layoutmvs.cli.options import key_value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--meta",
         action="extend",
         nargs="+",
-        type=_meta_item,
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="provenance stored in the header, e.g. --meta input_height=128 recipe='...' (values parsed as JSON)",

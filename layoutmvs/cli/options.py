@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
+from typing import Any
 
-__all__ = ["seed_type"]
+__all__ = ["seed_type", "key_value"]
 
 
 def seed_type(text: str) -> int:
@@ -16,3 +18,18 @@ def seed_type(text: str) -> int:
     if not 0 <= value < 2**32:
         raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {value}")
     return value
+
+
+def key_value(text: str) -> tuple[str, Any]:
+    """``-o KEY=VALUE`` -> ``(key, value)``: the key an identifier (``-`` read as ``_``), the value parsed as
+    JSON when it can be (``3``, ``0.5``, ``null``, ``[0.5, 3]``), else kept as a string."""
+    key, sep, value = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=128), got {text!r}")
+    if any(c in value for c in "\n\r\0"):
+        raise argparse.ArgumentTypeError(f"option {key}: the value holds a control character")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value

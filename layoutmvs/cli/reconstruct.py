@@ -3,25 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import textwrap
-from typing import Any
 
-from layoutmvs.cli.options import seed_type
-
-
-def _option(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` -> ``(key, value)``; the value is parsed as JSON when it can be, else kept as a string."""
-    key, sep, value = text.partition("=")
-    key = key.strip().replace("-", "_")
-    if not sep or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. height=128), got {text!r}")
-    if any(c in value for c in "\n\r\0"):
-        raise argparse.ArgumentTypeError(f"option {key}: the value holds a control character")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
+from layoutmvs.cli.options import key_value, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-o",
         "--option",
         action="append",
-        type=_option,
+        type=key_value,
         default=[],
         metavar="KEY=VALUE",
         help="a method option, e.g. -o height=128 -o num_hypotheses=48 (repeatable; values parsed as JSON)",
