@@ -23,19 +23,13 @@ from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 from layoutmvs.layout.elements import batch_elements
+from layoutmvs.models.ncc import GreyWarper, box_filter, ncc_cost, ncc_gray, padded_box_stats, patch_all, patch_stats
 from layoutmvs.models.photometric import (
     PhotometricConfig,
     _curve_quality,
     _downsample_index,
-    _GreyWarper,
     _index_value,
-    _ncc_gray,
-    _padded_box_stats,
-    _patch_all,
-    _patch_stats,
     _subbin,
-    box_filter,
-    ncc_cost,
     photometric_element_distances,
 )
 from layoutmvs.models.scale_rule import consistent_elements, scale_inferred_elements
@@ -388,12 +382,12 @@ def test_padded_box_stats_and_patch_all_match_box_filter():
     gen = torch.Generator().manual_seed(5)
     maps = [torch.rand(3, 10, 20, generator=gen) for _ in range(3)]
     for window in (1, 3, 5):
-        fast = _padded_box_stats(maps, window)
+        fast = padded_box_stats(maps, window)
         slow = box_filter(torch.stack(maps, 1), window)
         assert torch.allclose(fast, slow, atol=1e-6), window
     mask = torch.rand(2, 10, 20, generator=gen) > 0.1
     frac = box_filter(mask.float()[:, None], 5)[:, 0]
-    assert torch.equal(_patch_all(mask, 5), frac > 1.0 - 0.5 / 25)
+    assert torch.equal(patch_all(mask, 5), frac > 1.0 - 0.5 / 25)
 
 
 def test_grey_warper_and_ncc_gray_match_the_reference_path():
@@ -402,7 +396,7 @@ def test_grey_warper_and_ncc_gray_match_the_reference_path():
     hyp = unit[..., None] * torch.tensor([0.8, 1.4, 2.0, 2.6])  # (B, E, d)
     grids, valid = layout_homography_grids(normals, index, hyp, T_src_ref)
     warped = warp_volume(src, grids, valid)  # (B, K, 3, d, h, w)
-    warper = _GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    warper = GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
     grey, valid2 = warper(hyp)
     assert torch.equal(valid, valid2)
     assert torch.allclose(grey, warped.mean(2), atol=1e-5)
@@ -410,14 +404,14 @@ def test_grey_warper_and_ncc_gray_match_the_reference_path():
     assert shared.shape == (3, 2, 2, 32, 64)
     cost, count = ncc_cost(imgs, warped, valid)
     r = imgs.mean(1, keepdim=True)
-    mr, vr = _patch_stats(r, 5)
+    mr, vr = patch_stats(r, 5)
     for pix in (None, warper.pix_ok):  # the box filter of valid, and the shared per-pixel shortcut
-        patch = None if pix is None else _patch_all(pix, 5)
-        c2, n2 = _ncc_gray(r, mr, vr, grey, valid, 5, 1e-4, pix, patch)
+        patch = None if pix is None else patch_all(pix, 5)
+        c2, n2 = ncc_gray(r, mr, vr, grey, valid, 5, 1e-4, pix, patch)
         # float32 rounding: both paths lie ~3e-4 from a float64 ncc_cost on low-contrast patches
         assert torch.allclose(c2, cost, atol=1e-3) and torch.equal(n2, count)
     everywhere = torch.ones_like(valid)
-    c3, n3 = _ncc_gray(r, mr, vr, grey, everywhere, 5, 1e-4)
+    c3, n3 = ncc_gray(r, mr, vr, grey, everywhere, 5, 1e-4)
     c4, n4 = ncc_cost(imgs, warped, everywhere)
     assert torch.allclose(c3, c4, atol=1e-3) and torch.equal(n3, n4)
 

@@ -1,0 +1,319 @@
+"""Patch-level image matching of the photometric mode: box filters on panoramas, zero-normalised cross
+correlation (NCC) of grey-level patches, and the fused layout-homography warp of grey images.
+
+:func:`ncc_cost` is the reference implementation (any channels, any valid mask);
+:func:`ncc_gray` and :class:`GreyWarper` are the fast path that
+:func:`~layoutmvs.models.photometric.photometric_element_distances` uses (the warp geometry once per
+call, the source patch sums in one padded box filter); tests hold them to the reference.
+
+Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``h x w`` (``w = 2h``) the
+element index map.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from layoutmvs.geometry.camera import bearing_grid
+from layoutmvs.geometry.checks import check_shape
+from layoutmvs.geometry.sampling import circular_pad_width
+from layoutmvs.geometry.sweep import element_hypothesis_map, element_normal_map
+
+__all__ = [
+    "pad_panorama",
+    "box_filter",
+    "gaussian_blur",
+    "patch_pure",
+    "check_window",
+    "patch_stats",
+    "ncc_cost",
+    "element_sum",
+    "padded_box_stats",
+    "patch_all",
+    "ncc_gray",
+    "GreyWarper",
+]
+
+
+def pad_panorama(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Pad ``(N, C, h, w)`` by ``r``: circularly along the width, replicating along the height."""
+    if r > x.shape[-1]:
+        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {x.shape[-1]})")
+    x = torch.cat([x[..., -r:], x, x[..., :r]], dim=-1)
+    return F.pad(x, (0, 0, r, r), mode="replicate")
+
+
+def box_filter(x: torch.Tensor, window: int) -> torch.Tensor:
+    """Mean over ``window x window`` neighbourhoods of panorama maps ``(N, C, h, w)`` -> ``(N, C, h, w)``.
+
+    Circular padding along the width (the seam is no edge), replicate padding along the height.
+    """
+    check_shape(x, ["N", "C", "h", "w"], "x")
+    r = int(window) // 2
+    if r == 0:
+        return x
+    return F.avg_pool2d(pad_panorama(x, r), int(window), stride=1)
+
+
+def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian blur of panorama maps ``(N, C, h, w)`` (``sigma`` in pixels; circular along the width)."""
+    check_shape(x, ["N", "C", "h", "w"], "x")
+    if sigma <= 0:
+        return x
+    r = max(1, int(math.ceil(3.0 * sigma)))
+    t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    N, C, h, w = x.shape
+    y = pad_panorama(x.reshape(N * C, 1, h, w), r)
+    y = F.conv2d(y, k.reshape(1, 1, 1, -1))
+    y = F.conv2d(y, k.reshape(1, 1, -1, 1))
+    return y.reshape(N, C, h, w)
+
+
+def patch_pure(index: torch.Tensor, window: int) -> torch.Tensor:
+    """``(B, h, w)`` bool: every pixel of the ``window x window`` patch has the centre's element index."""
+    r = int(window) // 2
+    if r == 0:
+        return torch.ones_like(index, dtype=torch.bool)
+    f = index.to(torch.float32)[:, None]  # small integers: exact
+    hi = F.max_pool2d(pad_panorama(f, r), int(window), stride=1)
+    lo = -F.max_pool2d(pad_panorama(-f, r), int(window), stride=1)
+    return (hi == lo)[:, 0]
+
+
+def check_window(window: int) -> None:
+    if int(window) < 1 or int(window) % 2 == 0:
+        raise ValueError(f"window: expected a positive odd integer, got {window}")
+
+
+def patch_stats(gray: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Patch mean and variance (clamped at 0) of ``(N, 1, h, w)`` maps."""
+    mean = box_filter(gray, window)
+    var = (box_filter(gray * gray, window) - mean * mean).clamp_min(0.0)
+    return mean, var
+
+
+def ncc_cost(
+    ref: torch.Tensor,
+    warped: torch.Tensor,
+    valid: torch.Tensor,
+    window: int = 5,
+    eps: float = 1e-4,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Patch NCC cost of a reference image against warped source views.
+
+    Both images are turned into grey levels (the mean over ``C``); for every pixel and hypothesis
+    the zero-normalised cross-correlation of the ``window x window`` patches (box filter, circular
+    along the width, replicate along the height) is
+
+    .. math:: \mathrm{NCC} = \frac{E[rs] - E[r]E[s]}{\sqrt{(\mathrm{var}\, r + \epsilon)(\mathrm{var}\, s + \epsilon)}}
+
+    (``eps`` damps low-contrast patches towards 0). A source counts for a pixel only where every
+    sample of its patch is valid.
+
+    Args:
+        ref: reference image ``(B, C, h, w)``.
+        warped: source views sampled at the reference pixels ``(B, K, C, d, h, w)``
+            (:func:`~layoutmvs.geometry.sweep.warp_volume`).
+        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        window: patch side (odd).
+        eps: variance regulariser (grey levels in ``[0, 1]``).
+
+    Returns:
+        ``(cost, count)``: ``cost (B, d, h, w)`` = 1 - mean NCC over the valid sources, in
+        ``[0, 2]``, 1 where no source is valid; ``count (B, d, h, w)`` the number of valid sources
+        (float, integer-valued).
+    """
+    check_shape(ref, ["B", "C", "h", "w"], "ref")
+    B, C, h, w = ref.shape
+    check_shape(warped, [B, "K", C, "d", h, w], "warped")
+    K, d = warped.shape[1], warped.shape[3]
+    check_shape(valid, [B, K, d, h, w], "valid")
+    check_window(window)
+    r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
+    mr, vr = patch_stats(r, window)
+    s = warped.mean(2).reshape(B * K * d, 1, h, w)
+    ms, vs = patch_stats(s, window)
+    rs = box_filter(s * r.expand(B, K * d, h, w).reshape(B * K * d, 1, h, w), window)
+    shape = (B, K, d, h, w)
+    ms, vs, rs = ms.reshape(shape), vs.reshape(shape), rs.reshape(shape)
+    mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
+    ncc = ((rs - mr * ms) / torch.sqrt((vr + eps) * (vs + eps))).clamp(-1.0, 1.0)
+    if bool(valid.all()):
+        patch_ok = torch.ones(shape, dtype=torch.bool, device=ref.device)
+    else:  # every sample of the patch is valid
+        frac = box_filter(valid.to(ref.dtype).reshape(B * K * d, 1, h, w), window).reshape(shape)
+        patch_ok = frac > 1.0 - 0.5 / (window * window)
+    count = patch_ok.sum(1).to(ref.dtype)
+    total = torch.where(patch_ok, ncc, torch.zeros_like(ncc)).sum(1)
+    cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
+    return cost, count
+
+
+def element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) -> torch.Tensor:
+    """Sum ``values (B, D, h, w)`` over each element's pixels -> ``(B, E, D)`` (``index`` -1 pixels must be 0)."""
+    B, D = values.shape[:2]
+    flat = index.reshape(B, 1, -1).clamp_min(0).expand(B, D, -1)
+    out = values.new_zeros(B, D, num_elements)
+    out.scatter_add_(2, flat, values.reshape(B, D, -1))
+    return out.permute(0, 2, 1)
+
+
+def padded_box_stats(maps: list[torch.Tensor], window: int) -> torch.Tensor:
+    """:func:`box_filter` of several ``(N, h, w)`` maps at once -> ``(N, len(maps), h, w)``.
+
+    The maps are written straight into one padded buffer (circular along the width, replicate
+    along the height, as :func:`box_filter`), so there is no separate stacking and padding copy.
+    """
+    N, h, w = maps[0].shape
+    r = int(window) // 2
+    if r == 0:
+        return torch.stack(maps, 1)
+    if r > w:
+        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {w})")
+    buf = maps[0].new_empty(N, len(maps), h + 2 * r, w + 2 * r)
+    for c, m in enumerate(maps):
+        buf[:, c, r : r + h, r : r + w] = m
+    rows = buf[:, :, r : r + h]
+    rows[..., :r] = rows[..., w : w + r]
+    rows[..., r + w :] = rows[..., r : 2 * r]
+    buf[:, :, :r] = buf[:, :, r : r + 1]
+    buf[:, :, r + h :] = buf[:, :, r + h - 1 : r + h]
+    return F.avg_pool2d(buf, int(window), stride=1)
+
+
+def patch_all(mask: torch.Tensor, window: int) -> torch.Tensor:
+    """``(N, h, w)`` bool: every pixel of the ``window x window`` patch is true (padding as :func:`box_filter`)."""
+    r = int(window) // 2
+    if r == 0:
+        return mask
+    f = (~mask).to(torch.float32)[:, None]
+    return F.max_pool2d(pad_panorama(f, r), int(window), stride=1)[:, 0] == 0
+
+
+def ncc_gray(
+    r: torch.Tensor,
+    mr: torch.Tensor,
+    vr: torch.Tensor,
+    s: torch.Tensor,
+    valid: torch.Tensor,
+    window: int,
+    eps: float,
+    pix_ok: torch.Tensor | None = None,
+    patch_pix_ok: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`ncc_cost` on grey levels with the reference statistics given (computed once per call).
+
+    Args:
+        r, mr, vr: reference grey levels, patch mean and variance, each ``(B, 1, h, w)``.
+        s: warped source grey levels ``(B, K, d, h, w)``.
+        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        pix_ok, patch_pix_ok: optional ``(B, h, w)``: a per-pixel part of ``valid`` shared by every
+            source and hypothesis, and :func:`patch_all` of it. Where ``valid`` is exactly
+            ``pix_ok`` everywhere, the patch test is ``patch_pix_ok`` (no box filter of ``valid``).
+
+    The patch sums of ``s``, ``s^2``, ``s r`` (and of ``valid`` when needed) go through one box filter.
+    """
+    B, K, d, h, w = s.shape
+    shape = (B, K, d, h, w)
+    all_valid = bool(valid.all())
+    shared = (
+        not all_valid
+        and pix_ok is not None
+        and patch_pix_ok is not None
+        and bool((valid == pix_ok[:, None, None]).all())
+    )
+    s3 = s.reshape(B * K * d, h, w)
+    rr = r.reshape(B, 1, h, w).expand(B, K * d, h, w).reshape(B * K * d, h, w)
+    maps = [s3, s3 * s3, s3 * rr]
+    if not (all_valid or shared):
+        maps.append(valid.reshape(B * K * d, h, w).to(s.dtype))
+    stats = padded_box_stats(maps, window).reshape(B, K, d, len(maps), h, w)
+    ms, ss, rs = stats[:, :, :, 0], stats[:, :, :, 1], stats[:, :, :, 2]
+    vs = (ss - ms * ms).clamp_min_(0.0)
+    mr, vr = mr.reshape(B, 1, 1, h, w), vr.reshape(B, 1, 1, h, w)
+    ncc = ((rs - mr * ms) / torch.sqrt((vs + eps) * (vr + eps))).clamp_(-1.0, 1.0)
+    if all_valid:
+        count = torch.full((B, d, h, w), float(K), dtype=s.dtype, device=s.device)
+        total = ncc.sum(1)
+    else:
+        if shared:  # every sample of the patch is valid
+            patch_ok = patch_pix_ok[:, None, None].expand(shape)
+        else:
+            patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)
+        count = patch_ok.sum(1).to(s.dtype)
+        total = ncc.masked_fill_(~patch_ok, 0.0).sum(1)
+    cost = torch.where(count > 0, 1.0 - total / count.clamp_min(1.0), torch.ones_like(total))
+    return cost, count
+
+
+class GreyWarper:
+    """Layout-homography warp of grey source images, coordinate planes kept apart.
+
+    The same samples as :func:`~layoutmvs.geometry.sweep.layout_homography_grids` followed by
+    :func:`~layoutmvs.geometry.sweep.warp_volume` (to float rounding), with fewer temporaries: the
+    per-pixel geometry (element normals, rotated bearings, ray-plane cosines) is computed once per
+    call instead of once per chunk, the point coordinates are separate contiguous planes (no
+    ``(..., 3)`` interleaving), the range test is done on squared norms and the seam wrap of
+    :func:`~layoutmvs.geometry.sampling.sample_equirect` is folded into the sampling coordinates.
+    """
+
+    def __init__(
+        self,
+        src: torch.Tensor,
+        normals: torch.Tensor,
+        index: torch.Tensor,
+        T_src_ref: torch.Tensor,
+        eps: float = 1e-6,
+        min_range: float = 1e-3,
+    ) -> None:
+        B, K, _, hs, ws = src.shape
+        _, h, w = index.shape
+        self.B, self.K, self.h, self.w, self.ws = B, K, h, w, ws
+        self.index = index
+        nmap, mask = element_normal_map(normals, index)  # (B, 3, h, w), (B, h, w)
+        bearings = bearing_grid(h, w, device=normals.device, dtype=normals.dtype).expand(B, 3, h, w)
+        cos = (bearings * nmap).sum(1)  # (B, h, w)
+        hits = cos > eps
+        self.inv_cos = torch.where(hits, 1.0 / torch.where(hits, cos, torch.ones_like(cos)), torch.zeros_like(cos))
+        self.pix_ok = hits & mask  # (B, h, w)
+        R, t = T_src_ref[..., :3, :3], T_src_ref[..., :3, 3]
+        self.rot = torch.einsum("bkij,bjhw->bkihw", R, bearings).contiguous()  # (B, K, 3, h, w)
+        self.t = t  # (B, K, 3)
+        self.min_range2 = float(min_range) ** 2
+        self.padded = circular_pad_width(src.reshape(B * K, 1, hs, ws), 1)  # (B K, 1, hs, ws + 2)
+
+    def __call__(self, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Warped grey levels ``(B, K, d, h, w)`` and validity ``(B, K, d, h, w)`` at hypotheses
+        ``(B, d)`` shared or ``(B, E, d)`` per element."""
+        B, K, h, w = self.B, self.K, self.h, self.w
+        if hyp.dim() == 3:
+            dist = element_hypothesis_map(hyp, self.index)  # (B, d, h, w)
+        else:
+            dist = hyp[:, :, None, None].expand(B, hyp.shape[1], h, w)
+        d = dist.shape[1]
+        scale = (dist * self.inv_cos[:, None])[:, None]  # (B, 1, d, h, w)
+        rot, t = self.rot[:, :, :, None], self.t[:, :, :, None, None, None]  # (B, K, 3, 1, h, w)
+        x = (scale * rot[:, :, 0]).add_(t[:, :, 0])  # (B, K, d, h, w)
+        y = (scale * rot[:, :, 1]).add_(t[:, :, 1])
+        z = (scale * rot[:, :, 2]).add_(t[:, :, 2])
+        rho2 = x * x
+        rho2.addcmul_(y, y)
+        theta = torch.atan2(y, x)
+        del x, y
+        valid = (dist > 0)[:, None] & self.pix_ok[:, None, None]
+        valid = valid & (torch.addcmul(rho2, z, z) > self.min_range2)
+        phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
+        del z, rho2
+        # sample_equirect's coordinates: x = -theta / pi wrapped into [-1, 1), then into the padded image
+        ws, pad = self.ws, 1
+        u = torch.remainder(theta.mul_(-0.5 * ws / math.pi).add_(0.5 * ws), ws)
+        grid = torch.stack([u.add_(pad).mul_(2.0 / (ws + 2 * pad)).sub_(1.0), phi.mul_(-2.0 / math.pi)], dim=-1)
+        out = F.grid_sample(
+            self.padded, grid.reshape(B * K, d * h, w, 2), mode="bilinear", padding_mode="border", align_corners=False
+        ).reshape(B, K, d, h, w)
+        return out.masked_fill_(~valid, 0.0), valid
