@@ -104,3 +104,8 @@ def test_nothing_refers_outside_the_repository():
         if "../shared/DESIGN.md" in text or "DESIGN.md" in text:
             hits.append(str(path.relative_to(repo)))
     assert not hits, hits
+
+
+def test_no_module_is_over_600_lines():
+    long = {str(p.relative_to(ROOT)): n for p in ROOT.rglob("*.py") if (n := len(p.read_text().splitlines())) > 600}
+    assert not long, long
