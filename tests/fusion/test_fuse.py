@@ -229,7 +229,7 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
     root, layouts, heights = tiny_scene
     pred = tmp_path / "pred"
     torch.manual_seed(0)
-    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False)
+    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False, floor_consensus=False)
     out = tmp_path / "fused"
     summary = fuse_reconstruction(pred, out, tol=0.15)
     assert summary["method"] == "noisy-oracle+fusion" and summary["fusion"]["rooms"] == 1
@@ -257,7 +257,7 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
 def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root, layouts, _ = tiny_scene
     pred = tmp_path / "pred"
-    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False)
+    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False, floor_consensus=False)
     assert main(["fuse", str(pred), "--out", str(tmp_path / "f"), "--tol", "0.15", "--mode", "room"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["mode"] == "room" and printed["rooms"] == 1
