@@ -55,7 +55,15 @@ from .elements import layout_elements
 from .layout2d import Layout2D
 from .lift import layout_to_room
 
-__all__ = ["sanitize_layout", "MERGE_FRAC", "MIN_WALL_FRAC", "ROW_MARGIN", "CHECK_HEIGHTS", "LIFT_HEIGHTS"]
+__all__ = [
+    "check_layout",
+    "sanitize_layout",
+    "MERGE_FRAC",
+    "MIN_WALL_FRAC",
+    "ROW_MARGIN",
+    "CHECK_HEIGHTS",
+    "LIFT_HEIGHTS",
+]
 
 #: Consecutive corners closer than this fraction of the width in ``u`` and floor row are merged (1.8 deg).
 MERGE_FRAC = 0.005
@@ -140,7 +148,8 @@ def _too_few(n: int, what: str) -> ValueError:
     return ValueError(f"layout: fewer than 3 distinct corners ({n}) after {what}")
 
 
-def _check(layout: Layout2D, heights: tuple[int, ...]) -> None:
+def check_layout(layout: Layout2D, heights: tuple[int, ...]) -> None:
+    """Raise ``ValueError`` unless ``layout`` lifts to a room at its size and at every working height."""
     where = f"{layout.height} x {layout.width}"
     try:
         layout_to_room(layout, 1.0)
@@ -151,7 +160,7 @@ def _check(layout: Layout2D, heights: tuple[int, ...]) -> None:
             where = f"{h} x {2 * h}"
             layout_elements(layout, int(h))
     except ValueError as e:
-        raise ValueError(f"layout: cannot be lifted to a room at {where} after sanitizing ({e})") from None
+        raise ValueError(f"layout: cannot be lifted to a room at {where} ({e})") from None
 
 
 def sanitize_layout(
@@ -235,5 +244,5 @@ def sanitize_layout(
         "changed": changed,
     }
     out = Layout2D(np.ascontiguousarray(cs.c), H, W, np.ascontiguousarray(cs.occ)) if changed else layout
-    _check(out, tuple(check_heights))
+    check_layout(out, tuple(check_heights))
     return out, report

@@ -21,7 +21,8 @@ Three stages, each its own function:
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`. With ``layouts_dir``, the panoramas that
 have ``<layouts_dir>/<pano id>.json`` (HorizonNet's inference JSON) use it and the others are predicted;
 ``"layout_source"`` (``"file"`` / ``"network"``) says which. Every layout, from a file or from the
-network, goes through :func:`~layoutmvs.layout.sanitize.sanitize_layout` before anything else uses it;
+network, that does not lift at every working size goes through
+:func:`~layoutmvs.layout.sanitize.sanitize_layout` before anything else uses it;
 when that changed it, the view's record has ``"layout_sanitized"`` (the report) and its summary entry
 ``"layout_sanitized": true``. A layout file that is not a layout (bad JSON, odd point count, ...) stops
 the run up front; a layout that even sanitizing cannot make usable fails that panorama only.
@@ -184,11 +185,17 @@ def _sanitized(
 
     Checked at the method's working height ``height`` and at its quarter (the MVS methods' element maps) too.
     """
-    from layoutmvs.layout.sanitize import CHECK_HEIGHTS, sanitize_layout
+    from layoutmvs.layout.sanitize import CHECK_HEIGHTS, check_layout, sanitize_layout
 
     extra = {h for h in (height, height // 4) if h >= 2 and h % 2 == 0}
+    heights = tuple(sorted(set(CHECK_HEIGHTS) | extra))
+    try:  # a layout that already works at every size is used as it is (sanitizing only repairs)
+        check_layout(layout, heights)
+        return layout, None, None
+    except ValueError:
+        pass
     try:
-        clean, report = sanitize_layout(layout, check_heights=tuple(sorted(set(CHECK_HEIGHTS) | extra)))
+        clean, report = sanitize_layout(layout, check_heights=heights)
     except ValueError as e:
         return None, None, f"panorama {pano_id!r}: unusable 2D layout (from {source}): {e}"
     return clean, (report if report["changed"] else None), None

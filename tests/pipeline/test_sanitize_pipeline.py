@@ -32,8 +32,10 @@ def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Pat
 
 
 def _messy(layout: Layout2D) -> Layout2D:
-    """``layout`` with a near-duplicate of corner 1 (0.0001 apart in normalised u), listed the other way round."""
+    """``layout`` with a near-duplicate of corner 1 (0.0001 apart in normalised u), listed the other way round,
+    and corner 0's floor row at the bottom pole (as tools that clip rows write them)."""
     c = layout.corners.copy()
+    c[0, 2] = layout.height
     dup = c[1] + [0.0001 * layout.width, 0.1, -0.1]
     c = np.insert(c, 2, dup, axis=0)[::-1]
     return Layout2D(c, layout.height, layout.width)
@@ -51,16 +53,28 @@ def messy_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) ->
 def _check(out: Path, summary: dict, scene_mem: Scene) -> None:
     assert summary["failed"] == []
     assert [p["id"] for p in summary["panoramas"]] == [p.id for p in scene_mem.panoramas]
-    assert {p["id"]: p["layout_sanitized"] for p in summary["panoramas"]} == {"p0": False, "p1": True, "p2": False}
+    # the reader restores the order, and the layout then lifts at every working size: it is used as it is
+    # (sanitizing repairs only what does not work; a network's valid layout is never rewritten)
+    assert {p["id"]: p["layout_sanitized"] for p in summary["panoramas"]} == {"p0": False, "p1": False, "p2": False}
     for p in scene_mem.panoramas:
         rec = json.loads(record_path(out, p.id).read_text())
-        n = p.extras["layout"].num_corners
+        n = p.extras["layout"].num_corners + (1 if p.id == "p1" else 0)
         assert len(rec["layout"]["uv"]) == 2 * n and len(rec["elements"]) == 2 + n
-        if p.id == "p1":
-            rep = rec["layout_sanitized"]
-            assert rep["changed"] and rep["merged_corners"] == [[1, 2]]  # the reader already restored the order
-        else:
-            assert "layout_sanitized" not in rec
+        assert "layout_sanitized" not in rec
+
+
+def test_a_layout_that_does_not_lift_is_sanitized_by_the_pipeline(scene_mem: Scene) -> None:
+    """A network or tool layout in the reverse order with a near-duplicate corner does not lift as it is."""
+    from layoutmvs.pipeline.reconstruct import _sanitized
+
+    lay = scene_mem.panoramas[1].extras["layout"]
+    c = lay.corners
+    messy = Layout2D(np.insert(c, 2, c[1] + [0.0001 * lay.width, 0, 0], axis=0)[::-1].copy(), lay.height, lay.width)
+    clean, report, error = _sanitized(messy, "p1", "the network", 64)
+    assert error is None and report["changed"] and report["reordered"] and len(report["merged_corners"]) == 1
+    assert clean.num_corners == lay.num_corners
+    same, none, _ = _sanitized(lay, "p1", "the network", 64)
+    assert same is lay and none is None
 
 
 @pytest.mark.parametrize(
