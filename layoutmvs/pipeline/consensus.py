@@ -145,47 +145,66 @@ def _weighted_median(values: Sequence[float], weights: Sequence[float]) -> float
     return float(np.asarray(values)[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
 
 
+def _evidence(view: ConsensusView, k: int) -> list[tuple[str, float, float]]:
+    """The view's evidence of element ``k``'s height: ``(kind, z, support)`` items.
+
+    Its own estimate (``final``, support the confidence of what it measured), its curve of ``k``
+    (``curve``) and its curve of the other flat element (``other``) carried over by the 2D layout, which
+    fixes the ratio of the ceiling's distance to the floor's in each view.
+    """
+    items = [("final", _final_z(view, k), _support(view))]
+    c = _curve_z(view, k)
+    if c is not None:
+        items.append(("curve", c, float(view.confidence[k]) if view.measured[k] else 0.0))
+    o = 1 - k
+    co = _curve_z(view, o)
+    if co is not None and view.unit[o] > 0 and view.unit[k] > 0:
+        d_other = abs(co - view.cam_z)
+        items.append(
+            (
+                "other",
+                float(_element_z(view, k, d_other * view.unit[k] / view.unit[o])),
+                float(view.confidence[o]) if view.measured[o] else 0.0,
+            )
+        )
+    return items
+
+
 def _element_consensus(
     views: Sequence[ConsensusView], members: Sequence[int], k: int, tol: float
 ) -> tuple[float | None, list[int], str]:
     """``(height, views that agree with it, source)`` of element ``k`` over ``members``.
 
-    Candidates are every view's own height (``final``, its estimate) and its curve's minimum
-    (``curve``). The candidate that the most views agree with wins (a view agrees when its estimate or
-    its curve lies within ``tol`` of the candidate's camera height); ties go to the candidate whose
-    agreeing views carry more support (the confidence of what they measured; a curve counts only where
-    the method measured that element). A winning curve candidate is refined on the agreeing views'
-    summed curves within ``tol`` of it; a winning estimate is the weighted median of every view's
-    estimate (robust to the outliers, and not biased towards one noisy view).
+    Every item of every view's evidence (:func:`_evidence`) is a candidate; the candidate that the most
+    items agree with (within ``tol`` of the camera height) wins, ties going to the larger summed support.
+    So a floor curve that a periodic floor texture puts at the same wrong height in every view loses to
+    the same views' ceiling curves and estimates, and estimates that scatter lose to curves that agree.
+    A winner that the views' curves of ``k`` agree with is refined on those curves (summed, near it);
+    otherwise it is the support-weighted median of the agreeing items.
     """
-    finals = {i: _final_z(views[i], k) for i in members}
-    curves = {i: _curve_z(views[i], k) for i in members}
-    candidates = [(finals[i], "final") for i in members] + [(c, "curve") for c in curves.values() if c is not None]
+    ev = {i: _evidence(views[i], k) for i in members}
     best, best_key = None, None
-    for c, kind in candidates:
-        agree = [i for i in members if _agree(views[i], finals[i], c, tol) or _agree(views[i], curves[i], c, tol)]
-        w = 0.0
-        for i in agree:
-            if _agree(views[i], finals[i], c, tol):
-                w += _support(views[i])
-            if _agree(views[i], curves[i], c, tol) and views[i].measured[k]:
-                w += float(views[i].confidence[k])
-        key = (len(agree), w, kind == "final")
-        if best_key is None or key > best_key:
-            best, best_key = (c, kind, agree), key
+    for i in members:
+        for _kind, c, _w in ev[i]:
+            agree = [(j, kind, z, w) for j in members for kind, z, w in ev[j] if _agree(views[j], z, c, tol)]
+            key = (len(agree), sum(w for *_, w in agree))
+            if best_key is None or key > best_key:
+                best, best_key = (c, agree), key
     if best is None:
         return None, [], "none"
-    c, kind, agree = best
-    if kind == "curve":
-        h = max(abs(np.mean([views[i].cam_z for i in agree]) - c), 1e-6)
-        z = _curve_sum(views, [i for i in agree if _agree(views[i], curves[i], c, tol)], k, c - tol * h, c + tol * h)
-        return (c if z is None else z), agree, "curves"
-    has_support = [i for i in members if _support(views[i]) > 0]
-    if not has_support:  # nothing measured anywhere: the views' own heights are guesses, leave them
-        return None, [], "none"
-    z = _weighted_median([finals[i] for i in has_support], [_support(views[i]) for i in has_support])
-    agree = [i for i in members if _agree(views[i], finals[i], z, tol) or _agree(views[i], curves[i], z, tol)]
-    return z, agree, "estimates"
+    c, agree = best
+    if not any(w > 0 for *_, w in agree) and not any(kind != "final" for _, kind, _, _ in agree):
+        return None, [], "none"  # nothing measured, no curve: the views' heights are guesses, leave them
+    used = sorted({j for j, *_ in agree})
+    curve_views = [j for j, kind, _, _ in agree if kind == "curve"]
+    if curve_views:
+        h = max(abs(np.mean([views[j].cam_z for j in curve_views]) - c), 1e-6)
+        z = _curve_sum(views, curve_views, k, c - tol * h, c + tol * h)
+        if z is not None:
+            return z, used, "curves"
+    zs = [z for _, _, z, _ in agree]
+    ws = [max(w, 1e-3) for *_, w in agree]
+    return _weighted_median(zs, ws), used, "estimates"
 
 
 def floor_consensus(views: Sequence[ConsensusView], tol: float = 0.05) -> list[dict[str, Any]]:
