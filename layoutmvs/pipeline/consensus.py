@@ -179,8 +179,9 @@ def _element_consensus(
     items agree with (within ``tol`` of the camera height) wins, ties going to the larger summed support.
     So a floor curve that a periodic floor texture puts at the same wrong height in every view loses to
     the same views' ceiling curves and estimates, and estimates that scatter lose to curves that agree.
-    A winner that the views' curves of ``k`` agree with is refined on those curves (summed, near it);
-    otherwise it is the support-weighted median of the agreeing items.
+    The height is then the support-weighted median of the agreeing views' own estimates (their fine pass
+    over every element is more precise than a coarse curve); when no estimate agrees, the agreeing
+    curves of ``k`` summed near the winner; else the median of the agreeing items.
     """
     ev = {i: _evidence(views[i], k) for i in members}
     best, best_key = None, None
@@ -196,6 +197,9 @@ def _element_consensus(
     if not any(w > 0 for *_, w in agree) and not any(kind != "final" for _, kind, _, _ in agree):
         return None, [], "none"  # nothing measured, no curve: the views' heights are guesses, leave them
     used = sorted({j for j, *_ in agree})
+    finals = [(z, w) for _, kind, z, w in agree if kind == "final"]
+    if finals:  # the views' own estimates (fine pass, every element) are more precise than the coarse curves
+        return _weighted_median([z for z, _ in finals], [max(w, 1e-3) for _, w in finals]), used, "estimates"
     curve_views = [j for j, kind, _, _ in agree if kind == "curve"]
     if curve_views:
         h = max(abs(np.mean([views[j].cam_z for j in curve_views]) - c), 1e-6)
