@@ -21,8 +21,8 @@ is estimated once per group of views:
    summed curves near it; an estimate candidate becomes the confidence-weighted median of the views'
    estimates. Views that agree are "used", the others "outliers".
 4. **Apply.** Each view's floor distance becomes ``z_cam - z_floor``; its scale is that camera
-   height. Elements the method measured that agree with the new scale (within 15 %, the photometric
-   mode's consistency rule) keep their own distances; the others, and the inferred ones, take the 2D
+   height. Elements the method measured that agree with the new scale (within ``tol``, 5 % by
+   default) keep their own distances; the others, and the inferred ones, take the 2D
    layout's shape at the new scale. The ceiling gets the same treatment when enough views support it.
 
 The estimate per group (views used, outliers, spread, floor / ceiling z) is reported in
@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STOREY_GAP", "ConsensusView", "group_views", "floor_consensus", "apply_consensus"]
+__all__ = [
+    "STOREY_GAP",
+    "ConsensusView",
+    "group_views",
+    "floor_consensus",
+    "apply_consensus",
+    "consensus_for_estimates",
+]
 
 #: Cameras whose heights differ by more than this (in the poses' units) are on different storeys.
 STOREY_GAP = 1.0
@@ -235,7 +242,7 @@ def floor_consensus(views: Sequence[ConsensusView], tol: float = 0.05) -> list[d
 
 
 def apply_consensus(
-    view: ConsensusView, floor_z: float | None, ceiling_z: float | None, tol: float = 0.15
+    view: ConsensusView, floor_z: float | None, ceiling_z: float | None, tol: float = 0.05
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]] | None:
     """The view's planes, measured flags and confidences at the consensus scale (``None``: no change).
 
@@ -270,3 +277,56 @@ def apply_consensus(
         rescaled.append(e)
     info = {"camera_height_before": old_h, "kept_elements": kept, "rescaled_elements": rescaled}
     return planes, measured, conf, info
+
+
+def consensus_for_estimates(
+    meta: dict[int, tuple[str, str | None, np.ndarray, Any]], estimates: dict[int, Any], tol: float = 0.05
+) -> list[dict[str, Any]]:
+    """Run the consensus over methods' estimates and apply it to them in place; returns the groups.
+
+    Args:
+        meta: per view index ``(id, room, T_world_cam (4, 4), 2D layout)``.
+        estimates: per view index its :class:`~layoutmvs.methods.base.ViewEstimate` (replaced by the
+            consensus-scaled one, ``info["floor_consensus"]`` saying what changed).
+        tol: relative tolerance (which views agree).
+    """
+    import dataclasses
+
+    from layoutmvs.layout.lift import layout_element_planes
+
+    idx = sorted(estimates)
+    cviews = []
+    for i in idx:
+        pid, room, T, layout = meta[i]
+        est = estimates[i]
+        cviews.append(
+            ConsensusView(
+                id=pid,
+                room=room,
+                cam_z=float(np.asarray(T)[2, 3]),
+                planes=est.planes,
+                measured=est.measured,
+                confidence=est.confidence,
+                unit=layout_element_planes(layout, 1.0)[:, 3],
+                curves=dict(est.evidence.get("curves", {})),
+                weight=est.evidence.get("weight"),
+            )
+        )
+    groups = floor_consensus(cviews, tol=tol)
+    by_id = {c.id: (i, c) for i, c in zip(idx, cviews, strict=True)}
+    for g in groups:
+        for pid in g["views"]:
+            i, c = by_id[pid]
+            changed = apply_consensus(c, g["floor_z"], g["ceiling_z"], tol=tol)
+            if changed is None:
+                continue
+            planes, measured, conf, info = changed
+            est = estimates[i]
+            estimates[i] = dataclasses.replace(
+                est,
+                planes=planes,
+                measured=measured,
+                confidence=conf,
+                info={**est.info, "floor_consensus": {"applied": True, **info}},
+            )
+    return groups

@@ -33,7 +33,6 @@ in its ``"timings"``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import time
@@ -394,47 +393,14 @@ def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, An
 
 
 def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], tol: float) -> list[dict[str, Any]]:
-    """The floor consensus over the estimated views (:mod:`layoutmvs.pipeline.consensus`), applied in place."""
-    from layoutmvs.layout.lift import layout_element_planes
+    """The floor consensus over the estimated views, applied to ``estimates`` in place."""
+    from .consensus import consensus_for_estimates
 
-    from .consensus import ConsensusView, apply_consensus, floor_consensus
-
-    idx = sorted(estimates)
-    cviews = []
-    for i in idx:
-        v, est = plan.views[i], estimates[i]
-        pano = plan.scene.panoramas[i]
-        cviews.append(
-            ConsensusView(
-                id=v.id,
-                room=pano.room,
-                cam_z=float(v.T_world_cam[2, 3]),
-                planes=est.planes,
-                measured=est.measured,
-                confidence=est.confidence,
-                unit=layout_element_planes(v.layout, 1.0)[:, 3],
-                curves=dict(est.evidence.get("curves", {})),
-                weight=est.evidence.get("weight"),
-            )
-        )
-    groups = floor_consensus(cviews, tol=tol)
-    by_id = {c.id: (i, c) for i, c in zip(idx, cviews, strict=True)}
-    for g in groups:
-        for pid in g["views"]:
-            i, c = by_id[pid]
-            changed = apply_consensus(c, g["floor_z"], g["ceiling_z"], tol=tol)
-            est = estimates[i]
-            if changed is None:
-                continue
-            planes, measured, conf, info = changed
-            estimates[i] = dataclasses.replace(
-                est,
-                planes=planes,
-                measured=measured,
-                confidence=conf,
-                info={**est.info, "floor_consensus": {"applied": True, **info}},
-            )
-    return groups
+    meta = {
+        i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
+        for i in estimates
+    }
+    return consensus_for_estimates(meta, estimates, tol)
 
 
 def _jsonable_options(options: Mapping[str, Any]) -> dict[str, Any]:
