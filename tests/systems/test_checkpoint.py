@@ -107,6 +107,34 @@ def _evil_pickle(path: Path, marker: Path, zipfile: bool = True) -> Path:
     return path
 
 
+def _pickle_calls(path: Path) -> tuple[set[str], int]:
+    """The string arguments and the number of REDUCE (call) opcodes of the pickles in a torch.save file,
+    read with pickletools (nothing is executed)."""
+    import io
+    import pickletools
+    import zipfile as zf
+
+    raw = path.read_bytes()
+    if raw[:4] == b"PK\x03\x04":
+        with zf.ZipFile(path) as z:
+            streams = [z.read(n) for n in z.namelist() if n.endswith("data.pkl")]
+    else:
+        streams = [raw]
+    strings, reduces = set(), 0
+    for data in streams:
+        f = io.BytesIO(data)
+        while f.tell() < len(data):
+            try:
+                for op, arg, _pos in pickletools.genops(f):
+                    if isinstance(arg, str):
+                        strings.update(arg.split(" "))  # GLOBAL's "module name"
+                        strings.add(arg)
+                    reduces += op.name == "REDUCE"
+            except Exception:  # the legacy format's raw tensor bytes follow its pickles
+                break
+    return strings, reduces
+
+
 def _one_line_error(exc: pytest.ExceptionInfo[ValueError], path: Path) -> str:
     msg = str(exc.value)
     assert "\n" not in msg and str(path) in msg, msg
@@ -155,9 +183,10 @@ def test_an_old_pickle_checkpoint_is_refused_unread(tmp_path: Path, zipfile: boo
     """A .pt whose unpickling would run code: every loader refuses it by its magic bytes, nothing runs."""
     marker = tmp_path / "pwned"
     probe = _evil_pickle(tmp_path / "probe.pt", marker, zipfile)
-    torch.load(probe, weights_only=False)["state_dict"].close()  # the payload works: the old loaders ran it
-    assert marker.exists()
-    marker.unlink()
+    # the payload is real (read statically, never unpickled): it calls open(marker, "w") when loaded
+    strings, reduces = _pickle_calls(probe)
+    assert "open" in strings and str(marker) in strings and reduces >= 1
+    assert not marker.exists()
 
     from layoutmvs.systems.mvlayout import _load_layout_weights
 
