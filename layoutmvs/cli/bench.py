@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from layoutmvs.cli.options import key_value, seed_type
+from layoutmvs.cli.options import add_method_options, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,15 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ph.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
     ph.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ph.add_argument("--seed", type=seed_type, default=0)
-    ph.add_argument(
-        "-o",
-        "--option",
-        action="append",
-        type=key_value,
-        default=[],
-        metavar="KEY=VALUE",
-        help="a method option, e.g. -o height=512 (repeatable; values parsed as JSON)",
-    )
+    add_method_options(ph, "-o height=512")
     ph.set_defaults(func=_photometric)
 
 

@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-__all__ = ["seed_type", "key_value"]
+__all__ = ["seed_type", "key_value", "add_method_options"]
 
 
 def seed_type(text: str) -> int:
@@ -33,3 +33,16 @@ def key_value(text: str) -> tuple[str, Any]:
         return key, json.loads(value)
     except json.JSONDecodeError:
         return key, value
+
+
+def add_method_options(parser: argparse.ArgumentParser, example: str) -> None:
+    """``-o/--option KEY=VALUE`` (repeatable) for a method's options, collected in ``args.option``."""
+    parser.add_argument(
+        "-o",
+        "--option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"a method option, e.g. {example} (repeatable; values parsed as JSON)",
+    )

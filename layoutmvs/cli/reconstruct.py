@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from layoutmvs.cli.options import key_value, seed_type
+from layoutmvs.cli.options import add_method_options, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,15 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--layout-tta", action="store_true", help="layout network with test-time augmentation (mirror + 3 yaw shifts)"
     )
     p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
-    p.add_argument(
-        "-o",
-        "--option",
-        action="append",
-        type=key_value,
-        default=[],
-        metavar="KEY=VALUE",
-        help="a method option, e.g. -o height=128 -o num_hypotheses=48 (repeatable; values parsed as JSON)",
-    )
+    add_method_options(p, "-o height=128 -o num_hypotheses=48")
     p.add_argument("--no-semantic", action="store_true", help="do not give the scene's semantic maps to the method")
     p.add_argument(
         "--overwrite",
