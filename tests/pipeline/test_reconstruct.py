@@ -18,7 +18,7 @@ from layoutmvs.data.folder import SceneFormatError, read_scene, write_scene
 from layoutmvs.data.layout_io import read_horizonnet_json, write_horizonnet_json
 from layoutmvs.data.records import range_path, record_path
 from layoutmvs.data.scene import Panorama, Room, Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.data.synthetic.generate import GeneratorConfig
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
 from layoutmvs.methods import (
@@ -38,16 +38,6 @@ HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is no
 
 
 # ----------------------------------------------------------------------------------------------- fixtures
-
-
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
-
-
-@pytest.fixture(scope="module")
-def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_scene(scene_mem, tmp_path_factory.mktemp("scene") / "s0")
 
 
 @pytest.fixture(scope="module")

@@ -9,26 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.records import record_path
 from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.data.synthetic.generate import GeneratorConfig
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
-
-
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
-
-
-@pytest.fixture(scope="module")
-def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_scene(scene_mem, tmp_path_factory.mktemp("scene") / "s0")
 
 
 def _messy(layout: Layout2D) -> Layout2D:
