@@ -16,6 +16,9 @@ augment_roll: true
 augment_flip: true
 augment_photometric: true
 flip_prob: 0.5
+augment_stretch: 0.0     # probability of HorizonNet's pano stretch (k in [1, 2], or 1/k), world-consistent
+augment_colour: false    # per-view white balance + saturation jitter
+augment_nadir: 0.0       # per-view probability of erasing the nadir (a tripod's place)
 cache: true               # resized arrays kept in memory per worker
 cache_dir: null           # e.g. data/cache/synthetic-128: on-disk .npz per scene
 range_resize: nearest     # nearest | min (min of valid values per block)

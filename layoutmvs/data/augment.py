@@ -26,8 +26,12 @@ Conventions (docs/design.md: longitude :math:`\theta(u) = \pi (1 - 2u/W)`):
   corners: ``u -> W - u`` (``W`` wraps to 0), their order *reverses* (the mirror turns the
   clockwise wall order round) and is rotated to start at the smallest ``u`` again, so the
   :class:`~layoutmvs.layout.layout2d.Layout2D` convention holds.
+* **Pano stretch** (HorizonNet; all views together): the world is stretched by ``diag(k_x, k_y, 1)``
+  and every view re-sampled, poses and corners moved with it (:mod:`layoutmvs.data.stretch`).
 * **Photometric jitter** (per view, image only): gamma, then contrast about the view's mean, then
-  brightness, clipped to ``[0, 1]``.
+  brightness, clipped to ``[0, 1]``; optionally per-channel gains (white balance) and saturation.
+* **Nadir erasing** (per view, image only): a band of random height at the bottom of the panorama,
+  where real captures show the tripod or the mount, is filled with a random colour and noise.
 
 ``T_src_ref`` is recomputed from the new ``T_world_cam`` after every geometric change.
 Randomness comes only from the ``numpy.random.Generator`` passed in, so a sample's augmentation is
@@ -46,6 +50,8 @@ import torch
 
 from layoutmvs.geometry import relative_pose, yaw_pose
 
+from .stretch import stretch_sample
+
 __all__ = [
     "Augment",
     "roll_pose",
@@ -55,6 +61,8 @@ __all__ = [
     "roll_sample",
     "flip_sample",
     "photometric_jitter",
+    "colour_jitter",
+    "erase_nadir",
     "recompute_relative_poses",
 ]
 
@@ -229,6 +237,71 @@ def photometric_jitter(
     return out.clamp(0.0, 1.0)
 
 
+def colour_jitter(image: torch.Tensor, rng: np.random.Generator, gains: float = 0.1, saturation: float = 0.3) -> torch.Tensor:
+    """Per-view white-balance gains and saturation jitter.
+
+    Args:
+        image: ``(V, 3, H, W)`` float in ``[0, 1]``.
+        rng: the source of randomness.
+        gains: per-channel gains drawn from ``U(1 - gains, 1 + gains)`` (``(V, 3)`` draws).
+        saturation: the chroma (image minus its grey) is scaled by ``U(1 - saturation, 1 + saturation)``.
+
+    Returns:
+        ``(V, 3, H, W)``, clipped to ``[0, 1]``.
+    """
+    V = image.shape[0]
+    g = torch.as_tensor(rng.uniform(1.0 - gains, 1.0 + gains, (V, 3)), dtype=image.dtype)[..., None, None]
+    s = torch.as_tensor(rng.uniform(1.0 - saturation, 1.0 + saturation, V), dtype=image.dtype).reshape(V, 1, 1, 1)
+    out = image * g
+    grey = out.mean(dim=1, keepdim=True)
+    return (grey + (out - grey) * s).clamp(0.0, 1.0)
+
+
+def erase_nadir(
+    image: torch.Tensor, rng: np.random.Generator, prob: float = 0.5, rows: tuple[float, float] = (0.04, 0.14)
+) -> torch.Tensor:
+    """Random erasing at the nadir, where real panoramas show the tripod or the mount (image only).
+
+    Each view, with probability ``prob``, gets its bottom ``f H`` rows (``f ~ U(rows)``) replaced by
+    a random colour with noise; a random half of the erased views get a cap of varying height
+    across the columns (a tripod's legs reach up in a few directions) instead of a flat band.
+
+    Args:
+        image: ``(V, 3, H, W)`` float in ``[0, 1]``.
+        rng: the source of randomness (the same number of draws whatever is erased).
+        prob: probability per view.
+        rows: range of the band's height as a fraction of ``H``.
+
+    Returns:
+        ``(V, 3, H, W)`` (a new tensor).
+    """
+    V, _, H, W = image.shape
+    do = rng.random(V) < prob
+    frac = rng.uniform(rows[0], rows[1], V)
+    colour = rng.uniform(0.05, 0.6, (V, 3))
+    legs = rng.random(V) < 0.5
+    phase = rng.uniform(0, 2 * math.pi, V)
+    noise_seed = rng.integers(0, 2**31 - 1, V)
+    out = image.clone()
+    cols = torch.arange(W, dtype=torch.float64)
+    for v in range(V):
+        if not do[v]:
+            continue
+        top = frac[v] * H
+        if legs[v]:  # three legs: the band reaches up to top at 3 azimuths, down to top / 3 between
+            reach = top * (0.33 + 0.67 * torch.cos(3 * (2 * math.pi * cols / W) + phase[v]).clamp_min(0) ** 4)
+        else:
+            reach = torch.full((W,), top, dtype=torch.float64)
+        rows_up = (H - torch.arange(H, dtype=torch.float64) - 0.5)[:, None]  # distance of a row's centre from the bottom
+        mask = (rows_up < reach[None, :]).to(image.dtype)  # (H, W)
+        gen = torch.Generator().manual_seed(int(noise_seed[v]))
+        fill = torch.as_tensor(colour[v], dtype=image.dtype)[:, None, None] + 0.05 * torch.randn(
+            3, H, W, generator=gen
+        ).to(image.dtype)
+        out[v] = out[v] * (1 - mask) + fill.clamp(0, 1) * mask
+    return out
+
+
 @dataclass
 class Augment:
     """Random, geometry-true augmentation of a whole multi-view sample.
@@ -239,9 +312,16 @@ class Augment:
         flip_prob: probability of the flip.
         photometric: per-view gamma / contrast / brightness jitter of the image.
         brightness, contrast, gamma: jitter ranges (see :func:`photometric_jitter`).
+        stretch_prob: probability of a pano stretch (HorizonNet: ``k ~ U(1, stretch_max)``, inverted
+            with probability 1/2, independently for ``x`` and ``y``); 0 = off.
+        stretch_max: largest stretch factor.
+        colour: per-view white balance and saturation jitter (:func:`colour_jitter`).
+        colour_gains, saturation: its ranges.
+        nadir_prob: per-view probability of :func:`erase_nadir`; 0 = off.
 
     Call it as ``augment(sample, rng)`` with a ``numpy.random.Generator``; the draws happen in a
-    fixed order (flip, shifts, photometric), so the same generator state gives the same sample.
+    fixed order (flip, shifts, photometric, then stretch, colour and nadir when enabled), so the same
+    generator state gives the same sample and the defaults draw what they always drew.
     """
 
     roll: bool = True
@@ -251,16 +331,33 @@ class Augment:
     brightness: float = 0.1
     contrast: float = 0.2
     gamma: tuple[float, float] = (0.8, 1.25)
+    stretch_prob: float = 0.0
+    stretch_max: float = 2.0
+    colour: bool = False
+    colour_gains: float = 0.1
+    saturation: float = 0.3
+    nadir_prob: float = 0.0
 
     def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
         V, W = sample["image"].shape[0], sample["image"].shape[-1]
         do_flip = bool(rng.random() < self.flip_prob)
         shifts = rng.integers(0, W, size=V)
         out = dict(sample)
+        if self.stretch_prob > 0:  # drawn after flip and shifts, before the photometric draws
+            do_stretch = bool(rng.random() < self.stretch_prob)
+            k = rng.uniform(1.0, self.stretch_max, 2)
+            inv = rng.random(2) < 0.5
+            k = np.where(inv, 1.0 / k, k)
+            if do_stretch:
+                out = stretch_sample(out, float(k[0]), float(k[1]))
         if self.flip and do_flip:
             out = flip_sample(out)
         if self.roll:
             out = roll_sample(out, shifts.tolist())
         if self.photometric:
             out["image"] = photometric_jitter(out["image"], rng, self.brightness, self.contrast, tuple(self.gamma))
+        if self.colour:
+            out["image"] = colour_jitter(out["image"], rng, self.colour_gains, self.saturation)
+        if self.nadir_prob > 0:
+            out["image"] = erase_nadir(out["image"], rng, self.nadir_prob)
         return out

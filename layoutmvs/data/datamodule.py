@@ -145,7 +145,10 @@ class MultiViewDataModule(pl.LightningDataModule):
             fixed benchmark split; the scenes of ``root`` that the hash puts in that split then train.
         split_salt: a string mixed into the split hash (a different, equally stable partition).
         augment: augment the training set; ``augment_roll`` / ``augment_flip`` /
-            ``augment_photometric`` / ``flip_prob`` configure it.
+            ``augment_photometric`` / ``flip_prob`` configure it; ``augment_stretch`` (probability of
+            HorizonNet's pano stretch), ``augment_colour`` (white balance + saturation) and
+            ``augment_nadir`` (probability of erasing the nadir per view) are the real-photo
+            augmentations, off by default.
         cache, cache_dir, range_resize: see :class:`MultiViewDataset`.
         seed: seed of the sampler and of the per-sample generators.
         pin_memory, persistent_workers, drop_last: DataLoader options (drop_last for train only).
@@ -168,6 +171,9 @@ class MultiViewDataModule(pl.LightningDataModule):
         augment_flip: bool = True,
         augment_photometric: bool = True,
         flip_prob: float = 0.5,
+        augment_stretch: float = 0.0,
+        augment_colour: bool = False,
+        augment_nadir: float = 0.0,
         cache: bool = True,
         cache_dir: str | Path | None = None,
         range_resize: str = "nearest",
@@ -196,6 +202,9 @@ class MultiViewDataModule(pl.LightningDataModule):
         self.augment_flip = bool(augment_flip)
         self.augment_photometric = bool(augment_photometric)
         self.flip_prob = float(flip_prob)
+        self.augment_stretch = float(augment_stretch)
+        self.augment_colour = bool(augment_colour)
+        self.augment_nadir = float(augment_nadir)
         self.cache = bool(cache)
         self.cache_dir = cache_dir
         self.range_resize = range_resize
@@ -234,6 +243,9 @@ class MultiViewDataModule(pl.LightningDataModule):
                 flip=self.augment_flip,
                 flip_prob=self.flip_prob,
                 photometric=self.augment_photometric,
+                stretch_prob=self.augment_stretch,
+                colour=self.augment_colour,
+                nadir_prob=self.augment_nadir,
             )
             if train and self.augment
             else None
