@@ -59,6 +59,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_method_options(ph, "-o height=512")
     ph.set_defaults(func=_photometric)
 
+    rl = bsub.add_parser(
+        "real", help="2D layout quality of a layout checkpoint on the real fixtures (lgtnet_demo, zind_pair_1050)"
+    )
+    rl.add_argument(
+        "--fixtures", default="../shared/fixtures/real", help="the folder holding lgtnet_demo/ and zind_pair_1050/"
+    )
+    rl.add_argument("--layout-ckpt", default=None, help="a layout checkpoint (default: the shipped layout_sp)")
+    rl.add_argument("--tta", action="store_true", help="test-time augmentation (mirror + 3 yaw shifts)")
+    rl.add_argument("--seed", type=seed_type, default=0)
+    rl.set_defaults(func=_real)
+
 
 def _geometry(args: argparse.Namespace) -> int:
     from layoutmvs.bench.geometry import bench_geometry
@@ -126,5 +137,13 @@ def _photometric(args: argparse.Namespace) -> int:
         preset=args.preset,
         options=dict(args.option),
     )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _real(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.real import real_layout_figures
+
+    result = real_layout_figures(args.fixtures, ckpt=args.layout_ckpt, tta=args.tta, seed=args.seed)
     print(json.dumps(result, indent=2))
     return 0

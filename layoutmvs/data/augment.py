@@ -237,7 +237,9 @@ def photometric_jitter(
     return out.clamp(0.0, 1.0)
 
 
-def colour_jitter(image: torch.Tensor, rng: np.random.Generator, gains: float = 0.1, saturation: float = 0.3) -> torch.Tensor:
+def colour_jitter(
+    image: torch.Tensor, rng: np.random.Generator, gains: float = 0.1, saturation: float = 0.3
+) -> torch.Tensor:
     """Per-view white-balance gains and saturation jitter.
 
     Args:
@@ -292,7 +294,7 @@ def erase_nadir(
             reach = top * (0.33 + 0.67 * torch.cos(3 * (2 * math.pi * cols / W) + phase[v]).clamp_min(0) ** 4)
         else:
             reach = torch.full((W,), top, dtype=torch.float64)
-        rows_up = (H - torch.arange(H, dtype=torch.float64) - 0.5)[:, None]  # distance of a row's centre from the bottom
+        rows_up = (H - torch.arange(H, dtype=torch.float64) - 0.5)[:, None]  # row centre above the bottom
         mask = (rows_up < reach[None, :]).to(image.dtype)  # (H, W)
         gen = torch.Generator().manual_seed(int(noise_seed[v]))
         fill = torch.as_tensor(colour[v], dtype=image.dtype)[:, None, None] + 0.05 * torch.randn(

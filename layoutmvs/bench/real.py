@@ -1,0 +1,128 @@
+"""2D layout quality of a layout network on real photographs (the real fixtures, ``../shared/fixtures/real``).
+
+Two fixtures (their README says where they come from and under which licences; they are never copied
+into this repository):
+
+* ``lgtnet_demo``: one Matterport3D panorama with a hand-made layout (PanoAnnotator JSON, metres,
+  camera 1.6 m above the floor). Figures: the 2D IoU of the predicted floor polygon against the
+  hand-made one at the true camera height (``iou_2d``), the same for the parts of the floor the camera
+  sees (``iou_visible``, :func:`~layoutmvs.layout.lift.visible_floor_polygon` of each layout), and the
+  layout-depth RMSE of the two lifted rooms over every pixel (``depth_rmse``, m).
+* ``zind_pair_1050``: two ZInD panoramas of one open space with their relative pose and the floor
+  polygon visible from both together (``joint_visible_layout``, ZInD units: camera heights, (x, y)
+  swapped against docs/design.md). Each view's truth is *the part of that polygon the view sees*: rays
+  cast from the view's position, one per image column, to their first crossing of the polygon's
+  boundary (the star-shaped visible region). The prediction is the view's visible floor polygon at the
+  true camera height (1), moved into pano 1's frame. Figure: ``iou_visible`` per view and their mean.
+
+Everything is deterministic (no randomness at inference); ``seed`` is kept for the entry-point rule.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["ZIND_PAIR", "visible_region", "lgtnet_demo_figures", "zind_pair_figures", "real_layout_figures"]
+
+#: pano 1 (the reference, at the origin) and pano 2 of zind_pair_1050, and pano 2's pose in pano 1's
+#: frame after the (x, y) swap (README "Real captures"): x, y in camera heights, yaw in degrees.
+ZIND_PAIR = {
+    "panoramas": ("floor_01_partial_room_08_pano_18.jpg", "floor_01_partial_room_05_pano_12.jpg"),
+    "pano2_xy_yaw": (3.5898, -0.0316, -0.505),
+}
+
+
+def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int = 1024) -> np.ndarray:
+    """The part of a floor polygon seen from a point inside it: ``(num_rays, 2)`` star polygon.
+
+    Vertex ``j`` is the first crossing of the ray at angle ``2 pi (j + 0.5) / num_rays`` with the
+    polygon's boundary (so the parts behind a corner are cut off).
+    """
+    from layoutmvs.layout.room_layout import wall_hits
+
+    poly = np.asarray(polygon_xy, dtype=np.float64)
+    o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
+    a = 2 * math.pi * (np.arange(num_rays) + 0.5) / num_rays
+    dirs = torch.from_numpy(np.stack([np.cos(a), np.sin(a)], -1))
+    r, _, _ = wall_hits(poly, o, dirs)
+    r = r.numpy()
+    if not np.isfinite(r).all():
+        raise ValueError("visible_region: the origin is not inside the polygon")
+    return o + dirs.numpy() * r[:, None]
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
+    """Figures of ``predictor`` (a :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`) on ``lgtnet_demo``."""
+    from layoutmvs.data.importers import panoannotator_layout
+    from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.layout.lift import layout_maps, layout_to_room, visible_floor_polygon
+
+    folder = Path(folder)
+    data = json.loads((folder / "demo.json").read_text(encoding="utf-8"))
+    image = _read_rgb(folder / "demo.png")
+    H = image.shape[0]
+    truth = panoannotator_layout(data, height=H, source=str(folder / "demo.json"))
+    cam_h = float(data["cameraHeight"])
+    pred, _ = predictor(image)
+    r_true, _ = layout_maps(truth, cam_h, dtype=torch.float64)
+    r_pred, _ = layout_maps(pred, cam_h, dtype=torch.float64)
+    ok = torch.isfinite(r_true) & torch.isfinite(r_pred)
+    return {
+        "iou_2d": iou_2d(layout_to_room(pred, cam_h).polygon_xy, layout_to_room(truth, cam_h).polygon_xy),
+        "iou_visible": iou_2d(visible_floor_polygon(pred, cam_h), visible_floor_polygon(truth, cam_h)),
+        "depth_rmse": float(torch.sqrt(((r_pred - r_true)[ok] ** 2).mean())),
+    }
+
+
+def zind_pair_figures(folder: str | Path, predictor: Any) -> dict[str, Any]:
+    """Figures of ``predictor`` on ``zind_pair_1050`` (per view and the mean)."""
+    from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.layout.lift import visible_floor_polygon
+
+    folder = Path(folder)
+    pair = json.loads((folder / "pair.json").read_text(encoding="utf-8"))
+    joint = np.asarray(pair["joint_visible_layout"], dtype=np.float64)[:, ::-1]  # ZInD (x, y) -> ours (y, x)
+    x2, y2, yaw2 = ZIND_PAIR["pano2_xy_yaw"]
+    poses = [(np.zeros(2), 0.0), (np.array([x2, y2]), math.radians(yaw2))]
+    views = []
+    for name, (t, yaw) in zip(ZIND_PAIR["panoramas"], poses, strict=True):
+        image = _read_rgb(folder / name)
+        pred, _ = predictor(image)
+        c, s = math.cos(yaw), math.sin(yaw)
+        seen = visible_floor_polygon(pred, 1.0) @ np.array([[c, -s], [s, c]]).T + t  # pano 1's frame
+        truth = visible_region(joint, t, num_rays=image.shape[1])
+        views.append({"panorama": name, "iou_visible": iou_2d(seen, truth)})
+    return {"views": views, "iou_visible": float(np.mean([v["iou_visible"] for v in views]))}
+
+
+def real_layout_figures(
+    fixtures: str | Path, ckpt: str | Path | None = None, tta: bool = False, seed: int = 0
+) -> dict[str, Any]:
+    """Both fixtures' figures for a layout checkpoint (``None``: the shipped one); absent fixtures are skipped."""
+    from layoutmvs.systems.layout_predict import LayoutPredictor
+
+    torch.manual_seed(seed)
+    root = Path(fixtures)
+    if not root.is_dir():
+        raise FileNotFoundError(f"fixtures: {str(root)!r} is not a folder")
+    predictor = LayoutPredictor(ckpt, tta=tta)
+    out: dict[str, Any] = {"checkpoint": str(predictor.path), "tta": bool(tta)}
+    demo, pair = root / "lgtnet_demo", root / "zind_pair_1050"
+    out["lgtnet_demo"] = lgtnet_demo_figures(demo, predictor) if (demo / "demo.json").is_file() else None
+    out["zind_pair_1050"] = zind_pair_figures(pair, predictor) if (pair / "pair.json").is_file() else None
+    if out["lgtnet_demo"] is None and out["zind_pair_1050"] is None:
+        raise FileNotFoundError(f"fixtures: neither lgtnet_demo nor zind_pair_1050 under {str(root)!r}")
+    return out
