@@ -22,6 +22,7 @@ LAYERS = {
     "fusion": 6,
     "eval": 6,
     "pipeline": 7,
+    "report": 7,
     "bench": 8,
     "train": 8,
     "cli": 9,

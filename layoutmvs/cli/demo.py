@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="replace an existing --out (only a demo output that layoutmvs wrote, holding nothing else)",
     )
+    p.add_argument("--no-report", action="store_true", help="skip the HTML reports (OUT/report/)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)
 
@@ -79,8 +80,11 @@ def _run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         fuse=args.fuse,
         method_options=_ckpts(args.ckpt),
+        report=not args.no_report,
     )
     print(result["table"])
     print(json.dumps({"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}))
     print(f"wrote {args.out}/table.md, metrics.json and reconstruction.png")
+    if not args.no_report:
+        print(f"report: {args.out}/report/index.html (open it in a browser)")
     return 0

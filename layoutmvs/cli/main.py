@@ -41,6 +41,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.fuse",
     "layoutmvs.cli.evaluate",
+    "layoutmvs.cli.report",
     "layoutmvs.cli.demo",
     "layoutmvs.cli.checkpoint",
 ]

@@ -45,6 +45,7 @@ __all__ = [
     "read_view_range",
     "scene_identity",
     "check_scene_identity",
+    "check_same_scene",
 ]
 
 SUMMARY = "summary.json"
@@ -225,6 +226,20 @@ def check_scene_identity(summary: Mapping[str, Any], scene: Any, where: str) -> 
             with Image.open(p.image_path) as im:
                 size = (im.size[1], im.size[0])
         _compare(ident, p.id, p.T_world_cam, size, where, f"scene {scene.name!r}")
+
+
+def check_same_scene(summary: Mapping[str, Any], other: Mapping[str, Any], where: str, other_name: str) -> None:
+    """Raise ``ValueError`` unless two reconstruction summaries were made from the same scene.
+
+    Same panorama ids, the same poses (to 1e-6) and the same image sizes in their ``scene_identity``.
+    """
+    mine = _identity_map(summary.get("scene_identity"), where)
+    theirs = _identity_map(other.get("scene_identity"), other_name)
+    if set(mine) != set(theirs):
+        diff = sorted(set(mine) ^ set(theirs))
+        raise ValueError(f"{where}: was made from another scene than {other_name} (panorama(s) {diff[:3]} differ)")
+    for pid, (T, size) in mine.items():
+        _compare(theirs, pid, T, (size[0], size[1]), where, other_name)
 
 
 def read_reconstruction(folder: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:

@@ -40,7 +40,14 @@ from layoutmvs.data.records import check_scene_identity, read_reconstruction, re
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.layout.room_layout import room_layout_range
 
-__all__ = ["METRICS", "evaluate_reconstruction", "evaluate_scene_layout", "merge_results", "summarise"]
+__all__ = [
+    "METRICS",
+    "true_layout_range",
+    "evaluate_reconstruction",
+    "evaluate_scene_layout",
+    "merge_results",
+    "summarise",
+]
 
 #: Per-panorama metrics, in table order (``delta1`` is not in the paper's table).
 METRICS = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d", "delta1")
@@ -63,6 +70,20 @@ def _stats(rows: Sequence[Mapping[str, Any]]) -> tuple[dict[str, float | None], 
         mean[key] = statistics.fmean(vals) if vals else None
         median[key] = statistics.median(vals) if vals else None
     return mean, median
+
+
+def true_layout_range(pano: Any, room: Any, height: int, width: int) -> torch.Tensor:
+    """The true layout range ``(H, W)`` float64 (m, 0 unknown) of a scene panorama in its room.
+
+    The scene's ``layout_depth/<id>.png`` when present (``pano.extras["files"]``), else the room rendered
+    with :func:`~layoutmvs.layout.room_layout.room_layout_range` at ``height x width``.
+    """
+    files = pano.extras.get("files", {})
+    if "layout_depth" in files:
+        path = files["layout_depth"]
+        return torch.from_numpy(read_range_png(path, str(path), (height, width)))
+    gt, _ = room_layout_range(room.floor_polygon, room.floor_z, room.ceiling_z, pano.T_world_cam, height, width)
+    return gt
 
 
 def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict[str, Any]:
@@ -105,11 +126,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         rec = by_record[p.id]
         H, W = rec["image_size"]
         pred_range = torch.from_numpy(read_view_range(pred, p.id, (H, W)))
-        files = p.extras.get("files", {})
-        if "layout_depth" in files:
-            gt = torch.from_numpy(read_range_png(files["layout_depth"], str(files["layout_depth"]), (H, W)))
-        else:
-            gt, _ = room_layout_range(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam, H, W)
+        gt = true_layout_range(p, room, H, W)
         ranges[p.id] = pred_range
         true_h = float(p.T_world_cam[2, 3]) - room.floor_z
         row: dict[str, Any] = {

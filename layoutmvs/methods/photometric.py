@@ -93,10 +93,19 @@ class _Photometric:
             measured = measured & ~bad
         conf = torch.where(torch.isfinite(conf), conf, torch.zeros_like(conf))
         planes = np.concatenate([view.layout_planes(1.0)[:, :3], dist.numpy()[:, None]], axis=1)
-        info = {"scale": scale if math.isfinite(scale) else None, "working_height": h}
+        hyps, cost = out["element_hypotheses"][0, :E].double().cpu(), out["cost"][0, :E].double().cpu()
+        info = {
+            "scale": scale if math.isfinite(scale) else None,
+            "working_height": h,
+            # every element's coarse cost curve (camera-frame plane distances, m; lower is better), for reports
+            "cost_curves": {
+                "frame": "camera",
+                "distance": [[round(float(x), 5) for x in row] for row in hyps],
+                "cost": [[round(float(x), 5) for x in row] for row in cost],
+            },
+        }
         est = ViewEstimate(planes, measured.numpy(), conf.numpy(), "photometric", info)
-        # the ceiling's and the floor's cost curves, for the floor consensus across views (not written)
-        hyps, cost = out["element_hypotheses"][0, :2].double().cpu(), out["cost"][0, :2].double().cpu()
+        # the ceiling's and the floor's cost curves, for the floor consensus across views
         est.evidence = {
             "curves": {k: (hyps[k].numpy(), cost[k].numpy()) for k in (0, 1)},
             "weight": out["weight"][0, :2].double().cpu().numpy(),

@@ -11,7 +11,9 @@ the panoramas per method and writes
   per-view floor polygons (one colour per method), with the cameras;
 * ``OUT/scenes/``: the generated scenes; ``OUT/pred/<method>/<scene>/``: every reconstruction;
 * ``OUT/fused/<method>/<scene>/``: the fused reconstructions (:mod:`layoutmvs.fusion.fuse`) of the
-  methods in ``fuse``, scored as ``<method>+fusion`` rows (with the fused rooms' 2D IoU).
+  methods in ``fuse``, scored as ``<method>+fusion`` rows (with the fused rooms' 2D IoU);
+* ``OUT/report/<scene>/index.html``: the HTML report (:mod:`layoutmvs.report`) of each scene, the
+  photometric reconstruction (fused) beside every method's; ``OUT/report/index.html`` links them.
 
 :func:`fuse_benchmark` fuses the reconstructions of an existing ``OUT`` again with other fusion
 settings (``layoutmvs fuse --bench OUT``), without reconstructing anything.
@@ -28,7 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["compare_methods", "fuse_benchmark", "DEMO_METHODS", "FUSED_METHODS", "draw_top_view"]
+__all__ = ["compare_methods", "write_demo_reports", "fuse_benchmark", "DEMO_METHODS", "FUSED_METHODS", "draw_top_view"]
 
 DEMO_METHODS = ("mono", "mono-sp", "mvsnet-pf", "photometric", "learned")
 #: Methods whose reconstructions the demo also fuses (``<method>+fusion`` rows).
@@ -100,6 +102,7 @@ def compare_methods(
     method_options: dict[str, dict[str, Any]] | None = None,
     fuse: Sequence[str] = FUSED_METHODS,
     fuse_options: dict[str, Any] | None = None,
+    report: bool = True,
 ) -> dict[str, Any]:
     """Generate, reconstruct with every method, evaluate, tabulate (see the module docstring).
 
@@ -119,6 +122,7 @@ def compare_methods(
         method_options: per-method options for :func:`~layoutmvs.methods.registry.make_method`.
         fuse: methods (among ``methods``; others are skipped) whose reconstructions are also fused.
         fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
+        report: also write the HTML reports ``OUT/report/`` (:func:`write_demo_reports`).
 
     Returns:
         the content of ``metrics.json`` (with ``table`` the markdown table).
@@ -198,7 +202,34 @@ def compare_methods(
         (work / "table.md").write_text(table + "\n")
         (work / "metrics.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
         draw_top_view(scenes[0], {m: work / "pred" / m / scenes[0].name for m in methods}, work / "reconstruction.png")
+        if report:
+            write_demo_reports(work, [s.name for s in scenes], list(methods), [m for m in methods if m in fuse])
     return result
+
+
+def write_demo_reports(root: Path, scene_names: Sequence[str], methods: Sequence[str], fused: Sequence[str]) -> Path:
+    """``root/report/<scene>/index.html`` per scene (:func:`~layoutmvs.report.build.write_report`) and
+    ``root/report/index.html`` linking them.
+
+    Each scene's report shows the photometric reconstruction (fused when it was, else the first method's),
+    compared with every method's per-view reconstruction.
+    """
+    from layoutmvs.report.build import write_report
+    from layoutmvs.report.html import page, section
+
+    main_method = "photometric" if "photometric" in methods else methods[0]
+    links = []
+    for name in scene_names:
+        main = root / ("fused" if main_method in fused else "pred") / main_method / name
+        others = [root / "pred" / m / name for m in methods if root / "pred" / m / name != main]
+        write_report(main, root / "report" / name, scene_dir=root / "scenes" / name, compare=others)
+        links.append(f'<li><a href="{name}/index.html">{name}</a></li>')
+    body = "<ul>\n" + "\n".join(links) + "\n</ul>\n"
+    html_text = page(
+        "layoutmvs demo reports", [f"methods: {', '.join(methods)}"], [], [section("scenes", "Scenes", body)]
+    )
+    (root / "report" / "index.html").write_text(html_text, encoding="utf-8")
+    return root / "report" / "index.html"
 
 
 def _brief(r: dict[str, Any]) -> dict[str, Any]:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from layoutmvs.layout.draw import overlay_layout  # the one overlay (re-exported for the notebooks)
+
 __all__ = [
     "SEMANTIC_COLOURS",
     "colourise_semantic",
@@ -13,6 +15,7 @@ __all__ = [
     "colourise_elements",
     "preview_strip",
     "save_png",
+    "overlay_layout",
 ]
 
 # 0 unknown, 1 ceiling, 2 floor, 3 wall, 4 door, 5 window, 6 object
@@ -89,23 +92,6 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.ascontiguousarray(image)).save(path, optimize=True)
     return path
-
-
-def overlay_layout(image: np.ndarray, layout) -> np.ndarray:
-    """Copy of ``image`` ``(H, W, 3)`` with the layout's boundaries (red) and corner columns (yellow: visible,
-    cyan: occluded) drawn on it."""
-    out = image.copy()
-    H, W = image.shape[:2]
-    cols = np.arange(W)
-    for bnd in (layout.ceiling_boundary, layout.floor_boundary):
-        if bnd is not None:
-            rows = np.clip(np.floor(bnd).astype(int), 0, H - 1)
-            out[rows, cols] = (255, 0, 0)
-    for (u, vc, vf), occ in zip(layout.corners, layout.occluded, strict=True):
-        j = int(u) % W
-        r0, r1 = int(max(vc, 0)), int(min(vf, H - 1))
-        out[r0 : r1 + 1 : 2, j] = (0, 255, 255) if occ else (255, 255, 0)
-    return out
 
 
 EXAMPLES = (

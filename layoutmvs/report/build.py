@@ -1,0 +1,448 @@
+"""``layoutmvs report``: a static HTML page of a reconstruction (and of others to compare it with).
+
+:func:`write_report` writes ``REPORT_DIR/index.html`` and its pictures ``REPORT_DIR/img/*.png``
+(matplotlib, :mod:`layoutmvs.report.figures`); the page has no script and loads nothing but those
+files, so it opens from disk anywhere. It shows
+
+* the run: method, per-view camera height / floor / ceiling, failures, warnings, the floor consensus;
+* with a scene that has its rooms: the metrics (docs/design.md, "Metrics") and the histogram of the
+  per-pixel range errors;
+* per panorama: the image with the 2D layout used drawn over it (and the true one), each element's
+  distance from the camera, measured / inferred flag and confidence, its cost curve when the method
+  wrote one (``method_info.cost_curves``), and the range-error map when the truth is known;
+* per room: the fused floor plan with the cameras and each wall's length, the ceiling height, area and
+  perimeter, and the fused mesh (the OBJ's, :func:`~layoutmvs.fusion.export.room_mesh`) from four
+  viewpoints;
+* with ``compare``: every reconstruction side by side per panorama, their metrics table, their error
+  histogram (without truth: the difference to the first reconstruction) and their fused floor plans.
+
+The folder is written like every output (:mod:`layoutmvs.data.outdir`, kind ``"report"``): built aside,
+swapped in whole, replaced only with ``overwrite`` and only when it is a report layoutmvs wrote.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import figures as F
+from .collect import (
+    Reconstruction,
+    check_compare,
+    cost_curves,
+    element_camera_distances,
+    find_scene,
+    load_image,
+    load_reconstruction,
+    view_truth,
+)
+from .html import esc, figure, fmt, note, page, section, table
+
+__all__ = ["REPORT_KIND", "write_report"]
+
+#: The manifest kind of a report folder.
+REPORT_KIND = "report"
+_METRIC_COLS = (
+    ("depth_rmse", "depth RMSE (m)"),
+    ("scale_error", "scale error (m)"),
+    ("coherency", "coherency (m)"),
+    ("iou_2d", "2D IoU"),
+    ("iou_3d", "3D IoU"),
+    ("delta1", "delta1"),
+)
+
+
+def _labels(recons: Sequence[Reconstruction]) -> None:
+    """Make the labels unique: the method, then the folder's name, then a number."""
+    seen: dict[str, int] = {}
+    for r in recons:
+        seen[r.label] = seen.get(r.label, 0) + 1
+    for r in recons:
+        if seen[r.label] > 1:
+            r.label = f"{r.label} ({r.folder.name})"
+    names = [r.label for r in recons]
+    for k, r in enumerate(recons):
+        if names.count(r.label) > 1:
+            r.label = f"{r.label} #{k + 1}"
+
+
+def _element_names(record: dict[str, Any]) -> list[str]:
+    return ["ceiling (E0)", "floor (E1)"] + [f"wall E{k}" for k in range(2, len(record["elements"]))]
+
+
+def _evaluate(recon: Reconstruction, scene: Any, scene_root: Path | None) -> tuple[dict[str, Any] | None, str]:
+    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
+
+    if scene is None or not scene.rooms or scene_root is None:
+        return None, ""
+    try:
+        ev = evaluate_reconstruction(recon.folder, scene_root)
+    except ValueError as e:
+        return None, f"not evaluated: {e}"
+    if "rooms" not in ev and recon.scene_layout is not None:
+        ev["rooms"] = evaluate_scene_layout(recon.scene_layout, scene)
+    return ev, ""
+
+
+def _range_errors(recon: Reconstruction, truths: dict[str, Any]) -> np.ndarray:
+    errs = []
+    for pid in recon.records:
+        t = truths.get(pid)
+        if t is not None and t.layout_range is not None:
+            known = t.layout_range > 0
+            errs.append((recon.layout_range(pid) - t.layout_range)[known])
+    return np.concatenate(errs) if errs else np.zeros(0)
+
+
+def _overview(main: Reconstruction, truths: dict[str, Any]) -> str:
+    s = main.summary
+    rows = []
+    for pid, rec in main.records.items():
+        t = truths[pid]
+        n_meas = sum(bool(e.get("measured", False)) for e in rec["elements"])
+        rows.append(
+            [
+                pid,
+                fmt(rec["camera_height"]),
+                fmt(t.camera_height),
+                fmt(rec["floor_z"]),
+                fmt(rec["ceiling_z"]),
+                f"{n_meas} / {len(rec['elements'])}",
+                rec.get("layout_source") or "-",
+                ", ".join(rec.get("source_ids", [])) or "-",
+            ]
+        )
+    body = table(
+        ["panorama", "camera height (m)", "true (m)", "floor z", "ceiling z", "measured", "2D layout", "sources"],
+        rows,
+    )
+    for f in s.get("failed", []):
+        body += note(f"panorama {f.get('id')} failed: {f.get('error', '?')}")
+    for w in s.get("warnings", []):
+        body += note(f"warning: {w}")
+    groups = s.get("floor_consensus") or []
+    if groups:
+        body += "<h3>Floor consensus across views</h3>\n"
+        body += table(
+            ["views", "floor z (m)", "ceiling z (m)", "used", "outliers", "spread (m)", "from"],
+            [
+                [
+                    ", ".join(g.get("views", [])),
+                    fmt(g.get("floor_z")),
+                    fmt(g.get("ceiling_z")),
+                    ", ".join(g.get("used", [])) or "-",
+                    ", ".join(g.get("outliers", [])) or "-",
+                    fmt(g.get("spread")),
+                    g.get("source", "-"),
+                ]
+                for g in groups
+                if isinstance(g, dict)
+            ],
+        )
+    return section("overview", "Overview", body)
+
+
+def _metrics_rows(evals: Sequence[tuple[str, dict[str, Any]]]) -> list[list[str]]:
+    rows = []
+    for label, ev in evals:
+        row = [label, str(ev["count"])] + [fmt(ev["mean"].get(k)) for k, _ in _METRIC_COLS]
+        rooms = ev.get("rooms") or []
+        row.append(fmt(sum(r["iou_2d"] for r in rooms) / len(rooms)) if rooms else "-")
+        rows.append(row)
+    return rows
+
+
+_METRIC_HEADER = ["reconstruction", "views"] + [h for _, h in _METRIC_COLS] + ["fused room 2D IoU"]
+
+
+def _metrics(main: Reconstruction, ev: dict[str, Any], truths: dict[str, Any], img: Path) -> str:
+    rows = [
+        [r["pano_id"]] + [fmt(r.get(k)) for k, _ in _METRIC_COLS] + [fmt(r["camera_height"])] for r in ev["panoramas"]
+    ]
+    rows.append(["mean"] + [fmt(ev["mean"].get(k)) for k, _ in _METRIC_COLS] + ["-"])
+    body = table(["panorama"] + [h for _, h in _METRIC_COLS] + ["camera height (m)"], rows)
+    errs = _range_errors(main, truths)
+    if errs.size:
+        F.error_histogram_figure(img / "error_histogram.png", {main.label: errs}, "range error: predicted - true (m)")
+        body += figure("img/error_histogram.png", "Per-pixel layout range error over every panorama (clipped).")
+    return section("metrics", "Metrics against the ground truth", body)
+
+
+def _panorama(
+    main: Reconstruction, pid: str, scene: Any, truth: Any, img: Path, max_width: int, curve_notes: list[str]
+) -> str:
+    rec = main.records[pid]
+    lay = main.layouts[pid]
+    image = load_image(scene, pid, max_width)
+    rng = main.layout_range(pid)
+    layouts = [(lay, F.METHOD_COLOURS[0], "-", f"2D layout used ({rec.get('layout_source') or 'record'})")]
+    if truth.layout is not None:
+        layouts.append((truth.layout, F.TRUE_COLOUR, "--", truth.layout_label))
+    title = f"{pid}: camera height {rec['camera_height']:.3f} m"
+    F.panorama_figure(img / f"view_{pid}_layout.png", image, layouts, title, rng=rng)
+    body = figure(
+        f"img/view_{pid}_layout.png",
+        f"{pid}: the 2D layout used (solid, walls labelled by element) "
+        + ("and the true layout (dashed)" if truth.layout is not None else "")
+        + ("" if image is not None else "; no scene: drawn over the predicted layout range"),
+    )
+    d_cam = element_camera_distances(rec)
+    names = _element_names(rec)
+    true_d = {}
+    if truth.camera_height is not None:
+        true_d = {0: truth.ceiling_above, 1: truth.camera_height}
+    fused = (rec.get("fusion") or {}).get("fused")
+    rows = []
+    for k, el in enumerate(rec["elements"]):
+        row = [
+            names[k],
+            fmt(d_cam[k]),
+            fmt(true_d.get(k)),
+            "measured" if el.get("measured", False) else "inferred",
+            fmt(el.get("confidence", 0.0)),
+        ]
+        if isinstance(fused, list) and k < len(fused):
+            row.append(fmt(bool(fused[k])))
+        rows.append(row)
+    header = ["element", "distance from the camera (m)", "true (m)", "measured / inferred", "confidence"]
+    if isinstance(fused, list):
+        header.append("fused with other views")
+    body += table(header, rows)
+    info = rec.get("method_info", {})
+    fc = info.get("floor_consensus") if isinstance(info, dict) else None
+    if isinstance(fc, dict) and fc.get("applied"):
+        body += note(
+            f"floor consensus: camera height {fmt(fc.get('camera_height_before'))} m on its own, "
+            f"{fmt(rec['camera_height'])} m with the other views; elements rescaled: "
+            f"{', '.join(f'E{k}' for k in fc.get('rescaled_elements', [])) or 'none'}"
+        )
+    if isinstance(rec.get("layout_sanitized"), dict):
+        body += note(f"the 2D layout was sanitized before use: {rec['layout_sanitized']}")
+    curves = cost_curves(rec)
+    if curves is not None and len(curves) == len(rec["elements"]):
+        measured = [bool(e.get("measured", False)) for e in rec["elements"]]
+        F.cost_curve_figure(img / f"view_{pid}_cost.png", curves, names, list(d_cam), measured, true_d)
+        body += figure(
+            f"img/view_{pid}_cost.png",
+            f"{pid}: each element's photometric cost against its plane distance (coarse pass); solid: the "
+            "distance kept (after refinement and the floor consensus), dashed: the truth",
+        )
+    elif not curve_notes:
+        curve_notes.append(f"method {main.method!r} writes no cost curves (the photometric method does)")
+    if truth.layout_range is not None:
+        F.range_error_figure(img / f"view_{pid}_error.png", rng, truth.layout_range, pid)
+        body += figure(f"img/view_{pid}_error.png", f"{pid}: predicted layout range and its error against the truth")
+    return section(f"view-{pid}", f"Panorama {pid}", body, level=3)
+
+
+def _room_table(scene_layout: dict[str, Any], scene: Any, room_eval: Sequence[dict[str, Any]]) -> str:
+    from shapely.geometry import Polygon
+
+    rows = []
+    for room in scene_layout["rooms"]:
+        poly = np.asarray(room["floor_polygon"], dtype=np.float64)
+        lengths = np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1)
+        row = [
+            room.get("id", "?"),
+            ", ".join(room.get("views", [])),
+            fmt(room["ceiling_z"] - room["floor_z"], 2),
+            fmt(Polygon(poly).area, 2),
+            fmt(float(lengths.sum()), 2),
+            ", ".join(f"{x:.2f}" for x in lengths),
+        ]
+        match = [r for r in room_eval if r.get("fused_room") == room.get("id")]
+        if scene is not None and scene.rooms:
+            if match:
+                true = scene.room(match[0]["room"])
+                row += [
+                    fmt(true.ceiling_z - true.floor_z, 2),
+                    fmt(Polygon(true.floor_polygon).area, 2),
+                    fmt(match[0]["iou_2d"]),
+                ]
+            else:
+                row += ["-", "-", "-"]
+        rows.append(row)
+    header = ["room", "views", "ceiling height (m)", "area (m²)", "perimeter (m)", "wall lengths (m)"]
+    if scene is not None and scene.rooms:
+        header += ["true ceiling height (m)", "true area (m²)", "2D IoU"]
+    return table(header, rows, left=2)
+
+
+def _rooms(main: Reconstruction, scene: Any, ev: dict[str, Any] | None, img: Path) -> str:
+    from layoutmvs.fusion.export import room_mesh
+
+    body = f'<p class="meta">{esc(main.fusion_note)}</p>\n'
+    if main.scene_layout is None or not main.scene_layout.get("rooms"):
+        return section("rooms", "Rooms", body + note("no fused room to show"))
+    sl = main.scene_layout
+    cams2 = {pid: np.asarray(r["T_world_cam"])[:2, 3] for pid, r in main.records.items()}
+    cams3 = {pid: np.asarray(r["T_world_cam"])[:3, 3] for pid, r in main.records.items()}
+    true_polys = [np.asarray(r.floor_polygon) for r in scene.rooms] if scene is not None else []
+    view_polys = [np.asarray(r["floor_polygon"], dtype=np.float64) for r in main.records.values()]
+    rooms = [(str(r.get("id", k)), F.METHOD_COLOURS[k % len(F.METHOD_COLOURS)], r) for k, r in enumerate(sl["rooms"])]
+    F.floor_plan_figure(img / "floor_plan.png", rooms, cams2, view_polys, true_polys, f"{main.label}: fused floor plan")
+    body += figure(
+        "img/floor_plan.png",
+        "Fused floor plan (world xy, m) with each wall's length; dotted: the views' own floor polygons; "
+        "dashed: the true rooms; red: the cameras",
+    )
+    body += _room_table(sl, scene, (ev or {}).get("rooms", []))
+    meshes = [room_mesh(r) for r in sl["rooms"]]
+    F.mesh_figure(img / "mesh.png", meshes, cams3)
+    body += figure("img/mesh.png", "The fused mesh (scene_layout.obj's faces; ceiling left out) from four viewpoints")
+    return section("rooms", "Rooms", body)
+
+
+def _compare(
+    recons: Sequence[Reconstruction],
+    evals: dict[str, dict[str, Any] | None],
+    truths: dict[str, Any],
+    scene: Any,
+    img: Path,
+    max_width: int,
+) -> str:
+    main = recons[0]
+    colours = {r.label: F.METHOD_COLOURS[k % len(F.METHOD_COLOURS)] for k, r in enumerate(recons)}
+    body = ""
+    have = [(r.label, evals[r.label]) for r in recons if evals.get(r.label) is not None]
+    if have:
+        body += "<h3>Metrics</h3>\n" + table(_METRIC_HEADER, _metrics_rows(have))  # type: ignore[arg-type]
+        errs = {r.label: _range_errors(r, truths) for r in recons}
+        xlabel = "range error: predicted - true (m)"
+    else:
+        body += note("no ground truth: the histogram shows each reconstruction's range minus the first one's")
+        errs = {}
+        for r in recons[1:]:
+            diffs = [(r.layout_range(p) - main.layout_range(p))[main.layout_range(p) > 0] for p in main.records]
+            errs[f"{r.label} - {main.label}"] = np.concatenate(diffs)
+        xlabel = f"range difference to {main.label} (m)"
+    if any(e.size for e in errs.values()):
+        F.error_histogram_figure(img / "compare_histogram.png", errs, xlabel)
+        body += figure("img/compare_histogram.png", "Per-pixel layout range errors of every reconstruction")
+    body += "<h3>Camera heights (m)</h3>\n"
+    rows = []
+    for pid in main.records:
+        t = truths[pid]
+        rows.append([pid, fmt(t.camera_height)] + [fmt(r.records[pid]["camera_height"]) for r in recons])
+    body += table(["panorama", "true"] + [r.label for r in recons], rows)
+    rooms = []
+    for r in recons:
+        for room in (r.scene_layout or {}).get("rooms", []):
+            rooms.append((f"{r.label}: {room.get('id', '?')}", colours[r.label], room))
+    if rooms:
+        cams = {pid: np.asarray(rec["T_world_cam"])[:2, 3] for pid, rec in main.records.items()}
+        true_polys = [np.asarray(x.floor_polygon) for x in scene.rooms] if scene is not None else []
+        F.floor_plan_figure(img / "compare_floor_plan.png", rooms, cams, (), true_polys, "fused floor plans", False)
+        body += figure("img/compare_floor_plan.png", "Every reconstruction's fused rooms (dashed: the truth)")
+    for pid in main.records:
+        image = load_image(scene, pid, min(max_width, 768))
+        rows_f = []
+        for r in recons:
+            ev = evals.get(r.label)
+            extra = ""
+            if ev is not None:
+                row = next((x for x in ev["panoramas"] if x["pano_id"] == pid), None)
+                if row is not None:
+                    extra = f", depth RMSE {fmt(row['depth_rmse'])} m"
+            title = f"{r.label}: camera height {r.records[pid]['camera_height']:.3f} m{extra}"
+            rows_f.append((title, r.layouts[pid], colours[r.label], r.layout_range(pid)))
+        t = truths[pid]
+        F.compare_panorama_figure(img / f"compare_{pid}.png", image, rows_f, t.layout, t.layout_range)
+        body += figure(
+            f"img/compare_{pid}.png",
+            f"{pid}: each reconstruction's 2D layout"
+            + (" (dashed: the truth)" if t.layout is not None else "")
+            + (" and its range error" if t.layout_range is not None else " and its layout range"),
+        )
+    return section("compare", "Side by side", body)
+
+
+def write_report(
+    recon_dir: str | Path,
+    out_dir: str | Path,
+    scene_dir: str | Path | None = None,
+    compare: Sequence[str | Path] = (),
+    overwrite: bool = False,
+    max_width: int = 1024,
+) -> dict[str, Any]:
+    """Write the report of ``recon_dir`` to ``out_dir`` (see the module docstring).
+
+    Args:
+        recon_dir: a reconstruction folder (``layoutmvs reconstruct`` or ``layoutmvs fuse``).
+        out_dir: the report folder (created; replaced only with ``overwrite``).
+        scene_dir: the scene it was made from (must match); default: the folder its summary names,
+            when it still exists and matches.
+        compare: other reconstructions of the same scene, shown side by side.
+        overwrite: replace an existing report in ``out_dir``.
+        max_width: the widest panorama picture (columns; larger images are shrunk).
+
+    Returns:
+        ``{"out", "index", "figures", "panoramas", "reconstructions", "ground_truth", "notes"}``.
+
+    Raises:
+        FileNotFoundError, ValueError: not a reconstruction, a scene or a compared reconstruction that
+            does not match; :class:`~layoutmvs.data.outdir.OutputFolderError`: ``out_dir`` is in the way.
+    """
+    from layoutmvs.data.outdir import check_output, staged_output
+
+    if int(max_width) < 64:
+        raise ValueError(f"max_width: expected at least 64 columns, got {max_width}")
+    inputs = [recon_dir, scene_dir, *compare]
+    check_output(out_dir, REPORT_KIND, overwrite, inputs)  # before the (slower) reading
+    main = load_reconstruction(recon_dir)
+    scene, scene_root, scene_note = find_scene(main, scene_dir)
+    others = [load_reconstruction(c) for c in compare]
+    for o in others:
+        check_compare(main, o, scene)
+    recons = [main, *others]
+    _labels(recons)
+    truths = {pid: view_truth(scene, pid, tuple(rec["image_size"])) for pid, rec in main.records.items()}
+    notes: list[str] = []
+    with staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
+        img = tmp / "img"
+        img.mkdir()
+        evals: dict[str, dict[str, Any] | None] = {}
+        for r in recons:
+            evals[r.label], why = _evaluate(r, scene, scene_root)
+            if why:
+                notes.append(f"{r.label}: {why}")
+        sections = [_overview(main, truths)]
+        toc = [("overview", "Overview")]
+        ev = evals[main.label]
+        if ev is not None:
+            sections.append(_metrics(main, ev, truths, img))
+            toc.append(("metrics", "Metrics"))
+        curve_notes: list[str] = []
+        views = "".join(
+            _panorama(main, pid, scene, truths[pid], img, int(max_width), curve_notes) for pid in main.records
+        )
+        sections.append(section("panoramas", "Panoramas", "".join(note(n) for n in curve_notes) + views))
+        toc.append(("panoramas", "Panoramas"))
+        sections.append(_rooms(main, scene, ev, img))
+        toc.append(("rooms", "Rooms"))
+        if others:
+            sections.append(_compare(recons, evals, truths, scene, img, int(max_width)))
+            toc.append(("compare", "Side by side"))
+        name = main.summary.get("scene_name") or (main.summary.get("scene_identity") or {}).get("name") or "?"
+        meta = [
+            f"reconstruction: {main.folder} (method {main.method}, seed {main.summary.get('seed', '-')})",
+            f"scene: {scene_note}",
+        ]
+        meta += [f"compared with: {o.folder} ({o.label})" for o in others]
+        meta += notes
+        html_text = page(f"layoutmvs report: {name}", meta, toc, sections)
+        (tmp / "index.html").write_text(html_text, encoding="utf-8")
+        written = sorted(p.relative_to(tmp).as_posix() for p in img.iterdir())
+    out = Path(out_dir)
+    return {
+        "out": str(out),
+        "index": str(out / "index.html"),
+        "figures": written,
+        "panoramas": list(main.records),
+        "reconstructions": [r.label for r in recons],
+        "ground_truth": any(t.layout_range is not None for t in truths.values()),
+        "notes": notes,
+    }

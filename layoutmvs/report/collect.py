@@ -1,0 +1,235 @@
+"""What a report shows, read and checked: the reconstructions, their scene, the truth, the fused rooms.
+
+:func:`load_reconstruction` reads one reconstruction folder (:mod:`layoutmvs.data.records`) with its
+layouts and layout ranges, and its fused scene (``scene_layout.json`` of a fused folder, else the
+per-view layouts fused here with :func:`~layoutmvs.fusion.fuse.fuse_records`' defaults, which the
+page says). :func:`find_scene` gives the scene the reconstruction was made from (``--scene``, else the
+folder its summary names, when it still exists and matches). :func:`view_truth` gives a panorama's
+true layout and layout range when the scene has its room.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from layoutmvs.data.folder import read_scene
+from layoutmvs.data.layout_io import read_horizonnet_json
+from layoutmvs.data.records import check_same_scene, check_scene_identity, read_reconstruction, read_view_range
+from layoutmvs.data.scene import Scene
+from layoutmvs.layout.layout2d import Layout2D
+
+__all__ = [
+    "Reconstruction",
+    "Truth",
+    "load_reconstruction",
+    "find_scene",
+    "check_compare",
+    "view_truth",
+    "element_camera_distances",
+    "cost_curves",
+    "load_image",
+]
+
+
+@dataclass
+class Reconstruction:
+    """One reconstruction folder, read.
+
+    Attributes:
+        label: the name shown on the page (the method, made unique).
+        folder: the folder.
+        summary: ``summary.json``.
+        records: the records by panorama id, in the summary's order.
+        layouts: per panorama id the 2D layout used (:class:`Layout2D` at the record's image size).
+        scene_layout: the fused scene (``rooms``...), ``None`` when fusion failed.
+        fused_here: ``scene_layout`` was computed by the report (the folder is not a fused one).
+        fusion_note: why there is no fused scene, or how it was made.
+    """
+
+    label: str
+    folder: Path
+    summary: dict[str, Any]
+    records: dict[str, dict[str, Any]]
+    layouts: dict[str, Layout2D]
+    scene_layout: dict[str, Any] | None
+    fused_here: bool
+    fusion_note: str
+    _ranges: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def method(self) -> str:
+        return str(self.summary.get("method") or "?")
+
+    def layout_range(self, pano_id: str) -> np.ndarray:
+        """The predicted layout range ``(H, W)`` float64 metres (0 unknown) of one panorama."""
+        if pano_id not in self._ranges:
+            H, W = self.records[pano_id]["image_size"]
+            self._ranges[pano_id] = read_view_range(self.folder, pano_id, (H, W))
+        return self._ranges[pano_id]
+
+
+@dataclass
+class Truth:
+    """A panorama's ground truth: its room's 2D layout and layout range (``None`` where unknown)."""
+
+    layout: Layout2D | None
+    layout_label: str
+    layout_range: np.ndarray | None
+    camera_height: float | None
+    ceiling_above: float | None
+
+
+def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconstruction:
+    """Read a reconstruction folder (see the module docstring).
+
+    Raises:
+        FileNotFoundError, ValueError: the folder is not a finished layoutmvs reconstruction (one line).
+    """
+    from layoutmvs.data.jsonfile import read_json_file
+    from layoutmvs.fusion.fuse import fuse_records
+
+    folder = Path(folder)
+    if folder.is_dir() and not (folder / "summary.json").is_file():
+        raise FileNotFoundError(
+            f"{str(folder)!r}: not a reconstruction (no summary.json; expected a folder written by "
+            "`layoutmvs reconstruct` or `layoutmvs fuse`)"
+        )
+    summary, records = read_reconstruction(folder)
+    if not records:
+        raise ValueError(f"{str(folder)!r}: the reconstruction holds no panorama (all failed)")
+    layouts = {}
+    for rec in records:
+        H, W = rec["image_size"]
+        layouts[rec["pano_id"]], _ = read_horizonnet_json(rec["layout"], H, W, source=f"{folder}: {rec['pano_id']}")
+    if (folder / "scene_layout.json").is_file():
+        scene_layout = read_json_file(folder / "scene_layout.json", "fused scene layout", dict)
+        if not isinstance(scene_layout.get("rooms"), list):
+            raise ValueError(f"{folder / 'scene_layout.json'}: expected a 'rooms' list")
+        fused_here, note = False, "the folder's fused scene (scene_layout.json, written by `layoutmvs fuse`)"
+    else:
+        fused_here = True
+        try:
+            scene_layout = fuse_records(records).scene
+            note = "fused by the report with `layoutmvs fuse`'s default settings (the folder holds per-view layouts)"
+        except ValueError as e:
+            scene_layout, note = None, f"the per-view layouts could not be fused: {e}"
+    return Reconstruction(
+        label or str(summary.get("method") or folder.name),
+        folder,
+        summary,
+        {r["pano_id"]: r for r in records},
+        layouts,
+        scene_layout,
+        fused_here,
+        note,
+    )
+
+
+def find_scene(recon: Reconstruction, scene_dir: str | Path | None) -> tuple[Scene | None, Path | None, str]:
+    """The scene of ``recon``: ``(scene, folder, note)``.
+
+    With ``scene_dir`` it must match the reconstruction (else ``ValueError``, one line). Without it the
+    folder named by the summary's ``scene`` is used when it still exists and matches; else ``None``.
+    """
+    if scene_dir is not None:
+        root = Path(scene_dir)
+        if not (root / "scene.json").is_file():
+            raise FileNotFoundError(f"--scene {str(root)!r}: not a scene folder (no scene.json)")
+        scene = read_scene(root, load_images=False)
+        check_scene_identity(recon.summary, scene, f"reconstruction {str(recon.folder)!r}")
+        return scene, root, f"scene {str(root)!r} (--scene)"
+    named = recon.summary.get("scene")
+    if isinstance(named, str) and (Path(named) / "scene.json").is_file():
+        try:
+            scene = read_scene(named, load_images=False)
+            check_scene_identity(recon.summary, scene, "reconstruction")
+        except ValueError as e:
+            return None, None, f"the scene the summary names ({named}) no longer matches ({e}); pass --scene"
+        return scene, Path(named), f"scene {named!r} (named by the reconstruction's summary)"
+    return None, None, "no scene folder (pass --scene SCENE_DIR to see the panoramas and the truth)"
+
+
+def check_compare(main: Reconstruction, other: Reconstruction, scene: Scene | None) -> None:
+    """Raise ``ValueError`` unless ``other`` was made from the same scene as ``main``."""
+    where = f"--compare {str(other.folder)!r}"
+    if scene is not None:
+        check_scene_identity(other.summary, scene, where)
+    check_same_scene(other.summary, main.summary, where, f"the reconstruction {str(main.folder)!r}")
+
+
+def view_truth(scene: Scene | None, pano_id: str, size: tuple[int, int]) -> Truth:
+    """The truth of one panorama at ``size`` ``(H, W)``: from its room (layout and range), else the scene's
+    own ``layout/<id>.json`` (a layout only, labelled as such), else nothing."""
+    from layoutmvs.eval.layout3d_eval import true_layout_range
+    from layoutmvs.layout.room_layout import room_to_layout2d
+
+    none = Truth(None, "", None, None, None)
+    if scene is None:
+        return none
+    pano = next(p for p in scene.panoramas if p.id == pano_id)
+    H, W = size
+    if pano.room is not None and scene.rooms:
+        room = scene.room(pano.room)
+        try:
+            layout = room_to_layout2d(room.floor_polygon, room.floor_z, room.ceiling_z, pano.T_world_cam, H, W)
+        except ValueError:
+            layout = None
+        rng = true_layout_range(pano, room, H, W).numpy()
+        cam_z = float(pano.T_world_cam[2, 3])
+        return Truth(layout, "true layout (the scene's room)", rng, cam_z - room.floor_z, room.ceiling_z - cam_z)
+    if "layout" in pano.extras:
+        lay = pano.extras["layout"]
+        return Truth(lay if lay.height == H else lay.resized(H), "the scene's layout/<id>.json", None, None, None)
+    return none
+
+
+def element_camera_distances(record: Mapping[str, Any]) -> np.ndarray:
+    """``(E,)`` each element's plane distance from the camera (m): ``d - n . t`` of the world plane."""
+    t = np.asarray(record["T_world_cam"], dtype=np.float64)[:3, 3]
+    return np.array([float(e["distance"]) - float(np.dot(e["normal"], t)) for e in record["elements"]])
+
+
+def cost_curves(record: Mapping[str, Any]) -> list[tuple[np.ndarray, np.ndarray] | None] | None:
+    """Per element ``(distances (D,), cost (D,))`` from ``method_info.cost_curves`` (camera frame), ``None``
+    per element without a usable curve; ``None`` when the method wrote no curves."""
+    info = record.get("method_info", {}).get("cost_curves")
+    if not isinstance(info, Mapping) or info.get("frame") != "camera":
+        return None
+    dist, cost = info.get("distance"), info.get("cost")
+    if not isinstance(dist, list) or not isinstance(cost, list) or len(dist) != len(cost):
+        return None
+    out: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for d, c in zip(dist, cost, strict=True):
+        try:
+            d_arr = np.array([math.nan if x is None else x for x in d], dtype=np.float64)
+            c_arr = np.array([math.nan if x is None else x for x in c], dtype=np.float64)
+        except (TypeError, ValueError):
+            out.append(None)
+            continue
+        ok = np.isfinite(d_arr) & np.isfinite(c_arr)
+        out.append((d_arr[ok], c_arr[ok]) if d_arr.shape == c_arr.shape and ok.sum() >= 2 else None)
+    return out
+
+
+def load_image(scene: Scene | None, pano_id: str, max_width: int) -> np.ndarray | None:
+    """The panorama's RGB ``(h, 2h, 3)`` uint8, shrunk (area) to at most ``max_width`` columns; ``None``
+    without a scene."""
+    from PIL import Image
+
+    if scene is None:
+        return None
+    pano = next(p for p in scene.panoramas if p.id == pano_id)
+    if pano.image is not None:
+        im = Image.fromarray(pano.image)
+    else:
+        with Image.open(pano.image_path) as f:  # type: ignore[arg-type]
+            im = f.convert("RGB")
+    if im.width > max_width:
+        im = im.resize((max_width, max_width // 2), Image.Resampling.BOX)
+    return np.asarray(im.convert("RGB"))

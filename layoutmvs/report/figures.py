@@ -1,0 +1,332 @@
+"""The report's pictures, drawn with matplotlib (Agg canvas, no pyplot state) and saved as PNG.
+
+Every function takes the output path and plain arrays / dicts and returns the path. Panorama pictures
+use the panorama's pixels as data coordinates (docs/design.md), so a layout drawn with
+:func:`~layoutmvs.layout.draw.draw_layout` lies where it projects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from layoutmvs.layout.draw import draw_layout
+from layoutmvs.layout.layout2d import Layout2D
+
+__all__ = [
+    "METHOD_COLOURS",
+    "TRUE_COLOUR",
+    "new_figure",
+    "save_figure",
+    "panorama_figure",
+    "range_error_figure",
+    "cost_curve_figure",
+    "floor_plan_figure",
+    "mesh_figure",
+    "error_histogram_figure",
+    "compare_panorama_figure",
+]
+
+#: Colour-blind-safe colours (Okabe-Ito) for the methods of a page, in order.
+METHOD_COLOURS = ("#d55e00", "#0072b2", "#009e73", "#cc79a7", "#e69f00", "#56b4e9", "#f0e442", "#000000")
+TRUE_COLOUR = "#00e5ff"
+_DPI = 100
+
+
+def new_figure(width_in: float, height_in: float) -> Any:
+    """A matplotlib ``Figure`` on an Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=_DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Write ``fig`` as PNG (no timestamp in the file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=_DPI, metadata={"Software": None})
+    return path
+
+
+def _background(ax: Any, image: np.ndarray | None, rng: np.ndarray | None, H: int, W: int) -> None:
+    """The panorama (or, without one, the predicted layout range) filling ``[0, W] x [0, H]``."""
+    if image is not None:
+        ax.imshow(image, extent=(0, W, H, 0), interpolation="bilinear")
+    elif rng is not None:
+        r = np.where(rng > 0, rng, np.nan)
+        ax.imshow(r, extent=(0, W, H, 0), cmap="Greys", interpolation="nearest")
+    ax.set_xlim(0, W)
+    ax.set_ylim(H, 0)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def panorama_figure(
+    path: str | Path,
+    image: np.ndarray | None,
+    layouts: Sequence[tuple[Layout2D, str, str, str]],
+    title: str,
+    rng: np.ndarray | None = None,
+    width_in: float = 10.0,
+) -> Path:
+    """The panorama with layouts drawn over it.
+
+    Args:
+        image: ``(h, 2h, 3)`` uint8 or ``None`` (then the layout range ``rng`` is the background).
+        layouts: ``(layout, colour, linestyle, label)``; the first one gets its walls labelled ``E2...``.
+    """
+    H, W = layouts[0][0].height, layouts[0][0].width
+    fig = new_figure(width_in, width_in / 2 + 0.6)
+    ax = fig.add_axes((0.01, 0.02, 0.98, 0.98 * (width_in / 2) / (width_in / 2 + 0.6)))
+    _background(ax, image, rng, H, W)
+    for k, (lay, colour, style, label) in enumerate(layouts):
+        draw_layout(ax, lay, colour, style, 1.6, label, corners=True, wall_labels=k == 0, scale=W / lay.width)
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(layouts), frameon=False, fontsize=9)
+    fig.text(0.99, 0.985, title, ha="right", va="top", fontsize=10)
+    return save_figure(fig, path)
+
+
+def range_error_figure(path: str | Path, pred: np.ndarray, gt: np.ndarray, title: str) -> Path:
+    """Predicted layout range and its error against the truth (m), where the truth is known."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    known = gt > 0
+    err = np.where(known, pred - gt, np.nan)
+    lim = float(np.nanpercentile(np.abs(err), 99)) if known.any() else 1.0
+    lim = max(lim, 0.05)
+    fig = new_figure(10.0, 3.1)
+    axes = fig.subplots(1, 2)
+    im0 = axes[0].imshow(np.where(pred > 0, pred, np.nan), cmap="viridis", interpolation="nearest")
+    axes[0].set_title("predicted layout range (m)", fontsize=9)
+    fig.colorbar(im0, ax=axes[0], fraction=0.046, pad=0.02)
+    im1 = axes[1].imshow(err, cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
+    axes[1].set_title("range error: predicted - true (m); grey: no truth", fontsize=9)
+    axes[1].set_facecolor("0.8")
+    fig.colorbar(im1, ax=axes[1], fraction=0.046, pad=0.02)
+    for ax in axes:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.01, right=0.95, top=0.84, bottom=0.03, wspace=0.12)
+    return save_figure(fig, path)
+
+
+def cost_curve_figure(
+    path: str | Path,
+    curves: Sequence[tuple[np.ndarray, np.ndarray] | None],
+    names: Sequence[str],
+    final: Sequence[float],
+    measured: Sequence[bool],
+    truth: Mapping[int, float] | None = None,
+) -> Path:
+    """One small plot per element: cost against the camera-frame plane distance, the distance the
+    reconstruction kept (solid line) and, where known, the true one (dashed)."""
+    n = len(curves)
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig = new_figure(2.5 * cols, 1.9 * rows + 0.3)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for k, ax in enumerate(axes):
+        if k >= n:
+            ax.set_axis_off()
+            continue
+        c = curves[k]
+        if c is not None:
+            ax.plot(c[0], c[1], color="0.2", linewidth=1.2)
+        else:
+            ax.text(0.5, 0.5, "no curve", ha="center", va="center", transform=ax.transAxes, fontsize=8)
+        ax.axvline(final[k], color=METHOD_COLOURS[0], linewidth=1.2, label="kept")
+        if truth and k in truth:
+            ax.axvline(truth[k], color="black", linestyle="--", linewidth=1.0, label="true")
+        ax.set_title(f"{names[k]} ({'measured' if measured[k] else 'inferred'})", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("distance (m)", fontsize=7)
+    axes[0].set_ylabel("cost", fontsize=7)
+    axes[0].legend(fontsize=6, frameon=False)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.15, hspace=0.8, wspace=0.3)
+    return save_figure(fig, path)
+
+
+def _edge_lengths(poly: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1)
+
+
+def floor_plan_figure(
+    path: str | Path,
+    rooms: Sequence[tuple[str, str, Mapping[str, Any]]],
+    cameras: Mapping[str, Sequence[float]],
+    view_polygons: Sequence[np.ndarray] = (),
+    true_rooms: Sequence[np.ndarray] = (),
+    title: str = "",
+    lengths: bool = True,
+) -> Path:
+    """Top view (world xy, m): fused rooms (``(label, colour, room)``, with each wall's length), the views'
+    own floor polygons (dotted), the true rooms (dashed) and the cameras."""
+    fig = new_figure(9.0, 6.0)
+    ax = fig.add_axes((0.08, 0.08, 0.62, 0.84))
+    for poly in view_polygons:
+        p = np.vstack([poly, poly[:1]])
+        ax.plot(p[:, 0], p[:, 1], color="0.6", linewidth=0.8, linestyle=":")
+    for k, poly in enumerate(true_rooms):
+        p = np.vstack([poly, poly[:1]])
+        ax.plot(p[:, 0], p[:, 1], color="black", linewidth=1.4, linestyle="--", label="true room" if k == 0 else None)
+    for label, colour, room in rooms:
+        poly = np.asarray(room["floor_polygon"], dtype=np.float64)
+        ax.fill(poly[:, 0], poly[:, 1], color=colour, alpha=0.12)
+        p = np.vstack([poly, poly[:1]])
+        ax.plot(p[:, 0], p[:, 1], color=colour, linewidth=2.0, label=label)
+        if not lengths:
+            continue
+        centre = poly.mean(axis=0)
+        for i, length in enumerate(_edge_lengths(poly)):
+            mid = (poly[i] + poly[(i + 1) % len(poly)]) / 2
+            out = mid - centre
+            out = out / max(float(np.linalg.norm(out)), 1e-9)
+            ax.annotate(
+                f"{length:.2f} m",
+                mid,
+                xytext=(out[0] * 14, out[1] * 14),
+                textcoords="offset points",
+                ha="center",
+                va="center",
+                fontsize=8,
+                color=colour,
+            )
+    for name, (x, y) in cameras.items():
+        ax.plot([x], [y], "o", color="#c0392b", markersize=6)
+        ax.annotate(name, (x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.12)
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    ax.set_title(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+def mesh_figure(
+    path: str | Path,
+    meshes: Sequence[tuple[np.ndarray, Sequence[Sequence[int]]]],
+    cameras: Mapping[str, Sequence[float]],
+    views: Sequence[tuple[float, float]] = ((-60, 30), (30, 30), (120, 30), (-90, 80)),
+) -> Path:
+    """The fused rooms' mesh (:func:`~layoutmvs.fusion.export.room_mesh`) from a few viewpoints
+    ``(azimuth, elevation)`` degrees: walls shaded by direction, the floor brown, no ceiling (so one sees
+    in), cameras red."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = new_figure(9.0, 7.0)
+    pts = np.concatenate([v for v, _ in meshes] + ([np.asarray(list(cameras.values()))] if cameras else []))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for k, (azim, elev) in enumerate(views):
+        ax = fig.add_subplot(2, (len(views) + 1) // 2, k + 1, projection="3d")
+        for verts, faces in meshes:
+            n = len(verts) // 2
+            floor = [verts[list(f)] for f in faces if len(f) == 3 and max(f) < n]
+            walls = [verts[list(f)] for f in faces if len(f) == 4]
+            shade = []
+            for w in walls:
+                d = w[3, :2] - w[0, :2]
+                shade.append(0.45 + 0.4 * abs(np.cos(np.arctan2(d[1], d[0]) - np.radians(azim + 45))))
+            ax.add_collection3d(Poly3DCollection(floor, facecolors="#b08a5a", edgecolors="none", alpha=0.9))
+            ax.add_collection3d(
+                Poly3DCollection(
+                    walls,
+                    facecolors=[(s * 0.75, s * 0.82, s) for s in shade],
+                    edgecolors="#1f4e8c",
+                    linewidths=0.6,
+                    alpha=0.55,
+                )
+            )
+        for name, (x, y, z) in cameras.items():
+            ax.scatter([x], [y], [z], color="#c0392b", s=12, depthshade=False)
+            if k == 0:
+                ax.text(x, y, z, f" {name}", fontsize=7)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-3)))
+        ax.view_init(elev=elev, azim=azim)
+        ax.tick_params(labelsize=6)
+        ax.set_title(f"azimuth {azim:g}, elevation {elev:g} deg", fontsize=8)
+    fig.subplots_adjust(left=0.0, right=1.0, top=0.95, bottom=0.02, wspace=0.05, hspace=0.15)
+    return save_figure(fig, path)
+
+
+def error_histogram_figure(path: str | Path, errors: Mapping[str, np.ndarray], xlabel: str) -> Path:
+    """Step histograms of per-pixel range errors (m), one per method, on shared symmetric bins."""
+    fig = new_figure(10.0, 3.6)
+    ax = fig.add_axes((0.07, 0.15, 0.55, 0.78))
+    pooled = np.concatenate([np.abs(e) for e in errors.values() if e.size] or [np.ones(1)])
+    lim = max(float(np.percentile(pooled, 98)), 0.05)
+    bins = np.linspace(-lim, lim, 61)
+    for k, (name, e) in enumerate(errors.items()):
+        if not e.size:
+            continue
+        rmse = float(np.sqrt(np.mean(e**2)))
+        counts, _ = np.histogram(np.clip(e, -lim, lim), bins=bins, density=True)
+        ax.stairs(
+            counts,
+            bins,
+            linewidth=1.5,
+            color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
+            label=f"{name} (RMS {rmse:.3f} m, {e.size} px)",
+        )
+    ax.axvline(0.0, color="0.3", linewidth=0.8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("density")
+    ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    return save_figure(fig, path)
+
+
+def compare_panorama_figure(
+    path: str | Path,
+    image: np.ndarray | None,
+    rows: Sequence[tuple[str, Layout2D, str, np.ndarray]],
+    truth: Layout2D | None,
+    true_range: np.ndarray | None,
+    width_in: float = 10.0,
+) -> Path:
+    """One panorama, one row per method: its 2D layout (and the true one, dashed) over the image, and
+    its layout range error against the truth (without truth: its layout range).
+
+    Args:
+        rows: ``(title, layout, colour, layout range (H, W))`` per method.
+    """
+    from matplotlib.colors import TwoSlopeNorm
+
+    H, W = rows[0][1].height, rows[0][1].width
+    h_in = width_in / 4 + 0.35
+    fig = new_figure(width_in, h_in * len(rows))
+    axes = fig.subplots(len(rows), 2, squeeze=False)
+    if true_range is not None:
+        known = true_range > 0
+        errs = [np.where(known, r - true_range, np.nan) for *_, r in rows]
+        lim = max(float(np.nanpercentile(np.abs(np.concatenate([e.ravel() for e in errs])), 99)), 0.05)
+    top = max(float(np.max(r)) for *_, r in rows)
+    for k, (title, lay, colour, rng) in enumerate(rows):
+        ax, ax_r = axes[k]
+        _background(ax, image, rng, H, W)
+        if truth is not None:
+            draw_layout(ax, truth, TRUE_COLOUR, "--", 1.1, None, corners=False, scale=W / truth.width)
+        draw_layout(ax, lay, colour, "-", 1.3, None, corners=False, scale=W / lay.width)
+        ax.set_title(title, fontsize=8, loc="left")
+        if true_range is not None:
+            im = ax_r.imshow(errs[k], cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
+            ax_r.set_facecolor("0.8")
+            ax_r.set_title("range error (m): predicted - true", fontsize=8, loc="left")
+        else:
+            im = ax_r.imshow(np.where(rng > 0, rng, np.nan), cmap="viridis", vmin=0, vmax=top, interpolation="nearest")
+            ax_r.set_title("layout range (m)", fontsize=8, loc="left")
+        fig.colorbar(im, ax=ax_r, fraction=0.046, pad=0.02).ax.tick_params(labelsize=7)
+        ax_r.set_xticks([])
+        ax_r.set_yticks([])
+    fig.subplots_adjust(left=0.01, right=0.97, top=1 - 0.3 / h_in / len(rows), bottom=0.01, hspace=0.25, wspace=0.05)
+    return save_figure(fig, path)
