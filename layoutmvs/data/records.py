@@ -239,7 +239,11 @@ def check_same_scene(summary: Mapping[str, Any], other: Mapping[str, Any], where
         diff = sorted(set(mine) ^ set(theirs))
         raise ValueError(f"{where}: was made from another scene than {other_name} (panorama(s) {diff[:3]} differ)")
     for pid, (T, size) in mine.items():
-        _compare(theirs, pid, T, (size[0], size[1]), where, other_name)
+        try:
+            _compare(theirs, pid, T, (size[0], size[1]), "", "the other")
+        except ValueError as e:
+            detail = str(e).removeprefix(": ")
+            raise ValueError(f"{where}: was made from another scene than {other_name} ({detail})") from None
 
 
 def read_reconstruction(folder: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:

@@ -135,8 +135,11 @@ def draw_layout(
             )
 
 
-def overlay_layout(image: np.ndarray, layout: Layout2D, colour: Any = (1.0, 0.0, 0.0)) -> np.ndarray:
-    """Copy of ``image`` ``(H, W, 3)`` uint8 with ``layout`` drawn on it (1-pixel lines, no antialiasing).
+def overlay_layout(
+    image: np.ndarray, layout: Layout2D, colour: Any = (1.0, 0.0, 0.0), corners: bool = True
+) -> np.ndarray:
+    """Copy of ``image`` ``(H, W, 3)`` uint8 with ``layout`` drawn on it (1-pixel lines, no antialiasing;
+    with ``corners`` the corner columns too).
 
     The layout may refer to another size than the image (it is scaled). Rendered by matplotlib (Agg) at
     exactly ``H x W`` pixels.
@@ -153,7 +156,7 @@ def overlay_layout(image: np.ndarray, layout: Layout2D, colour: Any = (1.0, 0.0,
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
     ax.imshow(img, extent=(0, W, H, 0), interpolation="nearest")
-    draw_layout(ax, layout, colour, linewidth=72 / dpi, scale=W / layout.width, antialiased=False)
+    draw_layout(ax, layout, colour, linewidth=72 / dpi, corners=corners, scale=W / layout.width, antialiased=False)
     ax.set_xlim(0, W)
     ax.set_ylim(H, 0)
     ax.set_axis_off()

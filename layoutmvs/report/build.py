@@ -115,10 +115,11 @@ def _overview(main: Reconstruction, truths: dict[str, Any]) -> str:
                 ", ".join(rec.get("source_ids", [])) or "-",
             ]
         )
-    body = table(
-        ["panorama", "camera height (m)", "true (m)", "floor z", "ceiling z", "measured", "2D layout", "sources"],
-        rows,
-    )
+    header = ["panorama", "camera height (m)", "true (m)", "floor z", "ceiling z", "measured", "2D layout", "sources"]
+    if all(t.camera_height is None for t in truths.values()):
+        header.pop(2)
+        rows = [r[:2] + r[3:] for r in rows]
+    body = table(header, rows)
     for f in s.get("failed", []):
         body += note(f"panorama {f.get('id')} failed: {f.get('error', '?')}")
     for w in s.get("warnings", []):
@@ -210,6 +211,9 @@ def _panorama(
     header = ["element", "distance from the camera (m)", "true (m)", "measured / inferred", "confidence"]
     if isinstance(fused, list):
         header.append("fused with other views")
+    if not true_d:
+        header.pop(2)
+        rows = [r[:2] + r[3:] for r in rows]
     body += table(header, rows)
     info = rec.get("method_info", {})
     fc = info.get("floor_consensus") if isinstance(info, dict) else None
@@ -228,7 +232,7 @@ def _panorama(
         body += figure(
             f"img/view_{pid}_cost.png",
             f"{pid}: each element's photometric cost against its plane distance (coarse pass); solid: the "
-            "distance kept (after refinement and the floor consensus), dashed: the truth",
+            "distance kept (after refinement and the floor consensus)" + (", dashed: the truth" if true_d else ""),
         )
     elif not curve_notes:
         curve_notes.append(f"method {main.method!r} writes no cost curves (the photometric method does)")
@@ -431,6 +435,8 @@ def write_report(
             f"reconstruction: {main.folder} (method {main.method}, seed {main.summary.get('seed', '-')})",
             f"scene: {scene_note}",
         ]
+        if scene is not None and scene.metadata.get("units_note"):
+            meta.append(f"units: {scene.metadata['units_note']}")
         meta += [f"compared with: {o.folder} ({o.label})" for o in others]
         meta += notes
         html_text = page(f"layoutmvs report: {name}", meta, toc, sections)

@@ -130,6 +130,7 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
     if exe is None:
         raise FileNotFoundError("chromium is not installed")
     profile = tempfile.mkdtemp(prefix="layoutmvs-chromium-")
+    log = open(Path(profile) / "stderr.txt", "w+", encoding="utf-8", errors="replace")  # noqa: SIM115
     proc = subprocess.Popen(
         [
             exe,
@@ -142,7 +143,7 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
             "--disable-background-networking",
             "--disable-component-update",
             "--disable-sync",
-            f"--user-data-dir={profile}",
+            f"--user-data-dir={profile}/data",
             "--remote-debugging-address=127.0.0.1",
             "--remote-debugging-port=0",
             f"--window-size={width},900",
@@ -150,23 +151,22 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
         ],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        stderr=log,  # a file, not a pipe: chromium's chatter can never fill a pipe and block it
     )
     ws = None
     try:
         deadline = time.monotonic() + timeout
         port = None
-        assert proc.stderr is not None
         while port is None:
-            line = proc.stderr.readline()
-            if not line:
-                raise RuntimeError("chromium exited before it opened DevTools")
-            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
+            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", Path(log.name).read_text(errors="replace"))
             if m:
                 port = int(m.group(1))
-            if time.monotonic() > deadline:
+            elif proc.poll() is not None:
+                raise RuntimeError(f"chromium exited ({proc.returncode}) before it opened DevTools")
+            elif time.monotonic() > deadline:
                 raise TimeoutError("chromium did not open DevTools in time")
+            else:
+                time.sleep(0.05)
         # a page target: the tab chromium opened on about:blank
         import urllib.request
 
@@ -184,6 +184,7 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        log.close()
         shutil.rmtree(profile, ignore_errors=True)
 
 
