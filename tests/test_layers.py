@@ -110,3 +110,15 @@ def test_nothing_refers_outside_the_repository():
 def test_no_module_is_over_600_lines():
     long = {str(p.relative_to(ROOT)): n for p in ROOT.rglob("*.py") if (n := len(p.read_text().splitlines())) > 600}
     assert not long, long
+
+
+def test_the_report_sits_below_the_pipeline():
+    """``pipeline`` (the demo) imports ``report``, so ``report`` (same layer) never imports ``pipeline``."""
+    bad = [
+        f"{module}:{line} imports {target}"
+        for module, path in _modules().items()
+        if module.startswith("layoutmvs.report")
+        for target, _, line in _imports(module, path)
+        if target.startswith(("layoutmvs.pipeline", "layoutmvs.bench", "layoutmvs.cli", "layoutmvs.train"))
+    ]
+    assert not bad, "\n".join(bad)
