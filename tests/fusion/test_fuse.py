@@ -21,7 +21,7 @@ from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-from layoutmvs.fusion.export import floor_plan_svg, scene_mesh_obj
+from layoutmvs.fusion.export import floor_plan_svg, room_mesh, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
@@ -188,6 +188,9 @@ def test_mesh_and_floor_plan_of_an_l_shaped_room() -> None:
     assert normal(quads[0])[1] > 0
     svg = floor_plan_svg(scene, {"p0": [0.5, 0.5]})
     assert svg.count("<polygon") == 1 and svg.count("<circle") == 1 and svg.startswith("<svg")
+    # the report renders room_mesh: the very mesh the OBJ holds
+    mv, mf = room_mesh(scene["rooms"][0])
+    assert np.allclose(mv, verts, atol=1e-6) and [list(f) for f in mf] == faces
 
 
 # ----------------------------------------------------------------------------------------------- on disk
