@@ -90,13 +90,15 @@ def draw_layout(
     wall_labels: bool = False,
     scale: float = 1.0,
     antialiased: bool = True,
+    corner_colours: tuple[Any, Any] | None = None,
 ) -> None:
     """Plot ``layout`` on ``ax`` (data coordinates: the pixels of an image ``scale`` times the layout's size).
 
-    Boundaries as lines (:func:`boundary_polylines`), corner columns as dotted vertical lines (solid
-    colour: visible corners; grey: occluded), and with ``wall_labels`` the element index ``E2, E3...``
-    of each wall (elements 0 and 1 are the ceiling and the floor).
+    Boundaries as lines (:func:`boundary_polylines`), corner columns as dotted vertical lines
+    (``corner_colours`` ``(visible, occluded)``, default ``colour`` and grey), and with ``wall_labels``
+    the element index ``E2, E3...`` of each wall (elements 0 and 1 are the ceiling and the floor).
     """
+    seen, hidden = corner_colours if corner_colours is not None else (colour, "0.6")
     lines = boundary_polylines(layout)
     first = True
     for poly in lines["ceiling"] + lines["floor"]:
@@ -116,7 +118,7 @@ def draw_layout(
             ax.plot(
                 [u, u],
                 [vc * scale, vf * scale],
-                color="0.6" if occ else colour,
+                color=hidden if occ else seen,
                 linestyle=":",
                 linewidth=max(linewidth * 0.7, 0.5),
                 antialiased=antialiased,
@@ -138,8 +140,8 @@ def draw_layout(
 def overlay_layout(
     image: np.ndarray, layout: Layout2D, colour: Any = (1.0, 0.0, 0.0), corners: bool = True
 ) -> np.ndarray:
-    """Copy of ``image`` ``(H, W, 3)`` uint8 with ``layout`` drawn on it (1-pixel lines, no antialiasing;
-    with ``corners`` the corner columns too).
+    """Copy of ``image`` ``(H, W, 3)`` uint8 with ``layout`` drawn on it: the boundaries in ``colour`` (red),
+    with ``corners`` the corner columns (yellow; cyan: occluded); 1-pixel lines, no antialiasing.
 
     The layout may refer to another size than the image (it is scaled). Rendered by matplotlib (Agg) at
     exactly ``H x W`` pixels.
@@ -156,7 +158,16 @@ def overlay_layout(
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
     ax.imshow(img, extent=(0, W, H, 0), interpolation="nearest")
-    draw_layout(ax, layout, colour, linewidth=72 / dpi, corners=corners, scale=W / layout.width, antialiased=False)
+    draw_layout(
+        ax,
+        layout,
+        colour,
+        linewidth=72 / dpi,
+        corners=corners,
+        scale=W / layout.width,
+        antialiased=False,
+        corner_colours=((1.0, 1.0, 0.0), (0.0, 1.0, 1.0)),
+    )
     ax.set_xlim(0, W)
     ax.set_ylim(H, 0)
     ax.set_axis_off()

@@ -87,7 +87,9 @@ def test_the_image_outside_the_lines_is_untouched():
     out = overlay_layout(image, lay)
     changed = (out != image).any(axis=-1)
     assert 0 < changed.mean() < 0.25
-    assert ((out[changed] == RED).all(axis=-1) | (out[changed] == [153, 153, 153]).all(axis=-1)).all()
+    colours = np.array([RED, [255, 255, 0], [0, 255, 255]])  # boundaries, corner columns (visible, occluded)
+    assert (out[changed][:, None, :] == colours[None]).all(axis=-1).any(axis=1).all()
+    assert (out[changed] == [255, 255, 0]).all(axis=-1).any()
 
 
 def test_polylines_are_cut_at_an_occluding_wall():
