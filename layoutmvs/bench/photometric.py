@@ -76,7 +76,7 @@ def bench_photometric(
         repeats: timed calls (the median is reported).
         seed: seed of the room.
         threads: torch threads (default: torch's).
-        preset: ``"textured"``, ``"textureless"`` or ``"furnished"``.
+        preset: ``"textured"``, ``"textureless"``, ``"furnished"`` or ``"real"``.
         options, more: options of the ``photometric`` method (``options={"height": 512}`` for the
             working height; :class:`PhotometricConfig` fields also as keywords).
     """

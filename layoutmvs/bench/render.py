@@ -3,12 +3,16 @@
 Each repeat renders every view of a fixed set of generated rooms with every
 output map (RGB supersampled, semantic, full range, layout range, element
 index, 2D layout, element planes); the figure is the median over repeats.
-Scene drawing (room, furniture, materials) happens once, outside the timing.
+Scene drawing (room, furniture, materials) happens once, outside the timing;
+for the ``real`` preset that includes baking the light maps (reported apart as
+``bake_s_per_room``), and each view's render includes the tripod and the whole
+camera (exposure ... JPEG). ``preset="all"`` times every preset in one run.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import platform
 import statistics
 import time
@@ -30,21 +34,45 @@ def bench_render(
     threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Time :func:`~layoutmvs.data.synthetic.render.render_view` on ``rooms x views`` views.
+    """Time :func:`~layoutmvs.data.synthetic.render.render_view` on ``rooms x views`` views (``real``:
+    :func:`~layoutmvs.data.synthetic.photoreal.render_real_view`, tripod and camera included).
 
     Args:
         height: panorama height (width ``2 * height``).
         supersample: RGB supersampling factor.
         rooms, views: rooms drawn (seeded) and views per room.
         repeats: timed passes over all views (the median pass is reported).
-        preset: ``"textured"``, ``"textureless"`` or ``"furnished"`` (clutter and materials).
+        preset: ``"textured"``, ``"textureless"``, ``"furnished"``, ``"real"`` or ``"all"``.
         threads: torch threads (default: torch's).
         seed: seed of the rooms.
 
     Returns:
-        JSON-ready dict with ``panos_per_s`` (median), ``s_per_pano`` and the config.
+        JSON-ready dict with ``panos_per_s`` (median), ``s_per_pano``, ``cpu_s_per_pano`` (process time:
+        less sensitive to other loads), the load average and the config; ``preset="all"``:
+        ``{"benchmark": "render", "panos_per_s": {preset: ...}, "presets": {preset: result}}``.
     """
+    if preset == "all":
+        from layoutmvs.data.synthetic.generate import FURNITURE
+
+        runs = {p: _bench_one(height, supersample, rooms, views, repeats, p, threads, seed) for p in FURNITURE}
+        return {"benchmark": "render", "presets": runs, "panos_per_s": {p: r["panos_per_s"] for p, r in runs.items()}}
+    return _bench_one(height, supersample, rooms, views, repeats, preset, threads, seed)
+
+
+def _bench_one(
+    height: int,
+    supersample: int,
+    rooms: int,
+    views: int,
+    repeats: int,
+    preset: str,
+    threads: int | None,
+    seed: int,
+) -> dict[str, Any]:
+    """The timing of one preset (see :func:`bench_render`)."""
+    from layoutmvs.data.synthetic.capture import random_camera_effects
     from layoutmvs.data.synthetic.generate import FURNITURE, random_look
+    from layoutmvs.data.synthetic.photoreal import random_real_scene, render_real_view
     from layoutmvs.data.synthetic.render import render_view
     from layoutmvs.data.synthetic.rooms import SHAPES, random_cameras, random_room
 
@@ -53,36 +81,57 @@ def bench_render(
     if min(rooms, views, repeats, supersample) < 1:
         raise ValueError("rooms, views, repeats and supersample must be >= 1")
     if preset not in FURNITURE:
-        raise ValueError(f"preset: expected one of {sorted(FURNITURE)}, got {preset!r}")
+        raise ValueError(f"preset: expected one of {sorted(FURNITURE)} or 'all', got {preset!r}")
     old_threads = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
     try:
         jobs = []
         objects = []
+        bake = []
         for i in range(rooms):
             rng = np.random.default_rng([seed, i])
+            shape = SHAPES[i % len(SHAPES)]
             while True:
-                room = random_room(rng, SHAPES[i % len(SHAPES)], furniture=FURNITURE[preset])
+                if preset == "real":
+                    t0 = time.perf_counter()
+                    drawn = random_real_scene(rng, shape, views, FURNITURE[preset])
+                    if drawn is None:
+                        continue
+                    bake.append(time.perf_counter() - t0)
+                    room, look, cams = drawn
+                    break
+                room = random_room(rng, shape, furniture=FURNITURE[preset])
                 cams = random_cameras(rng, room.polygon, room.objects, views)
                 if cams is not None:
+                    look = random_look(rng, room, "flat" if preset == "textureless" else "textured")
                     break
-            look = random_look(rng, room, "flat" if preset == "textureless" else "textured")
             objects.append(len(room.objects))
             for c in cams:
                 T = np.eye(4)
                 yaw = float(rng.uniform(-math.pi, math.pi))
                 T[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
                 T[:3, 3] = c
-                jobs.append((room, look, T))
-        for room, look, T in jobs[:2]:  # warm-up (texture caches, allocator)
-            render_view(room, look, T, height, supersample)
+                fx = random_camera_effects(rng, float(c[2] - room.floor_z)) if preset == "real" else None
+                jobs.append((room, look, T, fx))
+
+        def render(job) -> None:
+            room, look, T, fx = job
+            if fx is None:
+                render_view(room, look, T, height, supersample)
+            else:
+                render_real_view(room, look, T, height, supersample, fx)
+
+        for job in jobs[:2]:  # warm-up (texture caches, allocator)
+            render(job)
         times = []
+        cpu0 = time.process_time()
         for _ in range(repeats):
             t0 = time.perf_counter()
-            for room, look, T in jobs:
-                render_view(room, look, T, height, supersample)
+            for job in jobs:
+                render(job)
             times.append((time.perf_counter() - t0) / len(jobs))
+        cpu = (time.process_time() - cpu0) / (repeats * len(jobs))
         med = statistics.median(times)
         return {
             "benchmark": "render",
@@ -90,6 +139,9 @@ def bench_render(
             "s_per_pano": round(med, 5),
             "s_per_pano_min": round(min(times), 5),
             "s_per_pano_max": round(max(times), 5),
+            "cpu_s_per_pano": round(cpu, 5),
+            "bake_s_per_room": round(statistics.median(bake), 4) if bake else None,
+            "load_average": [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None,
             "config": {
                 "height": height,
                 "width": 2 * height,

@@ -33,7 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--rooms", type=int, default=4)
     r.add_argument("--views", type=int, default=3, help="views per room")
     r.add_argument("--repeats", type=int, default=5)
-    r.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
+    r.add_argument(
+        "--preset",
+        choices=["textured", "textureless", "furnished", "real", "all"],
+        default="furnished",
+        help="scene preset ('all': each preset in turn, one JSON)",
+    )
     r.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     r.add_argument("--seed", type=seed_type, default=0)
     r.set_defaults(func=_render)
@@ -53,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ph.add_argument("--height", type=int, default=512, help="input height H (width 2H)")
     ph.add_argument("--sources", type=int, default=3, help="source views K")
     ph.add_argument("--repeats", type=int, default=5)
-    ph.add_argument("--preset", choices=["textured", "textureless", "furnished"], default="furnished")
+    ph.add_argument("--preset", choices=["textured", "textureless", "furnished", "real"], default="furnished")
     ph.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ph.add_argument("--seed", type=seed_type, default=0)
     add_method_options(ph, "-o height=512")

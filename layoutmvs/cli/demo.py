@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rooms", type=int, default=2, help="rooms (scenes) to generate")
     p.add_argument("--views", type=int, nargs=2, default=(3, 3), metavar=("MIN", "MAX"), help="panoramas per room")
     p.add_argument("--height", type=int, default=256, help="panorama height (width 2x)")
-    p.add_argument("--preset", default="furnished", choices=["furnished", "textured", "textureless", "mixed"])
+    p.add_argument("--preset", default="furnished", choices=["furnished", "textured", "textureless", "real", "mixed"])
     p.add_argument("--methods", nargs="+", default=list(DEMO_METHODS), help="reconstruction methods")
     p.add_argument("--layouts", choices=["predicted", "true"], default="predicted", help="2D layouts to use")
     p.add_argument("--sources", type=int, default=3, help="source views per reference")

@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--scenes", type=int, required=True, help="number of scenes N (>= 1)")
     p.add_argument("--seed", type=seed_type, default=0)
-    p.add_argument("--preset", choices=["textured", "textureless", "furnished", "mixed"], default="textured")
+    p.add_argument("--preset", choices=["textured", "textureless", "furnished", "real", "mixed"], default="textured")
     p.add_argument("--height", type=int, default=256, help="panorama height H, even (width 2H)")
     p.add_argument("--views-min", type=int, default=2)
     p.add_argument("--views-max", type=int, default=6)

@@ -108,7 +108,7 @@ def compare_methods(
         rooms: scenes to generate (one room each).
         views: ``(min, max)`` panoramas per room.
         height: panorama height (width ``2 height``).
-        preset: the generator preset (``furnished``, ``textured``, ``textureless``, ``mixed``).
+        preset: the generator preset (``furnished``, ``textured``, ``textureless``, ``real``, ``mixed``).
         seed: the generator seed (scene ``i`` is seeded from ``(seed, i)``); also the reconstruction seed.
         methods: registered reconstruction methods.
         layouts: ``"predicted"`` or ``"true"`` 2D layouts.

@@ -442,6 +442,8 @@ def test_cli_generate(tmp_path: Path) -> None:
     assert main([*args, "--out", str(tmp_path / "b"), "--workers", "1"]) == 0
     a, b = _tree_bytes(tmp_path / "a"), _tree_bytes(tmp_path / "b")
     assert a == b
+    presets = {read_scene(tmp_path / "a" / f"scene_{i:05d}").metadata["preset"] for i in range(2)}
+    assert "real" in presets  # the photo-real camera (noise, JPEG) is a pure function of the seed too
     for i in range(2):
         root = tmp_path / "a" / f"scene_{i:05d}"
         scene = read_scene(root)

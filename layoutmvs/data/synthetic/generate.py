@@ -9,6 +9,10 @@ Presets:
 * ``textured``: photographic + procedural textures, light clutter (1-4 pieces);
 * ``textureless``: flat paint (shading only), light clutter;
 * ``furnished``: textured, heavy clutter (5-12 pieces);
+* ``real``: photo-real (:mod:`.photoreal`): lamps and windows with falloff, soft shadows and ambient
+  occlusion, trims, built-ins, open doors onto rooms / corridors / closets, door leaves, real floors,
+  and per view a tripod at the nadir and a camera (exposure, white balance, vignetting, seam, blur,
+  noise, tone curve, JPEG); 2-6 free pieces;
 * ``mixed``: one of the above at random per scene.
 """
 
@@ -26,15 +30,17 @@ from shapely.geometry import Polygon
 from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.geometry import yaw_pose
 
+from .capture import random_camera_effects
 from .materials import flat_material, procedural_texture, random_material
+from .photoreal import random_real_scene, render_real_view
 from .render import Look, render_view
 from .rooms import SHAPES, SyntheticRoom, random_cameras, random_room
 
 __all__ = ["PRESETS", "GeneratorConfig", "scene_rng", "random_look", "generate_scene", "generate_scenes"]
 
-PRESETS = ("textured", "textureless", "furnished", "mixed")
-#: Furniture count range per preset.
-FURNITURE = {"textured": (1, 4), "textureless": (1, 4), "furnished": (5, 12)}
+PRESETS = ("textured", "textureless", "furnished", "real", "mixed")
+#: Furniture count range per preset (``real``: free pieces, besides built-ins, door leaves and lamps).
+FURNITURE = {"textured": (1, 4), "textureless": (1, 4), "furnished": (5, 12), "real": (2, 6)}
 
 
 @dataclass
@@ -47,7 +53,7 @@ class GeneratorConfig:
         views_min, views_max: panoramas per room (inclusive).
         supersample: RGB supersampling factor ``s`` (``s x s`` samples per pixel).
         per_view_height: draw a camera height per view (default: one per scene).
-        jitter: per-view exposure / white-balance jitter amplitude (0 = off).
+        jitter: per-view exposure / white-balance jitter amplitude (0 = off; ``real`` has its own camera).
         shapes: shape families to draw from (default: all of :data:`~.rooms.SHAPES`).
         smooth_textures: procedural, low-frequency textures only (photo-consistency checks).
     """
@@ -127,10 +133,19 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
     config = config or GeneratorConfig()
     config.validate()
     rng = scene_rng(seed, index)
-    preset = str(rng.choice(PRESETS[:3])) if config.preset == "mixed" else config.preset
+    preset = str(rng.choice(PRESETS[:4])) if config.preset == "mixed" else config.preset
     views = int(rng.integers(config.views_min, config.views_max + 1))
+    real = None
     for _attempt in range(50):
         shape = str(rng.choice(list(config.shapes)))
+        if preset == "real":
+            real = random_real_scene(
+                rng, shape, views, FURNITURE[preset], config.per_view_height, config.smooth_textures
+            )
+            if real is not None:
+                room, real_look, cams = real
+                break
+            continue
         room = random_room(rng, shape, furniture=FURNITURE[preset])
         while True:
             cams = random_cameras(rng, room.polygon, room.objects, views, per_view_height=config.per_view_height)
@@ -141,16 +156,25 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
             break
     else:
         raise RuntimeError(f"scene {index}: could not place {views} cameras")
-    look = random_look(rng, room, "flat" if preset == "textureless" else "textured", config.smooth_textures)
+    if real is None:
+        look = random_look(rng, room, "flat" if preset == "textureless" else "textured", config.smooth_textures)
+    else:
+        look = real_look.look
     panoramas = []
+    cameras = []
     for v, c in enumerate(cams):
         T = _yaw_pose(float(rng.uniform(-math.pi, math.pi)), c)
-        if config.jitter > 0:
+        if real is not None:
+            fx = random_camera_effects(rng, float(c[2] - room.floor_z))
+            out, info = render_real_view(room, real_look, T, config.height, config.supersample, fx)
+            cameras.append({**fx.metadata(), **info})
+        elif config.jitter > 0:
             exposure = float(math.exp(rng.uniform(-config.jitter, config.jitter)))
             wb = tuple(float(x) for x in 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3))
         else:
             exposure, wb = 1.0, (1.0, 1.0, 1.0)
-        out = render_view(room, look, T, config.height, config.supersample, exposure, wb)
+        if real is None:
+            out = render_view(room, look, T, config.height, config.supersample, exposure, wb)
         panoramas.append(
             Panorama(
                 id=f"p{v}",
@@ -181,6 +205,9 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
         "objects": [_object_meta(o) for o in room.objects],
         "materials": {k: getattr(look, k).name for k in ("wall", "floor", "ceiling", "door", "window")},
     }
+    if real is not None:
+        metadata["fixtures"] = real_look.fixtures.metadata()
+        metadata["camera"] = cameras
     room_gt = Room("r0", room.floor_z, room.ceiling_z, room.polygon.copy())
     return Scene(name or f"scene_{index:05d}", panoramas, [room_gt], metadata)
 

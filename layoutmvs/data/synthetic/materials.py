@@ -35,6 +35,12 @@ __all__ = [
     "flat_material",
     "random_material",
     "shade",
+    "PAINTS",
+    "paint_material",
+    "carpet_material",
+    "real_floor_material",
+    "panel_material",
+    "exterior_material",
 ]
 
 PHOTO_TEXTURES = ("brick", "grass", "gravel")
@@ -213,3 +219,92 @@ def shade(
     dist2 = (to_light * to_light).sum(-1)
     cos = (to_light * normals).sum(-1) * torch.rsqrt(dist2.clamp_min(1e-12))
     return ambient + diffuse * cos.clamp_min(0.0) / (1.0 + falloff * dist2)
+
+
+# --------------------------------------------------------------------------- real rooms (the ``real`` preset)
+
+#: Wall paints of real rooms (linear albedo): whites, off-whites, greys, beiges, muted colours.
+PAINTS = np.array(
+    [
+        [0.86, 0.86, 0.84],
+        [0.82, 0.80, 0.74],
+        [0.78, 0.76, 0.72],
+        [0.70, 0.70, 0.70],
+        [0.74, 0.68, 0.58],
+        [0.62, 0.66, 0.68],
+        [0.66, 0.70, 0.62],
+        [0.80, 0.72, 0.66],
+        [0.55, 0.56, 0.58],
+    ]
+)
+
+
+def paint_material(
+    rng: np.random.Generator,
+    color: np.ndarray | None = None,
+    amplitude: float | None = None,
+    size: int = 64,
+) -> Material:
+    """Painted plaster: one colour (drawn from :data:`PAINTS` unless given) with low-frequency shading.
+
+    The shading is FFT noise with a steep spectrum, ``amplitude`` (default 3-8 %) of the albedo, over
+    one repeat per 3-6 m.
+    """
+    color = PAINTS[int(rng.integers(len(PAINTS)))] * rng.uniform(0.92, 1.06) if color is None else color
+    amp = float(rng.uniform(0.03, 0.08)) if amplitude is None else amplitude
+    n = _periodic_noise(rng, size, 2.6)
+    tex = np.asarray(color)[None, None, :] * (1.0 + amp * (2.0 * n[..., None] - 1.0))
+    p = float(rng.uniform(3.0, 6.0))
+    return Material("paint", np.clip(tex, 0, 1).astype(np.float32), (p, p))
+
+
+def carpet_material(rng: np.random.Generator, size: int = 128) -> Material:
+    """Carpet: a fine, low-contrast fibre noise over a muted colour, one repeat per 0.5-0.9 m."""
+    base = np.clip(_random_color(rng, 0.25, 0.6) * np.array([1.0, 0.97, 0.92]), 0, 1)
+    fine = _periodic_noise(rng, size, 0.6)
+    coarse = _periodic_noise(rng, size, 2.2)
+    tex = base * (0.85 + 0.2 * fine[..., None] + 0.1 * coarse[..., None])
+    p = float(rng.uniform(0.5, 0.9))
+    return Material("carpet", np.clip(tex, 0, 1).astype(np.float32), (p, p))
+
+
+def real_floor_material(rng: np.random.Generator, kind: str | None = None) -> Material:
+    """A real floor: ``wood`` (planks), ``tile`` or ``carpet`` (default: one at random)."""
+    kind = kind or str(rng.choice(["wood", "tile", "carpet"], p=[0.5, 0.3, 0.2]))
+    if kind == "wood":
+        return procedural_texture(rng, "wood")
+    if kind == "tile":
+        m = procedural_texture(rng, "tiles")
+        s = float(rng.uniform(0.8, 2.0))  # tiles of 0.24-0.6 m
+        return Material("tile", m.texture, (m.period[0] * s, m.period[1] * s))
+    if kind == "carpet":
+        return carpet_material(rng)
+    raise ValueError(f"floor kind: expected wood|tile|carpet, got {kind!r}")
+
+
+def panel_material(rng: np.random.Generator, color: np.ndarray | None = None, size: int = 128) -> Material:
+    """Cabinet fronts: a paint or wood colour with dark grooves between doors every 0.4-0.6 m and handles."""
+    c = _random_color(rng, 0.35, 0.9) if color is None else np.asarray(color)
+    tex = np.broadcast_to(c, (size, size, 3)).copy()
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    tex[(xx < 0.012) | (xx > 0.988)] *= 0.35  # the gap between two doors
+    tex[(yy > 0.93) & (yy < 0.95)] *= 0.45  # the gap under the worktop
+    handle = (np.abs(xx - 0.9) < 0.012) & (yy > 0.6) & (yy < 0.8)
+    tex[handle] = 0.15
+    w = float(rng.uniform(0.4, 0.6))
+    return Material("panels", np.clip(tex, 0, 1).astype(np.float32), (w, 0.9))
+
+
+def exterior_material(rng: np.random.Generator, width: float, size: int = 128) -> Material:
+    """What a window shows outside: sky above a horizon, greenery or buildings below (emissive).
+
+    ``width``: metres of wall one repeat covers (the window looks through one repeat).
+    """
+    v = (np.arange(size) + 0.5) / size  # texture row 0 is at the bottom of the repeat (z grows with v)
+    horizon = rng.uniform(0.25, 0.55)
+    sky = np.array([0.75, 0.85, 1.0]) + rng.uniform(-0.05, 0.05, 3)
+    ground = _random_color(rng, 0.2, 0.5) * np.array([0.8, 1.0, 0.7])
+    blob = _periodic_noise(rng, size, 1.6)
+    up = (v[:, None] > horizon + 0.25 * (blob - 0.5))[..., None]
+    tex = np.where(up, sky * (0.9 + 0.1 * v[:, None, None]), ground * (0.6 + 0.6 * blob[..., None]))
+    return Material("exterior", np.clip(tex, 0, 1).astype(np.float32), (float(width), 3.0), emissive=True)

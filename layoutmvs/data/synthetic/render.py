@@ -33,9 +33,23 @@ from layoutmvs.layout.room_layout import (
 from .materials import Material
 from .rooms import Box, Cylinder, SyntheticRoom
 
-__all__ = ["Look", "ViewRender", "render_view", "SEMANTIC_OF_SURFACE"]
+__all__ = [
+    "Cast",
+    "Look",
+    "ViewRender",
+    "cast_view",
+    "render_view",
+    "SEMANTIC_OF_SURFACE",
+    "SURFACE_CEILING",
+    "SURFACE_FLOOR",
+    "SURFACE_WALL",
+    "SURFACE_DOOR",
+    "SURFACE_WINDOW",
+    "SURFACE_OBJECT",
+]
 
 # surface codes of the renderer: 0 ceiling, 1 floor, 2 wall, 3 door, 4 window, 5 + k object k
+SURFACE_CEILING, SURFACE_FLOOR, SURFACE_WALL, SURFACE_DOOR, SURFACE_WINDOW, SURFACE_OBJECT = 0, 1, 2, 3, 4, 5
 _CEIL, _FLOOR, _WALL, _DOOR, _WINDOW, _OBJ = 0, 1, 2, 3, 4, 5
 SEMANTIC_OF_SURFACE = (1, 2, 3, 4, 5)  # surface code -> docs/design.md class; objects -> 6
 
@@ -132,16 +146,30 @@ def _cylinder_columns(obj: Cylinder, o: torch.Tensor, d: torch.Tensor):
 
 
 @dataclass
-class _Cast:
-    """Per-pixel results of :func:`_cast`; appearance maps are channel-separate ``(H, W)`` tensors."""
+class Cast:
+    """Per-pixel results of :func:`cast_view`; appearance maps are channel-separate ``(H, W)`` tensors.
 
-    surface: torch.Tensor  # (H, W) int64 surface code
-    depth: torch.Tensor  # (H, W) full range
+    Attributes:
+        surface: ``(H, W)`` int64 surface code (``SURFACE_*``; object ``k`` is ``SURFACE_OBJECT + k``).
+        depth: ``(H, W)`` range to the first surface (m); ``layout_range``: to the bare room.
+        element: ``(H, W)`` layout element index.
+        phi: ``(H,)`` row latitudes; ``col_dir``: ``(W, 2)`` world horizontal column directions.
+        col_wall, col_along: ``(W,)`` polygon wall each column meets and the distance along it (m).
+        st, normal, points: surface coordinates (2 x), world normals (3 x), world points (3 x), each
+            ``(H, W)``; only when cast with ``appearance``.
+    """
+
+    surface: torch.Tensor
+    depth: torch.Tensor
     layout_range: torch.Tensor
     element: torch.Tensor
-    st: list[torch.Tensor] | None = None  # 2 x (H, W) surface coordinates (m)
-    normal: list[torch.Tensor] | None = None  # 3 x (H, W) world normals
-    points: list[torch.Tensor] | None = None  # 3 x (H, W) world points (m)
+    phi: torch.Tensor
+    col_dir: torch.Tensor
+    col_wall: torch.Tensor
+    col_along: torch.Tensor
+    st: list[torch.Tensor] | None = None
+    normal: list[torch.Tensor] | None = None
+    points: list[torch.Tensor] | None = None
 
 
 def _col_spans(mask: torch.Tensor) -> list[slice]:
@@ -158,8 +186,11 @@ def _col_spans(mask: torch.Tensor) -> list[slice]:
     return [slice(lo, int(idx[g]) + 1), slice(int(idx[g + 1]), hi)]
 
 
-def _cast(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: int, appearance: bool) -> _Cast:
-    """Cast all pixel-centre rays of a ``height x width`` view; surface coords/normals when ``appearance``."""
+def cast_view(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: int, appearance: bool) -> Cast:
+    """Cast all pixel-centre rays of a ``height x width`` view; surface coords/normals when ``appearance``.
+
+    float32 throughout; no Python loop over pixels (loops over openings and objects only).
+    """
     dt = torch.float32
     _yaw, cam = camera_yaw_position(T_world_cam)
     rays = layout_raycast(room.polygon, room.floor_z, room.ceiling_z, T_world_cam, height, width, dtype=dt)
@@ -226,7 +257,7 @@ def _cast(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: int,
                 s0[:, sl].copy_(torch.where(closer, torch.where(side, along[sl][None, :], px), s0[:, sl]))
                 s1[:, sl].copy_(torch.where(closer, torch.where(side, z_in, py), s1[:, sl]))
     depth = torch.where(obj_hit, r_h / cos_p, rays.range)
-    out = _Cast(surface, depth, rays.range, element)
+    out = Cast(surface, depth, rays.range, element, rays.phi, dirs, col_wall, col_along)
     if appearance:
         px = o[0] + r_h * dirs[None, :, 0]
         py = o[1] + r_h * dirs[None, :, 1]
@@ -245,7 +276,7 @@ def _inward_normals(polygon: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
-def _colour(cast: _Cast, look: Look, num_surfaces: int) -> torch.Tensor:
+def _colour(cast: Cast, look: Look, num_surfaces: int) -> torch.Tensor:
     """Linear RGB ``(H, W, 3)``: albedo (one batched lookup per material) times shading."""
     H, W = cast.surface.shape
     flat_surface = cast.surface.reshape(-1)
@@ -307,8 +338,8 @@ def render_view(
     width = 2 * height
     num_surfaces = _OBJ + len(room.objects)
     s = int(supersample)
-    base = _cast(room, T, height, width, appearance=(s == 1))
-    fine = base if s == 1 else _cast(room, T, s * height, s * width, appearance=True)
+    base = cast_view(room, T, height, width, appearance=(s == 1))
+    fine = base if s == 1 else cast_view(room, T, s * height, s * width, appearance=True)
     rgb = _colour(fine, look, num_surfaces)
     gains = torch.tensor(white_balance, dtype=torch.float32) * float(exposure)
     rgb = rgb * gains

@@ -28,6 +28,8 @@ __all__ = [
     "random_floor_polygon",
     "random_openings",
     "random_furniture",
+    "door_segment",
+    "free_region",
     "random_cameras",
     "random_room",
 ]
@@ -287,18 +289,24 @@ def random_openings(
 
 
 def random_furniture(
-    rng: np.random.Generator, polygon: np.ndarray, ceiling_z: float, count: int, openings: list[Opening] = ()
+    rng: np.random.Generator,
+    polygon: np.ndarray,
+    ceiling_z: float,
+    count: int,
+    openings: list[Opening] = (),
+    avoid: list[Polygon] = (),
 ) -> list[Box | Cylinder]:
     """``count`` (or fewer) pieces of furniture: boxes against walls, free boxes (rotated) and cylinders.
 
-    Pieces stay inside the room, do not overlap, and do not stand in front of doors.
+    Pieces stay inside the room, do not overlap each other or the footprints ``avoid`` (pieces placed
+    before), and do not stand in front of doors.
     """
     room = Polygon(polygon)
     inside = room.buffer(-0.005)
     lengths = np.linalg.norm(np.roll(polygon, -1, 0) - polygon, axis=1)
     doors = [o for o in openings if o.kind == "door"]
     objects: list[Box | Cylinder] = []
-    shapes: list[Polygon] = []
+    shapes: list[Polygon] = list(avoid)
     for _ in range(count):
         for _try in range(30):
             kind = rng.choice(["wall", "free", "cylinder"], p=[0.55, 0.3, 0.15])
@@ -334,6 +342,11 @@ def random_furniture(
             shapes.append(fp)
             break
     return objects
+
+
+def door_segment(polygon: np.ndarray, o: Opening) -> shapely.LineString:
+    """The floor-level segment of opening ``o`` on its wall (for clearances)."""
+    return _door_box(polygon, o)
 
 
 def _door_box(polygon: np.ndarray, o: Opening) -> shapely.LineString:
