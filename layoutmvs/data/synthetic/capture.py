@@ -209,17 +209,17 @@ def tripod_hits(
     return r0, best, normal
 
 
-def _gauss_blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Separable Gaussian blur of ``(H, W, C)``; wraps in longitude, clamps at the poles."""
-    r = max(1, int(math.ceil(2.5 * sigma)))
-    x = np.arange(-r, r + 1)
-    k = np.exp(-0.5 * (x / sigma) ** 2)
-    k = k / k.sum()
-    H, W = img.shape[:2]
-    pad = torch.cat([img[:, -r:], img, img[:, :r]], 1)
-    out = sum(float(k[i]) * pad[:, i : i + W] for i in range(2 * r + 1))
-    pad = torch.cat([out[:1].expand(r, -1, -1), out, out[-1:].expand(r, -1, -1)], 0)
-    return sum(float(k[i]) * pad[i : i + H] for i in range(2 * r + 1))
+def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Small separable blur of ``(H, W, C)`` with variance ``sigma^2`` (``sigma <= 1``): the 3-tap kernel
+    ``(a, 1 - 2a, a)``, ``a = sigma^2 / 2``, per axis; wraps in longitude, clamps at the poles."""
+    a = min(0.5 * sigma * sigma, 0.5)
+    left, right = torch.roll(img, 1, 1), torch.roll(img, -1, 1)
+    out = img * (1.0 - 2.0 * a)
+    out.add_(left.add_(right), alpha=a)
+    up = torch.cat([out[:1], out[:-1]], 0)
+    down = torch.cat([out[1:], out[-1:]], 0)
+    res = out.mul_(1.0 - 2.0 * a)
+    return res.add_(up.add_(down), alpha=a)
 
 
 def apply_camera(
@@ -243,20 +243,21 @@ def apply_camera(
     fx = effects
     lum = (rgb[::4, ::4] @ rgb.new_tensor([0.2126, 0.7152, 0.0722])).reshape(-1)
     gain = 0.18 / max(float(torch.quantile(lum, 0.5)), 1e-4) * 2.0**fx.exposure_bias
-    x = rgb * gain
     c = torch.cos(phi)[:, None] * torch.cos(theta - fx.lens_yaw)[None, :]  # cosine to the front lens' axis
     alpha = torch.acos(c.abs().clamp(max=1.0)) / (math.pi / 2)
     lens = 1.0 + (fx.lens_gain - 1.0) * torch.sigmoid(-c / max(fx.seam_width, 1e-4))
-    x = x * ((1.0 - fx.vignetting * alpha**3) * lens)[..., None]
+    x = rgb * ((1.0 - fx.vignetting * alpha**3) * lens * gain)[..., None]
     if fx.blur > 0:
-        x = _gauss_blur(x, fx.blur)
+        x = _blur(x, fx.blur)
     if fx.shot_noise > 0 or fx.read_noise > 0:
-        noise = np.random.default_rng(fx.noise_seed).standard_normal(x.shape, dtype=np.float32)
-        x = x + torch.sqrt(fx.shot_noise * x.clamp_min(0) + fx.read_noise) * torch.from_numpy(noise)
-    x = (x * x.new_tensor(fx.white_balance)).clamp_min(0)
-    w2 = fx.white_point**2
-    y = (x * (1.0 + x / w2) / (1.0 + x)).clamp(0, 1) ** (1.0 / fx.gamma)
-    y = (1.0 - fx.contrast) * y + fx.contrast * y * y * (3.0 - 2.0 * y)
+        noise = torch.from_numpy(np.random.default_rng(fx.noise_seed).standard_normal(x.shape, dtype=np.float32))
+        sd = x.clamp_min(0).mul_(fx.shot_noise).add_(fx.read_noise).sqrt_()
+        x = x.add_(sd.mul_(noise))
+    x = x.mul_(x.new_tensor(fx.white_balance)).clamp_min_(0)
+    # extended Reinhard (white at white_point), gamma, then an S-curve blend
+    y = x.div(fx.white_point**2).add_(1.0).mul_(x).div_(x.add(1.0)).clamp_(0, 1).pow_(1.0 / fx.gamma)
+    if fx.contrast > 0:
+        y = y.mul(1.0 - fx.contrast).add_(y * y * (3.0 - 2.0 * y), alpha=fx.contrast)
     img = (y.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).numpy()
     if fx.jpeg_quality is not None:
         from PIL import Image

@@ -270,11 +270,16 @@ def _beyond_colour(look: RealLook, room: SyntheticRoom, k: int, face, hit, norma
 # --------------------------------------------------------------------------- colour
 
 
-def _wall_trims(albedo: torch.Tensor, st: torch.Tensor, room: SyntheticRoom, fixtures: Fixtures, perim) -> None:
-    """Paint baseboards, crown moulding and casings into wall ``albedo`` ``(M, 3)`` in place."""
+def _wall_trims(
+    albedo: torch.Tensor, st: torch.Tensor, cols: torch.Tensor, cast: Cast, room: SyntheticRoom, fixtures: Fixtures
+) -> None:
+    """Paint baseboards, crown moulding and casings into wall ``albedo`` ``(M, 3)`` in place.
+
+    ``st`` ``(M, 2)``: the pixels' wall coordinates; ``cols`` ``(M,)``: their columns in ``cast``.
+    """
     trim = fixtures.trim
     color = albedo.new_tensor(trim.color)
-    s, z = st[:, 0], st[:, 1] - room.floor_z
+    z = st[:, 1] - room.floor_z
     h = room.ceiling_z - room.floor_z
     if trim.baseboard > 0:
         m = z < trim.baseboard
@@ -284,14 +289,28 @@ def _wall_trims(albedo: torch.Tensor, st: torch.Tensor, room: SyntheticRoom, fix
         prof = 0.8 + 0.2 * torch.cos(math.pi * (h - z[m]) / trim.moulding) ** 2
         albedo[m] = color * prof[:, None]
     cw = trim.casing
-    for op in room.openings:
-        rel = s - float(perim[op.wall])
-        m = (rel > op.s0 - cw) & (rel < op.s1 + cw) & (z < op.z1 + cw) & (z > op.z0 - cw)
-        if not bool(m.any()):
-            continue
-        r, zz = rel[m], z[m]
-        edge = (r < op.s0 - cw + 0.01) | (r > op.s1 + cw - 0.01) | (zz > op.z1 + cw - 0.01)
-        albedo[m] = color * torch.where(edge, 0.75, 1.0)[:, None]
+    # casings: first the columns that may see one (a wall's columns share its along-wall coordinate)
+    near = [
+        (op, (cast.col_wall == op.wall) & (cast.col_along > op.s0 - cw) & (cast.col_along < op.s1 + cw))
+        for op in room.openings
+    ]
+    near = [(op, c) for op, c in near if bool(c.any())]
+    if not near:
+        return
+    any_col = torch.stack([c for _, c in near]).any(0)
+    sub = torch.nonzero(any_col[cols], as_tuple=True)[0]
+    if sub.numel() == 0:
+        return
+    zs, cs = z[sub], cols[sub]
+    along = cast.col_along[cs]
+    paint = torch.zeros_like(zs, dtype=torch.bool)
+    edge = torch.zeros_like(paint)
+    for op, col in near:
+        m = col[cs] & (zs < op.z1 + cw) & (zs > op.z0 - cw)
+        paint |= m
+        edge |= m & ((along < op.s0 - cw + 0.01) | (along > op.s1 + cw - 0.01) | (zs > op.z1 + cw - 0.01))
+    k = sub[paint]
+    albedo[k] = color * torch.where(edge[paint], 0.75, 1.0)[:, None]
 
 
 def _window_colour(
@@ -339,7 +358,8 @@ def _radiance(cast: Cast, room: SyntheticRoom, look: RealLook) -> torch.Tensor:
             col = albedo * look.light.floor.lookup(st)
         elif code == SURFACE_WALL:
             albedo = albedo.contiguous()
-            _wall_trims(albedo, st, room, look.fixtures, perim)
+            cols = (torch.arange(surf.shape[0]) if idx is None else idx) % cast.col_dir.shape[0]
+            _wall_trims(albedo, st, cols, cast, room, look.fixtures)
             col = albedo * look.light.wall.lookup(st)
         elif code == SURFACE_DOOR:
             col = albedo * look.light.wall.lookup(st)
@@ -396,13 +416,13 @@ def render_real_view(
     tripod = None if effects is None else effects.tripod
     # colour at the fine resolution
     rgb = _radiance(fine, room, look)
-    fine_range = fine.depth.reshape(-1).clone()
+    fine_range = fine.depth.reshape(-1)
     for k, od in enumerate(look.fixtures.open_doors):
         idx = _door_pixels(fine, room, od)
         if idx.numel() == 0:
             continue
-        p = cam_t + fine_range[idx, None] * _bearings(fine, idx)
-        _t, face, hit, normal, local = _through_door(p, _bearings(fine, idx), room, od)
+        b = _bearings(fine, idx)
+        _t, face, hit, normal, local = _through_door(cam_t + fine_range[idx, None] * b, b, room, od)
         rgb[idx] = _beyond_colour(look, room, k, face, hit, normal, local)
     rgb = rgb.reshape(s * height, s * width, 3)
     if tripod is not None:

@@ -113,6 +113,7 @@ EXAMPLES = (
     ("textureless_nonmanhattan", "textureless", "non_manhattan", 1),
     ("furnished_U", "furnished", "U", 2),
     ("furnished_rectilinear", "furnished", "rectilinear", 3),
+    ("real_L", "real", "L", 9),
 )
 
 
