@@ -303,3 +303,20 @@ def test_bench_render_reports_real() -> None:
 
     out = bench_render(height=32, supersample=1, rooms=1, views=1, repeats=1, preset="real", threads=1)
     assert out["panos_per_s"] > 0 and out["config"]["preset"] == "real" and out["bake_s_per_room"] > 0
+
+
+@pytest.mark.parametrize("wrap", [False, True])
+def test_light_map_lookup_hits_texel_centres(wrap: bool) -> None:
+    from layoutmvs.data.synthetic.lighting import LightMap
+
+    g = torch.Generator().manual_seed(0)
+    tex = torch.rand(1, 3, 5, 7, generator=g)
+    lm = LightMap(tex, (0.3, -0.2), (0.05, 0.07), wrap_u=wrap)
+    j, i = torch.meshgrid(torch.arange(7), torch.arange(5), indexing="xy")
+    st = torch.stack([0.3 + (j.reshape(-1) + 0.5) * 0.05, -0.2 + (i.reshape(-1) + 0.5) * 0.07], 1)
+    want = tex[0, :, i.reshape(-1), j.reshape(-1)].T
+    torch.testing.assert_close(lm.lookup(st), want, atol=1e-5, rtol=0)
+    if wrap:  # one period (7 texels) further along the perimeter, and half-way across the seam
+        torch.testing.assert_close(lm.lookup(st + torch.tensor([0.35, 0.0])), want, atol=1e-5, rtol=0)
+        seam = lm.lookup(torch.tensor([[0.3, -0.2 + 0.5 * 0.07]]))
+        torch.testing.assert_close(seam[0], 0.5 * (tex[0, :, 0, 0] + tex[0, :, 0, -1]), atol=1e-5, rtol=0)

@@ -50,14 +50,18 @@ class LightMap:
     def lookup(self, st: torch.Tensor) -> torch.Tensor:
         """Bilinear irradiance ``(M, 3)`` at surface coordinates ``st`` ``(M, 2)`` (m)."""
         h, w = self.texture.shape[-2:]
-        tex = self.texture
-        u = (st[:, 0] - self.origin[0]) / self.texel[0]
-        v = (st[:, 1] - self.origin[1]) / self.texel[1]
-        if self.wrap_u:  # one texel of circular padding on each side
-            tex = torch.cat([tex[..., -1:], tex, tex[..., :1]], -1)
-            u = torch.remainder(u, w) + 1.0
-            w = w + 2
-        grid = torch.stack([u * (2.0 / w) - 1.0, v * (2.0 / h) - 1.0], -1).to(tex.dtype)
+        (u0, v0), (du, dv) = self.origin, self.texel
+        if self.wrap_u:  # one texel of circular padding on each side, cached
+            tex = self.__dict__.get("_padded")
+            if tex is None:
+                tex = torch.cat([self.texture[..., -1:], self.texture, self.texture[..., :1]], -1)
+                self.__dict__["_padded"] = tex
+            gu = torch.remainder(st[:, 0] - u0, w * du) * (2.0 / ((w + 2) * du)) + (2.0 / (w + 2) - 1.0)
+        else:
+            tex = self.texture
+            gu = st[:, 0] * (2.0 / (w * du)) - (2.0 * u0 / (w * du) + 1.0)
+        gv = st[:, 1] * (2.0 / (h * dv)) - (2.0 * v0 / (h * dv) + 1.0)
+        grid = torch.stack([gu, gv], -1).to(tex.dtype)
         out = F.grid_sample(tex, grid[None, None], mode="bilinear", padding_mode="border", align_corners=False)
         return out[0, :, 0].T
 
