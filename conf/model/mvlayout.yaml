@@ -1,6 +1,7 @@
 # The MVS module of MVLayoutNet (paper Sec. 3.3-3.5): layout cost volume -> 3D U-Net -> one depth
 # probability curve and one plane distance per layout element, pixels weighted by c = c^a * c^s.
-# Switches (Hydra overrides): model.mvs.sweep=layout|sphere, model.semantic=none|user|learned,
+# Switches (Hydra overrides): model.mvs.sweep=layout|sphere, model.mvs.hypotheses=range|scale,
+# model.mvs.cascade_hypotheses=0|D2, model.semantic=none|user|learned,
 # model.attention=true|false, model.feature_source=own|layout, model.freeze_layout=true|false.
 _target_: layoutmvs.systems.mvlayout.MVLayoutSystem
 
@@ -17,8 +18,16 @@ mvs:
   d_max: 10.0
   spacing: linear            # linear | inverse
   sweep: layout              # layout (layout homography) | sphere (sphere sweep ablation)
-  horizontal_d_max: null     # e.g. 5.0: ceiling and floor hypotheses in [d_min, 5 m] (layout sweep only)
+  horizontal_d_max: null     # e.g. 5.0: ceiling and floor hypotheses in [d_min, 5 m] (layout sweep, range only)
   chunk_size: 16
+  # range: D metric distances in [d_min, d_max] shared by all elements (the paper's; checkpoints made before
+  # this switch are range) | scale: element e swept at s_i x its distance at camera height 1 (the 2D layout's
+  # shape), s_i log-spaced camera heights in [scale_min, scale_max] (layout sweep only; experiment=mvlayout_scale)
+  hypotheses: range
+  scale_min: 0.5             # metres (camera heights)
+  scale_max: 3.0
+  cascade_hypotheses: 0      # D2 > 0 (a multiple of 4, scale only): a second stage with its own 3D U-Net
+  cascade_window: 2.0        # ... over +- this many first-stage bins around the first stage's estimate
 
 # Self-attention confidence c^a (a four-layer CNN, learned only through the depth loss).
 attention: true

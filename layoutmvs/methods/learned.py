@@ -6,7 +6,12 @@ checkpoint's training height (option ``height``). An element with no pixel at th
 resolution (a sliver of wall), or -- by default, the photometric mode's rule (``consistency_tol``)
 -- whose scale disagrees with the best-supported scale of the others, is *inferred*: it keeps the 2D
 layout's shape at the scale of the measured elements. Each element's confidence is
-``1 - H(Prob(E_j, .)) / log D`` (1 for a single-peaked curve, 0 for a flat one).
+``1 - H(Prob(E_j, .)) / log D`` (1 for a single-peaked curve, 0 for a flat one; with a cascade, the
+second stage's curve).
+
+The hypotheses are the checkpoint's (its model config's ``mvs.hypotheses``, ``"range"`` for checkpoints
+made before the switch existed): with ``"scale"`` the view's 2D layout also gives every element's
+distance at camera height 1, which the module multiplies by its scale hypotheses.
 """
 
 from __future__ import annotations
@@ -68,7 +73,15 @@ class _Learned:
             unit = el["unit_distances"]
             measured = measured & consistent_elements(dist, measured, confidence, unit, float(o.consistency_tol))
         planes, meas, conf, scale = finish_estimate(view, el, dist, measured, confidence)
-        info = {"working_height": self.height, "scale": scale, "hypotheses": int(out["hypotheses"].numel())}
+        mvs = self.model.mvs
+        info = {
+            "working_height": self.height,
+            "scale": scale,
+            "hypotheses": int(out["hypotheses"].numel()),
+            # the checkpoint's switch; checkpoints made before it existed are "range"
+            "hypothesis_mode": str(getattr(mvs, "hypothesis_mode", "range")),
+            "cascade_hypotheses": int(getattr(mvs, "cascade_hypotheses", 0)),
+        }
         return ViewEstimate(planes, meas, conf, "learned", info)
 
 

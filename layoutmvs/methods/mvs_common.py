@@ -64,6 +64,7 @@ def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.T
             "T_src_ref": view.T_src_ref[None].float(),
             "element_normals": el["normals"],
             "element_index": el["index"],
+            "element_unit_distances": el["unit_distances"],  # used by checkpoints with scale hypotheses
             "semantic": labels,
         }
         out = model.predict_step(batch)

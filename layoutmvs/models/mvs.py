@@ -26,12 +26,21 @@ Pipeline of :class:`LayoutMVS` for a reference panorama and ``K`` source panoram
    fixed normal turns into a plane distance ``r_p (n_j . b_p)``, and the element distance is the
    confidence-weighted mean of those (a differentiable plane fit of fixed orientation).
 
-Hypotheses (:func:`depth_hypotheses`): ``D`` values in ``[d_min, d_max]`` (default 0.3-10 m),
-linear or uniform in inverse depth. Shapes: ``B`` batch, ``V = 1 + K`` views (reference first),
+Hypotheses (:mod:`~layoutmvs.models.hypotheses`, the ``hypotheses`` switch): ``"range"``, ``D`` distances
+in ``[d_min, d_max]`` (default 0.3-10 m) shared by all elements, linear or uniform in inverse depth
+(:func:`depth_hypotheses`); or ``"scale"``, relative to the 2D layout: element ``j``'s hypotheses are
+``s_i u_j`` with ``u_j`` its distance at camera height 1 and ``D`` camera heights ``s_i`` log-spaced in
+``[scale_min, scale_max]`` (the photometric mode's coarse pass), so each pixel is swept at its own
+element's distances (per-pixel hypotheses, :func:`~layoutmvs.geometry.sweep.sweep_volume`); eq. 4 is
+then taken in ``log s`` (``d_j = u_j exp(sum_i Prob(E_j, i) log s_i)``). Optionally a second stage
+(``cascade_hypotheses``, CasMVSNet) sweeps a finer window around the first stage's estimate with its
+own 3D U-Net. Shapes: ``B`` batch, ``V = 1 + K`` views (reference first),
 ``E`` elements, ``D`` hypotheses, ``h x w = H/4 x W/4`` the cost volume's size.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
@@ -41,6 +50,15 @@ from layoutmvs.geometry import bearing_grid, element_hypothesis_map, element_nor
 from layoutmvs.geometry.checks import check_shape
 from layoutmvs.geometry.sweep import sweep_volume
 
+from .hypotheses import (
+    HYPOTHESIS_MODES,
+    cascade_log_scales,
+    depth_hypotheses,
+    element_scale_hypotheses,
+    log_scale_step,
+    regress_log_scale,
+    scale_hypotheses,
+)
 from .layout_net import IMAGENET_MEAN, IMAGENET_STD, CircularConv2d
 
 __all__ = [
@@ -58,33 +76,6 @@ __all__ = [
 ]
 
 SWEEPS = ("layout", "sphere")
-_SPACINGS = ("linear", "inverse")
-
-
-def depth_hypotheses(
-    d_min: float = 0.3,
-    d_max: float = 10.0,
-    num: int = 48,
-    spacing: str = "linear",
-    device: torch.device | str | None = None,
-    dtype: torch.dtype = torch.float32,
-) -> torch.Tensor:
-    """``num`` increasing hypothesis distances in ``[d_min, d_max]`` (m), ``(num,)``.
-
-    ``spacing="linear"``: equal steps; ``"inverse"``: equal steps in ``1 / d`` (denser near the camera).
-    """
-    if spacing not in _SPACINGS:
-        raise ValueError(f"spacing: expected one of {_SPACINGS}, got {spacing!r}")
-    if not (0 < d_min < d_max):
-        raise ValueError(f"d_min, d_max: need 0 < d_min < d_max, got {d_min}, {d_max}")
-    if int(num) < 2:
-        raise ValueError(f"num: need at least 2 hypotheses, got {num}")
-    t = torch.linspace(0.0, 1.0, int(num), device=device, dtype=torch.float64)
-    if spacing == "linear":
-        d = d_min + (d_max - d_min) * t
-    else:
-        d = 1.0 / (1.0 / d_min + (1.0 / d_max - 1.0 / d_min) * t)
-    return d.to(dtype)
 
 
 def wrap_upsample(x: torch.Tensor, scale: tuple[int, ...]) -> torch.Tensor:
@@ -338,14 +329,25 @@ class LayoutMVS(nn.Module):
             caller passes features (``forward(..., features=...)``), e.g. shared with the layout network.
         feature_channels: ``C`` (needed when ``feature_net`` is ``None``).
         regularizer_base: channels of the first U-Net level.
-        num_hypotheses, d_min, d_max, spacing: the hypotheses (:func:`depth_hypotheses`).
+        num_hypotheses: ``D`` (a multiple of 4), per stage one.
+        d_min, d_max, spacing: the range hypotheses (:func:`depth_hypotheses`, ``hypotheses="range"``).
         sweep: ``"layout"`` (layout homography, ours) or ``"sphere"`` (sphere sweep over ranges).
-        horizontal_d_max: with the layout sweep, an optional own range ``[d_min, horizontal_d_max]`` for
-            the horizontal elements (ceiling and floor, ``|n_z| > 0.9``), whose distances (the camera's
-            height above the floor and below the ceiling) are much smaller than a wall's: the same ``D``
-            hypotheses then sample them more finely. ``None``: one range for all.
+        horizontal_d_max: with the layout sweep and range hypotheses, an optional own range
+            ``[d_min, horizontal_d_max]`` for the horizontal elements (ceiling and floor, ``|n_z| > 0.9``),
+            whose distances (the camera's height above the floor and below the ceiling) are much smaller
+            than a wall's: the same ``D`` hypotheses then sample them more finely. ``None``: one range for all.
         chunk_size: hypotheses warped at a time (bounds the memory of the warped volume).
         eps: ray/plane threshold of the warp.
+        hypotheses: ``"range"`` (metric distances in ``[d_min, d_max]``, the paper's) or ``"scale"``
+            (relative to the 2D layout: element ``e``'s hypotheses are ``s_i u_e`` for ``D`` camera
+            heights ``s_i`` log-spaced in ``[scale_min, scale_max]`` and ``u_e`` its distance at camera
+            height 1, :mod:`~layoutmvs.models.hypotheses`; the layout sweep only). ``forward`` then needs
+            ``unit_distances``.
+        scale_min, scale_max: the scales (m) of ``hypotheses="scale"``.
+        cascade_hypotheses: ``D_2 > 0`` (a multiple of 4; ``hypotheses="scale"`` only): a second stage
+            (CasMVSNet) with its own 3D U-Net sweeps ``D_2`` scales per element, uniform in ``log s`` over
+            ``+- cascade_window`` first-stage bins around the first stage's (detached) estimate. 0: one stage.
+        cascade_window: half the second stage's window, in first-stage bins.
     """
 
     def __init__(
@@ -361,34 +363,62 @@ class LayoutMVS(nn.Module):
         chunk_size: int | None = 16,
         eps: float = 1e-6,
         horizontal_d_max: float | None = None,
+        hypotheses: str = "range",
+        scale_min: float = 0.5,
+        scale_max: float = 3.0,
+        cascade_hypotheses: int = 0,
+        cascade_window: float = 2.0,
     ) -> None:
         super().__init__()
         if sweep not in SWEEPS:
             raise ValueError(f"sweep: expected one of {SWEEPS}, got {sweep!r}")
+        if hypotheses not in HYPOTHESIS_MODES:
+            raise ValueError(f"hypotheses: expected one of {HYPOTHESIS_MODES}, got {hypotheses!r}")
         if int(num_hypotheses) % 4:
             raise ValueError(f"num_hypotheses: must be a multiple of 4 (the U-Net halves D twice): {num_hypotheses}")
         depth_hypotheses(d_min, d_max, num_hypotheses, spacing)  # validates
         if horizontal_d_max is not None:
             depth_hypotheses(d_min, horizontal_d_max, num_hypotheses, spacing)
+        if hypotheses == "scale":
+            scale_hypotheses(scale_min, scale_max, num_hypotheses)  # validates
+            if sweep != "layout":
+                raise ValueError("hypotheses='scale' needs sweep='layout' (the sphere sweep's hypotheses are ranges)")
+            if horizontal_d_max is not None:
+                raise ValueError("horizontal_d_max: a range setting; set it to null with hypotheses='scale'")
+        cascade = int(cascade_hypotheses)
+        if cascade < 0 or cascade % 4:
+            raise ValueError(f"cascade_hypotheses: expected 0 or a positive multiple of 4, got {cascade_hypotheses}")
+        if cascade and hypotheses != "scale":
+            raise ValueError("cascade_hypotheses: the cascade refines scale hypotheses; needs hypotheses='scale'")
+        if cascade and not float(cascade_window) > 0:
+            raise ValueError(f"cascade_window: expected a positive number of bins, got {cascade_window}")
         self.horizontal_d_max = None if horizontal_d_max is None else float(horizontal_d_max)
         self.feature_net = feature_net
         self.feature_channels = int(getattr(feature_net, "out_channels", feature_channels))
         self.regularizer = CostRegularizer3D(self.feature_channels + 1, regularizer_base)
+        self.regularizer2 = CostRegularizer3D(self.feature_channels + 1, regularizer_base) if cascade else None
         self.num_hypotheses = int(num_hypotheses)
         self.d_min, self.d_max, self.spacing = float(d_min), float(d_max), spacing
+        self.hypothesis_mode = hypotheses
+        self.scale_min, self.scale_max = float(scale_min), float(scale_max)
+        self.cascade_hypotheses, self.cascade_window = cascade, float(cascade_window)
         self.sweep = sweep
         self.chunk_size = chunk_size
         self.eps = float(eps)
 
     def hypotheses(self, device: torch.device | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """The ``(D,)`` hypothesis distances (m) (of the walls, with ``horizontal_d_max``)."""
+        """The first stage's ``(D,)`` hypotheses: distances (m) (of the walls, with ``horizontal_d_max``),
+        or the scales (m) with ``hypotheses="scale"``."""
+        if self.hypothesis_mode == "scale":
+            return scale_hypotheses(self.scale_min, self.scale_max, self.num_hypotheses, device, dtype)
         return depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
 
     def element_hypotheses(self, element_normals: torch.Tensor) -> torch.Tensor:
-        """Per-element hypotheses ``(B, E, D)`` (m) for normals ``(B, E, 3)`` (see ``horizontal_d_max``)."""
+        """Per-element range hypotheses ``(B, E, D)`` (m) for normals ``(B, E, 3)`` (see ``horizontal_d_max``)."""
         dtype, device = element_normals.dtype, element_normals.device
         B, E = element_normals.shape[:2]
-        walls = self.hypotheses(device, dtype)[None, None].expand(B, E, -1)
+        walls = depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
+        walls = walls[None, None].expand(B, E, -1)
         if self.horizontal_d_max is None:
             return walls
         flat = depth_hypotheses(self.d_min, self.horizontal_d_max, self.num_hypotheses, self.spacing, device, dtype)
@@ -403,6 +433,7 @@ class LayoutMVS(nn.Module):
         element_index: torch.Tensor,
         confidence: torch.Tensor | None = None,
         features: torch.Tensor | None = None,
+        unit_distances: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Per-element distances of the reference view.
 
@@ -413,12 +444,17 @@ class LayoutMVS(nn.Module):
             element_index: ``(B, h, w)`` at the features' size (``H/4 x W/4``), -1 for none.
             confidence: optional ``(B, 1, h, w)`` pixel confidences ``c_p >= 0``.
             features: optional precomputed ``(B, V, C, h, w)`` features (skips the feature net).
+            unit_distances: ``(B, E)`` element distances at camera height 1 (needed by
+                ``hypotheses="scale"``, unused otherwise).
 
         Returns:
             dict: ``prob (B, D, h, w)``, ``element_prob (B, E, D)``, ``element_distance (B, E)`` (m),
-            ``element_weight (B, E)`` (summed confidence), ``hypotheses (D,)``, ``element_hypotheses
-            (B, E, D)``, ``pixel_hypotheses`` (``(B, D, h, w)``, or ``(1, D, 1, 1)`` when shared), and with
-            ``sweep="sphere"`` also ``pixel_range (B, h, w)`` (m).
+            ``element_weight (B, E)`` (summed confidence), ``hypotheses (D,)`` (:meth:`hypotheses`),
+            ``element_hypotheses (B, E, D)`` (distances, m), ``pixel_hypotheses`` (``(B, D, h, w)``, or
+            ``(1, D, 1, 1)`` when shared), with ``sweep="sphere"`` also ``pixel_range (B, h, w)`` (m),
+            with ``hypotheses="scale"`` also ``element_scale (B, E)`` (the regressed scale) and
+            ``log_scale_hypotheses (B, E, D)``. With a cascade these are the second stage's (``D = D_2``)
+            and ``stage1`` holds the first stage's dict.
         """
         if features is None:
             if images is None or self.feature_net is None:
@@ -435,10 +471,30 @@ class LayoutMVS(nn.Module):
         check_shape(element_normals, [B, "E", 3], "element_normals")
         check_shape(element_index, [B, h, w], "element_index")
         E = element_normals.shape[1]
+        if self.hypothesis_mode == "scale":
+            if unit_distances is None:
+                raise ValueError("unit_distances: needed with hypotheses='scale' (the 2D layout's shape)")
+            check_shape(unit_distances, [B, E], "unit_distances")
         dtype = features.dtype
+        normals_map, _ = element_normal_map(element_normals.to(dtype), element_index)
+        bearings = bearing_grid(h, w, device=features.device, dtype=dtype).expand(B, 3, h, w)
+        ref, src = features[:, 0], features[:, 1:]
+        normals = normals_map if self.sweep == "layout" else None
+
+        def reduce(vol: torch.Tensor, valid: torch.Tensor, _sl: slice) -> torch.Tensor:
+            return variance_cost(ref, vol, valid)
+
+        def probabilities(sweep_d: torch.Tensor, regularizer: nn.Module) -> torch.Tensor:
+            cost, _valid = sweep_volume(
+                src, bearings, normals, sweep_d, T_src_ref.to(dtype), chunk_size=self.chunk_size, reduce=reduce,
+                eps=self.eps,
+            )  # fmt: skip
+            return torch.softmax(regularizer(cost), dim=1)  # (B, D, h, w)
+
+        if self.hypothesis_mode == "scale":
+            return self._scale_stages(probabilities, element_index, confidence, unit_distances, dtype)
         hyp = self.hypotheses(features.device, dtype)
-        per_element = self.sweep == "layout" and self.horizontal_d_max is not None
-        if per_element:
+        if self.sweep == "layout" and self.horizontal_d_max is not None:
             hyp_e = self.element_hypotheses(element_normals.to(dtype))  # (B, E, D)
             pixel_hyp = element_hypothesis_map(hyp_e, element_index)  # (B, D, h, w), 0 off the layout
             pixel_hyp = torch.where(element_index[:, None] >= 0, pixel_hyp, hyp[None, :, None, None])
@@ -447,27 +503,7 @@ class LayoutMVS(nn.Module):
             hyp_e = hyp[None, None].expand(B, E, -1)
             pixel_hyp = hyp[None, :, None, None]
             sweep_d = hyp[None].expand(B, -1)
-        normals_map, _ = element_normal_map(element_normals.to(dtype), element_index)
-        bearings = bearing_grid(h, w, device=features.device, dtype=dtype).expand(B, 3, h, w)
-        ref = features[:, 0]
-        src = features[:, 1:]
-
-        def reduce(vol: torch.Tensor, valid: torch.Tensor, _sl: slice) -> torch.Tensor:
-            return variance_cost(ref, vol, valid)
-
-        normals = normals_map if self.sweep == "layout" else None
-        cost, _valid = sweep_volume(
-            src,
-            bearings,
-            normals,
-            sweep_d,
-            T_src_ref.to(dtype),
-            chunk_size=self.chunk_size,
-            reduce=reduce,
-            eps=self.eps,
-        )
-        logits = self.regularizer(cost)  # (B, D, h, w)
-        prob = torch.softmax(logits, dim=1)
+        prob = probabilities(sweep_d, self.regularizer)
         out: dict[str, torch.Tensor] = {"prob": prob, "hypotheses": hyp, "element_hypotheses": hyp_e}
         out["pixel_hypotheses"] = pixel_hyp
         if self.sweep == "layout":
@@ -487,3 +523,45 @@ class LayoutMVS(nn.Module):
             out["element_weight"] = weight
             out["element_prob"] = compress_elements(prob, element_index, E, conf)[0]
         return out
+
+    def _scale_stages(
+        self,
+        probabilities: Callable[[torch.Tensor, nn.Module], torch.Tensor],
+        element_index: torch.Tensor,
+        confidence: torch.Tensor | None,
+        unit_distances: torch.Tensor,
+        dtype: torch.dtype,
+    ) -> dict[str, torch.Tensor]:
+        """Scale hypotheses: the first stage and, with a cascade, the second (see :meth:`forward`)."""
+        B, E = unit_distances.shape
+        scales = self.hypotheses(unit_distances.device, dtype)
+        unit = unit_distances.to(dtype)
+
+        def stage(log_s: torch.Tensor, regularizer: nn.Module) -> dict[str, torch.Tensor]:
+            hyp_e = element_scale_hypotheses(unit, log_s.exp())  # (B, E, D) distances
+            pixel_hyp = element_hypothesis_map(hyp_e, element_index)  # (B, D, h, w); 0 off the layout
+            pixel_hyp = torch.where(element_index[:, None] >= 0, pixel_hyp, torch.ones_like(pixel_hyp))
+            prob = probabilities(pixel_hyp, regularizer)
+            element_prob, weight = compress_elements(prob, element_index, E, confidence)
+            scale = regress_log_scale(element_prob, log_s)
+            return {
+                "prob": prob,
+                "element_prob": element_prob,
+                "element_weight": weight,
+                "element_scale": scale,
+                "element_distance": element_scale_hypotheses(unit, scale[..., None])[..., 0],
+                "element_hypotheses": hyp_e,
+                "log_scale_hypotheses": log_s,
+                "pixel_hypotheses": pixel_hyp,
+                "hypotheses": scales,
+            }
+
+        first = stage(scales.log()[None, None].expand(B, E, -1), self.regularizer)
+        if self.regularizer2 is None:
+            return first
+        step = log_scale_step(self.scale_min, self.scale_max, self.num_hypotheses)
+        center = first["element_scale"].detach().log()
+        window = cascade_log_scales(center, self.cascade_window * step, self.cascade_hypotheses)
+        second = stage(window, self.regularizer2)
+        second["stage1"] = first  # type: ignore[assignment]
+        return second

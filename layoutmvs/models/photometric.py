@@ -48,7 +48,6 @@ images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -57,7 +56,7 @@ import torch.nn.functional as F
 from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
 from layoutmvs.geometry.sampling import resize_equirect
 
-from .mvs import depth_hypotheses
+from .hypotheses import depth_hypotheses, element_scale_hypotheses, scale_hypotheses
 from .ncc import (
     GreyWarper,
     check_window,
@@ -204,7 +203,7 @@ class PhotometricConfig:
 
     Attributes:
         d_min, d_max, num_hypotheses, spacing: the coarse hypotheses
-            (:func:`~layoutmvs.models.mvs.depth_hypotheses`, ``"linear"`` or ``"inverse"``), used
+            (:func:`~layoutmvs.models.hypotheses.depth_hypotheses`, ``"linear"`` or ``"inverse"``), used
             when ``scale_range`` is ``None``.
         scale_range: ``(s_min, s_max)`` (m): the coarse hypotheses of element ``j`` are
             ``unit_distance_j * s`` for ``num_hypotheses`` scales ``s`` spaced evenly in ``log s``
@@ -450,9 +449,8 @@ def _coarse_hypotheses(
     per element from the layout's shape (``scale_range``), or shared by all elements."""
     if c.scale_range is not None:
         s_lo, s_hi = c.scale_range
-        hyps = torch.logspace(math.log10(s_lo), math.log10(s_hi), int(c.num_hypotheses), device=device, dtype=dtype)
-        unit_ok = torch.where(valid_e & (unit_distances > 0), unit_distances.to(dtype), torch.ones_like(hyps[:1]))
-        return hyps, unit_ok[..., None] * hyps, False
+        hyps = scale_hypotheses(s_lo, s_hi, int(c.num_hypotheses), device=device, dtype=dtype)
+        return hyps, element_scale_hypotheses(unit_distances, hyps, valid_e), False
     hyps = depth_hypotheses(c.d_min, c.d_max, int(c.num_hypotheses), c.spacing, device=device, dtype=dtype)
     return hyps, hyps.expand(B, E, -1), c.spacing == "inverse"
 

@@ -26,6 +26,12 @@ regressed distance has a target: the true element distance (paper eq. 5). At inf
 the pixel MVSNet baseline (``depth_loss="pixel"``, ``mvs.sweep="sphere"``), L1 of the per-pixel range
 against the true depth map inside the hypothesis range; plus ``semantic_weight * CE`` of the semantic
 head on the synthetic labels, plus ``layout_weight *`` eq. 1 when the layout net is trained (eq. 6).
+With a cascade (``mvs.cascade_hypotheses > 0``) the element and auxiliary losses are applied to both
+stages (CasMVSNet), the first stage's logged as ``stage1_depth_l1`` / ``stage1_pixel_aux_l1``.
+
+**Hypotheses**: ``mvs.hypotheses="range"`` (the paper's metric distances, and every checkpoint made
+before the switch existed) or ``"scale"`` (relative to the 2D layout: each element swept at ``s_i`` times
+its distance at camera height 1, the layout's ``unit_distances``; see :mod:`layoutmvs.models.hypotheses`).
 
 **Validation metrics** (``val/...``): ``element_l1`` (m), ``scale_error`` (``|d_floor - camera height|``),
 ``depth_rmse`` of the layout range through the regressed planes against the true layout range, both
@@ -209,11 +215,13 @@ class MVLayoutSystem(BaseSystem):
         element_normals: torch.Tensor,
         element_index: torch.Tensor,
         semantic_labels: torch.Tensor | None = None,
+        element_unit_distances: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """``images (B, V, 3, H, W)``, ``T_src_ref (B, K, 4, 4)``, ``element_normals (B, E, 3)``,
-        ``element_index (B, H/4, W/4)`` -> the MVS outputs plus ``confidence (B, 1, h, w)`` (when any),
-        ``semantic_logits (B, 7, h, w)`` (with a semantic head) and, with a layout net, its reference-view
-        outputs ``boundary``/``corner``.
+        ``element_index (B, H/4, W/4)`` (and ``element_unit_distances (B, E)``, the distances at camera
+        height 1, which ``mvs.hypotheses="scale"`` needs) -> the MVS outputs plus ``confidence (B, 1, h, w)``
+        (when any), ``semantic_logits (B, 7, h, w)`` (with a semantic head) and, with a layout net, its
+        reference-view outputs ``boundary``/``corner``.
         """
         B, V = images.shape[:2]
         ref = images[:, 0]
@@ -229,7 +237,12 @@ class MVLayoutSystem(BaseSystem):
                 layout_out = {k: lay[k].reshape(B, V, *lay[k].shape[1:])[:, 0] for k in ("boundary", "corner")}
             else:
                 layout_out = {k: lay[k] for k in ("boundary", "corner")}
-        out = dict(self.mvs(images, T_src_ref, element_normals, element_index, conf, features=features))
+        out = dict(
+            self.mvs(
+                images, T_src_ref, element_normals, element_index, conf, features=features,
+                unit_distances=element_unit_distances,
+            )
+        )  # fmt: skip
         if conf is not None:
             out["confidence"] = conf
         if logits is not None:
@@ -253,24 +266,31 @@ class MVLayoutSystem(BaseSystem):
         el, layouts = self._elements(batch)
         h = el["index"].shape[-2]
         labels = labels_to_resolution(batch["semantic"][:, 0], h)
-        out = self(batch["image"], batch["T_src_ref"], el["normals"], el["index"], labels)
+        out = self(batch["image"], batch["T_src_ref"], el["normals"], el["index"], labels, el["unit_distances"])
         losses: dict[str, torch.Tensor] = {}
         zero = out["prob"].sum() * 0.0
         if self.depth_loss == "element":
-            target = el["distances"]
-            ok = el["valid"] & torch.isfinite(target) & (out["element_weight"] > 0)
-            ok &= torch.isfinite(out["element_distance"])
-            pred = out["element_distance"]
-            losses["depth_l1"] = (pred[ok] - target[ok]).abs().mean() if bool(ok.any()) else zero
-            if self.aux_pixel_weight > 0:
-                losses["pixel_aux_l1"] = self._pixel_aux(out, el, batch, h)
+            # With a cascade (mvs.cascade_hypotheses) both stages get the losses (CasMVSNet), the
+            # first stage's under the "stage1_" names.
+            stages = [("", out)] + ([("stage1_", out["stage1"])] if "stage1" in out else [])
+            for prefix, stage in stages:
+                target = el["distances"]
+                ok = el["valid"] & torch.isfinite(target) & (stage["element_weight"] > 0)
+                ok &= torch.isfinite(stage["element_distance"])
+                pred = stage["element_distance"]
+                losses[f"{prefix}depth_l1"] = (pred[ok] - target[ok]).abs().mean() if bool(ok.any()) else zero
+                if self.aux_pixel_weight > 0:
+                    losses[f"{prefix}pixel_aux_l1"] = self._pixel_aux(stage, el, batch, h)
         else:
             depth = resize_range_nearest(batch["depth"][:, 0], h).to(out["pixel_range"])
             ok = (depth >= self.mvs.d_min) & (depth <= self.mvs.d_max) & batch["has_depth"][:, 0, None, None]
             losses["depth_l1"] = (out["pixel_range"][ok] - depth[ok]).abs().mean() if bool(ok.any()) else zero
         total = self.depth_weight * losses["depth_l1"]
-        if "pixel_aux_l1" in losses:
-            total = total + self.aux_pixel_weight * losses["pixel_aux_l1"]
+        for prefix in ("", "stage1_"):
+            if f"{prefix}pixel_aux_l1" in losses:
+                total = total + self.aux_pixel_weight * losses[f"{prefix}pixel_aux_l1"]
+        if "stage1_depth_l1" in losses:
+            total = total + self.depth_weight * losses["stage1_depth_l1"]
         if self.semantic_head is not None and "semantic_logits" in out:
             has = batch["has_semantic"][:, 0]
             if bool(has.any()):
@@ -333,7 +353,10 @@ class MVLayoutSystem(BaseSystem):
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
         """The MVS outputs of a batch: ``image (B, V, 3, H, W)``, ``T_src_ref``, ``element_normals``,
-        ``element_index`` and optional ``semantic`` (label maps at the element map's size)."""
+        ``element_index``, optional ``semantic`` (label maps at the element map's size) and
+        ``element_unit_distances`` (the 2D layout's distances at camera height 1; needed by a checkpoint
+        with ``mvs.hypotheses="scale"``, ignored by the range hypotheses of older ones)."""
         return self(
-            batch["image"], batch["T_src_ref"], batch["element_normals"], batch["element_index"], batch.get("semantic")
-        )
+            batch["image"], batch["T_src_ref"], batch["element_normals"], batch["element_index"], batch.get("semantic"),
+            batch.get("element_unit_distances"),
+        )  # fmt: skip

@@ -15,10 +15,11 @@ from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.systems.checkpoint import write_checkpoint
 
+SHIPPED = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
 TINY = GeneratorConfig(preset="textured", height=64, supersample=1, views_min=3, views_max=3)
 
 
-def _export(path: Path, sweep: str) -> Path:
+def _export(path: Path, sweep: str, **mvs: object) -> Path:
     """A tiny untrained MVLayoutSystem in the shipped-checkpoint format (config + weights)."""
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -32,6 +33,7 @@ def _export(path: Path, sweep: str) -> Path:
             "regularizer_base": 4,
             "num_hypotheses": 8,
             "sweep": sweep,
+            **mvs,
         },
         "attention": False,
         "semantic": "none",
@@ -54,12 +56,21 @@ def scene_and_layouts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P
     return root / "scene", lay
 
 
-@pytest.mark.parametrize(("method", "sweep"), [("learned", "layout"), ("mvsnet-pf", "sphere")])
+@pytest.mark.parametrize(
+    ("method", "sweep", "mvs"),
+    [
+        ("learned", "layout", {}),
+        ("learned", "layout", {"hypotheses": "scale"}),
+        ("learned", "layout", {"hypotheses": "scale", "cascade_hypotheses": 8}),
+        ("mvsnet-pf", "sphere", {}),
+    ],
+    ids=["learned", "learned-scale", "learned-scale-cascade", "mvsnet-pf"],
+)
 def test_learned_methods_reconstruct_with_a_checkpoint(
-    method: str, sweep: str, scene_and_layouts: tuple[Path, Path], tmp_path: Path
+    method: str, sweep: str, mvs: dict, scene_and_layouts: tuple[Path, Path], tmp_path: Path
 ) -> None:
     scene, layouts = scene_and_layouts
-    ckpt = _export(tmp_path / f"{method}.safetensors", sweep)
+    ckpt = _export(tmp_path / f"{method}.safetensors", sweep, **mvs)
     out = tmp_path / "out"
     summary = reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=ckpt, progress=False)
     assert summary["method"] == method
@@ -72,6 +83,9 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
         assert np.isfinite(d).all()
         conf = np.array([e["confidence"] for e in rec["elements"]])
         assert ((conf >= 0) & (conf <= 1)).all()
+        if method == "learned":  # the switch as the checkpoint's config gives it
+            assert rec["method_info"]["hypothesis_mode"] == mvs.get("hypotheses", "range")
+            assert rec["method_info"]["cascade_hypotheses"] == mvs.get("cascade_hypotheses", 0)
 
 
 def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path, Path], tmp_path: Path) -> None:
@@ -100,6 +114,11 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
     assert height == 128 and recipe.startswith("layoutmvs train ") and "experiment=" in recipe
     if ckpt == "mvlayout_sphere.safetensors":
         assert model.mvs.sweep == "sphere" and model.depth_loss == "element"
+    from layoutmvs.systems.checkpoint import read_checkpoint
+
+    # made before the hypotheses switch existed: no such key in the file, so range hypotheses
+    config = read_checkpoint(shipped_checkpoint(ckpt or SHIPPED[method]))[0]
+    assert "hypotheses" not in config["mvs"] and model.mvs.hypothesis_mode == "range"
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"
     reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=path, progress=False)

@@ -159,3 +159,36 @@ def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path)
         train(
             _compose("mvlayout", data_root, tmp_path / "d", "trainer.fast_dev_run=true", "init_from=nope.safetensors")
         )
+
+
+def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
+    torch.manual_seed(0)
+    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale",
+                    cascade_hypotheses=8)  # fmt: skip
+    model = MVLayoutSystem(mvs, attention=False, semantic="none", aux_pixel_weight=0.5)
+    batch = _batch(data_root)
+    out, loss, el = model.shared_step(batch)
+    assert {"depth_l1", "stage1_depth_l1", "pixel_aux_l1", "stage1_pixel_aux_l1"} <= set(loss)
+    expect = loss["depth_l1"] + loss["stage1_depth_l1"] + 0.5 * (loss["pixel_aux_l1"] + loss["stage1_pixel_aux_l1"])
+    assert loss["loss"].item() == pytest.approx(expect.item(), rel=1e-6)
+    # the stage-1 loss is the L1 of the first stage's distances against the true ones (eq. 5)
+    ok = el["valid"] & (out["stage1"]["element_weight"] > 0)
+    l1 = (out["stage1"]["element_distance"][ok] - el["distances"][ok]).abs().mean()
+    assert loss["stage1_depth_l1"].item() == pytest.approx(l1.item(), rel=1e-6)
+    assert set(model.eval_metrics(out, batch, el)) == {"element_l1", "scale_error", "depth_rmse"}
+
+
+def test_a_few_steps_with_scale_hypotheses_reduce_the_element_error(data_root: Path) -> None:
+    torch.manual_seed(0)
+    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, hypotheses="scale")
+    model = MVLayoutSystem(mvs, attention=False, semantic="none")
+    batch = _batch(data_root)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(12):
+        _out, loss, _ = model.shared_step(batch)
+        opt.zero_grad()
+        loss["loss"].backward()
+        opt.step()
+        losses.append(loss["depth_l1"].item())
+    assert min(losses[-3:]) < 0.8 * losses[0], losses
