@@ -37,6 +37,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.generate",
     "layoutmvs.cli.importer",
     "layoutmvs.cli.train",
+    "layoutmvs.cli.ablation",
     "layoutmvs.cli.evaluate_layout",
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.fuse",

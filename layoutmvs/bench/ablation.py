@@ -1,0 +1,307 @@
+"""The ablation table of a sweep's run folders (``layoutmvs ablation-table RUNS_DIR``): mean +- std per row.
+
+A **run folder** is any folder under ``RUNS_DIR`` that holds ``.hydra/config.yaml`` (what every
+``layoutmvs train`` run writes; ``-m sweep=ablation`` puts them in ``<experiment>/seed_<seed>/``). Of
+each run it reads, as plain text only (YAML, CSV, JSON; nothing is unpickled, checkpoints are not
+opened):
+
+* ``.hydra/config.yaml``: the row (``task_name``, which every experiment sets to its own name), the
+  seed and the switches the table shows (``model.semantic``, ``model.attention``, ``model.mvs.sweep``,
+  ``model.mvs.hypotheses`` with ``D`` and the cascade's ``D_2``, the layout net: none / frozen / e2e);
+* ``csv/version_*/metrics.csv`` (the CSV logger's): the **last** validation row (the weights of
+  ``last.ckpt``): ``val/scale_error``, ``val/element_l1``, ``val/depth_rmse`` and its epoch and step;
+* optionally ``bench/metrics.json`` (``layoutmvs demo ... --methods learned --ckpt learned=... --out
+  RUN/bench``): the benchmark means ``depth_rmse``, ``scale_error``, ``coherency``, ``iou_2d`` of the
+  method ``learned``.
+
+Runs are grouped by row; each metric gets the mean and the sample standard deviation (``ddof = 1``,
+none for a single seed) over the row's runs that have it. A run folder without validation metrics (a
+run that failed or is still going) is listed under ``skipped`` and left out.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+__all__ = [
+    "BENCH_METRICS",
+    "VAL_METRICS",
+    "RunRecord",
+    "ablation_table",
+    "find_runs",
+    "format_table",
+    "read_run",
+    "write_text_atomic",
+]
+
+#: Validation metrics (key in the table, column of metrics.csv, header).
+VAL_METRICS = (
+    ("scale_error", "val/scale_error", "val floor (scale) error"),
+    ("element_l1", "val/element_l1", "val element L1"),
+    ("depth_rmse", "val/depth_rmse", "val depth RMSE"),
+)
+#: Benchmark metrics (key of the demo's ``results[method]["mean"]``, header).
+BENCH_METRICS = (
+    ("depth_rmse", "bench depth RMSE"),
+    ("scale_error", "bench scale error"),
+    ("coherency", "bench coherency"),
+    ("iou_2d", "bench 2D IoU"),
+)
+_SWITCHES = ("c^s", "c^a", "sweep", "hypotheses", "layout net")
+BENCH_FILE = Path("bench") / "metrics.json"
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What one run folder holds (see the module docstring)."""
+
+    folder: Path
+    row: str
+    seed: int | None
+    switches: dict[str, str]
+    val: dict[str, float] = field(default_factory=dict)
+    bench: dict[str, float] = field(default_factory=dict)
+    epochs: int | None = None
+    steps: int | None = None
+
+
+def find_runs(runs_dir: str | os.PathLike[str]) -> list[Path]:
+    """The run folders under ``runs_dir`` (those with ``.hydra/config.yaml``), sorted.
+
+    Raises:
+        FileNotFoundError: ``runs_dir`` is not a folder.
+        ValueError: it holds no run folder.
+    """
+    root = Path(runs_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"RUNS_DIR: no folder {str(root)!r}")
+    runs = sorted(p.parent.parent for p in root.rglob("config.yaml") if p.parent.name == ".hydra")
+    if not runs:
+        raise ValueError(f"RUNS_DIR {str(root)!r}: no run folders (none holds .hydra/config.yaml)")
+    return runs
+
+
+def _get(cfg: Any, dotted: str, default: Any = None) -> Any:
+    node = cfg
+    for key in dotted.split("."):
+        if not isinstance(node, dict) or key not in node:
+            return default
+        node = node[key]
+    return node
+
+
+def _switches(cfg: dict[str, Any]) -> dict[str, str]:
+    semantic = str(_get(cfg, "model.semantic", "?"))
+    mvs = _get(cfg, "model.mvs", {}) or {}
+    mode = str(mvs.get("hypotheses", "range"))  # configs made before the switch: range
+    hyp = f"{mode} D={mvs.get('num_hypotheses', '?')}"
+    if int(mvs.get("cascade_hypotheses", 0) or 0):
+        hyp += f"+{int(mvs['cascade_hypotheses'])}"
+    layout = "none"
+    if _get(cfg, "model.layout_net") is not None:
+        layout = "frozen" if bool(_get(cfg, "model.freeze_layout", True)) else "e2e"
+    return {
+        "c^s": {"none": "1", "learned": "MLP"}.get(semantic, semantic),
+        "c^a": "on" if bool(_get(cfg, "model.attention", False)) else "off",
+        "sweep": str(mvs.get("sweep", "?")),
+        "hypotheses": hyp,
+        "layout net": layout,
+    }
+
+
+def _number(text: str | None) -> float | None:
+    if text is None or text.strip() == "":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _last_validation(folder: Path) -> tuple[dict[str, float], int | None, int | None]:
+    """The last validation row of the run's CSV logs (all ``version_*`` in order): metrics, epoch, step."""
+
+    def version(p: Path) -> tuple[int, str]:
+        tail = p.parent.name.rpartition("_")[2]
+        return (int(tail) if tail.isdigit() else -1, str(p))
+
+    files = sorted(folder.glob("csv/version_*/metrics.csv"), key=version)
+    last: dict[str, str] | None = None
+    for path in files:
+        with path.open(newline="", encoding="utf-8") as f:
+            for row in csv.DictReader(f):
+                if any(_number(row.get(col)) is not None for _, col, _ in VAL_METRICS):
+                    last = row
+    if last is None:
+        return {}, None, None
+    values = {key: v for key, col, _ in VAL_METRICS if (v := _number(last.get(col))) is not None}
+    epoch, step = _number(last.get("epoch")), _number(last.get("step"))
+    return values, None if epoch is None else int(epoch) + 1, None if step is None else int(step) + 1
+
+
+def _bench(folder: Path, method: str) -> dict[str, float]:
+    path = folder / BENCH_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{str(path)!r}: not valid JSON ({exc})") from None
+    mean = _get(data, f"results.{method}.mean") if isinstance(data, dict) else None
+    if not isinstance(mean, dict):
+        raise ValueError(f"{str(path)!r}: has no results.{method}.mean (a `layoutmvs demo` metrics.json of {method!r})")
+    return {key: v for key, _ in BENCH_METRICS if isinstance((v := mean.get(key)), int | float) and math.isfinite(v)}
+
+
+def read_run(folder: str | os.PathLike[str], bench_method: str = "learned") -> RunRecord:
+    """One run folder's record (see the module docstring).
+
+    Raises:
+        ValueError: a ``config.yaml`` that is not a YAML mapping, or a malformed ``bench/metrics.json``.
+    """
+    folder = Path(folder)
+    path = folder / ".hydra" / "config.yaml"
+    try:
+        cfg = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{str(path)!r}: not valid YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{str(path)!r}: expected a mapping (a Hydra run's config), got {type(cfg).__name__}")
+    seed = cfg.get("seed")
+    val, epochs, steps = _last_validation(folder)
+    return RunRecord(
+        folder=folder,
+        row=str(cfg.get("task_name", folder.name)),
+        seed=int(seed) if isinstance(seed, int) else None,
+        switches=_switches(cfg),
+        val=val,
+        bench=_bench(folder, bench_method),
+        epochs=epochs,
+        steps=steps,
+    )
+
+
+def _stats(values: Sequence[float]) -> dict[str, Any]:
+    a = np.asarray(values, dtype=np.float64)
+    std = float(a.std(ddof=1)) if a.size >= 2 else None
+    return {"mean": float(a.mean()), "std": std, "n": int(a.size), "values": [float(v) for v in a]}
+
+
+def _joined(values: Sequence[Any]) -> Any:
+    distinct = list(dict.fromkeys(v for v in values if v is not None))
+    if not distinct:
+        return None
+    return distinct[0] if len(distinct) == 1 else "|".join(str(v) for v in distinct)
+
+
+def ablation_table(
+    runs_dir: str | os.PathLike[str], rows: Sequence[str] | None = None, bench_method: str = "learned"
+) -> dict[str, Any]:
+    """Read every run folder under ``runs_dir`` and aggregate them per row.
+
+    Args:
+        runs_dir: a sweep's folder (e.g. ``outputs/ablation``).
+        rows: optional row names (task names), in the order of the table; default: every row, sorted.
+        bench_method: the method whose means ``bench/metrics.json`` gives.
+
+    Returns:
+        ``{"runs_dir", "rows": [{"row", "seeds", "runs", "switches", "epochs", "steps", "val": {metric:
+        {"mean", "std", "n", "values"}}, "bench": {...}}], "skipped": [folders without validation metrics]}``.
+
+    Raises:
+        FileNotFoundError, ValueError: no such folder, no run folder, no run with validation metrics, a
+        requested row without runs, or a malformed file (one line, naming it).
+    """
+    root = Path(runs_dir)
+    records, skipped = [], []
+    for folder in find_runs(root):
+        rec = read_run(folder, bench_method)
+        (records if rec.val else skipped).append(rec)
+    if not records:
+        raise ValueError(
+            f"RUNS_DIR {str(root)!r}: {len(skipped)} run folder(s), none with validation metrics "
+            "(csv/version_*/metrics.csv with val/...)"
+        )
+    groups: dict[str, list[RunRecord]] = {}
+    for rec in records:
+        groups.setdefault(rec.row, []).append(rec)
+    names = sorted(groups) if rows is None else list(rows)
+    missing = [n for n in names if n not in groups]
+    if missing:
+        raise ValueError(f"rows: no runs with validation metrics for {missing}; found {sorted(groups)}")
+    table = []
+    for name in names:
+        runs = groups[name]
+        entry: dict[str, Any] = {
+            "row": name,
+            "seeds": sorted({r.seed for r in runs if r.seed is not None}),
+            "runs": [str(r.folder.relative_to(root)) for r in runs],
+            "switches": {k: _joined([r.switches.get(k) for r in runs]) for k in _SWITCHES},
+            "epochs": _joined([r.epochs for r in runs]),
+            "steps": _joined([r.steps for r in runs]),
+            "val": {},
+            "bench": {},
+        }
+        for part, keys in (("val", [k for k, _, _ in VAL_METRICS]), ("bench", [k for k, _ in BENCH_METRICS])):
+            for key in keys:
+                values = [getattr(r, part)[key] for r in runs if key in getattr(r, part)]
+                if values:
+                    entry[part][key] = _stats(values)
+        table.append(entry)
+    return {"runs_dir": str(root), "rows": table, "skipped": [str(r.folder.relative_to(root)) for r in skipped]}
+
+
+def _cell(stat: dict[str, Any] | None, runs: int, digits: int) -> str:
+    if stat is None:
+        return "-"
+    text = f"{stat['mean']:.{digits}f}"
+    if stat["std"] is not None:
+        text += f" ± {stat['std']:.{digits}f}"
+    if stat["n"] != runs:
+        text += f" (n={stat['n']})"
+    return text
+
+
+def format_table(result: dict[str, Any], digits: int = 3) -> str:
+    """The markdown table of :func:`ablation_table`'s result: switches, seeds, budget, mean ± std (m)."""
+    has_bench = any(entry["bench"] for entry in result["rows"])
+    head = ["row", *_SWITCHES, "seeds", "steps", *(f"{h} (m)" for _, _, h in VAL_METRICS)]
+    if has_bench:
+        head += [h if key == "iou_2d" else f"{h} (m)" for key, h in BENCH_METRICS]
+    lines = ["| " + " | ".join(head) + " |", "| " + " | ".join(["---"] * len(head)) + " |"]
+    for entry in result["rows"]:
+        runs = len(entry["runs"])
+        seeds = ",".join(str(s) for s in entry["seeds"]) or "-"
+        cells = [f"`{entry['row']}`", *(str(entry["switches"][k] or "-") for k in _SWITCHES)]
+        cells += [f"{runs} ({seeds})", str(entry["steps"] or "-")]
+        cells += [_cell(entry["val"].get(key), runs, digits) for key, _, _ in VAL_METRICS]
+        if has_bench:
+            cells += [_cell(entry["bench"].get(key), runs, digits) for key, _ in BENCH_METRICS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary sibling and a rename (no half-written file)."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"{str(out)!r}: is a folder; name the file to write")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out

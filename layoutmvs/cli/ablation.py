@@ -1,0 +1,48 @@
+"""``layoutmvs ablation-table RUNS_DIR``: the markdown table of a sweep's runs, mean +- std per row."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ablation-table",
+        help="tabulate a training sweep's runs (e.g. outputs/ablation): mean +- std per row (markdown)",
+        description="Read every run folder under RUNS_DIR (a folder with .hydra/config.yaml; `layoutmvs train -m "
+        "sweep=ablation` writes <experiment>/seed_<seed>/): its switches, its last validation metrics from "
+        "csv/version_*/metrics.csv and, if present, the benchmark means of bench/metrics.json. Group by row "
+        "(task_name) and print a markdown table of mean +- std (sample std over seeds) per row. Reads YAML, CSV "
+        "and JSON only (no checkpoint is opened).",
+    )
+    p.add_argument("runs_dir", metavar="RUNS_DIR", help="the sweep's folder, e.g. outputs/ablation")
+    p.add_argument("--out", default=None, metavar="FILE.md", help="also write the table to this file")
+    p.add_argument("--json", default=None, metavar="FILE", help="write every value (per run and per row) as JSON")
+    p.add_argument("--rows", default=None, metavar="A,B,...", help="rows (task names) to show, in this order")
+    p.add_argument("--bench-method", default="learned", help="method of bench/metrics.json (default: learned)")
+    p.add_argument("--digits", type=int, default=3, help="decimals (default 3)")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.ablation import ablation_table, format_table, write_text_atomic
+
+    rows = None if args.rows is None else [r.strip() for r in args.rows.split(",") if r.strip()]
+    if rows is not None and not rows:
+        raise ValueError("--rows: name at least one row")
+    if not 0 <= int(args.digits) <= 6:
+        raise ValueError(f"--digits: expected 0-6, got {args.digits}")
+    result = ablation_table(args.runs_dir, rows=rows, bench_method=args.bench_method)
+    table = format_table(result, int(args.digits))
+    if args.out is not None:
+        write_text_atomic(args.out, table)
+    if args.json is not None:
+        write_text_atomic(args.json, json.dumps(result, indent=2, allow_nan=False) + "\n")
+    if result["skipped"]:
+        shown = ", ".join(result["skipped"][:5]) + (" ..." if len(result["skipped"]) > 5 else "")
+        print(f"layoutmvs ablation-table: skipped {len(result['skipped'])} run(s) without validation metrics: {shown}",
+              file=sys.stderr)  # fmt: skip
+    sys.stdout.write(table)
+    return 0

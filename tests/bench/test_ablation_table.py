@@ -1,0 +1,200 @@
+"""``layoutmvs ablation-table`` (layoutmvs.bench.ablation): fabricated run folders, then one real tiny sweep."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from layoutmvs.bench.ablation import ablation_table, find_runs, format_table, read_run
+from layoutmvs.cli.main import main
+
+COLUMNS = ["epoch", "step", "train/loss_step", "val/depth_rmse", "val/element_l1", "val/scale_error"]
+
+
+def _config(task: str, seed: int, **model: object) -> dict:
+    base = {
+        "semantic": "user",
+        "attention": True,
+        "layout_net": None,
+        "freeze_layout": True,
+        "mvs": {"sweep": "layout", "num_hypotheses": 32},
+    }
+    for key, value in model.items():
+        if key == "mvs":
+            base["mvs"].update(value)  # type: ignore[union-attr]
+        else:
+            base[key] = value
+    return {"task_name": task, "seed": seed, "model": base, "trainer": {"max_epochs": 2}}
+
+
+def _run(root: Path, task: str, seed: int, val: list[tuple[float, float, float]] | None, **model: object) -> Path:
+    """A run folder: config, a CSV log with train rows and one validation row per epoch (rmse, l1, scale)."""
+    folder = root / task / f"seed_{seed}"
+    (folder / ".hydra").mkdir(parents=True)
+    (folder / ".hydra" / "config.yaml").write_text(yaml.safe_dump(_config(task, seed, **model)))
+    if val is None:
+        return folder
+    log = folder / "csv" / "version_0"
+    log.mkdir(parents=True)
+    with (log / "metrics.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for epoch, (rmse, l1, scale) in enumerate(val):
+            w.writerow([epoch, 10 * epoch + 4, 1.5, "", "", ""])  # a training row
+            w.writerow([epoch, 10 * epoch + 9, "", rmse, l1, scale])
+    return folder
+
+
+def _bench(folder: Path, **mean: float) -> None:
+    (folder / "bench").mkdir()
+    data = {"results": {"learned": {"mean": mean, "median": {}, "count": 3}, "mono": {"mean": {"depth_rmse": 9.0}}}}
+    (folder / "bench" / "metrics.json").write_text(json.dumps(data))
+
+
+@pytest.fixture()
+def runs(tmp_path: Path) -> tuple[Path, dict[str, np.ndarray]]:
+    """Two rows x 3 seeds (+ one run with no metrics); the last validation values per row and seed."""
+    root = tmp_path / "ablation"
+    rng = np.random.default_rng(0)
+    last = {}
+    for task, model in (
+        ("mvlayout", {}),
+        ("mvlayout_scale", {"mvs": {"hypotheses": "scale", "cascade_hypotheses": 8}}),
+    ):
+        values = []
+        for seed in range(3):
+            epochs = [tuple(rng.uniform(0.1, 1.0, 3)) for _ in range(2)]
+            folder = _run(root, task, seed, epochs, **model)
+            values.append(epochs[-1])  # the last validation row counts
+            if task == "mvlayout":
+                _bench(folder, depth_rmse=0.3 + 0.1 * seed, scale_error=0.1, coherency=0.5, iou_2d=0.8 - 0.01 * seed)
+        last[task] = np.array(values)
+    _run(root, "mvlayout_sphere", 0, None, mvs={"sweep": "sphere"})  # still running: no metrics yet
+    (root / "mvlayout" / "seed_0" / "checkpoints").mkdir()
+    (root / "mvlayout" / "seed_0" / "checkpoints" / "last.ckpt").write_bytes(pickle.dumps({"never": "read"}))
+    return root, last
+
+
+def test_mean_and_std_per_row_against_numpy(runs: tuple[Path, dict[str, np.ndarray]]) -> None:
+    root, last = runs
+    assert len(find_runs(root)) == 7
+    result = ablation_table(root)
+    assert [r["row"] for r in result["rows"]] == ["mvlayout", "mvlayout_scale"]
+    assert result["skipped"] == ["mvlayout_sphere/seed_0"]
+    for entry in result["rows"]:
+        vals = last[entry["row"]]
+        assert entry["seeds"] == [0, 1, 2] and entry["steps"] == 20 and entry["epochs"] == 2
+        for col, key in enumerate(("depth_rmse", "element_l1", "scale_error")):
+            stat = entry["val"][key]
+            assert stat["n"] == 3
+            assert stat["mean"] == pytest.approx(float(np.mean(vals[:, col])), rel=1e-12)
+            assert stat["std"] == pytest.approx(float(np.std(vals[:, col], ddof=1)), rel=1e-12)
+    plain, scale = result["rows"]
+    assert plain["switches"] == {"c^s": "user", "c^a": "on", "sweep": "layout", "hypotheses": "range D=32",
+                                 "layout net": "none"}  # fmt: skip
+    assert scale["switches"]["hypotheses"] == "scale D=32+8"
+    bench = plain["bench"]["depth_rmse"]  # the "learned" method's means, not mono's
+    assert bench["mean"] == pytest.approx(0.4) and bench["std"] == pytest.approx(float(np.std([0.3, 0.4, 0.5], ddof=1)))
+    assert plain["bench"]["iou_2d"]["mean"] == pytest.approx(0.79) and scale["bench"] == {}
+
+    table = format_table(result)
+    lines = table.strip().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| row |") and "bench depth RMSE (m)" in lines[0]
+    m, s = last["mvlayout"][:, 0].mean(), last["mvlayout"][:, 0].std(ddof=1)
+    assert f"{m:.3f} ± {s:.3f}" in lines[2] and "3 (0,1,2)" in lines[2]
+    assert lines[3].count("| - ") == 4  # no benchmark for that row
+    assert [r["row"] for r in ablation_table(root, rows=["mvlayout_scale"])["rows"]] == ["mvlayout_scale"]
+
+
+def test_one_seed_has_no_std_and_a_partial_metric_is_counted(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    _run(root, "a", 0, [(0.5, 0.25, 0.125)])
+    folder = _run(root, "b", 0, [(0.5, 0.25, 0.125)])
+    _run(root, "b", 1, [(0.7, 0.35, 0.225)])
+    _bench(folder, depth_rmse=0.2)
+    result = ablation_table(root)
+    a, b = result["rows"]
+    assert a["val"]["depth_rmse"] == {"mean": 0.5, "std": None, "n": 1, "values": [0.5]}
+    table = format_table(result).splitlines()
+    assert "| 0.125 | 0.250 | 0.500 |" in table[2]  # floor error, element L1, depth RMSE
+    assert "0.200 (n=1)" in table[3]  # one of the two seeds has a benchmark
+    assert read_run(folder).bench == {"depth_rmse": 0.2}
+
+
+def test_errors_are_one_line(runs: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    root, _ = runs
+    for args, needle in (
+        ([str(tmp_path / "nowhere")], "no folder"),
+        ([str(tmp_path / "empty")], "no run folders"),
+        ([str(root), "--rows", "mvlayout,nope"], "nope"),
+        ([str(root / "mvlayout_sphere")], "none with validation metrics"),
+    ):
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        capsys.readouterr()
+        assert main(["ablation-table", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err and err.startswith("layoutmvs ablation-table: error:")
+    (root / "mvlayout" / "seed_1" / ".hydra" / "config.yaml").write_text("- a list\n")
+    assert main(["ablation-table", str(root)]) == 2
+    assert "expected a mapping" in capsys.readouterr().err
+    (root / "mvlayout" / "seed_1" / ".hydra" / "config.yaml").write_text("a: [1\n")
+    assert main(["ablation-table", str(root)]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+
+
+def test_the_command_writes_the_table_and_json_and_unpickles_nothing(
+    runs: tuple[Path, dict[str, np.ndarray]],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys,  # noqa: ANN001
+) -> None:
+    import torch
+
+    root, _ = runs
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("ablation-table must not unpickle")
+
+    for mod, name in ((pickle, "load"), (pickle, "loads"), (pickle, "Unpickler"), (torch, "load")):
+        monkeypatch.setattr(mod, name, refuse)
+    out, js = tmp_path / "t" / "table.md", tmp_path / "t" / "table.json"
+    capsys.readouterr()
+    assert main(["ablation-table", str(root), "--out", str(out), "--json", str(js)]) == 0
+    captured = capsys.readouterr()
+    assert out.read_text() == captured.out and captured.out.startswith("| row |")
+    assert "skipped 1 run(s) without validation metrics: mvlayout_sphere/seed_0" in captured.err
+    data = json.loads(js.read_text())
+    assert [r["row"] for r in data["rows"]] == ["mvlayout", "mvlayout_scale"]
+    assert data["rows"][0]["runs"] == ["mvlayout/seed_0", "mvlayout/seed_1", "mvlayout/seed_2"]
+
+
+@pytest.mark.usefixtures("restore_global_state")
+def test_a_real_tiny_sweep(tiny_data_root: Path, tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """2 rows x 2 seeds through ``layoutmvs train -m sweep=ablation``, then the table of its folder."""
+    code = main(
+        [
+            # model=mvlayout: Hydra checks the overrides once on the config without the swept experiment
+            "train", "-m", "sweep=ablation", "experiment=mvlayout,mvlayout_scale", "seed=0,1", "model=mvlayout",
+            f"data.root={tiny_data_root}", f"paths.log_dir={tmp_path}", "data.height=64", "data.batch_size=2",
+            "model.mvs.num_hypotheses=8", "trainer.max_epochs=1", "trainer.limit_train_batches=2",
+            "trainer.limit_val_batches=1", "trainer.log_every_n_steps=1", "callbacks.progress_bar=null",
+            "trainer.enable_progress_bar=false",
+        ]
+    )  # fmt: skip
+    assert code == 0
+    capsys.readouterr()
+    assert main(["ablation-table", str(tmp_path / "ablation"), "--json", str(tmp_path / "t.json")]) == 0
+    result = json.loads((tmp_path / "t.json").read_text())
+    assert [r["row"] for r in result["rows"]] == ["mvlayout", "mvlayout_scale"] and not result["skipped"]
+    for entry in result["rows"]:
+        assert entry["seeds"] == [0, 1] and entry["steps"] == 2
+        rmse = entry["val"]["depth_rmse"]
+        assert rmse["n"] == 2 and rmse["std"] == pytest.approx(float(np.std(rmse["values"], ddof=1)))
+    assert result["rows"][1]["switches"]["hypotheses"] == "scale D=8"
+    assert result["rows"][0]["switches"]["hypotheses"] == "range D=8"
