@@ -201,6 +201,28 @@ def test_trainer_precision_and_ddp_cpu(tmp_path: Path) -> None:
     assert ddp.strategy.process_group_backend == "gloo"
 
 
+def test_launcher_configs_for_clusters() -> None:
+    """hydra/launcher=submitit_slurm | submitit_local (the plugin's) and slurm_gpu (the project's preset)."""
+    base = ["sweep=ablation", "trainer=gpu"]
+    slurm = compose_config([*base, "hydra/launcher=submitit_slurm", "hydra.launcher.partition=gpu",
+                            "hydra.launcher.gpus_per_node=1", "hydra.launcher.timeout_min=120"],
+                           return_hydra_config=True)  # fmt: skip
+    launcher = slurm.hydra.launcher
+    assert launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert launcher.partition == "gpu" and launcher.gpus_per_node == 1 and launcher.timeout_min == 120
+    assert launcher.submitit_folder == "./outputs/ablation/.submitit/%j"  # inside the sweep's folder
+    assert slurm.trainer.precision == "bf16-mixed"
+    local = compose_config(["hydra/launcher=submitit_local"], return_hydra_config=True).hydra.launcher
+    assert local._target_.endswith("submitit_launcher.LocalLauncher")
+    preset = compose_config([*base, "hydra/launcher=slurm_gpu", "hydra.launcher.gpus_per_node=4",
+                             "hydra.launcher.tasks_per_node=4", "trainer=ddp", "trainer.devices=4"],
+                            return_hydra_config=True)  # fmt: skip
+    assert preset.hydra.launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert preset.hydra.launcher.gpus_per_node == 4 and preset.hydra.launcher.tasks_per_node == 4
+    assert preset.hydra.launcher.cpus_per_task == 8 and preset.hydra.launcher.timeout_min == 180
+    assert preset.trainer.devices == 4 and preset.trainer.strategy == "ddp" and preset.trainer.precision == "bf16-mixed"
+
+
 def test_ablation_sweep_config() -> None:
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 
