@@ -11,8 +11,8 @@ opened):
 * ``csv/version_*/metrics.csv`` (the CSV logger's): the **last** validation row (the weights of
   ``last.ckpt``): ``val/scale_error``, ``val/element_l1``, ``val/depth_rmse`` and its epoch and step;
 * optionally ``bench/metrics.json`` (``layoutmvs demo ... --methods learned --ckpt learned=... --out
-  RUN/bench``): the benchmark means ``depth_rmse``, ``scale_error``, ``coherency``, ``iou_2d`` of the
-  method ``learned``.
+  RUN/bench``; another subfolder name with ``bench_dir``, e.g. one per benchmark condition): the
+  benchmark means ``depth_rmse``, ``scale_error``, ``coherency``, ``iou_2d`` of the method ``learned``.
 
 Runs are grouped by row; each metric gets the mean and the sample standard deviation (``ddof = 1``,
 none for a single seed) over the row's runs that have it. A run folder without validation metrics (a
@@ -58,7 +58,6 @@ BENCH_METRICS = (
     ("iou_2d", "bench 2D IoU"),
 )
 _SWITCHES = ("c^s", "c^a", "sweep", "hypotheses", "layout net")
-BENCH_FILE = Path("bench") / "metrics.json"
 
 
 @dataclass(frozen=True)
@@ -150,8 +149,8 @@ def _last_validation(folder: Path) -> tuple[dict[str, float], int | None, int | 
     return values, None if epoch is None else int(epoch) + 1, None if step is None else int(step) + 1
 
 
-def _bench(folder: Path, method: str) -> dict[str, float]:
-    path = folder / BENCH_FILE
+def _bench(folder: Path, method: str, bench_dir: str) -> dict[str, float]:
+    path = folder / bench_dir / "metrics.json"
     if not path.is_file():
         return {}
     try:
@@ -164,7 +163,7 @@ def _bench(folder: Path, method: str) -> dict[str, float]:
     return {key: v for key, _ in BENCH_METRICS if isinstance((v := mean.get(key)), int | float) and math.isfinite(v)}
 
 
-def read_run(folder: str | os.PathLike[str], bench_method: str = "learned") -> RunRecord:
+def read_run(folder: str | os.PathLike[str], bench_method: str = "learned", bench_dir: str = "bench") -> RunRecord:
     """One run folder's record (see the module docstring).
 
     Raises:
@@ -186,7 +185,7 @@ def read_run(folder: str | os.PathLike[str], bench_method: str = "learned") -> R
         seed=int(seed) if isinstance(seed, int) else None,
         switches=_switches(cfg),
         val=val,
-        bench=_bench(folder, bench_method),
+        bench=_bench(folder, bench_method, bench_dir),
         epochs=epochs,
         steps=steps,
     )
@@ -206,14 +205,18 @@ def _joined(values: Sequence[Any]) -> Any:
 
 
 def ablation_table(
-    runs_dir: str | os.PathLike[str], rows: Sequence[str] | None = None, bench_method: str = "learned"
+    runs_dir: str | os.PathLike[str],
+    rows: Sequence[str] | None = None,
+    bench_method: str = "learned",
+    bench_dir: str = "bench",
 ) -> dict[str, Any]:
     """Read every run folder under ``runs_dir`` and aggregate them per row.
 
     Args:
         runs_dir: a sweep's folder (e.g. ``outputs/ablation``).
         rows: optional row names (task names), in the order of the table; default: every row, sorted.
-        bench_method: the method whose means ``bench/metrics.json`` gives.
+        bench_method: the method whose means ``<bench_dir>/metrics.json`` gives.
+        bench_dir: the subfolder of a run that holds the benchmark's ``metrics.json`` (one plain name).
 
     Returns:
         ``{"runs_dir", "rows": [{"row", "seeds", "runs", "switches", "epochs", "steps", "val": {metric:
@@ -224,9 +227,11 @@ def ablation_table(
         requested row without runs, or a malformed file (one line, naming it).
     """
     root = Path(runs_dir)
+    if not bench_dir or Path(bench_dir).name != bench_dir or bench_dir in (".", ".."):
+        raise ValueError(f"bench_dir: expected the plain name of a run's subfolder, got {bench_dir!r}")
     records, skipped = [], []
     for folder in find_runs(root):
-        rec = read_run(folder, bench_method)
+        rec = read_run(folder, bench_method, bench_dir)
         (records if rec.val else skipped).append(rec)
     if not records:
         raise ValueError(

@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", default=None, metavar="FILE", help="write every value (per run and per row) as JSON")
     p.add_argument("--rows", default=None, metavar="A,B,...", help="rows (task names) to show, in this order")
     p.add_argument("--bench-method", default="learned", help="method of bench/metrics.json (default: learned)")
+    p.add_argument(
+        "--bench-dir", default="bench", help="run subfolder with the benchmark's metrics.json (default: bench)"
+    )
     p.add_argument("--digits", type=int, default=3, help="decimals (default 3)")
     p.set_defaults(func=_run)
 
@@ -34,7 +37,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("--rows: name at least one row")
     if not 0 <= int(args.digits) <= 6:
         raise ValueError(f"--digits: expected 0-6, got {args.digits}")
-    result = ablation_table(args.runs_dir, rows=rows, bench_method=args.bench_method)
+    result = ablation_table(args.runs_dir, rows=rows, bench_method=args.bench_method, bench_dir=args.bench_dir)
     table = format_table(result, int(args.digits))
     if args.out is not None:
         write_text_atomic(args.out, table)

@@ -125,6 +125,11 @@ def test_one_seed_has_no_std_and_a_partial_metric_is_counted(tmp_path: Path) -> 
     assert "| 0.125 | 0.250 | 0.500 |" in table[2]  # floor error, element L1, depth RMSE
     assert "0.200 (n=1)" in table[3]  # one of the two seeds has a benchmark
     assert read_run(folder).bench == {"depth_rmse": 0.2}
+    (folder / "bench").rename(folder / "bench_true")  # another benchmark condition, its own subfolder
+    assert ablation_table(root)["rows"][1]["bench"] == {}
+    assert ablation_table(root, bench_dir="bench_true")["rows"][1]["bench"]["depth_rmse"]["values"] == [0.2]
+    with pytest.raises(ValueError, match="bench_dir"):
+        ablation_table(root, bench_dir="../x")
 
 
 def test_errors_are_one_line(runs: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, capsys) -> None:  # noqa: ANN001
