@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from layoutmvs.cli.options import add_method_options, seed_type
+from layoutmvs.cli.options import add_method_options, key_value, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +58,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     ph.add_argument("--seed", type=seed_type, default=0)
     add_method_options(ph, "-o height=512")
     ph.set_defaults(func=_photometric)
+
+    a = bsub.add_parser(
+        "adapt",
+        help="self-training (layoutmvs adapt) on synthetic tours: 2D IoU before / after, tour and held-out",
+        description="Generate a tour (--scenes rooms, seed SEED) and a held-out set (--heldout rooms, seed SEED+1) "
+        "of one --preset, evaluate the layout checkpoint on both, adapt it on the tour (no labels), evaluate "
+        "again; print one JSON object (also the pseudo-labels' latitude error against the truth).",
+    )
+    a.add_argument("--preset", default="textureless", help="generator preset of both sets (default textureless)")
+    a.add_argument("--scenes", type=int, default=6, help="rooms in the tour (default 6)")
+    a.add_argument("--heldout", type=int, default=6, help="rooms in the held-out set (default 6; 0 = none)")
+    a.add_argument("--height", type=int, default=128, help="panorama and network height (default 128)")
+    a.add_argument("--views", type=int, nargs=2, default=(3, 5), metavar=("MIN", "MAX"), help="panoramas per room")
+    a.add_argument("--jitter", type=float, default=0.0, help="per-view exposure / white-balance jitter")
+    a.add_argument("--steps", type=int, default=300, help="adapt's fine-tuning steps (default 300)")
+    a.add_argument("--ckpt", default=None, help="the base layout checkpoint (default: shipped)")
+    a.add_argument("--tour-dir", default=None, help="existing scene folders instead of generating the tour")
+    a.add_argument("--heldout-dir", default=None, help="existing scene folders instead of generating the held-out set")
+    a.add_argument("--work-dir", default=None, help="keep the scenes and the adapted checkpoint here")
+    a.add_argument("--no-diagnose", action="store_true", help="skip the pseudo-labels' error against the truth")
+    a.add_argument("--seed", type=seed_type, default=0)
+    a.add_argument(
+        "-a",
+        "--adapt-option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help="an adapt setting, e.g. -a lr=3e-4 -a anchor_weight=0 -a tau=0.03 (repeatable)",
+    )
+    a.set_defaults(func=_adapt)
 
 
 def _geometry(args: argparse.Namespace) -> int:
@@ -125,6 +156,29 @@ def _photometric(args: argparse.Namespace) -> int:
         threads=args.threads,
         preset=args.preset,
         options=dict(args.option),
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _adapt(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.adapt import bench_adapt
+
+    result = bench_adapt(
+        preset=args.preset,
+        scenes=args.scenes,
+        heldout=args.heldout,
+        height=args.height,
+        seed=args.seed,
+        steps=args.steps,
+        ckpt=args.ckpt,
+        views=tuple(args.views),
+        jitter=args.jitter,
+        work_dir=args.work_dir,
+        scenes_dir=args.tour_dir,
+        heldout_dir=args.heldout_dir,
+        diagnose=not args.no_diagnose,
+        adapt_options=dict(args.adapt_option),
     )
     print(json.dumps(result, indent=2))
     return 0

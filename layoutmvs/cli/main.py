@@ -38,6 +38,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.importer",
     "layoutmvs.cli.train",
     "layoutmvs.cli.evaluate_layout",
+    "layoutmvs.cli.adapt",
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.fuse",
     "layoutmvs.cli.evaluate",

@@ -19,6 +19,11 @@ Its last file is the *manifest* :data:`MANIFEST` (``.layoutmvs-output.json``)::
 
 The old folder is renamed aside only once the new one is complete, then deleted; if the swap fails
 the old folder is put back. :func:`staged_output` bundles the whole sequence.
+
+A command whose output is **one file** (``layoutmvs adapt`` writes a checkpoint) checks it with
+:func:`check_output_file`: the same rules, with "a folder the same kind of command wrote" read as "a
+file that the command recognises as its own" (a predicate the command gives); the file itself is
+written atomically by its writer (a temporary file beside it, then a rename).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import json
 import os
 import shutil
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -35,6 +40,7 @@ __all__ = [
     "MANIFEST",
     "OutputFolderError",
     "check_output",
+    "check_output_file",
     "read_manifest",
     "write_manifest",
     "staged_output",
@@ -166,6 +172,37 @@ def check_output(
             f"{what} {str(out)!r}: was changed since layoutmvs wrote it (missing {', '.join(missing[:3])}); "
             "refusing to replace it"
         )
+
+
+def check_output_file(
+    out: str | os.PathLike[str],
+    overwrite: bool,
+    owned: Callable[[Path], bool],
+    kind: str,
+    inputs: Iterable[str | os.PathLike[str] | None] = (),
+    what: str = "--out",
+) -> None:
+    """Raise :class:`OutputFolderError` (one line) unless the single output file ``out`` may be written.
+
+    Args:
+        out: the output file.
+        overwrite: whether an existing file may be replaced.
+        owned: ``owned(path) -> bool``: whether an existing file is one the command wrote (only those
+            are replaced); it must not raise.
+        kind: what the command writes, for the messages (e.g. ``"adapted checkpoint"``).
+        inputs: the command's inputs; ``out`` must not equal, contain or lie inside any of them.
+        what: how the file is named in messages.
+    """
+    out = Path(out)
+    _check_inputs(out, inputs, what)
+    if out.is_symlink() or (out.exists() and not out.is_file()):
+        raise OutputFolderError(f"{what} {str(out)!r}: exists and is not a plain file")
+    if not out.exists():
+        return
+    if not overwrite:
+        raise OutputFolderError(f"{what} {str(out)!r}: exists (pass --overwrite to replace it)")
+    if not owned(out):
+        raise OutputFolderError(f"{what} {str(out)!r}: is not a layoutmvs {kind}; refusing to replace it")
 
 
 @contextmanager

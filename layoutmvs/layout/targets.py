@@ -24,7 +24,14 @@ from .layout2d import Layout2D
 from .lift import layout_to_room
 from .room_layout import room_to_layout2d
 
-__all__ = ["HORIZONNET_P_BASE", "horizonnet_targets", "boundary_to_rows", "rows_to_boundary"]
+__all__ = [
+    "HORIZONNET_P_BASE",
+    "horizonnet_targets",
+    "corner_target",
+    "boundary_targets",
+    "boundary_to_rows",
+    "rows_to_boundary",
+]
 
 HORIZONNET_P_BASE = 0.96
 
@@ -67,14 +74,58 @@ def horizonnet_targets(
     ).astype(np.float32)
 
     keep = np.ones(layout.num_corners, bool) if include_occluded else ~layout.occluded
-    u = layout.corners[keep, 0] * (W / layout.width)
+    return boundary, corner_target(layout.corners[keep, 0] * (W / layout.width), W, p_base)
+
+
+def corner_target(u: np.ndarray, width: int, p_base: float = HORIZONNET_P_BASE) -> np.ndarray:
+    """HorizonNet's soft corner target ``p_base ** dist`` at ``width`` columns.
+
+    Args:
+        u: ``(K,)`` corner columns in pixels of an image ``width`` wide (``K = 0``: no corner).
+        width: number of columns ``W``.
+        p_base: base in ``(0, 1)``.
+
+    Returns:
+        ``(W,)`` float32 in ``(0, 1]``; ``dist`` is the distance in columns from each column centre
+        ``j + 0.5`` to the nearest corner, wrapping across the seam (all zeros when ``K = 0``).
+    """
+    if not 0.0 < p_base < 1.0:
+        raise ValueError(f"p_base must lie in (0, 1), got {p_base}")
+    u = np.asarray(u, dtype=np.float64).reshape(-1)
+    W = int(width)
     if u.size == 0:
-        return boundary, np.zeros(W, np.float32)
+        return np.zeros(W, np.float32)
     cols = np.arange(W) + 0.5
     dist = np.abs(cols[None, :] - u[:, None]) % W
     dist = np.minimum(dist, W - dist).min(axis=0)
-    corner = np.power(p_base, dist).astype(np.float32)
-    return boundary, corner
+    return np.power(p_base, dist).astype(np.float32)
+
+
+def boundary_targets(
+    layout: Layout2D, p_base: float = HORIZONNET_P_BASE, include_occluded: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """The targets of :func:`horizonnet_targets` read off a layout that has per-column boundaries.
+
+    For a layout of :func:`~layoutmvs.layout.room_layout.room_to_layout2d` (a 3D room seen from a
+    camera, e.g. a fused room projected into a view): its ``ceiling_boundary`` / ``floor_boundary``
+    rows become latitudes directly, at the layout's own width, without lifting the corners again (a
+    room whose corners are hard to lift, like the union of several views' floor polygons, still gives
+    targets).
+
+    Returns:
+        ``(boundary (2, W), corner (W,))`` float32, ``W = layout.width`` (see :func:`horizonnet_targets`).
+
+    Raises:
+        ValueError: the layout has no per-column boundaries.
+    """
+    if layout.ceiling_boundary is None or layout.floor_boundary is None:
+        raise ValueError("layout: has no per-column boundaries (use horizonnet_targets)")
+    H, W = layout.height, layout.width
+    boundary = np.stack(
+        [rows_to_boundary(layout.ceiling_boundary, H), rows_to_boundary(layout.floor_boundary, H)], axis=0
+    ).astype(np.float32)
+    keep = np.ones(layout.num_corners, bool) if include_occluded else ~layout.occluded
+    return boundary, corner_target(layout.corners[keep, 0], W, p_base)
 
 
 def boundary_to_rows(boundary: ArrayLike, height: int) -> ArrayLike:

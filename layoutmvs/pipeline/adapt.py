@@ -1,0 +1,361 @@
+"""Self-training of the layout network on a user's own tour, without labels: the engine of ``layoutmvs adapt``.
+
+After 360-MLC (Solarte et al., 2022) and its ray-casting follow-up: the tour's views check each other.
+For every scene folder:
+
+1. **reconstruct**: every view's 2D layout is predicted by the layout network to adapt and made metric by
+   the training-free photometric MVS with the floor consensus
+   (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, in a temporary folder);
+2. **fuse and project**: the views are fused per room (:func:`~layoutmvs.fusion.fuse.fuse_records`, room
+   mode, majority vote of the floor polygons) and every view gets a pseudo-label: its boundaries the
+   distance-weighted median of the room's views' metric layouts cast into its columns (or, ``label="fused"``,
+   the fused room drawn into it), its corners the fused room's, each column weighted by how well the views
+   agree there (:mod:`layoutmvs.fusion.pseudo_label` has the formula);
+3. **fine-tune** the network a bounded number of steps on those views and labels
+   (:func:`~layoutmvs.systems.layout_finetune.finetune_layout`: eq. (1) weighted per column, flips, yaw
+   rolls, photometric jitter, an anchor to the network's own outputs), seeded;
+4. **write** a checkpoint in the format of ``export-checkpoint``
+   (:func:`~layoutmvs.systems.checkpoint.write_checkpoint`: the base checkpoint's model config, the new
+   weights, ``meta`` with ``written_by: "layoutmvs adapt"``, the input height and the run's settings), which
+   ``reconstruct --layout-ckpt`` and :class:`~layoutmvs.systems.layout_predict.LayoutPredictor` load like
+   any other, and a JSON report beside it (``<name>.adapt.json``: per view the pseudo-label's statistics,
+   the weighted loss before and after).
+
+``--overwrite`` replaces only a checkpoint (and report) that ``adapt`` wrote
+(:func:`~layoutmvs.data.outdir.check_output_file`); the output is never an input (a scene folder, the base
+checkpoint). The same inputs and seed give bit-identical weights on the CPU.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from layoutmvs.data.outdir import check_output_file
+from layoutmvs.fusion.pseudo_label import (
+    DEFAULT_ROOM_VOTE,
+    DEFAULT_SINGLE_WEIGHT,
+    DEFAULT_TAU,
+    PseudoLabel,
+    pseudo_labels,
+)
+
+__all__ = ["WRITTEN_BY", "report_path", "adapt_layout", "scene_pseudo_labels"]
+
+#: ``meta["written_by"]`` of the checkpoints (and ``"written_by"`` of the reports) adapt writes.
+WRITTEN_BY = "layoutmvs adapt"
+
+
+def report_path(out: str | os.PathLike[str]) -> Path:
+    """The report beside a checkpoint: ``x.safetensors`` -> ``x.adapt.json``."""
+    out = Path(out)
+    return out.with_name(out.stem + ".adapt.json")
+
+
+def _is_adapt_checkpoint(path: Path) -> bool:
+    from layoutmvs.systems.checkpoint import read_checkpoint
+
+    try:
+        _cfg, meta, _state = read_checkpoint(path, "--out")
+    except (ValueError, OSError):
+        return False
+    return meta.get("written_by") == WRITTEN_BY
+
+
+def _is_adapt_report(path: Path) -> bool:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(data, dict) and data.get("written_by") == WRITTEN_BY
+
+
+def _check_scene_dir(path: Path) -> None:
+    if not path.is_dir():
+        raise FileNotFoundError(f"scene folder {str(path)!r}: no such folder")
+    if not (path / "scene.json").is_file():
+        raise FileNotFoundError(f"scene folder {str(path)!r}: no scene.json")
+
+
+def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
+    """``(len(ids), 3, height, 2 height)`` float32 in ``[0, 1]``: the panoramas resized as the predictor does."""
+    from layoutmvs.data.folder import load_panorama, read_scene
+    from layoutmvs.data.resize import resize_image
+
+    scene = read_scene(scene_dir, load_images=False)
+    by_id = {p.id: p for p in scene.panoramas}
+    out = []
+    for pid in ids:
+        pano = by_id[pid]
+        files = pano.extras.get("files", {})
+        pano.extras["files"] = {}  # the image only
+        try:
+            load_panorama(pano, scene_dir)
+        finally:
+            pano.extras["files"] = files
+        small = resize_image(pano.image, height)
+        pano.image = None
+        out.append(torch.from_numpy(small).permute(2, 0, 1).float().div_(255.0))
+    return torch.stack(out)
+
+
+def scene_pseudo_labels(
+    scene_dir: str | os.PathLike[str],
+    layout_ckpt: str | os.PathLike[str],
+    height: int,
+    work_dir: str | os.PathLike[str],
+    seed: int = 0,
+    method: str = "photometric",
+    sources: int = 3,
+    tau: float = DEFAULT_TAU,
+    single_weight: float = DEFAULT_SINGLE_WEIGHT,
+    options: Mapping[str, Any] | None = None,
+    label: str = "median",
+    distance_weighting: bool = True,
+    room_vote: float = DEFAULT_ROOM_VOTE,
+) -> tuple[list[PseudoLabel], dict[str, Any]]:
+    """Steps 1-2 of the module docstring for one scene folder.
+
+    Args:
+        scene_dir: the scene folder.
+        layout_ckpt: the layout network whose predictions are reconstructed.
+        height: the network's input height (labels at ``height x 2 height``).
+        work_dir: an empty or absent folder for the reconstruction (e.g. inside a temporary folder).
+        seed, method, sources, options: :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`'s.
+        tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
+        label, distance_weighting, room_vote: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s (``room_vote``
+            the fusion's).
+
+    Returns:
+        ``(labels, info)``: ``info`` has ``scene``, ``views``, ``labelled``, ``failed`` (the reconstruction's),
+        ``skipped`` (views without a label, with the reason), ``rooms`` (fused rooms' ids and views).
+    """
+    from layoutmvs.data.records import read_reconstruction
+
+    from .reconstruct import reconstruct_scene
+
+    root = Path(scene_dir)
+    summary = reconstruct_scene(
+        root,
+        work_dir,
+        method=method,
+        layout_ckpt=layout_ckpt,
+        sources=sources,
+        progress=False,
+        seed=seed,
+        options=dict(options or {}),
+    )
+    info: dict[str, Any] = {
+        "scene": str(root),
+        "views": len(summary["panoramas"]) + len(summary["failed"]),
+        "failed": summary["failed"],
+        "skipped": [],
+        "rooms": [],
+    }
+    labels: list[PseudoLabel] = []
+    if summary["panoramas"]:
+        _summary, records = read_reconstruction(work_dir)
+        labels, fused, skipped = pseudo_labels(
+            records,
+            height,
+            tau=tau,
+            single_weight=single_weight,
+            label=label,
+            distance_weighting=distance_weighting,
+            fusion={"room_vote": room_vote},
+        )
+        info["skipped"] = skipped
+        info["rooms"] = [{"id": r["id"], "views": r["views"]} for r in fused["rooms"]]
+    info["labelled"] = len(labels)
+    return labels, info
+
+
+def adapt_layout(
+    scene_dirs: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    steps: int = 200,
+    seed: int = 0,
+    ckpt: str | os.PathLike[str] | None = None,
+    height: int | None = None,
+    lr: float = 1e-4,
+    batch_size: int = 4,
+    anchor_weight: float = 0.5,
+    tau: float = DEFAULT_TAU,
+    single_weight: float = DEFAULT_SINGLE_WEIGHT,
+    method: str = "photometric",
+    sources: int = 3,
+    overwrite: bool = False,
+    options: Mapping[str, Any] | None = None,
+    label: str = "median",
+    distance_weighting: bool = True,
+    room_vote: float = DEFAULT_ROOM_VOTE,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Self-train the layout network of ``ckpt`` on the scene folders and write the adapted checkpoint ``out``.
+
+    Args:
+        scene_dirs: one or more scene folders (a user's tour; no labels needed).
+        out: the ``.safetensors`` file to write (the report goes to :func:`report_path`).
+        steps: optimiser steps of the fine-tuning.
+        seed: seed of the reconstruction and of the fine-tuning.
+        ckpt: the layout checkpoint to adapt (default the shipped ``layout_sp.safetensors``).
+        height: the network's input height, a multiple of 32 (default the checkpoint's ``input_height``,
+            else 128); written as the new checkpoint's ``input_height``.
+        lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
+        tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
+        label, distance_weighting, room_vote: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s.
+        method, sources, options: the reconstruction's method (default the training-free ``photometric``),
+            source views and method options.
+        overwrite: replace a checkpoint (and report) that adapt wrote.
+        log: called with a line per stage (e.g. ``print`` to stderr); ``None``: quiet.
+
+    Returns:
+        The report (also written beside the checkpoint): ``written_by``, ``checkpoint``, ``base_checkpoint``,
+        ``height``, ``seed``, ``settings``, ``scenes`` (per scene its views, labelled views, failures,
+        skipped views, rooms), ``views`` (per labelled view :meth:`PseudoLabel.stats`), ``loss_before`` /
+        ``loss_after`` (the weighted eq. (1) on the pseudo-labels, no augmentation), ``finetune``
+        (first / last losses) and ``timings``.
+
+    Raises:
+        ValueError / FileNotFoundError / FileExistsError: bad input (named), or no view got a pseudo-label.
+    """
+    from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint, write_checkpoint
+    from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout, weighted_loss
+
+    say = log or (lambda _line: None)
+    t_start = time.perf_counter()
+    out = Path(out)
+    roots = [Path(s) for s in scene_dirs]
+    if not roots:
+        raise ValueError("scene folders: give at least one")
+    if out.suffix != ".safetensors":
+        raise ValueError(f"--out {str(out)!r}: expected a file name ending in .safetensors")
+    base = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
+    inputs = [*roots, base]
+    check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
+    report_file = report_path(out)
+    check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
+    for r in roots:
+        _check_scene_dir(r)
+    config = FinetuneConfig(
+        steps=int(steps), lr=float(lr), batch_size=int(batch_size), anchor_weight=float(anchor_weight), seed=int(seed)
+    )
+    model_cfg, base_meta, _state = read_checkpoint(base, "--ckpt")
+    model = load_checkpoint(base)
+    if not hasattr(model, "postprocess_mode"):
+        raise ValueError(f"--ckpt {str(base)!r}: is not a layout system (LayoutSystem)")
+    h = int(height if height is not None else base_meta.get("input_height", 128))
+    if h < 32 or h % 32:
+        raise ValueError(f"--height: expected a positive multiple of 32 (the network's stride), got {h}")
+
+    t0 = time.perf_counter()
+    labels: list[PseudoLabel] = []
+    scenes: list[dict[str, Any]] = []
+    images: list[torch.Tensor] = []
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-adapt-") as tmp:
+        for k, root in enumerate(roots):
+            say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({method}), fuse, pseudo-labels")
+            lab, info = scene_pseudo_labels(
+                root,
+                base,
+                h,
+                Path(tmp) / f"rec{k}",
+                seed,
+                method,
+                sources,
+                tau,
+                single_weight,
+                options,
+                label,
+                distance_weighting,
+                room_vote,
+            )
+            scenes.append(info)
+            if lab:
+                images.append(_images(root, [x.pano_id for x in lab], h))
+                labels.extend(lab)
+    label_s = time.perf_counter() - t0
+    if not labels:
+        raise ValueError(
+            "adapt: no view got a pseudo-label (every reconstruction failed or no fused room contains its "
+            f"cameras); scenes: {[s['scene'] for s in scenes]}"
+        )
+    x = torch.cat(images)
+    targets = {
+        "boundary": torch.from_numpy(np.stack([lab.boundary for lab in labels])),
+        "corner": torch.from_numpy(np.stack([lab.corner for lab in labels]))[:, None],
+        "weight": torch.from_numpy(np.stack([lab.weight for lab in labels])),
+    }
+    before = weighted_loss(model, x, targets)
+    say(f"fine-tune: {len(labels)} view(s) at {h} x {2 * h}, {config.steps} step(s), lr {config.lr:g}")
+    t1 = time.perf_counter()
+    history = finetune_layout(model, x, targets, config)
+    train_s = time.perf_counter() - t1
+    after = weighted_loss(model, x, targets)
+    settings = {
+        "steps": config.steps,
+        "lr": config.lr,
+        "batch_size": config.batch_size,
+        "anchor_weight": config.anchor_weight,
+        "tau": float(tau),
+        "single_weight": float(single_weight),
+        "label": label,
+        "distance_weighting": bool(distance_weighting),
+        "room_vote": float(room_vote),
+        "method": method,
+        "sources": int(sources),
+        "options": dict(options or {}),
+    }
+    meta = {
+        "written_by": WRITTEN_BY,
+        "input_height": h,
+        "base_checkpoint": str(base),
+        "base_meta": base_meta,
+        "adapt": {**settings, "seed": int(seed), "scenes": [str(r) for r in roots], "views": len(labels)},
+    }
+    report = {
+        "written_by": WRITTEN_BY,
+        "checkpoint": str(out),
+        "base_checkpoint": str(base),
+        "height": h,
+        "seed": int(seed),
+        "settings": settings,
+        "scenes": scenes,
+        "views": [lab.stats() for lab in labels],
+        "loss_before": before,
+        "loss_after": after,
+        "finetune": {k: history[k] for k in ("loss_first", "loss_last")},
+        "timings": {
+            "pseudo_labels_s": round(label_s, 3),
+            "finetune_s": round(train_s, 3),
+            "s_per_step": round(train_s / max(config.steps, 1), 4),
+            "total_s": round(time.perf_counter() - t_start, 3),
+        },
+    }
+    check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
+    check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
+    write_checkpoint(out, model_cfg, model.state_dict(), meta)
+    _write_report(report_file, report)
+    say(f"wrote {out} and {report_file}")
+    return report
+
+
+def _write_report(path: Path, report: Mapping[str, Any]) -> None:
+    """The report as deterministic JSON, atomically (a temporary file beside it, then a rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(report, indent=2, ensure_ascii=True, allow_nan=False) + "\n")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -1,0 +1,152 @@
+"""``layoutmvs adapt`` (layoutmvs.pipeline.adapt, systems.layout_finetune): a fast run, determinism, the
+checkpoint it writes, ``reconstruct --layout-ckpt`` with it, and the command's errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from layoutmvs.cli.main import main
+from layoutmvs.data.folder import write_scene
+from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.pipeline.adapt import WRITTEN_BY, adapt_layout, report_path
+from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint
+from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout
+
+H = 64
+TWO_VIEWS = GeneratorConfig(preset="textured", height=H, views_min=2, views_max=2, supersample=1)
+
+
+@pytest.fixture(scope="module")
+def tour(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2-view 64 x 128 synthetic scene folder."""
+    return write_scene(generate_scene(5, 0, TWO_VIEWS), tmp_path_factory.mktemp("tour") / "s0")
+
+
+@pytest.fixture(scope="module")
+def adapted(tour: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("adapted") / "a.safetensors"
+    report = adapt_layout([tour], out, steps=2, seed=0, height=H, lr=1e-2)
+    return out, report
+
+
+def _state(path: Path) -> dict[str, torch.Tensor]:
+    return read_checkpoint(path)[2]
+
+
+def test_fast_run_writes_a_loadable_checkpoint_and_report(adapted: tuple[Path, dict], tour: Path) -> None:
+    out, report = adapted
+    cfg, meta, state = read_checkpoint(out)
+    base_cfg, base_meta, base_state = read_checkpoint(shipped_checkpoint())
+    assert cfg == base_cfg and set(state) == set(base_state)
+    assert meta["written_by"] == WRITTEN_BY and meta["input_height"] == H and meta["base_meta"] == base_meta
+    assert meta["adapt"]["steps"] == 2 and meta["adapt"]["scenes"] == [str(tour)]
+    changed = [k for k in state if not torch.equal(state[k], base_state[k])]
+    assert changed and all(k.startswith("net.") for k in changed)  # the scale head gets no gradient
+    on_disk = json.loads(report_path(out).read_text())
+    assert on_disk == json.loads(json.dumps(report))
+    assert report["written_by"] == WRITTEN_BY and len(report["views"]) == 2
+    assert report["scenes"][0]["labelled"] == 2 and report["scenes"][0]["failed"] == []
+    assert 0 < report["views"][0]["mean_weight"] <= 1
+    assert report["loss_before"]["loss"] > 0 and report["finetune"]["loss_first"] is not None
+    from layoutmvs.systems.layout_predict import LayoutPredictor
+
+    pred = LayoutPredictor(out)
+    assert pred.height == H
+    layout, _room_h = pred(np.zeros((H, 2 * H, 3), np.uint8))
+    assert layout.height == H
+
+
+def test_same_seed_same_weights_other_seed_other_weights(adapted: tuple[Path, dict], tour: Path, tmp_path: Path):
+    out, _ = adapted
+    again = tmp_path / "again.safetensors"
+    adapt_layout([tour], again, steps=2, seed=0, height=H, lr=1e-2)
+    a, b = _state(out), _state(again)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    other = tmp_path / "other.safetensors"
+    adapt_layout([tour], other, steps=2, seed=1, height=H, lr=1e-2)
+    c = _state(other)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+def test_finetune_is_seeded_and_leaves_the_global_generator_alone() -> None:
+    model = load_checkpoint(shipped_checkpoint())
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(3, 3, H, 2 * H, generator=g)
+    targets = {
+        "boundary": torch.stack([torch.full((3, 2 * H), 0.4), torch.full((3, 2 * H), -0.6)], 1),
+        "corner": torch.rand(3, 1, 2 * H, generator=g),
+        "weight": torch.rand(3, 2 * H, generator=g),
+    }
+    torch.manual_seed(123)
+    before = torch.rand(1)
+    torch.manual_seed(123)
+    hist = finetune_layout(model, x, targets, FinetuneConfig(steps=2, lr=1e-3, batch_size=2, seed=7))
+    assert torch.equal(torch.rand(1), before)  # the caller's torch generator is where it was
+    first = {k: v.clone() for k, v in model.state_dict().items()}
+    model.load_state_dict(start)
+    hist2 = finetune_layout(model, x, targets, FinetuneConfig(steps=2, lr=1e-3, batch_size=2, seed=7))
+    assert hist["losses"] == hist2["losses"] and len(hist["losses"]) == 2
+    assert all(torch.equal(first[k], v) for k, v in model.state_dict().items())
+    with pytest.raises(ValueError, match="weight"):
+        finetune_layout(model, x, {**targets, "weight": targets["weight"][:, :10]}, FinetuneConfig(steps=1))
+    with pytest.raises(ValueError, match="steps"):
+        FinetuneConfig(steps=-1)
+
+
+def test_reconstruct_with_the_adapted_checkpoint(adapted: tuple[Path, dict], tour: Path, tmp_path: Path) -> None:
+    out, _ = adapted
+    base, new = tmp_path / "base", tmp_path / "new"
+    common = ["reconstruct", str(tour), "--method", "mono", "--no-progress"]
+    assert main([*common, "--out", str(base)]) == 0
+    assert main([*common, "--out", str(new), "--layout-ckpt", str(out)]) == 0
+    assert json.loads((new / "summary.json").read_text())["layout_ckpt"] == str(out)
+    for pid in ("p0", "p1"):
+        a = json.loads((base / "views" / f"{pid}.json").read_text())
+        b = json.loads((new / "views" / f"{pid}.json").read_text())
+        assert a["layout_source"] == b["layout_source"] == "network"
+        assert a["layout"] != b["layout"]  # the adapted network predicts other layouts
+
+
+def test_cli_fast_dev_run_and_errors(tour: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "cli.safetensors"
+    args = ["adapt", str(tour), "--out", str(out), "--steps", "2", "--height", str(H), "--quiet"]
+    assert main(args) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["views"] == 2 and printed["checkpoint"] == str(out) and Path(printed["report"]).is_file()
+    # the same output again: refused without --overwrite, replaced with it (adapt wrote it)
+    assert main(args) == 2
+    assert "exists (pass --overwrite" in capsys.readouterr().err
+    assert main([*args, "--overwrite"]) == 0
+    capsys.readouterr()
+    # --overwrite never replaces a file adapt did not write
+    other = tmp_path / "mine.safetensors"
+    other.write_bytes(b"precious")
+    assert main(["adapt", str(tour), "--out", str(other), "--steps", "1", "--height", str(H), "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "is not a layoutmvs adapted checkpoint" in err and len(err.strip().splitlines()) == 1
+    assert other.read_bytes() == b"precious"
+    # nor the base checkpoint it reads
+    base = tmp_path / "base.safetensors"
+    base.write_bytes(shipped_checkpoint().read_bytes())
+    assert main(["adapt", str(tour), "--out", str(base), "--ckpt", str(base), "--overwrite"]) == 2
+    assert "is the input" in capsys.readouterr().err
+    # bad scene folders, bad heights, bad names: one line, exit 2, nothing written
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for bad, what in (
+        (["adapt", str(tmp_path / "nope"), "--out", str(tmp_path / "x.safetensors")], "no such folder"),
+        (["adapt", str(empty), "--out", str(tmp_path / "x.safetensors")], "no scene.json"),
+        (["adapt", str(tour), "--out", str(tmp_path / "x.safetensors"), "--height", "48"], "multiple of 32"),
+        (["adapt", str(tour), "--out", str(tmp_path / "x.pt")], ".safetensors"),
+        (["adapt", str(tour), "--out", str(tour / "x.safetensors")], "lies inside the input"),
+    ):
+        assert main(bad) == 2, bad
+        err = capsys.readouterr().err
+        assert what in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x.safetensors").exists() and not (tour / "x.safetensors").exists()
