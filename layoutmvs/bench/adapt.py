@@ -12,6 +12,11 @@ The sequence (every step seeded, so a rerun prints the same figures but the timi
 4. ``adapt`` on the tour's scene folders (no labels read);
 5. ``evaluate-layout`` of the adapted checkpoint on both sets.
 
+:func:`bench_adapt_zind_pair` does the same on the real pair ``zind_pair_1050`` (two panoramas, no truth
+but ``pair.json``'s ``joint_visible_layout``, the floor polygon both panoramas see together): the 2D IoU
+of the fused room (``layoutmvs fuse``'s defaults) and of each view's floor polygon against it, before and
+after adapting on the pair itself.
+
 The tour's figures say whether adapt fits the tour it saw (transductive); the held-out figures whether it
 carries over to other rooms of the same appearance. ``preset="real"`` (photo-real scenes) plugs in when the
 generator has it; ``scenes_dir`` / ``heldout_dir`` take scene folders made elsewhere instead.
@@ -28,7 +33,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["bench_adapt", "pseudo_label_errors"]
+__all__ = ["bench_adapt", "bench_adapt_zind_pair", "pseudo_label_errors", "ZIND_PAIR_POSES"]
+
+#: The pose file of the real pair ``zind_pair_1050`` (README "Real captures"): camera heights, ZInD's (x, y)
+#: swapped into this project's frame, pano 1 at the origin.
+ZIND_PAIR_POSES = {
+    "units": "camera-heights",
+    "panoramas": [
+        {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
+        {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
+    ],
+}
 
 _KEYS = ("iou_2d_mean", "iou_2d_visible_mean", "iou_3d_mean", "corner_error_mean")
 
@@ -201,4 +216,71 @@ def bench_adapt(
             "adapt_s": round(adapt_s, 2),
             "total_s": round(time.perf_counter() - t0, 2),
         }
+    return result
+
+
+def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
+    from layoutmvs.data.records import read_reconstruction
+    from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.pipeline.reconstruct import reconstruct_scene
+
+    summary = reconstruct_scene(scene, rec, layout_ckpt=ckpt, seed=seed, progress=False, overwrite=True)
+    _summary, records = read_reconstruction(rec)
+    rooms = fuse_records(records).scene["rooms"]
+    out: dict[str, Any] = {
+        "camera_heights": {p["id"]: round(p["camera_height"], 4) for p in summary["panoramas"]},
+        "view_iou_2d": {r["pano_id"]: round(iou_2d(np.asarray(r["floor_polygon"]), truth), 4) for r in records},
+        "rooms": len(rooms),
+    }
+    if len(rooms) == 1:
+        out["fused_iou_2d"] = round(iou_2d(np.asarray(rooms[0]["floor_polygon"]), truth), 4)
+    return out
+
+
+def bench_adapt_zind_pair(
+    fixture: str | os.PathLike[str],
+    steps: int = 300,
+    seed: int = 0,
+    ckpt: str | os.PathLike[str] | None = None,
+    work_dir: str | os.PathLike[str] | None = None,
+    adapt_options: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """2D IoU against ``joint_visible_layout`` of ``zind_pair_1050`` before and after adapting on the pair.
+
+    Args:
+        fixture: the folder ``zind_pair_1050`` (the two JPEGs and ``pair.json``).
+        steps, seed, ckpt, adapt_options: :func:`~layoutmvs.pipeline.adapt.adapt_layout`'s.
+        work_dir: keep the scene folder, the reconstructions and the adapted checkpoint here.
+    """
+    import json
+
+    from layoutmvs.data.importers import import_poses
+    from layoutmvs.data.jsonfile import read_json_file
+    from layoutmvs.pipeline.adapt import adapt_layout
+
+    t0 = time.perf_counter()
+    fx = Path(fixture)
+    pair = read_json_file(fx / "pair.json", "zind_pair_1050 pair.json", dict)
+    truth = np.asarray(pair["joint_visible_layout"], dtype=np.float64)[:, ::-1].copy()  # ZInD (x, y) -> (y, x)
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-adapt-") as tmp:
+        work = Path(work_dir) if work_dir is not None else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        (work / "poses.json").write_text(json.dumps(ZIND_PAIR_POSES, indent=1), encoding="utf-8")
+        scene = import_poses(fx, work / "poses.json", work / "scene", overwrite=True)
+        result: dict[str, Any] = {"fixture": str(fx), "seed": int(seed), "steps": int(steps)}
+        result["before"] = _pair_scores(scene, work / "rec_before", ckpt, truth, seed)
+        out = work / "adapted.safetensors"
+        report = adapt_layout(
+            [scene], out, steps=int(steps), seed=int(seed), ckpt=ckpt, overwrite=True, **dict(adapt_options or {})
+        )
+        result["after"] = _pair_scores(scene, work / "rec_after", out, truth, seed)
+        result["adapt"] = {
+            "views": report["views"],
+            "loss_before": report["loss_before"],
+            "loss_after": report["loss_after"],
+            "settings": report["settings"],
+            "timings": report["timings"],
+        }
+        result["timings"] = {"total_s": round(time.perf_counter() - t0, 2)}
     return result

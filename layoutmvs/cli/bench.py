@@ -78,6 +78,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--heldout-dir", default=None, help="existing scene folders instead of generating the held-out set")
     a.add_argument("--work-dir", default=None, help="keep the scenes and the adapted checkpoint here")
     a.add_argument("--no-diagnose", action="store_true", help="skip the pseudo-labels' error against the truth")
+    a.add_argument(
+        "--zind-pair",
+        default=None,
+        metavar="DIR",
+        help="instead: the real pair zind_pair_1050 (IoU against pair.json's joint_visible_layout, before / after)",
+    )
     a.add_argument("--seed", type=seed_type, default=0)
     a.add_argument(
         "-a",
@@ -162,8 +168,19 @@ def _photometric(args: argparse.Namespace) -> int:
 
 
 def _adapt(args: argparse.Namespace) -> int:
-    from layoutmvs.bench.adapt import bench_adapt
+    from layoutmvs.bench.adapt import bench_adapt, bench_adapt_zind_pair
 
+    if args.zind_pair is not None:
+        result = bench_adapt_zind_pair(
+            args.zind_pair,
+            steps=args.steps,
+            seed=args.seed,
+            ckpt=args.ckpt,
+            work_dir=args.work_dir,
+            adapt_options=dict(args.adapt_option),
+        )
+        print(json.dumps(result, indent=2))
+        return 0
     result = bench_adapt(
         preset=args.preset,
         scenes=args.scenes,
