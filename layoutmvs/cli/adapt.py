@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--height", type=int, default=None, help="network input height, a multiple of 32 (default: the checkpoint's)"
     )
-    p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (default 1e-4)")
+    p.add_argument("--lr", type=float, default=3e-4, help="AdamW learning rate (default 3e-4)")
     p.add_argument("--batch-size", type=int, default=4, help="panoramas per step (default 4)")
     p.add_argument(
         "--anchor-weight",

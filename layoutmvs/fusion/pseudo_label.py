@@ -19,8 +19,10 @@ vote, :data:`DEFAULT_ROOM_VOTE`):
   ``a``-weighted median of the votes (:func:`median_boundary`); with ``label="fused"`` the fused room's
   own boundaries in view ``i``. The soft corner target is the fused room's visible corners seen from
   view ``i`` (:func:`~layoutmvs.layout.room_layout.room_to_layout2d` at the network's input size
-  ``h x 2h``, :func:`~layoutmvs.layout.targets.boundary_targets`); a view from which the fused room makes
-  no layout gets no label.
+  ``h x 2h``, :func:`~layoutmvs.layout.targets.boundary_targets`; a camera outside its voted room, as
+  happens with two views whose polygons do not both hold it, takes the union of the room's polygons);
+  a view from which neither makes a layout, or whose columns other views hardly cover (under
+  :data:`DEFAULT_MIN_MULTI_VIEW` of them with two votes or more), gets no label.
 * **agreement weight** per column (:func:`agreement_weight`), with ``n(j)`` the number of votes:
 
   .. math::
@@ -54,6 +56,7 @@ __all__ = [
     "DEFAULT_TAU",
     "DEFAULT_SINGLE_WEIGHT",
     "DEFAULT_ROOM_VOTE",
+    "DEFAULT_MIN_MULTI_VIEW",
     "LABEL_MODES",
     "MIN_VOTE_DISTANCE",
     "PseudoLabel",
@@ -72,6 +75,8 @@ DEFAULT_SINGLE_WEIGHT = 0.1
 DEFAULT_ROOM_VOTE = 0.5
 #: Distances (m) below this count as this in the ``1 / d^2`` vote weights.
 MIN_VOTE_DISTANCE = 0.25
+#: A view with fewer columns than this share voted on by two or more views gets no label.
+DEFAULT_MIN_MULTI_VIEW = 0.1
 #: How the boundary target is made (:func:`pseudo_labels`).
 LABEL_MODES = ("median", "fused")
 
@@ -281,6 +286,7 @@ def pseudo_labels(
     label: str = "median",
     distance_weighting: bool = True,
     fusion: Mapping[str, Any] | None = None,
+    min_multi_view: float = DEFAULT_MIN_MULTI_VIEW,
 ) -> tuple[list[PseudoLabel], dict[str, Any], list[dict[str, str]]]:
     """The pseudo-labels of every view of one reconstruction (see the module docstring).
 
@@ -295,6 +301,8 @@ def pseudo_labels(
             the wall point (a view far from a wall places it less precisely); ``False``: equal votes.
         fusion: more :func:`~layoutmvs.fusion.fuse.fuse_records` settings (``mode`` is always ``"room"``;
             default ``room_vote`` :data:`DEFAULT_ROOM_VOTE`).
+        min_multi_view: a view where fewer than this share of the columns have two or more votes gets no
+            label (its label would be its own prediction).
 
     Returns:
         ``(labels, fused scene, skipped)``: one :class:`PseudoLabel` per view that has one, the fused
@@ -315,6 +323,9 @@ def pseudo_labels(
     opts = {"room_vote": DEFAULT_ROOM_VOTE, **dict(fusion or {}), "mode": "room"}
     result = fuse_records(records, **opts)
     room_of = _room_of_views(result.scene["rooms"])
+    union_of = room_of
+    if float(opts["room_vote"]) > 0:  # a camera outside its voted room gets the union's layout
+        union_of = _room_of_views(fuse_records(records, **{**opts, "room_vote": 0.0}).scene["rooms"])
     by_id = {str(r["pano_id"]): r for r in records}
     labels: list[PseudoLabel] = []
     skipped: list[dict[str, str]] = []
@@ -322,19 +333,28 @@ def pseudo_labels(
         pid = str(rec["pano_id"])
         room = room_of[pid]
         T = np.asarray(rec["T_world_cam"], dtype=np.float64)
-        try:
-            layout = room_to_layout2d(
-                np.asarray(room["floor_polygon"]), float(room["floor_z"]), float(room["ceiling_z"]), T, h, W
-            )
-            boundary, corner = boundary_targets(layout)
-        except ValueError as e:
-            skipped.append({"pano_id": pid, "reason": f"the fused room {room['id']} gives no layout from it: {e}"})
+        layout, error = None, ""
+        for cand in (room, union_of[pid]) if union_of[pid] is not room else (room,):
+            try:
+                layout = room_to_layout2d(
+                    np.asarray(cand["floor_polygon"]), float(cand["floor_z"]), float(cand["ceiling_z"]), T, h, W
+                )
+                boundary, corner = boundary_targets(layout)
+                break
+            except ValueError as e:
+                layout, error = None, str(e)
+        if layout is None:
+            skipped.append({"pano_id": pid, "reason": f"the fused room {room['id']} gives no layout from it: {error}"})
             continue
         if not np.isfinite(boundary).all():
             skipped.append({"pano_id": pid, "reason": f"the fused room {room['id']} gives no layout from it"})
             continue
         lat, vw = _votes(rec, room, by_id, W, distance_weighting)
         weight, spread, votes = agreement_weight(lat, tau, single_weight, vw)
+        if float((votes >= 2).mean()) < float(min_multi_view):
+            share = float((votes >= 2).mean())
+            skipped.append({"pano_id": pid, "reason": f"only {share:.0%} of its columns are seen by another view"})
+            continue
         if label == "median":
             med = median_boundary(lat, vw)
             boundary = np.where(np.isfinite(med), med, boundary).astype(np.float32)

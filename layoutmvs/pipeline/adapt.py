@@ -185,7 +185,7 @@ def adapt_layout(
     seed: int = 0,
     ckpt: str | os.PathLike[str] | None = None,
     height: int | None = None,
-    lr: float = 1e-4,
+    lr: float = 3e-4,
     batch_size: int = 4,
     anchor_weight: float = 0.5,
     tau: float = DEFAULT_TAU,

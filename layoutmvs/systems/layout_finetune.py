@@ -48,7 +48,7 @@ class FinetuneConfig:
     """
 
     steps: int = 200
-    lr: float = 1e-4
+    lr: float = 3e-4
     batch_size: int = 4
     weight_decay: float = 0.0
     anchor_weight: float = 0.5
