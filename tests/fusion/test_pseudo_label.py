@@ -137,3 +137,12 @@ def test_camera_outside_a_polygon_casts_no_vote(scene) -> None:
     T = np.array(scene.panoramas[0].T_world_cam, dtype=np.float64)
     T[0, 3] += 100.0
     assert np.isnan(column_latitudes(room.floor_polygon, room.floor_z, room.ceiling_z, T, W)).all()
+
+
+def test_a_view_no_other_view_covers_gets_no_label(scene) -> None:
+    records = _true_records(scene)[:1]
+    labels, _fused, skipped = pseudo_labels(records, H)
+    assert labels == [] and skipped[0]["pano_id"] == "p0" and "another view" in skipped[0]["reason"]
+    labels, _fused, skipped = pseudo_labels(records, H, min_multi_view=0.0)
+    assert [lab.pano_id for lab in labels] == ["p0"] and (labels[0].votes == 1).all()
+    assert np.allclose(labels[0].weight, 0.1)  # single_weight
