@@ -187,7 +187,7 @@ def bench_adapt(
         if held is not None:
             result["heldout"] = {"scenes": len(_scene_dirs(held)), "before": _scores(ckpt, held, height, seed)}
         if diagnose:
-            names = ("tau", "single_weight", "method", "sources", "label", "distance_weighting", "room_vote")
+            names = ("tau", "single_weight", "method", "sources", "label", "distance_weighting", "room_vote", "votes")
             label_keys = {k: opts[k] for k in names if k in opts}
             result["pseudo_label_error_rad"] = pseudo_label_errors(tour_dirs, ckpt, height, seed, **label_keys)
         out = work / "adapted.safetensors"

@@ -58,6 +58,7 @@ __all__ = [
     "DEFAULT_ROOM_VOTE",
     "DEFAULT_MIN_MULTI_VIEW",
     "LABEL_MODES",
+    "VOTE_MODES",
     "MIN_VOTE_DISTANCE",
     "PseudoLabel",
     "column_latitudes",
@@ -79,6 +80,8 @@ MIN_VOTE_DISTANCE = 0.25
 DEFAULT_MIN_MULTI_VIEW = 0.1
 #: How the boundary target is made (:func:`pseudo_labels`).
 LABEL_MODES = ("median", "fused")
+#: Who votes (:func:`pseudo_labels`): the room's views, or the view alone (the control).
+VOTE_MODES = ("room", "own")
 
 
 @dataclass
@@ -287,6 +290,7 @@ def pseudo_labels(
     distance_weighting: bool = True,
     fusion: Mapping[str, Any] | None = None,
     min_multi_view: float = DEFAULT_MIN_MULTI_VIEW,
+    votes: str = "room",
 ) -> tuple[list[PseudoLabel], dict[str, Any], list[dict[str, str]]]:
     """The pseudo-labels of every view of one reconstruction (see the module docstring).
 
@@ -303,6 +307,9 @@ def pseudo_labels(
             default ``room_vote`` :data:`DEFAULT_ROOM_VOTE`).
         min_multi_view: a view where fewer than this share of the columns have two or more votes gets no
             label (its label would be its own prediction).
+        votes: ``"room"`` (every view of the fused room votes) or ``"own"``, the control without multi-view
+            information: the view's own metric layout is its only vote, counted twice (weight 1 wherever it
+            covers a column), so the label is the view's own reconstruction (self-distillation).
 
     Returns:
         ``(labels, fused scene, skipped)``: one :class:`PseudoLabel` per view that has one, the fused
@@ -319,6 +326,8 @@ def pseudo_labels(
         raise ValueError(f"height: expected a positive even number, got {height}")
     if label not in LABEL_MODES:
         raise ValueError(f"label: expected one of {LABEL_MODES}, got {label!r}")
+    if votes not in VOTE_MODES:
+        raise ValueError(f"votes: expected one of {VOTE_MODES}, got {votes!r}")
     W = 2 * h
     opts = {"room_vote": DEFAULT_ROOM_VOTE, **dict(fusion or {}), "mode": "room"}
     result = fuse_records(records, **opts)
@@ -350,14 +359,16 @@ def pseudo_labels(
             skipped.append({"pano_id": pid, "reason": f"the fused room {room['id']} gives no layout from it"})
             continue
         lat, vw = _votes(rec, room, by_id, W, distance_weighting)
-        weight, spread, votes = agreement_weight(lat, tau, single_weight, vw)
-        if float((votes >= 2).mean()) < float(min_multi_view):
-            share = float((votes >= 2).mean())
+        if votes == "own":
+            lat, vw = lat[[0, 0]], vw[[0, 0]]
+        weight, spread, count = agreement_weight(lat, tau, single_weight, vw)
+        if float((count >= 2).mean()) < float(min_multi_view):
+            share = float((count >= 2).mean())
             skipped.append({"pano_id": pid, "reason": f"only {share:.0%} of its columns are seen by another view"})
             continue
         if label == "median":
             med = median_boundary(lat, vw)
             boundary = np.where(np.isfinite(med), med, boundary).astype(np.float32)
         own_gap = np.abs(lat[0] - boundary.astype(np.float64)).mean(axis=0)
-        labels.append(PseudoLabel(pid, str(room["id"]), layout, boundary, corner, weight, spread, votes, own_gap))
+        labels.append(PseudoLabel(pid, str(room["id"]), layout, boundary, corner, weight, spread, count, own_gap))
     return labels, result.scene, skipped

@@ -121,6 +121,7 @@ def scene_pseudo_labels(
     label: str = "median",
     distance_weighting: bool = True,
     room_vote: float = DEFAULT_ROOM_VOTE,
+    votes: str = "room",
 ) -> tuple[list[PseudoLabel], dict[str, Any]]:
     """Steps 1-2 of the module docstring for one scene folder.
 
@@ -131,8 +132,8 @@ def scene_pseudo_labels(
         work_dir: an empty or absent folder for the reconstruction (e.g. inside a temporary folder).
         seed, method, sources, options: :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`'s.
         tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
-        label, distance_weighting, room_vote: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s (``room_vote``
-            the fusion's).
+        label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
+            (``room_vote`` the fusion's).
 
     Returns:
         ``(labels, info)``: ``info`` has ``scene``, ``views``, ``labelled``, ``failed`` (the reconstruction's),
@@ -171,6 +172,7 @@ def scene_pseudo_labels(
             label=label,
             distance_weighting=distance_weighting,
             fusion={"room_vote": room_vote},
+            votes=votes,
         )
         info["skipped"] = skipped
         info["rooms"] = [{"id": r["id"], "views": r["views"]} for r in fused["rooms"]]
@@ -197,6 +199,7 @@ def adapt_layout(
     label: str = "median",
     distance_weighting: bool = True,
     room_vote: float = DEFAULT_ROOM_VOTE,
+    votes: str = "room",
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Self-train the layout network of ``ckpt`` on the scene folders and write the adapted checkpoint ``out``.
@@ -211,7 +214,8 @@ def adapt_layout(
             else 128); written as the new checkpoint's ``input_height``.
         lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
         tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
-        label, distance_weighting, room_vote: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s.
+        label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
+            (``votes="own"``: the control without multi-view information).
         method, sources, options: the reconstruction's method (default the training-free ``photometric``),
             source views and method options.
         overwrite: replace a checkpoint (and report) that adapt wrote.
@@ -277,6 +281,7 @@ def adapt_layout(
                 label,
                 distance_weighting,
                 room_vote,
+                votes,
             )
             scenes.append(info)
             if lab:
@@ -310,6 +315,7 @@ def adapt_layout(
         "label": label,
         "distance_weighting": bool(distance_weighting),
         "room_vote": float(room_vote),
+        "votes": votes,
         "method": method,
         "sources": int(sources),
         "options": dict(options or {}),

@@ -146,3 +146,16 @@ def test_a_view_no_other_view_covers_gets_no_label(scene) -> None:
     labels, _fused, skipped = pseudo_labels(records, H, min_multi_view=0.0)
     assert [lab.pano_id for lab in labels] == ["p0"] and (labels[0].votes == 1).all()
     assert np.allclose(labels[0].weight, 0.1)  # single_weight
+
+
+def test_own_votes_control_labels_each_view_with_its_own_layout(scene) -> None:
+    records = _true_records(scene)
+    room = scene.rooms[0]
+    bad = _moved_wall(np.asarray(room.floor_polygon, dtype=np.float64), 0, 0.5)
+    records[2]["floor_polygon"] = bad.tolist()
+    labels, _fused, _skipped = pseudo_labels(records, H, votes="own")
+    lab = labels[2]
+    own = column_latitudes(bad, room.floor_z, room.ceiling_z, scene.panoramas[2].T_world_cam, W)
+    assert np.allclose(lab.boundary, own, atol=1e-6) and lab.weight.min() > 0.999
+    with pytest.raises(ValueError, match="votes"):
+        pseudo_labels(records, H, votes="nobody")
