@@ -211,7 +211,8 @@ def adapt_layout(
         seed: seed of the reconstruction and of the fine-tuning.
         ckpt: the layout checkpoint to adapt (default the shipped ``layout_sp.safetensors``).
         height: the network's input height, a multiple of 32 (default the checkpoint's ``input_height``,
-            else 128); written as the new checkpoint's ``input_height``.
+            else 128); written as the new checkpoint's ``input_height``. The layouts reconstructed in step 1
+            are predicted at the base checkpoint's own input height, as ``reconstruct`` does.
         lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
         tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
         label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
