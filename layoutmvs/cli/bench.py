@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from layoutmvs.cli.options import add_method_options, seed_type
+from layoutmvs.cli.options import add_method_options, key_value, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,6 +74,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--tta", action="store_true", help="test-time augmentation (mirror + 3 yaw shifts)")
     rl.add_argument("--seed", type=seed_type, default=0)
     rl.set_defaults(func=_real)
+    a = bsub.add_parser(
+        "adapt",
+        help="self-training (layoutmvs adapt) on synthetic tours: 2D IoU before / after, tour and held-out",
+        description="Generate a tour (--scenes rooms, seed SEED) and a held-out set (--heldout rooms, seed SEED+1) "
+        "of one --preset, evaluate the layout checkpoint on both, adapt it on the tour (no labels), evaluate "
+        "again; print one JSON object (also the pseudo-labels' latitude error against the truth).",
+    )
+    a.add_argument("--preset", default="textureless", help="generator preset of both sets (default textureless)")
+    a.add_argument("--scenes", type=int, default=6, help="rooms in the tour (default 6)")
+    a.add_argument("--heldout", type=int, default=6, help="rooms in the held-out set (default 6; 0 = none)")
+    a.add_argument("--height", type=int, default=128, help="panorama and network height (default 128)")
+    a.add_argument("--views", type=int, nargs=2, default=(3, 5), metavar=("MIN", "MAX"), help="panoramas per room")
+    a.add_argument("--jitter", type=float, default=0.0, help="per-view exposure / white-balance jitter")
+    a.add_argument("--steps", type=int, default=300, help="adapt's fine-tuning steps (default 300)")
+    a.add_argument("--ckpt", default=None, help="the base layout checkpoint (default: shipped)")
+    a.add_argument("--tour-dir", default=None, help="existing scene folders instead of generating the tour")
+    a.add_argument("--heldout-dir", default=None, help="existing scene folders instead of generating the held-out set")
+    a.add_argument("--work-dir", default=None, help="keep the scenes and the adapted checkpoint here")
+    a.add_argument("--no-diagnose", action="store_true", help="skip the pseudo-labels' error against the truth")
+    a.add_argument(
+        "--zind-pair",
+        default=None,
+        metavar="DIR",
+        help="instead: the real pair zind_pair_1050 (IoU against pair.json's joint_visible_layout, before / after)",
+    )
+    a.add_argument("--seed", type=seed_type, default=0)
+    a.add_argument(
+        "-a",
+        "--adapt-option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help="an adapt setting, e.g. -a lr=3e-4 -a anchor_weight=0 -a tau=0.03 (repeatable)",
+    )
+    a.set_defaults(func=_adapt)
 
 
 def _geometry(args: argparse.Namespace) -> int:
@@ -150,5 +186,39 @@ def _real(args: argparse.Namespace) -> int:
     from layoutmvs.bench.real import real_layout_figures
 
     result = real_layout_figures(args.fixtures, ckpt=args.layout_ckpt, tta=args.tta, seed=args.seed)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _adapt(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.adapt import bench_adapt, bench_adapt_zind_pair
+
+    if args.zind_pair is not None:
+        result = bench_adapt_zind_pair(
+            args.zind_pair,
+            steps=args.steps,
+            seed=args.seed,
+            ckpt=args.ckpt,
+            work_dir=args.work_dir,
+            adapt_options=dict(args.adapt_option),
+        )
+        print(json.dumps(result, indent=2))
+        return 0
+    result = bench_adapt(
+        preset=args.preset,
+        scenes=args.scenes,
+        heldout=args.heldout,
+        height=args.height,
+        seed=args.seed,
+        steps=args.steps,
+        ckpt=args.ckpt,
+        views=tuple(args.views),
+        jitter=args.jitter,
+        work_dir=args.work_dir,
+        scenes_dir=args.tour_dir,
+        heldout_dir=args.heldout_dir,
+        diagnose=not args.no_diagnose,
+        adapt_options=dict(args.adapt_option),
+    )
     print(json.dumps(result, indent=2))
     return 0

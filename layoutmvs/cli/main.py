@@ -39,6 +39,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.train",
     "layoutmvs.cli.ablation",
     "layoutmvs.cli.evaluate_layout",
+    "layoutmvs.cli.adapt",
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.fuse",
     "layoutmvs.cli.evaluate",
