@@ -1,4 +1,4 @@
-"""Reading a JSON file with errors that name the file (shared by the dataset readers)."""
+"""Reading a JSON file with errors that name the file (shared by the dataset readers), and JSON-ready values."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["read_json_file"]
+__all__ = ["read_json_file", "plain_json"]
 
 
 def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None = None) -> Any:
@@ -33,3 +33,18 @@ def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None 
         kind = {dict: "a JSON object", list: "a JSON list"}.get(expect, expect.__name__)
         raise ValueError(f"{path}: expected {kind}")
     return data
+
+
+def plain_json(x: Any, digits: int = 6) -> Any:
+    """``x`` with floats rounded to ``digits`` and numpy arrays as lists, recursively (dicts, lists, tuples)."""
+    import numpy as np
+
+    if isinstance(x, np.ndarray):
+        return [plain_json(v, digits) for v in x.tolist()]
+    if isinstance(x, float | np.floating):
+        return round(float(x), digits)
+    if isinstance(x, dict):
+        return {k: plain_json(v, digits) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [plain_json(v, digits) for v in x]
+    return x

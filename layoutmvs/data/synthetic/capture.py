@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.data.jsonfile import plain_json
+
 __all__ = ["CameraEffects", "Tripod", "apply_camera", "random_camera_effects", "tripod_hits"]
 
 
@@ -73,18 +75,7 @@ class CameraEffects:
     tripod: Tripod | None = None
 
     def metadata(self) -> dict[str, Any]:
-        d = asdict(self)
-
-        def plain(x: Any) -> Any:
-            if isinstance(x, float):
-                return round(x, 6)
-            if isinstance(x, dict):
-                return {k: plain(v) for k, v in x.items()}
-            if isinstance(x, list | tuple):
-                return [plain(v) for v in x]
-            return x
-
-        return plain(d)
+        return plain_json(asdict(self))
 
 
 def random_tripod(rng: np.random.Generator, camera_height: float) -> Tripod:

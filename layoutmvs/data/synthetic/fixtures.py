@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point, Polygon
 
+from layoutmvs.data.jsonfile import plain_json
+
 from .rooms import (
     Box,
     Cylinder,
@@ -135,19 +137,7 @@ class Fixtures:
 
     def metadata(self) -> dict[str, Any]:
         """JSON-ready description (for ``Scene.metadata``)."""
-
-        def plain(x: Any) -> Any:
-            if isinstance(x, np.ndarray):
-                return [round(float(v), 6) for v in x]
-            if isinstance(x, float):
-                return round(x, 6)
-            if isinstance(x, dict):
-                return {k: plain(v) for k, v in x.items()}
-            if isinstance(x, list | tuple):
-                return [plain(v) for v in x]
-            return x
-
-        return plain(
+        return plain_json(
             {
                 "trim": asdict(self.trim),
                 "ambient_occlusion": asdict(self.ao),
