@@ -116,9 +116,11 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
         assert model.mvs.sweep == "sphere" and model.depth_loss == "element"
     from layoutmvs.systems.checkpoint import read_checkpoint
 
-    # made before the hypotheses switch existed: no such key in the file, so range hypotheses
     config = read_checkpoint(shipped_checkpoint(ckpt or SHIPPED[method]))[0]
-    assert "hypotheses" not in config["mvs"] and model.mvs.hypothesis_mode == "range"
+    if method == "learned" and ckpt is None:  # the default learned checkpoint: scale hypotheses
+        assert config["mvs"]["hypotheses"] == "scale" and model.mvs.hypothesis_mode == "scale"
+    else:  # made before the hypotheses switch existed: no such key in the file, so range hypotheses
+        assert "hypotheses" not in config["mvs"] and model.mvs.hypothesis_mode == "range"
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"
     reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=path, progress=False)

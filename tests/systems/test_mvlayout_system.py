@@ -138,11 +138,11 @@ def test_bad_arguments() -> None:
 def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path) -> None:
     from layoutmvs.systems.checkpoint import shipped_checkpoint
 
-    scratch = train(_compose("mvlayout", data_root, tmp_path / "a", "trainer.fast_dev_run=true", "seed=3"))
+    # the shipped weights were trained with the scale hypotheses (experiment mvlayout_scale) at D = 32
+    run = ("trainer.fast_dev_run=true", "seed=3", "model.mvs.num_hypotheses=32")
+    scratch = train(_compose("mvlayout_scale", data_root, tmp_path / "a", *run))
     ship = shipped_checkpoint("mvlayout.safetensors")
-    tuned = train(
-        _compose("mvlayout", data_root, tmp_path / "b", "trainer.fast_dev_run=true", "seed=3", f"init_from={ship}")
-    )
+    tuned = train(_compose("mvlayout_scale", data_root, tmp_path / "b", *run, f"init_from={ship}"))
     # the trained weights start far below a random initialisation on the same batch
     assert tuned["train/loss"] < 0.7 * scratch["train/loss"]
     with pytest.raises(ValueError, match="does not fit the model"):
