@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 from shapely.geometry import Point, Polygon
+from test_synthetic import covisible_colour_diffs, world_bearings
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.synthetic.capture import random_camera_effects
@@ -24,7 +25,6 @@ from layoutmvs.data.synthetic.materials import flat_material
 from layoutmvs.data.synthetic.photoreal import RealLook, random_real_scene, render_real_view
 from layoutmvs.data.synthetic.render import Look, render_view
 from layoutmvs.data.synthetic.rooms import SHAPES, Box, Opening, SyntheticRoom
-from layoutmvs.geometry import project_points, sample_equirect
 
 REAL = GeneratorConfig(preset="real", height=64, supersample=1, views_min=3, views_max=3)
 
@@ -34,15 +34,6 @@ def _yaw_pose(yaw: float, c) -> np.ndarray:
     T[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
     T[:3, 3] = c
     return T
-
-
-def world_bearings(T: np.ndarray, h: int) -> np.ndarray:
-    """(h, 2h, 3) world directions of pixel centres from docs/design.md's formulas."""
-    w = 2 * h
-    theta = np.pi * (1 - 2 * (np.arange(w) + 0.5) / w)[None, :]
-    phi = np.pi * (0.5 - (np.arange(h) + 0.5) / h)[:, None]
-    b = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)), -1)
-    return b @ T[:3, :3].T
 
 
 @pytest.fixture(scope="module")
@@ -235,37 +226,18 @@ def test_scene_light_is_view_independent() -> None:
     """
     rng = np.random.default_rng(8)
     room, look, cams = random_real_scene(rng, "L", 3, smooth=True)
-    h, w = 128, 256
+    h = 128
     views = []
     for c in cams:
         T = _yaw_pose(float(rng.uniform(-math.pi, math.pi)), c)
         views.append((T, render_real_view(room, look, T, h, 1, None)[0]))
-    checked = 0
-    for Ta, a in views:
-        for Tb, b in views:
-            if Ta is Tb:
-                continue
-            Xw = Ta[:3, 3] + world_bearings(Ta, h) * a.depth[..., None]
-            Tinv = np.linalg.inv(Tb)
-            Xb = Xw @ Tinv[:3, :3].T + Tinv[:3, 3]
-            uv, r = project_points(torch.as_tensor(Xb.astype(np.float32)), h, w)
-            grid = (uv / torch.tensor([w / 2, h / 2]) - 1.0)[None]
-            img_b = torch.as_tensor(b.image).permute(2, 0, 1)[None].float()
-            dep_b = torch.as_tensor(b.depth)[None, None]
-            col = sample_equirect(img_b, grid)[0].permute(1, 2, 0).numpy()
-            near = sample_equirect(dep_b, grid, mode="nearest")[0, 0].numpy()
-            lin = sample_equirect(dep_b, grid)[0, 0].numpy()
-            vis = (np.abs(near - r.numpy()) < 0.01 * r.numpy()) & (np.abs(lin - r.numpy()) < 0.01 * r.numpy())
-            vis &= (uv[..., 1] > 2).numpy() & (uv[..., 1] < h - 2).numpy()
-            if vis.sum() < 500:
-                continue
-            diff = np.abs(col[vis] - a.image[vis].astype(np.float32)).max(-1)
-            assert np.median(diff) <= 1.0 and np.percentile(diff, 90) <= 6.0, (
-                np.median(diff),
-                np.percentile(diff, 90),
-            )
-            checked += 1
-    assert checked >= 2
+    diffs = covisible_colour_diffs([(T, v.image, v.depth) for T, v in views])
+    for diff in diffs:
+        assert np.median(diff) <= 1.0 and np.percentile(diff, 90) <= 6.0, (
+            np.median(diff),
+            np.percentile(diff, 90),
+        )
+    assert len(diffs) >= 2
 
 
 def test_real_generation_is_deterministic() -> None:

@@ -43,6 +43,33 @@ def world_bearings(T: np.ndarray, h: int) -> np.ndarray:
     return b @ T[:3, :3].T
 
 
+def covisible_colour_diffs(views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """For every ordered pair of views ``(T_world_cam, image (h, 2h, 3), depth (h, h2))`` that share at least
+    500 co-visible pixels: the max-over-channels |colour difference| (0-255) at those pixels of view A,
+    against view B sampled where A's points project (co-visible: B's depth agrees within 1 %)."""
+    out = []
+    for Ta, img_a, dep_a in views:
+        for Tb, img_b_np, dep_b_np in views:
+            if Ta is Tb:
+                continue
+            h, w = dep_a.shape
+            Xw = Ta[:3, 3] + world_bearings(Ta, h) * dep_a[..., None]
+            Tinv = np.linalg.inv(Tb)
+            Xb = Xw @ Tinv[:3, :3].T + Tinv[:3, 3]
+            uv, r = project_points(torch.as_tensor(Xb.astype(np.float32)), h, w)
+            grid = (uv / torch.tensor([w / 2, h / 2]) - 1.0)[None]
+            img_b = torch.as_tensor(img_b_np).permute(2, 0, 1)[None].float()
+            dep_b = torch.as_tensor(dep_b_np)[None, None]
+            col = sample_equirect(img_b, grid)[0].permute(1, 2, 0).numpy()
+            near = sample_equirect(dep_b, grid, mode="nearest")[0, 0].numpy()
+            lin = sample_equirect(dep_b, grid)[0, 0].numpy()
+            vis = (np.abs(near - r.numpy()) < 0.01 * r.numpy()) & (np.abs(lin - r.numpy()) < 0.01 * r.numpy())
+            vis &= (uv[..., 1] > 2).numpy() & (uv[..., 1] < h - 2).numpy()
+            if vis.sum() >= 500:
+                out.append(np.abs(col[vis] - img_a[vis].astype(np.float32)).max(-1))
+    return out
+
+
 def reference_layout_range(poly, fz, cz, T, h):
     """Independent numpy ray casting against wall rectangles, floor and ceiling."""
     b = world_bearings(T, h)
@@ -354,33 +381,13 @@ def test_photometric_consistency_between_views() -> None:
     """
     cfg = GeneratorConfig(preset="furnished", height=128, supersample=1, views_min=3, views_max=3, smooth_textures=True)
     scene = generate_scene(3, 0, cfg)
-    h, w = 128, 256
-    checked = 0
-    for a in scene.panoramas:
-        for b in scene.panoramas:
-            if a is b:
-                continue
-            Xw = a.position + world_bearings(a.T_world_cam, h) * a.depth[..., None]
-            Tinv = np.linalg.inv(b.T_world_cam)
-            Xb = Xw @ Tinv[:3, :3].T + Tinv[:3, 3]
-            uv, r = project_points(torch.as_tensor(Xb.astype(np.float32)), h, w)
-            grid = (uv / torch.tensor([w / 2, h / 2]) - 1.0)[None]
-            img_b = torch.as_tensor(b.image).permute(2, 0, 1)[None].float()
-            dep_b = torch.as_tensor(b.depth)[None, None]
-            col = sample_equirect(img_b, grid)[0].permute(1, 2, 0).numpy()
-            near = sample_equirect(dep_b, grid, mode="nearest")[0, 0].numpy()
-            lin = sample_equirect(dep_b, grid)[0, 0].numpy()
-            vis = (np.abs(near - r.numpy()) < 0.01 * r.numpy()) & (np.abs(lin - r.numpy()) < 0.01 * r.numpy())
-            vis &= (uv[..., 1] > 2).numpy() & (uv[..., 1] < h - 2).numpy()
-            if vis.sum() < 500:
-                continue
-            diff = np.abs(col[vis] - a.image[vis].astype(np.float32)).max(-1)
-            assert np.median(diff) <= 1.0 and np.percentile(diff, 95) <= 4.0, (
-                np.median(diff),
-                np.percentile(diff, 95),
-            )
-            checked += 1
-    assert checked >= 2
+    diffs = covisible_colour_diffs([(p.T_world_cam, p.image, p.depth) for p in scene.panoramas])
+    for diff in diffs:
+        assert np.median(diff) <= 1.0 and np.percentile(diff, 95) <= 4.0, (
+            np.median(diff),
+            np.percentile(diff, 95),
+        )
+    assert len(diffs) >= 2
 
 
 def test_supersampling_and_jitter() -> None:
