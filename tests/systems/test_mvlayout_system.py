@@ -99,9 +99,10 @@ def _batch(root: Path) -> dict:
     return collate_multiview([ds[0], ds[1]])
 
 
-def test_a_few_steps_on_one_batch_reduce_the_element_error(data_root: Path) -> None:
+@pytest.mark.parametrize("hypotheses", [{"d_max": 8.0}, {"hypotheses": "scale"}], ids=["range", "scale"])
+def test_a_few_steps_on_one_batch_reduce_the_element_error(data_root: Path, hypotheses: dict) -> None:
     torch.manual_seed(0)
-    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, d_max=8.0)
+    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, **hypotheses)
     model = MVLayoutSystem(mvs, attention=False, semantic="none")
     batch = _batch(data_root)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
@@ -176,19 +177,3 @@ def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
     l1 = (out["stage1"]["element_distance"][ok] - el["distances"][ok]).abs().mean()
     assert loss["stage1_depth_l1"].item() == pytest.approx(l1.item(), rel=1e-6)
     assert set(model.eval_metrics(out, batch, el)) == {"element_l1", "scale_error", "depth_rmse"}
-
-
-def test_a_few_steps_with_scale_hypotheses_reduce_the_element_error(data_root: Path) -> None:
-    torch.manual_seed(0)
-    mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, hypotheses="scale")
-    model = MVLayoutSystem(mvs, attention=False, semantic="none")
-    batch = _batch(data_root)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(12):
-        _out, loss, _ = model.shared_step(batch)
-        opt.zero_grad()
-        loss["loss"].backward()
-        opt.step()
-        losses.append(loss["depth_l1"].item())
-    assert min(losses[-3:]) < 0.8 * losses[0], losses
