@@ -28,14 +28,9 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["ZIND_PAIR", "visible_region", "lgtnet_demo_figures", "zind_pair_figures", "real_layout_figures"]
+from layoutmvs.bench.adapt import ZIND_PAIR_POSES
 
-#: pano 1 (the reference, at the origin) and pano 2 of zind_pair_1050, and pano 2's pose in pano 1's
-#: frame after the (x, y) swap (README "Real captures"): x, y in camera heights, yaw in degrees.
-ZIND_PAIR = {
-    "panoramas": ("floor_01_partial_room_08_pano_18.jpg", "floor_01_partial_room_05_pano_12.jpg"),
-    "pano2_xy_yaw": (3.5898, -0.0316, -0.505),
-}
+__all__ = ["visible_region", "lgtnet_demo_figures", "zind_pair_figures", "real_layout_figures"]
 
 
 def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int = 1024) -> np.ndarray:
@@ -95,10 +90,9 @@ def zind_pair_figures(folder: str | Path, predictor: Any) -> dict[str, Any]:
     folder = Path(folder)
     pair = json.loads((folder / "pair.json").read_text(encoding="utf-8"))
     joint = np.asarray(pair["joint_visible_layout"], dtype=np.float64)[:, ::-1]  # ZInD (x, y) -> ours (y, x)
-    x2, y2, yaw2 = ZIND_PAIR["pano2_xy_yaw"]
-    poses = [(np.zeros(2), 0.0), (np.array([x2, y2]), math.radians(yaw2))]
     views = []
-    for name, (t, yaw) in zip(ZIND_PAIR["panoramas"], poses, strict=True):
+    for entry in ZIND_PAIR_POSES["panoramas"]:  # the README's pose file: pano 1 at the origin
+        name, t, yaw = entry["image"], np.array([entry["x"], entry["y"]]), math.radians(entry["yaw_deg"])
         image = _read_rgb(folder / name)
         pred, _ = predictor(image)
         c, s = math.cos(yaw), math.sin(yaw)
