@@ -48,9 +48,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.geometry import relative_pose, yaw_pose
+from layoutmvs.geometry import relative_pose, sample_equirect, yaw_pose
 
-from .stretch import stretch_sample
+from .stretch import stretch_layout_corners, stretch_matrices, stretch_view_grid
 
 __all__ = [
     "Augment",
@@ -60,6 +60,7 @@ __all__ = [
     "flip_layout_corners",
     "roll_sample",
     "flip_sample",
+    "stretch_sample",
     "photometric_jitter",
     "colour_jitter",
     "erase_nadir",
@@ -203,6 +204,31 @@ def flip_sample(sample: dict[str, Any]) -> dict[str, Any]:
     out["T_world_cam"] = flip_pose(sample["T_world_cam"])
     recompute_relative_poses(out)
     _map_layouts(sample, out, lambda v, c, occ: flip_layout_corners(c, W, occ))
+    return out
+
+
+def stretch_sample(sample: dict[str, Any], kx: float, ky: float) -> dict[str, Any]:
+    """Stretch the world of a multi-view sample by ``diag(kx, ky, 1)`` (a new dict; input untouched).
+
+    Moves together: ``image`` (bilinear), ``semantic`` (nearest), ``depth`` / ``layout_depth``
+    (nearest, times the range factor), ``T_world_cam`` (``t -> S t``), ``T_src_ref`` and the layout
+    corners. Camera, floor and ceiling heights are unchanged. See :mod:`layoutmvs.data.stretch`.
+    """
+    out = dict(sample)
+    _, _, H, W = sample["image"].shape
+    T = sample["T_world_cam"].to(torch.float64)
+    A = stretch_matrices(T, kx, ky)
+    grid, factor = stretch_view_grid(A, H, W)
+    out["image"] = sample_equirect(sample["image"], grid.to(sample["image"].dtype), mode="bilinear")
+    for key, scale in (("semantic", False), ("depth", True), ("layout_depth", True)):
+        if key in sample:
+            s = sample_equirect(sample[key][:, None].to(torch.float32), grid, mode="nearest")[:, 0]
+            out[key] = (s * factor if scale else s).to(sample[key].dtype)
+    T_new = T.clone()
+    T_new[:, :3, 3] = T[:, :3, 3] * torch.tensor([kx, ky, 1.0], dtype=torch.float64)
+    out["T_world_cam"] = T_new.to(sample["T_world_cam"].dtype)
+    recompute_relative_poses(out)
+    _map_layouts(sample, out, lambda v, c, occ: stretch_layout_corners(c, A[v].numpy(), H, W, occ))
     return out
 
 

@@ -19,7 +19,8 @@ Layout corners ``(u, v_ceiling, v_floor)`` are lifted at camera height 1 (any he
 pixels: the stretch is linear and keeps ``z``), moved by ``A``, and projected again; the wall order
 is kept (``det A > 0``) and the corners re-start at the smallest ``u``.
 
-Images are sampled bilinearly, class and range maps with nearest neighbours (no mixing of classes or
+:func:`layoutmvs.data.augment.stretch_sample` applies it to a sample. Images are sampled
+bilinearly, class and range maps with nearest neighbours (no mixing of classes or
 of ranges across a depth edge). Ranges and pixels follow docs/design.md (longitude
 ``theta(u) = pi (1 - 2u/W)``, latitude ``phi(v) = pi (1/2 - v/H)``).
 """
@@ -27,14 +28,13 @@ of ranges across a depth edge). Ranges and pixels follow docs/design.md (longitu
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import torch
 
-from layoutmvs.geometry import bearing_grid, bearing_to_normalized, relative_pose, sample_equirect
+from layoutmvs.geometry import bearing_grid, bearing_to_normalized
 
-__all__ = ["stretch_matrices", "stretch_view_grid", "stretch_layout_corners", "stretch_sample"]
+__all__ = ["stretch_matrices", "stretch_view_grid", "stretch_layout_corners"]
 
 
 def stretch_matrices(T_world_cam: torch.Tensor, kx: float, ky: float) -> torch.Tensor:
@@ -106,47 +106,3 @@ def stretch_layout_corners(
     out = np.stack([u, v_ceil, v_floor], -1)
     k = int(np.argmin(out[:, 0]))
     return np.roll(out, -k, axis=0), np.roll(occ, -k)
-
-
-def stretch_sample(sample: dict[str, Any], kx: float, ky: float) -> dict[str, Any]:
-    """Stretch the world of a multi-view sample by ``diag(kx, ky, 1)`` (a new dict; input untouched).
-
-    Moves together: ``image`` (bilinear), ``semantic`` (nearest), ``depth`` / ``layout_depth``
-    (nearest, times the range factor), ``T_world_cam`` (``t -> S t``), ``T_src_ref`` and the layout
-    corners. Camera, floor and ceiling heights are unchanged. See the module docstring.
-    """
-    out = dict(sample)
-    V, _, H, W = sample["image"].shape
-    T = sample["T_world_cam"].to(torch.float64)
-    A = stretch_matrices(T, kx, ky)
-    grid, factor = stretch_view_grid(A, H, W)
-    out["image"] = sample_equirect(sample["image"], grid.to(sample["image"].dtype), mode="bilinear")
-    for key, scale in (("semantic", False), ("depth", True), ("layout_depth", True)):
-        if key not in sample:
-            continue
-        x = sample[key]
-        s = sample_equirect(x[:, None].to(torch.float32), grid, mode="nearest")[:, 0]
-        if scale:
-            s = s * factor
-        out[key] = s.to(x.dtype)
-    T_new = T.clone()
-    T_new[:, :3, 3] = T[:, :3, 3] * torch.tensor([kx, ky, 1.0], dtype=torch.float64)
-    out["T_world_cam"] = T_new.to(sample["T_world_cam"].dtype)
-    if V >= 2:
-        out["T_src_ref"] = relative_pose(T_new[None, 1:], T_new[None, 0])[0].to(sample["T_world_cam"].dtype)
-    if "layout_corners" in sample:
-        out["layout_corners"] = sample["layout_corners"].clone()
-        if "layout_occluded" in sample:
-            out["layout_occluded"] = sample["layout_occluded"].clone()
-        for v in range(V):
-            n = int(sample["layout_num_corners"][v])
-            if n == 0:
-                continue
-            c = sample["layout_corners"][v, :n].to(torch.float64).numpy()
-            occ_t = sample.get("layout_occluded")
-            occ = None if occ_t is None else occ_t[v, :n].numpy()
-            c2, occ2 = stretch_layout_corners(c, A[v].numpy(), H, W, occ)
-            out["layout_corners"][v, :n] = torch.from_numpy(c2).to(sample["layout_corners"].dtype)
-            if "layout_occluded" in out:
-                out["layout_occluded"][v, :n] = torch.from_numpy(occ2)
-    return out
