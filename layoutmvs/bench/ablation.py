@@ -41,6 +41,7 @@ __all__ = [
     "find_runs",
     "format_table",
     "read_run",
+    "replace_block",
     "write_text_atomic",
 ]
 
@@ -295,6 +296,40 @@ def format_table(result: dict[str, Any], digits: int = 3) -> str:
             cells += [_cell(entry["bench"].get(key), runs, digits) for key, _ in BENCH_METRICS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _markers(name: str) -> tuple[str, str]:
+    return f"<!-- ablation-table:{name} -->", f"<!-- /ablation-table:{name} -->"
+
+
+def replace_block(text: str, name: str, content: str, source: str = "the file") -> str:
+    """``text`` with the block named ``name`` replaced by ``content`` (the rest byte for byte unchanged).
+
+    A block is everything between the lines ``<!-- ablation-table:NAME -->`` and
+    ``<!-- /ablation-table:NAME -->`` (each marker alone on its line; both kept). This is how
+    ``ablation-table --update README.md --block NAME`` regenerates a table inside a document.
+
+    Args:
+        text: the document.
+        name: the block's name: letters, digits, ``_`` and ``-``.
+        content: the new text between the markers (a final newline is added if missing).
+        source: the document's name for error messages.
+
+    Raises:
+        ValueError: a bad name, or not exactly one opening marker followed by one closing marker.
+    """
+    if not name or not all(c.isalnum() or c in "_-" for c in name):
+        raise ValueError(f"--block: expected letters, digits, '_' or '-', got {name!r}")
+    begin, end = _markers(name)
+    lines = text.splitlines(keepends=True)
+    starts = [i for i, line in enumerate(lines) if line.strip() == begin]
+    stops = [i for i, line in enumerate(lines) if line.strip() == end]
+    if len(starts) != 1 or len(stops) != 1 or stops[0] < starts[0]:
+        raise ValueError(
+            f"{source}: expected one line {begin} followed by one line {end}; found {len(starts)} and {len(stops)}"
+        )
+    body = content if content.endswith("\n") or not content else content + "\n"
+    return "".join(lines[: starts[0] + 1]) + body + "".join(lines[stops[0] :])
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:

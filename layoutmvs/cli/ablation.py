@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,22 +26,40 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--bench-dir", default="bench", help="run subfolder with the benchmark's metrics.json (default: bench)"
     )
+    p.add_argument(
+        "--update", default=None, metavar="FILE.md",
+        help="replace the table between the lines <!-- ablation-table:NAME --> and <!-- /ablation-table:NAME --> "
+        "of this file (e.g. README.md; the rest is left unchanged); needs --block",
+    )  # fmt: skip
+    p.add_argument("--block", default=None, metavar="NAME", help="the block of --update to replace")
     p.add_argument("--digits", type=int, default=3, help="decimals (default 3)")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.bench.ablation import ablation_table, format_table, write_text_atomic
+    from layoutmvs.bench.ablation import ablation_table, format_table, replace_block, write_text_atomic
 
     rows = None if args.rows is None else [r.strip() for r in args.rows.split(",") if r.strip()]
     if rows is not None and not rows:
         raise ValueError("--rows: name at least one row")
     if not 0 <= int(args.digits) <= 6:
         raise ValueError(f"--digits: expected 0-6, got {args.digits}")
+    if (args.update is None) != (args.block is None):
+        raise ValueError("--update and --block go together (the file and the name of its block)")
+    update_text = None
+    if args.update is not None:
+        try:
+            with Path(args.update).open(encoding="utf-8", newline="") as f:  # keep the file's line ends
+                update_text = f.read()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"--update: cannot read {args.update!r} ({exc.__class__.__name__})") from None
+        replace_block(update_text, args.block, "", source=args.update)  # check the markers before any work
     result = ablation_table(args.runs_dir, rows=rows, bench_method=args.bench_method, bench_dir=args.bench_dir)
     table = format_table(result, int(args.digits))
     if args.out is not None:
         write_text_atomic(args.out, table)
+    if update_text is not None:
+        write_text_atomic(args.update, replace_block(update_text, args.block, table, source=args.update))
     if args.json is not None:
         write_text_atomic(args.json, json.dumps(result, indent=2, allow_nan=False) + "\n")
     if result["skipped"]:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from layoutmvs.bench.ablation import ablation_table, find_runs, format_table, read_run
+from layoutmvs.bench.ablation import ablation_table, find_runs, format_table, read_run, replace_block
 from layoutmvs.cli.main import main
 
 COLUMNS = ["epoch", "step", "train/loss_step", "val/depth_rmse", "val/element_l1", "val/scale_error"]
@@ -177,6 +177,41 @@ def test_the_command_writes_the_table_and_json_and_unpickles_nothing(
     data = json.loads(js.read_text())
     assert [r["row"] for r in data["rows"]] == ["mvlayout", "mvlayout_scale"]
     assert data["rows"][0]["runs"] == ["mvlayout/seed_0", "mvlayout/seed_1", "mvlayout/seed_2"]
+
+
+def test_update_replaces_only_its_block(runs: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    root, _ = runs
+    doc = tmp_path / "README.md"
+    before = "# Title\n\nintro\n<!-- ablation-table:main -->\nold table\n<!-- /ablation-table:main -->\n"
+    other = "<!-- ablation-table:other -->\nkept\n<!-- /ablation-table:other -->\ntail\r\nno newline"
+    doc.write_bytes((before + other).encode())
+    capsys.readouterr()
+    assert main(["ablation-table", str(root), "--update", str(doc), "--block", "main"]) == 0
+    table = capsys.readouterr().out
+    text = doc.read_bytes().decode()
+    assert text == before.replace("old table\n", table) + other  # the rest byte for byte
+    # regenerating is idempotent
+    assert main(["ablation-table", str(root), "--update", str(doc), "--block", "main"]) == 0
+    assert doc.read_bytes().decode() == text
+    # bad blocks: one line each, exit 2, the file untouched
+    for args, needle in (
+        (["--update", str(doc), "--block", "missing"], "found 0 and 0"),
+        (["--update", str(doc)], "go together"),
+        (["--update", str(tmp_path / "none.md"), "--block", "main"], "cannot read"),
+        (["--update", str(doc), "--block", "a b"], "--block"),
+    ):
+        capsys.readouterr()
+        assert main(["ablation-table", str(root), *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+        assert doc.read_bytes().decode() == text
+    with pytest.raises(ValueError, match="found 2 and 1"):
+        replace_block("<!-- ablation-table:x -->\n<!-- ablation-table:x -->\n<!-- /ablation-table:x -->\n", "x", "t")
+    with pytest.raises(ValueError, match="followed by"):
+        replace_block("<!-- /ablation-table:x -->\n<!-- ablation-table:x -->\n", "x", "t")
+    assert replace_block("<!-- ablation-table:x -->\n<!-- /ablation-table:x -->", "x", "t") == (
+        "<!-- ablation-table:x -->\nt\n<!-- /ablation-table:x -->"
+    )
 
 
 @pytest.mark.usefixtures("restore_global_state")
