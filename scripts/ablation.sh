@@ -16,11 +16,13 @@
 #   JOBS         rows trained side by side (default 1; each job gets OMP_NUM_THREADS=1 when JOBS > 1)
 #   BENCH_ROOMS  benchmark rooms (default 10; the benchmark's generator seed 100, furnished, 3-4 views)
 #   EXTRA        more Hydra overrides for every run (e.g. "trainer=gpu")
+#   LAYOUTMVS_BIN  the layoutmvs executable to use (default: scripts/run.sh, the project's venv)
 # A run folder whose bench folders are complete is not redone, so the script resumes after a stop.
 # Exit codes: 0 done, 2 bad settings, otherwise the failing step's.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
-run() { bash "$here/scripts/run.sh" "$@"; }
+# the layoutmvs command: $LAYOUTMVS_BIN if set (an installed entry point), else the project's own venv
+run() { if [[ -n "${LAYOUTMVS_BIN:-}" ]]; then "$LAYOUTMVS_BIN" "$@"; else bash "$here/scripts/run.sh" "$@"; fi; }
 
 OUT="${OUT:-outputs/ablation}"
 TRAIN="${TRAIN:-data/layout_train}"
