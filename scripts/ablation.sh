@@ -4,13 +4,13 @@
 # `learned` method with true and with predicted 2D layouts, and write the tables with
 # `layoutmvs ablation-table` (mean +- std per row over the seeds).
 #
-#   bash scripts/ablation.sh                   # the sweep's own budget (128 x 256, 750 steps; ~7.5 h on 2 CPU cores)
+#   bash scripts/ablation.sh                   # the sweep's own budget (128 x 256, 750 steps; ~8 h on 2 CPU cores)
 #   HEIGHT=64 EPOCHS=5 STEPS=100 JOBS=2 bash scripts/ablation.sh    # the small CPU budget of docs/training.md
 #
 # Settings (environment variables):
 #   OUT          the sweep's folder (default outputs/ablation); runs land in OUT/<row>/seed_<seed>/
 #   TRAIN, VAL   training / validation scene folders (default data/layout_train, data/layout_val)
-#   ROWS         comma-separated experiments (default: all 10 rows of the sweep)
+#   ROWS         comma-separated experiments (default: all 11 rows of the sweep)
 #   SEEDS        space-separated seeds (default "0 1 2")
 #   HEIGHT, EPOCHS, STEPS, BATCH   the training budget (default: the sweep's 128, 5, 150, 4)
 #   JOBS         rows trained side by side (default 1; each job gets OMP_NUM_THREADS=1 when JOBS > 1)
@@ -27,7 +27,7 @@ run() { if [[ -n "${LAYOUTMVS_BIN:-}" ]]; then "$LAYOUTMVS_BIN" "$@"; else bash 
 OUT="${OUT:-outputs/ablation}"
 TRAIN="${TRAIN:-data/layout_train}"
 VAL="${VAL:-data/layout_val}"
-ALL_ROWS="mvlayout,mvlayout_nosem,mvlayout_learned_sem,mvlayout_user_sem,mvlayout_attention,mvlayout_sphere,mvlayout_e2e,mvlayout_frozen,mvlayout_scale,mvlayout_scale_cascade"
+ALL_ROWS="mvlayout,mvlayout_nosem,mvlayout_learned_sem,mvlayout_user_sem,mvlayout_attention,mvlayout_sphere,mvlayout_e2e,mvlayout_frozen,mvlayout_scale,mvlayout_scale_cascade,mvlayout_scale_noise"
 ROWS="${ROWS:-$ALL_ROWS}"
 SEEDS="${SEEDS:-0 1 2}"
 HEIGHT="${HEIGHT:-128}"

@@ -57,6 +57,7 @@ depth_loss: element          # element (eq. 5) | pixel (the MVSNet baseline, nee
 depth_weight: 1.0
 aux_pixel_weight: 0.0         # > 0: an auxiliary dense per-pixel L1 (not in the paper; the shipped recipe uses 1.0)
 semantic_weight: 0.5
+unit_noise: 0.0               # > 0 (scale hypotheses): in training, unit distances x exp(N(0, unit_noise^2)), a predicted layout's shape error
 layout_weight: 1.0
 corner_weight: 1.0
 

@@ -1,8 +1,10 @@
 # @package _global_
 # The ablation sweep (docs/training.md "Ablations"; paper Tables 2-4: the semantic and attention
 # confidences, the layout homography against the sphere sweep, the layout module end to end or frozen,
-# and the hypotheses: range against scale relative to the 2D layout, with and without a cascade):
-# 10 rows x 3 seeds, all with the same budget, 5 epochs x 150 steps of batch 4 at 128 x 256.
+# and the hypotheses: range against scale relative to the 2D layout, with and without a cascade, and
+# trained with noisy units for predicted layouts): 11 rows x 3 seeds, all with the same budget,
+# 5 epochs x 150 steps of batch 4 at 128 x 256. scripts/ablation.sh runs it, benchmarks every run and
+# writes the tables.
 #   layoutmvs train -m sweep=ablation data.root=data/layout_train data.val_root=data/layout_val
 #   layoutmvs train -m sweep=ablation hydra/launcher=submitit_local ... (or submitit_slurm on a cluster)
 #   layoutmvs ablation-table outputs/ablation --out outputs/ablation/table.md   (mean +- std per row)
@@ -25,5 +27,5 @@ hydra:
     subdir: ${task_name}/seed_${seed}
   sweeper:
     params:
-      experiment: mvlayout,mvlayout_nosem,mvlayout_learned_sem,mvlayout_user_sem,mvlayout_attention,mvlayout_sphere,mvlayout_e2e,mvlayout_frozen,mvlayout_scale,mvlayout_scale_cascade
+      experiment: mvlayout,mvlayout_nosem,mvlayout_learned_sem,mvlayout_user_sem,mvlayout_attention,mvlayout_sphere,mvlayout_e2e,mvlayout_frozen,mvlayout_scale,mvlayout_scale_cascade,mvlayout_scale_noise
       seed: 0,1,2

@@ -105,6 +105,11 @@ class MVLayoutSystem(BaseSystem):
             :meth:`_pixel_aux`). It gives the 3D U-Net a target per pixel instead of one per element,
             which makes short CPU trainings converge much faster.
         scheduler_interval: ``"epoch"`` or ``"step"``.
+        unit_noise: in training only, each element's distance at camera height 1 (the scale
+            hypotheses' unit) is multiplied by ``exp(N(0, unit_noise^2))``, drawn per element and
+            step; the targets stay the true distances. A predicted 2D layout's shape is wrong by a
+            factor per wall, so at inference the elements of one view peak at different scale
+            indices; trained on true layouts only they never do. 0 = off (the paper's training).
     """
 
     def __init__(
@@ -129,6 +134,7 @@ class MVLayoutSystem(BaseSystem):
         layout_weight: float = 1.0,
         corner_weight: float = 1.0,
         scheduler_interval: str = "epoch",
+        unit_noise: float = 0.0,
     ) -> None:
         super().__init__(optimizer, scheduler, scheduler_interval, None, prog_bar=("loss", "scale_error"))
         if semantic not in SEMANTIC_MODES:
@@ -169,6 +175,9 @@ class MVLayoutSystem(BaseSystem):
         if not (math.isfinite(aux_pixel_weight) and aux_pixel_weight >= 0):
             raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {aux_pixel_weight}")
         self.aux_pixel_weight = float(aux_pixel_weight)
+        if not (math.isfinite(unit_noise) and unit_noise >= 0):
+            raise ValueError(f"unit_noise: expected a number >= 0, got {unit_noise}")
+        self.unit_noise = float(unit_noise)
         self.layout_weight, self.corner_weight = float(layout_weight), float(corner_weight)
         self.feature_proj: nn.Module | None = None
         if feature_source == "layout":
@@ -262,11 +271,19 @@ class MVLayoutSystem(BaseSystem):
         target = layout_targets(layouts, out["boundary"].shape[-1], self.device)
         return layout_loss(out, target, corner_weight=self.corner_weight)["loss"]
 
+    def _units(self, unit: torch.Tensor) -> torch.Tensor:
+        """The scale hypotheses' units ``(B, E)``, with the training noise of ``unit_noise`` (see ``__init__``)."""
+        if not self.training or self.unit_noise == 0:
+            return unit
+        return unit * torch.exp(torch.randn_like(unit) * self.unit_noise)
+
     def shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict]:
         el, layouts = self._elements(batch)
         h = el["index"].shape[-2]
         labels = labels_to_resolution(batch["semantic"][:, 0], h)
-        out = self(batch["image"], batch["T_src_ref"], el["normals"], el["index"], labels, el["unit_distances"])
+        out = self(
+            batch["image"], batch["T_src_ref"], el["normals"], el["index"], labels, self._units(el["unit_distances"])
+        )
         losses: dict[str, torch.Tensor] = {}
         zero = out["prob"].sum() * 0.0
         if self.depth_loss == "element":

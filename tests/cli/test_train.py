@@ -235,12 +235,12 @@ def test_ablation_sweep_config() -> None:
     assert experiments == [
         "mvlayout", "mvlayout_nosem", "mvlayout_learned_sem", "mvlayout_user_sem",
         "mvlayout_attention", "mvlayout_sphere", "mvlayout_e2e", "mvlayout_frozen",
-        "mvlayout_scale", "mvlayout_scale_cascade",
+        "mvlayout_scale", "mvlayout_scale_cascade", "mvlayout_scale_noise",
     ]  # fmt: skip
     assert all((conf_dir() / "experiment" / f"{e}.yaml").is_file() for e in experiments)
     overrides = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
     (jobs,) = BasicSweeper.split_arguments(overrides, max_batch_size=None)
-    assert len(jobs) == 10 * 3
+    assert len(jobs) == 11 * 3
     assert params["seed"] == "0,1,2"
     # the budget wins over the experiments: it comes after them in the defaults list
     assert compose_config(["sweep=ablation", "experiment=mvlayout"]).data.height == 128

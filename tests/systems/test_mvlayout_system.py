@@ -177,3 +177,37 @@ def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
     l1 = (out["stage1"]["element_distance"][ok] - el["distances"][ok]).abs().mean()
     assert loss["stage1_depth_l1"].item() == pytest.approx(l1.item(), rel=1e-6)
     assert set(model.eval_metrics(out, batch, el)) == {"element_l1", "scale_error", "depth_rmse"}
+
+
+def test_unit_noise_perturbs_the_hypotheses_units_in_training_only(data_root: Path) -> None:
+    mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
+    model = MVLayoutSystem(mvs, attention=False, semantic="none", unit_noise=0.2)
+    seen: list[torch.Tensor] = []
+    real_forward = mvs.forward
+
+    def spy(*args: object, unit_distances: torch.Tensor, **kwargs: object) -> dict:
+        seen.append(unit_distances.detach().clone())
+        return real_forward(*args, unit_distances=unit_distances, **kwargs)
+
+    mvs.forward = spy  # type: ignore[method-assign]
+    batch = _batch(data_root)
+    model.eval()
+    with torch.no_grad():
+        _, loss_eval, el = model.shared_step(batch)
+    assert torch.equal(seen[-1], el["unit_distances"])  # validation and inference: the layout's own units
+    model.train()
+    torch.manual_seed(1)
+    ratios = []
+    for _ in range(40):
+        with torch.no_grad():
+            _, loss, el_train = model.shared_step(batch)
+        assert torch.equal(el_train["distances"], el["distances"])  # the targets stay the true distances
+        ok = el["valid"] & (el["unit_distances"] > 0)
+        ratios.append((seen[-1][ok] / el["unit_distances"][ok]).log())
+    logs = torch.cat(ratios)
+    # an independent check of the draw: log-ratios ~ N(0, 0.2^2) over 40 steps x the valid elements
+    assert logs.numel() >= 200
+    assert abs(logs.mean().item()) < 0.05 and logs.std().item() == pytest.approx(0.2, rel=0.15)
+    assert len({round(v, 6) for v in logs.tolist()}) == logs.numel()  # drawn per element and step
+    with pytest.raises(ValueError, match="unit_noise"):
+        MVLayoutSystem(mvs, attention=False, semantic="none", unit_noise=-0.1)
