@@ -11,3 +11,4 @@ trainer:
 # no checkpoints (the monitored validation metric is measured on the training batches here)
 callbacks:
   model_checkpoint: null
+  last_checkpoint: null

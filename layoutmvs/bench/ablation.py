@@ -9,7 +9,10 @@ opened):
   seed and the switches the table shows (``model.semantic``, ``model.attention``, ``model.mvs.sweep``,
   ``model.mvs.hypotheses`` with ``D`` and the cascade's ``D_2``, the layout net: none / frozen / e2e);
 * ``csv/version_*/metrics.csv`` (the CSV logger's): the **last** validation row (the weights of
-  ``last.ckpt``): ``val/scale_error``, ``val/element_l1``, ``val/depth_rmse`` and its epoch and step;
+  ``last.ckpt``), or with ``val="best"`` the best one by the run's checkpoint monitor
+  (``callbacks.model_checkpoint.monitor`` / ``mode``: the weights of its ``best-*.ckpt``, and of
+  ``last.ckpt`` in runs made before ``last.ckpt`` was the latest epoch, see docs/training.md):
+  ``val/scale_error``, ``val/element_l1``, ``val/depth_rmse``, the row's epoch and the run's steps;
 * optionally ``bench/metrics.json`` (``layoutmvs demo ... --methods learned --ckpt learned=... --out
   RUN/bench``; another subfolder name with ``bench_dir``, e.g. one per benchmark condition): the
   benchmark means ``depth_rmse``, ``scale_error``, ``coherency``, ``iou_2d`` of the method ``learned``.
@@ -58,6 +61,7 @@ BENCH_METRICS = (
     ("coherency", "bench coherency"),
     ("iou_2d", "bench 2D IoU"),
 )
+_VAL_ROWS = ("last", "best")
 _SWITCHES = ("c^s", "c^a", "sweep", "hypotheses", "layout net")
 
 
@@ -73,6 +77,7 @@ class RunRecord:
     bench: dict[str, float] = field(default_factory=dict)
     epochs: int | None = None
     steps: int | None = None
+    val_epoch: int | None = None
 
 
 def find_runs(runs_dir: str | os.PathLike[str]) -> list[Path]:
@@ -129,25 +134,44 @@ def _number(text: str | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _last_validation(folder: Path) -> tuple[dict[str, float], int | None, int | None]:
-    """The last validation row of the run's CSV logs (all ``version_*`` in order): metrics, epoch, step."""
+def _validation(
+    folder: Path, which: str, monitor: str | None, mode: str
+) -> tuple[dict[str, float], int | None, int | None, int | None]:
+    """A validation row of the run's CSV logs (all ``version_*`` in order): its metrics and epoch, plus
+    the run's epochs and steps (its last row's). ``which="last"``: the last validation row; ``"best"``: the
+    first row with the best ``monitor`` value (``mode`` ``"min"`` or ``"max"``), the epoch that the
+    run's best checkpoint holds."""
 
     def version(p: Path) -> tuple[int, str]:
         tail = p.parent.name.rpartition("_")[2]
         return (int(tail) if tail.isdigit() else -1, str(p))
 
     files = sorted(folder.glob("csv/version_*/metrics.csv"), key=version)
-    last: dict[str, str] | None = None
+    rows: list[dict[str, str]] = []
     for path in files:
         with path.open(newline="", encoding="utf-8") as f:
-            for row in csv.DictReader(f):
-                if any(_number(row.get(col)) is not None for _, col, _ in VAL_METRICS):
-                    last = row
-    if last is None:
-        return {}, None, None
-    values = {key: v for key, col, _ in VAL_METRICS if (v := _number(last.get(col))) is not None}
-    epoch, step = _number(last.get("epoch")), _number(last.get("step"))
-    return values, None if epoch is None else int(epoch) + 1, None if step is None else int(step) + 1
+            rows += [
+                row for row in csv.DictReader(f) if any(_number(row.get(col)) is not None for _, col, _ in VAL_METRICS)
+            ]
+    if not rows:
+        return {}, None, None, None
+    chosen = rows[-1]
+    if which == "best":
+        scored = [(v, i) for i, row in enumerate(rows) if monitor and (v := _number(row.get(monitor))) is not None]
+        if not scored:
+            raise ValueError(f"{str(folder)!r}: no validation row has the monitored {monitor!r} (--val best)")
+        sign = 1.0 if mode == "min" else -1.0
+        chosen = rows[min(scored, key=lambda t: (sign * t[0], t[1]))[1]]
+    values = {key: v for key, col, _ in VAL_METRICS if (v := _number(chosen.get(col))) is not None}
+    epoch, last_epoch, last_step = (
+        _number(r.get(k)) for r, k in ((chosen, "epoch"), (rows[-1], "epoch"), (rows[-1], "step"))
+    )
+    return (
+        values,
+        None if epoch is None else int(epoch) + 1,
+        None if last_epoch is None else int(last_epoch) + 1,
+        None if last_step is None else int(last_step) + 1,
+    )
 
 
 def _bench(folder: Path, method: str, bench_dir: str) -> dict[str, float]:
@@ -164,8 +188,11 @@ def _bench(folder: Path, method: str, bench_dir: str) -> dict[str, float]:
     return {key: v for key, _ in BENCH_METRICS if isinstance((v := mean.get(key)), int | float) and math.isfinite(v)}
 
 
-def read_run(folder: str | os.PathLike[str], bench_method: str = "learned", bench_dir: str = "bench") -> RunRecord:
-    """One run folder's record (see the module docstring).
+def read_run(
+    folder: str | os.PathLike[str], bench_method: str = "learned", bench_dir: str = "bench", val: str = "last"
+) -> RunRecord:
+    """One run folder's record (see the module docstring); ``val``: which validation row, ``"last"`` or
+    ``"best"`` (by the run's ``callbacks.model_checkpoint.monitor`` and ``mode``).
 
     Raises:
         ValueError: a ``config.yaml`` that is not a YAML mapping, or a malformed ``bench/metrics.json``.
@@ -179,16 +206,21 @@ def read_run(folder: str | os.PathLike[str], bench_method: str = "learned", benc
     if not isinstance(cfg, dict):
         raise ValueError(f"{str(path)!r}: expected a mapping (a Hydra run's config), got {type(cfg).__name__}")
     seed = cfg.get("seed")
-    val, epochs, steps = _last_validation(folder)
+    if val not in _VAL_ROWS:
+        raise ValueError(f"val: expected one of {_VAL_ROWS}, got {val!r}")
+    monitor = _get(cfg, "callbacks.model_checkpoint.monitor")
+    mode = str(_get(cfg, "callbacks.model_checkpoint.mode", "min"))
+    values, val_epoch, epochs, steps = _validation(folder, val, None if monitor is None else str(monitor), mode)
     return RunRecord(
         folder=folder,
         row=str(cfg.get("task_name", folder.name)),
         seed=int(seed) if isinstance(seed, int) else None,
         switches=_switches(cfg),
-        val=val,
+        val=values,
         bench=_bench(folder, bench_method, bench_dir),
         epochs=epochs,
         steps=steps,
+        val_epoch=val_epoch,
     )
 
 
@@ -210,6 +242,7 @@ def ablation_table(
     rows: Sequence[str] | None = None,
     bench_method: str = "learned",
     bench_dir: str = "bench",
+    val: str = "last",
 ) -> dict[str, Any]:
     """Read every run folder under ``runs_dir`` and aggregate them per row.
 
@@ -218,6 +251,7 @@ def ablation_table(
         rows: optional row names (task names), in the order of the table; default: every row, sorted.
         bench_method: the method whose means ``<bench_dir>/metrics.json`` gives.
         bench_dir: the subfolder of a run that holds the benchmark's ``metrics.json`` (one plain name).
+        val: the validation row of each run, ``"last"`` or ``"best"`` (see the module docstring).
 
     Returns:
         ``{"runs_dir", "rows": [{"row", "seeds", "runs", "switches", "epochs", "steps", "val": {metric:
@@ -232,7 +266,7 @@ def ablation_table(
         raise ValueError(f"bench_dir: expected the plain name of a run's subfolder, got {bench_dir!r}")
     records, skipped = [], []
     for folder in find_runs(root):
-        rec = read_run(folder, bench_method, bench_dir)
+        rec = read_run(folder, bench_method, bench_dir, val)
         (records if rec.val else skipped).append(rec)
     if not records:
         raise ValueError(
@@ -256,6 +290,7 @@ def ablation_table(
             "switches": {k: _joined([r.switches.get(k) for r in runs]) for k in _SWITCHES},
             "epochs": _joined([r.epochs for r in runs]),
             "steps": _joined([r.steps for r in runs]),
+            "val_epochs": [r.val_epoch for r in runs],
             "val": {},
             "bench": {},
         }
@@ -265,7 +300,12 @@ def ablation_table(
                 if values:
                     entry[part][key] = _stats(values)
         table.append(entry)
-    return {"runs_dir": str(root), "rows": table, "skipped": [str(r.folder.relative_to(root)) for r in skipped]}
+    return {
+        "runs_dir": str(root),
+        "val": val,
+        "rows": table,
+        "skipped": [str(r.folder.relative_to(root)) for r in skipped],
+    }
 
 
 def _cell(stat: dict[str, Any] | None, runs: int, digits: int) -> str:
@@ -282,7 +322,8 @@ def _cell(stat: dict[str, Any] | None, runs: int, digits: int) -> str:
 def format_table(result: dict[str, Any], digits: int = 3) -> str:
     """The markdown table of :func:`ablation_table`'s result: switches, seeds, budget, mean ± std (m)."""
     has_bench = any(entry["bench"] for entry in result["rows"])
-    head = ["row", *_SWITCHES, "seeds", "steps", *(f"{h} (m)" for _, _, h in VAL_METRICS)]
+    steps = "steps (val: the best epoch of each seed)" if result.get("val") == "best" else "steps"
+    head = ["row", *_SWITCHES, "seeds", steps, *(f"{h} (m)" for _, _, h in VAL_METRICS)]
     if has_bench:
         head += [h if key == "iou_2d" else f"{h} (m)" for key, h in BENCH_METRICS]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join(["---"] * len(head)) + " |"]
@@ -290,7 +331,10 @@ def format_table(result: dict[str, Any], digits: int = 3) -> str:
         runs = len(entry["runs"])
         seeds = ",".join(str(s) for s in entry["seeds"]) or "-"
         cells = [f"`{entry['row']}`", *(str(entry["switches"][k] or "-") for k in _SWITCHES)]
-        cells += [f"{runs} ({seeds})", str(entry["steps"] or "-")]
+        steps = str(entry["steps"] or "-")
+        if result.get("val") == "best":
+            steps += " (best: " + ", ".join("-" if e is None else str(e) for e in entry["val_epochs"]) + ")"
+        cells += [f"{runs} ({seeds})", steps]
         cells += [_cell(entry["val"].get(key), runs, digits) for key, _, _ in VAL_METRICS]
         if has_bench:
             cells += [_cell(entry["bench"].get(key), runs, digits) for key, _ in BENCH_METRICS]

@@ -32,6 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "of this file (e.g. README.md; the rest is left unchanged); needs --block",
     )  # fmt: skip
     p.add_argument("--block", default=None, metavar="NAME", help="the block of --update to replace")
+    p.add_argument(
+        "--val", choices=("last", "best"), default="last",
+        help="each run's validation row: the last (the weights of last.ckpt; default) or the best by the run's "
+        "checkpoint monitor (the weights of best-*.ckpt)",
+    )  # fmt: skip
     p.add_argument("--digits", type=int, default=3, help="decimals (default 3)")
     p.set_defaults(func=_run)
 
@@ -54,7 +59,9 @@ def _run(args: argparse.Namespace) -> int:
         except (OSError, UnicodeDecodeError) as exc:
             raise ValueError(f"--update: cannot read {args.update!r} ({exc.__class__.__name__})") from None
         replace_block(update_text, args.block, "", source=args.update)  # check the markers before any work
-    result = ablation_table(args.runs_dir, rows=rows, bench_method=args.bench_method, bench_dir=args.bench_dir)
+    result = ablation_table(
+        args.runs_dir, rows=rows, bench_method=args.bench_method, bench_dir=args.bench_dir, val=args.val
+    )
     table = format_table(result, int(args.digits))
     if args.out is not None:
         write_text_atomic(args.out, table)

@@ -30,7 +30,9 @@ def _config(task: str, seed: int, **model: object) -> dict:
             base["mvs"].update(value)  # type: ignore[union-attr]
         else:
             base[key] = value
-    return {"task_name": task, "seed": seed, "model": base, "trainer": {"max_epochs": 2}}
+    checkpoint = {"monitor": "val/depth_rmse", "mode": "min"}
+    return {"task_name": task, "seed": seed, "model": base, "trainer": {"max_epochs": 2},
+            "callbacks": {"model_checkpoint": checkpoint}}  # fmt: skip
 
 
 def _run(root: Path, task: str, seed: int, val: list[tuple[float, float, float]] | None, **model: object) -> Path:
@@ -177,6 +179,32 @@ def test_the_command_writes_the_table_and_json_and_unpickles_nothing(
     data = json.loads(js.read_text())
     assert [r["row"] for r in data["rows"]] == ["mvlayout", "mvlayout_scale"]
     assert data["rows"][0]["runs"] == ["mvlayout/seed_0", "mvlayout/seed_1", "mvlayout/seed_2"]
+
+
+def test_val_best_takes_the_row_of_the_best_checkpoint(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    root = tmp_path / "ablation"
+    rng = np.random.default_rng(1)
+    vals = {seed: [tuple(rng.uniform(0.1, 1.0, 3)) for _ in range(4)] for seed in range(3)}
+    for seed, rows in vals.items():
+        _run(root, "mvlayout", seed, rows)
+    best = ablation_table(root, val="best")["rows"][0]
+    last = ablation_table(root)["rows"][0]
+    # independently: the epoch of the smallest depth RMSE (the monitor, mode min) per seed
+    want_epochs = [int(np.argmin([r[0] for r in vals[s]])) for s in range(3)]
+    assert best["val_epochs"] == [e + 1 for e in want_epochs] and last["val_epochs"] == [4, 4, 4]
+    for key, col in (("depth_rmse", 0), ("element_l1", 1), ("scale_error", 2)):
+        np.testing.assert_allclose(best["val"][key]["values"], [vals[s][e][col] for s, e in enumerate(want_epochs)])
+        np.testing.assert_allclose(last["val"][key]["values"], [vals[s][-1][col] for s in range(3)])
+    assert best["steps"] == last["steps"] == 40  # the budget is the run's, whichever row is shown
+    assert main(["ablation-table", str(root), "--val", "best"]) == 0
+    table = capsys.readouterr().out
+    assert "steps (val: the best epoch of each seed)" in table
+    assert "40 (best: " + ", ".join(str(e + 1) for e in want_epochs) + ")" in table
+    # a run whose config has no monitor cannot say which row is best
+    cfg = root / "mvlayout" / "seed_0" / ".hydra" / "config.yaml"
+    cfg.write_text(yaml.safe_dump({"task_name": "mvlayout", "seed": 0}))
+    assert main(["ablation-table", str(root), "--val", "best"]) == 2
+    assert "no validation row has the monitored None" in capsys.readouterr().err
 
 
 def test_update_replaces_only_its_block(runs: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, capsys) -> None:  # noqa: ANN001

@@ -122,6 +122,20 @@ def test_resume_from_last_checkpoint_continues_the_epochs(data_root: Path, tmp_p
     assert epochs == {"1"}  # only the resumed epoch ran
 
 
+@pytest.mark.filterwarnings(DIRPATH_CHANGED)
+def test_last_checkpoint_is_the_last_epoch_not_the_best(data_root: Path, tmp_path: Path) -> None:
+    # monitor "step" with mode min: the first epoch is always the best, so a last.ckpt that followed
+    # the best (Lightning's save_last) would stay at epoch 0
+    run = tmp_path / "run"
+    args = ["experiment=layout", f"data.root={data_root}", *SMALL, "trainer.max_epochs=3", f"hydra.run.dir={run}"]
+    assert _train(*args, "callbacks.model_checkpoint.monitor=step", "callbacks.model_checkpoint.mode=min") == 0
+    last = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    best = sorted((run / "checkpoints").glob("best-*.ckpt"))
+    assert [p.name for p in best] == ["best-epoch000.ckpt"]
+    assert last["epoch"] == 2 and last["global_step"] == 9
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["best-epoch000.ckpt", "last.ckpt"]
+
+
 def test_python_dash_m_layoutmvs_train_is_the_same_app(tmp_path: Path) -> None:
     """``python -m layoutmvs.train`` (a plain @hydra.main reading sys.argv), from outside the repository."""
     out = _run(["-m", "layoutmvs.train", "experiment=layout_sp", "--cfg", "job"], cwd=tmp_path, timeout=120)
