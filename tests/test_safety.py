@@ -326,6 +326,9 @@ def test_signals_exit_cleanly_and_remove_staging_folders(tmp_path: Path, sig: in
         "photometric",
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
+        # a shell without job control starts background jobs with SIGINT ignored, and Python then
+        # installs no KeyboardInterrupt handler: give the child the default disposition
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
     while time.time() < deadline and not any(p.name.startswith(".demo.tmp") for p in tmp_path.iterdir()):
