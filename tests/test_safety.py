@@ -304,10 +304,16 @@ def test_an_8192_panorama_reconstructs_within_3_gb(tmp_path: Path):
 # ------------------------------------------------------------------------------------------- signals, pipes
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*args: str, **kw) -> subprocess.Popen:
+    """The CLI as a terminal starts it. A shell without job control starts background jobs with SIGINT
+    ignored, and Python then installs no KeyboardInterrupt handler: the child gets the default."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     code = "from layoutmvs.cli.main import main; raise SystemExit(main())"
-    return subprocess.Popen([sys.executable, "-c", code, *args], env=env, text=True, **kw)
+    return subprocess.Popen([sys.executable, "-c", code, *args], env=env, text=True, preexec_fn=_default_sigint, **kw)
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
@@ -326,9 +332,6 @@ def test_signals_exit_cleanly_and_remove_staging_folders(tmp_path: Path, sig: in
         "photometric",
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        # a shell without job control starts background jobs with SIGINT ignored, and Python then
-        # installs no KeyboardInterrupt handler: give the child the default disposition
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
     while time.time() < deadline and not any(p.name.startswith(".demo.tmp") for p in tmp_path.iterdir()):
