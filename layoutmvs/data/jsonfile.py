@@ -1,4 +1,11 @@
-"""Reading a JSON file with errors that name the file (shared by the dataset readers), and JSON-ready values."""
+"""Reading JSON with errors that name the file, bounded depth and size, and JSON-ready values.
+
+Every JSON file a user passes in (a pose file, ``scene.json``, a record, a layout, a summary) is read
+through :func:`read_json_file` or :func:`parse_json_text`: the text must be UTF-8, at most
+:data:`MAX_JSON_BYTES` long, nested at most :data:`MAX_JSON_DEPTH` containers deep (checked on the text
+before Python's recursive parser sees it, so no ``RecursionError``), and hold only finite numbers
+(``NaN`` / ``Infinity`` are refused). Each failure is one ``ValueError`` naming the file.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +14,71 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["read_json_file", "plain_json"]
+__all__ = ["MAX_JSON_BYTES", "MAX_JSON_DEPTH", "json_depth", "parse_json_text", "read_json_file", "plain_json"]
+
+#: The deepest nesting of objects / lists accepted in any JSON input (the formats need at most 6).
+MAX_JSON_DEPTH = 64
+#: The largest JSON input accepted, in bytes (a 10,000-view scene.json is about 5 MB).
+MAX_JSON_BYTES = 256 * 1024 * 1024
+
+
+def json_depth(text: str) -> int:
+    """The deepest nesting of ``[`` / ``{`` in JSON ``text``, ignoring brackets inside strings (linear time)."""
+    depth = best = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            best = max(best, depth)
+        elif ch in "]}":
+            depth -= 1
+    return best
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a finite number")
+
+
+def parse_json_text(text: str, where: str, expect: type | None = None) -> Any:
+    """Parse JSON ``text`` (bounded depth, finite numbers only).
+
+    Args:
+        text: the JSON text.
+        where: what it came from (a file name), the start of every message.
+        expect: if given, the type the top-level value must have (``dict`` or ``list``).
+
+    Raises:
+        ValueError: ``"<where>: ..."``: not valid JSON, nested deeper than :data:`MAX_JSON_DEPTH`, a
+            ``NaN`` / ``Infinity``, or a top level that is not ``expect``.
+    """
+    # Cheap first: only a text with that many brackets can be that deep.
+    if text.count("[") + text.count("{") > MAX_JSON_DEPTH and json_depth(text) > MAX_JSON_DEPTH:
+        raise ValueError(f"{where}: JSON nested deeper than {MAX_JSON_DEPTH} levels; refusing to read it")
+    try:
+        data = json.loads(text, parse_constant=_refuse_constant)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{where}: not valid JSON ({err})") from None
+    except ValueError as err:
+        raise ValueError(f"{where}: not valid JSON ({err})") from None
+    except RecursionError:  # cannot happen below MAX_JSON_DEPTH; kept so no traceback can escape
+        raise ValueError(f"{where}: JSON nested too deeply; refusing to read it") from None
+    if expect is not None and not isinstance(data, expect):
+        kind = {dict: "a JSON object", list: "a JSON list"}.get(expect, expect.__name__)
+        raise ValueError(f"{where}: expected {kind}, got {type(data).__name__}")
+    return data
 
 
 def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None = None) -> Any:
-    """Parse the JSON file at ``path``.
+    """Parse the JSON file at ``path`` (see :func:`parse_json_text` for the bounds).
 
     Args:
         path: the file.
@@ -20,19 +87,20 @@ def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None 
 
     Raises:
         FileNotFoundError: the file does not exist (message names ``what`` and the path).
-        ValueError: the file is not valid UTF-8 JSON, or its top level is not ``expect``.
+        ValueError: the file is larger than :data:`MAX_JSON_BYTES`, not valid UTF-8 JSON, too deep, or
+            its top level is not ``expect``.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found: {path}")
+    size = path.stat().st_size
+    if size > MAX_JSON_BYTES:
+        raise ValueError(f"{path}: {what} is {size} bytes, more than the {MAX_JSON_BYTES} accepted")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{path}: not valid JSON ({err})") from None
-    if expect is not None and not isinstance(data, expect):
-        kind = {dict: "a JSON object", list: "a JSON list"}.get(expect, expect.__name__)
-        raise ValueError(f"{path}: expected {kind}")
-    return data
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON (not UTF-8: {err})") from None
+    return parse_json_text(text, str(path), expect)
 
 
 def plain_json(x: Any, digits: int = 6) -> Any:
