@@ -48,13 +48,15 @@ def _refuse_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a finite number")
 
 
-def parse_json_text(text: str, where: str, expect: type | None = None) -> Any:
+def parse_json_text(text: str, where: str, expect: type | None = None, finite: bool = True) -> Any:
     """Parse JSON ``text`` (bounded depth, finite numbers only).
 
     Args:
         text: the JSON text.
         where: what it came from (a file name), the start of every message.
         expect: if given, the type the top-level value must have (``dict`` or ``list``).
+        finite: refuse ``NaN`` / ``Infinity`` (``False`` only for files of ours that may hold them,
+            e.g. a demo's ``metrics.json``).
 
     Raises:
         ValueError: ``"<where>: ..."``: not valid JSON, nested deeper than :data:`MAX_JSON_DEPTH`, a
@@ -64,7 +66,7 @@ def parse_json_text(text: str, where: str, expect: type | None = None) -> Any:
     if text.count("[") + text.count("{") > MAX_JSON_DEPTH and json_depth(text) > MAX_JSON_DEPTH:
         raise ValueError(f"{where}: JSON nested deeper than {MAX_JSON_DEPTH} levels; refusing to read it")
     try:
-        data = json.loads(text, parse_constant=_refuse_constant)
+        data = json.loads(text, parse_constant=_refuse_constant) if finite else json.loads(text)
     except json.JSONDecodeError as err:
         raise ValueError(f"{where}: not valid JSON ({err})") from None
     except ValueError as err:
@@ -77,7 +79,7 @@ def parse_json_text(text: str, where: str, expect: type | None = None) -> Any:
     return data
 
 
-def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None = None) -> Any:
+def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None = None, finite: bool = True) -> Any:
     """Parse the JSON file at ``path`` (see :func:`parse_json_text` for the bounds).
 
     Args:
@@ -100,7 +102,7 @@ def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None 
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as err:
         raise ValueError(f"{path}: not valid JSON (not UTF-8: {err})") from None
-    return parse_json_text(text, str(path), expect)
+    return parse_json_text(text, str(path), expect, finite)
 
 
 def plain_json(x: Any, digits: int = 6) -> Any:
