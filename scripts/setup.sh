@@ -2,6 +2,7 @@
 # Create (or refresh) the project's virtual environment in .venv.
 # Idempotent: does nothing when .venv already matches pyproject.toml.
 set -euo pipefail
+exec 1>&2  # setup talks on stderr only: stdout belongs to the command it prepares
 cd "$(dirname "$0")/.."
 VENV=${LAYOUTMVS_VENV:-.venv}
 PY=${PYTHON:-python3}
