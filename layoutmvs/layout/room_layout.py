@@ -80,6 +80,10 @@ def camera_yaw_position(T_world_cam: ArrayLike, atol: float = 1e-6) -> tuple[flo
     return math.atan2(R[1, 0], R[0, 0]), T[:3, 3].copy()
 
 
+#: Relative tolerance on where along a wall a ray hits it (a ray through a vertex hits an adjacent wall).
+_S_TOL = 1e-9
+
+
 def wall_hits(
     polygon_xy: ArrayLike, origin_xy: ArrayLike, directions_xy: torch.Tensor, eps: float = 1e-9
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -110,7 +114,9 @@ def wall_hits(
     safe = torch.where(ok, denom, torch.ones_like(denom))
     t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / safe  # cross(w, E) / cross(D, E)
     s = (w[:, 0] * dy - w[:, 1] * dx) / safe  # cross(w, D) / cross(D, E)
-    ok = ok & (t > 0) & (s >= 0) & (s <= 1)
+    # A ray through a vertex must hit one of its two walls: rounding can put ``s`` just outside [0, 1]
+    # on both (a column centre exactly on a corner's u; issue 22's lost view), so allow a sliver.
+    ok = ok & (t > 0) & (s >= -_S_TOL) & (s <= 1 + _S_TOL)
     t = torch.where(ok, t, torch.full_like(t, math.inf))
     r, wall = t.min(dim=1)
     length = torch.linalg.vector_norm(e, dim=1)

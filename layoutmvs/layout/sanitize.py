@@ -35,6 +35,14 @@ image size):
    every height of :data:`LIFT_HEIGHTS`, :func:`~layoutmvs.layout.elements.layout_elements` at every
    height of ``check_heights`` (default :data:`CHECK_HEIGHTS`: the small working heights and the MVS
    methods' quarter-size element maps; the pipeline adds the method's working height).
+7. Repair, when that check fails (a corner polygon that is not simple, not around the camera, or
+   leaves some column without a wall): the layout is replaced by :func:`star_layout`, the star-shaped
+   room through the same corners seen column by column (each column's floor boundary meets the wall
+   between the two corners whose longitudes bracket it; HorizonNet's native per-column boundary is
+   star-shaped around the camera by construction), and steps 4-6 run again on it (``repaired``:
+   ``{"method": "star", "reason", "corners_before", "corners_after"}``; the key is present only then).
+   Occlusion is lost (the star room has no hidden corner), so a non-convex room's hidden part is cut
+   off at what the camera sees; the view is kept instead of lost.
 
 Why 1.8 deg: two corners that close bound a wall under 0.64 columns wide and under 1.3 rows deep at
 the smallest working image (64 x 128, 2.8 deg a column): no pixel would see it, and no method can
@@ -50,14 +58,19 @@ import math
 from typing import Any
 
 import numpy as np
+import torch
+
+from layoutmvs.geometry import pixel_to_angles
 
 from .elements import layout_elements
 from .layout2d import Layout2D
 from .lift import layout_to_room
+from .room_layout import room_to_layout2d
 
 __all__ = [
     "check_layout",
     "sanitize_layout",
+    "star_layout",
     "MERGE_FRAC",
     "MIN_WALL_FRAC",
     "ROW_MARGIN",
@@ -163,11 +176,74 @@ def check_layout(layout: Layout2D, heights: tuple[int, ...]) -> None:
         raise ValueError(f"layout: cannot be lifted to a room at {where} ({e})") from None
 
 
+def star_layout(layout: Layout2D, eps: float = 1e-6) -> Layout2D:
+    """The star-shaped room through a layout's corners, as a 2D layout of the same size (step 7).
+
+    Each corner's floor point is lifted at camera height 1; the points are joined in order of longitude
+    (counter-clockwise seen from above), so every column's ray meets exactly one wall: the polygon is
+    simple and holds the camera whatever the input's corner order, occlusion flags or self-intersections.
+    Corners at the same longitude (the depth step of a non-convex room) keep the nearer one (what the
+    camera sees). A gap of half a turn or more between neighbours (no wall can span it) is closed by
+    extra corners every quarter turn at geometrically interpolated distances. The ceiling is the
+    median over corners of ``r tan(phi_ceiling)`` as in :func:`~layoutmvs.layout.lift.layout_to_room`.
+
+    Args:
+        layout: a layout with at least 3 corners whose floor rows are below the horizon and ceiling rows
+            above it.
+        eps: angles (rad) closer than this are the same longitude.
+
+    Returns:
+        A :class:`~layoutmvs.layout.layout2d.Layout2D` of ``layout``'s size, no corner occluded.
+
+    Raises:
+        ValueError: fewer than 3 distinct longitudes, a floor corner not below the horizon or a ceiling
+            not above the camera.
+    """
+    H, W = layout.height, layout.width
+    c = torch.as_tensor(layout.corners, dtype=torch.float64)
+    theta, phi_f = pixel_to_angles(c[:, [0, 2]], H, W)
+    _, phi_c = pixel_to_angles(c[:, [0, 1]], H, W)
+    if bool((phi_f >= -eps).any()):
+        raise ValueError("layout: a floor corner is not below the horizon; it cannot be repaired")
+    r = (1.0 / torch.tan(-phi_f)).numpy()
+    ceiling = float(np.median(r * np.tan(phi_c.numpy())))
+    if not ceiling > 0:
+        raise ValueError(f"layout: the ceiling corners put the ceiling at z = {ceiling:.4g}, not above the camera")
+    a = np.mod(theta.numpy(), 2.0 * math.pi)
+    order = np.lexsort((r, a))  # by longitude, the nearer first at one longitude
+    a, r = a[order], r[order]
+    keep = np.concatenate([[True], np.diff(a) > eps])
+    if a[-1] - a[0] > 2.0 * math.pi - eps:  # the last one is the first one's longitude across 0
+        keep[-1] = False
+    a, r = a[keep], r[keep]
+    if len(a) < 3:
+        raise _too_few(len(a), "joining the corners by longitude")
+    angles: list[float] = []
+    dists: list[float] = []
+    for k in range(len(a)):
+        a0, r0 = float(a[k]), float(r[k])
+        a1, r1 = (float(a[k + 1]), float(r[k + 1])) if k + 1 < len(a) else (float(a[0]) + 2.0 * math.pi, float(r[0]))
+        angles.append(a0)
+        dists.append(r0)
+        gap = a1 - a0
+        if gap >= math.pi - 1e-3:
+            m = math.ceil(gap / (0.5 * math.pi))
+            for i in range(1, m):
+                t = i / m
+                angles.append(a0 + t * gap)
+                dists.append(r0 ** (1.0 - t) * r1**t)
+    ang, dist = np.asarray(angles), np.asarray(dists)
+    poly = np.stack([dist * np.cos(ang), dist * np.sin(ang)], axis=1)
+    lay = room_to_layout2d(poly, -1.0, ceiling, np.eye(4), H, W)
+    return Layout2D(np.ascontiguousarray(lay.corners), H, W, np.zeros(lay.num_corners, dtype=bool))
+
+
 def sanitize_layout(
     layout: Layout2D,
     merge_frac: float = MERGE_FRAC,
     min_wall_frac: float = MIN_WALL_FRAC,
     check_heights: tuple[int, ...] = CHECK_HEIGHTS,
+    repair: bool = True,
 ) -> tuple[Layout2D, dict[str, Any]]:
     """A clean copy of ``layout`` and a report of what changed (see the module docstring).
 
@@ -177,12 +253,13 @@ def sanitize_layout(
             row are merged.
         min_wall_frac: walls shorter than this fraction of the lifted room size are dropped.
         check_heights: the heights at which the result must give layout elements.
+        repair: replace a layout that still fails the check by :func:`star_layout` (step 7).
 
     Returns:
         ``(layout, report)``: ``layout`` itself when nothing changed; ``report`` a JSON-able dict with
         ``merged_corners`` (groups of input corner indices), ``dropped_walls`` (input corner index
-        pairs), ``reordered`` (bool), ``wrapped_u``, ``swapped_rows``, ``clamped_v`` (counts) and
-        ``changed`` (bool).
+        pairs), ``reordered`` (bool), ``wrapped_u``, ``swapped_rows``, ``clamped_v`` (counts),
+        ``changed`` (bool) and, only when step 7 ran, ``repaired``.
 
     Raises:
         ValueError: one line naming the problem (too few corners left, rows on the wrong side of the
@@ -244,5 +321,36 @@ def sanitize_layout(
         "changed": changed,
     }
     out = Layout2D(np.ascontiguousarray(cs.c), H, W, np.ascontiguousarray(cs.occ)) if changed else layout
-    check_layout(out, tuple(check_heights))
+    try:
+        check_layout(out, tuple(check_heights))
+    except ValueError as err:
+        if not repair:
+            raise
+        return _repaired(out, report, str(err), merge_frac, min_wall_frac, tuple(check_heights))
     return out, report
+
+
+def _repaired(
+    layout: Layout2D,
+    report: dict[str, Any],
+    reason: str,
+    merge_frac: float,
+    min_wall_frac: float,
+    check_heights: tuple[int, ...],
+) -> tuple[Layout2D, dict[str, Any]]:
+    """Step 7: the star layout of ``layout``, cleaned by steps 4-6; the report says so."""
+    try:
+        star = star_layout(layout)
+        out, again = sanitize_layout(star, merge_frac, min_wall_frac, check_heights, repair=False)
+    except ValueError as err:
+        raise ValueError(f"{reason}; repairing it as the star-shaped room failed too ({err})") from None
+    full = dict(report)
+    full["changed"] = True
+    full["repaired"] = {
+        "method": "star",
+        "reason": reason,
+        "corners_before": int(layout.num_corners),
+        "corners_after": int(out.num_corners),
+        "merged_after": again["merged_corners"],
+    }
+    return out, full

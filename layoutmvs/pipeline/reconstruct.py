@@ -24,8 +24,11 @@ have ``<layouts_dir>/<pano id>.json`` (HorizonNet's inference JSON) use it and t
 network, that does not lift at every working size goes through
 :func:`~layoutmvs.layout.sanitize.sanitize_layout` before anything else uses it;
 when that changed it, the view's record has ``"layout_sanitized"`` (the report) and its summary entry
-``"layout_sanitized": true``. A layout file that is not a layout (bad JSON, odd point count, ...) stops
-the run up front; a layout that even sanitizing cannot make usable fails that panorama only.
+``"layout_sanitized": true``; a layout whose corner polygon could not be lifted at all is repaired as the
+star-shaped room through its corners (:func:`~layoutmvs.layout.sanitize.star_layout`): the record then
+has ``"layout_repaired"`` (how and why), the summary entry ``"layout_repaired": true`` and a warning. A
+layout file that is not a layout (bad JSON, odd point count, ...) stops the run up front; a layout that
+even the repair cannot make usable (fewer than 3 distinct corners) fails that panorama only.
 
 The per-panorama files are byte-identical for the same inputs and seed; ``summary.json`` differs only
 in its ``"timings"``.
@@ -382,6 +385,8 @@ def record_view(
         raise ViewFailed(str(e)) from e
     if v.layout_sanitized is not None:
         record["layout_sanitized"] = v.layout_sanitized
+        if "repaired" in v.layout_sanitized:
+            record["layout_repaired"] = v.layout_sanitized["repaired"]
     return record, estimate_layout_range(estimate, v.layout)
 
 
@@ -526,6 +531,11 @@ def reconstruct_scene(
                 fail(i, e)
                 continue
             write_view(tmp, record, rng)
+            if "layout_repaired" in record:
+                warnings.append(
+                    f"panorama {pid!r}: its 2D layout could not be lifted ({record['layout_repaired']['reason']}); "
+                    "it was repaired as the star-shaped room through its corners"
+                )
             per_pano.append(
                 {
                     "id": pid,
@@ -535,6 +545,7 @@ def reconstruct_scene(
                     "source_ids": record["source_ids"],
                     "layout_source": record.get("layout_source"),
                     "layout_sanitized": "layout_sanitized" in record,
+                    "layout_repaired": "layout_repaired" in record,
                     "seconds": round(seconds[i], 4),
                 }
             )

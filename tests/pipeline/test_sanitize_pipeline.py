@@ -85,8 +85,9 @@ def test_messy_layout_file_reconstructs_every_view(
     _check(out, summary, scene_mem)
 
 
-def test_unsanitizable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene, tmp_path: Path) -> None:
-    """Occluded corners keep their order; one that makes the floor polygon cross itself fails its view."""
+def test_a_self_crossing_layout_is_repaired_not_lost(scene_dir: Path, scene_mem: Scene, tmp_path: Path) -> None:
+    """Occluded corners keep their order; one that makes the floor polygon cross itself used to fail its view:
+    it is now repaired as the star-shaped room through its corners, and the record and summary say so."""
     d = tmp_path / "layouts"
     d.mkdir()
     for p in scene_mem.panoramas:
@@ -95,6 +96,31 @@ def test_unsanitizable_layout_fails_that_view_only(scene_dir: Path, scene_mem: S
             c = lay.corners.copy()
             c[[1, 2]] = c[[2, 1]]
             lay = Layout2D(c, lay.height, lay.width, occluded=np.eye(len(c), dtype=bool)[1])
+        write_horizonnet_json(lay, d / f"{p.id}.json")
+    out = tmp_path / "out"
+    summary = reconstruct_scene(scene_dir, out, method="mono", layouts_dir=d, progress=False)
+    assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["failed"] == []
+    assert {p["id"]: p["layout_repaired"] for p in summary["panoramas"]} == {"p0": False, "p1": True, "p2": False}
+    rec = json.loads(record_path(out, "p1").read_text())
+    assert rec["layout_repaired"]["method"] == "star" and rec["layout_sanitized"]["repaired"] == rec["layout_repaired"]
+    assert any("'p1'" in w and "star-shaped" in w for w in summary["warnings"])
+    # the repaired room has the true layout's corners (same longitudes), only their order was wrong
+    true_u = np.sort(scene_mem.panoramas[1].extras["layout"].corners[:, 0] / 128.0)
+    got_u = np.sort(np.asarray(rec["layout"]["uv"])[0::2, 0])
+    np.testing.assert_allclose(got_u, true_u, atol=1e-4)
+
+
+def test_unusable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene, tmp_path: Path) -> None:
+    """Three corners of which two are one (0.01 % of the width apart) are no room: that view fails, the others are
+    written."""
+    d = tmp_path / "layouts"
+    d.mkdir()
+    for p in scene_mem.panoramas:
+        lay = p.extras["layout"]
+        if p.id == "p1":
+            c = lay.corners[:3].copy()
+            c[2] = c[1] + [0.0001 * lay.width, 0.0, 0.0]
+            lay = Layout2D(c, lay.height, lay.width)
         write_horizonnet_json(lay, d / f"{p.id}.json")
     out = tmp_path / "out"
     summary = reconstruct_scene(scene_dir, out, method="mono", layouts_dir=d, progress=False)
