@@ -1,9 +1,19 @@
 """The per-view interface of the reconstruction methods: what a method sees and what it returns.
 
-A method is a callable ``method(view: ViewInput) -> ViewEstimate``. It may also have a
-``working_height(height) -> int`` method: the pipeline then resizes the reference, its sources, its
-layout and its semantic map to that height *before* they are stacked (bounded memory on large
-panoramas); without it the views arrive at the input's size.
+A method is an object of the :class:`Method` protocol: ``method(view: ViewInput) -> ViewEstimate`` and
+its capabilities as declared attributes, read by the pipeline and nowhere guessed:
+
+* ``name``: the method's own name (a factory may be registered under other names too);
+* ``working_height(height) -> int``: the pipeline resizes the reference, its sources, its layout and its
+  semantic map to that height *before* they are stacked (bounded memory on large panoramas);
+* ``needs_sources``: the method needs source views (``False``: it runs on a single panorama);
+* ``needs_room_height``: it reads ``ViewInput.room_height`` (the layout network then runs on every view);
+* ``evidence``: the keys of ``ViewEstimate.evidence`` it may return for the floor consensus
+  (``"curves"``, ``"weight"``; empty: none).
+
+:class:`MethodBase` gives the defaults (the input's size, sources needed, no room height, no evidence);
+:class:`FunctionMethod` wraps a plain callable (a third-party factory that returns a function).
+:func:`check_method` checks an object against the protocol once, when the method is made.
 
 Options of a method are a dataclass (:func:`parse_options` turns ``-o KEY=VALUE`` pairs into it,
 naming the option on a bad name or value).
@@ -17,7 +27,7 @@ import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Union
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Union, runtime_checkable
 
 import numpy as np
 
@@ -30,6 +40,9 @@ __all__ = [
     "ViewInput",
     "ViewEstimate",
     "Method",
+    "MethodBase",
+    "FunctionMethod",
+    "check_method",
     "USER_SEMANTIC_CLASSES",
     "user_pixel_weight",
     "parse_options",
@@ -207,7 +220,77 @@ class ViewEstimate:
         return float(self.planes[1, 3])
 
 
-Method = Callable[[ViewInput], ViewEstimate]
+#: The evidence keys a method may return (:attr:`ViewEstimate.evidence`).
+EVIDENCE_KEYS = frozenset({"curves", "weight"})
+
+
+@runtime_checkable
+class Method(Protocol):
+    """A reconstruction method: one view in, one estimate out, its capabilities declared (module docstring)."""
+
+    name: str
+    needs_sources: bool
+    needs_room_height: bool
+    evidence: frozenset[str]
+
+    def working_height(self, height: int) -> int: ...
+
+    def __call__(self, view: ViewInput) -> ViewEstimate: ...
+
+
+class MethodBase:
+    """Defaults of :class:`Method`: the views at the input's size, sources needed, no room height, no evidence."""
+
+    name: ClassVar[str] = ""
+    needs_sources: ClassVar[bool] = True
+    needs_room_height: ClassVar[bool] = False
+    evidence: ClassVar[frozenset[str]] = frozenset()
+
+    def working_height(self, height: int) -> int:
+        """The height the views are resized to (default: the input's)."""
+        return int(height)
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:  # pragma: no cover - every method defines it
+        raise NotImplementedError
+
+
+class FunctionMethod:
+    """A plain callable ``fn(view) -> ViewEstimate`` as a :class:`Method` (views at the input's size)."""
+
+    def __init__(
+        self, fn: Callable[[ViewInput], ViewEstimate], name: str, needs_sources: bool, needs_room_height: bool
+    ) -> None:
+        self.fn = fn
+        self.name = str(name)
+        self.needs_sources = bool(needs_sources)
+        self.needs_room_height = bool(needs_room_height)
+        self.evidence: frozenset[str] = frozenset()
+
+    def working_height(self, height: int) -> int:
+        return int(height)
+
+    def __call__(self, view: ViewInput) -> ViewEstimate:
+        return self.fn(view)
+
+
+def check_method(method: Any, name: str) -> Method:
+    """``method`` if it follows :class:`Method` with well-typed capabilities, else ``TypeError`` naming it."""
+    if not isinstance(method, Method):
+        missing = [
+            a
+            for a in ("name", "needs_sources", "needs_room_height", "evidence", "working_height", "__call__")
+            if not hasattr(method, a)
+        ]
+        raise TypeError(f"method {name!r}: {type(method).__name__} is not a Method (lacks {', '.join(missing)})")
+    for attr in ("needs_sources", "needs_room_height"):
+        if not isinstance(getattr(method, attr), bool):
+            raise TypeError(f"method {name!r}: {attr} must be a bool, got {getattr(method, attr)!r}")
+    ev = method.evidence
+    if not isinstance(ev, frozenset) or not ev <= EVIDENCE_KEYS:
+        raise TypeError(f"method {name!r}: evidence must be a frozenset of {sorted(EVIDENCE_KEYS)}, got {ev!r}")
+    if not isinstance(method.name, str):
+        raise TypeError(f"method {name!r}: its name must be a string, got {method.name!r}")
+    return method
 
 
 def user_pixel_weight(semantic: torch.Tensor | np.ndarray, height: int | None = None) -> torch.Tensor:

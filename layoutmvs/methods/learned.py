@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .base import ViewEstimate, ViewInput
+from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
 
 __all__ = ["LearnedOptions", "make_learned"]
@@ -50,7 +50,9 @@ class LearnedOptions:
             raise ValueError(f"option consistency_tol: expected a positive number or null, got {self.consistency_tol}")
 
 
-class _Learned:
+class _Learned(MethodBase):
+    name = "learned"
+
     def __init__(self, options: LearnedOptions, ckpt: Any) -> None:
         self.model, trained_height = load_mvs_system(ckpt, "learned")
         self.height = int(trained_height if options.height is None else options.height)

@@ -7,9 +7,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import ViewEstimate, ViewInput
+from .base import MethodBase, ViewEstimate, ViewInput
 
-__all__ = ["FIXED_CAMERA_HEIGHT", "MonoOptions", "make_mono", "layout_at_height", "single_view_height"]
+__all__ = [
+    "FIXED_CAMERA_HEIGHT",
+    "MonoOptions",
+    "SingleViewMethod",
+    "make_mono",
+    "layout_at_height",
+    "single_view_height",
+]
 
 #: Camera height (m) of the ``mono`` baseline.
 FIXED_CAMERA_HEIGHT = 1.6
@@ -47,10 +54,20 @@ def single_view_height(height: int) -> int:
     return min(int(height), SINGLE_VIEW_HEIGHT)
 
 
-class _Mono:
+class SingleViewMethod(MethodBase):
+    """A method that reads only the 2D layout: no sources, the views kept small."""
+
+    needs_sources = False
+
+    def working_height(self, height: int) -> int:
+        return single_view_height(height)
+
+
+class _Mono(SingleViewMethod):
+    name = "mono"
+
     def __init__(self, camera_height: float) -> None:
         self.camera_height = float(camera_height)
-        self.working_height = single_view_height
 
     def __call__(self, view: ViewInput) -> ViewEstimate:
         return layout_at_height(view, self.camera_height, "mono", {"camera_height_source": "fixed"})

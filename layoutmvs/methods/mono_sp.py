@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .base import ViewEstimate, ViewInput
-from .mono import layout_at_height, single_view_height
+from .mono import SingleViewMethod, layout_at_height
 
 __all__ = ["MonoSPOptions", "make_mono_sp"]
 
@@ -20,10 +20,11 @@ class MonoSPOptions:
     """``mono-sp`` takes no options."""
 
 
-def make_mono_sp(options: MonoSPOptions, ckpt: object = None) -> object:
-    """Factory of ``mono-sp``."""
+class _MonoSP(SingleViewMethod):
+    name = "mono-sp"
+    needs_room_height = True
 
-    def mono_sp(view: ViewInput) -> ViewEstimate:
+    def __call__(self, view: ViewInput) -> ViewEstimate:
         from layoutmvs.layout.lift import camera_height_from_room_height
 
         if view.room_height is None:
@@ -35,5 +36,7 @@ def make_mono_sp(options: MonoSPOptions, ckpt: object = None) -> object:
         info = {"camera_height_source": "room_height", "room_height": float(view.room_height)}
         return layout_at_height(view, h, "mono-sp", info)
 
-    mono_sp.working_height = single_view_height  # type: ignore[attr-defined]
-    return mono_sp
+
+def make_mono_sp(options: MonoSPOptions, ckpt: object = None) -> _MonoSP:
+    """Factory of ``mono-sp``."""
+    return _MonoSP()

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .base import ViewEstimate, ViewInput
+from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
 
 __all__ = ["MVSNetPFOptions", "make_mvsnet_pf"]
@@ -35,7 +35,9 @@ class MVSNetPFOptions:
             raise ValueError(f"option tol: expected a positive number, got {self.tol}")
 
 
-class _MVSNetPF:
+class _MVSNetPF(MethodBase):
+    name = "mvsnet-pf"
+
     def __init__(self, options: MVSNetPFOptions, ckpt: Any) -> None:
         self.model, trained_height = load_mvs_system(ckpt, "mvsnet-pf")
         self.height = int(trained_height if options.height is None else options.height)

@@ -16,7 +16,7 @@ import numpy as np
 
 from layoutmvs.models.photometric import PhotometricConfig
 
-from .base import ViewEstimate, ViewInput, even_height
+from .base import MethodBase, ViewEstimate, ViewInput, even_height
 
 __all__ = ["PhotometricOptions", "make_photometric"]
 
@@ -44,7 +44,10 @@ class PhotometricOptions(PhotometricConfig):
         return PhotometricConfig(**{n: getattr(self, n) for n in names})
 
 
-class _Photometric:
+class _Photometric(MethodBase):
+    name = "photometric"
+    evidence = frozenset({"curves", "weight"})
+
     def __init__(self, options: PhotometricOptions) -> None:
         self.height = int(options.height)
         self.nadir_mask_deg = float(options.nadir_mask_deg)

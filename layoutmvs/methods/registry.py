@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .base import Method, parse_options
+from .base import FunctionMethod, Method, check_method, parse_options
 
 __all__ = [
     "MethodSpec",
@@ -60,9 +60,11 @@ class MethodSpec:
         factory: ``factory(options, ckpt) -> Method``, or ``"module:attribute"`` naming it.
         options: the options dataclass (default :class:`NoOptions`).
         description: one line for ``--help``.
-        needs_sources: the method needs source views (multi-view); ``False`` lets it run on a single panorama.
+        needs_sources: the method needs source views (multi-view); ``False`` lets it run on a single
+            panorama. The built method declares the same (:class:`~layoutmvs.methods.base.Method`);
+            :func:`make_method` checks that they agree, and the pipeline reads the method's.
         needs_room_height: the method reads ``ViewInput.room_height`` (the layout network then runs on
-            every panorama, also those with a layout file).
+            every panorama, also those with a layout file); checked against the method's like ``needs_sources``.
         uses_checkpoint: the method has weights (``ckpt``); a checkpoint given to one without is an error.
     """
 
@@ -166,7 +168,9 @@ def method_spec(name: str) -> MethodSpec:
 
 
 def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, *, options: Any = None, **more: Any) -> Method:
-    """Build the method ``name`` (once per run): options checked, then ``factory(options, ckpt)``.
+    """Build the method ``name`` (once per run): options checked, then ``factory(options, ckpt)``, then the
+    result checked against :class:`~layoutmvs.methods.base.Method` and the spec's capabilities (a plain
+    function is wrapped in :class:`~layoutmvs.methods.base.FunctionMethod`).
 
     Raises:
         ValueError: an unknown method, an unknown option or a bad value (naming it), a checkpoint for a
@@ -180,6 +184,16 @@ def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, *, option
     method = spec.resolve()(opts, ckpt)
     if not callable(method):
         raise TypeError(f"method {name!r}: the factory returned {type(method).__name__}, not a callable")
+    if not isinstance(method, Method) and not hasattr(method, "needs_sources"):
+        # a plain function (a third-party factory): it runs at the input's size with the spec's capabilities
+        method = FunctionMethod(method, name, spec.needs_sources, spec.needs_room_height)
+    method = check_method(method, name)
+    for attr in ("needs_sources", "needs_room_height"):
+        if getattr(method, attr) != getattr(spec, attr):
+            raise TypeError(
+                f"method {name!r}: the method declares {attr}={getattr(method, attr)} but was registered with "
+                f"{attr}={getattr(spec, attr)}"
+            )
     return method
 
 

@@ -51,7 +51,7 @@ from layoutmvs.data.outdir import check_output, staged_output
 from layoutmvs.data.records import scene_identity, write_json, write_summary, write_view
 from layoutmvs.data.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
-from layoutmvs.methods.base import ViewEstimate, ViewInput
+from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
 from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
@@ -101,7 +101,7 @@ class ReconstructionPlan:
     out: Path
     method: str
     spec: MethodSpec
-    fn: Any
+    fn: Method
     views: list[PreparedView]
     sources: list[list[int]]
     seed: int
@@ -204,7 +204,7 @@ def _sanitized(
 
 
 def _prepare_view(
-    pano: Any, root: Path, fn: Any, predictor: Any, spec: MethodSpec, file_layouts: dict, use_semantic: bool
+    pano: Any, root: Path, fn: Method, predictor: Any, file_layouts: dict, use_semantic: bool
 ) -> PreparedView:
     """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
     from layoutmvs.data.folder import load_panorama
@@ -219,10 +219,9 @@ def _prepare_view(
         pano.extras["files"] = files
     img = pano.image
     H, W = (int(s) for s in img.shape[:2])
-    working = getattr(fn, "working_height", None)
-    h = int(working(H)) if callable(working) else H
+    h = int(fn.working_height(H))
     room_height, layout, source = None, file_layouts.get(pano.id), "file"
-    if predictor is not None and (spec.needs_room_height or layout is None):
+    if predictor is not None and (fn.needs_room_height or layout is None):
         pred_layout, room_height = predictor(img)
         if layout is None:
             layout, source = pred_layout, "network"
@@ -271,25 +270,26 @@ def plan_reconstruction(
         raise ValueError(f"{root / 'scene.json'}: the scene has no panorama")
     _check_gravity(scene)
     file_layouts = _read_layouts(Path(layouts_dir), scene) if layouts_dir is not None else {}
+    # the registered capabilities (the built method declares the same: make_method checks it) decide the
+    # sources before any checkpoint loads, so a scene without enough views is refused at once
     src_index = [
-        select_sources(scene, i, sources, required=spec.needs_sources) if spec.needs_sources else []
+        select_sources(scene, i, sources, required=True) if spec.needs_sources else []
         for i in range(len(scene.panoramas))
     ]
-    need_net = spec.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         fn = make_method(method, ckpt, options=options)
         predictor = None
-        if need_net:
+        if fn.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas):
             from layoutmvs.systems.layout_predict import LayoutPredictor
 
             predictor = LayoutPredictor(layout_ckpt, tta=layout_tta)
-        if spec.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
+        if fn.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
             raise ValueError(
                 f"method {method!r} needs the layout network's room height, but the layout checkpoint "
                 f"{str(predictor.path)!r} has no scale head"  # type: ignore[union-attr]
             )
-        views = [_prepare_view(p, root, fn, predictor, spec, file_layouts, use_semantic) for p in scene.panoramas]
+        views = [_prepare_view(p, root, fn, predictor, file_layouts, use_semantic) for p in scene.panoramas]
     return ReconstructionPlan(
         scene=scene,
         root=root,
@@ -348,7 +348,7 @@ def estimate_view(plan: ReconstructionPlan, index: int) -> tuple[ViewEstimate, t
         image_size=v.size,
     )
     torch.manual_seed(_view_seed(plan.seed, index))
-    if plan.spec.needs_sources and not usable:
+    if plan.fn.needs_sources and not usable:
         reason = f"every source ({', '.join(near)}) is within {MIN_BASELINE} m of the reference: no parallax"
         warnings.append(f"panorama {v.id!r}: {reason}; fell back to the 2D layout at {FIXED_CAMERA_HEIGHT} m")
         info = {"fallback": "mono", "fallback_reason": reason, "camera_height_source": "fixed"}
@@ -363,6 +363,11 @@ def estimate_view(plan: ReconstructionPlan, index: int) -> tuple[ViewEstimate, t
             raise ViewFailed(msg if repr(v.id) in msg else f"panorama {v.id!r} (method {plan.method!r}): {msg}") from e
         if not isinstance(estimate, ViewEstimate):
             raise TypeError(f"method {plan.method!r} returned {type(estimate).__name__}, not a ViewEstimate")
+        if not set(estimate.evidence) <= plan.fn.evidence:
+            raise TypeError(
+                f"method {plan.method!r} returned evidence {sorted(estimate.evidence)} "
+                f"but declares {sorted(plan.fn.evidence)}"
+            )
         if near:
             estimate.info["dropped_sources"] = near
     return estimate, view.source_ids, warnings

@@ -120,13 +120,56 @@ def test_registry_lists_builtins_and_checks_options() -> None:
     with pytest.raises(ValueError, match="already registered"):
         register_method("mono", make_mono)
     # a lazy "module:attribute" factory is imported only when the method is made
-    register_method("mono-lazy", "layoutmvs.methods.mono:make_mono", options=MonoOptions)
+    register_method("mono-lazy", "layoutmvs.methods.mono:make_mono", options=MonoOptions, needs_sources=False)
     try:
         assert "mono-lazy" in available_methods()
         assert callable(make_method("mono-lazy", camera_height=2.0))
     finally:
         unregister_method("mono-lazy")
     assert "mono-lazy" not in available_methods()
+
+
+def test_methods_declare_their_capabilities() -> None:
+    # every built-in method follows the Method protocol; the pipeline reads these attributes, nothing else
+    from layoutmvs.methods.base import FunctionMethod, Method
+
+    for name, sources, room, height in [("mono", False, False, 64), ("mono-sp", False, True, 64)]:
+        m = make_method(name)
+        assert isinstance(m, Method) and m.needs_sources is sources and m.needs_room_height is room
+        assert m.working_height(512) == height and m.working_height(32) == 32 and m.evidence == frozenset()
+    photometric = make_method("photometric", height=128)
+    assert photometric.needs_sources and photometric.evidence == {"curves", "weight"}
+    assert photometric.working_height(512) == 128 and photometric.working_height(64) == 64
+    # a registration that contradicts the method's own declaration is refused when it is made
+    register_method("mono-wrong", "layoutmvs.methods.mono:make_mono", options=MonoOptions, needs_sources=True)
+    try:
+        with pytest.raises(TypeError, match="declares needs_sources=False but was registered with needs_sources=True"):
+            make_method("mono-wrong")
+    finally:
+        unregister_method("mono-wrong")
+    # a plain function (a third-party factory) runs at the input's size with the registered capabilities
+    register_method("fn-method", lambda options, ckpt: (lambda view: None), needs_sources=False)
+    try:
+        m = make_method("fn-method")
+        assert isinstance(m, FunctionMethod) and not m.needs_sources and m.working_height(300) == 300
+    finally:
+        unregister_method("fn-method")
+    # an object that claims capabilities of the wrong type is refused
+    class Bad:
+        name, needs_sources, needs_room_height, evidence = "bad", "yes", False, frozenset()
+
+        def working_height(self, h):
+            return h
+
+        def __call__(self, view):
+            return None
+
+    register_method("bad-method", lambda options, ckpt: Bad())
+    try:
+        with pytest.raises(TypeError, match="needs_sources must be a bool"):
+            make_method("bad-method")
+    finally:
+        unregister_method("bad-method")
 
 
 def test_view_estimate_validates_and_converts() -> None:
