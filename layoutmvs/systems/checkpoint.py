@@ -17,15 +17,30 @@ Reading it parses a length-prefixed JSON header and copies raw tensor bytes: not
 A malformed file (empty, truncated, random bytes, bad JSON, missing keys, another format string,
 tensors of other names, dtypes or shapes than the model's) is a one-line ``ValueError`` naming the file.
 
-**Allowlist**: the model config is given to ``hydra.utils.instantiate``, which calls its ``_target_``
-objects. Before anything is instantiated, :func:`check_config` walks the whole config (nested dicts
-and lists, ``_partial_`` nodes included) and accepts only ``_target_`` names under ``layoutmvs.``,
-``torch.nn.`` and ``torch.optim.`` (``torch.optim.lr_scheduler.`` included) that resolve to a class or
-function *defined* in those packages (``layoutmvs.x.os.system`` is refused), and no ``${...}``
-interpolation (a resolver such as ``oc.create`` could make new nodes). Anything else is a
-``ValueError`` naming the key path and the target. The same check guards a run's config in
-:func:`~layoutmvs.systems.layout.load_from_run`. (It bounds *what* may be called, not the arguments:
-any class or function of those packages may be named, with the file's arguments.)
+**What a file may build** (:mod:`layoutmvs.systems.registry`): the model config is built by the
+registry's own builder, never by ``hydra.utils.instantiate``, and it calls only the classes of an
+explicit list: the systems ``LayoutSystem`` and ``MVLayoutSystem``, the modules ``LayoutNet``,
+``ScaleHead``, ``LayoutMVS``, ``FeatureNet``, ``AttentionHead``, ``SemanticHead`` and ``SemanticMLP``, and
+(in a run's config) the optimisers ``AdamW`` / ``Adam`` / ``SGD`` and the schedulers
+``CosineAnnealingLR`` / ``ReduceLROnPlateau`` / ``StepLR`` / ``MultiStepLR`` (``_partial_`` factories).
+Before anything is built, :func:`check_config` walks the whole config: every ``_target_`` at any depth
+(nested dicts, lists, ``_partial_`` nodes) must be a registry name, the top one a system, each nested node
+a class its parent's keyword accepts (``model.net`` is a ``LayoutNet``); every other key must be a keyword
+of the node's class (``_partial_`` aside; Hydra's ``_args_``, ``_recursive_``, ``_convert_`` are refused),
+and every other value plain data (null, bools, finite numbers, strings without ``${...}``, lists of them).
+A file never names a function, and a string never becomes code. ``layout_init`` (a weights file the
+layout net would read) is ignored when building from a file; the file's weights are loaded instead.
+Anything else is one ``ValueError``: ``"checkpoint: '<file>': model.net._target_ 'x' is not allowed (...)"``.
+The same check guards a run's config in :func:`~layoutmvs.systems.layout.load_from_run`.
+
+**Bounds, before anything is allocated**: the header (JSON tensor table and ``__metadata__``) is at most
+:data:`MAX_HEADER_BYTES` (8 MiB) and its tensors at most :data:`MAX_ELEMENTS` (200 M elements), read from
+the header alone; the config is then built on PyTorch's ``meta`` device
+(:func:`~layoutmvs.systems.registry.build_on_meta`: shapes, no storage; at most
+:data:`~layoutmvs.systems.registry.MAX_BUILD_ELEMENTS` tensor elements created, and the model's
+``state_dict`` at most :data:`MAX_ELEMENTS`) and its ``state_dict`` names, shapes and dtypes compared with
+the header's. Only a file that fits has its tensors read and its model built for real, so a small file
+cannot make a large allocation.
 
 **Old pickle checkpoints** (``layoutmvs-checkpoint-v1``, the ``.pt`` files of ``torch.save``) are
 recognised by their magic bytes (zip ``PK\\x03\\x04`` or pickle ``\\x80``; a safetensors header length
@@ -46,27 +61,35 @@ extra safe globals. A ``.ckpt`` is not a format to exchange: export it with
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import json
+import math
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import pytorch_lightning as pl
 import torch
 
+from layoutmvs.data.jsonfile import parse_json_text
+
+from . import registry
+from .registry import check_config
+
 __all__ = [
-    "ALLOWED_TARGET_PREFIXES",
     "FORMAT",
+    "MAX_ELEMENTS",
+    "MAX_HEADER_BYTES",
     "PICKLE_FORMAT",
     "SHIPPED_DIR",
+    "build_system",
     "check_config",
     "convert_checkpoint",
     "export_checkpoint",
     "load_checkpoint",
     "load_weights",
+    "plan_system",
     "read_checkpoint",
     "read_run_state_dict",
     "read_state_dict",
@@ -77,11 +100,30 @@ __all__ = [
 FORMAT = "layoutmvs-checkpoint-v2"
 PICKLE_FORMAT = "layoutmvs-checkpoint-v1"  # the old torch.save format, read only by convert_checkpoint
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
-# Packages whose classes and functions a checkpoint's config may name as _target_.
-ALLOWED_TARGET_PREFIXES = ("layoutmvs", "torch.nn", "torch.optim")
+#: The largest safetensors header (tensor table + ``__metadata__``) read, in bytes (the shipped: 10 kB).
+MAX_HEADER_BYTES = 8 * 2**20
+#: The most tensor elements a checkpoint (and the model its config builds) may hold (the shipped: 1.5 M).
+MAX_ELEMENTS = 200_000_000
 
 _HEADER_KEYS = ("format", "model", "meta")
 _PICKLE_MAGIC = (b"PK\x03\x04", b"\x80")
+# safetensors dtype names -> torch dtypes (others never fit a model here and are named as they are)
+_DTYPES = {
+    "F64": torch.float64,
+    "F32": torch.float32,
+    "F16": torch.float16,
+    "BF16": torch.bfloat16,
+    "I64": torch.int64,
+    "I32": torch.int32,
+    "I16": torch.int16,
+    "I8": torch.int8,
+    "U8": torch.uint8,
+    "BOOL": torch.bool,
+}
+#: A tensor's (shape, dtype) as the header or a meta-device model declares it.
+Spec = tuple[tuple[int, ...], Any]
+# Building from a file is for inference: no optimiser or scheduler factories.
+_INFERENCE = {"optimizer": None, "scheduler": None}
 
 
 def shipped_checkpoint(name: str = "layout_sp.safetensors") -> Path:
@@ -93,71 +135,84 @@ def shipped_checkpoint(name: str = "layout_sp.safetensors") -> Path:
 
 
 # ---------------------------------------------------------------------------------------------------
-# The allowlist
+# Planning and building (registry classes only; shapes first, on the meta device)
 
 
-def _allowed_name(name: str) -> bool:
-    return any(name == p or name.startswith(p + ".") for p in ALLOWED_TARGET_PREFIXES)
+def _specs(state: Mapping[str, torch.Tensor]) -> dict[str, Spec]:
+    return {k: (tuple(v.shape), v.dtype) for k, v in state.items()}
 
 
-def _check_target(target: Any, where: str) -> None:
-    """Refuse a ``_target_`` outside the allowlist (see the module docstring); imports only allowed modules."""
-    allowed = ", ".join(f"{p}.*" for p in ALLOWED_TARGET_PREFIXES)
-    refuse = f"{where} {target!r} is not allowed (allowed: {allowed})"
-    if not isinstance(target, str) or not all(part.isidentifier() for part in target.split(".")):
-        raise ValueError(refuse)
-    if not _allowed_name(target):
-        raise ValueError(refuse)
-    parts = target.split(".")
-    # The longest importable module prefix (every prefix of an allowed name is inside the allowlist or
-    # is the top-level package itself), then attributes, each of which must live in an allowed package.
-    obj: Any = None
-    start = 0
-    for i in range(len(parts), 0, -1):
-        try:
-            obj = importlib.import_module(".".join(parts[:i]))
-        except ImportError:
-            continue
-        start = i
-        break
-    if obj is None:
-        raise ValueError(f"{where} {target!r} cannot be imported")
-    for part in parts[start:]:
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise ValueError(f"{where} {target!r} does not exist") from None
-        home = obj.__name__ if inspect.ismodule(obj) else getattr(obj, "__module__", None)
-        if not isinstance(home, str) or not _allowed_name(home):
-            raise ValueError(f"{refuse}; it resolves to an object of {home!r}")
-    if inspect.ismodule(obj) or not (inspect.isclass(obj) or callable(obj)):
-        raise ValueError(f"{where} {target!r} is not a class or function")
+def _elements(specs: Mapping[str, Spec]) -> int:
+    return sum(math.prod(shape) for shape, _dtype in specs.values())
 
 
-def check_config(cfg: Any, source: str, path: str = "model") -> None:
-    """Check every ``_target_`` of a (nested) config against the allowlist, before anything is built.
+def _check_fits(own: Mapping[str, Spec], state: Mapping[str, Spec], what: str, path: Path) -> None:
+    """Raise naming the first 5 missing / unexpected keys and keys of other shapes or dtypes."""
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    common = sorted(set(own) & set(state))
+    shapes = [k for k in common if own[k][0] != state[k][0]]
+    dtypes = [f"{k} ({state[k][1]}, expected {own[k][1]})" for k in common if own[k][1] != state[k][1]]
+    if missing or unexpected or shapes or dtypes:
+        raise ValueError(
+            f"{what}: {str(path)!r} does not fit the model: missing {missing[:5]}, unexpected {unexpected[:5]}, "
+            f"other shapes {shapes[:5]}, other dtypes {dtypes[:5]} (first 5 of each)"
+        )
+
+
+def plan_system(model_cfg: dict[str, Any], source: str, inference: bool = True) -> dict[str, Spec]:
+    """The ``state_dict`` names, shapes and dtypes the config builds, found on the meta device (no allocation).
 
     Args:
-        cfg: plain containers (dicts, lists, scalars), e.g. ``OmegaConf.to_container(..., resolve=True)``.
-        source: what the config came from (a file name), for the messages.
-        path: the key path of ``cfg`` itself.
+        model_cfg: the model config (plain containers); checked against the registry first.
+        source: what it came from (``"checkpoint: '<file>'"``), the start of every message.
+        inference: build without the optimiser and scheduler factories (as from a checkpoint file).
 
     Raises:
-        ValueError: ``"<source>: <key path>._target_ '...' is not allowed ..."`` for the first
-            offending target, or an interpolation ``${...}`` in a string.
+        ValueError: the config fails :func:`check_config`, does not build, creates more than
+            :data:`~layoutmvs.systems.registry.MAX_BUILD_ELEMENTS` tensor elements while built, or its
+            ``state_dict`` holds more than :data:`MAX_ELEMENTS`.
     """
-    if isinstance(cfg, dict):
-        for key, value in cfg.items():
-            sub = f"{path}.{key}"
-            if key == "_target_":
-                _check_target(value, f"{source}: {sub}")  # "<source>: model.net._target_ 'x' is not allowed"
-            else:
-                check_config(value, source, sub)
-    elif isinstance(cfg, list | tuple):
-        for i, value in enumerate(cfg):
-            check_config(value, source, f"{path}[{i}]")
-    elif isinstance(cfg, str) and "${" in cfg:
-        raise ValueError(f"{source}: {path}: interpolations are not allowed in a checkpoint config, got {cfg!r}")
+    model = registry.build_on_meta(model_cfg, source, _INFERENCE if inference else None)
+    specs = _specs(model.state_dict())
+    n = _elements(specs)
+    if n > MAX_ELEMENTS:
+        raise ValueError(
+            f"{source}: the model config builds {n:,} parameter and buffer elements, more than the bound of "
+            f"{MAX_ELEMENTS:,} (refused on the meta device, before anything is allocated)"
+        )
+    return specs
+
+
+def build_system(
+    model_cfg: dict[str, Any],
+    state: Mapping[str, torch.Tensor],
+    source: str,
+    what: str,
+    path: Path,
+    inference: bool = True,
+    plan: Mapping[str, Spec] | None = None,
+) -> pl.LightningModule:
+    """Plan the config (:func:`plan_system`), check ``state`` against the plan, then build it for real and load.
+
+    Args:
+        model_cfg, source, inference: as :func:`plan_system`.
+        state: the weights.
+        what, path: the name and the file of the weights, for the messages.
+        plan: the result of :func:`plan_system` when the caller has it.
+
+    Raises:
+        ValueError: see :func:`plan_system`; or weights that do not fit (names, shapes, dtypes).
+    """
+    plan = plan_system(model_cfg, source, inference) if plan is None else plan
+    _check_fits(plan, _specs(state), what, path)
+    try:
+        model = registry.build(model_cfg, source, _INFERENCE if inference else None)
+    except Exception as exc:  # a value the classes refuse (ValueError, TypeError, ...): planned, so unlikely
+        raise ValueError(f"{source}: the model config does not build ({_one_line(exc)})") from exc
+    _check_fits(_specs(model.state_dict()), _specs(state), what, path)
+    model.load_state_dict(state)
+    return model
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -199,36 +254,26 @@ def _pickle_error(path: Path, what: str) -> ValueError:
     return ValueError(msg)
 
 
-def read_checkpoint(
-    path: str | Path, what: str = "checkpoint", device: str = "cpu"
-) -> tuple[dict[str, Any], dict[str, Any], dict[str, torch.Tensor]]:
-    """The model config, meta and weights of a ``layoutmvs-checkpoint-v2`` file, checked; nothing is built.
-
-    Args:
-        path: a file written by :func:`export_checkpoint` / :func:`write_checkpoint`.
-        what: the name used in the messages (``"checkpoint"``, ``"init_from"``, ...).
-        device: where the tensors are read to.
-
-    Returns:
-        ``(model_config, meta, state_dict)``; the config has passed :func:`check_config`.
-
-    Raises:
-        FileNotFoundError: no such file.
-        ValueError: an old pickle checkpoint (with the command that converts it), not a safetensors
-            file, or a malformed header (named field); one line, naming the file.
-    """
+def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Spec]]:
+    """The checked model config, the meta and the tensor table of a file, from its header alone (no data read)."""
     from safetensors import SafetensorError, safe_open
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{what}: no file {str(path)!r}")
     name = repr(str(path))
-    if _is_pickle(path):
-        raise _pickle_error(path, what)
+    where = f"{what}: {name}"
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(8)
+    length = int.from_bytes(head, "little") if len(head) == 8 else 0
+    if length > MAX_HEADER_BYTES and 8 + length <= size:
+        raise ValueError(f"{where}: its header is {length:,} bytes, more than the bound of {MAX_HEADER_BYTES:,}")
     try:
-        with safe_open(str(path), framework="pt", device=device) as f:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
             header = f.metadata()
-            state = {k: f.get_tensor(k) for k in f.keys()}
+            table = {}
+            for key in f.keys():
+                piece = f.get_slice(key)
+                dtype = piece.get_dtype()
+                table[key] = (tuple(int(n) for n in piece.get_shape()), _DTYPES.get(dtype, dtype))
     except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
         raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
     if not header:
@@ -238,18 +283,65 @@ def read_checkpoint(
         raise ValueError(f"{what}: {name}: header lacks {', '.join(missing)} (expected keys {list(_HEADER_KEYS)})")
     if header["format"] != FORMAT:
         raise ValueError(f"{what}: {name}: header format is {header['format']!r}, expected {FORMAT!r}")
-    parsed: dict[str, Any] = {}
-    for key in ("model", "meta"):
-        try:
-            parsed[key] = json.loads(header[key])
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{what}: {name}: header {key!r} is not valid JSON ({exc})") from None
-        if not isinstance(parsed[key], dict):
-            raise ValueError(f"{what}: {name}: header {key!r} must be a JSON object, got {type(parsed[key]).__name__}")
-    model_cfg, meta = parsed["model"], parsed["meta"]
+    # finite=False: a NaN in the model config is refused by the registry with its key path; meta is free-form
+    model_cfg = parse_json_text(header["model"], f"{where}: header 'model'", expect=dict, finite=False)
+    meta = parse_json_text(header["meta"], f"{where}: header 'meta'", expect=dict, finite=False)
     if not isinstance(model_cfg.get("_target_"), str):
         raise ValueError(f"{what}: {name}: header 'model' has no _target_")
-    check_config(model_cfg, f"{what}: {name}")
+    check_config(model_cfg, where)
+    n = _elements(table)
+    if n > MAX_ELEMENTS:
+        raise ValueError(f"{where}: its tensors hold {n:,} elements, more than the bound of {MAX_ELEMENTS:,}")
+    return model_cfg, meta, table
+
+
+def _read(
+    path: Path, what: str, device: str
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, torch.Tensor], dict[str, Spec]]:
+    """:func:`read_checkpoint` and the plan of its config (see the module docstring for the order of checks)."""
+    from safetensors import SafetensorError, safe_open
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{what}: no file {str(path)!r}")
+    if _is_pickle(path):
+        raise _pickle_error(path, what)
+    name = repr(str(path))
+    model_cfg, meta, table = _read_header(path, what)
+    plan = plan_system(model_cfg, f"{what}: {name}")
+    _check_fits(plan, table, what, path)  # names, shapes and dtypes, before a byte of data is read
+    try:
+        with safe_open(str(path), framework="pt", device=device) as f:
+            state = {k: f.get_tensor(k) for k in f.keys()}
+    except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
+        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
+    return model_cfg, meta, state, plan
+
+
+def read_checkpoint(
+    path: str | Path, what: str = "checkpoint", device: str = "cpu"
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, torch.Tensor]]:
+    """The model config, meta and weights of a ``layoutmvs-checkpoint-v2`` file, checked; nothing real is built.
+
+    The header is read alone first and checked (format, JSON, the registry, the size bounds), the config
+    is built on the meta device and its ``state_dict`` compared with the header's tensor table; only then
+    are the tensors read.
+
+    Args:
+        path: a file written by :func:`export_checkpoint` / :func:`write_checkpoint`.
+        what: the name used in the messages (``"checkpoint"``, ``"init_from"``, ...).
+        device: where the tensors are read to.
+
+    Returns:
+        ``(model_config, meta, state_dict)``; the config has passed :func:`check_config` and its model fits
+        the weights.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: an old pickle checkpoint (with the command that converts it), not a safetensors
+            file, a malformed header (named field), a config outside the registry, sizes over the bounds,
+            or tensors that do not fit the config's model; one line, naming the file.
+    """
+    model_cfg, meta, state, _plan = _read(Path(path), what, device)
     return model_cfg, meta, state
 
 
@@ -289,37 +381,6 @@ def write_checkpoint(
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
-
-
-def _check_fits(own: dict[str, torch.Tensor], state: dict[str, torch.Tensor], what: str, path: Path) -> None:
-    """Raise naming the first 5 missing / unexpected keys and keys of other shapes or dtypes."""
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    common = sorted(set(own) & set(state))
-    shapes = [k for k in common if tuple(own[k].shape) != tuple(state[k].shape)]
-    dtypes = [f"{k} ({state[k].dtype}, expected {own[k].dtype})" for k in common if own[k].dtype != state[k].dtype]
-    if missing or unexpected or shapes or dtypes:
-        raise ValueError(
-            f"{what}: {str(path)!r} does not fit the model: missing {missing[:5]}, unexpected {unexpected[:5]}, "
-            f"other shapes {shapes[:5]}, other dtypes {dtypes[:5]} (first 5 of each)"
-        )
-
-
-def _build(model_cfg: dict[str, Any], state: dict[str, torch.Tensor], path: Path, what: str) -> pl.LightningModule:
-    """Instantiate a checked config (without optimizer) and load ``state`` into it, checking that it fits."""
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
-    check_config(model_cfg, f"{what}: {str(path)!r}")  # callers have checked; never build unchecked
-    try:
-        model = instantiate(OmegaConf.create(model_cfg), optimizer=None)
-    except Exception as exc:  # a config that does not build (hydra's InstantiationException, TypeError, ...)
-        raise ValueError(f"{what}: {str(path)!r}: the model config does not build ({_one_line(exc)})") from exc
-    if not isinstance(model, torch.nn.Module):
-        raise ValueError(f"{what}: {str(path)!r}: model._target_ builds a {type(model).__name__}, not a module")
-    _check_fits(model.state_dict(), state, what, path)
-    model.load_state_dict(state)
-    return model
 
 
 def read_run_state_dict(
@@ -393,16 +454,17 @@ def export_checkpoint(
 def load_checkpoint(path: str | Path, map_location: str = "cpu") -> pl.LightningModule:
     """Rebuild a system (in eval mode) from a file written by :func:`export_checkpoint`.
 
-    The header is checked (format, JSON, allowlist) before anything is instantiated, and the weights
-    against the built model (names, shapes, dtypes); ``model.checkpoint_meta`` is the file's ``meta``.
+    The header is checked (format, JSON, registry, size bounds) and the config's model planned on the
+    meta device and compared with the header's tensors (names, shapes, dtypes) before anything is read or
+    built (see :func:`read_checkpoint`); ``model.checkpoint_meta`` is the file's ``meta``.
 
     Raises:
         FileNotFoundError: no such file.
         ValueError: one line naming the file (see :func:`read_checkpoint`), or weights that do not fit.
     """
     path = Path(path)
-    model_cfg, meta, state = read_checkpoint(path, "checkpoint", device=map_location)
-    model = _build(model_cfg, state, path, "checkpoint")
+    model_cfg, meta, state, plan = _read(path, "checkpoint", map_location)
+    model = build_system(model_cfg, state, f"checkpoint: {str(path)!r}", "checkpoint", path, plan=plan)
     model.checkpoint_meta = meta
     return model.eval()
 
@@ -422,7 +484,7 @@ def load_weights(model: torch.nn.Module, path: str | Path) -> torch.nn.Module:
     """
     path = Path(path)
     state = read_state_dict(path, "init_from")
-    _check_fits(model.state_dict(), state, "init_from", path)
+    _check_fits(_specs(model.state_dict()), _specs(state), "init_from", path)
     model.load_state_dict(state)
     return model
 
@@ -432,7 +494,8 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
 
     The only function that unpickles an exported checkpoint: with ``torch.load(weights_only=True)``
     (tensors and plain data only), so use it on files you trust. The config is checked against the
-    allowlist and the weights against the model it builds before ``new`` is written.
+    registry, its model planned on the meta device (bounds, names, shapes, dtypes against the weights) and
+    built, before ``new`` is written.
 
     Args:
         old: the ``.pt`` file of the old :func:`export_checkpoint`.
@@ -466,5 +529,5 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         json.dumps(meta)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"convert-checkpoint: {name}: config or meta not JSON-serialisable ({exc})") from None
-    _build(model_cfg, state, old, "convert-checkpoint")
+    build_system(model_cfg, state, f"convert-checkpoint: {name}", "convert-checkpoint", old)
     return write_checkpoint(new, model_cfg, state, meta)

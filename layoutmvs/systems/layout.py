@@ -378,13 +378,21 @@ def load_from_run(
         the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
 
     The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
-    (tensors and plain data only); the config's ``_target_`` entries must pass the allowlist of
-    :func:`~layoutmvs.systems.checkpoint.check_config` before anything is built.
+    (tensors and plain data only). The config's ``model`` entry must pass the registry of
+    :mod:`~layoutmvs.systems.registry` (the classes a checkpoint may build, their keywords, plain values)
+    and is planned on the meta device (:func:`~layoutmvs.systems.checkpoint.plan_system`: size bounds)
+    before the checkpoint is read; the weights must fit the plan (names, shapes, dtypes) before the model
+    is built for real. ``layout_init`` is ignored (the run's weights are loaded over the layout net).
+
+    Raises:
+        FileNotFoundError: no checkpoint or config file.
+        ValueError: one line naming the config (a class, keyword or value outside the registry, a model
+            over the bounds) or the checkpoint (not readable with ``weights_only=True``, weights that do
+            not fit).
     """
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from layoutmvs.systems.checkpoint import check_config, read_run_state_dict
+    from layoutmvs.systems.checkpoint import build_system, plan_system, read_run_state_dict
 
     ckpt = Path(checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
@@ -396,8 +404,8 @@ def load_from_run(
     if "model" not in cfg:
         raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
     model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
-    check_config(model_cfg, f"config: {str(cfg_path)!r}")
+    source = f"config: {str(cfg_path)!r}"
+    plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
     state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)
-    model = instantiate(OmegaConf.create(model_cfg))
-    model.load_state_dict(state)
+    model = build_system(model_cfg, state, source, "checkpoint", ckpt, inference=False, plan=plan)
     return model.eval()

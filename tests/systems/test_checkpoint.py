@@ -235,7 +235,7 @@ _EVIL_SYSTEM = {"_target_": "os.system", "_args_": ["echo pwned"]}
             "model.extra[1].deep._target_",
             "subprocess.run",
         ),
-        # inside an allowed package, but it resolves to os.system
+        # names that once passed a package allowlist and resolve to os.system / torch.load
         (
             _nested(_tiny_config(), {"_target_": "layoutmvs.systems.checkpoint.os.system", "_args_": ["x"]}),
             "model.mvs.feature_net._target_",
@@ -246,7 +246,7 @@ _EVIL_SYSTEM = {"_target_": "os.system", "_args_": ["echo pwned"]}
     ],
     ids=["top-level", "nested", "partial-in-list", "layoutmvs-alias", "torch-nn-alias", "builtins"],
 )
-def test_a_target_outside_the_allowlist_is_refused_before_anything_is_built(
+def test_a_target_outside_the_registry_is_refused_before_anything_is_built(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, model: dict[str, Any], where: str, target: str
 ) -> None:
     calls: list[Any] = []
@@ -272,7 +272,7 @@ def test_interpolations_and_odd_targets_are_refused() -> None:
             check_config({"_target_": target}, "f")
 
 
-def test_the_training_configs_pass_the_allowlist() -> None:
+def test_the_training_configs_pass_the_registry() -> None:
     for experiment in ("layout_sp", "mvlayout", "mvsnet", "mvlayout_e2e"):
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
             cfg = compose("train", overrides=[f"experiment={experiment}", "data.root=unused"])
@@ -313,7 +313,10 @@ def _malformed(tmp_path: Path) -> dict[str, Path]:
         tmp_path / "missing-tensor.safetensors", state={k: state[k] for k in list(state)[1:]}
     )
     files["extra-tensor"] = _raw(tmp_path / "extra-tensor.safetensors", state={**state, "nope": torch.zeros(1)})
-    files["not-built"] = _raw(tmp_path / "not-built.safetensors", model={**_tiny_config(), "no_such_argument": 1})
+    files["unknown-keyword"] = _raw(
+        tmp_path / "unknown-keyword.safetensors", model={**_tiny_config(), "no_such_argument": 1}
+    )
+    files["not-built"] = _raw(tmp_path / "not-built.safetensors", model={**_tiny_config(), "semantic": "always"})
     return files
 
 
@@ -324,8 +327,8 @@ EXPECT = {
     "truncated": "not a valid safetensors file",
     "truncated-header": "not a valid safetensors file",
     "zeros": "not a valid safetensors file",
-    "bad-json": "header 'model' is not valid JSON",
-    "not-an-object": "header 'meta' must be a JSON object",
+    "bad-json": "header 'model': not valid JSON",
+    "not-an-object": "header 'meta': expected a JSON object",
     "wrong-format": "header format is 'layoutmvs-checkpoint-v1', expected 'layoutmvs-checkpoint-v2'",
     "no-meta-key": "header lacks meta",
     "no-header": "has no layoutmvs header",
@@ -334,7 +337,9 @@ EXPECT = {
     "shape": "other shapes ['",
     "missing-tensor": "does not fit the model: missing ['",
     "extra-tensor": "unexpected ['nope']",
-    "not-built": "the model config does not build",
+    "unknown-keyword": "model.no_such_argument is not allowed ('layoutmvs.systems.mvlayout.MVLayoutSystem' takes "
+    "no keyword 'no_such_argument'",
+    "not-built": "the model config does not build (semantic: expected one of",
 }
 
 
@@ -391,7 +396,7 @@ def test_convert_checkpoint_round_trip(tmp_path: Path, capsys: pytest.CaptureFix
         assert torch.equal(a[key], b[key])
 
 
-def test_convert_checkpoint_refuses_a_target_outside_the_allowlist(
+def test_convert_checkpoint_refuses_a_target_outside_the_registry(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     calls: list[Any] = []

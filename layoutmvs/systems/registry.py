@@ -1,0 +1,411 @@
+"""The classes a checkpoint's model config may build, with the keywords each takes: nothing else is ever called.
+
+A checkpoint file (:mod:`layoutmvs.systems.checkpoint`) and a training run's ``.hydra/config.yaml``
+(:func:`~layoutmvs.systems.layout.load_from_run`) describe the system to rebuild as a tree of nodes
+``{"_target_": "<dotted class name>", <keyword>: <value>, ...}``. This module is the only code that turns
+such a tree into objects, and it calls only the classes of :data:`REGISTRY`:
+
+* **Registry**: an explicit list of classes (never a function): the two systems, the five modules they
+  compose, three optimisers and four schedulers. Each entry names its kind (``system``, ``module``,
+  ``optimizer``, ``scheduler``), the keywords whose value is a nested node and which targets each of
+  them accepts (``LayoutSystem.net`` is a ``LayoutNet``, nothing else), and the keywords a file may not
+  set (an optimiser's ``params``, a scheduler's ``optimizer``: the code supplies them). The keywords a
+  node may hold are the rest of its class's ``__init__`` parameters (read from the signature).
+* **Nodes**: every dict of the tree, at any depth (in lists too), with a ``_target_`` must name a
+  registry class; the top one a system. A node holds ``_target_``, optionally ``_partial_`` (a bool;
+  ``true`` only, and required, for optimisers and schedulers, which are factories) and keywords of its
+  class. Hydra's ``_args_``, ``_recursive_`` and ``_convert_`` and any other key are refused.
+* **Values**: a node keyword takes a node of its accepted targets or ``null``; any other keyword plain
+  data only: ``null``, bools, finite numbers, strings (without ``${``: no interpolation) and lists of
+  them. A string never becomes code or a node, a dict without ``_target_`` is refused.
+* **Files are not read while building**: ``MVLayoutSystem.layout_init`` (a checkpoint path for the
+  layout net's weights) is set to ``null`` when building from a file or a run, whose own weights are
+  loaded over the model anyway.
+
+:func:`check_config` does all of this on plain containers before anything is built and raises one
+``ValueError`` naming the source, the key path and the target. :func:`build` checks, then calls the
+classes bottom-up (``functools.partial`` for ``_partial_`` nodes). :func:`build_on_meta` builds the same
+tree with every tensor factory on PyTorch's ``meta`` device (shapes and dtypes, no storage; the small
+tensors made from Python data, ``torch.tensor([...])``, stay real so ``__init__`` code may read them), and
+tallies the elements of every tensor created meanwhile: more than :data:`MAX_BUILD_ELEMENTS` aborts it.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import inspect
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch.overrides import TorchFunctionMode
+
+__all__ = [
+    "MAX_BUILD_ELEMENTS",
+    "MAX_CONFIG_DEPTH",
+    "REGISTRY",
+    "Entry",
+    "build",
+    "build_on_meta",
+    "check_config",
+    "keywords",
+]
+
+#: The most tensor elements building one config on the meta device may create (parameters, buffers and
+#: the temporaries of ``__init__``; in-place initialisation counts again): 5 x the checkpoint's 200 M bound.
+MAX_BUILD_ELEMENTS = 1_000_000_000
+#: The deepest nesting of dicts and lists accepted in a model config (the shipped ones need 3).
+MAX_CONFIG_DEPTH = 64
+
+_SYSTEMS = ("layoutmvs.systems.layout.LayoutSystem", "layoutmvs.systems.mvlayout.MVLayoutSystem")
+_OPTIMIZERS = frozenset({"torch.optim.AdamW", "torch.optim.Adam", "torch.optim.SGD"})
+_SCHEDULERS = frozenset(
+    {
+        "torch.optim.lr_scheduler.CosineAnnealingLR",
+        "torch.optim.lr_scheduler.ReduceLROnPlateau",
+        "torch.optim.lr_scheduler.StepLR",
+        "torch.optim.lr_scheduler.MultiStepLR",
+    }
+)
+_LAYOUT_NET = frozenset({"layoutmvs.models.layout_net.LayoutNet"})
+_FACTORIES = {"optimizer": _OPTIMIZERS, "scheduler": _SCHEDULERS}
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One class a model config may build.
+
+    Attributes:
+        target: the dotted name a ``_target_`` gives (``module.Class``, importable as written).
+        kind: ``"system"`` (a LightningModule, the top node), ``"module"`` (an ``nn.Module``),
+            ``"optimizer"`` or ``"scheduler"`` (built as ``_partial_`` factories).
+        nodes: keyword -> the targets its value may be a node of (``null`` is always accepted).
+        refused: ``__init__`` parameters a config may not set (the code supplies them).
+        from_file: keywords set to ``None`` when building from a file or a run (they name files to read).
+    """
+
+    target: str
+    kind: str
+    nodes: Mapping[str, frozenset[str]] = field(default_factory=dict)
+    refused: frozenset[str] = frozenset()
+    from_file: frozenset[str] = frozenset()
+
+    @property
+    def partial(self) -> bool:
+        """Whether the node is a factory (``_partial_: true``, required)."""
+        return self.kind in ("optimizer", "scheduler")
+
+
+_ENTRIES = (
+    Entry(
+        "layoutmvs.systems.layout.LayoutSystem",
+        "system",
+        {"net": _LAYOUT_NET, "scale_head": frozenset({"layoutmvs.models.scale_head.ScaleHead"}), **_FACTORIES},
+    ),
+    Entry(
+        "layoutmvs.systems.mvlayout.MVLayoutSystem",
+        "system",
+        {
+            "mvs": frozenset({"layoutmvs.models.mvs.LayoutMVS"}),
+            "attention_head": frozenset({"layoutmvs.models.confidence.AttentionHead"}),
+            "semantic_head": frozenset({"layoutmvs.models.confidence.SemanticHead"}),
+            "semantic_mlp": frozenset({"layoutmvs.models.confidence.SemanticMLP"}),
+            "layout_net": _LAYOUT_NET,
+            **_FACTORIES,
+        },
+        from_file=frozenset({"layout_init"}),
+    ),
+    Entry("layoutmvs.models.layout_net.LayoutNet", "module"),
+    Entry("layoutmvs.models.scale_head.ScaleHead", "module"),
+    Entry("layoutmvs.models.mvs.LayoutMVS", "module", {"feature_net": frozenset({"layoutmvs.models.mvs.FeatureNet"})}),
+    Entry("layoutmvs.models.mvs.FeatureNet", "module"),
+    Entry("layoutmvs.models.confidence.AttentionHead", "module"),
+    Entry("layoutmvs.models.confidence.SemanticHead", "module"),
+    Entry("layoutmvs.models.confidence.SemanticMLP", "module"),
+    *(Entry(t, "optimizer", refused=frozenset({"params"})) for t in sorted(_OPTIMIZERS)),
+    *(Entry(t, "scheduler", refused=frozenset({"optimizer"})) for t in sorted(_SCHEDULERS)),
+)
+
+#: target -> :class:`Entry`: every class a model config may build.
+REGISTRY: Mapping[str, Entry] = {e.target: e for e in _ENTRIES}
+
+_NODE_KEYS = ("_target_", "_partial_")
+_HYDRA_KEYS = ("_args_", "_recursive_", "_convert_")
+
+
+# ---------------------------------------------------------------------------------------------------
+# The classes (resolved once, from the fixed list above)
+
+
+@functools.cache
+def _resolved() -> dict[str, tuple[type, frozenset[str]]]:
+    """target -> (class, accepted keywords), importing the registry's own modules (never a config's)."""
+    from pytorch_lightning import LightningModule
+
+    bases = {
+        "system": (LightningModule,),
+        "module": (torch.nn.Module,),
+        "optimizer": (torch.optim.Optimizer,),
+        "scheduler": (torch.optim.lr_scheduler.LRScheduler, torch.optim.lr_scheduler.ReduceLROnPlateau),
+    }
+    out: dict[str, tuple[type, frozenset[str]]] = {}
+    for entry in _ENTRIES:
+        module, _, name = entry.target.rpartition(".")
+        cls = getattr(importlib.import_module(module), name)
+        if not (inspect.isclass(cls) and issubclass(cls, bases[entry.kind])):  # a registry bug, not a file's
+            raise TypeError(f"registry: {entry.target} is not a {entry.kind} class")
+        params = inspect.signature(cls.__init__).parameters.values()
+        names = {
+            p.name
+            for p in list(params)[1:]
+            if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+        }
+        out[entry.target] = (cls, frozenset(names - entry.refused))
+    return out
+
+
+def keywords(target: str) -> frozenset[str]:
+    """The keywords a node of ``target`` (a registry name) may hold, besides ``_target_`` / ``_partial_``."""
+    return _resolved()[target][1]
+
+
+# ---------------------------------------------------------------------------------------------------
+# The check
+
+
+def _path_of(path: str, key: Any) -> str:
+    return f"{path}.{key}"
+
+
+def _check_targets(cfg: Any, source: str, path: str, depth: int) -> None:
+    """Pass 1: every ``_target_`` anywhere is a registry name; no interpolation; bounded depth."""
+    if depth > MAX_CONFIG_DEPTH:
+        raise ValueError(f"{source}: {path}: nested deeper than {MAX_CONFIG_DEPTH} levels")
+    if isinstance(cfg, dict):
+        if "_target_" in cfg:
+            target = cfg["_target_"]
+            if not isinstance(target, str) or target not in REGISTRY:
+                raise ValueError(
+                    f"{source}: {path}._target_ {target!r} is not allowed (not a class of the checkpoint "
+                    "registry, layoutmvs.systems.registry)"
+                )
+        for key, value in cfg.items():
+            if not isinstance(key, str):
+                raise ValueError(f"{source}: {path}: key {key!r} is not a string")
+            _check_targets(value, source, _path_of(path, key), depth + 1)
+    elif isinstance(cfg, list | tuple):
+        for i, value in enumerate(cfg):
+            _check_targets(value, source, f"{path}[{i}]", depth + 1)
+    elif isinstance(cfg, str) and "${" in cfg:
+        raise ValueError(f"{source}: {path}: interpolations are not allowed in a checkpoint config, got {cfg!r}")
+
+
+def _check_plain(value: Any, source: str, path: str, owner: str) -> None:
+    """A keyword value that is not a node: null, bool, finite number, string, or a list of them."""
+    if value is None or isinstance(value, bool | int | str):
+        return
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{source}: {path}: {value!r} is not allowed (a keyword value must be a finite number)")
+        return
+    if isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            _check_plain(item, source, f"{path}[{i}]", owner)
+        return
+    kind = "a dict (a node without a registry _target_)" if isinstance(value, dict) else f"a {type(value).__name__}"
+    raise ValueError(
+        f"{source}: {path}: {kind} is not allowed ({owner} takes plain data here: null, bools, numbers, "
+        "strings and lists of them)"
+    )
+
+
+def _check_node(cfg: dict[str, Any], source: str, path: str, allowed: frozenset[str] | None) -> None:
+    """Pass 2: a node's target fits where it is, its keys are its class's keywords, its values plain or nodes."""
+    target = cfg.get("_target_")
+    if not isinstance(target, str):
+        raise ValueError(f"{source}: {path}: a node needs a _target_ (one of {sorted(allowed or REGISTRY)})")
+    entry = REGISTRY[target]
+    if allowed is None and entry.kind != "system":
+        raise ValueError(
+            f"{source}: {path}._target_ {target!r} is not allowed here (the top level builds a system: "
+            f"{', '.join(_SYSTEMS)})"
+        )
+    if allowed is not None and target not in allowed:
+        raise ValueError(f"{source}: {path}._target_ {target!r} is not allowed here ({path} takes {sorted(allowed)})")
+    accepted = keywords(target)
+    partial = cfg.get("_partial_", False)
+    if not isinstance(partial, bool):
+        raise ValueError(f"{source}: {path}._partial_: expected true or false, got {partial!r}")
+    if partial != entry.partial:
+        need = "needs _partial_: true (a factory)" if entry.partial else "cannot be _partial_"
+        raise ValueError(f"{source}: {path}._partial_ is not allowed: {target!r} {need}")
+    for key, value in cfg.items():
+        sub = _path_of(path, key)
+        if key in _NODE_KEYS:
+            continue
+        if key in _HYDRA_KEYS:
+            raise ValueError(
+                f"{source}: {sub} is not allowed (a node holds _target_, _partial_ and keywords of its class; "
+                "Hydra's _args_, _recursive_ and _convert_ are refused)"
+            )
+        if key not in accepted:
+            raise ValueError(
+                f"{source}: {sub} is not allowed ({target!r} takes no keyword {key!r}; it takes "
+                f"{', '.join(sorted(accepted))})"
+            )
+        if key in entry.nodes:
+            if value is None:
+                continue
+            if not isinstance(value, dict):
+                raise ValueError(
+                    f"{source}: {sub}: {value!r} is not allowed (a node of {sorted(entry.nodes[key])} or null)"
+                )
+            _check_node(value, source, sub, entry.nodes[key])
+        else:
+            _check_plain(value, source, sub, target)
+
+
+def check_config(cfg: Any, source: str, path: str = "model") -> None:
+    """Check a model config against the registry (see the module docstring), before anything is built.
+
+    Args:
+        cfg: plain containers (dicts, lists, scalars), e.g. JSON or ``OmegaConf.to_container(..., resolve=True)``.
+        source: what the config came from (``"checkpoint: '<file>'"``), the start of every message.
+        path: the key path of ``cfg`` itself.
+
+    Raises:
+        ValueError: one line, ``"<source>: model.net._target_ 'x' is not allowed (...)"`` for the first
+            target outside the registry (at any depth), else the first key, value or node that does not
+            fit its place (named by its key path).
+    """
+    _check_targets(cfg, source, path, 0)
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{source}: {path}: expected a config with a _target_, got {type(cfg).__name__}")
+    _check_node(cfg, source, path, None)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Building
+
+
+def _build_node(value: Any, from_file: bool) -> Any:
+    if isinstance(value, list | tuple):
+        return [_build_node(v, from_file) for v in value]
+    if not isinstance(value, dict):
+        return value
+    target = value["_target_"]
+    entry = REGISTRY[target]
+    cls = _resolved()[target][0]
+    kwargs = {k: _build_node(v, from_file) for k, v in value.items() if k not in _NODE_KEYS}
+    if from_file:
+        kwargs.update(dict.fromkeys(entry.from_file & keywords(target)))
+    if entry.partial:
+        return functools.partial(cls, **kwargs)
+    return cls(**kwargs)
+
+
+def build(cfg: dict[str, Any], source: str, overrides: Mapping[str, Any] | None = None, from_file: bool = True) -> Any:
+    """Check ``cfg`` (:func:`check_config`) and build it: registry classes only, bottom-up.
+
+    Args:
+        cfg: the model config (plain containers).
+        source: for the messages.
+        overrides: keyword values of the top node that replace the config's (e.g. ``optimizer=None``).
+        from_file: set the :attr:`Entry.from_file` keywords (``layout_init``) to ``None``.
+
+    Returns:
+        The system (a LightningModule).
+    """
+    check_config(cfg, source)
+    top = dict(cfg)
+    for key, value in (overrides or {}).items():
+        if key in keywords(top["_target_"]):
+            top[key] = value
+    kwargs = {k: _build_node(v, from_file) for k, v in top.items() if k not in _NODE_KEYS}
+    target = top["_target_"]
+    if from_file:
+        kwargs.update(dict.fromkeys(REGISTRY[target].from_file & keywords(target)))
+    return _resolved()[target][0](**kwargs)
+
+
+# Tensor factories sent to the meta device while building on it. Those that copy Python data
+# (torch.tensor, as_tensor, asarray, from_numpy) stay real: their size is that of data in the source,
+# and __init__ code may read them (float(torch.logit(torch.tensor(p))), which a meta tensor cannot do.
+_META_FACTORIES = frozenset(
+    {
+        torch.empty,
+        torch.empty_strided,
+        torch.zeros,
+        torch.ones,
+        torch.full,
+        torch.rand,
+        torch.randn,
+        torch.randint,
+        torch.randperm,
+        torch.arange,
+        torch.linspace,
+        torch.logspace,
+        torch.eye,
+        torch.scalar_tensor,
+    }
+)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+class _MetaTally(TorchFunctionMode):
+    """Tensor factories on the meta device; the elements of every tensor any torch function returns, tallied."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.limit = limit
+        self.total = 0
+
+    def _count(self, out: Any) -> None:
+        if isinstance(out, torch.Tensor):
+            self.total += out.numel()
+        elif isinstance(out, list | tuple):
+            for item in out:
+                self._count(item)
+        if self.total > self.limit:
+            raise _TooLarge
+
+    def __torch_function__(self, func: Any, types: Any, args: tuple[Any, ...] = (), kwargs: Any = None) -> Any:
+        kwargs = dict(kwargs or {})
+        if func in _META_FACTORIES and kwargs.get("device") is None:
+            kwargs["device"] = "meta"
+        out = func(*args, **kwargs)
+        self._count(out)
+        return out
+
+
+def build_on_meta(
+    cfg: dict[str, Any], source: str, overrides: Mapping[str, Any] | None = None, from_file: bool = True
+) -> Any:
+    """:func:`build` with tensors on the meta device: the model's structure, shapes and dtypes, allocation-free.
+
+    Raises:
+        ValueError: ``cfg`` fails :func:`check_config`; building it creates more than
+            :data:`MAX_BUILD_ELEMENTS` tensor elements; or its classes refuse the values (one line, named).
+    """
+    check_config(cfg, source)
+    tally = _MetaTally(MAX_BUILD_ELEMENTS)
+    try:
+        with tally:
+            return build(cfg, source, overrides, from_file)
+    except _TooLarge:
+        pass
+    except (ValueError, TypeError, RuntimeError, NotImplementedError, OverflowError, IndexError, KeyError) as exc:
+        if tally.total <= MAX_BUILD_ELEMENTS:
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            text = text if len(text) <= 240 else text[:237] + "..."
+            raise ValueError(f"{source}: the model config does not build ({text})") from None
+    raise ValueError(
+        f"{source}: the model config creates more than {MAX_BUILD_ELEMENTS:,} tensor elements while it is built "
+        "(refused on the meta device, before anything is allocated)"
+    )
