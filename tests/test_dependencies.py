@@ -49,7 +49,8 @@ def _imports(root: Path) -> dict[str, set[tuple[str, bool]]]:
             else:
                 continue
             for name in names:
-                out.setdefault(name.split(".")[0], set()).add((path.relative_to(root).as_posix(), id(node) in top_level))
+                where = (path.relative_to(root).as_posix(), id(node) in top_level)
+                out.setdefault(name.split(".")[0], set()).add(where)
     return out
 
 

@@ -111,9 +111,11 @@ def _check_real(ns: dict[str, Any], tmp_path: Path) -> None:
     # tests/pipeline/test_consensus.py::test_real_pair_camera_height_within_2_percent (xfail, strict)
     assert len(heights) == 2 and len(set(heights.values())) == 1, heights
     assert all(0.75 <= h <= 1.25 for h in heights.values()), heights
-    assert (tmp_path / "real_capture_outputs" / "fused" / "floor_plan.svg").is_file()
+    # the notebook works in a temporary folder (here under tmp_path, tempfile's folder), never in notebooks/
+    work = ns["WORK"]
+    assert tmp_path in work.parents and (work / "fused" / "floor_plan.svg").is_file()
     assert len(ns["overlays"]) == 2 and ns["overlays"][0].shape == (1024, 2048, 3)
-    assert (tmp_path / "real_capture_outputs" / "layouts.png").is_file()
+    assert (work / "layouts.png").is_file()
 
 
 CHECKS: dict[str, Callable[[dict[str, Any], Path], None]] = {

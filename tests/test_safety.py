@@ -25,6 +25,7 @@ from layoutmvs.data.outdir import MANIFEST
 from layoutmvs.data.records import record_path
 from layoutmvs.data.scene import Panorama, Scene
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
@@ -148,7 +149,9 @@ def test_panorama_ids_cannot_collide_with_output_names(scene_mem: Scene, tmp_pat
         new.extras["layout"] = p.extras["layout"]
     root = write_scene(Scene("names", panos, scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
-    summary = reconstruct_scene(root, out, method="mono", layouts_dir=root / "layout", progress=False)
+    summary = reconstruct_scene(
+        root, out, ReconstructConfig(method="mono", layouts_dir=root / "layout"), progress=False
+    )
     assert [p["id"] for p in summary["panoramas"]] == ids
     assert json.loads((out / "summary.json").read_text())["method"] == "mono"
     assert json.loads(record_path(out, "summary").read_text())["pano_id"] == "summary"
@@ -188,7 +191,9 @@ def test_colocated_sources_fall_back_and_say_so(scene_mem: Scene, tmp_path: Path
     p0c.extras["layout"] = p0.extras["layout"]
     root = write_scene(Scene("twins", [p0c, twin], scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
-    summary = reconstruct_scene(root, out, method="photometric", layouts_dir=root / "layout", progress=False)
+    summary = reconstruct_scene(
+        root, out, ReconstructConfig(method="photometric", layouts_dir=root / "layout"), progress=False
+    )
     assert len(summary["warnings"]) == 2 and "no parallax" in summary["warnings"][0]
     rec = json.loads(record_path(out, "p0").read_text())
     assert rec["method_info"]["fallback"] == "mono" and rec["camera_height"] == pytest.approx(1.6)
@@ -275,8 +280,9 @@ write_scene(scene, sys.argv[1])
 
 _PEAK = """
 import json, resource, sys
+from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-reconstruct_scene(sys.argv[1], sys.argv[2], method=sys.argv[3], progress=False)
+reconstruct_scene(sys.argv[1], sys.argv[2], ReconstructConfig(method=sys.argv[3]), progress=False)
 print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
 """
 

@@ -223,9 +223,11 @@ def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int
     from layoutmvs.data.records import read_reconstruction
     from layoutmvs.eval.metrics import iou_2d
     from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
-    summary = reconstruct_scene(scene, rec, layout_ckpt=ckpt, seed=seed, progress=False, overwrite=True)
+    config = ReconstructConfig(layout_ckpt=None if ckpt is None else str(ckpt), seed=seed, overwrite=True)
+    summary = reconstruct_scene(scene, rec, config, progress=False)
     _summary, records = read_reconstruction(rec)
     rooms = fuse_records(records).scene["rooms"]
     out: dict[str, Any] = {

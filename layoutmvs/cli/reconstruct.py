@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import textwrap
+from typing import TYPE_CHECKING
 
 from layoutmvs.cli.options import add_method_options, seed_type
+
+if TYPE_CHECKING:  # pragma: no cover
+    from layoutmvs.pipeline.config import ReconstructConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,31 +59,41 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="measure each view's scale on its own (default: one floor / ceiling height per room across views)",
     )
+    p.add_argument(
+        "--consensus-tol",
+        type=float,
+        default=0.05,
+        metavar="TOL",
+        help="relative tolerance of the floor consensus, in (0, 1) (default 0.05)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run)
+
+
+def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
+    """The :class:`~layoutmvs.pipeline.config.ReconstructConfig` of ``reconstruct``'s arguments."""
+    from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
+
+    return ReconstructConfig(
+        method=args.method,
+        options=dict(args.option),
+        layouts_dir=args.layouts,
+        ckpt=args.ckpt,
+        layout_ckpt=args.layout_ckpt,
+        sources=args.sources,
+        seed=args.seed,
+        use_semantic=not args.no_semantic,
+        layout_tta=args.layout_tta,
+        strict=args.strict,
+        consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
+        overwrite=args.overwrite,
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
-    options = dict(args.option)
-    summary = reconstruct_scene(
-        args.scene_dir,
-        args.out,
-        method=args.method,
-        layouts_dir=args.layouts,
-        ckpt=args.ckpt,
-        layout_ckpt=args.layout_ckpt,
-        sources=args.sources,
-        overwrite=args.overwrite,
-        progress=not args.no_progress,
-        seed=args.seed,
-        use_semantic=not args.no_semantic,
-        layout_tta=args.layout_tta,
-        strict=args.strict,
-        floor_consensus=not args.no_floor_consensus,
-        options=options,
-    )
+    summary = reconstruct_scene(args.scene_dir, args.out, config_from_args(args), progress=not args.no_progress)
     import sys
 
     for line in summary["warnings"]:

@@ -141,19 +141,18 @@ def scene_pseudo_labels(
     """
     from layoutmvs.data.records import read_reconstruction
 
+    from .config import ReconstructConfig
     from .reconstruct import reconstruct_scene
 
     root = Path(scene_dir)
-    summary = reconstruct_scene(
-        root,
-        work_dir,
+    config = ReconstructConfig(
         method=method,
-        layout_ckpt=layout_ckpt,
+        layout_ckpt=None if layout_ckpt is None else str(layout_ckpt),
         sources=sources,
-        progress=False,
         seed=seed,
         options=dict(options or {}),
     )
+    summary = reconstruct_scene(root, work_dir, config, progress=False)
     info: dict[str, Any] = {
         "scene": str(root),
         "views": len(summary["panoramas"]) + len(summary["failed"]),

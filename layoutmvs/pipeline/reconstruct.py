@@ -36,10 +36,8 @@ in its ``"timings"``.
 
 from __future__ import annotations
 
-import json
 import os
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +53,8 @@ from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
 from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
+
+from .config import ReconstructConfig
 
 __all__ = [
     "MIN_BASELINE",
@@ -238,29 +238,18 @@ def _prepare_view(
 
 
 def plan_reconstruction(
-    scene_dir: str | os.PathLike[str],
-    out_dir: str | os.PathLike[str],
-    method: str = "photometric",
-    layouts_dir: str | os.PathLike[str] | None = None,
-    ckpt: str | os.PathLike[str] | None = None,
-    layout_ckpt: str | os.PathLike[str] | None = None,
-    sources: int = 3,
-    overwrite: bool = False,
-    seed: int = 0,
-    use_semantic: bool = True,
-    layout_tta: bool = False,
-    options: Mapping[str, Any] | None = None,
+    scene_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ReconstructConfig
 ) -> ReconstructionPlan:
     """Stage 1: check every input and prepare the views (see the module docstring)."""
     from layoutmvs.data.folder import read_scene
 
+    c = config
+    method, sources, layouts_dir = c.method, c.sources, c.layouts_dir
     t_start = time.perf_counter()
     spec = method_spec(method)
-    if int(sources) < 1:
-        raise ValueError(f"sources: expected K >= 1, got {sources}")
     root, out = Path(scene_dir), Path(out_dir)
-    inputs = [root, layouts_dir, ckpt, layout_ckpt]
-    check_output(out, "reconstruction", overwrite, inputs)
+    inputs = [root, layouts_dir, c.ckpt, c.layout_ckpt]
+    check_output(out, "reconstruction", c.overwrite, inputs)
     if not root.is_dir():
         raise FileNotFoundError(f"scene folder {str(root)!r}: no such folder")
     if not (root / "scene.json").is_file():
@@ -277,19 +266,19 @@ def plan_reconstruction(
         for i in range(len(scene.panoramas))
     ]
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(int(seed))
-        fn = make_method(method, ckpt, options=options)
+        torch.manual_seed(c.seed)
+        fn = make_method(method, c.ckpt, options=c.options)
         predictor = None
         if fn.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas):
             from layoutmvs.systems.layout_predict import LayoutPredictor
 
-            predictor = LayoutPredictor(layout_ckpt, tta=layout_tta)
+            predictor = LayoutPredictor(c.layout_ckpt, tta=c.layout_tta)
         if fn.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
             raise ValueError(
                 f"method {method!r} needs the layout network's room height, but the layout checkpoint "
                 f"{str(predictor.path)!r} has no scale head"  # type: ignore[union-attr]
             )
-        views = [_prepare_view(p, root, fn, predictor, file_layouts, use_semantic) for p in scene.panoramas]
+        views = [_prepare_view(p, root, fn, predictor, file_layouts, c.use_semantic) for p in scene.panoramas]
     return ReconstructionPlan(
         scene=scene,
         root=root,
@@ -299,7 +288,7 @@ def plan_reconstruction(
         fn=fn,
         views=views,
         sources=src_index,
-        seed=int(seed),
+        seed=c.seed,
         inputs=inputs,
         layout_ckpt=None if predictor is None else str(predictor.path),
         setup_s=time.perf_counter() - t_start,
@@ -413,91 +402,41 @@ def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], tol
     return consensus_for_estimates(meta, estimates, tol)
 
 
-def _jsonable_options(options: Mapping[str, Any]) -> dict[str, Any]:
-    out = {}
-    for k, v in sorted(options.items()):
-        try:
-            json.dumps(v, allow_nan=False)
-            out[k] = v
-        except (TypeError, ValueError):
-            out[k] = repr(v)
-    return out
-
-
 def reconstruct_scene(
     scene_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
-    method: str = "photometric",
-    layouts_dir: str | os.PathLike[str] | None = None,
-    ckpt: str | os.PathLike[str] | None = None,
-    layout_ckpt: str | os.PathLike[str] | None = None,
-    sources: int = 3,
-    overwrite: bool = False,
+    config: ReconstructConfig | None = None,
     progress: bool = True,
-    seed: int = 0,
-    use_semantic: bool = True,
-    layout_tta: bool = False,
-    strict: bool = False,
-    options: Mapping[str, Any] | None = None,
-    floor_consensus: bool = True,
-    consensus_tol: float = 0.05,
-    **method_options: Any,
 ) -> dict[str, Any]:
     """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
 
     Args:
         scene_dir: the scene folder.
-        out_dir: the output folder (created; replaced only with ``overwrite``, and only a reconstruction
-            that layoutmvs wrote holding nothing else).
-        method: a registered method (:func:`~layoutmvs.methods.registry.available_methods`).
-        layouts_dir: folder of HorizonNet JSON 2D layouts ``<pano id>.json``; panoramas without one
-            get the layout network's prediction.
-        ckpt: the method's checkpoint (only for methods with weights).
-        layout_ckpt: the layout network's checkpoint (default the shipped one).
-        sources: ``K``, source views per panorama (the nearest of its room; fewer when the room has fewer).
-        overwrite: replace an existing reconstruction in ``out_dir``.
+        out_dir: the output folder (created; replaced only with ``config.overwrite``, and only a
+            reconstruction that layoutmvs wrote holding nothing else).
+        config: what to run (:class:`~layoutmvs.pipeline.config.ReconstructConfig`; default: its defaults,
+            the photometric method with predicted layouts).
         progress: show a progress bar over the panoramas (stderr).
-        seed: torch seed; each panorama runs under a seed drawn from ``(seed, panorama index)``.
-        use_semantic: give methods the scene's ``semantic/<id>.png`` label maps (``ViewInput.semantic``).
-        layout_tta: test-time augmentation of the layout network.
-        strict: the first panorama that fails aborts the run (nothing is written); by default it is
-            recorded as failed and the others are written.
-        floor_consensus: estimate one floor (and ceiling) height per room across views and measure every
-            view at that scale (:mod:`layoutmvs.pipeline.consensus`); ``False``: each view on its own.
-        consensus_tol: relative tolerance of the consensus (outlier views, elements that keep their own
-            distance).
-        options: the method's options as a mapping (what ``-o KEY=VALUE`` gives; any key, also one
-            named like a parameter here, goes to the method, which rejects what it does not take).
-        method_options: more of the method's options as keywords (e.g. ``height``, ``num_hypotheses``).
 
     Returns:
-        The summary (also ``out_dir/summary.json``): ``method``, ``scene``, ``scene_name``,
-        ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``, ``layout_ckpt``, ``layouts_dir``,
-        ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``, ``floor_z``, ``ceiling_z``,
-        ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool), ``seconds``), ``failed`` (``id``,
-        ``error``), ``warnings``, ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
+        The summary (also ``out_dir/summary.json``): ``config`` (:meth:`ReconstructConfig.to_json`),
+        ``method``, ``scene``, ``scene_name``, ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``,
+        ``layout_ckpt``, ``layouts_dir``, ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``,
+        ``floor_z``, ``ceiling_z``, ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool),
+        ``layout_repaired`` (bool), ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
+        ``floor_consensus``, ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.
     """
     from tqdm.auto import tqdm
 
+    c = ReconstructConfig() if config is None else config
+    if not isinstance(c, ReconstructConfig):
+        raise TypeError(f"config: expected a ReconstructConfig, got {type(c).__name__}")
     t_start = time.perf_counter()
-    method_options = {**dict(options or {}), **method_options}
-    plan = plan_reconstruction(
-        scene_dir,
-        out_dir,
-        method,
-        layouts_dir,
-        ckpt,
-        layout_ckpt,
-        sources,
-        overwrite,
-        seed,
-        use_semantic,
-        layout_tta,
-        options=method_options,
-    )
+    method, strict, overwrite = c.method, c.strict, c.overwrite
+    plan = plan_reconstruction(scene_dir, out_dir, c)
     per_pano: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
     warnings: list[str] = []
@@ -525,7 +464,7 @@ def reconstruct_scene(
             warnings += warn
             seconds[i] = time.perf_counter() - t0
         bar.close()
-        groups = _consensus(plan, estimates, consensus_tol) if floor_consensus and estimates else []
+        groups = _consensus(plan, estimates, c.consensus.tol) if c.consensus.enabled and estimates else []
         for i in sorted(estimates):
             pid = plan.views[i].id
             try:
@@ -557,22 +496,23 @@ def reconstruct_scene(
         failed.sort(key=lambda f: [v.id for v in plan.views].index(f["id"]))
         run_s = sum(p["seconds"] for p in per_pano)
         summary = {
+            "config": c.to_json(),
             "method": method,
             "scene": str(plan.root),
             "scene_name": plan.scene.name,
             "scene_identity": scene_identity(plan.scene.name, [(v.id, v.T_world_cam, v.size) for v in plan.views]),
-            "options": _jsonable_options(method_options),
-            "seed": int(seed),
-            "sources": int(sources),
-            "use_semantic": bool(use_semantic),
-            "layout_tta": bool(layout_tta),
-            "ckpt": None if ckpt is None else str(ckpt),
+            "options": c.to_json()["options"],
+            "seed": c.seed,
+            "sources": c.sources,
+            "use_semantic": c.use_semantic,
+            "layout_tta": c.layout_tta,
+            "ckpt": c.ckpt,
             "layout_ckpt": plan.layout_ckpt,
-            "layouts_dir": None if layouts_dir is None else str(layouts_dir),
+            "layouts_dir": c.layouts_dir,
             "panoramas": per_pano,
             "failed": failed,
             "warnings": warnings,
-            "floor_consensus": groups if floor_consensus else None,
+            "floor_consensus": groups if c.consensus.enabled else None,
             "timings": {
                 "total_s": round(time.perf_counter() - t_start, 4),
                 "setup_s": round(plan.setup_s, 4),

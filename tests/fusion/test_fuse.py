@@ -27,6 +27,7 @@ from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
 from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregister_method
 from layoutmvs.methods.records import record_from_estimate
+from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # 4 x 3 m, counter-clockwise
@@ -232,7 +233,12 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
     root, layouts, heights = tiny_scene
     pred = tmp_path / "pred"
     torch.manual_seed(0)
-    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False, floor_consensus=False)
+    reconstruct_scene(
+        root,
+        pred,
+        ReconstructConfig(method=noisy_oracle, layouts_dir=layouts, consensus=ConsensusConfig(enabled=False)),
+        progress=False,
+    )
     out = tmp_path / "fused"
     summary = fuse_reconstruction(pred, out, tol=0.15)
     assert summary["method"] == "noisy-oracle+fusion" and summary["fusion"]["rooms"] == 1
@@ -260,7 +266,12 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
 def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root, layouts, _ = tiny_scene
     pred = tmp_path / "pred"
-    reconstruct_scene(root, pred, method=noisy_oracle, layouts_dir=layouts, progress=False, floor_consensus=False)
+    reconstruct_scene(
+        root,
+        pred,
+        ReconstructConfig(method=noisy_oracle, layouts_dir=layouts, consensus=ConsensusConfig(enabled=False)),
+        progress=False,
+    )
     assert main(["fuse", str(pred), "--out", str(tmp_path / "f"), "--tol", "0.15", "--mode", "room"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["mode"] == "room" and printed["rooms"] == 1

@@ -12,6 +12,7 @@ import torch
 from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.systems.checkpoint import write_checkpoint
 
@@ -72,7 +73,9 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
     scene, layouts = scene_and_layouts
     ckpt = _export(tmp_path / f"{method}.safetensors", sweep, **mvs)
     out = tmp_path / "out"
-    summary = reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=ckpt, progress=False)
+    summary = reconstruct_scene(
+        scene, out, ReconstructConfig(method=method, layouts_dir=layouts, ckpt=ckpt), progress=False
+    )
     assert summary["method"] == method
     recs = [json.loads(p.read_text()) for p in sorted((out / "views").glob("*.json"))]
     assert len(recs) == 3
@@ -92,11 +95,15 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused(scene_and_layouts: tuple[Path
     scene, layouts = scene_and_layouts
     ckpt = _export(tmp_path / "pixel.safetensors", "sphere")
     with pytest.raises(ValueError, match="mvsnet-pf"):
-        reconstruct_scene(scene, tmp_path / "o", method="learned", layouts_dir=layouts, ckpt=ckpt, progress=False)
+        reconstruct_scene(
+            scene, tmp_path / "o", ReconstructConfig(method="learned", layouts_dir=layouts, ckpt=ckpt), progress=False
+        )
     assert not (tmp_path / "o").exists()
     ckpt = _export(tmp_path / "layout.safetensors", "layout")
     with pytest.raises(ValueError, match="not a pixel MVSNet"):
-        reconstruct_scene(scene, tmp_path / "o", method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt, progress=False)
+        reconstruct_scene(
+            scene, tmp_path / "o", ReconstructConfig(method="mvsnet-pf", layouts_dir=layouts, ckpt=ckpt), progress=False
+        )
 
 
 @pytest.mark.parametrize(
@@ -123,7 +130,7 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
         assert "hypotheses" not in config["mvs"] and model.mvs.hypothesis_mode == "range"
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"
-    reconstruct_scene(scene, out, method=method, layouts_dir=layouts, ckpt=path, progress=False)
+    reconstruct_scene(scene, out, ReconstructConfig(method=method, layouts_dir=layouts, ckpt=path), progress=False)
     from layoutmvs.data.folder import read_scene
 
     truth = read_scene(scene, load_images=False)

@@ -91,14 +91,20 @@ def _real_pair_scene(tmp_path: Path) -> Path:
 )
 def test_real_pair_camera_height_within_2_percent(tmp_path: Path):
     """zind_pair_1050: poses in camera heights, so the truth is camera height 1.0 for both panoramas."""
+    from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     scene = _real_pair_scene(tmp_path)
-    summary = reconstruct_scene(scene, tmp_path / "out", method="photometric", progress=False)
+    summary = reconstruct_scene(scene, tmp_path / "out", ReconstructConfig(method="photometric"), progress=False)
     heights = {p["id"]: p["camera_height"] for p in summary["panoramas"]}
     assert heights == pytest.approx({"p1": 1.0, "p2": 1.0}, rel=0.02), heights
     assert summary["floor_consensus"][0]["views"] == ["p1", "p2"]
-    alone = reconstruct_scene(scene, tmp_path / "alone", method="photometric", progress=False, floor_consensus=False)
+    alone = reconstruct_scene(
+        scene,
+        tmp_path / "alone",
+        ReconstructConfig(method="photometric", consensus=ConsensusConfig(enabled=False)),
+        progress=False,
+    )
     worst = max(abs(p["camera_height"] - 1.0) for p in alone["panoramas"])
     assert worst > 0.1  # each view on its own is far off: the consensus is what makes it right
 

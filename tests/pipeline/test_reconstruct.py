@@ -31,6 +31,7 @@ from layoutmvs.methods import (
 )
 from layoutmvs.methods.mono import MonoOptions, make_mono
 from layoutmvs.methods.records import estimate_to_record
+from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
@@ -82,7 +83,7 @@ def oracle_method():
 @pytest.fixture(scope="module")
 def mono_out(scene_dir: Path, true_layouts: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("mono") / "out"
-    reconstruct_scene(scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False)
+    reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
     return out
 
 
@@ -148,12 +149,13 @@ def test_methods_declare_their_capabilities() -> None:
     finally:
         unregister_method("mono-wrong")
     # a plain function (a third-party factory) runs at the input's size with the registered capabilities
-    register_method("fn-method", lambda options, ckpt: (lambda view: None), needs_sources=False)
+    register_method("fn-method", lambda options, ckpt: lambda view: None, needs_sources=False)
     try:
         m = make_method("fn-method")
         assert isinstance(m, FunctionMethod) and not m.needs_sources and m.working_height(300) == 300
     finally:
         unregister_method("fn-method")
+
     # an object that claims capabilities of the wrong type is refused
     class Bad:
         name, needs_sources, needs_room_height, evidence = "bad", "yes", False, frozenset()
@@ -345,7 +347,9 @@ def test_scene_run_writes_records_and_depth(mono_out: Path, scene_mem: Scene) ->
 
 def test_same_seed_same_bytes(mono_out: Path, scene_dir: Path, true_layouts: Path, tmp_path: Path) -> None:
     out = tmp_path / "again"
-    reconstruct_scene(scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False, seed=0)
+    reconstruct_scene(
+        scene_dir, out, ReconstructConfig(method="mono", layouts_dir=true_layouts, seed=0), progress=False
+    )
     files = sorted(f.relative_to(mono_out) for f in mono_out.rglob("*") if f.is_file())
     assert len(files) == 8
     for f in files:
@@ -366,7 +370,12 @@ def test_oracle_predictions_evaluate_as_perfect(
 ) -> None:
     out = tmp_path / "oracle"
     heights = _true_heights(scene_mem)
-    reconstruct_scene(scene_dir, out, method=oracle_method, layouts_dir=true_layouts, progress=False, heights=heights)
+    reconstruct_scene(
+        scene_dir,
+        out,
+        ReconstructConfig(method=oracle_method, layouts_dir=true_layouts, options={"heights": heights}),
+        progress=False,
+    )
     res = evaluate_reconstruction(out, scene_dir)
     m = res["mean"]
     assert res["method"] == oracle_method and res["count"] == 3
@@ -377,7 +386,7 @@ def test_oracle_predictions_evaluate_as_perfect(
     assert m["coherency"] < 0.02
     # mono on the same layouts: the scale error is |1.6 m - true height| exactly
     mono = tmp_path / "mono"
-    reconstruct_scene(scene_dir, mono, method="mono", layouts_dir=true_layouts, progress=False)
+    reconstruct_scene(scene_dir, mono, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
     res_mono = evaluate_reconstruction(mono, scene_dir)
     for row in res_mono["panoramas"]:
         assert row["scale_error"] == pytest.approx(abs(1.6 - heights[row["pano_id"]]), abs=1e-9)
@@ -390,7 +399,9 @@ def test_layout_network_and_mono_sp(scene_dir: Path, scene_mem: Scene, true_layo
     layouts.mkdir()
     shutil.copy(true_layouts / "p0.json", layouts / "p0.json")  # p0 from a file, p1 / p2 predicted
     out = tmp_path / "sp"
-    summary = reconstruct_scene(scene_dir, out, method="mono-sp", layouts_dir=layouts, progress=False)
+    summary = reconstruct_scene(
+        scene_dir, out, ReconstructConfig(method="mono-sp", layouts_dir=layouts), progress=False
+    )
     assert [p["layout_source"] for p in summary["panoramas"]] == ["file", "network", "network"]
     for p in summary["panoramas"]:
         rec = json.loads((record_path(out, p["id"])).read_text())
@@ -414,12 +425,12 @@ def test_photometric_runs_end_to_end(scene_dir: Path, scene_mem: Scene, true_lay
     summary = reconstruct_scene(
         scene_dir,
         out,
-        method="photometric",
-        layouts_dir=true_layouts,
+        ReconstructConfig(
+            method="photometric",
+            layouts_dir=true_layouts,
+            options={"height": 32, "num_hypotheses": 16, "refine_hypotheses": 4},
+        ),
         progress=False,
-        height=32,
-        num_hypotheses=16,
-        refine_hypotheses=4,
     )
     assert summary["options"] == {"height": 32, "num_hypotheses": 16, "refine_hypotheses": 4}
     for p in summary["panoramas"]:
@@ -443,9 +454,10 @@ def _copy_scene(scene_dir: Path, tmp_path: Path) -> Path:
 def _assert_fails(tmp_path: Path, exc: type[Exception], match: str, scene: Path, **kwargs) -> None:
     out = tmp_path / "out"
     kwargs.setdefault("method", "mono")
-    kwargs.setdefault("progress", False)
+    names = {f.name for f in dataclasses.fields(ReconstructConfig)}
+    options = {k: kwargs.pop(k) for k in list(kwargs) if k not in names}  # the rest are the method's options
     with pytest.raises(exc, match=match):
-        reconstruct_scene(scene, out, **kwargs)
+        reconstruct_scene(scene, out, ReconstructConfig(**kwargs, options=options), progress=False)
     assert not out.exists()
     assert _siblings(out) == []
 
@@ -460,7 +472,7 @@ def test_no_source_view(scene_mem: Scene, tmp_path: Path, true_layouts: Path) ->
     )
     # methods that need no source reconstruct a lonely panorama (and single-panorama scenes)
     out = tmp_path / "mono"
-    summary = reconstruct_scene(scene, out, method="mono", layouts_dir=true_layouts, progress=False)
+    summary = reconstruct_scene(scene, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["panoramas"][2]["source_ids"] == []
 
 
@@ -493,7 +505,7 @@ def test_other_bad_inputs(scene_dir: Path, tmp_path: Path, true_layouts: Path) -
     _assert_fails(tmp_path, FileNotFoundError, "no such folder", tmp_path / "missing")
     _assert_fails(tmp_path, FileNotFoundError, "--layouts", scene_dir, layouts_dir=tmp_path / "nolayouts")
     _assert_fails(tmp_path, ValueError, "unknown option", scene_dir, layouts_dir=true_layouts, height=3)
-    _assert_fails(tmp_path, ValueError, "K >= 1", scene_dir, layouts_dir=true_layouts, sources=0)
+    _assert_fails(tmp_path, ValueError, r"sources: expected an integer in \[1, 64\]", scene_dir, sources=0)
     tilted = _copy_scene(scene_dir, tmp_path)
     meta = json.loads((tilted / "scene.json").read_text())
     c, s = math.cos(0.1), math.sin(0.1)  # a roll about x: not gravity-aligned
@@ -507,11 +519,14 @@ def test_other_bad_inputs(scene_dir: Path, tmp_path: Path, true_layouts: Path) -
 def test_out_dir_rules(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()  # an empty folder is fine
-    reconstruct_scene(scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False)
+    reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
     with pytest.raises(FileExistsError, match="not empty"):
-        reconstruct_scene(scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False)
+        reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
     reconstruct_scene(
-        scene_dir, out, method="mono", layouts_dir=true_layouts, progress=False, overwrite=True, camera_height=1.2
+        scene_dir,
+        out,
+        ReconstructConfig(method="mono", layouts_dir=true_layouts, overwrite=True, options={"camera_height": 1.2}),
+        progress=False,
     )
     assert json.loads((record_path(out, "p0")).read_text())["camera_height"] == 1.2
     assert json.loads((out / "summary.json").read_text())["options"] == {"camera_height": 1.2}
@@ -519,7 +534,9 @@ def test_out_dir_rules(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> N
     other.mkdir()
     (other / "keep.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="refusing"):
-        reconstruct_scene(scene_dir, other, method="mono", layouts_dir=true_layouts, progress=False, overwrite=True)
+        reconstruct_scene(
+            scene_dir, other, ReconstructConfig(method="mono", layouts_dir=true_layouts, overwrite=True), progress=False
+        )
     assert (other / "keep.txt").read_text() == "mine"
 
 
@@ -548,7 +565,9 @@ def test_one_failing_view_does_not_lose_the_others(scene_dir: Path, tmp_path: Pa
     register_method("flaky-test", _flaky_factory)
     try:
         out = tmp_path / "partial"
-        summary = reconstruct_scene(scene_dir, out, method="flaky-test", layouts_dir=true_layouts, progress=False)
+        summary = reconstruct_scene(
+            scene_dir, out, ReconstructConfig(method="flaky-test", layouts_dir=true_layouts), progress=False
+        )
     finally:
         unregister_method("flaky-test")
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1"]

@@ -14,6 +14,7 @@ from layoutmvs.data.records import record_path
 from layoutmvs.data.scene import Scene
 from layoutmvs.data.synthetic.generate import GeneratorConfig
 from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
@@ -81,7 +82,8 @@ def test_messy_layout_file_reconstructs_every_view(
     scene_dir: Path, scene_mem: Scene, messy_layouts: Path, tmp_path: Path, method: str, options: dict
 ) -> None:
     out = tmp_path / method
-    summary = reconstruct_scene(scene_dir, out, method=method, layouts_dir=messy_layouts, progress=False, **options)
+    config = ReconstructConfig(method=method, layouts_dir=messy_layouts, options=options)
+    summary = reconstruct_scene(scene_dir, out, config, progress=False)
     _check(out, summary, scene_mem)
 
 
@@ -98,7 +100,7 @@ def test_a_self_crossing_layout_is_repaired_not_lost(scene_dir: Path, scene_mem:
             lay = Layout2D(c, lay.height, lay.width, occluded=np.eye(len(c), dtype=bool)[1])
         write_horizonnet_json(lay, d / f"{p.id}.json")
     out = tmp_path / "out"
-    summary = reconstruct_scene(scene_dir, out, method="mono", layouts_dir=d, progress=False)
+    summary = reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False)
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["failed"] == []
     assert {p["id"]: p["layout_repaired"] for p in summary["panoramas"]} == {"p0": False, "p1": True, "p2": False}
     rec = json.loads(record_path(out, "p1").read_text())
@@ -123,7 +125,7 @@ def test_unusable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene,
             lay = Layout2D(c, lay.height, lay.width)
         write_horizonnet_json(lay, d / f"{p.id}.json")
     out = tmp_path / "out"
-    summary = reconstruct_scene(scene_dir, out, method="mono", layouts_dir=d, progress=False)
+    summary = reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False)
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p2"]
     assert [f["id"] for f in summary["failed"]] == ["p1"]
     err = summary["failed"][0]["error"]

@@ -174,10 +174,11 @@ def test_report_command_and_its_errors(
 
 
 def test_compare_must_be_of_the_same_scene(demo: Path, other_scene: Path, tmp_path: Path):
+    from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
     from layoutmvs.report.build import write_report
 
-    reconstruct_scene(other_scene, tmp_path / "other_rec", method="mono", progress=False)
+    reconstruct_scene(other_scene, tmp_path / "other_rec", ReconstructConfig(method="mono"), progress=False)
     with pytest.raises(ValueError, match="another scene"):
         write_report(
             demo / "pred" / "photometric" / "scene_00000",
