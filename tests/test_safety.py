@@ -84,7 +84,9 @@ def test_reconstruct_overwrite_refuses_files_it_did_not_write(scene_dir: Path, l
     assert _recon(scene_dir, out, layouts, "--overwrite") == 0  # its own output: replaced
     capsys.readouterr()
     metrics = out / "metrics.json"
-    assert main(["evaluate", str(out), str(scene_dir), "--out", str(metrics)]) == 0
+    assert main(["evaluate", str(out), str(scene_dir), "--out", str(metrics)]) == 2  # never into an input
+    assert "lies inside the input" in _one_error_line(capsys.readouterr().err) and not metrics.exists()
+    metrics.write_text("{}")  # the user's own file in the old output
     assert _recon(scene_dir, out, layouts, "--overwrite") == 2
     assert "metrics.json" in _one_error_line(capsys.readouterr().err) and metrics.is_file()
     metrics.unlink()
