@@ -3,8 +3,8 @@
 * :mod:`~layoutmvs.systems.layout`: :class:`LayoutSystem` (the monocular layout network + SP head);
 * :mod:`~layoutmvs.systems.mvlayout`: :class:`MVLayoutSystem` (MVLayoutNet's MVS module, the pixel
   MVSNet baseline);
-* :mod:`~layoutmvs.systems.checkpoint`: safetensors checkpoints with an allowlisted model config
-  (``layoutmvs export-checkpoint``, ``convert-checkpoint``);
+* :mod:`~layoutmvs.systems.checkpoint`: safetensors checkpoints whose model config may build only the
+  classes of :mod:`~layoutmvs.systems.registry` (``layoutmvs export-checkpoint``, ``convert-checkpoint``);
 * :mod:`~layoutmvs.systems.layout_predict`: :class:`LayoutPredictor`, image -> 2D layout (+ room height).
 
 Imports: models, data, layout, geometry and eval.metrics; never methods, pipeline, bench, train or cli.
