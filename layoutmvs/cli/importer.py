@@ -15,6 +15,16 @@ from __future__ import annotations
 import argparse
 import sys
 
+_MAX_WIDTH_HELP = (
+    "panoramas wider than W are downscaled to W x W/2 at import (default 8192, the largest a scene folder "
+    "holds; an even number from 64 to 8192); the source path and size are kept in scene.json's "
+    "metadata.image_sources"
+)
+
+
+def _max_width_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--max-width", type=int, default=8192, metavar="W", help=_MAX_WIDTH_HELP)
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -33,12 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     z.add_argument("--group", choices=["room", "floor"], default="room", help="one scene per complete room or floor")
     z.add_argument("--skip-missing", action="store_true", help="leave out panoramas whose image is missing")
     z.add_argument("--overwrite", action="store_true", help="replace scene folders layoutmvs wrote")
+    _max_width_option(z)
     z.set_defaults(func=_zind)
 
     s = isub.add_parser("s2d3d", help="a 2D-3D-S area -> one scene folder")
     s.add_argument("area_dir", metavar="AREA_DIR")
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--overwrite", action="store_true")
+    _max_width_option(s)
     s.set_defaults(func=_s2d3d)
 
     q = isub.add_parser(
@@ -46,7 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="own panoramas + a pose file (JSON or CSV) -> one scene folder",
         description='POSES_FILE: JSON {"panoramas": [{"image", "id"?, "T_world_cam" | "x", "y", "z", '
         '"yaw_deg", "room"?}], "units"?} or CSV with the header image,x,y,z,yaw_deg[,room][,id] '
-        "(docs/design.md, 'Pose files for layoutmvs import poses').",
+        "(docs/design.md, 'Pose files for layoutmvs import poses'). Every image must be a relative path that "
+        "resolves inside PANOS_DIR; 2:1, at least 64 x 32, at most 16384 x 8192.",
     )
     q.add_argument("panos_dir", metavar="PANOS_DIR")
     q.add_argument("poses_file", metavar="POSES_FILE")
@@ -56,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     q.add_argument("--overwrite", action="store_true")
+    _max_width_option(q)
     q.set_defaults(func=_poses)
 
     lay = isub.add_parser("layouts", help="other tools' 2D layouts -> DIR/<id>.json (HorizonNet JSON)")
@@ -78,6 +92,7 @@ def _zind(args: argparse.Namespace) -> int:
         group=args.group,
         overwrite=args.overwrite,
         skip_missing=args.skip_missing,
+        max_width=args.max_width,
     )
     for note in notes:
         print(f"layoutmvs import: warning: {note}", file=sys.stderr)
@@ -88,7 +103,7 @@ def _zind(args: argparse.Namespace) -> int:
 def _s2d3d(args: argparse.Namespace) -> int:
     from layoutmvs.data.importers import import_s2d3d
 
-    path = import_s2d3d(args.area_dir, args.out, overwrite=args.overwrite)
+    path = import_s2d3d(args.area_dir, args.out, overwrite=args.overwrite, max_width=args.max_width)
     print(f"wrote scene folder {path}")
     return 0
 
@@ -97,7 +112,13 @@ def _poses(args: argparse.Namespace) -> int:
     from layoutmvs.data.importers import import_poses
 
     path = import_poses(
-        args.panos_dir, args.poses_file, args.out, units=args.units, name=args.name, overwrite=args.overwrite
+        args.panos_dir,
+        args.poses_file,
+        args.out,
+        units=args.units,
+        name=args.name,
+        overwrite=args.overwrite,
+        max_width=args.max_width,
     )
     print(f"wrote scene folder {path}")
     return 0

@@ -11,25 +11,22 @@ same kind that layoutmvs wrote, and an output never equals, contains or lies ins
 ``layout/<id>.json`` is recomputed at its image's size. One scene folder per complete room
 (``<floor>_<complete room>``) or per floor (``<floor>``).
 
-**Pose files** (:func:`read_pose_file`, :func:`import_poses`), for one's own captures. JSON::
+**Pose files** (:func:`~layoutmvs.data.pose_file.read_pose_file`, :func:`import_poses`), for one's own
+captures: JSON ``{"units": ..., "panoramas": [{"image", "id"?, "T_world_cam" | "x", "y", "z", "yaw_deg",
+"room"?}]}`` or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]``; the format, the poses and the
+errors are described in :mod:`~layoutmvs.data.pose_file`. ``room`` is an optional group label, kept in
+``metadata.pano_rooms`` (a capture has no room geometry, so the scene has no rooms). ``units`` (``m``,
+``cm``, ``mm``, ``ft`` or ``camera-heights``; default ``m``; a command-line ``--units`` wins) multiplies
+the translations into metres; ``camera-heights`` keeps the numbers and records ``metadata.units_note``.
 
-    {"units": "m",
-     "panoramas": [
-       {"image": "a.jpg", "id": "a", "x": 0.0, "y": 0.0, "z": 1.5, "yaw_deg": 0.0, "room": "r0"},
-       {"image": "b.jpg", "T_world_cam": [[1, 0, 0, 3.5], [0, 1, 0, 0], [0, 0, 1, 1.5], [0, 0, 0, 1]]}
-     ]}
-
-or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]`` (any column order, one panorama a row).
-A pose is either a full ``T_world_cam`` (4x4, camera to world, docs/design.md frames: camera +x = the
-image's centre column, +y left, +z up; world +z up) or a levelled tripod ``x, y, z, yaw_deg``: the
-rotation is ``yaw_deg`` degrees about +z (counter-clockwise seen from above), then the translation
-``(x, y, z)``. ``image`` is relative to the panoramas folder; ``id`` defaults to the image's file stem
-with every run of characters outside ``[A-Za-z0-9_.-]`` replaced by ``_``; ``room`` is an optional
-group label, kept in ``metadata.pano_rooms`` (a capture has no room geometry, so the scene has no
-rooms). ``units`` (``m``, ``cm``, ``mm``, ``ft`` or ``camera-heights``; default ``m``; a command-line
-``--units`` wins) multiplies the translations into metres; ``camera-heights`` keeps the numbers and
-records ``metadata.units_note``. Errors name the file, the entry (``panoramas[i]``) or row (``row n``,
-the header being row 1) and the field. Images must be 2:1 equirectangular panoramas.
+**Images** (every importer): each ``image`` (pose files), ``image_path`` (ZInD) or panorama file
+(2D-3D-S) must resolve, symbolic links followed, inside PANOS_DIR / TOUR_DIR / AREA_DIR (absolute paths
+and ``..`` are refused, naming the entry). Panoramas are decoded by
+:func:`~layoutmvs.data.images.import_rgb_panorama` (the rules: :mod:`layoutmvs.data.images`): 2:1, at
+least 64 x 32, at most 16384 x 8192 in the file; one wider than ``max_width`` (``--max-width``, default
+8192) is downscaled to ``max_width x max_width / 2``. ``metadata.image_sources[<id>]`` keeps each
+panorama's source: ``{"path", "width", "height", "resized_to"}`` (the size after the EXIF orientation;
+``resized_to`` ``[W, H]`` or ``null``).
 
 **2D layouts** (:func:`import_layouts`), written as ``OUT/<id>.json`` HorizonNet inference JSON
 (what ``layoutmvs reconstruct --layouts OUT`` reads):
@@ -49,14 +46,12 @@ the header being row 1) and the field. Images must be 2:1 equirectangular panora
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 import re
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,9 +59,10 @@ import numpy as np
 
 from ..layout.layout2d import Layout2D
 from .folder import write_scene
-from .images import read_rgb_panorama
+from .images import MAX_WIDTH, check_max_width, import_rgb_panorama, resolve_inside
 from .layout_io import layout_from_corner_pairs, read_horizonnet_json, read_label_cor, write_horizonnet_json
 from .outdir import check_output, staged_output
+from .pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
 from .scene import Panorama, Scene
 
 __all__ = [
@@ -82,16 +78,8 @@ __all__ = [
     "LAYOUT_FORMATS",
 ]
 
-#: Length units of pose files -> metres per unit (``camera-heights`` is kept as is).
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "ft": 0.3048, "camera-heights": 1.0}
 LAYOUT_FORMATS = ("horizonnet", "lgtnet", "panoannotator")
 _ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
-
-
-def sanitise_id(stem: str) -> str:
-    """A panorama id from a file stem: runs outside ``[A-Za-z0-9_.-]`` become ``_`` (never ``.``/``..``/empty)."""
-    pid = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem)
-    return pid if pid not in ("", ".", "..") else "pano"
 
 
 # --------------------------------------------------------------------------------------------
@@ -116,6 +104,7 @@ def import_zind(
     group: str = "room",
     overwrite: bool = False,
     skip_missing: bool = False,
+    max_width: int = MAX_WIDTH,
 ) -> tuple[list[Path], list[str]]:
     """Write a ZInD tour as scene folders ``out/<floor>_<complete room>`` (or ``out/<floor>``).
 
@@ -125,6 +114,9 @@ def import_zind(
         layout, group: as in :func:`~layoutmvs.data.zind.read_zind`.
         overwrite: replace scene folders that layoutmvs wrote (every one is checked before any is written).
         skip_missing: leave out panoramas whose image is missing (a warning line each) instead of refusing.
+        max_width: wider panoramas are downscaled to ``max_width x max_width / 2``
+            (:func:`~layoutmvs.data.images.import_rgb_panorama`); ``metadata.image_sources`` records each
+            image's source path and size.
 
     Returns:
         ``(paths, warnings)``: the scene folders written and one-line warnings.
@@ -135,6 +127,7 @@ def import_zind(
     """
     from .zind import polygon_layout2d, read_zind
 
+    max_width = check_max_width(max_width)
     tour_dir, out = Path(tour_dir), Path(out)
     ann = tour_dir / "zind_data.json"
     if not ann.is_file():
@@ -170,169 +163,42 @@ def import_zind(
         check_output(target, "scene", overwrite, inputs=[tour_dir], what="scene folder")
     paths = []
     for scene, target in kept:
+        sources = {}
         for p in scene.panoramas:
             assert p.image_path is not None
-            p.image = read_rgb_panorama(p.image_path, "ZInD panorama image")
+            p.image, source = import_rgb_panorama(p.image_path, "ZInD panorama image", max_width)
+            sources[p.id] = source.as_json()
             h = p.image.shape[0]
             p.extras["layout"] = polygon_layout2d(
                 p.extras["layout_polygon_world"], p.T_world_cam, 0.0, p.extras["ceiling_height"], h
             )
         scene.metadata["tour_dir"] = str(tour_dir)
+        scene.metadata["image_sources"] = sources
         paths.append(write_scene(scene, target, overwrite=overwrite))
         for p in scene.panoramas:
             p.image = None  # one scene's images in memory at a time
     return paths, notes
 
 
-def import_s2d3d(area_dir: str | os.PathLike[str], out: str | os.PathLike[str], overwrite: bool = False) -> Path:
-    """Write one 2D-3D-S area (:func:`~layoutmvs.data.s2d3d.read_s2d3d_area`) as the scene folder ``out``."""
+def import_s2d3d(
+    area_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    overwrite: bool = False,
+    max_width: int = MAX_WIDTH,
+) -> Path:
+    """Write one 2D-3D-S area (:func:`~layoutmvs.data.s2d3d.read_s2d3d_area`) as the scene folder ``out``
+    (panoramas wider than ``max_width`` downscaled, their maps with them)."""
     from .s2d3d import read_s2d3d_area
 
+    max_width = check_max_width(max_width)
     check_output(out, "scene", overwrite, inputs=[area_dir], what="--out")
-    scene = read_s2d3d_area(area_dir)
+    scene = read_s2d3d_area(area_dir, max_width=max_width)
     return write_scene(scene, out, overwrite=overwrite)
 
 
 # --------------------------------------------------------------------------------------------
 # pose files
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class PoseEntry:
-    """One panorama of a pose file: its image (relative to the panoramas folder), id, pose (in the file's
-    units), optional room label and where it was written (``panoramas[i]`` or ``row n``)."""
-
-    image: str
-    id: str
-    T_world_cam: np.ndarray
-    room: str | None
-    where: str
-
-
-def _num(value: Any, where: str) -> float:
-    if isinstance(value, str):
-        try:
-            value = float(value)
-        except ValueError:
-            raise ValueError(f"{where}: expected a number, got {value!r}") from None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
-        raise ValueError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _yaw_pose(x: float, y: float, z: float, yaw_deg: float) -> np.ndarray:
-    a = math.radians(yaw_deg)
-    T = np.eye(4)
-    T[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
-    T[:3, 3] = [x, y, z]
-    return T
-
-
-def _matrix_pose(value: Any, where: str) -> np.ndarray:
-    try:
-        T = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}: expected a 4x4 matrix of numbers") from None
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"{where}: expected a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if (
-        np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-6
-        or np.abs(R.T @ R - np.eye(3)).max() > 1e-4
-        or abs(np.linalg.det(R) - 1) > 1e-4
-    ):
-        raise ValueError(f"{where}: not an SE(3) pose (rotation must be orthonormal with det 1, last row 0 0 0 1)")
-    return T
-
-
-def _entry(raw: Mapping[str, Any], where: str, csv_row: bool) -> PoseEntry:
-    def field(key: str) -> str:
-        return f"{where}: {key}" if csv_row else f"{where}.{key}"
-
-    image = raw.get("image")
-    if not isinstance(image, str) or not image.strip():
-        raise ValueError(f"{field('image')}: expected a non-empty file name, got {image!r}")
-    pid = raw.get("id")
-    if pid is None or pid == "":
-        pid = sanitise_id(Path(image).stem)
-    elif not isinstance(pid, str) or not _ID_RE.fullmatch(pid) or pid in (".", ".."):
-        raise ValueError(f"{field('id')}: {pid!r} must match [A-Za-z0-9_.-]+ (it names files)")
-    room = raw.get("room")
-    if room == "":
-        room = None
-    if room is not None and not isinstance(room, str):
-        raise ValueError(f"{field('room')}: expected a string, got {room!r}")
-    if not csv_row and "T_world_cam" in raw:
-        T = _matrix_pose(raw["T_world_cam"], field("T_world_cam"))
-    else:
-        vals = []
-        for key in ("x", "y", "z", "yaw_deg"):
-            if key not in raw or raw[key] is None:
-                raise ValueError(f"{field(key)}: missing (give x, y, z, yaw_deg or T_world_cam)")
-            vals.append(_num(raw[key], field(key)))
-        T = _yaw_pose(*vals)
-    return PoseEntry(image=image.strip(), id=pid, T_world_cam=T, room=room, where=where)
-
-
-def read_pose_file(path: str | os.PathLike[str]) -> tuple[list[PoseEntry], str | None]:
-    """Read a pose file (JSON or CSV, see the module docstring).
-
-    Returns:
-        ``(entries, units)``: poses in the file's units and the file's ``units`` (``None`` when absent;
-        CSV files have none).
-
-    Raises:
-        FileNotFoundError: no such file. ValueError: naming the file, the entry or row and the field.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"pose file not found: {path}")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not a UTF-8 text file ({e})") from None
-    entries: list[PoseEntry] = []
-    units: str | None = None
-    if path.suffix.lower() == ".csv" or not text.lstrip().startswith("{"):
-        reader = csv.DictReader(text.splitlines())
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        missing = [k for k in ("image", "x", "y", "z", "yaw_deg") if k not in header]
-        if missing:
-            raise ValueError(f"{path}: row 1 (header): missing column(s) {', '.join(missing)}")
-        reader.fieldnames = header
-        for row in reader:
-            where = f"{path}: row {reader.line_num}"
-            if None in row:
-                raise ValueError(f"{where}: more fields than the header has")
-            if not any((v or "").strip() for v in row.values()):
-                continue
-            entries.append(_entry({k: (v or "").strip() for k, v in row.items()}, where, csv_row=True))
-    else:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}: not valid JSON ({e})") from None
-        if not isinstance(data, dict) or not isinstance(data.get("panoramas"), list):
-            raise ValueError(f"{path}: panoramas: expected a list of panorama entries")
-        if "units" in data:
-            units = data["units"]
-            if units not in UNITS:
-                raise ValueError(f"{path}: units: expected one of {', '.join(UNITS)}, got {units!r}")
-        for i, raw in enumerate(data["panoramas"]):
-            where = f"{path}: panoramas[{i}]"
-            if not isinstance(raw, dict):
-                raise ValueError(f"{where}: expected an object")
-            entries.append(_entry(raw, where, csv_row=False))
-    if not entries:
-        raise ValueError(f"{path}: no panoramas")
-    seen: dict[str, PoseEntry] = {}
-    for e in entries:
-        other = seen.get(e.id.lower())
-        if other is not None:
-            raise ValueError(f"{e.where}: id {e.id!r} is already used by {other.where.split(': ', 1)[-1]}")
-        seen[e.id.lower()] = e
-    return entries, units
 
 
 def import_poses(
@@ -342,6 +208,7 @@ def import_poses(
     units: str | None = None,
     name: str | None = None,
     overwrite: bool = False,
+    max_width: int = MAX_WIDTH,
 ) -> Path:
     """Write one's own captures (panoramas + a pose file) as the scene folder ``out``.
 
@@ -352,7 +219,14 @@ def import_poses(
         units: overrides the file's ``units`` (default ``m``).
         name: the scene's name (default: the name of ``panos_dir``).
         overwrite: replace a scene folder that layoutmvs wrote.
+        max_width: wider panoramas are downscaled to ``max_width x max_width / 2``; each image's path and
+            size are kept in ``metadata.image_sources[<id>]`` (``path``, ``width``, ``height``,
+            ``resized_to``).
+
+    Every ``image`` must resolve, symbolic links followed, inside ``panos_dir``
+    (:func:`~layoutmvs.data.images.resolve_inside`).
     """
+    max_width = check_max_width(max_width)
     panos_dir, poses_file, out = Path(panos_dir), Path(poses_file), Path(out)
     if not panos_dir.is_dir():
         raise FileNotFoundError(f"panoramas folder not found: {panos_dir}")
@@ -363,15 +237,22 @@ def import_poses(
         raise ValueError(f"--units: expected one of {', '.join(UNITS)}, got {unit!r}")
     factor = UNITS[unit]
     panos = []
+    sources: dict[str, Any] = {}
     for e in entries:
+        field = f"{e.where}.image" if e.where.endswith("]") else f"{e.where}: image"  # as read_pose_file names it
         image_path = panos_dir / e.image
-        if not image_path.is_file():
-            raise FileNotFoundError(f"{e.where}: image: not found: {image_path}")
-        image = read_rgb_panorama(image_path, "panorama image")
+        real = resolve_inside(panos_dir, e.image, field, "PANOS_DIR")
+        if not real.is_file():
+            raise FileNotFoundError(f"{field}: not found: {image_path}")
+        try:
+            image, source = import_rgb_panorama(real, "panorama image", max_width, source_name=str(image_path))
+        except ValueError as err:
+            raise ValueError(f"{field}: {err}") from None
+        sources[e.id] = source.as_json()
         T = e.T_world_cam.copy()
         T[:3, 3] *= factor
         panos.append(Panorama(id=e.id, T_world_cam=T, image=image, image_path=image_path))
-    meta: dict[str, Any] = {"source": "poses", "poses_file": str(poses_file), "units": unit}
+    meta: dict[str, Any] = {"source": "poses", "poses_file": str(poses_file), "units": unit, "image_sources": sources}
     if unit == "camera-heights":
         meta["units_note"] = (
             "lengths are in camera heights (the pose file's numbers, not metres): metric scale is what "
@@ -395,7 +276,7 @@ def panoannotator_layout(data: Mapping[str, Any], height: int = 512, source: str
     def num(obj: Any, key: str, where: str) -> float:
         if not isinstance(obj, Mapping) or key not in obj:
             raise ValueError(f"{source}: {where}{key}: missing")
-        return _num(obj[key], f"{source}: {where}{key}")
+        return finite_number(obj[key], f"{source}: {where}{key}")
 
     cam_h = num(data, "cameraHeight", "")
     lay_h = num(data, "layoutHeight", "")
@@ -414,7 +295,7 @@ def panoannotator_layout(data: Mapping[str, Any], height: int = 512, source: str
         xyz = p.get("xyz") if isinstance(p, Mapping) else None
         if not isinstance(xyz, list) or len(xyz) != 3:
             raise ValueError(f"{source}: {where}xyz: expected [x, y, z]")
-        x, _, z = (_num(c, f"{source}: {where}xyz") for c in xyz)
+        x, _, z = (finite_number(c, f"{source}: {where}xyz") for c in xyz)
         r = math.hypot(x, z)
         if r < 1e-9:
             raise ValueError(f"{source}: {where}xyz: a corner at the camera's position")

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .images import MAX_WIDTH, check_max_width, import_rgb_panorama, read_map_pixels, resolve_inside
 from .jsonfile import read_json_file
 from .scene import Panorama, Room, Scene
 
@@ -112,15 +113,7 @@ def s2d3d_label_classes(labels: Sequence[str]) -> np.ndarray:
     return np.array([S2D3D_CLASS_MAP.get(s.split("_", 1)[0], 0) for s in labels], dtype=np.uint8)
 
 
-def _read_png(path: Path, what: str) -> np.ndarray:
-    from skimage import io
-
-    if not path.is_file():
-        raise FileNotFoundError(f"2D-3D-S {what} image not found: {path}")
-    try:
-        return np.asarray(io.imread(str(path)))
-    except (OSError, ValueError) as err:
-        raise ValueError(f"{path}: cannot read the {what} image ({err})") from None
+_DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I")
 
 
 def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | str | os.PathLike[str]) -> np.ndarray:
@@ -137,10 +130,10 @@ def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | st
     path = Path(path)
     if isinstance(labels, str | os.PathLike):
         labels = read_s2d3d_labels(labels)
-    img = _read_png(path, "semantic")
-    if img.ndim != 3 or img.shape[2] not in (3, 4) or img.dtype != np.uint8:
+    img = read_map_pixels(path, "2D-3D-S semantic image", ("RGB", "RGBA", "P"), convert={"RGBA": "RGB", "P": "RGB"})
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:  # pragma: no cover - read_map_pixels' modes
         raise ValueError(f"{path}: expected an 8-bit RGB semantic image, got shape {img.shape}, {img.dtype}")
-    rgb = img[..., :3].astype(np.int64)
+    rgb = img.astype(np.int64)
     index = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
     lut = np.concatenate([s2d3d_label_classes(labels), np.zeros(1, dtype=np.uint8)])
     return lut[np.minimum(index, len(labels))]
@@ -149,23 +142,19 @@ def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | st
 def read_s2d3d_depth(path: str | os.PathLike[str]) -> np.ndarray:
     """Read a 2D-3D-S depth PNG (uint16, 1/512 m) as ``(H, W)`` float32 metres, 0 where missing (65535)."""
     path = Path(path)
-    raw = _read_png(path, "depth")
-    if raw.ndim != 2 or raw.dtype != np.uint16:
+    raw = read_map_pixels(path, "2D-3D-S depth image (uint16)", _DEPTH_MODES)
+    if raw.ndim != 2 or raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
         raise ValueError(f"{path}: expected a single-channel uint16 depth image, got shape {raw.shape}, {raw.dtype}")
+    raw = raw.astype(np.uint16, copy=False)
     depth = raw.astype(np.float32) / np.float32(DEPTH_SCALE)
     depth[raw == DEPTH_MISSING] = 0.0
     return depth
 
 
-def _read_rgb(path: Path) -> np.ndarray:
-    img = _read_png(path, "RGB")
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=-1)
-    if img.ndim != 3 or img.shape[2] not in (3, 4) or img.dtype != np.uint8:
-        raise ValueError(f"{path}: expected an 8-bit RGB image, got shape {img.shape}, {img.dtype}")
-    if img.shape[1] != 2 * img.shape[0]:
-        raise ValueError(f"{path}: an equirectangular panorama must be 2:1, got {img.shape[1]}x{img.shape[0]}")
-    return np.ascontiguousarray(img[..., :3])
+def _inside(area_root: Path, path: Path, where: Path) -> Path:
+    """``path`` (under ``area_root``) unless it resolves, through symbolic links, outside the area folder."""
+    resolve_inside(area_root, path.relative_to(area_root).as_posix(), str(where), "AREA_DIR")
+    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,6 +255,7 @@ def read_s2d3d_area(
     load_images: bool = True,
     labels: Sequence[str] | str | os.PathLike[str] | None = None,
     rooms: Sequence[Room] | None = None,
+    max_width: int = MAX_WIDTH,
 ) -> Scene:
     """Read the equirectangular panoramas of one 2D-3D-S area as a scene.
 
@@ -279,19 +269,27 @@ def read_s2d3d_area(
             area folder, ``<area>/assets``, ``<area>/../assets`` and ``<area>/..``.
         rooms: ground-truth rooms to attach (2D-3D-S has no layout annotation;
             default: none).
+        max_width: an RGB panorama wider than this is downscaled to ``max_width x max_width / 2``
+            (:func:`~layoutmvs.data.images.import_rgb_panorama`), its semantic and depth maps with it
+            (nearest neighbour: class ids and ranges are never averaged).
 
     Returns:
         one scene named after the area; panoramas sorted by id with
         ``T_world_cam`` (see :func:`read_s2d3d_pose`), ``image`` ``(H, W, 3)``
         uint8, ``semantic`` ``(H, W)`` uint8 docs/design.md classes, ``depth``
         ``(H, W)`` float32 range in metres (0 unknown), and extras
-        ``"s2d3d_room"`` (the pose's ``room``) and ``"camera_uuid"``.
+        ``"s2d3d_room"`` (the pose's ``room``) and ``"camera_uuid"``; with ``load_images``,
+        ``metadata["image_sources"][<id>]`` = ``{"path", "width", "height", "resized_to"}``. Every file
+        (pose, RGB, semantic, depth) must resolve, symbolic links followed, inside ``area_root``.
 
     Raises:
         FileNotFoundError: no ``pano/pose`` folder, a missing RGB image, or a
             semantic image without a label file.
         ValueError: malformed pose, image or label files (named in the message).
     """
+    from .resize import resize_nearest, resize_range
+
+    max_width = check_max_width(max_width, "max_width")
     area_root = Path(area_root)
     pose_dir = area_root / "pano" / "pose"
     if not pose_dir.is_dir():
@@ -303,10 +301,11 @@ def read_s2d3d_area(
         label_list = read_s2d3d_labels(labels) if isinstance(labels, str | os.PathLike) else list(labels)
 
     panos: list[Panorama] = []
+    sources: dict[str, Any] = {}
     found: set[str] = set()
     for pose_path in pose_files:
         stem = pose_path.name[: -len(f"{_SUFFIX}_pose.json")]
-        data = _load_pose_json(pose_path)
+        data = _load_pose_json(_inside(area_root, pose_path, pose_path))
         uuid = str(data.get("camera_uuid", data.get("point_uuid", stem.split("_")[1] if "_" in stem else stem)))
         if wanted is not None:
             hits = wanted & {stem, uuid}
@@ -314,9 +313,9 @@ def read_s2d3d_area(
                 continue
             found |= hits
         T = _pose_from_json(data, pose_path)
-        rgb_path = area_root / "pano" / "rgb" / f"{stem}{_SUFFIX}_rgb.png"
-        sem_path = area_root / "pano" / "semantic" / f"{stem}{_SUFFIX}_semantic.png"
-        depth_path = area_root / "pano" / "depth" / f"{stem}{_SUFFIX}_depth.png"
+        rgb_path = _inside(area_root, area_root / "pano" / "rgb" / f"{stem}{_SUFFIX}_rgb.png", pose_path)
+        sem_path = _inside(area_root, area_root / "pano" / "semantic" / f"{stem}{_SUFFIX}_semantic.png", pose_path)
+        depth_path = _inside(area_root, area_root / "pano" / "depth" / f"{stem}{_SUFFIX}_depth.png", pose_path)
         pano = Panorama(
             id=stem,
             T_world_cam=T,
@@ -324,8 +323,12 @@ def read_s2d3d_area(
             extras={"s2d3d_room": data.get("room"), "camera_uuid": uuid, "pose_path": pose_path},
         )
         if load_images:
-            pano.image = _read_rgb(rgb_path)
-            shape = pano.image.shape[:2]
+            if not rgb_path.is_file():
+                raise FileNotFoundError(f"2D-3D-S RGB image not found: {rgb_path}")
+            pano.image, source = import_rgb_panorama(rgb_path, "2D-3D-S RGB image", max_width)
+            sources[stem] = source.as_json()
+            shape = (source.height, source.width)  # the maps' size: the RGB file's
+            height = pano.image.shape[0]
             if sem_path.is_file():
                 if label_list is None:
                     found_labels = _find_labels(area_root)
@@ -336,20 +339,25 @@ def read_s2d3d_area(
                             "(pass labels=...)"
                         )
                     label_list = read_s2d3d_labels(found_labels)
-                pano.semantic = read_s2d3d_semantic(sem_path, label_list)
-                _check_shape(pano.semantic, shape, sem_path)
+                semantic = read_s2d3d_semantic(sem_path, label_list)
+                _check_shape(semantic, shape, sem_path)
+                pano.semantic = semantic if semantic.shape[0] == height else resize_nearest(semantic, height)
             if depth_path.is_file():
-                pano.depth = read_s2d3d_depth(depth_path)
-                _check_shape(pano.depth, shape, depth_path)
+                depth = read_s2d3d_depth(depth_path)
+                _check_shape(depth, shape, depth_path)
+                pano.depth = depth if depth.shape[0] == height else resize_range(depth, height, "nearest")
         panos.append(pano)
     if wanted is not None and wanted - found:
         raise ValueError(f"{pose_dir}: no pose file for panorama(s) {sorted(wanted - found)}")
     panos.sort(key=lambda p: p.id)
+    metadata: dict[str, Any] = {"source": "s2d3d", "path": str(area_root), "depth_scale": DEPTH_SCALE}
+    if sources:
+        metadata["image_sources"] = {p.id: sources[p.id] for p in panos}
     return Scene(
         name=area_root.name,
         panoramas=panos,
         rooms=list(rooms) if rooms is not None else [],
-        metadata={"source": "s2d3d", "path": str(area_root), "depth_scale": DEPTH_SCALE},
+        metadata=metadata,
     )
 
 

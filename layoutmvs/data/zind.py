@@ -52,7 +52,7 @@ import numpy as np
 from shapely.geometry import LinearRing, Polygon
 
 from ..layout.layout2d import Layout2D
-from .images import read_rgb_panorama
+from .images import read_rgb_panorama, resolve_inside
 from .jsonfile import read_json_file
 from .scene import Panorama, Room, Scene
 
@@ -272,8 +272,10 @@ def read_zind(
             ``"raw"`` (``layout_raw``, the annotated partial room).
         group: ``"room"``: one scene per complete room (rooms without a usable
             panorama are left out); ``"floor"``: one scene per floor.
-        load_images: load the panoramas with ``skimage.io`` (``FileNotFoundError``
-            naming the file when one is missing).
+        load_images: decode the panoramas (:func:`~layoutmvs.data.images.read_rgb_panorama`:
+            2:1, 64 x 32 to 8192 x 4096; ``FileNotFoundError`` naming the file when one is missing).
+            Every ``image_path`` must be a relative path that resolves, symbolic links followed,
+            inside ``images_root`` (checked whether or not the images are loaded).
         image_height: image height of ``extras["layout"]``; default: the loaded
             image's height, else :data:`DEFAULT_LAYOUT_HEIGHT`.
 
@@ -450,6 +452,7 @@ def _read_pano(
     camera_height_m = cam_h * metres
     ceiling_m = ceil_h * metres
 
+    resolve_inside(root, image_rel, _where(path, *where, "image_path"), "the tour folder")
     image_path = root / image_rel
     image = _load_image(image_path) if load_images else None
     height = (

@@ -18,7 +18,7 @@ SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "fixtures"
 ZIND_JSON = SHARED / "zind" / "zind_data.json"
 
 
-def _pano(path: Path, h: int = 16, w: int | None = None) -> None:
+def _pano(path: Path, h: int = 32, w: int | None = None) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.full((h, w or 2 * h, 3), 90, np.uint8)).save(path)
 
@@ -63,10 +63,10 @@ def test_import_poses_bad_row_and_bad_image(captures: Path, capsys: pytest.Captu
     assert main(args) == 2
     err = _err_line(capsys)
     assert "poses.csv: row 3: yaw_deg: expected a number, got 'north'" in err
-    _pano(captures / "panos" / "b.png", 16, 48)
+    _pano(captures / "panos" / "b.png", 32, 96)
     (captures / "poses.csv").write_text("image,x,y,z,yaw_deg\na.png,0,0,1,0\nb.png,1,0,1,0\n")
     assert main(args) == 2
-    assert "b.png: an equirectangular panorama must be 2:1, got 48x16" in _err_line(capsys)
+    assert "b.png: an equirectangular panorama must be 2:1, got 96x32" in _err_line(capsys)
     (captures / "poses.csv").write_text("image,x,y,z,yaw_deg\nnone.png,0,0,1,0\n")
     assert main(args) == 2
     assert "row 2: image: not found" in _err_line(capsys)

@@ -56,7 +56,7 @@ def fake_tour(tmp_path: Path, drop: int = 0) -> Path:
     return tour
 
 
-def pano(path: Path, h: int = 16, w: int | None = None) -> Path:
+def pano(path: Path, h: int = 32, w: int | None = None) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.full((h, w or 2 * h, 3), 128, np.uint8)).save(path)
     return path
@@ -168,10 +168,75 @@ def test_pose_file_errors_json(tmp_path: Path) -> None:
         read_pose_file(path)
 
 
-def test_poses_refuse_non_equirect_image(tmp_path: Path) -> None:
-    pano(tmp_path / "p" / "a.png", 16, 40)
+def test_pose_file_json_or_csv(tmp_path: Path) -> None:
+    """The suffix decides (.json / .csv); otherwise the first non-space character ({ or [: JSON)."""
+    entry = {"image": "a.png", "x": 0, "y": 0, "z": 1, "yaw_deg": 0}
+    for name, text in [
+        ("p.txt", "  \n" + json.dumps({"panoramas": [entry]})),
+        ("p", json.dumps({"panoramas": [entry]})),
+        ("p.dat", "image,x,y,z,yaw_deg\na.png,0,0,1,0\n"),
+        ("p.CSV", "image,x,y,z,yaw_deg\na.png,0,0,1,0\n"),
+    ]:
+        (tmp_path / name).write_text(text)
+        entries, _ = read_pose_file(tmp_path / name)
+        assert [e.image for e in entries] == ["a.png"], name
+    for name in ("p.json", "p.txt"):  # a top-level list is JSON, refused as such (never read as CSV)
+        (tmp_path / name).write_text(json.dumps([entry]))
+        with pytest.raises(ValueError, match=rf"{name}: expected an object with 'panoramas'.*got a list"):
+            read_pose_file(tmp_path / name)
+    (tmp_path / "deep.json").write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(ValueError, match="deep.json: JSON nested deeper than 64"):
+        read_pose_file(tmp_path / "deep.json")
+    (tmp_path / "nan.json").write_text('{"panoramas": [{"image": "a.png", "x": NaN, "y": 0, "z": 1, "yaw_deg": 0}]}')
+    with pytest.raises(ValueError, match="nan.json: not valid JSON .*NaN"):
+        read_pose_file(tmp_path / "nan.json")
+
+
+@pytest.mark.parametrize(
+    ("image", "match"),
+    [
+        ("../secret/x.png", r"panoramas\[0\]\.image: '\.\./secret/x\.png' holds '\.\.'"),
+        ("/etc/x.png", r"panoramas\[0\]\.image: '/etc/x\.png' is an absolute path"),
+        ("C:\\x.png", r"panoramas\[0\]\.image: .* is an absolute path"),
+        ("sub\\x.png", r"panoramas\[0\]\.image: .* holds a backslash"),
+    ],
+)
+def test_pose_file_refuses_paths_out_of_panos_dir(tmp_path: Path, image: str, match: str) -> None:
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"panoramas": [{"image": image, "x": 0, "y": 0, "z": 1, "yaw_deg": 0}]}))
+    with pytest.raises(ValueError, match=match):
+        read_pose_file(path)
+    (tmp_path / "p.csv").write_text(f"image,x,y,z,yaw_deg\n{image},0,0,1,0\n")
+    with pytest.raises(ValueError, match=r"p\.csv: row 2: image: "):
+        read_pose_file(tmp_path / "p.csv")
+
+
+def test_poses_refuse_a_link_out_of_panos_dir(tmp_path: Path) -> None:
+    pano(tmp_path / "secret" / "x.png")
+    (tmp_path / "panos").mkdir()
+    (tmp_path / "panos" / "x.png").symlink_to(tmp_path / "secret" / "x.png")
+    (tmp_path / "poses.csv").write_text("image,x,y,z,yaw_deg\nx.png,0,0,1,0\n")
+    with pytest.raises(ValueError, match=r"row 2: image: 'x\.png' resolves to .*outside PANOS_DIR"):
+        import_poses(tmp_path / "panos", tmp_path / "poses.csv", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_poses_record_image_sources(tmp_path: Path) -> None:
+    pano(tmp_path / "panos" / "a.png", 64)
     (tmp_path / "poses.csv").write_text("image,x,y,z,yaw_deg\na.png,0,0,1,0\n")
-    with pytest.raises(ValueError, match=r"a\.png: an equirectangular panorama must be 2:1, got 40x16"):
+    scene = read_scene(import_poses(tmp_path / "panos", tmp_path / "poses.csv", tmp_path / "s", max_width=64))
+    assert scene.panoramas[0].image.shape == (32, 64, 3)
+    assert scene.metadata["image_sources"] == {
+        "a": {"path": str(tmp_path / "panos" / "a.png"), "width": 128, "height": 64, "resized_to": [64, 32]}
+    }
+    with pytest.raises(ValueError, match="--max-width: expected an even width"):
+        import_poses(tmp_path / "panos", tmp_path / "poses.csv", tmp_path / "t", max_width=100000)
+
+
+def test_poses_refuse_non_equirect_image(tmp_path: Path) -> None:
+    pano(tmp_path / "p" / "a.png", 32, 80)
+    (tmp_path / "poses.csv").write_text("image,x,y,z,yaw_deg\na.png,0,0,1,0\n")
+    with pytest.raises(ValueError, match=r"row 2: image: .*a\.png: an equirectangular panorama must be 2:1, got 80x32"):
         import_poses(tmp_path / "p", tmp_path / "poses.csv", tmp_path / "out")
     assert not (tmp_path / "out").exists()
 

@@ -1,7 +1,8 @@
 """Tests of the 2D-3D-S reader on hand-made fixtures written from the published format.
 
-``fixtures/s2d3d/`` holds a label list and two pose JSONs; the tiny 8x16 PNGs
-are written by the tests into a copy of that tree.
+``fixtures/s2d3d/`` holds a label list and two pose JSONs; the small PNGs (8x16 maps, and 64x128
+panoramas: an 8x16 design blown up 8 times, a panorama must be at least 64x32) are written by the tests
+into a copy of that tree.
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ def _png(path: Path, arr: np.ndarray) -> None:
     io.imsave(str(path), arr, check_contrast=False)
 
 
+def _x8(arr: np.ndarray) -> np.ndarray:
+    """Each pixel an 8x8 block (an 8x16 design as a 64x128 panorama)."""
+    return np.repeat(np.repeat(arr, 8, axis=0), 8, axis=1)
+
+
 # index -> RGB of a semantic pixel (base 256)
 def _color(index: int) -> tuple[int, int, int]:
     return (index >> 16) & 255, (index >> 8) & 255, index & 255
@@ -57,8 +63,8 @@ def area(tmp_path: Path) -> Path:
     rgb = np.zeros((8, 16, 4), dtype=np.uint8)  # RGBA, as some 2D-3D-S PNGs are
     rgb[..., 0] = np.arange(16, dtype=np.uint8)[None, :] * 10
     rgb[..., 3] = 255
-    _png(pano / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", rgb)
-    _png(pano / "rgb" / f"{ID_B}{SUFFIX}_rgb.png", rgb[..., :3].copy())
+    _png(pano / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", _x8(rgb))
+    _png(pano / "rgb" / f"{ID_B}{SUFFIX}_rgb.png", _x8(rgb[..., :3]))
     sem = np.zeros((8, 16, 3), dtype=np.uint8)
     sem[:2] = _color(4)  # ceiling_1_office_1_1
     sem[2:6, :8] = _color(12)  # wall
@@ -67,10 +73,10 @@ def area(tmp_path: Path) -> Path:
     sem[6:] = _color(9)  # floor
     sem[7, 0] = (13, 13, 13)  # missing
     sem[7, 1] = _color(5)  # chair -> object
-    _png(pano / "semantic" / f"{ID_A}{SUFFIX}_semantic.png", sem)
+    _png(pano / "semantic" / f"{ID_A}{SUFFIX}_semantic.png", _x8(sem))
     depth = np.full((8, 16), 1024, dtype=np.uint16)  # 2 m
     depth[0, 0] = 65535
-    _png(pano / "depth" / f"{ID_A}{SUFFIX}_depth.png", depth)
+    _png(pano / "depth" / f"{ID_A}{SUFFIX}_depth.png", _x8(depth))
     return root / "area_1"
 
 
@@ -159,7 +165,7 @@ def _bad_pose(tmp_path: Path, **changes: object) -> Path:
         ({"camera_rt_matrix": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]}, "not a rotation"),
         ({"camera_rt_matrix": [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]}, "not a rotation"),
         ({"camera_location": [9.0, 9.0, 9.0]}, "not the world->camera transform"),
-        ({"camera_location": [1.0, float("nan"), 1.0]}, "camera_location"),
+        ({"camera_location": [1.0, float("nan"), 1.0]}, "NaN is not a finite number"),  # the JSON reader
         ({"camera_rt_matrix": [[1, 0, 0, 1], [0, 0, -1, 2], [0, 1, 0, 1.5]]}, "looks camera-to-world"),
     ],
 )
@@ -251,11 +257,18 @@ def test_area_with_images(area: Path) -> None:
     assert scene.name == "area_1" and scene.rooms == [] and scene.metadata["source"] == "s2d3d"
     assert [p.id for p in scene.panoramas] == [ID_A, ID_B]
     a, b = scene.panoramas
-    assert a.image.shape == (8, 16, 3) and a.image.dtype == np.uint8  # alpha dropped
-    assert b.image.shape == (8, 16, 3)
-    assert a.semantic[0, 0] == 1 and a.semantic[4, 0] == 3 and a.semantic[4, 9] == 4 and a.semantic[4, 13] == 3
-    assert a.semantic[7, 3] == 2 and a.semantic[7, 0] == 0 and a.semantic[7, 1] == 6
-    assert a.depth[0, 0] == 0.0 and a.depth[3, 3] == pytest.approx(2.0)
+    assert a.image.shape == (64, 128, 3) and a.image.dtype == np.uint8  # alpha dropped
+    assert b.image.shape == (64, 128, 3)
+    sem, depth = a.semantic[::8, ::8], a.depth[::8, ::8]  # the 8x16 design
+    assert sem[0, 0] == 1 and sem[4, 0] == 3 and sem[4, 9] == 4 and sem[4, 13] == 3
+    assert sem[7, 3] == 2 and sem[7, 0] == 0 and sem[7, 1] == 6
+    assert depth[0, 0] == 0.0 and depth[3, 3] == pytest.approx(2.0)
+    assert scene.metadata["image_sources"][ID_A] == {
+        "path": str(area / "pano" / "rgb" / f"{ID_A}{SUFFIX}_rgb.png"),
+        "width": 128,
+        "height": 64,
+        "resized_to": None,
+    }
     assert b.semantic is None and b.depth is None
     assert a.extras["camera_uuid"] == UUID_A and a.extras["s2d3d_room"] == "office_1_1"
     np.testing.assert_allclose(b.T_world_cam[:3, 3], [3, -1, 1.2])
@@ -283,9 +296,42 @@ def test_area_errors(area: Path, tmp_path: Path) -> None:
     labels = read_s2d3d_labels(FIX / "assets" / "semantic_labels.json")
     assert read_s2d3d_area(area, pano_ids=[ID_A], labels=labels).panoramas[0].semantic is not None
     # a panorama that is not 2:1
-    _png(area / "pano" / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", np.zeros((8, 8, 3), dtype=np.uint8))
+    _png(area / "pano" / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", np.zeros((40, 64, 3), dtype=np.uint8))
     with pytest.raises(ValueError, match="2:1"):
         read_s2d3d_area(area, pano_ids=[ID_A], labels=labels)
+    # too small, and a map of another size than its panorama
+    _png(area / "pano" / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", np.zeros((16, 32, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match="smaller than the 64x32"):
+        read_s2d3d_area(area, pano_ids=[ID_A], labels=labels)
+    _png(area / "pano" / "rgb" / f"{ID_A}{SUFFIX}_rgb.png", np.zeros((32, 64, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match=r"semantic\.png: size \(64, 128\) differs"):
+        read_s2d3d_area(area, pano_ids=[ID_A], labels=labels)
+
+
+def test_area_downscaled_with_its_maps(area: Path) -> None:
+    """max_width 64: the 128x64 panoramas become 64x32, their maps nearest-neighbour (ids never averaged)."""
+    scene = read_s2d3d_area(area, max_width=64)
+    a = scene.panoramas[0]
+    assert a.image.shape == (32, 64, 3) and a.semantic.shape == (32, 64) and a.depth.shape == (32, 64)
+    full = read_s2d3d_area(area)
+    np.testing.assert_array_equal(a.semantic, full.panoramas[0].semantic[::2, ::2])
+    np.testing.assert_array_equal(a.depth, full.panoramas[0].depth[::2, ::2])
+    assert set(np.unique(a.semantic)) <= set(np.unique(full.panoramas[0].semantic))
+    assert scene.metadata["image_sources"][ID_A]["resized_to"] == [64, 32]
+    assert scene.metadata["image_sources"][ID_A]["width"] == 128
+
+
+def test_area_files_must_stay_inside(area: Path, tmp_path: Path) -> None:
+    """A panorama (or map, or pose file) that is a symbolic link out of the area folder is refused."""
+    outside = tmp_path / "elsewhere.png"
+    _png(outside, np.zeros((64, 128, 3), dtype=np.uint8))
+    rgb = area / "pano" / "rgb" / f"{ID_B}{SUFFIX}_rgb.png"
+    rgb.unlink()
+    rgb.symlink_to(outside)
+    with pytest.raises(ValueError, match=r"outside AREA_DIR .*symbolic link"):
+        read_s2d3d_area(area)
+    with pytest.raises(ValueError, match=r"outside AREA_DIR"):
+        read_s2d3d_area(area, load_images=False)
 
 
 def test_labels_malformed(tmp_path: Path) -> None:

@@ -148,15 +148,15 @@ def test_load_images_and_missing_image(tmp_path: Path) -> None:
     from skimage import io
 
     (tmp_path / "panos").mkdir()
-    img = np.zeros((8, 16, 3), dtype=np.uint8)
-    img[:, 8:] = 200
+    img = np.zeros((32, 64, 3), dtype=np.uint8)
+    img[:, 32:] = 200
     for name in ("floor_01_partial_room_01_pano_01.png", "floor_01_partial_room_02_pano_02.png"):
         io.imsave(str(tmp_path / "panos" / name), img, check_contrast=False)
     scene = _read(TINY, images_root=tmp_path, load_images=True)[0]
     p = scene.panorama("pano_01")
-    assert p.image is not None and p.image.shape == (8, 16, 3) and p.image.dtype == np.uint8
+    assert p.image is not None and p.image.shape == (32, 64, 3) and p.image.dtype == np.uint8
     assert p.image_path == tmp_path / "panos" / "floor_01_partial_room_01_pano_01.png"
-    assert p.extras["layout"].height == 8  # the layout follows the loaded image size
+    assert p.extras["layout"].height == 32  # the layout follows the loaded image size
     (tmp_path / "panos" / "floor_01_partial_room_02_pano_02.png").unlink()
     with pytest.raises(FileNotFoundError, match="floor_01_partial_room_02_pano_02.png"):
         read_zind(TINY, images_root=tmp_path, load_images=True)
@@ -191,7 +191,7 @@ def _pano(data: dict) -> dict:
             "floor_plan_transformation/rotation",
         ),
         (lambda d: _pano(d)["floor_plan_transformation"].update(scale="big"), "scale: expected a number"),
-        (lambda d: _pano(d).update(camera_height=float("nan")), "camera_height"),
+        (lambda d: _pano(d).update(camera_height=float("nan")), "NaN is not a finite number"),  # the JSON reader
         (lambda d: _pano(d)["layout_visible"].pop("vertices"), "layout_visible/vertices"),
         (lambda d: _pano(d)["layout_visible"].update(vertices=[[0, 0], [1, 0]]), "at least 3"),
         (lambda d: _pano(d)["layout_visible"].update(vertices=[[0, 0, 1]]), "layout_visible/vertices"),
@@ -199,6 +199,8 @@ def _pano(data: dict) -> dict:
         (lambda d: d.pop("merger"), "merger"),
         (lambda d: d["scale_meters_per_coordinate"].update(floor_01=None), "uncalibrated"),
         (lambda d: d["scale_meters_per_coordinate"].pop("floor_01"), "scale_meters_per_coordinate/floor_01"),
+        (lambda d: _pano(d).update(image_path="../secret.png"), "pano_01/image_path: '../secret.png' holds '..'"),
+        (lambda d: _pano(d).update(image_path="/etc/x.png"), "pano_01/image_path: '/etc/x.png' is an absolute path"),
     ],
 )
 def test_malformed_input(tmp_path: Path, mutate, match: str) -> None:
