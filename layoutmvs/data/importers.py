@@ -46,7 +46,6 @@ panorama's source: ``{"path", "width", "height", "resized_to"}`` (the size after
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -57,9 +56,11 @@ from typing import Any
 
 import numpy as np
 
+from ..geometry import latitude_to_row, longitude_to_column
 from ..layout.layout2d import Layout2D
 from .folder import write_scene
 from .images import MAX_WIDTH, check_max_width, import_rgb_panorama, resolve_inside
+from .jsonfile import read_json_file
 from .layout_io import layout_from_corner_pairs, read_horizonnet_json, read_label_cor, write_horizonnet_json
 from .outdir import check_output, staged_output
 from .pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
@@ -300,9 +301,9 @@ def panoannotator_layout(data: Mapping[str, Any], height: int = 512, source: str
         if r < 1e-9:
             raise ValueError(f"{source}: {where}xyz: a corner at the camera's position")
         theta = math.atan2(-x, -z)  # docs/design.md longitude: x_cam = -z, y_cam = -x
-        u = (width * (1.0 - theta / math.pi) / 2.0) % width
-        v_ceil = height * (0.5 - math.atan2(lay_h - cam_h, r) / math.pi)
-        v_floor = height * (0.5 + math.atan2(cam_h, r) / math.pi)
+        u = longitude_to_column(theta, width) % width
+        v_ceil = latitude_to_row(math.atan2(lay_h - cam_h, r), height)
+        v_floor = latitude_to_row(-math.atan2(cam_h, r), height)
         pts += [[u, v_ceil], [u, v_floor]]
     layout, _ = layout_from_corner_pairs(np.asarray(pts), height, width, source=source)
     return layout
@@ -315,8 +316,8 @@ def _read_one_layout(fmt: str, path: Path, height: int) -> tuple[Layout2D, dict[
     if fmt == "horizonnet":
         return read_horizonnet_json(path, height, width)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        data = read_json_file(path, "layout file")
+    except OSError as e:
         raise ValueError(f"{path}: not a readable JSON file ({e})") from None
     if fmt == "lgtnet" and isinstance(data, dict) and "uv" in data:
         return read_horizonnet_json(data, height, width, source=str(path))

@@ -27,12 +27,17 @@ of ranges across a depth edge). Ranges and pixels follow docs/design.md (longitu
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
-from layoutmvs.geometry import bearing_grid, bearing_to_normalized
+from layoutmvs.geometry import (
+    bearing_grid,
+    bearing_to_normalized,
+    column_to_longitude,
+    latitude_to_row,
+    longitude_to_column,
+    row_to_latitude,
+)
 
 __all__ = ["stretch_matrices", "stretch_view_grid", "stretch_layout_corners"]
 
@@ -77,8 +82,8 @@ def stretch_view_grid(A: torch.Tensor, height: int, width: int) -> tuple[torch.T
 
 
 def _pixels_to_points(u: np.ndarray, v: np.ndarray, height: int, width: int, z: np.ndarray | float) -> np.ndarray:
-    theta = math.pi * (1.0 - 2.0 * u / width)
-    phi = math.pi * (0.5 - v / height)
+    theta = column_to_longitude(u, width)
+    phi = row_to_latitude(v, height)
     r = z / np.tan(phi)  # horizontal distance of the point at height z on that ray
     return np.stack([r * np.cos(theta), r * np.sin(theta)], -1)
 
@@ -96,13 +101,13 @@ def stretch_layout_corners(
     A2 = np.asarray(A, dtype=np.float64)[:2, :2]
     floor_xy = _pixels_to_points(c[:, 0], c[:, 2], height, width, -1.0)  # camera height 1
     r_floor = np.linalg.norm(floor_xy, axis=1)
-    z_ceil = r_floor * np.tan(math.pi * (0.5 - c[:, 1] / height))  # the corner's ceiling height (same units)
+    z_ceil = r_floor * np.tan(row_to_latitude(c[:, 1], height))  # the corner's ceiling height (same units)
     xy = floor_xy @ A2.T
     r = np.linalg.norm(xy, axis=1)
     theta = np.arctan2(xy[:, 1], xy[:, 0])
-    u = np.mod(0.5 * width * (1.0 - theta / math.pi), width)
-    v_floor = height * (0.5 - np.arctan2(-1.0, r) / math.pi)
-    v_ceil = height * (0.5 - np.arctan2(z_ceil, r) / math.pi)
+    u = np.mod(longitude_to_column(theta, width), width)
+    v_floor = latitude_to_row(np.arctan2(-1.0, r), height)
+    v_ceil = latitude_to_row(np.arctan2(z_ceil, r), height)
     out = np.stack([u, v_ceil, v_floor], -1)
     k = int(np.argmin(out[:, 0]))
     return np.roll(out, -k, axis=0), np.roll(occ, -k)

@@ -4,6 +4,13 @@ Frames and conventions: see :mod:`layoutmvs.geometry.camera` (and docs/design.md
 This package imports nothing else of layoutmvs.
 """
 
+from .angles import FIXED_CAMERA_HEIGHT as FIXED_CAMERA_HEIGHT
+from .angles import (
+    column_to_longitude,
+    latitude_to_row,
+    longitude_to_column,
+    row_to_latitude,
+)
 from .camera import (
     angles_to_pixel,
     bearing_grid,
@@ -31,8 +38,13 @@ from .sweep import (
     warp_volume,
 )
 
+# FIXED_CAMERA_HEIGHT (a number) is importable from here too; __all__ lists the ops.
 __all__ = [
     "angles_to_pixel",
+    "column_to_longitude",
+    "latitude_to_row",
+    "longitude_to_column",
+    "row_to_latitude",
     "bearing_grid",
     "bearing_to_normalized",
     "bearing_to_pixel",

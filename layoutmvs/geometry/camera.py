@@ -35,6 +35,7 @@ import math
 import torch
 from kornia.geometry import create_meshgrid
 
+from .angles import column_to_longitude, latitude_to_row, longitude_to_column, row_to_latitude
 from .checks import check_equirect_size, check_floating, check_shape
 
 __all__ = [
@@ -66,9 +67,7 @@ def pixel_to_angles(uv: torch.Tensor, height: int, width: int) -> tuple[torch.Te
     check_shape(uv, ["*", 2], "uv")
     check_floating(uv, "uv")
     check_equirect_size(height, width)
-    theta = math.pi * (1.0 - 2.0 * uv[..., 0] / width)
-    phi = math.pi * (0.5 - uv[..., 1] / height)
-    return theta, phi
+    return column_to_longitude(uv[..., 0], width), row_to_latitude(uv[..., 1], height)
 
 
 def angles_to_pixel(theta: torch.Tensor, phi: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -81,9 +80,8 @@ def angles_to_pixel(theta: torch.Tensor, phi: torch.Tensor, height: int, width: 
     if phi.shape != theta.shape:
         raise ValueError(f"phi: expected the shape of theta {tuple(theta.shape)}, got {tuple(phi.shape)}")
     check_equirect_size(height, width)
-    u = torch.remainder(0.5 * width * (1.0 - theta / math.pi), width)
-    v = height * (0.5 - phi / math.pi)
-    return torch.stack([u, v], dim=-1)
+    u = torch.remainder(longitude_to_column(theta, width), width)
+    return torch.stack([u, latitude_to_row(phi, height)], dim=-1)
 
 
 def pixel_to_bearing(uv: torch.Tensor, height: int, width: int) -> torch.Tensor:

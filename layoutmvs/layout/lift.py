@@ -47,10 +47,12 @@ from shapely.validation import explain_validity
 
 from layoutmvs.geometry import (
     bearing_grid,
+    column_to_longitude,
     element_hypothesis_map,
     element_normal_map,
     pixel_to_bearing,
     ray_plane_range,
+    row_to_latitude,
 )
 
 from .layout2d import Layout2D
@@ -148,8 +150,8 @@ def _floor_corners(layout: Layout2D, camera_height: float, eps: float = 1e-9) ->
         raise ValueError(f"camera_height must be a positive finite number, got {camera_height}")
     u, v_f = layout.corners[:, 0], layout.corners[:, 2]
     H, W = layout.height, layout.width
-    theta = math.pi * (1.0 - 2.0 * u / W)
-    phi_f = math.pi * (0.5 - v_f / H)
+    theta = column_to_longitude(u, W)
+    phi_f = row_to_latitude(v_f, H)
     bad = np.flatnonzero(phi_f >= -eps)
     if bad.size:
         raise ValueError(
@@ -177,7 +179,7 @@ def layout_to_room(layout: Layout2D, camera_height: float = 1.0) -> LiftedRoom:
         lifted polygon that is not simple / not counter-clockwise / not around the camera.
     """
     xy, r = _floor_corners(layout, float(camera_height))
-    phi_c = math.pi * (0.5 - layout.corners[:, 1] / layout.height)
+    phi_c = row_to_latitude(layout.corners[:, 1], layout.height)
     corner_cz = r * np.tan(phi_c)
     ceiling_z = float(np.median(corner_cz))
     if not ceiling_z > 0:

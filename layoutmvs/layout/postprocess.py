@@ -63,6 +63,8 @@ from scipy.optimize import minimize_scalar
 from shapely.errors import GEOSException
 from shapely.geometry import LinearRing, MultiPoint, Point, Polygon
 
+from layoutmvs.geometry import column_to_longitude, latitude_to_row, longitude_to_column, row_to_latitude
+
 from .layout2d import Layout2D
 
 __all__ = ["MIN_ELEVATION", "postprocess", "find_corner_peaks", "floor_polygon_xy", "layout_polygon_problem"]
@@ -203,7 +205,7 @@ def _subcolumn_offsets(corner: np.ndarray, peaks: np.ndarray) -> np.ndarray:
 
 
 def _theta(u: np.ndarray, width: int) -> np.ndarray:
-    return np.pi * (1.0 - 2.0 * u / width)
+    return column_to_longitude(np.asarray(u, dtype=np.float64), width)
 
 
 def _interp_wrap(values: np.ndarray, u: np.ndarray, width: int) -> np.ndarray:
@@ -220,10 +222,10 @@ def _corners_from_floor_xy(xy: np.ndarray, z_ceil: float | np.ndarray, height: i
     """``(N, 3)`` corners ``(u, v_ceiling, v_floor)`` of floor points ``(N, 2)`` (camera height 1)."""
     r = np.hypot(xy[:, 0], xy[:, 1])
     theta = np.arctan2(xy[:, 1], xy[:, 0])
-    u = np.mod(0.5 * width * (1.0 - theta / np.pi), width)
+    u = np.mod(longitude_to_column(theta, width), width)
     u = np.where(u >= width, 0.0, u)
-    v_floor = height * (0.5 + np.arctan2(1.0, r) / np.pi)
-    v_ceil = height * (0.5 - np.arctan2(z_ceil, r) / np.pi)
+    v_floor = latitude_to_row(-np.arctan2(1.0, r), height)
+    v_ceil = latitude_to_row(np.arctan2(z_ceil, r), height)
     return np.stack([u, v_ceil, v_floor], axis=1)
 
 
@@ -251,7 +253,7 @@ def floor_polygon_xy(
         if height is None or width is None:
             raise ValueError("height, width: required when layout is an array of corners")
     theta = _theta(corners[:, 0], width)
-    phi = np.pi * (0.5 - corners[:, 2] / height)
+    phi = row_to_latitude(corners[:, 2], height)
     with np.errstate(all="ignore"):
         r = camera_height / np.tan(-phi)
     return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
@@ -537,8 +539,8 @@ def postprocess(
     def general() -> np.ndarray:
         if len(peak_u) < 3:
             raise _FitError(f"general: {len(peak_u)} corner columns")
-        v_c = height * (0.5 - _interp_wrap(phi_c, peak_u, width) / np.pi)
-        v_f = height * (0.5 - _interp_wrap(phi_f, peak_u, width) / np.pi)
+        v_c = latitude_to_row(_interp_wrap(phi_c, peak_u, width), height)
+        v_f = latitude_to_row(_interp_wrap(phi_f, peak_u, width), height)
         return np.stack([peak_u, v_c, v_f], axis=1)
 
     def hull() -> np.ndarray:

@@ -27,7 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from layoutmvs.geometry import angles_to_pixel, check_equirect_size, invert_pose, pixel_to_angles, project_points
+from layoutmvs.geometry import (
+    angles_to_pixel,
+    check_equirect_size,
+    invert_pose,
+    longitude_to_column,
+    pixel_to_angles,
+    project_points,
+)
 
 from .layout2d import Layout2D
 
@@ -153,7 +160,7 @@ def layout_wall_order(polygon_xy: ArrayLike, T_world_cam: ArrayLike) -> np.ndarr
     n = len(poly)
     rel = poly - c[:2]
     theta = np.arctan2(rel[:, 1], rel[:, 0]) - yaw  # camera longitude
-    u = np.mod(0.5 * (1.0 - theta / math.pi), 1.0)
+    u = np.mod(longitude_to_column(theta, 1), 1.0)  # as a fraction of the width
     k0 = int(np.argmin(u))
     return (k0 - np.arange(n)) % n
 

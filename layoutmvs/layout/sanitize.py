@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.geometry import pixel_to_angles
+from layoutmvs.geometry import column_to_longitude, pixel_to_angles, row_to_latitude
 
 from .elements import layout_elements
 from .layout2d import Layout2D
@@ -119,8 +119,8 @@ def _clamp_rows(c: np.ndarray, H: int) -> tuple[int, int]:
 
 def _floor_xy(c: np.ndarray, H: int, W: int) -> np.ndarray:
     """Floor corners ``(N, 2)`` at camera height 1 (the lifting of :mod:`layoutmvs.layout.lift`)."""
-    theta = math.pi * (1.0 - 2.0 * c[:, 0] / W)
-    r = 1.0 / np.tan(-math.pi * (0.5 - c[:, 2] / H))
+    theta = column_to_longitude(c[:, 0], W)
+    r = 1.0 / np.tan(-row_to_latitude(c[:, 2], H))
     return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
 
 

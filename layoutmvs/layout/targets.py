@@ -15,10 +15,10 @@ Targets per image column (column centres ``u = j + 0.5``, docs/design.md pixels)
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
+
+from layoutmvs.geometry import latitude_to_row, row_to_latitude
 
 from .layout2d import Layout2D
 from .lift import layout_to_room
@@ -132,11 +132,11 @@ def boundary_to_rows(boundary: ArrayLike, height: int) -> ArrayLike:
     """Latitudes (rad, any shape, e.g. ``(2, W)``) -> continuous rows ``v = H (1/2 - phi / pi)`` (same shape/type)."""
     if height <= 0:
         raise ValueError(f"height must be positive, got {height}")
-    return height * (0.5 - boundary / math.pi)
+    return latitude_to_row(boundary, height)
 
 
 def rows_to_boundary(rows: ArrayLike, height: int) -> ArrayLike:
     """Continuous rows (any shape, e.g. ``(2, W)``) -> latitudes ``phi = pi (1/2 - v / H)`` (rad, same shape/type)."""
     if height <= 0:
         raise ValueError(f"height must be positive, got {height}")
-    return math.pi * (0.5 - rows / height)
+    return row_to_latitude(rows, height)

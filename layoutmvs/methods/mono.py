@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from layoutmvs.geometry import FIXED_CAMERA_HEIGHT  # re-exported: the mono baseline's height
+
 from .base import MethodBase, ViewEstimate, ViewInput
 
 __all__ = [
@@ -18,8 +20,6 @@ __all__ = [
     "single_view_height",
 ]
 
-#: Camera height (m) of the ``mono`` baseline.
-FIXED_CAMERA_HEIGHT = 1.6
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from layoutmvs.geometry import row_to_latitude
 from layoutmvs.models.photometric import PhotometricConfig
 
 from .base import MethodBase, ViewEstimate, ViewInput, even_height
@@ -123,7 +124,7 @@ class _Photometric(MethodBase):
         if self.nadir_mask_deg <= 0:
             return weight
         v = torch.arange(h, dtype=torch.float32) + 0.5
-        phi = math.pi * (0.5 - v / h)  # latitude of each row (docs/design.md)
+        phi = row_to_latitude(v, h)  # latitude of each row (docs/design.md)
         keep = (phi > -math.pi / 2 + math.radians(self.nadir_mask_deg)).float()[:, None].expand(h, 2 * h)
         return keep[None] if weight is None else weight * keep[None]
 

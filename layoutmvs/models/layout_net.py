@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from layoutmvs.geometry import column_to_longitude
 from layoutmvs.geometry.sampling import circular_pad_width
 
 __all__ = ["LayoutNet", "wrap_resample_columns", "CircularConv2d"]
@@ -289,8 +290,8 @@ class _LongitudeTransformer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, N, d)`` -> ``(B, N, d)``; column ``j`` has longitude ``pi * (1 - 2 (j + 0.5) / N)``."""
         n = x.shape[1]
-        u = (torch.arange(n, device=x.device, dtype=torch.float64) + 0.5) / n
-        theta = (math.pi * (1.0 - 2.0 * u)).to(x.dtype)
+        u = torch.arange(n, device=x.device, dtype=torch.float64) + 0.5
+        theta = column_to_longitude(u, n).to(x.dtype)
         for block in self.blocks:
             x = block(x, theta)
         return self.norm(x)

@@ -53,6 +53,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.geometry.checks import check_equirect_size, check_se3, check_shape, check_unit
 from layoutmvs.geometry.sampling import resize_equirect
 
@@ -251,7 +252,7 @@ class PhotometricConfig:
     min_pixels: int = 20
     min_contrast: float = 0.15
     texture_threshold: float = 0.01
-    fallback_camera_height: float = 1.6
+    fallback_camera_height: float = FIXED_CAMERA_HEIGHT
     chunk_size: int = 8
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import torch
 
+from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.geometry.checks import check_shape
 
 __all__ = ["consistent_elements", "scale_inferred_elements"]
@@ -45,7 +46,7 @@ def scale_inferred_elements(
     confidence: torch.Tensor,
     unit_distances: torch.Tensor,
     element_valid: torch.Tensor,
-    fallback_camera_height: float = 1.6,
+    fallback_camera_height: float = FIXED_CAMERA_HEIGHT,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Give the inferred elements the 2D layout's shape at the measured elements' scale.
 

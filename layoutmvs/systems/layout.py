@@ -53,6 +53,7 @@ import torch
 from torch import nn
 
 from layoutmvs.eval.metrics import corner_error, iou_2d, iou_3d, scale_error
+from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room, visible_floor_polygon
 from layoutmvs.layout.postprocess import postprocess
@@ -203,7 +204,7 @@ class LayoutSystem(BaseSystem):
         corner_weight: float = 1.0,
         scale_weight: float = 1.0,
         postprocess: str = "manhattan",
-        fixed_camera_height: float = 1.6,
+        fixed_camera_height: float = FIXED_CAMERA_HEIGHT,
         scheduler_interval: str = "epoch",
         scheduler_monitor: str = "val/loss",
     ) -> None:

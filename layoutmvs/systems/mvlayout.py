@@ -48,7 +48,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from layoutmvs.geometry import element_hypothesis_map
+from layoutmvs.geometry import FIXED_CAMERA_HEIGHT, element_hypothesis_map
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
@@ -360,7 +360,7 @@ class MVLayoutSystem(BaseSystem):
             metrics["scale_error"] = ((pred[floor_ok, 1] - target[floor_ok, 1]).abs().mean(), B)
         h = el["index"].shape[-2]
         gt = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pred)
-        filled = torch.where(torch.isfinite(pred), pred, el["unit_distances"] * 1.6)
+        filled = torch.where(torch.isfinite(pred), pred, el["unit_distances"] * FIXED_CAMERA_HEIGHT)
         planes = torch.cat([el["normals"], filled.clamp_min(1e-3)[..., None]], dim=-1)
         rng = range_from_planes(planes, el["index"])
         mask = (gt > 0) & (rng > 0) & batch["has_layout_depth"][:, 0, None, None]

@@ -8,7 +8,7 @@ import geometry_base
 
 import layoutmvs.geometry as geometry
 
-TEST_MODULES = ["test_camera", "test_checks", "test_plane", "test_sampling", "test_se3", "test_sweep"]
+TEST_MODULES = ["test_angles", "test_camera", "test_checks", "test_plane", "test_sampling", "test_se3", "test_sweep"]
 
 
 def _testers() -> dict[str, type]:

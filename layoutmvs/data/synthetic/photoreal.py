@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from layoutmvs.geometry import column_to_longitude
 from layoutmvs.layout.room_layout import camera_yaw_position, room_element_planes, room_to_layout2d
 
 from .capture import CameraEffects, apply_camera, tripod_hits
@@ -452,7 +453,7 @@ def render_real_view(
         hit = rng_t < depth[r0:]
         depth[r0:] = torch.where(hit, rng_t, depth[r0:])
         semantic[r0:] = torch.where(hit, 6, semantic[r0:])
-    theta = math.pi * (1.0 - 2.0 * (torch.arange(width, dtype=torch.float32) + 0.5) / width)
+    theta = column_to_longitude(torch.arange(width, dtype=torch.float32) + 0.5, width)
     image, exposure = apply_camera(rgb, effects, base.phi, theta, look.exposure)
     layout = room_to_layout2d(room.polygon, room.floor_z, room.ceiling_z, T, height, width)
     planes = room_element_planes(room.polygon, room.floor_z, room.ceiling_z, T)
