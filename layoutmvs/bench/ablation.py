@@ -20,6 +20,12 @@ opened):
 Runs are grouped by row; each metric gets the mean and the sample standard deviation (``ddof = 1``,
 none for a single seed) over the row's runs that have it. A run folder without validation metrics (a
 run that failed or is still going) is listed under ``skipped`` and left out.
+
+Every cell of the markdown table is escaped (:func:`markdown_cell`): a task name or a config value
+holding ``|``, a newline, ``<!--`` or other markup cannot break the table, hide the rest of a document
+or forge a block marker; :func:`replace_block` refuses content holding a marker or an HTML comment.
+The files written (``--out``, ``--json``) are recognised as ours by :func:`is_ablation_table` /
+:data:`WRITTEN_BY` (only those are replaced with ``--overwrite``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ import csv
 import json
 import math
 import os
+import re
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,12 +49,18 @@ __all__ = [
     "VAL_METRICS",
     "RunRecord",
     "ablation_table",
+    "WRITTEN_BY",
     "find_runs",
     "format_table",
+    "is_ablation_table",
+    "markdown_cell",
     "read_run",
     "replace_block",
     "write_text_atomic",
 ]
+
+#: The ``written_by`` of the ``--json`` file.
+WRITTEN_BY = "layoutmvs ablation-table"
 
 #: Validation metrics (key in the table, column of metrics.csv, header).
 VAL_METRICS = (
@@ -308,6 +322,40 @@ def ablation_table(
     }
 
 
+_MD_SPECIAL = frozenset("\\`*_[]|#!~&$")
+_MD_ENTITIES = {"<": "&lt;", ">": "&gt;"}  # never a "<!--" or "-->" in a cell, not even escaped
+_CODE_SAFE = re.compile(r"[A-Za-z0-9_.+=,:/@ -]+")
+
+
+def markdown_cell(value: Any, code: bool = False) -> str:
+    """``value`` as the text of one markdown table cell: control and line-break characters become
+    spaces, markdown punctuation (``|``, ``\\``, backticks, ...) is escaped with a backslash, ``<`` and ``>``
+    become ``&lt;`` / ``&gt;``.
+    ``code=True``: a code span when the text is plain (letters, digits, ``_.+=,:/@-``), else escaped text."""
+    text = "".join(" " if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp") else c for c in str(value))
+    if code and _CODE_SAFE.fullmatch(text) and text.strip() == text:
+        return f"`{text}`"
+    return "".join(_MD_ENTITIES.get(c) or ("\\" + c if c in _MD_SPECIAL else c) for c in text) or "-"
+
+
+def is_ablation_table(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a table that :func:`format_table` wrote (what ``--out --overwrite`` replaces)."""
+    try:
+        p = Path(path)
+        if p.is_symlink() or not p.is_file() or p.stat().st_size > 64 * 2**20:
+            return False
+        lines = p.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return False
+    head = "| " + " | ".join(["row", *_SWITCHES, "seeds"]) + " | "
+    return (
+        len(lines) >= 2
+        and lines[0].startswith(head)
+        and set(lines[1]) <= set("|- ")
+        and all(line.startswith("| ") and line.endswith(" |") for line in lines)
+    )
+
+
 def _cell(stat: dict[str, Any] | None, runs: int, digits: int) -> str:
     if stat is None:
         return "-"
@@ -330,7 +378,7 @@ def format_table(result: dict[str, Any], digits: int = 3) -> str:
     for entry in result["rows"]:
         runs = len(entry["runs"])
         seeds = ",".join(str(s) for s in entry["seeds"]) or "-"
-        cells = [f"`{entry['row']}`", *(str(entry["switches"][k] or "-") for k in _SWITCHES)]
+        cells = [str(entry["switches"][k] or "-") for k in _SWITCHES]
         steps = str(entry["steps"] or "-")
         if result.get("val") == "best":
             steps += " (best: " + ", ".join("-" if e is None else str(e) for e in entry["val_epochs"]) + ")"
@@ -338,7 +386,8 @@ def format_table(result: dict[str, Any], digits: int = 3) -> str:
         cells += [_cell(entry["val"].get(key), runs, digits) for key, _, _ in VAL_METRICS]
         if has_bench:
             cells += [_cell(entry["bench"].get(key), runs, digits) for key, _ in BENCH_METRICS]
-        lines.append("| " + " | ".join(cells) + " |")
+        row = markdown_cell(entry["row"], code=True)
+        lines.append("| " + " | ".join([row, *(markdown_cell(c) for c in cells)]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -360,10 +409,13 @@ def replace_block(text: str, name: str, content: str, source: str = "the file") 
         source: the document's name for error messages.
 
     Raises:
-        ValueError: a bad name, or not exactly one opening marker followed by one closing marker.
+        ValueError: a bad name, not exactly one opening marker followed by one closing marker, or
+            ``content`` holding a marker or an HTML comment (it would move or hide the blocks).
     """
-    if not name or not all(c.isalnum() or c in "_-" for c in name):
+    if not name or not all(c.isascii() and (c.isalnum() or c in "_-") for c in name):
         raise ValueError(f"--block: expected letters, digits, '_' or '-', got {name!r}")
+    if "<!--" in content or "-->" in content:
+        raise ValueError(f"{source}: the new block content holds a marker or an HTML comment; refusing to write it")
     begin, end = _markers(name)
     lines = text.splitlines(keepends=True)
     starts = [i for i, line in enumerate(lines) if line.strip() == begin]
@@ -376,16 +428,21 @@ def replace_block(text: str, name: str, content: str, source: str = "the file") 
     return "".join(lines[: starts[0] + 1]) + body + "".join(lines[stops[0] :])
 
 
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary sibling and a rename (no half-written file)."""
-    out = Path(path)
-    if out.is_dir():
-        raise ValueError(f"{str(out)!r}: is a folder; name the file to write")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return out
+def write_text_atomic(
+    path: str | os.PathLike[str],
+    text: str,
+    *,
+    overwrite: bool = False,
+    owned: Any = None,
+    kind: str = "ablation-table output",
+    inputs: Sequence[str | os.PathLike[str]] = (),
+    what: str = "--out",
+) -> Path:
+    """Write ``text`` to ``path`` through a temporary sibling and a rename (no half-written file), by the
+    single-file rules of :func:`layoutmvs.data.outdir.write_output_file`: an existing file only with
+    ``overwrite`` and when ``owned(path)`` (default :func:`is_ablation_table`), never an input."""
+    from layoutmvs.data.outdir import write_output_file
+
+    return write_output_file(
+        path, text, overwrite=overwrite, owned=owned or is_ablation_table, kind=kind, inputs=inputs, what=what
+    )

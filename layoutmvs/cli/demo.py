@@ -62,9 +62,22 @@ def _ckpts(items: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """The counts, named by their options (the pipeline's messages name its parameters)."""
+    for option, value in (("--rooms", args.rooms), ("--sources", args.sources), ("--workers", args.workers)):
+        if value < 1:
+            raise ValueError(f"{option}: expected an integer >= 1, got {value}")
+    lo, hi = args.views
+    if not 1 <= lo <= hi:
+        raise ValueError(f"--views: expected MIN MAX with 1 <= MIN <= MAX, got {lo} {hi}")
+    if args.height < 16 or args.height % 2:
+        raise ValueError(f"--height: expected an even number >= 16, got {args.height}")
+
+
 def _run(args: argparse.Namespace) -> int:
     from layoutmvs.pipeline.demo import compare_methods
 
+    _check_counts(args)
     result = compare_methods(
         args.out,
         rooms=args.rooms,

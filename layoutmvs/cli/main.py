@@ -11,10 +11,26 @@ the parsed namespace, returning an exit code).
 1      an internal error (a bug): one line; ``--debug`` or ``LAYOUTMVS_DEBUG=1`` shows the traceback
 2      bad input (a file, a folder, an option, a checkpoint, a config): one line naming it
 3      partial result: some panoramas could not be reconstructed (``summary.json`` lists them)
+129    hung up (SIGHUP); like SIGTERM
 130    interrupted (SIGINT, Ctrl-C); staging folders are removed, nothing half-written is left
-141    standard output was closed (e.g. ``| head -1``)
-143    terminated (SIGTERM); staging folders are removed
+131    quit (SIGQUIT, Ctrl-\\); like SIGTERM (no core dump)
+138    SIGUSR1; like SIGTERM
+140    SIGUSR2; like SIGTERM
+141    the reader of standard output has gone (a broken pipe, e.g. ``| head -1``); every command prints
+       its report only after its files are complete
+143    terminated (SIGTERM): one line on stderr; staging folders are removed, nothing half-written is left
 =====  =====================================================================================
+
+A signal that ends a run gives ``128 + its number`` (the numbers above are Linux's; SIGUSR1 and
+SIGUSR2 are 30 / 31 on macOS, hence 158 / 159 there). A signal that is ignored when the command starts
+(``nohup`` ignores SIGHUP; a shell without job control starts background jobs with SIGINT and SIGQUIT
+ignored) stays ignored. A **closed** standard output (``>&-``) is not
+an error: the command runs, its files are written, what it would print is dropped, and it exits as
+usual (0); a closed standard error likewise. A run killed with SIGKILL cannot clean up: the next run
+of the same output removes the staging folder it left (``data.outdir.remove_stale_staging``).
+
+Every option or argument that is given as an empty string (``--out ""``) is refused (exit 2) with
+one line naming it (``--out: empty path``), before the command starts.
 """
 
 from __future__ import annotations
@@ -22,14 +38,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
+import threading
 import traceback
+from collections.abc import Iterator
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_BUG", "EXIT_INPUT", "EXIT_PARTIAL"]
 
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL = 0, 1, 2, 3
 EXIT_SIGINT, EXIT_PIPE, EXIT_SIGTERM = 130, 141, 143
+#: Signals that end a run like SIGTERM (one line, staging folders removed), exit ``128 + number``.
+TERMINATING_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2") if hasattr(signal, name)
+)
 
 # Modules that provide subcommands, in the order they appear in --help.
 _SUBCOMMAND_MODULES = [
@@ -50,7 +73,12 @@ _SUBCOMMAND_MODULES = [
 
 
 class Terminated(BaseException):
-    """Raised in the main thread by the SIGTERM handler (unwinds like Ctrl-C, so staging folders go)."""
+    """Raised in the main thread by the handler of a terminating signal (SIGTERM, SIGHUP, SIGQUIT, SIGUSR1,
+    SIGUSR2); unwinds like Ctrl-C, so staging folders go. ``signum`` is the signal."""
+
+    def __init__(self, signum: int = signal.SIGTERM) -> None:
+        super().__init__(signum)
+        self.signum = int(signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,33 +114,157 @@ def _input_error(exc: BaseException) -> bool:
     return False
 
 
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated()
+class _SignalState:
+    """What the handler of the terminating signals knows during one :func:`main` call.
+
+    ``armed`` while the subcommand runs: the handler raises :class:`Terminated` then (unless one is
+    already unwinding: the clean-up must finish), else it only records the signal, which :func:`main`
+    acts on once the subcommand returns. C code may lose an exception raised by a handler (numpy's
+    ``Generator.choice(p=...)`` does), so the signal is sent again every second until :func:`main` is done.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.armed = False
+        self.done = threading.Event()
+        self.sender: threading.Thread | None = None
+
+    def stop(self) -> None:
+        """No more signals sent (joined: one it sent has reached the handler before the handler goes)."""
+        self.done.set()
+        if self.sender is not None:
+            self.sender.join(timeout=5.0)
+
+
+_SIGNALS = _SignalState()
+
+
+def _send_again(signum: int, done: threading.Event) -> None:
+    while not done.wait(1.0):
+        try:
+            os.kill(os.getpid(), signum)
+        except OSError:
+            return
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    state = _SIGNALS
+    if state.signum is None:
+        state.signum = int(signum)
+        state.sender = threading.Thread(target=_send_again, args=(state.signum, state.done), daemon=True)
+        state.sender.start()
+    if state.armed and not isinstance(sys.exc_info()[1], Terminated):
+        raise Terminated(state.signum)
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+_PATH_DEST = re.compile(r"(^|_)(out|dir|dirs|ckpt|checkpoint|config|path|file|layouts|update|json|old|new|bench)$")
+_PATH_METAVAR = re.compile(r"DIR|FILE|CKPT|PATH|OUT|OLD|NEW|BASE|\.(md|json|yaml|safetensors)")
+
+
+def _option_names(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Iterator[tuple[str, bool, object]]:
+    """``(name, is_path, value)`` of every option and argument of the chosen (sub)command."""
+    for action in getattr(parser, "_actions", []):
+        choices = getattr(action, "choices", None)
+        if isinstance(choices, dict) and action.dest != argparse.SUPPRESS:  # subcommands
+            chosen = getattr(args, action.dest, None)
+            if isinstance(chosen, str) and isinstance(choices.get(chosen), argparse.ArgumentParser):
+                yield from _option_names(choices[chosen], args)
+            continue
+        if action.dest in (argparse.SUPPRESS, "help") or not hasattr(args, action.dest):
+            continue
+        if action.option_strings:
+            name = max(action.option_strings, key=len)
+        else:
+            name = action.metavar if isinstance(action.metavar, str) else action.dest.upper()
+        metavar = " ".join(action.metavar) if isinstance(action.metavar, tuple) else str(action.metavar or "")
+        is_path = action.type is None and bool(_PATH_DEST.search(action.dest) or _PATH_METAVAR.search(metavar))
+        yield name, is_path, getattr(args, action.dest)
+
+
+def _refuse_empty(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """An option or argument given as ``""`` is refused, naming it (a path ``""`` would mean the current
+    folder, and other values have no empty meaning)."""
+    for name, is_path, value in _option_names(parser, args):
+        values = value if isinstance(value, list | tuple) else [value]
+        if any(isinstance(v, str) and v == "" for v in values):
+            raise ValueError(f"{name}: empty {'path' if is_path else 'value'} ''")
+
+
+def _standard_streams() -> list[tuple[str, object]]:
+    """Give a closed stdin / stdout / stderr (``>&-``) ``/dev/null``, so that no file this run opens becomes
+    fd 1 and printing is a no-op; returns what to restore."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            try:
+                new = os.open(os.devnull, os.O_RDWR)
+                if new != fd:
+                    os.dup2(new, fd)
+                    os.close(new)
+            except OSError:
+                pass
+    saved = []
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            saved.append((name, None))
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))  # noqa: SIM115 (closed on restore)
+    return saved
+
+
+def _install_handlers() -> dict[int, object]:
+    previous: dict[int, object] = {}
+    for sig in TERMINATING_SIGNALS:
+        try:
+            if signal.getsignal(sig) != signal.SIG_IGN:  # ignored stays ignored (nohup, background jobs)
+                previous[sig] = signal.signal(sig, _on_signal)
+        except ValueError:  # not the main thread (e.g. called from a test runner's worker thread)
+            break
+    return previous
+
+
+def _terminated(command: str, signum: int) -> int:
+    print(f"{command}: terminated ({_signal_name(signum)}); nothing half-written was left", file=sys.stderr)
+    return 128 + signum
 
 
 def main(argv: list[str] | None = None) -> int:
+    global _SIGNALS
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = os.environ.get("LAYOUTMVS_DEBUG", "") not in ("", "0") or "--debug" in argv[:1]
     command = "layoutmvs"
-    previous = None
+    state = _SIGNALS = _SignalState()
+    streams = _standard_streams()
+    previous = _install_handlers()
     try:
-        try:
-            previous = signal.signal(signal.SIGTERM, _on_sigterm)
-        except ValueError:  # not the main thread (e.g. called from a test runner's worker thread)
-            previous = None
         parser = build_parser()
         args = parser.parse_args(argv)
         debug = debug or bool(args.debug)
         command = f"layoutmvs {args.command}"
-        code = int(args.func(args) or 0)
+        _refuse_empty(parser, args)
+        state.armed = True
+        try:
+            if state.signum is not None:  # it came while the command started
+                raise Terminated(state.signum)
+            code = int(args.func(args) or 0)
+        finally:
+            state.armed = False
+        if state.signum is not None:  # its exception was lost in C code: the run went on to the end
+            raise Terminated(state.signum)
         sys.stdout.flush()
         return code
     except KeyboardInterrupt:
         print(f"{command}: interrupted; nothing half-written was left", file=sys.stderr)
         return EXIT_SIGINT
-    except Terminated:
-        print(f"{command}: terminated; nothing half-written was left", file=sys.stderr)
-        return EXIT_SIGTERM
+    except Terminated as exc:
+        return _terminated(command, exc.signum)
     except BrokenPipeError:
         try:  # Python would complain again when it flushes stdout at exit
             devnull = os.open(os.devnull, os.O_WRONLY)
@@ -123,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit:
         raise
     except Exception as exc:
+        if state.signum is not None:  # an error on the way out of a terminated run
+            return _terminated(command, state.signum)
         if debug:
             traceback.print_exc()
         if _input_error(exc):
@@ -135,11 +289,18 @@ def main(argv: list[str] | None = None) -> int:
         )
         return EXIT_BUG
     finally:
-        if previous is not None:
+        state.stop()
+        for sig, handler in previous.items():
             try:
-                signal.signal(signal.SIGTERM, previous)
-            except (ValueError, TypeError):
+                signal.signal(sig, handler)
+            except (ValueError, TypeError, OSError):
                 pass
+        for name, value in streams:
+            try:
+                getattr(sys, name).close()
+            except (OSError, ValueError):
+                pass
+            setattr(sys, name, value)
 
 
 if __name__ == "__main__":

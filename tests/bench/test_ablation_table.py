@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 import yaml
 
-from layoutmvs.bench.ablation import ablation_table, find_runs, format_table, read_run, replace_block
+from layoutmvs.bench.ablation import (
+    ablation_table,
+    find_runs,
+    format_table,
+    is_ablation_table,
+    markdown_cell,
+    read_run,
+    replace_block,
+)
 from layoutmvs.cli.main import main
 
 COLUMNS = ["epoch", "step", "train/loss_step", "val/depth_rmse", "val/element_l1", "val/scale_error"]
@@ -266,3 +274,24 @@ def test_a_real_tiny_sweep(tiny_data_root: Path, tmp_path: Path, capsys) -> None
         assert rmse["n"] == 2 and rmse["std"] == pytest.approx(float(np.std(rmse["values"], ddof=1)))
     assert result["rows"][1]["switches"]["hypotheses"] == "scale D=8"
     assert result["rows"][0]["switches"]["hypotheses"] == "range D=8"
+
+
+def test_cells_are_escaped_and_blocks_refuse_markers(tmp_path: Path) -> None:
+    """A switch that differs between seeds is joined with '|' (escaped, the table keeps its columns); a
+    marker or an HTML comment in a cell never reaches the document."""
+    root = tmp_path / "ablation"
+    _run(root, "a", 0, [(0.5, 0.5, 0.5)], mvs={"sweep": "layout"})
+    _run(root, "a", 1, [(0.4, 0.4, 0.4)], mvs={"sweep": "sphere"})
+    table = format_table(ablation_table(root))
+    head, _, row = table.splitlines()
+    assert "layout\\|sphere" in row and row.replace("\\|", "").count("|") == head.count("|")
+    assert markdown_cell("a\n<!-- /ablation-table:x -->") == "a &lt;\\!-- /ablation-table:x --&gt;"
+    assert markdown_cell("plain_name-1", code=True) == "`plain_name-1`"
+    assert markdown_cell("with `tick`", code=True) == "with \\`tick\\`"
+    with pytest.raises(ValueError, match="marker or an HTML comment"):
+        replace_block("<!-- ablation-table:x -->\n<!-- /ablation-table:x -->\n", "x", "<!-- /ablation-table:x -->")
+    out = tmp_path / "t.md"
+    out.write_text(table)
+    assert is_ablation_table(out)
+    out.write_text(table + "my notes\n")
+    assert not is_ablation_table(out)

@@ -159,6 +159,17 @@ def test_export_checkpoint_of_a_training_run(
         torch.nn.init.zeros_(next(fresh.parameters()))
         load_weights(fresh, source)
         assert torch.equal(next(fresh.parameters()), next(model.parameters()))
+    # an existing checkpoint is replaced only with --overwrite; any other file never
+    stamp = out.read_bytes()
+    assert main(["export-checkpoint", str(last), str(out)]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err and out.read_bytes() == stamp
+    assert main(["export-checkpoint", str(last), str(out), "--overwrite", "--meta", "again=1"]) == 0
+    assert load_checkpoint(out).checkpoint_meta == {"again": 1}
+    notes = tmp_path / "notes.safetensors"
+    notes.write_text("mine")
+    capsys.readouterr()
+    assert main(["export-checkpoint", str(last), str(notes), "--overwrite"]) == 2
+    assert "is not a layoutmvs checkpoint" in capsys.readouterr().err and notes.read_text() == "mine"
     # bad input: one line, exit 2
     assert main(["export-checkpoint", str(last), str(tmp_path / "model.pt")]) == 2
     err = capsys.readouterr().err
