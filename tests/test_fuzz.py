@@ -10,6 +10,9 @@ The contract, for any mutation of one valid input file (or any option):
 
 Targets (one ``@given`` test each): ``scene.json``, a ``--layouts`` JSON file, a reconstruction record
 (``views/<id>.json`` / ``summary.json``, then ``fuse`` and ``evaluate``), and ``reconstruct``'s options.
+Besides random edits, the mutations include the hostile ones of issue 20: a value nested up to 100,000
+deep, a hostile id or name (markup, ``x/../p0``, 300 characters, a lone surrogate), two corners of a
+polygon or layout swapped (a bow-tie) and a polygon or layout of up to 10,000 corners.
 Every fuzzed run uses ``--method mono`` (no image matching: fast).
 
 Profiles: the default run uses ``max_examples=15`` per test, derandomized (reproducible in CI), no example
@@ -201,6 +204,30 @@ JSON_VALUES = st.recursive(
 _NON_FINITE = st.sampled_from([float("nan"), float("inf"), float("-inf")])
 
 KINDS = ["delete", "replace", "replace", "insert", "non_finite", "truncate", "flip", "bytes"]
+# Hostile mutations (issue 20): deep nesting, hostile ids / names, self-intersecting polygons, many corners.
+KINDS += ["deep", "hostile", "bowtie", "many"]
+HOSTILE_STRINGS = st.sampled_from(
+    ["<img src=x onerror=alert(1)>", "x/../p0", "..", ".", "p0/", "/etc/passwd", "P0", "p1", "p 0", "p0\n",
+     "a" * 300, "$\\frac{$", "a|b\n`c`", "<script>alert(1)</script>", "\x00", "\ud800", "é"]
+)  # fmt: skip
+
+
+def _point_lists(doc: Any) -> list[tuple]:
+    """Paths of the lists of >= 3 ``[x, y]`` number pairs in ``doc`` (polygons, layouts' ``uv``)."""
+
+    def pair(p: Any) -> bool:
+        return isinstance(p, list) and len(p) == 2 and all(isinstance(c, int | float) for c in p)
+
+    return [p for p in _paths(doc) if isinstance(v := _get(doc, p), list) and len(v) >= 3 and all(map(pair, v))]
+
+
+def _many_points(path: tuple, n: int) -> list[list[float]]:
+    """``n`` corners: a layout's ceiling / floor pairs under ``uv``, else a circle (a simple polygon)."""
+    import math
+
+    if path and path[-1] == "uv":
+        return [[(k + 0.5) / n, v] for k in range(n) for v in (0.3, 0.7)]
+    return [[1.5 + math.cos(2 * math.pi * k / n), 1.0 + math.sin(2 * math.pi * k / n)] for k in range(n)]
 
 
 def _paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
@@ -235,6 +262,34 @@ def mutate(data: st.DataObject, raw: bytes, label: str) -> bytes:
         return data.draw(st.binary(max_size=300), label=f"{label}: bytes")
     doc = json.loads(text)
     paths = _paths(doc)
+    if kind == "deep":  # a value nested far deeper than any format needs (RecursionError before issue 20)
+        path = data.draw(st.sampled_from(paths), label=f"{label}: deepen")
+        depth = data.draw(st.sampled_from([65, 1000, 100_000]), label=f"{label}: depth")
+        if not path:
+            return ("[" * depth + "]" * depth).encode("utf-8")
+        _get(doc, path[:-1])[path[-1]] = "@@deep@@"
+        return json.dumps(doc).replace('"@@deep@@"', "[" * depth + "]" * depth).encode("utf-8")
+    if kind == "hostile":  # an id, name or path that is markup, a path escape, too long, or not text
+        strings = [p for p in paths if isinstance(_get(doc, p), str)] or paths
+        path = data.draw(st.sampled_from(strings), label=f"{label}: hostile at")
+        value = data.draw(HOSTILE_STRINGS, label=f"{label}: hostile value")
+        if not path:
+            return json.dumps(value).encode("utf-8")
+        _get(doc, path[:-1])[path[-1]] = value
+        return json.dumps(doc, indent=2).encode("utf-8")
+    if kind in ("bowtie", "many"):
+        lists = _point_lists(doc)
+        if lists:
+            path = data.draw(st.sampled_from(lists), label=f"{label}: {kind} at")
+            target = _get(doc, path)
+            if kind == "bowtie":  # swap two corners: a convex polygon crosses itself
+                i = data.draw(st.integers(0, len(target) - 2), label=f"{label}: swap at")
+                target[i], target[i + 1] = target[i + 1], target[i]
+            else:
+                n = data.draw(st.sampled_from([257, 1000, 10_000]), label=f"{label}: corners")
+                _get(doc, path[:-1])[path[-1]] = _many_points(path, n)
+            return json.dumps(doc, indent=2).encode("utf-8")
+        kind = "replace"
     if kind == "delete":
         path = data.draw(st.sampled_from(paths[1:]), label=f"{label}: delete")
         del _get(doc, path[:-1])[path[-1]]

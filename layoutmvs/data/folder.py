@@ -19,8 +19,12 @@ Conventions of this reader/writer (beyond docs/design.md):
   ``rgb/<id>.png``); it must stay inside the folder. The optional maps are
   found at their conventional paths. ``write_scene`` always writes
   ``rgb/<id>.png``.
-- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``,
-  unique even ignoring case (case-insensitive file systems).
+- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``, at
+  most 200 characters, unique even ignoring case (case-insensitive file
+  systems); the rules are :mod:`layoutmvs.data.validate`'s.
+- Room polygons have 3 to 256 corners, are simple (a self-intersecting one
+  is refused), and every coordinate (polygons, heights, camera positions)
+  lies within 1e6 m of the origin (:mod:`layoutmvs.data.validate`).
 - Room polygons may be clockwise or counter-clockwise in the file; the
   :class:`Room` gets them counter-clockwise (seen from above). A clockwise
   polygon ``[c0, c1, ..., cN-1]`` becomes ``[c0, cN-1, ..., c1]`` (the first
@@ -51,8 +55,6 @@ Conventions of this reader/writer (beyond docs/design.md):
 from __future__ import annotations
 
 import json
-import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +70,7 @@ from .layout_io import read_horizonnet_json, write_horizonnet_json
 from .outdir import check_output, staged_output
 from .png16 import metres_to_mm, mm_to_metres, png_size, read_png, write_png
 from .scene import Panorama, Room, Scene, SceneFormatError
+from .validate import MAX_COORD, MAX_ID_LENGTH, check_number, is_number, pano_id_problem, polygon_problem, show
 
 __all__ = [
     "SceneFormatError",
@@ -82,7 +85,6 @@ __all__ = [
 SCENE_VERSION = 1
 #: The optional per-panorama maps and their folders (besides ``rgb/``).
 MAP_KINDS = ("semantic", "depth", "layout_depth")
-_ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _SE3_ATOL = 1e-4
 
 
@@ -95,36 +97,31 @@ def _err(field: str, msg: str) -> SceneFormatError:
     return SceneFormatError(f"scene.json: {field}: {msg}")
 
 
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
-
-
 def _number(x: object, field: str) -> float:
-    if not _is_number(x) or not math.isfinite(float(x)):  # type: ignore[arg-type]
-        raise _err(field, f"expected a finite number, got {x!r}")
-    return float(x)  # type: ignore[arg-type]
+    try:
+        return check_number(x, field)
+    except ValueError as e:
+        raise _err(field, str(e).removeprefix(f"{field}: ")) from None
 
 
 def _matrix(x: object, rows: int | None, cols: int, field: str) -> np.ndarray:
-    ok = isinstance(x, list) and all(
-        isinstance(r, list) and len(r) == cols and all(_is_number(c) for c in r) for r in x
-    )
+    ok = isinstance(x, list) and all(isinstance(r, list) and len(r) == cols and all(is_number(c) for c in r) for r in x)
     if ok and rows is not None and len(x) != rows:  # type: ignore[arg-type]
         ok = False
     if not ok:
         shape = f"{rows}x{cols}" if rows is not None else f"Nx{cols}"
         raise _err(field, f"expected a {shape} list of number lists")
-    return np.asarray(x, dtype=np.float64).reshape(-1, cols)
+    try:
+        return np.asarray(x, dtype=np.float64).reshape(-1, cols)
+    except OverflowError:  # an integer beyond the float range
+        raise _err(field, "contains a number beyond the float range") from None
 
 
 def _check_pano_id(pid: object, field: str) -> str:
-    if not isinstance(pid, str) or not _ID_RE.fullmatch(pid) or pid in (".", ".."):
-        raise _err(
-            field,
-            f"invalid panorama id {pid!r}: ids are file names, use only [A-Za-z0-9_.-] "
-            "(no path separators, not '.' or '..')",
-        )
-    return pid
+    problem = pano_id_problem(pid)
+    if problem is not None:
+        raise _err(field, problem)
+    return pid  # type: ignore[return-value]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -142,6 +139,8 @@ def _check_pose(T: np.ndarray, field: str) -> None:
         msg = str(e)
         msg = msg[len(field) + 2 :] if msg.startswith(field + ": ") else msg
         raise _err(field, msg) from None
+    if np.abs(T[:3, 3]).max() > MAX_COORD:
+        raise _err(field, f"the camera position is beyond {MAX_COORD:g} m (not a room)")
 
 
 def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
@@ -149,20 +148,10 @@ def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
     p = np.asarray(poly, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise _err(field, f"expected an Nx2 list of [x, y], got shape {p.shape}")
-    if len(p) >= 2 and np.array_equal(p[0], p[-1]):
-        p = p[:-1]
-    if len(p) < 3:
-        raise _err(field, f"a room polygon needs at least 3 corners, got {len(p)}")
-    if not np.isfinite(p).all():
-        raise _err(field, "contains NaN or Inf")
-    if np.any(np.all(p == np.roll(p, -1, axis=0), axis=1)):
-        raise _err(field, "the polygon repeats a corner (a zero-length wall)")
+    p, problem = polygon_problem(p, distinct=True)
+    if p is None:
+        raise _err(field, str(problem).replace("a floor polygon needs", "a room polygon needs"))
     ring = LinearRing(p)
-    poly_s = Polygon(p)
-    if not ring.is_simple or not poly_s.is_valid:
-        raise _err(field, "the polygon self-intersects (or repeats a corner); it must be simple")
-    if poly_s.area <= 0.0:
-        raise _err(field, "the polygon has zero area")
     if not ring.is_ccw:
         p = np.concatenate([p[:1], p[:0:-1]], axis=0)
     return np.ascontiguousarray(p.copy())
@@ -183,8 +172,8 @@ def validate_scene(scene: Scene) -> None:
     rooms: dict[str, tuple[Room, np.ndarray]] = {}
     for i, r in enumerate(scene.rooms):
         f = f"rooms[{i}]"
-        if not isinstance(r.id, str) or not r.id:
-            raise _err(f"{f}.id", f"expected a non-empty string, got {r.id!r}")
+        if not isinstance(r.id, str) or not r.id or len(r.id) > MAX_ID_LENGTH:
+            raise _err(f"{f}.id", f"expected a string of 1 to {MAX_ID_LENGTH} characters, got {show(r.id)}")
         if r.id in rooms:
             raise _err(f"{f}.id", f"duplicate room id {r.id!r}")
         fz = _number(r.floor_z, f"{f}.floor_z")
@@ -205,7 +194,7 @@ def validate_scene(scene: Scene) -> None:
         if p.room is None:
             continue
         if p.room not in rooms:
-            raise _err(f"{f}.room", f"unknown room {p.room!r} (rooms: {sorted(rooms)})")
+            raise _err(f"{f}.room", f"unknown room {show(p.room)} (rooms: {show(sorted(rooms))})")
         room, poly = rooms[p.room]
         x, y, z = (float(c) for c in np.asarray(p.T_world_cam)[:3, 3])
         where = f"camera at ({x:.3f}, {y:.3f}, {z:.3f}) is outside its room {room.id!r}"
@@ -273,8 +262,8 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
         for key in ("id", "floor_z", "ceiling_z", "floor_polygon"):
             if key not in r:
                 raise _err(f, f"missing key {key!r}")
-        if not isinstance(r["id"], str) or not r["id"]:
-            raise _err(f"{f}.id", f"expected a non-empty string, got {r['id']!r}")
+        if not isinstance(r["id"], str) or not r["id"] or len(r["id"]) > MAX_ID_LENGTH:
+            raise _err(f"{f}.id", f"expected a string of 1 to {MAX_ID_LENGTH} characters, got {show(r['id'])}")
         poly = _matrix(r["floor_polygon"], None, 2, f"{f}.floor_polygon")
         rooms.append(
             Room(

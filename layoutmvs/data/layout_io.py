@@ -53,6 +53,11 @@ none; this project adds an optional ``"occluded": [bool, ...]`` (one per
 corner, in the file's order) when some corner is occluded, which other tools
 ignore. Without it, and from label_cor, read layouts have ``occluded`` all false.
 
+**Bounds.** A layout has 3 to :data:`~layoutmvs.data.validate.MAX_CORNERS` corners (256; a file with more
+is refused before its points are looked at); a JSON file is read through
+:func:`~layoutmvs.data.jsonfile.read_json_file` (bounded size and nesting, no ``NaN`` / ``Infinity``), a
+``label_cor`` file is at most :data:`MAX_LABEL_COR_BYTES`. Each failure is a ``ValueError`` naming the file.
+
 Writes are atomic (a temporary file in the same folder, then ``os.replace``).
 """
 
@@ -70,6 +75,9 @@ import numpy as np
 
 from layoutmvs.layout.layout2d import Layout2D
 
+from .jsonfile import read_json_file
+from .validate import MAX_CORNERS, check_corner_count
+
 __all__ = [
     "read_horizonnet_json",
     "write_horizonnet_json",
@@ -82,6 +90,8 @@ Trust = Literal["both", "floor"]
 
 #: Tolerance (pixels) for a ceiling/floor pair sharing ``u`` and for mirrored-ceiling detection.
 PAIR_TOL_PX = 1.0
+#: The largest ``label_cor`` text file read (bytes; 256 corners take about 15 kB).
+MAX_LABEL_COR_BYTES = 1 << 20
 
 
 def _wrap_diff(d: np.ndarray, width: float) -> np.ndarray:
@@ -118,9 +128,10 @@ def layout_from_corner_pairs(
         ``v_ceil = H - v_floor`` within 1 px for every corner).
 
     Raises:
-        ValueError: naming ``source`` and the problem (odd count, < 3 corners,
-            NaN, ``v`` outside ``[0, H]``, a pair not sharing ``u``, ceiling not
-            above floor, or a corner on the wrong side of the horizon).
+        ValueError: naming ``source`` and the problem (odd count, < 3 or more than
+            :data:`~layoutmvs.data.validate.MAX_CORNERS` corners, NaN, ``v`` outside ``[0, H]``,
+            a pair not sharing ``u``, ceiling not above floor, or a corner on the wrong side of
+            the horizon).
     """
     if trust not in ("both", "floor"):
         raise ValueError(f"{source}: trust must be 'both' or 'floor', got {trust!r}")
@@ -135,6 +146,7 @@ def layout_from_corner_pairs(
     n = len(pts) // 2
     if n < 3:
         raise ValueError(f"{source}: {n} corner(s); a layout needs at least 3 (6 points)")
+    check_corner_count(n, source)
     if not np.isfinite(pts).all():
         bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
         raise ValueError(f"{source}: point {bad} is NaN or infinite")
@@ -240,18 +252,22 @@ def read_horizonnet_json(
         name = source or "layout JSON"
     else:
         name = source or str(path_or_dict)
-        try:
-            with open(path_or_dict, encoding="utf-8") as f:
-                data = json.load(f)
+        try:  # bounded size and depth, finite numbers only (no RecursionError, no NaN)
+            data = read_json_file(path_or_dict, "layout JSON")
         except FileNotFoundError:
             raise ValueError(f"{name}: file not found") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"{name}: not valid JSON ({e})") from None
+        except ValueError as e:
+            raise ValueError(str(e).replace(str(path_or_dict), name, 1)) from None
     if not isinstance(data, Mapping):
         raise ValueError(f"{name}: expected a JSON object with a 'uv' list, got {type(data).__name__}")
     if "uv" not in data:
         raise ValueError(f"{name}: missing key 'uv'")
     uv = data["uv"]
+    if isinstance(uv, list) and len(uv) > 2 * MAX_CORNERS + 1:  # before looking at each point
+        raise ValueError(
+            f"{name}: uv: {len(uv)} points ({len(uv) // 2} corners), more than the {MAX_CORNERS} corners "
+            f"a layout may have"
+        )
     if not isinstance(uv, list) or not all(
         isinstance(p, list | tuple)
         and len(p) == 2
@@ -271,7 +287,9 @@ def read_horizonnet_json(
     pts[:, 0] = arr[:, 0] * width + pixel_offset
     pts[:, 1] = arr[:, 1] * height + pixel_offset
     occluded = data.get("occluded")
-    if occluded is not None and not (isinstance(occluded, list) and all(isinstance(o, bool) for o in occluded)):
+    if occluded is not None and not (
+        isinstance(occluded, list) and len(occluded) <= MAX_CORNERS and all(isinstance(o, bool) for o in occluded)
+    ):
         raise ValueError(f"{name}: 'occluded' must be a list of true/false, one per corner")
     layout, info = layout_from_corner_pairs(pts, height, width, trust=trust, source=name, occluded=occluded)
     for key in ("z0", "z1"):
@@ -356,6 +374,9 @@ def read_label_cor(
     """
     name = str(path)
     try:
+        size = os.path.getsize(path)
+        if size > MAX_LABEL_COR_BYTES:
+            raise ValueError(f"{name}: {size} bytes, more than the {MAX_LABEL_COR_BYTES} a label_cor file may have")
         with open(path, encoding="utf-8") as f:
             lines = f.read().splitlines()
     except FileNotFoundError:

@@ -34,9 +34,9 @@ import numpy as np
 import torch
 
 from layoutmvs.data.folder import read_scene
-from layoutmvs.data.jsonfile import read_json_file
 from layoutmvs.data.png16 import read_range_png
-from layoutmvs.data.records import check_scene_identity, read_reconstruction, read_view_range
+from layoutmvs.data.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
+from layoutmvs.eval.markdown import md_row
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.layout.room_layout import room_layout_range
 
@@ -181,8 +181,8 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         "mean": mean,
         "median": median,
     }
-    if (pred / "scene_layout.json").is_file():
-        fused = read_json_file(pred / "scene_layout.json", "fused scene layout", dict)
+    fused = read_scene_layout(pred, set(by_record))
+    if fused is not None:
         out["rooms"] = evaluate_scene_layout(fused, scene)
         out["room_mean"] = _room_mean(out["rooms"])
     return out
@@ -274,7 +274,8 @@ def summarise(
         columns: which of :data:`METRICS`, in order.
 
     Returns:
-        The table (lines joined by ``\\n``, ending with a newline); ``-`` where a value is missing.
+        The table (lines joined by ``\\n``, ending with a newline); ``-`` where a value is missing; the
+        names escaped for Markdown (:func:`~layoutmvs.eval.markdown.md_cell`).
     """
     if stat not in ("mean", "median"):
         raise ValueError(f"stat: expected 'mean' or 'median', got {stat!r}")
@@ -284,9 +285,9 @@ def summarise(
     if names is not None and len(names) != len(results):
         raise ValueError(f"names: {len(names)} names for {len(results)} results")
     header = ["Method", *(_HEADERS[c] for c in columns)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * len(columns)) + "|"]
+    lines = [md_row(header), "|" + "|".join(["---"] + ["---:"] * len(columns)) + "|"]
     for i, r in enumerate(results):
         name = names[i] if names is not None else str(r.get("method") or f"result {i}")
         values = r.get(stat) or {}
-        lines.append("| " + " | ".join([name, *(_fmt(values.get(c), digits) for c in columns)]) + " |")
+        lines.append(md_row([name, *(_fmt(values.get(c), digits) for c in columns)]))  # every cell escaped
     return "\n".join(lines) + "\n"

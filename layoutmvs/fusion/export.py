@@ -1,13 +1,35 @@
-"""Export of a fused scene (``scene_layout.json``'s rooms): a Wavefront OBJ mesh and an SVG floor plan."""
+"""Export of a fused scene (``scene_layout.json``'s rooms): a Wavefront OBJ mesh and an SVG floor plan.
+
+Every string written into the SVG (room ids, camera names) is XML-escaped (:func:`xml_text`), and the OBJ's
+object names are cut to one line of safe characters, whatever the names hold: the SVG is always
+well-formed XML.
+"""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
+from xml.sax.saxutils import escape
 
 import numpy as np
 
-__all__ = ["room_mesh", "scene_mesh_obj", "floor_plan_svg"]
+__all__ = ["room_mesh", "scene_mesh_obj", "floor_plan_svg", "xml_text"]
+
+# Characters XML 1.0 does not allow at all (not even escaped): C0 controls but tab / newline / return,
+# lone surrogates, U+FFFE / U+FFFF.
+_NOT_XML = re.compile("[^\t\n\r\u0020-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_text(x: Any) -> str:
+    """``str(x)`` as XML character data: ``&``, ``<``, ``>`` and quotes escaped, characters XML cannot
+    hold replaced by U+FFFD."""
+    return escape(_NOT_XML.sub("\ufffd", str(x)), {'"': "&quot;", "'": "&apos;"})
+
+
+def _obj_name(x: Any) -> str:
+    """An OBJ object name: one line, no spaces or controls (they would end the name or the statement)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", str(x))[:200] or "_"
 
 
 def room_mesh(room: Mapping[str, Any]) -> tuple[np.ndarray, list[tuple[int, ...]]]:
@@ -55,7 +77,7 @@ def scene_mesh_obj(scene: Mapping[str, Any]) -> str:
     base = 1
     for room in scene["rooms"]:
         verts, faces = room_mesh(room)
-        lines.append(f"o {room['id']}")
+        lines.append(f"o {_obj_name(room['id'])}")
         for x, y, z in verts:
             lines.append(f"v {x:.6f} {y:.6f} {z:.6f}")
         for face in faces:
@@ -85,7 +107,7 @@ def floor_plan_svg(
         ring = " ".join(p(x, y) for x, y in room["floor_polygon"])
         out.append(
             f'<polygon points="{ring}" fill="#dde8f5" stroke="#1f4e8c" stroke-width="2">'
-            f"<title>{room['id']}</title></polygon>"
+            f"<title>{xml_text(room['id'])}</title></polygon>"
         )
         for wall in room["walls"]:
             (x0, y0), (x1, y1) = wall["segment"]
@@ -96,6 +118,6 @@ def floor_plan_svg(
             )
     for name, (x, y) in (cameras or {}).items():
         cx, cy = p(x, y).split(",")
-        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{name}</title></circle>')
+        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{xml_text(name)}</title></circle>')
     out.append("</svg>")
     return "\n".join(out) + "\n"

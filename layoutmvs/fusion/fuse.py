@@ -44,8 +44,9 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.data.records import check_record
+from layoutmvs.data.validate import MAX_CORNERS
 
-from .polygons import as_polygon, components, largest_part, voted_polygon
+from .polygons import as_polygon, at_most_corners, components, largest_part, voted_polygon
 
 __all__ = [
     "FusionResult",
@@ -426,7 +427,7 @@ def _scene_rooms(
         union = largest_part(voted_polygon(polys, weights, room_vote))
         if union.is_empty:
             raise ValueError("fusion: the room's union of floor polygons is empty")
-        union = orient(union.simplify(0.01, preserve_topology=True), sign=1.0)
+        union = orient(at_most_corners(union, MAX_CORNERS), sign=1.0)  # simplified at 1 cm at least
         flat = {kind: [c for c in clusters if c.room == r and c.kind == kind] for kind in ("floor", "ceiling")}
         floor = max(flat["floor"], key=lambda c: (len(c.views), c.weight))
         ceiling = max(flat["ceiling"], key=lambda c: (len(c.views), c.weight))

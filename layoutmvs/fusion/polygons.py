@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["components", "as_polygon", "largest_part", "voted_polygon"]
+__all__ = ["components", "as_polygon", "largest_part", "voted_polygon", "at_most_corners"]
 
 
 def components(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
@@ -71,3 +71,13 @@ def voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -
         return shapely.union_all(keep, grid_size=1e-6)
     except GEOSException:  # a degenerate overlay even on the grid: the heaviest view's polygon
         return heaviest
+
+
+def at_most_corners(poly: Any, max_corners: int, tolerance: float = 0.01) -> Any:
+    """``poly`` simplified (topology kept, tolerance doubling from ``tolerance`` m) until its exterior has
+    at most ``max_corners`` corners, so a fused room reads back under the readers' corner bound."""
+    out = largest_part(poly.simplify(tolerance, preserve_topology=True))
+    while len(out.exterior.coords) - 1 > max_corners and tolerance < 1e3:
+        tolerance *= 2.0
+        out = largest_part(poly.simplify(tolerance, preserve_topology=True))
+    return out

@@ -215,7 +215,7 @@ def write_demo_reports(root: Path, scene_names: Sequence[str], methods: Sequence
     compared with every method's per-view reconstruction.
     """
     from layoutmvs.report.build import write_report
-    from layoutmvs.report.html import page, section
+    from layoutmvs.report.html import esc, href, page, section
 
     main_method = "photometric" if "photometric" in methods else methods[0]
     links = []
@@ -223,7 +223,7 @@ def write_demo_reports(root: Path, scene_names: Sequence[str], methods: Sequence
         main = root / ("fused" if main_method in fused else "pred") / main_method / name
         others = [root / "pred" / m / name for m in methods if root / "pred" / m / name != main]
         write_report(main, root / "report" / name, scene_dir=root / "scenes" / name, compare=others)
-        links.append(f'<li><a href="{name}/index.html">{name}</a></li>')
+        links.append(f'<li><a href="{href(f"{name}/index.html")}">{esc(name)}</a></li>')
     body = "<ul>\n" + "\n".join(links) + "\n</ul>\n"
     html_text = page(
         "layoutmvs demo reports", [f"methods: {', '.join(methods)}"], [], [section("scenes", "Scenes", body)]
@@ -240,8 +240,11 @@ def _brief(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def _room_lines(fused: Sequence[dict[str, Any]]) -> str:
+    from layoutmvs.eval.markdown import md_cell
+
     return "\n".join(
-        f"- {r['method']}: fused rooms' 2D IoU {r['room_mean']['iou_2d']:.3f}, 3D IoU {r['room_mean']['iou_3d']:.3f}"
+        f"- {md_cell(r['method'])}: fused rooms' 2D IoU {r['room_mean']['iou_2d']:.3f}, "
+        f"3D IoU {r['room_mean']['iou_3d']:.3f}"
         for r in fused
     )
 

@@ -218,10 +218,11 @@ def _panorama(
     info = rec.get("method_info", {})
     fc = info.get("floor_consensus") if isinstance(info, dict) else None
     if isinstance(fc, dict) and fc.get("applied"):
+        rescaled = fc.get("rescaled_elements")
         body += note(
             f"floor consensus: camera height {fmt(fc.get('camera_height_before'))} m on its own, "
             f"{fmt(rec['camera_height'])} m with the other views; elements rescaled: "
-            f"{', '.join(f'E{k}' for k in fc.get('rescaled_elements', [])) or 'none'}"
+            f"{', '.join(f'E{k}' for k in (rescaled if isinstance(rescaled, list) else [])) or 'none'}"
         )
     if isinstance(rec.get("layout_sanitized"), dict):
         body += note(f"the 2D layout was sanitized before use: {rec['layout_sanitized']}")

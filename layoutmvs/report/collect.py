@@ -20,7 +20,13 @@ import numpy as np
 
 from layoutmvs.data.folder import read_scene
 from layoutmvs.data.layout_io import read_horizonnet_json
-from layoutmvs.data.records import check_same_scene, check_scene_identity, read_reconstruction, read_view_range
+from layoutmvs.data.records import (
+    check_same_scene,
+    check_scene_identity,
+    read_reconstruction,
+    read_scene_layout,
+    read_view_range,
+)
 from layoutmvs.data.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
 
@@ -91,7 +97,6 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconst
     Raises:
         FileNotFoundError, ValueError: the folder is not a finished layoutmvs reconstruction (one line).
     """
-    from layoutmvs.data.jsonfile import read_json_file
     from layoutmvs.fusion.fuse import fuse_records
 
     folder = Path(folder)
@@ -107,10 +112,8 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconst
     for rec in records:
         H, W = rec["image_size"]
         layouts[rec["pano_id"]], _ = read_horizonnet_json(rec["layout"], H, W, source=f"{folder}: {rec['pano_id']}")
-    if (folder / "scene_layout.json").is_file():
-        scene_layout = read_json_file(folder / "scene_layout.json", "fused scene layout", dict)
-        if not isinstance(scene_layout.get("rooms"), list):
-            raise ValueError(f"{folder / 'scene_layout.json'}: expected a 'rooms' list")
+    scene_layout = read_scene_layout(folder, {r["pano_id"] for r in records})
+    if scene_layout is not None:
         fused_here, note = False, "the folder's fused scene (scene_layout.json, written by `layoutmvs fuse`)"
     else:
         fused_here = True

@@ -3,6 +3,9 @@
 Every function takes the output path and plain arrays / dicts and returns the path. Panorama pictures
 use the panorama's pixels as data coordinates (docs/design.md), so a layout drawn with
 :func:`~layoutmvs.layout.draw.draw_layout` lies where it projects.
+
+Text from the inputs (panorama ids, method and room names, labels) is drawn as it is (:func:`plain`:
+a ``$`` never starts matplotlib's math mode, so no name can make a figure fail to draw).
 """
 
 from __future__ import annotations
@@ -28,12 +31,19 @@ __all__ = [
     "mesh_figure",
     "error_histogram_figure",
     "compare_panorama_figure",
+    "plain",
 ]
 
 #: Colour-blind-safe colours (Okabe-Ito) for the methods of a page, in order.
 METHOD_COLOURS = ("#d55e00", "#0072b2", "#009e73", "#cc79a7", "#e69f00", "#56b4e9", "#f0e442", "#000000")
 TRUE_COLOUR = "#00e5ff"
 _DPI = 100
+
+
+def plain(text: Any) -> str:
+    """``str(text)`` for matplotlib, drawn literally: ``$`` escaped (no math mode), controls dropped."""
+    s = "".join(ch for ch in str(text) if ch >= " " or ch == "\n")
+    return s.replace("$", "\\$")  # matplotlib shows ``\$`` of a text without math as ``$``
 
 
 def new_figure(width_in: float, height_in: float) -> Any:
@@ -86,9 +96,9 @@ def panorama_figure(
     ax = fig.add_axes((0.01, 0.02, 0.98, 0.98 * (width_in / 2) / (width_in / 2 + 0.6)))
     _background(ax, image, rng, H, W)
     for k, (lay, colour, style, label) in enumerate(layouts):
-        draw_layout(ax, lay, colour, style, 1.6, label, corners=True, wall_labels=k == 0, scale=W / lay.width)
+        draw_layout(ax, lay, colour, style, 1.6, plain(label), corners=True, wall_labels=k == 0, scale=W / lay.width)
     ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(layouts), frameon=False, fontsize=9)
-    fig.text(0.99, 0.985, title, ha="right", va="top", fontsize=10)
+    fig.text(0.99, 0.985, plain(title), ha="right", va="top", fontsize=10)
     return save_figure(fig, path)
 
 
@@ -112,7 +122,7 @@ def range_error_figure(path: str | Path, pred: np.ndarray, gt: np.ndarray, title
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(plain(title), fontsize=10)
     fig.subplots_adjust(left=0.01, right=0.95, top=0.84, bottom=0.03, wspace=0.12)
     return save_figure(fig, path)
 
@@ -144,7 +154,7 @@ def cost_curve_figure(
         ax.axvline(final[k], color=METHOD_COLOURS[0], linewidth=1.2, label="kept")
         if truth and k in truth:
             ax.axvline(truth[k], color="black", linestyle="--", linewidth=1.0, label="true")
-        ax.set_title(f"{names[k]} ({'measured' if measured[k] else 'inferred'})", fontsize=8)
+        ax.set_title(plain(f"{names[k]} ({'measured' if measured[k] else 'inferred'})"), fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_xlabel("distance (m)", fontsize=7)
     axes[0].set_ylabel("cost", fontsize=7)
@@ -180,7 +190,7 @@ def floor_plan_figure(
         poly = np.asarray(room["floor_polygon"], dtype=np.float64)
         ax.fill(poly[:, 0], poly[:, 1], color=colour, alpha=0.12)
         p = np.vstack([poly, poly[:1]])
-        ax.plot(p[:, 0], p[:, 1], color=colour, linewidth=2.0, label=label)
+        ax.plot(p[:, 0], p[:, 1], color=colour, linewidth=2.0, label=plain(label))
         if not lengths:
             continue
         centre = poly.mean(axis=0)
@@ -200,14 +210,14 @@ def floor_plan_figure(
             )
     for name, (x, y) in cameras.items():
         ax.plot([x], [y], "o", color="#c0392b", markersize=6)
-        ax.annotate(name, (x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
+        ax.annotate(plain(name), (x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
     ax.set_aspect("equal", adjustable="datalim")
     ax.margins(0.12)
     ax.grid(True, linewidth=0.3)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
-    ax.set_title(title, fontsize=10)
+    ax.set_title(plain(title), fontsize=10)
     return save_figure(fig, path)
 
 
@@ -248,7 +258,7 @@ def mesh_figure(
         for name, (x, y, z) in cameras.items():
             ax.scatter([x], [y], [z], color="#c0392b", s=12, depthshade=False)
             if k == 0:
-                ax.text(x, y, z, f" {name}", fontsize=7)
+                ax.text(x, y, z, plain(f" {name}"), fontsize=7)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_zlim(lo[2], hi[2])
@@ -277,10 +287,10 @@ def error_histogram_figure(path: str | Path, errors: Mapping[str, np.ndarray], x
             bins,
             linewidth=1.5,
             color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
-            label=f"{name} (RMS {rmse:.3f} m, {e.size} px)",
+            label=plain(f"{name} (RMS {rmse:.3f} m, {e.size} px)"),
         )
     ax.axvline(0.0, color="0.3", linewidth=0.8)
-    ax.set_xlabel(xlabel)
+    ax.set_xlabel(plain(xlabel))
     ax.set_ylabel("density")
     ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     return save_figure(fig, path)
@@ -317,7 +327,7 @@ def compare_panorama_figure(
         if truth is not None:
             draw_layout(ax, truth, TRUE_COLOUR, "--", 1.1, None, corners=False, scale=W / truth.width)
         draw_layout(ax, lay, colour, "-", 1.3, None, corners=False, scale=W / lay.width)
-        ax.set_title(title, fontsize=8, loc="left")
+        ax.set_title(plain(title), fontsize=8, loc="left")
         if true_range is not None:
             im = ax_r.imshow(errs[k], cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
             ax_r.set_facecolor("0.8")

@@ -1,17 +1,25 @@
 """The report's HTML: one static page, no script, no network; every image a relative path next to it.
 
 Small builders (:func:`table`, :func:`figure`, :func:`section`) return HTML text with every value
-escaped; :func:`page` wraps the sections with the inline stylesheet and a table of contents.
+escaped (:func:`esc`: ``html.escape(..., quote=True)``, control characters replaced), text and attribute
+alike, whatever it holds (a panorama id, a method or scene name, a file path, an option value);
+:func:`page` wraps the sections with the inline stylesheet and a table of contents. :func:`href` makes a
+relative link's target safe (percent-encoded, never a scheme such as ``javascript:``).
 """
 
 from __future__ import annotations
 
 import html
 import math
+import re
 from collections.abc import Sequence
 from typing import Any
+from urllib.parse import quote
 
-__all__ = ["esc", "fmt", "table", "figure", "section", "note", "page"]
+__all__ = ["esc", "href", "fmt", "table", "figure", "section", "note", "page"]
+
+# C0 / C1 controls but tab, newline, return; lone surrogates; U+FFFE / U+FFFF (not text in HTML).
+_NOT_TEXT = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ud800-\udfff\ufffe\uffff]")
 
 _STYLE = """
 body { font-family: "DejaVu Sans", Arial, sans-serif; margin: 0 auto; max-width: 1100px; padding: 1em 1.5em;
@@ -30,8 +38,14 @@ figcaption { font-size: 0.85em; color: #555; }
 
 
 def esc(x: Any) -> str:
-    """HTML-escaped text of ``x``."""
-    return html.escape(str(x), quote=True)
+    """HTML-escaped text of ``x`` (for text and for quoted attribute values); control characters become U+FFFD."""
+    return html.escape(_NOT_TEXT.sub("\ufffd", str(x)), quote=True)
+
+
+def href(path: str) -> str:
+    """A relative link target for an ``href`` / ``src`` attribute: each path segment percent-encoded
+    (so no ``:`` can start a scheme and no quote can end the attribute), then HTML-escaped."""
+    return esc(quote(str(path), safe="/#"))
 
 
 def fmt(x: Any, digits: int = 3) -> str:
@@ -60,7 +74,7 @@ def table(header: Sequence[str], rows: Sequence[Sequence[Any]], left: int = 1) -
 def figure(src: str, caption: str, alt: str | None = None) -> str:
     """An image (``src`` relative to the page) with its caption."""
     return (
-        f'<figure><img src="{esc(src)}" alt="{esc(alt or caption)}" loading="eager">'
+        f'<figure><img src="{href(src)}" alt="{esc(alt or caption)}" loading="eager">'
         f"<figcaption>{esc(caption)}</figcaption></figure>\n"
     )
 

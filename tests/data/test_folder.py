@@ -483,3 +483,43 @@ def test_overwrite_refuses_non_scene_folder(tmp_path: Path) -> None:
     empty.mkdir()
     write_scene(_scene(), empty, overwrite=True)
     assert (empty / "scene.json").is_file()
+
+
+# ---------------------------------------------------------------- bounds (issue 20)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (
+            lambda d: d["rooms"][0].__setitem__(
+                "floor_polygon", [[np.cos(a) + 2, np.sin(a) + 1.5] for a in np.linspace(0, 6.28, 300, endpoint=False)]
+            ),
+            r"rooms\[0\]\.floor_polygon: 300 corners, more than the 256",
+        ),
+        (lambda d: d["rooms"][0].__setitem__("floor_z", 1e300), r"rooms\[0\]\.floor_z: 1e\+300 is beyond 1e\+06 m"),
+        (
+            lambda d: d["rooms"][0].__setitem__("floor_polygon", [[0, 0], [4e6, 0], [4e6, 3], [0, 3]]),
+            r"rooms\[0\]\.floor_polygon: coordinates beyond",
+        ),
+        (lambda d: d["panoramas"][0].__setitem__("id", "p" * 201), r"panoramas\[0\]\.id: .*201 characters"),
+        (lambda d: d["rooms"][0].__setitem__("id", "r" * 201), r"rooms\[0\]\.id: expected a string of 1 to 200"),
+        (
+            lambda d: d["panoramas"][0]["T_world_cam"][0].__setitem__(3, 2e6),
+            r"panoramas\[0\]\.T_world_cam: the camera position is beyond",
+        ),
+    ],
+    ids=["many-corners", "huge-z", "huge-xy", "long-id", "long-room-id", "far-camera"],
+)
+def test_scene_json_bounds(scene_dir: Path, edit: Callable[[dict[str, Any]], None], match: str) -> None:
+    _edit_json(scene_dir, edit)
+    with pytest.raises(SceneFormatError, match=match):
+        read_scene(scene_dir, load_images=False)
+
+
+def test_scene_json_integers_beyond_floats_are_input_errors(scene_dir: Path) -> None:
+    sj = scene_dir / "scene.json"
+    text = json.dumps(json.loads(sj.read_text()))
+    sj.write_text(text.replace('"floor_z": 0.0', '"floor_z": 1' + "0" * 400, 1))
+    with pytest.raises(SceneFormatError, match=r"rooms\[0\]\.floor_z: expected a finite number"):
+        read_scene(scene_dir, load_images=False)

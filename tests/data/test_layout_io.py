@@ -151,7 +151,7 @@ def test_mirrored_ceiling_detected() -> None:
         (lambda uv: uv[:-1], "odd number of points"),
         (lambda uv: uv[:4], "2 corner"),
         (lambda uv: [[uv[0][0] + 2 / W, uv[0][1]]] + uv[1:], "differ by more than 1"),
-        (lambda uv: [[float("nan"), uv[0][1]]] + uv[1:], r"outside \[0, 1\]"),
+        (lambda uv: [[float("nan"), uv[0][1]]] + uv[1:], r"not valid JSON \(NaN is not a finite number\)"),
         (lambda uv: uv[:3] + [[uv[3][0], 1.2]] + uv[4:], r"outside \[0, 1\]"),
         (lambda uv: [uv[1], uv[0]] + uv[2:], "not above floor"),
         (lambda uv: [[uv[0][0], 0.6]] + uv[1:], "horizon"),
@@ -286,3 +286,42 @@ def test_occlusion_flags_round_trip_and_follow_reordering(tmp_path) -> None:
     assert "occluded" not in json.loads(no_flags.read_text())
     with pytest.raises(ValueError, match="occluded"):
         read_horizonnet_json({"uv": data["uv"], "occluded": [True]}, H, W)
+
+
+# ---------------------------------------------------------------- bounds (issue 20)
+
+
+def test_layouts_of_more_than_max_corners_are_refused_before_parsing(tmp_path: Path) -> None:
+    from layoutmvs.data.validate import MAX_CORNERS
+
+    n = MAX_CORNERS
+    u = (np.arange(n) + 0.5) / n
+    ok = [pt for x in u for pt in ([float(x), 0.3], [float(x), 0.7])]
+    lay, _ = read_horizonnet_json({"uv": ok}, 512, 1024)
+    assert lay.num_corners == MAX_CORNERS  # the bound itself is accepted
+    many = [pt for x in (np.arange(10_000) + 0.5) / 10_000 for pt in ([float(x), 0.3], [float(x), 0.7])]
+    p = tmp_path / "many.json"
+    p.write_text(json.dumps({"uv": many}))
+    with pytest.raises(ValueError, match=r"many\.json: uv: 20000 points \(10000 corners\), more than the 256"):
+        read_horizonnet_json(p, 512, 1024)
+    with pytest.raises(ValueError, match="257 corners, more than the 256"):
+        layout_from_corner_pairs(np.array(ok + ok[:2]) * [1024, 512], 512, 1024, source="x")
+
+
+def test_deep_or_non_finite_json_layouts_are_refused(tmp_path: Path) -> None:
+    p = tmp_path / "deep.json"
+    p.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match=r"deep\.json: JSON nested deeper than 64 levels"):
+        read_horizonnet_json(p, H, W)
+    with pytest.raises(ValueError, match=r"layout/p0\.json: JSON nested deeper"):  # named by ``source``
+        read_horizonnet_json(p, H, W, source="layout/p0.json")
+    p.write_text('{"uv": ' + json.dumps(_uv(_layout().corners)) + ', "z1": -Infinity}')
+    with pytest.raises(ValueError, match="Infinity is not a finite number"):
+        read_horizonnet_json(p, H, W)
+
+
+def test_huge_label_cor_files_are_refused(tmp_path: Path) -> None:
+    p = tmp_path / "big.txt"
+    p.write_text("1 2\n" * 300_000)
+    with pytest.raises(ValueError, match=r"big\.txt: \d+ bytes, more than"):
+        read_label_cor(p, H, W)

@@ -66,7 +66,7 @@ def _write_pred(out: Path, pid: str, cam_h: float, poly, floor_z: float, ceiling
             {"kind": "floor", "normal": [0.0, 0.0, -1.0], "distance": -floor_z, "frame": "world"},
             *walls,
         ],
-        "layout": {"uv": []},
+        "layout": {"uv": [[u, v] for u in (0.1, 0.4, 0.7) for v in (0.3, 0.7)]},  # 3 corners: 3 walls
         "image_size": [H, W],
         "T_world_cam": np.asarray(T[pid]).tolist(),
     }
