@@ -60,6 +60,8 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
+from layoutmvs.errors import DEBUG_ENV, debug_enabled  # the one policy (re-exported: layoutmvs.cli.train)
+
 __all__ = [
     "CONF_ENV",
     "CONF_MODULE",
@@ -87,8 +89,6 @@ CONFIG_PATH = f"pkg://{CONF_MODULE}"
 CONFIG_NAME = "train"
 #: Environment variable naming an extra config folder (searched after the shipped configs).
 CONF_ENV = "LAYOUTMVS_CONF"
-#: ``LAYOUTMVS_DEBUG=1``: errors are re-raised with their traceback instead of one line.
-DEBUG_ENV = "LAYOUTMVS_DEBUG"
 #: The prefix of the one-line error messages.
 PROG = "layoutmvs train"
 
@@ -153,11 +153,6 @@ def compose_config(overrides: Sequence[str] = (), *, return_hydra_config: bool =
 # ------------------------------------------------------------------------------------------------ errors
 
 
-def debug_enabled() -> bool:
-    """``LAYOUTMVS_DEBUG=1`` (or ``true`` / ``yes``): show tracebacks instead of one-line errors."""
-    return os.environ.get(DEBUG_ENV, "").strip().lower() in ("1", "true", "yes")
-
-
 def one_line(exc: BaseException) -> str:
     """A one-line message for a config / user error (Hydra's messages span several lines)."""
     from hydra.errors import ConfigCompositionException, MissingConfigException, OverrideParseException
@@ -192,15 +187,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    return (
-        ConfigError,
-        ValueError,
-        FileNotFoundError,
-        NotADirectoryError,
-        KeyError,
-        HydraException,
-        OmegaConfBaseException,
-    )
+    # layoutmvs.errors' bad input (ValueError, OSError, MemoryError) and Hydra's / OmegaConf's config errors;
+    # a KeyError or AttributeError of our own code is a bug and keeps its traceback
+    return (ConfigError, ValueError, OSError, MemoryError, HydraException, OmegaConfBaseException)
 
 
 # --------------------------------------------------------------------------------------------- the job

@@ -8,7 +8,8 @@ the parsed namespace, returning an exit code).
 
 =====  =====================================================================================
 0      success
-1      an internal error (a bug): one line; ``--debug`` or ``LAYOUTMVS_DEBUG=1`` shows the traceback
+1      an internal error (a bug, also a ``KeyError`` / ``AttributeError`` of our own code): one line;
+       ``--debug`` or ``LAYOUTMVS_DEBUG=1`` shows the traceback (:mod:`layoutmvs.errors`: the one policy)
 2      bad input (a file, a folder, an option, a checkpoint, a config): one line naming it
 3      partial result: some panoramas could not be reconstructed (``summary.json`` lists them)
 129    hung up (SIGHUP); like SIGTERM
@@ -47,8 +48,18 @@ from collections.abc import Iterator
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_BUG", "EXIT_INPUT", "EXIT_PARTIAL"]
 
-EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL = 0, 1, 2, 3
-EXIT_SIGINT, EXIT_PIPE, EXIT_SIGTERM = 130, 141, 143
+from layoutmvs.errors import (  # the one error policy (exit codes, bad input or bug, the debug switch)
+    EXIT_BUG,
+    EXIT_INPUT,
+    EXIT_OK,
+    EXIT_PARTIAL,
+    EXIT_PIPE,
+    EXIT_SIGINT,
+    debug_enabled,
+    is_input_error,
+    one_line,
+)
+
 #: Signals that end a run like SIGTERM (one line, staging folders removed), exit ``128 + number``.
 TERMINATING_SIGNALS = tuple(
     getattr(signal, name) for name in ("SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2") if hasattr(signal, name)
@@ -92,26 +103,6 @@ def build_parser() -> argparse.ArgumentParser:
     for name in _SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    if isinstance(exc, KeyError) and text.startswith(("'", '"')) and text.endswith(("'", '"')):
-        text = text[1:-1]
-    return text
-
-
-def _input_error(exc: BaseException) -> bool:
-    """Errors a user's input causes (exit 2); everything else is a bug (exit 1)."""
-    from layoutmvs.data.outdir import OutputFolderError
-
-    if isinstance(exc, OutputFolderError | ValueError | FileNotFoundError | FileExistsError | KeyError):
-        return True
-    if isinstance(exc, OSError):  # permissions, a full disk, a path that is a folder...
-        return True
-    if isinstance(exc, MemoryError):
-        return True
-    return False
 
 
 class _SignalState:
@@ -238,8 +229,12 @@ def _terminated(command: str, signum: int) -> int:
 def main(argv: list[str] | None = None) -> int:
     global _SIGNALS
     argv = sys.argv[1:] if argv is None else list(argv)
-    debug = os.environ.get("LAYOUTMVS_DEBUG", "") not in ("", "0") or "--debug" in argv[:1]
     command = "layoutmvs"
+    try:
+        debug = debug_enabled() or "--debug" in argv[:1]
+    except ValueError as exc:  # a LAYOUTMVS_DEBUG typo: bad input, before anything runs
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     state = _SIGNALS = _SignalState()
     streams = _standard_streams()
     previous = _install_handlers()
@@ -279,11 +274,11 @@ def main(argv: list[str] | None = None) -> int:
             return _terminated(command, state.signum)
         if debug:
             traceback.print_exc()
-        if _input_error(exc):
-            print(f"{command}: error: {_one_line(exc)}", file=sys.stderr)
+        if is_input_error(exc):
+            print(f"{command}: error: {one_line(exc)}", file=sys.stderr)
             return EXIT_INPUT
         print(
-            f"{command}: internal error: {type(exc).__name__}: {_one_line(exc)} "
+            f"{command}: internal error: {type(exc).__name__}: {one_line(exc)} "
             "(run with --debug for the traceback, and please report it)",
             file=sys.stderr,
         )
