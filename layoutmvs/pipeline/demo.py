@@ -119,7 +119,8 @@ def compare_methods(
         workers: generator processes.
         overwrite: replace an existing ``out_dir``.
         progress: progress bars.
-        method_options: per-method options for :func:`~layoutmvs.methods.registry.make_method`.
+        method_options: per-method options for :func:`~layoutmvs.methods.registry.make_method`; the key
+            ``ckpt`` is the method's checkpoint (:attr:`~layoutmvs.pipeline.config.ReconstructConfig.ckpt`).
         fuse: methods (among ``methods``; others are skipped) whose reconstructions are also fused.
         fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
         report: also write the HTML reports ``OUT/report/`` (:func:`write_demo_reports`).
@@ -130,6 +131,7 @@ def compare_methods(
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
     from layoutmvs.methods.registry import available_methods
+    from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     if layouts not in ("predicted", "true"):
@@ -157,16 +159,16 @@ def compare_methods(
             per_scene = []
             for scene in scenes:
                 pred = work / "pred" / method / scene.name
-                reconstruct_scene(
-                    scene,
-                    pred,
+                opts = dict((method_options or {}).get(method, {}))
+                config = ReconstructConfig(
                     method=method,
-                    layouts_dir=scene / "layout" if layouts == "true" else None,
+                    ckpt=opts.pop("ckpt", None),  # the demo's --ckpt METHOD=PATH; the rest are the method's
+                    options=opts,
+                    layouts_dir=str(scene / "layout") if layouts == "true" else None,
                     sources=sources,
                     seed=seed,
-                    progress=False,
-                    **(method_options or {}).get(method, {}),
                 )
+                reconstruct_scene(scene, pred, config, progress=False)
                 per_scene.append(evaluate_reconstruction(pred, scene))
             timings[method] = time.perf_counter() - t0
             pooled.append(merge_results(per_scene, method=method))
