@@ -45,6 +45,7 @@ import numpy as np
 
 from layoutmvs.data.records import check_record
 from layoutmvs.data.validate import MAX_CORNERS
+from layoutmvs.geometry import column_to_longitude
 
 from .polygons import as_polygon, at_most_corners, components, largest_part, voted_polygon
 
@@ -138,7 +139,7 @@ def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float
     c = T[:2, 3]
     out = np.empty((2, 2))
     for j, k in enumerate((wall, (wall + 1) % N)):
-        theta = math.pi * (1.0 - 2.0 * float(layout.corners[k, 0]) / layout.width)
+        theta = column_to_longitude(float(layout.corners[k, 0]), layout.width)
         ray = T[:2, :2] @ np.array([math.cos(theta), math.sin(theta)])  # gravity-aligned pose: yaw only
         den = float(n[:2] @ ray)
         t = (d - float(n[:2] @ c)) / den if den > 0.05 else -1.0

@@ -34,6 +34,9 @@ __all__ = [
     "plain",
 ]
 
+#: Line width (points) of the 2D layouts drawn over a panorama.
+LAYOUT_LINE_WIDTH = 1.6
+
 #: Colour-blind-safe colours (Okabe-Ito) for the methods of a page, in order.
 METHOD_COLOURS = ("#d55e00", "#0072b2", "#009e73", "#cc79a7", "#e69f00", "#56b4e9", "#f0e442", "#000000")
 TRUE_COLOUR = "#00e5ff"
@@ -96,7 +99,8 @@ def panorama_figure(
     ax = fig.add_axes((0.01, 0.02, 0.98, 0.98 * (width_in / 2) / (width_in / 2 + 0.6)))
     _background(ax, image, rng, H, W)
     for k, (lay, colour, style, label) in enumerate(layouts):
-        draw_layout(ax, lay, colour, style, 1.6, plain(label), corners=True, wall_labels=k == 0, scale=W / lay.width)
+        lw = LAYOUT_LINE_WIDTH
+        draw_layout(ax, lay, colour, style, lw, plain(label), corners=True, wall_labels=k == 0, scale=W / lay.width)
     ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(layouts), frameon=False, fontsize=9)
     fig.text(0.99, 0.985, plain(title), ha="right", va="top", fontsize=10)
     return save_figure(fig, path)
