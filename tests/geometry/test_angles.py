@@ -52,11 +52,17 @@ def _formula(node: ast.AST) -> bool:
 def find_formulas(source: str) -> list[int]:
     """Line numbers of the expressions of :func:`_formula`'s shape and of the literal 1.6 in ``source``."""
     tree = ast.parse(source)
+    # a module-level UPPER_CASE constant may be 1.6 (a line width, say): it is named, not a stray camera height
+    named = {
+        id(node.value)
+        for node in tree.body
+        if isinstance(node, ast.Assign) and all(isinstance(t, ast.Name) and t.id.isupper() for t in node.targets)
+    }
     lines = []
     for node in ast.walk(tree):
         if _formula(node):
             lines.append(node.lineno)
-        elif _is_const(node, (1.6,)):
+        elif _is_const(node, (1.6,)) and id(node) not in named:
             lines.append(node.lineno)
     return sorted(lines)
 
@@ -88,6 +94,7 @@ def test_the_checker_finds_each_formula(code: str) -> None:
 
 def test_the_checker_leaves_other_arithmetic_alone() -> None:
     assert find_formulas("a = 0.5 * (1.0 - x / y)\nb = math.pi * 2.0\nc = (1.0 - t) * math.pi\nd = 1.5") == []
+    assert find_formulas("LINE_WIDTH = 1.6\n") == [] and find_formulas("def f(h=1.6):\n    pass\n") == [1]
 
 
 @pytest.mark.parametrize("kind", ["float", "numpy", "torch64", "torch32"])
