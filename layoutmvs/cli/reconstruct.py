@@ -6,10 +6,10 @@ import argparse
 import textwrap
 from typing import TYPE_CHECKING
 
-from layoutmvs.cli.options import add_method_options, seed_type
+from layoutmvs.cli.options import add_method_options, key_value, seed_type
 
 if TYPE_CHECKING:  # pragma: no cover
-    from layoutmvs.pipeline.config import ReconstructConfig
+    from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -66,8 +66,58 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="TOL",
         help="relative tolerance of the floor consensus, in (0, 1) (default 0.05)",
     )
+    add_room_solve_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run)
+
+
+def add_room_solve_arguments(p: argparse.ArgumentParser) -> None:
+    """The room solve's flags: ``--no-room-solve``, ``--refine-poses``, ``--room-solve-loss``, ``-r KEY=VALUE``."""
+    from layoutmvs.pipeline.config import ROOM_SOLVE_LOSSES
+
+    p.add_argument(
+        "--no-room-solve",
+        action="store_true",
+        help="each view keeps its own walls (default: the walls of each room associated across views, measured "
+        "once from every view that sees them and refined jointly with floor and ceiling)",
+    )
+    p.add_argument(
+        "--refine-poses",
+        action="store_true",
+        help="the room solve also refines each view's yaw and horizontal position (poses from a phone or SfM)",
+    )
+    p.add_argument(
+        "--room-solve-loss", choices=ROOM_SOLVE_LOSSES, default=None, help="the room solve's robust loss (soft_l1)"
+    )
+    p.add_argument(
+        "-r",
+        "--room-solve-option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a room solve setting (a RoomSolveConfig field), e.g. -r angle_tol=8 -r prior_sigma=0.1 (repeatable)",
+    )
+
+
+def room_solve_from_args(args: argparse.Namespace) -> RoomSolveConfig:
+    """The :class:`~layoutmvs.pipeline.config.RoomSolveConfig` of the arguments of :func:`add_room_solve_arguments`."""
+    from dataclasses import fields
+
+    from layoutmvs.pipeline.config import RoomSolveConfig
+
+    known = {f.name for f in fields(RoomSolveConfig)}
+    values = dict(args.room_solve_option)
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"--room-solve-option: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
+    if args.no_room_solve:
+        values["enabled"] = False
+    if args.refine_poses:
+        values["refine_poses"] = True
+    if args.room_solve_loss is not None:
+        values["loss"] = args.room_solve_loss
+    return RoomSolveConfig(**values)
 
 
 def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
@@ -86,6 +136,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
         layout_tta=args.layout_tta,
         strict=args.strict,
         consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
+        room_solve=room_solve_from_args(args),
         overwrite=args.overwrite,
     )
 

@@ -109,10 +109,11 @@ class _Photometric(MethodBase):
             },
         }
         est = ViewEstimate(planes, measured.numpy(), conf.numpy(), "photometric", info)
-        # the ceiling's and the floor's cost curves, for the floor consensus across views
+        # every element's coarse cost curve and pixel support: the ceiling's and the floor's for the floor
+        # consensus across views, the walls' for the room solve (one set of walls per room)
         est.evidence = {
-            "curves": {k: (hyps[k].numpy(), cost[k].numpy()) for k in (0, 1)},
-            "weight": out["weight"][0, :2].double().cpu().numpy(),
+            "curves": {k: (hyps[k].numpy(), cost[k].numpy()) for k in range(E)},
+            "weight": out["weight"][0, :E].double().cpu().numpy(),
         }
         return est
 

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
-__all__ = ["ConsensusConfig", "ReconstructConfig"]
+__all__ = ["ConsensusConfig", "RoomSolveConfig", "ReconstructConfig"]
 
 
 def _path(value: str | os.PathLike[str] | None, name: str) -> str | None:
@@ -53,6 +53,114 @@ class ConsensusConfig:
         object.__setattr__(self, "tol", float(tol))
 
 
+#: The losses of ``scipy.optimize.least_squares`` the room solve accepts.
+ROOM_SOLVE_LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
+
+
+@dataclass(frozen=True)
+class RoomSolveConfig:
+    """The room solve after the floor consensus (:mod:`layoutmvs.pipeline.room_solve`): one set of planes per
+    room, measured from every view that sees them.
+
+    Attributes:
+        enabled: associate the views' walls with the room's walls, estimate each once from every view and
+            refine floor, ceiling and walls jointly; ``False``: each view keeps its own walls. It runs after
+            the floor consensus and only with it (its priors are the 2D layouts at the room's scale).
+        angle_tol: largest angle (degrees) between two views' world normals of one wall.
+        offset_tol, offset_rel: largest offset difference (m) of two views' walls, plus this fraction of
+            the camera's distance to the wall.
+        min_overlap: smallest overlap of two views' stretches of one wall (fraction of the shorter).
+        association_passes: 2: associate the walls again where the first estimate put them (a wall that
+            its 2D layout misplaced joins the others its curve agrees with); 1: once.
+        prior_sigma, prior_sigma_min: bounds of the relative width of the 2D layouts' prior on each wall
+            (and ceiling) distance; within them, the width is how much the room's views' layouts
+            disagree on the walls they share (:func:`~layoutmvs.pipeline.room_solve.prior_sigma`).
+        prior_weight: the prior's weight (1: a wall ``prior_sigma`` off its layout costs what a curve
+            at its median costs).
+        prior_cap: the prior's truncation in the first estimate (in its squared widths).
+        estimate_sigma, estimate_weight: relative width and weight (times the method's confidence) of a
+            measured distance without a cost curve (``learned``, ``mvsnet-pf``).
+        floor_sigma, floor_weight: the soft pull of the floor to the consensus (relative to the camera height).
+        corner_sigma_deg, corner_weight: a corner between two world walls must lie at the view's corner
+            column, within this many degrees (weight 0: no corner terms).
+        search_abs, search_rel: the first estimate searches the wall's offset within this many metres
+            (or this fraction of the camera's distance, the larger) of the members' own estimates.
+        match_bins: a view's curve supports a wall when it has a local minimum within this many bins.
+        loss: the robust loss of the joint refinement (``scipy.optimize.least_squares``).
+        max_iterations: its largest number of function evaluations.
+        refine_poses: also refine each view's yaw and horizontal position from the planes (the first view
+            of a room fixes the frame); ``yaw_sigma_deg`` / ``position_sigma`` (m) keep them near the
+            given poses.
+    """
+
+    enabled: bool = True
+    angle_tol: float = 10.0
+    offset_tol: float = 0.5
+    offset_rel: float = 0.15
+    min_overlap: float = 0.2
+    association_passes: int = 2
+    prior_sigma: float = 0.15
+    prior_sigma_min: float = 0.005
+    prior_weight: float = 0.25
+    prior_cap: float = 4.0
+    estimate_sigma: float = 0.05
+    estimate_weight: float = 1.0
+    floor_sigma: float = 0.02
+    floor_weight: float = 1.0
+    corner_sigma_deg: float = 2.0
+    corner_weight: float = 1.0
+    search_abs: float = 0.5
+    search_rel: float = 0.3
+    match_bins: int = 3
+    loss: str = "soft_l1"
+    max_iterations: int = 200
+    refine_poses: bool = False
+    yaw_sigma_deg: float = 2.0
+    position_sigma: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("enabled", "refine_poses"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"room_solve.{name}: expected true or false, got {getattr(self, name)!r}")
+        if self.loss not in ROOM_SOLVE_LOSSES:
+            raise ValueError(f"room_solve.loss: expected one of {', '.join(ROOM_SOLVE_LOSSES)}, got {self.loss!r}")
+        for name, lo, hi, closed in (
+            ("angle_tol", 0.0, 90.0, False),
+            ("offset_tol", 0.0, math.inf, True),
+            ("offset_rel", 0.0, math.inf, True),
+            ("min_overlap", 0.0, 1.0, True),
+            ("prior_sigma", 0.0, math.inf, False),
+            ("prior_sigma_min", 0.0, math.inf, False),
+            ("prior_weight", 0.0, math.inf, True),
+            ("prior_cap", 0.0, math.inf, False),
+            ("estimate_sigma", 0.0, math.inf, False),
+            ("estimate_weight", 0.0, math.inf, True),
+            ("floor_sigma", 0.0, math.inf, False),
+            ("floor_weight", 0.0, math.inf, True),
+            ("corner_sigma_deg", 0.0, 90.0, False),
+            ("corner_weight", 0.0, math.inf, True),
+            ("search_abs", 0.0, math.inf, False),
+            ("search_rel", 0.0, math.inf, True),
+            ("yaw_sigma_deg", 0.0, 90.0, False),
+            ("position_sigma", 0.0, math.inf, False),
+        ):
+            value = getattr(self, name)
+            ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+            ok = ok and (lo <= value if closed else lo < value) and value <= hi
+            if not ok:
+                bounds = f"[{lo}, {hi}]" if closed else f"({lo}, {hi}]"
+                raise ValueError(f"room_solve.{name}: expected a finite number in {bounds}, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.prior_sigma_min > self.prior_sigma:
+            raise ValueError(
+                f"room_solve.prior_sigma_min: {self.prior_sigma_min} exceeds prior_sigma {self.prior_sigma}"
+            )
+        for name, lo in (("match_bins", 1), ("max_iterations", 1), ("association_passes", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise ValueError(f"room_solve.{name}: expected an integer >= {lo}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class ReconstructConfig:
     """Everything a reconstruction of one scene folder depends on, checked when built.
@@ -70,6 +178,7 @@ class ReconstructConfig:
         layout_tta: test-time augmentation of the layout network.
         strict: the first panorama that fails aborts the run (nothing is written).
         consensus: the floor consensus (:class:`ConsensusConfig`).
+        room_solve: the room solve after it (:class:`RoomSolveConfig`).
         overwrite: replace an existing reconstruction (only one that layoutmvs wrote, holding nothing else).
     """
 
@@ -84,6 +193,7 @@ class ReconstructConfig:
     layout_tta: bool = False
     strict: bool = False
     consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
+    room_solve: RoomSolveConfig = field(default_factory=RoomSolveConfig)
     overwrite: bool = False
 
     def __post_init__(self) -> None:
@@ -103,11 +213,14 @@ class ReconstructConfig:
                 raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if not isinstance(self.consensus, ConsensusConfig):
             raise ValueError(f"consensus: expected a ConsensusConfig, got {type(self.consensus).__name__}")
+        if not isinstance(self.room_solve, RoomSolveConfig):
+            raise ValueError(f"room_solve: expected a RoomSolveConfig, got {type(self.room_solve).__name__}")
 
     def to_json(self) -> dict[str, Any]:
         """The config as JSON-ready data (option values that JSON cannot hold are written as their repr)."""
         out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "overwrite"}
         out["consensus"] = asdict(self.consensus)
+        out["room_solve"] = asdict(self.room_solve)
         out["options"] = {}
         for key, value in sorted(self.options.items()):
             try:

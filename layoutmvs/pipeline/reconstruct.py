@@ -55,6 +55,7 @@ from layoutmvs.methods.records import estimate_layout_range, record_from_estimat
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
+from .room_solve import add_record_fields
 
 __all__ = [
     "MIN_BASELINE",
@@ -377,6 +378,7 @@ def record_view(
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
+    add_record_fields(record, estimate, v.layout)  # prior / measured distance, views used, ... (the room solve)
     if v.layout_sanitized is not None:
         record["layout_sanitized"] = v.layout_sanitized
         if "repaired" in v.layout_sanitized:
@@ -391,15 +393,19 @@ def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, An
     return record, rng, warnings
 
 
-def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], tol: float) -> list[dict[str, Any]]:
-    """The floor consensus over the estimated views, applied to ``estimates`` in place."""
+def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig) -> tuple[list, list]:
+    """The floor consensus, then the room solve, over the estimated views, applied to ``estimates`` in place."""
     from .consensus import consensus_for_estimates
+    from .room_solve import room_solve_for_estimates
 
     meta = {
         i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
         for i in estimates
     }
-    return consensus_for_estimates(meta, estimates, tol)
+    if not c.consensus.enabled:  # each view on its own: no room scale to put the walls' priors at
+        return [], []
+    groups = consensus_for_estimates(meta, estimates, c.consensus.tol)
+    return groups, room_solve_for_estimates(meta, estimates, c.room_solve) if c.room_solve.enabled else []
 
 
 def reconstruct_scene(
@@ -424,7 +430,8 @@ def reconstruct_scene(
         ``layout_ckpt``, ``layouts_dir``, ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``,
         ``floor_z``, ``ceiling_z``, ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool),
         ``layout_repaired`` (bool), ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
-        ``floor_consensus``, ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
+        ``floor_consensus``, ``room_solve`` (per room: :func:`~layoutmvs.pipeline.room_solve.room_solve`'s
+        entry), ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.
@@ -464,7 +471,7 @@ def reconstruct_scene(
             warnings += warn
             seconds[i] = time.perf_counter() - t0
         bar.close()
-        groups = _consensus(plan, estimates, c.consensus.tol) if c.consensus.enabled and estimates else []
+        groups, solved = _consensus(plan, estimates, c) if estimates else ([], [])
         for i in sorted(estimates):
             pid = plan.views[i].id
             try:
@@ -513,6 +520,7 @@ def reconstruct_scene(
             "failed": failed,
             "warnings": warnings,
             "floor_consensus": groups if c.consensus.enabled else None,
+            "room_solve": solved if c.room_solve.enabled and c.consensus.enabled else None,
             "timings": {
                 "total_s": round(time.perf_counter() - t_start, 4),
                 "setup_s": round(plan.setup_s, 4),

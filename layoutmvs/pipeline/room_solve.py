@@ -1,0 +1,411 @@
+"""One room, one set of planes: every view's walls measured once from every view that sees them.
+
+After the floor consensus (:mod:`layoutmvs.pipeline.consensus`) the views of a room share a floor, but
+each still keeps the walls its own 2D layout put there. The room solve turns the views' elements into
+the room's planes and measures every view against them (docs/design.md, "Planes": a world plane
+``(n_w, d_w)`` is ``(R^T n_w, d_w - n_w . t)`` in the camera frame of a view ``(R, t)``):
+
+1. **Association** (:mod:`layoutmvs.pipeline.room_walls`). Per group of views (the consensus's groups,
+   :func:`~layoutmvs.pipeline.consensus.group_views`): one floor, one ceiling, and the walls clustered
+   greedily, heaviest first: two views' walls are one world wall when their world normals agree within
+   ``angle_tol``, their offsets within ``offset_tol`` (plus ``offset_rel`` of the camera's distance) and
+   their stretches along the wall overlap by ``min_overlap`` of the shorter one; a view gives a world wall
+   at most one element.
+2. **One offset per wall from every view** (:func:`_initial_offsets`). On a grid of world offsets around
+   the members' own estimates, each member's photometric cost curve (camera-frame distances, re-indexed by
+   ``d_cam = d_w - n_w . t``), normalised per view (0 at its minimum, 1 at its median) and truncated at 1,
+   is summed with its quality (contrast and pixel support); each member's 2D layout at the room's scale
+   (the **prior**) adds a truncated quadratic of relative width ``prior_sigma`` and weight
+   ``prior_weight``; a method without curves (``learned``, ``mvsnet-pf``) adds a truncated quadratic
+   around its measured distance, weighted by its confidence. The minimum is the wall's first offset; the
+   members whose own evidence agrees with it are its views.
+3. **Joint refinement** (:func:`_refine`). A robust least squares (``scipy.optimize.least_squares``,
+   loss ``loss``) over the offsets of floor, ceiling and walls: each used curve as a quadratic around its
+   local minimum (weight: quality x the curve's sharpness, its second derivative in normalised cost per
+   m^2), each measured estimate without a curve as a quadratic of relative width ``estimate_sigma``, the
+   priors (which tie every wall to the floor through the layout's shape), a soft pull of the floor to the
+   consensus, and **corners**: the intersection of two adjacent world walls must lie in the direction of
+   the view's corner column (``corner_sigma_deg``), so the views that see a corner triangulate it and
+   adjacent walls meet where every view agrees. Optionally (``refine_poses``) each view's yaw and
+   horizontal position are refined too (the first view of the room fixes the frame).
+4. **Every view measured against the room's planes.** Each element takes its world plane in the view's
+   camera frame (normal and distance), so records, range maps, evaluation and fusion see the shared
+   walls. A group without evidence (no curve, nothing measured: ``mono``) is left as it is.
+
+:func:`room_solve_for_estimates` runs it on the methods' estimates (in place) and returns the
+``summary.json`` block ``"room_solve"``; each estimate's ``info["room_solve"]`` holds its elements'
+``prior_distance``, ``measured_distance``, ``views_used``, ``sharpness`` and ``moved``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .config import RoomSolveConfig
+from .consensus import group_views
+from .room_walls import Member, SolveView, WorldPlane, associate, curve_local_min, solve_view
+
+__all__ = [
+    "SolveView",
+    "prior_sigma",
+    "room_solve",
+    "room_solve_for_estimates",
+    "apply_room_solve",
+    "add_record_fields",
+    "RECORD_ELEMENT_FIELDS",
+]
+
+_GRID = 257
+#: What the room solve adds to each element of a view's record (``views/<id>.json``).
+RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "sharpness", "moved", "room_plane")
+_SPREAD = 2.0  # the views' layouts share their errors (one network, one room): their spread understates them
+
+
+def _rot(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _member_terms(m: Member, d_grid_cam: np.ndarray, cfg: RoomSolveConfig) -> np.ndarray:
+    """The member's robust data cost (curve or estimate) on camera-frame distances ``d_grid_cam``."""
+    out = np.zeros_like(d_grid_cam)
+    if m.curve is not None and m.quality > 0:
+        d, c = m.curve
+        out += m.quality * np.interp(d_grid_cam, d, np.minimum(c, 1.0), left=1.0, right=1.0)
+    elif m.estimate_weight > 0:
+        z = (d_grid_cam - m.own_cam) / (cfg.estimate_sigma * max(m.own_cam, 1e-3))
+        out += m.estimate_weight * np.minimum(z * z, 1.0)
+    return out
+
+
+def prior_sigma(views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig) -> float:
+    """The relative width of the 2D layouts' priors in this room, from how much they disagree.
+
+    Every view puts a shared wall (and the ceiling) where its own 2D layout says at the room's scale; the
+    spread of those positions across views (1.4826 x the median absolute deviation from each plane's
+    median, relative to the camera's distance) is what a layout is worth here: nearly 0 for true
+    layouts, a few per cent for a network's. Clipped to ``[prior_sigma_min, prior_sigma]``; a room
+    without a plane that two views share gets ``prior_sigma``.
+    """
+    devs = []
+    for pl in planes:
+        ms = [m for m in pl.members if m.prior_weight > 0]
+        if pl.is_floor or len({m.view for m in ms}) < 2:
+            continue
+        vals = np.array([m.prior_cam + m.plane_shift(pl.normal, views[m.view]) for m in ms])
+        dist = np.array([max(m.prior_cam, 0.1) for m in ms])
+        med = float(np.median(vals))
+        devs += list(np.abs(vals - med) / dist * (len(ms) / max(len(ms) - 1, 1)))
+    if not devs:
+        return cfg.prior_sigma
+    return float(np.clip(_SPREAD * 1.4826 * float(np.median(devs)), cfg.prior_sigma_min, cfg.prior_sigma))
+
+
+def _initial_offsets(
+    views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig, sigma: float
+) -> tuple[np.ndarray, list[list[Member]]]:
+    """Step 2: each plane's offset from the summed curves and priors; the members that agree with it."""
+    x0 = np.zeros(len(planes))
+    used: list[list[Member]] = []
+    for p, pl in enumerate(planes):
+        offs = np.array([m.own_cam + m.plane_shift(pl.normal, views[m.view]) for m in pl.members])
+        dist = np.array([max(m.own_cam, 0.1) for m in pl.members])
+        centre = float(np.median(offs))
+        span = max(cfg.search_abs, cfg.search_rel * float(np.median(dist)))
+        grid = np.linspace(centre - span, centre + span, _GRID)
+        total = np.zeros_like(grid)
+        for m in pl.members:
+            shift = m.plane_shift(pl.normal, views[m.view])
+            d_cam = grid - shift
+            total += _member_terms(m, d_cam, cfg)
+            if m.prior_weight > 0 and not pl.is_floor:
+                z = (d_cam - m.prior_cam) / (sigma * max(m.prior_cam, 1e-3))
+                total += cfg.prior_weight * m.prior_weight * np.minimum(z * z, cfg.prior_cap)
+        if pl.is_floor:
+            z = (grid - pl.start) / (cfg.floor_sigma * float(np.median(dist)))
+            total += cfg.floor_weight * z * z
+        j = int(np.argmin(total))
+        best = float(grid[j])
+        if 0 < j < len(grid) - 1:
+            a, b, c = total[j - 1], total[j], total[j + 1]
+            den = a - 2 * b + c
+            if den > 1e-12:
+                best += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[1] - grid[0])
+        x0[p] = best
+        agree = []
+        for m in pl.members:
+            d_cam = best - m.plane_shift(pl.normal, views[m.view])
+            if m.curve is not None and m.quality > 0:
+                lm = curve_local_min(m, d_cam, cfg.match_bins)
+                if lm is not None:
+                    agree.append(m)
+            elif m.estimate_weight > 0 and abs(d_cam - m.own_cam) <= 2 * cfg.estimate_sigma * max(m.own_cam, 1e-3):
+                agree.append(m)
+        used.append(agree)
+    return x0, used
+
+
+class _Problem:
+    """The joint least squares of one group (step 3): offsets, optionally poses (yaw, x, y per view)."""
+
+    def __init__(
+        self,
+        views: Sequence[SolveView],
+        members: Sequence[int],
+        planes: Sequence[WorldPlane],
+        x0: np.ndarray,
+        used: Sequence[Sequence[Member]],
+        cfg: RoomSolveConfig,
+        sigma: float,
+    ) -> None:
+        self.views, self.planes, self.cfg = views, planes, cfg
+        self.members = list(members)
+        self.P = len(planes)
+        self.floor = next(p for p, pl in enumerate(planes) if pl.is_floor)
+        self.floor0 = float(planes[self.floor].start)
+        self.pose_views = self.members[1:] if cfg.refine_poses else []
+        self.x0 = np.concatenate([x0, np.zeros(3 * len(self.pose_views))])
+        self.data: list[tuple[int, Member, float, float]] = []  # plane, member, target, sqrt weight (1/m)
+        for p, pl in enumerate(planes):
+            for m in used[p]:
+                d_cam = x0[p] - m.plane_shift(pl.normal, views[m.view])
+                if m.curve is not None and m.quality > 0:
+                    lm = curve_local_min(m, d_cam, cfg.match_bins)
+                    if lm is None:
+                        continue
+                    target, sharp = lm
+                    m.sharpness = sharp
+                    if m.measured and m.curve_bin > 0 and abs(m.own_cam - target) <= 1.5 * m.curve_bin:
+                        target = m.own_cam  # the method's fine pass is more precise than its coarse curve
+                    self.data.append((p, m, target, math.sqrt(max(m.quality * sharp / 2.0, 0.0))))
+                elif m.estimate_weight > 0:
+                    sw = math.sqrt(m.estimate_weight) / (cfg.estimate_sigma * max(m.own_cam, 1e-3))
+                    self.data.append((p, m, m.own_cam, sw))
+        self.priors = [
+            (p, m, math.sqrt(cfg.prior_weight * m.prior_weight) / (sigma * max(m.prior_cam, 1e-3)))
+            for p, pl in enumerate(planes)
+            for m in pl.members
+            if m.prior_weight > 0 and not pl.is_floor
+        ]
+        h = float(np.median([views[i].planes[1, 3] for i in self.members]))
+        self.floor_w = math.sqrt(cfg.floor_weight) / (cfg.floor_sigma * max(h, 1e-3))
+        self.corners = self._corner_list()
+
+    def _corner_list(self) -> list[tuple[int, int, int, float, float]]:
+        """``(view, plane a, plane b, corner longitude, sqrt weight)`` of every corner between two world walls."""
+        out = []
+        w0 = math.sqrt(self.cfg.corner_weight) / math.radians(self.cfg.corner_sigma_deg)
+        if self.cfg.corner_weight <= 0:
+            return out
+        for i in self.members:
+            v = self.views[i]
+            N = len(v.lon)
+            for k in range(N):
+                a, b = v.plane_of.get(2 + (k - 1) % N), v.plane_of.get(2 + k)
+                if a is None or b is None or a == b:
+                    continue
+                na, nb = self.planes[a].normal[:2], self.planes[b].normal[:2]
+                if abs(na[0] * nb[1] - na[1] * nb[0]) < 0.2:  # near-parallel walls: no corner to see
+                    continue
+                w = w0 * (0.5 if v.occluded[k] else 1.0)
+                out.append((i, a, b, float(v.lon[k]), w))
+        return out
+
+    def pose(self, x: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+        T = self.views[i].T
+        if i not in self.pose_views:
+            return T[:3, :3], T[:3, 3]
+        j = self.P + 3 * self.pose_views.index(i)
+        dyaw, dx, dy = x[j : j + 3]
+        return _rot(float(dyaw)) @ T[:3, :3], T[:3, 3] + np.array([dx, dy, 0.0])
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        r: list[float] = []
+        poses = {i: self.pose(x, i) for i in self.members}
+        dF = x[self.floor]
+        for p, m, target, sw in self.data:
+            t = poses[m.view][1]
+            r.append(sw * (x[p] - float(self.planes[p].normal @ t) - target))
+        for p, m, sw in self.priors:
+            t = poses[m.view][1]
+            h = t[2] + dF  # the view's camera height at the floor offset dF = -z_floor
+            r.append(sw * (x[p] - float(self.planes[p].normal @ t) - m.unit * h))
+        r.append(self.floor_w * (dF - self.floor0))
+        for i, a, b, lon, w in self.corners:
+            R, t = poses[i]
+            na, nb = self.planes[a].normal[:2], self.planes[b].normal[:2]
+            det = na[0] * nb[1] - na[1] * nb[0]
+            X = np.array([x[a] * nb[1] - x[b] * na[1], na[0] * x[b] - nb[0] * x[a]]) / det
+            q = R[:2, :2].T @ (X - t[:2])
+            ang = math.atan2(q[1], q[0]) - lon
+            r.append(w * math.atan2(math.sin(ang), math.cos(ang)))
+        if self.pose_views:
+            ps = x[self.P :].reshape(-1, 3)
+            for i, (dyaw, dx, dy) in zip(self.pose_views, ps, strict=True):
+                r += [dyaw / math.radians(self.cfg.yaw_sigma_deg), dx / self.cfg.position_sigma]
+                r.append(dy / self.cfg.position_sigma)
+                R = poses[i][0]
+                for e, p in self.views[i].plane_of.items():
+                    if e < 2:
+                        continue
+                    n = R @ self.views[i].planes[e, :3]
+                    nw = self.planes[p].normal
+                    r.append((n[0] * nw[1] - n[1] * nw[0]) / math.radians(self.cfg.yaw_sigma_deg))
+        return np.asarray(r, dtype=np.float64)
+
+    def solve(self) -> tuple[np.ndarray, dict[str, Any]]:
+        from scipy.optimize import least_squares
+
+        f0 = self.residuals(self.x0)
+        loss = self.cfg.loss
+        res = least_squares(
+            self.residuals, self.x0, loss=loss, f_scale=1.0, max_nfev=self.cfg.max_iterations, method="trf"
+        )
+        rho = _loss_value(f0, loss)
+        info = {"iterations": int(res.nfev), "cost_before": rho, "cost_after": float(res.cost), "terms": len(f0)}
+        x = res.x if np.isfinite(res.x).all() and res.cost <= rho + 1e-12 else self.x0
+        return x, info
+
+
+def _loss_value(f: np.ndarray, loss: str) -> float:
+    z = f * f
+    if loss == "linear":
+        rho = z
+    elif loss == "soft_l1":
+        rho = 2.0 * (np.sqrt(1.0 + z) - 1.0)
+    elif loss == "huber":
+        rho = np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
+    elif loss == "cauchy":
+        rho = np.log1p(z)
+    else:  # arctan
+        rho = np.arctan(z)
+    return 0.5 * float(np.sum(rho))
+
+
+def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None) -> tuple[list[dict], list[dict]]:
+    """Solve every group of ``views`` (see the module docstring).
+
+    Returns:
+        ``(groups, results)``: per group the ``summary.json`` entry (``views``, ``walls``, ``views_per_wall``,
+        ``iterations``, ``cost_before``, ``cost_after``, ``seconds``, ``floor_z``, ``ceiling_z``, and with
+        ``refine_poses`` ``pose_corrections``); per view (in the order of ``views``) ``None`` when its group
+        was left alone, else ``{"planes", "measured", "confidence", "elements", "pose"}``.
+    """
+    cfg = RoomSolveConfig() if config is None else config
+    results: list[dict | None] = [None] * len(views)
+    groups = []
+    for members in group_views(views):
+        t0 = time.perf_counter()
+        entry: dict[str, Any] = {"views": [views[i].id for i in members], "solved": False}
+        if not any(views[i].has_evidence for i in members):
+            entry["reason"] = "no view measured anything"
+            groups.append(entry)
+            continue
+        planes = associate(views, members, cfg)
+        sigma = prior_sigma(views, planes, cfg)
+        x0, used = _initial_offsets(views, planes, cfg, sigma)
+        for _ in range(cfg.association_passes - 1):  # associate again where the first estimate put the walls
+            where = {
+                (m.view, m.element): float(x0[p] - m.plane_shift(pl.normal, views[m.view]))
+                for p, pl in enumerate(planes)
+                for m in pl.members
+            }
+            planes = associate(views, members, cfg, where)
+            x0, used = _initial_offsets(views, planes, cfg, sigma)
+        prob = _Problem(views, members, planes, x0, used, cfg, sigma)
+        x, info = prob.solve()
+        for i in members:
+            R, t = prob.pose(x, i)
+            results[i] = solve_view(views, i, planes, x, used, R, t, cfg)
+        walls = [pl for pl in planes if pl.kind == "wall"]
+        entry.update(
+            solved=True,
+            walls=len(walls),
+            shared_walls=sum(1 for pl in walls if len({m.view for m in pl.members}) > 1),
+            views_per_wall=[len({m.view for m in pl.members}) for pl in walls],
+            iterations=info["iterations"],
+            cost_before=round(info["cost_before"], 6),
+            cost_after=round(info["cost_after"], 6),
+            prior_sigma=round(sigma, 5),
+            floor_z=-float(x[prob.floor]),
+            ceiling_z=next((float(x[p]) for p, pl in enumerate(planes) if pl.kind == "ceiling"), None),
+        )
+        if cfg.refine_poses:
+            entry["pose_corrections"] = {
+                views[i].id: [round(float(v), 6) for v in x[prob.P + 3 * k : prob.P + 3 * k + 3]]
+                for k, i in enumerate(prob.pose_views)
+            }
+        entry["seconds"] = round(time.perf_counter() - t0, 4)
+        groups.append(entry)
+    return groups, results  # type: ignore[return-value]
+
+
+def apply_room_solve(estimate: Any, result: dict | None) -> Any:
+    """``estimate`` (a :class:`~layoutmvs.methods.base.ViewEstimate`) measured against the room's planes."""
+    if result is None:
+        return estimate
+    return dataclasses.replace(
+        estimate,
+        planes=result["planes"],
+        measured=result["measured"],
+        confidence=result["confidence"],
+        info={**estimate.info, "room_solve": result["info"]},
+    )
+
+
+def room_solve_for_estimates(
+    meta: dict[int, tuple[str, str | None, np.ndarray, Any]],
+    estimates: dict[int, Any],
+    config: RoomSolveConfig | None = None,
+) -> list[dict[str, Any]]:
+    """Run the room solve over methods' estimates and apply it to them in place; returns the groups.
+
+    Args:
+        meta: per view index ``(id, room, T_world_cam (4, 4), 2D layout)`` (as for the floor consensus).
+        estimates: per view index its :class:`~layoutmvs.methods.base.ViewEstimate` (after the consensus),
+            replaced by the one measured against the room's planes.
+        config: :class:`~layoutmvs.pipeline.config.RoomSolveConfig`.
+    """
+    idx = sorted(estimates)
+    views = [SolveView.from_estimate(*meta[i], estimates[i]) for i in idx]
+    groups, results = room_solve(views, config)
+    for i, res in zip(idx, results, strict=True):
+        estimates[i] = apply_room_solve(estimates[i], res)
+    return groups
+
+
+def add_record_fields(record: dict[str, Any], estimate: Any, layout: Any) -> None:
+    """Add :data:`RECORD_ELEMENT_FIELDS` to the elements of a view's record (in place).
+
+    From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
+    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
+    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
+    itself where the method measured the element, no sharpness, not moved, no room plane.
+    """
+    from layoutmvs.layout.lift import layout_element_planes
+
+    info = (
+        record.get("method_info", {}).pop("room_solve", None) if isinstance(record.get("method_info"), dict) else None
+    )
+    if info is not None:
+        record["method_info"]["room_solve"] = {"applied": True}
+        for el, extra in zip(record["elements"], info["elements"], strict=True):
+            el.update({k: extra[k] for k in RECORD_ELEMENT_FIELDS})
+        return
+    h = float(estimate.planes[1, 3])
+    prior = layout_element_planes(layout, h)[:, 3]
+    for e, el in enumerate(record["elements"]):
+        el.update(
+            prior_distance=round(float(prior[e]), 6),
+            measured_distance=round(float(estimate.planes[e, 3]), 6),
+            views_used=[record["pano_id"]] if bool(estimate.measured[e]) else [],
+            sharpness=None,
+            moved=False,
+            room_plane=None,
+        )

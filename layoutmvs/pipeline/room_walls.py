@@ -1,0 +1,360 @@
+"""The room solve's data: views, their elements as members of world planes, and the association.
+
+:class:`SolveView` is what the room solve (:mod:`layoutmvs.pipeline.room_solve`) needs of one view;
+:func:`associate` turns a group of views into world planes (one floor, one ceiling, the walls clustered
+across views); :func:`solve_view` expresses the solved planes in one view's camera frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .config import RoomSolveConfig
+
+__all__ = ["SolveView", "Member", "WorldPlane", "associate", "curve_local_min", "solve_view"]
+
+#: The photometric method's own thresholds (``PhotometricConfig.min_contrast`` / ``min_pixels``), which
+#: turn a curve's contrast and pixel support into its quality in ``[0, 1)``.
+_CONTRAST, _PIXELS = 0.15, 20.0
+
+
+@dataclass
+class SolveView:
+    """What the room solve needs of one view (camera-frame planes after the floor consensus).
+
+    Attributes:
+        id, room: the panorama's id and room (``None``: grouped by storey, as the consensus).
+        T: ``(4, 4)`` gravity-aligned ``T_world_cam``.
+        planes: ``(E, 4)`` camera-frame planes; ``measured``, ``confidence``: ``(E,)``.
+        unit: ``(E,)`` element distances at camera height 1 (the 2D layout's shape).
+        corners: ``(N, 2)`` camera-frame xy of the layout's corners at camera height 1, layout order.
+        lon: ``(N,)`` longitudes (rad) of the corner columns; ``occluded``: ``(N,)`` bool.
+        curves: ``{element: (distances (D,), cost (D,))}`` camera frame, lower is better.
+        weight: ``(E,)`` pixel support of the curves (``None``: unknown, counted as ample).
+    """
+
+    id: str
+    room: str | None
+    T: np.ndarray
+    planes: np.ndarray
+    measured: np.ndarray
+    confidence: np.ndarray
+    unit: np.ndarray
+    corners: np.ndarray
+    lon: np.ndarray
+    occluded: np.ndarray
+    curves: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    weight: np.ndarray | None = None
+    plane_of: dict[int, int] = field(default_factory=dict)  # element -> world plane (set by associate)
+
+    @property
+    def cam_z(self) -> float:
+        return float(self.T[2, 3])
+
+    @property
+    def has_evidence(self) -> bool:
+        """Anything measured, or a curve with contrast."""
+        if bool(np.any(self.measured)):
+            return True
+        return any(np.isfinite(c).all() and float(np.median(c) - np.min(c)) > 0 for _, c in self.curves.values())
+
+    @classmethod
+    def from_estimate(cls, pano_id: str, room: str | None, T: Any, layout: Any, estimate: Any) -> SolveView:
+        """From a :class:`~layoutmvs.methods.base.ViewEstimate` and its 2D layout."""
+        from layoutmvs.geometry import column_to_longitude
+        from layoutmvs.layout.lift import layout_element_planes, layout_to_room
+
+        unit = layout_element_planes(layout, 1.0)[:, 3]
+        corners = layout_to_room(layout, 1.0).corners_xy
+        lon = np.asarray(column_to_longitude(np.asarray(layout.corners[:, 0], dtype=np.float64), layout.width))
+        curves = {
+            int(k): (np.asarray(d, np.float64), np.asarray(c, np.float64))
+            for k, (d, c) in estimate.evidence.get("curves", {}).items()
+        }
+        weight = estimate.evidence.get("weight")
+        return cls(
+            str(pano_id),
+            room,
+            np.asarray(T, dtype=np.float64),
+            np.array(estimate.planes, dtype=np.float64),
+            np.array(estimate.measured, dtype=bool),
+            np.array(estimate.confidence, dtype=np.float64),
+            np.asarray(unit, dtype=np.float64),
+            np.asarray(corners, dtype=np.float64),
+            lon,
+            np.asarray(layout.occluded, dtype=bool),
+            curves,
+            None if weight is None else np.asarray(weight, dtype=np.float64),
+        )
+
+
+@dataclass
+class Member:
+    """One view's element as a member of a world plane."""
+
+    view: int
+    element: int
+    normal: np.ndarray  # (3,) world normal of the view's own element
+    own_cam: float  # the view's distance after the consensus (m)
+    prior_cam: float  # the 2D layout at the room's scale (m)
+    unit: float  # the 2D layout's distance at camera height 1
+    measured: bool
+    confidence: float
+    curve: tuple[np.ndarray, np.ndarray] | None = None  # (distances ascending, normalised cost: 0 min, 1 median)
+    quality: float = 0.0  # the curve's weight (contrast x support)
+    estimate_weight: float = 0.0  # a measured distance without a curve
+    prior_weight: float = 1.0
+    segment: np.ndarray | None = None  # (2, 2) world xy, walls
+    sharpness: float | None = None  # set by the solve: normalised cost per m^2 at the curve's minimum
+    curve_bin: float = 0.0  # the curve's spacing near its minimum (m)
+
+    def plane_shift(self, normal: np.ndarray, view: SolveView) -> float:
+        """``n_w . t``: a world plane of offset ``d_w`` is at ``d_w - n_w . t`` in the view's camera frame."""
+        return float(np.asarray(normal) @ view.T[:3, 3])
+
+
+@dataclass
+class WorldPlane:
+    """A plane of the room in the world frame (``normal . X = offset``) and the views' elements on it."""
+
+    kind: str  # "floor", "ceiling" or "wall"
+    normal: np.ndarray
+    members: list[Member] = field(default_factory=list)
+    start: float = 0.0  # the floor: its offset after the consensus (-z_floor)
+
+    @property
+    def is_floor(self) -> bool:
+        return self.kind == "floor"
+
+
+def _curve(view: SolveView, e: int) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
+    """The element's normalised curve and its quality, ``(None, 0)`` without a usable one."""
+    if e not in view.curves:
+        return None, 0.0
+    d, c = view.curves[e]
+    if d.shape != c.shape or d.size < 5 or not (np.isfinite(d).all() and np.isfinite(c).all()):
+        return None, 0.0
+    order = np.argsort(d)
+    d, c = d[order], c[order]
+    lo, med = float(np.min(c)), float(np.median(c))
+    contrast = med - lo
+    if not contrast > 1e-9 or not d[0] > 0:
+        return None, 0.0
+    mass = float(view.weight[e]) if view.weight is not None and e < len(view.weight) else 1e6
+    if not (math.isfinite(mass) and mass > 0):
+        return None, 0.0
+    q = contrast / (contrast + _CONTRAST) * mass / (mass + _PIXELS)
+    return (d, (c - lo) / contrast), q
+
+
+def _members_of(
+    views: Sequence[SolveView], i: int, cfg: RoomSolveConfig, where: dict[tuple[int, int], float] | None
+) -> list[Member]:
+    v = views[i]
+    R, t = v.T[:3, :3], v.T[:3, 3]
+    h = float(v.planes[1, 3])
+    N = len(v.corners)
+    out = []
+    for e in range(len(v.planes)):
+        n_w = R @ v.planes[e, :3]
+        curve, q = _curve(v, e)
+        own = float(v.planes[e, 3])
+        m = Member(i, e, n_w, own, float(v.unit[e]) * h, float(v.unit[e]), bool(v.measured[e]), float(v.confidence[e]))
+        if curve is not None:
+            m.curve, m.quality = curve, q
+        elif m.measured:
+            m.estimate_weight = cfg.estimate_weight * max(m.confidence, 0.05)
+        if e == 1:
+            m.prior_weight = 0.0  # the floor's prior is the consensus
+        elif e >= 2:
+            k = e - 2
+            if v.occluded[k] or v.occluded[(k + 1) % N]:
+                m.prior_weight = 0.5
+            at = own if where is None else where.get((i, e), own)
+            seg = v.corners[[k, (k + 1) % N]] * h + v.planes[e, :2] * (at - m.prior_cam)  # where it is now
+            m.segment = seg @ R[:2, :2].T + t[:2]
+        out.append(m)
+    return out
+
+
+def _weight(m: Member) -> float:
+    return m.quality + m.estimate_weight + 0.1 * m.prior_weight + 1e-6
+
+
+class _Cluster:
+    def __init__(self, m: Member, views: Sequence[SolveView]) -> None:
+        self.members = [m]
+        self.views = views
+        self.update()
+
+    def update(self) -> None:
+        w = np.array([_weight(m) for m in self.members])
+        n = np.sum([wi * m.normal for wi, m in zip(w, self.members, strict=True)], axis=0)
+        n[2] = 0.0
+        self.normal = n / max(float(np.linalg.norm(n)), 1e-12)
+        mids = np.array([m.segment.mean(axis=0) @ self.normal[:2] for m in self.members])  # type: ignore[union-attr]
+        order = np.argsort(mids)
+        cum = np.cumsum(w[order])
+        self.offset = float(mids[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
+        t = np.concatenate([m.segment @ self.direction for m in self.members])  # type: ignore[operator]
+        self.extent = (float(t.min()), float(t.max()))
+
+    @property
+    def direction(self) -> np.ndarray:
+        return np.array([-self.normal[1], self.normal[0]])
+
+    def gap(self, m: Member, cfg: RoomSolveConfig) -> float | None:
+        if any(o.view == m.view for o in self.members):
+            return None
+        if float(m.normal[:2] @ self.normal[:2]) < math.cos(math.radians(cfg.angle_tol)):
+            return None
+        gap = abs(float(m.segment.mean(axis=0) @ self.normal[:2]) - self.offset)  # type: ignore[union-attr]
+        if gap > cfg.offset_tol + cfg.offset_rel * m.own_cam:
+            return None
+        t = m.segment @ self.direction  # type: ignore[operator]
+        lo, hi = float(t.min()), float(t.max())
+        overlap = min(hi, self.extent[1]) - max(lo, self.extent[0])
+        shorter = min(hi - lo, self.extent[1] - self.extent[0])
+        if shorter <= 1e-6 or overlap < cfg.min_overlap * shorter:
+            return None
+        return gap
+
+
+def associate(
+    views: Sequence[SolveView],
+    members: Sequence[int],
+    cfg: RoomSolveConfig,
+    where: dict[tuple[int, int], float] | None = None,
+) -> list[WorldPlane]:
+    """The world planes of one group: ``[floor, ceiling, walls...]``; sets each view's ``plane_of``.
+
+    ``where``: camera-frame distances of ``(view, element)`` to associate the walls at (default: the
+    views' own planes), e.g. a first solve's, so that a wall its 2D layout misplaced joins the others."""
+    floor = WorldPlane("floor", np.array([0.0, 0.0, -1.0]))
+    ceiling = WorldPlane("ceiling", np.array([0.0, 0.0, 1.0]))
+    walls: list[Member] = []
+    for i in members:
+        ms = _members_of(views, i, cfg, where)
+        views[i].plane_of = {0: 1, 1: 0}
+        ceiling.members.append(ms[0])
+        floor.members.append(ms[1])
+        walls += ms[2:]
+    floor.start = float(np.median([-(views[i].cam_z - views[i].planes[1, 3]) for i in members]))
+    clusters: list[_Cluster] = []
+    for m in sorted(walls, key=lambda m: (-_weight(m), m.view, m.element)):
+        best, best_gap = None, math.inf
+        for c, cl in enumerate(clusters):
+            g = cl.gap(m, cfg)
+            if g is not None and g < best_gap:
+                best, best_gap = c, g
+        if best is None:
+            clusters.append(_Cluster(m, views))
+        else:
+            clusters[best].members.append(m)
+            clusters[best].update()
+    planes = [floor, ceiling]
+    # deterministic order: by the first (view, element) of each cluster
+    for cl in sorted(clusters, key=lambda cl: min((m.view, m.element) for m in cl.members)):
+        pl = WorldPlane("wall", np.array([cl.normal[0], cl.normal[1], 0.0]), sorted(cl.members, key=_key))
+        for m in pl.members:
+            views[m.view].plane_of[m.element] = len(planes)
+        planes.append(pl)
+    return planes
+
+
+def _key(m: Member) -> tuple[int, int]:
+    return (m.view, m.element)
+
+
+def curve_local_min(m: Member, d_cam: float, bins: int) -> tuple[float, float] | None:
+    """``(distance, sharpness)`` of the member's curve's deepest local minimum within ``bins`` bins of
+    ``d_cam`` (sub-bin parabola; sharpness: its second derivative, normalised cost per m^2, at most that
+    of a minimum one bin wide), ``None`` when there is none below half the curve's median."""
+    assert m.curve is not None
+    d, c = m.curve
+    D = len(d)
+    j0 = int(np.clip(np.searchsorted(d, d_cam), 0, D - 1))
+    if d_cam < d[0] or d_cam > d[-1]:
+        return None
+    best = None
+    for j in range(max(1, j0 - bins), min(D - 1, j0 + bins + 1)):
+        if c[j] <= c[j - 1] and c[j] <= c[j + 1] and c[j] < 0.5 and (best is None or c[j] < c[best]):
+            best = j
+    if best is None:
+        return None
+    j = best
+    a, b, cc = c[j - 1], c[j], c[j + 1]
+    step = 0.5 * float(d[j + 1] - d[j - 1])
+    den = a - 2 * b + cc
+    off = float(np.clip(0.5 * (a - cc) / den, -0.5, 0.5)) if den > 1e-12 else 0.0
+    m.curve_bin = step
+    sharp = min(max(float(den), 0.0), 2.0) / step**2
+    return float(d[j] + off * step), sharp
+
+
+def _keeps_rays(v: SolveView, e: int, n_new: np.ndarray) -> bool:
+    """Whether the rays of the view's wall ``e`` (its corner columns) still meet a plane of normal ``n_new``
+    well: at most 1.5 times farther than they meet the view's own plane of the same distance. Near a
+    close wall seen over a wide angle a few degrees of rotation put its outer pixels at grazing angles."""
+    N = len(v.lon)
+    k = e - 2
+    lon = v.lon[[k, (k + 1) % N]]
+    b = np.stack([np.cos(lon), np.sin(lon)], axis=1)
+    own = b @ v.planes[e, :2]
+    new = b @ n_new[:2]
+    return bool(np.all(new >= np.maximum(own, 0.0) / 1.5) and np.all(new > 0.02))
+
+
+def solve_view(
+    views: Sequence[SolveView],
+    i: int,
+    planes: Sequence[WorldPlane],
+    x: np.ndarray,
+    used: Sequence[Sequence[Member]],
+    R: np.ndarray,
+    t: np.ndarray,
+    cfg: RoomSolveConfig,
+) -> dict[str, Any]:
+    """View ``i`` measured against the solved planes: new planes, measured, confidence and per-element info."""
+    v = views[i]
+    E = len(v.planes)
+    new = v.planes.copy()
+    measured = v.measured.copy()
+    conf = v.confidence.copy()
+    elements = []
+    for e in range(E):
+        p = v.plane_of[e]
+        pl = planes[p]
+        mine = next(m for m in pl.members if m.view == i and m.element == e)
+        n_c = R.T @ pl.normal
+        n_c[2] = pl.normal[2]  # a gravity-aligned pose keeps the floor and the ceiling exact
+        n_c /= np.linalg.norm(n_c)
+        d_c = float(x[p] - pl.normal @ t)
+        if e >= 2 and not _keeps_rays(v, e, n_c):
+            n_c = v.planes[e, :3].copy()  # the shared normal would graze the view's own wall: its distance only
+        ok = math.isfinite(d_c) and d_c > 1e-3
+        if ok:
+            new[e, :3], new[e, 3] = n_c, d_c
+            data = used[p]
+            measured[e] = bool(data)
+            qs = [min(m.quality if m.curve is not None else m.confidence, 1.0) for m in data]
+            conf[e] = float(1.0 - np.prod([1.0 - q for q in qs])) if qs else 0.0
+        moved = bool(
+            abs(float(new[e, 3]) - float(v.planes[e, 3])) > 1e-3 or float(new[e, :3] @ v.planes[e, :3]) < 1 - 1e-6
+        )
+        elements.append(
+            {
+                "prior_distance": round(mine.prior_cam, 6) if e != 1 else round(float(v.planes[1, 3]), 6),
+                "measured_distance": round(float(new[e, 3]), 6),
+                "views_used": sorted({views[m.view].id for m in used[p]}),
+                "sharpness": None if mine.sharpness is None else round(float(mine.sharpness), 4),
+                "moved": moved,
+                "room_plane": p,
+            }
+        )
+    return {"planes": new, "measured": measured, "confidence": conf, "info": {"elements": elements}}
