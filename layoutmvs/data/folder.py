@@ -65,6 +65,7 @@ from shapely.geometry import LinearRing, Point, Polygon
 from layoutmvs.geometry.checks import check_se3
 from layoutmvs.layout.layout2d import Layout2D
 
+from .images import check_panorama_size, read_rgb_panorama
 from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
 from .outdir import check_output, staged_output
@@ -335,11 +336,12 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
         if pano.image_path is None:
             raise SceneFormatError(f"panorama {pano.id!r}: no image and no image_path")
         name = nm(Path(pano.image_path))
-        img = read_png(Path(pano.image_path), name, "rgb")
-        h, w = img.shape[:2]
-        if w != 2 * h:
-            raise SceneFormatError(_size_msg(name, h, w))
-        pano.image = img
+        try:  # the one panorama reader: header checked first (2:1, 64 x 32 to 8192 x 4096), any PNG mode to RGB
+            pano.image = read_rgb_panorama(pano.image_path, "image", formats=("PNG",), name=name)
+        except FileNotFoundError:
+            raise SceneFormatError(f"{name}: file not found") from None
+        except ValueError as e:
+            raise SceneFormatError(str(e)) from None
     h, w = pano.image.shape[:2]
     files: dict[str, Path] = pano.extras.get("files", {})
     for kind in MAP_KINDS:
@@ -390,8 +392,10 @@ def read_scene(path: str | Path, load_images: bool = True) -> Scene:
             h, w = pano.image.shape[:2]  # type: ignore[union-attr]
         else:
             h, w = png_size(img_path, name)
-            if w != 2 * h:
-                raise SceneFormatError(_size_msg(name, h, w))
+            try:
+                check_panorama_size(w, h, name)
+            except ValueError as e:
+                raise SceneFormatError(str(e)) from None
             for kind in MAP_KINDS:
                 if kind in files:
                     mname = _rel_name(root, files[kind])

@@ -328,8 +328,17 @@ def test_missing_image(scene_dir: Path, load_images: bool) -> None:
 
 @pytest.mark.parametrize("load_images", [True, False])
 def test_image_not_2_to_1(scene_dir: Path, load_images: bool) -> None:
-    Image.fromarray(np.zeros((30, 64, 3), np.uint8)).save(scene_dir / "rgb" / "p1.png")
-    with pytest.raises(SceneFormatError, match=r"rgb/p1\.png: image is 64x30, an equirectangular panorama must be 2:1"):
+    Image.fromarray(np.zeros((60, 128, 3), np.uint8)).save(scene_dir / "rgb" / "p1.png")
+    with pytest.raises(SceneFormatError, match=r"rgb/p1\.png: .*must be 2:1, got 128x60"):
+        read_scene(scene_dir, load_images=load_images)
+
+
+@pytest.mark.parametrize("load_images", [True, False])
+@pytest.mark.parametrize("size", [(1, 2), (16, 32), (31, 62)])
+def test_images_smaller_than_64_by_32_are_refused(scene_dir: Path, load_images: bool, size: tuple[int, int]) -> None:
+    # a 2 x 1 panorama in a scene folder used to reconstruct with exit 0 (issue 20)
+    Image.fromarray(np.zeros((*size, 3), np.uint8)).save(scene_dir / "rgb" / "p1.png")
+    with pytest.raises(SceneFormatError, match=rf"rgb/p1\.png: image is {size[1]}x{size[0]}, smaller than the 64x32"):
         read_scene(scene_dir, load_images=load_images)
 
 

@@ -350,7 +350,7 @@ def _module_scenes() -> list[Scene]:
         sp = split_of(Scene("probe", metadata={"seed": seed}))
         if want[sp] > 0:
             want[sp] -= 1
-            out.append(make_scene(f"seed{seed}", seed=seed, H=16))
+            out.append(make_scene(f"seed{seed}", seed=seed, H=32))  # scene folders hold panoramas of at least 64 x 32
         if not any(want.values()):
             return out
     raise AssertionError("could not cover the splits")

@@ -497,7 +497,7 @@ def test_malformed_layout(scene_dir: Path, true_layouts: Path, tmp_path: Path, t
 def test_non_2to1_image(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
     scene = _copy_scene(scene_dir, tmp_path)
     Image.fromarray(np.zeros((64, 100, 3), np.uint8)).save(scene / "rgb" / "p1.png")
-    _assert_fails(tmp_path, SceneFormatError, r"rgb/p1\.png: image is 100x64.*2:1", scene, layouts_dir=true_layouts)
+    _assert_fails(tmp_path, SceneFormatError, r"rgb/p1\.png: .*2:1, got 100x64", scene, layouts_dir=true_layouts)
 
 
 def test_other_bad_inputs(scene_dir: Path, tmp_path: Path, true_layouts: Path) -> None:
