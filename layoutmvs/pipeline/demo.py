@@ -25,6 +25,8 @@ or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale p
 from __future__ import annotations
 
 import json
+import os
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -297,8 +299,13 @@ def fuse_benchmark(
     if manifest is None or manifest["layoutmvs_output"] != "demo":
         raise ValueError(f"bench_dir {str(root)!r}: is not a folder that `layoutmvs demo` wrote (no demo manifest)")
     check_output(root, "demo", overwrite=True, what="bench_dir")  # it holds nothing the user added
-    if not tag or tag in ("scenes", "pred") or "/" in tag or tag.startswith("."):
-        raise ValueError(f"tag: {tag!r} is not a usable folder name (nor 'scenes' / 'pred')")
+    # the demo's own folders and files: fused/ may be re-fused (the default), the others never replaced
+    reserved = ("scenes", "pred", "report", "metrics", "table", "reconstruction")
+    if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}", tag or "") or tag in reserved:
+        raise ValueError(
+            f"tag: {tag!r} is not a usable name (letters, digits and _.+-, at most 64, not one of the demo's own "
+            f"{', '.join(reserved)})"
+        )
     have = sorted(p.name for p in (root / "pred").iterdir() if p.is_dir())
     methods = list(methods) if methods else have
     missing = [m for m in methods if m not in have]
@@ -323,7 +330,9 @@ def fuse_benchmark(
         "results": {r["method"]: _brief(r) for r in rows},
         "table": table,
     }
-    (root / f"{tag}.md").write_text(table)
-    (root / f"{tag}.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    for name, text in ((f"{tag}.md", table), (f"{tag}.json", json.dumps(result, indent=2, sort_keys=True) + "\n")):
+        tmp = root / f".{name}.tmp-{os.getpid()}"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, root / name)  # atomic: a reader never sees half a table
     write_manifest(root, "demo")  # the demo folder now also holds what this wrote
     return result

@@ -46,8 +46,11 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
     assert (out / "tol0.md").is_file() and len(list((out / "tol0" / "mono").iterdir())) == 1
     with pytest.raises(ValueError, match="no reconstructions"):
         fuse_benchmark(out, methods=["learned"])
-    with pytest.raises(ValueError, match="tag"):
-        fuse_benchmark(out, tag="pred")
+    for bad in ("pred", "metrics", "table", "report", "../x", ".hidden", ""):
+        before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+        with pytest.raises(ValueError, match="tag"):
+            fuse_benchmark(out, tag=bad)
+        assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before  # metrics.json kept
 
 
 def test_demo_bad_input_writes_nothing(tmp_path: Path) -> None:
