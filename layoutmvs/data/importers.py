@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -65,6 +64,7 @@ from .layout_io import layout_from_corner_pairs, read_horizonnet_json, read_labe
 from .outdir import check_output, staged_output
 from .pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
 from .scene import Panorama, Scene
+from .validate import pano_id_problem
 
 __all__ = [
     "UNITS",
@@ -80,7 +80,6 @@ __all__ = [
 ]
 
 LAYOUT_FORMATS = ("horizonnet", "lgtnet", "panoannotator")
-_ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
 
 
 # --------------------------------------------------------------------------------------------
@@ -366,8 +365,8 @@ def import_layouts(
         files = [src]
     else:
         raise FileNotFoundError(f"layout source not found: {src}")
-    if pano_id is not None and (not _ID_RE.fullmatch(pano_id) or pano_id in (".", "..")):
-        raise ValueError(f"--id: {pano_id!r} must match [A-Za-z0-9_.-]+ (it names a file)")
+    if pano_id is not None and pano_id_problem(pano_id) is not None:
+        raise ValueError(f"--id: {pano_id_problem(pano_id)}")
     check_output(out, "layouts", overwrite, inputs=[src])
     layouts: dict[str, tuple[Layout2D, dict[str, Any], Path]] = {}
     for path in files:

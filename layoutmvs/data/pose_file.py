@@ -44,17 +44,17 @@ import numpy as np
 
 from .images import check_image_name
 from .jsonfile import MAX_JSON_BYTES, parse_json_text
+from .validate import MAX_ID_LENGTH, pano_id_problem
 
 __all__ = ["UNITS", "PoseEntry", "sanitise_id", "finite_number", "read_pose_file"]
 
 #: Length units of pose files -> metres per unit (``camera-heights`` is kept as is).
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "ft": 0.3048, "camera-heights": 1.0}
-_ID_RE = re.compile(r"[A-Za-z0-9_.-]+")
 
 
 def sanitise_id(stem: str) -> str:
     """A panorama id from a file stem: runs outside ``[A-Za-z0-9_.-]`` become ``_`` (never ``.``/``..``/empty)."""
-    pid = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem)
+    pid = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem)[:MAX_ID_LENGTH]
     return pid if pid not in ("", ".", "..") else "pano"
 
 
@@ -118,8 +118,8 @@ def _entry(raw: Mapping[str, Any], where: str, csv_row: bool) -> PoseEntry:
     pid = raw.get("id")
     if pid is None or pid == "":
         pid = sanitise_id(Path(image).stem)
-    elif not isinstance(pid, str) or not _ID_RE.fullmatch(pid) or pid in (".", ".."):
-        raise ValueError(f"{field('id')}: {pid!r} must match [A-Za-z0-9_.-]+ (it names files)")
+    elif pano_id_problem(pid) is not None:
+        raise ValueError(f"{field('id')}: {pano_id_problem(pid)}")
     room = raw.get("room")
     if room == "":
         room = None
