@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import textwrap
 
-from layoutmvs.cli.options import add_method_options, seed_type
+from layoutmvs.cli.options import add_method_options, add_output_options, emit, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,6 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--overwrite", action="store_true", help="replace CKPT (and its report) only when `layoutmvs adapt` wrote them"
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
 
 
@@ -86,5 +86,10 @@ def _run(args: argparse.Namespace) -> int:
         "loss_after": round(report["loss_after"]["loss"], 5),
         "seconds": report["timings"]["total_s"],
     }
-    print(json.dumps(summary))
+    line = (
+        f"wrote {summary['checkpoint']} (adapted on {summary['views']} view(s), pseudo-label loss "
+        f"{summary['loss_before']} -> {summary['loss_after']}, {summary['seconds']:.0f} s); "
+        f"its report: {summary['report']}"
+    )
+    emit(args, [line], summary)
     return 0

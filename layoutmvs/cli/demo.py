@@ -7,9 +7,8 @@ The default is a small run (2 rooms of 3 panoramas at 256 x 512, a few minutes o
 from __future__ import annotations
 
 import argparse
-import json
 
-from layoutmvs.cli.options import seed_type
+from layoutmvs.cli.options import emit, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="replace an existing --out (only a demo output that layoutmvs wrote, holding nothing else)",
     )
     p.add_argument("--no-report", action="store_true", help="skip the HTML reports (OUT/report/)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--no-progress", "-q", "--quiet", dest="no_progress", action="store_true", help="no progress on stderr"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the result as one JSON object on stdout instead of the table"
+    )
     p.set_defaults(func=_run)
 
 
@@ -95,9 +99,9 @@ def _run(args: argparse.Namespace) -> int:
         method_options=_ckpts(args.ckpt),
         report=not args.no_report,
     )
-    print(result["table"])
-    print(json.dumps({"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}))
-    print(f"wrote {args.out}/table.md, metrics.json and reconstruction.png")
+    lines = [result["table"], f"wrote {args.out}/table.md, metrics.json and reconstruction.png"]
     if not args.no_report:
-        print(f"report: {args.out}/report/index.html (open it in a browser)")
+        lines.append(f"report: {args.out}/report/index.html (open it in a browser)")
+    data = {"out": args.out, "panoramas": result["panoramas"], "s_per_view": result["s_per_view"]}
+    emit(args, lines, {**data, "results": result["results"]})
     return 0

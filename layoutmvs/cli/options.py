@@ -1,12 +1,18 @@
-"""Argument types shared by the subcommands (errors name the value and what is expected)."""
+"""Argument types shared by the subcommands (errors name the value and what is expected), and the one output style.
+
+Every command prints a short human summary on stdout (what it wrote, the headline figures with their
+units) and its progress on stderr; ``--json`` prints one JSON object on stdout instead of the summary
+(for scripts), ``-q/--quiet`` silences the progress. Benchmarks print JSON always.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["seed_type", "key_value", "add_method_options"]
+__all__ = ["seed_type", "key_value", "add_method_options", "add_output_options", "emit"]
 
 
 def seed_type(text: str) -> int:
@@ -46,3 +52,21 @@ def add_method_options(parser: argparse.ArgumentParser, example: str) -> None:
         metavar="KEY=VALUE",
         help=f"a method option, e.g. {example} (repeatable; values parsed as JSON)",
     )
+
+
+def add_output_options(parser: argparse.ArgumentParser, quiet: bool = True) -> None:
+    """``--json`` (the result as one JSON object on stdout) and, with ``quiet``, ``-q/--quiet`` (no progress)."""
+    parser.add_argument(
+        "--json", action="store_true", help="print the result as one JSON object on stdout instead of the summary"
+    )
+    if quiet:
+        parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+
+
+def emit(args: argparse.Namespace, lines: Iterable[str], data: Mapping[str, Any]) -> None:
+    """The command's result on stdout: ``lines`` (the human summary), or ``data`` as JSON with ``--json``."""
+    if getattr(args, "json", False):
+        print(json.dumps(dict(data), sort_keys=True, allow_nan=False, default=str))
+    else:
+        for line in lines:
+            print(line)

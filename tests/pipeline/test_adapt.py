@@ -115,7 +115,7 @@ def test_reconstruct_with_the_adapted_checkpoint(adapted: tuple[Path, dict], tou
 
 def test_cli_fast_dev_run_and_errors(tour: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "cli.safetensors"
-    args = ["adapt", str(tour), "--out", str(out), "--steps", "2", "--height", str(H), "--quiet"]
+    args = ["adapt", str(tour), "--out", str(out), "--steps", "2", "--height", str(H), "--quiet", "--json"]
     assert main(args) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["views"] == 2 and printed["checkpoint"] == str(out) and Path(printed["report"]).is_file()

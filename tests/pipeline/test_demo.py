@@ -18,8 +18,10 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
         ["demo", "--out", str(out), "--rooms", "1", "--height", "64", "--methods", "mono", "mono-sp", "--no-progress"]
     )
     assert code == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert "| mono |" in printed and "| mono-sp |" in printed
+    assert "{" not in printed and captured.err == ""  # the human table on stdout (JSON only with --json), no progress
     metrics = json.loads((out / "metrics.json").read_text())
     # mono-sp is among the fused methods by default (mono is not)
     assert metrics["panoramas"] == 3 and set(metrics["results"]) == {"mono", "mono-sp", "mono-sp+fusion"}
