@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,6 +36,14 @@ from typing import Any
 __all__ = ["compare_methods", "write_demo_reports", "fuse_benchmark", "DEMO_METHODS", "FUSED_METHODS", "draw_top_view"]
 
 DEMO_METHODS = ("mono", "mono-sp", "mvsnet-pf", "photometric", "learned")
+#: What each column of the demo's table means (docs/design.md, "Metrics"), printed under it.
+METRIC_LEGEND = """Columns (means over panoramas; lower is better for the errors in metres, higher for the IoUs):
+- Depth RMSE (m, lower is better): RMS of predicted minus true layout range over the pixels with a known truth.
+- Scale error (m, lower is better): |predicted - true camera height|.
+- Coherency (m, lower is better): for pixels two views both see, the mean distance between the points each view
+  puts there with its own layout (views of one room that agree give 0).
+- 2D IoU / 3D IoU (higher is better, 1 at most): the floor polygon / the room prism against the true room.
+"""
 #: Methods whose reconstructions the demo also fuses (``<method>+fusion`` rows).
 FUSED_METHODS = ("mono-sp", "mvsnet-pf", "photometric", "learned")
 _COLOURS = {
@@ -159,7 +168,8 @@ def compare_methods(
         for method in methods:
             t0 = time.perf_counter()
             per_scene = []
-            for scene in scenes:
+            for k, scene in enumerate(scenes):
+                t_scene = time.perf_counter()
                 pred = work / "pred" / method / scene.name
                 opts = dict((method_options or {}).get(method, {}))
                 config = ReconstructConfig(
@@ -170,18 +180,23 @@ def compare_methods(
                     sources=sources,
                     seed=seed,
                 )
-                reconstruct_scene(scene, pred, config, progress=False)
+                summary = reconstruct_scene(scene, pred, config, progress=False)
                 per_scene.append(evaluate_reconstruction(pred, scene))
+                _log(
+                    progress,
+                    f"{method}: scene {k + 1}/{len(scenes)} ({scene.name}, {len(summary['panoramas'])} views) "
+                    f"in {time.perf_counter() - t_scene:.1f} s",
+                )
             timings[method] = time.perf_counter() - t0
             pooled.append(merge_results(per_scene, method=method))
-            if progress:
-                print(f"[demo] {method}: {len(scenes)} scenes in {timings[method]:.1f} s", flush=True)
+            _log(progress, f"{method}: {len(scenes)} scenes in {timings[method]:.1f} s")
         fused = _fuse_all(work, [s.name for s in scenes], [m for m in methods if m in fuse], "fused", fuse_options)
         pooled += fused
         views_total = pooled[0]["count"]
         table = summarise(pooled) + "\n\nMedians:\n\n" + summarise(pooled, stat="median")
         if fused:
             table += "\nFused rooms (one polygon per room, against the true room):\n\n" + _room_lines(fused) + "\n"
+        table += "\n" + METRIC_LEGEND
         result = {
             "settings": {
                 "rooms": rooms,
@@ -207,11 +222,22 @@ def compare_methods(
         (work / "metrics.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
         draw_top_view(scenes[0], {m: work / "pred" / m / scenes[0].name for m in methods}, work / "reconstruction.png")
         if report:
-            write_demo_reports(work, [s.name for s in scenes], list(methods), [m for m in methods if m in fuse])
+            t0 = time.perf_counter()
+            names = [s.name for s in scenes]
+            write_demo_reports(work, names, list(methods), [m for m in methods if m in fuse], progress=progress)
+            _log(progress, f"reports: {len(names)} scenes in {time.perf_counter() - t0:.1f} s")
     return result
 
 
-def write_demo_reports(root: Path, scene_names: Sequence[str], methods: Sequence[str], fused: Sequence[str]) -> Path:
+def _log(progress: bool, line: str) -> None:
+    """One progress line of the demo on stderr (stdout holds only the result)."""
+    if progress:
+        print(f"[demo] {line}", file=sys.stderr, flush=True)
+
+
+def write_demo_reports(
+    root: Path, scene_names: Sequence[str], methods: Sequence[str], fused: Sequence[str], progress: bool = False
+) -> Path:
     """``root/report/<scene>/index.html`` per scene (:func:`~layoutmvs.report.build.write_report`) and
     ``root/report/index.html`` linking them.
 
@@ -223,7 +249,8 @@ def write_demo_reports(root: Path, scene_names: Sequence[str], methods: Sequence
 
     main_method = "photometric" if "photometric" in methods else methods[0]
     links = []
-    for name in scene_names:
+    for k, name in enumerate(scene_names):
+        _log(progress, f"report {k + 1}/{len(scene_names)}: {name}")
         main = root / ("fused" if main_method in fused else "pred") / main_method / name
         others = [root / "pred" / m / name for m in methods if root / "pred" / m / name != main]
         write_report(main, root / "report" / name, scene_dir=root / "scenes" / name, compare=others)
