@@ -81,8 +81,9 @@ class RoomSolveConfig:
         estimate_sigma, estimate_weight: relative width and weight (times the method's confidence) of a
             measured distance without a cost curve (``learned``, ``mvsnet-pf``).
         floor_sigma, floor_weight: the soft pull of the floor to the consensus (relative to the camera height).
-        corner_sigma_deg, corner_weight: a corner between two world walls must lie at the view's corner
-            column, within this many degrees (weight 0: no corner terms).
+        corner_sigma_deg, corner_sigma_min_deg, corner_weight: a corner between two world walls must lie at
+            the view's corner column, within a width between these bounds (degrees; within them, how much
+            the views' corner columns disagree with the first estimate's walls); weight 0: no corner terms.
         search_abs, search_rel: the first estimate searches the wall's offset within this many metres
             (or this fraction of the camera's distance, the larger) of the members' own estimates.
         match_bins: a view's curve supports a wall when it has a local minimum within this many bins.
@@ -102,17 +103,18 @@ class RoomSolveConfig:
     prior_sigma: float = 0.15
     prior_sigma_min: float = 0.005
     prior_weight: float = 0.25
-    prior_cap: float = 4.0
+    prior_cap: float = 1.0
     estimate_sigma: float = 0.05
     estimate_weight: float = 1.0
     floor_sigma: float = 0.02
     floor_weight: float = 1.0
-    corner_sigma_deg: float = 2.0
+    corner_sigma_deg: float = 5.0
+    corner_sigma_min_deg: float = 0.25
     corner_weight: float = 1.0
     search_abs: float = 0.5
     search_rel: float = 0.3
     match_bins: int = 3
-    loss: str = "soft_l1"
+    loss: str = "cauchy"
     max_iterations: int = 200
     refine_poses: bool = False
     yaw_sigma_deg: float = 2.0
@@ -138,6 +140,7 @@ class RoomSolveConfig:
             ("floor_sigma", 0.0, math.inf, False),
             ("floor_weight", 0.0, math.inf, True),
             ("corner_sigma_deg", 0.0, 90.0, False),
+            ("corner_sigma_min_deg", 0.0, 90.0, False),
             ("corner_weight", 0.0, math.inf, True),
             ("search_abs", 0.0, math.inf, False),
             ("search_rel", 0.0, math.inf, True),
@@ -151,6 +154,11 @@ class RoomSolveConfig:
                 bounds = f"[{lo}, {hi}]" if closed else f"({lo}, {hi}]"
                 raise ValueError(f"room_solve.{name}: expected a finite number in {bounds}, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.corner_sigma_min_deg > self.corner_sigma_deg:
+            raise ValueError(
+                f"room_solve.corner_sigma_min_deg: {self.corner_sigma_min_deg} exceeds corner_sigma_deg "
+                f"{self.corner_sigma_deg}"
+            )
         if self.prior_sigma_min > self.prior_sigma:
             raise ValueError(
                 f"room_solve.prior_sigma_min: {self.prior_sigma_min} exceeds prior_sigma {self.prior_sigma}"

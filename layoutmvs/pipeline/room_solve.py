@@ -25,8 +25,9 @@ the room's planes and measures every view against them (docs/design.md, "Planes"
    m^2), each measured estimate without a curve as a quadratic of relative width ``estimate_sigma``, the
    priors (which tie every wall to the floor through the layout's shape), a soft pull of the floor to the
    consensus, and **corners**: the intersection of two adjacent world walls must lie in the direction of
-   the view's corner column (``corner_sigma_deg``), so the views that see a corner triangulate it and
-   adjacent walls meet where every view agrees. Optionally (``refine_poses``) each view's yaw and
+   the view's corner column (within a width that, like the priors', is how much the views' corner columns
+   disagree with the first estimate's walls), so the views that see a corner triangulate it and adjacent
+   walls meet where every view agrees. Optionally (``refine_poses``) each view's yaw and
    horizontal position are refined too (the first view of the room fixes the frame).
 4. **Every view measured against the room's planes.** Each element takes its world plane in the view's
    camera frame (normal and distance), so records, range maps, evaluation and fusion see the shared
@@ -67,11 +68,6 @@ RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "s
 _SPREAD = 2.0  # the views' layouts share their errors (one network, one room): their spread understates them
 
 
-def _rot(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _member_terms(m: Member, d_grid_cam: np.ndarray, cfg: RoomSolveConfig) -> np.ndarray:
     """The member's robust data cost (curve or estimate) on camera-frame distances ``d_grid_cam``."""
     out = np.zeros_like(d_grid_cam)
@@ -98,7 +94,7 @@ def prior_sigma(views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: R
         ms = [m for m in pl.members if m.prior_weight > 0]
         if pl.is_floor or len({m.view for m in ms}) < 2:
             continue
-        vals = np.array([m.prior_cam + m.plane_shift(pl.normal, views[m.view]) for m in ms])
+        vals = np.array([m.world_offset(m.prior_cam, pl.normal, views[m.view]) for m in ms])
         dist = np.array([max(m.prior_cam, 0.1) for m in ms])
         med = float(np.median(vals))
         devs += list(np.abs(vals - med) / dist * (len(ms) / max(len(ms) - 1, 1)))
@@ -114,15 +110,14 @@ def _initial_offsets(
     x0 = np.zeros(len(planes))
     used: list[list[Member]] = []
     for p, pl in enumerate(planes):
-        offs = np.array([m.own_cam + m.plane_shift(pl.normal, views[m.view]) for m in pl.members])
+        offs = np.array([m.world_offset(m.own_cam, pl.normal, views[m.view]) for m in pl.members])
         dist = np.array([max(m.own_cam, 0.1) for m in pl.members])
         centre = float(np.median(offs))
         span = max(cfg.search_abs, cfg.search_rel * float(np.median(dist)))
         grid = np.linspace(centre - span, centre + span, _GRID)
         total = np.zeros_like(grid)
         for m in pl.members:
-            shift = m.plane_shift(pl.normal, views[m.view])
-            d_cam = grid - shift
+            d_cam = m.cam_distance(grid, pl.normal, views[m.view])
             total += _member_terms(m, d_cam, cfg)
             if m.prior_weight > 0 and not pl.is_floor:
                 z = (d_cam - m.prior_cam) / (sigma * max(m.prior_cam, 1e-3))
@@ -140,7 +135,7 @@ def _initial_offsets(
         x0[p] = best
         agree = []
         for m in pl.members:
-            d_cam = best - m.plane_shift(pl.normal, views[m.view])
+            d_cam = m.cam_distance(best, pl.normal, views[m.view])
             if m.curve is not None and m.quality > 0:
                 lm = curve_local_min(m, d_cam, cfg.match_bins)
                 if lm is not None:
@@ -152,7 +147,11 @@ def _initial_offsets(
 
 
 class _Problem:
-    """The joint least squares of one group (step 3): offsets, optionally poses (yaw, x, y per view)."""
+    """The joint least squares of one group (step 3): offsets, optionally poses (yaw, x, y per view).
+
+    Every term is vectorised over index arrays (one numpy expression per kind), so a 12-view room costs
+    milliseconds per evaluation.
+    """
 
     def __init__(
         self,
@@ -166,15 +165,25 @@ class _Problem:
     ) -> None:
         self.views, self.planes, self.cfg = views, planes, cfg
         self.members = list(members)
+        loc = {i: k for k, i in enumerate(self.members)}
+        self.loc = loc
         self.P = len(planes)
+        self.N = np.stack([pl.normal for pl in planes])
+        self.R0 = np.stack([views[i].T[:3, :3] for i in self.members])
+        self.t0 = np.stack([views[i].T[:3, 3] for i in self.members])
         self.floor = next(p for p, pl in enumerate(planes) if pl.is_floor)
         self.floor0 = float(planes[self.floor].start)
         self.pose_views = self.members[1:] if cfg.refine_poses else []
-        self.x0 = np.concatenate([x0, np.zeros(3 * len(self.pose_views))])
-        self.data: list[tuple[int, Member, float, float]] = []  # plane, member, target, sqrt weight (1/m)
+        self.pose_loc = np.array([loc[i] for i in self.pose_views], dtype=np.int64)
+        # with refine_poses, the walls' directions are unknowns too (the views' yaws move them)
+        self.wall_idx = np.array([p for p, pl in enumerate(planes) if pl.kind == "wall"] if cfg.refine_poses else [])
+        self.wall_idx = self.wall_idx.astype(np.int64)
+        angles = np.arctan2(self.N[self.wall_idx, 1], self.N[self.wall_idx, 0])
+        self.x0 = np.concatenate([x0, np.zeros(3 * len(self.pose_views)), angles])
+        data: list[tuple[int, int, float, float, float]] = []  # plane, view (local), sign, target (m), sqrt weight
         for p, pl in enumerate(planes):
             for m in used[p]:
-                d_cam = x0[p] - m.plane_shift(pl.normal, views[m.view])
+                d_cam = m.cam_distance(x0[p], pl.normal, views[m.view])
                 if m.curve is not None and m.quality > 0:
                     lm = curve_local_min(m, d_cam, cfg.match_bins)
                     if lm is None:
@@ -183,26 +192,44 @@ class _Problem:
                     m.sharpness = sharp
                     if m.measured and m.curve_bin > 0 and abs(m.own_cam - target) <= 1.5 * m.curve_bin:
                         target = m.own_cam  # the method's fine pass is more precise than its coarse curve
-                    self.data.append((p, m, target, math.sqrt(max(m.quality * sharp / 2.0, 0.0))))
+                    data.append((p, loc[m.view], m.sign, target, math.sqrt(max(m.quality * sharp / 2.0, 0.0))))
                 elif m.estimate_weight > 0:
                     sw = math.sqrt(m.estimate_weight) / (cfg.estimate_sigma * max(m.own_cam, 1e-3))
-                    self.data.append((p, m, m.own_cam, sw))
-        self.priors = [
-            (p, m, math.sqrt(cfg.prior_weight * m.prior_weight) / (sigma * max(m.prior_cam, 1e-3)))
+                    data.append((p, loc[m.view], m.sign, m.own_cam, sw))
+        self.data = _columns(data, 5)
+        priors = [
+            (
+                p,
+                loc[m.view],
+                m.sign,
+                m.unit,
+                math.sqrt(cfg.prior_weight * m.prior_weight) / (sigma * max(m.prior_cam, 1e-3)),
+            )
             for p, pl in enumerate(planes)
             for m in pl.members
             if m.prior_weight > 0 and not pl.is_floor
         ]
+        self.priors = _columns(priors, 5)
         h = float(np.median([views[i].planes[1, 3] for i in self.members]))
         self.floor_w = math.sqrt(cfg.floor_weight) / (cfg.floor_sigma * max(h, 1e-3))
-        self.corners = self._corner_list()
+        self.corners = _columns(self._corner_list(), 5)
+        self.corner_sigma = self._corner_sigma(x0)
+        normals = [
+            (loc[i], p, *(m.sign * views[i].planes[m.element, :3]))
+            for p, pl in enumerate(planes)
+            if pl.kind == "wall" and cfg.refine_poses
+            for m in pl.members
+            for i in [m.view]
+        ]
+        self.normals = _columns(normals, 5)
 
     def _corner_list(self) -> list[tuple[int, int, int, float, float]]:
-        """``(view, plane a, plane b, corner longitude, sqrt weight)`` of every corner between two world walls."""
-        out = []
-        w0 = math.sqrt(self.cfg.corner_weight) / math.radians(self.cfg.corner_sigma_deg)
+        """``(view (local), plane a, plane b, corner longitude, sqrt weight (per sigma))`` of every corner between
+        two world walls."""
+        out: list[tuple[int, int, int, float, float]] = []
         if self.cfg.corner_weight <= 0:
             return out
+        w0 = math.sqrt(self.cfg.corner_weight)
         for i in self.members:
             v = self.views[i]
             N = len(v.lon)
@@ -213,51 +240,85 @@ class _Problem:
                 na, nb = self.planes[a].normal[:2], self.planes[b].normal[:2]
                 if abs(na[0] * nb[1] - na[1] * nb[0]) < 0.2:  # near-parallel walls: no corner to see
                     continue
-                w = w0 * (0.5 if v.occluded[k] else 1.0)
-                out.append((i, a, b, float(v.lon[k]), w))
+                out.append((self.loc[i], a, b, float(v.lon[k]), w0 * (0.5 if v.occluded[k] else 1.0)))
         return out
 
+    def _corner_sigma(self, x0: np.ndarray) -> float:
+        """The corners' width (rad): the spread of their bearing residuals at the first estimate (the views'
+        corner columns agree with the walls for true layouts, not for a network's), clipped to
+        ``[corner_sigma_min_deg, corner_sigma_deg]``."""
+        lo, hi = math.radians(self.cfg.corner_sigma_min_deg), math.radians(self.cfg.corner_sigma_deg)
+        if not len(self.corners[0]):
+            return hi
+        ang = self._corner_angles(self.x0, *self.poses(self.x0))
+        return float(np.clip(_SPREAD * 1.4826 * float(np.median(np.abs(ang))), lo, hi))
+
+    def _corner_angles(self, x: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Wrapped angle (rad) between each corner's column and the bearing of its two walls' intersection."""
+        v, a, b, lon, _ = self.corners
+        v, a, b = v.astype(np.int64), a.astype(np.int64), b.astype(np.int64)
+        N = self.normals_at(x)
+        na, nb = N[a, :2], N[b, :2]
+        det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
+        X = np.stack([x[a] * nb[:, 1] - x[b] * na[:, 1], na[:, 0] * x[b] - nb[:, 0] * x[a]], 1) / det[:, None]
+        q = np.einsum("kji,kj->ki", R[v, :2, :2], X - t[v, :2])  # R^T (X - t): the camera frame
+        ang = np.arctan2(q[:, 1], q[:, 0]) - lon
+        return np.arctan2(np.sin(ang), np.cos(ang))
+
+    def normals_at(self, x: np.ndarray) -> np.ndarray:
+        """``(P, 3)`` world normals of the planes at ``x`` (the walls' directions are unknowns with refine_poses)."""
+        if not len(self.wall_idx):
+            return self.N
+        N = self.N.copy()
+        theta = x[self.P + 3 * len(self.pose_views) :]
+        N[self.wall_idx, 0], N[self.wall_idx, 1] = np.cos(theta), np.sin(theta)
+        return N
+
+    def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(R (V, 3, 3), t (V, 3))`` of the group's views at ``x``."""
+        if not self.pose_views:
+            return self.R0, self.t0
+        R, t = self.R0.copy(), self.t0.copy()
+        d = x[self.P : self.P + 3 * len(self.pose_views)].reshape(-1, 3)
+        c, s = np.cos(d[:, 0]), np.sin(d[:, 0])
+        Rz = np.zeros((len(d), 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s, s, c, 1.0
+        R[self.pose_loc] = Rz @ self.R0[self.pose_loc]
+        t[self.pose_loc, :2] += d[:, 1:]
+        return R, t
+
     def pose(self, x: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
-        T = self.views[i].T
-        if i not in self.pose_views:
-            return T[:3, :3], T[:3, 3]
-        j = self.P + 3 * self.pose_views.index(i)
-        dyaw, dx, dy = x[j : j + 3]
-        return _rot(float(dyaw)) @ T[:3, :3], T[:3, 3] + np.array([dx, dy, 0.0])
+        R, t = self.poses(x)
+        return R[self.loc[i]], t[self.loc[i]]
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
-        r: list[float] = []
-        poses = {i: self.pose(x, i) for i in self.members}
+        R, t = self.poses(x)
+        N = self.normals_at(x)
         dF = x[self.floor]
-        for p, m, target, sw in self.data:
-            t = poses[m.view][1]
-            r.append(sw * (x[p] - float(self.planes[p].normal @ t) - target))
-        for p, m, sw in self.priors:
-            t = poses[m.view][1]
-            h = t[2] + dF  # the view's camera height at the floor offset dF = -z_floor
-            r.append(sw * (x[p] - float(self.planes[p].normal @ t) - m.unit * h))
-        r.append(self.floor_w * (dF - self.floor0))
-        for i, a, b, lon, w in self.corners:
-            R, t = poses[i]
-            na, nb = self.planes[a].normal[:2], self.planes[b].normal[:2]
-            det = na[0] * nb[1] - na[1] * nb[0]
-            X = np.array([x[a] * nb[1] - x[b] * na[1], na[0] * x[b] - nb[0] * x[a]]) / det
-            q = R[:2, :2].T @ (X - t[:2])
-            ang = math.atan2(q[1], q[0]) - lon
-            r.append(w * math.atan2(math.sin(ang), math.cos(ang)))
+        parts = []
+        p, v, sign, target, sw = self.data
+        if len(p):
+            p, v = p.astype(np.int64), v.astype(np.int64)
+            parts.append(sw * (sign * (x[p] - np.einsum("ij,ij->i", N[p], t[v])) - target))
+        p, v, sign, unit, sw = self.priors
+        if len(p):
+            p, v = p.astype(np.int64), v.astype(np.int64)
+            h = t[v, 2] + dF  # the view's camera height at the floor offset dF = -z_floor
+            parts.append(sw * (sign * (x[p] - np.einsum("ij,ij->i", N[p], t[v])) - unit * h))
+        parts.append(np.array([self.floor_w * (dF - self.floor0)]))
+        if len(self.corners[0]):
+            parts.append(self.corners[4] / self.corner_sigma * self._corner_angles(x, R, t))
         if self.pose_views:
-            ps = x[self.P :].reshape(-1, 3)
-            for i, (dyaw, dx, dy) in zip(self.pose_views, ps, strict=True):
-                r += [dyaw / math.radians(self.cfg.yaw_sigma_deg), dx / self.cfg.position_sigma]
-                r.append(dy / self.cfg.position_sigma)
-                R = poses[i][0]
-                for e, p in self.views[i].plane_of.items():
-                    if e < 2:
-                        continue
-                    n = R @ self.views[i].planes[e, :3]
-                    nw = self.planes[p].normal
-                    r.append((n[0] * nw[1] - n[1] * nw[0]) / math.radians(self.cfg.yaw_sigma_deg))
-        return np.asarray(r, dtype=np.float64)
+            d = x[self.P : self.P + 3 * len(self.pose_views)].reshape(-1, 3)
+            yaw_s = math.radians(self.cfg.yaw_sigma_deg)
+            parts += [d[:, 0] / yaw_s, d[:, 1] / self.cfg.position_sigma, d[:, 2] / self.cfg.position_sigma]
+            v, p, nx, ny, nz = self.normals
+            if len(v):
+                v, p = v.astype(np.int64), p.astype(np.int64)
+                n = np.einsum("kij,kj->ki", R[v], np.stack([nx, ny, nz], 1))
+                nw = N[p]
+                parts.append((n[:, 0] * nw[:, 1] - n[:, 1] * nw[:, 0]) / yaw_s)
+        return np.concatenate(parts)
 
     def solve(self) -> tuple[np.ndarray, dict[str, Any]]:
         from scipy.optimize import least_squares
@@ -271,6 +332,12 @@ class _Problem:
         info = {"iterations": int(res.nfev), "cost_before": rho, "cost_after": float(res.cost), "terms": len(f0)}
         x = res.x if np.isfinite(res.x).all() and res.cost <= rho + 1e-12 else self.x0
         return x, info
+
+
+def _columns(rows: Sequence[tuple], width: int) -> tuple[np.ndarray, ...]:
+    """Rows of numbers as ``width`` float64 columns (empty columns for no row)."""
+    arr = np.asarray(rows, dtype=np.float64).reshape(-1, width)
+    return tuple(arr[:, k] for k in range(width))
 
 
 def _loss_value(f: np.ndarray, loss: str) -> float:
@@ -312,7 +379,7 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
         x0, used = _initial_offsets(views, planes, cfg, sigma)
         for _ in range(cfg.association_passes - 1):  # associate again where the first estimate put the walls
             where = {
-                (m.view, m.element): float(x0[p] - m.plane_shift(pl.normal, views[m.view]))
+                (m.view, m.element): float(m.cam_distance(x0[p], pl.normal, views[m.view]))
                 for p, pl in enumerate(planes)
                 for m in pl.members
             }
@@ -320,6 +387,8 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
             x0, used = _initial_offsets(views, planes, cfg, sigma)
         prob = _Problem(views, members, planes, x0, used, cfg, sigma)
         x, info = prob.solve()
+        for p, n in enumerate(prob.normals_at(x)):
+            planes[p].normal = n
         for i in members:
             R, t = prob.pose(x, i)
             results[i] = solve_view(views, i, planes, x, used, R, t, cfg)
@@ -333,6 +402,7 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
             cost_before=round(info["cost_before"], 6),
             cost_after=round(info["cost_after"], 6),
             prior_sigma=round(sigma, 5),
+            corner_sigma_deg=round(math.degrees(prob.corner_sigma), 4),
             floor_z=-float(x[prob.floor]),
             ceiling_z=next((float(x[p]) for p, pl in enumerate(planes) if pl.kind == "ceiling"), None),
         )

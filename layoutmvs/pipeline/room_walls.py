@@ -113,9 +113,19 @@ class Member:
     sharpness: float | None = None  # set by the solve: normalised cost per m^2 at the curve's minimum
     curve_bin: float = 0.0  # the curve's spacing near its minimum (m)
 
+    sign: float = 1.0  # -1: the view sees the world plane from its back (an occluded wall of a non-convex room)
+
     def plane_shift(self, normal: np.ndarray, view: SolveView) -> float:
         """``n_w . t``: a world plane of offset ``d_w`` is at ``d_w - n_w . t`` in the view's camera frame."""
         return float(np.asarray(normal) @ view.T[:3, 3])
+
+    def cam_distance(self, offset: Any, normal: np.ndarray, view: SolveView) -> Any:
+        """The view's distance to the world plane ``normal . X = offset`` along its own element's normal."""
+        return self.sign * (offset - self.plane_shift(normal, view))
+
+    def world_offset(self, d_cam: float, normal: np.ndarray, view: SolveView) -> float:
+        """The offset along ``normal`` of the world plane the view's element puts at distance ``d_cam``."""
+        return self.sign * d_cam + self.plane_shift(normal, view)
 
 
 @dataclass
@@ -187,14 +197,15 @@ def _weight(m: Member) -> float:
 
 
 class _Cluster:
-    def __init__(self, m: Member, views: Sequence[SolveView]) -> None:
+    """A set of walls of different views on one world plane (normal, offset, stretch along it)."""
+
+    def __init__(self, m: Member) -> None:
         self.members = [m]
-        self.views = views
         self.update()
 
     def update(self) -> None:
         w = np.array([_weight(m) for m in self.members])
-        n = np.sum([wi * m.normal for wi, m in zip(w, self.members, strict=True)], axis=0)
+        n = np.sum([wi * m.sign * m.normal for wi, m in zip(w, self.members, strict=True)], axis=0)
         n[2] = 0.0
         self.normal = n / max(float(np.linalg.norm(n)), 1e-12)
         mids = np.array([m.segment.mean(axis=0) @ self.normal[:2] for m in self.members])  # type: ignore[union-attr]
@@ -203,26 +214,72 @@ class _Cluster:
         self.offset = float(mids[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
         t = np.concatenate([m.segment @ self.direction for m in self.members])  # type: ignore[operator]
         self.extent = (float(t.min()), float(t.max()))
+        self.views = {m.view for m in self.members}
+        self.distance = float(np.median([m.own_cam for m in self.members]))
 
     @property
     def direction(self) -> np.ndarray:
         return np.array([-self.normal[1], self.normal[0]])
 
-    def gap(self, m: Member, cfg: RoomSolveConfig) -> float | None:
-        if any(o.view == m.view for o in self.members):
+    def gap(self, other: _Cluster, cfg: RoomSolveConfig) -> float | None:
+        """The offset gap (m) to ``other`` when the two may be one plane (else ``None``): no view in both,
+        normals within ``angle_tol`` (or anti-parallel: a plane seen from its back), offsets within the
+        tolerance, overlapping stretches."""
+        if self.views & other.views:
             return None
-        if float(m.normal[:2] @ self.normal[:2]) < math.cos(math.radians(cfg.angle_tol)):
+        if abs(float(other.normal @ self.normal)) < math.cos(math.radians(cfg.angle_tol)):
             return None
-        gap = abs(float(m.segment.mean(axis=0) @ self.normal[:2]) - self.offset)  # type: ignore[union-attr]
-        if gap > cfg.offset_tol + cfg.offset_rel * m.own_cam:
+        mids = np.array([m.segment.mean(axis=0) @ self.normal[:2] for m in other.members])  # type: ignore[union-attr]
+        gap = abs(float(np.median(mids)) - self.offset)
+        if gap > cfg.offset_tol + cfg.offset_rel * min(self.distance, other.distance):
             return None
-        t = m.segment @ self.direction  # type: ignore[operator]
+        t = np.concatenate([m.segment @ self.direction for m in other.members])  # type: ignore[operator]
         lo, hi = float(t.min()), float(t.max())
         overlap = min(hi, self.extent[1]) - max(lo, self.extent[0])
         shorter = min(hi - lo, self.extent[1] - self.extent[0])
         if shorter <= 1e-6 or overlap < cfg.min_overlap * shorter:
             return None
         return gap
+
+    def absorb(self, other: _Cluster) -> None:
+        flip = -1.0 if float(other.normal @ self.normal) < 0 else 1.0
+        for m in other.members:
+            m.sign *= flip
+        self.members += other.members
+        self.update()
+
+
+def _agglomerate(walls: Sequence[Member], cfg: RoomSolveConfig) -> list[_Cluster]:
+    """Merge the closest pair of clusters (smallest offset gap) while one may merge: the walls that agree
+    best join first, so a wall cannot be taken by a parallel neighbour before its own plane has formed."""
+    clusters: list[_Cluster | None] = [_Cluster(m) for m in sorted(walls, key=_key)]
+    n = len(clusters)
+    gaps = np.full((n, n), np.inf)
+
+    def row(i: int) -> None:
+        ci = clusters[i]
+        for j in range(n):
+            cj = clusters[j]
+            g = None if j == i or ci is None or cj is None else ci.gap(cj, cfg)
+            gaps[i, j] = gaps[j, i] = np.inf if g is None else g
+
+    for i in range(n):
+        row(i)
+    while n and np.isfinite(gaps).any():
+        i, j = divmod(int(np.argmin(gaps)), n)
+        a, b = clusters[i], clusters[j]
+        assert a is not None and b is not None
+        if _weight_sum(b) > _weight_sum(a):  # the heavier cluster keeps its orientation
+            i, j, a, b = j, i, b, a
+        a.absorb(b)
+        clusters[j] = None
+        gaps[j, :] = gaps[:, j] = np.inf
+        row(i)
+    return [c for c in clusters if c is not None]
+
+
+def _weight_sum(c: _Cluster) -> float:
+    return float(sum(_weight(m) for m in c.members))
 
 
 def associate(
@@ -245,18 +302,7 @@ def associate(
         floor.members.append(ms[1])
         walls += ms[2:]
     floor.start = float(np.median([-(views[i].cam_z - views[i].planes[1, 3]) for i in members]))
-    clusters: list[_Cluster] = []
-    for m in sorted(walls, key=lambda m: (-_weight(m), m.view, m.element)):
-        best, best_gap = None, math.inf
-        for c, cl in enumerate(clusters):
-            g = cl.gap(m, cfg)
-            if g is not None and g < best_gap:
-                best, best_gap = c, g
-        if best is None:
-            clusters.append(_Cluster(m, views))
-        else:
-            clusters[best].members.append(m)
-            clusters[best].update()
+    clusters = _agglomerate(walls, cfg)
     planes = [floor, ceiling]
     # deterministic order: by the first (view, element) of each cluster
     for cl in sorted(clusters, key=lambda cl: min((m.view, m.element) for m in cl.members)):
@@ -331,10 +377,10 @@ def solve_view(
         p = v.plane_of[e]
         pl = planes[p]
         mine = next(m for m in pl.members if m.view == i and m.element == e)
-        n_c = R.T @ pl.normal
+        n_c = mine.sign * (R.T @ pl.normal)
         n_c[2] = pl.normal[2]  # a gravity-aligned pose keeps the floor and the ceiling exact
         n_c /= np.linalg.norm(n_c)
-        d_c = float(x[p] - pl.normal @ t)
+        d_c = float(mine.sign * (x[p] - pl.normal @ t))
         if e >= 2 and not _keeps_rays(v, e, n_c):
             n_c = v.planes[e, :3].copy()  # the shared normal would graze the view's own wall: its distance only
         ok = math.isfinite(d_c) and d_c > 1e-3
