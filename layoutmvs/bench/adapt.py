@@ -227,12 +227,12 @@ def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     config = ReconstructConfig(layout_ckpt=None if ckpt is None else str(ckpt), seed=seed, overwrite=True)
-    summary = reconstruct_scene(scene, rec, config, progress=False)
-    _summary, records = read_reconstruction(rec)
-    rooms = fuse_records(records).scene["rooms"]
+    reconstruct_scene(scene, rec, config, progress=False)
+    views = read_reconstruction(rec).views
+    rooms = fuse_records(views).scene["rooms"]
     out: dict[str, Any] = {
-        "camera_heights": {p["id"]: round(p["camera_height"], 4) for p in summary["panoramas"]},
-        "view_iou_2d": {r["pano_id"]: round(iou_2d(np.asarray(r["floor_polygon"]), truth), 4) for r in records},
+        "camera_heights": {v.pano_id: round(v.camera_height, 4) for v in views},
+        "view_iou_2d": {v.pano_id: round(iou_2d(v.floor_polygon, truth), 4) for v in views},
         "rooms": len(rooms),
     }
     if len(rooms) == 1:

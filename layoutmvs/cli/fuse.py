@@ -73,5 +73,5 @@ def _run(args: argparse.Namespace) -> int:
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
     summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **_options(args))
-    print(json.dumps({"out": args.out, "method": summary["method"], **summary["fusion"]}, indent=2))
+    print(json.dumps({"out": args.out, "method": summary.method, **(summary.fusion or {})}, indent=2))
     return 0

@@ -103,9 +103,9 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         ValueError: a scene without rooms, a panorama without a room, a malformed prediction.
     """
     pred, root = Path(pred_dir), Path(scene_dir)
-    summary, records = read_reconstruction(pred)
+    recon = read_reconstruction(pred)
     scene = read_scene(root, load_images=False)
-    check_scene_identity(summary, scene, f"reconstruction {str(pred)!r}")
+    check_scene_identity(recon.summary, scene, f"reconstruction {str(pred)!r}")
     if not scene.rooms:
         raise ValueError(
             f"scene {scene.name!r} ({root}) has no ground-truth rooms in scene.json; there is nothing to compare with"
@@ -113,8 +113,8 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     for p in scene.panoramas:
         if p.room is None:
             raise ValueError(f"panorama {p.id!r} of scene {scene.name!r} has no room; cannot evaluate it")
-    by_record = {r["pano_id"]: r for r in records}
-    failed = [f.get("id") for f in summary.get("failed", []) if isinstance(f, dict)]
+    by_record = {r.pano_id: r for r in recon.views}
+    failed = [f.pano_id for f in recon.failed]
     rows: list[dict[str, Any]] = []
     ranges: dict[str, torch.Tensor] = {}
     for p in scene.panoramas:
@@ -124,7 +124,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
             raise ValueError(f"reconstruction {str(pred)!r}: no record of panorama {p.id!r}")
         room = scene.room(p.room)  # type: ignore[arg-type]
         rec = by_record[p.id]
-        H, W = rec["image_size"]
+        H, W = rec.image_size
         pred_range = torch.from_numpy(read_view_range(pred, p.id, (H, W)))
         gt = true_layout_range(p, room, H, W)
         ranges[p.id] = pred_range
@@ -134,17 +134,16 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
             "scene": scene.name,
             "depth_rmse": depth_rmse(pred_range, gt),
             "delta1": delta1(pred_range, gt),
-            "scale_error": scale_error(rec["camera_height"], true_h),
-            "camera_height": float(rec["camera_height"]),
+            "scale_error": scale_error(rec.camera_height, true_h),
+            "camera_height": rec.camera_height,
             "true_camera_height": true_h,
             "coherency": None,
             "invalid_polygon": False,
         }
         try:
-            poly = np.asarray(rec["floor_polygon"], dtype=np.float64)
-            row["iou_2d"] = iou_2d(poly, room.floor_polygon)
+            row["iou_2d"] = iou_2d(rec.floor_polygon, room.floor_polygon)
             row["iou_3d"] = iou_3d(
-                poly, rec["floor_z"], rec["ceiling_z"], room.floor_polygon, room.floor_z, room.ceiling_z
+                rec.floor_polygon, rec.floor_z, rec.ceiling_z, room.floor_polygon, room.floor_z, room.ceiling_z
             )
         except ValueError:
             row["iou_2d"], row["iou_3d"], row["invalid_polygon"] = 0.0, 0.0, True
@@ -174,7 +173,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
         "scene": str(root),
         "scene_name": scene.name,
         "pred_dir": str(pred),
-        "method": summary.get("method"),
+        "method": recon.method,
         "count": len(rows),
         "failed": failed,
         "panoramas": rows,

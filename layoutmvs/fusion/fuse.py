@@ -37,13 +37,13 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.records import check_record
+from layoutmvs.data.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
 from layoutmvs.data.validate import MAX_CORNERS
 from layoutmvs.geometry import column_to_longitude
 
@@ -119,12 +119,12 @@ class FusionResult:
     """What :func:`fuse_records` returns.
 
     Attributes:
-        records: the fused per-view records (docs/design.md's "Reconstruction output", plus ``"fusion"``).
+        records: the fused per-view records (docs/design.md's "Reconstruction output", with ``fusion``).
         layout_ranges: per view, ``(H, W)`` float64 layout range (m) of the fused layout.
         scene: the ``scene_layout.json`` content (``rooms``, ``settings``, ``stats``).
     """
 
-    records: list[dict[str, Any]]
+    records: list[ViewRecord]
     layout_ranges: list[np.ndarray]
     scene: dict[str, Any]
 
@@ -147,10 +147,10 @@ def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float
     return out
 
 
-def _weight(el: Mapping[str, Any], inferred_weight: float) -> float:
-    conf = float(el.get("confidence", 0.0) or 0.0)
+def _weight(el: ElementRecord, inferred_weight: float) -> float:
+    conf = el.confidence
     w = conf if conf > 0 else 1.0
-    return w * (1.0 if el.get("measured", False) else inferred_weight) + 1e-6
+    return w * (1.0 if el.measured else inferred_weight) + 1e-6
 
 
 def _match_flat(el: _Element, cl: _Cluster, tol: float) -> float | None:
@@ -174,7 +174,7 @@ def _match_wall(el: _Element, cl: _Cluster, tol: float, cos_tol: float, min_over
 
 
 def fuse_records(
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[ViewRecord | Mapping[str, Any]],
     tol: float = 0.1,
     angle_tol: float = 10.0,
     min_overlap: float = 0.3,
@@ -186,7 +186,8 @@ def fuse_records(
     """Fuse the per-view layouts of one scene (see the module docstring).
 
     Args:
-        records: the per-view records of one reconstruction (``OUT/<id>.json`` contents), world frame.
+        records: the per-view records of one reconstruction (:class:`~layoutmvs.data.records.ViewRecord`, or
+            ``views/<id>.json`` dicts, checked), world frame.
         tol: distance threshold (m) for fusing two elements (the paper's 0.1 m).
         angle_tol: largest angle (degrees) between the normals of two walls that fuse.
         min_overlap: smallest overlap of two walls' segments, as a fraction of the shorter one.
@@ -207,9 +208,8 @@ def fuse_records(
     _check_settings(tol, angle_tol, min_overlap, room_overlap, inferred_weight, mode, room_vote)
     if not records:
         raise ValueError("records: need at least one per-view record to fuse")
-    ids = [str(r.get("pano_id")) if isinstance(r, Mapping) else "?" for r in records]
-    for i, rec in enumerate(records):
-        check_record(rec, f"record {ids[i]!r}")
+    ids = [r.pano_id if isinstance(r, ViewRecord) else str(r.get("pano_id")) for r in records]
+    records = [as_view_record(rec, f"record {ids[i]!r}") for i, rec in enumerate(records)]
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
         raise ValueError(f"records: duplicate panorama ids {dup}")
@@ -223,7 +223,7 @@ def fuse_records(
         estimates.append(est)
         fused_count += n
     rooms = _scene_rooms(views, elements, clusters, room_of, out_records, ids, room_vote)
-    ranges = _render_ranges(views, rooms, room_of, out_records, estimates, mode)
+    out_records, ranges = _render_ranges(views, rooms, room_of, out_records, estimates, mode)
     scene = {
         "version": 1,
         "units": "m",
@@ -272,32 +272,30 @@ def _check_settings(
 
 
 def _parse_views(
-    records: Sequence[Mapping[str, Any]], ids: Sequence[str], inferred_weight: float
+    records: Sequence[ViewRecord], ids: Sequence[str], inferred_weight: float
 ) -> tuple[list[dict[str, Any]], list[_Element]]:
     """Stage 1: each view's layout, world planes and floor polygon, and every element with its wall segment."""
     import torch
 
-    from layoutmvs.data.layout_io import read_horizonnet_json
     from layoutmvs.layout.lift import wall_intersections
 
     views = []
     elements: list[_Element] = []
     for v, rec in enumerate(records):
-        H, W = rec["image_size"]
-        layout, _ = read_horizonnet_json(rec["layout"], H, W, source=f"record {ids[v]!r}: layout")
-        if 2 + layout.num_corners != len(rec["elements"]):
+        H, W = rec.image_size
+        layout = rec.layout_2d(f"record {ids[v]!r}: layout")
+        if 2 + layout.num_corners != len(rec.elements):
             raise ValueError(
-                f"record {ids[v]!r}: {len(rec['elements'])} elements for a 2D layout of {layout.num_corners} corners"
+                f"record {ids[v]!r}: {len(rec.elements)} elements for a 2D layout of {layout.num_corners} corners"
             )
-        T = np.asarray(rec["T_world_cam"], dtype=np.float64)
-        n_w = np.array([e["normal"] for e in rec["elements"]], dtype=np.float64)
-        d_w = np.array([e["distance"] for e in rec["elements"]], dtype=np.float64)
+        T = np.array(rec.T_world_cam)
+        n_w, d_w = rec.normals, rec.distances
         corners = wall_intersections(torch.from_numpy(n_w[2:]), torch.from_numpy(d_w[2:])).numpy()
-        poly = as_polygon(rec["floor_polygon"])
+        poly = as_polygon(rec.floor_polygon)
         views.append({"T": T, "layout": layout, "n": n_w, "d": d_w, "poly": poly, "H": H, "W": W})
-        for k, el in enumerate(rec["elements"]):
+        for k, el in enumerate(rec.elements):
             seg = _wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
-            elements.append(_Element(v, k, el["kind"], n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
+            elements.append(_Element(v, k, el.kind, n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
     return views, elements
 
 
@@ -343,20 +341,20 @@ def _cluster(
 
 def _fused_view(
     v: int,
-    rec: Mapping[str, Any],
+    rec: ViewRecord,
     view: Mapping[str, Any],
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[ViewRecord],
     clusters: Sequence[_Cluster],
     cluster_of: Mapping[tuple[int, int], int],
     mode: str,
-) -> tuple[dict[str, Any], Any, int]:
+) -> tuple[ViewRecord, Any, int]:
     """Stage 4: view ``v`` rewritten with the fused planes of its clusters: ``(record, estimate, fused count)``."""
     from layoutmvs.methods.base import ViewEstimate
     from layoutmvs.methods.records import record_from_estimate
 
     T = view["T"]
     R, t = T[:3, :3], T[:3, 3]
-    planes = np.empty((len(rec["elements"]), 4))
+    planes = np.empty((len(rec.elements), 4))
     cl_ids, n_views, fused_flags = [], [], []
     fused_count = 0
     for k in range(planes.shape[0]):
@@ -381,30 +379,30 @@ def _fused_view(
         n_views.append(len(cl.views))
         fused_flags.append(bool(fused))
         fused_count += int(fused)
-    els = rec["elements"]
+    els = rec.elements
     measured = [
-        bool(els[k].get("measured", False))
-        or (fused_flags[k] and any(records[m.view]["elements"][m.index].get("measured") for m in clusters[c].members))
+        els[k].measured
+        or (fused_flags[k] and any(records[m.view].elements[m.index].measured for m in clusters[c].members))
         for k, c in enumerate(cl_ids)
     ]
-    confidence = [float(els[k].get("confidence", 0.0) or 0.0) for k in range(len(els))]
     est = ViewEstimate(
         planes=planes,
         measured=np.array(measured),
-        confidence=np.array(confidence),
-        method=f"{rec['method']}+fusion",
-        info=dict(rec.get("method_info") or {}),
+        confidence=rec.confidences,
+        method=f"{rec.method}+fusion",
+        info=dict(rec.method_info),
     )
-    new = record_from_estimate(
-        rec["pano_id"],
+    built = record_from_estimate(
+        rec.pano_id,
         T,
         (view["H"], view["W"]),
         est,
         view["layout"],
-        source_ids=list(rec.get("source_ids", [])),
-        layout_source=rec.get("layout_source"),
+        source_ids=list(rec.source_ids),
+        layout_source=rec.layout_source,
     )
-    new["fusion"] = {"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags}
+    new = ViewRecord.from_json(built, f"fused record {rec.pano_id!r}", check=False)  # checked when written
+    new = replace(new, fusion={"mode": mode, "cluster": cl_ids, "views": n_views, "fused": fused_flags})
     return new, est, fused_count
 
 
@@ -413,7 +411,7 @@ def _scene_rooms(
     elements: Sequence[_Element],
     clusters: Sequence[_Cluster],
     room_of: Sequence[int],
-    out_records: Sequence[Mapping[str, Any]],
+    out_records: Sequence[ViewRecord],
     ids: Sequence[str],
     room_vote: float,
 ) -> list[dict[str, Any]]:
@@ -423,7 +421,7 @@ def _scene_rooms(
     rooms = []
     for r in range(max(room_of) + 1):
         members = [v for v in range(len(views)) if room_of[v] == r]
-        polys = [as_polygon(out_records[v]["floor_polygon"]) for v in members]
+        polys = [as_polygon(out_records[v].floor_polygon) for v in members]
         weights = [sum(e.weight for e in elements if e.view == v) for v in members]
         union = largest_part(voted_polygon(polys, weights, room_vote))
         if union.is_empty:
@@ -465,15 +463,17 @@ def _render_ranges(
     views: Sequence[Mapping[str, Any]],
     rooms: Sequence[Mapping[str, Any]],
     room_of: Sequence[int],
-    out_records: Sequence[dict[str, Any]],
+    out_records: Sequence[ViewRecord],
     estimates: Sequence[Any],
     mode: str,
-) -> list[np.ndarray]:
-    """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room."""
+) -> tuple[list[ViewRecord], list[np.ndarray]]:
+    """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room; in room
+    mode the records say which (``fusion.room_render``) and take their room's floor polygon and heights."""
     from layoutmvs.layout.room_layout import room_layout_range
     from layoutmvs.methods.records import estimate_layout_range
 
     ranges: list[np.ndarray] = []
+    records: list[ViewRecord] = []
     for v, new in enumerate(out_records):
         view = views[v]
         if mode == "room":
@@ -482,17 +482,24 @@ def _render_ranges(
             try:
                 rng, _ = room_layout_range(poly, room["floor_z"], room["ceiling_z"], view["T"], view["H"], view["W"])
             except ValueError:  # the camera is outside its voted room: keep the view's fused elements
-                new["fusion"]["room_render"] = False
+                new = replace(new, fusion={**(new.fusion or {}), "room_render": False})
             else:
-                new["fusion"]["room_render"] = True
                 ranges.append(rng.numpy())
-                new["floor_polygon"] = room["floor_polygon"]
-                new["polygon_source"] = "fusion"
-                new["floor_z"], new["ceiling_z"] = room["floor_z"], room["ceiling_z"]
-                new["camera_height"] = float(view["T"][2, 3]) - room["floor_z"]
+                records.append(
+                    replace(
+                        new,
+                        fusion={**(new.fusion or {}), "room_render": True},
+                        floor_polygon=poly,
+                        polygon_source="fusion",
+                        floor_z=room["floor_z"],
+                        ceiling_z=room["ceiling_z"],
+                        camera_height=float(view["T"][2, 3]) - room["floor_z"],
+                    )
+                )
                 continue
+        records.append(new)
         ranges.append(estimate_layout_range(estimates[v], view["layout"]).numpy())
-    return ranges
+    return records, ranges
 
 
 def fuse_reconstruction(
@@ -500,7 +507,7 @@ def fuse_reconstruction(
     out_dir: str | os.PathLike[str],
     overwrite: bool = False,
     **options: Any,
-) -> dict[str, Any]:
+) -> ReconstructionSummary:
     """Fuse a reconstruction folder into ``out_dir`` (see the module docstring).
 
     Args:
@@ -520,31 +527,30 @@ def fuse_reconstruction(
     from .export import floor_plan_svg, scene_mesh_obj
 
     pred, out = Path(pred_dir), Path(out_dir)
-    summary, records = read_reconstruction(pred)
-    result = fuse_records(records, **options)
+    recon = read_reconstruction(pred)
+    result = fuse_records(recon.views, **options)
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
-        by_id = {p["id"]: p for p in summary["panoramas"]}
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):
             write_view(tmp, rec, rng)
             per_pano.append(
                 {
-                    **by_id[rec["pano_id"]],
-                    "camera_height": rec["camera_height"],
-                    "floor_z": rec["floor_z"],
-                    "ceiling_z": rec["ceiling_z"],
+                    **recon.summary.panorama(rec.pano_id),
+                    "camera_height": rec.camera_height,
+                    "floor_z": rec.floor_z,
+                    "ceiling_z": rec.ceiling_z,
                 }
             )
         write_json(tmp / "scene_layout.json", result.scene)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
-        cams = {rec["pano_id"]: [rec["T_world_cam"][0][3], rec["T_world_cam"][1][3]] for rec in result.records}
+        cams = {rec.pano_id: [float(rec.position[0]), float(rec.position[1])] for rec in result.records}
         (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")
-        new_summary = {
-            **summary,
-            "method": f"{summary.get('method')}+fusion",
-            "panoramas": per_pano,
-            "fusion": {**result.scene["settings"], **result.scene["stats"]},
-            "source_reconstruction": str(pred),
-        }
-        write_summary(tmp, new_summary)
-    return new_summary
+        summary = replace(
+            recon.summary,
+            method=f"{recon.summary.method}+fusion",
+            panoramas=tuple(per_pano),
+            fusion={**result.scene["settings"], **result.scene["stats"]},
+            source_reconstruction=str(pred),
+        )
+        write_summary(tmp, summary)
+    return summary

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.data.records import ViewRecord, as_view_record
 from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
@@ -254,24 +255,17 @@ def _room_of_views(rooms: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str,
 
 
 def _votes(
-    rec: Mapping[str, Any], room: Mapping[str, Any], by_id: Mapping[str, Mapping[str, Any]], width: int, distance: bool
+    rec: ViewRecord, room: Mapping[str, Any], by_id: Mapping[str, ViewRecord], width: int, distance: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """View ``rec``'s votes ``(K, 2, W)`` (itself first, then its room's other views) and their weights ``(K, W)``."""
-    pid = str(rec["pano_id"])
-    T = np.asarray(rec["T_world_cam"], dtype=np.float64)
+    pid = rec.pano_id
+    T = rec.T_world_cam
     lats, wts = [], []
     for v in [pid] + [str(v) for v in room["views"] if str(v) != pid]:
         other = by_id[v]
-        lat, hits = column_latitudes(
-            np.asarray(other["floor_polygon"]),
-            float(other["floor_z"]),
-            float(other["ceiling_z"]),
-            T,
-            width,
-            return_hits=True,
-        )
+        lat, hits = column_latitudes(other.floor_polygon, other.floor_z, other.ceiling_z, T, width, return_hits=True)
         if distance:  # the vote's own distance to the wall point: its error grows with it
-            c = np.asarray(other["T_world_cam"], dtype=np.float64)[:2, 3]
+            c = other.position[:2]
             d = np.linalg.norm(hits - c[None, :], axis=1)
             w = 1.0 / np.maximum(d, MIN_VOTE_DISTANCE) ** 2
         else:
@@ -282,7 +276,7 @@ def _votes(
 
 
 def pseudo_labels(
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[ViewRecord | Mapping[str, Any]],
     height: int,
     tau: float = DEFAULT_TAU,
     single_weight: float = DEFAULT_SINGLE_WEIGHT,
@@ -296,7 +290,8 @@ def pseudo_labels(
 
     Args:
         records: the per-view records of one scene's reconstruction (world frame;
-            :func:`~layoutmvs.data.records.read_reconstruction`).
+            :func:`~layoutmvs.data.records.read_reconstruction`'s ``views``; record dicts are read through
+            :class:`~layoutmvs.data.records.ViewRecord`).
         height: the network's input height ``h`` (labels at ``h x 2h``).
         tau, single_weight: see :func:`agreement_weight`.
         label: ``"median"`` (the boundary target is the weighted median of the votes, 360-MLC; the
@@ -329,19 +324,20 @@ def pseudo_labels(
     if votes not in VOTE_MODES:
         raise ValueError(f"votes: expected one of {VOTE_MODES}, got {votes!r}")
     W = 2 * h
+    records = [as_view_record(r, f"record {r.get('pano_id')!r}" if isinstance(r, Mapping) else "") for r in records]
     opts = {"room_vote": DEFAULT_ROOM_VOTE, **dict(fusion or {}), "mode": "room"}
     result = fuse_records(records, **opts)
     room_of = _room_of_views(result.scene["rooms"])
     union_of = room_of
     if float(opts["room_vote"]) > 0:  # a camera outside its voted room gets the union's layout
         union_of = _room_of_views(fuse_records(records, **{**opts, "room_vote": 0.0}).scene["rooms"])
-    by_id = {str(r["pano_id"]): r for r in records}
+    by_id = {r.pano_id: r for r in records}
     labels: list[PseudoLabel] = []
     skipped: list[dict[str, str]] = []
     for rec in records:
-        pid = str(rec["pano_id"])
+        pid = rec.pano_id
         room = room_of[pid]
-        T = np.asarray(rec["T_world_cam"], dtype=np.float64)
+        T = rec.T_world_cam
         layout, error = None, ""
         for cand in (room, union_of[pid]) if union_of[pid] is not room else (room,):
             try:

@@ -152,19 +152,19 @@ def scene_pseudo_labels(
         seed=seed,
         options=dict(options or {}),
     )
-    summary = reconstruct_scene(root, work_dir, config, progress=False)
+    reconstruct_scene(root, work_dir, config, progress=False)
+    recon = read_reconstruction(work_dir)
     info: dict[str, Any] = {
         "scene": str(root),
-        "views": len(summary["panoramas"]) + len(summary["failed"]),
-        "failed": summary["failed"],
+        "views": len(recon.views) + len(recon.failed),
+        "failed": list(recon.summary.failed),
         "skipped": [],
         "rooms": [],
     }
     labels: list[PseudoLabel] = []
-    if summary["panoramas"]:
-        _summary, records = read_reconstruction(work_dir)
+    if recon.views:
         labels, fused, skipped = pseudo_labels(
-            records,
+            recon.views,
             height,
             tau=tau,
             single_weight=single_weight,

@@ -28,9 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.data.records import ViewRecord
+
 from . import figures as F
 from .collect import (
-    Reconstruction,
+    ReportedReconstruction,
     check_compare,
     cost_curves,
     element_camera_distances,
@@ -55,7 +57,7 @@ _METRIC_COLS = (
 )
 
 
-def _labels(recons: Sequence[Reconstruction]) -> None:
+def _labels(recons: Sequence[ReportedReconstruction]) -> None:
     """Make the labels unique: the method, then the folder's name, then a number."""
     seen: dict[str, int] = {}
     for r in recons:
@@ -69,11 +71,11 @@ def _labels(recons: Sequence[Reconstruction]) -> None:
             r.label = f"{r.label} #{k + 1}"
 
 
-def _element_names(record: dict[str, Any]) -> list[str]:
-    return ["ceiling (E0)", "floor (E1)"] + [f"wall E{k}" for k in range(2, len(record["elements"]))]
+def _element_names(record: ViewRecord) -> list[str]:
+    return ["ceiling (E0)", "floor (E1)"] + [f"wall E{k}" for k in range(2, len(record.elements))]
 
 
-def _evaluate(recon: Reconstruction, scene: Any, scene_root: Path | None) -> tuple[dict[str, Any] | None, str]:
+def _evaluate(recon: ReportedReconstruction, scene: Any, scene_root: Path | None) -> tuple[dict[str, Any] | None, str]:
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
 
     if scene is None or not scene.rooms or scene_root is None:
@@ -87,7 +89,7 @@ def _evaluate(recon: Reconstruction, scene: Any, scene_root: Path | None) -> tup
     return ev, ""
 
 
-def _range_errors(recon: Reconstruction, truths: dict[str, Any]) -> np.ndarray:
+def _range_errors(recon: ReportedReconstruction, truths: dict[str, Any]) -> np.ndarray:
     errs = []
     for pid in recon.records:
         t = truths.get(pid)
@@ -97,22 +99,22 @@ def _range_errors(recon: Reconstruction, truths: dict[str, Any]) -> np.ndarray:
     return np.concatenate(errs) if errs else np.zeros(0)
 
 
-def _overview(main: Reconstruction, truths: dict[str, Any]) -> str:
+def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
     s = main.summary
     rows = []
     for pid, rec in main.records.items():
         t = truths[pid]
-        n_meas = sum(bool(e.get("measured", False)) for e in rec["elements"])
+        n_meas = sum(e.measured for e in rec.elements)
         rows.append(
             [
                 pid,
-                fmt(rec["camera_height"]),
+                fmt(rec.camera_height),
                 fmt(t.camera_height),
-                fmt(rec["floor_z"]),
-                fmt(rec["ceiling_z"]),
-                f"{n_meas} / {len(rec['elements'])}",
-                rec.get("layout_source") or "-",
-                ", ".join(rec.get("source_ids", [])) or "-",
+                fmt(rec.floor_z),
+                fmt(rec.ceiling_z),
+                f"{n_meas} / {len(rec.elements)}",
+                rec.layout_source or "-",
+                ", ".join(rec.source_ids) or "-",
             ]
         )
     header = ["panorama", "camera height (m)", "true (m)", "floor z", "ceiling z", "measured", "2D layout", "sources"]
@@ -120,11 +122,11 @@ def _overview(main: Reconstruction, truths: dict[str, Any]) -> str:
         header.pop(2)
         rows = [r[:2] + r[3:] for r in rows]
     body = table(header, rows)
-    for f in s.get("failed", []):
-        body += note(f"panorama {f.get('id')} failed: {f.get('error', '?')}")
-    for w in s.get("warnings", []):
+    for f in main.recon.failed:
+        body += note(f"panorama {f.pano_id} failed: {f.error or '?'}")
+    for w in s.warnings:
         body += note(f"warning: {w}")
-    groups = s.get("floor_consensus") or []
+    groups = s.floor_consensus or []
     if groups:
         body += "<h3>Floor consensus across views</h3>\n"
         body += table(
@@ -159,7 +161,7 @@ def _metrics_rows(evals: Sequence[tuple[str, dict[str, Any]]]) -> list[list[str]
 _METRIC_HEADER = ["reconstruction", "views"] + [h for _, h in _METRIC_COLS] + ["fused room 2D IoU"]
 
 
-def _metrics(main: Reconstruction, ev: dict[str, Any], truths: dict[str, Any], img: Path) -> str:
+def _metrics(main: ReportedReconstruction, ev: dict[str, Any], truths: dict[str, Any], img: Path) -> str:
     rows = [
         [r["pano_id"]] + [fmt(r.get(k)) for k, _ in _METRIC_COLS] + [fmt(r["camera_height"])] for r in ev["panoramas"]
     ]
@@ -173,16 +175,16 @@ def _metrics(main: Reconstruction, ev: dict[str, Any], truths: dict[str, Any], i
 
 
 def _panorama(
-    main: Reconstruction, pid: str, scene: Any, truth: Any, img: Path, max_width: int, curve_notes: list[str]
+    main: ReportedReconstruction, pid: str, scene: Any, truth: Any, img: Path, max_width: int, curve_notes: list[str]
 ) -> str:
     rec = main.records[pid]
     lay = main.layouts[pid]
     image = load_image(scene, pid, max_width)
     rng = main.layout_range(pid)
-    layouts = [(lay, F.METHOD_COLOURS[0], "-", f"2D layout used ({rec.get('layout_source') or 'record'})")]
+    layouts = [(lay, F.METHOD_COLOURS[0], "-", f"2D layout used ({rec.layout_source or 'record'})")]
     if truth.layout is not None:
         layouts.append((truth.layout, F.TRUE_COLOUR, "--", truth.layout_label))
-    title = f"{pid}: camera height {rec['camera_height']:.3f} m"
+    title = f"{pid}: camera height {rec.camera_height:.3f} m"
     F.panorama_figure(img / f"view_{pid}_layout.png", image, layouts, title, rng=rng)
     body = figure(
         f"img/view_{pid}_layout.png",
@@ -195,15 +197,15 @@ def _panorama(
     true_d = {}
     if truth.camera_height is not None:
         true_d = {0: truth.ceiling_above, 1: truth.camera_height}
-    fused = (rec.get("fusion") or {}).get("fused")
+    fused = (rec.fusion or {}).get("fused")
     rows = []
-    for k, el in enumerate(rec["elements"]):
+    for k, el in enumerate(rec.elements):
         row = [
             names[k],
             fmt(d_cam[k]),
             fmt(true_d.get(k)),
-            "measured" if el.get("measured", False) else "inferred",
-            fmt(el.get("confidence", 0.0)),
+            "measured" if el.measured else "inferred",
+            fmt(el.confidence),
         ]
         if isinstance(fused, list) and k < len(fused):
             row.append(fmt(bool(fused[k])))
@@ -215,20 +217,19 @@ def _panorama(
         header.pop(2)
         rows = [r[:2] + r[3:] for r in rows]
     body += table(header, rows)
-    info = rec.get("method_info", {})
-    fc = info.get("floor_consensus") if isinstance(info, dict) else None
+    fc = rec.method_info.get("floor_consensus")
     if isinstance(fc, dict) and fc.get("applied"):
         rescaled = fc.get("rescaled_elements")
         body += note(
             f"floor consensus: camera height {fmt(fc.get('camera_height_before'))} m on its own, "
-            f"{fmt(rec['camera_height'])} m with the other views; elements rescaled: "
+            f"{fmt(rec.camera_height)} m with the other views; elements rescaled: "
             f"{', '.join(f'E{k}' for k in (rescaled if isinstance(rescaled, list) else [])) or 'none'}"
         )
-    if isinstance(rec.get("layout_sanitized"), dict):
-        body += note(f"the 2D layout was sanitized before use: {rec['layout_sanitized']}")
+    if rec.layout_sanitized is not None:
+        body += note(f"the 2D layout was sanitized before use: {dict(rec.layout_sanitized)}")
     curves = cost_curves(rec)
-    if curves is not None and len(curves) == len(rec["elements"]):
-        measured = [bool(e.get("measured", False)) for e in rec["elements"]]
+    if curves is not None and len(curves) == len(rec.elements):
+        measured = [e.measured for e in rec.elements]
         F.cost_curve_figure(img / f"view_{pid}_cost.png", curves, names, list(d_cam), measured, true_d)
         body += figure(
             f"img/view_{pid}_cost.png",
@@ -276,17 +277,17 @@ def _room_table(scene_layout: dict[str, Any], scene: Any, room_eval: Sequence[di
     return table(header, rows, left=2)
 
 
-def _rooms(main: Reconstruction, scene: Any, ev: dict[str, Any] | None, img: Path) -> str:
+def _rooms(main: ReportedReconstruction, scene: Any, ev: dict[str, Any] | None, img: Path) -> str:
     from layoutmvs.fusion.export import room_mesh
 
     body = f'<p class="meta">{esc(main.fusion_note)}</p>\n'
     if main.scene_layout is None or not main.scene_layout.get("rooms"):
         return section("rooms", "Rooms", body + note("no fused room to show"))
     sl = main.scene_layout
-    cams2 = {pid: np.asarray(r["T_world_cam"])[:2, 3] for pid, r in main.records.items()}
-    cams3 = {pid: np.asarray(r["T_world_cam"])[:3, 3] for pid, r in main.records.items()}
+    cams2 = {pid: r.position[:2] for pid, r in main.records.items()}
+    cams3 = {pid: r.position for pid, r in main.records.items()}
     true_polys = [np.asarray(r.floor_polygon) for r in scene.rooms] if scene is not None else []
-    view_polys = [np.asarray(r["floor_polygon"], dtype=np.float64) for r in main.records.values()]
+    view_polys = [r.floor_polygon for r in main.records.values()]
     rooms = [(str(r.get("id", k)), F.METHOD_COLOURS[k % len(F.METHOD_COLOURS)], r) for k, r in enumerate(sl["rooms"])]
     F.floor_plan_figure(img / "floor_plan.png", rooms, cams2, view_polys, true_polys, f"{main.label}: fused floor plan")
     body += figure(
@@ -302,7 +303,7 @@ def _rooms(main: Reconstruction, scene: Any, ev: dict[str, Any] | None, img: Pat
 
 
 def _compare(
-    recons: Sequence[Reconstruction],
+    recons: Sequence[ReportedReconstruction],
     evals: dict[str, dict[str, Any] | None],
     truths: dict[str, Any],
     scene: Any,
@@ -331,14 +332,14 @@ def _compare(
     rows = []
     for pid in main.records:
         t = truths[pid]
-        rows.append([pid, fmt(t.camera_height)] + [fmt(r.records[pid]["camera_height"]) for r in recons])
+        rows.append([pid, fmt(t.camera_height)] + [fmt(r.records[pid].camera_height) for r in recons])
     body += table(["panorama", "true"] + [r.label for r in recons], rows)
     rooms = []
     for r in recons:
         for room in (r.scene_layout or {}).get("rooms", []):
             rooms.append((f"{r.label}: {room.get('id', '?')}", colours[r.label], room))
     if rooms:
-        cams = {pid: np.asarray(rec["T_world_cam"])[:2, 3] for pid, rec in main.records.items()}
+        cams = {pid: rec.position[:2] for pid, rec in main.records.items()}
         true_polys = [np.asarray(x.floor_polygon) for x in scene.rooms] if scene is not None else []
         F.floor_plan_figure(img / "compare_floor_plan.png", rooms, cams, (), true_polys, "fused floor plans", False)
         body += figure("img/compare_floor_plan.png", "Every reconstruction's fused rooms (dashed: the truth)")
@@ -352,7 +353,7 @@ def _compare(
                 row = next((x for x in ev["panoramas"] if x["pano_id"] == pid), None)
                 if row is not None:
                     extra = f", depth RMSE {fmt(row['depth_rmse'])} m"
-            title = f"{r.label}: camera height {r.records[pid]['camera_height']:.3f} m{extra}"
+            title = f"{r.label}: camera height {r.records[pid].camera_height:.3f} m{extra}"
             rows_f.append((title, r.layouts[pid], colours[r.label], r.layout_range(pid)))
         t = truths[pid]
         F.compare_panorama_figure(img / f"compare_{pid}.png", image, rows_f, t.layout, t.layout_range)
@@ -404,7 +405,7 @@ def write_report(
         check_compare(main, o, scene)
     recons = [main, *others]
     _labels(recons)
-    truths = {pid: view_truth(scene, pid, tuple(rec["image_size"])) for pid, rec in main.records.items()}
+    truths = {pid: view_truth(scene, pid, rec.image_size) for pid, rec in main.records.items()}
     notes: list[str] = []
     with staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
         img = tmp / "img"
@@ -431,9 +432,10 @@ def write_report(
         if others:
             sections.append(_compare(recons, evals, truths, scene, img, int(max_width)))
             toc.append(("compare", "Side by side"))
-        name = main.summary.get("scene_name") or (main.summary.get("scene_identity") or {}).get("name") or "?"
+        name = main.summary.scene_name or main.summary.scene_identity.get("name") or "?"
+        seed = "-" if main.summary.seed is None else main.summary.seed
         meta = [
-            f"reconstruction: {main.folder} (method {main.method}, seed {main.summary.get('seed', '-')})",
+            f"reconstruction: {main.folder} (method {main.method}, seed {seed})",
             f"scene: {scene_note}",
         ]
         if scene is not None and scene.metadata.get("units_note"):

@@ -19,8 +19,10 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.data.folder import read_scene
-from layoutmvs.data.layout_io import read_horizonnet_json
 from layoutmvs.data.records import (
+    Reconstruction,
+    ReconstructionSummary,
+    ViewRecord,
     check_same_scene,
     check_scene_identity,
     read_reconstruction,
@@ -31,7 +33,7 @@ from layoutmvs.data.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
-    "Reconstruction",
+    "ReportedReconstruction",
     "Truth",
     "load_reconstruction",
     "find_scene",
@@ -44,13 +46,12 @@ __all__ = [
 
 
 @dataclass
-class Reconstruction:
-    """One reconstruction folder, read.
+class ReportedReconstruction:
+    """One reconstruction folder, read, with what the report adds.
 
     Attributes:
         label: the name shown on the page (the method, made unique).
-        folder: the folder.
-        summary: ``summary.json``.
+        recon: the folder, read (:func:`~layoutmvs.data.records.read_reconstruction`).
         records: the records by panorama id, in the summary's order.
         layouts: per panorama id the 2D layout used (:class:`Layout2D` at the record's image size).
         scene_layout: the fused scene (``rooms``...), ``None`` when fusion failed.
@@ -59,9 +60,8 @@ class Reconstruction:
     """
 
     label: str
-    folder: Path
-    summary: dict[str, Any]
-    records: dict[str, dict[str, Any]]
+    recon: Reconstruction
+    records: dict[str, ViewRecord]
     layouts: dict[str, Layout2D]
     scene_layout: dict[str, Any] | None
     fused_here: bool
@@ -69,14 +69,21 @@ class Reconstruction:
     _ranges: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
+    def folder(self) -> Path:
+        return self.recon.folder
+
+    @property
+    def summary(self) -> ReconstructionSummary:
+        return self.recon.summary
+
+    @property
     def method(self) -> str:
-        return str(self.summary.get("method") or "?")
+        return str(self.summary.method or "?")
 
     def layout_range(self, pano_id: str) -> np.ndarray:
         """The predicted layout range ``(H, W)`` float64 metres (0 unknown) of one panorama."""
         if pano_id not in self._ranges:
-            H, W = self.records[pano_id]["image_size"]
-            self._ranges[pano_id] = read_view_range(self.folder, pano_id, (H, W))
+            self._ranges[pano_id] = read_view_range(self.folder, pano_id, self.records[pano_id].image_size)
         return self._ranges[pano_id]
 
 
@@ -91,7 +98,7 @@ class Truth:
     ceiling_above: float | None
 
 
-def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconstruction:
+def load_reconstruction(folder: str | Path, label: str | None = None) -> ReportedReconstruction:
     """Read a reconstruction folder (see the module docstring).
 
     Raises:
@@ -105,14 +112,12 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconst
             f"{str(folder)!r}: not a reconstruction (no summary.json; expected a folder written by "
             "`layoutmvs reconstruct` or `layoutmvs fuse`)"
         )
-    summary, records = read_reconstruction(folder)
+    recon = read_reconstruction(folder)
+    records = recon.views
     if not records:
         raise ValueError(f"{str(folder)!r}: the reconstruction holds no panorama (all failed)")
-    layouts = {}
-    for rec in records:
-        H, W = rec["image_size"]
-        layouts[rec["pano_id"]], _ = read_horizonnet_json(rec["layout"], H, W, source=f"{folder}: {rec['pano_id']}")
-    scene_layout = read_scene_layout(folder, {r["pano_id"] for r in records})
+    layouts = {rec.pano_id: rec.layout_2d(f"{folder}: {rec.pano_id}") for rec in records}
+    scene_layout = read_scene_layout(folder, set(recon.ids))
     if scene_layout is not None:
         fused_here, note = False, "the folder's fused scene (scene_layout.json, written by `layoutmvs fuse`)"
     else:
@@ -122,11 +127,10 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconst
             note = "fused by the report with `layoutmvs fuse`'s default settings (the folder holds per-view layouts)"
         except ValueError as e:
             scene_layout, note = None, f"the per-view layouts could not be fused: {e}"
-    return Reconstruction(
-        label or str(summary.get("method") or folder.name),
-        folder,
-        summary,
-        {r["pano_id"]: r for r in records},
+    return ReportedReconstruction(
+        label or str(recon.method or folder.name),
+        recon,
+        {r.pano_id: r for r in records},
         layouts,
         scene_layout,
         fused_here,
@@ -134,7 +138,7 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reconst
     )
 
 
-def find_scene(recon: Reconstruction, scene_dir: str | Path | None) -> tuple[Scene | None, Path | None, str]:
+def find_scene(recon: ReportedReconstruction, scene_dir: str | Path | None) -> tuple[Scene | None, Path | None, str]:
     """The scene of ``recon``: ``(scene, folder, note)``.
 
     With ``scene_dir`` it must match the reconstruction (else ``ValueError``, one line). Without it the
@@ -147,7 +151,7 @@ def find_scene(recon: Reconstruction, scene_dir: str | Path | None) -> tuple[Sce
         scene = read_scene(root, load_images=False)
         check_scene_identity(recon.summary, scene, f"reconstruction {str(recon.folder)!r}")
         return scene, root, f"scene {str(root)!r} (--scene)"
-    named = recon.summary.get("scene")
+    named = recon.summary.scene
     if isinstance(named, str) and (Path(named) / "scene.json").is_file():
         try:
             scene = read_scene(named, load_images=False)
@@ -158,7 +162,7 @@ def find_scene(recon: Reconstruction, scene_dir: str | Path | None) -> tuple[Sce
     return None, None, "no scene folder (pass --scene SCENE_DIR to see the panoramas and the truth)"
 
 
-def check_compare(main: Reconstruction, other: Reconstruction, scene: Scene | None) -> None:
+def check_compare(main: ReportedReconstruction, other: ReportedReconstruction, scene: Scene | None) -> None:
     """Raise ``ValueError`` unless ``other`` was made from the same scene as ``main``."""
     where = f"--compare {str(other.folder)!r}"
     if scene is not None:
@@ -192,16 +196,15 @@ def view_truth(scene: Scene | None, pano_id: str, size: tuple[int, int]) -> Trut
     return none
 
 
-def element_camera_distances(record: Mapping[str, Any]) -> np.ndarray:
+def element_camera_distances(record: ViewRecord) -> np.ndarray:
     """``(E,)`` each element's plane distance from the camera (m): ``d - n . t`` of the world plane."""
-    t = np.asarray(record["T_world_cam"], dtype=np.float64)[:3, 3]
-    return np.array([float(e["distance"]) - float(np.dot(e["normal"], t)) for e in record["elements"]])
+    return np.array([e.camera_distance(record.position) for e in record.elements])
 
 
-def cost_curves(record: Mapping[str, Any]) -> list[tuple[np.ndarray, np.ndarray] | None] | None:
+def cost_curves(record: ViewRecord) -> list[tuple[np.ndarray, np.ndarray] | None] | None:
     """Per element ``(distances (D,), cost (D,))`` from ``method_info.cost_curves`` (camera frame), ``None``
     per element without a usable curve; ``None`` when the method wrote no curves."""
-    info = record.get("method_info", {}).get("cost_curves")
+    info = record.method_info.get("cost_curves")
     if not isinstance(info, Mapping) or info.get("frame") != "camera":
         return None
     dist, cost = info.get("distance"), info.get("cost")

@@ -65,12 +65,12 @@ def test_opposite_offsets_average_back_to_the_truth() -> None:
     assert _area(recs[0]["floor_polygon"]) == pytest.approx(4.1 * 3.1, abs=1e-6)
     res = fuse_records(recs, tol=0.2)
     for rec, T in zip(res.records, (Ta, Tb), strict=True):
-        assert rec["camera_height"] == pytest.approx(T[2, 3] - FLOOR, abs=1e-9)
-        assert rec["floor_z"] == pytest.approx(FLOOR, abs=1e-9)
-        assert _area(rec["floor_polygon"]) == pytest.approx(12.0, abs=1e-6)
-        assert Polygon(rec["floor_polygon"]).symmetric_difference(Polygon(BOX)).area < 1e-6
-        assert all(rec["fusion"]["fused"]) and set(rec["fusion"]["views"]) == {2}
-        assert rec["method"] == "test+fusion"
+        assert rec.camera_height == pytest.approx(T[2, 3] - FLOOR, abs=1e-9)
+        assert rec.floor_z == pytest.approx(FLOOR, abs=1e-9)
+        assert _area(rec.floor_polygon) == pytest.approx(12.0, abs=1e-6)
+        assert Polygon(rec.floor_polygon).symmetric_difference(Polygon(BOX)).area < 1e-6
+        assert all(rec.fusion["fused"]) and set(rec.fusion["views"]) == {2}
+        assert rec.method == "test+fusion"
     room = res.scene["rooms"][0]
     assert len(res.scene["rooms"]) == 1 and sorted(room["views"]) == ["a", "b"]
     assert room["floor_z"] == pytest.approx(FLOOR, abs=1e-9) and room["ceiling_z"] == pytest.approx(CEIL, abs=1e-9)
@@ -94,23 +94,23 @@ def test_weights_and_inferred_elements() -> None:
     recs = [_record("a", Ta, floor_off=0.03, conf=0.9), _record("b", Tb, floor_off=-0.03, conf=0.1)]
     res = fuse_records(recs)
     for rec, T in zip(res.records, (Ta, Tb), strict=True):
-        assert rec["camera_height"] == pytest.approx(T[2, 3] + 0.024, abs=1e-5)
+        assert rec.camera_height == pytest.approx(T[2, 3] + 0.024, abs=1e-5)
     # equal confidence, b inferred (weight x 0.25): (0.5 * 4 - 0.125 * 4) / 0.625 = 2.4 cm
     recs = [_record("a", Ta, floor_off=0.04), _record("b", Tb, floor_off=-0.04, measured=False)]
     res = fuse_records(recs, inferred_weight=0.25)
-    assert res.records[1]["camera_height"] == pytest.approx(Tb[2, 3] + 0.024, abs=1e-5)
-    assert res.records[1]["elements"][1]["measured"]  # fused with a measured element
+    assert res.records[1].camera_height == pytest.approx(Tb[2, 3] + 0.024, abs=1e-5)
+    assert res.records[1].elements[1].measured  # fused with a measured element
 
 
 def test_elements_further_apart_than_tol_stay_apart() -> None:
     Ta, Tb = _pose(0.3, 1.0, 1.0, 1.5), _pose(-1.0, 3.0, 2.0, 1.4)
     recs = [_record("a", Ta, floor_off=0.2), _record("b", Tb, floor_off=-0.2)]
     res = fuse_records(recs, tol=0.1)
-    assert res.records[0]["camera_height"] == pytest.approx(1.7, abs=1e-9)
-    assert res.records[1]["camera_height"] == pytest.approx(1.2, abs=1e-9)
-    assert res.records[0]["fusion"]["fused"][1] is False and res.records[0]["fusion"]["views"][1] == 1
+    assert res.records[0].camera_height == pytest.approx(1.7, abs=1e-9)
+    assert res.records[1].camera_height == pytest.approx(1.2, abs=1e-9)
+    assert res.records[0].fusion["fused"][1] is False and res.records[0].fusion["views"][1] == 1
     res = fuse_records(recs, tol=0.5)
-    assert res.records[0]["camera_height"] == pytest.approx(1.5, abs=1e-9)
+    assert res.records[0].camera_height == pytest.approx(1.5, abs=1e-9)
 
 
 def test_views_of_different_rooms_never_fuse() -> None:
@@ -124,7 +124,7 @@ def test_views_of_different_rooms_never_fuse() -> None:
     res = fuse_records(recs, tol=0.1)
     assert len(res.scene["rooms"]) == 2
     assert [sorted(r["views"]) for r in res.scene["rooms"]] == [["a1", "a2"], ["b1", "b2"]]
-    hs = [r["camera_height"] for r in res.records]
+    hs = [r.camera_height for r in res.records]
     assert hs == pytest.approx([1.52, 1.52, 1.48, 1.48], abs=1e-9)  # fused within each room only
 
 
@@ -137,7 +137,7 @@ def test_room_mode_renders_every_view_from_the_fused_room() -> None:
     for rec, rng, T in zip(res.records, res.layout_ranges, (Ta, Tb), strict=True):
         gt, _ = room_layout_range(BOX, FLOOR, CEIL, T, H, 2 * H)
         assert np.abs(rng - gt.numpy()).max() < 1e-4
-        assert rec["polygon_source"] == "fusion" and rec["fusion"]["room_render"]
+        assert rec.polygon_source == "fusion" and rec.fusion["room_render"]
 
 
 def test_bad_input_is_named() -> None:
@@ -241,7 +241,7 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
     )
     out = tmp_path / "fused"
     summary = fuse_reconstruction(pred, out, tol=0.15)
-    assert summary["method"] == "noisy-oracle+fusion" and summary["fusion"]["rooms"] == 1
+    assert summary.method == "noisy-oracle+fusion" and summary.fusion["rooms"] == 1
     for name in ("scene_layout.json", "scene_layout.obj", "floor_plan.svg", "summary.json"):
         assert (out / name).is_file()
     base = evaluate_reconstruction(pred, root)

@@ -9,10 +9,12 @@ them again: another path than the pseudo-label's ray casting).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from layoutmvs.data.records import ViewRecord
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.fusion.pseudo_label import agreement_weight, column_latitudes, median_boundary, pseudo_labels
 from layoutmvs.layout.room_layout import room_element_planes
@@ -31,7 +33,8 @@ def _true_records(scene):
         planes = room_element_planes(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam)
         E = planes.shape[0]
         est = ViewEstimate(planes, np.ones(E, bool), np.ones(E), "truth")
-        out.append(record_from_estimate(p.id, p.T_world_cam, (H, W), est, p.extras["layout"]))
+        rec = record_from_estimate(p.id, p.T_world_cam, (H, W), est, p.extras["layout"])
+        out.append(ViewRecord.from_json(rec, f"true record {p.id}"))
     return out
 
 
@@ -102,7 +105,7 @@ def test_median_label_resists_one_bad_record(scene) -> None:
     records = _true_records(scene)
     room = scene.rooms[0]
     poly = np.asarray(room.floor_polygon, dtype=np.float64)
-    records[2]["floor_polygon"] = _moved_wall(poly, 0, 0.5).tolist()
+    records[2] = replace(records[2], floor_polygon=_moved_wall(poly, 0, 0.5))
     labels, _fused, _skipped = pseudo_labels(records, H, label="median", distance_weighting=False)
     for lab, p in zip(labels, scene.panoramas, strict=True):
         boundary, _ = horizonnet_targets(p.extras["layout"], width=W)
@@ -152,7 +155,7 @@ def test_own_votes_control_labels_each_view_with_its_own_layout(scene) -> None:
     records = _true_records(scene)
     room = scene.rooms[0]
     bad = _moved_wall(np.asarray(room.floor_polygon, dtype=np.float64), 0, 0.5)
-    records[2]["floor_polygon"] = bad.tolist()
+    records[2] = replace(records[2], floor_polygon=bad)
     labels, _fused, _skipped = pseudo_labels(records, H, votes="own")
     lab = labels[2]
     own = column_latitudes(bad, room.floor_z, room.ceiling_z, scene.panoramas[2].T_world_cam, W)

@@ -118,16 +118,15 @@ def test_element_distances_and_the_metrics_shown_match_the_records(demo: Path):
     from layoutmvs.report.collect import cost_curves, element_camera_distances
 
     rec_dir = demo / "pred" / "photometric" / "scene_00000"
-    _, records = read_reconstruction(rec_dir)
-    for rec in records:
+    for rec in read_reconstruction(rec_dir).views:
         d = element_camera_distances(rec)
-        assert d[1] == pytest.approx(rec["camera_height"], abs=1e-6)  # the floor's distance is the camera height
-        cam_z = rec["T_world_cam"][2][3]
-        assert d[0] == pytest.approx(rec["ceiling_z"] - cam_z, abs=1e-6)
+        assert d[1] == pytest.approx(rec.camera_height, abs=1e-6)  # the floor's distance is the camera height
+        cam_z = rec.T_world_cam[2, 3]
+        assert d[0] == pytest.approx(rec.ceiling_z - cam_z, abs=1e-6)
         curves = cost_curves(rec)
-        assert curves is not None and len(curves) == len(rec["elements"])
+        assert curves is not None and len(curves) == len(rec.elements)
         for k, c in enumerate(curves):  # a measured element's distance lies inside its curve's hypotheses
-            if c is not None and rec["elements"][k]["measured"]:
+            if c is not None and rec.elements[k].measured:
                 assert c[0].min() <= d[k] * 1.05 and d[k] <= c[0].max() * 1.05
     text = (demo / "report" / "scene_00000" / "index.html").read_text(encoding="utf-8")
     ev = evaluate_reconstruction(demo / "fused" / "photometric" / "scene_00000", demo / "scenes" / "scene_00000")
