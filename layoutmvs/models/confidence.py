@@ -10,9 +10,14 @@
   (1 for ceiling, floor and wall, 0 otherwise -- on predicted logits the soft version, the
   probability of those three classes; on given label maps the exact 0/1), or ``"learned"`` (an MLP,
   :class:`SemanticMLP`, on the semantic features and class probabilities, with a sigmoid).
+
+:class:`ConfidenceConfig` holds the switches that choose them (``attention``, ``semantic`` and
+``semantic_source``: the semantic head's prediction or given label maps), validated once.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -26,6 +31,8 @@ __all__ = [
     "NUM_CLASSES",
     "LAYOUT_CLASSES",
     "SEMANTIC_MODES",
+    "SEMANTIC_SOURCES",
+    "ConfidenceConfig",
     "AttentionHead",
     "SemanticHead",
     "SemanticMLP",
@@ -37,6 +44,46 @@ NUM_CLASSES = 7
 #: Classes that belong to the layout (docs/design.md): ceiling, floor, wall.
 LAYOUT_CLASSES = (1, 2, 3)
 SEMANTIC_MODES = ("none", "user", "learned")
+#: Where ``"user"`` reads the classes: the semantic head's prediction or the given label maps.
+SEMANTIC_SOURCES = ("predicted", "given")
+
+
+@dataclass(frozen=True)
+class ConfidenceConfig:
+    """Which pixel confidences ``c = c^a c^s`` the MVS module uses, validated at construction.
+
+    Attributes:
+        attention: use the self-attention confidence ``c^a`` (:class:`AttentionHead`).
+        semantic: ``"none"`` | ``"user"`` | ``"learned"`` semantic confidence ``c^s``
+            (:func:`semantic_confidence`).
+        semantic_source: ``"predicted"`` (the semantic head) or ``"given"`` (label maps that come with
+            the input), for ``"user"``.
+    """
+
+    attention: bool = True
+    semantic: str = "user"
+    semantic_source: str = "predicted"
+
+    def __post_init__(self) -> None:
+        if self.semantic not in SEMANTIC_MODES:
+            raise ValueError(f"semantic: expected one of {SEMANTIC_MODES}, got {self.semantic!r}")
+        if self.semantic_source not in SEMANTIC_SOURCES:
+            raise ValueError(f"semantic_source: expected one of {SEMANTIC_SOURCES}, got {self.semantic_source!r}")
+
+    @property
+    def needs_semantic_head(self) -> bool:
+        """The learned MLP reads the head's features; ``"user"`` reads its prediction unless labels are given."""
+        return self.semantic == "learned" or (self.semantic == "user" and self.semantic_source == "predicted")
+
+    @property
+    def needs_semantic_mlp(self) -> bool:
+        """``semantic="learned"``."""
+        return self.semantic == "learned"
+
+    @property
+    def uses_given_labels(self) -> bool:
+        """``semantic_source="given"``: the input's label maps feed ``c^s``."""
+        return self.semantic_source == "given"
 
 
 def _block(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:

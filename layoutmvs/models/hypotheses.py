@@ -19,12 +19,17 @@ A second, finer stage (cascade, as CasMVSNet): :func:`cascade_log_scales` puts `
 uniform in ``log s``, in a window of ``+- window`` first-stage bins around the first stage's estimate,
 per element.
 
+:class:`HypothesisConfig` groups the hypothesis keywords of :class:`~layoutmvs.models.mvs.LayoutMVS`
+(``hypotheses`` -- the mode --, ``num_hypotheses`` -- the count --, the ranges, the scales and the
+cascade) into one frozen, validated object with unambiguous names (``mode``, ``num``, ``cascade_num``).
+
 Shapes: ``B`` batch, ``E`` elements, ``D`` hypotheses.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 
@@ -32,6 +37,7 @@ from layoutmvs.geometry.checks import check_shape
 
 __all__ = [
     "HYPOTHESIS_MODES",
+    "HypothesisConfig",
     "cascade_log_scales",
     "depth_hypotheses",
     "element_scale_hypotheses",
@@ -156,3 +162,104 @@ def cascade_log_scales(center: torch.Tensor, half_width: float, num: int) -> tor
         raise ValueError(f"num: need at least 2 hypotheses, got {num}")
     t = torch.linspace(-float(half_width), float(half_width), int(num), device=center.device, dtype=torch.float64)
     return center[..., None] + t.to(center.dtype)
+
+
+@dataclass(frozen=True)
+class HypothesisConfig:
+    """The hypotheses of the learned layout cost volume, validated at construction.
+
+    :class:`~layoutmvs.models.mvs.LayoutMVS` builds it from its keywords (named in brackets, which the
+    error messages use).
+
+    Attributes:
+        mode: ``"range"`` (metric distances shared by all elements) or ``"scale"`` (``s_i u_e``) [``hypotheses``].
+        num: ``D`` of the first stage, a multiple of 4 [``num_hypotheses``].
+        d_min, d_max, spacing: the range hypotheses (:func:`depth_hypotheses`).
+        horizontal_d_max: range mode only: an own range ``[d_min, horizontal_d_max]`` for the ceiling and
+            the floor (``|n_z| > 0.9``); ``None``: one range for all elements.
+        scale_min, scale_max: the scales (m) of the scale mode (:func:`scale_hypotheses`).
+        cascade_num: ``D_2`` of a second, finer stage (scale mode, a multiple of 4), 0 = one stage
+            [``cascade_hypotheses``].
+        cascade_window: half the second stage's window, in first-stage bins.
+    """
+
+    mode: str = "range"
+    num: int = 48
+    d_min: float = 0.3
+    d_max: float = 10.0
+    spacing: str = "linear"
+    horizontal_d_max: float | None = None
+    scale_min: float = 0.5
+    scale_max: float = 3.0
+    cascade_num: int = 0
+    cascade_window: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in HYPOTHESIS_MODES:
+            raise ValueError(f"hypotheses: expected one of {HYPOTHESIS_MODES}, got {self.mode!r}")
+        if self.num % 4:
+            raise ValueError(f"num_hypotheses: must be a multiple of 4 (the U-Net halves D twice): {self.num}")
+        depth_hypotheses(self.d_min, self.d_max, self.num, self.spacing)  # validates
+        if self.horizontal_d_max is not None:
+            depth_hypotheses(self.d_min, self.horizontal_d_max, self.num, self.spacing)
+        if self.mode == "scale":
+            scale_hypotheses(self.scale_min, self.scale_max, self.num)  # validates
+            if self.horizontal_d_max is not None:
+                raise ValueError("horizontal_d_max: a range setting; set it to null with hypotheses='scale'")
+        if self.cascade_num < 0 or self.cascade_num % 4:
+            raise ValueError(f"cascade_hypotheses: expected 0 or a positive multiple of 4, got {self.cascade_num}")
+        if self.cascade_num and self.mode != "scale":
+            raise ValueError("cascade_hypotheses: the cascade refines scale hypotheses; needs hypotheses='scale'")
+        if self.cascade_num and not self.cascade_window > 0:
+            raise ValueError(f"cascade_window: expected a positive number of bins, got {self.cascade_window}")
+
+    @classmethod
+    def from_keywords(
+        cls,
+        hypotheses: str,
+        num_hypotheses: int,
+        d_min: float,
+        d_max: float,
+        spacing: str,
+        horizontal_d_max: float | None,
+        scale_min: float,
+        scale_max: float,
+        cascade_hypotheses: int,
+        cascade_window: float,
+    ) -> HypothesisConfig:
+        """From :class:`~layoutmvs.models.mvs.LayoutMVS`'s keywords (numbers converted to ``int`` / ``float``)."""
+        return cls(
+            mode=hypotheses,
+            num=int(num_hypotheses),
+            d_min=float(d_min),
+            d_max=float(d_max),
+            spacing=spacing,
+            horizontal_d_max=None if horizontal_d_max is None else float(horizontal_d_max),
+            scale_min=float(scale_min),
+            scale_max=float(scale_max),
+            cascade_num=int(cascade_hypotheses),
+            cascade_window=float(cascade_window),
+        )
+
+    def first_stage(self, device: torch.device | str | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """The first stage's ``(D,)`` hypotheses: distances (m) (of the walls, with ``horizontal_d_max``) or scales."""
+        if self.mode == "scale":
+            return scale_hypotheses(self.scale_min, self.scale_max, self.num, device, dtype)
+        return depth_hypotheses(self.d_min, self.d_max, self.num, self.spacing, device, dtype)
+
+    def element_ranges(self, element_normals: torch.Tensor) -> torch.Tensor:
+        """Per-element range hypotheses ``(B, E, D)`` (m) for normals ``(B, E, 3)`` (see ``horizontal_d_max``)."""
+        dtype, device = element_normals.dtype, element_normals.device
+        B, E = element_normals.shape[:2]
+        walls = depth_hypotheses(self.d_min, self.d_max, self.num, self.spacing, device, dtype)
+        walls = walls[None, None].expand(B, E, -1)
+        if self.horizontal_d_max is None:
+            return walls
+        flat = depth_hypotheses(self.d_min, self.horizontal_d_max, self.num, self.spacing, device, dtype)
+        horizontal = (element_normals[..., 2].abs() > 0.9)[..., None]
+        return torch.where(horizontal, flat[None, None].expand(B, E, -1), walls)
+
+    @property
+    def log_step(self) -> float:
+        """The first stage's step in ``log s`` (scale mode, :func:`log_scale_step`)."""
+        return log_scale_step(self.scale_min, self.scale_max, self.num)

@@ -40,6 +40,7 @@ own 3D U-Net. Shapes: ``B`` batch, ``V = 1 + K`` views (reference first),
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 
 import torch
@@ -51,13 +52,11 @@ from layoutmvs.geometry.checks import check_shape
 from layoutmvs.geometry.sweep import sweep_volume
 
 from .hypotheses import (
-    HYPOTHESIS_MODES,
+    HypothesisConfig,
     cascade_log_scales,
     depth_hypotheses,
     element_scale_hypotheses,
-    log_scale_step,
     regress_log_scale,
-    scale_hypotheses,
 )
 from .layout_net import IMAGENET_MEAN, IMAGENET_STD, CircularConv2d
 
@@ -321,6 +320,19 @@ def regress_distance(element_prob: torch.Tensor, hypotheses: torch.Tensor) -> to
     return (element_prob * hyp[:, None, :].to(element_prob.dtype)).sum(-1)
 
 
+class _ConfigField:
+    """A read-only attribute that reads ``obj.hypothesis_config.<field>``."""
+
+    def __init__(self, field: str) -> None:
+        self.field = field
+
+    def __get__(self, obj: object, owner: type | None = None) -> object:
+        return self if obj is None else getattr(obj.hypothesis_config, self.field)  # type: ignore[attr-defined]
+
+    def __set__(self, obj: object, value: object) -> None:
+        raise AttributeError(f"{self.field}: read-only, set by LayoutMVS's keywords (hypothesis_config)")
+
+
 class LayoutMVS(nn.Module):
     """Layout cost volume -> 3D U-Net -> per-element distance (see the module docstring).
 
@@ -348,6 +360,10 @@ class LayoutMVS(nn.Module):
             (CasMVSNet) with its own 3D U-Net sweeps ``D_2`` scales per element, uniform in ``log s`` over
             ``+- cascade_window`` first-stage bins around the first stage's (detached) estimate. 0: one stage.
         cascade_window: half the second stage's window, in first-stage bins.
+
+    The ten hypothesis keywords are kept as one :class:`~layoutmvs.models.hypotheses.HypothesisConfig`,
+    ``hypothesis_config`` (``hypotheses`` is its ``mode``, ``num_hypotheses`` its ``num``); the old
+    attribute names (``num_hypotheses``, ``d_min``, ``hypothesis_mode``, ...) read it.
     """
 
     def __init__(
@@ -372,58 +388,54 @@ class LayoutMVS(nn.Module):
         super().__init__()
         if sweep not in SWEEPS:
             raise ValueError(f"sweep: expected one of {SWEEPS}, got {sweep!r}")
-        if hypotheses not in HYPOTHESIS_MODES:
-            raise ValueError(f"hypotheses: expected one of {HYPOTHESIS_MODES}, got {hypotheses!r}")
-        if int(num_hypotheses) % 4:
-            raise ValueError(f"num_hypotheses: must be a multiple of 4 (the U-Net halves D twice): {num_hypotheses}")
-        depth_hypotheses(d_min, d_max, num_hypotheses, spacing)  # validates
-        if horizontal_d_max is not None:
-            depth_hypotheses(d_min, horizontal_d_max, num_hypotheses, spacing)
-        if hypotheses == "scale":
-            scale_hypotheses(scale_min, scale_max, num_hypotheses)  # validates
-            if sweep != "layout":
-                raise ValueError("hypotheses='scale' needs sweep='layout' (the sphere sweep's hypotheses are ranges)")
-            if horizontal_d_max is not None:
-                raise ValueError("horizontal_d_max: a range setting; set it to null with hypotheses='scale'")
-        cascade = int(cascade_hypotheses)
-        if cascade < 0 or cascade % 4:
-            raise ValueError(f"cascade_hypotheses: expected 0 or a positive multiple of 4, got {cascade_hypotheses}")
-        if cascade and hypotheses != "scale":
-            raise ValueError("cascade_hypotheses: the cascade refines scale hypotheses; needs hypotheses='scale'")
-        if cascade and not float(cascade_window) > 0:
-            raise ValueError(f"cascade_window: expected a positive number of bins, got {cascade_window}")
-        self.horizontal_d_max = None if horizontal_d_max is None else float(horizontal_d_max)
+        self.hypothesis_config = HypothesisConfig.from_keywords(
+            hypotheses, num_hypotheses, d_min, d_max, spacing, horizontal_d_max, scale_min, scale_max,
+            cascade_hypotheses, cascade_window,
+        )  # fmt: skip
+        if self.hypothesis_config.mode == "scale" and sweep != "layout":
+            raise ValueError("hypotheses='scale' needs sweep='layout' (the sphere sweep's hypotheses are ranges)")
         self.feature_net = feature_net
         self.feature_channels = int(getattr(feature_net, "out_channels", feature_channels))
         self.regularizer = CostRegularizer3D(self.feature_channels + 1, regularizer_base)
+        cascade = self.hypothesis_config.cascade_num
         self.regularizer2 = CostRegularizer3D(self.feature_channels + 1, regularizer_base) if cascade else None
-        self.num_hypotheses = int(num_hypotheses)
-        self.d_min, self.d_max, self.spacing = float(d_min), float(d_max), spacing
-        self.hypothesis_mode = hypotheses
-        self.scale_min, self.scale_max = float(scale_min), float(scale_max)
-        self.cascade_hypotheses, self.cascade_window = cascade, float(cascade_window)
         self.sweep = sweep
         self.chunk_size = chunk_size
         self.eps = float(eps)
 
+    # The hypothesis settings, read from ``hypothesis_config`` (read-only; the keywords' names).
+    num_hypotheses = _ConfigField("num")
+    d_min = _ConfigField("d_min")
+    d_max = _ConfigField("d_max")
+    spacing = _ConfigField("spacing")
+    horizontal_d_max = _ConfigField("horizontal_d_max")
+    hypothesis_mode = _ConfigField("mode")
+    scale_min = _ConfigField("scale_min")
+    scale_max = _ConfigField("scale_max")
+    cascade_hypotheses = _ConfigField("cascade_num")
+    cascade_window = _ConfigField("cascade_window")
+
     def hypotheses(self, device: torch.device | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """The first stage's ``(D,)`` hypotheses: distances (m) (of the walls, with ``horizontal_d_max``),
-        or the scales (m) with ``hypotheses="scale"``."""
-        if self.hypothesis_mode == "scale":
-            return scale_hypotheses(self.scale_min, self.scale_max, self.num_hypotheses, device, dtype)
-        return depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
+        """The first stage's ``(D,)`` hypotheses (:meth:`HypothesisConfig.first_stage`)."""
+        return self.hypothesis_config.first_stage(device, dtype)
 
     def element_hypotheses(self, element_normals: torch.Tensor) -> torch.Tensor:
-        """Per-element range hypotheses ``(B, E, D)`` (m) for normals ``(B, E, 3)`` (see ``horizontal_d_max``)."""
-        dtype, device = element_normals.dtype, element_normals.device
-        B, E = element_normals.shape[:2]
-        walls = depth_hypotheses(self.d_min, self.d_max, self.num_hypotheses, self.spacing, device, dtype)
-        walls = walls[None, None].expand(B, E, -1)
-        if self.horizontal_d_max is None:
-            return walls
-        flat = depth_hypotheses(self.d_min, self.horizontal_d_max, self.num_hypotheses, self.spacing, device, dtype)
-        horizontal = (element_normals[..., 2].abs() > 0.9)[..., None]
-        return torch.where(horizontal, flat[None, None].expand(B, E, -1), walls)
+        """Per-element range hypotheses ``(B, E, D)`` (m) (:meth:`HypothesisConfig.element_ranges`)."""
+        return self.hypothesis_config.element_ranges(element_normals)
+
+    def without_feature_net(self) -> LayoutMVS:
+        """A module that shares this one's settings and cost-volume weights (the same objects) but has no
+        feature net, so ``forward`` needs ``features``; this module is not changed.
+
+        For a caller that brings its own features (the system's ``feature_source="layout"``): its
+        ``state_dict`` is this one's without the ``feature_net.*`` keys.
+        """
+        twin = copy.copy(self)  # the settings (plain, immutable attributes) are shared
+        nn.Module.__init__(twin)  # fresh parameter / buffer / child tables for the twin
+        twin.training = self.training
+        for name, child in self._modules.items():  # every child, in order, None ones included
+            twin.add_module(name, None if name == "feature_net" else child)
+        return twin
 
     def forward(
         self,
@@ -471,7 +483,8 @@ class LayoutMVS(nn.Module):
         check_shape(element_normals, [B, "E", 3], "element_normals")
         check_shape(element_index, [B, h, w], "element_index")
         E = element_normals.shape[1]
-        if self.hypothesis_mode == "scale":
+        hyp_cfg = self.hypothesis_config
+        if hyp_cfg.mode == "scale":
             if unit_distances is None:
                 raise ValueError("unit_distances: needed with hypotheses='scale' (the 2D layout's shape)")
             check_shape(unit_distances, [B, E], "unit_distances")
@@ -491,11 +504,11 @@ class LayoutMVS(nn.Module):
             )  # fmt: skip
             return torch.softmax(regularizer(cost), dim=1)  # (B, D, h, w)
 
-        if self.hypothesis_mode == "scale":
+        if hyp_cfg.mode == "scale":
             return self._scale_stages(probabilities, element_index, confidence, unit_distances, dtype)
-        hyp = self.hypotheses(features.device, dtype)
-        if self.sweep == "layout" and self.horizontal_d_max is not None:
-            hyp_e = self.element_hypotheses(element_normals.to(dtype))  # (B, E, D)
+        hyp = hyp_cfg.first_stage(features.device, dtype)
+        if self.sweep == "layout" and hyp_cfg.horizontal_d_max is not None:
+            hyp_e = hyp_cfg.element_ranges(element_normals.to(dtype))  # (B, E, D)
             pixel_hyp = element_hypothesis_map(hyp_e, element_index)  # (B, D, h, w), 0 off the layout
             pixel_hyp = torch.where(element_index[:, None] >= 0, pixel_hyp, hyp[None, :, None, None])
             sweep_d = pixel_hyp
@@ -534,7 +547,8 @@ class LayoutMVS(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """Scale hypotheses: the first stage and, with a cascade, the second (see :meth:`forward`)."""
         B, E = unit_distances.shape
-        scales = self.hypotheses(unit_distances.device, dtype)
+        cfg = self.hypothesis_config
+        scales = cfg.first_stage(unit_distances.device, dtype)
         unit = unit_distances.to(dtype)
 
         def stage(log_s: torch.Tensor, regularizer: nn.Module) -> dict[str, torch.Tensor]:
@@ -559,9 +573,8 @@ class LayoutMVS(nn.Module):
         first = stage(scales.log()[None, None].expand(B, E, -1), self.regularizer)
         if self.regularizer2 is None:
             return first
-        step = log_scale_step(self.scale_min, self.scale_max, self.num_hypotheses)
         center = first["element_scale"].detach().log()
-        window = cascade_log_scales(center, self.cascade_window * step, self.cascade_hypotheses)
+        window = cascade_log_scales(center, cfg.cascade_window * cfg.log_step, cfg.cascade_num)
         second = stage(window, self.regularizer2)
         second["stage1"] = first  # type: ignore[assignment]
         return second

@@ -232,3 +232,52 @@ def test_horizontal_elements_get_their_own_hypothesis_range() -> None:
     d = out["element_distance"][0]
     assert (d[:2] <= 4.0).all() and (d[2:] > 0.5).all()
     assert out["pixel_hypotheses"].shape == (1, 8, 8, 16)
+
+
+def test_hypothesis_keywords_become_one_frozen_config() -> None:
+    import dataclasses
+
+    from layoutmvs.models.hypotheses import HypothesisConfig
+
+    net = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale", scale_min=0.6,
+                    cascade_hypotheses=4)  # fmt: skip
+    cfg = net.hypothesis_config
+    assert cfg == HypothesisConfig(mode="scale", num=8, scale_min=0.6, cascade_num=4)
+    assert (net.hypothesis_mode, net.num_hypotheses, net.scale_min, net.cascade_hypotheses) == ("scale", 8, 0.6, 4)
+    assert torch.equal(net.hypotheses(), cfg.first_stage())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.num = 16  # type: ignore[misc]
+    with pytest.raises(AttributeError, match="read-only"):
+        net.d_max = 5.0
+    for bad, match in [
+        ({"mode": "log"}, "hypotheses"),
+        ({"num": 6}, "num_hypotheses"),
+        ({"d_min": 3.0, "d_max": 1.0}, "d_min"),
+        ({"mode": "scale", "horizontal_d_max": 4.0}, "horizontal_d_max"),
+        ({"cascade_num": 4}, "cascade_hypotheses"),
+        ({"mode": "scale", "cascade_num": 4, "cascade_window": 0.0}, "cascade_window"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            HypothesisConfig(**bad)
+    with pytest.raises(ValueError, match="sweep='layout'"):
+        LayoutMVS(FeatureNet(4), num_hypotheses=8, hypotheses="scale", sweep="sphere")
+
+
+def test_without_feature_net_shares_the_weights_and_leaves_the_module_alone() -> None:
+    torch.manual_seed(0)
+    net = LayoutMVS(FeatureNet(4, base=4), feature_channels=4, regularizer_base=4, num_hypotheses=8).eval()
+    twin = net.without_feature_net()
+    assert isinstance(net.feature_net, FeatureNet) and twin.feature_net is None and not twin.training
+    assert twin.regularizer is net.regularizer and twin.regularizer2 is None and twin.sweep == net.sweep
+    assert list(twin.state_dict()) == [k for k in net.state_dict() if not k.startswith("feature_net.")]
+    images = torch.rand(1, 2, 3, 32, 64)
+    T = torch.eye(4).view(1, 1, 4, 4)
+    normals = torch.tensor([[[0.0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 1, 0], [-1, 0, 0]]])
+    index = torch.randint(0, 5, (1, 8, 16))
+    with torch.no_grad():
+        features = net.feature_net(images.flatten(0, 1)).reshape(1, 2, 4, 8, 16)
+        want = net(images, T, normals, index)
+        got = twin(None, T, normals, index, features=features)
+    assert torch.equal(want["element_distance"], got["element_distance"])
+    with pytest.raises(ValueError, match="feature_net"):
+        twin(images, T, normals, index)
