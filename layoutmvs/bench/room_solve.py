@@ -172,40 +172,68 @@ def solve_states(meta: dict[int, tuple], estimates: dict[int, Any], room_solve: 
     }
 
 
-def scene_states(scene_dir: Path, method: str, layouts: str, seed: int, room_solve: Any = None) -> dict[str, Any]:
-    """Estimate every view of one scene, then the ``prior`` / ``consensus`` / ``room_solve`` states and timings."""
+def scene_states(
+    scene_dir: Path,
+    method: str,
+    layouts: str,
+    seed: int,
+    room_solve: Any = None,
+    estimates_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Estimate every view of one scene, then the ``prior`` / ``consensus`` / ``room_solve`` states and timings.
+
+    ``estimates_dir``: keep the method's consensus-scaled estimates there (one pickle per scene, method and
+    layout source) and reuse them on the next run, so that the room solve's settings can be compared
+    without running the method again (trusted local files only: pickle).
+    """
+    import pickle
+
+    from layoutmvs.data.folder import read_scene
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
     from layoutmvs.pipeline.consensus import consensus_for_estimates
     from layoutmvs.pipeline.reconstruct import ViewFailed, estimate_view, plan_reconstruction
 
-    cfg = ReconstructConfig(
-        method=method, layouts_dir=str(scene_dir / "layout") if layouts == "true" else None, seed=seed
-    )
-    with tempfile.TemporaryDirectory() as tmp:
-        plan = plan_reconstruction(scene_dir, Path(tmp) / "never_written", cfg)
-    estimates, seconds = {}, {}
-    for i in range(len(plan.views)):
+    cache = None if estimates_dir is None else Path(estimates_dir) / f"{method}_{layouts}_{Path(scene_dir).name}.pkl"
+    if cache is not None and cache.is_file():
+        saved = pickle.loads(cache.read_bytes())
+    else:
+        cfg = ReconstructConfig(
+            method=method, layouts_dir=str(scene_dir / "layout") if layouts == "true" else None, seed=seed
+        )
+        with tempfile.TemporaryDirectory() as tmp:
+            plan = plan_reconstruction(scene_dir, Path(tmp) / "never_written", cfg)
+        estimates, seconds = {}, {}
+        for i in range(len(plan.views)):
+            t0 = time.perf_counter()
+            try:
+                estimates[i], _, _ = estimate_view(plan, i)
+            except ViewFailed:
+                continue
+            seconds[i] = time.perf_counter() - t0
+        meta = {
+            i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
+            for i in estimates
+        }
         t0 = time.perf_counter()
-        try:
-            estimates[i], _, _ = estimate_view(plan, i)
-        except ViewFailed:
-            continue
-        seconds[i] = time.perf_counter() - t0
-    meta = {
-        i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
-        for i in estimates
-    }
-    t0 = time.perf_counter()
-    consensus_for_estimates(meta, estimates, cfg.consensus.tol)
-    consensus_s = time.perf_counter() - t0
-    solved = solve_states(meta, estimates, room_solve or RoomSolveConfig())
+        consensus_for_estimates(meta, estimates, cfg.consensus.tol)
+        saved = {
+            "meta": meta,
+            "estimates": estimates,
+            "sizes": {i: plan.views[i].size for i in meta},
+            "seconds": seconds,
+            "consensus_s": time.perf_counter() - t0,
+        }
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_bytes(pickle.dumps(saved))
+    solved = solve_states(saved["meta"], saved["estimates"], room_solve or RoomSolveConfig())
     return {
-        "scene": plan.scene,
-        "sizes": {i: plan.views[i].size for i in meta},
-        "meta": meta,
+        "scene": read_scene(scene_dir, load_images=False),
+        "sizes": saved["sizes"],
+        "meta": saved["meta"],
         "states": solved["states"],
         "groups": solved["groups"],
-        "seconds": {"method": seconds, "consensus": consensus_s, "room_solve": solved["solve_s"]},
+        "seconds": {"method": saved["seconds"], "consensus": saved["consensus_s"], "room_solve": solved["solve_s"]},
     }
 
 
@@ -231,7 +259,7 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
     for name, st in states.items():
         errs = {i: wall_errors(poses[i], st[i].planes, matches[i]) for i in idx}
         ranges = _ranges(st, layouts)
-        coh = _coherency(ranges, poses) if name != "prior" else {}
+        coh = _coherency(ranges, poses)
         rows = []
         for i in idx:
             true_h = float(poses[i][2, 3]) - rooms[scene.panoramas[i].room].floor_z
@@ -296,6 +324,7 @@ def bench_room_solve(
     scenes_dir: str | Path | None = None,
     room_solve: Any = None,
     speed_views: int = 0,
+    estimates_dir: str | Path | None = None,
     progress: bool = False,
 ) -> dict[str, Any]:
     """The figures of the module docstring, as one JSON-ready dict."""
@@ -326,7 +355,7 @@ def bench_room_solve(
                 secs = {"method": [], "room_solve": [], "consensus": []}
                 iters, solved_walls, shared = [], [], []
                 for s in scenes:
-                    run = scene_states(Path(s), method, lay, seed, rs)
+                    run = scene_states(Path(s), method, lay, seed, rs, estimates_dir)
                     scored = score_states(run)
                     for name, sc in scored.items():
                         p = pooled.setdefault(
@@ -379,6 +408,7 @@ def bench_room_solve(
             "layouts": list(layouts),
             "methods": list(methods),
             "scenes_dir": None if scenes_dir is None else str(scenes_dir),
+            "estimates_dir": None if estimates_dir is None else str(estimates_dir),
             "room_solve": {k: v for k, v in vars(rs).items()},
         },
         "results": results,

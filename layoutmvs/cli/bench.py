@@ -74,6 +74,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     rl.add_argument("--tta", action="store_true", help="test-time augmentation (mirror + 3 yaw shifts)")
     rl.add_argument("--seed", type=seed_type, default=0)
     rl.set_defaults(func=_real)
+    rs = bsub.add_parser(
+        "room-solve",
+        help="the room solve on synthetic rooms: wall-offset error, coherency, depth before / after (JSON)",
+        description="Generate --rooms synthetic rooms (or read --scenes-dir), estimate every view with each method "
+        "and layout source, put them through the floor consensus and score three states against the true rooms: "
+        "the 2D layouts at the consensus scale (the prior), the consensus (reconstruct --no-room-solve) and the "
+        "room solve; print one JSON object (layoutmvs.bench.room_solve).",
+    )
+    rs.add_argument("--rooms", type=int, default=12, help="rooms (scenes) to generate or read (default 12)")
+    rs.add_argument("--views", type=int, nargs=2, default=(3, 4), metavar=("MIN", "MAX"), help="panoramas per room")
+    rs.add_argument("--height", type=int, default=256, help="panorama height H (width 2H; default 256)")
+    rs.add_argument("--preset", default="furnished", help="generator preset (default furnished)")
+    rs.add_argument("--layouts", nargs="+", choices=["predicted", "true"], default=["predicted", "true"])
+    rs.add_argument("--methods", nargs="+", default=["photometric"], help="methods (default photometric)")
+    rs.add_argument("--scenes-dir", default=None, help="existing scene folders (e.g. a demo's OUT/scenes)")
+    rs.add_argument(
+        "--estimates-dir", default=None, help="keep / reuse the methods' estimates here (pickles, trusted files only)"
+    )
+    rs.add_argument(
+        "--speed-views", type=int, default=0, help="also time the room solve's share on one room of this many views"
+    )
+    rs.add_argument(
+        "-r",
+        "--room-solve-option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a room solve setting (a RoomSolveConfig field), e.g. -r prior_weight=0.5 (repeatable)",
+    )
+    rs.add_argument("--seed", type=seed_type, default=100, help="generator and reconstruction seed (default 100)")
+    rs.set_defaults(func=_room_solve)
+
     a = bsub.add_parser(
         "adapt",
         help="self-training (layoutmvs adapt) on synthetic tours: 2D IoU before / after, tour and held-out",
@@ -186,6 +219,27 @@ def _real(args: argparse.Namespace) -> int:
     from layoutmvs.bench.real import real_layout_figures
 
     result = real_layout_figures(args.fixtures, ckpt=args.layout_ckpt, tta=args.tta, seed=args.seed)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _room_solve(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.room_solve import bench_room_solve
+    from layoutmvs.pipeline.config import RoomSolveConfig
+
+    result = bench_room_solve(
+        rooms=args.rooms,
+        views=tuple(args.views),
+        height=args.height,
+        preset=args.preset,
+        seed=args.seed,
+        layouts=args.layouts,
+        methods=args.methods,
+        scenes_dir=args.scenes_dir,
+        room_solve=RoomSolveConfig(**dict(args.room_solve_option)),
+        speed_views=args.speed_views,
+        estimates_dir=args.estimates_dir,
+    )
     print(json.dumps(result, indent=2))
     return 0
 
