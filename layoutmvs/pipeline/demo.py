@@ -7,8 +7,8 @@ the panoramas per method and writes
 
 * ``OUT/table.md``: the markdown table (mean over panoramas; the medians in a second table);
 * ``OUT/metrics.json``: the pooled results, the settings and the timings;
-* ``OUT/reconstruction.png``: a top view of the first scene: the true room (black) and each method's
-  per-view floor polygons (one colour per method), with the cameras;
+* ``OUT/reconstruction.png``: top views of the scenes (the first six), axes in metres: the true rooms
+  (black) and each method's per-view floor polygons (one colour per method), with the cameras;
 * ``OUT/scenes/``: the generated scenes; ``OUT/pred/<method>/<scene>/``: every reconstruction;
 * ``OUT/fused/<method>/<scene>/``: the fused reconstructions (:mod:`layoutmvs.fusion.fuse`) of the
   methods in ``fuse``, scored as ``<method>+fusion`` rows (with the fused rooms' 2D IoU);
@@ -33,11 +33,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["compare_methods", "write_demo_reports", "fuse_benchmark", "DEMO_METHODS", "FUSED_METHODS", "draw_top_view"]
+__all__ = [
+    "compare_methods",
+    "write_demo_reports",
+    "fuse_benchmark",
+    "DEMO_METHODS",
+    "FUSED_METHODS",
+    "draw_top_view",
+    "draw_top_views",
+]
 
 DEMO_METHODS = ("mono", "mono-sp", "mvsnet-pf", "photometric", "learned")
 #: What each column of the demo's table means (docs/design.md, "Metrics"), printed under it.
-METRIC_LEGEND = """Columns (means over panoramas; lower is better for the errors in metres, higher for the IoUs):
+METRIC_LEGEND = """Columns (of both tables; lower is better for the errors in metres, higher for the IoUs):
 - Depth RMSE (m, lower is better): RMS of predicted minus true layout range over the pixels with a known truth.
 - Scale error (m, lower is better): |predicted - true camera height|.
 - Coherency (m, lower is better): for pixels two views both see, the mean distance between the points each view
@@ -56,45 +64,72 @@ _COLOURS = {
 
 
 def draw_top_view(scene_dir: Path, pred_dirs: dict[str, Path], out: Path, size: int = 640) -> Path:
-    """Top view (PNG) of a scene's true rooms and each method's per-view floor polygons (world xy)."""
+    """Top view (PNG) of one scene: its true rooms and each method's per-view floor polygons (world xy, m)."""
+    return draw_top_views([(Path(scene_dir), dict(pred_dirs))], out, size)
+
+
+def draw_top_views(scenes: Sequence[tuple[Path, dict[str, Path]]], out: Path, size: int = 640) -> Path:
+    """Top views (one PNG) of several scenes, one panel each: every true room (black, dashed when the scene
+    has none), each method's per-view floor polygons (one colour per method) and the cameras (red), on axes
+    in metres with equal scale and a 1 m grid.
+
+    Args:
+        scenes: ``(scene folder, {method: reconstruction folder})`` per panel.
+        out: the PNG file.
+        size: pixels per panel side (about).
+    """
+    import math
+
     import numpy as np
-    from PIL import Image, ImageDraw
 
     from layoutmvs.data.folder import read_scene
     from layoutmvs.data.records import read_reconstruction
+    from layoutmvs.report.figures import new_figure, plain, save_figure
 
-    scene = read_scene(scene_dir, load_images=False)
-    polys: list[tuple[Any, tuple[int, int, int], int]] = []
-    for room in scene.rooms:
-        polys.append((np.asarray(room.floor_polygon, float), (0, 0, 0), 3))
-    for method, folder in pred_dirs.items():
-        for rec in read_reconstruction(folder)[1]:
-            polys.append((np.asarray(rec["floor_polygon"], float), _COLOURS.get(method, (128, 128, 128)), 1))
-    cams = np.array([p.T_world_cam[:2, 3] for p in scene.panoramas])
-    pts = np.concatenate([p for p, _, _ in polys] + [cams])
-    lo, hi = pts.min(0), pts.max(0)
-    margin = 40
-    scale = (size - 2 * margin) / max(float((hi - lo).max()), 1e-6)
-    legend_h = 18 * (len(pred_dirs) + 1) + 10
-    img = Image.new("RGB", (size, size + legend_h), (255, 255, 255))
-    draw = ImageDraw.Draw(img)
-
-    def px(xy: Any) -> list[tuple[float, float]]:
-        q = (np.asarray(xy) - lo) * scale + margin
-        return [(float(x), float(size - y)) for x, y in q]  # +y up in the picture
-
-    for poly, colour, width in polys:
-        pts_px = px(poly)
-        draw.line(pts_px + pts_px[:1], fill=colour, width=width)
-    for x, y in px(cams):
-        draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(200, 0, 0))
-    y0 = size + 5
-    draw.text((10, y0), "black: true room; red dots: cameras", fill=(0, 0, 0))
-    for i, method in enumerate(pred_dirs):
-        draw.text((10, y0 + 18 * (i + 1)), method, fill=_COLOURS.get(method, (128, 128, 128)))
+    n = max(len(scenes), 1)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    panel = size / 100.0
+    fig = new_figure(panel * cols, panel * rows + 0.4)
+    methods: dict[str, tuple[float, float, float]] = {}
+    for k, (scene_dir, pred_dirs) in enumerate(scenes):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        scene = read_scene(scene_dir, load_images=False)
+        for room in scene.rooms:
+            poly = np.asarray(room.floor_polygon, float)
+            ax.plot(*np.vstack([poly, poly[:1]]).T, color="black", lw=2.0, label="true room" if k == 0 else None)
+        for method, folder in pred_dirs.items():
+            colour = tuple(c / 255.0 for c in _COLOURS.get(method, (128, 128, 128)))
+            methods[method] = colour
+            for view in read_reconstruction(folder).views:
+                poly = np.asarray(view.floor_polygon, float)
+                ax.plot(*np.vstack([poly, poly[:1]]).T, color=colour, lw=1.0)
+        cams = np.array([p.T_world_cam[:2, 3] for p in scene.panoramas])
+        ax.plot(cams[:, 0], cams[:, 1], "o", color=(0.8, 0, 0), ms=4)
+        for p, (x, y) in zip(scene.panoramas, cams, strict=True):
+            ax.annotate(plain(p.id), (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(plain(scene.name), fontsize=9)
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        lo, hi = ax.get_xlim()
+        ax.set_xticks(np.arange(math.floor(lo), math.ceil(hi) + 1, 1.0))
+        lo, hi = ax.get_ylim()
+        ax.set_yticks(np.arange(math.floor(lo), math.ceil(hi) + 1, 1.0))
+        ax.grid(True, lw=0.3, alpha=0.5)
+    handles = [fig.axes[0].plot([], [], color="black", lw=2.0)[0]] if fig.axes else []
+    labels = ["true room"] if fig.axes else []
+    for method, colour in methods.items():
+        handles.append(fig.axes[0].plot([], [], color=colour, lw=1.0)[0])
+        labels.append(f"{method} (per view)")
+    if fig.axes:
+        handles.append(fig.axes[0].plot([], [], "o", color=(0.8, 0, 0), ms=4)[0])
+        labels.append("cameras")
+    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 4), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / (panel * rows + 0.4)))
     out.parent.mkdir(parents=True, exist_ok=True)
-    img.save(out)
-    return out
+    return save_figure(fig, out)
 
 
 def compare_methods(
@@ -220,7 +255,10 @@ def compare_methods(
         }
         (work / "table.md").write_text(table + "\n")
         (work / "metrics.json").write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
-        draw_top_view(scenes[0], {m: work / "pred" / m / scenes[0].name for m in methods}, work / "reconstruction.png")
+        shown = scenes[:6]  # every room of a small demo; a large benchmark shows its first six
+        draw_top_views(
+            [(sc, {m: work / "pred" / m / sc.name for m in methods}) for sc in shown], work / "reconstruction.png"
+        )
         if report:
             t0 = time.perf_counter()
             names = [s.name for s in scenes]

@@ -576,8 +576,8 @@ def test_one_failing_view_does_not_lose_the_others(scene_dir: Path, tmp_path: Pa
     assert record_path(out, "p0").is_file() and range_path(out, "p1").is_file() and not range_path(out, "p2").exists()
     from layoutmvs.data.records import read_reconstruction
 
-    _, records = read_reconstruction(out)
-    assert [r["pano_id"] for r in records] == ["p0", "p1"]
+    records = read_reconstruction(out).views
+    assert [r.pano_id for r in records] == ["p0", "p1"]
 
 
 def test_reads_the_scene_written_by_the_generator(scene_dir: Path) -> None:
