@@ -10,12 +10,15 @@ not change the time), or a given checkpoint. Median of ``repeats`` after one war
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from layoutmvs.data.mvs_batch import MVSBatch
 
 __all__ = ["bench_infer"]
 
@@ -77,9 +80,8 @@ def bench_infer(
     class _OnDevice:
         """Moves the inputs to ``device`` inside the timed call."""
 
-        def predict_step(self, batch):  # noqa: ANN001
-            moved = {k: (v.to(device) if v is not None else None) for k, v in batch.items()}
-            out = model.predict_step({**moved, "semantic": None})
+        def predict_step(self, batch: MVSBatch) -> dict[str, torch.Tensor]:
+            out = model.predict_step(dataclasses.replace(batch, reference_labels=None).to(device))
             if device.startswith("cuda"):
                 torch.cuda.synchronize()
             return out

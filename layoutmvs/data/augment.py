@@ -4,7 +4,9 @@ A *sample* is the dict :class:`~layoutmvs.data.multiview.MultiViewDataset` retur
 views, reference first, with ``image`` ``(V, 3, H, W)``, per-pixel maps ``semantic`` / ``depth`` /
 ``layout_depth`` ``(V, H, W)``, poses ``T_world_cam`` ``(V, 4, 4)``, relative poses ``T_src_ref``
 ``(K, 4, 4)`` and optionally ``layout_corners`` ``(V, Nmax, 3)`` (NaN-padded ``(u, v_ceiling,
-v_floor)`` pixels), ``layout_num_corners`` ``(V,)`` and ``layout_occluded`` ``(V, Nmax)``.
+v_floor)`` pixels), ``layout_num_corners`` ``(V,)`` and ``layout_occluded`` ``(V, Nmax)`` (its keys are
+:data:`~layoutmvs.data.mvs_batch.SAMPLE_KEYS`; :func:`~layoutmvs.data.mvs_batch.collate_mvs` turns the
+augmented samples into the typed :class:`~layoutmvs.data.mvs_batch.MVSBatch`).
 Every transform here keeps the sample *geometrically true*: pixels, poses and layouts move together,
 so projecting a world point with the new pose lands on the pixel that now shows it.
 

@@ -2,14 +2,14 @@
 
 :class:`MultiViewDataModule` (config ``conf/data/synthetic.yaml``) builds one
 :class:`~layoutmvs.data.multiview.MultiViewDataset` per split (train / val / test by a hash of each
-scene's seed, :func:`split_of`), batches with :func:`collate_multiview` and samples with
-:class:`EpochSampler`, so that samples stay the same whatever the number of workers.
+scene's seed, :func:`split_of`), batches with :func:`~layoutmvs.data.mvs_batch.collate_mvs` (its loaders
+yield :class:`~layoutmvs.data.mvs_batch.MVSBatch`) and samples with :class:`EpochSampler`, so that
+samples stay the same whatever the number of workers.
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -21,46 +21,19 @@ from torch.utils.data import DataLoader, Sampler
 
 from .augment import Augment
 from .multiview import SPLITS, MultiViewDataset, check_height, find_scene_folders, read_scene_folder
+from .mvs_batch import collate_mvs
 from .scene import Scene
 
-__all__ = ["MultiViewDataModule", "EpochSampler", "collate_multiview", "split_of"]
-
-
-_LAYOUT_PAD = {"layout_corners": math.nan, "layout_occluded": False}
+__all__ = ["MultiViewDataModule", "EpochSampler", "collate_mvs", "collate_multiview", "split_of"]
 
 
 def collate_multiview(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Batch samples: tensors are stacked (``(B, ...)``), strings and id lists become lists.
+    """The old dict form of :func:`~layoutmvs.data.mvs_batch.collate_mvs`: ``collate_mvs(batch).to_dict()``.
 
-    ``layout_corners`` ``(B, V, Nmax, 3)`` / ``layout_occluded`` ``(B, V, Nmax)`` are padded to the
-    batch's largest ``Nmax`` (NaN / False); samples without a layout get ``layout_num_corners = 0``.
+    For code that has not moved to :class:`~layoutmvs.data.mvs_batch.MVSBatch` yet (the layout system's
+    tests, :mod:`layoutmvs.eval.layout_eval`); the data module's loaders yield :class:`MVSBatch`.
     """
-    if not batch:
-        raise ValueError("collate_multiview: empty batch")
-    out: dict[str, Any] = {}
-    has_layout = any("layout_corners" in b for b in batch)
-    keys = list(batch[0].keys())
-    if has_layout:
-        keys += [k for k in ("layout_corners", "layout_num_corners", "layout_occluded") if k not in keys]
-    for key in keys:
-        if key in _LAYOUT_PAD:
-            V = batch[0]["image"].shape[0]
-            n_max = max((b[key].shape[1] for b in batch if key in b), default=0)
-            tail = (3,) if key == "layout_corners" else ()
-            dtype = torch.float32 if key == "layout_corners" else torch.bool
-            padded = torch.full((len(batch), V, n_max, *tail), _LAYOUT_PAD[key], dtype=dtype)
-            for i, b in enumerate(batch):
-                if key in b:
-                    padded[i, :, : b[key].shape[1]] = b[key]
-            out[key] = padded
-        elif key == "layout_num_corners":
-            V = batch[0]["image"].shape[0]
-            out[key] = torch.stack([b.get(key, torch.zeros(V, dtype=torch.int64)) for b in batch])
-        elif isinstance(batch[0][key], torch.Tensor):
-            out[key] = torch.stack([b[key] for b in batch])
-        else:
-            out[key] = [b[key] for b in batch]
-    return out
+    return collate_mvs(batch).to_dict()
 
 
 # ------------------------------------------------------------------------------------------ sampler
@@ -280,7 +253,7 @@ class MultiViewDataModule(pl.LightningDataModule):
             ds,
             batch_size=self.batch_size,
             sampler=EpochSampler(len(ds), shuffle=train, seed=self.seed),
-            collate_fn=collate_multiview,
+            collate_fn=collate_mvs,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.persistent_workers and self.num_workers > 0,

@@ -1,9 +1,11 @@
 """Multi-view samples for MVS training: a reference panorama and its ``K`` source panoramas.
 
 :class:`MultiViewDataset` turns scenes (in-memory :class:`~layoutmvs.data.scene.Scene` objects or
-scene folders, docs/design.md) into samples; :func:`collate_multiview` batches them;
-:class:`MultiViewDataModule` splits a dataset folder into train/val/test by scene and builds the
-loaders (Hydra: ``conf/data/synthetic.yaml``).
+scene folders, docs/design.md) into samples; :func:`~layoutmvs.data.mvs_batch.collate_mvs` batches them
+into the typed :class:`~layoutmvs.data.mvs_batch.MVSBatch` (the samples' keys are its
+:data:`~layoutmvs.data.mvs_batch.SAMPLE_KEYS`: ``image`` becomes ``images``, ``scene`` ``scene_names``);
+:class:`~layoutmvs.data.datamodule.MultiViewDataModule` splits a dataset folder into train/val/test by
+scene and builds the loaders (Hydra: ``conf/data/synthetic.yaml``).
 
 **Samples.** One per ``(scene, reference panorama)`` whose room (``Panorama.room``; panoramas with
 ``room=None`` form one group per scene) holds at least ``K`` other panoramas. ``V = 1 + K`` views,
@@ -31,7 +33,8 @@ pano_ids             list[str]                 the V panorama ids
 ==================== ================= ======= =====================================================
 
 The three ``layout_*`` keys are present when at least one view has ``extras["layout"]`` (a
-:class:`~layoutmvs.layout.layout2d.Layout2D`); :func:`collate_multiview` pads them across a batch.
+:class:`~layoutmvs.layout.layout2d.Layout2D`); :func:`~layoutmvs.data.mvs_batch.collate_mvs` pads them
+across a batch.
 
 **View selection.** ``"nearest"`` (default, deterministic): the ``K`` other panoramas of the same
 room with the smallest camera-centre distance to the reference, ties broken by panorama id, in
@@ -417,11 +420,11 @@ class MultiViewDataset(Dataset):
         scene = self._entries[s.scene].scene
         rng_select, rng_augment = self._generators(epoch, index)
         if self.view_selection == "nearest":
-            sources = list(s.candidates[: self.num_sources])
+            source_indices = list(s.candidates[: self.num_sources])
         else:
-            sources = sorted(rng_select.choice(len(s.candidates), self.num_sources, replace=False).tolist())
-            sources = [s.candidates[i] for i in sources]
-        panos = [scene.panoramas[j] for j in [s.ref, *sources]]
+            drawn = sorted(rng_select.choice(len(s.candidates), self.num_sources, replace=False).tolist())
+            source_indices = [s.candidates[i] for i in drawn]
+        panos = [scene.panoramas[j] for j in [s.ref, *source_indices]]
         views = self._views(s.scene, {p.id for p in panos})
         sample = self._assemble(scene, panos, [views[p.id] for p in panos])
         if self.augment is not None:
@@ -481,6 +484,3 @@ class MultiViewDataset(Dataset):
             sample["layout_num_corners"] = num
             sample["layout_occluded"] = occluded
         return sample
-
-
-# ------------------------------------------------------------------------------------------ collate

@@ -6,7 +6,8 @@ The methods themselves: :mod:`layoutmvs.methods.learned` (MVLayoutNet) and
 Both load a checkpoint of :func:`~layoutmvs.systems.checkpoint.export_checkpoint` holding an
 :class:`~layoutmvs.systems.mvlayout.MVLayoutSystem` once, and run it on each view at the
 checkpoint's training height (its ``meta["input_height"]``), the reference's 2D layout giving the
-elements at the cost volume's ``H/4`` resolution.
+elements at the cost volume's ``H/4`` resolution. :func:`run_mvs` hands the system one
+:class:`~layoutmvs.data.mvs_batch.MVSBatch`, the same class the data module yields in training.
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.data.mvs_batch import MVSBatch, MVSElements
+
 from .base import ViewInput
 
-__all__ = ["load_mvs_system", "run_mvs", "finish_estimate", "SHIPPED_CHECKPOINTS"]
+__all__ = ["load_mvs_system", "inference_batch", "run_mvs", "finish_estimate", "SHIPPED_CHECKPOINTS"]
 
 #: The shipped checkpoint of each learned method.
 SHIPPED_CHECKPOINTS = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
@@ -43,8 +46,9 @@ def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:
     return model, height
 
 
-def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """Run an MVS system on ``view`` at ``height``: ``(outputs, elements at height / 4)``."""
+def inference_batch(view: ViewInput, height: int) -> tuple[MVSBatch, dict[str, torch.Tensor]]:
+    """The inference :class:`~layoutmvs.data.mvs_batch.MVSBatch` (``B = 1``) of ``view`` at ``height``, and its
+    elements at ``height / 4`` (the :func:`~layoutmvs.layout.elements.batch_elements` dict)."""
     from layoutmvs.geometry.sampling import resize_equirect
     from layoutmvs.models.confidence import labels_to_resolution
 
@@ -58,15 +62,19 @@ def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.T
     labels = None
     if view.semantic is not None:
         labels = labels_to_resolution(view.semantic[None].long(), height // 4)
+    batch = MVSBatch(
+        images=images,
+        T_src_ref=view.T_src_ref[None].float(),
+        elements=MVSElements.from_dict(el),  # unit_distances: used by checkpoints with scale hypotheses
+        reference_labels=labels,
+    )
+    return batch, el
+
+
+def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Run an MVS system on ``view`` at ``height``: ``(outputs, elements at height / 4)`` (:func:`inference_batch`)."""
+    batch, el = inference_batch(view, height)
     with torch.no_grad():
-        batch = {
-            "image": images,
-            "T_src_ref": view.T_src_ref[None].float(),
-            "element_normals": el["normals"],
-            "element_index": el["index"],
-            "element_unit_distances": el["unit_distances"],  # used by checkpoints with scale hypotheses
-            "semantic": labels,
-        }
         out = model.predict_step(batch)
     return out, el
 

@@ -9,6 +9,9 @@ A system implements three things:
 * :meth:`BaseSystem.predict_step` ``(batch, batch_idx) -> outputs``: inference, what
   ``trainer.predict`` and the reconstruction methods call.
 
+A batch is the data module's :class:`~layoutmvs.data.mvs_batch.MVSBatch` (or, for the layout
+system's inference, a dict with ``image``); :func:`batch_size_of` gives its ``B`` for the logs.
+
 Everything else lives here: ``training_step`` / ``validation_step`` / ``test_step`` log
 ``<stage>/<name>`` with ``log_dict`` (per step and per epoch in training, per epoch otherwise,
 synchronised across ranks with DDP), and ``configure_optimizers`` builds the optimiser and the optional
@@ -25,11 +28,20 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
-__all__ = ["BaseSystem", "OptimizerFactory", "SchedulerFactory"]
+from layoutmvs.data.mvs_batch import MVSBatch
+
+__all__ = ["BaseSystem", "OptimizerFactory", "SchedulerFactory", "batch_size_of"]
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 SchedulerFactory = Callable[..., Any]
 _INTERVALS = ("epoch", "step")
+
+
+def batch_size_of(batch: MVSBatch | Mapping[str, Any]) -> int:
+    """``B`` of a batch: an :class:`~layoutmvs.data.mvs_batch.MVSBatch`, or a dict with ``image (B, ...)``."""
+    if isinstance(batch, MVSBatch):
+        return batch.batch_size
+    return int(batch["image"].shape[0])
 
 
 class BaseSystem(pl.LightningModule):
@@ -64,17 +76,17 @@ class BaseSystem(pl.LightningModule):
 
     # ------------------------------------------------------------------ to implement
 
-    def shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], Any]:
+    def shared_step(self, batch: Any) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], Any]:
         """``(outputs, losses, extra)`` of a batch; ``losses["loss"]`` is the total."""
         raise NotImplementedError
 
     def eval_metrics(
-        self, out: dict[str, torch.Tensor], batch: dict[str, Any], extra: Any
+        self, out: dict[str, torch.Tensor], batch: Any, extra: Any
     ) -> dict[str, tuple[float | torch.Tensor, int]]:
         """Validation / test metrics ``{name: (value, count)}`` (default: none besides the losses)."""
         return {}
 
-    def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> Any:
+    def predict_step(self, batch: Any, batch_idx: int = 0, dataloader_idx: int = 0) -> Any:
         """Inference on a batch (``trainer.predict`` and the reconstruction methods)."""
         raise NotImplementedError
 
@@ -94,23 +106,23 @@ class BaseSystem(pl.LightningModule):
             if part:
                 self.log_dict(part, on_step=train, on_epoch=True, prog_bar=bar, batch_size=batch_size, sync_dist=True)
 
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: Any, batch_idx: int) -> torch.Tensor:
         """The losses of the batch, logged as ``train/...``; returns the total."""
         _out, losses, _extra = self.shared_step(batch)
-        self.log_values("train", losses, int(batch["image"].shape[0]))
+        self.log_values("train", losses, batch_size_of(batch))
         return losses["loss"]
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+    def validation_step(self, batch: Any, batch_idx: int) -> None:
         """Losses and :meth:`eval_metrics`, logged as ``val/...``."""
         self._eval_step("val", batch)
 
-    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+    def test_step(self, batch: Any, batch_idx: int) -> None:
         """As :meth:`validation_step`, logged as ``test/...``."""
         self._eval_step("test", batch)
 
-    def _eval_step(self, stage: str, batch: dict[str, Any]) -> None:
+    def _eval_step(self, stage: str, batch: Any) -> None:
         out, losses, extra = self.shared_step(batch)
-        self.log_values(stage, losses, int(batch["image"].shape[0]))
+        self.log_values(stage, losses, batch_size_of(batch))
         by_count: dict[int, dict[str, float | torch.Tensor]] = {}
         for name, (value, count) in self.eval_metrics(out, batch, extra).items():
             if count > 0:

@@ -14,12 +14,21 @@
   with ``feature_source="layout"`` the MVS features are a 1x1 projection of its stride-4 encoder
   stage, so the depth loss reaches the layout encoder.
 
-Unused modules are dropped at construction, so the weights match the switches.
+Unused modules are dropped at construction, so the weights match the switches. With
+``feature_source="layout"`` the system keeps :meth:`~layoutmvs.models.mvs.LayoutMVS.without_feature_net`
+of the given ``mvs`` (same cost-volume weights, no feature net); the given module is not changed.
+The keywords are kept as three frozen configs: :class:`~layoutmvs.models.confidence.ConfidenceConfig`
+(``attention``, ``semantic``, ``semantic_source``), :class:`FeatureSourceConfig` (``feature_source``,
+``freeze_layout``, ``layout_init``) and :class:`MVSLossConfig` (the loss switch and weights, ``unit_noise``).
+
+**Batches** are :class:`~layoutmvs.data.mvs_batch.MVSBatch` objects: the data module's (training,
+validation) and those :func:`~layoutmvs.methods.mvs_common.run_mvs` builds (``predict_step``).
 
 **Elements during training** are those of the *true* 2D layout of the reference view
-(:func:`~layoutmvs.layout.elements.batch_elements` at the cost volume's ``H/4`` resolution), so each
-regressed distance has a target: the true element distance (paper eq. 5). At inference
-(``layoutmvs reconstruct``) the elements come from the predicted or given 2D layout.
+(:func:`~layoutmvs.layout.elements.batch_elements` at the cost volume's ``H/4`` resolution, unless the
+batch brings its own ``elements`` with ``distances``), so each regressed distance has a target: the
+true element distance (paper eq. 5). At inference (``layoutmvs reconstruct``) the elements come from
+the predicted or given 2D layout, in the batch's ``elements``.
 
 **Losses**: ``depth_weight * L1`` over the valid elements (``depth_loss="element"``, eq. 5; plus, when
 ``aux_pixel_weight > 0``, a dense per-pixel auxiliary L1, see :meth:`MVLayoutSystem._pixel_aux`), or, for
@@ -41,6 +50,7 @@ at the cost volume's resolution.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,27 +58,67 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from layoutmvs.data.mvs_batch import MVSBatch, MVSElements
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT, element_hypothesis_map
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
-from layoutmvs.models.confidence import SEMANTIC_MODES, labels_to_resolution, semantic_confidence
+from layoutmvs.models.confidence import ConfidenceConfig, labels_to_resolution, semantic_confidence
 from layoutmvs.models.losses import layout_loss
 
 from .base import BaseSystem, OptimizerFactory, SchedulerFactory
-from .layout import layout_targets, reference_layouts
+from .layout import layout_targets
 
-__all__ = ["MVLayoutSystem", "resize_range_nearest"]
+__all__ = ["MVLayoutSystem", "MVSLossConfig", "FeatureSourceConfig", "resize_range_nearest"]
 
 
 _DEPTH_LOSSES = ("element", "pixel")
 _FEATURE_SOURCES = ("own", "layout")
-_SEMANTIC_SOURCES = ("predicted", "given")
+
+
+@dataclass(frozen=True)
+class MVSLossConfig:
+    """The losses of :class:`MVLayoutSystem` (its keywords of the same names), validated at construction."""
+
+    depth_loss: str = "element"
+    depth_weight: float = 1.0
+    aux_pixel_weight: float = 0.0
+    semantic_weight: float = 0.5
+    layout_weight: float = 1.0
+    corner_weight: float = 1.0
+    unit_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.depth_loss not in _DEPTH_LOSSES:
+            raise ValueError(f"depth_loss: expected one of {_DEPTH_LOSSES}, got {self.depth_loss!r}")
+        if not (math.isfinite(self.aux_pixel_weight) and self.aux_pixel_weight >= 0):
+            raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {self.aux_pixel_weight}")
+        if not (math.isfinite(self.unit_noise) and self.unit_noise >= 0):
+            raise ValueError(f"unit_noise: expected a number >= 0, got {self.unit_noise}")
+
+
+@dataclass(frozen=True)
+class FeatureSourceConfig:
+    """Where :class:`MVLayoutSystem`'s MVS features come from, and what happens to its layout net."""
+
+    feature_source: str = "own"
+    freeze_layout: bool = True
+    layout_init: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.feature_source not in _FEATURE_SOURCES:
+            raise ValueError(f"feature_source: expected one of {_FEATURE_SOURCES}, got {self.feature_source!r}")
 
 
 def resize_range_nearest(depth: torch.Tensor, height: int) -> torch.Tensor:
     """Nearest-neighbour resize of range maps ``(B, H, W)`` to ``(B, height, 2 height)`` (0 stays unknown)."""
     return labels_to_resolution(depth, height)
+
+
+def _true_distances(el: MVSElements) -> torch.Tensor:
+    if el.distances is None:
+        raise ValueError("MVSElements.distances: the training losses need the true element distances")
+    return el.distances
 
 
 def _load_layout_weights(net: nn.Module, source: str) -> None:
@@ -137,22 +187,20 @@ class MVLayoutSystem(BaseSystem):
         unit_noise: float = 0.0,
     ) -> None:
         super().__init__(optimizer, scheduler, scheduler_interval, None, prog_bar=("loss", "scale_error"))
-        if semantic not in SEMANTIC_MODES:
-            raise ValueError(f"semantic: expected one of {SEMANTIC_MODES}, got {semantic!r}")
-        if semantic_source not in _SEMANTIC_SOURCES:
-            raise ValueError(f"semantic_source: expected one of {_SEMANTIC_SOURCES}, got {semantic_source!r}")
-        if feature_source not in _FEATURE_SOURCES:
-            raise ValueError(f"feature_source: expected one of {_FEATURE_SOURCES}, got {feature_source!r}")
-        if depth_loss not in _DEPTH_LOSSES:
-            raise ValueError(f"depth_loss: expected one of {_DEPTH_LOSSES}, got {depth_loss!r}")
+        self.confidence_config = ConfidenceConfig(bool(attention), semantic, semantic_source)
+        self.feature_config = FeatureSourceConfig(feature_source, bool(freeze_layout), layout_init)
+        self.loss_config = MVSLossConfig(
+            depth_loss, float(depth_weight), float(aux_pixel_weight), float(semantic_weight), float(layout_weight),
+            float(corner_weight), float(unit_noise),
+        )  # fmt: skip
+        conf = self.confidence_config
         if depth_loss == "pixel" and getattr(mvs, "sweep", "layout") != "sphere":
             raise ValueError("depth_loss='pixel' (the MVSNet baseline) needs mvs.sweep='sphere'")
         if attention and attention_head is None:
             raise ValueError("attention=true needs an attention_head")
-        needs_sem_head = semantic == "learned" or (semantic == "user" and semantic_source == "predicted")
-        if needs_sem_head and semantic_head is None:
+        if conf.needs_semantic_head and semantic_head is None:
             raise ValueError(f"semantic={semantic!r} (source {semantic_source!r}) needs a semantic_head")
-        if semantic == "learned" and semantic_mlp is None:
+        if conf.needs_semantic_mlp and semantic_mlp is None:
             raise ValueError("semantic='learned' needs a semantic_mlp")
         if feature_source == "layout" and layout_net is None:
             raise ValueError("feature_source='layout' needs a layout_net")
@@ -160,34 +208,48 @@ class MVLayoutSystem(BaseSystem):
             ignore=["mvs", "attention_head", "semantic_head", "semantic_mlp", "layout_net", "optimizer", "scheduler"],
             logger=False,
         )
+        if feature_source == "layout" and getattr(mvs, "feature_net", None) is not None:
+            mvs = mvs.without_feature_net()  # the features come from the layout encoder; the given module is kept
         self.mvs = mvs
         self.attention_head = attention_head if attention else None
-        self.semantic_head = semantic_head if needs_sem_head else None
-        self.semantic_mlp = semantic_mlp if semantic == "learned" else None
+        self.semantic_head = semantic_head if conf.needs_semantic_head else None
+        self.semantic_mlp = semantic_mlp if conf.needs_semantic_mlp else None
         self.layout_net = layout_net
-        self.attention = bool(attention)
-        self.semantic = semantic
-        self.semantic_source = semantic_source
-        self.feature_source = feature_source
-        self.freeze_layout = bool(freeze_layout)
-        self.depth_loss = depth_loss
-        self.depth_weight, self.semantic_weight = float(depth_weight), float(semantic_weight)
-        if not (math.isfinite(aux_pixel_weight) and aux_pixel_weight >= 0):
-            raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {aux_pixel_weight}")
-        self.aux_pixel_weight = float(aux_pixel_weight)
-        if not (math.isfinite(unit_noise) and unit_noise >= 0):
-            raise ValueError(f"unit_noise: expected a number >= 0, got {unit_noise}")
-        self.unit_noise = float(unit_noise)
-        self.layout_weight, self.corner_weight = float(layout_weight), float(corner_weight)
         self.feature_proj: nn.Module | None = None
         if feature_source == "layout":
             self.feature_proj = nn.Conv2d(int(layout_net.channels[0]), int(mvs.feature_channels), 1)
-            mvs.feature_net = None  # features come from the layout encoder
         if layout_net is not None:
             if layout_init is not None:
                 _load_layout_weights(layout_net, str(layout_init))
             if self.freeze_layout:
                 layout_net.requires_grad_(False)
+
+    # The switches, read from the configs (read-only).
+
+    @property
+    def attention(self) -> bool:
+        """Use the self-attention confidence ``c^a``."""
+        return self.confidence_config.attention
+
+    @property
+    def semantic(self) -> str:
+        """The semantic confidence mode."""
+        return self.confidence_config.semantic
+
+    @property
+    def feature_source(self) -> str:
+        """``"own"`` or ``"layout"``."""
+        return self.feature_config.feature_source
+
+    @property
+    def freeze_layout(self) -> bool:
+        """The layout net stays fixed."""
+        return self.feature_config.freeze_layout
+
+    @property
+    def depth_loss(self) -> str:
+        """``"element"`` or ``"pixel"``."""
+        return self.loss_config.depth_loss
 
     def train(self, mode: bool = True) -> MVLayoutSystem:
         super().train(mode)
@@ -210,8 +272,9 @@ class MVLayoutSystem(BaseSystem):
         if self.semantic_head is not None:
             sem = self.semantic_head(images)
             logits, feature = sem["logits"], sem["feature"]
-        labels = semantic_labels if self.semantic_source == "given" else None
-        c_s = semantic_confidence(self.semantic, logits=logits, labels=labels, feature=feature, mlp=self.semantic_mlp)
+        conf = self.confidence_config
+        labels = semantic_labels if conf.uses_given_labels else None
+        c_s = semantic_confidence(conf.semantic, logits=logits, labels=labels, feature=feature, mlp=self.semantic_mlp)
         c_a = self.attention_head(images) if self.attention_head is not None else None
         if c_s is None:
             return c_a, logits
@@ -261,119 +324,134 @@ class MVLayoutSystem(BaseSystem):
 
     # ------------------------------------------------------------------ steps
 
-    def _elements(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], list[Layout2D | None]]:
-        H = int(batch["image"].shape[-2])
-        layouts = reference_layouts(batch)
-        el = batch_elements(layouts, H // 4, batch["camera_height"][:, 0], device=self.device)
-        return el, layouts
+    def _elements(self, batch: MVSBatch) -> tuple[MVSElements, list[Layout2D | None]]:
+        """The batch's elements when it has them, else those of the reference's true 2D layout at ``H/4``."""
+        layouts = batch.reference_layouts()
+        if batch.elements is not None:
+            return batch.elements, layouts
+        heights = batch.require("camera_height", "training (the true element distances)")
+        el = batch_elements(layouts, batch.height // 4, heights[:, 0], device=self.device)
+        return MVSElements.from_dict(el), layouts
+
+    def _reference_labels(self, batch: MVSBatch, h: int) -> torch.Tensor | None:
+        """The reference's class map at ``h x 2h``: the batch's ``reference_labels``, else its ``semantic[:, 0]``."""
+        if batch.reference_labels is not None:
+            return batch.reference_labels
+        return None if batch.semantic is None else labels_to_resolution(batch.semantic[:, 0], h)
 
     def _layout_loss(self, out: dict[str, torch.Tensor], layouts: list[Layout2D | None]) -> torch.Tensor:
         target = layout_targets(layouts, out["boundary"].shape[-1], self.device)
-        return layout_loss(out, target, corner_weight=self.corner_weight)["loss"]
+        return layout_loss(out, target, corner_weight=self.loss_config.corner_weight)["loss"]
 
     def _units(self, unit: torch.Tensor) -> torch.Tensor:
         """The scale hypotheses' units ``(B, E)``, with the training noise of ``unit_noise`` (see ``__init__``)."""
-        if not self.training or self.unit_noise == 0:
+        noise = self.loss_config.unit_noise
+        if not self.training or noise == 0:
             return unit
-        return unit * torch.exp(torch.randn_like(unit) * self.unit_noise)
+        return unit * torch.exp(torch.randn_like(unit) * noise)
 
-    def shared_step(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict]:
+    def shared_step(self, batch: MVSBatch) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], MVSElements]:
+        """Outputs, losses and the elements (:class:`~layoutmvs.data.mvs_batch.MVSElements`) of a training batch."""
         el, layouts = self._elements(batch)
-        h = el["index"].shape[-2]
-        labels = labels_to_resolution(batch["semantic"][:, 0], h)
-        out = self(
-            batch["image"], batch["T_src_ref"], el["normals"], el["index"], labels, self._units(el["unit_distances"])
-        )
+        cfg = self.loss_config
+        h = el.height
+        labels = self._reference_labels(batch, h)
+        out = self(batch.images, batch.T_src_ref, el.normals, el.index, labels, self._units(el.unit_distances))
         losses: dict[str, torch.Tensor] = {}
         zero = out["prob"].sum() * 0.0
-        if self.depth_loss == "element":
+        if cfg.depth_loss == "element":
+            target = _true_distances(el)
             # With a cascade (mvs.cascade_hypotheses) both stages get the losses (CasMVSNet), the
             # first stage's under the "stage1_" names.
             stages = [("", out)] + ([("stage1_", out["stage1"])] if "stage1" in out else [])
             for prefix, stage in stages:
-                target = el["distances"]
-                ok = el["valid"] & torch.isfinite(target) & (stage["element_weight"] > 0)
+                ok = el.valid & torch.isfinite(target) & (stage["element_weight"] > 0)
                 ok &= torch.isfinite(stage["element_distance"])
                 pred = stage["element_distance"]
                 losses[f"{prefix}depth_l1"] = (pred[ok] - target[ok]).abs().mean() if bool(ok.any()) else zero
-                if self.aux_pixel_weight > 0:
+                if cfg.aux_pixel_weight > 0:
                     losses[f"{prefix}pixel_aux_l1"] = self._pixel_aux(stage, el, batch, h)
         else:
-            depth = resize_range_nearest(batch["depth"][:, 0], h).to(out["pixel_range"])
-            ok = (depth >= self.mvs.d_min) & (depth <= self.mvs.d_max) & batch["has_depth"][:, 0, None, None]
+            why = "depth_loss='pixel'"
+            depth = resize_range_nearest(batch.require("depth", why)[:, 0], h).to(out["pixel_range"])
+            has_depth = batch.require("has_depth", why)[:, 0, None, None]
+            ok = (depth >= self.mvs.d_min) & (depth <= self.mvs.d_max) & has_depth
             losses["depth_l1"] = (out["pixel_range"][ok] - depth[ok]).abs().mean() if bool(ok.any()) else zero
-        total = self.depth_weight * losses["depth_l1"]
+        total = cfg.depth_weight * losses["depth_l1"]
         for prefix in ("", "stage1_"):
             if f"{prefix}pixel_aux_l1" in losses:
-                total = total + self.aux_pixel_weight * losses[f"{prefix}pixel_aux_l1"]
+                total = total + cfg.aux_pixel_weight * losses[f"{prefix}pixel_aux_l1"]
         if "stage1_depth_l1" in losses:
-            total = total + self.depth_weight * losses["stage1_depth_l1"]
-        if self.semantic_head is not None and "semantic_logits" in out:
-            has = batch["has_semantic"][:, 0]
+            total = total + cfg.depth_weight * losses["stage1_depth_l1"]
+        if self.semantic_head is not None and "semantic_logits" in out and labels is not None:
+            has = batch.require("has_semantic", "the semantic loss")[:, 0]
             if bool(has.any()):
                 ce = F.cross_entropy(out["semantic_logits"][has], labels[has].long())
                 losses["semantic_ce"] = ce
-                total = total + self.semantic_weight * ce
+                total = total + cfg.semantic_weight * ce
         if self.layout_net is not None and not self.freeze_layout:
             losses["layout"] = self._layout_loss(out, layouts)
-            total = total + self.layout_weight * losses["layout"]
+            total = total + cfg.layout_weight * losses["layout"]
         losses["loss"] = total
         return out, losses, el
 
-    def _pixel_aux(
-        self, out: dict[str, torch.Tensor], el: dict[str, torch.Tensor], batch: dict[str, Any], h: int
-    ) -> torch.Tensor:
+    def _pixel_aux(self, out: dict[str, torch.Tensor], el: MVSElements, batch: MVSBatch, h: int) -> torch.Tensor:
         """Auxiliary dense loss: L1 of each layout pixel's expected plane distance ``sum_d Prob(p, d) d``.
 
         Only pixels that see their layout element count (true depth within 5 % of the true layout
         range, so not furniture), with the element's true distance as the target (with the sphere
         sweep, whose hypotheses are ranges: the true layout range).
         """
+        why = "aux_pixel_weight > 0"
         prob = out["prob"]
         pixel_d = (prob * out["pixel_hypotheses"]).sum(1)  # (B, h, w)
-        depth = resize_range_nearest(batch["depth"][:, 0], h).to(pixel_d)
-        lay = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pixel_d)
+        depth = resize_range_nearest(batch.require("depth", why)[:, 0], h).to(pixel_d)
+        lay = resize_range_nearest(batch.require("layout_depth", why)[:, 0], h).to(pixel_d)
         if self.mvs.sweep == "sphere":  # hypotheses are ranges: the target is the layout range
             target = lay
         else:
-            target = element_hypothesis_map(el["distances"].nan_to_num(0.0)[..., None], el["index"])[:, 0]
+            target = element_hypothesis_map(_true_distances(el).nan_to_num(0.0)[..., None], el.index)[:, 0]
         sees = (depth > 0) & (lay > 0) & ((depth - lay).abs() <= 0.05 * lay)
-        ok = (el["index"] >= 0) & (target > 0) & sees
-        ok &= (batch["has_depth"] & batch["has_layout_depth"])[:, 0, None, None]
+        ok = (el.index >= 0) & (target > 0) & sees
+        ok &= (batch.require("has_depth", why) & batch.require("has_layout_depth", why))[:, 0, None, None]
         if not bool(ok.any()):
             return pixel_d.sum() * 0.0
         return (pixel_d[ok] - target[ok]).abs().mean()
 
     def eval_metrics(
-        self, out: dict[str, torch.Tensor], batch: dict[str, Any], el: dict[str, torch.Tensor]
+        self, out: dict[str, torch.Tensor], batch: MVSBatch, el: MVSElements
     ) -> dict[str, tuple[torch.Tensor, int]]:
         """``element_l1``, ``scale_error`` (floor) and ``depth_rmse`` (layout range), at the cost volume's size."""
-        B = int(batch["image"].shape[0])
+        B = batch.batch_size
         metrics: dict[str, tuple[torch.Tensor, int]] = {}
         pred = out["element_distance"]  # the pixel baseline: its weighted-mean plane fit
-        target = el["distances"]
-        ok = el["valid"] & torch.isfinite(target) & torch.isfinite(pred)
+        target = el.distances
+        if target is None:
+            return metrics
+        ok = el.valid & torch.isfinite(target) & torch.isfinite(pred)
         if bool(ok.any()):
             metrics["element_l1"] = ((pred[ok] - target[ok]).abs().mean(), B)
         floor_ok = ok[:, 1]
         if bool(floor_ok.any()):
             metrics["scale_error"] = ((pred[floor_ok, 1] - target[floor_ok, 1]).abs().mean(), B)
-        h = el["index"].shape[-2]
-        gt = resize_range_nearest(batch["layout_depth"][:, 0], h).to(pred)
-        filled = torch.where(torch.isfinite(pred), pred, el["unit_distances"] * FIXED_CAMERA_HEIGHT)
-        planes = torch.cat([el["normals"], filled.clamp_min(1e-3)[..., None]], dim=-1)
-        rng = range_from_planes(planes, el["index"])
-        mask = (gt > 0) & (rng > 0) & batch["has_layout_depth"][:, 0, None, None]
+        if batch.layout_depth is None or batch.has_layout_depth is None:
+            return metrics
+        h = el.height
+        gt = resize_range_nearest(batch.layout_depth[:, 0], h).to(pred)
+        filled = torch.where(torch.isfinite(pred), pred, el.unit_distances * FIXED_CAMERA_HEIGHT)
+        planes = torch.cat([el.normals, filled.clamp_min(1e-3)[..., None]], dim=-1)
+        rng = range_from_planes(planes, el.index)
+        mask = (gt > 0) & (rng > 0) & batch.has_layout_depth[:, 0, None, None]
         if bool(mask.any()):
             metrics["depth_rmse"] = (torch.sqrt(((rng - gt)[mask] ** 2).mean()), B)
         return metrics
 
-    def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
-        """The MVS outputs of a batch: ``image (B, V, 3, H, W)``, ``T_src_ref``, ``element_normals``,
-        ``element_index``, optional ``semantic`` (label maps at the element map's size) and
-        ``element_unit_distances`` (the 2D layout's distances at camera height 1; needed by a checkpoint
-        with ``mvs.hypotheses="scale"``, ignored by the range hypotheses of older ones)."""
-        return self(
-            batch["image"], batch["T_src_ref"], batch["element_normals"], batch["element_index"], batch.get("semantic"),
-            batch.get("element_unit_distances"),
-        )  # fmt: skip
+    def predict_step(self, batch: MVSBatch, batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
+        """The MVS outputs of an inference batch: an :class:`~layoutmvs.data.mvs_batch.MVSBatch` with ``images``,
+        ``T_src_ref``, ``elements`` (their ``unit_distances`` are the 2D layout's distances at camera height 1,
+        which a checkpoint with ``mvs.hypotheses="scale"`` needs) and, optionally, ``reference_labels`` (the
+        class map at the elements' size, read with ``semantic_source="given"``)."""
+        if not isinstance(batch, MVSBatch):
+            raise TypeError(f"predict_step: expected an MVSBatch, got {type(batch).__name__}")
+        el = batch.require("elements", "predict_step")
+        return self(batch.images, batch.T_src_ref, el.normals, el.index, batch.reference_labels, el.unit_distances)

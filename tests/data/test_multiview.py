@@ -15,6 +15,7 @@ from layoutmvs.data import multiview as mv
 from layoutmvs.data.augment import Augment
 from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, collate_multiview, split_of
 from layoutmvs.data.multiview import MultiViewDataset
+from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.data.resize import resize_image, resize_range
 from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.layout.layout2d import Layout2D
@@ -320,12 +321,15 @@ def test_collate_pads_layouts() -> None:
     s1 = MultiViewDataset([make_scene()], num_sources=1, height=16)[0]
     s2 = {k: v for k, v in s1.items() if not k.startswith("layout_c") and k != "layout_num_corners"}
     s2.pop("layout_occluded")
-    b = collate_multiview([s1, s2])
-    assert b["image"].shape == (2, 2, 3, 16, 32)
-    assert b["layout_corners"].shape == (2, 2, 4, 3) and b["layout_occluded"].shape == (2, 2, 4)
-    assert b["layout_num_corners"].tolist() == [s1["layout_num_corners"].tolist(), [0, 0]]
-    assert torch.isnan(b["layout_corners"][1]).all()
-    assert b["scene"] == ["s0", "s0"] and b["pano_ids"][0] == s1["pano_ids"]
+    b = collate_mvs([s1, s2])
+    assert b.images.shape == (2, 2, 3, 16, 32)
+    assert b.layout_corners.shape == (2, 2, 4, 3) and b.layout_occluded.shape == (2, 2, 4)
+    assert b.layout_num_corners.tolist() == [s1["layout_num_corners"].tolist(), [0, 0]]
+    assert torch.isnan(b.layout_corners[1]).all()
+    assert b.scene_names == ["s0", "s0"] and b.pano_ids[0] == s1["pano_ids"]
+    old = collate_multiview([s1, s2])  # the dict form, for code not yet on MVSBatch
+    assert torch.equal(old["layout_corners"].nan_to_num(-1), b.layout_corners.nan_to_num(-1))
+    assert old["scene"] == b.scene_names and old["image"] is not None
 
 
 def test_splits_stable_and_disjoint() -> None:
@@ -368,8 +372,9 @@ def test_datamodule_loaders_and_batch() -> None:
     assert len(dm.datasets["train"]) == 8 and dm.datasets["train"].augment is not None
     assert dm.datasets["val"].augment is None and dm.datasets["test"].augment is None
     batch = next(iter(dm.train_dataloader()))
-    assert batch["image"].shape == (3, 3, 3, 16, 32) and batch["T_src_ref"].shape == (3, 2, 4, 4)
-    assert len(batch["scene"]) == 3 and len(batch["pano_ids"]) == 3
+    assert isinstance(batch, MVSBatch)
+    assert batch.images.shape == (3, 3, 3, 16, 32) and batch.T_src_ref.shape == (3, 2, 4, 4)
+    assert len(batch.scene_names) == 3 and len(batch.pano_ids) == 3
     # train order: seeded and epoch-dependent; val order fixed
     tl = dm.train_dataloader()
     order0 = [k for k in tl.sampler]
@@ -379,7 +384,7 @@ def test_datamodule_loaders_and_batch() -> None:
     assert {i for _, i in order0} == {i for _, i in order1} and order0 != order1
     assert [i for _, i in dm.val_dataloader().sampler] == list(range(len(dm.datasets["val"])))
     vb = next(iter(dm.val_dataloader()))
-    assert vb["image"].shape[1:] == (3, 3, 16, 32)
+    assert vb.images.shape[1:] == (3, 3, 16, 32)
     assert len(list(dm.test_dataloader())) == 3  # 8 samples, batches of 3
 
 
@@ -408,7 +413,7 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
     assert isinstance(dm, MultiViewDataModule)
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
-    assert batch["image"].shape == (2, 3, 3, 16, 32)
+    assert batch.images.shape == (2, 3, 3, 16, 32)
 
 
 def test_fixed_val_root_replaces_the_hashed_val_split(tmp_path) -> None:

@@ -11,8 +11,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from layoutmvs.cli.train import conf_dir, train
-from layoutmvs.data.datamodule import collate_multiview
 from layoutmvs.data.multiview import MultiViewDataset
+from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
 from layoutmvs.systems.mvlayout import MVLayoutSystem
 
@@ -94,9 +94,9 @@ def test_sweep_over_semantic_modes_from_the_command_line(data_root: Path, tmp_pa
     assert jobs == ["0", "1", "2"]
 
 
-def _batch(root: Path) -> dict:
+def _batch(root: Path) -> MVSBatch:
     ds = MultiViewDataset(root / "a", num_sources=2, height=64)
-    return collate_multiview([ds[0], ds[1]])
+    return collate_mvs([ds[0], ds[1]])
 
 
 @pytest.mark.parametrize("hypotheses", [{"d_max": 8.0}, {"hypotheses": "scale"}], ids=["range", "scale"])
@@ -173,8 +173,8 @@ def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
     expect = loss["depth_l1"] + loss["stage1_depth_l1"] + 0.5 * (loss["pixel_aux_l1"] + loss["stage1_pixel_aux_l1"])
     assert loss["loss"].item() == pytest.approx(expect.item(), rel=1e-6)
     # the stage-1 loss is the L1 of the first stage's distances against the true ones (eq. 5)
-    ok = el["valid"] & (out["stage1"]["element_weight"] > 0)
-    l1 = (out["stage1"]["element_distance"][ok] - el["distances"][ok]).abs().mean()
+    ok = el.valid & (out["stage1"]["element_weight"] > 0)
+    l1 = (out["stage1"]["element_distance"][ok] - el.distances[ok]).abs().mean()
     assert loss["stage1_depth_l1"].item() == pytest.approx(l1.item(), rel=1e-6)
     assert set(model.eval_metrics(out, batch, el)) == {"element_l1", "scale_error", "depth_rmse"}
 
@@ -194,16 +194,16 @@ def test_unit_noise_perturbs_the_hypotheses_units_in_training_only(data_root: Pa
     model.eval()
     with torch.no_grad():
         _, loss_eval, el = model.shared_step(batch)
-    assert torch.equal(seen[-1], el["unit_distances"])  # validation and inference: the layout's own units
+    assert torch.equal(seen[-1], el.unit_distances)  # validation and inference: the layout's own units
     model.train()
     torch.manual_seed(1)
     ratios = []
     for _ in range(40):
         with torch.no_grad():
             _, loss, el_train = model.shared_step(batch)
-        assert torch.equal(el_train["distances"], el["distances"])  # the targets stay the true distances
-        ok = el["valid"] & (el["unit_distances"] > 0)
-        ratios.append((seen[-1][ok] / el["unit_distances"][ok]).log())
+        assert torch.equal(el_train.distances, el.distances)  # the targets stay the true distances
+        ok = el.valid & (el.unit_distances > 0)
+        ratios.append((seen[-1][ok] / el.unit_distances[ok]).log())
     logs = torch.cat(ratios)
     # an independent check of the draw: log-ratios ~ N(0, 0.2^2) over 40 steps x the valid elements
     assert logs.numel() >= 200
@@ -211,3 +211,59 @@ def test_unit_noise_perturbs_the_hypotheses_units_in_training_only(data_root: Pa
     assert len({round(v, 6) for v in logs.tolist()}) == logs.numel()  # drawn per element and step
     with pytest.raises(ValueError, match="unit_noise"):
         MVLayoutSystem(mvs, attention=False, semantic="none", unit_noise=-0.1)
+
+
+def test_layout_features_leave_the_given_mvs_module_unchanged() -> None:
+    """feature_source='layout': the system keeps a twin of ``mvs`` without a feature net (the same weights)."""
+    from layoutmvs.models.layout_net import LayoutNet
+
+    mvs = LayoutMVS(FeatureNet(4, base=4), feature_channels=4, regularizer_base=4, num_hypotheses=8)
+    given_keys = set(mvs.state_dict())
+    net = LayoutNet(channels=(8, 16, 32, 64), hidden=16)
+    model = MVLayoutSystem(mvs, attention=False, semantic="none", layout_net=net, feature_source="layout")
+    assert isinstance(mvs.feature_net, FeatureNet) and set(mvs.state_dict()) == given_keys  # not mutated
+    assert model.mvs is not mvs and model.mvs.feature_net is None
+    assert model.mvs.regularizer is mvs.regularizer and model.mvs.hypothesis_config == mvs.hypothesis_config
+    keys = set(model.state_dict())
+    assert not any(k.startswith("mvs.feature_net.") for k in keys)
+    assert {f"mvs.{k}" for k in given_keys if not k.startswith("feature_net.")} <= keys
+    own = MVLayoutSystem(mvs, attention=False, semantic="none")
+    assert own.mvs is mvs  # feature_source='own': the module as given
+
+
+def test_switches_are_typed_configs_built_from_the_keywords() -> None:
+    mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
+    model = MVLayoutSystem(mvs, attention=False, semantic="none", depth_weight=2, unit_noise=0.1)
+    assert model.loss_config.depth_weight == 2.0 and isinstance(model.loss_config.depth_weight, float)
+    assert model.loss_config.unit_noise == 0.1 and model.depth_loss == "element"
+    assert model.confidence_config.semantic == "none" and not model.attention
+    assert model.feature_config.feature_source == "own" and model.freeze_layout
+    assert mvs.hypothesis_config.mode == "scale" and mvs.hypothesis_mode == "scale" and mvs.num_hypotheses == 8
+    with pytest.raises(AttributeError, match="read-only"):
+        mvs.num_hypotheses = 16
+    with pytest.raises(ValueError, match="semantic_source"):
+        MVLayoutSystem(mvs, attention=False, semantic="none", semantic_source="guessed")
+    with pytest.raises(ValueError, match="feature_source"):
+        MVLayoutSystem(mvs, attention=False, semantic="none", feature_source="other")
+    with pytest.raises(ValueError, match="depth_loss"):
+        MVLayoutSystem(mvs, attention=False, semantic="none", depth_loss="huber")
+
+
+def test_predict_step_reads_an_mvs_batch(data_root: Path) -> None:
+    from layoutmvs.data.mvs_batch import MVSElements
+    from layoutmvs.layout.elements import batch_elements
+
+    torch.manual_seed(0)
+    mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
+    model = MVLayoutSystem(mvs, attention=False, semantic="none").eval()
+    batch = _batch(data_root)
+    el = MVSElements.from_dict(batch_elements(batch.reference_layouts(), batch.height // 4))
+    infer = MVSBatch(images=batch.images, T_src_ref=batch.T_src_ref, elements=el)
+    with torch.no_grad():
+        out = model.predict_step(infer)
+        direct = model(batch.images, batch.T_src_ref, el.normals, el.index, None, el.unit_distances)
+    assert torch.equal(out["element_distance"], direct["element_distance"])
+    with pytest.raises(ValueError, match=r"MVSBatch\.elements: predict_step needs it"):
+        model.predict_step(MVSBatch(images=batch.images, T_src_ref=batch.T_src_ref))
+    with pytest.raises(TypeError, match="MVSBatch"):
+        model.predict_step({"image": batch.images})
