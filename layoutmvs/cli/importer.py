@@ -15,6 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from layoutmvs.cli.options import progress_logger
+
 _MAX_WIDTH_HELP = (
     "panoramas wider than W are downscaled to W x W/2 at import (default 8192, the largest a scene folder "
     "holds; an even number from 64 to 8192); the source path and size are kept in scene.json's "
@@ -70,6 +72,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     q.add_argument("--overwrite", action="store_true")
     _max_width_option(q)
+    q.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     q.set_defaults(func=_poses)
 
     lay = isub.add_parser("layouts", help="other tools' 2D layouts -> DIR/<id>.json (HorizonNet JSON)")
@@ -119,6 +122,7 @@ def _poses(args: argparse.Namespace) -> int:
         name=args.name,
         overwrite=args.overwrite,
         max_width=args.max_width,
+        log=progress_logger("layoutmvs import", args.quiet),
     )
     print(f"wrote scene folder {path}")
     return 0

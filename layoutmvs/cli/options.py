@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterable, Mapping
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-__all__ = ["seed_type", "key_value", "add_method_options", "add_output_options", "emit"]
+__all__ = ["seed_type", "key_value", "add_method_options", "add_output_options", "emit", "progress_logger"]
 
 
 def seed_type(text: str) -> int:
@@ -70,3 +72,17 @@ def emit(args: argparse.Namespace, lines: Iterable[str], data: Mapping[str, Any]
     else:
         for line in lines:
             print(line)
+
+
+def progress_logger(prefix: str, quiet: bool, after_s: float = 2.0) -> Callable[[str], None] | None:
+    """A ``log(line)`` that prints ``"<prefix>: <line>"`` on stderr once the command has run ``after_s``
+    seconds (a step that quick needs no progress, and a refused input stays one line); ``None`` if ``quiet``."""
+    if quiet:
+        return None
+    start = time.perf_counter()
+
+    def log(line: str) -> None:
+        if time.perf_counter() - start >= after_s:
+            print(f"{prefix}: {line}", file=sys.stderr, flush=True)
+
+    return log

@@ -49,7 +49,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -209,6 +209,7 @@ def import_poses(
     name: str | None = None,
     overwrite: bool = False,
     max_width: int = MAX_WIDTH,
+    log: Callable[[str], None] | None = None,
 ) -> Path:
     """Write one's own captures (panoramas + a pose file) as the scene folder ``out``.
 
@@ -222,6 +223,7 @@ def import_poses(
         max_width: wider panoramas are downscaled to ``max_width x max_width / 2``; each image's path and
             size are kept in ``metadata.image_sources[<id>]`` (``path``, ``width``, ``height``,
             ``resized_to``).
+        log: called with one progress line per panorama (the CLI prints them on stderr).
 
     Every ``image`` must resolve, symbolic links followed, inside ``panos_dir``
     (:func:`~layoutmvs.data.images.resolve_inside`).
@@ -238,7 +240,7 @@ def import_poses(
     factor = UNITS[unit]
     panos = []
     sources: dict[str, Any] = {}
-    for e in entries:
+    for k, e in enumerate(entries):
         field = f"{e.where}.image" if e.where.endswith("]") else f"{e.where}: image"  # as read_pose_file names it
         image_path = panos_dir / e.image
         real = resolve_inside(panos_dir, e.image, field, "PANOS_DIR")
@@ -249,6 +251,9 @@ def import_poses(
         except ValueError as err:
             raise ValueError(f"{field}: {err}") from None
         sources[e.id] = source.as_json()
+        if log is not None:
+            size = f"{image.shape[1]}x{image.shape[0]}"
+            log(f"{k + 1}/{len(entries)} {e.id}: {e.image} ({size}{', downscaled' if source.resized_to else ''})")
         T = e.T_world_cam.copy()
         T[:3, 3] *= factor
         panos.append(Panorama(id=e.id, T_world_cam=T, image=image, image_path=image_path))
