@@ -14,7 +14,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MAX_JSON_BYTES", "MAX_JSON_DEPTH", "json_depth", "parse_json_text", "read_json_file", "plain_json"]
+__all__ = [
+    "MAX_JSON_BYTES",
+    "MAX_JSON_DEPTH",
+    "json_depth",
+    "parse_json_text",
+    "read_json_file",
+    "read_text_file",
+    "plain_json",
+]
 
 #: The deepest nesting of objects / lists accepted in any JSON input (the formats need at most 6).
 MAX_JSON_DEPTH = 64
@@ -92,6 +100,19 @@ def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None 
         ValueError: the file is larger than :data:`MAX_JSON_BYTES`, not valid UTF-8 JSON, too deep, or
             its top level is not ``expect``.
     """
+    text = read_text_file(path, what, not_utf8="not valid JSON (not UTF-8")
+    return parse_json_text(text, str(path), expect, finite)
+
+
+def read_text_file(
+    path: str | os.PathLike[str], what: str, encoding: str = "utf-8", not_utf8: str = "not a UTF-8 text file ("
+) -> str:
+    """The text of a user's file, at most :data:`MAX_JSON_BYTES` long (a JSON or CSV input).
+
+    Raises:
+        FileNotFoundError: ``"<what> not found: <path>"``.
+        ValueError: ``"<path>: <what> is N bytes, more than ..."`` or ``"<path>: <not_utf8>...)"``.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found: {path}")
@@ -99,10 +120,9 @@ def read_json_file(path: str | os.PathLike[str], what: str, expect: type | None 
     if size > MAX_JSON_BYTES:
         raise ValueError(f"{path}: {what} is {size} bytes, more than the {MAX_JSON_BYTES} accepted")
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding=encoding)
     except UnicodeDecodeError as err:
-        raise ValueError(f"{path}: not valid JSON (not UTF-8: {err})") from None
-    return parse_json_text(text, str(path), expect, finite)
+        raise ValueError(f"{path}: {not_utf8}{err})") from None
 
 
 def plain_json(x: Any, digits: int = 6) -> Any:

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from .images import check_image_name
-from .jsonfile import MAX_JSON_BYTES, parse_json_text
+from .jsonfile import parse_json_text, read_text_file
 from .validate import MAX_ID_LENGTH, pano_id_problem
 
 __all__ = ["UNITS", "PoseEntry", "sanitise_id", "finite_number", "read_pose_file"]
@@ -197,15 +197,7 @@ def read_pose_file(path: str | os.PathLike[str]) -> tuple[list[PoseEntry], str |
         FileNotFoundError: no such file. ValueError: naming the file, the entry or row and the field.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"pose file not found: {path}")
-    size = path.stat().st_size
-    if size > MAX_JSON_BYTES:
-        raise ValueError(f"{path}: the pose file is {size} bytes, more than the {MAX_JSON_BYTES} accepted")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not a UTF-8 text file ({e})") from None
+    text = read_text_file(path, "pose file", encoding="utf-8-sig")
     units: str | None = None
     if _is_json(path, text):
         entries, units = _read_json(path, text)
