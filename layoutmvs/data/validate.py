@@ -388,7 +388,7 @@ def check_summary(summary: Any, where: str) -> dict[str, tuple[np.ndarray, tuple
     The rules: ``scene_identity`` names the scene's panoramas (ids unique even ignoring case, SE(3) poses,
     ``[H, 2H]`` sizes); ``panoramas`` (the reconstructed ones) and ``failed`` list ids of it, each at most
     once, none in both; ``method``, ``scene``, ``scene_name`` are strings, ``warnings`` a list of strings,
-    ``floor_consensus`` a list of objects whose ``views`` / ``used`` / ``outliers`` are ids of the scene.
+    ``floor_consensus`` null or a list of objects whose ``views`` / ``used`` / ``outliers`` are ids of the scene.
 
     Returns:
         Per panorama id of the scene identity its ``(pose (4, 4), (H, W))``.
@@ -420,7 +420,8 @@ def check_summary(summary: Any, where: str) -> dict[str, tuple[np.ndarray, tuple
     warnings = summary.get("warnings", [])
     if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
         raise ValueError(f"{where}: 'warnings' must be a list of strings")
-    groups = summary.get("floor_consensus") or []
+    groups = summary.get("floor_consensus")
+    groups = [] if groups is None else groups
     if not isinstance(groups, list) or not all(isinstance(g, Mapping) for g in groups):
         raise ValueError(f"{where}: 'floor_consensus' must be a list of JSON objects")
     for i, g in enumerate(groups):

@@ -220,6 +220,10 @@ def test_a_bad_record_in_a_folder_names_its_file(pred: Path) -> None:
 
 def test_a_summary_with_a_bad_field_is_refused(base: Path) -> None:
     data = json.loads((base / "pred" / "summary.json").read_text())
+    for bad in (False, 0, {}):  # null or a list, nothing else
+        with pytest.raises(ValueError, match="summary.json: 'floor_consensus' must be a list of JSON objects"):
+            ReconstructionSummary.from_json({**data, "floor_consensus": bad}, "summary.json")
+    assert ReconstructionSummary.from_json({**data, "floor_consensus": None}, "s").floor_consensus is None
     data["warnings"] = "none"
     with pytest.raises(ValueError, match="summary.json: 'warnings' must be a list of strings"):
         ReconstructionSummary.from_json(data, "summary.json")
