@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from layoutmvs.cli.options import add_output_options, emit
+
 #: The ``written_by`` of the ``--out`` file: ``--overwrite`` replaces only such a file.
 WRITTEN_BY = "layoutmvs evaluate"
 
@@ -26,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace an existing --out (only a file that evaluate wrote)"
     )
+    add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
 
 
@@ -50,5 +53,17 @@ def _run(args: argparse.Namespace) -> int:
     brief = {"method": result["method"], "scene": result["scene_name"], "count": result["count"], **result["mean"]}
     if result["failed"]:
         brief["failed"] = result["failed"]
-    print(json.dumps(brief, indent=2, allow_nan=False))
+    m = result["mean"]
+    names = (("depth_rmse", "depth RMSE", " m"), ("scale_error", "scale error", " m"), ("coherency", "coherency", " m"))
+    names += (("iou_2d", "2D IoU", ""), ("iou_3d", "3D IoU", ""))
+    figures = ", ".join(f"{label} {m[k]:.3f}{unit}" for k, label, unit in names if isinstance(m.get(k), int | float))
+    lines = [
+        f"{result['method']} on {result['scene_name']}, {result['count']} panorama(s), means: {figures}",
+        "(lower is better for the errors in metres, higher for the IoUs)",
+    ]
+    if result["failed"]:
+        lines.append(f"{len(result['failed'])} panorama(s) had failed to reconstruct and are not scored")
+    if args.out is not None:
+        lines.append(f"wrote {args.out}")
+    emit(args, lines, brief)
     return 0

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from layoutmvs.cli.options import add_output_options, emit
 
 
 def _add_options(p: argparse.ArgumentParser) -> None:
@@ -55,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", nargs="+", default=None, help="with --bench: methods to fuse (default: all)")
     p.add_argument("--tag", default="fused", help="with --bench: DEMO_DIR/<tag>/ and <tag>.json / .md")
     _add_options(p)
+    add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
 
 
@@ -65,13 +67,18 @@ def _run(args: argparse.Namespace) -> int:
         from layoutmvs.pipeline.demo import fuse_benchmark
 
         result = fuse_benchmark(args.bench, methods=args.methods, tag=args.tag, **_options(args))
-        print(result["table"])
-        print(f"wrote {args.bench}/{args.tag}.md and {args.tag}.json")
+        emit(args, [result["table"], f"wrote {args.bench}/{args.tag}.md and {args.tag}.json"], result)
         return 0
     if args.out is None:
         raise ValueError("--out: required with PRED_DIR")
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
     summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **_options(args))
-    print(json.dumps({"out": args.out, "method": summary.method, **(summary.fusion or {})}, indent=2))
+    fusion = dict(summary.fusion or {})
+    how = f"{fusion.get('mode', '?')} mode, tol {fusion.get('tol', '?')} m"
+    line = (
+        f"fused {summary.method.removesuffix('+fusion')} ({how}) into {fusion.get('rooms', '?')} room(s): "
+        f"wrote {args.out}/scene_layout.json, scene_layout.obj and floor_plan.svg"
+    )
+    emit(args, [line], {"out": args.out, "method": summary.method, **fusion})
     return 0

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from layoutmvs.cli.options import seed_type
+from layoutmvs.cli.options import add_output_options, emit, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=seed_type, default=0, help="accepted like every command's; the report draws no random numbers"
     )
+    add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
 
 
@@ -52,6 +52,7 @@ def _run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         max_width=args.max_width,
     )
-    print(json.dumps({k: result[k] for k in ("index", "reconstructions", "ground_truth", "notes")}))
-    print(f"wrote {result['index']} ({len(result['figures'])} pictures); open it in a browser")
+    lines = [f"wrote {result['index']} ({len(result['figures'])} pictures); open it in a browser"]
+    lines += [f"note: {n}" for n in result.get("notes", [])]
+    emit(args, lines, {k: result[k] for k in ("index", "reconstructions", "ground_truth", "notes")})
     return 0

@@ -38,7 +38,7 @@ def test_reconstruct_then_evaluate(scene: tuple[Path, Path], tmp_path: Path, cap
     assert summary["options"] == {"camera_height": 1.5} and summary["seed"] == 3 and summary["sources"] == 1
     assert all(p["source_ids"] == [] and p["camera_height"] == 1.5 for p in summary["panoramas"])  # mono: no source
     metrics = tmp_path / "m" / "metrics.json"
-    assert main(["evaluate", str(out), str(scene_dir), "--out", str(metrics)]) == 0
+    assert main(["evaluate", str(out), str(scene_dir), "--out", str(metrics), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["method"] == "mono" and printed["count"] == 3
     assert {"depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d", "delta1"} <= set(printed)

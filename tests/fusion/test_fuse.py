@@ -272,7 +272,7 @@ def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.C
         ReconstructConfig(method=noisy_oracle, layouts_dir=layouts, consensus=ConsensusConfig(enabled=False)),
         progress=False,
     )
-    assert main(["fuse", str(pred), "--out", str(tmp_path / "f"), "--tol", "0.15", "--mode", "room"]) == 0
+    assert main(["fuse", str(pred), "--out", str(tmp_path / "f"), "--tol", "0.15", "--mode", "room", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["mode"] == "room" and printed["rooms"] == 1
     assert main(["fuse", str(pred)]) == 2  # no --out
