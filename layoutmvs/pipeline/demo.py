@@ -264,7 +264,18 @@ def compare_methods(
             names = [s.name for s in scenes]
             write_demo_reports(work, names, list(methods), [m for m in methods if m in fuse], progress=progress)
             _log(progress, f"reports: {len(names)} scenes in {time.perf_counter() - t0:.1f} s")
+        _final_paths(work, out)
     return result
+
+
+def _final_paths(work: Path, out: Path) -> None:
+    """Name ``out``, not the hidden staging folder ``work``, in the summaries written inside it (the staging
+    folder is renamed to ``out`` when the demo is complete, so its name would point nowhere)."""
+    old, new = json.dumps(str(work))[1:-1], json.dumps(str(out))[1:-1]
+    for path in sorted(work.glob("*/*/*/summary.json")):
+        text = path.read_text(encoding="utf-8")
+        if old in text:
+            path.write_text(text.replace(old, new), encoding="utf-8")
 
 
 def _log(progress: bool, line: str) -> None:

@@ -47,14 +47,14 @@ __all__ = ["REPORT_KIND", "write_report"]
 
 #: The manifest kind of a report folder.
 REPORT_KIND = "report"
-_METRIC_COLS = (
-    ("depth_rmse", "depth RMSE (m)"),
-    ("scale_error", "scale error (m)"),
-    ("coherency", "coherency (m)"),
-    ("iou_2d", "2D IoU"),
-    ("iou_3d", "3D IoU"),
-    ("delta1", "delta1"),
-)
+_METRIC_KEYS = ("depth_rmse", "scale_error", "coherency", "iou_2d", "iou_3d", "delta1")
+
+
+def _metric_cols() -> list[tuple[str, str]]:
+    """The metrics' column names, lengths in the report's unit (:func:`~layoutmvs.report.figures.length_unit`)."""
+    u = F.length_unit()
+    names = {"depth_rmse": f"depth RMSE ({u})", "scale_error": f"scale error ({u})", "coherency": f"coherency ({u})"}
+    return [(k, names.get(k, {"iou_2d": "2D IoU", "iou_3d": "3D IoU"}.get(k, k))) for k in _METRIC_KEYS]
 
 
 def _labels(recons: Sequence[ReportedReconstruction]) -> None:
@@ -117,7 +117,16 @@ def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
                 ", ".join(rec.source_ids) or "-",
             ]
         )
-    header = ["panorama", "camera height (m)", "true (m)", "floor z", "ceiling z", "measured", "2D layout", "sources"]
+    header = [
+        "panorama",
+        f"camera height ({F.length_unit()})",
+        f"true ({F.length_unit()})",
+        "floor z",
+        "ceiling z",
+        "measured",
+        "2D layout",
+        "sources",
+    ]
     if all(t.camera_height is None for t in truths.values()):
         header.pop(2)
         rows = [r[:2] + r[3:] for r in rows]
@@ -130,7 +139,15 @@ def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
     if groups:
         body += "<h3>Floor consensus across views</h3>\n"
         body += table(
-            ["views", "floor z (m)", "ceiling z (m)", "used", "outliers", "spread (m)", "from"],
+            [
+                "views",
+                f"floor z ({F.length_unit()})",
+                f"ceiling z ({F.length_unit()})",
+                "used",
+                "outliers",
+                f"spread ({F.length_unit()})",
+                "from",
+            ],
             [
                 [
                     ", ".join(g.get("views", [])),
@@ -151,25 +168,24 @@ def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
 def _metrics_rows(evals: Sequence[tuple[str, dict[str, Any]]]) -> list[list[str]]:
     rows = []
     for label, ev in evals:
-        row = [label, str(ev["count"])] + [fmt(ev["mean"].get(k)) for k, _ in _METRIC_COLS]
+        row = [label, str(ev["count"])] + [fmt(ev["mean"].get(k)) for k, _ in _metric_cols()]
         rooms = ev.get("rooms") or []
         row.append(fmt(sum(r["iou_2d"] for r in rooms) / len(rooms)) if rooms else "-")
         rows.append(row)
     return rows
 
 
-_METRIC_HEADER = ["reconstruction", "views"] + [h for _, h in _METRIC_COLS] + ["fused room 2D IoU"]
-
-
 def _metrics(main: ReportedReconstruction, ev: dict[str, Any], truths: dict[str, Any], img: Path) -> str:
     rows = [
-        [r["pano_id"]] + [fmt(r.get(k)) for k, _ in _METRIC_COLS] + [fmt(r["camera_height"])] for r in ev["panoramas"]
+        [r["pano_id"]] + [fmt(r.get(k)) for k, _ in _metric_cols()] + [fmt(r["camera_height"])] for r in ev["panoramas"]
     ]
-    rows.append(["mean"] + [fmt(ev["mean"].get(k)) for k, _ in _METRIC_COLS] + ["-"])
-    body = table(["panorama"] + [h for _, h in _METRIC_COLS] + ["camera height (m)"], rows)
+    rows.append(["mean"] + [fmt(ev["mean"].get(k)) for k, _ in _metric_cols()] + ["-"])
+    body = table(["panorama"] + [h for _, h in _metric_cols()] + [f"camera height ({F.length_unit()})"], rows)
     errs = _range_errors(main, truths)
     if errs.size:
-        F.error_histogram_figure(img / "error_histogram.png", {main.label: errs}, "range error: predicted - true (m)")
+        F.error_histogram_figure(
+            img / "error_histogram.png", {main.label: errs}, f"range error: predicted - true ({F.length_unit()})"
+        )
         body += figure("img/error_histogram.png", "Per-pixel layout range error over every panorama (clipped).")
     return section("metrics", "Metrics against the ground truth", body)
 
@@ -210,7 +226,13 @@ def _panorama(
         if isinstance(fused, list) and k < len(fused):
             row.append(fmt(bool(fused[k])))
         rows.append(row)
-    header = ["element", "distance from the camera (m)", "true (m)", "measured / inferred", "confidence"]
+    header = [
+        "element",
+        f"distance from the camera ({F.length_unit()})",
+        f"true ({F.length_unit()})",
+        "measured / inferred",
+        "confidence",
+    ]
     if isinstance(fused, list):
         header.append("fused with other views")
     if not true_d:
@@ -271,9 +293,16 @@ def _room_table(scene_layout: dict[str, Any], scene: Any, room_eval: Sequence[di
             else:
                 row += ["-", "-", "-"]
         rows.append(row)
-    header = ["room", "views", "ceiling height (m)", "area (m²)", "perimeter (m)", "wall lengths (m)"]
+    header = [
+        "room",
+        "views",
+        f"ceiling height ({F.length_unit()})",
+        f"area ({F.area_unit()})",
+        f"perimeter ({F.length_unit()})",
+        f"wall lengths ({F.length_unit()})",
+    ]
     if scene is not None and scene.rooms:
-        header += ["true ceiling height (m)", "true area (m²)", "2D IoU"]
+        header += [f"true ceiling height ({F.length_unit()})", f"true area ({F.area_unit()})", "2D IoU"]
     return table(header, rows, left=2)
 
 
@@ -290,10 +319,11 @@ def _rooms(main: ReportedReconstruction, scene: Any, ev: dict[str, Any] | None, 
     view_polys = [r.floor_polygon for r in main.records.values()]
     rooms = [(str(r.get("id", k)), F.METHOD_COLOURS[k % len(F.METHOD_COLOURS)], r) for k, r in enumerate(sl["rooms"])]
     F.floor_plan_figure(img / "floor_plan.png", rooms, cams2, view_polys, true_polys, f"{main.label}: fused floor plan")
+    truth_note = "dashed: the true rooms; " if true_polys else ""
     body += figure(
         "img/floor_plan.png",
-        "Fused floor plan (world xy, m) with each wall's length; dotted: the views' own floor polygons; "
-        "dashed: the true rooms; red: the cameras",
+        f"Fused floor plan (world xy, {F.length_unit()}) with each wall's length; dotted: the views' own floor "
+        f"polygons; {truth_note}red: the cameras",
     )
     body += _room_table(sl, scene, (ev or {}).get("rooms", []))
     meshes = [room_mesh(r) for r in sl["rooms"]]
@@ -315,20 +345,22 @@ def _compare(
     body = ""
     have = [(r.label, evals[r.label]) for r in recons if evals.get(r.label) is not None]
     if have:
-        body += "<h3>Metrics</h3>\n" + table(_METRIC_HEADER, _metrics_rows(have))  # type: ignore[arg-type]
+        body += "<h3>Metrics</h3>\n" + table(
+            ["reconstruction", "views"] + [h for _, h in _metric_cols()] + ["fused room 2D IoU"], _metrics_rows(have)
+        )  # type: ignore[arg-type]
         errs = {r.label: _range_errors(r, truths) for r in recons}
-        xlabel = "range error: predicted - true (m)"
+        xlabel = f"range error: predicted - true ({F.length_unit()})"
     else:
         body += note("no ground truth: the histogram shows each reconstruction's range minus the first one's")
         errs = {}
         for r in recons[1:]:
             diffs = [(r.layout_range(p) - main.layout_range(p))[main.layout_range(p) > 0] for p in main.records]
             errs[f"{r.label} - {main.label}"] = np.concatenate(diffs)
-        xlabel = f"range difference to {main.label} (m)"
+        xlabel = f"range difference to {main.label} ({F.length_unit()})"
     if any(e.size for e in errs.values()):
         F.error_histogram_figure(img / "compare_histogram.png", errs, xlabel)
         body += figure("img/compare_histogram.png", "Per-pixel layout range errors of every reconstruction")
-    body += "<h3>Camera heights (m)</h3>\n"
+    body += f"<h3>Camera heights ({F.length_unit()})</h3>\n"
     rows = []
     for pid in main.records:
         t = truths[pid]
@@ -366,6 +398,14 @@ def _compare(
     return section("compare", "Side by side", body)
 
 
+def _shown(folder: str | Path, out_dir: str | Path) -> str:
+    """``folder`` as the page names it: relative to the report folder (portable, and never the name of the
+    hidden folder a command builds its output in)."""
+    import os
+
+    return os.path.relpath(Path(folder).resolve(), Path(out_dir).resolve())
+
+
 def write_report(
     recon_dir: str | Path,
     out_dir: str | Path,
@@ -400,6 +440,8 @@ def write_report(
     check_output(out_dir, REPORT_KIND, overwrite, inputs)  # before the (slower) reading
     main = load_reconstruction(recon_dir)
     scene, scene_root, scene_note = find_scene(main, scene_dir)
+    if scene_root is not None:  # the page names folders relative to itself
+        scene_note = scene_note.replace(repr(str(scene_root)), repr(_shown(scene_root, out_dir)))
     others = [load_reconstruction(c) for c in compare]
     for o in others:
         check_compare(main, o, scene)
@@ -407,7 +449,9 @@ def write_report(
     _labels(recons)
     truths = {pid: view_truth(scene, pid, rec.image_size) for pid, rec in main.records.items()}
     notes: list[str] = []
-    with staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
+    # a capture whose poses are in camera heights is reported in camera heights, never in metres
+    unit = "camera heights" if scene is not None and scene.metadata.get("units") == "camera-heights" else "m"
+    with F.lengths_in(unit), staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
         img = tmp / "img"
         img.mkdir()
         evals: dict[str, dict[str, Any] | None] = {}
@@ -435,12 +479,13 @@ def write_report(
         name = main.summary.scene_name or main.summary.scene_identity.get("name") or "?"
         seed = "-" if main.summary.seed is None else main.summary.seed
         meta = [
-            f"reconstruction: {main.folder} (method {main.method}, seed {seed})",
+            f"reconstruction: {_shown(main.folder, out_dir)} (method {main.method}, seed {seed})",
             f"scene: {scene_note}",
+            f"lengths in {unit}",
         ]
         if scene is not None and scene.metadata.get("units_note"):
             meta.append(f"units: {scene.metadata['units_note']}")
-        meta += [f"compared with: {o.folder} ({o.label})" for o in others]
+        meta += [f"compared with: {_shown(o.folder, out_dir)} ({o.label})" for o in others]
         meta += notes
         html_text = page(f"layoutmvs report: {name}", meta, toc, sections)
         (tmp / "index.html").write_text(html_text, encoding="utf-8")

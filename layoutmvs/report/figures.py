@@ -10,7 +10,9 @@ a ``$`` never starts matplotlib's math mode, so no name can make a figure fail t
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +22,9 @@ from layoutmvs.layout.draw import draw_layout
 from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
+    "area_unit",
+    "length_unit",
+    "lengths_in",
     "METHOD_COLOURS",
     "TRUE_COLOUR",
     "new_figure",
@@ -33,6 +38,30 @@ __all__ = [
     "compare_panorama_figure",
     "plain",
 ]
+
+_UNIT: ContextVar[str] = ContextVar("layoutmvs_report_length_unit", default="m")
+
+
+def length_unit() -> str:
+    """The unit of the lengths on the pictures and pages being drawn: ``"m"``, or ``"camera heights"`` for a
+    capture whose poses are in camera heights (:func:`lengths_in`)."""
+    return _UNIT.get()
+
+
+def area_unit() -> str:
+    """The unit of areas: ``"m²"`` or ``"camera heights²"``."""
+    return "m²" if _UNIT.get() == "m" else f"{_UNIT.get()}²"
+
+
+@contextmanager
+def lengths_in(unit: str) -> Iterator[None]:
+    """Draw with lengths labelled in ``unit`` (a report of a capture in camera heights never says m)."""
+    token = _UNIT.set(unit)
+    try:
+        yield
+    finally:
+        _UNIT.reset(token)
+
 
 #: Line width (points) of the 2D layouts drawn over a panorama.
 LAYOUT_LINE_WIDTH = 1.6
@@ -117,10 +146,10 @@ def range_error_figure(path: str | Path, pred: np.ndarray, gt: np.ndarray, title
     fig = new_figure(10.0, 3.1)
     axes = fig.subplots(1, 2)
     im0 = axes[0].imshow(np.where(pred > 0, pred, np.nan), cmap="viridis", interpolation="nearest")
-    axes[0].set_title("predicted layout range (m)", fontsize=9)
+    axes[0].set_title(f"predicted layout range ({length_unit()})", fontsize=9)
     fig.colorbar(im0, ax=axes[0], fraction=0.046, pad=0.02)
     im1 = axes[1].imshow(err, cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
-    axes[1].set_title("range error: predicted - true (m); grey: no truth", fontsize=9)
+    axes[1].set_title(f"range error: predicted - true ({length_unit()}); grey: no truth", fontsize=9)
     axes[1].set_facecolor("0.8")
     fig.colorbar(im1, ax=axes[1], fraction=0.046, pad=0.02)
     for ax in axes:
@@ -160,7 +189,7 @@ def cost_curve_figure(
             ax.axvline(truth[k], color="black", linestyle="--", linewidth=1.0, label="true")
         ax.set_title(plain(f"{names[k]} ({'measured' if measured[k] else 'inferred'})"), fontsize=8)
         ax.tick_params(labelsize=7)
-        ax.set_xlabel("distance (m)", fontsize=7)
+        ax.set_xlabel(f"distance ({length_unit()})", fontsize=7)
     axes[0].set_ylabel("cost", fontsize=7)
     axes[0].legend(fontsize=6, frameon=False)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.15, hspace=0.8, wspace=0.3)
@@ -218,8 +247,8 @@ def floor_plan_figure(
     ax.set_aspect("equal", adjustable="datalim")
     ax.margins(0.12)
     ax.grid(True, linewidth=0.3)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel(f"x ({length_unit()})")
+    ax.set_ylabel(f"y ({length_unit()})")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     ax.set_title(plain(title), fontsize=10)
     return save_figure(fig, path)
@@ -335,10 +364,10 @@ def compare_panorama_figure(
         if true_range is not None:
             im = ax_r.imshow(errs[k], cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
             ax_r.set_facecolor("0.8")
-            ax_r.set_title("range error (m): predicted - true", fontsize=8, loc="left")
+            ax_r.set_title(f"range error ({length_unit()}): predicted - true", fontsize=8, loc="left")
         else:
             im = ax_r.imshow(np.where(rng > 0, rng, np.nan), cmap="viridis", vmin=0, vmax=top, interpolation="nearest")
-            ax_r.set_title("layout range (m)", fontsize=8, loc="left")
+            ax_r.set_title(f"layout range ({length_unit()})", fontsize=8, loc="left")
         fig.colorbar(im, ax=ax_r, fraction=0.046, pad=0.02).ax.tick_params(labelsize=7)
         ax_r.set_xticks([])
         ax_r.set_yticks([])
