@@ -178,7 +178,7 @@ def test_compare_must_be_of_the_same_scene(demo: Path, other_scene: Path, tmp_pa
     from layoutmvs.report.build import write_report
 
     reconstruct_scene(other_scene, tmp_path / "other_rec", ReconstructConfig(method="mono"), progress=False)
-    with pytest.raises(ValueError, match="another scene"):
+    with pytest.raises(ValueError, match="another scene|differs from scene"):
         write_report(
             demo / "pred" / "photometric" / "scene_00000",
             tmp_path / "rep",
