@@ -34,8 +34,6 @@ import csv
 import json
 import math
 import os
-import re
-import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +41,8 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+from layoutmvs.eval.markdown import md_cell
 
 __all__ = [
     "BENCH_METRICS",
@@ -322,20 +322,9 @@ def ablation_table(
     }
 
 
-_MD_SPECIAL = frozenset("\\`*_[]|#!~&$")
-_MD_ENTITIES = {"<": "&lt;", ">": "&gt;"}  # never a "<!--" or "-->" in a cell, not even escaped
-_CODE_SAFE = re.compile(r"[A-Za-z0-9_.+=,:/@ -]+")
-
-
 def markdown_cell(value: Any, code: bool = False) -> str:
-    """``value`` as the text of one markdown table cell: control and line-break characters become
-    spaces, markdown punctuation (``|``, ``\\``, backticks, ...) is escaped with a backslash, ``<`` and ``>``
-    become ``&lt;`` / ``&gt;``.
-    ``code=True``: a code span when the text is plain (letters, digits, ``_.+=,:/@-``), else escaped text."""
-    text = "".join(" " if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp") else c for c in str(value))
-    if code and _CODE_SAFE.fullmatch(text) and text.strip() == text:
-        return f"`{text}`"
-    return "".join(_MD_ENTITIES.get(c) or ("\\" + c if c in _MD_SPECIAL else c) for c in text) or "-"
+    """``value`` as one markdown table cell (:func:`~layoutmvs.eval.markdown.md_cell`), ``-`` when empty."""
+    return md_cell(value, code) or "-"
 
 
 def is_ablation_table(path: str | os.PathLike[str]) -> bool:

@@ -285,7 +285,7 @@ def test_cells_are_escaped_and_blocks_refuse_markers(tmp_path: Path) -> None:
     table = format_table(ablation_table(root))
     head, _, row = table.splitlines()
     assert "layout\\|sphere" in row and row.replace("\\|", "").count("|") == head.count("|")
-    assert markdown_cell("a\n<!-- /ablation-table:x -->") == "a &lt;\\!-- /ablation-table:x --&gt;"
+    assert markdown_cell("a\n<!-- /ablation-table:x -->") == "a &lt;!-- /ablation-table:x --&gt;"
     assert markdown_cell("plain_name-1", code=True) == "`plain_name-1`"
     assert markdown_cell("with `tick`", code=True) == "with \\`tick\\`"
     with pytest.raises(ValueError, match="marker or an HTML comment"):
