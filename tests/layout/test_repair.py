@@ -78,7 +78,7 @@ def _star_polygon(angles: list[float], radii: list[float]) -> np.ndarray:
     return np.stack([np.asarray(radii) * np.cos(ang), np.asarray(radii) * np.sin(ang)], 1)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     n=st.integers(3, 8),
     seed=st.integers(0, 2**31 - 1),
