@@ -14,6 +14,10 @@ into this repository):
   cast from the view's position, one per image column, to their first crossing of the polygon's
   boundary (the star-shaped visible region). The prediction is the view's visible floor polygon at the
   true camera height (1), moved into pano 1's frame. Figure: ``iou_visible`` per view and their mean.
+  With ``reconstruct=True`` (``bench real --reconstruct``) the pair is also reconstructed
+  (:func:`zind_pair_reconstruction`: ``photometric``, predicted layouts, the room solve off and on): the
+  camera heights (the truth is 1.0) and the 2D IoU of each view's floor polygon and of the fused room
+  (:func:`~layoutmvs.fusion.fuse.fuse_records`, default settings) against ``joint_visible_layout``.
 
 Everything is deterministic (no randomness at inference); ``seed`` is kept for the entry-point rule.
 """
@@ -30,7 +34,13 @@ import torch
 
 from layoutmvs.bench.adapt import ZIND_PAIR_POSES
 
-__all__ = ["visible_region", "lgtnet_demo_figures", "zind_pair_figures", "real_layout_figures"]
+__all__ = [
+    "visible_region",
+    "lgtnet_demo_figures",
+    "zind_pair_figures",
+    "zind_pair_reconstruction",
+    "real_layout_figures",
+]
 
 
 def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int = 1024) -> np.ndarray:
@@ -102,10 +112,63 @@ def zind_pair_figures(folder: str | Path, predictor: Any) -> dict[str, Any]:
     return {"views": views, "iou_visible": float(np.mean([v["iou_visible"] for v in views]))}
 
 
-def real_layout_figures(
-    fixtures: str | Path, ckpt: str | Path | None = None, tta: bool = False, seed: int = 0
+def zind_pair_reconstruction(
+    folder: str | Path, ckpt: str | Path | None = None, seed: int = 0, max_width: int = 1024
 ) -> dict[str, Any]:
-    """Both fixtures' figures for a layout checkpoint (``None``: the shipped one); absent fixtures are skipped."""
+    """``zind_pair_1050`` reconstructed with ``photometric`` (the layout network's 2D layouts), the room solve
+    off and on: per run the camera heights (truth 1.0), each view's and the fused room's 2D IoU against
+    ``joint_visible_layout`` (pano 1's frame, camera-height units), the room solve's summary and seconds."""
+    import tempfile
+    import time
+
+    from layoutmvs.data.importers import import_poses
+    from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
+    from layoutmvs.pipeline.reconstruct import reconstruct_scene
+
+    folder = Path(folder)
+    pair = json.loads((folder / "pair.json").read_text(encoding="utf-8"))
+    joint = np.asarray(pair["joint_visible_layout"], dtype=np.float64)[:, ::-1].copy()  # ZInD (x, y) -> ours
+    out: dict[str, Any] = {"truth_camera_height": 1.0}
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-real-") as tmp:
+        work = Path(tmp)
+        (work / "poses.json").write_text(json.dumps(ZIND_PAIR_POSES), encoding="utf-8")
+        scene = import_poses(folder, work / "poses.json", work / "scene", max_width=max_width)
+        for tag, enabled in (("room_solve_off", False), ("room_solve_on", True)):
+            config = ReconstructConfig(
+                method="photometric",
+                layout_ckpt=None if ckpt is None else str(ckpt),
+                seed=seed,
+                room_solve=RoomSolveConfig(enabled=enabled),
+            )
+            t0 = time.perf_counter()
+            summary = reconstruct_scene(scene, work / tag, config, progress=False)
+            seconds = time.perf_counter() - t0
+            records = [
+                json.loads((work / tag / "views" / f"{p['id']}.json").read_text(encoding="utf-8"))
+                for p in summary["panoramas"]
+            ]
+            rooms = fuse_records(records).scene["rooms"] if records else []
+            out[tag] = {
+                "camera_heights": {r["pano_id"]: round(float(r["camera_height"]), 4) for r in records},
+                "view_iou_2d": {r["pano_id"]: round(iou_2d(np.asarray(r["floor_polygon"]), joint), 4) for r in records},
+                "fused_rooms": len(rooms),
+                "fused_iou_2d": round(iou_2d(np.asarray(rooms[0]["floor_polygon"]), joint), 4)
+                if len(rooms) == 1
+                else None,
+                "room_solve": summary["room_solve"],
+                "seconds": round(seconds, 2),
+            }
+    return out
+
+
+def real_layout_figures(
+    fixtures: str | Path, ckpt: str | Path | None = None, tta: bool = False, seed: int = 0, reconstruct: bool = False
+) -> dict[str, Any]:
+    """Both fixtures' figures for a layout checkpoint (``None``: the shipped one); absent fixtures are skipped.
+
+    ``reconstruct``: also :func:`zind_pair_reconstruction` (``out["zind_pair_1050_reconstruction"]``)."""
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
     torch.manual_seed(seed)
@@ -119,4 +182,6 @@ def real_layout_figures(
     out["zind_pair_1050"] = zind_pair_figures(pair, predictor) if (pair / "pair.json").is_file() else None
     if out["lgtnet_demo"] is None and out["zind_pair_1050"] is None:
         raise FileNotFoundError(f"fixtures: neither lgtnet_demo nor zind_pair_1050 under {str(root)!r}")
+    if reconstruct and out["zind_pair_1050"] is not None:
+        out["zind_pair_1050_reconstruction"] = zind_pair_reconstruction(pair, ckpt=ckpt, seed=seed)
     return out

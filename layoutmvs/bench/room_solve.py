@@ -15,10 +15,15 @@ Figures (means over walls or panoramas; medians beside them):
 * ``wall_error`` (m): per view, each predicted wall matched to a true wall (same orientation within 15
   degrees, overlapping stretches; the match is made once, on the prior); the error is the distance from
   the middle of the matched stretch on the true wall to the predicted wall's plane. ``per_view``: every
-  view's walls; ``fused``: each world wall of the room solve once (the ``prior`` and ``consensus`` rows
+  view's walls; ``per_view_gated``: those whose prior is within :data:`GATE` (0.5 m) of their true wall
+  (a wall the 2D layout missed or invented cannot be mended by moving it; the same walls in every state);
+  ``fused``: each world wall of the room solve once (the ``prior`` and ``consensus`` rows
   average their members' signed errors, i.e. the mean plane of the views' walls);
 * ``coherency`` (m): :func:`~layoutmvs.eval.metrics.coherency` of the views' layout ranges, as
-  ``layoutmvs evaluate`` computes it; ``depth_rmse``, ``scale_error`` (m) per panorama;
+  ``layoutmvs evaluate`` computes it (every pixel with both predictions: in a non-convex room it also counts
+  what one view sees and the other's walls hide, 0.15 m with the true layouts on the 12-room split);
+  ``coherency_covisible``: the same over the pixels whose true layout point both views see;
+  ``depth_rmse``, ``scale_error`` (m) per panorama;
 * ``ratio``: room solve over prior (wall error; target <= 0.6) and over consensus (coherency);
 * ``seconds``: the method's seconds per view and the room solve's per room, and its share.
 """
@@ -48,6 +53,10 @@ __all__ = [
 ]
 
 _COS_MATCH = math.cos(math.radians(15.0))
+#: ``per_view_gated``: the walls whose prior (the 2D layout at the room's scale) is within this many metres of
+#: the matched true wall, i.e. walls the 2D layout got right up to their offset (not a missed or spurious one).
+GATE = 0.5
+_ROW_METRICS = ("coherency", "coherency_covisible", "depth_rmse", "scale_error")
 
 
 def _view_walls(T: np.ndarray, planes: np.ndarray, layout: Any) -> list[tuple[np.ndarray, float, np.ndarray]]:
@@ -122,10 +131,16 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
     return {"mean": round(statistics.fmean(vals), 5), "median": round(statistics.median(vals), 5), "count": len(vals)}
 
 
-def _ranges(states: dict[int, Any], layouts: dict[int, Any]) -> dict[int, torch.Tensor]:
+def _ranges(states: dict[int, Any], layouts: dict[int, Any], poses: dict[int, np.ndarray]) -> dict[int, torch.Tensor]:
+    """The views' layout ranges as ``reconstruct`` writes them."""
     from layoutmvs.methods.records import estimate_layout_range
+    from layoutmvs.pipeline.room_solve import solved_layout_range
 
-    return {i: estimate_layout_range(est, layouts[i]) for i, est in states.items()}
+    out = {}
+    for i, est in states.items():
+        rng = solved_layout_range(est, poses[i], (layouts[i].height, layouts[i].width))
+        out[i] = estimate_layout_range(est, layouts[i]) if rng is None else rng
+    return out
 
 
 def _coherency(ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> dict[int, float | None]:
@@ -139,6 +154,51 @@ def _coherency(ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) ->
                 continue
             try:
                 vals.append(coherency(ranges[i], ranges[j], torch.as_tensor(poses[i]), torch.as_tensor(poses[j])))
+            except ValueError:
+                continue
+        out[i] = statistics.fmean(vals) if vals else None
+    return out
+
+
+def _covisible(truth: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> dict[tuple[int, int], torch.Tensor]:
+    """``(i, j)``: the pixels of view ``i`` whose true layout point view ``j`` sees too (its true layout range
+    towards the point is the point's distance, within 2 % + 2 cm): not hidden behind another wall."""
+    from layoutmvs.geometry import bearing_grid, pixel_to_normalized, project_points, sample_equirect
+
+    out = {}
+    for i, gi in truth.items():
+        H, W = gi.shape
+        b = bearing_grid(H, W, dtype=torch.float64)[0].permute(1, 2, 0)
+        Ti = torch.as_tensor(poses[i])
+        X = (b * gi.to(torch.float64)[..., None]) @ Ti[:3, :3].T + Ti[:3, 3]
+        for j, gj in truth.items():
+            if j == i:
+                continue
+            Tj = torch.as_tensor(poses[j])
+            Xj = (X - Tj[:3, 3]) @ Tj[:3, :3]  # R^T (X - t): view j's camera frame
+            uv, dist = project_points(Xj, *gj.shape)
+            grid = pixel_to_normalized(uv, *gj.shape)[None]
+            r = sample_equirect(gj.to(torch.float64)[None, None], grid, mode="nearest")[0, 0]
+            out[(i, j)] = (gi > 0) & (r > 0) & ((r - dist).abs() <= 0.02 * dist + 0.02)
+    return out
+
+
+def _coherency_covisible(
+    ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray], masks: dict[tuple[int, int], torch.Tensor]
+) -> dict[int, float | None]:
+    """:func:`_coherency` over the pixels both views see (:func:`_covisible`)."""
+    from layoutmvs.eval.metrics import coherency
+
+    out: dict[int, float | None] = {}
+    for i in ranges:
+        vals = []
+        for j in ranges:
+            if j == i:
+                continue
+            try:
+                vals.append(
+                    coherency(ranges[i], ranges[j], torch.as_tensor(poses[i]), torch.as_tensor(poses[j]), masks[(i, j)])
+                )
             except ValueError:
                 continue
         out[i] = statistics.fmean(vals) if vals else None
@@ -255,11 +315,13 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
     for i in idx:
         H, W = run["sizes"][i]
         truth[i] = true_layout_range(scene.panoramas[i], rooms[scene.panoramas[i].room], H, W)
+    masks = _covisible(truth, poses)
     out: dict[str, Any] = {}
     for name, st in states.items():
         errs = {i: wall_errors(poses[i], st[i].planes, matches[i]) for i in idx}
-        ranges = _ranges(st, layouts)
+        ranges = _ranges(st, layouts, poses)
         coh = _coherency(ranges, poses)
+        coh_vis = _coherency_covisible(ranges, poses, masks)
         rows = []
         for i in idx:
             true_h = float(poses[i][2, 3]) - rooms[scene.panoramas[i].room].floor_z
@@ -268,6 +330,7 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
                     "depth_rmse": depth_rmse(ranges[i].to(torch.float64), truth[i]),
                     "scale_error": abs(float(st[i].planes[1, 3]) - true_h),
                     "coherency": coh.get(i),
+                    "coherency_covisible": coh_vis.get(i),
                 }
             )
         out[name] = {"errors": errs, "rows": rows}
@@ -359,12 +422,20 @@ def bench_room_solve(
                     scored = score_states(run)
                     for name, sc in scored.items():
                         p = pooled.setdefault(
-                            name, {"per_view": [], "fused": [], "coherency": [], "depth_rmse": [], "scale_error": []}
+                            name,
+                            {k: [] for k in ("per_view", "gated", "fused", *_ROW_METRICS)},
                         )
                         p["per_view"] += [abs(e) for errs in sc["errors"].values() for e in errs.values()]
+                        prior_errs = scored["prior"]["errors"]
+                        p["gated"] += [
+                            abs(e)
+                            for i, errs in sc["errors"].items()
+                            for k, e in errs.items()
+                            if abs(prior_errs[i][k]) < GATE
+                        ]
                         p["fused"] += sc["fused"]
                         for row in sc["rows"]:
-                            for m in ("coherency", "depth_rmse", "scale_error"):
+                            for m in _ROW_METRICS:
                                 p[m].append(row[m])
                     secs["method"] += list(run["seconds"]["method"].values())
                     secs["room_solve"].append(run["seconds"]["room_solve"])
@@ -378,8 +449,12 @@ def bench_room_solve(
                         print(f"[bench room-solve] {key} {Path(s).name}", flush=True)
                 res: dict[str, Any] = {
                     name: {
-                        "wall_error": {"per_view": _stats(p["per_view"]), "fused": _stats(p["fused"])},
-                        **{m: _stats(p[m]) for m in ("coherency", "depth_rmse", "scale_error")},
+                        "wall_error": {
+                            "per_view": _stats(p["per_view"]),
+                            "per_view_gated": _stats(p["gated"]),
+                            "fused": _stats(p["fused"]),
+                        },
+                        **{m: _stats(p[m]) for m in _ROW_METRICS},
                     }
                     for name, p in pooled.items()
                 }
@@ -426,10 +501,14 @@ def _ratios(res: dict[str, Any]) -> dict[str, float | None]:
     rs, pr, co = res["room_solve"], res["prior"], res["consensus"]
     return {
         "wall_error_per_view_vs_prior": r(rs["wall_error"]["per_view"]["mean"], pr["wall_error"]["per_view"]["mean"]),
+        "wall_error_per_view_gated_vs_prior": r(
+            rs["wall_error"]["per_view_gated"]["mean"], pr["wall_error"]["per_view_gated"]["mean"]
+        ),
         "wall_error_fused_vs_prior": r(rs["wall_error"]["fused"]["mean"], pr["wall_error"]["fused"]["mean"]),
         "wall_error_per_view_vs_consensus": r(
             rs["wall_error"]["per_view"]["mean"], co["wall_error"]["per_view"]["mean"]
         ),
         "coherency_vs_consensus": r(rs["coherency"]["mean"], co["coherency"]["mean"]),
+        "coherency_covisible_vs_consensus": r(rs["coherency_covisible"]["mean"], co["coherency_covisible"]["mean"]),
         "depth_rmse_vs_consensus": r(rs["depth_rmse"]["mean"], co["depth_rmse"]["mean"]),
     }

@@ -72,6 +72,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     rl.add_argument("--layout-ckpt", default=None, help="a layout checkpoint (default: the shipped layout_sp)")
     rl.add_argument("--tta", action="store_true", help="test-time augmentation (mirror + 3 yaw shifts)")
+    rl.add_argument(
+        "--reconstruct",
+        action="store_true",
+        help="also reconstruct zind_pair_1050 (photometric, room solve off and on): camera heights, per-view and "
+        "fused 2D IoU against joint_visible_layout",
+    )
     rl.add_argument("--seed", type=seed_type, default=0)
     rl.set_defaults(func=_real)
     rs = bsub.add_parser(
@@ -218,7 +224,9 @@ def _photometric(args: argparse.Namespace) -> int:
 def _real(args: argparse.Namespace) -> int:
     from layoutmvs.bench.real import real_layout_figures
 
-    result = real_layout_figures(args.fixtures, ckpt=args.layout_ckpt, tta=args.tta, seed=args.seed)
+    result = real_layout_figures(
+        args.fixtures, ckpt=args.layout_ckpt, tta=args.tta, seed=args.seed, reconstruct=args.reconstruct
+    )
     print(json.dumps(result, indent=2))
     return 0
 

@@ -89,6 +89,9 @@ class RoomSolveConfig:
         match_bins: a view's curve supports a wall when it has a local minimum within this many bins.
         loss: the robust loss of the joint refinement (``scipy.optimize.least_squares``).
         max_iterations: its largest number of function evaluations.
+        render_room: a solved view's layout range is its metric room ray cast (the polygon of its solved
+            walls), not the 2D layout's element map with the solved planes
+            (:func:`~layoutmvs.pipeline.room_solve.solved_layout_range`).
         refine_poses: also refine each view's yaw and horizontal position from the planes (the first view
             of a room fixes the frame); ``yaw_sigma_deg`` / ``position_sigma`` (m) keep them near the
             given poses.
@@ -116,12 +119,13 @@ class RoomSolveConfig:
     match_bins: int = 3
     loss: str = "cauchy"
     max_iterations: int = 200
+    render_room: bool = True
     refine_poses: bool = False
     yaw_sigma_deg: float = 2.0
     position_sigma: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("enabled", "refine_poses"):
+        for name in ("enabled", "refine_poses", "render_room"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"room_solve.{name}: expected true or false, got {getattr(self, name)!r}")
         if self.loss not in ROOM_SOLVE_LOSSES:

@@ -55,7 +55,7 @@ from layoutmvs.methods.records import estimate_layout_range, record_from_estimat
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
-from .room_solve import add_record_fields
+from .room_solve import add_record_fields, solved_layout_range
 
 __all__ = [
     "MIN_BASELINE",
@@ -383,7 +383,8 @@ def record_view(
         record["layout_sanitized"] = v.layout_sanitized
         if "repaired" in v.layout_sanitized:
             record["layout_repaired"] = v.layout_sanitized["repaired"]
-    return record, estimate_layout_range(estimate, v.layout)
+    rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
+    return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
 
 
 def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, Any], torch.Tensor, list[str]]:

@@ -403,4 +403,5 @@ def solve_view(
                 "room_plane": p,
             }
         )
-    return {"planes": new, "measured": measured, "confidence": conf, "info": {"elements": elements}}
+    info = {"elements": elements, "render_room": cfg.render_room}
+    return {"planes": new, "measured": measured, "confidence": conf, "info": info}
