@@ -66,8 +66,11 @@ class ConsensusView:
     weight: np.ndarray | None  # (2,) support of the ceiling / floor curves
 
 
-def group_views(views: Sequence[ConsensusView]) -> list[list[int]]:
-    """Indices of the views of each group: by room when every view has one, else by storey."""
+def group_views(views: Sequence[Any]) -> list[list[int]]:
+    """Indices of the views of each group: by room when every view has one, else by storey.
+
+    ``views``: anything with ``room`` and ``cam_z`` (:class:`ConsensusView`, the room solve's
+    :class:`~layoutmvs.pipeline.room_walls.SolveView`), so that both stages group alike."""
     if views and all(v.room is not None for v in views):
         rooms: dict[str, list[int]] = {}
         for i, v in enumerate(views):
