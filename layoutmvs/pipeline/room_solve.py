@@ -360,10 +360,13 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
     """Solve every group of ``views`` (see the module docstring).
 
     Returns:
-        ``(groups, results)``: per group the ``summary.json`` entry (``views``, ``walls``, ``views_per_wall``,
-        ``iterations``, ``cost_before``, ``cost_after``, ``seconds``, ``floor_z``, ``ceiling_z``, and with
-        ``refine_poses`` ``pose_corrections``); per view (in the order of ``views``) ``None`` when its group
-        was left alone, else ``{"planes", "measured", "confidence", "elements", "pose"}``.
+        ``(groups, results)``: per group the ``summary.json`` entry (``views``, ``solved``, ``walls``,
+        ``shared_walls``, ``views_per_wall``, ``iterations``, ``cost_before``, ``cost_after``, ``prior_sigma``,
+        ``corner_sigma_deg``, ``floor_z``, ``ceiling_z``, ``planes`` (the room's planes: ``kind``, world
+        ``normal``, ``offset`` with ``normal . X = offset``, ``views``, ``views_used``; a record's element
+        ``room_plane`` indexes them), ``seconds``; with ``refine_poses`` ``pose_corrections`` (per view but
+        the first: yaw (rad), x, y (m) added to its pose); unsolved: ``reason``); per view (in the order of
+        ``views``) ``None`` when its group was left alone, else ``{"planes", "measured", "confidence", "info"}``.
     """
     cfg = RoomSolveConfig() if config is None else config
     results: list[dict | None] = [None] * len(views)
@@ -406,6 +409,16 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
             corner_sigma_deg=round(math.degrees(prob.corner_sigma), 4),
             floor_z=-float(x[prob.floor]),
             ceiling_z=next((float(x[p]) for p, pl in enumerate(planes) if pl.kind == "ceiling"), None),
+            planes=[
+                {
+                    "kind": pl.kind,
+                    "normal": [round(float(c), 6) for c in pl.normal],
+                    "offset": round(float(x[p]), 6),
+                    "views": sorted({views[m.view].id for m in pl.members}),
+                    "views_used": sorted({views[m.view].id for m in used[p]}),
+                }
+                for p, pl in enumerate(planes)
+            ],
         )
         if cfg.refine_poses:
             entry["pose_corrections"] = {

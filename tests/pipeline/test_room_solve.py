@@ -213,6 +213,7 @@ def test_records_and_summary_of_a_reconstruction(scene_dir: Path, tmp_path: Path
     assert g["views"] == ["p0", "p1", "p2"] and g["solved"]
     for key in ("walls", "views_per_wall", "iterations", "cost_before", "cost_after", "seconds"):
         assert key in g
+    assert [p["kind"] for p in g["planes"]] == ["floor", "ceiling"] + ["wall"] * g["walls"]
     assert summary["config"]["room_solve"]["enabled"] is True
     ids = {p["id"] for p in summary["panoramas"]}
     for pid in ids:
