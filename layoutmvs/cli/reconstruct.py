@@ -6,7 +6,7 @@ import argparse
 import textwrap
 from typing import TYPE_CHECKING
 
-from layoutmvs.cli.options import add_method_options, key_value, seed_type
+from layoutmvs.cli.options import add_method_options, emit, key_value, seed_type
 
 if TYPE_CHECKING:  # pragma: no cover
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
@@ -67,7 +67,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="relative tolerance of the floor consensus, in (0, 1) (default 0.05)",
     )
     add_room_solve_arguments(p)
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--no-progress", "-q", "--quiet", dest="no_progress", action="store_true", help="no progress bar on stderr"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the summary as one JSON object on stdout instead of the sentence"
+    )
     p.set_defaults(func=_run)
 
 
@@ -152,9 +157,12 @@ def _run(args: argparse.Namespace) -> int:
     for f in summary["failed"]:
         print(f"layoutmvs reconstruct: failed: {f['error']}", file=sys.stderr)
     n = len(summary["panoramas"])
-    print(
+    heights = ", ".join(f"{p['id']} {p['camera_height']:.3f}" for p in summary["panoramas"][:6])
+    more = f" and {n - 6} more" if n > 6 else ""
+    line = (
         f"wrote {n} panorama(s) to {args.out} (method {summary['method']}, "
         f"{summary['timings']['s_per_view']:.3f} s per view)"
         + (f"; {len(summary['failed'])} failed (listed in summary.json)" if summary["failed"] else "")
     )
+    emit(args, [line, f"camera heights: {heights}{more}"] if n else [line], summary)
     return 3 if summary["failed"] else 0
