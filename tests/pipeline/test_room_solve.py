@@ -18,7 +18,7 @@ from layoutmvs.cli.main import main
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_element_planes, room_to_layout2d
 from layoutmvs.methods.base import ViewEstimate
-from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig, RoomSolveConfig
+from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.pipeline.room_solve import (
     RECORD_ELEMENT_FIELDS,
@@ -234,8 +234,6 @@ def test_records_and_summary_of_a_reconstruction(scene_dir: Path, tmp_path: Path
     assert off["room_solve"] is None
     rec = json.loads((tmp_path / "off" / "views" / "p0.json").read_text())
     assert all(el["moved"] is False and el["room_plane"] is None for el in rec["elements"])
-    alone = _run(scene_dir, tmp_path / "alone", consensus=ConsensusConfig(enabled=False))
-    assert alone["room_solve"] is None  # it needs the room's scale
 
 
 def test_cli_flags(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]):
@@ -247,6 +245,9 @@ def test_cli_flags(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main([*base, "--out", str(tmp_path / "b"), *args]) == 0
     cfg = json.loads((tmp_path / "b" / "summary.json").read_text())["config"]["room_solve"]
     assert (cfg["refine_poses"], cfg["loss"], cfg["angle_tol"], cfg["prior_sigma"]) == (True, "huber", 8.0, 0.1)
+    assert main([*base, "--out", str(tmp_path / "alone"), "--no-floor-consensus"]) == 0
+    s = json.loads((tmp_path / "alone" / "summary.json").read_text())
+    assert s["room_solve"] is None and s["config"]["room_solve"]["enabled"] is True  # it needs the room's scale
     capsys.readouterr()
     assert main([*base, "--out", str(tmp_path / "c"), "-r", "nonsense=1"]) != 0
     assert "nonsense" in capsys.readouterr().err and not (tmp_path / "c").exists()
