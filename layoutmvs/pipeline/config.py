@@ -80,7 +80,9 @@ class RoomSolveConfig:
         prior_cap: the prior's truncation in the first estimate (in its squared widths).
         estimate_sigma, estimate_weight: relative width and weight (times the method's confidence) of a
             measured distance without a cost curve (``learned``, ``mvsnet-pf``).
-        floor_sigma, floor_weight: the soft pull of the floor to the consensus (relative to the camera height).
+        floor_sigma, floor_sigma_min, floor_weight: the soft pull of the floor to the consensus: its relative
+            width (of the camera height) between these bounds is how far the views' own camera heights were
+            from the consensus (:func:`~layoutmvs.pipeline.room_solve.floor_sigma`).
         corner_sigma_deg, corner_sigma_min_deg, corner_weight: a corner between two world walls must lie at
             the view's corner column, within a width between these bounds (degrees; within them, how much
             the views' corner columns disagree with the first estimate's walls); weight 0: no corner terms.
@@ -110,6 +112,7 @@ class RoomSolveConfig:
     estimate_sigma: float = 0.05
     estimate_weight: float = 1.0
     floor_sigma: float = 0.02
+    floor_sigma_min: float = 0.003
     floor_weight: float = 1.0
     corner_sigma_deg: float = 5.0
     corner_sigma_min_deg: float = 0.25
@@ -142,6 +145,7 @@ class RoomSolveConfig:
             ("estimate_sigma", 0.0, math.inf, False),
             ("estimate_weight", 0.0, math.inf, True),
             ("floor_sigma", 0.0, math.inf, False),
+            ("floor_sigma_min", 0.0, math.inf, False),
             ("floor_weight", 0.0, math.inf, True),
             ("corner_sigma_deg", 0.0, 90.0, False),
             ("corner_sigma_min_deg", 0.0, 90.0, False),
@@ -162,6 +166,10 @@ class RoomSolveConfig:
             raise ValueError(
                 f"room_solve.corner_sigma_min_deg: {self.corner_sigma_min_deg} exceeds corner_sigma_deg "
                 f"{self.corner_sigma_deg}"
+            )
+        if self.floor_sigma_min > self.floor_sigma:
+            raise ValueError(
+                f"room_solve.floor_sigma_min: {self.floor_sigma_min} exceeds floor_sigma {self.floor_sigma}"
             )
         if self.prior_sigma_min > self.prior_sigma:
             raise ValueError(

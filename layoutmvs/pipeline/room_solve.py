@@ -15,20 +15,23 @@ the room's planes and measures every view against them (docs/design.md, "Planes"
    the members' own estimates, each member's photometric cost curve (camera-frame distances, re-indexed by
    ``d_cam = d_w - n_w . t``), normalised per view (0 at its minimum, 1 at its median) and truncated at 1,
    is summed with its quality (contrast and pixel support); each member's 2D layout at the room's scale
-   (the **prior**) adds a truncated quadratic of relative width ``prior_sigma`` and weight
-   ``prior_weight``; a method without curves (``learned``, ``mvsnet-pf``) adds a truncated quadratic
-   around its measured distance, weighted by its confidence. The minimum is the wall's first offset; the
-   members whose own evidence agrees with it are its views.
-3. **Joint refinement** (:func:`_refine`). A robust least squares (``scipy.optimize.least_squares``,
+   (the **prior**) adds a quadratic truncated at ``prior_cap``, of weight ``prior_weight`` and of a
+   relative width that is how much the room's views' layouts disagree on the walls they share
+   (:func:`prior_sigma`: nearly 0 for true layouts, a few per cent for a network's); a method without
+   curves (``learned``, ``mvsnet-pf``) adds a truncated quadratic around its measured distance, weighted
+   by its confidence. The minimum is the wall's first offset; the members whose own evidence agrees with
+   it are its views. The walls are then associated again where this put them (``association_passes``).
+3. **Joint refinement** (:class:`_Problem`). A robust least squares (``scipy.optimize.least_squares``,
    loss ``loss``) over the offsets of floor, ceiling and walls: each used curve as a quadratic around its
    local minimum (weight: quality x the curve's sharpness, its second derivative in normalised cost per
    m^2), each measured estimate without a curve as a quadratic of relative width ``estimate_sigma``, the
    priors (which tie every wall to the floor through the layout's shape), a soft pull of the floor to the
-   consensus, and **corners**: the intersection of two adjacent world walls must lie in the direction of
-   the view's corner column (within a width that, like the priors', is how much the views' corner columns
-   disagree with the first estimate's walls), so the views that see a corner triangulate it and adjacent
-   walls meet where every view agrees. Optionally (``refine_poses``) each view's yaw and
-   horizontal position are refined too (the first view of the room fixes the frame).
+   consensus (:func:`floor_sigma`: as wide as the views' own camera heights were spread around it), and
+   **corners**: the intersection of two adjacent world walls must lie in the direction of the view's
+   corner column (within a width that, like the priors', is how much the corner columns disagree with the
+   first estimate's walls), so the views that see a corner triangulate it and adjacent walls meet where
+   every view agrees. Optionally (``refine_poses``) each view's yaw and horizontal position are refined
+   too, with the walls' directions (the first view of the room fixes the frame).
 4. **Every view measured against the room's planes.** Each element takes its world plane in the view's
    camera frame (normal and distance), so records, range maps, evaluation and fusion see the shared
    walls. A group without evidence (no curve, nothing measured: ``mono``) is left as it is.
@@ -55,6 +58,7 @@ from .room_walls import Member, SolveView, WorldPlane, associate, curve_local_mi
 __all__ = [
     "SolveView",
     "prior_sigma",
+    "floor_sigma",
     "room_solve",
     "room_solve_for_estimates",
     "apply_room_solve",
@@ -104,8 +108,22 @@ def prior_sigma(views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: R
     return float(np.clip(_SPREAD * 1.4826 * float(np.median(devs)), cfg.prior_sigma_min, cfg.prior_sigma))
 
 
+def floor_sigma(views: Sequence[SolveView], members: Sequence[int], cfg: RoomSolveConfig) -> float:
+    """The relative width of the floor's pull to the consensus: how far the views' own camera heights were from
+    it (1.4826 x their median absolute deviation, relative), clipped to ``[floor_sigma_min, floor_sigma]``;
+    ``floor_sigma`` when no view says what it measured on its own."""
+    devs = [
+        abs(v.height_before - float(v.planes[1, 3])) / max(float(v.planes[1, 3]), 1e-3)
+        for v in (views[i] for i in members)
+        if v.height_before is not None
+    ]
+    if not devs:
+        return cfg.floor_sigma
+    return float(np.clip(1.4826 * float(np.median(devs)), cfg.floor_sigma_min, cfg.floor_sigma))
+
+
 def _initial_offsets(
-    views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig, sigma: float
+    views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig, sigma: float, fsigma: float
 ) -> tuple[np.ndarray, list[list[Member]]]:
     """Step 2: each plane's offset from the summed curves and priors; the members that agree with it."""
     x0 = np.zeros(len(planes))
@@ -124,7 +142,7 @@ def _initial_offsets(
                 z = (d_cam - m.prior_cam) / (sigma * max(m.prior_cam, 1e-3))
                 total += cfg.prior_weight * m.prior_weight * np.minimum(z * z, cfg.prior_cap)
         if pl.is_floor:
-            z = (grid - pl.start) / (cfg.floor_sigma * float(np.median(dist)))
+            z = (grid - pl.start) / (fsigma * float(np.median(dist)))
             total += cfg.floor_weight * z * z
         j = int(np.argmin(total))
         best = float(grid[j])
@@ -163,6 +181,7 @@ class _Problem:
         used: Sequence[Sequence[Member]],
         cfg: RoomSolveConfig,
         sigma: float,
+        fsigma: float,
     ) -> None:
         self.views, self.planes, self.cfg = views, planes, cfg
         self.members = list(members)
@@ -212,7 +231,7 @@ class _Problem:
         ]
         self.priors = _columns(priors, 5)
         h = float(np.median([views[i].planes[1, 3] for i in self.members]))
-        self.floor_w = math.sqrt(cfg.floor_weight) / (cfg.floor_sigma * max(h, 1e-3))
+        self.floor_w = math.sqrt(cfg.floor_weight) / (fsigma * max(h, 1e-3))
         self.corners = _columns(self._corner_list(), 5)
         self.corner_sigma = self._corner_sigma(x0)
         normals = [
@@ -361,12 +380,13 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
 
     Returns:
         ``(groups, results)``: per group the ``summary.json`` entry (``views``, ``solved``, ``walls``,
-        ``shared_walls``, ``views_per_wall``, ``iterations``, ``cost_before``, ``cost_after``, ``prior_sigma``,
-        ``corner_sigma_deg``, ``floor_z``, ``ceiling_z``, ``planes`` (the room's planes: ``kind``, world
-        ``normal``, ``offset`` with ``normal . X = offset``, ``views``, ``views_used``; a record's element
-        ``room_plane`` indexes them), ``seconds``; with ``refine_poses`` ``pose_corrections`` (per view but
-        the first: yaw (rad), x, y (m) added to its pose); unsolved: ``reason``); per view (in the order of
-        ``views``) ``None`` when its group was left alone, else ``{"planes", "measured", "confidence", "info"}``.
+        ``shared_walls``, ``views_per_wall``, ``iterations``, ``cost_before``, ``cost_after``,
+        ``prior_sigma``, ``floor_sigma``, ``corner_sigma_deg``, ``floor_z``, ``ceiling_z``, ``planes`` (the
+        room's planes: ``kind``, world ``normal``, ``offset`` with ``normal . X = offset``, ``views``,
+        ``views_used``; a record's element ``room_plane`` indexes them), ``seconds``; with
+        ``refine_poses`` ``pose_corrections`` (per view but the first: yaw (rad), x, y (m) added to its
+        pose); unsolved: ``reason``); per view (in the order of ``views``) ``None`` when its group was left
+        alone, else ``{"planes", "measured", "confidence", "info"}``.
     """
     cfg = RoomSolveConfig() if config is None else config
     results: list[dict | None] = [None] * len(views)
@@ -380,7 +400,8 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
             continue
         planes = associate(views, members, cfg)
         sigma = prior_sigma(views, planes, cfg)
-        x0, used = _initial_offsets(views, planes, cfg, sigma)
+        fsigma = floor_sigma(views, members, cfg)
+        x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
         for _ in range(cfg.association_passes - 1):  # associate again where the first estimate put the walls
             where = {
                 (m.view, m.element): float(m.cam_distance(x0[p], pl.normal, views[m.view]))
@@ -388,8 +409,8 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
                 for m in pl.members
             }
             planes = associate(views, members, cfg, where)
-            x0, used = _initial_offsets(views, planes, cfg, sigma)
-        prob = _Problem(views, members, planes, x0, used, cfg, sigma)
+            x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
+        prob = _Problem(views, members, planes, x0, used, cfg, sigma, fsigma)
         x, info = prob.solve()
         for p, n in enumerate(prob.normals_at(x)):
             planes[p].normal = n
@@ -406,6 +427,7 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
             cost_before=round(info["cost_before"], 6),
             cost_after=round(info["cost_after"], 6),
             prior_sigma=round(sigma, 5),
+            floor_sigma=round(fsigma, 5),
             corner_sigma_deg=round(math.degrees(prob.corner_sigma), 4),
             floor_z=-float(x[prob.floor]),
             ceiling_z=next((float(x[p]) for p, pl in enumerate(planes) if pl.kind == "ceiling"), None),

@@ -36,6 +36,7 @@ class SolveView:
         lon: ``(N,)`` longitudes (rad) of the corner columns; ``occluded``: ``(N,)`` bool.
         curves: ``{element: (distances (D,), cost (D,))}`` camera frame, lower is better.
         weight: ``(E,)`` pixel support of the curves (``None``: unknown, counted as ample).
+        height_before: the view's own camera height before the floor consensus (``None``: unknown).
     """
 
     id: str
@@ -50,6 +51,7 @@ class SolveView:
     occluded: np.ndarray
     curves: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     weight: np.ndarray | None = None
+    height_before: float | None = None  # the view's own camera height before the floor consensus
     plane_of: dict[int, int] = field(default_factory=dict)  # element -> world plane (set by associate)
 
     @property
@@ -77,6 +79,7 @@ class SolveView:
             for k, (d, c) in estimate.evidence.get("curves", {}).items()
         }
         weight = estimate.evidence.get("weight")
+        before = estimate.info.get("floor_consensus", {}).get("camera_height_before")
         return cls(
             str(pano_id),
             room,
@@ -90,6 +93,7 @@ class SolveView:
             np.asarray(layout.occluded, dtype=bool),
             curves,
             None if weight is None else np.asarray(weight, dtype=np.float64),
+            None if before is None else float(before),
         )
 
 
