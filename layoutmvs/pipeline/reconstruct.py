@@ -55,7 +55,7 @@ from layoutmvs.methods.records import estimate_layout_range, record_from_estimat
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
-from .room_solve import add_record_fields, solved_layout_range
+from .room_output import add_record_fields, solved_layout_range
 
 __all__ = [
     "MIN_BASELINE",

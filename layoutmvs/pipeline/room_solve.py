@@ -53,6 +53,7 @@ import numpy as np
 
 from .config import RoomSolveConfig
 from .consensus import group_views
+from .room_output import RECORD_ELEMENT_FIELDS, add_record_fields, solved_layout_range
 from .room_walls import Member, SolveView, WorldPlane, associate, curve_local_min, solve_view
 
 __all__ = [
@@ -68,8 +69,6 @@ __all__ = [
 ]
 
 _GRID = 257
-#: What the room solve adds to each element of a view's record (``views/<id>.json``).
-RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "sharpness", "moved", "room_plane")
 _SPREAD = 2.0  # the views' layouts share their errors (one network, one room): their spread understates them
 
 
@@ -484,72 +483,3 @@ def room_solve_for_estimates(
     for i, res in zip(idx, results, strict=True):
         estimates[i] = apply_room_solve(estimates[i], res)
     return groups
-
-
-def add_record_fields(record: dict[str, Any], estimate: Any, layout: Any) -> None:
-    """Add :data:`RECORD_ELEMENT_FIELDS` to the elements of a view's record (in place).
-
-    From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
-    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
-    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
-    itself where the method measured the element, no sharpness, not moved, no room plane.
-    """
-    from layoutmvs.layout.lift import layout_element_planes
-
-    info = (
-        record.get("method_info", {}).pop("room_solve", None) if isinstance(record.get("method_info"), dict) else None
-    )
-    if info is not None:
-        record["method_info"]["room_solve"] = {"applied": True}
-        for el, extra in zip(record["elements"], info["elements"], strict=True):
-            el.update({k: extra[k] for k in RECORD_ELEMENT_FIELDS})
-        return
-    h = float(estimate.planes[1, 3])
-    prior = layout_element_planes(layout, h)[:, 3]
-    for e, el in enumerate(record["elements"]):
-        el.update(
-            prior_distance=round(float(prior[e]), 6),
-            measured_distance=round(float(estimate.planes[e, 3]), 6),
-            views_used=[record["pano_id"]] if bool(estimate.measured[e]) else [],
-            sharpness=None,
-            moved=False,
-            room_plane=None,
-        )
-
-
-def solved_layout_range(estimate: Any, T_world_cam: Any, size: tuple[int, int]) -> Any:
-    """The layout range ``(H, W)`` float64 (m) of a view the room solve measured, ``None`` otherwise.
-
-    With ``render_room`` the view's range map is its metric room ray cast: the polygon of its solved walls
-    (consecutive walls' intersections, as its record's ``floor_polygon``) between the solved floor and
-    ceiling, so that the pixels follow the walls where the solve moved them (the 2D layout's element map
-    keeps each wall's pixels where the layout put the wall). ``None`` too when the walls make no simple
-    polygon around the camera (the caller renders the 2D layout's element map instead).
-    """
-    import torch
-
-    from layoutmvs.layout.lift import metric_layout_from_distances
-    from layoutmvs.layout.room_layout import room_layout_range
-    from layoutmvs.methods.records import RANGE_STRIP_PIXELS
-
-    info = estimate.info.get("room_solve")
-    if not isinstance(info, dict) or not info.get("render_room"):
-        return None
-    planes = estimate.planes
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    try:
-        room = metric_layout_from_distances(planes[:, :3], planes[:, 3])
-    except ValueError:
-        return None
-    poly = room.polygon_xy @ T[:2, :2].T + T[:2, 3]
-    floor_z, ceiling_z = float(T[2, 3] - planes[1, 3]), float(T[2, 3] + planes[0, 3])
-    H, W = int(size[0]), int(size[1])
-    out = torch.zeros(H, W, dtype=torch.float64)
-    step = max(1, RANGE_STRIP_PIXELS // W)
-    try:
-        for r0 in range(0, H, step):
-            r1 = min(H, r0 + step)
-            out[r0:r1], _ = room_layout_range(poly, floor_z, ceiling_z, T, H, W, rows=(r0, r1))
-    except ValueError:
-        return None
-    return out
