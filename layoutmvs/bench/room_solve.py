@@ -143,7 +143,13 @@ def _ranges(states: dict[int, Any], layouts: dict[int, Any], poses: dict[int, np
     return out
 
 
-def _coherency(ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> dict[int, float | None]:
+def _coherency(
+    ranges: dict[int, torch.Tensor],
+    poses: dict[int, np.ndarray],
+    masks: dict[tuple[int, int], torch.Tensor] | None = None,
+) -> dict[int, float | None]:
+    """Each view's mean coherency with the others (``evaluate``'s); with ``masks``, over the pixels both views
+    see (:func:`_covisible`)."""
     from layoutmvs.eval.metrics import coherency
 
     out: dict[int, float | None] = {}
@@ -152,8 +158,9 @@ def _coherency(ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) ->
         for j in ranges:
             if j == i:
                 continue
+            mask = None if masks is None else masks[(i, j)]
             try:
-                vals.append(coherency(ranges[i], ranges[j], torch.as_tensor(poses[i]), torch.as_tensor(poses[j])))
+                vals.append(coherency(ranges[i], ranges[j], torch.as_tensor(poses[i]), torch.as_tensor(poses[j]), mask))
             except ValueError:
                 continue
         out[i] = statistics.fmean(vals) if vals else None
@@ -180,28 +187,6 @@ def _covisible(truth: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> 
             grid = pixel_to_normalized(uv, *gj.shape)[None]
             r = sample_equirect(gj.to(torch.float64)[None, None], grid, mode="nearest")[0, 0]
             out[(i, j)] = (gi > 0) & (r > 0) & ((r - dist).abs() <= 0.02 * dist + 0.02)
-    return out
-
-
-def _coherency_covisible(
-    ranges: dict[int, torch.Tensor], poses: dict[int, np.ndarray], masks: dict[tuple[int, int], torch.Tensor]
-) -> dict[int, float | None]:
-    """:func:`_coherency` over the pixels both views see (:func:`_covisible`)."""
-    from layoutmvs.eval.metrics import coherency
-
-    out: dict[int, float | None] = {}
-    for i in ranges:
-        vals = []
-        for j in ranges:
-            if j == i:
-                continue
-            try:
-                vals.append(
-                    coherency(ranges[i], ranges[j], torch.as_tensor(poses[i]), torch.as_tensor(poses[j]), masks[(i, j)])
-                )
-            except ValueError:
-                continue
-        out[i] = statistics.fmean(vals) if vals else None
     return out
 
 
@@ -321,7 +306,7 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
         errs = {i: wall_errors(poses[i], st[i].planes, matches[i]) for i in idx}
         ranges = _ranges(st, layouts, poses)
         coh = _coherency(ranges, poses)
-        coh_vis = _coherency_covisible(ranges, poses, masks)
+        coh_vis = _coherency(ranges, poses, masks)
         rows = []
         for i in idx:
             true_h = float(poses[i][2, 3]) - rooms[scene.panoramas[i].room].floor_z
