@@ -20,6 +20,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from safetensors import safe_open
 from safetensors.torch import save_file
+from test_checkpoint import _tiny_config
 
 import layoutmvs.systems.checkpoint as checkpoint
 from layoutmvs.cli.main import main
@@ -176,18 +177,8 @@ def _peak_growth_mb(fn: Callable[[], Any]) -> tuple[float | None, float]:
 
 
 def _tiny_mvs() -> dict[str, Any]:
-    return {
-        "_target_": "layoutmvs.systems.mvlayout.MVLayoutSystem",
-        "mvs": {
-            "_target_": "layoutmvs.models.mvs.LayoutMVS",
-            "feature_net": {"_target_": "layoutmvs.models.mvs.FeatureNet", "out_channels": 4, "base": 4},
-            "feature_channels": 4,
-            "regularizer_base": 4,
-            "num_hypotheses": 8,
-        },
-        "attention": False,
-        "semantic": "none",
-    }
+    """A tiny untrained MVLayoutSystem's config (test_checkpoint's)."""
+    return _tiny_config()
 
 
 def _state_of(cfg: dict[str, Any]) -> dict[str, torch.Tensor]:
