@@ -503,13 +503,14 @@ def reconstruct_scene(
             )
         failed.sort(key=lambda f: [v.id for v in plan.views].index(f["id"]))
         run_s = sum(p["seconds"] for p in per_pano)
+        config_json = c.to_json()
         summary = {
-            "config": c.to_json(),
+            "config": config_json,
             "method": method,
             "scene": str(plan.root),
             "scene_name": plan.scene.name,
             "scene_identity": scene_identity(plan.scene.name, [(v.id, v.T_world_cam, v.size) for v in plan.views]),
-            "options": c.to_json()["options"],
+            "options": config_json["options"],
             "seed": c.seed,
             "sources": c.sources,
             "use_semantic": c.use_semantic,
