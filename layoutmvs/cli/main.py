@@ -76,8 +76,11 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.adapt",
     "layoutmvs.cli.reconstruct",
     "layoutmvs.cli.fuse",
+    "layoutmvs.cli.export",
     "layoutmvs.cli.evaluate",
     "layoutmvs.cli.report",
+    "layoutmvs.cli.view",
+    "layoutmvs.cli.tour",
     "layoutmvs.cli.demo",
     "layoutmvs.cli.checkpoint",
 ]

@@ -1,0 +1,105 @@
+"""``layoutmvs tour``: a real capture end to end (import -> adapt -> reconstruct -> fuse -> report), resumable."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+
+from layoutmvs.cli.options import add_method_options, add_output_options, emit, progress_logger, seed_type
+from layoutmvs.cli.reconstruct import add_room_solve_arguments, room_solve_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.methods.registry import available_methods
+
+    methods = available_methods()
+    p = sub.add_parser(
+        "tour",
+        help="a real capture end to end: import, adapt, reconstruct, fuse and report into one folder (resumable)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=textwrap.fill(
+            "Import PANOS_DIR with POSES (a pose file that `layoutmvs import poses` reads, or a scene folder), "
+            "self-train the layout network on the tour when enough of its views see each other (`layoutmvs "
+            "adapt`), reconstruct every panorama with it, fuse the views into rooms and write the HTML report. "
+            "Every step's output is kept under DIR (scene/, adapt/, reconstruction/, fused/, report/) and "
+            "DIR/tour.json says what ran, what was skipped and why. Run it again and a step whose output is "
+            "complete and whose inputs and settings did not change is not redone. Exit 3: some panoramas "
+            "failed (the others are reconstructed, fused and reported).",
+            width=100,
+        ),
+    )
+    p.add_argument("panos_dir", metavar="PANOS_DIR", help="the folder of panoramas the pose file names")
+    p.add_argument("poses", metavar="POSES", help="a pose file (JSON or CSV) or a scene folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="the tour folder (absent, empty or a previous tour)")
+    p.add_argument(
+        "--units", choices=["m", "cm", "mm", "ft", "camera-heights"], default=None, help="overrides the file's units"
+    )
+    p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
+    p.add_argument("--max-width", type=int, default=8192, metavar="W", help="panoramas wider are downscaled at import")
+    p.add_argument("--no-adapt", action="store_true", help="do not self-train the layout network on the tour")
+    p.add_argument("--adapt-steps", type=int, default=200, help="adapt's fine-tuning steps (default 200)")
+    p.add_argument(
+        "--adapt-min-views",
+        type=int,
+        default=4,
+        metavar="N",
+        help="adapt only when at least N views have another view of their room nearby (default 4)",
+    )
+    p.add_argument(
+        "--adapt-max-distance",
+        type=float,
+        default=8.0,
+        metavar="M",
+        help="metres within which two views of one room see each other (default 8)",
+    )
+    p.add_argument("--layouts", default=None, metavar="DIR", help="folder of 2D layouts <pano id>.json")
+    p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
+    p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
+    p.add_argument(
+        "--layout-ckpt", default=None, metavar="PATH", help="the layout network to adapt and use (default: shipped)"
+    )
+    p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
+    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
+    add_method_options(p, "-o height=256")
+    add_room_solve_arguments(p)
+    p.add_argument("--no-report", action="store_true", help="stop after the fusion")
+    add_output_options(p, quiet=True)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.pipeline.config import ReconstructConfig
+    from layoutmvs.pipeline.tour import TourConfig, run_tour
+
+    rc = ReconstructConfig(
+        method=args.method,
+        options=dict(args.option),
+        layouts_dir=args.layouts,
+        ckpt=args.ckpt,
+        layout_ckpt=args.layout_ckpt,
+        sources=args.sources,
+        seed=args.seed,
+        room_solve=room_solve_from_args(args),
+    )
+    cfg = TourConfig(
+        reconstruct=rc,
+        units=args.units,
+        name=args.name,
+        max_width=args.max_width,
+        adapt=not args.no_adapt,
+        adapt_steps=args.adapt_steps,
+        adapt_min_views=args.adapt_min_views,
+        adapt_max_distance=args.adapt_max_distance,
+        report=not args.no_report,
+    )
+    log = progress_logger("layoutmvs tour", args.quiet, after_s=0.0)
+    summary = run_tour(args.panos_dir, args.poses, args.out, cfg, log=log)
+    steps = summary["steps"]
+    heights = steps["reconstruct"].get("camera_heights", [])
+    shown = ", ".join(f"{h:.3f}" for h in heights[:6]) + (f" and {len(heights) - 6} more" if len(heights) > 6 else "")
+    adapt = steps["adapt"]
+    line = f"wrote the tour to {args.out} (adapt {adapt['status']}; camera heights {shown}); " + (
+        f"open {steps['report']['index']}" if "report" in steps else f"fused rooms in {summary['outputs']['fuse']}"
+    )
+    emit(args, [line], summary)
+    return int(summary["exit_code"])

@@ -1,0 +1,460 @@
+"""A real capture in one call: import -> adapt -> reconstruct -> fuse -> report (``layoutmvs tour``).
+
+:func:`run_tour` takes a folder of panoramas and their poses and writes every step's output under one
+*tour folder* ``DIR``::
+
+    DIR/tour.json          the tour's summary (written last, after every step; the resumption record)
+    DIR/scene/             import: the scene folder (``layoutmvs import poses``)
+    DIR/adapt/layout.safetensors (+ layout.adapt.json)
+                           adapt: the layout network self-trained on this tour (``layoutmvs adapt``)
+    DIR/reconstruction/    reconstruct: per-view metric layouts (``layoutmvs reconstruct``)
+    DIR/fused/             fuse: the rooms, scene_layout.json / .obj, floor_plan.svg (``layoutmvs fuse``)
+    DIR/report/            report: index.html (``layoutmvs report``)
+
+**Resumable, step by step.** Every step has a *fingerprint*: a SHA-256 of its settings and of what it
+reads (the pose file's bytes and the panorama folder's listing of names, sizes and modification times;
+the previous steps' fingerprints; the layouts folder's listing; the adapted checkpoint's bytes). A step
+whose fingerprint equals the one ``tour.json`` recorded and whose output is complete (its manifest lists
+files that are all there) is not redone ("up to date"); any other step is redone, and so is every step
+after it. Each step writes its output complete or not at all (:mod:`layoutmvs.data.outdir`), and
+``tour.json`` is rewritten after every step, so a tour killed at any point resumes at the step it was in.
+
+**When adapt runs.** Self-training needs views that check each other (:mod:`layoutmvs.pipeline.adapt`):
+adapt runs when at least ``adapt_min_views`` views each have another view of the same room (the pose
+file's ``room`` labels, when every view has one) within ``adapt_max_distance`` metres (in a capture in
+camera heights: that distance / :data:`~layoutmvs.geometry.angles.FIXED_CAMERA_HEIGHT`). Otherwise, with
+``adapt=False``, or when ``--layouts`` gives every view its 2D layout, it is skipped, and ``tour.json``
+says why. A two-photo pair is never adapted (on it adapt was a wash, docs/training.md).
+
+**Where a tour folder may be.** ``DIR`` must be absent, empty, or a tour folder (``tour.json`` written
+by ``layoutmvs tour``, holding only the step folders); never an input or inside one. A step folder that
+holds files layoutmvs did not write is never replaced (one line naming it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from layoutmvs.data.outdir import OutputFolderError, json_written_by, read_manifest, write_output_file
+
+from .config import ReconstructConfig
+
+__all__ = ["WRITTEN_BY", "STEPS", "TourConfig", "run_tour", "adapt_decision", "read_tour"]
+
+#: ``"written_by"`` of ``tour.json``.
+WRITTEN_BY = "layoutmvs tour"
+#: The steps in order, and each one's folder (or file) under the tour folder.
+STEPS = ("import", "adapt", "reconstruct", "fuse", "report")
+_FOLDERS = {"import": "scene", "adapt": "adapt", "reconstruct": "reconstruction", "fuse": "fused", "report": "report"}
+_SUMMARY = "tour.json"
+_CKPT = "layout.safetensors"
+_VERSION = 1
+_MAX_LISTED = 200_000  # files listed for an input fingerprint
+
+
+@dataclass(frozen=True)
+class TourConfig:
+    """What ``layoutmvs tour`` runs.
+
+    Attributes:
+        reconstruct: the reconstruction's config (method, options, layouts, seed, room solve, ...); the tour
+            sets its ``layout_ckpt`` (the adapted one, when adapt ran) and ``overwrite``.
+        units, name, max_width: the import's (``layoutmvs import poses``).
+        adapt: self-train the layout network on the tour when it has enough views that see each other.
+        adapt_steps: fine-tuning steps.
+        adapt_min_views: the fewest views that have a neighbour (same room, within ``adapt_max_distance``).
+        adapt_max_distance: metres between two views that see each other.
+        fuse_options: ``layoutmvs fuse``'s options (:func:`~layoutmvs.fusion.fuse.fuse_records`).
+        report: write the HTML report.
+    """
+
+    reconstruct: ReconstructConfig = field(default_factory=ReconstructConfig)
+    units: str | None = None
+    name: str | None = None
+    max_width: int = 8192
+    adapt: bool = True
+    adapt_steps: int = 200
+    adapt_min_views: int = 4
+    adapt_max_distance: float = 8.0
+    fuse_options: Mapping[str, Any] = field(default_factory=dict)
+    report: bool = True
+
+    def __post_init__(self) -> None:
+        for key in ("adapt_steps", "adapt_min_views"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{key.replace('_', '-')}: expected a whole number >= 1, got {v!r}")
+        d = self.adapt_max_distance
+        if isinstance(d, bool) or not isinstance(d, int | float) or not (math.isfinite(d) and d > 0):
+            raise ValueError(f"adapt-max-distance: expected a positive number, got {d!r}")
+        object.__setattr__(self, "fuse_options", MappingProxyType(dict(self.fuse_options)))
+
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode("utf-8")).hexdigest()
+
+
+def _file_hash(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _listing(folder: Path | None) -> list[list[Any]] | None:
+    """Names, sizes and modification times of the files under ``folder`` (what a change to it changes)."""
+    if folder is None:
+        return None
+    out: list[list[Any]] = []
+    for root, dirs, files in os.walk(folder):
+        dirs.sort()
+        for name in sorted(files):
+            p = Path(root) / name
+            try:
+                st = p.stat()
+            except OSError:
+                continue
+            out.append([str(p.relative_to(folder)), st.st_size, st.st_mtime_ns])
+            if len(out) > _MAX_LISTED:
+                raise ValueError(f"{str(folder)!r}: holds more than {_MAX_LISTED} files; give a folder of panoramas")
+    return out
+
+
+def _complete(folder: Path, kind: str) -> bool:
+    """Whether ``folder`` is a whole layoutmvs output of ``kind`` (its manifest's files all there)."""
+    manifest = read_manifest(folder)
+    if manifest is None or manifest.get("layoutmvs_output") != kind:
+        return False
+    return all((folder / f).is_file() for f in manifest["files"])
+
+
+def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """``DIR/tour.json`` when ``DIR`` is a tour folder, ``None`` when it holds none; raises on another's file."""
+    path = Path(out) / _SUMMARY
+    if not path.exists():
+        return None
+    if not json_written_by(path, WRITTEN_BY):
+        raise OutputFolderError(f"{str(path)!r}: was not written by layoutmvs tour; refusing to use {str(out)!r}")
+    from layoutmvs.data.jsonfile import read_json_file
+
+    data = read_json_file(path, "tour.json")
+    return data if isinstance(data, dict) and data.get("version") == _VERSION else {"steps": {}}
+
+
+def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
+    """The previous ``tour.json`` (or ``None``) of a tour folder that may be written; raises (one line) if not."""
+    for p in inputs:
+        a, b = out.resolve(), p.resolve()
+        if a == b or b in a.parents or a in b.parents:
+            raise OutputFolderError(f"--out {str(out)!r}: is, holds or lies inside an input ({str(p)!r})")
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise OutputFolderError(f"--out {str(out)!r}: exists and is not a folder")
+    if not out.exists() or not any(out.iterdir()):
+        return None
+    previous = read_tour(out)
+    if previous is None:
+        raise OutputFolderError(
+            f"--out {str(out)!r}: exists, is not empty and is not a tour folder (no {_SUMMARY}); refusing to use it"
+        )
+    known = {_SUMMARY, *_FOLDERS.values()}
+    stray = sorted(p.name for p in out.iterdir() if p.name not in known and not p.name.startswith("."))
+    if stray:
+        raise OutputFolderError(
+            f"--out {str(out)!r}: holds files layoutmvs tour did not write ({', '.join(stray[:3])}); refusing to use it"
+        )
+    return previous
+
+
+def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, list[str | None], str]:
+    from layoutmvs.data.folder import read_scene
+
+    scene = read_scene(scene_dir, load_images=False)
+    pos = np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3)
+    rooms = [p.room for p in scene.panoramas]
+    return pos, rooms, str(scene.metadata.get("units", "m"))
+
+
+def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dict[str, Any]:
+    """Whether the tour's views check each other enough to self-train on (see the module docstring).
+
+    Returns:
+        ``{"run": bool, "why": str, "views": N, "with_neighbour": K}``.
+    """
+    from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
+
+    pos, rooms, units = _scene_positions(Path(scene_dir))
+    n = len(pos)
+    base = {"views": n, "with_neighbour": 0}
+    if not config.adapt:
+        return {**base, "run": False, "why": "--no-adapt"}
+    layouts = config.reconstruct.layouts_dir
+    if layouts is not None:
+        from layoutmvs.data.folder import read_scene
+
+        ids = [p.id for p in read_scene(scene_dir, load_images=False).panoramas]
+        if all((Path(layouts) / f"{pid}.json").is_file() for pid in ids):
+            return {**base, "run": False, "why": "--layouts gives every view its 2D layout (the network is not used)"}
+    limit = config.adapt_max_distance / (FIXED_CAMERA_HEIGHT if units == "camera-heights" else 1.0)
+    labelled = all(r is not None for r in rooms)
+    d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1) if n else np.zeros((0, 0))
+    same = np.array([[(not labelled) or rooms[i] == rooms[j] for j in range(n)] for i in range(n)], dtype=bool)
+    near = (d <= limit) & same & ~np.eye(n, dtype=bool)
+    k = int(near.any(axis=1).sum()) if n else 0
+    base["with_neighbour"] = k
+    unit = "camera heights" if units == "camera-heights" else "m"
+    where = "of the same room " if labelled else ""
+    if k < config.adapt_min_views:
+        why = (
+            f"only {k} of {n} view(s) have another view {where}within {limit:.3g} {unit}; self-training needs "
+            f"at least {config.adapt_min_views} views that see each other"
+        )
+        return {**base, "run": False, "why": why}
+    why = f"{k} of {n} views have another view {where}within {limit:.3g} {unit} (at least {config.adapt_min_views})"
+    return {**base, "run": True, "why": why}
+
+
+class _Tour:
+    """One run: the steps' fingerprints, the skip-or-redo rule and ``tour.json``."""
+
+    def __init__(self, out: Path, previous: dict[str, Any] | None, log: Callable[[str], None]) -> None:
+        self.out = out
+        self.previous = (previous or {}).get("steps", {})
+        self.log = log
+        self.steps: dict[str, dict[str, Any]] = {}
+        self.redo = False  # a step was redone: every later one is redone too
+        self.summary: dict[str, Any] = {"written_by": WRITTEN_BY, "version": _VERSION, "steps": self.steps}
+
+    def path(self, step: str) -> Path:
+        return self.out / _FOLDERS[step]
+
+    def up_to_date(self, step: str, fingerprint: str, kind: str | None) -> bool:
+        old = self.previous.get(step)
+        if self.redo or not isinstance(old, dict) or old.get("fingerprint") != fingerprint:
+            return False
+        if kind is None:  # adapt: a checkpoint and its report, or a skipped step
+            return old.get("status") == "skipped" or (
+                (self.path("adapt") / _CKPT).is_file() and old.get("checkpoint_sha256") == self._ckpt_hash()
+            )
+        return _complete(self.path(step), kind)
+
+    def _ckpt_hash(self) -> str | None:
+        p = self.path("adapt") / _CKPT
+        return _file_hash(p) if p.is_file() else None
+
+    def keep(self, step: str) -> dict[str, Any]:
+        entry = dict(self.previous[step])
+        self.steps[step] = entry
+        what = entry["line"] if entry.get("status") == "skipped" else str(self.path(step))
+        self.log(f"{step}: up to date ({what})")
+        return entry
+
+    def done(self, step: str, fingerprint: str, status: str, t0: float, line: str, **extra: Any) -> dict[str, Any]:
+        self.redo = True
+        entry = {"status": status, "fingerprint": fingerprint, "seconds": round(time.perf_counter() - t0, 3)}
+        entry.update(line=line, **extra)
+        self.steps[step] = entry
+        self.write()
+        self.log(f"{step}: {line} ({entry['seconds']:.1f} s)")
+        return entry
+
+    def write(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_output_file(
+            self.out / _SUMMARY,
+            json.dumps(self.summary, indent=2, sort_keys=True, allow_nan=False) + "\n",
+            overwrite=True,
+            owned=lambda p: json_written_by(p, WRITTEN_BY),
+            kind="tour summary",
+            what="tour.json",
+        )
+
+
+def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
+    """``("scene", None)`` for a scene folder given as POSES, ``("poses", sha256)`` for a pose file."""
+    if poses.is_dir():
+        if (poses / "scene.json").is_file():
+            return "scene", _listing(poses)
+        raise FileNotFoundError(f"POSES {str(poses)!r}: a folder but not a scene folder (no scene.json)")
+    if not poses.is_file():
+        raise FileNotFoundError(f"POSES {str(poses)!r}: not found")
+    return "poses", _file_hash(poses)
+
+
+def run_tour(
+    panos_dir: str | os.PathLike[str],
+    poses: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: TourConfig | None = None,
+    log: Callable[[str], None] | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run (or resume) a tour into the tour folder ``out`` (see the module docstring).
+
+    Args:
+        panos_dir: the folder of panoramas the pose file names.
+        poses: a pose file (JSON or CSV, ``layoutmvs import poses``'s formats), or a scene folder (then
+            ``panos_dir`` is not read and the import step uses it as it is).
+        out: the tour folder.
+        config: :class:`TourConfig`.
+        log: called with one line per step.
+        progress: show the reconstruction's progress bar (stderr).
+
+    Returns:
+        The summary (also ``out/tour.json``): ``steps`` (per step ``status`` ``"done"`` / ``"skipped"``,
+        ``fingerprint``, ``seconds``, ``line``, and the step's figures), ``scene``, ``outputs``, ``exit_code``
+        (3 when some panoramas failed, else 0).
+    """
+    cfg = TourConfig() if config is None else config
+    say = log or (lambda line: None)
+    panos_dir, poses, out = Path(panos_dir), Path(poses), Path(out)
+    source, source_digest = _pose_source(panos_dir, poses)
+    if source == "poses" and not panos_dir.is_dir():
+        raise FileNotFoundError(f"PANOS_DIR {str(panos_dir)!r}: not a folder")
+    layouts = None if cfg.reconstruct.layouts_dir is None else Path(cfg.reconstruct.layouts_dir)
+    if layouts is not None and not layouts.is_dir():
+        raise FileNotFoundError(f"--layouts {str(layouts)!r}: not a folder")
+    inputs = [p for p in (panos_dir if source == "poses" else None, poses, layouts) if p is not None]
+    tour = _Tour(out, _check_tour_folder(out, inputs), say)
+    tour.summary["inputs"] = {"panos_dir": str(panos_dir), "poses": str(poses), "source": source}
+    scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
+    ckpt = _adapt_step(tour, cfg, scene_dir)
+    exit_code = _reconstruct_step(tour, cfg, scene_dir, ckpt, layouts, progress)
+    _fuse_step(tour, cfg)
+    if cfg.report:
+        _report_step(tour, scene_dir)
+    tour.summary["scene"] = str(scene_dir)
+    tour.summary["outputs"] = {s: str(tour.path(s)) for s in STEPS if tour.steps.get(s, {}).get("status") == "done"}
+    tour.summary["exit_code"] = exit_code
+    tour.write()
+    return tour.summary
+
+
+def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_dir: Path, poses: Path) -> Path:
+    if source == "scene":
+        tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
+        tour.log(f"import: skipped (POSES is a scene folder: {poses})")
+        return poses
+    settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width}
+    fp = _digest({"poses_sha256": digest, "panos": _listing(panos_dir), "settings": settings})
+    if tour.up_to_date("import", fp, "scene"):
+        tour.keep("import")
+        return tour.path("import")
+    from layoutmvs.data.importers import import_poses
+
+    t0 = time.perf_counter()
+    path = import_poses(
+        panos_dir, poses, tour.path("import"), units=cfg.units, name=cfg.name, overwrite=True, max_width=cfg.max_width
+    )
+    n = len(_scene_positions(path)[0])
+    tour.done("import", fp, "done", t0, f"wrote {path} ({n} panoramas)", panoramas=n)
+    return path
+
+
+def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
+    rc = cfg.reconstruct
+    settings = {
+        "steps": cfg.adapt_steps,
+        "seed": rc.seed,
+        "base": rc.layout_ckpt,
+        "base_sha256": _file_hash(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
+        "options": rc.to_json()["options"] if rc.method == "photometric" else {},
+        "sources": rc.sources,
+    }
+    decision = adapt_decision(scene_dir, cfg)
+    fp = _digest({"scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)), "settings": settings,
+                  "decision": decision})  # fmt: skip
+    ckpt = tour.path("adapt") / _CKPT
+    if tour.up_to_date("adapt", fp, None):
+        entry = tour.keep("adapt")
+        return ckpt if entry["status"] == "done" else None
+    t0 = time.perf_counter()
+    if not decision["run"]:
+        tour.done("adapt", fp, "skipped", t0, f"skipped: {decision['why']}", decision=decision)
+        return None
+    from layoutmvs.pipeline.adapt import adapt_layout
+
+    report = adapt_layout(
+        [scene_dir],
+        ckpt,
+        steps=cfg.adapt_steps,
+        seed=rc.seed,
+        ckpt=rc.layout_ckpt,
+        sources=rc.sources,
+        overwrite=True,
+        options=dict(rc.options) if rc.method == "photometric" else None,
+        log=lambda line: tour.log(f"adapt: {line}"),
+    )
+    line = (
+        f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
+        f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision['why']})"
+    )
+    tour.done("adapt", fp, "done", t0, line, decision=decision, checkpoint_sha256=_file_hash(ckpt))
+    return ckpt
+
+
+def _reconstruct_step(
+    tour: _Tour, cfg: TourConfig, scene_dir: Path, ckpt: Path | None, layouts: Path | None, progress: bool
+) -> int:
+    rc = cfg.reconstruct if ckpt is None else dataclasses.replace(cfg.reconstruct, layout_ckpt=str(ckpt))
+    rc = dataclasses.replace(rc, overwrite=True)
+    fp = _digest(
+        {
+            "scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)),
+            "adapt": tour.steps["adapt"].get("checkpoint_sha256"),
+            "layout_ckpt_sha256": _file_hash(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
+            "ckpt_sha256": _file_hash(Path(rc.ckpt)) if rc.ckpt else None,
+            "layouts": _listing(layouts),
+            "config": rc.to_json(),
+        }
+    )
+    if tour.up_to_date("reconstruct", fp, "reconstruction"):
+        return 3 if tour.keep("reconstruct").get("failed") else 0
+    from layoutmvs.pipeline.reconstruct import reconstruct_scene
+
+    t0 = time.perf_counter()
+    summary = reconstruct_scene(scene_dir, tour.path("reconstruct"), rc, progress=progress)
+    heights = [round(float(p["camera_height"]), 4) for p in summary["panoramas"]]
+    failed = [f["error"] for f in summary["failed"]]
+    line = f"wrote {tour.path('reconstruct')} ({len(heights)} panorama(s), method {summary['method']}"
+    line += f"; {len(failed)} failed)" if failed else ")"
+    tour.done("reconstruct", fp, "done", t0, line, camera_heights=heights, failed=failed, warnings=summary["warnings"])
+    return 3 if failed else 0
+
+
+def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
+    fp = _digest({"reconstruct": tour.steps["reconstruct"]["fingerprint"], "options": dict(cfg.fuse_options)})
+    if tour.up_to_date("fuse", fp, "fusion"):
+        tour.keep("fuse")
+        return
+    from layoutmvs.fusion.fuse import fuse_reconstruction
+
+    t0 = time.perf_counter()
+    summary = fuse_reconstruction(tour.path("reconstruct"), tour.path("fuse"), overwrite=True, **cfg.fuse_options)
+    rooms = (summary.fusion or {}).get("rooms")
+    tour.done("fuse", fp, "done", t0, f"wrote {tour.path('fuse')} ({rooms} room(s))", rooms=rooms)
+
+
+def _report_step(tour: _Tour, scene_dir: Path) -> None:
+    from layoutmvs.report.build import REPORT_KIND, write_report
+
+    fp = _digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})
+    if tour.up_to_date("report", fp, REPORT_KIND):
+        tour.keep("report")
+        return
+
+    t0 = time.perf_counter()
+    result = write_report(tour.path("fuse"), tour.path("report"), scene_dir=scene_dir, overwrite=True)
+    tour.done("report", fp, "done", t0, f"wrote {result['index']}", index=str(result["index"]))

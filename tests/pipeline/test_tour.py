@@ -1,0 +1,249 @@
+"""``layoutmvs tour`` (layoutmvs.pipeline.tour): every step end to end, resumption step by step, when adapt runs,
+and the command's refusals."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from layoutmvs.cli.main import main
+from layoutmvs.data.outdir import read_manifest
+from layoutmvs.data.scene import Panorama, Scene
+from layoutmvs.pipeline.config import ReconstructConfig
+from layoutmvs.pipeline.tour import STEPS, TourConfig, adapt_decision, read_tour, run_tour
+
+REAL_PAIR = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "real" / "zind_pair_1050"
+
+
+def _poses_file(scene_dir: Path, path: Path, rooms: bool = True) -> Path:
+    """A pose file for the generated scene's panoramas (images named relative to the scene folder)."""
+    data = json.loads((scene_dir / "scene.json").read_text())
+    pans = []
+    for p in data["panoramas"]:
+        entry = {"image": p["image"], "id": p["id"], "T_world_cam": p["T_world_cam"]}
+        if rooms and p.get("room") is not None:
+            entry["room"] = p["room"]
+        pans.append(entry)
+    path.write_text(json.dumps({"units": "m", "panoramas": pans}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def tour(scene_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A finished tour of the tiny scene (3 views; adapt skipped: fewer than 4 views)."""
+    root = tmp_path_factory.mktemp("tour")
+    poses = _poses_file(scene_dir, root / "poses.json")
+    out = root / "t"
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(out), "-q", "-o", "height=64"]) == 0
+    return scene_dir, poses, out
+
+
+def _bytes(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_every_step_writes_its_folder_and_the_summary_says_why(tour: tuple[Path, Path, Path]) -> None:
+    scene_dir, _poses, out = tour
+    summary = read_tour(out)
+    assert summary is not None and set(summary["steps"]) == set(STEPS)
+    assert [summary["steps"][s]["status"] for s in STEPS] == ["done", "skipped", "done", "done", "done"]
+    assert "3 view" in summary["steps"]["adapt"]["line"] and "at least 4" in summary["steps"]["adapt"]["line"]
+    kinds = {"scene": "scene", "reconstruction": "reconstruction", "fused": "fusion", "report": "report"}
+    for folder, kind in kinds.items():
+        assert read_manifest(out / folder)["layoutmvs_output"] == kind
+    assert not (out / "adapt").exists()
+    # the import is the scene's own panoramas at their poses
+    imported = json.loads((out / "scene" / "scene.json").read_text())
+    original = json.loads((scene_dir / "scene.json").read_text())
+    assert [p["id"] for p in imported["panoramas"]] == [p["id"] for p in original["panoramas"]]
+    for a, b in zip(imported["panoramas"], original["panoramas"], strict=True):
+        np.testing.assert_allclose(a["T_world_cam"], b["T_world_cam"], atol=1e-9)
+    # the reconstruction's camera heights are the ones the summary lists, and the fusion read it
+    rec = json.loads((out / "reconstruction" / "summary.json").read_text())
+    assert summary["steps"]["reconstruct"]["camera_heights"] == [round(p["camera_height"], 4) for p in rec["panoramas"]]
+    assert rec["config"]["options"] == {"height": 64} and rec["config"]["layout_ckpt"] is None
+    assert (out / "fused" / "scene_layout.json").is_file() and (out / "report" / "index.html").is_file()
+    assert summary["exit_code"] == 0
+
+
+def test_a_second_run_redoes_nothing_and_changes_no_byte(tour: tuple[Path, Path, Path], capsys) -> None:
+    scene_dir, poses, out = tour
+    before = _bytes(out)
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(out), "-o", "height=64"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("up to date") == len(STEPS), err
+    assert _bytes(out) == before
+
+
+def test_a_changed_setting_redoes_that_step_and_the_later_ones(tour: tuple[Path, Path, Path], tmp_path: Path, capsys):
+    import shutil
+
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    scene_before = _bytes(copy / "scene")
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64", "--no-room-solve"]) == 0
+    err = capsys.readouterr().err
+    assert "import: up to date" in err and "adapt: up to date" in err
+    for step in ("reconstruct", "fuse", "report"):
+        assert f"{step}: wrote" in err
+    assert _bytes(copy / "scene") == scene_before
+    rec = json.loads((copy / "reconstruction" / "summary.json").read_text())
+    assert rec["config"]["room_solve"]["enabled"] is False
+    # a touched panorama (its modification time) re-imports, and so redoes every later step
+    img = scene_dir / json.loads((scene_dir / "scene.json").read_text())["panoramas"][0]["image"]
+    st = img.stat()
+    try:
+        os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+        assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64", "--no-room-solve"]) == 0
+        err = capsys.readouterr().err
+        assert "import: wrote" in err and "reconstruct: wrote" in err
+    finally:
+        os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns))
+
+
+def test_a_tour_killed_in_a_step_resumes_there(scene_dir: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+    import layoutmvs.pipeline.reconstruct as rec_mod
+
+    poses = _poses_file(scene_dir, tmp_path / "poses.json")
+    out = tmp_path / "t"
+    cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 64}), report=False)
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rec_mod, "reconstruct_scene", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_tour(scene_dir, poses, out, cfg)
+    partial = read_tour(out)
+    assert set(partial["steps"]) == {"import", "adapt"} and not (out / "reconstruction").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging folder left
+    monkeypatch.undo()
+    lines: list[str] = []
+    summary = run_tour(scene_dir, poses, out, cfg, log=lines.append)
+    assert lines[0].startswith("import: up to date") and lines[2].startswith("reconstruct: wrote")
+    assert set(summary["steps"]) == {"import", "adapt", "reconstruct", "fuse"} and not (out / "report").exists()
+
+
+def _scene(positions, rooms=None, units="m") -> Scene:
+    pans = []
+    for i, (x, y) in enumerate(positions):
+        T = np.eye(4)
+        T[:3, 3] = [x, y, 1.5]
+        pans.append(Panorama(id=f"p{i}", T_world_cam=T, room=None if rooms is None else rooms[i]))
+    return Scene(name="s", panoramas=pans, metadata={"units": units})
+
+
+@pytest.mark.parametrize(
+    ("positions", "rooms", "units", "run"),
+    [
+        ([(0, 0), (3, 0)], None, "m", False),  # a pair: never enough
+        ([(0, 0), (3, 0), (0, 3), (3, 3)], None, "m", True),
+        ([(0, 0), (3, 0), (0, 3), (3, 3)], ["a", "b", "c", "d"], "m", False),  # four rooms of one view each
+        ([(0, 0), (3, 0), (0, 3), (3, 3)], ["a", "a", "b", "b"], "m", True),
+        ([(0, 0), (20, 0), (40, 0), (60, 0)], None, "m", False),  # too far apart to see each other
+        ([(0, 0), (6, 0), (12, 0), (18, 0)], None, "camera-heights", False),  # 6 camera heights ~ 9.6 m
+        ([(0, 0), (4, 0), (8, 0), (12, 0)], None, "camera-heights", True),
+    ],
+)
+def test_adapt_runs_only_on_views_that_see_each_other(monkeypatch, positions, rooms, units, run) -> None:
+    import layoutmvs.data.folder as folder
+
+    monkeypatch.setattr(folder, "read_scene", lambda path, load_images=True: _scene(positions, rooms, units))
+    decision = adapt_decision("unused", TourConfig())
+    assert decision["run"] is run, decision
+    assert decision["views"] == len(positions)
+    assert adapt_decision("unused", TourConfig(adapt=False))["why"] == "--no-adapt"
+
+
+def test_adapt_runs_and_the_reconstruction_uses_its_checkpoint(scene_dir: Path, tmp_path: Path) -> None:
+    poses = _poses_file(scene_dir, tmp_path / "poses.json")
+    out = tmp_path / "t"
+    rc = ReconstructConfig(options={"height": 64})
+    cfg = TourConfig(reconstruct=rc, adapt_steps=1, adapt_min_views=2, report=False)
+    summary = run_tour(scene_dir, poses, out, cfg)
+    adapt = summary["steps"]["adapt"]
+    ckpt = out / "adapt" / "layout.safetensors"
+    assert adapt["status"] == "done" and ckpt.is_file() and (out / "adapt" / "layout.adapt.json").is_file()
+    assert adapt["decision"]["with_neighbour"] == 3
+    rec = json.loads((out / "reconstruction" / "summary.json").read_text())
+    assert rec["config"]["layout_ckpt"] == str(ckpt)
+    lines: list[str] = []
+    run_tour(scene_dir, poses, out, cfg, log=lines.append)
+    assert len(lines) == 4 and all("up to date" in line for line in lines)
+    # a checkpoint gone behind the tour's back is not "up to date": adapt and every later step redo
+    ckpt.unlink()
+    lines.clear()
+    run_tour(scene_dir, poses, out, cfg, log=lines.append)
+    assert lines[0].startswith("import: up to date"), lines
+    assert all(any(line.startswith(f"{step}: wrote") for line in lines) for step in ("adapt", "reconstruct", "fuse"))
+    assert ckpt.is_file()
+
+
+def _err_line(capsys) -> str:
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1, captured.err
+    return lines[0]
+
+
+def test_refusals_are_one_line_exit_2_and_touch_nothing(scene_dir: Path, tmp_path: Path, capsys) -> None:
+    poses = _poses_file(scene_dir, tmp_path / "poses.json")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("my notes")
+    args = ["tour", str(scene_dir), str(poses), "--out"]
+    assert main([*args, str(mine)]) == 2
+    assert "not a tour folder" in _err_line(capsys)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"] and (mine / "notes.txt").read_text() == "my notes"
+
+    inside = scene_dir / "tour_out"
+    assert main([*args, str(inside)]) == 2
+    assert "input" in _err_line(capsys) and not inside.exists()
+
+    assert main(["tour", str(scene_dir), str(tmp_path / "missing.json"), "--out", str(tmp_path / "x")]) == 2
+    assert "missing.json" in _err_line(capsys) and not (tmp_path / "x").exists()
+
+    assert main(["tour", str(scene_dir), str(tmp_path), "--out", str(tmp_path / "y")]) == 2
+    assert "not a scene folder" in _err_line(capsys) and not (tmp_path / "y").exists()
+
+    fake = tmp_path / "fake"
+    fake.mkdir()
+    (fake / "tour.json").write_text('{"written_by": "someone else"}')
+    assert main([*args, str(fake)]) == 2
+    assert "not written by layoutmvs tour" in _err_line(capsys)
+    assert (fake / "tour.json").read_text() == '{"written_by": "someone else"}'
+
+    assert main([*args, str(tmp_path / "z"), "--adapt-steps", "0"]) == 2
+    assert "adapt-steps" in _err_line(capsys) and not (tmp_path / "z").exists()
+
+
+def test_a_step_folder_holding_a_user_file_is_not_replaced(tour: tuple[Path, Path, Path], tmp_path: Path, capsys):
+    import shutil
+
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    (copy / "fused" / "my_plan.dxf").write_text("mine")
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64", "--no-room-solve"]) == 2
+    assert "my_plan.dxf" in capsys.readouterr().err
+    assert (copy / "fused" / "my_plan.dxf").read_text() == "mine"
+
+
+@pytest.mark.skipif(not REAL_PAIR.is_dir(), reason="../shared/fixtures/real/zind_pair_1050 is absent")
+def test_the_real_pair_tour_skips_adapt_and_says_why(tmp_path: Path) -> None:
+    poses = tmp_path / "poses.json"
+    names = ("floor_01_partial_room_08_pano_18.jpg", "floor_01_partial_room_05_pano_12.jpg")
+    where = ((0.0, 0.0, 0.0), (3.5898, -0.0316, -0.505))
+    pans = [{"image": n, "x": x, "y": y, "z": 1.0, "yaw_deg": yaw} for n, (x, y, yaw) in zip(names, where, strict=True)]
+    poses.write_text(json.dumps({"units": "camera-heights", "panoramas": pans}))
+    cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 128}), report=False)
+    summary = run_tour(REAL_PAIR, poses, tmp_path / "t", cfg)
+    assert summary["steps"]["adapt"]["status"] == "skipped"
+    assert "2 of 2" in summary["steps"]["adapt"]["line"] and "camera heights" in summary["steps"]["adapt"]["line"]
+    heights = summary["steps"]["reconstruct"]["camera_heights"]
+    assert len(heights) == 2 and all(0.5 < h < 2.0 for h in heights)  # camera heights, not metres
