@@ -13,6 +13,9 @@ files, so it opens from disk anywhere. It shows
 * per room: the fused floor plan with the cameras and each wall's length, the ceiling height, area and
   perimeter, and the fused mesh (the OBJ's, :func:`~layoutmvs.fusion.export.room_mesh`) from four
   viewpoints;
+* the room solve (:mod:`layoutmvs.report.room_plan`): per room each view's walls at the prior (dashed) and
+  measured (solid) distances, the room's shared planes and the cameras, and a table of its planes; without a
+  room solve, one note;
 * with ``compare``: every reconstruction side by side per panorama, their metrics table, their error
   histogram (without truth: the difference to the first reconstruction) and their fused floor plans.
 
@@ -39,9 +42,11 @@ from .collect import (
     find_scene,
     load_image,
     load_reconstruction,
+    room_solve_data,
     view_truth,
 )
 from .html import esc, figure, fmt, note, page, section, table
+from .room_plan import room_solve_section
 
 __all__ = ["REPORT_KIND", "write_report"]
 
@@ -426,7 +431,8 @@ def write_report(
         max_width: the widest panorama picture (columns; larger images are shrunk).
 
     Returns:
-        ``{"out", "index", "figures", "panoramas", "reconstructions", "ground_truth", "notes"}``.
+        ``{"out", "index", "figures", "panoramas", "reconstructions", "ground_truth", "room_solve"`` (whether
+        the room solve is drawn), ``"notes"}``.
 
     Raises:
         FileNotFoundError, ValueError: not a reconstruction, a scene or a compared reconstruction that
@@ -448,6 +454,9 @@ def write_report(
     recons = [main, *others]
     _labels(recons)
     truths = {pid: view_truth(scene, pid, rec.image_size) for pid, rec in main.records.items()}
+    solve, solve_why = room_solve_data(main)
+    if solve is not None and solve.folder != main.folder:
+        inputs.append(solve.folder)  # the records drawn come from there: never written into
     notes: list[str] = []
     # a capture whose poses are in camera heights is reported in camera heights, never in metres
     unit = "camera heights" if scene is not None and scene.metadata.get("units") == "camera-heights" else "m"
@@ -473,6 +482,9 @@ def write_report(
         toc.append(("panoramas", "Panoramas"))
         sections.append(_rooms(main, scene, ev, img))
         toc.append(("rooms", "Rooms"))
+        rooms_of = {p.id: str(p.room) for p in scene.panoramas if p.room is not None} if scene is not None else {}
+        sections.append(room_solve_section(solve, solve_why, img, rooms_of))
+        toc.append(("room-solve", "Room solve"))
         if others:
             sections.append(_compare(recons, evals, truths, scene, img, int(max_width)))
             toc.append(("compare", "Side by side"))
@@ -498,5 +510,6 @@ def write_report(
         "panoramas": list(main.records),
         "reconstructions": [r.label for r in recons],
         "ground_truth": any(t.layout_range is not None for t in truths.values()),
+        "room_solve": solve is not None,
         "notes": notes,
     }

@@ -5,7 +5,9 @@ layouts and layout ranges, and its fused scene (``scene_layout.json`` of a fused
 per-view layouts fused here with :func:`~layoutmvs.fusion.fuse.fuse_records`' defaults, which the
 page says). :func:`find_scene` gives the scene the reconstruction was made from (``--scene``, else the
 folder its summary names, when it still exists and matches). :func:`view_truth` gives a panorama's
-true layout and layout range when the scene has its room.
+true layout and layout range when the scene has its room. :func:`room_solve_data` gives the room solve's
+groups (``summary.json``'s ``room_solve``) with the records that hold its element fields (a fused folder's
+records keep only the fused planes: then its source reconstruction's, when it still exists and matches).
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ __all__ = [
     "element_camera_distances",
     "cost_curves",
     "load_image",
+    "RoomSolveData",
+    "room_solve_data",
+    "has_room_solve_fields",
 ]
 
 
@@ -239,3 +244,70 @@ def load_image(scene: Scene | None, pano_id: str, max_width: int) -> np.ndarray 
     if im.width > max_width:
         im = im.resize((max_width, max_width // 2), Image.Resampling.BOX)
     return np.asarray(im.convert("RGB"))
+
+
+@dataclass
+class RoomSolveData:
+    """What the report draws of the room solve.
+
+    Attributes:
+        groups: ``summary.json``'s ``room_solve`` entries (one per room: ``views``, ``solved``, ``planes``...).
+        records: per panorama id the record whose elements hold the room solve's fields (``prior_distance``,
+            ``room_plane``...), in the summary's order.
+        folder: the reconstruction folder they were read from.
+        note: where they come from when not from the reported folder itself (else ``""``).
+    """
+
+    groups: list[dict[str, Any]]
+    records: dict[str, ViewRecord]
+    folder: Path
+    note: str = ""
+
+
+def has_room_solve_fields(record: ViewRecord) -> bool:
+    """Whether every element of ``record`` holds a finite ``prior_distance`` (the room solve's record fields)."""
+    for el in record.elements:
+        d = el.extra.get("prior_distance")
+        if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d):
+            return False
+    return True
+
+
+def _groups(summary: ReconstructionSummary) -> list[dict[str, Any]]:
+    groups = summary.extra.get("room_solve")
+    if not isinstance(groups, list):
+        return []
+    return [g for g in groups if isinstance(g, Mapping) and isinstance(g.get("views"), list)]  # type: ignore[misc]
+
+
+def room_solve_data(recon: ReportedReconstruction) -> tuple[RoomSolveData | None, str]:
+    """The room solve of ``recon``: ``(data, "")``, or ``(None, why there is nothing to draw)``.
+
+    A reconstruction made with ``--no-room-solve`` (or before the room solve existed) has no ``room_solve``
+    groups or no element fields. A fused folder's records hold only the fused planes: its summary's
+    ``source_reconstruction`` is read instead when that folder still exists and is of the same scene.
+    """
+    groups = _groups(recon.summary)
+    if not groups:
+        return None, (
+            "no room solve in this reconstruction (made with --no-room-solve, without the floor consensus, or "
+            "before the room solve existed): nothing to draw"
+        )
+    if any(has_room_solve_fields(r) for r in recon.records.values()):
+        return RoomSolveData(groups, dict(recon.records), recon.folder), ""
+    source = recon.summary.source_reconstruction
+    if not isinstance(source, str) or not source or not (Path(source) / "summary.json").is_file():
+        return None, (
+            "the records hold no room-solve fields (a fused folder keeps only the fused planes) and the source "
+            "reconstruction is gone: report the reconstruction itself to see the room solve"
+        )
+    try:
+        src = read_reconstruction(source)
+        check_same_scene(src.summary, recon.summary, f"source reconstruction {source!r}", "the fused folder")
+    except (OSError, ValueError) as e:
+        return None, f"the source reconstruction could not be read ({e}); report it itself to see the room solve"
+    records = {r.pano_id: r for r in src.views if r.pano_id in recon.records}
+    if not any(has_room_solve_fields(r) for r in records.values()) or not _groups(src.summary):
+        return None, "neither the fused folder nor its source reconstruction holds room-solve fields: nothing to draw"
+    note = "drawn from the source reconstruction of this fused folder (its records keep the room solve's fields)"
+    return RoomSolveData(_groups(src.summary), records, Path(source), note), ""

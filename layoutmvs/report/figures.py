@@ -36,6 +36,8 @@ __all__ = [
     "mesh_figure",
     "error_histogram_figure",
     "compare_panorama_figure",
+    "draw_room_solve",
+    "room_solve_figure",
     "plain",
 ]
 
@@ -372,4 +374,72 @@ def compare_panorama_figure(
         ax_r.set_xticks([])
         ax_r.set_yticks([])
     fig.subplots_adjust(left=0.01, right=0.97, top=1 - 0.3 / h_in / len(rows), bottom=0.01, hspace=0.25, wspace=0.05)
+    return save_figure(fig, path)
+
+
+#: What :func:`draw_room_solve` draws per view: ``(pano id, colour, camera xy, prior (N, 2, 2) or None,
+#: measured (N, 2, 2))``, segments in world xy.
+RoomSolveView = tuple[str, str, Sequence[float], "np.ndarray | None", np.ndarray]
+
+
+def draw_room_solve(
+    ax: Any, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray]] = ()
+) -> list[Any]:
+    """Draw a room of the room solve on ``ax`` (world xy): the room's planes (``(label, (2, 2) segment)``) as
+    thick grey lines, each view's walls at the prior distances (dashed) and measured (solid) in its colour,
+    and the cameras.
+
+    Returns:
+        The wall and plane lines drawn (matplotlib ``Line2D``), each with a ``gid``: ``"plane:<label>"``,
+        ``"measured:<pano id>:<k>"`` or ``"prior:<pano id>:<k>"`` for wall ``k`` of the view (element ``2 + k``).
+    """
+    lines = []
+    for k, (label, seg) in enumerate(planes):
+        (line,) = ax.plot(
+            seg[:, 0],
+            seg[:, 1],
+            color="0.35",
+            linewidth=7.0,
+            alpha=0.35,
+            solid_capstyle="butt",
+            gid=f"plane:{label}",
+            **({"label": "the room's planes"} if k == 0 else {}),
+        )
+        lines.append(line)
+    for j, (pid, colour, cam, prior, measured) in enumerate(views):
+        thin = max(0.7, 2.2 - 0.45 * j)  # where the views agree the later (thinner) lines leave the earlier seen
+        for kind, segs, style, width in (("prior", prior, "--", min(thin, 1.3)), ("measured", measured, "-", thin)):
+            if segs is None:
+                continue
+            for k, seg in enumerate(segs):
+                label = {"label": plain(f"{pid}: {kind}")} if k == 0 else {}
+                (line,) = ax.plot(
+                    seg[:, 0],
+                    seg[:, 1],
+                    color=colour,
+                    linestyle=style,
+                    linewidth=width,
+                    gid=f"{kind}:{pid}:{k}",
+                    **label,
+                )
+                lines.append(line)
+        ax.plot([cam[0]], [cam[1]], "o", color=colour, markersize=6, markeredgecolor="black", markeredgewidth=0.6)
+        ax.annotate(plain(pid), (cam[0], cam[1]), xytext=(5, 5), textcoords="offset points", fontsize=8)
+    return lines
+
+
+def room_solve_figure(
+    path: str | Path, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray]], title: str = ""
+) -> Path:
+    """Top view of one room of the room solve (:func:`draw_room_solve`), axes in :func:`length_unit`."""
+    fig = new_figure(9.0, 6.0)
+    ax = fig.add_axes((0.08, 0.08, 0.62, 0.84))
+    draw_room_solve(ax, views, planes)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.1)
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel(f"x ({length_unit()})")
+    ax.set_ylabel(f"y ({length_unit()})")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    ax.set_title(plain(title), fontsize=10)
     return save_figure(fig, path)
