@@ -6,6 +6,10 @@ Sub-commands (formats: :mod:`layoutmvs.data.importers` and docs/design.md, "Pose
 * ``import zind TOUR_DIR --out DIR``: one scene folder per room (or floor) of a ZInD tour;
 * ``import s2d3d AREA_DIR --out DIR``: one 2D-3D-S area as a scene folder;
 * ``import poses PANOS_DIR POSES_FILE --out DIR``: one's own panoramas and their poses;
+* ``import colmap MODEL_DIR --images DIR --out DIR``: a COLMAP model's panoramas (EQUIRECTANGULAR cameras or
+  COLMAP's panorama rigs), levelled;
+* ``import opensfm RECONSTRUCTION_JSON --images DIR --out DIR``: an OpenSfM reconstruction's spherical
+  panoramas, levelled;
 * ``import layouts FORMAT SRC --out DIR``: 2D layouts (HorizonNet, LGT-Net, PanoAnnotator) as the
   HorizonNet JSON folder that ``layoutmvs reconstruct --layouts`` reads.
 """
@@ -15,7 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from layoutmvs.cli.options import progress_logger
+from layoutmvs.cli.options import add_output_options, emit, progress_logger
 
 _MAX_WIDTH_HELP = (
     "panoramas wider than W are downscaled to W x W/2 at import (default 8192, the largest a scene folder "
@@ -26,6 +30,46 @@ _MAX_WIDTH_HELP = (
 
 def _max_width_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-width", type=int, default=8192, metavar="W", help=_MAX_WIDTH_HELP)
+
+
+def _sfm_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--images", required=True, metavar="DIR", help="the folder the model's image names are in")
+    parser.add_argument("--out", required=True, metavar="DIR")
+    parser.add_argument(
+        "--units",
+        choices=["m", "unknown"],
+        default="unknown",
+        help="m: the model is metric; unknown (default): its own scale, kept and said so in scene.json",
+    )
+    parser.add_argument(
+        "--camera-height",
+        type=float,
+        default=None,
+        metavar="H",
+        help="the cameras' known height above the floor in metres (a tripod), recorded in scene.json for the "
+        "floor consensus to set the tour's metric scale",
+    )
+    parser.add_argument(
+        "--level-tol",
+        type=float,
+        default=2.0,
+        metavar="DEG",
+        help="a panorama tilted more than this from the tour's up is resampled upright (default 2)",
+    )
+    parser.add_argument(
+        "--max-tilt",
+        type=float,
+        default=20.0,
+        metavar="DEG",
+        help="a panorama tilted more than this is refused: the tour was not captured levelled (default 20)",
+    )
+    parser.add_argument(
+        "--no-resample", action="store_true", help="refuse a panorama tilted more than --level-tol instead"
+    )
+    parser.add_argument("--name", default=None, help="scene name (default: the model's folder or file name)")
+    parser.add_argument("--overwrite", action="store_true")
+    _max_width_option(parser)
+    add_output_options(parser)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,6 +118,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     _max_width_option(q)
     q.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     q.set_defaults(func=_poses)
+
+    c = isub.add_parser(
+        "colmap",
+        help="a COLMAP model (text or binary) of panoramas -> one levelled scene folder",
+        description="MODEL_DIR holds cameras, images (and rigs, frames, points3D) as .bin or .txt. Panoramas: "
+        "images of EQUIRECTANGULAR cameras, or frames of a rig of pinhole virtual cameras as COLMAP's "
+        "panorama_sfm.py writes them (images '<camera folder>/<panorama name>'). Needs the extra 'colmap' "
+        "(pycolmap).",
+    )
+    c.add_argument("model_dir", metavar="MODEL_DIR")
+    _sfm_options(c)
+    c.set_defaults(func=_colmap)
+
+    o = isub.add_parser(
+        "opensfm",
+        help="an OpenSfM reconstruction.json of spherical panoramas -> one levelled scene folder",
+        description="RECONSTRUCTION_JSON: OpenSfM's reconstruction.json (shots of spherical / equirectangular "
+        "cameras; rotation and translation world-to-camera).",
+    )
+    o.add_argument("reconstruction", metavar="RECONSTRUCTION_JSON")
+    o.add_argument(
+        "--reconstruction",
+        dest="index",
+        type=int,
+        default=0,
+        metavar="N",
+        help="which reconstruction of the file (default 0, the largest)",
+    )
+    _sfm_options(o)
+    o.set_defaults(func=_opensfm)
 
     lay = isub.add_parser("layouts", help="other tools' 2D layouts -> DIR/<id>.json (HorizonNet JSON)")
     lay.add_argument("format", choices=["horizonnet", "lgtnet", "panoannotator"], metavar="FORMAT")
@@ -126,6 +200,61 @@ def _poses(args: argparse.Namespace) -> int:
     )
     print(f"wrote scene folder {path}")
     return 0
+
+
+def _sfm_kwargs(args: argparse.Namespace) -> dict:
+    return {
+        "units": args.units,
+        "camera_height": args.camera_height,
+        "level_tol_deg": args.level_tol,
+        "max_tilt_deg": args.max_tilt,
+        "resample": not args.no_resample,
+        "max_width": args.max_width,
+        "name": args.name,
+        "overwrite": args.overwrite,
+        "log": progress_logger("layoutmvs import", args.quiet),
+    }
+
+
+def _sfm_summary(args: argparse.Namespace, path: object) -> int:
+    from pathlib import Path
+
+    from layoutmvs.data.jsonfile import read_json_file
+
+    meta = read_json_file(Path(str(path)) / "scene.json", "scene.json")["metadata"]
+    lev = meta["levelling"]
+    for note in meta.get("notes", []):
+        print(f"layoutmvs import: warning: {note}", file=sys.stderr)
+    n, tilt = len(meta["model_names"]), lev["tilt"]
+    line = (
+        f"wrote scene folder {path}: {n} panorama(s), units {meta['units']}, the cameras' ups within "
+        f"{tilt['max_deg']:.2f} degrees of the tour's up (median {tilt['median_deg']:.2f}), "
+        f"{len(lev['resampled'])} resampled upright"
+    )
+    data = {
+        "scene": str(path),
+        "panoramas": n,
+        "units": meta["units"],
+        "camera_height": meta.get("camera_height"),
+        "tilt": tilt,
+        "resampled": lev["resampled"],
+        "notes": meta.get("notes", []),
+    }
+    emit(args, [line], data)
+    return 0
+
+
+def _colmap(args: argparse.Namespace) -> int:
+    from layoutmvs.data.importers import import_colmap
+
+    return _sfm_summary(args, import_colmap(args.model_dir, args.images, args.out, **_sfm_kwargs(args)))
+
+
+def _opensfm(args: argparse.Namespace) -> int:
+    from layoutmvs.data.importers import import_opensfm
+
+    path = import_opensfm(args.reconstruction, args.images, args.out, index=args.index, **_sfm_kwargs(args))
+    return _sfm_summary(args, path)
 
 
 def _layouts(args: argparse.Namespace) -> int:

@@ -28,6 +28,12 @@ least 64 x 32, at most 16384 x 8192 in the file; one wider than ``max_width`` (`
 panorama's source: ``{"path", "width", "height", "resized_to"}`` (the size after the EXIF orientation;
 ``resized_to`` ``[W, H]`` or ``null``).
 
+**Structure from motion** (:func:`import_colmap`, :func:`import_opensfm`): a COLMAP model (text or binary;
+EQUIRECTANGULAR cameras or rigs of virtual pinhole cameras, :mod:`~layoutmvs.data.colmap`) or an OpenSfM
+``reconstruction.json`` (spherical cameras, :mod:`~layoutmvs.data.opensfm`) with the folder of its
+panoramas; the tour levelled, tilted panoramas resampled upright, the units and a known camera height
+recorded (:mod:`~layoutmvs.data.sfm_import`).
+
 **2D layouts** (:func:`import_layouts`), written as ``OUT/<id>.json`` HorizonNet inference JSON
 (what ``layoutmvs reconstruct --layouts OUT`` reads):
 
@@ -77,6 +83,8 @@ __all__ = [
     "panoannotator_layout",
     "import_layouts",
     "LAYOUT_FORMATS",
+    "import_colmap",
+    "import_opensfm",
 ]
 
 LAYOUT_FORMATS = ("horizonnet", "lgtnet", "panoannotator")
@@ -268,6 +276,40 @@ def import_poses(
         meta["pano_rooms"] = rooms
     scene = Scene(name=name or panos_dir.resolve().name, panoramas=panos, metadata=meta)
     return write_scene(scene, out, overwrite=overwrite)
+
+
+# --------------------------------------------------------------------------------------------
+# structure from motion
+# --------------------------------------------------------------------------------------------
+
+
+def import_colmap(
+    model_dir: str | os.PathLike[str], images_dir: str | os.PathLike[str], out: str | os.PathLike[str], **options: Any
+) -> Path:
+    """Write the panoramas of the COLMAP model in ``model_dir`` (:func:`~layoutmvs.data.colmap.read_colmap_model`)
+    as the scene folder ``out``; ``options`` are :func:`~layoutmvs.data.sfm_import.import_sfm`'s."""
+    from .colmap import read_colmap_model
+    from .sfm_import import import_sfm
+
+    check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[model_dir, images_dir])
+    return import_sfm(read_colmap_model(model_dir), images_dir, out, **options)
+
+
+def import_opensfm(
+    reconstruction: str | os.PathLike[str],
+    images_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    index: int = 0,
+    **options: Any,
+) -> Path:
+    """Write the panoramas of reconstruction ``index`` of an OpenSfM ``reconstruction.json``
+    (:func:`~layoutmvs.data.opensfm.read_opensfm`) as the scene folder ``out``; ``options`` are
+    :func:`~layoutmvs.data.sfm_import.import_sfm`'s."""
+    from .opensfm import read_opensfm
+    from .sfm_import import import_sfm
+
+    check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[reconstruction, images_dir])
+    return import_sfm(read_opensfm(reconstruction, index), images_dir, out, **options)
 
 
 # --------------------------------------------------------------------------------------------
