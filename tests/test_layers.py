@@ -25,6 +25,8 @@ LAYERS = {
     "pipeline": 7,
     "report": 7,
     "bench": 8,
+    "api": 8,  # the Python API (layoutmvs/__init__.py exports it lazily)
+    "batch": 8,
     "train": 8,
     "cli": 9,
 }
@@ -74,7 +76,7 @@ def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
 def test_imports_run_one_way():
     bad = []
     for module, path in _modules().items():
-        me = _layer(module)
+        me = 10 if module == "layoutmvs" else _layer(module)  # the package exports the API (above the CLI)
         for target, _, line in _imports(module, path):
             if _layer(target) > me:
                 bad.append(f"{module}:{line} (layer {me}) imports {target} (layer {_layer(target)})")
@@ -123,3 +125,14 @@ def test_the_report_sits_below_the_pipeline():
         if target.startswith(("layoutmvs.pipeline", "layoutmvs.bench", "layoutmvs.cli", "layoutmvs.train"))
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_the_package_exports_the_api_lazily():
+    """``layoutmvs/__init__.py`` imports only ``layoutmvs.api``, and only inside a function, so that
+    ``import layoutmvs`` (which every lower layer may do for ``__file__``) loads nothing else."""
+    path = ROOT / "__init__.py"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert all((n.module if isinstance(n, ast.ImportFrom) else "") in ("__future__", "typing") for n in top)
+    targets = {t for t, _, _ in _imports("layoutmvs", path)}
+    assert targets <= {"layoutmvs", "layoutmvs.api"}, targets
