@@ -127,7 +127,8 @@ def _camera_model(rec: Any, image: Any) -> Any:
 
 def _rig_panorama(rec: Any, frame: Any, images: list[Any], where_file: Path, cache: dict) -> SfmPanorama:
     rig = rec.rigs[frame.rig_id]
-    first = sorted(images, key=lambda im: im.name)[0]
+    images = sorted(images, key=lambda im: im.name)
+    first = images[0]
     where_rig = f"{where_file}: image {first.name!r} (rig {frame.rig_id})"
     for im in images:
         cam = _camera_model(rec, im)
