@@ -1,0 +1,162 @@
+"""``layoutmvs export``: a real fused folder (generate -> reconstruct -> fuse, in-process) in every format, read
+back with the library that reads it and compared with ``scene_layout.json``; bad input is exit 2, one line on
+stderr, nothing written."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import ezdxf
+import numpy as np
+import pytest
+import trimesh
+from shapely.geometry import Polygon, shape
+
+from layoutmvs.cli.main import main
+
+
+def _shoelace(poly) -> float:
+    p = np.asarray(poly, dtype=np.float64)
+    return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
+
+
+@pytest.fixture(scope="module")
+def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One generated room, 3 panoramas at 64 x 128, reconstructed with `mono` on its true 2D layouts, fused."""
+    root = tmp_path_factory.mktemp("export")
+    argv = ["generate", "--out", str(root / "gen"), "--scenes", "1", "--height", "64", "--seed", "3"]
+    assert main(argv + ["--views-min", "3", "--views-max", "3", "--no-progress"]) == 0
+    scene = root / "gen" / "scene_00000"
+    rec, out = root / "rec", root / "fused"
+    assert (
+        main(
+            ["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "--layouts", str(scene / "layout"), "-q"]
+        )
+        == 0
+    )
+    assert main(["fuse", str(rec), "--out", str(out)]) == 0
+    return {"root": root, "scene": scene, "rec": rec, "fused": out}
+
+
+def _rooms(folder: Path) -> list[dict]:
+    return json.loads((folder / "scene_layout.json").read_text(encoding="utf-8"))["rooms"]
+
+
+def _export(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(["export", *argv])
+    got = capsys.readouterr()
+    return code, got.out, got.err
+
+
+@pytest.mark.parametrize("fmt", ["glb", "ply", "dxf", "geojson"])
+def test_each_format_holds_the_fused_rooms(fused, tmp_path: Path, capsys, fmt: str) -> None:
+    out = tmp_path / f"plan.{fmt}"
+    code, printed, err = _export(capsys, str(fused["fused"]), "--format", fmt, "--out", str(out), "--json")
+    assert code == 0, err
+    result = json.loads(printed)
+    rooms = _rooms(fused["fused"])
+    assert result["format"] == fmt and result["rooms"] == [r["id"] for r in rooms] and result["units"] == "m"
+    assert result["floor_area"] == pytest.approx(sum(_shoelace(r["floor_polygon"]) for r in rooms))
+    assert result["fused_here"] is False and result["bytes"] == out.stat().st_size
+    if fmt in ("glb", "ply"):
+        loaded = trimesh.load(out, process=False)
+        meshes = list(loaded.geometry.values()) if isinstance(loaded, trimesh.Scene) else [loaded]
+        assert len(meshes) == len(rooms)
+        for mesh, room in zip(meshes, rooms, strict=True):
+            assert mesh.is_watertight and mesh.is_winding_consistent
+            volume = _shoelace(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
+            assert mesh.volume > 0 and mesh.volume == pytest.approx(volume, rel=1e-5)
+    elif fmt == "dxf":
+        doc = ezdxf.readfile(out)
+        assert doc.header["$INSUNITS"] == 6
+        outlines = doc.modelspace().query("LWPOLYLINE[layer=='ROOMS']")
+        for pl, room in zip(outlines, rooms, strict=True):
+            got = Polygon([tuple(p) for p in pl.get_points("xy")])
+            assert got.symmetric_difference(Polygon(room["floor_polygon"])).area < 1e-9
+        assert len(doc.modelspace().query("LINE[layer=='WALLS']")) == sum(len(r["floor_polygon"]) for r in rooms)
+    else:
+        data = json.loads(out.read_text(encoding="utf-8"))
+        polys = [f for f in data["features"] if f["properties"]["kind"] == "room"]
+        for f, room in zip(polys, rooms, strict=True):
+            assert shape(f["geometry"]).symmetric_difference(Polygon(room["floor_polygon"])).area < 1e-9
+            assert f["properties"]["ceiling_height"] == pytest.approx(room["ceiling_z"] - room["floor_z"])
+        cams = {f["properties"]["name"] for f in data["features"] if f["properties"]["kind"] == "camera"}
+        assert cams == {"p0", "p1", "p2"}
+    # --overwrite replaces the file export wrote; without it, refused
+    code, _, err = _export(capsys, str(fused["fused"]), "--out", str(out))
+    assert code == 2 and "--overwrite" in err
+    assert _export(capsys, str(fused["fused"]), "--out", str(out), "--overwrite")[0] == 0
+
+
+def test_a_reconstruction_is_fused_with_fuses_defaults(fused, tmp_path: Path, capsys) -> None:
+    # the fixture's fused folder was made with fuse's defaults: the rooms of both exports are the same
+    a, b = tmp_path / "rec.geojson", tmp_path / "fused.geojson"
+    code, printed, _ = _export(capsys, str(fused["rec"]), "--out", str(a))
+    assert code == 0 and "fused here" in printed
+    assert _export(capsys, str(fused["fused"]), "--out", str(b))[0] == 0
+    feats = [json.loads(p.read_text())["features"] for p in (a, b)]
+    assert [f["geometry"] for f in feats[0]] == [f["geometry"] for f in feats[1]]
+
+
+def test_a_capture_in_camera_heights_claims_no_metres(fused, tmp_path: Path, capsys) -> None:
+    scene = tmp_path / "scene_ch"
+    shutil.copytree(fused["scene"], scene)
+    meta = json.loads((scene / "scene.json").read_text())
+    meta["metadata"] = {**meta.get("metadata", {}), "units": "camera-heights", "units_note": "camera heights"}
+    (scene / "scene.json").write_text(json.dumps(meta))
+    dxf, geo = tmp_path / "plan.dxf", tmp_path / "plan.geojson"
+    code, printed, err = _export(capsys, str(fused["fused"]), "--out", str(dxf), "--scene", str(scene))
+    assert code == 0, err
+    assert "camera-heights" in printed and "m\u00b2" not in printed
+    doc = ezdxf.readfile(dxf)
+    assert doc.header["$INSUNITS"] == 0
+    assert any("not metres" in t.dxf.text for t in doc.modelspace().query("TEXT[layer=='NOTES']"))
+    assert _export(capsys, str(fused["fused"]), "--out", str(geo), "--scene", str(scene))[0] == 0
+    data = json.loads(geo.read_text())
+    assert data["units"] == "camera-heights" and {f["properties"]["units"] for f in data["features"]} == {
+        "camera-heights"
+    }
+
+
+def _refused(capsys, tmp_path: Path, argv: list[str], expect: str) -> None:
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, printed, err = _export(capsys, *argv)
+    assert code == 2 and printed == ""
+    assert len(err.strip().splitlines()) == 1 and expect in err, err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written, no temporary file left
+
+
+def test_bad_input_is_one_line_and_nothing_written(fused, tmp_path: Path, capsys, monkeypatch) -> None:
+    out = str(tmp_path / "plan.glb")
+    src = str(fused["fused"])
+    _refused(capsys, tmp_path, [str(fused["scene"]), "--out", out], "not a fused scene")
+    _refused(capsys, tmp_path, [str(tmp_path / "nowhere"), "--out", out], "no such folder")
+    _refused(capsys, tmp_path, [src, "--format", "obj", "--out", str(tmp_path / "a.obj")], "unknown format 'obj'")
+    _refused(capsys, tmp_path, [src, "--format", "glb", "--out", str(tmp_path / "a.ply")], "names ply")
+    _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "plan.txt")], "--format: not given")
+    _refused(capsys, tmp_path, [src, "--out", str(fused["fused"] / "x.glb")], "inside the input")
+    (tmp_path / "theirs.ply").write_bytes(b"ply\nformat ascii 1.0\nend_header\n")
+    _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "theirs.ply"), "--overwrite"], "is not a layoutmvs export")
+    assert (tmp_path / "theirs.ply").read_bytes().startswith(b"ply\nformat ascii")
+    (tmp_path / "dir.glb").mkdir()
+    _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "dir.glb"), "--overwrite"], "is a folder")
+    (tmp_path / "notascene").mkdir()
+    _refused(capsys, tmp_path, [src, "--out", out, "--scene", str(tmp_path / "notascene")], "not a scene folder")
+    other = tmp_path / "other"
+    assert (
+        main(["generate", "--out", str(other), "--scenes", "1", "--height", "64", "--seed", "8", "--no-progress"]) == 0
+    )
+    capsys.readouterr()
+    _refused(capsys, tmp_path, [src, "--out", out, "--scene", str(other / "scene_00000")], "--scene")
+    broken = tmp_path / "broken"
+    shutil.copytree(fused["fused"], broken)
+    (broken / "scene_layout.json").write_text('{"rooms": [{"id": 3}]}')
+    _refused(capsys, tmp_path, [str(broken), "--out", out], "rooms[0].id")
+    monkeypatch.setitem(sys.modules, "trimesh", None)  # the extra is not installed
+    _refused(capsys, tmp_path, [src, "--out", out], "needs the optional extra 'export'")
+    # GeoJSON needs no extra
+    assert _export(capsys, src, "--out", str(tmp_path / "plan.geojson"))[0] == 0
