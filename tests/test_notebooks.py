@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
@@ -113,9 +114,15 @@ def _check_real(ns: dict[str, Any], tmp_path: Path) -> None:
     assert all(0.75 <= h <= 1.25 for h in heights.values()), heights
     # the notebook works in a temporary folder (here under tmp_path, tempfile's folder), never in notebooks/
     work = ns["WORK"]
-    assert tmp_path in work.parents and (work / "fused" / "floor_plan.svg").is_file()
+    assert tmp_path in work.parents and (work / "floor_plan.png").is_file()
     assert len(ns["overlays"]) == 2 and ns["overlays"][0].shape == (1024, 2048, 3)
     assert (work / "layouts.png").is_file()
+    # the Python API: the fused room in memory, its GeoJSON in camera heights (ZInD's unit), never "m"
+    fused = ns["fused"]
+    assert len(fused.rooms) == 1 and fused.units == "camera-heights"
+    plan = json.loads((work / "plan.geojson").read_text())
+    ring = plan["features"][0]["geometry"]["coordinates"][0]
+    assert np.allclose(ring[:-1], fused.rooms[0]["floor_polygon"], atol=1e-6)
 
 
 CHECKS: dict[str, Callable[[dict[str, Any], Path], None]] = {
