@@ -300,30 +300,45 @@ def _parse_views(
 
 
 def _rooms_of(views: Sequence[Mapping[str, Any]], room_overlap: float) -> list[int]:
-    """Stage 2: the room of each view (floor polygons overlapping by ``room_overlap`` of the smaller)."""
+    """Stage 2: the room of each view (floor polygons overlapping by ``room_overlap`` of the smaller).
+
+    The candidate pairs are those whose bounding boxes meet (shapely's ``STRtree``), not every pair of the
+    tour's views: two polygons whose boxes are apart overlap by nothing. ``room_overlap == 0`` accepts
+    every pair of polygons with an area, overlapping or not, so it joins them all without a query."""
+    import shapely
+
+    polys = [v["poly"] for v in views]
+    areas = np.array([p.area for p in polys], dtype=np.float64)
+    if room_overlap <= 0:
+        pos = [i for i in range(len(polys)) if areas[i] > 0]
+        return components(len(views), [(pos[0], b) for b in pos[1:]] if pos else [])
+    tree = shapely.STRtree(polys)
+    left, right = tree.query(polys, predicate="intersects")  # (input, tree) index pairs, each both ways
     pairs = []
-    for a in range(len(views)):
-        for b in range(a + 1, len(views)):
-            pa, pb = views[a]["poly"], views[b]["poly"]
-            small = min(pa.area, pb.area)
-            if small > 0 and pa.intersection(pb).area >= room_overlap * small:
-                pairs.append((a, b))
+    for a, b in zip(left.tolist(), right.tolist(), strict=True):
+        if a >= b:
+            continue
+        small = min(areas[a], areas[b])
+        if small > 0 and polys[a].intersection(polys[b]).area >= room_overlap * small:
+            pairs.append((a, b))
     return components(len(views), pairs)
 
 
 def _cluster(
     elements: Sequence[_Element], room_of: Sequence[int], tol: float, angle_tol: float, min_overlap: float
 ) -> tuple[list[_Cluster], dict[tuple[int, int], int]]:
-    """Stage 3: greedy clustering, heaviest element first, within each room and kind."""
+    """Stage 3: greedy clustering, heaviest element first, within each room and kind (an element is compared
+    with the clusters of its own room and kind only, in the order they were made)."""
     cos_tol = math.cos(math.radians(angle_tol))
     order = sorted(elements, key=lambda e: (-e.weight, e.view, e.index))
     clusters: list[_Cluster] = []
     cluster_of: dict[tuple[int, int], int] = {}
+    by_room: dict[tuple[str, int], list[int]] = {}
     for el in order:
         best, best_gap = None, math.inf
-        for c, cl in enumerate(clusters):
-            if cl.kind != el.kind or cl.room != room_of[el.view]:
-                continue
+        same = by_room.setdefault((el.kind, room_of[el.view]), [])
+        for c in same:
+            cl = clusters[c]
             if el.kind == "wall":
                 gap = _match_wall(el, cl, tol, cos_tol, min_overlap)
             else:
@@ -333,6 +348,7 @@ def _cluster(
         if best is None:
             clusters.append(_Cluster(el.kind, room_of[el.view]))
             best = len(clusters) - 1
+            same.append(best)
         clusters[best].members.append(el)
         clusters[best].update()
         cluster_of[(el.view, el.index)] = best
@@ -419,20 +435,31 @@ def _scene_rooms(
     from shapely.geometry.polygon import orient
 
     rooms = []
+    members_of: dict[int, list[int]] = {}
+    for v in range(len(views)):
+        members_of.setdefault(room_of[v], []).append(v)
+    view_weight = [0.0] * len(views)
+    for e in elements:  # in the order of ``elements``, as the sum per view was taken
+        view_weight[e.view] += e.weight
+    clusters_of: dict[int, list[int]] = {}
+    for c, cl in enumerate(clusters):
+        clusters_of.setdefault(cl.room, []).append(c)
     for r in range(max(room_of) + 1):
-        members = [v for v in range(len(views)) if room_of[v] == r]
+        members = members_of.get(r, [])
         polys = [as_polygon(out_records[v].floor_polygon) for v in members]
-        weights = [sum(e.weight for e in elements if e.view == v) for v in members]
+        weights = [view_weight[v] for v in members]
         union = largest_part(voted_polygon(polys, weights, room_vote))
         if union.is_empty:
             raise ValueError("fusion: the room's union of floor polygons is empty")
         union = orient(at_most_corners(union, MAX_CORNERS), sign=1.0)  # simplified at 1 cm at least
-        flat = {kind: [c for c in clusters if c.room == r and c.kind == kind] for kind in ("floor", "ceiling")}
+        mine = [clusters[c] for c in clusters_of.get(r, [])]
+        flat = {kind: [c for c in mine if c.kind == kind] for kind in ("floor", "ceiling")}
         floor = max(flat["floor"], key=lambda c: (len(c.views), c.weight))
         ceiling = max(flat["ceiling"], key=lambda c: (len(c.views), c.weight))
         walls = []
-        for c, cl in enumerate(clusters):
-            if cl.room != r or cl.kind != "wall":
+        for c in clusters_of.get(r, []):
+            cl = clusters[c]
+            if cl.kind != "wall":
                 continue
             p0 = cl.normal[:2] * cl.distance + cl.direction * cl.extent[0]
             p1 = cl.normal[:2] * cl.distance + cl.direction * cl.extent[1]

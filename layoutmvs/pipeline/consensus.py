@@ -180,6 +180,81 @@ def _evidence(view: ConsensusView, k: int) -> list[tuple[str, float, float]]:
     return items
 
 
+#: Bins of camera heights in :func:`_best_candidate` (at most; each holds about as many items).
+_CAM_BINS = 32
+#: Two candidates whose agreeing weights are this close (relative) tie, and the first one wins.
+_WEIGHT_TIE = 1e-9
+#: How many tied candidates :func:`_best_candidate` sums exactly (in the old order) to break the tie.
+_EXACT_TIES = 64
+
+
+def _best_candidate(z: np.ndarray, w: np.ndarray, cam: np.ndarray, tol: float) -> int:
+    """Index of the evidence item whose height the most items agree with (:func:`_agree`), ties going to the
+    larger summed support of the agreeing items, then to the first: the winner of comparing every item
+    with every other, without doing so.
+
+    Items ``(z, w, cam)``: height, support and the camera height of the item's view. Item ``j`` agrees with
+    a candidate height ``c`` when ``|z_j - c| <= tol * max(|cam_j - c|, 1e-6)``, a window that depends on
+    the item's camera. The items are binned by camera height (:data:`_CAM_BINS` bins of about equal
+    count) and sorted by height within a bin; in a bin whose cameras lie in ``[a, b]`` every item within
+    ``tol`` times ``c``'s smallest distance to ``[a, b]`` agrees (counted, and its weights summed, by
+    ``searchsorted`` on the sorted heights and their cumulative weights), none beyond ``tol`` times the
+    largest distance does, and only the items in between (a thin ring when the bin's cameras are close)
+    are tested one by one with :func:`_agree`'s own expression. Both windows carry a margin of ``1e-9``
+    (relative) so that rounding never moves an item from one side to the other: the counts are exact.
+    The summed weights are exact up to rounding (a cumulative sum's differences); candidates within
+    :data:`_WEIGHT_TIE` of the best are compared by their agreeing weights summed in the items' order,
+    as the old loop did, when there are at most :data:`_EXACT_TIES` of them, else the first wins (two
+    candidates agreed with by the same items always have equal sums, so only different sets of items
+    whose weights sum to within ``1e-9`` of each other could be ordered differently). Cost: about
+    ``n log n`` per bin plus the rings, against ``n^2`` for the pairwise loop.
+    """
+    n = len(z)
+    counts = np.zeros(n, dtype=np.int64)
+    wsum = np.zeros(n, dtype=np.float64)
+    c = z  # every item's height is a candidate
+    by_cam = np.argsort(cam, kind="stable")
+    for part in np.array_split(by_cam, min(_CAM_BINS, n)):
+        if part.size == 0:
+            continue
+        a, b = float(cam[part].min()), float(cam[part].max())
+        order = part[np.argsort(z[part], kind="stable")]
+        zb, wb, camb = z[order], w[order], cam[order]
+        cs = np.concatenate([[0.0], np.cumsum(wb)])
+        near = np.where(c < a, a - c, np.where(c > b, c - b, 0.0))
+        far = np.maximum(np.abs(a - c), np.abs(b - c))
+        inner = tol * np.maximum(near, 1e-6)
+        outer = tol * np.maximum(far, 1e-6)
+        margin = 1e-9 * (np.abs(c) + outer) + 1e-300
+        lo_in = np.searchsorted(zb, c - inner + margin, side="left")
+        hi_in = np.maximum(np.searchsorted(zb, c + inner - margin, side="right"), lo_in)
+        lo_out = np.minimum(np.searchsorted(zb, c - outer - margin, side="left"), lo_in)
+        hi_out = np.maximum(np.searchsorted(zb, c + outer + margin, side="right"), hi_in)
+        counts += hi_in - lo_in
+        wsum += cs[hi_in] - cs[lo_in]
+        for lo, hi in ((lo_out, lo_in), (hi_in, hi_out)):  # the rings: tested one by one
+            length = hi - lo
+            total = int(length.sum())
+            if total == 0:
+                continue
+            cand = np.repeat(np.arange(n), length)
+            start = np.repeat(lo - np.concatenate([[0], np.cumsum(length)[:-1]]), length)
+            idx = start + np.arange(total)
+            ok = np.abs(zb[idx] - c[cand]) <= tol * np.maximum(np.abs(camb[idx] - c[cand]), 1e-6)
+            counts += np.bincount(cand[ok], minlength=n)
+            wsum += np.bincount(cand[ok], weights=wb[idx][ok], minlength=n)
+    best = np.flatnonzero(counts == counts.max())
+    top = float(wsum[best].max())
+    tied = best[wsum[best] >= top - _WEIGHT_TIE * max(1.0, abs(top))]
+    if len(tied) == 1 or len(tied) > _EXACT_TIES:
+        return int(tied[0])
+    exact = []
+    for i in tied:  # the old order of the sum: the agreeing items in the items' order, from 0
+        ok = np.abs(z - c[i]) <= tol * np.maximum(np.abs(cam - c[i]), 1e-6)
+        exact.append(float(np.cumsum(w[ok])[-1]) if ok.any() else 0.0)
+    return int(tied[int(np.argmax(exact))])  # argmax: the first of equal sums
+
+
 def _element_consensus(
     views: Sequence[ConsensusView], members: Sequence[int], k: int, tol: float
 ) -> tuple[float | None, list[int], str]:
@@ -194,16 +269,12 @@ def _element_consensus(
     curves of ``k`` summed near the winner; else the median of the agreeing items.
     """
     ev = {i: _evidence(views[i], k) for i in members}
-    best, best_key = None, None
-    for i in members:
-        for _kind, c, _w in ev[i]:
-            agree = [(j, kind, z, w) for j in members for kind, z, w in ev[j] if _agree(views[j], z, c, tol)]
-            key = (len(agree), sum(w for *_, w in agree))
-            if best_key is None or key > best_key:
-                best, best_key = (c, agree), key
-    if best is None:
+    items = [(j, kind, z, w) for j in members for kind, z, w in ev[j]]
+    if not items:
         return None, [], "none"
-    c, agree = best
+    cams = np.array([views[j].cam_z for j, *_ in items], dtype=np.float64)
+    c = items[_best_candidate(np.array([z for _, _, z, _ in items]), np.array([w for *_, w in items]), cams, tol)][2]
+    agree = [(j, kind, z, w) for j, kind, z, w in items if _agree(views[j], z, c, tol)]
     if not any(w > 0 for *_, w in agree) and not any(kind != "final" for _, kind, _, _ in agree):
         return None, [], "none"  # nothing measured, no curve: the views' heights are guesses, leave them
     used = sorted({j for j, *_ in agree})
@@ -236,7 +307,8 @@ def floor_consensus(views: Sequence[ConsensusView], tol: float = 0.05) -> list[d
             entry[name] = z
             if k == 1:
                 entry["used"] = [views[i].id for i in used]
-                entry["outliers"] = [views[i].id for i in members if i not in used] if z is not None else []
+                used_set = set(used)
+                entry["outliers"] = [views[i].id for i in members if i not in used_set] if z is not None else []
                 own = [_final_z(views[i], k) for i in used]
                 entry["spread"] = float(np.median(np.abs(np.asarray(own) - z))) if own and z is not None else None
                 entry["source"] = source
