@@ -30,6 +30,7 @@ images and frames are left out (``SfmModel.notes``).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -83,6 +84,36 @@ def _model_files(model_dir: Path) -> Path:
     raise ValueError(
         f"{model_dir}: not a COLMAP model (expected cameras.bin and images.bin, or cameras.txt and images.txt)"
     )
+
+
+def _finite_text_poses(model_dir: Path) -> None:
+    """Name the image (or frame) of a pose that is not a finite number in a text model, which pycolmap's
+    reader would refuse without saying where (``images.txt``: the first non-empty line of each pair;
+    ``frames.txt``: one line per frame)."""
+
+    def numbers(tokens: list[str]) -> bool:
+        try:
+            return all(math.isfinite(float(t)) for t in tokens)
+        except ValueError:
+            return True  # not a number at all: pycolmap's own message says where it failed
+
+    path = model_dir / "images.txt"
+    with path.open(encoding="utf-8", errors="replace") as f:
+        for line in f:
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            tokens = line.split()
+            if len(tokens) >= 10 and not numbers(tokens[1:8]):
+                raise ValueError(f"{path}: image {' '.join(tokens[9:])!r}: the pose is not finite (NaN or infinity)")
+            f.readline()  # its POINTS2D line
+    frames = model_dir / "frames.txt"
+    if frames.is_file():
+        with frames.open(encoding="utf-8", errors="replace") as f:
+            for line in f:
+                tokens = line.split()
+                if len(tokens) >= 9 and not line.lstrip().startswith("#") and not numbers(tokens[2:9]):
+                    raise ValueError(f"{frames}: frame {tokens[0]}: the pose is not finite (NaN or infinity)")
 
 
 def _matrix(rigid: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -173,6 +204,8 @@ def read_colmap_model(model_dir: str | os.PathLike[str]) -> SfmModel:
     model_dir = Path(model_dir)
     where_file = _model_files(model_dir)
     pycolmap = _pycolmap()
+    if where_file.suffix == ".txt":
+        _finite_text_poses(model_dir)
     try:
         with _quiet():
             rec = pycolmap.Reconstruction(str(model_dir))

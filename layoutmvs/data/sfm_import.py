@@ -152,7 +152,7 @@ def import_sfm(
         max_tilt_deg: a panorama tilted more than this is refused (the tour was not captured levelled).
         resample: ``False``: refuse a panorama tilted more than ``level_tol_deg`` instead (``--no-resample``).
         max_width: wider panoramas are downscaled to ``max_width x max_width / 2``.
-        name: the scene's name (default: the name of the model's folder).
+        name: the scene's name (default: the name of the model's folder, or of the folder of its file).
         overwrite: replace a scene folder that layoutmvs wrote.
         log: called with one progress line per panorama.
 
@@ -239,5 +239,8 @@ def import_sfm(
     meta["image_sources"] = sources
     if model.notes:
         meta["notes"] = list(model.notes)
-    scene = Scene(name=name or model.path.resolve().name, panoramas=scene_panos, metadata=meta)
+    where = model.path.resolve()
+    scene = Scene(
+        name=name or (where.name if where.is_dir() else where.parent.name), panoramas=scene_panos, metadata=meta
+    )
     return write_scene(scene, out, overwrite=overwrite)

@@ -298,7 +298,9 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
     (tmp_path / "nan").mkdir()
     rec.write_binary(str(tmp_path / "nan"))
     _refused(capsys, run(tmp_path / "nan"), out, "images.bin: image 'pano_01.png': the pose is not finite")
-    del poses
+    m = write_equirect_text(tour, tmp_path / "nan_text", poses=poses)
+    assert "nan" in (m / "images.txt").read_text()
+    _refused(capsys, run(m), out, "images.txt: image 'pano_01.png': the pose is not finite")
     # duplicate names, and two names giving one id
     m = write_equirect_text(tour, tmp_path / "dup", names=["pano_00.png", "pano_01.png", "pano_00.png"])
     _refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama name")
