@@ -499,6 +499,7 @@ def write_report(
             meta.append(f"units: {scene.metadata['units_note']}")
         meta += [f"compared with: {_shown(o.folder, out_dir)} ({o.label})" for o in others]
         meta += notes
+        meta.append(f"interactive 3D view (rooms, views, cameras): layoutmvs view {main.folder} --out DIR")
         html_text = page(f"layoutmvs report: {name}", meta, toc, sections)
         (tmp / "index.html").write_text(html_text, encoding="utf-8")
         written = sorted(p.relative_to(tmp).as_posix() for p in img.iterdir())
