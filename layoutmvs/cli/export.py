@@ -59,10 +59,10 @@ def _run(args: argparse.Namespace) -> int:
         suffix=f".{fmt}",
     )
     area = sum(_area(room) for room in fused.rooms)
-    unit = "m" if fused.units == "m" else fused.units
+    floor = f"{area:.2f} m\u00b2" if fused.units == "m" else f"{area:.2f} square {fused.units}"
     how = " (fused here with fuse's defaults: the folder is a reconstruct output)" if fused.fused_here else ""
     line = (
-        f"exported {len(fused.rooms)} room(s) ({area:.2f} {unit}\u00b2 of floor){how} as {fmt.upper()}, "
+        f"exported {len(fused.rooms)} room(s) ({floor} of floor){how} as {fmt.upper()}, "
         f"lengths in {fused.units_note}: wrote {out} ({out.stat().st_size} bytes)"
     )
     data = {

@@ -166,7 +166,7 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
     unit = scene.metadata.get("units")
     if unit in METRIC_UNITS:
         return "m", f"metres ({how})"
-    return str(unit), f"{unit} ({how}: {scene.metadata.get('units_note') or 'not metres'})"
+    return str(unit), f"{unit}, not metres ({how})"
 
 
 def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_unfused: bool = True) -> FusedScene:

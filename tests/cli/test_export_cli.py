@@ -160,3 +160,39 @@ def test_bad_input_is_one_line_and_nothing_written(fused, tmp_path: Path, capsys
     _refused(capsys, tmp_path, [src, "--out", out], "needs the optional extra 'export'")
     # GeoJSON needs no extra
     assert _export(capsys, src, "--out", str(tmp_path / "plan.geojson"))[0] == 0
+
+
+PAIR = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "real" / "zind_pair_1050"
+
+
+@pytest.mark.slow  # about 15 s (the layout network on two panoramas); the default run keeps the synthetic one
+@pytest.mark.skipif(not PAIR.is_dir(), reason="../shared/fixtures/real/zind_pair_1050 is not here")
+def test_the_real_zind_pair_in_camera_heights(tmp_path: Path, capsys) -> None:
+    """ZInD's lengths are camera heights: the exports of its pair say so and never claim metres."""
+    poses = {
+        "units": "camera-heights",
+        "panoramas": [
+            {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
+            {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
+        ],
+    }
+    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    scene, rec, fused = tmp_path / "scene", tmp_path / "rec", tmp_path / "fused"
+    argv = ["import", "poses", str(PAIR), str(tmp_path / "poses.json"), "--out", str(scene), "--max-width", "512"]
+    assert main(argv + ["-q"]) == 0
+    assert main(["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "-q"]) == 0
+    assert main(["fuse", str(rec), "--out", str(fused)]) == 0
+    capsys.readouterr()
+    rooms = _rooms(fused)
+    for fmt in ("dxf", "glb", "geojson"):
+        code, printed, err = _export(capsys, str(fused), "--out", str(tmp_path / f"plan.{fmt}"), "--json")
+        assert code == 0, err
+        assert json.loads(printed)["units"] == "camera-heights"
+    assert ezdxf.readfile(tmp_path / "plan.dxf").header["$INSUNITS"] == 0
+    scene3d = trimesh.load(tmp_path / "plan.glb")
+    assert scene3d.metadata["units"] == "camera-heights"
+    for mesh, room in zip(scene3d.geometry.values(), rooms, strict=True):
+        volume = _shoelace(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
+        assert mesh.is_watertight and mesh.volume == pytest.approx(volume, rel=1e-5)
+    geo = json.loads((tmp_path / "plan.geojson").read_text())
+    assert {f["properties"]["units"] for f in geo["features"]} == {"camera-heights"}
