@@ -142,6 +142,8 @@ def test_bad_input_is_one_line_and_nothing_written(fused, tmp_path: Path, capsys
     (tmp_path / "theirs.ply").write_bytes(b"ply\nformat ascii 1.0\nend_header\n")
     _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "theirs.ply"), "--overwrite"], "is not a layoutmvs export")
     assert (tmp_path / "theirs.ply").read_bytes().startswith(b"ply\nformat ascii")
+    (tmp_path / "link.glb").symlink_to(tmp_path / "theirs.ply")
+    _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "link.glb"), "--overwrite"], "is a symbolic link")
     (tmp_path / "dir.glb").mkdir()
     _refused(capsys, tmp_path, [src, "--out", str(tmp_path / "dir.glb"), "--overwrite"], "is a folder")
     (tmp_path / "notascene").mkdir()
