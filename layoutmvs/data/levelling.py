@@ -18,8 +18,8 @@ one up direction, their camera frame's ``+z`` (docs/design.md: ``+x`` the centre
 4. **Resampling** (:func:`resample_upright`): a panorama tilted more than a tolerance is resampled into
    its upright frame ``Rz(psi)``: the upright pixel with bearing ``b`` takes the original image at the
    bearing ``R^T Rz(psi) b`` (bilinear, longitude wrapping: :func:`~layoutmvs.geometry.sampling.sample_equirect`,
-   one colour channel at a time in strips of rows, so a 8192 x 4096 panorama needs about 0.15 GB of float
-   temporaries). A panorama tilted less keeps its pixels and its tilt is ignored (it is reported).
+   float32, in strips of rows; a 8192 x 4096 panorama holds a 0.4 GB float copy while it is resampled).
+   A panorama tilted less keeps its pixels and its tilt is ignored (it is reported).
 
 The cameras of COLMAP and OpenSfM look along ``+z`` with ``+x`` right and ``+y`` down, and both map a
 bearing ``(x, y, z)`` to the equirectangular pixel ``u = W (1/2 + atan2(x, z) / 2 pi)``,
@@ -197,20 +197,14 @@ def resample_upright(image: np.ndarray, R_cam_from_upright: np.ndarray) -> np.nd
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != 2 * img.shape[0]:
         raise ValueError(f"image: expected an (H, 2H, 3) uint8 panorama, got {img.dtype} {img.shape}")
     h, w = img.shape[:2]
-    R = torch.as_tensor(np.asarray(R_cam_from_upright, dtype=np.float64))
+    R = torch.as_tensor(np.asarray(R_cam_from_upright, dtype=np.float32))
     out = np.empty_like(img)
-    cols = torch.arange(w, dtype=torch.float64) + 0.5
-
-    def strip_grid(r0: int) -> torch.Tensor:
-        rows = torch.arange(r0, min(h, r0 + _STRIP_ROWS), dtype=torch.float64) + 0.5
+    cols = torch.arange(w, dtype=torch.float32) + 0.5
+    src = torch.tensor(img).permute(2, 0, 1)[None].to(torch.float32)  # (1, 3, H, W); img may be read-only
+    for r0 in range(0, h, _STRIP_ROWS):
+        rows = torch.arange(r0, min(h, r0 + _STRIP_ROWS), dtype=torch.float32) + 0.5
         uv = torch.stack(torch.meshgrid(cols, rows, indexing="xy"), dim=-1)  # (rows, W, 2)
-        b = pixel_to_bearing(uv, h, w) @ R.T
-        return pixel_to_normalized(bearing_to_pixel(b, h, w), h, w).to(torch.float32)[None]
-
-    for c in range(3):
-        channel = torch.from_numpy(np.ascontiguousarray(img[:, :, c])).to(torch.float32)[None, None]
-        for r0 in range(0, h, _STRIP_ROWS):
-            s = sample_equirect(channel, strip_grid(r0))[0, 0].round().clamp(0, 255).to(torch.uint8).numpy()
-            out[r0 : r0 + s.shape[0], :, c] = s
-        del channel
+        grid = pixel_to_normalized(bearing_to_pixel(pixel_to_bearing(uv, h, w) @ R.T, h, w), h, w)[None]
+        s = sample_equirect(src, grid)[0].round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
+        out[r0 : r0 + s.shape[0]] = s
     return out
