@@ -66,6 +66,7 @@ def bench_photometric(
     threads: int | None = None,
     preset: str = "furnished",
     options: Mapping[str, Any] | None = None,
+    device: str = "cpu",
     **more: Any,
 ) -> dict[str, Any]:
     """Time the ``photometric`` method per view (see the module docstring); returns the JSON-able result.
@@ -79,6 +80,7 @@ def bench_photometric(
         preset: ``"textured"``, ``"textureless"``, ``"furnished"`` or ``"real"``.
         options, more: options of the ``photometric`` method (``options={"height": 512}`` for the
             working height; :class:`PhotometricConfig` fields also as keywords).
+        device: the torch device the method computes on (``"cpu"``, ``"cuda"``; recorded in ``config``).
     """
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
     from layoutmvs.methods.registry import make_method
@@ -95,7 +97,7 @@ def bench_photometric(
         torch.manual_seed(seed)
         config = GeneratorConfig(preset=preset, height=height, views_min=1 + sources, views_max=1 + sources)
         scene = generate_scene(seed, 0, config)
-        fn = make_method("photometric", options=options)
+        fn = make_method("photometric", options=options, device=device)
         h = int(fn.working_height(height))
         view, true_height = synthetic_view(scene, h, sources)
         estimate = fn(view)  # warm-up
@@ -127,6 +129,7 @@ def bench_photometric(
                 "seed": seed,
                 "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in options.items()},
                 "threads": torch.get_num_threads(),
+                "device": str(device),
             },
             "torch": torch.__version__,
             "machine": platform.machine(),

@@ -6,7 +6,14 @@ import argparse
 import sys
 import textwrap
 
-from layoutmvs.cli.options import add_method_options, add_output_options, emit, seed_type
+from layoutmvs.cli.options import (
+    add_device_option,
+    add_method_options,
+    add_output_options,
+    device_from_args,
+    emit,
+    seed_type,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace CKPT (and its report) only when `layoutmvs adapt` wrote them"
     )
+    add_device_option(p, "the reconstruction and the fine-tuning")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
@@ -77,6 +85,7 @@ def _run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         options=dict(args.option),
         log=log,
+        device=device_from_args(args),
     )
     summary = {
         "checkpoint": report["checkpoint"],

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from layoutmvs.cli.options import add_method_options, key_value, seed_type
+from layoutmvs.cli.options import add_device_option, add_method_options, device_from_args, key_value, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     g.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
     g.add_argument("--seed", type=seed_type, default=0)
-    g.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    add_device_option(g, "the cost volumes")
     g.set_defaults(func=_geometry)
 
     r = bsub.add_parser("render", help="synthetic renderer throughput (panoramas/s, every output map)")
@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--repeats", type=int, default=5)
     i.add_argument("--ckpt", default=None, help="an exported checkpoint (default: conf/model/mvlayout.yaml)")
     i.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    i.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    add_device_option(i, "the network")
     i.add_argument("--seed", type=seed_type, default=0)
     i.set_defaults(func=_infer)
 
@@ -61,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ph.add_argument("--preset", choices=["textured", "textureless", "furnished", "real"], default="furnished")
     ph.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ph.add_argument("--seed", type=seed_type, default=0)
+    add_device_option(ph, "the photometric cost volume")
     add_method_options(ph, "-o height=512")
     ph.set_defaults(func=_photometric)
 
@@ -112,6 +113,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     rs.add_argument("--seed", type=seed_type, default=100, help="generator and reconstruction seed (default 100)")
     rs.set_defaults(func=_room_solve)
+
+    fu = bsub.add_parser(
+        "fuse",
+        help="fusion and floor consensus on a synthetic tour of N views: seconds and peak memory (JSON)",
+        description="Build a tour of --views views in memory (box rooms side by side, --views-per-room each), "
+        "time fuse_records on its records and floor_consensus on its views (no rooms: one storey group), print "
+        "one JSON object (layoutmvs.bench.fuse).",
+    )
+    fu.add_argument("--views", type=int, default=1000, help="views in the tour (default 1000)")
+    fu.add_argument("--views-per-room", type=int, default=4, help="views per room (default 4)")
+    fu.add_argument("--height", type=int, default=32, help="records' panorama height (width 2H; default 32)")
+    fu.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    fu.add_argument("--seed", type=seed_type, default=0)
+    fu.set_defaults(func=_fuse)
 
     a = bsub.add_parser(
         "adapt",
@@ -165,7 +180,7 @@ def _geometry(args: argparse.Namespace) -> int:
         threads=args.threads,
         memory=not args.no_memory,
         seed=args.seed,
-        device=args.device,
+        device=device_from_args(args),
     )
     print(json.dumps(result, indent=2))
     return 0
@@ -198,7 +213,7 @@ def _infer(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         ckpt=args.ckpt,
         threads=args.threads,
-        device=args.device,
+        device=device_from_args(args),
         seed=args.seed,
     )
     print(json.dumps(result, indent=2))
@@ -216,6 +231,7 @@ def _photometric(args: argparse.Namespace) -> int:
         threads=args.threads,
         preset=args.preset,
         options=dict(args.option),
+        device=device_from_args(args),
     )
     print(json.dumps(result, indent=2))
     return 0
@@ -282,5 +298,13 @@ def _adapt(args: argparse.Namespace) -> int:
         diagnose=not args.no_diagnose,
         adapt_options=dict(args.adapt_option),
     )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _fuse(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.fuse import bench_fuse
+
+    result = bench_fuse(args.views, args.views_per_room, args.height, args.seed, threads=args.threads)
     print(json.dumps(result, indent=2))
     return 0

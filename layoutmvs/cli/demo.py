@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from layoutmvs.cli.options import emit, seed_type
+from layoutmvs.cli.options import add_device_option, device_from_args, emit, seed_type
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "default: the shipped ones)",
     )
     p.add_argument("--seed", type=seed_type, default=0)
+    add_device_option(p, "the methods and the layout network")
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -82,6 +83,7 @@ def _run(args: argparse.Namespace) -> int:
     from layoutmvs.pipeline.demo import compare_methods
 
     _check_counts(args)
+    device = device_from_args(args)
     result = compare_methods(
         args.out,
         rooms=args.rooms,
@@ -98,6 +100,7 @@ def _run(args: argparse.Namespace) -> int:
         fuse=args.fuse,
         method_options=_ckpts(args.ckpt),
         report=not args.no_report,
+        device=device,
     )
     lines = [result["table"], f"wrote {args.out}/table.md, metrics.json and reconstruction.png"]
     if not args.no_report:

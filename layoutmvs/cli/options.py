@@ -9,12 +9,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-__all__ = ["seed_type", "key_value", "add_method_options", "add_output_options", "emit", "progress_logger"]
+__all__ = [
+    "seed_type",
+    "key_value",
+    "add_method_options",
+    "add_output_options",
+    "device_type",
+    "add_device_option",
+    "device_from_args",
+    "emit",
+    "progress_logger",
+]
 
 
 def seed_type(text: str) -> int:
@@ -54,6 +65,35 @@ def add_method_options(parser: argparse.ArgumentParser, example: str) -> None:
         metavar="KEY=VALUE",
         help=f"a method option, e.g. {example} (repeatable; values parsed as JSON)",
     )
+
+
+def device_type(text: str) -> str:
+    """``--device``: ``cpu``, ``cuda``, ``auto`` or ``cuda:N`` (whether the machine has the GPU is checked when the
+    command runs: :func:`device_from_args`)."""
+    value = text.strip().lower()
+    if value in ("cpu", "cuda", "auto") or re.fullmatch(r"cuda:[0-9]{1,3}", value):
+        return value
+    raise argparse.ArgumentTypeError(f"expected cpu, cuda or auto (or cuda:N), got {text!r}")
+
+
+def add_device_option(parser: argparse.ArgumentParser, what: str = "the networks and the cost volumes") -> None:
+    """``--device cpu|cuda|auto`` (default ``cpu``), in ``args.device``; :func:`device_from_args` resolves it."""
+    parser.add_argument(
+        "--device",
+        type=device_type,
+        default="cpu",
+        metavar="cpu|cuda|auto",
+        help=f"where {what} run: cpu (default), cuda (a GPU; refused when torch sees none) or auto (cuda when "
+        "torch sees a GPU, else cpu); cuda:N picks one GPU",
+    )
+
+
+def device_from_args(args: argparse.Namespace) -> str:
+    """The torch device of ``--device`` (``auto`` resolved); ``ValueError`` (exit 2, one line) for a GPU that
+    torch does not see (:func:`~layoutmvs.pipeline.config.resolve_device`)."""
+    from layoutmvs.pipeline.config import resolve_device
+
+    return resolve_device(args.device)
 
 
 def add_output_options(parser: argparse.ArgumentParser, quiet: bool = True) -> None:

@@ -6,7 +6,7 @@ import argparse
 import textwrap
 from typing import TYPE_CHECKING
 
-from layoutmvs.cli.options import add_method_options, emit, key_value, seed_type
+from layoutmvs.cli.options import add_device_option, add_method_options, emit, key_value, seed_type
 
 if TYPE_CHECKING:  # pragma: no cover
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
@@ -67,6 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="relative tolerance of the floor consensus, in (0, 1) (default 0.05)",
     )
     add_room_solve_arguments(p)
+    add_device_option(p, "the method and the layout network")
     p.add_argument(
         "--no-progress", "-q", "--quiet", dest="no_progress", action="store_true", help="no progress bar on stderr"
     )
@@ -143,6 +144,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
         consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
         room_solve=room_solve_from_args(args),
         overwrite=args.overwrite,
+        device=args.device,
     )
 
 

@@ -258,7 +258,7 @@ def photometric_jitter(
     c = rng.uniform(1.0 - contrast, 1.0 + contrast, V)
     b = rng.uniform(-brightness, brightness, V)
     shape = (V, 1, 1, 1)
-    g_t, c_t, b_t = (torch.as_tensor(x, dtype=image.dtype).reshape(shape) for x in (g, c, b))
+    g_t, c_t, b_t = (torch.as_tensor(x, dtype=image.dtype, device=image.device).reshape(shape) for x in (g, c, b))
     out = image.clamp(0.0, 1.0) ** g_t
     mean = out.mean(dim=(1, 2, 3), keepdim=True)
     out = (out - mean) * c_t + mean + b_t

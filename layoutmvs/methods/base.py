@@ -11,6 +11,10 @@ its capabilities as declared attributes, read by the pipeline and nowhere guesse
 * ``evidence``: the keys of ``ViewEstimate.evidence`` it may return for the floor consensus
   (``"curves"``, ``"weight"``; empty: none).
 
+Optionally ``to_device(device) -> Method`` (a torch device string, ``"cpu"`` or ``"cuda"``): the method runs
+its tensors there from then on (:func:`~layoutmvs.methods.registry.make_method`'s ``device``); its estimates
+are numpy on the CPU whatever the device. :class:`MethodBase` keeps the device in ``self.device``.
+
 :class:`MethodBase` gives the defaults (the input's size, sources needed, no room height, no evidence);
 :class:`FunctionMethod` wraps a plain callable (a third-party factory that returns a function).
 :func:`check_method` checks an object against the protocol once, when the method is made.
@@ -245,10 +249,17 @@ class MethodBase:
     needs_sources: ClassVar[bool] = True
     needs_room_height: ClassVar[bool] = False
     evidence: ClassVar[frozenset[str]] = frozenset()
+    #: the torch device the method computes on (:meth:`to_device`)
+    device: str = "cpu"
 
     def working_height(self, height: int) -> int:
         """The height the views are resized to (default: the input's)."""
         return int(height)
+
+    def to_device(self, device: str) -> MethodBase:
+        """Compute on ``device`` from now on (a method with weights moves them there too); returns ``self``."""
+        self.device = str(device)
+        return self
 
     def __call__(self, view: ViewInput) -> ViewEstimate:  # pragma: no cover - every method defines it
         raise NotImplementedError

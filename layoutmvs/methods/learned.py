@@ -62,11 +62,17 @@ class _Learned(MethodBase):
         """The checkpoint's height (or the option's), whatever the input's."""
         return self.height
 
+    def to_device(self, device: str) -> _Learned:
+        """Move the network's weights to ``device``; each view's batch follows them there."""
+        self.model = self.model.to(device)
+        self.device = str(device)
+        return self
+
     def __call__(self, view: ViewInput) -> ViewEstimate:
         from layoutmvs.models.scale_rule import consistent_elements
 
         o = self.options
-        out, el = run_mvs(self.model, view, self.height)
+        out, el = run_mvs(self.model, view, self.height, self.device)
         dist = out["element_distance"].float()
         prob = out["element_prob"].clamp_min(1e-12)
         confidence = 1.0 - (-(prob * prob.log()).sum(-1) / math.log(prob.shape[-1]))

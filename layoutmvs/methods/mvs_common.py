@@ -71,12 +71,16 @@ def inference_batch(view: ViewInput, height: int) -> tuple[MVSBatch, dict[str, t
     return batch, el
 
 
-def run_mvs(model: Any, view: ViewInput, height: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """Run an MVS system on ``view`` at ``height``: ``(outputs, elements at height / 4)`` (:func:`inference_batch`)."""
+def run_mvs(
+    model: Any, view: ViewInput, height: int, device: str = "cpu"
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Run an MVS system on ``view`` at ``height``: ``(outputs, elements at height / 4)`` (:func:`inference_batch`).
+
+    The batch goes to ``device`` (where the model is); the outputs come back to the CPU."""
     batch, el = inference_batch(view, height)
     with torch.no_grad():
-        out = model.predict_step(batch)
-    return out, el
+        out = model.predict_step(batch if str(device) == "cpu" else batch.to(device))
+    return {k: v.cpu() if isinstance(v, torch.Tensor) else v for k, v in out.items()}, el
 
 
 def finish_estimate(

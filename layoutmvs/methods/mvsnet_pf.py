@@ -47,10 +47,16 @@ class _MVSNetPF(MethodBase):
         """The checkpoint's height (or the option's), whatever the input's."""
         return self.height
 
+    def to_device(self, device: str) -> _MVSNetPF:
+        """Move the network's weights to ``device``; each view's batch follows them there."""
+        self.model = self.model.to(device)
+        self.device = str(device)
+        return self
+
     def __call__(self, view: ViewInput) -> ViewEstimate:
         from layoutmvs.models.plane_fit import plane_fit_elements
 
-        out, el = run_mvs(self.model, view, self.height)
+        out, el = run_mvs(self.model, view, self.height, self.device)
         fit = plane_fit_elements(out["pixel_range"].double(), el["normals"].double(), el["index"], tol=self.tol)
         dist = fit["distance"].float()
         planes, meas, conf, scale = finish_estimate(view, el, dist, fit["measured"], fit["inlier_fraction"].float())

@@ -69,17 +69,19 @@ class _Photometric(MethodBase):
         if not bool(el["valid"].any()):
             raise ValueError(f"panorama {view.pano_id!r}: its 2D layout cannot be lifted to a room")
         E = view.num_elements
-        ref = resize_equirect(view.image[None].float(), h).clamp_(0.0, 1.0)  # (1, 3, h, 2h)
-        src = resize_equirect(view.sources.float(), h).clamp_(0.0, 1.0)[None]  # (1, K, 3, h, 2h)
+        dev = torch.device(self.device)  # the images are resized on the CPU (the same pixels on any device)
+        ref = resize_equirect(view.image[None].float(), h).clamp_(0.0, 1.0).to(dev)  # (1, 3, h, 2h)
+        src = resize_equirect(view.sources.float(), h).clamp_(0.0, 1.0)[None].to(dev)  # (1, K, 3, h, 2h)
+        weight = self._pixel_weight(view, h)
         out = photometric_element_distances(
             ref,
             src,
-            view.T_src_ref[None].to(ref.dtype),
-            el["normals"],
-            el["index"],
-            el["unit_distances"],
-            el["valid"],
-            pixel_weight=self._pixel_weight(view, h),
+            view.T_src_ref[None].to(dev, ref.dtype),
+            el["normals"].to(dev),
+            el["index"].to(dev),
+            el["unit_distances"].to(dev),
+            el["valid"].to(dev),
+            pixel_weight=None if weight is None else weight.to(dev),
             config=self.config,
         )
         dist = out["distance"][0, :E].detach().double().cpu()

@@ -167,14 +167,24 @@ def method_spec(name: str) -> MethodSpec:
     return _REGISTRY[name]
 
 
-def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, *, options: Any = None, **more: Any) -> Method:
+def make_method(
+    name: str,
+    ckpt: str | os.PathLike[str] | None = None,
+    *,
+    options: Any = None,
+    device: str = "cpu",
+    **more: Any,
+) -> Method:
     """Build the method ``name`` (once per run): options checked, then ``factory(options, ckpt)``, then the
     result checked against :class:`~layoutmvs.methods.base.Method` and the spec's capabilities (a plain
-    function is wrapped in :class:`~layoutmvs.methods.base.FunctionMethod`).
+    function is wrapped in :class:`~layoutmvs.methods.base.FunctionMethod`); on a ``device`` other than
+    ``"cpu"`` (a torch device: ``"cuda"``, ``"cuda:1"``; ``pipeline.config.resolve_device`` turns ``auto`` into
+    one) the method's ``to_device(device)``.
 
     Raises:
         ValueError: an unknown method, an unknown option or a bad value (naming it), a checkpoint for a
-            method without weights; whatever the factory raises for bad input.
+            method without weights, a device for a method without ``to_device``; whatever the factory raises
+            for bad input.
     """
     options = {**dict(options or {}), **more}
     spec = method_spec(name)
@@ -188,6 +198,11 @@ def make_method(name: str, ckpt: str | os.PathLike[str] | None = None, *, option
         # a plain function (a third-party factory): it runs at the input's size with the spec's capabilities
         method = FunctionMethod(method, name, spec.needs_sources, spec.needs_room_height)
     method = check_method(method, name)
+    if str(device) != "cpu":
+        to_device = getattr(method, "to_device", None)
+        if not callable(to_device):
+            raise ValueError(f"method {name!r} runs on the CPU only (it has no to_device); use --device cpu")
+        method = check_method(to_device(str(device)), name)
     for attr in ("needs_sources", "needs_room_height"):
         if getattr(method, attr) != getattr(spec, attr):
             raise TypeError(

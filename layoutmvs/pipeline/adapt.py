@@ -122,6 +122,7 @@ def scene_pseudo_labels(
     distance_weighting: bool = True,
     room_vote: float = DEFAULT_ROOM_VOTE,
     votes: str = "room",
+    device: str = "cpu",
 ) -> tuple[list[PseudoLabel], dict[str, Any]]:
     """Steps 1-2 of the module docstring for one scene folder.
 
@@ -134,6 +135,7 @@ def scene_pseudo_labels(
         tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
         label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
             (``room_vote`` the fusion's).
+        device: the reconstruction's (:attr:`~layoutmvs.pipeline.config.ReconstructConfig.device`).
 
     Returns:
         ``(labels, info)``: ``info`` has ``scene``, ``views``, ``labelled``, ``failed`` (the reconstruction's),
@@ -151,6 +153,7 @@ def scene_pseudo_labels(
         sources=sources,
         seed=seed,
         options=dict(options or {}),
+        device=device,
     )
     reconstruct_scene(root, work_dir, config, progress=False)
     recon = read_reconstruction(work_dir)
@@ -200,6 +203,7 @@ def adapt_layout(
     room_vote: float = DEFAULT_ROOM_VOTE,
     votes: str = "room",
     log: Callable[[str], None] | None = None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Self-train the layout network of ``ckpt`` on the scene folders and write the adapted checkpoint ``out``.
 
@@ -220,6 +224,9 @@ def adapt_layout(
             source views and method options.
         overwrite: replace a checkpoint (and report) that adapt wrote.
         log: called with a line per stage (e.g. ``print`` to stderr); ``None``: quiet.
+        device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``
+            (:func:`~layoutmvs.pipeline.config.resolve_device`; recorded as ``settings.device``, the one used).
+            The checkpoint is written from the CPU.
 
     Returns:
         The report (also written beside the checkpoint): ``written_by``, ``checkpoint``, ``base_checkpoint``,
@@ -234,6 +241,9 @@ def adapt_layout(
     from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint, write_checkpoint
     from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout, weighted_loss
 
+    from .config import resolve_device
+
+    device = resolve_device(device)  # a GPU asked for and absent: refused before anything is read
     say = log or (lambda _line: None)
     t_start = time.perf_counter()
     out = Path(out)
@@ -282,6 +292,7 @@ def adapt_layout(
                 distance_weighting,
                 room_vote,
                 votes,
+                device,
             )
             scenes.append(info)
             if lab:
@@ -293,11 +304,12 @@ def adapt_layout(
             "adapt: no view got a pseudo-label (every reconstruction failed or no fused room contains its "
             f"cameras); scenes: {[s['scene'] for s in scenes]}"
         )
-    x = torch.cat(images)
+    model = model.to(device)
+    x = torch.cat(images).to(device)
     targets = {
-        "boundary": torch.from_numpy(np.stack([lab.boundary for lab in labels])),
-        "corner": torch.from_numpy(np.stack([lab.corner for lab in labels]))[:, None],
-        "weight": torch.from_numpy(np.stack([lab.weight for lab in labels])),
+        "boundary": torch.from_numpy(np.stack([lab.boundary for lab in labels])).to(device),
+        "corner": torch.from_numpy(np.stack([lab.corner for lab in labels]))[:, None].to(device),
+        "weight": torch.from_numpy(np.stack([lab.weight for lab in labels])).to(device),
     }
     before = weighted_loss(model, x, targets)
     say(f"fine-tune: {len(labels)} view(s) at {h} x {2 * h}, {config.steps} step(s), lr {config.lr:g}")
@@ -319,6 +331,7 @@ def adapt_layout(
         "method": method,
         "sources": int(sources),
         "options": dict(options or {}),
+        "device": device,
     }
     meta = {
         "written_by": WRITTEN_BY,
@@ -348,7 +361,7 @@ def adapt_layout(
     }
     check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
-    write_checkpoint(out, model_cfg, model.state_dict(), meta)
+    write_checkpoint(out, model_cfg, model.to("cpu").state_dict(), meta)
     _write_report(report_file, report)
     say(f"wrote {out} and {report_file}")
     return report

@@ -14,12 +14,44 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
-__all__ = ["ConsensusConfig", "RoomSolveConfig", "ReconstructConfig"]
+__all__ = ["ConsensusConfig", "RoomSolveConfig", "ReconstructConfig", "DEVICE_CHOICES", "resolve_device"]
+
+#: What ``--device`` takes: ``cpu`` (the default), ``cuda`` (refused when torch sees no CUDA GPU) and ``auto``
+#: (``cuda`` when :func:`torch.cuda.is_available`, else ``cpu``); ``cuda:N`` names one GPU.
+DEVICE_CHOICES = ("cpu", "cuda", "auto")
+
+
+def resolve_device(device: str) -> str:
+    """The torch device to run on for ``device`` (:data:`DEVICE_CHOICES` or ``cuda:N``): ``"cpu"``, ``"cuda"`` or
+    ``"cuda:N"``. ``auto`` is ``cuda`` when :func:`torch.cuda.is_available`, else ``cpu``.
+
+    Raises:
+        ValueError: an unknown device, or ``cuda`` (``cuda:N``) when torch sees no such GPU (one line).
+    """
+    text = device.strip().lower() if isinstance(device, str) else None
+    if text == "cpu":
+        return "cpu"
+    if text is None or not (text == "auto" or re.fullmatch(r"cuda(:[0-9]{1,3})?", text)):
+        raise ValueError(f"device: expected one of cpu, cuda, auto (or cuda:N), got {device!r}")
+    import torch
+
+    available = torch.cuda.is_available()
+    if text == "auto":
+        return "cuda" if available else "cpu"
+    if not available:
+        raise ValueError(
+            f"device {device!r}: torch {torch.__version__} sees no CUDA GPU here (torch.cuda.is_available() is "
+            "False); use --device cpu, or --device auto to take a GPU only when there is one"
+        )
+    if ":" in text and int(text.partition(":")[2]) >= torch.cuda.device_count():
+        raise ValueError(f"device {device!r}: there are {torch.cuda.device_count()} CUDA GPU(s) here (cuda:0...)")
+    return text
 
 
 def _path(value: str | os.PathLike[str] | None, name: str) -> str | None:
@@ -200,6 +232,9 @@ class ReconstructConfig:
         consensus: the floor consensus (:class:`ConsensusConfig`).
         room_solve: the room solve after it (:class:`RoomSolveConfig`).
         overwrite: replace an existing reconstruction (only one that layoutmvs wrote, holding nothing else).
+        device: where the methods' and the layout network's tensors live: ``cpu`` (default), ``cuda`` or
+            ``auto`` (:func:`resolve_device`, applied when the config is built: the config, and
+            ``summary.json``'s ``config.device``, hold the device the run used, never ``auto``).
     """
 
     method: str = "photometric"
@@ -215,6 +250,7 @@ class ReconstructConfig:
     consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
     room_solve: RoomSolveConfig = field(default_factory=RoomSolveConfig)
     overwrite: bool = False
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or not self.method:
@@ -235,6 +271,7 @@ class ReconstructConfig:
             raise ValueError(f"consensus: expected a ConsensusConfig, got {type(self.consensus).__name__}")
         if not isinstance(self.room_solve, RoomSolveConfig):
             raise ValueError(f"room_solve: expected a RoomSolveConfig, got {type(self.room_solve).__name__}")
+        object.__setattr__(self, "device", resolve_device(self.device))
 
     def to_json(self) -> dict[str, Any]:
         """The config as JSON-ready data (option values that JSON cannot hold are written as their repr)."""

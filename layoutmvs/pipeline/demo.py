@@ -149,6 +149,7 @@ def compare_methods(
     fuse: Sequence[str] = FUSED_METHODS,
     fuse_options: dict[str, Any] | None = None,
     report: bool = True,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Generate, reconstruct with every method, evaluate, tabulate (see the module docstring).
 
@@ -170,6 +171,8 @@ def compare_methods(
         fuse: methods (among ``methods``; others are skipped) whose reconstructions are also fused.
         fuse_options: :func:`~layoutmvs.fusion.fuse.fuse_records` parameters.
         report: also write the HTML reports ``OUT/report/`` (:func:`write_demo_reports`).
+        device: where the methods and the layout network run: ``cpu`` (default), ``cuda`` or ``auto``
+            (:func:`~layoutmvs.pipeline.config.resolve_device`; ``settings.device`` records the one used).
 
     Returns:
         the content of ``metrics.json`` (with ``table`` the markdown table).
@@ -177,9 +180,10 @@ def compare_methods(
     from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
     from layoutmvs.methods.registry import available_methods
-    from layoutmvs.pipeline.config import ReconstructConfig
+    from layoutmvs.pipeline.config import ReconstructConfig, resolve_device
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
+    device = resolve_device(device)  # a GPU asked for and absent: refused before anything is written
     if layouts not in ("predicted", "true"):
         raise ValueError(f"layouts: expected 'predicted' or 'true', got {layouts!r}")
     unknown = [m for m in methods if m not in available_methods()]
@@ -214,6 +218,7 @@ def compare_methods(
                     layouts_dir=str(scene / "layout") if layouts == "true" else None,
                     sources=sources,
                     seed=seed,
+                    device=device,
                 )
                 summary = reconstruct_scene(scene, pred, config, progress=False)
                 per_scene.append(evaluate_reconstruction(pred, scene))
@@ -245,6 +250,7 @@ def compare_methods(
                 "fuse": [m for m in methods if m in fuse],
                 "fuse_options": dict(fuse_options or {}),
                 "method_options": {m: {k: str(v) for k, v in o.items()} for m, o in (method_options or {}).items()},
+                "device": device,
             },
             "panoramas": views_total,
             "generate_s": round(t_gen, 2),

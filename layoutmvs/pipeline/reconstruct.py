@@ -268,12 +268,12 @@ def plan_reconstruction(
     ]
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(c.seed)
-        fn = make_method(method, c.ckpt, options=c.options)
+        fn = make_method(method, c.ckpt, options=c.options, device=c.device)
         predictor = None
         if fn.needs_room_height or any(p.id not in file_layouts for p in scene.panoramas):
             from layoutmvs.systems.layout_predict import LayoutPredictor
 
-            predictor = LayoutPredictor(c.layout_ckpt, tta=c.layout_tta)
+            predictor = LayoutPredictor(c.layout_ckpt, tta=c.layout_tta, device=c.device)
         if fn.needs_room_height and not predictor.has_room_height:  # type: ignore[union-attr]
             raise ValueError(
                 f"method {method!r} needs the layout network's room height, but the layout checkpoint "
