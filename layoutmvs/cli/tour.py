@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a real capture end to end: import, adapt, reconstruct, fuse and report into one folder (resumable)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=textwrap.fill(
-            "Import PANOS_DIR with POSES (a pose file that `layoutmvs import poses` reads, or a scene folder), "
+            "Import PANOS_DIR with POSES (a pose file that `layoutmvs import poses` reads, a COLMAP model folder, an "
+            "OpenSfM reconstruction.json, or a scene folder), "
             "self-train the layout network on the tour when enough of its views see each other (`layoutmvs "
             "adapt`), reconstruct every panorama with it, fuse the views into rooms and write the HTML report. "
             "Every step's output is kept under DIR (scene/, adapt/, reconstruction/, fused/, report/) and "
@@ -29,10 +30,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("panos_dir", metavar="PANOS_DIR", help="the folder of panoramas the pose file names")
-    p.add_argument("poses", metavar="POSES", help="a pose file (JSON or CSV) or a scene folder")
+    p.add_argument(
+        "poses",
+        metavar="POSES",
+        help="a pose file (JSON or CSV), a COLMAP model folder, an OpenSfM reconstruction.json or a scene folder",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="the tour folder (absent, empty or a previous tour)")
     p.add_argument(
-        "--units", choices=["m", "cm", "mm", "ft", "camera-heights"], default=None, help="overrides the file's units"
+        "--units",
+        choices=["m", "cm", "mm", "ft", "camera-heights", "unknown"],
+        default=None,
+        help="overrides the pose file's units (a COLMAP / OpenSfM model: m or unknown, the default)",
+    )
+    p.add_argument(
+        "--camera-height", type=float, default=None, metavar="H", help="a COLMAP / OpenSfM model's known camera height"
     )
     p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     p.add_argument("--max-width", type=int, default=8192, metavar="W", help="panoramas wider are downscaled at import")
@@ -86,6 +97,7 @@ def _run(args: argparse.Namespace) -> int:
         units=args.units,
         name=args.name,
         max_width=args.max_width,
+        camera_height=args.camera_height,
         adapt=not args.no_adapt,
         adapt_steps=args.adapt_steps,
         adapt_min_views=args.adapt_min_views,

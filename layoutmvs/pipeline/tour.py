@@ -4,7 +4,8 @@
 *tour folder* ``DIR``::
 
     DIR/tour.json          the tour's summary (written last, after every step; the resumption record)
-    DIR/scene/             import: the scene folder (``layoutmvs import poses``)
+    DIR/scene/             import: the scene folder (``layoutmvs import poses``, ``import colmap`` or
+                           ``import opensfm``, by what POSES is)
     DIR/adapt/layout.safetensors (+ layout.adapt.json)
                            adapt: the layout network self-trained on this tour (``layoutmvs adapt``)
     DIR/reconstruction/    reconstruct: per-view metric layouts (``layoutmvs reconstruct``)
@@ -71,7 +72,9 @@ class TourConfig:
     Attributes:
         reconstruct: the reconstruction's config (method, options, layouts, seed, room solve, ...); the tour
             sets its ``layout_ckpt`` (the adapted one, when adapt ran) and ``overwrite``.
-        units, name, max_width: the import's (``layoutmvs import poses``).
+        units, name, max_width: the import's (``layoutmvs import poses``; for a COLMAP / OpenSfM model
+            ``units`` is ``m`` or ``unknown``, the default).
+        camera_height: a COLMAP / OpenSfM model's known camera height (``import colmap --camera-height``).
         adapt: self-train the layout network on the tour when it has enough views that see each other.
         adapt_steps: fine-tuning steps.
         adapt_min_views: the fewest views that have a neighbour (same room, within ``adapt_max_distance``).
@@ -84,6 +87,7 @@ class TourConfig:
     units: str | None = None
     name: str | None = None
     max_width: int = 8192
+    camera_height: float | None = None
     adapt: bool = True
     adapt_steps: int = 200
     adapt_min_views: int = 4
@@ -283,14 +287,22 @@ class _Tour:
 
 
 def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
-    """``("scene", None)`` for a scene folder given as POSES, ``("poses", sha256)`` for a pose file."""
+    """What POSES is and its fingerprint: ``"scene"`` (a scene folder), ``"colmap"`` (a COLMAP model folder),
+    ``"opensfm"`` (a ``reconstruction.json``: a JSON list) or ``"poses"`` (a pose file)."""
     if poses.is_dir():
         if (poses / "scene.json").is_file():
             return "scene", _listing(poses)
-        raise FileNotFoundError(f"POSES {str(poses)!r}: a folder but not a scene folder (no scene.json)")
+        if any((poses / f"cameras.{e}").is_file() and (poses / f"images.{e}").is_file() for e in ("bin", "txt")):
+            return "colmap", _listing(poses)
+        raise FileNotFoundError(
+            f"POSES {str(poses)!r}: a folder but neither a scene folder (scene.json) nor a COLMAP model "
+            "(cameras.bin / images.bin or cameras.txt / images.txt)"
+        )
     if not poses.is_file():
         raise FileNotFoundError(f"POSES {str(poses)!r}: not found")
-    return "poses", _file_hash(poses)
+    with open(poses, "rb") as f:
+        head = f.read(4096).lstrip()
+    return ("opensfm" if head[:1] == b"[" else "poses"), _file_hash(poses)
 
 
 def run_tour(
@@ -305,8 +317,9 @@ def run_tour(
 
     Args:
         panos_dir: the folder of panoramas the pose file names.
-        poses: a pose file (JSON or CSV, ``layoutmvs import poses``'s formats), or a scene folder (then
-            ``panos_dir`` is not read and the import step uses it as it is).
+        poses: a pose file (JSON or CSV, ``layoutmvs import poses``'s formats), a COLMAP model folder
+            (``import colmap``), an OpenSfM ``reconstruction.json`` (``import opensfm``), or a scene folder
+            (then ``panos_dir`` is not read and the import step uses it as it is).
         out: the tour folder.
         config: :class:`TourConfig`.
         log: called with one line per step.
@@ -321,12 +334,12 @@ def run_tour(
     say = log or (lambda line: None)
     panos_dir, poses, out = Path(panos_dir), Path(poses), Path(out)
     source, source_digest = _pose_source(panos_dir, poses)
-    if source == "poses" and not panos_dir.is_dir():
+    if source != "scene" and not panos_dir.is_dir():
         raise FileNotFoundError(f"PANOS_DIR {str(panos_dir)!r}: not a folder")
     layouts = None if cfg.reconstruct.layouts_dir is None else Path(cfg.reconstruct.layouts_dir)
     if layouts is not None and not layouts.is_dir():
         raise FileNotFoundError(f"--layouts {str(layouts)!r}: not a folder")
-    inputs = [p for p in (panos_dir if source == "poses" else None, poses, layouts) if p is not None]
+    inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
     tour = _Tour(out, _check_tour_folder(out, inputs), say)
     tour.summary["inputs"] = {"panos_dir": str(panos_dir), "poses": str(poses), "source": source}
     scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
@@ -347,17 +360,24 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
         tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")
         return poses
-    settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width}
-    fp = _digest({"poses_sha256": digest, "panos": _listing(panos_dir), "settings": settings})
+    settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
+    fp = _digest({"source": source, "poses": digest, "panos": _listing(panos_dir), "settings": settings})
     if tour.up_to_date("import", fp, "scene"):
         tour.keep("import")
         return tour.path("import")
-    from layoutmvs.data.importers import import_poses
+    from layoutmvs.data import importers
 
     t0 = time.perf_counter()
-    path = import_poses(
-        panos_dir, poses, tour.path("import"), units=cfg.units, name=cfg.name, overwrite=True, max_width=cfg.max_width
-    )
+    out = tour.path("import")
+    common = {"name": cfg.name, "overwrite": True, "max_width": cfg.max_width}
+    if source == "poses":
+        if cfg.camera_height is not None:
+            raise ValueError("--camera-height: only for COLMAP / OpenSfM models (a pose file gives the cameras' z)")
+        path = importers.import_poses(panos_dir, poses, out, units=cfg.units, **common)
+    else:
+        sfm = {**common, "units": cfg.units or "unknown", "camera_height": cfg.camera_height}
+        reader = importers.import_colmap if source == "colmap" else importers.import_opensfm
+        path = reader(poses, panos_dir, out, **sfm)
     n = len(_scene_positions(path)[0])
     tour.done("import", fp, "done", t0, f"wrote {path} ({n} panoramas)", panoramas=n)
     return path

@@ -247,3 +247,41 @@ def test_the_real_pair_tour_skips_adapt_and_says_why(tmp_path: Path) -> None:
     assert "2 of 2" in summary["steps"]["adapt"]["line"] and "camera heights" in summary["steps"]["adapt"]["line"]
     heights = summary["steps"]["reconstruct"]["camera_heights"]
     assert len(heights) == 2 and all(0.5 < h < 2.0 for h in heights)  # camera heights, not metres
+
+
+def _colmap_model(scene_dir: Path, folder: Path, size: tuple[int, int]) -> Path:
+    """A COLMAP text model (EQUIRECTANGULAR camera, COLMAP's x right / y down / z forward) of the scene's poses."""
+    from scipy.spatial.transform import Rotation
+
+    folder.mkdir(parents=True)
+    w, h = size
+    (folder / "cameras.txt").write_text(f"1 EQUIRECTANGULAR {w} {h} {w} {h}\n")
+    lines = []
+    for k, p in enumerate(json.loads((scene_dir / "scene.json").read_text())["panoramas"]):
+        T = np.asarray(p["T_world_cam"], dtype=float)
+        R, c = T[:3, :3], T[:3, 3]
+        R_cw = np.stack([-R[:, 1], -R[:, 2], R[:, 0]])  # rows: the camera's right, down, forward in the world
+        x, y, z, qw = (float(v) for v in Rotation.from_matrix(R_cw).as_quat())
+        t = [float(v) for v in -R_cw @ c]
+        lines += [f"{k + 1} {qw!r} {x!r} {y!r} {z!r} {t[0]!r} {t[1]!r} {t[2]!r} 1 {p['image']}", ""]
+    (folder / "images.txt").write_text("\n".join(lines) + "\n")
+    (folder / "points3D.txt").write_text("\n")
+    return folder
+
+
+def test_a_colmap_model_is_imported_by_the_tour(scene_dir: Path, tmp_path: Path) -> None:
+    pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
+    from layoutmvs.data.folder import read_scene
+
+    original = read_scene(scene_dir, load_images=False)
+    model = _colmap_model(scene_dir, tmp_path / "sparse", (128, 64))
+    cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 64}), units="m", report=False)
+    summary = run_tour(scene_dir, model, tmp_path / "t", cfg)
+    assert summary["inputs"]["source"] == "colmap" and summary["steps"]["import"]["status"] == "done"
+    imported = read_scene(tmp_path / "t" / "scene", load_images=False)
+    assert len(imported.panoramas) == len(original.panoramas)
+    # the importer re-centres the world: the relative poses are the scene's own
+    T0, U0 = original.panoramas[0].T_world_cam, imported.panoramas[0].T_world_cam
+    for a, b in zip(original.panoramas[1:], imported.panoramas[1:], strict=True):
+        np.testing.assert_allclose(np.linalg.inv(T0) @ a.T_world_cam, np.linalg.inv(U0) @ b.T_world_cam, atol=1e-6)
+    assert (tmp_path / "t" / "fused" / "scene_layout.json").is_file()
