@@ -102,16 +102,28 @@ def synthetic_tour(
     return records, cviews, rooms
 
 
-def bench_fuse(views: int = 1000, views_per_room: int = 4, height: int = 32, seed: int = 0) -> dict[str, Any]:
+def bench_fuse(
+    views: int = 1000, views_per_room: int = 4, height: int = 32, seed: int = 0, threads: int | None = 1
+) -> dict[str, Any]:
     """Time ``fuse_records`` and ``floor_consensus`` on a synthetic tour of ``views`` views (module docstring).
 
     Returns:
         ``{"views", "rooms", "views_per_room", "height", "seed", "seconds": {"build", "fuse", "consensus",
         "total"}, "ms_per_view", "peak_rss_mb": {"after_build", "after_fuse", "after_consensus"},
-        "fused_rooms", "clusters", "consensus_groups", "python", "numpy"}``.
+        "fused_rooms", "clusters", "consensus_groups", "floor_z", "threads", "python", "numpy"}``.
+
+    ``threads``: torch's threads (default 1: the fusion's tensors are small, and more threads only wait on
+    each other; ``None``: torch's default).
     """
+    import torch
+
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.pipeline.consensus import floor_consensus
+
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"--threads: expected an integer >= 1, got {threads!r}")
+        torch.set_num_threads(threads)
 
     t0 = time.perf_counter()
     records, cviews, rooms = synthetic_tour(views, views_per_room, height, seed)
@@ -142,6 +154,7 @@ def bench_fuse(views: int = 1000, views_per_room: int = 4, height: int = 32, see
         "clusters": fused.scene["stats"]["clusters"],
         "consensus_groups": len(groups),
         "floor_z": [g["floor_z"] for g in groups],
+        "threads": torch.get_num_threads(),
         "python": platform.python_version(),
         "numpy": np.__version__,
     }

@@ -75,6 +75,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.evaluate_layout",
     "layoutmvs.cli.adapt",
     "layoutmvs.cli.reconstruct",
+    "layoutmvs.cli.batch",
     "layoutmvs.cli.fuse",
     "layoutmvs.cli.export",
     "layoutmvs.cli.evaluate",

@@ -1,0 +1,1 @@
+"""Batch reconstruction of many scene folders through Hydra's launchers (``layoutmvs batch``)."""

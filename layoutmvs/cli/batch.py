@@ -1,0 +1,167 @@
+"""``layoutmvs batch``: many scene folders reconstructed (fused, evaluated, reported) through Hydra's launchers."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from layoutmvs.cli.options import add_method_options, add_output_options, emit, key_value, seed_type
+
+
+def _launcher_option(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. partition=cpu), got {text!r}")
+    return key.strip(), value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.batch.runner import LAUNCHERS
+    from layoutmvs.methods.registry import available_methods
+
+    from .reconstruct import add_room_solve_arguments
+
+    methods = available_methods()
+    p = sub.add_parser(
+        "batch",
+        help="reconstruct many scene folders into DIR/<scene>/ (serial, joblib or SLURM), resumable, aggregated",
+        description="Reconstruct every SCENE_DIR (arguments, globs, or the lines of --list FILE) into "
+        "DIR/<scene folder name>/ (reconstruction/; with --fuse fused/, --evaluate metrics.json, --report report/), "
+        "one Hydra job per scene through a launcher: basic (serial), joblib (--jobs N), submitit_local, "
+        "submitit_slurm (-L partition=... -L timeout_min=... -L mem_gb=...). A scene whose folder is complete "
+        "with the same inputs and settings is skipped; a failed one is recorded in its folder and batch.json and "
+        "retried only with --retry-failed. DIR/batch.json and DIR/table.md are rebuilt as scenes finish. "
+        "`layoutmvs batch --status DIR` prints the progress.",
+    )
+    p.add_argument("scene_dirs", metavar="SCENE_DIR", nargs="*", help="scene folders or glob patterns")
+    p.add_argument("--list", dest="list_file", default=None, metavar="FILE", help="a file of scene folders, one a line")
+    p.add_argument("--out", default=None, metavar="DIR", help="the batch's output folder")
+    p.add_argument("--status", default=None, metavar="DIR", help="print the progress of the batch in DIR and stop")
+    p.add_argument("--launcher", choices=list(LAUNCHERS), default="basic", help="Hydra launcher (default basic)")
+    p.add_argument("--jobs", type=int, default=None, help="parallel jobs (joblib: n_jobs; submitit_slurm: array)")
+    p.add_argument(
+        "-L",
+        "--launcher-option",
+        action="append",
+        type=_launcher_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting of the launcher (hydra.launcher.KEY=VALUE), e.g. -L partition=cpu -L mem_gb=8",
+    )
+    p.add_argument("--retry-failed", action="store_true", help="run the scenes that failed before again")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads per job (default 1: outputs then do not depend on the launcher)",
+    )
+    p.add_argument("--fuse", action="store_true", help="also fuse each reconstruction (fused/)")
+    p.add_argument(
+        "-F",
+        "--fuse-option",
+        action="append",
+        type=key_value,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a fusion setting (layoutmvs fuse's: tol, angle_tol, min_overlap, room_overlap, mode, ...)",
+    )
+    p.add_argument("--evaluate", action="store_true", help="also evaluate against the scenes' true rooms")
+    p.add_argument("--report", action="store_true", help="also write each scene's HTML report (report/)")
+    p.add_argument("--report-max-width", type=int, default=1024, help="widest report picture (default 1024)")
+    p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
+    p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
+    p.add_argument("--layout-ckpt", default=None, metavar="PATH", help="layout network checkpoint (default: shipped)")
+    p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
+    p.add_argument("--layout-tta", action="store_true", help="layout network with test-time augmentation")
+    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
+    add_method_options(p, "-o height=128")
+    p.add_argument("--no-semantic", action="store_true", help="do not give the scenes' semantic maps to the method")
+    p.add_argument("--no-floor-consensus", action="store_true", help="measure each view's scale on its own")
+    p.add_argument("--consensus-tol", type=float, default=0.05, metavar="TOL", help="floor consensus tolerance")
+    add_room_solve_arguments(p)
+    add_output_options(p)
+    p.set_defaults(func=_run)
+
+
+def _settings(args: argparse.Namespace):  # -> BatchSettings
+    from layoutmvs.batch.plan import BatchSettings
+    from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
+
+    from .reconstruct import room_solve_from_args
+
+    config = ReconstructConfig(
+        method=args.method,
+        options=dict(args.option),
+        ckpt=args.ckpt,
+        layout_ckpt=args.layout_ckpt,
+        sources=args.sources,
+        seed=args.seed,
+        use_semantic=not args.no_semantic,
+        layout_tta=args.layout_tta,
+        consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
+        room_solve=room_solve_from_args(args),
+    )
+    return BatchSettings(
+        config=config,
+        fuse=args.fuse,
+        fuse_options=dict(args.fuse_option),
+        evaluate=args.evaluate,
+        report=args.report,
+        report_max_width=args.report_max_width,
+    )
+
+
+def _status(args: argparse.Namespace) -> int:
+    from layoutmvs.batch.aggregate import build_aggregate, in_progress
+    from layoutmvs.batch.plan import read_plan
+
+    plan = read_plan(args.status)
+    agg = build_aggregate(args.status, plan)
+    busy = in_progress(args.status, [s["name"] for s in plan["scenes"]])
+    c = agg["counts"]
+    rate = agg["views_per_second_per_worker"]
+    line = (
+        f"{args.status}: {c['done']} of {c['scenes']} scene(s) done, {c['failed']} failed, {c['stale']} stale, "
+        f"{c['pending']} pending ({len(busy)} in progress); {agg['panoramas']['reconstructed']} panorama(s)"
+        + (f", {rate:.3f} views/s per worker" if rate else "")
+    )
+    failed = [f"failed: {r['name']}: {r.get('error', '?')}" for r in agg["scenes"] if r["status"] == "failed"]
+    emit(args, [line, *failed], {"counts": c, "in_progress": busy, **{k: agg[k] for k in ("panoramas", "metrics")}})
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.status is not None:
+        if args.scene_dirs or args.out or args.list_file:
+            raise ValueError("--status DIR: give no SCENE_DIR, --list or --out with it")
+        return _status(args)
+    if args.out is None:
+        raise ValueError("--out: required (the batch's output folder), or --status DIR")
+    from layoutmvs.batch.runner import run_batch
+
+    result = run_batch(
+        args.scene_dirs,
+        args.out,
+        _settings(args),
+        list_file=args.list_file,
+        launcher=args.launcher,
+        jobs=args.jobs,
+        launcher_options=args.launcher_option,
+        retry_failed=args.retry_failed,
+        threads=args.threads,
+        quiet=args.quiet,
+    )
+    if result["exit_code"] not in (0, None):
+        print(f"layoutmvs batch: the {args.launcher} launch exited with code {result['exit_code']}", file=sys.stderr)
+    c, r = result["counts"], result["run"]
+    rate = result["views_per_second"]
+    line = (
+        f"{args.out}: {c['done']} of {c['scenes']} scene(s) done, {c['failed']} failed, {c['pending'] + c['stale']} "
+        f"left; this run: {r['done']} done, {r['failed']} failed, {r['skipped']} skipped in {result['wall_s']:.1f} s"
+        + (f" ({rate:.3f} views/s)" if rate else "")
+        + "; batch.json and table.md written"
+    )
+    emit(args, [line], {k: v for k, v in result.items() if k != "aggregate"})
+    if result["exit_code"] not in (0, None):
+        return result["exit_code"] if result["exit_code"] in (1, 2) else 1
+    return 3 if c["failed"] else 0
