@@ -383,28 +383,31 @@ RoomSolveView = tuple[str, str, Sequence[float], "np.ndarray | None", np.ndarray
 
 
 def draw_room_solve(
-    ax: Any, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray]] = ()
+    ax: Any, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray, bool]] = ()
 ) -> list[Any]:
-    """Draw a room of the room solve on ``ax`` (world xy): the room's planes (``(label, (2, 2) segment)``) as
-    thick grey lines, each view's walls at the prior distances (dashed) and measured (solid) in its colour,
-    and the cameras.
+    """Draw a room of the room solve on ``ax`` (world xy): the room's planes (``(label, (2, 2) segment, shared)``)
+    as grey lines, thick where several views share the plane, each view's walls at the prior distances
+    (dashed) and measured (solid) in its colour, and the cameras.
 
     Returns:
         The wall and plane lines drawn (matplotlib ``Line2D``), each with a ``gid``: ``"plane:<label>"``,
         ``"measured:<pano id>:<k>"`` or ``"prior:<pano id>:<k>"`` for wall ``k`` of the view (element ``2 + k``).
     """
     lines = []
-    for k, (label, seg) in enumerate(planes):
+    named: set[bool] = set()
+    for label, seg, shared in planes:
+        legend = "a plane several views share" if shared else "a plane one view sees"
         (line,) = ax.plot(
             seg[:, 0],
             seg[:, 1],
             color="0.35",
-            linewidth=7.0,
+            linewidth=7.0 if shared else 3.0,
             alpha=0.35,
             solid_capstyle="butt",
             gid=f"plane:{label}",
-            **({"label": "the room's planes"} if k == 0 else {}),
+            **({"label": legend} if shared not in named else {}),
         )
+        named.add(shared)
         lines.append(line)
     for j, (pid, colour, cam, prior, measured) in enumerate(views):
         thin = max(0.7, 2.2 - 0.45 * j)  # where the views agree the later (thinner) lines leave the earlier seen
@@ -429,7 +432,7 @@ def draw_room_solve(
 
 
 def room_solve_figure(
-    path: str | Path, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray]], title: str = ""
+    path: str | Path, views: Sequence[RoomSolveView], planes: Sequence[tuple[str, np.ndarray, bool]], title: str = ""
 ) -> Path:
     """Top view of one room of the room solve (:func:`draw_room_solve`), axes in :func:`length_unit`."""
     fig = new_figure(9.0, 6.0)

@@ -8,8 +8,8 @@ xy, in the capture's length unit) draws
   normals (the world normals rotated by ``T_world_cam^T``) with the records' ``prior_distance``, through
   :func:`~layoutmvs.layout.lift.metric_layout_from_distances`, then to the world;
 * the same walls at the **measured** distances (solid): the records' world planes;
-* the room's planes (the group's ``planes``) as one thick line each, over the stretch of it the views'
-  measured walls cover;
+* the room's planes (the group's ``planes``) as one grey line each (thick: a plane several views share), over
+  the stretch of it the views' measured walls cover;
 * the cameras.
 
 A table per room lists every plane with its views (and their elements), the views used, each view's prior
@@ -67,8 +67,8 @@ class RoomPlan:
     title: str
     group: Mapping[str, Any]
     views: list[ViewWalls] = field(default_factory=list)
-    #: ``(plane index, (2, 2) world xy segment)`` per wall plane that a drawn view's wall lies on
-    planes: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    #: ``(plane index, (2, 2) world xy segment, shared by several views)`` per wall plane a drawn wall lies on
+    planes: list[tuple[int, np.ndarray, bool]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
 
@@ -169,7 +169,7 @@ def room_plans(data: RoomSolveData, room_names: Mapping[str, str] | None = None)
             pts = [v.measured[i] for v in plan.views for i, q in enumerate(v.room_plane) if q == p]
             seg = plane_segment(pl["normal"], pl["offset"], np.concatenate(pts)) if pts else None
             if seg is not None:
-                plan.planes.append((p, seg))
+                plan.planes.append((p, seg, len({v.pano_id for v in plan.views if p in v.room_plane}) > 1))
         plans.append(plan)
     return plans
 
@@ -244,13 +244,13 @@ def room_solve_section(
         if plan.views:
             name = f"room_solve_{k}.png"
             views = [(v.pano_id, v.colour, v.camera, v.prior, v.measured) for v in plan.views]
-            labels = [(f"P{p}", seg) for p, seg in plan.planes]
+            labels = [(f"P{p}", seg, shared) for p, seg, shared in plan.planes]
             F.room_solve_figure(img / name, views, labels, plan.title)
             body += figure(
                 f"img/{name}",
                 f"{plan.title} (world xy, {u}): each view's walls at its 2D layout's distances (the prior, dashed) "
-                "and where the room solve measured them (solid), in the view's colour; thick grey: the room's "
-                "planes over the stretch the views see; dots: the cameras",
+                "and where the room solve measured them (solid), in the view's colour; grey: the room's "
+                "planes over the stretch the views see (thick: shared by several views); dots: the cameras",
             )
         header = [
             "plane",

@@ -107,7 +107,7 @@ def test_drawn_walls_lie_on_the_records_planes(solved: tuple[Path, Path]) -> Non
     lines = F.draw_room_solve(
         fig.add_subplot(),
         [(v.pano_id, v.colour, v.camera, v.prior, v.measured) for v in plan.views],
-        [(f"P{p}", s) for p, s in plan.planes],
+        [(f"P{p}", s, shared) for p, s, shared in plan.planes],
     )
     seen = {"measured": 0, "prior": 0, "plane": 0}
     prior_vs_measured = []
