@@ -19,6 +19,11 @@ into this repository):
   camera heights (the truth is 1.0) and the 2D IoU of each view's floor polygon and of the fused room
   (:func:`~layoutmvs.fusion.fuse.fuse_records`, default settings) against ``joint_visible_layout``.
 
+Every run also measures the Manhattan line prior (:mod:`layoutmvs.layout.line_prior`, docs/training.md, "A layout
+prior from the panorama's lines"): ``out["line_prior"]`` holds both fixtures' figures of the prior alone
+(``alone``: :func:`~layoutmvs.layout.line_prior.line_prior_layout`) and of the network combined with it
+(``combined``: ``LayoutPredictor(..., line_prior=True)``), the same keys as the network's.
+
 Everything is deterministic (no randomness at inference); ``seed`` is kept for the entry-point rule.
 """
 
@@ -39,6 +44,7 @@ __all__ = [
     "lgtnet_demo_figures",
     "zind_pair_figures",
     "zind_pair_reconstruction",
+    "line_prior_figures",
     "real_layout_figures",
 ]
 
@@ -163,12 +169,37 @@ def zind_pair_reconstruction(
     return out
 
 
+def line_prior_figures(root: Path, ckpt: str | Path | None = None, tta: bool = False) -> dict[str, Any]:
+    """The line prior alone and combined with the network on the fixtures under ``root`` (``None`` where absent)."""
+    from layoutmvs.layout.line_prior import line_prior_layout
+    from layoutmvs.systems.layout_predict import LayoutPredictor
+
+    demo, pair = root / "lgtnet_demo", root / "zind_pair_1050"
+
+    def alone(image: np.ndarray) -> tuple[Any, None]:
+        return line_prior_layout(image)[0], None
+
+    out: dict[str, Any] = {}
+    for tag, predictor in (("alone", alone), ("combined", LayoutPredictor(ckpt, tta=tta, line_prior=True))):
+        out[tag] = {
+            "lgtnet_demo": lgtnet_demo_figures(demo, predictor) if (demo / "demo.json").is_file() else None,
+            "zind_pair_1050": zind_pair_figures(pair, predictor) if (pair / "pair.json").is_file() else None,
+        }
+    return out
+
+
 def real_layout_figures(
-    fixtures: str | Path, ckpt: str | Path | None = None, tta: bool = False, seed: int = 0, reconstruct: bool = False
+    fixtures: str | Path,
+    ckpt: str | Path | None = None,
+    tta: bool = False,
+    seed: int = 0,
+    reconstruct: bool = False,
+    line_prior: bool = True,
 ) -> dict[str, Any]:
     """Both fixtures' figures for a layout checkpoint (``None``: the shipped one); absent fixtures are skipped.
 
-    ``reconstruct``: also :func:`zind_pair_reconstruction` (``out["zind_pair_1050_reconstruction"]``)."""
+    ``reconstruct``: also :func:`zind_pair_reconstruction` (``out["zind_pair_1050_reconstruction"]``);
+    ``line_prior``: also :func:`line_prior_figures` (``out["line_prior"]``)."""
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
     torch.manual_seed(seed)
@@ -182,6 +213,8 @@ def real_layout_figures(
     out["zind_pair_1050"] = zind_pair_figures(pair, predictor) if (pair / "pair.json").is_file() else None
     if out["lgtnet_demo"] is None and out["zind_pair_1050"] is None:
         raise FileNotFoundError(f"fixtures: neither lgtnet_demo nor zind_pair_1050 under {str(root)!r}")
+    if line_prior:
+        out["line_prior"] = line_prior_figures(root, ckpt=ckpt, tta=tta)
     if reconstruct and out["zind_pair_1050"] is not None:
         out["zind_pair_1050_reconstruction"] = zind_pair_reconstruction(pair, ckpt=ckpt, seed=seed)
     return out

@@ -32,6 +32,10 @@ class LayoutPredictor:
         device: where the network runs.
         tta: test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`: the mirror
             image and 3 yaw shifts, outputs averaged; 8 passes; its measured effect is in docs/training.md).
+        line_prior: combine the network per column with the Manhattan line prior of the image
+            (:mod:`layoutmvs.layout.line_prior`; ``True`` for its default settings or a
+            :class:`~layoutmvs.layout.line_prior.LinePriorConfig`) before post-processing; off by default
+            (measured in docs/training.md, "A layout prior from the panorama's lines").
 
     Calling it with an image ``(3, H, W)`` float in ``[0, 1]`` (or ``(H, W, 3)`` uint8) resizes it to
     the network's height as the training data were (:func:`~layoutmvs.data.resize.resize_image`),
@@ -46,10 +50,21 @@ class LayoutPredictor:
         postprocess: str | None = None,
         device: str = "cpu",
         tta: bool = False,
+        line_prior: bool | object = False,
     ) -> None:
+        from layoutmvs.layout.line_prior import LinePriorConfig
         from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
 
         self.tta = bool(tta)
+        if line_prior is True:
+            line_prior = LinePriorConfig()
+        elif line_prior is not False and line_prior is not None and not isinstance(line_prior, LinePriorConfig):
+            raise ValueError(f"line_prior: expected a bool or a LinePriorConfig, got {type(line_prior).__name__}")
+        self.line_prior: LinePriorConfig | None = line_prior or None
+        if self.line_prior is not None:
+            self.line_prior.validate()
+        #: the last call's combination (``combine_with_network``'s dict) when ``line_prior`` is on
+        self.last_combination: dict | None = None
 
         self.path = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
         model = load_checkpoint(self.path, map_location=device)
@@ -99,6 +114,12 @@ class LayoutPredictor:
                 out = self.model.predict_step({"image": x})
         boundary = out["boundary"][0].detach().float().cpu().double().numpy()
         corner = torch.sigmoid(out["corner"][0, 0].detach().float()).cpu().double().numpy()
+        if self.line_prior is not None:
+            from layoutmvs.layout.line_prior import combine_with_network, estimate_line_prior
+
+            combined = combine_with_network(estimate_line_prior(arr, self.line_prior), boundary, corner)
+            boundary, corner = combined["boundary"], combined["corner"]
+            self.last_combination = combined
         layout = postprocess(boundary, corner, H, W, mode=self.model.postprocess_mode)
         room_height = None
         if "room_height" in out:
