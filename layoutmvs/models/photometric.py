@@ -71,7 +71,9 @@ from .ncc import (
 from .scale_rule import consistent_elements, scale_inferred_elements
 
 __all__ = [
+    "AUTO_DOWNSAMPLE_ROWS",
     "PhotometricConfig",
+    "coarse_factor",
     "photometric_element_distances",
 ]
 
@@ -229,10 +231,13 @@ class PhotometricConfig:
             images in the coarse pass (0: none); the fine pass uses the sharp images.
         coarse_downsample: the coarse pass runs on images and an element map this many times
             smaller (area averaging; a block on two elements belongs to none; ``coarse_blur`` is
-            divided by it), the fine pass at full size (1: off, the default; the element map's
-            height must be a multiple of it). At 2 about 2.5-3x faster, but not as accurate: on 8
-            furnished synthetic rooms at 256 rows (K = 2) the floor distance's median / p90 error
-            was 0.0011 / 0.32 m against 0.0007 / 0.26 m with 1.
+            divided by it), the fine pass at full size (1: off; the element map's height must be a
+            multiple of it). ``"auto"`` (the default): 2 for an element map of :data:`AUTO_DOWNSAMPLE_ROWS`
+            rows or more, else 1. At 2 about 2.5-3x faster. At 256 rows it is not as accurate (8
+            furnished rooms, K = 2: floor median / p90 error 0.0011 / 0.32 m against 0.0007 / 0.26 m with
+            1); at 512 rows (8 furnished rooms, true layouts, K = 3) its mean wall error, 0.0116 m, lies
+            between 512 rows without it (0.0024 m, 2.6x slower) and 256 rows (0.0153 m): the coarse pass
+            at 256 rows misplaces what it misplaces at 256 rows, and the fine pass at 512 rows refines.
         truncation: optional per-pixel cost ceiling (robust aggregation; ``None``: off).
         consistency_tol: measured elements whose scale ``distance / unit_distance`` differs by more
             than this fraction from the best-supported scale become inferred
@@ -256,7 +261,7 @@ class PhotometricConfig:
     chunk_size: int = 8
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0
-    coarse_downsample: int = 1
+    coarse_downsample: int | str = "auto"
     truncation: float | None = None
     consistency_tol: float | None = 0.15
     ncc_eps: float = 1e-4
@@ -267,8 +272,9 @@ class PhotometricConfig:
             raise ValueError(f"spacing: expected one of {_SPACINGS}, got {self.spacing!r}")
         if int(self.num_hypotheses) < 3:
             raise ValueError(f"num_hypotheses: need at least 3, got {self.num_hypotheses}")
-        if int(self.coarse_downsample) < 1:
-            raise ValueError(f"coarse_downsample: must be a positive integer, got {self.coarse_downsample}")
+        f = self.coarse_downsample
+        if f != "auto" and (isinstance(f, bool) or not isinstance(f, int) or f < 1):
+            raise ValueError(f"coarse_downsample: must be a positive integer or 'auto', got {f!r}")
         if int(self.chunk_size) < 1:
             raise ValueError(f"chunk_size: must be a positive integer, got {self.chunk_size}")
         check_window(self.window)
@@ -362,7 +368,7 @@ def photometric_element_distances(
     weight = _pixel_weights(ref, index, valid_e, pixel_weight, c)
     hyps, coarse_h, inverse = _coarse_hypotheses(unit_distances, valid_e, c, B, E, device, dtype)
     D = hyps.shape[0]
-    f = int(c.coarse_downsample)
+    f = coarse_factor(c.coarse_downsample, h, window)
     if f > 1 and (h % f or h // f < window):
         raise ValueError(f"coarse_downsample: {f} does not divide the element map's height {h} into >= window rows")
     if f > 1:  # the coarse pass on images, element map and weights f times smaller
@@ -404,6 +410,18 @@ def photometric_element_distances(
         "weight": mass,
         "contrast": contrast,
     }
+
+
+#: ``coarse_downsample="auto"`` halves the coarse pass from this many rows of the element map up.
+AUTO_DOWNSAMPLE_ROWS = 512
+
+
+def coarse_factor(coarse_downsample: int | str, h: int, window: int) -> int:
+    """The coarse pass's downsampling factor at an element map of ``h`` rows (``"auto"``: 2 from
+    :data:`AUTO_DOWNSAMPLE_ROWS` rows when ``h`` is even and half of it still holds the window, else 1)."""
+    if coarse_downsample != "auto":
+        return int(coarse_downsample)
+    return 2 if h >= AUTO_DOWNSAMPLE_ROWS and h % 2 == 0 and h // 2 >= window else 1
 
 
 def _pixel_weights(

@@ -421,6 +421,14 @@ def test_downsample_index():
     assert _downsample_index(index, 2).tolist() == [[[0, -1]]]
 
 
+def test_auto_coarse_downsample_halves_the_coarse_pass_from_512_rows():
+    from layoutmvs.models.photometric import AUTO_DOWNSAMPLE_ROWS, coarse_factor
+
+    assert AUTO_DOWNSAMPLE_ROWS == 512
+    assert [coarse_factor("auto", h, 7) for h in (64, 256, 510, 512, 1024)] == [1, 1, 1, 2, 2]
+    assert coarse_factor("auto", 514, 7) == 2 and coarse_factor(3, 64, 7) == 3 and coarse_factor(1, 1024, 7) == 1
+
+
 def test_coarse_downsample_option():
     imgs, src, T_src_ref, planes, index, unit = _box_inputs()
     valid = torch.ones(3, 6, dtype=torch.bool)
@@ -429,5 +437,8 @@ def test_coarse_downsample_option():
     assert out["measured"].all() and rel.abs().max() < 0.02, rel
     with pytest.raises(ValueError, match="coarse_downsample"):
         PhotometricConfig(coarse_downsample=0)
+    with pytest.raises(ValueError, match="coarse_downsample"):
+        PhotometricConfig(coarse_downsample="half")
+    assert PhotometricConfig().coarse_downsample == "auto"
     with pytest.raises(ValueError, match="coarse_downsample"):
         _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, coarse_downsample=3)
