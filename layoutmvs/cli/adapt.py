@@ -52,6 +52,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--tau", type=float, default=None, help="spread (rad) at which a column's weight is 1/e (default 0.05)"
     )
     p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="label -> fine-tune rounds at most, each relabelling with the last round's network (default 1)",
+    )
+    p.add_argument(
+        "--min-gain",
+        type=float,
+        default=0.005,
+        help="stop when a round's labels agree less than this much more than the last round's (default 0.005)",
+    )
     add_method_options(p, "-o height=256 (options of the photometric method)")
     p.add_argument(
         "--overwrite", action="store_true", help="replace CKPT (and its report) only when `layoutmvs adapt` wrote them"
@@ -84,6 +96,8 @@ def _run(args: argparse.Namespace) -> int:
         sources=args.sources,
         overwrite=args.overwrite,
         options=dict(args.option),
+        rounds=args.rounds,
+        min_gain=args.min_gain,
         log=log,
         device=device_from_args(args),
     )
@@ -94,6 +108,8 @@ def _run(args: argparse.Namespace) -> int:
         "loss_before": round(report["loss_before"]["loss"], 5),
         "loss_after": round(report["loss_after"]["loss"], 5),
         "seconds": report["timings"]["total_s"],
+        "rounds": len(report["rounds"]),
+        "stopped": report["stopped"],
     }
     line = (
         f"wrote {summary['checkpoint']} (adapted on {summary['views']} view(s), pseudo-label loss "

@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     p.add_argument("--max-width", type=int, default=8192, metavar="W", help="panoramas wider are downscaled at import")
     p.add_argument("--no-adapt", action="store_true", help="do not self-train the layout network on the tour")
-    p.add_argument("--adapt-steps", type=int, default=200, help="adapt's fine-tuning steps (default 200)")
+    p.add_argument("--adapt-steps", type=int, default=200, help="adapt's fine-tuning steps per round (default 200)")
+    p.add_argument("--adapt-rounds", type=int, default=1, help="adapt's label -> fine-tune rounds at most (default 1)")
     p.add_argument(
         "--adapt-min-views",
         type=int,
@@ -100,6 +101,7 @@ def _run(args: argparse.Namespace) -> int:
         camera_height=args.camera_height,
         adapt=not args.no_adapt,
         adapt_steps=args.adapt_steps,
+        adapt_rounds=args.adapt_rounds,
         adapt_min_views=args.adapt_min_views,
         adapt_max_distance=args.adapt_max_distance,
         report=not args.no_report,

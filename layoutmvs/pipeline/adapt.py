@@ -28,8 +28,10 @@ checkpoint). The same inputs and seed give bit-identical weights on the CPU.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import statistics
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -182,6 +184,42 @@ def scene_pseudo_labels(
     return labels, info
 
 
+def _round_labels(
+    roots: Sequence[Path],
+    ckpt: Path,
+    h: int,
+    work: Path,
+    seed: int,
+    method: str,
+    sources: int,
+    tau: float,
+    single_weight: float,
+    options: Mapping[str, Any] | None,
+    label: str,
+    distance_weighting: bool,
+    room_vote: float,
+    votes: str,
+    device: str,
+    say: Callable[[str], None],
+) -> tuple[list[PseudoLabel], list[dict[str, Any]], list[torch.Tensor]]:
+    """One round's pseudo-labels of every scene with the network ``ckpt``: ``(labels, scenes' info, images)``."""
+    labels: list[PseudoLabel] = []
+    scenes: list[dict[str, Any]] = []
+    images: list[torch.Tensor] = []
+    work.mkdir(parents=True, exist_ok=True)
+    for k, root in enumerate(roots):
+        say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({method}), fuse, pseudo-labels")
+        lab, info = scene_pseudo_labels(
+            root, ckpt, h, work / f"rec{k}", seed, method, sources, tau, single_weight, options, label,
+            distance_weighting, room_vote, votes, device,
+        )  # fmt: skip
+        scenes.append(info)
+        if lab:
+            images.append(_images(root, [x.pano_id for x in lab], h))
+            labels.extend(lab)
+    return labels, scenes, images
+
+
 def adapt_layout(
     scene_dirs: Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str],
@@ -204,6 +242,8 @@ def adapt_layout(
     votes: str = "room",
     log: Callable[[str], None] | None = None,
     device: str = "cpu",
+    rounds: int = 1,
+    min_gain: float = 0.005,
 ) -> dict[str, Any]:
     """Self-train the layout network of ``ckpt`` on the scene folders and write the adapted checkpoint ``out``.
 
@@ -227,13 +267,20 @@ def adapt_layout(
         device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``
             (:func:`~layoutmvs.pipeline.config.resolve_device`; recorded as ``settings.device``, the one used).
             The checkpoint is written from the CPU.
+        rounds: label -> fine-tune rounds, at most (``steps`` each): round ``r + 1``'s pseudo-labels come
+            from round ``r``'s network. It stops early when a round's labels agree (the mean column weight
+            of :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`) less than ``min_gain`` more than the
+            previous round's, keeping the previous round's network.
+        min_gain: see ``rounds``.
 
     Returns:
         The report (also written beside the checkpoint): ``written_by``, ``checkpoint``, ``base_checkpoint``,
         ``height``, ``seed``, ``settings``, ``scenes`` (per scene its views, labelled views, failures,
         skipped views, rooms), ``views`` (per labelled view :meth:`PseudoLabel.stats`), ``loss_before`` /
         ``loss_after`` (the weighted eq. (1) on the pseudo-labels, no augmentation), ``finetune``
-        (first / last losses) and ``timings``.
+        (first / last losses of the last round that fine-tuned), ``rounds`` (per round ``labelled``,
+        ``agreement``, ``pseudo_labels_s``, ``s_per_view``, ``fine_tuned``, ``finetune_s``, ``loss_before`` /
+        ``loss_after``), ``stopped`` (why the rounds ended) and ``timings``.
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input (named), or no view got a pseudo-label.
@@ -259,6 +306,10 @@ def adapt_layout(
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
     for r in roots:
         _check_scene_dir(r)
+    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
+        raise ValueError(f"--rounds: expected a whole number >= 1, got {rounds!r}")
+    if not (isinstance(min_gain, int | float) and np.isfinite(min_gain)):
+        raise ValueError(f"--min-gain: expected a number, got {min_gain!r}")
     config = FinetuneConfig(
         steps=int(steps), lr=float(lr), batch_size=int(batch_size), anchor_weight=float(anchor_weight), seed=int(seed)
     )
@@ -270,53 +321,71 @@ def adapt_layout(
     if h < 32 or h % 32:
         raise ValueError(f"--height: expected a positive multiple of 32 (the network's stride), got {h}")
 
-    t0 = time.perf_counter()
-    labels: list[PseudoLabel] = []
-    scenes: list[dict[str, Any]] = []
-    images: list[torch.Tensor] = []
     with tempfile.TemporaryDirectory(prefix="layoutmvs-adapt-") as tmp:
-        for k, root in enumerate(roots):
-            say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({method}), fuse, pseudo-labels")
-            lab, info = scene_pseudo_labels(
-                root,
-                base,
-                h,
-                Path(tmp) / f"rec{k}",
-                seed,
-                method,
-                sources,
-                tau,
-                single_weight,
-                options,
-                label,
-                distance_weighting,
-                room_vote,
-                votes,
-                device,
+        current, previous = base, None
+        rounds_done: list[dict[str, Any]] = []
+        stopped = f"{rounds} round(s) done" if rounds > 1 else "one round"
+        trained = None
+        for r in range(1, rounds + 1):
+            t0 = time.perf_counter()
+            labels, scenes, images = _round_labels(
+                roots, current, h, Path(tmp) / f"round{r}", seed, method, sources, tau, single_weight, options,
+                label, distance_weighting, room_vote, votes, device, say if r == 1 else (lambda _line: None),
+            )  # fmt: skip
+            label_s = time.perf_counter() - t0
+            if not labels:
+                if trained is not None:  # a later round lost every view: keep the last model
+                    stopped = f"round {r}: no view got a pseudo-label; kept round {r - 1}"
+                    break
+                raise ValueError(
+                    "adapt: no view got a pseudo-label (every reconstruction failed or no fused room contains its "
+                    f"cameras); scenes: {[s['scene'] for s in scenes]}"
+                )
+            agreement = float(np.mean([lab.weight.mean() for lab in labels]))
+            n_views = sum(s["views"] for s in scenes)
+            entry = {
+                "round": r,
+                "labelled": len(labels),
+                "agreement": round(agreement, 5),
+                "pseudo_labels_s": round(label_s, 3),
+                "s_per_view": round(label_s / max(n_views, 1), 3),
+            }
+            say(
+                f"round {r}: pseudo-labels of {len(labels)} view(s) in {label_s:.1f} s "
+                f"({entry['s_per_view']:.2f} s per view), agreement {agreement:.4f}"
             )
-            scenes.append(info)
-            if lab:
-                images.append(_images(root, [x.pano_id for x in lab], h))
-                labels.extend(lab)
-    label_s = time.perf_counter() - t0
-    if not labels:
-        raise ValueError(
-            "adapt: no view got a pseudo-label (every reconstruction failed or no fused room contains its "
-            f"cameras); scenes: {[s['scene'] for s in scenes]}"
-        )
-    model = model.to(device)
-    x = torch.cat(images).to(device)
-    targets = {
-        "boundary": torch.from_numpy(np.stack([lab.boundary for lab in labels])).to(device),
-        "corner": torch.from_numpy(np.stack([lab.corner for lab in labels]))[:, None].to(device),
-        "weight": torch.from_numpy(np.stack([lab.weight for lab in labels])).to(device),
-    }
-    before = weighted_loss(model, x, targets)
-    say(f"fine-tune: {len(labels)} view(s) at {h} x {2 * h}, {config.steps} step(s), lr {config.lr:g}")
-    t1 = time.perf_counter()
-    history = finetune_layout(model, x, targets, config)
-    train_s = time.perf_counter() - t1
-    after = weighted_loss(model, x, targets)
+            if previous is not None and agreement < previous + float(min_gain):
+                entry["fine_tuned"] = False
+                rounds_done.append(entry)
+                stopped = (
+                    f"round {r}: the labels agree {agreement:.4f}, not {min_gain:g} more than round {r - 1}'s "
+                    f"{previous:.4f}; kept round {r - 1}'s network"
+                )
+                say(stopped)
+                break
+            model = model.to(device)
+            x = torch.cat(images).to(device)
+            targets = {
+                "boundary": torch.from_numpy(np.stack([lab.boundary for lab in labels])).to(device),
+                "corner": torch.from_numpy(np.stack([lab.corner for lab in labels]))[:, None].to(device),
+                "weight": torch.from_numpy(np.stack([lab.weight for lab in labels])).to(device),
+            }
+            before = weighted_loss(model, x, targets)
+            say(f"fine-tune: {len(labels)} view(s) at {h} x {2 * h}, {config.steps} step(s), lr {config.lr:g}")
+            t1 = time.perf_counter()
+            round_config = dataclasses.replace(config, seed=(int(seed) + r - 1) % 2**32)
+            history = finetune_layout(model, x, targets, round_config)
+            train_s = time.perf_counter() - t1
+            after = weighted_loss(model, x, targets)
+            entry.update(fine_tuned=True, finetune_s=round(train_s, 3), loss_before=before["loss"])
+            entry["loss_after"] = after["loss"]
+            rounds_done.append(entry)
+            trained = (labels, scenes, before, after, history, label_s, train_s)
+            previous = agreement
+            if r < rounds:  # the next round's labels come from this network
+                current = Path(tmp) / f"round{r}.safetensors"
+                write_checkpoint(current, model_cfg, model.to("cpu").state_dict(), {**base_meta, "input_height": h})
+    labels, scenes, before, after, history, _label_s, train_s = trained
     settings = {
         "steps": config.steps,
         "lr": config.lr,
@@ -332,6 +401,8 @@ def adapt_layout(
         "sources": int(sources),
         "options": dict(options or {}),
         "device": device,
+        "rounds": int(rounds),
+        "min_gain": float(min_gain),
     }
     meta = {
         "written_by": WRITTEN_BY,
@@ -352,10 +423,13 @@ def adapt_layout(
         "loss_before": before,
         "loss_after": after,
         "finetune": {k: history[k] for k in ("loss_first", "loss_last")},
+        "rounds": rounds_done,
+        "stopped": stopped,
         "timings": {
-            "pseudo_labels_s": round(label_s, 3),
-            "finetune_s": round(train_s, 3),
+            "pseudo_labels_s": round(sum(e["pseudo_labels_s"] for e in rounds_done), 3),
+            "finetune_s": round(sum(e.get("finetune_s", 0.0) for e in rounds_done), 3),
             "s_per_step": round(train_s / max(config.steps, 1), 4),
+            "s_per_view_and_round": round(statistics.mean(e["s_per_view"] for e in rounds_done), 3),
             "total_s": round(time.perf_counter() - t_start, 3),
         },
     }

@@ -76,7 +76,8 @@ class TourConfig:
             ``units`` is ``m`` or ``unknown``, the default).
         camera_height: a COLMAP / OpenSfM model's known camera height (``import colmap --camera-height``).
         adapt: self-train the layout network on the tour when it has enough views that see each other.
-        adapt_steps: fine-tuning steps.
+        adapt_steps: fine-tuning steps (per round).
+        adapt_rounds: adapt's label -> fine-tune rounds at most (``layoutmvs adapt --rounds``).
         adapt_min_views: the fewest views that have a neighbour (same room, within ``adapt_max_distance``).
         adapt_max_distance: metres between two views that see each other.
         fuse_options: ``layoutmvs fuse``'s options (:func:`~layoutmvs.fusion.fuse.fuse_records`).
@@ -90,13 +91,14 @@ class TourConfig:
     camera_height: float | None = None
     adapt: bool = True
     adapt_steps: int = 200
+    adapt_rounds: int = 1
     adapt_min_views: int = 4
     adapt_max_distance: float = 8.0
     fuse_options: Mapping[str, Any] = field(default_factory=dict)
     report: bool = True
 
     def __post_init__(self) -> None:
-        for key in ("adapt_steps", "adapt_min_views"):
+        for key in ("adapt_steps", "adapt_rounds", "adapt_min_views"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{key.replace('_', '-')}: expected a whole number >= 1, got {v!r}")
@@ -387,11 +389,13 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     rc = cfg.reconstruct
     settings = {
         "steps": cfg.adapt_steps,
+        "rounds": cfg.adapt_rounds,
         "seed": rc.seed,
         "base": rc.layout_ckpt,
         "base_sha256": _file_hash(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "sources": rc.sources,
+        "device": rc.device,
     }
     decision = adapt_decision(scene_dir, cfg)
     fp = _digest({"scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)), "settings": settings,
@@ -410,12 +414,14 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         [scene_dir],
         ckpt,
         steps=cfg.adapt_steps,
+        rounds=cfg.adapt_rounds,
         seed=rc.seed,
         ckpt=rc.layout_ckpt,
         sources=rc.sources,
         overwrite=True,
         options=dict(rc.options) if rc.method == "photometric" else None,
         log=lambda line: tour.log(f"adapt: {line}"),
+        device=rc.device,
     )
     line = (
         f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "

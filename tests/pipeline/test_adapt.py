@@ -73,6 +73,36 @@ def test_same_seed_same_weights_other_seed_other_weights(adapted: tuple[Path, di
     assert any(not torch.equal(a[k], c[k]) for k in a)
 
 
+def test_rounds_relabel_with_the_new_network_and_stop_when_the_labels_agree_no_better(
+    adapted: tuple[Path, dict], tour: Path, tmp_path: Path
+) -> None:
+    _, first = adapted
+    assert first["rounds"][0]["round"] == 1 and first["rounds"][0]["fine_tuned"] and first["stopped"] == "one round"
+    want = np.mean([v["mean_weight"] for v in first["views"]])
+    assert first["rounds"][0]["agreement"] == pytest.approx(want, abs=1e-3)
+    common = {"steps": 2, "seed": 0, "height": H, "lr": 1e-3}
+    one = tmp_path / "one.safetensors"
+    adapt_layout([tour], one, **common)
+    # a gain no round can reach: round 2 relabels, does not fine-tune, and round 1's network is kept
+    kept = tmp_path / "kept.safetensors"
+    rep = adapt_layout([tour], kept, rounds=2, min_gain=1.0, **common)
+    assert [r["fine_tuned"] for r in rep["rounds"]] == [True, False] and "kept round 1" in rep["stopped"]
+    a, b = _state(one), _state(kept)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # any gain accepted: two rounds of fine-tuning, the second on labels from the first round's network
+    two = tmp_path / "two.safetensors"
+    rep2 = adapt_layout([tour], two, rounds=2, min_gain=-1.0, **common)
+    assert [r["fine_tuned"] for r in rep2["rounds"]] == [True, True] and rep2["settings"]["rounds"] == 2
+    assert rep2["rounds"][0] == rep["rounds"][0] | {"pseudo_labels_s": rep2["rounds"][0]["pseudo_labels_s"],
+        "s_per_view": rep2["rounds"][0]["s_per_view"], "finetune_s": rep2["rounds"][0]["finetune_s"]}  # fmt: skip
+    assert rep2["rounds"][1]["agreement"] != rep2["rounds"][0]["agreement"]  # another network made these labels
+    c = _state(two)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+    assert rep2["timings"]["s_per_view_and_round"] > 0
+    with pytest.raises(ValueError, match="rounds"):
+        adapt_layout([tour], tmp_path / "x.safetensors", rounds=0)
+
+
 def test_finetune_is_seeded_and_leaves_the_global_generator_alone() -> None:
     model = load_checkpoint(shipped_checkpoint())
     start = {k: v.clone() for k, v in model.state_dict().items()}
@@ -150,3 +180,10 @@ def test_cli_fast_dev_run_and_errors(tour: Path, tmp_path: Path, capsys: pytest.
         err = capsys.readouterr().err
         assert what in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "x.safetensors").exists() and not (tour / "x.safetensors").exists()
+
+
+def test_cli_rounds_are_checked_before_anything_runs(tour: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "r.safetensors"
+    assert main(["adapt", str(tour), "--out", str(out), "--rounds", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rounds" in err[0] and not out.exists()
