@@ -10,7 +10,7 @@ hydra:
     partition: null          # the cluster's default partition
     timeout_min: 60          # per scene; a ZInD tour of ~45 panoramas takes 2-3 minutes at 2-3 s per view
     cpus_per_task: 2
-    mem_gb: 4                # a worker's peak is about 1 GB on the synthetic tours (docs/benchmarks.md)
+    mem_gb: 4                # a worker peaked at 0.77 GB on 256 x 512 synthetic scenes (docs/benchmarks.md)
     tasks_per_node: 1
     nodes: 1
     array_parallelism: 256
