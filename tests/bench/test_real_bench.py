@@ -85,3 +85,18 @@ def test_bench_real_prints_the_figures_of_the_shipped_network(tmp_path: Path) ->
         text=True,
     )
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(not (DEMO / "demo.json").is_file(), reason=f"real fixture lgtnet_demo not found at {DEMO}")
+def test_line_prior_figures_alone_and_combined(tmp_path: Path) -> None:
+    from layoutmvs.bench.real import line_prior_figures
+
+    (tmp_path / "lgtnet_demo").symlink_to(DEMO, target_is_directory=True)  # one fixture: the other is None
+    out = line_prior_figures(tmp_path)
+    assert set(out) == {"alone", "combined"}
+    for tag in ("alone", "combined"):
+        fig = out[tag]["lgtnet_demo"]
+        assert 0.0 <= fig["iou_visible"] <= 1.0 and 0.0 <= fig["iou_2d"] <= 1.0 and fig["depth_rmse"] >= 0.0
+        assert out[tag]["zind_pair_1050"] is None
+    # the prior alone on this photograph: measured 0.658 (the network alone 0.303; docs/training.md)
+    assert out["alone"]["lgtnet_demo"]["iou_2d"] > 0.5
