@@ -205,6 +205,8 @@ def bench_adapt(
             "loss_before": report["loss_before"],
             "loss_after": report["loss_after"],
             "mean_weight": round(float(np.mean([v["mean_weight"] for v in report["views"]])), 4),
+            "rounds": [{k: r[k] for k in ("round", "labelled", "agreement", "fine_tuned")} for r in report["rounds"]],
+            "stopped": report["stopped"],
             "timings": report["timings"],
         }
         for part in ("tour", "heldout"):

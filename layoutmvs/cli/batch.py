@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from layoutmvs.cli.options import add_method_options, add_output_options, emit, key_value, seed_type
+from layoutmvs.cli.options import add_output_options, emit, key_value
 
 
 def _launcher_option(text: str) -> tuple[str, str]:
@@ -19,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from layoutmvs.batch.runner import LAUNCHERS
     from layoutmvs.methods.registry import available_methods
 
-    from .reconstruct import add_room_solve_arguments
+    from .reconstruct import add_reconstruction_arguments
 
     methods = available_methods()
     p = sub.add_parser(
@@ -68,39 +68,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--evaluate", action="store_true", help="also evaluate against the scenes' true rooms")
     p.add_argument("--report", action="store_true", help="also write each scene's HTML report (report/)")
     p.add_argument("--report-max-width", type=int, default=1024, help="widest report picture (default 1024)")
-    p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
-    p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
-    p.add_argument("--layout-ckpt", default=None, metavar="PATH", help="layout network checkpoint (default: shipped)")
-    p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
-    p.add_argument("--layout-tta", action="store_true", help="layout network with test-time augmentation")
-    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
-    add_method_options(p, "-o height=128")
-    p.add_argument("--no-semantic", action="store_true", help="do not give the scenes' semantic maps to the method")
-    p.add_argument("--no-floor-consensus", action="store_true", help="measure each view's scale on its own")
-    p.add_argument("--consensus-tol", type=float, default=0.05, metavar="TOL", help="floor consensus tolerance")
-    add_room_solve_arguments(p)
+    add_reconstruction_arguments(p, methods, layouts=False)
     add_output_options(p)
     p.set_defaults(func=_run)
 
 
 def _settings(args: argparse.Namespace):  # -> BatchSettings
     from layoutmvs.batch.plan import BatchSettings
-    from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 
-    from .reconstruct import room_solve_from_args
+    from .reconstruct import config_from_args
 
-    config = ReconstructConfig(
-        method=args.method,
-        options=dict(args.option),
-        ckpt=args.ckpt,
-        layout_ckpt=args.layout_ckpt,
-        sources=args.sources,
-        seed=args.seed,
-        use_semantic=not args.no_semantic,
-        layout_tta=args.layout_tta,
-        consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
-        room_solve=room_solve_from_args(args),
-    )
+    config = config_from_args(args)
     return BatchSettings(
         config=config,
         fuse=args.fuse,

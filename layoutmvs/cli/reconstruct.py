@@ -37,7 +37,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scene_dir", metavar="SCENE_DIR", help="a scene folder (scene.json, rgb/, ...)")
     p.add_argument("--out", required=True, metavar="OUT_DIR", help="output folder (must not exist or be empty)")
-    p.add_argument("--layouts", default=None, metavar="DIR", help="folder of 2D layouts <pano id>.json")
+    add_reconstruction_arguments(p, methods)
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a previous reconstruction in OUT_DIR (only one that layoutmvs wrote, holding nothing else)",
+    )
+    p.add_argument(
+        "--no-progress", "-q", "--quiet", dest="no_progress", action="store_true", help="no progress bar on stderr"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the summary as one JSON object on stdout instead of the sentence"
+    )
+    p.set_defaults(func=_run)
+
+
+def add_reconstruction_arguments(
+    p: argparse.ArgumentParser, methods: list[str] | None = None, layouts: bool = True
+) -> None:
+    """What to reconstruct with, shared by ``reconstruct``, ``tour`` and ``batch`` (read by
+    :func:`config_from_args`): ``--layouts``, ``--method``, ``--ckpt``, ``--layout-ckpt``, ``--sources``,
+    ``--layout-tta``, ``--seed``, ``-o``, ``--no-semantic``, ``--strict``, the floor consensus's and the room
+    solve's flags and ``--device`` (``layouts=False``: no ``--layouts``, for commands over many scenes)."""
+    if methods is None:
+        from layoutmvs.methods.registry import available_methods
+
+        methods = available_methods()
+    if layouts:
+        p.add_argument("--layouts", default=None, metavar="DIR", help="folder of 2D layouts <pano id>.json")
     p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
     p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
     p.add_argument("--layout-ckpt", default=None, metavar="PATH", help="layout network checkpoint (default: shipped)")
@@ -48,11 +75,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
     add_method_options(p, "-o height=128 -o num_hypotheses=48")
     p.add_argument("--no-semantic", action="store_true", help="do not give the scene's semantic maps to the method")
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace a previous reconstruction in OUT_DIR (only one that layoutmvs wrote, holding nothing else)",
-    )
     p.add_argument("--strict", action="store_true", help="abort (writing nothing) when any panorama fails")
     p.add_argument(
         "--no-floor-consensus",
@@ -68,13 +90,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_room_solve_arguments(p)
     add_device_option(p, "the method and the layout network")
-    p.add_argument(
-        "--no-progress", "-q", "--quiet", dest="no_progress", action="store_true", help="no progress bar on stderr"
-    )
-    p.add_argument(
-        "--json", action="store_true", help="print the summary as one JSON object on stdout instead of the sentence"
-    )
-    p.set_defaults(func=_run)
 
 
 def add_room_solve_arguments(p: argparse.ArgumentParser) -> None:
@@ -127,13 +142,14 @@ def room_solve_from_args(args: argparse.Namespace) -> RoomSolveConfig:
 
 
 def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
-    """The :class:`~layoutmvs.pipeline.config.ReconstructConfig` of ``reconstruct``'s arguments."""
+    """The :class:`~layoutmvs.pipeline.config.ReconstructConfig` of :func:`add_reconstruction_arguments`'s
+    arguments (and ``reconstruct``'s ``--overwrite``)."""
     from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 
     return ReconstructConfig(
         method=args.method,
         options=dict(args.option),
-        layouts_dir=args.layouts,
+        layouts_dir=getattr(args, "layouts", None),
         ckpt=args.ckpt,
         layout_ckpt=args.layout_ckpt,
         sources=args.sources,
@@ -143,7 +159,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
         strict=args.strict,
         consensus=ConsensusConfig(enabled=not args.no_floor_consensus, tol=args.consensus_tol),
         room_solve=room_solve_from_args(args),
-        overwrite=args.overwrite,
+        overwrite=getattr(args, "overwrite", False),
         device=args.device,
     )
 

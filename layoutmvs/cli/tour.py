@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from layoutmvs.cli.options import add_method_options, add_output_options, emit, progress_logger, seed_type
-from layoutmvs.cli.reconstruct import add_room_solve_arguments, room_solve_from_args
+from layoutmvs.cli.options import add_output_options, emit, progress_logger
+from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,35 +64,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="M",
         help="metres within which two views of one room see each other (default 8)",
     )
-    p.add_argument("--layouts", default=None, metavar="DIR", help="folder of 2D layouts <pano id>.json")
-    p.add_argument("--method", choices=methods, default="photometric" if "photometric" in methods else methods[0])
-    p.add_argument("--ckpt", default=None, metavar="PATH", help="the method's checkpoint (methods with weights)")
-    p.add_argument(
-        "--layout-ckpt", default=None, metavar="PATH", help="the layout network to adapt and use (default: shipped)"
-    )
-    p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
-    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 <= SEED < 2**32 (default 0)")
-    add_method_options(p, "-o height=256")
-    add_room_solve_arguments(p)
+    add_reconstruction_arguments(p, methods)
     p.add_argument("--no-report", action="store_true", help="stop after the fusion")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.tour import TourConfig, run_tour
 
-    rc = ReconstructConfig(
-        method=args.method,
-        options=dict(args.option),
-        layouts_dir=args.layouts,
-        ckpt=args.ckpt,
-        layout_ckpt=args.layout_ckpt,
-        sources=args.sources,
-        seed=args.seed,
-        room_solve=room_solve_from_args(args),
-    )
+    rc = config_from_args(args)  # the tour sets the adapted layout checkpoint and overwrite itself
     cfg = TourConfig(
         reconstruct=rc,
         units=args.units,

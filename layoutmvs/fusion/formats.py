@@ -65,6 +65,9 @@ __all__ = [
     "written_by_export",
 ]
 
+#: Line spacing of a DXF room label, in text heights.
+DXF_LINE_SPACING = 1.6
+
 #: The formats of ``layoutmvs export``.
 FORMATS = ("glb", "ply", "dxf", "geojson")
 #: File suffixes that name a format (``--format`` may be left out).
@@ -403,7 +406,7 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
         lines = [str(room["id"]), figures]
         for k, line in enumerate(lines):
             t = msp.add_text(_dxf_text(line), height=size * (1.2 if k == 0 else 0.8), dxfattribs={"layer": "LABELS"})
-            t.set_placement((at.x, at.y - k * size * 1.6, z), align=TextEntityAlignment.MIDDLE_CENTER)
+            t.set_placement((at.x, at.y - k * size * DXF_LINE_SPACING, z), align=TextEntityAlignment.MIDDLE_CENTER)
     note = f"layoutmvs fused floor plan{' of ' + name if name else ''}: world frame, lengths in {_unit_words(units)}"
     if units != "m":
         note += " (not metres: the drawing is unitless)"

@@ -209,7 +209,7 @@ def test_refusals_are_one_line_exit_2_and_touch_nothing(scene_dir: Path, tmp_pat
     assert "missing.json" in _err_line(capsys) and not (tmp_path / "x").exists()
 
     assert main(["tour", str(scene_dir), str(tmp_path), "--out", str(tmp_path / "y")]) == 2
-    assert "not a scene folder" in _err_line(capsys) and not (tmp_path / "y").exists()
+    assert "neither a scene folder" in _err_line(capsys) and not (tmp_path / "y").exists()
 
     fake = tmp_path / "fake"
     fake.mkdir()
