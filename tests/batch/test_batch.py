@@ -1,5 +1,6 @@
 """``layoutmvs batch``: the launchers give the same outputs, resumption, failures, the aggregate, bad input."""
 
+# ruff: noqa: F811  (the fixtures serial_run and tiny_scenes come from batch_helpers)
 from __future__ import annotations
 
 import json
@@ -12,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from batch_helpers import BATCH_ARGS, run_cli, snapshot
+from batch_helpers import BATCH_ARGS, run_cli, serial_run, snapshot, tiny_scenes  # noqa: F401 (the fixtures)
 
 from layoutmvs.batch.plan import read_entry
 
