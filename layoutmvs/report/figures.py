@@ -202,6 +202,18 @@ def _edge_lengths(poly: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1)
 
 
+def _save_plan(fig: Any, ax: Any, path: str | Path, title: str, margins: float) -> Path:
+    """A top view's axes finished (equal scale, grid, world x / y in :func:`length_unit`, legend, title), saved."""
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(margins)
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel(f"x ({length_unit()})")
+    ax.set_ylabel(f"y ({length_unit()})")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    ax.set_title(plain(title), fontsize=10)
+    return save_figure(fig, path)
+
+
 def floor_plan_figure(
     path: str | Path,
     rooms: Sequence[tuple[str, str, Mapping[str, Any]]],
@@ -246,14 +258,7 @@ def floor_plan_figure(
     for name, (x, y) in cameras.items():
         ax.plot([x], [y], "o", color="#c0392b", markersize=6)
         ax.annotate(plain(name), (x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.margins(0.12)
-    ax.grid(True, linewidth=0.3)
-    ax.set_xlabel(f"x ({length_unit()})")
-    ax.set_ylabel(f"y ({length_unit()})")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
-    ax.set_title(plain(title), fontsize=10)
-    return save_figure(fig, path)
+    return _save_plan(fig, ax, path, title, 0.12)
 
 
 def mesh_figure(
@@ -438,11 +443,4 @@ def room_solve_figure(
     fig = new_figure(9.0, 6.0)
     ax = fig.add_axes((0.08, 0.08, 0.62, 0.84))
     draw_room_solve(ax, views, planes)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.margins(0.1)
-    ax.grid(True, linewidth=0.3)
-    ax.set_xlabel(f"x ({length_unit()})")
-    ax.set_ylabel(f"y ({length_unit()})")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
-    ax.set_title(plain(title), fontsize=10)
-    return save_figure(fig, path)
+    return _save_plan(fig, ax, path, title, 0.1)

@@ -259,7 +259,8 @@ def test_camera_height_is_recorded(tmp_path: Path) -> None:
     assert meta["camera_height"] == 1.45 and "1.45 m above the floor" in meta["units_note"]
 
 
-def _refused(capsys: pytest.CaptureFixture, args: list[str], out: Path, expect: str) -> None:
+def refused(capsys: pytest.CaptureFixture, args: list[str], out: Path, expect: str) -> None:
+    """``args`` exit 2 with one ``layoutmvs import: error:`` line holding ``expect``; nothing at ``out``."""
     assert main(args) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("layoutmvs import: error: "), err
@@ -277,19 +278,17 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
 
     # cameras of another model
     m = write_equirect_text(tour, tmp_path / "radial", model="SIMPLE_RADIAL")
-    _refused(
-        capsys, run(m), out, "images.txt: image 'pano_00.png': camera 1 is SIMPLE_RADIAL; expected EQUIRECTANGULAR"
-    )
+    refused(capsys, run(m), out, "images.txt: image 'pano_00.png': camera 1 is SIMPLE_RADIAL; expected EQUIRECTANGULAR")
     # a perspective rig: the virtual cameras must be pinhole
     m = write_rig_model(tour, tmp_path / "rig_radial", (0.0,), "bin", model="SIMPLE_RADIAL")
-    _refused(capsys, run(m), out, "camera 1 is SIMPLE_RADIAL in a rig of 4 cameras")
+    refused(capsys, run(m), out, "camera 1 is SIMPLE_RADIAL in a rig of 4 cameras")
     # no panorama at all: an empty model
     m = write_equirect_text(tour, tmp_path / "empty", names=[])
-    _refused(capsys, run(m), out, "images.txt: no panorama image found (0 images")
+    refused(capsys, run(m), out, "images.txt: no panorama image found (0 images")
     # a camera 40 degrees off the others: not a levelled capture
     tilted = Tour(7, n=3, tilts_deg=(40.0,))
     m = write_equirect_text(tilted, tmp_path / "tilted")
-    _refused(capsys, run(m), out, "image 'pano_02.png': its up is 40.0 degrees from the tour's up")
+    refused(capsys, run(m), out, "image 'pano_02.png': its up is 40.0 degrees from the tour's up")
     # a NaN pose (binary: the text reader refuses 'nan' itself)
     poses = {1: (np.full((3, 3), np.nan), np.zeros(3))}
     m = write_equirect_text(tour, tmp_path / "nan_txt", poses={1: (np.eye(3), np.zeros(3))})
@@ -297,29 +296,29 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
     rec.frames[2].rig_from_world = pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([np.nan, 0, 0, 1.0])), np.zeros(3))
     (tmp_path / "nan").mkdir()
     rec.write_binary(str(tmp_path / "nan"))
-    _refused(capsys, run(tmp_path / "nan"), out, "images.bin: image 'pano_01.png': the pose is not finite")
+    refused(capsys, run(tmp_path / "nan"), out, "images.bin: image 'pano_01.png': the pose is not finite")
     m = write_equirect_text(tour, tmp_path / "nan_text", poses=poses)
     assert "nan" in (m / "images.txt").read_text()
-    _refused(capsys, run(m), out, "images.txt: image 'pano_01.png': the pose is not finite")
+    refused(capsys, run(m), out, "images.txt: image 'pano_01.png': the pose is not finite")
     # duplicate names, and two names giving one id
     m = write_equirect_text(tour, tmp_path / "dup", names=["pano_00.png", "pano_01.png", "pano_00.png"])
-    _refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama name")
+    refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama name")
     Image.open(panos / "pano_00.png").save(panos / "pano_00.jpg")
     m = write_equirect_text(tour, tmp_path / "dup_id", names=["pano_00.png", "pano_01.png", "pano_00.jpg"])
-    _refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama: image 'pano_00.jpg' has the id 'pano_00'")
+    refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama: image 'pano_00.jpg' has the id 'pano_00'")
     # an image missing from --images, a name out of it, a folder that is no model, a bad option
     m = write_equirect_text(tour, tmp_path / "missing", names=["pano_00.png", "pano_01.png", "nope.png"])
-    _refused(capsys, run(m), out, "image 'nope.png': image not found in --images")
+    refused(capsys, run(m), out, "image 'nope.png': image not found in --images")
     m = write_equirect_text(tour, tmp_path / "outside", names=["pano_00.png", "pano_01.png", "../x.png"])
-    _refused(capsys, run(m), out, "holds '..'")
-    _refused(capsys, run(tmp_path / "panos"), out, "not a COLMAP model (expected cameras.bin and images.bin")
+    refused(capsys, run(m), out, "holds '..'")
+    refused(capsys, run(tmp_path / "panos"), out, "not a COLMAP model (expected cameras.bin and images.bin")
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / "cameras.txt").write_text("1 EQUIRECTANGULAR sixty-four 32 64 32\n")
     (tmp_path / "garbage" / "images.txt").write_text("")
-    _refused(capsys, run(tmp_path / "garbage"), out, "not a readable COLMAP model")
+    refused(capsys, run(tmp_path / "garbage"), out, "not a readable COLMAP model")
     m = write_equirect_text(tour, tmp_path / "good")
-    _refused(capsys, run(m, "--camera-height", "-1"), out, "--camera-height: expected metres")
-    _refused(capsys, run(m, "--max-width", "100000"), out, "--max-width")
+    refused(capsys, run(m, "--camera-height", "-1"), out, "--camera-height: expected metres")
+    refused(capsys, run(m, "--max-width", "100000"), out, "--max-width")
     # and the good model imports
     assert main(run(m)) == 0 and out.is_dir()
 
@@ -331,7 +330,7 @@ def test_without_pycolmap_one_line_names_the_extra(tmp_path: Path, monkeypatch: 
     m = write_equirect_text(tour, tmp_path / "model")
     monkeypatch.setitem(sys.modules, "pycolmap", None)
     out = tmp_path / "scene"
-    _refused(
+    refused(
         capsys,
         ["import", "colmap", str(m), "--images", str(tour.images(tmp_path / "panos")), "--out", str(out)],
         out,

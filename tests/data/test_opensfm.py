@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-from test_colmap import Tour, check_poses, cv_pose
+from test_colmap import Tour, check_poses, cv_pose, refused
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.folder import read_scene
@@ -105,14 +105,6 @@ def test_which_reconstruction_and_the_others_noted(tmp_path: Path, capsys: pytes
     assert scene.metadata["model_info"]["reconstruction"] == 1
 
 
-def _refused(capsys: pytest.CaptureFixture, args: list[str], out: Path, expect: str) -> None:
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("layoutmvs import: error: "), err
-    assert expect in err, err
-    assert not out.exists() and not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}")]
-
-
 def test_bad_reconstructions_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     tour = Tour(5, n=3)
     panos = tour.images(tmp_path / "panos")
@@ -124,42 +116,40 @@ def test_bad_reconstructions_are_refused_in_one_line(tmp_path: Path, capsys: pyt
     good = reconstruction(tour)
     # another projection
     path = write(tmp_path / "persp.json", [reconstruction(tour, "perspective")])
-    _refused(capsys, run(path), out, "persp.json: shot 'pano_00.png': camera 'v2 unknown unknown 64 32 perspective 0' ")
+    refused(capsys, run(path), out, "persp.json: shot 'pano_00.png': camera 'v2 unknown unknown 64 32 perspective 0' ")
     # a NaN pose (OpenSfM's json writes NaN literally)
     rec = json.loads(json.dumps(good))
     rec["shots"]["pano_01.png"]["rotation"][1] = float("nan")
     path = write(tmp_path / "nan.json", [rec])
     assert "NaN" in path.read_text()
-    _refused(capsys, run(path), out, "nan.json: shot 'pano_01.png': rotation: the pose is not finite")
+    refused(capsys, run(path), out, "nan.json: shot 'pano_01.png': rotation: the pose is not finite")
     # two shots of one name (a key given twice)
     text = json.dumps([good])
     shot = json.dumps(good["shots"]["pano_00.png"])
     text = text.replace('"shots": {', f'"shots": {{"pano_02.png": {shot}, ', 1)
     path = write(tmp_path / "dup.json", [], text=text)
-    _refused(capsys, run(path), out, "dup.json: duplicate name 'pano_02.png'")
+    refused(capsys, run(path), out, "dup.json: duplicate name 'pano_02.png'")
     # no shots, no list, a missing camera, a translation that is not three numbers
-    _refused(
-        capsys, run(write(tmp_path / "empty.json", [{"cameras": {}, "shots": {}}])), out, "no panorama image found"
-    )
-    _refused(capsys, run(write(tmp_path / "obj.json", [], text=json.dumps(good))), out, "a list of reconstructions")
+    refused(capsys, run(write(tmp_path / "empty.json", [{"cameras": {}, "shots": {}}])), out, "no panorama image found")
+    refused(capsys, run(write(tmp_path / "obj.json", [], text=json.dumps(good))), out, "a list of reconstructions")
     rec = json.loads(json.dumps(good))
     rec["shots"]["pano_00.png"]["camera"] = "other"
-    _refused(capsys, run(write(tmp_path / "cam.json", [rec])), out, "shot 'pano_00.png': camera 'other' is not in")
+    refused(capsys, run(write(tmp_path / "cam.json", [rec])), out, "shot 'pano_00.png': camera 'other' is not in")
     rec = json.loads(json.dumps(good))
     rec["shots"]["pano_02.png"]["translation"] = [1, 2]
-    _refused(capsys, run(write(tmp_path / "t.json", [rec])), out, "shot 'pano_02.png': translation: expected three")
+    refused(capsys, run(write(tmp_path / "t.json", [rec])), out, "shot 'pano_02.png': translation: expected three")
     # ups that disagree: not a levelled capture
     tilted = Tour(5, n=3, tilts_deg=(25.0,))
-    _refused(capsys, run(write(tmp_path / "tilt.json", [reconstruction(tilted)])), out, "image 'pano_02.png': its up")
+    refused(capsys, run(write(tmp_path / "tilt.json", [reconstruction(tilted)])), out, "image 'pano_02.png': its up")
     # --reconstruction out of range, an image missing
-    _refused(
+    refused(
         capsys,
         run(write(tmp_path / "g.json", [good]), "--reconstruction", "3"),
         out,
         "--reconstruction: expected 0 to 0",
     )
     (panos / "pano_01.png").unlink()
-    _refused(capsys, run(tmp_path / "g.json"), out, "image 'pano_01.png': image not found in --images")
+    refused(capsys, run(tmp_path / "g.json"), out, "image 'pano_01.png': image not found in --images")
 
 
 def test_a_small_tilt_is_kept_and_a_larger_one_resampled(tmp_path: Path) -> None:
