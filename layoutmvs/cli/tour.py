@@ -65,6 +65,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="metres within which two views of one room see each other (default 8)",
     )
     add_reconstruction_arguments(p, methods)
+    p.add_argument(
+        "--fuse-mode",
+        choices=["room", "elements"],
+        default="room",
+        help="room (default): every view rendered from its room's fused polygon; elements: fuse's default",
+    )
+    p.add_argument("--fuse-tol", type=float, default=0.3, metavar="M", help="distance (m) under which walls fuse (0.3)")
     p.add_argument("--no-report", action="store_true", help="stop after the fusion")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
@@ -85,6 +92,7 @@ def _run(args: argparse.Namespace) -> int:
         adapt_rounds=args.adapt_rounds,
         adapt_min_views=args.adapt_min_views,
         adapt_max_distance=args.adapt_max_distance,
+        fuse_options={"mode": args.fuse_mode, "tol": args.fuse_tol},
         report=not args.no_report,
     )
     log = progress_logger("layoutmvs tour", args.quiet, after_s=0.0)

@@ -52,7 +52,7 @@ from layoutmvs.data.outdir import OutputFolderError, json_written_by, read_manif
 
 from .config import ReconstructConfig
 
-__all__ = ["WRITTEN_BY", "STEPS", "TourConfig", "run_tour", "adapt_decision", "read_tour"]
+__all__ = ["WRITTEN_BY", "STEPS", "TOUR_FUSION", "TourConfig", "run_tour", "adapt_decision", "read_tour"]
 
 #: ``"written_by"`` of ``tour.json``.
 WRITTEN_BY = "layoutmvs tour"
@@ -62,6 +62,12 @@ _FOLDERS = {"import": "scene", "adapt": "adapt", "reconstruct": "reconstruction"
 _SUMMARY = "tour.json"
 _CKPT = "layout.safetensors"
 _VERSION = 1
+
+#: The tour's fusion: every view rendered from its room's fused polygon, walls within 0.3 m fused. On the
+#: 50-room benchmark after the room solve (docs/benchmarks.md, "The room solve") it is the best of the
+#: settings measured: photometric depth RMSE 0.230 -> 0.223 m, coherency 0.340 -> 0.191 m, 2D IoU 0.797 ->
+#: 0.863; ``fuse``'s own defaults (elements, 0.1 m) give 0.243 / 0.357 / 0.797.
+TOUR_FUSION = MappingProxyType({"mode": "room", "tol": 0.3})
 _MAX_LISTED = 200_000  # files listed for an input fingerprint
 
 
@@ -80,7 +86,8 @@ class TourConfig:
         adapt_rounds: adapt's label -> fine-tune rounds at most (``layoutmvs adapt --rounds``).
         adapt_min_views: the fewest views that have a neighbour (same room, within ``adapt_max_distance``).
         adapt_max_distance: metres between two views that see each other.
-        fuse_options: ``layoutmvs fuse``'s options (:func:`~layoutmvs.fusion.fuse.fuse_records`).
+        fuse_options: ``layoutmvs fuse``'s options (:func:`~layoutmvs.fusion.fuse.fuse_records`); default
+            :data:`TOUR_FUSION`.
         report: write the HTML report.
     """
 
@@ -94,7 +101,7 @@ class TourConfig:
     adapt_rounds: int = 1
     adapt_min_views: int = 4
     adapt_max_distance: float = 8.0
-    fuse_options: Mapping[str, Any] = field(default_factory=dict)
+    fuse_options: Mapping[str, Any] = field(default_factory=lambda: dict(TOUR_FUSION))
     report: bool = True
 
     def __post_init__(self) -> None:

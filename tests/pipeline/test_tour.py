@@ -67,6 +67,8 @@ def test_every_step_writes_its_folder_and_the_summary_says_why(tour: tuple[Path,
     assert summary["steps"]["reconstruct"]["camera_heights"] == [round(p["camera_height"], 4) for p in rec["panoramas"]]
     assert rec["config"]["options"] == {"height": 64} and rec["config"]["layout_ckpt"] is None
     assert (out / "fused" / "scene_layout.json").is_file() and (out / "report" / "index.html").is_file()
+    fusion = json.loads((out / "fused" / "summary.json").read_text())["fusion"]
+    assert fusion["mode"] == "room" and fusion["tol"] == 0.3  # the tour's fusion (TOUR_FUSION), not fuse's
     assert summary["exit_code"] == 0
 
 
