@@ -139,6 +139,7 @@ def import_sfm(
     name: str | None = None,
     overwrite: bool = False,
     log: Callable[[str], None] | None = None,
+    scale: float = 1.0,
 ) -> Path:
     """Write the panoramas of ``model`` as the scene folder ``out`` (module docstring).
 
@@ -155,6 +156,8 @@ def import_sfm(
         name: the scene's name (default: the name of the model's folder, or of the folder of its file).
         overwrite: replace a scene folder that layoutmvs wrote.
         log: called with one progress line per panorama.
+        scale: the model's lengths times this are the scene's (a metric scale found elsewhere, e.g. by
+            ``layoutmvs tour`` from ``camera_height``; recorded as ``metadata.levelling.scale``).
 
     Raises:
         ValueError: naming the model's file and the image (a tilt, a duplicate, an image that is not a
@@ -187,7 +190,9 @@ def import_sfm(
             f"{level_tol_deg:g}); without --no-resample it is resampled upright"
         )
     origin = np.mean([p.centre for p in panos], axis=0)
-    scale = 1.0
+    scale = float(scale)
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale: expected a positive number, got {scale}")
     scene_panos, sources, resampled = [], {}, {}
     for k, (p, pid, (shown, real)) in enumerate(zip(panos, ids, files, strict=True)):
         try:

@@ -383,13 +383,61 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
         if cfg.camera_height is not None:
             raise ValueError("--camera-height: only for COLMAP / OpenSfM models (a pose file gives the cameras' z)")
         path = importers.import_poses(panos_dir, poses, out, units=cfg.units, **common)
+        extra: dict[str, Any] = {}
     else:
         sfm = {**common, "units": cfg.units or "unknown", "camera_height": cfg.camera_height}
         reader = importers.import_colmap if source == "colmap" else importers.import_opensfm
         path = reader(poses, panos_dir, out, **sfm)
+        extra = {}
+        if sfm["units"] == "unknown" and cfg.camera_height is not None:
+            # a rough scale from a wide probe, then the scale measured as the reconstruction will measure
+            extra = _metric_scale(path, cfg, wide=True)
+            path = reader(poses, panos_dir, out, **{**sfm, "units": "m", "scale": extra["scale"]})
+            fine = _metric_scale(path, cfg, wide=False)
+            extra = {"probe_scale": extra["scale"], **fine, "scale": extra["scale"] * fine["scale"]}
+            path = reader(poses, panos_dir, out, **{**sfm, "units": "m", "scale": extra["scale"]})
     n = len(_scene_positions(path)[0])
-    tour.done("import", fp, "done", t0, f"wrote {path} ({n} panoramas)", panoramas=n)
+    line = f"wrote {path} ({n} panoramas"
+    line += f"; metric scale {extra['scale']:.6g} from the {cfg.camera_height:g} m camera height)" if extra else ")"
+    tour.done("import", fp, "done", t0, line, panoramas=n, **extra)
     return path
+
+
+def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any]:
+    """The factor that makes an SfM tour in unknown units metric, from its known camera height.
+
+    A probe reconstruction (the floor consensus, no room solve) measures the cameras' height above the
+    floor in the scene's units; the scale is ``camera_height`` over its median. ``wide``: in the model's
+    own units, photometric at 128 rows with camera-height hypotheses from 1/20 to 2 times the median
+    distance between neighbouring cameras (which holds every indoor tour's camera height); it is a few
+    per cent off, so the tour then probes again, at that scale, with the reconstruction's own method and
+    options (``wide=False``), and multiplies the two.
+    """
+    from .reconstruct import reconstruct_scene
+
+    pos = _scene_positions(scene_dir)[0]
+    if len(pos) < 2:
+        raise ValueError("--camera-height: a tour in unknown units needs at least 2 panoramas to find its scale")
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + np.diag(np.full(len(pos), np.inf))
+    spacing = float(np.median(d.min(axis=1)))
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError("--camera-height: the panoramas share one position; the tour's scale cannot be found")
+    rc = cfg.reconstruct
+    probe_cfg = dataclasses.replace(
+        rc, room_solve=dataclasses.replace(rc.room_solve, enabled=False), overwrite=False, strict=False
+    )
+    if wide:
+        options = {"height": 128, "scale_range": [spacing / 20.0, spacing * 2.0], "num_hypotheses": 96}
+        probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-tour-scale-") as tmp:
+        summary = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
+    heights = [float(p["camera_height"]) for p in summary["panoramas"]]
+    if not heights:
+        raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
+    h = float(np.median(heights))
+    return {"scale": float(cfg.camera_height) / h, "probe_camera_height": round(h, 6), "camera_spacing": spacing}
 
 
 def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:

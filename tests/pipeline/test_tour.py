@@ -251,7 +251,7 @@ def test_the_real_pair_tour_skips_adapt_and_says_why(tmp_path: Path) -> None:
     assert len(heights) == 2 and all(0.5 < h < 2.0 for h in heights)  # camera heights, not metres
 
 
-def _colmap_model(scene_dir: Path, folder: Path, size: tuple[int, int]) -> Path:
+def _colmap_model(scene_dir: Path, folder: Path, size: tuple[int, int], scale: float = 1.0) -> Path:
     """A COLMAP text model (EQUIRECTANGULAR camera, COLMAP's x right / y down / z forward) of the scene's poses."""
     from scipy.spatial.transform import Rotation
 
@@ -264,7 +264,7 @@ def _colmap_model(scene_dir: Path, folder: Path, size: tuple[int, int]) -> Path:
         R, c = T[:3, :3], T[:3, 3]
         R_cw = np.stack([-R[:, 1], -R[:, 2], R[:, 0]])  # rows: the camera's right, down, forward in the world
         x, y, z, qw = (float(v) for v in Rotation.from_matrix(R_cw).as_quat())
-        t = [float(v) for v in -R_cw @ c]
+        t = [float(v) for v in -R_cw @ (scale * c)]
         lines += [f"{k + 1} {qw!r} {x!r} {y!r} {z!r} {t[0]!r} {t[1]!r} {t[2]!r} 1 {p['image']}", ""]
     (folder / "images.txt").write_text("\n".join(lines) + "\n")
     (folder / "points3D.txt").write_text("\n")
@@ -287,3 +287,29 @@ def test_a_colmap_model_is_imported_by_the_tour(scene_dir: Path, tmp_path: Path)
     for a, b in zip(original.panoramas[1:], imported.panoramas[1:], strict=True):
         np.testing.assert_allclose(np.linalg.inv(T0) @ a.T_world_cam, np.linalg.inv(U0) @ b.T_world_cam, atol=1e-6)
     assert (tmp_path / "t" / "fused" / "scene_layout.json").is_file()
+
+
+def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: Path, tmp_path: Path) -> None:
+    """A COLMAP model at a tenth of the scene's scale, units unknown, with the cameras' true height given:
+    the tour finds the scale (a probe reconstruction in the model's units) and reconstructs in metres."""
+    pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
+    from layoutmvs.data.folder import read_scene
+
+    original = read_scene(scene_dir, load_images=False)
+    truth = [float(p.T_world_cam[2, 3] - original.rooms[0].floor_z) for p in original.panoramas]
+    model = _colmap_model(scene_dir, tmp_path / "sparse", (128, 64), scale=0.1)
+    cfg = TourConfig(
+        reconstruct=ReconstructConfig(options={"height": 64}), camera_height=float(np.mean(truth)), report=False
+    )
+    summary = run_tour(scene_dir, model, tmp_path / "t", cfg)
+    step = summary["steps"]["import"]
+    assert step["scale"] == pytest.approx(10.0, rel=0.03) and "metric scale" in step["line"]
+    assert step["probe_scale"] != step["scale"]  # the wide probe, then the one at the reconstruction's settings
+    scene = read_scene(tmp_path / "t" / "scene", load_images=False)
+    assert scene.metadata["units"] == "m" and scene.metadata["levelling"]["scale"] == step["scale"]
+    a, b = original.panoramas, scene.panoramas  # the relative poses are the scene's, in metres (to the scale found)
+    true_d = np.linalg.norm(a[1].T_world_cam[:3, 3] - a[0].T_world_cam[:3, 3])
+    got_d = np.linalg.norm(b[1].T_world_cam[:3, 3] - b[0].T_world_cam[:3, 3])
+    assert got_d == pytest.approx(true_d, rel=0.03)
+    heights = summary["steps"]["reconstruct"]["camera_heights"]
+    assert np.allclose(heights, truth, rtol=0.02), (heights, truth)  # metres, as the tripod height says
