@@ -43,7 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="overrides the pose file's units (a COLMAP / OpenSfM model: m or unknown, the default)",
     )
     p.add_argument(
-        "--camera-height", type=float, default=None, metavar="H", help="a COLMAP / OpenSfM model's known camera height"
+        "--camera-height",
+        type=float,
+        default=None,
+        metavar="H",
+        help="a COLMAP / OpenSfM model's known camera height (m): makes a tour in unknown units metric",
     )
     p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     p.add_argument("--max-width", type=int, default=8192, metavar="W", help="panoramas wider are downscaled at import")
