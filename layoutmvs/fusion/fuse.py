@@ -51,6 +51,7 @@ from .polygons import as_polygon, at_most_corners, components, largest_part, vot
 
 __all__ = [
     "FusionResult",
+    "check_fusion_options",
     "fuse_records",
     "fuse_reconstruction",
     "FUSION_MODES",
@@ -247,6 +248,19 @@ def fuse_records(
         },
     }
     return FusionResult(out_records, ranges, scene)
+
+
+def check_fusion_options(**options: Any) -> None:
+    """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option."""
+    import inspect
+
+    params = inspect.signature(fuse_records).parameters
+    known = [n for n in params if n != "records"]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known)}")
+    values = {n: options.get(n, params[n].default) for n in known}
+    _check_settings(**values)
 
 
 def _check_settings(

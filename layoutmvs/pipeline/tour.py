@@ -112,6 +112,9 @@ class TourConfig:
         d = self.adapt_max_distance
         if isinstance(d, bool) or not isinstance(d, int | float) or not (math.isfinite(d) and d > 0):
             raise ValueError(f"adapt-max-distance: expected a positive number, got {d!r}")
+        from layoutmvs.fusion.fuse import check_fusion_options
+
+        check_fusion_options(**self.fuse_options)  # before any step runs
         object.__setattr__(self, "fuse_options", MappingProxyType(dict(self.fuse_options)))
 
 

@@ -222,6 +222,10 @@ def test_refusals_are_one_line_exit_2_and_touch_nothing(scene_dir: Path, tmp_pat
 
     assert main([*args, str(tmp_path / "z"), "--adapt-steps", "0"]) == 2
     assert "adapt-steps" in _err_line(capsys) and not (tmp_path / "z").exists()
+    assert main([*args, str(tmp_path / "z"), "--fuse-tol", "-1"]) == 2  # refused before the import runs
+    assert "tol" in _err_line(capsys) and not (tmp_path / "z").exists()
+    with pytest.raises(ValueError, match="unknown"):
+        TourConfig(fuse_options={"tolerance": 0.3})
 
 
 def test_a_step_folder_holding_a_user_file_is_not_replaced(tour: tuple[Path, Path, Path], tmp_path: Path, capsys):
