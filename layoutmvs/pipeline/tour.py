@@ -114,7 +114,12 @@ class TourConfig:
             raise ValueError(f"adapt-max-distance: expected a positive number, got {d!r}")
         from layoutmvs.fusion.fuse import check_fusion_options
 
-        check_fusion_options(**self.fuse_options)  # before any step runs
+        check_fusion_options(**self.fuse_options)  # before any step runs, as the method's options
+        from layoutmvs.methods.base import parse_options
+        from layoutmvs.methods.registry import method_spec
+
+        rc = self.reconstruct
+        parse_options(method_spec(rc.method).options, rc.options, rc.method)
         object.__setattr__(self, "fuse_options", MappingProxyType(dict(self.fuse_options)))
 
 

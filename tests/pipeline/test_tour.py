@@ -226,6 +226,8 @@ def test_refusals_are_one_line_exit_2_and_touch_nothing(scene_dir: Path, tmp_pat
     assert "tol" in _err_line(capsys) and not (tmp_path / "z").exists()
     with pytest.raises(ValueError, match="unknown"):
         TourConfig(fuse_options={"tolerance": 0.3})
+    assert main([*args, str(tmp_path / "z"), "-o", "heigth=64"]) == 2  # a method option: also before the import
+    assert "heigth" in _err_line(capsys) and not (tmp_path / "z").exists()
 
 
 def test_a_step_folder_holding_a_user_file_is_not_replaced(tour: tuple[Path, Path, Path], tmp_path: Path, capsys):
