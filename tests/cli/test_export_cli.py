@@ -10,17 +10,12 @@ import sys
 from pathlib import Path
 
 import ezdxf
-import numpy as np
 import pytest
 import trimesh
 from shapely.geometry import Polygon, shape
+from support import shoelace_area, write_pair_poses
 
 from layoutmvs.cli.main import main
-
-
-def _shoelace(poly) -> float:
-    p = np.asarray(poly, dtype=np.float64)
-    return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +54,7 @@ def test_each_format_holds_the_fused_rooms(fused, tmp_path: Path, capsys, fmt: s
     result = json.loads(printed)
     rooms = _rooms(fused["fused"])
     assert result["format"] == fmt and result["rooms"] == [r["id"] for r in rooms] and result["units"] == "m"
-    assert result["floor_area"] == pytest.approx(sum(_shoelace(r["floor_polygon"]) for r in rooms))
+    assert result["floor_area"] == pytest.approx(sum(shoelace_area(r["floor_polygon"]) for r in rooms))
     assert result["fused_here"] is False and result["bytes"] == out.stat().st_size
     if fmt in ("glb", "ply"):
         loaded = trimesh.load(out, process=False)
@@ -67,7 +62,7 @@ def test_each_format_holds_the_fused_rooms(fused, tmp_path: Path, capsys, fmt: s
         assert len(meshes) == len(rooms)
         for mesh, room in zip(meshes, rooms, strict=True):
             assert mesh.is_watertight and mesh.is_winding_consistent
-            volume = _shoelace(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
+            volume = shoelace_area(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
             assert mesh.volume > 0 and mesh.volume == pytest.approx(volume, rel=1e-5)
     elif fmt == "dxf":
         doc = ezdxf.readfile(out)
@@ -171,14 +166,7 @@ PAIR = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "rea
 @pytest.mark.skipif(not PAIR.is_dir(), reason="../shared/fixtures/real/zind_pair_1050 is not here")
 def test_the_real_zind_pair_in_camera_heights(tmp_path: Path, capsys) -> None:
     """ZInD's lengths are camera heights: the exports of its pair say so and never claim metres."""
-    poses = {
-        "units": "camera-heights",
-        "panoramas": [
-            {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
-            {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
-        ],
-    }
-    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    write_pair_poses(tmp_path / "poses.json")
     scene, rec, fused = tmp_path / "scene", tmp_path / "rec", tmp_path / "fused"
     argv = ["import", "poses", str(PAIR), str(tmp_path / "poses.json"), "--out", str(scene), "--max-width", "512"]
     assert main(argv + ["-q"]) == 0
@@ -194,7 +182,7 @@ def test_the_real_zind_pair_in_camera_heights(tmp_path: Path, capsys) -> None:
     scene3d = trimesh.load(tmp_path / "plan.glb")
     assert scene3d.metadata["units"] == "camera-heights"
     for mesh, room in zip(scene3d.geometry.values(), rooms, strict=True):
-        volume = _shoelace(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
+        volume = shoelace_area(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
         assert mesh.is_watertight and mesh.volume == pytest.approx(volume, rel=1e-5)
     geo = json.loads((tmp_path / "plan.geojson").read_text())
     assert {f["properties"]["units"] for f in geo["features"]} == {"camera-heights"}

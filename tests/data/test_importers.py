@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from support import PAIR_POSES, write_pair_poses
 
 from layoutmvs.data.folder import read_scene
 from layoutmvs.data.importers import (
@@ -315,14 +316,9 @@ def test_pair_1050_poses(tmp_path: Path) -> None:
     x, y = zy, zx  # ZInD (x, y) is (y, x) in docs/design.md's frame (the fixture's README)
     assert (x, y) == pytest.approx((3.5898, -0.0316), abs=1e-4)
     assert ((rot + 180) % 360 - 180) == pytest.approx(-0.505, abs=1e-3)
-    poses = {
-        "units": "camera-heights",
-        "panoramas": [
-            {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
-            {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
-        ],
-    }
-    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    second = PAIR_POSES["panoramas"][1]  # the pose file the other tests and the README use is this one
+    assert (second["x"], second["y"], second["yaw_deg"]) == pytest.approx((x, y, (rot + 180) % 360 - 180), abs=1e-3)
+    write_pair_poses(tmp_path / "poses.json")
     scene = read_scene(import_poses(PAIR, tmp_path / "poses.json", tmp_path / "pair"), load_images=False)
     a, b = scene.panoramas
     assert a.id == "floor_01_partial_room_08_pano_18"

@@ -20,6 +20,7 @@ import trimesh
 from ezdxf.tools.text import plain_text
 from matplotlib.path import Path as MplPath
 from shapely.geometry import Polygon, shape
+from support import shoelace_area
 
 from layoutmvs.fusion.formats import (
     WRITTEN_BY,
@@ -42,14 +43,8 @@ ROOMS = [
 CAMERAS = {"p0": [1.0, 1.0, 0.0], "p1": [1.0, 3.0, 0.1], "p2": [11.0, 1.0, 1.7]}
 
 
-def _shoelace(poly) -> float:
-    p = np.asarray(poly, dtype=np.float64)
-    x, y = p[:, 0], p[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
 def _volume(room) -> float:
-    return _shoelace(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
+    return shoelace_area(room["floor_polygon"]) * (room["ceiling_z"] - room["floor_z"])
 
 
 def _inside(room, pts: np.ndarray) -> np.ndarray:
@@ -183,7 +178,7 @@ def test_geojson_reads_back_with_shapely_in_the_local_frame() -> None:
         assert geom.exterior.is_ccw  # RFC 7946: exterior rings counter-clockwise
         assert geom.symmetric_difference(Polygon(room["floor_polygon"])).area < 1e-9
         props = f["properties"]
-        assert props["area"] == pytest.approx(_shoelace(room["floor_polygon"]))
+        assert props["area"] == pytest.approx(shoelace_area(room["floor_polygon"]))
         assert props["ceiling_height"] == pytest.approx(room["ceiling_z"] - room["floor_z"])
         assert props["units"] == "m" and props["views"] == room["views"]
     assert {f["properties"]["name"]: f["geometry"]["coordinates"] for f in cams} == {

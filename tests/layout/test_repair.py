@@ -154,9 +154,7 @@ def test_a_self_intersecting_layout_is_repaired_and_says_so() -> None:
 def test_the_star_layout_holds_the_camera_and_spans_wide_gaps() -> None:
     # three corners within a quarter turn: the other three quarters need extra corners to close the room
     poly = _star_polygon([0.1, 0.6, 1.2], [2.0, 2.2, 1.8])
-    lay = room_to_layout2d(
-        np.r_[poly, [[-2.0, 1.0], [-2.0, -2.0], [2.0, -2.0]]], -1.0, 1.4, np.eye(4), 256, 512
-    )
+    lay = room_to_layout2d(np.r_[poly, [[-2.0, 1.0], [-2.0, -2.0], [2.0, -2.0]]], -1.0, 1.4, np.eye(4), 256, 512)
     few = Layout2D(lay.corners[:3].copy(), 256, 512, np.zeros(3, bool))
     star = star_layout(few)
     assert star.num_corners > 3

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import PAIR_DIR, write_pair_poses
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.outdir import read_manifest
@@ -16,7 +17,7 @@ from layoutmvs.data.scene import Panorama, Scene
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.tour import STEPS, TourConfig, adapt_decision, read_tour, run_tour
 
-REAL_PAIR = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "real" / "zind_pair_1050"
+REAL_PAIR = PAIR_DIR
 
 
 def _poses_file(scene_dir: Path, path: Path, rooms: bool = True) -> Path:
@@ -244,11 +245,7 @@ def test_a_step_folder_holding_a_user_file_is_not_replaced(tour: tuple[Path, Pat
 
 @pytest.mark.skipif(not REAL_PAIR.is_dir(), reason="../shared/fixtures/real/zind_pair_1050 is absent")
 def test_the_real_pair_tour_skips_adapt_and_says_why(tmp_path: Path) -> None:
-    poses = tmp_path / "poses.json"
-    names = ("floor_01_partial_room_08_pano_18.jpg", "floor_01_partial_room_05_pano_12.jpg")
-    where = ((0.0, 0.0, 0.0), (3.5898, -0.0316, -0.505))
-    pans = [{"image": n, "x": x, "y": y, "z": 1.0, "yaw_deg": yaw} for n, (x, y, yaw) in zip(names, where, strict=True)]
-    poses.write_text(json.dumps({"units": "camera-heights", "panoramas": pans}))
+    poses = write_pair_poses(tmp_path / "poses.json")
     cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 128}), report=False)
     summary = run_tour(REAL_PAIR, poses, tmp_path / "t", cfg)
     assert summary["steps"]["adapt"]["status"] == "skipped"

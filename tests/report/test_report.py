@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser import chromium, load_page
+from support import write_pair_poses
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.outdir import read_manifest
@@ -208,14 +209,7 @@ def test_without_a_scene_the_page_says_so_and_still_draws(demo: Path, tmp_path: 
 @needs_chromium
 def test_zind_pair_report_opens_in_chromium(tmp_path: Path):
     """zind_pair_1050 as the README does it: import poses, reconstruct (photometric), report."""
-    poses = {
-        "units": "camera-heights",
-        "panoramas": [
-            {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
-            {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
-        ],
-    }
-    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    write_pair_poses(tmp_path / "poses.json")
     scene, rec, rep = tmp_path / "scene", tmp_path / "rec", tmp_path / "report"
     assert main(["import", "poses", str(SHARED), str(tmp_path / "poses.json"), "--out", str(scene)]) == 0
     assert main(["reconstruct", str(scene), "--out", str(rec), "--no-progress"]) == 0

@@ -21,15 +21,11 @@ import numpy as np
 import pytest
 import trimesh
 from browser import chromium, load_page
+from support import shoelace_area
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.outdir import read_manifest
 from layoutmvs.data.records import read_reconstruction
-
-
-def _shoelace(poly) -> float:
-    p = np.asarray(poly, dtype=np.float64)
-    return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +104,7 @@ def test_the_embedded_data_and_the_figure_match_the_rooms_and_records(folders) -
     for got, room in zip(data["rooms"], rooms, strict=True):
         assert got["floor_polygon"] == room["floor_polygon"]
         assert (got["floor_z"], got["ceiling_z"]) == (room["floor_z"], room["ceiling_z"])
-        assert got["area"] == pytest.approx(_shoelace(room["floor_polygon"]))
+        assert got["area"] == pytest.approx(shoelace_area(room["floor_polygon"]))
     recon = read_reconstruction(folders["fused"])
     assert [v["id"] for v in data["views"]] == recon.ids == ["p0", "p1", "p2"]
     for got, rec in zip(data["views"], recon.views, strict=True):
@@ -123,7 +119,7 @@ def test_the_embedded_data_and_the_figure_match_the_rooms_and_records(folders) -
         mesh = trimesh.Trimesh(np.c_[t["x"], t["y"], t["z"]], np.c_[t["i"], t["j"], t["k"]], process=False)
         assert mesh.is_watertight and mesh.is_winding_consistent
         height = room["ceiling_z"] - room["floor_z"]
-        assert mesh.volume == pytest.approx(_shoelace(room["floor_polygon"]) * height, rel=1e-9)
+        assert mesh.volume == pytest.approx(shoelace_area(room["floor_polygon"]) * height, rel=1e-9)
     cams = [t for t in traces if t.get("name") == "cameras"]
     assert len(cams) == 1 and cams[0]["text"] == recon.ids
     assert np.allclose(np.c_[cams[0]["x"], cams[0]["y"], cams[0]["z"]], [v.position for v in recon.views])

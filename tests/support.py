@@ -1,0 +1,37 @@
+"""Helpers shared by test folders (``tests`` is on pytest's ``pythonpath``): the real ZInD pair's pose file and
+an independent polygon area."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: ../shared/fixtures/real beside the checkout (absent on a clean clone: tests skip).
+SHARED_REAL = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "real"
+#: The two ZInD panoramas of one home (CC BY-NC-ND 4.0, never copied into the repository).
+PAIR_DIR = SHARED_REAL / "zind_pair_1050"
+
+#: The pair's pose file (README, "Real captures"): ZInD's (x, y) swapped into this project's frame, in
+#: camera heights; tests/data/test_importers.py derives it from pair.json.
+PAIR_POSES: dict[str, Any] = {
+    "units": "camera-heights",
+    "panoramas": [
+        {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
+        {"image": "floor_01_partial_room_05_pano_12.jpg", "x": 3.5898, "y": -0.0316, "z": 1.0, "yaw_deg": -0.505},
+    ],
+}
+
+
+def write_pair_poses(path: Path) -> Path:
+    """:data:`PAIR_POSES` as a JSON file at ``path``."""
+    path.write_text(json.dumps(PAIR_POSES))
+    return path
+
+
+def shoelace_area(poly: Any) -> float:
+    """The area of a simple polygon ``(N, 2)`` by the shoelace formula (independent of shapely)."""
+    p = np.asarray(poly, dtype=np.float64)
+    return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
