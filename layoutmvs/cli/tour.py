@@ -75,7 +75,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="room",
         help="room (default): every view rendered from its room's fused polygon; elements: fuse's default",
     )
-    p.add_argument("--fuse-tol", type=float, default=0.3, metavar="M", help="distance (m) under which walls fuse (0.3)")
+    p.add_argument(
+        "--fuse-tol",
+        type=float,
+        default=0.3,
+        metavar="D",
+        help="distance under which walls fuse, in the poses' units (m unless the capture says otherwise; 0.3)",
+    )
     p.add_argument("--no-report", action="store_true", help="stop after the fusion")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
@@ -105,7 +111,8 @@ def _run(args: argparse.Namespace) -> int:
     heights = steps["reconstruct"].get("camera_heights", [])
     shown = ", ".join(f"{h:.3f}" for h in heights[:6]) + (f" and {len(heights) - 6} more" if len(heights) > 6 else "")
     adapt = steps["adapt"]
-    line = f"wrote the tour to {args.out} (adapt {adapt['status']}; camera heights {shown}); " + (
+    did = f"wrote the tour to {args.out}" if summary["ran"] else f"the tour in {args.out} is up to date"
+    line = f"{did} (adapt {adapt['status']}; camera heights {shown}); " + (
         f"open {steps['report']['index']}" if "report" in steps else f"fused rooms in {summary['outputs']['fuse']}"
     )
     emit(args, [line], summary)

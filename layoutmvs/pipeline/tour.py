@@ -256,6 +256,7 @@ class _Tour:
         self.log = log
         self.steps: dict[str, dict[str, Any]] = {}
         self.redo = False  # a step was redone: every later one is redone too
+        self.ran: list[str] = []  # the steps this run ran (not written: a rerun must leave tour.json as it was)
         self.summary: dict[str, Any] = {"written_by": WRITTEN_BY, "version": _VERSION, "steps": self.steps}
 
     def path(self, step: str) -> Path:
@@ -286,6 +287,7 @@ class _Tour:
         self.redo = True
         entry = {"status": status, "fingerprint": fingerprint, "seconds": round(time.perf_counter() - t0, 3)}
         entry.update(line=line, **extra)
+        self.ran.append(step)
         self.steps[step] = entry
         self.write()
         self.log(f"{step}: {line} ({entry['seconds']:.1f} s)")
@@ -301,6 +303,25 @@ class _Tour:
             kind="tour summary",
             what="tour.json",
         )
+
+
+def _check_step_folders(out: Path, cfg: TourConfig) -> None:
+    """Refuse (one line naming the folder) a step folder of ``out`` that holds what layoutmvs did not write."""
+    from layoutmvs.data.outdir import check_output
+
+    kinds = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
+    for step, kind in kinds.items():
+        folder = out / _FOLDERS[step]
+        if folder.exists():
+            check_output(folder, kind, True, what=f"the tour's {step} folder")
+    adapt = out / _FOLDERS["adapt"]
+    if adapt.exists():
+        stray = sorted(p.name for p in adapt.iterdir() if p.name not in (_CKPT, Path(_CKPT).stem + ".adapt.json"))
+        if stray or not adapt.is_dir():
+            raise OutputFolderError(
+                f"the tour's adapt folder {str(adapt)!r}: holds files layoutmvs did not write "
+                f"({', '.join(stray[:3])}); refusing to use it"
+            )
 
 
 def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
@@ -345,7 +366,8 @@ def run_tour(
     Returns:
         The summary (also ``out/tour.json``): ``steps`` (per step ``status`` ``"done"`` / ``"skipped"``,
         ``fingerprint``, ``seconds``, ``line``, and the step's figures), ``scene``, ``outputs``, ``exit_code``
-        (3 when some panoramas failed, else 0).
+        (3 when some panoramas failed, else 0); and, not in the file, ``ran``: the steps this call ran. A
+        step that fails leaves ``out/tour.json`` with ``stopped`` (``step``, ``error``) and the steps before it.
     """
     cfg = TourConfig() if config is None else config
     say = log or (lambda line: None)
@@ -358,18 +380,30 @@ def run_tour(
         raise FileNotFoundError(f"--layouts {str(layouts)!r}: not a folder")
     inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
     tour = _Tour(out, _check_tour_folder(out, inputs), say)
-    tour.summary["inputs"] = {"panos_dir": str(panos_dir), "poses": str(poses), "source": source}
-    scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
-    ckpt = _adapt_step(tour, cfg, scene_dir)
-    exit_code = _reconstruct_step(tour, cfg, scene_dir, ckpt, layouts, progress)
-    _fuse_step(tour, cfg)
-    if cfg.report:
-        _report_step(tour, scene_dir)
+    _check_step_folders(out, cfg)  # a user's file in a step folder: refused before any step runs
+    tour.summary["inputs"] = {
+        "panos_dir": str(panos_dir.resolve()),
+        "poses": str(poses.resolve()),
+        "source": source,
+    }
+    try:
+        scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
+        ckpt = _adapt_step(tour, cfg, scene_dir)
+        exit_code = _reconstruct_step(tour, cfg, scene_dir, ckpt, layouts, progress)
+        _fuse_step(tour, cfg)
+        if cfg.report:
+            _report_step(tour, scene_dir)
+    except Exception as err:  # what ran is kept (a rerun resumes there) and tour.json says where it stopped
+        failed = next((s for s in STEPS if s not in tour.steps), "?")
+        tour.summary["stopped"] = {"step": failed, "error": str(err).splitlines()[0] if str(err) else repr(err)}
+        tour.write()
+        raise
+    tour.summary.pop("stopped", None)
     tour.summary["scene"] = str(scene_dir)
     tour.summary["outputs"] = {s: str(tour.path(s)) for s in STEPS if tour.steps.get(s, {}).get("status") == "done"}
     tour.summary["exit_code"] = exit_code
     tour.write()
-    return tour.summary
+    return {**tour.summary, "ran": list(tour.ran)}
 
 
 def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_dir: Path, poses: Path) -> Path:

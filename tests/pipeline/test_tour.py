@@ -77,8 +77,9 @@ def test_a_second_run_redoes_nothing_and_changes_no_byte(tour: tuple[Path, Path,
     scene_dir, poses, out = tour
     before = _bytes(out)
     assert main(["tour", str(scene_dir), str(poses), "--out", str(out), "-o", "height=64"]) == 0
-    err = capsys.readouterr().err
-    assert err.count("up to date") == len(STEPS), err
+    captured = capsys.readouterr()
+    assert captured.err.count("up to date") == len(STEPS), captured.err
+    assert "is up to date" in captured.out
     assert _bytes(out) == before
 
 
@@ -125,9 +126,18 @@ def test_a_tour_killed_in_a_step_resumes_there(scene_dir: Path, tmp_path: Path, 
     partial = read_tour(out)
     assert set(partial["steps"]) == {"import", "adapt"} and not (out / "reconstruction").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging folder left
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bad panorama\nsecond line")
+
+    monkeypatch.setattr(rec_mod, "reconstruct_scene", broken)
+    with pytest.raises(ValueError, match="bad panorama"):
+        run_tour(scene_dir, poses, out, cfg)
+    assert read_tour(out)["stopped"] == {"step": "reconstruct", "error": "a bad panorama"}
     monkeypatch.undo()
     lines: list[str] = []
     summary = run_tour(scene_dir, poses, out, cfg, log=lines.append)
+    assert "stopped" not in read_tour(out) and summary["ran"] == ["reconstruct", "fuse"]
     assert lines[0].startswith("import: up to date") and lines[2].startswith("reconstruct: wrote")
     assert set(summary["steps"]) == {"import", "adapt", "reconstruct", "fuse"} and not (out / "report").exists()
 
@@ -238,9 +248,12 @@ def test_a_step_folder_holding_a_user_file_is_not_replaced(tour: tuple[Path, Pat
     copy = tmp_path / "t"
     shutil.copytree(out, copy)
     (copy / "fused" / "my_plan.dxf").write_text("mine")
+    before = _bytes(copy / "reconstruction")
     assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64", "--no-room-solve"]) == 2
-    assert "my_plan.dxf" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "my_plan.dxf" in err and "the tour's fuse folder" in err and len(err.strip().splitlines()) == 1
     assert (copy / "fused" / "my_plan.dxf").read_text() == "mine"
+    assert _bytes(copy / "reconstruction") == before  # refused before any step ran, not after reconstruct
 
 
 @pytest.mark.skipif(not REAL_PAIR.is_dir(), reason="../shared/fixtures/real/zind_pair_1050 is absent")
