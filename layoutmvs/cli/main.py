@@ -45,6 +45,7 @@ import sys
 import threading
 import traceback
 from collections.abc import Iterator
+from typing import NoReturn
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_BUG", "EXIT_INPUT", "EXIT_PARTIAL"]
 
@@ -96,8 +97,41 @@ class Terminated(BaseException):
         self.signum = int(signum)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``<prog>: error: <message> (see <prog> --help)``, exit 2),
+    not argparse's usage block; every subcommand's parser is one too (``add_subparsers`` takes the class)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The parser of the (sub)command ``args`` chose (the deepest one)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            chosen = getattr(args, action.dest, None)
+            if isinstance(chosen, str) and chosen in action.choices:
+                return _chosen_parser(action.choices[chosen], args)
+    return parser
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, but an unknown option is named by the subcommand it was given to, with the
+    closest option that subcommand has (``--overwirte``: did you mean ``--overwrite``?)."""
+    import difflib
+
+    args, extras = parser.parse_known_args(argv)
+    if extras:
+        sub = _chosen_parser(parser, args)
+        known = [o for a in sub._actions for o in a.option_strings]
+        close = difflib.get_close_matches(extras[0], known, n=1) if extras[0].startswith("-") else []
+        hint = f"; did you mean {close[0]}?" if close else ""
+        sub.error(f"unrecognized arguments: {' '.join(extras)}{hint}")
+    return args
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="layoutmvs",
         description="Metric 3D room layouts from several calibrated 360-degree panoramas (MVLayoutNet).",
     )
@@ -244,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     previous = _install_handlers()
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = _parse(parser, argv)
         debug = debug or bool(args.debug)
         command = f"layoutmvs {args.command}"
         _refuse_empty(parser, args)
