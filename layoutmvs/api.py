@@ -38,6 +38,12 @@ PathLike = str | os.PathLike[str]
 _SCENE_FOLDERS: dict[int, Path] = {}
 
 
+def _python_words(err: Exception) -> Exception:
+    """The command's one-line message in the API's words (``out=``, ``overwrite=True``)."""
+    text = str(err).replace("--out ", "out=").replace("pass --overwrite", "pass overwrite=True")
+    return type(err)(text.replace("--overwrite", "overwrite=True"))
+
+
 def read_scene(path: PathLike, load_images: bool = False) -> Scene:
     """The scene folder ``path`` (``scene.json``, ``rgb/``, ...) as a :class:`~layoutmvs.data.scene.Scene`.
 
@@ -99,7 +105,7 @@ def reconstruct(
             ``settings`` must not be given).
         progress: show the progress bar (stderr).
         settings: :class:`~layoutmvs.pipeline.config.ReconstructConfig` fields, e.g. ``options={"height":
-            256}``, ``layouts_dir=...``, ``seed=1``, ``overwrite=True``.
+            256}``, ``layouts_dir=...``, ``seed=1``, ``overwrite=True`` (replace an ``out`` that layoutmvs wrote).
 
     Returns:
         The reconstruction (:class:`~layoutmvs.data.record_types.Reconstruction`: ``summary``, ``views``
@@ -125,7 +131,10 @@ def reconstruct(
             tmp = tempfile.TemporaryDirectory(prefix="layoutmvs-rec-")
             keep.append(tmp)
             out = Path(tmp.name) / "reconstruction"
-        reconstruct_scene(folder, out, cfg, progress=progress)
+        try:
+            reconstruct_scene(folder, out, cfg, progress=progress)
+        except FileExistsError as err:  # an output folder in the way, named as a Python user writes it
+            raise _python_words(err) from None
         rec = read_reconstruction(out)
     except BaseException:
         for t in keep:
@@ -170,15 +179,18 @@ def export(fused: Any, path: PathLike, format: str | None = None, overwrite: boo
     if not isinstance(fused, FusedScene):
         fused = read_fused(fused)
     inputs = [fused.recon.folder] if fused.recon.folder.exists() else []
-    return write_output_file(
-        path,
-        export_data(fused, fmt),
-        overwrite=overwrite,
-        owned=written_by_export,
-        kind=f"{fmt} export",
-        inputs=inputs,
-        what="export",
-    )
+    try:
+        return write_output_file(
+            path,
+            export_data(fused, fmt),
+            overwrite=overwrite,
+            owned=written_by_export,
+            kind=f"{fmt} export",
+            inputs=inputs,
+            what="export",
+        )
+    except FileExistsError as err:
+        raise _python_words(err) from None
 
 
 def tour(panos_dir: PathLike, poses: PathLike, out: PathLike, **settings: Any) -> dict[str, Any]:

@@ -11,7 +11,7 @@ want=$(sha256sum pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
 if [ -x "$VENV/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
-echo "[setup] creating the virtual environment in $VENV" >&2
+echo "[setup] setting up the virtual environment in $VENV (missing, or pyproject.toml / scripts/setup.sh changed)" >&2
 [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 # The CPU build of torch (a wheel on this machine's disk); the package itself asks only for a range.

@@ -66,7 +66,7 @@ def test_fuse_and_export_give_the_commands_rooms(cli_outputs: tuple[Path, Path],
     assert len(rooms) == len(want)
     ring = np.asarray(rooms[0]["geometry"]["coordinates"][0], dtype=float)
     np.testing.assert_allclose(ring[:-1], np.asarray(want[0]["floor_polygon"]), atol=1e-6)
-    with pytest.raises(FileExistsError, match="exists"):
+    with pytest.raises(FileExistsError, match=r"exists \(pass overwrite=True"):  # in the API's words
         lm.export(fused, out)
     (tmp_path / "mine.geojson").write_text("{}")
     with pytest.raises(FileExistsError, match="not a layoutmvs"):
