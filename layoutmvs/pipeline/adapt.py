@@ -189,35 +189,29 @@ def _round_labels(
     ckpt: Path,
     h: int,
     work: Path,
-    seed: int,
-    method: str,
-    sources: int,
-    tau: float,
-    single_weight: float,
-    options: Mapping[str, Any] | None,
-    label: str,
-    distance_weighting: bool,
-    room_vote: float,
-    votes: str,
-    device: str,
+    settings: Mapping[str, Any],
+    images: dict[tuple[int, str], torch.Tensor],
     say: Callable[[str], None],
 ) -> tuple[list[PseudoLabel], list[dict[str, Any]], list[torch.Tensor]]:
-    """One round's pseudo-labels of every scene with the network ``ckpt``: ``(labels, scenes' info, images)``."""
+    """One round's pseudo-labels of every scene with the network ``ckpt``: ``(labels, scenes' info, images)``.
+
+    ``settings``: :func:`scene_pseudo_labels`'s keywords after ``work_dir``; ``images``: the panoramas read so
+    far, by ``(scene index, id)`` (every round labels the same panoramas: each is read once)."""
     labels: list[PseudoLabel] = []
     scenes: list[dict[str, Any]] = []
-    images: list[torch.Tensor] = []
+    stacks: list[torch.Tensor] = []
     work.mkdir(parents=True, exist_ok=True)
     for k, root in enumerate(roots):
-        say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({method}), fuse, pseudo-labels")
-        lab, info = scene_pseudo_labels(
-            root, ckpt, h, work / f"rec{k}", seed, method, sources, tau, single_weight, options, label,
-            distance_weighting, room_vote, votes, device,
-        )  # fmt: skip
+        say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({settings['method']}), fuse, pseudo-labels")
+        lab, info = scene_pseudo_labels(root, ckpt, h, work / f"rec{k}", **settings)
         scenes.append(info)
         if lab:
-            images.append(_images(root, [x.pano_id for x in lab], h))
+            missing = [x.pano_id for x in lab if (k, x.pano_id) not in images]
+            if missing:
+                images.update(zip(((k, pid) for pid in missing), _images(root, missing, h), strict=True))
+            stacks.append(torch.stack([images[(k, x.pano_id)] for x in lab]))
             labels.extend(lab)
-    return labels, scenes, images
+    return labels, scenes, stacks
 
 
 def adapt_layout(
@@ -326,12 +320,25 @@ def adapt_layout(
         rounds_done: list[dict[str, Any]] = []
         stopped = f"{rounds} round(s) done" if rounds > 1 else "one round"
         trained = None
+        label_settings = {
+            "seed": seed,
+            "method": method,
+            "sources": sources,
+            "tau": tau,
+            "single_weight": single_weight,
+            "options": options,
+            "label": label,
+            "distance_weighting": distance_weighting,
+            "room_vote": room_vote,
+            "votes": votes,
+            "device": device,
+        }
+        read: dict[tuple[int, str], torch.Tensor] = {}
         for r in range(1, rounds + 1):
             t0 = time.perf_counter()
             labels, scenes, images = _round_labels(
-                roots, current, h, Path(tmp) / f"round{r}", seed, method, sources, tau, single_weight, options,
-                label, distance_weighting, room_vote, votes, device, say if r == 1 else (lambda _line: None),
-            )  # fmt: skip
+                roots, current, h, Path(tmp) / f"round{r}", label_settings, read, say if r == 1 else (lambda _: None)
+            )
             label_s = time.perf_counter() - t0
             if not labels:
                 if trained is not None:  # a later round lost every view: keep the last model
