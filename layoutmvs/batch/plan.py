@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.data.hashing import file_sha256
 from layoutmvs.data.outdir import json_written_by, read_manifest
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig, RoomSolveConfig
 
@@ -45,7 +46,6 @@ __all__ = [
     "BatchSettings",
     "check_out_dir",
     "config_from_json",
-    "file_sha256",
     "plan_path",
     "read_entry",
     "read_plan",
@@ -172,14 +172,6 @@ def scene_key(settings_sha: str, scene_sha: str) -> str:
 
 
 # --------------------------------------------------------------------------------------------------- hashes
-
-
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def scene_hash(folder: str | os.PathLike[str]) -> str:

@@ -62,6 +62,7 @@ __all__ = [
     "MANIFEST",
     "STAGING_MARKER",
     "OutputFolderError",
+    "check_inputs",
     "check_output",
     "check_output_file",
     "json_written_by",
@@ -152,7 +153,9 @@ def _inside(a: Path, b: Path) -> bool:
     return a == b or b in a.parents
 
 
-def _check_inputs(out: Path, inputs: Inputs, what: str, noun: str = "folder") -> None:
+def check_inputs(out: Path, inputs: Inputs, what: str, noun: str = "folder") -> None:
+    """Raise :class:`OutputFolderError` (one line) when ``out`` is, holds or lies inside one of ``inputs``, or is a
+    hard link to one (``noun``: what to choose instead, in the message)."""
     o = out.resolve()
     for inp in inputs:
         if inp is None:
@@ -198,7 +201,7 @@ def check_output(
         what: how the folder is named in messages (e.g. ``"--out"``).
     """
     out = Path(out)
-    _check_inputs(out, inputs, what)
+    check_inputs(out, inputs, what)
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise OutputFolderError(f"{what} {str(out)!r}: exists and is not a folder")
     if not out.exists() or not any(out.iterdir()):
@@ -290,7 +293,7 @@ def check_output_file(
     out = Path(out)
     if str(out) in ("", "."):
         raise OutputFolderError(f"{what}: empty path; name the file to write")
-    _check_inputs(out, inputs, what, "file")
+    check_inputs(out, inputs, what, "file")
     other = _kind_of(out)
     if other is not None:
         raise OutputFolderError(f"{what} {str(out)!r}: exists and is {other}, not a plain file; refusing to write it")
@@ -367,7 +370,7 @@ def read_user_file(
         OutputFolderError: an input, a link or special file; FileNotFoundError: no such file.
     """
     path = Path(path)
-    _check_inputs(path, inputs, what, "file")
+    check_inputs(path, inputs, what, "file")
     other = _kind_of(path)
     if other is not None:
         raise OutputFolderError(f"{what} {str(path)!r}: is {other}, not a plain file; refusing to rewrite it")
@@ -388,7 +391,7 @@ def update_file(
     (someone else edited it). A hard link to the file keeps the old content (the name is replaced).
     """
     path = Path(path)
-    _check_inputs(path, inputs, what, "file")
+    check_inputs(path, inputs, what, "file")
     other = _kind_of(path)
     if other is not None:
         raise OutputFolderError(f"{what} {str(path)!r}: is {other}, not a plain file; refusing to rewrite it")

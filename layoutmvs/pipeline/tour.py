@@ -48,7 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.outdir import OutputFolderError, json_written_by, read_manifest, write_output_file
+from layoutmvs.data.hashing import file_sha256
+from layoutmvs.data.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest, write_output_file
 
 from .config import ReconstructConfig
 
@@ -59,6 +60,8 @@ WRITTEN_BY = "layoutmvs tour"
 #: The steps in order, and each one's folder (or file) under the tour folder.
 STEPS = ("import", "adapt", "reconstruct", "fuse", "report")
 _FOLDERS = {"import": "scene", "adapt": "adapt", "reconstruct": "reconstruction", "fuse": "fused", "report": "report"}
+#: The manifest kind of each step's folder (adapt writes two files, not a folder).
+_KINDS = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
 _SUMMARY = "tour.json"
 _CKPT = "layout.safetensors"
 _VERSION = 1
@@ -127,14 +130,6 @@ def _digest(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode("utf-8")).hexdigest()
 
 
-def _file_hash(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _listing(folder: Path | None) -> list[list[Any]] | None:
     """Names, sizes and modification times of the files under ``folder`` (what a change to it changes)."""
     if folder is None:
@@ -177,10 +172,7 @@ def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
 
 def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
     """The previous ``tour.json`` (or ``None``) of a tour folder that may be written; raises (one line) if not."""
-    for p in inputs:
-        a, b = out.resolve(), p.resolve()
-        if a == b or b in a.parents or a in b.parents:
-            raise OutputFolderError(f"--out {str(out)!r}: is, holds or lies inside an input ({str(p)!r})")
+    check_inputs(out, inputs, "--out")
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise OutputFolderError(f"--out {str(out)!r}: exists and is not a folder")
     if not out.exists() or not any(out.iterdir()):
@@ -199,13 +191,12 @@ def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
     return previous
 
 
-def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, list[str | None], str]:
+def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, Any]:
+    """``((N, 3) camera positions, the scene)`` of a scene folder (read without images)."""
     from layoutmvs.data.folder import read_scene
 
     scene = read_scene(scene_dir, load_images=False)
-    pos = np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3)
-    rooms = [p.room for p in scene.panoramas]
-    return pos, rooms, str(scene.metadata.get("units", "m"))
+    return np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3), scene
 
 
 def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dict[str, Any]:
@@ -216,24 +207,22 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
     """
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
-    pos, rooms, units = _scene_positions(Path(scene_dir))
+    pos, scene = _scene_positions(Path(scene_dir))
+    units = str(scene.metadata.get("units", "m"))
     n = len(pos)
     base = {"views": n, "with_neighbour": 0}
     if not config.adapt:
         return {**base, "run": False, "why": "--no-adapt"}
     layouts = config.reconstruct.layouts_dir
-    if layouts is not None:
-        from layoutmvs.data.folder import read_scene
-
-        ids = [p.id for p in read_scene(scene_dir, load_images=False).panoramas]
-        if all((Path(layouts) / f"{pid}.json").is_file() for pid in ids):
-            return {**base, "run": False, "why": "--layouts gives every view its 2D layout (the network is not used)"}
+    if layouts is not None and all((Path(layouts) / f"{p.id}.json").is_file() for p in scene.panoramas):
+        return {**base, "run": False, "why": "--layouts gives every view its 2D layout (the network is not used)"}
     limit = config.adapt_max_distance / (FIXED_CAMERA_HEIGHT if units == "camera-heights" else 1.0)
+    rooms = np.array([p.room for p in scene.panoramas], dtype=object)
     labelled = all(r is not None for r in rooms)
-    d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1) if n else np.zeros((0, 0))
-    same = np.array([[(not labelled) or rooms[i] == rooms[j] for j in range(n)] for i in range(n)], dtype=bool)
+    d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
+    same = rooms[:, None] == rooms[None, :] if labelled else np.ones((n, n), dtype=bool)
     near = (d <= limit) & same & ~np.eye(n, dtype=bool)
-    k = int(near.any(axis=1).sum()) if n else 0
+    k = int(near.any(axis=1).sum())
     base["with_neighbour"] = k
     unit = "camera heights" if units == "camera-heights" else "m"
     where = "of the same room " if labelled else ""
@@ -262,19 +251,16 @@ class _Tour:
     def path(self, step: str) -> Path:
         return self.out / _FOLDERS[step]
 
-    def up_to_date(self, step: str, fingerprint: str, kind: str | None) -> bool:
+    def up_to_date(self, step: str, fingerprint: str) -> bool:
         old = self.previous.get(step)
         if self.redo or not isinstance(old, dict) or old.get("fingerprint") != fingerprint:
             return False
-        if kind is None:  # adapt: a checkpoint and its report, or a skipped step
+        if step == "adapt":  # a checkpoint with the recorded hash, or a skipped step
+            ckpt = self.path("adapt") / _CKPT
             return old.get("status") == "skipped" or (
-                (self.path("adapt") / _CKPT).is_file() and old.get("checkpoint_sha256") == self._ckpt_hash()
+                ckpt.is_file() and old.get("checkpoint_sha256") == file_sha256(ckpt)
             )
-        return _complete(self.path(step), kind)
-
-    def _ckpt_hash(self) -> str | None:
-        p = self.path("adapt") / _CKPT
-        return _file_hash(p) if p.is_file() else None
+        return _complete(self.path(step), _KINDS[step])
 
     def keep(self, step: str) -> dict[str, Any]:
         entry = dict(self.previous[step])
@@ -305,12 +291,11 @@ class _Tour:
         )
 
 
-def _check_step_folders(out: Path, cfg: TourConfig) -> None:
+def _check_step_folders(out: Path) -> None:
     """Refuse (one line naming the folder) a step folder of ``out`` that holds what layoutmvs did not write."""
     from layoutmvs.data.outdir import check_output
 
-    kinds = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
-    for step, kind in kinds.items():
+    for step, kind in _KINDS.items():
         folder = out / _FOLDERS[step]
         if folder.exists():
             check_output(folder, kind, True, what=f"the tour's {step} folder")
@@ -340,7 +325,7 @@ def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
         raise FileNotFoundError(f"POSES {str(poses)!r}: not found")
     with open(poses, "rb") as f:
         head = f.read(4096).lstrip()
-    return ("opensfm" if head[:1] == b"[" else "poses"), _file_hash(poses)
+    return ("opensfm" if head[:1] == b"[" else "poses"), file_sha256(poses)
 
 
 def run_tour(
@@ -380,7 +365,7 @@ def run_tour(
         raise FileNotFoundError(f"--layouts {str(layouts)!r}: not a folder")
     inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
     tour = _Tour(out, _check_tour_folder(out, inputs), say)
-    _check_step_folders(out, cfg)  # a user's file in a step folder: refused before any step runs
+    _check_step_folders(out)  # a user's file in a step folder: refused before any step runs
     tour.summary["inputs"] = {
         "panos_dir": str(panos_dir.resolve()),
         "poses": str(poses.resolve()),
@@ -413,7 +398,7 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
         return poses
     settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
     fp = _digest({"source": source, "poses": digest, "panos": _listing(panos_dir), "settings": settings})
-    if tour.up_to_date("import", fp, "scene"):
+    if tour.up_to_date("import", fp):
         tour.keep("import")
         return tour.path("import")
     from layoutmvs.data import importers
@@ -489,7 +474,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "rounds": cfg.adapt_rounds,
         "seed": rc.seed,
         "base": rc.layout_ckpt,
-        "base_sha256": _file_hash(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
+        "base_sha256": file_sha256(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "sources": rc.sources,
         "device": rc.device,
@@ -498,7 +483,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     fp = _digest({"scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)), "settings": settings,
                   "decision": decision})  # fmt: skip
     ckpt = tour.path("adapt") / _CKPT
-    if tour.up_to_date("adapt", fp, None):
+    if tour.up_to_date("adapt", fp):
         entry = tour.keep("adapt")
         return ckpt if entry["status"] == "done" else None
     t0 = time.perf_counter()
@@ -524,7 +509,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
         f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision['why']})"
     )
-    tour.done("adapt", fp, "done", t0, line, decision=decision, checkpoint_sha256=_file_hash(ckpt))
+    tour.done("adapt", fp, "done", t0, line, decision=decision, checkpoint_sha256=file_sha256(ckpt))
     return ckpt
 
 
@@ -536,14 +521,16 @@ def _reconstruct_step(
     fp = _digest(
         {
             "scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)),
-            "adapt": tour.steps["adapt"].get("checkpoint_sha256"),
-            "layout_ckpt_sha256": _file_hash(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
-            "ckpt_sha256": _file_hash(Path(rc.ckpt)) if rc.ckpt else None,
+            # the adapted network's hash as the adapt step recorded it, else the given network's
+            "layout_ckpt_sha256": tour.steps["adapt"]["checkpoint_sha256"]
+            if ckpt is not None
+            else (file_sha256(Path(rc.layout_ckpt)) if rc.layout_ckpt else None),
+            "ckpt_sha256": file_sha256(Path(rc.ckpt)) if rc.ckpt else None,
             "layouts": _listing(layouts),
             "config": rc.to_json(),
         }
     )
-    if tour.up_to_date("reconstruct", fp, "reconstruction"):
+    if tour.up_to_date("reconstruct", fp):
         return 3 if tour.keep("reconstruct").get("failed") else 0
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
@@ -559,7 +546,7 @@ def _reconstruct_step(
 
 def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
     fp = _digest({"reconstruct": tour.steps["reconstruct"]["fingerprint"], "options": dict(cfg.fuse_options)})
-    if tour.up_to_date("fuse", fp, "fusion"):
+    if tour.up_to_date("fuse", fp):
         tour.keep("fuse")
         return
     from layoutmvs.fusion.fuse import fuse_reconstruction
@@ -571,10 +558,10 @@ def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
 
 
 def _report_step(tour: _Tour, scene_dir: Path) -> None:
-    from layoutmvs.report.build import REPORT_KIND, write_report
+    from layoutmvs.report.build import write_report
 
     fp = _digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})
-    if tour.up_to_date("report", fp, REPORT_KIND):
+    if tour.up_to_date("report", fp):
         tour.keep("report")
         return
 
