@@ -28,7 +28,8 @@ _MAX_WIDTH_HELP = (
 )
 
 
-def _max_width_option(parser: argparse.ArgumentParser) -> None:
+def add_max_width_option(parser: argparse.ArgumentParser) -> None:
+    """``--max-width W`` of every import (and of ``tour``'s import step)."""
     parser.add_argument("--max-width", type=int, default=8192, metavar="W", help=_MAX_WIDTH_HELP)
 
 
@@ -46,8 +47,8 @@ def _sfm_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="H",
-        help="the cameras' known height above the floor in metres (a tripod), recorded in scene.json for the "
-        "floor consensus to set the tour's metric scale",
+        help="the cameras' known height above the floor in metres (a tripod), recorded in scene.json; "
+        "`layoutmvs tour` makes a tour in unknown units metric from it",
     )
     parser.add_argument(
         "--level-tol",
@@ -68,7 +69,7 @@ def _sfm_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--name", default=None, help="scene name (default: the model's folder or file name)")
     parser.add_argument("--overwrite", action="store_true")
-    _max_width_option(parser)
+    add_max_width_option(parser)
     add_output_options(parser)
 
 
@@ -89,14 +90,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     z.add_argument("--group", choices=["room", "floor"], default="room", help="one scene per complete room or floor")
     z.add_argument("--skip-missing", action="store_true", help="leave out panoramas whose image is missing")
     z.add_argument("--overwrite", action="store_true", help="replace scene folders layoutmvs wrote")
-    _max_width_option(z)
+    add_max_width_option(z)
     z.set_defaults(func=_zind)
 
     s = isub.add_parser("s2d3d", help="a 2D-3D-S area -> one scene folder")
     s.add_argument("area_dir", metavar="AREA_DIR")
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--overwrite", action="store_true")
-    _max_width_option(s)
+    add_max_width_option(s)
     s.set_defaults(func=_s2d3d)
 
     q = isub.add_parser(
@@ -115,7 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     q.add_argument("--overwrite", action="store_true")
-    _max_width_option(q)
+    add_max_width_option(q)
     q.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     q.set_defaults(func=_poses)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
+from layoutmvs.cli.importer import add_max_width_option
 from layoutmvs.cli.options import add_output_options, emit, progress_logger
 from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_args
 
@@ -50,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a COLMAP / OpenSfM model's known camera height (m): makes a tour in unknown units metric",
     )
     p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
-    p.add_argument("--max-width", type=int, default=8192, metavar="W", help="panoramas wider are downscaled at import")
+    add_max_width_option(p)
     p.add_argument("--no-adapt", action="store_true", help="do not self-train the layout network on the tour")
     p.add_argument("--adapt-steps", type=int, default=200, help="adapt's fine-tuning steps per round (default 200)")
     p.add_argument("--adapt-rounds", type=int, default=1, help="adapt's label -> fine-tune rounds at most (default 1)")
