@@ -25,7 +25,6 @@ shots of one name) is refused.
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -44,14 +43,10 @@ SPHERICAL_TYPES = ("spherical", "equirectangular")
 
 
 def axis_angle_matrix(r: np.ndarray) -> np.ndarray:
-    """The rotation matrix of the axis-angle vector ``r`` (Rodrigues' formula)."""
-    r = np.asarray(r, dtype=np.float64).reshape(3)
-    theta = float(np.linalg.norm(r))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = r / theta
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * K @ K
+    """The rotation matrix of the axis-angle vector ``r`` (OpenSfM's ``rotation``; scipy's rotation vector)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(r, dtype=np.float64).reshape(3)).as_matrix()
 
 
 def _vector(value: Any, where: str) -> np.ndarray:
