@@ -11,6 +11,7 @@ from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.fusion.fuse import FUSION_MODES
     from layoutmvs.methods.registry import available_methods
 
     methods = available_methods()
@@ -72,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_reconstruction_arguments(p, methods)
     p.add_argument(
         "--fuse-mode",
-        choices=["room", "elements"],
+        choices=FUSION_MODES,
         default="room",
         help="room (default): every view rendered from its room's fused polygon; elements: fuse's default",
     )
