@@ -105,14 +105,15 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
-    """The parser of the (sub)command ``args`` chose (the deepest one)."""
+def _parser_chain(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.ArgumentParser]:
+    """The parsers from ``parser`` down to the (sub)command ``args`` chose."""
+    chain = [parser]
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             chosen = getattr(args, action.dest, None)
             if isinstance(chosen, str) and chosen in action.choices:
-                return _chosen_parser(action.choices[chosen], args)
-    return parser
+                return chain + _parser_chain(action.choices[chosen], args)
+    return chain
 
 
 def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
@@ -122,7 +123,7 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.
 
     args, extras = parser.parse_known_args(argv)
     if extras:
-        sub = _chosen_parser(parser, args)
+        sub = _parser_chain(parser, args)[-1]
         known = [o for a in sub._actions for o in a.option_strings]
         close = difflib.get_close_matches(extras[0], known, n=1) if extras[0].startswith("-") else []
         hint = f"; did you mean {close[0]}?" if close else ""
@@ -199,12 +200,9 @@ _PATH_METAVAR = re.compile(r"DIR|FILE|CKPT|PATH|OUT|OLD|NEW|BASE|\.(md|json|yaml
 
 def _option_names(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Iterator[tuple[str, bool, object]]:
     """``(name, is_path, value)`` of every option and argument of the chosen (sub)command."""
-    for action in getattr(parser, "_actions", []):
-        choices = getattr(action, "choices", None)
-        if isinstance(choices, dict) and action.dest != argparse.SUPPRESS:  # subcommands
-            chosen = getattr(args, action.dest, None)
-            if isinstance(chosen, str) and isinstance(choices.get(chosen), argparse.ArgumentParser):
-                yield from _option_names(choices[chosen], args)
+    actions = [a for p in _parser_chain(parser, args) for a in p._actions]
+    for action in actions:
+        if isinstance(action, argparse._SubParsersAction):
             continue
         if action.dest in (argparse.SUPPRESS, "help") or not hasattr(args, action.dest):
             continue
