@@ -35,3 +35,17 @@ def shoelace_area(poly: Any) -> float:
     """The area of a simple polygon ``(N, 2)`` by the shoelace formula (independent of shapely)."""
     p = np.asarray(poly, dtype=np.float64)
     return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
+
+
+def mono_fused_scene(root: Path, seed: int, *fuse_args: str) -> tuple[Path, Path, Path]:
+    """``(scene, reconstruction, fused)`` folders under ``root``: one generated room of 3 panoramas at 64 x 128,
+    reconstructed with ``mono`` on its true 2D layouts and fused (``fuse_args``: more ``fuse`` options)."""
+    from layoutmvs.cli.main import main
+
+    argv = ["generate", "--out", str(root / "gen"), "--scenes", "1", "--height", "64", "--seed", str(seed)]
+    assert main([*argv, "--views-min", "3", "--views-max", "3", "--no-progress"]) == 0
+    scene, rec, fused = root / "gen" / "scene_00000", root / "rec", root / "fused"
+    argv = ["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "--layouts", str(scene / "layout")]
+    assert main([*argv, "-q"]) == 0
+    assert main(["fuse", str(rec), "--out", str(fused), *fuse_args]) == 0
+    return scene, rec, fused

@@ -13,7 +13,7 @@ import ezdxf
 import pytest
 import trimesh
 from shapely.geometry import Polygon, shape
-from support import shoelace_area, write_pair_poses
+from support import mono_fused_scene, shoelace_area, write_pair_poses
 
 from layoutmvs.cli.main import main
 
@@ -22,17 +22,7 @@ from layoutmvs.cli.main import main
 def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One generated room, 3 panoramas at 64 x 128, reconstructed with `mono` on its true 2D layouts, fused."""
     root = tmp_path_factory.mktemp("export")
-    argv = ["generate", "--out", str(root / "gen"), "--scenes", "1", "--height", "64", "--seed", "3"]
-    assert main(argv + ["--views-min", "3", "--views-max", "3", "--no-progress"]) == 0
-    scene = root / "gen" / "scene_00000"
-    rec, out = root / "rec", root / "fused"
-    assert (
-        main(
-            ["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "--layouts", str(scene / "layout"), "-q"]
-        )
-        == 0
-    )
-    assert main(["fuse", str(rec), "--out", str(out)]) == 0
+    scene, rec, out = mono_fused_scene(root, 3)
     return {"root": root, "scene": scene, "rec": rec, "fused": out}
 
 

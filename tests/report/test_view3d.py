@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import trimesh
 from browser import chromium, load_page
-from support import shoelace_area
+from support import mono_fused_scene, shoelace_area
 
 from layoutmvs.cli.main import main
 from layoutmvs.data.outdir import read_manifest
@@ -32,13 +32,7 @@ from layoutmvs.data.records import read_reconstruction
 def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One generated room, 3 panoramas at 64 x 128, `mono` on its true 2D layouts, fused; and its view page."""
     root = tmp_path_factory.mktemp("view")
-    argv = ["generate", "--out", str(root / "gen"), "--scenes", "1", "--height", "64", "--seed", "4"]
-    assert main(argv + ["--views-min", "3", "--views-max", "3", "--no-progress"]) == 0
-    scene = root / "gen" / "scene_00000"
-    rec, fused = root / "rec", root / "fused"
-    argv = ["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "--layouts", str(scene / "layout")]
-    assert main(argv + ["-q"]) == 0
-    assert main(["fuse", str(rec), "--out", str(fused), "--tol", "0.3"]) == 0
+    scene, rec, fused = mono_fused_scene(root, 4, "--tol", "0.3")
     assert main(["view", str(fused), "--out", str(root / "page")]) == 0
     return {"scene": scene, "rec": rec, "fused": fused, "page": root / "page"}
 
