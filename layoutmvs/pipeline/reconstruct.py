@@ -46,6 +46,7 @@ import numpy as np
 import torch
 
 from layoutmvs.data.outdir import check_output, staged_output
+from layoutmvs.data.progress import Progress
 from layoutmvs.data.records import scene_identity, write_json, write_summary, write_view
 from layoutmvs.data.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
@@ -437,8 +438,6 @@ def reconstruct_scene(
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.
     """
-    from tqdm.auto import tqdm
-
     c = ReconstructConfig() if config is None else config
     if not isinstance(c, ReconstructConfig):
         raise TypeError(f"config: expected a ReconstructConfig, got {type(c).__name__}")
@@ -459,8 +458,8 @@ def reconstruct_scene(
             failed.append({"id": pid, "error": str(e)})
             write_json(tmp / "views" / f"{pid}.json", {"pano_id": pid, "status": "failed", "error": str(e)})
 
-        bar = tqdm(range(len(plan.views)), desc=f"reconstruct ({method})", unit="pano", disable=not progress)
-        for i in bar:
+        bar = Progress(len(plan.views), f"reconstruct ({method})", "pano", enabled=progress)
+        for i in range(len(plan.views)):
             t0 = time.perf_counter()
             try:
                 estimates[i], sources_used[i], warn = estimate_view(plan, i)
@@ -469,6 +468,8 @@ def reconstruct_scene(
                     raise
                 fail(i, e)
                 continue
+            finally:
+                bar.update()
             warnings += warn
             seconds[i] = time.perf_counter() - t0
         bar.close()

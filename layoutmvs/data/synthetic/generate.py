@@ -240,7 +240,7 @@ def generate_scenes(
 
     The bytes written depend on ``(seed, index, config)`` only, not on ``workers``.
     """
-    from tqdm import tqdm
+    from layoutmvs.data.progress import Progress
 
     config = config or GeneratorConfig()
     config.validate()
@@ -257,7 +257,7 @@ def generate_scenes(
         check_output(out / f"scene_{i:05d}", "scene", overwrite, what="scene folder")
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(seed, i, config, str(out), overwrite) for i in range(scenes)]
-    bar = tqdm(total=scenes, desc="generate", unit="scene", disable=not progress)
+    bar = Progress(scenes, "generate", "scene", enabled=progress)
     paths: list[Path] = []
     if workers == 1:
         threads = torch.get_num_threads()
