@@ -107,11 +107,10 @@ def _check_real(ns: dict[str, Any], tmp_path: Path) -> None:
     if not ns["AVAILABLE"]:
         pytest.skip(f"the real fixture {ns['FIXTURE']} is absent")
     heights = ns["camera_heights"]
-    # one floor for the room: both cameras (at the same z in the pose file) get the same height. Its
-    # accuracy (within 2 % with the stage-1 layout network, 1.18 with the shipped one) is tracked by
-    # tests/pipeline/test_consensus.py::test_real_pair_camera_height_within_2_percent (xfail, strict)
+    # one floor for the room: both cameras (at the same z in the pose file) get the same height, within 5 %
+    # of the truth (0.98 with the shipped network; tests/pipeline/test_consensus.py asks 2 % of reconstruct)
     assert len(heights) == 2 and len(set(heights.values())) == 1, heights
-    assert all(0.75 <= h <= 1.25 for h in heights.values()), heights
+    assert all(0.95 <= h <= 1.05 for h in heights.values()), heights
     # the notebook works in a temporary folder (here under tmp_path, tempfile's folder), never in notebooks/
     work = ns["WORK"]
     assert tmp_path in work.parents and (work / "floor_plan.png").is_file()

@@ -84,15 +84,11 @@ def _real_pair_scene(tmp_path: Path) -> Path:
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason="the real fixtures (../shared/fixtures/real) are absent")
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression (docs/training.md, 'Stage 2'): with the layout network retrained for real photographs "
-    "the two views' own estimates agree on a wrong scale (0.825 with these 1024 x 512 images, 1.18 through "
-    "`import poses`), so the consensus takes them (stage 1: 1.018); the room solve keeps it (0.827): the two "
-    "views' predicted layouts disagree by about 14 degrees in wall direction, so they share no wall",
-)
 def test_real_pair_camera_height_within_2_percent(tmp_path: Path):
-    """zind_pair_1050: poses in camera heights, so the truth is camera height 1.0 for both panoramas."""
+    """zind_pair_1050: poses in camera heights, so the truth is camera height 1.0 for both panoramas.
+
+    A strict xfail until 2026-12-18 (1.18 with the stage-2 network, docs/training.md): it passes with the
+    network of "Stage 2, round 2", whose two layouts share walls."""
     from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
