@@ -1,7 +1,7 @@
 # @package _global_
 # The shipped layout network (docs/training.md, "Stage 2, round 2"): layout_sp_real's augmentations, a wider
 # backbone (1.5-2x the channels of model/layout.yaml, hidden 192), trained from scratch on mixed + photo-real renders.
-#   layoutmvs train experiment=layout_sp_real_wide data.root=data/layout_mix_d data.val_root=data/layout_val
+#   layoutmvs train experiment=layout_sp_real_wide data.root=data/layout_mix_b data.val_root=data/layout_val
 defaults:
   - layout_sp_real
 
@@ -19,5 +19,5 @@ data:
   batch_size: 8
 
 trainer:
-  max_epochs: 22
+  max_epochs: 30
   limit_train_batches: 150
