@@ -10,8 +10,8 @@ task_name: mvlayout_frozen
 model:
   layout_net:
     _target_: layoutmvs.models.layout_net.LayoutNet
-    channels: [32, 64, 128, 256]
-    hidden: 128
+    channels: [64, 96, 192, 384]   # the shipped layout_sp.safetensors (experiment=layout_sp_real_wide)
+    hidden: 192
     sequence: lstm
     step: 4
   feature_source: layout
