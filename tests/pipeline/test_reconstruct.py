@@ -597,9 +597,8 @@ def test_layout_predictor_with_test_time_augmentation(scene_mem: Scene) -> None:
     layout_to_room(lay1, 1.0)  # a liftable layout
     assert rh0 is not None and rh1 is not None and abs(rh1 - rh0) < 0.5
     # the augmented passes changed the estimate: the layout (the room height comes from globally pooled
-    # features, which a yaw roll and a mirror can leave unchanged)
-    changed = lay0.corners.shape != lay1.corners.shape or not np.allclose(lay0.corners, lay1.corners)
-    assert changed or rh1 != rh0
+    # features, which a yaw roll and a mirror can leave unchanged to the last bit)
+    assert lay0.corners.shape != lay1.corners.shape or not np.allclose(lay0.corners, lay1.corners)
 
 
 def test_third_party_methods_come_from_entry_points(monkeypatch: pytest.MonkeyPatch) -> None:
