@@ -457,7 +457,8 @@ def test_a_huge_linear_in_a_small_file_is_refused_quickly_without_allocating(
     evil = _copy(model_cfg)
     evil["net"] = {"_target_": "torch.nn.Linear", "in_features": 20000, "out_features": 20000}
     path = _file(tmp_path / "evil.safetensors", evil, state)
-    assert path.stat().st_size < 16 * 2**20  # the shipped weights (13.8 MB): small against 20000 x 20000 floats (1.6 GB)
+    # the shipped weights (13.8 MB): small against the 20000 x 20000 floats (1.6 GB) the config asks for
+    assert path.stat().st_size < 16 * 2**20
 
     def load() -> None:
         with pytest.raises(ValueError) as exc:
