@@ -49,3 +49,25 @@ def mono_fused_scene(root: Path, seed: int, *fuse_args: str) -> tuple[Path, Path
     assert main([*argv, "-q"]) == 0
     assert main(["fuse", str(rec), "--out", str(fused), *fuse_args]) == 0
     return scene, rec, fused
+
+
+def assert_json_close(actual: Any, expected: Any, rel: float = 1e-9, abs_tol: float = 1e-12, where: str = "") -> None:
+    """Assert two JSON-like trees are equal, floats within ``rel`` (relative) or ``abs_tol`` (absolute, for values
+    near zero); keys, strings, booleans, ``None``, lengths and integers stay exact. A golden file written on one
+    machine is compared on another, whose CPU or BLAS sums in another order (the last bits differ)."""
+    at = where or "<root>"
+    if isinstance(expected, dict):
+        assert isinstance(actual, dict), f"{at}: {type(actual).__name__} where a dict was expected"
+        assert sorted(actual) == sorted(expected), f"{at}: keys {sorted(actual)} != {sorted(expected)}"
+        for k in expected:
+            assert_json_close(actual[k], expected[k], rel, abs_tol, f"{where}.{k}")
+    elif isinstance(expected, (list, tuple)):
+        assert isinstance(actual, (list, tuple)), f"{at}: {type(actual).__name__} where a list was expected"
+        assert len(actual) == len(expected), f"{at}: length {len(actual)} != {len(expected)}"
+        for i, (a, e) in enumerate(zip(actual, expected)):
+            assert_json_close(a, e, rel, abs_tol, f"{where}[{i}]")
+    elif isinstance(expected, float) and not isinstance(actual, bool) and isinstance(actual, (int, float)):
+        tol = max(rel * max(abs(actual), abs(expected)), abs_tol)
+        assert abs(actual - expected) <= tol, f"{at}: {actual!r} != {expected!r} (tolerance {tol:.3g})"
+    else:
+        assert type(actual) is type(expected) and actual == expected, f"{at}: {actual!r} != {expected!r}"

@@ -4,7 +4,8 @@ and ``layoutmvs bench fuse``.
 ``data/fusion_golden.json`` holds the outputs of ``fuse_records`` and ``floor_consensus`` computed by the code
 before the scaling change (every pair of views compared for the rooms, every cluster for each element,
 every evidence item with every other in the consensus) on a 48-view synthetic tour and variants of it
-(rooms given, one storey, two storeys with outliers, exact ties); they must come out the same, to the bit.
+(rooms given, one storey, two storeys with outliers, exact ties); they must come out the same: floats within a relative 1e-9 (absolute 1e-12 near zero), since another CPU or BLAS
+sums in another order; ids, counts and every discrete choice exactly.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from batch_helpers import run_cli
+from support import assert_json_close
 
 from layoutmvs.bench.fuse import synthetic_tour
 from layoutmvs.fusion.fuse import fuse_records
@@ -65,10 +67,10 @@ def _json(obj):
 
 def test_fusion_gives_the_pairwise_code_s_results() -> None:
     records, _, _ = synthetic_tour(48, 4, 32, seed=5)
-    assert _json(_fused_digest(fuse_records(records))) == GOLDEN["fuse_default"]
-    assert _json(_fused_digest(fuse_records(records, room_overlap=0.0))) == GOLDEN["fuse_overlap0"]
+    assert_json_close(_json(_fused_digest(fuse_records(records))), GOLDEN["fuse_default"])
+    assert_json_close(_json(_fused_digest(fuse_records(records, room_overlap=0.0))), GOLDEN["fuse_overlap0"])
     res = fuse_records(records, room_vote=0.5, mode="room", tol=0.05)
-    assert _json(_fused_digest(res)) == GOLDEN["fuse_vote_room"]
+    assert_json_close(_json(_fused_digest(res)), GOLDEN["fuse_vote_room"])
     assert len(res.scene["rooms"]) == 12  # the tour's 12 box rooms, apart
 
 
@@ -76,7 +78,7 @@ def test_consensus_gives_the_pairwise_code_s_results() -> None:
     _, cviews, _ = synthetic_tour(48, 4, 32, seed=5)
     for name, views in _variants(cviews).items():
         for tol in (0.05, 0.02):
-            assert _json(floor_consensus(views, tol=tol)) == GOLDEN[f"consensus_{name}_{tol}"], (name, tol)
+            assert_json_close(_json(floor_consensus(views, tol=tol)), GOLDEN[f"consensus_{name}_{tol}"], where=f"{name}_{tol}")
 
 
 def _pairwise_winner(z, w, cam, tol) -> int:
