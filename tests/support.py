@@ -64,7 +64,7 @@ def assert_json_close(actual: Any, expected: Any, rel: float = 1e-9, abs_tol: fl
     elif isinstance(expected, (list, tuple)):
         assert isinstance(actual, (list, tuple)), f"{at}: {type(actual).__name__} where a list was expected"
         assert len(actual) == len(expected), f"{at}: length {len(actual)} != {len(expected)}"
-        for i, (a, e) in enumerate(zip(actual, expected)):
+        for i, (a, e) in enumerate(zip(actual, expected, strict=True)):
             assert_json_close(a, e, rel, abs_tol, f"{where}[{i}]")
     elif isinstance(expected, float) and not isinstance(actual, bool) and isinstance(actual, (int, float)):
         tol = max(rel * max(abs(actual), abs(expected)), abs_tol)

@@ -45,9 +45,11 @@ def check_tensor(x: object, name: str) -> None:
 
 def check_floating(x: object, name: str) -> None:
     """Raise ``TypeError`` unless ``x`` is a floating-point ``torch.Tensor``."""
-    check_tensor(x, name)
-    if not torch.is_floating_point(x):  # type: ignore[arg-type]
-        raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")  # type: ignore[union-attr]
+    if not isinstance(x, torch.Tensor):
+        check_tensor(x, name)  # raises
+        return
+    if not torch.is_floating_point(x):
+        raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")
 
 
 def check_shape(x: torch.Tensor, shape: Sequence[int | str | None], name: str) -> None:

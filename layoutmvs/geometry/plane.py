@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import torch
 from kornia.geometry.plane import fit_plane
+from kornia.geometry.vector import Vector3
 
 from .checks import check_floating, check_se3, check_shape, check_unit
 
@@ -88,7 +89,7 @@ def plane_from_points(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     check_floating(points, "points")
     if points.shape[1] < 3:
         raise ValueError(f"points: need at least 3 points per plane, got {points.shape[1]}")
-    plane = fit_plane(points)
+    plane = fit_plane(Vector3(points))  # kornia takes a tensor too; its annotation names Vector3 only
     n = plane.normal.data
     d = -plane.offset.data  # kornia: n . x + offset = 0
     sign = torch.where(d < 0, -torch.ones_like(d), torch.ones_like(d))

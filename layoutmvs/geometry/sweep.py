@@ -59,8 +59,8 @@ def _check_index(element_index: torch.Tensor, num_elements: int) -> None:
         raise TypeError(f"element_index: expected an integer tensor, got {element_index.dtype}")
     if torch.compiler.is_compiling() or element_index.numel() == 0:
         return
-    lo, hi = torch.aminmax(element_index)
-    lo, hi = int(lo), int(hi)
+    lo_t, hi_t = torch.aminmax(element_index)
+    lo, hi = int(lo_t), int(hi_t)
     if hi >= num_elements or lo < -1:
         raise ValueError(
             f"element_index: values must lie in [-1, {num_elements - 1}] (E = {num_elements}), got [{lo}, {hi}]"

@@ -21,7 +21,6 @@ __all__ = [
 ]
 
 
-
 @dataclass(frozen=True)
 class MonoOptions:
     """Options of ``mono``.

@@ -4,8 +4,9 @@ and ``layoutmvs bench fuse``.
 ``data/fusion_golden.json`` holds the outputs of ``fuse_records`` and ``floor_consensus`` computed by the code
 before the scaling change (every pair of views compared for the rooms, every cluster for each element,
 every evidence item with every other in the consensus) on a 48-view synthetic tour and variants of it
-(rooms given, one storey, two storeys with outliers, exact ties); they must come out the same: floats within a relative 1e-9 (absolute 1e-12 near zero), since another CPU or BLAS
-sums in another order; ids, counts and every discrete choice exactly.
+(rooms given, one storey, two storeys with outliers, exact ties); they must come out the same: floats within a
+relative 1e-9 (absolute 1e-12 near zero), since another CPU or BLAS sums in another order; ids, counts and every
+discrete choice exactly.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def test_consensus_gives_the_pairwise_code_s_results() -> None:
     _, cviews, _ = synthetic_tour(48, 4, 32, seed=5)
     for name, views in _variants(cviews).items():
         for tol in (0.05, 0.02):
-            assert_json_close(_json(floor_consensus(views, tol=tol)), GOLDEN[f"consensus_{name}_{tol}"], where=f"{name}_{tol}")
+            got = _json(floor_consensus(views, tol=tol))
+            assert_json_close(got, GOLDEN[f"consensus_{name}_{tol}"], where=f"{name}_{tol}")
 
 
 def _pairwise_winner(z, w, cam, tol) -> int:
