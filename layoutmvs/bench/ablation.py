@@ -56,7 +56,6 @@ __all__ = [
     "markdown_cell",
     "read_run",
     "replace_block",
-    "write_text_atomic",
 ]
 
 #: The ``written_by`` of the ``--json`` file.
@@ -415,23 +414,3 @@ def replace_block(text: str, name: str, content: str, source: str = "the file") 
         )
     body = content if content.endswith("\n") or not content else content + "\n"
     return "".join(lines[: starts[0] + 1]) + body + "".join(lines[stops[0] :])
-
-
-def write_text_atomic(
-    path: str | os.PathLike[str],
-    text: str,
-    *,
-    overwrite: bool = False,
-    owned: Any = None,
-    kind: str = "ablation-table output",
-    inputs: Sequence[str | os.PathLike[str]] = (),
-    what: str = "--out",
-) -> Path:
-    """Write ``text`` to ``path`` through a temporary sibling and a rename (no half-written file), by the
-    single-file rules of :func:`layoutmvs.data.outdir.write_output_file`: an existing file only with
-    ``overwrite`` and when ``owned(path)`` (default :func:`is_ablation_table`), never an input."""
-    from layoutmvs.data.outdir import write_output_file
-
-    return write_output_file(
-        path, text, overwrite=overwrite, owned=owned or is_ablation_table, kind=kind, inputs=inputs, what=what
-    )

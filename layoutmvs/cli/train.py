@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
 
 __all__ = ["register"]
 
@@ -52,12 +51,3 @@ def _run_args(args: argparse.Namespace) -> int:
             raise
         print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
-
-
-def __getattr__(name: str) -> Any:
-    # Moved to layoutmvs.train (nothing outside layoutmvs.cli imports layoutmvs.cli); kept importable here.
-    if name in ("train", "conf_dir", "CONF_ENV", "compose_config"):
-        import layoutmvs.train
-
-        return getattr(layoutmvs.train, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -157,13 +157,6 @@ class MVSElements:
         moved = {f.name: _move(getattr(self, f.name), device, non_blocking) for f in dataclasses.fields(self)}
         return MVSElements(**moved)
 
-    def as_dict(self) -> dict[str, torch.Tensor]:
-        """The :func:`~layoutmvs.layout.elements.batch_elements` dict (``distances`` when known)."""
-        out = {"normals": self.normals, "index": self.index, "unit_distances": self.unit_distances, "valid": self.valid}
-        if self.distances is not None:
-            out["distances"] = self.distances
-        return out
-
 
 @dataclass(frozen=True)
 class MVSBatch:

@@ -471,11 +471,6 @@ class ReconstructionSummary:
         """The reconstructed panoramas' ids, in order."""
         return [str(p["id"]) for p in self.panoramas]
 
-    @property
-    def failed_ids(self) -> list[str]:
-        """The failed panoramas' ids, in order."""
-        return [str(f["id"]) for f in self.failed]
-
     def panorama(self, pano_id: str) -> Mapping[str, Any]:
         """The ``panoramas`` entry of ``pano_id`` (``KeyError`` when it has none)."""
         for p in self.panoramas:

@@ -41,7 +41,6 @@ __all__ = [
     "MAX_COORD",
     "show",
     "pano_id_problem",
-    "is_pano_id",
     "check_pano_id",
     "is_number",
     "check_number",
@@ -104,11 +103,6 @@ def pano_id_problem(pid: Any) -> str | None:
             "(no path separators, not '.' or '..')"
         )
     return None
-
-
-def is_pano_id(pid: Any) -> bool:
-    """Whether ``pid`` is a panorama id (see :func:`pano_id_problem`)."""
-    return pano_id_problem(pid) is None
 
 
 def check_pano_id(pid: Any, where: str) -> str:

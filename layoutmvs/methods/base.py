@@ -328,10 +328,6 @@ def user_pixel_weight(semantic: torch.Tensor | np.ndarray, height: int | None = 
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _type_name(tp: Any) -> str:
-    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(tp, str(tp))
-
-
 def _convert(value: Any, tp: Any, name: str) -> Any:
     """``value`` as type ``tp`` (int, float, bool, str, ``X | None``, ``tuple[float, float]``)."""
     origin = typing.get_origin(tp)

@@ -8,7 +8,7 @@ Three stages, each its own function:
    write), the scene folder, gravity-aligned poses, every layout file, the source views of every
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
-2. :func:`reconstruct_view` runs the method on one panorama and builds its record
+2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record
    (:func:`~layoutmvs.pipeline.records.record_from_estimate`). Sources closer to the reference than
    :data:`MIN_BASELINE` give no parallax and are dropped; a view left without a usable source falls
    back to the 2D layout at the fixed camera height and says so in its record.
@@ -63,7 +63,6 @@ __all__ = [
     "ReconstructionPlan",
     "PreparedView",
     "plan_reconstruction",
-    "reconstruct_view",
     "reconstruct_scene",
     "select_sources",
     "ViewFailed",
@@ -96,7 +95,7 @@ class PreparedView:
 
 @dataclass
 class ReconstructionPlan:
-    """Everything :func:`reconstruct_view` needs, checked by :func:`plan_reconstruction`."""
+    """Everything :func:`estimate_view` and :func:`record_view` need, checked by :func:`plan_reconstruction`."""
 
     scene: Scene
     root: Path
@@ -386,13 +385,6 @@ def record_view(
             record["layout_repaired"] = v.layout_sanitized["repaired"]
     rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
     return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
-
-
-def reconstruct_view(plan: ReconstructionPlan, index: int) -> tuple[dict[str, Any], torch.Tensor, list[str]]:
-    """:func:`estimate_view` then :func:`record_view`, without the floor consensus."""
-    estimate, source_ids, warnings = estimate_view(plan, index)
-    record, rng = record_view(plan, index, estimate, source_ids)
-    return record, rng, warnings
 
 
 def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig) -> tuple[list, list]:

@@ -17,7 +17,6 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from layoutmvs.cli.main import main
-from layoutmvs.cli.train import conf_dir
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
 from layoutmvs.systems.checkpoint import (
     FORMAT,
@@ -32,6 +31,7 @@ from layoutmvs.systems.checkpoint import (
     shipped_checkpoint,
     write_checkpoint,
 )
+from layoutmvs.train import conf_dir
 
 SMALL = ["model.net.channels=[8,8,16,16]", "model.net.hidden=16", "data.root=unused"]
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]

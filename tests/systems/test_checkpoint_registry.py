@@ -24,7 +24,6 @@ from test_checkpoint import _tiny_config
 
 import layoutmvs.systems.checkpoint as checkpoint
 from layoutmvs.cli.main import main
-from layoutmvs.cli.train import conf_dir
 from layoutmvs.data.folder import write_scene
 from layoutmvs.data.layout_io import write_horizonnet_json
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
@@ -44,6 +43,7 @@ from layoutmvs.systems.checkpoint import (
     write_checkpoint,
 )
 from layoutmvs.systems.layout import load_from_run
+from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)

@@ -12,7 +12,6 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from layoutmvs.cli.train import conf_dir, train
 from layoutmvs.data.datamodule import collate_multiview, split_of
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.scene import Scene
@@ -21,6 +20,7 @@ from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.layout_net import LayoutNet
 from layoutmvs.models.scale_head import ScaleHead
 from layoutmvs.systems.layout import LayoutSystem, reference_layouts
+from layoutmvs.train import conf_dir, train
 
 CONF = conf_dir()
 # The layout module's experiments (the MVS ones are tested in test_mvlayout_system.py).

@@ -10,11 +10,11 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from layoutmvs.cli.train import conf_dir, train
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
 from layoutmvs.systems.mvlayout import MVLayoutSystem
+from layoutmvs.train import conf_dir, train
 
 CONF = conf_dir()
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("mv*.yaml"))
