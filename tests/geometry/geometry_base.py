@@ -124,10 +124,21 @@ class BaseTester:
 
     Subclasses set :attr:`op` (the public function under test; ``test_api.py`` checks that every
     export of :mod:`layoutmvs.geometry` has one) and implement the five contract tests. An op that
-    has no gradient implements ``test_gradcheck`` with a ``pytest.skip`` that says why.
+    has no gradient opts out of ``test_gradcheck`` by setting :attr:`no_gradient` to the reason: the test
+    is then not collected (it is no skipped stub), and a class that both opts out and implements it is
+    refused.
     """
 
     op: Callable[..., Any] | None = None
+    #: Why the op has nothing to differentiate (an opt-out of ``test_gradcheck``), or ``None``.
+    no_gradient: str | None = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.no_gradient is not None:
+            if not cls.no_gradient.strip() or "test_gradcheck" in cls.__dict__:
+                raise TypeError(f"{cls.__name__}: no_gradient needs a reason and no test_gradcheck of its own")
+            cls.test_gradcheck = None  # type: ignore[assignment]  # not collected
 
     assert_close = staticmethod(assert_close)
     gradcheck = staticmethod(gradcheck)

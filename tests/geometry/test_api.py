@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 
 import geometry_base
+import pytest
 
 import layoutmvs.geometry as geometry
 
@@ -33,3 +34,24 @@ def test_exports_exist_and_are_documented():
     for name in geometry.__all__:
         obj = getattr(geometry, name)
         assert callable(obj) and obj.__doc__, name
+
+
+def test_the_gradcheck_opt_out_needs_a_reason_and_no_stub():
+    """``no_gradient`` removes ``test_gradcheck`` from collection; without a reason, or beside a stub, it is refused."""
+
+    class Opted(geometry_base.BaseTester):
+        no_gradient = "returns nothing"
+
+    assert Opted.test_gradcheck is None
+    with pytest.raises(TypeError, match="no_gradient needs a reason"):
+
+        class Empty(geometry_base.BaseTester):
+            no_gradient = " "
+
+    with pytest.raises(TypeError, match="no_gradient needs a reason"):
+
+        class Both(geometry_base.BaseTester):
+            no_gradient = "returns nothing"
+
+            def test_gradcheck(self, device):
+                pass

@@ -326,6 +326,8 @@ class TestUnprojectPoints(BaseTester):
 
 
 class TestPixelGrid(BaseTester):
+    no_gradient = "pixel_grid has no tensor input: nothing to differentiate"
+
     op = staticmethod(pixel_grid)
 
     def test_smoke(self, device, dtype):
@@ -350,14 +352,13 @@ class TestPixelGrid(BaseTester):
     def test_exception(self):
         _check_size_errors(pixel_grid)
 
-    def test_gradcheck(self, device):
-        pytest.skip("pixel_grid has no tensor input: nothing to differentiate")
-
     def test_dynamo(self, device, dtype):
         self.check_compiled(lambda: pixel_grid(H, W, device=device, dtype=dtype))
 
 
 class TestBearingGrid(BaseTester):
+    no_gradient = "bearing_grid has no tensor input: nothing to differentiate"
+
     op = staticmethod(bearing_grid)
 
     def test_smoke(self, device, dtype):
@@ -375,9 +376,6 @@ class TestBearingGrid(BaseTester):
 
     def test_exception(self):
         _check_size_errors(bearing_grid)
-
-    def test_gradcheck(self, device):
-        pytest.skip("bearing_grid has no tensor input: nothing to differentiate")
 
     def test_dynamo(self, device, dtype):
         self.check_compiled(lambda: bearing_grid(H, W, device=device, dtype=dtype))

@@ -22,6 +22,8 @@ def _compiled_check(check, *args):
 
 
 class TestCheckShape(BaseTester):
+    no_gradient = "a check returns nothing: nothing to differentiate"
+
     op = staticmethod(check_shape)
 
     def test_smoke(self, device, dtype):
@@ -45,14 +47,13 @@ class TestCheckShape(BaseTester):
         with pytest.raises(TypeError, match="x: expected a torch.Tensor, got list"):
             check_shape([1, 2], ["B"], "x")  # type: ignore[arg-type]
 
-    def test_gradcheck(self, device):
-        pytest.skip("a check returns nothing: nothing to differentiate")
-
     def test_dynamo(self, device, dtype):
         self.check_compiled(_compiled_check(check_shape, ["B", 3], "x"), torch.zeros(2, 3, device=device, dtype=dtype))
 
 
 class TestCheckFloating(BaseTester):
+    no_gradient = "a check returns nothing: nothing to differentiate"
+
     op = staticmethod(check_floating)
 
     def test_smoke(self, device, dtype):
@@ -69,14 +70,13 @@ class TestCheckFloating(BaseTester):
         with pytest.raises(TypeError, match="x: expected a torch.Tensor"):
             check_floating(1.0, "x")
 
-    def test_gradcheck(self, device):
-        pytest.skip("a check returns nothing: nothing to differentiate")
-
     def test_dynamo(self, device, dtype):
         self.check_compiled(_compiled_check(check_floating, "x"), torch.zeros(2, 3, device=device, dtype=dtype))
 
 
 class TestCheckEquirectSize(BaseTester):
+    no_gradient = "a check returns nothing: nothing to differentiate"
+
     op = staticmethod(check_equirect_size)
 
     def test_smoke(self, device, dtype):
@@ -93,9 +93,6 @@ class TestCheckEquirectSize(BaseTester):
         with pytest.raises(ValueError, match="feats: size must be positive"):
             check_equirect_size(0, 0, "feats")
 
-    def test_gradcheck(self, device):
-        pytest.skip("a check returns nothing: nothing to differentiate")
-
     def test_dynamo(self, device, dtype):
         def fn(x):
             check_equirect_size(x.shape[-2], x.shape[-1], "x")
@@ -105,6 +102,8 @@ class TestCheckEquirectSize(BaseTester):
 
 
 class TestCheckSe3(BaseTester):
+    no_gradient = "a check returns nothing: nothing to differentiate"
+
     op = staticmethod(check_se3)
 
     def test_smoke(self, device, dtype):
@@ -118,9 +117,6 @@ class TestCheckSe3(BaseTester):
 
     def test_exception(self):
         test_check_se3_rejects_and_names_argument()
-
-    def test_gradcheck(self, device):
-        pytest.skip("a check returns nothing: nothing to differentiate")
 
     def test_dynamo(self, device, dtype):
         # The value checks are skipped while compiling (no graph break); the shape check still runs.
@@ -155,6 +151,8 @@ def test_check_se3_rejects_and_names_argument():
 
 
 class TestCheckUnit(BaseTester):
+    no_gradient = "a check returns nothing: nothing to differentiate"
+
     op = staticmethod(check_unit)
 
     def test_smoke(self, device, dtype):
@@ -173,9 +171,6 @@ class TestCheckUnit(BaseTester):
             check_unit(torch.tensor([[0.0, 0.0, float("nan")]]), "n")
         with pytest.raises(TypeError, match="n: expected a floating-point tensor"):
             check_unit(torch.tensor([[0, 0, 1]]), "n")
-
-    def test_gradcheck(self, device):
-        pytest.skip("a check returns nothing: nothing to differentiate")
 
     def test_dynamo(self, device, dtype):
         self.check_compiled(_compiled_check(check_unit, "n"), torch.eye(3, device=device, dtype=dtype))
