@@ -7,7 +7,15 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.errors import DEBUG_ENV, EXIT_BUG, EXIT_INPUT, debug_enabled, is_input_error
+from layoutmvs.errors import (
+    DEBUG_ENV,
+    EXIT_BUG,
+    EXIT_INPUT,
+    InputError,
+    SceneFormatError,
+    debug_enabled,
+    is_input_error,
+)
 
 
 @pytest.mark.parametrize("value", ["1", "true", "TRUE", "yes", " on "])
@@ -34,7 +42,9 @@ def test_training_reads_the_same_switch() -> None:
 @pytest.mark.parametrize(
     "exc, user",
     [
-        (ValueError("x"), True),
+        (ValueError("x"), True),  # raised here, not inside numpy / torch: see below
+        (InputError("x"), True),
+        (SceneFormatError("scene.json: units: ..."), True),
         (FileNotFoundError("x"), True),
         (PermissionError("x"), True),
         (FileExistsError("x"), True),
@@ -72,3 +82,45 @@ def test_the_cli_refuses_a_debug_typo_in_one_line(monkeypatch, tmp_path: Path, c
     monkeypatch.setenv(DEBUG_ENV, "false")  # off means off (it turned debugging on in one place before)
     assert main(["reconstruct", str(tmp_path / "none"), "--out", str(tmp_path / "o")]) == EXIT_INPUT
     assert "Traceback" not in capsys.readouterr().err
+
+
+def _raised(fn) -> BaseException:
+    try:
+        fn()
+    except Exception as exc:
+        return exc
+    raise AssertionError("no error")
+
+
+@pytest.mark.parametrize(
+    "fn",
+    [
+        lambda: __import__("numpy").stack([__import__("numpy").zeros(2), __import__("numpy").zeros(3)]),
+        lambda: __import__("torch").zeros(3).view(2, 2),  # torch's (a RuntimeError: a bug anyway)
+        lambda: __import__("numpy").linalg.cholesky(-__import__("numpy").eye(2)),  # LinAlgError is a ValueError
+        lambda: __import__("torch").nn.functional.interpolate(__import__("torch").zeros(1, 1, 2), size=(1, 1)),
+    ],
+)
+def test_a_value_error_inside_numpy_or_torch_is_a_bug(fn) -> None:
+    assert is_input_error(_raised(fn)) is False
+
+
+def test_a_value_error_of_ours_or_a_decoding_error_is_input() -> None:
+    import json
+
+    from layoutmvs.geometry.checks import check_shape
+
+    assert is_input_error(_raised(lambda: check_shape(__import__("torch").zeros(2), [3], "x")))
+    assert is_input_error(_raised(lambda: json.loads("{")))  # raised in the json module: still the user's file
+    assert is_input_error(_raised(lambda: b"\xff".decode("utf-8")))
+
+
+def test_a_numpy_value_error_is_exit_1_saying_it_is_a_bug(monkeypatch, tmp_path: Path, capsys) -> None:
+    import numpy as np
+
+    import layoutmvs.pipeline.reconstruct as rc
+
+    monkeypatch.setattr(rc, "reconstruct_scene", lambda *a, **k: np.stack([np.zeros(2), np.zeros(3)]))
+    assert main(["reconstruct", str(tmp_path), "--out", str(tmp_path / "o")]) == EXIT_BUG
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error: ValueError" in err[0] and "please report it" in err[0]

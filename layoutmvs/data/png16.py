@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .scene import SceneFormatError
+from layoutmvs.errors import SceneFormatError
 
 __all__ = [
     "PNG_COMPRESS_LEVEL",

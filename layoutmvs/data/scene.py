@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.errors import SceneFormatError
+
 __all__ = ["Room", "Panorama", "Scene", "SceneFormatError"]
 
 
@@ -110,11 +112,3 @@ class Scene:
             if r.id == room_id:
                 return r
         raise KeyError(f"room {room_id!r} is not in scene {self.name!r}")
-
-
-class SceneFormatError(ValueError):
-    """A scene folder (or an in-memory scene being written) breaks the format.
-
-    The message starts with the file and the field, e.g.
-    ``scene.json: panoramas[2].T_world_cam: not an SE(3) pose ...``.
-    """
