@@ -60,6 +60,7 @@ from layoutmvs.errors import (  # the one error policy (exit codes, bad input or
     is_input_error,
     one_line,
 )
+from layoutmvs.text import TerminalStream, terminal  # nothing from a file reaches the terminal raw
 
 #: Signals that end a run like SIGTERM (one line, staging folders removed), exit ``128 + number``.
 TERMINATING_SIGNALS = tuple(
@@ -102,7 +103,15 @@ class _Parser(argparse.ArgumentParser):
     not argparse's usage block; every subcommand's parser is one too (``add_subparsers`` takes the class)."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        import difflib
+
+        m = re.search(r"invalid choice: '([^']*)'", message)
+        subs = self._subparsers._group_actions if self._subparsers is not None else []
+        names = [c for a in subs if isinstance(a, argparse._SubParsersAction) for c in a.choices]
+        close = difflib.get_close_matches(m.group(1), names, n=1, cutoff=0.6) if m else []
+        if close:
+            message += f"; did you mean {close[0]}?"
+        self.exit(2, f"{self.prog}: error: {terminal(message)} (see {self.prog} --help)\n")
 
 
 def _parser_chain(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.ArgumentParser]:
@@ -127,6 +136,8 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.
         known = [o for a in sub._actions for o in a.option_strings]
         close = difflib.get_close_matches(extras[0], known, n=1) if extras[0].startswith("-") else []
         hint = f"; did you mean {close[0]}?" if close else ""
+        hints = getattr(sub, "unknown_option_hints", {})  # e.g. tour: --overwrite (a tour resumes in place)
+        hint += "".join(f"; {hints[e]}" for e in dict.fromkeys(extras) if e in hints)
         sub.error(f"unrecognized arguments: {' '.join(extras)}{hint}")
     return args
 
@@ -273,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INPUT
     state = _SIGNALS = _SignalState()
     streams = _standard_streams()
+    raw = [(name, getattr(sys, name)) for name in ("stdout", "stderr")]
+    for name, stream in raw:  # every message escaped (layoutmvs.text): a name from a file cannot drive the terminal
+        setattr(sys, name, TerminalStream(stream))
     previous = _install_handlers()
     try:
         parser = build_parser()
@@ -311,16 +325,18 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             traceback.print_exc()
         if is_input_error(exc):
-            print(f"{command}: error: {one_line(exc)}", file=sys.stderr)
+            print(f"{command}: error: {terminal(one_line(exc))}", file=sys.stderr)
             return EXIT_INPUT
         print(
-            f"{command}: internal error: {type(exc).__name__}: {one_line(exc)} "
+            f"{command}: internal error: {type(exc).__name__}: {terminal(one_line(exc))} "
             "(run with --debug for the traceback, and please report it)",
             file=sys.stderr,
         )
         return EXIT_BUG
     finally:
         state.stop()
+        for name, stream in raw:
+            setattr(sys, name, stream)
         for sig, handler in previous.items():
             try:
                 signal.signal(sig, handler)

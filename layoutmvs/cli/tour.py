@@ -87,6 +87,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-report", action="store_true", help="stop after the fusion")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
+    p.unknown_option_hints = {  # type: ignore[attr-defined]  # read by cli.main's unknown-option message
+        "--overwrite": "a tour resumes in place: run the same command again and finished steps are kept "
+        "(delete DIR to start over)"
+    }
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -300,7 +301,7 @@ def write_demo_reports(
     compared with every method's per-view reconstruction.
     """
     from layoutmvs.report.build import write_report
-    from layoutmvs.report.html import esc, href, page, section
+    from layoutmvs.report.html import esc, figure, href, page, section
 
     main_method = "photometric" if "photometric" in methods else methods[0]
     links = []
@@ -311,9 +312,20 @@ def write_demo_reports(
         write_report(main, root / "report" / name, scene_dir=root / "scenes" / name, compare=others)
         links.append(f'<li><a href="{href(f"{name}/index.html")}">{esc(name)}</a></li>')
     body = "<ul>\n" + "\n".join(links) + "\n</ul>\n"
-    html_text = page(
-        "layoutmvs demo reports", [f"methods: {', '.join(methods)}"], [], [section("scenes", "Scenes", body)]
-    )
+    sections = [section("scenes", "Scenes", body)]
+    toc = [("scenes", "Scenes")]
+    results = []  # the demo's own results, copied beside the reports (the report folder holds all it shows)
+    for name, what in (("table.md", "every method's metrics"), ("reconstruction.png", "top views of the rooms")):
+        if (root / name).is_file():
+            shutil.copyfile(root / name, root / "report" / name)
+            results.append(f'<li><a href="{href(name)}">{esc(name)}</a>: {esc(what)}</li>')
+    if results:
+        body = "<ul>\n" + "\n".join(results) + "\n</ul>\n"
+        if (root / "report" / "reconstruction.png").is_file():
+            body += figure("reconstruction.png", "each method's floor polygons over the true rooms (top view)")
+        sections.append(section("results", "Results", body))
+        toc.append(("results", "Results"))
+    html_text = page("layoutmvs demo reports", [f"methods: {', '.join(methods)}"], toc, sections)
     (root / "report" / "index.html").write_text(html_text, encoding="utf-8")
     return root / "report" / "index.html"
 

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.data.records import ViewRecord
+from layoutmvs.text import unit_name, units_of
 
 from . import figures as F
 from .collect import (
@@ -167,6 +168,11 @@ def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
                 if isinstance(g, dict)
             ],
         )
+        body += note(
+            "floor z / ceiling z of this table: the heights the floor consensus agreed for the group's views "
+            "(before the room solve); the overview's floor z / ceiling z above are each record's final planes, "
+            "after the room solve measured the ceiling again with the walls, so the two ceilings can differ."
+        )
     return section("overview", "Overview", body)
 
 
@@ -205,7 +211,7 @@ def _panorama(
     layouts = [(lay, F.METHOD_COLOURS[0], "-", f"2D layout used ({rec.layout_source or 'record'})")]
     if truth.layout is not None:
         layouts.append((truth.layout, F.TRUE_COLOUR, "--", truth.layout_label))
-    title = f"{pid}: camera height {rec.camera_height:.3f} m"
+    title = f"{pid}: camera height {F.fmt_length(rec.camera_height, 3)}"
     F.panorama_figure(img / f"view_{pid}_layout.png", image, layouts, title, rng=rng)
     body = figure(
         f"img/view_{pid}_layout.png",
@@ -248,8 +254,8 @@ def _panorama(
     if isinstance(fc, dict) and fc.get("applied"):
         rescaled = fc.get("rescaled_elements")
         body += note(
-            f"floor consensus: camera height {fmt(fc.get('camera_height_before'))} m on its own, "
-            f"{fmt(rec.camera_height)} m with the other views; elements rescaled: "
+            f"floor consensus: camera height {F.fmt_length(fc.get('camera_height_before'), 3)} on its own, "
+            f"{F.fmt_length(rec.camera_height, 3)} with the other views; elements rescaled: "
             f"{', '.join(f'E{k}' for k in (rescaled if isinstance(rescaled, list) else [])) or 'none'}"
         )
     if rec.layout_sanitized is not None:
@@ -389,8 +395,8 @@ def _compare(
             if ev is not None:
                 row = next((x for x in ev["panoramas"] if x["pano_id"] == pid), None)
                 if row is not None:
-                    extra = f", depth RMSE {fmt(row['depth_rmse'])} m"
-            title = f"{r.label}: camera height {r.records[pid].camera_height:.3f} m{extra}"
+                    extra = f", depth RMSE {F.fmt_length(row['depth_rmse'], 3)}"
+            title = f"{r.label}: camera height {F.fmt_length(r.records[pid].camera_height, 3)}{extra}"
             rows_f.append((title, r.layouts[pid], colours[r.label], r.layout_range(pid)))
         t = truths[pid]
         F.compare_panorama_figure(img / f"compare_{pid}.png", image, rows_f, t.layout, t.layout_range)
@@ -459,8 +465,8 @@ def write_report(
         inputs.append(solve.folder)  # the records drawn come from there: never written into
     notes: list[str] = []
     # a capture whose poses are in camera heights is reported in camera heights, never in metres
-    unit = "camera heights" if scene is not None and scene.metadata.get("units") == "camera-heights" else "m"
-    with F.lengths_in(unit), staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
+    units = units_of(scene)  # scene.json's units (v2) or metadata.units; "m" without a scene
+    with F.lengths_in(units), staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
         img = tmp / "img"
         img.mkdir()
         evals: dict[str, dict[str, Any] | None] = {}
@@ -493,13 +499,16 @@ def write_report(
         meta = [
             f"reconstruction: {_shown(main.folder, out_dir)} (method {main.method}, seed {seed})",
             f"scene: {scene_note}",
-            f"lengths in {unit}",
+            f"lengths in {unit_name(units)}",
         ]
         if scene is not None and scene.metadata.get("units_note"):
             meta.append(f"units: {scene.metadata['units_note']}")
         meta += [f"compared with: {_shown(o.folder, out_dir)} ({o.label})" for o in others]
         meta += notes
-        meta.append(f"interactive 3D view (rooms, views, cameras): layoutmvs view {main.folder} --out DIR")
+        meta.append(  # relative to the report: never the staging folder a demo or tour builds it in
+            "interactive 3D view (rooms, views, cameras), from this report's folder: "
+            f"layoutmvs view {_shown(main.folder, out_dir)} --out DIR"
+        )
         html_text = page(f"layoutmvs report: {name}", meta, toc, sections)
         (tmp / "index.html").write_text(html_text, encoding="utf-8")
         written = sorted(p.relative_to(tmp).as_posix() for p in img.iterdir())

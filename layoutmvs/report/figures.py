@@ -20,9 +20,11 @@ import numpy as np
 
 from layoutmvs.layout.draw import draw_layout
 from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, length, terminal, unit_name
 
 __all__ = [
     "area_unit",
+    "fmt_length",
     "length_unit",
     "lengths_in",
     "METHOD_COLOURS",
@@ -45,20 +47,27 @@ _UNIT: ContextVar[str] = ContextVar("layoutmvs_report_length_unit", default="m")
 
 
 def length_unit() -> str:
-    """The unit of the lengths on the pictures and pages being drawn: ``"m"``, or ``"camera heights"`` for a
-    capture whose poses are in camera heights (:func:`lengths_in`)."""
-    return _UNIT.get()
+    """The unit of the lengths on the pictures and pages being drawn, in words: ``"m"``, ``"camera heights"``,
+    ``"unknown units"`` (:func:`lengths_in`, :func:`layoutmvs.text.unit_name`)."""
+    return unit_name(_UNIT.get())
 
 
 def area_unit() -> str:
-    """The unit of areas: ``"m²"`` or ``"camera heights²"``."""
-    return "m²" if _UNIT.get() == "m" else f"{_UNIT.get()}²"
+    """The unit of areas: ``"m²"``, ``"camera heights²"``, ``"unknown units²"``."""
+    return f"{length_unit()}²"
+
+
+def fmt_length(x: Any, digits: int = 2, short: bool = False) -> str:
+    """A length in the report's unit (:func:`layoutmvs.text.length`): ``1.58 m``, ``1.58 camera heights``
+    (``1.58 ch`` when ``short``; the floor plans say what ``ch`` is), ``1.58 (unknown units)``."""
+    return length(x, _UNIT.get(), digits, short)
 
 
 @contextmanager
-def lengths_in(unit: str) -> Iterator[None]:
-    """Draw with lengths labelled in ``unit`` (a report of a capture in camera heights never says m)."""
-    token = _UNIT.set(unit)
+def lengths_in(units: str) -> Iterator[None]:
+    """Draw with lengths in the scene's ``units`` (``m``, ``camera-heights``, ``unknown``: what
+    :func:`layoutmvs.text.units_of` reads); a report of a capture in camera heights never says m."""
+    token = _UNIT.set(units)
     try:
         yield
     finally:
@@ -75,8 +84,9 @@ _DPI = 100
 
 
 def plain(text: Any) -> str:
-    """``str(text)`` for matplotlib, drawn literally: ``$`` escaped (no math mode), controls dropped."""
-    s = "".join(ch for ch in str(text) if ch >= " " or ch == "\n")
+    """``str(text)`` for matplotlib, drawn literally: ``$`` escaped (no math mode), controls shown as escapes
+    (:func:`layoutmvs.text.terminal`; newlines kept)."""
+    s = "\n".join(terminal(line) for line in str(text).split("\n"))
     return s.replace("$", "\\$")  # matplotlib shows ``\$`` of a text without math as ``$``
 
 
@@ -90,11 +100,13 @@ def new_figure(width_in: float, height_in: float) -> Any:
     return fig
 
 
-def save_figure(fig: Any, path: str | Path) -> Path:
-    """Write ``fig`` as PNG (no timestamp in the file)."""
+def save_figure(fig: Any, path: str | Path, tight: bool = False) -> Path:
+    """Write ``fig`` as PNG (no timestamp in the file); ``tight``: the picture grows to hold every text drawn
+    outside the axes (a legend beside them is never cut)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=_DPI, metadata={"Software": None})
+    extra = {"bbox_inches": "tight", "pad_inches": 0.15} if tight else {}
+    fig.savefig(path, dpi=_DPI, metadata={"Software": None}, **extra)
     return path
 
 
@@ -209,9 +221,24 @@ def _save_plan(fig: Any, ax: Any, path: str | Path, title: str, margins: float) 
     ax.grid(True, linewidth=0.3)
     ax.set_xlabel(f"x ({length_unit()})")
     ax.set_ylabel(f"y ({length_unit()})")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    handles, labels = ax.get_legend_handles_labels()
+    if _UNIT.get() == CAMERA_HEIGHTS:  # the short unit of the wall labels, explained
+        handles.append(ax.plot([], [], linestyle="none")[0])
+        labels.append(SHORT_UNIT_LEGEND)
+    labels = [_wrap(t, _LEGEND_WIDTH) for t in labels]
+    ax.legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     ax.set_title(plain(title), fontsize=10)
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
+
+
+#: Characters per line of a legend entry beside a top view (longer ones wrap, never cut).
+_LEGEND_WIDTH = 36
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width, break_long_words=True, break_on_hyphens=False)) or text
 
 
 def floor_plan_figure(
@@ -246,7 +273,7 @@ def floor_plan_figure(
             out = mid - centre
             out = out / max(float(np.linalg.norm(out)), 1e-9)
             ax.annotate(
-                f"{length:.2f} m",
+                fmt_length(length, short=True),
                 mid,
                 xytext=(out[0] * 14, out[1] * 14),
                 textcoords="offset points",
@@ -327,13 +354,13 @@ def error_histogram_figure(path: str | Path, errors: Mapping[str, np.ndarray], x
             bins,
             linewidth=1.5,
             color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
-            label=plain(f"{name} (RMS {rmse:.3f} m, {e.size} px)"),
+            label=plain(f"{name} (RMS {fmt_length(rmse, 3)}, {e.size} px)"),
         )
     ax.axvline(0.0, color="0.3", linewidth=0.8)
     ax.set_xlabel(plain(xlabel))
     ax.set_ylabel("density")
     ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
 
 
 def compare_panorama_figure(

@@ -9,17 +9,15 @@ relative link's target safe (percent-encoded, never a scheme such as ``javascrip
 
 from __future__ import annotations
 
-import html
 import math
-import re
 from collections.abc import Sequence
 from typing import Any
 from urllib.parse import quote
 
+from layoutmvs.text import html_text
+
 __all__ = ["esc", "href", "fmt", "table", "figure", "section", "note", "page"]
 
-# C0 / C1 controls but tab, newline, return; lone surrogates; U+FFFE / U+FFFF (not text in HTML).
-_NOT_TEXT = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ud800-\udfff\ufffe\uffff]")
 
 _STYLE = """
 body { font-family: "DejaVu Sans", Arial, sans-serif; margin: 0 auto; max-width: 1100px; padding: 1em 1.5em;
@@ -29,6 +27,7 @@ h3 { margin-bottom: 0.3em; }
 table { border-collapse: collapse; margin: 0.5em 0 1em 0; font-size: 0.88em; }
 th, td { border: 1px solid #bbb; padding: 0.2em 0.5em; text-align: right; }
 th { background: #eef2f7; } td.l, th.l { text-align: left; }
+td { overflow-wrap: anywhere; } .scroll { max-width: 100%; overflow-x: auto; }
 figure { margin: 0.5em 0 1.2em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { font-size: 0.85em; color: #555; }
 .note { background: #fff8e1; border-left: 4px solid #f0b400; padding: 0.3em 0.7em; font-size: 0.9em; }
@@ -38,8 +37,9 @@ figcaption { font-size: 0.85em; color: #555; }
 
 
 def esc(x: Any) -> str:
-    """HTML-escaped text of ``x`` (for text and for quoted attribute values); control characters become U+FFFD."""
-    return html.escape(_NOT_TEXT.sub("\ufffd", str(x)), quote=True)
+    """HTML-escaped text of ``x`` (for text and for quoted attribute values): :func:`layoutmvs.text.html_text`
+    (control characters and bidi controls shown as visible escapes, ``& < > " '`` escaped)."""
+    return html_text(x)
 
 
 def href(path: str) -> str:
@@ -68,7 +68,7 @@ def table(header: Sequence[str], rows: Sequence[Sequence[Any]], left: int = 1) -
 
     head = "".join(cell("th", k, h) for k, h in enumerate(header))
     body = "\n".join("<tr>" + "".join(cell("td", k, v) for k, v in enumerate(r)) + "</tr>" for r in rows)
-    return f"<table>\n<tr>{head}</tr>\n{body}\n</table>\n"
+    return f'<div class="scroll"><table>\n<tr>{head}</tr>\n{body}\n</table></div>\n'
 
 
 def figure(src: str, caption: str, alt: str | None = None) -> str:

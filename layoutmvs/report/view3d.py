@@ -20,7 +20,6 @@ The scene's data is embedded as JSON (``<script type="application/json" id="layo
 
 from __future__ import annotations
 
-import html
 import json
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ import numpy as np
 
 from layoutmvs.data.record_types import ViewRecord
 from layoutmvs.fusion.formats import FusedScene, read_fused, require, room_figures, room_solid
+from layoutmvs.text import area, html_text, length, unit_name
 
 __all__ = ["VIEW_KIND", "VIEW_WRITTEN_BY", "view_data", "view_figure", "view_page", "write_view"]
 
@@ -38,6 +38,11 @@ VIEW_WRITTEN_BY = "layoutmvs view"
 _ROOM_COLOUR = "#4c78a8"
 _VIEW_COLOURS = ("#e45756", "#f58518", "#54a24b", "#b279a2", "#eeca3b", "#72b7b2", "#ff9da6", "#9d755d")
 _LAYERS = ("rooms", "views", "cameras")
+#: The first view's eye, relative to the scene's box (plotly's default is (1.25, 1.25, 1.25), close enough that
+#: a long scene's ends and its axis labels run off the frame): farther, and a little lower.
+_EYE = (1.7, 1.7, 1.15)
+#: A room's name longer than this is numbered in the legend (the table of the page names it).
+_LABEL_CHARS = 24
 _CSP = (
     "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "
     "img-src data: blob:; font-src data:; worker-src blob:"
@@ -45,11 +50,7 @@ _CSP = (
 
 
 def _esc(x: Any) -> str:
-    return html.escape(str(x), quote=True)
-
-
-def _unit(units: str) -> str:
-    return "m" if units == "m" else units.replace("-", " ")
+    return html_text(x)  # layoutmvs.text: controls and bidi shown as escapes, then HTML (plotly reads HTML)
 
 
 def _loop(poly: np.ndarray, z: float) -> list[list[float | None]]:
@@ -131,17 +132,17 @@ def view_data(fused: FusedScene) -> dict[str, Any]:
     }
 
 
-def _room_traces(data: dict[str, Any], fused: FusedScene, u: str) -> list[dict[str, Any]]:
+def _room_traces(data: dict[str, Any], fused: FusedScene, u: str | None) -> list[dict[str, Any]]:
     traces = []
     for k, (room, info) in enumerate(zip(fused.rooms, data["rooms"], strict=True)):
         verts, tri, _ = room_solid(room)
         name = _esc(info["id"])
-        hover = f"{name}<br>{info['area']:.2f} {u}\u00b2, ceiling {info['ceiling_height']:.2f} {u}"
+        hover = f"{name}<br>{_esc(area(info['area'], u))}, ceiling {_esc(length(info['ceiling_height'], u))}"
         group = f"room-{k}"
         traces.append(
             {
                 "type": "mesh3d",
-                "name": f"room {name}",
+                "name": f"room {name}" if len(name) <= _LABEL_CHARS else f"room {k + 1}",
                 "legendgroup": group,
                 "x": verts[:, 0].tolist(),
                 "y": verts[:, 1].tolist(),
@@ -178,20 +179,20 @@ def _room_traces(data: dict[str, Any], fused: FusedScene, u: str) -> list[dict[s
     return traces
 
 
-def _view_traces(data: dict[str, Any], u: str) -> list[dict[str, Any]]:
+def _view_traces(data: dict[str, Any], u: str | None) -> list[dict[str, Any]]:
     traces = []
     for k, v in enumerate(data["views"]):
         colour = _VIEW_COLOURS[k % len(_VIEW_COLOURS)]
         poly = np.asarray(v["floor_polygon"], dtype=np.float64)
         name = _esc(v["id"])
-        hover = f"view {name}: its own layout<br>camera height {v['camera_height']:.3f} {u}"
+        hover = f"view {k + 1}: {name}, its own layout<br>camera height {_esc(length(v['camera_height'], u, 3))}"
         group = f"view-{k}"
         xs, ys, zs = _prism_lines(poly, v["floor_z"], v["ceiling_z"])
         traces.append(
             {
                 "type": "scatter3d",
                 "mode": "lines",
-                "name": f"view {name}",
+                "name": f"view {k + 1}",  # the number the camera is labelled with; the page's table names it
                 "legendgroup": group,
                 "showlegend": True,
                 "x": xs,
@@ -221,12 +222,13 @@ def _view_traces(data: dict[str, Any], u: str) -> list[dict[str, Any]]:
     return traces
 
 
-def _camera_traces(data: dict[str, Any], u: str, reach: float) -> list[dict[str, Any]]:
+def _camera_traces(data: dict[str, Any], u: str | None, reach: float) -> list[dict[str, Any]]:
     views = data["views"]
     pos = np.asarray([v["position"] for v in views], dtype=np.float64).reshape(-1, 3)
     hover = [
-        f"{_esc(v['id'])}<br>({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) {u}<br>camera height {v['camera_height']:.3f} {u}"
-        for v, p in zip(views, pos, strict=True)
+        f"camera {k + 1}: {_esc(v['id'])}<br>({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) {_esc(unit_name(u))}"
+        f"<br>camera height {_esc(length(v['camera_height'], u, 3))}"
+        for k, (v, p) in enumerate(zip(views, pos, strict=True))
     ]
     xs: list[float | None] = []
     ys: list[float | None] = []
@@ -246,7 +248,7 @@ def _camera_traces(data: dict[str, Any], u: str, reach: float) -> list[dict[str,
             "x": pos[:, 0].tolist(),
             "y": pos[:, 1].tolist(),
             "z": pos[:, 2].tolist(),
-            "text": [_esc(v["id"]) for v in views],
+            "text": [str(k + 1) for k in range(len(views))],  # short: the page's table gives each number's id
             "textposition": "top center",
             "marker": {"size": 5, "color": "#222222", "symbol": "diamond"},
             "hovertext": hover,
@@ -274,7 +276,7 @@ def view_figure(fused: FusedScene, data: dict[str, Any] | None = None) -> dict[s
     figure validation."""
     go = require("plotly.graph_objects", "view", "layoutmvs view")
     data = view_data(fused) if data is None else data
-    u = _unit(fused.units)
+    u = fused.units
     pts = [p for r in data["rooms"] for p in r["floor_polygon"]] + [v["position"][:2] for v in data["views"]]
     xy = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
     reach = max(0.1 * float(np.linalg.norm(xy.max(axis=0) - xy.min(axis=0))), 0.1) if len(xy) else 0.5
@@ -285,15 +287,29 @@ def view_figure(fused: FusedScene, data: dict[str, Any] | None = None) -> dict[s
         buttons.append({"label": layer, "method": "restyle", "args": [{"visible": visible}]})
     layout = {
         "title": {"text": f"{_esc(fused.name)}: {len(data['rooms'])} room(s), {len(data['views'])} view(s)"},
+        "autosize": True,  # fills #view (the page sizes it to the window, and resizes the plot with it)
         "scene": {
             "aspectmode": "data",
-            "xaxis": {"title": {"text": f"x ({u})"}},
-            "yaxis": {"title": {"text": f"y ({u})"}},
-            "zaxis": {"title": {"text": f"z ({u})"}},
+            "camera": {"eye": dict(zip("xyz", _EYE, strict=True)), "center": {"x": 0, "y": 0, "z": 0}},
+            "xaxis": {"title": {"text": f"x ({_esc(unit_name(u))})"}},
+            "yaxis": {"title": {"text": f"y ({_esc(unit_name(u))})"}},
+            "zaxis": {"title": {"text": f"z ({_esc(unit_name(u))})"}},
         },
-        "legend": {"groupclick": "togglegroup", "itemsizing": "constant"},
-        "margin": {"l": 0, "r": 0, "t": 40, "b": 0},
-        "updatemenus": [{"type": "buttons", "direction": "right", "x": 0.0, "y": 1.0, "buttons": buttons}],
+        "legend": {
+            "groupclick": "togglegroup",
+            "itemsizing": "constant",
+            "bgcolor": "rgba(255,255,255,0.75)",
+            "x": 1.0,
+            "xanchor": "right",
+            "y": 1.0,
+            "yanchor": "top",
+        },
+        # the legend and the buttons lie over the plot, never push its margins: the scene fills the frame
+        "margin": {"l": 0, "r": 0, "t": 40, "b": 0, "autoexpand": False},
+        "updatemenus": [
+            {"type": "buttons", "direction": "right", "x": 0.0, "y": 1.0, "xanchor": "left", "yanchor": "top",
+             "buttons": buttons}
+        ],
     }
     fig = go.Figure(data=traces, layout=layout)  # validates every property (a typo is an error, not ignored)
     out = fig.to_plotly_json()
@@ -329,21 +345,44 @@ def view_page(fused: FusedScene, plotly_js: str | None = None) -> str:
         notes.append("rooms fused for this page with `layoutmvs fuse`'s defaults (the folder holds per-view layouts)")
     meta = "".join(f"<p class=meta>{_esc(n)}</p>" for n in notes)
     payload = _script_json({**data, "figure": figure})
+    # the plot fills #view, which fills the window below the heading; resized with the window. The page writes
+    # what it drew into <body data-drawn="..."> (the plot's and its frame's sizes), which the browser test reads.
     script = (
         "(function(){var d=JSON.parse(document.getElementById('layoutmvs-view-data').textContent);"
-        "Plotly.newPlot('view',d.figure.data,d.figure.layout,"
-        "{responsive:true,displaylogo:false,showSendToCloud:false,scrollZoom:true});})();"
+        "var el=document.getElementById('view');"
+        "function box(e){var r=e.getBoundingClientRect();return [r.left,r.top,r.width,r.height].map(Math.round);}"
+        "function mark(){var c=el.querySelector('.gl-container canvas')||el.querySelector('canvas');"
+        "document.body.setAttribute('data-drawn',JSON.stringify({frame:box(el),"
+        "svg:box(el.querySelector('svg.main-svg')),canvas:c?box(c):null}));}"
+        "Plotly.newPlot(el,d.figure.data,d.figure.layout,"
+        "{responsive:true,displaylogo:false,showSendToCloud:false,scrollZoom:true}).then(function(){"
+        "Plotly.Plots.resize(el).then(mark);});"
+        "window.addEventListener('resize',function(){Plotly.Plots.resize(el).then(mark);});})();"
+    )
+    rows = "".join(
+        f"<tr><td>{k + 1}</td><td class=l>{_esc(v['id'])}</td><td>{_esc(length(v['camera_height'], fused.units, 3))}"
+        "</td></tr>"
+        for k, v in enumerate(data["views"])
+    )
+    cameras = (
+        "<details><summary>the cameras: each number drawn is a panorama</summary>"
+        f"<table><tr><th>camera</th><th class=l>panorama</th><th>camera height</th></tr>{rows}</table></details>"
     )
     return (
         "<!DOCTYPE html>\n<html lang=en>\n<head>\n<meta charset=utf-8>\n"
         f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">\n'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>layoutmvs view: {_esc(fused.name)}</title>\n"
-        "<style>body{font-family:sans-serif;margin:0.5em 1em}h1{font-size:1.2em;margin:0.2em 0}"
-        ".meta{color:#555;margin:0.1em 0;font-size:0.9em}#view{width:100%;height:85vh}</style>\n"
+        "<style>html,body{height:100%;margin:0}body{font-family:sans-serif;display:flex;flex-direction:column;"
+        "box-sizing:border-box;padding:0.5em 1em}h1{font-size:1.2em;margin:0.2em 0}"
+        ".meta{color:#555;margin:0.1em 0;font-size:0.9em}#view{flex:1 1 auto;min-height:420px;width:100%}"
+        "table{border-collapse:collapse;font-size:0.85em;margin:0.3em 0}td,th{border:1px solid #bbb;"
+        "padding:0.1em 0.5em;text-align:right}.l{text-align:left}details{font-size:0.9em}</style>\n"
         "</head>\n<body>\n"
         f"<h1>layoutmvs view: {_esc(fused.name)}</h1>\n{meta}\n"
         "<p class=meta>drag: orbit; scroll: zoom; right-drag: pan; a legend entry: hide or show it; "
-        "the buttons: one layer</p>\n"
+        "the buttons: one layer; the numbers: the cameras (the table below names them)</p>\n"
+        f"{cameras}\n"
         '<div id="view"></div>\n'
         f"<script>{plotly_js}</script>\n"
         f'<script type="application/json" id="layoutmvs-view-data">{payload}</script>\n'
