@@ -5,7 +5,7 @@ Two rules, one place each (docs/design.md, "Showing file-derived text"):
 * **Escaping.** A name read from a file (a panorama or room id, a scene name, ``units``, metadata, a path)
   may hold control characters: an ESC that starts an OSC title or a CSI screen clear, a BEL, a NUL, C1
   controls, bidi overrides (U+202E turns the rest of a line around), line / paragraph separators.
-  :func:`terminal` shows each such character as a visible escape (``\\x1b``, ``\\x07``, ``\\u202e``),
+  :func:`terminal` shows each such character as a visible escape (``\\x1b``, ``\\x07``, ``\\u009b``, ``\\u202e``),
   so the text is read, never obeyed; :func:`html_text` does the same and then escapes ``& < > " '`` for
   HTML text and quoted attributes (the report, the 3D page and plotly's labels, which read HTML).
   :class:`TerminalStream` is the command's standard output and error (``layoutmvs.cli.main``): whatever a
@@ -50,8 +50,8 @@ _STREAM_RE = re.compile(f"[\x00-\x08\x0b-\x1f{_OTHER}]")  # newline and tab pass
 
 
 def _visible(m: re.Match[str]) -> str:
-    c = ord(m.group())
-    return f"\\x{c:02x}" if c < 0x100 else f"\\u{c:04x}"
+    c = ord(m.group())  # C0 as \\x1b; DEL, C1 and the rest as \\u009b (also a valid escape inside a JSON string)
+    return f"\\x{c:02x}" if c < 0x20 else f"\\u{c:04x}"
 
 
 def terminal(x: Any) -> str:

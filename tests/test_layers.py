@@ -12,6 +12,7 @@ ROOT = Path(layoutmvs.__file__).resolve().parent
 #: docs/design.md, "Package layers and allowed imports".
 LAYERS = {
     "errors": 0,  # the error policy: the standard library only
+    "text": 0,  # escaping file-derived text, lengths in the scene's units: the standard library only
     "geometry": 0,
     "layout": 1,
     "data": 2,

@@ -41,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from layoutmvs.data.outdir import check_output_file, write_output_file
     from layoutmvs.fusion.formats import NEEDS, export_data, format_of, read_fused, require, written_by_export
+    from layoutmvs.text import area as area_text
 
     fmt = format_of(args.format, args.out)
     if fmt in NEEDS:  # before anything is read: a missing extra is one line
@@ -59,7 +60,7 @@ def _run(args: argparse.Namespace) -> int:
         suffix=f".{fmt}",
     )
     area = sum(_area(room) for room in fused.rooms)
-    floor = f"{area:.2f} m\u00b2" if fused.units == "m" else f"{area:.2f} square {fused.units}"
+    floor = area_text(area, fused.units)  # layoutmvs.text: the one unit format
     how = " (fused here with fuse's defaults: the folder is a reconstruct output)" if fused.fused_here else ""
     line = (
         f"exported {len(fused.rooms)} room(s) ({floor} of floor){how} as {fmt.upper()}, "

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.data.records import Reconstruction, ReconstructionSummary, read_reconstruction, read_scene_layout
+from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area, length, units_of
 
 from .export import room_mesh
 
@@ -166,7 +167,7 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
         except ValueError:
             return "m", f"metres (assumed: the scene the summary names, {named!r}, no longer matches; pass --scene)"
         how = f"scene {named!r}"
-    unit = scene.metadata.get("units")
+    unit = units_of(scene)  # layoutmvs.text: scene.json's units (v2) or metadata.units
     if unit in METRIC_UNITS:
         return "m", f"metres ({how})"
     return str(unit), f"{unit}, not metres ({how})"
@@ -284,7 +285,7 @@ def _unit_words(units: str) -> str:
 
 
 def _length(x: float, units: str) -> str:
-    return f"{x:.2f} m" if units == "m" else f"{x:.2f}"
+    return length(x, units, short=True)  # layoutmvs.text: the one length format ("1.58 ch" explained in NOTES)
 
 
 def _room_meta(rooms: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -399,10 +400,7 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
             )
             text.set_placement((float(mid[0]), float(mid[1]), z), align=TextEntityAlignment.MIDDLE_CENTER)
         at = polylabel(Polygon(ring), tolerance=size / 4)
-        if units == "m":
-            figures = f"{fig['area']:.2f} m\u00b2, ceiling {fig['ceiling_height']:.2f} m"
-        else:
-            figures = f"area {fig['area']:.2f}, ceiling {fig['ceiling_height']:.2f} ({_unit_words(units)})"
+        figures = f"{area(fig['area'], units, short=True)}, ceiling {length(fig['ceiling_height'], units, short=True)}"
         lines = [str(room["id"]), figures]
         for k, line in enumerate(lines):
             t = msp.add_text(_dxf_text(line), height=size * (1.2 if k == 0 else 0.8), dxfattribs={"layer": "LABELS"})
@@ -410,6 +408,8 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
     note = f"layoutmvs fused floor plan{' of ' + name if name else ''}: world frame, lengths in {_unit_words(units)}"
     if units != "m":
         note += " (not metres: the drawing is unitless)"
+    if units == CAMERA_HEIGHTS:
+        note += f"; {SHORT_UNIT_LEGEND}"
     msp.add_text(_dxf_text(note), height=size, dxfattribs={"layer": "NOTES"}).set_placement(
         (float(lo[0]), float(lo[1]) - 3 * size), align=TextEntityAlignment.LEFT
     )

@@ -268,12 +268,12 @@ def floor_plan_figure(
         if not lengths:
             continue
         centre = poly.mean(axis=0)
-        for i, length in enumerate(_edge_lengths(poly)):
+        for i, wall in enumerate(_edge_lengths(poly)):
             mid = (poly[i] + poly[(i + 1) % len(poly)]) / 2
             out = mid - centre
             out = out / max(float(np.linalg.norm(out)), 1e-9)
             ax.annotate(
-                fmt_length(length, short=True),
+                fmt_length(wall, short=True),
                 mid,
                 xytext=(out[0] * 14, out[1] * 14),
                 textcoords="offset points",

@@ -307,8 +307,15 @@ def view_figure(fused: FusedScene, data: dict[str, Any] | None = None) -> dict[s
         # the legend and the buttons lie over the plot, never push its margins: the scene fills the frame
         "margin": {"l": 0, "r": 0, "t": 40, "b": 0, "autoexpand": False},
         "updatemenus": [
-            {"type": "buttons", "direction": "right", "x": 0.0, "y": 1.0, "xanchor": "left", "yanchor": "top",
-             "buttons": buttons}
+            {
+                "type": "buttons",
+                "direction": "right",
+                "x": 0.0,
+                "y": 1.0,
+                "xanchor": "left",
+                "yanchor": "top",
+                "buttons": buttons,
+            }
         ],
     }
     fig = go.Figure(data=traces, layout=layout)  # validates every property (a typo is an error, not ignored)

@@ -122,10 +122,21 @@ class PageLoad:
     screenshot: bytes = b""
     title: str = ""
     log: list[str] = field(default_factory=list)
+    values: dict[str, object] = field(default_factory=dict)
 
 
-def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: float = 60.0) -> PageLoad:
-    """Open ``path`` (a local HTML file) in headless Chromium (see the module docstring)."""
+def load_page(
+    path: Path,
+    width: int = 1200,
+    max_height: int = 12000,
+    timeout: float = 60.0,
+    height: int = 900,
+    evaluate: dict[str, str] | None = None,
+    full_page: bool = True,
+) -> PageLoad:
+    """Open ``path`` (a local HTML file) in headless Chromium (see the module docstring) in a ``width`` x
+    ``height`` window; ``evaluate``: JavaScript expressions whose values (``PageLoad.values``) are read once the
+    page is loaded, before the screenshot; ``full_page``: the screenshot holds the whole page (else the window)."""
     exe = chromium()
     if exe is None:
         raise FileNotFoundError("chromium is not installed")
@@ -146,7 +157,7 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
             f"--user-data-dir={profile}/data",
             "--remote-debugging-address=127.0.0.1",
             "--remote-debugging-port=0",
-            f"--window-size={width},900",
+            f"--window-size={width},{height}",
             "about:blank",
         ],
         stdin=subprocess.DEVNULL,
@@ -174,7 +185,7 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
             targets = json.loads(r.read().decode())
         page_url = next(t["webSocketDebuggerUrl"] for t in targets if t.get("type") == "page")
         ws = _WebSocket(page_url, timeout=timeout)
-        return _drive(ws, path, width, max_height, deadline)
+        return _drive(ws, path, width, max_height, deadline, height, evaluate or {}, full_page)
     finally:
         if ws is not None:
             ws.close()
@@ -188,7 +199,16 @@ def load_page(path: Path, width: int = 1200, max_height: int = 12000, timeout: f
         shutil.rmtree(profile, ignore_errors=True)
 
 
-def _drive(ws: _WebSocket, path: Path, width: int, max_height: int, deadline: float) -> PageLoad:
+def _drive(
+    ws: _WebSocket,
+    path: Path,
+    width: int,
+    max_height: int,
+    deadline: float,
+    height: int = 900,
+    evaluate: dict[str, str] | None = None,
+    full_page: bool = True,
+) -> PageLoad:
     out = PageLoad()
     counter = iter(range(1, 1 << 30))
     results: dict[int, dict] = {}
@@ -247,6 +267,7 @@ def _drive(ws: _WebSocket, path: Path, width: int, max_height: int, deadline: fl
     for domain in ("Runtime", "Log", "Network", "Page"):
         call(f"{domain}.enable")
     call("Network.setCacheDisabled", cacheDisabled=True)
+    call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
     call("Page.navigate", url=path.resolve().as_uri())
     ws.sock.settimeout(0.25)
     while not (state["loaded"] and not state["pending"] and time.monotonic() - state["last"] > 0.5):
@@ -269,9 +290,12 @@ def _drive(ws: _WebSocket, path: Path, width: int, max_height: int, deadline: fl
     for src in broken.get("result", {}).get("value", []) or []:
         out.errors.append(f"image not shown: {src}")
     out.title = call("Runtime.evaluate", expression="document.title", returnByValue=True)["result"].get("value", "")
-    height = call("Runtime.evaluate", expression="document.documentElement.scrollHeight", returnByValue=True)
-    h = min(int(height["result"].get("value", 900)), max_height)
-    call("Emulation.setDeviceMetricsOverride", width=width, height=h, deviceScaleFactor=1, mobile=False)
+    for key, expression in (evaluate or {}).items():
+        out.values[key] = call("Runtime.evaluate", expression=expression, returnByValue=True)["result"].get("value")
+    if full_page:
+        scroll = call("Runtime.evaluate", expression="document.documentElement.scrollHeight", returnByValue=True)
+        h = min(int(scroll["result"].get("value", height)), max_height)
+        call("Emulation.setDeviceMetricsOverride", width=width, height=h, deviceScaleFactor=1, mobile=False)
     shot = call("Page.captureScreenshot", format="png", captureBeyondViewport=True)
     out.screenshot = base64.b64decode(shot["data"])
     return out

@@ -115,7 +115,8 @@ def test_the_embedded_data_and_the_figure_match_the_rooms_and_records(folders) -
         height = room["ceiling_z"] - room["floor_z"]
         assert mesh.volume == pytest.approx(shoelace_area(room["floor_polygon"]) * height, rel=1e-9)
     cams = [t for t in traces if t.get("name") == "cameras"]
-    assert len(cams) == 1 and cams[0]["text"] == recon.ids
+    assert len(cams) == 1 and cams[0]["text"] == ["1", "2", "3"]  # short labels; the page's table names them
+    assert all(f"camera {k + 1}: {pid}<br>" in h for k, (pid, h) in enumerate(zip(recon.ids, cams[0]["hovertext"])))
     assert np.allclose(np.c_[cams[0]["x"], cams[0]["y"], cams[0]["z"]], [v.position for v in recon.views])
     per_view = {t["meta"]["id"] for t in traces if t["meta"]["layer"] == "views"}
     assert per_view == set(recon.ids)
