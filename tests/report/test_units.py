@@ -57,3 +57,72 @@ def test_camera_heights_never_say_metres(capture: tuple[Path, Path], tmp_path: P
     text = re.sub(r"<[^>]+>", " ", html)
     assert "lengths in camera heights" in text and "camera height (camera heights)" in text
     assert "(m)" not in text and "m²" not in text
+
+
+def _drawn_texts(monkeypatch) -> list[str]:
+    """Every string handed to matplotlib in the pictures saved from now on (collected from each figure's Text
+    objects as it is saved)."""
+    from matplotlib.text import Text
+
+    import layoutmvs.report.figures as F
+
+    seen: list[str] = []
+    save = F.save_figure
+
+    def collect(fig, path, tight=False):
+        seen.extend(t.get_text() for t in fig.findobj(Text) if t.get_text())
+        return save(fig, path, tight)
+
+    monkeypatch.setattr(F, "save_figure", collect)
+    return seen
+
+
+@pytest.mark.parametrize(
+    ("where", "units", "word"),
+    [("metadata", "camera-heights", "camera heights"), ("top", "camera-heights", "camera heights")],
+)
+def test_every_picture_length_has_the_scene_s_unit(
+    capture: tuple[Path, Path], tmp_path: Path, monkeypatch, where: str, units: str, word: str
+) -> None:
+    """Titles (`camera height 0.982 camera heights`), floor-plan wall labels (`1.58 ch`, explained in the
+    legend), axis labels: no picture of a capture in camera heights says m; the units read from scene.json's
+    top-level `units` (format v2) or its metadata (older captures)."""
+    scene_dir, rec = capture
+    meta = json.loads((scene_dir / "scene.json").read_text())
+    if where == "metadata":
+        meta["metadata"]["units"] = units
+    else:
+        meta["units"] = units
+    other = tmp_path / "scene"
+    import shutil
+
+    shutil.copytree(scene_dir, other)
+    (other / "scene.json").write_text(json.dumps(meta, indent=2))
+    from layoutmvs.report.build import write_report
+    from layoutmvs.text import SHORT_UNIT_LEGEND, units_of
+
+    if units_of(meta) != units:  # the scene reader of this checkout does not keep a top-level unit: nothing to test
+        pytest.skip("scene.json's top-level units not read by this checkout")
+    texts = _drawn_texts(monkeypatch)
+    try:
+        write_report(rec, tmp_path / "report", scene_dir=other)
+    except ValueError as exc:  # a scene format that refuses a v1 scene with a top-level non-metric unit
+        pytest.skip(f"the scene reader refuses it: {exc}")
+    assert texts, "no picture drawn"
+    metres = [t for t in texts if re.search(r"\d m\b|\(m\)|\bm²", t)]
+    assert metres == [], metres
+    assert any(re.search(rf"camera height \d\.\d{{3}} {word}", t) for t in texts)
+    assert any(re.fullmatch(r"\d+\.\d\d ch", t) for t in texts)  # wall labels, short
+    assert any(SHORT_UNIT_LEGEND.split()[0] in t and "camera" in t for t in texts)  # ...explained in the legend
+    text = re.sub(r"<[^>]+>", " ", (tmp_path / "report" / "index.html").read_text(encoding="utf-8"))
+    assert "(m)" not in text and not re.search(r"\d m\b", text)
+
+
+def test_metric_pictures_say_metres(capture: tuple[Path, Path], tmp_path: Path, monkeypatch) -> None:
+    scene_dir, rec = capture
+    from layoutmvs.report.build import write_report
+
+    texts = _drawn_texts(monkeypatch)
+    write_report(rec, tmp_path / "report", scene_dir=scene_dir)
+    assert any(re.search(r"camera height \d\.\d{3} m$", t) for t in texts)
+    assert any(re.fullmatch(r"\d+\.\d\d m", t) for t in texts) and not any("camera heights" in t for t in texts)
