@@ -220,3 +220,16 @@ def test_zind_pair_report_opens_in_chromium(tmp_path: Path):
         assert f"img/view_{pid}_layout.png" in text and f"img/view_{pid}_cost.png" in text
     assert "camera-heights" in text or "camera heights" in text
     _check_in_browser(rep / "index.html", "zind_pair_1050_report")
+
+
+def test_the_demo_reports_name_final_folders_and_link_the_results(demo: Path):
+    """No page names the staging folder the demo was built in (its 3D-view line is relative to the page), and
+    the index links the scenes, the metrics table and reconstruction.png (copied beside it)."""
+    for index in (demo / "report").rglob("*.html"):
+        assert ".tmp-" not in index.read_text(encoding="utf-8"), index
+    text = (demo / "report" / "scene_00000" / "index.html").read_text(encoding="utf-8")
+    assert "layoutmvs view ../../fused/photometric/scene_00000 --out DIR" in text
+    top = (demo / "report" / "index.html").read_text(encoding="utf-8")
+    for name in ("scene_00000/index.html", "table.md", "reconstruction.png"):
+        assert f'href="{name}"' in top and (demo / "report" / name).is_file()
+    assert (demo / "report" / "table.md").read_text() == (demo / "table.md").read_text()
