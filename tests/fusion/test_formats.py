@@ -160,8 +160,8 @@ def test_dxf_of_a_capture_in_camera_heights_claims_no_unit(tmp_path: Path) -> No
     assert doc.header["$INSUNITS"] == 0  # unitless
     texts = [plain_text(t.dxf.text) for t in doc.modelspace().query("TEXT")]
     assert not any(t.endswith(" m") or " m\u00b2" in t for t in texts)
-    assert "area 14.00, ceiling 2.60 (camera heights)" in texts
-    assert any("camera heights" in t and "not metres" in t for t in texts)
+    assert "14.00 ch\u00b2, ceiling 2.60 ch" in texts and "5.00 ch" in texts  # layoutmvs.text.length, short
+    assert any("camera heights" in t and "not metres" in t and "ch = camera heights" in t for t in texts)
 
 
 def test_geojson_reads_back_with_shapely_in_the_local_frame() -> None:

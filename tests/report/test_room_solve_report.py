@@ -80,7 +80,9 @@ def test_the_figure_title_never_starts_math_mode(solved: tuple[Path, Path], tmp_
     scene_dir, rec = solved
     saved = []
     real_save = F.save_figure
-    monkeypatch.setattr(F, "save_figure", lambda fig, path: saved.append(fig) or real_save(fig, path))
+    monkeypatch.setattr(
+        F, "save_figure", lambda fig, path, tight=False: saved.append(fig) or real_save(fig, path, tight)
+    )
     data, why = room_solve_data(load_reconstruction(rec))
     assert data is not None and why == ""
     (tmp_path / "img").mkdir()

@@ -116,7 +116,8 @@ def test_the_embedded_data_and_the_figure_match_the_rooms_and_records(folders) -
         assert mesh.volume == pytest.approx(shoelace_area(room["floor_polygon"]) * height, rel=1e-9)
     cams = [t for t in traces if t.get("name") == "cameras"]
     assert len(cams) == 1 and cams[0]["text"] == ["1", "2", "3"]  # short labels; the page's table names them
-    assert all(f"camera {k + 1}: {pid}<br>" in h for k, (pid, h) in enumerate(zip(recon.ids, cams[0]["hovertext"])))
+    hovers = cams[0]["hovertext"]
+    assert all(f"camera {k + 1}: {pid}<br>" in h for k, (pid, h) in enumerate(zip(recon.ids, hovers, strict=True)))
     assert np.allclose(np.c_[cams[0]["x"], cams[0]["y"], cams[0]["z"]], [v.position for v in recon.views])
     per_view = {t["meta"]["id"] for t in traces if t["meta"]["layer"] == "views"}
     assert per_view == set(recon.ids)
@@ -144,7 +145,8 @@ def test_a_reconstruction_is_fused_for_the_page_and_names_are_escaped(folders, t
     data = _embedded(parser)
     assert data["name"] == evil and data["rooms"][0]["id"] == evil  # the data keeps the name as it is
     room_trace = next(t for t in data["figure"]["data"] if t["type"] == "mesh3d")
-    assert "<script>" not in room_trace["name"] and "&lt;/script&gt;" in room_trace["name"]  # plotly shows it as text
+    hover = room_trace["hovertext"]  # the legend numbers a long name; the hover text names it, escaped
+    assert "<script>" not in hover and "&lt;/script&gt;" in hover and "<script>" not in room_trace["name"]
 
 
 def _refused(capsys, where: Path, argv: list[str], expect: str) -> None:
