@@ -23,14 +23,16 @@ Camera frames and pixels: :mod:`layoutmvs.data.levelling` (COLMAP's camera: ``x`
 forward, the centre column of its equirectangular image). Refused, one line naming the model's file and the
 image: an image of another camera model (``SIMPLE_RADIAL``, ``OPENCV``...), a rig whose cameras are not
 pinhole or do not share a centre or are not turned about one axis, an equirectangular camera that is not 2:1,
-a pose that is not finite, two frames giving one panorama name, and a model with no panorama. Unregistered
+a pose that is not finite, two frames giving one panorama name, and a model with no panorama. Before pycolmap
+reads a file, :mod:`layoutmvs.data.colmap_check` checks its raw records (counts against the file's size, a
+unit quaternion within 1e-6, cameras defined, sizes positive); whatever pycolmap still raises is bad input
+naming the model folder. Messages name an image by its id and name (``images.bin: image 2 'b.jpg'``). Unregistered
 images and frames are left out (``SfmModel.notes``).
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from .colmap_check import check_model
 from .levelling import pose_from_cv
 from .sfm_import import SfmModel, SfmPanorama, check_pose
 
@@ -86,36 +89,6 @@ def _model_files(model_dir: Path) -> Path:
     )
 
 
-def _finite_text_poses(model_dir: Path) -> None:
-    """Name the image (or frame) of a pose that is not a finite number in a text model, which pycolmap's
-    reader would refuse without saying where (``images.txt``: the first non-empty line of each pair;
-    ``frames.txt``: one line per frame)."""
-
-    def numbers(tokens: list[str]) -> bool:
-        try:
-            return all(math.isfinite(float(t)) for t in tokens)
-        except ValueError:
-            return True  # not a number at all: pycolmap's own message says where it failed
-
-    path = model_dir / "images.txt"
-    with path.open(encoding="utf-8", errors="replace") as f:
-        for line in f:
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            tokens = line.split()
-            if len(tokens) >= 10 and not numbers(tokens[1:8]):
-                raise ValueError(f"{path}: image {' '.join(tokens[9:])!r}: the pose is not finite (NaN or infinity)")
-            f.readline()  # its POINTS2D line
-    frames = model_dir / "frames.txt"
-    if frames.is_file():
-        with frames.open(encoding="utf-8", errors="replace") as f:
-            for line in f:
-                tokens = line.split()
-                if len(tokens) >= 9 and not line.lstrip().startswith("#") and not numbers(tokens[2:9]):
-                    raise ValueError(f"{frames}: frame {tokens[0]}: the pose is not finite (NaN or infinity)")
-
-
 def _matrix(rigid: Any) -> tuple[np.ndarray, np.ndarray]:
     m = np.asarray(rigid.matrix(), dtype=np.float64)
     return m[:, :3], m[:, 3]
@@ -160,13 +133,14 @@ def _rig_panorama(rec: Any, frame: Any, images: list[Any], where_file: Path, cac
     rig = rec.rigs[frame.rig_id]
     images = sorted(images, key=lambda im: im.name)
     first = images[0]
-    where_rig = f"{where_file}: image {first.name!r} (rig {frame.rig_id})"
+    where_rig = f"{where_file}: image {first.image_id} {first.name!r} (rig {frame.rig_id})"
     for im in images:
         cam = _camera_model(rec, im)
         if cam.model_name not in PINHOLE_MODELS:
             raise ValueError(
-                f"{where_file}: image {im.name!r}: camera {cam.camera_id} is {cam.model_name} in a rig of "
-                f"{rig.num_sensors()} cameras; a panorama rig's virtual cameras are {' or '.join(PINHOLE_MODELS)}"
+                f"{where_file}: image {im.image_id} {im.name!r}: camera {cam.camera_id} is {cam.model_name} "
+                f"in a rig of {rig.num_sensors()} cameras; a panorama rig's virtual cameras are "
+                f"{' or '.join(PINHOLE_MODELS)}"
             )
     if frame.rig_id not in cache:
         ref = rig.ref_sensor_id
@@ -187,11 +161,12 @@ def _rig_panorama(rec: Any, frame: Any, images: list[Any], where_file: Path, cac
             f"panorama name, got {sorted(im.name for im in images)[:4]}"
         )
     R_rig, t_rig = _matrix(frame.rig_from_world)
-    check_pose(R_rig, t_rig, f"{where_file}: image {first.name!r}")
+    check_pose(R_rig, t_rig, f"{where_file}: frame {frame.frame_id} (image {first.image_id} {first.name!r})")
     P = cache[frame.rig_id]
     R, c = pose_from_cv(P @ R_rig, P @ t_rig)
     name = names.pop()
-    return SfmPanorama(name=name, R_world_cam=R, centre=c, where=f"{where_file}: image {name!r}")
+    where = f"{where_file}: image {first.image_id} {name!r} (frame {frame.frame_id})"
+    return SfmPanorama(name=name, R_world_cam=R, centre=c, where=where)
 
 
 def read_colmap_model(model_dir: str | os.PathLike[str]) -> SfmModel:
@@ -204,13 +179,12 @@ def read_colmap_model(model_dir: str | os.PathLike[str]) -> SfmModel:
     model_dir = Path(model_dir)
     where_file = _model_files(model_dir)
     pycolmap = _pycolmap()
-    if where_file.suffix == ".txt":
-        _finite_text_poses(model_dir)
+    check_model(model_dir, where_file.suffix[1:], pycolmap)
     try:
         with _quiet():
             rec = pycolmap.Reconstruction(str(model_dir))
-    except (ValueError, RuntimeError) as err:
-        text = " ".join(str(err).split())
+    except Exception as err:  # noqa: BLE001 -- whatever pycolmap raises on a file it cannot read is bad input
+        text = " ".join(str(err).split()) or type(err).__name__
         raise ValueError(f"{model_dir}: not a readable COLMAP model ({text})") from None
     panos: list[SfmPanorama] = []
     notes: list[str] = []
@@ -230,7 +204,7 @@ def read_colmap_model(model_dir: str | os.PathLike[str]) -> SfmModel:
         if rig.num_sensors() == 1:
             im = images[0]
             cam = _camera_model(rec, im)
-            where = f"{where_file}: image {im.name!r}"
+            where = f"{where_file}: image {im.image_id} {im.name!r}"
             if cam.model_name != "EQUIRECTANGULAR":
                 raise ValueError(
                     f"{where}: camera {cam.camera_id} is {cam.model_name}; expected EQUIRECTANGULAR panoramas "

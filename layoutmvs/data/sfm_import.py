@@ -44,7 +44,7 @@ from .images import MAX_WIDTH, check_image_name, check_max_width, import_rgb_pan
 from .levelling import level_tour, resample_upright
 from .outdir import check_output
 from .scene import Panorama, Scene
-from .validate import MAX_ID_LENGTH
+from .validate import MAX_COORD, MAX_ID_LENGTH
 
 __all__ = ["SFM_UNITS", "SfmPanorama", "SfmModel", "sfm_id", "check_pose", "import_sfm"]
 
@@ -99,6 +99,22 @@ def check_pose(R: np.ndarray, t: np.ndarray, where: str) -> None:
         raise ValueError(f"{where}: the pose is not finite (NaN or infinity)")
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or abs(np.linalg.det(R) - 1.0) > 1e-6:
         raise ValueError(f"{where}: the pose's rotation is not a rotation (orthonormal, det 1)")
+
+
+def _check_range(panos: Sequence[SfmPanorama], positions: list[np.ndarray]) -> None:
+    """``ValueError`` naming the panorama farthest from the others' median when a levelled camera position is
+    not finite or lies beyond ``MAX_COORD`` of the origin (the scene folder's bound): that camera's
+    translation is the one out of range, not the first panorama's."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if np.isfinite(pos).all() and np.abs(pos).max(initial=0.0) <= MAX_COORD:
+        return
+    with np.errstate(all="ignore"):
+        off = np.nan_to_num(np.abs(pos - np.median(np.nan_to_num(pos), axis=0)).max(axis=1), nan=np.inf)
+    k = int(np.argmax(off))
+    raise ValueError(
+        f"{panos[k].where}: the camera's position {[float(x) for x in pos[k]]} is beyond {MAX_COORD:g} of the "
+        "origin once levelled (its translation is out of range)"
+    )
 
 
 def _check_options(units: str, camera_height: float | None, level_tol_deg: float, max_tilt_deg: float) -> None:
@@ -194,6 +210,7 @@ def import_sfm(
     if not (math.isfinite(scale) and scale > 0):
         raise ValueError(f"scale: expected a positive number, got {scale}")
     scene_panos, sources, resampled = [], {}, {}
+    _check_range(panos, [scale * lev.rotation @ (p.centre - origin) for p in panos])
     for k, (p, pid, (shown, real)) in enumerate(zip(panos, ids, files, strict=True)):
         try:
             image, source = import_rgb_panorama(real, "panorama image", max_width, source_name=str(shown))

@@ -223,7 +223,7 @@ def test_a_tilted_panorama_is_resampled_upright(tmp_path: Path, capsys: pytest.C
     args = ["import", "colmap", str(model), "--images", str(panos), "--out", str(tmp_path / "scene")]
     assert main([*args, "--no-resample"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "images.txt: image 'pano_03.png': tilted 6.00 degrees" in err, err
+    assert "\n" not in err and "images.txt: image 4 'pano_03.png': tilted 6.00 degrees" in err, err
     assert not (tmp_path / "scene").exists()
     assert main([*args, "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -278,7 +278,9 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
 
     # cameras of another model
     m = write_equirect_text(tour, tmp_path / "radial", model="SIMPLE_RADIAL")
-    refused(capsys, run(m), out, "images.txt: image 'pano_00.png': camera 1 is SIMPLE_RADIAL; expected EQUIRECTANGULAR")
+    refused(
+        capsys, run(m), out, "images.txt: image 1 'pano_00.png': camera 1 is SIMPLE_RADIAL; expected EQUIRECTANGULAR"
+    )
     # a perspective rig: the virtual cameras must be pinhole
     m = write_rig_model(tour, tmp_path / "rig_radial", (0.0,), "bin", model="SIMPLE_RADIAL")
     refused(capsys, run(m), out, "camera 1 is SIMPLE_RADIAL in a rig of 4 cameras")
@@ -288,7 +290,7 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
     # a camera 40 degrees off the others: not a levelled capture
     tilted = Tour(7, n=3, tilts_deg=(40.0,))
     m = write_equirect_text(tilted, tmp_path / "tilted")
-    refused(capsys, run(m), out, "image 'pano_02.png': its up is 40.0 degrees from the tour's up")
+    refused(capsys, run(m), out, "image 3 'pano_02.png': its up is 40.0 degrees from the tour's up")
     # a NaN pose (binary: the text reader refuses 'nan' itself)
     poses = {1: (np.full((3, 3), np.nan), np.zeros(3))}
     m = write_equirect_text(tour, tmp_path / "nan_txt", poses={1: (np.eye(3), np.zeros(3))})
@@ -296,26 +298,30 @@ def test_bad_models_are_refused_in_one_line(tmp_path: Path, capsys: pytest.Captu
     rec.frames[2].rig_from_world = pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([np.nan, 0, 0, 1.0])), np.zeros(3))
     (tmp_path / "nan").mkdir()
     rec.write_binary(str(tmp_path / "nan"))
-    refused(capsys, run(tmp_path / "nan"), out, "images.bin: image 'pano_01.png': the pose is not finite")
+    refused(capsys, run(tmp_path / "nan"), out, "images.bin: image 2 'pano_01.png': the pose is not finite")
     m = write_equirect_text(tour, tmp_path / "nan_text", poses=poses)
     assert "nan" in (m / "images.txt").read_text()
-    refused(capsys, run(m), out, "images.txt: image 'pano_01.png': the pose is not finite")
+    refused(capsys, run(m), out, "images.txt: image 2 'pano_01.png': the pose is not finite")
     # duplicate names, and two names giving one id
     m = write_equirect_text(tour, tmp_path / "dup", names=["pano_00.png", "pano_01.png", "pano_00.png"])
-    refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama name")
+    refused(capsys, run(m), out, "image 3 'pano_00.png': duplicate panorama name")
     Image.open(panos / "pano_00.png").save(panos / "pano_00.jpg")
     m = write_equirect_text(tour, tmp_path / "dup_id", names=["pano_00.png", "pano_01.png", "pano_00.jpg"])
-    refused(capsys, run(m), out, "image 'pano_00.png': duplicate panorama: image 'pano_00.jpg' has the id 'pano_00'")
+    refused(
+        capsys, run(m), out, "image 1 'pano_00.png': duplicate panorama: image 3 'pano_00.jpg' has the id 'pano_00'"
+    )
     # an image missing from --images, a name out of it, a folder that is no model, a bad option
     m = write_equirect_text(tour, tmp_path / "missing", names=["pano_00.png", "pano_01.png", "nope.png"])
-    refused(capsys, run(m), out, "image 'nope.png': image not found in --images")
+    refused(capsys, run(m), out, "image 3 'nope.png': image not found in --images")
     m = write_equirect_text(tour, tmp_path / "outside", names=["pano_00.png", "pano_01.png", "../x.png"])
     refused(capsys, run(m), out, "holds '..'")
     refused(capsys, run(tmp_path / "panos"), out, "not a COLMAP model (expected cameras.bin and images.bin")
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / "cameras.txt").write_text("1 EQUIRECTANGULAR sixty-four 32 64 32\n")
     (tmp_path / "garbage" / "images.txt").write_text("")
-    refused(capsys, run(tmp_path / "garbage"), out, "not a readable COLMAP model")
+    refused(
+        capsys, run(tmp_path / "garbage"), out, "cameras.txt: camera 1: width: expected an integer, got 'sixty-four'"
+    )
     m = write_equirect_text(tour, tmp_path / "good")
     refused(capsys, run(m, "--camera-height", "-1"), out, "--camera-height: expected metres")
     refused(capsys, run(m, "--max-width", "100000"), out, "--max-width")
