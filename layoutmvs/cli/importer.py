@@ -222,20 +222,21 @@ def _sfm_summary(args: argparse.Namespace, path: object) -> int:
 
     from layoutmvs.data.jsonfile import read_json_file
 
-    meta = read_json_file(Path(str(path)) / "scene.json", "scene.json")["metadata"]
+    data = read_json_file(Path(str(path)) / "scene.json", "scene.json")
+    meta, units = data["metadata"], data["units"]
     lev = meta["levelling"]
     for note in meta.get("notes", []):
         print(f"layoutmvs import: warning: {note}", file=sys.stderr)
     n, tilt = len(meta["model_names"]), lev["tilt"]
     line = (
-        f"wrote scene folder {path}: {n} panorama(s), units {meta['units']}, the cameras' ups within "
+        f"wrote scene folder {path}: {n} panorama(s), units {units}, the cameras' ups within "
         f"{tilt['max_deg']:.2f} degrees of the tour's up (median {tilt['median_deg']:.2f}), "
         f"{len(lev['resampled'])} resampled upright"
     )
     data = {
         "scene": str(path),
         "panoramas": n,
-        "units": meta["units"],
+        "units": units,
         "camera_height": meta.get("camera_height"),
         "tilt": tilt,
         "resampled": lev["resampled"],

@@ -3,7 +3,7 @@
 Layout of a folder::
 
     scene/
-      scene.json             version 1, units "m", panoramas, rooms
+      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms
       rgb/<id>.png           equirectangular RGB (uint8), W = 2H
       semantic/<id>.png      optional, uint8 class ids (H, W)
       depth/<id>.png         optional, uint16 range in millimetres, 0 = unknown
@@ -12,6 +12,11 @@ Layout of a folder::
 
 Conventions of this reader/writer (beyond docs/design.md):
 
+- Version 2 (written) holds the scene's units at the top, the one truth (:data:`SCENE_UNITS`; anything
+  else is refused naming ``scene.json: units``), and never ``metadata.units``. Version 1 (still read) has
+  ``"units": "m"`` at the top and the capture's units, if any, in ``metadata.units``: ``m`` / ``cm`` /
+  ``mm`` / ``ft`` (converted to metres on import) read as ``m`` (the source unit kept as
+  ``metadata.source_units``), ``camera-heights`` and ``unknown`` as themselves, anything else refused.
 - ``scene.json`` may also hold ``"name"`` (the scene's name; default: the
   folder name) and ``"metadata"`` (a JSON object); both are written when set.
   Unknown keys are ignored on read.
@@ -70,7 +75,7 @@ from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
 from .outdir import check_output, staged_output
 from .png16 import metres_to_mm, mm_to_metres, png_size, read_png, write_png
-from .scene import Panorama, Room, Scene, SceneFormatError
+from .scene import SCENE_UNITS, Panorama, Room, Scene, SceneFormatError, check_units, metadata_for_json, units_from_json
 from .validate import MAX_COORD, MAX_ID_LENGTH, check_number, is_number, pano_id_problem, polygon_problem, show
 
 __all__ = [
@@ -80,10 +85,13 @@ __all__ = [
     "load_panorama",
     "validate_scene",
     "SCENE_VERSION",
+    "SCENE_UNITS",
     "MAP_KINDS",
 ]
 
-SCENE_VERSION = 1
+SCENE_VERSION = 2
+#: The versions this reader knows (1: the units in ``metadata.units``; 2: at the top).
+READ_VERSIONS = (1, 2)
 #: The optional per-panorama maps and their folders (besides ``rgb/``).
 MAP_KINDS = ("semantic", "depth", "layout_depth")
 _SE3_ATOL = 1e-4
@@ -170,6 +178,10 @@ def validate_scene(scene: Scene) -> None:
     Raises:
         SceneFormatError: naming the field, e.g. ``scene.json: panoramas[2].T_world_cam: ...``.
     """
+    try:
+        check_units(scene.units, "scene.json: units")
+    except ValueError as e:
+        raise SceneFormatError(str(e)) from None
     rooms: dict[str, tuple[Room, np.ndarray]] = {}
     for i, r in enumerate(scene.rooms):
         f = f"rooms[{i}]"
@@ -242,16 +254,16 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
     except ValueError as e:  # name the file as the rest of this module does: relative to the scene folder
         raise SceneFormatError(str(e).replace(str(sj), "scene.json", 1)) from None
     version = data.get("version")
-    if isinstance(version, bool) or version != SCENE_VERSION or not isinstance(version, int):
-        raise _err("version", f"unsupported version {version!r} (this reader knows version {SCENE_VERSION})")
-    if data.get("units") != "m":
-        raise _err("units", f'expected "m", got {data.get("units")!r}')
+    if isinstance(version, bool) or not isinstance(version, int) or version not in READ_VERSIONS:
+        known = " and ".join(str(v) for v in READ_VERSIONS)
+        raise _err("version", f"unsupported version {show(version)} (this reader knows versions {known})")
     name = data.get("name", root.name)
     if not isinstance(name, str):
-        raise _err("name", f"expected a string, got {name!r}")
+        raise _err("name", f"expected a string, got {show(name)}")
     metadata = data.get("metadata", {})
     if not isinstance(metadata, dict):
         raise _err("metadata", "expected a JSON object")
+    metadata, units = units_from_json(data, dict(metadata), version)
     rooms_j = data.get("rooms", [])
     if not isinstance(rooms_j, list):
         raise _err("rooms", "expected a list")
@@ -293,7 +305,7 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
             raise _err(f"{f}.room", f"expected a room id string or null, got {room!r}")
         images.append(_rel_path(root, p.get("image", f"rgb/{pid}.png"), f"{f}.image"))
         panos.append(Panorama(id=pid, T_world_cam=T, room=room))
-    return Scene(name=name, panoramas=panos, rooms=rooms, metadata=metadata), images
+    return Scene(name=name, panoramas=panos, rooms=rooms, metadata=metadata, units=units), images
 
 
 def _rel_name(root: Path, path: Path) -> str:
@@ -444,9 +456,10 @@ def _scene_json(scene: Scene) -> str:
         if p.room is not None:
             entry["room"] = p.room
         panos.append(entry)
-    out: dict[str, Any] = {"version": SCENE_VERSION, "units": "m", "name": scene.name}
-    if scene.metadata:
-        out["metadata"] = scene.metadata
+    out: dict[str, Any] = {"version": SCENE_VERSION, "units": scene.units, "name": scene.name}
+    metadata = metadata_for_json(scene)
+    if metadata:
+        out["metadata"] = metadata
     out["panoramas"] = panos
     out["rooms"] = rooms
     try:

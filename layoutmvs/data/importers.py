@@ -265,7 +265,9 @@ def import_poses(
         T = e.T_world_cam.copy()
         T[:3, 3] *= factor
         panos.append(Panorama(id=e.id, T_world_cam=T, image=image, image_path=image_path))
-    meta: dict[str, Any] = {"source": "poses", "poses_file": str(poses_file), "units": unit, "image_sources": sources}
+    meta: dict[str, Any] = {"source": "poses", "poses_file": str(poses_file), "image_sources": sources}
+    if unit not in ("m", "camera-heights"):
+        meta["source_units"] = unit  # converted to metres
     if unit == "camera-heights":
         meta["units_note"] = (
             "lengths are in camera heights (the pose file's numbers, not metres): metric scale is what "
@@ -274,7 +276,8 @@ def import_poses(
     rooms = {e.id: e.room for e in entries if e.room is not None}
     if rooms:
         meta["pano_rooms"] = rooms
-    scene = Scene(name=name or panos_dir.resolve().name, panoramas=panos, metadata=meta)
+    units = "camera-heights" if unit == "camera-heights" else "m"
+    scene = Scene(name=name or panos_dir.resolve().name, panoramas=panos, metadata=meta, units=units)
     return write_scene(scene, out, overwrite=overwrite)
 
 

@@ -51,6 +51,7 @@ from .record_types import (
     as_view_record,
     view_from_json,
 )
+from .scene import check_units
 from .validate import (
     MAX_ID_LENGTH,
     RECORD_KEYS,
@@ -165,11 +166,14 @@ def write_summary(folder: str | os.PathLike[str], summary: ReconstructionSummary
 
 def check_scene_layout(scene_layout: Any, where: str, ids: Any = None) -> None:
     """Raise ``ValueError`` naming ``where`` and the field unless ``scene_layout`` is a well-formed fused scene
-    (``scene_layout.json``): ``rooms``, each with a string ``id``, ``views`` (panorama ids, of ``ids`` when
+    (``scene_layout.json``): ``units`` (when present) one of :data:`~layoutmvs.data.scene.SCENE_UNITS`,
+    ``rooms``, each with a string ``id``, ``views`` (panorama ids, of ``ids`` when
     given), ``floor_z`` < ``ceiling_z``, a simple ``floor_polygon`` of 3 to ``MAX_CORNERS`` corners and
     ``walls`` (a finite 2 x 2 ``segment``, a unit ``normal``, a finite ``distance``, ``views``)."""
     if not isinstance(scene_layout, Mapping) or not isinstance(scene_layout.get("rooms"), list):
         raise ValueError(f"{where}: expected a 'rooms' list")
+    if "units" in scene_layout:
+        check_units(scene_layout["units"], f"{where}: units")
     for r, room in enumerate(scene_layout["rooms"]):
         f = f"{where}: rooms[{r}]"
         if not isinstance(room, Mapping):

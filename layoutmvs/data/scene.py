@@ -2,19 +2,102 @@
 
 This is what the scene folder (docs/design.md), the synthetic generator and the
 dataset readers (ZInD, 2D-3D-S) all produce. Arrays are numpy; torch tensors
-are made by the data modules. Units are metres; frames follow docs/design.md
-(world +z up, ``T_world_cam`` maps camera points to the world).
+are made by the data modules. Lengths are in the scene's :attr:`Scene.units`: one of
+:data:`SCENE_UNITS` (``m``; ``camera-heights``, a pose file's numbers in camera heights; ``unknown``,
+an SfM model's own scale). Frames follow docs/design.md (world +z up, ``T_world_cam`` maps camera points
+to the world).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
-__all__ = ["Room", "Panorama", "Scene", "SceneFormatError"]
+__all__ = [
+    "Room",
+    "Panorama",
+    "Scene",
+    "SceneFormatError",
+    "SCENE_UNITS",
+    "Units",
+    "check_units",
+    "is_metric",
+    "units_from_json",
+    "metadata_for_json",
+]
+
+#: A scene's units (scene.json's top-level ``units``, version 2; ``scene_layout.json``'s ``units``).
+Units = Literal["m", "camera-heights", "unknown"]
+#: The documented units, metres first.
+SCENE_UNITS: tuple[str, ...] = get_args(Units)
+
+
+def check_units(value: object, where: str) -> str:
+    """``value`` when it is one of :data:`SCENE_UNITS`, else ``ValueError`` naming ``where`` (the file and the
+    field, e.g. ``"scene.json: units"``); the value is shown escaped (``ascii``), so markup or control
+    characters never reach a terminal or a page."""
+    if isinstance(value, str) and value in SCENE_UNITS:
+        return value
+    shown = ascii(value) if isinstance(value, str) else f"{type(value).__name__} {ascii(value)[:80]}"
+    raise ValueError(f"{where}: expected one of {', '.join(SCENE_UNITS)}, got {shown[:120]}")
+
+
+#: Version 1's ``metadata.units`` that the importers converted to metres (read as ``m``).
+V1_METRIC_UNITS = ("m", "cm", "mm", "ft")
+
+
+def units_from_json(data: dict[str, Any], metadata: dict[str, Any], version: int) -> tuple[dict[str, Any], str]:
+    """``(metadata, units)`` of a scene.json (the module docstring: version 1's ``metadata.units`` mapped)."""
+    try:
+        top = check_units(data.get("units"), "scene.json: units")
+    except ValueError as e:
+        raise SceneFormatError(str(e)) from None
+    if version >= 2:
+        if "units" in metadata:
+            raise SceneFormatError(
+                "scene.json: metadata.units: " + "version 2 keeps the units at the top only (one field, one truth)"
+            )
+        return metadata, top
+    if top != "m":
+        raise SceneFormatError(
+            "scene.json: units: "
+            + f'version 1 says "m" here (the capture\'s units in metadata.units), got {ascii(top)}'
+        )
+    legacy = metadata.pop("units", "m")
+    if isinstance(legacy, str) and legacy in V1_METRIC_UNITS:
+        if legacy != "m":
+            metadata.setdefault("source_units", legacy)
+        return metadata, "m"
+    try:
+        return metadata, check_units(legacy, "scene.json: metadata.units")
+    except ValueError as e:
+        raise SceneFormatError(str(e)) from None
+
+
+def metadata_for_json(scene: Scene) -> dict[str, Any]:
+    """``scene.metadata`` without ``units`` (version 2 keeps them at the top); a legacy ``metadata.units``
+    that contradicts ``scene.units`` is refused."""
+    meta = dict(scene.metadata)
+    if "units" not in meta:
+        return meta
+    legacy = meta.pop("units")
+    mapped = "m" if isinstance(legacy, str) and legacy in V1_METRIC_UNITS else legacy
+    if mapped != scene.units:
+        raise SceneFormatError(
+            "scene.json: metadata.units: "
+            + f"{ascii(legacy)} contradicts the scene's units {scene.units!r} (set Scene.units)"
+        )
+    if legacy != mapped:
+        meta.setdefault("source_units", legacy)
+    return meta
+
+
+def is_metric(units: str) -> bool:
+    """Whether lengths in ``units`` are metres (only ``m``: ``unknown`` and ``camera-heights`` are not)."""
+    return units == "m"
 
 
 @dataclass
@@ -90,12 +173,18 @@ class Scene:
         panoramas: the panoramas, ids unique.
         rooms: ground-truth rooms, possibly empty (a user's own capture).
         metadata: free-form provenance (generator settings, source dataset, ...).
+        units: the lengths' units, one of :data:`SCENE_UNITS` (scene.json's ``units``); the one truth
+            every reader of lengths asks (never ``metadata``).
     """
 
     name: str
     panoramas: list[Panorama] = field(default_factory=list)
     rooms: list[Room] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        check_units(self.units, f"scene {self.name!r}: units")
 
     def panorama(self, pano_id: str) -> Panorama:
         """The panorama with id ``pano_id`` (``KeyError`` naming it otherwise)."""

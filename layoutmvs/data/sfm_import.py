@@ -20,7 +20,7 @@ units). :func:`import_sfm` then
 4. decodes each image (:func:`~layoutmvs.data.images.import_rgb_panorama`: downscaled to ``max_width``),
    resamples the tilted ones, and writes the scene folder (poses: a yaw about ``+z`` and the centre).
 
-``metadata``: ``source``, ``model``, ``images_dir``, ``units``, ``camera_height`` (when given),
+``units`` (scene.json's top level) ``m`` or ``unknown``. ``metadata``: ``source``, ``model``, ``images_dir``, ``camera_height`` (when given),
 ``units_note`` (units ``unknown``), ``levelling`` (``up_in_model``, ``rotation``, ``origin_in_model``,
 ``scale``, ``tilt`` spread, ``level_tol_deg``, ``max_tilt_deg``, ``tilts_deg`` per id, ``resampled``:
 the ids resampled upright with their tilt), ``model_names`` (id to the model's image name),
@@ -233,7 +233,6 @@ def import_sfm(
         "source": model.source,
         "model": str(model.path),
         "images_dir": str(images_dir),
-        "units": units,
     }
     if camera_height is not None:
         meta["camera_height"] = camera_height
@@ -263,6 +262,9 @@ def import_sfm(
         meta["notes"] = list(model.notes)
     where = model.path.resolve()
     scene = Scene(
-        name=name or (where.name if where.is_dir() else where.parent.name), panoramas=scene_panos, metadata=meta
+        name=name or (where.name if where.is_dir() else where.parent.name),
+        panoramas=scene_panos,
+        metadata=meta,
+        units=units,
     )
     return write_scene(scene, out, overwrite=overwrite)

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.data.records import Reconstruction, ReconstructionSummary, read_reconstruction, read_scene_layout
+from layoutmvs.data.scene import is_metric
 
 from .export import room_mesh
 
@@ -76,8 +77,6 @@ SUFFIXES = {".glb": "glb", ".ply": "ply", ".dxf": "dxf", ".geojson": "geojson", 
 WRITTEN_BY = "layoutmvs export"
 #: The module each format needs, and the optional extra that installs it.
 NEEDS = {"glb": ("trimesh", "export"), "ply": ("trimesh", "export"), "dxf": ("ezdxf", "export")}
-#: Scene units the importers converted to metres (anything else, e.g. ``camera-heights``, is kept as is).
-METRIC_UNITS = (None, "m", "cm", "mm", "ft")
 #: Face colours (RGBA) of the PLY by surface: floor, ceiling, wall.
 _COLOURS = np.array([[170, 150, 120, 255], [235, 235, 240, 255], [200, 205, 215, 255]], dtype=np.uint8)
 _MAX_OWNED_BYTES = 256 * 1024 * 1024
@@ -140,7 +139,7 @@ class FusedScene:
 
 
 def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = None) -> tuple[str, str]:
-    """``(units, note)`` of a reconstruction's lengths, from its scene folder's ``metadata.units``.
+    """``(units, note)`` of a reconstruction's lengths, from its scene folder's ``units`` (:attr:`Scene.units`).
 
     ``scene_dir`` must match the reconstruction (else ``ValueError``); without it the folder the summary
     names is read when it still exists and matches. Lengths are metres unless the scene says otherwise
@@ -166,10 +165,10 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
         except ValueError:
             return "m", f"metres (assumed: the scene the summary names, {named!r}, no longer matches; pass --scene)"
         how = f"scene {named!r}"
-    unit = scene.metadata.get("units")
-    if unit in METRIC_UNITS:
+    unit = scene.units  # scene.json's one truth (version 1's metadata.units mapped by read_scene)
+    if is_metric(unit):
         return "m", f"metres ({how})"
-    return str(unit), f"{unit}, not metres ({how})"
+    return unit, f"{unit}, not metres ({how})"
 
 
 def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_unfused: bool = True) -> FusedScene:
@@ -200,6 +199,9 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
     if not scene_layout["rooms"]:
         raise ValueError(f"{str(folder)!r}: the fused scene holds no room")
     units, note = scene_units(recon.summary, scene_dir)
+    said = scene_layout.get("units", "m")  # checked by read_scene_layout; a non-metric fused scene stays so
+    if is_metric(units) and not is_metric(said):
+        units, note = said, f"{said}, not metres (scene_layout.json)"
     name = recon.summary.scene_name or recon.summary.scene_identity.get("name") or folder.name
     return FusedScene(recon, list(scene_layout["rooms"]), units, note, fused_here, str(name))
 

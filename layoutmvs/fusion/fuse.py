@@ -570,6 +570,9 @@ def fuse_reconstruction(
     pred, out = Path(pred_dir), Path(out_dir)
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
+    from .formats import scene_units
+
+    result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):

@@ -208,7 +208,7 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
     pos, scene = _scene_positions(Path(scene_dir))
-    units = str(scene.metadata.get("units", "m"))
+    units = scene.units
     n = len(pos)
     base = {"views": n, "with_neighbour": 0}
     if not config.adapt:

@@ -459,7 +459,7 @@ def write_report(
         inputs.append(solve.folder)  # the records drawn come from there: never written into
     notes: list[str] = []
     # a capture whose poses are in camera heights is reported in camera heights, never in metres
-    unit = "camera heights" if scene is not None and scene.metadata.get("units") == "camera-heights" else "m"
+    unit = "m" if scene is None or scene.units == "m" else scene.units.replace("-", " ")  # never 'm' for another
     with F.lengths_in(unit), staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
         img = tmp / "img"
         img.mkdir()

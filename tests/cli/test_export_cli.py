@@ -90,7 +90,8 @@ def test_a_capture_in_camera_heights_claims_no_metres(fused, tmp_path: Path, cap
     scene = tmp_path / "scene_ch"
     shutil.copytree(fused["scene"], scene)
     meta = json.loads((scene / "scene.json").read_text())
-    meta["metadata"] = {**meta.get("metadata", {}), "units": "camera-heights", "units_note": "camera heights"}
+    meta["units"] = "camera-heights"  # scene.json version 2: the units at the top
+    meta["metadata"] = {**meta.get("metadata", {}), "units_note": "camera heights"}
     (scene / "scene.json").write_text(json.dumps(meta))
     dxf, geo = tmp_path / "plan.dxf", tmp_path / "plan.geojson"
     code, printed, err = _export(capsys, str(fused["fused"]), "--out", str(dxf), "--scene", str(scene))

@@ -104,7 +104,7 @@ def test_round_trip(scene_dir: Path) -> None:
 def test_scene_json_layout(scene_dir: Path) -> None:
     data = json.loads((scene_dir / "scene.json").read_text())
     assert list(data) == ["version", "units", "name", "metadata", "panoramas", "rooms"]
-    assert data["version"] == 1 and data["units"] == "m"
+    assert data["version"] == 2 and data["units"] == "m"
     assert data["panoramas"][0] == {
         "id": "p0",
         "image": "rgb/p0.png",
@@ -213,7 +213,7 @@ def _rot_scaled(d: dict[str, Any]) -> None:
 
 
 BAD_JSON_EDITS: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
-    ("version", lambda d: d.__setitem__("version", 2), r"scene\.json: version: unsupported version 2"),
+    ("version", lambda d: d.__setitem__("version", 3), r"scene\.json: version: unsupported version 3"),
     ("units", lambda d: d.__setitem__("units", "mm"), r"scene\.json: units"),
     ("pose", _rot_scaled, r"scene\.json: panoramas\[1\]\.T_world_cam: not an SE\(3\) pose.*orthonormal"),
     (

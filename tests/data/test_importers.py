@@ -129,7 +129,7 @@ def test_pose_file_json_and_csv(tmp_path: Path) -> None:
     np.testing.assert_allclose(scene.panoramas[0].T_world_cam[:3, 3], [0, 0, 1.5])
     np.testing.assert_allclose(scene.panoramas[0].T_world_cam[:2, 0], [0, 1], atol=1e-12)
     np.testing.assert_allclose(scene.panoramas[1].T_world_cam[:3, 3], [1.0, 0, 1.5])
-    assert scene.metadata["units"] == "cm" and scene.metadata["pano_rooms"] == {"a_b": "r0"}
+    assert scene.units == "m" and scene.metadata["source_units"] == "cm" and scene.metadata["pano_rooms"] == {"a_b": "r0"}
     assert scene.rooms == []
 
     cs = tmp_path / "poses.csv"
@@ -323,4 +323,4 @@ def test_pair_1050_poses(tmp_path: Path) -> None:
     a, b = scene.panoramas
     assert a.id == "floor_01_partial_room_08_pano_18"
     assert np.linalg.norm(b.position - a.position) == pytest.approx(3.59, abs=5e-3)
-    assert scene.metadata["units"] == "camera-heights"
+    assert scene.units == "camera-heights"

@@ -322,7 +322,7 @@ def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: P
     assert step["scale"] == pytest.approx(10.0, rel=0.03) and "metric scale" in step["line"]
     assert step["probe_scale"] != step["scale"]  # the wide probe, then the one at the reconstruction's settings
     scene = read_scene(tmp_path / "t" / "scene", load_images=False)
-    assert scene.metadata["units"] == "m" and scene.metadata["levelling"]["scale"] == step["scale"]
+    assert scene.units == "m" and scene.metadata["levelling"]["scale"] == step["scale"]
     a, b = original.panoramas, scene.panoramas  # the relative poses are the scene's, in metres (to the scale found)
     true_d = np.linalg.norm(a[1].T_world_cam[:3, 3] - a[0].T_world_cam[:3, 3])
     got_d = np.linalg.norm(b[1].T_world_cam[:3, 3] - b[0].T_world_cam[:3, 3])

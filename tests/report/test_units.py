@@ -46,7 +46,7 @@ def test_metres_by_default(capture: tuple[Path, Path], tmp_path: Path) -> None:
 def test_camera_heights_never_say_metres(capture: tuple[Path, Path], tmp_path: Path) -> None:
     scene_dir, rec = capture
     meta = json.loads((scene_dir / "scene.json").read_text())
-    meta["metadata"]["units"] = "camera-heights"  # what `import poses --units camera-heights` records
+    meta["units"] = "camera-heights"  # what `import poses --units camera-heights` records (scene.json v2)
     meta["metadata"]["units_note"] = "lengths are in camera heights"
     other = tmp_path / "scene"
     import shutil
