@@ -20,7 +20,8 @@ units). :func:`import_sfm` then
 4. decodes each image (:func:`~layoutmvs.data.images.import_rgb_panorama`: downscaled to ``max_width``),
    resamples the tilted ones, and writes the scene folder (poses: a yaw about ``+z`` and the centre).
 
-``units`` (scene.json's top level) ``m`` or ``unknown``. ``metadata``: ``source``, ``model``, ``images_dir``, ``camera_height`` (when given),
+``units`` (top level) ``m`` or ``unknown``. ``metadata``: ``source``, ``model``, ``images_dir``, ``camera_height``
+(when given),
 ``units_note`` (units ``unknown``), ``levelling`` (``up_in_model``, ``rotation``, ``origin_in_model``,
 ``scale``, ``tilt`` spread, ``level_tol_deg``, ``max_tilt_deg``, ``tilts_deg`` per id, ``resampled``:
 the ids resampled upright with their tilt), ``model_names`` (id to the model's image name),

@@ -430,6 +430,14 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
     return path
 
 
+def _measures_scale(method: str) -> bool:
+    """Whether ``method`` measures lengths (a multi-view method); a single-view one (``mono``, any method
+    that needs no source views) lifts the layout at an assumed height and measures nothing."""
+    from layoutmvs.methods.registry import method_spec
+
+    return bool(method_spec(method).needs_sources)
+
+
 def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any]:
     """The factor that makes an SfM tour in unknown units metric, from its known camera height.
 
@@ -438,7 +446,8 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     own units, photometric at 128 rows with camera-height hypotheses from 1/20 to 2 times the median
     distance between neighbouring cameras (which holds every indoor tour's camera height); it is a few
     per cent off, so the tour then probes again, at that scale, with the reconstruction's own method and
-    options (``wide=False``), and multiplies the two.
+    options (``wide=False``), and multiplies the two. A method that does not measure lengths (no source
+    views: ``mono`` and the like) never probes: the second probe is then ``photometric``.
     """
     from .reconstruct import reconstruct_scene
 
@@ -455,6 +464,9 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     )
     if wide:
         options = {"height": 128, "scale_range": [spacing / 20.0, spacing * 2.0], "num_hypotheses": 96}
+        probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
+    elif not _measures_scale(rc.method):  # a fixed-height method would give its own height back: H / 1.6
+        options = {k: v for k, v in (rc.options or {}).items() if k == "height"}  # the others are its own
         probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
     import tempfile
 

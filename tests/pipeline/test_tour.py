@@ -329,3 +329,33 @@ def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: P
     assert got_d == pytest.approx(true_d, rel=0.03)
     heights = summary["steps"]["reconstruct"]["camera_heights"]
     assert np.allclose(heights, truth, rtol=0.02), (heights, truth)  # metres, as the tripod height says
+
+
+@pytest.mark.parametrize("method,probe", [("mono", "photometric"), ("photometric", "photometric")])
+def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: str, probe: str) -> None:
+    """``--camera-height`` with a method that measures nothing (``mono``, any method without source views:
+    every view at 1.6 m) would scale the capture by ``H / 1.6``: the probe measures with photometric."""
+    import layoutmvs.pipeline.reconstruct as recon_mod
+    from layoutmvs.methods.mono import MonoOptions, make_mono
+    from layoutmvs.methods.registry import register_method, unregister_method
+    from layoutmvs.pipeline.tour import _measures_scale, _metric_scale
+
+    seen = []
+
+    def fake(scene, out, cfg, progress=False):
+        seen.append(cfg.method)
+        return {"panoramas": [{"camera_height": 2.0}]}
+
+    monkeypatch.setattr(recon_mod, "reconstruct_scene", fake)
+    cfg = TourConfig(reconstruct=ReconstructConfig(method=method), camera_height=1.5)
+    assert _metric_scale(scene_dir, cfg, wide=False)["scale"] == pytest.approx(0.75)
+    assert seen == [probe]
+    # a held-out single-view method, registered by a user: never trusted to measure either
+    register_method("my_single_view", make_mono, options=MonoOptions, needs_sources=False)
+    try:
+        assert not _measures_scale("my_single_view") and _measures_scale("photometric")
+        cfg = TourConfig(reconstruct=ReconstructConfig(method="my_single_view"), camera_height=1.5)
+        _metric_scale(scene_dir, cfg, wide=False)
+        assert seen[-1] == "photometric"
+    finally:
+        unregister_method("my_single_view")
