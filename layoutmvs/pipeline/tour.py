@@ -159,15 +159,37 @@ def _complete(folder: Path, kind: str) -> bool:
 
 def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     """``DIR/tour.json`` when ``DIR`` is a tour folder, ``None`` when it holds none; raises on another's file."""
+    from layoutmvs.data.jsonfile import read_json_file
+
     path = Path(out) / _SUMMARY
     if not path.exists():
         return None
     if not json_written_by(path, WRITTEN_BY):
+        try:  # truncated or damaged: say so, not "another program's file"
+            read_json_file(path, "tour.json")
+        except ValueError as err:
+            raise ValueError(f"{path}: truncated or not valid JSON; remove it to start afresh ({err})") from None
         raise OutputFolderError(f"{str(path)!r}: was not written by layoutmvs tour; refusing to use {str(out)!r}")
-    from layoutmvs.data.jsonfile import read_json_file
-
     data = read_json_file(path, "tour.json")
-    return data if isinstance(data, dict) and data.get("version") == _VERSION else {"steps": {}}
+    if data.get("version") != _VERSION:
+        return {"steps": {}}
+    _check_tour_json(data, path)
+    return data
+
+
+def _check_tour_json(data: dict[str, Any], path: Path) -> None:
+    """``ValueError`` naming ``path`` and the field unless ``steps`` is an object of step objects with a string
+    ``status`` and ``line`` (only the shape is trusted; what a rerun decides is checked against the folders)."""
+    steps = data.get("steps")
+    if not isinstance(steps, dict):
+        raise ValueError(f"{path}: steps: expected an object of steps, got {type(steps).__name__}")
+    for name, entry in steps.items():
+        where = f"{path}: steps.{ascii(name)[1:-1][:40]}"
+        if name not in STEPS or not isinstance(entry, dict):
+            raise ValueError(f"{where}: expected an object of one of the steps {', '.join(STEPS)}")
+        for key in ("status", "line", "fingerprint"):
+            if not isinstance(entry.get(key, "" if key == "fingerprint" else None), str):
+                raise ValueError(f"{where}.{key}: missing or not a string")
 
 
 def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
@@ -430,14 +452,6 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
     return path
 
 
-def _measures_scale(method: str) -> bool:
-    """Whether ``method`` measures lengths (a multi-view method); a single-view one (``mono``, any method
-    that needs no source views) lifts the layout at an assumed height and measures nothing."""
-    from layoutmvs.methods.registry import method_spec
-
-    return bool(method_spec(method).needs_sources)
-
-
 def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any]:
     """The factor that makes an SfM tour in unknown units metric, from its known camera height.
 
@@ -449,6 +463,8 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     options (``wide=False``), and multiplies the two. A method that does not measure lengths (no source
     views: ``mono`` and the like) never probes: the second probe is then ``photometric``.
     """
+    from layoutmvs.methods.registry import method_spec
+
     from .reconstruct import reconstruct_scene
 
     pos = _scene_positions(scene_dir)[0]
@@ -465,7 +481,7 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     if wide:
         options = {"height": 128, "scale_range": [spacing / 20.0, spacing * 2.0], "num_hypotheses": 96}
         probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
-    elif not _measures_scale(rc.method):  # a fixed-height method would give its own height back: H / 1.6
+    elif not method_spec(rc.method).needs_sources:  # measures nothing: it would give its own height, H / 1.6
         options = {k: v for k, v in (rc.options or {}).items() if k == "height"}  # the others are its own
         probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
     import tempfile
@@ -543,7 +559,11 @@ def _reconstruct_step(
         }
     )
     if tour.up_to_date("reconstruct", fp):
-        return 3 if tour.keep("reconstruct").get("failed") else 0
+        from layoutmvs.data.records import read_reconstruction
+
+        kept = tour.keep("reconstruct")  # the failures are the folder's (summary.json), never tour.json's
+        kept["failed"] = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
+        return 3 if kept["failed"] else 0
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     t0 = time.perf_counter()

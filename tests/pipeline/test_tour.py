@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -337,8 +338,8 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
     every view at 1.6 m) would scale the capture by ``H / 1.6``: the probe measures with photometric."""
     import layoutmvs.pipeline.reconstruct as recon_mod
     from layoutmvs.methods.mono import MonoOptions, make_mono
-    from layoutmvs.methods.registry import register_method, unregister_method
-    from layoutmvs.pipeline.tour import _measures_scale, _metric_scale
+    from layoutmvs.methods.registry import method_spec, register_method, unregister_method
+    from layoutmvs.pipeline.tour import _metric_scale
 
     seen = []
 
@@ -353,9 +354,53 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
     # a held-out single-view method, registered by a user: never trusted to measure either
     register_method("my_single_view", make_mono, options=MonoOptions, needs_sources=False)
     try:
-        assert not _measures_scale("my_single_view") and _measures_scale("photometric")
+        assert not method_spec("my_single_view").needs_sources
         cfg = TourConfig(reconstruct=ReconstructConfig(method="my_single_view"), camera_height=1.5)
         _metric_scale(scene_dir, cfg, wide=False)
         assert seen[-1] == "photometric"
     finally:
         unregister_method("my_single_view")
+
+
+@pytest.mark.parametrize(
+    "damage,expect",
+    [
+        (lambda d: d.__setitem__("steps", []), "tour.json: steps: expected an object of steps, got list"),
+        (lambda d: d["steps"]["reconstruct"].pop("line"), "tour.json: steps.reconstruct.line: missing or not a string"),
+        (lambda d: d["steps"].__setitem__("import", 5), "tour.json: steps.import: expected an object"),
+        (lambda d: d["steps"].__setitem__("bogus\x1b", {}), "tour.json: steps.bogus\\x1b: expected an object"),
+        (lambda d: d["steps"]["fuse"].__setitem__("fingerprint", 7), "tour.json: steps.fuse.fingerprint: missing"),
+    ],
+)
+def test_a_damaged_tour_json_is_exit_2_naming_it(tour, tmp_path: Path, capsys, damage, expect: str) -> None:
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    data = json.loads((copy / "tour.json").read_text())
+    damage(data)
+    (copy / "tour.json").write_text(json.dumps(data))
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-q", "-o", "height=64"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expect in err and "\x1b" not in err, err
+
+
+def test_a_truncated_tour_json_says_so(tour, tmp_path: Path, capsys) -> None:
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    (copy / "tour.json").write_text((out / "tour.json").read_text()[:40])
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-q", "-o", "height=64"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "tour.json: truncated or not valid JSON" in err, err
+    assert "not written by layoutmvs tour" not in err
+
+
+def test_the_exit_code_of_a_rerun_comes_from_the_folders_not_tour_json(tour, tmp_path: Path, capsys) -> None:
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    data = json.loads((copy / "tour.json").read_text())
+    data["steps"]["reconstruct"]["failed"] = ["made up"]
+    (copy / "tour.json").write_text(json.dumps(data))
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-q", "-o", "height=64"]) == 0
+    assert read_tour(copy)["steps"]["reconstruct"]["failed"] == []
