@@ -50,6 +50,7 @@ import numpy as np
 
 from layoutmvs.data.hashing import file_sha256
 from layoutmvs.data.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest, write_output_file
+from layoutmvs.data.records import read_reconstruction
 
 from .config import ReconstructConfig
 
@@ -178,8 +179,7 @@ def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
 
 
 def _check_tour_json(data: dict[str, Any], path: Path) -> None:
-    """``ValueError`` naming ``path`` and the field unless ``steps`` is an object of step objects with a string
-    ``status`` and ``line`` (only the shape is trusted; what a rerun decides is checked against the folders)."""
+    """``ValueError`` naming ``path`` and the field unless ``steps`` has the shape this module writes."""
     steps = data.get("steps")
     if not isinstance(steps, dict):
         raise ValueError(f"{path}: steps: expected an object of steps, got {type(steps).__name__}")
@@ -559,8 +559,6 @@ def _reconstruct_step(
         }
     )
     if tour.up_to_date("reconstruct", fp):
-        from layoutmvs.data.records import read_reconstruction
-
         kept = tour.keep("reconstruct")  # the failures are the folder's (summary.json), never tour.json's
         kept["failed"] = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
         return 3 if kept["failed"] else 0
