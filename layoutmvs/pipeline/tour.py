@@ -50,6 +50,7 @@ import numpy as np
 
 from layoutmvs.data.hashing import file_sha256
 from layoutmvs.data.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest, write_output_file
+from layoutmvs.data.records import read_reconstruction
 
 from .config import ReconstructConfig
 
@@ -159,15 +160,36 @@ def _complete(folder: Path, kind: str) -> bool:
 
 def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     """``DIR/tour.json`` when ``DIR`` is a tour folder, ``None`` when it holds none; raises on another's file."""
+    from layoutmvs.data.jsonfile import read_json_file
+
     path = Path(out) / _SUMMARY
     if not path.exists():
         return None
     if not json_written_by(path, WRITTEN_BY):
+        try:  # truncated or damaged: say so, not "another program's file"
+            read_json_file(path, "tour.json")
+        except ValueError as err:
+            raise ValueError(f"{path}: truncated or not valid JSON; remove it to start afresh ({err})") from None
         raise OutputFolderError(f"{str(path)!r}: was not written by layoutmvs tour; refusing to use {str(out)!r}")
-    from layoutmvs.data.jsonfile import read_json_file
-
     data = read_json_file(path, "tour.json")
-    return data if isinstance(data, dict) and data.get("version") == _VERSION else {"steps": {}}
+    if data.get("version") != _VERSION:
+        return {"steps": {}}
+    _check_tour_json(data, path)
+    return data
+
+
+def _check_tour_json(data: dict[str, Any], path: Path) -> None:
+    """``ValueError`` naming ``path`` and the field unless ``steps`` has the shape this module writes."""
+    steps = data.get("steps")
+    if not isinstance(steps, dict):
+        raise ValueError(f"{path}: steps: expected an object of steps, got {type(steps).__name__}")
+    for name, entry in steps.items():
+        where = f"{path}: steps.{ascii(name)[1:-1][:40]}"
+        if name not in STEPS or not isinstance(entry, dict):
+            raise ValueError(f"{where}: expected an object of one of the steps {', '.join(STEPS)}")
+        for key in ("status", "line", "fingerprint"):
+            if not isinstance(entry.get(key, "" if key == "fingerprint" else None), str):
+                raise ValueError(f"{where}.{key}: missing or not a string")
 
 
 def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
@@ -208,7 +230,7 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
     pos, scene = _scene_positions(Path(scene_dir))
-    units = str(scene.metadata.get("units", "m"))
+    units = scene.units
     n = len(pos)
     base = {"views": n, "with_neighbour": 0}
     if not config.adapt:
@@ -438,8 +460,11 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     own units, photometric at 128 rows with camera-height hypotheses from 1/20 to 2 times the median
     distance between neighbouring cameras (which holds every indoor tour's camera height); it is a few
     per cent off, so the tour then probes again, at that scale, with the reconstruction's own method and
-    options (``wide=False``), and multiplies the two.
+    options (``wide=False``), and multiplies the two. A method that does not measure lengths (no source
+    views: ``mono`` and the like) never probes: the second probe is then ``photometric``.
     """
+    from layoutmvs.methods.registry import method_spec
+
     from .reconstruct import reconstruct_scene
 
     pos = _scene_positions(scene_dir)[0]
@@ -455,6 +480,9 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     )
     if wide:
         options = {"height": 128, "scale_range": [spacing / 20.0, spacing * 2.0], "num_hypotheses": 96}
+        probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
+    elif not method_spec(rc.method).needs_sources:  # measures nothing: it would give its own height, H / 1.6
+        options = {k: v for k, v in (rc.options or {}).items() if k == "height"}  # the others are its own
         probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
     import tempfile
 
@@ -531,7 +559,9 @@ def _reconstruct_step(
         }
     )
     if tour.up_to_date("reconstruct", fp):
-        return 3 if tour.keep("reconstruct").get("failed") else 0
+        kept = tour.keep("reconstruct")  # the failures are the folder's (summary.json), never tour.json's
+        kept["failed"] = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
+        return 3 if kept["failed"] else 0
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     t0 = time.perf_counter()
