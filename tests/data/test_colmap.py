@@ -143,7 +143,12 @@ def test_equirectangular_model_poses_come_back(tmp_path: Path, fmt: str, seed: i
     scene = read_scene(out)
     check_poses(scene, tour, tour.s)
     meta = scene.metadata
-    assert meta["source"] == "colmap" and scene.units == "unknown" and "units" not in meta and "own units" in meta["units_note"]
+    assert (
+        meta["source"] == "colmap"
+        and scene.units == "unknown"
+        and "units" not in meta
+        and "own units" in meta["units_note"]
+    )
     assert meta["levelling"]["resampled"] == {} and meta["levelling"]["tilt"]["max_deg"] < 1e-6
     np.testing.assert_allclose(meta["levelling"]["up_in_model"], tour.Q @ [0, 0, 1], atol=1e-9)
     # a world point lands where COLMAP's own EQUIRECTANGULAR camera puts it

@@ -129,7 +129,9 @@ def test_pose_file_json_and_csv(tmp_path: Path) -> None:
     np.testing.assert_allclose(scene.panoramas[0].T_world_cam[:3, 3], [0, 0, 1.5])
     np.testing.assert_allclose(scene.panoramas[0].T_world_cam[:2, 0], [0, 1], atol=1e-12)
     np.testing.assert_allclose(scene.panoramas[1].T_world_cam[:3, 3], [1.0, 0, 1.5])
-    assert scene.units == "m" and scene.metadata["source_units"] == "cm" and scene.metadata["pano_rooms"] == {"a_b": "r0"}
+    assert (
+        scene.units == "m" and scene.metadata["source_units"] == "cm" and scene.metadata["pano_rooms"] == {"a_b": "r0"}
+    )
     assert scene.rooms == []
 
     cs = tmp_path / "poses.csv"

@@ -89,10 +89,12 @@ def test_every_picture_length_has_the_scene_s_unit(
     top-level `units` (format v2) or its metadata (older captures)."""
     scene_dir, rec = capture
     meta = json.loads((scene_dir / "scene.json").read_text())
-    if where == "metadata":
+    meta["metadata"].pop("units", None)
+    if where == "metadata":  # format version 1: "m" at the top, the capture's units in metadata
+        meta.update(version=1, units="m")
         meta["metadata"]["units"] = units
-    else:
-        meta["units"] = units
+    else:  # format version 2: the one field at the top
+        meta.update(version=2, units=units)
     other = tmp_path / "scene"
     import shutil
 
@@ -101,13 +103,9 @@ def test_every_picture_length_has_the_scene_s_unit(
     from layoutmvs.report.build import write_report
     from layoutmvs.text import SHORT_UNIT_LEGEND, units_of
 
-    if units_of(meta) != units:  # the scene reader of this checkout does not keep a top-level unit: nothing to test
-        pytest.skip("scene.json's top-level units not read by this checkout")
+    assert units_of(meta) == units
     texts = _drawn_texts(monkeypatch)
-    try:
-        write_report(rec, tmp_path / "report", scene_dir=other)
-    except ValueError as exc:  # a scene format that refuses a v1 scene with a top-level non-metric unit
-        pytest.skip(f"the scene reader refuses it: {exc}")
+    write_report(rec, tmp_path / "report", scene_dir=other)
     assert texts, "no picture drawn"
     metres = [t for t in texts if re.search(r"\d m\b|\(m\)|\bm²", t)]
     assert metres == [], metres
