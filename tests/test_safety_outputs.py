@@ -29,7 +29,7 @@ from layoutmvs.data.scene import Scene
 from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
-OUTDIR_PY = Path(__file__).resolve().parents[1] / "layoutmvs" / "data" / "outdir.py"
+DATA_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "data"
 
 
 @pytest.fixture(scope="module")
@@ -288,11 +288,12 @@ def test_overwrite_refuses_an_empty_user_folder_inside_the_old_output(
 
 
 _STAGING_CHILD = """
-import importlib.util, sys, time
-spec = importlib.util.spec_from_file_location("outdir", sys.argv[1])
-outdir = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(outdir)
-with outdir.staged_output(sys.argv[2], "reconstruction") as tmp:
+import importlib, sys, time, types
+pkg = types.ModuleType("lmdata")  # only outdir.py and lock.py, as a package of their own: starts fast
+pkg.__path__ = [sys.argv[1]]
+sys.modules["lmdata"] = pkg
+outdir = importlib.import_module("lmdata.outdir")
+with outdir.staged_output(sys.argv[2], "reconstruction", overwrite=len(sys.argv) > 3) as tmp:
     (tmp / "views").mkdir()
     (tmp / "views" / "half.json").write_text("{")
     print(tmp, flush=True)
@@ -300,45 +301,58 @@ with outdir.staged_output(sys.argv[2], "reconstruction") as tmp:
 """
 
 
-def _staging_child(out: Path) -> tuple[subprocess.Popen, Path]:
+def _staging_child(out: Path, *overwrite: str) -> tuple[subprocess.Popen, Path]:
     """A process inside ``staged_output(out)`` (only outdir.py is loaded: it starts fast) and its folder."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", _STAGING_CHILD, str(OUTDIR_PY), str(out)], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _STAGING_CHILD, str(DATA_DIR), str(out), *overwrite], stdout=subprocess.PIPE, text=True
     )
     return proc, Path(proc.stdout.readline().strip())
 
 
 def test_a_staging_folder_of_a_killed_run_is_removed_by_the_next_run(scene_dir, layouts, tmp_path, capsys):
     out = tmp_path / "out"
-    alive, live = _staging_child(out)
-    killed, stale = _staging_child(out)  # its own start leaves the live one alone
+    killed, stale = _staging_child(out)
     killed.send_signal(signal.SIGKILL)
     killed.wait(timeout=60)
     killed.stdout.close()
+    lock = tmp_path / ".out.layoutmvs.lock"
+    assert stale.is_dir() and (stale / STAGING_MARKER).is_file() and lock.is_file()  # the killed run's lock stays
+    # not ours: a folder of the same name pattern without a marker, and one holding a link
+    dead = _reaped()
+    foreign = tmp_path / f".out.tmp-{dead}-{uuid.uuid4().hex[:12]}"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("mine")
+    linked = tmp_path / f".out.tmp-{dead}-{uuid.uuid4().hex[:12]}"
+    shutil.copytree(stale, linked)
+    json_marker = json.loads((linked / STAGING_MARKER).read_text())
+    (linked / STAGING_MARKER).write_text(json.dumps({**json_marker, "pid": dead}))
+    (linked / "link").symlink_to(tmp_path / "thesis")
+    capsys.readouterr()
+    assert _recon(scene_dir, out, layouts) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        f"layoutmvs: took over the lock left by a killed run (pid {killed.pid}): {lock}",
+        f"layoutmvs: removed a staging folder left by a killed run (pid {killed.pid}): {stale}",
+    ], err
+    assert not stale.exists() and (foreign / "thesis.tex").read_text() == "mine"
+    assert linked.is_dir() and not (out / STAGING_MARKER).exists() and not lock.exists()
+
+    alive, live = _staging_child(
+        out, "--overwrite"
+    )  # a live writer: a second run is refused and leaves its folder alone
     try:
-        assert stale.is_dir() and live.is_dir() and (stale / STAGING_MARKER).is_file()
-        # not ours: a folder of the same name pattern without a marker, and one holding a link
-        dead = _reaped()
-        foreign = tmp_path / f".out.tmp-{dead}-{uuid.uuid4().hex[:12]}"
-        foreign.mkdir()
-        (foreign / "thesis.tex").write_text("mine")
-        linked = tmp_path / f".out.tmp-{dead}-{uuid.uuid4().hex[:12]}"
-        shutil.copytree(stale, linked)
-        json_marker = json.loads((linked / STAGING_MARKER).read_text())
-        (linked / STAGING_MARKER).write_text(json.dumps({**json_marker, "pid": dead}))
-        (linked / "link").symlink_to(tmp_path / "thesis")
-        capsys.readouterr()
-        assert _recon(scene_dir, out, layouts) == 0
+        before = _tree(out)
+        assert _recon(scene_dir, out, layouts, "--overwrite") == 2
         line = _one_error_line(capsys.readouterr().err)
-        assert line == f"layoutmvs: removed a staging folder left by a killed run (pid {killed.pid}): {stale}"
-        assert not stale.exists() and live.is_dir() and (foreign / "thesis.tex").read_text() == "mine"
-        assert linked.is_dir() and not (out / STAGING_MARKER).exists()
+        assert f"another layoutmvs run (pid {alive.pid}) is writing it" in line and str(out) in line
+        assert live.is_dir() and _tree(out) == before and lock.is_file()
     finally:
         alive.kill()
         alive.wait(timeout=60)
         alive.stdout.close()
     assert _recon(scene_dir, out, layouts, "--overwrite") == 0
-    assert f"(pid {alive.pid})" in _one_error_line(capsys.readouterr().err) and not live.exists()
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2 and all(f"(pid {alive.pid})" in ln for ln in lines) and not live.exists()
 
 
 def test_a_previous_output_left_aside_by_a_killed_swap_is_put_back(scene_dir, layouts, tmp_path, capsys):

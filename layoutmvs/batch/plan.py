@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.data.filekind import check_file
 from layoutmvs.data.hashing import file_sha256
 from layoutmvs.data.outdir import json_written_by, read_manifest
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig, RoomSolveConfig
@@ -142,10 +143,8 @@ def _checkpoint_hashes(config: ReconstructConfig) -> dict[str, Any]:
     for name in ("ckpt", "layout_ckpt"):
         path = getattr(config, name)
         if path is not None:
-            p = Path(path)
-            if not p.is_file():
-                raise FileNotFoundError(f"--{name.replace('_', '-')}: no checkpoint file {path!r}")
-            out[name] = file_sha256(p)
+            flag = f"--{name.replace('_', '-')}"
+            out[name] = file_sha256(check_file(path, flag, f"{flag}: no checkpoint file {path!r}"), flag)
     return out
 
 

@@ -216,8 +216,12 @@ def _opened(path: Path, name: str, formats: Sequence[str]) -> Iterator[Any]:
 
     _quiet_pillow()
 
+    from .filekind import NotRegularFileError, open_regular
+
     try:
-        f = open(path, "rb")  # noqa: SIM115 - closed below, after Pillow is done with it
+        f = open_regular(path, name)  # a FIFO or device is refused, never read; closed below
+    except NotRegularFileError as e:
+        raise _Refused(str(e)) from None
     except OSError as e:
         raise _Refused(f"{name}: cannot open the file ({e.strerror or e})") from None
     try:

@@ -9,6 +9,7 @@ before Python's recursive parser sees it, so no ``RecursionError``), and hold on
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
@@ -113,14 +114,18 @@ def read_text_file(
         FileNotFoundError: ``"<what> not found: <path>"``.
         ValueError: ``"<path>: <what> is N bytes, more than ..."`` or ``"<path>: <not_utf8>...)"``.
     """
+    from .filekind import describe, open_regular
+
     path = Path(path)
-    if not path.is_file():
+    if describe(path) is None:
         raise FileNotFoundError(f"{what} not found: {path}")
-    size = path.stat().st_size
-    if size > MAX_JSON_BYTES:
-        raise ValueError(f"{path}: {what} is {size} bytes, more than the {MAX_JSON_BYTES} accepted")
+    with open_regular(path, what) as f:  # a FIFO or device: refused, never read
+        size = os.fstat(f.fileno()).st_size
+        if size > MAX_JSON_BYTES:
+            raise ValueError(f"{path}: {what} is {size} bytes, more than the {MAX_JSON_BYTES} accepted")
+        raw = f.read()
     try:
-        return path.read_text(encoding=encoding)
+        return io.TextIOWrapper(io.BytesIO(raw), encoding=encoding).read()  # universal newlines, as read_text
     except UnicodeDecodeError as err:
         raise ValueError(f"{path}: {not_utf8}{err})") from None
 

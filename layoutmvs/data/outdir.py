@@ -33,6 +33,10 @@ sibling (a previous output that an interrupted swap had renamed aside; it holds 
 back when ``<name>`` is missing, else deleted. Folders of live processes, of other hosts, or that do
 not look like ours are left alone.
 
+**One writer.** :func:`staged_output` and :func:`write_output_file` hold the output's lock
+(:func:`layoutmvs.data.lock.output_lock`, ``.<name>.layoutmvs.lock`` beside it) for the whole write: a
+second concurrent writer of the same output is refused in one line; a lock left by a killed run is taken over.
+
 **Single files.** A command whose output is **one file** (``evaluate --out``, ``ablation-table --out /
 --json``, ``export-checkpoint``, ``convert-checkpoint``, ``adapt``) writes it with
 :func:`write_output_file` (:func:`check_output_file`, then a temporary file beside it and a rename):
@@ -83,6 +87,7 @@ MANIFEST = ".layoutmvs-output.json"
 STAGING_MARKER = ".layoutmvs-staging"
 _VERSION = 2
 _STAGING_NAME = re.compile(r"\.(?P<name>.+)\.(?P<tag>tmp|old)-(?P<pid>[0-9]{1,10})-(?P<hex>[0-9a-f]{12})")
+_LOCK_FILE = re.compile(r"\.(?:.+\.)?layoutmvs\.lock")  # data.lock.LOCK_NAME (no import: lock imports us)
 _OWNED_MAX_BYTES = 256 * 2**20  # a file larger than this is never read to decide whether it is ours
 
 Inputs = Iterable[str | os.PathLike[str] | None]
@@ -202,8 +207,9 @@ def check_output(
     """
     out = Path(out)
     check_inputs(out, inputs, what)
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise OutputFolderError(f"{what} {str(out)!r}: exists and is not a folder")
+    other = _kind_of(out)
+    if other is not None and other != "a folder":
+        raise OutputFolderError(f"{what} {str(out)!r}: exists and is {other}, not a folder; refusing to write there")
     if not out.exists() or not any(out.iterdir()):
         return
     if not overwrite:
@@ -220,7 +226,8 @@ def check_output(
         )
     files, dirs, others = _listing(out)
     listed = {str(f) for f in manifest["files"]} | {MANIFEST}
-    stray_files = sorted(set(files) - listed - {STAGING_MARKER})  # a marker left by a swap killed midway
+    # a marker left by a swap killed midway, and the lock files of killed runs (data.lock) are ours
+    stray_files = sorted(f for f in set(files) - listed - {STAGING_MARKER} if not _LOCK_FILE.fullmatch(Path(f).name))
     stray = stray_files + _stray_dirs(dirs, manifest, stray_files) + others
     if stray:
         more = f" and {len(stray) - 3} more" if len(stray) > 3 else ""
@@ -337,10 +344,22 @@ def write_output_file(
     Returns:
         ``out``.
     """
+    from .lock import output_lock
+
     out = Path(out)
     inputs = list(inputs)
     check_output_file(out, overwrite, owned, kind, inputs, what)
     out.parent.mkdir(parents=True, exist_ok=True)
+    with output_lock(out, what):
+        _write_file_locked(out, data, overwrite, owned, kind, inputs, what, suffix)
+    return out
+
+
+def _write_file_locked(
+    out: Path, data: str | bytes | Callable[[Path], object], overwrite: bool, owned: Callable[[Path], bool],
+    kind: str, inputs: list, what: str, suffix: str,
+) -> None:  # fmt: skip
+    check_output_file(out, overwrite, owned, kind, inputs, what)  # another run may have written it meanwhile
     tmp = _temp_file_beside(out, suffix)
     try:
         if callable(data):
@@ -357,7 +376,6 @@ def write_output_file(
     finally:
         if os.path.lexists(tmp):
             tmp.unlink()
-    return out
 
 
 def read_user_file(
@@ -560,14 +578,17 @@ def staged_output(
     have appeared meanwhile). If the body raises, or the process is interrupted, the staging folder is
     removed and ``out`` is untouched.
     """
+    from .lock import output_lock
+
     out = Path(out)
     inputs = list(inputs)
     check_output(out, kind, overwrite, inputs, what)  # refuses an input before anything is touched
-    remove_stale_staging(out)
-    check_output(out, kind, overwrite, inputs, what)  # a previous output may have been put back
     out.parent.mkdir(parents=True, exist_ok=True)
-    with temp_sibling(out, "tmp") as tmp:
-        yield tmp
-        write_manifest(tmp, kind)
-        check_output(out, kind, overwrite, inputs, what)
-        replace_folder(tmp, out)
+    with output_lock(out, what):  # one writer at a time (data.lock), for the whole run
+        remove_stale_staging(out)
+        check_output(out, kind, overwrite, inputs, what)  # a previous output may have been put back
+        with temp_sibling(out, "tmp") as tmp:
+            yield tmp
+            write_manifest(tmp, kind)
+            check_output(out, kind, overwrite, inputs, what)
+            replace_folder(tmp, out)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.data.lock import output_lock
 from layoutmvs.data.outdir import check_output_file
 from layoutmvs.fusion.pseudo_label import (
     DEFAULT_ROOM_VOTE,
@@ -215,6 +216,15 @@ def _round_labels(
 
 
 def adapt_layout(
+    scene_dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *args: Any, **kw: Any
+) -> dict[str, Any]:
+    """:func:`_adapt_layout` holding the lock of ``out`` (:mod:`layoutmvs.data.lock`) for the whole run: a
+    second adapt into the same checkpoint is refused (one line)."""
+    with output_lock(out, "--out"):
+        return _adapt_layout(scene_dirs, out, *args, **kw)
+
+
+def _adapt_layout(
     scene_dirs: Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str],
     steps: int = 200,

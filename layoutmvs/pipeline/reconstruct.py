@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.data.filekind import check_file, check_folder
 from layoutmvs.data.outdir import check_output, staged_output
 from layoutmvs.data.progress import Progress
 from layoutmvs.data.records import scene_identity, write_json, write_summary, write_view
@@ -148,13 +149,13 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
 
     from layoutmvs.data.layout_io import read_horizonnet_json
 
-    if not layouts_dir.is_dir():
-        raise FileNotFoundError(f"--layouts {str(layouts_dir)!r}: no such folder")
+    check_folder(layouts_dir, "--layouts", f"--layouts {str(layouts_dir)!r}: no such folder")  # a FIFO: named so
     by_id = {p.id: p for p in scene.panoramas}
     out: dict[str, Layout2D] = {}
     for path in sorted(layouts_dir.iterdir()):
-        if path.suffix.lower() != ".json" or not path.is_file() or path.name.startswith("."):
+        if path.suffix.lower() != ".json" or path.name.startswith("."):
             continue  # hidden files: the manifest of a folder `layoutmvs import layouts` wrote
+        check_file(path, "--layouts: layout file")  # a FIFO / device named *.json is refused, never read
         pid = path.stem
         if pid not in by_id:
             raise ValueError(
@@ -252,8 +253,7 @@ def plan_reconstruction(
     root, out = Path(scene_dir), Path(out_dir)
     inputs = [root, layouts_dir, c.ckpt, c.layout_ckpt]
     check_output(out, "reconstruction", c.overwrite, inputs)
-    if not root.is_dir():
-        raise FileNotFoundError(f"scene folder {str(root)!r}: no such folder")
+    check_folder(root, "scene folder", f"scene folder {str(root)!r}: no such folder")
     if not (root / "scene.json").is_file():
         raise FileNotFoundError(f"scene folder {str(root)!r}: no scene.json")
     scene = read_scene(root, load_images=False)

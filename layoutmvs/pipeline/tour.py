@@ -48,7 +48,9 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.data.filekind import check_file, check_folder
 from layoutmvs.data.hashing import file_sha256
+from layoutmvs.data.lock import LOCK_NAME, output_lock
 from layoutmvs.data.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest, write_output_file
 
 from .config import ReconstructConfig
@@ -297,12 +299,17 @@ def _check_step_folders(out: Path) -> None:
 
     for step, kind in _KINDS.items():
         folder = out / _FOLDERS[step]
-        if folder.exists():
+        if os.path.lexists(folder):  # a link, even a dangling one, is refused (no step writes through a link)
             check_output(folder, kind, True, what=f"the tour's {step} folder")
     adapt = out / _FOLDERS["adapt"]
-    if adapt.exists():
-        stray = sorted(p.name for p in adapt.iterdir() if p.name not in (_CKPT, Path(_CKPT).stem + ".adapt.json"))
-        if stray or not adapt.is_dir():
+    if os.path.lexists(adapt):
+        if adapt.is_symlink() or not adapt.is_dir():
+            what = "a symbolic link" if adapt.is_symlink() else "not a folder"
+            raise OutputFolderError(f"the tour's adapt folder {str(adapt)!r}: is {what}; refusing to write through it")
+        mine = (_CKPT, Path(_CKPT).stem + ".adapt.json")
+        stray = sorted(p.name for p in adapt.iterdir() if p.name not in mine and not LOCK_NAME.fullmatch(p.name))
+        stray += sorted(p.name for p in adapt.iterdir() if p.name in mine and (p.is_symlink() or not p.is_file()))
+        if stray:
             raise OutputFolderError(
                 f"the tour's adapt folder {str(adapt)!r}: holds files layoutmvs did not write "
                 f"({', '.join(stray[:3])}); refusing to use it"
@@ -321,11 +328,10 @@ def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
             f"POSES {str(poses)!r}: a folder but neither a scene folder (scene.json) nor a COLMAP model "
             "(cameras.bin / images.bin or cameras.txt / images.txt)"
         )
-    if not poses.is_file():
-        raise FileNotFoundError(f"POSES {str(poses)!r}: not found")
+    check_file(poses, "POSES")  # a FIFO or device is named as what it is, never read
     with open(poses, "rb") as f:
         head = f.read(4096).lstrip()
-    return ("opensfm" if head[:1] == b"[" else "poses"), file_sha256(poses)
+    return ("opensfm" if head[:1] == b"[" else "poses"), file_sha256(poses, "POSES")
 
 
 def run_tour(
@@ -335,6 +341,29 @@ def run_tour(
     config: TourConfig | None = None,
     log: Callable[[str], None] | None = None,
     progress: bool = False,
+) -> dict[str, Any]:
+    """Run (or resume) a tour into the tour folder ``out``, holding its lock (:mod:`layoutmvs.data.lock`) for
+    the whole run: a second tour into the same folder is refused (one line). Arguments and result: see
+    :func:`_run_tour_locked`."""
+    cfg = TourConfig() if config is None else config
+    for value, what in ((cfg.reconstruct.layout_ckpt, "--layout-ckpt"), (cfg.reconstruct.ckpt, "--ckpt")):
+        if value is not None:
+            check_file(value, what)  # before anything hashes or reads it (a FIFO / device must not hang us)
+    source = _pose_source(Path(panos_dir), Path(poses))
+    inputs = [None if source[0] == "scene" else panos_dir, poses, cfg.reconstruct.layouts_dir]
+    check_inputs(Path(out), inputs, "--out")  # before the lock file is made beside it
+    with output_lock(out, "--out", inside=True):
+        return _run_tour_locked(panos_dir, poses, out, cfg, log, progress, source)
+
+
+def _run_tour_locked(
+    panos_dir: str | os.PathLike[str],
+    poses: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: TourConfig | None = None,
+    log: Callable[[str], None] | None = None,
+    progress: bool = False,
+    pose_source: tuple[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a tour into the tour folder ``out`` (see the module docstring).
 
@@ -357,12 +386,12 @@ def run_tour(
     cfg = TourConfig() if config is None else config
     say = log or (lambda line: None)
     panos_dir, poses, out = Path(panos_dir), Path(poses), Path(out)
-    source, source_digest = _pose_source(panos_dir, poses)
-    if source != "scene" and not panos_dir.is_dir():
-        raise FileNotFoundError(f"PANOS_DIR {str(panos_dir)!r}: not a folder")
+    source, source_digest = pose_source or _pose_source(panos_dir, poses)
+    if source != "scene":
+        check_folder(panos_dir, "PANOS_DIR", f"PANOS_DIR {str(panos_dir)!r}: not a folder")
     layouts = None if cfg.reconstruct.layouts_dir is None else Path(cfg.reconstruct.layouts_dir)
-    if layouts is not None and not layouts.is_dir():
-        raise FileNotFoundError(f"--layouts {str(layouts)!r}: not a folder")
+    if layouts is not None:
+        check_folder(layouts, "--layouts", f"--layouts {str(layouts)!r}: not a folder")
     inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
     tour = _Tour(out, _check_tour_folder(out, inputs), say)
     _check_step_folders(out)  # a user's file in a step folder: refused before any step runs
@@ -474,7 +503,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "rounds": cfg.adapt_rounds,
         "seed": rc.seed,
         "base": rc.layout_ckpt,
-        "base_sha256": file_sha256(Path(rc.layout_ckpt)) if rc.layout_ckpt else None,
+        "base_sha256": file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None,
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "sources": rc.sources,
         "device": rc.device,
@@ -524,8 +553,8 @@ def _reconstruct_step(
             # the adapted network's hash as the adapt step recorded it, else the given network's
             "layout_ckpt_sha256": tour.steps["adapt"]["checkpoint_sha256"]
             if ckpt is not None
-            else (file_sha256(Path(rc.layout_ckpt)) if rc.layout_ckpt else None),
-            "ckpt_sha256": file_sha256(Path(rc.ckpt)) if rc.ckpt else None,
+            else (file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None),
+            "ckpt_sha256": file_sha256(Path(rc.ckpt), "--ckpt") if rc.ckpt else None,
             "layouts": _listing(layouts),
             "config": rc.to_json(),
         }

@@ -72,6 +72,7 @@ from typing import Any
 import pytorch_lightning as pl
 import torch
 
+from layoutmvs.data.filekind import check_file
 from layoutmvs.data.jsonfile import parse_json_text
 
 from . import registry
@@ -129,8 +130,7 @@ _INFERENCE = {"optimizer": None, "scheduler": None}
 def shipped_checkpoint(name: str = "layout_sp.safetensors") -> Path:
     """Path of a checkpoint shipped in ``layoutmvs/checkpoints/`` (``FileNotFoundError`` naming it if absent)."""
     path = SHIPPED_DIR / name
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint: no shipped checkpoint {str(path)!r}")
+    check_file(path, "checkpoint", f"checkpoint: no shipped checkpoint {str(path)!r}")
     return path
 
 
@@ -301,8 +301,7 @@ def _read(
     """:func:`read_checkpoint` and the plan of its config (see the module docstring for the order of checks)."""
     from safetensors import SafetensorError, safe_open
 
-    if not path.is_file():
-        raise FileNotFoundError(f"{what}: no file {str(path)!r}")
+    check_file(path, what, f"{what}: no file {str(path)!r}")  # a FIFO or device: refused before it is read
     if _is_pickle(path):
         raise _pickle_error(path, what)
     name = repr(str(path))
@@ -387,6 +386,7 @@ def read_run_state_dict(
     path: str | Path, what: str = "checkpoint", map_location: str = "cpu"
 ) -> dict[str, torch.Tensor]:
     """The ``state_dict`` of a Lightning run ``.ckpt``, read with ``torch.load(weights_only=True)`` only."""
+    check_file(path, what, f"{what}: no file {str(path)!r}")
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: all mean "not readable"
@@ -407,8 +407,7 @@ def read_state_dict(path: str | Path, what: str = "checkpoint") -> dict[str, tor
     is refused unread as an old checkpoint (see :func:`read_checkpoint`).
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{what}: no checkpoint file {str(path)!r}")
+    check_file(path, what, f"{what}: no checkpoint file {str(path)!r}")
     if path.suffix == ".ckpt" and _is_pickle(path):
         return read_run_state_dict(path, what)
     return read_checkpoint(path, what)[2]
@@ -505,8 +504,7 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         ``new``.
     """
     old = Path(old)
-    if not old.is_file():
-        raise FileNotFoundError(f"convert-checkpoint: no file {str(old)!r}")
+    check_file(old, "convert-checkpoint", f"convert-checkpoint: no file {str(old)!r}")
     name = repr(str(old))
     try:
         payload = torch.load(old, map_location="cpu", weights_only=True)

@@ -397,10 +397,10 @@ def load_from_run(
 
     ckpt = Path(checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
-    if not ckpt.is_file():
-        raise FileNotFoundError(f"checkpoint: no file {str(ckpt)!r}")
-    if not cfg_path.is_file():
-        raise FileNotFoundError(f"config: no run config {str(cfg_path)!r} (pass config=...)")
+    from layoutmvs.data.filekind import check_file
+
+    check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")
+    check_file(cfg_path, "config", f"config: no run config {str(cfg_path)!r} (pass config=...)")
     cfg = OmegaConf.load(cfg_path)
     if "model" not in cfg:
         raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")

@@ -126,8 +126,9 @@ def _load_layout_weights(net: nn.Module, source: str) -> None:
     from layoutmvs.systems.checkpoint import read_state_dict, shipped_checkpoint
 
     path = shipped_checkpoint() if source == "shipped" else Path(source)
-    if not path.is_file():
-        raise FileNotFoundError(f"layout_init: no file {str(path)!r}")
+    from layoutmvs.data.filekind import check_file
+
+    check_file(path, "layout_init", f"layout_init: no file {str(path)!r}")
     state = read_state_dict(path, "layout_init")  # never unpickles an exported file
     sub = {k[len("net.") :]: v for k, v in state.items() if k.startswith("net.")}
     if not sub:
