@@ -178,7 +178,7 @@ def export(fused: Any, path: PathLike, format: str | None = None, overwrite: boo
     fmt = format_of(format, path)
     if not isinstance(fused, FusedScene):
         fused = read_fused(fused)
-    inputs = [fused.recon.folder] if fused.recon.folder.exists() else []
+    inputs = [p for p in fused.inputs if Path(p).exists()]  # the fused folder and the scene folder it names
     try:
         return write_output_file(
             path,

@@ -21,11 +21,21 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.data.lock import is_locked, lock_path
 from layoutmvs.data.outdir import json_written_by, write_output_file
 
 from .plan import AGGREGATE, BATCH_FOLDER, TABLE, WRITTEN_BY, read_entry, read_plan
 
-__all__ = ["METRICS", "aggregate_lock", "build_aggregate", "in_progress", "render_table", "update_aggregate"]
+__all__ = [
+    "METRICS",
+    "aggregate_lock",
+    "batch_running",
+    "build_aggregate",
+    "in_progress",
+    "left_by_killed_jobs",
+    "render_table",
+    "update_aggregate",
+]
 
 #: The per-view metrics aggregated (``layoutmvs evaluate``'s names), with their table headings.
 METRICS = (
@@ -84,9 +94,22 @@ def _metrics_of(entries: Sequence[Mapping[str, Any]], stage: str) -> dict[str, A
 
 
 def in_progress(out: str | os.PathLike[str], names: Sequence[str]) -> list[str]:
-    """The scenes whose staging folder (``DIR/.<name>.tmp-*``) exists: being written, or left by a killed job."""
+    """The scenes being written: a staging folder (``DIR/.<name>.tmp-*``) whose output lock a live job holds
+    (:mod:`layoutmvs.data.lock`; a job writes its scene through ``staged_output``, which holds it)."""
     out = Path(out)
-    return [name for name in names if any(out.glob(f".{glob.escape(name)}.tmp-*"))]
+    return [n for n in names if any(out.glob(f".{glob.escape(n)}.tmp-*")) and is_locked(lock_path(out / n))]
+
+
+def left_by_killed_jobs(out: str | os.PathLike[str], names: Sequence[str]) -> list[str]:
+    """The scenes whose staging folder exists while no process holds their lock: left by a killed job (the next
+    run of the batch removes them and redoes the scene)."""
+    out = Path(out)
+    return [n for n in names if any(out.glob(f".{glob.escape(n)}.tmp-*")) and not is_locked(lock_path(out / n))]
+
+
+def batch_running(out: str | os.PathLike[str]) -> bool:
+    """Whether a ``layoutmvs batch`` holds ``DIR/.batch/run.lock`` now (read only: the lock is never created)."""
+    return is_locked(Path(out) / BATCH_FOLDER / "run.lock")
 
 
 def build_aggregate(out: str | os.PathLike[str], plan: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -90,21 +90,27 @@ def _settings(args: argparse.Namespace):  # -> BatchSettings
 
 
 def _status(args: argparse.Namespace) -> int:
-    from layoutmvs.batch.aggregate import build_aggregate, in_progress
+    from layoutmvs.batch.aggregate import batch_running, build_aggregate, in_progress, left_by_killed_jobs
     from layoutmvs.batch.plan import read_plan
 
     plan = read_plan(args.status)
     agg = build_aggregate(args.status, plan)
-    busy = in_progress(args.status, [s["name"] for s in plan["scenes"]])
+    names = [s["name"] for s in plan["scenes"]]
+    busy, killed = in_progress(args.status, names), left_by_killed_jobs(args.status, names)
+    running = batch_running(args.status)
     c = agg["counts"]
     rate = agg["views_per_second_per_worker"]
+    now = f"{len(busy)} in progress" if running or busy else "no batch running"
+    if killed:
+        now += f"; {len(killed)} left half-written by a killed run, redone by the next run"
     line = (
         f"{args.status}: {c['done']} of {c['scenes']} scene(s) done, {c['failed']} failed, {c['stale']} stale, "
-        f"{c['pending']} pending ({len(busy)} in progress); {agg['panoramas']['reconstructed']} panorama(s)"
+        f"{c['pending']} pending ({now}); {agg['panoramas']['reconstructed']} panorama(s)"
         + (f", {rate:.3f} views/s per worker" if rate else "")
     )
     failed = [f"failed: {r['name']}: {r.get('error', '?')}" for r in agg["scenes"] if r["status"] == "failed"]
-    emit(args, [line, *failed], {"counts": c, "in_progress": busy, **{k: agg[k] for k in ("panoramas", "metrics")}})
+    data = {"counts": c, "in_progress": busy, "killed": killed, "running": running}
+    emit(args, [line, *failed], {**data, **{k: agg[k] for k in ("panoramas", "metrics")}})
     return 0
 
 

@@ -49,6 +49,7 @@ def _run(args: argparse.Namespace) -> int:
     inputs = [args.fused_dir] + ([args.scene] if args.scene else [])
     check_output_file(args.out, args.overwrite, written_by_export, "export file", inputs)
     fused = read_fused(args.fused_dir, args.scene)
+    inputs += fused.inputs  # the scene folder the summary names, found here, is an input too
     out = write_output_file(
         args.out,
         export_data(fused, fmt),

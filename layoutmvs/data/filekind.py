@@ -17,7 +17,7 @@ import stat
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["NotRegularFileError", "check_file", "check_folder", "describe", "open_regular"]
+__all__ = ["NotRegularFileError", "check_file", "check_folder", "describe", "link_below", "open_regular"]
 
 
 class NotRegularFileError(OSError):
@@ -94,3 +94,20 @@ def open_regular(path: str | os.PathLike[str], what: str) -> BinaryIO:
     except BaseException:
         os.close(fd)
         raise
+
+
+def link_below(root: str | os.PathLike[str], path: str | os.PathLike[str]) -> Path | None:
+    """The first symbolic link on the way from the folder ``root`` down to ``path`` (``path`` itself included;
+    ``root`` is not checked), or ``None``. A scene's files are read only when this is ``None``: a link could
+    point anywhere outside the folder."""
+    root, path = Path(root), Path(path)
+    try:
+        parts = path.relative_to(root).parts
+    except ValueError:
+        return path
+    at = root
+    for part in parts:
+        at = at / part
+        if at.is_symlink():
+            return at
+    return None

@@ -55,6 +55,7 @@ Conventions of this reader/writer (beyond docs/design.md):
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,7 @@ from shapely.geometry import LinearRing, Point, Polygon
 from layoutmvs.geometry.checks import check_se3
 from layoutmvs.layout.layout2d import Layout2D
 
+from .filekind import describe, link_below
 from .images import check_panorama_size, read_rgb_panorama
 from .jsonfile import read_json_file
 from .layout_io import read_horizonnet_json, write_horizonnet_json
@@ -303,9 +305,27 @@ def _rel_name(root: Path, path: Path) -> str:
         return str(path)
 
 
+def _check_scene_file(root: Path, path: Path, name: str, what: str, missing: str = "") -> None:
+    """Refuse (one line naming the file) a scene file that is missing, a link, a FIFO or a device."""
+    link = link_below(root, path)
+    if link is not None:
+        raise SceneFormatError(
+            f"{_rel_name(root, link)}: is a symbolic link; a scene's files must be plain files inside the scene "
+            "folder (copy the file in)"
+        )
+    kind = describe(path)
+    if kind is None:
+        raise SceneFormatError(missing or f"{name}: {what} not found")
+    if kind != "a regular file":
+        raise SceneFormatError(f"{name}: {what} is {kind}, not a regular file")
+
+
 def _map_files(root: Path, pid: str) -> dict[str, Path]:
     files = {kind: root / kind / f"{pid}.png" for kind in MAP_KINDS}
     files["layout"] = root / "layout" / f"{pid}.json"
+    for name, path in files.items():
+        if os.path.lexists(path):
+            _check_scene_file(root, path, _rel_name(root, path), f"{name} file")
     return {k: v for k, v in files.items() if v.is_file()}
 
 
@@ -383,8 +403,8 @@ def read_scene(path: str | Path, load_images: bool = True) -> Scene:
     for pano, img_path in zip(scene.panoramas, images, strict=True):
         pano.image_path = img_path
         name = _rel_name(root, img_path)
-        if not img_path.is_file():
-            raise SceneFormatError(f"{name}: image file not found (panorama {pano.id!r})")
+        missing = f"{name}: image file not found (panorama {pano.id!r})"
+        _check_scene_file(root, img_path, name, f"image file (panorama {pano.id!r})", missing)
         files = _map_files(root, pano.id)
         pano.extras["files"] = files
         if load_images:

@@ -124,6 +124,8 @@ class FusedScene:
         units_note: where ``units`` comes from.
         fused_here: the folder is a ``reconstruct`` output whose views were fused here (``fuse``'s defaults).
         name: the scene's name.
+        scene_dir: the scene folder that was read for the units (``--scene``, or the one the summary names),
+            if any: an input, as the fused folder, that no output may be written into.
     """
 
     recon: Reconstruction
@@ -132,6 +134,13 @@ class FusedScene:
     units_note: str
     fused_here: bool
     name: str
+    scene_dir: str | None = None
+
+    @property
+    def inputs(self) -> list[str]:
+        """The folders this fused scene was read from (the fused folder, the scene folder): an output must not
+        be, contain or lie inside any (:func:`layoutmvs.data.outdir.check_inputs`)."""
+        return [str(self.recon.folder)] + ([self.scene_dir] if self.scene_dir else [])
 
     @property
     def cameras(self) -> dict[str, list[float]]:
@@ -201,7 +210,9 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
         raise ValueError(f"{str(folder)!r}: the fused scene holds no room")
     units, note = scene_units(recon.summary, scene_dir)
     name = recon.summary.scene_name or recon.summary.scene_identity.get("name") or folder.name
-    return FusedScene(recon, list(scene_layout["rooms"]), units, note, fused_here, str(name))
+    named = recon.summary.scene
+    found = scene_dir if scene_dir is not None else (named if isinstance(named, str) and Path(named).is_dir() else None)
+    return FusedScene(recon, list(scene_layout["rooms"]), units, note, fused_here, str(name), found and str(found))
 
 
 # ----------------------------------------------------------------------------------------------- geometry

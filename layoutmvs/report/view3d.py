@@ -373,6 +373,7 @@ def write_view(
     inputs = [recon_dir] + ([scene_dir] if scene_dir is not None else [])
     check_output(out_dir, VIEW_KIND, overwrite, inputs)  # before the reading
     fused = read_fused(recon_dir, scene_dir)
+    inputs += fused.inputs  # the scene folder the summary names, found while reading, is an input too
     text = view_page(fused)
     with staged_output(out_dir, VIEW_KIND, overwrite, inputs=inputs) as tmp:
         (tmp / "index.html").write_text(text, encoding="utf-8")
