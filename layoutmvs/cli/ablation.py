@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "ablation-table",
         help="tabulate a training sweep's runs (e.g. outputs/ablation): mean +- std per row (markdown)",
@@ -120,6 +120,7 @@ def _run(args: argparse.Namespace) -> int:
             args.out, table, overwrite=args.overwrite, owned=is_ablation_table, kind=_KIND_MD, inputs=inputs
         )
     if new_doc is not None:
+        assert update_raw is not None  # read with update_text
         update_file(args.update, update_raw, new_doc.encode("utf-8"), inputs, "--update")
     if args.json is not None:
         text = json.dumps({"written_by": WRITTEN_BY, **result}, indent=2, allow_nan=False) + "\n"

@@ -16,7 +16,7 @@ from layoutmvs.cli.options import (
 )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "adapt",
         help="self-train the layout network on your own scene folders (no labels) -> a layout checkpoint",

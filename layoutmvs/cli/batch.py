@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from layoutmvs.cli.options import add_output_options, emit, key_value
+
+if TYPE_CHECKING:
+    from layoutmvs.batch.plan import BatchSettings
 
 
 def _launcher_option(text: str) -> tuple[str, str]:
@@ -15,7 +19,7 @@ def _launcher_option(text: str) -> tuple[str, str]:
     return key.strip(), value
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from layoutmvs.batch.runner import LAUNCHERS
     from layoutmvs.methods.registry import available_methods
 
@@ -73,7 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def _settings(args: argparse.Namespace):  # -> BatchSettings
+def _settings(args: argparse.Namespace) -> BatchSettings:
     from layoutmvs.batch.plan import BatchSettings
 
     from .reconstruct import config_from_args

@@ -8,7 +8,7 @@ import json
 from layoutmvs.cli.options import add_device_option, add_method_options, device_from_args, key_value, seed_type
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("bench", help="benchmarks (print JSON)")
     bsub = p.add_subparsers(dest="bench", metavar="WHAT")
     bsub.required = True

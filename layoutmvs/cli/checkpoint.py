@@ -17,7 +17,7 @@ from pathlib import Path
 from layoutmvs.cli.options import key_value
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "export-checkpoint",
         help="export the inference checkpoint (.safetensors) of a `layoutmvs train` run",

@@ -11,7 +11,7 @@ import argparse
 from layoutmvs.cli.options import add_device_option, device_from_args, emit, seed_type
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from layoutmvs.pipeline.demo import DEMO_METHODS, FUSED_METHODS
 
     p = sub.add_parser("demo", help="synthetic rooms -> every method -> metrics table and a picture")

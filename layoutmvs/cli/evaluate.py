@@ -12,7 +12,7 @@ from layoutmvs.cli.options import add_output_options, emit
 WRITTEN_BY = "layoutmvs evaluate"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "evaluate",
         help="evaluate a reconstruction against the scene's ground-truth rooms (JSON)",
@@ -54,7 +54,11 @@ def _run(args: argparse.Namespace) -> int:
     if result["failed"]:
         brief["failed"] = result["failed"]
     m = result["mean"]
-    names = (("depth_rmse", "depth RMSE", " m"), ("scale_error", "scale error", " m"), ("coherency", "coherency", " m"))
+    names: tuple[tuple[str, str, str], ...] = (
+        ("depth_rmse", "depth RMSE", " m"),
+        ("scale_error", "scale error", " m"),
+        ("coherency", "coherency", " m"),
+    )
     names += (("iou_2d", "2D IoU", ""), ("iou_3d", "3D IoU", ""))
     figures = ", ".join(f"{label} {m[k]:.3f}{unit}" for k, label, unit in names if isinstance(m.get(k), int | float))
     lines = [

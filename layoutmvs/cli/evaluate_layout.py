@@ -8,7 +8,7 @@ import json
 from layoutmvs.cli.options import seed_type
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "evaluate-layout",
         help="evaluate a 2D layout checkpoint on scene folders (JSON)",

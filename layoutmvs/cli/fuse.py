@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from layoutmvs.cli.options import add_output_options, emit
 
@@ -26,7 +27,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _options(args: argparse.Namespace) -> dict:
+def _options(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "tol": args.tol,
         "angle_tol": args.angle_tol,
@@ -38,7 +39,7 @@ def _options(args: argparse.Namespace) -> dict:
     }
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "fuse",
         help="fuse a reconstruction's per-view layouts into one scene (JSON, OBJ mesh, SVG floor plan)",
@@ -75,6 +76,7 @@ def _run(args: argparse.Namespace) -> int:
 
     summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **_options(args))
     fusion = dict(summary.fusion or {})
+    assert summary.method is not None  # fuse_reconstruction sets "<method>+fusion"
     how = f"{fusion.get('mode', '?')} mode, tol {fusion.get('tol', '?')} m"
     line = (
         f"fused {summary.method.removesuffix('+fusion')} ({how}) into {fusion.get('rooms', '?')} room(s): "

@@ -7,7 +7,7 @@ import argparse
 from layoutmvs.cli.options import seed_type
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "generate",
         help="render synthetic multi-view scenes into scene folders",

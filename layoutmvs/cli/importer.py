@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from layoutmvs.cli.options import add_output_options, emit, progress_logger
 
@@ -73,7 +74,7 @@ def _sfm_options(parser: argparse.ArgumentParser) -> None:
     add_output_options(parser)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "import",
         help="bring datasets (ZInD, 2D-3D-S), own captures and 2D layouts into this project's folders",
@@ -203,7 +204,7 @@ def _poses(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sfm_kwargs(args: argparse.Namespace) -> dict:
+def _sfm_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "units": args.units,
         "camera_height": args.camera_height,

@@ -12,7 +12,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from layoutmvs.methods.registry import available_methods, method_spec
 
     methods = available_methods()

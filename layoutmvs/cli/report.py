@@ -7,7 +7,7 @@ import argparse
 from layoutmvs.cli.options import add_output_options, emit, seed_type
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "report",
         help="an HTML report of a reconstruction: layouts over the panoramas, errors, floor plan, 3D views",

@@ -25,7 +25,7 @@ __all__ = ["register"]
 _NO_OPTIONS = "\0"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``train`` subcommand."""
     p = sub.add_parser(
         "train",

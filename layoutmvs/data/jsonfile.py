@@ -82,7 +82,8 @@ def parse_json_text(text: str, where: str, expect: type | None = None, finite: b
     except RecursionError:  # cannot happen below MAX_JSON_DEPTH; kept so no traceback can escape
         raise ValueError(f"{where}: JSON nested too deeply; refusing to read it") from None
     if expect is not None and not isinstance(data, expect):
-        kind = {dict: "a JSON object", list: "a JSON list"}.get(expect, expect.__name__)
+        kinds: dict[type, str] = {dict: "a JSON object", list: "a JSON list"}
+        kind = kinds.get(expect, expect.__name__)
         raise ValueError(f"{where}: expected {kind}, got {type(data).__name__}")
     return data
 

@@ -67,9 +67,9 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -96,7 +96,7 @@ MAX_LABEL_COR_BYTES = 1 << 20
 
 def _wrap_diff(d: np.ndarray, width: float) -> np.ndarray:
     """Wrap column differences into ``[-W/2, W/2)``."""
-    return (d + width / 2.0) % width - width / 2.0
+    return cast(np.ndarray, (d + width / 2.0) % width - width / 2.0)
 
 
 def layout_from_corner_pairs(
@@ -106,7 +106,7 @@ def layout_from_corner_pairs(
     *,
     trust: Trust = "both",
     source: str = "layout",
-    occluded: np.ndarray | None = None,
+    occluded: np.ndarray | Sequence[bool] | None = None,
 ) -> tuple[Layout2D, dict[str, Any]]:
     """Build a :class:`Layout2D` from alternating ceiling/floor corner pixels.
 
@@ -341,6 +341,7 @@ def write_horizonnet_json(
     if z1 is not None:
         out["z1"] = _finite_number(z1, str(path), "z1")
     out["uv"] = [[float(u) / layout.width, float(v) / layout.height] for u, v in pts]
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     if layout.occluded.any():  # this project's extension; HorizonNet ignores it
         out["occluded"] = [bool(o) for o in layout.occluded]
     path = Path(path)

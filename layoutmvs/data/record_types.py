@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -325,7 +325,7 @@ class ViewRecord:
 
     def camera_distances(self) -> np.ndarray:
         """``(E,)`` each element's plane distance from the camera (m): ``d - n . t`` of the world plane."""
-        return self.distances - self.normals @ self.position
+        return cast(np.ndarray, self.distances - self.normals @ self.position)
 
     def layout_2d(self, where: str | None = None) -> Layout2D:
         """The 2D layout (:class:`Layout2D`, pixels at :attr:`image_size`) of :attr:`layout`.

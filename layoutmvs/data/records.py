@@ -36,7 +36,7 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -214,7 +214,7 @@ def read_scene_layout(folder: str | os.PathLike[str], ids: Any = None) -> dict[s
         return None
     data = read_json_file(path, "fused scene layout", dict)
     check_scene_layout(data, str(path), ids)
-    return data
+    return cast(dict[str, Any], data)  # read as a dict
 
 
 def scene_identity(name: str, panoramas: Sequence[tuple[str, Any, tuple[int, int]]]) -> dict[str, Any]:
@@ -232,7 +232,7 @@ def scene_identity(name: str, panoramas: Sequence[tuple[str, Any, tuple[int, int
     }
 
 
-def _compare(ident: dict, pid: str, T: Any, size: Any, where: str, other: str) -> None:
+def _compare(ident: dict[str, Any], pid: str, T: Any, size: Any, where: str, other: str) -> None:
     if pid not in ident:
         raise ValueError(f"{where}: panorama {pid!r} is not in {other}")
     T0, size0 = ident[pid]

@@ -7,6 +7,8 @@ unknown (0) pixels unknown.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import torch
 
@@ -73,7 +75,7 @@ def resize_range(array: np.ndarray, height: int, mode: str = "nearest") -> np.nd
         blocks = np.where(a > 0, a, np.inf).reshape(H, fh, W, fw)
         out = blocks.min(axis=(1, 3))
         out[~np.isfinite(out)] = 0.0
-        return out.astype(np.float32)
+        return cast(np.ndarray, out.astype(np.float32))
     return resize_nearest(a, height).astype(np.float32)
 
 

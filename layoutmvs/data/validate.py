@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Collection, Mapping
-from typing import Any
+from typing import Any, TypeGuard, cast
 
 import numpy as np
 
@@ -110,10 +110,10 @@ def check_pano_id(pid: Any, where: str) -> str:
     problem = pano_id_problem(pid)
     if problem is not None:
         raise ValueError(f"{where}: {problem}")
-    return pid
+    return cast(str, pid)  # pano_id_problem: a str
 
 
-def is_number(x: Any) -> bool:
+def is_number(x: Any) -> TypeGuard[int | float]:
     """An int or float (not a bool)."""
     return isinstance(x, int | float) and not isinstance(x, bool)
 
