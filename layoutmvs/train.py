@@ -122,7 +122,7 @@ def _ensure_conf_package() -> None:
     module = importlib.util.module_from_spec(spec)
     sys.modules[CONF_MODULE] = module
     spec.loader.exec_module(module)
-    layoutmvs.conf = module  # type: ignore[attr-defined]
+    layoutmvs.conf = module
 
 
 _ensure_conf_package()

@@ -277,7 +277,8 @@ def ablation_table(
     root = Path(runs_dir)
     if not bench_dir or Path(bench_dir).name != bench_dir or bench_dir in (".", ".."):
         raise ValueError(f"bench_dir: expected the plain name of a run's subfolder, got {bench_dir!r}")
-    records, skipped = [], []
+    records: list[Any] = []
+    skipped: list[Any] = []
     for folder in find_runs(root):
         rec = read_run(folder, bench_method, bench_dir, val)
         (records if rec.val else skipped).append(rec)

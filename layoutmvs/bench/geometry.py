@@ -13,7 +13,7 @@ import platform
 import resource
 import statistics
 import time
-from typing import Any
+from typing import Any, cast
 
 import torch
 
@@ -103,7 +103,7 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _peak_child(queue: mp.Queue, variant: str, cfg: dict[str, Any], chunk_size: int | None) -> None:
+def _peak_child(queue: mp.Queue[dict[str, float]], variant: str, cfg: dict[str, Any], chunk_size: int | None) -> None:
     threads = cfg.pop("threads")
     if threads:
         torch.set_num_threads(threads)
@@ -122,7 +122,7 @@ def _peak_memory(variant: str, cfg: dict[str, Any], chunk_size: int | None) -> d
     proc.start()
     out = queue.get(timeout=600)
     proc.join()
-    return out
+    return cast(dict[str, float], out)
 
 
 def _sig(x: float, digits: int = 4) -> float:

@@ -14,7 +14,7 @@ import dataclasses
 import statistics
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 
@@ -84,7 +84,7 @@ def bench_infer(
             out = model.predict_step(dataclasses.replace(batch, reference_labels=None).to(device))
             if device.startswith("cuda"):
                 torch.cuda.synchronize()
-            return out
+            return cast(dict[str, torch.Tensor], out)
 
     runner = _OnDevice()
     run_mvs(runner, view, height)  # warm-up

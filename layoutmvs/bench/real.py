@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -65,7 +65,7 @@ def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int 
     r = r.numpy()
     if not np.isfinite(r).all():
         raise ValueError("visible_region: the origin is not inside the polygon")
-    return o + dirs.numpy() * r[:, None]
+    return cast(np.ndarray, o + dirs.numpy() * r[:, None])
 
 
 def _read_rgb(path: Path) -> np.ndarray:

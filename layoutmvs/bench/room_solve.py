@@ -200,7 +200,7 @@ def _prior_state(est: Any, layout: Any) -> Any:
     return out
 
 
-def solve_states(meta: dict[int, tuple], estimates: dict[int, Any], room_solve: Any) -> dict[str, Any]:
+def solve_states(meta: dict[int, tuple[Any, ...]], estimates: dict[int, Any], room_solve: Any) -> dict[str, Any]:
     """The ``prior`` / ``consensus`` / ``room_solve`` states of consensus-scaled estimates (not changed)."""
     from layoutmvs.pipeline.room_solve import room_solve_for_estimates
 
@@ -399,8 +399,8 @@ def bench_room_solve(
         for method in methods:
             for lay in layouts:
                 key = f"{method}/{lay}"
-                pooled: dict[str, dict[str, list]] = {}
-                secs = {"method": [], "room_solve": [], "consensus": []}
+                pooled: dict[str, dict[str, list[Any]]] = {}
+                secs: dict[str, list[float]] = {"method": [], "room_solve": [], "consensus": []}
                 iters, solved_walls, shared = [], [], []
                 for s in scenes:
                     run = scene_states(Path(s), method, lay, seed, rs, estimates_dir)

@@ -39,7 +39,7 @@ def collate_multiview(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------ sampler
 
 
-class EpochSampler(Sampler):
+class EpochSampler(Sampler[tuple[int, int]]):
     """Yields ``(epoch, index)`` keys for :class:`MultiViewDataset`; shuffled per epoch when asked.
 
     The order of epoch ``e`` is ``torch.randperm`` under a generator seeded from ``(seed, e)``.
@@ -244,7 +244,7 @@ class MultiViewDataModule(pl.LightningDataModule):
             if split not in self.datasets:
                 self.datasets[split] = self._make(split)
 
-    def _loader(self, split: str) -> DataLoader:
+    def _loader(self, split: str) -> DataLoader[Any]:
         if split not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
         ds = self.datasets[split]
@@ -260,11 +260,11 @@ class MultiViewDataModule(pl.LightningDataModule):
             drop_last=self.drop_last and train,
         )
 
-    def train_dataloader(self) -> DataLoader:
+    def train_dataloader(self) -> DataLoader[Any]:
         return self._loader("train")
 
-    def val_dataloader(self) -> DataLoader:
+    def val_dataloader(self) -> DataLoader[Any]:
         return self._loader("val")
 
-    def test_dataloader(self) -> DataLoader:
+    def test_dataloader(self) -> DataLoader[Any]:
         return self._loader("test")

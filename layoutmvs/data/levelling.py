@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -79,13 +80,13 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if c < -1.0 + 1e-12:
         axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
+        return cast(np.ndarray, 2.0 * np.outer(axis, axis) - np.eye(3))
     vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return cast(np.ndarray, np.eye(3) + vx + vx @ vx / (1.0 + c))
 
 
 def _angles_deg(ups: np.ndarray, up: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arccos(np.clip(ups @ up, -1.0, 1.0)))
+    return cast(np.ndarray, np.degrees(np.arccos(np.clip(ups @ up, -1.0, 1.0))))
 
 
 def tour_up(R_world_cams: np.ndarray, max_tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:

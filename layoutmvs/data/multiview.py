@@ -184,7 +184,7 @@ def _room_key(p: Panorama) -> str | None:
 # ------------------------------------------------------------------------------------------ dataset
 
 
-class MultiViewDataset(Dataset):
+class MultiViewDataset(Dataset[Any]):
     """Reference + ``K`` source panoramas per sample (see the module docstring for everything).
 
     Args:

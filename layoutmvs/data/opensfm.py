@@ -28,7 +28,7 @@ import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -46,7 +46,7 @@ def axis_angle_matrix(r: np.ndarray) -> np.ndarray:
     """The rotation matrix of the axis-angle vector ``r`` (OpenSfM's ``rotation``; scipy's rotation vector)."""
     from scipy.spatial.transform import Rotation
 
-    return Rotation.from_rotvec(np.asarray(r, dtype=np.float64).reshape(3)).as_matrix()
+    return cast(np.ndarray, Rotation.from_rotvec(np.asarray(r, dtype=np.float64).reshape(3)).as_matrix())
 
 
 def _vector(value: Any, where: str) -> np.ndarray:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -136,7 +136,7 @@ def read_s2d3d_semantic(path: str | os.PathLike[str], labels: Sequence[str] | st
     rgb = img.astype(np.int64)
     index = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
     lut = np.concatenate([s2d3d_label_classes(labels), np.zeros(1, dtype=np.uint8)])
-    return lut[np.minimum(index, len(labels))]
+    return cast(np.ndarray, lut[np.minimum(index, len(labels))])
 
 
 def read_s2d3d_depth(path: str | os.PathLike[str]) -> np.ndarray:
@@ -175,7 +175,7 @@ def _matrix(value: Any, path: Path, field: str, shapes: Iterable[tuple[int, int]
 
 
 def _load_pose_json(path: Path) -> dict[str, Any]:
-    return read_json_file(path, "2D-3D-S pose file", expect=dict)
+    return cast(dict[str, Any], read_json_file(path, "2D-3D-S pose file", expect=dict))
 
 
 def _pose_from_json(data: dict[str, Any], path: Path) -> np.ndarray:

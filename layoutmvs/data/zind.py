@@ -46,7 +46,7 @@ import os
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from shapely.geometry import LinearRing, Polygon
@@ -160,7 +160,7 @@ def zind_local_to_world(
     a = math.radians(rotation_deg)
     R = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
     floor = np.asarray(points, dtype=np.float64) @ R * scale + np.asarray(translation, dtype=np.float64)
-    return np.stack([floor[:, 0], -floor[:, 1]], axis=-1) * meters_per_unit + 0.0  # + 0.0: no -0.0
+    return cast(np.ndarray, np.stack([floor[:, 0], -floor[:, 1]], axis=-1) * meters_per_unit + 0.0)  # + 0.0: no -0.0
 
 
 def zind_pose(

@@ -57,7 +57,7 @@ def evaluate_layout(
 
     torch.manual_seed(seed)
     path = shipped_checkpoint() if checkpoint is None else Path(checkpoint)
-    model = load_checkpoint(path)
+    model: Any = load_checkpoint(path)  # a LayoutSystem (its class is the checkpoint's)
     if postprocess is not None:
         if postprocess not in ("manhattan", "general"):
             raise ValueError(f"postprocess: expected 'manhattan' or 'general', got {postprocess!r}")

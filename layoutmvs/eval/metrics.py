@@ -15,6 +15,8 @@ Range maps are ``(*, H, W)`` tensors in metres, 0 meaning unknown.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from shapely.geometry import Polygon
@@ -112,7 +114,7 @@ def coherency(
     return float(torch.linalg.vector_norm(X_world - Y_world, dim=-1)[valid].mean())
 
 
-def _polygon(poly: np.ndarray | list, name: str) -> Polygon:
+def _polygon(poly: np.ndarray | list[Any], name: str) -> Polygon:
     arr = np.asarray(poly, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3:
         raise ValueError(f"{name}: expected a polygon (N >= 3, 2), got shape {arr.shape}")

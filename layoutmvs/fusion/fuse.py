@@ -39,7 +39,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -74,7 +74,7 @@ class _Element:
     @property
     def midpoint(self) -> np.ndarray:
         assert self.segment is not None
-        return self.segment.mean(axis=0)
+        return cast(np.ndarray, self.segment.mean(axis=0))
 
 
 @dataclass
@@ -108,7 +108,7 @@ class _Cluster:
             self.normal = n
             mids = np.stack([m.midpoint for m in self.members])
             self.distance = float(np.sum(w * (mids @ n[:2])) / w.sum())
-            t = np.concatenate([m.segment @ self.direction for m in self.members])  # type: ignore[operator]
+            t = np.concatenate([m.segment @ self.direction for m in self.members])
             self.extent = (float(t.min()), float(t.max()))
         else:
             self.normal = self.members[0].normal.copy()
@@ -165,7 +165,7 @@ def _match_wall(el: _Element, cl: _Cluster, tol: float, cos_tol: float, min_over
     gap = abs(float(el.midpoint @ cl.normal[:2]) - cl.distance)
     if gap > tol:
         return None
-    t = el.segment @ cl.direction  # type: ignore[operator]
+    t = el.segment @ cl.direction
     lo, hi = float(t.min()), float(t.max())
     overlap = min(hi, cl.extent[1]) - max(lo, cl.extent[0])
     shorter = min(hi - lo, cl.extent[1] - cl.extent[0])

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy import ndimage
@@ -136,7 +137,7 @@ def band_contrast(rgb: np.ndarray, band: int) -> np.ndarray:
     d = np.linalg.norm(above - below, axis=-1)
     d[(top1 - top0 < band) | (bot1 - bot0 < band)] = 0.0
     scale = max(float(np.percentile(d, 95)), 0.05)  # a floor: noise in a flat image is no boundary
-    return np.clip(d / scale, 0.0, 1.0)
+    return cast(np.ndarray, np.clip(d / scale, 0.0, 1.0))
 
 
 def manhattan_yaw(

@@ -56,7 +56,7 @@ Non-finite input raises ``ValueError`` naming the argument.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -197,7 +197,7 @@ def _subcolumn_offsets(corner: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     ok = den < -1e-12
     with np.errstate(all="ignore"):
         off = np.where(ok, 0.5 * (ym - yp) / np.where(ok, den, -1.0), 0.0)
-    return np.clip(np.nan_to_num(off, nan=0.0, posinf=0.0, neginf=0.0), -0.5, 0.5)
+    return cast(np.ndarray, np.clip(np.nan_to_num(off, nan=0.0, posinf=0.0, neginf=0.0), -0.5, 0.5))
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -215,7 +215,7 @@ def _interp_wrap(values: np.ndarray, u: np.ndarray, width: int) -> np.ndarray:
     i0 = np.floor(c)
     f = c - i0
     i0 = i0.astype(np.int64) % wc
-    return (1.0 - f) * values[i0] + f * values[(i0 + 1) % wc]
+    return cast(np.ndarray, (1.0 - f) * values[i0] + f * values[(i0 + 1) % wc])
 
 
 def _corners_from_floor_xy(xy: np.ndarray, z_ceil: float | np.ndarray, height: int, width: int) -> np.ndarray:
@@ -321,7 +321,7 @@ def _rotate(xy: np.ndarray, psi: float | np.ndarray) -> tuple[np.ndarray, np.nda
 def _l1_dev(a: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted L1 deviation from the median along the last axis."""
     med = np.median(a, axis=-1, keepdims=True)
-    return (np.abs(a - med) * w).sum(axis=-1)
+    return cast(np.ndarray, (np.abs(a - med) * w).sum(axis=-1))
 
 
 def _yaw_cost(psi: float | np.ndarray, pts: list[np.ndarray], wts: list[np.ndarray]) -> np.ndarray:

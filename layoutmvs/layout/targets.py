@@ -15,6 +15,8 @@ Targets per image column (column centres ``u = j + 0.5``, docs/design.md pixels)
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import torch
 
@@ -98,7 +100,7 @@ def corner_target(u: np.ndarray, width: int, p_base: float = HORIZONNET_P_BASE) 
     cols = np.arange(W) + 0.5
     dist = np.abs(cols[None, :] - u[:, None]) % W
     dist = np.minimum(dist, W - dist).min(axis=0)
-    return np.power(p_base, dist).astype(np.float32)
+    return cast(np.ndarray, np.power(p_base, dist).astype(np.float32))
 
 
 def boundary_targets(

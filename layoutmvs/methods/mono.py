@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ class MonoOptions:
             raise ValueError(f"option camera_height: expected a height in [0.05, 50] m, got {self.camera_height!r}")
 
 
-def layout_at_height(view: ViewInput, camera_height: float, method: str, info: dict) -> ViewEstimate:
+def layout_at_height(view: ViewInput, camera_height: float, method: str, info: dict[str, Any]) -> ViewEstimate:
     """The view's 2D layout lifted at ``camera_height`` (m), every element inferred with confidence 0."""
     planes = view.layout_planes(float(camera_height))
     E = planes.shape[0]

@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
@@ -92,6 +93,9 @@ def _block(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
 
 
 class _Normalise(nn.Module):
+    mean: torch.Tensor  # buffers
+    std: torch.Tensor
+
     def __init__(self) -> None:
         super().__init__()
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -230,4 +234,4 @@ def semantic_confidence(
         return probs[:, list(LAYOUT_CLASSES)].sum(1, keepdim=True)
     if logits is None or feature is None or mlp is None:
         raise ValueError("semantic='learned' needs logits, features and the MLP")
-    return mlp(feature, torch.softmax(logits, dim=1))
+    return cast(torch.Tensor | None, mlp(feature, torch.softmax(logits, dim=1)))

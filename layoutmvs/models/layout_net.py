@@ -32,6 +32,7 @@ rolls the outputs by the same number of columns (exactly for ``"conv"`` and
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -111,7 +112,7 @@ class CircularConv2d(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, C_in, H, W)`` -> ``(B, C_out, H', W')``."""
-        return self.conv(circular_pad_width(x, self.pad))
+        return cast(torch.Tensor, self.conv(circular_pad_width(x, self.pad)))
 
 
 def _norm(channels: int) -> nn.GroupNorm:
@@ -206,7 +207,7 @@ class _CircularLSTM(nn.Module):
         if pad:
             x = torch.cat([x[:, -pad:], x, x[:, :pad]], dim=1)
         out, _ = self.lstm(x)
-        return out[:, pad : pad + n]
+        return cast(torch.Tensor, out[:, pad : pad + n])
 
 
 class _CircularConv1dStack(nn.Module):
@@ -230,7 +231,7 @@ class _CircularConv1dStack(nn.Module):
                 continue
             h = conv(F.pad(y, (d, d), mode="circular"))
             y = y + self.drop(F.relu(norm(h)))
-        return self.out_norm(y.transpose(1, 2))
+        return cast(torch.Tensor, self.out_norm(y.transpose(1, 2)))
 
 
 def _rotate_half(x: torch.Tensor) -> torch.Tensor:
@@ -239,6 +240,7 @@ def _rotate_half(x: torch.Tensor) -> torch.Tensor:
 
 
 class _LongitudeRotaryBlock(nn.Module):
+    harmonics: torch.Tensor  # a buffer
     """Pre-norm transformer-encoder block with a rotary encoding of the longitude: ``(B, N, d)`` -> ``(B, N, d)``.
 
     Queries and keys of column ``j`` are rotated by angles ``f * theta_j`` for
@@ -276,7 +278,7 @@ class _LongitudeRotaryBlock(nn.Module):
         k = k * cos + _rotate_half(k) * sin
         att = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
         x = x + self.drop(self.proj(att.transpose(1, 2).reshape(b, n, d)))
-        return x + self.drop(self.mlp(self.norm2(x)))
+        return cast(torch.Tensor, x + self.drop(self.mlp(self.norm2(x))))
 
 
 class _LongitudeTransformer(nn.Module):
@@ -294,10 +296,12 @@ class _LongitudeTransformer(nn.Module):
         theta = column_to_longitude(u, n).to(x.dtype)
         for block in self.blocks:
             x = block(x, theta)
-        return self.norm(x)
+        return cast(torch.Tensor, self.norm(x))
 
 
 class LayoutNet(nn.Module):
+    mean: torch.Tensor  # buffers
+    std: torch.Tensor
     """HorizonNet-style 2D layout network for equirectangular panoramas.
 
     Args:

@@ -7,19 +7,21 @@ as in HorizonNet) and ``B`` the per-column boundary latitudes in radians (L1).
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import torch
 import torch.nn.functional as F
 
 __all__ = ["layout_loss", "scale_loss"]
 
 
-def _get(d: dict, key: str, name: str) -> torch.Tensor:
+def _get(d: dict[str, Any], key: str, name: str) -> torch.Tensor:
     if key not in d:
         raise ValueError(f"{name}: missing key {key!r} (has {sorted(d)})")
-    return d[key]
+    return cast(torch.Tensor, d[key])
 
 
-def layout_loss(pred: dict, target: dict, corner_weight: float = 1.0) -> dict[str, torch.Tensor]:
+def layout_loss(pred: dict[str, Any], target: dict[str, Any], corner_weight: float = 1.0) -> dict[str, torch.Tensor]:
     """2D layout loss, paper eq. (1): corner BCE + boundary L1.
 
     Args:

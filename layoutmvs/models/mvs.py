@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -107,6 +108,8 @@ class _Block2d(nn.Sequential):
 
 
 class FeatureNet(nn.Module):
+    mean: torch.Tensor  # buffers
+    std: torch.Tensor
     """Shared 2D feature network at 1/4 resolution, padded circularly along the width.
 
     Args:
@@ -139,7 +142,7 @@ class FeatureNet(nn.Module):
         if images.shape[-1] % 4 or images.shape[-2] % 4:
             raise ValueError(f"images: H and W must be multiples of 4, got {tuple(images.shape[-2:])}")
         x = (images - self.mean.to(images.dtype)) / self.std.to(images.dtype)
-        return self.out(self.body(x))
+        return cast(torch.Tensor, self.out(self.body(x)))
 
 
 class CircularConv3d(nn.Module):
@@ -162,7 +165,7 @@ class CircularConv3d(nn.Module):
         """``(B, C_in, D, H, W)`` -> ``(B, C_out, D', H', W')``."""
         if self.pad:
             x = F.pad(x, (self.pad, self.pad, 0, 0, 0, 0), mode="circular")
-        return self.conv(x)
+        return cast(torch.Tensor, self.conv(x))
 
 
 class _Block3d(nn.Sequential):

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -88,7 +88,7 @@ def group_views(views: Sequence[Any]) -> list[list[int]]:
 
 def _normalised(cost: np.ndarray) -> np.ndarray:
     lo, med = float(np.min(cost)), float(np.median(cost))
-    return (cost - lo) / max(med - lo, 1e-9)
+    return cast(np.ndarray, (cost - lo) / max(med - lo, 1e-9))
 
 
 def _element_z(view: ConsensusView, k: int, d: float | np.ndarray) -> float | np.ndarray:

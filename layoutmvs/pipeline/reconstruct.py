@@ -183,7 +183,7 @@ def _check_gravity(scene: Scene) -> None:
 
 def _sanitized(
     layout: Layout2D, pano_id: str, source: str, height: int
-) -> tuple[Layout2D | None, dict | None, str | None]:
+) -> tuple[Layout2D | None, dict[str, Any] | None, str | None]:
     """``(layout, report when it changed, error)`` of :func:`~layoutmvs.layout.sanitize.sanitize_layout`.
 
     Checked at the method's working height ``height`` and at its quarter (the MVS methods' element maps) too.
@@ -205,7 +205,7 @@ def _sanitized(
 
 
 def _prepare_view(
-    pano: Any, root: Path, fn: Method, predictor: Any, file_layouts: dict, use_semantic: bool
+    pano: Any, root: Path, fn: Method, predictor: Any, file_layouts: dict[str, Any], use_semantic: bool
 ) -> PreparedView:
     """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
     from layoutmvs.data.folder import load_panorama
@@ -387,7 +387,9 @@ def record_view(
     return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
 
 
-def _consensus(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig) -> tuple[list, list]:
+def _consensus(
+    plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig
+) -> tuple[list[Any], list[Any]]:
     """The floor consensus, then the room solve, over the estimated views, applied to ``estimates`` in place."""
     from .consensus import consensus_for_estimates
     from .room_solve import room_solve_for_estimates

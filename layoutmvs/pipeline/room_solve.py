@@ -47,7 +47,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -282,7 +282,7 @@ class _Problem:
         X = np.stack([x[a] * nb[:, 1] - x[b] * na[:, 1], na[:, 0] * x[b] - nb[:, 0] * x[a]], 1) / det[:, None]
         q = np.einsum("kji,kj->ki", R[v, :2, :2], X - t[v, :2])  # R^T (X - t): the camera frame
         ang = np.arctan2(q[:, 1], q[:, 0]) - lon
-        return np.arctan2(np.sin(ang), np.cos(ang))
+        return cast(np.ndarray, np.arctan2(np.sin(ang), np.cos(ang)))
 
     def normals_at(self, x: np.ndarray) -> np.ndarray:
         """``(P, 3)`` world normals of the planes at ``x`` (the walls' directions are unknowns with refine_poses)."""
@@ -353,7 +353,7 @@ class _Problem:
         return x, info
 
 
-def _columns(rows: Sequence[tuple], width: int) -> tuple[np.ndarray, ...]:
+def _columns(rows: Sequence[tuple[Any, ...]], width: int) -> tuple[np.ndarray, ...]:
     """Rows of numbers as ``width`` float64 columns (empty columns for no row)."""
     arr = np.asarray(rows, dtype=np.float64).reshape(-1, width)
     return tuple(arr[:, k] for k in range(width))
@@ -374,7 +374,9 @@ def _loss_value(f: np.ndarray, loss: str) -> float:
     return 0.5 * float(np.sum(rho))
 
 
-def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None) -> tuple[list[dict], list[dict]]:
+def room_solve(
+    views: Sequence[SolveView], config: RoomSolveConfig | None = None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Solve every group of ``views`` (see the module docstring).
 
     Returns:
@@ -388,7 +390,7 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
         alone, else ``{"planes", "measured", "confidence", "info"}``.
     """
     cfg = RoomSolveConfig() if config is None else config
-    results: list[dict | None] = [None] * len(views)
+    results: list[dict[str, Any] | None] = [None] * len(views)
     groups = []
     for members in group_views(views):
         t0 = time.perf_counter()
@@ -451,7 +453,7 @@ def room_solve(views: Sequence[SolveView], config: RoomSolveConfig | None = None
     return groups, results  # type: ignore[return-value]
 
 
-def apply_room_solve(estimate: Any, result: dict | None) -> Any:
+def apply_room_solve(estimate: Any, result: dict[str, Any] | None) -> Any:
     """``estimate`` (a :class:`~layoutmvs.methods.base.ViewEstimate`) measured against the room's planes."""
     if result is None:
         return estimate

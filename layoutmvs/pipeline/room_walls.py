@@ -216,7 +216,7 @@ class _Cluster:
         order = np.argsort(mids)
         cum = np.cumsum(w[order])
         self.offset = float(mids[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
-        t = np.concatenate([m.segment @ self.direction for m in self.members])  # type: ignore[operator]
+        t = np.concatenate([m.segment @ self.direction for m in self.members])
         self.extent = (float(t.min()), float(t.max()))
         self.views = {m.view for m in self.members}
         self.distance = float(np.median([m.own_cam for m in self.members]))
@@ -237,7 +237,7 @@ class _Cluster:
         gap = abs(float(np.median(mids)) - self.offset)
         if gap > cfg.offset_tol + cfg.offset_rel * min(self.distance, other.distance):
             return None
-        t = np.concatenate([m.segment @ self.direction for m in other.members])  # type: ignore[operator]
+        t = np.concatenate([m.segment @ self.direction for m in other.members])
         lo, hi = float(t.min()), float(t.max())
         overlap = min(hi, self.extent[1]) - max(lo, self.extent[0])
         shorter = min(hi - lo, self.extent[1] - self.extent[0])

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytorch_lightning as pl
@@ -246,7 +246,7 @@ class LayoutSystem(BaseSystem):
     @staticmethod
     def room_heights(batch: dict[str, Any]) -> torch.Tensor:
         """True floor-to-ceiling heights ``(B,)`` (m) of the reference views (NaN without a room)."""
-        return (batch["ceiling_z"][:, 0] - batch["floor_z"][:, 0]).float()
+        return cast(torch.Tensor, (batch["ceiling_z"][:, 0] - batch["floor_z"][:, 0]).float())
 
     # ------------------------------------------------------------------ steps
 
@@ -281,7 +281,7 @@ class LayoutSystem(BaseSystem):
     def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
         """The network's outputs for the reference views ``batch["image"][:, 0]`` (or ``(B, 3, H, W)`` images)."""
         images = batch["image"]
-        return self(images[:, 0] if images.ndim == 5 else images)
+        return cast(dict[str, Any], self(images[:, 0] if images.ndim == 5 else images))
 
     # ---------------------------------------------------------------- metrics
 

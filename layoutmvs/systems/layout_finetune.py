@@ -129,7 +129,9 @@ def _outputs(model: Any, images: torch.Tensor, batch_size: int) -> tuple[torch.T
 
 
 @torch.no_grad()
-def weighted_loss(model: Any, images: torch.Tensor, targets: dict[str, torch.Tensor], batch_size: int = 8) -> dict:
+def weighted_loss(
+    model: Any, images: torch.Tensor, targets: dict[str, torch.Tensor], batch_size: int = 8
+) -> dict[str, Any]:
     """Eq. (1) with ``targets["weight"]`` as the column mask over all panoramas, without augmentation.
 
     Returns:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -64,10 +65,10 @@ class LayoutPredictor:
         if self.line_prior is not None:
             self.line_prior.validate()
         #: the last call's combination (``combine_with_network``'s dict) when ``line_prior`` is on
-        self.last_combination: dict | None = None
+        self.last_combination: dict[str, Any] | None = None
 
         self.path = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
-        model = load_checkpoint(self.path, map_location=device)
+        model: Any = load_checkpoint(self.path, map_location=device)  # a LayoutSystem (checked below)
         if not hasattr(model, "postprocess_mode"):
             raise ValueError(f"layout checkpoint: {str(self.path)!r} is not a layout system (LayoutSystem)")
         if postprocess is not None:

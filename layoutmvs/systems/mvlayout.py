@@ -52,7 +52,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -454,4 +454,7 @@ class MVLayoutSystem(BaseSystem):
         if not isinstance(batch, MVSBatch):
             raise TypeError(f"predict_step: expected an MVSBatch, got {type(batch).__name__}")
         el = batch.require("elements", "predict_step")
-        return self(batch.images, batch.T_src_ref, el.normals, el.index, batch.reference_labels, el.unit_distances)
+        return cast(
+            dict[str, Any],
+            self(batch.images, batch.T_src_ref, el.normals, el.index, batch.reference_labels, el.unit_distances),
+        )

@@ -18,7 +18,7 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -75,7 +75,7 @@ class CameraEffects:
     tripod: Tripod | None = None
 
     def metadata(self) -> dict[str, Any]:
-        return plain_json(asdict(self))
+        return cast(dict[str, Any], plain_json(asdict(self)))
 
 
 def random_tripod(rng: np.random.Generator, camera_height: float) -> Tripod:

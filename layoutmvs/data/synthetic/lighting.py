@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -169,7 +170,7 @@ def _segment_distance(xy: torch.Tensor, a: np.ndarray, b: np.ndarray) -> torch.T
     a_t, e = xy.new_tensor(a), xy.new_tensor(b - a)
     t = (((xy - a_t) @ e) / float(e @ e)).clamp(0, 1)
     q = xy - a_t - t[:, None] * e
-    return torch.linalg.vector_norm(q, dim=1)
+    return cast(torch.Tensor, torch.linalg.vector_norm(q, dim=1))
 
 
 def _falloff(d: torch.Tensor, strength: float, scale: float) -> torch.Tensor:
@@ -221,7 +222,7 @@ def bake_light_maps(room: SyntheticRoom, fixtures: Fixtures, texel: float = 0.05
         if shadows:
             direct = _blur(direct, 1.2, wrap)
         occ = occ.reshape(1, 1, *shape)
-        return amb.view(1, 3, 1, 1) * occ + direct * (0.6 + 0.4 * occ)
+        return cast(torch.Tensor, amb.view(1, 3, 1, 1) * occ + direct * (0.6 + 0.4 * occ))
 
     maps = []
     for z, nz, strength in ((room.floor_z, 1.0, 1.0), (room.ceiling_z, -1.0, 0.8)):

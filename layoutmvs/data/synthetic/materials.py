@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -70,7 +71,7 @@ class Material:
         """
         cached = self.__dict__.get("_padded")
         if cached is not None:
-            return cached
+            return cast(torch.Tensor, cached)
         t = torch.from_numpy(np.ascontiguousarray(self.texture, dtype=np.float32)).permute(2, 0, 1)[None]
         padded = F.pad(t, (1, 1, 1, 1), mode="circular")
         self.__dict__["_padded"] = padded

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -390,7 +391,7 @@ def render_real_view(
     height: int,
     supersample: int = 2,
     effects: CameraEffects | None = None,
-) -> tuple[ViewRender, dict]:
+) -> tuple[ViewRender, dict[str, Any]]:
     """Render one view of a real room (same outputs and ground truth as :func:`~.render.render_view`).
 
     Args:

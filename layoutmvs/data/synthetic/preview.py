@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -35,7 +36,7 @@ SEMANTIC_COLOURS = np.array(
 
 def colourise_semantic(semantic: np.ndarray) -> np.ndarray:
     """``(H, W)`` class ids -> ``(H, W, 3)`` uint8."""
-    return SEMANTIC_COLOURS[np.clip(semantic, 0, len(SEMANTIC_COLOURS) - 1)]
+    return cast(np.ndarray, SEMANTIC_COLOURS[np.clip(semantic, 0, len(SEMANTIC_COLOURS) - 1)])
 
 
 def colourise_range(rng: np.ndarray, max_range: float | None = None) -> np.ndarray:
@@ -45,7 +46,7 @@ def colourise_range(rng: np.ndarray, max_range: float | None = None) -> np.ndarr
     t = np.clip(np.log1p(r) / np.log1p(top), 0, 1)
     out = np.stack([1 - t, 0.6 * (1 - t) + 0.2, 0.3 + 0.7 * t * (1 - t) * 2], -1)
     out[r <= 0] = 0
-    return (np.clip(out, 0, 1) * 255).astype(np.uint8)
+    return cast(np.ndarray, (np.clip(out, 0, 1) * 255).astype(np.uint8))
 
 
 def colourise_elements(element: np.ndarray) -> np.ndarray:

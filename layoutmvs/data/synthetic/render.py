@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import torch
@@ -273,7 +274,7 @@ def cast_view(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: 
 def _inward_normals(polygon: np.ndarray) -> np.ndarray:
     e = np.roll(polygon, -1, 0) - polygon
     n = np.stack([-e[:, 1], e[:, 0]], 1)
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    return cast(np.ndarray, n / np.linalg.norm(n, axis=1, keepdims=True))
 
 
 def _colour(cast: Cast, look: Look, num_surfaces: int) -> torch.Tensor:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import shapely
@@ -123,7 +124,7 @@ class SyntheticRoom:
 
     def wall_lengths(self) -> np.ndarray:
         """``(N,)`` wall lengths (m)."""
-        return np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1)
+        return cast(np.ndarray, np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1))
 
 
 def _clean(poly: Polygon) -> np.ndarray | None:
