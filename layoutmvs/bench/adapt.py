@@ -102,6 +102,7 @@ def pseudo_label_errors(
                 lay = room_to_layout2d(room.polygon_xy, room.floor_z, room.ceiling_z, np.eye(4), int(height), W)
             except ValueError:
                 continue
+            assert lay.ceiling_boundary is not None and lay.floor_boundary is not None  # room_to_layout2d fills them
             pb = np.stack([rows_to_boundary(b, height) for b in (lay.ceiling_boundary, lay.floor_boundary)])
             err_l.append(np.abs(lab.boundary - tb).mean(axis=0))
             err_p.append(np.abs(pb - tb).mean(axis=0))

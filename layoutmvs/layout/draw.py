@@ -113,6 +113,7 @@ def draw_layout(
         )
         first = False
     if corners:
+        assert layout.occluded is not None  # Layout2D.__post_init__ sets it
         for (u, vc, vf), occ in zip(layout.corners, layout.occluded, strict=True):
             u = (u % layout.width) * scale
             ax.plot(

@@ -71,4 +71,5 @@ class Layout2D:
         Per-column boundaries are tied to the old column count and are dropped.
         """
         s = height / self.height
+        assert self.occluded is not None  # __post_init__ sets it
         return Layout2D(self.corners * s, height, 2 * height, self.occluded.copy())

@@ -276,12 +276,14 @@ def corners_to_boundaries(layout: Layout2D) -> tuple[np.ndarray, np.ndarray]:
     """
     room = layout_to_room(layout, 1.0)
     lay = room_to_layout2d(*_room_args(room), layout.height, layout.width)
+    assert lay.ceiling_boundary is not None and lay.floor_boundary is not None  # room_to_layout2d fills them
     return lay.ceiling_boundary, lay.floor_boundary
 
 
 def layout_with_boundaries(layout: Layout2D) -> Layout2D:
     """A copy of ``layout`` (same corners and occlusion flags) with the per-column boundaries filled in."""
     vc, vf = corners_to_boundaries(layout)
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     return Layout2D(
         layout.corners.copy(),
         layout.height,

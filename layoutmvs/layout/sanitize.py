@@ -272,6 +272,7 @@ def sanitize_layout(
     wrapped = int((u != c[:, 0]).sum())
     c[:, 0] = u
     swapped, clamped = _clamp_rows(c, H)
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     cs = _Corners(c, layout.occluded.copy(), W)
     # step 3: wall order
     n = len(cs)

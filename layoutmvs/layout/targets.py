@@ -71,6 +71,8 @@ def horizonnet_targets(
     H = W // 2
     room = layout_to_room(layout, 1.0)  # scale-free: only angles matter
     lay = room_to_layout2d(room.polygon_xy, room.floor_z, room.ceiling_z, np.eye(4), H, W)
+    assert lay.ceiling_boundary is not None and lay.floor_boundary is not None  # room_to_layout2d fills them
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     boundary = np.stack(
         [rows_to_boundary(lay.ceiling_boundary, H), rows_to_boundary(lay.floor_boundary, H)], axis=0
     ).astype(np.float32)
@@ -126,6 +128,7 @@ def boundary_targets(
     boundary = np.stack(
         [rows_to_boundary(layout.ceiling_boundary, H), rows_to_boundary(layout.floor_boundary, H)], axis=0
     ).astype(np.float32)
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     keep = np.ones(layout.num_corners, bool) if include_occluded else ~layout.occluded
     return boundary, corner_target(layout.corners[keep, 0], W, p_base)
 

@@ -45,6 +45,7 @@ def layout_to_json(layout: Layout2D) -> dict[str, Any]:
         uu = float(np.mod(u, layout.width)) / layout.width
         out["uv"].append([uu, float(vc) / layout.height])
         out["uv"].append([uu, float(vf) / layout.height])
+    assert layout.occluded is not None  # Layout2D.__post_init__ sets it
     if layout.occluded.any():
         out["occluded"] = [bool(o) for o in layout.occluded]
     return out
@@ -158,8 +159,8 @@ def record_from_estimate(
     except ValueError:
         try:
             room = layout_to_room(layout, d1)
-        except ValueError as e:
-            raise ValueError(f"panorama {pano_id!r}: {e}") from None
+        except ValueError as exc:
+            raise ValueError(f"panorama {pano_id!r}: {exc}") from None
         source = "layout"
     xyz = np.concatenate([room.polygon_xy, np.full((len(room.polygon_xy), 1), -d1)], axis=1)
     Tn = T.numpy()

@@ -14,6 +14,7 @@ Everything is drawn from the scene's generator in a fixed order.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -166,7 +167,7 @@ def random_builtins(
     ceiling_z: float,
     openings: list[Opening],
     count: int,
-    avoid: list[Polygon] = (),
+    avoid: Sequence[Polygon] = (),
 ) -> list[Box]:
     """Up to ``count`` built-ins flush to walls: kitchen runs (low cabinets, maybe wall cabinets above),
     wardrobes and shelves. They keep clear of doors (and tall ones of windows) and of ``avoid``."""

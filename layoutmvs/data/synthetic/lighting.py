@@ -18,6 +18,7 @@ are lit per pixel by :func:`direct_light` with a height term instead of the bake
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import cast
 
@@ -113,7 +114,7 @@ def direct_light(
     points: torch.Tensor,
     normals: torch.Tensor,
     lights: list[Light],
-    casters: list[Box | Cylinder] = (),
+    casters: Sequence[Box | Cylinder] = (),
 ) -> torch.Tensor:
     """Direct irradiance ``(M, 3)`` at ``points`` ``(M, 3)`` with unit ``normals`` ``(M, 3)``.
 

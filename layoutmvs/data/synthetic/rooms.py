@@ -12,6 +12,7 @@ walls or a random star-shaped polygon; some walls at arbitrary angles).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -294,8 +295,8 @@ def random_furniture(
     polygon: np.ndarray,
     ceiling_z: float,
     count: int,
-    openings: list[Opening] = (),
-    avoid: list[Polygon] = (),
+    openings: Sequence[Opening] = (),
+    avoid: Sequence[Polygon] = (),
 ) -> list[Box | Cylinder]:
     """``count`` (or fewer) pieces of furniture: boxes against walls, free boxes (rotated) and cylinders.
 
