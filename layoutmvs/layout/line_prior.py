@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from scipy import ndimage
@@ -418,7 +419,7 @@ def combine_with_network(
 
 
 def line_prior_layout(
-    image: np.ndarray, config: LinePriorConfig | None = None, mode: str = "manhattan"
+    image: np.ndarray, config: LinePriorConfig | None = None, mode: Literal["manhattan", "general"] = "manhattan"
 ) -> tuple[Layout2D, LinePrior]:
     """The line prior alone as a 2D layout in pixels of the image: its boundaries and corner signal through
     :func:`~layoutmvs.layout.postprocess.postprocess` (``mode``), and the prior itself."""

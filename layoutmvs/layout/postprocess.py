@@ -56,7 +56,7 @@ Non-finite input raises ``ValueError`` naming the argument.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, cast
+from typing import Any, Literal, cast, overload
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -454,6 +454,55 @@ def _box_corners(height: int, width: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------------------------------
 # entry point
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    return_info: Literal[False] = False,
+) -> Layout2D: ...
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    *,
+    return_info: Literal[True],
+) -> tuple[Layout2D, dict[str, Any]]: ...
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    return_info: bool = False,
+) -> Layout2D | tuple[Layout2D, dict[str, Any]]: ...
 
 
 def postprocess(

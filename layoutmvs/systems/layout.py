@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 import pytorch_lightning as pl
@@ -220,7 +220,7 @@ class LayoutSystem(BaseSystem):
         self.scale_head = scale_head
         self.corner_weight = float(corner_weight)
         self.scale_weight = float(scale_weight)
-        self.postprocess_mode = postprocess
+        self.postprocess_mode = cast(Literal["manhattan", "general"], postprocess)  # checked above
         self.fixed_camera_height = float(fixed_camera_height)
 
     # ------------------------------------------------------------------ model
