@@ -56,7 +56,7 @@ Non-finite input raises ``ValueError`` naming the argument.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, cast, overload
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -197,7 +197,7 @@ def _subcolumn_offsets(corner: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     ok = den < -1e-12
     with np.errstate(all="ignore"):
         off = np.where(ok, 0.5 * (ym - yp) / np.where(ok, den, -1.0), 0.0)
-    return np.clip(np.nan_to_num(off, nan=0.0, posinf=0.0, neginf=0.0), -0.5, 0.5)
+    return cast(np.ndarray, np.clip(np.nan_to_num(off, nan=0.0, posinf=0.0, neginf=0.0), -0.5, 0.5))
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -215,7 +215,7 @@ def _interp_wrap(values: np.ndarray, u: np.ndarray, width: int) -> np.ndarray:
     i0 = np.floor(c)
     f = c - i0
     i0 = i0.astype(np.int64) % wc
-    return (1.0 - f) * values[i0] + f * values[(i0 + 1) % wc]
+    return cast(np.ndarray, (1.0 - f) * values[i0] + f * values[(i0 + 1) % wc])
 
 
 def _corners_from_floor_xy(xy: np.ndarray, z_ceil: float | np.ndarray, height: int, width: int) -> np.ndarray:
@@ -321,7 +321,7 @@ def _rotate(xy: np.ndarray, psi: float | np.ndarray) -> tuple[np.ndarray, np.nda
 def _l1_dev(a: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted L1 deviation from the median along the last axis."""
     med = np.median(a, axis=-1, keepdims=True)
-    return (np.abs(a - med) * w).sum(axis=-1)
+    return cast(np.ndarray, (np.abs(a - med) * w).sum(axis=-1))
 
 
 def _yaw_cost(psi: float | np.ndarray, pts: list[np.ndarray], wts: list[np.ndarray]) -> np.ndarray:
@@ -454,6 +454,55 @@ def _box_corners(height: int, width: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------------------------------
 # entry point
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    return_info: Literal[False] = False,
+) -> Layout2D: ...
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    *,
+    return_info: Literal[True],
+) -> tuple[Layout2D, dict[str, Any]]: ...
+
+
+@overload
+def postprocess(
+    boundary: np.ndarray,
+    corner: np.ndarray,
+    height: int,
+    width: int,
+    mode: Literal["manhattan", "general"] = "manhattan",
+    min_corners: int = 4,
+    max_corners: int = 20,
+    nms_radius: int | None = None,
+    peak_threshold: float = 0.05,
+    camera_height: float = 1.0,
+    return_info: bool = False,
+) -> Layout2D | tuple[Layout2D, dict[str, Any]]: ...
 
 
 def postprocess(

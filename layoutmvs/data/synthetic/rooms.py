@@ -12,7 +12,9 @@ walls or a random star-shaped polygon; some walls at arbitrary angles).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import shapely
@@ -123,7 +125,7 @@ class SyntheticRoom:
 
     def wall_lengths(self) -> np.ndarray:
         """``(N,)`` wall lengths (m)."""
-        return np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1)
+        return cast(np.ndarray, np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1))
 
 
 def _clean(poly: Polygon) -> np.ndarray | None:
@@ -293,8 +295,8 @@ def random_furniture(
     polygon: np.ndarray,
     ceiling_z: float,
     count: int,
-    openings: list[Opening] = (),
-    avoid: list[Polygon] = (),
+    openings: Sequence[Opening] = (),
+    avoid: Sequence[Polygon] = (),
 ) -> list[Box | Cylinder]:
     """``count`` (or fewer) pieces of furniture: boxes against walls, free boxes (rotated) and cylinders.
 
