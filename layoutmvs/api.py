@@ -10,8 +10,8 @@
 Every function here calls the same pipeline functions as the command of the same name
 (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, :func:`~layoutmvs.fusion.fuse.fuse_records`,
 :mod:`layoutmvs.fusion.formats`, :func:`~layoutmvs.pipeline.tour.run_tour`), with the same checks and the
-same numbers for the same seed. Results are the typed records of :mod:`layoutmvs.data.record_types`
-(:class:`~layoutmvs.data.record_types.Reconstruction`, :class:`~layoutmvs.data.record_types.ViewRecord`)
+same numbers for the same seed. Results are the typed records of :mod:`layoutmvs.formats.record_types`
+(:class:`~layoutmvs.formats.record_types.Reconstruction`, :class:`~layoutmvs.formats.record_types.ViewRecord`)
 and :class:`~layoutmvs.fusion.formats.FusedScene`. A reconstruction is written to ``out`` when given,
 else to a temporary folder that lives as long as the returned object (``rec.folder``; pass ``out`` to
 keep it). Bad input raises ``ValueError`` / ``FileNotFoundError`` / ``FileExistsError`` with the one-line
@@ -27,8 +27,8 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.record_types import Reconstruction
-from layoutmvs.data.scene import Scene
+from layoutmvs.formats.record_types import Reconstruction
+from layoutmvs.formats.scene import Scene
 
 __all__ = ["read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour"]
 
@@ -45,14 +45,14 @@ def _python_words(err: Exception) -> Exception:
 
 
 def read_scene(path: PathLike, load_images: bool = False) -> Scene:
-    """The scene folder ``path`` (``scene.json``, ``rgb/``, ...) as a :class:`~layoutmvs.data.scene.Scene`.
+    """The scene folder ``path`` (``scene.json``, ``rgb/``, ...) as a :class:`~layoutmvs.formats.scene.Scene`.
 
     Args:
         path: a scene folder (``layoutmvs import`` / ``generate`` / ``tour`` writes them).
         load_images: read every panorama's pixels now (``False``: only poses and file names; :func:`reconstruct`
             reads the images itself).
     """
-    from layoutmvs.data.folder import read_scene as _read
+    from layoutmvs.formats.folder import read_scene as _read
 
     scene = _read(path, load_images=load_images)
     _SCENE_FOLDERS[id(scene)] = Path(path)
@@ -62,7 +62,7 @@ def read_scene(path: PathLike, load_images: bool = False) -> Scene:
 
 def read_reconstruction(folder: PathLike) -> Reconstruction:
     """A ``reconstruct`` or ``fuse`` output folder, read and checked (typed records)."""
-    from layoutmvs.data.records import read_reconstruction as _read
+    from layoutmvs.formats.records import read_reconstruction as _read
 
     return _read(folder)
 
@@ -74,7 +74,7 @@ def _scene_folder(scene: Scene | PathLike, keep: list[Any]) -> Path:
     folder = _SCENE_FOLDERS.get(id(scene))
     if folder is not None and (folder / "scene.json").is_file():
         return folder
-    from layoutmvs.data.folder import load_panorama, write_scene
+    from layoutmvs.formats.folder import load_panorama, write_scene
 
     tmp = tempfile.TemporaryDirectory(prefix="layoutmvs-scene-")
     keep.append(tmp)
@@ -97,7 +97,7 @@ def reconstruct(
     """Reconstruct every panorama of ``scene`` (``layoutmvs reconstruct``).
 
     Args:
-        scene: a :class:`~layoutmvs.data.scene.Scene` (from :func:`read_scene`, or built in memory with its
+        scene: a :class:`~layoutmvs.formats.scene.Scene` (from :func:`read_scene`, or built in memory with its
             images) or a scene folder.
         method: ``photometric`` (default), ``learned``, ``mvsnet-pf``, ``mono``, ``mono-sp``.
         out: the output folder (kept); default a temporary folder that lives as long as the result.
@@ -108,8 +108,8 @@ def reconstruct(
             256}``, ``layouts_dir=...``, ``seed=1``, ``overwrite=True`` (replace an ``out`` that layoutmvs wrote).
 
     Returns:
-        The reconstruction (:class:`~layoutmvs.data.record_types.Reconstruction`: ``summary``, ``views``
-        (one :class:`~layoutmvs.data.record_types.ViewRecord` per panorama), ``failed``).
+        The reconstruction (:class:`~layoutmvs.formats.record_types.Reconstruction`: ``summary``, ``views``
+        (one :class:`~layoutmvs.formats.record_types.ViewRecord` per panorama), ``failed``).
     """
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
@@ -149,7 +149,7 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
     """Fuse a reconstruction's views into rooms (``layoutmvs fuse``, in memory).
 
     Args:
-        rec: a :class:`~layoutmvs.data.record_types.Reconstruction` or its folder.
+        rec: a :class:`~layoutmvs.formats.record_types.Reconstruction` or its folder.
         options: :func:`~layoutmvs.fusion.fuse.fuse_records`'s (``tol``, ``mode``, ``room_vote``, ...).
 
     Returns:
@@ -172,8 +172,8 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
 def export(fused: Any, path: PathLike, format: str | None = None, overwrite: bool = False) -> Path:
     """Write a fused scene as GLB, PLY, DXF or GeoJSON (``layoutmvs export``); the format from ``format`` or
     ``path``'s suffix. ``fused``: :func:`fuse`'s result, or a ``fuse`` output folder. Returns ``path``."""
-    from layoutmvs.data.outdir import write_output_file
     from layoutmvs.fusion.formats import FusedScene, export_data, format_of, read_fused, written_by_export
+    from layoutmvs.io.outdir import write_output_file
 
     fmt = format_of(format, path)
     if not isinstance(fused, FusedScene):

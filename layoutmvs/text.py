@@ -86,7 +86,7 @@ class TerminalStream:
 
 def units_of(scene: Any) -> str:
     """A scene's unit: its ``units`` (an attribute or a key; scene format v2), else ``metadata["units"]``;
-    ``"m"`` when neither says. ``scene``: a ``data.scene.Scene``, scene.json's mapping, or ``None``."""
+    ``"m"`` when neither says. ``scene``: a ``formats.scene.Scene``, scene.json's mapping, or ``None``."""
     if scene is None:
         return "m"
     get = scene.get if isinstance(scene, Mapping) else lambda k, d=None: getattr(scene, k, d)

@@ -47,7 +47,7 @@ def tiny_data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     Shared read-only by the training tests (generated once per session).
     """
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     tiny = GeneratorConfig(height=64, supersample=1, views_min=3, views_max=3)
     root = tmp_path_factory.mktemp("tiny")

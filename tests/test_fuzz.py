@@ -73,9 +73,9 @@ class Valid:
     """The valid scene, layouts and reconstruction shared (read-only) by every example."""
 
     def __init__(self, base: Path) -> None:
-        from layoutmvs.data.folder import write_scene
-        from layoutmvs.data.layout_io import write_horizonnet_json
-        from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+        from layoutmvs.formats.folder import write_scene
+        from layoutmvs.formats.layout_io import write_horizonnet_json
+        from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
         scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
         self.root = Path(write_scene(scene, base / "scene"))

@@ -15,21 +15,25 @@ LAYERS = {
     "text": 0,  # escaping file-derived text, lengths in the scene's units: the standard library only
     "geometry": 0,
     "layout": 1,
-    "data": 2,
+    "io": 1,  # files in and out: JSON, images, PNG range maps, output folders
+    "formats": 2,  # the project's file formats and the rules their readers apply
     "eval.metrics": 2,
-    "models": 3,
-    "systems": 4,
-    "checkpoints": 4,
-    "methods": 5,
-    "fusion": 6,
-    "eval": 6,
-    "pipeline": 7,
-    "report": 7,
-    "bench": 8,
-    "api": 8,  # the Python API (layoutmvs/__init__.py exports it lazily)
-    "batch": 8,
-    "train": 8,
-    "cli": 9,
+    "importers": 3,  # other tools' data into scene folders
+    "synthetic": 3,  # the renderer of synthetic scenes
+    "data": 3,  # what training reads
+    "models": 4,
+    "systems": 5,
+    "checkpoints": 5,
+    "methods": 6,
+    "fusion": 7,
+    "eval": 7,
+    "pipeline": 8,
+    "report": 8,
+    "bench": 9,
+    "api": 9,  # the Python API (layoutmvs/__init__.py exports it lazily)
+    "batch": 9,
+    "train": 9,
+    "cli": 10,
 }
 
 
@@ -77,7 +81,7 @@ def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
 def test_imports_run_one_way():
     bad = []
     for module, path in _modules().items():
-        me = 10 if module == "layoutmvs" else _layer(module)  # the package exports the API (above the CLI)
+        me = 11 if module == "layoutmvs" else _layer(module)  # the package exports the API (above the CLI)
         for target, _, line in _imports(module, path):
             if _layer(target) > me:
                 bad.append(f"{module}:{line} (layer {me}) imports {target} (layer {_layer(target)})")

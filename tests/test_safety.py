@@ -19,14 +19,14 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.data.layout_io import read_horizonnet_json, write_horizonnet_json
-from layoutmvs.data.outdir import MANIFEST
-from layoutmvs.data.records import record_path
-from layoutmvs.data.scene import Panorama, Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
+from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.records import record_path
+from layoutmvs.formats.scene import Panorama, Scene
+from layoutmvs.io.outdir import MANIFEST
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 
@@ -270,8 +270,8 @@ _BIG_SCENE = """
 import sys
 import numpy as np
 from PIL import Image
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, views_min=3, views_max=3))
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))

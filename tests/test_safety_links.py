@@ -13,9 +13,9 @@ import pytest
 from support import mono_fused_scene
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.filekind import NotRegularFileError, check_file, open_regular
-from layoutmvs.data.hashing import file_sha256
-from layoutmvs.data.jsonfile import read_json_file
+from layoutmvs.io.filekind import NotRegularFileError, check_file, open_regular
+from layoutmvs.io.hashing import file_sha256
+from layoutmvs.io.jsonfile import read_json_file
 
 
 @pytest.fixture(scope="module")

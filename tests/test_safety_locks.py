@@ -1,4 +1,4 @@
-"""One writer per output (``layoutmvs.data.lock``): a second concurrent writer of the same output -- any command --
+"""One writer per output (``layoutmvs.io.lock``): a second concurrent writer of the same output -- any command --
 is refused in one line (exit 2) and touches nothing; the lock of a killed run is taken over (one stderr line); a
 lock file is never a "foreign file"; ``batch --status`` tells a killed run from a running one."""
 
@@ -17,8 +17,8 @@ import pytest
 from support import mono_fused_scene
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.lock import OutputBusyError, is_locked, lock_path, output_lock
-from layoutmvs.data.outdir import STAGING_MARKER, check_output, staged_output
+from layoutmvs.io.lock import OutputBusyError, is_locked, lock_path, output_lock
+from layoutmvs.io.outdir import STAGING_MARKER, check_output, staged_output
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "data"
 
@@ -135,7 +135,7 @@ def test_the_lock_is_exclusive_reentrant_and_removed(tmp_path: Path) -> None:
         with output_lock(out):  # the same process: re-entrant (a tour writes tour.json under its own lock)
             pass
         assert lock.is_file()
-        code = "import sys; sys.path.insert(0, sys.argv[1]); from layoutmvs.data.lock import is_locked; " \
+        code = "import sys; sys.path.insert(0, sys.argv[1]); from layoutmvs.io.lock import is_locked; " \
                "print(is_locked(sys.argv[2]))"  # fmt: skip
         seen = subprocess.run([sys.executable, "-c", code, str(DATA_DIR.parents[1]), str(lock)], capture_output=True,
                               text=True, timeout=120)  # fmt: skip

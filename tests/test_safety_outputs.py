@@ -21,12 +21,12 @@ import pytest
 import yaml
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.outdir import MANIFEST, STAGING_MARKER
-from layoutmvs.data.records import record_path
-from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.formats.records import record_path
+from layoutmvs.formats.scene import Scene
+from layoutmvs.io.outdir import MANIFEST, STAGING_MARKER
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 DATA_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "data"

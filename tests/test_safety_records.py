@@ -28,15 +28,15 @@ import numpy as np
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
-from layoutmvs.data.validate import MAX_CORNERS, check_polygon
 from layoutmvs.eval.layout3d_eval import summarise
 from layoutmvs.eval.markdown import md_cell
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.formats.scene import Scene
+from layoutmvs.formats.validate import MAX_CORNERS, check_polygon
 from layoutmvs.fusion.export import floor_plan_svg
 from layoutmvs.fusion.polygons import at_most_corners
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HOSTILE = "<img src=x onerror=alert(1)>"

@@ -21,8 +21,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.lock import is_locked, lock_path
-from layoutmvs.data.outdir import json_written_by, write_output_file
+from layoutmvs.io.lock import is_locked, lock_path
+from layoutmvs.io.outdir import json_written_by, write_output_file
 
 from .plan import AGGREGATE, BATCH_FOLDER, TABLE, WRITTEN_BY, read_entry, read_plan
 
@@ -95,7 +95,7 @@ def _metrics_of(entries: Sequence[Mapping[str, Any]], stage: str) -> dict[str, A
 
 def in_progress(out: str | os.PathLike[str], names: Sequence[str]) -> list[str]:
     """The scenes being written: a staging folder (``DIR/.<name>.tmp-*``) whose output lock a live job holds
-    (:mod:`layoutmvs.data.lock`; a job writes its scene through ``staged_output``, which holds it)."""
+    (:mod:`layoutmvs.io.lock`; a job writes its scene through ``staged_output``, which holds it)."""
     out = Path(out)
     return [n for n in names if any(out.glob(f".{glob.escape(n)}.tmp-*")) and is_locked(lock_path(out / n))]
 

@@ -5,7 +5,7 @@
 
 1. A scene folder that is already complete with the scene's key (another job, or a run that was
    killed after it) is left as it is.
-2. Else the stages run into a staging folder beside ``DIR/<name>`` (:func:`~layoutmvs.data.outdir.staged_output`,
+2. Else the stages run into a staging folder beside ``DIR/<name>`` (:func:`~layoutmvs.io.outdir.staged_output`,
    kind ``batch-scene``) that is renamed into place only when ``batch_entry.json`` (written last) is in
    it: ``DIR/<name>`` is always absent, or complete. The in-process functions of the commands run:
    :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene` into ``reconstruction/``,
@@ -32,8 +32,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.outdir import staged_output
 from layoutmvs.errors import is_input_error, one_line
+from layoutmvs.io.outdir import staged_output
 
 from .aggregate import METRICS, update_aggregate
 from .plan import ENTRY, SCENE_KIND, WRITTEN_BY, config_from_json, read_entry, read_plan
@@ -95,7 +95,7 @@ def _stages(tmp: Path, dest: Path, scene: Path, settings: Mapping[str, Any], log
     }
     recon = tmp / "reconstruction"
     if "fuse" in stages:
-        from layoutmvs.data.records import read_reconstruction, write_summary
+        from layoutmvs.formats.records import read_reconstruction, write_summary
         from layoutmvs.fusion.fuse import fuse_reconstruction
 
         log("fuse")

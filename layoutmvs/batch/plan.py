@@ -3,7 +3,7 @@
 The output folder ``DIR`` of ``layoutmvs batch`` (docs/design.md, "Batch output")::
 
     DIR/<scene name>/         one folder per scene, written whole through a staging folder
-                              (layoutmvs.data.outdir, kind "batch-scene"): batch_entry.json and the stages'
+                              (layoutmvs.io.outdir, kind "batch-scene"): batch_entry.json and the stages'
                               outputs (reconstruction/, fused/, metrics.json, fused_metrics.json, report/)
     DIR/batch.json            the aggregate (per scene: status, timings, metrics), rebuilt from the scene folders
     DIR/table.md              means and medians of the paper's metrics over the done scenes
@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.filekind import check_file
-from layoutmvs.data.hashing import file_sha256
-from layoutmvs.data.outdir import json_written_by, read_manifest
+from layoutmvs.io.filekind import check_file
+from layoutmvs.io.hashing import file_sha256
+from layoutmvs.io.outdir import json_written_by, read_manifest
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig, RoomSolveConfig
 
 __all__ = [
@@ -59,7 +59,7 @@ __all__ = [
 
 #: The ``written_by`` of every JSON file the batch writes (plan, entries, aggregate, metrics).
 WRITTEN_BY = "layoutmvs batch"
-#: The manifest kind of a scene folder (:mod:`layoutmvs.data.outdir`).
+#: The manifest kind of a scene folder (:mod:`layoutmvs.io.outdir`).
 SCENE_KIND = "batch-scene"
 BATCH_FOLDER = ".batch"
 PLAN = "plan.json"
@@ -198,7 +198,7 @@ def scene_hashes(folders: Sequence[Path], threads: int = 4) -> list[str]:
 
 
 def _list_file(path: str) -> list[str]:
-    from layoutmvs.data.jsonfile import read_text_file
+    from layoutmvs.io.jsonfile import read_text_file
 
     base = Path(path).parent
     out = []
@@ -232,7 +232,7 @@ def resolve_scenes(entries: Iterable[str], list_file: str | None = None) -> list
         ValueError / FileNotFoundError: no scene, an entry that is not a scene folder, two entries with
             the same name, a name the batch keeps for itself; each naming the entry.
     """
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     raw: list[str] = []
     for e in entries:
@@ -275,7 +275,7 @@ def check_out_dir(out: str | os.PathLike[str], scenes: Sequence[tuple[str, Path]
     Raises:
         OutputFolderError, NotADirectoryError, PermissionError, ValueError: naming the path.
     """
-    from layoutmvs.data.outdir import OutputFolderError, check_output
+    from layoutmvs.io.outdir import OutputFolderError, check_output
 
     out = Path(out)
     text = str(out.resolve())
@@ -332,7 +332,7 @@ def read_plan(out: str | os.PathLike[str]) -> dict[str, Any]:
     Raises:
         FileNotFoundError, ValueError: not a batch output, or a plan of another version.
     """
-    from layoutmvs.data.jsonfile import read_json_file
+    from layoutmvs.io.jsonfile import read_json_file
 
     path = plan_path(out)
     if not path.is_file():

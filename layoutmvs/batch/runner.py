@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.outdir import json_written_by, write_output_file
+from layoutmvs.io.outdir import json_written_by, write_output_file
 
 from .aggregate import aggregate_lock, update_aggregate
 from .job import skip_reason

@@ -75,7 +75,7 @@ def pseudo_label_errors(
     over all columns (``label`` / ``prediction``) and weighted by the agreement weight (``label_weighted`` /
     ``prediction_weighted``), the number of views and the mean weight.
     """
-    from layoutmvs.data.folder import load_panorama, read_scene
+    from layoutmvs.formats.folder import load_panorama, read_scene
     from layoutmvs.layout.lift import layout_to_room
     from layoutmvs.layout.room_layout import room_to_layout2d
     from layoutmvs.layout.targets import horizonnet_targets, rows_to_boundary
@@ -154,8 +154,8 @@ def bench_adapt(
         adapt_options: more :func:`~layoutmvs.pipeline.adapt.adapt_layout` keywords (``lr``, ``anchor_weight``,
             ``tau``, ...).
     """
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.pipeline.adapt import adapt_layout
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     t0 = time.perf_counter()
     opts = dict(adapt_options or {})
@@ -223,8 +223,8 @@ def bench_adapt(
 
 
 def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
-    from layoutmvs.data.records import read_reconstruction
     from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
@@ -260,8 +260,8 @@ def bench_adapt_zind_pair(
     """
     import json
 
-    from layoutmvs.data.importers import import_poses
-    from layoutmvs.data.jsonfile import read_json_file
+    from layoutmvs.importers.write import import_poses
+    from layoutmvs.io.jsonfile import read_json_file
     from layoutmvs.pipeline.adapt import adapt_layout
 
     t0 = time.perf_counter()

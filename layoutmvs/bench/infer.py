@@ -49,9 +49,9 @@ def bench_infer(
     """Time the learned method per view (see the module docstring); returns the JSON-able result."""
     import numpy as np
 
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
     from layoutmvs.geometry import relative_pose
     from layoutmvs.methods.mvs_common import run_mvs
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
     if height % 32:
         raise ValueError(f"height: must be a multiple of 32, got {height}")

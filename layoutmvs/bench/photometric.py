@@ -82,8 +82,8 @@ def bench_photometric(
             working height; :class:`PhotometricConfig` fields also as keywords).
         device: the torch device the method computes on (``"cpu"``, ``"cuda"``; recorded in ``config``).
     """
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
     from layoutmvs.methods.registry import make_method
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
     options = {**dict(options or {}), **more}
     if height < 2 or height % 2:

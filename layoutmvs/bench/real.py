@@ -77,8 +77,8 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
     """Figures of ``predictor`` (a :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`) on ``lgtnet_demo``."""
-    from layoutmvs.data.importers import panoannotator_layout
     from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.importers.write import panoannotator_layout
     from layoutmvs.layout.lift import layout_maps, layout_to_room, visible_floor_polygon
 
     folder = Path(folder)
@@ -127,9 +127,9 @@ def zind_pair_reconstruction(
     import tempfile
     import time
 
-    from layoutmvs.data.importers import import_poses
     from layoutmvs.eval.metrics import iou_2d
     from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.importers.write import import_poses
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 

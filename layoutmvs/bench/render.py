@@ -34,8 +34,8 @@ def bench_render(
     threads: int | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Time :func:`~layoutmvs.data.synthetic.render.render_view` on ``rooms x views`` views (``real``:
-    :func:`~layoutmvs.data.synthetic.photoreal.render_real_view`, tripod and camera included).
+    """Time :func:`~layoutmvs.synthetic.render.render_view` on ``rooms x views`` views (``real``:
+    :func:`~layoutmvs.synthetic.photoreal.render_real_view`, tripod and camera included).
 
     Args:
         height: panorama height (width ``2 * height``).
@@ -52,7 +52,7 @@ def bench_render(
         ``{"benchmark": "render", "panos_per_s": {preset: ...}, "presets": {preset: result}}``.
     """
     if preset == "all":
-        from layoutmvs.data.synthetic.generate import FURNITURE
+        from layoutmvs.synthetic.generate import FURNITURE
 
         runs = {p: _bench_one(height, supersample, rooms, views, repeats, p, threads, seed) for p in FURNITURE}
         return {"benchmark": "render", "presets": runs, "panos_per_s": {p: r["panos_per_s"] for p, r in runs.items()}}
@@ -70,11 +70,11 @@ def _bench_one(
     seed: int,
 ) -> dict[str, Any]:
     """The timing of one preset (see :func:`bench_render`)."""
-    from layoutmvs.data.synthetic.capture import random_camera_effects
-    from layoutmvs.data.synthetic.generate import FURNITURE, random_look
-    from layoutmvs.data.synthetic.photoreal import random_real_scene, render_real_view
-    from layoutmvs.data.synthetic.render import render_view
-    from layoutmvs.data.synthetic.rooms import SHAPES, random_cameras, random_room
+    from layoutmvs.synthetic.capture import random_camera_effects
+    from layoutmvs.synthetic.generate import FURNITURE, random_look
+    from layoutmvs.synthetic.photoreal import random_real_scene, render_real_view
+    from layoutmvs.synthetic.render import render_view
+    from layoutmvs.synthetic.rooms import SHAPES, random_cameras, random_room
 
     if height < 2 or height % 2:
         raise ValueError(f"height: must be a positive even number, got {height}")

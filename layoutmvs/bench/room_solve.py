@@ -233,7 +233,7 @@ def scene_states(
     """
     import pickle
 
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
     from layoutmvs.pipeline.consensus import consensus_for_estimates
     from layoutmvs.pipeline.reconstruct import ViewFailed, estimate_view, plan_reconstruction
@@ -341,10 +341,10 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
 
 def speed_figures(views: int = 12, height: int = 256, seed: int = 0, preset: str = "furnished") -> dict[str, Any]:
     """One room of ``views`` panoramas reconstructed with ``photometric``: the room solve's share of the time."""
-    from layoutmvs.data.folder import write_scene
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+    from layoutmvs.formats.folder import write_scene
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = GeneratorConfig(preset=preset, height=height, views_min=views, views_max=views)
@@ -376,8 +376,8 @@ def bench_room_solve(
     progress: bool = False,
 ) -> dict[str, Any]:
     """The figures of the module docstring, as one JSON-ready dict."""
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.pipeline.config import RoomSolveConfig
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     for lay in layouts:
         if lay not in ("predicted", "true"):

@@ -53,7 +53,7 @@ _KIND_JSON = 'ablation-table JSON (with "written_by": "layoutmvs ablation-table"
 
 def _json_owned(path: Path) -> bool:
     from layoutmvs.bench.ablation import WRITTEN_BY
-    from layoutmvs.data.outdir import json_written_by
+    from layoutmvs.io.outdir import json_written_by
 
     return json_written_by(path, WRITTEN_BY)
 
@@ -79,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         is_ablation_table,
         replace_block,
     )
-    from layoutmvs.data.outdir import (
+    from layoutmvs.io.outdir import (
         OutputFolderError,
         check_output_file,
         read_user_file,

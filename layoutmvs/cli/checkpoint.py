@@ -2,7 +2,7 @@
 
 Both write the safetensors format of :mod:`layoutmvs.systems.checkpoint` (weights, and the model
 config and provenance as JSON in the header; loading it runs no code), through
-:func:`layoutmvs.data.outdir.write_output_file`: the output is never an input (the run checkpoint,
+:func:`layoutmvs.io.outdir.write_output_file`: the output is never an input (the run checkpoint,
 its config, the old file), an existing file is replaced only with ``--overwrite`` and only when it is
 a valid layoutmvs checkpoint (``read_checkpoint`` accepts it), never a folder, link or special file.
 """
@@ -71,7 +71,7 @@ def _is_checkpoint(path: Path) -> bool:
 
 def _check(out: str, overwrite: bool, inputs: list[Path], what: str) -> None:
     """Whether ``out`` may be written (before the work)."""
-    from layoutmvs.data.outdir import check_output_file
+    from layoutmvs.io.outdir import check_output_file
 
     if Path(out).suffix != ".safetensors":
         raise ValueError(f"{what} {out!r}: expected a file name ending in .safetensors")
@@ -80,7 +80,7 @@ def _check(out: str, overwrite: bool, inputs: list[Path], what: str) -> None:
 
 def _write(out: str, writer: Callable[[Path], object], overwrite: bool, inputs: list[Path], what: str) -> Path:
     """``writer(tmp)`` writes a temporary file beside ``out`` that is renamed to it (checked again first)."""
-    from layoutmvs.data.outdir import write_output_file
+    from layoutmvs.io.outdir import write_output_file
 
     return write_output_file(
         out, writer, overwrite=overwrite, owned=_is_checkpoint, kind=_KIND, inputs=inputs, what=what,

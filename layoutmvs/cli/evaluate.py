@@ -33,14 +33,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _owned(path: Path) -> bool:
-    from layoutmvs.data.outdir import json_written_by
+    from layoutmvs.io.outdir import json_written_by
 
     return json_written_by(path, WRITTEN_BY)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.data.outdir import check_output_file, write_output_file
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
+    from layoutmvs.io.outdir import check_output_file, write_output_file
 
     inputs = [args.pred_dir, args.scene_dir]
     kind = 'evaluate output (JSON with "written_by": "layoutmvs evaluate")'

@@ -39,8 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.data.outdir import check_output_file, write_output_file
     from layoutmvs.fusion.formats import NEEDS, export_data, format_of, read_fused, require, written_by_export
+    from layoutmvs.io.outdir import check_output_file, write_output_file
     from layoutmvs.text import area as area_text
 
     fmt = format_of(args.format, args.out)

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     if args.scenes < 1:
         raise ValueError(f"--scenes must be >= 1, got {args.scenes}")

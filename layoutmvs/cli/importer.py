@@ -1,6 +1,6 @@
 """``layoutmvs import``: real datasets, one's own captures and other tools' 2D layouts into scene folders.
 
-Sub-commands (formats: :mod:`layoutmvs.data.importers` and docs/design.md, "Pose files for
+Sub-commands (formats: :mod:`layoutmvs.importers.write` and docs/design.md, "Pose files for
 ``layoutmvs import poses``"):
 
 * ``import zind TOUR_DIR --out DIR``: one scene folder per room (or floor) of a ZInD tour;
@@ -162,7 +162,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _zind(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_zind
+    from layoutmvs.importers.write import import_zind
 
     paths, notes = import_zind(
         args.tour_dir,
@@ -180,7 +180,7 @@ def _zind(args: argparse.Namespace) -> int:
 
 
 def _s2d3d(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_s2d3d
+    from layoutmvs.importers.write import import_s2d3d
 
     path = import_s2d3d(args.area_dir, args.out, overwrite=args.overwrite, max_width=args.max_width)
     print(f"wrote scene folder {path}")
@@ -188,7 +188,7 @@ def _s2d3d(args: argparse.Namespace) -> int:
 
 
 def _poses(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_poses
+    from layoutmvs.importers.write import import_poses
 
     path = import_poses(
         args.panos_dir,
@@ -221,7 +221,7 @@ def _sfm_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 def _sfm_summary(args: argparse.Namespace, path: object) -> int:
     from pathlib import Path
 
-    from layoutmvs.data.jsonfile import read_json_file
+    from layoutmvs.io.jsonfile import read_json_file
 
     data = read_json_file(Path(str(path)) / "scene.json", "scene.json")
     meta, units = data["metadata"], data["units"]
@@ -248,20 +248,20 @@ def _sfm_summary(args: argparse.Namespace, path: object) -> int:
 
 
 def _colmap(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_colmap
+    from layoutmvs.importers.write import import_colmap
 
     return _sfm_summary(args, import_colmap(args.model_dir, args.images, args.out, **_sfm_kwargs(args)))
 
 
 def _opensfm(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_opensfm
+    from layoutmvs.importers.write import import_opensfm
 
     path = import_opensfm(args.reconstruction, args.images, args.out, index=args.index, **_sfm_kwargs(args))
     return _sfm_summary(args, path)
 
 
 def _layouts(args: argparse.Namespace) -> int:
-    from layoutmvs.data.importers import import_layouts
+    from layoutmvs.importers.write import import_layouts
 
     paths = import_layouts(
         args.format, args.src, args.out, overwrite=args.overwrite, pano_id=args.id, height=args.height

@@ -28,7 +28,7 @@ SIGUSR2 are 30 / 31 on macOS, hence 158 / 159 there). A signal that is ignored w
 ignored) stays ignored. A **closed** standard output (``>&-``) is not
 an error: the command runs, its files are written, what it would print is dropped, and it exits as
 usual (0); a closed standard error likewise. A run killed with SIGKILL cannot clean up: the next run
-of the same output removes the staging folder it left (``data.outdir.remove_stale_staging``).
+of the same output removes the staging folder it left (``io.outdir.remove_stale_staging``).
 
 Every option or argument that is given as an empty string (``--out ""``) is refused (exit 2) with
 one line naming it (``--out: empty path``), before the command starts.

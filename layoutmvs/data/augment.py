@@ -50,9 +50,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.data.stretch import stretch_layout_corners, stretch_matrices, stretch_view_grid
 from layoutmvs.geometry import relative_pose, sample_equirect, yaw_pose
-
-from .stretch import stretch_layout_corners, stretch_matrices, stretch_view_grid
 
 __all__ = [
     "Augment",

@@ -19,10 +19,10 @@ import pytorch_lightning as pl
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from .augment import Augment
-from .multiview import SPLITS, MultiViewDataset, check_height, find_scene_folders, read_scene_folder
-from .mvs_batch import collate_mvs
-from .scene import Scene
+from layoutmvs.data.augment import Augment
+from layoutmvs.data.multiview import SPLITS, MultiViewDataset, check_height, find_scene_folders, read_scene_folder
+from layoutmvs.data.mvs_batch import collate_mvs
+from layoutmvs.formats.scene import Scene
 
 __all__ = ["MultiViewDataModule", "EpochSampler", "collate_mvs", "collate_multiview", "split_of"]
 
@@ -105,7 +105,7 @@ class MultiViewDataModule(pl.LightningDataModule):
     augments (:class:`~layoutmvs.data.augment.Augment`, when ``augment``).
 
     Args:
-        root: a scene folder or a folder of scene folders (needs ``layoutmvs.data.folder``).
+        root: a scene folder or a folder of scene folders (needs ``layoutmvs.formats.folder``).
         scenes: in-memory scenes (or paths) instead of ``root``.
         num_sources: ``K`` source views per sample.
         height: image height ``H`` (even); width ``2H``.

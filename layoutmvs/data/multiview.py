@@ -1,6 +1,6 @@
 """Multi-view samples for MVS training: a reference panorama and its ``K`` source panoramas.
 
-:class:`MultiViewDataset` turns scenes (in-memory :class:`~layoutmvs.data.scene.Scene` objects or
+:class:`MultiViewDataset` turns scenes (in-memory :class:`~layoutmvs.formats.scene.Scene` objects or
 scene folders, docs/design.md) into samples; :func:`~layoutmvs.data.mvs_batch.collate_mvs` batches them
 into the typed :class:`~layoutmvs.data.mvs_batch.MVSBatch` (the samples' keys are its
 :data:`~layoutmvs.data.mvs_batch.SAMPLE_KEYS`: ``image`` becomes ``images``, ``scene`` ``scene_names``);
@@ -55,7 +55,7 @@ is unknown), nearest otherwise. 2D layouts via :meth:`Layout2D.resized`.
 
 **Caching.** The index reads folder scenes with ``read_scene(path, load_images=False)`` (poses,
 rooms, 2D layouts; no PNG decoded). Loading is lazy: with ``cache=True`` the first sample of a scene
-decodes (``layoutmvs.data.folder.load_panorama``) and resizes all its panoramas, and the resized
+decodes (``layoutmvs.formats.folder.load_panorama``) and resizes all its panoramas, and the resized
 arrays (image as uint8) stay in memory in the process that built them (each DataLoader worker
 builds its own; about ``H * W * 12`` bytes per panorama with depth maps); the full-resolution
 arrays are not kept. With ``cache=False`` every sample decodes just its ``V`` panoramas. With
@@ -87,11 +87,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.geometry import relative_pose
-
-from .images import read_rgb_panorama
-from .resize import resize_image, resize_nearest, resize_range
-from .scene import Panorama, Scene
+from layoutmvs.io.images import read_rgb_panorama
+from layoutmvs.io.resize import resize_image, resize_nearest, resize_range
 
 __all__ = [
     "MultiViewDataset",
@@ -116,12 +115,12 @@ def check_height(height: int) -> int:
 
 
 def read_scene_folder(path: Path, load_images: bool) -> Scene:
-    """``layoutmvs.data.folder.read_scene``, imported lazily (the folder reader is optional here)."""
+    """``layoutmvs.formats.folder.read_scene``, imported lazily (the folder reader is optional here)."""
     try:
-        from .folder import read_scene
+        from layoutmvs.formats.folder import read_scene
     except ImportError as err:  # pragma: no cover - depends on the tree
         raise ImportError(
-            f"reading the scene folder {str(path)!r} needs layoutmvs.data.folder.read_scene: {err}"
+            f"reading the scene folder {str(path)!r} needs layoutmvs.formats.folder.read_scene: {err}"
         ) from err
     return read_scene(path, load_images=load_images)
 
@@ -313,7 +312,7 @@ class MultiViewDataset(Dataset[Any]):
         entry = self._entries[si]
         if entry.path is None or pano.image is not None:
             return pano
-        from .folder import load_panorama
+        from layoutmvs.formats.folder import load_panorama
 
         return load_panorama(dataclasses.replace(pano, extras=dict(pano.extras)), entry.path)
 

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.png16 import read_range_png
-from layoutmvs.data.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
 from layoutmvs.eval.markdown import md_row
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
+from layoutmvs.io.png16 import read_range_png
 from layoutmvs.layout.room_layout import room_layout_range
 
 __all__ = [
@@ -91,7 +91,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
 
     Args:
         pred_dir: an output folder of :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`
-            (:mod:`layoutmvs.data.records`).
+            (:mod:`layoutmvs.formats.records`).
         scene_dir: the scene folder it was made from, with rooms.
 
     Returns:

@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.records import Reconstruction, ReconstructionSummary, read_reconstruction, read_scene_layout
-from layoutmvs.data.scene import is_metric
+from layoutmvs.formats.records import Reconstruction, ReconstructionSummary, read_reconstruction, read_scene_layout
+from layoutmvs.formats.scene import is_metric
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area, length
 
 from .export import room_mesh
@@ -139,7 +139,7 @@ class FusedScene:
     @property
     def inputs(self) -> list[str]:
         """The folders this fused scene was read from (the fused folder, the scene folder): an output must not
-        be, contain or lie inside any (:func:`layoutmvs.data.outdir.check_inputs`)."""
+        be, contain or lie inside any (:func:`layoutmvs.io.outdir.check_inputs`)."""
         return [str(self.recon.folder)] + ([self.scene_dir] if self.scene_dir else [])
 
     @property
@@ -155,8 +155,8 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
     names is read when it still exists and matches. Lengths are metres unless the scene says otherwise
     (``camera-heights``: the pose file's numbers were kept); with no scene to ask, metres (the note says so).
     """
-    from layoutmvs.data.folder import read_scene
-    from layoutmvs.data.records import check_scene_identity
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.formats.records import check_scene_identity
 
     if scene_dir is not None:
         root = Path(scene_dir)
@@ -463,7 +463,7 @@ def geojson_text(
 
 
 def export_data(fused: FusedScene, fmt: str) -> bytes | str | Callable[[Path], None]:
-    """What ``data.outdir.write_output_file`` writes for ``fmt`` (bytes, text or a writer)."""
+    """What ``io.outdir.write_output_file`` writes for ``fmt`` (bytes, text or a writer)."""
     if fmt == "glb":
         return glb_bytes(fused.rooms, fused.units, fused.cameras)
     if fmt == "ply":

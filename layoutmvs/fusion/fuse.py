@@ -27,8 +27,8 @@ Fusion turns the per-view layouts into one scene:
    per polygon edge) and a floor plan ``floor_plan.svg``.
 
 The output folder has the reconstruction's files (``views/<id>.json``, ``views/<id>.layout_depth.png``,
-``summary.json``; :mod:`layoutmvs.data.records`) plus the scene files (export: :mod:`layoutmvs.fusion.export`),
-written to a staging folder and swapped into place (:mod:`layoutmvs.data.outdir`): it is either
+``summary.json``; :mod:`layoutmvs.formats.records`) plus the scene files (export: :mod:`layoutmvs.fusion.export`),
+written to a staging folder and swapped into place (:mod:`layoutmvs.io.outdir`): it is either
 absent or complete.
 """
 
@@ -43,8 +43,8 @@ from typing import Any, cast
 
 import numpy as np
 
-from layoutmvs.data.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
-from layoutmvs.data.validate import MAX_CORNERS
+from layoutmvs.formats.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
+from layoutmvs.formats.validate import MAX_CORNERS
 from layoutmvs.geometry import column_to_longitude
 
 from .polygons import as_polygon, at_most_corners, components, largest_part, voted_polygon
@@ -187,7 +187,7 @@ def fuse_records(
     """Fuse the per-view layouts of one scene (see the module docstring).
 
     Args:
-        records: the per-view records of one reconstruction (:class:`~layoutmvs.data.records.ViewRecord`, or
+        records: the per-view records of one reconstruction (:class:`~layoutmvs.formats.records.ViewRecord`, or
             ``views/<id>.json`` dicts, checked), world frame.
         tol: distance threshold (m) for fusing two elements (the paper's 0.1 m).
         angle_tol: largest angle (degrees) between the normals of two walls that fuse.
@@ -562,8 +562,8 @@ def fuse_reconstruction(
         The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
         ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
     """
-    from layoutmvs.data.outdir import staged_output
-    from layoutmvs.data.records import read_reconstruction, write_json, write_summary, write_view
+    from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
+    from layoutmvs.io.outdir import staged_output
 
     from .export import floor_plan_svg, scene_mesh_obj
 

@@ -313,7 +313,7 @@ def user_pixel_weight(semantic: torch.Tensor | np.ndarray, height: int | None = 
     """
     import torch
 
-    from layoutmvs.data.resize import resize_nearest
+    from layoutmvs.io.resize import resize_nearest
 
     sem = np.asarray(to_numpy(semantic))
     if sem.ndim != 2:

@@ -3,7 +3,7 @@
 :func:`record_from_estimate` lifts a method's camera-frame planes to the metric layout of a view:
 camera height, floor / ceiling z, the world floor polygon, the world element planes;
 :func:`estimate_layout_range` renders its layout range. Writing and reading the files is
-:mod:`layoutmvs.data.records`.
+:mod:`layoutmvs.formats.records`.
 """
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ ELEMENT_KINDS = ("ceiling", "floor")
 
 
 def layout_to_json(layout: Layout2D) -> dict[str, Any]:
-    """HorizonNet's inference JSON of ``layout`` as a dict (what :func:`~layoutmvs.data.layout_io.write_horizonnet_json`
+    """HorizonNet's inference JSON of ``layout`` as a dict (what
+    :func:`~layoutmvs.formats.layout_io.write_horizonnet_json`
     writes): ``{"uv": [[u, v], ...]}`` normalised, ceiling then floor per corner, plus ``"occluded"`` when
     some corner is occluded."""
     out: dict[str, Any] = {"uv": []}

@@ -22,7 +22,7 @@ For every scene folder:
    the weighted loss before and after).
 
 ``--overwrite`` replaces only a checkpoint (and report) that ``adapt`` wrote
-(:func:`~layoutmvs.data.outdir.check_output_file`); the output is never an input (a scene folder, the base
+(:func:`~layoutmvs.io.outdir.check_output_file`); the output is never an input (a scene folder, the base
 checkpoint). The same inputs and seed give bit-identical weights on the CPU.
 """
 
@@ -41,8 +41,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.data.lock import output_lock
-from layoutmvs.data.outdir import check_output_file
 from layoutmvs.fusion.pseudo_label import (
     DEFAULT_ROOM_VOTE,
     DEFAULT_SINGLE_WEIGHT,
@@ -50,6 +48,8 @@ from layoutmvs.fusion.pseudo_label import (
     PseudoLabel,
     pseudo_labels,
 )
+from layoutmvs.io.lock import output_lock
+from layoutmvs.io.outdir import check_output_file
 
 __all__ = ["WRITTEN_BY", "report_path", "adapt_layout", "scene_pseudo_labels"]
 
@@ -90,8 +90,8 @@ def _check_scene_dir(path: Path) -> None:
 
 def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
     """``(len(ids), 3, height, 2 height)`` float32 in ``[0, 1]``: the panoramas resized as the predictor does."""
-    from layoutmvs.data.folder import load_panorama, read_scene
-    from layoutmvs.data.resize import resize_image
+    from layoutmvs.formats.folder import load_panorama, read_scene
+    from layoutmvs.io.resize import resize_image
 
     scene = read_scene(scene_dir, load_images=False)
     by_id = {p.id: p for p in scene.panoramas}
@@ -144,7 +144,7 @@ def scene_pseudo_labels(
         ``(labels, info)``: ``info`` has ``scene``, ``views``, ``labelled``, ``failed`` (the reconstruction's),
         ``skipped`` (views without a label, with the reason), ``rooms`` (fused rooms' ids and views).
     """
-    from layoutmvs.data.records import read_reconstruction
+    from layoutmvs.formats.records import read_reconstruction
 
     from .config import ReconstructConfig
     from .reconstruct import reconstruct_scene
@@ -218,7 +218,7 @@ def _round_labels(
 def adapt_layout(
     scene_dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *args: Any, **kw: Any
 ) -> dict[str, Any]:
-    """:func:`_adapt_layout` holding the lock of ``out`` (:mod:`layoutmvs.data.lock`) for the whole run: a
+    """:func:`_adapt_layout` holding the lock of ``out`` (:mod:`layoutmvs.io.lock`) for the whole run: a
     second adapt into the same checkpoint is refused (one line)."""
     with output_lock(out, "--out"):
         return _adapt_layout(scene_dirs, out, *args, **kw)

@@ -83,8 +83,8 @@ def draw_top_views(scenes: Sequence[tuple[Path, dict[str, Path]]], out: Path, si
 
     import numpy as np
 
-    from layoutmvs.data.folder import read_scene
-    from layoutmvs.data.records import read_reconstruction
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.report.figures import new_figure, plain, save_figure
 
     n = max(len(scenes), 1)
@@ -178,11 +178,11 @@ def compare_methods(
     Returns:
         the content of ``metrics.json`` (with ``table`` the markdown table).
     """
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
     from layoutmvs.methods.registry import available_methods
     from layoutmvs.pipeline.config import ReconstructConfig, resolve_device
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     device = resolve_device(device)  # a GPU asked for and absent: refused before anything is written
     if layouts not in ("predicted", "true"):
@@ -195,7 +195,7 @@ def compare_methods(
     stray = sorted(set(method_options or {}) - set(methods))
     if stray:
         raise ValueError(f"method_options: given for {stray}, which are not among the methods {list(methods)}")
-    from layoutmvs.data.outdir import staged_output
+    from layoutmvs.io.outdir import staged_output
 
     out = Path(out_dir)
     ckpts = [o.get("ckpt") for o in (method_options or {}).values()]
@@ -383,8 +383,8 @@ def fuse_benchmark(
     Returns:
         ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
     """
-    from layoutmvs.data.outdir import check_output, read_manifest, write_manifest
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+    from layoutmvs.io.outdir import check_output, read_manifest, write_manifest
 
     root = Path(bench_dir)
     if not (root / "scenes").is_dir() or not (root / "pred").is_dir():

@@ -4,7 +4,7 @@ Three stages, each its own function:
 
 1. :func:`plan_reconstruction` checks everything before any method runs and before anything is
    written: the method and its options (the factory runs: checkpoints load), the output folder
-   (:func:`~layoutmvs.data.outdir.check_output`: never an input, never a folder layoutmvs did not
+   (:func:`~layoutmvs.io.outdir.check_output`: never an input, never a folder layoutmvs did not
    write), the scene folder, gravity-aligned poses, every layout file, the source views of every
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
@@ -13,7 +13,7 @@ Three stages, each its own function:
    :data:`MIN_BASELINE` give no parallax and are dropped; a view left without a usable source falls
    back to the 2D layout at the fixed camera height and says so in its record.
 3. :func:`reconstruct_scene` loops over the panoramas and writes the folder
-   (:mod:`layoutmvs.data.records`) atomically. A panorama that fails is recorded as failed
+   (:mod:`layoutmvs.formats.records`) atomically. A panorama that fails is recorded as failed
    (``summary["failed"]`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are
    written; ``strict=True`` makes the first failure abort the run with nothing written.
 
@@ -45,11 +45,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.data.filekind import check_file, check_folder
-from layoutmvs.data.outdir import check_output, staged_output
-from layoutmvs.data.progress import Progress
-from layoutmvs.data.records import scene_identity, write_json, write_summary, write_view
-from layoutmvs.data.scene import Scene
+from layoutmvs.formats.records import scene_identity, write_json, write_summary, write_view
+from layoutmvs.formats.scene import Scene
+from layoutmvs.io.filekind import check_file, check_folder
+from layoutmvs.io.outdir import check_output, staged_output
+from layoutmvs.io.progress import Progress
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
@@ -146,7 +146,7 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
     """
     from PIL import Image
 
-    from layoutmvs.data.layout_io import read_horizonnet_json
+    from layoutmvs.formats.layout_io import read_horizonnet_json
 
     check_folder(layouts_dir, "--layouts", f"--layouts {str(layouts_dir)!r}: no such folder")  # a FIFO: named so
     by_id = {p.id: p for p in scene.panoramas}
@@ -209,9 +209,9 @@ def _prepare_view(
     pano: Any, root: Path, fn: Method, predictor: Any, file_layouts: dict[str, Any], use_semantic: bool
 ) -> PreparedView:
     """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
-    from layoutmvs.data.folder import load_panorama
-    from layoutmvs.data.resize import resize_nearest
+    from layoutmvs.formats.folder import load_panorama
     from layoutmvs.geometry.sampling import resize_equirect
+    from layoutmvs.io.resize import resize_nearest
 
     files = pano.extras.get("files", {})
     pano.extras["files"] = {k: v for k, v in files.items() if k == "semantic" and use_semantic}
@@ -243,7 +243,7 @@ def plan_reconstruction(
     scene_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ReconstructConfig
 ) -> ReconstructionPlan:
     """Stage 1: check every input and prepare the views (see the module docstring)."""
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     c = config
     method, sources, layouts_dir = c.method, c.sources, c.layouts_dir

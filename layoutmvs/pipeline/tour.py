@@ -17,7 +17,7 @@ reads (the pose file's bytes and the panorama folder's listing of names, sizes a
 the previous steps' fingerprints; the layouts folder's listing; the adapted checkpoint's bytes). A step
 whose fingerprint equals the one ``tour.json`` recorded and whose output is complete (its manifest lists
 files that are all there) is not redone ("up to date"); any other step is redone, and so is every step
-after it. Each step writes its output complete or not at all (:mod:`layoutmvs.data.outdir`), and
+after it. Each step writes its output complete or not at all (:mod:`layoutmvs.io.outdir`), and
 ``tour.json`` is rewritten after every step, so a tour killed at any point resumes at the step it was in.
 
 **When adapt runs.** Self-training needs views that check each other (:mod:`layoutmvs.pipeline.adapt`):
@@ -35,7 +35,6 @@ holds files layoutmvs did not write is never replaced (one line naming it).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -48,33 +47,37 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.filekind import check_file, check_folder
-from layoutmvs.data.hashing import file_sha256
-from layoutmvs.data.lock import LOCK_NAME, output_lock
-from layoutmvs.data.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest, write_output_file
-from layoutmvs.data.records import read_reconstruction
+from layoutmvs.formats.records import read_reconstruction
+from layoutmvs.io.filekind import check_file, check_folder
+from layoutmvs.io.hashing import file_sha256
+from layoutmvs.io.lock import LOCK_NAME, output_lock
+from layoutmvs.io.outdir import OutputFolderError, check_inputs, json_written_by, write_output_file
 
 from .config import ReconstructConfig
+from .tour_record import (
+    FOLDERS,
+    STEPS,
+    SUMMARY,
+    VERSION,
+    WRITTEN_BY,
+    check_tour_folder,
+    digest,
+    listing,
+    read_tour,
+    step_complete,
+)
 
 __all__ = ["WRITTEN_BY", "STEPS", "TOUR_FUSION", "TourConfig", "run_tour", "adapt_decision", "read_tour"]
 
-#: ``"written_by"`` of ``tour.json``.
-WRITTEN_BY = "layoutmvs tour"
-#: The steps in order, and each one's folder (or file) under the tour folder.
-STEPS = ("import", "adapt", "reconstruct", "fuse", "report")
-_FOLDERS = {"import": "scene", "adapt": "adapt", "reconstruct": "reconstruction", "fuse": "fused", "report": "report"}
 #: The manifest kind of each step's folder (adapt writes two files, not a folder).
 _KINDS = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
-_SUMMARY = "tour.json"
 _CKPT = "layout.safetensors"
-_VERSION = 1
 
 #: The tour's fusion: every view rendered from its room's fused polygon, walls within 0.3 m fused. On the
 #: 50-room benchmark after the room solve (docs/benchmarks.md, "The room solve") it is the best of the
 #: settings measured: photometric depth RMSE 0.230 -> 0.223 m, coherency 0.340 -> 0.191 m, 2D IoU 0.797 ->
 #: 0.863; ``fuse``'s own defaults (elements, 0.1 m) give 0.243 / 0.357 / 0.797.
 TOUR_FUSION = MappingProxyType({"mode": "room", "tol": 0.3})
-_MAX_LISTED = 200_000  # files listed for an input fingerprint
 
 
 @dataclass(frozen=True)
@@ -129,95 +132,9 @@ class TourConfig:
         object.__setattr__(self, "fuse_options", MappingProxyType(dict(self.fuse_options)))
 
 
-def _digest(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode("utf-8")).hexdigest()
-
-
-def _listing(folder: Path | None) -> list[list[Any]] | None:
-    """Names, sizes and modification times of the files under ``folder`` (what a change to it changes)."""
-    if folder is None:
-        return None
-    out: list[list[Any]] = []
-    for root, dirs, files in os.walk(folder):
-        dirs.sort()
-        for name in sorted(files):
-            p = Path(root) / name
-            try:
-                st = p.stat()
-            except OSError:
-                continue
-            out.append([str(p.relative_to(folder)), st.st_size, st.st_mtime_ns])
-            if len(out) > _MAX_LISTED:
-                raise ValueError(f"{str(folder)!r}: holds more than {_MAX_LISTED} files; give a folder of panoramas")
-    return out
-
-
-def _complete(folder: Path, kind: str) -> bool:
-    """Whether ``folder`` is a whole layoutmvs output of ``kind`` (its manifest's files all there)."""
-    manifest = read_manifest(folder)
-    if manifest is None or manifest.get("layoutmvs_output") != kind:
-        return False
-    return all((folder / f).is_file() for f in manifest["files"])
-
-
-def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
-    """``DIR/tour.json`` when ``DIR`` is a tour folder, ``None`` when it holds none; raises on another's file."""
-    from layoutmvs.data.jsonfile import read_json_file
-
-    path = Path(out) / _SUMMARY
-    if not path.exists():
-        return None
-    if not json_written_by(path, WRITTEN_BY):
-        try:  # truncated or damaged: say so, not "another program's file"
-            read_json_file(path, "tour.json")
-        except ValueError as err:
-            raise ValueError(f"{path}: truncated or not valid JSON; remove it to start afresh ({err})") from None
-        raise OutputFolderError(f"{str(path)!r}: was not written by layoutmvs tour; refusing to use {str(out)!r}")
-    data = read_json_file(path, "tour.json")
-    if data.get("version") != _VERSION:
-        return {"steps": {}}
-    _check_tour_json(data, path)
-    return data
-
-
-def _check_tour_json(data: dict[str, Any], path: Path) -> None:
-    """``ValueError`` naming ``path`` and the field unless ``steps`` has the shape this module writes."""
-    steps = data.get("steps")
-    if not isinstance(steps, dict):
-        raise ValueError(f"{path}: steps: expected an object of steps, got {type(steps).__name__}")
-    for name, entry in steps.items():
-        where = f"{path}: steps.{ascii(name)[1:-1][:40]}"
-        if name not in STEPS or not isinstance(entry, dict):
-            raise ValueError(f"{where}: expected an object of one of the steps {', '.join(STEPS)}")
-        for key in ("status", "line", "fingerprint"):
-            if not isinstance(entry.get(key, "" if key == "fingerprint" else None), str):
-                raise ValueError(f"{where}.{key}: missing or not a string")
-
-
-def _check_tour_folder(out: Path, inputs: list[Path]) -> dict[str, Any] | None:
-    """The previous ``tour.json`` (or ``None``) of a tour folder that may be written; raises (one line) if not."""
-    check_inputs(out, inputs, "--out")
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise OutputFolderError(f"--out {str(out)!r}: exists and is not a folder")
-    if not out.exists() or not any(out.iterdir()):
-        return None
-    previous = read_tour(out)
-    if previous is None:
-        raise OutputFolderError(
-            f"--out {str(out)!r}: exists, is not empty and is not a tour folder (no {_SUMMARY}); refusing to use it"
-        )
-    known = {_SUMMARY, *_FOLDERS.values()}
-    stray = sorted(p.name for p in out.iterdir() if p.name not in known and not p.name.startswith("."))
-    if stray:
-        raise OutputFolderError(
-            f"--out {str(out)!r}: holds files layoutmvs tour did not write ({', '.join(stray[:3])}); refusing to use it"
-        )
-    return previous
-
-
 def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, Any]:
     """``((N, 3) camera positions, the scene)`` of a scene folder (read without images)."""
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     scene = read_scene(scene_dir, load_images=False)
     return np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3), scene
@@ -270,10 +187,10 @@ class _Tour:
         self.steps: dict[str, dict[str, Any]] = {}
         self.redo = False  # a step was redone: every later one is redone too
         self.ran: list[str] = []  # the steps this run ran (not written: a rerun must leave tour.json as it was)
-        self.summary: dict[str, Any] = {"written_by": WRITTEN_BY, "version": _VERSION, "steps": self.steps}
+        self.summary: dict[str, Any] = {"written_by": WRITTEN_BY, "version": VERSION, "steps": self.steps}
 
     def path(self, step: str) -> Path:
-        return self.out / _FOLDERS[step]
+        return self.out / FOLDERS[step]
 
     def up_to_date(self, step: str, fingerprint: str) -> bool:
         old = self.previous.get(step)
@@ -284,7 +201,7 @@ class _Tour:
             return old.get("status") == "skipped" or (
                 ckpt.is_file() and old.get("checkpoint_sha256") == file_sha256(ckpt)
             )
-        return _complete(self.path(step), _KINDS[step])
+        return step_complete(self.path(step), _KINDS[step])
 
     def keep(self, step: str) -> dict[str, Any]:
         entry = dict(self.previous[step])
@@ -306,7 +223,7 @@ class _Tour:
     def write(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
         write_output_file(
-            self.out / _SUMMARY,
+            self.out / SUMMARY,
             json.dumps(self.summary, indent=2, sort_keys=True, allow_nan=False) + "\n",
             overwrite=True,
             owned=lambda p: json_written_by(p, WRITTEN_BY),
@@ -317,13 +234,13 @@ class _Tour:
 
 def _check_step_folders(out: Path) -> None:
     """Refuse (one line naming the folder) a step folder of ``out`` that holds what layoutmvs did not write."""
-    from layoutmvs.data.outdir import check_output
+    from layoutmvs.io.outdir import check_output
 
     for step, kind in _KINDS.items():
-        folder = out / _FOLDERS[step]
+        folder = out / FOLDERS[step]
         if os.path.lexists(folder):  # a link, even a dangling one, is refused (no step writes through a link)
             check_output(folder, kind, True, what=f"the tour's {step} folder")
-    adapt = out / _FOLDERS["adapt"]
+    adapt = out / FOLDERS["adapt"]
     if os.path.lexists(adapt):
         if adapt.is_symlink() or not adapt.is_dir():
             what = "a symbolic link" if adapt.is_symlink() else "not a folder"
@@ -343,9 +260,9 @@ def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
     ``"opensfm"`` (a ``reconstruction.json``: a JSON list) or ``"poses"`` (a pose file)."""
     if poses.is_dir():
         if (poses / "scene.json").is_file():
-            return "scene", _listing(poses)
+            return "scene", listing(poses)
         if any((poses / f"cameras.{e}").is_file() and (poses / f"images.{e}").is_file() for e in ("bin", "txt")):
-            return "colmap", _listing(poses)
+            return "colmap", listing(poses)
         raise FileNotFoundError(
             f"POSES {str(poses)!r}: a folder but neither a scene folder (scene.json) nor a COLMAP model "
             "(cameras.bin / images.bin or cameras.txt / images.txt)"
@@ -364,7 +281,7 @@ def run_tour(
     log: Callable[[str], None] | None = None,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Run (or resume) a tour into the tour folder ``out``, holding its lock (:mod:`layoutmvs.data.lock`) for
+    """Run (or resume) a tour into the tour folder ``out``, holding its lock (:mod:`layoutmvs.io.lock`) for
     the whole run: a second tour into the same folder is refused (one line). Arguments and result: see
     :func:`_run_tour_locked`."""
     cfg = TourConfig() if config is None else config
@@ -415,7 +332,7 @@ def _run_tour_locked(
     if layouts is not None:
         check_folder(layouts, "--layouts", f"--layouts {str(layouts)!r}: not a folder")
     inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
-    tour = _Tour(out, _check_tour_folder(out, inputs), say)
+    tour = _Tour(out, check_tour_folder(out, inputs), say)
     _check_step_folders(out)  # a user's file in a step folder: refused before any step runs
     tour.summary["inputs"] = {
         "panos_dir": str(panos_dir.resolve()),
@@ -448,11 +365,11 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")
         return poses
     settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
-    fp = _digest({"source": source, "poses": digest, "panos": _listing(panos_dir), "settings": settings})
+    fp = digest({"source": source, "poses": digest, "panos": listing(panos_dir), "settings": settings})
     if tour.up_to_date("import", fp):
         tour.keep("import")
         return tour.path("import")
-    from layoutmvs.data import importers
+    from layoutmvs.importers import write as importers
 
     t0 = time.perf_counter()
     out = tour.path("import")
@@ -537,7 +454,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "device": rc.device,
     }
     decision = adapt_decision(scene_dir, cfg)
-    fp = _digest({"scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)), "settings": settings,
+    fp = digest({"scene": tour.steps["import"].get("fingerprint", listing(scene_dir)), "settings": settings,
                   "decision": decision})  # fmt: skip
     ckpt = tour.path("adapt") / _CKPT
     if tour.up_to_date("adapt", fp):
@@ -575,15 +492,15 @@ def _reconstruct_step(
 ) -> int:
     rc = cfg.reconstruct if ckpt is None else dataclasses.replace(cfg.reconstruct, layout_ckpt=str(ckpt))
     rc = dataclasses.replace(rc, overwrite=True)
-    fp = _digest(
+    fp = digest(
         {
-            "scene": tour.steps["import"].get("fingerprint", _listing(scene_dir)),
+            "scene": tour.steps["import"].get("fingerprint", listing(scene_dir)),
             # the adapted network's hash as the adapt step recorded it, else the given network's
             "layout_ckpt_sha256": tour.steps["adapt"]["checkpoint_sha256"]
             if ckpt is not None
             else (file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None),
             "ckpt_sha256": file_sha256(Path(rc.ckpt), "--ckpt") if rc.ckpt else None,
-            "layouts": _listing(layouts),
+            "layouts": listing(layouts),
             "config": rc.to_json(),
         }
     )
@@ -604,7 +521,7 @@ def _reconstruct_step(
 
 
 def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
-    fp = _digest({"reconstruct": tour.steps["reconstruct"]["fingerprint"], "options": dict(cfg.fuse_options)})
+    fp = digest({"reconstruct": tour.steps["reconstruct"]["fingerprint"], "options": dict(cfg.fuse_options)})
     if tour.up_to_date("fuse", fp):
         tour.keep("fuse")
         return
@@ -619,7 +536,7 @@ def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
 def _report_step(tour: _Tour, scene_dir: Path) -> None:
     from layoutmvs.report.build import write_report
 
-    fp = _digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})
+    fp = digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})
     if tour.up_to_date("report", fp):
         tour.keep("report")
         return

@@ -19,7 +19,7 @@ files, so it opens from disk anywhere. It shows
 * with ``compare``: every reconstruction side by side per panorama, their metrics table, their error
   histogram (without truth: the difference to the first reconstruction) and their fused floor plans.
 
-The folder is written like every output (:mod:`layoutmvs.data.outdir`, kind ``"report"``): built aside,
+The folder is written like every output (:mod:`layoutmvs.io.outdir`, kind ``"report"``): built aside,
 swapped in whole, replaced only with ``overwrite`` and only when it is a report layoutmvs wrote.
 """
 
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.records import ViewRecord
+from layoutmvs.formats.records import ViewRecord
 from layoutmvs.text import unit_name, units_of
 
 from . import figures as F
@@ -442,9 +442,9 @@ def write_report(
 
     Raises:
         FileNotFoundError, ValueError: not a reconstruction, a scene or a compared reconstruction that
-            does not match; :class:`~layoutmvs.data.outdir.OutputFolderError`: ``out_dir`` is in the way.
+            does not match; :class:`~layoutmvs.io.outdir.OutputFolderError`: ``out_dir`` is in the way.
     """
-    from layoutmvs.data.outdir import check_output, staged_output
+    from layoutmvs.io.outdir import check_output, staged_output
 
     if int(max_width) < 64:
         raise ValueError(f"max_width: expected at least 64 columns, got {max_width}")

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.records import ViewRecord
+from layoutmvs.formats.records import ViewRecord
 
 from . import figures as F
 from .collect import RoomSolveData, has_room_solve_fields

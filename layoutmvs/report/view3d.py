@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.data.record_types import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.fusion.formats import FusedScene, read_fused, require, room_figures, room_solid
 from layoutmvs.text import area, html_text, length, unit_name
 
@@ -413,7 +413,7 @@ def write_view(
     Returns:
         ``{"out", "index", "bytes", "rooms", "views", "units", "units_note", "fused_here"}``.
     """
-    from layoutmvs.data.outdir import check_output, staged_output
+    from layoutmvs.io.outdir import check_output, staged_output
 
     require("plotly", "view", "layoutmvs view")
     inputs = [recon_dir] + ([scene_dir] if scene_dir is not None else [])

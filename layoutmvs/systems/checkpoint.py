@@ -72,8 +72,8 @@ from typing import Any
 import pytorch_lightning as pl
 import torch
 
-from layoutmvs.data.filekind import check_file
-from layoutmvs.data.jsonfile import parse_json_text
+from layoutmvs.io.filekind import check_file
+from layoutmvs.io.jsonfile import parse_json_text
 
 from . import registry
 from .registry import check_config

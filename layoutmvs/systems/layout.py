@@ -397,7 +397,7 @@ def load_from_run(
 
     ckpt = Path(checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
-    from layoutmvs.data.filekind import check_file
+    from layoutmvs.io.filekind import check_file
 
     check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")
     check_file(cfg_path, "config", f"config: no run config {str(cfg_path)!r} (pass config=...)")

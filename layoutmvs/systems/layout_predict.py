@@ -39,7 +39,7 @@ class LayoutPredictor:
             (measured in docs/training.md, "A layout prior from the panorama's lines").
 
     Calling it with an image ``(3, H, W)`` float in ``[0, 1]`` (or ``(H, W, 3)`` uint8) resizes it to
-    the network's height as the training data were (:func:`~layoutmvs.data.resize.resize_image`),
+    the network's height as the training data were (:func:`~layoutmvs.io.resize.resize_image`),
     runs the network and post-processes like :mod:`layoutmvs.eval.layout_eval`, returning the
     :class:`Layout2D` in pixels of ``H x W`` and the SP room height (m; ``None`` without a scale head).
     """
@@ -90,7 +90,7 @@ class LayoutPredictor:
     def __call__(self, image: np.ndarray | torch.Tensor) -> tuple[Layout2D, float | None]:
         import torch
 
-        from layoutmvs.data.resize import resize_image
+        from layoutmvs.io.resize import resize_image
         from layoutmvs.layout.postprocess import postprocess
 
         if isinstance(image, torch.Tensor):

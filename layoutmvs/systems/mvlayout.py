@@ -126,7 +126,7 @@ def _load_layout_weights(net: nn.Module, source: str) -> None:
     from layoutmvs.systems.checkpoint import read_state_dict, shipped_checkpoint
 
     path = shipped_checkpoint() if source == "shipped" else Path(source)
-    from layoutmvs.data.filekind import check_file
+    from layoutmvs.io.filekind import check_file
 
     check_file(path, "layout_init", f"layout_init: no file {str(path)!r}")
     state = read_state_dict(path, "layout_init")  # never unpickles an exported file

@@ -46,7 +46,7 @@ def test_visible_region_cuts_off_what_a_corner_hides() -> None:
 def test_lgtnet_demo_figures_of_the_truth_are_perfect() -> None:
     from PIL import Image
 
-    from layoutmvs.data.importers import panoannotator_layout
+    from layoutmvs.importers.write import panoannotator_layout
 
     data = json.loads((DEMO / "demo.json").read_text())
     with Image.open(DEMO / "demo.png") as im:

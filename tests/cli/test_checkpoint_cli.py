@@ -12,9 +12,9 @@ import torch
 from safetensors.torch import save_file
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.checkpoint import FORMAT, PICKLE_FORMAT, load_checkpoint, load_weights, write_checkpoint
 from layoutmvs.systems.layout import LayoutSystem
 

@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "fixtures"
 ZIND_JSON = SHARED / "zind" / "zind_data.json"
@@ -100,7 +100,7 @@ def test_import_zind(tmp_path: Path, capsys: pytest.CaptureFixture, group: str, 
 def test_import_layouts_then_reconstruct(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     cfg = GeneratorConfig(preset="textured", height=64, views_min=2, views_max=2, supersample=1)
     scene = generate_scene(1, 0, cfg)
-    from layoutmvs.data.folder import write_scene
+    from layoutmvs.formats.folder import write_scene
 
     scene_dir = write_scene(scene, tmp_path / "scene")
     src = tmp_path / "horizonnet"

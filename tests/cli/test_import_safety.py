@@ -19,8 +19,8 @@ import pytest
 from PIL import Image
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.images import MAX_WIDTH
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.io.images import MAX_WIDTH
 
 TINY_ZIND = Path(__file__).resolve().parents[1] / "data" / "fixtures" / "zind_tiny.json"
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
 

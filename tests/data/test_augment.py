@@ -19,7 +19,7 @@ from layoutmvs.data.augment import (
     roll_sample,
 )
 from layoutmvs.data.multiview import MultiViewDataset
-from layoutmvs.data.scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.layout2d import Layout2D
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])

@@ -1,4 +1,4 @@
-"""Tests of ``layoutmvs import colmap`` (:mod:`layoutmvs.data.colmap`, :mod:`layoutmvs.data.sfm_import`).
+"""Tests of ``layoutmvs import colmap`` (:mod:`layoutmvs.importers.colmap`, :mod:`layoutmvs.importers.sfm_import`).
 
 Models are written here from known poses: EQUIRECTANGULAR cameras by a writer of COLMAP's documented text
 format (images.txt: ``IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME``, world to camera, the camera's x right, y
@@ -22,9 +22,9 @@ from PIL import Image
 from test_levelling import random_rotation, render, rx, rz
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.importers import import_colmap
+from layoutmvs.formats.folder import read_scene
 from layoutmvs.geometry.camera import project_points
+from layoutmvs.importers.write import import_colmap
 
 pycolmap = pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
 Rotation = pytest.importorskip("scipy.spatial.transform").Rotation

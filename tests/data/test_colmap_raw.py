@@ -1,4 +1,4 @@
-"""A bad COLMAP model is refused before pycolmap reads it (:mod:`layoutmvs.data.colmap_check`), text and binary.
+"""A bad COLMAP model is refused before pycolmap reads it (:mod:`layoutmvs.importers.colmap_check`), text and binary.
 
 Every case: ``layoutmvs import colmap`` exits 2 with one line naming the model's file and the record, and
 writes nothing. Models are the tours of ``test_colmap`` (text written from known poses, binary converted by
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from test_colmap import Tour, refused, to_binary, write_equirect_text, write_rig_model
 
-from layoutmvs.data import colmap as colmap_mod
+from layoutmvs.importers import colmap as colmap_mod
 
 pycolmap = pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
 

@@ -1,4 +1,4 @@
-"""Tests for layoutmvs.data.folder (the scene folder of DESIGN.md)."""
+"""Tests for layoutmvs.formats.folder (the scene folder of DESIGN.md)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from layoutmvs.data import folder
-from layoutmvs.data.folder import SceneFormatError, load_panorama, read_scene, validate_scene, write_scene
-from layoutmvs.data.scene import Panorama, Room, Scene
+from layoutmvs.formats import folder
+from layoutmvs.formats.folder import SceneFormatError, load_panorama, read_scene, validate_scene, write_scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.layout2d import Layout2D
 
 H, W = 32, 64

@@ -1,4 +1,4 @@
-"""Tests of :mod:`layoutmvs.data.images`, the one panorama reader: colour modes, EXIF orientation, size
+"""Tests of :mod:`layoutmvs.io.images`, the one panorama reader: colour modes, EXIF orientation, size
 limits checked on the header, truncated and hostile files, downscaling at import, and fuzzing.
 
 Every image is made with Pillow in a temporary folder.
@@ -21,9 +21,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image, ImageFile, ImageOps
 
-from layoutmvs.data import images
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.images import (
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.importers.write import import_poses
+from layoutmvs.io import images
+from layoutmvs.io.images import (
     MAX_HEIGHT,
     MAX_SOURCE_WIDTH,
     MAX_WIDTH,
@@ -36,8 +37,7 @@ from layoutmvs.data.images import (
     read_rgb_panorama,
     resolve_inside,
 )
-from layoutmvs.data.importers import import_poses
-from layoutmvs.data.resize import resize_image
+from layoutmvs.io.resize import resize_image
 
 H, W = 32, 64
 

@@ -1,4 +1,4 @@
-"""Tests of :mod:`layoutmvs.data.importers`: ZInD tours, pose files and other tools' 2D layouts.
+"""Tests of :mod:`layoutmvs.importers.write`: ZInD tours, pose files and other tools' 2D layouts.
 
 Real fixtures are read from the repository's sibling ``../shared/fixtures`` (never copied into the
 repository); tests that need them skip when it is absent.
@@ -15,8 +15,9 @@ import pytest
 from PIL import Image
 from support import PAIR_POSES, write_pair_poses
 
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.importers import (
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json, write_label_cor
+from layoutmvs.importers.write import (
     import_layouts,
     import_poses,
     import_zind,
@@ -24,7 +25,6 @@ from layoutmvs.data.importers import (
     read_pose_file,
     sanitise_id,
 )
-from layoutmvs.data.layout_io import read_horizonnet_json, write_horizonnet_json, write_label_cor
 from layoutmvs.layout.layout2d import Layout2D
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "fixtures"
@@ -67,7 +67,7 @@ def pano(path: Path, h: int = 32, w: int | None = None) -> Path:
 def test_zind_import(tmp_path: Path, group: str) -> None:
     tour = fake_tour(tmp_path)
     with pytest.warns(UserWarning, match="is_inside"):
-        from layoutmvs.data.zind import read_zind
+        from layoutmvs.importers.zind import read_zind
 
         expected = read_zind(tour / "zind_data.json", group=group)
     paths, notes = import_zind(tour, tmp_path / "out", group=group)

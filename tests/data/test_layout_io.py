@@ -1,4 +1,4 @@
-"""Tests for layoutmvs.data.layout_io (HorizonNet JSON and label_cor)."""
+"""Tests for layoutmvs.formats.layout_io (HorizonNet JSON and label_cor)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from layoutmvs.data import layout_io
-from layoutmvs.data.layout_io import (
+from layoutmvs.formats import layout_io
+from layoutmvs.formats.layout_io import (
     layout_from_corner_pairs,
     read_horizonnet_json,
     read_label_cor,
@@ -292,7 +292,7 @@ def test_occlusion_flags_round_trip_and_follow_reordering(tmp_path) -> None:
 
 
 def test_layouts_of_more_than_max_corners_are_refused_before_parsing(tmp_path: Path) -> None:
-    from layoutmvs.data.validate import MAX_CORNERS
+    from layoutmvs.formats.validate import MAX_CORNERS
 
     n = MAX_CORNERS
     u = (np.arange(n) + 0.5) / n

@@ -1,4 +1,4 @@
-"""Tests of :mod:`layoutmvs.data.levelling`: SfM camera frames, the tour's up, upright poses and the resampling
+"""Tests of :mod:`layoutmvs.importers.levelling`: SfM camera frames, the tour's up, upright poses and the resampling
 of a tilted panorama (checked against panoramas rendered from a colour field of world directions)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from layoutmvs.data.levelling import (
+from layoutmvs.importers.levelling import (
     PANO_FROM_CV,
     level_tour,
     pose_from_cv,

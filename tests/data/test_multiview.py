@@ -16,12 +16,12 @@ from layoutmvs.data.augment import Augment
 from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, collate_multiview, split_of
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
-from layoutmvs.data.resize import resize_image, resize_range
-from layoutmvs.data.scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
+from layoutmvs.io.resize import resize_image, resize_range
 from layoutmvs.layout.layout2d import Layout2D
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-HAVE_FOLDER = importlib.util.find_spec("layoutmvs.data.folder") is not None
+HAVE_FOLDER = importlib.util.find_spec("layoutmvs.formats.folder") is not None
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # CCW seen from above
 FLOOR_Z, CEIL_Z = 0.0, 2.8
@@ -278,9 +278,9 @@ def test_cache_builds_once(monkeypatch: pytest.MonkeyPatch) -> None:
     assert nocache.loads == 2 and len(calls) == 6  # only the sample's V = 3 views, each time
 
 
-@pytest.mark.skipif(not HAVE_FOLDER, reason="layoutmvs.data.folder (read_scene/write_scene) is not in the tree yet")
+@pytest.mark.skipif(not HAVE_FOLDER, reason="layoutmvs.formats.folder (read_scene/write_scene) is not in the tree yet")
 def test_folder_scenes_and_disk_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from layoutmvs.data.folder import write_scene
+    from layoutmvs.formats.folder import write_scene
 
     scenes = [make_scene("a", seed=1), make_scene("b", seed=2)]
     for sc in scenes:
@@ -403,7 +403,7 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
     assert cfg.root == "data/synthetic"
     scenes = _module_scenes()
     if HAVE_FOLDER:
-        from layoutmvs.data.folder import write_scene
+        from layoutmvs.formats.folder import write_scene
 
         for sc in scenes:
             write_scene(sc, tmp_path / sc.name)
@@ -417,7 +417,7 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
 
 
 def test_fixed_val_root_replaces_the_hashed_val_split(tmp_path) -> None:
-    folder = pytest.importorskip("layoutmvs.data.folder")
+    folder = pytest.importorskip("layoutmvs.formats.folder")
     train_root, val_root = tmp_path / "train", tmp_path / "val"
     for i in range(6):
         scene = make_scene()

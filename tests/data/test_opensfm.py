@@ -1,4 +1,4 @@
-"""Tests of ``layoutmvs import opensfm`` (:mod:`layoutmvs.data.opensfm`).
+"""Tests of ``layoutmvs import opensfm`` (:mod:`layoutmvs.importers.opensfm`).
 
 ``reconstruction.json`` files are written here from known poses (OpenSfM's format: shots with the axis-angle
 ``rotation`` and the ``translation`` of world to camera, the camera x right, y down, z forward; scipy's
@@ -20,10 +20,10 @@ from PIL import Image
 from test_colmap import Tour, check_poses, cv_pose, refused
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import read_scene
-from layoutmvs.data.importers import import_opensfm
-from layoutmvs.data.opensfm import axis_angle_matrix
+from layoutmvs.formats.folder import read_scene
 from layoutmvs.geometry.camera import project_points
+from layoutmvs.importers.opensfm import axis_angle_matrix
+from layoutmvs.importers.write import import_opensfm
 
 Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
 

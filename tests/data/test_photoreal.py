@@ -17,14 +17,14 @@ from shapely.geometry import Point, Polygon
 from test_synthetic import covisible_colour_diffs, world_bearings
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.synthetic.capture import random_camera_effects
-from layoutmvs.data.synthetic.fixtures import AmbientOcclusion, Fixtures, Trim
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
-from layoutmvs.data.synthetic.lighting import bake_light_maps
-from layoutmvs.data.synthetic.materials import flat_material
-from layoutmvs.data.synthetic.photoreal import RealLook, random_real_scene, render_real_view
-from layoutmvs.data.synthetic.render import Look, render_view
-from layoutmvs.data.synthetic.rooms import SHAPES, Box, Opening, SyntheticRoom
+from layoutmvs.synthetic.capture import random_camera_effects
+from layoutmvs.synthetic.fixtures import AmbientOcclusion, Fixtures, Trim
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.lighting import bake_light_maps
+from layoutmvs.synthetic.materials import flat_material
+from layoutmvs.synthetic.photoreal import RealLook, random_real_scene, render_real_view
+from layoutmvs.synthetic.render import Look, render_view
+from layoutmvs.synthetic.rooms import SHAPES, Box, Opening, SyntheticRoom
 
 REAL = GeneratorConfig(preset="real", height=64, supersample=1, views_min=3, views_max=3)
 
@@ -260,7 +260,7 @@ def test_mixed_draws_every_preset() -> None:
 def test_cli_generate_real(tmp_path: Path) -> None:
     """``generate --preset real`` end to end (bytes against worker counts: tests/data/test_synthetic.py's
     ``test_cli_generate``, whose mixed scenes are both ``real``)."""
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     args = ["generate", "--scenes", "1", "--seed", "4", "--height", "32", "--views-max", "2", "--no-progress"]
     assert main([*args, "--preset", "real", "--out", str(tmp_path / "a")]) == 0
@@ -279,7 +279,7 @@ def test_bench_render_reports_real() -> None:
 
 @pytest.mark.parametrize("wrap", [False, True])
 def test_light_map_lookup_hits_texel_centres(wrap: bool) -> None:
-    from layoutmvs.data.synthetic.lighting import LightMap
+    from layoutmvs.synthetic.lighting import LightMap
 
     g = torch.Generator().manual_seed(0)
     tex = torch.rand(1, 3, 5, 7, generator=g)

@@ -1,4 +1,4 @@
-"""layoutmvs.data.progress: plain lines (no carriage returns) off a terminal, tqdm's bar on one."""
+"""layoutmvs.io.progress: plain lines (no carriage returns) off a terminal, tqdm's bar on one."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from layoutmvs.data.progress import Progress
+from layoutmvs.io.progress import Progress
 
 
 class _Tty(io.StringIO):
@@ -63,7 +63,7 @@ def test_negative_total_refused():
 
 
 def test_generate_writes_plain_lines_off_a_terminal(tmp_path, capfd):
-    from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     cfg = GeneratorConfig(preset="mixed", height=32, views_min=2, views_max=2)
     generate_scenes(tmp_path / "scenes", scenes=1, seed=3, config=cfg, progress=True)

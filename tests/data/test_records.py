@@ -1,4 +1,4 @@
-"""``layoutmvs.data.records`` / ``record_types``: the typed records of a reconstruction folder.
+"""``layoutmvs.formats.records`` / ``record_types``: the typed records of a reconstruction folder.
 
 On real pipeline output (a tiny generated scene reconstructed with ``--method mono``, and its fusion):
 JSON -> :class:`ViewRecord` / :class:`ReconstructionSummary` -> JSON gives the same bytes; keys the types do
@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.records import (
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.formats.records import (
     ElementRecord,
     FailedView,
     Reconstruction,
@@ -33,10 +33,10 @@ from layoutmvs.data.records import (
     write_summary,
     write_view,
 )
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 #: Element keys the room solve adds (kept in ``ElementRecord.extra``).

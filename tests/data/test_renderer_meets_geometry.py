@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import (
     bearing_grid,
     layout_homography_grids,
@@ -22,6 +21,7 @@ from layoutmvs.geometry import (
     sample_equirect,
     warp_volume,
 )
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 
 def _warp_error(scene, ref_i: int, src_i: int, scale: float = 1.0) -> tuple[float, int]:

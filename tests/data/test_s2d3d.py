@@ -17,7 +17,8 @@ import pytest
 import torch
 from skimage import io
 
-from layoutmvs.data.s2d3d import (
+from layoutmvs.geometry import check_se3, project_points
+from layoutmvs.importers.s2d3d import (
     R_CV_CAM,
     read_s2d3d_area,
     read_s2d3d_depth,
@@ -25,7 +26,6 @@ from layoutmvs.data.s2d3d import (
     read_s2d3d_pose,
     read_s2d3d_semantic,
 )
-from layoutmvs.geometry import check_se3, project_points
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "s2d3d"
 UUID_A = "0123456789abcdef0123456789abcdef"
@@ -345,8 +345,8 @@ def test_labels_malformed(tmp_path: Path) -> None:
 
 def test_import_s2d3d_cli(area: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from layoutmvs.cli.main import main
-    from layoutmvs.data.folder import read_scene
-    from layoutmvs.data.s2d3d import read_s2d3d_area
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.importers.s2d3d import read_s2d3d_area
 
     out = tmp_path / "scene"
     assert main(["import", "s2d3d", str(area), "--out", str(out)]) == 0

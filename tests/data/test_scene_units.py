@@ -16,8 +16,8 @@ import pytest
 from support import mono_fused_scene
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.data.scene import SCENE_UNITS, Panorama, Scene, check_units
+from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
+from layoutmvs.formats.scene import SCENE_UNITS, Panorama, Scene, check_units
 
 BAD_UNITS = [5, 1.6, None, True, {"m": 1}, ["m"], "", "metres", "M", "m<script>alert(1)</script>", "m\x1b[31m", "m\n"]
 

@@ -10,8 +10,8 @@ from test_augment import BOX, CEIL_Z, FLOOR_Z, POSES, bearing_np, project_np, re
 
 from layoutmvs.data.augment import Augment, colour_jitter, erase_nadir, stretch_sample
 from layoutmvs.data.multiview import MultiViewDataset
-from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.data.stretch import stretch_layout_corners, stretch_matrices, stretch_view_grid
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.layout2d import Layout2D
 
 HS, WS = 64, 128

@@ -11,10 +11,11 @@ import torch
 from shapely.geometry import Point, Polygon
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene, random_look
-from layoutmvs.data.synthetic.materials import PHOTO_TEXTURES, photo_texture
-from layoutmvs.data.synthetic.render import render_view
-from layoutmvs.data.synthetic.rooms import (
+from layoutmvs.geometry import project_points, sample_equirect
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene, random_look
+from layoutmvs.synthetic.materials import PHOTO_TEXTURES, photo_texture
+from layoutmvs.synthetic.render import render_view
+from layoutmvs.synthetic.rooms import (
     SHAPES,
     Box,
     Cylinder,
@@ -22,7 +23,6 @@ from layoutmvs.data.synthetic.rooms import (
     random_cameras,
     random_room,
 )
-from layoutmvs.geometry import project_points, sample_equirect
 
 H = 64
 
@@ -429,7 +429,7 @@ def _tree_bytes(root: Path) -> dict[str, bytes]:
 
 
 def test_cli_generate(tmp_path: Path) -> None:
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     args = [
         "generate",

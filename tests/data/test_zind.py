@@ -17,8 +17,8 @@ import pytest
 import shapely
 import torch
 
-from layoutmvs.data.zind import read_zind
 from layoutmvs.geometry import check_se3, project_points
+from layoutmvs.importers.zind import read_zind
 
 HERE = Path(__file__).resolve().parent
 TINY = HERE / "fixtures" / "zind_tiny.json"

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.scene import Panorama, Room, Scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.room_layout import room_layout_range
 
 H, W = 32, 64
@@ -47,8 +47,8 @@ def _scene(tmp_path: Path, layout_depth: bool) -> tuple[Path, Scene]:
 
 def _write_pred(out: Path, pid: str, cam_h: float, poly, floor_z: float, ceiling_z: float, rng: np.ndarray) -> None:
     """A hand-made record of panorama ``pid`` of the scene at ``out/../scene`` (and the summary listing the records)."""
-    from layoutmvs.data.folder import read_scene
-    from layoutmvs.data.records import scene_identity
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.formats.records import scene_identity
 
     scene = read_scene(out.parent / "scene", load_images=False)
     T = {p.id: p.T_world_cam for p in scene.panoramas}

@@ -17,10 +17,9 @@ import torch
 from shapely.geometry import Polygon
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.fusion.export import floor_plan_svg, room_mesh, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
@@ -29,6 +28,7 @@ from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregist
 from layoutmvs.methods.records import record_from_estimate
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # 4 x 3 m, counter-clockwise
 FLOOR, CEIL = 0.0, 2.8

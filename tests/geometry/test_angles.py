@@ -71,7 +71,7 @@ def test_no_angle_formula_outside_geometry() -> None:
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE)
-        if rel.parts[0] == "geometry" or rel.parts[:2] == ("data", "synthetic") and path.name != "photoreal.py":
+        if rel.parts[0] == "geometry" or rel.parts[0] == "synthetic" and path.name != "photoreal.py":
             continue  # the synthetic scene generator draws sizes in metres (1.6 m doors are not a camera height)
         found += [f"layoutmvs/{rel.as_posix()}:{line}" for line in find_formulas(path.read_text(encoding="utf-8"))]
     assert not found, "re-derived equirectangular formulas / the literal camera height:\n" + "\n".join(found)

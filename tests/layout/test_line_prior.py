@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import column_to_longitude, latitude_to_row, project_points, row_to_latitude
 from layoutmvs.layout.draw import boundary_rows
 from layoutmvs.layout.lift import layout_ratio, layout_to_room
@@ -22,6 +21,7 @@ from layoutmvs.layout.line_prior import (
     network_confidence,
     wall_boundary_latitudes,
 )
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 H = 128
 CFG = LinePriorConfig(height=H)

@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
-from layoutmvs.data.layout_io import read_horizonnet_json
+from layoutmvs.formats.layout_io import read_horizonnet_json
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import layout_to_room
 from layoutmvs.layout.room_layout import column_directions, room_to_layout2d, wall_hits

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from layoutmvs.data.layout_io import layout_from_corner_pairs
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.layout_io import layout_from_corner_pairs
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import layout_to_room
 from layoutmvs.layout.sanitize import MERGE_FRAC, sanitize_layout
 from layoutmvs.methods.records import layout_to_json
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 HEIGHTS = (64, 128, 256, 512)
 FURNISHED = GeneratorConfig(preset="furnished", height=128, views_min=3, views_max=3)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.checkpoint import write_checkpoint
 
 SHIPPED = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
@@ -131,7 +131,7 @@ def test_the_shipped_checkpoints_load_and_reconstruct(
     scene, layouts = scene_and_layouts
     out = tmp_path / "out"
     reconstruct_scene(scene, out, ReconstructConfig(method=method, layouts_dir=layouts, ckpt=path), progress=False)
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     truth = read_scene(scene, load_images=False)
     floor = truth.rooms[0].floor_z

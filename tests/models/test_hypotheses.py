@@ -9,7 +9,6 @@ import pytest
 import torch
 from torch import nn
 
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.models.hypotheses import (
@@ -20,6 +19,7 @@ from layoutmvs.models.hypotheses import (
     scale_hypotheses,
 )
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 
 def test_scale_grid_is_log_spaced() -> None:

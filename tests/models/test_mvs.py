@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.models.mvs import (
@@ -22,6 +21,7 @@ from layoutmvs.models.mvs import (
     regress_distance,
     variance_cost,
 )
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 
 def test_depth_hypotheses_linear_and_inverse() -> None:

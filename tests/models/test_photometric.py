@@ -19,7 +19,6 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 from layoutmvs.layout.elements import batch_elements
@@ -33,6 +32,7 @@ from layoutmvs.models.photometric import (
     photometric_element_distances,
 )
 from layoutmvs.models.scale_rule import consistent_elements, scale_inferred_elements
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 
 def _pe(*args, pixel_weight=None, **settings):

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.scene import Scene
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 

@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
 from layoutmvs.pipeline.adapt import WRITTEN_BY, adapt_layout, report_path
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint
 from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout
 

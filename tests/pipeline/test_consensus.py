@@ -64,8 +64,8 @@ def test_no_evidence_changes_nothing():
 def _real_pair_scene(tmp_path: Path) -> Path:
     from PIL import Image
 
-    from layoutmvs.data.folder import write_scene
-    from layoutmvs.data.scene import Panorama, Scene
+    from layoutmvs.formats.folder import write_scene
+    from layoutmvs.formats.scene import Panorama, Scene
 
     pair = json.loads((SHARED / "pair.json").read_text())
     x, y = pair["pano2_coordinates_relative_to_pano1"][0]  # ZInD's (x, y) is (y, x) here (fixture README)

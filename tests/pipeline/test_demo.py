@@ -28,7 +28,7 @@ def test_demo_writes_table_metrics_and_picture(tmp_path: Path, capsys: pytest.Ca
     assert "| mono-sp+fusion |" in printed and "Fused rooms" in printed
     assert 0.0 <= metrics["results"]["mono-sp+fusion"]["room_mean"]["iou_2d"] <= 1.0
     # mono's scale error is |1.6 m - the true camera height| whatever its layout: check against the scenes.
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     (scene_dir,) = sorted((out / "scenes").iterdir())
     scene = read_scene(scene_dir, load_images=False)

@@ -12,8 +12,8 @@ import pytest
 
 import layoutmvs as lm
 from layoutmvs.cli.main import main
-from layoutmvs.data.record_types import Reconstruction, ViewRecord
-from layoutmvs.data.scene import Scene
+from layoutmvs.formats.record_types import Reconstruction, ViewRecord
+from layoutmvs.formats.scene import Scene
 
 OPTS = {"height": 64}
 

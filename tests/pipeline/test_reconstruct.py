@@ -14,12 +14,11 @@ import pytest
 import torch
 from PIL import Image
 
-from layoutmvs.data.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.data.layout_io import read_horizonnet_json, write_horizonnet_json
-from layoutmvs.data.records import range_path, record_path
-from layoutmvs.data.scene import Panorama, Room, Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
+from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
+from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.records import range_path, record_path
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
 from layoutmvs.methods import (
     ViewEstimate,
@@ -33,6 +32,7 @@ from layoutmvs.methods.mono import MonoOptions, make_mono
 from layoutmvs.methods.records import estimate_to_record
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
+from layoutmvs.synthetic.generate import GeneratorConfig
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
@@ -574,7 +574,7 @@ def test_one_failing_view_does_not_lose_the_others(scene_dir: Path, tmp_path: Pa
     assert summary["failed"] == [{"id": "p2", "error": "panorama 'p2': boom"}]
     assert json.loads(record_path(out, "p2").read_text())["status"] == "failed"
     assert record_path(out, "p0").is_file() and range_path(out, "p1").is_file() and not range_path(out, "p2").exists()
-    from layoutmvs.data.records import read_reconstruction
+    from layoutmvs.formats.records import read_reconstruction
 
     records = read_reconstruction(out).views
     assert [r.pano_id for r in records] == ["p0", "p1"]

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.records import record_path
-from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.formats.records import record_path
+from layoutmvs.formats.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
+from layoutmvs.synthetic.generate import GeneratorConfig
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None

@@ -13,8 +13,8 @@ import pytest
 from support import PAIR_DIR, write_pair_poses
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.outdir import read_manifest
-from layoutmvs.data.scene import Panorama, Scene
+from layoutmvs.formats.scene import Panorama, Scene
+from layoutmvs.io.outdir import read_manifest
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.tour import STEPS, TourConfig, adapt_decision, read_tour, run_tour
 
@@ -165,7 +165,7 @@ def _scene(positions, rooms=None, units="m") -> Scene:
     ],
 )
 def test_adapt_runs_only_on_views_that_see_each_other(monkeypatch, positions, rooms, units, run) -> None:
-    import layoutmvs.data.folder as folder
+    import layoutmvs.formats.folder as folder
 
     monkeypatch.setattr(folder, "read_scene", lambda path, load_images=True: _scene(positions, rooms, units))
     decision = adapt_decision("unused", TourConfig())
@@ -290,7 +290,7 @@ def _colmap_model(scene_dir: Path, folder: Path, size: tuple[int, int], scale: f
 
 def test_a_colmap_model_is_imported_by_the_tour(scene_dir: Path, tmp_path: Path) -> None:
     pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     original = read_scene(scene_dir, load_images=False)
     model = _colmap_model(scene_dir, tmp_path / "sparse", (128, 64))
@@ -310,7 +310,7 @@ def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: P
     """A COLMAP model at a tenth of the scene's scale, units unknown, with the cameras' true height given:
     the tour finds the scale (a probe reconstruction in the model's units) and reconstructs in metres."""
     pytest.importorskip("pycolmap", reason="the 'colmap' extra (pycolmap) is not installed")
-    from layoutmvs.data.folder import read_scene
+    from layoutmvs.formats.folder import read_scene
 
     original = read_scene(scene_dir, load_images=False)
     truth = [float(p.T_world_cam[2, 3] - original.rooms[0].floor_z) for p in original.panoramas]

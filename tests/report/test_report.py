@@ -21,7 +21,7 @@ from browser import chromium, load_page
 from support import write_pair_poses
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.outdir import read_manifest
+from layoutmvs.io.outdir import read_manifest
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "real" / "zind_pair_1050"
 needs_chromium = pytest.mark.skipif(
@@ -114,8 +114,8 @@ def test_demo_writes_a_report_of_each_scene(demo: Path):
 
 
 def test_element_distances_and_the_metrics_shown_match_the_records(demo: Path):
-    from layoutmvs.data.records import read_reconstruction
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
+    from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.report.collect import cost_curves, element_camera_distances
 
     rec_dir = demo / "pred" / "photometric" / "scene_00000"

@@ -24,8 +24,8 @@ from browser import chromium, load_page
 from support import mono_fused_scene, shoelace_area
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.outdir import read_manifest
-from layoutmvs.data.records import read_reconstruction
+from layoutmvs.formats.records import read_reconstruction
+from layoutmvs.io.outdir import read_manifest
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from layoutmvs.cli.main import main
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scenes
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 from layoutmvs.systems.checkpoint import (
     FORMAT,
     PICKLE_FORMAT,

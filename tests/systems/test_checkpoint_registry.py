@@ -24,9 +24,9 @@ from test_checkpoint import _tiny_config
 
 import layoutmvs.systems.checkpoint as checkpoint
 from layoutmvs.cli.main import main
-from layoutmvs.data.folder import write_scene
-from layoutmvs.data.layout_io import write_horizonnet_json
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems import registry
 from layoutmvs.systems.checkpoint import (
     FORMAT,
@@ -47,7 +47,7 @@ from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
-WRITE_JSON = "layoutmvs.data.records.write_json"
+WRITE_JSON = "layoutmvs.formats.records.write_json"
 PRECIOUS = "precious user data\n"
 
 REGISTERED = {
@@ -124,7 +124,7 @@ def _hostile(name: str, v: Victim) -> dict[str, Any]:
     return {
         "write_json": {"_target_": WRITE_JSON, "path": str(v.file), "obj": "pwned"},
         "replace_folder": {
-            "_target_": "layoutmvs.data.outdir.replace_folder",
+            "_target_": "layoutmvs.io.outdir.replace_folder",
             "tmp": str(v.staging),
             "path": str(v.folder),
         },
@@ -132,7 +132,7 @@ def _hostile(name: str, v: Victim) -> dict[str, Any]:
         "train_run": {"_target_": "layoutmvs.train.run", "args": [f"hydra.run.dir={v.created}"]},
         "function": {"_target_": "torch.nn.functional.relu", "input": 1},
         "torch_linear": {"_target_": "torch.nn.Linear", "in_features": 20000, "out_features": 20000},
-        "exception_class": {"_target_": "layoutmvs.data.outdir.OutputFolderError"},
+        "exception_class": {"_target_": "layoutmvs.io.outdir.OutputFolderError"},
     }[name]
 
 

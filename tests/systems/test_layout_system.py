@@ -14,11 +14,11 @@ from omegaconf import DictConfig
 
 from layoutmvs.data.datamodule import collate_multiview, split_of
 from layoutmvs.data.multiview import MultiViewDataset
-from layoutmvs.data.scene import Scene
-from layoutmvs.data.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.formats.scene import Scene
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.layout_net import LayoutNet
 from layoutmvs.models.scale_head import ScaleHead
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.layout import LayoutSystem, reference_layouts
 from layoutmvs.train import conf_dir, train
 

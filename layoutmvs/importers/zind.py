@@ -51,10 +51,10 @@ from typing import Any, Literal, cast
 import numpy as np
 from shapely.geometry import LinearRing, Polygon
 
-from ..layout.layout2d import Layout2D
-from .images import read_rgb_panorama, resolve_inside
-from .jsonfile import read_json_file
-from .scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
+from layoutmvs.io.images import read_rgb_panorama, resolve_inside
+from layoutmvs.io.jsonfile import read_json_file
+from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
     "read_zind",
@@ -212,7 +212,7 @@ def polygon_layout2d(
     import shapely
     import torch
 
-    from ..geometry.camera import project_points
+    from layoutmvs.geometry.camera import project_points
 
     poly = _ccw(np.asarray(polygon_world, dtype=np.float64))[::-1].copy()  # clockwise = increasing u
     T = np.asarray(T_world_cam, dtype=np.float64)
@@ -272,7 +272,7 @@ def read_zind(
             ``"raw"`` (``layout_raw``, the annotated partial room).
         group: ``"room"``: one scene per complete room (rooms without a usable
             panorama are left out); ``"floor"``: one scene per floor.
-        load_images: decode the panoramas (:func:`~layoutmvs.data.images.read_rgb_panorama`:
+        load_images: decode the panoramas (:func:`~layoutmvs.io.images.read_rgb_panorama`:
             2:1, 64 x 32 to 8192 x 4096; ``FileNotFoundError`` naming the file when one is missing).
             Every ``image_path`` must be a relative path that resolves, symbolic links followed,
             inside ``images_root`` (checked whether or not the images are loaded).

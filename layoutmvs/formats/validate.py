@@ -1,13 +1,13 @@
 """The rules every reader applies to what it reads back: ids, numbers, floor polygons, sizes.
 
-One copy of each rule, used by the readers of each format -- ``scene.json`` (:mod:`layoutmvs.data.folder`),
+One copy of each rule, used by the readers of each format -- ``scene.json`` (:mod:`layoutmvs.formats.folder`),
 a reconstruction's ``summary.json``, ``views/<id>.json`` and ``scene_layout.json``
-(:mod:`layoutmvs.data.records`), a 2D layout (:mod:`layoutmvs.data.layout_io`) -- so that fuse, report,
+(:mod:`layoutmvs.formats.records`), a 2D layout (:mod:`layoutmvs.formats.layout_io`) -- so that fuse, report,
 evaluate, the pseudo-labels and the notebooks only ever see checked values:
 
 * a panorama id matches :data:`PANO_ID_PATTERN` in full, is not ``.`` or ``..`` and has at most
   :data:`MAX_ID_LENGTH` characters (ids name files: ``rgb/<id>.png``, ``views/<id>.layout_depth.png``);
-* a number is finite (JSON input is parsed without ``NaN`` / ``Infinity``, :mod:`layoutmvs.data.jsonfile`)
+* a number is finite (JSON input is parsed without ``NaN`` / ``Infinity``, :mod:`layoutmvs.io.jsonfile`)
   and a coordinate (m) lies within :data:`MAX_COORD` of the origin;
 * a floor polygon has 3 to :data:`MAX_CORNERS` ``[x, y]`` corners, is simple (no two edges cross or touch:
   a bow-tie is refused, never repaired -- a repair would have to guess which room was meant) and has a
@@ -17,7 +17,7 @@ evaluate, the pseudo-labels and the notebooks only ever see checked values:
   (:func:`check_image_size`);
 * a reconstruction's ``views/<id>.json`` (:func:`check_record`) and ``summary.json`` (:func:`check_summary`)
   follow docs/design.md, "Reconstruction output"; the typed records
-  (:mod:`layoutmvs.data.record_types`) are built only from what these accept.
+  (:mod:`layoutmvs.formats.record_types`) are built only from what these accept.
 
 Each failure is one ``ValueError`` ``"<file>: <field>: <rule>"``.
 """
@@ -31,7 +31,7 @@ from typing import Any, TypeGuard, cast
 
 import numpy as np
 
-from .png16 import MAX_PANORAMA_WIDTH
+from layoutmvs.io.png16 import MAX_PANORAMA_WIDTH
 
 __all__ = [
     "PANO_ID_PATTERN",
@@ -294,7 +294,7 @@ def check_record(rec: Any, name: str) -> None:
     ``fusion``, ``layout_sanitized``, ``layout_repaired``, when present and not null) JSON objects;
     ``polygon_source`` and ``layout_source`` strings (or null).
     """
-    from .layout_io import read_horizonnet_json
+    from layoutmvs.formats.layout_io import read_horizonnet_json
 
     if not isinstance(rec, Mapping):
         raise ValueError(f"{name}: expected a JSON object, got {type(rec).__name__}")

@@ -115,7 +115,7 @@ def read_text_file(
         FileNotFoundError: ``"<what> not found: <path>"``.
         ValueError: ``"<path>: <what> is N bytes, more than ..."`` or ``"<path>: <not_utf8>...)"``.
     """
-    from .filekind import describe, open_regular
+    from layoutmvs.io.filekind import describe, open_regular
 
     path = Path(path)
     if describe(path) is None:

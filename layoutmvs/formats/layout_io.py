@@ -53,9 +53,9 @@ none; this project adds an optional ``"occluded": [bool, ...]`` (one per
 corner, in the file's order) when some corner is occluded, which other tools
 ignore. Without it, and from label_cor, read layouts have ``occluded`` all false.
 
-**Bounds.** A layout has 3 to :data:`~layoutmvs.data.validate.MAX_CORNERS` corners (256; a file with more
+**Bounds.** A layout has 3 to :data:`~layoutmvs.formats.validate.MAX_CORNERS` corners (256; a file with more
 is refused before its points are looked at); a JSON file is read through
-:func:`~layoutmvs.data.jsonfile.read_json_file` (bounded size and nesting, no ``NaN`` / ``Infinity``), a
+:func:`~layoutmvs.io.jsonfile.read_json_file` (bounded size and nesting, no ``NaN`` / ``Infinity``), a
 ``label_cor`` file is at most :data:`MAX_LABEL_COR_BYTES`. Each failure is a ``ValueError`` naming the file.
 
 Writes are atomic (a temporary file in the same folder, then ``os.replace``).
@@ -73,10 +73,9 @@ from typing import Any, Literal, cast
 
 import numpy as np
 
+from layoutmvs.formats.validate import MAX_CORNERS, check_corner_count
+from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.layout.layout2d import Layout2D
-
-from .jsonfile import read_json_file
-from .validate import MAX_CORNERS, check_corner_count
 
 __all__ = [
     "read_horizonnet_json",
@@ -129,7 +128,7 @@ def layout_from_corner_pairs(
 
     Raises:
         ValueError: naming ``source`` and the problem (odd count, < 3 or more than
-            :data:`~layoutmvs.data.validate.MAX_CORNERS` corners, NaN, ``v`` outside ``[0, H]``,
+            :data:`~layoutmvs.formats.validate.MAX_CORNERS` corners, NaN, ``v`` outside ``[0, H]``,
             a pair not sharing ``u``, ceiling not above floor, or a corner on the wrong side of
             the horizon).
     """

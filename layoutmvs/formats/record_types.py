@@ -4,14 +4,14 @@ What ``reconstruct`` and ``fuse`` write, as frozen dataclasses, each with the on
 writer of its JSON:
 
 * :class:`ViewRecord` (``views/<id>.json`` of a reconstructed panorama) with its :class:`ElementRecord`
-  planes; :meth:`ViewRecord.from_json` applies :func:`~layoutmvs.data.validate.check_record` (one
+  planes; :meth:`ViewRecord.from_json` applies :func:`~layoutmvs.formats.validate.check_record` (one
   ``ValueError`` naming the file and the field), :meth:`ViewRecord.to_json` gives back the JSON the
   pipeline writes, key for key (same order, same values: a record read and written again is the same file);
 * :class:`FailedView` (``views/<id>.json`` of a panorama that failed: ``{"pano_id", "status": "failed",
   "error"}``);
-* :class:`ReconstructionSummary` (``summary.json``; :func:`~layoutmvs.data.validate.check_summary`), which
+* :class:`ReconstructionSummary` (``summary.json``; :func:`~layoutmvs.formats.validate.check_summary`), which
   keeps the order of the keys it was read with;
-* :class:`Reconstruction`, a folder read by :func:`~layoutmvs.data.records.read_reconstruction`.
+* :class:`Reconstruction`, a folder read by :func:`~layoutmvs.formats.records.read_reconstruction`.
 
 Keys the types do not know (added by a method, the room solve, a later version) are kept in ``extra``, in
 their order, and written back verbatim after the known ones. Arrays are the record's own float64 copies;
@@ -27,9 +27,8 @@ from typing import Any, cast
 
 import numpy as np
 
+from layoutmvs.formats.validate import check_pano_id, check_record, check_summary, show
 from layoutmvs.layout.layout2d import Layout2D
-
-from .validate import check_pano_id, check_record, check_summary, show
 
 __all__ = [
     "ELEMENT_KEYS",
@@ -141,7 +140,7 @@ class ElementRecord:
 
     @classmethod
     def _parse(cls, el: Mapping[str, Any]) -> ElementRecord:
-        """An element that :func:`~layoutmvs.data.validate.check_record` accepted."""
+        """An element that :func:`~layoutmvs.formats.validate.check_record` accepted."""
         return cls(
             kind=el["kind"],
             normal=el["normal"],
@@ -234,7 +233,7 @@ class ViewRecord:
         Args:
             data: the parsed JSON.
             where: the file (or record) named by the errors.
-            check: apply :func:`~layoutmvs.data.validate.check_record`; ``False`` only for a dict this
+            check: apply :func:`~layoutmvs.formats.validate.check_record`; ``False`` only for a dict this
                 process has just built (e.g. :func:`~layoutmvs.methods.records.record_from_estimate`'s),
                 which is checked when written.
 
@@ -333,7 +332,7 @@ class ViewRecord:
         Raises:
             ValueError: a malformed layout (named ``where``, default ``"<pano_id>: layout"``).
         """
-        from .layout_io import read_horizonnet_json
+        from layoutmvs.formats.layout_io import read_horizonnet_json
 
         H, W = self.image_size
         layout, _ = read_horizonnet_json(dict(self.layout), H, W, source=where or f"{self.pano_id}: layout")
@@ -439,7 +438,7 @@ class ReconstructionSummary:
 
     @classmethod
     def from_json(cls, data: Any, where: str) -> ReconstructionSummary:
-        """The summary of a ``summary.json`` object, checked (:func:`~layoutmvs.data.validate.check_summary`:
+        """The summary of a ``summary.json`` object, checked (:func:`~layoutmvs.formats.validate.check_summary`:
         one ``ValueError`` naming ``where`` and the field)."""
         check_summary(data, where)
         known = {k: data[k] for k in SUMMARY_KEYS if k in data}
@@ -481,7 +480,7 @@ class ReconstructionSummary:
 
 @dataclass(frozen=True, eq=False)
 class Reconstruction:
-    """A reconstruction folder, read (:func:`~layoutmvs.data.records.read_reconstruction`).
+    """A reconstruction folder, read (:func:`~layoutmvs.formats.records.read_reconstruction`).
 
     Attributes:
         folder: the folder.

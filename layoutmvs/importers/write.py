@@ -1,20 +1,20 @@
 r"""Importers: real datasets, one's own captures and other tools' 2D layouts into this project's folders.
 
-Everything here writes through :func:`~layoutmvs.data.outdir.staged_output` (scene folders through
-:func:`~layoutmvs.data.folder.write_scene`, manifest kind ``"scene"``; layout folders with kind
+Everything here writes through :func:`~layoutmvs.io.outdir.staged_output` (scene folders through
+:func:`~layoutmvs.formats.folder.write_scene`, manifest kind ``"scene"``; layout folders with kind
 ``"layouts"``), so an output is either absent or complete, ``overwrite`` replaces only a folder of the
 same kind that layoutmvs wrote, and an output never equals, contains or lies inside an input.
 
 **ZInD** (:func:`import_zind`): a tour folder holding ``zind_data.json`` and ``panos/`` (the JSON's
 ``image_path`` values are relative to the tour folder). Annotations come from
-:func:`~layoutmvs.data.zind.read_zind`; the images (JPEG) are decoded here and each panorama's
+:func:`~layoutmvs.importers.zind.read_zind`; the images (JPEG) are decoded here and each panorama's
 ``layout/<id>.json`` is recomputed at its image's size. One scene folder per complete room
 (``<floor>_<complete room>``) or per floor (``<floor>``).
 
-**Pose files** (:func:`~layoutmvs.data.pose_file.read_pose_file`, :func:`import_poses`), for one's own
+**Pose files** (:func:`~layoutmvs.importers.pose_file.read_pose_file`, :func:`import_poses`), for one's own
 captures: JSON ``{"units": ..., "panoramas": [{"image", "id"?, "T_world_cam" | "x", "y", "z", "yaw_deg",
 "room"?}]}`` or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]``; the format, the poses and the
-errors are described in :mod:`~layoutmvs.data.pose_file`. ``room`` is an optional group label, kept in
+errors are described in :mod:`~layoutmvs.importers.pose_file`. ``room`` is an optional group label, kept in
 ``metadata.pano_rooms`` (a capture has no room geometry, so the scene has no rooms). ``units`` (``m``,
 ``cm``, ``mm``, ``ft`` or ``camera-heights``; default ``m``; a command-line ``--units`` wins) multiplies
 the translations into metres; ``camera-heights`` keeps the numbers and records ``metadata.units_note``.
@@ -22,17 +22,17 @@ the translations into metres; ``camera-heights`` keeps the numbers and records `
 **Images** (every importer): each ``image`` (pose files), ``image_path`` (ZInD) or panorama file
 (2D-3D-S) must resolve, symbolic links followed, inside PANOS_DIR / TOUR_DIR / AREA_DIR (absolute paths
 and ``..`` are refused, naming the entry). Panoramas are decoded by
-:func:`~layoutmvs.data.images.import_rgb_panorama` (the rules: :mod:`layoutmvs.data.images`): 2:1, at
+:func:`~layoutmvs.io.images.import_rgb_panorama` (the rules: :mod:`layoutmvs.io.images`): 2:1, at
 least 64 x 32, at most 16384 x 8192 in the file; one wider than ``max_width`` (``--max-width``, default
 8192) is downscaled to ``max_width x max_width / 2``. ``metadata.image_sources[<id>]`` keeps each
 panorama's source: ``{"path", "width", "height", "resized_to"}`` (the size after the EXIF orientation;
 ``resized_to`` ``[W, H]`` or ``null``).
 
 **Structure from motion** (:func:`import_colmap`, :func:`import_opensfm`): a COLMAP model (text or binary;
-EQUIRECTANGULAR cameras or rigs of virtual pinhole cameras, :mod:`~layoutmvs.data.colmap`) or an OpenSfM
-``reconstruction.json`` (spherical cameras, :mod:`~layoutmvs.data.opensfm`) with the folder of its
+EQUIRECTANGULAR cameras or rigs of virtual pinhole cameras, :mod:`~layoutmvs.importers.colmap`) or an OpenSfM
+``reconstruction.json`` (spherical cameras, :mod:`~layoutmvs.importers.opensfm`) with the folder of its
 panoramas; the tour levelled, tilted panoramas resampled upright, the units and a known camera height
-recorded (:mod:`~layoutmvs.data.sfm_import`).
+recorded (:mod:`~layoutmvs.importers.sfm_import`).
 
 **2D layouts** (:func:`import_layouts`), written as ``OUT/<id>.json`` HorizonNet inference JSON
 (what ``layoutmvs reconstruct --layouts OUT`` reads):
@@ -61,16 +61,21 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry import latitude_to_row, longitude_to_column
-from ..layout.layout2d import Layout2D
-from .folder import write_scene
-from .images import MAX_WIDTH, check_max_width, import_rgb_panorama, resolve_inside
-from .jsonfile import read_json_file
-from .layout_io import layout_from_corner_pairs, read_horizonnet_json, read_label_cor, write_horizonnet_json
-from .outdir import check_output, staged_output
-from .pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
-from .scene import Panorama, Scene
-from .validate import pano_id_problem
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.layout_io import (
+    layout_from_corner_pairs,
+    read_horizonnet_json,
+    read_label_cor,
+    write_horizonnet_json,
+)
+from layoutmvs.formats.scene import Panorama, Scene
+from layoutmvs.formats.validate import pano_id_problem
+from layoutmvs.geometry import latitude_to_row, longitude_to_column
+from layoutmvs.importers.pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
+from layoutmvs.io.images import MAX_WIDTH, check_max_width, import_rgb_panorama, resolve_inside
+from layoutmvs.io.jsonfile import read_json_file
+from layoutmvs.io.outdir import check_output, staged_output
+from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
     "UNITS",
@@ -119,11 +124,11 @@ def import_zind(
     Args:
         tour_dir: the tour folder (``zind_data.json``, ``panos/``).
         out: the parent folder of the scene folders.
-        layout, group: as in :func:`~layoutmvs.data.zind.read_zind`.
+        layout, group: as in :func:`~layoutmvs.importers.zind.read_zind`.
         overwrite: replace scene folders that layoutmvs wrote (every one is checked before any is written).
         skip_missing: leave out panoramas whose image is missing (a warning line each) instead of refusing.
         max_width: wider panoramas are downscaled to ``max_width x max_width / 2``
-            (:func:`~layoutmvs.data.images.import_rgb_panorama`); ``metadata.image_sources`` records each
+            (:func:`~layoutmvs.io.images.import_rgb_panorama`); ``metadata.image_sources`` records each
             image's source path and size.
 
     Returns:
@@ -133,7 +138,7 @@ def import_zind(
         FileNotFoundError: no ``zind_data.json``, or a missing image (the first one) without ``skip_missing``.
         ValueError: malformed annotations or images; FileExistsError: a target folder is in the way.
     """
-    from .zind import polygon_layout2d, read_zind
+    from layoutmvs.importers.zind import polygon_layout2d, read_zind
 
     max_width = check_max_width(max_width)
     tour_dir, out = Path(tour_dir), Path(out)
@@ -194,9 +199,9 @@ def import_s2d3d(
     overwrite: bool = False,
     max_width: int = MAX_WIDTH,
 ) -> Path:
-    """Write one 2D-3D-S area (:func:`~layoutmvs.data.s2d3d.read_s2d3d_area`) as the scene folder ``out``
+    """Write one 2D-3D-S area (:func:`~layoutmvs.importers.s2d3d.read_s2d3d_area`) as the scene folder ``out``
     (panoramas wider than ``max_width`` downscaled, their maps with them)."""
-    from .s2d3d import read_s2d3d_area
+    from layoutmvs.importers.s2d3d import read_s2d3d_area
 
     max_width = check_max_width(max_width)
     check_output(out, "scene", overwrite, inputs=[area_dir], what="--out")
@@ -234,7 +239,7 @@ def import_poses(
         log: called with one progress line per panorama (the CLI prints them on stderr).
 
     Every ``image`` must resolve, symbolic links followed, inside ``panos_dir``
-    (:func:`~layoutmvs.data.images.resolve_inside`).
+    (:func:`~layoutmvs.io.images.resolve_inside`).
     """
     max_width = check_max_width(max_width)
     panos_dir, poses_file, out = Path(panos_dir), Path(poses_file), Path(out)
@@ -289,10 +294,10 @@ def import_poses(
 def import_colmap(
     model_dir: str | os.PathLike[str], images_dir: str | os.PathLike[str], out: str | os.PathLike[str], **options: Any
 ) -> Path:
-    """Write the panoramas of the COLMAP model in ``model_dir`` (:func:`~layoutmvs.data.colmap.read_colmap_model`)
-    as the scene folder ``out``; ``options`` are :func:`~layoutmvs.data.sfm_import.import_sfm`'s."""
-    from .colmap import read_colmap_model
-    from .sfm_import import import_sfm
+    """Write the panoramas of the COLMAP model in ``model_dir`` (:func:`~layoutmvs.importers.colmap.read_colmap_model`)
+    as the scene folder ``out``; ``options`` are :func:`~layoutmvs.importers.sfm_import.import_sfm`'s."""
+    from layoutmvs.importers.colmap import read_colmap_model
+    from layoutmvs.importers.sfm_import import import_sfm
 
     check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[model_dir, images_dir])
     return import_sfm(read_colmap_model(model_dir), images_dir, out, **options)
@@ -306,10 +311,10 @@ def import_opensfm(
     **options: Any,
 ) -> Path:
     """Write the panoramas of reconstruction ``index`` of an OpenSfM ``reconstruction.json``
-    (:func:`~layoutmvs.data.opensfm.read_opensfm`) as the scene folder ``out``; ``options`` are
-    :func:`~layoutmvs.data.sfm_import.import_sfm`'s."""
-    from .opensfm import read_opensfm
-    from .sfm_import import import_sfm
+    (:func:`~layoutmvs.importers.opensfm.read_opensfm`) as the scene folder ``out``; ``options`` are
+    :func:`~layoutmvs.importers.sfm_import.import_sfm`'s."""
+    from layoutmvs.importers.opensfm import read_opensfm
+    from layoutmvs.importers.sfm_import import import_sfm
 
     check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[reconstruction, images_dir])
     return import_sfm(read_opensfm(reconstruction, index), images_dir, out, **options)

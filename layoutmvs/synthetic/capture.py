@@ -23,7 +23,7 @@ from typing import Any, cast
 import numpy as np
 import torch
 
-from layoutmvs.data.jsonfile import plain_json
+from layoutmvs.io.jsonfile import plain_json
 
 __all__ = ["CameraEffects", "Tripod", "apply_camera", "random_camera_effects", "tripod_hits"]
 

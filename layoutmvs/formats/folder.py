@@ -12,49 +12,35 @@ Layout of a folder::
 
 Conventions of this reader/writer (beyond docs/design.md):
 
-- Version 2 (written) holds the scene's units at the top, the one truth (:data:`SCENE_UNITS`; anything
-  else is refused naming ``scene.json: units``), and never ``metadata.units``. Version 1 (still read) has
-  ``"units": "m"`` at the top and the capture's units, if any, in ``metadata.units``: ``m`` / ``cm`` /
-  ``mm`` / ``ft`` (converted to metres on import) read as ``m`` (the source unit kept as
-  ``metadata.source_units``), ``camera-heights`` and ``unknown`` as themselves, anything else refused.
-- ``scene.json`` may also hold ``"name"`` (the scene's name; default: the
-  folder name) and ``"metadata"`` (a JSON object); both are written when set.
-  Unknown keys are ignored on read.
-- A panorama's ``"image"`` is a path relative to the folder (default
-  ``rgb/<id>.png``); it must stay inside the folder. The optional maps are
-  found at their conventional paths. ``write_scene`` always writes
-  ``rgb/<id>.png``.
-- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``, at
-  most 200 characters, unique even ignoring case (case-insensitive file
-  systems); the rules are :mod:`layoutmvs.data.validate`'s.
-- Room polygons have 3 to 256 corners, are simple (a self-intersecting one
-  is refused), and every coordinate (polygons, heights, camera positions)
-  lies within 1e6 m of the origin (:mod:`layoutmvs.data.validate`).
-- Room polygons may be clockwise or counter-clockwise in the file; the
-  :class:`Room` gets them counter-clockwise (seen from above). A clockwise
-  polygon ``[c0, c1, ..., cN-1]`` becomes ``[c0, cN-1, ..., c1]`` (the first
-  corner stays first). A closing point equal to the first is dropped.
-  ``write_scene`` writes counter-clockwise polygons.
-- With ``load_images=False`` nothing is decoded, but every file's existence
-  and size are checked from the PNG header (cheap: Pillow reads the header
-  only), so the same size errors are raised as with ``load_images=True``.
-  The file paths are kept in ``panorama.image_path`` and
-  ``panorama.extras["files"]`` (a dict ``kind -> Path`` for ``"semantic"``,
-  ``"depth"``, ``"layout_depth"``, ``"layout"`` when present), and
-  :func:`load_panorama` decodes them later. ``layout/<id>.json`` is small and
-  is always parsed.
-- ``panorama.extras["layout"]`` holds the 2D layout (:class:`Layout2D`) and
-  ``panorama.extras["layout_info"]`` the dict returned by
-  :func:`~layoutmvs.data.layout_io.read_horizonnet_json` (``z0``/``z1`` when
-  present); ``write_scene`` writes ``layout/<id>.json`` when
-  ``extras["layout"]`` is a :class:`Layout2D` (with ``z0``/``z1`` from
-  ``extras["layout_info"]``). Other extras are not written.
-- Range maps in metres are stored as uint16 millimetres: rounded, clipped to
-  65535 (65.535 m), and values ``<= 0`` or not finite are stored as 0
-  (unknown). On read, 0 stays 0.
-- Writing is deterministic (same scene, same bytes): fixed JSON key order and
-  formatting, PNGs through Pillow with a fixed compression level and no
-  metadata chunks (no timestamps).
+- Version 2 (written) holds the scene's units at the top, the one truth (:data:`SCENE_UNITS`; anything else is
+  refused naming ``scene.json: units``), and never ``metadata.units``. Version 1 (still read) has ``"units": "m"``
+  at the top and the capture's units, if any, in ``metadata.units``: ``m`` / ``cm`` / ``mm`` / ``ft`` (converted to
+  metres on import) read as ``m`` (the source unit kept as ``metadata.source_units``), ``camera-heights`` and
+  ``unknown`` as themselves, anything else refused.
+- ``scene.json`` may also hold ``"name"`` (the scene's name; default: the folder name) and ``"metadata"`` (a JSON
+  object); both are written when set. Unknown keys are ignored on read.
+- A panorama's ``"image"`` is a path relative to the folder (default ``rgb/<id>.png``); it must stay inside the
+  folder. The optional maps are found at their conventional paths. ``write_scene`` always writes ``rgb/<id>.png``.
+- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``, at most 200 characters, unique even
+  ignoring case (case-insensitive file systems); the rules are :mod:`layoutmvs.formats.validate`'s.
+- Room polygons have 3 to 256 corners, are simple (a self-intersecting one is refused), and every coordinate
+  (polygons, heights, camera positions) lies within 1e6 m of the origin (:mod:`layoutmvs.formats.validate`).
+- Room polygons may be clockwise or counter-clockwise in the file; the :class:`Room` gets them counter-clockwise
+  (seen from above). A clockwise polygon ``[c0, c1, ..., cN-1]`` becomes ``[c0, cN-1, ..., c1]`` (the first corner
+  stays first). A closing point equal to the first is dropped. ``write_scene`` writes counter-clockwise polygons.
+- With ``load_images=False`` nothing is decoded, but every file's existence and size are checked from the PNG header
+  (cheap: Pillow reads the header only), so the same size errors are raised as with ``load_images=True``. The file
+  paths are kept in ``panorama.image_path`` and ``panorama.extras["files"]`` (a dict ``kind -> Path`` for
+  ``"semantic"``, ``"depth"``, ``"layout_depth"``, ``"layout"`` when present), and :func:`load_panorama` decodes
+  them later. ``layout/<id>.json`` is small and is always parsed.
+- ``panorama.extras["layout"]`` holds the 2D layout (:class:`Layout2D`) and ``panorama.extras["layout_info"]`` the
+  dict returned by :func:`~layoutmvs.formats.layout_io.read_horizonnet_json` (``z0``/``z1`` when present);
+  ``write_scene`` writes ``layout/<id>.json`` when ``extras["layout"]`` is a :class:`Layout2D` (with ``z0``/``z1``
+  from ``extras["layout_info"]``). Other extras are not written.
+- Range maps in metres are stored as uint16 millimetres: rounded, clipped to 65535 (65.535 m), and values ``<= 0``
+  or not finite are stored as 0 (unknown). On read, 0 stays 0.
+- Writing is deterministic (same scene, same bytes): fixed JSON key order and formatting, PNGs through Pillow with a
+  fixed compression level and no metadata chunks (no timestamps).
 """
 
 from __future__ import annotations
@@ -68,17 +54,33 @@ import numpy as np
 import torch
 from shapely.geometry import LinearRing, Point, Polygon
 
+from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.scene import (
+    SCENE_UNITS,
+    Panorama,
+    Room,
+    Scene,
+    SceneFormatError,
+    check_units,
+    metadata_for_json,
+    units_from_json,
+)
+from layoutmvs.formats.validate import (
+    MAX_COORD,
+    MAX_ID_LENGTH,
+    check_number,
+    is_number,
+    pano_id_problem,
+    polygon_problem,
+    show,
+)
 from layoutmvs.geometry.checks import check_se3
+from layoutmvs.io.filekind import describe, link_below
+from layoutmvs.io.images import check_panorama_size, read_rgb_panorama
+from layoutmvs.io.jsonfile import read_json_file
+from layoutmvs.io.outdir import check_output, staged_output
+from layoutmvs.io.png16 import metres_to_mm, mm_to_metres, png_size, read_png, write_png
 from layoutmvs.layout.layout2d import Layout2D
-
-from .filekind import describe, link_below
-from .images import check_panorama_size, read_rgb_panorama
-from .jsonfile import read_json_file
-from .layout_io import read_horizonnet_json, write_horizonnet_json
-from .outdir import check_output, staged_output
-from .png16 import metres_to_mm, mm_to_metres, png_size, read_png, write_png
-from .scene import SCENE_UNITS, Panorama, Room, Scene, SceneFormatError, check_units, metadata_for_json, units_from_json
-from .validate import MAX_COORD, MAX_ID_LENGTH, check_number, is_number, pano_id_problem, polygon_problem, show
 
 __all__ = [
     "SceneFormatError",
@@ -569,7 +571,7 @@ def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path
         path: the folder to create.
         overwrite: replace an existing scene folder (only after the new one is
             complete). Only a scene folder that layoutmvs wrote and that holds
-            nothing else is replaced (:func:`~layoutmvs.data.outdir.check_output`).
+            nothing else is replaced (:func:`~layoutmvs.io.outdir.check_output`).
 
     Returns:
         ``path`` as a :class:`Path`.

@@ -12,13 +12,13 @@ or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]`` (any column order, 
 
 **JSON or CSV.** A ``.json`` suffix means JSON and a ``.csv`` suffix CSV; any other suffix is decided by
 the first non-space character of the text (``{`` or ``[``: JSON, else CSV). JSON is parsed by
-:func:`~layoutmvs.data.jsonfile.parse_json_text` (nested at most 64 deep, finite numbers only) and its top
+:func:`~layoutmvs.io.jsonfile.parse_json_text` (nested at most 64 deep, finite numbers only) and its top
 level must be an object with ``panoramas`` (a top-level list is refused as JSON, never read as CSV). The
-file may be at most :data:`~layoutmvs.data.jsonfile.MAX_JSON_BYTES` long, UTF-8 (a byte-order mark is
+file may be at most :data:`~layoutmvs.io.jsonfile.MAX_JSON_BYTES` long, UTF-8 (a byte-order mark is
 allowed).
 
 **Images.** ``image`` is a relative path inside the panoramas folder written with ``/``: absolute paths,
-``..`` components and backslashes are refused here, and :func:`~layoutmvs.data.images.resolve_inside`
+``..`` components and backslashes are refused here, and :func:`~layoutmvs.io.images.resolve_inside`
 (at import) refuses a name that resolves, through symbolic links, outside the folder.
 
 A pose is either a full ``T_world_cam`` (4x4, camera to world, docs/design.md frames: camera +x = the
@@ -42,9 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from .images import check_image_name
-from .jsonfile import parse_json_text, read_text_file
-from .validate import MAX_ID_LENGTH, pano_id_problem
+from layoutmvs.formats.validate import MAX_ID_LENGTH, pano_id_problem
+from layoutmvs.io.images import check_image_name
+from layoutmvs.io.jsonfile import parse_json_text, read_text_file
 
 __all__ = ["UNITS", "PoseEntry", "sanitise_id", "finite_number", "read_pose_file"]
 

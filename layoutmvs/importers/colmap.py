@@ -19,12 +19,12 @@ and, from COLMAP 3.12 on, ``rigs`` and ``frames`` (``.bin`` or ``.txt``). Two ki
   of its layouts (pitches -35 / 0 / 35, 0, or -35 / 35 with yaw 0 for the reference). The panorama's name is
   the reference image's name without its first folder.
 
-Camera frames and pixels: :mod:`layoutmvs.data.levelling` (COLMAP's camera: ``x`` right, ``y`` down, ``z``
+Camera frames and pixels: :mod:`layoutmvs.importers.levelling` (COLMAP's camera: ``x`` right, ``y`` down, ``z``
 forward, the centre column of its equirectangular image). Refused, one line naming the model's file and the
 image: an image of another camera model (``SIMPLE_RADIAL``, ``OPENCV``...), a rig whose cameras are not
 pinhole or do not share a centre or are not turned about one axis, an equirectangular camera that is not 2:1,
 a pose that is not finite, two frames giving one panorama name, and a model with no panorama. Before pycolmap
-reads a file, :mod:`layoutmvs.data.colmap_check` checks its raw records (counts against the file's size, a
+reads a file, :mod:`layoutmvs.importers.colmap_check` checks its raw records (counts against the file's size, a
 unit quaternion within 1e-6, cameras defined, sizes positive); whatever pycolmap still raises is bad input
 naming the model folder. Messages name an image by its id and name (``images.bin: image 2 'b.jpg'``). Unregistered
 images and frames are left out (``SfmModel.notes``).
@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from .colmap_check import check_model
-from .levelling import pose_from_cv
-from .sfm_import import SfmModel, SfmPanorama, check_pose
+from layoutmvs.importers.colmap_check import check_model
+from layoutmvs.importers.levelling import pose_from_cv
+from layoutmvs.importers.sfm_import import SfmModel, SfmPanorama, check_pose
 
 __all__ = ["PINHOLE_MODELS", "read_colmap_model", "pano_from_rig"]
 

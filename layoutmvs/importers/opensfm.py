@@ -13,11 +13,11 @@ r"""OpenSfM reconstructions as panoramas with poses: ``layoutmvs import opensfm 
 OpenSfM's camera looks along ``+z`` with ``+x`` right and ``+y`` down; its spherical projection of a bearing
 ``(x, y, z)`` is ``(lon / 2 pi, -lat / 2 pi)`` in normalised image coordinates (origin at the centre, the
 width 1), ``lon = atan2(x, z)``, ``lat = atan2(-y, hypot(x, z))``: the same pixels as COLMAP's
-``EQUIRECTANGULAR`` camera, converted as :mod:`layoutmvs.data.levelling` says.
+``EQUIRECTANGULAR`` camera, converted as :mod:`layoutmvs.importers.levelling` says.
 
 Refused, one line naming the file and the shot: a shot whose camera is missing or of another projection
 (``perspective``, ``fisheye``, ``brown``...), a rotation or translation that is not three finite numbers,
-and a reconstruction with no shot. The file is read with the bounds of :mod:`layoutmvs.data.jsonfile`
+and a reconstruction with no shot. The file is read with the bounds of :mod:`layoutmvs.io.jsonfile`
 (``NaN`` is read, then refused where it sits, naming the shot); a name given twice in one object (two
 shots of one name) is refused.
 """
@@ -32,9 +32,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from .jsonfile import parse_json_text, read_text_file
-from .levelling import pose_from_cv
-from .sfm_import import SfmModel, SfmPanorama, check_pose
+from layoutmvs.importers.levelling import pose_from_cv
+from layoutmvs.importers.sfm_import import SfmModel, SfmPanorama, check_pose
+from layoutmvs.io.jsonfile import parse_json_text, read_text_file
 
 __all__ = ["SPHERICAL_TYPES", "read_opensfm", "axis_angle_matrix"]
 

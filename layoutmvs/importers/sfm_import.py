@@ -1,7 +1,7 @@
 r"""Scene folders from structure from motion (``layoutmvs import colmap`` / ``import opensfm``): the panoramas
-of a model levelled, scaled and written through :func:`~layoutmvs.data.folder.write_scene`.
+of a model levelled, scaled and written through :func:`~layoutmvs.formats.folder.write_scene`.
 
-The readers (:func:`~layoutmvs.data.colmap.read_colmap_model`, :func:`~layoutmvs.data.opensfm.read_opensfm`)
+The readers (:func:`~layoutmvs.importers.colmap.read_colmap_model`, :func:`~layoutmvs.importers.opensfm.read_opensfm`)
 give an :class:`SfmModel`: one :class:`SfmPanorama` per panorama (its image name relative to ``--images``,
 its camera-to-world rotation in this project's camera frame and its centre, in the model's world and
 units). :func:`import_sfm` then
@@ -9,7 +9,7 @@ units). :func:`import_sfm` then
 1. checks every image exists inside ``--images`` (symbolic links followed) and that no two panoramas get
    one id (ids: the image name without its suffix, ``/`` and other characters outside ``[A-Za-z0-9_.-]``
    as ``_``; unique ignoring case);
-2. levels the tour (:mod:`~layoutmvs.data.levelling`): the world turned so that the cameras' mean up is
+2. levels the tour (:mod:`~layoutmvs.importers.levelling`): the world turned so that the cameras' mean up is
    ``+z``, its origin moved to the cameras' mean centre, ``X_scene = scale * rotation (X_model - origin)``;
    a camera more than ``max_tilt_deg`` from the tour's up is refused (not a levelled capture); one more than
    ``level_tol_deg`` is resampled upright (or refused with ``resample=False``);
@@ -17,7 +17,7 @@ units). :func:`import_sfm` then
    scale 1 and ``metadata.units_note`` says so); ``camera_height`` (a known tripod height, m) is recorded as
    ``metadata.camera_height`` for the floor consensus, which measures the cameras' height above the floor
    in the model's units, so that the tour's metric scale is ``camera_height`` over that height;
-4. decodes each image (:func:`~layoutmvs.data.images.import_rgb_panorama`: downscaled to ``max_width``),
+4. decodes each image (:func:`~layoutmvs.io.images.import_rgb_panorama`: downscaled to ``max_width``),
    resamples the tilted ones, and writes the scene folder (poses: a yaw about ``+z`` and the centre).
 
 ``units`` (top level) ``m`` or ``unknown``. ``metadata``: ``source``, ``model``, ``images_dir``, ``camera_height``
@@ -40,12 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from .folder import write_scene
-from .images import MAX_WIDTH, check_image_name, check_max_width, import_rgb_panorama, resolve_inside
-from .levelling import level_tour, resample_upright
-from .outdir import check_output
-from .scene import Panorama, Scene
-from .validate import MAX_COORD, MAX_ID_LENGTH
+from layoutmvs.formats.folder import write_scene
+from layoutmvs.formats.scene import Panorama, Scene
+from layoutmvs.formats.validate import MAX_COORD, MAX_ID_LENGTH
+from layoutmvs.importers.levelling import level_tour, resample_upright
+from layoutmvs.io.images import MAX_WIDTH, check_image_name, check_max_width, import_rgb_panorama, resolve_inside
+from layoutmvs.io.outdir import check_output
 
 __all__ = ["SFM_UNITS", "SfmPanorama", "SfmModel", "sfm_id", "check_pose", "import_sfm"]
 

@@ -1,4 +1,4 @@
-"""Synthetic scenes: random room + materials + cameras -> rendered :class:`~layoutmvs.data.scene.Scene`.
+"""Synthetic scenes: random room + materials + cameras -> rendered :class:`~layoutmvs.formats.scene.Scene`.
 
 Every scene is a pure function of ``(seed, index)`` and the settings: its
 generator is ``numpy.random.default_rng([seed, index])``, so scenes do not
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from shapely.geometry import Polygon
 
-from layoutmvs.data.scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.geometry import yaw_pose
 
 from .capture import random_camera_effects
@@ -194,7 +194,7 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
     settings = asdict(config)
     settings["shapes"] = list(config.shapes)
     metadata: dict[str, Any] = {
-        "generator": "layoutmvs.data.synthetic",
+        "generator": "layoutmvs.synthetic",
         "settings": settings,
         "seed": int(seed),
         "index": int(index),
@@ -220,7 +220,7 @@ def _object_meta(o: Any) -> dict[str, Any]:
 
 def _scene_job(job: tuple[int, int, GeneratorConfig, str, bool]) -> str:
     seed, index, config, out_dir, overwrite = job
-    from layoutmvs.data.folder import write_scene
+    from layoutmvs.formats.folder import write_scene
 
     torch.set_num_threads(1)
     scene = generate_scene(seed, index, config)
@@ -240,7 +240,7 @@ def generate_scenes(
 
     The bytes written depend on ``(seed, index, config)`` only, not on ``workers``.
     """
-    from layoutmvs.data.progress import Progress
+    from layoutmvs.io.progress import Progress
 
     config = config or GeneratorConfig()
     config.validate()
@@ -248,7 +248,7 @@ def generate_scenes(
         raise ValueError(f"scenes: must be >= 1, got {scenes}")
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
-    from layoutmvs.data.outdir import check_output
+    from layoutmvs.io.outdir import check_output
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():

@@ -1,7 +1,7 @@
 """One writer per output: an exclusive lock held for the whole run of a command that writes a folder or file.
 
-Every output a command writes (:func:`~layoutmvs.data.outdir.staged_output`,
-:func:`~layoutmvs.data.outdir.write_output_file`, a tour folder) is written under :func:`output_lock`. The
+Every output a command writes (:func:`~layoutmvs.io.outdir.staged_output`,
+:func:`~layoutmvs.io.outdir.write_output_file`, a tour folder) is written under :func:`output_lock`. The
 lock is a file beside the output, ``.<name>.layoutmvs.lock`` in its parent folder (a staged folder is renamed
 into place, so the lock cannot live inside it; a tour folder, which persists, falls back to
 ``DIR/.layoutmvs.lock`` when its parent cannot be written). It holds the pid, host and start time of the run
@@ -13,7 +13,7 @@ The lock file is removed when the run ends. A run killed with SIGKILL (or a powe
 its pid: the next run finds the ``flock`` free, sees that the pid it names is not its own (and gone), takes
 the lock over and says so in one stderr line. Lock files are never counted as files "in the way"
 (:data:`LOCK_NAME`). The lock is re-entrant within one process (a tour that holds its folder's lock may
-write ``tour.json`` through :func:`~layoutmvs.data.outdir.write_output_file`). Where ``fcntl`` is missing
+write ``tour.json`` through :func:`~layoutmvs.io.outdir.write_output_file`). Where ``fcntl`` is missing
 (Windows) the lock is the file's exclusive creation, and a lock whose pid is gone is taken over.
 """
 
@@ -36,7 +36,7 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-from .outdir import OutputFolderError
+from layoutmvs.io.outdir import OutputFolderError
 
 __all__ = ["LOCK_NAME", "OutputBusyError", "is_locked", "lock_path", "output_lock"]
 

@@ -7,11 +7,11 @@ Layout (docs/design.md, "Reconstruction output")::
       views/<id>.json                one record per panorama (camera height, floor / ceiling z, world planes...)
       views/<id>.layout_depth.png    uint16 mm layout range at the input's size, 0 unknown
       scene_layout.json, scene_layout.obj, floor_plan.svg    (fused reconstructions only)
-      .layoutmvs-output.json         the manifest (:mod:`layoutmvs.data.outdir`)
+      .layoutmvs-output.json         the manifest (:mod:`layoutmvs.io.outdir`)
 
 Per-view files live under ``views/``, so no panorama id can collide with a file of the folder.
 
-The records are typed (:mod:`layoutmvs.data.record_types`): :func:`read_reconstruction` gives a
+The records are typed (:mod:`layoutmvs.formats.record_types`): :func:`read_reconstruction` gives a
 :class:`Reconstruction` (``.summary`` a :class:`ReconstructionSummary`, ``.views`` the :class:`ViewRecord`
 of each reconstructed panorama, ``.failed`` a :class:`FailedView` per failure); :func:`write_view` and
 :func:`write_summary` write them (or the dicts the pipeline builds, read through the same types first), so
@@ -23,9 +23,9 @@ and :func:`check_scene_identity` checks it against a scene folder, so prediction
 against, or fused with, another scene's panoramas.
 
 Everything read back is validated, once, for every command and notebook that reads a reconstruction (fuse,
-report, evaluate, the pseudo-labels): :func:`~layoutmvs.data.validate.check_summary` (``summary.json``:
-every id a panorama id of its ``scene_identity``), :func:`~layoutmvs.data.validate.check_record`
-(``views/<id>.json``: the rules of :mod:`layoutmvs.data.validate` for ids, coordinates, the floor polygon
+report, evaluate, the pseudo-labels): :func:`~layoutmvs.formats.validate.check_summary` (``summary.json``:
+every id a panorama id of its ``scene_identity``), :func:`~layoutmvs.formats.validate.check_record`
+(``views/<id>.json``: the rules of :mod:`layoutmvs.formats.validate` for ids, coordinates, the floor polygon
 and the 2D layout; here: its ``pano_id`` is its file's) and :func:`check_scene_layout`
 (``scene_layout.json``). Each failure is one ``ValueError`` naming the file, the field and the rule.
 """
@@ -40,9 +40,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from .jsonfile import read_json_file
-from .png16 import metres_to_mm, read_range_png, write_png
-from .record_types import (
+from layoutmvs.formats.record_types import (
     ElementRecord,
     FailedView,
     Reconstruction,
@@ -51,8 +49,8 @@ from .record_types import (
     as_view_record,
     view_from_json,
 )
-from .scene import check_units
-from .validate import (
+from layoutmvs.formats.scene import check_units
+from layoutmvs.formats.validate import (
     MAX_ID_LENGTH,
     RECORD_KEYS,
     check_number,
@@ -64,6 +62,8 @@ from .validate import (
     id_list_problem,
     identity_map,
 )
+from layoutmvs.io.jsonfile import read_json_file
+from layoutmvs.io.png16 import metres_to_mm, read_range_png, write_png
 
 __all__ = [
     "SUMMARY",
@@ -131,7 +131,7 @@ def write_view(
         The typed record written.
 
     Raises:
-        ValueError: a malformed record (:func:`~layoutmvs.data.validate.check_record`), naming the file and
+        ValueError: a malformed record (:func:`~layoutmvs.formats.validate.check_record`), naming the file and
             the field: what is written is always what :func:`read_reconstruction` accepts.
     """
     if isinstance(record, Mapping):
@@ -166,7 +166,7 @@ def write_summary(folder: str | os.PathLike[str], summary: ReconstructionSummary
 
 def check_scene_layout(scene_layout: Any, where: str, ids: Any = None) -> None:
     """Raise ``ValueError`` naming ``where`` and the field unless ``scene_layout`` is a well-formed fused scene
-    (``scene_layout.json``): ``units`` (when present) one of :data:`~layoutmvs.data.scene.SCENE_UNITS`,
+    (``scene_layout.json``): ``units`` (when present) one of :data:`~layoutmvs.formats.scene.SCENE_UNITS`,
     ``rooms``, each with a string ``id``, ``views`` (panorama ids, of ``ids`` when
     given), ``floor_z`` < ``ceiling_z``, a simple ``floor_polygon`` of 3 to ``MAX_CORNERS`` corners and
     ``walls`` (a finite 2 x 2 ``segment``, a unit ``normal``, a finite ``distance``, ``views``)."""

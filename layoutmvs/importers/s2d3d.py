@@ -46,9 +46,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from .images import MAX_WIDTH, check_max_width, import_rgb_panorama, read_map_pixels, resolve_inside
-from .jsonfile import read_json_file
-from .scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Panorama, Room, Scene
+from layoutmvs.io.images import MAX_WIDTH, check_max_width, import_rgb_panorama, read_map_pixels, resolve_inside
+from layoutmvs.io.jsonfile import read_json_file
 
 __all__ = [
     "read_s2d3d_area",
@@ -270,7 +270,7 @@ def read_s2d3d_area(
         rooms: ground-truth rooms to attach (2D-3D-S has no layout annotation;
             default: none).
         max_width: an RGB panorama wider than this is downscaled to ``max_width x max_width / 2``
-            (:func:`~layoutmvs.data.images.import_rgb_panorama`), its semantic and depth maps with it
+            (:func:`~layoutmvs.io.images.import_rgb_panorama`), its semantic and depth maps with it
             (nearest neighbour: class ids and ranges are never averaged).
 
     Returns:
@@ -287,7 +287,7 @@ def read_s2d3d_area(
             semantic image without a label file.
         ValueError: malformed pose, image or label files (named in the message).
     """
-    from .resize import resize_nearest, resize_range
+    from layoutmvs.io.resize import resize_nearest, resize_range
 
     max_width = check_max_width(max_width, "max_width")
     area_root = Path(area_root)

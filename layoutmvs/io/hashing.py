@@ -6,14 +6,14 @@ from __future__ import annotations
 import hashlib
 import os
 
-from .filekind import open_regular
+from layoutmvs.io.filekind import open_regular
 
 __all__ = ["file_sha256"]
 
 
 def file_sha256(path: str | os.PathLike[str], what: str = "file") -> str:
     """The SHA-256 of the file's bytes (hex), read in 1 MiB blocks; a FIFO, device or socket is refused
-    unread (:func:`~layoutmvs.data.filekind.open_regular`, one line naming ``what`` and the path)."""
+    unread (:func:`~layoutmvs.io.filekind.open_regular`, one line naming ``what`` and the path)."""
     h = hashlib.sha256()
     with open_regular(path, what) as f:
         for block in iter(lambda: f.read(1 << 20), b""):

@@ -34,7 +34,7 @@ back when ``<name>`` is missing, else deleted. Folders of live processes, of oth
 not look like ours are left alone.
 
 **One writer.** :func:`staged_output` and :func:`write_output_file` hold the output's lock
-(:func:`layoutmvs.data.lock.output_lock`, ``.<name>.layoutmvs.lock`` beside it) for the whole write: a
+(:func:`layoutmvs.io.lock.output_lock`, ``.<name>.layoutmvs.lock`` beside it) for the whole write: a
 second concurrent writer of the same output is refused in one line; a lock left by a killed run is taken over.
 
 **Single files.** A command whose output is **one file** (``evaluate --out``, ``ablation-table --out /
@@ -344,7 +344,7 @@ def write_output_file(
     Returns:
         ``out``.
     """
-    from .lock import output_lock
+    from layoutmvs.io.lock import output_lock
 
     out = Path(out)
     inputs = list(inputs)
@@ -578,7 +578,7 @@ def staged_output(
     have appeared meanwhile). If the body raises, or the process is interrupted, the staging folder is
     removed and ``out`` is untouched.
     """
-    from .lock import output_lock
+    from layoutmvs.io.lock import output_lock
 
     out = Path(out)
     inputs = list(inputs)

@@ -216,7 +216,7 @@ def _opened(path: Path, name: str, formats: Sequence[str]) -> Iterator[Any]:
 
     _quiet_pillow()
 
-    from .filekind import NotRegularFileError, open_regular
+    from layoutmvs.io.filekind import NotRegularFileError, open_regular
 
     try:
         f = open_regular(path, name)  # a FIFO or device is refused, never read; closed below

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point, Polygon
 
-from layoutmvs.data.jsonfile import plain_json
+from layoutmvs.io.jsonfile import plain_json
 
 from .rooms import (
     Box,

@@ -2,8 +2,8 @@
 
 A FIFO, a socket or a device named where a file is expected (``--ckpt /dev/zero``, a pose file that is a
 named pipe) would make a reader block or read forever. Every reader of a user's file -- the content hash
-(:func:`layoutmvs.data.hashing.file_sha256`), JSON and CSV (:mod:`layoutmvs.data.jsonfile`), images
-(:mod:`layoutmvs.data.images`), checkpoints (:mod:`layoutmvs.systems.checkpoint`) -- checks it here first
+(:func:`layoutmvs.io.hashing.file_sha256`), JSON and CSV (:mod:`layoutmvs.io.jsonfile`), images
+(:mod:`layoutmvs.io.images`), checkpoints (:mod:`layoutmvs.systems.checkpoint`) -- checks it here first
 (:func:`check_file`) or opens it here (:func:`open_regular`: opened without blocking, then checked on the open
 file, so a file swapped for a FIFO between the check and the read is refused too). Each refusal is one line
 naming the path and what it really is (``is a FIFO, not a regular file``); a missing path is
