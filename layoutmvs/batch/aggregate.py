@@ -17,6 +17,7 @@ import glob
 import json
 import os
 import statistics
+import sys
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,17 @@ from layoutmvs.data.outdir import json_written_by, write_output_file
 
 from .plan import AGGREGATE, BATCH_FOLDER, TABLE, WRITTEN_BY, read_entry, read_plan
 
-__all__ = ["METRICS", "aggregate_lock", "build_aggregate", "in_progress", "render_table", "update_aggregate"]
+__all__ = [
+    "METRICS",
+    "aggregate_lock",
+    "build_aggregate",
+    "check_aggregate_files",
+    "damaged_aggregate",
+    "in_progress",
+    "render_table",
+    "repair_note",
+    "update_aggregate",
+]
 
 #: The per-view metrics aggregated (``layoutmvs evaluate``'s names), with their table headings.
 METRICS = (
@@ -202,9 +213,64 @@ def render_table(agg: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _head(path: Path, n: int) -> bytes | None:
+    """The first ``n`` bytes of the plain file ``path`` (``None``: absent, a link or unreadable)."""
+    try:
+        if path.is_symlink() or not path.is_file():
+            return None
+        with open(path, "rb") as f:
+            return f.read(n)
+    except OSError:
+        return None
+
+
 def _table_owned(path: Path) -> bool:
-    with open(path, encoding="utf-8") as f:
-        return f.read(len(_TABLE_MARK)) == _TABLE_MARK
+    return _head(path, len(_TABLE_MARK)) == _TABLE_MARK.encode()
+
+
+#: How ``batch.json`` begins (``json.dumps(..., indent=2, sort_keys=True)``: "counts" is the first key).
+_AGGREGATE_HEAD = b'{\n  "counts": {'
+
+
+def damaged_aggregate(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` (``batch.json`` or ``table.md``) is a damaged copy of ours, or ``None`` (ours and whole,
+    absent, or not ours at all).
+
+    Both are rebuilt from the plan and the scenes' entries, so a damaged one is replaced, never trusted: an
+    empty file, or one that begins as ours (or with a part of our first line) but is not whole -- for
+    ``batch.json``, not a JSON document. A file that begins otherwise (someone's notes, JSON of another
+    writer) is not ours, and stays refused.
+    """
+    path = Path(path)
+    head = _AGGREGATE_HEAD if path.name == AGGREGATE else _TABLE_MARK.encode()
+    raw = _head(path, len(head))
+    if raw is None or (not head.startswith(raw) and not raw.startswith(head)):
+        return None
+    if not raw:
+        return "empty"
+    if path.name == TABLE:
+        return None if raw == head else "truncated"
+    try:
+        json.loads(path.read_bytes())
+    except (OSError, RecursionError):
+        return None
+    except ValueError:  # JSONDecodeError, UnicodeDecodeError
+        return "truncated or damaged (not valid JSON)"
+    return None  # whole JSON: ours (its written_by) or not, as it says
+
+
+def _aggregate_owned(path: Path) -> bool:
+    return json_written_by(path, WRITTEN_BY) or damaged_aggregate(path) is not None
+
+
+def repair_note(out: str | os.PathLike[str]) -> list[str]:
+    """One line per damaged aggregate file of ``out`` (``batch.json``, ``table.md``), naming what is wrong."""
+    notes = []
+    for name in (AGGREGATE, TABLE):
+        why = damaged_aggregate(Path(out) / name)
+        if why is not None:
+            notes.append(f"{str(Path(out) / name)!r} was {why}")
+    return notes
 
 
 def _remove_leftovers(out: Path) -> None:
@@ -215,22 +281,47 @@ def _remove_leftovers(out: Path) -> None:
                 tmp.unlink(missing_ok=True)
 
 
+_AGGREGATE_KIND = 'batch aggregate (JSON with "written_by": "layoutmvs batch")'
+
+
+def _table_or_damaged(path: Path) -> bool:
+    return _table_owned(path) or damaged_aggregate(path) is not None
+
+
+def check_aggregate_files(out: str | os.PathLike[str]) -> None:
+    """Raise (one line) when ``batch.json`` or ``table.md`` is in the way and not ours (whole or damaged): the
+    command's check before it writes anything."""
+    from layoutmvs.data.outdir import check_output_file
+
+    out = Path(out)
+    check_output_file(out / AGGREGATE, True, _aggregate_owned, _AGGREGATE_KIND, [], "batch.json")
+    check_output_file(out / TABLE, True, _table_or_damaged, "batch table", [], "table.md")
+
+
 def update_aggregate(out: str | os.PathLike[str], plan: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Rebuild ``batch.json`` and ``table.md`` under the aggregate lock; returns the aggregate."""
     out = Path(out)
     with aggregate_lock(out):
         _remove_leftovers(out)
+        notes = repair_note(out)
         agg = build_aggregate(out, plan)
         body = json.dumps(agg, indent=2, sort_keys=True, allow_nan=False) + "\n"
         write_output_file(
             out / AGGREGATE,
             body,
             overwrite=True,
-            owned=lambda p: json_written_by(p, WRITTEN_BY),
-            kind='batch aggregate (JSON with "written_by": "layoutmvs batch")',
+            owned=_aggregate_owned,
+            kind=_AGGREGATE_KIND,
             what="batch.json",
         )
         write_output_file(
-            out / TABLE, render_table(agg), overwrite=True, owned=_table_owned, kind="batch table", what="table.md"
+            out / TABLE,
+            render_table(agg),
+            overwrite=True,
+            owned=_table_or_damaged,
+            kind="batch table",
+            what="table.md",
         )
+    for note in notes:  # said once the rebuilt file is in place
+        print(f"layoutmvs batch: {note}; rebuilt from the scene folders' entries", file=sys.stderr, flush=True)
     return agg

@@ -30,8 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from layoutmvs.data.outdir import json_written_by, write_output_file
+from layoutmvs.errors import one_line
 
-from .aggregate import aggregate_lock, update_aggregate
+from .aggregate import aggregate_lock, check_aggregate_files, update_aggregate
 from .job import skip_reason
 from .plan import (
     ENTRY,
@@ -78,9 +79,48 @@ def _check_launcher(launcher: str, jobs: int | None, options: Sequence[tuple[str
             raise ValueError(f"--jobs: expected an integer >= 1, got {jobs!r}")
         if _JOBS_KEY[launcher] is None and jobs != 1:
             raise ValueError(f"--jobs: the {launcher} launcher takes no job count (use --launcher joblib --jobs N)")
-    for key, _ in options:
-        if not key.replace("_", "a").replace(".", "a").isalnum() or key[0].isdigit():
+    for opt in options:
+        if not (isinstance(opt, tuple | list) and len(opt) == 2 and all(isinstance(x, str) for x in opt)):
+            raise ValueError(f"--launcher-option: expected KEY=VALUE (e.g. partition=cpu), got {opt!r}")
+        key = opt[0]
+        if not key or not key.replace("_", "a").replace(".", "a").isalnum() or key[0].isdigit():
             raise ValueError(f"--launcher-option: {key!r} is not a launcher setting name (e.g. partition, mem_gb)")
+    _check_with_hydra(launcher, jobs, options)
+
+
+def _compose_launcher(launcher: str, overrides: Sequence[str]) -> dict[str, Any]:
+    """The launcher's settings (``hydra.launcher``) as Hydra composes them with ``overrides``."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from layoutmvs.train import CONF_MODULE
+
+    base = ["plan=plan.json", "job=0", f"launcher={launcher}", "hydra.sweep.dir=runs"]
+    with initialize_config_module(version_base="1.3", config_module=f"{CONF_MODULE}.batch"):
+        cfg = compose("app", overrides=[*base, *overrides], return_hydra_config=True)
+        data = OmegaConf.to_container(cfg.hydra.launcher, resolve=False)
+    return data if isinstance(data, dict) else {}
+
+
+def _check_with_hydra(launcher: str, jobs: int | None, options: Sequence[tuple[str, str]]) -> None:
+    """Every launcher option a setting of ``launcher`` with a value Hydra takes: the launch's own overrides
+    composed here, before anything is written (Hydra would refuse them only in the launched app)."""
+    if not options:
+        return
+    known = sorted(k for k in _compose_launcher(launcher, []) if not k.startswith("_"))
+    for key, value in options:
+        if key.split(".")[0] not in known:
+            raise ValueError(
+                f"--launcher-option {key}={value}: the {launcher} launcher has no setting {key!r} "
+                f"(its settings: {', '.join(known) or 'none'})"
+            )
+    overrides = [f"hydra.launcher.{_JOBS_KEY[launcher]}={jobs}"] if jobs is not None and _JOBS_KEY[launcher] else []
+    for key, value in options:
+        try:
+            _compose_launcher(launcher, [*overrides, f"hydra.launcher.{key}={value}"])
+        except Exception as exc:  # Hydra's parse and merge errors, the reason in the cause
+            reason = one_line(exc.__cause__) if exc.__cause__ is not None else one_line(exc)
+            raise ValueError(f"--launcher-option {key}={value}: the {launcher} launcher refuses it: {reason}") from None
 
 
 def launcher_command(
@@ -179,6 +219,7 @@ def run_batch(
     settings_js = settings.to_json()
     inputs = [config.ckpt, config.layout_ckpt]
     check_out_dir(out, scenes, inputs)
+    check_aggregate_files(out)  # a batch.json / table.md not ours refused now; a damaged one of ours is rebuilt
     out.mkdir(parents=True, exist_ok=True)
     try:
         lock = aggregate_lock(out, "run.lock", block=False)

@@ -90,10 +90,15 @@ def _settings(args: argparse.Namespace):  # -> BatchSettings
 
 
 def _status(args: argparse.Namespace) -> int:
-    from layoutmvs.batch.aggregate import build_aggregate, in_progress
+    from layoutmvs.batch.aggregate import build_aggregate, in_progress, repair_note, update_aggregate
     from layoutmvs.batch.plan import read_plan
 
     plan = read_plan(args.status)
+    if repair_note(args.status):  # a damaged batch.json / table.md: rebuilt (and said) like a run would
+        try:
+            update_aggregate(args.status, plan)
+        except OSError as exc:
+            print(f"layoutmvs batch: {'; '.join(repair_note(args.status))}; not rebuilt: {exc}", file=sys.stderr)
     agg = build_aggregate(args.status, plan)
     busy = in_progress(args.status, [s["name"] for s in plan["scenes"]])
     c = agg["counts"]
