@@ -21,21 +21,157 @@ message the command prints.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
 import tempfile
 import weakref
 from pathlib import Path
 from typing import Any
 
-from layoutmvs.data.record_types import Reconstruction
-from layoutmvs.data.scene import Scene
+import numpy as np
 
-__all__ = ["read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour"]
+from layoutmvs.data.record_types import Reconstruction
+from layoutmvs.data.scene import Panorama, Scene
+from layoutmvs.errors import InputError
+
+__all__ = ["SceneEditedError", "read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour"]
 
 PathLike = str | os.PathLike[str]
 
-#: The folder each scene returned by :func:`read_scene` was read from (by ``id``, while the scene lives).
-_SCENE_FOLDERS: dict[int, Path] = {}
+#: Each scene returned by :func:`read_scene` (by ``id``, while the scene lives): its folder, the scene's
+#: fingerprint then (:func:`_fingerprint`) and its files' ``(size, mtime)`` then (:func:`_file_stamps`).
+_SCENE_FOLDERS: dict[int, tuple[Path, dict[str, Any], dict[str, Any]]] = {}
+#: The panorama's arrays a fingerprint holds (each ``None`` until loaded).
+_ARRAYS = ("image", "semantic", "depth", "layout_depth")
+
+
+class SceneEditedError(InputError):
+    """A scene from :func:`read_scene` no longer matches its folder (edited in memory, or the folder on disk)."""
+
+
+def _digest(value: Any) -> str:
+    """A short hash of ``value``: arrays by dtype, shape and bytes; dataclasses, mappings and lists by part."""
+    h = hashlib.sha256()
+
+    def feed(v: Any) -> None:
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v)
+            h.update(f"nd:{a.dtype.str}:{a.shape}:".encode())
+            h.update(a.tobytes())
+        elif dataclasses.is_dataclass(v) and not isinstance(v, type):
+            h.update(f"dc:{type(v).__name__}:".encode())
+            for f in dataclasses.fields(v):
+                h.update(f.name.encode())
+                feed(getattr(v, f.name))
+        elif isinstance(v, dict):
+            h.update(b"{")
+            for k in sorted(v, key=str):
+                h.update(repr(k).encode())
+                feed(v[k])
+            h.update(b"}")
+        elif isinstance(v, list | tuple):
+            h.update(b"[")
+            for x in v:
+                feed(x)
+            h.update(b"]")
+        else:
+            h.update(f"{type(v).__name__}:{v!r};".encode())
+
+    feed(value)
+    return h.hexdigest()[:20]
+
+
+def _fingerprint(scene: Scene) -> dict[str, Any]:
+    """What :func:`reconstruct` would read from the scene's folder, as the object holds it: field path -> hash
+    (``None`` for an array not loaded). The counts come before the fields, so the first difference names it."""
+    fp: dict[str, Any] = {"name": scene.name, "units": scene.units, "metadata": _digest(scene.metadata)}
+    fp["panoramas"] = len(scene.panoramas)
+    fp["rooms"] = len(scene.rooms)
+    for i, p in enumerate(scene.panoramas):
+        f = f"panoramas[{i}]"
+        fp[f"{f}.id"] = p.id
+        fp[f"{f}.T_world_cam"] = _digest(np.asarray(p.T_world_cam, dtype=np.float64))
+        fp[f"{f}.room"] = p.room
+        fp[f"{f}.image_path"] = None if p.image_path is None else str(p.image_path)
+        for kind in _ARRAYS:
+            arr = getattr(p, kind)
+            fp[f"{f}.{kind}"] = None if arr is None else _digest(np.asarray(arr))
+        fp[f"{f}.extras"] = _digest({k: v for k, v in p.extras.items() if k != "files"})
+    for j, r in enumerate(scene.rooms):
+        f = f"rooms[{j}]"
+        fp[f"{f}.id"] = r.id
+        fp[f"{f}.floor_z"] = _digest(float(r.floor_z))
+        fp[f"{f}.ceiling_z"] = _digest(float(r.ceiling_z))
+        fp[f"{f}.floor_polygon"] = _digest(np.asarray(r.floor_polygon, dtype=np.float64))
+    return fp
+
+
+def _file_stamps(folder: Path, scene: Scene) -> dict[str, Any]:
+    """``(size, mtime_ns)`` of ``scene.json`` and every panorama's files (``None``: missing)."""
+    files = [folder / "scene.json"]
+    for p in scene.panoramas:
+        files += [Path(p.image_path)] if p.image_path is not None else []
+        files += [Path(x) for x in (p.extras.get("files") or {}).values()]
+    stamps: dict[str, Any] = {}
+    for path in files:
+        try:
+            st = path.stat()
+            stamps[str(path)] = (st.st_size, st.st_mtime_ns)
+        except OSError:
+            stamps[str(path)] = None
+    return stamps
+
+
+def _loaded_from_file(p: Panorama, kind: str) -> str | None:
+    """The hash of ``kind`` as the panorama's own files hold it (an array the user loaded after read_scene)."""
+    from layoutmvs.data.folder import load_panorama
+
+    fresh = Panorama(id=p.id, T_world_cam=np.eye(4), image_path=p.image_path, extras=dict(p.extras))
+    try:
+        arr = getattr(load_panorama(fresh), kind)
+    except (OSError, ValueError):
+        return None
+    return None if arr is None else _digest(np.asarray(arr))
+
+
+def _edited_field(scene: Scene, then: dict[str, Any]) -> str | None:
+    """The first field of ``scene`` that differs from its fingerprint ``then`` (see :func:`_fingerprint`)."""
+    now = _fingerprint(scene)
+    for key in ("panoramas", "rooms"):
+        if now[key] != then[key]:
+            return f"{key}: {then[key]} at read_scene, {now[key]} now"
+    for key, value in now.items():
+        old = then.get(key)
+        if value == old:
+            continue
+        kind = key.rpartition(".")[2]
+        if kind in _ARRAYS:
+            if value is None:  # dropped: the folder's own is read
+                continue
+            if old is None:  # loaded since: the folder's own, unless it was replaced
+                i = int(key[len("panoramas[") : key.index("]")])
+                if _loaded_from_file(scene.panoramas[i], kind) == value:
+                    continue
+        return key
+    return None
+
+
+def _check_unedited(scene: Scene, folder: Path, then: dict[str, Any], stamps: dict[str, Any]) -> None:
+    """Raise :class:`SceneEditedError` unless ``scene`` is still what :func:`read_scene` read from ``folder``."""
+    edited = _edited_field(scene, then)
+    if edited is not None:
+        raise SceneEditedError(
+            f"{str(folder)!r}: the scene was edited in memory ({edited}) since read_scene, and reconstruct reads "
+            "the folder: write it with layoutmvs.data.folder.write_scene(scene, new_folder) and pass that "
+            "folder, or read the folder again"
+        )
+    changed = [p for p, st in _file_stamps(folder, scene).items() if st != stamps.get(p)]
+    if changed:
+        raise SceneEditedError(
+            f"{str(folder)!r}: the scene folder changed on disk since read_scene ({changed[0]}): "
+            "read it again with read_scene, or pass the folder"
+        )
 
 
 def _python_words(err: Exception) -> Exception:
@@ -55,7 +191,8 @@ def read_scene(path: PathLike, load_images: bool = False) -> Scene:
     from layoutmvs.data.folder import read_scene as _read
 
     scene = _read(path, load_images=load_images)
-    _SCENE_FOLDERS[id(scene)] = Path(path)
+    folder = Path(path).absolute()
+    _SCENE_FOLDERS[id(scene)] = (folder, _fingerprint(scene), _file_stamps(folder, scene))
     weakref.finalize(scene, _SCENE_FOLDERS.pop, id(scene), None)
     return scene
 
@@ -71,8 +208,10 @@ def _scene_folder(scene: Scene | PathLike, keep: list[Any]) -> Path:
     """The folder of ``scene``: its own (read with :func:`read_scene`), or a temporary one it is written to."""
     if not isinstance(scene, Scene):
         return Path(scene)
-    folder = _SCENE_FOLDERS.get(id(scene))
-    if folder is not None and (folder / "scene.json").is_file():
+    known = _SCENE_FOLDERS.get(id(scene))
+    if known is not None:
+        folder, then, stamps = known
+        _check_unedited(scene, folder, then, stamps)
         return folder
     from layoutmvs.data.folder import load_panorama, write_scene
 
