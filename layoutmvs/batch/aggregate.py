@@ -322,6 +322,7 @@ def update_aggregate(out: str | os.PathLike[str], plan: Mapping[str, Any] | None
             kind="batch table",
             what="table.md",
         )
-    for note in notes:  # said once the rebuilt file is in place
-        print(f"layoutmvs batch: {note}; rebuilt from the scene folders' entries", file=sys.stderr, flush=True)
+    if notes:  # said, on one line, once the rebuilt files are in place
+        text = " and ".join(notes)
+        print(f"layoutmvs batch: {text}; rebuilt from the scene folders' entries", file=sys.stderr, flush=True)
     return agg

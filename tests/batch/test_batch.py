@@ -244,3 +244,101 @@ def test_submitit_local_runs_three_scenes(serial_run: Path, tiny_scenes: Path, t
         ):
             continue
         assert b[rel] == value, rel
+
+
+@pytest.mark.parametrize(
+    ("option", "named"),
+    [
+        (["-L", "partition"], "expected KEY=VALUE"),
+        (["-L", "=x"], "expected KEY=VALUE"),
+        (["-L", "bad key=1"], "not a launcher setting name"),
+        (["-L", "partition=cpu"], "has no setting 'partition'"),  # the basic launcher has none
+        (["--launcher", "submitit_local", "-L", "nope=1"], "has no setting 'nope'"),
+        (["--launcher", "submitit_local", "-L", "mem_gb=lots"], "refuses it"),
+        (["--launcher", "submitit_slurm", "-L", "partition=a'b"], "refuses it"),
+        (["--launcher", "submitit_slurm", "-L", "partition=[cpu"], "refuses it"),
+    ],
+)
+def test_a_bad_launcher_option_writes_nothing(
+    tiny_scenes: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], option: list[str], named: str
+) -> None:
+    out = tmp_path / "out"
+    args = ["batch", "--method", "mono", str(tiny_scenes / "scene_00000"), "--out", str(out), *option]
+    try:
+        line = _refused(args, capsys)
+    except SystemExit as exc:  # argparse's own refusal (KEY=VALUE read by the option's type)
+        assert exc.code == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1
+        line = lines[0]
+    assert named in line and not out.exists()
+
+
+def test_a_bad_launcher_option_leaves_an_existing_batch_as_it_was(
+    serial_run: Path, tiny_scenes: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(serial_run, out)
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.suffix != ".lock"}
+    args = [*BATCH_ARGS[:-1], str(tiny_scenes / "scene_00000"), "--out", str(out), "--launcher", "submitit_local"]
+    assert "refuses it" in _refused([*args, "-L", "timeout_min=soon"], capsys)
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.suffix != ".lock"} == before
+
+
+# ------------------------------------------------------------------------------ a damaged aggregate
+
+
+def _damage(out: Path, how: str) -> None:
+    agg, table = out / "batch.json", out / "table.md"
+    if how == "truncated":
+        agg.write_bytes(agg.read_bytes()[: agg.stat().st_size // 2])
+        table.write_bytes(table.read_bytes()[:10])
+    elif how == "empty":
+        agg.write_bytes(b"")
+        table.write_bytes(b"")
+    elif how == "zeroed":  # a crash that left the tail as NUL bytes
+        agg.write_bytes(agg.read_bytes()[:300] + b"\0" * 200)
+        table.write_bytes(table.read_bytes()[:40] + b"\xff\0")
+
+
+@pytest.mark.parametrize("how", ["truncated", "empty", "zeroed"])
+def test_a_damaged_aggregate_is_rebuilt_by_a_run_and_by_status(
+    serial_run: Path, tiny_scenes: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str
+) -> None:
+    whole = snapshot(serial_run)
+    scenes = [str(tiny_scenes / "scene_00000"), str(tiny_scenes / "scene_00001")]
+    for via_status in (False, True):
+        out = tmp_path / f"out{int(via_status)}"
+        shutil.copytree(serial_run, out)
+        _damage(out, how)
+        args = ["batch", "--status", str(out)] if via_status else [*BATCH_ARGS, *scenes, "--out", str(out)]
+        code, _, stderr = run_cli(args, capsys)
+        assert code == 0, stderr
+        notes = [line for line in stderr.splitlines() if "rebuilt from the scene folders' entries" in line]
+        assert len(notes) == 1 and "batch.json' was" in notes[0], stderr
+        assert ("table.md' was" in notes[0]) == (how != "zeroed")  # zeroed below its first line: ours, rewritten
+        got = snapshot(out)
+        assert got["batch.json"] == whole["batch.json"] and got["table.md"] == whole["table.md"]
+        code, _, stderr = run_cli(args, capsys)  # whole again: nothing said
+        assert code == 0 and "rebuilt" not in stderr
+
+
+@pytest.mark.parametrize(
+    ("name", "text"),
+    [
+        ("batch.json", '{"written_by": "someone else", "counts": {}}\n'),
+        ("batch.json", '{"results": [1, 2'),  # a foreign JSON, truncated
+        ("batch.json", "my notes on the batch\n"),
+        ("table.md", "# My own table\n"),
+    ],
+)
+def test_a_foreign_aggregate_file_is_still_refused(
+    serial_run: Path, tiny_scenes: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, text: str
+) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(serial_run, out)
+    (out / name).write_text(text)
+    plan = (out / ".batch" / "plan.json").read_bytes()
+    line = _refused([*BATCH_ARGS, str(tiny_scenes / "scene_00000"), "--out", str(out)], capsys)
+    assert name in line and "refusing to replace it" in line
+    assert (out / name).read_text() == text and (out / ".batch" / "plan.json").read_bytes() == plan
