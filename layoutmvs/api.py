@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 import os
 import tempfile
 import weakref
@@ -237,7 +236,11 @@ def reconstruct(
 
     Args:
         scene: a :class:`~layoutmvs.data.scene.Scene` (from :func:`read_scene`, or built in memory with its
-            images) or a scene folder.
+            images) or a scene folder. A scene from :func:`read_scene` is reconstructed from its folder, so it
+            must still hold what was read: an edit in memory (a pose, a panorama removed, the units, a room,
+            the pixels) or a change of the folder on disk since raises :class:`SceneEditedError` naming the
+            field (write the edited scene with :func:`~layoutmvs.data.folder.write_scene` and pass that
+            folder). Loading the folder's own images is no edit.
         method: ``photometric`` (default), ``learned``, ``mvsnet-pf``, ``mono``, ``mono-sp``.
         out: the output folder (kept); default a temporary folder that lives as long as the result.
         config: a whole :class:`~layoutmvs.pipeline.config.ReconstructConfig` (then ``method`` and
@@ -245,6 +248,9 @@ def reconstruct(
         progress: show the progress bar (stderr).
         settings: :class:`~layoutmvs.pipeline.config.ReconstructConfig` fields, e.g. ``options={"height":
             256}``, ``layouts_dir=...``, ``seed=1``, ``overwrite=True`` (replace an ``out`` that layoutmvs wrote).
+
+    Raises:
+        SceneEditedError: ``scene`` came from :func:`read_scene` and no longer matches its folder.
 
     Returns:
         The reconstruction (:class:`~layoutmvs.data.record_types.Reconstruction`: ``summary``, ``views``
