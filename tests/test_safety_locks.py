@@ -20,7 +20,7 @@ from layoutmvs.cli.main import main
 from layoutmvs.io.lock import OutputBusyError, is_locked, lock_path, output_lock
 from layoutmvs.io.outdir import STAGING_MARKER, check_output, staged_output
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "data"
+IO_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "io"
 
 # only lock.py and outdir.py, loaded as a package of their own (starts in a fraction of a second)
 _HOLDER = """
@@ -37,7 +37,7 @@ with lock.output_lock(sys.argv[2], inside=sys.argv[3] == "inside"):
 
 def _holder(out: Path, inside: bool = False) -> subprocess.Popen:
     """A live process that holds the lock of ``out`` (until killed)."""
-    argv = [sys.executable, "-c", _HOLDER, str(DATA_DIR), str(out), "inside" if inside else "beside"]
+    argv = [sys.executable, "-c", _HOLDER, str(IO_DIR), str(out), "inside" if inside else "beside"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "held"
     return proc
@@ -137,7 +137,7 @@ def test_the_lock_is_exclusive_reentrant_and_removed(tmp_path: Path) -> None:
         assert lock.is_file()
         code = "import sys; sys.path.insert(0, sys.argv[1]); from layoutmvs.io.lock import is_locked; " \
                "print(is_locked(sys.argv[2]))"  # fmt: skip
-        seen = subprocess.run([sys.executable, "-c", code, str(DATA_DIR.parents[1]), str(lock)], capture_output=True,
+        seen = subprocess.run([sys.executable, "-c", code, str(IO_DIR.parents[1]), str(lock)], capture_output=True,
                               text=True, timeout=120)  # fmt: skip
         assert seen.stdout.strip() == "True", seen.stderr
     assert not lock.exists() and not is_locked(lock)

@@ -29,7 +29,7 @@ from layoutmvs.io.outdir import MANIFEST, STAGING_MARKER
 from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
-DATA_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "data"
+IO_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "io"
 
 
 @pytest.fixture(scope="module")
@@ -304,7 +304,7 @@ with outdir.staged_output(sys.argv[2], "reconstruction", overwrite=len(sys.argv)
 def _staging_child(out: Path, *overwrite: str) -> tuple[subprocess.Popen, Path]:
     """A process inside ``staged_output(out)`` (only outdir.py is loaded: it starts fast) and its folder."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", _STAGING_CHILD, str(DATA_DIR), str(out), *overwrite], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _STAGING_CHILD, str(IO_DIR), str(out), *overwrite], stdout=subprocess.PIPE, text=True
     )
     return proc, Path(proc.stdout.readline().strip())
 

@@ -469,8 +469,9 @@ def _plain_tree(folder: Path) -> bool:
     return not others
 
 
-def _stale_marker(folder: Path, pid: int) -> bool:
-    """The staging marker of ``folder`` names ``pid`` of this host (and pid namespace), and it is gone."""
+def _stale_marker(folder: Path, pid: int, locked: bool = False) -> bool:
+    """The staging marker of ``folder`` names ``pid`` of this host (and pid namespace), and it is gone (or
+    ``locked``: we hold the output's lock, which every writer of its staging folders holds while it runs)."""
     path = folder / STAGING_MARKER
     if path.is_symlink() or not path.is_file():
         return False
@@ -482,12 +483,16 @@ def _stale_marker(folder: Path, pid: int) -> bool:
         return False
     if body.get("pidns") is not None and body.get("pidns") != _pid_namespace():
         return False
-    return _pid_gone(pid)
+    return locked or _pid_gone(pid)
 
 
-def remove_stale_staging(out: str | os.PathLike[str]) -> list[str]:
+def remove_stale_staging(out: str | os.PathLike[str], locked: bool = False) -> list[str]:
     """Remove the staging folders of ``out`` left by killed runs and put back a previous output that an
-    interrupted swap left aside (see the module docstring); one stderr line each. Returns the lines."""
+    interrupted swap left aside (see the module docstring); one stderr line each. Returns the lines.
+
+    ``locked``: the caller holds ``out``'s lock (:func:`~layoutmvs.io.lock.output_lock`), so no live run is
+    writing a staging folder of ``out`` and its writer's pid need not be gone: a killed writer's process
+    can outlive its lock for a moment (a zombie not yet reaped)."""
     out = Path(out)
     parent = out.parent
     if not parent.is_dir():
@@ -505,7 +510,7 @@ def remove_stale_staging(out: str | os.PathLike[str]) -> list[str]:
     for _is_tmp, folder, pid in sorted(found, key=lambda t: (t[0], str(t[1]))):
         try:
             if not _is_tmp:
-                if not _plain_tree(folder) or read_manifest(folder) is None or not _pid_gone(pid):
+                if not _plain_tree(folder) or read_manifest(folder) is None or not (locked or _pid_gone(pid)):
                     continue
                 if os.path.lexists(out):
                     shutil.rmtree(folder)
@@ -514,7 +519,7 @@ def remove_stale_staging(out: str | os.PathLike[str]) -> list[str]:
                     os.replace(folder, out)
                     (out / STAGING_MARKER).unlink(missing_ok=True)
                     lines.append(f"put back the previous output that a killed run (pid {pid}) had left aside: {out}")
-            elif _plain_tree(folder) and _stale_marker(folder, pid):
+            elif _plain_tree(folder) and _stale_marker(folder, pid, locked):
                 shutil.rmtree(folder)
                 lines.append(f"removed a staging folder left by a killed run (pid {pid}): {folder}")
         except OSError:  # not ours to fight over (permissions, a race with another run): leave it
@@ -585,7 +590,7 @@ def staged_output(
     check_output(out, kind, overwrite, inputs, what)  # refuses an input before anything is touched
     out.parent.mkdir(parents=True, exist_ok=True)
     with output_lock(out, what):  # one writer at a time (data.lock), for the whole run
-        remove_stale_staging(out)
+        remove_stale_staging(out, locked=True)
         check_output(out, kind, overwrite, inputs, what)  # a previous output may have been put back
         with temp_sibling(out, "tmp") as tmp:
             yield tmp
