@@ -77,7 +77,6 @@ import dataclasses
 import hashlib
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +88,7 @@ from torch.utils.data import Dataset
 
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.geometry import relative_pose
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.images import read_rgb_panorama
 from layoutmvs.io.resize import resize_image, resize_nearest, resize_range
 
@@ -364,15 +364,12 @@ class MultiViewDataset(Dataset[Any]):
                 if val is not None:
                     arrays[f"{k}.{name}"] = val
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
+
+        def save(tmp: Path) -> None:
+            with open(tmp, "xb") as f:  # a file object: np.savez adds no ".npz" to it
                 np.savez(f, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+
+        atomic_write(path, save)
 
     @staticmethod
     def _load_npz(path: Path) -> dict[str, _ViewData]:

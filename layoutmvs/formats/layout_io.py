@@ -66,7 +66,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, cast
@@ -74,6 +73,7 @@ from typing import Any, Literal, cast
 import numpy as np
 
 from layoutmvs.formats.validate import MAX_CORNERS, check_corner_count
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.layout.layout2d import Layout2D
 
@@ -194,20 +194,6 @@ def layout_from_corner_pairs(
     mirrored = bool(np.all(np.abs(ceil[:, 1] - (height - floor[:, 1])) <= PAIR_TOL_PX))
     layout = Layout2D(np.ascontiguousarray(corners), height, width, occluded=np.ascontiguousarray(occ))
     return layout, {"trust": trust, "mirrored_ceiling": mirrored}
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary sibling file and ``os.replace``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _finite_number(x: object, source: str, key: str) -> float:
@@ -344,7 +330,7 @@ def write_horizonnet_json(
     if layout.occluded.any():  # this project's extension; HorizonNet ignores it
         out["occluded"] = [bool(o) for o in layout.occluded]
     path = Path(path)
-    _atomic_write_text(path, json.dumps(out, allow_nan=False) + "\n")
+    atomic_write(path, json.dumps(out, allow_nan=False) + "\n")
     return path
 
 
@@ -427,5 +413,5 @@ def write_label_cor(
         pts[:, 0] = np.mod(pts[:, 0], layout.width)
     text = "".join(f"{u:.{int(decimals)}f} {v:.{int(decimals)}f}\n" for u, v in pts)
     path = Path(path)
-    _atomic_write_text(path, text)
+    atomic_write(path, text)
     return path

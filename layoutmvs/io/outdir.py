@@ -62,6 +62,8 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .atomic import atomic_write
+
 __all__ = [
     "MANIFEST",
     "STAGING_MARKER",
@@ -316,10 +318,6 @@ def check_output_file(
         raise OutputFolderError(f"{what} {str(out)!r}: is not a layoutmvs {kind}; refusing to replace it")
 
 
-def _temp_file_beside(out: Path, suffix: str = "") -> Path:
-    return out.parent / f".{out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:12]}{suffix}"
-
-
 def write_output_file(
     out: str | os.PathLike[str],
     data: str | bytes | Callable[[Path], object],
@@ -360,22 +358,16 @@ def _write_file_locked(
     kind: str, inputs: list, what: str, suffix: str,
 ) -> None:  # fmt: skip
     check_output_file(out, overwrite, owned, kind, inputs, what)  # another run may have written it meanwhile
-    tmp = _temp_file_beside(out, suffix)
+
+    def last_check(_tmp: Path) -> None:  # something may have appeared meanwhile
+        check_output_file(out, overwrite, owned, kind, inputs, what)
+
     try:
-        if callable(data):
-            data(tmp)
-        else:
-            raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o666)
-            with os.fdopen(fd, "wb") as f:
-                f.write(raw)
-        if tmp.is_symlink() or not tmp.is_file():
-            raise OutputFolderError(f"{what} {str(out)!r}: the writer left no plain file")
-        check_output_file(out, overwrite, owned, kind, inputs, what)  # something may have appeared meanwhile
-        os.replace(tmp, out)
-    finally:
-        if os.path.lexists(tmp):
-            tmp.unlink()
+        atomic_write(out, data, suffix=suffix, before_replace=last_check)
+    except OSError as exc:
+        if "the writer left no plain file" in str(exc):
+            raise OutputFolderError(f"{what} {str(out)!r}: the writer left no plain file") from None
+        raise
 
 
 def read_user_file(
@@ -414,11 +406,8 @@ def update_file(
     if other is not None:
         raise OutputFolderError(f"{what} {str(path)!r}: is {other}, not a plain file; refusing to rewrite it")
     st = path.stat()
-    tmp = _temp_file_beside(path)
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
+
+    def keep_owner_and_check(tmp: Path) -> None:
         if hasattr(os, "chown") and (st.st_uid, st.st_gid) != (os.geteuid(), os.getegid()):
             try:  # keep the owner where we may (root editing a user's file)
                 os.chown(tmp, st.st_uid, st.st_gid)
@@ -427,10 +416,8 @@ def update_file(
         os.chmod(tmp, stat.S_IMODE(st.st_mode))
         if _kind_of(path) is not None or path.read_bytes() != expected:
             raise OutputFolderError(f"{what} {str(path)!r}: changed while the table was made; run again")
-        os.replace(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            tmp.unlink()
+
+    atomic_write(path, data, mode=0o600, before_replace=keep_owner_and_check)
     return path
 
 

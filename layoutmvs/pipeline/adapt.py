@@ -48,6 +48,7 @@ from layoutmvs.fusion.pseudo_label import (
     PseudoLabel,
     pseudo_labels,
 )
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
@@ -461,11 +462,4 @@ def _adapt_layout(
 def _write_report(path: Path, report: Mapping[str, Any]) -> None:
     """The report as deterministic JSON, atomically (a temporary file beside it, then a rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(report, indent=2, ensure_ascii=True, allow_nan=False) + "\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, json.dumps(report, indent=2, ensure_ascii=True, allow_nan=False) + "\n")

@@ -25,7 +25,6 @@ or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale p
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import sys
@@ -384,6 +383,7 @@ def fuse_benchmark(
         ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
     """
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+    from layoutmvs.io.atomic import atomic_write
     from layoutmvs.io.outdir import check_output, read_manifest, write_manifest
 
     root = Path(bench_dir)
@@ -425,8 +425,6 @@ def fuse_benchmark(
         "table": table,
     }
     for name, text in ((f"{tag}.md", table), (f"{tag}.json", json.dumps(result, indent=2, sort_keys=True) + "\n")):
-        tmp = root / f".{name}.tmp-{os.getpid()}"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, root / name)  # atomic: a reader never sees half a table
+        atomic_write(root / name, text)  # a reader never sees half a table
     write_manifest(root, "demo")  # the demo folder now also holds what this wrote
     return result

@@ -359,13 +359,13 @@ def _run_tour_locked(
     return {**tour.summary, "ran": list(tour.ran)}
 
 
-def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_dir: Path, poses: Path) -> Path:
+def _import_step(tour: _Tour, cfg: TourConfig, source: str, poses_digest: Any, panos_dir: Path, poses: Path) -> Path:
     if source == "scene":
         tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")
         return poses
     settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
-    fp = digest({"source": source, "poses": digest, "panos": listing(panos_dir), "settings": settings})
+    fp = digest({"source": source, "poses": poses_digest, "panos": listing(panos_dir), "settings": settings})
     if tour.up_to_date("import", fp):
         tour.keep("import")
         return tour.path("import")

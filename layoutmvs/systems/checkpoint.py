@@ -63,8 +63,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -72,6 +70,7 @@ from typing import Any
 import pytorch_lightning as pl
 import torch
 
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text
 
@@ -371,15 +370,7 @@ def write_checkpoint(
     }
     tensors = {k: v.detach().cpu().contiguous().clone() for k, v in state_dict.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=header)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_write(out, lambda tmp: save_file(tensors, str(tmp), metadata=header))
 
 
 def read_run_state_dict(

@@ -149,7 +149,7 @@ def _scene(positions, rooms=None, units="m") -> Scene:
         T = np.eye(4)
         T[:3, 3] = [x, y, 1.5]
         pans.append(Panorama(id=f"p{i}", T_world_cam=T, room=None if rooms is None else rooms[i]))
-    return Scene(name="s", panoramas=pans, metadata={"units": units})
+    return Scene(name="s", panoramas=pans, units=units)
 
 
 @pytest.mark.parametrize(
