@@ -161,9 +161,10 @@ def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
     p = np.asarray(poly, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise _err(field, f"expected an Nx2 list of [x, y], got shape {p.shape}")
-    p, problem = polygon_problem(p, distinct=True)
-    if p is None:
+    checked, problem = polygon_problem(p, distinct=True)
+    if checked is None:
         raise _err(field, str(problem).replace("a floor polygon needs", "a room polygon needs"))
+    p = checked
     ring = LinearRing(p)
     if not ring.is_ccw:
         p = np.concatenate([p[:1], p[:0:-1]], axis=0)
@@ -391,7 +392,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
     return pano
 
 
-def read_scene(path: str | Path, load_images: bool = True) -> Scene:
+def read_scene(path: str | os.PathLike[str], load_images: bool = True) -> Scene:
     """Read a scene folder (see the module docstring and docs/design.md).
 
     Args:
@@ -554,7 +555,7 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
 
 
-def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path:
+def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
     """Write ``scene`` as a scene folder, atomically and deterministically.
 
     The scene is validated first (:func:`validate_scene`, then every image and

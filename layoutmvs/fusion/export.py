@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 from xml.sax.saxutils import escape
 
 import numpy as np
@@ -54,7 +54,7 @@ def room_mesh(room: Mapping[str, Any]) -> tuple[np.ndarray, list[tuple[int, ...]
         ids = [index.get((round(float(x), 9), round(float(y), 9))) for x, y in pts]
         if any(i is None for i in ids):
             continue
-        a, b, c = ids
+        a, b, c = cast("list[int]", ids)  # none is None (skipped above)
         (ux, uy), (vx, vy) = poly[b] - poly[a], poly[c] - poly[a]
         if ux * vy - uy * vx < 0:
             b, c = c, b

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import re
 import struct
 from collections.abc import Callable, Mapping, Sequence
@@ -94,7 +95,7 @@ def require(module: str, extra: str, what: str) -> ModuleType:
         ) from None
 
 
-def format_of(fmt: str | None, out: str | Path) -> str:
+def format_of(fmt: str | None, out: str | os.PathLike[str]) -> str:
     """The format to write: ``fmt``, else the one ``out``'s suffix names; ``ValueError`` when neither says
     one, when ``fmt`` is unknown, or when ``out``'s suffix names another format."""
     suffix = SUFFIXES.get(Path(out).suffix.lower())
@@ -200,7 +201,7 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
     recon = read_reconstruction(folder)
     scene_layout = read_scene_layout(folder, set(recon.ids))
     fused_here = scene_layout is None
-    if fused_here:
+    if scene_layout is None:
         if not allow_unfused:
             raise ValueError(f"{str(folder)!r}: not a fused scene (no scene_layout.json); run `layoutmvs fuse` first")
         if not recon.views:
@@ -215,7 +216,9 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
     name = recon.summary.scene_name or recon.summary.scene_identity.get("name") or folder.name
     named = recon.summary.scene
     found = scene_dir if scene_dir is not None else (named if isinstance(named, str) and Path(named).is_dir() else None)
-    return FusedScene(recon, list(scene_layout["rooms"]), units, note, fused_here, str(name), found and str(found))
+    return FusedScene(
+        recon, list(scene_layout["rooms"]), units, note, fused_here, str(name), None if found is None else str(found)
+    )
 
 
 # ----------------------------------------------------------------------------------------------- geometry
@@ -501,7 +504,7 @@ def written_by_export(path: str | Path) -> bool:
             return isinstance(data, dict) and data.get("written_by") == WRITTEN_BY
         if b"SECTION" in head and b"HEADER" in head:
             ezdxf = importlib.import_module("ezdxf")
-            return ezdxf.readfile(p).header.custom_vars.get("written_by") == WRITTEN_BY
+            return bool(ezdxf.readfile(p).header.custom_vars.get("written_by") == WRITTEN_BY)
     except Exception:  # not ours, whatever went wrong reading it
         return False
     return False

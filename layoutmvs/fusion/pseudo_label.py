@@ -166,8 +166,8 @@ def column_latitudes(
     if not (floor_z < c[2] < ceiling_z) or not shape.is_valid or not shape.contains(Point(c[0], c[1])):
         return (out, hits) if return_hits else out
     dirs = column_directions(W, yaw)
-    r, wall, _ = wall_hits(torch.from_numpy(poly), torch.from_numpy(c[:2]), dirs)
-    r = r.numpy()
+    r_t, wall, _ = wall_hits(torch.from_numpy(poly), torch.from_numpy(c[:2]), dirs)
+    r = r_t.numpy()
     hit = (wall.numpy() >= 0) & np.isfinite(r) & (r > 0)
     out[0, hit] = np.arctan2(ceiling_z - c[2], r[hit])
     out[1, hit] = np.arctan2(floor_z - c[2], r[hit])

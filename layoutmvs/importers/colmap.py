@@ -129,7 +129,9 @@ def _camera_model(rec: Any, image: Any) -> Any:
     return rec.cameras[image.camera_id]
 
 
-def _rig_panorama(rec: Any, frame: Any, images: list[Any], where_file: Path, cache: dict) -> SfmPanorama:
+def _rig_panorama(
+    rec: Any, frame: Any, images: list[Any], where_file: Path, cache: dict[int, np.ndarray]
+) -> SfmPanorama:
     rig = rec.rigs[frame.rig_id]
     images = sorted(images, key=lambda im: im.name)
     first = images[0]

@@ -21,6 +21,7 @@ import math
 import struct
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 __all__ = ["QUATERNION_TOL", "check_model"]
 
@@ -54,7 +55,7 @@ class _Bin:
     def left(self) -> int:
         return len(self.data) - self.pos
 
-    def read(self, fmt: str) -> tuple:
+    def read(self, fmt: str) -> tuple[Any, ...]:
         size = struct.calcsize(fmt)
         if size > self.left():
             raise ValueError(f"{self.path}: truncated (a record ends {size - self.left()} byte(s) past the file's end)")
@@ -63,7 +64,7 @@ class _Bin:
         return out
 
     def count(self, what: str, least_bytes: int) -> int:
-        (n,) = self.read("<Q")
+        n: int = self.read("<Q")[0]
         if n * least_bytes > self.left():
             raise ValueError(f"{self.path}: claims {n} {what} but holds only {self.left()} byte(s) after the count")
         return n
@@ -142,8 +143,8 @@ def _binary(model_dir: Path, param_counts: dict[int, int]) -> None:
                 raise ValueError(f"{f.path}: frame {frame_id}: claims {n} data ids, more than the file holds")
             f.pos += 16 * n
         f.done()
-    f = _Bin(model_dir / "points3D.bin") if (model_dir / "points3D.bin").is_file() else None
-    if f is not None:
+    if (model_dir / "points3D.bin").is_file():
+        f = _Bin(model_dir / "points3D.bin")
         for _ in range(f.count("points", 51)):
             point_id = f.read("<Q")[0]
             f.read("<3d3Bd")

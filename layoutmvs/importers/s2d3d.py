@@ -162,7 +162,7 @@ def _inside(area_root: Path, path: Path, where: Path) -> Path:
 # --------------------------------------------------------------------------------------------
 
 
-def _matrix(value: Any, path: Path, field: str, shapes: Iterable[tuple[int, int]]) -> np.ndarray:
+def _matrix(value: Any, path: Path, field: str, shapes: Iterable[tuple[int, ...]]) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):

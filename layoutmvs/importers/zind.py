@@ -225,8 +225,8 @@ def polygon_layout2d(
         ]
     )
     cam = (pts - t) @ R  # R^T (X - t), row vectors
-    uv, _ = project_points(torch.from_numpy(cam), height, 2 * height)
-    uv = uv.numpy()
+    uv_t, _ = project_points(torch.from_numpy(cam), height, 2 * height)
+    uv = uv_t.numpy()
     corners = np.column_stack([uv[:n, 0], uv[:n, 1], uv[n:, 1]])
     start = int(np.argmin(corners[:, 0]))
     order = np.roll(np.arange(n), -start)

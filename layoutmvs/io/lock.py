@@ -30,6 +30,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 try:
     import fcntl
@@ -44,7 +45,7 @@ __all__ = ["LOCK_NAME", "OutputBusyError", "is_locked", "lock_path", "output_loc
 LOCK_NAME = re.compile(r"\.(?:.+\.)?layoutmvs\.lock")
 _INSIDE = ".layoutmvs.lock"
 _GRACE_S = 0.3  # a reader probing the lock (batch --status) holds it for microseconds: retry that long
-_held: dict[str, list] = {}  # lock path -> [fd, depth]: re-entrant within one process
+_held: dict[str, list[int]] = {}  # lock path -> [fd, depth]: re-entrant within one process
 
 
 class OutputBusyError(OutputFolderError):
@@ -72,7 +73,7 @@ def _body() -> bytes:
     return (json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "time": time.time()}) + "\n").encode()
 
 
-def _holder(fd: int) -> dict:
+def _holder(fd: int) -> dict[str, Any]:
     """What the lock file open at ``fd`` says (``{}`` when empty or unreadable)."""
     try:
         os.lseek(fd, 0, os.SEEK_SET)
@@ -91,7 +92,7 @@ def _open(path: Path, what: str, out: Path, create: bool) -> int:
     return fd
 
 
-def _busy(what: str, out: Path, holder: dict) -> OutputBusyError:
+def _busy(what: str, out: Path, holder: dict[str, Any]) -> OutputBusyError:
     pid = holder.get("pid")
     who = f" (pid {pid})" if isinstance(pid, int) else ""
     return OutputBusyError(

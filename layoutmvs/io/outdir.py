@@ -61,6 +61,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "MANIFEST",
@@ -121,7 +122,7 @@ def _listing(folder: Path) -> tuple[list[str], list[str], list[str]]:
     return sorted(files), sorted(dirs), sorted(others)
 
 
-def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
+def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
     """The manifest of ``folder`` (``None`` when absent or unreadable)."""
     path = Path(folder) / MANIFEST
     if not path.is_file() or path.is_symlink():
@@ -179,7 +180,7 @@ def check_inputs(out: Path, inputs: Inputs, what: str, noun: str = "folder") -> 
             raise OutputFolderError(f"{what} {str(out)!r}: contains the input {str(inp)!r}; choose another {noun}")
 
 
-def _stray_dirs(dirs: list[str], manifest: dict, stray_files: list[str]) -> list[str]:
+def _stray_dirs(dirs: list[str], manifest: dict[str, Any], stray_files: list[str]) -> list[str]:
     """Folders neither listed in the manifest nor holding a listed file (shown only when no stray file
     under them is named already)."""
     ok = {str(d) for d in manifest.get("dirs", [])}
@@ -357,7 +358,7 @@ def write_output_file(
 
 def _write_file_locked(
     out: Path, data: str | bytes | Callable[[Path], object], overwrite: bool, owned: Callable[[Path], bool],
-    kind: str, inputs: list, what: str, suffix: str,
+    kind: str, inputs: list[str | os.PathLike[str] | None], what: str, suffix: str,
 ) -> None:  # fmt: skip
     check_output_file(out, overwrite, owned, kind, inputs, what)  # another run may have written it meanwhile
     tmp = _temp_file_beside(out, suffix)
@@ -444,7 +445,7 @@ def _pid_namespace() -> int | None:
         return None
 
 
-def _marker_body() -> dict:
+def _marker_body() -> dict[str, Any]:
     return {"pid": os.getpid(), "host": socket.gethostname(), "pidns": _pid_namespace(), "time": time.time()}
 
 

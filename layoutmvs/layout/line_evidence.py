@@ -114,7 +114,7 @@ def _edge_strength(rgb: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarra
     gv = ndimage.sobel(smooth, axis=0, mode="wrap")
     gu = ndimage.sobel(smooth, axis=1, mode="wrap")
     mag = np.hypot(gu, gv)
-    thin = canny(grey, sigma=sigma, mode="wrap", low_threshold=0.02, high_threshold=0.05)
+    thin = canny(grey, sigma=sigma, mode="wrap", low_threshold=0.02, high_threshold=0.05)  # type: ignore[no-untyped-call]  # skimage leaves it unannotated
     strong = mag[thin]
     scale = float(np.percentile(strong, 90)) if strong.size else 0.0
     strength = np.where(thin, np.clip(mag / scale, 0.0, 1.0), 0.0) if scale > 0 else np.zeros_like(mag)

@@ -236,7 +236,9 @@ def _shift(x: np.ndarray, s: int, fill: float) -> np.ndarray:
     return y
 
 
-def _viterbi(unary: np.ndarray, grid: _Grid, cfg: LinePriorConfig, backtrack: bool):
+def _viterbi(
+    unary: np.ndarray, grid: _Grid, cfg: LinePriorConfig, backtrack: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Two laps of the max-sum recursion over ``unary (K, 2, N, W)``; the second lap's score per ``K`` and,
     with ``backtrack`` (``K == 1``), its state path ``(W, 2)`` of ``(o, i)``."""
     K, _, N, W = unary.shape
@@ -266,10 +268,10 @@ def _viterbi(unary: np.ndarray, grid: _Grid, cfg: LinePriorConfig, backtrack: bo
         c = np.stack(cand)
         choice = c.argmax(axis=0)
         score = np.take_along_axis(c, choice[None], 0)[0] + unary[..., j]
-        if backtrack and step >= W:
+        if ptr is not None and step >= W:  # ptr is set exactly when backtrack
             ptr[j] = np.take_along_axis(np.stack(src), choice[None], 0)[0][0]
     total = score.max(axis=(1, 2)) - lap1
-    if not backtrack:
+    if ptr is None:  # not backtrack
         return total, None
     state = int(score[0].argmax())
     path = np.empty((W, 2), dtype=np.int64)
@@ -328,6 +330,7 @@ def estimate_line_prior(image: np.ndarray, config: LinePriorConfig | None = None
     totals, _ = _viterbi(unary, grid, cfg, backtrack=False)
     k = int(np.argmax(totals))
     score, path = _viterbi(unary[k : k + 1], grid, cfg, backtrack=True)
+    assert path is not None  # backtrack=True
     return _finish(ev, grid, unary[k], path, ratios[k], float(score[0]), cfg)
 
 
@@ -388,6 +391,7 @@ def combine_with_network(
     guide = np.exp(-((grid.log_r - log_r_net[None, None, :]) ** 2) / (2 * cfg.guide_sigma**2))
     unary = unary + cfg.guide_weight * w_net_full[None, None, None, :] * guide[None]
     score, path = _viterbi(unary, grid, cfg, backtrack=True)
+    assert path is not None  # backtrack=True
     guided = _finish(
         ev, grid, unary[0] - cfg.guide_weight * w_net_full * guide, path, prior.ratio, float(score[0]), cfg
     )

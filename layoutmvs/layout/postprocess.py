@@ -339,9 +339,9 @@ def _fit_manhattan(xy: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, float
         prev, cur = walls[k - 1], walls[k]  # corner k starts wall k
         corners_rot[k, prev[0]] = prev[1]
         corners_rot[k, cur[0]] = cur[1]
-    c, s = math.cos(psi), math.sin(psi)
+    cs, sn = math.cos(psi), math.sin(psi)
     corners_xy = np.stack(
-        [c * corners_rot[:, 0] - s * corners_rot[:, 1], s * corners_rot[:, 0] + c * corners_rot[:, 1]], axis=1
+        [cs * corners_rot[:, 0] - sn * corners_rot[:, 1], sn * corners_rot[:, 0] + cs * corners_rot[:, 1]], axis=1
     )
     # drop consecutive duplicates (zero-length walls)
     scale = max(float(np.abs(corners_xy).max()), 1e-9)

@@ -90,7 +90,10 @@ def random_tripod(rng: np.random.Generator, camera_height: float) -> Tripod:
         feet_radius=float(rng.uniform(0.3, 0.5)),
         leg_radius=float(rng.uniform(0.01, 0.018)),
         leg_azimuth=float(rng.uniform(-math.pi, math.pi)),
-        albedo=tuple(float(v) for v in np.full(3, rng.uniform(0.03, 0.14)) * rng.uniform(0.9, 1.1, 3)),
+        albedo=cast(
+            "tuple[float, float, float]",
+            tuple(float(v) for v in np.full(3, rng.uniform(0.03, 0.14)) * rng.uniform(0.9, 1.1, 3)),
+        ),
     )
 
 
@@ -99,7 +102,7 @@ def random_camera_effects(rng: np.random.Generator, camera_height: float) -> Cam
     wb = np.exp(rng.normal(0.0, 0.06, 3))
     return CameraEffects(
         exposure_bias=float(rng.normal(0.0, 0.35)),
-        white_balance=tuple(float(v) for v in wb / wb[1]),
+        white_balance=cast("tuple[float, float, float]", tuple(float(v) for v in wb / wb[1])),
         white_point=float(rng.uniform(1.5, 4.0)),
         gamma=float(rng.uniform(2.0, 2.4)),
         contrast=float(rng.uniform(0.0, 0.35)),
@@ -142,7 +145,10 @@ def tripod_hits(
     r0 = min(r_m, r_h, r_l)
     ph = phi[r0:]
     cp, sp = torch.cos(ph)[:, None], torch.sin(ph)[:, None]
-    b = torch.stack(torch.broadcast_tensors(cp * col_dir[None, :, 0], cp * col_dir[None, :, 1], sp), -1)
+    b = torch.stack(
+        torch.broadcast_tensors(cp * col_dir[None, :, 0], cp * col_dir[None, :, 1], sp),  # type: ignore[no-untyped-call]  # torch leaves it unannotated
+        -1,
+    )
     dt = b.dtype
     best = torch.full(b.shape[:2], math.inf, dtype=dt)
     normal = torch.zeros_like(b)

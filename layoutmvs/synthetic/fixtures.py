@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from shapely.geometry import Point, Polygon
@@ -138,17 +138,20 @@ class Fixtures:
 
     def metadata(self) -> dict[str, Any]:
         """JSON-ready description (for ``Scene.metadata``)."""
-        return plain_json(
-            {
-                "trim": asdict(self.trim),
-                "ambient_occlusion": asdict(self.ao),
-                "ambient": self.ambient,
-                "open_doors": [asdict(o) for o in self.open_doors],
-                "lights": [asdict(li) for li in self.lights],
-                "builtins": self.builtins,
-                "door_leaves": self.door_leaves,
-                "lamps": self.lamps,
-            }
+        return cast(  # plain_json keeps a dict a dict
+            "dict[str, Any]",
+            plain_json(
+                {
+                    "trim": asdict(self.trim),
+                    "ambient_occlusion": asdict(self.ao),
+                    "ambient": self.ambient,
+                    "open_doors": [asdict(o) for o in self.open_doors],
+                    "lights": [asdict(li) for li in self.lights],
+                    "builtins": self.builtins,
+                    "door_leaves": self.door_leaves,
+                    "lamps": self.lamps,
+                }
+            ),
         )
 
 

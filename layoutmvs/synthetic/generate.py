@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -31,7 +31,7 @@ from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.geometry import yaw_pose
 
 from .capture import random_camera_effects
-from .materials import flat_material, procedural_texture, random_material
+from .materials import Material, flat_material, procedural_texture, random_material
 from .photoreal import random_real_scene, render_real_view
 from .render import Look, render_view
 from .rooms import SHAPES, SyntheticRoom, random_cameras, random_room
@@ -93,15 +93,15 @@ def random_look(rng: np.random.Generator, room: SyntheticRoom, style: str, smoot
     """Materials and light for ``room``: ``style`` is ``"textured"`` or ``"flat"``."""
     if smooth:
 
-        def mat(_kind: str):
+        def mat(kind: str) -> Material:
             return procedural_texture(rng, "noise", smooth=True)
     elif style == "flat":
 
-        def mat(_kind: str):
+        def mat(kind: str) -> Material:
             return random_material(rng, "flat")
     else:
 
-        def mat(kind: str):
+        def mat(kind: str) -> Material:
             if kind == "ceiling":
                 return random_material(rng, "flat") if rng.random() < 0.6 else random_material(rng, "procedural")
             return random_material(rng, "textured")
@@ -148,11 +148,12 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
             continue
         room = random_room(rng, shape, furniture=FURNITURE[preset])
         while True:
-            cams = random_cameras(rng, room.polygon, room.objects, views, per_view_height=config.per_view_height)
-            if cams is not None or not room.objects:
+            placed = random_cameras(rng, room.polygon, room.objects, views, per_view_height=config.per_view_height)
+            if placed is not None or not room.objects:
                 break
             room.objects.pop()  # too cluttered for the cameras: remove a piece and retry
-        if cams is not None:
+        if placed is not None:
+            cams = placed
             break
     else:
         raise RuntimeError(f"scene {index}: could not place {views} cameras")
@@ -170,7 +171,10 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
             cameras.append({**fx.metadata(), **info})
         elif config.jitter > 0:
             exposure = float(math.exp(rng.uniform(-config.jitter, config.jitter)))
-            wb = tuple(float(x) for x in 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3))
+            wb = cast(
+                "tuple[float, float, float]",
+                tuple(float(x) for x in 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3)),
+            )
         else:
             exposure, wb = 1.0, (1.0, 1.0, 1.0)
         if real is None:

@@ -213,7 +213,14 @@ def bake_light_maps(room: SyntheticRoom, fixtures: Fixtures, texel: float = 0.05
     for k in range(n):
         edge = edge * _falloff(_segment_distance(xy, poly[k], poly[(k + 1) % n]), ao.edge, ao.edge_scale)
 
-    def finish(points, normals, edge_ao, shadows: bool, shape, wrap: bool) -> torch.Tensor:
+    def finish(
+        points: torch.Tensor,
+        normals: torch.Tensor,
+        edge_ao: torch.Tensor,
+        shadows: bool,
+        shape: tuple[int, int],
+        wrap: bool,
+    ) -> torch.Tensor:
         occ = edge_ao
         for o in solids:
             dist = _object_distance(points, o)
@@ -223,7 +230,7 @@ def bake_light_maps(room: SyntheticRoom, fixtures: Fixtures, texel: float = 0.05
         if shadows:
             direct = _blur(direct, 1.2, wrap)
         occ = occ.reshape(1, 1, *shape)
-        return cast(torch.Tensor, amb.view(1, 3, 1, 1) * occ + direct * (0.6 + 0.4 * occ))
+        return amb.view(1, 3, 1, 1) * occ + direct * (0.6 + 0.4 * occ)
 
     maps = []
     for z, nz, strength in ((room.floor_z, 1.0, 1.0), (room.ceiling_z, -1.0, 0.8)):

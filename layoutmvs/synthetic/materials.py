@@ -115,7 +115,7 @@ def _photo_gray(name: str, size: int) -> np.ndarray:
     if name not in PHOTO_TEXTURES:
         raise ValueError(f"photo texture: expected one of {PHOTO_TEXTURES}, got {name!r}")
     img = getattr(skimage.data, name)().astype(np.float32) / 255.0
-    img = resize(img, (size, size), anti_aliasing=True).astype(np.float32)
+    img = resize(img, (size, size), anti_aliasing=True).astype(np.float32)  # type: ignore[no-untyped-call]  # skimage leaves it unannotated
     top = np.concatenate([img, img[:, ::-1]], 1)
     return np.concatenate([top, top[::-1]], 0)
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -165,7 +165,9 @@ def _exit(pos: torch.Tensor, vel: torch.Tensor, lo: float, hi: float) -> torch.T
     return torch.where(vel > 1e-9, (hi - pos) / vel, torch.where(vel < -1e-9, (lo - pos) / vel, inf))
 
 
-def _through_door(p: torch.Tensor, b: torch.Tensor, room: SyntheticRoom, od: OpenDoor):
+def _through_door(
+    p: torch.Tensor, b: torch.Tensor, room: SyntheticRoom, od: OpenDoor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Follow rays ``b`` ``(M, 3)`` from wall points ``p`` ``(M, 3)`` through open door ``od``.
 
     Returns ``(t, face, hit, normal, local)``: extra range ``(M,)``, face code ``(M,)`` (0 jamb side,
@@ -232,7 +234,15 @@ def _bearings(cast: Cast, idx: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.cos(ph) * cd[:, 0], torch.cos(ph) * cd[:, 1], torch.sin(ph)], 1)
 
 
-def _beyond_colour(look: RealLook, room: SyntheticRoom, k: int, face, hit, normal, local) -> torch.Tensor:
+def _beyond_colour(
+    look: RealLook,
+    room: SyntheticRoom,
+    k: int,
+    face: torch.Tensor,
+    hit: torch.Tensor,
+    normal: torch.Tensor,
+    local: torch.Tensor,
+) -> torch.Tensor:
     """Linear radiance ``(M, 3)`` of what open door ``k`` shows."""
     od = look.fixtures.open_doors[k]
     wall_m, floor_m, ceil_m = look.beyond[k]
@@ -316,7 +326,7 @@ def _wall_trims(
 
 
 def _window_colour(
-    albedo: torch.Tensor, e_wall: torch.Tensor, st: torch.Tensor, room: SyntheticRoom, look: RealLook, perim
+    albedo: torch.Tensor, e_wall: torch.Tensor, st: torch.Tensor, room: SyntheticRoom, look: RealLook, perim: np.ndarray
 ) -> torch.Tensor:
     """Radiance ``(M, 3)`` of window pixels: frames and mullions (lit trim) around the exterior."""
     fw = 0.05
@@ -337,6 +347,7 @@ def _window_colour(
 
 def _radiance(cast: Cast, room: SyntheticRoom, look: RealLook) -> torch.Tensor:
     """Linear scene radiance ``(M, 3)`` (flat over pixels) of the room's own surfaces."""
+    assert cast.st is not None and cast.normal is not None and cast.points is not None  # cast with appearance
     surf = cast.surface.reshape(-1)
     s0, s1 = cast.st[0].reshape(-1), cast.st[1].reshape(-1)
     mats = look.look.materials()
@@ -346,7 +357,7 @@ def _radiance(cast: Cast, room: SyntheticRoom, look: RealLook) -> torch.Tensor:
     rgb = torch.empty(surf.shape[0], 3)
     counts = torch.bincount(surf, minlength=SURFACE_OBJECT + len(room.objects)).tolist()
     # one stable sort groups the pixels by surface (cheaper than a scan per surface)
-    groups = torch.sort(surf.to(torch.int16), stable=True).indices.split(counts)
+    groups = torch.sort(surf.to(torch.int16), stable=True).indices.split(counts)  # type: ignore[no-untyped-call]  # torch leaves Tensor.split unannotated
     lit: list[torch.Tensor] = []  # pixels of lit furniture
     for code, count in enumerate(counts):
         if count == 0:
@@ -436,7 +447,9 @@ def render_real_view(
             e = object_light(pts, n_t[hit], look.fixtures, room.floor_z)
             rgb[r0:][hit] = torch.tensor(tripod.albedo, dtype=torch.float32) * e
     if s > 1:  # box filter (strided sums: faster than avg_pool2d on a channels-last image)
-        rgb = sum(rgb[i::s, j::s] for i in range(s) for j in range(s)) * (1.0 / (s * s))
+        rgb = cast(
+            torch.Tensor, sum(rgb[i::s, j::s] for i in range(s) for j in range(s)) * (1.0 / (s * s))
+        )  # s*s terms
     # ground truth at the base resolution
     depth = base.depth.clone()
     flat = depth.view(-1)

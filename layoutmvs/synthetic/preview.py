@@ -77,7 +77,7 @@ def colourise_elements(element: np.ndarray) -> np.ndarray:
     return out
 
 
-def preview_strip(semantic: np.ndarray, layout_depth: np.ndarray, element: np.ndarray, height: int = 128):
+def preview_strip(semantic: np.ndarray, layout_depth: np.ndarray, element: np.ndarray, height: int = 128) -> np.ndarray:
     """Side-by-side ``(h, 3 * 2h, 3)`` uint8 of semantic | layout range | element index (nearest)."""
     H = semantic.shape[0]
     step = max(1, H // height)
@@ -118,6 +118,7 @@ def render_examples(out_dir: str | Path, height: int = 256, seed: int = 1) -> li
         cfg = GeneratorConfig(preset=preset, shapes=(shape,), height=height, views_min=2, views_max=2)
         scene = generate_scene(seed, index, cfg)
         p = scene.panoramas[0]
+        assert p.image is not None and p.semantic is not None and p.layout_depth is not None  # rendered maps
         written.append(save_png(Path(out_dir) / f"{name}_rgb.png", p.image))
         written.append(save_png(Path(out_dir) / f"{name}_layout.png", overlay_layout(p.image, p.extras["layout"])))
         strip = preview_strip(p.semantic, p.layout_depth, p.extras["element_index"], height // 2)

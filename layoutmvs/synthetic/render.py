@@ -104,7 +104,9 @@ class ViewRender:
     element_planes: np.ndarray
 
 
-def _box_columns(obj: Box, o: torch.Tensor, d: torch.Tensor):
+def _box_columns(
+    obj: Box, o: torch.Tensor, d: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-column entry/exit of a box footprint: ``(r_in, r_out, normal (W, 2), along (W,), hit (W,))``."""
     c, s = math.cos(obj.yaw), math.sin(obj.yaw)
     R = d.new_tensor([[c, -s], [s, c]])  # local -> world
@@ -130,7 +132,9 @@ def _box_columns(obj: Box, o: torch.Tensor, d: torch.Tensor):
     return t_in, t_out, normal, along, hit
 
 
-def _cylinder_columns(obj: Cylinder, o: torch.Tensor, d: torch.Tensor):
+def _cylinder_columns(
+    obj: Cylinder, o: torch.Tensor, d: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-column entry/exit of a cylinder footprint (same outputs as :func:`_box_columns`)."""
     w = o - d.new_tensor(obj.center)
     b = d @ w  # (W,)
@@ -229,8 +233,8 @@ def cast_view(room: SyntheticRoom, T_world_cam: np.ndarray, height: int, width: 
         s1 = torch.where(is_wall, z_wall, 0.0)
     obj_hit = torch.zeros(H, W, dtype=torch.bool)
     for k, obj in enumerate(room.objects):
-        fn = _box_columns if isinstance(obj, Box) else _cylinder_columns
-        t_in, t_out, n_obj, along, hit = fn(obj, o, dirs)
+        cols = _box_columns(obj, o, dirs) if isinstance(obj, Box) else _cylinder_columns(obj, o, dirs)
+        t_in, t_out, n_obj, along, hit = cols
         hit = hit & (t_in < col_r)
         for sl in _col_spans(hit):
             ti = torch.where(hit[sl], t_in[sl], math.inf)[None, :]
@@ -279,6 +283,7 @@ def _inward_normals(polygon: np.ndarray) -> np.ndarray:
 
 def _colour(cast: Cast, look: Look, num_surfaces: int) -> torch.Tensor:
     """Linear RGB ``(H, W, 3)``: albedo (one batched lookup per material) times shading."""
+    assert cast.st is not None and cast.normal is not None and cast.points is not None  # cast with appearance
     H, W = cast.surface.shape
     flat_surface = cast.surface.reshape(-1)
     lx, ly, lz = (float(v) for v in look.light)

@@ -19,6 +19,7 @@ from typing import cast
 import numpy as np
 import shapely
 from shapely.geometry import Point, Polygon, box
+from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 __all__ = [
@@ -194,8 +195,8 @@ def _shape_polygon(rng: np.random.Generator, shape: str) -> Polygon:
                 cut = rng.uniform(0.1, 0.3) * min(a, b)
                 tri = Point(pts[i]).buffer(cut, quad_segs=1)  # a diamond: chamfers at 45 deg
                 if rng.random() < 0.5:  # or at an arbitrary angle
-                    ang = rng.uniform(0, np.pi)
-                    tri = shapely.affinity.rotate(tri, ang, origin=tuple(pts[i]), use_radians=True)
+                    tilt = rng.uniform(0, np.pi)
+                    tri = shapely.affinity.rotate(tri, tilt, origin=tuple(pts[i]), use_radians=True)
                 poly = poly.difference(tri)
             return poly
         if kind == 1:  # skewed walls: a random quadrilateral / pentagon close to a rectangle
@@ -358,7 +359,9 @@ def _door_box(polygon: np.ndarray, o: Opening) -> shapely.LineString:
     return shapely.LineString([a + o.s0 * d, a + o.s1 * d])
 
 
-def free_region(polygon: np.ndarray, objects: list[Box | Cylinder], clearance: float = CAMERA_CLEARANCE):
+def free_region(
+    polygon: np.ndarray, objects: list[Box | Cylinder], clearance: float = CAMERA_CLEARANCE
+) -> BaseGeometry:
     """Where a camera may stand: inside the room, ``clearance`` from walls and furniture footprints."""
     free = Polygon(polygon).buffer(-clearance)
     for o in objects:
