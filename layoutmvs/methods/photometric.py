@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from layoutmvs.geometry import row_to_latitude
 from layoutmvs.models.photometric import PhotometricConfig
 
 from .base import MethodBase, ViewEstimate, ViewInput, even_height
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
 
 __all__ = ["PhotometricOptions", "make_photometric"]
 
@@ -119,7 +123,7 @@ class _Photometric(MethodBase):
         }
         return est
 
-    def _pixel_weight(self, view: ViewInput, h: int):  # noqa: ANN202
+    def _pixel_weight(self, view: ViewInput, h: int) -> torch.Tensor | None:
         """The user-semantic weights times the nadir mask (``(1, h, 2h)``, ``None`` when neither applies)."""
         import torch
 

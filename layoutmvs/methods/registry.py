@@ -81,7 +81,7 @@ class MethodSpec:
         if callable(self.factory):
             return self.factory
         module, _, attr = str(self.factory).partition(":")
-        obj = getattr(importlib.import_module(module), attr)
+        obj: Callable[..., Method] = getattr(importlib.import_module(module), attr)
         if not callable(obj):
             raise TypeError(f"method {self.name!r}: factory {self.factory!r} is not callable")
         return obj

@@ -130,6 +130,7 @@ class AttentionHead(nn.Module):
         self.out = CircularConv2d(hidden, 1, 3, bias=True)
         with torch.no_grad():
             nn.init.normal_(self.out.conv.weight, std=1e-3)
+            assert self.out.conv.bias is not None  # built with bias=True
             self.out.conv.bias.fill_(float(torch.logit(torch.tensor(init_confidence))))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -183,7 +184,9 @@ class SemanticMLP(nn.Module):
             nn.Conv2d(feature_channels + num_classes, hidden, 1), nn.ReLU(True), nn.Conv2d(hidden, 1, 1)
         )
         with torch.no_grad():
-            self.mlp[-1].bias.fill_(2.0)
+            last = cast(nn.Conv2d, self.mlp[-1])  # the Conv2d built above (default bias=True)
+            assert last.bias is not None
+            last.bias.fill_(2.0)
 
     def forward(self, feature: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
         """``(B, F, h, w)``, ``(B, C, h, w)`` -> ``(B, 1, h, w)``."""

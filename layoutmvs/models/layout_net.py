@@ -382,6 +382,7 @@ class LayoutNet(nn.Module):
         self.head = nn.Conv1d(hidden, 3, 1)
         with torch.no_grad():
             nn.init.normal_(self.head.weight, std=1e-3)
+            assert self.head.bias is not None  # Conv1d's default bias=True
             self.head.bias.copy_(torch.tensor([*INIT_BOUNDARY, INIT_CORNER_LOGIT]))
 
     def _check(self, images: torch.Tensor) -> None:

@@ -508,6 +508,7 @@ class LayoutMVS(nn.Module):
             return torch.softmax(regularizer(cost), dim=1)  # (B, D, h, w)
 
         if hyp_cfg.mode == "scale":
+            assert unit_distances is not None  # checked above (scale mode)
             return self._scale_stages(probabilities, element_index, confidence, unit_distances, dtype)
         hyp = hyp_cfg.first_stage(features.device, dtype)
         if self.sweep == "layout" and hyp_cfg.horizontal_d_max is not None:

@@ -242,6 +242,7 @@ def ncc_gray(
         total = ncc.sum(1)
     else:
         if shared:  # every sample of the patch is valid
+            assert patch_pix_ok is not None  # part of shared
             patch_ok = patch_pix_ok[:, None, None].expand(shape)
         else:
             patch_ok = stats[:, :, :, 3] > 1.0 - 0.5 / (window * window)

@@ -18,6 +18,7 @@ baseline that MVLayoutNet's multi-view stereo replaces.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -54,7 +55,7 @@ class ScaleHead(nn.Module):
             nn.ReLU(inplace=True),
             nn.Linear(hidden, 1),
         )
-        last = self.mlp[-1]
+        last = cast(nn.Linear, self.mlp[-1])  # the Linear built above
         with torch.no_grad():
             nn.init.normal_(last.weight, std=1e-3)
             # softplus(b) = init_height  <=>  b = log(exp(init_height) - 1)

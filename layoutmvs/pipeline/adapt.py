@@ -104,6 +104,7 @@ def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
             load_panorama(pano, scene_dir)
         finally:
             pano.extras["files"] = files
+        assert pano.image is not None  # load_panorama read it
         small = resize_image(pano.image, height)
         pano.image = None
         out.append(torch.from_numpy(small).permute(2, 0, 1).float().div_(255.0))
@@ -308,8 +309,8 @@ def _adapt_layout(
     check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
     report_file = report_path(out)
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
-    for r in roots:
-        _check_scene_dir(r)
+    for root in roots:
+        _check_scene_dir(root)
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
         raise ValueError(f"--rounds: expected a whole number >= 1, got {rounds!r}")
     if not (isinstance(min_gain, int | float) and np.isfinite(min_gain)):
@@ -402,6 +403,7 @@ def _adapt_layout(
             if r < rounds:  # the next round's labels come from this network
                 current = Path(tmp) / f"round{r}.safetensors"
                 write_checkpoint(current, model_cfg, model.to("cpu").state_dict(), {**base_meta, "input_height": h})
+    assert trained is not None  # round 1 always fine-tunes (or raises)
     labels, scenes, before, after, history, _label_s, train_s = trained
     settings = {
         "steps": config.steps,

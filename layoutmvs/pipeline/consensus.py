@@ -127,9 +127,10 @@ def _curve_sum(views: Sequence[ConsensusView], members: Sequence[int], k: int, l
         if k not in views[i].curves:
             continue
         d, cost = views[i].curves[k]
-        z = _element_z(views[i], k, d)
+        z = np.asarray(_element_z(views[i], k, d))
         order = np.argsort(z)
-        w = float(views[i].weight[k]) if views[i].weight is not None else 1.0
+        weight = views[i].weight
+        w = float(weight[k]) if weight is not None else 1.0
         if not np.isfinite(w) or w <= 0:
             continue
         w = np.sqrt(w)  # support counts, but a large view must not drown the others

@@ -32,7 +32,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 __all__ = [
     "compare_methods",
@@ -100,7 +100,7 @@ def draw_top_views(scenes: Sequence[tuple[Path, dict[str, Path]]], out: Path, si
             poly = np.asarray(room.floor_polygon, float)
             ax.plot(*np.vstack([poly, poly[:1]]).T, color="black", lw=2.0, label="true room" if k == 0 else None)
         for method, folder in pred_dirs.items():
-            colour = tuple(c / 255.0 for c in _COLOURS.get(method, (128, 128, 128)))
+            colour = cast("tuple[float, float, float]", tuple(c / 255.0 for c in _COLOURS.get(method, (128, 128, 128))))
             methods[method] = colour
             for view in read_reconstruction(folder).views:
                 poly = np.asarray(view.floor_polygon, float)
@@ -212,7 +212,7 @@ def compare_methods(
                 t_scene = time.perf_counter()
                 pred = work / "pred" / method / scene.name
                 opts = dict((method_options or {}).get(method, {}))
-                config = ReconstructConfig(
+                rec_config = ReconstructConfig(
                     method=method,
                     ckpt=opts.pop("ckpt", None),  # the demo's --ckpt METHOD=PATH; the rest are the method's
                     options=opts,
@@ -221,7 +221,7 @@ def compare_methods(
                     seed=seed,
                     device=device,
                 )
-                summary = reconstruct_scene(scene, pred, config, progress=False)
+                summary = reconstruct_scene(scene, pred, rec_config, progress=False)
                 per_scene.append(evaluate_reconstruction(pred, scene))
                 _log(
                     progress,

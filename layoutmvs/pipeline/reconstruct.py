@@ -161,7 +161,9 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
                 f"{path}: layout file for an unknown panorama {pid!r}; scene {scene.name!r} has "
                 f"{', '.join(sorted(by_id))}"
             )
-        with Image.open(by_id[pid].image_path) as im:  # the header only (read_scene checked the file)
+        image_path = by_id[pid].image_path
+        assert image_path is not None  # read_scene sets every panorama's path
+        with Image.open(image_path) as im:  # the header only (read_scene checked the file)
             w, h = im.size
         try:
             layout, _info = read_horizonnet_json(path, h, w, source=str(path))
@@ -235,6 +237,7 @@ def _prepare_view(
         semantic = torch.from_numpy(sem.astype(np.int64))
     pano.image, pano.semantic = None, None  # the full-size arrays are not kept
     T = np.asarray(pano.T_world_cam, dtype=np.float64)
+    assert layout is not None  # a predictor is made whenever a panorama has no layout file
     layout, report, error = _sanitized(layout, pano.id, "the layout file" if source == "file" else "the network", h)
     return PreparedView(pano.id, image.contiguous(), (H, W), T, layout, source, room_height, semantic, report, error)
 
@@ -372,6 +375,7 @@ def record_view(
         ViewFailed: the planes do not make a room around the camera (the message says why).
     """
     v = plan.views[index]
+    assert v.layout is not None  # estimate_view refused a view without one
     try:
         record = record_from_estimate(
             v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids=source_ids, layout_source=v.layout_source

@@ -373,7 +373,7 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
 
     t0 = time.perf_counter()
     out = tour.path("import")
-    common = {"name": cfg.name, "overwrite": True, "max_width": cfg.max_width}
+    common: dict[str, Any] = {"name": cfg.name, "overwrite": True, "max_width": cfg.max_width}
     if source == "poses":
         if cfg.camera_height is not None:
             raise ValueError("--camera-height: only for COLMAP / OpenSfM models (a pose file gives the cameras' z)")
@@ -438,6 +438,7 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     if not heights:
         raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
     h = float(np.median(heights))
+    assert cfg.camera_height is not None  # only called with a known camera height
     return {"scale": float(cfg.camera_height) / h, "probe_camera_height": round(h, 6), "camera_spacing": spacing}
 
 

@@ -81,7 +81,7 @@ def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
         except ValueError as err:
             raise ValueError(f"{path}: truncated or not valid JSON; remove it to start afresh ({err})") from None
         raise OutputFolderError(f"{str(path)!r}: was not written by layoutmvs tour; refusing to use {str(out)!r}")
-    data = read_json_file(path, "tour.json")
+    data: dict[str, Any] = read_json_file(path, "tour.json")  # check_tour_json checks it is a dict
     if data.get("version") != VERSION:
         return {"steps": {}}
     check_tour_json(data, path)

@@ -82,7 +82,7 @@ class BaseSystem(pl.LightningModule):
 
     def eval_metrics(
         self, out: dict[str, torch.Tensor], batch: Any, extra: Any
-    ) -> dict[str, tuple[float | torch.Tensor, int]]:
+    ) -> Mapping[str, tuple[float | torch.Tensor, int]]:
         """Validation / test metrics ``{name: (value, count)}`` (default: none besides the losses)."""
         return {}
 

@@ -207,7 +207,7 @@ def build_system(
     plan = plan_system(model_cfg, source, inference) if plan is None else plan
     _check_fits(plan, _specs(state), what, path)
     try:
-        model = registry.build(model_cfg, source, _INFERENCE if inference else None)
+        model: pl.LightningModule = registry.build(model_cfg, source, _INFERENCE if inference else None)
     except Exception as exc:  # a value the classes refuse (ValueError, TypeError, ...): planned, so unlikely
         raise ValueError(f"{source}: the model config does not build ({_one_line(exc)})") from exc
     _check_fits(_specs(model.state_dict()), _specs(state), what, path)
@@ -440,7 +440,8 @@ def export_checkpoint(
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
     model = load_from_run(ckpt, cfg_path)
     cfg = OmegaConf.load(cfg_path)
-    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    # a dict (load_from_run built it above); OmegaConf types the container as any node
+    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
     for key in ("optimizer", "scheduler"):
         model_cfg.pop(key, None)
     try:
@@ -464,7 +465,7 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> pl.Lightning
     path = Path(path)
     model_cfg, meta, state, plan = _read(path, "checkpoint", map_location)
     model = build_system(model_cfg, state, f"checkpoint: {str(path)!r}", "checkpoint", path, plan=plan)
-    model.checkpoint_meta = meta
+    model.checkpoint_meta = meta  # type: ignore[assignment]  # a plain attribute; nn.Module types them as Tensor | Module
     return model.eval()
 
 

@@ -404,7 +404,8 @@ def load_from_run(
     cfg = OmegaConf.load(cfg_path)
     if "model" not in cfg:
         raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
-    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    # a dict for any config that builds (plan_system checks it); OmegaConf types the container as any node
+    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
     source = f"config: {str(cfg_path)!r}"
     plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
     state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)

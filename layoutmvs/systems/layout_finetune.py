@@ -92,7 +92,8 @@ def _augment(
     ``x (B, 3, H, W)``; every map ``(B, ..., W)``. The draws happen in a fixed order per sample.
     """
     B, W = int(x.shape[0]), int(x.shape[-1])
-    xs, ms = [], [[] for _ in maps]
+    xs: list[torch.Tensor] = []
+    ms: list[list[torch.Tensor]] = [[] for _ in maps]
     for b in range(B):
         mirror = bool(rng.random() < 0.5)
         shift = int(rng.integers(0, W))
@@ -203,7 +204,7 @@ def finetune_layout(
             if config.anchor_weight > 0:
                 loss = loss + float(config.anchor_weight) * _anchor_loss(out, ab, ac)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
             torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
             losses.append(float(loss.detach()))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -119,7 +119,7 @@ class LayoutPredictor:
             from layoutmvs.layout.line_prior import combine_with_network, estimate_line_prior
 
             combined = combine_with_network(estimate_line_prior(arr, self.line_prior), boundary, corner)
-            boundary, corner = combined["boundary"], combined["corner"]
+            boundary, corner = cast(np.ndarray, combined["boundary"]), cast(np.ndarray, combined["corner"])  # arrays
             self.last_combination = combined
         layout = postprocess(boundary, corner, H, W, mode=self.model.postprocess_mode)
         room_height = None

@@ -64,7 +64,9 @@ from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
 from layoutmvs.models.confidence import ConfidenceConfig, labels_to_resolution, semantic_confidence
+from layoutmvs.models.layout_net import LayoutNet
 from layoutmvs.models.losses import layout_loss
+from layoutmvs.models.mvs import LayoutMVS
 
 from .base import BaseSystem, OptimizerFactory, SchedulerFactory
 from .layout import layout_targets
@@ -165,13 +167,13 @@ class MVLayoutSystem(BaseSystem):
 
     def __init__(
         self,
-        mvs: nn.Module,
+        mvs: LayoutMVS,
         optimizer: OptimizerFactory | None = None,
         scheduler: SchedulerFactory | None = None,
         attention_head: nn.Module | None = None,
         semantic_head: nn.Module | None = None,
         semantic_mlp: nn.Module | None = None,
-        layout_net: nn.Module | None = None,
+        layout_net: LayoutNet | None = None,
         attention: bool = True,
         semantic: str = "user",
         semantic_source: str = "predicted",
@@ -218,6 +220,7 @@ class MVLayoutSystem(BaseSystem):
         self.layout_net = layout_net
         self.feature_proj: nn.Module | None = None
         if feature_source == "layout":
+            assert layout_net is not None  # checked above
             self.feature_proj = nn.Conv2d(int(layout_net.channels[0]), int(mvs.feature_channels), 1)
         if layout_net is not None:
             if layout_init is not None:
@@ -304,7 +307,7 @@ class MVLayoutSystem(BaseSystem):
         if self.layout_net is not None:
             run_all = self.feature_proj is not None
             lay = self.layout_net(images.flatten(0, 1) if run_all else ref)
-            if run_all:
+            if self.feature_proj is not None:  # run_all
                 fmap = self.feature_proj(lay["feature_map"])
                 features = fmap.reshape(B, V, *fmap.shape[1:])
                 layout_out = {k: lay[k].reshape(B, V, *lay[k].shape[1:])[:, 0] for k in ("boundary", "corner")}
@@ -376,7 +379,8 @@ class MVLayoutSystem(BaseSystem):
             why = "depth_loss='pixel'"
             depth = resize_range_nearest(batch.require("depth", why)[:, 0], h).to(out["pixel_range"])
             has_depth = batch.require("has_depth", why)[:, 0, None, None]
-            ok = (depth >= self.mvs.d_min) & (depth <= self.mvs.d_max) & has_depth
+            hyp = self.mvs.hypothesis_config  # what mvs.d_min and d_max read
+            ok = (depth >= hyp.d_min) & (depth <= hyp.d_max) & has_depth
             losses["depth_l1"] = (out["pixel_range"][ok] - depth[ok]).abs().mean() if bool(ok.any()) else zero
         total = cfg.depth_weight * losses["depth_l1"]
         for prefix in ("", "stage1_"):
