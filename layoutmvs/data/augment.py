@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -384,7 +384,9 @@ class Augment:
         if self.roll:
             out = roll_sample(out, shifts.tolist())
         if self.photometric:
-            out["image"] = photometric_jitter(out["image"], rng, self.brightness, self.contrast, tuple(self.gamma))
+            out["image"] = photometric_jitter(
+                out["image"], rng, self.brightness, self.contrast, cast("tuple[float, float]", tuple(self.gamma))
+            )
         if self.colour:
             out["image"] = colour_jitter(out["image"], rng, self.colour_gains, self.saturation)
         if self.nadir_prob > 0:

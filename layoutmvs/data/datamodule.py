@@ -187,12 +187,12 @@ class MultiViewDataModule(pl.LightningDataModule):
         self.drop_last = bool(drop_last)
         self.fixed_roots = {split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None}
         self.datasets: dict[str, MultiViewDataset] = {}
-        self._split_items: dict[str, list[Scene | Path]] | None = None
+        self._split_items: dict[str, list[Scene | str | Path]] | None = None
 
-    def split_items(self) -> dict[str, list[Scene | Path]]:
+    def split_items(self) -> dict[str, list[Scene | str | Path]]:
         """Scenes (or scene folders) per split, in a stable order (folder order / given order)."""
         if self._split_items is None:
-            items: dict[str, list[Scene | Path]] = {s: [] for s in SPLITS}
+            items: dict[str, list[Scene | str | Path]] = {s: [] for s in SPLITS}
             if self._given is not None:
                 for item in self._given:
                     scene = item if isinstance(item, Scene) else read_scene_folder(Path(item), load_images=False)

@@ -85,6 +85,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import DTypeLike
 from torch.utils.data import Dataset
 
 from layoutmvs.formats.scene import Panorama, Scene
@@ -367,7 +368,7 @@ class MultiViewDataset(Dataset[Any]):
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub reads a ** key as allow_pickle
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -380,7 +381,9 @@ class MultiViewDataset(Dataset[Any]):
             files = set(z.files)
             views: dict[str, _ViewData] = {}
             for k, pid in enumerate(z["pano_ids"].tolist()):
-                get = {n: (z[f"{k}.{n}"] if f"{k}.{n}" in files else None) for n in _ViewData.__dataclass_fields__}
+                get: dict[str, Any] = {
+                    n: (z[f"{k}.{n}"] if f"{k}.{n}" in files else None) for n in _ViewData.__dataclass_fields__
+                }
                 views[str(pid)] = _ViewData(**get)
         return views
 
@@ -434,7 +437,7 @@ class MultiViewDataset(Dataset[Any]):
         H, W, V = self.height, self.width, len(panos)
         image = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float().div_(255.0)
 
-        def stack_map(name: str, dtype: np.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        def stack_map(name: str, dtype: DTypeLike) -> tuple[torch.Tensor, torch.Tensor]:
             arrs = [getattr(v, name) for v in views]
             has = torch.tensor([a is not None for a in arrs], dtype=torch.bool)
             out = np.zeros((V, H, W), dtype=dtype)

@@ -141,7 +141,7 @@ def _overview(main: ReportedReconstruction, truths: dict[str, Any]) -> str:
         body += note(f"panorama {f.pano_id} failed: {f.error or '?'}")
     for w in s.warnings:
         body += note(f"warning: {w}")
-    groups = s.floor_consensus or []
+    groups: Sequence[Any] = s.floor_consensus or []
     if groups:
         body += "<h3>Floor consensus across views</h3>\n"
         body += table(
@@ -354,11 +354,11 @@ def _compare(
     main = recons[0]
     colours = {r.label: F.METHOD_COLOURS[k % len(F.METHOD_COLOURS)] for k, r in enumerate(recons)}
     body = ""
-    have = [(r.label, evals[r.label]) for r in recons if evals.get(r.label) is not None]
+    have = [(r.label, got) for r in recons if (got := evals.get(r.label)) is not None]
     if have:
         body += "<h3>Metrics</h3>\n" + table(
             ["reconstruction", "views"] + [h for _, h in _metric_cols()] + ["fused room 2D IoU"], _metrics_rows(have)
-        )  # type: ignore[arg-type]
+        )
         errs = {r.label: _range_errors(r, truths) for r in recons}
         xlabel = f"range error: predicted - true ({F.length_unit()})"
     else:

@@ -14,7 +14,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -211,7 +211,7 @@ def cost_curve_figure(
 
 
 def _edge_lengths(poly: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1)
+    return cast(np.ndarray, np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1))
 
 
 def _save_plan(fig: Any, ax: Any, path: str | Path, title: str, margins: float) -> Path:
@@ -244,7 +244,7 @@ def _wrap(text: str, width: int) -> str:
 def floor_plan_figure(
     path: str | Path,
     rooms: Sequence[tuple[str, str, Mapping[str, Any]]],
-    cameras: Mapping[str, Sequence[float]],
+    cameras: Mapping[str, Sequence[float] | np.ndarray],
     view_polygons: Sequence[np.ndarray] = (),
     true_rooms: Sequence[np.ndarray] = (),
     title: str = "",
@@ -291,7 +291,7 @@ def floor_plan_figure(
 def mesh_figure(
     path: str | Path,
     meshes: Sequence[tuple[np.ndarray, Sequence[Sequence[int]]]],
-    cameras: Mapping[str, Sequence[float]],
+    cameras: Mapping[str, Sequence[float] | np.ndarray],
     views: Sequence[tuple[float, float]] = ((-60, 30), (30, 30), (120, 30), (-90, 80)),
 ) -> Path:
     """The fused rooms' mesh (:func:`~layoutmvs.fusion.export.room_mesh`) from a few viewpoints
@@ -411,7 +411,7 @@ def compare_panorama_figure(
 
 #: What :func:`draw_room_solve` draws per view: ``(pano id, colour, camera xy, prior (N, 2, 2) or None,
 #: measured (N, 2, 2))``, segments in world xy.
-RoomSolveView = tuple[str, str, Sequence[float], "np.ndarray | None", np.ndarray]
+RoomSolveView = tuple[str, str, "Sequence[float] | np.ndarray", "np.ndarray | None", np.ndarray]
 
 
 def draw_room_solve(
@@ -447,7 +447,7 @@ def draw_room_solve(
             if segs is None:
                 continue
             for k, seg in enumerate(segs):
-                label = {"label": plain(f"{pid}: {kind}")} if k == 0 else {}
+                kw = {"label": plain(f"{pid}: {kind}")} if k == 0 else {}
                 (line,) = ax.plot(
                     seg[:, 0],
                     seg[:, 1],
@@ -455,7 +455,7 @@ def draw_room_solve(
                     linestyle=style,
                     linewidth=width,
                     gid=f"{kind}:{pid}:{k}",
-                    **label,
+                    **kw,
                 )
                 lines.append(line)
         ax.plot([cam[0]], [cam[1]], "o", color=colour, markersize=6, markeredgecolor="black", markeredgewidth=0.6)

@@ -24,7 +24,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -72,7 +72,7 @@ class RoomPlan:
     notes: list[str] = field(default_factory=list)
 
 
-def wall_segments(record: ViewRecord, distances: Sequence[float]) -> np.ndarray:
+def wall_segments(record: ViewRecord, distances: Sequence[float] | np.ndarray) -> np.ndarray:
     """``(N, 2, 2)`` world xy segments of the record's ``N`` walls at camera-frame ``distances`` ``(E,)``.
 
     The elements' camera-frame normals (``R^T n_w``) and ``distances`` make the view's metric room
@@ -108,7 +108,7 @@ def wall_segments(record: ViewRecord, distances: Sequence[float]) -> np.ndarray:
     segs = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)  # (N, 2, 2): corner k -> corner k + 1
     off = np.einsum("kij,kj->ki", segs, wn) - wd[:, None]
     segs = segs - off[..., None] * wn[:, None, :]  # on the wall's line at both ends
-    return (segs.reshape(-1, 2) @ R[:2, :2].T + t[:2]).reshape(N, 2, 2)
+    return cast(np.ndarray, (segs.reshape(-1, 2) @ R[:2, :2].T + t[:2]).reshape(N, 2, 2))
 
 
 def plane_segment(normal: Sequence[float], offset: float, points: np.ndarray) -> np.ndarray | None:
@@ -121,7 +121,7 @@ def plane_segment(normal: Sequence[float], offset: float, points: np.ndarray) ->
     n, d = n / norm, float(offset) / norm
     tangent = np.array([-n[1], n[0]])
     s = np.asarray(points, dtype=np.float64).reshape(-1, 2) @ tangent
-    return n * d + np.array([s.min(), s.max()])[:, None] * tangent
+    return cast(np.ndarray, n * d + np.array([s.min(), s.max()])[:, None] * tangent)
 
 
 def _prior_distances(record: ViewRecord) -> np.ndarray | None:
@@ -147,7 +147,8 @@ def room_plans(data: RoomSolveData, room_names: Mapping[str, str] | None = None)
         rooms = {(room_names or {}).get(pid) for pid in ids}
         name = rooms.pop() if len(rooms) == 1 and None not in rooms else f"{k + 1}"
         plan = RoomPlan(f"Room {name}: views {', '.join(ids)}", group)
-        planes = group.get("planes") if isinstance(group.get("planes"), list) else []
+        planes = group.get("planes")
+        planes = planes if isinstance(planes, list) else []
         for j, pid in enumerate(pid for pid in ids if pid in data.records):
             rec = data.records[pid]
             colour = F.METHOD_COLOURS[j % len(F.METHOD_COLOURS)]
@@ -177,7 +178,8 @@ def room_plans(data: RoomSolveData, room_names: Mapping[str, str] | None = None)
 def _plane_rows(plan: RoomPlan, data: RoomSolveData) -> list[list[str]]:
     """One row per plane of the group: its views and elements, views used, prior -> solved per view (distance
     from the camera), the solved offset, the largest move, each view's sharpness."""
-    planes = plan.group.get("planes") if isinstance(plan.group.get("planes"), list) else []
+    planes = plan.group.get("planes")
+    planes = planes if isinstance(planes, list) else []
     rows = []
     for p, pl in enumerate(planes):
         if not isinstance(pl, Mapping):

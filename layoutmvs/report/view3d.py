@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -71,7 +71,7 @@ def _prism_lines(poly: np.ndarray, z0: float, z1: float) -> list[list[float | No
     return [xs, ys, zs]
 
 
-def _wall_mesh(poly: np.ndarray, z0: float, z1: float) -> dict[str, list]:
+def _wall_mesh(poly: np.ndarray, z0: float, z1: float) -> dict[str, list[float] | list[int]]:
     """A Mesh3d's vertices and triangles of a prism's walls (two triangles per polygon edge)."""
     n = len(poly)
     x = [float(v) for v in np.r_[poly[:, 0], poly[:, 0]]]
@@ -320,7 +320,10 @@ def view_figure(fused: FusedScene, data: dict[str, Any] | None = None) -> dict[s
     }
     fig = go.Figure(data=traces, layout=layout)  # validates every property (a typo is an error, not ignored)
     out = fig.to_plotly_json()
-    return json.loads(json.dumps({"data": out["data"], "layout": out["layout"]}, default=_plain, allow_nan=False))
+    return cast(  # a JSON object
+        "dict[str, Any]",
+        json.loads(json.dumps({"data": out["data"], "layout": out["layout"]}, default=_plain, allow_nan=False)),
+    )
 
 
 def _plain(x: Any) -> Any:
