@@ -199,4 +199,5 @@ def batch_task(cfg: Any) -> str:
     if threads:
         torch.set_num_threads(int(threads))
     quiet = bool(plan.get("quiet")) or os.environ.get("LAYOUTMVS_BATCH_QUIET") == "1"
-    return run_scene(plan, int(todo[job]), quiet=quiet)["action"]
+    action: str = run_scene(plan, int(todo[job]), quiet=quiet)["action"]
+    return action

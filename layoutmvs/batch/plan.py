@@ -337,7 +337,7 @@ def read_plan(out: str | os.PathLike[str]) -> dict[str, Any]:
     path = plan_path(out)
     if not path.is_file():
         raise FileNotFoundError(f"{str(out)!r}: not a layoutmvs batch output (no {BATCH_FOLDER}/{PLAN})")
-    plan = read_json_file(path, "batch plan", dict)
+    plan: dict[str, Any] = read_json_file(path, "batch plan", dict)
     if plan.get("written_by") != WRITTEN_BY or plan.get("version") != PLAN_VERSION:
         raise ValueError(f"{str(path)!r}: not a batch plan of version {PLAN_VERSION}")
     scenes = plan.get("scenes")

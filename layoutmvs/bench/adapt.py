@@ -37,7 +37,7 @@ __all__ = ["bench_adapt", "bench_adapt_zind_pair", "pseudo_label_errors", "ZIND_
 
 #: The pose file of the real pair ``zind_pair_1050`` (README "Real captures"): camera heights, ZInD's (x, y)
 #: swapped into this project's frame, pano 1 at the origin.
-ZIND_PAIR_POSES = {
+ZIND_PAIR_POSES: dict[str, Any] = {
     "units": "camera-heights",
     "panoramas": [
         {"image": "floor_01_partial_room_08_pano_18.jpg", "x": 0.0, "y": 0.0, "z": 1.0, "yaw_deg": 0.0},
@@ -96,6 +96,7 @@ def pseudo_label_errors(
             if true is None:
                 continue
             tb, _ = horizonnet_targets(true, width=W)
+            assert pano.image is not None  # load_panorama read it
             pred, _ = predictor(pano.image)
             try:
                 room = layout_to_room(pred.resized(int(height)), 1.0)

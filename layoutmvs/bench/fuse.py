@@ -78,7 +78,7 @@ def synthetic_tour(
             layout = room_to_layout2d(box, floor_z, ceil_z, T, height, 2 * height)
             planes = layout_element_planes(layout, cam_z - floor_z)
             planes[:, 3] += rng.normal(0.0, 0.02, planes.shape[0])
-            E = planes.shape[0]
+            E: int = planes.shape[0]
             conf = rng.uniform(0.3, 0.9, E)
             est = ViewEstimate(planes, np.ones(E, dtype=bool), conf, "synthetic")
             records.append(record_from_estimate(pid, T, (height, 2 * height), est, layout))

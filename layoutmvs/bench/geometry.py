@@ -13,6 +13,7 @@ import platform
 import resource
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any, cast
 
 import torch
@@ -158,7 +159,7 @@ def bench_geometry(
     cfg = {"batch": batch, "views": views, "channels": channels, "height": height, "depths": depths, "seed": seed}
     x = _inputs(**cfg, device=device)
     cuda = torch.device(device).type == "cuda"
-    sync = torch.cuda.synchronize if cuda else (lambda: None)
+    sync: Callable[[], None] = torch.cuda.synchronize if cuda else (lambda: None)
     times: dict[str, list[float]] = {"layout": [], "sphere": []}
     gpu_peak: dict[str, float] = {}
     with torch.no_grad():

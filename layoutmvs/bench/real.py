@@ -61,8 +61,8 @@ def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int 
     o = np.asarray(origin_xy, dtype=np.float64).reshape(2)
     a = 2 * math.pi * (np.arange(num_rays) + 0.5) / num_rays
     dirs = torch.from_numpy(np.stack([np.cos(a), np.sin(a)], -1))
-    r, _, _ = wall_hits(poly, o, dirs)
-    r = r.numpy()
+    r_t, _, _ = wall_hits(poly, o, dirs)
+    r = r_t.numpy()
     if not np.isfinite(r).all():
         raise ValueError("visible_region: the origin is not inside the polygon")
     return cast(np.ndarray, o + dirs.numpy() * r[:, None])

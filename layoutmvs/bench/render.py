@@ -16,10 +16,14 @@ import os
 import platform
 import statistics
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from layoutmvs.synthetic.photoreal import RealLook
+    from layoutmvs.synthetic.render import Look
 
 __all__ = ["bench_render"]
 
@@ -92,6 +96,8 @@ def _bench_one(
         for i in range(rooms):
             rng = np.random.default_rng([seed, i])
             shape = SHAPES[i % len(SHAPES)]
+            look: Look | RealLook  # a RealLook for the real preset
+            cams: list[np.ndarray] | None
             while True:
                 if preset == "real":
                     t0 = time.perf_counter()
@@ -107,6 +113,7 @@ def _bench_one(
                     look = random_look(rng, room, "flat" if preset == "textureless" else "textured")
                     break
             objects.append(len(room.objects))
+            assert cams is not None  # the loop only ends with cameras placed
             for c in cams:
                 T = np.eye(4)
                 yaw = float(rng.uniform(-math.pi, math.pi))
@@ -115,7 +122,7 @@ def _bench_one(
                 fx = random_camera_effects(rng, float(c[2] - room.floor_z)) if preset == "real" else None
                 jobs.append((room, look, T, fx))
 
-        def render(job) -> None:
+        def render(job: tuple[Any, ...]) -> None:  # (room, look, T, camera effects or None)
             room, look, T, fx = job
             if fx is None:
                 render_view(room, look, T, height, supersample)

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from layoutmvs.cli.options import add_output_options, emit
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from layoutmvs.fusion.formats import FORMATS
 
     p = sub.add_parser(
@@ -81,7 +82,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _area(room: dict) -> float:
+def _area(room: dict[str, Any]) -> float:
     from layoutmvs.fusion.formats import room_figures
 
     return float(room_figures(room)["area"])

@@ -44,8 +44,13 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Iterator
-from typing import NoReturn
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+    _Handler = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None  # what signal.signal takes
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_BUG", "EXIT_INPUT", "EXIT_PARTIAL"]
 
@@ -249,7 +254,7 @@ def _standard_streams() -> list[tuple[str, object]]:
                     os.close(new)
             except OSError:
                 pass
-    saved = []
+    saved: list[tuple[str, object]] = []
     for name in ("stdout", "stderr"):
         if getattr(sys, name) is None:
             saved.append((name, None))
@@ -257,8 +262,8 @@ def _standard_streams() -> list[tuple[str, object]]:
     return saved
 
 
-def _install_handlers() -> dict[int, object]:
-    previous: dict[int, object] = {}
+def _install_handlers() -> dict[int, _Handler]:
+    previous: dict[int, _Handler] = {}
     for sig in TERMINATING_SIGNALS:
         try:
             if signal.getsignal(sig) != signal.SIG_IGN:  # ignored stays ignored (nohup, background jobs)

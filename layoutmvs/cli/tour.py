@@ -10,7 +10,7 @@ from layoutmvs.cli.options import add_output_options, emit, progress_logger
 from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_args
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from layoutmvs.fusion.fuse import FUSION_MODES
     from layoutmvs.methods.registry import available_methods
 

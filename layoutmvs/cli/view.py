@@ -7,7 +7,7 @@ import argparse
 from layoutmvs.cli.options import add_output_options, emit
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "view",
         help="write one interactive 3D page (rooms, cameras, each view's layout) that opens from disk",
