@@ -99,7 +99,7 @@ def _compose_launcher(launcher: str, overrides: Sequence[str]) -> dict[str, Any]
     with initialize_config_module(version_base="1.3", config_module=f"{CONF_MODULE}.batch"):
         cfg = compose("app", overrides=[*base, *overrides], return_hydra_config=True)
         data = OmegaConf.to_container(cfg.hydra.launcher, resolve=False)
-    return data if isinstance(data, dict) else {}
+    return {str(k): v for k, v in data.items()} if isinstance(data, dict) else {}
 
 
 def _check_with_hydra(launcher: str, jobs: int | None, options: Sequence[tuple[str, str]]) -> None:
