@@ -3,47 +3,14 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
+import tomllib
 from pathlib import Path
 
 import layoutmvs
 
 ROOT = Path(layoutmvs.__file__).resolve().parent
-
-#: docs/design.md, "Package layers and allowed imports".
-LAYERS = {
-    "errors": 0,  # the error policy: the standard library only
-    "text": 0,  # escaping file-derived text, lengths in the scene's units: the standard library only
-    "geometry": 0,
-    "layout": 1,
-    "io": 1,  # files in and out: JSON, images, PNG range maps, output folders
-    "formats": 2,  # the project's file formats and the rules their readers apply
-    "eval.metrics": 2,
-    "importers": 3,  # other tools' data into scene folders
-    "synthetic": 3,  # the renderer of synthetic scenes
-    "data": 3,  # what training reads
-    "models": 4,
-    "systems": 5,
-    "checkpoints": 5,
-    "methods": 6,
-    "fusion": 7,
-    "eval": 7,
-    "pipeline": 8,
-    "report": 8,
-    "bench": 9,
-    "api": 9,  # the Python API (layoutmvs/__init__.py exports it lazily)
-    "batch": 9,
-    "train": 9,
-    "cli": 10,
-}
-
-
-def _layer(module: str) -> int:
-    parts = module.split(".")[1:]  # drop "layoutmvs"
-    for n in (2, 1):
-        key = ".".join(parts[:n])
-        if key in LAYERS:
-            return LAYERS[key]
-    return -1  # layoutmvs/__init__.py
 
 
 def _modules() -> dict[str, Path]:
@@ -78,14 +45,23 @@ def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
     return found
 
 
+def _contracts() -> list[dict]:
+    with open(ROOT.parent / "pyproject.toml", "rb") as f:
+        return tomllib.load(f)["tool"]["importlinter"]["contracts"]
+
+
 def test_imports_run_one_way():
-    bad = []
-    for module, path in _modules().items():
-        me = 11 if module == "layoutmvs" else _layer(module)  # the package exports the API (above the CLI)
-        for target, _, line in _imports(module, path):
-            if _layer(target) > me:
-                bad.append(f"{module}:{line} (layer {me}) imports {target} (layer {_layer(target)})")
-    assert not bad, "\n".join(bad)
+    """import-linter's contracts of pyproject.toml (layers, independence, forbidden), function-level imports
+    included."""
+    exe = Path(sys.executable).with_name("lint-imports")
+    cmd = (
+        [str(exe)]
+        if exe.is_file()
+        else [sys.executable, "-c", "from importlinter.cli import lint_imports_command as c; c()"]
+    )
+    res = subprocess.run([*cmd, "--no-cache"], cwd=ROOT.parent, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    assert f"Contracts: {len(_contracts())} kept, 0 broken." in res.stdout
 
 
 def test_no_private_name_crosses_a_module():
@@ -100,9 +76,16 @@ def test_no_private_name_crosses_a_module():
     assert not bad, "\n".join(bad)
 
 
-def test_the_layer_table_knows_every_package():
-    packages = {p.name for p in ROOT.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
-    assert packages <= set(LAYERS), packages - set(LAYERS)
+def test_the_layer_contract_names_every_package():
+    """Every package and top-level module of layoutmvs is in a layer (a new one must be placed)."""
+    layers = next(c for c in _contracts() if c["type"] == "layers")["layers"]
+    named = {m.strip().removeprefix("layoutmvs.") for layer in layers for m in layer.replace(":", "|").split("|")}
+    here = {p.name for p in ROOT.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
+    here |= {p.stem for p in ROOT.glob("*.py") if p.stem != "__init__"}
+    assert here <= named, here - named
+    # docs/design.md's layer table names the same packages
+    table = (ROOT.parent / "docs" / "design.md").read_text(encoding="utf-8").split("## Package layers", 1)[1]
+    assert all(f"`{name}`" in table for name in sorted(here)), [n for n in sorted(here) if f"`{n}`" not in table]
 
 
 def test_nothing_refers_outside_the_repository():

@@ -224,7 +224,7 @@ def bench_adapt(
 
 
 def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
-    from layoutmvs.eval.metrics import iou_2d
+    from layoutmvs.metrics import iou_2d
     from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.pipeline.config import ReconstructConfig

@@ -19,7 +19,7 @@ Figures (means over walls or panoramas; medians beside them):
   (a wall the 2D layout missed or invented cannot be mended by moving it; the same walls in every state);
   ``fused``: each world wall of the room solve once (the ``prior`` and ``consensus`` rows
   average their members' signed errors, i.e. the mean plane of the views' walls);
-* ``coherency`` (m): :func:`~layoutmvs.eval.metrics.coherency` of the views' layout ranges, as
+* ``coherency`` (m): :func:`~layoutmvs.metrics.coherency` of the views' layout ranges, as
   ``layoutmvs evaluate`` computes it (every pixel with both predictions: in a non-convex room it also counts
   what one view sees and the other's walls hide, 0.15 m with the true layouts on the 12-room split);
   ``coherency_covisible``: the same over the pixels whose true layout point both views see;
@@ -150,7 +150,7 @@ def _coherency(
 ) -> dict[int, float | None]:
     """Each view's mean coherency with the others (``evaluate``'s); with ``masks``, over the pixels both views
     see (:func:`_covisible`)."""
-    from layoutmvs.eval.metrics import coherency
+    from layoutmvs.metrics import coherency
 
     out: dict[int, float | None] = {}
     for i in ranges:
@@ -285,7 +285,7 @@ def scene_states(
 def score_states(run: dict[str, Any]) -> dict[str, Any]:
     """Per state: wall errors (per view, fused), coherency, depth RMSE, scale error of one scene."""
     from layoutmvs.eval.layout3d_eval import true_layout_range
-    from layoutmvs.eval.metrics import depth_rmse
+    from layoutmvs.metrics import depth_rmse
 
     scene, meta, states = run["scene"], run["meta"], run["states"]
     rooms = {r.id: r for r in scene.rooms}

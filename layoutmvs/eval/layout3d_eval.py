@@ -8,7 +8,7 @@ Per panorama of the scene (every panorama must have a room and a prediction):
   the truth is known (> 0); a predicted 0 (unknown) there counts as a range of 0;
 * ``delta1``: share of those pixels with ``max(pred / gt, gt / pred) < 1.25``;
 * ``scale_error`` (m): ``|camera_height - (cam_z - room.floor_z)|``;
-* ``coherency`` (m): :func:`~layoutmvs.eval.metrics.coherency` of the predicted ranges over the
+* ``coherency`` (m): :func:`~layoutmvs.metrics.coherency` of the predicted ranges over the
   ordered pairs of panoramas of the same room; per panorama the mean over its partners (as the
   reference); ``None`` for a panorama alone in its room;
 * ``iou_2d`` / ``iou_3d``: the predicted world floor polygon (and ``floor_z`` / ``ceiling_z``) against
@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from layoutmvs.eval.markdown import md_row
-from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
+from layoutmvs.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.formats.folder import read_scene
 from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
 from layoutmvs.io.png16 import read_range_png

@@ -7,5 +7,5 @@
   classes of :mod:`~layoutmvs.systems.registry` (``layoutmvs export-checkpoint``, ``convert-checkpoint``);
 * :mod:`~layoutmvs.systems.layout_predict`: :class:`LayoutPredictor`, image -> 2D layout (+ room height).
 
-Imports: models, data, layout, geometry and eval.metrics; never methods, pipeline, bench, train or cli.
+Imports: models, data, layout, geometry and metrics; never methods, pipeline, bench, train or cli.
 """

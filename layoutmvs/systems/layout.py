@@ -30,7 +30,7 @@ present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``c
 * ``iou_2d_visible``: the same prediction against the part of the room the camera sees
   (:func:`~layoutmvs.layout.lift.visible_floor_polygon`; walls hidden behind others cut off), all a
   single view's layout can recover in L / T / U rooms;
-* ``corner_error``: :func:`~layoutmvs.eval.metrics.corner_error` (fraction of the image diagonal);
+* ``corner_error``: :func:`~layoutmvs.metrics.corner_error` (fraction of the image diagonal);
 * ``postprocess_fallback``: share of predictions where post-processing left the requested mode;
 * ``scale_error_fixed``: ``|1.6 m - true camera height|`` (the fixed-camera-height baseline);
 * with a scale head, ``scale_error``: ``|h - true camera height|`` with
@@ -52,7 +52,7 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
-from layoutmvs.eval.metrics import corner_error, iou_2d, iou_3d, scale_error
+from layoutmvs.metrics import corner_error, iou_2d, iou_3d, scale_error
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room, visible_floor_polygon
