@@ -224,9 +224,9 @@ def bench_adapt(
 
 
 def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
-    from layoutmvs.metrics import iou_2d
     from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.metrics import iou_2d
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 

@@ -77,9 +77,9 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
     """Figures of ``predictor`` (a :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`) on ``lgtnet_demo``."""
-    from layoutmvs.metrics import iou_2d
     from layoutmvs.importers.write import panoannotator_layout
     from layoutmvs.layout.lift import layout_maps, layout_to_room, visible_floor_polygon
+    from layoutmvs.metrics import iou_2d
 
     folder = Path(folder)
     data = json.loads((folder / "demo.json").read_text(encoding="utf-8"))
@@ -100,8 +100,8 @@ def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
 
 def zind_pair_figures(folder: str | Path, predictor: Any) -> dict[str, Any]:
     """Figures of ``predictor`` on ``zind_pair_1050`` (per view and the mean)."""
-    from layoutmvs.metrics import iou_2d
     from layoutmvs.layout.lift import visible_floor_polygon
+    from layoutmvs.metrics import iou_2d
 
     folder = Path(folder)
     pair = json.loads((folder / "pair.json").read_text(encoding="utf-8"))
@@ -127,9 +127,9 @@ def zind_pair_reconstruction(
     import tempfile
     import time
 
-    from layoutmvs.metrics import iou_2d
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.importers.write import import_poses
+    from layoutmvs.metrics import iou_2d
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 

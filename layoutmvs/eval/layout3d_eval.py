@@ -34,11 +34,11 @@ import numpy as np
 import torch
 
 from layoutmvs.eval.markdown import md_row
-from layoutmvs.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.formats.folder import read_scene
 from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
 from layoutmvs.io.png16 import read_range_png
 from layoutmvs.layout.room_layout import room_layout_range
+from layoutmvs.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 
 __all__ = [
     "METRICS",

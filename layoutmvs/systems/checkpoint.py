@@ -31,7 +31,7 @@ and every other value plain data (null, bools, finite numbers, strings without `
 A file never names a function, and a string never becomes code. ``layout_init`` (a weights file the
 layout net would read) is ignored when building from a file; the file's weights are loaded instead.
 Anything else is one ``ValueError``: ``"checkpoint: '<file>': model.net._target_ 'x' is not allowed (...)"``.
-The same check guards a run's config in :func:`~layoutmvs.systems.layout.load_from_run`.
+The same check guards a run's config in :func:`load_from_run`.
 
 **Bounds, before anything is allocated**: the header (JSON tensor table and ``__metadata__``) is at most
 :data:`MAX_HEADER_BYTES` (8 MiB) and its tensors at most :data:`MAX_ELEMENTS` (200 M elements), read from
@@ -51,7 +51,7 @@ you trust).
 
 **Lightning run checkpoints** (``<run>/checkpoints/*.ckpt``, recognised by their suffix) are the user's
 own training output, and may be nothing else: they are read (by :func:`export_checkpoint`,
-:func:`~layoutmvs.systems.layout.load_from_run`, :func:`load_weights` for ``init_from``, the layout
+:func:`load_from_run`, :func:`load_weights` for ``init_from``, the layout
 net's ``layout_init`` and the resume of ``layoutmvs train ckpt_path=...``) only with
 ``torch.load(weights_only=True)``, which rebuilds tensors and plain data (dicts, lists, strings,
 numbers) and refuses any other global; the checkpoints Lightning writes for these systems need no
@@ -78,6 +78,7 @@ from . import registry
 from .registry import check_config
 
 __all__ = [
+    "load_from_run",
     "FORMAT",
     "MAX_ELEMENTS",
     "MAX_HEADER_BYTES",
@@ -425,8 +426,6 @@ def export_checkpoint(
     """
     from omegaconf import OmegaConf
 
-    from layoutmvs.systems.layout import load_from_run
-
     ckpt = Path(run_checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
     model = load_from_run(ckpt, cfg_path)
@@ -521,3 +520,49 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         raise ValueError(f"convert-checkpoint: {name}: config or meta not JSON-serialisable ({exc})") from None
     build_system(model_cfg, state, f"convert-checkpoint: {name}", "convert-checkpoint", old)
     return write_checkpoint(new, model_cfg, state, meta)
+
+
+def load_from_run(
+    checkpoint: str | Path, config: str | Path | None = None, map_location: str = "cpu"
+) -> pl.LightningModule:
+    """Rebuild a trained system from a checkpoint of ``layoutmvs train`` and the run's composed config.
+
+    Args:
+        checkpoint: a ``.ckpt`` file, e.g. ``<run>/checkpoints/last.ckpt``.
+        config: the run's config (default ``<run>/.hydra/config.yaml``, two folders above the checkpoint).
+        map_location: where to load the weights.
+
+    Returns:
+        the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
+
+    The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
+    (tensors and plain data only). The config's ``model`` entry must pass the registry of
+    :mod:`~layoutmvs.systems.registry` (the classes a checkpoint may build, their keywords, plain values)
+    and is planned on the meta device (:func:`plan_system`: size bounds)
+    before the checkpoint is read; the weights must fit the plan (names, shapes, dtypes) before the model
+    is built for real. ``layout_init`` is ignored (the run's weights are loaded over the layout net).
+
+    Raises:
+        FileNotFoundError: no checkpoint or config file.
+        ValueError: one line naming the config (a class, keyword or value outside the registry, a model
+            over the bounds) or the checkpoint (not readable with ``weights_only=True``, weights that do
+            not fit).
+    """
+    from omegaconf import OmegaConf
+
+    ckpt = Path(checkpoint)
+    cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
+    from layoutmvs.io.filekind import check_file
+
+    check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")
+    check_file(cfg_path, "config", f"config: no run config {str(cfg_path)!r} (pass config=...)")
+    cfg = OmegaConf.load(cfg_path)
+    if "model" not in cfg:
+        raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
+    # a dict for any config that builds (plan_system checks it); OmegaConf types the container as any node
+    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
+    source = f"config: {str(cfg_path)!r}"
+    plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
+    state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)
+    model = build_system(model_cfg, state, source, "checkpoint", ckpt, inference=False, plan=plan)
+    return model.eval()

@@ -38,31 +38,30 @@ present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``c
   the fixed height when the predicted layout cannot be lifted).
 
 **Checkpoints** hold the weights; the modules' settings are the run's Hydra config
-(``<run>/.hydra/config.yaml``). :func:`load_from_run` rebuilds a trained system from both.
+(``<run>/.hydra/config.yaml``). :func:`~layoutmvs.systems.checkpoint.load_from_run` rebuilds a trained system
+from both.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any, Literal, cast
 
 import numpy as np
-import pytorch_lightning as pl
 import torch
 from torch import nn
 
-from layoutmvs.metrics import corner_error, iou_2d, iou_3d, scale_error
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room, visible_floor_polygon
 from layoutmvs.layout.postprocess import postprocess
 from layoutmvs.layout.targets import horizonnet_targets
+from layoutmvs.metrics import corner_error, iou_2d, iou_3d, scale_error
 from layoutmvs.models.losses import layout_loss, scale_loss
 
 from .base import BaseSystem, OptimizerFactory, SchedulerFactory
 
-__all__ = ["LayoutSystem", "layout_targets", "reference_layouts", "load_from_run"]
+__all__ = ["LayoutSystem", "layout_targets", "reference_layouts"]
 
 
 _POSTPROCESS_MODES = ("manhattan", "general")
@@ -363,51 +362,3 @@ class LayoutSystem(BaseSystem):
                         h_pred = self.fixed_camera_height
                 metrics["scale_error"].append(scale_error(h_pred, h_true))
         return metrics
-
-
-def load_from_run(
-    checkpoint: str | Path, config: str | Path | None = None, map_location: str = "cpu"
-) -> pl.LightningModule:
-    """Rebuild a trained system from a checkpoint of ``layoutmvs train`` and the run's composed config.
-
-    Args:
-        checkpoint: a ``.ckpt`` file, e.g. ``<run>/checkpoints/last.ckpt``.
-        config: the run's config (default ``<run>/.hydra/config.yaml``, two folders above the checkpoint).
-        map_location: where to load the weights.
-
-    Returns:
-        the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
-
-    The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
-    (tensors and plain data only). The config's ``model`` entry must pass the registry of
-    :mod:`~layoutmvs.systems.registry` (the classes a checkpoint may build, their keywords, plain values)
-    and is planned on the meta device (:func:`~layoutmvs.systems.checkpoint.plan_system`: size bounds)
-    before the checkpoint is read; the weights must fit the plan (names, shapes, dtypes) before the model
-    is built for real. ``layout_init`` is ignored (the run's weights are loaded over the layout net).
-
-    Raises:
-        FileNotFoundError: no checkpoint or config file.
-        ValueError: one line naming the config (a class, keyword or value outside the registry, a model
-            over the bounds) or the checkpoint (not readable with ``weights_only=True``, weights that do
-            not fit).
-    """
-    from omegaconf import OmegaConf
-
-    from layoutmvs.systems.checkpoint import build_system, plan_system, read_run_state_dict
-
-    ckpt = Path(checkpoint)
-    cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
-    from layoutmvs.io.filekind import check_file
-
-    check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")
-    check_file(cfg_path, "config", f"config: no run config {str(cfg_path)!r} (pass config=...)")
-    cfg = OmegaConf.load(cfg_path)
-    if "model" not in cfg:
-        raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
-    # a dict for any config that builds (plan_system checks it); OmegaConf types the container as any node
-    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
-    source = f"config: {str(cfg_path)!r}"
-    plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
-    state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)
-    model = build_system(model_cfg, state, source, "checkpoint", ckpt, inference=False, plan=plan)
-    return model.eval()

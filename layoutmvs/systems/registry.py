@@ -1,7 +1,7 @@
 """The classes a checkpoint's model config may build, with the keywords each takes: nothing else is ever called.
 
 A checkpoint file (:mod:`layoutmvs.systems.checkpoint`) and a training run's ``.hydra/config.yaml``
-(:func:`~layoutmvs.systems.layout.load_from_run`) describe the system to rebuild as a tree of nodes
+(:func:`~layoutmvs.systems.checkpoint.load_from_run`) describe the system to rebuild as a tree of nodes
 ``{"_target_": "<dotted class name>", <keyword>: <value>, ...}``. This module is the only code that turns
 such a tree into objects, and it calls only the classes of :data:`REGISTRY`:
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from layoutmvs.metrics import coherency, corner_error, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 from layoutmvs.geometry import yaw_pose
+from layoutmvs.metrics import coherency, corner_error, delta1, depth_rmse, iou_2d, iou_3d, scale_error
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
 

@@ -36,13 +36,13 @@ from layoutmvs.systems.checkpoint import (
     convert_checkpoint,
     export_checkpoint,
     load_checkpoint,
+    load_from_run,
     load_weights,
     plan_system,
     read_checkpoint,
     shipped_checkpoint,
     write_checkpoint,
 )
-from layoutmvs.systems.layout import load_from_run
 from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
