@@ -4,12 +4,12 @@ What ``reconstruct`` and ``fuse`` write, as frozen dataclasses, each with the on
 writer of its JSON:
 
 * :class:`ViewRecord` (``views/<id>.json`` of a reconstructed panorama) with its :class:`ElementRecord`
-  planes; :meth:`ViewRecord.from_json` applies :func:`~layoutmvs.formats.validate.check_record` (one
+  planes; :meth:`ViewRecord.from_json` applies :func:`~layoutmvs.formats.record_rules.check_record` (one
   ``ValueError`` naming the file and the field), :meth:`ViewRecord.to_json` gives back the JSON the
   pipeline writes, key for key (same order, same values: a record read and written again is the same file);
 * :class:`FailedView` (``views/<id>.json`` of a panorama that failed: ``{"pano_id", "status": "failed",
   "error"}``);
-* :class:`ReconstructionSummary` (``summary.json``; :func:`~layoutmvs.formats.validate.check_summary`), which
+* :class:`ReconstructionSummary` (``summary.json``; :func:`~layoutmvs.formats.record_rules.check_summary`), which
   keeps the order of the keys it was read with;
 * :class:`Reconstruction`, a folder read by :func:`~layoutmvs.formats.records.read_reconstruction`.
 
@@ -27,7 +27,8 @@ from typing import Any, cast
 
 import numpy as np
 
-from layoutmvs.formats.validate import check_pano_id, check_record, check_summary, show
+from layoutmvs.formats.record_rules import check_record, check_summary
+from layoutmvs.formats.validate import check_pano_id, show
 from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
@@ -140,7 +141,7 @@ class ElementRecord:
 
     @classmethod
     def _parse(cls, el: Mapping[str, Any]) -> ElementRecord:
-        """An element that :func:`~layoutmvs.formats.validate.check_record` accepted."""
+        """An element that :func:`~layoutmvs.formats.record_rules.check_record` accepted."""
         return cls(
             kind=el["kind"],
             normal=el["normal"],
@@ -233,7 +234,7 @@ class ViewRecord:
         Args:
             data: the parsed JSON.
             where: the file (or record) named by the errors.
-            check: apply :func:`~layoutmvs.formats.validate.check_record`; ``False`` only for a dict this
+            check: apply :func:`~layoutmvs.formats.record_rules.check_record`; ``False`` only for a dict this
                 process has just built (e.g. :func:`~layoutmvs.methods.records.record_from_estimate`'s),
                 which is checked when written.
 
@@ -438,7 +439,7 @@ class ReconstructionSummary:
 
     @classmethod
     def from_json(cls, data: Any, where: str) -> ReconstructionSummary:
-        """The summary of a ``summary.json`` object, checked (:func:`~layoutmvs.formats.validate.check_summary`:
+        """The summary of a ``summary.json`` object, checked (:func:`~layoutmvs.formats.record_rules.check_summary`:
         one ``ValueError`` naming ``where`` and the field)."""
         check_summary(data, where)
         known = {k: data[k] for k in SUMMARY_KEYS if k in data}

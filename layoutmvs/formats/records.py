@@ -23,8 +23,8 @@ and :func:`check_scene_identity` checks it against a scene folder, so prediction
 against, or fused with, another scene's panoramas.
 
 Everything read back is validated, once, for every command and notebook that reads a reconstruction (fuse,
-report, evaluate, the pseudo-labels): :func:`~layoutmvs.formats.validate.check_summary` (``summary.json``:
-every id a panorama id of its ``scene_identity``), :func:`~layoutmvs.formats.validate.check_record`
+report, evaluate, the pseudo-labels): :func:`~layoutmvs.formats.record_rules.check_summary` (``summary.json``:
+every id a panorama id of its ``scene_identity``), :func:`~layoutmvs.formats.record_rules.check_record`
 (``views/<id>.json``: the rules of :mod:`layoutmvs.formats.validate` for ids, coordinates, the floor polygon
 and the 2D layout; here: its ``pano_id`` is its file's) and :func:`check_scene_layout`
 (``scene_layout.json``). Each failure is one ``ValueError`` naming the file, the field and the rule.
@@ -40,6 +40,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from layoutmvs.formats.record_rules import RECORD_KEYS, check_record, check_summary, identity_map
 from layoutmvs.formats.record_types import (
     ElementRecord,
     FailedView,
@@ -52,15 +53,11 @@ from layoutmvs.formats.record_types import (
 from layoutmvs.formats.scene import check_units
 from layoutmvs.formats.validate import (
     MAX_ID_LENGTH,
-    RECORD_KEYS,
     check_number,
     check_pano_id,
     check_polygon,
-    check_record,
-    check_summary,
     check_vector,
     id_list_problem,
-    identity_map,
 )
 from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.io.png16 import metres_to_mm, read_range_png, write_png
@@ -131,7 +128,7 @@ def write_view(
         The typed record written.
 
     Raises:
-        ValueError: a malformed record (:func:`~layoutmvs.formats.validate.check_record`), naming the file and
+        ValueError: a malformed record (:func:`~layoutmvs.formats.record_rules.check_record`), naming the file and
             the field: what is written is always what :func:`read_reconstruction` accepts.
     """
     if isinstance(record, Mapping):
