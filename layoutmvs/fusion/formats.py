@@ -62,6 +62,7 @@ __all__ = [
     "glb_bytes",
     "ply_bytes",
     "dxf_writer",
+    "dxf_text",
     "geojson_text",
     "export_data",
     "written_by_export",
@@ -71,13 +72,18 @@ __all__ = [
 DXF_LINE_SPACING = 1.6
 
 #: The formats of ``layoutmvs export``.
-FORMATS = ("glb", "ply", "dxf", "geojson")
+FORMATS = ("glb", "ply", "dxf", "geojson", "ifc")
 #: File suffixes that name a format (``--format`` may be left out).
-SUFFIXES = {".glb": "glb", ".ply": "ply", ".dxf": "dxf", ".geojson": "geojson", ".json": "geojson"}
+SUFFIXES = {".glb": "glb", ".ply": "ply", ".dxf": "dxf", ".geojson": "geojson", ".json": "geojson", ".ifc": "ifc"}
 #: The mark every exported file carries (``--overwrite`` replaces only such a file).
 WRITTEN_BY = "layoutmvs export"
 #: The module each format needs, and the optional extra that installs it.
-NEEDS = {"glb": ("trimesh", "export"), "ply": ("trimesh", "export"), "dxf": ("ezdxf", "export")}
+NEEDS = {
+    "glb": ("trimesh", "export"),
+    "ply": ("trimesh", "export"),
+    "dxf": ("ezdxf", "export"),
+    "ifc": ("ifcopenshell", "ifc"),
+}
 #: Face colours (RGBA) of the PLY by surface: floor, ceiling, wall.
 _COLOURS = np.array([[170, 150, 120, 255], [235, 235, 240, 255], [200, 205, 215, 255]], dtype=np.uint8)
 _MAX_OWNED_BYTES = 256 * 1024 * 1024
@@ -126,6 +132,8 @@ class FusedScene:
         name: the scene's name.
         scene_dir: the scene folder that was read for the units (``--scene``, or the one the summary names),
             if any: an input, as the fused folder, that no output may be written into.
+        plan: the folder's storey plan (``plan.json``'s mapping, its ``units`` the scene's), if it has one:
+            then DXF, GeoJSON, GLB and IFC export the plan (:mod:`.plan_export`, :mod:`.plan_ifc`).
     """
 
     recon: Reconstruction
@@ -135,6 +143,7 @@ class FusedScene:
     fused_here: bool
     name: str
     scene_dir: str | None = None
+    plan: dict[str, Any] | None = None
 
     @property
     def inputs(self) -> list[str]:
@@ -215,7 +224,42 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
     name = recon.summary.scene_name or recon.summary.scene_identity.get("name") or folder.name
     named = recon.summary.scene
     found = scene_dir if scene_dir is not None else (named if isinstance(named, str) and Path(named).is_dir() else None)
-    return FusedScene(recon, list(scene_layout["rooms"]), units, note, fused_here, str(name), found and str(found))
+    plan = None
+    if not fused_here and (folder / "plan.json").is_file():
+        plan = _read_plan(folder / "plan.json")
+        plan["units"] = units  # the scene's, as the rooms'
+    rooms = list(scene_layout["rooms"])
+    return FusedScene(recon, rooms, units, note, fused_here, str(name), found and str(found), plan)
+
+
+def _read_plan(path: Path) -> dict[str, Any]:
+    """plan.json's mapping: through ``formats.plan``'s reader when there is one, else read as bounded JSON with
+    the fields the exporters use checked (one ``ValueError`` "plan.json: <field>: <rule>")."""
+    try:
+        reader = importlib.import_module("layoutmvs.formats.plan")
+    except ImportError:
+        reader = None
+    if reader is not None and hasattr(reader, "read_plan"):
+        from .plan_geometry import plan_dict
+
+        return plan_dict(reader.read_plan(path))
+    from layoutmvs.io.jsonfile import read_json_file
+
+    data = read_json_file(path, "plan.json", dict)
+    for key in ("rooms", "walls"):
+        if not isinstance(data.get(key), list):
+            raise ValueError(f"plan.json: {key}: must be a list")
+    for k, r in enumerate(data["rooms"]):
+        if not isinstance(r, dict) or not isinstance(r.get("polygon"), list) or len(r["polygon"]) < 3:
+            raise ValueError(f"plan.json: rooms[{k}].polygon: must be a list of at least 3 points")
+    for k, w in enumerate(data["walls"]):
+        if not isinstance(w, dict) or not isinstance(w.get("line"), list) or len(w["line"]) != 2:
+            raise ValueError(f"plan.json: walls[{k}].line: must be two points")
+        if not isinstance(w.get("thickness"), int | float) or not w["thickness"] > 0:
+            raise ValueError(f"plan.json: walls[{k}].thickness: must be a positive number")
+    if not isinstance(data.get("openings", []), list):
+        raise ValueError("plan.json: openings: must be a list")
+    return data
 
 
 # ----------------------------------------------------------------------------------------------- geometry
@@ -370,7 +414,7 @@ def ply_bytes(rooms: Sequence[Mapping[str, Any]], units: str = "m") -> bytes:
     return "\n".join(header).encode("ascii") + data[head_end:]
 
 
-def _dxf_text(text: str) -> str:
+def dxf_text(text: str) -> str:
     """One line of DXF TEXT that shows ``text`` as it is: controls dropped, ``%`` escaped (``%%%``)."""
     return " ".join(_CONTROL.sub(" ", str(text)).split())[:250].replace("%", "%%%") or "_"
 
@@ -406,7 +450,7 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
             mid = (np.array([x0, y0]) + [x1, y1]) / 2 + inward * size
             upright = angle - 180.0 if angle > 90.0 else angle + 180.0 if angle <= -90.0 else angle  # readable
             text = msp.add_text(
-                _dxf_text(_length(wall["length"], units)),
+                dxf_text(_length(wall["length"], units)),
                 height=size * 0.8,
                 rotation=upright,
                 dxfattribs={"layer": "LABELS"},
@@ -416,14 +460,14 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
         figures = f"{area(fig['area'], units, short=True)}, ceiling {length(fig['ceiling_height'], units, short=True)}"
         lines = [str(room["id"]), figures]
         for k, line in enumerate(lines):
-            t = msp.add_text(_dxf_text(line), height=size * (1.2 if k == 0 else 0.8), dxfattribs={"layer": "LABELS"})
+            t = msp.add_text(dxf_text(line), height=size * (1.2 if k == 0 else 0.8), dxfattribs={"layer": "LABELS"})
             t.set_placement((at.x, at.y - k * size * DXF_LINE_SPACING, z), align=TextEntityAlignment.MIDDLE_CENTER)
     note = f"layoutmvs fused floor plan{' of ' + name if name else ''}: world frame, lengths in {_unit_words(units)}"
     if units != "m":
         note += " (not metres: the drawing is unitless)"
     if units == CAMERA_HEIGHTS:
         note += f"; {SHORT_UNIT_LEGEND}"
-    msp.add_text(_dxf_text(note), height=size, dxfattribs={"layer": "NOTES"}).set_placement(
+    msp.add_text(dxf_text(note), height=size, dxfattribs={"layer": "NOTES"}).set_placement(
         (float(lo[0]), float(lo[1]) - 3 * size), align=TextEntityAlignment.LEFT
     )
 
@@ -463,7 +507,20 @@ def geojson_text(
 
 
 def export_data(fused: FusedScene, fmt: str) -> bytes | str | Callable[[Path], None]:
-    """What ``io.outdir.write_output_file`` writes for ``fmt`` (bytes, text or a writer)."""
+    """What ``io.outdir.write_output_file`` writes for ``fmt`` (bytes, text or a writer): the storey plan when
+    the folder has one (but PLY: the rooms), else the rooms; IFC needs the plan."""
+    if fused.plan is not None and fmt in ("dxf", "geojson", "glb", "ifc"):
+        from . import plan_export, plan_ifc
+
+        if fmt == "dxf":
+            return plan_export.plan_dxf_writer(fused.plan, fused.name)
+        if fmt == "geojson":
+            return plan_export.plan_geojson_text(fused.plan, fused.cameras, fused.name)
+        if fmt == "glb":
+            return plan_export.plan_glb_bytes(fused.plan, fused.cameras)
+        return plan_ifc.plan_ifc_writer(fused.plan, fused.name)
+    if fmt == "ifc":
+        raise ValueError("--format ifc: the fused folder holds no storey plan (plan.json); run `layoutmvs fuse` again")
     if fmt == "glb":
         return glb_bytes(fused.rooms, fused.units, fused.cameras)
     if fmt == "ply":
@@ -499,6 +556,8 @@ def written_by_export(path: str | Path) -> bool:
         if head.lstrip()[:1] == b"{":
             data = json.loads(p.read_text(encoding="utf-8"))
             return isinstance(data, dict) and data.get("written_by") == WRITTEN_BY
+        if head.startswith(b"ISO-10303-21;"):
+            return f"'{WRITTEN_BY}'".encode() in head.split(b"ENDSEC;", 1)[0]
         if b"SECTION" in head and b"HEADER" in head:
             ezdxf = importlib.import_module("ezdxf")
             return ezdxf.readfile(p).header.custom_vars.get("written_by") == WRITTEN_BY

@@ -8,12 +8,11 @@ import re
 import xml.etree.ElementTree as ET
 
 import pytest
+from plan_fixtures import storey, three_rooms
 from shapely.geometry import Polygon, box
 
 from layoutmvs.fusion.plan_draw import CHAR_WIDTH, LINE_HEIGHT, camera_numbers, plan_svg
 from layoutmvs.fusion.plan_geometry import wall_bands, wall_mass
-
-from plan_fixtures import storey, three_rooms
 
 NS = "{http://www.w3.org/2000/svg}"
 
