@@ -559,18 +559,18 @@ def fuse_reconstruction(
             ``inferred_weight``, ``mode``).
 
     Returns:
-        The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
-        ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
+        ``out_dir/summary.json``: the reconstruction's, ``method`` ``"<method>+fusion"``, + ``fusion`` and its source.
     """
     from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
     from layoutmvs.io.outdir import staged_output
 
-    from .export import floor_plan_svg, scene_mesh_obj
+    from .export import scene_mesh_obj
+    from .formats import scene_units
+    from .plan_draw import floor_plan_text  # the storey plan (plan.json) when written, else the rooms
 
     pred, out = Path(pred_dir), Path(out_dir)
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
-    from .formats import scene_units
 
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
@@ -588,7 +588,6 @@ def fuse_reconstruction(
         write_json(tmp / "scene_layout.json", result.scene)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
         cams = {rec.pano_id: [float(rec.position[0]), float(rec.position[1])] for rec in result.records}
-        (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")
         summary = replace(
             recon.summary,
             method=f"{recon.summary.method}+fusion",
@@ -597,4 +596,5 @@ def fuse_reconstruction(
             source_reconstruction=str(pred),
         )
         write_summary(tmp, summary)
+        (tmp / "floor_plan.svg").write_text(floor_plan_text(tmp, result.scene, cams), encoding="utf-8")
     return summary

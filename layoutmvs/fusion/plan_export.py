@@ -103,6 +103,7 @@ def plan_dxf_writer(plan: Any, name: str = "") -> Callable[[Path], None]:
     plan = plan_dict(plan)
     units = str(plan.get("units", "m"))
     doc = ezdxf.new("R2010", setup=True)
+    doc.ezdxf_metadata()["CREATED_BY_EZDXF"] = f"ezdxf {ezdxf.__version__}"  # no creation time: deterministic
     doc.header["$INSUNITS"] = 6 if units == "m" else 0
     doc.header["$MEASUREMENT"] = 1
     doc.header.custom_vars.append("written_by", WRITTEN_BY)
@@ -172,7 +173,12 @@ def plan_dxf_writer(plan: Any, name: str = "") -> Callable[[Path], None]:
     )
 
     def write(path: Path) -> None:
-        doc.saveas(path)
+        fixed = ezdxf.options.write_fixed_meta_data_for_testing
+        ezdxf.options.write_fixed_meta_data_for_testing = True  # no time stamps or random GUIDs: deterministic
+        try:
+            doc.saveas(path)
+        finally:
+            ezdxf.options.write_fixed_meta_data_for_testing = fixed
 
     return write
 

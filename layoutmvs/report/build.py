@@ -337,10 +337,35 @@ def _rooms(main: ReportedReconstruction, scene: Any, ev: dict[str, Any] | None, 
         f"polygons; {truth_note}red: the cameras",
     )
     body += _room_table(sl, scene, (ev or {}).get("rooms", []))
+    body += _storey_plan(main, img)
     meshes = [room_mesh(r) for r in sl["rooms"]]
     F.mesh_figure(img / "mesh.png", meshes, cams3)
     body += figure("img/mesh.png", "The fused mesh (scene_layout.obj's faces; ceiling left out) from four viewpoints")
     return section("rooms", "Rooms", body)
+
+
+def _storey_plan(main: ReportedReconstruction, img: Path) -> str:
+    """The storey plan (``plan.json`` of a fused folder) as drawn for ``floor_plan.svg``, and its panoramas' table."""
+    from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
+    from layoutmvs.io.jsonfile import read_json_file
+
+    path = main.folder / "plan.json"
+    if main.fused_here or not path.is_file():
+        return ""
+    plan = read_json_file(path, "plan.json", dict)
+    plan.setdefault("units", "m")  # plan.json says the scene's unit
+    cams = {pid: r.position[:2] for pid, r in main.records.items()}
+    (img / "plan.svg").write_text(plan_svg(plan, cams, title=main.label), encoding="utf-8")
+    rows = [[str(k), pid, room] for k, pid, room in camera_numbers(plan, cams)]  # table() escapes
+    return (
+        "<h3>Storey plan</h3>\n"
+        + figure(
+            "img/plan.svg",
+            "The storey plan (plan.json): walls with their thickness, openings, room areas, the "
+            "outer walls' lengths and the cameras by number",
+        )
+        + table(["number", "panorama", "room"], rows, left=3)
+    )
 
 
 def _compare(
