@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from fusion.plan_fixtures import three_rooms
+from plan_fixtures import three_rooms
 from support import mono_fused_scene
 
 from layoutmvs.cli.main import main
