@@ -3,7 +3,7 @@
 Layout of a folder::
 
     scene/
-      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms
+      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms, walls?, openings?
       rgb/<id>.png           equirectangular RGB (uint8), W = 2H
       semantic/<id>.png      optional, uint8 class ids (H, W)
       depth/<id>.png         optional, uint16 range in millimetres, 0 = unknown
@@ -65,6 +65,7 @@ from layoutmvs.formats.scene import (
     metadata_for_json,
     units_from_json,
 )
+from layoutmvs.formats.storey_truth import check_storey_truth, openings_from_json, storey_truth_json, walls_from_json
 from layoutmvs.formats.validate import (
     MAX_COORD,
     MAX_ID_LENGTH,
@@ -222,6 +223,7 @@ def validate_scene(scene: Scene) -> None:
                 f,
                 f"{where}: z is not strictly between floor_z = {room.floor_z} and ceiling_z = {room.ceiling_z}",
             )
+    check_storey_truth(scene)  # walls / openings (a storey's truth), when there are any
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -309,7 +311,12 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
             raise _err(f"{f}.room", f"expected a room id string or null, got {room!r}")
         images.append(_rel_path(root, p.get("image", f"rgb/{pid}.png"), f"{f}.image"))
         panos.append(Panorama(id=pid, T_world_cam=T, room=room))
-    return Scene(name=name, panoramas=panos, rooms=rooms, metadata=metadata, units=units), images
+    walls = walls_from_json(data, {r.id for r in rooms})
+    openings = openings_from_json(data, {r.id for r in rooms}, walls)
+    scene = Scene(
+        name=name, panoramas=panos, rooms=rooms, metadata=metadata, units=units, walls=walls, openings=openings
+    )
+    return scene, images
 
 
 def _rel_name(root: Path, path: Path) -> str:
@@ -484,6 +491,7 @@ def _scene_json(scene: Scene) -> str:
         out["metadata"] = metadata
     out["panoramas"] = panos
     out["rooms"] = rooms
+    out.update(storey_truth_json(scene))
     try:
         return _fmt_json(out)
     except (TypeError, ValueError) as e:

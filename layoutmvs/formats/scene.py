@@ -20,6 +20,9 @@ from layoutmvs.errors import SceneFormatError
 
 __all__ = [
     "Room",
+    "Wall",
+    "Opening",
+    "OPENING_KINDS",
     "Panorama",
     "Scene",
     "SceneFormatError",
@@ -131,6 +134,58 @@ class Room:
         return self.ceiling_z - self.floor_z
 
 
+#: The kinds of a storey's openings (scene.json ``openings[].kind``).
+OPENING_KINDS = ("door", "passage")
+
+
+@dataclass
+class Wall:
+    """A wall of a storey's ground truth (scene.json ``walls``, docs/design.md "Storey plan").
+
+    Attributes:
+        rooms: the id of the room it bounds (an outer wall) or the two rooms on its sides.
+        line: ``(2, 2)`` float64 centre line ``[[x0, y0], [x1, y1]]`` (world xy, m).
+        thickness: the wall's thickness (m), ``> 0``.
+        id: an optional id (``W1``, ...), unique in the scene.
+    """
+
+    rooms: list[str]
+    line: np.ndarray
+    thickness: float
+    id: str | None = None
+
+    def __post_init__(self) -> None:
+        self.rooms = list(self.rooms)
+        self.line = np.asarray(self.line, dtype=np.float64)
+        self.thickness = float(self.thickness)
+
+
+@dataclass
+class Opening:
+    """A doorway or passage between two rooms of a storey's ground truth (scene.json ``openings``).
+
+    Attributes:
+        rooms: the two room ids it joins.
+        center: ``(2,)`` float64 world xy of its middle on the wall's centre line (m).
+        width: its width along the wall (m), ``> 0``.
+        kind: one of :data:`OPENING_KINDS` (a door has a lintel above it; a passage is wide, often full height).
+        id: an optional id (``O1``, ...), unique in the scene.
+        wall: the optional id of the wall it pierces.
+    """
+
+    rooms: list[str]
+    center: np.ndarray
+    width: float
+    kind: str
+    id: str | None = None
+    wall: str | None = None
+
+    def __post_init__(self) -> None:
+        self.rooms = list(self.rooms)
+        self.center = np.asarray(self.center, dtype=np.float64)
+        self.width = float(self.width)
+
+
 @dataclass
 class Panorama:
     """One calibrated equirectangular panorama.
@@ -177,6 +232,7 @@ class Scene:
         metadata: free-form provenance (generator settings, source dataset, ...).
         units: the lengths' units, one of :data:`SCENE_UNITS` (scene.json's ``units``); the one truth
             every reader of lengths asks (never ``metadata``).
+        walls, openings: a storey's true walls and openings (``layoutmvs generate --storey``), usually empty.
     """
 
     name: str
@@ -184,6 +240,8 @@ class Scene:
     rooms: list[Room] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
     units: str = "m"
+    walls: list[Wall] = field(default_factory=list)
+    openings: list[Opening] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         check_units(self.units, f"scene {self.name!r}: units")
