@@ -12,7 +12,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "generate",
         help="render synthetic multi-view scenes into scene folders",
         description="Write N synthetic scene folders DIR/scene_00000 ... (rgb/, semantic/, depth/, "
-        "layout_depth/, layout/, scene.json). The same seed gives the same bytes, whatever --workers.",
+        "layout_depth/, layout/, scene.json). The same seed gives the same bytes, whatever --workers. "
+        "With --storey each folder is one multi-room storey (rooms, walls and openings in scene.json; views "
+        "see through doorways and passages).",
     )
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--scenes", type=int, required=True, help="number of scenes N (>= 1)")
@@ -25,6 +27,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--supersample", type=int, default=2, help="RGB supersampling factor s (s x s per pixel)")
     p.add_argument("--per-view-height", action="store_true", help="a camera height per view (default: per scene)")
     p.add_argument("--jitter", type=float, default=0.0, help="per-view exposure/white-balance jitter (0 = off)")
+    p.add_argument(
+        "--storey", action="store_true", help="one multi-room storey per scene (presets textured, textureless)"
+    )
+    p.add_argument("--rooms-min", type=int, default=3, help="--storey: fewest true rooms per storey")
+    p.add_argument("--rooms-max", type=int, default=12, help="--storey: most true rooms per storey")
+    p.add_argument("--views-per-room-min", type=int, default=1, help="--storey: fewest panoramas per room")
+    p.add_argument("--views-per-room-max", type=int, default=4, help="--storey: most panoramas per room")
+    p.add_argument("--non-manhattan", type=float, default=0.15, help="--storey: probability of one skewed outer wall")
     p.add_argument("--overwrite", action="store_true", help="replace existing scene folders")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_generate)
@@ -47,6 +57,7 @@ def _generate(args: argparse.Namespace) -> int:
         jitter=args.jitter,
     )
     config.validate()  # height, views, supersample, jitter: errors name the setting
+    storey = _storey_config(args)
     paths = generate_scenes(
         args.out,
         args.scenes,
@@ -55,6 +66,47 @@ def _generate(args: argparse.Namespace) -> int:
         workers=args.workers,
         overwrite=args.overwrite,
         progress=not args.no_progress,
+        storey=storey,
     )
     print(f"wrote {len(paths)} scene(s) to {args.out}")
     return 0
+
+
+_STOREY_OPTIONS = ("rooms_min", "rooms_max", "views_per_room_min", "views_per_room_max", "non_manhattan")
+
+
+def _storey_config(args: argparse.Namespace):
+    """The storey settings of ``--storey`` (``None`` without it; its options alone are refused)."""
+    from layoutmvs.synthetic.storey import StoreyConfig
+    from layoutmvs.synthetic.storey_scene import STOREY_PRESETS
+
+    defaults = StoreyConfig()
+    if not args.storey:
+        given = [k for k in _STOREY_OPTIONS if getattr(args, k) != _default(k, defaults)]
+        if given:
+            raise ValueError(f"--{given[0].replace('_', '-')} needs --storey")
+        return None
+    if args.preset not in STOREY_PRESETS:
+        raise ValueError(f"--preset {args.preset}: --storey renders the presets {', '.join(STOREY_PRESETS)}")
+    if not 1 <= args.rooms_min <= args.rooms_max <= 40:
+        raise ValueError(
+            f"--rooms-min / --rooms-max: need 1 <= min <= max <= 40, got {args.rooms_min}, {args.rooms_max}"
+        )
+    vmin, vmax = args.views_per_room_min, args.views_per_room_max
+    if not 1 <= vmin <= vmax <= 8:
+        raise ValueError(f"--views-per-room-min / --views-per-room-max: need 1 <= min <= max <= 8, got {vmin}, {vmax}")
+    if not 0.0 <= args.non_manhattan <= 1.0:
+        raise ValueError(f"--non-manhattan: a probability in [0, 1], got {args.non_manhattan}")
+    return StoreyConfig(
+        rooms_min=args.rooms_min,
+        rooms_max=args.rooms_max,
+        views_min=vmin,
+        views_max=vmax,
+        non_manhattan=args.non_manhattan,
+    )
+
+
+def _default(key: str, defaults) -> object:
+    return {"views_per_room_min": defaults.views_min, "views_per_room_max": defaults.views_max}.get(
+        key, getattr(defaults, key, None)
+    )

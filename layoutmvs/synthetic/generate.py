@@ -218,12 +218,17 @@ def _object_meta(o: Any) -> dict[str, Any]:
     return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
-def _scene_job(job: tuple[int, int, GeneratorConfig, str, bool]) -> str:
-    seed, index, config, out_dir, overwrite = job
+def _scene_job(job: tuple[int, int, GeneratorConfig, str, bool, Any]) -> str:
+    seed, index, config, out_dir, overwrite, storey = job
     from layoutmvs.formats.folder import write_scene
 
     torch.set_num_threads(1)
-    scene = generate_scene(seed, index, config)
+    if storey is None:
+        scene = generate_scene(seed, index, config)
+    else:
+        from .storey_scene import generate_storey_scene
+
+        scene = generate_storey_scene(seed, index, config, storey)
     return str(write_scene(scene, Path(out_dir) / scene.name, overwrite=overwrite))
 
 
@@ -235,10 +240,12 @@ def generate_scenes(
     workers: int = 1,
     overwrite: bool = False,
     progress: bool = True,
+    storey: Any = None,
 ) -> list[Path]:
     """Generate and write ``scenes`` scene folders ``out_dir/scene_00000 ...`` (parallel over ``workers``).
 
-    The bytes written depend on ``(seed, index, config)`` only, not on ``workers``.
+    The bytes written depend on ``(seed, index, config, storey)`` only, not on ``workers``. ``storey``: a
+    :class:`~.storey.StoreyConfig` to write one multi-room storey per folder (:mod:`.storey_scene`).
     """
     from layoutmvs.io.progress import Progress
 
@@ -256,7 +263,9 @@ def generate_scenes(
     for i in range(scenes):  # every scene folder is checked before any is written
         check_output(out / f"scene_{i:05d}", "scene", overwrite, what="scene folder")
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(seed, i, config, str(out), overwrite) for i in range(scenes)]
+    if storey is not None:
+        storey.validate()
+    jobs = [(seed, i, config, str(out), overwrite, storey) for i in range(scenes)]
     bar = Progress(scenes, "generate", "scene", enabled=progress)
     paths: list[Path] = []
     if workers == 1:
