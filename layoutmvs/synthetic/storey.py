@@ -6,8 +6,9 @@ A storey is a pure function of a seeded :class:`numpy.random.Generator` and a :c
   recursively into rectangular cells by axis-aligned cuts (cells at least ``min_cell`` m a side);
 * some neighbouring cells are merged into one open-plan room (an L-shaped living + kitchen, ...);
 * now and then (``non_manhattan``) an outer corner of the footprint is cut by a skewed wall;
-* inner walls (one thickness per storey) are centred on the cells' shared edges; the footprint's
-  boundary is the outer walls' inner face (their centre line lies ``outer / 2`` outside it);
+* inner walls (one thickness per storey) are centred on the cells' shared edges; every room face lies half
+  that thickness inside its cells' edges, so the outer walls' inner face lies ``inner / 2`` inside the
+  footprint's boundary and their centre line ``outer / 2`` beyond that face;
 * doorways (a gap through the wall's whole thickness, below the door's top: a lintel above) and wide
   passages (full height) join neighbours: a random spanning tree over the adjacency plus a few extra
   pairs, so every room is reachable.
@@ -222,14 +223,34 @@ def _split_cells(rng: np.random.Generator, pieces: list[Polygon], n: int, min_ce
             along_x = w > h if abs(w - h) > 0.5 else bool(rng.random() < 0.5)
         else:
             along_x = w >= 2 * min_cell
+        lo, hi = (x0, x1) if along_x else (y0, y1)
+        cut = _aligned_cut(rng, lo, hi, [v for c in cells for v in c.bounds[0 if along_x else 1 :: 2]], min_cell)
+        if cut is None:
+            return None
         if along_x:
-            cut = round(float(x0 + rng.uniform(max(min_cell, 0.35 * w), min(w - min_cell, 0.65 * w))), 2)
             new = [box(x0, y0, cut, y1), box(cut, y0, x1, y1)]
         else:
-            cut = round(float(y0 + rng.uniform(max(min_cell, 0.35 * h), min(h - min_cell, 0.65 * h))), 2)
             new = [box(x0, y0, x1, cut), box(x0, cut, x1, y1)]
         cells[i : i + 1] = new
     return cells
+
+
+def _aligned_cut(rng: np.random.Generator, lo: float, hi: float, coords: list[float], min_cell: float) -> float | None:
+    """A cut in ``(lo, hi)`` leaving ``min_cell`` each side that is either one of ``coords`` (walls line up) or
+    at least 0.4 m from all of them (no sliver of wall between two near cuts); ``None`` when none is found."""
+    size = hi - lo
+    for _ in range(20):
+        cut = round(float(lo + rng.uniform(max(min_cell, 0.35 * size), min(size - min_cell, 0.65 * size))), 2)
+        near = [c for c in coords if abs(c - cut) < 0.4]
+        if near:
+            cut = min(near, key=lambda c: abs(c - cut))
+        if (
+            cut - lo >= min_cell - 1e-9
+            and hi - cut >= min_cell - 1e-9
+            and all(c == cut or abs(c - cut) >= 0.4 for c in coords)
+        ):
+            return cut
+    return None
 
 
 def _segments(geom) -> list[np.ndarray]:
@@ -364,8 +385,10 @@ def _try_storey(rng: np.random.Generator, cfg: StoreyConfig) -> Storey | None:
             for seg in _segments(unions[a].boundary.intersection(unions[b].boundary)):
                 walls.append(StoreyWall(f"W{len(walls) + 1}", (ids[a], ids[b]), seg, t_in))
     inner = len(walls)
+    # every room face lies t_in / 2 from its cells' edges (outer walls too: no steps where an inner wall meets one)
     slabs = shapely.unary_union(
         [LineString(w.line).buffer(t_in / 2, cap_style="square", join_style="mitre") for w in walls]
+        + [footprint.exterior.buffer(t_in / 2, join_style="mitre")]
     )
     rooms = []
     for k, u in enumerate(unions):
@@ -380,7 +403,7 @@ def _try_storey(rng: np.random.Generator, cfg: StoreyConfig) -> Storey | None:
             mid = seg.mean(0)
             if footprint.contains(Point(mid + 1e-3 * n)):
                 n = -n
-            walls.append(StoreyWall(f"W{len(walls) + 1}", (ids[k],), seg + n * t_out / 2, t_out))
+            walls.append(StoreyWall(f"W{len(walls) + 1}", (ids[k],), seg + n * (t_out - t_in) / 2, t_out))
     openings = _openings(rng, cfg, ids, walls[:inner], t_in)
     if openings is None:
         return None
