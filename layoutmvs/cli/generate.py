@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from layoutmvs.cli.options import seed_type
+
+if TYPE_CHECKING:
+    from layoutmvs.synthetic.storey import StoreyConfig
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -75,7 +79,7 @@ def _generate(args: argparse.Namespace) -> int:
 _STOREY_OPTIONS = ("rooms_min", "rooms_max", "views_per_room_min", "views_per_room_max", "non_manhattan")
 
 
-def _storey_config(args: argparse.Namespace):
+def _storey_config(args: argparse.Namespace) -> StoreyConfig | None:
     """The storey settings of ``--storey`` (``None`` without it; its options alone are refused)."""
     from layoutmvs.synthetic.storey import StoreyConfig
     from layoutmvs.synthetic.storey_scene import STOREY_PRESETS
@@ -106,7 +110,7 @@ def _storey_config(args: argparse.Namespace):
     )
 
 
-def _default(key: str, defaults) -> object:
+def _default(key: str, defaults: StoreyConfig) -> object:
     return {"views_per_room_min": defaults.views_min, "views_per_room_max": defaults.views_max}.get(
         key, getattr(defaults, key, None)
     )

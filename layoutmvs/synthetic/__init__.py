@@ -8,6 +8,8 @@
   :mod:`.lighting` (baked light maps: falloff, soft shadows, ambient occlusion), :mod:`.capture` (tripod,
   exposure ... JPEG) and :mod:`.photoreal` (:func:`render_real_view`);
 * :mod:`.generate` -- :func:`generate_scene` / :func:`generate_scenes` (``layoutmvs generate``);
+* storeys (``layoutmvs generate --storey``): :mod:`.storey` (the plan: rooms, walls, doors, passages, cameras),
+  :mod:`.storey_render` (a caster that sees through doorways) and :mod:`.storey_scene` (storeys as scenes);
 * :mod:`.preview` -- colourised maps for looking at the results.
 """
 

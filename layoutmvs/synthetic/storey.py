@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import shapely
@@ -162,7 +163,7 @@ class Storey:
     thickness: float
     outer_thickness: float
     door_height: float
-    metadata: dict = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     def room_index(self, room_id: str) -> int:
         for i, r in enumerate(self.rooms):
@@ -186,19 +187,20 @@ def _round(p: Polygon) -> Polygon:
 def _footprint_pieces(rng: np.random.Generator, shape: str, area: float) -> list[Polygon]:
     """Rectangles whose union is the footprint (touching along whole edges), scaled to about ``area``."""
     a = rng.uniform(1.0, 1.7)
-    W, D = a, 1.0
+    W, D = float(a), 1.0
+    pieces: list[tuple[float, float, float, float]]
     if shape == "rectangle":
-        pieces = [(0, 0, W, D)]
+        pieces = [(0.0, 0.0, W, D)]
     elif shape == "L":
         d1, w1 = D * rng.uniform(0.45, 0.7), W * rng.uniform(0.4, 0.65)
-        pieces = [(0, 0, W, d1), (0, d1, w1, D)]
+        pieces = [(0.0, 0.0, W, d1), (0.0, d1, w1, D)]
     elif shape == "T":
         d1, w1 = D * rng.uniform(0.5, 0.7), W * rng.uniform(0.35, 0.55)
         x0 = (W - w1) * rng.uniform(0.3, 0.7)
-        pieces = [(0, 0, W, d1), (x0, d1, x0 + w1, D)]
+        pieces = [(0.0, 0.0, W, d1), (x0, d1, x0 + w1, D)]
     else:  # U
         d1, w1, w2 = D * rng.uniform(0.45, 0.65), W * rng.uniform(0.28, 0.38), W * rng.uniform(0.28, 0.38)
-        pieces = [(0, 0, W, d1), (0, d1, w1, D), (W - w2, d1, W, D)]
+        pieces = [(0.0, 0.0, W, d1), (0.0, d1, w1, D), (W - w2, d1, W, D)]
     total = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in pieces)
     k = math.sqrt(area / total)
     return [box(*(round(float(v) * k, 2) for v in p)) for p in pieces]
@@ -253,7 +255,7 @@ def _aligned_cut(rng: np.random.Generator, lo: float, hi: float, coords: list[fl
     return None
 
 
-def _segments(geom) -> list[np.ndarray]:
+def _segments(geom: Any) -> list[np.ndarray]:
     """Maximal straight ``(2, 2)`` segments of a (multi) line geometry of positive length."""
     if geom.is_empty:
         return []
@@ -277,7 +279,7 @@ def _segments(geom) -> list[np.ndarray]:
     return out
 
 
-def _clean_polygon(p) -> np.ndarray | None:
+def _clean_polygon(p: Any) -> np.ndarray | None:
     """``(N, 2)`` counter-clockwise corners of a polygon without holes, collinear corners removed."""
     if not isinstance(p, Polygon) or p.interiors or p.is_empty:
         return None
@@ -424,9 +426,10 @@ def _openings(
         usable = float(np.linalg.norm(w.line[1] - w.line[0])) - 2 * margin
         if usable < 0.8:
             continue
-        best = by_pair.get(w.rooms)  # type: ignore[call-overload]
+        pair = (w.rooms[0], w.rooms[1])
+        best = by_pair.get(pair)
         if best is None or np.linalg.norm(w.line[1] - w.line[0]) > np.linalg.norm(best.line[1] - best.line[0]):
-            by_pair[w.rooms] = w  # type: ignore[index]
+            by_pair[pair] = w
     pairs = sorted(by_pair)
     parent = {r: r for r in ids}
 
@@ -448,7 +451,7 @@ def _openings(
     if len({find(r) for r in ids}) != 1:
         return None
     chosen += [p for p in rest if rng.random() < cfg.extra_openings]
-    out = []
+    out: list[StoreyOpening] = []
     for a, b in sorted(chosen):
         w = by_pair[(a, b)]
         length = float(np.linalg.norm(w.line[1] - w.line[0]))

@@ -109,7 +109,9 @@ def _ray_segments(
     return torch.where(ok, t, torch.full_like(t, math.inf)), s
 
 
-def _box_entry(op: StoreyOpening, o: torch.Tensor, d: torch.Tensor):
+def _box_entry(
+    op: StoreyOpening, o: torch.Tensor, d: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-column entry/exit of the gap's footprint box: ``(t_in, t_out, normal (W, 2), hit)``."""
     u = torch.as_tensor(op.direction, dtype=d.dtype)
     v = torch.stack([-u[1], u[0]])

@@ -64,7 +64,8 @@ def generate_storey_scene(
         exposure, wb = 1.0, (1.0, 1.0, 1.0)
         if config.jitter > 0:
             exposure = float(math.exp(rng.uniform(-config.jitter, config.jitter)))
-            wb = tuple(float(x) for x in 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3))
+            g = 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3)
+            wb = (float(g[0]), float(g[1]), float(g[2]))
         out = render_storey_view(plan, geom, looks, room_id, T, config.height, config.supersample, exposure, wb)
         panoramas.append(
             Panorama(
