@@ -243,7 +243,7 @@ def _read_plan(path: Path) -> dict[str, Any]:
     if reader is not None and hasattr(reader, "read_plan"):
         from .plan_geometry import plan_dict
 
-        return plan_dict(reader.read_plan(path))
+        return dict(plan_dict(reader.read_plan(path)))
     from layoutmvs.io.jsonfile import read_json_file
 
     data = read_json_file(path, "plan.json", dict)
@@ -260,7 +260,7 @@ def _read_plan(path: Path) -> dict[str, Any]:
             raise ValueError(f"plan.json: walls[{k}].thickness: must be a positive number")
     if not isinstance(data.get("openings", []), list):
         raise ValueError("plan.json: openings: must be a list")
-    return data
+    return dict(data)
 
 
 # ----------------------------------------------------------------------------------------------- geometry

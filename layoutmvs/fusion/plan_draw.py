@@ -40,10 +40,12 @@ PAGE_WIDTH = 794
 #: A character's width and a line's height in font sizes: a generous estimate for DejaVu Sans / Arial.
 CHAR_WIDTH, LINE_HEIGHT = 0.62, 1.2
 _MARGIN, _DIM, _TOP = 24.0, 50.0, 64.0
+#: A text's axis-aligned box ``(x0, y0, x1, y1)`` in page pixels.
+Box = tuple[float, float, float, float]
 _FONT = 'font-family="DejaVu Sans, Arial, Helvetica, sans-serif"'
 
 
-def text_box(text: str, size: float, x: float, y: float, angle: float = 0.0, anchor: str = "middle") -> tuple:
+def text_box(text: str, size: float, x: float, y: float, angle: float = 0.0, anchor: str = "middle") -> Box:
     """``(x0, y0, x1, y1)``: the axis-aligned box of ``text`` at font ``size`` centred vertically on ``y``,
     anchored at ``x`` (``middle``, ``start`` or ``end``) and turned by ``angle`` degrees about ``(x, y)``."""
     w, h = len(text) * CHAR_WIDTH * size, LINE_HEIGHT * size
@@ -56,8 +58,8 @@ def text_box(text: str, size: float, x: float, y: float, angle: float = 0.0, anc
     return min(xs), min(ys), max(xs), max(ys)
 
 
-def _clash(a: tuple, b: tuple, pad: float = 1.5) -> bool:
-    return a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad
+def _clash(a: Box, b: Box, pad: float = 1.5) -> bool:
+    return bool(a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad)
 
 
 @dataclass
@@ -72,7 +74,7 @@ class _Text:
     fill: str = "#222"
 
     @property
-    def box(self) -> tuple:
+    def box(self) -> Box:
         return text_box(self.text, self.size, self.x, self.y, self.angle, self.anchor)
 
     def svg(self) -> str:
@@ -89,10 +91,10 @@ class _Placer:
     with nothing placed (texts and obstacles such as camera marks), else it is dropped."""
 
     def __init__(self) -> None:
-        self.boxes: list[tuple] = []
+        self.boxes: list[Box] = []
         self.texts: list[_Text] = []
 
-    def free(self, box: tuple) -> bool:
+    def free(self, box: Box) -> bool:
         return not any(_clash(box, b) for b in self.boxes)
 
     def place(self, candidates: Sequence[_Text]) -> _Text | None:
@@ -120,7 +122,9 @@ def _short(text: str, size: float, room: float) -> str:
     return text if len(text) <= n else (text[: max(n - 1, 1)] + "\u2026")
 
 
-def camera_numbers(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None) -> list[tuple[int, str, str]]:
+def camera_numbers(
+    plan: Any, cameras: Mapping[str, Sequence[float] | np.ndarray] | None = None
+) -> list[tuple[int, str, str]]:
     """``(number, panorama id, room id)`` of every view: the rooms' views in the plan's order, then any camera
     of ``cameras`` no room lists (room ``""``). The numbers the plan's camera marks carry."""
     plan = plan_dict(plan)
@@ -140,10 +144,12 @@ def camera_numbers(plan: Any, cameras: Mapping[str, Sequence[float]] | None = No
 
 def _nice(x: float) -> float:
     e = 10 ** math.floor(math.log10(x))
-    return max(m * e for m in (1, 2, 5, 10) if m * e <= x)
+    return float(max(m * e for m in (1, 2, 5, 10) if m * e <= x))
 
 
-def plan_svg(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None, title: str | None = None) -> str:
+def plan_svg(
+    plan: Any, cameras: Mapping[str, Sequence[float] | np.ndarray] | None = None, title: str | None = None
+) -> str:
     """SVG text of the storey plan ``plan`` (see the module docstring): an A4-portrait-wide page (794 px, taller
     when the panorama table needs it). ``cameras``: panorama id -> world ``[x, y, ...]``."""
     from shapely.geometry import Point, Polygon, box
@@ -253,7 +259,7 @@ def plan_svg(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None, ti
         grid = [(x, y) for x in np.arange(ix0 + 4, ix1 - 3, 5.0) for y in np.arange(iy0 + 4, iy1 - 3, 5.0)]
         spots = [(px, py)] + sorted(grid, key=lambda q: (q[0] - px) ** 2 + (q[1] - py) ** 2)[:240]
         placed = False
-        for size in (12, 11, 10, 9, 8, 7):
+        for size in (12.0, 11.0, 10.0, 9.0, 8.0, 7.0):
             if len(name) * CHAR_WIDTH * size > wide and size > 7:
                 continue  # the whole name at a smaller size before a cut one
             for x, yy in spots:
@@ -275,7 +281,7 @@ def plan_svg(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None, ti
         cands = []
         for size in (8.0, 7.0):
             for r in (5.0, 9.0, 13.0):
-                for dx, dy, a in (
+                for dx, dy, anchor in (
                     (1, 0, "start"),
                     (-1, 0, "end"),
                     (0, -1, "middle"),
@@ -285,7 +291,7 @@ def plan_svg(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None, ti
                     (0.7, 0.7, "start"),
                     (-0.7, -0.7, "end"),
                 ):
-                    cands.append(_Text(str(k), cx + dx * r, cy + dy * (r + 2), size, anchor=a, fill="#c0392b"))
+                    cands.append(_Text(str(k), cx + dx * r, cy + dy * (r + 2), size, anchor=anchor, fill="#c0392b"))
         placer.place(cands)
 
     # dimensions: the outer walls outside the storey, the overall width and depth beyond; inner walls small

@@ -154,7 +154,7 @@ def plan_ifc_file(plan: Any, name: str = "") -> Any:
     # GlobalIds from the plan and each entity's place in the file, a fixed time stamp
     seed = hashlib.sha256(json.dumps(plan, sort_keys=True, default=str).encode()).hexdigest()
     for k, e in enumerate(sorted(f.by_type("IfcRoot"), key=lambda e: e.id())):
-        digest = hashlib.md5(f"{seed}:{k}:{e.is_a()}".encode()).hexdigest()
+        digest = hashlib.md5(f"{seed}:{k}:{e.is_a()}".encode()).hexdigest()  # type: ignore[no-untyped-call]  # ifcopenshell is untyped
         e.GlobalId = ifcopenshell.guid.compress(digest)
     for e in f.by_type("IfcOwnerHistory"):
         e.CreationDate = 0
