@@ -33,6 +33,7 @@ LAYERS = {
     "api": 9,  # the Python API (layoutmvs/__init__.py exports it lazily)
     "batch": 9,
     "train": 9,
+    "train_utils": 9,  # the training app's configs, errors and checks
     "cli": 10,
 }
 

@@ -16,7 +16,7 @@ import sys
 
 import hydra
 
-from layoutmvs.train import CONF_MODULE, one_line  # importing it registers layoutmvs.conf in a bare checkout
+from layoutmvs.train_utils import CONF_MODULE, one_line
 
 from .job import batch_task
 

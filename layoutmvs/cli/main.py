@@ -130,9 +130,15 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.
     closest option that subcommand has (``--overwirte``: did you mean ``--overwrite``?)."""
     import difflib
 
+    argv = sys.argv[1:] if argv is None else argv
     args, extras = parser.parse_known_args(argv)
+    sub = _parser_chain(parser, args)[-1]
+    if getattr(args, "pass_through", False):  # train: every argument after the subcommand is its child's
+        at = argv.index(args.command)
+        args.passed = argv[at + 1 :]
+        _, extras = parser.parse_known_args(argv[: at + 1])  # what is left is an unknown option before it
+        sub = parser
     if extras:
-        sub = _parser_chain(parser, args)[-1]
         known = [o for a in sub._actions for o in a.option_strings]
         close = difflib.get_close_matches(extras[0], known, n=1) if extras[0].startswith("-") else []
         hint = f"; did you mean {close[0]}?" if close else ""

@@ -1,53 +1,102 @@
-"""``layoutmvs train [-m] [overrides...]``: the CLI side of the training app in :mod:`layoutmvs.train`.
+"""``layoutmvs train [-m] [overrides...]``: runs the training app, ``python -m layoutmvs.train``.
 
-Everything after ``train`` is Hydra's command line, passed on unchanged to :func:`layoutmvs.train.run`
-(the same app as ``python -m layoutmvs.train``, parsing the given list instead of ``sys.argv``, so that
-``sys.argv`` stays the ``layoutmvs train ...`` that Lightning's DDP workers re-run): overrides
+Everything after ``train`` is Hydra's command line, passed on unchanged to a child process
+``<this interpreter> -m layoutmvs.train ...`` (:func:`run`), whose exit code is the command's: overrides
 (``experiment=layout_sp``, ``trainer.max_epochs=5``, ``debug=fdr``), ``-m`` / ``--multirun`` sweeps
 (``model.net.sequence=lstm,conv``, ``sweep=ablation``, ``hydra/launcher=submitit_local``), ``--cfg job``,
-``--help`` (Hydra's, listing the config groups).
+``--help`` (Hydra's, listing the config groups). Hydra then parses the ``sys.argv`` of its own process,
+and Lightning's DDP launcher re-runs that command line for each worker. The errors are the app's
+(:mod:`layoutmvs.train`): Hydra's own messages, or one line ``layoutmvs train: error: ...`` and exit 2.
 
-Config errors -- Hydra's (an unknown experiment or key, a malformed override) and the job's (a bad value,
-a missing or empty ``data.root``, a run that trains no batch) -- print one line on stderr and return 2;
-``LAYOUTMVS_DEBUG=1`` re-raises them with their traceback.
+Signals: Ctrl-C / Ctrl-\\ at a terminal reach the child too (the same process group); any other
+terminating signal (SIGTERM, SIGHUP, SIGUSR1, SIGUSR2, or a SIGINT / SIGQUIT sent to this process alone)
+is passed on to it. The command waits for the child to end (:data:`STOP_GRACE_S`, then SIGKILL) and exits
+``128 + the signal's number``, as every ``layoutmvs`` command does.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
+import subprocess
 import sys
+from collections.abc import Sequence
 
-__all__ = ["register"]
+from layoutmvs.errors import DEBUG_ENV
 
-# argparse's REMAINDER drops a first argument that looks like an option (``-m``, ``--help``), so the
-# subcommand parser takes no options at all: a NUL prefix character can never start a command-line
-# argument, and every argument, dashed or not, is passed to Hydra as it is.
-_NO_OPTIONS = "\0"
+__all__ = ["STOP_GRACE_S", "register", "run"]
+
+#: Seconds a signalled child has to end (Lightning stops after the current batch) before it is killed.
+STOP_GRACE_S = 30.0
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``train`` subcommand."""
+    """Add the ``train`` subcommand: no options of its own (``pass_through``: ``cli.main`` hands it every
+    argument after ``train``, dashed or not, as ``args.passed``)."""
     p = sub.add_parser(
         "train",
         help="train a model (Hydra app: layoutmvs train [-m] [overrides...]; Hydra's help: layoutmvs train --help)",
         description="Train with the Hydra configs shipped as layoutmvs.conf. All arguments go to Hydra.",
-        prefix_chars=_NO_OPTIONS,
         add_help=False,
     )
-    p.add_argument("overrides", nargs=argparse.REMAINDER, help="Hydra overrides and flags")
-    p.set_defaults(func=_run_args)
+    p.set_defaults(func=_run_args, pass_through=True)
 
 
 def _run_args(args: argparse.Namespace) -> int:
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
+    passed = list(args.passed)
+    if "" in passed:
+        raise ValueError("overrides: empty value ''")
+    return run(passed, debug=bool(args.debug))
 
-    from layoutmvs.train import PROG, ConfigError, debug_enabled, one_line, run
 
+def run(args: Sequence[str], *, debug: bool = False) -> int:
+    """Run ``python -m layoutmvs.train *args`` with this interpreter and return its exit code
+    (``128 + n`` if signal ``n`` ended it). ``debug``: ``LAYOUTMVS_DEBUG=1`` for it (tracebacks).
+
+    A ``KeyboardInterrupt`` or the CLI's ``Terminated`` while it runs is passed on to the child (see the
+    module docstring), which has :data:`STOP_GRACE_S` to end; then it is raised again.
+    """
+    env = {**os.environ, DEBUG_ENV: "1"} if debug else None
+    proc = subprocess.Popen([sys.executable, "-m", "layoutmvs.train", *args], env=env)
     try:
-        return run(args.overrides)
-    except (ConfigError, HydraException, OmegaConfBaseException) as exc:
-        if debug_enabled():
-            raise
-        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
+        code = proc.wait()
+    except BaseException as exc:
+        default = signal.SIGINT if isinstance(exc, KeyboardInterrupt) else signal.SIGTERM
+        _stop(proc, int(getattr(exc, "signum", default)))
+        raise
+    return 128 - code if code < 0 else code
+
+
+def _stop(proc: subprocess.Popen[bytes], signum: int) -> None:
+    """Pass ``signum`` on (unless the terminal already sent it to the child), wait, kill at the end."""
+    try:
+        for attempt in range(2):
+            if attempt or not _sent_by_the_terminal(signum):
+                proc.send_signal(signum)
+            try:
+                proc.wait(timeout=STOP_GRACE_S)
+                return
+            except subprocess.TimeoutExpired:
+                continue
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _sent_by_the_terminal(signum: int) -> bool:
+    """Whether ``signum`` is a terminal's key (Ctrl-C, Ctrl-\\) and this process group is in the terminal's
+    foreground: the terminal then signalled the child as well (one signal each, not two for the child)."""
+    if signum not in (signal.SIGINT, getattr(signal, "SIGQUIT", signal.SIGINT)):
+        return False
+    try:
+        fd = os.open("/dev/tty", os.O_RDONLY | os.O_NOCTTY)
+    except OSError:  # no controlling terminal
+        return False
+    try:
+        return os.tcgetpgrp(fd) == os.getpgrp()
+    except OSError:
+        return False
+    finally:
+        os.close(fd)

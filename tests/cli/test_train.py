@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
 import torch
 import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import MissingConfigException
 
 import layoutmvs
 from layoutmvs.cli.main import main
+from layoutmvs.cli.train import run
 from layoutmvs.systems.layout import LayoutSystem, load_from_run
-from layoutmvs.train import CONF_ENV, DEBUG_ENV, ConfigError, compose_config, conf_dir, run
+from layoutmvs.train import CONF_ENV, DEBUG_ENV, compose_config, conf_dir
 
 REPO = Path(layoutmvs.__file__).resolve().parent.parent
 SMALL = [
@@ -36,7 +38,15 @@ QUIET = ["callbacks.progress_bar=null", "trainer.enable_progress_bar=false"]
 DIRPATH_CHANGED = "ignore:The dirpath has changed from:UserWarning"
 
 
-pytestmark = pytest.mark.usefixtures("restore_global_state")
+pytestmark = pytest.mark.usefixtures("restore_global_state", "quiet_children")
+#: The training process is a child: pyproject.toml's filterwarnings do not reach it, so it ignores the one
+#: warning that they ignore (Lightning's use of torch's LeafSpec), which would be a second line on stderr.
+CHILD_WARNINGS = "ignore::FutureWarning:pytorch_lightning.utilities._pytree"
+
+
+@pytest.fixture()
+def quiet_children(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PYTHONWARNINGS", CHILD_WARNINGS)
 
 
 @pytest.fixture()
@@ -144,12 +154,12 @@ def test_python_dash_m_layoutmvs_train_is_the_same_app(tmp_path: Path) -> None:
     assert cfg["task_name"] == "layout_sp" and cfg["model"]["scale_head"] is not None
 
 
-def test_help_lists_the_subcommand_and_the_config_groups(capsys: pytest.CaptureFixture) -> None:
+def test_help_lists_the_subcommand_and_the_config_groups(capfd: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit):
         main(["--help"])
-    assert "train" in capsys.readouterr().out
+    assert "train" in capfd.readouterr().out
     assert _train("--help") == 0  # Hydra's app help: the config groups
-    out = capsys.readouterr().out
+    out = capfd.readouterr().out
     for group in ("experiment:", "debug:", "sweep:", "trainer:"):
         assert group in out, group
     assert "ddp_cpu" in out and "ablation" in out and "fdr" in out
@@ -167,7 +177,7 @@ def test_configs_are_the_package_layoutmvs_conf() -> None:
 
 
 def test_config_folder_from_the_environment(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture
 ) -> None:
     extra = tmp_path / "conf"
     (extra / "experiment").mkdir(parents=True)
@@ -175,13 +185,13 @@ def test_config_folder_from_the_environment(
         "# @package _global_\ndefaults:\n  - layout\n  - _self_\ntask_name: mine\n"
     )
     monkeypatch.setenv(CONF_ENV, str(extra))
-    capsys.readouterr()
+    capfd.readouterr()
     assert _train("experiment=mine", "--cfg", "job") == 0
-    out = yaml.safe_load(capsys.readouterr().out)
+    out = yaml.safe_load(capfd.readouterr().out)
     assert out["task_name"] == "mine" and out["data"]["num_sources"] == 0  # built on the shipped layout.yaml
     monkeypatch.setenv(CONF_ENV, str(tmp_path / "nowhere"))
     assert _train("experiment=layout", "--cfg", "job") == 2
-    err = capsys.readouterr().err.strip()
+    err = capfd.readouterr().err.strip()
     assert CONF_ENV in err and "nowhere" in err and len(err.splitlines()) == 1
 
 
@@ -295,7 +305,6 @@ def test_ablation_sweep_runs_with_the_swept_keys_replaced(data_root: Path, tmp_p
         (["data.root={tmp}"], "data.root"),  # an empty folder: no scenes
         (["data.val_root={tmp}/nowhere"], "data.val_root"),
         (["data.x=["], "data.x=["),
-        (["--cfg", "bogus"], "--cfg"),
         (["ckpt_path={tmp}/missing.ckpt"], "missing.ckpt"),
         (["optimized_metric=val/nope", "trainer.fast_dev_run=true"], "optimized_metric"),
     ],
@@ -308,7 +317,7 @@ def test_config_errors_are_one_line_and_exit_2(
     data_root: Path,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture,
+    capfd: pytest.CaptureFixture,
 ) -> None:
     if full_error:
         monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
@@ -316,31 +325,49 @@ def test_config_errors_are_one_line_and_exit_2(
     empty.mkdir()
     args = [a.replace("{tmp}", str(empty)) for a in args]
     common = ["experiment=layout", f"data.root={data_root}", f"hydra.run.dir={tmp_path / 'run'}", *SMALL, *QUIET]
-    capsys.readouterr()
+    capfd.readouterr()
     assert _train(*common, *args) == 2
-    err = capsys.readouterr().err.strip()
+    err = capfd.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert err.startswith("layoutmvs train: error: ") and needle in err and "Traceback" not in err
     assert os.environ.get("HYDRA_FULL_ERROR") == ("1" if full_error else None)  # put back after the run
 
 
+def test_a_bad_hydra_flag_is_argparse_s_message(capfd: pytest.CaptureFixture) -> None:
+    """Hydra's own flags are parsed by Hydra's argparse parser: its usage and error, exit code 2."""
+    capfd.readouterr()
+    assert _train("experiment=layout", "--cfg", "bogus") == 2
+    err = capfd.readouterr().err
+    assert "--cfg" in err and "invalid choice: 'bogus'" in err and "Traceback" not in err
+
+
 @pytest.mark.filterwarnings("ignore:Total length of `DataLoader` across ranks is zero:UserWarning")
-def test_a_run_that_trains_no_batch_fails(data_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_a_run_that_trains_no_batch_fails(data_root: Path, tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
     run = tmp_path / "run"
     common = ["experiment=layout", f"data.root={data_root}", f"hydra.run.dir={run}", *SMALL, *QUIET]
-    capsys.readouterr()
+    capfd.readouterr()
     assert _train(*common, "trainer.limit_train_batches=0") == 2
-    err = capsys.readouterr().err.strip()
+    err = capfd.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no training batch ran" in err and "limit_train_batches=0" in err
 
 
-def test_debug_env_shows_the_exception(data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``LAYOUTMVS_DEBUG=1``: the errors are raised, not turned into one line."""
+def test_debug_env_shows_the_exception(
+    data_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture
+) -> None:
+    """``LAYOUTMVS_DEBUG=1`` (or ``layoutmvs --debug train``): the errors are raised in the training process,
+    not turned into one line (its traceback, exit code 1)."""
+    bad = ["experiment=layout", f"data.root={data_root}", "data.batch_size=0", f"hydra.run.dir={tmp_path}"]
     monkeypatch.setenv(DEBUG_ENV, "1")
-    with pytest.raises(MissingConfigException):
-        run(["experiment=nope"])
-    with pytest.raises(ConfigError, match="data.batch_size"):
-        run(["experiment=layout", f"data.root={data_root}", "data.batch_size=0", f"hydra.run.dir={tmp_path}"])
+    capfd.readouterr()
+    assert run(["experiment=nope"]) == 1
+    err = capfd.readouterr().err
+    assert "Traceback" in err and "MissingConfigException" in err and "experiment/nope" in err
+    assert run(bad) == 1
+    err = capfd.readouterr().err
+    assert "Traceback" in err and "ConfigError: data.batch_size" in err
+    monkeypatch.delenv(DEBUG_ENV)
+    assert main(["--debug", "train", *bad]) == 1
+    assert "Traceback" in capfd.readouterr().err
 
 
 def test_errors_in_a_real_process(tmp_path: Path) -> None:
@@ -354,6 +381,48 @@ def test_errors_in_a_real_process(tmp_path: Path) -> None:
         )
         assert out.returncode == 2, out.stderr
         assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.is_file() else []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the child's pid from /proc")
+@pytest.mark.parametrize(
+    ("sig", "code", "said"), [(signal.SIGTERM, 143, "terminated (SIGTERM)"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_a_signal_to_layoutmvs_train_ends_its_training_process(
+    sig: int, code: int, said: str, data_root: Path, tmp_path: Path
+) -> None:
+    """``layoutmvs train`` runs ``python -m layoutmvs.train`` in a child process: a signal sent to the command
+    alone (no terminal: a new session) is passed on, the child ends, and the command exits ``128 + n``."""
+    run = tmp_path / "run"
+    args = ["experiment=layout", f"data.root={data_root}", "trainer.max_epochs=10000", f"hydra.run.dir={run}"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "layoutmvs.cli.main", "train", *args, *SMALL, *QUIET],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        for _ in range(600):  # the CSV logger's folder: the fit has started
+            if (run / "csv").is_dir() or proc.poll() is not None:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        (child,) = _children(proc.pid)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err[-3000:]
+    assert err.strip().splitlines()[-1].startswith(f"layoutmvs train: {said}"), err[-3000:]
+    assert not Path(f"/proc/{child}").exists()  # ended (and reaped by the command)
 
 
 # ------------------------------------------------------------------------------------- launchers, DDP

@@ -129,7 +129,7 @@ def _hostile(name: str, v: Victim) -> dict[str, Any]:
             "path": str(v.folder),
         },
         "cli_main": {"_target_": "layoutmvs.cli.main.main", "argv": ["generate", str(v.created), "--count", "1"]},
-        "train_run": {"_target_": "layoutmvs.train.run", "args": [f"hydra.run.dir={v.created}"]},
+        "train_run": {"_target_": "layoutmvs.cli.train.run", "args": [f"hydra.run.dir={v.created}"]},
         "function": {"_target_": "torch.nn.functional.relu", "input": 1},
         "torch_linear": {"_target_": "torch.nn.Linear", "in_features": 20000, "out_features": 20000},
         "exception_class": {"_target_": "layoutmvs.io.outdir.OutputFolderError"},
