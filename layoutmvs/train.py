@@ -54,16 +54,16 @@ from layoutmvs.train_utils import (
     conf_dir,
     debug_enabled,
     floats,
+    hydra_message,
     instantiate_all,
     metric_value,
-    one_line,
     one_line_errors,
     prepare_process,
 )
 
 __all__ = [
     "CONF_ENV", "CONF_MODULE", "CONFIG_NAME", "CONFIG_PATH", "DEBUG_ENV", "PROG", "ConfigError", "check_config",
-    "compose_config", "conf_dir", "debug_enabled", "main", "one_line", "run_job", "train",
+    "compose_config", "conf_dir", "debug_enabled", "main", "hydra_message", "run_job", "train",
 ]  # fmt: skip
 
 log = logging.getLogger("layoutmvs.train")  # also when it runs as __main__

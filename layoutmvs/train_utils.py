@@ -42,7 +42,7 @@ __all__ = [
     "debug_enabled",
     "instantiate_all",
     "metric_value",
-    "one_line",
+    "hydra_message",
     "one_line_errors",
     "prepare_process",
 ]
@@ -158,8 +158,10 @@ def metric_value(metrics: dict[str, float], name: str | None) -> float | None:
 # ------------------------------------------------------------------------------------------------ errors
 
 
-def one_line(exc: BaseException) -> str:
-    """A one-line message for a config / user error (Hydra's messages span several lines)."""
+def hydra_message(exc: BaseException) -> str:
+    """A one-line message for a config / user error that knows Hydra's and OmegaConf's errors (their messages
+    span several lines; the missing config's options, the override, the cause); others as
+    :func:`layoutmvs.errors.one_line`."""
     from hydra.errors import ConfigCompositionException, MissingConfigException, OverrideParseException
     from omegaconf.errors import OmegaConfBaseException
 
@@ -211,10 +213,10 @@ def one_line_errors(*, bugs: bool = False) -> Iterator[None]:
         from layoutmvs.text import terminal
 
         if user:
-            print(f"{PROG}: error: {terminal(one_line(exc))}", file=sys.stderr, flush=True)
+            print(f"{PROG}: error: {terminal(hydra_message(exc))}", file=sys.stderr, flush=True)
             raise SystemExit(2) from None
         print(
-            f"{PROG}: internal error: {type(exc).__name__}: {terminal(one_line(exc))} "
+            f"{PROG}: internal error: {type(exc).__name__}: {terminal(hydra_message(exc))} "
             f"(run with {DEBUG_ENV}=1 for the traceback, and please report it)",
             file=sys.stderr,
             flush=True,

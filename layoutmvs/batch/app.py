@@ -16,7 +16,7 @@ import sys
 
 import hydra
 
-from layoutmvs.train_utils import CONF_MODULE, one_line
+from layoutmvs.train_utils import CONF_MODULE, hydra_message
 
 from .job import batch_task
 
@@ -42,12 +42,14 @@ def main() -> int:
     except (HydraException, OmegaConfBaseException, ValueError, OSError) as exc:
         if debug_enabled():
             raise
-        print(f"layoutmvs batch: error: {one_line(exc)}", file=sys.stderr, flush=True)
+        print(f"layoutmvs batch: error: {hydra_message(exc)}", file=sys.stderr, flush=True)
         return 2
     except Exception as exc:
         if debug_enabled():
             raise
-        print(f"layoutmvs batch: internal error: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr, flush=True)
+        print(
+            f"layoutmvs batch: internal error: {type(exc).__name__}: {hydra_message(exc)}", file=sys.stderr, flush=True
+        )
         return 1
     return 0
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -131,16 +132,26 @@ def read_text_file(
         raise ValueError(f"{path}: {not_utf8}{err})") from None
 
 
-def plain_json(x: Any, digits: int = 6) -> Any:
-    """``x`` with floats rounded to ``digits`` and numpy arrays as lists, recursively (dicts, lists, tuples)."""
+def plain_json(x: Any, digits: int | None = 6) -> Any:
+    """``x`` as plain JSON values, recursively (mappings, lists, tuples): numpy arrays and scalars and torch
+    tensors as Python numbers and lists, non-finite floats as ``None``, floats rounded to ``digits`` (``None``:
+    kept whole), any other object as its ``repr``."""
+    import math
+
     import numpy as np
 
+    if hasattr(x, "detach"):  # a torch tensor
+        x = x.detach().cpu().numpy()
     if isinstance(x, np.ndarray):
         return [plain_json(v, digits) for v in x.tolist()]
-    if isinstance(x, float | np.floating):
-        return round(float(x), digits)
-    if isinstance(x, dict):
-        return {k: plain_json(v, digits) for k, v in x.items()}
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float):
+        return None if not math.isfinite(x) else (x if digits is None else round(x, digits))
+    if isinstance(x, Mapping):
+        return {str(k): plain_json(v, digits) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [plain_json(v, digits) for v in x]
-    return x
+    if x is None or isinstance(x, bool | int | str):
+        return x
+    return repr(x)

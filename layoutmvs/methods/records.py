@@ -8,12 +8,11 @@ camera height, floor / ceiling z, the world floor polygon, the world element pla
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from layoutmvs.io.jsonfile import plain_json
 from layoutmvs.layout.layout2d import Layout2D
 
 from .base import ViewEstimate, ViewInput, to_numpy
@@ -24,7 +23,6 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ELEMENT_KINDS",
     "layout_to_json",
-    "jsonable",
     "estimate_to_record",
     "record_from_estimate",
     "estimate_layout_range",
@@ -66,25 +64,6 @@ def _check_estimate(pano_id: str, est: ViewEstimate, layout: Layout2D) -> None:
     d0, d1 = est.planes[0, 3], est.planes[1, 3]
     if not (d0 > 0 and d1 > 0):
         raise ValueError(f"{who}: ceiling and floor distances must be positive, got {d0:.4g} and {d1:.4g} m")
-
-
-def jsonable(x: Any) -> Any:
-    """``x`` with numpy / torch values made plain Python (non-finite floats -> ``None``)."""
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    if hasattr(x, "detach"):
-        x = x.detach().cpu().numpy()
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if x is None or isinstance(x, bool | int | float | str):
-        return x
-    return repr(x)
 
 
 def estimate_to_record(
@@ -194,7 +173,7 @@ def record_from_estimate(
         "image_size": [int(image_size[0]), int(image_size[1])],
         "T_world_cam": [[float(c) for c in row] for row in Tn],
         "source_ids": list(source_ids),
-        "method_info": jsonable(estimate.info),
+        "method_info": plain_json(estimate.info, digits=None),
     }
     if layout_source is not None:
         record["layout_source"] = layout_source

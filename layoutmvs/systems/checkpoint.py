@@ -209,7 +209,7 @@ def build_system(
     try:
         model: pl.LightningModule = registry.build(model_cfg, source, _INFERENCE if inference else None)
     except Exception as exc:  # a value the classes refuse (ValueError, TypeError, ...): planned, so unlikely
-        raise ValueError(f"{source}: the model config does not build ({_one_line(exc)})") from exc
+        raise ValueError(f"{source}: the model config does not build ({_library_message(exc)})") from exc
     _check_fits(_specs(model.state_dict()), _specs(state), what, path)
     model.load_state_dict(state)
     return model
@@ -219,7 +219,7 @@ def build_system(
 # Reading and writing
 
 
-def _one_line(exc: BaseException) -> str:
+def _library_message(exc: BaseException) -> str:
     """A short one-line form of a library's error message (the most telling line of a long one)."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
     if not lines:
@@ -275,7 +275,7 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
                 dtype = piece.get_dtype()
                 table[key] = (tuple(int(n) for n in piece.get_shape()), _DTYPES.get(dtype, dtype))
     except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
-        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
+        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_library_message(exc)})") from None
     if not header:
         raise ValueError(f"{what}: {name} has no layoutmvs header (safetensors __metadata__ is empty)")
     missing = [k for k in _HEADER_KEYS if k not in header]
@@ -312,7 +312,7 @@ def _read(
         with safe_open(str(path), framework="pt", device=device) as f:
             state = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
-        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
+        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_library_message(exc)})") from None
     return model_cfg, meta, state, plan
 
 
@@ -384,7 +384,7 @@ def read_run_state_dict(
     except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: all mean "not readable"
         raise ValueError(
             f"{what}: {str(path)!r} cannot be read as a Lightning run checkpoint with weights_only=True "
-            f"({_one_line(exc)})"
+            f"({_library_message(exc)})"
         ) from None
     state = payload.get("state_dict") if isinstance(payload, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -501,7 +501,7 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         payload = torch.load(old, map_location="cpu", weights_only=True)
     except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: all mean "not readable"
         raise ValueError(
-            f"convert-checkpoint: {name} cannot be read with weights_only=True ({_one_line(exc)})"
+            f"convert-checkpoint: {name} cannot be read with weights_only=True ({_library_message(exc)})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != PICKLE_FORMAT:
         raise ValueError(f"convert-checkpoint: {name} is not a {PICKLE_FORMAT} file")
