@@ -1,74 +1,11 @@
 """Multi-view samples for MVS training: a reference panorama and its ``K`` source panoramas.
 
 :class:`MultiViewDataset` turns scenes (in-memory :class:`~layoutmvs.formats.scene.Scene` objects or
-scene folders, docs/design.md) into samples; :func:`~layoutmvs.data.mvs_batch.collate_mvs` batches them
-into the typed :class:`~layoutmvs.data.mvs_batch.MVSBatch` (the samples' keys are its
-:data:`~layoutmvs.data.mvs_batch.SAMPLE_KEYS`: ``image`` becomes ``images``, ``scene`` ``scene_names``);
-:class:`~layoutmvs.data.datamodule.MultiViewDataModule` splits a dataset folder into train/val/test by
-scene and builds the loaders (Hydra: ``conf/data/synthetic.yaml``).
-
-**Samples.** One per ``(scene, reference panorama)`` whose room (``Panorama.room``; panoramas with
-``room=None`` form one group per scene) holds at least ``K`` other panoramas. ``V = 1 + K`` views,
-reference first:
-
-==================== ================= ======= =====================================================
-key                  shape             dtype   meaning
-==================== ================= ======= =====================================================
-image                (V, 3, H, W)      float32 RGB in [0, 1]
-T_world_cam          (V, 4, 4)         float32 camera-to-world poses
-T_src_ref            (K, 4, 4)         float32 ``inv(T_world_src) @ T_world_ref``
-semantic             (V, H, W)         int64   docs/design.md classes, 0 where absent
-depth                (V, H, W)         float32 range (m), 0 = unknown
-layout_depth         (V, H, W)         float32 layout range (m), 0 = unknown
-has_semantic         (V,)              bool    the view has a semantic map
-has_depth            (V,)              bool    the view has a depth map
-has_layout_depth     (V,)              bool    the view has a layout depth map
-camera_height        (V,)              float32 camera z - floor_z of its room (m), NaN without room
-floor_z, ceiling_z   (V,)              float32 world z of its room's floor / ceiling, NaN without
-layout_corners       (V, Nmax, 3)      float32 ``(u, v_ceiling, v_floor)`` px at height H, NaN pad
-layout_num_corners   (V,)              int64   corners per view (0 = no 2D layout)
-layout_occluded      (V, Nmax)         bool    Layout2D.occluded, False pad
-scene                str                       scene name
-pano_ids             list[str]                 the V panorama ids
-==================== ================= ======= =====================================================
-
-The three ``layout_*`` keys are present when at least one view has ``extras["layout"]`` (a
-:class:`~layoutmvs.layout.layout2d.Layout2D`); :func:`~layoutmvs.data.mvs_batch.collate_mvs` pads them
-across a batch.
-
-**View selection.** ``"nearest"`` (default, deterministic): the ``K`` other panoramas of the same
-room with the smallest camera-centre distance to the reference, ties broken by panorama id, in
-that order. ``"random"``: ``K`` distinct panoramas of the same room drawn from the sample's
-``(seed, epoch, index)`` generator (for training variety). A reference with fewer than ``K``
-candidates raises ``ValueError`` at construction, naming the scene, the panorama and the count;
-with ``allow_fewer=True`` that reference is dropped instead and a line is appended to
-``dataset.skipped``.
-
-**Resizing** to height ``H`` (any even height, width ``2H``): the image with an anti-aliased
-filter -- an exact box (area) filter when both factors are whole (seam-true: no block crosses the
-``u = 0 / W`` seam), otherwise torch's anti-aliased bilinear (``antialias=True``); semantic maps
-with nearest neighbour; range maps (depth, layout depth) with nearest neighbour by default
-(``range_resize="nearest"``: the value at the source pixel under the target pixel centre, never an
-average across a depth edge, 0 stays unknown) or ``"min"``: the minimum of the *valid* (non-zero)
-values in each block for whole downscale factors (the nearest surface; 0 only when the whole block
-is unknown), nearest otherwise. 2D layouts via :meth:`Layout2D.resized`.
-
-**Caching.** The index reads folder scenes with ``read_scene(path, load_images=False)`` (poses,
-rooms, 2D layouts; no PNG decoded). Loading is lazy: with ``cache=True`` the first sample of a scene
-decodes (``layoutmvs.formats.folder.load_panorama``) and resizes all its panoramas, and the resized
-arrays (image as uint8) stay in memory in the process that built them (each DataLoader worker
-builds its own; about ``H * W * 12`` bytes per panorama with depth maps); the full-resolution
-arrays are not kept. With ``cache=False`` every sample decodes just its ``V`` panoramas. With
-``cache_dir``, folder scenes are also stored as one uncompressed ``.npz`` per scene, keyed by the
-resolved scene path, the newest file modification time in the folder, ``H`` and the range filter,
-written atomically (temporary file + ``os.replace``), so a second run or another worker skips PNG
-decoding entirely.
-
-**Seeding.** Augmentation and random view selection draw from
-``numpy.random.default_rng(SeedSequence([seed, epoch, index]))``. ``dataset[i]`` uses
-``dataset.epoch`` (:meth:`MultiViewDataset.set_epoch`); ``dataset[(epoch, i)]`` names the epoch
-explicitly, which is what :class:`EpochSampler` yields, so samples stay the same whatever the
-number of workers (Lightning calls ``sampler.set_epoch`` every epoch).
+scene folders) into samples; :func:`~layoutmvs.data.mvs_batch.collate_mvs` batches them into the typed
+:class:`~layoutmvs.data.mvs_batch.MVSBatch`; :class:`~layoutmvs.data.datamodule.MultiViewDataModule` splits
+a dataset folder into train/val/test by scene and builds the loaders (Hydra: ``conf/data/synthetic.yaml``).
+The samples' keys, shapes and dtypes, the view selection, the resizing, the caching and the seeding are
+docs/design.md's, "Multi-view samples".
 """
 
 from __future__ import annotations
