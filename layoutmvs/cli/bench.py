@@ -65,6 +65,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_method_options(ph, "-o height=512")
     ph.set_defaults(func=_photometric)
 
+    t = bsub.add_parser(
+        "tour", help="a synthetic storey through every step of `layoutmvs tour`: seconds per step, memory, profile"
+    )
+    t.add_argument("--views", type=int, default=24, help="panoramas wanted (rooms of three)")
+    t.add_argument("--height", type=int, default=512, help="panorama height H (width 2H)")
+    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    t.add_argument("--no-profile", action="store_true", help="skip the cProfile summary (no profiling overhead)")
+    t.add_argument("--no-adapt", action="store_true", help="skip the tour's adapt step")
+    t.add_argument("--no-report", action="store_true", help="skip the tour's report step")
+    t.add_argument("--keep", default=None, metavar="DIR", help="keep the capture and the tour folder in DIR")
+    t.add_argument("--seed", type=seed_type, default=0)
+    add_device_option(t, "the methods and the layout network")
+    t.set_defaults(func=_tour)
+
     rl = bsub.add_parser(
         "real", help="2D layout quality of a layout checkpoint on the real fixtures (lgtnet_demo, zind_pair_1050)"
     )
@@ -232,6 +246,24 @@ def _photometric(args: argparse.Namespace) -> int:
         preset=args.preset,
         options=dict(args.option),
         device=device_from_args(args),
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _tour(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.tour import bench_tour
+
+    result = bench_tour(
+        views=args.views,
+        height=args.height,
+        seed=args.seed,
+        threads=args.threads,
+        device=device_from_args(args),
+        profile=not args.no_profile,
+        adapt=not args.no_adapt,
+        report=not args.no_report,
+        keep=args.keep,
     )
     print(json.dumps(result, indent=2))
     return 0
