@@ -1,0 +1,354 @@
+"""Pairwise registration of two panoramas from their 2D layouts and pixels (``layoutmvs register``).
+
+Every length here is in **camera heights** (each view's layout lifted at camera height 1: the tripod keeps
+its height, so the views share that scale). A relative pose is ``(yaw, t)``: view B's camera in view A's
+frame is at ``t = (x, y)`` (same height), turned by ``yaw`` about +z, so ``X_A = R(yaw) X_B + (t, 0)``.
+
+**Hypotheses** (:func:`pair_hypotheses`). Each view's Manhattan direction ``alpha`` in ``[0, pi/2)`` is the
+length-weighted circular mean of its lifted walls' directions (four-fold). The relative yaws tried are
+``alpha_A - alpha_B + k pi/2`` (``k = 0..3``); under each, every corner of B is put on every corner of A
+(corner-to-corner), and a hypothesis is counted by the corners of B that land within ``corner_tol`` of a
+corner of A (two walls of B on two walls of A: wall-to-wall). The best distinct ones (by that count and by
+the overlap of the two floor polygons) are refined by a weighted 2D Procrustes over the matched corners (the
+*free* yaw, at most ``max_free_yaw`` from the Manhattan one).
+
+**Verification** (:func:`verify`). Each hypothesis is scored by photometry through the planes both layouts
+place, SALVe's bird's-eye idea without a network: (1) the *warp*: every pixel of A on its layout (range
+``layout_maps``) is moved into B, kept when B's layout does not hide it, sampled from B and compared with
+the local (7 x 7) NCC; both ways, averaged; (2) the *top view*: the floor (at ``z = -1``) and the ceiling
+(at the two views' mean ceiling) of the part both polygons hold are resampled from each panorama onto one
+grid of ``top_cell`` camera heights and compared with the local NCC. The score is the mean of the two.
+A pair keeps its best hypothesis only when it is clearly better than its rivals: ``score >= min_score``
+and ``(1 - second) / (1 - best) >= ratio`` (the ratio test on the dissimilarities); the margin
+``best - second`` is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from scipy import ndimage
+from shapely.geometry import Polygon
+
+from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.layout.lift import layout_maps, layout_to_room
+
+__all__ = [
+    "PairConfig",
+    "RegView",
+    "Hypothesis",
+    "PairResult",
+    "make_view",
+    "manhattan_direction",
+    "pair_hypotheses",
+    "verify",
+    "register_pair",
+]
+
+
+@dataclass(frozen=True)
+class PairConfig:
+    """Settings of the pairwise step (lengths in camera heights)."""
+
+    corner_tol: float = 0.15
+    min_overlap: float = 0.3
+    candidates: int = 6
+    max_free_yaw: float = math.radians(8.0)
+    top_cell: float = 0.03
+    window: int = 7
+    min_score: float = 0.25
+    ratio: float = 1.2
+
+
+@dataclass
+class RegView:
+    """One panorama as registration sees it: grey image, layout, lifted room (camera heights)."""
+
+    id: str
+    gray: np.ndarray  # (h, w) float64 in [0, 1]
+    layout: Layout2D
+    polygon: np.ndarray  # (N, 2) counter-clockwise floor polygon, camera frame
+    corners: np.ndarray  # (N, 2) layout corner order
+    ceiling: float  # ceiling above the camera
+    alpha: float  # Manhattan direction of the walls, [0, pi/2)
+    range_map: np.ndarray  # (h, w) layout range
+    element: np.ndarray  # (h, w) element index (0 ceiling, 1 floor, 2.. walls)
+    shape: Any = field(repr=False, default=None)  # shapely polygon
+
+
+@dataclass
+class Hypothesis:
+    yaw: float
+    t: np.ndarray
+    source: str  # "manhattan k=..", "refined"
+    matches: int = 0
+    overlap: float = 0.0
+    warp: float = float("nan")
+    top: float = float("nan")
+    score: float = -1.0
+
+    def as_json(self) -> dict[str, Any]:
+        def r(x: float) -> float | None:
+            return round(float(x), 4) if math.isfinite(x) else None
+
+        return {
+            "yaw_deg": r(math.degrees(self.yaw)),
+            "t": [r(self.t[0]), r(self.t[1])],
+            "source": self.source,
+            "corner_matches": self.matches,
+            "overlap": r(self.overlap),
+            "warp_ncc": r(self.warp),
+            "top_view_ncc": r(self.top),
+            "score": r(self.score),
+        }
+
+
+@dataclass
+class PairResult:
+    a: int
+    b: int
+    hypotheses: list[Hypothesis]
+    accepted: Hypothesis | None
+    margin: float
+    ratio: float
+    why: str
+
+
+def _rot(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _wrap(a: float | np.ndarray) -> Any:
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+def manhattan_direction(polygon: np.ndarray) -> float:
+    """Length-weighted four-fold circular mean of the polygon's edge directions, in ``[0, pi/2)``."""
+    e = np.roll(polygon, -1, axis=0) - polygon
+    w = np.hypot(e[:, 0], e[:, 1])
+    ang = np.arctan2(e[:, 1], e[:, 0])
+    z = np.sum(w * np.exp(4j * ang))
+    return float(np.angle(z) / 4.0) % (math.pi / 2)
+
+
+def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128) -> RegView:
+    """A :class:`RegView` from an RGB panorama (uint8 ``(H, W, 3)``) and its 2D layout (any size)."""
+    from layoutmvs.io.resize import resize_image
+
+    img = np.asarray(image)
+    small = resize_image(img, height) if img.shape[0] != height else img
+    gray = small.astype(np.float64) @ np.array([0.299, 0.587, 0.114]) / 255.0
+    lay = layout if layout.height == height else layout.resized(height)
+    room = layout_to_room(lay, 1.0)
+    rng, elem = layout_maps(lay, 1.0, dtype=torch.float64)
+    return RegView(
+        id=pid,
+        gray=gray,
+        layout=lay,
+        polygon=room.polygon_xy,
+        corners=room.corners_xy,
+        ceiling=float(room.ceiling_z),
+        alpha=manhattan_direction(room.polygon_xy),
+        range_map=rng.numpy(),
+        element=elem.numpy(),
+        shape=Polygon(room.polygon_xy).buffer(0),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# hypotheses
+# ----------------------------------------------------------------------------------------------
+
+
+def _overlap(a: RegView, b: RegView, yaw: float, t: np.ndarray) -> float:
+    moved = Polygon(b.polygon @ _rot(yaw).T + t)
+    if not moved.is_valid:
+        moved = moved.buffer(0)
+    inter = a.shape.intersection(moved).area
+    return float(inter / max(min(a.shape.area, moved.area), 1e-9))
+
+
+def _procrustes(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]:
+    """Yaw and t minimising ``|R src + t - dst|`` (2D, rows are points)."""
+    ms, md = src.mean(0), dst.mean(0)
+    h = (src - ms).T @ (dst - md)
+    yaw = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    return yaw, md - _rot(yaw) @ ms
+
+
+def _refine(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig) -> Hypothesis:
+    yaw, t = hyp.yaw, hyp.t
+    for _ in range(3):
+        moved = b.corners @ _rot(yaw).T + t
+        d = np.linalg.norm(moved[:, None] - a.corners[None], axis=-1)
+        nn = d.argmin(1)
+        ok = d[np.arange(len(moved)), nn] < 2 * cfg.corner_tol
+        if ok.sum() < 2:
+            break
+        y2, t2 = _procrustes(b.corners[ok], a.corners[nn[ok]])
+        if abs(_wrap(y2 - hyp.yaw)) > cfg.max_free_yaw:
+            y2 = hyp.yaw
+            t2 = (a.corners[nn[ok]] - b.corners[ok] @ _rot(y2).T).mean(0)
+        yaw, t = y2, t2
+    return Hypothesis(float(yaw), np.asarray(t, dtype=np.float64), "refined", hyp.matches, _overlap(a, b, yaw, t))
+
+
+def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> list[Hypothesis]:
+    """The distinct candidate relative poses of B in A's frame, best geometric support first (module docstring)."""
+    cfg = cfg or PairConfig()
+    found: list[Hypothesis] = []
+    for k in range(4):
+        yaw = float(_wrap(a.alpha - b.alpha + k * math.pi / 2))
+        cb = b.corners @ _rot(yaw).T  # (Nb, 2)
+        ts = (a.corners[:, None, :] - cb[None, :, :]).reshape(-1, 2)  # (Na * Nb, 2)
+        moved = cb[None] + ts[:, None]  # (T, Nb, 2)
+        d = np.linalg.norm(moved[:, :, None] - a.corners[None, None], axis=-1).min(-1)  # (T, Nb)
+        count = (d < cfg.corner_tol).sum(1)
+        for i in np.argsort(-count, kind="stable")[: 4 * cfg.candidates]:
+            if count[i] < 2:
+                break
+            found.append(Hypothesis(yaw, ts[i].copy(), f"manhattan k={k}", int(count[i])))
+    # distinct (1 corner tolerance, 3 degrees), then the overlap of the floor polygons
+    distinct: list[Hypothesis] = []
+    for h in sorted(found, key=lambda h: -h.matches):
+        if all(abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol for g in distinct):
+            h.overlap = _overlap(a, b, h.yaw, h.t)
+            distinct.append(h)
+    good = [h for h in distinct if h.overlap >= cfg.min_overlap]
+    good.sort(key=lambda h: (-(h.matches * h.overlap), -h.overlap))
+    return [_refine(a, b, h, cfg) for h in good[: cfg.candidates]]
+
+
+# ----------------------------------------------------------------------------------------------
+# verification
+# ----------------------------------------------------------------------------------------------
+
+
+def _bearings(h: int, w: int) -> np.ndarray:
+    v = np.arange(h) + 0.5
+    u = np.arange(w) + 0.5
+    theta = math.pi * (1 - 2 * u / w)
+    phi = math.pi * (0.5 - v / h)
+    th, ph = np.meshgrid(theta, phi)
+    return np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th), np.sin(ph)], axis=-1)
+
+
+def _project(points: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns (index coordinates) and ranges of camera-frame points ``(..., 3)``."""
+    r = np.linalg.norm(points, axis=-1)
+    theta = np.arctan2(points[..., 1], points[..., 0])
+    phi = np.arcsin(np.clip(points[..., 2] / np.maximum(r, 1e-12), -1, 1))
+    u = (w * (1 - theta / math.pi) / 2) % w
+    v = h * (0.5 - phi / math.pi)
+    return v - 0.5, u - 0.5, r
+
+
+def _sample(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int = 1) -> np.ndarray:
+    return ndimage.map_coordinates(img, [rows.ravel(), cols.ravel()], order=order, mode="grid-wrap").reshape(
+        rows.shape
+    )
+
+
+def _local_ncc(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> float:
+    """Mean local NCC of ``x`` and ``y`` over the windows mostly inside ``mask`` (NaN when too few)."""
+    m = mask.astype(np.float64)
+    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+    n = f(m)
+    ok = (n > 0.6) & mask
+    if ok.sum() < 50:
+        return float("nan")
+    nn = np.maximum(n, 1e-9)
+    mx, my = f(x * m) / nn, f(y * m) / nn
+    vx = f(x * x * m) / nn - mx * mx
+    vy = f(y * y * m) / nn - my * my
+    cxy = f(x * y * m) / nn - mx * my
+    tex = (vx > 1e-4) & (vy > 1e-4) & ok
+    if tex.sum() < 50:
+        return float("nan")
+    ncc = cxy[tex] / np.sqrt(vx[tex] * vy[tex])
+    return float(np.clip(ncc, -1, 1).mean())
+
+
+def _warp_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, window: int) -> float:
+    h, w = a.gray.shape
+    pts = _bearings(h, w) * a.range_map[..., None]
+    R = np.eye(3)
+    R[:2, :2] = _rot(yaw)
+    t3 = np.array([t[0], t[1], 0.0])
+    pb = (pts - t3) @ R  # R^T (X - t)
+    rows, cols, r = _project(pb, *b.gray.shape)
+    hide = _sample(b.range_map, rows, cols, order=0)
+    visible = (a.range_map > 0) & (hide > 0) & (r <= 1.03 * hide + 0.02) & (r > 0.05)
+    same = _sample(b.element.astype(np.float64), rows, cols, order=0)
+    cls_a, cls_b = np.minimum(a.element, 2), np.minimum(same, 2)
+    visible &= cls_a == cls_b  # floor on floor, ceiling on ceiling, wall on wall
+    return _local_ncc(a.gray, _sample(b.gray, rows, cols), visible, window)
+
+
+def _top_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, cfg: PairConfig) -> float:
+    moved = Polygon(b.polygon @ _rot(yaw).T + t).buffer(0)
+    both = a.shape.intersection(moved)
+    if both.is_empty or both.area < 0.05:
+        return float("nan")
+    x0, y0, x1, y1 = both.bounds
+    xs = np.arange(x0, x1, cfg.top_cell) + cfg.top_cell / 2
+    ys = np.arange(y0, y1, cfg.top_cell) + cfg.top_cell / 2
+    gx, gy = np.meshgrid(xs, ys)
+    from shapely import contains_xy
+
+    inside = contains_xy(both, gx, gy)
+    R = np.eye(3)
+    R[:2, :2] = _rot(yaw)
+    t3 = np.array([t[0], t[1], 0.0])
+    scores = []
+    for z in (-1.0, 0.5 * (a.ceiling + b.ceiling)):
+        pa = np.stack([gx, gy, np.full_like(gx, z)], axis=-1)
+        pb = (pa - t3) @ R
+        vals, keep = [], inside.copy()
+        for view, p in ((a, pa), (b, pb)):
+            rows, cols, r = _project(p, *view.gray.shape)
+            hide = _sample(view.range_map, rows, cols, order=0)
+            keep &= r <= 1.03 * hide + 0.02
+            vals.append(_sample(view.gray, rows, cols))
+        s = _local_ncc(vals[0], vals[1], keep, cfg.window)
+        if math.isfinite(s):
+            scores.append(s)
+    return float(np.mean(scores)) if scores else float("nan")
+
+
+def verify(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig | None = None) -> Hypothesis:
+    """Fill ``hyp``'s photometric scores (module docstring) and return it."""
+    cfg = cfg or PairConfig()
+    R_inv_yaw = -hyp.yaw
+    t_inv = -(_rot(R_inv_yaw) @ hyp.t)
+    ab = _warp_ncc(a, b, hyp.yaw, hyp.t, cfg.window)
+    ba = _warp_ncc(b, a, R_inv_yaw, t_inv, cfg.window)
+    warps = [s for s in (ab, ba) if math.isfinite(s)]
+    hyp.warp = float(np.mean(warps)) if warps else float("nan")
+    hyp.top = _top_ncc(a, b, hyp.yaw, hyp.t, cfg)
+    parts = [s for s in (hyp.warp, hyp.top) if math.isfinite(s)]
+    hyp.score = float(np.mean(parts)) if len(parts) == 2 else (-1.0 if not parts else 0.5 * parts[0] - 0.5)
+    return hyp
+
+
+def register_pair(a: RegView, b: RegView, ia: int, ib: int, cfg: PairConfig | None = None) -> PairResult:
+    """Hypotheses of B in A's frame, each verified, and the ratio test (module docstring)."""
+    cfg = cfg or PairConfig()
+    hyps = [verify(a, b, h, cfg) for h in pair_hypotheses(a, b, cfg)]
+    hyps.sort(key=lambda h: -h.score)
+    if not hyps:
+        return PairResult(ia, ib, [], None, 0.0, 0.0, "no hypothesis: the floor polygons never overlap under any alignment")
+    best = hyps[0].score
+    second = hyps[1].score if len(hyps) > 1 else -1.0
+    ratio = (1 - second) / max(1 - best, 1e-6)
+    margin = best - second
+    if best < cfg.min_score:
+        return PairResult(ia, ib, hyps, None, margin, ratio, f"best score {best:.3f} < {cfg.min_score}")
+    if ratio < cfg.ratio:
+        return PairResult(ia, ib, hyps, None, margin, ratio, f"ratio {ratio:.3f} < {cfg.ratio}: a rival is as good")
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted")
