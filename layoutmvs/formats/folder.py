@@ -48,6 +48,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -563,7 +564,12 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
 
 
-def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
+def write_scene(
+    scene: Scene,
+    path: str | os.PathLike[str],
+    overwrite: bool = False,
+    extra_files: Mapping[str, bytes] | None = None,
+) -> Path:
     """Write ``scene`` as a scene folder, atomically and deterministically.
 
     The scene is validated first (:func:`validate_scene`, then every image and
@@ -581,6 +587,8 @@ def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = Fa
         overwrite: replace an existing scene folder (only after the new one is
             complete). Only a scene folder that layoutmvs wrote and that holds
             nothing else is replaced (:func:`~layoutmvs.io.outdir.check_output`).
+        extra_files: more files of the folder, name (no folder part, not a scene file's name) to bytes,
+            written in the same staging (``layoutmvs register``'s ``registration.json``).
 
     Returns:
         ``path`` as a :class:`Path`.
@@ -593,6 +601,12 @@ def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = Fa
     path = Path(path)
     check_output(path, "scene", overwrite, what="scene folder")
     validate_scene(scene)
+    extra = dict(extra_files or {})
+    for name in extra:
+        if "/" in name or "\\" in name or name in ("", ".", "..", "scene.json") or name.startswith("."):
+            raise ValueError(f"extra_files: {name!r} is not a plain file name of a scene folder")
     with staged_output(path, "scene", overwrite, what="scene folder") as tmp:
         _write_scene_files(scene, tmp)
+        for name, data in extra.items():
+            (tmp / name).write_bytes(data)
     return path

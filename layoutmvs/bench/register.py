@@ -1,0 +1,194 @@
+"""``layoutmvs bench register``: poses from the panoramas alone, against the truth.
+
+On synthetic storeys (``layoutmvs generate --storey``; their ``scene.json`` holds the true poses) every
+storey's ``rgb/`` is registered (:func:`~layoutmvs.pipeline.register.register_panoramas`), with the 2D layouts
+``layouts``: ``true`` (the storey's ``layout/``: the method's own error), ``network`` or ``line-prior``. Per
+storey and over all: the fraction of the panoramas in the largest component, and in it, after a 2D similarity
+alignment (Umeyama) of the estimated camera positions onto the true ones in camera heights, the median and
+90th-percentile position error (camera heights) and the median yaw error (degrees), and seconds per panorama.
+The real ZInD pair (``real``: a folder with ``pair.json``) is registered with the network's layouts and
+compared with its relative pose (camera heights, degrees); it is skipped when the folder is absent.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["umeyama_2d", "pose_errors", "bench_register"]
+
+
+def umeyama_2d(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(scale, R (2, 2), t)`` minimising ``|s R src + t - dst|`` over the rows (Umeyama 1991)."""
+    ms, md = src.mean(0), dst.mean(0)
+    xs, xd = src - ms, dst - md
+    cov = xd.T @ xs / len(src)
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(2)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[1, 1] = -1
+    R = U @ S @ Vt
+    var = (xs**2).sum() / len(src)
+    s = float(np.trace(np.diag(D) @ S) / var) if var > 0 else 1.0
+    return s, R, md - s * R @ ms
+
+
+def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, true_yaw: np.ndarray) -> dict[str, Any]:
+    """Position errors (in ``true_xy``'s units) and yaw errors (degrees) after a 2D similarity alignment."""
+    if len(est_xy) < 2:
+        return {"views": len(est_xy)}
+    s, R, t = umeyama_2d(est_xy, true_xy)
+    err = np.linalg.norm(s * est_xy @ R.T + t - true_xy, axis=1)
+    rot = math.atan2(R[1, 0], R[0, 0])
+    dyaw = np.degrees(np.abs((est_yaw + rot - true_yaw + math.pi) % (2 * math.pi) - math.pi))
+    return {
+        "views": len(est_xy),
+        "scale": round(s, 4),
+        "median_position_error": round(float(np.median(err)), 4),
+        "p90_position_error": round(float(np.percentile(err, 90)), 4),
+        "median_yaw_error_deg": round(float(np.median(dyaw)), 3),
+        "max_yaw_error_deg": round(float(np.max(dyaw)), 3),
+    }
+
+
+def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any]:
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
+
+    truth = read_scene(folder, load_images=False)
+    cam_h = float(np.median([p.T_world_cam[2, 3] for p in truth.panoramas])) - float(
+        np.median([r.floor_z for r in truth.rooms])
+    )
+    source = "network" if layouts == "true" else layouts
+    cfg = RegisterConfig(
+        height=height,
+        seed=seed,
+        layout_source=source,
+        layouts_dir=str(folder / "layout") if layouts == "true" else None,
+    )
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
+        rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
+    rows = {r["id"]: r for r in rec["panoramas"]}
+    true_pose = {p.id: p.T_world_cam for p in truth.panoramas}
+    big = rec["components"][0]["panoramas"] if rec["components"] else []
+    est = np.array([[rows[i]["x"], rows[i]["y"]] for i in big]).reshape(-1, 2)
+    eyaw = np.radians([rows[i]["yaw_deg"] for i in big])
+    txy = np.array([true_pose[i][:2, 3] / cam_h for i in big]).reshape(-1, 2)
+    tyaw = np.array([math.atan2(true_pose[i][1, 0], true_pose[i][0, 0]) for i in big])
+    n = len(rec["panoramas"])
+    rooms = {p.room for p in truth.panoramas}
+    big_rooms = {p.room for p in truth.panoramas if p.id in set(big)}
+    return {
+        "storey": folder.name,
+        "panoramas": n,
+        "rooms": len(rooms),
+        "components": len(rec["components"]),
+        "component_sizes": [len(c["panoramas"]) for c in rec["components"]],
+        "unregistered": len(rec["unregistered"]),
+        "largest_component_fraction": round(len(big) / n, 4),
+        "largest_component_rooms": len(big_rooms),
+        "pairs": len(rec["pairs"]),
+        "pairs_kept": sum(p["status"] == "kept" for p in rec["pairs"]),
+        "pairs_dropped": sum(p["status"] == "dropped" for p in rec["pairs"]),
+        "largest_component": pose_errors(est, eyaw, txy, tyaw),
+        "seconds_per_panorama": rec["seconds_per_panorama"],
+        "_errors": (est, eyaw, txy, tyaw),
+    }
+
+
+def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
+    from layoutmvs.io.jsonfile import read_json_file
+    from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
+
+    pair = read_json_file(folder / "pair.json", "pair.json")
+    zx, zy = pair["pano2_coordinates_relative_to_pano1"][0]
+    truth_t = np.array([zy, zx])  # ZInD (x, y) is (y, x) in this project's frame (README)
+    truth_yaw = math.degrees(math.atan2(math.sin(math.radians(pair["pano2_rotation_relative_to_pano1"])),
+                                        math.cos(math.radians(pair["pano2_rotation_relative_to_pano1"]))))  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
+        rec = register_panoramas(folder, Path(tmp) / "scene", RegisterConfig(height=height, seed=seed))
+    rows = {r["id"]: r for r in rec["panoramas"]}
+    ref, other = "floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"
+    out: dict[str, Any] = {
+        "truth": {"x": round(float(truth_t[0]), 4), "y": round(float(truth_t[1]), 4), "yaw_deg": round(truth_yaw, 3)},
+        "seconds_per_panorama": rec["seconds_per_panorama"],
+        "pairs": [{k: p[k] for k in ("a", "b", "status", "why", "score", "margin", "ratio")} for p in rec["pairs"]],
+    }
+    a, b = rows.get(ref), rows.get(other)
+    if not (a and b and a["registered"] and b["registered"] and a["component"] == b["component"]):
+        out["registered"] = False
+        return out
+    ya = math.radians(a["yaw_deg"])
+    d = np.array([b["x"] - a["x"], b["y"] - a["y"]])
+    c, s = math.cos(-ya), math.sin(-ya)
+    t = np.array([[c, -s], [s, c]]) @ d
+    dyaw = (b["yaw_deg"] - a["yaw_deg"] - truth_yaw + 180) % 360 - 180
+    out.update(
+        registered=True,
+        estimate={"x": round(float(t[0]), 4), "y": round(float(t[1]), 4), "yaw_deg": round(b["yaw_deg"] - a["yaw_deg"], 3)},
+        position_error=round(float(np.linalg.norm(t - truth_t)), 4),
+        direction_error_deg=round(
+            math.degrees(math.acos(np.clip(t @ truth_t / (np.linalg.norm(t) * np.linalg.norm(truth_t)), -1, 1))), 3
+        ),
+        yaw_error_deg=round(abs(dyaw), 3),
+    )
+    return out
+
+
+def bench_register(
+    storeys: str | None,
+    layouts: str = "true",
+    height: int = 128,
+    seed: int = 0,
+    real: str | None = None,
+) -> dict[str, Any]:
+    """The figures of the module docstring as one JSON-ready dict."""
+    import torch
+
+    result: dict[str, Any] = {
+        "bench": "register",
+        "layouts": layouts,
+        "height": height,
+        "threads": torch.get_num_threads(),
+        "cpu": platform.processor() or platform.machine(),
+    }
+    if storeys is not None:
+        folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
+        if not folders:
+            raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
+        per = [_storey(f, layouts, height, seed) for f in folders]
+        parts = [p.pop("_errors") for p in per]
+        n = sum(p["panoramas"] for p in per)
+        big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
+        pos, yaw = [], []
+        for est, eyaw, txy, tyaw in parts:
+            if len(est) >= 2:
+                s, R, t = umeyama_2d(est, txy)
+                pos.append(np.linalg.norm(s * est @ R.T + t - txy, axis=1))
+                rot = math.atan2(R[1, 0], R[0, 0])
+                yaw.append(np.degrees(np.abs((eyaw + rot - tyaw + math.pi) % (2 * math.pi) - math.pi)))
+        pe = np.concatenate(pos) if pos else np.zeros(0)
+        ye = np.concatenate(yaw) if yaw else np.zeros(0)
+        result["storeys"] = per
+        result["overall"] = {
+            "panoramas": n,
+            "largest_component_fraction": round(big / n, 4),
+            "median_position_error": round(float(np.median(pe)), 4) if len(pe) else None,
+            "p90_position_error": round(float(np.percentile(pe, 90)), 4) if len(pe) else None,
+            "median_yaw_error_deg": round(float(np.median(ye)), 3) if len(ye) else None,
+            "seconds_per_panorama": round(
+                sum(p["seconds_per_panorama"] * p["panoramas"] for p in per) / n, 3
+            ),
+        }
+    if real is not None:
+        folder = Path(real)
+        if (folder / "pair.json").is_file():
+            result["real_pair"] = _real_pair(folder, height, seed)
+        else:
+            result["real_pair"] = {"skipped": f"{real!r} holds no pair.json (the shared fixtures are absent)"}
+    return result

@@ -1,0 +1,349 @@
+"""Poses from the panoramas alone (``layoutmvs register PANOS_DIR --out SCENE``, ``lm.register``).
+
+Every panorama of ``PANOS_DIR`` (``.jpg``, ``.jpeg``, ``.png``, ``.webp``, ``.tif``, ``.tiff``, ``.bmp``, sorted
+by name; ids from the file stems as ``import poses`` makes them) gets a 2D layout (the shipped layout network,
+:class:`~layoutmvs.systems.layout_predict.LayoutPredictor`; the line prior, ``layout_source="line-prior"``;
+or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every pair is registered
+(:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
+test), the verified pairs make a pose graph (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw
+averaging, a translation solve), and the result is a scene folder in the import format
+(:func:`~layoutmvs.formats.folder.write_scene`, staged, manifest kind ``scene``) holding ``registration.json``.
+
+Units: camera heights (``units`` ``camera-heights``, cameras at ``z = 1``), or metres with ``camera_height``
+(every length times it, ``units`` ``m``). A panorama no verified pair reaches is *unregistered*: listed in
+``registration.json`` and ``metadata.registration.unregistered``, never given a pose (it is not in
+``scene.json``'s panoramas). When the tour falls apart, each component keeps its own frame (its first view at
+the origin, yaw 0) and the components are laid side by side along +x, ``COMPONENT_GAP`` camera heights apart,
+so that no two overlap; their relative placement means nothing. ``metadata.pano_components`` gives each
+registered panorama's component (0 the largest).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
+from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "COMPONENT_GAP",
+    "LAYOUT_SOURCES",
+    "WRITTEN_BY",
+    "RegisterConfig",
+    "find_panoramas",
+    "register_views",
+    "register_panoramas",
+]
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".tif", ".tiff", ".bmp")
+COMPONENT_GAP = 5.0
+LAYOUT_SOURCES = ("network", "line-prior")
+WRITTEN_BY = "layoutmvs register"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class RegisterConfig:
+    """What ``layoutmvs register`` runs.
+
+    Attributes:
+        camera_height: the tripod's height (m): the scene in metres; ``None``: in camera heights.
+        max_width: the import's ``--max-width``.
+        device: where the layout network runs.
+        seed: torch's seed before the network runs (the rest is deterministic).
+        height: the working height of the photometric checks (rows; width ``2 * height``).
+        layout_source: ``network`` or ``line-prior`` (unless ``layouts_dir`` gives a view its layout).
+        layouts_dir: a folder of HorizonNet JSON ``<id>.json`` layouts, used where present.
+        pair, graph: :class:`PairConfig`, :class:`GraphConfig`.
+    """
+
+    camera_height: float | None = None
+    max_width: int = 8192
+    device: str = "cpu"
+    seed: int = 0
+    height: int = 128
+    layout_source: str = "network"
+    layouts_dir: str | None = None
+    pair: PairConfig = field(default_factory=PairConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
+
+    def __post_init__(self) -> None:
+        h = self.camera_height
+        if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h > 0)):
+            raise ValueError(f"--camera-height: expected a positive number of metres, got {h!r}")
+        if self.layout_source not in LAYOUT_SOURCES:
+            raise ValueError(f"--layout-source: expected one of {', '.join(LAYOUT_SOURCES)}, got {self.layout_source!r}")
+        if isinstance(self.height, bool) or not isinstance(self.height, int) or self.height < 32 or self.height % 2:
+            raise ValueError(f"height: expected an even whole number >= 32, got {self.height!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"--seed: expected a whole number, got {self.seed!r}")
+
+
+def find_panoramas(panos_dir: Path) -> list[tuple[str, Path]]:
+    """``(id, path)`` of the panoramas of ``panos_dir`` (sorted by name); one line when there are too few or two share an id."""
+    from layoutmvs.importers.pose_file import sanitise_id
+    from layoutmvs.io.filekind import check_folder
+
+    check_folder(panos_dir, "PANOS_DIR", f"PANOS_DIR {str(panos_dir)!r}: not a folder")
+    files = sorted(p for p in panos_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
+    if len(files) < 2:
+        raise ValueError(
+            f"PANOS_DIR {str(panos_dir)!r}: holds {len(files)} panorama(s) ({', '.join(IMAGE_SUFFIXES)}); "
+            "registration needs at least 2"
+        )
+    seen: dict[str, Path] = {}
+    for p in files:
+        pid = sanitise_id(p.stem)
+        if pid.lower() in seen:
+            raise ValueError(f"PANOS_DIR: {p.name!r} and {seen[pid.lower()].name!r} give one panorama id {pid!r}")
+        seen[pid.lower()] = p
+    return [(sanitise_id(p.stem), p) for p in files]
+
+
+def _layouts(ids: list[str], images: list[np.ndarray], cfg: RegisterConfig, log: Callable[[str], None]) -> list[Any]:
+    """Each view's :class:`Layout2D` (or the one-line reason it has none)."""
+    from layoutmvs.formats.layout_io import read_horizonnet_json
+
+    out: list[Any] = [None] * len(ids)
+    missing = []
+    for k, (pid, img) in enumerate(zip(ids, images, strict=True)):
+        path = Path(cfg.layouts_dir) / f"{pid}.json" if cfg.layouts_dir else None
+        if path is not None and path.is_file():
+            out[k] = read_horizonnet_json(path, img.shape[0], img.shape[1])[0]
+        else:
+            missing.append(k)
+    if not missing:
+        return out
+    if cfg.layout_source == "line-prior":
+        from layoutmvs.layout.line_prior import line_prior_layout
+
+        for k in missing:
+            out[k] = line_prior_layout(images[k])[0]
+        return out
+    import torch
+
+    from layoutmvs.systems.layout_predict import LayoutPredictor
+
+    torch.manual_seed(cfg.seed)
+    predictor = LayoutPredictor(device=cfg.device)
+    for n, k in enumerate(missing):
+        out[k] = predictor(images[k])[0]
+        log(f"layout {n + 1}/{len(missing)} {ids[k]}")
+    return out
+
+
+def register_views(
+    ids: list[str],
+    images: list[np.ndarray],
+    layouts: list[Any],
+    config: RegisterConfig | None = None,
+    log: Callable[[str], None] | None = None,
+) -> tuple[GraphResult, list[PairResult], dict[str, Any]]:
+    """Register views given their images (uint8 ``(H, W, 3)``) and 2D layouts (``None``: no layout).
+
+    Returns:
+        The pose graph's result (yaws and positions in camera heights, per component), every pair's result
+        and the ``registration.json`` record (without the file-level fields).
+    """
+    cfg = config or RegisterConfig()
+    say = log or (lambda line: None)
+    views: list[RegView | None] = []
+    why: dict[int, str] = {}
+    for k, (pid, img, lay) in enumerate(zip(ids, images, layouts, strict=True)):
+        try:
+            if lay is None:
+                raise ValueError("no 2D layout")
+            views.append(make_view(pid, img, lay, cfg.height))
+        except ValueError as err:
+            views.append(None)
+            why[k] = f"its 2D layout cannot be lifted: {str(err).splitlines()[0]}"
+    pairs: list[PairResult] = []
+    n = len(ids)
+    for i in range(n):
+        for j in range(i + 1, n):
+            vi, vj = views[i], views[j]
+            if vi is None or vj is None:
+                continue
+            pairs.append(register_pair(vi, vj, i, j, cfg.pair))
+        say(f"pairs of {ids[i]} ({i + 1}/{n})")
+    edges = [
+        Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, p.accepted.score + p.margin)
+        for p in pairs
+        if p.accepted is not None
+    ]
+    graph = solve_pose_graph(n, edges, cfg.graph)
+    return graph, pairs, _record(ids, views, why, graph, pairs, edges)
+
+
+def _r(x: float, nd: int = 4) -> float | None:
+    return round(float(x), nd) if math.isfinite(float(x)) else None
+
+
+def _record(
+    ids: list[str],
+    views: list[RegView | None],
+    why: dict[int, str],
+    graph: GraphResult,
+    pairs: list[PairResult],
+    edges: list[Edge],
+) -> dict[str, Any]:
+    edge_of = {(e.i, e.j): e for e in edges}
+    pair_rows = []
+    for p in pairs:
+        e = edge_of.get((p.a, p.b))
+        status = "rejected" if p.accepted is None else ("dropped" if e is not None and e.dropped else "kept")
+        pair_rows.append(
+            {
+                "a": ids[p.a],
+                "b": ids[p.b],
+                "status": status,
+                "why": e.dropped if status == "dropped" and e is not None else p.why,
+                "score": _r(p.hypotheses[0].score) if p.hypotheses else None,
+                "margin": _r(p.margin),
+                "ratio": _r(min(p.ratio, 1e6)),
+                "hypotheses": [h.as_json() for h in p.hypotheses],
+            }
+        )
+    rows = []
+    for k, pid in enumerate(ids):
+        c = int(graph.component[k])
+        mine = [e for e in edges if k in (e.i, e.j)]
+        kept = [e for e in mine if e.dropped is None]
+        row: dict[str, Any] = {"id": pid, "component": c if c >= 0 else None, "registered": c >= 0}
+        if c >= 0:
+            row.update(
+                confidence=_r(min(1.0, max(e.weight for e in kept) / 1.5)),
+                verified_pairs=len(kept),
+                x=_r(graph.position[k, 0], 6),
+                y=_r(graph.position[k, 1], 6),
+                yaw_deg=_r(math.degrees(graph.yaw[k]), 4),
+            )
+        else:
+            if k in why:
+                reason = why[k]
+            elif mine:
+                reason = f"its {len(mine)} verified pair(s) were dropped by the cycle check"
+            else:
+                mine_p = [p for p in pairs if k in (p.a, p.b) and p.hypotheses]
+                best = max(mine_p, key=lambda p: p.hypotheses[0].score, default=None)
+                reason = "no pair passed the verification" + (
+                    f" (its best, with {ids[best.b if best.a == k else best.a]!r}: {best.why})" if best else
+                    " (no hypothesis with any other view)"
+                )
+            row.update(confidence=None, verified_pairs=0, why=reason)
+        rows.append(row)
+    comps = [{"id": c, "panoramas": [ids[v] for v in views_]} for c, views_ in enumerate(graph.components)]
+    return {
+        "components": comps,
+        "panoramas": rows,
+        "unregistered": [ids[k] for k in range(len(ids)) if graph.component[k] < 0],
+        "pairs": pair_rows,
+    }
+
+
+def _scene(
+    ids: list[str], paths: list[Path], images: list[np.ndarray], graph: GraphResult, cfg: RegisterConfig
+) -> tuple[Any, list[float]]:
+    from layoutmvs.formats.scene import Panorama
+
+    s = 1.0 if cfg.camera_height is None else float(cfg.camera_height)
+    offsets, x = [], 0.0
+    for views in graph.components:
+        xs = graph.position[views, 0]
+        offsets.append(x - float(xs.min()))
+        x += float(xs.max() - xs.min()) + COMPONENT_GAP
+    panos = []
+    for k, pid in enumerate(ids):
+        c = int(graph.component[k])
+        if c < 0:
+            continue
+        a = float(graph.yaw[k])
+        T = np.eye(4)
+        T[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+        T[:3, 3] = [s * (graph.position[k, 0] + offsets[c]), s * graph.position[k, 1], s]
+        panos.append(Panorama(id=pid, T_world_cam=T, image=images[k], image_path=paths[k]))
+    return panos, offsets
+
+
+def register_panoramas(
+    panos_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: RegisterConfig | None = None,
+    overwrite: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Register the panoramas of ``panos_dir`` and write the scene folder ``out`` (module docstring).
+
+    Returns:
+        ``registration.json``'s record, with ``scene`` (the folder) added.
+    """
+    from layoutmvs.formats.folder import write_scene
+    from layoutmvs.formats.scene import Scene
+    from layoutmvs.io.images import check_max_width, import_rgb_panorama
+    from layoutmvs.io.outdir import check_output
+
+    cfg = config or RegisterConfig()
+    say = log or (lambda line: None)
+    max_width = check_max_width(cfg.max_width)
+    panos_dir, out = Path(panos_dir), Path(out)
+    found = find_panoramas(panos_dir)
+    inputs = [panos_dir] + ([Path(cfg.layouts_dir)] if cfg.layouts_dir else [])
+    check_output(out, "scene", overwrite, inputs=inputs)
+    t0 = time.perf_counter()
+    ids, paths, images, sources = [], [], [], {}
+    for k, (pid, path) in enumerate(found):
+        image, source = import_rgb_panorama(path, f"PANOS_DIR: {path.name}", max_width, source_name=str(path))
+        ids.append(pid)
+        paths.append(path)
+        images.append(image)
+        sources[pid] = source.as_json()
+        say(f"{k + 1}/{len(found)} {pid}: {path.name} ({image.shape[1]}x{image.shape[0]})")
+    layouts = _layouts(ids, images, cfg, say)
+    graph, _pairs, record = register_views(ids, images, layouts, cfg, say)
+    panos, offsets = _scene(ids, paths, images, graph, cfg)
+    if not panos:
+        raise ValueError(
+            f"PANOS_DIR {str(panos_dir)!r}: no two of its {len(ids)} panoramas could be registered to each other "
+            "(no pair passed the photometric verification); nothing written"
+        )
+    seconds = time.perf_counter() - t0
+    units = "camera-heights" if cfg.camera_height is None else "m"
+    for comp, off in zip(record["components"], offsets, strict=True):
+        comp["offset_x"] = _r(off * (cfg.camera_height or 1.0), 6)
+    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph")}
+    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph))
+    record = {
+        "written_by": WRITTEN_BY,
+        "version": VERSION,
+        "units": units,
+        "camera_height": cfg.camera_height,
+        "settings": settings,
+        **record,
+        "seconds": round(seconds, 3),
+        "seconds_per_panorama": round(seconds / len(ids), 3),
+    }
+    meta: dict[str, Any] = {
+        "source": "register",
+        "panos_dir": str(panos_dir),
+        "image_sources": sources,
+        "pano_components": {r["id"]: r["component"] for r in record["panoramas"] if r["registered"]},
+        "registration": {"components": len(record["components"]), "unregistered": record["unregistered"]},
+    }
+    if cfg.camera_height is None:
+        meta["units_note"] = "lengths are in camera heights (layoutmvs register without --camera-height)"
+    else:
+        meta["camera_height"] = float(cfg.camera_height)
+    scene = Scene(name=panos_dir.resolve().name, panoramas=panos, metadata=meta, units=units)
+    text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    write_scene(scene, out, overwrite=overwrite, extra_files={"registration.json": text.encode("utf-8")})
+    return {**record, "scene": str(out)}
