@@ -16,7 +16,7 @@ from typing import Any
 __version__ = "0.1.0"
 
 #: The names of :mod:`layoutmvs.api` this package exports.
-API = ("read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour")
+API = ("read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour", "register")
 
 __all__ = ["__version__", *API]
 

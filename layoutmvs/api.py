@@ -34,7 +34,16 @@ from layoutmvs.errors import InputError
 from layoutmvs.formats.record_types import Reconstruction
 from layoutmvs.formats.scene import Panorama, Scene
 
-__all__ = ["SceneEditedError", "read_scene", "read_reconstruction", "reconstruct", "fuse", "export", "tour"]
+__all__ = [
+    "SceneEditedError",
+    "read_scene",
+    "read_reconstruction",
+    "reconstruct",
+    "fuse",
+    "export",
+    "tour",
+    "register",
+]
 
 PathLike = str | os.PathLike[str]
 
@@ -338,8 +347,9 @@ def export(fused: Any, path: PathLike, format: str | None = None, overwrite: boo
         raise _python_words(err) from None
 
 
-def tour(panos_dir: PathLike, poses: PathLike, out: PathLike, **settings: Any) -> dict[str, Any]:
-    """``layoutmvs tour``: import, adapt, reconstruct, fuse and report into the tour folder ``out`` (resumable).
+def tour(panos_dir: PathLike, poses: PathLike | None, out: PathLike, **settings: Any) -> dict[str, Any]:
+    """``layoutmvs tour``: import, adapt, reconstruct, fuse and report into the tour folder ``out`` (resumable);
+    ``poses=None``: the poses from the panoramas alone (:func:`register` is the tour's first step).
 
     ``settings``: :class:`~layoutmvs.pipeline.tour.TourConfig` fields (``reconstruct=ReconstructConfig(...)``,
     ``adapt=False``, ``report=False``, ...). Returns the tour's summary (``out/tour.json``).
@@ -347,3 +357,22 @@ def tour(panos_dir: PathLike, poses: PathLike, out: PathLike, **settings: Any) -
     from layoutmvs.pipeline.tour import TourConfig, run_tour
 
     return run_tour(panos_dir, poses, out, TourConfig(**settings))
+
+
+def register(panos_dir: PathLike, out: PathLike, overwrite: bool = False, **settings: Any) -> dict[str, Any]:
+    """``layoutmvs register``: poses from the panoramas of ``panos_dir`` alone, written as the scene folder
+    ``out`` with ``registration.json``.
+
+    ``settings``: :class:`~layoutmvs.pipeline.register.RegisterConfig` fields (``camera_height=1.5``,
+    ``layout_source="line-prior"``, ``seed``, ``device``, ...; an unknown one is refused, named). Returns
+    ``registration.json``'s record with ``scene`` (the folder).
+    """
+    import dataclasses
+
+    from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
+
+    known = {f.name for f in dataclasses.fields(RegisterConfig)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise InputError(f"register: unknown setting {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    return register_panoramas(panos_dir, out, RegisterConfig(**settings), overwrite=overwrite)

@@ -130,7 +130,11 @@ def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
     dyaw = (b["yaw_deg"] - a["yaw_deg"] - truth_yaw + 180) % 360 - 180
     out.update(
         registered=True,
-        estimate={"x": round(float(t[0]), 4), "y": round(float(t[1]), 4), "yaw_deg": round(b["yaw_deg"] - a["yaw_deg"], 3)},
+        estimate={
+            "x": round(float(t[0]), 4),
+            "y": round(float(t[1]), 4),
+            "yaw_deg": round(b["yaw_deg"] - a["yaw_deg"], 3),
+        },
         position_error=round(float(np.linalg.norm(t - truth_t)), 4),
         direction_error_deg=round(
             math.degrees(math.acos(np.clip(t @ truth_t / (np.linalg.norm(t) * np.linalg.norm(truth_t)), -1, 1))), 3
@@ -181,9 +185,7 @@ def bench_register(
             "median_position_error": round(float(np.median(pe)), 4) if len(pe) else None,
             "p90_position_error": round(float(np.percentile(pe, 90)), 4) if len(pe) else None,
             "median_yaw_error_deg": round(float(np.median(ye)), 3) if len(ye) else None,
-            "seconds_per_panorama": round(
-                sum(p["seconds_per_panorama"] * p["panoramas"] for p in per) / n, 3
-            ),
+            "seconds_per_panorama": round(sum(p["seconds_per_panorama"] * p["panoramas"] for p in per) / n, 3),
         }
     if real is not None:
         folder = Path(real)

@@ -165,6 +165,24 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     a.set_defaults(func=_adapt)
 
+    rg = bsub.add_parser(
+        "register",
+        help="poses from the panoramas alone against the truth: synthetic storeys and the real ZInD pair",
+        description="Register each storey of --storeys (layoutmvs generate --storey) and the real pair --real; "
+        "print one JSON object (layoutmvs.bench.register).",
+    )
+    rg.add_argument("--storeys", default=None, metavar="DIR", help="a folder of storeys (generate --storey --out DIR)")
+    rg.add_argument(
+        "--layouts",
+        choices=["true", "network", "line-prior"],
+        default="true",
+        help="the storeys' 2D layouts: their true layout/ (default), the network's or the line prior's",
+    )
+    rg.add_argument("--height", type=int, default=128, help="the photometric checks' working height (default 128)")
+    rg.add_argument("--real", default=None, metavar="DIR", help="the real pair zind_pair_1050 (skipped when absent)")
+    rg.add_argument("--seed", type=seed_type, default=0)
+    rg.set_defaults(func=_register)
+
 
 def _geometry(args: argparse.Namespace) -> int:
     from layoutmvs.bench.geometry import bench_geometry
@@ -306,5 +324,15 @@ def _fuse(args: argparse.Namespace) -> int:
     from layoutmvs.bench.fuse import bench_fuse
 
     result = bench_fuse(args.views, args.views_per_room, args.height, args.seed, threads=args.threads)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _register(args: argparse.Namespace) -> int:
+    from layoutmvs.bench.register import bench_register
+
+    if args.storeys is None and args.real is None:
+        raise ValueError("bench register: give --storeys DIR, --real DIR or both")
+    result = bench_register(args.storeys, args.layouts, args.height, args.seed, real=args.real)
     print(json.dumps(result, indent=2))
     return 0

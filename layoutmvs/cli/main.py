@@ -77,6 +77,7 @@ _SUBCOMMAND_MODULES = [
     "layoutmvs.cli.bench",
     "layoutmvs.cli.generate",
     "layoutmvs.cli.importer",
+    "layoutmvs.cli.register",
     "layoutmvs.cli.train",
     "layoutmvs.cli.ablation",
     "layoutmvs.cli.evaluate_layout",

@@ -21,7 +21,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=textwrap.fill(
             "Import PANOS_DIR with POSES (a pose file that `layoutmvs import poses` reads, a COLMAP model folder, an "
-            "OpenSfM reconstruction.json, or a scene folder), "
+            "OpenSfM reconstruction.json, or a scene folder; without POSES the panoramas are registered from "
+            "their layouts and pixels alone, `layoutmvs register`), "
             "self-train the layout network on the tour when enough of its views see each other (`layoutmvs "
             "adapt`), reconstruct every panorama with it, fuse the views into rooms and write the HTML report. "
             "Every step's output is kept under DIR (scene/, adapt/, reconstruction/, fused/, report/) and "
@@ -35,7 +36,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "poses",
         metavar="POSES",
-        help="a pose file (JSON or CSV), a COLMAP model folder, an OpenSfM reconstruction.json or a scene folder",
+        nargs="?",
+        default=None,
+        help="a pose file (JSON or CSV), a COLMAP model folder, an OpenSfM reconstruction.json or a scene folder; "
+        "without it the poses come from the panoramas alone (layoutmvs register, the tour's first step)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="the tour folder (absent, empty or a previous tour)")
     p.add_argument(
@@ -49,7 +53,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=float,
         default=None,
         metavar="H",
-        help="a COLMAP / OpenSfM model's known camera height (m): makes a tour in unknown units metric",
+        help="a COLMAP / OpenSfM model's known camera height (m): makes a tour in unknown units metric; "
+        "without POSES: the tripod's height, so the registered scene is metric",
     )
     p.add_argument("--name", default=None, help="scene name (default: PANOS_DIR's name)")
     add_max_width_option(p)

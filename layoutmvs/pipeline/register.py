@@ -79,10 +79,14 @@ class RegisterConfig:
 
     def __post_init__(self) -> None:
         h = self.camera_height
-        if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h > 0)):
+        if h is not None and (
+            isinstance(h, bool) or not isinstance(h, int | float) or not (math.isfinite(h) and h > 0)
+        ):
             raise ValueError(f"--camera-height: expected a positive number of metres, got {h!r}")
         if self.layout_source not in LAYOUT_SOURCES:
-            raise ValueError(f"--layout-source: expected one of {', '.join(LAYOUT_SOURCES)}, got {self.layout_source!r}")
+            raise ValueError(
+                f"--layout-source: expected one of {', '.join(LAYOUT_SOURCES)}, got {self.layout_source!r}"
+            )
         if isinstance(self.height, bool) or not isinstance(self.height, int) or self.height < 32 or self.height % 2:
             raise ValueError(f"height: expected an even whole number >= 32, got {self.height!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
@@ -90,7 +94,7 @@ class RegisterConfig:
 
 
 def find_panoramas(panos_dir: Path) -> list[tuple[str, Path]]:
-    """``(id, path)`` of the panoramas of ``panos_dir`` (sorted by name); one line when there are too few or two share an id."""
+    """``(id, path)`` of the panoramas of ``panos_dir``, sorted by name; one line for too few or a shared id."""
     from layoutmvs.importers.pose_file import sanitise_id
     from layoutmvs.io.filekind import check_folder
 
@@ -237,8 +241,9 @@ def _record(
                 mine_p = [p for p in pairs if k in (p.a, p.b) and p.hypotheses]
                 best = max(mine_p, key=lambda p: p.hypotheses[0].score, default=None)
                 reason = "no pair passed the verification" + (
-                    f" (its best, with {ids[best.b if best.a == k else best.a]!r}: {best.why})" if best else
-                    " (no hypothesis with any other view)"
+                    f" (its best, with {ids[best.b if best.a == k else best.a]!r}: {best.why})"
+                    if best
+                    else " (no hypothesis with any other view)"
                 )
             row.update(confidence=None, verified_pairs=0, why=reason)
         rows.append(row)

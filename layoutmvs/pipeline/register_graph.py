@@ -57,7 +57,8 @@ def _rot(a: float) -> np.ndarray:
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+    out: np.ndarray = (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+    return out
 
 
 def _components(n: int, edges: list[Edge]) -> list[list[int]]:
@@ -117,7 +118,8 @@ def _solve(views: list[int], edges: list[Edge], yaw0: dict[int, float], pos0: di
 
     def ry(x: np.ndarray) -> np.ndarray:
         y = np.concatenate([[0.0], x])
-        return w * _wrap(y[jj] - y[ii] - ey)
+        out: np.ndarray = w * _wrap(y[jj] - y[ii] - ey)
+        return out
 
     x0 = np.array([yaw0[v] for v in views[1:]])
     y = np.concatenate([[0.0], least_squares(ry, x0, loss="soft_l1", f_scale=0.05).x]) if n > 1 else np.zeros(1)
@@ -125,7 +127,8 @@ def _solve(views: list[int], edges: list[Edge], yaw0: dict[int, float], pos0: di
 
     def rp(x: np.ndarray) -> np.ndarray:
         p = np.concatenate([np.zeros((1, 2)), x.reshape(-1, 2)])
-        return (w[:, None] * (p[jj] - p[ii] - rt)).ravel()
+        out: np.ndarray = (w[:, None] * (p[jj] - p[ii] - rt)).ravel()
+        return out
 
     p0 = np.stack([pos0[v] for v in views[1:]]).ravel() if n > 1 else np.zeros(0)
     p = np.concatenate([np.zeros((1, 2)), least_squares(rp, p0, loss="soft_l1", f_scale=0.1).x.reshape(-1, 2)])

@@ -216,7 +216,9 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
     # distinct (1 corner tolerance, 3 degrees), then the overlap of the floor polygons
     distinct: list[Hypothesis] = []
     for h in sorted(found, key=lambda h: -h.matches):
-        if all(abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol for g in distinct):
+        if all(
+            abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol for g in distinct
+        ):
             h.overlap = _overlap(a, b, h.yaw, h.t)
             distinct.append(h)
     good = [h for h in distinct if h.overlap >= cfg.min_overlap]
@@ -249,15 +251,18 @@ def _project(points: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray
 
 
 def _sample(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int = 1) -> np.ndarray:
-    return ndimage.map_coordinates(img, [rows.ravel(), cols.ravel()], order=order, mode="grid-wrap").reshape(
-        rows.shape
-    )
+    out: np.ndarray = ndimage.map_coordinates(img, [rows.ravel(), cols.ravel()], order=order, mode="grid-wrap")
+    return out.reshape(rows.shape)
 
 
 def _local_ncc(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> float:
     """Mean local NCC of ``x`` and ``y`` over the windows mostly inside ``mask`` (NaN when too few)."""
     m = mask.astype(np.float64)
-    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+
+    def f(z: np.ndarray) -> np.ndarray:
+        out: np.ndarray = ndimage.uniform_filter(z, window, mode="constant")
+        return out
+
     n = f(m)
     ok = (n > 0.6) & mask
     if ok.sum() < 50:
@@ -342,7 +347,9 @@ def register_pair(a: RegView, b: RegView, ia: int, ib: int, cfg: PairConfig | No
     hyps = [verify(a, b, h, cfg) for h in pair_hypotheses(a, b, cfg)]
     hyps.sort(key=lambda h: -h.score)
     if not hyps:
-        return PairResult(ia, ib, [], None, 0.0, 0.0, "no hypothesis: the floor polygons never overlap under any alignment")
+        return PairResult(
+            ia, ib, [], None, 0.0, 0.0, "no hypothesis: the floor polygons never overlap under any alignment"
+        )
     best = hyps[0].score
     second = hyps[1].score if len(hyps) > 1 else -1.0
     ratio = (1 - second) / max(1 - best, 1e-6)

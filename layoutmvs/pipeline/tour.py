@@ -255,9 +255,11 @@ def _check_step_folders(out: Path) -> None:
             )
 
 
-def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
+def _pose_source(panos_dir: Path, poses: Path | None) -> tuple[str, Any]:
     """What POSES is and its fingerprint: ``"scene"`` (a scene folder), ``"colmap"`` (a COLMAP model folder),
-    ``"opensfm"`` (a ``reconstruction.json``: a JSON list) or ``"poses"`` (a pose file)."""
+    ``"opensfm"`` (a ``reconstruction.json``: a JSON list), ``"poses"`` (a pose file) or ``"register"`` (none)."""
+    if poses is None:
+        return "register", None
     if poses.is_dir():
         if (poses / "scene.json").is_file():
             return "scene", listing(poses)
@@ -275,7 +277,7 @@ def _pose_source(panos_dir: Path, poses: Path) -> tuple[str, Any]:
 
 def run_tour(
     panos_dir: str | os.PathLike[str],
-    poses: str | os.PathLike[str],
+    poses: str | os.PathLike[str] | None,
     out: str | os.PathLike[str],
     config: TourConfig | None = None,
     log: Callable[[str], None] | None = None,
@@ -288,7 +290,7 @@ def run_tour(
     for value, what in ((cfg.reconstruct.layout_ckpt, "--layout-ckpt"), (cfg.reconstruct.ckpt, "--ckpt")):
         if value is not None:
             check_file(value, what)  # before anything hashes or reads it (a FIFO / device must not hang us)
-    source = _pose_source(Path(panos_dir), Path(poses))
+    source = _pose_source(Path(panos_dir), None if poses is None else Path(poses))
     inputs = [None if source[0] == "scene" else panos_dir, poses, cfg.reconstruct.layouts_dir]
     check_inputs(Path(out), inputs, "--out")  # before the lock file is made beside it
     with output_lock(out, "--out", inside=True):
@@ -297,7 +299,7 @@ def run_tour(
 
 def _run_tour_locked(
     panos_dir: str | os.PathLike[str],
-    poses: str | os.PathLike[str],
+    poses: str | os.PathLike[str] | None,
     out: str | os.PathLike[str],
     config: TourConfig | None = None,
     log: Callable[[str], None] | None = None,
@@ -324,7 +326,7 @@ def _run_tour_locked(
     """
     cfg = TourConfig() if config is None else config
     say = log or (lambda line: None)
-    panos_dir, poses, out = Path(panos_dir), Path(poses), Path(out)
+    panos_dir, poses, out = Path(panos_dir), None if poses is None else Path(poses), Path(out)
     source, source_digest = pose_source or _pose_source(panos_dir, poses)
     if source != "scene":
         check_folder(panos_dir, "PANOS_DIR", f"PANOS_DIR {str(panos_dir)!r}: not a folder")
@@ -336,13 +338,14 @@ def _run_tour_locked(
     _check_step_folders(out)  # a user's file in a step folder: refused before any step runs
     tour.summary["inputs"] = {
         "panos_dir": str(panos_dir.resolve()),
-        "poses": str(poses.resolve()),
+        "poses": None if poses is None else str(poses.resolve()),
         "source": source,
     }
     try:
         scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
         ckpt = _adapt_step(tour, cfg, scene_dir)
         exit_code = _reconstruct_step(tour, cfg, scene_dir, ckpt, layouts, progress)
+        exit_code = 3 if tour.steps["import"].get("unregistered") else exit_code  # panoramas without a pose
         _fuse_step(tour, cfg)
         if cfg.report:
             _report_step(tour, scene_dir)
@@ -359,7 +362,14 @@ def _run_tour_locked(
     return {**tour.summary, "ran": list(tour.ran)}
 
 
-def _import_step(tour: _Tour, cfg: TourConfig, source: str, poses_digest: Any, panos_dir: Path, poses: Path) -> Path:
+def _import_step(
+    tour: _Tour, cfg: TourConfig, source: str, poses_digest: Any, panos_dir: Path, poses: Path | None
+) -> Path:
+    if source == "register":
+        from .tour_register import register_step
+
+        return register_step(tour, cfg, panos_dir)
+    assert poses is not None  # only register runs without POSES
     if source == "scene":
         tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")

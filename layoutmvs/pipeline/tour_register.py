@@ -1,0 +1,38 @@
+"""The tour's first step without poses: ``layoutmvs tour PANOS_DIR --out DIR`` registers the panoramas
+(:func:`~layoutmvs.pipeline.register.register_panoramas`) into ``DIR/scene`` as its import step, resumable like
+the others (``steps.import.source`` is ``register``; its fingerprint covers the panorama folder's listing and the
+registration's settings)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from .tour_record import digest, listing
+
+__all__ = ["register_step"]
+
+
+def register_step(tour: Any, cfg: Any, panos_dir: Path) -> Path:
+    """Run (or keep) the registration of ``panos_dir`` as the tour's import step; the scene folder."""
+    from .register import RegisterConfig, register_panoramas
+
+    rc = cfg.reconstruct
+    reg = RegisterConfig(camera_height=cfg.camera_height, max_width=cfg.max_width, device=rc.device, seed=rc.seed)
+    settings = {"register": True, "camera_height": reg.camera_height, "max_width": reg.max_width, "seed": reg.seed}
+    fp = digest({"source": "register", "panos": listing(panos_dir), "settings": settings})
+    if tour.up_to_date("import", fp):
+        tour.keep("import")
+        return Path(tour.path("import"))
+    t0 = time.perf_counter()
+    out = Path(tour.path("import"))
+    rec = register_panoramas(panos_dir, out, reg, overwrite=True, log=lambda line: tour.log(f"register: {line}"))
+    n = len(rec["panoramas"])
+    registered = n - len(rec["unregistered"])
+    sizes = [len(c["panoramas"]) for c in rec["components"]]
+    line = f"registered {registered} of {n} panoramas into {out} ({len(sizes)} component(s) {sizes}, {rec['units']})"
+    extra: dict[str, Any] = {"source": "register", "panoramas": registered, "unregistered": rec["unregistered"]}
+    extra["components"] = sizes
+    tour.done("import", fp, "done", t0, line, **extra)
+    return out
