@@ -1,0 +1,186 @@
+"""``layoutmvs register``: poses from the panoramas alone (pairs, ratio test, pose graph, the scene, the CLI)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from layoutmvs.cli.main import main
+from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.pipeline.register import register_views
+from layoutmvs.pipeline.register_graph import Edge, solve_pose_graph
+from layoutmvs.pipeline.register_pairs import Hypothesis, PairConfig, make_view, register_pair, verify
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+
+CFG = GeneratorConfig(preset="textured", height=128, views_min=2, views_max=2)
+
+
+@pytest.fixture(scope="module")
+def pair_scene():
+    return generate_scene(0, 0, CFG)
+
+
+@pytest.fixture(scope="module")
+def other_scene():
+    return generate_scene(0, 1, CFG)
+
+
+def _truth(scene, a: int = 0, b: int = 1) -> tuple[float, np.ndarray]:
+    """Yaw (rad) and position (camera heights) of view b in view a's frame."""
+    pa, pb = scene.panoramas[a], scene.panoramas[b]
+    h = pa.T_world_cam[2, 3] - scene.rooms[0].floor_z
+    T = np.linalg.inv(pa.T_world_cam) @ pb.T_world_cam
+    return math.atan2(T[1, 0], T[0, 0]), T[:2, 3] / h
+
+
+def _views(scene):
+    return [make_view(p.id, p.image, p.extras["layout"]) for p in scene.panoramas]
+
+
+def _yaw_err(a: float, b: float) -> float:
+    return abs(math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi))
+
+
+def test_a_two_view_pair_is_registered_at_its_true_relative_pose(pair_scene):
+    a, b = _views(pair_scene)
+    res = register_pair(a, b, 0, 1)
+    assert res.accepted is not None, res.why
+    yaw, t = _truth(pair_scene)
+    assert _yaw_err(res.accepted.yaw, yaw) < 1.0
+    assert np.linalg.norm(res.accepted.t - t) < 0.05
+    assert res.margin > 0.1 and res.ratio >= PairConfig().ratio
+
+
+def test_the_ratio_test_rejects_a_wrong_hypothesis_and_an_ambiguous_pair(pair_scene):
+    a, b = _views(pair_scene)
+    yaw, t = _truth(pair_scene)
+    right = verify(a, b, Hypothesis(yaw, t.copy(), "truth"))
+    flipped = verify(a, b, Hypothesis(yaw + math.pi, -t, "wrong"))  # the room turned half a turn
+    shifted = verify(a, b, Hypothesis(yaw, t + [0.5, 0.0], "wrong"))
+    assert right.score > 0.4
+    assert right.score - flipped.score > 0.2 and right.score - shifted.score > 0.2
+    strict = register_pair(a, b, 0, 1, PairConfig(ratio=50.0))  # no rival is ever 50 times worse
+    assert strict.accepted is None and "rival" in strict.why and strict.hypotheses
+
+
+def _edge(yaws, pos, i, j, noise=(0.0, 0.0, 0.0)):
+    c, s = math.cos(yaws[i]), math.sin(yaws[i])
+    t = np.array([[c, s], [-s, c]]) @ (pos[j] - pos[i])
+    return Edge(i, j, yaws[j] - yaws[i] + noise[0], t + noise[1:], 1.0)
+
+
+def test_a_consistent_three_view_graph_is_solved_and_a_bad_edge_dropped():
+    yaws = np.array([0.0, 1.2, -2.0, 0.4])
+    pos = np.array([[0.0, 0.0], [2.0, 0.5], [1.0, -1.5], [5.0, 5.0]])
+    edges = [_edge(yaws, pos, 0, 1), _edge(yaws, pos, 1, 2), _edge(yaws, pos, 0, 2, (0.01, 0.02, -0.01))]
+    edges.append(_edge(yaws, pos, 0, 2, (0.8, 1.0, 0.0)))  # an outlier between the same two views
+    res = solve_pose_graph(4, edges)
+    assert res.component.tolist() == [0, 0, 0, -1]  # view 3 has no edge: unregistered, no pose
+    assert np.isnan(res.position[3]).all()
+    assert edges[3].dropped and not any(e.dropped for e in edges[:3])
+    for k in range(3):
+        assert _yaw_err(res.yaw[k], yaws[k] - yaws[0]) < 1.0
+        c, s = math.cos(-yaws[0]), math.sin(-yaws[0])
+        expect = np.array([[c, -s], [s, c]]) @ (pos[k] - pos[0])
+        assert np.linalg.norm(res.position[k] - expect) < 0.03
+
+
+def test_a_view_of_another_room_is_unregistered_with_its_reason(pair_scene, other_scene):
+    panos = [*pair_scene.panoramas, other_scene.panoramas[0]]
+    ids = ["a", "b", "x"]
+    graph, pairs, rec = register_views(ids, [p.image for p in panos], [p.extras["layout"] for p in panos])
+    assert graph.component.tolist() == [0, 0, -1]
+    assert rec["unregistered"] == ["x"]
+    row = rec["panoramas"][2]
+    assert row["registered"] is False and row["component"] is None and row["why"]
+    assert rec["components"] == [{"id": 0, "panoramas": ["a", "b"]}]
+    assert len(pairs) == 3
+
+
+def _folder(tmp: Path, scenes) -> tuple[Path, Path]:
+    panos, lays = tmp / "panos", tmp / "layouts"
+    panos.mkdir()
+    lays.mkdir()
+    for name, p in scenes:
+        Image.fromarray(p.image).save(panos / f"{name}.png")
+        write_horizonnet_json(p.extras["layout"], lays / f"{name}.json")
+    return panos, lays
+
+
+def test_the_cli_writes_a_scene_with_registration_json(tmp_path, pair_scene, other_scene, capsys):
+    panos, lays = _folder(
+        tmp_path, [("a", pair_scene.panoramas[0]), ("b", pair_scene.panoramas[1]), ("x", other_scene.panoramas[0])]
+    )
+    out = tmp_path / "scene"
+    rc = main(["register", str(panos), "--out", str(out), "--layouts", str(lays), "--camera-height", "1.5", "-q"])
+    assert rc == 3  # one panorama unregistered: a partial result
+    assert "unregistered: x" in capsys.readouterr().out
+    rec = json.loads((out / "registration.json").read_text())
+    assert rec["written_by"] == "layoutmvs register" and rec["version"] == 1 and rec["units"] == "m"
+    assert set(rec) >= {"components", "panoramas", "unregistered", "pairs", "settings", "seconds_per_panorama"}
+    assert [p["id"] for p in rec["panoramas"]] == ["a", "b", "x"]
+    pair = next(p for p in rec["pairs"] if (p["a"], p["b"]) == ("a", "b"))
+    assert pair["status"] == "kept" and pair["margin"] > 0 and pair["hypotheses"]
+    assert set(pair["hypotheses"][0]) >= {"yaw_deg", "t", "source", "warp_ncc", "top_view_ncc", "score"}
+    assert rec["panoramas"][0]["confidence"] > 0 and rec["panoramas"][2]["why"]
+    scene = read_scene(out, load_images=False)
+    assert scene.units == "m" and [p.id for p in scene.panoramas] == ["a", "b"]  # x gets no pose
+    assert scene.metadata["pano_components"] == {"a": 0, "b": 0}
+    assert scene.metadata["registration"]["unregistered"] == ["x"]
+    yaw, t = _truth(pair_scene)
+    Ta, Tb = (p.T_world_cam for p in scene.panoramas)
+    assert Ta[2, 3] == pytest.approx(1.5)
+    rel = np.linalg.inv(Ta) @ Tb
+    assert np.linalg.norm(rel[:2, 3] / 1.5 - t) < 0.05 and _yaw_err(math.atan2(rel[1, 0], rel[0, 0]), yaw) < 1.0
+
+
+def test_register_is_deterministic(tmp_path, pair_scene):
+    panos, lays = _folder(tmp_path, [("a", pair_scene.panoramas[0]), ("b", pair_scene.panoramas[1])])
+    texts = []
+    for k in range(2):
+        out = tmp_path / f"s{k}"
+        assert main(["register", str(panos), "--out", str(out), "--layouts", str(lays), "--seed", "3", "-q"]) == 0
+        rec = json.loads((out / "registration.json").read_text())
+        for key in ("seconds", "seconds_per_panorama"):
+            rec.pop(key)
+        texts.append((json.dumps(rec, sort_keys=True), (out / "scene.json").read_text()))
+    assert texts[0] == texts[1]
+    assert json.loads(texts[0][1])["units"] == "camera-heights"
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["missing", "one_panorama", "bad_height", "same_id"],
+)
+def test_bad_input_is_one_line_exit_2(tmp_path, pair_scene, capsys, case):
+    panos = tmp_path / "panos"
+    panos.mkdir()
+    Image.fromarray(pair_scene.panoramas[0].image).save(panos / "a.png")
+    args = ["register", str(panos), "--out", str(tmp_path / "out"), "-q"]
+    if case == "missing":
+        args[1] = str(tmp_path / "nowhere")
+    elif case == "bad_height":
+        Image.fromarray(pair_scene.panoramas[1].image).save(panos / "b.png")
+        args += ["--camera-height", "-1"]
+    elif case == "same_id":
+        Image.fromarray(pair_scene.panoramas[1].image).save(panos / "A.jpg")
+    with pytest.raises(SystemExit) if case == "bad_height" else _nothing():
+        rc = main(args)
+        assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+class _nothing:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> bool:
+        return False
