@@ -1,7 +1,7 @@
 """The tour's first step without poses: ``layoutmvs tour PANOS_DIR --out DIR`` registers the panoramas
 (:func:`~layoutmvs.pipeline.register.register_panoramas`) into ``DIR/scene`` as its import step, resumable like
-the others (``steps.import.source`` is ``register``; its fingerprint covers the panorama folder's listing and the
-registration's settings)."""
+the others (``steps.import.source`` is ``register``; its fingerprint covers the panorama folder's listing, the
+``--layouts`` folder's (its layouts are used where present) and the registration's settings)."""
 
 from __future__ import annotations
 
@@ -19,9 +19,13 @@ def register_step(tour: Any, cfg: Any, panos_dir: Path) -> Path:
     from .register import RegisterConfig, register_panoramas
 
     rc = cfg.reconstruct
-    reg = RegisterConfig(camera_height=cfg.camera_height, max_width=cfg.max_width, device=rc.device, seed=rc.seed)
-    settings = {"register": True, "camera_height": reg.camera_height, "max_width": reg.max_width, "seed": reg.seed}
-    fp = digest({"source": "register", "panos": listing(panos_dir), "settings": settings})
+    layouts = None if rc.layouts_dir is None else str(rc.layouts_dir)
+    reg = RegisterConfig(
+        camera_height=cfg.camera_height, max_width=cfg.max_width, device=rc.device, seed=rc.seed, layouts_dir=layouts
+    )
+    settings = {"camera_height": reg.camera_height, "max_width": reg.max_width, "seed": reg.seed}
+    layouts_listing = listing(None if layouts is None else Path(layouts))
+    fp = digest({"source": "register", "panos": listing(panos_dir), "layouts": layouts_listing, "settings": settings})
     if tour.up_to_date("import", fp):
         tour.keep("import")
         return Path(tour.path("import"))

@@ -184,3 +184,21 @@ class _nothing:
 
     def __exit__(self, *exc: object) -> bool:
         return False
+
+
+def test_a_tour_without_poses_registers_first_and_resumes(tmp_path, pair_scene):
+    from layoutmvs.pipeline.config import ReconstructConfig
+    from layoutmvs.pipeline.tour import TourConfig, run_tour
+
+    panos, lays = _folder(tmp_path, [("a", pair_scene.panoramas[0]), ("b", pair_scene.panoramas[1])])
+    rc = ReconstructConfig(options={"height": 64}, layouts_dir=str(lays))
+    cfg = TourConfig(reconstruct=rc, adapt=False, report=False)
+    out = tmp_path / "tour"
+    summary = run_tour(panos, None, out, cfg)
+    imp = summary["steps"]["import"]
+    assert imp["status"] == "done" and imp["source"] == "register" and imp["unregistered"] == []
+    assert summary["inputs"]["poses"] is None and summary["exit_code"] == 0
+    assert (out / "scene" / "registration.json").is_file()
+    assert read_scene(out / "scene", load_images=False).units == "camera-heights"
+    again = run_tour(panos, None, out, cfg)
+    assert again["ran"] == [] and again["steps"]["import"]["fingerprint"] == imp["fingerprint"]
