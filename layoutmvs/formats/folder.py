@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +87,7 @@ __all__ = [
     "SceneFormatError",
     "read_scene",
     "write_scene",
+    "write_scene_files",
     "load_panorama",
     "validate_scene",
     "SCENE_VERSION",
@@ -537,7 +537,8 @@ def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndar
     return metres_to_mm(arr)
 
 
-def _write_scene_files(scene: Scene, tmp: Path) -> None:
+def write_scene_files(scene: Scene, tmp: Path) -> None:
+    """The files of a validated ``scene`` into the empty staging folder ``tmp`` (what :func:`write_scene` stages)."""
     scene_json = _scene_json(scene)  # fails early on unserialisable metadata
     (tmp / "rgb").mkdir()
     for p in scene.panoramas:
@@ -564,12 +565,7 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
 
 
-def write_scene(
-    scene: Scene,
-    path: str | os.PathLike[str],
-    overwrite: bool = False,
-    extra_files: Mapping[str, bytes] | None = None,
-) -> Path:
+def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
     """Write ``scene`` as a scene folder, atomically and deterministically.
 
     The scene is validated first (:func:`validate_scene`, then every image and
@@ -587,8 +583,6 @@ def write_scene(
         overwrite: replace an existing scene folder (only after the new one is
             complete). Only a scene folder that layoutmvs wrote and that holds
             nothing else is replaced (:func:`~layoutmvs.io.outdir.check_output`).
-        extra_files: more files of the folder, name (no folder part, not a scene file's name) to bytes,
-            written in the same staging (``layoutmvs register``'s ``registration.json``).
 
     Returns:
         ``path`` as a :class:`Path`.
@@ -601,12 +595,6 @@ def write_scene(
     path = Path(path)
     check_output(path, "scene", overwrite, what="scene folder")
     validate_scene(scene)
-    extra = dict(extra_files or {})
-    for name in extra:
-        if "/" in name or "\\" in name or name in ("", ".", "..", "scene.json") or name.startswith("."):
-            raise ValueError(f"extra_files: {name!r} is not a plain file name of a scene folder")
     with staged_output(path, "scene", overwrite, what="scene folder") as tmp:
-        _write_scene_files(scene, tmp)
-        for name, data in extra.items():
-            (tmp / name).write_bytes(data)
+        write_scene_files(scene, tmp)
     return path

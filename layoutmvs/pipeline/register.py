@@ -7,7 +7,8 @@ or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every 
 (:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
 test), the verified pairs make a pose graph (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw
 averaging, a translation solve), and the result is a scene folder in the import format
-(:func:`~layoutmvs.formats.folder.write_scene`, staged, manifest kind ``scene``) holding ``registration.json``.
+(``formats.folder.write_scene_files`` in ``io.outdir.staged_output``, as ``write_scene`` stages it; manifest
+kind ``scene``) holding ``registration.json``.
 
 Units: camera heights (``units`` ``camera-heights``, cameras at ``z = 1``), or metres with ``camera_height``
 (every length times it, ``units`` ``m``). A panorama no verified pair reaches is *unregistered*: listed in
@@ -292,10 +293,10 @@ def register_panoramas(
     Returns:
         ``registration.json``'s record, with ``scene`` (the folder) added.
     """
-    from layoutmvs.formats.folder import write_scene
+    from layoutmvs.formats.folder import validate_scene, write_scene_files
     from layoutmvs.formats.scene import Scene
     from layoutmvs.io.images import check_max_width, import_rgb_panorama
-    from layoutmvs.io.outdir import check_output
+    from layoutmvs.io.outdir import check_output, staged_output
 
     cfg = config or RegisterConfig()
     say = log or (lambda line: None)
@@ -350,5 +351,8 @@ def register_panoramas(
         meta["camera_height"] = float(cfg.camera_height)
     scene = Scene(name=panos_dir.resolve().name, panoramas=panos, metadata=meta, units=units)
     text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n"
-    write_scene(scene, out, overwrite=overwrite, extra_files={"registration.json": text.encode("utf-8")})
+    validate_scene(scene)
+    with staged_output(out, "scene", overwrite, inputs=inputs, what="scene folder") as tmp:  # as write_scene
+        write_scene_files(scene, tmp)
+        (tmp / "registration.json").write_text(text, encoding="utf-8")
     return {**record, "scene": str(out)}
