@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import platform
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -102,45 +103,45 @@ def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any
 
 
 def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
+    from layoutmvs.io.images import import_rgb_panorama
     from layoutmvs.io.jsonfile import read_json_file
-    from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
+    from layoutmvs.pipeline.register import RegisterConfig, predict_layouts, register_views
 
     pair = read_json_file(folder / "pair.json", "pair.json")
     zx, zy = pair["pano2_coordinates_relative_to_pano1"][0]
     truth_t = np.array([zy, zx])  # ZInD (x, y) is (y, x) in this project's frame (README)
-    truth_yaw = math.degrees(math.atan2(math.sin(math.radians(pair["pano2_rotation_relative_to_pano1"])),
-                                        math.cos(math.radians(pair["pano2_rotation_relative_to_pano1"]))))  # fmt: skip
-    with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
-        rec = register_panoramas(folder, Path(tmp) / "scene", RegisterConfig(height=height, seed=seed))
-    rows = {r["id"]: r for r in rec["panoramas"]}
-    ref, other = "floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"
+    rot = math.radians(pair["pano2_rotation_relative_to_pano1"])
+    truth_yaw = math.degrees(math.atan2(math.sin(rot), math.cos(rot)))
+    ids = ["floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"]  # pano 1 (reference), pano 2
+    cfg = RegisterConfig(height=height, seed=seed)
+    images = [import_rgb_panorama(folder / f"{i}.jpg", "panorama", 2048)[0] for i in ids]
+    t0 = time.perf_counter()
+    graph, pairs, rec = register_views(ids, images, predict_layouts(ids, images, cfg, lambda line: None), cfg)
     out: dict[str, Any] = {
         "truth": {"x": round(float(truth_t[0]), 4), "y": round(float(truth_t[1]), 4), "yaw_deg": round(truth_yaw, 3)},
-        "seconds_per_panorama": rec["seconds_per_panorama"],
-        "pairs": [{k: p[k] for k in ("a", "b", "status", "why", "score", "margin", "ratio")} for p in rec["pairs"]],
+        "seconds_per_panorama": round((time.perf_counter() - t0) / 2, 3),
+        "pair": {k: rec["pairs"][0][k] for k in ("status", "why", "score", "margin", "ratio")}
+        if rec["pairs"]
+        else None,
+        "registered": bool(graph.component[0] >= 0 and graph.component[0] == graph.component[1]),
     }
-    a, b = rows.get(ref), rows.get(other)
-    if not (a and b and a["registered"] and b["registered"] and a["component"] == b["component"]):
-        out["registered"] = False
-        return out
-    ya = math.radians(a["yaw_deg"])
-    d = np.array([b["x"] - a["x"], b["y"] - a["y"]])
-    c, s = math.cos(-ya), math.sin(-ya)
-    t = np.array([[c, -s], [s, c]]) @ d
-    dyaw = (b["yaw_deg"] - a["yaw_deg"] - truth_yaw + 180) % 360 - 180
-    out.update(
-        registered=True,
-        estimate={
+
+    def errors(yaw: float, t: np.ndarray) -> dict[str, Any]:
+        cos = float(t @ truth_t / max(np.linalg.norm(t) * np.linalg.norm(truth_t), 1e-12))
+        return {
             "x": round(float(t[0]), 4),
             "y": round(float(t[1]), 4),
-            "yaw_deg": round(b["yaw_deg"] - a["yaw_deg"], 3),
-        },
-        position_error=round(float(np.linalg.norm(t - truth_t)), 4),
-        direction_error_deg=round(
-            math.degrees(math.acos(np.clip(t @ truth_t / (np.linalg.norm(t) * np.linalg.norm(truth_t)), -1, 1))), 3
-        ),
-        yaw_error_deg=round(abs(dyaw), 3),
-    )
+            "yaw_deg": round(math.degrees(yaw), 3),
+            "position_error": round(float(np.linalg.norm(t - truth_t)), 4),
+            "direction_error_deg": round(math.degrees(math.acos(min(1.0, max(-1.0, cos)))), 3),
+            "yaw_error_deg": round(abs((math.degrees(yaw) - truth_yaw + 180) % 360 - 180), 3),
+        }
+
+    if pairs and pairs[0].hypotheses:  # the best hypothesis, kept or not (what the ratio test saw)
+        best = pairs[0].hypotheses[0]
+        out["best_hypothesis"] = errors(best.yaw, best.t)
+        near = min(pairs[0].hypotheses, key=lambda h: float(np.linalg.norm(h.t - truth_t)))
+        out["nearest_hypothesis"] = {**errors(near.yaw, near.t), "score": round(near.score, 4)}
     return out
 
 

@@ -42,6 +42,7 @@ __all__ = [
     "WRITTEN_BY",
     "RegisterConfig",
     "find_panoramas",
+    "predict_layouts",
     "register_views",
     "register_panoramas",
 ]
@@ -115,7 +116,9 @@ def find_panoramas(panos_dir: Path) -> list[tuple[str, Path]]:
     return [(sanitise_id(p.stem), p) for p in files]
 
 
-def _layouts(ids: list[str], images: list[np.ndarray], cfg: RegisterConfig, log: Callable[[str], None]) -> list[Any]:
+def predict_layouts(
+    ids: list[str], images: list[np.ndarray], cfg: RegisterConfig, log: Callable[[str], None]
+) -> list[Any]:
     """Each view's :class:`Layout2D` (or the one-line reason it has none)."""
     from layoutmvs.formats.layout_io import read_horizonnet_json
 
@@ -314,7 +317,7 @@ def register_panoramas(
         images.append(image)
         sources[pid] = source.as_json()
         say(f"{k + 1}/{len(found)} {pid}: {path.name} ({image.shape[1]}x{image.shape[0]})")
-    layouts = _layouts(ids, images, cfg, say)
+    layouts = predict_layouts(ids, images, cfg, say)
     graph, _pairs, record = register_views(ids, images, layouts, cfg, say)
     panos, offsets = _scene(ids, paths, images, graph, cfg)
     if not panos:
