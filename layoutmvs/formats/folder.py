@@ -87,6 +87,7 @@ __all__ = [
     "SceneFormatError",
     "read_scene",
     "write_scene",
+    "write_scene_files",
     "load_panorama",
     "validate_scene",
     "SCENE_VERSION",
@@ -536,7 +537,8 @@ def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndar
     return metres_to_mm(arr)
 
 
-def _write_scene_files(scene: Scene, tmp: Path) -> None:
+def write_scene_files(scene: Scene, tmp: Path) -> None:
+    """The files of a validated ``scene`` into the empty staging folder ``tmp`` (what :func:`write_scene` stages)."""
     scene_json = _scene_json(scene)  # fails early on unserialisable metadata
     (tmp / "rgb").mkdir()
     for p in scene.panoramas:
@@ -594,5 +596,5 @@ def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = Fa
     check_output(path, "scene", overwrite, what="scene folder")
     validate_scene(scene)
     with staged_output(path, "scene", overwrite, what="scene folder") as tmp:
-        _write_scene_files(scene, tmp)
+        write_scene_files(scene, tmp)
     return path
