@@ -1,0 +1,319 @@
+"""The storey plan (docs/design.md's "Storey plan"): the fused rooms made into rooms that partition the storey,
+with shared walls and the openings between rooms. The engine behind ``fused/plan.json``.
+
+Input: the fused rooms of ``scene_layout.json`` (views, floor polygon, floor / ceiling z, walls: the fused
+planes with the stretch the views saw) and the reconstruction's per-view records (the camera position, the
+view's own floor polygon -- its *visible floor* -- and its wall elements with ``measured`` and ``confidence``).
+A fused wall is ``measured`` when an element of one of its views matches it (normal within 10 degrees, offset
+within ``match_tol``) and was measured. Stages, each deterministic:
+
+1. **Manhattan** (``settings.manhattan``): the dominant direction ``a`` is the peak of the length-weighted
+   histogram of the fused walls' angles mod 90 degrees (a triangular window of ``manhattan_tol_deg``), refined
+   by the weighted circular mean of the angles within the window; every fused wall within ``manhattan_tol_deg``
+   of ``a`` or ``a + 90`` is rotated about its midpoint onto it, and so is every edge of the fused floor
+   polygons (the corners re-intersected with the neighbouring edges).
+2. **Facing walls.** Wall ``a`` of room I and wall ``b`` of room J face each other when their normals (which
+   point out of their rooms) are opposite within ``angle_tol_deg``, J's face lies beyond I's by a gap in
+   ``[-0.05, max_thickness]`` (along I's normal) and their stretches overlap by at least 0.25 (m).
+3. **Open plan** (``settings.merge_open_plan``): rooms I and J merge when no wall of I faces one of J and
+   either two of their views' visible floors overlap by ``merge_overlap`` of the smaller, or the fused floor
+   polygons overlap by half of the smaller (union-find; ``source_rooms`` lists the merged ones).
+4. **Partition.** Where two rooms overlap: with facing walls, the overlap is split at the line midway between
+   the faces (their best pair: the longest overlap); without, it goes to the room with more cameras in it (a
+   tie: the room with the nearest camera). Parts under ``sliver`` (0.01 m^2) are dropped; holes are filled.
+5. **Shared walls.** Per pair of rooms and direction, the best facing pair gives the centre line (midway) and
+   the extent (the union of the overlaps of the pairs within 0.1 of both faces); the thickness is the gap when
+   both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
+   (``assumed``). Each room is cut back to (or filled out to) its face at centre -/+ thickness / 2 over the
+   extent. What still overlaps afterwards is taken from the room later in order.
+6. **Room walls.** The edges of each room's polygon on a shared wall's face belong to it; every other edge is
+   an outer wall (one room, its face offset outward by ``default_thickness`` / 2, ``assumed``). Per room and
+   wall: the length of its face and its confidence (``measured`` / ``inferred`` from the room's matching fused
+   wall, ``assumed`` when it has none).
+7. **Openings.** A view of room I *crosses* a shared wall where its visible floor covers the wall's centre line
+   and also the line ``min_depth`` (0.1) beyond the far face (inside J); the crossings of all views of both
+   rooms are merged along the wall; a merged crossing of at least ``min_opening`` is an opening (width: its
+   length; ``passage`` above ``passage_width``, else ``door``; views: the crossing views, plus the views of
+   either room whose sight line to a camera of the other room, inside the crossing view's floor, passes
+   through it). A camera seen across the wall is evidence only through the crossing: a visible floor is
+   star-shaped from its camera, so a camera inside it implies a crossing there.
+
+Room ids ``R1, R2, ...`` by area (largest first), walls ``W1, ...`` shared ones first (by their rooms), then
+each room's outer walls in polygon order; openings ``O1, ...`` by wall and position.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from layoutmvs.formats.plan import (
+    ManhattanSnap,
+    PlanOpening,
+    PlanRoom,
+    PlanSettings,
+    PlanWall,
+    RoomWall,
+    StoreyPlan,
+)
+from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.validate import MAX_CORNERS
+
+from .plan_geometry import (
+    MIN_DEPTH,
+    SLIVER,
+    Room,
+    SharedWall,
+    angle_deg,
+    fit_faces,
+    manhattan,
+    merge_rooms,
+    mod90_diff,
+    parse_rooms,
+    partition,
+    resolve_overlaps,
+    shared_walls,
+    wall_segment,
+)
+from .polygons import as_polygon, at_most_corners, largest_part
+
+__all__ = ["build_plan", "PLAN_OPTIONS", "plan_settings", "panorama_rooms"]
+
+#: ``fuse``'s options that set the plan (``layoutmvs fuse --manhattan --wall-thickness --no-merge-open-plan``).
+PLAN_OPTIONS = {"manhattan": "manhattan", "wall_thickness": "default_thickness", "merge_open_plan": "merge_open_plan"}
+
+
+def plan_settings(**options: Any) -> PlanSettings:
+    """The :class:`PlanSettings` of ``fuse``'s plan options (:data:`PLAN_OPTIONS`; ``ValueError`` naming one)."""
+    unknown = sorted(set(options) - set(PLAN_OPTIONS))
+    if unknown:
+        raise ValueError(f"plan option(s) {unknown}: unknown; known: {', '.join(PLAN_OPTIONS)}")
+    return PlanSettings(**{PLAN_OPTIONS[k]: v for k, v in options.items()})
+
+
+def panorama_rooms(summary: Any) -> dict[str, str | None]:
+    """The pose file's ``room`` of each panorama of the scene a summary names (``{}`` when it is gone or
+    no longer matches)."""
+    from pathlib import Path
+
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.formats.records import check_scene_identity
+
+    named = getattr(summary, "scene", None)
+    if not isinstance(named, str) or not (Path(named) / "scene.json").is_file():
+        return {}
+    try:
+        scene = read_scene(named, load_images=False)
+        check_scene_identity(summary, scene, "reconstruction")
+    except ValueError:
+        return {}
+    return {p.id: p.room for p in scene.panoramas}
+
+
+# ------------------------------------------------------------------------------------------ room walls, openings
+
+
+def _intervals(geom: Any, sh: SharedWall) -> list[tuple[float, float]]:
+    parts = getattr(geom, "geoms", [geom])
+    out = []
+    for g in parts:
+        if g.geom_type != "LineString" or g.length <= 0:
+            continue
+        t = np.asarray(g.coords) @ sh.d
+        out.append((float(t.min()), float(t.max())))
+    return sorted(out)
+
+
+def _openings(
+    rooms: Sequence[Room], walls: Sequence[SharedWall], records: Mapping[str, ViewRecord], s: PlanSettings
+) -> list[tuple[int, float, float, list[str]]]:
+    """``(wall index, s0, s1, views)`` of each opening (module docstring, stage 7)."""
+    from shapely.geometry import LineString, Point
+
+    out = []
+    for w, sh in enumerate(walls):
+        crossings = []
+        for side, r in enumerate(sh.rooms):
+            far = sh.mid + (1 if side == 0 else -1) * (sh.thickness / 2 + MIN_DEPTH)
+            for pid in rooms[r].views:
+                if pid not in records:
+                    continue
+                floor = as_polygon(records[pid].floor_polygon)
+                fars = _intervals(floor.intersection(wall_segment(sh, far)), sh)
+                for s0, s1 in _intervals(floor.intersection(wall_segment(sh, sh.mid)), sh):
+                    if any(min(s1, f1) > max(s0, f0) for f0, f1 in fars):
+                        crossings.append((s0, s1, pid))
+        merged: list[list[Any]] = []
+        for s0, s1, pid in sorted(crossings):
+            if merged and s0 <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], s1)
+                merged[-1][2].add(pid)
+            else:
+                merged.append([s0, s1, {pid}])
+        centre = wall_segment(sh, sh.mid)
+        for s0, s1, views in merged:
+            if s1 - s0 < s.min_opening:
+                continue
+            for side, r in enumerate(sh.rooms):  # sight lines to the other room's cameras through the opening
+                other = rooms[sh.rooms[1 - side]].views
+                for pid in rooms[r].views:
+                    if pid not in records:
+                        continue
+                    floor, c = as_polygon(records[pid].floor_polygon), records[pid].position[:2]
+                    for q in other:
+                        if q not in records or not floor.covers(Point(records[q].position[:2])):
+                            continue
+                        hit = LineString([c, records[q].position[:2]]).intersection(centre)
+                        if hit.geom_type == "Point" and s0 <= float(np.asarray(hit.coords[0]) @ sh.d) <= s1:
+                            views |= {pid, q}
+            order = [v for r in sh.rooms for v in rooms[r].views if v in views]
+            out.append((w, s0, s1, order))
+    return out
+
+
+def _room_walls(
+    r: int, poly: Any, rooms: Sequence[Room], walls: Sequence[SharedWall], s: PlanSettings
+) -> list[tuple[int | None, float, str, np.ndarray, float | None]]:
+    """Per edge of room ``r``'s polygon: ``(shared wall index or None, length, confidence, outer line, from_deg)``."""
+    pts = np.asarray(poly.exterior.coords)[:-1]
+    cos_tol = math.cos(math.radians(s.angle_tol_deg))
+    cos10 = math.cos(math.radians(10.0))
+    out: list[tuple[int | None, float, str, np.ndarray, float | None]] = []
+    for k in range(len(pts)):
+        p, q = pts[k], pts[(k + 1) % len(pts)]
+        length = float(np.linalg.norm(q - p))
+        if length <= 1e-9:
+            continue
+        d = (q - p) / length
+        n_out = np.array([d[1], -d[0]])
+        mid = 0.5 * (p + q)
+        hit = None
+        for w, sh in enumerate(walls):
+            if r not in sh.rooms:
+                continue
+            side = sh.rooms.index(r)
+            n = sh.n if side == 0 else -sh.n
+            face = sh.mid + (-1 if side == 0 else 1) * sh.thickness / 2
+            t = float(mid @ sh.d)
+            if n_out @ n >= cos_tol and abs(float(mid @ sh.n) - face) <= 0.02 and sh.lo - 0.01 <= t <= sh.hi + 0.01:
+                hit = (w, "measured" if sh.measured[side] else "inferred")
+                break
+        if hit is not None:
+            out.append((hit[0], length, hit[1], np.stack([p, q]), None))
+            continue
+        conf, from_deg = "assumed", None
+        for wl in rooms[r].walls:
+            ts, te = sorted((float(p @ wl.d), float(q @ wl.d)))
+            ws = sorted(wl.seg @ wl.d)
+            if n_out @ wl.n >= cos10 and abs(float(mid @ wl.n) - wl.offset) <= 0.15 and min(te, ws[1]) > max(ts, ws[0]):
+                if conf != "measured":
+                    conf = "measured" if wl.measured else "inferred"
+                if wl.snapped and from_deg is None:
+                    from_deg = wl.angle0
+        line = np.stack([p, q]) + n_out * s.default_thickness / 2
+        out.append((None, length, conf, line, from_deg))
+    return out
+
+
+def _final_polygon(poly: Any) -> Any:
+    from shapely.geometry.polygon import orient
+
+    simple = largest_part(poly.simplify(1e-4, preserve_topology=True))
+    return orient(at_most_corners(simple if not simple.is_empty else poly, MAX_CORNERS), sign=1.0)
+
+
+def build_plan(
+    fused: Mapping[str, Any],
+    records: Sequence[ViewRecord | Mapping[str, Any]],
+    settings: PlanSettings | None = None,
+    names: Mapping[str, str | None] | None = None,
+    units: str = "m",
+) -> StoreyPlan:
+    """The storey plan of a fused scene (module docstring).
+
+    Args:
+        fused: ``scene_layout.json``'s content (:func:`~layoutmvs.fusion.fuse.fuse_records`' ``scene``).
+        records: the reconstruction's per-view records (before fusion: their own floor polygons and elements).
+        settings: :class:`~layoutmvs.formats.plan.PlanSettings` (default: its defaults).
+        names: each panorama's ``room`` (the pose file's), for the rooms' names.
+        units: the scene's units, written with the plan.
+    """
+    from layoutmvs.formats.records import as_view_record
+
+    s = settings or PlanSettings()
+    names = names or {}
+    recs = [as_view_record(r, f"record {i}") for i, r in enumerate(records)]
+    by_id = {r.pano_id: r for r in recs}
+    match_tol = float(fused.get("settings", {}).get("tol", 0.1)) + 0.05
+    rooms = parse_rooms(fused, by_id, match_tol)
+    a = manhattan(rooms, s.manhattan_tol_deg) if s.manhattan else None
+    if s.merge_open_plan:
+        rooms = merge_rooms(rooms, by_id, s)
+    partition(rooms, by_id, s)
+    rooms = [r for r in rooms if not r.poly.is_empty]
+    shared = shared_walls(rooms, s)
+    fit_faces(rooms, shared, s)
+    resolve_overlaps(rooms)
+    polys = [_final_polygon(r.poly) if not r.poly.is_empty else r.poly for r in rooms]
+    keep = [i for i in range(len(rooms)) if not polys[i].is_empty and polys[i].area >= SLIVER]
+    keep.sort(key=lambda i: (-round(polys[i].area, 9), polys[i].centroid.x, polys[i].centroid.y))
+    rid = {i: f"R{k + 1}" for k, i in enumerate(keep)}
+    shared_kept = [
+        (w, sh) for w, sh in enumerate(shared) if sh.rooms[0] in rid and sh.rooms[1] in rid
+    ]  # fmt: skip
+    shared_kept.sort(key=lambda x: (sorted(int(rid[r][1:]) for r in x[1].rooms), x[1].lo))
+    wid = {w: f"W{k + 1}" for k, (w, _) in enumerate(shared_kept)}
+    plan_walls = [
+        PlanWall(wid[w], tuple(sorted((rid[x] for x in sh.rooms), key=lambda t: int(t[1:]))),
+                 (tuple(sh.point(sh.mid, sh.lo)), tuple(sh.point(sh.mid, sh.hi))), float(sh.thickness), sh.source)
+        for w, sh in shared_kept
+    ]  # fmt: skip
+    snaps = [
+        ManhattanSnap(wid[w], round(sh.angle0, 6), round(angle_deg(sh.d), 6))
+        for w, sh in shared_kept
+        if sh.snapped and abs(mod90_diff(sh.angle0, angle_deg(sh.d))) > 1e-9
+    ]
+    plan_rooms = []
+    for i in keep:
+        room, poly = rooms[i], polys[i]
+        per_wall: dict[str, list[Any]] = {}
+        for w, length, conf, line, from_deg in _room_walls(i, poly, rooms, shared, s):
+            if w is None or w not in wid:
+                key = f"W{len(plan_walls) + 1}"
+                plan_walls.append(
+                    PlanWall(key, (rid[i],), (tuple(line[0]), tuple(line[1])), s.default_thickness, "assumed")
+                )
+                if from_deg is not None:
+                    snaps.append(ManhattanSnap(key, round(from_deg, 6), round(angle_deg(line[1] - line[0]), 6)))
+            else:
+                key = wid[w]
+            entry = per_wall.setdefault(key, [0.0, "assumed"])
+            entry[0] += length
+            entry[1] = min(entry[1], conf, key=("measured", "inferred", "assumed").index)
+        labels = {names.get(v) for v in room.views}
+        name = labels.pop() if len(labels) == 1 else None
+        fz, cz = float(room.floor_z), float(room.ceiling_z)
+        plan_rooms.append(
+            PlanRoom(
+                rid[i], name if isinstance(name, str) and name else None, tuple(room.source),
+                tuple((float(x), float(y)) for x, y in list(poly.exterior.coords)[:-1]), float(poly.area),
+                float(poly.length), fz, cz, cz - fz, tuple(room.views),
+                tuple(RoomWall(k, float(v[0]), v[1]) for k, v in per_wall.items()),
+            )
+        )  # fmt: skip
+    openings = []
+    kept_shared = [sh for _, sh in shared_kept]
+    for w, s0, s1, views in sorted(_openings(rooms, kept_shared, by_id, s), key=lambda o: (o[0], o[1])):
+        sh = kept_shared[w]
+        width = float(s1 - s0)
+        c = sh.point(sh.mid, 0.5 * (s0 + s1))
+        wall = plan_walls[w]
+        openings.append(
+            PlanOpening(f"O{len(openings) + 1}", wall.id, (wall.rooms[0], wall.rooms[-1]), (float(c[0]), float(c[1])),
+                        width, "passage" if width > s.passage_width else "door", tuple(views))
+        )  # fmt: skip
+    dirs = None if a is None else (round(a, 6), round(a + 90.0, 6))
+    return StoreyPlan(units, s, dirs, tuple(snaps), tuple(plan_rooms), tuple(plan_walls), tuple(openings))
