@@ -65,6 +65,15 @@ def _run(args: argparse.Namespace) -> int:
         f"{result['method']} on {result['scene_name']}, {result['count']} panorama(s), means: {figures}",
         "(lower is better for the errors in metres, higher for the IoUs)",
     ]
+    plan = result.get("plan")
+    if plan is not None:
+        brief["plan"] = {k: plan[k] for k in ("plan_iou", "room_iou", "area_error", "rooms", "opening_recall")}
+        shown = {k: "-" if plan[k] is None else f"{plan[k]:.3f}" for k in ("room_iou", "area_error", "opening_recall")}
+        lines.append(
+            f"storey plan: plan IoU {plan['plan_iou']:.3f}, room IoU {shown['room_iou']}, area error "
+            f"{shown['area_error']}, rooms {plan['rooms']['plan']} (true {plan['rooms']['true']}), overlap "
+            f"{plan['overlap']:.4f}, opening recall {shown['opening_recall']}"
+        )
     if result["failed"]:
         lines.append(f"{len(result['failed'])} panorama(s) had failed to reconstruct and are not scored")
     if args.out is not None:

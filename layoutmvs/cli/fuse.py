@@ -27,6 +27,40 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_plan_options(p: argparse.ArgumentParser) -> None:
+    """The storey plan's options (``fused/plan.json``), shared with ``layoutmvs tour``."""
+    p.add_argument(
+        "--manhattan",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="snap the plan's walls to the storey's two dominant directions (default: off)",
+    )
+    p.add_argument(
+        "--wall-thickness",
+        type=float,
+        default=0.15,
+        metavar="T",
+        help="the plan's thickness of a wall not seen from both sides, in the scene's units (default 0.15)",
+    )
+    p.add_argument(
+        "--no-merge-open-plan",
+        dest="merge_open_plan",
+        action="store_false",
+        help="keep the fused rooms whose views' floors overlap with no wall between them apart in the plan",
+    )
+
+
+def plan_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The plan options given (those left at their defaults are not passed, so fingerprints stay as they were)."""
+    given = {
+        "manhattan": args.manhattan,
+        "wall_thickness": args.wall_thickness,
+        "merge_open_plan": args.merge_open_plan,
+    }
+    defaults = {"manhattan": False, "wall_thickness": 0.15, "merge_open_plan": True}
+    return {k: v for k, v in given.items() if v != defaults[k]}
+
+
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "tol": args.tol,
@@ -45,7 +79,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="fuse a reconstruction's per-view layouts into one scene (JSON, OBJ mesh, SVG floor plan)",
         description="Fuse PRED_DIR (written by `layoutmvs reconstruct`) into OUT_DIR: the per-view records with "
         "fused planes (evaluate them with `layoutmvs evaluate OUT_DIR SCENE_DIR`), scene_layout.json, "
-        "scene_layout.obj and floor_plan.svg. With --bench DIR instead, re-fuse every reconstruction of a "
+        "plan.json (the storey plan), scene_layout.obj and floor_plan.svg. With --bench DIR instead, re-fuse "
+        "every reconstruction of a "
         "`layoutmvs demo` output and print the table (base and fused rows).",
     )
     p.add_argument(
@@ -57,6 +92,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--methods", nargs="+", default=None, help="with --bench: methods to fuse (default: all)")
     p.add_argument("--tag", default="fused", help="with --bench: DEMO_DIR/<tag>/ and <tag>.json / .md")
     _add_options(p)
+    add_plan_options(p)
     add_output_options(p, quiet=False)
     p.set_defaults(func=_run)
 
@@ -74,13 +110,14 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("--out: required with PRED_DIR")
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
-    summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **_options(args))
+    options = {**_options(args), **plan_options(args)}
+    summary = fuse_reconstruction(args.pred_dir, args.out, overwrite=args.overwrite, **options)
     fusion = dict(summary.fusion or {})
     assert summary.method is not None  # fuse_reconstruction sets "<method>+fusion"
     how = f"{fusion.get('mode', '?')} mode, tol {fusion.get('tol', '?')} m"
     line = (
         f"fused {summary.method.removesuffix('+fusion')} ({how}) into {fusion.get('rooms', '?')} room(s): "
-        f"wrote {args.out}/scene_layout.json, scene_layout.obj and floor_plan.svg"
+        f"wrote {args.out}/scene_layout.json, plan.json, scene_layout.obj and floor_plan.svg"
     )
     emit(args, [line], {"out": args.out, "method": summary.method, **fusion})
     return 0

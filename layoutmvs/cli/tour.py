@@ -11,6 +11,7 @@ from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from layoutmvs.cli.fuse import add_plan_options
     from layoutmvs.fusion.fuse import FUSION_MODES
     from layoutmvs.methods.registry import available_methods
 
@@ -84,6 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="D",
         help="distance under which walls fuse, in the poses' units (m unless the capture says otherwise; 0.3)",
     )
+    add_plan_options(p)
     p.add_argument("--no-report", action="store_true", help="stop after the fusion")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
@@ -94,6 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from layoutmvs.cli.fuse import plan_options
     from layoutmvs.pipeline.tour import TourConfig, run_tour
 
     rc = config_from_args(args)  # the tour sets the adapted layout checkpoint and overwrite itself
@@ -108,7 +111,7 @@ def _run(args: argparse.Namespace) -> int:
         adapt_rounds=args.adapt_rounds,
         adapt_min_views=args.adapt_min_views,
         adapt_max_distance=args.adapt_max_distance,
-        fuse_options={"mode": args.fuse_mode, "tol": args.fuse_tol},
+        fuse_options={"mode": args.fuse_mode, "tol": args.fuse_tol, **plan_options(args)},
         report=not args.no_report,
     )
     log = progress_logger("layoutmvs tour", args.quiet, after_s=0.0)

@@ -16,7 +16,8 @@ Per panorama of the scene (every panorama must have a room and a prediction):
 
 When the prediction folder is a fused reconstruction (:mod:`layoutmvs.fusion.fuse`, with
 ``scene_layout.json``), ``rooms`` scores the fused scene: per true room the best 2D / 3D IoU over the
-fused rooms (0 when none overlaps), and ``room_mean`` their means.
+fused rooms (0 when none overlaps), and ``room_mean`` their means; with ``plan.json`` there, ``plan`` holds
+the storey plan's metrics (:func:`~layoutmvs.eval.plan_eval.evaluate_plan`).
 
 ``mean`` and ``median`` are over the panoramas with a value. :func:`merge_results` pools the
 panoramas of several scenes (one method); :func:`summarise` makes a markdown table of methods.
@@ -35,7 +36,9 @@ import torch
 
 from layoutmvs.eval.markdown import md_row
 from layoutmvs.eval.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
+from layoutmvs.eval.plan_eval import evaluate_plan
 from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.plan import read_plan
 from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
 from layoutmvs.io.png16 import read_range_png
 from layoutmvs.layout.room_layout import room_layout_range
@@ -184,6 +187,9 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     if fused is not None:
         out["rooms"] = evaluate_scene_layout(fused, scene)
         out["room_mean"] = _room_mean(out["rooms"])
+    plan = read_plan(pred)
+    if plan is not None:  # a fused folder's storey plan: layoutmvs.eval.plan_eval
+        out["plan"] = evaluate_plan(plan, scene, root)
     return out
 
 
@@ -246,6 +252,9 @@ def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = Non
     if all("rooms" in r for r in results):
         out["rooms"] = [room for r in results for room in r["rooms"]]
         out["room_mean"] = _room_mean(out["rooms"])
+    plan = read_plan(pred)
+    if plan is not None:  # a fused folder's storey plan: layoutmvs.eval.plan_eval
+        out["plan"] = evaluate_plan(plan, scene, root)
     return out
 
 

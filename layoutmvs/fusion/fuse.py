@@ -26,10 +26,9 @@ Fusion turns the per-view layouts into one scene:
    polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
    per polygon edge) and a floor plan ``floor_plan.svg``.
 
-The output folder has the reconstruction's files (``views/<id>.json``, ``views/<id>.layout_depth.png``,
-``summary.json``; :mod:`layoutmvs.formats.records`) plus the scene files (export: :mod:`layoutmvs.fusion.export`),
-written to a staging folder and swapped into place (:mod:`layoutmvs.io.outdir`): it is either
-absent or complete.
+The output folder has the reconstruction's files (:mod:`layoutmvs.formats.records`) plus the scene files
+(:mod:`layoutmvs.fusion.export`) and the storey plan ``plan.json`` (:mod:`layoutmvs.fusion.plan`), staged and
+swapped into place (:mod:`layoutmvs.io.outdir`): it is either absent or complete.
 """
 
 from __future__ import annotations
@@ -254,11 +253,14 @@ def check_fusion_options(**options: Any) -> None:
     """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option."""
     import inspect
 
+    from .plan import PLAN_OPTIONS, split_plan_options
+
+    options = split_plan_options(options)[0]  # the plan's options checked there
     params = inspect.signature(fuse_records).parameters
     known = [n for n in params if n != "records"]
     unknown = sorted(set(options) - set(known))
     if unknown:
-        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known)}")
+        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known + list(PLAN_OPTIONS))}")
     values = {n: options.get(n, params[n].default) for n in known}
     _check_settings(**values)
 
@@ -556,23 +558,26 @@ def fuse_reconstruction(
         out_dir: the output folder (created; replaced only with ``overwrite``); must differ from ``pred_dir``.
         overwrite: replace an existing reconstruction in ``out_dir``.
         options: :func:`fuse_records` parameters (``tol``, ``angle_tol``, ``min_overlap``, ``room_overlap``,
-            ``inferred_weight``, ``mode``).
+            ``inferred_weight``, ``mode``) and the plan's (:data:`~layoutmvs.fusion.plan.PLAN_OPTIONS`).
 
     Returns:
         The summary written as ``out_dir/summary.json`` (the reconstruction's, with ``method``
         ``"<method>+fusion"``, ``fusion`` the settings and stats, ``source_reconstruction``).
     """
+    from layoutmvs.formats.plan import write_plan
     from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
     from layoutmvs.io.outdir import staged_output
 
     from .export import floor_plan_svg, scene_mesh_obj
+    from .formats import scene_units
+    from .plan import build_plan, panorama_rooms, split_plan_options
 
     pred, out = Path(pred_dir), Path(out_dir)
+    options, settings = split_plan_options(options)
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
-    from .formats import scene_units
-
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
+    plan = build_plan(result.scene, recon.views, settings, panorama_rooms(recon.summary), result.scene["units"])
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):
@@ -586,6 +591,7 @@ def fuse_reconstruction(
                 }
             )
         write_json(tmp / "scene_layout.json", result.scene)
+        write_plan(tmp / "plan.json", plan)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
         cams = {rec.pano_id: [float(rec.position[0]), float(rec.position[1])] for rec in result.records}
         (tmp / "floor_plan.svg").write_text(floor_plan_svg(result.scene, cams), encoding="utf-8")

@@ -80,7 +80,7 @@ from .plan_geometry import (
 )
 from .polygons import as_polygon, at_most_corners, largest_part
 
-__all__ = ["build_plan", "PLAN_OPTIONS", "plan_settings", "panorama_rooms"]
+__all__ = ["build_plan", "PLAN_OPTIONS", "plan_settings", "split_plan_options", "panorama_rooms"]
 
 #: ``fuse``'s options that set the plan (``layoutmvs fuse --manhattan --wall-thickness --no-merge-open-plan``).
 PLAN_OPTIONS = {"manhattan": "manhattan", "wall_thickness": "default_thickness", "merge_open_plan": "merge_open_plan"}
@@ -92,6 +92,12 @@ def plan_settings(**options: Any) -> PlanSettings:
     if unknown:
         raise ValueError(f"plan option(s) {unknown}: unknown; known: {', '.join(PLAN_OPTIONS)}")
     return PlanSettings(**{PLAN_OPTIONS[k]: v for k, v in options.items()})
+
+
+def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], PlanSettings]:
+    """``(fuse_records' options, the plan's settings)`` of ``fuse``'s options (the plan's checked)."""
+    rest = {k: v for k, v in options.items() if k not in PLAN_OPTIONS}
+    return rest, plan_settings(**{k: v for k, v in options.items() if k in PLAN_OPTIONS})
 
 
 def panorama_rooms(summary: Any) -> dict[str, str | None]:
