@@ -252,9 +252,6 @@ def merge_results(results: Sequence[Mapping[str, Any]], method: str | None = Non
     if all("rooms" in r for r in results):
         out["rooms"] = [room for r in results for room in r["rooms"]]
         out["room_mean"] = _room_mean(out["rooms"])
-    plan = read_plan(pred)
-    if plan is not None:  # a fused folder's storey plan: layoutmvs.eval.plan_eval
-        out["plan"] = evaluate_plan(plan, scene, root)
     return out
 
 
