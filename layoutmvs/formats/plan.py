@@ -96,7 +96,7 @@ def check_settings(data: Any, where: str) -> None:
             if not isinstance(v, bool):
                 raise ValueError(f"{where}.{name}: expected true or false, got {show(v)}")
             continue
-        hi = 45.0 if name.endswith("_deg") else None
+        hi = 45.0 if name.endswith("_deg") else 1e6
         lo = 0.0
         check_number(v, f"{where}.{name}", lo=lo, hi=hi)
         if name in ("default_thickness", "max_thickness", "passage_width") and not float(v) > 0:
@@ -304,15 +304,15 @@ def _room(x: Any, where: str, seen: set[str]) -> tuple[PlanRoom, list[Mapping[st
     signed = 0.5 * float((x_ * np.roll(y_, -1) - np.roll(x_, -1) * y_).sum())
     if signed <= 0:
         raise ValueError(f"{where}.polygon: expected counter-clockwise corners")
-    area = check_number(r["area"], f"{where}.area", lo=0.0, bound=None)
+    area = check_number(r["area"], f"{where}.area", lo=0.0, hi=1e12, bound=None)
     if abs(area - signed) > 1e-6 * max(1.0, signed):
         raise ValueError(f"{where}.area: {area:g} is not the polygon's area {signed:g}")
-    perimeter = check_number(r["perimeter"], f"{where}.perimeter", lo=0.0, bound=None)
+    perimeter = check_number(r["perimeter"], f"{where}.perimeter", lo=0.0, hi=1e12, bound=None)
     fz = check_number(r["floor_z"], f"{where}.floor_z")
     cz = check_number(r["ceiling_z"], f"{where}.ceiling_z")
     if not cz > fz:
         raise ValueError(f"{where}.ceiling_z: expected above floor_z ({fz:g}), got {cz:g}")
-    ch = check_number(r["ceiling_height"], f"{where}.ceiling_height", lo=0.0)
+    ch = check_number(r["ceiling_height"], f"{where}.ceiling_height", lo=0.0, hi=1e6)
     if abs(ch - (cz - fz)) > 1e-6:
         raise ValueError(f"{where}.ceiling_height: expected ceiling_z - floor_z = {cz - fz:g}, got {ch:g}")
     views = _views(r["views"], f"{where}.views")
@@ -371,7 +371,7 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
             w = _obj(x, at, ("wall", "length", "confidence"))
             if w["wall"] not in by_wall or room.id not in by_wall[w["wall"]].rooms:
                 raise ValueError(f"{at}.wall: {show(w['wall'])} is not a wall of room {room.id}")
-            length = check_number(w["length"], f"{at}.length", lo=0.0, bound=None)
+            length = check_number(w["length"], f"{at}.length", lo=0.0, hi=1e12, bound=None)
             rw.append(RoomWall(w["wall"], length, _enum(w["confidence"], f"{at}.confidence", WALL_CONFIDENCE)))
         rooms_out.append(PlanRoom(**{**{f.name: getattr(room, f.name) for f in fields(room)}, "walls": tuple(rw)}))
     snaps = []
@@ -393,7 +393,7 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
         if set(rooms) != set(by_wall[o["wall"]].rooms):
             raise ValueError(f"{at}.rooms: expected the rooms of wall {o['wall']}, got {show(o['rooms'])}")
         c = check_vector(o["center"], 2, f"{at}.center")
-        width = check_number(o["width"], f"{at}.width", lo=0.0)
+        width = check_number(o["width"], f"{at}.width", lo=0.0, hi=1e6)
         if not width > 0:
             raise ValueError(f"{at}.width: expected a number > 0, got {show(o['width'])}")
         kind = _enum(o["kind"], f"{at}.kind", OPENING_KINDS)

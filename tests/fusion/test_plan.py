@@ -1,0 +1,210 @@
+"""``layoutmvs.fusion.plan``: the storey plan of a synthetic storey (``tests/fusion/storey.py``), and plan.json."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from plan_storey import CEIL, DOOR, FLOOR, LEAK, TRUE_ROOMS, VIEWS, pose, record, storey_records
+from shapely.geometry import Polygon
+
+from layoutmvs.eval.metrics import depth_rmse
+from layoutmvs.formats.plan import PlanSettings, plan_from_json, read_plan, write_plan
+from layoutmvs.fusion.fuse import check_fusion_options, fuse_records
+from layoutmvs.fusion.plan import build_plan
+from layoutmvs.layout.room_layout import room_layout_range
+
+
+def _plan(records=None, **settings):
+    records = records if records is not None else storey_records()
+    fused = fuse_records(records)
+    return fused, build_plan(fused.scene, records, PlanSettings(**settings))
+
+
+def _room_of(plan, pid):
+    return next(r for r in plan.rooms if pid in r.views)
+
+
+def _wall_between(plan, a, b):
+    ra, rb = _room_of(plan, a).id, _room_of(plan, b).id
+    return [w for w in plan.walls if set(w.rooms) == {ra, rb}]
+
+
+def test_rooms_partition_the_storey() -> None:
+    fused, plan = _plan()
+    polys = [Polygon(r.polygon) for r in plan.rooms]
+    assert all(p.is_valid and p.exterior.is_ccw for p in polys)
+    for i in range(len(polys)):
+        for j in range(i + 1, len(polys)):
+            assert polys[i].intersection(polys[j]).area < 1e-9
+    # the fused rooms of A and B overlap (b3 sees B 0.3 m wider, into A): the plan's do not
+    rooms = {tuple(r["views"]): Polygon(r["floor_polygon"]) for r in fused.scene["rooms"]}
+    assert rooms[("a1", "a2")].intersection(rooms[("b1", "b2", "b3")]).area > 0.3
+    assert [r.id for r in plan.rooms] == ["R1", "R2", "R3"]
+    assert [r.area for r in plan.rooms] == sorted((r.area for r in plan.rooms), reverse=True)
+    for r in plan.rooms:
+        assert r.area == pytest.approx(Polygon(r.polygon).area)
+        assert r.ceiling_height == pytest.approx(CEIL - FLOOR, abs=0.05)
+    # each plan room is close to its true room (faces fitted at the shared walls' centre -/+ thickness / 2)
+    for pid, true in (("a1", "A"), ("b1", "B"), ("c1", "C")):
+        p, t = Polygon(_room_of(plan, pid).polygon), Polygon(TRUE_ROOMS[true])
+        assert p.intersection(t).area / p.union(t).area > 0.98
+
+
+def test_a_shared_wall_seen_from_both_sides_has_its_measured_thickness() -> None:
+    _, plan = _plan()
+    (ab,) = _wall_between(plan, "a1", "b1")
+    (ac,) = _wall_between(plan, "a1", "c1")
+    (bc,) = _wall_between(plan, "b1", "c2")
+    for wall, truth in ((ab, 0.2), (ac, 0.15), (bc, 0.15)):
+        assert wall.thickness_source == "measured"
+        assert abs(wall.thickness - truth) <= 0.05
+    # the centre line of A|B lies midway, at x = 5.1, and spans the wall
+    (x0, y0), (x1, y1) = ab.line
+    assert x0 == pytest.approx(5.1, abs=0.03) and x1 == pytest.approx(5.1, abs=0.03)
+    assert abs(y1 - y0) == pytest.approx(4.0, abs=0.1)
+    # each room's face lies at centre -/+ thickness / 2: A ends at x = 5.1 - t/2, B starts at 5.1 + t/2
+    xa = max(x for x, _ in _room_of(plan, "a1").polygon)
+    xb = min(x for x, _ in _room_of(plan, "b1").polygon)
+    assert xb - xa == pytest.approx(ab.thickness, abs=1e-6)
+    assert 0.5 * (xa + xb) == pytest.approx(x0, abs=1e-6)
+    # outer walls: one room, the default thickness, offset outward by half of it
+    outer = [w for w in plan.walls if len(w.rooms) == 1]
+    assert outer and all(w.thickness == 0.15 and w.thickness_source == "assumed" for w in outer)
+    confs = {w.confidence for r in plan.rooms for w in r.walls}
+    assert "measured" in confs
+    # a view whose walls were not measured: the wall's thickness is assumed
+    recs = storey_records()
+    rng = np.random.default_rng(1)
+    recs = [record(r.pano_id, np.asarray(r.T_world_cam), VIEWS[r.pano_id][2], rng, 0.01, measured=False) for r in recs]
+    _, plan2 = _plan(recs)
+    (ab2,) = _wall_between(plan2, "a1", "b1")
+    assert ab2.thickness_source == "assumed" and ab2.thickness == 0.15
+
+
+def test_an_open_plan_space_is_one_room_and_a_wall_keeps_rooms_apart() -> None:
+    fused, plan = _plan()
+    assert len(fused.scene["rooms"]) == 4  # fusion keeps c1 and c2 apart (their floors overlap by 36 %)
+    c = _room_of(plan, "c1")
+    assert c is _room_of(plan, "c2") and len(c.source_rooms) == 2 and len(plan.rooms) == 3
+    _, apart = _plan(merge_open_plan=False)
+    assert len(apart.rooms) == 4 and _room_of(apart, "c1") is not _room_of(apart, "c2")
+    # a2's visible floor reaches into B (through the door): with any overlap enough to merge, the wall between
+    # A and B still keeps them apart
+    recs = {r.pano_id: r for r in storey_records()}
+    a2, b1 = Polygon(recs["a2"].floor_polygon), Polygon(recs["b1"].floor_polygon)
+    assert a2.intersection(b1).area / min(a2.area, b1.area) > 0.05
+    _, eager = _plan(merge_overlap=0.05)
+    assert _room_of(eager, "a1") is not _room_of(eager, "b1")
+    assert _room_of(eager, "c1") is _room_of(eager, "c2")
+
+
+def test_an_opening_where_a_views_floor_crosses_the_wall() -> None:
+    _, plan = _plan()
+    (ab,) = _wall_between(plan, "a1", "b1")
+    (op,) = plan.openings
+    assert op.wall == ab.id and set(op.rooms) == set(ab.rooms)
+    assert op.center[0] == pytest.approx(DOOR[0], abs=0.05) and op.center[1] == pytest.approx(DOOR[1], abs=0.05)
+    assert op.width == pytest.approx(DOOR[2], abs=0.05) and op.kind == "door"
+    assert "a2" in op.views and "a1" not in op.views
+    assert "b1" in op.views  # b1's camera lies inside a2's visible floor, seen through the door
+    _, closed = _plan(storey_records(leak=False))
+    assert closed.openings == ()
+    # a wide crossing is a passage
+    wide = np.array([[0, 0], [5, 0], [5, 0.5], [7, 0.5], [7, 2.4], [5, 2.4], [5, 4], [0, 4]], dtype=np.float64)
+    recs = [replace(r, floor_polygon=wide) if r.pano_id == "a2" else r for r in storey_records()]
+    _, wide_plan = _plan(recs)
+    (op2,) = wide_plan.openings
+    assert op2.kind == "passage" and op2.width == pytest.approx(1.9, abs=0.05)
+    assert LEAK.shape == (8, 2)
+
+
+def test_manhattan_snaps_are_recorded() -> None:
+    recs = storey_records()
+    c, s = math.cos(math.radians(3.0)), math.sin(math.radians(3.0))
+    tilted = (VIEWS["c1"][2] - [2.75, 6.15]) @ np.array([[c, s], [-s, c]]) + [2.75, 6.15]
+    rng = np.random.default_rng(5)
+    recs = [record("c1", np.asarray(r.T_world_cam), tilted, rng, 0.0) if r.pano_id == "c1" else r for r in recs]
+    _, off = _plan(recs)
+    assert off.directions_deg is None and off.snaps == ()
+    _, plan = _plan(recs, manhattan=True)
+    assert plan.directions_deg is not None and abs(((plan.directions_deg[0] + 45) % 90) - 45) < 0.5
+    assert plan.snaps and all(
+        abs(((s.from_deg - s.to_deg + 45) % 90) - 45) == pytest.approx(3.0, abs=0.3) for s in plan.snaps
+    )
+    assert {s.wall for s in plan.snaps} <= {w.id for w in plan.walls}
+    for r in plan.rooms:  # every wall of the plan is axis-aligned
+        pts = np.asarray(r.polygon)
+        d = np.roll(pts, -1, axis=0) - pts
+        ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 90.0
+        assert np.all(np.minimum(ang, 90 - ang) < 0.5)
+
+
+def test_plan_json_round_trip_and_refusals(tmp_path: Path) -> None:
+    _, plan = _plan()
+    write_plan(tmp_path / "plan.json", plan)
+    back = read_plan(tmp_path)
+    assert back is not None and back.to_json() == plan.to_json()
+    write_plan(tmp_path / "again.json", back)
+    assert (tmp_path / "again.json").read_bytes() == (tmp_path / "plan.json").read_bytes()
+    assert read_plan(tmp_path / "none") is None
+    good = json.loads((tmp_path / "plan.json").read_text())
+
+    def bad(edit, match):
+        data = json.loads(json.dumps(good))
+        edit(data)
+        with pytest.raises(ValueError, match=match):
+            plan_from_json(data)
+
+    bad(lambda d: d.update(version=2), r"^plan.json: version")
+    bad(lambda d: d.update(units="metres"), r"^plan.json: units")
+    bad(lambda d: d["settings"].update(manhattan="yes"), r"^plan.json: settings.manhattan")
+    bad(lambda d: d["settings"].update(default_thickness=-1), r"^plan.json: settings.default_thickness")
+    bad(lambda d: d["rooms"][0].update(id="X1"), r"^plan.json: rooms\[0\].id")
+    bad(lambda d: d["rooms"][0].update(polygon=d["rooms"][0]["polygon"][::-1]), r"rooms\[0\].polygon: .*counter")
+    bad(lambda d: d["rooms"][0].update(area=1.0), r"rooms\[0\].area")
+    bad(lambda d: d["rooms"][1].update(polygon=d["rooms"][0]["polygon"], area=d["rooms"][0]["area"]), "overlap")
+    bad(lambda d: d["rooms"][0].update(ceiling_z=-5.0), r"rooms\[0\].ceiling_z")
+    bad(lambda d: d["walls"][0].update(rooms=["R1", "R9"]), r"^plan.json: walls\[0\].rooms")
+    bad(lambda d: d["walls"][0].update(thickness=-0.1), r"walls\[0\].thickness")
+    bad(lambda d: d["walls"][0].update(thickness_source="guessed"), r"walls\[0\].thickness_source")
+    bad(lambda d: d["rooms"][0]["walls"][0].update(confidence="sure"), r"rooms\[0\].walls\[0\].confidence")
+    bad(lambda d: d["openings"][0].update(kind="window"), r"^plan.json: openings\[0\].kind")
+    bad(lambda d: d["openings"][0].update(width=0), r"openings\[0\].width")
+    bad(lambda d: d["openings"][0].update(wall="W99"), r"openings\[0\].wall")
+    bad(lambda d: d.pop("walls"), r"^plan.json.walls: missing")
+
+
+def test_the_plan_is_deterministic_and_checks_its_options() -> None:
+    _, a = _plan()
+    _, b = _plan()
+    assert a.to_json() == b.to_json()
+    check_fusion_options(manhattan=True, wall_thickness=0.2, merge_open_plan=False, tol=0.2)
+    with pytest.raises(ValueError, match="default_thickness"):
+        check_fusion_options(wall_thickness=-1.0)
+    with pytest.raises(ValueError, match="unknown"):
+        check_fusion_options(wall_thicknes=0.2)
+
+
+def test_a_view_renders_no_worse_from_its_plan_room_than_from_its_fused_room() -> None:
+    fused, plan = _plan()
+    by_views = {v: r for r in fused.scene["rooms"] for v in r["views"]}
+    worse, better = [], []
+    for pid, (true, (x, y), _) in VIEWS.items():
+        T = pose(0.0, x, y, 1.5)
+        gt, _ = room_layout_range(TRUE_ROOMS[true], FLOOR, CEIL, T, 64, 128)
+        fr = by_views[pid]
+        f_rng, _ = room_layout_range(np.asarray(fr["floor_polygon"]), fr["floor_z"], fr["ceiling_z"], T, 64, 128)
+        pr = _room_of(plan, pid)
+        p_rng, _ = room_layout_range(np.asarray(pr.polygon), pr.floor_z, pr.ceiling_z, T, 64, 128)
+        ef, ep = depth_rmse(f_rng, gt), depth_rmse(p_rng, gt)
+        (worse if ep > ef + 0.01 else better).append((pid, ef, ep))
+    assert not worse, worse
+    b1 = {pid: (ef, ep) for pid, ef, ep in better}["b1"]
+    assert b1[1] < b1[0]  # B's fused room reaches 0.3 m into A; its plan room does not
+    assert isinstance(torch.zeros(1), torch.Tensor)
