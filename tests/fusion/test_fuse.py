@@ -20,6 +20,7 @@ from layoutmvs.cli.main import main
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
+from layoutmvs.formats.plan import read_plan
 from layoutmvs.fusion.export import floor_plan_svg, room_mesh, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
@@ -251,6 +252,12 @@ def test_fuse_reconstruction_writes_an_evaluable_scene(tiny_scene, noisy_oracle,
     assert fused["mean"]["scale_error"] == pytest.approx(0.05 / 3, abs=1e-4)
     assert fused["mean"]["depth_rmse"] < base["mean"]["depth_rmse"]
     assert fused["room_mean"]["iou_2d"] > 0.95 and "rooms" not in base
+    # the storey plan beside scene_layout.json: one room, scored by evaluate (the truth's one room)
+    plan = read_plan(out)
+    assert plan is not None and len(plan.rooms) == 1 and plan.units == "m" and "plan" not in base
+    assert sorted(plan.rooms[0].views) == sorted(heights) and plan.rooms[0].source_rooms == ("room0",)
+    assert fused["plan"]["rooms"] == {"plan": 1, "true": 1} and fused["plan"]["plan_iou"] > 0.9
+    assert fused["plan"]["overlap"] == 0.0 and fused["plan"]["room_iou"] == pytest.approx(fused["plan"]["plan_iou"])
     # bad input: nothing written
     with pytest.raises(FileExistsError, match="is the input"):
         fuse_reconstruction(pred, pred)
@@ -275,6 +282,15 @@ def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.C
     assert main(["fuse", str(pred), "--out", str(tmp_path / "f"), "--tol", "0.15", "--mode", "room", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["mode"] == "room" and printed["rooms"] == 1
+    f2 = tmp_path / "f2"
+    assert main(["fuse", str(pred), "--out", str(f2), "--manhattan", "--wall-thickness", "0.2", "--json"]) == 0
+    plan = read_plan(f2)
+    assert plan is not None and plan.settings.manhattan and plan.settings.default_thickness == 0.2
+    assert plan.directions_deg is not None and all(w.thickness == 0.2 for w in plan.walls)
+    assert not read_plan(tmp_path / "f").settings.manhattan  # type: ignore[union-attr]
+    capsys.readouterr()
+    assert main(["fuse", str(pred), "--out", str(tmp_path / "f3"), "--wall-thickness", "-1"]) == 2
+    assert "default_thickness" in capsys.readouterr().err
     assert main(["fuse", str(pred)]) == 2  # no --out
     assert "--out" in capsys.readouterr().err
 
