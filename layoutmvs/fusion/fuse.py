@@ -44,9 +44,8 @@ import numpy as np
 
 from layoutmvs.formats.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
 from layoutmvs.formats.validate import MAX_CORNERS
-from layoutmvs.geometry import column_to_longitude
 
-from .polygons import as_polygon, at_most_corners, components, largest_part, voted_polygon
+from .polygons import as_polygon, at_most_corners, components, largest_part, layout_wall_segment, voted_polygon
 
 __all__ = [
     "FusionResult",
@@ -127,24 +126,6 @@ class FusionResult:
     records: list[ViewRecord]
     layout_ranges: list[np.ndarray]
     scene: dict[str, Any]
-
-
-def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray) -> np.ndarray:
-    """World xy endpoints of layout wall ``wall``: the corner columns' rays cut by the wall's plane.
-
-    Where a ray grazes the wall (``n . ray < 0.05``) or meets it behind the camera, the corner from
-    the consecutive walls' intersection (``corners``, world xy) is used instead.
-    """
-    N = layout.num_corners
-    c = T[:2, 3]
-    out = np.empty((2, 2))
-    for j, k in enumerate((wall, (wall + 1) % N)):
-        theta = column_to_longitude(float(layout.corners[k, 0]), layout.width)
-        ray = T[:2, :2] @ np.array([math.cos(theta), math.sin(theta)])  # gravity-aligned pose: yaw only
-        den = float(n[:2] @ ray)
-        t = (d - float(n[:2] @ c)) / den if den > 0.05 else -1.0
-        out[j] = c + t * ray if t > 0 else corners[k]
-    return out
 
 
 def _weight(el: ElementRecord, inferred_weight: float) -> float:
@@ -310,7 +291,7 @@ def _parse_views(
         poly = as_polygon(rec.floor_polygon)
         views.append({"T": T, "layout": layout, "n": n_w, "d": d_w, "poly": poly, "H": H, "W": W})
         for k, el in enumerate(rec.elements):
-            seg = _wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
+            seg = layout_wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
             elements.append(_Element(v, k, el.kind, n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
     return views, elements
 

@@ -1,4 +1,5 @@
-"""Polygon and graph helpers of fusion: floor polygons on a fine grid, their union or vote, rooms as components."""
+"""Polygon and graph helpers of fusion: floor polygons on a fine grid, their union or vote, rooms as components, a
+layout wall's stretch in the world."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["components", "as_polygon", "largest_part", "voted_polygon", "at_most_corners"]
+from layoutmvs.geometry import column_to_longitude
+
+__all__ = ["components", "as_polygon", "largest_part", "voted_polygon", "at_most_corners", "layout_wall_segment"]
 
 
 def components(n: int, pairs: Sequence[tuple[int, int]]) -> list[int]:
@@ -80,4 +83,24 @@ def at_most_corners(poly: Any, max_corners: int, tolerance: float = 0.01) -> Any
     while len(out.exterior.coords) - 1 > max_corners and tolerance < 1e3:
         tolerance *= 2.0
         out = largest_part(poly.simplify(tolerance, preserve_topology=True))
+    return out
+
+
+def layout_wall_segment(
+    layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray
+) -> np.ndarray:
+    """World xy endpoints of layout wall ``wall``: the corner columns' rays cut by the wall's plane.
+
+    Where a ray grazes the wall (``n . ray < 0.05``) or meets it behind the camera, the corner from
+    the consecutive walls' intersection (``corners``, world xy) is used instead.
+    """
+    N = layout.num_corners
+    c = T[:2, 3]
+    out = np.empty((2, 2))
+    for j, k in enumerate((wall, (wall + 1) % N)):
+        theta = column_to_longitude(float(layout.corners[k, 0]), layout.width)
+        ray = T[:2, :2] @ np.array([math.cos(theta), math.sin(theta)])  # gravity-aligned pose: yaw only
+        den = float(n[:2] @ ray)
+        t = (d - float(n[:2] @ c)) / den if den > 0.05 else -1.0
+        out[j] = c + t * ray if t > 0 else corners[k]
     return out
