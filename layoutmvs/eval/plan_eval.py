@@ -171,7 +171,7 @@ def _truth(scene: Any, key: str, scene_dir: str | Path | None) -> list[Mapping[s
             val = json.loads(path.read_text(encoding="utf-8")).get(key)
         except (OSError, ValueError, AttributeError):
             val = None
-    out = []
+    out: list[Mapping[str, Any]] = []
     for x in val or []:
         d = x if isinstance(x, Mapping) else getattr(x, "__dict__", {})
         if "rooms" in d and ("center" in d or "line" in d):

@@ -289,7 +289,7 @@ def _refs(x: Any, where: str, known: Mapping[str, Any], lo: int, hi: int) -> tup
 
 
 def _room(x: Any, where: str, seen: set[str]) -> tuple[PlanRoom, list[Mapping[str, Any]]]:
-    keys = ("id", "name", "source_rooms", "polygon", "area", "perimeter", "floor_z", "ceiling_z")
+    keys: tuple[str, ...] = ("id", "name", "source_rooms", "polygon", "area", "perimeter", "floor_z", "ceiling_z")
     keys += ("ceiling_height", "views", "walls")
     r = _obj(x, where, keys)
     rid = _id(r["id"], f"{where}.id", "R", seen)
@@ -341,13 +341,13 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
     if man["directions_deg"] is not None:
         v = check_vector(man["directions_deg"], 2, f"{where}: manhattan.directions_deg", bound=360.0)
         dirs = (float(v[0]), float(v[1]))
-    rooms_raw, room_walls, seen_r = [], [], set()
+    rooms_raw, room_walls, seen_r = [], [], set[str]()
     for i, x in enumerate(_list(d["rooms"], f"{where}: rooms")):
         room, walls = _room(x, f"{where}: rooms[{i}]", seen_r)
         rooms_raw.append(room)
         room_walls.append(walls)
     by_room = {r.id: r for r in rooms_raw}
-    walls_out, seen_w = [], set()
+    walls_out, seen_w = [], set[str]()
     for i, x in enumerate(_list(d["walls"], f"{where}: walls")):
         w = _obj(x, f"{where}: walls[{i}]", ("id", "rooms", "line", "thickness", "thickness_source"))
         at = f"{where}: walls[{i}]"
@@ -382,7 +382,7 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
         a = check_number(s["from_deg"], f"{where}: manhattan.snaps[{i}].from_deg", bound=360.0)
         b = check_number(s["to_deg"], f"{where}: manhattan.snaps[{i}].to_deg", bound=360.0)
         snaps.append(ManhattanSnap(s["wall"], a, b))
-    openings, seen_o = [], set()
+    openings, seen_o = [], set[str]()
     for i, x in enumerate(_list(d["openings"], f"{where}: openings")):
         at = f"{where}: openings[{i}]"
         o = _obj(x, at, ("id", "wall", "rooms", "center", "width", "kind", "views"))

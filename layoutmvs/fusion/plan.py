@@ -310,7 +310,7 @@ def build_plan(
                 tuple(RoomWall(k, float(v[0]), v[1]) for k, v in per_wall.items()),
             )
         )  # fmt: skip
-    openings = []
+    openings: list[PlanOpening] = []
     kept_shared = [sh for _, sh in shared_kept]
     for w, s0, s1, views in sorted(_openings(rooms, kept_shared, by_id, s), key=lambda o: (o[0], o[1])):
         sh = kept_shared[w]

@@ -72,7 +72,7 @@ class SharedWall:
         return np.array([-self.n[1], self.n[0]])
 
     def point(self, off: float, s: float) -> np.ndarray:
-        return self.n * off + self.d * s
+        return np.asarray(self.n * off + self.d * s)
 
 
 def angle_deg(d: np.ndarray) -> float:
@@ -103,7 +103,7 @@ def parse_rooms(fused: Mapping[str, Any], records: Mapping[str, ViewRecord], mat
                 for el in rec.elements[2:] if rec is not None else ():
                     ne = np.asarray(el.normal[:2], dtype=np.float64)
                     if (
-                        ne @ n >= cos10 * max(np.linalg.norm(ne), 1e-12)
+                        float(ne @ n) >= cos10 * max(float(np.linalg.norm(ne)), 1e-12)
                         and abs(el.distance - w["distance"]) <= match_tol
                     ):
                         measured = measured or bool(el.measured)
