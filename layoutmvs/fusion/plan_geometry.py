@@ -152,6 +152,10 @@ def reline(pts: np.ndarray, lines: Sequence[tuple[np.ndarray, np.ndarray]]) -> n
 
 
 def snap_polygon(poly: Any, a: float, tol: float) -> Any:
+    """``poly`` with each edge within ``tol`` of the directions ``a``, ``a + 90`` rotated onto it about its
+    midpoint (corners re-intersected); ``poly`` itself when that is not a simple polygon of about its area."""
+    from shapely.errors import GEOSException
+    from shapely.geometry import Polygon
 
     pts = np.asarray(poly.exterior.coords)[:-1]
     lines = []
@@ -162,10 +166,15 @@ def snap_polygon(poly: Any, a: float, tol: float) -> Any:
         mid = 0.5 * (p + q)
         lines.append((mid, rotate(d, delta) if abs(delta) <= tol else d))
     try:
-        out = as_polygon(reline(pts, lines))
-    except (ValueError, ArithmeticError):
+        corners = reline(pts, lines)
+        if not Polygon(corners).is_valid:
+            return poly
+        out = as_polygon(corners)
+    except (ValueError, ArithmeticError, GEOSException):
         return poly
-    return out if out.area > 0.5 * poly.area else poly
+    grown = out.bounds[0] < poly.bounds[0] - 1 or out.bounds[1] < poly.bounds[1] - 1
+    grown = grown or out.bounds[2] > poly.bounds[2] + 1 or out.bounds[3] > poly.bounds[3] + 1
+    return out if abs(out.area - poly.area) <= 0.2 * poly.area and not grown else poly
 
 
 def manhattan(rooms: list[Room], tol: float) -> float | None:
@@ -236,7 +245,11 @@ def merge_rooms(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSet
     for i in range(len(rooms)):
         for j in range(i + 1, len(rooms)):
             small = min(rooms[i].poly.area, rooms[j].poly.area)
-            if small > 0 and rooms[i].poly.intersection(rooms[j].poly).area >= 0.5 * small:
+            if (
+                not apart(rooms[i].poly, rooms[j].poly, 0.0)
+                and small > 0
+                and rooms[i].poly.intersection(rooms[j].poly).area >= 0.5 * small
+            ):
                 close.add((i, j))
     pairs = sorted(
         (i, j) for i, j in close if not facing_pairs(rooms[i], rooms[j], s) and not facing_pairs(rooms[j], rooms[i], s)
@@ -264,6 +277,14 @@ def merge_rooms(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSet
 
 
 # --------------------------------------------------------------------------------------------------- partition
+
+
+def apart(a: Any, b: Any, margin: float) -> bool:
+    """Whether ``a`` or ``b`` is empty or their bounding boxes are more than ``margin`` apart."""
+    if a.is_empty or b.is_empty:
+        return True
+    (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = a.bounds, b.bounds
+    return ax0 > bx1 + margin or bx0 > ax1 + margin or ay0 > by1 + margin or by0 > ay1 + margin
 
 
 def clean(geom: Any) -> Any:
@@ -302,7 +323,7 @@ def partition(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSetti
     for i in range(len(rooms)):
         for j in range(i + 1, len(rooms)):
             ri, rj = rooms[i], rooms[j]
-            if ri.poly.is_empty or rj.poly.is_empty:
+            if apart(ri.poly, rj.poly, 0.0):
                 continue
             ov = ri.poly.intersection(rj.poly)
             if ov.area <= 1e-9:
@@ -331,7 +352,7 @@ def resolve_overlaps(rooms: list[Room]) -> None:
     for i in range(len(rooms)):
         for j in range(i + 1, len(rooms)):
             a, b = rooms[i].poly, rooms[j].poly
-            if not a.is_empty and not b.is_empty and a.intersection(b).area > 0:
+            if not apart(a, b, 0.0) and a.intersection(b).area > 0:
                 rooms[j].poly = clean(b.difference(a, grid_size=1e-6))
 
 
@@ -342,7 +363,7 @@ def shared_walls(rooms: list[Room], s: PlanSettings) -> list[SharedWall]:
     out = []
     for i in range(len(rooms)):
         for j in range(i + 1, len(rooms)):
-            if rooms[i].poly.is_empty or rooms[j].poly.is_empty:
+            if apart(rooms[i].poly, rooms[j].poly, s.max_thickness + 1.0):
                 continue
             cands = facing_pairs(rooms[i], rooms[j], s)
             used = [False] * len(cands)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from plan_storey import CEIL, DOOR, FLOOR, LEAK, TRUE_ROOMS, VIEWS, pose, record, storey_records
+from plan_storey import CEIL, DOOR, FLOOR, LEAK, TRUE_ROOMS, VIEWS, box, pose, record, storey_records
 from shapely.geometry import Polygon
 
 from layoutmvs.eval.metrics import depth_rmse
@@ -208,3 +208,31 @@ def test_a_view_renders_no_worse_from_its_plan_room_than_from_its_fused_room() -
     b1 = {pid: (ef, ep) for pid, ef, ep in better}["b1"]
     assert b1[1] < b1[0]  # B's fused room reaches 0.3 m into A; its plan room does not
     assert isinstance(torch.zeros(1), torch.Tensor)
+
+
+def test_the_plan_never_raises_on_noisy_views() -> None:
+    """Per-view walls moved up to 0.5 m and turned up to 8 degrees, box and L-shaped rooms, both fusion modes,
+    Manhattan on and off: a plan that reads back (a partition), every time."""
+    rng = np.random.default_rng(0)
+    ell = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 2.0], [2.0, 2.0], [2.0, 4.0], [0.0, 4.0]])
+    cams = {0: [(1.0, 1.0), (3.0, 2.0), (2.0, 0.6)], 1: [(1.0, 1.0), (4.0, 1.0), (1.0, 3.0)]}
+    for trial in range(8):
+        poly = box(0, 0, 4, 3) if trial % 2 == 0 else ell
+        recs = []
+        for v, (x, y) in enumerate(cams[trial % 2]):
+            rec = record(f"v{v}", pose(float(rng.uniform(-3, 3)), x, y, 1.5), poly, rng, 0.0)
+            els = list(rec.elements)
+            for k in range(2, len(els)):
+                turn = math.radians(rng.uniform(-8, 8))
+                n = els[k].normal
+                normal = np.array(
+                    [n[0] * math.cos(turn) - n[1] * math.sin(turn), n[0] * math.sin(turn) + n[1] * math.cos(turn), 0.0]
+                )
+                els[k] = replace(els[k], normal=normal, distance=els[k].distance + rng.uniform(-0.5, 0.5))
+            recs.append(replace(rec, elements=tuple(els)))
+        for mode in ("elements", "room"):
+            fused = fuse_records(recs, mode=mode)
+            for manhattan in (False, True):
+                plan = build_plan(fused.scene, recs, PlanSettings(manhattan=manhattan, merge_open_plan=bool(trial % 3)))
+                assert plan_from_json(plan.to_json()).to_json() == plan.to_json()
+                assert sorted(v for r in plan.rooms for v in r.views) == ["v0", "v1", "v2"]
