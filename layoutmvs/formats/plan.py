@@ -360,6 +360,8 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
         if float(((p1 - p0) ** 2).sum()) == 0.0:
             raise ValueError(f"{at}.line: the two points are the same")
         th = check_number(w["thickness"], f"{at}.thickness", lo=0.0, hi=10.0)
+        if not th > 0:
+            raise ValueError(f"{at}.thickness: expected a number > 0, got {show(w['thickness'])}")
         src = _enum(w["thickness_source"], f"{at}.thickness_source", THICKNESS_SOURCES)
         walls_out.append(PlanWall(wid, rooms, ((float(p0[0]), float(p0[1])), (float(p1[0]), float(p1[1]))), th, src))
     by_wall = {w.id: w for w in walls_out}
@@ -411,10 +413,11 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
 
 
 def read_plan(folder: str | os.PathLike[str]) -> StoreyPlan | None:
-    """``folder/plan.json`` checked (:func:`plan_from_json`); ``None`` when the folder has none."""
+    """``folder/plan.json`` (or ``folder`` itself when it is a file) checked (:func:`plan_from_json`); ``None`` when
+    there is none."""
     from layoutmvs.io.jsonfile import read_json_file
 
-    path = Path(folder) / PLAN_FILE
+    path = Path(folder) if Path(folder).is_file() else Path(folder) / PLAN_FILE
     if not path.is_file():
         return None
     return plan_from_json(read_json_file(path, "storey plan", dict))

@@ -62,7 +62,7 @@ from layoutmvs.formats.plan import (
 from layoutmvs.formats.records import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
-from .plan_geometry import (
+from .plan_partition import (
     MIN_DEPTH,
     SLIVER,
     Room,

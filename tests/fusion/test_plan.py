@@ -13,11 +13,16 @@ import torch
 from plan_storey import CEIL, DOOR, FLOOR, LEAK, TRUE_ROOMS, VIEWS, box, pose, record, storey_records
 from shapely.geometry import Polygon
 
-from layoutmvs.eval.metrics import depth_rmse
 from layoutmvs.formats.plan import PlanSettings, plan_from_json, read_plan, write_plan
 from layoutmvs.fusion.fuse import check_fusion_options, fuse_records
 from layoutmvs.fusion.plan import build_plan
 from layoutmvs.layout.room_layout import room_layout_range
+
+
+def depth_rmse(pred: torch.Tensor, gt: torch.Tensor) -> float:
+    """RMS of pred - gt over the pixels with a true range (docs/design.md's depth RMSE)."""
+    ok = gt > 0
+    return float(torch.sqrt(((pred - gt)[ok] ** 2).mean()))
 
 
 def _plan(records=None, **settings):
@@ -153,6 +158,7 @@ def test_plan_json_round_trip_and_refusals(tmp_path: Path) -> None:
     write_plan(tmp_path / "again.json", back)
     assert (tmp_path / "again.json").read_bytes() == (tmp_path / "plan.json").read_bytes()
     assert read_plan(tmp_path / "none") is None
+    assert read_plan(tmp_path / "plan.json").to_json() == plan.to_json()  # type: ignore[union-attr]
     good = json.loads((tmp_path / "plan.json").read_text())
 
     def bad(edit, match):
@@ -207,7 +213,6 @@ def test_a_view_renders_no_worse_from_its_plan_room_than_from_its_fused_room() -
     assert not worse, worse
     b1 = {pid: (ef, ep) for pid, ef, ep in better}["b1"]
     assert b1[1] < b1[0]  # B's fused room reaches 0.3 m into A; its plan room does not
-    assert isinstance(torch.zeros(1), torch.Tensor)
 
 
 def test_the_plan_never_raises_on_noisy_views() -> None:

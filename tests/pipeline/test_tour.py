@@ -13,6 +13,7 @@ import pytest
 from support import PAIR_DIR, write_pair_poses
 
 from layoutmvs.cli.main import main
+from layoutmvs.formats.plan import read_plan
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.io.outdir import read_manifest
 from layoutmvs.pipeline.config import ReconstructConfig
@@ -71,6 +72,12 @@ def test_every_step_writes_its_folder_and_the_summary_says_why(tour: tuple[Path,
     assert (out / "fused" / "scene_layout.json").is_file() and (out / "report" / "index.html").is_file()
     fusion = json.loads((out / "fused" / "summary.json").read_text())["fusion"]
     assert fusion["mode"] == "room" and fusion["tol"] == 0.3  # the tour's fusion (TOUR_FUSION), not fuse's
+    plan = read_plan(out / "fused")  # the storey plan, its rooms named by the pose file's room
+    assert plan is not None and not plan.settings.manhattan and plan.rooms
+    pose_rooms = {p["id"]: p.get("room") for p in original["panoramas"]}
+    for room in plan.rooms:
+        if len({pose_rooms[v] for v in room.views}) == 1:
+            assert room.name == pose_rooms[room.views[0]]
     assert summary["exit_code"] == 0
 
 
@@ -99,6 +106,12 @@ def test_a_changed_setting_redoes_that_step_and_the_later_ones(tour: tuple[Path,
     assert _bytes(copy / "scene") == scene_before
     rec = json.loads((copy / "reconstruction" / "summary.json").read_text())
     assert rec["config"]["room_solve"]["enabled"] is False
+    # a plan option redoes the fusion and the report only
+    args = ["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64", "--no-room-solve", "--manhattan"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "reconstruct: up to date" in err and "fuse: wrote" in err and "report: wrote" in err
+    assert read_plan(copy / "fused").settings.manhattan  # type: ignore[union-attr]
     # a touched panorama (its modification time) re-imports, and so redoes every later step
     img = scene_dir / json.loads((scene_dir / "scene.json").read_text())["panoramas"][0]["image"]
     st = img.stat()
