@@ -44,8 +44,13 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Iterator
-from typing import NoReturn
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+    _Handler = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None  # what signal.signal takes
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_BUG", "EXIT_INPUT", "EXIT_PARTIAL"]
 
@@ -130,9 +135,15 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.
     closest option that subcommand has (``--overwirte``: did you mean ``--overwrite``?)."""
     import difflib
 
+    argv = sys.argv[1:] if argv is None else argv
     args, extras = parser.parse_known_args(argv)
+    sub = _parser_chain(parser, args)[-1]
+    if getattr(args, "pass_through", False):  # train: every argument after the subcommand is its child's
+        at = argv.index(args.command)
+        args.passed = argv[at + 1 :]
+        _, extras = parser.parse_known_args(argv[: at + 1])  # what is left is an unknown option before it
+        sub = parser
     if extras:
-        sub = _parser_chain(parser, args)[-1]
         known = [o for a in sub._actions for o in a.option_strings]
         close = difflib.get_close_matches(extras[0], known, n=1) if extras[0].startswith("-") else []
         hint = f"; did you mean {close[0]}?" if close else ""
@@ -249,7 +260,7 @@ def _standard_streams() -> list[tuple[str, object]]:
                     os.close(new)
             except OSError:
                 pass
-    saved = []
+    saved: list[tuple[str, object]] = []
     for name in ("stdout", "stderr"):
         if getattr(sys, name) is None:
             saved.append((name, None))
@@ -257,8 +268,8 @@ def _standard_streams() -> list[tuple[str, object]]:
     return saved
 
 
-def _install_handlers() -> dict[int, object]:
-    previous: dict[int, object] = {}
+def _install_handlers() -> dict[int, _Handler]:
+    previous: dict[int, _Handler] = {}
     for sig in TERMINATING_SIGNALS:
         try:
             if signal.getsignal(sig) != signal.SIG_IGN:  # ignored stays ignored (nohup, background jobs)

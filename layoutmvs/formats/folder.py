@@ -3,7 +3,7 @@
 Layout of a folder::
 
     scene/
-      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms
+      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms, walls?, openings?
       rgb/<id>.png           equirectangular RGB (uint8), W = 2H
       semantic/<id>.png      optional, uint8 class ids (H, W)
       depth/<id>.png         optional, uint16 range in millimetres, 0 = unknown
@@ -65,6 +65,7 @@ from layoutmvs.formats.scene import (
     metadata_for_json,
     units_from_json,
 )
+from layoutmvs.formats.storey_truth import check_storey_truth, openings_from_json, storey_truth_json, walls_from_json
 from layoutmvs.formats.validate import (
     MAX_COORD,
     MAX_ID_LENGTH,
@@ -161,9 +162,10 @@ def _ccw_polygon(poly: np.ndarray, field: str) -> np.ndarray:
     p = np.asarray(poly, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise _err(field, f"expected an Nx2 list of [x, y], got shape {p.shape}")
-    p, problem = polygon_problem(p, distinct=True)
-    if p is None:
+    checked, problem = polygon_problem(p, distinct=True)
+    if checked is None:
         raise _err(field, str(problem).replace("a floor polygon needs", "a room polygon needs"))
+    p = checked
     ring = LinearRing(p)
     if not ring.is_ccw:
         p = np.concatenate([p[:1], p[:0:-1]], axis=0)
@@ -222,6 +224,7 @@ def validate_scene(scene: Scene) -> None:
                 f,
                 f"{where}: z is not strictly between floor_z = {room.floor_z} and ceiling_z = {room.ceiling_z}",
             )
+    check_storey_truth(scene)  # walls / openings (a storey's truth), when there are any
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -309,7 +312,12 @@ def _parse_scene_json(root: Path) -> tuple[Scene, list[Path]]:
             raise _err(f"{f}.room", f"expected a room id string or null, got {room!r}")
         images.append(_rel_path(root, p.get("image", f"rgb/{pid}.png"), f"{f}.image"))
         panos.append(Panorama(id=pid, T_world_cam=T, room=room))
-    return Scene(name=name, panoramas=panos, rooms=rooms, metadata=metadata, units=units), images
+    walls = walls_from_json(data, {r.id for r in rooms})
+    openings = openings_from_json(data, {r.id for r in rooms}, walls)
+    scene = Scene(
+        name=name, panoramas=panos, rooms=rooms, metadata=metadata, units=units, walls=walls, openings=openings
+    )
+    return scene, images
 
 
 def _rel_name(root: Path, path: Path) -> str:
@@ -391,7 +399,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
     return pano
 
 
-def read_scene(path: str | Path, load_images: bool = True) -> Scene:
+def read_scene(path: str | os.PathLike[str], load_images: bool = True) -> Scene:
     """Read a scene folder (see the module docstring and docs/design.md).
 
     Args:
@@ -484,6 +492,7 @@ def _scene_json(scene: Scene) -> str:
         out["metadata"] = metadata
     out["panoramas"] = panos
     out["rooms"] = rooms
+    out.update(storey_truth_json(scene))
     try:
         return _fmt_json(out)
     except (TypeError, ValueError) as e:
@@ -554,7 +563,7 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
 
 
-def write_scene(scene: Scene, path: str | Path, overwrite: bool = False) -> Path:
+def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
     """Write ``scene`` as a scene folder, atomically and deterministically.
 
     The scene is validated first (:func:`validate_scene`, then every image and

@@ -48,6 +48,7 @@ from layoutmvs.fusion.pseudo_label import (
     PseudoLabel,
     pseudo_labels,
 )
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
@@ -104,6 +105,7 @@ def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
             load_panorama(pano, scene_dir)
         finally:
             pano.extras["files"] = files
+        assert pano.image is not None  # load_panorama read it
         small = resize_image(pano.image, height)
         pano.image = None
         out.append(torch.from_numpy(small).permute(2, 0, 1).float().div_(255.0))
@@ -308,8 +310,8 @@ def _adapt_layout(
     check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
     report_file = report_path(out)
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
-    for r in roots:
-        _check_scene_dir(r)
+    for root in roots:
+        _check_scene_dir(root)
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
         raise ValueError(f"--rounds: expected a whole number >= 1, got {rounds!r}")
     if not (isinstance(min_gain, int | float) and np.isfinite(min_gain)):
@@ -402,6 +404,7 @@ def _adapt_layout(
             if r < rounds:  # the next round's labels come from this network
                 current = Path(tmp) / f"round{r}.safetensors"
                 write_checkpoint(current, model_cfg, model.to("cpu").state_dict(), {**base_meta, "input_height": h})
+    assert trained is not None  # round 1 always fine-tunes (or raises)
     labels, scenes, before, after, history, _label_s, train_s = trained
     settings = {
         "steps": config.steps,
@@ -461,11 +464,4 @@ def _adapt_layout(
 def _write_report(path: Path, report: Mapping[str, Any]) -> None:
     """The report as deterministic JSON, atomically (a temporary file beside it, then a rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(report, indent=2, ensure_ascii=True, allow_nan=False) + "\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, json.dumps(report, indent=2, ensure_ascii=True, allow_nan=False) + "\n")

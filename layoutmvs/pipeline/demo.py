@@ -25,14 +25,13 @@ or ``"true"`` (the scenes' own ``layout/<id>.json``: isolates the metric-scale p
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 __all__ = [
     "compare_methods",
@@ -100,7 +99,7 @@ def draw_top_views(scenes: Sequence[tuple[Path, dict[str, Path]]], out: Path, si
             poly = np.asarray(room.floor_polygon, float)
             ax.plot(*np.vstack([poly, poly[:1]]).T, color="black", lw=2.0, label="true room" if k == 0 else None)
         for method, folder in pred_dirs.items():
-            colour = tuple(c / 255.0 for c in _COLOURS.get(method, (128, 128, 128)))
+            colour = cast("tuple[float, float, float]", tuple(c / 255.0 for c in _COLOURS.get(method, (128, 128, 128))))
             methods[method] = colour
             for view in read_reconstruction(folder).views:
                 poly = np.asarray(view.floor_polygon, float)
@@ -212,7 +211,7 @@ def compare_methods(
                 t_scene = time.perf_counter()
                 pred = work / "pred" / method / scene.name
                 opts = dict((method_options or {}).get(method, {}))
-                config = ReconstructConfig(
+                rec_config = ReconstructConfig(
                     method=method,
                     ckpt=opts.pop("ckpt", None),  # the demo's --ckpt METHOD=PATH; the rest are the method's
                     options=opts,
@@ -221,7 +220,7 @@ def compare_methods(
                     seed=seed,
                     device=device,
                 )
-                summary = reconstruct_scene(scene, pred, config, progress=False)
+                summary = reconstruct_scene(scene, pred, rec_config, progress=False)
                 per_scene.append(evaluate_reconstruction(pred, scene))
                 _log(
                     progress,
@@ -384,6 +383,7 @@ def fuse_benchmark(
         ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
     """
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
+    from layoutmvs.io.atomic import atomic_write
     from layoutmvs.io.outdir import check_output, read_manifest, write_manifest
 
     root = Path(bench_dir)
@@ -425,8 +425,6 @@ def fuse_benchmark(
         "table": table,
     }
     for name, text in ((f"{tag}.md", table), (f"{tag}.json", json.dumps(result, indent=2, sort_keys=True) + "\n")):
-        tmp = root / f".{name}.tmp-{os.getpid()}"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, root / name)  # atomic: a reader never sees half a table
+        atomic_write(root / name, text)  # a reader never sees half a table
     write_manifest(root, "demo")  # the demo folder now also holds what this wrote
     return result

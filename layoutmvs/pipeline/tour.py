@@ -359,13 +359,13 @@ def _run_tour_locked(
     return {**tour.summary, "ran": list(tour.ran)}
 
 
-def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_dir: Path, poses: Path) -> Path:
+def _import_step(tour: _Tour, cfg: TourConfig, source: str, poses_digest: Any, panos_dir: Path, poses: Path) -> Path:
     if source == "scene":
         tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")
         return poses
     settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
-    fp = digest({"source": source, "poses": digest, "panos": listing(panos_dir), "settings": settings})
+    fp = digest({"source": source, "poses": poses_digest, "panos": listing(panos_dir), "settings": settings})
     if tour.up_to_date("import", fp):
         tour.keep("import")
         return tour.path("import")
@@ -373,7 +373,7 @@ def _import_step(tour: _Tour, cfg: TourConfig, source: str, digest: Any, panos_d
 
     t0 = time.perf_counter()
     out = tour.path("import")
-    common = {"name": cfg.name, "overwrite": True, "max_width": cfg.max_width}
+    common: dict[str, Any] = {"name": cfg.name, "overwrite": True, "max_width": cfg.max_width}
     if source == "poses":
         if cfg.camera_height is not None:
             raise ValueError("--camera-height: only for COLMAP / OpenSfM models (a pose file gives the cameras' z)")
@@ -438,6 +438,7 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     if not heights:
         raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
     h = float(np.median(heights))
+    assert cfg.camera_height is not None  # only called with a known camera height
     return {"scale": float(cfg.camera_height) / h, "probe_camera_height": round(h, 6), "camera_spacing": spacing}
 
 

@@ -31,7 +31,7 @@ and every other value plain data (null, bools, finite numbers, strings without `
 A file never names a function, and a string never becomes code. ``layout_init`` (a weights file the
 layout net would read) is ignored when building from a file; the file's weights are loaded instead.
 Anything else is one ``ValueError``: ``"checkpoint: '<file>': model.net._target_ 'x' is not allowed (...)"``.
-The same check guards a run's config in :func:`~layoutmvs.systems.layout.load_from_run`.
+The same check guards a run's config in :func:`load_from_run`.
 
 **Bounds, before anything is allocated**: the header (JSON tensor table and ``__metadata__``) is at most
 :data:`MAX_HEADER_BYTES` (8 MiB) and its tensors at most :data:`MAX_ELEMENTS` (200 M elements), read from
@@ -51,7 +51,7 @@ you trust).
 
 **Lightning run checkpoints** (``<run>/checkpoints/*.ckpt``, recognised by their suffix) are the user's
 own training output, and may be nothing else: they are read (by :func:`export_checkpoint`,
-:func:`~layoutmvs.systems.layout.load_from_run`, :func:`load_weights` for ``init_from``, the layout
+:func:`load_from_run`, :func:`load_weights` for ``init_from``, the layout
 net's ``layout_init`` and the resume of ``layoutmvs train ckpt_path=...``) only with
 ``torch.load(weights_only=True)``, which rebuilds tensors and plain data (dicts, lists, strings,
 numbers) and refuses any other global; the checkpoints Lightning writes for these systems need no
@@ -63,8 +63,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -72,6 +70,7 @@ from typing import Any
 import pytorch_lightning as pl
 import torch
 
+from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text
 
@@ -79,6 +78,7 @@ from . import registry
 from .registry import check_config
 
 __all__ = [
+    "load_from_run",
     "FORMAT",
     "MAX_ELEMENTS",
     "MAX_HEADER_BYTES",
@@ -207,9 +207,9 @@ def build_system(
     plan = plan_system(model_cfg, source, inference) if plan is None else plan
     _check_fits(plan, _specs(state), what, path)
     try:
-        model = registry.build(model_cfg, source, _INFERENCE if inference else None)
+        model: pl.LightningModule = registry.build(model_cfg, source, _INFERENCE if inference else None)
     except Exception as exc:  # a value the classes refuse (ValueError, TypeError, ...): planned, so unlikely
-        raise ValueError(f"{source}: the model config does not build ({_one_line(exc)})") from exc
+        raise ValueError(f"{source}: the model config does not build ({_library_message(exc)})") from exc
     _check_fits(_specs(model.state_dict()), _specs(state), what, path)
     model.load_state_dict(state)
     return model
@@ -219,7 +219,7 @@ def build_system(
 # Reading and writing
 
 
-def _one_line(exc: BaseException) -> str:
+def _library_message(exc: BaseException) -> str:
     """A short one-line form of a library's error message (the most telling line of a long one)."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
     if not lines:
@@ -275,7 +275,7 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
                 dtype = piece.get_dtype()
                 table[key] = (tuple(int(n) for n in piece.get_shape()), _DTYPES.get(dtype, dtype))
     except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
-        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
+        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_library_message(exc)})") from None
     if not header:
         raise ValueError(f"{what}: {name} has no layoutmvs header (safetensors __metadata__ is empty)")
     missing = [k for k in _HEADER_KEYS if k not in header]
@@ -312,7 +312,7 @@ def _read(
         with safe_open(str(path), framework="pt", device=device) as f:
             state = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, RuntimeError, ValueError, TypeError) as exc:
-        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_one_line(exc)})") from None
+        raise ValueError(f"{what}: {name} is not a valid safetensors file ({_library_message(exc)})") from None
     return model_cfg, meta, state, plan
 
 
@@ -371,15 +371,7 @@ def write_checkpoint(
     }
     tensors = {k: v.detach().cpu().contiguous().clone() for k, v in state_dict.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=header)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_write(out, lambda tmp: save_file(tensors, str(tmp), metadata=header))
 
 
 def read_run_state_dict(
@@ -392,7 +384,7 @@ def read_run_state_dict(
     except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: all mean "not readable"
         raise ValueError(
             f"{what}: {str(path)!r} cannot be read as a Lightning run checkpoint with weights_only=True "
-            f"({_one_line(exc)})"
+            f"({_library_message(exc)})"
         ) from None
     state = payload.get("state_dict") if isinstance(payload, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -434,13 +426,12 @@ def export_checkpoint(
     """
     from omegaconf import OmegaConf
 
-    from layoutmvs.systems.layout import load_from_run
-
     ckpt = Path(run_checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
     model = load_from_run(ckpt, cfg_path)
     cfg = OmegaConf.load(cfg_path)
-    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    # a dict (load_from_run built it above); OmegaConf types the container as any node
+    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
     for key in ("optimizer", "scheduler"):
         model_cfg.pop(key, None)
     try:
@@ -464,7 +455,7 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> pl.Lightning
     path = Path(path)
     model_cfg, meta, state, plan = _read(path, "checkpoint", map_location)
     model = build_system(model_cfg, state, f"checkpoint: {str(path)!r}", "checkpoint", path, plan=plan)
-    model.checkpoint_meta = meta
+    model.checkpoint_meta = meta  # type: ignore[assignment]  # a plain attribute; nn.Module types them as Tensor | Module
     return model.eval()
 
 
@@ -510,7 +501,7 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         payload = torch.load(old, map_location="cpu", weights_only=True)
     except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: all mean "not readable"
         raise ValueError(
-            f"convert-checkpoint: {name} cannot be read with weights_only=True ({_one_line(exc)})"
+            f"convert-checkpoint: {name} cannot be read with weights_only=True ({_library_message(exc)})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != PICKLE_FORMAT:
         raise ValueError(f"convert-checkpoint: {name} is not a {PICKLE_FORMAT} file")
@@ -529,3 +520,49 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         raise ValueError(f"convert-checkpoint: {name}: config or meta not JSON-serialisable ({exc})") from None
     build_system(model_cfg, state, f"convert-checkpoint: {name}", "convert-checkpoint", old)
     return write_checkpoint(new, model_cfg, state, meta)
+
+
+def load_from_run(
+    checkpoint: str | Path, config: str | Path | None = None, map_location: str = "cpu"
+) -> pl.LightningModule:
+    """Rebuild a trained system from a checkpoint of ``layoutmvs train`` and the run's composed config.
+
+    Args:
+        checkpoint: a ``.ckpt`` file, e.g. ``<run>/checkpoints/last.ckpt``.
+        config: the run's config (default ``<run>/.hydra/config.yaml``, two folders above the checkpoint).
+        map_location: where to load the weights.
+
+    Returns:
+        the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
+
+    The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
+    (tensors and plain data only). The config's ``model`` entry must pass the registry of
+    :mod:`~layoutmvs.systems.registry` (the classes a checkpoint may build, their keywords, plain values)
+    and is planned on the meta device (:func:`plan_system`: size bounds)
+    before the checkpoint is read; the weights must fit the plan (names, shapes, dtypes) before the model
+    is built for real. ``layout_init`` is ignored (the run's weights are loaded over the layout net).
+
+    Raises:
+        FileNotFoundError: no checkpoint or config file.
+        ValueError: one line naming the config (a class, keyword or value outside the registry, a model
+            over the bounds) or the checkpoint (not readable with ``weights_only=True``, weights that do
+            not fit).
+    """
+    from omegaconf import OmegaConf
+
+    ckpt = Path(checkpoint)
+    cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
+    from layoutmvs.io.filekind import check_file
+
+    check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")
+    check_file(cfg_path, "config", f"config: no run config {str(cfg_path)!r} (pass config=...)")
+    cfg = OmegaConf.load(cfg_path)
+    if "model" not in cfg:
+        raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
+    # a dict for any config that builds (plan_system checks it); OmegaConf types the container as any node
+    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
+    source = f"config: {str(cfg_path)!r}"
+    plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
+    state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)
+    model = build_system(model_cfg, state, source, "checkpoint", ckpt, inference=False, plan=plan)
+    return model.eval()

@@ -36,13 +36,13 @@ from layoutmvs.systems.checkpoint import (
     convert_checkpoint,
     export_checkpoint,
     load_checkpoint,
+    load_from_run,
     load_weights,
     plan_system,
     read_checkpoint,
     shipped_checkpoint,
     write_checkpoint,
 )
-from layoutmvs.systems.layout import load_from_run
 from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
@@ -129,7 +129,7 @@ def _hostile(name: str, v: Victim) -> dict[str, Any]:
             "path": str(v.folder),
         },
         "cli_main": {"_target_": "layoutmvs.cli.main.main", "argv": ["generate", str(v.created), "--count", "1"]},
-        "train_run": {"_target_": "layoutmvs.train.run", "args": [f"hydra.run.dir={v.created}"]},
+        "train_run": {"_target_": "layoutmvs.cli.train.run", "args": [f"hydra.run.dir={v.created}"]},
         "function": {"_target_": "torch.nn.functional.relu", "input": 1},
         "torch_linear": {"_target_": "torch.nn.Linear", "in_features": 20000, "out_features": 20000},
         "exception_class": {"_target_": "layoutmvs.io.outdir.OutputFolderError"},
