@@ -45,6 +45,8 @@ WALL_CONFIDENCE = ("measured", "inferred", "assumed")
 THICKNESS_SOURCES = ("measured", "assumed")
 OPENING_KINDS = ("door", "passage")
 _WHERE = PLAN_FILE
+#: Settings a reader may find missing (they take their defaults): the contract's first plan.json had five.
+OPTIONAL_SETTINGS = ("merge_overlap", "angle_tol_deg", "min_opening", "passage_width")
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,8 @@ def check_settings(data: Any, where: str) -> None:
         raise ValueError(f"{where}: unknown key(s) {unknown}")
     for name in names:
         if name not in data:
+            if name in OPTIONAL_SETTINGS:
+                continue
             raise ValueError(f"{where}.{name}: missing")
         v = data[name]
         if name in ("manhattan", "merge_open_plan"):
@@ -101,7 +105,7 @@ def check_settings(data: Any, where: str) -> None:
         check_number(v, f"{where}.{name}", lo=lo, hi=hi)
         if name in ("default_thickness", "max_thickness", "passage_width") and not float(v) > 0:
             raise ValueError(f"{where}.{name}: expected a number > 0, got {show(v)}")
-    if data["default_thickness"] > data["max_thickness"]:
+    if float(data["default_thickness"]) > float(data["max_thickness"]):
         raise ValueError(f"{where}.default_thickness: larger than max_thickness ({data['max_thickness']})")
 
 

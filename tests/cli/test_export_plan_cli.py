@@ -20,7 +20,10 @@ def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     _, _, out = mono_fused_scene(root, 3)
     folder = root / "fused_with_plan"
     shutil.copytree(out, folder)
-    (folder / "plan.json").write_text(json.dumps(three_rooms()[0]), encoding="utf-8")
+    plan = three_rooms()[0]
+    for room in plan["rooms"]:  # plan.json's views are panorama ids, checked on read (formats.plan)
+        room["views"] = [v if v != "p<4>" else "p4" for v in room["views"]]
+    (folder / "plan.json").write_text(json.dumps(plan), encoding="utf-8")
     return folder
 
 
