@@ -14,15 +14,17 @@ within ``match_tol``) and was measured. Stages, each deterministic:
    polygons (the corners re-intersected with the neighbouring edges).
 2. **Facing walls.** Wall ``a`` of room I and wall ``b`` of room J face each other when their normals (which
    point out of their rooms) are opposite within ``angle_tol_deg``, J's face lies beyond I's by a gap in
-   ``[-0.05, max_thickness]`` (along I's normal) and their stretches overlap by at least 0.25 (m).
+   ``[-0.25, max_thickness]`` (along I's normal; faces crossing by up to 0.25 are per-view errors) and their
+   stretches overlap by at least 0.25 (m). A pair's *support*: the overlap's length times the views of both.
 3. **Open plan** (``settings.merge_open_plan``): rooms I and J merge when no wall of I faces one of J and
    either two of their views' visible floors overlap by ``merge_overlap`` of the smaller, or the fused floor
    polygons overlap by half of the smaller (union-find; ``source_rooms`` lists the merged ones).
 4. **Partition.** Where two rooms overlap: with facing walls, the overlap is split at the line midway between
-   the faces (their best pair: the longest overlap); without, it goes to the room with more cameras in it (a
+   the faces (of the pair with the most support); without, it goes to the room with more cameras in it (a
    tie: the room with the nearest camera). Parts under ``sliver`` (0.01 m^2) are dropped; holes are filled.
-5. **Shared walls.** Per pair of rooms and direction, the best facing pair gives the centre line (midway) and
-   the extent (the union of the overlaps of the pairs within 0.1 of both faces); the thickness is the gap when
+5. **Shared walls.** Per pair of rooms and direction, the facing pair with the most support gives the centre
+   line (midway) and the extent (the union of the overlaps of the pairs within 0.1 of both faces; the other pairs
+   overlapping that extent are outvoted, one wall per stretch); the thickness is the gap when
    both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
    (``assumed``). Each room is cut back to (or filled out to) its face at centre -/+ thickness / 2 over the
    extent. What still overlaps afterwards is taken from the room later in order.

@@ -16,7 +16,8 @@ from layoutmvs.formats.records import ViewRecord
 
 from .polygons import as_polygon, components, largest_part
 
-GAP_TOL = 0.05  # facing faces may cross by this much (noise)
+GAP_TOL = 0.05  # the margin of a room filled out to its face
+CROSS_TOL = 0.25  # two facing walls' faces may cross by this much (per-view errors) and still be a wall between
 MIN_WALL_OVERLAP = 0.25
 SLIVER = 0.01
 THIN = 0.005
@@ -33,6 +34,7 @@ class Wall:
     measured: bool
     angle0: float  # the direction's angle before any snap (degrees, mod 180)
     snapped: bool = False
+    views: int = 1  # how many views saw it
 
     @property
     def d(self) -> np.ndarray:
@@ -108,7 +110,8 @@ def parse_rooms(fused: Mapping[str, Any], records: Mapping[str, ViewRecord], mat
                     ):
                         measured = measured or bool(el.measured)
             seg = np.asarray(w["segment"], dtype=np.float64)
-            walls.append(Wall(n, seg, measured, angle_deg(np.array([-n[1], n[0]]))))
+            angle = angle_deg(np.array([-n[1], n[0]]))
+            walls.append(Wall(n, seg, measured, angle, views=max(len(w.get("views", [])), 1)))
         poly = as_polygon(r["floor_polygon"])
         rooms.append(Room(poly, list(r["views"]), [str(r["id"])], float(r["floor_z"]), float(r["ceiling_z"]), walls))
     return rooms
@@ -203,7 +206,7 @@ def facing(a: Wall, b: Wall, cos_tol: float, max_t: float) -> tuple[float, float
     n = a.n - b.n
     n = n / np.linalg.norm(n)
     gap = float(b.seg.mean(axis=0) @ n - a.seg.mean(axis=0) @ n)
-    if not (-GAP_TOL <= gap <= max_t):
+    if not (-CROSS_TOL <= gap <= max_t):
         return None
     d = np.array([-n[1], n[0]])
     ta, tb = a.seg @ d, b.seg @ d
@@ -211,6 +214,11 @@ def facing(a: Wall, b: Wall, cos_tol: float, max_t: float) -> tuple[float, float
     if hi - lo < MIN_WALL_OVERLAP:
         return None
     return gap, float(hi - lo), float(lo), float(hi)
+
+
+def support(a: Wall, b: Wall, f: tuple[float, float, float, float]) -> float:
+    """How well a facing pair is seen: the length of their overlap times the views that saw either."""
+    return f[1] * (a.views + b.views)
 
 
 def facing_pairs(ri: Room, rj: Room, s: PlanSettings) -> list[tuple[Wall, Wall, tuple[float, float, float, float]]]:
@@ -330,7 +338,7 @@ def partition(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSetti
                 continue
             cands = [(a.n, a, b, f) for a, b, f in facing_pairs(ri, rj, s)]
             if cands:
-                _, a, b, f = max(cands, key=lambda c: c[3][1])
+                _, a, b, f = max(cands, key=lambda c: support(c[1], c[2], c[3]))
                 n = (a.n - b.n) / np.linalg.norm(a.n - b.n)
                 mid = 0.5 * float(a.seg.mean(axis=0) @ n + b.seg.mean(axis=0) @ n)
                 ri.poly = clean(ri.poly.difference(ov.intersection(half_plane(n, mid, False, box)), grid_size=1e-6))
@@ -367,7 +375,7 @@ def shared_walls(rooms: list[Room], s: PlanSettings) -> list[SharedWall]:
                 continue
             cands = facing_pairs(rooms[i], rooms[j], s)
             used = [False] * len(cands)
-            for k in sorted(range(len(cands)), key=lambda k: -cands[k][2][1]):
+            for k in sorted(range(len(cands)), key=lambda k: -support(*cands[k])):
                 if used[k]:
                     continue
                 a, b, (gap, _, lo, hi) = cands[k]
@@ -385,6 +393,10 @@ def shared_walls(rooms: list[Room], s: PlanSettings) -> list[SharedWall]:
                         used[q] = True
                         group.append(f2)
                 lo, hi = min(f[2] for f in group), max(f[3] for f in group)
+                for q, (a2, b2, f2) in enumerate(cands):  # one wall per stretch: the others there are outvoted
+                    m2 = (a2.n - b2.n) / np.linalg.norm(a2.n - b2.n)
+                    if float(m2 @ n) >= math.cos(math.radians(s.angle_tol_deg)) and min(hi, f2[3]) > max(lo, f2[2]):
+                        used[q] = True
                 both = a.measured and b.measured and gap >= MIN_MEASURED
                 t = gap if both else s.default_thickness
                 sh = SharedWall(
