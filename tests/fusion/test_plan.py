@@ -241,3 +241,29 @@ def test_the_plan_never_raises_on_noisy_views() -> None:
                 plan = build_plan(fused.scene, recs, PlanSettings(manhattan=manhattan, merge_open_plan=bool(trial % 3)))
                 assert plan_from_json(plan.to_json()).to_json() == plan.to_json()
                 assert sorted(v for r in plan.rooms for v in r.views) == ["v0", "v1", "v2"]
+
+
+def test_a_generated_storey_fused_into_a_plan_and_evaluated(tmp_path: Path, capsys) -> None:
+    """``generate --storey`` (4 rooms with walls of a thickness), ``mono`` on the true 2D layouts at the true camera
+    height, ``fuse``, ``evaluate``: the plan has the true rooms, partitions the storey and fits the truth. The
+    generated layouts stop at the walls (no view's floor reaches through a doorway), so no opening is found."""
+    from layoutmvs.cli.main import main
+
+    gen = ["generate", "--out", str(tmp_path / "gen"), "--scenes", "1", "--height", "64", "--seed", "3", "--storey"]
+    assert main([*gen, "--rooms-min", "4", "--rooms-max", "4", "--no-progress"]) == 0
+    scene = tmp_path / "gen" / "scene_00000"
+    data = json.loads((scene / "scene.json").read_text())
+    floor = {r["id"]: r["floor_z"] for r in data["rooms"]}
+    heights = [p["T_world_cam"][2][3] - floor[p["room"]] for p in data["panoramas"]]
+    rec, fused, metrics = tmp_path / "rec", tmp_path / "fused", tmp_path / "m.json"
+    argv = ["reconstruct", str(scene), "--out", str(rec), "--method", "mono", "--layouts", str(scene / "layout")]
+    assert main([*argv, "-o", f"camera_height={float(np.median(heights))}", "-q"]) == 0
+    assert main(["fuse", str(rec), "--out", str(fused), "--mode", "room", "--tol", "0.3"]) == 0
+    assert main(["evaluate", str(fused), str(scene), "--out", str(metrics)]) == 0
+    assert "storey plan: plan IoU" in capsys.readouterr().out
+    plan = json.loads(metrics.read_text())["plan"]
+    assert plan["rooms"] == {"plan": 4, "true": 4} and plan["overlap"] == 0.0
+    assert plan["plan_iou"] > 0.95 and plan["room_iou"] > 0.95 and plan["area_error"] < 0.05
+    assert sorted(plan["matched"].values()) == sorted(floor)
+    assert plan["opening_recall"] == 0.0 and len(data["openings"]) > 0
+    assert plan["wall_thickness_error"] is not None and plan["wall_thickness_error"] < 0.1  # assumed 0.15 m
