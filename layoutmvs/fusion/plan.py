@@ -103,8 +103,9 @@ def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], Plan
 
 
 def panorama_rooms(summary: Any) -> dict[str, str | None]:
-    """The pose file's ``room`` of each panorama of the scene a summary names (``{}`` when it is gone or
-    no longer matches)."""
+    """The pose file's ``room`` of each panorama of the scene a summary names: the panorama's ``room``, else the
+    imported label (``metadata.pano_rooms``, where ``import poses`` keeps them); ``{}`` when the scene is gone or no
+    longer matches."""
     from pathlib import Path
 
     from layoutmvs.formats.folder import read_scene
@@ -118,7 +119,13 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
         check_scene_identity(summary, scene, "reconstruction")
     except ValueError:
         return {}
-    return {p.id: p.room for p in scene.panoramas}
+    labels = scene.metadata.get("pano_rooms")
+    labels = labels if isinstance(labels, dict) else {}
+    out: dict[str, str | None] = {}
+    for p in scene.panoramas:
+        name = p.room if p.room is not None else labels.get(p.id)
+        out[p.id] = name if isinstance(name, str) and 0 < len(name) <= 200 else None
+    return out
 
 
 # ------------------------------------------------------------------------------------------ room walls, openings

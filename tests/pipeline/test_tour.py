@@ -78,6 +78,7 @@ def test_every_step_writes_its_folder_and_the_summary_says_why(tour: tuple[Path,
     for room in plan.rooms:
         if len({pose_rooms[v] for v in room.views}) == 1:
             assert room.name == pose_rooms[room.views[0]]
+    assert any(room.name for room in plan.rooms)  # the pose file's labels, kept by the import
     assert summary["exit_code"] == 0
 
 
