@@ -292,7 +292,7 @@ def apart(a: Any, b: Any, margin: float) -> bool:
     if a.is_empty or b.is_empty:
         return True
     (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = a.bounds, b.bounds
-    return ax0 > bx1 + margin or bx0 > ax1 + margin or ay0 > by1 + margin or by0 > ay1 + margin
+    return bool(ax0 > bx1 + margin or bx0 > ax1 + margin or ay0 > by1 + margin or by0 > ay1 + margin)
 
 
 def clean(geom: Any) -> Any:
