@@ -93,7 +93,13 @@ def plan_settings(**options: Any) -> PlanSettings:
     unknown = sorted(set(options) - set(PLAN_OPTIONS))
     if unknown:
         raise ValueError(f"plan option(s) {unknown}: unknown; known: {', '.join(PLAN_OPTIONS)}")
-    return PlanSettings(**{PLAN_OPTIONS[k]: v for k, v in options.items()})
+    try:
+        return PlanSettings(**{PLAN_OPTIONS[k]: v for k, v in options.items()})
+    except ValueError as e:  # named as the option that was given, not as plan.json's field
+        msg = str(e)
+        for option, name in PLAN_OPTIONS.items():
+            msg = msg.replace(f"plan.json: settings.{name}", f"plan option {option} (--{option.replace('_', '-')})")
+        raise ValueError(msg) from None
 
 
 def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], PlanSettings]:

@@ -290,7 +290,7 @@ def test_fuse_command(tiny_scene, noisy_oracle, tmp_path: Path, capsys: pytest.C
     assert not read_plan(tmp_path / "f").settings.manhattan  # type: ignore[union-attr]
     capsys.readouterr()
     assert main(["fuse", str(pred), "--out", str(tmp_path / "f3"), "--wall-thickness", "-1"]) == 2
-    assert "default_thickness" in capsys.readouterr().err
+    assert "plan option wall_thickness (--wall-thickness): -1 is outside" in capsys.readouterr().err
     assert main(["fuse", str(pred)]) == 2  # no --out
     assert "--out" in capsys.readouterr().err
 

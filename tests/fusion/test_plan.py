@@ -191,8 +191,10 @@ def test_the_plan_is_deterministic_and_checks_its_options() -> None:
     _, b = _plan()
     assert a.to_json() == b.to_json()
     check_fusion_options(manhattan=True, wall_thickness=0.2, merge_open_plan=False, tol=0.2)
-    with pytest.raises(ValueError, match="default_thickness"):
+    with pytest.raises(ValueError, match=r"^plan option wall_thickness \(--wall-thickness\): -1 is outside"):
         check_fusion_options(wall_thickness=-1.0)
+    with pytest.raises(ValueError, match=r"^plan option manhattan \(--manhattan\): expected true or false"):
+        check_fusion_options(manhattan="yes")
     with pytest.raises(ValueError, match="unknown"):
         check_fusion_options(wall_thicknes=0.2)
 
