@@ -4,7 +4,7 @@ frozen records and the one reader / writer of the file.
 :func:`plan_from_json` checks everything it reads (one ``ValueError`` ``"plan.json: <field>: <rule>"``):
 the version, the units, the settings, rooms (ids ``R<n>``, simple counter-clockwise polygons, heights,
 views, their walls' ids and confidences), walls (ids ``W<n>``, one or two rooms of the plan, a centre line
-of two distinct points, a thickness >= 0) and openings (ids ``O<n>``, a wall of the plan and its rooms,
+of two distinct points, a thickness in (0, 10]) and openings (ids ``O<n>``, a wall of the plan and its rooms,
 a width > 0, ``door`` / ``passage``), and that no two rooms overlap (within 1e-6 of the storey's area).
 """
 
