@@ -248,9 +248,10 @@ class StoreyPlan:
 def _obj(x: Any, where: str, keys: Sequence[str]) -> Mapping[str, Any]:
     if not isinstance(x, Mapping):
         raise ValueError(f"{where}: expected an object, got {show(x)}")
+    sep = ": " if where.endswith(".json") else "."  # the file's own keys: "plan.json: walls: missing"
     for k in keys:
         if k not in x:
-            raise ValueError(f"{where}.{k}: missing")
+            raise ValueError(f"{where}{sep}{k}: missing")
     return x
 
 

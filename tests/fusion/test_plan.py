@@ -183,7 +183,21 @@ def test_plan_json_round_trip_and_refusals(tmp_path: Path) -> None:
     bad(lambda d: d["openings"][0].update(kind="window"), r"^plan.json: openings\[0\].kind")
     bad(lambda d: d["openings"][0].update(width=0), r"openings\[0\].width")
     bad(lambda d: d["openings"][0].update(wall="W99"), r"openings\[0\].wall")
-    bad(lambda d: d.pop("walls"), r"^plan.json.walls: missing")
+    bad(lambda d: d.pop("walls"), r"^plan.json: walls: missing")
+    bad(lambda d: d["rooms"][0]["views"].append("../x"), r"^plan.json: rooms\[0\].views: invalid panorama id")
+    bad(lambda d: d["rooms"][0].update(name="x" * 201), r"rooms\[0\].name")
+    bad(lambda d: d["settings"].update(colour="red"), r"^plan.json: settings: unknown key")
+    with pytest.raises(ValueError, match="plan.json: expected an object"):
+        plan_from_json([good])
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "plan.json").write_text((tmp_path / "plan.json").read_text()[:200])
+    with pytest.raises(ValueError, match="plan.json"):
+        read_plan(tmp_path / "cut")
+    # the contract's first plan.json had five settings: the others read as their defaults
+    first = json.loads(json.dumps(good))
+    for key in ("merge_overlap", "angle_tol_deg", "min_opening", "passage_width"):
+        del first["settings"][key]
+    assert plan_from_json(first).settings == PlanSettings()
 
 
 def test_the_plan_is_deterministic_and_checks_its_options() -> None:
