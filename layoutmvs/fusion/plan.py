@@ -154,6 +154,13 @@ def _openings(
     """``(wall index, s0, s1, views)`` of each opening (module docstring, stage 7)."""
     from shapely.geometry import LineString, Point
 
+    cache: dict[str, Any] = {}
+
+    def visible(pid: str) -> Any:
+        if pid not in cache:
+            cache[pid] = as_polygon(records[pid].floor_polygon)
+        return cache[pid]
+
     out = []
     for w, sh in enumerate(walls):
         crossings = []
@@ -162,7 +169,7 @@ def _openings(
             for pid in rooms[r].views:
                 if pid not in records:
                     continue
-                floor = as_polygon(records[pid].floor_polygon)
+                floor = visible(pid)
                 fars = _intervals(floor.intersection(wall_segment(sh, far)), sh)
                 for s0, s1 in _intervals(floor.intersection(wall_segment(sh, sh.mid)), sh):
                     if any(min(s1, f1) > max(s0, f0) for f0, f1 in fars):
@@ -183,7 +190,7 @@ def _openings(
                 for pid in rooms[r].views:
                     if pid not in records:
                         continue
-                    floor, c = as_polygon(records[pid].floor_polygon), records[pid].position[:2]
+                    floor, c = visible(pid), records[pid].position[:2]
                     for q in other:
                         if q not in records or not floor.covers(Point(records[q].position[:2])):
                             continue
