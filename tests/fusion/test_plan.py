@@ -283,3 +283,23 @@ def test_a_generated_storey_fused_into_a_plan_and_evaluated(tmp_path: Path, caps
     assert sorted(plan["matched"].values()) == sorted(floor)
     assert plan["opening_recall"] == 0.0 and len(data["openings"]) > 0
     assert plan["wall_thickness_error"] is not None and plan["wall_thickness_error"] < 0.1  # assumed 0.15 m
+
+
+def test_a_grid_of_rooms_shares_every_inner_wall() -> None:
+    """3 x 3 rooms of 4 x 4 m behind 0.15 m walls, two views each: 9 rooms, 12 shared walls (2 * 3 * 2), each
+    measured within 5 cm of 0.15 m, 12 outer walls, and the rooms partition the storey."""
+    rng = np.random.default_rng(0)
+    recs = []
+    for i in range(3):
+        for j in range(3):
+            x0, y0 = i * 4.15, j * 4.15
+            for k, (dx, dy) in enumerate(((1.2, 1.3), (2.8, 2.6))):
+                T = pose(0.4 * k, x0 + dx, y0 + dy, 1.5)
+                recs.append(record(f"v{i}{j}{k}", T, box(x0, y0, x0 + 4, y0 + 4), rng, 0.01))
+    _, plan = _plan(recs)
+    shared = [w for w in plan.walls if len(w.rooms) == 2]
+    assert len(plan.rooms) == 9 and len(shared) == 12 and len(plan.walls) - len(shared) == 12
+    assert all(w.thickness_source == "measured" and abs(w.thickness - 0.15) <= 0.05 for w in shared)
+    assert sum(r.area for r in plan.rooms) == pytest.approx(9 * 16.0, rel=0.01)
+    polys = [Polygon(r.polygon) for r in plan.rooms]
+    assert all(polys[a].intersection(polys[b]).area < 1e-9 for a in range(9) for b in range(a + 1, 9))
