@@ -295,23 +295,27 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
 
     Args:
         rec: a :class:`~layoutmvs.formats.record_types.Reconstruction` or its folder.
-        options: :func:`~layoutmvs.fusion.fuse.fuse_records`'s (``tol``, ``mode``, ``room_vote``, ...).
+        options: :func:`~layoutmvs.fusion.fuse.fuse_records`'s (``tol``, ``mode``, ``room_vote``, ...) and the
+            storey plan's (``manhattan``, ``wall_thickness``, ``merge_open_plan``).
 
     Returns:
         :class:`~layoutmvs.fusion.formats.FusedScene`: ``rooms`` (``scene_layout.json``'s), ``recon``,
-        ``units`` (``"m"`` or the capture's unit), ``name``, ``cameras``.
+        ``units`` (``"m"`` or the capture's unit), ``name``, ``cameras``, ``plan`` (plan.json's mapping).
     """
     from layoutmvs.fusion.formats import FusedScene, scene_units
     from layoutmvs.fusion.fuse import fuse_records
+    from layoutmvs.fusion.plan import build_plan, panorama_rooms, split_plan_options
 
     if not isinstance(rec, Reconstruction):
         rec = read_reconstruction(rec)
     if not rec.views:
         raise ValueError(f"{str(rec.folder)!r}: the reconstruction holds no panorama (all failed)")
+    options, settings = split_plan_options(options)
     result = fuse_records(rec.views, **options)
     units, note = scene_units(rec.summary)
     name = rec.summary.scene_name or rec.folder.name
-    return FusedScene(rec, list(result.scene["rooms"]), units, note, True, str(name))
+    plan = build_plan(result.scene, rec.views, settings, panorama_rooms(rec.summary), units).to_json()
+    return FusedScene(rec, list(result.scene["rooms"]), units, note, True, str(name), plan=plan)
 
 
 def export(fused: Any, path: PathLike, format: str | None = None, overwrite: bool = False) -> Path:

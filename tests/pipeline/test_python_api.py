@@ -59,13 +59,15 @@ def test_fuse_and_export_give_the_commands_rooms(cli_outputs: tuple[Path, Path],
     fused = lm.fuse(lm.read_reconstruction(rec_dir))
     want = json.loads((fused_dir / "scene_layout.json").read_text())["rooms"]
     assert json.loads(json.dumps(fused.rooms)) == want
-    out = lm.export(fused, tmp_path / "plan.geojson")
+    plan = json.loads((fused_dir / "plan.json").read_text())  # the storey plan, as fuse wrote it
+    assert json.loads(json.dumps(fused.plan)) == plan
+    out = lm.export(fused, tmp_path / "plan.geojson")  # with a plan, GeoJSON exports the plan's rooms and walls
     data = json.loads(out.read_text())
     assert data["type"] == "FeatureCollection"
-    rooms = [f for f in data["features"] if f["geometry"]["type"] == "Polygon"]
-    assert len(rooms) == len(want)
+    rooms = [f for f in data["features"] if f["properties"].get("kind") == "room"]
+    assert len(rooms) == len(plan["rooms"]) == len(want)
     ring = np.asarray(rooms[0]["geometry"]["coordinates"][0], dtype=float)
-    np.testing.assert_allclose(ring[:-1], np.asarray(want[0]["floor_polygon"]), atol=1e-6)
+    np.testing.assert_allclose(ring[:-1], np.asarray(plan["rooms"][0]["polygon"]), atol=1e-6)
     with pytest.raises(FileExistsError, match=r"exists \(pass overwrite=True"):  # in the API's words
         lm.export(fused, out)
     (tmp_path / "mine.geojson").write_text("{}")
