@@ -23,6 +23,9 @@ def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One generated room, 3 panoramas at 64 x 128, reconstructed with `mono` on its true 2D layouts, fused."""
     root = tmp_path_factory.mktemp("export")
     scene, rec, out = mono_fused_scene(root, 3)
+    # these tests export the fused rooms (scene_layout.json); a fused folder with its storey plan exports the plan
+    # (tests/cli/test_export_plan_cli.py), so the plan fuse wrote is taken away here
+    (out / "plan.json").unlink()
     return {"root": root, "scene": scene, "rec": rec, "fused": out}
 
 
