@@ -16,7 +16,8 @@ Per panorama of the scene (every panorama must have a room and a prediction):
 
 When the prediction folder is a fused reconstruction (:mod:`layoutmvs.fusion.fuse`, with
 ``scene_layout.json``), ``rooms`` scores the fused scene: per true room the best 2D / 3D IoU over the
-fused rooms (0 when none overlaps), and ``room_mean`` their means.
+fused rooms (0 when none overlaps), and ``room_mean`` their means; with ``plan.json`` there, ``plan`` holds
+the storey plan's metrics (:func:`~layoutmvs.eval.plan_eval.evaluate_plan`).
 
 ``mean`` and ``median`` are over the panoramas with a value. :func:`merge_results` pools the
 panoramas of several scenes (one method); :func:`summarise` makes a markdown table of methods.
@@ -184,6 +185,12 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     if fused is not None:
         out["rooms"] = evaluate_scene_layout(fused, scene)
         out["room_mean"] = _room_mean(out["rooms"])
+    from layoutmvs.eval.plan_eval import evaluate_plan
+    from layoutmvs.formats.plan import read_plan
+
+    plan = read_plan(pred)
+    if plan is not None:  # a fused folder's storey plan: layoutmvs.eval.plan_eval
+        out["plan"] = evaluate_plan(plan, scene, root)
     return out
 
 

@@ -26,10 +26,9 @@ Fusion turns the per-view layouts into one scene:
    polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
    per polygon edge) and a floor plan ``floor_plan.svg``.
 
-The output folder has the reconstruction's files (``views/<id>.json``, ``views/<id>.layout_depth.png``,
-``summary.json``; :mod:`layoutmvs.formats.records`) plus the scene files (export: :mod:`layoutmvs.fusion.export`),
-written to a staging folder and swapped into place (:mod:`layoutmvs.io.outdir`): it is either
-absent or complete.
+The output folder has the reconstruction's files (:mod:`layoutmvs.formats.records`) plus the scene files
+(:mod:`layoutmvs.fusion.export`) and the storey plan ``plan.json`` (:mod:`layoutmvs.fusion.plan`), staged and
+swapped into place (:mod:`layoutmvs.io.outdir`): it is either absent or complete.
 """
 
 from __future__ import annotations
@@ -45,9 +44,8 @@ import numpy as np
 
 from layoutmvs.formats.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
 from layoutmvs.formats.validate import MAX_CORNERS
-from layoutmvs.geometry import column_to_longitude
 
-from .polygons import as_polygon, at_most_corners, components, largest_part, voted_polygon
+from .polygons import as_polygon, at_most_corners, components, largest_part, layout_wall_segment, voted_polygon
 
 __all__ = [
     "FusionResult",
@@ -128,24 +126,6 @@ class FusionResult:
     records: list[ViewRecord]
     layout_ranges: list[np.ndarray]
     scene: dict[str, Any]
-
-
-def _wall_segment(layout: Any, wall: int, T: np.ndarray, n: np.ndarray, d: float, corners: np.ndarray) -> np.ndarray:
-    """World xy endpoints of layout wall ``wall``: the corner columns' rays cut by the wall's plane.
-
-    Where a ray grazes the wall (``n . ray < 0.05``) or meets it behind the camera, the corner from
-    the consecutive walls' intersection (``corners``, world xy) is used instead.
-    """
-    N = layout.num_corners
-    c = T[:2, 3]
-    out = np.empty((2, 2))
-    for j, k in enumerate((wall, (wall + 1) % N)):
-        theta = column_to_longitude(float(layout.corners[k, 0]), layout.width)
-        ray = T[:2, :2] @ np.array([math.cos(theta), math.sin(theta)])  # gravity-aligned pose: yaw only
-        den = float(n[:2] @ ray)
-        t = (d - float(n[:2] @ c)) / den if den > 0.05 else -1.0
-        out[j] = c + t * ray if t > 0 else corners[k]
-    return out
 
 
 def _weight(el: ElementRecord, inferred_weight: float) -> float:
@@ -254,11 +234,14 @@ def check_fusion_options(**options: Any) -> None:
     """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option."""
     import inspect
 
+    from .plan import PLAN_OPTIONS, split_plan_options
+
+    options = split_plan_options(options)[0]  # the plan's options checked there
     params = inspect.signature(fuse_records).parameters
     known = [n for n in params if n != "records"]
     unknown = sorted(set(options) - set(known))
     if unknown:
-        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known)}")
+        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known + list(PLAN_OPTIONS))}")
     values = {n: options.get(n, params[n].default) for n in known}
     _check_settings(**values)
 
@@ -308,7 +291,7 @@ def _parse_views(
         poly = as_polygon(rec.floor_polygon)
         views.append({"T": T, "layout": layout, "n": n_w, "d": d_w, "poly": poly, "H": H, "W": W})
         for k, el in enumerate(rec.elements):
-            seg = _wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
+            seg = layout_wall_segment(layout, k - 2, T, n_w[k], d_w[k], corners) if k >= 2 else None
             elements.append(_Element(v, k, el.kind, n_w[k], float(d_w[k]), _weight(el, inferred_weight), seg))
     return views, elements
 
@@ -556,23 +539,26 @@ def fuse_reconstruction(
         out_dir: the output folder (created; replaced only with ``overwrite``); must differ from ``pred_dir``.
         overwrite: replace an existing reconstruction in ``out_dir``.
         options: :func:`fuse_records` parameters (``tol``, ``angle_tol``, ``min_overlap``, ``room_overlap``,
-            ``inferred_weight``, ``mode``).
+            ``inferred_weight``, ``mode``) and the plan's (:data:`~layoutmvs.fusion.plan.PLAN_OPTIONS`).
 
     Returns:
         ``out_dir/summary.json``: the reconstruction's, ``method`` ``"<method>+fusion"``, + ``fusion`` and its source.
     """
+    from layoutmvs.formats.plan import write_plan
     from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
     from layoutmvs.io.outdir import staged_output
 
     from .export import scene_mesh_obj
     from .formats import scene_units
+    from .plan import build_plan, panorama_rooms, split_plan_options
     from .plan_draw import floor_plan_text  # the storey plan (plan.json) when written, else the rooms
 
     pred, out = Path(pred_dir), Path(out_dir)
+    options, settings = split_plan_options(options)
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
-
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
+    plan = build_plan(result.scene, recon.views, settings, panorama_rooms(recon.summary), result.scene["units"])
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):
@@ -586,6 +572,7 @@ def fuse_reconstruction(
                 }
             )
         write_json(tmp / "scene_layout.json", result.scene)
+        write_plan(tmp / "plan.json", plan)
         (tmp / "scene_layout.obj").write_text(scene_mesh_obj(result.scene), encoding="utf-8")
         cams = {rec.pano_id: [float(rec.position[0]), float(rec.position[1])] for rec in result.records}
         summary = replace(
