@@ -234,33 +234,15 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
 
 
 def _read_plan(path: Path) -> dict[str, Any]:
-    """plan.json's mapping: through ``formats.plan``'s reader when there is one, else read as bounded JSON with
-    the fields the exporters use checked (one ``ValueError`` "plan.json: <field>: <rule>")."""
-    try:
-        reader = importlib.import_module("layoutmvs.formats.plan")
-    except ImportError:
-        reader = None
-    if reader is not None and hasattr(reader, "read_plan"):
-        from .plan_geometry import plan_dict
+    """plan.json's mapping, checked by its one reader (:func:`layoutmvs.formats.plan.read_plan`)."""
+    from layoutmvs.formats.plan import read_plan
 
-        return dict(plan_dict(reader.read_plan(path)))
-    from layoutmvs.io.jsonfile import read_json_file
+    from .plan_geometry import plan_dict
 
-    data = read_json_file(path, "plan.json", dict)
-    for key in ("rooms", "walls"):
-        if not isinstance(data.get(key), list):
-            raise ValueError(f"plan.json: {key}: must be a list")
-    for k, r in enumerate(data["rooms"]):
-        if not isinstance(r, dict) or not isinstance(r.get("polygon"), list) or len(r["polygon"]) < 3:
-            raise ValueError(f"plan.json: rooms[{k}].polygon: must be a list of at least 3 points")
-    for k, w in enumerate(data["walls"]):
-        if not isinstance(w, dict) or not isinstance(w.get("line"), list) or len(w["line"]) != 2:
-            raise ValueError(f"plan.json: walls[{k}].line: must be two points")
-        if not isinstance(w.get("thickness"), int | float) or not w["thickness"] > 0:
-            raise ValueError(f"plan.json: walls[{k}].thickness: must be a positive number")
-    if not isinstance(data.get("openings", []), list):
-        raise ValueError("plan.json: openings: must be a list")
-    return dict(data)
+    plan = read_plan(path)
+    if plan is None:
+        raise FileNotFoundError(f"plan.json: no file {str(path)!r}")
+    return dict(plan_dict(plan))
 
 
 # ----------------------------------------------------------------------------------------------- geometry
