@@ -81,15 +81,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
             batch (e.g. no training samples, ``trainer.limit_train_batches=0``, or a resumed run that had
             already reached ``trainer.max_epochs``).
     """
-    import pytorch_lightning as pl
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-    from pytorch_lightning.callbacks import LearningRateMonitor, ModelCheckpoint
-
     check_config(cfg)
     ckpt_path = cfg.get("ckpt_path")
     if ckpt_path not in (None, "last", "best") and not Path(ckpt_path).is_file():
         raise ConfigError(f"ckpt_path: no checkpoint file {str(ckpt_path)!r}")
+
+    # Lightning (seconds to import) only once the config has passed its checks: a config error is quick
+    import pytorch_lightning as pl
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+    from pytorch_lightning.callbacks import LearningRateMonitor, ModelCheckpoint
 
     pl.seed_everything(int(cfg.seed), workers=True)
     log.info("data: %s", cfg.data._target_)

@@ -110,7 +110,7 @@ def check_config(cfg: DictConfig) -> None:
         path = Path(str(value)).expanduser()
         if not path.is_dir():
             raise ConfigError(f"data.{key}: no such folder {str(path)!r}")
-        from layoutmvs.data.multiview import find_scene_folders
+        from layoutmvs.data.scene_folders import find_scene_folders  # no torch: a config error stays quick
 
         if not find_scene_folders(path):
             raise ConfigError(f"data.{key}: no scene folders (folders with a scene.json) under {str(path)!r}")

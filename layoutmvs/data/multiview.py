@@ -87,6 +87,7 @@ import torch
 from numpy.typing import DTypeLike
 from torch.utils.data import Dataset
 
+from layoutmvs.data.scene_folders import find_scene_folders
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.geometry import relative_pose
 from layoutmvs.io.atomic import atomic_write
@@ -124,24 +125,6 @@ def read_scene_folder(path: Path, load_images: bool) -> Scene:
             f"reading the scene folder {str(path)!r} needs layoutmvs.formats.folder.read_scene: {err}"
         ) from err
     return read_scene(path, load_images=load_images)
-
-
-def find_scene_folders(root: str | Path) -> list[Path]:
-    """Scene folders under ``root``, sorted: ``root`` itself if it holds ``scene.json``, else every
-    folder below it that does (searched recursively, not below a scene folder)."""
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"scene root {str(root)!r} is not a folder")
-    if (root / "scene.json").is_file():
-        return [root]
-    found: list[Path] = []
-    for dirpath, dirnames, filenames in os.walk(root):
-        if "scene.json" in filenames:
-            found.append(Path(dirpath))
-            dirnames.clear()
-        else:
-            dirnames.sort()
-    return sorted(found)
 
 
 def _newest_mtime_ns(folder: Path) -> int:
