@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 import torch
+
+if TYPE_CHECKING:
+    from layoutmvs.formats.scene import Scene
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -65,3 +70,58 @@ def restore_global_state() -> Iterator[None]:
     torch.use_deterministic_algorithms(det)
     os.environ.clear()
     os.environ.update(env)
+
+
+# ------------------------------------------------------------------------------ the tiny scene, once per run
+#
+# Most pipeline, report and safety tests run on one tiny generated scene: seed 0, scene 0 of
+# GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3) (3 panoramas of one room, 64 x 128).
+# It is generated, written and reconstructed once per test run. These folders are shared READ-ONLY: a test that
+# changes a file copies it first (``scene_copy``, or shutil.copytree into its tmp_path).
+
+
+@pytest.fixture(scope="session")
+def scene_mem() -> Scene:
+    """The tiny scene in memory (seed 0, scene 0 of ``support.tiny_config()``)."""
+    from support import tiny_config
+
+    from layoutmvs.synthetic.generate import generate_scene
+
+    return generate_scene(0, 0, tiny_config())
+
+
+@pytest.fixture(scope="session")
+def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny scene as a scene folder (``<tmp>/scene<N>/s0``); read-only, see ``scene_copy``."""
+    from layoutmvs.formats.folder import write_scene
+
+    return write_scene(scene_mem, tmp_path_factory.mktemp("scene") / "s0")
+
+
+@pytest.fixture()
+def scene_copy(scene_dir: Path, tmp_path: Path) -> Path:
+    """A copy of the tiny scene folder that the test may change (``tmp_path / "scene"``)."""
+    return Path(shutil.copytree(scene_dir, tmp_path / "scene", copy_function=shutil.copy2))
+
+
+@pytest.fixture(scope="session")
+def scene_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny scene's true 2D layouts as HorizonNet JSON files (``--layouts``: what a user's layout tool gives)."""
+    from layoutmvs.formats.layout_io import write_horizonnet_json
+
+    d = tmp_path_factory.mktemp("layouts")
+    for p in scene_mem.panoramas:
+        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
+    return d
+
+
+@pytest.fixture(scope="session")
+def mono_rec(scene_dir: Path, scene_layouts: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``layoutmvs reconstruct SCENE --out REC --layouts LAYOUTS --method mono --no-progress`` of the tiny scene;
+    read-only (a test that changes it copies it)."""
+    from layoutmvs.cli.main import main
+
+    out = tmp_path_factory.mktemp("mono_rec") / "rec"
+    argv = ["reconstruct", str(scene_dir), "--out", str(out), "--layouts", str(scene_layouts), "--method", "mono"]
+    assert main([*argv, "--no-progress"]) == 0
+    return out

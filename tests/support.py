@@ -25,6 +25,14 @@ PAIR_POSES: dict[str, Any] = {
 }
 
 
+def tiny_config(**changes: Any) -> Any:
+    """The generator config of the tiny scene (tests/conftest.py's ``scene_mem``): textured, 64 x 128, 3 views;
+    ``changes`` replace fields (e.g. ``supersample=1``)."""
+    from layoutmvs.synthetic.generate import GeneratorConfig
+
+    return GeneratorConfig(**{"preset": "textured", "height": 64, "views_min": 3, "views_max": 3, **changes})
+
+
 def write_pair_poses(path: Path) -> Path:
     """:data:`PAIR_POSES` as a JSON file at ``path``."""
     path.write_text(json.dumps(PAIR_POSES))

@@ -12,13 +12,12 @@ import layoutmvs as lm
 from layoutmvs.api import SceneEditedError
 from layoutmvs.errors import InputError
 from layoutmvs.formats.folder import load_panorama, write_scene
-from layoutmvs.synthetic import GeneratorConfig, generate_scene
 
 
-@pytest.fixture(scope="module")
-def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
-    return write_scene(scene, tmp_path_factory.mktemp("edits") / "scene")
+@pytest.fixture()
+def tiny_scene(scene_dir: Path) -> Path:
+    """The tiny scene folder of tests/conftest.py (read-only: a test that changes it copies it)."""
+    return scene_dir
 
 
 def _refused(scene, tmp_path: Path) -> str:

@@ -17,37 +17,24 @@ import zlib
 from pathlib import Path
 
 import pytest
+from support import tiny_config
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.layout_io import read_horizonnet_json
 from layoutmvs.formats.records import record_path
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.io.outdir import MANIFEST
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
-
-
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
+# scene_mem, scene_dir (read-only), scene_layouts: the tiny scene of tests/conftest.py, made once per run
 
 
-@pytest.fixture(scope="module")
-def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_scene(scene_mem, tmp_path_factory.mktemp("safety") / "scene")
-
-
-@pytest.fixture(scope="module")
-def layouts(scene_mem: Scene, scene_dir: Path) -> Path:
-    d = scene_dir.parent / "layouts"
-    d.mkdir(exist_ok=True)
-    for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
-    return d
+@pytest.fixture()
+def layouts(scene_layouts: Path) -> Path:
+    return scene_layouts
 
 
 def _recon(scene: Path, out: Path, layouts: Path, *extra: str) -> int:
@@ -179,7 +166,7 @@ def test_panorama_ids_must_match_the_pattern_in_full(scene_dir: Path, tmp_path: 
 def test_evaluate_refuses_another_scenes_predictions(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
     out = tmp_path / "out"
     assert _recon(scene_dir, out, layouts) == 0
-    other = write_scene(generate_scene(5, 0, TINY), tmp_path / "other")  # same ids p0..p2, other poses
+    other = write_scene(generate_scene(5, 0, tiny_config()), tmp_path / "other")  # same ids p0..p2, other poses
     capsys.readouterr()
     assert main(["evaluate", str(out), str(other)]) == 2
     assert "the pose of panorama 'p0' differs" in _one_error_line(capsys.readouterr().err)
@@ -271,7 +258,7 @@ import sys
 import numpy as np
 from PIL import Image
 from layoutmvs.formats.folder import write_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, views_min=3, views_max=3))
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))

@@ -21,41 +21,24 @@ import pytest
 import yaml
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.folder import write_scene
-from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.formats.records import record_path
-from layoutmvs.formats.scene import Scene
 from layoutmvs.io.outdir import MANIFEST, STAGING_MARKER
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 IO_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "io"
 
 
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
+# scene_mem, scene_dir (read-only), scene_layouts, mono_rec: the tiny scene of tests/conftest.py, made once per run
 
 
-@pytest.fixture(scope="module")
-def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_scene(scene_mem, tmp_path_factory.mktemp("outputs") / "scene")
+@pytest.fixture()
+def layouts(scene_layouts: Path) -> Path:
+    return scene_layouts
 
 
-@pytest.fixture(scope="module")
-def layouts(scene_mem: Scene, scene_dir: Path) -> Path:
-    d = scene_dir.parent / "layouts"
-    d.mkdir(exist_ok=True)
-    for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
-    return d
-
-
-@pytest.fixture(scope="module")
-def rec(scene_dir: Path, layouts: Path) -> Path:
-    out = scene_dir.parent / "rec"
-    assert _recon(scene_dir, out, layouts) == 0
-    return out
+@pytest.fixture()
+def rec(mono_rec: Path) -> Path:
+    """``reconstruct SCENE --out REC --layouts LAYOUTS --method mono --no-progress`` (read-only)."""
+    return mono_rec
 
 
 def _recon_argv(scene: Path, out: Path, layouts: Path) -> list[str]:

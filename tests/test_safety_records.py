@@ -36,20 +36,13 @@ from layoutmvs.formats.scene import Scene
 from layoutmvs.formats.validate import MAX_CORNERS, check_polygon
 from layoutmvs.fusion.export import floor_plan_svg
 from layoutmvs.fusion.polygons import at_most_corners
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HOSTILE = "<img src=x onerror=alert(1)>"
 DEEP = "[" * 100_000 + "]" * 100_000
 BOWTIE = [[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]]
 
 
 # ---------------------------------------------------------------------------------------------- fixtures
-
-
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
 
 
 @pytest.fixture(scope="module")

@@ -18,8 +18,6 @@ from shapely.geometry import Polygon
 
 from layoutmvs.cli.main import main
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-from layoutmvs.formats.folder import write_scene
-from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.fusion.export import floor_plan_svg, room_mesh, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
@@ -28,7 +26,6 @@ from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregist
 from layoutmvs.methods.records import record_from_estimate
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 BOX = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # 4 x 3 m, counter-clockwise
 FLOOR, CEIL = 0.0, 2.8
@@ -197,14 +194,10 @@ def test_mesh_and_floor_plan_of_an_l_shaped_room() -> None:
 # ----------------------------------------------------------------------------------------------- on disk
 
 
-@pytest.fixture(scope="module")
-def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, float]]:
-    scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
-    root = write_scene(scene, tmp_path_factory.mktemp("fuse") / "s0")
-    layouts = root.parent / "layouts"
-    layouts.mkdir()
-    for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+@pytest.fixture()
+def tiny_scene(scene_mem, scene_dir: Path, scene_layouts: Path) -> tuple[Path, Path, dict[str, float]]:
+    """The tiny scene of tests/conftest.py (read-only), its true layouts and camera heights."""
+    scene, root, layouts = scene_mem, scene_dir, scene_layouts
     room = scene.rooms[0]
     heights = {p.id: float(p.T_world_cam[2, 3] - room.floor_z) for p in scene.panoramas}
     return root, layouts, heights

@@ -16,7 +16,7 @@ from PIL import Image
 
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.layout_io import read_horizonnet_json
 from layoutmvs.formats.records import range_path, record_path
 from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
@@ -32,22 +32,17 @@ from layoutmvs.methods.mono import MonoOptions, make_mono
 from layoutmvs.methods.records import estimate_to_record
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
-from layoutmvs.synthetic.generate import GeneratorConfig
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
 
 
 # ----------------------------------------------------------------------------------------------- fixtures
 
 
-@pytest.fixture(scope="module")
-def true_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The true 2D layouts as HorizonNet JSON files (what a user's layout tool would give)."""
-    d = tmp_path_factory.mktemp("layouts")
-    for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
-    return d
+@pytest.fixture(scope="session")
+def true_layouts(scene_layouts: Path) -> Path:
+    """The true 2D layouts as HorizonNet JSON files (what a user's layout tool would give; tests/conftest.py)."""
+    return scene_layouts
 
 
 def _true_heights(scene: Scene) -> dict[str, float]:

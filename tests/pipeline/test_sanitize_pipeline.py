@@ -15,9 +15,7 @@ from layoutmvs.formats.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
 
 

@@ -21,17 +21,16 @@ ROOM_ID = '<b class="x">$\\alpha$ & co</b>'
 
 
 @pytest.fixture(scope="module")
-def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+def solved(scene_mem, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A 3-view room (64 x 128, true 2D layouts) reconstructed with the photometric method and the room solve;
     its room id holds HTML and ``$`` characters."""
     from layoutmvs.formats.folder import write_scene
     from layoutmvs.formats.layout_io import write_horizonnet_json
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
-    from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
     root = tmp_path_factory.mktemp("room_solve_report")
-    scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
+    scene = scene_mem  # the tiny scene of tests/conftest.py
     scene_dir = write_scene(scene, root / "scene")
     meta = json.loads((scene_dir / "scene.json").read_text())
     for p in meta["panoramas"]:

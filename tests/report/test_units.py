@@ -10,24 +10,12 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.folder import write_scene
-from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 
-@pytest.fixture(scope="module")
-def capture(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    root = tmp_path_factory.mktemp("units")
-    scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
-    scene_dir = write_scene(scene, root / "scene")
-    layouts = root / "layouts"
-    layouts.mkdir()
-    for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
-    rec = root / "rec"
-    args = ["reconstruct", str(scene_dir), "--out", str(rec), "--layouts", str(layouts), "--method", "mono"]
-    assert main([*args, "--no-progress"]) == 0
-    return scene_dir, rec
+@pytest.fixture()
+def capture(scene_dir: Path, mono_rec: Path) -> tuple[Path, Path]:
+    """The tiny scene and its ``reconstruct --method mono --layouts`` (tests/conftest.py; read-only)."""
+    return scene_dir, mono_rec
 
 
 def _page(rec: Path, scene_dir: Path, out: Path) -> str:
