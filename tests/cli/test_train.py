@@ -19,7 +19,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 import layoutmvs
 from layoutmvs.cli.main import main
 from layoutmvs.cli.train import run
-from layoutmvs.systems.layout import LayoutSystem, load_from_run
+from layoutmvs.systems.checkpoint import load_from_run
+from layoutmvs.systems.layout import LayoutSystem
 from layoutmvs.train import CONF_ENV, DEBUG_ENV, compose_config, conf_dir
 
 REPO = Path(layoutmvs.__file__).resolve().parent.parent
