@@ -125,3 +125,9 @@ def mono_rec(scene_dir: Path, scene_layouts: Path, tmp_path_factory: pytest.Temp
     argv = ["reconstruct", str(scene_dir), "--out", str(out), "--layouts", str(scene_layouts), "--method", "mono"]
     assert main([*argv, "--no-progress"]) == 0
     return out
+
+
+@pytest.fixture()
+def mono_rec_copy(mono_rec: Path, tmp_path: Path) -> Path:
+    """A copy of ``mono_rec`` that the test may change (``tmp_path / "out"``)."""
+    return Path(shutil.copytree(mono_rec, tmp_path / "out", copy_function=shutil.copy2))

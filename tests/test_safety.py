@@ -163,9 +163,8 @@ def test_panorama_ids_must_match_the_pattern_in_full(scene_dir: Path, tmp_path: 
 # ------------------------------------------------------------------------------------------- wrong answers
 
 
-def test_evaluate_refuses_another_scenes_predictions(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_evaluate_refuses_another_scenes_predictions(mono_rec: Path, tmp_path: Path, capsys):
+    out = mono_rec  # _recon(scene_dir, out, layouts) == 0 of the tiny scene, once per run (tests/conftest.py)
     other = write_scene(generate_scene(5, 0, tiny_config()), tmp_path / "other")  # same ids p0..p2, other poses
     capsys.readouterr()
     assert main(["evaluate", str(out), str(other)]) == 2
@@ -339,9 +338,8 @@ def test_signals_exit_cleanly_and_remove_staging_folders(tmp_path: Path, sig: in
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_closed_stdout_pipe_is_not_a_traceback(scene_dir: Path, layouts: Path, tmp_path: Path):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_a_closed_stdout_pipe_is_not_a_traceback(scene_dir: Path, mono_rec: Path):
+    out = mono_rec  # _recon(scene_dir, out, layouts) == 0, once per run (tests/conftest.py); only read here
     proc = _cli("evaluate", str(out), str(scene_dir), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # like `| head -0`
     proc.stdout = None
@@ -397,9 +395,8 @@ def test_bad_seeds_name_the_option(value, scene_dir: Path, layouts: Path, tmp_pa
         ("method_info", -1, "'method_info' must be a JSON object"),
     ],
 )
-def test_malformed_records_are_input_errors(field, value, want, scene_dir, layouts, tmp_path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_malformed_records_are_input_errors(field, value, want, mono_rec_copy, tmp_path, capsys):
+    out = mono_rec_copy  # a copy of _recon(scene_dir, out, layouts) == 0 (tests/conftest.py)
     rec = json.loads(record_path(out, "p0").read_text())
     if field == "confidence":
         rec["elements"][0]["confidence"] = value
@@ -415,9 +412,8 @@ def test_malformed_records_are_input_errors(field, value, want, scene_dir, layou
     assert not (tmp_path / "fused").exists()
 
 
-def test_a_malformed_failed_list_is_an_input_error(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_a_malformed_failed_list_is_an_input_error(scene_dir: Path, mono_rec_copy: Path, capsys):
+    out = mono_rec_copy  # a copy of _recon(scene_dir, out, layouts) == 0 (tests/conftest.py)
     summary = json.loads((out / "summary.json").read_text())
     summary["failed"] = None
     (out / "summary.json").write_text(json.dumps(summary))
