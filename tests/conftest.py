@@ -127,6 +127,25 @@ def mono_rec(scene_dir: Path, scene_layouts: Path, tmp_path_factory: pytest.Temp
     return out
 
 
+@pytest.fixture(scope="session")
+def scene_seed1(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """Another tiny scene folder (seed 1, scene 0 of ``support.tiny_config(supersample=1)``) and a folder of its
+    true 2D layouts (HorizonNet JSON); read-only (tests/cli/test_reconstruct_cli.py, test_checkpoint_cli.py)."""
+    from support import tiny_config
+
+    from layoutmvs.formats.folder import write_scene
+    from layoutmvs.formats.layout_io import write_horizonnet_json
+    from layoutmvs.synthetic.generate import generate_scene
+
+    root = tmp_path_factory.mktemp("seed1")
+    s = generate_scene(1, 0, tiny_config(supersample=1))
+    layouts = root / "layouts"
+    layouts.mkdir()
+    for p in s.panoramas:
+        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+    return write_scene(s, root / "scene"), layouts
+
+
 @pytest.fixture()
 def mono_rec_copy(mono_rec: Path, tmp_path: Path) -> Path:
     """A copy of ``mono_rec`` that the test may change (``tmp_path / "out"``)."""

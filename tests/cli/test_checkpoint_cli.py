@@ -12,13 +12,9 @@ import torch
 from safetensors.torch import save_file
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.folder import write_scene
-from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.checkpoint import FORMAT, PICKLE_FORMAT, load_checkpoint, load_weights, write_checkpoint
 from layoutmvs.systems.layout import LayoutSystem
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
 TRAIN_SMALL = [
     "data.height=64",
     "data.num_workers=0",
@@ -43,15 +39,9 @@ MVS_CONFIG: dict[str, Any] = {
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A tiny scene folder and a folder of its true 2D layouts (HorizonNet JSON)."""
-    root = tmp_path_factory.mktemp("ckpt_cli")
-    s = generate_scene(1, 0, TINY)
-    layouts = root / "layouts"
-    layouts.mkdir()
-    for p in s.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
-    return write_scene(s, root / "scene"), layouts
+def scene(scene_seed1: tuple[Path, Path]) -> tuple[Path, Path]:
+    """A tiny scene folder and a folder of its true 2D layouts (HorizonNet JSON): tests/conftest.py's, read-only."""
+    return scene_seed1
 
 
 class _Evil:

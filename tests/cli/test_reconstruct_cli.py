@@ -9,23 +9,12 @@ from pathlib import Path
 import pytest
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.folder import write_scene
-from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
-
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A tiny scene folder and a folder of its true 2D layouts (HorizonNet JSON)."""
-    root = tmp_path_factory.mktemp("cli")
-    s = generate_scene(1, 0, TINY)
-    layouts = root / "layouts"
-    layouts.mkdir()
-    for p in s.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
-    return write_scene(s, root / "scene"), layouts
+def scene(scene_seed1: tuple[Path, Path]) -> tuple[Path, Path]:
+    """A tiny scene folder and a folder of its true 2D layouts (HorizonNet JSON): tests/conftest.py's, read-only."""
+    return scene_seed1
 
 
 def test_reconstruct_then_evaluate(scene: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
