@@ -23,12 +23,23 @@ def _page(rec: Path, scene_dir: Path, out: Path) -> str:
     return (out / "index.html").read_text(encoding="utf-8")
 
 
-def test_metres_by_default(capture: tuple[Path, Path], tmp_path: Path) -> None:
-    scene_dir, rec = capture
-    html = _page(rec, scene_dir, tmp_path / "report")
+@pytest.fixture(scope="module")
+def metric_report(scene_dir: Path, mono_rec: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """``report REC --scene SCENE --out <tmp>/report`` of the metric tiny scene, once for the two tests that read
+    it: the folder it was written in, and every string its pictures drew (see :func:`_drawn_texts`)."""
+    root = tmp_path_factory.mktemp("metric_report")
+    with pytest.MonkeyPatch.context() as mp:
+        texts = _drawn_texts(mp)
+        _page(mono_rec, scene_dir, root / "report")
+    return root, texts
+
+
+def test_metres_by_default(metric_report: tuple[Path, list[str]]) -> None:
+    root, _ = metric_report
+    html = (root / "report" / "index.html").read_text(encoding="utf-8")
     assert "lengths in m" in html and "camera height (m)" in html and "camera heights" not in html
     # folders are named relative to the page
-    assert "reconstruction: ../" in html and str(tmp_path) not in re.sub(r"<[^>]+>", "", html).split("scene:")[0]
+    assert "reconstruction: ../" in html and str(root) not in re.sub(r"<[^>]+>", "", html).split("scene:")[0]
 
 
 def test_camera_heights_never_say_metres(capture: tuple[Path, Path], tmp_path: Path) -> None:
@@ -104,11 +115,7 @@ def test_every_picture_length_has_the_scene_s_unit(
     assert "(m)" not in text and not re.search(r"\d m\b", text)
 
 
-def test_metric_pictures_say_metres(capture: tuple[Path, Path], tmp_path: Path, monkeypatch) -> None:
-    scene_dir, rec = capture
-    from layoutmvs.report.build import write_report
-
-    texts = _drawn_texts(monkeypatch)
-    write_report(rec, tmp_path / "report", scene_dir=scene_dir)
+def test_metric_pictures_say_metres(metric_report: tuple[Path, list[str]]) -> None:
+    _, texts = metric_report  # write_report(rec, <tmp>/report, scene_dir=scene_dir), drawn once for the module
     assert any(re.search(r"camera height \d\.\d{3} m$", t) for t in texts)
     assert any(re.fullmatch(r"\d+\.\d\d m", t) for t in texts) and not any("camera heights" in t for t in texts)
