@@ -17,37 +17,24 @@ import zlib
 from pathlib import Path
 
 import pytest
+from support import tiny_config
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
-from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
+from layoutmvs.formats.layout_io import read_horizonnet_json
 from layoutmvs.formats.records import record_path
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.io.outdir import MANIFEST
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
-
-
-@pytest.fixture(scope="module")
-def scene_mem() -> Scene:
-    return generate_scene(0, 0, TINY)
+# scene_mem, scene_dir (read-only), scene_layouts: the tiny scene of tests/conftest.py, made once per run
 
 
-@pytest.fixture(scope="module")
-def scene_dir(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return write_scene(scene_mem, tmp_path_factory.mktemp("safety") / "scene")
-
-
-@pytest.fixture(scope="module")
-def layouts(scene_mem: Scene, scene_dir: Path) -> Path:
-    d = scene_dir.parent / "layouts"
-    d.mkdir(exist_ok=True)
-    for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
-    return d
+@pytest.fixture()
+def layouts(scene_layouts: Path) -> Path:
+    return scene_layouts
 
 
 def _recon(scene: Path, out: Path, layouts: Path, *extra: str) -> int:
@@ -176,10 +163,9 @@ def test_panorama_ids_must_match_the_pattern_in_full(scene_dir: Path, tmp_path: 
 # ------------------------------------------------------------------------------------------- wrong answers
 
 
-def test_evaluate_refuses_another_scenes_predictions(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
-    other = write_scene(generate_scene(5, 0, TINY), tmp_path / "other")  # same ids p0..p2, other poses
+def test_evaluate_refuses_another_scenes_predictions(mono_rec: Path, tmp_path: Path, capsys):
+    out = mono_rec  # _recon(scene_dir, out, layouts) == 0 of the tiny scene, once per run (tests/conftest.py)
+    other = write_scene(generate_scene(5, 0, tiny_config()), tmp_path / "other")  # same ids p0..p2, other poses
     capsys.readouterr()
     assert main(["evaluate", str(out), str(other)]) == 2
     assert "the pose of panorama 'p0' differs" in _one_error_line(capsys.readouterr().err)
@@ -271,7 +257,7 @@ import sys
 import numpy as np
 from PIL import Image
 from layoutmvs.formats.folder import write_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, views_min=3, views_max=3))
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))
@@ -352,9 +338,8 @@ def test_signals_exit_cleanly_and_remove_staging_folders(tmp_path: Path, sig: in
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_closed_stdout_pipe_is_not_a_traceback(scene_dir: Path, layouts: Path, tmp_path: Path):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_a_closed_stdout_pipe_is_not_a_traceback(scene_dir: Path, mono_rec: Path):
+    out = mono_rec  # _recon(scene_dir, out, layouts) == 0, once per run (tests/conftest.py); only read here
     proc = _cli("evaluate", str(out), str(scene_dir), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # like `| head -0`
     proc.stdout = None
@@ -410,9 +395,8 @@ def test_bad_seeds_name_the_option(value, scene_dir: Path, layouts: Path, tmp_pa
         ("method_info", -1, "'method_info' must be a JSON object"),
     ],
 )
-def test_malformed_records_are_input_errors(field, value, want, scene_dir, layouts, tmp_path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_malformed_records_are_input_errors(field, value, want, mono_rec_copy, tmp_path, capsys):
+    out = mono_rec_copy  # a copy of _recon(scene_dir, out, layouts) == 0 (tests/conftest.py)
     rec = json.loads(record_path(out, "p0").read_text())
     if field == "confidence":
         rec["elements"][0]["confidence"] = value
@@ -428,9 +412,8 @@ def test_malformed_records_are_input_errors(field, value, want, scene_dir, layou
     assert not (tmp_path / "fused").exists()
 
 
-def test_a_malformed_failed_list_is_an_input_error(scene_dir: Path, layouts: Path, tmp_path: Path, capsys):
-    out = tmp_path / "out"
-    assert _recon(scene_dir, out, layouts) == 0
+def test_a_malformed_failed_list_is_an_input_error(scene_dir: Path, mono_rec_copy: Path, capsys):
+    out = mono_rec_copy  # a copy of _recon(scene_dir, out, layouts) == 0 (tests/conftest.py)
     summary = json.loads((out / "summary.json").read_text())
     summary["failed"] = None
     (out / "summary.json").write_text(json.dumps(summary))
