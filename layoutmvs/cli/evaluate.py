@@ -67,7 +67,18 @@ def _run(args: argparse.Namespace) -> int:
     ]
     plan = result.get("plan")
     if plan is not None:
-        brief["plan"] = {k: plan[k] for k in ("plan_iou", "room_iou", "area_error", "rooms", "opening_recall")}
+        brief["plan"] = {
+            k: plan[k]
+            for k in (
+                "plan_iou",
+                "room_iou",
+                "area_error",
+                "rooms",
+                "overlap",
+                "opening_recall",
+                "wall_thickness_error",
+            )
+        }
         shown = {k: "-" if plan[k] is None else f"{plan[k]:.3f}" for k in ("room_iou", "area_error", "opening_recall")}
         lines.append(
             f"storey plan: plan IoU {plan['plan_iou']:.3f}, room IoU {shown['room_iou']}, area error "
