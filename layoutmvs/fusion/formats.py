@@ -467,15 +467,28 @@ def geojson_text(
     name: str = "",
 ) -> str:
     """The rooms (Polygons) and cameras (Points) as a GeoJSON FeatureCollection in the local metric frame."""
-    from shapely.geometry import Point, Polygon, mapping
+    from shapely.geometry import Polygon, mapping
 
     features = []
     for room, meta in zip(rooms, _room_meta(rooms), strict=True):
         props = {**meta, "kind": "room", "units": units}
         geom = mapping(Polygon(_ccw_ring(room["floor_polygon"])))
         features.append({"type": "Feature", "id": str(room["id"]), "geometry": geom, "properties": props})
+    return feature_collection(name, units, features, cameras)
+
+
+def feature_collection(
+    name: str, units: str, features: list[dict[str, Any]], cameras: Mapping[str, Sequence[float]] | None
+) -> str:
+    """GeoJSON text of ``features`` plus one point feature per camera (``z`` in its properties), in the
+    reconstruction's local frame (the one GeoJSON writer of the rooms' and the plan's exports)."""
+    from shapely.geometry import Point, mapping
+
+    features = list(features)
     for pid, pos in (cameras or {}).items():
-        props = {"kind": "camera", "name": str(pid), "z": float(pos[2]), "units": units}
+        props: dict[str, Any] = {"kind": "camera", "name": str(pid), "units": units}
+        if len(pos) > 2:
+            props["z"] = float(pos[2])
         geom = mapping(Point(float(pos[0]), float(pos[1])))
         features.append({"type": "Feature", "id": f"camera:{pid}", "geometry": geom, "properties": props})
     data = {

@@ -19,7 +19,6 @@ Every writer is deterministic: the same plan gives the same bytes.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -29,7 +28,7 @@ import numpy as np
 
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area
 
-from .formats import WRITTEN_BY, dxf_text, require, room_solid
+from .formats import WRITTEN_BY, dxf_text, feature_collection, require, room_solid
 from .plan_geometry import DOOR_HEIGHT, opening_frame, plan_dict, polygons, wall_bands
 
 __all__ = ["wall_heights", "wall_pieces", "plan_dxf_writer", "plan_geojson_text", "plan_glb_bytes"]
@@ -185,7 +184,7 @@ def plan_dxf_writer(plan: Any, name: str = "") -> Callable[[Path], None]:
 
 def plan_geojson_text(plan: Any, cameras: Mapping[str, Sequence[float]] | None = None, name: str = "") -> str:
     """The storey plan as a GeoJSON FeatureCollection in the local metric frame (see the module docstring)."""
-    from shapely.geometry import LineString, Point, Polygon, mapping
+    from shapely.geometry import LineString, Polygon, mapping
     from shapely.geometry.polygon import orient
 
     plan = plan_dict(plan)
@@ -229,21 +228,7 @@ def plan_geojson_text(plan: Any, cameras: Mapping[str, Sequence[float]] | None =
             "units": units,
         }
         features.append({"type": "Feature", "id": str(o["id"]), "geometry": geom, "properties": props})
-    for pid, pos in (cameras or {}).items():
-        props = {"kind": "camera", "name": str(pid), "units": units}
-        if len(pos) > 2:
-            props["z"] = float(pos[2])
-        geom = mapping(Point(float(pos[0]), float(pos[1])))
-        features.append({"type": "Feature", "id": f"camera:{pid}", "geometry": geom, "properties": props})
-    data = {
-        "type": "FeatureCollection",
-        "name": str(name),
-        "written_by": WRITTEN_BY,
-        "frame": "local: the reconstruction's world frame (x, y), not WGS 84 longitude / latitude",
-        "units": units,
-        "features": features,
-    }
-    return json.dumps(data, indent=1, allow_nan=False, ensure_ascii=False) + "\n"
+    return feature_collection(name, units, features, cameras)
 
 
 def _prism(poly: Any, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
