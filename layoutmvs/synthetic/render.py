@@ -40,6 +40,8 @@ __all__ = [
     "ViewRender",
     "cast_view",
     "render_view",
+    "check_render_size",
+    "finish_rgb",
     "SEMANTIC_OF_SURFACE",
     "SURFACE_CEILING",
     "SURFACE_FLOOR",
@@ -314,6 +316,25 @@ def _colour(cast: Cast, look: Look, num_surfaces: int) -> torch.Tensor:
     return rgb.reshape(H, W, 3)
 
 
+def check_render_size(height: int, supersample: int) -> None:
+    """``ValueError`` unless ``height`` is a positive even number and ``supersample`` at least 1."""
+    if height < 2 or height % 2:
+        raise ValueError(f"height: must be a positive even number, got {height}")
+    if supersample < 1:
+        raise ValueError(f"supersample: must be >= 1, got {supersample}")
+
+
+def finish_rgb(
+    rgb: torch.Tensor, supersample: int, exposure: float, white_balance: tuple[float, float, float]
+) -> np.ndarray:
+    """Linear RGB ``(s H, s W, 3)`` to the 8-bit image ``(H, W, 3)``: the view's exposure and white balance,
+    the ``s x s`` box filter, clipping and rounding."""
+    rgb = rgb * (torch.tensor(white_balance, dtype=torch.float32) * float(exposure))
+    if supersample > 1:
+        rgb = F.avg_pool2d(rgb.permute(2, 0, 1)[None], supersample)[0].permute(1, 2, 0)
+    return (rgb.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).numpy()
+
+
 def render_view(
     room: SyntheticRoom,
     look: Look,
@@ -334,10 +355,7 @@ def render_view(
         exposure: per-view gain on linear RGB.
         white_balance: per-view per-channel gains ``(3,)``.
     """
-    if height < 2 or height % 2:
-        raise ValueError(f"height: must be a positive even number, got {height}")
-    if supersample < 1:
-        raise ValueError(f"supersample: must be >= 1, got {supersample}")
+    check_render_size(height, supersample)
     if len(look.objects) != len(room.objects):
         raise ValueError(f"look.objects: expected {len(room.objects)} materials, got {len(look.objects)}")
     T = np.asarray(T_world_cam, dtype=np.float64)
@@ -346,12 +364,7 @@ def render_view(
     s = int(supersample)
     base = cast_view(room, T, height, width, appearance=(s == 1))
     fine = base if s == 1 else cast_view(room, T, s * height, s * width, appearance=True)
-    rgb = _colour(fine, look, num_surfaces)
-    gains = torch.tensor(white_balance, dtype=torch.float32) * float(exposure)
-    rgb = rgb * gains
-    if s > 1:
-        rgb = F.avg_pool2d(rgb.permute(2, 0, 1)[None], s)[0].permute(1, 2, 0)
-    image = (rgb.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).numpy()
+    image = finish_rgb(_colour(fine, look, num_surfaces), s, exposure, white_balance)
     lut = torch.tensor([*SEMANTIC_OF_SURFACE] + [6] * len(room.objects), dtype=torch.uint8)
     semantic = lut[base.surface].numpy()
     layout = room_to_layout2d(room.polygon, room.floor_z, room.ceiling_z, T, height, width)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from layoutmvs.layout.room_layout import (
     camera_yaw_position,
@@ -32,7 +31,7 @@ from layoutmvs.layout.room_layout import (
     room_to_layout2d,
 )
 
-from .render import SURFACE_CEILING, SURFACE_FLOOR, SURFACE_WALL, Look, ViewRender
+from .render import SURFACE_CEILING, SURFACE_FLOOR, SURFACE_WALL, Look, ViewRender, check_render_size, finish_rgb
 from .storey import Storey, StoreyOpening
 
 __all__ = ["StoreyGeometry", "StoreyCast", "storey_geometry", "cast_storey", "render_storey_view"]
@@ -290,10 +289,7 @@ def render_storey_view(
     ``depth`` and ``semantic`` are what the ray hits, in any room; ``layout``, ``layout_depth``,
     ``element_index`` and ``element_planes`` are the view's own room's (closed across its openings).
     """
-    if height < 2 or height % 2:
-        raise ValueError(f"height: must be a positive even number, got {height}")
-    if supersample < 1:
-        raise ValueError(f"supersample: must be >= 1, got {supersample}")
+    check_render_size(height, supersample)
     if len(looks) != len(storey.rooms):
         raise ValueError(f"looks: expected {len(storey.rooms)} (one per room), got {len(looks)}")
     T = np.asarray(T_world_cam, dtype=np.float64)
@@ -302,10 +298,7 @@ def render_storey_view(
     s = int(supersample)
     base = cast_storey(geom, k, T, height, appearance=(s == 1))
     fine = base if s == 1 else cast_storey(geom, k, T, s * height, appearance=True)
-    rgb = _colour(fine, looks) * (torch.tensor(white_balance, dtype=torch.float32) * float(exposure))
-    if s > 1:
-        rgb = F.avg_pool2d(rgb.permute(2, 0, 1)[None], s)[0].permute(1, 2, 0)
-    image = (rgb.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).numpy()
+    image = finish_rgb(_colour(fine, looks), s, exposure, white_balance)
     semantic = torch.tensor(_SEMANTIC, dtype=torch.uint8)[base.surface].numpy()
     width = 2 * height
     rays = layout_raycast(room.polygon, storey.floor_z, storey.ceiling_z, T, height, width, dtype=torch.float32)
