@@ -96,7 +96,9 @@ def _fingerprint(scene: Scene) -> dict[str, Any]:
         for kind in _ARRAYS:
             arr = getattr(p, kind)
             fp[f"{f}.{kind}"] = None if arr is None else _digest(np.asarray(arr))
-        fp[f"{f}.extras"] = _digest({k: v for k, v in p.extras.items() if k != "files"})
+        fp[f"{f}.extras"] = _digest(p.extras)
+        fp[f"{f}.layout"] = _digest(p.layout)
+        fp[f"{f}.layout_info"] = _digest(p.layout_info)
     for j, r in enumerate(scene.rooms):
         f = f"rooms[{j}]"
         fp[f"{f}.id"] = r.id
@@ -111,7 +113,7 @@ def _file_stamps(folder: Path, scene: Scene) -> dict[str, Any]:
     files = [folder / "scene.json"]
     for p in scene.panoramas:
         files += [Path(p.image_path)] if p.image_path is not None else []
-        files += [Path(x) for x in (p.extras.get("files") or {}).values()]
+        files += [Path(x) for x in p.files.values()]
     stamps: dict[str, Any] = {}
     for path in files:
         try:
@@ -126,7 +128,7 @@ def _loaded_from_file(p: Panorama, kind: str) -> str | None:
     """The hash of ``kind`` as the panorama's own files hold it (an array the user loaded after read_scene)."""
     from layoutmvs.formats.folder import load_panorama
 
-    fresh = Panorama(id=p.id, T_world_cam=np.eye(4), image_path=p.image_path, extras=dict(p.extras))
+    fresh = Panorama(id=p.id, T_world_cam=np.eye(4), image_path=p.image_path, files=dict(p.files))
     try:
         arr = getattr(load_panorama(fresh), kind)
     except (OSError, ValueError):

@@ -83,7 +83,7 @@ class Valid:
         self.layouts.mkdir()
         self.ids = [p.id for p in scene.panoramas]
         for p in scene.panoramas:
-            write_horizonnet_json(p.extras["layout"], self.layouts / f"{p.id}.json")
+            write_horizonnet_json(p.layout, self.layouts / f"{p.id}.json")
         self.pred = base / "pred"
         code, err = run_cli(
             ["reconstruct", str(self.root), "--out", str(self.pred), "--layouts", str(self.layouts)]

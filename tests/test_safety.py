@@ -46,7 +46,7 @@ def layouts(scene_mem: Scene, scene_dir: Path) -> Path:
     d = scene_dir.parent / "layouts"
     d.mkdir(exist_ok=True)
     for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
+        write_horizonnet_json(p.layout, d / f"{p.id}.json")
     return d
 
 
@@ -148,7 +148,7 @@ def test_panorama_ids_cannot_collide_with_output_names(scene_mem: Scene, tmp_pat
     ids = ["summary", "scene_layout", "floor_plan"]
     panos = [Panorama(i, p.T_world_cam, p.room, p.image) for i, p in zip(ids, scene_mem.panoramas, strict=True)]
     for new, p in zip(panos, scene_mem.panoramas, strict=True):
-        new.extras["layout"] = p.extras["layout"]
+        new.layout = p.layout
     root = write_scene(Scene("names", panos, scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
     summary = reconstruct_scene(
@@ -188,9 +188,9 @@ def test_evaluate_refuses_another_scenes_predictions(scene_dir: Path, layouts: P
 def test_colocated_sources_fall_back_and_say_so(scene_mem: Scene, tmp_path: Path):
     p0, p1 = scene_mem.panoramas[:2]
     twin = Panorama("twin", p0.T_world_cam.copy(), p0.room, p1.image)
-    twin.extras["layout"] = p1.extras["layout"]
+    twin.layout = p1.layout
     p0c = Panorama("p0", p0.T_world_cam, p0.room, p0.image)
-    p0c.extras["layout"] = p0.extras["layout"]
+    p0c.layout = p0.layout
     root = write_scene(Scene("twins", [p0c, twin], scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
     summary = reconstruct_scene(
@@ -229,7 +229,7 @@ def test_bad_option_values_name_the_option(scene_dir: Path, layouts: Path, tmp_p
 def test_single_panorama_scenes(scene_mem: Scene, tmp_path: Path, capsys):
     p = scene_mem.panoramas[0]
     solo = Panorama("solo", p.T_world_cam, p.room, p.image)
-    solo.extras["layout"] = p.extras["layout"]
+    solo.layout = p.layout
     root = write_scene(Scene("solo", [solo], scene_mem.rooms), tmp_path / "scene")
     for method in ("mono", "mono-sp"):
         out = tmp_path / method
@@ -276,7 +276,7 @@ scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, view
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))
 p.semantic = p.depth = p.layout_depth = None
-p.extras.pop("layout", None)
+p.layout = None
 write_scene(scene, sys.argv[1])
 """
 

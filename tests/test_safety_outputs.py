@@ -47,7 +47,7 @@ def layouts(scene_mem: Scene, scene_dir: Path) -> Path:
     d = scene_dir.parent / "layouts"
     d.mkdir(exist_ok=True)
     for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
+        write_horizonnet_json(p.layout, d / f"{p.id}.json")
     return d
 
 

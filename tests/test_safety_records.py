@@ -59,7 +59,7 @@ def base(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
     write_scene(scene_mem, root / "scene")
     (root / "layouts").mkdir()
     for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], root / "layouts" / f"{p.id}.json")
+        write_horizonnet_json(p.layout, root / "layouts" / f"{p.id}.json")
     code, err = _run("reconstruct", root / "scene", "--out", root / "pred", "--layouts", root / "layouts",
                      "--method", "mono", "--no-progress")  # fmt: skip
     assert code == 0, err

@@ -92,7 +92,7 @@ def pseudo_label_errors(
         by_id = {p.id: p for p in scene.panoramas}
         for lab in labels:
             pano = load_panorama(by_id[lab.pano_id], root)
-            true = pano.extras.get("layout")
+            true = pano.layout
             if true is None:
                 continue
             tb, _ = horizonnet_targets(true, width=W)

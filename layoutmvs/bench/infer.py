@@ -65,6 +65,7 @@ def bench_infer(
     panos = scene.panoramas[: 1 + sources]
     from layoutmvs.methods.base import ViewInput
 
+    assert panos[0].layout is not None  # the renderer's true layout
     T = torch.from_numpy(np.stack([p.T_world_cam for p in panos])).double()
     imgs = torch.stack([torch.from_numpy(np.asarray(p.image)).permute(2, 0, 1).float() / 255.0 for p in panos])
     view = ViewInput(
@@ -73,7 +74,7 @@ def bench_infer(
         sources=imgs[1:],
         T_src_ref=relative_pose(T[None, 1:], T[None, 0])[0],
         T_world_cam=T[0],
-        layout=panos[0].extras["layout"],
+        layout=panos[0].layout,
     )
     model = _model(ckpt, hypotheses).to(device)
 

@@ -43,7 +43,8 @@ def synthetic_view(scene: Any, working_height: int, sources: int, ref: int = 0) 
     h = int(working_height)
     if h != H:
         imgs = resize_equirect(imgs, h).clamp_(0.0, 1.0)
-    layout = panos[0].extras["layout"]
+    layout = panos[0].layout
+    assert layout is not None  # the renderer's true layout
     layout = layout.resized(h) if layout.height != h else layout
     view = ViewInput(
         pano_id=panos[0].id,

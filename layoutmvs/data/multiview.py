@@ -32,7 +32,7 @@ scene                str                       scene name
 pano_ids             list[str]                 the V panorama ids
 ==================== ================= ======= =====================================================
 
-The three ``layout_*`` keys are present when at least one view has ``extras["layout"]`` (a
+The three ``layout_*`` keys are present when at least one view has a ``layout`` (a
 :class:`~layoutmvs.layout.layout2d.Layout2D`); :func:`~layoutmvs.data.mvs_batch.collate_mvs` pads them
 across a batch.
 
@@ -315,7 +315,7 @@ class MultiViewDataset(Dataset[Any]):
             return pano
         from layoutmvs.formats.folder import load_panorama
 
-        return load_panorama(dataclasses.replace(pano, extras=dict(pano.extras)), entry.path)
+        return load_panorama(dataclasses.replace(pano, extras=dict(pano.extras), files=dict(pano.files)), entry.path)
 
     def _disk_cache_file(self, si: int) -> Path | None:
         entry = self._entries[si]
@@ -341,7 +341,7 @@ class MultiViewDataset(Dataset[Any]):
                 if p.image_path is None:
                     raise ValueError(f"scene {scene.name!r}: panorama {p.id!r} has no image and no image_path")
                 image = read_rgb_panorama(p.image_path)
-            layout = p.extras.get("layout")
+            layout = p.layout
             corners = occ = None
             if layout is not None:
                 lay = layout.resized(H)

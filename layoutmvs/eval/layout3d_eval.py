@@ -75,10 +75,10 @@ def _stats(rows: Sequence[Mapping[str, Any]]) -> tuple[dict[str, float | None], 
 def true_layout_range(pano: Any, room: Any, height: int, width: int) -> torch.Tensor:
     """The true layout range ``(H, W)`` float64 (m, 0 unknown) of a scene panorama in its room.
 
-    The scene's ``layout_depth/<id>.png`` when present (``pano.extras["files"]``), else the room rendered
+    The scene's ``layout_depth/<id>.png`` when present (``pano.files``), else the room rendered
     with :func:`~layoutmvs.layout.room_layout.room_layout_range` at ``height x width``.
     """
-    files = pano.extras.get("files", {})
+    files = pano.files
     if "layout_depth" in files:
         path = files["layout_depth"]
         return torch.from_numpy(read_range_png(path, str(path), (height, width)))

@@ -30,13 +30,13 @@ Conventions of this reader/writer (beyond docs/design.md):
   stays first). A closing point equal to the first is dropped. ``write_scene`` writes counter-clockwise polygons.
 - With ``load_images=False`` nothing is decoded, but every file's existence and size are checked from the PNG header
   (cheap: Pillow reads the header only), so the same size errors are raised as with ``load_images=True``. The file
-  paths are kept in ``panorama.image_path`` and ``panorama.extras["files"]`` (a dict ``kind -> Path`` for
+  paths are kept in ``panorama.image_path`` and ``panorama.files`` (a dict ``kind -> Path`` for
   ``"semantic"``, ``"depth"``, ``"layout_depth"``, ``"layout"`` when present), and :func:`load_panorama` decodes
   them later. ``layout/<id>.json`` is small and is always parsed.
-- ``panorama.extras["layout"]`` holds the 2D layout (:class:`Layout2D`) and ``panorama.extras["layout_info"]`` the
+- ``panorama.layout`` holds the 2D layout (:class:`Layout2D`) and ``panorama.layout_info`` the
   dict returned by :func:`~layoutmvs.formats.layout_io.read_horizonnet_json` (``z0``/``z1`` when present);
-  ``write_scene`` writes ``layout/<id>.json`` when ``extras["layout"]`` is a :class:`Layout2D` (with ``z0``/``z1``
-  from ``extras["layout_info"]``). Other extras are not written.
+  ``write_scene`` writes ``layout/<id>.json`` when ``panorama.layout`` is a :class:`Layout2D` (with ``z0``/``z1``
+  from ``panorama.layout_info``). ``panorama.extras`` (free-form) is not written.
 - Range maps in metres are stored as uint16 millimetres: rounded, clipped to 65535 (65.535 m), and values ``<= 0``
   or not finite are stored as 0 (unknown). On read, 0 stays 0.
 - Writing is deterministic (same scene, same bytes): fixed JSON key order and formatting, PNGs through Pillow with a
@@ -355,7 +355,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
     """Decode the images of a panorama read with ``load_images=False`` (in place).
 
     Loads ``pano.image`` from ``pano.image_path`` and each map in
-    ``pano.extras["files"]`` (``"semantic"`` -> ``(H, W)`` uint8,
+    ``pano.files`` (``"semantic"`` -> ``(H, W)`` uint8,
     ``"depth"``/``"layout_depth"`` -> ``(H, W)`` float32 metres, 0 unknown),
     validating sizes against the image. Arrays already loaded are kept.
 
@@ -385,7 +385,7 @@ def load_panorama(pano: Panorama, root: str | Path | None = None) -> Panorama:
         except ValueError as e:
             raise SceneFormatError(str(e)) from None
     h, w = pano.image.shape[:2]
-    files: dict[str, Path] = pano.extras.get("files", {})
+    files: dict[str, Path] = pano.files
     for kind in MAP_KINDS:
         if getattr(pano, kind) is not None or kind not in files:
             continue
@@ -408,13 +408,13 @@ def read_scene(path: str | os.PathLike[str], load_images: bool = True) -> Scene:
             dropped, grey expanded to 3 channels; ``semantic`` ``(H, W)`` uint8;
             ``depth``/``layout_depth`` ``(H, W)`` float32 metres, 0 = unknown).
             When false only paths are set (``image_path``,
-            ``extras["files"]``); sizes are still validated from the PNG
+            ``files``); sizes are still validated from the PNG
             headers. Use :func:`load_panorama` to decode later.
 
     Returns:
         The :class:`Scene` (rooms with counter-clockwise polygons). Each
-        panorama has ``image_path`` set; ``extras["layout"]`` /
-        ``extras["layout_info"]`` when ``layout/<id>.json`` exists.
+        panorama has ``image_path`` and ``files`` set; ``layout`` /
+        ``layout_info`` when ``layout/<id>.json`` exists.
 
     Raises:
         SceneFormatError: naming the file and the field that break the format.
@@ -428,7 +428,7 @@ def read_scene(path: str | os.PathLike[str], load_images: bool = True) -> Scene:
         missing = f"{name}: image file not found (panorama {pano.id!r})"
         _check_scene_file(root, img_path, name, f"image file (panorama {pano.id!r})", missing)
         files = _map_files(root, pano.id)
-        pano.extras["files"] = files
+        pano.files = files
         if load_images:
             load_panorama(pano, root)
             h, w = pano.image.shape[:2]  # type: ignore[union-attr]
@@ -450,8 +450,8 @@ def read_scene(path: str | os.PathLike[str], load_images: bool = True) -> Scene:
                 layout, info = read_horizonnet_json(files["layout"], h, w, source=lname)
             except ValueError as e:
                 raise SceneFormatError(str(e)) from None
-            pano.extras["layout"] = layout
-            pano.extras["layout_info"] = info
+            pano.layout = layout
+            pano.layout_info = info
     return scene
 
 
@@ -517,7 +517,7 @@ def _image_for_write(p: Panorama, name: str) -> np.ndarray:
 def _map_for_write(p: Panorama, kind: str, h: int, w: int, name: str) -> np.ndarray | None:
     arr = getattr(p, kind)
     if arr is None:
-        src = p.extras.get("files", {}).get(kind)
+        src = p.files.get(kind)
         if src is None:
             return None
         raw = read_png(Path(src), str(src), kind)
@@ -550,14 +550,14 @@ def _write_scene_files(scene: Scene, tmp: Path) -> None:
             if arr is not None:
                 (tmp / kind).mkdir(exist_ok=True)
                 write_png(tmp / name, arr)
-        layout = p.extras.get("layout")
+        layout = p.layout
         if isinstance(layout, Layout2D):
             name = f"layout/{p.id}.json"
             if (layout.height, layout.width) != (h, w):
                 raise SceneFormatError(
                     f"{name}: the layout is for a {layout.width}x{layout.height} image but the image is {w}x{h}"
                 )
-            info = p.extras.get("layout_info") or {}
+            info = p.layout_info
             (tmp / "layout").mkdir(exist_ok=True)
             write_horizonnet_json(layout, tmp / name, z0=info.get("z0"), z1=info.get("z1"))
     (tmp / "scene.json").write_text(scene_json, encoding="utf-8", newline="\n")
@@ -576,7 +576,7 @@ def write_scene(scene: Scene, path: str | os.PathLike[str], overwrite: bool = Fa
         scene: the scene; ``image`` ``(H, W, 3)`` uint8 with ``W = 2H``,
             ``semantic`` ``(H, W)`` integer ids in ``[0, 255]``, ``depth`` /
             ``layout_depth`` ``(H, W)`` metres (stored as uint16 mm, see the
-            module docstring), ``extras["layout"]`` an optional :class:`Layout2D`.
+            module docstring), ``layout`` an optional :class:`Layout2D`.
         path: the folder to create.
         overwrite: replace an existing scene folder (only after the new one is
             complete). Only a scene folder that layoutmvs wrote and that holds

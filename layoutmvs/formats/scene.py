@@ -17,6 +17,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from layoutmvs.errors import SceneFormatError
+from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
     "Room",
@@ -199,7 +200,15 @@ class Panorama:
         semantic: optional ``(H, W)`` uint8 class ids (docs/design.md's classes).
         depth: optional ``(H, W)`` float32 range in metres, 0 where unknown.
         layout_depth: optional ``(H, W)`` float32 layout range in metres, 0 where unknown.
-        extras: anything else a source provides (2D layout, element maps, ...).
+        extras: anything else a source provides, free-form (element maps, a dataset's own fields, ...).
+        layout: the 2D layout (:class:`~layoutmvs.layout.layout2d.Layout2D`) at the image's size, or ``None``
+            (a scene folder's ``layout/<id>.json``, the renderer's true layout, an importer's).
+        layout_info: what :func:`~layoutmvs.formats.layout_io.read_horizonnet_json` said of ``layout``
+            (``trust``, ``mirrored_ceiling``; ``z0`` / ``z1`` when the file has them, written back); empty
+            without a layout file.
+        files: the panorama's map files found in its scene folder (``kind -> Path`` for ``"semantic"``,
+            ``"depth"``, ``"layout_depth"``, ``"layout"``), so that maps not yet decoded can be loaded
+            later (:func:`~layoutmvs.formats.folder.load_panorama`); empty for an in-memory panorama.
     """
 
     id: str
@@ -211,6 +220,9 @@ class Panorama:
     depth: np.ndarray | None = None
     layout_depth: np.ndarray | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+    layout: Layout2D | None = None
+    layout_info: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, Path] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.T_world_cam = np.asarray(self.T_world_cam, dtype=np.float64)

@@ -182,7 +182,7 @@ def import_zind(
             p.image, source = import_rgb_panorama(p.image_path, "ZInD panorama image", max_width)
             sources[p.id] = source.as_json()
             h = p.image.shape[0]
-            p.extras["layout"] = polygon_layout2d(
+            p.layout = polygon_layout2d(
                 p.extras["layout_polygon_world"], p.T_world_cam, 0.0, p.extras["ceiling_height"], h
             )
         scene.metadata["tour_dir"] = str(tour_dir)

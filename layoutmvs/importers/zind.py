@@ -64,7 +64,7 @@ __all__ = [
     "DEFAULT_LAYOUT_HEIGHT",
 ]
 
-#: Image height used for ``extras["layout"]`` when the images are not loaded and no size is given.
+#: Image height used for ``Panorama.layout`` when the images are not loaded and no size is given.
 DEFAULT_LAYOUT_HEIGHT = 512
 
 _LAYOUT_KEYS = {"visible": "layout_visible", "complete": "layout_complete", "raw": "layout_raw"}
@@ -276,7 +276,7 @@ def read_zind(
             2:1, 64 x 32 to 8192 x 4096; ``FileNotFoundError`` naming the file when one is missing).
             Every ``image_path`` must be a relative path that resolves, symbolic links followed,
             inside ``images_root`` (checked whether or not the images are loaded).
-        image_height: image height of ``extras["layout"]``; default: the loaded
+        image_height: image height of ``Panorama.layout``; default: the loaded
             image's height, else :data:`DEFAULT_LAYOUT_HEIGHT`.
 
     Returns:
@@ -463,7 +463,6 @@ def _read_pano(
     poly = polys[layout_key]
     extras: dict[str, Any] = {
         "layout_polygon_world": poly,
-        "layout": polygon_layout2d(poly, T, 0.0, ceiling_m, height),
         "layout_kind": layout_key,
         "camera_height": camera_height_m,
         "ceiling_height": ceiling_m,
@@ -477,4 +476,5 @@ def _read_pano(
             "floor_plan_transformation": {"rotation": rot, "scale": scale, "translation": trans.tolist()},
         },
     }
-    return Panorama(id=pano_id, T_world_cam=T, image=image, image_path=image_path, extras=extras), polys
+    layout = polygon_layout2d(poly, T, 0.0, ceiling_m, height)
+    return Panorama(id=pano_id, T_world_cam=T, image=image, image_path=image_path, extras=extras, layout=layout), polys

@@ -99,12 +99,12 @@ def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
     out = []
     for pid in ids:
         pano = by_id[pid]
-        files = pano.extras.get("files", {})
-        pano.extras["files"] = {}  # the image only
+        files = pano.files
+        pano.files = {}  # the image only
         try:
             load_panorama(pano, scene_dir)
         finally:
-            pano.extras["files"] = files
+            pano.files = files
         assert pano.image is not None  # load_panorama read it
         small = resize_image(pano.image, height)
         pano.image = None

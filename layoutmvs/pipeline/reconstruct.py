@@ -215,12 +215,12 @@ def _prepare_view(
     from layoutmvs.geometry.sampling import resize_equirect
     from layoutmvs.io.resize import resize_nearest
 
-    files = pano.extras.get("files", {})
-    pano.extras["files"] = {k: v for k, v in files.items() if k == "semantic" and use_semantic}
+    files = pano.files
+    pano.files = {k: v for k, v in files.items() if k == "semantic" and use_semantic}
     try:
         load_panorama(pano, root)
     finally:
-        pano.extras["files"] = files
+        pano.files = files
     img = pano.image
     H, W = (int(s) for s in img.shape[:2])
     h = int(fn.working_height(H))

@@ -195,8 +195,8 @@ def view_truth(scene: Scene | None, pano_id: str, size: tuple[int, int]) -> Trut
         rng = true_layout_range(pano, room, H, W).numpy()
         cam_z = float(pano.T_world_cam[2, 3])
         return Truth(layout, "true layout (the scene's room)", rng, cam_z - room.floor_z, room.ceiling_z - cam_z)
-    if "layout" in pano.extras:
-        lay = pano.extras["layout"]
+    if pano.layout is not None:
+        lay = pano.layout
         return Truth(lay if lay.height == H else lay.resized(H), "the scene's layout/<id>.json", None, None, None)
     return none
 

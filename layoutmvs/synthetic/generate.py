@@ -126,7 +126,7 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
 
     Returns:
         A :class:`Scene` with one room ``"r0"`` and panoramas ``"p0" ...`` carrying
-        image, semantic, depth, layout_depth and ``extras["layout"]`` (Layout2D),
+        image, semantic, depth, layout_depth and ``layout`` (Layout2D),
         ``extras["element_index"]`` (int16 ``(H, W)``), ``extras["element_planes"]``
         (float64 ``(E, 4)``); ``metadata`` holds the settings and the scene seed.
     """
@@ -188,8 +188,8 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
                 semantic=out.semantic,
                 depth=out.depth,
                 layout_depth=out.layout_depth,
+                layout=out.layout,
                 extras={
-                    "layout": out.layout,
                     "element_index": out.element_index,
                     "element_planes": out.element_planes,
                 },

@@ -119,8 +119,9 @@ def render_examples(out_dir: str | Path, height: int = 256, seed: int = 1) -> li
         scene = generate_scene(seed, index, cfg)
         p = scene.panoramas[0]
         assert p.image is not None and p.semantic is not None and p.layout_depth is not None  # rendered maps
+        assert p.layout is not None  # the true layout
         written.append(save_png(Path(out_dir) / f"{name}_rgb.png", p.image))
-        written.append(save_png(Path(out_dir) / f"{name}_layout.png", overlay_layout(p.image, p.extras["layout"])))
+        written.append(save_png(Path(out_dir) / f"{name}_layout.png", overlay_layout(p.image, p.layout)))
         strip = preview_strip(p.semantic, p.layout_depth, p.extras["element_index"], height // 2)
         written.append(save_png(Path(out_dir) / f"{name}_maps.png", strip))
     return written

@@ -37,7 +37,7 @@ def generate_storey_scene(
 
     Returns:
         A :class:`Scene` ``scene_<index>`` with rooms ``r0 ...``, walls, openings and panoramas ``p0 ...``
-        carrying image, semantic, depth, layout_depth and the own room's ``extras["layout"]``,
+        carrying image, semantic, depth, layout_depth and the own room's ``layout``,
         ``extras["element_index"]``, ``extras["element_planes"]``.
     """
     config = config or GeneratorConfig()
@@ -76,8 +76,8 @@ def generate_storey_scene(
                 semantic=out.semantic,
                 depth=out.depth,
                 layout_depth=out.layout_depth,
+                layout=out.layout,
                 extras={
-                    "layout": out.layout,
                     "element_index": out.element_index,
                     "element_planes": out.element_planes,
                 },

@@ -106,7 +106,7 @@ def test_import_layouts_then_reconstruct(tmp_path: Path, capsys: pytest.CaptureF
     src = tmp_path / "horizonnet"
     src.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], src / f"{p.id}.json")
+        write_horizonnet_json(p.layout, src / f"{p.id}.json")
     layouts = tmp_path / "layouts"
     assert main(["import", "layouts", "horizonnet", str(src), "--out", str(layouts)]) == 0
     assert (layouts / ".layoutmvs-output.json").is_file()

@@ -253,6 +253,6 @@ def test_zind_max_width(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     (scene_dir,) = [p for p in out.iterdir() if (p / "scene.json").is_file()]
     scene = read_scene(scene_dir)
     for p in scene.panoramas:
-        assert p.image.shape == (32, 64, 3) and p.extras["layout"].height == 32
+        assert p.image.shape == (32, 64, 3) and p.layout.height == 32
         src = scene.metadata["image_sources"][p.id]
         assert (src["width"], src["height"], src["resized_to"]) == (128, 64, [64, 32])

@@ -24,7 +24,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     layouts = root / "layouts"
     layouts.mkdir()
     for p in s.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     return write_scene(s, root / "scene"), layouts
 
 

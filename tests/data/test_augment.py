@@ -72,7 +72,7 @@ def make_sample() -> dict:
                 semantic=rng.integers(0, 7, (H, W), dtype=np.uint8),
                 depth=d,
                 layout_depth=d * 1.5,
-                extras={"layout": Layout2D(box_layout(T), H, W, occluded=np.arange(4) == k)},
+                layout=Layout2D(box_layout(T), H, W, occluded=np.arange(4) == k),
             )
         )
     scene = Scene("aug", panos, [Room("r0", FLOOR_Z, CEIL_Z, BOX)])

@@ -44,10 +44,10 @@ def _scene(seed: int = 0, maps: bool = True) -> Scene:
             p.depth = depth
             p.layout_depth = rng.uniform(0.5, 5.0, (H, W)).astype(np.float32)
         panos.append(p)
-    panos[0].extras["layout"] = Layout2D(
+    panos[0].layout = Layout2D(
         [[3.25, 7.0, 22.75], [19.125, 13.0, 21.0], [35.5, 8.25, 23.5], [50.75, 12.5, 21.25]], H, W
     )
-    panos[0].extras["layout_info"] = {"z0": 50.0, "z1": -52.25}
+    panos[0].layout_info = {"z0": 50.0, "z1": -52.25}
     room = Room(id="r0", floor_z=0.0, ceiling_z=2.8, floor_polygon=np.array(BOX))
     return Scene(name="box", panoramas=panos, rooms=[room], metadata={"seed": seed, "source": "test"})
 
@@ -91,10 +91,10 @@ def test_round_trip(scene_dir: Path) -> None:
         np.testing.assert_allclose(b.layout_depth, a.layout_depth, atol=1e-3, rtol=0)
         assert (b.depth == 0).sum() == (a.depth == 0).sum()
         assert b.image_path == scene_dir / "rgb" / f"{a.id}.png"
-    lay = got.panoramas[0].extras["layout"]
+    lay = got.panoramas[0].layout
     assert isinstance(lay, Layout2D)
-    np.testing.assert_allclose(lay.corners, src.panoramas[0].extras["layout"].corners, atol=1e-6, rtol=0)
-    assert got.panoramas[0].extras["layout_info"]["z1"] == -52.25
+    np.testing.assert_allclose(lay.corners, src.panoramas[0].layout.corners, atol=1e-6, rtol=0)
+    assert got.panoramas[0].layout_info["z1"] == -52.25
     assert "layout" not in got.panoramas[1].extras
     (room,) = got.rooms
     assert room.id == "r0" and room.floor_z == 0.0 and room.ceiling_z == 2.8
@@ -136,8 +136,8 @@ def test_lazy_read_and_load(scene_dir: Path, tmp_path: Path) -> None:
     p = lazy.panoramas[1]
     assert p.image is None and p.depth is None and p.semantic is None
     assert p.image_path == scene_dir / "rgb" / "p1.png"
-    assert set(p.extras["files"]) == {"semantic", "depth", "layout_depth"}
-    assert isinstance(lazy.panoramas[0].extras["layout"], Layout2D)
+    assert set(p.files) == {"semantic", "depth", "layout_depth"}
+    assert isinstance(lazy.panoramas[0].layout, Layout2D)
     full = read_scene(scene_dir)
     load_panorama(p)
     np.testing.assert_array_equal(p.image, full.panoramas[1].image)
@@ -153,6 +153,7 @@ def test_scene_without_rooms_or_maps(tmp_path: Path) -> None:
     for p in s.panoramas:
         p.room = None
         p.extras.clear()
+        p.layout, p.layout_info = None, {}
     s.metadata = {}
     out = write_scene(s, tmp_path / "bare")
     assert sorted(_files(out)) == [".layoutmvs-output.json", "rgb/p0.png", "rgb/p1.png", "scene.json"]
@@ -399,7 +400,7 @@ BAD_SCENES: list[tuple[str, Callable[[Scene], None], str]] = [
     ),
     (
         "layout-size",
-        lambda s: s.panoramas[1].extras.__setitem__("layout", s.panoramas[0].extras["layout"].resized(64)),
+        lambda s: s.panoramas[1].__setattr__("layout", s.panoramas[0].layout.resized(64)),
         r"layout/p1\.json: the layout is for a 128x64 image",
     ),
     (

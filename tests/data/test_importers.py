@@ -80,8 +80,8 @@ def test_zind_import(tmp_path: Path, group: str) -> None:
         assert scene.rooms
         for p in scene.panoramas:
             assert p.image is not None and p.image.shape == (32, 64, 3)
-            assert isinstance(p.extras["layout"], Layout2D)
-            assert p.extras["layout"].height == 32
+            assert isinstance(p.layout, Layout2D)
+            assert p.layout.height == 32
             room = scene.room(p.room)
             assert p.T_world_cam[2, 3] - room.floor_z == pytest.approx(ZIND_CAMERA_HEIGHT, abs=1e-3)
 

@@ -74,7 +74,7 @@ def make_scene(
                 semantic=rng.integers(0, 7, (H, 2 * H), dtype=np.uint8) if k != 1 else None,
                 depth=depth,
                 layout_depth=depth,
-                extras={"layout": box_layout(T, H)} if k != 3 else {},
+                layout=box_layout(T, H) if k != 3 else None,
             )
         )
     meta = {} if seed is None else {"seed": seed}

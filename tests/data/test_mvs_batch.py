@@ -160,7 +160,7 @@ def test_the_inference_batch_of_a_view() -> None:
         sources=imgs[1:],
         T_src_ref=relative_pose(T[None, 1:], T[None, 0])[0],
         T_world_cam=T[0],
-        layout=panos[0].extras["layout"],
+        layout=panos[0].layout,
         semantic=torch.from_numpy(panos[0].semantic).long(),
     )
     batch, el = inference_batch(view, 32)

@@ -59,7 +59,7 @@ def test_real_ground_truth_is_the_bare_room(real_scenes) -> None:
             bare = render_view(room, look, p.T_world_cam, 64, supersample=1)
             np.testing.assert_array_equal(p.layout_depth, bare.layout_depth)
             np.testing.assert_array_equal(p.extras["element_index"], bare.element_index)
-            np.testing.assert_array_equal(p.extras["layout"].corners, bare.layout.corners)
+            np.testing.assert_array_equal(p.layout.corners, bare.layout.corners)
             np.testing.assert_array_equal(p.extras["element_planes"], bare.element_planes)
             # independent: floor pixels at range camera height / sin(depression)
             b = world_bearings(p.T_world_cam, 64)

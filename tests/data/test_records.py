@@ -55,7 +55,7 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> Path:
     write_scene(scene, root / "scene")
     (root / "layouts").mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], root / "layouts" / f"{p.id}.json")
+        write_horizonnet_json(p.layout, root / "layouts" / f"{p.id}.json")
     config = ReconstructConfig(method="mono", layouts_dir=str(root / "layouts"))
     reconstruct_scene(root / "scene", root / "pred", config, progress=False)
     fuse_reconstruction(root / "pred", root / "fused", tol=0.15)

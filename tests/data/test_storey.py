@@ -168,7 +168,7 @@ def test_scene_truth_views_and_determinism(tmp_path: Path) -> None:
     for p, q in zip(a.panoramas, b.panoramas, strict=True):
         np.testing.assert_array_equal(p.image, q.image)
         np.testing.assert_array_equal(p.depth, q.depth)
-        assert p.extras["layout"].num_corners == len(a.room(p.room).floor_polygon)
+        assert p.layout.num_corners == len(a.room(p.room).floor_polygon)
         assert set(np.unique(p.semantic)) <= {1, 2, 3}
         assert (p.depth > 0).all() and (p.layout_depth > 0).all()
     assert a.metadata == b.metadata
@@ -189,7 +189,7 @@ def test_cli_generate_storey(tmp_path: Path) -> None:
     scene = read_scene(tmp_path / "a" / "scene_00000")
     assert 3 <= len(scene.rooms) <= 4 and len(scene.panoramas) == len(scene.rooms)
     assert scene.walls and scene.openings
-    assert all(p.depth is not None and "layout" in p.extras for p in scene.panoramas)
+    assert all(p.depth is not None and p.layout is not None for p in scene.panoramas)
 
 
 @pytest.mark.parametrize(

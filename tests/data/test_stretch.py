@@ -53,7 +53,7 @@ def box_sample() -> dict:
                 semantic=rng.integers(0, 7, (HS, WS), dtype=np.uint8),
                 depth=r,
                 layout_depth=r,
-                extras={"layout": Layout2D(box_corners(T, LO, HI), HS, WS)},
+                layout=Layout2D(box_corners(T, LO, HI), HS, WS),
             )
         )
     scene = Scene("stretch", panos, [Room("r0", FLOOR_Z, CEIL_Z, BOX)])

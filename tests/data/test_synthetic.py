@@ -201,7 +201,7 @@ def test_maps_and_layout_range_independent(scenes) -> None:
             ei = p.extras["element_index"]
             assert ei.dtype == np.int16 and ei.min() >= 0
             planes = p.extras["element_planes"]
-            assert planes.shape == (p.extras["layout"].num_corners + 2, 4) and (planes[:, 3] > 0).all()
+            assert planes.shape == (p.layout.num_corners + 2, 4) and (planes[:, 3] > 0).all()
             ref = reference_layout_range(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam, H)
             np.testing.assert_allclose(p.layout_depth, ref, rtol=2e-5, atol=2e-5)
             # the layout point of each pixel lies on its element's plane
@@ -350,7 +350,7 @@ def test_corners_land_on_rendered_boundaries(scenes) -> None:
     for scene in scenes:
         room = scene.rooms[0]
         for p in scene.panoramas:
-            lay, ei = p.extras["layout"], p.extras["element_index"]
+            lay, ei = p.layout, p.extras["element_index"]
             W = 2 * H
             Tinv = np.linalg.inv(p.T_world_cam)
             # project every 3D corner with the geometry module
@@ -465,7 +465,7 @@ def test_cli_generate(tmp_path: Path) -> None:
             ):
                 assert (root / sub / f"{p.id}.{ext}").is_file()
             assert p.image.shape == (32, 64, 3)
-            assert p.extras["layout"].num_corners == len(scene.rooms[0].floor_polygon)
+            assert p.layout.num_corners == len(scene.rooms[0].floor_polygon)
 
 
 @pytest.mark.parametrize(

@@ -115,7 +115,7 @@ def test_tiny_hand_computed_polygons() -> None:
 
 def test_tiny_hand_computed_layout2d() -> None:
     scene = _read(TINY, image_height=8)[0]
-    lay = scene.panorama("pano_01").extras["layout"]
+    lay = scene.panorama("pano_01").layout
     assert (lay.height, lay.width) == (8, 16) and lay.num_corners == 4 and not lay.occluded.any()
     # corner at world (0, 0): seen from (2, -1) it lies at (-2, +1) = camera (-1, -2):
     # theta = -(pi - atan 2) -> u = 8 (2 - atan(2) / pi); distance sqrt(5) m, 1 m below and above the camera.
@@ -139,7 +139,7 @@ def test_tiny_matches_zind_pixel_formula() -> None:
         ann = data["merger"]["floor_01"]["complete_room_01"][partial][pano_id]
         local = np.asarray(ann["layout_visible"]["vertices"], dtype=float)
         u_zind = _zind_u(local, 512)
-        lay = scene.panorama(pano_id).extras["layout"]
+        lay = scene.panorama(pano_id).layout
         d = _circ_diff(np.sort(u_zind)[:, None], lay.corners[None, :, 0], 512).min(axis=1)
         assert d.max() < 1e-9, pano_id
 
@@ -156,7 +156,7 @@ def test_load_images_and_missing_image(tmp_path: Path) -> None:
     p = scene.panorama("pano_01")
     assert p.image is not None and p.image.shape == (32, 64, 3) and p.image.dtype == np.uint8
     assert p.image_path == tmp_path / "panos" / "floor_01_partial_room_01_pano_01.png"
-    assert p.extras["layout"].height == 32  # the layout follows the loaded image size
+    assert p.layout.height == 32  # the layout follows the loaded image size
     (tmp_path / "panos" / "floor_01_partial_room_02_pano_02.png").unlink()
     with pytest.raises(FileNotFoundError, match="floor_01_partial_room_02_pano_02.png"):
         read_zind(TINY, images_root=tmp_path, load_images=True)
@@ -329,7 +329,7 @@ def test_real_projection_matches_zind_formula(real_scenes) -> None:
         )
         assert d.min(axis=1).max() < 1e-6, p.id
         # the Layout2D corners are the same columns
-        lay = p.extras["layout"]
+        lay = p.layout
         assert _circ_diff(np.sort(u_zind)[:, None], lay.corners[None, :, 0], width).min(axis=1).max() < 1e-6
         assert np.all(lay.corners[:, 1] < height / 2) and np.all(lay.corners[:, 2] > height / 2)
         checked += 1

@@ -204,7 +204,7 @@ def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, di
     layouts = root.parent / "layouts"
     layouts.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     room = scene.rooms[0]
     heights = {p.id: float(p.T_world_cam[2, 3] - room.floor_z) for p in scene.panoramas}
     return root, layouts, heights

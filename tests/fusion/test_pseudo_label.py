@@ -33,7 +33,7 @@ def _true_records(scene):
         planes = room_element_planes(room.floor_polygon, room.floor_z, room.ceiling_z, p.T_world_cam)
         E = planes.shape[0]
         est = ViewEstimate(planes, np.ones(E, bool), np.ones(E), "truth")
-        rec = record_from_estimate(p.id, p.T_world_cam, (H, W), est, p.extras["layout"])
+        rec = record_from_estimate(p.id, p.T_world_cam, (H, W), est, p.layout)
         out.append(ViewRecord.from_json(rec, f"true record {p.id}"))
     return out
 
@@ -51,7 +51,7 @@ def test_true_records_give_the_true_layouts(scene, label: str) -> None:
     (room,) = fused["rooms"]
     assert sorted(room["views"]) == ["p0", "p1", "p2"]
     for lab, p in zip(labels, scene.panoramas, strict=True):
-        true = p.extras["layout"]  # the renderer's layout
+        true = p.layout  # the renderer's layout
         assert lab.layout.num_corners == true.num_corners
         assert np.allclose(lab.layout.corners, true.corners, atol=1e-3)
         assert np.array_equal(lab.layout.occluded, true.occluded)
@@ -108,7 +108,7 @@ def test_median_label_resists_one_bad_record(scene) -> None:
     records[2] = replace(records[2], floor_polygon=_moved_wall(poly, 0, 0.5))
     labels, _fused, _skipped = pseudo_labels(records, H, label="median", distance_weighting=False)
     for lab, p in zip(labels, scene.panoramas, strict=True):
-        boundary, _ = horizonnet_targets(p.extras["layout"], width=W)
+        boundary, _ = horizonnet_targets(p.layout, width=W)
         assert np.allclose(lab.boundary, boundary, atol=1e-4), lab.pano_id
     assert min(lab.weight.min() for lab in labels) < 0.5  # the disagreement shows in the weights
 

@@ -34,7 +34,7 @@ def rooms():
     out = []
     for index in (1, 3):
         pano = generate_scene(0, index, ROOMS).panoramas[0]
-        out.append((pano.image, pano.extras["layout"]))
+        out.append((pano.image, pano.layout))
     return out
 
 

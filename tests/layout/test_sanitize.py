@@ -25,7 +25,7 @@ SEEDS = (0, 5, 8)
 
 @pytest.fixture(scope="module")
 def true_layouts() -> list[Layout2D]:
-    return [p.extras["layout"] for s in SEEDS for p in generate_scene(s, 0, FURNISHED).panoramas]
+    return [p.layout for s in SEEDS for p in generate_scene(s, 0, FURNISHED).panoramas]
 
 
 def _box(height: int = 512) -> Layout2D:

@@ -53,7 +53,7 @@ def scene_and_layouts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P
     lay = root / "layouts"
     lay.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], lay / f"{p.id}.json")
+        write_horizonnet_json(p.layout, lay / f"{p.id}.json")
     return root / "scene", lay
 
 

@@ -103,7 +103,7 @@ def _scene(height: int = 64, seed: int = 3) -> dict:
     return {
         "images": images[None],
         "T_src_ref": relative_pose(T[None, 1:], T[None, 0]),
-        "layout": panos[0].extras["layout"],
+        "layout": panos[0].layout,
         "room": scene.rooms[0],
         "camera": panos[0].T_world_cam,
     }

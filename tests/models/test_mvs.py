@@ -118,7 +118,7 @@ def _scene_batch(height: int = 64, seed: int = 3, preset: str = "textured") -> d
     return {
         "images": images[None],
         "T_src_ref": relative_pose(T[None, 1:], T[None, 0]),
-        "layout": panos[0].extras["layout"],
+        "layout": panos[0].layout,
         "camera_height": float(panos[0].T_world_cam[2, 3] - room.floor_z),
     }
 

@@ -338,7 +338,7 @@ def _scene_inputs(preset: str, index: int, ref: int = 0):
     imgs = torch.stack([torch.from_numpy(p.image).permute(2, 0, 1).float() / 255 for p in P])
     T = torch.stack([torch.from_numpy(p.T_world_cam) for p in P]).float()
     heights = [float(p.T_world_cam[2, 3] - scene.rooms[0].floor_z) for p in P]
-    el = batch_elements([P[ref].extras["layout"]], SYN_H, camera_heights=[heights[ref]])
+    el = batch_elements([P[ref].layout], SYN_H, camera_heights=[heights[ref]])
     S = torch.tensor([[k for k in range(3) if k != ref]])
     args = (imgs[ref : ref + 1], imgs[S], relative_pose(T[S], T[ref : ref + 1]))
     return args, el, heights[ref]

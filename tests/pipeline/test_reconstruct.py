@@ -46,7 +46,7 @@ def true_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> 
     """The true 2D layouts as HorizonNet JSON files (what a user's layout tool would give)."""
     d = tmp_path_factory.mktemp("layouts")
     for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
+        write_horizonnet_json(p.layout, d / f"{p.id}.json")
     return d
 
 
@@ -103,7 +103,7 @@ def _view(scene: Scene, i: int = 0, layout=None) -> ViewInput:
         sources=torch.stack([torch.tensor(q.image).permute(2, 0, 1).float() / 255 for q in src]),
         T_src_ref=torch.linalg.inv(T_src) @ T,
         T_world_cam=T,
-        layout=p.extras["layout"] if layout is None else layout,
+        layout=p.layout if layout is None else layout,
     )
 
 
@@ -326,7 +326,7 @@ def test_scene_run_writes_records_and_depth(mono_out: Path, scene_mem: Scene) ->
     assert {"total_s", "setup_s", "s_per_view"} <= set(summary["timings"])
     # the depth PNG (mm) is d / (n . b) per pixel centre, computed here from DESIGN.md's bearing formula
     for p in scene_mem.panoramas:
-        layout = p.extras["layout"]
+        layout = p.layout
         planes = layout_element_planes(layout, 1.6)
         _, index = layout_maps(layout)
         index = index.numpy()
@@ -411,7 +411,7 @@ def test_layout_network_and_mono_sp(scene_dir: Path, scene_mem: Scene, true_layo
         assert rec["camera_height"] == pytest.approx(camera_height_from_room_height(layout, room_h), rel=1e-6)
     p0 = json.loads((record_path(out, "p0")).read_text())
     back, _ = read_horizonnet_json(p0["layout"], 64, 128)
-    assert np.allclose(back.corners, scene_mem.panoramas[0].extras["layout"].corners, atol=1e-9)
+    assert np.allclose(back.corners, scene_mem.panoramas[0].layout.corners, atol=1e-9)
 
 
 def test_mono_sp_without_room_height_names_it(scene_mem: Scene) -> None:

@@ -35,7 +35,7 @@ def _messy(layout: Layout2D) -> Layout2D:
 def messy_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("layouts")
     for p in scene_mem.panoramas:
-        lay = p.extras["layout"]
+        lay = p.layout
         write_horizonnet_json(_messy(lay) if p.id == "p1" else lay, d / f"{p.id}.json")
     return d
 
@@ -48,7 +48,7 @@ def _check(out: Path, summary: dict, scene_mem: Scene) -> None:
     assert {p["id"]: p["layout_sanitized"] for p in summary["panoramas"]} == {"p0": False, "p1": False, "p2": False}
     for p in scene_mem.panoramas:
         rec = json.loads(record_path(out, p.id).read_text())
-        n = p.extras["layout"].num_corners + (1 if p.id == "p1" else 0)
+        n = p.layout.num_corners + (1 if p.id == "p1" else 0)
         assert len(rec["layout"]["uv"]) == 2 * n and len(rec["elements"]) == 2 + n
         assert "layout_sanitized" not in rec
 
@@ -57,7 +57,7 @@ def test_a_layout_that_does_not_lift_is_sanitized_by_the_pipeline(scene_mem: Sce
     """A network or tool layout in the reverse order with a near-duplicate corner does not lift as it is."""
     from layoutmvs.pipeline.reconstruct import _sanitized
 
-    lay = scene_mem.panoramas[1].extras["layout"]
+    lay = scene_mem.panoramas[1].layout
     c = lay.corners
     messy = Layout2D(np.insert(c, 2, c[1] + [0.0001 * lay.width, 0, 0], axis=0)[::-1].copy(), lay.height, lay.width)
     clean, report, error = _sanitized(messy, "p1", "the network", 64)
@@ -93,7 +93,7 @@ def test_a_self_crossing_layout_is_repaired_not_lost(scene_dir: Path, scene_mem:
     d = tmp_path / "layouts"
     d.mkdir()
     for p in scene_mem.panoramas:
-        lay = p.extras["layout"]
+        lay = p.layout
         if p.id == "p1":
             c = lay.corners.copy()
             c[[1, 2]] = c[[2, 1]]
@@ -107,7 +107,7 @@ def test_a_self_crossing_layout_is_repaired_not_lost(scene_dir: Path, scene_mem:
     assert rec["layout_repaired"]["method"] == "star" and rec["layout_sanitized"]["repaired"] == rec["layout_repaired"]
     assert any("'p1'" in w and "star-shaped" in w for w in summary["warnings"])
     # the repaired room has the true layout's corners (same longitudes), only their order was wrong
-    true_u = np.sort(scene_mem.panoramas[1].extras["layout"].corners[:, 0] / 128.0)
+    true_u = np.sort(scene_mem.panoramas[1].layout.corners[:, 0] / 128.0)
     got_u = np.sort(np.asarray(rec["layout"]["uv"])[0::2, 0])
     np.testing.assert_allclose(got_u, true_u, atol=1e-4)
 
@@ -118,7 +118,7 @@ def test_unusable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene,
     d = tmp_path / "layouts"
     d.mkdir()
     for p in scene_mem.panoramas:
-        lay = p.extras["layout"]
+        lay = p.layout
         if p.id == "p1":
             c = lay.corners[:3].copy()
             c[2] = c[1] + [0.0001 * lay.width, 0.0, 0.0]

@@ -41,7 +41,7 @@ def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     layouts = root / "layouts"
     layouts.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     rec = root / "rec"
     reconstruct_scene(scene_dir, rec, ReconstructConfig(layouts_dir=str(layouts)), progress=False)
     return scene_dir, rec

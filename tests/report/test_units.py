@@ -23,7 +23,7 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     layouts = root / "layouts"
     layouts.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     rec = root / "rec"
     args = ["reconstruct", str(scene_dir), "--out", str(rec), "--layouts", str(layouts), "--method", "mono"]
     assert main([*args, "--no-progress"]) == 0
