@@ -24,16 +24,7 @@ from layoutmvs.data.multiview import SPLITS, MultiViewDataset, check_height, fin
 from layoutmvs.data.mvs_batch import collate_mvs
 from layoutmvs.formats.scene import Scene
 
-__all__ = ["MultiViewDataModule", "EpochSampler", "collate_mvs", "collate_multiview", "split_of"]
-
-
-def collate_multiview(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The old dict form of :func:`~layoutmvs.data.mvs_batch.collate_mvs`: ``collate_mvs(batch).to_dict()``.
-
-    For code that has not moved to :class:`~layoutmvs.data.mvs_batch.MVSBatch` yet (the layout system's
-    tests, :mod:`layoutmvs.eval.layout_eval`); the data module's loaders yield :class:`MVSBatch`.
-    """
-    return collate_mvs(batch).to_dict()
+__all__ = ["MultiViewDataModule", "EpochSampler", "collate_mvs", "split_of"]
 
 
 # ------------------------------------------------------------------------------------------ sampler

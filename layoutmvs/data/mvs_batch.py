@@ -42,9 +42,7 @@ Names: the samples' ``image`` (all ``V`` views) is ``images`` here, with the pro
 always means the views' maps at ``H x W``; ``element_normals`` / ``element_index`` /
 ``element_unit_distances`` are ``elements.normals`` / ``.index`` / ``.unit_distances``.
 
-Code that still reads the old dict keys (the layout system) uses the read-only ``batch["image"]``,
-``"layout_corners" in batch`` and ``batch.get(key)``, or :meth:`MVSBatch.to_dict`; new code reads
-attributes.
+Every reader reads attributes (there is no dict form: ``batch["image"]`` is a ``TypeError``).
 """
 
 from __future__ import annotations
@@ -69,7 +67,7 @@ SAMPLE_KEYS = (
     "layout_num_corners", "layout_occluded",
 )  # fmt: skip
 _LAYOUT_KEYS = ("layout_corners", "layout_num_corners", "layout_occluded")
-#: sample / legacy batch key -> field, where they differ.
+#: sample key -> field, where they differ.
 _RENAMED = {"image": "images", "scene": "scene_names"}
 _FLOAT, _INT, _BOOL = "floating-point", "integer", "bool"
 
@@ -314,36 +312,6 @@ class MVSBatch:
                 value = MVSElements(**{g.name: _pin(getattr(value, g.name)) for g in dataclasses.fields(value)})
             pinned[f.name] = _pin(value)
         return MVSBatch(**pinned)
-
-    # ---------------------------------------------------------------- the old dict keys
-
-    def to_dict(self) -> dict[str, Any]:
-        """The fields of a sample-derived batch under the old dict keys (``image``, ``scene``, ...), ``None``s left out.
-
-        For code not yet reading attributes; ``elements`` and ``reference_labels`` are not included.
-        """
-        out: dict[str, Any] = {}
-        for key in SAMPLE_KEYS:
-            value = getattr(self, _RENAMED.get(key, key))
-            if value is not None:
-                out[key] = value
-        return out
-
-    def __getitem__(self, key: str) -> Any:
-        """Read-only access by an old dict key (``batch["image"]``); prefer the attributes."""
-        if key not in SAMPLE_KEYS:
-            raise KeyError(key)
-        value = getattr(self, _RENAMED.get(key, key))
-        if value is None:
-            raise KeyError(key)
-        return value
-
-    def __contains__(self, key: object) -> bool:
-        return isinstance(key, str) and key in SAMPLE_KEYS and getattr(self, _RENAMED.get(key, key)) is not None
-
-    def get(self, key: str, default: Any = None) -> Any:
-        """``batch[key]`` or ``default``."""
-        return self[key] if key in self else default
 
 
 def _pin(value: Any) -> Any:

@@ -6,15 +6,18 @@ import math
 import statistics
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch.utils.data import DataLoader
 
+if TYPE_CHECKING:
+    from layoutmvs.data.mvs_batch import MVSBatch
+
 __all__ = ["evaluate_layout"]
 
 
-def _oracle_outputs(model: Any, batch: dict[str, Any], out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def _oracle_outputs(model: Any, batch: MVSBatch, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """The network outputs with boundary and corner replaced by the batch's true targets."""
     from layoutmvs.systems.layout import reference_layouts
 
@@ -50,8 +53,8 @@ def evaluate_layout(
             ``tta_shifts`` yaw shifts, outputs averaged).
         tta_shifts: extra yaw shifts with ``tta``.
     """
-    from layoutmvs.data.datamodule import collate_multiview
     from layoutmvs.data.multiview import MultiViewDataset
+    from layoutmvs.data.mvs_batch import collate_mvs
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
     from layoutmvs.systems.layout import augmented_forward
 
@@ -65,12 +68,12 @@ def evaluate_layout(
     dataset = MultiViewDataset(Path(data), num_sources=0, height=height)
     if len(dataset) == 0:
         raise ValueError(f"data: no panorama found under {str(data)!r}")
-    loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate_multiview)
+    loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate_mvs)
     values: dict[str, list[float]] = {}
     t0 = time.perf_counter()
     with torch.no_grad():
         for batch in loader:
-            images = batch["image"][:, 0]
+            images = batch.reference_images
             out = augmented_forward(model, images, shifts=tta_shifts) if tta else model(images)
             if oracle:
                 out = _oracle_outputs(model, batch, out)

@@ -9,8 +9,8 @@ A system implements three things:
 * :meth:`BaseSystem.predict_step` ``(batch, batch_idx) -> outputs``: inference, what
   ``trainer.predict`` and the reconstruction methods call.
 
-A batch is the data module's :class:`~layoutmvs.data.mvs_batch.MVSBatch` (or, for the layout
-system's inference, a dict with ``image``); :func:`batch_size_of` gives its ``B`` for the logs.
+A batch is the data module's :class:`~layoutmvs.data.mvs_batch.MVSBatch`, read by attribute (the layout
+system's inference also takes bare ``(B, 3, H, W)`` images); :func:`batch_size_of` gives its ``B`` for the logs.
 
 Everything else lives here: ``training_step`` / ``validation_step`` / ``test_step`` log
 ``<stage>/<name>`` with ``log_dict`` (per step and per epoch in training, per epoch otherwise,
@@ -37,11 +37,11 @@ SchedulerFactory = Callable[..., Any]
 _INTERVALS = ("epoch", "step")
 
 
-def batch_size_of(batch: MVSBatch | Mapping[str, Any]) -> int:
-    """``B`` of a batch: an :class:`~layoutmvs.data.mvs_batch.MVSBatch`, or a dict with ``image (B, ...)``."""
-    if isinstance(batch, MVSBatch):
-        return batch.batch_size
-    return int(batch["image"].shape[0])
+def batch_size_of(batch: MVSBatch) -> int:
+    """``B`` of an :class:`~layoutmvs.data.mvs_batch.MVSBatch` (``TypeError`` for anything else)."""
+    if not isinstance(batch, MVSBatch):
+        raise TypeError(f"expected an MVSBatch, got {type(batch).__name__}")
+    return batch.batch_size
 
 
 class BaseSystem(pl.LightningModule):

@@ -5,7 +5,8 @@ baseline (DuLa-Net style), a :class:`~layoutmvs.models.scale_head.ScaleHead`; bo
 built (Hydra's recursive instantiation, ``conf/model/layout.yaml``), so the modules stay small and
 the losses, metrics, logging and optimisers live here.
 
-**Batches** are :func:`~layoutmvs.data.datamodule.collate_multiview` batches: ``image (B, V, 3, H, W)``
+**Batches** are :class:`~layoutmvs.data.mvs_batch.MVSBatch` (the data module's loaders,
+:func:`~layoutmvs.data.mvs_batch.collate_mvs`), read by attribute: ``images (B, V, 3, H, W)``
 with the reference view first (``V = 1`` for single-view samples, ``num_sources=0``), and the 2D
 layouts as ``layout_corners (B, V, Nmax, 3)`` (NaN padding), ``layout_num_corners (B, V)``,
 ``layout_occluded (B, V, Nmax)``. Only the reference view ``[:, 0]`` is used.
@@ -51,6 +52,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from layoutmvs.data.mvs_batch import MVSBatch
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_to_room, visible_floor_polygon
@@ -67,36 +69,18 @@ __all__ = ["LayoutSystem", "layout_targets", "reference_layouts"]
 _POSTPROCESS_MODES = ("manhattan", "general")
 
 
-def reference_layouts(batch: dict[str, Any]) -> list[Layout2D | None]:
+def reference_layouts(batch: MVSBatch) -> list[Layout2D | None]:
     """The reference view's 2D layout of every sample of a batch (``None`` where it has none).
 
     Args:
-        batch: a :func:`~layoutmvs.data.datamodule.collate_multiview` batch; uses ``image (B, V, 3, H, W)``,
-            ``layout_corners (B, V, Nmax, 3)``, ``layout_num_corners (B, V)``, ``layout_occluded (B, V, Nmax)``.
+        batch: the batch; uses ``images (B, V, 3, H, W)``, ``layout_corners (B, V, Nmax, 3)``,
+            ``layout_num_corners (B, V)``, ``layout_occluded (B, V, Nmax)``.
 
     Returns:
         ``B`` entries: a :class:`Layout2D` in pixels of the batch's ``H x W``, or ``None`` for a sample with
-        fewer than 3 reference corners (or no layout keys at all).
+        fewer than 3 reference corners (or no layout at all): :meth:`MVSBatch.reference_layouts`.
     """
-    B = batch["image"].shape[0]
-    H, W = batch["image"].shape[-2:]
-    if "layout_corners" not in batch:
-        return [None] * B
-    corners = batch["layout_corners"][:, 0].detach().cpu().double().numpy()  # (B, Nmax, 3)
-    num = batch["layout_num_corners"][:, 0].detach().cpu().numpy()  # (B,)
-    occ = batch.get("layout_occluded")
-    occ = None if occ is None else occ[:, 0].detach().cpu().numpy()
-    out: list[Layout2D | None] = []
-    for b in range(B):
-        n = int(num[b])
-        if n < 3 or not np.isfinite(corners[b, :n]).all():
-            out.append(None)
-            continue
-        try:
-            out.append(Layout2D(corners[b, :n], int(H), int(W), None if occ is None else occ[b, :n]))
-        except ValueError:
-            out.append(None)
-    return out
+    return batch.reference_layouts()
 
 
 def layout_targets(
@@ -243,16 +227,17 @@ class LayoutSystem(BaseSystem):
         return layout_targets(layouts, width, self.device)
 
     @staticmethod
-    def room_heights(batch: dict[str, Any]) -> torch.Tensor:
+    def room_heights(batch: MVSBatch) -> torch.Tensor:
         """True floor-to-ceiling heights ``(B,)`` (m) of the reference views (NaN without a room)."""
-        return cast(torch.Tensor, (batch["ceiling_z"][:, 0] - batch["floor_z"][:, 0]).float())
+        ceiling = batch.require("ceiling_z", "the scale loss")
+        return cast(torch.Tensor, (ceiling[:, 0] - batch.require("floor_z", "the scale loss")[:, 0]).float())
 
     # ------------------------------------------------------------------ steps
 
     def shared_step(
-        self, batch: dict[str, Any]
+        self, batch: MVSBatch
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], list[Layout2D | None]]:
-        images = batch["image"][:, 0]
+        images = batch.reference_images
         out = self(images)
         layouts = reference_layouts(batch)
         target = self.build_targets(layouts, out["boundary"].shape[-1])
@@ -271,22 +256,28 @@ class LayoutSystem(BaseSystem):
         return out, losses, layouts
 
     def eval_metrics(
-        self, out: dict[str, torch.Tensor], batch: dict[str, Any], layouts: list[Layout2D | None]
+        self, out: dict[str, torch.Tensor], batch: MVSBatch, layouts: list[Layout2D | None]
     ) -> dict[str, tuple[float, int]]:
         """Means of :meth:`layout_metrics` (2D / 3D IoU, corner error, scale errors), each over its samples."""
         metrics = self.layout_metrics(out, batch, layouts)
         return {name: (float(np.mean(values)), len(values)) for name, values in metrics.items() if values}
 
-    def predict_step(self, batch: dict[str, Any], batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
-        """The network's outputs for the reference views ``batch["image"][:, 0]`` (or ``(B, 3, H, W)`` images)."""
-        images = batch["image"]
-        return cast(dict[str, Any], self(images[:, 0] if images.ndim == 5 else images))
+    def predict_step(
+        self, batch: MVSBatch | torch.Tensor, batch_idx: int = 0, dataloader_idx: int = 0
+    ) -> dict[str, Any]:
+        """The network's outputs for the reference views ``batch.reference_images`` (or ``(B, 3, H, W)`` images)."""
+        if isinstance(batch, MVSBatch):
+            return cast(dict[str, Any], self(batch.reference_images))
+        if not isinstance(batch, torch.Tensor) or batch.ndim != 4:
+            got = tuple(batch.shape) if isinstance(batch, torch.Tensor) else type(batch).__name__
+            raise TypeError(f"predict_step: expected an MVSBatch or (B, 3, H, W) images, got {got}")
+        return cast(dict[str, Any], self(batch))
 
     # ---------------------------------------------------------------- metrics
 
     @torch.no_grad()
     def layout_metrics(
-        self, out: dict[str, torch.Tensor], batch: dict[str, Any], layouts: list[Layout2D | None] | None = None
+        self, out: dict[str, torch.Tensor], batch: MVSBatch, layouts: list[Layout2D | None] | None = None
     ) -> dict[str, list[float]]:
         """Per-sample metrics of post-processed predictions (see the module docstring).
 
@@ -301,10 +292,10 @@ class LayoutSystem(BaseSystem):
             ``scale_error``. Samples without a true layout or a valid true camera height are left out.
         """
         layouts = reference_layouts(batch) if layouts is None else layouts
-        H, W = (int(s) for s in batch["image"].shape[-2:])
+        H, W = batch.height, batch.width
         boundary = out["boundary"].detach().float().cpu().double().numpy()
         corner_prob = torch.sigmoid(out["corner"].detach().float())[:, 0].cpu().double().numpy()
-        cam_h = batch["camera_height"][:, 0].detach().cpu().double().numpy()
+        cam_h = batch.require("camera_height", "the layout metrics")[:, 0].detach().cpu().double().numpy()
         room_h = None if "room_height" not in out else out["room_height"].detach().cpu().double().numpy()
         keys = [
             "iou_2d",

@@ -112,7 +112,7 @@ class LayoutPredictor:
 
                 out = augmented_forward(self.model, x, flip=True, shifts=3)
             else:
-                out = self.model.predict_step({"image": x})
+                out = self.model.predict_step(x)
         boundary = out["boundary"][0].detach().float().cpu().double().numpy()
         corner = torch.sigmoid(out["corner"][0, 0].detach().float()).cpu().double().numpy()
         if self.line_prior is not None:

@@ -13,7 +13,7 @@ import torch
 
 from layoutmvs.data import multiview as mv
 from layoutmvs.data.augment import Augment
-from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, collate_multiview, split_of
+from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, split_of
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.formats.scene import Panorama, Room, Scene
@@ -327,9 +327,6 @@ def test_collate_pads_layouts() -> None:
     assert b.layout_num_corners.tolist() == [s1["layout_num_corners"].tolist(), [0, 0]]
     assert torch.isnan(b.layout_corners[1]).all()
     assert b.scene_names == ["s0", "s0"] and b.pano_ids[0] == s1["pano_ids"]
-    old = collate_multiview([s1, s2])  # the dict form, for code not yet on MVSBatch
-    assert torch.equal(old["layout_corners"].nan_to_num(-1), b.layout_corners.nan_to_num(-1))
-    assert old["scene"] == b.scene_names and old["image"] is not None
 
 
 def test_splits_stable_and_disjoint() -> None:

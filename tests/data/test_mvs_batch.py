@@ -10,9 +10,9 @@ import pytest
 import torch
 from test_multiview import make_scene
 
-from layoutmvs.data.datamodule import MultiViewDataModule, collate_multiview
+from layoutmvs.data.datamodule import MultiViewDataModule
 from layoutmvs.data.multiview import MultiViewDataset
-from layoutmvs.data.mvs_batch import SAMPLE_KEYS, MVSBatch, MVSElements, collate_mvs
+from layoutmvs.data.mvs_batch import MVSBatch, MVSElements, collate_mvs
 from layoutmvs.layout.elements import batch_elements
 
 B, V, H, W = 2, 3, 16, 32
@@ -95,10 +95,10 @@ def test_collate_of_b_samples_stacks_renames_and_pads() -> None:
     assert batch.has_semantic.dtype == torch.bool and batch.semantic.dtype == torch.int64
     layouts = batch.reference_layouts()
     assert layouts[0] is not None and layouts[1] is None and layouts[0].width == W
-    # the old dict form is derived from the batch (code not yet on attributes)
-    old = collate_multiview(samples)
-    assert set(old) == set(SAMPLE_KEYS) and torch.equal(old["image"], batch.images) and old["scene"] == ["s0"] * 3
-    assert batch["image"] is batch.images and "layout_corners" in batch and batch.get("nope") is None
+    # no dict form: attributes only
+    with pytest.raises(TypeError):
+        batch["image"]  # noqa: B018
+    assert not hasattr(batch, "get") and not hasattr(batch, "to_dict")
     with pytest.raises(ValueError, match="empty batch"):
         collate_mvs([])
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['extra'\]"):

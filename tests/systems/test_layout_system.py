@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -12,8 +13,9 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from layoutmvs.data.datamodule import collate_multiview, split_of
+from layoutmvs.data.datamodule import split_of
 from layoutmvs.data.multiview import MultiViewDataset
+from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.formats.scene import Scene
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.models.layout_net import LayoutNet
@@ -128,11 +130,11 @@ def test_same_seed_same_first_loss(data_root: Path, tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------- the system itself
 
 
-def _batch(shape: str = "rectangle", n: int = 2) -> dict:
+def _batch(shape: str = "rectangle", n: int = 2) -> MVSBatch:
     cfg = GeneratorConfig(height=64, supersample=1, views_min=n, views_max=n, shapes=(shape,))
     scene = generate_scene(seed=1, index=0, config=cfg)
     ds = MultiViewDataset([scene], num_sources=0, height=64)
-    return collate_multiview([ds[i] for i in range(len(ds))])
+    return collate_mvs([ds[i] for i in range(len(ds))])
 
 
 def _small_system(**kwargs) -> LayoutSystem:
@@ -150,8 +152,8 @@ def test_single_view_samples_num_sources_zero() -> None:
     assert s["image"].shape == (1, 3, 64, 128) and s["T_src_ref"].shape == (0, 4, 4)
     assert s["pano_ids"] == [scene.panoramas[1].id]
     assert s["layout_corners"].shape[0] == 1 and int(s["layout_num_corners"][0]) >= 4
-    batch = collate_multiview([ds[0], ds[2]])
-    assert batch["image"].shape == (2, 1, 3, 64, 128) and batch["T_src_ref"].shape == (2, 0, 4, 4)
+    batch = collate_mvs([ds[0], ds[2]])
+    assert batch.images.shape == (2, 1, 3, 64, 128) and batch.T_src_ref.shape == (2, 0, 4, 4)
     with pytest.raises(ValueError, match="num_sources"):
         MultiViewDataset([scene], num_sources=-1)
 
@@ -182,12 +184,12 @@ def test_training_step_loss_and_gradients() -> None:
     assert system.scale_head.mlp[1].weight.grad is not None
     assert all(p.grad is not None for p in system.net.head.parameters())
     # no layout in the batch: the layout terms vanish but stay differentiable
-    del batch["layout_corners"], batch["layout_num_corners"], batch["layout_occluded"]
+    batch = dataclasses.replace(batch, layout_corners=None, layout_num_corners=None, layout_occluded=None)
     _out, losses, _ = system.shared_step(batch)
     assert float(losses["boundary_l1"].detach()) == 0.0 and losses["loss"].requires_grad
 
 
-def _perfect_output(batch: dict, width: int, room_height: torch.Tensor | None = None) -> dict:
+def _perfect_output(batch: MVSBatch, width: int, room_height: torch.Tensor | None = None) -> dict:
     """Network outputs that equal the targets (corner logits peaked at the true corners)."""
     layouts = reference_layouts(batch)
     bs, cs = zip(*(horizonnet_targets(lay, width=width) for lay in layouts), strict=True)
@@ -201,7 +203,7 @@ def _perfect_output(batch: dict, width: int, room_height: torch.Tensor | None = 
 @pytest.mark.parametrize("mode", ["manhattan", "general"])
 def test_metrics_of_a_perfect_prediction(mode: str) -> None:
     batch = _batch()
-    true_room_h = batch["ceiling_z"][:, 0] - batch["floor_z"][:, 0]
+    true_room_h = batch.ceiling_z[:, 0] - batch.floor_z[:, 0]
     system = _small_system(scale_head=ScaleHead(16), postprocess=mode)
     m = system.layout_metrics(_perfect_output(batch, 128, true_room_h), batch)
     assert len(m["iou_2d"]) == 2
@@ -210,7 +212,7 @@ def test_metrics_of_a_perfect_prediction(mode: str) -> None:
     assert max(m["postprocess_fallback"]) == 0.0
     # the true room height and a perfect layout give the true camera height
     assert max(m["scale_error"]) < 0.02
-    cam_h = batch["camera_height"][:, 0].double().numpy()
+    cam_h = batch.camera_height[:, 0].double().numpy()
     np.testing.assert_allclose(m["scale_error_fixed"], np.abs(1.6 - cam_h), atol=1e-6)
 
 
