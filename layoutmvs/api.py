@@ -279,10 +279,9 @@ def reconstruct(
             keep.append(tmp)
             out = Path(tmp.name) / "reconstruction"
         try:
-            reconstruct_scene(folder, out, cfg, progress=progress)
+            rec = reconstruct_scene(folder, out, cfg, progress=progress)  # the typed records it wrote
         except FileExistsError as err:  # an output folder in the way, named as a Python user writes it
             raise _python_words(err) from None
-        rec = read_reconstruction(out)
     except BaseException:
         for t in keep:
             t.cleanup()

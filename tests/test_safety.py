@@ -153,7 +153,7 @@ def test_panorama_ids_cannot_collide_with_output_names(scene_mem: Scene, tmp_pat
     out = tmp_path / "out"
     summary = reconstruct_scene(
         root, out, ReconstructConfig(method="mono", layouts_dir=root / "layout"), progress=False
-    )
+    ).summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ids
     assert json.loads((out / "summary.json").read_text())["method"] == "mono"
     assert json.loads(record_path(out, "summary").read_text())["pano_id"] == "summary"
@@ -195,7 +195,7 @@ def test_colocated_sources_fall_back_and_say_so(scene_mem: Scene, tmp_path: Path
     out = tmp_path / "out"
     summary = reconstruct_scene(
         root, out, ReconstructConfig(method="photometric", layouts_dir=root / "layout"), progress=False
-    )
+    ).summary.to_json()
     assert len(summary["warnings"]) == 2 and "no parallax" in summary["warnings"][0]
     rec = json.loads(record_path(out, "p0").read_text())
     assert rec["method_info"]["fallback"] == "mono" and rec["camera_height"] == pytest.approx(1.6)

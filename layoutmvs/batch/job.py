@@ -85,13 +85,13 @@ def _stages(tmp: Path, dest: Path, scene: Path, settings: Mapping[str, Any], log
     t = time.perf_counter()
     summary = reconstruct_scene(
         scene, tmp / "reconstruction", config_from_json(settings["reconstruct"]), progress=False
-    )
+    ).summary
     timings["reconstruct_s"] = round(time.perf_counter() - t, 4)
     entry: dict[str, Any] = {
-        "panoramas": len(summary["panoramas"]),
-        "panoramas_failed": [f["id"] for f in summary["failed"]],
-        "warnings": len(summary["warnings"]),
-        "camera_heights": {p["id"]: p["camera_height"] for p in summary["panoramas"]},
+        "panoramas": len(summary.panoramas),
+        "panoramas_failed": [f["id"] for f in summary.failed],
+        "warnings": len(summary.warnings),
+        "camera_heights": {p["id"]: p["camera_height"] for p in summary.panoramas},
     }
     recon = tmp / "reconstruction"
     if "fuse" in stages:

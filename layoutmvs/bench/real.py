@@ -149,12 +149,9 @@ def zind_pair_reconstruction(
                 room_solve=RoomSolveConfig(enabled=enabled),
             )
             t0 = time.perf_counter()
-            summary = reconstruct_scene(scene, work / tag, config, progress=False)
+            rec = reconstruct_scene(scene, work / tag, config, progress=False)
             seconds = time.perf_counter() - t0
-            records = [
-                json.loads((work / tag / "views" / f"{p['id']}.json").read_text(encoding="utf-8"))
-                for p in summary["panoramas"]
-            ]
+            records = [v.to_json() for v in rec.views]  # what views/<id>.json holds
             rooms = fuse_records(records).scene["rooms"] if records else []
             out[tag] = {
                 "camera_heights": {r["pano_id"]: round(float(r["camera_height"]), 4) for r in records},
@@ -163,7 +160,7 @@ def zind_pair_reconstruction(
                 "fused_iou_2d": round(iou_2d(np.asarray(rooms[0]["floor_polygon"]), joint), 4)
                 if len(rooms) == 1
                 else None,
-                "room_solve": summary["room_solve"],
+                "room_solve": rec.summary.extra["room_solve"],
                 "seconds": round(seconds, 2),
             }
     return out

@@ -349,11 +349,12 @@ def speed_figures(views: int = 12, height: int = 256, seed: int = 0, preset: str
     with tempfile.TemporaryDirectory() as tmp:
         cfg = GeneratorConfig(preset=preset, height=height, views_min=views, views_max=views)
         scene = write_scene(generate_scene(seed, 0, cfg), Path(tmp) / "scene")
-        summary = reconstruct_scene(scene, Path(tmp) / "out", ReconstructConfig(method="photometric"), progress=False)
-    solve_s = sum(g.get("seconds", 0.0) for g in summary["room_solve"] or [])
-    total = float(summary["timings"]["total_s"])
+        rec = reconstruct_scene(scene, Path(tmp) / "out", ReconstructConfig(method="photometric"), progress=False)
+    summary = rec.summary
+    solve_s = sum(g.get("seconds", 0.0) for g in summary.extra.get("room_solve") or [])
+    total = float((summary.timings or {})["total_s"])
     return {
-        "views": len(summary["panoramas"]),
+        "views": len(summary.panoramas),
         "total_s": round(total, 3),
         "room_solve_s": round(solve_s, 4),
         "share": round(solve_s / total, 5) if total > 0 else None,

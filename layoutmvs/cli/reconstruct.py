@@ -167,7 +167,8 @@ def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
 def _run(args: argparse.Namespace) -> int:
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
-    summary = reconstruct_scene(args.scene_dir, args.out, config_from_args(args), progress=not args.no_progress)
+    rec = reconstruct_scene(args.scene_dir, args.out, config_from_args(args), progress=not args.no_progress)
+    summary = rec.summary.to_json()  # what summary.json holds (--json prints it)
     import sys
 
     for line in summary["warnings"]:

@@ -1,9 +1,10 @@
 """From a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
 
-:func:`record_from_estimate` lifts a method's camera-frame planes to the metric layout of a view:
-camera height, floor / ceiling z, the world floor polygon, the world element planes;
-:func:`estimate_layout_range` renders its layout range. Writing and reading the files is
-:mod:`layoutmvs.formats.records`.
+:func:`view_record` lifts a method's camera-frame planes to the metric layout of a view, as the typed
+:class:`~layoutmvs.formats.record_types.ViewRecord`: camera height, floor / ceiling z, the world floor
+polygon, the world element planes; :func:`record_from_estimate` is its JSON (``ViewRecord.to_json()``, for
+code that edits records as dicts); :func:`estimate_layout_range` renders its layout range. Writing and
+reading the files is :mod:`layoutmvs.formats.records`.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from layoutmvs.formats.record_types import ElementRecord, ViewRecord
 from layoutmvs.layout.layout2d import Layout2D
 
 from .base import ViewEstimate, ViewInput, to_numpy
@@ -27,6 +29,7 @@ __all__ = [
     "jsonable",
     "estimate_to_record",
     "record_from_estimate",
+    "view_record",
     "estimate_layout_range",
 ]
 
@@ -118,6 +121,19 @@ def record_from_estimate(
     source_ids: tuple[str, ...] | list[str] = (),
     layout_source: str | None = None,
 ) -> dict[str, Any]:
+    """The JSON of :func:`view_record` (``views/<id>.json``'s object, for code that edits records as dicts)."""
+    return view_record(pano_id, T_world_cam, image_size, estimate, layout, source_ids, layout_source).to_json()
+
+
+def view_record(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+) -> ViewRecord:
     """The ``OUT/views/<id>.json`` record (docs/design.md, "Reconstruction output") of camera-frame planes.
 
     Args:
@@ -130,15 +146,16 @@ def record_from_estimate(
         layout_source: ``"file"`` / ``"network"``, recorded when given.
 
     Returns:
-        A JSON-serialisable dict with ``pano_id``, ``method``, ``camera_height`` (``d_1``), ``floor_z``
-        (``cam_z - d_1``), ``ceiling_z`` (``cam_z + d_0``), ``floor_polygon`` (world xy, counter-clockwise,
-        the consecutive walls' intersections of :func:`~layoutmvs.layout.lift.metric_layout_from_distances`,
-        or, when those do not form a simple polygon around the camera, the 2D layout lifted at ``d_1``),
-        ``polygon_source`` (``"walls"`` / ``"layout"``), ``elements`` (one
-        ``{"kind", "normal", "distance", "frame": "world", "measured", "confidence"}`` per element in
+        The :class:`~layoutmvs.formats.record_types.ViewRecord`: ``pano_id``, ``method``, ``camera_height``
+        (``d_1``), ``floor_z`` (``cam_z - d_1``), ``ceiling_z`` (``cam_z + d_0``), ``floor_polygon`` (world xy,
+        counter-clockwise, the consecutive walls' intersections of
+        :func:`~layoutmvs.layout.lift.metric_layout_from_distances`, or, when those do not form a simple
+        polygon around the camera, the 2D layout lifted at ``d_1``), ``polygon_source`` (``"walls"`` /
+        ``"layout"``), ``elements`` (one :class:`~layoutmvs.formats.record_types.ElementRecord` per element in
         element order; world planes ``n_w . X = d_w`` with ``n_w = R n``, ``d_w = d + n_w . t`` -- in the
         world frame ``d_w`` may be <= 0), ``layout`` (HorizonNet JSON, :func:`layout_to_json`),
-        ``image_size`` ``[H, W]``, ``T_world_cam``, ``source_ids``, ``method_info`` and ``layout_source``.
+        ``image_size`` ``(H, W)``, ``T_world_cam``, ``source_ids``, ``method_info`` (the estimate's ``info``,
+        :func:`jsonable`) and ``layout_source``.
 
     Raises:
         ValueError: planes that do not fit the layout (count, orientation of ceiling / floor, non-positive
@@ -169,36 +186,33 @@ def record_from_estimate(
     normals = torch.as_tensor(planes[None, :, :3])
     normals = normals / torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
     n_w, d_w = transform_plane(normals, torch.as_tensor(planes[None, :, 3]), T[None])
-    elements = []
-    for e in range(estimate.num_elements):
-        elements.append(
-            {
-                "kind": ELEMENT_KINDS[e] if e < 2 else "wall",
-                "normal": [float(c) for c in n_w[0, e]],
-                "distance": float(d_w[0, e]),
-                "frame": "world",
-                "measured": bool(estimate.measured[e]),
-                "confidence": float(estimate.confidence[e]),
-            }
+    elements = tuple(
+        ElementRecord(
+            kind=ELEMENT_KINDS[e] if e < 2 else "wall",
+            normal=n_w[0, e].numpy(),
+            distance=float(d_w[0, e]),
+            frame="world",
+            measured=bool(estimate.measured[e]),
+            confidence=float(estimate.confidence[e]),
         )
-    record: dict[str, Any] = {
-        "pano_id": pano_id,
-        "method": estimate.method,
-        "camera_height": d1,
-        "floor_z": cam_z - d1,
-        "ceiling_z": cam_z + d0,
-        "floor_polygon": [[float(x), float(y)] for x, y in world_xy],
-        "polygon_source": source,
-        "elements": elements,
-        "layout": layout_to_json(layout),
-        "image_size": [int(image_size[0]), int(image_size[1])],
-        "T_world_cam": [[float(c) for c in row] for row in Tn],
-        "source_ids": list(source_ids),
-        "method_info": jsonable(estimate.info),
-    }
-    if layout_source is not None:
-        record["layout_source"] = layout_source
-    return record
+        for e in range(estimate.num_elements)
+    )
+    return ViewRecord(
+        pano_id=pano_id,
+        method=estimate.method,
+        camera_height=d1,
+        floor_z=cam_z - d1,
+        ceiling_z=cam_z + d0,
+        floor_polygon=world_xy,
+        polygon_source=source,
+        elements=elements,
+        layout=layout_to_json(layout),
+        image_size=(int(image_size[0]), int(image_size[1])),
+        T_world_cam=Tn,
+        source_ids=tuple(source_ids),
+        method_info=jsonable(estimate.info),
+        layout_source=layout_source,
+    )
 
 
 def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int | None = None) -> torch.Tensor:

@@ -220,11 +220,11 @@ def compare_methods(
                     seed=seed,
                     device=device,
                 )
-                summary = reconstruct_scene(scene, pred, rec_config, progress=False)
+                summary = reconstruct_scene(scene, pred, rec_config, progress=False).summary
                 per_scene.append(evaluate_reconstruction(pred, scene))
                 _log(
                     progress,
-                    f"{method}: scene {k + 1}/{len(scenes)} ({scene.name}, {len(summary['panoramas'])} views) "
+                    f"{method}: scene {k + 1}/{len(scenes)} ({scene.name}, {len(summary.panoramas)} views) "
                     f"in {time.perf_counter() - t_scene:.1f} s",
                 )
             timings[method] = time.perf_counter() - t0

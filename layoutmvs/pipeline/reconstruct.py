@@ -8,14 +8,16 @@ Three stages, each its own function:
    write), the scene folder, gravity-aligned poses, every layout file, the source views of every
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
-2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record
-   (:func:`~layoutmvs.pipeline.records.record_from_estimate`). Sources closer to the reference than
-   :data:`MIN_BASELINE` give no parallax and are dropped; a view left without a usable source falls
-   back to the 2D layout at the fixed camera height and says so in its record.
-3. :func:`reconstruct_scene` loops over the panoramas and writes the folder
-   (:mod:`layoutmvs.formats.records`) atomically. A panorama that fails is recorded as failed
-   (``summary["failed"]`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are
-   written; ``strict=True`` makes the first failure abort the run with nothing written.
+2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record, a
+   :class:`~layoutmvs.formats.record_types.ViewRecord` (:func:`~layoutmvs.methods.records.view_record`).
+   Sources closer to the reference than :data:`MIN_BASELINE` give no parallax and are dropped; a view
+   left without a usable source falls back to the 2D layout at the fixed camera height and says so in
+   its record.
+3. :func:`reconstruct_scene` loops over the panoramas, writes the folder (:mod:`layoutmvs.formats.records`)
+   atomically and returns it as a :class:`~layoutmvs.formats.record_types.Reconstruction` (the typed records
+   it wrote). A panorama that fails is recorded as failed (a :class:`~layoutmvs.formats.record_types.FailedView`:
+   ``summary.failed`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are written;
+   ``strict=True`` makes the first failure abort the run with nothing written.
 
 **Layouts.** Without ``layouts_dir`` every 2D layout is predicted by
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`. With ``layouts_dir``, the panoramas that
@@ -36,6 +38,7 @@ in its ``"timings"``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -45,7 +48,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.formats.records import scene_identity, write_json, write_summary, write_view
+from layoutmvs.formats.record_types import FailedView, Reconstruction, ReconstructionSummary, ViewRecord
+from layoutmvs.formats.records import scene_identity, write_summary, write_view
 from layoutmvs.formats.scene import Scene
 from layoutmvs.io.filekind import check_file, check_folder
 from layoutmvs.io.outdir import check_output, staged_output
@@ -53,7 +57,7 @@ from layoutmvs.io.progress import Progress
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
-from layoutmvs.methods.records import estimate_layout_range, record_from_estimate
+from layoutmvs.methods.records import estimate_layout_range, view_record
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
@@ -68,6 +72,13 @@ __all__ = [
     "select_sources",
     "ViewFailed",
 ]
+
+#: The keys of a reconstruction's ``summary.json``, in their order (``room_solve`` after ``floor_consensus``).
+_SUMMARY_ORDER = (
+    "config", "method", "scene", "scene_name", "scene_identity", "options", "seed", "sources", "use_semantic",
+    "layout_tta", "ckpt", "layout_ckpt", "layouts_dir", "panoramas", "failed", "warnings", "floor_consensus",
+    "room_solve", "timings",
+)  # fmt: skip
 
 #: Sources closer than this (m) to the reference are dropped: at 512 px width a floor 1.6 m below moves
 #: by less than 2.5 px, too little parallax for any hypothesis range.
@@ -368,7 +379,7 @@ def estimate_view(plan: ReconstructionPlan, index: int) -> tuple[ViewEstimate, t
 
 def record_view(
     plan: ReconstructionPlan, index: int, estimate: ViewEstimate, source_ids: tuple[str, ...]
-) -> tuple[dict[str, Any], torch.Tensor]:
+) -> tuple[ViewRecord, torch.Tensor]:
     """Stage 3: ``(record, layout range (H, W) m)`` of panorama ``index`` from its (final) estimate.
 
     Raises:
@@ -377,16 +388,16 @@ def record_view(
     v = plan.views[index]
     assert v.layout is not None  # estimate_view refused a view without one
     try:
-        record = record_from_estimate(
+        record = view_record(
             v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids=source_ids, layout_source=v.layout_source
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
-    add_record_fields(record, estimate, v.layout)  # prior / measured distance, views used, ... (the room solve)
+    record = add_record_fields(record, estimate, v.layout)  # prior / measured distance, views used, ... (room solve)
     if v.layout_sanitized is not None:
-        record["layout_sanitized"] = v.layout_sanitized
-        if "repaired" in v.layout_sanitized:
-            record["layout_repaired"] = v.layout_sanitized["repaired"]
+        record = dataclasses.replace(
+            record, layout_sanitized=v.layout_sanitized, layout_repaired=v.layout_sanitized.get("repaired")
+        )
     rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
     return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
 
@@ -413,7 +424,7 @@ def reconstruct_scene(
     out_dir: str | os.PathLike[str],
     config: ReconstructConfig | None = None,
     progress: bool = True,
-) -> dict[str, Any]:
+) -> Reconstruction:
     """Reconstruct every panorama of a scene folder and write ``out_dir`` (see the module docstring).
 
     Args:
@@ -425,13 +436,17 @@ def reconstruct_scene(
         progress: show a progress bar over the panoramas (stderr).
 
     Returns:
-        The summary (also ``out_dir/summary.json``): ``config`` (:meth:`ReconstructConfig.to_json`),
-        ``method``, ``scene``, ``scene_name``, ``scene_identity``, ``options``, ``seed``, ``sources``, ``ckpt``,
-        ``layout_ckpt``, ``layouts_dir``, ``panoramas`` (per reconstructed panorama ``id``, ``camera_height``,
-        ``floor_z``, ``ceiling_z``, ``source_ids``, ``layout_source``, ``layout_sanitized`` (bool),
-        ``layout_repaired`` (bool), ``seconds``), ``failed`` (``id``, ``error``), ``warnings``,
-        ``floor_consensus``, ``room_solve`` (per room: :func:`~layoutmvs.pipeline.room_solve.room_solve`'s
-        entry), ``timings`` (``total_s``, ``setup_s``, ``s_per_view``).
+        The folder written, as :func:`~layoutmvs.formats.records.read_reconstruction` reads it: ``views`` (the
+        :class:`~layoutmvs.formats.record_types.ViewRecord` of each reconstructed panorama), ``failed`` (a
+        :class:`~layoutmvs.formats.record_types.FailedView` each) and ``summary``
+        (:class:`~layoutmvs.formats.record_types.ReconstructionSummary`, ``out_dir/summary.json``): ``config``
+        (:meth:`ReconstructConfig.to_json`), ``method``, ``scene``, ``scene_name``, ``scene_identity``,
+        ``options``, ``seed``, ``sources``, ``ckpt``, ``layout_ckpt``, ``layouts_dir``, ``panoramas`` (per
+        reconstructed panorama ``id``, ``camera_height``, ``floor_z``, ``ceiling_z``, ``source_ids``,
+        ``layout_source``, ``layout_sanitized`` (bool), ``layout_repaired`` (bool), ``seconds``), ``failed``
+        (``id``, ``error``), ``warnings``, ``floor_consensus``, ``extra["room_solve"]`` (per room:
+        :func:`~layoutmvs.pipeline.room_solve.room_solve`'s entry), ``timings`` (``total_s``, ``setup_s``,
+        ``s_per_view``).
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input, with a message naming it.
@@ -443,7 +458,8 @@ def reconstruct_scene(
     method, strict, overwrite = c.method, c.strict, c.overwrite
     plan = plan_reconstruction(scene_dir, out_dir, c)
     per_pano: list[dict[str, Any]] = []
-    failed: list[dict[str, str]] = []
+    records: list[ViewRecord] = []
+    failed: dict[str, FailedView] = {}
     warnings: list[str] = []
     estimates: dict[int, ViewEstimate] = {}
     sources_used: dict[int, tuple[str, ...]] = {}
@@ -452,9 +468,9 @@ def reconstruct_scene(
         (tmp / "views").mkdir()
 
         def fail(i: int, e: Exception) -> None:
-            pid = plan.views[i].id
-            failed.append({"id": pid, "error": str(e)})
-            write_json(tmp / "views" / f"{pid}.json", {"pano_id": pid, "status": "failed", "error": str(e)})
+            failure = FailedView(plan.views[i].id, str(e))
+            write_view(tmp, failure)
+            failed[failure.pano_id] = failure
 
         bar = Progress(len(plan.views), f"reconstruct ({method})", "pano", enabled=progress)
         for i in range(len(plan.views)):
@@ -482,28 +498,29 @@ def reconstruct_scene(
                 fail(i, e)
                 continue
             write_view(tmp, record, rng)
-            if "layout_repaired" in record:
+            records.append(record)
+            if record.layout_repaired is not None:
                 warnings.append(
-                    f"panorama {pid!r}: its 2D layout could not be lifted ({record['layout_repaired']['reason']}); "
+                    f"panorama {pid!r}: its 2D layout could not be lifted ({record.layout_repaired['reason']}); "
                     "it was repaired as the star-shaped room through its corners"
                 )
             per_pano.append(
                 {
                     "id": pid,
-                    "camera_height": record["camera_height"],
-                    "floor_z": record["floor_z"],
-                    "ceiling_z": record["ceiling_z"],
-                    "source_ids": record["source_ids"],
-                    "layout_source": record.get("layout_source"),
-                    "layout_sanitized": "layout_sanitized" in record,
-                    "layout_repaired": "layout_repaired" in record,
+                    "camera_height": record.camera_height,
+                    "floor_z": record.floor_z,
+                    "ceiling_z": record.ceiling_z,
+                    "source_ids": list(record.source_ids),
+                    "layout_source": record.layout_source,
+                    "layout_sanitized": record.layout_sanitized is not None,
+                    "layout_repaired": record.layout_repaired is not None,
                     "seconds": round(seconds[i], 4),
                 }
             )
-        failed.sort(key=lambda f: [v.id for v in plan.views].index(f["id"]))
+        failures = [failed[v.id] for v in plan.views if v.id in failed]  # in the scene's order
         run_s = sum(p["seconds"] for p in per_pano)
         config_json = c.to_json()
-        summary = {
+        keys: dict[str, Any] = {  # summary.json's keys in this order, nulls written
             "config": config_json,
             "method": method,
             "scene": str(plan.root),
@@ -518,7 +535,7 @@ def reconstruct_scene(
             "layout_ckpt": plan.layout_ckpt,
             "layouts_dir": c.layouts_dir,
             "panoramas": per_pano,
-            "failed": failed,
+            "failed": [{"id": f.pano_id, "error": f.error} for f in failures],
             "warnings": warnings,
             "floor_consensus": groups if c.consensus.enabled else None,
             "room_solve": solved if c.room_solve.enabled and c.consensus.enabled else None,
@@ -528,5 +545,7 @@ def reconstruct_scene(
                 "s_per_view": round(run_s / max(len(per_pano), 1), 4),
             },
         }
+        room_solve = keys.pop("room_solve")
+        summary = ReconstructionSummary(**keys, extra={"room_solve": room_solve}, key_order=_SUMMARY_ORDER)
         write_summary(tmp, summary)
-    return summary
+    return Reconstruction(plan.out, summary, records, failures)

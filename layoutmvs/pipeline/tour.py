@@ -433,8 +433,8 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="layoutmvs-tour-scale-") as tmp:
-        summary = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
-    heights = [float(p["camera_height"]) for p in summary["panoramas"]]
+        probe = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
+    heights = [v.camera_height for v in probe.views]
     if not heights:
         raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
     h = float(np.median(heights))
@@ -512,12 +512,13 @@ def _reconstruct_step(
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     t0 = time.perf_counter()
-    summary = reconstruct_scene(scene_dir, tour.path("reconstruct"), rc, progress=progress)
-    heights = [round(float(p["camera_height"]), 4) for p in summary["panoramas"]]
-    failed = [f["error"] for f in summary["failed"]]
-    line = f"wrote {tour.path('reconstruct')} ({len(heights)} panorama(s), method {summary['method']}"
+    rec = reconstruct_scene(scene_dir, tour.path("reconstruct"), rc, progress=progress)
+    heights = [round(v.camera_height, 4) for v in rec.views]
+    failed = [f.error for f in rec.failed]
+    line = f"wrote {tour.path('reconstruct')} ({len(heights)} panorama(s), method {rec.method}"
     line += f"; {len(failed)} failed)" if failed else ")"
-    tour.done("reconstruct", fp, "done", t0, line, camera_heights=heights, failed=failed, warnings=summary["warnings"])
+    warnings = list(rec.summary.warnings)
+    tour.done("reconstruct", fp, "done", t0, line, camera_heights=heights, failed=failed, warnings=warnings)
     return 3 if failed else 0
 
 

@@ -168,7 +168,7 @@ def test_the_device_reaches_the_method_and_the_summary(
 
     monkeypatch.setattr(rc, "make_method", on_the_cpu)
     config = ReconstructConfig(layouts_dir=str(layouts), device="auto")
-    summary = rc.reconstruct_scene(scene_dir, tmp_path / "rec", config, progress=False)
+    summary = rc.reconstruct_scene(scene_dir, tmp_path / "rec", config, progress=False).summary.to_json()
     assert asked == ["cuda"] and summary["config"]["device"] == "cuda"
     assert json.loads((tmp_path / "rec" / "summary.json").read_text())["config"]["device"] == "cuda"
 

@@ -75,7 +75,7 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
     out = tmp_path / "out"
     summary = reconstruct_scene(
         scene, out, ReconstructConfig(method=method, layouts_dir=layouts, ckpt=ckpt), progress=False
-    )
+    ).summary.to_json()
     assert summary["method"] == method
     recs = [json.loads(p.read_text()) for p in sorted((out / "views").glob("*.json"))]
     assert len(recs) == 3

@@ -93,7 +93,9 @@ def test_real_pair_camera_height_within_2_percent(tmp_path: Path):
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     scene = _real_pair_scene(tmp_path)
-    summary = reconstruct_scene(scene, tmp_path / "out", ReconstructConfig(method="photometric"), progress=False)
+    summary = reconstruct_scene(
+        scene, tmp_path / "out", ReconstructConfig(method="photometric"), progress=False
+    ).summary.to_json()
     heights = {p["id"]: p["camera_height"] for p in summary["panoramas"]}
     assert heights == pytest.approx({"p1": 1.0, "p2": 1.0}, rel=0.02), heights
     assert summary["floor_consensus"][0]["views"] == ["p1", "p2"]
@@ -102,7 +104,7 @@ def test_real_pair_camera_height_within_2_percent(tmp_path: Path):
         tmp_path / "alone",
         ReconstructConfig(method="photometric", consensus=ConsensusConfig(enabled=False)),
         progress=False,
-    )
+    ).summary.to_json()
     worst = max(abs(p["camera_height"] - 1.0) for p in alone["panoramas"])
     assert worst > 0.1  # each view on its own is far off: the consensus is what makes it right
 

@@ -17,7 +17,15 @@ from PIL import Image
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
 from layoutmvs.formats.layout_io import read_horizonnet_json, write_horizonnet_json
-from layoutmvs.formats.records import range_path, record_path
+from layoutmvs.formats.record_types import Reconstruction, ViewRecord
+from layoutmvs.formats.records import (
+    range_path,
+    read_reconstruction,
+    read_view_range,
+    record_path,
+    write_summary,
+    write_view,
+)
 from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
 from layoutmvs.methods import (
@@ -39,6 +47,29 @@ HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is no
 
 
 # ----------------------------------------------------------------------------------------------- fixtures
+
+
+def _assert_returned_is_written(rec: Reconstruction, out: Path, tmp: Path) -> None:
+    """``reconstruct_scene`` returns the typed records it wrote: each written again (typed, or as its JSON dict
+    through the types, the old path) gives the folder's bytes, and the folder read back is the same records."""
+    assert rec.folder == out
+    back = read_reconstruction(out)
+    assert rec.ids == back.ids and [f.to_json() for f in rec.failed] == [f.to_json() for f in back.failed]
+    for form, again in (("typed", rec.summary), ("dict", rec.summary.to_json())):
+        d = tmp / f"summary-{form}"
+        d.mkdir()
+        write_summary(d, again)
+        assert (d / "summary.json").read_bytes() == (out / "summary.json").read_bytes()
+    for j, v in enumerate([*rec.views, *rec.failed]):
+        rng = read_view_range(out, v.pano_id, v.image_size) if isinstance(v, ViewRecord) else None
+        for form, again in (("typed", v), ("dict", v.to_json())):
+            d = tmp / f"view-{form}-{j}"
+            d.mkdir()
+            write_view(d, again, rng)
+            assert record_path(d, v.pano_id).read_bytes() == record_path(out, v.pano_id).read_bytes(), v.pano_id
+            if rng is not None:
+                assert range_path(d, v.pano_id).read_bytes() == range_path(out, v.pano_id).read_bytes()
+    assert [v.to_json() for v in back.views] == [v.to_json() for v in rec.views]
 
 
 @pytest.fixture(scope="module")
@@ -401,7 +432,7 @@ def test_layout_network_and_mono_sp(scene_dir: Path, scene_mem: Scene, true_layo
     out = tmp_path / "sp"
     summary = reconstruct_scene(
         scene_dir, out, ReconstructConfig(method="mono-sp", layouts_dir=layouts), progress=False
-    )
+    ).summary.to_json()
     assert [p["layout_source"] for p in summary["panoramas"]] == ["file", "network", "network"]
     for p in summary["panoramas"]:
         rec = json.loads((record_path(out, p["id"])).read_text())
@@ -422,7 +453,7 @@ def test_mono_sp_without_room_height_names_it(scene_mem: Scene) -> None:
 @pytest.mark.skipif(not HAS_PHOTOMETRIC, reason="layoutmvs.models.photometric (helper A) is not written yet")
 def test_photometric_runs_end_to_end(scene_dir: Path, scene_mem: Scene, true_layouts: Path, tmp_path: Path) -> None:
     out = tmp_path / "photo"
-    summary = reconstruct_scene(
+    rec = reconstruct_scene(
         scene_dir,
         out,
         ReconstructConfig(
@@ -432,6 +463,8 @@ def test_photometric_runs_end_to_end(scene_dir: Path, scene_mem: Scene, true_lay
         ),
         progress=False,
     )
+    _assert_returned_is_written(rec, out, tmp_path)  # the room solve's element fields too
+    summary = rec.summary.to_json()
     assert summary["options"] == {"height": 32, "num_hypotheses": 16, "refine_hypotheses": 4}
     for p in summary["panoramas"]:
         rec = json.loads((record_path(out, p["id"])).read_text())
@@ -472,7 +505,9 @@ def test_no_source_view(scene_mem: Scene, tmp_path: Path, true_layouts: Path) ->
     )
     # methods that need no source reconstruct a lonely panorama (and single-panorama scenes)
     out = tmp_path / "mono"
-    summary = reconstruct_scene(scene, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False)
+    summary = reconstruct_scene(
+        scene, out, ReconstructConfig(method="mono", layouts_dir=true_layouts), progress=False
+    ).summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["panoramas"][2]["source_ids"] == []
 
 
@@ -565,17 +600,18 @@ def test_one_failing_view_does_not_lose_the_others(scene_dir: Path, tmp_path: Pa
     register_method("flaky-test", _flaky_factory)
     try:
         out = tmp_path / "partial"
-        summary = reconstruct_scene(
+        rec = reconstruct_scene(
             scene_dir, out, ReconstructConfig(method="flaky-test", layouts_dir=true_layouts), progress=False
         )
     finally:
         unregister_method("flaky-test")
+    _assert_returned_is_written(rec, out, tmp_path)
+    assert [f.pano_id for f in rec.failed] == ["p2"] and rec.ids == ["p0", "p1"]
+    summary = rec.summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1"]
     assert summary["failed"] == [{"id": "p2", "error": "panorama 'p2': boom"}]
     assert json.loads(record_path(out, "p2").read_text())["status"] == "failed"
     assert record_path(out, "p0").is_file() and range_path(out, "p1").is_file() and not range_path(out, "p2").exists()
-    from layoutmvs.formats.records import read_reconstruction
-
     records = read_reconstruction(out).views
     assert [r.pano_id for r in records] == ["p0", "p1"]
 

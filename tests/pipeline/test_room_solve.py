@@ -204,7 +204,7 @@ def test_config_is_checked():
 
 def _run(scene_dir: Path, out: Path, **kw) -> dict:
     cfg = ReconstructConfig(method="photometric", layouts_dir=str(scene_dir / "layout"), **kw)
-    return reconstruct_scene(scene_dir, out, cfg, progress=False)
+    return reconstruct_scene(scene_dir, out, cfg, progress=False).summary.to_json()
 
 
 def test_records_and_summary_of_a_reconstruction(scene_dir: Path, tmp_path: Path):

@@ -83,7 +83,7 @@ def test_messy_layout_file_reconstructs_every_view(
 ) -> None:
     out = tmp_path / method
     config = ReconstructConfig(method=method, layouts_dir=messy_layouts, options=options)
-    summary = reconstruct_scene(scene_dir, out, config, progress=False)
+    summary = reconstruct_scene(scene_dir, out, config, progress=False).summary.to_json()
     _check(out, summary, scene_mem)
 
 
@@ -100,7 +100,9 @@ def test_a_self_crossing_layout_is_repaired_not_lost(scene_dir: Path, scene_mem:
             lay = Layout2D(c, lay.height, lay.width, occluded=np.eye(len(c), dtype=bool)[1])
         write_horizonnet_json(lay, d / f"{p.id}.json")
     out = tmp_path / "out"
-    summary = reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False)
+    summary = reconstruct_scene(
+        scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False
+    ).summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p1", "p2"] and summary["failed"] == []
     assert {p["id"]: p["layout_repaired"] for p in summary["panoramas"]} == {"p0": False, "p1": True, "p2": False}
     rec = json.loads(record_path(out, "p1").read_text())
@@ -125,7 +127,9 @@ def test_unusable_layout_fails_that_view_only(scene_dir: Path, scene_mem: Scene,
             lay = Layout2D(c, lay.height, lay.width)
         write_horizonnet_json(lay, d / f"{p.id}.json")
     out = tmp_path / "out"
-    summary = reconstruct_scene(scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False)
+    summary = reconstruct_scene(
+        scene_dir, out, ReconstructConfig(method="mono", layouts_dir=d), progress=False
+    ).summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ["p0", "p2"]
     assert [f["id"] for f in summary["failed"]] == ["p1"]
     err = summary["failed"][0]["error"]
