@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -345,7 +346,7 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
 
     def fake(scene, out, cfg, progress=False):
         seen.append(cfg.method)
-        return {"panoramas": [{"camera_height": 2.0}]}
+        return SimpleNamespace(views=[SimpleNamespace(camera_height=2.0)])  # a Reconstruction's views
 
     monkeypatch.setattr(recon_mod, "reconstruct_scene", fake)
     cfg = TourConfig(reconstruct=ReconstructConfig(method=method), camera_height=1.5)
