@@ -152,14 +152,18 @@ def bench_adapt(
         work_dir: where the scenes and the adapted checkpoint go (default a temporary folder, removed).
         scenes_dir, heldout_dir: existing scene folders (or folders of them) instead of generating.
         diagnose: also compute :func:`pseudo_label_errors` (one more reconstruction per tour scene).
-        adapt_options: more :func:`~layoutmvs.pipeline.adapt.adapt_layout` keywords (``lr``, ``anchor_weight``,
+        adapt_options: more :class:`~layoutmvs.pipeline.adapt.AdaptConfig` settings (``lr``, ``anchor_weight``,
             ``tau``, ...).
     """
-    from layoutmvs.pipeline.adapt import adapt_layout
+    from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
     from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     t0 = time.perf_counter()
     opts = dict(adapt_options or {})
+    base = None if ckpt is None else str(ckpt)
+    adapt_config = AdaptConfig.from_settings(  # checked before anything is generated
+        steps=int(steps), seed=int(seed), ckpt=base, height=int(height), overwrite=True, **opts
+    )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-adapt-") as tmp:
         work = Path(work_dir) if work_dir is not None else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
@@ -194,9 +198,7 @@ def bench_adapt(
             result["pseudo_label_error_rad"] = pseudo_label_errors(tour_dirs, ckpt, height, seed, **label_keys)
         out = work / "adapted.safetensors"
         t1 = time.perf_counter()
-        report = adapt_layout(
-            tour_dirs, out, steps=int(steps), seed=int(seed), ckpt=ckpt, height=int(height), overwrite=True, **opts
-        )
+        report = adapt_layout(tour_dirs, out, adapt_config)
         adapt_s = time.perf_counter() - t1
         result["tour"]["after"] = _scores(out, tour, height, seed)
         if held is not None:
@@ -256,16 +258,20 @@ def bench_adapt_zind_pair(
 
     Args:
         fixture: the folder ``zind_pair_1050`` (the two JPEGs and ``pair.json``).
-        steps, seed, ckpt, adapt_options: :func:`~layoutmvs.pipeline.adapt.adapt_layout`'s.
+        steps, seed, ckpt, adapt_options: :class:`~layoutmvs.pipeline.adapt.AdaptConfig` settings.
         work_dir: keep the scene folder, the reconstructions and the adapted checkpoint here.
     """
     import json
 
     from layoutmvs.importers.write import import_poses
     from layoutmvs.io.jsonfile import read_json_file
-    from layoutmvs.pipeline.adapt import adapt_layout
+    from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
 
     t0 = time.perf_counter()
+    base = None if ckpt is None else str(ckpt)
+    adapt_config = AdaptConfig.from_settings(
+        steps=int(steps), seed=int(seed), ckpt=base, overwrite=True, **dict(adapt_options or {})
+    )
     fx = Path(fixture)
     pair = read_json_file(fx / "pair.json", "zind_pair_1050 pair.json", dict)
     truth = np.asarray(pair["joint_visible_layout"], dtype=np.float64)[:, ::-1].copy()  # ZInD (x, y) -> (y, x)
@@ -277,9 +283,7 @@ def bench_adapt_zind_pair(
         result: dict[str, Any] = {"fixture": str(fx), "seed": int(seed), "steps": int(steps)}
         result["before"] = _pair_scores(scene, work / "rec_before", ckpt, truth, seed)
         out = work / "adapted.safetensors"
-        report = adapt_layout(
-            [scene], out, steps=int(steps), seed=int(seed), ckpt=ckpt, overwrite=True, **dict(adapt_options or {})
-        )
+        report = adapt_layout([scene], out, adapt_config)
         result["after"] = _pair_scores(scene, work / "rec_after", out, truth, seed)
         result["adapt"] = {
             "views": report["views"],

@@ -76,15 +76,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from layoutmvs.fusion.pseudo_label import DEFAULT_TAU
-    from layoutmvs.pipeline.adapt import adapt_layout, report_path
+    from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout, report_path
 
     def log(line: str) -> None:
         if not args.quiet:
             print(f"layoutmvs adapt: {line}", file=sys.stderr)
 
-    report = adapt_layout(
-        args.scene_dirs,
-        args.out,
+    config = AdaptConfig(
         steps=args.steps,
         seed=args.seed,
         ckpt=args.ckpt,
@@ -98,9 +96,9 @@ def _run(args: argparse.Namespace) -> int:
         options=dict(args.option),
         rounds=args.rounds,
         min_gain=args.min_gain,
-        log=log,
         device=device_from_args(args),
     )
+    report = adapt_layout(args.scene_dirs, args.out, config, log=log)
     summary = {
         "checkpoint": report["checkpoint"],
         "report": str(report_path(args.out)),

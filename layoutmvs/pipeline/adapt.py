@@ -30,12 +30,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import statistics
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -45,6 +48,8 @@ from layoutmvs.fusion.pseudo_label import (
     DEFAULT_ROOM_VOTE,
     DEFAULT_SINGLE_WEIGHT,
     DEFAULT_TAU,
+    LABEL_MODES,
+    VOTE_MODES,
     PseudoLabel,
     pseudo_labels,
 )
@@ -52,10 +57,125 @@ from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
-__all__ = ["WRITTEN_BY", "report_path", "adapt_layout", "scene_pseudo_labels"]
+__all__ = ["WRITTEN_BY", "AdaptConfig", "report_path", "adapt_layout", "scene_pseudo_labels"]
 
 #: ``meta["written_by"]`` of the checkpoints (and ``"written_by"`` of the reports) adapt writes.
 WRITTEN_BY = "layoutmvs adapt"
+
+
+def _number(name: str, value: Any, ok: Callable[[float], bool], want: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and ok(value)):
+        raise ValueError(f"{name}: expected {want}, got {value!r}")
+    return float(value)
+
+
+def _whole(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
+        raise ValueError(
+            f"{name}: expected a whole number >= {lo}" + (f" and <= {hi}" if hi else "") + f", got {value!r}"
+        )
+    return int(value)
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Every setting of a run of :func:`adapt_layout` (``layoutmvs adapt``, the tour's adapt step, the adapt
+    benchmark), checked when built (one ``ValueError`` naming the setting, as ``--<name>``).
+
+    Attributes:
+        steps: optimiser steps of the fine-tuning (``>= 0``).
+        seed: seed of the reconstruction and of the fine-tuning, ``0 <= seed < 2**32``.
+        ckpt: the layout checkpoint to adapt (``None``: the shipped ``layout_sp.safetensors``).
+        height: the network's input height, a multiple of 32 (``None``: the checkpoint's ``input_height``,
+            else 128); written as the new checkpoint's ``input_height``. The layouts reconstructed in step 1
+            are predicted at the base checkpoint's own input height, as ``reconstruct`` does.
+        lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
+        tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
+        label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
+            (``room_vote`` the fusion's; ``votes="own"``: the control without multi-view information).
+        method, sources, options: the reconstruction's method (default the training-free ``photometric``),
+            source views and method options (stored read-only).
+        overwrite: replace a checkpoint (and report) that adapt wrote.
+        device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``,
+            resolved when the config is built (:func:`~layoutmvs.pipeline.config.resolve_device`: a GPU asked
+            for and absent is refused before anything is read); the report's ``settings.device`` is the one used.
+            The checkpoint is written from the CPU.
+        rounds: label -> fine-tune rounds, at most (``steps`` each): round ``r + 1``'s pseudo-labels come
+            from round ``r``'s network. It stops early when a round's labels agree (the mean column weight
+            of :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`) less than ``min_gain`` more than the
+            previous round's, keeping the previous round's network.
+        min_gain: see ``rounds``.
+    """
+
+    steps: int = 200
+    seed: int = 0
+    ckpt: str | None = None
+    height: int | None = None
+    lr: float = 3e-4
+    batch_size: int = 4
+    anchor_weight: float = 0.5
+    tau: float = DEFAULT_TAU
+    single_weight: float = DEFAULT_SINGLE_WEIGHT
+    method: str = "photometric"
+    sources: int = 3
+    overwrite: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict)
+    label: str = "median"
+    distance_weighting: bool = True
+    room_vote: float = DEFAULT_ROOM_VOTE
+    votes: str = "room"
+    device: str = "cpu"
+    rounds: int = 1
+    min_gain: float = 0.005
+
+    def __post_init__(self) -> None:
+        from .config import resolve_device
+
+        set_ = object.__setattr__
+        set_(self, "steps", _whole("--steps", self.steps, 0))
+        set_(self, "seed", _whole("--seed", self.seed, 0, 2**32 - 1))
+        if self.ckpt is not None:
+            text = os.fspath(self.ckpt)
+            if not isinstance(text, str) or not text.strip():
+                raise ValueError("--ckpt: an empty path; give a checkpoint, or leave it out")
+            set_(self, "ckpt", text)
+        if self.height is not None and (_whole("--height", self.height, 32) % 32):
+            raise ValueError(f"--height: expected a positive multiple of 32 (the network's stride), got {self.height}")
+        set_(self, "lr", _number("--lr", self.lr, lambda v: v > 0, "a positive number"))
+        set_(self, "batch_size", _whole("--batch-size", self.batch_size, 1))
+        set_(self, "anchor_weight", _number("--anchor-weight", self.anchor_weight, lambda v: v >= 0, "a number >= 0"))
+        set_(self, "tau", _number("--tau", self.tau, lambda v: v > 0, "a positive number of radians"))
+        set_(
+            self,
+            "single_weight",
+            _number("single_weight", self.single_weight, lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+        )
+        set_(self, "room_vote", _number("room_vote", self.room_vote, lambda v: 0 <= v < 1, "a fraction in [0, 1)"))
+        set_(self, "min_gain", _number("--min-gain", self.min_gain, lambda v: True, "a number"))
+        set_(self, "rounds", _whole("--rounds", self.rounds, 1))
+        set_(self, "sources", _whole("--sources", self.sources, 1, 64))
+        if not isinstance(self.method, str) or not self.method:
+            raise ValueError(f"--method: expected a method name, got {self.method!r}")
+        if self.label not in LABEL_MODES:
+            raise ValueError(f"label: expected one of {LABEL_MODES}, got {self.label!r}")
+        if self.votes not in VOTE_MODES:
+            raise ValueError(f"votes: expected one of {VOTE_MODES}, got {self.votes!r}")
+        for name in ("overwrite", "distance_weighting"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        if not isinstance(self.options, Mapping) or not all(isinstance(k, str) for k in self.options):
+            raise ValueError(f"--option: expected a mapping of option names to values, got {self.options!r}")
+        set_(self, "options", MappingProxyType(dict(self.options)))
+        set_(self, "device", resolve_device(self.device))
+
+    @classmethod
+    def from_settings(cls, base: AdaptConfig | None = None, **settings: Any) -> AdaptConfig:
+        """``base`` (default: the defaults) with ``settings`` changed; an unknown setting is refused, named."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise ValueError(f"adapt: unknown setting(s) {unknown}; known: {', '.join(sorted(known))}")
+        return dataclasses.replace(base, **settings) if base is not None else cls(**settings)
 
 
 def report_path(out: str | os.PathLike[str]) -> Path:
@@ -218,66 +338,40 @@ def _round_labels(
 
 
 def adapt_layout(
-    scene_dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *args: Any, **kw: Any
+    scene_dirs: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    config: AdaptConfig | None = None,
+    *,
+    log: Callable[[str], None] | None = None,
+    **settings: Any,
 ) -> dict[str, Any]:
-    """:func:`_adapt_layout` holding the lock of ``out`` (:mod:`layoutmvs.io.lock`) for the whole run: a
-    second adapt into the same checkpoint is refused (one line)."""
+    """Self-train the layout network on the scene folders and write the adapted checkpoint ``out``.
+
+    Holds the lock of ``out`` (:mod:`layoutmvs.io.lock`) for the whole run: a second adapt into the same
+    checkpoint is refused (one line). ``settings`` are :class:`AdaptConfig` fields, applied over ``config``
+    (:meth:`AdaptConfig.from_settings`: an unknown one is refused, named); ``log`` is called with a line
+    per stage (e.g. ``print`` to stderr; ``None``: quiet). See :func:`_adapt_layout`.
+    """
+    if config is not None and not isinstance(config, AdaptConfig):
+        raise TypeError(f"config: expected an AdaptConfig, got {type(config).__name__}")
+    cfg = AdaptConfig.from_settings(config, **settings) if settings or config is None else config
     with output_lock(out, "--out"):
-        return _adapt_layout(scene_dirs, out, *args, **kw)
+        return _adapt_layout(scene_dirs, out, cfg, log)
 
 
 def _adapt_layout(
     scene_dirs: Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str],
-    steps: int = 200,
-    seed: int = 0,
-    ckpt: str | os.PathLike[str] | None = None,
-    height: int | None = None,
-    lr: float = 3e-4,
-    batch_size: int = 4,
-    anchor_weight: float = 0.5,
-    tau: float = DEFAULT_TAU,
-    single_weight: float = DEFAULT_SINGLE_WEIGHT,
-    method: str = "photometric",
-    sources: int = 3,
-    overwrite: bool = False,
-    options: Mapping[str, Any] | None = None,
-    label: str = "median",
-    distance_weighting: bool = True,
-    room_vote: float = DEFAULT_ROOM_VOTE,
-    votes: str = "room",
+    c: AdaptConfig,
     log: Callable[[str], None] | None = None,
-    device: str = "cpu",
-    rounds: int = 1,
-    min_gain: float = 0.005,
 ) -> dict[str, Any]:
-    """Self-train the layout network of ``ckpt`` on the scene folders and write the adapted checkpoint ``out``.
+    """Self-train the layout network of ``c.ckpt`` on the scene folders and write the adapted checkpoint ``out``.
 
     Args:
         scene_dirs: one or more scene folders (a user's tour; no labels needed).
         out: the ``.safetensors`` file to write (the report goes to :func:`report_path`).
-        steps: optimiser steps of the fine-tuning.
-        seed: seed of the reconstruction and of the fine-tuning.
-        ckpt: the layout checkpoint to adapt (default the shipped ``layout_sp.safetensors``).
-        height: the network's input height, a multiple of 32 (default the checkpoint's ``input_height``,
-            else 128); written as the new checkpoint's ``input_height``. The layouts reconstructed in step 1
-            are predicted at the base checkpoint's own input height, as ``reconstruct`` does.
-        lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
-        tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
-        label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
-            (``votes="own"``: the control without multi-view information).
-        method, sources, options: the reconstruction's method (default the training-free ``photometric``),
-            source views and method options.
-        overwrite: replace a checkpoint (and report) that adapt wrote.
-        log: called with a line per stage (e.g. ``print`` to stderr); ``None``: quiet.
-        device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``
-            (:func:`~layoutmvs.pipeline.config.resolve_device`; recorded as ``settings.device``, the one used).
-            The checkpoint is written from the CPU.
-        rounds: label -> fine-tune rounds, at most (``steps`` each): round ``r + 1``'s pseudo-labels come
-            from round ``r``'s network. It stops early when a round's labels agree (the mean column weight
-            of :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`) less than ``min_gain`` more than the
-            previous round's, keeping the previous round's network.
-        min_gain: see ``rounds``.
+        c: the settings (:class:`AdaptConfig`).
+        log: called with a line per stage; ``None``: quiet.
 
     Returns:
         The report (also written beside the checkpoint): ``written_by``, ``checkpoint``, ``base_checkpoint``,
@@ -294,9 +388,10 @@ def _adapt_layout(
     from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint, write_checkpoint
     from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout, weighted_loss
 
-    from .config import resolve_device
-
-    device = resolve_device(device)  # a GPU asked for and absent: refused before anything is read
+    steps, seed, ckpt, height, overwrite, rounds, min_gain = (
+        c.steps, c.seed, c.ckpt, c.height, c.overwrite, c.rounds, c.min_gain
+    )  # fmt: skip
+    device = c.device  # resolved when the config was built: a GPU asked for and absent was refused then
     say = log or (lambda _line: None)
     t_start = time.perf_counter()
     out = Path(out)
@@ -312,13 +407,7 @@ def _adapt_layout(
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
     for root in roots:
         _check_scene_dir(root)
-    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
-        raise ValueError(f"--rounds: expected a whole number >= 1, got {rounds!r}")
-    if not (isinstance(min_gain, int | float) and np.isfinite(min_gain)):
-        raise ValueError(f"--min-gain: expected a number, got {min_gain!r}")
-    config = FinetuneConfig(
-        steps=int(steps), lr=float(lr), batch_size=int(batch_size), anchor_weight=float(anchor_weight), seed=int(seed)
-    )
+    config = FinetuneConfig(steps=steps, lr=c.lr, batch_size=c.batch_size, anchor_weight=c.anchor_weight, seed=seed)
     model_cfg, base_meta, _state = read_checkpoint(base, "--ckpt")
     model = load_checkpoint(base)
     if not hasattr(model, "postprocess_mode"):
@@ -334,15 +423,15 @@ def _adapt_layout(
         trained = None
         label_settings = {
             "seed": seed,
-            "method": method,
-            "sources": sources,
-            "tau": tau,
-            "single_weight": single_weight,
-            "options": options,
-            "label": label,
-            "distance_weighting": distance_weighting,
-            "room_vote": room_vote,
-            "votes": votes,
+            "method": c.method,
+            "sources": c.sources,
+            "tau": c.tau,
+            "single_weight": c.single_weight,
+            "options": dict(c.options),
+            "label": c.label,
+            "distance_weighting": c.distance_weighting,
+            "room_vote": c.room_vote,
+            "votes": c.votes,
             "device": device,
         }
         read: dict[tuple[int, str], torch.Tensor] = {}
@@ -411,18 +500,18 @@ def _adapt_layout(
         "lr": config.lr,
         "batch_size": config.batch_size,
         "anchor_weight": config.anchor_weight,
-        "tau": float(tau),
-        "single_weight": float(single_weight),
-        "label": label,
-        "distance_weighting": bool(distance_weighting),
-        "room_vote": float(room_vote),
-        "votes": votes,
-        "method": method,
-        "sources": int(sources),
-        "options": dict(options or {}),
+        "tau": c.tau,
+        "single_weight": c.single_weight,
+        "label": c.label,
+        "distance_weighting": c.distance_weighting,
+        "room_vote": c.room_vote,
+        "votes": c.votes,
+        "method": c.method,
+        "sources": c.sources,
+        "options": dict(c.options),
         "device": device,
-        "rounds": int(rounds),
-        "min_gain": float(min_gain),
+        "rounds": rounds,
+        "min_gain": c.min_gain,
     }
     meta = {
         "written_by": WRITTEN_BY,

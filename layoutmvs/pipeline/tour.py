@@ -465,21 +465,19 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     if not decision["run"]:
         tour.done("adapt", fp, "skipped", t0, f"skipped: {decision['why']}", decision=decision)
         return None
-    from layoutmvs.pipeline.adapt import adapt_layout
+    from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
 
-    report = adapt_layout(
-        [scene_dir],
-        ckpt,
+    config = AdaptConfig(
         steps=cfg.adapt_steps,
         rounds=cfg.adapt_rounds,
         seed=rc.seed,
         ckpt=rc.layout_ckpt,
         sources=rc.sources,
         overwrite=True,
-        options=dict(rc.options) if rc.method == "photometric" else None,
-        log=lambda line: tour.log(f"adapt: {line}"),
+        options=dict(rc.options) if rc.method == "photometric" else {},
         device=rc.device,
     )
+    report = adapt_layout([scene_dir], ckpt, config, log=lambda line: tour.log(f"adapt: {line}"))
     line = (
         f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
         f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision['why']})"

@@ -3,6 +3,7 @@ checkpoint it writes, ``reconstruct --layout-ckpt`` with it, and the command's e
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -187,3 +188,32 @@ def test_cli_rounds_are_checked_before_anything_runs(tour: Path, tmp_path: Path,
     assert main(["adapt", str(tour), "--out", str(out), "--rounds", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--rounds" in err[0] and not out.exists()
+
+
+def test_adapt_config_checks_every_setting_when_built() -> None:
+    from layoutmvs.pipeline.adapt import AdaptConfig
+
+    c = AdaptConfig(steps=3, options={"height": 32})
+    assert c.steps == 3 and dict(c.options) == {"height": 32} and c.device == "cpu"
+    with pytest.raises(TypeError):
+        c.options["x"] = 1  # type: ignore[index]
+    for bad, match in (
+        ({"rounds": 0}, "--rounds"),
+        ({"min_gain": float("nan")}, "--min-gain"),
+        ({"height": 48}, "--height"),
+        ({"lr": 0}, "--lr"),
+        ({"batch_size": 0}, "--batch-size"),
+        ({"tau": -1.0}, "--tau"),
+        ({"label": "mean"}, "label"),
+        ({"votes": "all"}, "votes"),
+        ({"room_vote": 1.0}, "room_vote"),
+        ({"steps": True}, "--steps"),
+        ({"device": "tpu"}, "device"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            AdaptConfig(**bad)
+    with pytest.raises(ValueError, match=r"unknown setting\(s\) \['stepz'\]"):
+        AdaptConfig.from_settings(stepz=2)
+    assert AdaptConfig.from_settings(c, lr=1e-2) == dataclasses.replace(c, lr=1e-2)
+    with pytest.raises(ValueError, match=r"unknown setting\(s\) \['stepz'\]"):
+        adapt_layout([], "x.safetensors", stepz=2)
