@@ -1,14 +1,22 @@
 """From a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
 
-:func:`view_record` lifts a method's camera-frame planes to the metric layout of a view, as the typed
-:class:`~layoutmvs.formats.record_types.ViewRecord`: camera height, floor / ceiling z, the world floor
-polygon, the world element planes; :func:`record_from_estimate` is its JSON (``ViewRecord.to_json()``, for
-code that edits records as dicts); :func:`estimate_layout_range` renders its layout range. Writing and
-reading the files is :mod:`layoutmvs.formats.records`.
+The one place a view's record is assembled, typed (:class:`~layoutmvs.formats.record_types.ViewRecord`):
+
+* :func:`view_record` lifts a method's camera-frame planes to the metric layout of a view: camera height,
+  floor / ceiling z, the world floor polygon, the world element planes (the geometry is
+  :mod:`layoutmvs.layout.lift`'s);
+* :func:`add_record_fields` adds the room solve's :data:`RECORD_ELEMENT_FIELDS` to its elements;
+* :func:`reconstruction_record` is what ``reconstruct`` writes: both, plus the layout sanitizer's report
+  (``layout_sanitized`` / ``layout_repaired``).
+
+:func:`record_from_estimate` is :func:`view_record`'s JSON (``ViewRecord.to_json()``, for code that edits
+records as dicts); :func:`estimate_layout_range` renders a view's layout range. Writing and reading the files
+is :mod:`layoutmvs.formats.records`, which checks every record it writes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
@@ -30,6 +38,9 @@ __all__ = [
     "estimate_to_record",
     "record_from_estimate",
     "view_record",
+    "RECORD_ELEMENT_FIELDS",
+    "add_record_fields",
+    "reconstruction_record",
     "estimate_layout_range",
 ]
 
@@ -37,6 +48,8 @@ __all__ = [
 RANGE_STRIP_PIXELS = 2048 * 1024
 #: ``kind`` of elements 0 and 1; elements ``2..`` are walls.
 ELEMENT_KINDS = ("ceiling", "floor")
+#: What the room solve adds to each element of a view's record (``views/<id>.json``).
+RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "sharpness", "moved", "room_plane")
 
 
 def layout_to_json(layout: Layout2D) -> dict[str, Any]:
@@ -212,6 +225,67 @@ def view_record(
         source_ids=tuple(source_ids),
         method_info=jsonable(estimate.info),
         layout_source=layout_source,
+    )
+
+
+def add_record_fields(record: ViewRecord, estimate: Any, layout: Any) -> ViewRecord:
+    """``record`` with :data:`RECORD_ELEMENT_FIELDS` in each element's ``extra`` (a new record).
+
+    From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
+    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
+    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
+    itself where the method measured the element, no sharpness, not moved, no room plane.
+    """
+    from layoutmvs.layout.lift import layout_element_planes
+
+    method_info = dict(record.method_info)
+    info = method_info.pop("room_solve", None)
+    if info is not None:
+        method_info["room_solve"] = {"applied": True}  # written last, as the key moved
+        added = [{k: extra[k] for k in RECORD_ELEMENT_FIELDS} for extra in info["elements"]]
+    else:
+        h = float(estimate.planes[1, 3])
+        prior = layout_element_planes(layout, h)[:, 3]
+        added = [
+            {
+                "prior_distance": round(float(prior[e]), 6),
+                "measured_distance": round(float(estimate.planes[e, 3]), 6),
+                "views_used": [record.pano_id] if bool(estimate.measured[e]) else [],
+                "sharpness": None,
+                "moved": False,
+                "room_plane": None,
+            }
+            for e in range(len(record.elements))
+        ]
+    elements = tuple(
+        dataclasses.replace(el, extra={**el.extra, **more}) for el, more in zip(record.elements, added, strict=True)
+    )
+    return dataclasses.replace(record, elements=elements, method_info=method_info)
+
+
+def reconstruction_record(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+    layout_sanitized: Mapping[str, Any] | None = None,
+) -> ViewRecord:
+    """The record ``reconstruct`` writes for a view (``views/<id>.json``): :func:`view_record`, then
+    :func:`add_record_fields`, then the sanitizer's report ``layout_sanitized`` (when it changed the layout)
+    and its ``repaired`` part as ``layout_repaired``.
+
+    Raises:
+        ValueError: as :func:`view_record`.
+    """
+    record = view_record(pano_id, T_world_cam, image_size, estimate, layout, source_ids, layout_source)
+    record = add_record_fields(record, estimate, layout)
+    if layout_sanitized is None:
+        return record
+    return dataclasses.replace(
+        record, layout_sanitized=layout_sanitized, layout_repaired=layout_sanitized.get("repaired")
     )
 
 

@@ -9,7 +9,7 @@ Three stages, each its own function:
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
 2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record, a
-   :class:`~layoutmvs.formats.record_types.ViewRecord` (:func:`~layoutmvs.methods.records.view_record`).
+   :class:`~layoutmvs.formats.record_types.ViewRecord` (:func:`~layoutmvs.methods.records.reconstruction_record`).
    Sources closer to the reference than :data:`MIN_BASELINE` give no parallax and are dropped; a view
    left without a usable source falls back to the 2D layout at the fixed camera height and says so in
    its record.
@@ -38,7 +38,6 @@ in its ``"timings"``.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -57,11 +56,11 @@ from layoutmvs.io.progress import Progress
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
-from layoutmvs.methods.records import estimate_layout_range, view_record
+from layoutmvs.methods.records import estimate_layout_range, reconstruction_record
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
-from .room_output import add_record_fields, solved_layout_range
+from .room_output import solved_layout_range
 
 __all__ = [
     "MIN_BASELINE",
@@ -388,16 +387,11 @@ def record_view(
     v = plan.views[index]
     assert v.layout is not None  # estimate_view refused a view without one
     try:
-        record = view_record(
-            v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids=source_ids, layout_source=v.layout_source
+        record = reconstruction_record(  # with the room solve's fields and the sanitizer's report
+            v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids, v.layout_source, v.layout_sanitized
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
-    record = add_record_fields(record, estimate, v.layout)  # prior / measured distance, views used, ... (room solve)
-    if v.layout_sanitized is not None:
-        record = dataclasses.replace(
-            record, layout_sanitized=v.layout_sanitized, layout_repaired=v.layout_sanitized.get("repaired")
-        )
     rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
     return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
 

@@ -1,59 +1,19 @@
-"""What the room solve writes: the new fields of a view's record and the layout range of a solved view.
+"""What the room solve writes: the layout range of a solved view.
 
-:func:`add_record_fields` gives a record (``views/<id>.json``, a
-:class:`~layoutmvs.formats.record_types.ViewRecord`) with :data:`RECORD_ELEMENT_FIELDS` on every element;
-:func:`solved_layout_range` renders a solved view's metric room
-(:mod:`layoutmvs.pipeline.room_solve`).
+:func:`solved_layout_range` renders a solved view's metric room (:mod:`layoutmvs.pipeline.room_solve`). The
+fields it adds to a view's record (:data:`RECORD_ELEMENT_FIELDS`, :func:`add_record_fields`) are assembled
+with the rest of the record in :mod:`layoutmvs.methods.records` (re-exported here).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 
-from layoutmvs.formats.record_types import ViewRecord
+from layoutmvs.methods.records import RECORD_ELEMENT_FIELDS, add_record_fields
 
 __all__ = ["RECORD_ELEMENT_FIELDS", "add_record_fields", "solved_layout_range"]
-
-#: What the room solve adds to each element of a view's record (``views/<id>.json``).
-RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "sharpness", "moved", "room_plane")
-
-
-def add_record_fields(record: ViewRecord, estimate: Any, layout: Any) -> ViewRecord:
-    """``record`` with :data:`RECORD_ELEMENT_FIELDS` in each element's ``extra`` (a new record).
-
-    From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
-    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
-    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
-    itself where the method measured the element, no sharpness, not moved, no room plane.
-    """
-    from layoutmvs.layout.lift import layout_element_planes
-
-    method_info = dict(record.method_info)
-    info = method_info.pop("room_solve", None)
-    if info is not None:
-        method_info["room_solve"] = {"applied": True}  # written last, as the key moved
-        added = [{k: extra[k] for k in RECORD_ELEMENT_FIELDS} for extra in info["elements"]]
-    else:
-        h = float(estimate.planes[1, 3])
-        prior = layout_element_planes(layout, h)[:, 3]
-        added = [
-            {
-                "prior_distance": round(float(prior[e]), 6),
-                "measured_distance": round(float(estimate.planes[e, 3]), 6),
-                "views_used": [record.pano_id] if bool(estimate.measured[e]) else [],
-                "sharpness": None,
-                "moved": False,
-                "room_plane": None,
-            }
-            for e in range(len(record.elements))
-        ]
-    elements = tuple(
-        dataclasses.replace(el, extra={**el.extra, **more}) for el, more in zip(record.elements, added, strict=True)
-    )
-    return dataclasses.replace(record, elements=elements, method_info=method_info)
 
 
 def solved_layout_range(estimate: Any, T_world_cam: Any, size: tuple[int, int]) -> Any:
