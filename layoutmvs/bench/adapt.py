@@ -87,10 +87,10 @@ def pseudo_label_errors(
     err_l, err_p, wts = [], [], []
     for root in scene_dirs:
         with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-adapt-") as tmp:
-            labels, _info = scene_pseudo_labels(root, predictor.path, height, Path(tmp) / "rec", seed, **label_options)
+            got = scene_pseudo_labels(root, predictor.path, height, Path(tmp) / "rec", seed=seed, **label_options)
         scene = read_scene(root, load_images=False)
         by_id = {p.id: p for p in scene.panoramas}
-        for lab in labels:
+        for lab in got.labels:
             pano = load_panorama(by_id[lab.pano_id], root)
             true = pano.layout
             if true is None:

@@ -57,7 +57,7 @@ from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
-__all__ = ["WRITTEN_BY", "AdaptConfig", "report_path", "adapt_layout", "scene_pseudo_labels"]
+__all__ = ["WRITTEN_BY", "AdaptConfig", "ScenePseudoLabels", "report_path", "adapt_layout", "scene_pseudo_labels"]
 
 #: ``meta["written_by"]`` of the checkpoints (and ``"written_by"`` of the reports) adapt writes.
 WRITTEN_BY = "layoutmvs adapt"
@@ -232,23 +232,51 @@ def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
     return torch.stack(out)
 
 
+@dataclass(frozen=True, eq=False)
+class ScenePseudoLabels:
+    """One scene's pseudo-labels (steps 1-2 of the module docstring) and what became of its views.
+
+    Attributes:
+        scene: the scene folder.
+        labels: the labelled views' :class:`~layoutmvs.fusion.pseudo_label.PseudoLabel`.
+        views: the scene's panoramas (reconstructed or failed).
+        failed: the reconstruction's failures (``summary.failed``: ``{"id", "error"}``).
+        skipped: views without a label, with the reason.
+        rooms: the fused rooms' ``{"id", "views"}``.
+    """
+
+    scene: str
+    labels: tuple[PseudoLabel, ...]
+    views: int
+    failed: tuple[Mapping[str, Any], ...] = ()
+    skipped: tuple[Any, ...] = ()
+    rooms: tuple[Mapping[str, Any], ...] = ()
+
+    @property
+    def labelled(self) -> int:
+        """How many views got a label."""
+        return len(self.labels)
+
+    def to_json(self) -> dict[str, Any]:
+        """The report's entry: ``scene``, ``views``, ``failed``, ``skipped``, ``rooms``, ``labelled``."""
+        return {
+            "scene": self.scene,
+            "views": self.views,
+            "failed": list(self.failed),
+            "skipped": list(self.skipped),
+            "rooms": list(self.rooms),
+            "labelled": self.labelled,
+        }
+
+
 def scene_pseudo_labels(
     scene_dir: str | os.PathLike[str],
-    layout_ckpt: str | os.PathLike[str],
+    layout_ckpt: str | os.PathLike[str] | None,
     height: int,
     work_dir: str | os.PathLike[str],
-    seed: int = 0,
-    method: str = "photometric",
-    sources: int = 3,
-    tau: float = DEFAULT_TAU,
-    single_weight: float = DEFAULT_SINGLE_WEIGHT,
-    options: Mapping[str, Any] | None = None,
-    label: str = "median",
-    distance_weighting: bool = True,
-    room_vote: float = DEFAULT_ROOM_VOTE,
-    votes: str = "room",
-    device: str = "cpu",
-) -> tuple[list[PseudoLabel], dict[str, Any]]:
+    config: AdaptConfig | None = None,
+    **settings: Any,
+) -> ScenePseudoLabels:
     """Steps 1-2 of the module docstring for one scene folder.
 
     Args:
@@ -256,55 +284,40 @@ def scene_pseudo_labels(
         layout_ckpt: the layout network whose predictions are reconstructed.
         height: the network's input height (labels at ``height x 2 height``).
         work_dir: an empty or absent folder for the reconstruction (e.g. inside a temporary folder).
-        seed, method, sources, options: :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`'s.
-        tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
-        label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
-            (``room_vote`` the fusion's).
-        device: the reconstruction's (:attr:`~layoutmvs.pipeline.config.ReconstructConfig.device`).
-
-    Returns:
-        ``(labels, info)``: ``info`` has ``scene``, ``views``, ``labelled``, ``failed`` (the reconstruction's),
-        ``skipped`` (views without a label, with the reason), ``rooms`` (fused rooms' ids and views).
+        config, settings: the :class:`AdaptConfig` (``settings`` over it, :meth:`AdaptConfig.from_settings`);
+            its ``seed``, ``method``, ``sources``, ``options`` and ``device`` are the reconstruction's,
+            ``tau``, ``single_weight``, ``label``, ``distance_weighting``, ``room_vote``, ``votes``
+            :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s (``room_vote`` the fusion's).
     """
-    from layoutmvs.formats.records import read_reconstruction
-
     from .config import ReconstructConfig
     from .reconstruct import reconstruct_scene
 
+    c = AdaptConfig.from_settings(config, **settings) if settings or config is None else config
     root = Path(scene_dir)
-    config = ReconstructConfig(
-        method=method,
+    rc = ReconstructConfig(
+        method=c.method,
         layout_ckpt=None if layout_ckpt is None else str(layout_ckpt),
-        sources=sources,
-        seed=seed,
-        options=dict(options or {}),
-        device=device,
+        sources=c.sources,
+        seed=c.seed,
+        options=dict(c.options),
+        device=c.device,
     )
-    reconstruct_scene(root, work_dir, config, progress=False)
-    recon = read_reconstruction(work_dir)
-    info: dict[str, Any] = {
-        "scene": str(root),
-        "views": len(recon.views) + len(recon.failed),
-        "failed": list(recon.summary.failed),
-        "skipped": [],
-        "rooms": [],
-    }
-    labels: list[PseudoLabel] = []
-    if recon.views:
-        labels, fused, skipped = pseudo_labels(
-            recon.views,
-            height,
-            tau=tau,
-            single_weight=single_weight,
-            label=label,
-            distance_weighting=distance_weighting,
-            fusion={"room_vote": room_vote},
-            votes=votes,
-        )
-        info["skipped"] = skipped
-        info["rooms"] = [{"id": r["id"], "views": r["views"]} for r in fused["rooms"]]
-    info["labelled"] = len(labels)
-    return labels, info
+    recon = reconstruct_scene(root, work_dir, rc, progress=False)  # the records it wrote
+    out = ScenePseudoLabels(str(root), (), len(recon.views) + len(recon.failed), tuple(recon.summary.failed))
+    if not recon.views:
+        return out
+    labels, fused, skipped = pseudo_labels(
+        recon.views,
+        height,
+        tau=c.tau,
+        single_weight=c.single_weight,
+        label=c.label,
+        distance_weighting=c.distance_weighting,
+        fusion={"room_vote": c.room_vote},
+        votes=c.votes,
+    )
+    rooms = tuple({"id": r["id"], "views": r["views"]} for r in fused["rooms"])
+    return dataclasses.replace(out, labels=tuple(labels), skipped=tuple(skipped), rooms=rooms)
 
 
 def _round_labels(
@@ -312,28 +325,28 @@ def _round_labels(
     ckpt: Path,
     h: int,
     work: Path,
-    settings: Mapping[str, Any],
+    config: AdaptConfig,
     images: dict[tuple[int, str], torch.Tensor],
     say: Callable[[str], None],
-) -> tuple[list[PseudoLabel], list[dict[str, Any]], list[torch.Tensor]]:
-    """One round's pseudo-labels of every scene with the network ``ckpt``: ``(labels, scenes' info, images)``.
+) -> tuple[list[PseudoLabel], list[ScenePseudoLabels], list[torch.Tensor]]:
+    """One round's pseudo-labels of every scene with the network ``ckpt``: ``(labels, scenes, images)``.
 
-    ``settings``: :func:`scene_pseudo_labels`'s keywords after ``work_dir``; ``images``: the panoramas read so
-    far, by ``(scene index, id)`` (every round labels the same panoramas: each is read once)."""
+    ``images``: the panoramas read so far, by ``(scene index, id)`` (every round labels the same panoramas:
+    each is read once)."""
     labels: list[PseudoLabel] = []
-    scenes: list[dict[str, Any]] = []
+    scenes: list[ScenePseudoLabels] = []
     stacks: list[torch.Tensor] = []
     work.mkdir(parents=True, exist_ok=True)
     for k, root in enumerate(roots):
-        say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({settings['method']}), fuse, pseudo-labels")
-        lab, info = scene_pseudo_labels(root, ckpt, h, work / f"rec{k}", **settings)
-        scenes.append(info)
-        if lab:
-            missing = [x.pano_id for x in lab if (k, x.pano_id) not in images]
+        say(f"scene {k + 1}/{len(roots)} {root}: reconstruct ({config.method}), fuse, pseudo-labels")
+        got = scene_pseudo_labels(root, ckpt, h, work / f"rec{k}", config)
+        scenes.append(got)
+        if got.labels:
+            missing = [x.pano_id for x in got.labels if (k, x.pano_id) not in images]
             if missing:
                 images.update(zip(((k, pid) for pid in missing), _images(root, missing, h), strict=True))
-            stacks.append(torch.stack([images[(k, x.pano_id)] for x in lab]))
-            labels.extend(lab)
+            stacks.append(torch.stack([images[(k, x.pano_id)] for x in got.labels]))
+            labels.extend(got.labels)
     return labels, scenes, stacks
 
 
@@ -421,24 +434,11 @@ def _adapt_layout(
         rounds_done: list[dict[str, Any]] = []
         stopped = f"{rounds} round(s) done" if rounds > 1 else "one round"
         trained = None
-        label_settings = {
-            "seed": seed,
-            "method": c.method,
-            "sources": c.sources,
-            "tau": c.tau,
-            "single_weight": c.single_weight,
-            "options": dict(c.options),
-            "label": c.label,
-            "distance_weighting": c.distance_weighting,
-            "room_vote": c.room_vote,
-            "votes": c.votes,
-            "device": device,
-        }
         read: dict[tuple[int, str], torch.Tensor] = {}
         for r in range(1, rounds + 1):
             t0 = time.perf_counter()
             labels, scenes, images = _round_labels(
-                roots, current, h, Path(tmp) / f"round{r}", label_settings, read, say if r == 1 else (lambda _: None)
+                roots, current, h, Path(tmp) / f"round{r}", c, read, say if r == 1 else (lambda _: None)
             )
             label_s = time.perf_counter() - t0
             if not labels:
@@ -447,10 +447,10 @@ def _adapt_layout(
                     break
                 raise ValueError(
                     "adapt: no view got a pseudo-label (every reconstruction failed or no fused room contains its "
-                    f"cameras); scenes: {[s['scene'] for s in scenes]}"
+                    f"cameras); scenes: {[s.scene for s in scenes]}"
                 )
             agreement = float(np.mean([lab.weight.mean() for lab in labels]))
-            n_views = sum(s["views"] for s in scenes)
+            n_views = sum(s.views for s in scenes)
             entry = {
                 "round": r,
                 "labelled": len(labels),
@@ -527,7 +527,7 @@ def _adapt_layout(
         "height": h,
         "seed": int(seed),
         "settings": settings,
-        "scenes": scenes,
+        "scenes": [s.to_json() for s in scenes],
         "views": [lab.stats() for lab in labels],
         "loss_before": before,
         "loss_after": after,
