@@ -135,12 +135,12 @@ def test_panorama_ids_cannot_collide_with_output_names(scene_mem: Scene, tmp_pat
     ids = ["summary", "scene_layout", "floor_plan"]
     panos = [Panorama(i, p.T_world_cam, p.room, p.image) for i, p in zip(ids, scene_mem.panoramas, strict=True)]
     for new, p in zip(panos, scene_mem.panoramas, strict=True):
-        new.extras["layout"] = p.extras["layout"]
+        new.layout = p.layout
     root = write_scene(Scene("names", panos, scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
     summary = reconstruct_scene(
         root, out, ReconstructConfig(method="mono", layouts_dir=root / "layout"), progress=False
-    )
+    ).summary.to_json()
     assert [p["id"] for p in summary["panoramas"]] == ids
     assert json.loads((out / "summary.json").read_text())["method"] == "mono"
     assert json.loads(record_path(out, "summary").read_text())["pano_id"] == "summary"
@@ -174,14 +174,14 @@ def test_evaluate_refuses_another_scenes_predictions(mono_rec: Path, tmp_path: P
 def test_colocated_sources_fall_back_and_say_so(scene_mem: Scene, tmp_path: Path):
     p0, p1 = scene_mem.panoramas[:2]
     twin = Panorama("twin", p0.T_world_cam.copy(), p0.room, p1.image)
-    twin.extras["layout"] = p1.extras["layout"]
+    twin.layout = p1.layout
     p0c = Panorama("p0", p0.T_world_cam, p0.room, p0.image)
-    p0c.extras["layout"] = p0.extras["layout"]
+    p0c.layout = p0.layout
     root = write_scene(Scene("twins", [p0c, twin], scene_mem.rooms), tmp_path / "scene")
     out = tmp_path / "out"
     summary = reconstruct_scene(
         root, out, ReconstructConfig(method="photometric", layouts_dir=root / "layout"), progress=False
-    )
+    ).summary.to_json()
     assert len(summary["warnings"]) == 2 and "no parallax" in summary["warnings"][0]
     rec = json.loads(record_path(out, "p0").read_text())
     assert rec["method_info"]["fallback"] == "mono" and rec["camera_height"] == pytest.approx(1.6)
@@ -215,7 +215,7 @@ def test_bad_option_values_name_the_option(scene_dir: Path, layouts: Path, tmp_p
 def test_single_panorama_scenes(scene_mem: Scene, tmp_path: Path, capsys):
     p = scene_mem.panoramas[0]
     solo = Panorama("solo", p.T_world_cam, p.room, p.image)
-    solo.extras["layout"] = p.extras["layout"]
+    solo.layout = p.layout
     root = write_scene(Scene("solo", [solo], scene_mem.rooms), tmp_path / "scene")
     for method in ("mono", "mono-sp"):
         out = tmp_path / method
@@ -262,7 +262,7 @@ scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=256, view
 p = scene.panoramas[0]
 p.image = np.asarray(Image.fromarray(p.image).resize((8192, 4096), Image.BILINEAR))
 p.semantic = p.depth = p.layout_depth = None
-p.extras.pop("layout", None)
+p.layout = None
 write_scene(scene, sys.argv[1])
 """
 

@@ -1,17 +1,28 @@
 """From a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
 
-:func:`record_from_estimate` lifts a method's camera-frame planes to the metric layout of a view:
-camera height, floor / ceiling z, the world floor polygon, the world element planes;
-:func:`estimate_layout_range` renders its layout range. Writing and reading the files is
-:mod:`layoutmvs.formats.records`.
+The one place a view's record is assembled, typed (:class:`~layoutmvs.formats.record_types.ViewRecord`):
+
+* :func:`view_record` lifts a method's camera-frame planes to the metric layout of a view: camera height,
+  floor / ceiling z, the world floor polygon, the world element planes (the geometry is
+  :mod:`layoutmvs.layout.lift`'s);
+* :func:`add_record_fields` adds the room solve's :data:`RECORD_ELEMENT_FIELDS` to its elements;
+* :func:`reconstruction_record` is what ``reconstruct`` writes: both, plus the layout sanitizer's report
+  (``layout_sanitized`` / ``layout_repaired``).
+
+:func:`record_from_estimate` is :func:`view_record`'s JSON (``ViewRecord.to_json()``, for code that edits
+records as dicts); :func:`estimate_layout_range` renders a view's layout range. Writing and reading the files
+is :mod:`layoutmvs.formats.records`, which checks every record it writes.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from layoutmvs.formats.record_types import ElementRecord, ViewRecord
 from layoutmvs.io.jsonfile import plain_json
 from layoutmvs.layout.layout2d import Layout2D
 
@@ -25,6 +36,10 @@ __all__ = [
     "layout_to_json",
     "estimate_to_record",
     "record_from_estimate",
+    "view_record",
+    "RECORD_ELEMENT_FIELDS",
+    "add_record_fields",
+    "reconstruction_record",
     "estimate_layout_range",
 ]
 
@@ -32,6 +47,8 @@ __all__ = [
 RANGE_STRIP_PIXELS = 2048 * 1024
 #: ``kind`` of elements 0 and 1; elements ``2..`` are walls.
 ELEMENT_KINDS = ("ceiling", "floor")
+#: What the room solve adds to each element of a view's record (``views/<id>.json``).
+RECORD_ELEMENT_FIELDS = ("prior_distance", "measured_distance", "views_used", "sharpness", "moved", "room_plane")
 
 
 def layout_to_json(layout: Layout2D) -> dict[str, Any]:
@@ -97,6 +114,19 @@ def record_from_estimate(
     source_ids: tuple[str, ...] | list[str] = (),
     layout_source: str | None = None,
 ) -> dict[str, Any]:
+    """The JSON of :func:`view_record` (``views/<id>.json``'s object, for code that edits records as dicts)."""
+    return view_record(pano_id, T_world_cam, image_size, estimate, layout, source_ids, layout_source).to_json()
+
+
+def view_record(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+) -> ViewRecord:
     """The ``OUT/views/<id>.json`` record (docs/design.md, "Reconstruction output") of camera-frame planes.
 
     Args:
@@ -109,15 +139,16 @@ def record_from_estimate(
         layout_source: ``"file"`` / ``"network"``, recorded when given.
 
     Returns:
-        A JSON-serialisable dict with ``pano_id``, ``method``, ``camera_height`` (``d_1``), ``floor_z``
-        (``cam_z - d_1``), ``ceiling_z`` (``cam_z + d_0``), ``floor_polygon`` (world xy, counter-clockwise,
-        the consecutive walls' intersections of :func:`~layoutmvs.layout.lift.metric_layout_from_distances`,
-        or, when those do not form a simple polygon around the camera, the 2D layout lifted at ``d_1``),
-        ``polygon_source`` (``"walls"`` / ``"layout"``), ``elements`` (one
-        ``{"kind", "normal", "distance", "frame": "world", "measured", "confidence"}`` per element in
+        The :class:`~layoutmvs.formats.record_types.ViewRecord`: ``pano_id``, ``method``, ``camera_height``
+        (``d_1``), ``floor_z`` (``cam_z - d_1``), ``ceiling_z`` (``cam_z + d_0``), ``floor_polygon`` (world xy,
+        counter-clockwise, the consecutive walls' intersections of
+        :func:`~layoutmvs.layout.lift.metric_layout_from_distances`, or, when those do not form a simple
+        polygon around the camera, the 2D layout lifted at ``d_1``), ``polygon_source`` (``"walls"`` /
+        ``"layout"``), ``elements`` (one :class:`~layoutmvs.formats.record_types.ElementRecord` per element in
         element order; world planes ``n_w . X = d_w`` with ``n_w = R n``, ``d_w = d + n_w . t`` -- in the
         world frame ``d_w`` may be <= 0), ``layout`` (HorizonNet JSON, :func:`layout_to_json`),
-        ``image_size`` ``[H, W]``, ``T_world_cam``, ``source_ids``, ``method_info`` and ``layout_source``.
+        ``image_size`` ``(H, W)``, ``T_world_cam``, ``source_ids``, ``method_info`` (the estimate's ``info``,
+        :func:`~layoutmvs.io.jsonfile.plain_json`) and ``layout_source``.
 
     Raises:
         ValueError: planes that do not fit the layout (count, orientation of ceiling / floor, non-positive
@@ -148,36 +179,94 @@ def record_from_estimate(
     normals = torch.as_tensor(planes[None, :, :3])
     normals = normals / torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
     n_w, d_w = transform_plane(normals, torch.as_tensor(planes[None, :, 3]), T[None])
-    elements = []
-    for e in range(estimate.num_elements):
-        elements.append(
-            {
-                "kind": ELEMENT_KINDS[e] if e < 2 else "wall",
-                "normal": [float(c) for c in n_w[0, e]],
-                "distance": float(d_w[0, e]),
-                "frame": "world",
-                "measured": bool(estimate.measured[e]),
-                "confidence": float(estimate.confidence[e]),
-            }
+    elements = tuple(
+        ElementRecord(
+            kind=ELEMENT_KINDS[e] if e < 2 else "wall",
+            normal=n_w[0, e].numpy(),
+            distance=float(d_w[0, e]),
+            frame="world",
+            measured=bool(estimate.measured[e]),
+            confidence=float(estimate.confidence[e]),
         )
-    record: dict[str, Any] = {
-        "pano_id": pano_id,
-        "method": estimate.method,
-        "camera_height": d1,
-        "floor_z": cam_z - d1,
-        "ceiling_z": cam_z + d0,
-        "floor_polygon": [[float(x), float(y)] for x, y in world_xy],
-        "polygon_source": source,
-        "elements": elements,
-        "layout": layout_to_json(layout),
-        "image_size": [int(image_size[0]), int(image_size[1])],
-        "T_world_cam": [[float(c) for c in row] for row in Tn],
-        "source_ids": list(source_ids),
-        "method_info": plain_json(estimate.info, digits=None),
-    }
-    if layout_source is not None:
-        record["layout_source"] = layout_source
-    return record
+        for e in range(estimate.num_elements)
+    )
+    return ViewRecord(
+        pano_id=pano_id,
+        method=estimate.method,
+        camera_height=d1,
+        floor_z=cam_z - d1,
+        ceiling_z=cam_z + d0,
+        floor_polygon=world_xy,
+        polygon_source=source,
+        elements=elements,
+        layout=layout_to_json(layout),
+        image_size=(int(image_size[0]), int(image_size[1])),
+        T_world_cam=Tn,
+        source_ids=tuple(source_ids),
+        method_info=plain_json(estimate.info, digits=None),
+        layout_source=layout_source,
+    )
+
+
+def add_record_fields(record: ViewRecord, estimate: Any, layout: Any) -> ViewRecord:
+    """``record`` with :data:`RECORD_ELEMENT_FIELDS` in each element's ``extra`` (a new record).
+
+    From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
+    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
+    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
+    itself where the method measured the element, no sharpness, not moved, no room plane.
+    """
+    from layoutmvs.layout.lift import layout_element_planes
+
+    method_info = dict(record.method_info)
+    info = method_info.pop("room_solve", None)
+    if info is not None:
+        method_info["room_solve"] = {"applied": True}  # written last, as the key moved
+        added = [{k: extra[k] for k in RECORD_ELEMENT_FIELDS} for extra in info["elements"]]
+    else:
+        h = float(estimate.planes[1, 3])
+        prior = layout_element_planes(layout, h)[:, 3]
+        added = [
+            {
+                "prior_distance": round(float(prior[e]), 6),
+                "measured_distance": round(float(estimate.planes[e, 3]), 6),
+                "views_used": [record.pano_id] if bool(estimate.measured[e]) else [],
+                "sharpness": None,
+                "moved": False,
+                "room_plane": None,
+            }
+            for e in range(len(record.elements))
+        ]
+    elements = tuple(
+        dataclasses.replace(el, extra={**el.extra, **more}) for el, more in zip(record.elements, added, strict=True)
+    )
+    return dataclasses.replace(record, elements=elements, method_info=method_info)
+
+
+def reconstruction_record(
+    pano_id: str,
+    T_world_cam: Any,
+    image_size: tuple[int, int],
+    estimate: ViewEstimate,
+    layout: Layout2D,
+    source_ids: tuple[str, ...] | list[str] = (),
+    layout_source: str | None = None,
+    layout_sanitized: Mapping[str, Any] | None = None,
+) -> ViewRecord:
+    """The record ``reconstruct`` writes for a view (``views/<id>.json``): :func:`view_record`, then
+    :func:`add_record_fields`, then the sanitizer's report ``layout_sanitized`` (when it changed the layout)
+    and its ``repaired`` part as ``layout_repaired``.
+
+    Raises:
+        ValueError: as :func:`view_record`.
+    """
+    record = view_record(pano_id, T_world_cam, image_size, estimate, layout, source_ids, layout_source)
+    record = add_record_fields(record, estimate, layout)
+    if layout_sanitized is None:
+        return record
+    return dataclasses.replace(
+        record, layout_sanitized=layout_sanitized, layout_repaired=layout_sanitized.get("repaired")
+    )
 
 
 def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int | None = None) -> torch.Tensor:

@@ -443,8 +443,8 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="layoutmvs-tour-scale-") as tmp:
-        summary = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
-    heights = [float(p["camera_height"]) for p in summary["panoramas"]]
+        probe = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
+    heights = [v.camera_height for v in probe.views]
     if not heights:
         raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
     h = float(np.median(heights))
@@ -475,21 +475,19 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     if not decision["run"]:
         tour.done("adapt", fp, "skipped", t0, f"skipped: {decision['why']}", decision=decision)
         return None
-    from layoutmvs.pipeline.adapt import adapt_layout
+    from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
 
-    report = adapt_layout(
-        [scene_dir],
-        ckpt,
+    config = AdaptConfig(
         steps=cfg.adapt_steps,
         rounds=cfg.adapt_rounds,
         seed=rc.seed,
         ckpt=rc.layout_ckpt,
         sources=rc.sources,
         overwrite=True,
-        options=dict(rc.options) if rc.method == "photometric" else None,
-        log=lambda line: tour.log(f"adapt: {line}"),
+        options=dict(rc.options) if rc.method == "photometric" else {},
         device=rc.device,
     )
+    report = adapt_layout([scene_dir], ckpt, config, log=lambda line: tour.log(f"adapt: {line}"))
     line = (
         f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
         f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision['why']})"
@@ -522,12 +520,13 @@ def _reconstruct_step(
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     t0 = time.perf_counter()
-    summary = reconstruct_scene(scene_dir, tour.path("reconstruct"), rc, progress=progress)
-    heights = [round(float(p["camera_height"]), 4) for p in summary["panoramas"]]
-    failed = [f["error"] for f in summary["failed"]]
-    line = f"wrote {tour.path('reconstruct')} ({len(heights)} panorama(s), method {summary['method']}"
+    rec = reconstruct_scene(scene_dir, tour.path("reconstruct"), rc, progress=progress)
+    heights = [round(v.camera_height, 4) for v in rec.views]
+    failed = [f.error for f in rec.failed]
+    line = f"wrote {tour.path('reconstruct')} ({len(heights)} panorama(s), method {rec.method}"
     line += f"; {len(failed)} failed)" if failed else ")"
-    tour.done("reconstruct", fp, "done", t0, line, camera_heights=heights, failed=failed, warnings=summary["warnings"])
+    warnings = list(rec.summary.warnings)
+    tour.done("reconstruct", fp, "done", t0, line, camera_heights=heights, failed=failed, warnings=warnings)
     return 3 if failed else 0
 
 

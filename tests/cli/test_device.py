@@ -36,7 +36,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     layouts = root / "layouts"
     layouts.mkdir()
     for p in sc.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     return scene_dir, layouts
 
 
@@ -168,7 +168,7 @@ def test_the_device_reaches_the_method_and_the_summary(
 
     monkeypatch.setattr(rc, "make_method", on_the_cpu)
     config = ReconstructConfig(layouts_dir=str(layouts), device="auto")
-    summary = rc.reconstruct_scene(scene_dir, tmp_path / "rec", config, progress=False)
+    summary = rc.reconstruct_scene(scene_dir, tmp_path / "rec", config, progress=False).summary.to_json()
     assert asked == ["cuda"] and summary["config"]["device"] == "cuda"
     assert json.loads((tmp_path / "rec" / "summary.json").read_text())["config"]["device"] == "cuda"
 

@@ -53,7 +53,7 @@ def scene_and_layouts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P
     lay = root / "layouts"
     lay.mkdir()
     for p in scene.panoramas:
-        write_horizonnet_json(p.extras["layout"], lay / f"{p.id}.json")
+        write_horizonnet_json(p.layout, lay / f"{p.id}.json")
     return root / "scene", lay
 
 
@@ -75,7 +75,7 @@ def test_learned_methods_reconstruct_with_a_checkpoint(
     out = tmp_path / "out"
     summary = reconstruct_scene(
         scene, out, ReconstructConfig(method=method, layouts_dir=layouts, ckpt=ckpt), progress=False
-    )
+    ).summary.to_json()
     assert summary["method"] == method
     recs = [json.loads(p.read_text()) for p in sorted((out / "views").glob("*.json"))]
     assert len(recs) == 3

@@ -40,7 +40,7 @@ def _truth(scene, a: int = 0, b: int = 1) -> tuple[float, np.ndarray]:
 
 
 def _views(scene):
-    return [make_view(p.id, p.image, p.extras["layout"]) for p in scene.panoramas]
+    return [make_view(p.id, p.image, p.layout) for p in scene.panoramas]
 
 
 def _yaw_err(a: float, b: float) -> float:
@@ -94,7 +94,7 @@ def test_a_consistent_three_view_graph_is_solved_and_a_bad_edge_dropped():
 def test_a_view_of_another_room_is_unregistered_with_its_reason(pair_scene, other_scene):
     panos = [*pair_scene.panoramas, other_scene.panoramas[0]]
     ids = ["a", "b", "x"]
-    graph, pairs, rec = register_views(ids, [p.image for p in panos], [p.extras["layout"] for p in panos])
+    graph, pairs, rec = register_views(ids, [p.image for p in panos], [p.layout for p in panos])
     assert graph.component.tolist() == [0, 0, -1]
     assert rec["unregistered"] == ["x"]
     row = rec["panoramas"][2]
@@ -109,7 +109,7 @@ def _folder(tmp: Path, scenes) -> tuple[Path, Path]:
     lays.mkdir()
     for name, p in scenes:
         Image.fromarray(p.image).save(panos / f"{name}.png")
-        write_horizonnet_json(p.extras["layout"], lays / f"{name}.json")
+        write_horizonnet_json(p.layout, lays / f"{name}.json")
     return panos, lays
 
 
