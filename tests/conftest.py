@@ -111,7 +111,7 @@ def scene_layouts(scene_mem: Scene, tmp_path_factory: pytest.TempPathFactory) ->
 
     d = tmp_path_factory.mktemp("layouts")
     for p in scene_mem.panoramas:
-        write_horizonnet_json(p.extras["layout"], d / f"{p.id}.json")
+        write_horizonnet_json(p.layout, d / f"{p.id}.json")
     return d
 
 
@@ -142,7 +142,7 @@ def scene_seed1(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     layouts = root / "layouts"
     layouts.mkdir()
     for p in s.panoramas:
-        write_horizonnet_json(p.extras["layout"], layouts / f"{p.id}.json")
+        write_horizonnet_json(p.layout, layouts / f"{p.id}.json")
     return write_scene(s, root / "scene"), layouts
 
 
