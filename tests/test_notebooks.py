@@ -120,8 +120,10 @@ def _check_real(ns: dict[str, Any], tmp_path: Path) -> None:
     fused = ns["fused"]
     assert len(fused.rooms) == 1 and fused.units == "camera-heights"
     plan = json.loads((work / "plan.geojson").read_text())
-    ring = plan["features"][0]["geometry"]["coordinates"][0]
-    assert np.allclose(ring[:-1], fused.rooms[0]["floor_polygon"], atol=1e-6)
+    ring = np.asarray(plan["features"][0]["geometry"]["coordinates"][0][:-1])
+    room = np.asarray(fused.rooms[0]["floor_polygon"])  # the export draws the storey plan's room: the same
+    assert len(ring) == len(room)  # corners, maybe from another first corner
+    assert any(np.allclose(np.roll(ring, k, axis=0), room, atol=1e-6) for k in range(len(ring)))
 
 
 CHECKS: dict[str, Callable[[dict[str, Any], Path], None]] = {

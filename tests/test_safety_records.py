@@ -158,7 +158,8 @@ class _Tags(HTMLParser):
 
 
 def _check_page(text: str) -> None:
-    """A page with no script, no event handler, every picture one of its own ``img/*.png``."""
+    """A page with no script, no event handler, every picture one of its own ``img/*.png`` or ``img/*.svg`` (an
+    SVG shown by ``<img>`` runs no script; :func:`_check_svg` checks the files too)."""
     assert HOSTILE not in text and "<img src=x" not in text
     parser = _Tags()
     parser.feed(text)
@@ -168,7 +169,21 @@ def _check_page(text: str) -> None:
         assert not any(k.startswith("on") for k in attrs), (tag, attrs)
         if tag == "img":
             src = attrs.get("src") or ""
-            assert src.startswith("img/") and src.endswith(".png") and ".." not in src, src
+            assert src.startswith("img/") and src.endswith((".png", ".svg")) and ".." not in src, src
+
+
+def _check_svg(folder: Path) -> None:
+    """Every SVG of a report folder: well-formed XML with no script, no event handler, no foreign reference."""
+    import xml.etree.ElementTree as ET
+
+    for path in folder.rglob("*.svg"):
+        text = path.read_text(encoding="utf-8")
+        assert HOSTILE not in text and "<script" not in text.lower(), path
+        for el in ET.fromstring(text).iter():
+            assert not el.tag.endswith("script") and not el.tag.endswith("foreignObject"), (path, el.tag)
+            assert not any(k.lower().startswith("on") for k in el.attrib), (path, el.attrib)
+            href = el.attrib.get("href") or el.attrib.get("{http://www.w3.org/1999/xlink}href")
+            assert href is None or href.startswith("#"), (path, href)
 
 
 # ---------------------------------------------------------------------------------------------- hostile ids
@@ -454,6 +469,7 @@ def test_hostile_scene_and_method_names_are_escaped(scene_mem: Scene, tmp_path: 
     assert code == 0, err
     text = (report / "index.html").read_text()
     _check_page(text)
+    _check_svg(report)
     assert "&lt;img src=x onerror=alert(1)&gt;" in text
     assert sorted(p.name for p in (report / "img").iterdir())  # the figures were drawn
 

@@ -206,6 +206,10 @@ def _on_signal(signum: int, frame: object) -> None:
         state.signum = int(signum)
         state.sender = threading.Thread(target=_send_again, args=(state.signum, state.done), daemon=True)
         state.sender.start()
+    code = getattr(frame, "f_code", None)
+    if code is not None and str(code.co_filename).startswith("<frozen importlib"):
+        return  # never raise inside the import machinery (its weakref callbacks print, not propagate, an
+        # exception: a traceback on stderr); the sender thread sends the signal again within a second
     if state.armed and not isinstance(sys.exc_info()[1], Terminated):
         raise Terminated(state.signum)
 

@@ -34,6 +34,7 @@ import torch
 from scipy import ndimage
 from shapely.geometry import Polygon
 
+from layoutmvs.geometry.camera import bearing_grid, project_points
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import layout_maps, layout_to_room
 
@@ -232,22 +233,15 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
 
 
 def _bearings(h: int, w: int) -> np.ndarray:
-    v = np.arange(h) + 0.5
-    u = np.arange(w) + 0.5
-    theta = math.pi * (1 - 2 * u / w)
-    phi = math.pi * (0.5 - v / h)
-    th, ph = np.meshgrid(theta, phi)
-    return np.stack([np.cos(ph) * np.cos(th), np.cos(ph) * np.sin(th), np.sin(ph)], axis=-1)
+    """Unit bearings of every pixel centre ``(h, w, 3)`` (the camera model of :mod:`layoutmvs.geometry.camera`)."""
+    return bearing_grid(h, w, dtype=torch.float64)[0].permute(1, 2, 0).numpy()
 
 
 def _project(points: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows, columns (index coordinates) and ranges of camera-frame points ``(..., 3)``."""
-    r = np.linalg.norm(points, axis=-1)
-    theta = np.arctan2(points[..., 1], points[..., 0])
-    phi = np.arcsin(np.clip(points[..., 2] / np.maximum(r, 1e-12), -1, 1))
-    u = (w * (1 - theta / math.pi) / 2) % w
-    v = h * (0.5 - phi / math.pi)
-    return v - 0.5, u - 0.5, r
+    pix, rng = project_points(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float64)), h, w)
+    uv, r = pix.numpy(), rng.numpy()
+    return uv[..., 1] - 0.5, np.mod(uv[..., 0], w) - 0.5, r
 
 
 def _sample(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int = 1) -> np.ndarray:
