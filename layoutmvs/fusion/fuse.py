@@ -45,6 +45,7 @@ import numpy as np
 from layoutmvs.formats.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
 from layoutmvs.formats.validate import MAX_CORNERS
 
+from .config import FUSION_MODES, FuseConfig
 from .polygons import as_polygon, at_most_corners, components, largest_part, layout_wall_segment, voted_polygon
 
 __all__ = [
@@ -53,10 +54,8 @@ __all__ = [
     "fuse_records",
     "fuse_reconstruction",
     "FUSION_MODES",
+    "FuseConfig",
 ]
-
-#: ``elements``: the paper's element fusion; ``room``: each view rendered from its fused room.
-FUSION_MODES = ("elements", "room")
 
 
 @dataclass
@@ -186,7 +185,7 @@ def fuse_records(
     Raises:
         ValueError: no record, duplicate ids, a malformed record, or a bad parameter (named).
     """
-    _check_settings(tol, angle_tol, min_overlap, room_overlap, inferred_weight, mode, room_vote)
+    FuseConfig(tol, angle_tol, min_overlap, room_overlap, inferred_weight, mode, room_vote)  # checked
     if not records:
         raise ValueError("records: need at least one per-view record to fuse")
     ids = [r.pano_id if isinstance(r, ViewRecord) else str(r.get("pano_id")) for r in records]
@@ -231,41 +230,11 @@ def fuse_records(
 
 
 def check_fusion_options(**options: Any) -> None:
-    """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option."""
-    import inspect
-
+    """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option (a
+    :class:`~layoutmvs.fusion.config.FuseConfig` setting) or plan option (``fusion.plan``)."""
     from .plan import PLAN_OPTIONS, split_plan_options
 
-    options = split_plan_options(options)[0]  # the plan's options checked there
-    params = inspect.signature(fuse_records).parameters
-    known = [n for n in params if n != "records"]
-    unknown = sorted(set(options) - set(known))
-    if unknown:
-        raise ValueError(f"fusion option(s) {unknown}: unknown; known: {', '.join(known + list(PLAN_OPTIONS))}")
-    values = {n: options.get(n, params[n].default) for n in known}
-    _check_settings(**values)
-
-
-def _check_settings(
-    tol: float,
-    angle_tol: float,
-    min_overlap: float,
-    room_overlap: float,
-    inferred_weight: float,
-    mode: str,
-    room_vote: float,
-) -> None:
-    for name, val, lo in (("tol", tol, 0.0), ("min_overlap", min_overlap, 0.0), ("room_overlap", room_overlap, 0.0)):
-        if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
-            raise ValueError(f"{name}: expected a finite number >= {lo}, got {val!r}")
-    if not (0.0 <= angle_tol < 90.0):
-        raise ValueError(f"angle_tol: expected degrees in [0, 90), got {angle_tol!r}")
-    if not (0.0 < inferred_weight <= 1.0):
-        raise ValueError(f"inferred_weight: expected a number in (0, 1], got {inferred_weight!r}")
-    if not (0.0 <= room_vote < 1.0):
-        raise ValueError(f"room_vote: expected a fraction in [0, 1), got {room_vote!r}")
-    if mode not in FUSION_MODES:
-        raise ValueError(f"mode: expected one of {FUSION_MODES}, got {mode!r}")
+    FuseConfig.from_options(tuple(PLAN_OPTIONS), **split_plan_options(options)[0])  # the plan's checked there
 
 
 def _parse_views(
