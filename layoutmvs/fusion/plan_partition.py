@@ -295,6 +295,18 @@ def apart(a: Any, b: Any, margin: float) -> bool:
     return bool(ax0 > bx1 + margin or bx0 > ax1 + margin or ay0 > by1 + margin or by0 > ay1 + margin)
 
 
+def areal(geom: Any) -> Any:
+    """The polygonal part of ``geom`` (an intersection of polygons can hold lines and points beside its area,
+    which GEOS refuses in a further overlay: "mixed-dimension"); an empty polygon when it has none."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    if geom.geom_type in ("Polygon", "MultiPolygon"):
+        return geom
+    parts = [g for g in getattr(geom, "geoms", ()) if g.geom_type in ("Polygon", "MultiPolygon") and not g.is_empty]
+    return shapely.union_all(parts) if parts else Polygon()
+
+
 def clean(geom: Any) -> Any:
     from shapely.geometry import Polygon
 
@@ -333,7 +345,7 @@ def partition(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSetti
             ri, rj = rooms[i], rooms[j]
             if apart(ri.poly, rj.poly, 0.0):
                 continue
-            ov = ri.poly.intersection(rj.poly)
+            ov = areal(ri.poly.intersection(rj.poly))
             if ov.area <= 1e-9:
                 continue
             cands = [(a.n, a, b, f) for a, b, f in facing_pairs(ri, rj, s)]
@@ -341,8 +353,12 @@ def partition(rooms: list[Room], records: Mapping[str, ViewRecord], s: PlanSetti
                 _, a, b, f = max(cands, key=lambda c: support(c[1], c[2], c[3]))
                 n = (a.n - b.n) / np.linalg.norm(a.n - b.n)
                 mid = 0.5 * float(a.seg.mean(axis=0) @ n + b.seg.mean(axis=0) @ n)
-                ri.poly = clean(ri.poly.difference(ov.intersection(half_plane(n, mid, False, box)), grid_size=1e-6))
-                rj.poly = clean(rj.poly.difference(ov.intersection(half_plane(n, mid, True, box)), grid_size=1e-6))
+                ri.poly = clean(
+                    ri.poly.difference(areal(ov.intersection(half_plane(n, mid, False, box))), grid_size=1e-6)
+                )
+                rj.poly = clean(
+                    rj.poly.difference(areal(ov.intersection(half_plane(n, mid, True, box))), grid_size=1e-6)
+                )
                 continue
             ci = sum(ov.covers(Point(c)) for c in cameras(ri.views, records))
             cj = sum(ov.covers(Point(c)) for c in cameras(rj.views, records))
@@ -440,6 +456,6 @@ def fit_faces(rooms: list[Room], walls: Sequence[SharedWall], s: PlanSettings) -
             gap = sign * (face - own)
             if gap > 0:
                 moved = affinity.translate(rooms[r].poly, *(sign * sh.n * (gap + GAP_TOL)))
-                fill = wall_band(sh, own - sign * GAP_TOL, face).intersection(moved, grid_size=1e-6)
+                fill = areal(wall_band(sh, own - sign * GAP_TOL, face).intersection(moved, grid_size=1e-6))
                 poly = poly.union(fill, grid_size=1e-6)
             rooms[r].poly = clean(poly)

@@ -303,3 +303,20 @@ def test_a_grid_of_rooms_shares_every_inner_wall() -> None:
     assert sum(r.area for r in plan.rooms) == pytest.approx(9 * 16.0, rel=0.01)
     polys = [Polygon(r.polygon) for r in plan.rooms]
     assert all(polys[a].intersection(polys[b]).area < 1e-9 for a in range(9) for b in range(a + 1, 9))
+
+
+def test_an_overlap_with_lines_beside_its_area_cuts_cleanly() -> None:
+    """Two rooms touching along an edge and overlapping in a corner intersect in a polygon plus a line; GEOS
+    refuses such a mixed collection in the next overlay ("mixed-dimension"): only its area is cut."""
+    from shapely.geometry import LineString, Polygon
+    from shapely.geometry.collection import GeometryCollection
+
+    from layoutmvs.fusion.plan_partition import areal
+
+    square = Polygon([(0, 0), (2, 0), (2, 2), (0, 2)])
+    mixed = GeometryCollection([Polygon([(1, 1), (2, 1), (2, 2), (1, 2)]), LineString([(0, 2), (-1, 3)])])
+    cut = areal(mixed)
+    assert cut.geom_type == "Polygon" and cut.area == pytest.approx(1.0)
+    assert square.difference(cut, grid_size=1e-6).area == pytest.approx(3.0)
+    assert areal(LineString([(0, 0), (1, 1)])).is_empty
+    assert areal(square) is square
