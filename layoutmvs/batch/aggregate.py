@@ -22,8 +22,9 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.eval.markdown import md_cell, md_row
 from layoutmvs.io.lock import is_locked, lock_path
-from layoutmvs.io.outdir import json_written_by, write_output_file
+from layoutmvs.io.outdir import check_output_file, json_written_by, write_output_file
 
 from .plan import AGGREGATE, BATCH_FOLDER, TABLE, WRITTEN_BY, read_entry, read_plan
 
@@ -189,7 +190,6 @@ def _fmt(x: Any) -> str:
 
 def render_table(agg: Mapping[str, Any]) -> str:
     """``table.md``: counts, then the paper's metrics (mean and median over the panoramas of the done scenes)."""
-    from layoutmvs.eval.markdown import md_cell, md_row
 
     c, p = agg["counts"], agg["panoramas"]
     lines = [
@@ -307,7 +307,6 @@ def _table_or_damaged(path: Path) -> bool:
 def check_aggregate_files(out: str | os.PathLike[str]) -> None:
     """Raise (one line) when ``batch.json`` or ``table.md`` is in the way and not ours (whole or damaged): the
     command's check before it writes anything."""
-    from layoutmvs.io.outdir import check_output_file
 
     out = Path(out)
     check_output_file(out / AGGREGATE, True, _aggregate_owned, _AGGREGATE_KIND, [], "batch.json")

@@ -16,6 +16,7 @@ import sys
 
 import hydra
 
+from layoutmvs.errors import debug_enabled
 from layoutmvs.train_utils import CONF_MODULE, hydra_message
 
 from .job import batch_task
@@ -31,8 +32,6 @@ def main() -> int:
     """Run the app on ``sys.argv`` (Hydra's command line); returns the exit code."""
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
-
-    from layoutmvs.errors import debug_enabled
 
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:

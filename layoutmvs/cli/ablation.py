@@ -7,6 +7,23 @@ import json
 import sys
 from pathlib import Path
 
+from layoutmvs.bench.ablation import (
+    WRITTEN_BY,
+    ablation_table,
+    find_runs,
+    format_table,
+    is_ablation_table,
+    replace_block,
+)
+from layoutmvs.io.outdir import (
+    OutputFolderError,
+    check_output_file,
+    json_written_by,
+    read_user_file,
+    update_file,
+    write_output_file,
+)
+
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
@@ -52,8 +69,6 @@ _KIND_JSON = 'ablation-table JSON (with "written_by": "layoutmvs ablation-table"
 
 
 def _json_owned(path: Path) -> bool:
-    from layoutmvs.bench.ablation import WRITTEN_BY
-    from layoutmvs.io.outdir import json_written_by
 
     return json_written_by(path, WRITTEN_BY)
 
@@ -71,21 +86,6 @@ def _distinct(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.bench.ablation import (
-        WRITTEN_BY,
-        ablation_table,
-        find_runs,
-        format_table,
-        is_ablation_table,
-        replace_block,
-    )
-    from layoutmvs.io.outdir import (
-        OutputFolderError,
-        check_output_file,
-        read_user_file,
-        update_file,
-        write_output_file,
-    )
 
     rows = None if args.rows is None else [r.strip() for r in args.rows.split(",") if r.strip()]
     if rows is not None and not rows:

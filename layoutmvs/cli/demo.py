@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 
 from layoutmvs.cli.options import add_device_option, device_from_args, emit, seed_type
+from layoutmvs.pipeline.demo import DEMO_METHODS, FUSED_METHODS, compare_methods
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from layoutmvs.pipeline.demo import DEMO_METHODS, FUSED_METHODS
 
     p = sub.add_parser("demo", help="synthetic rooms -> every method -> metrics table and a picture")
     p.add_argument("--out", default="outputs/demo", help="output folder (default: outputs/demo)")
@@ -80,7 +80,6 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from layoutmvs.pipeline.demo import compare_methods
 
     _check_counts(args)
     device = device_from_args(args)

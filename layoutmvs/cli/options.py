@@ -15,6 +15,8 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
+from layoutmvs.pipeline.config import resolve_device
+
 __all__ = [
     "seed_type",
     "key_value",
@@ -91,7 +93,6 @@ def add_device_option(parser: argparse.ArgumentParser, what: str = "the networks
 def device_from_args(args: argparse.Namespace) -> str:
     """The torch device of ``--device`` (``auto`` resolved); ``ValueError`` (exit 2, one line) for a GPU that
     torch does not see (:func:`~layoutmvs.pipeline.config.resolve_device`)."""
-    from layoutmvs.pipeline.config import resolve_device
 
     return resolve_device(args.device)
 

@@ -35,7 +35,9 @@ import numpy as np
 import torch
 
 from layoutmvs.eval.markdown import md_row
+from layoutmvs.eval.plan_eval import evaluate_plan
 from layoutmvs.formats.folder import read_scene
+from layoutmvs.formats.plan import read_plan
 from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
 from layoutmvs.io.png16 import read_range_png
 from layoutmvs.layout.room_layout import room_layout_range
@@ -185,8 +187,6 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
     if fused is not None:
         out["rooms"] = evaluate_scene_layout(fused, scene)
         out["room_mean"] = _room_mean(out["rooms"])
-    from layoutmvs.eval.plan_eval import evaluate_plan
-    from layoutmvs.formats.plan import read_plan
 
     plan = read_plan(pred)
     if plan is not None:  # a fused folder's storey plan: layoutmvs.eval.plan_eval

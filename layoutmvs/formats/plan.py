@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.formats.records import write_json
 from layoutmvs.formats.scene import check_units
 from layoutmvs.formats.validate import check_number, check_polygon, check_vector, id_list_problem, show
+from layoutmvs.io.jsonfile import read_json_file
 
 __all__ = [
     "PLAN_FILE",
@@ -420,7 +422,6 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
 def read_plan(folder: str | os.PathLike[str]) -> StoreyPlan | None:
     """``folder/plan.json`` (or ``folder`` itself when it is a file) checked (:func:`plan_from_json`); ``None`` when
     there is none."""
-    from layoutmvs.io.jsonfile import read_json_file
 
     path = Path(folder) if Path(folder).is_file() else Path(folder) / PLAN_FILE
     if not path.is_file():
@@ -430,7 +431,6 @@ def read_plan(folder: str | os.PathLike[str]) -> StoreyPlan | None:
 
 def write_plan(path: str | os.PathLike[str], plan: StoreyPlan) -> None:
     """Write ``plan`` to ``path`` (checked first: what is written reads back)."""
-    from layoutmvs.formats.records import write_json
 
     data = plan.to_json()
     plan_from_json(data)

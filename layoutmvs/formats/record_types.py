@@ -27,6 +27,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from layoutmvs.formats.layout_io import read_horizonnet_json
 from layoutmvs.formats.record_rules import check_record, check_summary
 from layoutmvs.formats.validate import check_pano_id, show
 from layoutmvs.layout.layout2d import Layout2D
@@ -333,7 +334,6 @@ class ViewRecord:
         Raises:
             ValueError: a malformed layout (named ``where``, default ``"<pano_id>: layout"``).
         """
-        from layoutmvs.formats.layout_io import read_horizonnet_json
 
         H, W = self.image_size
         layout, _ = read_horizonnet_json(dict(self.layout), H, W, source=where or f"{self.pano_id}: layout")

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.fusion.export import floor_plan_svg
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area, length, terminal
 
 from .export import xml_text
@@ -395,8 +396,6 @@ def floor_plan_text(folder: Any, scene: Mapping[str, Any], cameras: Mapping[str,
     ``folder/plan.json`` is there, else the rooms of ``scene`` (:func:`.export.floor_plan_svg`)."""
     import json
     from pathlib import Path
-
-    from .export import floor_plan_svg
 
     path = Path(folder) / "plan.json"
     if path.is_file():

@@ -71,7 +71,12 @@ from layoutmvs.formats.layout_io import (
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.formats.validate import pano_id_problem
 from layoutmvs.geometry import latitude_to_row, longitude_to_column
+from layoutmvs.importers.colmap import read_colmap_model
+from layoutmvs.importers.opensfm import read_opensfm
 from layoutmvs.importers.pose_file import UNITS, PoseEntry, finite_number, read_pose_file, sanitise_id
+from layoutmvs.importers.s2d3d import read_s2d3d_area
+from layoutmvs.importers.sfm_import import import_sfm
+from layoutmvs.importers.zind import polygon_layout2d, read_zind
 from layoutmvs.io.images import MAX_WIDTH, check_max_width, import_rgb_panorama, resolve_inside
 from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.io.outdir import check_output, staged_output
@@ -138,7 +143,6 @@ def import_zind(
         FileNotFoundError: no ``zind_data.json``, or a missing image (the first one) without ``skip_missing``.
         ValueError: malformed annotations or images; FileExistsError: a target folder is in the way.
     """
-    from layoutmvs.importers.zind import polygon_layout2d, read_zind
 
     max_width = check_max_width(max_width)
     tour_dir, out = Path(tour_dir), Path(out)
@@ -201,7 +205,6 @@ def import_s2d3d(
 ) -> Path:
     """Write one 2D-3D-S area (:func:`~layoutmvs.importers.s2d3d.read_s2d3d_area`) as the scene folder ``out``
     (panoramas wider than ``max_width`` downscaled, their maps with them)."""
-    from layoutmvs.importers.s2d3d import read_s2d3d_area
 
     max_width = check_max_width(max_width)
     check_output(out, "scene", overwrite, inputs=[area_dir], what="--out")
@@ -296,8 +299,6 @@ def import_colmap(
 ) -> Path:
     """Write the panoramas of the COLMAP model in ``model_dir`` (:func:`~layoutmvs.importers.colmap.read_colmap_model`)
     as the scene folder ``out``; ``options`` are :func:`~layoutmvs.importers.sfm_import.import_sfm`'s."""
-    from layoutmvs.importers.colmap import read_colmap_model
-    from layoutmvs.importers.sfm_import import import_sfm
 
     check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[model_dir, images_dir])
     return import_sfm(read_colmap_model(model_dir), images_dir, out, **options)
@@ -313,8 +314,6 @@ def import_opensfm(
     """Write the panoramas of reconstruction ``index`` of an OpenSfM ``reconstruction.json``
     (:func:`~layoutmvs.importers.opensfm.read_opensfm`) as the scene folder ``out``; ``options`` are
     :func:`~layoutmvs.importers.sfm_import.import_sfm`'s."""
-    from layoutmvs.importers.opensfm import read_opensfm
-    from layoutmvs.importers.sfm_import import import_sfm
 
     check_output(out, "scene", bool(options.get("overwrite", False)), inputs=[reconstruction, images_dir])
     return import_sfm(read_opensfm(reconstruction, index), images_dir, out, **options)

@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.io.filekind import NotRegularFileError, open_regular
+
 __all__ = [
     "MIN_WIDTH",
     "MIN_HEIGHT",
@@ -215,8 +217,6 @@ def _opened(path: Path, name: str, formats: Sequence[str]) -> Iterator[Any]:
     from PIL import Image, UnidentifiedImageError
 
     _quiet_pillow()
-
-    from layoutmvs.io.filekind import NotRegularFileError, open_regular
 
     try:
         f = open_regular(path, name)  # a FIFO or device is refused, never read; closed below

@@ -16,6 +16,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.io.filekind import describe, open_regular
+
 __all__ = [
     "MAX_JSON_BYTES",
     "MAX_JSON_DEPTH",
@@ -116,7 +118,6 @@ def read_text_file(
         FileNotFoundError: ``"<what> not found: <path>"``.
         ValueError: ``"<path>: <what> is N bytes, more than ..."`` or ``"<path>: <not_utf8>...)"``.
     """
-    from layoutmvs.io.filekind import describe, open_regular
 
     path = Path(path)
     if describe(path) is None:

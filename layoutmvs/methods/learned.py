@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from layoutmvs.models.scale_rule import consistent_elements
+
 from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
 
@@ -69,7 +71,6 @@ class _Learned(MethodBase):
         return self
 
     def __call__(self, view: ViewInput) -> ViewEstimate:
-        from layoutmvs.models.scale_rule import consistent_elements
 
         o = self.options
         out, el = run_mvs(self.model, view, self.height, self.device)

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from layoutmvs.models.plane_fit import plane_fit_elements
+
 from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
 
@@ -54,7 +56,6 @@ class _MVSNetPF(MethodBase):
         return self
 
     def __call__(self, view: ViewInput) -> ViewEstimate:
-        from layoutmvs.models.plane_fit import plane_fit_elements
 
         out, el = run_mvs(self.model, view, self.height, self.device)
         fit = plane_fit_elements(out["pixel_range"].double(), el["normals"].double(), el["index"], tol=self.tol)

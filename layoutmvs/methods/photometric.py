@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from layoutmvs.geometry import row_to_latitude
-from layoutmvs.models.photometric import PhotometricConfig
+from layoutmvs.geometry.sampling import resize_equirect
+from layoutmvs.models.photometric import PhotometricConfig, photometric_element_distances
 
 from .base import MethodBase, ViewEstimate, ViewInput, even_height
 
@@ -64,9 +65,6 @@ class _Photometric(MethodBase):
 
     def __call__(self, view: ViewInput) -> ViewEstimate:
         import torch
-
-        from layoutmvs.geometry.sampling import resize_equirect
-        from layoutmvs.models.photometric import photometric_element_distances
 
         h = self.working_height(view.height)
         el = view.elements(h)

@@ -29,6 +29,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from layoutmvs.methods.learned import LearnedOptions
+from layoutmvs.methods.mono import MonoOptions
+from layoutmvs.methods.mono_sp import MonoSPOptions
+from layoutmvs.methods.mvsnet_pf import MVSNetPFOptions
+from layoutmvs.methods.photometric import PhotometricOptions
+
 from .base import FunctionMethod, Method, check_method, parse_options
 
 __all__ = [
@@ -213,9 +219,6 @@ def make_method(
 
 
 def _register_builtins() -> None:
-    from .mono import MonoOptions
-    from .mono_sp import MonoSPOptions
-    from .photometric import PhotometricOptions
 
     register_method(
         "mono",
@@ -238,8 +241,6 @@ def _register_builtins() -> None:
         options=PhotometricOptions,
         description="training-free layout cost volume on image patches (no learned weights)",
     )
-    from .learned import LearnedOptions
-    from .mvsnet_pf import MVSNetPFOptions
 
     register_method(
         "learned",

@@ -35,6 +35,7 @@ from scipy import ndimage
 from shapely.geometry import Polygon
 
 from layoutmvs.geometry.camera import bearing_grid, project_points
+from layoutmvs.io.resize import resize_image
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import layout_maps, layout_to_room
 
@@ -139,7 +140,6 @@ def manhattan_direction(polygon: np.ndarray) -> float:
 
 def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128) -> RegView:
     """A :class:`RegView` from an RGB panorama (uint8 ``(H, W, 3)``) and its 2D layout (any size)."""
-    from layoutmvs.io.resize import resize_image
 
     img = np.asarray(image)
     small = resize_image(img, height) if img.shape[0] != height else img

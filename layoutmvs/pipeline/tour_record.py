@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.io.outdir import OutputFolderError, check_inputs, json_written_by, read_manifest
 
 __all__ = [
@@ -70,7 +71,6 @@ def step_complete(folder: Path, kind: str) -> bool:
 
 def read_tour(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     """``DIR/tour.json`` when ``DIR`` is a tour folder, ``None`` when it holds none; raises on another's file."""
-    from layoutmvs.io.jsonfile import read_json_file
 
     path = Path(out) / SUMMARY
     if not path.exists():

@@ -31,7 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
 from layoutmvs.formats.records import ViewRecord
+from layoutmvs.fusion.export import room_mesh
+from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
+from layoutmvs.io.jsonfile import read_json_file
+from layoutmvs.io.outdir import check_output, staged_output
 from layoutmvs.text import unit_name, units_of
 
 from . import figures as F
@@ -82,7 +87,6 @@ def _element_names(record: ViewRecord) -> list[str]:
 
 
 def _evaluate(recon: ReportedReconstruction, scene: Any, scene_root: Path | None) -> tuple[dict[str, Any] | None, str]:
-    from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
 
     if scene is None or not scene.rooms or scene_root is None:
         return None, ""
@@ -318,7 +322,6 @@ def _room_table(scene_layout: dict[str, Any], scene: Any, room_eval: Sequence[di
 
 
 def _rooms(main: ReportedReconstruction, scene: Any, ev: dict[str, Any] | None, img: Path) -> str:
-    from layoutmvs.fusion.export import room_mesh
 
     body = f'<p class="meta">{esc(main.fusion_note)}</p>\n'
     if main.scene_layout is None or not main.scene_layout.get("rooms"):
@@ -346,8 +349,6 @@ def _rooms(main: ReportedReconstruction, scene: Any, ev: dict[str, Any] | None, 
 
 def _storey_plan(main: ReportedReconstruction, img: Path) -> str:
     """The storey plan (``plan.json`` of a fused folder) as drawn for ``floor_plan.svg``, and its panoramas' table."""
-    from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
-    from layoutmvs.io.jsonfile import read_json_file
 
     path = main.folder / "plan.json"
     if main.fused_here or not path.is_file():
@@ -469,7 +470,6 @@ def write_report(
         FileNotFoundError, ValueError: not a reconstruction, a scene or a compared reconstruction that
             does not match; :class:`~layoutmvs.io.outdir.OutputFolderError`: ``out_dir`` is in the way.
     """
-    from layoutmvs.io.outdir import check_output, staged_output
 
     if int(max_width) < 64:
         raise ValueError(f"max_width: expected at least 64 columns, got {max_width}")

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.eval.layout3d_eval import true_layout_range
 from layoutmvs.formats.folder import read_scene
 from layoutmvs.formats.records import (
     Reconstruction,
@@ -32,7 +33,9 @@ from layoutmvs.formats.records import (
     read_view_range,
 )
 from layoutmvs.formats.scene import Scene
+from layoutmvs.fusion.fuse import fuse_records
 from layoutmvs.layout.layout2d import Layout2D
+from layoutmvs.layout.room_layout import room_to_layout2d
 
 __all__ = [
     "ReportedReconstruction",
@@ -109,7 +112,6 @@ def load_reconstruction(folder: str | Path, label: str | None = None) -> Reporte
     Raises:
         FileNotFoundError, ValueError: the folder is not a finished layoutmvs reconstruction (one line).
     """
-    from layoutmvs.fusion.fuse import fuse_records
 
     folder = Path(folder)
     if folder.is_dir() and not (folder / "summary.json").is_file():
@@ -178,8 +180,6 @@ def check_compare(main: ReportedReconstruction, other: ReportedReconstruction, s
 def view_truth(scene: Scene | None, pano_id: str, size: tuple[int, int]) -> Truth:
     """The truth of one panorama at ``size`` ``(H, W)``: from its room (layout and range), else the scene's
     own ``layout/<id>.json`` (a layout only, labelled as such), else nothing."""
-    from layoutmvs.eval.layout3d_eval import true_layout_range
-    from layoutmvs.layout.room_layout import room_to_layout2d
 
     none = Truth(None, "", None, None, None)
     if scene is None:

@@ -29,6 +29,7 @@ from typing import Any, cast
 import numpy as np
 
 from layoutmvs.formats.records import ViewRecord
+from layoutmvs.layout.lift import metric_layout_from_distances, wall_intersections
 
 from . import figures as F
 from .collect import RoomSolveData, has_room_solve_fields
@@ -85,8 +86,6 @@ def wall_segments(record: ViewRecord, distances: Sequence[float] | np.ndarray) -
         ValueError: distances of the wrong length, or a ceiling / floor distance that is not positive.
     """
     import torch
-
-    from layoutmvs.layout.lift import metric_layout_from_distances, wall_intersections
 
     T = np.asarray(record.T_world_cam, dtype=np.float64)
     R, t = T[:3, :3], T[:3, 3]

@@ -28,6 +28,7 @@ import numpy as np
 
 from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.fusion.formats import FusedScene, read_fused, require, room_figures, room_solid
+from layoutmvs.io.outdir import check_output, staged_output
 from layoutmvs.text import area, html_text, length, unit_name
 
 __all__ = ["VIEW_KIND", "VIEW_WRITTEN_BY", "view_data", "view_figure", "view_page", "write_view"]
@@ -416,7 +417,6 @@ def write_view(
     Returns:
         ``{"out", "index", "bytes", "rooms", "views", "units", "units_note", "fused_here"}``.
     """
-    from layoutmvs.io.outdir import check_output, staged_output
 
     require("plotly", "view", "layoutmvs view")
     inputs = [recon_dir] + ([scene_dir] if scene_dir is not None else [])

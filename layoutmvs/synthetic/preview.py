@@ -8,6 +8,7 @@ from typing import cast
 import numpy as np
 
 from layoutmvs.layout.draw import overlay_layout  # the one overlay (re-exported for the notebooks)
+from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 __all__ = [
     "SEMANTIC_COLOURS",
@@ -111,7 +112,6 @@ def render_examples(out_dir: str | Path, height: int = 256, seed: int = 1) -> li
     layout drawn on the RGB) and ``<name>_maps.png`` (semantic | layout range |
     element index).
     """
-    from .generate import GeneratorConfig, generate_scene
 
     written = []
     for name, preset, shape, index in EXAMPLES:

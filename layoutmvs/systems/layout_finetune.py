@@ -30,6 +30,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from layoutmvs.models.losses import layout_loss
+
 __all__ = ["FinetuneConfig", "finetune_layout", "weighted_loss"]
 
 
@@ -138,7 +140,6 @@ def weighted_loss(
     Returns:
         ``{"loss", "boundary_l1", "corner_bce"}`` (floats; the weighted means over every panorama's columns).
     """
-    from layoutmvs.models.losses import layout_loss
 
     _check(images, targets)
     was_training = model.training
@@ -170,7 +171,6 @@ def finetune_layout(
         total loss, ``None`` without steps), ``"losses"`` (every step's total loss)}. The model is left
         in eval mode.
     """
-    from layoutmvs.models.losses import layout_loss
 
     config = config or FinetuneConfig()
     _check(images, targets)

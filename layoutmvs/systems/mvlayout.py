@@ -60,6 +60,7 @@ from torch import nn
 
 from layoutmvs.data.mvs_batch import MVSBatch, MVSElements
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT, element_hypothesis_map
+from layoutmvs.io.filekind import check_file
 from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import range_from_planes
@@ -67,6 +68,7 @@ from layoutmvs.models.confidence import ConfidenceConfig, labels_to_resolution, 
 from layoutmvs.models.layout_net import LayoutNet
 from layoutmvs.models.losses import layout_loss
 from layoutmvs.models.mvs import LayoutMVS
+from layoutmvs.systems.checkpoint import read_state_dict, shipped_checkpoint
 
 from .base import BaseSystem, OptimizerFactory, SchedulerFactory
 from .layout import layout_targets
@@ -125,10 +127,8 @@ def _true_distances(el: MVSElements) -> torch.Tensor:
 
 def _load_layout_weights(net: nn.Module, source: str) -> None:
     """Load the ``net.*`` weights of a layout checkpoint (``"shipped"``, an exported file or a run ``.ckpt``)."""
-    from layoutmvs.systems.checkpoint import read_state_dict, shipped_checkpoint
 
     path = shipped_checkpoint() if source == "shipped" else Path(source)
-    from layoutmvs.io.filekind import check_file
 
     check_file(path, "layout_init", f"layout_init: no file {str(path)!r}")
     state = read_state_dict(path, "layout_init")  # never unpickles an exported file
