@@ -135,6 +135,7 @@ def _file_stamps(folder: Path, scene: Scene) -> dict[str, Any]:
 
 def _loaded_from_file(p: Panorama, kind: str) -> str | None:
     """The hash of ``kind`` as the panorama's own files hold it (an array the user loaded after read_scene)."""
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import load_panorama
 
     fresh = Panorama(id=p.id, T_world_cam=np.eye(4), image_path=p.image_path, files=dict(p.files))
@@ -198,6 +199,7 @@ def read_scene(path: PathLike, load_images: bool = False) -> Scene:
         load_images: read every panorama's pixels now (``False``: only poses and file names; :func:`reconstruct`
             reads the images itself).
     """
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene as _read
 
     scene = _read(path, load_images=load_images)
@@ -209,6 +211,7 @@ def read_scene(path: PathLike, load_images: bool = False) -> Scene:
 
 def read_reconstruction(folder: PathLike) -> Reconstruction:
     """A ``reconstruct`` or ``fuse`` output folder, read and checked (typed records)."""
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.records import read_reconstruction as _read
 
     return _read(folder)
@@ -223,6 +226,7 @@ def _scene_folder(scene: Scene | PathLike, keep: list[Any]) -> Path:
         folder, then, stamps = known
         _check_unedited(scene, folder, then, stamps)
         return folder
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import load_panorama, write_scene
 
     tmp = tempfile.TemporaryDirectory(prefix="layoutmvs-scene-")
@@ -267,6 +271,7 @@ def reconstruct(
         The reconstruction (:class:`~layoutmvs.formats.record_types.Reconstruction`: ``summary``, ``views``
         (one :class:`~layoutmvs.formats.record_types.ViewRecord` per panorama), ``failed``).
     """
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
@@ -312,6 +317,7 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
         :class:`~layoutmvs.fusion.formats.FusedScene`: ``rooms`` (``scene_layout.json``'s), ``recon``,
         ``units`` (``"m"`` or the capture's unit), ``name``, ``cameras``, ``plan`` (plan.json's mapping).
     """
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.fusion.formats import FusedScene, scene_units
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.fusion.plan import build_plan, panorama_rooms, split_plan_options
@@ -331,6 +337,7 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
 def export(fused: Any, path: PathLike, format: str | None = None, overwrite: bool = False) -> Path:
     """Write a fused scene as GLB, PLY, DXF or GeoJSON (``layoutmvs export``); the format from ``format`` or
     ``path``'s suffix. ``fused``: :func:`fuse`'s result, or a ``fuse`` output folder. Returns ``path``."""
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.fusion.formats import FusedScene, export_data, format_of, read_fused, written_by_export
     from layoutmvs.io.outdir import write_output_file
 
@@ -359,6 +366,7 @@ def tour(panos_dir: PathLike, poses: PathLike | None, out: PathLike, **settings:
     ``settings``: :class:`~layoutmvs.pipeline.tour.TourConfig` fields (``reconstruct=ReconstructConfig(...)``,
     ``adapt=False``, ``report=False``, ...). Returns the tour's summary (``out/tour.json``).
     """
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.tour import TourConfig, run_tour
 
     return run_tour(panos_dir, poses, out, TourConfig(**settings))

@@ -124,3 +124,33 @@ def test_the_package_exports_the_api_lazily():
     assert all((n.module if isinstance(n, ast.ImportFrom) else "") in ("__future__", "typing") for n in top)
     targets = {t for t, _, _ in _imports("layoutmvs", path)}
     assert targets <= {"layoutmvs", "layoutmvs.api"}, targets
+
+
+def _lazy_imports_without_a_reason() -> list[str]:
+    """Function-level imports of the package's own modules (in a function's body) whose run of imports has no
+    comment saying why it is not at the top (``# lazy: ...`` above it, or on its line)."""
+    bad = []
+    for path in sorted(ROOT.rglob("*.py")):
+        src = path.read_text(encoding="utf-8")
+        lines = src.splitlines()
+        for fn in ast.walk(ast.parse(src)):
+            if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            prev = False
+            for st in fn.body:
+                own = (
+                    isinstance(st, ast.ImportFrom) and (st.level > 0 or (st.module or "").startswith("layoutmvs"))
+                ) or (isinstance(st, ast.Import) and any(a.name.startswith("layoutmvs") for a in st.names))
+                if own and not prev:
+                    above = lines[st.lineno - 2].strip() if st.lineno >= 2 else ""
+                    if not above.startswith("#") and "#" not in lines[st.lineno - 1]:
+                        bad.append(f"{path.relative_to(ROOT.parent)}:{st.lineno}")
+                prev = isinstance(st, ast.Import | ast.ImportFrom)
+    return bad
+
+
+def test_every_lazy_import_says_why():
+    """An import of our own code inside a function saves import time or breaks a cycle, and says which; the
+    rest stand at the top of the module."""
+    bad = _lazy_imports_without_a_reason()
+    assert not bad, "\n".join(bad)

@@ -78,6 +78,7 @@ def _metrics_entry(result: Mapping[str, Any]) -> dict[str, Any]:
 
 def _stages(tmp: Path, dest: Path, scene: Path, settings: Mapping[str, Any], log: Any) -> dict[str, Any]:
     """Run the settings' stages for ``scene`` into the staging folder ``tmp`` (final place ``dest``)."""
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     stages = settings["stages"]

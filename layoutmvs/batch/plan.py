@@ -125,6 +125,7 @@ class BatchSettings:
 
     def to_json(self) -> dict[str, Any]:
         """The settings as JSON (with the sha256 of every checkpoint and the layoutmvs version)."""
+        # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
         import layoutmvs
 
         return {
@@ -198,6 +199,7 @@ def scene_hashes(folders: Sequence[Path], threads: int = 4) -> list[str]:
 
 
 def _list_file(path: str) -> list[str]:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.jsonfile import read_text_file
 
     base = Path(path).parent
@@ -232,6 +234,7 @@ def resolve_scenes(entries: Iterable[str], list_file: str | None = None) -> list
         ValueError / FileNotFoundError: no scene, an entry that is not a scene folder, two entries with
             the same name, a name the batch keeps for itself; each naming the entry.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
 
     raw: list[str] = []
@@ -275,6 +278,7 @@ def check_out_dir(out: str | os.PathLike[str], scenes: Sequence[tuple[str, Path]
     Raises:
         OutputFolderError, NotADirectoryError, PermissionError, ValueError: naming the path.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.outdir import OutputFolderError, check_output
 
     out = Path(out)
@@ -332,6 +336,7 @@ def read_plan(out: str | os.PathLike[str]) -> dict[str, Any]:
     Raises:
         FileNotFoundError, ValueError: not a batch output, or a plan of another version.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.jsonfile import read_json_file
 
     path = plan_path(out)

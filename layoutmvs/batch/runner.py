@@ -136,6 +136,7 @@ def launcher_command(
 
 
 def _child_env() -> dict[str, str]:
+    # lazy: keeps this module free of hydra, kornia, omegaconf, torch, tqdm until it is needed
     import layoutmvs
 
     env = dict(os.environ)
@@ -211,6 +212,7 @@ def run_batch(
     scenes = resolve_scenes(entries, list_file)
     _check_launcher(launcher, jobs, launcher_options)
     config = settings.config
+    # lazy: keeps this module free of hydra, kornia, omegaconf, torch, tqdm until it is needed
     from layoutmvs.methods.base import parse_options
     from layoutmvs.methods.registry import method_spec
 

@@ -58,6 +58,7 @@ def _scene_dirs(root: Path) -> list[Path]:
 
 
 def _scores(ckpt: Any, data: Path, height: int, seed: int) -> dict[str, float]:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.layout_eval import evaluate_layout
 
     res = evaluate_layout(ckpt, data, height=height, seed=seed)
@@ -75,6 +76,7 @@ def pseudo_label_errors(
     over all columns (``label`` / ``prediction``) and weighted by the agreement weight (``label_weighted`` /
     ``prediction_weighted``), the number of views and the mean weight.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import load_panorama, read_scene
     from layoutmvs.layout.lift import layout_to_room
     from layoutmvs.layout.room_layout import room_to_layout2d
@@ -155,6 +157,7 @@ def bench_adapt(
         adapt_options: more :class:`~layoutmvs.pipeline.adapt.AdaptConfig` settings (``lr``, ``anchor_weight``,
             ``tau``, ...).
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
     from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
@@ -226,6 +229,7 @@ def bench_adapt(
 
 
 def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.records import read_reconstruction
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.metrics import iou_2d

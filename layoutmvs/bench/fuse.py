@@ -46,6 +46,7 @@ def synthetic_tour(
     views: int, views_per_room: int = 4, height: int = 32, seed: int = 0
 ) -> tuple[list[Any], list[Any], int]:
     """``(records, consensus views, rooms)`` of a tour of ``views`` panoramas (see the module docstring)."""
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.layout.lift import layout_element_planes
     from layoutmvs.layout.room_layout import room_to_layout2d
     from layoutmvs.methods.base import ViewEstimate

@@ -63,6 +63,7 @@ def bench_infer(
     config = GeneratorConfig(preset="furnished", height=height, views_min=1 + sources, views_max=1 + sources)
     scene = generate_scene(seed, 0, config)
     panos = scene.panoramas[: 1 + sources]
+    # lazy: keeps this module free of hydra, kornia, omegaconf, shapely until it is needed
     from layoutmvs.methods.base import ViewInput
 
     assert panos[0].layout is not None  # the renderer's true layout

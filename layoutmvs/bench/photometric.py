@@ -83,6 +83,7 @@ def bench_photometric(
             working height; :class:`PhotometricConfig` fields also as keywords).
         device: the torch device the method computes on (``"cpu"``, ``"cuda"``; recorded in ``config``).
     """
+    # lazy: keeps this module free of kornia, shapely until it is needed
     from layoutmvs.methods.registry import make_method
     from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 

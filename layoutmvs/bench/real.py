@@ -55,6 +55,7 @@ def visible_region(polygon_xy: np.ndarray, origin_xy: np.ndarray, num_rays: int 
     Vertex ``j`` is the first crossing of the ray at angle ``2 pi (j + 0.5) / num_rays`` with the
     polygon's boundary (so the parts behind a corner are cut off).
     """
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely until it is needed
     from layoutmvs.layout.room_layout import wall_hits
 
     poly = np.asarray(polygon_xy, dtype=np.float64)
@@ -77,6 +78,7 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
     """Figures of ``predictor`` (a :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`) on ``lgtnet_demo``."""
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely until it is needed
     from layoutmvs.importers.write import panoannotator_layout
     from layoutmvs.layout.lift import layout_maps, layout_to_room, visible_floor_polygon
     from layoutmvs.metrics import iou_2d
@@ -100,6 +102,7 @@ def lgtnet_demo_figures(folder: str | Path, predictor: Any) -> dict[str, float]:
 
 def zind_pair_figures(folder: str | Path, predictor: Any) -> dict[str, Any]:
     """Figures of ``predictor`` on ``zind_pair_1050`` (per view and the mean)."""
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely until it is needed
     from layoutmvs.layout.lift import visible_floor_polygon
     from layoutmvs.metrics import iou_2d
 
@@ -168,6 +171,7 @@ def zind_pair_reconstruction(
 
 def line_prior_figures(root: Path, ckpt: str | Path | None = None, tta: bool = False) -> dict[str, Any]:
     """The line prior alone and combined with the network on the fixtures under ``root`` (``None`` where absent)."""
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely until it is needed
     from layoutmvs.layout.line_prior import line_prior_layout
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
@@ -197,6 +201,7 @@ def real_layout_figures(
 
     ``reconstruct``: also :func:`zind_pair_reconstruction` (``out["zind_pair_1050_reconstruction"]``);
     ``line_prior``: also :func:`line_prior_figures` (``out["line_prior"]``)."""
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely until it is needed
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
     torch.manual_seed(seed)

@@ -58,6 +58,7 @@ def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, tr
 
 
 def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any]:
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
 
@@ -103,6 +104,7 @@ def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any
 
 
 def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
+    # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.io.images import import_rgb_panorama
     from layoutmvs.io.jsonfile import read_json_file
     from layoutmvs.pipeline.register import RegisterConfig, predict_layouts, register_views

@@ -74,6 +74,7 @@ def _bench_one(
     seed: int,
 ) -> dict[str, Any]:
     """The timing of one preset (see :func:`bench_render`)."""
+    # lazy: keeps this module free of kornia, shapely until it is needed
     from layoutmvs.synthetic.capture import random_camera_effects
     from layoutmvs.synthetic.generate import FURNITURE, random_look
     from layoutmvs.synthetic.photoreal import random_real_scene, render_real_view

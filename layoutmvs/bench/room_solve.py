@@ -61,6 +61,7 @@ _ROW_METRICS = ("coherency", "coherency_covisible", "depth_rmse", "scale_error")
 
 def _view_walls(T: np.ndarray, planes: np.ndarray, layout: Any) -> list[tuple[np.ndarray, float, np.ndarray]]:
     """Per wall element ``(world normal xy, world offset, world xy segment at the planes' scale)``."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.layout.lift import layout_to_room
 
     h = float(planes[1, 3])
@@ -133,6 +134,7 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
 
 def _ranges(states: dict[int, Any], layouts: dict[int, Any], poses: dict[int, np.ndarray]) -> dict[int, torch.Tensor]:
     """The views' layout ranges as ``reconstruct`` writes them."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.methods.records import estimate_layout_range
     from layoutmvs.pipeline.room_solve import solved_layout_range
 
@@ -150,6 +152,7 @@ def _coherency(
 ) -> dict[int, float | None]:
     """Each view's mean coherency with the others (``evaluate``'s); with ``masks``, over the pixels both views
     see (:func:`_covisible`)."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.metrics import coherency
 
     out: dict[int, float | None] = {}
@@ -170,6 +173,7 @@ def _coherency(
 def _covisible(truth: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> dict[tuple[int, int], torch.Tensor]:
     """``(i, j)``: the pixels of view ``i`` whose true layout point view ``j`` sees too (its true layout range
     towards the point is the point's distance, within 2 % + 2 cm): not hidden behind another wall."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.geometry import bearing_grid, pixel_to_normalized, project_points, sample_equirect
 
     out = {}
@@ -192,6 +196,7 @@ def _covisible(truth: dict[int, torch.Tensor], poses: dict[int, np.ndarray]) -> 
 
 def _prior_state(est: Any, layout: Any) -> Any:
     """The estimate with every wall (and the ceiling) at its 2D layout's position at the consensus scale."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.layout.lift import layout_element_planes
 
     planes = layout_element_planes(layout, float(est.planes[1, 3]))
@@ -202,6 +207,7 @@ def _prior_state(est: Any, layout: Any) -> Any:
 
 def solve_states(meta: dict[int, tuple[Any, ...]], estimates: dict[int, Any], room_solve: Any) -> dict[str, Any]:
     """The ``prior`` / ``consensus`` / ``room_solve`` states of consensus-scaled estimates (not changed)."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.pipeline.room_solve import room_solve_for_estimates
 
     consensus = dict(estimates)
@@ -284,6 +290,7 @@ def scene_states(
 
 def score_states(run: dict[str, Any]) -> dict[str, Any]:
     """Per state: wall errors (per view, fused), coherency, depth RMSE, scale error of one scene."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.eval.layout3d_eval import true_layout_range
     from layoutmvs.metrics import depth_rmse
 
@@ -341,6 +348,7 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
 
 def speed_figures(views: int = 12, height: int = 256, seed: int = 0, preset: str = "furnished") -> dict[str, Any]:
     """One room of ``views`` panoramas reconstructed with ``photometric``: the room solve's share of the time."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.formats.folder import write_scene
     from layoutmvs.pipeline.config import ReconstructConfig
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
@@ -377,6 +385,7 @@ def bench_room_solve(
     progress: bool = False,
 ) -> dict[str, Any]:
     """The figures of the module docstring, as one JSON-ready dict."""
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.pipeline.config import RoomSolveConfig
     from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 

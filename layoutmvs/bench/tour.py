@@ -53,6 +53,7 @@ PROFILE_POINTS: dict[str, tuple[tuple[str, str], ...]] = {
 def write_capture(scene_dir: Path, panos: Path, poses: Path) -> int:
     """A scene folder's panoramas as a user's capture: ``panos/<id>.png`` and ``poses`` (JSON, metres, each
     panorama's position, yaw and room). Returns the panorama count."""
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
 
     scene = read_scene(scene_dir, load_images=False)

@@ -75,6 +75,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, torch, tqdm until it is needed
     from layoutmvs.fusion.pseudo_label import DEFAULT_TAU
     from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout, report_path
 

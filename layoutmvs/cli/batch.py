@@ -20,6 +20,7 @@ def _launcher_option(text: str) -> tuple[str, str]:
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.batch.runner import LAUNCHERS
     from layoutmvs.methods.registry import available_methods
 
@@ -78,6 +79,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _settings(args: argparse.Namespace) -> BatchSettings:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.batch.plan import BatchSettings
 
     from .reconstruct import config_from_args
@@ -94,6 +96,7 @@ def _settings(args: argparse.Namespace) -> BatchSettings:
 
 
 def _status(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.batch.aggregate import (
         batch_running,
         build_aggregate,
@@ -137,6 +140,7 @@ def _run(args: argparse.Namespace) -> int:
         return _status(args)
     if args.out is None:
         raise ValueError("--out: required (the batch's output folder), or --status DIR")
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.batch.runner import run_batch
 
     result = run_batch(

@@ -199,6 +199,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _geometry(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.geometry import bench_geometry
 
     result = bench_geometry(
@@ -219,6 +220,7 @@ def _geometry(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.render import bench_render
 
     result = bench_render(
@@ -236,6 +238,7 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _infer(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.infer import bench_infer
 
     result = bench_infer(
@@ -253,6 +256,7 @@ def _infer(args: argparse.Namespace) -> int:
 
 
 def _photometric(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.photometric import bench_photometric
 
     result = bench_photometric(
@@ -270,6 +274,7 @@ def _photometric(args: argparse.Namespace) -> int:
 
 
 def _tour(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.tour import bench_tour
 
     result = bench_tour(
@@ -288,6 +293,7 @@ def _tour(args: argparse.Namespace) -> int:
 
 
 def _real(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.real import real_layout_figures
 
     result = real_layout_figures(
@@ -298,6 +304,7 @@ def _real(args: argparse.Namespace) -> int:
 
 
 def _room_solve(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.room_solve import bench_room_solve
     from layoutmvs.pipeline.config import RoomSolveConfig
 
@@ -319,6 +326,7 @@ def _room_solve(args: argparse.Namespace) -> int:
 
 
 def _adapt(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.adapt import bench_adapt, bench_adapt_zind_pair
 
     if args.zind_pair is not None:
@@ -353,6 +361,7 @@ def _adapt(args: argparse.Namespace) -> int:
 
 
 def _fuse(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.fuse import bench_fuse
 
     result = bench_fuse(args.views, args.views_per_room, args.height, args.seed, threads=args.threads)
@@ -361,6 +370,7 @@ def _fuse(args: argparse.Namespace) -> int:
 
 
 def _register(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.bench.register import bench_register
 
     if args.storeys is None and args.real is None:

@@ -60,6 +60,7 @@ _KIND = "checkpoint (layoutmvs-checkpoint-v2 .safetensors)"
 
 def _is_checkpoint(path: Path) -> bool:
     """A valid layoutmvs checkpoint (what ``--overwrite`` may replace)."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, torch, tqdm until it is needed
     from layoutmvs.systems.checkpoint import read_checkpoint
 
     try:
@@ -71,6 +72,7 @@ def _is_checkpoint(path: Path) -> bool:
 
 def _check(out: str, overwrite: bool, inputs: list[Path], what: str) -> None:
     """Whether ``out`` may be written (before the work)."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, torch, tqdm until it is needed
     from layoutmvs.io.outdir import check_output_file
 
     if Path(out).suffix != ".safetensors":
@@ -80,6 +82,7 @@ def _check(out: str, overwrite: bool, inputs: list[Path], what: str) -> None:
 
 def _write(out: str, writer: Callable[[Path], object], overwrite: bool, inputs: list[Path], what: str) -> Path:
     """``writer(tmp)`` writes a temporary file beside ``out`` that is renamed to it (checked again first)."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, torch, tqdm until it is needed
     from layoutmvs.io.outdir import write_output_file
 
     return write_output_file(
@@ -89,6 +92,7 @@ def _write(out: str, writer: Callable[[Path], object], overwrite: bool, inputs: 
 
 
 def _export(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, torch, tqdm until it is needed
     from layoutmvs.systems.checkpoint import export_checkpoint
 
     ckpt = Path(args.run_ckpt)
@@ -106,6 +110,7 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _convert(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, torch, tqdm until it is needed
     from layoutmvs.systems.checkpoint import convert_checkpoint
 
     _check(args.new, args.overwrite, [Path(args.old)], "NEW")

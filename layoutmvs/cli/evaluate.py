@@ -33,12 +33,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _owned(path: Path) -> bool:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.outdir import json_written_by
 
     return json_written_by(path, WRITTEN_BY)
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
     from layoutmvs.io.outdir import check_output_file, write_output_file
 

@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of torch, tqdm until it is needed
     from layoutmvs.eval.layout_eval import evaluate_layout
 
     result = evaluate_layout(

@@ -9,6 +9,7 @@ from layoutmvs.cli.options import add_output_options, emit
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.fusion.formats import FORMATS
 
     p = sub.add_parser(
@@ -40,6 +41,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.fusion.formats import NEEDS, export_data, format_of, read_fused, require, written_by_export
     from layoutmvs.io.outdir import check_output_file, write_output_file
     from layoutmvs.text import area as area_text
@@ -83,6 +85,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _area(room: dict[str, Any]) -> float:
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.fusion.formats import room_figures
 
     return float(room_figures(room)["area"])

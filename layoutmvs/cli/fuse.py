@@ -9,6 +9,7 @@ from layoutmvs.cli.options import add_output_options, emit
 
 
 def _add_options(p: argparse.ArgumentParser) -> None:
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.fusion.fuse import FUSION_MODES
 
     p.add_argument("--tol", type=float, default=0.1, help="distance (m) under which elements fuse (paper: 0.1)")
@@ -108,6 +109,7 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ValueError("--out: required with PRED_DIR")
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
     options = {**_options(args), **plan_options(args)}

@@ -45,6 +45,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.synthetic.generate import GeneratorConfig, generate_scenes
 
     if args.scenes < 1:
@@ -81,6 +82,7 @@ _STOREY_OPTIONS = ("rooms_min", "rooms_max", "views_per_room_min", "views_per_ro
 
 def _storey_config(args: argparse.Namespace) -> StoreyConfig | None:
     """The storey settings of ``--storey`` (``None`` without it; its options alone are refused)."""
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.synthetic.storey import StoreyConfig
     from layoutmvs.synthetic.storey_scene import STOREY_PRESETS
 

@@ -162,6 +162,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _zind(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_zind
 
     paths, notes = import_zind(
@@ -180,6 +181,7 @@ def _zind(args: argparse.Namespace) -> int:
 
 
 def _s2d3d(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_s2d3d
 
     path = import_s2d3d(args.area_dir, args.out, overwrite=args.overwrite, max_width=args.max_width)
@@ -188,6 +190,7 @@ def _s2d3d(args: argparse.Namespace) -> int:
 
 
 def _poses(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_poses
 
     path = import_poses(
@@ -248,12 +251,14 @@ def _sfm_summary(args: argparse.Namespace, path: object) -> int:
 
 
 def _colmap(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_colmap
 
     return _sfm_summary(args, import_colmap(args.model_dir, args.images, args.out, **_sfm_kwargs(args)))
 
 
 def _opensfm(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_opensfm
 
     path = import_opensfm(args.reconstruction, args.images, args.out, index=args.index, **_sfm_kwargs(args))
@@ -261,6 +266,7 @@ def _opensfm(args: argparse.Namespace) -> int:
 
 
 def _layouts(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers.write import import_layouts
 
     paths = import_layouts(

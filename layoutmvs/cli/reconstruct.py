@@ -13,6 +13,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.methods.registry import available_methods, method_spec
 
     methods = available_methods()
@@ -94,6 +95,7 @@ def add_reconstruction_arguments(
 
 def add_room_solve_arguments(p: argparse.ArgumentParser) -> None:
     """The room solve's flags: ``--no-room-solve``, ``--refine-poses``, ``--room-solve-loss``, ``-r KEY=VALUE``."""
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.pipeline.config import ROOM_SOLVE_LOSSES
 
     p.add_argument(
@@ -144,6 +146,7 @@ def room_solve_from_args(args: argparse.Namespace) -> RoomSolveConfig:
 def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
     """The :class:`~layoutmvs.pipeline.config.ReconstructConfig` of :func:`add_reconstruction_arguments`'s
     arguments (and ``reconstruct``'s ``--overwrite``)."""
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 
     return ReconstructConfig(
@@ -165,6 +168,7 @@ def config_from_args(args: argparse.Namespace) -> ReconstructConfig:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     rec = reconstruct_scene(args.scene_dir, args.out, config_from_args(args), progress=not args.no_progress)

@@ -27,6 +27,7 @@ def _positive(text: str) -> float:
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.register import LAYOUT_SOURCES
 
     p = sub.add_parser(
@@ -67,6 +68,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
 
     cfg = RegisterConfig(

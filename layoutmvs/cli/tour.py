@@ -11,6 +11,7 @@ from layoutmvs.cli.reconstruct import add_reconstruction_arguments, config_from_
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.cli.fuse import add_plan_options
     from layoutmvs.fusion.fuse import FUSION_MODES
     from layoutmvs.methods.registry import available_methods
@@ -101,6 +102,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL, kornia, torch, tqdm until it is needed
     from layoutmvs.cli.fuse import plan_options
     from layoutmvs.pipeline.tour import TourConfig, run_tour
 

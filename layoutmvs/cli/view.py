@@ -31,6 +31,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.report.view3d import write_view
 
     result = write_view(args.recon_dir, args.out, scene_dir=args.scene, overwrite=args.overwrite)

@@ -233,6 +233,7 @@ class MultiViewDataset(Dataset[Any]):
         entry = self._entries[si]
         if entry.path is None or pano.image is not None:
             return pano
+        # lazy: keeps this module free of PIL, shapely until it is needed
         from layoutmvs.formats.folder import load_panorama
 
         return load_panorama(dataclasses.replace(pano, extras=dict(pano.extras), files=dict(pano.files)), entry.path)

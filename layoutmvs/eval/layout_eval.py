@@ -19,6 +19,7 @@ __all__ = ["evaluate_layout"]
 
 def _oracle_outputs(model: Any, batch: MVSBatch, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """The network outputs with boundary and corner replaced by the batch's true targets."""
+    # lazy: keeps this module free of PIL, kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.systems.layout import reference_layouts
 
     targets = model.build_targets(reference_layouts(batch), out["boundary"].shape[-1])
@@ -53,6 +54,7 @@ def evaluate_layout(
             ``tta_shifts`` yaw shifts, outputs averaged).
         tta_shifts: extra yaw shifts with ``tta``.
     """
+    # lazy: keeps this module free of PIL, kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.data.multiview import MultiViewDataset
     from layoutmvs.data.mvs_batch import collate_mvs
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint

@@ -228,6 +228,7 @@ def is_finite(v: Any) -> bool:
 def check_pose(T: Any, name: str, key: str = "T_world_cam") -> np.ndarray:
     """``(4, 4)`` float64 of a finite SE(3) pose (to 1e-4, as ``scene.json``'s) with its position within
     ``MAX_COORD``, given as a JSON list of 4 rows of 4 numbers; else ``ValueError("<name>: <key> ...")``."""
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.geometry.checks import check_se3
 
     ok = isinstance(T, list) and len(T) == 4

@@ -165,6 +165,7 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
     names is read when it still exists and matches. Lengths are metres unless the scene says otherwise
     (``camera-heights``: the pose file's numbers were kept); with no scene to ask, metres (the note says so).
     """
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.formats.records import check_scene_identity
 
@@ -198,6 +199,7 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
     Raises:
         FileNotFoundError, ValueError: not such a folder, or a file in it that breaks its format (one line).
     """
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from .fuse import fuse_records
 
     folder = Path(folder)
@@ -235,6 +237,7 @@ def read_fused(folder: str | Path, scene_dir: str | Path | None = None, allow_un
 
 def _read_plan(path: Path) -> dict[str, Any]:
     """plan.json's mapping, checked by its one reader (:func:`layoutmvs.formats.plan.read_plan`)."""
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.plan import read_plan
 
     from .plan_geometry import plan_dict

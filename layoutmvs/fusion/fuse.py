@@ -232,6 +232,7 @@ def fuse_records(
 def check_fusion_options(**options: Any) -> None:
     """Raise ``ValueError`` (one line naming it) for an unknown or bad :func:`fuse_records` option (a
     :class:`~layoutmvs.fusion.config.FuseConfig` setting) or plan option (``fusion.plan``)."""
+    # lazy: keeps this module free of shapely until it is needed
     from .plan import PLAN_OPTIONS, split_plan_options
 
     FuseConfig.from_options(tuple(PLAN_OPTIONS), **split_plan_options(options)[0])  # the plan's checked there
@@ -331,6 +332,7 @@ def _fused_view(
     mode: str,
 ) -> tuple[ViewRecord, Any, int]:
     """Stage 4: view ``v`` rewritten with the fused planes of its clusters: ``(record, estimate, fused count)``."""
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.methods.base import ViewEstimate
     from layoutmvs.methods.records import record_from_estimate
 
@@ -462,6 +464,7 @@ def _render_ranges(
 ) -> tuple[list[ViewRecord], list[np.ndarray]]:
     """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room; in room
     mode the records say which (``fusion.room_render``) and take their room's floor polygon and heights."""
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.room_layout import room_layout_range
     from layoutmvs.methods.records import estimate_layout_range
 
@@ -513,6 +516,7 @@ def fuse_reconstruction(
     Returns:
         ``out_dir/summary.json``: the reconstruction's, ``method`` ``"<method>+fusion"``, + ``fusion`` and its source.
     """
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.plan import write_plan
     from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
     from layoutmvs.io.outdir import staged_output

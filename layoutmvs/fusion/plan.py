@@ -269,6 +269,7 @@ def build_plan(
         names: each panorama's ``room`` (the pose file's), for the rooms' names.
         units: the scene's units, written with the plan.
     """
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.records import as_view_record
 
     s = settings or PlanSettings()

@@ -311,6 +311,7 @@ def pseudo_labels(
         ``scene_layout.json`` content, and ``{"pano_id", "reason"}`` for the views left out (a camera
         outside its fused room, a fused room that does not make a layout from it).
     """
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.layout.room_layout import room_to_layout2d
     from layoutmvs.layout.targets import boundary_targets
 

@@ -287,6 +287,7 @@ def read_s2d3d_area(
             semantic image without a label file.
         ValueError: malformed pose, image or label files (named in the message).
     """
+    # lazy: keeps this module free of kornia, torch, tqdm until it is needed
     from layoutmvs.io.resize import resize_nearest, resize_range
 
     max_width = check_max_width(max_width, "max_width")

@@ -343,6 +343,7 @@ def write_output_file(
     Returns:
         ``out``.
     """
+    # lazy: imported where it is used: a module-level import would load it (or make a cycle) for every importer
     from layoutmvs.io.lock import output_lock
 
     out = Path(out)
@@ -571,6 +572,7 @@ def staged_output(
     have appeared meanwhile). If the body raises, or the process is interrupted, the staging folder is
     removed and ``out`` is untouched.
     """
+    # lazy: imported where it is used: a module-level import would load it (or make a cycle) for every importer
     from layoutmvs.io.lock import output_lock
 
     out = Path(out)

@@ -31,6 +31,7 @@ def boundary_rows(layout: Layout2D) -> tuple[np.ndarray, np.ndarray]:
     """
     if layout.ceiling_boundary is not None and layout.floor_boundary is not None:
         return layout.ceiling_boundary, layout.floor_boundary
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from .lift import corners_to_boundaries
 
     try:

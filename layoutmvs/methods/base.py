@@ -105,6 +105,7 @@ class ViewInput:
     image_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
+        # lazy: keeps this module free of shapely until it is needed
         from layoutmvs.geometry.checks import check_shape
 
         p = f"view {self.pano_id!r}: "
@@ -153,12 +154,14 @@ class ViewInput:
 
     def layout_planes(self, camera_height: float) -> np.ndarray:
         """``(E, 4)`` float64 camera-frame planes of the 2D layout lifted at ``camera_height`` (m)."""
+        # lazy: keeps this module free of shapely until it is needed
         from layoutmvs.layout.lift import layout_element_planes
 
         return layout_element_planes(self.layout, float(camera_height))
 
     def elements(self, height: int | None = None) -> dict[str, torch.Tensor]:
         """:func:`~layoutmvs.layout.elements.batch_elements` of the layout at ``height`` (default ``H``), ``B = 1``."""
+        # lazy: keeps this module free of shapely until it is needed
         from layoutmvs.layout.elements import batch_elements
 
         return batch_elements([self.layout], self.height if height is None else int(height))

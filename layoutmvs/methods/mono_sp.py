@@ -25,6 +25,7 @@ class _MonoSP(SingleViewMethod):
     needs_room_height = True
 
     def __call__(self, view: ViewInput) -> ViewEstimate:
+        # lazy: keeps this module free of shapely until it is needed
         from layoutmvs.layout.lift import camera_height_from_room_height
 
         if view.room_height is None:

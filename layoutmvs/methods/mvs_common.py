@@ -30,6 +30,7 @@ SHIPPED_CHECKPOINTS = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.s
 
 def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:
     """The system of ``ckpt`` (default: the shipped file of ``method``) and its training input height."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
     from layoutmvs.systems.mvlayout import MVLayoutSystem
 
@@ -49,6 +50,7 @@ def load_mvs_system(ckpt: str | Path | None, method: str) -> tuple[Any, int]:
 def inference_batch(view: ViewInput, height: int) -> tuple[MVSBatch, dict[str, torch.Tensor]]:
     """The inference :class:`~layoutmvs.data.mvs_batch.MVSBatch` (``B = 1``) of ``view`` at ``height``, and its
     elements at ``height / 4`` (the :func:`~layoutmvs.layout.elements.batch_elements` dict)."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.geometry.sampling import resize_equirect
     from layoutmvs.models.confidence import labels_to_resolution
 
@@ -87,6 +89,7 @@ def finish_estimate(
     view: ViewInput, el: dict[str, torch.Tensor], dist: torch.Tensor, measured: torch.Tensor, conf: torch.Tensor
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Planes, measured flags, confidences and scale: unmeasured elements at the measured elements' scale."""
+    # lazy: keeps this module free of PIL, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.models.scale_rule import scale_inferred_elements
 
     E = view.num_elements

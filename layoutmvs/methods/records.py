@@ -216,6 +216,7 @@ def add_record_fields(record: ViewRecord, estimate: Any, layout: Any) -> ViewRec
     the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
     itself where the method measured the element, no sharpness, not moved, no room plane.
     """
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.lift import layout_element_planes
 
     method_info = dict(record.method_info)

@@ -129,6 +129,7 @@ class AdaptConfig:
     min_gain: float = 0.005
 
     def __post_init__(self) -> None:
+        # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
         from .config import resolve_device
 
         set_ = object.__setattr__
@@ -185,6 +186,7 @@ def report_path(out: str | os.PathLike[str]) -> Path:
 
 
 def _is_adapt_checkpoint(path: Path) -> bool:
+    # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.systems.checkpoint import read_checkpoint
 
     try:
@@ -211,6 +213,7 @@ def _check_scene_dir(path: Path) -> None:
 
 def _images(scene_dir: Path, ids: Sequence[str], height: int) -> torch.Tensor:
     """``(len(ids), 3, height, 2 height)`` float32 in ``[0, 1]``: the panoramas resized as the predictor does."""
+    # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.formats.folder import load_panorama, read_scene
     from layoutmvs.io.resize import resize_image
 
@@ -289,6 +292,7 @@ def scene_pseudo_labels(
             ``tau``, ``single_weight``, ``label``, ``distance_weighting``, ``room_vote``, ``votes``
             :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s (``room_vote`` the fusion's).
     """
+    # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from .config import ReconstructConfig
     from .reconstruct import reconstruct_scene
 
@@ -398,6 +402,7 @@ def _adapt_layout(
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input (named), or no view got a pseudo-label.
     """
+    # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
     from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint, write_checkpoint
     from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout, weighted_loss
 

@@ -177,6 +177,7 @@ def compare_methods(
     Returns:
         the content of ``metrics.json`` (with ``table`` the markdown table).
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
     from layoutmvs.methods.registry import available_methods
     from layoutmvs.pipeline.config import ReconstructConfig, resolve_device
@@ -194,6 +195,7 @@ def compare_methods(
     stray = sorted(set(method_options or {}) - set(methods))
     if stray:
         raise ValueError(f"method_options: given for {stray}, which are not among the methods {list(methods)}")
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.outdir import staged_output
 
     out = Path(out_dir)
@@ -299,6 +301,7 @@ def write_demo_reports(
     Each scene's report shows the photometric reconstruction (fused when it was, else the first method's),
     compared with every method's per-view reconstruction.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.report.build import write_report
     from layoutmvs.report.html import esc, figure, href, page, section
 
@@ -337,6 +340,7 @@ def _brief(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def _room_lines(fused: Sequence[dict[str, Any]]) -> str:
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.markdown import md_cell
 
     return "\n".join(
@@ -350,6 +354,7 @@ def _fuse_all(
     root: Path, scene_names: Sequence[str], methods: Sequence[str], tag: str, fuse_options: dict[str, Any] | None
 ) -> list[dict[str, Any]]:
     """Fuse ``root/pred/<method>/<scene>`` into ``root/<tag>/<method>/<scene>``, evaluate, pool per method."""
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
@@ -382,6 +387,7 @@ def fuse_benchmark(
     Returns:
         ``{"settings", "results": {method and method+fusion: mean / median / count / room_mean}, "table"}``.
     """
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, merge_results, summarise
     from layoutmvs.io.atomic import atomic_write
     from layoutmvs.io.outdir import check_output, read_manifest, write_manifest

@@ -185,6 +185,7 @@ def _read_layouts(layouts_dir: Path, scene: Scene) -> dict[str, Layout2D]:
 
 
 def _check_gravity(scene: Scene) -> None:
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.room_layout import camera_yaw_position
 
     for p in scene.panoramas:
@@ -201,6 +202,7 @@ def _sanitized(
 
     Checked at the method's working height ``height`` and at its quarter (the MVS methods' element maps) too.
     """
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.sanitize import CHECK_HEIGHTS, check_layout, sanitize_layout
 
     extra = {h for h in (height, height // 4) if h >= 2 and h % 2 == 0}
@@ -221,6 +223,7 @@ def _prepare_view(
     pano: Any, root: Path, fn: Method, predictor: Any, file_layouts: dict[str, Any], use_semantic: bool
 ) -> PreparedView:
     """Decode one panorama, run the layout network if needed, resize to the working height, drop the rest."""
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.folder import load_panorama
     from layoutmvs.geometry.sampling import resize_equirect
     from layoutmvs.io.resize import resize_nearest
@@ -256,6 +259,7 @@ def plan_reconstruction(
     scene_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ReconstructConfig
 ) -> ReconstructionPlan:
     """Stage 1: check every input and prepare the views (see the module docstring)."""
+    # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.folder import read_scene
 
     c = config
@@ -400,6 +404,7 @@ def _consensus(
     plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig
 ) -> tuple[list[Any], list[Any]]:
     """The floor consensus, then the room solve, over the estimated views, applied to ``estimates`` in place."""
+    # lazy: keeps this module free of shapely until it is needed
     from .consensus import consensus_for_estimates
     from .room_solve import room_solve_for_estimates
 

@@ -97,6 +97,7 @@ class RegisterConfig:
 
 def find_panoramas(panos_dir: Path) -> list[tuple[str, Path]]:
     """``(id, path)`` of the panoramas of ``panos_dir``, sorted by name; one line for too few or a shared id."""
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.importers.pose_file import sanitise_id
     from layoutmvs.io.filekind import check_folder
 
@@ -120,6 +121,7 @@ def predict_layouts(
     ids: list[str], images: list[np.ndarray], cfg: RegisterConfig, log: Callable[[str], None]
 ) -> list[Any]:
     """Each view's :class:`Layout2D` (or the one-line reason it has none)."""
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.formats.layout_io import read_horizonnet_json
 
     out: list[Any] = [None] * len(ids)
@@ -263,6 +265,7 @@ def _record(
 def _scene(
     ids: list[str], paths: list[Path], images: list[np.ndarray], graph: GraphResult, cfg: RegisterConfig
 ) -> tuple[Any, list[float]]:
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.formats.scene import Panorama
 
     s = 1.0 if cfg.camera_height is None else float(cfg.camera_height)
@@ -296,6 +299,7 @@ def register_panoramas(
     Returns:
         ``registration.json``'s record, with ``scene`` (the folder) added.
     """
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.formats.folder import validate_scene, write_scene_files
     from layoutmvs.formats.scene import Scene
     from layoutmvs.io.images import check_max_width, import_rgb_panorama

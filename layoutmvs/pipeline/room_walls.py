@@ -68,6 +68,7 @@ class SolveView:
     @classmethod
     def from_estimate(cls, pano_id: str, room: str | None, T: Any, layout: Any, estimate: Any) -> SolveView:
         """From a :class:`~layoutmvs.methods.base.ViewEstimate` and its 2D layout."""
+        # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
         from layoutmvs.geometry import column_to_longitude
         from layoutmvs.layout.lift import layout_element_planes, layout_to_room
 

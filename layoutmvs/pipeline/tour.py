@@ -121,9 +121,11 @@ class TourConfig:
         d = self.adapt_max_distance
         if isinstance(d, bool) or not isinstance(d, int | float) or not (math.isfinite(d) and d > 0):
             raise ValueError(f"adapt-max-distance: expected a positive number, got {d!r}")
+        # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
         from layoutmvs.fusion.fuse import check_fusion_options
 
         check_fusion_options(**self.fuse_options)  # before any step runs, as the method's options
+        # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
         from layoutmvs.methods.base import parse_options
         from layoutmvs.methods.registry import method_spec
 
@@ -134,6 +136,7 @@ class TourConfig:
 
 def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, Any]:
     """``((N, 3) camera positions, the scene)`` of a scene folder (read without images)."""
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
 
     scene = read_scene(scene_dir, load_images=False)
@@ -146,6 +149,7 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
     Returns:
         ``{"run": bool, "why": str, "views": N, "with_neighbour": K}``.
     """
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
     pos, scene = _scene_positions(Path(scene_dir))
@@ -234,6 +238,7 @@ class _Tour:
 
 def _check_step_folders(out: Path) -> None:
     """Refuse (one line naming the folder) a step folder of ``out`` that holds what layoutmvs did not write."""
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.io.outdir import check_output
 
     for step, kind in _KINDS.items():
@@ -379,6 +384,7 @@ def _import_step(
     if tour.up_to_date("import", fp):
         tour.keep("import")
         return tour.path("import")
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.importers import write as importers
 
     t0 = time.perf_counter()
@@ -419,6 +425,7 @@ def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any
     options (``wide=False``), and multiplies the two. A method that does not measure lengths (no source
     views: ``mono`` and the like) never probes: the second probe is then ``photometric``.
     """
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.methods.registry import method_spec
 
     from .reconstruct import reconstruct_scene
@@ -475,6 +482,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     if not decision["run"]:
         tour.done("adapt", fp, "skipped", t0, f"skipped: {decision['why']}", decision=decision)
         return None
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
 
     config = AdaptConfig(
@@ -517,6 +525,7 @@ def _reconstruct_step(
         kept = tour.keep("reconstruct")  # the failures are the folder's (summary.json), never tour.json's
         kept["failed"] = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
         return 3 if kept["failed"] else 0
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
     t0 = time.perf_counter()
@@ -535,6 +544,7 @@ def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
     if tour.up_to_date("fuse", fp):
         tour.keep("fuse")
         return
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.fusion.fuse import fuse_reconstruction
 
     t0 = time.perf_counter()
@@ -544,6 +554,7 @@ def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
 
 
 def _report_step(tour: _Tour, scene_dir: Path) -> None:
+    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.report.build import write_report
 
     fp = digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})

@@ -16,6 +16,7 @@ __all__ = ["register_step"]
 
 def register_step(tour: Any, cfg: Any, panos_dir: Path) -> Path:
     """Run (or keep) the registration of ``panos_dir`` as the tour's import step; the scene folder."""
+    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from .register import RegisterConfig, register_panoramas
 
     rc = cfg.reconstruct

@@ -224,6 +224,7 @@ def _object_meta(o: Any) -> dict[str, Any]:
 
 def _scene_job(job: tuple[int, int, GeneratorConfig, str, bool, Any]) -> str:
     seed, index, config, out_dir, overwrite, storey = job
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.formats.folder import write_scene
 
     torch.set_num_threads(1)
@@ -251,6 +252,7 @@ def generate_scenes(
     The bytes written depend on ``(seed, index, config, storey)`` only, not on ``workers``. ``storey``: a
     :class:`~.storey.StoreyConfig` to write one multi-room storey per folder (:mod:`.storey_scene`).
     """
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.io.progress import Progress
 
     config = config or GeneratorConfig()
@@ -259,6 +261,7 @@ def generate_scenes(
         raise ValueError(f"scenes: must be >= 1, got {scenes}")
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
+    # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.io.outdir import check_output
 
     out = Path(out_dir)

@@ -552,6 +552,7 @@ def load_from_run(
 
     ckpt = Path(checkpoint)
     cfg_path = Path(config) if config is not None else ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
+    # lazy: imported where it is used: a module-level import would load it (or make a cycle) for every importer
     from layoutmvs.io.filekind import check_file
 
     check_file(ckpt, "checkpoint", f"checkpoint: no file {str(ckpt)!r}")

@@ -53,6 +53,7 @@ class LayoutPredictor:
         tta: bool = False,
         line_prior: bool | object = False,
     ) -> None:
+        # lazy: keeps this module free of PIL, kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
         from layoutmvs.layout.line_prior import LinePriorConfig
         from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
 
