@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from shapely.geometry import Polygon
 
-from layoutmvs.formats.scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Room, Scene
 from layoutmvs.geometry import yaw_pose
 
 from .capture import random_camera_effects
@@ -179,22 +179,7 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
             exposure, wb = 1.0, (1.0, 1.0, 1.0)
         if real is None:
             out = render_view(room, look, T, config.height, config.supersample, exposure, wb)
-        panoramas.append(
-            Panorama(
-                id=f"p{v}",
-                T_world_cam=T,
-                room="r0",
-                image=out.image,
-                semantic=out.semantic,
-                depth=out.depth,
-                layout_depth=out.layout_depth,
-                layout=out.layout,
-                extras={
-                    "element_index": out.element_index,
-                    "element_planes": out.element_planes,
-                },
-            )
-        )
+        panoramas.append(out.panorama(f"p{v}", T, "r0"))
     settings = asdict(config)
     settings["shapes"] = list(config.shapes)
     metadata: dict[str, Any] = {

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from layoutmvs.formats.scene import Panorama
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.room_layout import (
     camera_yaw_position,
@@ -104,6 +105,20 @@ class ViewRender:
     element_index: np.ndarray
     layout: Layout2D
     element_planes: np.ndarray
+
+    def panorama(self, pano_id: str, T_world_cam: np.ndarray, room: str | None) -> Panorama:
+        """The view as a scene's :class:`~layoutmvs.formats.scene.Panorama` (the element maps in ``extras``)."""
+        return Panorama(
+            id=pano_id,
+            T_world_cam=T_world_cam,
+            room=room,
+            image=self.image,
+            semantic=self.semantic,
+            depth=self.depth,
+            layout_depth=self.layout_depth,
+            layout=self.layout,
+            extras={"element_index": self.element_index, "element_planes": self.element_planes},
+        )
 
 
 def _box_columns(

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from layoutmvs.formats.scene import Panorama, Room, Scene
+from layoutmvs.formats.scene import Room, Scene
 from layoutmvs.geometry import yaw_pose
 
 from .generate import GeneratorConfig, random_look, scene_rng
@@ -67,22 +67,7 @@ def generate_storey_scene(
             g = 1.0 + rng.uniform(-config.jitter / 3, config.jitter / 3, 3)
             wb = (float(g[0]), float(g[1]), float(g[2]))
         out = render_storey_view(plan, geom, looks, room_id, T, config.height, config.supersample, exposure, wb)
-        panoramas.append(
-            Panorama(
-                id=f"p{v}",
-                T_world_cam=T,
-                room=room_id,
-                image=out.image,
-                semantic=out.semantic,
-                depth=out.depth,
-                layout_depth=out.layout_depth,
-                layout=out.layout,
-                extras={
-                    "element_index": out.element_index,
-                    "element_planes": out.element_planes,
-                },
-            )
-        )
+        panoramas.append(out.panorama(f"p{v}", T, room_id))
     settings = asdict(config)
     settings["shapes"] = list(config.shapes)
     storey_settings: dict[str, Any] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(storey).items()}
