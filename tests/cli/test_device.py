@@ -203,7 +203,7 @@ def test_adapt_and_demo_pass_the_device_on(
 def test_methods_compute_on_their_device(monkeypatch: pytest.MonkeyPatch) -> None:
     """On PyTorch's ``meta`` device (shapes, no data): the photometric method hands its cost volume tensors on
     that device; learned's weights move there and each view's batch follows them."""
-    import layoutmvs.models.photometric as mp
+    import layoutmvs.methods.photometric as mp  # the method calls the cost volume by its own name
     from layoutmvs.bench.photometric import synthetic_view
     from layoutmvs.methods.registry import make_method
 
