@@ -16,16 +16,6 @@ from layoutmvs.cli.options import (
 )
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number of metres, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number of metres, got {text!r}")
-    return value
-
-
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.register import LAYOUT_SOURCES
@@ -48,7 +38,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("panos_dir", metavar="PANOS_DIR", help="the folder of panoramas (2:1 equirectangular)")
     p.add_argument("--out", required=True, metavar="SCENE", help="the scene folder to write")
     p.add_argument(
-        "--camera-height", type=_positive, default=None, metavar="H", help="the tripod's height (m): a metric scene"
+        "--camera-height", type=float, default=None, metavar="H", help="the tripod's height (m): a metric scene"
     )
     add_max_width_option(p)
     add_device_option(p, "the layout network")

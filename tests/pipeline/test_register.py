@@ -170,20 +170,11 @@ def test_bad_input_is_one_line_exit_2(tmp_path, pair_scene, capsys, case):
         args += ["--camera-height", "-1"]
     elif case == "same_id":
         Image.fromarray(pair_scene.panoramas[1].image).save(panos / "A.jpg")
-    with pytest.raises(SystemExit) if case == "bad_height" else _nothing():
-        rc = main(args)
-        assert rc == 2
+    assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error" in err[0]
+    assert case != "bad_height" or "--camera-height: expected a positive number of metres" in err[0]
     assert not (tmp_path / "out").exists()
-
-
-class _nothing:
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> bool:
-        return False
 
 
 def test_a_tour_without_poses_registers_first_and_resumes(tmp_path, pair_scene):
