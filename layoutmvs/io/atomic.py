@@ -13,7 +13,11 @@ import uuid
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write", "temp_file_beside"]
+__all__ = ["NoPlainFileError", "atomic_write", "temp_file_beside"]
+
+
+class NoPlainFileError(OSError):
+    """A writer given to :func:`atomic_write` left no plain file at its temporary path (nothing, or a link)."""
 
 
 def temp_file_beside(path: Path, suffix: str = "") -> Path:
@@ -44,7 +48,7 @@ def atomic_write(
         ``path`` as a :class:`~pathlib.Path`.
 
     Raises:
-        OSError: the writer left no plain file, or the file system refused.
+        NoPlainFileError: the writer left no plain file. OSError: the file system refused.
     """
     path = Path(path)
     tmp = temp_file_beside(path, suffix)
@@ -57,7 +61,7 @@ def atomic_write(
             with os.fdopen(fd, "wb") as f:
                 f.write(raw)
         if tmp.is_symlink() or not tmp.is_file():
-            raise OSError(f"{str(path)!r}: the writer left no plain file")
+            raise NoPlainFileError(f"{str(path)!r}: the writer left no plain file")
         if before_replace is not None:
             before_replace(tmp)
         os.replace(tmp, path)

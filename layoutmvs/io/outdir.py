@@ -63,7 +63,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .atomic import atomic_write
+from .atomic import NoPlainFileError, atomic_write
 
 __all__ = [
     "MANIFEST",
@@ -366,10 +366,8 @@ def _write_file_locked(
 
     try:
         atomic_write(out, data, suffix=suffix, before_replace=last_check)
-    except OSError as exc:
-        if "the writer left no plain file" in str(exc):
-            raise OutputFolderError(f"{what} {str(out)!r}: the writer left no plain file") from None
-        raise
+    except NoPlainFileError:
+        raise OutputFolderError(f"{what} {str(out)!r}: the writer left no plain file") from None
 
 
 def read_user_file(
