@@ -36,7 +36,15 @@ from .photoreal import random_real_scene, render_real_view
 from .render import Look, render_view
 from .rooms import SHAPES, SyntheticRoom, random_cameras, random_room
 
-__all__ = ["PRESETS", "GeneratorConfig", "scene_rng", "random_look", "generate_scene", "generate_scenes"]
+__all__ = [
+    "PRESETS",
+    "GeneratorConfig",
+    "scene_rng",
+    "random_look",
+    "generate_scene",
+    "generate_scenes",
+    "generator_metadata",
+]
 
 PRESETS = ("textured", "textureless", "furnished", "real", "mixed")
 #: Furniture count range per preset (``real``: free pieces, besides built-ins, door leaves and lamps).
@@ -180,15 +188,8 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
         if real is None:
             out = render_view(room, look, T, config.height, config.supersample, exposure, wb)
         panoramas.append(out.panorama(f"p{v}", T, "r0"))
-    settings = asdict(config)
-    settings["shapes"] = list(config.shapes)
     metadata: dict[str, Any] = {
-        "generator": "layoutmvs.synthetic",
-        "settings": settings,
-        "seed": int(seed),
-        "index": int(index),
-        "scene_seed": [int(seed), int(index)],
-        "preset": preset,
+        **generator_metadata(config, seed, index, preset),
         "shape": room.shape,
         "openings": [asdict(o) for o in room.openings],
         "objects": [_object_meta(o) for o in room.objects],
@@ -199,6 +200,21 @@ def generate_scene(seed: int, index: int, config: GeneratorConfig | None = None,
         metadata["camera"] = cameras
     room_gt = Room("r0", room.floor_z, room.ceiling_z, room.polygon.copy())
     return Scene(name or f"scene_{index:05d}", panoramas, [room_gt], metadata)
+
+
+def generator_metadata(config: GeneratorConfig, seed: int, index: int, preset: str) -> dict[str, Any]:
+    """What every generated scene's ``metadata`` starts with: the generator, its settings, the seed and the
+    scene's index, and the preset the scene was drawn with."""
+    settings = asdict(config)
+    settings["shapes"] = list(config.shapes)
+    return {
+        "generator": "layoutmvs.synthetic",
+        "settings": settings,
+        "seed": int(seed),
+        "index": int(index),
+        "scene_seed": [int(seed), int(index)],
+        "preset": preset,
+    }
 
 
 def _object_meta(o: Any) -> dict[str, Any]:

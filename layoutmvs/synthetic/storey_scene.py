@@ -18,7 +18,7 @@ import torch
 from layoutmvs.formats.scene import Room, Scene
 from layoutmvs.geometry import yaw_pose
 
-from .generate import GeneratorConfig, random_look, scene_rng
+from .generate import GeneratorConfig, generator_metadata, random_look, scene_rng
 from .rooms import SyntheticRoom
 from .storey import StoreyConfig, random_storey, storey_cameras
 from .storey_render import render_storey_view, storey_geometry
@@ -68,16 +68,9 @@ def generate_storey_scene(
             wb = (float(g[0]), float(g[1]), float(g[2]))
         out = render_storey_view(plan, geom, looks, room_id, T, config.height, config.supersample, exposure, wb)
         panoramas.append(out.panorama(f"p{v}", T, room_id))
-    settings = asdict(config)
-    settings["shapes"] = list(config.shapes)
     storey_settings: dict[str, Any] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(storey).items()}
     metadata: dict[str, Any] = {
-        "generator": "layoutmvs.synthetic",
-        "settings": settings,
-        "seed": int(seed),
-        "index": int(index),
-        "scene_seed": [int(seed), int(index)],
-        "preset": config.preset,
+        **generator_metadata(config, seed, index, config.preset),
         "storey": {
             "settings": storey_settings,
             "footprint": plan.footprint,
