@@ -17,15 +17,18 @@ import stat
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["NotRegularFileError", "check_file", "check_folder", "describe", "link_below", "open_regular"]
+__all__ = ["NotRegularFileError", "check_file", "check_folder", "describe", "link_below", "mode_kind", "open_regular"]
 
 
 class NotRegularFileError(OSError):
     """A path that exists but is not what is expected (a FIFO, a device, a socket, a folder, a file)."""
 
 
-def _mode_kind(mode: int) -> str:
+def mode_kind(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, in words (``"a FIFO (named pipe)"``, ``"a regular file"``, ...;
+    ``"a symbolic link"`` for an ``lstat`` mode)."""
     for test, name in (
+        (stat.S_ISLNK, "a symbolic link"),
         (stat.S_ISDIR, "a folder"),
         (stat.S_ISFIFO, "a FIFO (named pipe)"),
         (stat.S_ISSOCK, "a socket"),
@@ -42,7 +45,7 @@ def describe(path: str | os.PathLike[str]) -> str | None:
     """What ``path`` is, following links (``"a FIFO (named pipe)"``, ``"a folder"``, ``"a regular file"``, ``"a
     symbolic link to a missing file"``); ``None`` when nothing is there."""
     try:
-        return _mode_kind(os.stat(path).st_mode)
+        return mode_kind(os.stat(path).st_mode)
     except FileNotFoundError:
         return "a symbolic link to a missing file" if os.path.islink(path) else None
     except OSError as err:  # ELOOP, EACCES on a parent, ENAMETOOLONG
@@ -87,7 +90,7 @@ def open_regular(path: str | os.PathLike[str], what: str) -> BinaryIO:
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
-            raise NotRegularFileError(f"{what} {str(path)!r}: is {_mode_kind(mode)}, not a regular file")
+            raise NotRegularFileError(f"{what} {str(path)!r}: is {mode_kind(mode)}, not a regular file")
         if hasattr(os, "set_blocking"):
             os.set_blocking(fd, True)
         return os.fdopen(fd, "rb")

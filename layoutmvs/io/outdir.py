@@ -64,6 +64,7 @@ from pathlib import Path
 from typing import Any
 
 from .atomic import NoPlainFileError, atomic_write
+from .filekind import mode_kind
 
 __all__ = [
     "MANIFEST",
@@ -264,21 +265,13 @@ def json_written_by(path: str | os.PathLike[str], written_by: str) -> bool:
 def _kind_of(out: Path) -> str | None:
     """What an existing path that is not a plain file is (``None`` for a plain file or nothing)."""
     try:
-        st = out.lstat()
+        mode = out.lstat().st_mode
     except FileNotFoundError:
         return None
-    mode = st.st_mode
-    for test, name in (
-        (stat.S_ISLNK, "a symbolic link"),
-        (stat.S_ISDIR, "a folder"),
-        (stat.S_ISFIFO, "a FIFO"),
-        (stat.S_ISSOCK, "a socket"),
-        (stat.S_ISCHR, "a device"),
-        (stat.S_ISBLK, "a device"),
-    ):
-        if test(mode):
-            return name
-    return None if stat.S_ISREG(mode) else "not a plain file"
+    if stat.S_ISREG(mode):
+        return None
+    kind = mode_kind(mode)
+    return "not a plain file" if kind == "a special file" else kind
 
 
 def check_output_file(
