@@ -524,7 +524,7 @@ def fuse_reconstruction(
     from .export import scene_mesh_obj
     from .formats import scene_units
     from .plan import build_plan, panorama_rooms, split_plan_options
-    from .plan_draw import floor_plan_text  # the storey plan (plan.json) when written, else the rooms
+    from .plan_draw import plan_svg
 
     pred, out = Path(pred_dir), Path(out_dir)
     options, settings = split_plan_options(options)
@@ -556,5 +556,5 @@ def fuse_reconstruction(
             source_reconstruction=str(pred),
         )
         write_summary(tmp, summary)
-        (tmp / "floor_plan.svg").write_text(floor_plan_text(tmp, result.scene, cams), encoding="utf-8")
+        (tmp / "floor_plan.svg").write_text(plan_svg(plan, cams, title="Storey plan"), encoding="utf-8")
     return summary

@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.fusion.export import floor_plan_svg
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area, length, terminal
 
 from .export import xml_text
@@ -389,16 +388,3 @@ def plan_svg(
     out += [t.svg() for t in placer.texts]
     out.append("</svg>")
     return "\n".join(out) + "\n"
-
-
-def floor_plan_text(folder: Any, scene: Mapping[str, Any], cameras: Mapping[str, Sequence[float]]) -> str:
-    """``floor_plan.svg``'s text for a fused folder being written: the storey plan (:func:`plan_svg`) when
-    ``folder/plan.json`` is there, else the rooms of ``scene`` (:func:`.export.floor_plan_svg`)."""
-    import json
-    from pathlib import Path
-
-    path = Path(folder) / "plan.json"
-    if path.is_file():
-        plan = json.loads(path.read_text(encoding="utf-8"))
-        return plan_svg(plan, cameras, title="Storey plan")
-    return floor_plan_svg(scene, cameras)

@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
+from layoutmvs.formats.plan import read_plan
 from layoutmvs.formats.records import ViewRecord
 from layoutmvs.fusion.export import room_mesh
 from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
-from layoutmvs.io.jsonfile import read_json_file
 from layoutmvs.io.outdir import check_output, staged_output
 from layoutmvs.text import unit_name, units_of
 
@@ -353,8 +353,9 @@ def _storey_plan(main: ReportedReconstruction, img: Path) -> str:
     path = main.folder / "plan.json"
     if main.fused_here or not path.is_file():
         return ""
-    plan = read_json_file(path, "plan.json", dict)
-    plan.setdefault("units", "m")  # plan.json says the scene's unit
+    plan = read_plan(path)  # checked, as every reader of plan.json (formats.plan)
+    if plan is None:
+        return ""
     cams = {pid: r.position[:2] for pid, r in main.records.items()}
     (img / "plan.svg").write_text(plan_svg(plan, cams, title=main.label), encoding="utf-8")
     rows = [[str(k), pid, room] for k, pid, room in camera_numbers(plan, cams)]  # table() escapes
