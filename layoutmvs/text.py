@@ -13,8 +13,8 @@ Two rules, one place each (docs/design.md, "Showing file-derived text"):
   tab pass; every other control is escaped).
 * **Lengths.** :func:`length` writes every length with the scene's unit: ``1.58 m`` in metres,
   ``1.58 camera heights`` (or short, ``1.58 ch``, where a legend says what ``ch`` is) for a capture scaled
-  to its camera height, ``1.58 (unknown units)`` for an SfM model of unknown scale. :func:`units_of` reads a
-  scene's unit: its top-level ``units`` (scene format v2), else ``metadata["units"]`` (older captures).
+  to its camera height, ``1.58 (unknown units)`` for an SfM model of unknown scale. A scene's unit is
+  ``Scene.units`` (``formats.scene``: scene.json's one ``units`` field, version 1's ``metadata.units`` mapped).
 
 The standard library only, so every layer may use it.
 """
@@ -24,7 +24,6 @@ from __future__ import annotations
 import html
 import math
 import re
-from collections.abc import Mapping
 from typing import Any, TextIO
 
 __all__ = [
@@ -36,7 +35,6 @@ __all__ = [
     "length",
     "terminal",
     "unit_name",
-    "units_of",
 ]
 
 #: The unit of a capture whose lengths are multiples of its camera height.
@@ -82,21 +80,6 @@ class TerminalStream:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._stream, name)
-
-
-def units_of(scene: Any) -> str:
-    """A scene's unit: its ``units`` (an attribute or a key; scene format v2), else ``metadata["units"]``;
-    ``"m"`` when neither says. ``scene``: a ``formats.scene.Scene``, scene.json's mapping, or ``None``."""
-    if scene is None:
-        return "m"
-    get = scene.get if isinstance(scene, Mapping) else lambda k, d=None: getattr(scene, k, d)
-    meta = get("metadata", None)
-    meta_units = meta.get("units") if isinstance(meta, Mapping) else None
-    top = get("units", None)
-    # v1 scenes record "m" at the top whatever metadata says; a non-metric metadata unit is the capture's own
-    if isinstance(meta_units, str) and meta_units and (top in (None, "", "m")):
-        return meta_units
-    return top if isinstance(top, str) and top else "m"
 
 
 def unit_name(units: str | None, short: bool = False) -> str:

@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from layoutmvs.text import TerminalStream, area, html_text, length, terminal, units_of
+from layoutmvs.text import TerminalStream, area, html_text, length, terminal
 
 #: Hostile strings a scene, a record or a name may hold: OSC title, CSI clear, BEL, NUL, C1 (CSI, OSC), DEL,
 #: bidi override / isolate, line separator, a lone surrogate, markup and quotes.
@@ -73,15 +73,3 @@ def test_length_knows_the_units(units: str, expect: str, short: str) -> None:
 
 def test_a_hostile_unit_is_escaped_in_lengths() -> None:
     assert _clean(length(1.0, "\x1b]0;x\x07")) and "\\x1b" in length(1.0, "\x1b]0;x\x07")
-
-
-def test_units_of_reads_v2_and_metadata() -> None:
-    assert units_of(None) == "m" and units_of({"version": 1, "units": "m"}) == "m"
-    assert units_of({"version": 2, "units": "camera-heights"}) == "camera-heights"
-    assert units_of({"version": 1, "units": "m", "metadata": {"units": "camera-heights"}}) == "camera-heights"
-    assert units_of({"version": 2, "units": "unknown", "metadata": {}}) == "unknown"
-
-    class Scene:  # a data.scene.Scene: attributes
-        metadata = {"units": "camera-heights"}
-
-    assert units_of(Scene()) == "camera-heights"

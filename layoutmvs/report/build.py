@@ -37,7 +37,7 @@ from layoutmvs.formats.records import ViewRecord
 from layoutmvs.fusion.export import room_mesh
 from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
 from layoutmvs.io.outdir import check_output, staged_output
-from layoutmvs.text import unit_name, units_of
+from layoutmvs.text import unit_name
 
 from . import figures as F
 from .collect import (
@@ -491,7 +491,7 @@ def write_report(
         inputs.append(solve.folder)  # the records drawn come from there: never written into
     notes: list[str] = []
     # a capture whose poses are in camera heights is reported in camera heights, never in metres
-    units = units_of(scene)  # scene.json's units (v2) or metadata.units; "m" without a scene
+    units = "m" if scene is None else scene.units  # read_scene mapped version 1's metadata.units
     with F.lengths_in(units), staged_output(out_dir, REPORT_KIND, overwrite, inputs=[*inputs, scene_root]) as tmp:
         img = tmp / "img"
         img.mkdir()

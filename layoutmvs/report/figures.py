@@ -65,8 +65,8 @@ def fmt_length(x: Any, digits: int = 2, short: bool = False) -> str:
 
 @contextmanager
 def lengths_in(units: str) -> Iterator[None]:
-    """Draw with lengths in the scene's ``units`` (``m``, ``camera-heights``, ``unknown``: what
-    :func:`layoutmvs.text.units_of` reads); a report of a capture in camera heights never says m."""
+    """Draw with lengths in the scene's ``units`` (``m``, ``camera-heights``, ``unknown``:
+    ``Scene.units``); a report of a capture in camera heights never says m."""
     token = _UNIT.set(units)
     try:
         yield

@@ -99,10 +99,11 @@ def test_every_picture_length_has_the_scene_s_unit(
 
     shutil.copytree(scene_dir, other)
     (other / "scene.json").write_text(json.dumps(meta, indent=2))
+    from layoutmvs.formats.folder import read_scene
     from layoutmvs.report.build import write_report
-    from layoutmvs.text import SHORT_UNIT_LEGEND, units_of
+    from layoutmvs.text import SHORT_UNIT_LEGEND
 
-    assert units_of(meta) == units
+    assert read_scene(other, load_images=False).units == units  # both formats read as the capture's unit
     texts = _drawn_texts(monkeypatch)
     write_report(rec, tmp_path / "report", scene_dir=other)
     assert texts, "no picture drawn"
