@@ -37,7 +37,7 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-from layoutmvs.io.outdir import OutputFolderError
+from layoutmvs.io.outdir import OutputFolderError, pid_gone
 
 __all__ = ["LOCK_NAME", "OutputBusyError", "is_locked", "lock_path", "output_lock"]
 
@@ -56,17 +56,6 @@ def lock_path(out: str | os.PathLike[str], inside: bool = False) -> Path:
     """The lock file of the output ``out`` (beside it, or ``inside`` it for a folder that persists)."""
     out = Path(os.path.abspath(out))
     return out / _INSIDE if inside else out.parent / f".{out.name}.layoutmvs.lock"
-
-
-def _pid_gone(pid: int) -> bool:
-    """Whether no process ``pid`` exists (one we may not signal is alive)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except OSError:
-        return False
-    return False
 
 
 def _body() -> bytes:
@@ -138,7 +127,7 @@ def _acquire_excl(path: Path, what: str, out: Path) -> int:  # pragma: no cover 
             holder = _holder(fd)
             os.close(fd)
             pid = holder.get("pid")
-            if not (isinstance(pid, int) and _pid_gone(pid)):
+            if not (isinstance(pid, int) and pid_gone(pid)):
                 raise _busy(what, out, holder) from None
             path.unlink(missing_ok=True)
     raise _busy(what, out, {})
@@ -209,7 +198,7 @@ def is_locked(path: str | os.PathLike[str]) -> bool:
     try:
         if fcntl is None:  # pragma: no cover - Windows: the pid it names
             pid = _holder(fd).get("pid")
-            return isinstance(pid, int) and not _pid_gone(pid)
+            return isinstance(pid, int) and not pid_gone(pid)
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:

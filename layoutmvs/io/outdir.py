@@ -75,6 +75,7 @@ __all__ = [
     "check_output_file",
     "json_written_by",
     "read_manifest",
+    "pid_gone",
     "remove_stale_staging",
     "write_manifest",
     "write_output_file",
@@ -428,7 +429,7 @@ def _marker_body() -> dict[str, Any]:
     return {"pid": os.getpid(), "host": socket.gethostname(), "pidns": _pid_namespace(), "time": time.time()}
 
 
-def _pid_gone(pid: int) -> bool:
+def pid_gone(pid: int) -> bool:
     """Whether no process ``pid`` exists (a process we may not signal is alive)."""
     if pid <= 0 or pid == os.getpid():
         return False
@@ -463,7 +464,7 @@ def _stale_marker(folder: Path, pid: int, locked: bool = False) -> bool:
         return False
     if body.get("pidns") is not None and body.get("pidns") != _pid_namespace():
         return False
-    return locked or _pid_gone(pid)
+    return locked or pid_gone(pid)
 
 
 def remove_stale_staging(out: str | os.PathLike[str], locked: bool = False) -> list[str]:
@@ -490,7 +491,7 @@ def remove_stale_staging(out: str | os.PathLike[str], locked: bool = False) -> l
     for _is_tmp, folder, pid in sorted(found, key=lambda t: (t[0], str(t[1]))):
         try:
             if not _is_tmp:
-                if not _plain_tree(folder) or read_manifest(folder) is None or not (locked or _pid_gone(pid)):
+                if not _plain_tree(folder) or read_manifest(folder) is None or not (locked or pid_gone(pid)):
                     continue
                 if os.path.lexists(out):
                     shutil.rmtree(folder)
