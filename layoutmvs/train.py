@@ -131,7 +131,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
             f"no training batch ran ({found} from data.root={str(cfg.data.get('root'))!r}; "
             f"trainer.limit_train_batches={cfg.trainer.get('limit_train_batches')}, "
             f"trainer.max_epochs={cfg.trainer.get('max_epochs')}, ckpt_path={ckpt_path}): check data.root, "
-            "data.splits, trainer.limit_train_batches, trainer.max_epochs / max_steps and ckpt_path"
+            "data.split.fractions, trainer.limit_train_batches, trainer.max_epochs / max_steps and ckpt_path"
         )
     metrics = floats(trainer.callback_metrics)
 

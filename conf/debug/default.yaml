@@ -20,7 +20,8 @@ trainer:
 
 data:
   num_workers: 0          # exceptions in the main process, easy to step through
-  pin_memory: false
+  loader:
+    pin_memory: false
 
 hydra:
   job_logging:

@@ -9,6 +9,7 @@ defaults:
 task_name: layout_sp_real
 
 data:
-  augment_stretch: 0.5
-  augment_colour: true
-  augment_nadir: 0.5
+  augment:
+    stretch_prob: 0.5
+    colour: true
+    nadir_prob: 0.5

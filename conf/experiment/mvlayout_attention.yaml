@@ -8,5 +8,6 @@ defaults:
 task_name: mvlayout_attention
 
 model:
-  semantic: none
-  attention: true
+  confidence:
+    semantic: none
+    attention: true

@@ -15,6 +15,7 @@ model:
     hidden: 192
     sequence: lstm
     step: 4
-  feature_source: layout
-  freeze_layout: false
-  layout_init: shipped
+  features:
+    feature_source: layout
+    freeze_layout: false
+    layout_init: shipped

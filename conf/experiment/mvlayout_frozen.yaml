@@ -8,4 +8,5 @@ defaults:
 task_name: mvlayout_frozen
 
 model:
-  freeze_layout: true
+  features:
+    freeze_layout: true

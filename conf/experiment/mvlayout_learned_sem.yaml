@@ -8,5 +8,6 @@ defaults:
 task_name: mvlayout_learned_sem
 
 model:
-  semantic: learned
-  attention: false
+  confidence:
+    semantic: learned
+    attention: false

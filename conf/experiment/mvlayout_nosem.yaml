@@ -8,5 +8,6 @@ defaults:
 task_name: mvlayout_nosem
 
 model:
-  semantic: none
-  attention: false
+  confidence:
+    semantic: none
+    attention: false

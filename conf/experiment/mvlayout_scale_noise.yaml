@@ -12,4 +12,5 @@ defaults:
 task_name: mvlayout_scale_noise
 
 model:
-  unit_noise: 0.15
+  losses:
+    unit_noise: 0.15

@@ -8,5 +8,6 @@ defaults:
 task_name: mvlayout_user_sem
 
 model:
-  semantic: user
-  attention: false
+  confidence:
+    semantic: user
+    attention: false

@@ -11,6 +11,8 @@ task_name: mvsnet
 model:
   mvs:
     sweep: sphere
-  depth_loss: pixel
-  semantic: none
-  attention: false
+  confidence:
+    semantic: none
+    attention: false
+  losses:
+    depth_loss: pixel

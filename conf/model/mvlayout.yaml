@@ -1,8 +1,9 @@
 # The MVS module of MVLayoutNet (paper Sec. 3.3-3.5): layout cost volume -> 3D U-Net -> one depth
 # probability curve and one plane distance per layout element, pixels weighted by c = c^a * c^s.
 # Switches (Hydra overrides): model.mvs.sweep=layout|sphere, model.mvs.hypotheses=range|scale,
-# model.mvs.cascade_hypotheses=0|D2, model.semantic=none|user|learned,
-# model.attention=true|false, model.feature_source=own|layout, model.freeze_layout=true|false.
+# model.mvs.cascade_hypotheses=0|D2, model.confidence.semantic=none|user|learned,
+# model.confidence.attention=true|false, model.features.feature_source=own|layout,
+# model.features.freeze_layout=true|false.
 _target_: layoutmvs.systems.mvlayout.MVLayoutSystem
 
 mvs:
@@ -30,14 +31,9 @@ mvs:
   cascade_window: 2.0        # ... over +- this many first-stage bins around the first stage's estimate
 
 # Self-attention confidence c^a (a four-layer CNN, learned only through the depth loss).
-attention: true
 attention_head:
   _target_: layoutmvs.models.confidence.AttentionHead
   hidden: 16
-
-# Semantic confidence c^s: none (1) | user (1 for ceiling, floor, wall) | learned (an MLP).
-semantic: user
-semantic_source: predicted   # predicted (the semantic head) | given (the data's label maps)
 semantic_head:
   _target_: layoutmvs.models.confidence.SemanticHead
   base: 16
@@ -49,17 +45,30 @@ semantic_mlp:
 # The layout network inside the system (null: none; the 2D layouts then come from the data in training
 # and from the layout checkpoint at reconstruction time). See experiment=mvlayout_e2e.
 layout_net: null
-feature_source: own          # own (the MVS feature net) | layout (the layout net's stride-4 stage)
-freeze_layout: true
-layout_init: null            # null | shipped | path of an exported checkpoint
 
-depth_loss: element          # element (eq. 5) | pixel (the MVSNet baseline, needs mvs.sweep=sphere)
-depth_weight: 1.0
-aux_pixel_weight: 0.0         # > 0: an auxiliary dense per-pixel L1 (not in the paper; the shipped recipe uses 1.0)
-semantic_weight: 0.5
-unit_noise: 0.0               # > 0 (scale hypotheses): in training, unit distances x exp(N(0, unit_noise^2)), a predicted layout's shape error
-layout_weight: 1.0
-corner_weight: 1.0
+# Which confidences c = c^a c^s: attention on/off; semantic c^s none (1) | user (1 for ceiling, floor,
+# wall) | learned (an MLP); semantic_source predicted (the semantic head) | given (the data's label maps).
+confidence:
+  _target_: layoutmvs.models.confidence.ConfidenceConfig
+  attention: true
+  semantic: user
+  semantic_source: predicted
+
+features:
+  _target_: layoutmvs.systems.mvlayout.FeatureSourceConfig
+  feature_source: own        # own (the MVS feature net) | layout (the layout net's stride-4 stage)
+  freeze_layout: true
+  layout_init: null          # null | shipped | path of an exported checkpoint
+
+losses:
+  _target_: layoutmvs.systems.mvlayout.MVSLossConfig
+  depth_loss: element        # element (eq. 5) | pixel (the MVSNet baseline, needs mvs.sweep=sphere)
+  depth_weight: 1.0
+  aux_pixel_weight: 0.0      # > 0: an auxiliary dense per-pixel L1 (not in the paper; the shipped recipe uses 1.0)
+  semantic_weight: 0.5
+  unit_noise: 0.0            # > 0 (scale hypotheses): in training, unit distances x exp(N(0, unit_noise^2)), a predicted layout's shape error
+  layout_weight: 1.0
+  corner_weight: 1.0
 
 optimizer:
   _target_: torch.optim.AdamW

@@ -6,8 +6,9 @@ each run it reads, as plain text only (YAML, CSV, JSON; nothing is unpickled, ch
 opened):
 
 * ``.hydra/config.yaml``: the row (``task_name``, which every experiment sets to its own name), the
-  seed and the switches the table shows (``model.semantic``, ``model.attention``, ``model.mvs.sweep``,
-  ``model.mvs.hypotheses`` with ``D`` and the cascade's ``D_2``, the layout net: none / frozen / e2e);
+  seed and the switches the table shows (``model.confidence.semantic`` and ``.attention``, ``model.mvs.sweep``,
+  ``model.mvs.hypotheses`` with ``D`` and the cascade's ``D_2``, the layout net: none / frozen / e2e; a
+  run made before MVLayoutSystem's config nodes holds them as ``model.semantic`` and so on);
 * ``csv/version_*/metrics.csv`` (the CSV logger's): the **last** validation row (the weights of
   ``last.ckpt``), or with ``val="best"`` the best one by the run's checkpoint monitor
   (``callbacks.model_checkpoint.monitor`` / ``mode``: the weights of its ``best-*.ckpt``, and of
@@ -118,8 +119,13 @@ def _get(cfg: Any, dotted: str, default: Any = None) -> Any:
     return node
 
 
+def _switch(cfg: Any, node: str, key: str, default: Any) -> Any:
+    """``model.<node>.<key>``, or ``model.<key>`` in a run made before MVLayoutSystem's config nodes."""
+    return _get(cfg, f"model.{node}.{key}", _get(cfg, f"model.{key}", default))
+
+
 def _switches(cfg: dict[str, Any]) -> dict[str, str]:
-    semantic = str(_get(cfg, "model.semantic", "?"))
+    semantic = str(_switch(cfg, "confidence", "semantic", "?"))
     mvs = _get(cfg, "model.mvs", {}) or {}
     mode = str(mvs.get("hypotheses", "range"))  # configs made before the switch: range
     hyp = f"{mode} D={mvs.get('num_hypotheses', '?')}"
@@ -127,10 +133,10 @@ def _switches(cfg: dict[str, Any]) -> dict[str, str]:
         hyp += f"+{int(mvs['cascade_hypotheses'])}"
     layout = "none"
     if _get(cfg, "model.layout_net") is not None:
-        layout = "frozen" if bool(_get(cfg, "model.freeze_layout", True)) else "e2e"
+        layout = "frozen" if bool(_switch(cfg, "features", "freeze_layout", True)) else "e2e"
     return {
         "c^s": {"none": "1", "learned": "MLP"}.get(semantic, semantic),
-        "c^a": "on" if bool(_get(cfg, "model.attention", False)) else "off",
+        "c^a": "on" if bool(_switch(cfg, "confidence", "attention", False)) else "off",
         "sweep": str(mvs.get("sweep", "?")),
         "hypotheses": hyp,
         "layout net": layout,

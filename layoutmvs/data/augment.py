@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import torch
@@ -331,7 +331,7 @@ def erase_nadir(
     return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class Augment:
     """Random, geometry-true augmentation of a whole multi-view sample.
 
@@ -367,6 +367,18 @@ class Augment:
     saturation: float = 0.3
     nadir_prob: float = 0.0
 
+    def __post_init__(self) -> None:
+        for name in ("flip_prob", "stretch_prob", "nadir_prob"):
+            p = float(getattr(self, name))
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name}: expected a probability in [0, 1], got {p}")
+        if not float(self.stretch_max) >= 1.0:
+            raise ValueError(f"stretch_max: expected a factor >= 1, got {self.stretch_max}")
+        gamma = tuple(float(g) for g in self.gamma)  # Hydra passes a ListConfig
+        if len(gamma) != 2 or not 0.0 < gamma[0] <= gamma[1]:
+            raise ValueError(f"gamma: expected a range (low, high) with 0 < low <= high, got {list(self.gamma)}")
+        object.__setattr__(self, "gamma", gamma)
+
     def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
         V, W = sample["image"].shape[0], sample["image"].shape[-1]
         do_flip = bool(rng.random() < self.flip_prob)
@@ -384,9 +396,7 @@ class Augment:
         if self.roll:
             out = roll_sample(out, shifts.tolist())
         if self.photometric:
-            out["image"] = photometric_jitter(
-                out["image"], rng, self.brightness, self.contrast, cast("tuple[float, float]", tuple(self.gamma))
-            )
+            out["image"] = photometric_jitter(out["image"], rng, self.brightness, self.contrast, self.gamma)
         if self.colour:
             out["image"] = colour_jitter(out["image"], rng, self.colour_gains, self.saturation)
         if self.nadir_prob > 0:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,17 @@ from layoutmvs.data.multiview import SPLITS, MultiViewDataset, check_height, fin
 from layoutmvs.data.mvs_batch import collate_mvs
 from layoutmvs.formats.scene import Scene
 
-__all__ = ["MultiViewDataModule", "EpochSampler", "collate_mvs", "split_of"]
+__all__ = [
+    "EpochSampler",
+    "LoaderConfig",
+    "MultiViewDataModule",
+    "SampleConfig",
+    "SplitConfig",
+    "collate_mvs",
+    "split_of",
+]
+
+_DEFAULT_AUGMENT = Augment()
 
 
 # ------------------------------------------------------------------------------------------ sampler
@@ -88,12 +99,71 @@ def split_of(scene: Scene, fractions: Sequence[float] = (0.8, 0.1, 0.1), salt: s
 # --------------------------------------------------------------------------------------- datamodule
 
 
+_VIEW_SELECTIONS = ("nearest", "random")
+_RANGE_RESIZES = ("nearest", "min")
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """How :class:`MultiViewDataModule`'s datasets read samples (the keywords of
+    :class:`~layoutmvs.data.multiview.MultiViewDataset` of the same names), checked at construction.
+
+    Attributes:
+        view_selection: ``"nearest"`` or ``"random"`` for training; val/test always use nearest.
+        allow_fewer: drop references with fewer than ``K`` candidates instead of raising.
+        cache, cache_dir, range_resize: see :class:`~layoutmvs.data.multiview.MultiViewDataset`.
+    """
+
+    view_selection: str = "nearest"
+    allow_fewer: bool = False
+    cache: bool = True
+    cache_dir: str | Path | None = None
+    range_resize: str = "nearest"
+
+    def __post_init__(self) -> None:
+        if self.view_selection not in _VIEW_SELECTIONS:
+            raise ValueError(f"view_selection: expected one of {_VIEW_SELECTIONS}, got {self.view_selection!r}")
+        if self.range_resize not in _RANGE_RESIZES:
+            raise ValueError(f"range_resize: expected one of {_RANGE_RESIZES}, got {self.range_resize!r}")
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """How :func:`split_of` assigns scenes: the train/val/test ``fractions`` and a ``salt`` mixed into the hash."""
+
+    fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    salt: str = ""
+
+    def __post_init__(self) -> None:
+        fr = tuple(float(f) for f in self.fractions)  # Hydra passes a ListConfig
+        if len(fr) != 3 or min(fr) < 0 or sum(fr) <= 0 or not all(np.isfinite(fr)):
+            raise ValueError(f"splits: expected three non-negative fractions, got {list(self.fractions)}")
+        object.__setattr__(self, "fractions", fr)
+        object.__setattr__(self, "salt", str(self.salt))
+
+
+@dataclass(frozen=True)
+class LoaderConfig:
+    """DataLoader options of :class:`MultiViewDataModule` besides batch size and workers.
+
+    Attributes:
+        pin_memory: pin batches (:meth:`~layoutmvs.data.mvs_batch.MVSBatch.pin_memory`).
+        persistent_workers: keep the workers between epochs (only applies when ``num_workers > 0``).
+        drop_last: drop the last, smaller training batch.
+    """
+
+    pin_memory: bool = False
+    persistent_workers: bool = True
+    drop_last: bool = False
+
+
 class MultiViewDataModule(pl.LightningDataModule):
     """Train/val/test multi-view loaders from a folder of scene folders (or scenes given directly).
 
     Scenes are split with :func:`split_of` (by scene seed, else name; stable when scenes are
     added). Only the training loader shuffles (:class:`EpochSampler`, seeded by ``seed``) and
-    augments (:class:`~layoutmvs.data.augment.Augment`, when ``augment``).
+    augments (with ``augment``). Hydra builds the grouped options from nested ``_target_`` nodes
+    (``conf/data/synthetic.yaml``).
 
     Args:
         root: a scene folder or a folder of scene folders (needs ``layoutmvs.formats.folder``).
@@ -101,21 +171,15 @@ class MultiViewDataModule(pl.LightningDataModule):
         num_sources: ``K`` source views per sample.
         height: image height ``H`` (even); width ``2H``.
         batch_size: samples per batch.
-        num_workers: DataLoader workers (``persistent_workers`` only applies when > 0).
-        view_selection: ``"nearest"`` or ``"random"`` for training; val/test always use nearest.
-        allow_fewer: drop references with fewer than ``K`` candidates instead of raising.
-        splits: train/val/test fractions.
+        num_workers: DataLoader workers.
+        seed: seed of the sampler and of the per-sample generators.
         val_root, test_root: optional folders whose scenes form the whole val (test) split, e.g. a
             fixed benchmark split; the scenes of ``root`` that the hash puts in that split then train.
-        split_salt: a string mixed into the split hash (a different, equally stable partition).
-        augment: augment the training set; ``augment_roll`` / ``augment_flip`` /
-            ``augment_photometric`` / ``flip_prob`` configure it; ``augment_stretch`` (probability of
-            HorizonNet's pano stretch), ``augment_colour`` (white balance + saturation) and
-            ``augment_nadir`` (probability of erasing the nadir per view) are the real-photo
-            augmentations, off by default.
-        cache, cache_dir, range_resize: see :class:`MultiViewDataset`.
-        seed: seed of the sampler and of the per-sample generators.
-        pin_memory, persistent_workers, drop_last: DataLoader options (drop_last for train only).
+        samples: how samples are read (:class:`SampleConfig`).
+        split: the split fractions and salt (:class:`SplitConfig`).
+        loader: the other DataLoader options (:class:`LoaderConfig`).
+        augment: the training set's :class:`~layoutmvs.data.augment.Augment` (its real-photo
+            augmentations, pano stretch, colour and nadir erasing, are off by default); ``None``: none.
     """
 
     def __init__(
@@ -126,27 +190,13 @@ class MultiViewDataModule(pl.LightningDataModule):
         height: int = 128,
         batch_size: int = 4,
         num_workers: int = 0,
-        view_selection: str = "nearest",
-        allow_fewer: bool = False,
-        splits: Sequence[float] = (0.8, 0.1, 0.1),
-        split_salt: str = "",
-        augment: bool = True,
-        augment_roll: bool = True,
-        augment_flip: bool = True,
-        augment_photometric: bool = True,
-        flip_prob: float = 0.5,
-        augment_stretch: float = 0.0,
-        augment_colour: bool = False,
-        augment_nadir: float = 0.0,
-        cache: bool = True,
-        cache_dir: str | Path | None = None,
-        range_resize: str = "nearest",
         seed: int = 0,
-        pin_memory: bool = False,
-        persistent_workers: bool = True,
-        drop_last: bool = False,
         val_root: str | Path | None = None,
         test_root: str | Path | None = None,
+        samples: SampleConfig | None = None,
+        split: SplitConfig | None = None,
+        loader: LoaderConfig | None = None,
+        augment: Augment | None = _DEFAULT_AUGMENT,
     ) -> None:
         super().__init__()
         if (root is None) == (scenes is None):
@@ -157,25 +207,11 @@ class MultiViewDataModule(pl.LightningDataModule):
         self.height = check_height(height)
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)
-        self.view_selection = view_selection
-        self.allow_fewer = bool(allow_fewer)
-        self.splits = tuple(float(f) for f in splits)
-        self.split_salt = str(split_salt)
-        self.augment = bool(augment)
-        self.augment_roll = bool(augment_roll)
-        self.augment_flip = bool(augment_flip)
-        self.augment_photometric = bool(augment_photometric)
-        self.flip_prob = float(flip_prob)
-        self.augment_stretch = float(augment_stretch)
-        self.augment_colour = bool(augment_colour)
-        self.augment_nadir = float(augment_nadir)
-        self.cache = bool(cache)
-        self.cache_dir = cache_dir
-        self.range_resize = range_resize
         self.seed = int(seed)
-        self.pin_memory = bool(pin_memory)
-        self.persistent_workers = bool(persistent_workers)
-        self.drop_last = bool(drop_last)
+        self.samples = samples if samples is not None else SampleConfig()
+        self.split = split if split is not None else SplitConfig()
+        self.loader = loader if loader is not None else LoaderConfig()
+        self.augment = augment
         self.fixed_roots = {split: Path(r) for split, r in (("val", val_root), ("test", test_root)) if r is not None}
         self.datasets: dict[str, MultiViewDataset] = {}
         self._split_items: dict[str, list[Scene | str | Path]] | None = None
@@ -187,12 +223,12 @@ class MultiViewDataModule(pl.LightningDataModule):
             if self._given is not None:
                 for item in self._given:
                     scene = item if isinstance(item, Scene) else read_scene_folder(Path(item), load_images=False)
-                    items[split_of(scene, self.splits, self.split_salt)].append(item)
+                    items[split_of(scene, self.split.fractions, self.split.salt)].append(item)
             else:
                 assert self.root is not None
                 for path in find_scene_folders(self.root):
                     scene = read_scene_folder(path, load_images=False)
-                    items[split_of(scene, self.splits, self.split_salt)].append(path)
+                    items[split_of(scene, self.split.fractions, self.split.salt)].append(path)
             for split, fixed in self.fixed_roots.items():
                 items["train"].extend(items[split])
                 items[split] = list(find_scene_folders(fixed))
@@ -201,30 +237,18 @@ class MultiViewDataModule(pl.LightningDataModule):
 
     def _make(self, split: str) -> MultiViewDataset:
         train = split == "train"
-        aug = (
-            Augment(
-                roll=self.augment_roll,
-                flip=self.augment_flip,
-                flip_prob=self.flip_prob,
-                photometric=self.augment_photometric,
-                stretch_prob=self.augment_stretch,
-                colour=self.augment_colour,
-                nadir_prob=self.augment_nadir,
-            )
-            if train and self.augment
-            else None
-        )
+        opts = self.samples
         return MultiViewDataset(
             self.split_items()[split],
             num_sources=self.num_sources,
             height=self.height,
-            view_selection=self.view_selection if train else "nearest",
-            augment=aug,
-            cache=self.cache,
+            view_selection=opts.view_selection if train else "nearest",
+            augment=self.augment if train else None,
+            cache=opts.cache,
             seed=self.seed,
-            allow_fewer=self.allow_fewer,
-            cache_dir=self.cache_dir,
-            range_resize=self.range_resize,
+            allow_fewer=opts.allow_fewer,
+            cache_dir=opts.cache_dir,
+            range_resize=opts.range_resize,
         )
 
     def setup(self, stage: str | None = None) -> None:
@@ -246,9 +270,9 @@ class MultiViewDataModule(pl.LightningDataModule):
             sampler=EpochSampler(len(ds), shuffle=train, seed=self.seed),
             collate_fn=collate_mvs,
             num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.persistent_workers and self.num_workers > 0,
-            drop_last=self.drop_last and train,
+            pin_memory=self.loader.pin_memory,
+            persistent_workers=self.loader.persistent_workers and self.num_workers > 0,
+            drop_last=self.loader.drop_last and train,
         )
 
     def train_dataloader(self) -> DataLoader[Any]:

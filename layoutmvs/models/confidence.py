@@ -66,6 +66,8 @@ class ConfidenceConfig:
     semantic_source: str = "predicted"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.attention, bool):
+            raise ValueError(f"attention: expected true or false, got {self.attention!r}")
         if self.semantic not in SEMANTIC_MODES:
             raise ValueError(f"semantic: expected one of {SEMANTIC_MODES}, got {self.semantic!r}")
         if self.semantic_source not in SEMANTIC_SOURCES:

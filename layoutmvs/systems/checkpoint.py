@@ -1,62 +1,14 @@
 """Small, self-describing checkpoints of trained systems, shipped with the package; loading them runs no code.
 
-A Lightning checkpoint of ``layoutmvs train`` holds weights and optimiser state, and needs the run's
-Hydra config to rebuild the modules. :func:`export_checkpoint` keeps what inference needs: the
-resolved ``model`` config (without optimiser and scheduler) and the weights, in one ``.safetensors``
-file; :func:`load_checkpoint` rebuilds the system from it alone. The recipes that made the shipped
-files are in docs/training.md.
-
-**Format** (``layoutmvs-checkpoint-v2``): a `safetensors <https://github.com/huggingface/safetensors>`_
-file. Its tensors are the system's ``state_dict``; its ``__metadata__`` header (string to string) holds
-
-* ``format``: ``"layoutmvs-checkpoint-v2"``;
-* ``model``: the JSON of the model config (a dict with ``_target_``, no interpolations);
-* ``meta``: the JSON of a dict of free-form provenance (recipe, metrics, ``input_height``, ...).
-
-Reading it parses a length-prefixed JSON header and copies raw tensor bytes: nothing is unpickled.
-A malformed file (empty, truncated, random bytes, bad JSON, missing keys, another format string,
-tensors of other names, dtypes or shapes than the model's) is a one-line ``ValueError`` naming the file.
-
-**What a file may build** (:mod:`layoutmvs.systems.registry`): the model config is built by the
-registry's own builder, never by ``hydra.utils.instantiate``, and it calls only the classes of an
-explicit list: the systems ``LayoutSystem`` and ``MVLayoutSystem``, the modules ``LayoutNet``,
-``ScaleHead``, ``LayoutMVS``, ``FeatureNet``, ``AttentionHead``, ``SemanticHead`` and ``SemanticMLP``, and
-(in a run's config) the optimisers ``AdamW`` / ``Adam`` / ``SGD`` and the schedulers
-``CosineAnnealingLR`` / ``ReduceLROnPlateau`` / ``StepLR`` / ``MultiStepLR`` (``_partial_`` factories).
-Before anything is built, :func:`check_config` walks the whole config: every ``_target_`` at any depth
-(nested dicts, lists, ``_partial_`` nodes) must be a registry name, the top one a system, each nested node
-a class its parent's keyword accepts (``model.net`` is a ``LayoutNet``); every other key must be a keyword
-of the node's class (``_partial_`` aside; Hydra's ``_args_``, ``_recursive_``, ``_convert_`` are refused),
-and every other value plain data (null, bools, finite numbers, strings without ``${...}``, lists of them).
-A file never names a function, and a string never becomes code. ``layout_init`` (a weights file the
-layout net would read) is ignored when building from a file; the file's weights are loaded instead.
-Anything else is one ``ValueError``: ``"checkpoint: '<file>': model.net._target_ 'x' is not allowed (...)"``.
-The same check guards a run's config in :func:`load_from_run`.
-
-**Bounds, before anything is allocated**: the header (JSON tensor table and ``__metadata__``) is at most
-:data:`MAX_HEADER_BYTES` (8 MiB) and its tensors at most :data:`MAX_ELEMENTS` (200 M elements), read from
-the header alone; the config is then built on PyTorch's ``meta`` device
-(:func:`~layoutmvs.systems.registry.build_on_meta`: shapes, no storage; at most
-:data:`~layoutmvs.systems.registry.MAX_BUILD_ELEMENTS` tensor elements created, and the model's
-``state_dict`` at most :data:`MAX_ELEMENTS`) and its ``state_dict`` names, shapes and dtypes compared with
-the header's. Only a file that fits has its tensors read and its model built for real, so a small file
-cannot make a large allocation.
-
-**Old pickle checkpoints** (``layoutmvs-checkpoint-v1``, the ``.pt`` files of ``torch.save``) are
-recognised by their magic bytes (zip ``PK\\x03\\x04`` or pickle ``\\x80``; a safetensors header length
-may start with ``0x80`` too, so a plausible safetensors header wins) and refused unread, with the
-command that converts them once: ``layoutmvs convert-checkpoint OLD NEW`` (:func:`convert_checkpoint`,
-the only place that unpickles an exported checkpoint, with ``torch.load(weights_only=True)``, on files
-you trust).
-
-**Lightning run checkpoints** (``<run>/checkpoints/*.ckpt``, recognised by their suffix) are the user's
-own training output, and may be nothing else: they are read (by :func:`export_checkpoint`,
-:func:`load_from_run`, :func:`load_weights` for ``init_from``, the layout
-net's ``layout_init`` and the resume of ``layoutmvs train ckpt_path=...``) only with
-``torch.load(weights_only=True)``, which rebuilds tensors and plain data (dicts, lists, strings,
-numbers) and refuses any other global; the checkpoints Lightning writes for these systems need no
-extra safe globals. A ``.ckpt`` is not a format to exchange: export it with
-``layoutmvs export-checkpoint`` and share the ``.safetensors`` file.
+:func:`export_checkpoint` writes what inference needs of a ``layoutmvs train`` run (the resolved ``model``
+config and the weights) as one ``.safetensors`` file (format ``layoutmvs-checkpoint-v2``);
+:func:`load_checkpoint` rebuilds the system from it alone, :func:`load_from_run` from a run's ``.ckpt`` and
+config, :func:`convert_checkpoint` converts an old pickle file once. The format, what a file may build
+(:mod:`layoutmvs.systems.registry`: :func:`check_config` before anything is built, a config of
+``MVLayoutSystem``'s earlier flat shape rewritten first), the bounds checked before anything is allocated
+(:data:`MAX_HEADER_BYTES`, :data:`MAX_ELEMENTS`, the plan on the meta device), old pickle checkpoints and
+Lightning's ``.ckpt`` (read with ``torch.load(weights_only=True)`` only) are docs/design.md's, section
+"Checkpoints: what a file may build". Each refusal is one ``ValueError`` naming the file.
 """
 
 from __future__ import annotations
@@ -75,7 +27,7 @@ from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text
 
 from . import registry
-from .registry import check_config
+from .registry import check_config, upgrade_config
 
 __all__ = [
     "load_from_run",
@@ -288,6 +240,7 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
     meta = parse_json_text(header["meta"], f"{where}: header 'meta'", expect=dict, finite=False)
     if not isinstance(model_cfg.get("_target_"), str):
         raise ValueError(f"{what}: {name}: header 'model' has no _target_")
+    model_cfg = upgrade_config(model_cfg)  # the shipped files hold MVLayoutSystem's earlier flat shape
     check_config(model_cfg, where)
     n = _elements(table)
     if n > MAX_ELEMENTS:
@@ -431,7 +384,7 @@ def export_checkpoint(
     model = load_from_run(ckpt, cfg_path)
     cfg = OmegaConf.load(cfg_path)
     # a dict (load_from_run built it above); OmegaConf types the container as any node
-    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
+    model_cfg: dict[str, Any] = upgrade_config(OmegaConf.to_container(cfg.model, resolve=True))
     for key in ("optimizer", "scheduler"):
         model_cfg.pop(key, None)
     try:
@@ -512,6 +465,7 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
         raise ValueError(f"convert-checkpoint: {name}: 'state_dict' is not a dict of tensors")
     if not isinstance(meta, dict):
         raise ValueError(f"convert-checkpoint: {name}: 'meta' is not a dict")
+    model_cfg = upgrade_config(model_cfg)
     check_config(model_cfg, f"convert-checkpoint: {name}")
     try:
         json.dumps(model_cfg)
@@ -561,7 +515,9 @@ def load_from_run(
     if "model" not in cfg:
         raise ValueError(f"config: {str(cfg_path)!r} has no 'model' entry")
     # a dict for any config that builds (plan_system checks it); OmegaConf types the container as any node
-    model_cfg: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
+    model_cfg: dict[str, Any] = upgrade_config(
+        OmegaConf.to_container(cfg.model, resolve=True)
+    )  # a run before the nodes
     source = f"config: {str(cfg_path)!r}"
     plan = plan_system(model_cfg, source, inference=False)  # the registry check, then the meta-device build
     state = read_run_state_dict(ckpt, "checkpoint", map_location=map_location)

@@ -17,9 +17,10 @@
 Unused modules are dropped at construction, so the weights match the switches. With
 ``feature_source="layout"`` the system keeps :meth:`~layoutmvs.models.mvs.LayoutMVS.without_feature_net`
 of the given ``mvs`` (same cost-volume weights, no feature net); the given module is not changed.
-The keywords are kept as three frozen configs: :class:`~layoutmvs.models.confidence.ConfidenceConfig`
-(``attention``, ``semantic``, ``semantic_source``), :class:`FeatureSourceConfig` (``feature_source``,
-``freeze_layout``, ``layout_init``) and :class:`MVSLossConfig` (the loss switch and weights, ``unit_noise``).
+The switches come as three frozen configs: ``confidence``
+(:class:`~layoutmvs.models.confidence.ConfidenceConfig`: ``attention``, ``semantic``, ``semantic_source``),
+``features`` (:class:`FeatureSourceConfig`: ``feature_source``, ``freeze_layout``, ``layout_init``) and
+``losses`` (:class:`MVSLossConfig`: the loss switch and weights, ``unit_noise``).
 
 **Batches** are :class:`~layoutmvs.data.mvs_batch.MVSBatch` objects: the data module's (training,
 validation) and those :func:`~layoutmvs.methods.mvs_common.run_mvs` builds (``predict_step``).
@@ -50,7 +51,7 @@ at the cost volume's resolution.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, cast
 
@@ -82,7 +83,7 @@ _FEATURE_SOURCES = ("own", "layout")
 
 @dataclass(frozen=True)
 class MVSLossConfig:
-    """The losses of :class:`MVLayoutSystem` (its keywords of the same names), validated at construction."""
+    """The losses of :class:`MVLayoutSystem` (``losses``), validated at construction: weights are numbers >= 0."""
 
     depth_loss: str = "element"
     depth_weight: float = 1.0
@@ -95,10 +96,18 @@ class MVSLossConfig:
     def __post_init__(self) -> None:
         if self.depth_loss not in _DEPTH_LOSSES:
             raise ValueError(f"depth_loss: expected one of {_DEPTH_LOSSES}, got {self.depth_loss!r}")
-        if not (math.isfinite(self.aux_pixel_weight) and self.aux_pixel_weight >= 0):
-            raise ValueError(f"aux_pixel_weight: expected a number >= 0, got {self.aux_pixel_weight}")
-        if not (math.isfinite(self.unit_noise) and self.unit_noise >= 0):
-            raise ValueError(f"unit_noise: expected a number >= 0, got {self.unit_noise}")
+        for name in (
+            "depth_weight",
+            "aux_pixel_weight",
+            "semantic_weight",
+            "layout_weight",
+            "corner_weight",
+            "unit_noise",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}: expected a number >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
 
 
 @dataclass(frozen=True)
@@ -112,6 +121,10 @@ class FeatureSourceConfig:
     def __post_init__(self) -> None:
         if self.feature_source not in _FEATURE_SOURCES:
             raise ValueError(f"feature_source: expected one of {_FEATURE_SOURCES}, got {self.feature_source!r}")
+        if not isinstance(self.freeze_layout, bool):
+            raise ValueError(f"freeze_layout: expected true or false, got {self.freeze_layout!r}")
+        if self.layout_init is not None and not isinstance(self.layout_init, str):
+            raise ValueError(f"layout_init: expected null, 'shipped' or a path, got {self.layout_init!r}")
 
 
 def resize_range_nearest(depth: torch.Tensor, height: int) -> torch.Tensor:
@@ -145,24 +158,17 @@ class MVLayoutSystem(BaseSystem):
         mvs: the MVS module.
         optimizer, scheduler: factories (Hydra ``_partial_: true``).
         attention_head, semantic_head, semantic_mlp, layout_net: optional modules (see above).
-        attention: use the self-attention confidence ``c^a``.
-        semantic: ``"none"`` | ``"user"`` | ``"learned"`` semantic confidence ``c^s``.
-        semantic_source: ``"predicted"`` (the semantic head) or ``"given"`` (the batch's label maps).
-        feature_source: ``"own"`` (the MVS feature net) or ``"layout"`` (the layout net's stride-4 stage).
-        freeze_layout: keep the layout net fixed (no layout loss, eval mode).
-        layout_init: ``None``, ``"shipped"`` or a checkpoint path for the layout net's weights.
-        depth_loss: ``"element"`` (eq. 5) or ``"pixel"`` (MVSNet baseline).
-        depth_weight, semantic_weight, layout_weight, corner_weight: loss weights.
-        aux_pixel_weight: weight of an auxiliary dense loss (not in the paper; 0 = off): the L1 of each
-            layout pixel's expected plane distance against its element's true distance (see
-            :meth:`_pixel_aux`). It gives the 3D U-Net a target per pixel instead of one per element,
-            which makes short CPU trainings converge much faster.
+        confidence: the pixel confidences (:class:`~layoutmvs.models.confidence.ConfidenceConfig`:
+            ``attention``, ``semantic``, ``semantic_source``).
+        features: where the MVS features come from (:class:`FeatureSourceConfig`: ``feature_source``,
+            ``freeze_layout``, ``layout_init``).
+        losses: the losses (:class:`MVSLossConfig`).
         scheduler_interval: ``"epoch"`` or ``"step"``.
-        unit_noise: in training only, each element's distance at camera height 1 (the scale
-            hypotheses' unit) is multiplied by ``exp(N(0, unit_noise^2))``, drawn per element and
-            step; the targets stay the true distances. A predicted 2D layout's shape is wrong by a
-            factor per wall, so at inference the elements of one view peak at different scale
-            indices; trained on true layouts only they never do. 0 = off (the paper's training).
+
+    The three configs are nested ``_target_`` nodes of ``conf/model/mvlayout.yaml``; a model config of
+    the earlier flat shape (the shipped checkpoints, older runs) is rewritten into them when read
+    (:func:`~layoutmvs.systems.registry.upgrade_config`). The run's hyperparameters stay the flat
+    keywords (plain data, what a ``.ckpt`` read with ``weights_only=True`` may hold).
     """
 
     def __init__(
@@ -174,47 +180,32 @@ class MVLayoutSystem(BaseSystem):
         semantic_head: nn.Module | None = None,
         semantic_mlp: nn.Module | None = None,
         layout_net: LayoutNet | None = None,
-        attention: bool = True,
-        semantic: str = "user",
-        semantic_source: str = "predicted",
-        feature_source: str = "own",
-        freeze_layout: bool = True,
-        layout_init: str | None = None,
-        depth_loss: str = "element",
-        depth_weight: float = 1.0,
-        aux_pixel_weight: float = 0.0,
-        semantic_weight: float = 0.5,
-        layout_weight: float = 1.0,
-        corner_weight: float = 1.0,
+        confidence: ConfidenceConfig | None = None,
+        features: FeatureSourceConfig | None = None,
+        losses: MVSLossConfig | None = None,
         scheduler_interval: str = "epoch",
-        unit_noise: float = 0.0,
     ) -> None:
         super().__init__(optimizer, scheduler, scheduler_interval, None, prog_bar=("loss", "scale_error"))
-        self.confidence_config = ConfidenceConfig(bool(attention), semantic, semantic_source)
-        self.feature_config = FeatureSourceConfig(feature_source, bool(freeze_layout), layout_init)
-        self.loss_config = MVSLossConfig(
-            depth_loss, float(depth_weight), float(aux_pixel_weight), float(semantic_weight), float(layout_weight),
-            float(corner_weight), float(unit_noise),
-        )  # fmt: skip
-        conf = self.confidence_config
-        if depth_loss == "pixel" and getattr(mvs, "sweep", "layout") != "sphere":
+        self.confidence_config = conf = confidence if confidence is not None else ConfidenceConfig()
+        self.feature_config = feat = features if features is not None else FeatureSourceConfig()
+        self.loss_config = losses if losses is not None else MVSLossConfig()
+        feature_source, layout_init = feat.feature_source, feat.layout_init
+        if self.loss_config.depth_loss == "pixel" and getattr(mvs, "sweep", "layout") != "sphere":
             raise ValueError("depth_loss='pixel' (the MVSNet baseline) needs mvs.sweep='sphere'")
-        if attention and attention_head is None:
+        if conf.attention and attention_head is None:
             raise ValueError("attention=true needs an attention_head")
         if conf.needs_semantic_head and semantic_head is None:
-            raise ValueError(f"semantic={semantic!r} (source {semantic_source!r}) needs a semantic_head")
+            raise ValueError(f"semantic={conf.semantic!r} (source {conf.semantic_source!r}) needs a semantic_head")
         if conf.needs_semantic_mlp and semantic_mlp is None:
             raise ValueError("semantic='learned' needs a semantic_mlp")
         if feature_source == "layout" and layout_net is None:
             raise ValueError("feature_source='layout' needs a layout_net")
-        self.save_hyperparameters(
-            ignore=["mvs", "attention_head", "semantic_head", "semantic_mlp", "layout_net", "optimizer", "scheduler"],
-            logger=False,
-        )
+        flat = {**asdict(conf), **asdict(feat), **asdict(self.loss_config), "scheduler_interval": scheduler_interval}
+        self.save_hyperparameters(flat, logger=False)
         if feature_source == "layout" and getattr(mvs, "feature_net", None) is not None:
             mvs = mvs.without_feature_net()  # the features come from the layout encoder; the given module is kept
         self.mvs = mvs
-        self.attention_head = attention_head if attention else None
+        self.attention_head = attention_head if conf.attention else None
         self.semantic_head = semantic_head if conf.needs_semantic_head else None
         self.semantic_mlp = semantic_mlp if conf.needs_semantic_mlp else None
         self.layout_net = layout_net

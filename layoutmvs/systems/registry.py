@@ -1,37 +1,20 @@
 """The classes a checkpoint's model config may build, with the keywords each takes: nothing else is ever called.
 
-A checkpoint file (:mod:`layoutmvs.systems.checkpoint`) and a training run's ``.hydra/config.yaml``
-(:func:`~layoutmvs.systems.checkpoint.load_from_run`) describe the system to rebuild as a tree of nodes
-``{"_target_": "<dotted class name>", <keyword>: <value>, ...}``. This module is the only code that turns
-such a tree into objects, and it calls only the classes of :data:`REGISTRY`:
-
-* **Registry**: an explicit list of classes (never a function): the two systems, the five modules they
-  compose, three optimisers and four schedulers. Each entry names its kind (``system``, ``module``,
-  ``optimizer``, ``scheduler``), the keywords whose value is a nested node and which targets each of
-  them accepts (``LayoutSystem.net`` is a ``LayoutNet``, nothing else), and the keywords a file may not
-  set (an optimiser's ``params``, a scheduler's ``optimizer``: the code supplies them). The keywords a
-  node may hold are the rest of its class's ``__init__`` parameters (read from the signature).
-* **Nodes**: every dict of the tree, at any depth (in lists too), with a ``_target_`` must name a
-  registry class; the top one a system. A node holds ``_target_``, optionally ``_partial_`` (a bool;
-  ``true`` only, and required, for optimisers and schedulers, which are factories) and keywords of its
-  class. Hydra's ``_args_``, ``_recursive_`` and ``_convert_`` and any other key are refused.
-* **Values**: a node keyword takes a node of its accepted targets or ``null``; any other keyword plain
-  data only: ``null``, bools, finite numbers, strings (without ``${``: no interpolation) and lists of
-  them. A string never becomes code or a node, a dict without ``_target_`` is refused.
-* **Files are not read while building**: ``MVLayoutSystem.layout_init`` (a checkpoint path for the
-  layout net's weights) is set to ``null`` when building from a file or a run, whose own weights are
-  loaded over the model anyway.
-
-:func:`check_config` does all of this on plain containers before anything is built and raises one
-``ValueError`` naming the source, the key path and the target. :func:`build` checks, then calls the
-classes bottom-up (``functools.partial`` for ``_partial_`` nodes). :func:`build_on_meta` builds the same
-tree with every tensor factory on PyTorch's ``meta`` device (shapes and dtypes, no storage; the small
-tensors made from Python data, ``torch.tensor([...])``, stay real so ``__init__`` code may read them), and
-tallies the elements of every tensor created meanwhile: more than :data:`MAX_BUILD_ELEMENTS` aborts it.
+A checkpoint file and a training run's ``.hydra/config.yaml`` describe the system to rebuild as a tree of
+``{"_target_": "<dotted class name>", <keyword>: <value>, ...}`` nodes; this module is the only code that turns
+such a tree into objects, calling only the classes of :data:`REGISTRY` (each an :class:`Entry`: its kind, the
+keywords that take nested nodes and which targets, the keywords a file may not set or that name files).
+:func:`check_config` checks a tree on plain containers before anything is built (one ``ValueError`` naming
+the source, the key path and the target); :func:`build` builds it bottom-up; :func:`build_on_meta` builds it
+on PyTorch's ``meta`` device, tallying the elements created (at most :data:`MAX_BUILD_ELEMENTS`);
+:func:`upgrade_config` rewrites ``MVLayoutSystem``'s earlier flat shape into its config nodes. The rules
+(nodes, plain values, ``layout_init`` never read) are docs/design.md's, section "Checkpoints: what a file
+may build".
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import inspect
@@ -52,6 +35,7 @@ __all__ = [
     "build_on_meta",
     "check_config",
     "keywords",
+    "upgrade_config",
 ]
 
 #: The most tensor elements building one config on the meta device may create (parameters, buffers and
@@ -81,7 +65,8 @@ class Entry:
     Attributes:
         target: the dotted name a ``_target_`` gives (``module.Class``, importable as written).
         kind: ``"system"`` (a LightningModule, the top node), ``"module"`` (an ``nn.Module``),
-            ``"optimizer"`` or ``"scheduler"`` (built as ``_partial_`` factories).
+            ``"config"`` (a frozen dataclass of a system's switches), ``"optimizer"`` or ``"scheduler"``
+            (built as ``_partial_`` factories).
         nodes: keyword -> the targets its value may be a node of (``null`` is always accepted).
         refused: ``__init__`` parameters a config may not set (the code supplies them).
         from_file: keywords set to ``None`` when building from a file or a run (they name files to read).
@@ -114,9 +99,11 @@ _ENTRIES = (
             "semantic_head": frozenset({"layoutmvs.models.confidence.SemanticHead"}),
             "semantic_mlp": frozenset({"layoutmvs.models.confidence.SemanticMLP"}),
             "layout_net": _LAYOUT_NET,
+            "confidence": frozenset({"layoutmvs.models.confidence.ConfidenceConfig"}),
+            "features": frozenset({"layoutmvs.systems.mvlayout.FeatureSourceConfig"}),
+            "losses": frozenset({"layoutmvs.systems.mvlayout.MVSLossConfig"}),
             **_FACTORIES,
         },
-        from_file=frozenset({"layout_init"}),
     ),
     Entry("layoutmvs.models.layout_net.LayoutNet", "module"),
     Entry("layoutmvs.models.scale_head.ScaleHead", "module"),
@@ -125,6 +112,9 @@ _ENTRIES = (
     Entry("layoutmvs.models.confidence.AttentionHead", "module"),
     Entry("layoutmvs.models.confidence.SemanticHead", "module"),
     Entry("layoutmvs.models.confidence.SemanticMLP", "module"),
+    Entry("layoutmvs.models.confidence.ConfidenceConfig", "config"),
+    Entry("layoutmvs.systems.mvlayout.FeatureSourceConfig", "config", from_file=frozenset({"layout_init"})),
+    Entry("layoutmvs.systems.mvlayout.MVSLossConfig", "config"),
     *(Entry(t, "optimizer", refused=frozenset({"params"})) for t in sorted(_OPTIMIZERS)),
     *(Entry(t, "scheduler", refused=frozenset({"optimizer"})) for t in sorted(_SCHEDULERS)),
 )
@@ -155,7 +145,8 @@ def _resolved() -> dict[str, tuple[type, frozenset[str]]]:
     for entry in _ENTRIES:
         module, _, name = entry.target.rpartition(".")
         cls = getattr(importlib.import_module(module), name)
-        if not (inspect.isclass(cls) and issubclass(cls, bases[entry.kind])):  # a registry bug, not a file's
+        fits = dataclasses.is_dataclass(cls) if entry.kind == "config" else issubclass(cls, bases[entry.kind])
+        if not (inspect.isclass(cls) and fits):  # a registry bug, not a file's
             raise TypeError(f"registry: {entry.target} is not a {entry.kind} class")
         params = inspect.signature(cls.__init__).parameters.values()
         names = {
@@ -170,6 +161,41 @@ def _resolved() -> dict[str, tuple[type, frozenset[str]]]:
 def keywords(target: str) -> frozenset[str]:
     """The keywords a node of ``target`` (a registry name) may hold, besides ``_target_`` / ``_partial_``."""
     return _resolved()[target][1]
+
+
+# ---------------------------------------------------------------------------------------------------
+# The earlier flat shape of MVLayoutSystem's config
+
+_MVLAYOUT = "layoutmvs.systems.mvlayout.MVLayoutSystem"
+#: MVLayoutSystem's nested config nodes, and the flat keywords that each gathers (the config's before the nodes).
+_FLAT_KEYWORDS = {
+    "confidence": ("layoutmvs.models.confidence.ConfidenceConfig", ("attention", "semantic", "semantic_source")),
+    "features": ("layoutmvs.systems.mvlayout.FeatureSourceConfig", ("feature_source", "freeze_layout", "layout_init")),
+    "losses": (
+        "layoutmvs.systems.mvlayout.MVSLossConfig",
+        ("depth_loss", "depth_weight", "aux_pixel_weight", "semantic_weight", "layout_weight", "corner_weight",
+         "unit_noise"),
+    ),
+}  # fmt: skip
+
+
+def upgrade_config(cfg: Any) -> Any:
+    """A model config of the earlier flat ``MVLayoutSystem`` shape rewritten into its nested config nodes.
+
+    ``{"_target_": MVLayoutSystem, "attention": true, "depth_weight": 1.0, ...}`` (the shipped checkpoints,
+    runs before the nodes) becomes ``{..., "confidence": {"_target_": ConfidenceConfig, "attention": true},
+    "losses": {"_target_": MVSLossConfig, "depth_weight": 1.0}, ...}``. Any other config is returned as it
+    is; so is a flat keyword beside a node that already exists (the check then names it). A new dict:
+    ``cfg`` is not changed.
+    """
+    if not isinstance(cfg, dict) or cfg.get("_target_") != _MVLAYOUT:
+        return cfg
+    out = dict(cfg)
+    for node, (target, names) in _FLAT_KEYWORDS.items():
+        present = [k for k in names if k in out]
+        if present and node not in out:
+            out[node] = {"_target_": target, **{k: out.pop(k) for k in present}}
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------

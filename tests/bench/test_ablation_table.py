@@ -27,15 +27,14 @@ COLUMNS = ["epoch", "step", "train/loss_step", "val/depth_rmse", "val/element_l1
 
 def _config(task: str, seed: int, **model: object) -> dict:
     base = {
-        "semantic": "user",
-        "attention": True,
+        "confidence": {"semantic": "user", "attention": True},
         "layout_net": None,
-        "freeze_layout": True,
+        "features": {"freeze_layout": True},
         "mvs": {"sweep": "layout", "num_hypotheses": 32},
     }
     for key, value in model.items():
-        if key == "mvs":
-            base["mvs"].update(value)  # type: ignore[union-attr]
+        if key in ("mvs", "confidence", "features"):
+            base[key].update(value)  # type: ignore[union-attr]
         else:
             base[key] = value
     checkpoint = {"monitor": "val/depth_rmse", "mode": "min"}
@@ -295,3 +294,16 @@ def test_cells_are_escaped_and_blocks_refuse_markers(tmp_path: Path) -> None:
     assert is_ablation_table(out)
     out.write_text(table + "my notes\n")
     assert not is_ablation_table(out)
+
+
+def test_switches_read_the_config_nodes_and_the_earlier_flat_shape() -> None:
+    from layoutmvs.bench.ablation import _switches
+
+    nested = {"model": {"confidence": {"semantic": "learned", "attention": False}, "mvs": {"sweep": "sphere"},
+                        "layout_net": {"_target_": "x"}, "features": {"freeze_layout": False}}}  # fmt: skip
+    flat = {"model": {"semantic": "learned", "attention": False, "mvs": {"sweep": "sphere"},
+                      "layout_net": {"_target_": "x"}, "freeze_layout": False}}  # fmt: skip
+    expected = {"c^s": "MLP", "c^a": "off", "sweep": "sphere", "layout net": "e2e"}
+    for cfg in (nested, flat):
+        got = _switches(cfg)
+        assert {k: got[k] for k in expected} == expected

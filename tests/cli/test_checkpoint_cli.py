@@ -33,8 +33,7 @@ MVS_CONFIG: dict[str, Any] = {
         "regularizer_base": 4,
         "num_hypotheses": 8,
     },
-    "attention": False,
-    "semantic": "none",
+    "confidence": {"_target_": "layoutmvs.models.confidence.ConfidenceConfig", "attention": False, "semantic": "none"},
 }
 
 

@@ -13,7 +13,14 @@ import torch
 
 from layoutmvs.data import multiview as mv
 from layoutmvs.data.augment import Augment
-from layoutmvs.data.datamodule import EpochSampler, MultiViewDataModule, split_of
+from layoutmvs.data.datamodule import (
+    EpochSampler,
+    LoaderConfig,
+    MultiViewDataModule,
+    SampleConfig,
+    SplitConfig,
+    split_of,
+)
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
 from layoutmvs.formats.scene import Panorama, Room, Scene
@@ -411,6 +418,30 @@ def test_hydra_config_instantiates(tmp_path: Path) -> None:
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
     assert batch.images.shape == (2, 3, 3, 16, 32)
+    # the nested _target_ nodes become the frozen configs, lists as tuples
+    assert isinstance(dm.samples, SampleConfig) and dm.samples.allow_fewer is True
+    assert isinstance(dm.split, SplitConfig) and dm.split.fractions == pytest.approx((0.8, 0.1, 0.1))
+    assert isinstance(dm.loader, LoaderConfig) and dm.loader.persistent_workers is True
+    assert isinstance(dm.augment, Augment) and dm.augment.gamma == pytest.approx((0.8, 1.25))
+    assert dm.datasets["train"].augment is dm.augment
+
+
+def test_datamodule_configs_are_checked() -> None:
+    with pytest.raises(ValueError, match="view_selection"):
+        SampleConfig(view_selection="far")
+    with pytest.raises(ValueError, match="range_resize"):
+        SampleConfig(range_resize="max")
+    with pytest.raises(ValueError, match="splits"):
+        SplitConfig((0.5, -0.1, 0.6))
+    with pytest.raises(ValueError, match="splits"):
+        SplitConfig((1.0, 0.0))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="stretch_prob"):
+        Augment(stretch_prob=1.5)
+    with pytest.raises(ValueError, match="gamma"):
+        Augment(gamma=(1.2, 0.8))
+    dm = MultiViewDataModule(scenes=_module_scenes(), num_sources=2, height=16, augment=None)
+    dm.setup("fit")
+    assert dm.datasets["train"].augment is None  # augment=None: no augmentation
 
 
 def test_fixed_val_root_replaces_the_hashed_val_split(tmp_path) -> None:

@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_multiview import make_scene
 
-from layoutmvs.data.datamodule import MultiViewDataModule
+from layoutmvs.data.datamodule import MultiViewDataModule, SplitConfig
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, MVSElements, collate_mvs
 from layoutmvs.layout.elements import batch_elements
@@ -121,7 +121,7 @@ def test_to_device_moves_every_tensor_and_keeps_the_rest() -> None:
 
 def test_round_trip_through_the_data_module() -> None:
     dm = MultiViewDataModule(scenes=[make_scene(f"s{i}", seed=i) for i in range(3)], num_sources=2, height=H,
-                             batch_size=2, splits=(0.0, 0.0, 1.0))  # fmt: skip
+                             batch_size=2, split=SplitConfig((0.0, 0.0, 1.0)))  # fmt: skip
     batch = next(iter(dm.test_dataloader()))  # in order, not augmented
     assert isinstance(batch, MVSBatch) and batch.images.shape == (2, V, 3, H, W)
     ds = dm.datasets["test"]

@@ -36,9 +36,15 @@ def _export(path: Path, sweep: str, **mvs: object) -> Path:
             "sweep": sweep,
             **mvs,
         },
-        "attention": False,
-        "semantic": "none",
-        "depth_loss": "element" if sweep == "layout" else "pixel",
+        "confidence": {
+            "_target_": "layoutmvs.models.confidence.ConfidenceConfig",
+            "attention": False,
+            "semantic": "none",
+        },
+        "losses": {
+            "_target_": "layoutmvs.systems.mvlayout.MVSLossConfig",
+            "depth_loss": "element" if sweep == "layout" else "pixel",
+        },
     }
     torch.manual_seed(0)
     model = instantiate(OmegaConf.create(cfg), optimizer=None)

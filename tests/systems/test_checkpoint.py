@@ -63,8 +63,11 @@ def _tiny_config() -> dict[str, Any]:
             "regularizer_base": 4,
             "num_hypotheses": 8,
         },
-        "attention": False,
-        "semantic": "none",
+        "confidence": {
+            "_target_": "layoutmvs.models.confidence.ConfidenceConfig",
+            "attention": False,
+            "semantic": "none",
+        },
     }
 
 
@@ -316,7 +319,8 @@ def _malformed(tmp_path: Path) -> dict[str, Path]:
     files["unknown-keyword"] = _raw(
         tmp_path / "unknown-keyword.safetensors", model={**_tiny_config(), "no_such_argument": 1}
     )
-    files["not-built"] = _raw(tmp_path / "not-built.safetensors", model={**_tiny_config(), "semantic": "always"})
+    bad = {**_tiny_config()["confidence"], "semantic": "always"}
+    files["not-built"] = _raw(tmp_path / "not-built.safetensors", model={**_tiny_config(), "confidence": bad})
     return files
 
 
@@ -424,6 +428,29 @@ def test_the_shipped_checkpoints_are_safetensors_and_load(name: str) -> None:
     assert not model.training and model.checkpoint_meta == meta
     for key, value in model.state_dict().items():
         assert torch.equal(value, state[key])
+
+
+@pytest.mark.parametrize("name", ["mvlayout.safetensors", "mvsnet.safetensors"])
+def test_a_shipped_flat_mvlayout_config_is_read_as_the_config_nodes(name: str) -> None:
+    """The shipped MVS files hold MVLayoutSystem's earlier flat keywords; they are read into its three configs."""
+    from layoutmvs.systems.registry import upgrade_config
+
+    with safe_open(str(shipped_checkpoint(name)), framework="pt") as f:
+        flat = json.loads(f.metadata()["model"])
+    assert "semantic" in flat and "confidence" not in flat  # the file's own shape (its bytes are unchanged)
+    model_cfg, _meta, _state = read_checkpoint(shipped_checkpoint(name))
+    assert not {"attention", "semantic", "depth_loss", "freeze_layout", "aux_pixel_weight"} & set(model_cfg)
+    assert model_cfg["confidence"]["semantic"] == flat["semantic"]
+    assert model_cfg["confidence"]["_target_"] == "layoutmvs.models.confidence.ConfidenceConfig"
+    assert model_cfg["losses"]["depth_loss"] == flat["depth_loss"]
+    assert model_cfg["features"]["feature_source"] == flat.get("feature_source", "own")
+    model = load_checkpoint(shipped_checkpoint(name))
+    assert model.confidence_config.semantic == flat["semantic"] and model.depth_loss == flat["depth_loss"]
+    assert model.loss_config.aux_pixel_weight == pytest.approx(float(flat.get("aux_pixel_weight", 0.0)))
+    # plain hyperparameters (a run .ckpt read with weights_only=True holds them), the flat keywords
+    assert model.hparams["semantic"] == flat["semantic"] and model.hparams["depth_loss"] == flat["depth_loss"]
+    assert upgrade_config(model_cfg) == model_cfg  # already nested: unchanged
+    assert upgrade_config(flat) is not flat and "semantic" in flat  # a new dict; the given one is kept
 
 
 def test_no_pickle_checkpoint_is_shipped() -> None:

@@ -60,6 +60,9 @@ REGISTERED = {
     "layoutmvs.models.confidence.AttentionHead": "module",
     "layoutmvs.models.confidence.SemanticHead": "module",
     "layoutmvs.models.confidence.SemanticMLP": "module",
+    "layoutmvs.models.confidence.ConfidenceConfig": "config",
+    "layoutmvs.systems.mvlayout.FeatureSourceConfig": "config",
+    "layoutmvs.systems.mvlayout.MVSLossConfig": "config",
     "torch.optim.AdamW": "optimizer",
     "torch.optim.Adam": "optimizer",
     "torch.optim.SGD": "optimizer",
@@ -431,7 +434,10 @@ def test_layout_init_is_not_read_when_building_from_a_file(tmp_path: Path, victi
     """A file's ``layout_init`` (a path the layout net would load) is ignored: the file's weights are loaded."""
     cfg = _tiny_mvs()
     cfg["layout_net"] = {"_target_": "layoutmvs.models.layout_net.LayoutNet", "channels": [8, 8, 16, 16], "hidden": 16}
-    cfg["layout_init"] = str(victim.folder / "no-such-file.ckpt")
+    cfg["features"] = {
+        "_target_": "layoutmvs.systems.mvlayout.FeatureSourceConfig",
+        "layout_init": str(victim.folder / "no-such-file.ckpt"),
+    }
     state = _state_of(cfg)
     path = _file(tmp_path / "m.safetensors", cfg, state)
     model = load_checkpoint(path)
@@ -575,7 +581,7 @@ def test_load_from_run_builds_registry_classes_and_ignores_layout_init(
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["experiment=mvlayout_e2e", "data.root=unused", "model.layout_net.hidden=16"])
     model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
-    assert model_cfg["layout_init"] == "shipped"
+    assert model_cfg["features"]["layout_init"] == "shipped"
     state = registry.build(model_cfg, "run").state_dict()
     ckpt = _run_folder(tmp_path, model_cfg, state)
 
@@ -693,3 +699,22 @@ def test_cli_convert_checkpoint(tmp_path: Path, victim: Victim, capsys: pytest.C
     new = tmp_path / "new.safetensors"
     _cli_refuses(["convert-checkpoint", str(old), str(new)], old, WRITE_JSON, capsys)
     assert victim.untouched() and not new.exists()
+
+
+def test_a_run_of_the_earlier_flat_mvlayout_shape_loads_and_exports_as_the_config_nodes(tmp_path: Path) -> None:
+    """A run made before MVLayoutSystem's config nodes (flat keywords in .hydra/config.yaml) still loads."""
+    nested = _tiny_mvs()
+    state = _state_of(nested)
+    flat = {k: v for k, v in nested.items() if k != "confidence"}
+    flat.update(attention=False, semantic="none", depth_weight=2.0, freeze_layout=True)
+    ckpt = _run_folder(tmp_path, flat, state)
+    model = load_from_run(ckpt)
+    assert model.confidence_config.semantic == "none" and not model.attention
+    assert model.loss_config.depth_weight == 2.0 and model.freeze_layout
+    out = export_checkpoint(ckpt, tmp_path / "flat.safetensors")
+    with safe_open(str(out), framework="pt") as f:
+        written = json.loads(f.metadata()["model"])
+    assert written["losses"] == {"_target_": "layoutmvs.systems.mvlayout.MVSLossConfig", "depth_weight": 2.0}
+    assert written["confidence"]["semantic"] == "none" and "semantic" not in written  # written as the nodes
+    for key, value in load_checkpoint(out).state_dict().items():
+        assert torch.equal(value, state[key])

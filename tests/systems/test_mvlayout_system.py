@@ -12,8 +12,9 @@ from omegaconf import DictConfig
 
 from layoutmvs.data.multiview import MultiViewDataset
 from layoutmvs.data.mvs_batch import MVSBatch, collate_mvs
+from layoutmvs.models.confidence import ConfidenceConfig
 from layoutmvs.models.mvs import FeatureNet, LayoutMVS
-from layoutmvs.systems.mvlayout import MVLayoutSystem
+from layoutmvs.systems.mvlayout import FeatureSourceConfig, MVLayoutSystem, MVSLossConfig
 from layoutmvs.train import conf_dir, train
 
 CONF = conf_dir()
@@ -25,6 +26,9 @@ SMALL = [
     "model.mvs.num_hypotheses=8",
     "trainer.log_every_n_steps=1",
 ]
+
+#: no confidence modules: c = 1 everywhere
+PLAIN = ConfidenceConfig(attention=False, semantic="none")
 
 
 pytestmark = pytest.mark.usefixtures("restore_global_state")
@@ -53,9 +57,9 @@ def test_every_experiment_instantiates_with_its_switches(experiment: str, tmp_pa
     model = instantiate(cfg.model)
     assert isinstance(model, MVLayoutSystem) and isinstance(model.mvs, LayoutMVS)
     assert cfg.data.num_sources == 2
-    assert (model.attention_head is not None) == bool(cfg.model.attention)
-    assert (model.semantic_head is not None) == (cfg.model.semantic != "none")
-    assert (model.semantic_mlp is not None) == (cfg.model.semantic == "learned")
+    assert (model.attention_head is not None) == bool(cfg.model.confidence.attention)
+    assert (model.semantic_head is not None) == (cfg.model.confidence.semantic != "none")
+    assert (model.semantic_mlp is not None) == (cfg.model.confidence.semantic == "learned")
     assert model.mvs.sweep == cfg.model.mvs.sweep
     if experiment == "mvsnet":
         assert model.depth_loss == "pixel" and model.mvs.sweep == "sphere"
@@ -81,7 +85,7 @@ def test_sweep_over_semantic_modes_from_the_command_line(data_root: Path, tmp_pa
             "train",
             "-m",
             "experiment=mvlayout",
-            "model.semantic=none,user,learned",
+            "model.confidence.semantic=none,user,learned",
             "trainer.fast_dev_run=true",
             f"data.root={data_root}",
             f"paths.log_dir={tmp_path}",
@@ -103,7 +107,7 @@ def _batch(root: Path) -> MVSBatch:
 def test_a_few_steps_on_one_batch_reduce_the_element_error(data_root: Path, hypotheses: dict) -> None:
     torch.manual_seed(0)
     mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=16, **hypotheses)
-    model = MVLayoutSystem(mvs, attention=False, semantic="none")
+    model = MVLayoutSystem(mvs, confidence=PLAIN)
     batch = _batch(data_root)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
@@ -125,15 +129,17 @@ def test_same_seed_same_first_loss(data_root: Path, tmp_path: Path) -> None:
 def test_bad_arguments() -> None:
     mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8)
     with pytest.raises(ValueError, match="pixel"):
-        MVLayoutSystem(mvs, depth_loss="pixel", attention=False, semantic="none")
+        MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(depth_loss="pixel"))
     with pytest.raises(ValueError, match="semantic_mlp"):
-        MVLayoutSystem(mvs, attention=False, semantic="learned", semantic_head=torch.nn.Identity())
+        MVLayoutSystem(
+            mvs, semantic_head=torch.nn.Identity(), confidence=ConfidenceConfig(attention=False, semantic="learned")
+        )
     with pytest.raises(ValueError, match="attention_head"):
-        MVLayoutSystem(mvs, attention=True, semantic="none")
+        MVLayoutSystem(mvs, confidence=ConfidenceConfig(attention=True, semantic="none"))
     with pytest.raises(ValueError, match="semantic"):
-        MVLayoutSystem(mvs, attention=False, semantic="always")
+        MVLayoutSystem(mvs, confidence=ConfidenceConfig(attention=False, semantic="always"))
     with pytest.raises(ValueError, match="layout_net"):
-        MVLayoutSystem(mvs, attention=False, semantic="none", feature_source="layout")
+        MVLayoutSystem(mvs, confidence=PLAIN, features=FeatureSourceConfig(feature_source="layout"))
 
 
 def test_init_from_shipped_weights_starts_lower(data_root: Path, tmp_path: Path) -> None:
@@ -166,7 +172,7 @@ def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
     torch.manual_seed(0)
     mvs = LayoutMVS(FeatureNet(8, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale",
                     cascade_hypotheses=8)  # fmt: skip
-    model = MVLayoutSystem(mvs, attention=False, semantic="none", aux_pixel_weight=0.5)
+    model = MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(aux_pixel_weight=0.5))
     batch = _batch(data_root)
     out, loss, el = model.shared_step(batch)
     assert {"depth_l1", "stage1_depth_l1", "pixel_aux_l1", "stage1_pixel_aux_l1"} <= set(loss)
@@ -181,7 +187,7 @@ def test_scale_cascade_losses_cover_both_stages(data_root: Path) -> None:
 
 def test_unit_noise_perturbs_the_hypotheses_units_in_training_only(data_root: Path) -> None:
     mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
-    model = MVLayoutSystem(mvs, attention=False, semantic="none", unit_noise=0.2)
+    model = MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(unit_noise=0.2))
     seen: list[torch.Tensor] = []
     real_forward = mvs.forward
 
@@ -210,7 +216,7 @@ def test_unit_noise_perturbs_the_hypotheses_units_in_training_only(data_root: Pa
     assert abs(logs.mean().item()) < 0.05 and logs.std().item() == pytest.approx(0.2, rel=0.15)
     assert len({round(v, 6) for v in logs.tolist()}) == logs.numel()  # drawn per element and step
     with pytest.raises(ValueError, match="unit_noise"):
-        MVLayoutSystem(mvs, attention=False, semantic="none", unit_noise=-0.1)
+        MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(unit_noise=-0.1))
 
 
 def test_layout_features_leave_the_given_mvs_module_unchanged() -> None:
@@ -220,20 +226,20 @@ def test_layout_features_leave_the_given_mvs_module_unchanged() -> None:
     mvs = LayoutMVS(FeatureNet(4, base=4), feature_channels=4, regularizer_base=4, num_hypotheses=8)
     given_keys = set(mvs.state_dict())
     net = LayoutNet(channels=(8, 16, 32, 64), hidden=16)
-    model = MVLayoutSystem(mvs, attention=False, semantic="none", layout_net=net, feature_source="layout")
+    model = MVLayoutSystem(mvs, layout_net=net, confidence=PLAIN, features=FeatureSourceConfig(feature_source="layout"))
     assert isinstance(mvs.feature_net, FeatureNet) and set(mvs.state_dict()) == given_keys  # not mutated
     assert model.mvs is not mvs and model.mvs.feature_net is None
     assert model.mvs.regularizer is mvs.regularizer and model.mvs.hypothesis_config == mvs.hypothesis_config
     keys = set(model.state_dict())
     assert not any(k.startswith("mvs.feature_net.") for k in keys)
     assert {f"mvs.{k}" for k in given_keys if not k.startswith("feature_net.")} <= keys
-    own = MVLayoutSystem(mvs, attention=False, semantic="none")
+    own = MVLayoutSystem(mvs, confidence=PLAIN)
     assert own.mvs is mvs  # feature_source='own': the module as given
 
 
 def test_switches_are_typed_configs_built_from_the_keywords() -> None:
     mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
-    model = MVLayoutSystem(mvs, attention=False, semantic="none", depth_weight=2, unit_noise=0.1)
+    model = MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(depth_weight=2, unit_noise=0.1))
     assert model.loss_config.depth_weight == 2.0 and isinstance(model.loss_config.depth_weight, float)
     assert model.loss_config.unit_noise == 0.1 and model.depth_loss == "element"
     assert model.confidence_config.semantic == "none" and not model.attention
@@ -242,11 +248,11 @@ def test_switches_are_typed_configs_built_from_the_keywords() -> None:
     with pytest.raises(AttributeError, match="read-only"):
         mvs.num_hypotheses = 16
     with pytest.raises(ValueError, match="semantic_source"):
-        MVLayoutSystem(mvs, attention=False, semantic="none", semantic_source="guessed")
+        MVLayoutSystem(mvs, confidence=ConfidenceConfig(attention=False, semantic="none", semantic_source="guessed"))
     with pytest.raises(ValueError, match="feature_source"):
-        MVLayoutSystem(mvs, attention=False, semantic="none", feature_source="other")
+        MVLayoutSystem(mvs, confidence=PLAIN, features=FeatureSourceConfig(feature_source="other"))
     with pytest.raises(ValueError, match="depth_loss"):
-        MVLayoutSystem(mvs, attention=False, semantic="none", depth_loss="huber")
+        MVLayoutSystem(mvs, confidence=PLAIN, losses=MVSLossConfig(depth_loss="huber"))
 
 
 def test_predict_step_reads_an_mvs_batch(data_root: Path) -> None:
@@ -255,7 +261,7 @@ def test_predict_step_reads_an_mvs_batch(data_root: Path) -> None:
 
     torch.manual_seed(0)
     mvs = LayoutMVS(FeatureNet(4, base=4), regularizer_base=4, num_hypotheses=8, hypotheses="scale")
-    model = MVLayoutSystem(mvs, attention=False, semantic="none").eval()
+    model = MVLayoutSystem(mvs, confidence=PLAIN).eval()
     batch = _batch(data_root)
     el = MVSElements.from_dict(batch_elements(batch.reference_layouts(), batch.height // 4))
     infer = MVSBatch(images=batch.images, T_src_ref=batch.T_src_ref, elements=el)
