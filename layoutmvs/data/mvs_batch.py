@@ -1,48 +1,12 @@
 """The typed multi-view batch: what the data layer gives the MVS systems and what the methods build.
 
-:class:`MVSBatch` is the one batch type of the multi-view seam: :func:`collate_mvs` makes it from
-:class:`~layoutmvs.data.multiview.MultiViewDataset` samples (the data module's loaders yield it),
-:class:`~layoutmvs.systems.mvlayout.MVLayoutSystem` reads it by attribute in training, validation and
-``predict_step``, and :func:`~layoutmvs.methods.mvs_common.run_mvs` builds one for inference. Its
-shapes are checked once, at construction: a wrong field raises one ``ValueError`` naming the field
-and the expected and actual shapes (``TypeError`` for a non-tensor or a tensor of the wrong kind).
-
-Sizes: ``B`` samples, ``V = 1 + K`` views (reference first, ``K`` sources, ``K = 0`` for the
-single-view samples of the layout system), images ``H x W`` (``W = 2H``), the cost volume's
-``h x w = H/4 x W/4``, ``E`` layout elements, ``N`` the batch's largest corner count.
-
-====================== ================= ======= =========================================================
-field                  shape             dtype   meaning
-====================== ================= ======= =========================================================
-images                 (B, V, 3, H, W)   float   RGB in [0, 1], the reference first (required)
-T_src_ref              (B, K, 4, 4)      float   ``inv(T_world_src) @ T_world_ref`` (required)
-T_world_cam            (B, V, 4, 4)      float   camera-to-world poses
-semantic               (B, V, H, W)      int     docs/design.md classes at the images' size, 0 where absent
-depth, layout_depth    (B, V, H, W)      float   range / layout range (m), 0 = unknown
-has_semantic           (B, V)            bool    the view has a semantic map (also ``has_depth``,
-                                                 ``has_layout_depth``)
-camera_height          (B, V)            float   camera z - floor z (m), NaN without a room
-floor_z, ceiling_z     (B, V)            float   world z of the view's floor / ceiling, NaN without a room
-layout_corners         (B, V, N, 3)      float   ``(u, v_ceiling, v_floor)`` px at height H, NaN padding
-layout_num_corners     (B, V)            int     corners per view (0 = no 2D layout)
-layout_occluded        (B, V, N)         bool    ``Layout2D.occluded``, False padding
-scene_names            list[str]                 ``B`` scene names (the sample key ``"scene"``)
-pano_ids               list[list[str]]           ``B`` lists of the ``V`` panorama ids
-elements               MVSElements               the reference's layout elements at ``h x w``
-reference_labels       (B, h, w)         int     the reference's class map at ``h x w`` (given semantics)
-====================== ================= ======= =========================================================
-
-Only ``images`` and ``T_src_ref`` are required: a training batch carries the truths (poses, maps,
-layouts) and no elements (the system lifts the reference's true 2D layout); an inference batch
-carries the elements of the predicted or given layout and, optionally, the reference's labels.
-
-Names: the samples' ``image`` (all ``V`` views) is ``images`` here, with the properties
-``reference_images (B, 3, H, W)`` and ``source_images (B, K, 3, H, W)``; ``num_sources`` is the count
-``K``; the inference dict's ``semantic`` (labels at ``h x w``) is ``reference_labels``, so ``semantic``
-always means the views' maps at ``H x W``; ``element_normals`` / ``element_index`` /
-``element_unit_distances`` are ``elements.normals`` / ``.index`` / ``.unit_distances``.
-
-Every reader reads attributes (there is no dict form: ``batch["image"]`` is a ``TypeError``).
+:class:`MVSBatch` (with its :class:`MVSElements`) is the one batch type of the multi-view seam:
+:func:`collate_mvs` makes it from :class:`~layoutmvs.data.multiview.MultiViewDataset` samples, the systems
+read it by attribute, and :func:`~layoutmvs.methods.mvs_common.run_mvs` builds one for inference. Its fields
+(only ``images`` and ``T_src_ref`` required), their shapes and dtypes, checked once at construction (one
+``ValueError`` naming the field, ``TypeError`` for a wrong kind), and its names (the samples' ``image`` is
+``images`` here, the inference labels at ``h x w`` are ``reference_labels``, ``element_*`` are
+``elements.*``) are docs/design.md's, section "The multi-view batch". There is no dict form.
 """
 
 from __future__ import annotations

@@ -1,46 +1,10 @@
-"""Read and write the scene folder of docs/design.md.
+"""Read and write the scene folder (:func:`read_scene`, :func:`write_scene`, :func:`load_panorama`).
 
-Layout of a folder::
-
-    scene/
-      scene.json             version 2, units (m, camera-heights or unknown), panoramas, rooms, walls?, openings?
-      rgb/<id>.png           equirectangular RGB (uint8), W = 2H
-      semantic/<id>.png      optional, uint8 class ids (H, W)
-      depth/<id>.png         optional, uint16 range in millimetres, 0 = unknown
-      layout_depth/<id>.png  optional, uint16 layout range in millimetres
-      layout/<id>.json       optional, a HorizonNet inference JSON (2D layout)
-
-Conventions of this reader/writer (beyond docs/design.md):
-
-- Version 2 (written) holds the scene's units at the top, the one truth (:data:`SCENE_UNITS`; anything else is
-  refused naming ``scene.json: units``), and never ``metadata.units``. Version 1 (still read) has ``"units": "m"``
-  at the top and the capture's units, if any, in ``metadata.units``: ``m`` / ``cm`` / ``mm`` / ``ft`` (converted to
-  metres on import) read as ``m`` (the source unit kept as ``metadata.source_units``), ``camera-heights`` and
-  ``unknown`` as themselves, anything else refused.
-- ``scene.json`` may also hold ``"name"`` (the scene's name; default: the folder name) and ``"metadata"`` (a JSON
-  object); both are written when set. Unknown keys are ignored on read.
-- A panorama's ``"image"`` is a path relative to the folder (default ``rgb/<id>.png``); it must stay inside the
-  folder. The optional maps are found at their conventional paths. ``write_scene`` always writes ``rgb/<id>.png``.
-- Panorama ids are file names: ``[A-Za-z0-9_.-]+``, not ``.`` or ``..``, at most 200 characters, unique even
-  ignoring case (case-insensitive file systems); the rules are :mod:`layoutmvs.formats.validate`'s.
-- Room polygons have 3 to 256 corners, are simple (a self-intersecting one is refused), and every coordinate
-  (polygons, heights, camera positions) lies within 1e6 m of the origin (:mod:`layoutmvs.formats.validate`).
-- Room polygons may be clockwise or counter-clockwise in the file; the :class:`Room` gets them counter-clockwise
-  (seen from above). A clockwise polygon ``[c0, c1, ..., cN-1]`` becomes ``[c0, cN-1, ..., c1]`` (the first corner
-  stays first). A closing point equal to the first is dropped. ``write_scene`` writes counter-clockwise polygons.
-- With ``load_images=False`` nothing is decoded, but every file's existence and size are checked from the PNG header
-  (cheap: Pillow reads the header only), so the same size errors are raised as with ``load_images=True``. The file
-  paths are kept in ``panorama.image_path`` and ``panorama.files`` (a dict ``kind -> Path`` for
-  ``"semantic"``, ``"depth"``, ``"layout_depth"``, ``"layout"`` when present), and :func:`load_panorama` decodes
-  them later. ``layout/<id>.json`` is small and is always parsed.
-- ``panorama.layout`` holds the 2D layout (:class:`Layout2D`) and ``panorama.layout_info`` the
-  dict returned by :func:`~layoutmvs.formats.layout_io.read_horizonnet_json` (``z0``/``z1`` when present);
-  ``write_scene`` writes ``layout/<id>.json`` when ``panorama.layout`` is a :class:`Layout2D` (with ``z0``/``z1``
-  from ``panorama.layout_info``). ``panorama.extras`` (free-form) is not written.
-- Range maps in metres are stored as uint16 millimetres: rounded, clipped to 65535 (65.535 m), and values ``<= 0``
-  or not finite are stored as 0 (unknown). On read, 0 stays 0.
-- Writing is deterministic (same scene, same bytes): fixed JSON key order and formatting, PNGs through Pillow with a
-  fixed compression level and no metadata chunks (no timestamps).
+The folder's files, ``scene.json`` (versions 1 and 2, the units), the rules on ids, polygons and
+coordinates (:mod:`layoutmvs.formats.validate`'s), the orientation of room polygons, ``load_images=False``,
+the 2D layout fields of a :class:`~layoutmvs.formats.scene.Panorama` and the deterministic writing are
+docs/design.md's, section "Scene folder" (its "Reading and writing" paragraph for this module's own
+conventions).
 """
 
 from __future__ import annotations

@@ -1,64 +1,11 @@
 """2D layouts from other tools, read and written as :class:`~layoutmvs.layout.layout2d.Layout2D`.
 
-Two formats of HorizonNet (Sun et al., CVPR 2019; repository ``sunset1995/HorizonNet``):
-
-**Inference JSON** (what ``inference.py`` writes)::
-
-    {"z0": 50.0, "z1": -55.16, "uv": [[u, v], [u, v], ...]}
-
-``uv`` holds ``2 N`` points normalised to ``[0, 1]``: ceiling/floor pairs that
-share ``u``, ceiling first, then floor, alternating (``uv[2i]`` is the
-ceiling-wall corner and ``uv[2i + 1]`` the floor-wall corner of wall corner
-``i``), in the order of the room's walls. HorizonNet produces them in order of
-increasing image column. ``z0`` and ``z1`` are the z of the ceiling plane and
-of the floor plane in a camera-centred frame of *arbitrary* scale: HorizonNet
-fixes ``z0 = 50`` (ceiling 50 units above the camera) and estimates ``z1 < 0``
-(floor, same units), so ``-z1 / z0`` is the ratio camera height / ceiling
-distance; neither is metric. Both may be missing (other tools write ``uv``
-only). Note that HorizonNet itself derives its *floor* corners from the
-ceiling ones (``post_proc.infer_coory``); other tools do the opposite
-(floor boundary only, ceiling mirrored about the horizon, ``v_ceil = H -
-v_floor``). Such a mirrored ceiling is detected and reported.
-
-**``label_cor`` txt** (HorizonNet / LayoutNet ground truth)::
-
-    x y
-    x y
-    ...
-
-one pixel pair per line, ceiling and floor alternating, ceiling first (HorizonNet's
-``dataset.py`` asserts ``x_ceil == x_floor`` and ``y_ceil <= y_floor`` for
-every pair). The original PanoContext/Stanford labels hold integers, HorizonNet's
-own converters write one decimal (``%.1f``) and its reader parses floats; this
-module reads any of them and writes floats with ``decimals`` decimals (default
-6, so a round trip is exact to 1e-6 px; ``decimals=0`` writes integers, exact
-to 0.5 px).
-
-**Pixel convention.** This module maps file coordinates to the project's
-pixels (docs/design.md: the centre of pixel ``j`` is at ``j + 0.5``) as
-``u_px = u * W + pixel_offset`` (JSON) and ``u_px = x + pixel_offset``
-(label_cor), same for ``v``. The default ``pixel_offset = 0`` is docs/design.md's
-rule ``u_px = u * W``. HorizonNet's code itself places pixel centres at
-integers (``coory2v(y) = -((y + 0.5) / H - 0.5) * pi``), so for sub-pixel
-exactness with HorizonNet's own files pass ``pixel_offset=0.5``.
-
-**Order.** :class:`Layout2D` wants the corners in wall order going the way
-``u`` increases, starting at the smallest ``u``. On read the corners are (1)
-reversed if the file lists them the other way (the sum of the wrapped steps
-of ``u`` around the loop is negative: the file goes counter-clockwise seen
-from above), then (2) rotated cyclically so that the smallest ``u`` comes
-first; ``u`` is wrapped into ``[0, W)``. The cyclic order (and hence which
-corners bound which wall) is kept. Occlusion flags: HorizonNet's JSON has
-none; this project adds an optional ``"occluded": [bool, ...]`` (one per
-corner, in the file's order) when some corner is occluded, which other tools
-ignore. Without it, and from label_cor, read layouts have ``occluded`` all false.
-
-**Bounds.** A layout has 3 to :data:`~layoutmvs.formats.validate.MAX_CORNERS` corners (256; a file with more
-is refused before its points are looked at); a JSON file is read through
-:func:`~layoutmvs.io.jsonfile.read_json_file` (bounded size and nesting, no ``NaN`` / ``Infinity``), a
-``label_cor`` file is at most :data:`MAX_LABEL_COR_BYTES`. Each failure is a ``ValueError`` naming the file.
-
-Writes are atomic (a temporary file in the same folder, then ``os.replace``).
+HorizonNet's inference JSON (:func:`read_horizonnet_json`, :func:`write_horizonnet_json`) and its
+``label_cor`` txt (:func:`read_label_cor`, :func:`write_label_cor`). The formats, the pixel convention
+(``pixel_offset``), how corners are reordered on read, the optional ``occluded`` flags and the bounds
+(:data:`~layoutmvs.formats.validate.MAX_CORNERS`, :data:`MAX_LABEL_COR_BYTES`, JSON through
+:func:`~layoutmvs.io.jsonfile.read_json_file`) are docs/design.md's, section "2D layout (image space)".
+Each failure is a ``ValueError`` naming the file; writes are atomic.
 """
 
 from __future__ import annotations

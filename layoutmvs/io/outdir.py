@@ -1,50 +1,13 @@
 """Output folders and files that are complete or absent, and ``--overwrite`` that replaces only what layoutmvs wrote.
 
-**Folders.** Every folder a layoutmvs command writes (a scene folder, a reconstruction, a fused
-reconstruction, a demo output, an imported tour, a report) is built in a hidden sibling folder
-(:func:`temp_sibling`, ``.<name>.tmp-<pid>-<hex>``) and renamed into place when it is complete
-(:func:`replace_folder`), so the folder is either absent or whole. Its last file is the *manifest*
-:data:`MANIFEST` (``.layoutmvs-output.json``)::
-
-    {"layoutmvs_output": "reconstruction", "version": 2, "files": ["summary.json", "views/p0.json", ...],
-     "dirs": ["views"]}
-
-``--overwrite`` replaces a folder only when (:func:`check_output`):
-
-* it holds a manifest of the **same kind** (a reconstruction replaces a reconstruction, never a
-  scene folder or a demo output), and
-* it holds **nothing else**: every file under it is listed in the manifest and every folder under it
-  is listed too or holds a listed file (manifests of version 1 list files only); a file or an (empty)
-  folder the user added, a link or a missing listed file is "in the way", and named;
-* in any case (with or without ``--overwrite``) the output must not equal, contain or lie inside any
-  input of the command (the scene folder, a layouts folder, a checkpoint), so an input can never be
-  replaced or written into.
-
-The old folder is renamed aside (``.<name>.old-<pid>-<hex>``) only once the new one is complete, then
-deleted; if the swap fails the old folder is put back. :func:`staged_output` bundles the whole sequence.
-
-**Leftovers of a killed run.** Every staging folder holds :data:`STAGING_MARKER` from its creation
-(the pid, host and time of the run that made it). A run that is killed with SIGKILL (or loses power)
-cannot remove its staging folder; the next :func:`staged_output` of the same output
-(:func:`remove_stale_staging`) removes every ``.<name>.tmp-<pid>-<hex>`` sibling whose marker names a
-process of this host that is gone (``os.kill(pid, 0)`` fails with ``ProcessLookupError``) and that holds
-nothing but plain files and folders, and says so on stderr in one line. An ``.<name>.old-<pid>-<hex>``
-sibling (a previous output that an interrupted swap had renamed aside; it holds its manifest) is put
-back when ``<name>`` is missing, else deleted. Folders of live processes, of other hosts, or that do
-not look like ours are left alone.
-
-**One writer.** :func:`staged_output` and :func:`write_output_file` hold the output's lock
-(:func:`layoutmvs.io.lock.output_lock`, ``.<name>.layoutmvs.lock`` beside it) for the whole write: a
-second concurrent writer of the same output is refused in one line; a lock left by a killed run is taken over.
-
-**Single files.** A command whose output is **one file** (``evaluate --out``, ``ablation-table --out /
---json``, ``export-checkpoint``, ``convert-checkpoint``, ``adapt``) writes it with
-:func:`write_output_file` (:func:`check_output_file`, then a temporary file beside it and a rename):
-never an input nor inside an input folder, never an existing file without ``--overwrite``, and with it
-only a plain file that the command recognises as its own kind (a predicate the command gives, e.g.
-:func:`json_written_by`); never a folder, a link, a FIFO, a socket or a device. :func:`update_file`
-rewrites a user's document in place (``ablation-table --update``), also through a temporary file and
-a rename, keeping its permissions, and only if it did not change since it was read.
+A folder is built in a hidden sibling (:func:`temp_sibling`) and renamed into place when complete
+(:func:`replace_folder`), its last file the manifest :data:`MANIFEST`; :func:`check_output` decides what
+``--overwrite`` may replace (a folder of the same kind holding only its listed files, never an input);
+:func:`remove_stale_staging` clears what a killed run left (:data:`STAGING_MARKER`); :func:`staged_output`
+bundles the sequence under the output's lock (:mod:`layoutmvs.io.lock`). One-file outputs go through
+:func:`write_output_file` (:func:`check_output_file`, a predicate such as :func:`json_written_by`), a
+user's document through :func:`update_file`. The rules are docs/design.md's, section "Output folders and
+``--overwrite``".
 """
 
 from __future__ import annotations
