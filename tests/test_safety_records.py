@@ -34,7 +34,6 @@ from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.formats.scene import Scene
 from layoutmvs.formats.validate import MAX_CORNERS, check_polygon
-from layoutmvs.fusion.export import floor_plan_svg
 from layoutmvs.fusion.polygons import at_most_corners
 
 HOSTILE = "<img src=x onerror=alert(1)>"
@@ -431,16 +430,6 @@ def test_huge_coordinates_in_the_scene_are_refused(work: Path):
 
 
 # ---------------------------------------------------------------------------------------------- escaping
-
-
-def test_the_floor_plan_svg_is_well_formed_whatever_the_names():
-    room = {"id": HOSTILE + '"&\x01', "floor_z": 0.0, "ceiling_z": 2.5, "floor_polygon": [[0, 0], [2, 0], [2, 2]]}
-    room["walls"] = [{"segment": [[0, 0], [2, 0]]}]
-    svg = floor_plan_svg({"rooms": [room]}, {"<script>alert(1)</script>": [1.0, 0.5]})
-    root = ET.fromstring(svg)
-    titles = [t.text for t in root.iter("{http://www.w3.org/2000/svg}title")]
-    assert titles[0].startswith(HOSTILE) and "<script>alert(1)</script>" in titles
-    assert "<img" not in svg and "<script" not in svg
 
 
 def test_hostile_scene_and_method_names_are_escaped(scene_mem: Scene, tmp_path: Path):

@@ -1,20 +1,20 @@
-"""Export of a fused scene (``scene_layout.json``'s rooms): a Wavefront OBJ mesh and an SVG floor plan.
+"""Export of a fused scene (``scene_layout.json``'s rooms): a Wavefront OBJ mesh, and XML-safe text.
 
-Every string written into the SVG (room ids, camera names) is XML-escaped (:func:`xml_text`), and the OBJ's
-object names are cut to one line of safe characters, whatever the names hold: the SVG is always
-well-formed XML.
+The OBJ's object names are cut to one line of safe characters, whatever the names hold; :func:`xml_text`
+escapes any string for the SVGs the project writes (the storey plan, the report's figures), so they are
+always well-formed XML.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any, cast
 from xml.sax.saxutils import escape
 
 import numpy as np
 
-__all__ = ["room_mesh", "scene_mesh_obj", "floor_plan_svg", "xml_text"]
+__all__ = ["room_mesh", "scene_mesh_obj", "xml_text"]
 
 # Characters XML 1.0 does not allow at all (not even escaped): C0 controls but tab / newline / return,
 # lone surrogates, U+FFFE / U+FFFF.
@@ -84,40 +84,3 @@ def scene_mesh_obj(scene: Mapping[str, Any]) -> str:
             lines.append("f " + " ".join(str(base + i) for i in face))
         base += len(verts)
     return "\n".join(lines) + "\n"
-
-
-def floor_plan_svg(
-    scene: Mapping[str, Any], cameras: Mapping[str, Sequence[float]] | None = None, px_per_m: float = 60.0
-) -> str:
-    """SVG text of the fused floor plan: room polygons, wall planes' seen stretches, camera positions."""
-    pts = [p for room in scene["rooms"] for p in room["floor_polygon"]]
-    pts += [list(c) for c in (cameras or {}).values()]
-    xy = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-    lo, hi = xy.min(axis=0) - 0.5, xy.max(axis=0) + 0.5
-    w, h = (hi - lo) * px_per_m
-
-    def p(x: float, y: float) -> str:  # y up in the world, down in SVG
-        return f"{(x - lo[0]) * px_per_m:.1f},{(hi[1] - y) * px_per_m:.1f}"
-
-    out = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" viewBox="0 0 {w:.0f} {h:.0f}">',
-        f'<rect width="{w:.0f}" height="{h:.0f}" fill="white"/>',
-    ]
-    for room in scene["rooms"]:
-        ring = " ".join(p(x, y) for x, y in room["floor_polygon"])
-        out.append(
-            f'<polygon points="{ring}" fill="#dde8f5" stroke="#1f4e8c" stroke-width="2">'
-            f"<title>{xml_text(room['id'])}</title></polygon>"
-        )
-        for wall in room["walls"]:
-            (x0, y0), (x1, y1) = wall["segment"]
-            a, b = p(x0, y0).split(","), p(x1, y1).split(",")
-            out.append(
-                f'<line x1="{a[0]}" y1="{a[1]}" x2="{b[0]}" y2="{b[1]}" '
-                'stroke="#c0392b" stroke-width="1" opacity="0.6"/>'
-            )
-    for name, (x, y) in (cameras or {}).items():
-        cx, cy = p(x, y).split(",")
-        out.append(f'<circle cx="{cx}" cy="{cy}" r="4" fill="#222"><title>{xml_text(name)}</title></circle>')
-    out.append("</svg>")
-    return "\n".join(out) + "\n"

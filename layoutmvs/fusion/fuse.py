@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -154,38 +154,24 @@ def _match_wall(el: _Element, cl: _Cluster, tol: float, cos_tol: float, min_over
 
 
 def fuse_records(
-    records: Sequence[ViewRecord | Mapping[str, Any]],
-    tol: float = 0.1,
-    angle_tol: float = 10.0,
-    min_overlap: float = 0.3,
-    room_overlap: float = 0.5,
-    inferred_weight: float = 0.25,
-    mode: str = "elements",
-    room_vote: float = 0.0,
+    records: Sequence[ViewRecord | Mapping[str, Any]], config: FuseConfig | None = None, **options: Any
 ) -> FusionResult:
     """Fuse the per-view layouts of one scene (see the module docstring).
 
     Args:
         records: the per-view records of one reconstruction (:class:`~layoutmvs.formats.records.ViewRecord`, or
             ``views/<id>.json`` dicts, checked), world frame.
-        tol: distance threshold (m) for fusing two elements (the paper's 0.1 m).
-        angle_tol: largest angle (degrees) between the normals of two walls that fuse.
-        min_overlap: smallest overlap of two walls' segments, as a fraction of the shorter one.
-        room_overlap: smallest overlap of two views' floor polygons (fraction of the smaller) for the
-            views to be in one room.
-        inferred_weight: weight factor of elements the method inferred rather than measured.
-        mode: ``"elements"`` (per-view layouts with fused planes) or ``"room"`` (every view rendered
-            from its fused room).
-        room_vote: a point of the floor is in the fused room when the fused floor polygons of more
-            than this fraction of the room's views (by count) contain it; 0 is their union, 0.5 a majority.
+        config: the settings (:class:`~layoutmvs.fusion.config.FuseConfig`; default ``FuseConfig()``).
+        options: settings of :class:`~layoutmvs.fusion.config.FuseConfig` by name (``tol=0.2``), over ``config``'s.
 
     Returns:
         :class:`FusionResult`.
 
     Raises:
-        ValueError: no record, duplicate ids, a malformed record, or a bad parameter (named).
+        ValueError: no record, duplicate ids, a malformed record, or an unknown or bad setting (named).
     """
-    FuseConfig(tol, angle_tol, min_overlap, room_overlap, inferred_weight, mode, room_vote)  # checked
+    base = asdict(config if config is not None else FuseConfig())
+    cfg = FuseConfig.from_options(**{**base, **options})  # checked
     if not records:
         raise ValueError("records: need at least one per-view record to fuse")
     ids = [r.pano_id if isinstance(r, ViewRecord) else str(r.get("pano_id")) for r in records]
@@ -193,31 +179,23 @@ def fuse_records(
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
         raise ValueError(f"records: duplicate panorama ids {dup}")
-    views, elements = _parse_views(records, ids, inferred_weight)
-    room_of = _rooms_of(views, room_overlap)
-    clusters, cluster_of = _cluster(elements, room_of, tol, angle_tol, min_overlap)
+    views, elements = _parse_views(records, ids, cfg.inferred_weight)
+    room_of = _rooms_of(views, cfg.room_overlap)
+    clusters, cluster_of = _cluster(elements, room_of, cfg.tol, cfg.angle_tol, cfg.min_overlap)
     out_records, estimates, fused_count = [], [], 0
     for v, rec in enumerate(records):
-        new, est, n = _fused_view(v, rec, views[v], records, clusters, cluster_of, mode)
+        new, est, n = _fused_view(v, rec, views[v], records, clusters, cluster_of, cfg.mode)
         out_records.append(new)
         estimates.append(est)
         fused_count += n
-    rooms = _scene_rooms(views, elements, clusters, room_of, out_records, ids, room_vote)
-    out_records, ranges = _render_ranges(views, rooms, room_of, out_records, estimates, mode)
+    rooms = _scene_rooms(views, elements, clusters, room_of, out_records, ids, cfg.room_vote)
+    out_records, ranges = _render_ranges(views, rooms, room_of, out_records, estimates, cfg.mode)
     scene = {
         "version": 1,
         "units": "m",
         "frame": "world",
         "rooms": rooms,
-        "settings": {
-            "tol": tol,
-            "angle_tol": angle_tol,
-            "min_overlap": min_overlap,
-            "room_overlap": room_overlap,
-            "inferred_weight": inferred_weight,
-            "mode": mode,
-            "room_vote": room_vote,
-        },
+        "settings": asdict(cfg),
         "stats": {
             "views": len(views),
             "rooms": len(rooms),

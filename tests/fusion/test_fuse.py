@@ -7,6 +7,7 @@ by hand (weighted means of the offsets).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -19,7 +20,7 @@ from shapely.geometry import Polygon
 from layoutmvs.cli.main import main
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.formats.plan import read_plan
-from layoutmvs.fusion.export import floor_plan_svg, room_mesh, scene_mesh_obj
+from layoutmvs.fusion.export import room_mesh, scene_mesh_obj
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
@@ -54,6 +55,23 @@ def _area(poly) -> float:
 
 
 # ----------------------------------------------------------------------------------------------- fusion
+
+
+def test_the_config_and_the_options_give_the_same_fusion() -> None:
+    """``fuse_records(records, FuseConfig(...))``, its options by name and the defaults: one set of settings."""
+    from layoutmvs.fusion.config import FuseConfig
+
+    Ta, Tb = _pose(0.3, 1.0, 1.0, 1.5), _pose(-1.0, 3.0, 2.0, 1.4)
+    recs = [_record("a", Ta, wall_off=0.05), _record("b", Tb, wall_off=-0.05)]
+    cfg = FuseConfig(tol=0.2, mode="room")
+    by_config, by_name = fuse_records(recs, cfg), fuse_records(recs, tol=0.2, mode="room")
+    assert by_config.scene["settings"] == by_name.scene["settings"] == dataclasses.asdict(cfg)
+    assert [r.floor_polygon.tolist() for r in by_config.records] == [r.floor_polygon.tolist() for r in by_name.records]
+    assert fuse_records(recs).scene["settings"] == dataclasses.asdict(FuseConfig())  # the defaults are FuseConfig's
+    over = fuse_records(recs, cfg, tol=0.05).scene["settings"]  # an option by name wins over the config's
+    assert over["tol"] == 0.05 and over["mode"] == "room"
+    with pytest.raises(ValueError, match=r"fusion option\(s\) \['tolerance'\]: unknown"):
+        fuse_records(recs, tolerance=0.2)
 
 
 def test_opposite_offsets_average_back_to_the_truth() -> None:
@@ -185,8 +203,6 @@ def test_mesh_and_floor_plan_of_an_l_shaped_room() -> None:
     assert all(normal(f)[2] > 0 for f in floor) and all(normal(f)[2] < 0 for f in ceiling)  # facing the room
     # wall quads face inwards: the first edge (0,0)->(4,0) has the room at +y
     assert normal(quads[0])[1] > 0
-    svg = floor_plan_svg(scene, {"p0": [0.5, 0.5]})
-    assert svg.count("<polygon") == 1 and svg.count("<circle") == 1 and svg.startswith("<svg")
     # the report renders room_mesh: the very mesh the OBJ holds
     mv, mf = room_mesh(scene["rooms"][0])
     assert np.allclose(mv, verts, atol=1e-6) and [list(f) for f in mf] == faces

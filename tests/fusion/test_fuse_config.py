@@ -10,11 +10,11 @@ from layoutmvs.fusion.config import FuseConfig
 from layoutmvs.fusion.fuse import check_fusion_options, fuse_records
 
 
-def test_defaults_are_fuse_records_and_frozen() -> None:
+def test_fuse_records_takes_the_config_and_is_frozen() -> None:
     import inspect
 
     params = inspect.signature(fuse_records).parameters
-    assert {n: params[n].default for n in FuseConfig.names()} == dataclasses.asdict(FuseConfig())
+    assert list(params) == ["records", "config", "options"]  # no second copy of the defaults (test_fuse checks use)
     with pytest.raises(dataclasses.FrozenInstanceError):
         FuseConfig().tol = 1.0  # type: ignore[misc]
 
