@@ -54,7 +54,7 @@ import numpy as np
 from .config import RoomSolveConfig
 from .consensus import group_views
 from .room_output import RECORD_ELEMENT_FIELDS, add_record_fields, solved_layout_range
-from .room_walls import Member, SolveView, WorldPlane, associate, curve_local_min, solve_view
+from .room_walls import Member, SolvedView, SolveView, WorldPlane, associate, curve_local_min, solve_view
 
 __all__ = [
     "SolveView",
@@ -376,7 +376,7 @@ def _loss_value(f: np.ndarray, loss: str) -> float:
 
 def room_solve(
     views: Sequence[SolveView], config: RoomSolveConfig | None = None
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+) -> tuple[list[dict[str, Any]], list[SolvedView | None]]:
     """Solve every group of ``views`` (see the module docstring).
 
     Returns:
@@ -387,10 +387,10 @@ def room_solve(
         ``views_used``; a record's element ``room_plane`` indexes them), ``seconds``; with
         ``refine_poses`` ``pose_corrections`` (per view but the first: yaw (rad), x, y (m) added to its
         pose); unsolved: ``reason``); per view (in the order of ``views``) ``None`` when its group was left
-        alone, else ``{"planes", "measured", "confidence", "info"}``.
+        alone, else its :class:`~layoutmvs.pipeline.room_walls.SolvedView`.
     """
     cfg = RoomSolveConfig() if config is None else config
-    results: list[dict[str, Any] | None] = [None] * len(views)
+    results: list[SolvedView | None] = [None] * len(views)
     groups = []
     for members in group_views(views):
         t0 = time.perf_counter()
@@ -450,19 +450,19 @@ def room_solve(
             }
         entry["seconds"] = round(time.perf_counter() - t0, 4)
         groups.append(entry)
-    return groups, results  # type: ignore[return-value]
+    return groups, results
 
 
-def apply_room_solve(estimate: Any, result: dict[str, Any] | None) -> Any:
+def apply_room_solve(estimate: Any, result: SolvedView | None) -> Any:
     """``estimate`` (a :class:`~layoutmvs.methods.base.ViewEstimate`) measured against the room's planes."""
     if result is None:
         return estimate
     return dataclasses.replace(
         estimate,
-        planes=result["planes"],
-        measured=result["measured"],
-        confidence=result["confidence"],
-        info={**estimate.info, "room_solve": result["info"]},
+        planes=result.planes,
+        measured=result.measured,
+        confidence=result.confidence,
+        info={**estimate.info, "room_solve": result.info},
     )
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from .config import RoomSolveConfig
 
-__all__ = ["SolveView", "Member", "WorldPlane", "associate", "curve_local_min", "solve_view"]
+__all__ = ["SolveView", "SolvedView", "Member", "WorldPlane", "associate", "curve_local_min", "solve_view"]
 
 #: The photometric method's own thresholds (``PhotometricConfig.min_contrast`` / ``min_pixels``), which
 #: turn a curve's contrast and pixel support into its quality in ``[0, 1)``.
@@ -361,6 +361,24 @@ def _keeps_rays(v: SolveView, e: int, n_new: np.ndarray) -> bool:
     return bool(np.all(new >= np.maximum(own, 0.0) / 1.5) and np.all(new > 0.02))
 
 
+@dataclass(frozen=True)
+class SolvedView:
+    """One view measured against its room's solved planes (:func:`solve_view`).
+
+    Attributes:
+        planes: ``(E, 4)`` camera-frame planes ``(n, d)``, the solved ones where they fit.
+        measured: ``(E,)`` bool, the element's plane was measured by some view.
+        confidence: ``(E,)`` the plane's confidence from the views that measured it.
+        info: the record's ``room_solve`` entry: ``elements`` (per element ``prior_distance``,
+            ``measured_distance``, ``views_used``, ``sharpness``, ``moved``, ``room_plane``) and ``render_room``.
+    """
+
+    planes: np.ndarray
+    measured: np.ndarray
+    confidence: np.ndarray
+    info: dict[str, Any]
+
+
 def solve_view(
     views: Sequence[SolveView],
     i: int,
@@ -370,7 +388,7 @@ def solve_view(
     R: np.ndarray,
     t: np.ndarray,
     cfg: RoomSolveConfig,
-) -> dict[str, Any]:
+) -> SolvedView:
     """View ``i`` measured against the solved planes: new planes, measured, confidence and per-element info."""
     v = views[i]
     E = len(v.planes)
@@ -409,4 +427,4 @@ def solve_view(
             }
         )
     info = {"elements": elements, "render_room": cfg.render_room}
-    return {"planes": new, "measured": measured, "confidence": conf, "info": info}
+    return SolvedView(new, measured, conf, info)

@@ -67,7 +67,16 @@ from .tour_record import (
     step_complete,
 )
 
-__all__ = ["WRITTEN_BY", "STEPS", "TOUR_FUSION", "TourConfig", "run_tour", "adapt_decision", "read_tour"]
+__all__ = [
+    "WRITTEN_BY",
+    "STEPS",
+    "TOUR_FUSION",
+    "AdaptDecision",
+    "TourConfig",
+    "run_tour",
+    "adapt_decision",
+    "read_tour",
+]
 
 #: The manifest kind of each step's folder (adapt writes two files, not a folder).
 _KINDS = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
@@ -143,24 +152,40 @@ def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, Any]:
     return np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3), scene
 
 
-def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dict[str, Any]:
-    """Whether the tour's views check each other enough to self-train on (see the module docstring).
+@dataclass(frozen=True)
+class AdaptDecision:
+    """Whether the tour's adapt step runs (:func:`adapt_decision`), and why.
 
-    Returns:
-        ``{"run": bool, "why": str, "views": N, "with_neighbour": K}``.
+    Attributes:
+        run: adapt runs.
+        why: the reason, one line (``tour.json``'s ``steps.adapt.decision.why``).
+        views: the tour's panoramas.
+        with_neighbour: those with another view of the same room within ``adapt_max_distance``.
     """
+
+    run: bool
+    why: str
+    views: int
+    with_neighbour: int
+
+    def to_json(self) -> dict[str, Any]:
+        """``tour.json``'s ``decision``: ``{"views", "with_neighbour", "run", "why"}``, in that order."""
+        return {"views": self.views, "with_neighbour": self.with_neighbour, "run": self.run, "why": self.why}
+
+
+def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> AdaptDecision:
+    """Whether the tour's views check each other enough to self-train on (see the module docstring)."""
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
     pos, scene = _scene_positions(Path(scene_dir))
     units = scene.units
     n = len(pos)
-    base = {"views": n, "with_neighbour": 0}
     if not config.adapt:
-        return {**base, "run": False, "why": "--no-adapt"}
+        return AdaptDecision(False, "--no-adapt", n, 0)
     layouts = config.reconstruct.layouts_dir
     if layouts is not None and all((Path(layouts) / f"{p.id}.json").is_file() for p in scene.panoramas):
-        return {**base, "run": False, "why": "--layouts gives every view its 2D layout (the network is not used)"}
+        return AdaptDecision(False, "--layouts gives every view its 2D layout (the network is not used)", n, 0)
     limit = config.adapt_max_distance / (FIXED_CAMERA_HEIGHT if units == "camera-heights" else 1.0)
     rooms = np.array([p.room for p in scene.panoramas], dtype=object)
     labelled = all(r is not None for r in rooms)
@@ -168,7 +193,6 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
     same = rooms[:, None] == rooms[None, :] if labelled else np.ones((n, n), dtype=bool)
     near = (d <= limit) & same & ~np.eye(n, dtype=bool)
     k = int(near.any(axis=1).sum())
-    base["with_neighbour"] = k
     unit = "camera heights" if units == "camera-heights" else "m"
     where = "of the same room " if labelled else ""
     if k < config.adapt_min_views:
@@ -176,9 +200,9 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> dic
             f"only {k} of {n} view(s) have another view {where}within {limit:.3g} {unit}; self-training needs "
             f"at least {config.adapt_min_views} views that see each other"
         )
-        return {**base, "run": False, "why": why}
+        return AdaptDecision(False, why, n, k)
     why = f"{k} of {n} views have another view {where}within {limit:.3g} {unit} (at least {config.adapt_min_views})"
-    return {**base, "run": True, "why": why}
+    return AdaptDecision(True, why, n, k)
 
 
 class _Tour:
@@ -473,14 +497,14 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     }
     decision = adapt_decision(scene_dir, cfg)
     fp = digest({"scene": tour.steps["import"].get("fingerprint", listing(scene_dir)), "settings": settings,
-                  "decision": decision})  # fmt: skip
+                  "decision": decision.to_json()})  # fmt: skip
     ckpt = tour.path("adapt") / _CKPT
     if tour.up_to_date("adapt", fp):
         entry = tour.keep("adapt")
         return ckpt if entry["status"] == "done" else None
     t0 = time.perf_counter()
-    if not decision["run"]:
-        tour.done("adapt", fp, "skipped", t0, f"skipped: {decision['why']}", decision=decision)
+    if not decision.run:
+        tour.done("adapt", fp, "skipped", t0, f"skipped: {decision.why}", decision=decision.to_json())
         return None
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.adapt import AdaptConfig, adapt_layout
@@ -498,9 +522,9 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     report = adapt_layout([scene_dir], ckpt, config, log=lambda line: tour.log(f"adapt: {line}"))
     line = (
         f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
-        f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision['why']})"
+        f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision.why})"
     )
-    tour.done("adapt", fp, "done", t0, line, decision=decision, checkpoint_sha256=file_sha256(ckpt))
+    tour.done("adapt", fp, "done", t0, line, decision=decision.to_json(), checkpoint_sha256=file_sha256(ckpt))
     return ckpt
 
 

@@ -27,6 +27,7 @@ from layoutmvs.pipeline.room_solve import (
     room_solve,
     room_solve_for_estimates,
 )
+from layoutmvs.pipeline.room_walls import SolvedView
 
 ELL = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 3.0], [3.0, 3.0], [3.0, 5.0], [0.0, 5.0]])  # counter-clockwise
 FLOOR, CEIL = 0.0, 2.7
@@ -153,8 +154,12 @@ def test_a_room_without_evidence_is_left_alone():
 def test_the_prior_width_follows_the_layouts_disagreement():
     true_layouts, meta, _ = _views({})
     views = [SolveView.from_estimate(*meta[v], true_layouts[v]) for v in meta]
-    groups, _ = room_solve(views, RoomSolveConfig())
+    groups, results = room_solve(views, RoomSolveConfig())
     assert groups[0]["prior_sigma"] == pytest.approx(RoomSolveConfig().prior_sigma_min)  # true layouts agree
+    for view, res in zip(views, results, strict=True):  # one typed result per view of the solved group
+        assert isinstance(res, SolvedView) and res.planes.shape == view.planes.shape
+        assert res.measured.shape == res.confidence.shape == (len(view.planes),)
+        assert len(res.info["elements"]) == len(view.planes)
     rng = np.random.default_rng(1)
     noisy = {v: [(w, float(rng.normal(0, 0.15))) for w in range(len(ELL))] for v in range(len(CAMS))}
     moved, meta2, _ = _views(noisy)

@@ -184,9 +184,12 @@ def test_adapt_runs_only_on_views_that_see_each_other(monkeypatch, positions, ro
 
     monkeypatch.setattr(folder, "read_scene", lambda path, load_images=True: _scene(positions, rooms, units))
     decision = adapt_decision("unused", TourConfig())
-    assert decision["run"] is run, decision
-    assert decision["views"] == len(positions)
-    assert adapt_decision("unused", TourConfig(adapt=False))["why"] == "--no-adapt"
+    assert decision.run is run, decision
+    assert decision.views == len(positions) and 0 <= decision.with_neighbour <= len(positions)
+    assert decision.to_json() == {"views": decision.views, "with_neighbour": decision.with_neighbour,
+                                  "run": run, "why": decision.why}  # fmt: skip
+    off = adapt_decision("unused", TourConfig(adapt=False))
+    assert off.why == "--no-adapt" and off.run is False
 
 
 def test_adapt_runs_and_the_reconstruction_uses_its_checkpoint(scene_dir: Path, tmp_path: Path) -> None:
