@@ -212,7 +212,7 @@ def read_scene(path: PathLike, load_images: bool = False) -> Scene:
 def read_reconstruction(folder: PathLike) -> Reconstruction:
     """A ``reconstruct`` or ``fuse`` output folder, read and checked (typed records)."""
     # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
-    from layoutmvs.formats.records import read_reconstruction as _read
+    from layoutmvs.formats.reconstruction_io import read_reconstruction as _read
 
     return _read(folder)
 

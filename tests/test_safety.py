@@ -22,7 +22,7 @@ from support import tiny_config
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
 from layoutmvs.formats.layout_io import read_horizonnet_json
-from layoutmvs.formats.records import record_path
+from layoutmvs.formats.reconstruction_io import record_path
 from layoutmvs.formats.scene import Panorama, Scene
 from layoutmvs.io.outdir import MANIFEST
 from layoutmvs.pipeline.config import ReconstructConfig

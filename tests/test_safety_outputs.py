@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.records import record_path
+from layoutmvs.formats.reconstruction_io import record_path
 from layoutmvs.io.outdir import MANIFEST, STAGING_MARKER
 
 IO_DIR = Path(__file__).resolve().parents[1] / "layoutmvs" / "io"

@@ -96,7 +96,7 @@ def _stages(tmp: Path, dest: Path, scene: Path, settings: Mapping[str, Any], log
     }
     recon = tmp / "reconstruction"
     if "fuse" in stages:
-        from layoutmvs.formats.records import read_reconstruction, write_summary
+        from layoutmvs.formats.reconstruction_io import read_reconstruction, write_summary
         from layoutmvs.fusion.fuse import fuse_reconstruction
 
         log("fuse")

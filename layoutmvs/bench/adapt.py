@@ -230,7 +230,7 @@ def bench_adapt(
 
 def _pair_scores(scene: Path, rec: Path, ckpt: Any, truth: np.ndarray, seed: int) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
-    from layoutmvs.formats.records import read_reconstruction
+    from layoutmvs.formats.reconstruction_io import read_reconstruction
     from layoutmvs.fusion.fuse import fuse_records
     from layoutmvs.metrics import iou_2d
     from layoutmvs.pipeline.config import ReconstructConfig

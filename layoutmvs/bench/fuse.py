@@ -4,7 +4,7 @@
 **The tour.** A grid of box rooms (4 x 3 m to 6 x 4.5 m, 2.6 to 3.0 m high, side by side on one storey),
 ``views_per_room`` panoramas in each (the last room takes what is left), each at a random position inside
 its room, a random yaw and a camera height of 1.4 to 1.7 m. Each view's record is built as a method would
-write it (:func:`~layoutmvs.methods.records.record_from_estimate`): the room's true 2D layout seen from the
+write it (:func:`~layoutmvs.methods.record_builder.record_from_estimate`): the room's true 2D layout seen from the
 view (``height x 2 height`` pixels), its planes moved by a few centimetres of noise (the per-view errors
 that fusion removes), confidence 0.3 to 0.9. The same views give the floor consensus its input
 (:class:`~layoutmvs.pipeline.consensus.ConsensusView`: the planes, and a floor and a ceiling cost curve
@@ -50,7 +50,7 @@ def synthetic_tour(
     from layoutmvs.layout.lift import layout_element_planes
     from layoutmvs.layout.room_layout import room_to_layout2d
     from layoutmvs.methods.base import ViewEstimate
-    from layoutmvs.methods.records import record_from_estimate
+    from layoutmvs.methods.record_builder import record_from_estimate
     from layoutmvs.pipeline.consensus import ConsensusView
 
     if isinstance(views, bool) or not isinstance(views, int) or views < 1:

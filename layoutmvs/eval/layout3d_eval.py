@@ -38,7 +38,12 @@ from layoutmvs.eval.markdown import md_row
 from layoutmvs.eval.plan_eval import evaluate_plan
 from layoutmvs.formats.folder import read_scene
 from layoutmvs.formats.plan import read_plan
-from layoutmvs.formats.records import check_scene_identity, read_reconstruction, read_scene_layout, read_view_range
+from layoutmvs.formats.reconstruction_io import (
+    check_scene_identity,
+    read_reconstruction,
+    read_scene_layout,
+    read_view_range,
+)
 from layoutmvs.io.png16 import read_range_png
 from layoutmvs.layout.room_layout import room_layout_range
 from layoutmvs.metrics import coherency, delta1, depth_rmse, iou_2d, iou_3d, scale_error
@@ -94,7 +99,7 @@ def evaluate_reconstruction(pred_dir: str | Path, scene_dir: str | Path) -> dict
 
     Args:
         pred_dir: an output folder of :func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`
-            (:mod:`layoutmvs.formats.records`).
+            (:mod:`layoutmvs.formats.reconstruction_io`).
         scene_dir: the scene folder it was made from, with rooms.
 
     Returns:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.formats.records import write_json
+from layoutmvs.formats.reconstruction_io import write_json
 from layoutmvs.formats.scene import check_units
 from layoutmvs.formats.validate import check_number, check_polygon, check_vector, id_list_problem, show
 from layoutmvs.io.jsonfile import read_json_file

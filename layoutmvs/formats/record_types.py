@@ -11,7 +11,7 @@ writer of its JSON:
   "error"}``);
 * :class:`ReconstructionSummary` (``summary.json``; :func:`~layoutmvs.formats.record_rules.check_summary`), which
   keeps the order of the keys it was read with;
-* :class:`Reconstruction`, a folder read by :func:`~layoutmvs.formats.records.read_reconstruction`.
+* :class:`Reconstruction`, a folder read by :func:`~layoutmvs.formats.reconstruction_io.read_reconstruction`.
 
 Keys the types do not know (added by a method, the room solve, a later version) are kept in ``extra``, in
 their order, and written back verbatim after the known ones. Arrays are the record's own float64 copies;
@@ -236,7 +236,7 @@ class ViewRecord:
             data: the parsed JSON.
             where: the file (or record) named by the errors.
             check: apply :func:`~layoutmvs.formats.record_rules.check_record`; ``False`` only for a dict this
-                process has just built (e.g. :func:`~layoutmvs.methods.records.record_from_estimate`'s),
+                process has just built (e.g. :func:`~layoutmvs.methods.record_builder.record_from_estimate`'s),
                 which is checked when written.
 
         Raises:
@@ -481,7 +481,7 @@ class ReconstructionSummary:
 
 @dataclass(frozen=True, eq=False)
 class Reconstruction:
-    """A reconstruction folder, read (:func:`~layoutmvs.formats.records.read_reconstruction`).
+    """A reconstruction folder, read (:func:`~layoutmvs.formats.reconstruction_io.read_reconstruction`).
 
     Attributes:
         folder: the folder.

@@ -2,7 +2,7 @@
 
 One copy of each rule, used by the readers of each format -- ``scene.json`` (:mod:`layoutmvs.formats.folder`),
 a reconstruction's ``summary.json``, ``views/<id>.json`` and ``scene_layout.json``
-(:mod:`layoutmvs.formats.records`), a 2D layout (:mod:`layoutmvs.formats.layout_io`) -- so that fuse, report,
+(:mod:`layoutmvs.formats.reconstruction_io`), a 2D layout (:mod:`layoutmvs.formats.layout_io`) -- so that fuse, report,
 evaluate, the pseudo-labels and the notebooks only ever see checked values:
 
 * a panorama id matches :data:`PANO_ID_PATTERN` in full, is not ``.`` or ``..`` and has at most

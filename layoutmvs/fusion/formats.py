@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.formats.records import Reconstruction, ReconstructionSummary, read_reconstruction, read_scene_layout
+from layoutmvs.formats.reconstruction_io import read_reconstruction, read_scene_layout
+from layoutmvs.formats.record_types import Reconstruction, ReconstructionSummary
 from layoutmvs.formats.scene import is_metric
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, area, length
 
@@ -167,7 +168,7 @@ def scene_units(summary: ReconstructionSummary, scene_dir: str | Path | None = N
     """
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
-    from layoutmvs.formats.records import check_scene_identity
+    from layoutmvs.formats.reconstruction_io import check_scene_identity
 
     if scene_dir is not None:
         root = Path(scene_dir)

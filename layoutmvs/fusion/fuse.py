@@ -26,7 +26,7 @@ Fusion turns the per-view layouts into one scene:
    polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
    per polygon edge) and a floor plan ``floor_plan.svg``.
 
-The output folder has the reconstruction's files (:mod:`layoutmvs.formats.records`) plus the scene files
+The output folder has the reconstruction's files (:mod:`layoutmvs.formats.reconstruction_io`) plus the scene files
 (:mod:`layoutmvs.fusion.export`) and the storey plan ``plan.json`` (:mod:`layoutmvs.fusion.plan`), staged and
 swapped into place (:mod:`layoutmvs.io.outdir`): it is either absent or complete.
 """
@@ -42,7 +42,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from layoutmvs.formats.records import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
+from layoutmvs.formats.record_types import ElementRecord, ReconstructionSummary, ViewRecord, as_view_record
 from layoutmvs.formats.validate import MAX_CORNERS
 
 from .config import FUSION_MODES, FuseConfig
@@ -159,7 +159,7 @@ def fuse_records(
     """Fuse the per-view layouts of one scene (see the module docstring).
 
     Args:
-        records: the per-view records of one reconstruction (:class:`~layoutmvs.formats.records.ViewRecord`, or
+        records: the per-view records of one reconstruction (:class:`~layoutmvs.formats.record_types.ViewRecord`, or
             ``views/<id>.json`` dicts, checked), world frame.
         config: the settings (:class:`~layoutmvs.fusion.config.FuseConfig`; default ``FuseConfig()``).
         options: settings of :class:`~layoutmvs.fusion.config.FuseConfig` by name (``tol=0.2``), over ``config``'s.
@@ -312,7 +312,7 @@ def _fused_view(
     """Stage 4: view ``v`` rewritten with the fused planes of its clusters: ``(record, estimate, fused count)``."""
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.methods.base import ViewEstimate
-    from layoutmvs.methods.records import record_from_estimate
+    from layoutmvs.methods.record_builder import record_from_estimate
 
     T = view["T"]
     R, t = T[:3, :3], T[:3, 3]
@@ -444,7 +444,7 @@ def _render_ranges(
     mode the records say which (``fusion.room_render``) and take their room's floor polygon and heights."""
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.room_layout import room_layout_range
-    from layoutmvs.methods.records import estimate_layout_range
+    from layoutmvs.methods.record_builder import estimate_layout_range
 
     ranges: list[np.ndarray] = []
     records: list[ViewRecord] = []
@@ -496,7 +496,7 @@ def fuse_reconstruction(
     """
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.plan import write_plan
-    from layoutmvs.formats.records import read_reconstruction, write_json, write_summary, write_view
+    from layoutmvs.formats.reconstruction_io import read_reconstruction, write_json, write_summary, write_view
     from layoutmvs.io.outdir import staged_output
 
     from .export import scene_mesh_obj

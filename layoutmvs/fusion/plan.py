@@ -61,7 +61,7 @@ from layoutmvs.formats.plan import (
     RoomWall,
     StoreyPlan,
 )
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
 from .plan_partition import (
@@ -115,7 +115,7 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
     from pathlib import Path
 
     from layoutmvs.formats.folder import read_scene
-    from layoutmvs.formats.records import check_scene_identity
+    from layoutmvs.formats.reconstruction_io import check_scene_identity
 
     named = getattr(summary, "scene", None)
     if not isinstance(named, str) or not (Path(named) / "scene.json").is_file():
@@ -270,7 +270,7 @@ def build_plan(
         units: the scene's units, written with the plan.
     """
     # lazy: keeps this module free of shapely until it is needed
-    from layoutmvs.formats.records import as_view_record
+    from layoutmvs.formats.record_types import as_view_record
 
     s = settings or PlanSettings()
     names = names or {}

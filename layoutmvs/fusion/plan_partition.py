@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from layoutmvs.formats.plan import PlanSettings
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 
 from .polygons import as_polygon, components, largest_part
 

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.formats.records import ViewRecord, as_view_record
+from layoutmvs.formats.record_types import ViewRecord, as_view_record
 from layoutmvs.layout.layout2d import Layout2D
 
 __all__ = [
@@ -290,8 +290,8 @@ def pseudo_labels(
 
     Args:
         records: the per-view records of one scene's reconstruction (world frame;
-            :func:`~layoutmvs.formats.records.read_reconstruction`'s ``views``; record dicts are read through
-            :class:`~layoutmvs.formats.records.ViewRecord`).
+            :func:`~layoutmvs.formats.reconstruction_io.read_reconstruction`'s ``views``; record dicts are read through
+            :class:`~layoutmvs.formats.record_types.ViewRecord`).
         height: the network's input height ``h`` (labels at ``h x 2h``).
         tau, single_weight: see :func:`agreement_weight`.
         label: ``"median"`` (the boundary target is the weighted median of the votes, 360-MLC; the

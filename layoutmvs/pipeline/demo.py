@@ -83,7 +83,7 @@ def draw_top_views(scenes: Sequence[tuple[Path, dict[str, Path]]], out: Path, si
     import numpy as np
 
     from layoutmvs.formats.folder import read_scene
-    from layoutmvs.formats.records import read_reconstruction
+    from layoutmvs.formats.reconstruction_io import read_reconstruction
     from layoutmvs.report.figures import new_figure, plain, save_figure
 
     n = max(len(scenes), 1)

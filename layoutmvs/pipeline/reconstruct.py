@@ -9,11 +9,12 @@ Three stages, each its own function:
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
 2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record, a
-   :class:`~layoutmvs.formats.record_types.ViewRecord` (:func:`~layoutmvs.methods.records.reconstruction_record`).
+   :class:`~layoutmvs.formats.record_types.ViewRecord`
+   (:func:`~layoutmvs.methods.record_builder.reconstruction_record`).
    Sources closer to the reference than :data:`MIN_BASELINE` give no parallax and are dropped; a view
    left without a usable source falls back to the 2D layout at the fixed camera height and says so in
    its record.
-3. :func:`reconstruct_scene` loops over the panoramas, writes the folder (:mod:`layoutmvs.formats.records`)
+3. :func:`reconstruct_scene` loops over the panoramas, writes the folder (:mod:`layoutmvs.formats.reconstruction_io`)
    atomically and returns it as a :class:`~layoutmvs.formats.record_types.Reconstruction` (the typed records
    it wrote). A panorama that fails is recorded as failed (a :class:`~layoutmvs.formats.record_types.FailedView`:
    ``summary.failed`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are written;
@@ -47,8 +48,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from layoutmvs.formats.reconstruction_io import scene_identity, write_summary, write_view
 from layoutmvs.formats.record_types import FailedView, Reconstruction, ReconstructionSummary, ViewRecord
-from layoutmvs.formats.records import scene_identity, write_summary, write_view
 from layoutmvs.formats.scene import Scene
 from layoutmvs.io.filekind import check_file, check_folder
 from layoutmvs.io.outdir import check_output, staged_output
@@ -56,7 +57,7 @@ from layoutmvs.io.progress import Progress
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
-from layoutmvs.methods.records import estimate_layout_range, reconstruction_record
+from layoutmvs.methods.record_builder import estimate_layout_range, reconstruction_record
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
@@ -435,7 +436,7 @@ def reconstruct_scene(
         progress: show a progress bar over the panoramas (stderr).
 
     Returns:
-        The folder written, as :func:`~layoutmvs.formats.records.read_reconstruction` reads it: ``views`` (the
+        The folder written, as :func:`~layoutmvs.formats.reconstruction_io.read_reconstruction` reads it: ``views`` (the
         :class:`~layoutmvs.formats.record_types.ViewRecord` of each reconstructed panorama), ``failed`` (a
         :class:`~layoutmvs.formats.record_types.FailedView` each) and ``summary``
         (:class:`~layoutmvs.formats.record_types.ReconstructionSummary`, ``out_dir/summary.json``): ``config``

@@ -2,7 +2,7 @@
 
 :func:`solved_layout_range` renders a solved view's metric room (:mod:`layoutmvs.pipeline.room_solve`). The
 fields it adds to a view's record (:data:`RECORD_ELEMENT_FIELDS`, :func:`add_record_fields`) are assembled
-with the rest of the record in :mod:`layoutmvs.methods.records` (re-exported here).
+with the rest of the record in :mod:`layoutmvs.methods.record_builder` (re-exported here).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.methods.records import RECORD_ELEMENT_FIELDS, add_record_fields
+from layoutmvs.methods.record_builder import RECORD_ELEMENT_FIELDS, add_record_fields
 
 __all__ = ["RECORD_ELEMENT_FIELDS", "add_record_fields", "solved_layout_range"]
 
@@ -29,7 +29,7 @@ def solved_layout_range(estimate: Any, T_world_cam: Any, size: tuple[int, int]) 
 
     from layoutmvs.layout.lift import metric_layout_from_distances
     from layoutmvs.layout.room_layout import room_layout_range
-    from layoutmvs.methods.records import RANGE_STRIP_PIXELS
+    from layoutmvs.methods.record_builder import RANGE_STRIP_PIXELS
 
     info = estimate.info.get("room_solve")
     if not isinstance(info, dict) or not info.get("render_room"):

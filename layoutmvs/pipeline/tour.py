@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from layoutmvs.formats.records import read_reconstruction
+from layoutmvs.formats.reconstruction_io import read_reconstruction
 from layoutmvs.io.filekind import check_file, check_folder
 from layoutmvs.io.hashing import file_sha256
 from layoutmvs.io.lock import LOCK_NAME, output_lock

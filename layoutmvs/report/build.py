@@ -33,7 +33,7 @@ import numpy as np
 
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction, evaluate_scene_layout
 from layoutmvs.formats.plan import read_plan
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.fusion.export import room_mesh
 from layoutmvs.fusion.plan_draw import camera_numbers, plan_svg
 from layoutmvs.io.outdir import check_output, staged_output

@@ -1,6 +1,6 @@
 """What a report shows, read and checked: the reconstructions, their scene, the truth, the fused rooms.
 
-:func:`load_reconstruction` reads one reconstruction folder (:mod:`layoutmvs.formats.records`) with its
+:func:`load_reconstruction` reads one reconstruction folder (:mod:`layoutmvs.formats.reconstruction_io`) with its
 layouts and layout ranges, and its fused scene (``scene_layout.json`` of a fused folder, else the
 per-view layouts fused here with :func:`~layoutmvs.fusion.fuse.fuse_records`' defaults, which the
 page says). :func:`find_scene` gives the scene the reconstruction was made from (``--scene``, else the
@@ -22,16 +22,14 @@ import numpy as np
 
 from layoutmvs.eval.layout3d_eval import true_layout_range
 from layoutmvs.formats.folder import read_scene
-from layoutmvs.formats.records import (
-    Reconstruction,
-    ReconstructionSummary,
-    ViewRecord,
+from layoutmvs.formats.reconstruction_io import (
     check_same_scene,
     check_scene_identity,
     read_reconstruction,
     read_scene_layout,
     read_view_range,
 )
+from layoutmvs.formats.record_types import Reconstruction, ReconstructionSummary, ViewRecord
 from layoutmvs.formats.scene import Scene
 from layoutmvs.fusion.fuse import fuse_records
 from layoutmvs.layout.layout2d import Layout2D
@@ -59,7 +57,7 @@ class ReportedReconstruction:
 
     Attributes:
         label: the name shown on the page (the method, made unique).
-        recon: the folder, read (:func:`~layoutmvs.formats.records.read_reconstruction`).
+        recon: the folder, read (:func:`~layoutmvs.formats.reconstruction_io.read_reconstruction`).
         records: the records by panorama id, in the summary's order.
         layouts: per panorama id the 2D layout used (:class:`Layout2D` at the record's image size).
         scene_layout: the fused scene (``rooms``...), ``None`` when fusion failed.

@@ -28,7 +28,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.layout.lift import metric_layout_from_distances, wall_intersections
 
 from . import figures as F

@@ -1,4 +1,4 @@
-"""``layoutmvs.formats.records`` / ``record_types``: the typed records of a reconstruction folder.
+"""``layoutmvs.formats.reconstruction_io`` / ``record_types``: the typed records of a reconstruction folder.
 
 On real pipeline output (a tiny generated scene reconstructed with ``--method mono``, and its fusion):
 JSON -> :class:`ViewRecord` / :class:`ReconstructionSummary` -> JSON gives the same bytes; keys the types do
@@ -20,12 +20,7 @@ import pytest
 
 from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.formats.records import (
-    ElementRecord,
-    FailedView,
-    Reconstruction,
-    ReconstructionSummary,
-    ViewRecord,
+from layoutmvs.formats.reconstruction_io import (
     read_reconstruction,
     read_view,
     record_path,
@@ -33,6 +28,7 @@ from layoutmvs.formats.records import (
     write_summary,
     write_view,
 )
+from layoutmvs.formats.record_types import ElementRecord, FailedView, Reconstruction, ReconstructionSummary, ViewRecord
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene

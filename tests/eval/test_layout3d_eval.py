@@ -48,7 +48,7 @@ def _scene(tmp_path: Path, layout_depth: bool) -> tuple[Path, Scene]:
 def _write_pred(out: Path, pid: str, cam_h: float, poly, floor_z: float, ceiling_z: float, rng: np.ndarray) -> None:
     """A hand-made record of panorama ``pid`` of the scene at ``out/../scene`` (and the summary listing the records)."""
     from layoutmvs.formats.folder import read_scene
-    from layoutmvs.formats.records import scene_identity
+    from layoutmvs.formats.reconstruction_io import scene_identity
 
     scene = read_scene(out.parent / "scene", load_images=False)
     T = {p.id: p.T_world_cam for p in scene.panoramas}

@@ -14,11 +14,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
 from layoutmvs.methods import ViewEstimate
-from layoutmvs.methods.records import record_from_estimate
+from layoutmvs.methods.record_builder import record_from_estimate
 
 H = 64
 FLOOR, CEIL = 0.0, 2.7

@@ -25,7 +25,7 @@ from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_to_layout2d
 from layoutmvs.methods import ViewEstimate, ViewInput, register_method, unregister_method
-from layoutmvs.methods.records import record_from_estimate
+from layoutmvs.methods.record_builder import record_from_estimate
 from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 

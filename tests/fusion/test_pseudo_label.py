@@ -14,12 +14,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from layoutmvs.formats.records import ViewRecord
+from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.fusion.pseudo_label import agreement_weight, column_latitudes, median_boundary, pseudo_labels
 from layoutmvs.layout.room_layout import room_element_planes
 from layoutmvs.layout.targets import horizonnet_targets
 from layoutmvs.methods import ViewEstimate
-from layoutmvs.methods.records import record_from_estimate
+from layoutmvs.methods.record_builder import record_from_estimate
 from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 H = 64

@@ -14,7 +14,7 @@ from layoutmvs.layout.elements import batch_elements
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.lift import layout_to_room
 from layoutmvs.layout.sanitize import MERGE_FRAC, sanitize_layout
-from layoutmvs.methods.records import layout_to_json
+from layoutmvs.methods.record_builder import layout_to_json
 from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
 HEIGHTS = (64, 128, 256, 512)

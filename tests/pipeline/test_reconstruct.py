@@ -17,8 +17,7 @@ from PIL import Image
 from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
 from layoutmvs.formats.layout_io import read_horizonnet_json
-from layoutmvs.formats.record_types import Reconstruction, ViewRecord
-from layoutmvs.formats.records import (
+from layoutmvs.formats.reconstruction_io import (
     range_path,
     read_reconstruction,
     read_view_range,
@@ -26,6 +25,7 @@ from layoutmvs.formats.records import (
     write_summary,
     write_view,
 )
+from layoutmvs.formats.record_types import Reconstruction, ViewRecord
 from layoutmvs.formats.scene import Panorama, Room, Scene
 from layoutmvs.layout.lift import camera_height_from_room_height, layout_element_planes, layout_maps
 from layoutmvs.methods import (
@@ -37,7 +37,7 @@ from layoutmvs.methods import (
     unregister_method,
 )
 from layoutmvs.methods.mono import MonoOptions, make_mono
-from layoutmvs.methods.records import estimate_to_record
+from layoutmvs.methods.record_builder import estimate_to_record
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
 

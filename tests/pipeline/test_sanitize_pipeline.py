@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.formats.records import record_path
+from layoutmvs.formats.reconstruction_io import record_path
 from layoutmvs.formats.scene import Scene
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.pipeline.config import ReconstructConfig

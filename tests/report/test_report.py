@@ -115,7 +115,7 @@ def test_demo_writes_a_report_of_each_scene(demo: Path):
 
 def test_element_distances_and_the_metrics_shown_match_the_records(demo: Path):
     from layoutmvs.eval.layout3d_eval import evaluate_reconstruction
-    from layoutmvs.formats.records import read_reconstruction
+    from layoutmvs.formats.reconstruction_io import read_reconstruction
     from layoutmvs.report.collect import cost_curves, element_camera_distances
 
     rec_dir = demo / "pred" / "photometric" / "scene_00000"

@@ -24,7 +24,7 @@ from browser import chromium, load_page
 from support import mono_fused_scene, shoelace_area
 
 from layoutmvs.cli.main import main
-from layoutmvs.formats.records import read_reconstruction
+from layoutmvs.formats.reconstruction_io import read_reconstruction
 from layoutmvs.io.outdir import read_manifest
 
 

@@ -47,7 +47,7 @@ from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
 TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
-WRITE_JSON = "layoutmvs.formats.records.write_json"
+WRITE_JSON = "layoutmvs.formats.reconstruction_io.write_json"
 PRECIOUS = "precious user data\n"
 
 REGISTERED = {

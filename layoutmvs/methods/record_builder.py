@@ -1,6 +1,7 @@
-"""From a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
+"""The record builder: from a method's estimate to the record of a view (docs/design.md, "Reconstruction output").
 
-The one place a view's record is assembled, typed (:class:`~layoutmvs.formats.record_types.ViewRecord`):
+The one place a view's record is assembled, typed (:class:`~layoutmvs.formats.record_types.ViewRecord`; the
+records' rules are :mod:`layoutmvs.formats.record_rules`, their files :mod:`layoutmvs.formats.reconstruction_io`):
 
 * :func:`view_record` lifts a method's camera-frame planes to the metric layout of a view: camera height,
   floor / ceiling z, the world floor polygon, the world element planes (the geometry is
@@ -11,7 +12,7 @@ The one place a view's record is assembled, typed (:class:`~layoutmvs.formats.re
 
 :func:`record_from_estimate` is :func:`view_record`'s JSON (``ViewRecord.to_json()``, for code that edits
 records as dicts); :func:`estimate_layout_range` renders a view's layout range. Writing and reading the files
-is :mod:`layoutmvs.formats.records`, which checks every record it writes.
+is :mod:`layoutmvs.formats.reconstruction_io`, which checks every record it writes.
 """
 
 from __future__ import annotations

@@ -1,33 +1,13 @@
 """The reconstruction folder: the one reader and the one writer of what ``reconstruct`` and ``fuse`` write.
 
-Layout (docs/design.md, "Reconstruction output")::
-
-    OUT/
-      summary.json                   the run: method, options, scene identity, per-panorama summary, failures
-      views/<id>.json                one record per panorama (camera height, floor / ceiling z, world planes...)
-      views/<id>.layout_depth.png    uint16 mm layout range at the input's size, 0 unknown
-      scene_layout.json, scene_layout.obj, floor_plan.svg    (fused reconstructions only)
-      .layoutmvs-output.json         the manifest (:mod:`layoutmvs.io.outdir`)
-
-Per-view files live under ``views/``, so no panorama id can collide with a file of the folder.
-
-The records are typed (:mod:`layoutmvs.formats.record_types`): :func:`read_reconstruction` gives a
-:class:`Reconstruction` (``.summary`` a :class:`ReconstructionSummary`, ``.views`` the :class:`ViewRecord`
-of each reconstructed panorama, ``.failed`` a :class:`FailedView` per failure); :func:`write_view` and
-:func:`write_summary` write them (or the dicts the pipeline builds, read through the same types first), so
-everything written is checked and every file round-trips byte for byte.
-
-``summary.json`` holds ``"scene_identity"`` (:func:`scene_identity`): the scene's name and, per
-panorama, its id, pose and image size. :func:`read_reconstruction` checks every record against it,
-and :func:`check_scene_identity` checks it against a scene folder, so predictions are never scored
-against, or fused with, another scene's panoramas.
-
-Everything read back is validated, once, for every command and notebook that reads a reconstruction (fuse,
-report, evaluate, the pseudo-labels): :func:`~layoutmvs.formats.record_rules.check_summary` (``summary.json``:
-every id a panorama id of its ``scene_identity``), :func:`~layoutmvs.formats.record_rules.check_record`
-(``views/<id>.json``: the rules of :mod:`layoutmvs.formats.validate` for ids, coordinates, the floor polygon
-and the 2D layout; here: its ``pano_id`` is its file's) and :func:`check_scene_layout`
-(``scene_layout.json``). Each failure is one ``ValueError`` naming the file, the field and the rule.
+``summary.json``, ``views/<id>.json`` and ``views/<id>.layout_depth.png`` (and a fused folder's
+``scene_layout.json``): :func:`write_view` / :func:`write_summary` write the typed records of
+:mod:`layoutmvs.formats.record_types` (so every file round-trips byte for byte), :func:`read_reconstruction`
+reads a folder back as a :class:`~layoutmvs.formats.record_types.Reconstruction`, checking every file once
+(:mod:`layoutmvs.formats.record_rules`, :func:`check_scene_layout`) and every record against the summary's
+:func:`scene_identity` (:func:`check_scene_identity`, :func:`check_same_scene`). The folder's layout, the
+fields and the checks are docs/design.md's, section "Reconstruction output". Each failure is one
+``ValueError`` naming the file, the field and the rule.
 """
 
 from __future__ import annotations
@@ -40,14 +20,12 @@ from typing import Any, cast
 
 import numpy as np
 
-from layoutmvs.formats.record_rules import RECORD_KEYS, check_record, check_summary, identity_map
+from layoutmvs.formats.record_rules import check_record, check_summary, identity_map
 from layoutmvs.formats.record_types import (
-    ElementRecord,
     FailedView,
     Reconstruction,
     ReconstructionSummary,
     ViewRecord,
-    as_view_record,
     view_from_json,
 )
 from layoutmvs.formats.scene import check_units
@@ -65,20 +43,11 @@ from layoutmvs.io.png16 import metres_to_mm, read_range_png, write_png
 __all__ = [
     "SUMMARY",
     "VIEWS",
-    "RECORD_KEYS",
-    "ElementRecord",
-    "ViewRecord",
-    "FailedView",
-    "ReconstructionSummary",
-    "Reconstruction",
-    "as_view_record",
     "write_json",
     "write_view",
     "write_summary",
     "record_path",
     "range_path",
-    "check_record",
-    "check_summary",
     "check_scene_layout",
     "read_view",
     "read_reconstruction",
@@ -120,7 +89,7 @@ def write_view(
     Args:
         folder: the reconstruction folder (``views/`` is created).
         record: a :class:`ViewRecord`, a :class:`FailedView`, or a record dict (e.g.
-            :func:`~layoutmvs.methods.records.record_from_estimate`'s; ``{"pano_id", "status": "failed",
+            :func:`~layoutmvs.methods.record_builder.record_from_estimate`'s; ``{"pano_id", "status": "failed",
             "error"}`` for a failure), read through the types first.
         layout_range: ``(H, W)`` metres (stored as uint16 mm) of a :class:`ViewRecord`; none for a failure.
 
