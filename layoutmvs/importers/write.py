@@ -1,53 +1,13 @@
 r"""Importers: real datasets, one's own captures and other tools' 2D layouts into this project's folders.
 
-Everything here writes through :func:`~layoutmvs.io.outdir.staged_output` (scene folders through
-:func:`~layoutmvs.formats.folder.write_scene`, manifest kind ``"scene"``; layout folders with kind
-``"layouts"``), so an output is either absent or complete, ``overwrite`` replaces only a folder of the
-same kind that layoutmvs wrote, and an output never equals, contains or lies inside an input.
-
-**ZInD** (:func:`import_zind`): a tour folder holding ``zind_data.json`` and ``panos/`` (the JSON's
-``image_path`` values are relative to the tour folder). Annotations come from
-:func:`~layoutmvs.importers.zind.read_zind`; the images (JPEG) are decoded here and each panorama's
-``layout/<id>.json`` is recomputed at its image's size. One scene folder per complete room
-(``<floor>_<complete room>``) or per floor (``<floor>``).
-
-**Pose files** (:func:`~layoutmvs.importers.pose_file.read_pose_file`, :func:`import_poses`), for one's own
-captures: JSON ``{"units": ..., "panoramas": [{"image", "id"?, "T_world_cam" | "x", "y", "z", "yaw_deg",
-"room"?}]}`` or CSV with a header row ``image,x,y,z,yaw_deg[,room][,id]``; the format, the poses and the
-errors are described in :mod:`~layoutmvs.importers.pose_file`. ``room`` is an optional group label, kept in
-``metadata.pano_rooms`` (a capture has no room geometry, so the scene has no rooms). ``units`` (``m``,
-``cm``, ``mm``, ``ft`` or ``camera-heights``; default ``m``; a command-line ``--units`` wins) multiplies
-the translations into metres; ``camera-heights`` keeps the numbers and records ``metadata.units_note``.
-
-**Images** (every importer): each ``image`` (pose files), ``image_path`` (ZInD) or panorama file
-(2D-3D-S) must resolve, symbolic links followed, inside PANOS_DIR / TOUR_DIR / AREA_DIR (absolute paths
-and ``..`` are refused, naming the entry). Panoramas are decoded by
-:func:`~layoutmvs.io.images.import_rgb_panorama` (the rules: :mod:`layoutmvs.io.images`): 2:1, at
-least 64 x 32, at most 16384 x 8192 in the file; one wider than ``max_width`` (``--max-width``, default
-8192) is downscaled to ``max_width x max_width / 2``. ``metadata.image_sources[<id>]`` keeps each
-panorama's source: ``{"path", "width", "height", "resized_to"}`` (the size after the EXIF orientation;
-``resized_to`` ``[W, H]`` or ``null``).
-
-**Structure from motion** (:func:`import_colmap`, :func:`import_opensfm`): a COLMAP model (text or binary;
-EQUIRECTANGULAR cameras or rigs of virtual pinhole cameras, :mod:`~layoutmvs.importers.colmap`) or an OpenSfM
-``reconstruction.json`` (spherical cameras, :mod:`~layoutmvs.importers.opensfm`) with the folder of its
-panoramas; the tour levelled, tilted panoramas resampled upright, the units and a known camera height
-recorded (:mod:`~layoutmvs.importers.sfm_import`).
-
-**2D layouts** (:func:`import_layouts`), written as ``OUT/<id>.json`` HorizonNet inference JSON
-(what ``layoutmvs reconstruct --layouts OUT`` reads):
-
-* ``horizonnet``: ``<id>.json`` inference JSON or ``<id>.txt`` ``label_cor`` (pixels of a
-  ``height`` x ``2 height`` image);
-* ``panoannotator``: PanoAnnotator's JSON (also what LGT-Net's ``xyz2json`` writes):
-  ``cameraHeight``, ``layoutHeight`` (floor to ceiling) and ``layoutPoints.points[*]`` with
-  ``coords`` (normalised ``[u, v]`` on the horizon, ``v = 0.5``) and ``xyz`` (metres; ``xyz[1]`` is
-  the vertical axis and is ignored). Checked against LGT-Net's demo (every ``coords`` u is reproduced
-  to 1e-9 by ``u = atan2(x, -z) / (2 pi) + 1/2``): PanoAnnotator's horizontal axes are
-  ``x_cam = -z``, ``y_cam = -x`` in docs/design.md's camera frame. Each corner's floor row follows
-  from the horizontal distance ``r = hypot(x, z)`` and the floor ``cameraHeight`` below the camera,
-  its ceiling row from ``layoutHeight - cameraHeight`` above it;
-* ``lgtnet``: LGT-Net's output: PanoAnnotator JSON (above) or HorizonNet-style ``{"uv": ...}``.
+:func:`import_zind`, :func:`import_s2d3d`, :func:`import_poses` (a pose file,
+:mod:`~layoutmvs.importers.pose_file`), :func:`import_colmap` / :func:`import_opensfm` (structure from motion,
+:mod:`~layoutmvs.importers.sfm_import`) and :func:`import_layouts` (HorizonNet, LGT-Net, PanoAnnotator 2D
+layouts). Everything is written through :func:`~layoutmvs.io.outdir.staged_output` (kind ``"scene"``, or
+``"layouts"``). The pose-file format, the image rules (inside the input folder, ``max_width``,
+``metadata.image_sources``) and PanoAnnotator's axes are docs/design.md's, section "Pose files for
+``layoutmvs import poses``"; the SfM import's, section "SfM models for ``layoutmvs import colmap`` /
+``import opensfm``".
 """
 
 from __future__ import annotations
