@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from layoutmvs.fusion.config import FuseConfig
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.hashing import file_sha256
 from layoutmvs.io.outdir import json_written_by, read_manifest
@@ -100,13 +101,9 @@ class BatchSettings:
     report_max_width: int = 1024
 
     def __post_init__(self) -> None:
-        import inspect
-
-        from layoutmvs.fusion.fuse import fuse_records
-
         if self.config.layouts_dir is not None:
             raise ValueError("--layouts: not supported by batch (each scene's 2D layouts are predicted)")
-        known = [p for p in inspect.signature(fuse_records).parameters if p != "records"]
+        known = FuseConfig.names()
         unknown = sorted(set(self.fuse_options) - set(known))
         if unknown:
             raise ValueError(f"--fuse-option: unknown setting(s) {unknown}; known: {', '.join(known)}")
