@@ -29,6 +29,7 @@ __all__ = [
     "WALL_CONFIDENCE",
     "THICKNESS_SOURCES",
     "OPENING_KINDS",
+    "OPENING_EVIDENCE",
     "PlanSettings",
     "ManhattanSnap",
     "RoomWall",
@@ -46,6 +47,10 @@ WRITTEN_BY = "layoutmvs fuse"
 WALL_CONFIDENCE = ("measured", "inferred", "assumed")
 THICKNESS_SOURCES = ("measured", "assumed")
 OPENING_KINDS = ("door", "passage")
+#: What an opening can be found from: a view's visible floor crossing the wall, or the panoramas' pixels.
+OPENING_EVIDENCE = ("floor", "photometric")
+#: The versions read: 1 (no opening evidence: every opening was a floor crossing), 2 (written).
+VERSIONS = (1, 2)
 _WHERE = PLAN_FILE
 #: Settings a reader may find missing (they take their defaults): the contract's first plan.json had five.
 OPTIONAL_SETTINGS = ("merge_overlap", "angle_tol_deg", "min_opening", "passage_width")
@@ -161,7 +166,10 @@ class PlanWall:
 
 @dataclass(frozen=True)
 class PlanOpening:
-    """A door or passage in a wall, where views see from one room into the next."""
+    """A door or passage in a wall, where views see from one room into the next.
+
+    ``evidence``: what found it (:data:`OPENING_EVIDENCE`); ``score``: the photometric evidence's mean margin
+    (open NCC minus closed NCC, :mod:`layoutmvs.fusion.plan_openings`), ``None`` without it."""
 
     id: str
     wall: str
@@ -170,6 +178,8 @@ class PlanOpening:
     width: float
     kind: str
     views: tuple[str, ...]
+    evidence: tuple[str, ...] = ("floor",)
+    score: float | None = None
 
 
 @dataclass(frozen=True)
@@ -183,6 +193,7 @@ class StoreyPlan:
     rooms: tuple[PlanRoom, ...]
     walls: tuple[PlanWall, ...]
     openings: tuple[PlanOpening, ...]
+    opening_sources: tuple[str, ...] = ("floor",)
 
     def room(self, room_id: str) -> PlanRoom:
         for r in self.rooms:
@@ -195,10 +206,11 @@ class StoreyPlan:
             return [[float(x), float(y)] for x, y in p]
 
         return {
-            "version": 1,
+            "version": 2,
             "written_by": WRITTEN_BY,
             "units": self.units,
             "settings": self.settings.to_json(),
+            "opening_sources": list(self.opening_sources),
             "manhattan": {
                 "directions_deg": None if self.directions_deg is None else [float(a) for a in self.directions_deg],
                 "snaps": [{"wall": s.wall, "from_deg": s.from_deg, "to_deg": s.to_deg} for s in self.snaps],
@@ -238,6 +250,8 @@ class StoreyPlan:
                     "width": o.width,
                     "kind": o.kind,
                     "views": list(o.views),
+                    "evidence": list(o.evidence),
+                    "score": o.score,
                 }
                 for o in self.openings
             ],
@@ -283,6 +297,13 @@ def _views(x: Any, where: str) -> tuple[str, ...]:
     if problem is not None:
         raise ValueError(f"{where}: {problem}")
     return tuple(x)
+
+
+def _evidence(x: Any, where: str) -> tuple[str, ...]:
+    items = _list(x, where)
+    if len(set(map(str, items))) != len(items) or not all(i in OPENING_EVIDENCE for i in items):
+        raise ValueError(f"{where}: expected distinct items of {', '.join(OPENING_EVIDENCE)}, got {show(x)}")
+    return tuple(sorted(items, key=OPENING_EVIDENCE.index))
 
 
 def _refs(x: Any, where: str, known: Mapping[str, Any], lo: int, hi: int) -> tuple[str, ...]:
@@ -336,8 +357,12 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
     from shapely.geometry import Polygon
 
     d = _obj(data, where, ("version", "written_by", "units", "settings", "manhattan", "rooms", "walls", "openings"))
-    if d["version"] != 1 or isinstance(d["version"], bool):
-        raise ValueError(f"{where}: version: expected 1, got {show(d['version'])}")
+    if d["version"] not in VERSIONS or isinstance(d["version"], bool):
+        raise ValueError(f"{where}: version: expected 1 or 2, got {show(d['version'])}")
+    v2 = d["version"] == 2
+    sources: tuple[str, ...] = ("floor",)
+    if v2:
+        sources = _evidence(_obj(d, where, ("opening_sources",))["opening_sources"], f"{where}: opening_sources")
     if not isinstance(d["written_by"], str):
         raise ValueError(f"{where}: written_by: expected a string, got {show(d['written_by'])}")
     units = check_units(d["units"], f"{where}: units")
@@ -394,7 +419,9 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
     openings, seen_o = [], set[str]()
     for i, x in enumerate(_list(d["openings"], f"{where}: openings")):
         at = f"{where}: openings[{i}]"
-        o = _obj(x, at, ("id", "wall", "rooms", "center", "width", "kind", "views"))
+        o = _obj(
+            x, at, ("id", "wall", "rooms", "center", "width", "kind", "views") + (("evidence", "score") if v2 else ())
+        )
         oid = _id(o["id"], f"{at}.id", "O", seen_o)
         if o["wall"] not in by_wall:
             raise ValueError(f"{at}.wall: {show(o['wall'])} is not a wall of the plan")
@@ -407,8 +434,19 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
             raise ValueError(f"{at}.width: expected a number > 0, got {show(o['width'])}")
         kind = _enum(o["kind"], f"{at}.kind", OPENING_KINDS)
         views = _views(o["views"], f"{at}.views")
+        evidence, score = ("floor",), None
+        if v2:
+            evidence = _evidence(o["evidence"], f"{at}.evidence")
+            if not evidence or not set(evidence) <= set(sources):
+                raise ValueError(
+                    f"{at}.evidence: expected some of opening_sources {list(sources)}, got {show(evidence)}"
+                )
+            if o["score"] is not None:
+                score = check_number(o["score"], f"{at}.score", lo=-2.0, hi=2.0)
         openings.append(
-            PlanOpening(oid, o["wall"], (rooms[0], rooms[1]), (float(c[0]), float(c[1])), width, kind, views)
+            PlanOpening(
+                oid, o["wall"], (rooms[0], rooms[1]), (float(c[0]), float(c[1])), width, kind, views, evidence, score
+            )
         )
     polys = [Polygon(r.polygon) for r in rooms_out]
     total = sum(p.area for p in polys)
@@ -416,7 +454,7 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
     for a, b in zip(*tree.query(polys, predicate="intersects"), strict=True):
         if a < b and polys[a].intersection(polys[b]).area > 1e-6 * total:
             raise ValueError(f"{where}: rooms: {rooms_out[a].id} and {rooms_out[b].id} overlap (rooms partition)")
-    return StoreyPlan(units, settings, dirs, tuple(snaps), tuple(rooms_out), tuple(walls_out), tuple(openings))
+    return StoreyPlan(units, settings, dirs, tuple(snaps), tuple(rooms_out), tuple(walls_out), tuple(openings), sources)
 
 
 def read_plan(folder: str | os.PathLike[str]) -> StoreyPlan | None:

@@ -64,6 +64,7 @@ from layoutmvs.formats.plan import (
 from layoutmvs.formats.records import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
+from .plan_openings import ViewsEvidence, door_band_top, photometric_openings
 from .plan_partition import (
     MIN_DEPTH,
     SLIVER,
@@ -82,7 +83,15 @@ from .plan_partition import (
 )
 from .polygons import as_polygon, at_most_corners, largest_part
 
-__all__ = ["build_plan", "PLAN_OPTIONS", "plan_settings", "split_plan_options", "panorama_rooms"]
+__all__ = [
+    "build_plan",
+    "ViewsEvidence",
+    "PLAN_OPTIONS",
+    "plan_settings",
+    "split_plan_options",
+    "panorama_rooms",
+    "scene_views",
+]
 
 #: ``fuse``'s options that set the plan (``layoutmvs fuse --manhattan --wall-thickness --no-merge-open-plan``).
 PLAN_OPTIONS = {"manhattan": "manhattan", "wall_thickness": "default_thickness", "merge_open_plan": "merge_open_plan"}
@@ -108,10 +117,9 @@ def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], Plan
     return rest, plan_settings(**{k: v for k, v in options.items() if k in PLAN_OPTIONS})
 
 
-def panorama_rooms(summary: Any) -> dict[str, str | None]:
-    """The pose file's ``room`` of each panorama of the scene a summary names: the panorama's ``room``, else the
-    imported label (``metadata.pano_rooms``, where ``import poses`` keeps them); ``{}`` when the scene is gone or no
-    longer matches."""
+def _named_scene(summary: Any) -> Any:
+    """The scene a reconstruction's summary names (images not decoded); ``None`` when it is gone or no longer
+    matches (other panoramas, poses or image sizes)."""
     from pathlib import Path
 
     from layoutmvs.formats.folder import read_scene
@@ -119,11 +127,21 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
 
     named = getattr(summary, "scene", None)
     if not isinstance(named, str) or not (Path(named) / "scene.json").is_file():
-        return {}
+        return None
     try:
         scene = read_scene(named, load_images=False)
         check_scene_identity(summary, scene, "reconstruction")
     except ValueError:
+        return None
+    return scene
+
+
+def panorama_rooms(summary: Any, scene: Any = None) -> dict[str, str | None]:
+    """The pose file's ``room`` of each panorama of the scene a summary names: the panorama's ``room``, else the
+    imported label (``metadata.pano_rooms``, where ``import poses`` keeps them); ``{}`` when the scene is gone or no
+    longer matches. ``scene``: that scene when already read (:func:`scene_views`)."""
+    scene = scene if scene is not None else _named_scene(summary)
+    if scene is None:
         return {}
     labels = scene.metadata.get("pano_rooms")
     labels = labels if isinstance(labels, dict) else {}
@@ -132,6 +150,47 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
         name = p.room if p.room is not None else labels.get(p.id)
         out[p.id] = name if isinstance(name, str) and 0 < len(name) <= 200 else None
     return out
+
+
+#: The working height of the panoramas the plan looks at (``scene_views``).
+EVIDENCE_HEIGHT = 256
+
+
+def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, ViewsEvidence | None, str]:
+    """``(scene, evidence, why)``: the scene a summary names, the :class:`ViewsEvidence` of its panoramas (grey, at
+    :data:`EVIDENCE_HEIGHT` or less, posed by the records) and, when there is none, why (one line)."""
+    # lazy: torch and the image decoder only for a plan that looks at the panoramas
+    import torch
+
+    from layoutmvs.formats.folder import load_panorama
+    from layoutmvs.geometry.sampling import resize_equirect
+
+    from .plan_openings import ViewImage
+
+    scene = _named_scene(summary)
+    if scene is None:
+        return None, None, "the scene the reconstruction names is gone or no longer matches"
+    poses = {r.pano_id: np.asarray(r.T_world_cam, dtype=np.float64) for r in records}
+    images = {}
+    for p in scene.panoramas:
+        if p.id not in poses:
+            continue
+        try:
+            rgb = load_panorama(p, scene_root(summary)).image
+        except (OSError, ValueError) as e:
+            return scene, None, f"panorama {p.id!r} could not be read: {str(e).splitlines()[0]}"
+        assert rgb is not None
+        grey = torch.as_tensor(np.asarray(rgb, dtype=np.float32).mean(axis=2) / 255.0)[None, None]
+        h = min(EVIDENCE_HEIGHT, int(grey.shape[-2]))
+        grey = resize_equirect(grey, h)[0, 0].clamp(0.0, 1.0).numpy()
+        p.image = None  # the full-size image is not kept
+        images[p.id] = ViewImage(grey, poses[p.id])
+    return scene, ViewsEvidence(images, str(getattr(summary, "scene", ""))), ""
+
+
+def scene_root(summary: Any) -> str | None:
+    named = getattr(summary, "scene", None)
+    return named if isinstance(named, str) else None
 
 
 # ------------------------------------------------------------------------------------------ room walls, openings
@@ -202,6 +261,37 @@ def _openings(
     return out
 
 
+def _joined(
+    floor: Sequence[tuple[int, float, float, list[str]]],
+    photo: Sequence[Sequence[Any]],
+    rooms: Sequence[Room],
+    walls: Sequence[SharedWall],
+    s: PlanSettings,
+) -> list[tuple[int, float, float, list[str], tuple[str, ...], float | None]]:
+    """The two kinds of evidence per wall, overlapping or touching intervals joined (their views and evidence
+    too); the photometric intervals narrower than ``min_opening`` are dropped before (the floor's were)."""
+    items: list[tuple[int, float, float, set[str], set[str], list[float]]] = [
+        (w, s0, s1, set(v), {"floor"}, []) for w, s0, s1, v in floor
+    ]
+    for w, intervals in enumerate(photo):
+        items += [(w, p.s0, p.s1, set(p.views), {"photometric"}, [p.score]) for p in intervals
+                  if p.s1 - p.s0 >= s.min_opening]  # fmt: skip
+    out: list[list[Any]] = []
+    for w, s0, s1, views, ev, score in sorted(items, key=lambda o: (o[0], o[1], o[2])):
+        if out and out[-1][0] == w and s0 <= out[-1][2]:
+            out[-1][2] = max(out[-1][2], s1)
+            out[-1][3] |= views
+            out[-1][4] |= ev
+            out[-1][5] += score
+        else:
+            out.append([w, s0, s1, set(views), set(ev), list(score)])
+    return [
+        (w, s0, s1, [v for r in walls[w].rooms for v in rooms[r].views if v in views],
+         tuple(e for e in ("floor", "photometric") if e in ev), round(max(sc), 6) if sc else None)
+        for w, s0, s1, views, ev, sc in out
+    ]  # fmt: skip
+
+
 def _room_walls(
     r: int, poly: Any, rooms: Sequence[Room], walls: Sequence[SharedWall], s: PlanSettings
 ) -> list[tuple[int | None, float, str, np.ndarray, float | None]]:
@@ -259,6 +349,7 @@ def build_plan(
     settings: PlanSettings | None = None,
     names: Mapping[str, str | None] | None = None,
     units: str = "m",
+    evidence: ViewsEvidence | None = None,
 ) -> StoreyPlan:
     """The storey plan of a fused scene (module docstring).
 
@@ -268,6 +359,9 @@ def build_plan(
         settings: :class:`~layoutmvs.formats.plan.PlanSettings` (default: its defaults).
         names: each panorama's ``room`` (the pose file's), for the rooms' names.
         units: the scene's units, written with the plan.
+        evidence: the panoramas (grey images and the records' poses) for the openings they show through a wall
+            (:mod:`~layoutmvs.fusion.plan_openings`); ``None``: openings from the visible floors only (the plan's
+            ``opening_sources`` says which).
     """
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.records import as_view_record
@@ -335,14 +429,23 @@ def build_plan(
         )  # fmt: skip
     openings: list[PlanOpening] = []
     kept_shared = [sh for _, sh in shared_kept]
-    for w, s0, s1, views in sorted(_openings(rooms, kept_shared, by_id, s), key=lambda o: (o[0], o[1])):
+    photo: list[list[Any]] = [[] for _ in kept_shared]
+    if evidence is not None:
+        tops = []
+        for sh in kept_shared:
+            low = min(rooms[r].ceiling_z for r in sh.rooms)
+            tops.append(tuple(door_band_top(rooms[r].floor_z, low, units == "m") for r in sh.rooms))
+        photo = photometric_openings(kept_shared, rooms, evidence, tops)
+    found = _joined(_openings(rooms, kept_shared, by_id, s), photo, rooms, kept_shared, s)
+    for w, s0, s1, views, ev, score in found:
         sh = kept_shared[w]
         width = float(s1 - s0)
         c = sh.point(sh.mid, 0.5 * (s0 + s1))
         wall = plan_walls[w]
         openings.append(
             PlanOpening(f"O{len(openings) + 1}", wall.id, (wall.rooms[0], wall.rooms[-1]), (float(c[0]), float(c[1])),
-                        width, "passage" if width > s.passage_width else "door", tuple(views))
+                        width, "passage" if width > s.passage_width else "door", tuple(views), ev, score)
         )  # fmt: skip
     dirs = None if a is None else (round(a, 6), round(a + 90.0, 6))
-    return StoreyPlan(units, s, dirs, tuple(snaps), tuple(plan_rooms), tuple(plan_walls), tuple(openings))
+    sources = ("floor", "photometric") if evidence is not None else ("floor",)
+    return StoreyPlan(units, s, dirs, tuple(snaps), tuple(plan_rooms), tuple(plan_walls), tuple(openings), sources)

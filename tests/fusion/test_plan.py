@@ -167,7 +167,13 @@ def test_plan_json_round_trip_and_refusals(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match=match):
             plan_from_json(data)
 
-    bad(lambda d: d.update(version=2), r"^plan.json: version")
+    bad(lambda d: d.update(version=3), r"^plan.json: version: expected 1 or 2")
+    bad(lambda d: d.pop("opening_sources"), r"^plan.json: opening_sources: missing")
+    bad(lambda d: d.update(opening_sources=["floor", "x-ray"]), r"^plan.json: opening_sources: expected distinct")
+    bad(lambda d: d["openings"][0].update(evidence=[]), r"^plan.json: openings\[0\].evidence: expected some of")
+    bad(lambda d: d["openings"][0].update(evidence=["photometric"]), r"openings\[0\].evidence: expected some of")
+    bad(lambda d: d["openings"][0].pop("score"), r"^plan.json: openings\[0\].score: missing")
+    bad(lambda d: d["openings"][0].update(score="high"), r"^plan.json: openings\[0\].score")
     bad(lambda d: d.update(units="metres"), r"^plan.json: units")
     bad(lambda d: d["settings"].update(manhattan="yes"), r"^plan.json: settings.manhattan")
     bad(lambda d: d["settings"].update(default_thickness=-1), r"^plan.json: settings.default_thickness")
@@ -198,6 +204,15 @@ def test_plan_json_round_trip_and_refusals(tmp_path: Path) -> None:
     for key in ("merge_overlap", "angle_tol_deg", "min_opening", "passage_width"):
         del first["settings"][key]
     assert plan_from_json(first).settings == PlanSettings()
+    # version 1 had no opening evidence: every opening was a floor crossing
+    v1 = json.loads(json.dumps(good))
+    v1["version"] = 1
+    del v1["opening_sources"]
+    for o in v1["openings"]:
+        del o["evidence"], o["score"]
+    old = plan_from_json(v1)
+    assert old.opening_sources == ("floor",) and all(o.evidence == ("floor",) and o.score is None for o in old.openings)
+    assert old.to_json()["version"] == 2 and plan_from_json(old.to_json()) == old
 
 
 def test_the_plan_is_deterministic_and_checks_its_options() -> None:
@@ -262,7 +277,9 @@ def test_the_plan_never_raises_on_noisy_views() -> None:
 def test_a_generated_storey_fused_into_a_plan_and_evaluated(tmp_path: Path, capsys) -> None:
     """``generate --storey`` (4 rooms with walls of a thickness), ``mono`` on the true 2D layouts at the true camera
     height, ``fuse``, ``evaluate``: the plan has the true rooms, partitions the storey and fits the truth. The
-    generated layouts stop at the walls (no view's floor reaches through a doorway), so no opening is found."""
+    generated layouts stop at the walls (no view's floor reaches through a doorway): the openings come from the
+    panoramas (64 px high here), each shown by views of both its rooms; with the scene gone, from the floors only:
+    none."""
     from layoutmvs.cli.main import main
 
     gen = ["generate", "--out", str(tmp_path / "gen"), "--scenes", "1", "--height", "64", "--seed", "3", "--storey"]
@@ -281,7 +298,17 @@ def test_a_generated_storey_fused_into_a_plan_and_evaluated(tmp_path: Path, caps
     assert plan["rooms"] == {"plan": 4, "true": 4} and plan["overlap"] == 0.0
     assert plan["plan_iou"] > 0.95 and plan["room_iou"] > 0.95 and plan["area_error"] < 0.05
     assert sorted(plan["matched"].values()) == sorted(floor)
-    assert plan["opening_recall"] == 0.0 and len(data["openings"]) > 0
+    assert len(data["openings"]) == 3 and plan["opening_recall"] >= 2 / 3
+    written = read_plan(fused)
+    assert written is not None and written.opening_sources == ("floor", "photometric") and written.openings
+    for o in written.openings:
+        assert o.evidence == ("photometric",) and o.score is not None and o.score > 0
+        for rid in o.rooms:  # views of both rooms show it
+            assert set(o.views) & set(written.room(rid).views)
+    (tmp_path / "gen").rename(tmp_path / "gone")
+    assert main(["fuse", str(rec), "--out", str(tmp_path / "blind"), "--mode", "room", "--tol", "0.3"]) == 0
+    blind = read_plan(tmp_path / "blind")
+    assert blind is not None and blind.opening_sources == ("floor",) and blind.openings == ()
     assert plan["wall_thickness_error"] is not None and plan["wall_thickness_error"] < 0.1  # assumed 0.15 m
 
 
