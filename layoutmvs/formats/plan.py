@@ -45,7 +45,7 @@ __all__ = [
 PLAN_FILE = "plan.json"
 WRITTEN_BY = "layoutmvs fuse"
 WALL_CONFIDENCE = ("measured", "inferred", "assumed")
-THICKNESS_SOURCES = ("measured", "assumed")
+THICKNESS_SOURCES = ("measured", "pooled", "assumed")
 OPENING_KINDS = ("door", "passage")
 #: What an opening can be found from: a view's visible floor crossing the wall, or the panoramas' pixels.
 OPENING_EVIDENCE = ("floor", "photometric")

@@ -26,19 +26,24 @@ within ``match_tol``) and was measured. Stages, each deterministic:
    line (midway) and the extent (the union of the overlaps of the pairs within 0.1 of both faces; the other pairs
    overlapping that extent are outvoted, one wall per stretch); the thickness is the gap when
    both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
-   (``assumed``). Each room is cut back to (or filled out to) its face at centre -/+ thickness / 2 over the
-   extent. What still overlaps afterwards is taken from the room later in order.
+   (``assumed``); with 3 or more measured walls, those near the storey's weighted median gap take it
+   (``pooled``, :func:`~.plan_partition.pool_thickness`). Each room is cut back to (or filled out to) its face
+   at centre -/+ thickness / 2 over the extent. What still overlaps afterwards is taken from the room later in order.
 6. **Room walls.** The edges of each room's polygon on a shared wall's face belong to it; every other edge is
    an outer wall (one room, its face offset outward by ``default_thickness`` / 2, ``assumed``). Per room and
    wall: the length of its face and its confidence (``measured`` / ``inferred`` from the room's matching fused
    wall, ``assumed`` when it has none).
-7. **Openings.** A view of room I *crosses* a shared wall where its visible floor covers the wall's centre line
-   and also the line ``min_depth`` (0.1) beyond the far face (inside J); the crossings of all views of both
-   rooms are merged along the wall; a merged crossing of at least ``min_opening`` is an opening (width: its
-   length; ``passage`` above ``passage_width``, else ``door``; views: the crossing views, plus the views of
-   either room whose sight line to a camera of the other room, inside the crossing view's floor, passes
-   through it). A camera seen across the wall is evidence only through the crossing: a visible floor is
-   star-shaped from its camera, so a camera inside it implies a crossing there.
+7. **Openings.** Two kinds of evidence. *Photometric* (with ``evidence``, :mod:`.plan_openings`): each view
+   that sees a shared wall scores, column by column, the hypotheses that its rays end on the wall (matched in
+   its room's other views) or go through it onto the other room's far surfaces (matched in that room's views);
+   runs of open columns are intervals. *Floor*: a view of room I *crosses* a shared wall where its visible
+   floor covers the wall's centre line and also the line ``min_depth`` (0.1) beyond the far face (inside J);
+   the crossings of all views of both rooms are merged along the wall (views: the crossing views, plus the
+   views of either room whose sight line to a camera of the other room, inside the crossing view's floor,
+   passes through it; a camera inside a visible floor implies a crossing, the floor being star-shaped from its
+   camera). Every photometric interval of at least ``min_opening`` is an opening, with the views and evidence of
+   the floor crossings of at least ``min_opening`` that overlap it (its extent the pixels'); a floor crossing
+   that overlaps none is one of its own. Width: its length; ``passage`` above ``passage_width``, else ``door``.
 
 Room ids ``R1, R2, ...`` by area (largest first), walls ``W1, ...`` shared ones first (by their rooms), then
 each room's outer walls in polygon order; openings ``O1, ...`` by wall and position.
@@ -77,6 +82,7 @@ from .plan_partition import (
     mod90_diff,
     parse_rooms,
     partition,
+    pool_thickness,
     resolve_overlaps,
     shared_walls,
     wall_segment,
@@ -268,27 +274,27 @@ def _joined(
     walls: Sequence[SharedWall],
     s: PlanSettings,
 ) -> list[tuple[int, float, float, list[str], tuple[str, ...], float | None]]:
-    """The two kinds of evidence per wall, overlapping or touching intervals joined (their views and evidence
-    too); the photometric intervals narrower than ``min_opening`` are dropped before (the floor's were)."""
-    items: list[tuple[int, float, float, set[str], set[str], list[float]]] = [
-        (w, s0, s1, set(v), {"floor"}, []) for w, s0, s1, v in floor
+    """The openings of the two kinds of evidence per wall: each photometric interval at least ``min_opening`` long
+    is one, with the views and the evidence of the floor crossings that overlap it (its extent is the pixels':
+    a visible floor is a layout's coarse polygon, which often runs on along a wide passage to the wall's end); a
+    floor crossing that overlaps none stands on its own."""
+    out: list[list[Any]] = [
+        [w, p.s0, p.s1, set(p.views), {"photometric"}, p.score]
+        for w, intervals in enumerate(photo)
+        for p in intervals
+        if p.s1 - p.s0 >= s.min_opening
     ]
-    for w, intervals in enumerate(photo):
-        items += [(w, p.s0, p.s1, set(p.views), {"photometric"}, [p.score]) for p in intervals
-                  if p.s1 - p.s0 >= s.min_opening]  # fmt: skip
-    out: list[list[Any]] = []
-    for w, s0, s1, views, ev, score in sorted(items, key=lambda o: (o[0], o[1], o[2])):
-        if out and out[-1][0] == w and s0 <= out[-1][2]:
-            out[-1][2] = max(out[-1][2], s1)
-            out[-1][3] |= views
-            out[-1][4] |= ev
-            out[-1][5] += score
-        else:
-            out.append([w, s0, s1, set(views), set(ev), list(score)])
+    for w, s0, s1, views in floor:
+        hits = [o for o in out if o[0] == w and min(o[2], s1) > max(o[1], s0) and "photometric" in o[4]]
+        for o in hits:
+            o[3] |= set(views)
+            o[4].add("floor")
+        if not hits:
+            out.append([w, s0, s1, set(views), {"floor"}, None])
     return [
         (w, s0, s1, [v for r in walls[w].rooms for v in rooms[r].views if v in views],
-         tuple(e for e in ("floor", "photometric") if e in ev), round(max(sc), 6) if sc else None)
-        for w, s0, s1, views, ev, sc in out
+         tuple(e for e in ("floor", "photometric") if e in ev), None if sc is None else round(sc, 6))
+        for w, s0, s1, views, ev, sc in sorted(out, key=lambda o: (o[0], o[1], o[2]))
     ]  # fmt: skip
 
 
@@ -378,6 +384,7 @@ def build_plan(
     partition(rooms, by_id, s)
     rooms = [r for r in rooms if not r.poly.is_empty]
     shared = shared_walls(rooms, s)
+    pool_thickness(shared)
     fit_faces(rooms, shared, s)
     resolve_overlaps(rooms)
     polys = [_final_polygon(r.poly) if not r.poly.is_empty else r.poly for r in rooms]

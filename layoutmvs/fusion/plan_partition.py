@@ -25,6 +25,8 @@ MIN_DEPTH = 0.1
 MIN_MEASURED = 0.02
 EXTENT_TOL = 0.1
 REFINE_DEG = 1.0  # the dominant direction: the mean of the angles within this of the histogram's peak
+POOL_MIN = 3  # measured shared walls needed for the storey's pooled thickness
+POOL_DEV = 0.04  # a measured gap farther than this (and 3 robust sigmas) from the pooled one keeps its own
 
 
 @dataclass
@@ -422,6 +424,34 @@ def shared_walls(rooms: list[Room], s: PlanSettings) -> list[SharedWall]:
                 if near_wall(rooms[i].poly, sh) and near_wall(rooms[j].poly, sh):
                     out.append(sh)
     return out
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x, kind="stable")
+    x, c = x[order], np.cumsum(w[order])
+    return float(x[int(np.searchsorted(c, 0.5 * c[-1]))])
+
+
+def pool_thickness(walls: Sequence[SharedWall]) -> float | None:
+    """The storey's thickness from its measured shared walls, given to those that agree with it.
+
+    A measured gap is the difference of two faces, each a few centimetres off (the per-view walls' errors), so one
+    wall's gap is noisier than the spread of real partition thicknesses. With at least ``POOL_MIN`` measured walls
+    the pooled thickness is the median of their gaps weighted by their extents; every measured wall within
+    ``max(POOL_DEV, 3 * 1.4826 * MAD)`` of it takes it (``source`` ``"pooled"``; its centre line stays midway between
+    its faces), the others keep their own gap. Walls not measured keep ``default_thickness``. Returns the pooled
+    thickness (``None``: too few measured walls)."""
+    measured = [sh for sh in walls if sh.source == "measured"]
+    if len(measured) < POOL_MIN:
+        return None
+    gaps = np.array([sh.thickness for sh in measured])
+    w = np.array([max(sh.hi - sh.lo, 1e-6) for sh in measured])
+    t = _weighted_median(gaps, w)
+    dev = max(POOL_DEV, 3.0 * 1.4826 * _weighted_median(np.abs(gaps - t), w))
+    for sh in measured:
+        if abs(sh.thickness - t) <= dev:
+            sh.thickness, sh.source = t, "pooled"
+    return t
 
 
 def wall_segment(sh: SharedWall, off: float) -> Any:

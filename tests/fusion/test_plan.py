@@ -67,8 +67,11 @@ def test_a_shared_wall_seen_from_both_sides_has_its_measured_thickness() -> None
     (ac,) = _wall_between(plan, "a1", "c1")
     (bc,) = _wall_between(plan, "b1", "c2")
     for wall, truth in ((ab, 0.2), (ac, 0.15), (bc, 0.15)):
-        assert wall.thickness_source == "measured"
-        assert abs(wall.thickness - truth) <= 0.05
+        assert wall.thickness_source in ("measured", "pooled")
+        assert abs(wall.thickness - truth) <= 0.02
+    # the storey's pooled thickness: A|C and B|C agree (0.15), A|B keeps its own 0.2 (more than 0.04 off)
+    assert ab.thickness_source == "measured" and ac.thickness_source == bc.thickness_source == "pooled"
+    assert ac.thickness == bc.thickness
     # the centre line of A|B lies midway, at x = 5.1, and spans the wall
     (x0, y0), (x1, y1) = ab.line
     assert x0 == pytest.approx(5.1, abs=0.03) and x1 == pytest.approx(5.1, abs=0.03)
@@ -326,7 +329,7 @@ def test_a_grid_of_rooms_shares_every_inner_wall() -> None:
     _, plan = _plan(recs)
     shared = [w for w in plan.walls if len(w.rooms) == 2]
     assert len(plan.rooms) == 9 and len(shared) == 12 and len(plan.walls) - len(shared) == 12
-    assert all(w.thickness_source == "measured" and abs(w.thickness - 0.15) <= 0.05 for w in shared)
+    assert all(w.thickness_source == "pooled" and abs(w.thickness - 0.15) <= 0.05 for w in shared)
     assert sum(r.area for r in plan.rooms) == pytest.approx(9 * 16.0, rel=0.01)
     polys = [Polygon(r.polygon) for r in plan.rooms]
     assert all(polys[a].intersection(polys[b]).area < 1e-9 for a in range(9) for b in range(a + 1, 9))

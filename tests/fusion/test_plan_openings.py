@@ -1,4 +1,5 @@
-"""``layoutmvs.fusion.plan_openings``: openings seen in the panoramas, on a three-room storey rendered by
+"""``layoutmvs.fusion.plan_openings``: openings seen in the panoramas (and how the plan joins them with the floor
+crossings; the storey's pooled wall thickness), on a three-room storey rendered by
 ``generate --storey``'s renderer where the truth is known.
 
 ``A`` (0..4 x 0..3) and ``B`` (4.15..8 x 0..3) share a 0.15 m wall at x = 4.075 with a 0.9 m door (y 1.05..1.95,
@@ -15,8 +16,10 @@ import pytest
 import torch
 from shapely.geometry import Polygon
 
-from layoutmvs.fusion.plan_openings import ViewImage, ViewsEvidence, _Sampler, photometric_openings
-from layoutmvs.fusion.plan_partition import Room, SharedWall
+from layoutmvs.formats.plan import PlanSettings
+from layoutmvs.fusion.plan import _joined
+from layoutmvs.fusion.plan_openings import PhotoInterval, ViewImage, ViewsEvidence, _Sampler, photometric_openings
+from layoutmvs.fusion.plan_partition import Room, SharedWall, pool_thickness
 from layoutmvs.geometry import yaw_pose
 from layoutmvs.synthetic.generate import random_look
 from layoutmvs.synthetic.rooms import SyntheticRoom
@@ -158,3 +161,40 @@ def test_a_world_point_samples_the_pixel_it_projects_to() -> None:
     assert got == pytest.approx([0.5, 0.25], abs=0.02)
     with pytest.raises(ValueError, match=r"\(H, 2H\)"):
         ViewImage(np.zeros((16, 16), dtype=np.float32), Tw.numpy())
+
+
+def _wall(t: float, source: str, length: float = 3.0) -> SharedWall:
+    n = np.array([1.0, 0.0])
+    return SharedWall((0, 1), n, 0.0, 0.0, length, t, source, (-t / 2, t / 2), (True, True), 90.0, False)
+
+
+def test_the_storeys_measured_walls_pool_their_thickness() -> None:
+    """The extent-weighted median of the measured gaps goes to the measured walls near it; a wall far from it
+    keeps its own, an assumed one its default; too few measured walls pool nothing."""
+    walls = [_wall(0.10, "measured"), _wall(0.14, "measured", 6.0), _wall(0.16, "measured"), _wall(0.45, "measured")]
+    walls.append(_wall(0.15, "assumed"))
+    assert pool_thickness(walls) == pytest.approx(0.14)  # weights 3, 6, 3, 3: the half (7.5) falls on 0.14
+    assert [(w.thickness, w.source) for w in walls] == [
+        (0.14, "pooled"), (0.14, "pooled"), (0.14, "pooled"), (0.45, "measured"), (0.15, "assumed"),
+    ]  # fmt: skip
+    two = [_wall(0.10, "measured"), _wall(0.2, "measured")]
+    assert pool_thickness(two) is None and [w.thickness for w in two] == [0.10, 0.2]
+
+
+def test_floor_crossings_join_the_photometric_openings_they_overlap() -> None:
+    """The pixels give the extent, the floor crossing adds its views and its evidence; a crossing alone stays."""
+    rooms = [
+        Room(Polygon(ROOMS["A"]), ["a1", "a2"], ["A"], FLOOR, CEIL),
+        Room(Polygon(ROOMS["B"]), ["b1"], ["B"], 0, 2),
+    ]
+    walls = [_wall(0.15, "measured"), _wall(0.15, "measured")]
+    photo = [
+        [PhotoInterval(1.0, 1.9, frozenset({"a1", "b1"}), 0.5), PhotoInterval(2.0, 2.1, frozenset({"a1"}), 0.4)],
+        [],
+    ]
+    floor = [(0, 0.2, 1.5, ["a2"]), (1, 0.5, 1.0, ["a1"])]
+    got = _joined(floor, photo, rooms, walls, PlanSettings())
+    assert got == [
+        (0, 1.0, 1.9, ["a1", "a2", "b1"], ("floor", "photometric"), 0.5),  # the narrow 0.1 m one dropped
+        (1, 0.5, 1.0, ["a1"], ("floor",), None),
+    ]
