@@ -434,7 +434,8 @@ def plan_from_json(data: Any, where: str = _WHERE) -> StoreyPlan:
             raise ValueError(f"{at}.width: expected a number > 0, got {show(o['width'])}")
         kind = _enum(o["kind"], f"{at}.kind", OPENING_KINDS)
         views = _views(o["views"], f"{at}.views")
-        evidence, score = ("floor",), None
+        evidence: tuple[str, ...] = ("floor",)
+        score: float | None = None
         if v2:
             evidence = _evidence(o["evidence"], f"{at}.evidence")
             if not evidence or not set(evidence) <= set(sources):

@@ -186,11 +186,10 @@ def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, Views
         except (OSError, ValueError) as e:
             return scene, None, f"panorama {p.id!r} could not be read: {str(e).splitlines()[0]}"
         assert rgb is not None
-        grey = torch.as_tensor(np.asarray(rgb, dtype=np.float32).mean(axis=2) / 255.0)[None, None]
-        h = min(EVIDENCE_HEIGHT, int(grey.shape[-2]))
-        grey = resize_equirect(grey, h)[0, 0].clamp(0.0, 1.0).numpy()
+        full = torch.as_tensor(np.asarray(rgb, dtype=np.float32).mean(axis=2) / 255.0)[None, None]
+        h = min(EVIDENCE_HEIGHT, int(full.shape[-2]))
         p.image = None  # the full-size image is not kept
-        images[p.id] = ViewImage(grey, poses[p.id])
+        images[p.id] = ViewImage(resize_equirect(full, h)[0, 0].clamp(0.0, 1.0).numpy(), poses[p.id])
     return scene, ViewsEvidence(images, str(getattr(summary, "scene", ""))), ""
 
 
@@ -441,7 +440,8 @@ def build_plan(
         tops = []
         for sh in kept_shared:
             low = min(rooms[r].ceiling_z for r in sh.rooms)
-            tops.append(tuple(door_band_top(rooms[r].floor_z, low, units == "m") for r in sh.rooms))
+            a, b = (door_band_top(rooms[r].floor_z, low, units == "m") for r in sh.rooms)
+            tops.append((a, b))
         photo = photometric_openings(kept_shared, rooms, evidence, tops)
     found = _joined(_openings(rooms, kept_shared, by_id, s), photo, rooms, kept_shared, s)
     for w, s0, s1, views, ev, score in found:

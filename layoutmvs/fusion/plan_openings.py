@@ -300,7 +300,7 @@ def photometric_openings(
     images = evidence.images
     cams = {pid: np.asarray(im.T_world_cam, dtype=np.float64)[:3, 3] for pid, im in images.items()}
     sampler = _Sampler(images)
-    out = []
+    out: list[list[PhotoInterval]] = []
     for sh, band in zip(walls, band_tops, strict=True):
         n_cols = max(int(math.floor((sh.hi - sh.lo) / STEP)), 0)
         if n_cols < 2 * HALF_WINDOW + 1:
