@@ -320,7 +320,7 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
     # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.fusion.formats import FusedScene, scene_units
     from layoutmvs.fusion.fuse import fuse_records
-    from layoutmvs.fusion.plan import build_plan, panorama_rooms, split_plan_options
+    from layoutmvs.fusion.plan import reconstruction_plan, split_plan_options
 
     if not isinstance(rec, Reconstruction):
         rec = read_reconstruction(rec)
@@ -330,7 +330,7 @@ def fuse(rec: Reconstruction | PathLike, **options: Any) -> Any:
     result = fuse_records(rec.views, **options)
     units, note = scene_units(rec.summary)
     name = rec.summary.scene_name or rec.folder.name
-    plan = build_plan(result.scene, rec.views, settings, panorama_rooms(rec.summary), units).to_json()
+    plan = reconstruction_plan(result.scene, rec.summary, rec.views, settings, units).to_json()
     return FusedScene(rec, list(result.scene["rooms"]), units, note, True, str(name), plan=plan)
 
 

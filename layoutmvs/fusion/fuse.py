@@ -523,7 +523,7 @@ def fuse_reconstruction(
 
     from .export import scene_mesh_obj
     from .formats import scene_units
-    from .plan import build_plan, panorama_rooms, scene_views, split_plan_options
+    from .plan import reconstruction_plan, split_plan_options
     from .plan_draw import plan_svg
 
     pred, out = Path(pred_dir), Path(out_dir)
@@ -531,9 +531,7 @@ def fuse_reconstruction(
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
-    scene, evidence, _ = scene_views(recon.summary, recon.views)  # without the scene: openings from floors only
-    names = panorama_rooms(recon.summary, scene) if scene is not None else {}
-    plan = build_plan(result.scene, recon.views, settings, names, result.scene["units"], evidence)
+    plan = reconstruction_plan(result.scene, recon.summary, recon.views, settings, result.scene["units"])
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):

@@ -69,7 +69,7 @@ from layoutmvs.formats.plan import (
 from layoutmvs.formats.records import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
-from .plan_openings import ViewsEvidence, door_band_top, photometric_openings
+from .plan_openings import ViewsEvidence, WallPhoto, door_band_top, photometric_walls
 from .plan_partition import (
     MIN_DEPTH,
     SLIVER,
@@ -97,6 +97,7 @@ __all__ = [
     "split_plan_options",
     "panorama_rooms",
     "scene_views",
+    "reconstruction_plan",
 ]
 
 #: ``fuse``'s options that set the plan (``layoutmvs fuse --manhattan --wall-thickness --no-merge-open-plan``).
@@ -193,6 +194,16 @@ def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, Views
     return scene, ViewsEvidence(images, str(getattr(summary, "scene", ""))), ""
 
 
+def reconstruction_plan(
+    fused: Mapping[str, Any], summary: Any, records: Sequence[ViewRecord], settings: PlanSettings, units: str
+) -> StoreyPlan:
+    """:func:`build_plan` of a reconstruction as ``fuse`` makes it: the rooms named and the panoramas looked at
+    from the scene the ``summary`` names (:func:`scene_views`; without it, openings from the floors only)."""
+    scene, evidence, _ = scene_views(summary, records)
+    names = panorama_rooms(summary, scene) if scene is not None else {}
+    return build_plan(fused, records, settings, names, units, evidence)
+
+
 def scene_root(summary: Any) -> str | None:
     named = getattr(summary, "scene", None)
     return named if isinstance(named, str) else None
@@ -268,7 +279,7 @@ def _openings(
 
 def _joined(
     floor: Sequence[tuple[int, float, float, list[str]]],
-    photo: Sequence[Sequence[Any]],
+    photo: Sequence[WallPhoto],
     rooms: Sequence[Room],
     walls: Sequence[SharedWall],
     s: PlanSettings,
@@ -276,11 +287,11 @@ def _joined(
     """The openings of the two kinds of evidence per wall: each photometric interval at least ``min_opening`` long
     is one, with the views and the evidence of the floor crossings that overlap it (its extent is the pixels':
     a visible floor is a layout's coarse polygon, which often runs on along a wide passage to the wall's end); a
-    floor crossing that overlaps none stands on its own."""
+    floor crossing that overlaps none stands on its own, unless the images saw at least half of it closed."""
     out: list[list[Any]] = [
         [w, p.s0, p.s1, set(p.views), {"photometric"}, p.score]
-        for w, intervals in enumerate(photo)
-        for p in intervals
+        for w, wp in enumerate(photo)
+        for p in wp.intervals
         if p.s1 - p.s0 >= s.min_opening
     ]
     for w, s0, s1, views in floor:
@@ -288,7 +299,8 @@ def _joined(
         for o in hits:
             o[3] |= set(views)
             o[4].add("floor")
-        if not hits:
+        closed = sum(max(0.0, min(b, s1) - max(a, s0)) for a, b in photo[w].closed)
+        if not hits and closed < 0.5 * (s1 - s0):
             out.append([w, s0, s1, set(views), {"floor"}, None])
     return [
         (w, s0, s1, [v for r in walls[w].rooms for v in rooms[r].views if v in views],
@@ -435,14 +447,14 @@ def build_plan(
         )  # fmt: skip
     openings: list[PlanOpening] = []
     kept_shared = [sh for _, sh in shared_kept]
-    photo: list[list[Any]] = [[] for _ in kept_shared]
+    photo = [WallPhoto([], []) for _ in kept_shared]
     if evidence is not None:
         tops = []
         for sh in kept_shared:
             low = min(rooms[r].ceiling_z for r in sh.rooms)
             a, b = (door_band_top(rooms[r].floor_z, low, units == "m") for r in sh.rooms)
             tops.append((a, b))
-        photo = photometric_openings(kept_shared, rooms, evidence, tops)
+        photo = photometric_walls(kept_shared, rooms, evidence, tops)
     found = _joined(_openings(rooms, kept_shared, by_id, s), photo, rooms, kept_shared, s)
     for w, s0, s1, views, ev, score in found:
         sh = kept_shared[w]

@@ -37,7 +37,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ViewImage", "ViewsEvidence", "PhotoInterval", "photometric_openings", "door_band_top"]
+__all__ = [
+    "ViewImage",
+    "ViewsEvidence",
+    "PhotoInterval",
+    "WallPhoto",
+    "photometric_walls",
+    "photometric_openings",
+    "door_band_top",
+]
 
 STEP = 0.05  #: column spacing along the wall (scene units)
 ROWS = 16  #: heights sampled on the near face
@@ -85,6 +93,15 @@ class PhotoInterval:
     s1: float
     views: frozenset[str]
     score: float
+
+
+@dataclass(frozen=True)
+class WallPhoto:
+    """What the images say of one wall: its open ``intervals`` and its ``closed`` stretches ``(s0, s1)`` (runs of
+    columns with more closed votes than open ones, each column ``STEP`` wide)."""
+
+    intervals: list[PhotoInterval]
+    closed: list[tuple[float, float]]
 
 
 def door_band_top(floor_z: float, ceiling_z: float, metres: bool) -> float:
@@ -289,7 +306,17 @@ def photometric_openings(
     evidence: ViewsEvidence,
     band_tops: Sequence[tuple[float, float]],
 ) -> list[list[PhotoInterval]]:
-    """Per shared wall (``plan_partition.SharedWall``) the open intervals the images show (module docstring).
+    """Per shared wall the open intervals the images show (:func:`photometric_walls`' ``intervals``)."""
+    return [w.intervals for w in photometric_walls(walls, rooms, evidence, band_tops)]
+
+
+def photometric_walls(
+    walls: Sequence[Any],
+    rooms: Sequence[Any],
+    evidence: ViewsEvidence,
+    band_tops: Sequence[tuple[float, float]],
+) -> list[WallPhoto]:
+    """Per shared wall (``plan_partition.SharedWall``) what the images show of it (module docstring).
 
     Args:
         walls: the shared walls (``rooms``, ``n``, ``d``, ``mid``, ``lo``, ``hi``, ``thickness``).
@@ -300,11 +327,11 @@ def photometric_openings(
     images = evidence.images
     cams = {pid: np.asarray(im.T_world_cam, dtype=np.float64)[:3, 3] for pid, im in images.items()}
     sampler = _Sampler(images)
-    out: list[list[PhotoInterval]] = []
+    out: list[WallPhoto] = []
     for sh, band in zip(walls, band_tops, strict=True):
         n_cols = max(int(math.floor((sh.hi - sh.lo) / STEP)), 0)
         if n_cols < 2 * HALF_WINDOW + 1:
-            out.append([])
+            out.append(WallPhoto([], []))
             continue
         s_cols = sh.lo + STEP * (np.arange(n_cols) + 0.5) + 0.5 * ((sh.hi - sh.lo) - STEP * n_cols)
         tally = np.zeros(n_cols, dtype=np.int64)
@@ -319,8 +346,21 @@ def photometric_openings(
                 for k in np.nonzero(vote > 0)[0]:
                     who[k] |= agree[k]
         is_open = (tally > 0) & (opens > 0)
-        out.append(_intervals(s_cols, is_open, opens, margin_sum, who, float(sh.lo), float(sh.hi)))
+        runs = _runs(tally < 0, 0.0)
+        closed = [(float(s_cols[a] - STEP / 2), float(s_cols[b] + STEP / 2)) for a, b in runs]
+        out.append(WallPhoto(_intervals(s_cols, is_open, opens, margin_sum, who, float(sh.lo), float(sh.hi)), closed))
     return out
+
+
+def _runs(mask: np.ndarray, fill: float) -> list[list[int]]:
+    """``[first, last]`` column of each run of ``mask``, gaps up to ``fill`` long bridged."""
+    runs: list[list[int]] = []
+    for k in np.nonzero(mask)[0]:
+        if runs and (k - runs[-1][1] - 1) * STEP <= fill + 1e-9:
+            runs[-1][1] = int(k)
+        else:
+            runs.append([int(k), int(k)])
+    return runs
 
 
 def _intervals(
@@ -334,14 +374,8 @@ def _intervals(
 ) -> list[PhotoInterval]:
     """Runs of open columns (closed gaps up to :data:`FILL` closed over), each reaching as far as the windows
     of its end columns (the evidence a column's score rests on), within the wall's extent ``[lo, hi]``."""
-    runs: list[list[int]] = []
-    for k in np.nonzero(is_open)[0]:
-        if runs and (k - runs[-1][1] - 1) * STEP <= FILL + 1e-9:
-            runs[-1][1] = int(k)
-        else:
-            runs.append([int(k), int(k)])
     out = []
-    for a, b in runs:
+    for a, b in _runs(is_open, FILL):
         sl = slice(a, b + 1)
         n = max(int(opens[sl].sum()), 1)
         views = frozenset().union(*who[sl])

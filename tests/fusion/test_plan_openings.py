@@ -18,7 +18,14 @@ from shapely.geometry import Polygon
 
 from layoutmvs.formats.plan import PlanSettings
 from layoutmvs.fusion.plan import _joined
-from layoutmvs.fusion.plan_openings import PhotoInterval, ViewImage, ViewsEvidence, _Sampler, photometric_openings
+from layoutmvs.fusion.plan_openings import (
+    PhotoInterval,
+    ViewImage,
+    ViewsEvidence,
+    WallPhoto,
+    _Sampler,
+    photometric_openings,
+)
 from layoutmvs.fusion.plan_partition import Room, SharedWall, pool_thickness
 from layoutmvs.geometry import yaw_pose
 from layoutmvs.synthetic.generate import random_look
@@ -182,19 +189,20 @@ def test_the_storeys_measured_walls_pool_their_thickness() -> None:
 
 
 def test_floor_crossings_join_the_photometric_openings_they_overlap() -> None:
-    """The pixels give the extent, the floor crossing adds its views and its evidence; a crossing alone stays."""
+    """The pixels give the extent, the floor crossing adds its views and its evidence; a crossing alone stays
+    unless the images saw at least half of it closed."""
     rooms = [
         Room(Polygon(ROOMS["A"]), ["a1", "a2"], ["A"], FLOOR, CEIL),
         Room(Polygon(ROOMS["B"]), ["b1"], ["B"], 0, 2),
     ]
     walls = [_wall(0.15, "measured"), _wall(0.15, "measured")]
-    photo = [
-        [PhotoInterval(1.0, 1.9, frozenset({"a1", "b1"}), 0.5), PhotoInterval(2.0, 2.1, frozenset({"a1"}), 0.4)],
-        [],
-    ]
-    floor = [(0, 0.2, 1.5, ["a2"]), (1, 0.5, 1.0, ["a1"])]
+    ivs = [PhotoInterval(1.0, 1.9, frozenset({"a1", "b1"}), 0.5), PhotoInterval(2.0, 2.1, frozenset({"a1"}), 0.4)]
+    photo = [WallPhoto(ivs, [(0.0, 0.9)]), WallPhoto([], [(0.0, 0.8), (2.3, 2.4)])]
+    floor = [(0, 0.2, 1.5, ["a2"]), (1, 0.5, 1.0, ["a1"]), (1, 2.0, 2.5, ["a2"])]
     got = _joined(floor, photo, rooms, walls, PlanSettings())
     assert got == [
         (0, 1.0, 1.9, ["a1", "a2", "b1"], ("floor", "photometric"), 0.5),  # the narrow 0.1 m one dropped
-        (1, 0.5, 1.0, ["a1"], ("floor",), None),
-    ]
+        (1, 2.0, 2.5, ["a2"], ("floor",), None),  # 0.1 of its 0.5 seen closed: it stays
+    ]  # 0.5..1.0 is gone: the images saw 0.3 of its 0.5 closed
+    photo[1] = WallPhoto([], [])
+    assert _joined(floor, photo, rooms, walls, PlanSettings())[1] == (1, 0.5, 1.0, ["a1"], ("floor",), None)
