@@ -43,7 +43,8 @@ within ``match_tol``) and was measured. Stages, each deterministic:
    passes through it; a camera inside a visible floor implies a crossing, the floor being star-shaped from its
    camera). Every photometric interval of at least ``min_opening`` is an opening, with the views and evidence of
    the floor crossings of at least ``min_opening`` that overlap it (its extent the pixels'); a floor crossing
-   that overlaps none is one of its own, unless the images saw half of it or more closed. Width: its length; ``passage`` above ``passage_width``, else ``door``.
+   that overlaps none is one of its own, unless the images saw half of it or more closed. Width: its length;
+   ``passage`` above ``passage_width``, else ``door``.
 
 Room ids ``R1, R2, ...`` by area (largest first), walls ``W1, ...`` shared ones first (by their rooms), then
 each room's outer walls in polygon order; openings ``O1, ...`` by wall and position.
