@@ -70,7 +70,7 @@ from layoutmvs.formats.plan import (
 from layoutmvs.formats.records import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
-from .plan_openings import ViewsEvidence, WallPhoto, door_band_top, photometric_walls
+from .plan_openings import ViewImage, ViewsEvidence, WallPhoto, door_band_top, photometric_walls
 from .plan_partition import (
     MIN_DEPTH,
     SLIVER,
@@ -128,6 +128,7 @@ def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], Plan
 def _named_scene(summary: Any) -> Any:
     """The scene a reconstruction's summary names (images not decoded); ``None`` when it is gone or no longer
     matches (other panoramas, poses or image sizes)."""
+    # lazy: the scene reader (and PIL, for the identity check) only when a plan is named after a scene
     from pathlib import Path
 
     from layoutmvs.formats.folder import read_scene
@@ -172,8 +173,6 @@ def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, Views
 
     from layoutmvs.formats.folder import load_panorama
     from layoutmvs.geometry.sampling import resize_equirect
-
-    from .plan_openings import ViewImage
 
     scene = _named_scene(summary)
     if scene is None:
