@@ -182,6 +182,7 @@ def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, Views
     for p in scene.panoramas:
         if p.id not in poses:
             continue
+        p.files = {}  # the image only: no depth, semantic or layout maps are decoded
         try:
             rgb = load_panorama(p, scene_root(summary)).image
         except (OSError, ValueError) as e:
