@@ -24,7 +24,7 @@ over) form an interval, which reaches as far as its end columns' windows (the ev
 :func:`photometric_openings` returns the intervals per wall, the views that show them (the views that voted open
 and the sources that agreed with them) and each interval's score (the mean margin of its open votes).
 
-Everything is numpy plus the package's equirectangular camera, sampler and blur (:mod:`layoutmvs.geometry`,
+Everything is numpy plus the package's equirectangular camera and blur (:mod:`layoutmvs.geometry`,
 :mod:`layoutmvs.models.ncc`); a pure function of the plan's geometry and the images.
 """
 
@@ -151,25 +151,31 @@ class _Sampler:
         self.cache: dict[str, Any] = {}
 
     def sample(self, pid: str, X: np.ndarray) -> np.ndarray:
-        """Grey levels of world points ``X`` ``(N, 3)`` in view ``pid``."""
+        """Grey levels of world points ``X`` ``(N, 3)`` in view ``pid``: bilinear between the pixel centres,
+        wrapping across the seam, rows clamped at the poles (as :func:`~layoutmvs.geometry.sampling.sample_equirect`,
+        which pads the whole image on every call: too slow for the many small lookups here)."""
         # lazy: torch is only needed when the plan has images to look at
         import torch
 
-        from layoutmvs.geometry.camera import bearing_to_pixel, pixel_to_normalized
-        from layoutmvs.geometry.sampling import sample_equirect
+        from layoutmvs.geometry.camera import bearing_to_pixel
         from layoutmvs.models.ncc import gaussian_blur
 
         img = self.images[pid]
         if pid not in self.cache:
             g = torch.as_tensor(np.asarray(img.grey, dtype=np.float32))[None, None]
-            self.cache[pid] = gaussian_blur(g, BLUR)
+            self.cache[pid] = gaussian_blur(g, BLUR)[0, 0].numpy().astype(np.float64)
         g = self.cache[pid]
-        H, W = g.shape[-2:]
+        H, W = g.shape
         T = np.asarray(img.T_world_cam, dtype=np.float64)
         local = (X - T[:3, 3]) @ T[:3, :3]  # world -> camera frame
-        uv = bearing_to_pixel(torch.as_tensor(local, dtype=torch.float32), H, W)
-        grid = pixel_to_normalized(uv, H, W).reshape(1, 1, -1, 2)
-        return np.asarray(sample_equirect(g, grid)[0, 0, 0].numpy(), dtype=np.float64)
+        uv = bearing_to_pixel(torch.as_tensor(local, dtype=torch.float64), H, W).numpy()
+        x, y = uv[:, 0] - 0.5, np.clip(uv[:, 1] - 0.5, 0.0, H - 1.0)
+        j0, i0 = np.floor(x).astype(np.int64), np.minimum(np.floor(y).astype(np.int64), H - 2)
+        fx, fy = x - j0, y - i0
+        j0, j1 = j0 % W, (j0 + 1) % W
+        top = g[i0, j0] * (1 - fx) + g[i0, j1] * fx
+        bottom = g[i0 + 1, j0] * (1 - fx) + g[i0 + 1, j1] * fx
+        return np.asarray(top * (1 - fy) + bottom * fy)
 
 
 def _patch_ncc(ref: np.ndarray, src: np.ndarray, valid: np.ndarray) -> np.ndarray:
