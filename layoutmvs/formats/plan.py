@@ -2,10 +2,13 @@
 frozen records and the one reader / writer of the file.
 
 :func:`plan_from_json` checks everything it reads (one ``ValueError`` ``"plan.json: <field>: <rule>"``):
-the version, the units, the settings, rooms (ids ``R<n>``, simple counter-clockwise polygons, heights,
+the version (2 written; 1 read too: it has no ``opening_sources`` nor per-opening ``evidence`` / ``score``,
+which read as ``("floor",)``, ``("floor",)``, ``None``: version 1 found openings from the floors only), the
+units, the settings, the opening sources, rooms (ids ``R<n>``, simple counter-clockwise polygons, heights,
 views, their walls' ids and confidences), walls (ids ``W<n>``, one or two rooms of the plan, a centre line
-of two distinct points, a thickness in (0, 10]) and openings (ids ``O<n>``, a wall of the plan and its rooms,
-a width > 0, ``door`` / ``passage``), and that no two rooms overlap (within 1e-6 of the storey's area).
+of two distinct points, a thickness in (0, 10], ``measured`` / ``pooled`` / ``assumed``) and openings (ids
+``O<n>``, a wall of the plan and its rooms, a width > 0, ``door`` / ``passage``, evidence among the plan's
+sources, a score in [-2, 2] or null), and that no two rooms overlap (within 1e-6 of the storey's area).
 """
 
 from __future__ import annotations
