@@ -501,7 +501,7 @@ def fuse_reconstruction(
 
     from .export import scene_mesh_obj
     from .formats import scene_units
-    from .plan import build_plan, panorama_rooms, split_plan_options
+    from .plan import reconstruction_plan, split_plan_options
     from .plan_draw import plan_svg
 
     pred, out = Path(pred_dir), Path(out_dir)
@@ -509,7 +509,7 @@ def fuse_reconstruction(
     recon = read_reconstruction(pred)
     result = fuse_records(recon.views, **options)
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
-    plan = build_plan(result.scene, recon.views, settings, panorama_rooms(recon.summary), result.scene["units"])
+    plan = reconstruction_plan(result.scene, recon.summary, recon.views, settings, result.scene["units"])
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):

@@ -26,19 +26,25 @@ within ``match_tol``) and was measured. Stages, each deterministic:
    line (midway) and the extent (the union of the overlaps of the pairs within 0.1 of both faces; the other pairs
    overlapping that extent are outvoted, one wall per stretch); the thickness is the gap when
    both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
-   (``assumed``). Each room is cut back to (or filled out to) its face at centre -/+ thickness / 2 over the
-   extent. What still overlaps afterwards is taken from the room later in order.
+   (``assumed``); with 3 or more measured walls, those near the storey's weighted median gap take it
+   (``pooled``, :func:`~.plan_partition.pool_thickness`). Each room is cut back to (or filled out to) its face
+   at centre -/+ thickness / 2 over the extent. What still overlaps afterwards is taken from the room later in order.
 6. **Room walls.** The edges of each room's polygon on a shared wall's face belong to it; every other edge is
    an outer wall (one room, its face offset outward by ``default_thickness`` / 2, ``assumed``). Per room and
    wall: the length of its face and its confidence (``measured`` / ``inferred`` from the room's matching fused
    wall, ``assumed`` when it has none).
-7. **Openings.** A view of room I *crosses* a shared wall where its visible floor covers the wall's centre line
-   and also the line ``min_depth`` (0.1) beyond the far face (inside J); the crossings of all views of both
-   rooms are merged along the wall; a merged crossing of at least ``min_opening`` is an opening (width: its
-   length; ``passage`` above ``passage_width``, else ``door``; views: the crossing views, plus the views of
-   either room whose sight line to a camera of the other room, inside the crossing view's floor, passes
-   through it). A camera seen across the wall is evidence only through the crossing: a visible floor is
-   star-shaped from its camera, so a camera inside it implies a crossing there.
+7. **Openings.** Two kinds of evidence. *Photometric* (with ``evidence``, :mod:`.plan_openings`): each view
+   that sees a shared wall scores, column by column, the hypotheses that its rays end on the wall (matched in
+   its room's other views) or go through it onto the other room's far surfaces (matched in that room's views);
+   runs of open columns are intervals. *Floor*: a view of room I *crosses* a shared wall where its visible
+   floor covers the wall's centre line and also the line ``min_depth`` (0.1) beyond the far face (inside J);
+   the crossings of all views of both rooms are merged along the wall (views: the crossing views, plus the
+   views of either room whose sight line to a camera of the other room, inside the crossing view's floor,
+   passes through it; a camera inside a visible floor implies a crossing, the floor being star-shaped from its
+   camera). Every photometric interval of at least ``min_opening`` is an opening, with the views and evidence of
+   the floor crossings of at least ``min_opening`` that overlap it (its extent the pixels'); a floor crossing
+   that overlaps none is one of its own, unless the images saw half of it or more closed. Width: its length;
+   ``passage`` above ``passage_width``, else ``door``.
 
 Room ids ``R1, R2, ...`` by area (largest first), walls ``W1, ...`` shared ones first (by their rooms), then
 each room's outer walls in polygon order; openings ``O1, ...`` by wall and position.
@@ -64,6 +70,7 @@ from layoutmvs.formats.plan import (
 from layoutmvs.formats.record_types import ViewRecord
 from layoutmvs.formats.validate import MAX_CORNERS
 
+from .plan_openings import ViewImage, ViewsEvidence, WallPhoto, door_band_top, photometric_walls
 from .plan_partition import (
     MIN_DEPTH,
     SLIVER,
@@ -76,13 +83,23 @@ from .plan_partition import (
     mod90_diff,
     parse_rooms,
     partition,
+    pool_thickness,
     resolve_overlaps,
     shared_walls,
     wall_segment,
 )
 from .polygons import as_polygon, at_most_corners, largest_part
 
-__all__ = ["build_plan", "PLAN_OPTIONS", "plan_settings", "split_plan_options", "panorama_rooms"]
+__all__ = [
+    "build_plan",
+    "ViewsEvidence",
+    "PLAN_OPTIONS",
+    "plan_settings",
+    "split_plan_options",
+    "panorama_rooms",
+    "scene_views",
+    "reconstruction_plan",
+]
 
 #: ``fuse``'s options that set the plan (``layoutmvs fuse --manhattan --wall-thickness --no-merge-open-plan``).
 PLAN_OPTIONS = {"manhattan": "manhattan", "wall_thickness": "default_thickness", "merge_open_plan": "merge_open_plan"}
@@ -108,10 +125,10 @@ def split_plan_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], Plan
     return rest, plan_settings(**{k: v for k, v in options.items() if k in PLAN_OPTIONS})
 
 
-def panorama_rooms(summary: Any) -> dict[str, str | None]:
-    """The pose file's ``room`` of each panorama of the scene a summary names: the panorama's ``room``, else the
-    imported label (``metadata.pano_rooms``, where ``import poses`` keeps them); ``{}`` when the scene is gone or no
-    longer matches."""
+def _named_scene(summary: Any) -> Any:
+    """The scene a reconstruction's summary names (images not decoded); ``None`` when it is gone or no longer
+    matches (other panoramas, poses or image sizes)."""
+    # lazy: the scene reader (and PIL, for the identity check) only when a plan is named after a scene
     from pathlib import Path
 
     from layoutmvs.formats.folder import read_scene
@@ -119,11 +136,21 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
 
     named = getattr(summary, "scene", None)
     if not isinstance(named, str) or not (Path(named) / "scene.json").is_file():
-        return {}
+        return None
     try:
         scene = read_scene(named, load_images=False)
         check_scene_identity(summary, scene, "reconstruction")
     except ValueError:
+        return None
+    return scene
+
+
+def panorama_rooms(summary: Any, scene: Any = None) -> dict[str, str | None]:
+    """The pose file's ``room`` of each panorama of the scene a summary names: the panorama's ``room``, else the
+    imported label (``metadata.pano_rooms``, where ``import poses`` keeps them); ``{}`` when the scene is gone or no
+    longer matches. ``scene``: that scene when already read (:func:`scene_views`)."""
+    scene = scene if scene is not None else _named_scene(summary)
+    if scene is None:
         return {}
     labels = scene.metadata.get("pano_rooms")
     labels = labels if isinstance(labels, dict) else {}
@@ -132,6 +159,55 @@ def panorama_rooms(summary: Any) -> dict[str, str | None]:
         name = p.room if p.room is not None else labels.get(p.id)
         out[p.id] = name if isinstance(name, str) and 0 < len(name) <= 200 else None
     return out
+
+
+#: The working height of the panoramas the plan looks at (``scene_views``).
+EVIDENCE_HEIGHT = 256
+
+
+def scene_views(summary: Any, records: Sequence[ViewRecord]) -> tuple[Any, ViewsEvidence | None, str]:
+    """``(scene, evidence, why)``: the scene a summary names, the :class:`ViewsEvidence` of its panoramas (grey, at
+    :data:`EVIDENCE_HEIGHT` or less, posed by the records) and, when there is none, why (one line)."""
+    # lazy: torch and the image decoder only for a plan that looks at the panoramas
+    import torch
+
+    from layoutmvs.formats.folder import load_panorama
+    from layoutmvs.geometry.sampling import resize_equirect
+
+    scene = _named_scene(summary)
+    if scene is None:
+        return None, None, "the scene the reconstruction names is gone or no longer matches"
+    poses = {r.pano_id: np.asarray(r.T_world_cam, dtype=np.float64) for r in records}
+    images = {}
+    for p in scene.panoramas:
+        if p.id not in poses:
+            continue
+        p.files = {}  # the image only: no depth, semantic or layout maps are decoded
+        try:
+            rgb = load_panorama(p, scene_root(summary)).image
+        except (OSError, ValueError) as e:
+            return scene, None, f"panorama {p.id!r} could not be read: {str(e).splitlines()[0]}"
+        assert rgb is not None
+        full = torch.as_tensor(np.asarray(rgb, dtype=np.float32).mean(axis=2) / 255.0)[None, None]
+        h = min(EVIDENCE_HEIGHT, int(full.shape[-2]))
+        p.image = None  # the full-size image is not kept
+        images[p.id] = ViewImage(resize_equirect(full, h)[0, 0].clamp(0.0, 1.0).numpy(), poses[p.id])
+    return scene, ViewsEvidence(images, str(getattr(summary, "scene", ""))), ""
+
+
+def reconstruction_plan(
+    fused: Mapping[str, Any], summary: Any, records: Sequence[ViewRecord], settings: PlanSettings, units: str
+) -> StoreyPlan:
+    """:func:`build_plan` of a reconstruction as ``fuse`` makes it: the rooms named and the panoramas looked at
+    from the scene the ``summary`` names (:func:`scene_views`; without it, openings from the floors only)."""
+    scene, evidence, _ = scene_views(summary, records)
+    names = panorama_rooms(summary, scene) if scene is not None else {}
+    return build_plan(fused, records, settings, names, units, evidence)
+
+
+def scene_root(summary: Any) -> str | None:
+    named = getattr(summary, "scene", None)
+    return named if isinstance(named, str) else None
 
 
 # ------------------------------------------------------------------------------------------ room walls, openings
@@ -202,6 +278,38 @@ def _openings(
     return out
 
 
+def _joined(
+    floor: Sequence[tuple[int, float, float, list[str]]],
+    photo: Sequence[WallPhoto],
+    rooms: Sequence[Room],
+    walls: Sequence[SharedWall],
+    s: PlanSettings,
+) -> list[tuple[int, float, float, list[str], tuple[str, ...], float | None]]:
+    """The openings of the two kinds of evidence per wall: each photometric interval at least ``min_opening`` long
+    is one, with the views and the evidence of the floor crossings that overlap it (its extent is the pixels':
+    a visible floor is a layout's coarse polygon, which often runs on along a wide passage to the wall's end); a
+    floor crossing that overlaps none stands on its own, unless the images saw at least half of it closed."""
+    out: list[list[Any]] = [
+        [w, p.s0, p.s1, set(p.views), {"photometric"}, p.score]
+        for w, wp in enumerate(photo)
+        for p in wp.intervals
+        if p.s1 - p.s0 >= s.min_opening
+    ]
+    for w, s0, s1, views in floor:
+        hits = [o for o in out if o[0] == w and min(o[2], s1) > max(o[1], s0) and "photometric" in o[4]]
+        for o in hits:
+            o[3] |= set(views)
+            o[4].add("floor")
+        closed = sum(max(0.0, min(b, s1) - max(a, s0)) for a, b in photo[w].closed)
+        if not hits and closed < 0.5 * (s1 - s0):
+            out.append([w, s0, s1, set(views), {"floor"}, None])
+    return [
+        (w, s0, s1, [v for r in walls[w].rooms for v in rooms[r].views if v in views],
+         tuple(e for e in ("floor", "photometric") if e in ev), None if sc is None else round(sc, 6))
+        for w, s0, s1, views, ev, sc in sorted(out, key=lambda o: (o[0], o[1], o[2]))
+    ]  # fmt: skip
+
+
 def _room_walls(
     r: int, poly: Any, rooms: Sequence[Room], walls: Sequence[SharedWall], s: PlanSettings
 ) -> list[tuple[int | None, float, str, np.ndarray, float | None]]:
@@ -259,6 +367,7 @@ def build_plan(
     settings: PlanSettings | None = None,
     names: Mapping[str, str | None] | None = None,
     units: str = "m",
+    evidence: ViewsEvidence | None = None,
 ) -> StoreyPlan:
     """The storey plan of a fused scene (module docstring).
 
@@ -268,6 +377,9 @@ def build_plan(
         settings: :class:`~layoutmvs.formats.plan.PlanSettings` (default: its defaults).
         names: each panorama's ``room`` (the pose file's), for the rooms' names.
         units: the scene's units, written with the plan.
+        evidence: the panoramas (grey images and the records' poses) for the openings they show through a wall
+            (:mod:`~layoutmvs.fusion.plan_openings`); ``None``: openings from the visible floors only (the plan's
+            ``opening_sources`` says which).
     """
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.formats.record_types import as_view_record
@@ -284,6 +396,7 @@ def build_plan(
     partition(rooms, by_id, s)
     rooms = [r for r in rooms if not r.poly.is_empty]
     shared = shared_walls(rooms, s)
+    pool_thickness(shared)
     fit_faces(rooms, shared, s)
     resolve_overlaps(rooms)
     polys = [_final_polygon(r.poly) if not r.poly.is_empty else r.poly for r in rooms]
@@ -335,14 +448,24 @@ def build_plan(
         )  # fmt: skip
     openings: list[PlanOpening] = []
     kept_shared = [sh for _, sh in shared_kept]
-    for w, s0, s1, views in sorted(_openings(rooms, kept_shared, by_id, s), key=lambda o: (o[0], o[1])):
+    photo = [WallPhoto([], []) for _ in kept_shared]
+    if evidence is not None:
+        tops = []
+        for sh in kept_shared:
+            low = min(rooms[r].ceiling_z for r in sh.rooms)
+            a, b = (door_band_top(rooms[r].floor_z, low, units == "m") for r in sh.rooms)
+            tops.append((a, b))
+        photo = photometric_walls(kept_shared, rooms, evidence, tops)
+    found = _joined(_openings(rooms, kept_shared, by_id, s), photo, rooms, kept_shared, s)
+    for w, s0, s1, views, ev, score in found:
         sh = kept_shared[w]
         width = float(s1 - s0)
         c = sh.point(sh.mid, 0.5 * (s0 + s1))
         wall = plan_walls[w]
         openings.append(
             PlanOpening(f"O{len(openings) + 1}", wall.id, (wall.rooms[0], wall.rooms[-1]), (float(c[0]), float(c[1])),
-                        width, "passage" if width > s.passage_width else "door", tuple(views))
+                        width, "passage" if width > s.passage_width else "door", tuple(views), ev, score)
         )  # fmt: skip
     dirs = None if a is None else (round(a, 6), round(a + 90.0, 6))
-    return StoreyPlan(units, s, dirs, tuple(snaps), tuple(plan_rooms), tuple(plan_walls), tuple(openings))
+    sources = ("floor", "photometric") if evidence is not None else ("floor",)
+    return StoreyPlan(units, s, dirs, tuple(snaps), tuple(plan_rooms), tuple(plan_walls), tuple(openings), sources)
