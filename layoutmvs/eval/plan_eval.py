@@ -12,6 +12,7 @@ Pure functions of polygons, ids and numbers (shapely, scipy), so each can be che
   partition);
 * ``opening_recall``: the share of true openings with a plan opening on the same (matched) pair of rooms whose
   centre lies within ``tol`` (0.5 m) of the true one (each plan opening used once); ``None`` without true openings;
+* ``opening_precision``: the share of the plan's openings so matched to a true one; ``None`` without plan openings;
 * ``wall_thickness_error``: the mean ``|t_plan - t_true|`` over the true walls between two rooms matched to a
   plan wall between the matched rooms whose centre line's midpoint lies within ``tol`` of the true line;
   ``None`` without true walls.
@@ -35,7 +36,9 @@ __all__ = [
     "room_ious",
     "area_error",
     "overlap_ratio",
+    "match_openings",
     "opening_recall",
+    "opening_precision",
     "wall_thickness_error",
     "evaluate_plan",
 ]
@@ -106,18 +109,16 @@ def overlap_ratio(plan_polygons: Sequence[Any]) -> float:
     return float(s / total) if total > 0 else 0.0
 
 
-def opening_recall(
+def match_openings(
     true_openings: Sequence[Mapping[str, Any]],
     plan_openings: Sequence[Mapping[str, Any]],
     plan_to_true: Mapping[str, str],
     tol: float = 0.5,
-) -> float | None:
-    """Share of ``true_openings`` (``rooms``, ``center``) found by ``plan_openings`` (``rooms`` as plan room ids,
-    ``center``): same pair of rooms once mapped by ``plan_to_true`` (plan id -> true id), centre within ``tol``."""
-    if not true_openings:
-        return None
+) -> int:
+    """How many of ``true_openings`` (``rooms``, ``center``) are found by ``plan_openings`` (``rooms`` as plan room
+    ids, ``center``): same pair of rooms once mapped by ``plan_to_true`` (plan id -> true id), centre within
+    ``tol``, the nearest unused plan opening taken for each true one in turn (each plan opening used once)."""
     used: set[int] = set()
-    found = 0
     for t in true_openings:
         pair = set(t["rooms"])
         best, best_d = None, tol
@@ -129,8 +130,32 @@ def opening_recall(
                 best, best_d = k, d
         if best is not None:
             used.add(best)
-            found += 1
-    return found / len(true_openings)
+    return len(used)
+
+
+def opening_recall(
+    true_openings: Sequence[Mapping[str, Any]],
+    plan_openings: Sequence[Mapping[str, Any]],
+    plan_to_true: Mapping[str, str],
+    tol: float = 0.5,
+) -> float | None:
+    """Share of ``true_openings`` found (:func:`match_openings`); ``None`` without true openings."""
+    if not true_openings:
+        return None
+    return match_openings(true_openings, plan_openings, plan_to_true, tol) / len(true_openings)
+
+
+def opening_precision(
+    true_openings: Sequence[Mapping[str, Any]],
+    plan_openings: Sequence[Mapping[str, Any]],
+    plan_to_true: Mapping[str, str],
+    tol: float = 0.5,
+) -> float | None:
+    """Share of ``plan_openings`` that match a true opening (:func:`match_openings`): recall alone is met by
+    openings everywhere. ``None`` when the plan has no openings or the truth has none recorded."""
+    if not plan_openings or not true_openings:
+        return None
+    return match_openings(true_openings, plan_openings, plan_to_true, tol) / len(plan_openings)
 
 
 def _line_distance(p: Any, line: Any) -> float:
@@ -184,7 +209,7 @@ def evaluate_plan(plan: Any, scene: Any, scene_dir: str | Path | None = None) ->
 
     Returns:
         ``{"plan_iou", "room_iou", "room_ious", "area_error", "rooms": {"plan", "true"}, "overlap",
-        "opening_recall", "wall_thickness_error", "matched": {plan room id: true room id}}``.
+        "opening_recall", "opening_precision", "wall_thickness_error", "matched": {plan room id: true room id}}``.
     """
     polys = [r.polygon for r in plan.rooms]
     true_polys = {r.id: r.floor_polygon for r in scene.rooms}
@@ -192,6 +217,7 @@ def evaluate_plan(plan: Any, scene: Any, scene_dir: str | Path | None = None) ->
     ious = room_ious(polys, true_polys, match)
     plan_to_true = {plan.rooms[i].id: t for i, t in match.items()}
     openings = [{"rooms": list(o.rooms), "center": list(o.center)} for o in plan.openings]
+    true_openings = _truth(scene, "openings", scene_dir)
     walls = [{"rooms": list(w.rooms), "line": [list(p) for p in w.line], "thickness": w.thickness} for w in plan.walls]
     return {
         "plan_iou": plan_iou(polys, list(true_polys.values())) if polys and true_polys else 0.0,
@@ -200,7 +226,8 @@ def evaluate_plan(plan: Any, scene: Any, scene_dir: str | Path | None = None) ->
         "area_error": area_error(polys, true_polys, match),
         "rooms": {"plan": len(plan.rooms), "true": len(scene.rooms)},
         "overlap": overlap_ratio(polys),
-        "opening_recall": opening_recall(_truth(scene, "openings", scene_dir), openings, plan_to_true),
+        "opening_recall": opening_recall(true_openings, openings, plan_to_true),
+        "opening_precision": opening_precision(true_openings, openings, plan_to_true),
         "wall_thickness_error": wall_thickness_error(_truth(scene, "walls", scene_dir), walls, plan_to_true),
         "matched": plan_to_true,
     }

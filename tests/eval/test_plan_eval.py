@@ -11,6 +11,7 @@ from layoutmvs.eval.plan_eval import (
     area_error,
     evaluate_plan,
     match_rooms,
+    opening_precision,
     opening_recall,
     overlap_ratio,
     plan_iou,
@@ -66,6 +67,12 @@ def test_opening_recall_and_wall_thickness_error() -> None:
     wrong_pair = [{"rooms": ["R1", "R3"], "center": [4.1, 1.5]}]
     assert opening_recall(true_open[:1], wrong_pair, plan_to_true) == 0.0
     assert opening_recall([], near, plan_to_true) is None
+    # precision: of the plan's openings, the share matching a true one (one used once: a duplicate is false)
+    two = near + [{"rooms": ["R1", "R2"], "center": [4.1, 1.6]}, {"rooms": ["R3", "R1"], "center": [2.2, 3.0]}]
+    assert opening_precision(true_open, two, plan_to_true) == pytest.approx(2 / 3)
+    assert opening_recall(true_open, two, plan_to_true) == 1.0
+    assert opening_precision(true_open, far, plan_to_true) == 0.0
+    assert opening_precision(true_open, [], plan_to_true) is None and opening_precision([], near, plan_to_true) is None
     true_walls = [
         {"rooms": ["A", "B"], "line": [[4.1, 0], [4.1, 3]], "thickness": 0.2},
         {"rooms": ["A"], "line": [[0, 0], [0, 3]], "thickness": 0.15},
