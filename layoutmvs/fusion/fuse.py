@@ -20,7 +20,8 @@ Fusion turns the per-view layouts into one scene:
    (elements alone in their cluster keep their own); each view is re-written as a record of
    docs/design.md's "Reconstruction output" with its own 2D layout, so ``layoutmvs evaluate`` scores the
    fused layouts like any reconstruction. With ``mode="room"`` each view's layout depth and floor
-   polygon are instead those of its fused room (the one scene, seen from the view).
+   polygon are instead those of its fused room (the one scene, seen from the view); :func:`fuse_reconstruction`
+   then renders them from the view's room of the storey plan (:mod:`layoutmvs.fusion.plan_render`).
 4. **Scene.** Per room: floor and ceiling height (the heaviest cluster), the walls (fused planes with
    the stretch the views saw), and the floor polygon, the union of the room's fused per-view
    polygons. Written as ``scene_layout.json``, a mesh ``scene_layout.obj`` (floor, ceiling, one quad
@@ -525,6 +526,7 @@ def fuse_reconstruction(
     from .formats import scene_units
     from .plan import build_plan, panorama_rooms, split_plan_options
     from .plan_draw import plan_svg
+    from .plan_render import render_from_plan
 
     pred, out = Path(pred_dir), Path(out_dir)
     options, settings = split_plan_options(options)
@@ -532,6 +534,7 @@ def fuse_reconstruction(
     result = fuse_records(recon.views, **options)
     result.scene["units"] = scene_units(recon.summary)[0]  # the scene's units, never 'm' for another
     plan = build_plan(result.scene, recon.views, settings, panorama_rooms(recon.summary), result.scene["units"])
+    result = render_from_plan(result, plan)  # room mode: each view seen in its room of the plan
     with staged_output(out, "fusion", overwrite, inputs=[pred]) as tmp:
         per_pano = []
         for rec, rng in zip(result.records, result.layout_ranges, strict=True):
