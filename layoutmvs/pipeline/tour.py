@@ -73,7 +73,7 @@ __all__ = ["WRITTEN_BY", "STEPS", "TOUR_FUSION", "TourConfig", "run_tour", "adap
 _KINDS = {"import": "scene", "reconstruct": "reconstruction", "fuse": "fusion", "report": "report"}
 _CKPT = "layout.safetensors"
 
-#: The tour's fusion: every view rendered from its room's fused polygon, walls within 0.3 m fused. On the
+#: The tour's fusion: every view rendered from its room of the storey plan, walls within 0.3 m fused. On the
 #: 50-room benchmark after the room solve (docs/benchmarks.md, "The room solve") it is the best of the
 #: settings measured: photometric depth RMSE 0.230 -> 0.223 m, coherency 0.340 -> 0.191 m, 2D IoU 0.797 ->
 #: 0.863; ``fuse``'s own defaults (elements, 0.1 m) give 0.243 / 0.357 / 0.797.
