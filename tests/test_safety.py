@@ -221,8 +221,12 @@ def test_single_panorama_scenes(scene_mem: Scene, tmp_path: Path, capsys):
         out = tmp_path / method
         assert main(["reconstruct", str(root), "--out", str(out), "--method", method, "--no-progress"]) == 0
     capsys.readouterr()
-    assert main(["reconstruct", str(root), "--out", str(tmp_path / "ph"), "--method", "photometric"]) == 2
-    assert "panorama 'solo': no source view" in _one_error_line(capsys.readouterr().err)
+    # a multi-view method falls back to the 2D layout; no other view has a camera height: the fixed 1.6 m
+    assert main(["reconstruct", str(root), "--out", str(tmp_path / "ph"), "--method", "photometric"]) == 0
+    assert "panorama 'solo': it is the only panorama of room" in capsys.readouterr().err
+    rec = json.loads(record_path(tmp_path / "ph", "solo").read_text())
+    assert rec["method_info"]["fallback"] == "mono" and rec["method_info"]["camera_height_source"] == "fixed"
+    assert rec["camera_height"] == pytest.approx(1.6) and rec["source_ids"] == []
 
 
 # ------------------------------------------------------------------------------------------- big inputs

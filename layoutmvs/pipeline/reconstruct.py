@@ -11,8 +11,9 @@ Three stages, each its own function:
 2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record, a
    :class:`~layoutmvs.formats.record_types.ViewRecord` (:func:`~layoutmvs.methods.records.reconstruction_record`).
    Sources closer to the reference than :data:`MIN_BASELINE` give no parallax and are dropped; a view
-   left without a usable source falls back to the 2D layout at the fixed camera height and says so in
-   its record.
+   left without a usable source (every source too near, or alone in its room) falls back to its 2D layout,
+   lifted at the median camera height of the views that have sources (:func:`scale_fallbacks`; the fixed
+   camera height when none has) and says so in its record.
 3. :func:`reconstruct_scene` loops over the panoramas, writes the folder (:mod:`layoutmvs.formats.records`)
    atomically and returns it as a :class:`~layoutmvs.formats.record_types.Reconstruction` (the typed records
    it wrote). A panorama that fails is recorded as failed (a :class:`~layoutmvs.formats.record_types.FailedView`:
@@ -69,6 +70,7 @@ __all__ = [
     "plan_reconstruction",
     "reconstruct_scene",
     "select_sources",
+    "scale_fallbacks",
     "ViewFailed",
 ]
 
@@ -278,9 +280,9 @@ def plan_reconstruction(
     _check_gravity(scene)
     file_layouts = _read_layouts(Path(layouts_dir), scene) if layouts_dir is not None else {}
     # the registered capabilities (the built method declares the same: make_method checks it) decide the
-    # sources before any checkpoint loads, so a scene without enough views is refused at once
+    # sources before any checkpoint loads; a panorama alone in its room gets none (estimate_view falls back)
     src_index = [
-        select_sources(scene, i, sources, required=True) if spec.needs_sources else []
+        select_sources(scene, i, sources, required=False) if spec.needs_sources else []
         for i in range(len(scene.panoramas))
     ]
     with torch.random.fork_rng(devices=[]):
@@ -356,8 +358,16 @@ def estimate_view(plan: ReconstructionPlan, index: int) -> tuple[ViewEstimate, t
     )
     torch.manual_seed(_view_seed(plan.seed, index))
     if plan.fn.needs_sources and not usable:
-        reason = f"every source ({', '.join(near)}) is within {MIN_BASELINE} m of the reference: no parallax"
-        warnings.append(f"panorama {v.id!r}: {reason}; fell back to the 2D layout at {FIXED_CAMERA_HEIGHT} m")
+        if near:
+            reason = f"every source ({', '.join(near)}) is within {MIN_BASELINE} m of the reference: no parallax"
+        else:
+            room = plan.scene.panoramas[index].room
+            where = f"room {room!r}" if room is not None else "the scene"
+            reason = f"it is the only panorama of {where}: no source view"
+        warnings.append(
+            f"panorama {v.id!r}: {reason}; fell back to its 2D layout at the other views' median camera height "
+            f"({FIXED_CAMERA_HEIGHT} m when no view has one)"
+        )
         info = {"fallback": "mono", "fallback_reason": reason, "camera_height_source": "fixed"}
         estimate = layout_at_height(view, FIXED_CAMERA_HEIGHT, plan.method, info)
     else:
@@ -398,6 +408,23 @@ def record_view(
         raise ViewFailed(str(e)) from e
     rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
     return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
+
+
+def scale_fallbacks(estimates: dict[int, ViewEstimate]) -> float | None:
+    """The views that fell back to their 2D layout at :data:`FIXED_CAMERA_HEIGHT` (no usable source view), put at
+    the median camera height of the views that did not, in place (a layout lifted at a height scales with it about
+    the camera, so every plane's distance is scaled by ``median / FIXED_CAMERA_HEIGHT``); their ``info`` says
+    ``camera_height_source: "median_of_views"`` and ``camera_height_views`` (how many). Returns the median, or
+    ``None`` (every view fell back, or none did: nothing changes)."""
+    heights = [e.camera_height for e in estimates.values() if "fallback" not in e.info]
+    fell = [e for e in estimates.values() if e.info.get("camera_height_source") == "fixed" and "fallback" in e.info]
+    if not heights or not fell:
+        return None
+    h = float(np.median(heights))
+    for e in fell:
+        e.planes[:, 3] *= h / FIXED_CAMERA_HEIGHT
+        e.info.update(camera_height_source="median_of_views", camera_height_views=len(heights))
+    return h
 
 
 def _consensus(
@@ -486,6 +513,7 @@ def reconstruct_scene(
             warnings += warn
             seconds[i] = time.perf_counter() - t0
         bar.close()
+        scale_fallbacks(estimates)  # a view without a source view: the others' median camera height
         groups, solved = _consensus(plan, estimates, c) if estimates else ([], [])
         for i in sorted(estimates):
             pid = plan.views[i].id

@@ -38,7 +38,7 @@ from layoutmvs.methods import (
 )
 from layoutmvs.methods.mono import MonoOptions, make_mono
 from layoutmvs.methods.records import estimate_to_record
-from layoutmvs.pipeline.config import ReconstructConfig
+from layoutmvs.pipeline.config import ConsensusConfig, ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene, select_sources
 
 HAS_PHOTOMETRIC = importlib.util.find_spec("layoutmvs.models.photometric") is not None
@@ -495,9 +495,23 @@ def test_no_source_view(scene_mem: Scene, tmp_path: Path, true_layouts: Path) ->
     panos = [Panorama(p.id, p.T_world_cam, "r1" if p.id == "p2" else "r0", p.image) for p in scene_mem.panoramas]
     lonely = Scene("lonely", panos, [room, Room("r1", room.floor_z, room.ceiling_z, room.floor_polygon)])
     scene = write_scene(lonely, tmp_path / "lonely")
-    _assert_fails(
-        tmp_path, ValueError, "panorama 'p2': no source view", scene, layouts_dir=true_layouts, method="photometric"
+    # a multi-view method reconstructs the lonely panorama from its 2D layout at the others' median camera height
+    ph = reconstruct_scene(
+        scene, tmp_path / "ph", ReconstructConfig(method="photometric", layouts_dir=true_layouts), progress=False
     )
+    by = {r.pano_id: r for r in ph.views}
+    info = by["p2"].method_info
+    assert info["fallback"] == "mono" and info["fallback_reason"] == "it is the only panorama of room 'r1': no source view"
+    assert info["camera_height_source"] == "median_of_views" and info["camera_height_views"] == 2
+    assert by["p2"].source_ids == () and not any(e.measured for e in by["p2"].elements)
+    assert any("'p2': it is the only panorama of room 'r1'" in w for w in ph.summary.warnings)
+    # without the floor consensus the others keep their own heights: p2's is their median (of two: their mean)
+    cfg = ReconstructConfig(method="photometric", layouts_dir=true_layouts, consensus=ConsensusConfig(enabled=False))
+    alone = {r.pano_id: r for r in reconstruct_scene(scene, tmp_path / "ph1", cfg, progress=False).views}
+    h = 0.5 * (alone["p0"].camera_height + alone["p1"].camera_height)
+    assert alone["p2"].camera_height == pytest.approx(h, abs=1e-9) and abs(h - 1.6) > 1e-3
+    true_h = float(scene_mem.panoramas[2].T_world_cam[2, 3]) - room.floor_z
+    assert abs(by["p2"].camera_height - true_h) < abs(1.6 - true_h)  # nearer the truth than the fixed 1.6 m
     # methods that need no source reconstruct a lonely panorama (and single-panorama scenes)
     out = tmp_path / "mono"
     summary = reconstruct_scene(
