@@ -501,7 +501,8 @@ def test_no_source_view(scene_mem: Scene, tmp_path: Path, true_layouts: Path) ->
     )
     by = {r.pano_id: r for r in ph.views}
     info = by["p2"].method_info
-    assert info["fallback"] == "mono" and info["fallback_reason"] == "it is the only panorama of room 'r1': no source view"
+    assert info["fallback"] == "mono"
+    assert info["fallback_reason"] == "it is the only panorama of room 'r1': no source view"
     assert info["camera_height_source"] == "median_of_views" and info["camera_height_views"] == 2
     assert by["p2"].source_ids == () and not any(e.measured for e in by["p2"].elements)
     assert any("'p2': it is the only panorama of room 'r1'" in w for w in ph.summary.warnings)
