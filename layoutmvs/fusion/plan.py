@@ -23,8 +23,9 @@ within ``match_tol``) and was measured. Stages, each deterministic:
    the faces (of the pair with the most support); without, it goes to the room with more cameras in it (a
    tie: the room with the nearest camera). Parts under ``sliver`` (0.01 m^2) are dropped; holes are filled.
 5. **Shared walls.** Per pair of rooms and direction, the facing pair with the most support gives the centre
-   line (midway) and the extent (the union of the overlaps of the pairs within 0.1 of both faces; the other pairs
-   overlapping that extent are outvoted, one wall per stretch); the thickness is the gap when
+   line (midway; against the measured face when only one of the two is measured) and the extent (the union of
+   the overlaps of the pairs within 0.1 of both faces; the other pairs overlapping that extent are outvoted, one
+   wall per stretch); the thickness is the gap when
    both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
    (``assumed``). Each room is cut back to (or filled out to) its face at centre -/+ thickness / 2 over the
    extent. What still overlaps afterwards is taken from the room later in order.

@@ -415,8 +415,11 @@ def shared_walls(rooms: list[Room], s: PlanSettings) -> list[SharedWall]:
                         used[q] = True
                 both = a.measured and b.measured and gap >= MIN_MEASURED
                 t = gap if both else s.default_thickness
+                mid = 0.5 * (fa + fb)
+                if a.measured != b.measured:  # one face measured: it stays, the other room is fitted to it
+                    mid = fa + t / 2 if a.measured else fb - t / 2
                 sh = SharedWall(
-                    (i, j), n, 0.5 * (fa + fb), lo, hi, t, "measured" if both else "assumed",
+                    (i, j), n, mid, lo, hi, t, "measured" if both else "assumed",
                     (fa, fb), (a.measured, b.measured), a.angle0, a.snapped or b.snapped,
                 )  # fmt: skip
                 if near_wall(rooms[i].poly, sh) and near_wall(rooms[j].poly, sh):

@@ -320,3 +320,30 @@ def test_an_overlap_with_lines_beside_its_area_cuts_cleanly() -> None:
     assert square.difference(cut, grid_size=1e-6).area == pytest.approx(3.0)
     assert areal(LineString([(0, 0), (1, 1)])).is_empty
     assert areal(square) is square
+
+
+def test_a_measured_face_stays_where_it_was_measured() -> None:
+    """Rooms A (0..5, measured) and B (views that measured nothing, their layouts putting B's west face at x 5.1,
+    0.1 m from A's): the shared wall takes the assumed 0.15 m from A's measured face, not midway between the two,
+    so A keeps its face at x 5 and B is cut back to 5.15; with B measured too the wall is the measured 0.1 m gap."""
+    for b_measured in (False, True):
+        rng = np.random.default_rng(0)
+        recs = [
+            record("a1", pose(0.2, 1.5, 1.5, 1.5), box(0, 0, 5, 4), rng, 0.0),
+            record("a2", pose(1.1, 3.5, 2.5, 1.5), box(0, 0, 5, 4), rng, 0.0),
+            record("b1", pose(0.7, 7.0, 1.5, 1.5), box(5.1, 0, 9.2, 4), rng, 0.0, measured=b_measured),
+            record("b2", pose(2.0, 8.0, 3.0, 1.5), box(5.1, 0, 9.2, 4), rng, 0.0, measured=b_measured),
+        ]
+        _, plan = _plan(recs)
+        (wall,) = _wall_between(plan, "a1", "b1")
+        centre = 0.5 * (wall.line[0][0] + wall.line[1][0])
+        a_east = max(x for x, _ in _room_of(plan, "a1").polygon)
+        b_west = min(x for x, _ in _room_of(plan, "b1").polygon)
+        if b_measured:
+            assert wall.thickness_source == "measured" and wall.thickness == pytest.approx(0.1, abs=1e-6)
+            assert centre == pytest.approx(5.05, abs=1e-6)
+            assert a_east == pytest.approx(5.0, abs=1e-5) and b_west == pytest.approx(5.1, abs=1e-5)
+        else:
+            assert wall.thickness_source == "assumed" and wall.thickness == pytest.approx(0.15)
+            assert centre == pytest.approx(5.075, abs=1e-6)  # A's face + 0.15 / 2; midway would be 5.05
+            assert a_east == pytest.approx(5.0, abs=1e-5) and b_west == pytest.approx(5.15, abs=1e-5)
