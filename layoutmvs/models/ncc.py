@@ -298,6 +298,9 @@ class GreyWarper:
     call instead of once per chunk, the point coordinates are separate contiguous planes (no
     ``(..., 3)`` interleaving), the range test is done on squared norms and the seam wrap of
     :func:`~layoutmvs.geometry.sampling.sample_equirect` is folded into the sampling coordinates.
+
+    ``rows = (lo, hi)``: only the reference rows ``lo:hi`` of the element map ``index`` are warped (the
+    outputs and :attr:`pix_ok`, :attr:`index` are ``hi - lo`` rows high); default all.
     """
 
     def __init__(
@@ -308,13 +311,20 @@ class GreyWarper:
         T_src_ref: torch.Tensor,
         eps: float = 1e-6,
         min_range: float = 1e-3,
+        rows: tuple[int, int] | None = None,
     ) -> None:
         B, K, _, hs, ws = src.shape
-        _, h, w = index.shape
+        _, h_full, w = index.shape
+        lo, hi = (0, h_full) if rows is None else (int(rows[0]), int(rows[1]))
+        if not 0 <= lo < hi <= h_full:
+            raise ValueError(f"rows: expected 0 <= lo < hi <= {h_full}, got {rows}")
+        h = hi - lo
+        index = index[:, lo:hi]
         self.B, self.K, self.h, self.w, self.ws = B, K, h, w, ws
         self.index = index
         nmap, mask = element_normal_map(normals, index)  # (B, 3, h, w), (B, h, w)
-        bearings = bearing_grid(h, w, device=normals.device, dtype=normals.dtype).expand(B, 3, h, w)
+        grid = bearing_grid(h_full, w, device=normals.device, dtype=normals.dtype)[..., lo:hi, :]
+        bearings = grid.expand(B, 3, h, w)
         cos = (bearings * nmap).sum(1)  # (B, h, w)
         hits = cos > eps
         self.inv_cos = torch.where(hits, 1.0 / torch.where(hits, cos, torch.ones_like(cos)), torch.zeros_like(cos))
@@ -336,21 +346,24 @@ class GreyWarper:
         d = dist.shape[1]
         scale = (dist * self.inv_cos[:, None])[:, None]  # (B, 1, d, h, w)
         rot, t = self.rot[:, :, :, None], self.t[:, :, :, None, None, None]  # (B, K, 3, 1, h, w)
-        x = (scale * rot[:, :, 0]).add_(t[:, :, 0])  # (B, K, d, h, w)
-        y = (scale * rot[:, :, 1]).add_(t[:, :, 1])
-        z = (scale * rot[:, :, 2]).add_(t[:, :, 2])
+        x = torch.addcmul(t[:, :, 0], scale, rot[:, :, 0])  # (B, K, d, h, w)
+        y = torch.addcmul(t[:, :, 1], scale, rot[:, :, 1])
+        z = torch.addcmul(t[:, :, 2], scale, rot[:, :, 2])
         rho2 = x * x
         rho2.addcmul_(y, y)
+        # sample_equirect's coordinates: x = -theta / pi, into the padded image
+        # (theta = atan2 in [-pi, pi], so u = ws (1 - theta / pi) / 2 lies in [0, ws]: its seam wrap needs no
+        # remainder, the one padded column each side gives u = 0 and u = ws the same two neighbours)
+        ws, pad = self.ws, 1
         theta = torch.atan2(y, x)
         del x, y
         valid = (dist > 0)[:, None] & self.pix_ok[:, None, None]
         valid = valid & (torch.addcmul(rho2, z, z) > self.min_range2)
         phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
         del z, rho2
-        # sample_equirect's coordinates: x = -theta / pi wrapped into [-1, 1), then into the padded image
-        ws, pad = self.ws, 1
-        u = torch.remainder(theta.mul_(-0.5 * ws / math.pi).add_(0.5 * ws), ws)
-        grid = torch.stack([u.add_(pad).mul_(2.0 / (ws + 2 * pad)).sub_(1.0), phi.mul_(-2.0 / math.pi)], dim=-1)
+        scale_x = 2.0 / (ws + 2 * pad)
+        u = theta.mul_(-0.5 * ws / math.pi * scale_x).add_((0.5 * ws + pad) * scale_x - 1.0)
+        grid = torch.stack([u, phi.mul_(-2.0 / math.pi)], dim=-1)
         out = F.grid_sample(
             self.padded, grid.reshape(B * K, d * h, w, 2), mode="bilinear", padding_mode="border", align_corners=False
         ).reshape(B, K, d, h, w)

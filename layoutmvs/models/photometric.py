@@ -75,6 +75,7 @@ __all__ = [
     "PhotometricConfig",
     "coarse_factor",
     "photometric_element_distances",
+    "weighted_rows",
 ]
 
 _SPACINGS = ("linear", "inverse")
@@ -108,11 +109,19 @@ def _element_curves(
         pixels with at least one valid source.
     """
     check_window(window)
-    E = normals.shape[1]
+    B, E = normals.shape[:2]
     D = hypotheses.shape[-1]
+    band = weighted_rows(weight, window)
+    if band is None:  # no pixel has weight: every sum is 0
+        zeros = weight.new_zeros(B, E, D)
+        return zeros, zeros.clone()
+    lo, hi = band
     r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
-    mr, vr = patch_stats(r, window)
-    warp = GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    mr, vr = patch_stats(r, window)  # on the whole image, then the band's rows: the same values
+    r, mr, vr = r[..., lo:hi, :], mr[..., lo:hi, :], vr[..., lo:hi, :]
+    weight = weight[:, lo:hi]
+    warp = GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref, rows=band)
+    index = warp.index
     patch_pix_ok = patch_all(warp.pix_ok, window)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
@@ -124,6 +133,23 @@ def _element_curves(
         nums.append(element_sum(w * cost, index, E))
         dens.append(element_sum(w, index, E))
     return torch.cat(nums, -1), torch.cat(dens, -1)
+
+
+def weighted_rows(weight: torch.Tensor, window: int) -> tuple[int, int] | None:
+    """The rows ``(lo, hi)`` of pixel weights ``(B, h, w)`` that the cost sums need: from ``window // 2`` rows
+    above the first row with a positive weight to as many below the last (clipped to the map); ``None``
+    when no pixel has weight.
+
+    Exact: a pixel's cost reads its patch's rows only, and the rows within ``window // 2`` of the band's
+    edge (whose patches the band cuts, padded as at the map's edge) have no weight. So the nadir cap and
+    textureless ceilings are not swept.
+    """
+    h = weight.shape[-2]
+    rows = (weight > 0).reshape(-1, h, weight.shape[-1]).any(-1).any(0).nonzero()
+    if rows.numel() == 0:
+        return None
+    rad = int(window) // 2
+    return max(int(rows[0, 0]) - rad, 0), min(int(rows[-1, 0]) + 1 + rad, h)
 
 
 def _subbin(curve: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from layoutmvs.models.ncc import box_sums, ncc_gray, patch_all, patch_stats
+from layoutmvs.models.photometric import weighted_rows
 
 
 def _direct_ncc_cost(r: np.ndarray, s: np.ndarray, valid: np.ndarray, window: int, eps: float):
@@ -97,3 +98,14 @@ def test_box_sums_equals_direct_patch_sums():
 def test_box_sums_refuses_a_window_wider_than_the_map():
     with pytest.raises(ValueError, match="wider than the map"):
         box_sums(torch.zeros(1, 2, 2 + 6), 7)
+
+
+def test_weighted_rows_spans_the_weighted_rows_and_half_a_window():
+    weight = torch.zeros(2, 20, 40)
+    assert weighted_rows(weight, 5) is None
+    weight[1, 6, 3] = 0.5
+    weight[0, 11, 30] = 1.0
+    assert weighted_rows(weight, 5) == (4, 14)
+    assert weighted_rows(weight, 1) == (6, 12)
+    weight[0, 0, 0] = weight[0, 19, 0] = 1.0
+    assert weighted_rows(weight, 5) == (0, 20)  # clipped to the map

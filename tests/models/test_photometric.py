@@ -27,9 +27,11 @@ from layoutmvs.models.photometric import (
     PhotometricConfig,
     _curve_quality,
     _downsample_index,
+    _element_curves,
     _index_value,
     _subbin,
     photometric_element_distances,
+    weighted_rows,
 )
 from layoutmvs.models.scale_rule import consistent_elements, scale_inferred_elements
 from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
@@ -442,3 +444,21 @@ def test_coarse_downsample_option():
     assert PhotometricConfig().coarse_downsample == "auto"
     with pytest.raises(ValueError, match="coarse_downsample"):
         _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid, coarse_downsample=3)
+
+
+def test_the_cost_sums_on_the_weighted_rows_equal_those_on_the_whole_map():
+    imgs, src, T_src_ref, planes, index, unit = _box_inputs(32)
+    hyp = unit[..., None] * torch.tensor([0.7, 1.0, 1.3, 2.1])  # (B, E, d)
+    weight = torch.rand(index.shape, generator=torch.Generator().manual_seed(1))
+    weight[:, :9] = 0.0  # no weight on the top 9 and bottom 5 rows (e.g. the nadir cap)
+    weight[:, 27:] = 0.0
+    assert weighted_rows(weight, 5) == (7, 29)
+    whole = weight.clone()  # the same sums to float rounding, but the band is the whole map
+    whole[:, 0, 0] = whole[:, -1, 0] = 1e-30
+    assert weighted_rows(whole, 5) == (0, 32)
+    args = (imgs, src, T_src_ref, planes[..., :3], index, hyp)
+    num, den = _element_curves(*args, weight, 5, 3, 1e-4)
+    num2, den2 = _element_curves(*args, whole, 5, 3, 1e-4)
+    assert (den > 0).any() and torch.allclose(den, den2, rtol=1e-6) and torch.allclose(num, num2, rtol=1e-5)
+    zeros = _element_curves(*args, torch.zeros_like(weight), 5, 3, 1e-4)
+    assert all(torch.equal(z, torch.zeros(3, 6, 4)) for z in zeros)
