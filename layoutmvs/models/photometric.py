@@ -250,7 +250,9 @@ class PhotometricConfig:
         texture_threshold: reference patch standard deviation (grey levels in ``[0, 1]``) below
             which a pixel has no weight; the weight ramps to 1 at twice this value.
         fallback_camera_height: scale (m) when no element is measured.
-        chunk_size: hypotheses warped at a time (bounds memory).
+        chunk_size: hypotheses warped at a time (bounds memory; the results do not depend on it). 4: on the
+            CPU the buffers of 4 hypotheses x K = 3 sources at 256 x 512 stay near the caches (measured 1.4x
+            faster than 8, 1 thread, docs/benchmarks.md).
         uniqueness_margin: a competing local minimum within this fraction of the contrast above
             the minimum makes the curve ambiguous.
         coarse_blur: standard deviation (pixels of the element map) of the Gaussian blur of the
@@ -284,7 +286,7 @@ class PhotometricConfig:
     min_contrast: float = 0.15
     texture_threshold: float = 0.01
     fallback_camera_height: float = FIXED_CAMERA_HEIGHT
-    chunk_size: int = 8
+    chunk_size: int = 4
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0
     coarse_downsample: int | str = "auto"
