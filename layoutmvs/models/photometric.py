@@ -39,8 +39,11 @@ calibrated poses and 2D layouts, on a CPU.
 Speed: the images are turned into grey levels before warping (bilinear sampling is linear: the
 same as the mean of the warped colours, to float rounding), the per-pixel warp geometry and the
 reference patch statistics are computed once per call, the patch validity comes from the per-pixel
-element mask (one erosion) where no other sample is invalid, and the source patch sums share one
-padded box filter.
+element mask (one erosion) where no other sample is invalid, and the source patch sums of every source
+and hypothesis of a chunk share one separable box sum by shifted additions (:func:`~.ncc.box_sums`).
+Only the band of rows with pixel weight is swept (:func:`weighted_rows`: the nadir cap, a textureless
+ceiling are not; exact). Together 2.8x faster than the avg_pool2d path of 2026-12-18 at the same results
+(to 1e-5 m; docs/benchmarks.md, issue 34).
 
 Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
 images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).

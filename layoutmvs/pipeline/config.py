@@ -20,7 +20,15 @@ from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
-__all__ = ["ConsensusConfig", "RoomSolveConfig", "ReconstructConfig", "DEVICE_CHOICES", "resolve_device"]
+__all__ = [
+    "ConsensusConfig",
+    "RoomSolveConfig",
+    "ReconstructConfig",
+    "DEVICE_CHOICES",
+    "resolve_device",
+    "usable_cores",
+    "cgroup_cpu_quota",
+]
 
 #: What ``--device`` takes: ``cpu`` (the default), ``cuda`` (refused when torch sees no CUDA GPU) and ``auto``
 #: (``cuda`` when :func:`torch.cuda.is_available`, else ``cpu``); ``cuda:N`` names one GPU.
@@ -52,6 +60,45 @@ def resolve_device(device: str) -> str:
     if ":" in text and int(text.partition(":")[2]) >= torch.cuda.device_count():
         raise ValueError(f"device {device!r}: there are {torch.cuda.device_count()} CUDA GPU(s) here (cuda:0...)")
     return text
+
+
+def cgroup_cpu_quota(root: str | os.PathLike[str] = "/sys/fs/cgroup") -> int | None:
+    """The CPU quota of this process's cgroup, in whole cores rounded up (a container's ``--cpus``), or ``None``
+    when there is none or it cannot be read: cgroup v2's ``cpu.max`` (``"max 100000"``: none), else v1's
+    ``cpu/cpu.cfs_quota_us`` over ``cpu/cpu.cfs_period_us`` (quota -1: none)."""
+    base = os.fspath(root)
+    try:
+        with open(os.path.join(base, "cpu.max"), encoding="ascii") as f:
+            quota, _, period = f.read().strip().partition(" ")
+    except (OSError, UnicodeDecodeError):
+        try:
+            with open(os.path.join(base, "cpu", "cpu.cfs_quota_us"), encoding="ascii") as f:
+                quota = f.read().strip()
+            with open(os.path.join(base, "cpu", "cpu.cfs_period_us"), encoding="ascii") as f:
+                period = f.read().strip()
+        except (OSError, UnicodeDecodeError):
+            return None
+    try:
+        q, p = int(quota), int(period)
+    except ValueError:  # "max": no quota
+        return None
+    return max(1, math.ceil(q / p)) if q > 0 and p > 0 else None
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on: its affinity mask (``os.sched_getaffinity``; ``os.cpu_count``
+    where there is none), capped by its cgroup's CPU quota (:func:`cgroup_cpu_quota`); at least 1.
+
+    torch's default thread count is the machine's cores, which a container's quota or a ``taskset`` does not
+    lower: more threads than cores then wait on each other (measured on a loaded 2-core machine: the photometric
+    cost sums on 2 threads took 5-25x the CPU time of 1 thread). :func:`~layoutmvs.pipeline.tour.run_tour`
+    caps torch's threads at this number (never raises them)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        n = os.cpu_count() or 1
+    quota = cgroup_cpu_quota()
+    return max(1, n if quota is None else min(n, quota))
 
 
 def _path(value: str | os.PathLike[str] | None, name: str) -> str | None:

@@ -53,7 +53,7 @@ from layoutmvs.io.hashing import file_sha256
 from layoutmvs.io.lock import LOCK_NAME, output_lock
 from layoutmvs.io.outdir import OutputFolderError, check_inputs, json_written_by, write_output_file
 
-from .config import ReconstructConfig
+from .config import ReconstructConfig, usable_cores
 from .tour_record import (
     FOLDERS,
     STEPS,
@@ -298,8 +298,17 @@ def run_tour(
     source = _pose_source(Path(panos_dir), None if poses is None else Path(poses))
     inputs = [None if source[0] == "scene" else panos_dir, poses, cfg.reconstruct.layouts_dir]
     check_inputs(Path(out), inputs, "--out")  # before the lock file is made beside it
-    with output_lock(out, "--out", inside=True):
-        return _run_tour_locked(panos_dir, poses, out, cfg, log, progress, source)
+    # lazy: torch loads with the first step that needs it; this caps its threads at the usable cores
+    import torch
+
+    threads = torch.get_num_threads()
+    if threads > usable_cores():
+        torch.set_num_threads(usable_cores())
+    try:
+        with output_lock(out, "--out", inside=True):
+            return _run_tour_locked(panos_dir, poses, out, cfg, log, progress, source)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _run_tour_locked(
