@@ -39,8 +39,11 @@ calibrated poses and 2D layouts, on a CPU.
 Speed: the images are turned into grey levels before warping (bilinear sampling is linear: the
 same as the mean of the warped colours, to float rounding), the per-pixel warp geometry and the
 reference patch statistics are computed once per call, the patch validity comes from the per-pixel
-element mask (one erosion) where no other sample is invalid, and the source patch sums share one
-padded box filter.
+element mask (one erosion) where no other sample is invalid, and the source patch sums of every source
+and hypothesis of a chunk share one separable box sum by shifted additions (:func:`~.ncc.box_sums`).
+Only the band of rows with pixel weight is swept (:func:`weighted_rows`: the nadir cap, a textureless
+ceiling are not; exact). Together 2.8x faster than the avg_pool2d path of 2026-12-18 at the same results
+(to 1e-5 m; docs/benchmarks.md, issue 34).
 
 Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
 images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
@@ -75,6 +78,7 @@ __all__ = [
     "PhotometricConfig",
     "coarse_factor",
     "photometric_element_distances",
+    "weighted_rows",
 ]
 
 _SPACINGS = ("linear", "inverse")
@@ -108,11 +112,19 @@ def _element_curves(
         pixels with at least one valid source.
     """
     check_window(window)
-    E = normals.shape[1]
+    B, E = normals.shape[:2]
     D = hypotheses.shape[-1]
+    band = weighted_rows(weight, window)
+    if band is None:  # no pixel has weight: every sum is 0
+        zeros = weight.new_zeros(B, E, D)
+        return zeros, zeros.clone()
+    lo, hi = band
     r = ref.mean(1, keepdim=True)  # (B, 1, h, w)
-    mr, vr = patch_stats(r, window)
-    warp = GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref)
+    mr, vr = patch_stats(r, window)  # on the whole image, then the band's rows: the same values
+    r, mr, vr = r[..., lo:hi, :], mr[..., lo:hi, :], vr[..., lo:hi, :]
+    weight = weight[:, lo:hi]
+    warp = GreyWarper(src.mean(2, keepdim=True), normals, index, T_src_ref, rows=band)
+    index = warp.index
     patch_pix_ok = patch_all(warp.pix_ok, window)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
@@ -124,6 +136,23 @@ def _element_curves(
         nums.append(element_sum(w * cost, index, E))
         dens.append(element_sum(w, index, E))
     return torch.cat(nums, -1), torch.cat(dens, -1)
+
+
+def weighted_rows(weight: torch.Tensor, window: int) -> tuple[int, int] | None:
+    """The rows ``(lo, hi)`` of pixel weights ``(B, h, w)`` that the cost sums need: from ``window // 2`` rows
+    above the first row with a positive weight to as many below the last (clipped to the map); ``None``
+    when no pixel has weight.
+
+    Exact: a pixel's cost reads its patch's rows only, and the rows within ``window // 2`` of the band's
+    edge (whose patches the band cuts, padded as at the map's edge) have no weight. So the nadir cap and
+    textureless ceilings are not swept.
+    """
+    h = weight.shape[-2]
+    rows = (weight > 0).reshape(-1, h, weight.shape[-1]).any(-1).any(0).nonzero()
+    if rows.numel() == 0:
+        return None
+    rad = int(window) // 2
+    return max(int(rows[0, 0]) - rad, 0), min(int(rows[-1, 0]) + 1 + rad, h)
 
 
 def _subbin(curve: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -224,7 +253,9 @@ class PhotometricConfig:
         texture_threshold: reference patch standard deviation (grey levels in ``[0, 1]``) below
             which a pixel has no weight; the weight ramps to 1 at twice this value.
         fallback_camera_height: scale (m) when no element is measured.
-        chunk_size: hypotheses warped at a time (bounds memory).
+        chunk_size: hypotheses warped at a time (bounds memory; the results do not depend on it). 4: on the
+            CPU the buffers of 4 hypotheses x K = 3 sources at 256 x 512 stay near the caches (measured 1.4x
+            faster than 8, 1 thread, docs/benchmarks.md).
         uniqueness_margin: a competing local minimum within this fraction of the contrast above
             the minimum makes the curve ambiguous.
         coarse_blur: standard deviation (pixels of the element map) of the Gaussian blur of the
@@ -258,7 +289,7 @@ class PhotometricConfig:
     min_contrast: float = 0.15
     texture_threshold: float = 0.01
     fallback_camera_height: float = FIXED_CAMERA_HEIGHT
-    chunk_size: int = 8
+    chunk_size: int = 4
     uniqueness_margin: float = 0.25
     coarse_blur: float = 1.0
     coarse_downsample: int | str = "auto"
