@@ -78,14 +78,19 @@ def _run(args: argparse.Namespace) -> int:
                 "rooms",
                 "overlap",
                 "opening_recall",
+                "opening_precision",
                 "wall_thickness_error",
             )
         }
-        shown = {k: "-" if plan[k] is None else f"{plan[k]:.3f}" for k in ("room_iou", "area_error", "opening_recall")}
+        shown = {
+            k: "-" if plan[k] is None else f"{plan[k]:.3f}"
+            for k in ("room_iou", "area_error", "opening_recall", "opening_precision")
+        }
         lines.append(
             f"storey plan: plan IoU {plan['plan_iou']:.3f}, room IoU {shown['room_iou']}, area error "
             f"{shown['area_error']}, rooms {plan['rooms']['plan']} (true {plan['rooms']['true']}), overlap "
-            f"{plan['overlap']:.4f}, opening recall {shown['opening_recall']}"
+            f"{plan['overlap']:.4f}, opening recall {shown['opening_recall']}, "
+            f"precision {shown['opening_precision']}"
         )
     if result["failed"]:
         lines.append(f"{len(result['failed'])} panorama(s) had failed to reconstruct and are not scored")
