@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .register_cross import CrossConfig, cross_pair, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
 
@@ -67,6 +68,8 @@ class RegisterConfig:
         layout_source: ``network`` or ``line-prior`` (unless ``layouts_dir`` gives a view its layout).
         layouts_dir: a folder of HorizonNet JSON ``<id>.json`` layouts, used where present.
         pair, graph: :class:`PairConfig`, :class:`GraphConfig`.
+        cross_room: also try the cross-room hypotheses (:mod:`~layoutmvs.pipeline.register_cross`) on the
+            pairs whose views no same-room pair has joined; ``cross``: their :class:`CrossConfig`.
     """
 
     camera_height: float | None = None
@@ -78,6 +81,8 @@ class RegisterConfig:
     layouts_dir: str | None = None
     pair: PairConfig = field(default_factory=PairConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
+    cross_room: bool = True
+    cross: CrossConfig = field(default_factory=CrossConfig)
 
     def __post_init__(self) -> None:
         h = self.camera_height
@@ -186,13 +191,52 @@ def register_views(
                 continue
             pairs.append(register_pair(vi, vj, i, j, cfg.pair))
         say(f"pairs of {ids[i]} ({i + 1}/{n})")
+    if cfg.cross_room:
+        pairs = _cross_room(views, pairs, cfg, say)
     edges = [
-        Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, p.accepted.score + p.margin)
+        Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, _weight(p.accepted, p.margin))
         for p in pairs
         if p.accepted is not None
     ]
     graph = solve_pose_graph(n, edges, cfg.graph)
     return graph, pairs, _record(ids, views, why, graph, pairs, edges)
+
+
+def _weight(h: Any, margin: float) -> float:
+    """An edge's weight: a same-room pair's score plus margin; a cross-room one's evidence area, capped below
+    the same-room pairs' (the spanning tree prefers them)."""
+    return h.score + margin if h.kind == "same-room" else 0.5 * min(1.0, h.score)
+
+
+def _cross_room(
+    views: list[RegView | None], pairs: list[PairResult], cfg: RegisterConfig, say: Callable[[str], None]
+) -> list[PairResult]:
+    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses."""
+    parent = list(range(len(views)))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    for p in pairs:
+        if p.accepted is not None:
+            parent[find(p.a)] = find(p.b)
+    tops = [None if v is None else top_views(v, cfg.cross) for v in views]
+    out = []
+    for p in pairs:
+        va, vb, ta, tb = views[p.a], views[p.b], tops[p.a], tops[p.b]
+        if p.accepted is not None or find(p.a) == find(p.b) or va is None or vb is None or ta is None or tb is None:
+            out.append(p)
+            continue
+        c = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
+        if c.accepted is not None:
+            out.append(PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why))
+        else:
+            why = f"{p.why}; {c.why}"
+            out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
+    say(f"cross-room pairs: {sum(p.accepted is not None and p.accepted.kind == 'cross-room' for p in out)} kept")
+    return out
 
 
 def _r(x: float, nd: int = 4) -> float | None:
@@ -217,6 +261,7 @@ def _record(
                 "a": ids[p.a],
                 "b": ids[p.b],
                 "status": status,
+                "kind": None if p.accepted is None else p.accepted.kind,
                 "why": e.dropped if status == "dropped" and e is not None else p.why,
                 "score": _r(p.hypotheses[0].score) if p.hypotheses else None,
                 "margin": _r(p.margin),
@@ -333,8 +378,8 @@ def register_panoramas(
     units = "camera-heights" if cfg.camera_height is None else "m"
     for comp, off in zip(record["components"], offsets, strict=True):
         comp["offset_x"] = _r(off * (cfg.camera_height or 1.0), 6)
-    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph")}
-    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph))
+    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph", "cross")}
+    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph), cross=asdict(cfg.cross))
     record = {
         "written_by": WRITTEN_BY,
         "version": VERSION,

@@ -80,6 +80,7 @@ class RegView:
     range_map: np.ndarray  # (h, w) layout range
     element: np.ndarray  # (h, w) element index (0 ceiling, 1 floor, 2.. walls)
     shape: Any = field(repr=False, default=None)  # shapely polygon
+    fine: np.ndarray | None = field(repr=False, default=None)  # grey at up to ``fine_height`` rows (top views)
 
 
 @dataclass
@@ -92,6 +93,8 @@ class Hypothesis:
     warp: float = float("nan")
     top: float = float("nan")
     score: float = -1.0
+    kind: str = "same-room"  # or "cross-room" (:mod:`~layoutmvs.pipeline.register_cross`)
+    gap: float = float("nan")  # cross-room: the wall's thickness between the two floors
 
     def as_json(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
@@ -106,6 +109,8 @@ class Hypothesis:
             "warp_ncc": r(self.warp),
             "top_view_ncc": r(self.top),
             "score": r(self.score),
+            "kind": self.kind,
+            "wall_gap": r(self.gap),
         }
 
 
@@ -138,12 +143,16 @@ def manhattan_direction(polygon: np.ndarray) -> float:
     return float(np.angle(z) / 4.0) % (math.pi / 2)
 
 
-def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128) -> RegView:
-    """A :class:`RegView` from an RGB panorama (uint8 ``(H, W, 3)``) and its 2D layout (any size)."""
+def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128, fine_height: int = 512) -> RegView:
+    """A :class:`RegView` from an RGB panorama (uint8 ``(H, W, 3)``) and its 2D layout (any size); ``fine``
+    is the grey image at ``min(H, fine_height)`` rows (the cross-room top views look through doorways)."""
 
     img = np.asarray(image)
     small = resize_image(img, height) if img.shape[0] != height else img
-    gray = small.astype(np.float64) @ np.array([0.299, 0.587, 0.114]) / 255.0
+    to_gray = np.array([0.299, 0.587, 0.114]) / 255.0
+    gray = small.astype(np.float64) @ to_gray
+    fh = min(img.shape[0], max(fine_height, height))
+    fine = gray if fh == height else (resize_image(img, fh) if img.shape[0] != fh else img).astype(np.float64) @ to_gray
     lay = layout if layout.height == height else layout.resized(height)
     room = layout_to_room(lay, 1.0)
     rng, elem = layout_maps(lay, 1.0, dtype=torch.float64)
@@ -158,6 +167,7 @@ def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128) 
         range_map=rng.numpy(),
         element=elem.numpy(),
         shape=Polygon(room.polygon_xy).buffer(0),
+        fine=fine,
     )
 
 

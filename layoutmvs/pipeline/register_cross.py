@@ -1,0 +1,262 @@
+"""Cross-room hypotheses: two panoramas of neighbouring rooms registered through the doorway between them.
+
+Two views of neighbouring rooms share little layout: what they share is the wall between the rooms (its two
+faces, a wall's thickness apart, facing opposite ways) and what each sees of the other room through the
+doorway. Every length is in camera heights and a pose is ``(yaw, t)`` as in
+:mod:`~layoutmvs.pipeline.register_pairs` (``X_A = R(yaw) X_B + (t, 0)``).
+
+**Top views** (:func:`top_views`). Each view's floor (``z = -1``) is resampled onto a square grid of
+``cell`` camera heights, ``extent`` around the camera, in the view's *Manhattan frame* (turned by its
+Manhattan direction ``alpha``, so that its walls run along the grid), once per quarter turn ``k``:
+
+* *inside*: the grid cells in the view's own floor polygon that it sees (the layout does not hide them);
+* *beyond*: the cells its layout says lie behind a wall. The pixel there shows the wall, except where there
+  is a doorway: there it shows the floor of the next room, at that very place.
+
+Each is normalised by its local (``window`` cells) mean and deviation, so that a product summed over cells
+approximates a local NCC summed over the area (untextured or barely seen cells count 0).
+
+**Hypotheses** (:func:`cross_pair`). Under the relative yaw ``alpha_A - alpha_B + k pi/2`` the translation
+``tau`` (Manhattan frame of A) is searched over the whole grid at once, by FFT correlation: the evidence
+``S(tau)`` is the sum of (A beyond) x (B inside) + (A inside) x (B beyond), times the cell area, so it is the
+area (camera heights squared) of floor that one view sees through the doorway and the other sees in its
+room, alike. A translation is *admissible* only when the two floor polygons do not overlap and come within
+a wall's thickness (``gap``) of each other along one wall: the two faces of one wall. The admissible local
+maxima (distinct by ``distinct`` camera heights) are refined to a sub-cell peak (a parabola per axis) and
+checked exactly on the polygons (overlap at most ``max_overlap``, distance in ``gap``). The pair keeps the best
+when ``S >= min_area`` and ``S / S_second >= ratio`` (its rivals: the next admissible peaks of all four yaws);
+the margin ``S - S_second`` is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.fft import irfft2, next_fast_len, rfft2
+from shapely import contains_xy
+from shapely.geometry import Polygon
+
+from .register_pairs import Hypothesis, PairResult, RegView, _project, _rot, _sample, _wrap
+
+__all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair"]
+
+
+@dataclass(frozen=True)
+class CrossConfig:
+    """Settings of the cross-room step (lengths in camera heights, areas in camera heights squared)."""
+
+    cell: float = 0.05
+    extent: float = 5.0
+    window: int = 5
+    gap: tuple[float, float] = (0.03, 0.45)
+    max_overlap: float = 0.05
+    distinct: float = 0.3
+    peaks: int = 6
+    candidates: int = 40
+    level: float = 0.75
+    min_area: float = 0.1
+    ratio: float = 1.6
+
+
+@dataclass
+class TopViews:
+    """One view's normalised floor top views per quarter turn ``k``: ``inside[k]``, ``beyond[k]`` and the
+    floor polygon's mask ``mask[k]``, each ``(n, n)`` on the grid of :class:`CrossConfig`."""
+
+    alpha: float
+    inside: list[np.ndarray]
+    beyond: list[np.ndarray]
+    mask: list[np.ndarray]
+    values: list[np.ndarray]
+    seen: list[np.ndarray]
+    past: list[np.ndarray]
+
+
+def _grid(cfg: CrossConfig) -> np.ndarray:
+    n = int(round(2 * cfg.extent / cfg.cell))
+    c = -cfg.extent + (np.arange(n) + 0.5) * cfg.cell
+    return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
+
+
+def _normalise(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
+    m = valid.astype(np.float64)
+    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+    n = f(m)
+    nn = np.maximum(n, 1e-9)
+    mu = f(values * m) / nn
+    var = f(values * values * m) / nn - mu * mu
+    ok = valid & (n > 0.6) & (var > 1e-4)
+    z = np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0)
+    return np.clip(z, -3.0, 3.0)
+
+
+def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
+    """The top views of ``view`` (module docstring)."""
+    cfg = cfg or CrossConfig()
+    g = _grid(cfg)
+    h, w = view.gray.shape
+    inside, beyond, mask, values, seens, pasts = [], [], [], [], [], []
+    for k in range(4):
+        p = g @ _rot(view.alpha - k * math.pi / 2).T  # camera frame: X = R(alpha - k pi/2) u'
+        pts = np.concatenate([p, -np.ones(p.shape[:-1] + (1,))], axis=-1)
+        rows, cols, r = _project(pts, h, w)
+        hide = _sample(view.range_map, rows, cols, order=0)
+        fine = view.gray if view.fine is None else view.fine
+        if fine.shape != view.gray.shape:
+            rows, cols, _ = _project(pts, *fine.shape)
+        vals = ndimage.gaussian_filter(_sample(fine, rows, cols), 0.7)
+        poly = contains_xy(view.shape, p[..., 0], p[..., 1])
+        seen = poly & (r <= 1.03 * hide + 0.02)
+        past = ~poly & (hide > 0) & (r > 1.02 * hide + 0.02)
+        inside.append(_normalise(vals, seen, cfg.window))
+        beyond.append(_normalise(vals, past, cfg.window))
+        mask.append(poly.astype(np.float64))
+        values.append(vals)
+        seens.append(seen)
+        pasts.append(past)
+    return TopViews(view.alpha, inside, beyond, mask, values, seens, pasts)
+
+
+def _ncc_map(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
+    """Local NCC of ``x`` and ``y`` over windows mostly inside ``mask`` (0 elsewhere)."""
+    m = mask.astype(np.float64)
+    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+    n = f(m)
+    nn = np.maximum(n, 1e-9)
+    mx, my = f(x * m) / nn, f(y * m) / nn
+    vx = f(x * x * m) / nn - mx * mx
+    vy = f(y * y * m) / nn - my * my
+    ok = mask & (n > 0.6) & (vx > 1e-4) & (vy > 1e-4)
+    out = np.zeros_like(x)
+    out[ok] = (f(x * y * m) / nn - mx * my)[ok] / np.sqrt(vx[ok] * vy[ok])
+    return out
+
+
+def _window(a: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """``a[r0:r1, c0:c1]``, zero where the window leaves ``a``."""
+    out = np.zeros((r1 - r0, c1 - c0), dtype=a.dtype)
+    n0, n1 = a.shape
+    i0, i1, j0, j1 = max(r0, 0), min(r1, n0), max(c0, 0), min(c1, n1)
+    if i0 < i1 and j0 < j1:
+        out[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0] = a[i0:i1, j0:j1]
+    return out
+
+
+def _bbox(m: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    if not len(rows):
+        return None
+    return rows[0] - pad, rows[-1] + 1 + pad, cols[0] - pad, cols[-1] + 1 + pad
+
+
+def _blob(ncc: np.ndarray, level: float) -> float:
+    """Cells of the largest 8-connected blob where ``ncc >= level``."""
+    lab, count = ndimage.label(ncc >= level, structure=np.ones((3, 3)))
+    return float(np.bincount(lab.ravel())[1:].max()) if count else 0.0
+
+
+def evidence(ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossConfig) -> tuple[float, float]:
+    """The doorway evidence of B (quarter turn ``k``) at A's cell shift ``(di, dj)`` (A's cell ``q + (di, dj)``
+    on B's cell ``q``): the area of the largest blob of floor that one view sees through a doorway and the
+    other in its room, alike (local NCC at least ``level``), each way (camera heights squared)."""
+    out = []
+    pad = cfg.window
+    for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
+        box = _bbox(tb.seen[k], pad) if room == "b" else _bbox(ta.seen[0], pad)
+        if box is None:
+            out.append(0.0)
+            continue
+        r0, r1, c0, c1 = box
+        if room == "a":  # A's room in B's cells
+            r0, r1, c0, c1 = r0 - di, r1 - di, c0 - dj, c1 - dj
+        am = _window(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj)
+        mask = am & _window(b_mask, r0, r1, c0, c1)
+        av = _window(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
+        ncc = _ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)
+        out.append(_blob(ncc, cfg.level) * cfg.cell**2)
+    return out[0], out[1]
+
+
+def _correlate(fa: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``out[s] = sum_q a[q + s - (n - 1)] b[q]`` for every shift (``fa``: rfft2 of ``a`` padded to ``shape``)."""
+    fb = rfft2(b[::-1, ::-1], shape)
+    return fa * fb  # type: ignore[no-any-return]
+
+
+def _peaks(score: np.ndarray, ok: np.ndarray, cells: int, count: int) -> list[tuple[int, int]]:
+    s = np.where(ok, score, -np.inf)
+    top = ndimage.maximum_filter(s, size=2 * cells + 1, mode="constant", cval=-np.inf)
+    idx = np.argwhere((s == top) & np.isfinite(s) & (s > 0))
+    order = np.argsort(-s[idx[:, 0], idx[:, 1]], kind="stable")
+    return [(int(i), int(j)) for i, j in idx[order[:count]]]
+
+
+def _subcell(score: np.ndarray, i: int, j: int) -> tuple[float, float]:
+    def para(m: float, c: float, p: float) -> float:
+        den = m - 2 * c + p
+        return float(np.clip(0.5 * (m - p) / den, -0.5, 0.5)) if den < 0 else 0.0
+
+    n0, n1 = score.shape
+    di = para(score[i - 1, j], score[i, j], score[i + 1, j]) if 0 < i < n0 - 1 else 0.0
+    dj = para(score[i, j - 1], score[i, j], score[i, j + 1]) if 0 < j < n1 - 1 else 0.0
+    return i + di, j + dj
+
+
+def cross_pair(
+    a: RegView, b: RegView, ta: TopViews, tb: TopViews, ia: int, ib: int, cfg: CrossConfig | None = None
+) -> PairResult:
+    """Cross-room hypotheses of B in A's frame, their evidence and the ratio test (module docstring)."""
+    cfg = cfg or CrossConfig()
+    n = ta.inside[0].shape[0]
+    shape = (next_fast_len(2 * n - 1, real=True), next_fast_len(2 * n - 1, real=True))
+    dil = ndimage.binary_dilation(ta.mask[0] > 0, structure=np.ones((3, 3)), iterations=int(cfg.gap[1] / cfg.cell))
+    fa_in, fa_out = rfft2(ta.inside[0], shape), rfft2(ta.beyond[0], shape)
+    fa_m, fa_d = rfft2(ta.mask[0], shape), rfft2(dil.astype(np.float64), shape)
+    area = cfg.cell**2
+    radius = max(1, int(round(cfg.distinct / cfg.cell)))
+    cands: list[Hypothesis] = []
+    for k in range(4):
+        s = irfft2(_correlate(fa_out, tb.inside[k], shape) + _correlate(fa_in, tb.beyond[k], shape), shape)
+        over = irfft2(_correlate(fa_m, tb.mask[k], shape), shape)
+        near = irfft2(_correlate(fa_d, tb.mask[k], shape), shape)
+        s, over, near = (x[: 2 * n - 1, : 2 * n - 1] * area for x in (s, over, near))
+        ok = (over <= cfg.max_overlap + 4 * cfg.cell) & (near - over > 2 * area)
+        yaw = float(_wrap(a.alpha - b.alpha + k * math.pi / 2))
+        poly_b = b.polygon @ _rot(yaw).T
+        for i, j in _peaks(s, ok, max(1, radius // 3), cfg.candidates):
+            fi, fj = _subcell(s, i, j)
+            tau = np.array([(fj - (n - 1)) * cfg.cell, (fi - (n - 1)) * cfg.cell])  # (x: columns, y: rows)
+            t = _rot(a.alpha) @ tau
+            moved = Polygon(poly_b + t).buffer(0)
+            inter = float(a.shape.intersection(moved).area)
+            dist = float(a.shape.distance(moved))
+            if inter > cfg.max_overlap or not (cfg.gap[0] <= dist <= cfg.gap[1]):
+                continue
+            h = Hypothesis(yaw, t, f"cross k={k}", 0, inter / max(min(a.shape.area, moved.area), 1e-9))
+            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg)
+            h.warp, h.top = e1, e2  # the doorway evidence each way
+            h.score = e1 + e2
+            h.kind = "cross-room"
+            h.gap = dist
+            cands.append(h)
+    cands.sort(key=lambda h: -h.score)
+    distinct: list[Hypothesis] = []
+    for h in cands:
+        if all(abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct for g in distinct):
+            distinct.append(h)
+    hyps = distinct[: cfg.peaks]
+    if not hyps:
+        return PairResult(ia, ib, [], None, 0.0, 0.0, "no cross-room hypothesis: the rooms never meet across a wall")
+    best = hyps[0].score
+    second = hyps[1].score if len(hyps) > 1 else 0.0
+    ratio = best / max(second, 0.05)
+    margin = best - second
+    if best < cfg.min_area:
+        return PairResult(ia, ib, hyps, None, margin, ratio, f"cross-room: evidence {best:.3f} < {cfg.min_area}")
+    if ratio < cfg.ratio:
+        why = f"cross-room: ratio {ratio:.3f} < {cfg.ratio}: a rival is as good"
+        return PairResult(ia, ib, hyps, None, margin, ratio, why)
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)")
