@@ -245,7 +245,9 @@ def cross_pair(
     cands.sort(key=lambda h: -h.score)
     distinct: list[Hypothesis] = []
     for h in cands:
-        if all(abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct for g in distinct):
+        if all(
+            abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct for g in distinct
+        ):
             distinct.append(h)
     hyps = distinct[: cfg.peaks]
     if not hyps:
