@@ -17,15 +17,21 @@ Each is normalised by its local (``window`` cells) mean and deviation, so that a
 approximates a local NCC summed over the area (untextured or barely seen cells count 0).
 
 **Hypotheses** (:func:`cross_pair`). Under the relative yaw ``alpha_A - alpha_B + k pi/2`` the translation
-``tau`` (Manhattan frame of A) is searched over the whole grid at once, by FFT correlation: the evidence
-``S(tau)`` is the sum of (A beyond) x (B inside) + (A inside) x (B beyond), times the cell area, so it is the
-area (camera heights squared) of floor that one view sees through the doorway and the other sees in its
-room, alike. A translation is *admissible* only when the two floor polygons do not overlap and come within
-a wall's thickness (``gap``) of each other along one wall: the two faces of one wall. The admissible local
-maxima (distinct by ``distinct`` camera heights) are refined to a sub-cell peak (a parabola per axis) and
-checked exactly on the polygons (overlap at most ``max_overlap``, distance in ``gap``). The pair keeps the best
-when ``S >= min_area`` and ``S / S_second >= ratio`` (its rivals: the next admissible peaks of all four yaws);
-the margin ``S - S_second`` is recorded.
+``tau`` (Manhattan frame of A) is searched over the whole grid at once, by FFT correlation of the normalised
+top views: ``S(tau)``, the sum of (A beyond) x (B inside) + (A inside) x (B beyond) times the cell area,
+approximates the local NCC summed over the floor that one view sees through a doorway and the other sees in
+its room. A translation is *admissible* only when the two floor polygons do not overlap and come within a
+wall's thickness (``gap``) of each other along one wall: the two faces of one wall, facing opposite ways.
+The ``candidates`` best admissible local maxima of ``S`` per yaw are refined to a sub-cell peak (a parabola
+per axis) and checked exactly on the polygons (overlap at most ``max_overlap``, distance in ``gap``).
+
+**Verification** (:func:`evidence`). At each candidate the local NCC (``window + 2`` cells) of the two floors
+is computed each way on the cells where it is defined; the *doorway evidence* is the area (camera heights
+squared) of the largest connected blob where it is at least ``level``: the view cone through the doorway,
+one piece, where a wrong pose matches only in scattered cells. The score is the sum of both ways. The pair
+keeps the best distinct hypothesis (``distinct`` camera heights or 3 degrees apart) when its score is at
+least ``min_area`` and ``best / max(second, 0.05) >= ratio`` (the ratio test against its rivals, the next
+admissible hypotheses of all four yaws); the margin ``best - second`` is recorded.
 """
 
 from __future__ import annotations
@@ -237,7 +243,7 @@ def cross_pair(
                 continue
             h = Hypothesis(yaw, t, f"cross k={k}", 0, inter / max(min(a.shape.area, moved.area), 1e-9))
             e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg)
-            h.warp, h.top = e1, e2  # the doorway evidence each way
+            h.doorway = (e1, e2)  # A through the doorway onto B's room, B onto A's
             h.score = e1 + e2
             h.kind = "cross-room"
             h.gap = dist

@@ -95,6 +95,7 @@ class Hypothesis:
     score: float = -1.0
     kind: str = "same-room"  # or "cross-room" (:mod:`~layoutmvs.pipeline.register_cross`)
     gap: float = float("nan")  # cross-room: the wall's thickness between the two floors
+    doorway: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the evidence each way
 
     def as_json(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
@@ -111,6 +112,7 @@ class Hypothesis:
             "score": r(self.score),
             "kind": self.kind,
             "wall_gap": r(self.gap),
+            "doorway_evidence": [r(self.doorway[0]), r(self.doorway[1])],
         }
 
 
