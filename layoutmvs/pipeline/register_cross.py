@@ -38,8 +38,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import shapely
 from scipy import ndimage
 from scipy.fft import irfft2, next_fast_len, rfft2
 from shapely import contains_xy
@@ -158,16 +160,26 @@ def _bbox(m: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
     return rows[0] - pad, rows[-1] + 1 + pad, cols[0] - pad, cols[-1] + 1 + pad
 
 
-def _blob(ncc: np.ndarray, level: float) -> float:
-    """Cells of the largest 8-connected blob where ``ncc >= level``."""
+def _blob(ncc: np.ndarray, level: float) -> np.ndarray:
+    """``(rows, cols)`` of the cells of the largest 8-connected blob where ``ncc >= level`` (``(2, 0)``: none)."""
     lab, count = ndimage.label(ncc >= level, structure=np.ones((3, 3)))
-    return float(np.bincount(lab.ravel())[1:].max()) if count else 0.0
+    if not count:
+        return np.zeros((2, 0), dtype=np.int64)
+    big = 1 + int(np.bincount(lab.ravel())[1:].argmax())
+    return np.stack(np.nonzero(lab == big))
 
 
-def evidence(ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossConfig) -> tuple[float, float]:
+def evidence(
+    ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossConfig, sight: Any = None
+) -> tuple[float, float]:
     """The doorway evidence of B (quarter turn ``k``) at A's cell shift ``(di, dj)`` (A's cell ``q + (di, dj)``
     on B's cell ``q``): the area of the largest blob of floor that one view sees through a doorway and the
-    other in its room, alike (local NCC at least ``level``), each way (camera heights squared)."""
+    other in its room, alike (local NCC at least ``level``), each way (camera heights squared).
+
+    ``sight``: ``(free, alpha_a, t)``, the free space of the two rooms and the wall between them (shapely, A's
+    camera frame), A's Manhattan direction and B's camera in A's frame: then a blob cell counts only when
+    the looking camera sees it along a ray inside ``free`` (through the wall between the rooms, not another).
+    """
     out = []
     pad = cfg.window
     for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
@@ -182,8 +194,24 @@ def evidence(ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossCon
         mask = am & _window(b_mask, r0, r1, c0, c1)
         av = _window(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
         ncc = _ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)
-        out.append(_blob(ncc, cfg.level) * cfg.cell**2)
+        cells = _blob(ncc, cfg.level)
+        count = float(cells.shape[1])
+        if sight is not None and count:
+            free, alpha_a, t = sight
+            keep = cells[:, :: max(1, cells.shape[1] // 48)]
+            u = -cfg.extent + (keep[::-1].T + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame (x, y)
+            x = u @ _rot(alpha_a).T  # A's camera frame
+            eye = np.zeros(2) if room == "b" else np.asarray(t)
+            lines = shapely.linestrings(np.stack([np.broadcast_to(eye, x.shape), x], axis=1))
+            count *= float(np.mean(shapely.covered_by(lines, free)))
+        out.append(count * cfg.cell**2)
     return out[0], out[1]
+
+
+def _free(a: Polygon, moved: Polygon, dist: float) -> Any:
+    """The two rooms and the band between their facing walls (where a doorway can be), slightly grown."""
+    band = a.buffer(dist + 0.03, join_style="mitre").intersection(moved.buffer(dist + 0.03, join_style="mitre"))
+    return shapely.union_all([a, moved, band]).buffer(0.02)
 
 
 def _correlate(fa: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -242,7 +270,8 @@ def cross_pair(
             if inter > cfg.max_overlap or not (cfg.gap[0] <= dist <= cfg.gap[1]):
                 continue
             h = Hypothesis(yaw, t, f"cross k={k}", 0, inter / max(min(a.shape.area, moved.area), 1e-9))
-            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg)
+            sight = (_free(a.shape, moved, dist), a.alpha, t)
+            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg, sight)
             h.doorway = (e1, e2)  # A through the doorway onto B's room, B onto A's
             h.score = e1 + e2
             h.kind = "cross-room"
