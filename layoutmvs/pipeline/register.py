@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .register_cross import CrossConfig, cross_pair, top_views
+from .register_cross import CrossConfig, cross_pair, room_consensus, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
 
@@ -223,17 +223,25 @@ def _cross_room(
         if p.accepted is not None:
             parent[find(p.a)] = find(p.b)
     tops = [None if v is None else top_views(v, cfg.cross) for v in views]
-    out = []
-    for p in pairs:
+    tried: dict[int, PairResult] = {}
+    for k, p in enumerate(pairs):
         va, vb, ta, tb = views[p.a], views[p.b], tops[p.a], tops[p.b]
-        if p.accepted is not None or find(p.a) == find(p.b) or va is None or vb is None or ta is None or tb is None:
+        if p.accepted is None and find(p.a) != find(p.b) and va and vb and ta and tb:
+            tried[k] = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
+    same = [p for p in pairs if p.accepted is not None]
+    checked = dict(
+        zip(tried, room_consensus(len(views), same, list(tried.values()), cfg.cross, cfg.graph), strict=True)
+    )
+    out = []
+    for k, p in enumerate(pairs):
+        if k not in checked:
             out.append(p)
             continue
-        c = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
-        if c.accepted is not None:
+        c, veto = checked[k]
+        if c.accepted is not None and veto is None:
             out.append(PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why))
         else:
-            why = f"{p.why}; {c.why}"
+            why = f"{p.why}; {c.why if c.accepted is None else veto}"
             out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
     say(f"cross-room pairs: {sum(p.accepted is not None and p.accepted.kind == 'cross-room' for p in out)} kept")
     return out
