@@ -48,7 +48,7 @@ from shapely import contains_xy
 from shapely.geometry import Polygon
 
 from .register_graph import Edge, GraphConfig, solve_pose_graph
-from .register_pairs import Hypothesis, PairResult, RegView, _project, _rot, _sample, _wrap
+from .register_pairs import Hypothesis, PairResult, RegView, project_pixels, rot2, sample_image, wrap_angle
 
 __all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair", "room_consensus"]
 
@@ -92,9 +92,17 @@ def _grid(cfg: CrossConfig) -> np.ndarray:
     return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
 
 
+def _box(z: np.ndarray, window: int) -> np.ndarray:
+    out: np.ndarray = ndimage.uniform_filter(z, window, mode="constant")
+    return out
+
+
 def _normalise(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
     m = valid.astype(np.float64)
-    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return _box(z, window)
+
     n = f(m)
     nn = np.maximum(n, 1e-9)
     mu = f(values * m) / nn
@@ -111,14 +119,14 @@ def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
     h, w = view.gray.shape
     inside, beyond, mask, values, seens, pasts = [], [], [], [], [], []
     for k in range(4):
-        p = g @ _rot(view.alpha - k * math.pi / 2).T  # camera frame: X = R(alpha - k pi/2) u'
+        p = g @ rot2(view.alpha - k * math.pi / 2).T  # camera frame: X = R(alpha - k pi/2) u'
         pts = np.concatenate([p, -np.ones(p.shape[:-1] + (1,))], axis=-1)
-        rows, cols, r = _project(pts, h, w)
-        hide = _sample(view.range_map, rows, cols, order=0)
+        rows, cols, r = project_pixels(pts, h, w)
+        hide = sample_image(view.range_map, rows, cols, order=0)
         fine = view.gray if view.fine is None else view.fine
         if fine.shape != view.gray.shape:
-            rows, cols, _ = _project(pts, *fine.shape)
-        vals = ndimage.gaussian_filter(_sample(fine, rows, cols), 0.7)
+            rows, cols, _ = project_pixels(pts, *fine.shape)
+        vals = ndimage.gaussian_filter(sample_image(fine, rows, cols), 0.7)
         poly = contains_xy(view.shape, p[..., 0], p[..., 1])
         seen = poly & (r <= 1.03 * hide + 0.02)
         past = ~poly & (hide > 0) & (r > 1.02 * hide + 0.02)
@@ -134,7 +142,10 @@ def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
 def _ncc_map(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     """Local NCC of ``x`` and ``y`` over windows mostly inside ``mask`` (0 elsewhere)."""
     m = mask.astype(np.float64)
-    f = lambda z: ndimage.uniform_filter(z, window, mode="constant")  # noqa: E731
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return _box(z, window)
+
     n = f(m)
     nn = np.maximum(n, 1e-9)
     mx, my = f(x * m) / nn, f(y * m) / nn
@@ -203,7 +214,7 @@ def evidence(
             free, alpha_a, t = sight
             keep = cells[:, :: max(1, cells.shape[1] // 48)]
             u = -cfg.extent + (keep[::-1].T + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame (x, y)
-            x = u @ _rot(alpha_a).T  # A's camera frame
+            x = u @ rot2(alpha_a).T  # A's camera frame
             eye = np.zeros(2) if room == "b" else np.asarray(t)
             lines = shapely.linestrings(np.stack([np.broadcast_to(eye, x.shape), x], axis=1))
             count *= float(np.mean(shapely.covered_by(lines, free)))
@@ -261,12 +272,12 @@ def cross_pair(
         near = irfft2(_correlate(fa_d, tb.mask[k], shape), shape)
         s, over, near = (x[: 2 * n - 1, : 2 * n - 1] * area for x in (s, over, near))
         ok = (over <= cfg.max_overlap + 4 * cfg.cell) & (near - over > 2 * area)
-        yaw = float(_wrap(a.alpha - b.alpha + k * math.pi / 2))
-        poly_b = b.polygon @ _rot(yaw).T
+        yaw = float(wrap_angle(a.alpha - b.alpha + k * math.pi / 2))
+        poly_b = b.polygon @ rot2(yaw).T
         for i, j in _peaks(s, ok, max(1, radius // 3), cfg.candidates):
             fi, fj = _subcell(s, i, j)
             tau = np.array([(fj - (n - 1)) * cfg.cell, (fi - (n - 1)) * cfg.cell])  # (x: columns, y: rows)
-            t = _rot(a.alpha) @ tau
+            t = rot2(a.alpha) @ tau
             moved = Polygon(poly_b + t).buffer(0)
             inter = float(a.shape.intersection(moved).area)
             dist = float(a.shape.distance(moved))
@@ -284,7 +295,8 @@ def cross_pair(
     distinct: list[Hypothesis] = []
     for h in cands:
         if all(
-            abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct for g in distinct
+            abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct
+            for g in distinct
         ):
             distinct.append(h)
     hyps = distinct[: cfg.peaks]
@@ -305,9 +317,9 @@ def cross_pair(
 def _cluster_pose(h: Hypothesis, yi: float, pi: np.ndarray, yj: float, pj: np.ndarray) -> tuple[float, np.ndarray]:
     """The frame of j's room cluster in i's, given the edge ``h`` (j in i's frame) and each view's pose in its
     cluster's frame."""
-    yj2, pj2 = yi + h.yaw, pi + _rot(yi) @ h.t
-    theta = float(_wrap(yj2 - yj))
-    return theta, pj2 - _rot(theta) @ pj
+    yj2, pj2 = yi + h.yaw, pi + rot2(yi) @ h.t
+    theta = float(wrap_angle(yj2 - yj))
+    return theta, pj2 - rot2(theta) @ pj
 
 
 def room_consensus(
@@ -333,21 +345,19 @@ def room_consensus(
         theta, c = _cluster_pose(h, *pose[p.a], *pose[p.b])
         key = (comp[p.a], comp[p.b])
         if key[0] > key[1]:
-            key, theta, c = (key[1], key[0]), -theta, -(_rot(-theta) @ c)
+            key, theta, c = (key[1], key[0]), -theta, -(rot2(-theta) @ c)
         groups.setdefault(key, []).append((k, theta, c))
     verdict: list[str | None] = ["not accepted" if p.accepted is None else None for p in cross]
     for members in groups.values():
 
         def agree(x: tuple[int, float, np.ndarray], y: tuple[int, float, np.ndarray]) -> bool:
             return (
-                abs(float(_wrap(x[1] - y[1]))) <= graph.cycle_yaw
+                abs(float(wrap_angle(x[1] - y[1]))) <= graph.cycle_yaw
                 and float(np.linalg.norm(x[2] - y[2])) <= graph.cycle_t
             )
 
-        support = [
-            sum(cross[y[0]].accepted.score for y in members if agree(x, y))
-            for x in members  # type: ignore[union-attr]
-        ]
+        score = {y[0]: float(getattr(cross[y[0]].accepted, "score", 0.0)) for y in members}
+        support = [sum(score[y[0]] for y in members if agree(x, y)) for x in members]
         best = members[int(np.argmax(support))]
         keep = [x for x in members if agree(best, x)]
         for x in members:

@@ -49,6 +49,10 @@ __all__ = [
     "pair_hypotheses",
     "verify",
     "register_pair",
+    "rot2",
+    "wrap_angle",
+    "project_pixels",
+    "sample_image",
 ]
 
 
@@ -127,12 +131,12 @@ class PairResult:
     why: str
 
 
-def _rot(yaw: float) -> np.ndarray:
+def rot2(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s], [s, c]])
 
 
-def _wrap(a: float | np.ndarray) -> Any:
+def wrap_angle(a: float | np.ndarray) -> Any:
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
@@ -179,7 +183,7 @@ def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128, 
 
 
 def _overlap(a: RegView, b: RegView, yaw: float, t: np.ndarray) -> float:
-    moved = Polygon(b.polygon @ _rot(yaw).T + t)
+    moved = Polygon(b.polygon @ rot2(yaw).T + t)
     if not moved.is_valid:
         moved = moved.buffer(0)
     inter = a.shape.intersection(moved).area
@@ -191,22 +195,22 @@ def _procrustes(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray]:
     ms, md = src.mean(0), dst.mean(0)
     h = (src - ms).T @ (dst - md)
     yaw = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
-    return yaw, md - _rot(yaw) @ ms
+    return yaw, md - rot2(yaw) @ ms
 
 
 def _refine(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig) -> Hypothesis:
     yaw, t = hyp.yaw, hyp.t
     for _ in range(3):
-        moved = b.corners @ _rot(yaw).T + t
+        moved = b.corners @ rot2(yaw).T + t
         d = np.linalg.norm(moved[:, None] - a.corners[None], axis=-1)
         nn = d.argmin(1)
         ok = d[np.arange(len(moved)), nn] < 2 * cfg.corner_tol
         if ok.sum() < 2:
             break
         y2, t2 = _procrustes(b.corners[ok], a.corners[nn[ok]])
-        if abs(_wrap(y2 - hyp.yaw)) > cfg.max_free_yaw:
+        if abs(wrap_angle(y2 - hyp.yaw)) > cfg.max_free_yaw:
             y2 = hyp.yaw
-            t2 = (a.corners[nn[ok]] - b.corners[ok] @ _rot(y2).T).mean(0)
+            t2 = (a.corners[nn[ok]] - b.corners[ok] @ rot2(y2).T).mean(0)
         yaw, t = y2, t2
     return Hypothesis(float(yaw), np.asarray(t, dtype=np.float64), "refined", hyp.matches, _overlap(a, b, yaw, t))
 
@@ -216,8 +220,8 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
     cfg = cfg or PairConfig()
     found: list[Hypothesis] = []
     for k in range(4):
-        yaw = float(_wrap(a.alpha - b.alpha + k * math.pi / 2))
-        cb = b.corners @ _rot(yaw).T  # (Nb, 2)
+        yaw = float(wrap_angle(a.alpha - b.alpha + k * math.pi / 2))
+        cb = b.corners @ rot2(yaw).T  # (Nb, 2)
         ts = (a.corners[:, None, :] - cb[None, :, :]).reshape(-1, 2)  # (Na * Nb, 2)
         moved = cb[None] + ts[:, None]  # (T, Nb, 2)
         d = np.linalg.norm(moved[:, :, None] - a.corners[None, None], axis=-1).min(-1)  # (T, Nb)
@@ -230,7 +234,8 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
     distinct: list[Hypothesis] = []
     for h in sorted(found, key=lambda h: -h.matches):
         if all(
-            abs(_wrap(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol for g in distinct
+            abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol
+            for g in distinct
         ):
             h.overlap = _overlap(a, b, h.yaw, h.t)
             distinct.append(h)
@@ -249,14 +254,14 @@ def _bearings(h: int, w: int) -> np.ndarray:
     return bearing_grid(h, w, dtype=torch.float64)[0].permute(1, 2, 0).numpy()
 
 
-def _project(points: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def project_pixels(points: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows, columns (index coordinates) and ranges of camera-frame points ``(..., 3)``."""
     pix, rng = project_points(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float64)), h, w)
     uv, r = pix.numpy(), rng.numpy()
     return uv[..., 1] - 0.5, np.mod(uv[..., 0], w) - 0.5, r
 
 
-def _sample(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int = 1) -> np.ndarray:
+def sample_image(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int = 1) -> np.ndarray:
     out: np.ndarray = ndimage.map_coordinates(img, [rows.ravel(), cols.ravel()], order=order, mode="grid-wrap")
     return out.reshape(rows.shape)
 
@@ -289,20 +294,20 @@ def _warp_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, window: int) ->
     h, w = a.gray.shape
     pts = _bearings(h, w) * a.range_map[..., None]
     R = np.eye(3)
-    R[:2, :2] = _rot(yaw)
+    R[:2, :2] = rot2(yaw)
     t3 = np.array([t[0], t[1], 0.0])
     pb = (pts - t3) @ R  # R^T (X - t)
-    rows, cols, r = _project(pb, *b.gray.shape)
-    hide = _sample(b.range_map, rows, cols, order=0)
+    rows, cols, r = project_pixels(pb, *b.gray.shape)
+    hide = sample_image(b.range_map, rows, cols, order=0)
     visible = (a.range_map > 0) & (hide > 0) & (r <= 1.03 * hide + 0.02) & (r > 0.05)
-    same = _sample(b.element.astype(np.float64), rows, cols, order=0)
+    same = sample_image(b.element.astype(np.float64), rows, cols, order=0)
     cls_a, cls_b = np.minimum(a.element, 2), np.minimum(same, 2)
     visible &= cls_a == cls_b  # floor on floor, ceiling on ceiling, wall on wall
-    return _local_ncc(a.gray, _sample(b.gray, rows, cols), visible, window)
+    return _local_ncc(a.gray, sample_image(b.gray, rows, cols), visible, window)
 
 
 def _top_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, cfg: PairConfig) -> float:
-    moved = Polygon(b.polygon @ _rot(yaw).T + t).buffer(0)
+    moved = Polygon(b.polygon @ rot2(yaw).T + t).buffer(0)
     both = a.shape.intersection(moved)
     if both.is_empty or both.area < 0.05:
         return float("nan")
@@ -314,7 +319,7 @@ def _top_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, cfg: PairConfig)
 
     inside = contains_xy(both, gx, gy)
     R = np.eye(3)
-    R[:2, :2] = _rot(yaw)
+    R[:2, :2] = rot2(yaw)
     t3 = np.array([t[0], t[1], 0.0])
     scores = []
     for z in (-1.0, 0.5 * (a.ceiling + b.ceiling)):
@@ -322,10 +327,10 @@ def _top_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, cfg: PairConfig)
         pb = (pa - t3) @ R
         vals, keep = [], inside.copy()
         for view, p in ((a, pa), (b, pb)):
-            rows, cols, r = _project(p, *view.gray.shape)
-            hide = _sample(view.range_map, rows, cols, order=0)
+            rows, cols, r = project_pixels(p, *view.gray.shape)
+            hide = sample_image(view.range_map, rows, cols, order=0)
             keep &= r <= 1.03 * hide + 0.02
-            vals.append(_sample(view.gray, rows, cols))
+            vals.append(sample_image(view.gray, rows, cols))
         s = _local_ncc(vals[0], vals[1], keep, cfg.window)
         if math.isfinite(s):
             scores.append(s)
@@ -336,7 +341,7 @@ def verify(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig | None = Non
     """Fill ``hyp``'s photometric scores (module docstring) and return it."""
     cfg = cfg or PairConfig()
     R_inv_yaw = -hyp.yaw
-    t_inv = -(_rot(R_inv_yaw) @ hyp.t)
+    t_inv = -(rot2(R_inv_yaw) @ hyp.t)
     ab = _warp_ncc(a, b, hyp.yaw, hyp.t, cfg.window)
     ba = _warp_ncc(b, a, R_inv_yaw, t_inv, cfg.window)
     warps = [s for s in (ab, ba) if math.isfinite(s)]
