@@ -7,7 +7,8 @@ storey and over all: the fraction of the panoramas in the largest component, and
 alignment (Umeyama) of the estimated camera positions onto the true ones in camera heights, the median and
 90th-percentile position error (camera heights) and the median yaw error (degrees), and seconds per panorama.
 The real ZInD pair (``real``: a folder with ``pair.json``) is registered with the network's layouts and
-compared with its relative pose (camera heights, degrees); it is skipped when the folder is absent.
+compared with its relative pose (camera heights, degrees): the best hypothesis, the nearest, and the best
+cross-room one (through a doorway); it is skipped when the folder is absent.
 """
 
 from __future__ import annotations
@@ -144,6 +145,9 @@ def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
         out["best_hypothesis"] = errors(best.yaw, best.t)
         near = min(pairs[0].hypotheses, key=lambda h: float(np.linalg.norm(h.t - truth_t)))
         out["nearest_hypothesis"] = {**errors(near.yaw, near.t), "score": round(near.score, 4)}
+        cross = [h for h in pairs[0].hypotheses if h.kind == "cross-room"]
+        if cross:  # the best cross-room hypothesis (through a doorway), kept or not
+            out["best_cross_room_hypothesis"] = {**errors(cross[0].yaw, cross[0].t), "score": round(cross[0].score, 4)}
     return out
 
 
