@@ -5,10 +5,12 @@ by name; ids from the file stems as ``import poses`` makes them) gets a 2D layou
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`; the line prior, ``layout_source="line-prior"``;
 or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every pair is registered
 (:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
-test), the verified pairs make a pose graph (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw
-averaging, a translation solve), and the result is a scene folder in the import format
-(``formats.folder.write_scene_files`` in ``io.outdir.staged_output``, as ``write_scene`` stages it; manifest
-kind ``scene``) holding ``registration.json``.
+test; then, for the pairs no same-room pair joins, :mod:`~layoutmvs.pipeline.register_cross`: two
+neighbouring rooms through their doorway, checked per two rooms), the verified pairs make a pose graph
+(:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw averaging, a translation solve), and the
+result is a scene folder in the import format (``formats.folder.write_scene_files`` in
+``io.outdir.staged_output``, as ``write_scene`` stages it; manifest kind ``scene``) holding
+``registration.json``.
 
 Units: camera heights (``units`` ``camera-heights``, cameras at ``z = 1``), or metres with ``camera_height``
 (every length times it, ``units`` ``m``). A panorama no verified pair reaches is *unregistered*: listed in
