@@ -5,10 +5,12 @@ by name; ids from the file stems as ``import poses`` makes them) gets a 2D layou
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`; the line prior, ``layout_source="line-prior"``;
 or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every pair is registered
 (:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
-test), the verified pairs make a pose graph (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw
-averaging, a translation solve), and the result is a scene folder in the import format
-(``formats.folder.write_scene_files`` in ``io.outdir.staged_output``, as ``write_scene`` stages it; manifest
-kind ``scene``) holding ``registration.json``.
+test; then, for the pairs no same-room pair joins, :mod:`~layoutmvs.pipeline.register_cross`: two
+neighbouring rooms through their doorway, checked per two rooms), the verified pairs make a pose graph
+(:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw averaging, a translation solve), and the
+result is a scene folder in the import format (``formats.folder.write_scene_files`` in
+``io.outdir.staged_output``, as ``write_scene`` stages it; manifest kind ``scene``) holding
+``registration.json``.
 
 Units: camera heights (``units`` ``camera-heights``, cameras at ``z = 1``), or metres with ``camera_height``
 (every length times it, ``units`` ``m``). A panorama no verified pair reaches is *unregistered*: listed in
@@ -32,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from .register_cross import CrossConfig, cross_pair, room_consensus, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
 
@@ -67,6 +70,8 @@ class RegisterConfig:
         layout_source: ``network`` or ``line-prior`` (unless ``layouts_dir`` gives a view its layout).
         layouts_dir: a folder of HorizonNet JSON ``<id>.json`` layouts, used where present.
         pair, graph: :class:`PairConfig`, :class:`GraphConfig`.
+        cross_room: also try the cross-room hypotheses (:mod:`~layoutmvs.pipeline.register_cross`) on the
+            pairs whose views no same-room pair has joined; ``cross``: their :class:`CrossConfig`.
     """
 
     camera_height: float | None = None
@@ -78,6 +83,8 @@ class RegisterConfig:
     layouts_dir: str | None = None
     pair: PairConfig = field(default_factory=PairConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
+    cross_room: bool = True
+    cross: CrossConfig = field(default_factory=CrossConfig)
 
     def __post_init__(self) -> None:
         h = self.camera_height
@@ -186,13 +193,60 @@ def register_views(
                 continue
             pairs.append(register_pair(vi, vj, i, j, cfg.pair))
         say(f"pairs of {ids[i]} ({i + 1}/{n})")
+    if cfg.cross_room:
+        pairs = _cross_room(views, pairs, cfg, say)
     edges = [
-        Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, p.accepted.score + p.margin)
+        Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, _weight(p.accepted, p.margin))
         for p in pairs
         if p.accepted is not None
     ]
     graph = solve_pose_graph(n, edges, cfg.graph)
     return graph, pairs, _record(ids, views, why, graph, pairs, edges)
+
+
+def _weight(h: Any, margin: float) -> float:
+    """An edge's weight: a same-room pair's score plus margin; a cross-room one's evidence area, capped below
+    the same-room pairs' (the spanning tree prefers them)."""
+    return h.score + margin if h.kind == "same-room" else 0.5 * min(1.0, h.score)
+
+
+def _cross_room(
+    views: list[RegView | None], pairs: list[PairResult], cfg: RegisterConfig, say: Callable[[str], None]
+) -> list[PairResult]:
+    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses."""
+    parent = list(range(len(views)))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    for p in pairs:
+        if p.accepted is not None:
+            parent[find(p.a)] = find(p.b)
+    tops = [None if v is None else top_views(v, cfg.cross) for v in views]
+    tried: dict[int, PairResult] = {}
+    for k, p in enumerate(pairs):
+        va, vb, ta, tb = views[p.a], views[p.b], tops[p.a], tops[p.b]
+        if p.accepted is None and find(p.a) != find(p.b) and va and vb and ta and tb:
+            tried[k] = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
+    same = [p for p in pairs if p.accepted is not None]
+    checked = dict(
+        zip(tried, room_consensus(len(views), same, list(tried.values()), cfg.cross, cfg.graph), strict=True)
+    )
+    out = []
+    for k, p in enumerate(pairs):
+        if k not in checked:
+            out.append(p)
+            continue
+        c, veto = checked[k]
+        if c.accepted is not None and veto is None:
+            out.append(PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why))
+        else:
+            why = f"{p.why}; {c.why if c.accepted is None else veto}"
+            out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
+    say(f"cross-room pairs: {sum(p.accepted is not None and p.accepted.kind == 'cross-room' for p in out)} kept")
+    return out
 
 
 def _r(x: float, nd: int = 4) -> float | None:
@@ -217,6 +271,7 @@ def _record(
                 "a": ids[p.a],
                 "b": ids[p.b],
                 "status": status,
+                "kind": None if p.accepted is None else p.accepted.kind,
                 "why": e.dropped if status == "dropped" and e is not None else p.why,
                 "score": _r(p.hypotheses[0].score) if p.hypotheses else None,
                 "margin": _r(p.margin),
@@ -333,8 +388,8 @@ def register_panoramas(
     units = "camera-heights" if cfg.camera_height is None else "m"
     for comp, off in zip(record["components"], offsets, strict=True):
         comp["offset_x"] = _r(off * (cfg.camera_height or 1.0), 6)
-    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph")}
-    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph))
+    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph", "cross")}
+    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph), cross=asdict(cfg.cross))
     record = {
         "written_by": WRITTEN_BY,
         "version": VERSION,

@@ -1,0 +1,374 @@
+"""Cross-room hypotheses: two panoramas of neighbouring rooms registered through the doorway between them.
+
+Two views of neighbouring rooms share little layout: what they share is the wall between the rooms (its two
+faces, a wall's thickness apart, facing opposite ways) and what each sees of the other room through the
+doorway. Every length is in camera heights and a pose is ``(yaw, t)`` as in
+:mod:`~layoutmvs.pipeline.register_pairs` (``X_A = R(yaw) X_B + (t, 0)``).
+
+**Top views** (:func:`top_views`). Each view's floor (``z = -1``) is resampled onto a square grid of
+``cell`` camera heights, ``extent`` around the camera, in the view's *Manhattan frame* (turned by its
+Manhattan direction ``alpha``, so that its walls run along the grid), once per quarter turn ``k``:
+
+* *inside*: the grid cells in the view's own floor polygon that it sees (the layout does not hide them);
+* *beyond*: the cells its layout says lie behind a wall. The pixel there shows the wall, except where there
+  is a doorway: there it shows the floor of the next room, at that very place.
+
+Each is normalised by its local (``window`` cells) mean and deviation, so that a product summed over cells
+approximates a local NCC summed over the area (untextured or barely seen cells count 0).
+
+**Hypotheses** (:func:`cross_pair`). Under the relative yaw ``alpha_A - alpha_B + k pi/2`` the translation
+``tau`` (Manhattan frame of A) is searched over the whole grid at once, by FFT correlation of the normalised
+top views: ``S(tau)``, the sum of (A beyond) x (B inside) + (A inside) x (B beyond) times the cell area,
+approximates the local NCC summed over the floor that one view sees through a doorway and the other sees in
+its room. A translation is *admissible* only when the two floor polygons do not overlap and come within a
+wall's thickness (``gap``) of each other along one wall: the two faces of one wall, facing opposite ways.
+The ``candidates`` best admissible local maxima of ``S`` per yaw are refined to a sub-cell peak (a parabola
+per axis) and checked exactly on the polygons (overlap at most ``max_overlap``, distance in ``gap``).
+
+**Verification** (:func:`evidence`). At each candidate the local NCC (``window + 2`` cells) of the two floors
+is computed each way on the cells where it is defined; the *doorway evidence* is the area (camera heights
+squared) of the largest connected blob where it is at least ``level``: the view cone through the doorway,
+one piece, where a wrong pose matches only in scattered cells. The score is the sum of both ways. The pair
+keeps the best distinct hypothesis (``distinct`` camera heights or 3 degrees apart) when its score is at
+least ``min_area`` and ``best / max(second, 0.05) >= ratio`` (the ratio test against its rivals, the next
+admissible hypotheses of all four yaws); the margin ``best - second`` is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from scipy import ndimage
+from scipy.fft import irfft2, next_fast_len, rfft2
+from shapely import contains_xy
+from shapely.geometry import Polygon
+
+from .register_graph import Edge, GraphConfig, solve_pose_graph
+from .register_pairs import Hypothesis, PairResult, RegView, project_pixels, rot2, sample_image, wrap_angle
+
+__all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair", "room_consensus"]
+
+
+@dataclass(frozen=True)
+class CrossConfig:
+    """Settings of the cross-room step (lengths in camera heights, areas in camera heights squared)."""
+
+    cell: float = 0.05
+    extent: float = 5.0
+    window: int = 5
+    gap: tuple[float, float] = (0.03, 0.45)
+    max_overlap: float = 0.05
+    distinct: float = 0.3
+    peaks: int = 6
+    candidates: int = 40
+    level: float = 0.75
+    min_area: float = 0.1
+    ratio: float = 1.6
+    alone_area: float = 0.9
+    alone_ratio: float = 2.5
+
+
+@dataclass
+class TopViews:
+    """One view's normalised floor top views per quarter turn ``k``: ``inside[k]``, ``beyond[k]`` and the
+    floor polygon's mask ``mask[k]``, each ``(n, n)`` on the grid of :class:`CrossConfig`."""
+
+    alpha: float
+    inside: list[np.ndarray]
+    beyond: list[np.ndarray]
+    mask: list[np.ndarray]
+    values: list[np.ndarray]
+    seen: list[np.ndarray]
+    past: list[np.ndarray]
+
+
+def _grid(cfg: CrossConfig) -> np.ndarray:
+    n = int(round(2 * cfg.extent / cfg.cell))
+    c = -cfg.extent + (np.arange(n) + 0.5) * cfg.cell
+    return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
+
+
+def _box(z: np.ndarray, window: int) -> np.ndarray:
+    out: np.ndarray = ndimage.uniform_filter(z, window, mode="constant")
+    return out
+
+
+def _normalise(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
+    m = valid.astype(np.float64)
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return _box(z, window)
+
+    n = f(m)
+    nn = np.maximum(n, 1e-9)
+    mu = f(values * m) / nn
+    var = f(values * values * m) / nn - mu * mu
+    ok = valid & (n > 0.6) & (var > 1e-4)
+    z = np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0)
+    return np.clip(z, -3.0, 3.0)
+
+
+def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
+    """The top views of ``view`` (module docstring)."""
+    cfg = cfg or CrossConfig()
+    g = _grid(cfg)
+    h, w = view.gray.shape
+    inside, beyond, mask, values, seens, pasts = [], [], [], [], [], []
+    for k in range(4):
+        p = g @ rot2(view.alpha - k * math.pi / 2).T  # camera frame: X = R(alpha - k pi/2) u'
+        pts = np.concatenate([p, -np.ones(p.shape[:-1] + (1,))], axis=-1)
+        rows, cols, r = project_pixels(pts, h, w)
+        hide = sample_image(view.range_map, rows, cols, order=0)
+        fine = view.gray if view.fine is None else view.fine
+        if fine.shape != view.gray.shape:
+            rows, cols, _ = project_pixels(pts, *fine.shape)
+        vals = ndimage.gaussian_filter(sample_image(fine, rows, cols), 0.7)
+        poly = contains_xy(view.shape, p[..., 0], p[..., 1])
+        seen = poly & (r <= 1.03 * hide + 0.02)
+        past = ~poly & (hide > 0) & (r > 1.02 * hide + 0.02)
+        inside.append(_normalise(vals, seen, cfg.window))
+        beyond.append(_normalise(vals, past, cfg.window))
+        mask.append(poly.astype(np.float64))
+        values.append(vals)
+        seens.append(seen)
+        pasts.append(past)
+    return TopViews(view.alpha, inside, beyond, mask, values, seens, pasts)
+
+
+def _ncc_map(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
+    """Local NCC of ``x`` and ``y`` over windows mostly inside ``mask`` (0 elsewhere)."""
+    m = mask.astype(np.float64)
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return _box(z, window)
+
+    n = f(m)
+    nn = np.maximum(n, 1e-9)
+    mx, my = f(x * m) / nn, f(y * m) / nn
+    vx = f(x * x * m) / nn - mx * mx
+    vy = f(y * y * m) / nn - my * my
+    ok = mask & (n > 0.6) & (vx > 1e-4) & (vy > 1e-4)
+    out = np.zeros_like(x)
+    out[ok] = (f(x * y * m) / nn - mx * my)[ok] / np.sqrt(vx[ok] * vy[ok])
+    return out
+
+
+def _window(a: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """``a[r0:r1, c0:c1]``, zero where the window leaves ``a``."""
+    out = np.zeros((r1 - r0, c1 - c0), dtype=a.dtype)
+    n0, n1 = a.shape
+    i0, i1, j0, j1 = max(r0, 0), min(r1, n0), max(c0, 0), min(c1, n1)
+    if i0 < i1 and j0 < j1:
+        out[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0] = a[i0:i1, j0:j1]
+    return out
+
+
+def _bbox(m: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    if not len(rows):
+        return None
+    return rows[0] - pad, rows[-1] + 1 + pad, cols[0] - pad, cols[-1] + 1 + pad
+
+
+def _blob(ncc: np.ndarray, level: float) -> np.ndarray:
+    """``(rows, cols)`` of the cells of the largest 8-connected blob where ``ncc >= level`` (``(2, 0)``: none)."""
+    lab, count = ndimage.label(ncc >= level, structure=np.ones((3, 3)))
+    if not count:
+        return np.zeros((2, 0), dtype=np.int64)
+    big = 1 + int(np.bincount(lab.ravel())[1:].argmax())
+    return np.stack(np.nonzero(lab == big))
+
+
+def evidence(
+    ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossConfig, sight: Any = None
+) -> tuple[float, float]:
+    """The doorway evidence of B (quarter turn ``k``) at A's cell shift ``(di, dj)`` (A's cell ``q + (di, dj)``
+    on B's cell ``q``): the area of the largest blob of floor that one view sees through a doorway and the
+    other in its room, alike (local NCC at least ``level``), each way (camera heights squared).
+
+    ``sight``: ``(free, alpha_a, t)``, the free space of the two rooms and the wall between them (shapely, A's
+    camera frame), A's Manhattan direction and B's camera in A's frame: then a blob cell counts only when
+    the looking camera sees it along a ray inside ``free`` (through the wall between the rooms, not another).
+    """
+    out = []
+    pad = cfg.window
+    for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
+        box = _bbox(tb.seen[k], pad) if room == "b" else _bbox(ta.seen[0], pad)
+        if box is None:
+            out.append(0.0)
+            continue
+        r0, r1, c0, c1 = box
+        if room == "a":  # A's room in B's cells
+            r0, r1, c0, c1 = r0 - di, r1 - di, c0 - dj, c1 - dj
+        am = _window(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj)
+        mask = am & _window(b_mask, r0, r1, c0, c1)
+        av = _window(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
+        ncc = _ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)
+        cells = _blob(ncc, cfg.level)
+        count = float(cells.shape[1])
+        if sight is not None and count:
+            free, alpha_a, t = sight
+            keep = cells[:, :: max(1, cells.shape[1] // 48)]
+            u = -cfg.extent + (keep[::-1].T + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame (x, y)
+            x = u @ rot2(alpha_a).T  # A's camera frame
+            eye = np.zeros(2) if room == "b" else np.asarray(t)
+            lines = shapely.linestrings(np.stack([np.broadcast_to(eye, x.shape), x], axis=1))
+            count *= float(np.mean(shapely.covered_by(lines, free)))
+        out.append(count * cfg.cell**2)
+    return out[0], out[1]
+
+
+def _free(a: Polygon, moved: Polygon, dist: float) -> Any:
+    """The two rooms and the band between their facing walls (where a doorway can be), slightly grown."""
+    band = a.buffer(dist + 0.03, join_style="mitre").intersection(moved.buffer(dist + 0.03, join_style="mitre"))
+    return shapely.union_all([a, moved, band]).buffer(0.02)
+
+
+def _correlate(fa: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``out[s] = sum_q a[q + s - (n - 1)] b[q]`` for every shift (``fa``: rfft2 of ``a`` padded to ``shape``)."""
+    fb = rfft2(b[::-1, ::-1], shape)
+    return fa * fb  # type: ignore[no-any-return]
+
+
+def _peaks(score: np.ndarray, ok: np.ndarray, cells: int, count: int) -> list[tuple[int, int]]:
+    s = np.where(ok, score, -np.inf)
+    top = ndimage.maximum_filter(s, size=2 * cells + 1, mode="constant", cval=-np.inf)
+    idx = np.argwhere((s == top) & np.isfinite(s) & (s > 0))
+    order = np.argsort(-s[idx[:, 0], idx[:, 1]], kind="stable")
+    return [(int(i), int(j)) for i, j in idx[order[:count]]]
+
+
+def _subcell(score: np.ndarray, i: int, j: int) -> tuple[float, float]:
+    def para(m: float, c: float, p: float) -> float:
+        den = m - 2 * c + p
+        return float(np.clip(0.5 * (m - p) / den, -0.5, 0.5)) if den < 0 else 0.0
+
+    n0, n1 = score.shape
+    di = para(score[i - 1, j], score[i, j], score[i + 1, j]) if 0 < i < n0 - 1 else 0.0
+    dj = para(score[i, j - 1], score[i, j], score[i, j + 1]) if 0 < j < n1 - 1 else 0.0
+    return i + di, j + dj
+
+
+def cross_pair(
+    a: RegView, b: RegView, ta: TopViews, tb: TopViews, ia: int, ib: int, cfg: CrossConfig | None = None
+) -> PairResult:
+    """Cross-room hypotheses of B in A's frame, their evidence and the ratio test (module docstring)."""
+    cfg = cfg or CrossConfig()
+    n = ta.inside[0].shape[0]
+    shape = (next_fast_len(2 * n - 1, real=True), next_fast_len(2 * n - 1, real=True))
+    dil = ndimage.binary_dilation(ta.mask[0] > 0, structure=np.ones((3, 3)), iterations=int(cfg.gap[1] / cfg.cell))
+    fa_in, fa_out = rfft2(ta.inside[0], shape), rfft2(ta.beyond[0], shape)
+    fa_m, fa_d = rfft2(ta.mask[0], shape), rfft2(dil.astype(np.float64), shape)
+    area = cfg.cell**2
+    radius = max(1, int(round(cfg.distinct / cfg.cell)))
+    cands: list[Hypothesis] = []
+    for k in range(4):
+        s = irfft2(_correlate(fa_out, tb.inside[k], shape) + _correlate(fa_in, tb.beyond[k], shape), shape)
+        over = irfft2(_correlate(fa_m, tb.mask[k], shape), shape)
+        near = irfft2(_correlate(fa_d, tb.mask[k], shape), shape)
+        s, over, near = (x[: 2 * n - 1, : 2 * n - 1] * area for x in (s, over, near))
+        ok = (over <= cfg.max_overlap + 4 * cfg.cell) & (near - over > 2 * area)
+        yaw = float(wrap_angle(a.alpha - b.alpha + k * math.pi / 2))
+        poly_b = b.polygon @ rot2(yaw).T
+        for i, j in _peaks(s, ok, max(1, radius // 3), cfg.candidates):
+            fi, fj = _subcell(s, i, j)
+            tau = np.array([(fj - (n - 1)) * cfg.cell, (fi - (n - 1)) * cfg.cell])  # (x: columns, y: rows)
+            t = rot2(a.alpha) @ tau
+            moved = Polygon(poly_b + t).buffer(0)
+            inter = float(a.shape.intersection(moved).area)
+            dist = float(a.shape.distance(moved))
+            if inter > cfg.max_overlap or not (cfg.gap[0] <= dist <= cfg.gap[1]):
+                continue
+            h = Hypothesis(yaw, t, f"cross k={k}", 0, inter / max(min(a.shape.area, moved.area), 1e-9))
+            sight = (_free(a.shape, moved, dist), a.alpha, t)
+            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg, sight)
+            h.doorway = (e1, e2)  # A through the doorway onto B's room, B onto A's
+            h.score = e1 + e2
+            h.kind = "cross-room"
+            h.gap = dist
+            cands.append(h)
+    cands.sort(key=lambda h: -h.score)
+    distinct: list[Hypothesis] = []
+    for h in cands:
+        if all(
+            abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct
+            for g in distinct
+        ):
+            distinct.append(h)
+    hyps = distinct[: cfg.peaks]
+    if not hyps:
+        return PairResult(ia, ib, [], None, 0.0, 0.0, "no cross-room hypothesis: the rooms never meet across a wall")
+    best = hyps[0].score
+    second = hyps[1].score if len(hyps) > 1 else 0.0
+    ratio = best / max(second, 0.05)
+    margin = best - second
+    if best < cfg.min_area:
+        return PairResult(ia, ib, hyps, None, margin, ratio, f"cross-room: evidence {best:.3f} < {cfg.min_area}")
+    if ratio < cfg.ratio:
+        why = f"cross-room: ratio {ratio:.3f} < {cfg.ratio}: a rival is as good"
+        return PairResult(ia, ib, hyps, None, margin, ratio, why)
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)")
+
+
+def _cluster_pose(h: Hypothesis, yi: float, pi: np.ndarray, yj: float, pj: np.ndarray) -> tuple[float, np.ndarray]:
+    """The frame of j's room cluster in i's, given the edge ``h`` (j in i's frame) and each view's pose in its
+    cluster's frame."""
+    yj2, pj2 = yi + h.yaw, pi + rot2(yi) @ h.t
+    theta = float(wrap_angle(yj2 - yj))
+    return theta, pj2 - rot2(theta) @ pj
+
+
+def room_consensus(
+    n: int, same: list[PairResult], cross: list[PairResult], cfg: CrossConfig, graph: GraphConfig
+) -> list[tuple[PairResult, str | None]]:
+    """Each accepted cross-room pair checked against the others that join the same two room clusters.
+
+    The clusters are the components of the accepted same-room pairs (``same``; a view in none is its own);
+    each cross-room pair gives the pose of one cluster in the other's frame. Per two clusters the pairs that
+    agree (within ``graph``'s cycle limits) with the most evidence are kept when there are at least two of
+    them; one pair alone is kept only when its evidence is at least ``alone_area`` and its ratio at least
+    ``alone_ratio``. Returns each of ``cross`` with ``None`` (kept) or the reason it is not.
+    """
+    edges = [Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, 1.0) for p in same if p.accepted is not None]
+    g = solve_pose_graph(n, edges, graph)
+    comp = [int(c) if c >= 0 else -1 - v for v, c in enumerate(g.component)]
+    pose = [(0.0, np.zeros(2)) if g.component[v] < 0 else (float(g.yaw[v]), g.position[v]) for v in range(n)]
+    groups: dict[tuple[int, int], list[tuple[int, float, np.ndarray]]] = {}
+    for k, p in enumerate(cross):
+        h = p.accepted
+        if h is None:
+            continue
+        theta, c = _cluster_pose(h, *pose[p.a], *pose[p.b])
+        key = (comp[p.a], comp[p.b])
+        if key[0] > key[1]:
+            key, theta, c = (key[1], key[0]), -theta, -(rot2(-theta) @ c)
+        groups.setdefault(key, []).append((k, theta, c))
+    verdict: list[str | None] = ["not accepted" if p.accepted is None else None for p in cross]
+    for members in groups.values():
+
+        def agree(x: tuple[int, float, np.ndarray], y: tuple[int, float, np.ndarray]) -> bool:
+            return (
+                abs(float(wrap_angle(x[1] - y[1]))) <= graph.cycle_yaw
+                and float(np.linalg.norm(x[2] - y[2])) <= graph.cycle_t
+            )
+
+        score = {y[0]: float(getattr(cross[y[0]].accepted, "score", 0.0)) for y in members}
+        support = [sum(score[y[0]] for y in members if agree(x, y)) for x in members]
+        best = members[int(np.argmax(support))]
+        keep = [x for x in members if agree(best, x)]
+        for x in members:
+            p = cross[x[0]]
+            h = p.accepted
+            assert h is not None
+            if x not in keep:
+                verdict[x[0]] = "cross-room: disagrees with the other pairs between these two rooms"
+            elif len(keep) < 2 and (h.score < cfg.alone_area or p.ratio < cfg.alone_ratio):
+                verdict[x[0]] = (
+                    f"cross-room: the only pair between these two rooms, evidence {h.score:.3f} (< {cfg.alone_area}) "
+                    f"or ratio {p.ratio:.2f} (< {cfg.alone_ratio}) too weak alone"
+                )
+    return list(zip(cross, verdict, strict=True))
