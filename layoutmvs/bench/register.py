@@ -58,7 +58,7 @@ def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, tr
     }
 
 
-def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any]:
+def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
@@ -73,6 +73,7 @@ def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any
         seed=seed,
         layout_source=source,
         layouts_dir=str(folder / "layout") if layouts == "true" else None,
+        cross_room=cross_room,
     )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
         rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
@@ -104,7 +105,7 @@ def _storey(folder: Path, layouts: str, height: int, seed: int) -> dict[str, Any
     }
 
 
-def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
+def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.io.images import import_rgb_panorama
     from layoutmvs.io.jsonfile import read_json_file
@@ -116,7 +117,7 @@ def _real_pair(folder: Path, height: int, seed: int) -> dict[str, Any]:
     rot = math.radians(pair["pano2_rotation_relative_to_pano1"])
     truth_yaw = math.degrees(math.atan2(math.sin(rot), math.cos(rot)))
     ids = ["floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"]  # pano 1 (reference), pano 2
-    cfg = RegisterConfig(height=height, seed=seed)
+    cfg = RegisterConfig(height=height, seed=seed, cross_room=cross_room)
     images = [import_rgb_panorama(folder / f"{i}.jpg", "panorama", 2048)[0] for i in ids]
     t0 = time.perf_counter()
     graph, pairs, rec = register_views(ids, images, predict_layouts(ids, images, cfg, lambda line: None), cfg)
@@ -157,6 +158,7 @@ def bench_register(
     height: int = 128,
     seed: int = 0,
     real: str | None = None,
+    cross_room: bool = False,
 ) -> dict[str, Any]:
     """The figures of the module docstring as one JSON-ready dict."""
     import torch
@@ -164,6 +166,7 @@ def bench_register(
     result: dict[str, Any] = {
         "bench": "register",
         "layouts": layouts,
+        "cross_room": cross_room,
         "height": height,
         "threads": torch.get_num_threads(),
         "cpu": platform.processor() or platform.machine(),
@@ -172,7 +175,7 @@ def bench_register(
         folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
         if not folders:
             raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
-        per = [_storey(f, layouts, height, seed) for f in folders]
+        per = [_storey(f, layouts, height, seed, cross_room) for f in folders]
         parts = [p.pop("_errors") for p in per]
         n = sum(p["panoramas"] for p in per)
         big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
@@ -197,7 +200,7 @@ def bench_register(
     if real is not None:
         folder = Path(real)
         if (folder / "pair.json").is_file():
-            result["real_pair"] = _real_pair(folder, height, seed)
+            result["real_pair"] = _real_pair(folder, height, seed, cross_room)
         else:
             result["real_pair"] = {"skipped": f"{real!r} holds no pair.json (the shared fixtures are absent)"}
     return result

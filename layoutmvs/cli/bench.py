@@ -195,6 +195,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     rg.add_argument("--height", type=int, default=128, help="the photometric checks' working height (default 128)")
     rg.add_argument("--real", default=None, metavar="DIR", help="the real pair zind_pair_1050 (skipped when absent)")
     rg.add_argument("--seed", type=seed_type, default=0)
+    rg.add_argument("--cross-room", action="store_true", help="register with the cross-room step (register's)")
     rg.set_defaults(func=_register)
 
 
@@ -375,6 +376,8 @@ def _register(args: argparse.Namespace) -> int:
 
     if args.storeys is None and args.real is None:
         raise ValueError("bench register: give --storeys DIR, --real DIR or both")
-    result = bench_register(args.storeys, args.layouts, args.height, args.seed, real=args.real)
+    result = bench_register(
+        args.storeys, args.layouts, args.height, args.seed, real=args.real, cross_room=args.cross_room
+    )
     print(json.dumps(result, indent=2))
     return 0

@@ -52,6 +52,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--layouts", default=None, metavar="DIR", help="HorizonNet JSON layouts <id>.json, used where present"
     )
+    p.add_argument(
+        "--cross-room",
+        action="store_true",
+        help="also link rooms through their doorways (experimental: joins more rooms, some at wrong poses)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace a scene folder that layoutmvs wrote")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
@@ -68,6 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         layout_source=args.layout_source,
         layouts_dir=args.layouts,
+        cross_room=args.cross_room,
     )
     if args.layouts is not None:
         from layoutmvs.io.filekind import check_folder

@@ -71,7 +71,9 @@ class RegisterConfig:
         layouts_dir: a folder of HorizonNet JSON ``<id>.json`` layouts, used where present.
         pair, graph: :class:`PairConfig`, :class:`GraphConfig`.
         cross_room: also try the cross-room hypotheses (:mod:`~layoutmvs.pipeline.register_cross`) on the
-            pairs whose views no same-room pair has joined; ``cross``: their :class:`CrossConfig`.
+            pairs whose views no same-room pair has joined (``--cross-room``; off by default: on the larger
+            synthetic storeys it joins rooms at wrong poses, docs/benchmarks.md); ``cross``: their
+            :class:`CrossConfig`.
     """
 
     camera_height: float | None = None
@@ -83,7 +85,7 @@ class RegisterConfig:
     layouts_dir: str | None = None
     pair: PairConfig = field(default_factory=PairConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
-    cross_room: bool = True
+    cross_room: bool = False
     cross: CrossConfig = field(default_factory=CrossConfig)
 
     def __post_init__(self) -> None:

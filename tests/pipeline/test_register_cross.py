@@ -37,6 +37,9 @@ def _truth(scene) -> tuple[float, np.ndarray, float]:
     return math.atan2(T[1, 0], T[0, 0]), T[:2, 3] / h, h
 
 
+ON = RegisterConfig(cross_room=True)  # the cross-room step is opt-in (--cross-room)
+
+
 def _yaw_err(a: float, b: float) -> float:
     return abs(math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi))
 
@@ -46,7 +49,9 @@ def test_the_two_rooms_of_a_storey_are_linked_at_their_true_relative_pose(storey
     assert pa.room != pb.room and storey.openings  # two rooms, joined by a door only
     views = [make_view(p.id, p.image, p.layout) for p in storey.panoramas]
     assert register_pair(views[0], views[1], 0, 1).accepted is None  # the layouts alone cannot link them
-    graph, pairs, rec = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout])
+    off = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout])[0]
+    assert off.component.tolist() == [-1, -1]  # the default (no cross-room step) leaves the rooms apart
+    graph, pairs, rec = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout], ON)
     assert graph.component.tolist() == [0, 0]
     yaw, t, h = _truth(storey)
     acc = pairs[0].accepted
@@ -93,7 +98,7 @@ def test_the_doorway_evidence_peaks_at_the_truth(storey):
 def test_no_doorway_evidence_is_refused_and_no_pose_guessed():
     flat = _storey("textureless")  # the same storey, untextured: nothing to see through the door
     pa, pb = flat.panoramas
-    graph, pairs, rec = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout])
+    graph, pairs, rec = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout], ON)
     assert graph.component.tolist() == [-1, -1] and rec["unregistered"] == ["a", "b"]
     assert pairs[0].accepted is None and "cross-room" in pairs[0].why
     assert all(r["why"] for r in rec["panoramas"]) and np.isnan(graph.position).all()
@@ -108,9 +113,9 @@ def test_an_ambiguous_cross_room_pair_is_refused_by_the_ratio_test(storey):
         ["a", "b"],
         [p.image for p in storey.panoramas],
         [p.layout for p in storey.panoramas],
-        RegisterConfig(cross_room=False),
+        RegisterConfig(cross_room=True, cross=CrossConfig(ratio=1e3)),
     )[0]
-    assert off.component.tolist() == [-1, -1]  # without the cross-room step the rooms stay apart
+    assert off.component.tolist() == [-1, -1]  # the register step with the strict ratio links nothing
 
 
 def _pair(a: int, b: int, yaws, pos, score: float, ratio: float, kind: str, noise=(0.0, 0.0)) -> PairResult:
