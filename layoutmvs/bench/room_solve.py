@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import statistics
 import tempfile
 import time
@@ -41,6 +42,9 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from layoutmvs.bench.estimates_cache import cache_path, read_estimates, write_estimates
+from layoutmvs.io.hashing import file_sha256
 
 __all__ = [
     "wall_matches",
@@ -233,20 +237,30 @@ def scene_states(
 ) -> dict[str, Any]:
     """Estimate every view of one scene, then the ``prior`` / ``consensus`` / ``room_solve`` states and timings.
 
-    ``estimates_dir``: keep the method's consensus-scaled estimates there (one pickle per scene, method and
-    layout source) and reuse them on the next run, so that the room solve's settings can be compared
-    without running the method again (trusted local files only: pickle).
+    ``estimates_dir``: keep the method's consensus-scaled estimates there (one safetensors file per scene,
+    method and layout source, :mod:`~layoutmvs.bench.estimates_cache`; reading it runs no code) and reuse
+    them on the next run, so that the room solve's settings can be compared without running the method
+    again. A file there that is not the cache of this scene, method, layout source and seed is refused
+    (one line naming it: delete it to recompute).
     """
-    import pickle
-
+    # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
     from layoutmvs.pipeline.consensus import consensus_for_estimates
     from layoutmvs.pipeline.reconstruct import ViewFailed, estimate_view, plan_reconstruction
 
-    cache = None if estimates_dir is None else Path(estimates_dir) / f"{method}_{layouts}_{Path(scene_dir).name}.pkl"
-    if cache is not None and cache.is_file():
-        saved = pickle.loads(cache.read_bytes())
+    cache = key = None
+    if estimates_dir is not None:
+        cache = cache_path(estimates_dir, method, layouts, scene_dir)
+        key = {
+            "method": method,
+            "layouts": layouts,
+            "scene": Path(scene_dir).name,
+            "seed": int(seed),
+            "scene_json_sha256": file_sha256(Path(scene_dir) / "scene.json", "scene.json"),
+        }
+    if cache is not None and key is not None and os.path.lexists(cache):
+        saved = read_estimates(cache, key)
     else:
         cfg = ReconstructConfig(
             method=method, layouts_dir=str(scene_dir / "layout") if layouts == "true" else None, seed=seed
@@ -274,9 +288,9 @@ def scene_states(
             "seconds": seconds,
             "consensus_s": time.perf_counter() - t0,
         }
-        if cache is not None:
+        if cache is not None and key is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_bytes(pickle.dumps(saved))
+            write_estimates(cache, saved, key)
     solved = solve_states(saved["meta"], saved["estimates"], room_solve or RoomSolveConfig())
     return {
         "scene": read_scene(scene_dir, load_images=False),

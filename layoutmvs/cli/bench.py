@@ -111,7 +111,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     rs.add_argument("--methods", nargs="+", default=["photometric"], help="methods (default photometric)")
     rs.add_argument("--scenes-dir", default=None, help="existing scene folders (e.g. a demo's OUT/scenes)")
     rs.add_argument(
-        "--estimates-dir", default=None, help="keep / reuse the methods' estimates here (pickles, trusted files only)"
+        "--estimates-dir",
+        default=None,
+        help="keep / reuse the methods' estimates here (one .safetensors file per scene, method and layout source; "
+        "reading one runs no code; a file there made for another scene, seed or method, or damaged, is refused: "
+        "delete it to recompute)",
     )
     rs.add_argument(
         "--speed-views", type=int, default=0, help="also time the room solve's share on one room of this many views"
