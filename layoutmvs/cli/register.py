@@ -14,12 +14,10 @@ from layoutmvs.cli.options import (
     progress_logger,
     seed_type,
 )
+from layoutmvs.pipeline.config import LAYOUT_SOURCES
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
-    from layoutmvs.pipeline.register import LAYOUT_SOURCES
-
     p = sub.add_parser(
         "register",
         help="poses from the panoramas alone: a scene folder (import format) with registration.json",

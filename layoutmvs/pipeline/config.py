@@ -25,6 +25,7 @@ __all__ = [
     "RoomSolveConfig",
     "ReconstructConfig",
     "DEVICE_CHOICES",
+    "LAYOUT_SOURCES",
     "resolve_device",
     "usable_cores",
     "cgroup_cpu_quota",
@@ -33,6 +34,10 @@ __all__ = [
 #: What ``--device`` takes: ``cpu`` (the default), ``cuda`` (refused when torch sees no CUDA GPU) and ``auto``
 #: (``cuda`` when :func:`torch.cuda.is_available`, else ``cpu``); ``cuda:N`` names one GPU.
 DEVICE_CHOICES = ("cpu", "cuda", "auto")
+
+#: Where ``register`` takes its 2D layouts from (``--layout-source``): the shipped layout network or the line
+#: prior. Here, not in ``pipeline.register``, so that the CLI's parser needs no torch to list them.
+LAYOUT_SOURCES = ("network", "line-prior")
 
 
 def resolve_device(device: str) -> str:

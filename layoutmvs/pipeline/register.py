@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import LAYOUT_SOURCES
 from .register_cross import CrossConfig, cross_pair, room_consensus, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
@@ -52,7 +53,6 @@ __all__ = [
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".tif", ".tiff", ".bmp")
 COMPONENT_GAP = 5.0
-LAYOUT_SOURCES = ("network", "line-prior")
 WRITTEN_BY = "layoutmvs register"
 VERSION = 1
 
