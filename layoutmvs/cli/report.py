@@ -11,9 +11,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "report",
         help="an HTML report of a reconstruction: layouts over the panoramas, errors, floor plan, 3D views",
-        description="Write REPORT_DIR/index.html and its pictures (img/*.png): per panorama the 2D layout over the "
-        "image, each element's distance, measured / inferred flag, confidence and cost curve, the range-error map "
-        "when the scene has its rooms; per room the fused floor plan, its dimensions and the mesh from four "
+        description="Write REPORT_DIR/index.html and its pictures (img/*.jpg, img/*.png): per panorama the 2D layout "
+        "over the image, each element's distance, measured / inferred flag, confidence and cost curve, the range-error "
+        "map when the scene has its rooms; per room the fused floor plan, its dimensions and the mesh from four "
         "viewpoints; with --compare the reconstructions side by side with their metrics and error histogram. "
         "No script, no network: it opens from disk.",
     )

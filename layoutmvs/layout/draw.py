@@ -46,11 +46,14 @@ def boundary_rows(layout: Layout2D) -> tuple[np.ndarray, np.ndarray]:
         return vc, vf
 
 
-def boundary_polylines(layout: Layout2D, max_jump: float | None = None) -> dict[str, list[np.ndarray]]:
+def boundary_polylines(
+    layout: Layout2D, max_jump: float | None = None, rows: tuple[np.ndarray, np.ndarray] | None = None
+) -> dict[str, list[np.ndarray]]:
     """The boundaries as polylines of ``(n, 2)`` pixel ``(u, v)`` points, one point per column centre.
 
     A polyline is cut where the row jumps by more than ``max_jump`` pixels between neighbouring
     columns (an occluding wall's edge; default ``height / 8``), so no line is drawn across the jump.
+    ``rows``: the layout's :func:`boundary_rows`, when the caller has them already.
 
     Returns:
         ``{"ceiling": [...], "floor": [...]}``.
@@ -58,17 +61,20 @@ def boundary_polylines(layout: Layout2D, max_jump: float | None = None) -> dict[
     jump = layout.height / 8 if max_jump is None else float(max_jump)
     u = np.arange(layout.width) + 0.5
     out: dict[str, list[np.ndarray]] = {}
-    for name, rows in zip(("ceiling", "floor"), boundary_rows(layout), strict=True):
-        cuts = np.flatnonzero(np.abs(np.diff(rows)) > jump) + 1
-        out[name] = [np.stack([uu, vv], 1) for uu, vv in zip(np.split(u, cuts), np.split(rows, cuts), strict=True)]
+    for name, row in zip(("ceiling", "floor"), boundary_rows(layout) if rows is None else rows, strict=True):
+        cuts = np.flatnonzero(np.abs(np.diff(row)) > jump) + 1
+        out[name] = [np.stack([uu, vv], 1) for uu, vv in zip(np.split(u, cuts), np.split(row, cuts), strict=True)]
     return out
 
 
-def wall_label_points(layout: Layout2D) -> list[tuple[int, float, float]]:
+def wall_label_points(
+    layout: Layout2D, rows: tuple[np.ndarray, np.ndarray] | None = None
+) -> list[tuple[int, float, float]]:
     """Per layout wall ``i`` (element ``2 + i``): ``(i, u, v)``, a point just above its floor boundary at the
-    wall's middle column (walls seen over fewer than 4 columns are left out)."""
+    wall's middle column (walls seen over fewer than 4 columns are left out); ``rows`` as for
+    :func:`boundary_polylines`."""
     W = layout.width
-    _, vf = boundary_rows(layout)
+    _, vf = boundary_rows(layout) if rows is None else rows
     out = []
     for i in range(layout.num_corners):
         u0, u1 = layout.corners[i, 0], layout.corners[(i + 1) % layout.num_corners, 0]
@@ -100,7 +106,8 @@ def draw_layout(
     the element index ``E2, E3...`` of each wall (elements 0 and 1 are the ceiling and the floor).
     """
     seen, hidden = corner_colours if corner_colours is not None else (colour, "0.6")
-    lines = boundary_polylines(layout)
+    rows = boundary_rows(layout)  # once: without the layout's own boundaries they are projected (the slow part)
+    lines = boundary_polylines(layout, rows=rows)
     first = True
     for poly in lines["ceiling"] + lines["floor"]:
         ax.plot(
@@ -126,7 +133,7 @@ def draw_layout(
                 antialiased=antialiased,
             )
     if wall_labels:
-        for i, u, v in wall_label_points(layout):
+        for i, u, v in wall_label_points(layout, rows):
             ax.text(
                 u * scale,
                 v * scale,

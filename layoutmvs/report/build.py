@@ -1,8 +1,8 @@
 """``layoutmvs report``: a static HTML page of a reconstruction (and of others to compare it with).
 
-:func:`write_report` writes ``REPORT_DIR/index.html`` and its pictures ``REPORT_DIR/img/*.png``
-(matplotlib, :mod:`layoutmvs.report.figures`); the page has no script and loads nothing but those
-files, so it opens from disk anywhere. It shows
+:func:`write_report` writes ``REPORT_DIR/index.html`` and its pictures ``REPORT_DIR/img/`` (matplotlib,
+:mod:`layoutmvs.report.figures`: ``.jpg`` over a photograph, ``.png`` for the plots); the page has no script
+and loads nothing but those files, so it opens from disk anywhere. It shows
 
 * the run: method, per-view camera height / floor / ceiling, failures, warnings, the floor consensus;
 * with a scene that has its rooms: the metrics (docs/design.md, "Metrics") and the histogram of the
@@ -206,7 +206,14 @@ def _metrics(main: ReportedReconstruction, ev: dict[str, Any], truths: dict[str,
 
 
 def _panorama(
-    main: ReportedReconstruction, pid: str, scene: Any, truth: Any, img: Path, max_width: int, curve_notes: list[str]
+    main: ReportedReconstruction,
+    pid: str,
+    scene: Any,
+    truth: Any,
+    img: Path,
+    max_width: int,
+    curve_notes: list[str],
+    kept_figures: dict[Any, Any],
 ) -> str:
     rec = main.records[pid]
     lay = main.layouts[pid]
@@ -216,9 +223,9 @@ def _panorama(
     if truth.layout is not None:
         layouts.append((truth.layout, F.TRUE_COLOUR, "--", truth.layout_label))
     title = f"{pid}: camera height {F.fmt_length(rec.camera_height, 3)}"
-    F.panorama_figure(img / f"view_{pid}_layout.png", image, layouts, title, rng=rng)
+    F.panorama_figure(img / f"view_{pid}_layout.jpg", image, layouts, title, rng=rng)
     body = figure(
-        f"img/view_{pid}_layout.png",
+        f"img/view_{pid}_layout.jpg",
         f"{pid}: the 2D layout used (solid, walls labelled by element) "
         + ("and the true layout (dashed)" if truth.layout is not None else "")
         + ("" if image is not None else "; no scene: drawn over the predicted layout range"),
@@ -267,7 +274,9 @@ def _panorama(
     curves = cost_curves(rec)
     if curves is not None and len(curves) == len(rec.elements):
         measured = [e.measured for e in rec.elements]
-        F.cost_curve_figure(img / f"view_{pid}_cost.png", curves, names, list(d_cam), measured, true_d)
+        F.cost_curve_figure(
+            img / f"view_{pid}_cost.png", curves, names, list(d_cam), measured, true_d, reuse=kept_figures
+        )
         body += figure(
             f"img/view_{pid}_cost.png",
             f"{pid}: each element's photometric cost against its plane distance (coarse pass); solid: the "
@@ -426,9 +435,9 @@ def _compare(
             title = f"{r.label}: camera height {F.fmt_length(r.records[pid].camera_height, 3)}{extra}"
             rows_f.append((title, r.layouts[pid], colours[r.label], r.layout_range(pid)))
         t = truths[pid]
-        F.compare_panorama_figure(img / f"compare_{pid}.png", image, rows_f, t.layout, t.layout_range)
+        F.compare_panorama_figure(img / f"compare_{pid}.jpg", image, rows_f, t.layout, t.layout_range)
         body += figure(
-            f"img/compare_{pid}.png",
+            f"img/compare_{pid}.jpg",
             f"{pid}: each reconstruction's 2D layout"
             + (" (dashed: the truth)" if t.layout is not None else "")
             + (" and its range error" if t.layout_range is not None else " and its layout range"),
@@ -507,9 +516,11 @@ def write_report(
             sections.append(_metrics(main, ev, truths, img))
             toc.append(("metrics", "Metrics"))
         curve_notes: list[str] = []
+        kept: dict[Any, Any] = {}  # the cost curves' figures, drawn again per panorama (F.cost_curve_figure)
         views = "".join(
-            _panorama(main, pid, scene, truths[pid], img, int(max_width), curve_notes) for pid in main.records
+            _panorama(main, pid, scene, truths[pid], img, int(max_width), curve_notes, kept) for pid in main.records
         )
+        kept.clear()
         sections.append(section("panoramas", "Panoramas", "".join(note(n) for n in curve_notes) + views))
         toc.append(("panoramas", "Panoramas"))
         sections.append(_rooms(main, scene, ev, img))

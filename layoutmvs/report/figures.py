@@ -1,4 +1,5 @@
-"""The report's pictures, drawn with matplotlib (Agg canvas, no pyplot state) and saved as PNG.
+"""The report's pictures, drawn with matplotlib (Agg canvas, no pyplot state) and saved as PNG, or as JPEG
+for those drawn over a photograph (:func:`save_figure`: the path's suffix says which).
 
 Every function takes the output path and plain arrays / dicts and returns the path. Panorama pictures
 use the panorama's pixels as data coordinates (docs/design.md), so a layout drawn with
@@ -100,19 +101,48 @@ def new_figure(width_in: float, height_in: float) -> Any:
     return fig
 
 
+#: zlib level of the PNG pictures: 1 encodes a plot several times faster than Pillow's default 6, and the
+#: files come out no larger (flat colours compress as well at the lowest level).
+PNG_COMPRESS_LEVEL = 1
+#: JPEG quality of the pictures drawn over a photograph (``.jpg``: the panoramas with their layouts);
+#: chroma kept at full resolution (4:4:4), so a thin coloured line keeps its colour.
+JPEG_QUALITY = 85
+
+
 def save_figure(fig: Any, path: str | Path, tight: bool = False) -> Path:
-    """Write ``fig`` as PNG (no timestamp in the file); ``tight``: the picture grows to hold every text drawn
-    outside the axes (a legend beside them is never cut)."""
+    """Write ``fig`` as PNG, or as JPEG when ``path`` ends in ``.jpg`` (no timestamp in the file); ``tight``:
+    the picture grows to hold every text drawn outside the axes (a legend beside them is never cut).
+
+    The figure is drawn on its Agg canvas and written with Pillow, opaque RGB (the figure's own white
+    background: no alpha channel), PNG at :data:`PNG_COMPRESS_LEVEL`, JPEG at :data:`JPEG_QUALITY`."""
+    from PIL import Image
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    extra = {"bbox_inches": "tight", "pad_inches": 0.15} if tight else {}
-    fig.savefig(path, dpi=_DPI, metadata={"Software": None}, **extra)
+    jpeg = path.suffix.lower() in (".jpg", ".jpeg")
+    options: dict[str, Any] = (
+        {"format": "JPEG", "quality": JPEG_QUALITY, "subsampling": 0}
+        if jpeg
+        else {"format": "PNG", "compress_level": PNG_COMPRESS_LEVEL}
+    )
+    if tight:  # the tight box is savefig's; Pillow's options pass through it
+        options.pop("format")
+        fig.savefig(
+            path, dpi=_DPI, metadata={"Software": None}, bbox_inches="tight", pad_inches=0.15, pil_kwargs=options
+        )
+        return path
+    fig.set_dpi(_DPI)
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    Image.fromarray(np.ascontiguousarray(rgba[..., :3])).save(path, **options)
     return path
 
 
 def _background(ax: Any, image: np.ndarray | None, rng: np.ndarray | None, H: int, W: int) -> None:
     """The panorama (or, without one, the predicted layout range) filling ``[0, W] x [0, H]``."""
     if image is not None:
+        if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:  # opaque RGBA: matplotlib takes
+            image = np.dstack([image, np.full(image.shape[:2], 255, np.uint8)])  # it as is, twice as fast as RGB
         ax.imshow(image, extent=(0, W, H, 0), interpolation="bilinear")
     elif rng is not None:
         r = np.where(rng > 0, rng, np.nan)
@@ -181,18 +211,46 @@ def cost_curve_figure(
     final: Sequence[float],
     measured: Sequence[bool],
     truth: Mapping[int, float] | None = None,
+    reuse: dict[Any, Any] | None = None,
 ) -> Path:
     """One small plot per element: cost against the camera-frame plane distance, the distance the
-    reconstruction kept (solid line) and, where known, the true one (dashed)."""
+    reconstruction kept (solid line) and, where known, the true one (dashed).
+
+    ``reuse``: a dict the caller keeps between pictures (one report's). A figure of the same element count
+    and unit is drawn again in place of a new one: its axes and their ticks are made once, the larger part
+    of such a picture's cost. Its artists are removed and its data limits forgotten, so every axis is scaled
+    again from the new curves alone and the picture is the one a new figure gives
+    (tests/report/test_report.py). A picture with an element without a curve (whose axis limits a new
+    figure takes from matplotlib's defaults) is always drawn on a new figure."""
     n = len(curves)
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
-    fig = new_figure(2.5 * cols, 1.9 * rows + 0.3)
-    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
-    for k, ax in enumerate(axes):
-        if k >= n:
-            ax.set_axis_off()
-            continue
+    key = ("cost_curves", n, _UNIT.get())
+    if any(c is None for c in curves):
+        reuse = None
+    kept = reuse.get(key) if reuse is not None else None
+    if kept is None:
+        fig = new_figure(2.5 * cols, 1.9 * rows + 0.3)
+        axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+        for k, ax in enumerate(axes):
+            if k >= n:
+                ax.set_axis_off()
+                continue
+            ax.tick_params(labelsize=7)
+            ax.set_xlabel(f"distance ({length_unit()})", fontsize=7)
+        axes[0].set_ylabel("cost", fontsize=7)
+        fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.15, hspace=0.8, wspace=0.3)
+        if reuse is not None:
+            reuse[key] = (fig, axes)
+    else:
+        fig, axes = kept
+        for ax in axes[:n]:  # the previous picture's artists out, its data limits forgotten
+            for artist in [*ax.lines, *ax.texts]:
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.relim()
+    for k, ax in enumerate(axes[:n]):
         c = curves[k]
         if c is not None:
             ax.plot(c[0], c[1], color="0.2", linewidth=1.2)
@@ -202,11 +260,7 @@ def cost_curve_figure(
         if truth and k in truth:
             ax.axvline(truth[k], color="black", linestyle="--", linewidth=1.0, label="true")
         ax.set_title(plain(f"{names[k]} ({'measured' if measured[k] else 'inferred'})"), fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.set_xlabel(f"distance ({length_unit()})", fontsize=7)
-    axes[0].set_ylabel("cost", fontsize=7)
     axes[0].legend(fontsize=6, frameon=False)
-    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.15, hspace=0.8, wspace=0.3)
     return save_figure(fig, path)
 
 

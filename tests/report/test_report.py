@@ -83,8 +83,9 @@ def _check_in_browser(index: Path, name: str) -> np.ndarray:
     root = index.parent.resolve().as_uri()
     outside = [u for u in load.requests if not u.startswith(root) and not u.startswith("data:")]
     assert outside == [], f"the page asked for {outside}"
-    images = [u for u in load.requests if u.endswith(".png")]
-    assert len(images) == len([r for r in _resources(index) if r.endswith(".png")]) > 0
+    pictures = (".png", ".jpg")
+    images = [u for u in load.requests if u.endswith(pictures)]
+    assert len(images) == len([r for r in _resources(index) if r.endswith(pictures)]) > 0
     shot = np.asarray(Image.open(io.BytesIO(load.screenshot)).convert("RGB"))
     keep = os.environ.get("LAYOUTMVS_SCREENSHOT_DIR")
     if keep:
@@ -105,9 +106,10 @@ def test_demo_writes_a_report_of_each_scene(demo: Path):
     _check_static(demo / "report" / "index.html")
     text = index.read_text(encoding="utf-8")
     for pid in ("p0", "p1"):
-        for kind in ("layout", "cost", "error"):  # photometric: cost curves; generated scene: the truth
+        assert f'src="img/view_{pid}_layout.jpg"' in text  # over the photograph: JPEG
+        for kind in ("cost", "error"):  # photometric: cost curves; generated scene: the truth
             assert f'src="img/view_{pid}_{kind}.png"' in text
-        assert f'src="img/compare_{pid}.png"' in text
+        assert f'src="img/compare_{pid}.jpg"' in text
     for fig in ("floor_plan", "mesh", "error_histogram", "compare_histogram", "compare_floor_plan"):
         assert f'src="img/{fig}.png"' in text
     assert "photometric+fusion" in text and "mono-sp" in text and "depth RMSE" in text
@@ -200,7 +202,7 @@ def test_without_a_scene_the_page_says_so_and_still_draws(demo: Path, tmp_path: 
     result = write_report(rec, tmp_path / "rep")
     assert not result["ground_truth"]
     text = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
-    assert "pass --scene" in text and "view_p0_layout.png" in text and "view_p0_error.png" not in text
+    assert "pass --scene" in text and "view_p0_layout.jpg" in text and "view_p0_error.png" not in text
     assert result["panoramas"] == ["p0", "p1"]
 
 
@@ -217,7 +219,7 @@ def test_zind_pair_report_opens_in_chromium(tmp_path: Path):
     _check_static(rep / "index.html")
     text = (rep / "index.html").read_text(encoding="utf-8")
     for pid in ("floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"):
-        assert f"img/view_{pid}_layout.png" in text and f"img/view_{pid}_cost.png" in text
+        assert f"img/view_{pid}_layout.jpg" in text and f"img/view_{pid}_cost.png" in text
     assert "camera-heights" in text or "camera heights" in text
     _check_in_browser(rep / "index.html", "zind_pair_1050_report")
 
