@@ -157,8 +157,8 @@ class _Tags(HTMLParser):
 
 
 def _check_page(text: str) -> None:
-    """A page with no script, no event handler, every picture one of its own ``img/*.png`` or ``img/*.svg`` (an
-    SVG shown by ``<img>`` runs no script; :func:`_check_svg` checks the files too)."""
+    """A page with no script, no event handler, every picture one of its own ``img/*.png``, ``img/*.jpg`` or
+    ``img/*.svg`` (an SVG shown by ``<img>`` runs no script; :func:`_check_svg` checks the files too)."""
     assert HOSTILE not in text and "<img src=x" not in text
     parser = _Tags()
     parser.feed(text)
@@ -168,7 +168,7 @@ def _check_page(text: str) -> None:
         assert not any(k.startswith("on") for k in attrs), (tag, attrs)
         if tag == "img":
             src = attrs.get("src") or ""
-            assert src.startswith("img/") and src.endswith((".png", ".svg")) and ".." not in src, src
+            assert src.startswith("img/") and src.endswith((".png", ".jpg", ".svg")) and ".." not in src, src
 
 
 def _check_svg(folder: Path) -> None:

@@ -220,7 +220,7 @@ def cost_curve_figure(
     and unit is drawn again in place of a new one: its axes and their ticks are made once, the larger part
     of such a picture's cost. Its artists are removed and its data limits forgotten, so every axis is scaled
     again from the new curves alone and the picture is the one a new figure gives
-    (tests/report/test_report.py). A picture with an element without a curve (whose axis limits a new
+    (tests/report/test_figures_reuse.py). A picture with an element without a curve (whose axis limits a new
     figure takes from matplotlib's defaults) is always drawn on a new figure."""
     n = len(curves)
     cols = min(n, 4)
