@@ -53,6 +53,10 @@ from .register_pairs import Hypothesis, PairResult, RegView, project_pixels, rot
 __all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair", "room_consensus"]
 
 
+#: The cross-room ratio test's default: the best hypothesis's doorway evidence over its best rival's.
+RATIO = 1.6
+
+
 @dataclass(frozen=True)
 class CrossConfig:
     """Settings of the cross-room step (lengths in camera heights, areas in camera heights squared)."""
@@ -67,7 +71,7 @@ class CrossConfig:
     candidates: int = 40
     level: float = 0.75
     min_area: float = 0.1
-    ratio: float = 1.6
+    ratio: float = RATIO
     alone_area: float = 0.9
     alone_ratio: float = 2.5
 
