@@ -54,6 +54,7 @@ __all__ = [
     "check_fusion_options",
     "fuse_records",
     "fuse_reconstruction",
+    "render_in_room",
     "FUSION_MODES",
     "FuseConfig",
 ]
@@ -433,6 +434,38 @@ def _scene_rooms(
     return rooms
 
 
+def render_in_room(
+    rec: ViewRecord,
+    polygon: np.ndarray,
+    floor_z: float,
+    ceiling_z: float,
+    T_world_cam: np.ndarray,
+    size: tuple[int, int],
+    fusion: Mapping[str, Any],
+) -> tuple[ViewRecord, np.ndarray] | None:
+    """``rec`` seen in the room ``polygon`` ``(N, 2)`` between ``floor_z`` and ``ceiling_z``: the record with the
+    room's floor polygon, heights and camera height and ``fusion``, and its layout range ``(H, W)`` at ``size``;
+    ``None`` when the camera ``T_world_cam`` ``(4, 4)`` is outside the room. Room mode's rendering, from the
+    fused room here (stage 6) and from the plan room in :func:`~layoutmvs.fusion.plan_render.render_from_plan`."""
+    # lazy: keeps this module free of torch until it is needed
+    from layoutmvs.layout.room_layout import room_layout_range
+
+    try:
+        rng, _ = room_layout_range(polygon, floor_z, ceiling_z, T_world_cam, size[0], size[1])
+    except ValueError:
+        return None
+    record = replace(
+        rec,
+        fusion=dict(fusion),
+        floor_polygon=polygon,
+        polygon_source="fusion",
+        floor_z=floor_z,
+        ceiling_z=ceiling_z,
+        camera_height=float(T_world_cam[2, 3]) - floor_z,
+    )
+    return record, rng.numpy()
+
+
 def _render_ranges(
     views: Sequence[Mapping[str, Any]],
     rooms: Sequence[Mapping[str, Any]],
@@ -444,7 +477,6 @@ def _render_ranges(
     """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room; in room
     mode the records say which (``fusion.room_render``) and take their room's floor polygon and heights."""
     # lazy: keeps this module free of shapely until it is needed
-    from layoutmvs.layout.room_layout import room_layout_range
     from layoutmvs.methods.record_builder import estimate_layout_range
 
     ranges: list[np.ndarray] = []
@@ -454,24 +486,16 @@ def _render_ranges(
         if mode == "room":
             room = rooms[room_of[v]]
             poly = np.asarray(room["floor_polygon"])
-            try:
-                rng, _ = room_layout_range(poly, room["floor_z"], room["ceiling_z"], view["T"], view["H"], view["W"])
-            except ValueError:  # the camera is outside its voted room: keep the view's fused elements
-                new = replace(new, fusion={**(new.fusion or {}), "room_render": False})
-            else:
-                ranges.append(rng.numpy())
-                records.append(
-                    replace(
-                        new,
-                        fusion={**(new.fusion or {}), "room_render": True},
-                        floor_polygon=poly,
-                        polygon_source="fusion",
-                        floor_z=room["floor_z"],
-                        ceiling_z=room["ceiling_z"],
-                        camera_height=float(view["T"][2, 3]) - room["floor_z"],
-                    )
-                )
+            fusion = {**(new.fusion or {}), "room_render": True}
+            done = render_in_room(
+                new, poly, room["floor_z"], room["ceiling_z"], view["T"], (view["H"], view["W"]), fusion
+            )
+            if done is not None:
+                records.append(done[0])
+                ranges.append(done[1])
                 continue
+            # the camera is outside its voted room: keep the view's fused elements
+            new = replace(new, fusion={**(new.fusion or {}), "room_render": False})
         records.append(new)
         ranges.append(estimate_layout_range(estimates[v], view["layout"]).numpy())
     return records, ranges

@@ -37,10 +37,8 @@ __all__ = ["render_from_plan"]
 def render_from_plan(result: FusionResult, plan: StoreyPlan) -> FusionResult:
     """``result`` with its room-mode views rendered from their plan rooms (module docstring); a new result, the
     scene unchanged; elements mode is returned as it is."""
-    # lazy: keeps this module free of torch until it is needed
-    from layoutmvs.layout.room_layout import room_layout_range
-
-    from .fuse import FusionResult
+    # lazy: fuse imports this module (inside fuse_reconstruction)
+    from .fuse import FusionResult, render_in_room
 
     if result.scene.get("settings", {}).get("mode") != "room":
         return result
@@ -50,27 +48,20 @@ def render_from_plan(result: FusionResult, plan: StoreyPlan) -> FusionResult:
         room = room_of.get(rec.pano_id)
         fusion = dict(rec.fusion or {})
         if room is not None:
-            poly = np.asarray(room.polygon, dtype=np.float64)
-            T = np.asarray(rec.T_world_cam, dtype=np.float64)
-            H, W = rec.image_size
-            try:
-                new_rng, _ = room_layout_range(poly, room.floor_z, room.ceiling_z, T, H, W)
-            except ValueError:  # the camera is outside its plan room: keep fuse_records' rendering
-                room = None
-            else:
-                records.append(
-                    replace(
-                        rec,
-                        fusion={**fusion, "room_render": True, "plan_room": room.id},
-                        floor_polygon=poly,
-                        polygon_source="fusion",
-                        floor_z=float(room.floor_z),
-                        ceiling_z=float(room.ceiling_z),
-                        camera_height=float(T[2, 3]) - float(room.floor_z),
-                    )
-                )
-                ranges.append(new_rng.numpy())
+            done = render_in_room(
+                rec,
+                np.asarray(room.polygon, dtype=np.float64),
+                float(room.floor_z),
+                float(room.ceiling_z),
+                np.asarray(rec.T_world_cam, dtype=np.float64),
+                rec.image_size,
+                {**fusion, "room_render": True, "plan_room": room.id},
+            )
+            if done is not None:
+                records.append(done[0])
+                ranges.append(done[1])
                 continue
+            # the camera is outside its plan room: keep fuse_records' rendering
         records.append(replace(rec, fusion={**fusion, "plan_room": None}))
         ranges.append(rng)
     return FusionResult(records, ranges, result.scene)
