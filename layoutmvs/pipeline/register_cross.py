@@ -48,7 +48,16 @@ from shapely import contains_xy
 from shapely.geometry import Polygon
 
 from .register_graph import Edge, GraphConfig, solve_pose_graph
-from .register_pairs import Hypothesis, PairResult, RegView, project_pixels, rot2, sample_image, wrap_angle
+from .register_pairs import (
+    Hypothesis,
+    PairResult,
+    RegView,
+    local_ncc_map,
+    project_pixels,
+    rot2,
+    sample_image,
+    wrap_angle,
+)
 
 __all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair", "room_consensus"]
 
@@ -143,24 +152,6 @@ def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
     return TopViews(view.alpha, inside, beyond, mask, values, seens, pasts)
 
 
-def _ncc_map(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
-    """Local NCC of ``x`` and ``y`` over windows mostly inside ``mask`` (0 elsewhere)."""
-    m = mask.astype(np.float64)
-
-    def f(z: np.ndarray) -> np.ndarray:
-        return _box(z, window)
-
-    n = f(m)
-    nn = np.maximum(n, 1e-9)
-    mx, my = f(x * m) / nn, f(y * m) / nn
-    vx = f(x * x * m) / nn - mx * mx
-    vy = f(y * y * m) / nn - my * my
-    ok = mask & (n > 0.6) & (vx > 1e-4) & (vy > 1e-4)
-    out = np.zeros_like(x)
-    out[ok] = (f(x * y * m) / nn - mx * my)[ok] / np.sqrt(vx[ok] * vy[ok])
-    return out
-
-
 def _window(a: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
     """``a[r0:r1, c0:c1]``, zero where the window leaves ``a``."""
     out = np.zeros((r1 - r0, c1 - c0), dtype=a.dtype)
@@ -211,7 +202,7 @@ def evidence(
         am = _window(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj)
         mask = am & _window(b_mask, r0, r1, c0, c1)
         av = _window(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
-        ncc = _ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)
+        ncc = local_ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)[0]
         cells = _blob(ncc, cfg.level)
         count = float(cells.shape[1])
         if sight is not None and count:

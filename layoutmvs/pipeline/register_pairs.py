@@ -53,6 +53,7 @@ __all__ = [
     "wrap_angle",
     "project_pixels",
     "sample_image",
+    "local_ncc_map",
 ]
 
 
@@ -266,8 +267,12 @@ def sample_image(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int
     return out.reshape(rows.shape)
 
 
-def _local_ncc(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> float:
-    """Mean local NCC of ``x`` and ``y`` over the windows mostly inside ``mask`` (NaN when too few)."""
+def local_ncc_map(
+    x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The local NCC of ``x`` and ``y`` ``(h, w)`` over ``window`` x ``window`` boxes of the pixels in ``mask``:
+    ``(ncc, covered, textured)``, ``covered`` where more than 0.6 of a box lies in ``mask`` (and the pixel too),
+    ``textured`` where both variances also exceed 1e-4; ``ncc`` is 0 outside ``textured``."""
     m = mask.astype(np.float64)
 
     def f(z: np.ndarray) -> np.ndarray:
@@ -275,19 +280,23 @@ def _local_ncc(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> f
         return out
 
     n = f(m)
-    ok = (n > 0.6) & mask
-    if ok.sum() < 50:
-        return float("nan")
+    covered = (n > 0.6) & mask
     nn = np.maximum(n, 1e-9)
     mx, my = f(x * m) / nn, f(y * m) / nn
     vx = f(x * x * m) / nn - mx * mx
     vy = f(y * y * m) / nn - my * my
-    cxy = f(x * y * m) / nn - mx * my
-    tex = (vx > 1e-4) & (vy > 1e-4) & ok
-    if tex.sum() < 50:
+    textured = (vx > 1e-4) & (vy > 1e-4) & covered
+    ncc = np.zeros_like(x)
+    ncc[textured] = (f(x * y * m) / nn - mx * my)[textured] / np.sqrt(vx[textured] * vy[textured])
+    return ncc, covered, textured
+
+
+def _local_ncc(x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int) -> float:
+    """Mean local NCC of ``x`` and ``y`` over the windows mostly inside ``mask`` (NaN when too few)."""
+    ncc, covered, textured = local_ncc_map(x, y, mask, window)
+    if covered.sum() < 50 or textured.sum() < 50:
         return float("nan")
-    ncc = cxy[tex] / np.sqrt(vx[tex] * vy[tex])
-    return float(np.clip(ncc, -1, 1).mean())
+    return float(np.clip(ncc[textured], -1, 1).mean())
 
 
 def _warp_ncc(a: RegView, b: RegView, yaw: float, t: np.ndarray, window: int) -> float:
