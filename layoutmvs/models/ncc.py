@@ -31,7 +31,6 @@ __all__ = [
     "patch_stats",
     "ncc_cost",
     "element_sum",
-    "padded_box_stats",
     "box_sums",
     "patch_all",
     "ncc_gray",
@@ -162,25 +161,6 @@ def element_sum(values: torch.Tensor, index: torch.Tensor, num_elements: int) ->
     out = values.new_zeros(B, D, num_elements)
     out.scatter_add_(2, flat, values.reshape(B, D, -1))
     return out.permute(0, 2, 1)
-
-
-def padded_box_stats(maps: list[torch.Tensor], window: int) -> torch.Tensor:
-    """:func:`box_filter` of several ``(N, h, w)`` maps at once -> ``(N, len(maps), h, w)``.
-
-    The maps are written straight into one buffer padded along the width (circularly), summed along the
-    width into a second buffer padded along the height (replicating), and summed along the height
-    (:func:`box_sums`): the same means as :func:`box_filter` to float rounding, without a stacking copy.
-    """
-    N, h, w = maps[0].shape
-    r = int(window) // 2
-    if r == 0:
-        return torch.stack(maps, 1)
-    if r > w:
-        raise ValueError(f"x: a filter of radius {r} is wider than the map (w = {w})")
-    buf = maps[0].new_empty(N, len(maps), h, w + 2 * r)
-    for c, m in enumerate(maps):
-        buf[:, c, :, r : r + w] = m
-    return box_sums(buf, int(window)).mul_(1.0 / (int(window) ** 2))
 
 
 def box_sums(buf: torch.Tensor, window: int) -> torch.Tensor:

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from layoutmvs.geometry import relative_pose
 from layoutmvs.geometry.sweep import layout_homography_grids, warp_volume
 from layoutmvs.layout.elements import batch_elements
-from layoutmvs.models.ncc import GreyWarper, box_filter, ncc_cost, ncc_gray, padded_box_stats, patch_all, patch_stats
+from layoutmvs.models.ncc import GreyWarper, box_filter, box_sums, ncc_cost, ncc_gray, patch_all, patch_stats
 from layoutmvs.models.photometric import (
     PhotometricConfig,
     _curve_quality,
@@ -380,12 +380,15 @@ def test_synthetic_flat_paint_room_falls_back_to_the_scale_rule():
 # ------------------------------------------------------------------------------------------- fast internals
 
 
-def test_padded_box_stats_and_patch_all_match_box_filter():
+def test_box_sums_and_patch_all_match_box_filter():
     gen = torch.Generator().manual_seed(5)
-    maps = [torch.rand(3, 10, 20, generator=gen) for _ in range(3)]
+    maps = torch.stack([torch.rand(3, 10, 20, generator=gen) for _ in range(3)], 1)
     for window in (1, 3, 5):
-        fast = padded_box_stats(maps, window)
-        slow = box_filter(torch.stack(maps, 1), window)
+        rad = window // 2
+        buf = torch.zeros(3, 3, 10, 20 + 2 * rad)
+        buf[..., rad : rad + 20] = maps
+        fast = box_sums(buf, window) / window**2
+        slow = box_filter(maps, window)
         assert torch.allclose(fast, slow, atol=1e-6), window
     mask = torch.rand(2, 10, 20, generator=gen) > 0.1
     frac = box_filter(mask.float()[:, None], 5)[:, 0]
