@@ -32,6 +32,7 @@ from layoutmvs.errors import InputError
 from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text, plain_json
+from layoutmvs.io.safetensors_prefix import read_prefix
 
 __all__ = ["FORMAT", "MAX_HEADER_BYTES", "cache_path", "read_estimates", "write_estimates"]
 
@@ -121,12 +122,10 @@ def read_estimates(path: str | Path, key: dict[str, Any]) -> dict[str, Any]:
 
     path = Path(path)
     check_file(path, _WHAT)  # a FIFO or device: refused before it is read
-    with path.open("rb") as f:
-        head = f.read(8)
-    length = int.from_bytes(head, "little") if len(head) == 8 else 0
-    size = path.stat().st_size
-    if 8 + length > size:
-        pickled = " (it starts like a pickle: never unpickled)" if head[:1] == b"\x80" else ""
+    prefix = read_prefix(path)
+    length, size = prefix.header_bytes, prefix.file_bytes
+    if not prefix.fits:
+        pickled = " (it starts like a pickle: never unpickled)" if prefix.pickled else ""
         raise _bad(path, f"not a safetensors file: a header length of {length:,} in {size:,} bytes{pickled}")
     if length > MAX_HEADER_BYTES:
         raise _bad(path, f"a header of {length:,} bytes, more than {MAX_HEADER_BYTES:,}")

@@ -39,6 +39,7 @@ __all__ = [
     "match_openings",
     "opening_recall",
     "opening_precision",
+    "opening_scores",
     "wall_thickness_error",
     "evaluate_plan",
 ]
@@ -140,9 +141,7 @@ def opening_recall(
     tol: float = 0.5,
 ) -> float | None:
     """Share of ``true_openings`` found (:func:`match_openings`); ``None`` without true openings."""
-    if not true_openings:
-        return None
-    return match_openings(true_openings, plan_openings, plan_to_true, tol) / len(true_openings)
+    return opening_scores(true_openings, plan_openings, plan_to_true, tol)[0]
 
 
 def opening_precision(
@@ -153,9 +152,20 @@ def opening_precision(
 ) -> float | None:
     """Share of ``plan_openings`` that match a true opening (:func:`match_openings`): recall alone is met by
     openings everywhere. ``None`` when the plan has no openings or the truth has none recorded."""
-    if not plan_openings or not true_openings:
-        return None
-    return match_openings(true_openings, plan_openings, plan_to_true, tol) / len(plan_openings)
+    return opening_scores(true_openings, plan_openings, plan_to_true, tol)[1]
+
+
+def opening_scores(
+    true_openings: Sequence[Mapping[str, Any]],
+    plan_openings: Sequence[Mapping[str, Any]],
+    plan_to_true: Mapping[str, str],
+    tol: float = 0.5,
+) -> tuple[float | None, float | None]:
+    """``(recall, precision)`` of :func:`opening_recall` and :func:`opening_precision` from one matching."""
+    if not true_openings:
+        return None, None
+    found = match_openings(true_openings, plan_openings, plan_to_true, tol)
+    return found / len(true_openings), (found / len(plan_openings) if plan_openings else None)
 
 
 def _line_distance(p: Any, line: Any) -> float:
@@ -219,6 +229,7 @@ def evaluate_plan(plan: Any, scene: Any, scene_dir: str | Path | None = None) ->
     openings = [{"rooms": list(o.rooms), "center": list(o.center)} for o in plan.openings]
     true_openings = _truth(scene, "openings", scene_dir)
     walls = [{"rooms": list(w.rooms), "line": [list(p) for p in w.line], "thickness": w.thickness} for w in plan.walls]
+    recall, precision = opening_scores(true_openings, openings, plan_to_true)
     return {
         "plan_iou": plan_iou(polys, list(true_polys.values())) if polys and true_polys else 0.0,
         "room_iou": float(np.mean(ious)) if ious else None,
@@ -226,8 +237,8 @@ def evaluate_plan(plan: Any, scene: Any, scene_dir: str | Path | None = None) ->
         "area_error": area_error(polys, true_polys, match),
         "rooms": {"plan": len(plan.rooms), "true": len(scene.rooms)},
         "overlap": overlap_ratio(polys),
-        "opening_recall": opening_recall(true_openings, openings, plan_to_true),
-        "opening_precision": opening_precision(true_openings, openings, plan_to_true),
+        "opening_recall": recall,
+        "opening_precision": precision,
         "wall_thickness_error": wall_thickness_error(_truth(scene, "walls", scene_dir), walls, plan_to_true),
         "matched": plan_to_true,
     }

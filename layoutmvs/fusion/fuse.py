@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
@@ -48,6 +48,7 @@ from layoutmvs.formats.validate import MAX_CORNERS
 
 from .config import FUSION_MODES, FuseConfig
 from .polygons import as_polygon, at_most_corners, components, largest_part, layout_wall_segment, voted_polygon
+from .room_render import LayoutRanges, elements_range, render_in_room
 
 __all__ = [
     "FusionResult",
@@ -55,6 +56,7 @@ __all__ = [
     "fuse_records",
     "fuse_reconstruction",
     "render_in_room",
+    "LayoutRanges",
     "FUSION_MODES",
     "FuseConfig",
 ]
@@ -120,12 +122,13 @@ class FusionResult:
 
     Attributes:
         records: the fused per-view records (docs/design.md's "Reconstruction output", with ``fusion``).
-        layout_ranges: per view, ``(H, W)`` float64 layout range (m) of the fused layout.
+        layout_ranges: per view, ``(H, W)`` float64 layout range (m) of the fused layout, rendered when read
+            (:class:`LayoutRanges`).
         scene: the ``scene_layout.json`` content (``rooms``, ``settings``, ``stats``).
     """
 
     records: list[ViewRecord]
-    layout_ranges: list[np.ndarray]
+    layout_ranges: LayoutRanges
     scene: dict[str, Any]
 
 
@@ -434,38 +437,6 @@ def _scene_rooms(
     return rooms
 
 
-def render_in_room(
-    rec: ViewRecord,
-    polygon: np.ndarray,
-    floor_z: float,
-    ceiling_z: float,
-    T_world_cam: np.ndarray,
-    size: tuple[int, int],
-    fusion: Mapping[str, Any],
-) -> tuple[ViewRecord, np.ndarray] | None:
-    """``rec`` seen in the room ``polygon`` ``(N, 2)`` between ``floor_z`` and ``ceiling_z``: the record with the
-    room's floor polygon, heights and camera height and ``fusion``, and its layout range ``(H, W)`` at ``size``;
-    ``None`` when the camera ``T_world_cam`` ``(4, 4)`` is outside the room. Room mode's rendering, from the
-    fused room here (stage 6) and from the plan room in :func:`~layoutmvs.fusion.plan_render.render_from_plan`."""
-    # lazy: keeps this module free of torch until it is needed
-    from layoutmvs.layout.room_layout import room_layout_range
-
-    try:
-        rng, _ = room_layout_range(polygon, floor_z, ceiling_z, T_world_cam, size[0], size[1])
-    except ValueError:
-        return None
-    record = replace(
-        rec,
-        fusion=dict(fusion),
-        floor_polygon=polygon,
-        polygon_source="fusion",
-        floor_z=floor_z,
-        ceiling_z=ceiling_z,
-        camera_height=float(T_world_cam[2, 3]) - floor_z,
-    )
-    return record, rng.numpy()
-
-
 def _render_ranges(
     views: Sequence[Mapping[str, Any]],
     rooms: Sequence[Mapping[str, Any]],
@@ -473,13 +444,13 @@ def _render_ranges(
     out_records: Sequence[ViewRecord],
     estimates: Sequence[Any],
     mode: str,
-) -> tuple[list[ViewRecord], list[np.ndarray]]:
+) -> tuple[list[ViewRecord], LayoutRanges]:
     """Stage 6: each view's layout range, from its fused elements or (room mode) its fused room; in room
     mode the records say which (``fusion.room_render``) and take their room's floor polygon and heights."""
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.methods.record_builder import estimate_layout_range
 
-    ranges: list[np.ndarray] = []
+    ranges: list[Callable[[], np.ndarray]] = []
     records: list[ViewRecord] = []
     for v, new in enumerate(out_records):
         view = views[v]
@@ -497,8 +468,8 @@ def _render_ranges(
             # the camera is outside its voted room: keep the view's fused elements
             new = replace(new, fusion={**(new.fusion or {}), "room_render": False})
         records.append(new)
-        ranges.append(estimate_layout_range(estimates[v], view["layout"]).numpy())
-    return records, ranges
+        ranges.append(elements_range(estimate_layout_range, estimates[v], view["layout"]))
+    return records, LayoutRanges(ranges)
 
 
 def fuse_reconstruction(

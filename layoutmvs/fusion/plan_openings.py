@@ -148,34 +148,30 @@ class _Sampler:
 
     def __init__(self, images: Mapping[str, ViewImage]) -> None:
         self.images = images
-        self.cache: dict[str, Any] = {}
+        self.cache: dict[str, Any] = {}  # view id -> padded blurred grey (1, 1, H, W + 2)
 
     def sample(self, pid: str, X: np.ndarray) -> np.ndarray:
-        """Grey levels of world points ``X`` ``(N, 3)`` in view ``pid``: bilinear between the pixel centres,
-        wrapping across the seam, rows clamped at the poles (as :func:`~layoutmvs.geometry.sampling.sample_equirect`,
-        which pads the whole image on every call: too slow for the many small lookups here)."""
+        """Grey levels ``(N,)`` of world points ``X`` ``(N, 3)`` in view ``pid``, by
+        :func:`~layoutmvs.geometry.sampling.sample_padded_equirect` (bilinear, across the seam, rows clamped
+        at the poles) from the blurred panorama padded once per view."""
         # lazy: torch is only needed when the plan has images to look at
         import torch
 
         from layoutmvs.geometry.camera import bearing_to_pixel
+        from layoutmvs.geometry.sampling import pad_equirect, sample_padded_equirect
         from layoutmvs.models.ncc import gaussian_blur
 
         img = self.images[pid]
         if pid not in self.cache:
             g = torch.as_tensor(np.asarray(img.grey, dtype=np.float32))[None, None]
-            self.cache[pid] = gaussian_blur(g, BLUR)[0, 0].numpy().astype(np.float64)
-        g = self.cache[pid]
-        H, W = g.shape
+            self.cache[pid] = pad_equirect(gaussian_blur(g, BLUR).to(torch.float64))
+        padded = self.cache[pid]
+        H, W = padded.shape[-2], padded.shape[-1] - 2
         T = np.asarray(img.T_world_cam, dtype=np.float64)
         local = (X - T[:3, 3]) @ T[:3, :3]  # world -> camera frame
-        uv = bearing_to_pixel(torch.as_tensor(local, dtype=torch.float64), H, W).numpy()
-        x, y = uv[:, 0] - 0.5, np.clip(uv[:, 1] - 0.5, 0.0, H - 1.0)
-        j0, i0 = np.floor(x).astype(np.int64), np.minimum(np.floor(y).astype(np.int64), H - 2)
-        fx, fy = x - j0, y - i0
-        j0, j1 = j0 % W, (j0 + 1) % W
-        top = g[i0, j0] * (1 - fx) + g[i0, j1] * fx
-        bottom = g[i0 + 1, j0] * (1 - fx) + g[i0 + 1, j1] * fx
-        return np.asarray(top * (1 - fy) + bottom * fy)
+        uv = bearing_to_pixel(torch.as_tensor(local, dtype=torch.float64), H, W)
+        grid = torch.stack([uv[:, 0] * (2.0 / W) - 1.0, uv[:, 1] * (2.0 / H) - 1.0], dim=-1)
+        return sample_padded_equirect(padded, grid[None, None])[0, 0, 0].numpy()
 
 
 def _patch_ncc(ref: np.ndarray, src: np.ndarray, valid: np.ndarray) -> np.ndarray:

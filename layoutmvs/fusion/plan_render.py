@@ -38,13 +38,14 @@ def render_from_plan(result: FusionResult, plan: StoreyPlan) -> FusionResult:
     """``result`` with its room-mode views rendered from their plan rooms (module docstring); a new result, the
     scene unchanged; elements mode is returned as it is."""
     # lazy: fuse imports this module (inside fuse_reconstruction)
-    from .fuse import FusionResult, render_in_room
+    from .fuse import FusionResult
+    from .room_render import LayoutRanges, render_in_room
 
     if result.scene.get("settings", {}).get("mode") != "room":
         return result
     room_of = {v: room for room in plan.rooms for v in room.views}
     records, ranges = [], []
-    for rec, rng in zip(result.records, result.layout_ranges, strict=True):
+    for i, rec in enumerate(result.records):
         room = room_of.get(rec.pano_id)
         fusion = dict(rec.fusion or {})
         if room is not None:
@@ -63,5 +64,5 @@ def render_from_plan(result: FusionResult, plan: StoreyPlan) -> FusionResult:
                 continue
             # the camera is outside its plan room: keep fuse_records' rendering
         records.append(replace(rec, fusion={**fusion, "plan_room": None}))
-        ranges.append(rng)
-    return FusionResult(records, ranges, result.scene)
+        ranges.append(result.layout_ranges.maker(i))
+    return FusionResult(records, LayoutRanges(ranges), result.scene)

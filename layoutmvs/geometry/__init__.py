@@ -26,7 +26,7 @@ from .camera import (
 )
 from .checks import check_equirect_size, check_floating, check_se3, check_shape, check_unit
 from .plane import plane_from_points, point_plane_distance, ray_plane_range, transform_plane
-from .sampling import circular_pad_width, resize_equirect, sample_equirect
+from .sampling import circular_pad_width, pad_equirect, resize_equirect, sample_equirect, sample_padded_equirect
 from .se3 import invert_pose, relative_pose, se3_exp, transform_points, yaw_pose
 from .sweep import (
     element_hypothesis_map,
@@ -54,6 +54,8 @@ __all__ = [
     "check_shape",
     "check_unit",
     "circular_pad_width",
+    "pad_equirect",
+    "sample_padded_equirect",
     "element_hypothesis_map",
     "element_normal_map",
     "invert_pose",

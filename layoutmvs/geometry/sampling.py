@@ -15,7 +15,7 @@ import torch.nn.functional as F
 
 from .checks import check_equirect_size, check_floating, check_shape
 
-__all__ = ["sample_equirect", "circular_pad_width", "resize_equirect"]
+__all__ = ["sample_equirect", "pad_equirect", "sample_padded_equirect", "circular_pad_width", "resize_equirect"]
 
 _PAD = {"bilinear": 1, "nearest": 1, "bicubic": 2}
 
@@ -55,9 +55,42 @@ def sample_equirect(image: torch.Tensor, grid: torch.Tensor, mode: str = "biline
         raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")
     if grid.dtype != image.dtype:
         raise ValueError(f"grid: dtype {grid.dtype} differs from image dtype {image.dtype}")
-    width = image.shape[-1]
+    return sample_padded_equirect(pad_equirect(image, mode), grid, mode)
+
+
+def pad_equirect(image: torch.Tensor, mode: str = "bilinear") -> torch.Tensor:
+    """Pad ``(B, C, H, W)`` (``W = 2H``) once for many :func:`sample_padded_equirect` calls -> ``(B, C, H, W + 2p)``.
+
+    ``p`` is the columns ``mode`` reads beyond the seam: 1 (bilinear, nearest) or 2 (bicubic).
+    """
+    check_shape(image, ["B", "C", "H", "W"], "image")
+    check_equirect_size(image.shape[-2], image.shape[-1], "image")
+    if mode not in _PAD:
+        raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")
+    return circular_pad_width(image, _PAD[mode])
+
+
+def sample_padded_equirect(padded: torch.Tensor, grid: torch.Tensor, mode: str = "bilinear") -> torch.Tensor:
+    """:func:`sample_equirect` from an image padded by :func:`pad_equirect` with the same ``mode``.
+
+    Args:
+        padded: ``(B, C, H, W + 2p)`` from :func:`pad_equirect`, ``W = 2H``.
+        grid: normalised coordinates ``(B, Ho, Wo, 2)`` of the unpadded image, as in :func:`sample_equirect`.
+        mode: ``"bilinear"``, ``"nearest"`` or ``"bicubic"``.
+
+    Returns:
+        samples ``(B, C, Ho, Wo)``, equal to ``sample_equirect(image, grid, mode)``.
+    """
+    check_shape(padded, ["B", "C", "H", "Wp"], "padded")
+    check_floating(padded, "padded")
+    if mode not in _PAD:
+        raise ValueError(f"mode: expected one of {sorted(_PAD)}, got {mode!r}")
     pad = _PAD[mode]
-    padded = circular_pad_width(image, pad)
+    width = padded.shape[-1] - 2 * pad
+    check_equirect_size(padded.shape[-2], width, "padded image (unpadded width)")
+    check_shape(grid, [padded.shape[0], "Ho", "Wo", 2], "grid")
+    if grid.dtype != padded.dtype:
+        raise ValueError(f"grid: dtype {grid.dtype} differs from image dtype {padded.dtype}")
     u = torch.remainder((grid[..., 0] + 1.0) * (0.5 * width), width)
     x = (u + pad) * (2.0 / (width + 2 * pad)) - 1.0
     wrapped = torch.stack([x, grid[..., 1]], dim=-1)

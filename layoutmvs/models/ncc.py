@@ -50,6 +50,8 @@ def box_filter(x: torch.Tensor, window: int) -> torch.Tensor:
     """Mean over ``window x window`` neighbourhoods of panorama maps ``(N, C, h, w)`` -> ``(N, C, h, w)``.
 
     Circular padding along the width (the seam is no edge), replicate padding along the height.
+    Differentiable (the training path's :func:`ncc_cost`); :func:`box_sums` is the same sum by in-place shifted
+    additions for the no-grad fast path (:func:`ncc_gray`), checked against this one in the tests.
     """
     check_shape(x, ["N", "C", "h", "w"], "x")
     r = int(window) // 2

@@ -25,6 +25,7 @@ import torch
 from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text
+from layoutmvs.io.safetensors_prefix import read_prefix
 
 from . import registry
 from .registry import check_config, upgrade_config
@@ -59,7 +60,6 @@ MAX_HEADER_BYTES = 8 * 2**20
 MAX_ELEMENTS = 200_000_000
 
 _HEADER_KEYS = ("format", "model", "meta")
-_PICKLE_MAGIC = (b"PK\x03\x04", b"\x80")
 # safetensors dtype names -> torch dtypes (others never fit a model here and are named as they are)
 _DTYPES = {
     "F64": torch.float64,
@@ -181,20 +181,6 @@ def _library_message(exc: BaseException) -> str:
     return text if len(text) <= 240 else text[:237] + "..."
 
 
-def _is_pickle(path: Path) -> bool:
-    """Whether ``path`` starts like a ``torch.save`` file (zip or pickle) rather than a safetensors file.
-
-    A safetensors file starts with the little-endian length of its JSON header, whose first byte may be
-    ``0x80`` too: a plausible header (in the file, starting with ``{``) wins.
-    """
-    size = path.stat().st_size
-    with path.open("rb") as f:
-        head = f.read(9)
-    if len(head) == 9 and head[8:9] == b"{" and 8 + int.from_bytes(head[:8], "little") <= size:
-        return False
-    return head.startswith(_PICKLE_MAGIC)
-
-
 def _pickle_error(path: Path, what: str) -> ValueError:
     new = path.with_suffix(".safetensors")
     msg = (
@@ -212,12 +198,11 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
 
     name = repr(str(path))
     where = f"{what}: {name}"
-    size = path.stat().st_size
-    with path.open("rb") as f:
-        head = f.read(8)
-    length = int.from_bytes(head, "little") if len(head) == 8 else 0
-    if length > MAX_HEADER_BYTES and 8 + length <= size:
-        raise ValueError(f"{where}: its header is {length:,} bytes, more than the bound of {MAX_HEADER_BYTES:,}")
+    prefix = read_prefix(path)
+    if prefix.fits and prefix.header_bytes > MAX_HEADER_BYTES:
+        raise ValueError(
+            f"{where}: its header is {prefix.header_bytes:,} bytes, more than the bound of {MAX_HEADER_BYTES:,}"
+        )
     try:
         with safe_open(str(path), framework="pt", device="cpu") as f:
             header = f.metadata()
@@ -255,7 +240,7 @@ def _read(
     from safetensors import SafetensorError, safe_open
 
     check_file(path, what, f"{what}: no file {str(path)!r}")  # a FIFO or device: refused before it is read
-    if _is_pickle(path):
+    if read_prefix(path).pickled:
         raise _pickle_error(path, what)
     name = repr(str(path))
     model_cfg, meta, table = _read_header(path, what)
@@ -353,7 +338,7 @@ def read_state_dict(path: str | Path, what: str = "checkpoint") -> dict[str, tor
     """
     path = Path(path)
     check_file(path, what, f"{what}: no checkpoint file {str(path)!r}")
-    if path.suffix == ".ckpt" and _is_pickle(path):
+    if path.suffix == ".ckpt" and read_prefix(path).pickled:
         return read_run_state_dict(path, what)
     return read_checkpoint(path, what)[2]
 

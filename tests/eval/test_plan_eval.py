@@ -13,6 +13,7 @@ from layoutmvs.eval.plan_eval import (
     match_rooms,
     opening_precision,
     opening_recall,
+    opening_scores,
     overlap_ratio,
     plan_iou,
     room_ious,
@@ -73,6 +74,9 @@ def test_opening_recall_and_wall_thickness_error() -> None:
     assert opening_recall(true_open, two, plan_to_true) == 1.0
     assert opening_precision(true_open, far, plan_to_true) == 0.0
     assert opening_precision(true_open, [], plan_to_true) is None and opening_precision([], near, plan_to_true) is None
+    # both from one matching, as evaluate_plan reports them
+    assert opening_scores(true_open, two, plan_to_true) == (1.0, pytest.approx(2 / 3))
+    assert opening_scores([], two, plan_to_true) == (None, None)
     true_walls = [
         {"rooms": ["A", "B"], "line": [[4.1, 0], [4.1, 3]], "thickness": 0.2},
         {"rooms": ["A"], "line": [[0, 0], [0, 3]], "thickness": 0.15},

@@ -136,3 +136,28 @@ def test_fuse_writes_the_plan_rendered_views_and_evaluate_scores_them(tmp_path: 
     for row in fused_m["panoramas"]:
         assert row["depth_rmse"] <= own[row["pano_id"]] + 0.015, (row["pano_id"], own[row["pano_id"]], row)
     assert fused_m["mean"]["depth_rmse"] <= per_view["mean"]["depth_rmse"] + 0.01
+
+
+def test_a_range_the_plan_renders_again_is_never_rendered_from_the_fused_room(monkeypatch) -> None:
+    """Room mode renders each view from its plan room; the fused room's rendering of the same view (stage 6) is
+    only read for a view the plan does not render, so it is not computed: count the full ray casts."""
+    import layoutmvs.layout.room_layout as rl
+
+    records = storey_records()
+    fused = fuse_records(records, tol=0.3, mode="room")
+    plan = build_plan(fused.scene, records)
+    calls: list[tuple[int, int] | None] = []
+    real = rl.room_layout_range
+
+    def counting(*args, **kwargs):
+        calls.append(kwargs.get("rows"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rl, "room_layout_range", counting)
+    out = render_from_plan(fused, plan)
+    in_plan = [r.fusion["plan_room"] is not None for r in out.records]
+    ranges = list(out.layout_ranges)
+    full = [c for c in calls if c is None]
+    assert len(full) == len(records)  # one full cast per view: the plan room's (or the fused room's fallback)
+    assert all(in_plan)
+    assert len(ranges) == len(records) and all(np.isfinite(r).all() for r in ranges)

@@ -9,6 +9,7 @@ import torch
 from geometry_base import BaseTester, assert_close
 
 from layoutmvs.geometry import circular_pad_width, pixel_to_normalized, resize_equirect, sample_equirect
+from layoutmvs.geometry.sampling import pad_equirect, sample_padded_equirect
 
 H, W = 8, 16
 
@@ -206,3 +207,59 @@ class TestResizeEquirect(BaseTester):
     def test_dynamo(self, device, dtype):
         self.skip_low_precision(dtype, "interpolate's antialias kernels are float32/float64 on the CPU")
         self.check_compiled(resize_equirect, torch.rand(2, 3, 16, 32, device=device, dtype=dtype), 8)
+
+
+def _hand_bilinear(img: torch.Tensor, u: float, v: float) -> torch.Tensor:
+    """Bilinear blend at pixel coordinates (u, v) by hand: centres at +0.5, columns wrap, rows clamp."""
+    x, y = u - 0.5, min(max(v - 0.5, 0.0), H - 1.0)
+    j0, i0 = math.floor(x), min(math.floor(y), H - 2)
+    fx, fy = x - j0, y - i0
+    j0, j1 = j0 % W, (j0 + 1) % W
+    top = img[..., i0, j0] * (1 - fx) + img[..., i0, j1] * fx
+    bottom = img[..., i0 + 1, j0] * (1 - fx) + img[..., i0 + 1, j1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+class TestSamplePaddedEquirect(BaseTester):
+    op = staticmethod(sample_padded_equirect)
+
+    def test_smoke(self, device, dtype):
+        img = torch.randn(1, 2, H, W, device=device, dtype=dtype)
+        uv = [(0.2, 0.1), (15.8, 7.9), (7.3, 3.6), (-3.1, 4.4)]
+        grid = _grid_at(torch.tensor(uv, device=device, dtype=dtype))
+        out = sample_padded_equirect(pad_equirect(img), grid)
+        want = torch.stack([_hand_bilinear(img, u, v) for u, v in uv], dim=-1)[:, :, None]
+        self.assert_close(out, want)
+
+    @pytest.mark.parametrize("batch_size", BATCH_SIZES)
+    @pytest.mark.parametrize("mode", ["bilinear", "nearest", "bicubic"])
+    def test_cardinality(self, batch_size, mode, device, dtype):
+        img = torch.randn(batch_size, 3, H, W, device=device, dtype=dtype)
+        grid = torch.rand(batch_size, 5, 7, 2, device=device, dtype=dtype) * 4 - 2
+        padded = pad_equirect(img, mode)
+        assert padded.shape == (batch_size, 3, H, W + 2 * (2 if mode == "bicubic" else 1))
+        out = sample_padded_equirect(padded, grid, mode)
+        assert out.shape == (batch_size, 3, 5, 7) and out.dtype == dtype
+        self.assert_close(out, sample_equirect(img, grid, mode))
+
+    def test_exception(self):
+        img = torch.zeros(1, 1, H, W)
+        with pytest.raises(ValueError, match="mode"):
+            pad_equirect(img, "area")
+        with pytest.raises(ValueError, match="mode"):
+            sample_padded_equirect(pad_equirect(img), torch.zeros(1, 1, 1, 2), "area")
+        with pytest.raises(ValueError, match="unpadded width"):  # padded for bicubic, read as bilinear
+            sample_padded_equirect(pad_equirect(img, "bicubic"), torch.zeros(1, 1, 1, 2))
+        with pytest.raises(ValueError, match="dtype"):
+            sample_padded_equirect(pad_equirect(img), torch.zeros(1, 1, 1, 2, dtype=torch.float64))
+        with pytest.raises(ValueError):
+            pad_equirect(torch.zeros(1, 1, H, H))
+
+    def test_gradcheck(self, device):
+        img = torch.randn(1, 2, H, W, device=device)
+        uv = torch.tensor([[[0.3, 3.2], [15.9, 5.1], [7.3, 2.2]]], device=device)
+        self.gradcheck(lambda i, g: sample_padded_equirect(pad_equirect(i), g), (img, _grid_at(uv[0])))
+
+    def test_dynamo(self, device, dtype):
+        padded = pad_equirect(torch.randn(2, 3, H, W, device=device, dtype=dtype))
+        self.check_compiled(sample_padded_equirect, padded, torch.rand(2, 4, 5, 2, device=device, dtype=dtype) * 2 - 1)
