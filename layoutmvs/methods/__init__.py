@@ -6,12 +6,13 @@ What lives here:
   and option parsing (:func:`parse_options`);
 * :mod:`~layoutmvs.methods.registry`: :func:`register_method`, :func:`make_method`,
   :func:`available_methods`, and third-party methods through the entry-point group
-  ``layoutmvs.methods``;
-* one module per built-in method, each with a dataclass of its options: ``mono``
-  (:mod:`~layoutmvs.methods.mono`), ``mono-sp`` (:mod:`~layoutmvs.methods.mono_sp`), ``photometric``
-  (:mod:`~layoutmvs.methods.photometric`), ``learned`` (:mod:`~layoutmvs.methods.learned`) and
-  ``mvsnet-pf`` (:mod:`~layoutmvs.methods.mvsnet_pf`); :mod:`~layoutmvs.methods.mvs_common` holds what
-  the two learned ones share.
+  ``layoutmvs.methods``; it imports a method's module only when the method is made;
+* :mod:`~layoutmvs.methods.options`: the dataclass of each built-in method's options, plain data (no
+  torch), so that the registry and the command-line parser load no network code;
+* one module per built-in method: ``mono`` (:mod:`~layoutmvs.methods.mono`), ``mono-sp``
+  (:mod:`~layoutmvs.methods.mono_sp`), ``photometric`` (:mod:`~layoutmvs.methods.photometric`), ``learned``
+  (:mod:`~layoutmvs.methods.learned`) and ``mvsnet-pf`` (:mod:`~layoutmvs.methods.mvsnet_pf`), each
+  re-exporting its options class; :mod:`~layoutmvs.methods.mvs_common` holds what the two learned ones share.
 
 Imports: geometry, layout, data, models and systems (for checkpoints); never pipeline, fusion, eval,
 bench or cli. The whole-scene loop that calls these methods is :mod:`layoutmvs.pipeline.reconstruct`.

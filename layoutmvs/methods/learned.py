@@ -17,39 +17,15 @@ distance at camera height 1, which the module multiplies by its scale hypotheses
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 from layoutmvs.models.scale_rule import consistent_elements
 
 from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
+from .options import LearnedOptions  # re-exported: defined with the other options, light
 
 __all__ = ["LearnedOptions", "make_learned"]
-
-
-@dataclass(frozen=True)
-class LearnedOptions:
-    """Options of ``learned``.
-
-    Attributes:
-        height: working height, a multiple of 32 (default: the checkpoint's training height).
-        consistency_tol: elements whose scale ``distance / unit distance`` differs by more than this
-            fraction from the best-supported scale become inferred
-            (:func:`~layoutmvs.models.scale_rule.consistent_elements`; ``None``: off, every element with
-            pixels is measured, the paper's behaviour).
-        min_confidence: elements whose curve confidence ``1 - H / log D`` is lower are inferred.
-    """
-
-    height: int | None = None
-    consistency_tol: float | None = 0.1
-    min_confidence: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.height is not None and (int(self.height) < 32 or int(self.height) % 32):
-            raise ValueError(f"option height: expected a positive multiple of 32, got {self.height}")
-        if self.consistency_tol is not None and not float(self.consistency_tol) > 0:
-            raise ValueError(f"option consistency_tol: expected a positive number or null, got {self.consistency_tol}")
 
 
 class _Learned(MethodBase):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -11,6 +9,7 @@ import numpy as np
 from layoutmvs.geometry import FIXED_CAMERA_HEIGHT  # re-exported: the mono baseline's height
 
 from .base import MethodBase, ViewEstimate, ViewInput
+from .options import MonoOptions  # re-exported: defined with the other options, light
 
 __all__ = [
     "FIXED_CAMERA_HEIGHT",
@@ -20,22 +19,6 @@ __all__ = [
     "layout_at_height",
     "single_view_height",
 ]
-
-
-@dataclass(frozen=True)
-class MonoOptions:
-    """Options of ``mono``.
-
-    Attributes:
-        camera_height: the assumed camera height (m).
-    """
-
-    camera_height: float = FIXED_CAMERA_HEIGHT
-
-    def __post_init__(self) -> None:
-        h = float(self.camera_height)
-        if not (math.isfinite(h) and 0.05 <= h <= 50.0):
-            raise ValueError(f"option camera_height: expected a height in [0.05, 50] m, got {self.camera_height!r}")
 
 
 def layout_at_height(view: ViewInput, camera_height: float, method: str, info: dict[str, Any]) -> ViewEstimate:

@@ -7,17 +7,11 @@ turns the predicted room height into a camera height.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from .base import ViewEstimate, ViewInput
 from .mono import SingleViewMethod, layout_at_height
+from .options import MonoSPOptions  # re-exported: defined with the other options, light
 
 __all__ = ["MonoSPOptions", "make_mono_sp"]
-
-
-@dataclass(frozen=True)
-class MonoSPOptions:
-    """``mono-sp`` takes no options."""
 
 
 class _MonoSP(SingleViewMethod):

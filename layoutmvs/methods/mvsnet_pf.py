@@ -7,34 +7,15 @@ The pixel MVSNet's per-pixel ranges, then per element a robust plane fit of fixe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 from layoutmvs.models.plane_fit import plane_fit_elements
 
 from .base import MethodBase, ViewEstimate, ViewInput
 from .mvs_common import finish_estimate, load_mvs_system, run_mvs
+from .options import MVSNetPFOptions  # re-exported: defined with the other options, light
 
 __all__ = ["MVSNetPFOptions", "make_mvsnet_pf"]
-
-
-@dataclass(frozen=True)
-class MVSNetPFOptions:
-    """Options of ``mvsnet-pf``.
-
-    Attributes:
-        height: working height, a multiple of 32 (default: the checkpoint's training height).
-        tol: the plane fit's relative inlier band.
-    """
-
-    height: int | None = None
-    tol: float = 0.05
-
-    def __post_init__(self) -> None:
-        if self.height is not None and (int(self.height) < 32 or int(self.height) % 32):
-            raise ValueError(f"option height: expected a positive multiple of 32, got {self.height}")
-        if not float(self.tol) > 0:
-            raise ValueError(f"option tol: expected a positive number, got {self.tol}")
 
 
 class _MVSNetPF(MethodBase):

@@ -2,52 +2,29 @@
 
 Runs :func:`~layoutmvs.models.photometric.photometric_element_distances` at a working height
 (option ``height``, default 256, or the input height when smaller); its other options are the fields
-of :class:`~layoutmvs.models.photometric.PhotometricConfig`. An element without a distance keeps the
+of :class:`~layoutmvs.models.photometric_config.PhotometricConfig`
+(:class:`~layoutmvs.methods.options.PhotometricOptions`). An element without a distance keeps the
 2D layout's shape at the scale found.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from layoutmvs.geometry import row_to_latitude
 from layoutmvs.geometry.sampling import resize_equirect
-from layoutmvs.models.photometric import PhotometricConfig, photometric_element_distances
+from layoutmvs.models.photometric import photometric_element_distances
 
 from .base import MethodBase, ViewEstimate, ViewInput, even_height
+from .options import PhotometricOptions  # re-exported: defined with the other options, light
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
 
 __all__ = ["PhotometricOptions", "make_photometric"]
-
-
-@dataclass(frozen=True)
-class PhotometricOptions(PhotometricConfig):
-    """Options of ``photometric``: ``height`` (the working height, even), ``nadir_mask_deg`` (the cap
-    around the nadir, in degrees, whose pixels are not matched: the tripod or mount of a real capture,
-    which moves with the camera and would vote for "no parallax"; 0 = off) and every
-    :class:`~layoutmvs.models.photometric.PhotometricConfig` field."""
-
-    height: int = 256
-    nadir_mask_deg: float = 20.0
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not 0.0 <= float(self.nadir_mask_deg) < 90.0:
-            raise ValueError(f"option nadir_mask_deg: expected degrees in [0, 90), got {self.nadir_mask_deg}")
-        if int(self.height) < 2 or int(self.height) % 2:
-            raise ValueError(f"option height: expected a positive even number, got {self.height}")
-
-    def config(self) -> PhotometricConfig:
-        """The :class:`PhotometricConfig` part."""
-        names = [f.name for f in dataclasses.fields(PhotometricConfig)]
-        return PhotometricConfig(**{n: getattr(self, n) for n in names})
 
 
 class _Photometric(MethodBase):

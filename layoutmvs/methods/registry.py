@@ -29,13 +29,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from layoutmvs.methods.learned import LearnedOptions
-from layoutmvs.methods.mono import MonoOptions
-from layoutmvs.methods.mono_sp import MonoSPOptions
-from layoutmvs.methods.mvsnet_pf import MVSNetPFOptions
-from layoutmvs.methods.photometric import PhotometricOptions
-
 from .base import FunctionMethod, Method, check_method, parse_options
+from .options import LearnedOptions, MonoOptions, MonoSPOptions, MVSNetPFOptions, PhotometricOptions
 
 __all__ = [
     "MethodSpec",
