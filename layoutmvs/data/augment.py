@@ -1,43 +1,7 @@
-r"""Geometry-true augmentation of multi-view samples (see :mod:`layoutmvs.data.multiview`).
+"""Geometry-true augmentation of multi-view samples (see :mod:`layoutmvs.data.multiview`).
 
-A *sample* is the dict :class:`~layoutmvs.data.multiview.MultiViewDataset` returns: ``V = 1 + K``
-views, reference first, with ``image`` ``(V, 3, H, W)``, per-pixel maps ``semantic`` / ``depth`` /
-``layout_depth`` ``(V, H, W)``, poses ``T_world_cam`` ``(V, 4, 4)``, relative poses ``T_src_ref``
-``(K, 4, 4)`` and optionally ``layout_corners`` ``(V, Nmax, 3)`` (NaN-padded ``(u, v_ceiling,
-v_floor)`` pixels), ``layout_num_corners`` ``(V,)`` and ``layout_occluded`` ``(V, Nmax)`` (its keys are
-:data:`~layoutmvs.data.mvs_batch.SAMPLE_KEYS`; :func:`~layoutmvs.data.mvs_batch.collate_mvs` turns the
-augmented samples into the typed :class:`~layoutmvs.data.mvs_batch.MVSBatch`).
-Every transform here keeps the sample *geometrically true*: pixels, poses and layouts move together,
-so projecting a world point with the new pose lands on the pixel that now shows it.
-
-Conventions (docs/design.md: longitude :math:`\theta(u) = \pi (1 - 2u/W)`):
-
-* **Roll** by ``s`` columns: ``new[..., j] = old[..., (j - s) mod W]`` (``torch.roll(x, s, -1)``).
-  The new pixel ``u`` shows what the old pixel ``u - s`` showed, and
-  :math:`\theta(u - s) = \theta(u) + 2\pi s / W`, so the old bearing is the new one turned by
-  :math:`\delta = 2\pi s / W` about ``+z``: ``R_new = R_old Rz(delta)``, i.e.
-  ``T_new = T_old @ yaw_pose(+2 pi s / W)``. A world point then projects ``s`` columns to the right
-  (``u_new = u_old + s mod W``). Layout corners: ``u -> (u + s) mod W``, then re-ordered
-  (a cyclic shift, wall order kept) to start at the smallest ``u``.
-* **Flip** (all views of a sample together): ``u -> W - u`` (``torch.flip(x, [-1])``, pixel centre
-  ``j + 0.5 -> W - (j + 0.5)``), which is :math:`\theta \to -\theta`, a mirror of the camera ``y``
-  axis. It is realised as a mirror of the *world*, ``X' = M X`` with ``M = diag(1, -1, 1)``; the
-  poses become ``T' = M T M`` (``M`` as ``diag(1, -1, 1, 1)``), which keeps the rotations proper
-  (``det = +1``), mirrors the camera centres (``t' = M t``) and keeps relative geometry consistent
-  across the views. Heights (``floor_z``, ``ceiling_z``, ``camera_height``) are unchanged. Layout
-  corners: ``u -> W - u`` (``W`` wraps to 0), their order *reverses* (the mirror turns the
-  clockwise wall order round) and is rotated to start at the smallest ``u`` again, so the
-  :class:`~layoutmvs.layout.layout2d.Layout2D` convention holds.
-* **Pano stretch** (HorizonNet; all views together): the world is stretched by ``diag(k_x, k_y, 1)``
-  and every view re-sampled, poses and corners moved with it (:mod:`layoutmvs.data.stretch`).
-* **Photometric jitter** (per view, image only): gamma, then contrast about the view's mean, then
-  brightness, clipped to ``[0, 1]``; optionally per-channel gains (white balance) and saturation.
-* **Nadir erasing** (per view, image only): a band of random height at the bottom of the panorama,
-  where real captures show the tripod or the mount, is filled with a random colour and noise.
-
-``T_src_ref`` is recomputed from the new ``T_world_cam`` after every geometric change.
-Randomness comes only from the ``numpy.random.Generator`` passed in, so a sample's augmentation is
-a function of the dataset's ``(seed, epoch, index)``.
+Roll, flip, pano stretch, photometric jitter and nadir erasing, each keeping pixels, poses and layouts
+consistent, drawn from the ``numpy.random.Generator`` passed in. See docs/design.md, "Augmentation (``data.augment``)".
 """
 
 from __future__ import annotations

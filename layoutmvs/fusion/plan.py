@@ -1,54 +1,8 @@
-"""The storey plan (docs/design.md's "Storey plan"): the fused rooms made into rooms that partition the storey,
-with shared walls and the openings between rooms. The engine behind ``fused/plan.json``.
+"""The storey plan: the fused rooms made into rooms that partition the storey, with shared walls and the
+openings between rooms. The engine behind ``fused/plan.json`` (:func:`build_plan`, :func:`reconstruction_plan`);
+the geometry lives in :mod:`.plan_partition`, the photometric openings in :mod:`.plan_openings`.
 
-Input: the fused rooms of ``scene_layout.json`` (views, floor polygon, floor / ceiling z, walls: the fused
-planes with the stretch the views saw) and the reconstruction's per-view records (the camera position, the
-view's own floor polygon -- its *visible floor* -- and its wall elements with ``measured`` and ``confidence``).
-A fused wall is ``measured`` when an element of one of its views matches it (normal within 10 degrees, offset
-within ``match_tol``) and was measured. Stages, each deterministic:
-
-1. **Manhattan** (``settings.manhattan``): the dominant direction ``a`` is the peak of the length-weighted
-   histogram of the fused walls' angles mod 90 degrees (a triangular window of ``manhattan_tol_deg``), refined
-   by the weighted circular mean of the angles within the window; every fused wall within ``manhattan_tol_deg``
-   of ``a`` or ``a + 90`` is rotated about its midpoint onto it, and so is every edge of the fused floor
-   polygons (the corners re-intersected with the neighbouring edges).
-2. **Facing walls.** Wall ``a`` of room I and wall ``b`` of room J face each other when their normals (which
-   point out of their rooms) are opposite within ``angle_tol_deg``, J's face lies beyond I's by a gap in
-   ``[-0.25, max_thickness]`` (along I's normal; faces crossing by up to 0.25 are per-view errors) and their
-   stretches overlap by at least 0.25 (m). A pair's *support*: the overlap's length times the views of both.
-3. **Open plan** (``settings.merge_open_plan``): rooms I and J merge when no wall of I faces one of J and
-   either two of their views' visible floors overlap by ``merge_overlap`` of the smaller, or the fused floor
-   polygons overlap by half of the smaller (union-find; ``source_rooms`` lists the merged ones).
-4. **Partition.** Where two rooms overlap: with facing walls, the overlap is split at the line midway between
-   the faces (of the pair with the most support); without, it goes to the room with more cameras in it (a
-   tie: the room with the nearest camera). Parts under ``sliver`` (0.01 m^2) are dropped; holes are filled.
-5. **Shared walls.** Per pair of rooms and direction, the facing pair with the most support gives the centre
-   line (midway; against the measured face when only one of the two is measured) and the extent (the union of
-   the overlaps of the pairs within 0.1 of both faces; the other pairs overlapping that extent are outvoted, one
-   wall per stretch); the thickness is the gap when
-   both faces were measured and the gap is at least 0.02 (``measured``), else ``default_thickness``
-   (``assumed``); with 3 or more measured walls, those near the storey's weighted median gap take it
-   (``pooled``, :func:`~.plan_partition.pool_thickness`). Each room is cut back to (or filled out to) its face
-   at centre -/+ thickness / 2 over the extent. What still overlaps afterwards is taken from the room later in order.
-6. **Room walls.** The edges of each room's polygon on a shared wall's face belong to it; every other edge is
-   an outer wall (one room, its face offset outward by ``default_thickness`` / 2, ``assumed``). Per room and
-   wall: the length of its face and its confidence (``measured`` / ``inferred`` from the room's matching fused
-   wall, ``assumed`` when it has none).
-7. **Openings.** Two kinds of evidence. *Photometric* (with ``evidence``, :mod:`.plan_openings`): each view
-   that sees a shared wall scores, column by column, the hypotheses that its rays end on the wall (matched in
-   its room's other views) or go through it onto the other room's far surfaces (matched in that room's views);
-   runs of open columns are intervals. *Floor*: a view of room I *crosses* a shared wall where its visible
-   floor covers the wall's centre line and also the line ``min_depth`` (0.1) beyond the far face (inside J);
-   the crossings of all views of both rooms are merged along the wall (views: the crossing views, plus the
-   views of either room whose sight line to a camera of the other room, inside the crossing view's floor,
-   passes through it; a camera inside a visible floor implies a crossing, the floor being star-shaped from its
-   camera). Every photometric interval of at least ``min_opening`` is an opening, with the views and evidence of
-   the floor crossings of at least ``min_opening`` that overlap it (its extent the pixels'); a floor crossing
-   that overlaps none is one of its own, unless the images saw half of it or more closed. Width: its length;
-   ``passage`` above ``passage_width``, else ``door``.
-
-Room ids ``R1, R2, ...`` by area (largest first), walls ``W1, ...`` shared ones first (by their rooms), then
-each room's outer walls in polygon order; openings ``O1, ...`` by wall and position.
+See docs/design.md, "Storey plan (``fused/plan.json``)".
 """
 
 from __future__ import annotations

@@ -1,44 +1,8 @@
-r"""Pseudo-labels for self-training the layout network on a tour without labels (after 360-MLC).
+"""Pseudo-labels for self-training the layout network on a tour without labels (after 360-MLC).
 
-360-MLC (Solarte et al., NeurIPS 2022) self-trains a monocular layout network on an unlabeled tour:
-every view's estimated boundary is re-projected into the other views, the re-projections are combined
-into a pseudo-label, and their spread across views is the label's uncertainty, which weights the loss.
-Here the views' estimates are the *metric* layouts of a reconstruction (``layoutmvs reconstruct``,
-photometric MVS: real distances, so a view's layout can be drawn in any other view of the room), grouped
-into rooms by :func:`~layoutmvs.fusion.fuse.fuse_records` (``mode="room"``, floor polygons by majority
-vote, :data:`DEFAULT_ROOM_VOTE`):
-
-* **votes**: every view ``k`` of view ``i``'s fused room (``k = i`` included) whose own floor polygon
-  contains camera ``i`` casts each of view ``i``'s columns ``j`` against that polygon
-  (:func:`column_latitudes`, the ray casting): the ceiling and floor latitudes ``phi^c_k(j)``,
-  ``phi^f_k(j)`` (rad) of view ``k``'s metric layout as camera ``i`` would see it, and the wall point
-  ``X_k(j)`` the ray meets. Each vote weighs ``a_k(j) = 1 / max(|X_k(j) - c_k|, 0.25 m)^2``, ``c_k``
-  camera ``k``'s centre (the ray-casting follow-up's geometry-aware weighting: a view places a wall
-  it is close to more precisely; ``distance_weighting=False``: ``a_k = 1``).
-* **pseudo-label** of view ``i`` (``label="median"``, the default, as 360-MLC): per column and boundary the
-  ``a``-weighted median of the votes (:func:`median_boundary`); with ``label="fused"`` the fused room's
-  own boundaries in view ``i``. The soft corner target is the fused room's visible corners seen from
-  view ``i`` (:func:`~layoutmvs.layout.room_layout.room_to_layout2d` at the network's input size
-  ``h x 2h``, :func:`~layoutmvs.layout.targets.boundary_targets`; a camera outside its voted room, as
-  happens with two views whose polygons do not both hold it, takes the union of the room's polygons);
-  a view from which neither makes a layout, or whose columns other views hardly cover (under
-  :data:`DEFAULT_MIN_MULTI_VIEW` of them with two votes or more), gets no label.
-* **agreement weight** per column (:func:`agreement_weight`), with ``n(j)`` the number of votes:
-
-  .. math::
-
-      s(j) = \sqrt{\tfrac12 \left(\operatorname{std}_k \phi^c_k(j)^2 + \operatorname{std}_k \phi^f_k(j)^2\right)},
-      \qquad
-      w(j) = \begin{cases} \exp(-s(j) / \tau) & n(j) \ge 2 \\ w_1 & n(j) = 1 \\ 0 & n(j) = 0 \end{cases}
-
-  (the ``a``-weighted population standard deviation across the votes; default ``tau`` = :data:`DEFAULT_TAU` rad,
-  ``w_1`` = :data:`DEFAULT_SINGLE_WEIGHT`). Columns where the views agree weigh about 1; a column
-  where one view puts the wall elsewhere, or that only one view's layout covers, weighs little.
-  360-MLC weighs its L1 loss by ``1 / sigma``; ``exp(-s / tau)`` is bounded (no division by a zero
-  spread where all views coincide) and reads as "how many ``tau`` the views disagree by".
-
-The loss of the fine-tuning (:func:`~layoutmvs.systems.layout_finetune.finetune_layout`) is eq. (1)
-with ``w(j)`` as the column mask (a weighted mean over the columns of a batch).
+Every view's columns get votes from the metric layouts of the other views of its fused room
+(:func:`column_latitudes`), a pseudo-label (:func:`median_boundary`) and a per-column agreement weight
+(:func:`agreement_weight`) for the fine-tuning's loss. See docs/design.md, "Adapted layout checkpoints".
 """
 
 from __future__ import annotations

@@ -1,40 +1,8 @@
-r"""Reader for Stanford 2D-3D-Semantics (2D-3D-S) equirectangular panoramas.
+"""Reader for Stanford 2D-3D-Semantics (2D-3D-S) equirectangular panoramas.
 
-Layout of an area (the published format, ``alexsax/2D-3D-Semantics`` README)::
-
-    area_N/pano/pose/camera_<uuid>_<room>_frame_equirectangular_domain_pose.json
-    area_N/pano/rgb/camera_<uuid>_<room>_frame_equirectangular_domain_rgb.png
-    area_N/pano/semantic/..._semantic.png      (24-bit base-256 index into semantic_labels.json)
-    area_N/pano/depth/..._depth.png            (uint16, 1/512 m, 65535 = missing; range for panoramas)
-    assets/semantic_labels.json                (["<UNK>_0_<UNK>_0_0", "beam_10_hallway_6_1", ...])
-
-The panorama id is the file stem before ``_frame_equirectangular_domain``
-(``camera_<uuid>_<room>``).
-
-Pose convention (settled here; see ``tests/data/test_s2d3d.py``):
-
-* ``camera_rt_matrix`` is the 3x4 **world -> camera** ``[R | t]`` in OpenCV
-  camera axes (``x`` right, ``y`` down, ``z`` forward); the check is that the
-  stored ``camera_location`` is the camera centre ``-R^T t`` (the reader raises
-  otherwise). World: the area frame, metres, +z up.
-* The equirectangular panorama of that camera has its centre column along the
-  camera's forward axis ``+z_cv``, turns right (towards ``+x_cv``) as ``u``
-  grows and has ``-y_cv`` up. docs/design.md's camera frame (``+x`` centre column,
-  ``+y`` left, ``+z`` up) is therefore ``x = z_cv, y = -x_cv, z = -y_cv``, i.e.
-  ``X_cv = R_CV_CAM @ X_cam`` with :data:`R_CV_CAM` below, and
-  ``T_world_cam = [R^T @ R_CV_CAM | -R^T t]``. For a level camera this is a yaw
-  pose about +z. This is the equirectangular axis convention that published
-  2D-3D-S pipelines use with these poses (the ``[[0, 0, 1], [-1, 0, 0], [0, -1,
-  0]]`` signed permutation between OpenCV and a forward-left-up panorama frame);
-  it could not be verified here on real 2D-3D-S images (none are available to
-  this project), so if a real panorama turns out mirrored or rotated, fix
-  :data:`R_CV_CAM` only.
-
-Semantic classes (docs/design.md): ``ceiling -> 1``, ``floor -> 2``, ``wall -> 3``,
-``beam -> 3`` and ``column -> 3`` (structural parts of the room shell, seen as
-wall planes by a layout), ``door -> 4``, ``window -> 5``, ``table``, ``chair``,
-``sofa``, ``bookcase``, ``board``, ``clutter -> 6`` (object), ``<UNK>``, any
-other name and indices past the label list (``#0D0D0D`` = missing) ``-> 0``.
+An area's files, its pose convention (OpenCV world -> camera, turned into this project's frames through
+:data:`R_CV_CAM`) and its semantic classes. See docs/design.md, "ZInD and Stanford 2D-3D-S (``layoutmvs import
+zind`` / ``import s2d3d``)".
 """
 
 from __future__ import annotations

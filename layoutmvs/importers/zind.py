@@ -1,42 +1,8 @@
-r"""Reader for the Zillow Indoor Dataset (ZInD) annotations (``zind_data.json``, one file per tour).
+"""Reader for the Zillow Indoor Dataset (ZInD) annotations (``zind_data.json``, one file per tour).
 
-The hierarchy of a tour is ``merger -> floor_XX -> complete_room_XX -> partial_room_XX -> pano_XX``.
-A *partial room* is the part of a room annotated from one group of panoramas
-(``layout_raw`` is per partial room); a *complete room* merges partial rooms
-(``layout_complete`` is the merged polygon, shared by every panorama of the
-complete room); ``layout_visible`` is the part of the complete layout that one
-panorama sees (different per panorama).
-
-Frames (verified against ZInD's own ``code/transformations.py`` and the sample tour):
-
-* **ZInD pano-local frame** ``(x_l, y_l, z_l)``: camera at the origin, in units
-  of the camera height (``camera_height`` is 1.0), floor at ``z_l =
-  -camera_height``, ceiling at ``z_l = ceiling_height - camera_height``. The
-  pixel azimuth is ``theta = atan2(-x_l, y_l)`` and ``u = (theta + pi) / (2 pi)
-  * (W - 1)``: the centre column looks along ``+y_l`` and moving right in the
-  image turns towards ``-x_l``. As a right-handed frame that would be a mirror
-  image: ``(forward, left, up) = (y_l, x_l, z_l)`` is left-handed.
-* **ZInD floor frame** (floor units): ``p_f = p_l @ R * scale + translation``
-  with row vectors, ``R = [[cos a, sin a], [-sin a, cos a]]``, ``a =
-  rotation`` in degrees, i.e. a proper counter-clockwise rotation of the
-  local xy by ``a``, so the floor frame is left-handed too (ZInD draws its
-  floor plans with image rows along ``+y_f``, i.e. y pointing down).
-  Metres = floor units * ``scale_meters_per_coordinate[floor]``.
-* **World (docs/design.md)**: right-handed, +z up, metres:
-  ``x_w = m x_f``, ``y_w = -m y_f`` (the mirror that makes the frame
-  right-handed), ``z_w = m s (z_l + camera_height)`` (the floor of every room at
-  ``z = 0``).
-* **Camera (docs/design.md)**: ``+x`` centre column, ``+y`` left, ``+z`` up, so
-  ``x_c = y_l``, ``y_c = x_l``, ``z_c = z_l`` (up to the scale ``m s``).
-
-Composing, the camera-to-world rotation is the yaw ``b = -(a + pi/2)``:
-``F R2(a) P = [[-sin a, cos a], [-cos a, -sin a]] = R2(-(a + pi/2))`` with
-``P = [[0, 1], [1, 0]]`` (camera -> local), ``R2(a)`` the local -> floor
-rotation and ``F = diag(1, -1)`` (floor -> world); both reflections cancel,
-so ``T_world_cam`` is a proper SE(3) yaw pose with translation ``(m t_x, -m t_y,
-m s camera_height)``. The docs/design.md longitude of a point is then ``theta_d =
--theta_zind``, so ``u_design = W (theta_zind + pi) / (2 pi)``: the same column as
-ZInD's ``u`` (which uses ``W - 1`` instead of ``W``, ZInD's pixel convention).
+The tour's hierarchy (floors, complete and partial rooms, panoramas) and ZInD's frames turned into this
+project's world and camera frames. See docs/design.md, "ZInD and Stanford 2D-3D-S (``layoutmvs import zind`` /
+``import s2d3d``)".
 """
 
 from __future__ import annotations

@@ -1,43 +1,8 @@
 """The one reader of RGB panoramas (PNG, JPEG, TIFF, WebP, BMP, GIF) on Pillow, with errors that name the file.
 
-Every panorama the package decodes for import or reconstruction goes through :func:`read_rgb_panorama`
-(or :func:`import_rgb_panorama`, which also downscales). The rules, in the order they are checked:
-
-1. The file must exist (``FileNotFoundError`` otherwise) and be one of :data:`FORMATS` (a scene folder's
-   ``rgb/<id>.png``: PNG only). Everything else is one ``ValueError`` whose message starts with the file.
-2. The header is read first (``Image.open`` decodes nothing) and the size is checked before any pixel
-   is decoded: at least :data:`MIN_WIDTH` x :data:`MIN_HEIGHT`, exactly 2:1 (``W == 2 H``) once the EXIF
-   orientation is applied, and at most ``max_width`` x ``max_width / 2`` (default :data:`MAX_WIDTH` x
-   :data:`MAX_HEIGHT`, the largest a scene folder holds). On import the limit is
-   :data:`MAX_SOURCE_WIDTH` x :data:`MAX_SOURCE_HEIGHT` and a wider panorama is downscaled to
-   ``max_width``. Pillow's own decompression-bomb check (``Image.MAX_IMAGE_PIXELS``, left at Pillow's
-   default) refuses still larger headers as a ``ValueError`` naming the file, and its warning is
-   silenced here because the size has already been checked.
-3. The image is decoded completely inside the reader; a truncated or corrupt file is a ``ValueError``
-   (``"<file>: ... truncated or corrupt ..."``). ``PIL.ImageFile.LOAD_TRUNCATED_IMAGES`` is forced back
-   to ``False`` before every decode, so a truncated file is never padded silently.
-4. Colour modes become 8-bit RGB: ``RGB`` as is; ``L`` / ``1`` repeated to three channels; ``P`` / ``PA``
-   through their palette; ``CMYK``, ``YCbCr``, ``LAB``, ``HSV`` by Pillow's own conversion (a CMYK JPEG
-   keeps its colours: Pillow undoes Adobe's inverted CMYK); 16-bit grey (``I;16*``) and 32-bit integer
-   grey (``I``, read as 16-bit, clipped to ``[0, 65535]``) scaled to 8 bits by ``round(v / 257)``;
-   float grey (``F``) read as ``[0, 1]``, clipped, NaN as 0. Alpha is **dropped** (the colour channels
-   are kept as stored, not composited; premultiplied ``RGBa`` / ``La`` are un-premultiplied by Pillow).
-   Colour profiles (ICC) are not applied: pixels are taken as sRGB. Multi-frame files give their first
-   frame.
-5. The EXIF orientation is applied (the table of ``ImageOps.exif_transpose``, on the array): a photo
-   stored sideways with orientation 6 or 8 is a panorama when its *transposed* size is 2:1.
-6. Downscaling (import only) keeps docs/design.md's pixel convention (pixel ``(i, j)`` covers
-   ``[j, j + 1) x [i, i + 1)``, centres at ``+ 0.5``) and uses the filters of
-   :func:`~layoutmvs.geometry.sampling.resize_equirect`: an area (box) average when the factor is whole,
-   else anti-aliased bilinear. Pillow computes them on 8-bit pixels, a strip of rows at a time (within
-   one grey level of ``resize_equirect``), because ``resize_equirect`` works on a float tensor: a
-   12000 x 6000 panorama would need about 0.9 GB for that copy alone. A JPEG is first decoded at a
-   reduced scale (``draft``: libjpeg's DCT scaling by 1/2, 1/4 or 1/8) when that still leaves at least
-   the target size. Importing a 12000 x 6000 JPEG peaks at about 0.73 GB resident, 0.32 GB of which is
-   the Python process with its libraries loaded. The image is resized in the stored frame, then turned
-   by its EXIF orientation.
-
-Returns are ``(H, W, 3)`` uint8, C-contiguous, ``W = 2 H``.
+:func:`read_rgb_panorama` (and :func:`import_rgb_panorama`, which also downscales) check the header's size before
+any pixel is decoded and return ``(H, W, 3)`` uint8, C-contiguous, ``W = 2 H``. The rules, in order (formats,
+sizes, truncation, colour modes, EXIF orientation, downscaling): see docs/design.md, "Scene folder".
 """
 
 from __future__ import annotations

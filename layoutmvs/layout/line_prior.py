@@ -1,44 +1,9 @@
-r"""A Manhattan layout prior from a panorama's own lines, and its combination with the layout network per column.
+"""A Manhattan layout prior from a panorama's own lines, and its combination with the layout network per column.
 
-Nothing here is learned, so nothing depends on the training domain. The evidence is
-:mod:`layoutmvs.layout.line_evidence`: the Manhattan yaw ``psi`` voted from the image's edges and one oriented
-edge map per horizontal direction.
-
-**Boundary curves** (levelled camera at the origin, floor at ``z = -h``, ceiling at ``z = +c``): a wall with
-horizontal normal at longitude ``alpha`` and distance ``d`` meets the floor and the ceiling in two horizontal
-lines; in the column of longitude ``theta`` (where ``cos(theta - alpha) > 0``) the wall is at horizontal
-distance ``r = d / cos(theta - alpha)``, so
-
-    phi_floor(theta) = -atan(h cos(theta - alpha) / d),   phi_ceiling(theta) = atan(c cos(theta - alpha) / d)
-
-(:func:`wall_boundary_latitudes`). In camera heights (``h = 1``) a column's two boundaries depend on one number,
-its distance ``r``, and on the room's ratio ``kappa = c / h``: ``tan phi_ceiling = kappa tan(-phi_floor)``. That
-tie (one ``kappa`` for the whole room) is the strongest constraint the prior uses: a hypothesis is supported only
-when the floor *and* the ceiling edges are where one wall puts them.
-
-**The search** (:func:`estimate_line_prior`): the states of a column are ``(orientation o, rho)``: the wall's
-normal is along ``psi + o pi / 2`` and ``rho`` (a log grid) its distance, so ``r = rho / |cos(theta - psi - o pi/2)|``.
-A state's score is the oriented edge support at its ceiling row (weight ``ceiling_weight``) and floor row
-(``floor_weight``), with the boundary lines' own direction (the wall's boundaries run along the other axis). A
-Viterbi pass around the panorama (twice round, so the seam is no boundary; the second lap is kept) joins columns:
-a wall keeps its ``rho`` (free), drifts one grid step (``drift_penalty``), turns a corner into the other
-orientation with the floor boundary continuous (``corner_penalty``), or jumps to any state (an occluding corner,
-``jump_penalty``). It runs for every ``kappa`` of a grid at once; the ``kappa`` whose best path scores most wins.
-Furniture and door frames make strong edges too, but rarely at the floor and ceiling rows of one wall at once.
-
-Per column the result gives the boundary latitudes, a confidence in ``[0, 1]`` (the edge support of the chosen
-hypothesis smoothed over nearby columns: a wall seen only through Manhattan continuity gets a low one) and a
-corner signal (a bump at each change of wall).
-
-**Combination** (:func:`combine_with_network`): the search runs again with the network's floor boundary as an
-extra score (a Gaussian in ``log r`` of width ``guide_sigma``), so the line evidence moves the network's boundary
-to the nearest well-supported hypothesis; per column the two are then averaged in ``log r`` with weights
-``net_weight`` (the network's own confidence: the agreement of its ceiling and floor boundaries under one
-``kappa``) and the prior's confidence; the corner signals are averaged with the same weights. The averaged
-boundaries go through the usual post-processing (:func:`~layoutmvs.layout.postprocess.postprocess`). A convex
-combination per column: never further from the truth than the worse input.
-
-numpy and scipy only (scikit-image through the evidence); deterministic.
+:func:`estimate_line_prior` searches the walls column by column (a Viterbi pass over orientation and distance,
+one ceiling-to-camera-height ratio per room) on the edge evidence of :mod:`layoutmvs.layout.line_evidence`;
+:func:`combine_with_network` averages it with a network's boundaries. Nothing is learned; numpy and scipy only,
+deterministic. See docs/design.md, "The line prior (2D layouts from the panorama's lines)".
 """
 
 from __future__ import annotations

@@ -1,56 +1,8 @@
 """Post-processing of a HorizonNet-style network output into a :class:`~layoutmvs.layout.layout2d.Layout2D`.
 
-The network predicts, at ``Wc`` column centres ``u_j = (j + 0.5) * width / Wc``,
-the latitude (rad) of the ceiling-wall and floor-wall boundaries and the
-probability that a wall-wall corner lies in the column. :func:`postprocess`
-turns that into a list of corners ``(u, v_ceiling, v_floor)`` in pixels of a
-``height x width`` panorama (docs/design.md conventions: ``theta(u) = pi (1 - 2u/W)``,
-``phi(v) = pi (1/2 - v/H)``), following the steps of HorizonNet's
-``misc/post_proc.py`` / ``inference.py`` (re-implemented here):
-
-1. **Corner columns**: greedy non-maximum suppression of the corner signal on
-   the circle (a peak near ``u = 0`` suppresses one near ``u = W``), keep the
-   peaks above ``peak_threshold``; if fewer than ``min_corners`` pass, take
-   the ``min_corners`` strongest surviving peaks; at most ``max_corners``.
-   Each peak gets a sub-column offset from a parabola through its neighbours.
-2. **Lift**: the floor boundary is lifted to the floor plane (camera at the
-   origin, floor at ``-h``): horizontal distance ``r = h / tan(-phi_floor)``.
-   All geometry is done with ``h = 1`` (pixel outputs do not depend on the
-   scale); ``camera_height`` only scales the metric numbers in ``info``.
-3. **Manhattan mode**: the dominant wall direction ``psi`` is a search over
-   yaw in ``[0, pi/2)`` (1 degree grid, then bounded Brent refinement)
-   minimising the summed, ``1/r``-weighted L1 deviation of each wall's floor
-   points from an axis-aligned line; each wall (the columns between two
-   consecutive corner columns, ends trimmed) gets the orientation that fits
-   it better and the median offset of its points. Consecutive walls of the
-   same orientation are *merged* when their offsets agree within 10 %, else a
-   perpendicular wall through the floor point at their shared corner column
-   is *inserted*. Consecutive walls are intersected to give the corners.
-   The ceiling height is the median over columns of ``r * tan(phi_ceiling)``
-   and sets every corner's ``v_ceiling``.
-4. **General mode**: the corners are the peaks themselves: ``u`` from the
-   (sub-column) peak, ``v_ceiling`` / ``v_floor`` interpolated (with
-   wrap-around) from the boundaries. No Manhattan constraint.
-
-Robustness: any finite input gives a valid :class:`Layout2D` whose lifted floor
-polygon (see :func:`floor_polygon_xy`) is a simple polygon with at least 3
-corners that strictly contains the camera; nothing is raised. The chain of
-fallbacks (the one used is ``info["method"]``, the reasons for leaving the
-earlier ones ``info["fallbacks"]``):
-
-* the boundaries are first clamped: floor latitudes to
-  ``[-(pi/2 - MIN_ELEVATION), -MIN_ELEVATION]``, ceiling latitudes to
-  ``[MIN_ELEVATION, pi/2 - MIN_ELEVATION]`` (``info["n_clamped"]`` counts the
-  clamped values), so every column lifts to a finite point at ``r <= 100 h``;
-* ``"manhattan"`` (only when requested) -> ``"general"`` when the fit fails
-  (fewer than 4 walls, non-simple polygon, camera outside, ...);
-* ``"general"`` -> ``"hull"``: the convex hull of all lifted floor-boundary
-  points, reduced to its corners with Douglas-Peucker simplification (at most
-  ``max_corners`` when that keeps the camera inside);
-* ``"hull"`` -> ``"box"``: a square centred on the camera whose corners are at
-  ``u = W/8, 3W/8, 5W/8, 7W/8`` on the floor ring ``r = h`` (always valid).
-
-Non-finite input raises ``ValueError`` naming the argument.
+:func:`postprocess`: corner columns by non-maximum suppression, the floor boundary lifted at camera height 1,
+a Manhattan or a general fit, and a chain of fallbacks (``info["method"]``) so that any finite input gives a
+valid layout around the camera. See docs/design.md, "Post-processing the layout network's output".
 """
 
 from __future__ import annotations

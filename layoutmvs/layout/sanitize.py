@@ -1,55 +1,8 @@
 """Clean up messy 2D layouts from other tools before anything lifts them.
 
-Layout tools write near-duplicate corners, corners in the wrong direction or not starting at the
-smallest ``u``, ``u`` outside ``[0, W)`` and rows on a pole or on the horizon. :func:`sanitize_layout`
-returns a layout that the rest of the project can use at every working height, and a JSON-able
-report of what it changed. A layout that needs none of it comes back as the same object (so a clean
-layout's JSON is byte-identical and the synthetic benchmarks do not move).
-
-Steps, in order (tolerances are fractions of the image, i.e. angles, so they do not depend on the
-image size):
-
-1. ``u`` wrapped into ``[0, W)`` (``wrapped_u``: how many corners).
-2. Rows clamped into ``[m, H/2 - m]`` (ceiling) and ``[H/2 + m, H - m]`` (floor), ``m =``
-   :data:`ROW_MARGIN` ``* H`` (0.45 deg), away from the poles and the horizon (``clamped_v``: how many
-   values). A corner whose ceiling row is below the horizon *and* floor row above it has the two swapped
-   (``swapped_rows``); a floor row above the horizon (or a ceiling row below it) by more than the margin
-   is an error: nothing says where that corner is.
-3. Wall order (:class:`~layoutmvs.layout.layout2d.Layout2D`): reversed when the corners go the way ``u``
-   decreases (the wrapped steps of ``u`` around the loop add up to ``-W``), rotated to start at the
-   smallest ``u``; when no corner is occluded the corners are sorted by ``u`` (a convex view: ``u``
-   increases along the walls). Occluded corners (non-convex rooms) may legitimately break the monotony,
-   so their cyclic order is kept (``reordered``).
-4. Near-duplicate corners are merged: consecutive corners (also across the seam) closer than
-   :data:`MERGE_FRAC` ``* W`` pixels (0.5 % of 360 deg = 1.8 deg) both in ``u`` and in the floor row
-   (the reliable part), the closest pair first (``merged_corners``: groups of input corner indices).
-   The merged corner is the mean of the two (``u`` averaged on the circle), occluded only if both were;
-   when one is visible and the other occluded it takes the visible one's position (what the image shows).
-   Two corners close in ``u`` only (a wall seen edge-on, or the depth step of a non-convex room next to
-   an occluded corner) are a real wall and are kept: true synthetic layouts have walls 0.26 % of the
-   width wide whose floor rows differ by tens of pixels.
-5. Walls whose floor length lifted at camera height 1 is below :data:`MIN_WALL_FRAC` of the room size
-   (the square root of the lifted floor area) are dropped by merging their two corners
-   (``dropped_walls``: pairs of input corner indices).
-6. The result is checked: :func:`~layoutmvs.layout.lift.layout_to_room` at the input size and at
-   every height of :data:`LIFT_HEIGHTS`, :func:`~layoutmvs.layout.elements.layout_elements` at every
-   height of ``check_heights`` (default :data:`CHECK_HEIGHTS`: the small working heights and the MVS
-   methods' quarter-size element maps; the pipeline adds the method's working height).
-7. Repair, when that check fails (a corner polygon that is not simple, not around the camera, or
-   leaves some column without a wall): the layout is replaced by :func:`star_layout`, the star-shaped
-   room through the same corners seen column by column (each column's floor boundary meets the wall
-   between the two corners whose longitudes bracket it; HorizonNet's native per-column boundary is
-   star-shaped around the camera by construction), and steps 4-6 run again on it (``repaired``:
-   ``{"method": "star", "reason", "corners_before", "corners_after"}``; the key is present only then).
-   Occlusion is lost (the star room has no hidden corner), so a non-convex room's hidden part is cut
-   off at what the camera sees; the view is kept instead of lost.
-
-Why 1.8 deg: two corners that close bound a wall under 0.64 columns wide and under 1.3 rows deep at
-the smallest working image (64 x 128, 2.8 deg a column): no pixel would see it, and no method can
-measure it. A real narrow wall seen square-on is wider: a 10 cm jamb face from 3 m subtends 1.9 deg, a
-30 cm pillar side 5.7 deg. And it is an angle, so the result does not depend on the image size.
-
-Failures raise ``ValueError`` with one line naming the problem (e.g. fewer than 3 distinct corners).
+:func:`sanitize_layout` wraps, clamps, reorders and merges corners, drops slivers of wall, checks the result at
+every working height and repairs what fails with :func:`star_layout`; it returns the layout (the same object
+when nothing changed) and a JSON-able report. See docs/design.md, "Cleaning up 2D layouts from other tools".
 """
 
 from __future__ import annotations

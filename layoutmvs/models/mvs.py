@@ -1,41 +1,9 @@
-r"""The MVS module of MVLayoutNet (paper Sec. 3.3): layout cost volume, regularisation, 1D compression.
+"""The MVS module of MVLayoutNet (paper Sec. 3.3): layout cost volume, regularisation, 1D compression.
 
-Pipeline of :class:`LayoutMVS` for a reference panorama and ``K`` source panoramas:
-
-1. :class:`FeatureNet` (shared by all views): a small circularly padded CNN, stride 4,
-   ``(B, 3, H, W)`` -> ``(B, C, H/4, W/4)``.
-2. The *layout cost volume*: every reference pixel ``p`` of layout element ``j`` is warped into the
-   sources by the homography of its element's plane at each hypothesis distance ``d`` (paper eq. 2,
-   :func:`~layoutmvs.geometry.sweep.sweep_volume` with the per-pixel element normals), and the
-   source features meet the reference's in a **variance cost** over the views (MVSNet), computed
-   chunk by chunk over the hypotheses (:func:`variance_cost`); one more channel holds the share of
-   source views that see the point. With ``sweep="sphere"`` the same volume is a sphere sweep over
-   ranges (the ablation, and the pixel MVSNet baseline).
-3. :class:`CostRegularizer3D`, a 3D U-Net (circular along the width), gives one logit per voxel; a
-   softmax over the ``D`` hypotheses gives ``Prob(p, d)``.
-4. **1D compression** (eq. 3, renormalised): with pixel confidences ``c_p``,
-
-   .. math:: \mathrm{Prob}(E_j, d) = \frac{\sum_{p \in P_j} c_p \, \mathrm{Prob}(p, d)}{\sum_{p \in P_j} c_p},
-
-   which is eq. 3's ``sum_p c_p / |P_j| Prob(p, d)`` divided by its own sum over ``d``
-   (:func:`compress_elements`); **regression** (eq. 4) ``D(E_j) = sum_d Prob(E_j, d) d``
-   (:func:`regress_distance`).
-
-   With ``sweep="sphere"`` the hypotheses are ranges, so there is no shared ``d`` axis per element:
-   each pixel regresses its range ``r_p = sum_d Prob(p, d) r_d`` (soft argmin), which the element's
-   fixed normal turns into a plane distance ``r_p (n_j . b_p)``, and the element distance is the
-   confidence-weighted mean of those (a differentiable plane fit of fixed orientation).
-
-Hypotheses (:mod:`~layoutmvs.models.hypotheses`, the ``hypotheses`` switch): ``"range"``, ``D`` distances
-in ``[d_min, d_max]`` (default 0.3-10 m) shared by all elements, linear or uniform in inverse depth
-(:func:`depth_hypotheses`); or ``"scale"``, relative to the 2D layout: element ``j``'s hypotheses are
-``s_i u_j`` with ``u_j`` its distance at camera height 1 and ``D`` camera heights ``s_i`` log-spaced in
-``[scale_min, scale_max]`` (the photometric mode's coarse pass), so each pixel is swept at its own
-element's distances (per-pixel hypotheses, :func:`~layoutmvs.geometry.sweep.sweep_volume`); eq. 4 is
-then taken in ``log s`` (``d_j = u_j exp(sum_i Prob(E_j, i) log s_i)``). Optionally a second stage
-(``cascade_hypotheses``, CasMVSNet) sweeps a finer window around the first stage's estimate with its
-own 3D U-Net. Shapes: ``B`` batch, ``V = 1 + K`` views (reference first),
-``E`` elements, ``D`` hypotheses, ``h x w = H/4 x W/4`` the cost volume's size.
+:class:`LayoutMVS`: a shared :class:`FeatureNet`, the layout (or sphere) cost volume with a variance cost, a 3D
+U-Net (:class:`CostRegularizer3D`), the per-element compression and regression (:func:`compress_elements`,
+:func:`regress_distance`), range or scale hypotheses and an optional cascade.
+See docs/design.md, "The MVS module (MVLayoutNet)".
 """
 
 from __future__ import annotations

@@ -1,52 +1,9 @@
-r"""Training-free photometric layout MVS: the layout cost volume on image patches, no learned weights.
+"""Training-free photometric layout MVS: the layout cost volume on image patches, no learned weights.
 
-The same layout cost volume as :class:`~layoutmvs.models.mvs.LayoutMVS` (every reference pixel of
-layout element ``j`` warped into the source panoramas by the homography of element ``j``'s plane at
-each hypothesis distance ``d``, :func:`~layoutmvs.geometry.sweep.layout_homography_grids`), but the
-similarity is a zero-normalised cross-correlation (NCC) of small grey-level patches
-(:func:`ncc_cost`) instead of a learned feature variance. So it runs on any real capture that has
-calibrated poses and 2D layouts, on a CPU.
-
-:func:`photometric_element_distances`:
-
-1. Images are converted to the element index map's size ``h x 2h`` (area averaging when shrinking)
-   and to grey levels (mean over the colour channels).
-2. Per pixel and hypothesis: ``cost = 1 - mean NCC`` over the source views that see the whole
-   ``window x window`` patch.
-3. Per pixel a weight ``w_p = pixel_weight x texture x purity x (count > 0)``: the texture weight
-   is 0 where the reference patch's standard deviation is below ``texture_threshold`` and ramps to
-   1 at twice the threshold; ``purity`` drops pixels whose patch straddles two elements (those
-   neighbours are warped by another plane). Per element a cost curve over the hypotheses is the
-   weighted mean of its pixels' costs (the paper's eq. 3 compression with the weights as ``c_p``).
-4. Coarse hypotheses: by default per element, ``unit_distance_j * s`` for log-spaced scales ``s``
-   (``scale_range``, camera heights), so every element gets the same fine relative step; or one
-   shared range ``[d_min, d_max]``. The distance is the curve's argmin with parabolic sub-bin
-   refinement; the coarse pass runs on
-   slightly blurred images (``coarse_blur``), so that textures finer than the spacing of the
-   hypotheses (in pixels of disparity) do not alias the curve. A second pass on the sharp images,
-   with ``refine_hypotheses`` per-element hypotheses spanning +-1.5 coarse bins around the coarse
-   minimum, refines it (argmin + parabola again).
-5. An element is **measured** when its curve is trustworthy: enough weight (``min_pixels``),
-   contrast (``median - min >= min_contrast``), a unique minimum (no local minimum farther than 2
-   bins from the argmin, separated from it by a ridge, within ``uniqueness_margin x contrast`` of
-   the minimum), a minimum inside the range (not on its first or last bin), and -- with
-   ``consistency_tol`` -- a scale ``distance / unit_distance`` that agrees with the best-supported
-   scale of the other measured elements (:func:`consistent_elements`; catches walls the sources
-   do not see, occluded by furniture or by other walls). Other (valid) elements are **inferred**:
-   they keep the 2D layout's shape at the scale the measured ones give
-   (:func:`~layoutmvs.models.scale_rule.scale_inferred_elements`): real rooms have white walls.
-
-Speed: the images are turned into grey levels before warping (bilinear sampling is linear: the
-same as the mean of the warped colours, to float rounding), the per-pixel warp geometry and the
-reference patch statistics are computed once per call, the patch validity comes from the per-pixel
-element mask (one erosion) where no other sample is invalid, and the source patch sums of every source
-and hypothesis of a chunk share one separable box sum by shifted additions (:func:`~.ncc.box_sums`).
-Only the band of rows with pixel weight is swept (:func:`weighted_rows`: the nadir cap, a textureless
-ceiling are not; exact). Together 2.8x faster than the avg_pool2d path of 2026-12-18 at the same results
-(to 1e-5 m; docs/benchmarks.md, issue 34).
-
-Shapes: ``B`` batch, ``K`` source views, ``E`` elements, ``D`` hypotheses, ``H x W`` the input
-images, ``h x w`` (``w = 2h``) the element index map (the resolution the cost is computed at).
+:func:`photometric_element_distances` scores every layout element's plane hypotheses by the NCC of grey-level
+patches (a coarse pass on blurred images, a fine pass on the sharp ones) and marks which elements its curves
+measure; its settings are :class:`~layoutmvs.models.photometric_config.PhotometricConfig` (re-exported here).
+See docs/design.md, "The photometric method".
 """
 
 from __future__ import annotations

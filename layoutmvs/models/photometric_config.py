@@ -2,6 +2,7 @@
 
 Apart from :mod:`layoutmvs.models.photometric` (which re-exports it) so that the ``photometric`` method's
 options (:mod:`layoutmvs.methods.options`) and the command-line parser built from them import no torch.
+See docs/design.md, "The photometric method".
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The report's "Room solve" section: each room's walls as every view's 2D layout put them (the prior) and as
 the room solve measured them, with the room's shared planes.
 
-Per room (a group of ``summary.json``'s ``room_solve``, docs/design.md "The room solve") a top view (world
-xy, in the capture's length unit) draws
+Per room (a group of ``summary.json``'s ``room_solve``; docs/design.md, "Reconstruction output", its room
+solve) a top view (world xy, in the capture's length unit) draws
 
 * each view's walls at its **prior** distances (dashed, in the view's colour): its elements' camera-frame
   normals (the world normals rotated by ``T_world_cam^T``) with the records' ``prior_distance``, through

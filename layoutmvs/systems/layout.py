@@ -1,46 +1,8 @@
 """Training of the monocular 2D layout module (paper Sec. 3.2) and of the scale-prediction (SP) baseline.
 
-:class:`LayoutSystem` composes a :class:`~layoutmvs.models.layout_net.LayoutNet` and, for the SP
-baseline (DuLa-Net style), a :class:`~layoutmvs.models.scale_head.ScaleHead`; both arrive already
-built (Hydra's recursive instantiation, ``conf/model/layout.yaml``), so the modules stay small and
-the losses, metrics, logging and optimisers live here.
-
-**Batches** are :class:`~layoutmvs.data.mvs_batch.MVSBatch` (the data module's loaders,
-:func:`~layoutmvs.data.mvs_batch.collate_mvs`), read by attribute: ``images (B, V, 3, H, W)``
-with the reference view first (``V = 1`` for single-view samples, ``num_sources=0``), and the 2D
-layouts as ``layout_corners (B, V, Nmax, 3)`` (NaN padding), ``layout_num_corners (B, V)``,
-``layout_occluded (B, V, Nmax)``. Only the reference view ``[:, 0]`` is used.
-
-**Targets** per sample: the reference corners become a :class:`~layoutmvs.layout.layout2d.Layout2D`
-at the batch's ``H x W``, and :func:`~layoutmvs.layout.targets.horizonnet_targets` gives the boundary
-latitudes ``(2, Wc)`` and the soft corner target ``(Wc,)`` at the network's output width ``Wc``.
-Samples without a (liftable) layout get an all-zero column mask, so they do not count.
-
-**Losses**: :func:`~layoutmvs.models.losses.layout_loss` (paper eq. (1)), plus
-``scale_weight * scale_loss`` on the true room height ``ceiling_z - floor_z`` when a scale head is
-present. Logged as ``train/...`` and ``val/...`` (``loss``, ``boundary_l1``, ``corner_bce``,
-``scale_l1``).
-
-**Validation metrics** (and ``test/...`` the same way): each prediction is post-processed
-(:func:`~layoutmvs.layout.postprocess.postprocess`, ``postprocess`` mode, Manhattan by default);
-
-* ``iou_2d`` / ``iou_3d``: the predicted layout lifted with the **true** camera height
-  (:func:`~layoutmvs.layout.lift.layout_to_room`) against the true layout lifted the same way (the
-  true room in the camera frame); a prediction that cannot be lifted scores 0 and counts in
-  ``lift_failure``;
-* ``iou_2d_visible``: the same prediction against the part of the room the camera sees
-  (:func:`~layoutmvs.layout.lift.visible_floor_polygon`; walls hidden behind others cut off), all a
-  single view's layout can recover in L / T / U rooms;
-* ``corner_error``: :func:`~layoutmvs.metrics.corner_error` (fraction of the image diagonal);
-* ``postprocess_fallback``: share of predictions where post-processing left the requested mode;
-* ``scale_error_fixed``: ``|1.6 m - true camera height|`` (the fixed-camera-height baseline);
-* with a scale head, ``scale_error``: ``|h - true camera height|`` with
-  ``h = camera_height_from_room_height(predicted layout, predicted room height)`` (falling back to
-  the fixed height when the predicted layout cannot be lifted).
-
-**Checkpoints** hold the weights; the modules' settings are the run's Hydra config
-(``<run>/.hydra/config.yaml``). :func:`~layoutmvs.systems.checkpoint.load_from_run` rebuilds a trained system
-from both.
+:class:`LayoutSystem` composes a layout network and, for the SP baseline, a scale head (built by Hydra from
+``conf/model/layout.yaml``), with the targets, losses, logging and validation metrics.
+See docs/design.md, "The layout network's training".
 """
 
 from __future__ import annotations

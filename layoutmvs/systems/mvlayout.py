@@ -1,51 +1,9 @@
 """Training of the MVS module of MVLayoutNet (paper Sec. 3.3-3.5) and of the pixel MVSNet baseline.
 
-:class:`MVLayoutSystem` composes, all built by Hydra from ``conf/model/mvlayout.yaml``:
-
-* ``mvs``: a :class:`~layoutmvs.models.mvs.LayoutMVS` (feature net, layout cost volume, 3D U-Net,
-  1D compression, regression); ``mvs.sweep`` is ``"layout"`` (ours) or ``"sphere"`` (ablation);
-* ``attention_head`` (:class:`~layoutmvs.models.confidence.AttentionHead`), used when ``attention``;
-* ``semantic_head`` (:class:`~layoutmvs.models.confidence.SemanticHead`) and ``semantic_mlp``, used
-  by ``semantic="user"`` / ``"learned"`` (with ``semantic_source="given"`` the batch's label maps
-  replace the predicted ones for ``"user"``);
-* optionally ``layout_net`` (:class:`~layoutmvs.models.layout_net.LayoutNet`), initialised from
-  ``layout_init`` (a checkpoint file of :func:`~layoutmvs.systems.checkpoint.export_checkpoint`, or
-  ``"shipped"``), frozen (``freeze_layout``) or trained end to end with the layout loss (paper eq. 6);
-  with ``feature_source="layout"`` the MVS features are a 1x1 projection of its stride-4 encoder
-  stage, so the depth loss reaches the layout encoder.
-
-Unused modules are dropped at construction, so the weights match the switches. With
-``feature_source="layout"`` the system keeps :meth:`~layoutmvs.models.mvs.LayoutMVS.without_feature_net`
-of the given ``mvs`` (same cost-volume weights, no feature net); the given module is not changed.
-The switches come as three frozen configs: ``confidence``
-(:class:`~layoutmvs.models.confidence.ConfidenceConfig`: ``attention``, ``semantic``, ``semantic_source``),
-``features`` (:class:`FeatureSourceConfig`: ``feature_source``, ``freeze_layout``, ``layout_init``) and
-``losses`` (:class:`MVSLossConfig`: the loss switch and weights, ``unit_noise``).
-
-**Batches** are :class:`~layoutmvs.data.mvs_batch.MVSBatch` objects: the data module's (training,
-validation) and those :func:`~layoutmvs.methods.mvs_common.run_mvs` builds (``predict_step``).
-
-**Elements during training** are those of the *true* 2D layout of the reference view
-(:func:`~layoutmvs.layout.elements.batch_elements` at the cost volume's ``H/4`` resolution, unless the
-batch brings its own ``elements`` with ``distances``), so each regressed distance has a target: the
-true element distance (paper eq. 5). At inference (``layoutmvs reconstruct``) the elements come from
-the predicted or given 2D layout, in the batch's ``elements``.
-
-**Losses**: ``depth_weight * L1`` over the valid elements (``depth_loss="element"``, eq. 5; plus, when
-``aux_pixel_weight > 0``, a dense per-pixel auxiliary L1, see :meth:`MVLayoutSystem._pixel_aux`), or, for
-the pixel MVSNet baseline (``depth_loss="pixel"``, ``mvs.sweep="sphere"``), L1 of the per-pixel range
-against the true depth map inside the hypothesis range; plus ``semantic_weight * CE`` of the semantic
-head on the synthetic labels, plus ``layout_weight *`` eq. 1 when the layout net is trained (eq. 6).
-With a cascade (``mvs.cascade_hypotheses > 0``) the element and auxiliary losses are applied to both
-stages (CasMVSNet), the first stage's logged as ``stage1_depth_l1`` / ``stage1_pixel_aux_l1``.
-
-**Hypotheses**: ``mvs.hypotheses="range"`` (the paper's metric distances, and every checkpoint made
-before the switch existed) or ``"scale"`` (relative to the 2D layout: each element swept at ``s_i`` times
-its distance at camera height 1, the layout's ``unit_distances``; see :mod:`layoutmvs.models.hypotheses`).
-
-**Validation metrics** (``val/...``): ``element_l1`` (m), ``scale_error`` (``|d_floor - camera height|``),
-``depth_rmse`` of the layout range through the regressed planes against the true layout range, both
-at the cost volume's resolution.
+:class:`MVLayoutSystem` composes the MVS module, the confidence heads and optionally the layout network (all
+built by Hydra from ``conf/model/mvlayout.yaml``, switched by :class:`FeatureSourceConfig`,
+:class:`MVSLossConfig` and the confidence config), with its losses and validation metrics.
+See docs/design.md, "The MVS module (MVLayoutNet)".
 """
 
 from __future__ import annotations
