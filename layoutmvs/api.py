@@ -26,13 +26,17 @@ import os
 import tempfile
 import weakref
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from layoutmvs.errors import InputError
 from layoutmvs.formats.record_types import Reconstruction
 from layoutmvs.formats.scene import Panorama, Scene
+
+if TYPE_CHECKING:
+    from layoutmvs.pipeline.register_record import Registration
+    from layoutmvs.pipeline.tour_record import TourResult
 
 __all__ = [
     "SceneEditedError",
@@ -49,7 +53,7 @@ PathLike = str | os.PathLike[str]
 
 #: Each scene returned by :func:`read_scene` (by ``id``, while the scene lives): its folder, the scene's
 #: fingerprint then (:func:`_fingerprint`) and its files' ``(size, mtime)`` then (:func:`_file_stamps`).
-_SCENE_FOLDERS: dict[int, tuple[Path, dict[str, Any], dict[str, Any]]] = {}
+_SCENE_FOLDERS: dict[int, tuple[Path, dict[str, str | int | None], dict[str, tuple[int, int] | None]]] = {}
 #: The panorama's arrays a fingerprint holds (each ``None`` until loaded).
 _ARRAYS = ("image", "semantic", "depth", "layout_depth")
 
@@ -90,10 +94,10 @@ def _digest(value: Any) -> str:
     return h.hexdigest()[:20]
 
 
-def _fingerprint(scene: Scene) -> dict[str, Any]:
+def _fingerprint(scene: Scene) -> dict[str, str | int | None]:
     """What :func:`reconstruct` would read from the scene's folder, as the object holds it: field path -> hash
     (``None`` for an array not loaded). The counts come before the fields, so the first difference names it."""
-    fp: dict[str, Any] = {"name": scene.name, "units": scene.units, "metadata": _digest(scene.metadata)}
+    fp: dict[str, str | int | None] = {"name": scene.name, "units": scene.units, "metadata": _digest(scene.metadata)}
     fp["panoramas"] = len(scene.panoramas)
     fp["rooms"] = len(scene.rooms)
     for i, p in enumerate(scene.panoramas):
@@ -117,13 +121,13 @@ def _fingerprint(scene: Scene) -> dict[str, Any]:
     return fp
 
 
-def _file_stamps(folder: Path, scene: Scene) -> dict[str, Any]:
+def _file_stamps(folder: Path, scene: Scene) -> dict[str, tuple[int, int] | None]:
     """``(size, mtime_ns)`` of ``scene.json`` and every panorama's files (``None``: missing)."""
     files = [folder / "scene.json"]
     for p in scene.panoramas:
         files += [Path(p.image_path)] if p.image_path is not None else []
         files += [Path(x) for x in p.files.values()]
-    stamps: dict[str, Any] = {}
+    stamps: dict[str, tuple[int, int] | None] = {}
     for path in files:
         try:
             st = path.stat()
@@ -359,12 +363,13 @@ def export(fused: Any, path: PathLike, format: str | None = None, overwrite: boo
         raise _python_words(err) from None
 
 
-def tour(panos_dir: PathLike, poses: PathLike | None, out: PathLike, **settings: Any) -> dict[str, Any]:
+def tour(panos_dir: PathLike, poses: PathLike | None, out: PathLike, **settings: Any) -> TourResult:
     """``layoutmvs tour``: import, adapt, reconstruct, fuse and report into the tour folder ``out`` (resumable);
     ``poses=None``: the poses from the panoramas alone (:func:`register` is the tour's first step).
 
     ``settings``: :class:`~layoutmvs.pipeline.tour.TourConfig` fields (``reconstruct=ReconstructConfig(...)``,
-    ``adapt=False``, ``report=False``, ...). Returns the tour's summary (``out/tour.json``).
+    ``adapt=False``, ``report=False``, ...). Returns :class:`~layoutmvs.pipeline.tour_record.TourResult`:
+    ``out/tour.json``, typed (``result.steps["adapt"].status``, ``result.exit_code``, ``result.to_json()``).
     """
     # lazy: keeps this module free of kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.tour import TourConfig, run_tour
@@ -372,13 +377,14 @@ def tour(panos_dir: PathLike, poses: PathLike | None, out: PathLike, **settings:
     return run_tour(panos_dir, poses, out, TourConfig(**settings))
 
 
-def register(panos_dir: PathLike, out: PathLike, overwrite: bool = False, **settings: Any) -> dict[str, Any]:
+def register(panos_dir: PathLike, out: PathLike, overwrite: bool = False, **settings: Any) -> Registration:
     """``layoutmvs register``: poses from the panoramas of ``panos_dir`` alone, written as the scene folder
     ``out`` with ``registration.json``.
 
     ``settings``: :class:`~layoutmvs.pipeline.register.RegisterConfig` fields (``camera_height=1.5``,
     ``layout_source="line-prior"``, ``seed``, ``device``, ...; an unknown one is refused, named). Returns
-    ``registration.json``'s record with ``scene`` (the folder).
+    :class:`~layoutmvs.pipeline.register_record.Registration`: ``registration.json``, typed, with ``scene``
+    (the folder): ``reg.panoramas[0].x``, ``reg.unregistered``, ``reg.to_json()``.
     """
     import dataclasses
 

@@ -206,15 +206,16 @@ def bench_adapt(
         result["tour"]["after"] = _scores(out, tour, height, seed)
         if held is not None:
             result["heldout"]["after"] = _scores(out, held, height, seed)
+        record = report.to_json()
         result["adapt"] = {
-            "views": len(report["views"]),
-            "settings": report["settings"],
-            "loss_before": report["loss_before"],
-            "loss_after": report["loss_after"],
-            "mean_weight": round(float(np.mean([v["mean_weight"] for v in report["views"]])), 4),
-            "rounds": [{k: r[k] for k in ("round", "labelled", "agreement", "fine_tuned")} for r in report["rounds"]],
-            "stopped": report["stopped"],
-            "timings": report["timings"],
+            "views": len(report.views),
+            "settings": record["settings"],
+            "loss_before": record["loss_before"],
+            "loss_after": record["loss_after"],
+            "mean_weight": round(float(np.mean([v.mean_weight for v in report.views])), 4),
+            "rounds": [{k: r[k] for k in ("round", "labelled", "agreement", "fine_tuned")} for r in record["rounds"]],
+            "stopped": report.stopped,
+            "timings": record["timings"],
         }
         for part in ("tour", "heldout"):
             if part in result:
@@ -289,12 +290,7 @@ def bench_adapt_zind_pair(
         out = work / "adapted.safetensors"
         report = adapt_layout([scene], out, adapt_config)
         result["after"] = _pair_scores(scene, work / "rec_after", out, truth, seed)
-        result["adapt"] = {
-            "views": report["views"],
-            "loss_before": report["loss_before"],
-            "loss_after": report["loss_after"],
-            "settings": report["settings"],
-            "timings": report["timings"],
-        }
+        record = report.to_json()
+        result["adapt"] = {k: record[k] for k in ("views", "loss_before", "loss_after", "settings", "timings")}
         result["timings"] = {"total_s": round(time.perf_counter() - t0, 2)}
     return result

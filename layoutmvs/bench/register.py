@@ -77,30 +77,30 @@ def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool
     )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
         rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
-    rows = {r["id"]: r for r in rec["panoramas"]}
+    rows = {r.id: r for r in rec.panoramas}
     true_pose = {p.id: p.T_world_cam for p in truth.panoramas}
-    big = rec["components"][0]["panoramas"] if rec["components"] else []
-    est = np.array([[rows[i]["x"], rows[i]["y"]] for i in big]).reshape(-1, 2)
-    eyaw = np.radians([rows[i]["yaw_deg"] for i in big])
+    big = rec.components[0].panoramas if rec.components else ()
+    est = np.array([[rows[i].x, rows[i].y] for i in big], dtype=np.float64).reshape(-1, 2)
+    eyaw = np.radians(np.array([rows[i].yaw_deg for i in big], dtype=np.float64))
     txy = np.array([true_pose[i][:2, 3] / cam_h for i in big]).reshape(-1, 2)
     tyaw = np.array([math.atan2(true_pose[i][1, 0], true_pose[i][0, 0]) for i in big])
-    n = len(rec["panoramas"])
+    n = len(rec.panoramas)
     rooms = {p.room for p in truth.panoramas}
     big_rooms = {p.room for p in truth.panoramas if p.id in set(big)}
     return {
         "storey": folder.name,
         "panoramas": n,
         "rooms": len(rooms),
-        "components": len(rec["components"]),
-        "component_sizes": [len(c["panoramas"]) for c in rec["components"]],
-        "unregistered": len(rec["unregistered"]),
+        "components": len(rec.components),
+        "component_sizes": [len(c.panoramas) for c in rec.components],
+        "unregistered": len(rec.unregistered),
         "largest_component_fraction": round(len(big) / n, 4),
         "largest_component_rooms": len(big_rooms),
-        "pairs": len(rec["pairs"]),
-        "pairs_kept": sum(p["status"] == "kept" for p in rec["pairs"]),
-        "pairs_dropped": sum(p["status"] == "dropped" for p in rec["pairs"]),
+        "pairs": len(rec.pairs),
+        "pairs_kept": sum(p.status == "kept" for p in rec.pairs),
+        "pairs_dropped": sum(p.status == "dropped" for p in rec.pairs),
         "largest_component": pose_errors(est, eyaw, txy, tyaw),
-        "seconds_per_panorama": rec["seconds_per_panorama"],
+        "seconds_per_panorama": rec.seconds_per_panorama,
         "_errors": (est, eyaw, txy, tyaw),
     }
 
@@ -124,8 +124,8 @@ def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[s
     out: dict[str, Any] = {
         "truth": {"x": round(float(truth_t[0]), 4), "y": round(float(truth_t[1]), 4), "yaw_deg": round(truth_yaw, 3)},
         "seconds_per_panorama": round((time.perf_counter() - t0) / 2, 3),
-        "pair": {k: rec["pairs"][0][k] for k in ("status", "why", "score", "margin", "ratio")}
-        if rec["pairs"]
+        "pair": {k: getattr(rec.pairs[0], k) for k in ("status", "why", "score", "margin", "ratio")}
+        if rec.pairs
         else None,
         "registered": bool(graph.component[0] >= 0 and graph.component[0] == graph.component[1]),
     }

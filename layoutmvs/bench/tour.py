@@ -149,11 +149,11 @@ def bench_tour(
         total = time.perf_counter() - t1
         steps = {
             name: {
-                "status": s.get("status"),
-                "seconds": s.get("seconds"),
-                "seconds_per_panorama": None if s.get("seconds") is None else round(float(s["seconds"]) / n, 3),
+                "status": s.status,
+                "seconds": s.seconds,
+                "seconds_per_panorama": None if s.seconds is None else round(float(s.seconds) / n, 3),
             }
-            for name, s in summary["steps"].items()
+            for name, s in summary.steps.items()
         }
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
         result: dict[str, Any] = {
@@ -167,7 +167,7 @@ def bench_tour(
             "seconds_per_panorama": round(total / n, 3),
             "steps": steps,
             "peak_rss_mb": round(peak, 1),
-            "exit_code": summary.get("exit_code"),
+            "exit_code": summary.exit_code,
         }
         if prof is not None:
             result["profile"] = _profile_summary(prof)

@@ -101,14 +101,14 @@ def _run(args: argparse.Namespace) -> int:
     )
     report = adapt_layout(args.scene_dirs, args.out, config, log=log)
     summary = {
-        "checkpoint": report["checkpoint"],
+        "checkpoint": report.checkpoint,
         "report": str(report_path(args.out)),
-        "views": len(report["views"]),
-        "loss_before": round(report["loss_before"]["loss"], 5),
-        "loss_after": round(report["loss_after"]["loss"], 5),
-        "seconds": report["timings"]["total_s"],
-        "rounds": len(report["rounds"]),
-        "stopped": report["stopped"],
+        "views": len(report.views),
+        "loss_before": round(report.loss_before.loss, 5),
+        "loss_after": round(report.loss_after.loss, 5),
+        "seconds": report.timings["total_s"],
+        "rounds": len(report.rounds),
+        "stopped": report.stopped,
     }
     line = (
         f"wrote {summary['checkpoint']} (adapted on {summary['views']} view(s), pseudo-label loss "

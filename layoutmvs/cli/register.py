@@ -79,14 +79,15 @@ def _run(args: argparse.Namespace) -> int:
         check_folder(args.layouts, "--layouts", f"--layouts {args.layouts!r}: not a folder")
     log = progress_logger("layoutmvs register", args.quiet)
     rec = register_panoramas(args.panos_dir, args.out, cfg, overwrite=args.overwrite, log=log)
-    n = len(rec["panoramas"])
-    sizes = [len(c["panoramas"]) for c in rec["components"]]
+    n = len(rec.panoramas)
+    sizes = [len(c.panoramas) for c in rec.components]
+    unregistered = rec.unregistered
     line = (
-        f"wrote {args.out}: {n - len(rec['unregistered'])} of {n} panoramas registered in {len(sizes)} "
-        f"component(s) {sizes} ({rec['units']})"
+        f"wrote {args.out}: {n - len(unregistered)} of {n} panoramas registered in {len(sizes)} "
+        f"component(s) {sizes} ({rec.units})"
     )
-    if rec["unregistered"]:
-        shown = ", ".join(rec["unregistered"][:5]) + (" ..." if len(rec["unregistered"]) > 5 else "")
+    if unregistered:
+        shown = ", ".join(unregistered[:5]) + (" ..." if len(unregistered) > 5 else "")
         line += f"; unregistered: {shown}"
-    emit(args, [line], rec)
-    return 3 if rec["unregistered"] else 0
+    emit(args, [line], rec.to_json())
+    return 3 if unregistered else 0

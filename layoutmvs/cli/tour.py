@@ -122,14 +122,13 @@ def _run(args: argparse.Namespace) -> int:
         report=not args.no_report,
     )
     log = progress_logger("layoutmvs tour", args.quiet, after_s=0.0)
-    summary = run_tour(args.panos_dir, args.poses, args.out, cfg, log=log)
-    steps = summary["steps"]
-    heights = steps["reconstruct"].get("camera_heights", [])
+    result = run_tour(args.panos_dir, args.poses, args.out, cfg, log=log)
+    steps = result.steps
+    heights = steps["reconstruct"].figures.get("camera_heights", [])
     shown = ", ".join(f"{h:.3f}" for h in heights[:6]) + (f" and {len(heights) - 6} more" if len(heights) > 6 else "")
-    adapt = steps["adapt"]
-    did = f"wrote the tour to {args.out}" if summary["ran"] else f"the tour in {args.out} is up to date"
-    line = f"{did} (adapt {adapt['status']}; camera heights {shown}); " + (
-        f"open {steps['report']['index']}" if "report" in steps else f"fused rooms in {summary['outputs']['fuse']}"
+    did = f"wrote the tour to {args.out}" if result.ran else f"the tour in {args.out} is up to date"
+    line = f"{did} (adapt {steps['adapt'].status}; camera heights {shown}); " + (
+        f"open {steps['report'].figures['index']}" if "report" in steps else f"fused rooms in {result.outputs['fuse']}"
     )
-    emit(args, [line], summary)
-    return int(summary["exit_code"])
+    emit(args, [line], result.to_json())
+    return result.exit_code

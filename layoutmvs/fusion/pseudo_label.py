@@ -61,6 +61,7 @@ __all__ = [
     "LABEL_MODES",
     "VOTE_MODES",
     "MIN_VOTE_DISTANCE",
+    "LabelStats",
     "PseudoLabel",
     "column_latitudes",
     "agreement_weight",
@@ -112,19 +113,42 @@ class PseudoLabel:
     votes: np.ndarray
     own_gap: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    def stats(self) -> dict[str, Any]:
-        """JSON-ready summary: mean weight, share of columns with 2+ votes, median spread, mean own gap."""
+    def stats(self) -> LabelStats:
+        """The label's summary: mean weight, share of columns with 2+ votes, median spread, mean own gap."""
         finite = self.spread[np.isfinite(self.spread)]
         gap = self.own_gap[np.isfinite(self.own_gap)]
-        return {
-            "pano_id": self.pano_id,
-            "room": self.room,
-            "corners": self.layout.num_corners,
-            "mean_weight": round(float(self.weight.mean()), 4),
-            "multi_view_columns": round(float((self.votes >= 2).mean()), 4),
-            "median_spread_rad": round(float(np.median(finite)), 5) if finite.size else None,
-            "mean_own_gap_rad": round(float(gap.mean()), 5) if gap.size else None,
-        }
+        return LabelStats(
+            pano_id=self.pano_id,
+            room=self.room,
+            corners=self.layout.num_corners,
+            mean_weight=round(float(self.weight.mean()), 4),
+            multi_view_columns=round(float((self.votes >= 2).mean()), 4),
+            median_spread_rad=round(float(np.median(finite)), 5) if finite.size else None,
+            mean_own_gap_rad=round(float(gap.mean()), 5) if gap.size else None,
+        )
+
+
+@dataclass(frozen=True)
+class LabelStats:
+    """:meth:`PseudoLabel.stats`: one view's label in figures (the adapt report's ``views`` rows, its fields
+    in the file's order).
+
+    Attributes:
+        pano_id, room: the view and its fused room.
+        corners: the label's corners.
+        mean_weight: the mean column weight (0 to 1; rounded to 1e-4).
+        multi_view_columns: the share of columns with 2 or more votes.
+        median_spread_rad: the median spread ``s(j)`` over the columns with one (``None``: none).
+        mean_own_gap_rad: the mean gap to the view's own metric layout (``None``: its polygon covers no column).
+    """
+
+    pano_id: str
+    room: str
+    corners: int
+    mean_weight: float
+    multi_view_columns: float
+    median_spread_rad: float | None
+    mean_own_gap_rad: float | None
 
 
 def column_latitudes(

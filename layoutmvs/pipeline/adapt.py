@@ -57,10 +57,17 @@ from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
-__all__ = ["WRITTEN_BY", "AdaptConfig", "ScenePseudoLabels", "report_path", "adapt_layout", "scene_pseudo_labels"]
+from .adapt_report import WRITTEN_BY, AdaptReport, AdaptRound
 
-#: ``meta["written_by"]`` of the checkpoints (and ``"written_by"`` of the reports) adapt writes.
-WRITTEN_BY = "layoutmvs adapt"
+__all__ = [
+    "WRITTEN_BY",
+    "AdaptConfig",
+    "AdaptReport",
+    "ScenePseudoLabels",
+    "report_path",
+    "adapt_layout",
+    "scene_pseudo_labels",
+]
 
 
 def _number(name: str, value: Any, ok: Callable[[float], bool], want: str) -> float:
@@ -361,7 +368,7 @@ def adapt_layout(
     *,
     log: Callable[[str], None] | None = None,
     **settings: Any,
-) -> dict[str, Any]:
+) -> AdaptReport:
     """Self-train the layout network on the scene folders and write the adapted checkpoint ``out``.
 
     Holds the lock of ``out`` (:mod:`layoutmvs.io.lock`) for the whole run: a second adapt into the same
@@ -381,7 +388,7 @@ def _adapt_layout(
     out: str | os.PathLike[str],
     c: AdaptConfig,
     log: Callable[[str], None] | None = None,
-) -> dict[str, Any]:
+) -> AdaptReport:
     """Self-train the layout network of ``c.ckpt`` on the scene folders and write the adapted checkpoint ``out``.
 
     Args:
@@ -391,13 +398,14 @@ def _adapt_layout(
         log: called with a line per stage; ``None``: quiet.
 
     Returns:
-        The report (also written beside the checkpoint): ``written_by``, ``checkpoint``, ``base_checkpoint``,
-        ``height``, ``seed``, ``settings``, ``scenes`` (per scene its views, labelled views, failures,
-        skipped views, rooms), ``views`` (per labelled view :meth:`PseudoLabel.stats`), ``loss_before`` /
-        ``loss_after`` (the weighted eq. (1) on the pseudo-labels, no augmentation), ``finetune``
-        (first / last losses of the last round that fine-tuned), ``rounds`` (per round ``labelled``,
-        ``agreement``, ``pseudo_labels_s``, ``s_per_view``, ``fine_tuned``, ``finetune_s``, ``loss_before`` /
-        ``loss_after``), ``stopped`` (why the rounds ended) and ``timings``.
+        :class:`~layoutmvs.pipeline.adapt_report.AdaptReport` (its ``to_json()`` is the report written beside
+        the checkpoint): ``checkpoint``, ``base_checkpoint``, ``height``, ``seed``, ``settings``, ``scenes``
+        (per scene its views, labelled views, failures, skipped views, rooms), ``views`` (per labelled view
+        :meth:`PseudoLabel.stats`), ``loss_before`` / ``loss_after`` (the weighted eq. (1) on the
+        pseudo-labels, no augmentation), ``finetune`` (first / last losses of the last round that
+        fine-tuned), ``rounds`` (per round ``labelled``, ``agreement``, ``pseudo_labels_s``, ``s_per_view``,
+        ``fine_tuned``, ``finetune_s``, ``loss_before`` / ``loss_after``), ``stopped`` (why the rounds ended)
+        and ``timings``.
 
     Raises:
         ValueError / FileNotFoundError / FileExistsError: bad input (named), or no view got a pseudo-label.
@@ -436,7 +444,7 @@ def _adapt_layout(
 
     with tempfile.TemporaryDirectory(prefix="layoutmvs-adapt-") as tmp:
         current, previous = base, None
-        rounds_done: list[dict[str, Any]] = []
+        rounds_done: list[AdaptRound] = []
         stopped = f"{rounds} round(s) done" if rounds > 1 else "one round"
         trained = None
         read: dict[tuple[int, str], torch.Tensor] = {}
@@ -456,19 +464,14 @@ def _adapt_layout(
                 )
             agreement = float(np.mean([lab.weight.mean() for lab in labels]))
             n_views = sum(s.views for s in scenes)
-            entry = {
-                "round": r,
-                "labelled": len(labels),
-                "agreement": round(agreement, 5),
-                "pseudo_labels_s": round(label_s, 3),
-                "s_per_view": round(label_s / max(n_views, 1), 3),
-            }
+            entry = AdaptRound(
+                r, len(labels), round(agreement, 5), round(label_s, 3), round(label_s / max(n_views, 1), 3)
+            )
             say(
                 f"round {r}: pseudo-labels of {len(labels)} view(s) in {label_s:.1f} s "
-                f"({entry['s_per_view']:.2f} s per view), agreement {agreement:.4f}"
+                f"({entry.s_per_view:.2f} s per view), agreement {agreement:.4f}"
             )
             if previous is not None and agreement < previous + float(min_gain):
-                entry["fine_tuned"] = False
                 rounds_done.append(entry)
                 stopped = (
                     f"round {r}: the labels agree {agreement:.4f}, not {min_gain:g} more than round {r - 1}'s "
@@ -490,9 +493,11 @@ def _adapt_layout(
             history = finetune_layout(model, x, targets, round_config)
             train_s = time.perf_counter() - t1
             after = weighted_loss(model, x, targets)
-            entry.update(fine_tuned=True, finetune_s=round(train_s, 3), loss_before=before["loss"])
-            entry["loss_after"] = after["loss"]
-            rounds_done.append(entry)
+            rounds_done.append(
+                dataclasses.replace(
+                    entry, fine_tuned=True, finetune_s=round(train_s, 3), loss_before=before.loss, loss_after=after.loss
+                )
+            )
             trained = (labels, scenes, before, after, history, label_s, train_s)
             previous = agreement
             if r < rounds:  # the next round's labels come from this network
@@ -525,32 +530,31 @@ def _adapt_layout(
         "base_meta": base_meta,
         "adapt": {**settings, "seed": int(seed), "scenes": [str(r) for r in roots], "views": len(labels)},
     }
-    report = {
-        "written_by": WRITTEN_BY,
-        "checkpoint": str(out),
-        "base_checkpoint": str(base),
-        "height": h,
-        "seed": int(seed),
-        "settings": settings,
-        "scenes": [s.to_json() for s in scenes],
-        "views": [lab.stats() for lab in labels],
-        "loss_before": before,
-        "loss_after": after,
-        "finetune": {k: history[k] for k in ("loss_first", "loss_last")},
-        "rounds": rounds_done,
-        "stopped": stopped,
-        "timings": {
-            "pseudo_labels_s": round(sum(e["pseudo_labels_s"] for e in rounds_done), 3),
-            "finetune_s": round(sum(e.get("finetune_s", 0.0) for e in rounds_done), 3),
+    report = AdaptReport(
+        checkpoint=str(out),
+        base_checkpoint=str(base),
+        height=h,
+        seed=int(seed),
+        settings=settings,
+        scenes=tuple(scenes),
+        views=tuple(lab.stats() for lab in labels),
+        loss_before=before,
+        loss_after=after,
+        finetune=history,
+        rounds=tuple(rounds_done),
+        stopped=stopped,
+        timings={
+            "pseudo_labels_s": round(sum(e.pseudo_labels_s for e in rounds_done), 3),
+            "finetune_s": round(sum(e.finetune_s or 0.0 for e in rounds_done), 3),
             "s_per_step": round(train_s / max(config.steps, 1), 4),
-            "s_per_view_and_round": round(statistics.mean(e["s_per_view"] for e in rounds_done), 3),
+            "s_per_view_and_round": round(statistics.mean(e.s_per_view for e in rounds_done), 3),
             "total_s": round(time.perf_counter() - t_start, 3),
         },
-    }
+    )
     check_output_file(out, overwrite, _is_adapt_checkpoint, "adapted checkpoint (written by adapt)", inputs)
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
     write_checkpoint(out, model_cfg, model.to("cpu").state_dict(), meta)
-    _write_report(report_file, report)
+    _write_report(report_file, report.to_json())
     say(f"wrote {out} and {report_file}")
     return report
 

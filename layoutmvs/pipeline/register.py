@@ -28,7 +28,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ from .config import LAYOUT_SOURCES
 from .register_cross import CrossConfig, cross_pair, room_consensus, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
+from .register_record import WRITTEN_BY, RegComponent, Registration, RegistrationGraph, RegPair, RegPanorama
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -45,6 +46,8 @@ __all__ = [
     "LAYOUT_SOURCES",
     "WRITTEN_BY",
     "RegisterConfig",
+    "Registration",
+    "RegistrationGraph",
     "find_panoramas",
     "predict_layouts",
     "register_views",
@@ -53,8 +56,6 @@ __all__ = [
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".tif", ".tiff", ".bmp")
 COMPONENT_GAP = 5.0
-WRITTEN_BY = "layoutmvs register"
-VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -167,12 +168,13 @@ def register_views(
     layouts: list[Any],
     config: RegisterConfig | None = None,
     log: Callable[[str], None] | None = None,
-) -> tuple[GraphResult, list[PairResult], dict[str, Any]]:
+) -> tuple[GraphResult, list[PairResult], RegistrationGraph]:
     """Register views given their images (uint8 ``(H, W, 3)``) and 2D layouts (``None``: no layout).
 
     Returns:
         The pose graph's result (yaws and positions in camera heights, per component), every pair's result
-        and the ``registration.json`` record (without the file-level fields).
+        and :class:`~layoutmvs.pipeline.register_record.RegistrationGraph` (``registration.json`` without the
+        file-level fields).
     """
     cfg = config or RegisterConfig()
     say = log or (lambda line: None)
@@ -262,38 +264,42 @@ def _record(
     graph: GraphResult,
     pairs: list[PairResult],
     edges: list[Edge],
-) -> dict[str, Any]:
+) -> RegistrationGraph:
     edge_of = {(e.i, e.j): e for e in edges}
     pair_rows = []
     for p in pairs:
         e = edge_of.get((p.a, p.b))
         status = "rejected" if p.accepted is None else ("dropped" if e is not None and e.dropped else "kept")
         pair_rows.append(
-            {
-                "a": ids[p.a],
-                "b": ids[p.b],
-                "status": status,
-                "kind": None if p.accepted is None else p.accepted.kind,
-                "why": e.dropped if status == "dropped" and e is not None else p.why,
-                "score": _r(p.hypotheses[0].score) if p.hypotheses else None,
-                "margin": _r(p.margin),
-                "ratio": _r(min(p.ratio, 1e6)),
-                "hypotheses": [h.as_json() for h in p.hypotheses],
-            }
+            RegPair(
+                a=ids[p.a],
+                b=ids[p.b],
+                status=status,
+                kind=None if p.accepted is None else p.accepted.kind,
+                why=e.dropped if status == "dropped" and e is not None and e.dropped else p.why,
+                score=_r(p.hypotheses[0].score) if p.hypotheses else None,
+                margin=_r(p.margin),
+                ratio=_r(min(p.ratio, 1e6)),
+                hypotheses=tuple(h.as_json() for h in p.hypotheses),
+            )
         )
     rows = []
     for k, pid in enumerate(ids):
         c = int(graph.component[k])
         mine = [e for e in edges if k in (e.i, e.j)]
         kept = [e for e in mine if e.dropped is None]
-        row: dict[str, Any] = {"id": pid, "component": c if c >= 0 else None, "registered": c >= 0}
         if c >= 0:
-            row.update(
-                confidence=_r(min(1.0, max(e.weight for e in kept) / 1.5)),
-                verified_pairs=len(kept),
-                x=_r(graph.position[k, 0], 6),
-                y=_r(graph.position[k, 1], 6),
-                yaw_deg=_r(math.degrees(graph.yaw[k]), 4),
+            rows.append(
+                RegPanorama(
+                    pid,
+                    c,
+                    True,
+                    confidence=_r(min(1.0, max(e.weight for e in kept) / 1.5)),
+                    verified_pairs=len(kept),
+                    x=_r(graph.position[k, 0], 6),
+                    y=_r(graph.position[k, 1], 6),
+                    yaw_deg=_r(math.degrees(graph.yaw[k]), 4),
+                )
             )
         else:
             if k in why:
@@ -308,15 +314,9 @@ def _record(
                     if best
                     else " (no hypothesis with any other view)"
                 )
-            row.update(confidence=None, verified_pairs=0, why=reason)
-        rows.append(row)
-    comps = [{"id": c, "panoramas": [ids[v] for v in views_]} for c, views_ in enumerate(graph.components)]
-    return {
-        "components": comps,
-        "panoramas": rows,
-        "unregistered": [ids[k] for k in range(len(ids)) if graph.component[k] < 0],
-        "pairs": pair_rows,
-    }
+            rows.append(RegPanorama(pid, None, False, confidence=None, verified_pairs=0, why=reason))
+    comps = [RegComponent(c, tuple(ids[v] for v in views_)) for c, views_ in enumerate(graph.components)]
+    return RegistrationGraph(tuple(comps), tuple(rows), tuple(pair_rows))
 
 
 def _scene(
@@ -350,11 +350,12 @@ def register_panoramas(
     config: RegisterConfig | None = None,
     overwrite: bool = False,
     log: Callable[[str], None] | None = None,
-) -> dict[str, Any]:
+) -> Registration:
     """Register the panoramas of ``panos_dir`` and write the scene folder ``out`` (module docstring).
 
     Returns:
-        ``registration.json``'s record, with ``scene`` (the folder) added.
+        :class:`~layoutmvs.pipeline.register_record.Registration`: ``registration.json``, typed, with
+        ``scene`` (the folder); ``.to_json()`` is the file's record with ``scene``.
     """
     # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.formats.folder import validate_scene, write_scene_files
@@ -379,7 +380,7 @@ def register_panoramas(
         sources[pid] = source.as_json()
         say(f"{k + 1}/{len(found)} {pid}: {path.name} ({image.shape[1]}x{image.shape[0]})")
     layouts = predict_layouts(ids, images, cfg, say)
-    graph, _pairs, record = register_views(ids, images, layouts, cfg, say)
+    graph, _pairs, found_graph = register_views(ids, images, layouts, cfg, say)
     panos, offsets = _scene(ids, paths, images, graph, cfg)
     if not panos:
         raise ValueError(
@@ -388,35 +389,38 @@ def register_panoramas(
         )
     seconds = time.perf_counter() - t0
     units = "camera-heights" if cfg.camera_height is None else "m"
-    for comp, off in zip(record["components"], offsets, strict=True):
-        comp["offset_x"] = _r(off * (cfg.camera_height or 1.0), 6)
+    comps = [
+        replace(comp, offset_x=_r(off * (cfg.camera_height or 1.0), 6))
+        for comp, off in zip(found_graph.components, offsets, strict=True)
+    ]
     settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph", "cross")}
     settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph), cross=asdict(cfg.cross))
-    record = {
-        "written_by": WRITTEN_BY,
-        "version": VERSION,
-        "units": units,
-        "camera_height": cfg.camera_height,
-        "settings": settings,
-        **record,
-        "seconds": round(seconds, 3),
-        "seconds_per_panorama": round(seconds / len(ids), 3),
-    }
+    result = Registration(
+        tuple(comps),
+        found_graph.panoramas,
+        found_graph.pairs,
+        units=units,
+        camera_height=cfg.camera_height,
+        settings=settings,
+        seconds=round(seconds, 3),
+        seconds_per_panorama=round(seconds / len(ids), 3),
+        scene=out,
+    )
     meta: dict[str, Any] = {
         "source": "register",
         "panos_dir": str(panos_dir),
         "image_sources": sources,
-        "pano_components": {r["id"]: r["component"] for r in record["panoramas"] if r["registered"]},
-        "registration": {"components": len(record["components"]), "unregistered": record["unregistered"]},
+        "pano_components": {r.id: r.component for r in result.panoramas if r.registered},
+        "registration": {"components": len(result.components), "unregistered": result.unregistered},
     }
     if cfg.camera_height is None:
         meta["units_note"] = "lengths are in camera heights (layoutmvs register without --camera-height)"
     else:
         meta["camera_height"] = float(cfg.camera_height)
     scene = Scene(name=panos_dir.resolve().name, panoramas=panos, metadata=meta, units=units)
-    text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    text = json.dumps(result.to_json(scene=False), indent=2, sort_keys=True, allow_nan=False) + "\n"
     validate_scene(scene)
     with staged_output(out, "scene", overwrite, inputs=inputs, what="scene folder") as tmp:  # as write_scene
         write_scene_files(scene, tmp)
         (tmp / "registration.json").write_text(text, encoding="utf-8")
-    return {**record, "scene": str(out)}
+    return result

@@ -60,12 +60,16 @@ from .tour_record import (
     SUMMARY,
     VERSION,
     WRITTEN_BY,
+    TourInputs,
+    TourResult,
+    TourStep,
     check_tour_folder,
     digest,
     listing,
     read_tour,
     step_complete,
 )
+from .tour_scale import metric_scale, scene_positions
 
 __all__ = [
     "WRITTEN_BY",
@@ -73,6 +77,8 @@ __all__ = [
     "TOUR_FUSION",
     "AdaptDecision",
     "TourConfig",
+    "TourResult",
+    "TourStep",
     "run_tour",
     "adapt_decision",
     "read_tour",
@@ -143,15 +149,6 @@ class TourConfig:
         object.__setattr__(self, "fuse_options", MappingProxyType(dict(self.fuse_options)))
 
 
-def _scene_positions(scene_dir: Path) -> tuple[np.ndarray, Any]:
-    """``((N, 3) camera positions, the scene)`` of a scene folder (read without images)."""
-    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
-    from layoutmvs.formats.folder import read_scene
-
-    scene = read_scene(scene_dir, load_images=False)
-    return np.array([p.T_world_cam[:3, 3] for p in scene.panoramas], dtype=np.float64).reshape(-1, 3), scene
-
-
 @dataclass(frozen=True)
 class AdaptDecision:
     """Whether the tour's adapt step runs (:func:`adapt_decision`), and why.
@@ -178,7 +175,7 @@ def adapt_decision(scene_dir: str | os.PathLike[str], config: TourConfig) -> Ada
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.geometry.angles import FIXED_CAMERA_HEIGHT
 
-    pos, scene = _scene_positions(Path(scene_dir))
+    pos, scene = scene_positions(Path(scene_dir))
     units = scene.units
     n = len(pos)
     if not config.adapt:
@@ -210,49 +207,54 @@ class _Tour:
 
     def __init__(self, out: Path, previous: dict[str, Any] | None, log: Callable[[str], None]) -> None:
         self.out = out
-        self.previous = (previous or {}).get("steps", {})
+        steps = (previous or {}).get("steps", {})  # as check_tour_json accepted them
+        self.previous = {name: TourStep.from_json(entry) for name, entry in steps.items()}
         self.log = log
-        self.steps: dict[str, dict[str, Any]] = {}
+        self.steps: dict[str, TourStep] = {}
         self.redo = False  # a step was redone: every later one is redone too
         self.ran: list[str] = []  # the steps this run ran (not written: a rerun must leave tour.json as it was)
-        self.summary: dict[str, Any] = {"written_by": WRITTEN_BY, "version": VERSION, "steps": self.steps}
+        # tour.json's other fields as they are written: inputs, then stopped or scene / outputs / exit_code
+        self.fields: dict[str, Any] = {}
 
     def path(self, step: str) -> Path:
         return self.out / FOLDERS[step]
 
     def up_to_date(self, step: str, fingerprint: str) -> bool:
         old = self.previous.get(step)
-        if self.redo or not isinstance(old, dict) or old.get("fingerprint") != fingerprint:
+        if self.redo or old is None or old.fingerprint != fingerprint:
             return False
         if step == "adapt":  # a checkpoint with the recorded hash, or a skipped step
             ckpt = self.path("adapt") / _CKPT
-            return old.get("status") == "skipped" or (
-                ckpt.is_file() and old.get("checkpoint_sha256") == file_sha256(ckpt)
+            return old.status == "skipped" or (
+                ckpt.is_file() and old.figures.get("checkpoint_sha256") == file_sha256(ckpt)
             )
         return step_complete(self.path(step), _KINDS[step])
 
-    def keep(self, step: str) -> dict[str, Any]:
-        entry = dict(self.previous[step])
+    def keep(self, step: str) -> TourStep:
+        entry = self.previous[step]
         self.steps[step] = entry
-        what = entry["line"] if entry.get("status") == "skipped" else str(self.path(step))
+        what = entry.line if entry.status == "skipped" else str(self.path(step))
         self.log(f"{step}: up to date ({what})")
         return entry
 
-    def done(self, step: str, fingerprint: str, status: str, t0: float, line: str, **extra: Any) -> dict[str, Any]:
+    def done(self, step: str, fingerprint: str, status: str, t0: float, line: str, **figures: Any) -> TourStep:
         self.redo = True
-        entry = {"status": status, "fingerprint": fingerprint, "seconds": round(time.perf_counter() - t0, 3)}
-        entry.update(line=line, **extra)
+        seconds = round(time.perf_counter() - t0, 3)
+        entry = TourStep(status, line, fingerprint, seconds, figures)
         self.ran.append(step)
         self.steps[step] = entry
         self.write()
-        self.log(f"{step}: {line} ({entry['seconds']:.1f} s)")
+        self.log(f"{step}: {line} ({seconds:.1f} s)")
         return entry
 
     def write(self) -> None:
+        """``tour.json``: the steps so far and :attr:`fields`."""
+        steps = {name: entry.to_json() for name, entry in self.steps.items()}
+        record = {"written_by": WRITTEN_BY, "version": VERSION, "steps": steps, **self.fields}
         self.out.mkdir(parents=True, exist_ok=True)
         write_output_file(
             self.out / SUMMARY,
-            json.dumps(self.summary, indent=2, sort_keys=True, allow_nan=False) + "\n",
+            json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n",
             overwrite=True,
             owned=lambda p: json_written_by(p, WRITTEN_BY),
             kind="tour summary",
@@ -311,7 +313,7 @@ def run_tour(
     config: TourConfig | None = None,
     log: Callable[[str], None] | None = None,
     progress: bool = False,
-) -> dict[str, Any]:
+) -> TourResult:
     """Run (or resume) a tour into the tour folder ``out``, holding its lock (:mod:`layoutmvs.io.lock`) for
     the whole run: a second tour into the same folder is refused (one line). Arguments and result: see
     :func:`_run_tour_locked`."""
@@ -343,7 +345,7 @@ def _run_tour_locked(
     log: Callable[[str], None] | None = None,
     progress: bool = False,
     pose_source: tuple[str, Any] | None = None,
-) -> dict[str, Any]:
+) -> TourResult:
     """Run (or resume) a tour into the tour folder ``out`` (see the module docstring).
 
     Args:
@@ -357,10 +359,12 @@ def _run_tour_locked(
         progress: show the reconstruction's progress bar (stderr).
 
     Returns:
-        The summary (also ``out/tour.json``): ``steps`` (per step ``status`` ``"done"`` / ``"skipped"``,
-        ``fingerprint``, ``seconds``, ``line``, and the step's figures), ``scene``, ``outputs``, ``exit_code``
-        (3 when some panoramas failed, else 0); and, not in the file, ``ran``: the steps this call ran. A
-        step that fails leaves ``out/tour.json`` with ``stopped`` (``step``, ``error``) and the steps before it.
+        :class:`~layoutmvs.pipeline.tour_record.TourResult`: ``out/tour.json``, typed (``steps``: per step a
+        :class:`~layoutmvs.pipeline.tour_record.TourStep` with ``status`` ``"done"`` / ``"skipped"``,
+        ``fingerprint``, ``seconds``, ``line`` and the step's ``figures``; ``inputs``, ``scene``, ``outputs``,
+        ``exit_code``: 3 when some panoramas failed, else 0), and ``ran``: the steps this call ran (not in the
+        file); ``.to_json()`` is the file's record with ``ran``. A step that fails leaves ``out/tour.json``
+        with ``stopped`` (``step``, ``error``) and the steps before it.
     """
     cfg = TourConfig() if config is None else config
     say = log or (lambda line: None)
@@ -374,30 +378,26 @@ def _run_tour_locked(
     inputs = [p for p in (panos_dir if source != "scene" else None, poses, layouts) if p is not None]
     tour = _Tour(out, check_tour_folder(out, inputs), say)
     _check_step_folders(out)  # a user's file in a step folder: refused before any step runs
-    tour.summary["inputs"] = {
-        "panos_dir": str(panos_dir.resolve()),
-        "poses": None if poses is None else str(poses.resolve()),
-        "source": source,
-    }
+    inputs_record = TourInputs(str(panos_dir.resolve()), None if poses is None else str(poses.resolve()), source)
+    tour.fields["inputs"] = inputs_record.to_json()
     try:
         scene_dir = _import_step(tour, cfg, source, source_digest, panos_dir, poses)
         ckpt = _adapt_step(tour, cfg, scene_dir)
         exit_code = _reconstruct_step(tour, cfg, scene_dir, ckpt, layouts, progress)
-        exit_code = 3 if tour.steps["import"].get("unregistered") else exit_code  # panoramas without a pose
+        exit_code = 3 if tour.steps["import"].figures.get("unregistered") else exit_code  # panoramas without a pose
         _fuse_step(tour, cfg)
         if cfg.report:
             _report_step(tour, scene_dir)
     except Exception as err:  # what ran is kept (a rerun resumes there) and tour.json says where it stopped
         failed = next((s for s in STEPS if s not in tour.steps), "?")
-        tour.summary["stopped"] = {"step": failed, "error": str(err).splitlines()[0] if str(err) else repr(err)}
+        tour.fields["stopped"] = {"step": failed, "error": str(err).splitlines()[0] if str(err) else repr(err)}
         tour.write()
         raise
-    tour.summary.pop("stopped", None)
-    tour.summary["scene"] = str(scene_dir)
-    tour.summary["outputs"] = {s: str(tour.path(s)) for s in STEPS if tour.steps.get(s, {}).get("status") == "done"}
-    tour.summary["exit_code"] = exit_code
+    done = {s: str(tour.path(s)) for s in STEPS if s in tour.steps and tour.steps[s].status == "done"}
+    result = TourResult(dict(tour.steps), inputs_record, str(scene_dir), done, exit_code, tuple(tour.ran))
+    tour.fields.update(scene=result.scene, outputs=dict(result.outputs), exit_code=exit_code)
     tour.write()
-    return {**tour.summary, "ran": list(tour.ran)}
+    return result
 
 
 def _import_step(
@@ -409,7 +409,7 @@ def _import_step(
         return register_step(tour, cfg, panos_dir)
     assert poses is not None  # only register runs without POSES
     if source == "scene":
-        tour.steps["import"] = {"status": "skipped", "line": f"POSES is a scene folder: {poses}", "scene": str(poses)}
+        tour.steps["import"] = TourStep("skipped", f"POSES is a scene folder: {poses}", figures={"scene": str(poses)})
         tour.log(f"import: skipped (POSES is a scene folder: {poses})")
         return poses
     settings = {"units": cfg.units, "name": cfg.name, "max_width": cfg.max_width, "camera_height": cfg.camera_height}
@@ -427,7 +427,7 @@ def _import_step(
         if cfg.camera_height is not None:
             raise ValueError("--camera-height: only for COLMAP / OpenSfM models (a pose file gives the cameras' z)")
         path = importers.import_poses(panos_dir, poses, out, units=cfg.units, **common)
-        extra: dict[str, Any] = {}
+        extra: dict[str, float] = {}
     else:
         sfm = {**common, "units": cfg.units or "unknown", "camera_height": cfg.camera_height}
         reader = importers.import_colmap if source == "colmap" else importers.import_opensfm
@@ -435,61 +435,22 @@ def _import_step(
         extra = {}
         if sfm["units"] == "unknown" and cfg.camera_height is not None:
             # a rough scale from a wide probe, then the scale measured as the reconstruction will measure
-            extra = _metric_scale(path, cfg, wide=True)
+            wide = metric_scale(path, cfg, wide=True)
+            path = reader(poses, panos_dir, out, **{**sfm, "units": "m", "scale": wide.scale})
+            fine = metric_scale(path, cfg, wide=False)
+            extra = {"probe_scale": wide.scale, **dataclasses.asdict(fine), "scale": wide.scale * fine.scale}
             path = reader(poses, panos_dir, out, **{**sfm, "units": "m", "scale": extra["scale"]})
-            fine = _metric_scale(path, cfg, wide=False)
-            extra = {"probe_scale": extra["scale"], **fine, "scale": extra["scale"] * fine["scale"]}
-            path = reader(poses, panos_dir, out, **{**sfm, "units": "m", "scale": extra["scale"]})
-    n = len(_scene_positions(path)[0])
+    n = len(scene_positions(path)[0])
     line = f"wrote {path} ({n} panoramas"
     line += f"; metric scale {extra['scale']:.6g} from the {cfg.camera_height:g} m camera height)" if extra else ")"
     tour.done("import", fp, "done", t0, line, panoramas=n, **extra)
     return path
 
 
-def _metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> dict[str, Any]:
-    """The factor that makes an SfM tour in unknown units metric, from its known camera height.
-
-    A probe reconstruction (the floor consensus, no room solve) measures the cameras' height above the
-    floor in the scene's units; the scale is ``camera_height`` over its median. ``wide``: in the model's
-    own units, photometric at 128 rows with camera-height hypotheses from 1/20 to 2 times the median
-    distance between neighbouring cameras (which holds every indoor tour's camera height); it is a few
-    per cent off, so the tour then probes again, at that scale, with the reconstruction's own method and
-    options (``wide=False``), and multiplies the two. A method that does not measure lengths (no source
-    views: ``mono`` and the like) never probes: the second probe is then ``photometric``.
-    """
-    # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
-    from layoutmvs.methods.registry import method_spec
-
-    from .reconstruct import reconstruct_scene
-
-    pos = _scene_positions(scene_dir)[0]
-    if len(pos) < 2:
-        raise ValueError("--camera-height: a tour in unknown units needs at least 2 panoramas to find its scale")
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + np.diag(np.full(len(pos), np.inf))
-    spacing = float(np.median(d.min(axis=1)))
-    if not (math.isfinite(spacing) and spacing > 0):
-        raise ValueError("--camera-height: the panoramas share one position; the tour's scale cannot be found")
-    rc = cfg.reconstruct
-    probe_cfg = dataclasses.replace(
-        rc, room_solve=dataclasses.replace(rc.room_solve, enabled=False), overwrite=False, strict=False
-    )
-    if wide:
-        options = {"height": 128, "scale_range": [spacing / 20.0, spacing * 2.0], "num_hypotheses": 96}
-        probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
-    elif not method_spec(rc.method).needs_sources:  # measures nothing: it would give its own height, H / 1.6
-        options = {k: v for k, v in (rc.options or {}).items() if k == "height"}  # the others are its own
-        probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="layoutmvs-tour-scale-") as tmp:
-        probe = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
-    heights = [v.camera_height for v in probe.views]
-    if not heights:
-        raise ValueError("--camera-height: no panorama of the probe reconstruction measured its camera height")
-    h = float(np.median(heights))
-    assert cfg.camera_height is not None  # only called with a known camera height
-    return {"scale": float(cfg.camera_height) / h, "probe_camera_height": round(h, 6), "camera_spacing": spacing}
+def _import_fingerprint(tour: _Tour, scene_dir: Path) -> Any:
+    """What the later steps' fingerprints take of the import: its fingerprint, else the scene folder's listing."""
+    fp = tour.steps["import"].fingerprint
+    return listing(scene_dir) if fp is None else fp
 
 
 def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
@@ -505,12 +466,11 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "device": rc.device,
     }
     decision = adapt_decision(scene_dir, cfg)
-    fp = digest({"scene": tour.steps["import"].get("fingerprint", listing(scene_dir)), "settings": settings,
+    fp = digest({"scene": _import_fingerprint(tour, scene_dir), "settings": settings,
                   "decision": decision.to_json()})  # fmt: skip
     ckpt = tour.path("adapt") / _CKPT
     if tour.up_to_date("adapt", fp):
-        entry = tour.keep("adapt")
-        return ckpt if entry["status"] == "done" else None
+        return ckpt if tour.keep("adapt").status == "done" else None
     t0 = time.perf_counter()
     if not decision.run:
         tour.done("adapt", fp, "skipped", t0, f"skipped: {decision.why}", decision=decision.to_json())
@@ -530,8 +490,8 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
     )
     report = adapt_layout([scene_dir], ckpt, config, log=lambda line: tour.log(f"adapt: {line}"))
     line = (
-        f"wrote {ckpt} (adapted on {len(report['views'])} view(s), pseudo-label loss "
-        f"{report['loss_before']['loss']:.4f} -> {report['loss_after']['loss']:.4f}; {decision.why})"
+        f"wrote {ckpt} (adapted on {len(report.views)} view(s), pseudo-label loss "
+        f"{report.loss_before.loss:.4f} -> {report.loss_after.loss:.4f}; {decision.why})"
     )
     tour.done("adapt", fp, "done", t0, line, decision=decision.to_json(), checkpoint_sha256=file_sha256(ckpt))
     return ckpt
@@ -544,9 +504,9 @@ def _reconstruct_step(
     rc = dataclasses.replace(rc, overwrite=True)
     fp = digest(
         {
-            "scene": tour.steps["import"].get("fingerprint", listing(scene_dir)),
+            "scene": _import_fingerprint(tour, scene_dir),
             # the adapted network's hash as the adapt step recorded it, else the given network's
-            "layout_ckpt_sha256": tour.steps["adapt"]["checkpoint_sha256"]
+            "layout_ckpt_sha256": tour.steps["adapt"].figures["checkpoint_sha256"]
             if ckpt is not None
             else (file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None),
             "ckpt_sha256": file_sha256(Path(rc.ckpt), "--ckpt") if rc.ckpt else None,
@@ -556,8 +516,9 @@ def _reconstruct_step(
     )
     if tour.up_to_date("reconstruct", fp):
         kept = tour.keep("reconstruct")  # the failures are the folder's (summary.json), never tour.json's
-        kept["failed"] = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
-        return 3 if kept["failed"] else 0
+        failed = [str(f.get("error")) for f in read_reconstruction(tour.path("reconstruct")).summary.failed]
+        tour.steps["reconstruct"] = dataclasses.replace(kept, figures={**kept.figures, "failed": failed})
+        return 3 if failed else 0
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.pipeline.reconstruct import reconstruct_scene
 
@@ -573,7 +534,7 @@ def _reconstruct_step(
 
 
 def _fuse_step(tour: _Tour, cfg: TourConfig) -> None:
-    fp = digest({"reconstruct": tour.steps["reconstruct"]["fingerprint"], "options": dict(cfg.fuse_options)})
+    fp = digest({"reconstruct": tour.steps["reconstruct"].fingerprint, "options": dict(cfg.fuse_options)})
     if tour.up_to_date("fuse", fp):
         tour.keep("fuse")
         return
@@ -590,7 +551,7 @@ def _report_step(tour: _Tour, scene_dir: Path) -> None:
     # lazy: keeps this module free of kornia, shapely, torch, tqdm until it is needed
     from layoutmvs.report.build import write_report
 
-    fp = digest({"fuse": tour.steps["fuse"]["fingerprint"], "scene": str(scene_dir)})
+    fp = digest({"fuse": tour.steps["fuse"].fingerprint, "scene": str(scene_dir)})
     if tour.up_to_date("report", fp):
         tour.keep("report")
         return

@@ -7,7 +7,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from layoutmvs.io.jsonfile import read_json_file
@@ -20,6 +23,9 @@ __all__ = [
     "SUMMARY",
     "VERSION",
     "WRITTEN_BY",
+    "TourInputs",
+    "TourResult",
+    "TourStep",
     "check_tour_folder",
     "check_tour_json",
     "digest",
@@ -36,6 +42,112 @@ FOLDERS = {"import": "scene", "adapt": "adapt", "reconstruct": "reconstruction",
 SUMMARY = "tour.json"
 VERSION = 1
 MAX_LISTED = 200_000  # files listed for an input fingerprint
+
+
+@dataclass(frozen=True)
+class TourStep:
+    """One step's entry of ``tour.json`` (``steps.<step>``).
+
+    Attributes:
+        status: ``"done"`` (this run or an earlier one ran it) or ``"skipped"``.
+        line: what the step did, one line.
+        fingerprint: the SHA-256 of its settings and inputs (``None``: an import skipped for a scene folder).
+        seconds: how long it ran (``None`` where the entry has none).
+        figures: the step's own fields, read-only (``panoramas``, ``scale``, ``decision``,
+            ``checkpoint_sha256``, ``camera_heights``, ``failed``, ``warnings``, ``rooms``, ``index``, ...;
+            docs/design.md, "Tour folder").
+    """
+
+    status: str
+    line: str
+    fingerprint: str | None = None
+    seconds: float | None = None
+    figures: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "figures", MappingProxyType(dict(self.figures)))
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TourStep:
+        """The entry as :func:`check_tour_json` accepted it (``seconds`` that is not a number stays a figure)."""
+        seconds = data.get("seconds")
+        number = isinstance(seconds, int | float) and not isinstance(seconds, bool)
+        known = ("status", "line", "fingerprint", "seconds") if number else ("status", "line", "fingerprint")
+        return cls(
+            status=data["status"],
+            line=data["line"],
+            fingerprint=data.get("fingerprint"),
+            seconds=seconds if number else None,
+            figures={k: v for k, v in data.items() if k not in known},
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The entry as ``tour.json`` holds it (``fingerprint`` and ``seconds`` only where known)."""
+        out: dict[str, Any] = {"status": self.status, "line": self.line}
+        if self.fingerprint is not None:
+            out["fingerprint"] = self.fingerprint
+        if self.seconds is not None:
+            out["seconds"] = self.seconds
+        return {**out, **self.figures}
+
+
+@dataclass(frozen=True)
+class TourInputs:
+    """``tour.json``'s ``inputs``: the panorama folder and POSES (both resolved) and what POSES is
+    (``"poses"``, ``"colmap"``, ``"opensfm"``, ``"scene"`` or ``"register"``: none given)."""
+
+    panos_dir: str
+    poses: str | None
+    source: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"panos_dir": self.panos_dir, "poses": self.poses, "source": self.source}
+
+
+@dataclass(frozen=True, repr=False)
+class TourResult:
+    """A finished tour (:func:`~layoutmvs.pipeline.tour.run_tour`, ``lm.tour``): ``tour.json``, typed, and
+    the steps this call ran.
+
+    Attributes:
+        steps: step name -> :class:`TourStep`, in :data:`STEPS` order (``report`` absent with
+            ``report=False``).
+        inputs: :class:`TourInputs`.
+        scene: the scene folder the tour reconstructed.
+        outputs: step -> its folder, for the steps that are ``"done"``.
+        exit_code: 3 when some panoramas failed or had no pose, else 0.
+        ran: the steps this call ran (not in the file: a rerun that ran none leaves it as it was).
+    """
+
+    steps: Mapping[str, TourStep]
+    inputs: TourInputs
+    scene: str
+    outputs: Mapping[str, str]
+    exit_code: int
+    ran: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "steps", MappingProxyType(dict(self.steps)))
+        object.__setattr__(self, "outputs", MappingProxyType(dict(self.outputs)))
+        object.__setattr__(self, "ran", tuple(self.ran))
+
+    def to_json(self) -> dict[str, Any]:
+        """``tour.json``'s record with ``ran`` added (what ``layoutmvs tour --json`` prints)."""
+        return {
+            "written_by": WRITTEN_BY,
+            "version": VERSION,
+            "steps": {name: step.to_json() for name, step in self.steps.items()},
+            "inputs": self.inputs.to_json(),
+            "scene": self.scene,
+            "outputs": dict(self.outputs),
+            "exit_code": self.exit_code,
+            "ran": list(self.ran),
+        }
+
+    def __repr__(self) -> str:
+        steps = ", ".join(f"{name}: {step.status}" for name, step in self.steps.items())
+        ran = ", ".join(self.ran) or "none (up to date)"
+        return f"TourResult(scene={self.scene!r}, steps={{{steps}}}, ran: {ran}, exit_code={self.exit_code})"
 
 
 def digest(obj: Any) -> str:

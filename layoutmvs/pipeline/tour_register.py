@@ -33,11 +33,11 @@ def register_step(tour: Any, cfg: Any, panos_dir: Path) -> Path:
     t0 = time.perf_counter()
     out = Path(tour.path("import"))
     rec = register_panoramas(panos_dir, out, reg, overwrite=True, log=lambda line: tour.log(f"register: {line}"))
-    n = len(rec["panoramas"])
-    registered = n - len(rec["unregistered"])
-    sizes = [len(c["panoramas"]) for c in rec["components"]]
-    line = f"registered {registered} of {n} panoramas into {out} ({len(sizes)} component(s) {sizes}, {rec['units']})"
-    extra: dict[str, Any] = {"source": "register", "panoramas": registered, "unregistered": rec["unregistered"]}
+    n = len(rec.panoramas)
+    registered = n - len(rec.unregistered)
+    sizes = [len(c.panoramas) for c in rec.components]
+    line = f"registered {registered} of {n} panoramas into {out} ({len(sizes)} component(s) {sizes}, {rec.units})"
+    extra: dict[str, Any] = {"source": "register", "panoramas": registered, "unregistered": rec.unregistered}
     extra["components"] = sizes
     tour.done("import", fp, "done", t0, line, **extra)
     return out

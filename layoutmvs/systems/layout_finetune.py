@@ -23,7 +23,7 @@ left as it was): the same inputs and seed give bit-identical weights on the CPU.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from layoutmvs.models.losses import layout_loss
 
-__all__ = ["FinetuneConfig", "finetune_layout", "weighted_loss"]
+__all__ = ["FinetuneConfig", "FinetuneHistory", "WeightedLoss", "finetune_layout", "weighted_loss"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,30 @@ def _anchor_loss(out: dict[str, torch.Tensor], b0: torch.Tensor, c0: torch.Tenso
     return l1 + bce
 
 
+@dataclass(frozen=True)
+class WeightedLoss:
+    """:func:`weighted_loss`: eq. (1)'s ``loss = boundary_l1 + corner_weight * corner_bce`` and its two terms,
+    the weighted means over every panorama's columns."""
+
+    loss: float
+    boundary_l1: float
+    corner_bce: float
+
+    def to_json(self) -> dict[str, float]:
+        return {"loss": self.loss, "boundary_l1": self.boundary_l1, "corner_bce": self.corner_bce}
+
+
+@dataclass(frozen=True)
+class FinetuneHistory:
+    """What :func:`finetune_layout` did: its ``config``, every step's total ``losses`` (rounded to 1e-6), and
+    ``loss_first`` / ``loss_last``: the means of the first / last ``min(10, steps)`` (``None`` without steps)."""
+
+    config: FinetuneConfig
+    loss_first: float | None
+    loss_last: float | None
+    losses: tuple[float, ...]
+
+
 @torch.no_grad()
 def _outputs(model: Any, images: torch.Tensor, batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
     bs, cs = [], []
@@ -134,11 +158,12 @@ def _outputs(model: Any, images: torch.Tensor, batch_size: int) -> tuple[torch.T
 @torch.no_grad()
 def weighted_loss(
     model: Any, images: torch.Tensor, targets: dict[str, torch.Tensor], batch_size: int = 8
-) -> dict[str, Any]:
+) -> WeightedLoss:
     """Eq. (1) with ``targets["weight"]`` as the column mask over all panoramas, without augmentation.
 
     Returns:
-        ``{"loss", "boundary_l1", "corner_bce"}`` (floats; the weighted means over every panorama's columns).
+        :class:`WeightedLoss` (``loss``, ``boundary_l1``, ``corner_bce``: the weighted means over every
+        panorama's columns).
     """
 
     _check(images, targets)
@@ -151,12 +176,12 @@ def weighted_loss(
         {"boundary": targets["boundary"], "corner": targets["corner"], "mask": targets["weight"]},
         corner_weight=float(getattr(model, "corner_weight", 1.0)),
     )
-    return {k: float(v) for k, v in losses.items()}
+    return WeightedLoss(float(losses["loss"]), float(losses["boundary_l1"]), float(losses["corner_bce"]))
 
 
 def finetune_layout(
     model: Any, images: torch.Tensor, targets: dict[str, torch.Tensor], config: FinetuneConfig | None = None
-) -> dict[str, Any]:
+) -> FinetuneHistory:
     """Fine-tune ``model`` in place on ``images`` and their targets (see the module docstring).
 
     Args:
@@ -167,9 +192,9 @@ def finetune_layout(
         config: :class:`FinetuneConfig`.
 
     Returns:
-        ``{"config", "loss_first", "loss_last"`` (means of the first / last ``min(10, steps)`` steps'
-        total loss, ``None`` without steps), ``"losses"`` (every step's total loss)}. The model is left
-        in eval mode.
+        :class:`FinetuneHistory` (``config``, ``loss_first`` / ``loss_last``: the means of the first / last
+        ``min(10, steps)`` steps' total loss, ``None`` without steps; ``losses``: every step's). The model is
+        left in eval mode.
     """
 
     config = config or FinetuneConfig()
@@ -210,9 +235,9 @@ def finetune_layout(
             losses.append(float(loss.detach()))
     model.eval()
     k = min(10, len(losses))
-    return {
-        "config": asdict(config),
-        "loss_first": float(np.mean(losses[:k])) if k else None,
-        "loss_last": float(np.mean(losses[-k:])) if k else None,
-        "losses": [round(v, 6) for v in losses],
-    }
+    return FinetuneHistory(
+        config,
+        float(np.mean(losses[:k])) if k else None,
+        float(np.mean(losses[-k:])) if k else None,
+        tuple(round(v, 6) for v in losses),
+    )

@@ -47,6 +47,7 @@ def test_the_json_reports_each_step_and_the_profile(monkeypatch, capsys) -> None
     import time
 
     import layoutmvs.pipeline.tour as tour_mod
+    from layoutmvs.pipeline.tour_record import TourInputs, TourResult, TourStep
 
     calls = []
 
@@ -61,8 +62,9 @@ def test_the_json_reports_each_step_and_the_profile(monkeypatch, capsys) -> None
             pass
         while time.perf_counter() - t0 < 0.05:
             pass
-        steps = {s: {"status": "done", "seconds": 1.0} for s in ("import", "reconstruct", "fuse")}
-        return {"steps": {**steps, "adapt": {"status": "skipped", "seconds": 0.0}}, "exit_code": 0}
+        steps = {s: TourStep("done", "", "", 1.0) for s in ("import", "reconstruct", "fuse")}
+        inputs = TourInputs(str(panos), str(poses), "poses")
+        return TourResult({**steps, "adapt": TourStep("skipped", "", "", 0.0)}, inputs, "", {}, 0)
 
     monkeypatch.setattr(tour_mod, "run_tour", fake_tour)
     argv = ["bench", "tour", "--views", "3", "--height", "64", "--no-adapt", "--no-report", "--threads", "1"]

@@ -112,8 +112,8 @@ def test_cpu_and_auto_adapt_the_same_weights(scene: tuple[Path, Path], tmp_path:
     assert state_a.keys() == state_b.keys()
     for key, value in state_a.items():
         assert value.dtype == state_b[key].dtype and value.numpy().tobytes() == state_b[key].numpy().tobytes(), key
-    assert reports["cpu"]["settings"]["device"] == reports["auto"]["settings"]["device"] == "cpu"
-    assert reports["cpu"]["loss_after"] == reports["auto"]["loss_after"]
+    assert reports["cpu"].settings["device"] == reports["auto"].settings["device"] == "cpu"
+    assert reports["cpu"].loss_after == reports["auto"].loss_after
 
 
 def _one_line_refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:

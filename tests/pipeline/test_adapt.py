@@ -49,11 +49,15 @@ def test_fast_run_writes_a_loadable_checkpoint_and_report(adapted: tuple[Path, d
     changed = [k for k in state if not torch.equal(state[k], base_state[k])]
     assert changed and all(k.startswith("net.") for k in changed)  # the scale head gets no gradient
     on_disk = json.loads(report_path(out).read_text())
-    assert on_disk == json.loads(json.dumps(report))
-    assert report["written_by"] == WRITTEN_BY and len(report["views"]) == 2
-    assert report["scenes"][0]["labelled"] == 2 and report["scenes"][0]["failed"] == []
-    assert 0 < report["views"][0]["mean_weight"] <= 1
-    assert report["loss_before"]["loss"] > 0 and report["finetune"]["loss_first"] is not None
+    assert on_disk == json.loads(json.dumps(report.to_json()))  # the typed report is the file, field for field
+    assert list(on_disk) == list(report.to_json()) and on_disk["written_by"] == WRITTEN_BY
+    assert len(report.views) == 2 and on_disk["views"][1]["mean_weight"] == report.views[1].mean_weight
+    assert report.scenes[0].labelled == 2 and report.scenes[0].failed == ()
+    assert 0 < report.views[0].mean_weight <= 1 and report.checkpoint == str(out)
+    assert report.loss_before.loss > 0 and report.finetune.loss_first is not None
+    assert on_disk["loss_after"]["corner_bce"] == pytest.approx(report.loss_after.corner_bce, rel=1e-9)
+    assert on_disk["rounds"][0]["loss_after"] == report.rounds[0].loss_after == report.loss_after.loss
+    assert "views=2" in repr(report)
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
     pred = LayoutPredictor(out)
@@ -78,28 +82,31 @@ def test_rounds_relabel_with_the_new_network_and_stop_when_the_labels_agree_no_b
     adapted: tuple[Path, dict], tour: Path, tmp_path: Path
 ) -> None:
     _, first = adapted
-    assert first["rounds"][0]["round"] == 1 and first["rounds"][0]["fine_tuned"] and first["stopped"] == "one round"
-    want = np.mean([v["mean_weight"] for v in first["views"]])
-    assert first["rounds"][0]["agreement"] == pytest.approx(want, abs=1e-3)
+    assert first.rounds[0].round == 1 and first.rounds[0].fine_tuned and first.stopped == "one round"
+    want = np.mean([v.mean_weight for v in first.views])
+    assert first.rounds[0].agreement == pytest.approx(want, abs=1e-3)
     common = {"steps": 2, "seed": 0, "height": H, "lr": 1e-3}
     one = tmp_path / "one.safetensors"
     adapt_layout([tour], one, **common)
     # a gain no round can reach: round 2 relabels, does not fine-tune, and round 1's network is kept
     kept = tmp_path / "kept.safetensors"
     rep = adapt_layout([tour], kept, rounds=2, min_gain=1.0, **common)
-    assert [r["fine_tuned"] for r in rep["rounds"]] == [True, False] and "kept round 1" in rep["stopped"]
+    assert [r.fine_tuned for r in rep.rounds] == [True, False] and "kept round 1" in rep.stopped
+    assert set(rep.to_json()["rounds"][1]) == {"round", "labelled", "agreement", "pseudo_labels_s", "s_per_view",
+                                               "fine_tuned"}  # fmt: skip
     a, b = _state(one), _state(kept)
     assert all(torch.equal(a[k], b[k]) for k in a)
     # any gain accepted: two rounds of fine-tuning, the second on labels from the first round's network
     two = tmp_path / "two.safetensors"
     rep2 = adapt_layout([tour], two, rounds=2, min_gain=-1.0, **common)
-    assert [r["fine_tuned"] for r in rep2["rounds"]] == [True, True] and rep2["settings"]["rounds"] == 2
-    assert rep2["rounds"][0] == rep["rounds"][0] | {"pseudo_labels_s": rep2["rounds"][0]["pseudo_labels_s"],
-        "s_per_view": rep2["rounds"][0]["s_per_view"], "finetune_s": rep2["rounds"][0]["finetune_s"]}  # fmt: skip
-    assert rep2["rounds"][1]["agreement"] != rep2["rounds"][0]["agreement"]  # another network made these labels
+    assert [r.fine_tuned for r in rep2.rounds] == [True, True] and rep2.settings["rounds"] == 2
+    r0 = rep2.rounds[0]
+    assert r0 == dataclasses.replace(rep.rounds[0], pseudo_labels_s=r0.pseudo_labels_s, s_per_view=r0.s_per_view,
+                                     finetune_s=r0.finetune_s)  # fmt: skip
+    assert rep2.rounds[1].agreement != rep2.rounds[0].agreement  # another network made these labels
     c = _state(two)
     assert any(not torch.equal(a[k], c[k]) for k in a)
-    assert rep2["timings"]["s_per_view_and_round"] > 0
+    assert rep2.timings["s_per_view_and_round"] > 0
     with pytest.raises(ValueError, match="rounds"):
         adapt_layout([tour], tmp_path / "x.safetensors", rounds=0)
 
@@ -122,7 +129,8 @@ def test_finetune_is_seeded_and_leaves_the_global_generator_alone() -> None:
     first = {k: v.clone() for k, v in model.state_dict().items()}
     model.load_state_dict(start)
     hist2 = finetune_layout(model, x, targets, FinetuneConfig(steps=2, lr=1e-3, batch_size=2, seed=7))
-    assert hist["losses"] == hist2["losses"] and len(hist["losses"]) == 2
+    assert hist.losses == hist2.losses and len(hist.losses) == 2 and hist.config.seed == 7
+    assert hist.loss_first == pytest.approx(sum(hist.losses) / 2, abs=1e-5) and hist.loss_last == hist.loss_first
     assert all(torch.equal(first[k], v) for k, v in model.state_dict().items())
     with pytest.raises(ValueError, match="weight"):
         finetune_layout(model, x, {**targets, "weight": targets["weight"][:, :10]}, FinetuneConfig(steps=1))

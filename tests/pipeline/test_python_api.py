@@ -99,5 +99,7 @@ def test_tour_from_python(scene_dir: Path, tmp_path: Path) -> None:
     summary = lm.tour(
         scene_dir, tmp_path / "poses.json", tmp_path / "t", reconstruct=ReconstructConfig(options=OPTS), report=False
     )
-    assert summary["steps"]["adapt"]["status"] == "skipped"
+    assert summary.steps["adapt"].status == "skipped" and summary.exit_code == 0
+    ran = ["import", "adapt", "reconstruct", "fuse"]
+    assert summary.to_json() == {**json.loads((tmp_path / "t" / "tour.json").read_text()), "ran": ran}
     assert (tmp_path / "t" / "fused" / "scene_layout.json").is_file()

@@ -96,10 +96,11 @@ def test_a_view_of_another_room_is_unregistered_with_its_reason(pair_scene, othe
     ids = ["a", "b", "x"]
     graph, pairs, rec = register_views(ids, [p.image for p in panos], [p.layout for p in panos])
     assert graph.component.tolist() == [0, 0, -1]
-    assert rec["unregistered"] == ["x"]
-    row = rec["panoramas"][2]
-    assert row["registered"] is False and row["component"] is None and row["why"]
-    assert rec["components"] == [{"id": 0, "panoramas": ["a", "b"]}]
+    assert rec.unregistered == ["x"]
+    row = rec.panoramas[2]
+    assert row.registered is False and row.component is None and row.why and row.x is None
+    assert rec.to_json()["components"] == [{"id": 0, "panoramas": ["a", "b"]}]
+    assert rec.panoramas[0].registered and rec.panoramas[0].x == 0.0 and rec.panoramas[0].why is None
     assert len(pairs) == 3
 
 
@@ -186,10 +187,25 @@ def test_a_tour_without_poses_registers_first_and_resumes(tmp_path, pair_scene):
     cfg = TourConfig(reconstruct=rc, adapt=False, report=False)
     out = tmp_path / "tour"
     summary = run_tour(panos, None, out, cfg)
-    imp = summary["steps"]["import"]
-    assert imp["status"] == "done" and imp["source"] == "register" and imp["unregistered"] == []
-    assert summary["inputs"]["poses"] is None and summary["exit_code"] == 0
+    imp = summary.steps["import"]
+    assert imp.status == "done" and imp.figures["source"] == "register" and imp.figures["unregistered"] == []
+    assert summary.inputs.poses is None and summary.exit_code == 0
     assert (out / "scene" / "registration.json").is_file()
     assert read_scene(out / "scene", load_images=False).units == "camera-heights"
     again = run_tour(panos, None, out, cfg)
-    assert again["ran"] == [] and again["steps"]["import"]["fingerprint"] == imp["fingerprint"]
+    assert again.ran == () and again.steps["import"].fingerprint == imp.fingerprint
+
+
+def test_the_typed_registration_is_the_file_written(tmp_path, pair_scene):
+    import layoutmvs as lm
+
+    panos, lays = _folder(tmp_path, [("a", pair_scene.panoramas[0]), ("b", pair_scene.panoramas[1])])
+    out = tmp_path / "scene"
+    reg = lm.register(panos, out, layouts_dir=str(lays), camera_height=1.5)
+    written = json.loads((out / "registration.json").read_text())
+    assert reg.to_json(scene=False) == written and reg.to_json() == {**written, "scene": str(out)}
+    assert reg.scene == out and reg.units == "m" and reg.camera_height == 1.5 and reg.unregistered == []
+    assert [p.id for p in reg.panoramas] == ["a", "b"] and all(p.registered for p in reg.panoramas)
+    assert reg.panoramas[1].x == written["panoramas"][1]["x"] and reg.components[0].offset_x is not None
+    assert reg.pairs[0].status == "kept" and reg.settings["camera_height"] == 1.5
+    assert "2 of 2 panoramas in 1 component(s) [2]" in repr(reg)

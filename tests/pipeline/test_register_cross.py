@@ -55,7 +55,7 @@ def test_the_two_rooms_of_a_storey_are_linked_at_their_true_relative_pose(storey
     assert graph.component.tolist() == [0, 0]
     yaw, t, h = _truth(storey)
     acc = pairs[0].accepted
-    assert acc is not None and acc.kind == "cross-room" and rec["pairs"][0]["kind"] == "cross-room"
+    assert acc is not None and acc.kind == "cross-room" and rec.pairs[0].kind == "cross-room"
     assert _yaw_err(acc.yaw, yaw) < 1.0 and np.linalg.norm(acc.t - t) < 0.05
     # the gap between the two floors is the wall's thickness (the storey's, in camera heights)
     thickness = storey.metadata["storey"]["thickness"] / h
@@ -99,9 +99,9 @@ def test_no_doorway_evidence_is_refused_and_no_pose_guessed():
     flat = _storey("textureless")  # the same storey, untextured: nothing to see through the door
     pa, pb = flat.panoramas
     graph, pairs, rec = register_views(["a", "b"], [pa.image, pb.image], [pa.layout, pb.layout], ON)
-    assert graph.component.tolist() == [-1, -1] and rec["unregistered"] == ["a", "b"]
+    assert graph.component.tolist() == [-1, -1] and rec.unregistered == ["a", "b"]
     assert pairs[0].accepted is None and "cross-room" in pairs[0].why
-    assert all(r["why"] for r in rec["panoramas"]) and np.isnan(graph.position).all()
+    assert all(r.why for r in rec.panoramas) and np.isnan(graph.position).all()
 
 
 def test_an_ambiguous_cross_room_pair_is_refused_by_the_ratio_test(storey):

@@ -153,9 +153,14 @@ def test_a_tour_killed_in_a_step_resumes_there(scene_dir: Path, tmp_path: Path, 
     monkeypatch.undo()
     lines: list[str] = []
     summary = run_tour(scene_dir, poses, out, cfg, log=lines.append)
-    assert "stopped" not in read_tour(out) and summary["ran"] == ["reconstruct", "fuse"]
+    assert "stopped" not in read_tour(out) and summary.ran == ("reconstruct", "fuse")
     assert lines[0].startswith("import: up to date") and lines[2].startswith("reconstruct: wrote")
-    assert set(summary["steps"]) == {"import", "adapt", "reconstruct", "fuse"} and not (out / "report").exists()
+    assert set(summary.steps) == {"import", "adapt", "reconstruct", "fuse"} and not (out / "report").exists()
+    # the typed result is the file's record, field for field (with the steps this call ran)
+    assert summary.to_json() == {**read_tour(out), "ran": ["reconstruct", "fuse"]}
+    assert summary.steps["reconstruct"].seconds == read_tour(out)["steps"]["reconstruct"]["seconds"]
+    assert summary.outputs["fuse"] == str(out / "fused") and summary.exit_code == 0
+    assert "reconstruct: done" in repr(summary) and "ran: reconstruct, fuse" in repr(summary)
 
 
 def _scene(positions, rooms=None, units="m") -> Scene:
@@ -198,10 +203,10 @@ def test_adapt_runs_and_the_reconstruction_uses_its_checkpoint(scene_dir: Path, 
     rc = ReconstructConfig(options={"height": 64})
     cfg = TourConfig(reconstruct=rc, adapt_steps=1, adapt_min_views=2, report=False)
     summary = run_tour(scene_dir, poses, out, cfg)
-    adapt = summary["steps"]["adapt"]
+    adapt = summary.steps["adapt"]
     ckpt = out / "adapt" / "layout.safetensors"
-    assert adapt["status"] == "done" and ckpt.is_file() and (out / "adapt" / "layout.adapt.json").is_file()
-    assert adapt["decision"]["with_neighbour"] == 3
+    assert adapt.status == "done" and ckpt.is_file() and (out / "adapt" / "layout.adapt.json").is_file()
+    assert adapt.figures["decision"]["with_neighbour"] == 3
     rec = json.loads((out / "reconstruction" / "summary.json").read_text())
     assert rec["config"]["layout_ckpt"] == str(ckpt)
     lines: list[str] = []
@@ -280,9 +285,9 @@ def test_the_real_pair_tour_skips_adapt_and_says_why(tmp_path: Path) -> None:
     poses = write_pair_poses(tmp_path / "poses.json")
     cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 128}), report=False)
     summary = run_tour(REAL_PAIR, poses, tmp_path / "t", cfg)
-    assert summary["steps"]["adapt"]["status"] == "skipped"
-    assert "2 of 2" in summary["steps"]["adapt"]["line"] and "camera heights" in summary["steps"]["adapt"]["line"]
-    heights = summary["steps"]["reconstruct"]["camera_heights"]
+    assert summary.steps["adapt"].status == "skipped"
+    assert "2 of 2" in summary.steps["adapt"].line and "camera heights" in summary.steps["adapt"].line
+    heights = summary.steps["reconstruct"].figures["camera_heights"]
     assert len(heights) == 2 and all(0.5 < h < 2.0 for h in heights)  # camera heights, not metres
 
 
@@ -314,7 +319,7 @@ def test_a_colmap_model_is_imported_by_the_tour(scene_dir: Path, tmp_path: Path)
     model = _colmap_model(scene_dir, tmp_path / "sparse", (128, 64))
     cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 64}), units="m", report=False)
     summary = run_tour(scene_dir, model, tmp_path / "t", cfg)
-    assert summary["inputs"]["source"] == "colmap" and summary["steps"]["import"]["status"] == "done"
+    assert summary.inputs.source == "colmap" and summary.steps["import"].status == "done"
     imported = read_scene(tmp_path / "t" / "scene", load_images=False)
     assert len(imported.panoramas) == len(original.panoramas)
     # the importer re-centres the world: the relative poses are the scene's own
@@ -337,8 +342,8 @@ def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: P
         reconstruct=ReconstructConfig(options={"height": 64}), camera_height=float(np.mean(truth)), report=False
     )
     summary = run_tour(scene_dir, model, tmp_path / "t", cfg)
-    step = summary["steps"]["import"]
-    assert step["scale"] == pytest.approx(10.0, rel=0.03) and "metric scale" in step["line"]
+    step = summary.steps["import"].figures
+    assert step["scale"] == pytest.approx(10.0, rel=0.03) and "metric scale" in summary.steps["import"].line
     assert step["probe_scale"] != step["scale"]  # the wide probe, then the one at the reconstruction's settings
     scene = read_scene(tmp_path / "t" / "scene", load_images=False)
     assert scene.units == "m" and scene.metadata["levelling"]["scale"] == step["scale"]
@@ -346,7 +351,7 @@ def test_a_known_camera_height_makes_a_tour_in_unknown_units_metric(scene_dir: P
     true_d = np.linalg.norm(a[1].T_world_cam[:3, 3] - a[0].T_world_cam[:3, 3])
     got_d = np.linalg.norm(b[1].T_world_cam[:3, 3] - b[0].T_world_cam[:3, 3])
     assert got_d == pytest.approx(true_d, rel=0.03)
-    heights = summary["steps"]["reconstruct"]["camera_heights"]
+    heights = summary.steps["reconstruct"].figures["camera_heights"]
     assert np.allclose(heights, truth, rtol=0.02), (heights, truth)  # metres, as the tripod height says
 
 
@@ -357,7 +362,7 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
     import layoutmvs.pipeline.reconstruct as recon_mod
     from layoutmvs.methods.mono import MonoOptions, make_mono
     from layoutmvs.methods.registry import method_spec, register_method, unregister_method
-    from layoutmvs.pipeline.tour import _metric_scale
+    from layoutmvs.pipeline.tour_scale import metric_scale
 
     seen = []
 
@@ -367,14 +372,15 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
 
     monkeypatch.setattr(recon_mod, "reconstruct_scene", fake)
     cfg = TourConfig(reconstruct=ReconstructConfig(method=method), camera_height=1.5)
-    assert _metric_scale(scene_dir, cfg, wide=False)["scale"] == pytest.approx(0.75)
+    probe = metric_scale(scene_dir, cfg, wide=False)
+    assert probe.scale == pytest.approx(0.75) and probe.probe_camera_height == pytest.approx(2.0)
     assert seen == [probe]
     # a held-out single-view method, registered by a user: never trusted to measure either
     register_method("my_single_view", make_mono, options=MonoOptions, needs_sources=False)
     try:
         assert not method_spec("my_single_view").needs_sources
         cfg = TourConfig(reconstruct=ReconstructConfig(method="my_single_view"), camera_height=1.5)
-        _metric_scale(scene_dir, cfg, wide=False)
+        metric_scale(scene_dir, cfg, wide=False)
         assert seen[-1] == "photometric"
     finally:
         unregister_method("my_single_view")
