@@ -28,7 +28,7 @@ import resource
 import sys
 import time
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,16 @@ from layoutmvs.io.outdir import staged_output
 from .aggregate import METRICS, update_aggregate
 from .plan import ENTRY, SCENE_KIND, WRITTEN_BY, config_from_json, read_entry, read_plan
 
-__all__ = ["batch_task", "run_scene", "skip_reason"]
+__all__ = ["SceneOutcome", "batch_task", "run_scene", "skip_reason"]
+
+
+@dataclass(frozen=True)
+class SceneOutcome:
+    """:func:`run_scene`: what it did (``"skipped"``, ``"done"`` or ``"failed"``) and the scene's entry
+    (its ``entry.json`` record as it stands; ``{}`` for a skipped scene that has none)."""
+
+    action: str
+    entry: Mapping[str, Any]
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -135,9 +144,8 @@ def _stages(tmp: Path, dest: Path, scene: Path, settings: Mapping[str, Any], log
     return entry
 
 
-def run_scene(plan: Mapping[str, Any], index: int, quiet: bool = False) -> dict[str, Any]:
-    """Run scene ``plan["scenes"][index]`` (see the module docstring); returns its entry (with ``"action"``:
-    ``"skipped"``, ``"done"`` or ``"failed"``, not stored)."""
+def run_scene(plan: Mapping[str, Any], index: int, quiet: bool = False) -> SceneOutcome:
+    """Run scene ``plan["scenes"][index]`` (see the module docstring); returns :class:`SceneOutcome`."""
     out = Path(plan["out"])
     s = plan["scenes"][index]
     name, scene, key = s["name"], Path(s["path"]), s["key"]
@@ -150,7 +158,7 @@ def run_scene(plan: Mapping[str, Any], index: int, quiet: bool = False) -> dict[
 
     current = read_entry(dest)
     if skip_reason(current, key, bool(plan.get("retry_failed"))) is not None:
-        return {**(current or {}), "action": "skipped"}
+        return SceneOutcome("skipped", current or {})
     base = {
         "written_by": WRITTEN_BY,
         "version": 1,
@@ -184,7 +192,7 @@ def run_scene(plan: Mapping[str, Any], index: int, quiet: bool = False) -> dict[
             _write_json(tmp / ENTRY, entry)
         log(f"failed: {entry['error']}")
     update_aggregate(out)
-    return {**entry, "action": entry["status"]}
+    return SceneOutcome(entry["status"], entry)
 
 
 def batch_task(cfg: Any) -> str:
@@ -200,5 +208,4 @@ def batch_task(cfg: Any) -> str:
     if threads:
         torch.set_num_threads(int(threads))
     quiet = bool(plan.get("quiet")) or os.environ.get("LAYOUTMVS_BATCH_QUIET") == "1"
-    action: str = run_scene(plan, int(todo[job]), quiet=quiet)["action"]
-    return action
+    return run_scene(plan, int(todo[job]), quiet=quiet).action

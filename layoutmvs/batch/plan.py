@@ -135,9 +135,12 @@ class BatchSettings:
         }
 
 
-def _checkpoint_hashes(config: ReconstructConfig) -> dict[str, Any]:
+def _checkpoint_hashes(config: ReconstructConfig) -> dict[str, str | dict[str, str]]:
+    """SHA-256 of the shipped checkpoints (``shipped``: file name -> hash) and of ``ckpt`` / ``layout_ckpt``."""
     shipped = Path(__file__).resolve().parent.parent / "checkpoints"
-    out: dict[str, Any] = {"shipped": {p.name: file_sha256(p) for p in sorted(shipped.glob("*.safetensors"))}}
+    out: dict[str, str | dict[str, str]] = {
+        "shipped": {p.name: file_sha256(p) for p in sorted(shipped.glob("*.safetensors"))}
+    }
     for name in ("ckpt", "layout_ckpt"):
         path = getattr(config, name)
         if path is not None:

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,51 @@ from .plan import (
     settings_hash,
 )
 
-__all__ = ["LAUNCHERS", "launcher_command", "run_batch"]
+__all__ = ["LAUNCHERS", "BatchRun", "RunCounts", "launcher_command", "run_batch"]
+
+
+@dataclass(frozen=True)
+class RunCounts:
+    """What this run did: scenes skipped (complete with the same settings), done, failed, launched."""
+
+    skipped: int
+    done: int
+    failed: int
+    launched: int
+
+
+@dataclass(frozen=True, repr=False)
+class BatchRun:
+    """:func:`run_batch`'s result.
+
+    Attributes:
+        out: the batch folder.
+        launcher: the Hydra launcher used.
+        scenes: scenes in the batch.
+        run: :class:`RunCounts` of this run.
+        counts, panoramas: ``batch.json``'s (every scene's status so far; panoramas done).
+        wall_s: this run's time.
+        views_per_second: the panoramas this run did per second (``None``: it launched nothing).
+        exit_code: the launch's exit code.
+        aggregate: ``batch.json``'s record.
+
+    ``dataclasses.asdict`` of it is ``layoutmvs batch --json``'s result (printed without ``aggregate``).
+    """
+
+    out: str
+    launcher: str
+    scenes: int
+    run: RunCounts
+    counts: dict[str, int]
+    panoramas: int
+    wall_s: float
+    views_per_second: float | None
+    exit_code: int
+    aggregate: dict[str, Any] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return f"BatchRun(out={self.out!r}, run={self.run}, counts={dict(self.counts)}, exit_code={self.exit_code})"
+
 
 #: The launcher presets (``conf/batch/launcher/<name>.yaml``) and the plugin module each needs.
 LAUNCHERS = {
@@ -195,12 +240,13 @@ def run_batch(
     retry_failed: bool = False,
     threads: int | None = 1,
     quiet: bool = False,
-) -> dict[str, Any]:
+) -> BatchRun:
     """Run a batch (see the module docstring).
 
     Returns:
-        ``{"out", "launcher", "scenes", "run": {"skipped", "done", "failed", "launched"}, "counts",
-        "panoramas", "wall_s", "views_per_second", "exit_code" (the launch's), "aggregate": batch.json}``.
+        :class:`BatchRun` (``out``, ``launcher``, ``scenes``, ``run``: skipped / done / failed / launched,
+        ``counts``, ``panoramas``, ``wall_s``, ``views_per_second``, ``exit_code``: the launch's,
+        ``aggregate``: batch.json).
 
     Raises:
         ValueError / OSError: bad input (nothing is written); RuntimeError: the launch failed.
@@ -245,7 +291,7 @@ def _run_locked(
     threads: int | None,
     quiet: bool,
     t0: float,
-) -> dict[str, Any]:
+) -> BatchRun:
     s_hash = settings_hash(settings_js)
     hashes = scene_hashes([p for _, p in scenes])
     rows = []
@@ -307,15 +353,15 @@ def _run_locked(
         for r in agg["scenes"]
         if r["status"] == "done" and r["name"] in {rows[i]["name"] for i in todo}
     )
-    return {
-        "out": str(out),
-        "launcher": launcher,
-        "scenes": len(scenes),
-        "run": {"skipped": skipped, "done": done, "failed": failed, "launched": len(todo)},
-        "counts": agg["counts"],
-        "panoramas": agg["panoramas"],
-        "wall_s": round(wall, 3),
-        "views_per_second": round(views / wall, 4) if todo and wall > 0 else None,
-        "exit_code": code,
-        "aggregate": agg,
-    }
+    return BatchRun(
+        out=str(out),
+        launcher=launcher,
+        scenes=len(scenes),
+        run=RunCounts(skipped, done, failed, len(todo)),
+        counts=agg["counts"],
+        panoramas=agg["panoramas"],
+        wall_s=round(wall, 3),
+        views_per_second=round(views / wall, 4) if todo and wall > 0 else None,
+        exit_code=code,
+        aggregate=agg,
+    )

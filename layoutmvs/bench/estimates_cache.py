@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +34,31 @@ from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.filekind import check_file
 from layoutmvs.io.jsonfile import parse_json_text, plain_json
 
-__all__ = ["FORMAT", "MAX_HEADER_BYTES", "cache_path", "read_estimates", "write_estimates"]
+__all__ = ["FORMAT", "MAX_HEADER_BYTES", "SavedEstimates", "cache_path", "read_estimates", "write_estimates"]
 
 FORMAT = "layoutmvs-room-solve-estimates-v1"
 #: The largest safetensors header (tensor table + JSON) read, in bytes (a 4-view room: about 10 kB).
 MAX_HEADER_BYTES = 64 * 2**20
 _WHAT = "--estimates-dir"
+
+
+@dataclass
+class SavedEstimates:
+    """One scene's consensus-scaled estimates, by view index (what the cache file holds).
+
+    Attributes:
+        meta: ``(id, room, T_world_cam, Layout2D)`` (the room solve's ``meta``).
+        estimates: the :class:`~layoutmvs.methods.base.ViewEstimate`.
+        sizes: the input ``(H, W)``.
+        seconds: the method's time.
+        consensus_s: the floor consensus's time for the scene.
+    """
+
+    meta: dict[int, tuple[Any, ...]] = field(default_factory=dict)
+    estimates: dict[int, Any] = field(default_factory=dict)
+    sizes: dict[int, tuple[int, int]] = field(default_factory=dict)
+    seconds: dict[int, float] = field(default_factory=dict)
+    consensus_s: float = 0.0
 
 
 def cache_path(estimates_dir: str | Path, method: str, layouts: str, scene_dir: str | Path) -> Path:
@@ -50,16 +70,16 @@ def _array(x: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x))
 
 
-def write_estimates(path: str | Path, saved: dict[str, Any], key: dict[str, Any]) -> Path:
-    """Write ``saved`` (``meta``, ``estimates``, ``sizes``, ``seconds``, ``consensus_s``) made for ``key``."""
+def write_estimates(path: str | Path, saved: SavedEstimates, key: dict[str, Any]) -> Path:
+    """Write ``saved`` made for ``key``."""
     # lazy: safetensors only when a cache is written
     from safetensors.numpy import save
 
     tensors: dict[str, np.ndarray] = {}
     views = []
-    for i in sorted(saved["meta"]):
-        pid, room, T, layout = saved["meta"][i]
-        est = saved["estimates"][i]
+    for i in sorted(saved.meta):
+        pid, room, T, layout = saved.meta[i]
+        est = saved.estimates[i]
         p = f"{int(i)}/"
         tensors[p + "T_world_cam"] = _array(T).astype(np.float64)
         tensors[p + "planes"] = _array(est.planes)
@@ -81,21 +101,21 @@ def write_estimates(path: str | Path, saved: dict[str, Any], key: dict[str, Any]
             d, c = curves[k]
             tensors[p + f"curves/{k}/distances"] = _array(d)
             tensors[p + f"curves/{k}/cost"] = _array(c)
-        H, W = saved["sizes"][i]
+        H, W = saved.sizes[i]
         views.append(
             {
                 "index": int(i),
                 "id": str(pid),
                 "room": None if room is None else str(room),
                 "size": [int(H), int(W)],
-                "seconds": float(saved["seconds"][i]),
+                "seconds": float(saved.seconds[i]),
                 "method": str(est.method),
                 "info": plain_json(est.info, digits=None),
                 "layout": {"height": int(layout.height), "width": int(layout.width)},
                 "curves": elements,
             }
         )
-    doc = {"format": FORMAT, "key": key, "consensus_s": float(saved["consensus_s"]), "views": views}
+    doc = {"format": FORMAT, "key": key, "consensus_s": float(saved.consensus_s), "views": views}
     data = save(tensors, metadata={"cache": json.dumps(doc, allow_nan=False)})
     return atomic_write(path, data)
 
@@ -106,8 +126,8 @@ def _bad(path: Path, why: str) -> InputError:
     )
 
 
-def read_estimates(path: str | Path, key: dict[str, Any]) -> dict[str, Any]:
-    """The ``saved`` dict :func:`write_estimates` wrote, checked against ``key``.
+def read_estimates(path: str | Path, key: dict[str, Any]) -> SavedEstimates:
+    """The :class:`SavedEstimates` :func:`write_estimates` wrote, checked against ``key``.
 
     Raises:
         FileNotFoundError: no file. InputError: anything else than a cache of this ``key`` (one line naming
@@ -144,10 +164,10 @@ def read_estimates(path: str | Path, key: dict[str, Any]) -> dict[str, Any]:
     if doc.get("key") != key:
         raise _bad(path, f"made for {doc.get('key')!r}, this run is {key!r}")
     try:
-        saved: dict[str, Any] = {"meta": {}, "estimates": {}, "sizes": {}, "seconds": {}}
+        saved = SavedEstimates()
         for v in doc["views"]:
             i = v["index"]
-            if not isinstance(i, int) or i in saved["meta"]:
+            if not isinstance(i, int) or i in saved.meta:
                 raise ValueError(f"view index {i!r} is not a new integer")
             p = f"{i}/"
             boundaries = {n: tensors.get(p + "layout/" + n) for n in ("ceiling_boundary", "floor_boundary")}
@@ -181,11 +201,11 @@ def read_estimates(path: str | Path, key: dict[str, Any]) -> dict[str, Any]:
             seconds = float(v["seconds"])
             if not math.isfinite(seconds):
                 raise ValueError(f"view {i}: seconds not finite")
-            saved["meta"][i] = (v["id"], room, T, layout)
-            saved["estimates"][i] = est
-            saved["sizes"][i] = (H, W)
-            saved["seconds"][i] = seconds
-        saved["consensus_s"] = float(doc["consensus_s"])
+            saved.meta[i] = (v["id"], room, T, layout)
+            saved.estimates[i] = est
+            saved.sizes[i] = (H, W)
+            saved.seconds[i] = seconds
+        saved.consensus_s = float(doc["consensus_s"])
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise _bad(path, f"malformed: {type(exc).__name__} {' '.join(str(exc).split())[:200]}") from None
     return saved

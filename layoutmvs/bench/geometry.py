@@ -14,6 +14,7 @@ import resource
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, cast
 
 import torch
@@ -60,9 +61,24 @@ def box_room_elements(
     return normals, distances, index
 
 
+@dataclass(frozen=True)
+class _WarpInputs:
+    """A cost volume's inputs: source ``features (B, V, C, H, W)``, the box room's element ``normals`` and
+    per-pixel ``index``, the depth hypotheses ``hyp (B, D)``, the poses ``T_src_ref (B, V, 4, 4)``, and the
+    image size."""
+
+    features: torch.Tensor
+    normals: torch.Tensor
+    index: torch.Tensor
+    hyp: torch.Tensor
+    T_src_ref: torch.Tensor
+    height: int
+    width: int
+
+
 def _inputs(
     batch: int, views: int, channels: int, height: int, depths: int, seed: int, device: str = "cpu"
-) -> dict[str, Any]:
+) -> _WarpInputs:
     gen = torch.Generator().manual_seed(seed)
     width = 2 * height
     normals, _, index = box_room_elements(height, width, (5.0, 4.0), 2.8, (2.2, 1.7, 1.5))
@@ -70,22 +86,23 @@ def _inputs(
     offset = (torch.rand(batch, views, 3, generator=gen) - 0.5) * torch.tensor([1.5, 1.5, 0.2])
     T_world_src = yaw_pose(yaw, offset)
     T_world_ref = yaw_pose(torch.zeros(batch), torch.zeros(batch, 3))
-    tensors = {
-        "features": torch.randn(batch, views, channels, height, width, generator=gen),
-        "normals": normals[None].expand(batch, -1, -1).contiguous(),
-        "index": index[None].expand(batch, -1, -1).contiguous(),
-        "hyp": torch.linspace(0.3, 10.0, depths)[None].expand(batch, -1).contiguous(),
-        "T_src_ref": relative_pose(T_world_src, T_world_ref),
-    }
-    return {**{k: v.to(device) for k, v in tensors.items()}, "height": height, "width": width}
+    return _WarpInputs(
+        features=torch.randn(batch, views, channels, height, width, generator=gen).to(device),
+        normals=normals[None].expand(batch, -1, -1).contiguous().to(device),
+        index=index[None].expand(batch, -1, -1).contiguous().to(device),
+        hyp=torch.linspace(0.3, 10.0, depths)[None].expand(batch, -1).contiguous().to(device),
+        T_src_ref=relative_pose(T_world_src, T_world_ref).to(device),
+        height=height,
+        width=width,
+    )
 
 
-def _run(variant: str, x: dict[str, Any], chunk_size: int | None) -> torch.Tensor:
+def _run(variant: str, x: _WarpInputs, chunk_size: int | None) -> torch.Tensor:
     if variant == "layout":
-        grids, valid = layout_homography_grids(x["normals"], x["index"], x["hyp"], x["T_src_ref"])
+        grids, valid = layout_homography_grids(x.normals, x.index, x.hyp, x.T_src_ref)
     else:
-        grids, valid = sphere_sweep_grids(x["height"], x["width"], x["hyp"], x["T_src_ref"])
-    return warp_volume(x["features"], grids, valid, chunk_size=chunk_size)
+        grids, valid = sphere_sweep_grids(x.height, x.width, x.hyp, x.T_src_ref)
+    return warp_volume(x.features, grids, valid, chunk_size=chunk_size)
 
 
 def _peak_rss_mb() -> float:

@@ -58,7 +58,11 @@ def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, tr
     }
 
 
-def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
+def _storey(
+    folder: Path, layouts: str, height: int, seed: int, cross_room: bool
+) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """One storey's row of the payload, and its largest component's estimated and true positions and yaws
+    (``est_xy``, ``est_yaw``, ``true_xy``, ``true_yaw``: pooled over the storeys by :func:`bench_register`)."""
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
@@ -101,8 +105,7 @@ def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool
         "pairs_dropped": sum(p.status == "dropped" for p in rec.pairs),
         "largest_component": pose_errors(est, eyaw, txy, tyaw),
         "seconds_per_panorama": rec.seconds_per_panorama,
-        "_errors": (est, eyaw, txy, tyaw),
-    }
+    }, (est, eyaw, txy, tyaw)
 
 
 def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
@@ -175,8 +178,8 @@ def bench_register(
         folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
         if not folders:
             raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
-        per = [_storey(f, layouts, height, seed, cross_room) for f in folders]
-        parts = [p.pop("_errors") for p in per]
+        runs = [_storey(f, layouts, height, seed, cross_room) for f in folders]
+        per, parts = [row for row, _ in runs], [errors for _, errors in runs]
         n = sum(p["panoramas"] for p in per)
         big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
         pos, yaw = [], []

@@ -36,14 +36,15 @@ import os
 import statistics
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from layoutmvs.bench.estimates_cache import cache_path, read_estimates, write_estimates
+from layoutmvs.bench.estimates_cache import SavedEstimates, cache_path, read_estimates, write_estimates
 from layoutmvs.io.hashing import file_sha256
 
 __all__ = [
@@ -209,7 +210,57 @@ def _prior_state(est: Any, layout: Any) -> Any:
     return out
 
 
-def solve_states(meta: dict[int, tuple[Any, ...]], estimates: dict[int, Any], room_solve: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class SolvedStates:
+    """:func:`solve_states`: per state (``prior``, ``consensus``, ``room_solve``) the estimates by view index,
+    the room solve's groups (its ``summary.json`` entries) and its time."""
+
+    states: Mapping[str, dict[int, Any]]
+    groups: list[dict[str, Any]]
+    solve_s: float
+
+
+@dataclass(frozen=True)
+class SceneRun:
+    """:func:`scene_states`: one scene's states, with what scoring them needs.
+
+    Attributes:
+        scene: the scene (read without images).
+        sizes, meta: per view index its input ``(H, W)`` and ``(id, room, T_world_cam, Layout2D)``.
+        states, groups: :class:`SolvedStates`'s.
+        seconds: ``method`` (per view index), ``consensus`` and ``room_solve`` (the scene's) times.
+    """
+
+    scene: Any
+    sizes: Mapping[int, tuple[int, int]]
+    meta: Mapping[int, tuple[Any, ...]]
+    states: Mapping[str, dict[int, Any]]
+    groups: list[dict[str, Any]]
+    seconds: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class ViewScore:
+    """One view's figures in one state (:func:`score_states`): depth RMSE, scale error, coherency over every
+    pixel and over the covisible ones (``None``: alone in its room)."""
+
+    depth_rmse: float
+    scale_error: float
+    coherency: float | None
+    coherency_covisible: float | None
+
+
+@dataclass(frozen=True)
+class StateScores:
+    """One state's scores of one scene: signed wall errors per view index and matched wall, per view
+    :class:`ViewScore` (in view order) and one error per fused world wall of the room solve."""
+
+    errors: Mapping[int, Mapping[int, float]]
+    rows: list[ViewScore]
+    fused: list[float]
+
+
+def solve_states(meta: dict[int, tuple[Any, ...]], estimates: dict[int, Any], room_solve: Any) -> SolvedStates:
     """The ``prior`` / ``consensus`` / ``room_solve`` states of consensus-scaled estimates (not changed)."""
     # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.pipeline.room_solve import room_solve_for_estimates
@@ -220,11 +271,7 @@ def solve_states(meta: dict[int, tuple[Any, ...]], estimates: dict[int, Any], ro
     groups = room_solve_for_estimates(meta, after, room_solve)
     solve_s = time.perf_counter() - t0
     prior = {i: _prior_state(est, meta[i][3]) for i, est in consensus.items()}
-    return {
-        "states": {"prior": prior, "consensus": consensus, "room_solve": after},
-        "groups": groups,
-        "solve_s": solve_s,
-    }
+    return SolvedStates({"prior": prior, "consensus": consensus, "room_solve": after}, groups, solve_s)
 
 
 def scene_states(
@@ -234,7 +281,7 @@ def scene_states(
     seed: int,
     room_solve: Any = None,
     estimates_dir: str | Path | None = None,
-) -> dict[str, Any]:
+) -> SceneRun:
     """Estimate every view of one scene, then the ``prior`` / ``consensus`` / ``room_solve`` states and timings.
 
     ``estimates_dir``: keep the method's consensus-scaled estimates there (one safetensors file per scene,
@@ -281,34 +328,29 @@ def scene_states(
         }
         t0 = time.perf_counter()
         consensus_for_estimates(meta, estimates, cfg.consensus.tol)
-        saved = {
-            "meta": meta,
-            "estimates": estimates,
-            "sizes": {i: plan.views[i].size for i in meta},
-            "seconds": seconds,
-            "consensus_s": time.perf_counter() - t0,
-        }
+        sizes = {i: plan.views[i].size for i in meta}
+        saved = SavedEstimates(meta, estimates, sizes, seconds, time.perf_counter() - t0)
         if cache is not None and key is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
             write_estimates(cache, saved, key)
-    solved = solve_states(saved["meta"], saved["estimates"], room_solve or RoomSolveConfig())
-    return {
-        "scene": read_scene(scene_dir, load_images=False),
-        "sizes": saved["sizes"],
-        "meta": saved["meta"],
-        "states": solved["states"],
-        "groups": solved["groups"],
-        "seconds": {"method": saved["seconds"], "consensus": saved["consensus_s"], "room_solve": solved["solve_s"]},
-    }
+    solved = solve_states(saved.meta, saved.estimates, room_solve or RoomSolveConfig())
+    return SceneRun(
+        scene=read_scene(scene_dir, load_images=False),
+        sizes=saved.sizes,
+        meta=saved.meta,
+        states=solved.states,
+        groups=solved.groups,
+        seconds={"method": saved.seconds, "consensus": saved.consensus_s, "room_solve": solved.solve_s},
+    )
 
 
-def score_states(run: dict[str, Any]) -> dict[str, Any]:
+def score_states(run: SceneRun) -> dict[str, StateScores]:
     """Per state: wall errors (per view, fused), coherency, depth RMSE, scale error of one scene."""
     # lazy: keeps this module free of PIL, kornia, shapely until it is needed
     from layoutmvs.eval.layout3d_eval import true_layout_range
     from layoutmvs.metrics import depth_rmse
 
-    scene, meta, states = run["scene"], run["meta"], run["states"]
+    scene, meta, states = run.scene, run.meta, run.states
     rooms = {r.id: r for r in scene.rooms}
     idx = sorted(meta)
     layouts = {i: meta[i][3] for i in idx}
@@ -319,10 +361,10 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
         matches[i] = wall_matches(poses[i], states["prior"][i].planes, layouts[i], room.floor_polygon)
     truth = {}
     for i in idx:
-        H, W = run["sizes"][i]
+        H, W = run.sizes[i]
         truth[i] = true_layout_range(scene.panoramas[i], rooms[scene.panoramas[i].room], H, W)
     masks = _covisible(truth, poses)
-    out: dict[str, Any] = {}
+    out: dict[str, StateScores] = {}
     for name, st in states.items():
         errs = {i: wall_errors(poses[i], st[i].planes, matches[i]) for i in idx}
         ranges = _ranges(st, layouts, poses)
@@ -332,14 +374,14 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
         for i in idx:
             true_h = float(poses[i][2, 3]) - rooms[scene.panoramas[i].room].floor_z
             rows.append(
-                {
-                    "depth_rmse": depth_rmse(ranges[i].to(torch.float64), truth[i]),
-                    "scale_error": abs(float(st[i].planes[1, 3]) - true_h),
-                    "coherency": coh.get(i),
-                    "coherency_covisible": coh_vis.get(i),
-                }
+                ViewScore(
+                    depth_rmse=depth_rmse(ranges[i].to(torch.float64), truth[i]),
+                    scale_error=abs(float(st[i].planes[1, 3]) - true_h),
+                    coherency=coh.get(i),
+                    coherency_covisible=coh_vis.get(i),
+                )
             )
-        out[name] = {"errors": errs, "rows": rows}
+        out[name] = StateScores(errs, rows, [])
     # fused: one error per world wall of the room solve (its elements' world_plane)
     fused: dict[str, list[float]] = {name: [] for name in states}
     walls: dict[tuple[str, int], list[tuple[int, int]]] = {}
@@ -353,10 +395,10 @@ def score_states(run: dict[str, Any]) -> dict[str, Any]:
                 walls.setdefault((str(room), el["room_plane"]), []).append((i, e - 2))
     for members in walls.values():
         for name in states:
-            signed = [out[name]["errors"][i][k] for i, k in members]
+            signed = [out[name].errors[i][k] for i, k in members]
             fused[name].append(abs(statistics.fmean(signed)))
     for name in states:
-        out[name]["fused"] = fused[name]
+        out[name].fused.extend(fused[name])
     return out
 
 
@@ -434,22 +476,22 @@ def bench_room_solve(
                             name,
                             {k: [] for k in ("per_view", "gated", "fused", *_ROW_METRICS)},
                         )
-                        p["per_view"] += [abs(e) for errs in sc["errors"].values() for e in errs.values()]
-                        prior_errs = scored["prior"]["errors"]
+                        p["per_view"] += [abs(e) for errs in sc.errors.values() for e in errs.values()]
+                        prior_errs = scored["prior"].errors
                         p["gated"] += [
                             abs(e)
-                            for i, errs in sc["errors"].items()
+                            for i, errs in sc.errors.items()
                             for k, e in errs.items()
                             if abs(prior_errs[i][k]) < GATE
                         ]
-                        p["fused"] += sc["fused"]
-                        for row in sc["rows"]:
+                        p["fused"] += sc.fused
+                        for row in sc.rows:
                             for m in _ROW_METRICS:
-                                p[m].append(row[m])
-                    secs["method"] += list(run["seconds"]["method"].values())
-                    secs["room_solve"].append(run["seconds"]["room_solve"])
-                    secs["consensus"].append(run["seconds"]["consensus"])
-                    for g in run["groups"]:
+                                p[m].append(getattr(row, m))
+                    secs["method"] += list(run.seconds["method"].values())
+                    secs["room_solve"].append(run.seconds["room_solve"])
+                    secs["consensus"].append(run.seconds["consensus"])
+                    for g in run.groups:
                         if g.get("solved"):
                             iters.append(g["iterations"])
                             solved_walls.append(g["walls"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from typing import TYPE_CHECKING
 
@@ -155,17 +156,18 @@ def _run(args: argparse.Namespace) -> int:
         threads=args.threads,
         quiet=args.quiet,
     )
-    if result["exit_code"] not in (0, None):
-        print(f"layoutmvs batch: the {args.launcher} launch exited with code {result['exit_code']}", file=sys.stderr)
-    c, r = result["counts"], result["run"]
-    rate = result["views_per_second"]
+    code = result.exit_code
+    if code != 0:
+        print(f"layoutmvs batch: the {args.launcher} launch exited with code {code}", file=sys.stderr)
+    c, r = result.counts, result.run
+    rate = result.views_per_second
     line = (
         f"{args.out}: {c['done']} of {c['scenes']} scene(s) done, {c['failed']} failed, {c['pending'] + c['stale']} "
-        f"left; this run: {r['done']} done, {r['failed']} failed, {r['skipped']} skipped in {result['wall_s']:.1f} s"
+        f"left; this run: {r.done} done, {r.failed} failed, {r.skipped} skipped in {result.wall_s:.1f} s"
         + (f" ({rate:.3f} views/s)" if rate else "")
         + "; batch.json and table.md written"
     )
-    emit(args, [line], {k: v for k, v in result.items() if k != "aggregate"})
-    if result["exit_code"] not in (0, None):
-        return result["exit_code"] if result["exit_code"] in (1, 2) else 1
+    emit(args, [line], {k: v for k, v in dataclasses.asdict(result).items() if k != "aggregate"})
+    if code != 0:
+        return code if code in (1, 2) else 1
     return 3 if c["failed"] else 0

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TypedDict
 
 from layoutmvs.cli.options import add_output_options, emit
 
@@ -51,18 +51,39 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def plan_options(args: argparse.Namespace) -> dict[str, Any]:
+class PlanOptions(TypedDict, total=False):
+    """The storey plan's options given on the command line (:data:`~layoutmvs.fusion.plan.PLAN_OPTIONS`)."""
+
+    manhattan: bool
+    wall_thickness: float
+    merge_open_plan: bool
+
+
+class _FuseOptions(TypedDict):
+    """:func:`~layoutmvs.fusion.fuse.fuse_records`'s options as ``layoutmvs fuse`` gives them."""
+
+    tol: float
+    angle_tol: float
+    min_overlap: float
+    room_overlap: float
+    inferred_weight: float
+    room_vote: float
+    mode: str
+
+
+def plan_options(args: argparse.Namespace) -> PlanOptions:
     """The plan options given (those left at their defaults are not passed, so fingerprints stay as they were)."""
-    given = {
-        "manhattan": args.manhattan,
-        "wall_thickness": args.wall_thickness,
-        "merge_open_plan": args.merge_open_plan,
-    }
-    defaults = {"manhattan": False, "wall_thickness": 0.15, "merge_open_plan": True}
-    return {k: v for k, v in given.items() if v != defaults[k]}
+    out = PlanOptions()
+    if args.manhattan is not False:
+        out["manhattan"] = args.manhattan
+    if args.wall_thickness != 0.15:
+        out["wall_thickness"] = args.wall_thickness
+    if args.merge_open_plan is not True:
+        out["merge_open_plan"] = args.merge_open_plan
+    return out
 
 
-def _options(args: argparse.Namespace) -> dict[str, Any]:
+def _options(args: argparse.Namespace) -> _FuseOptions:
     return {
         "tol": args.tol,
         "angle_tol": args.angle_tol,

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from collections.abc import Callable
+from typing import TypedDict
 
 from layoutmvs.cli.options import add_output_options, emit, progress_logger
 
@@ -207,7 +208,22 @@ def _poses(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sfm_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+class _SfmOptions(TypedDict):
+    """:func:`~layoutmvs.importers.sfm_import.import_sfm`'s options as ``import colmap`` / ``import opensfm``
+    give them."""
+
+    units: str | None
+    camera_height: float | None
+    level_tol_deg: float
+    max_tilt_deg: float
+    resample: bool
+    max_width: int
+    name: str | None
+    overwrite: bool
+    log: Callable[[str], None] | None
+
+
+def _sfm_kwargs(args: argparse.Namespace) -> _SfmOptions:
     return {
         "units": args.units,
         "camera_height": args.camera_height,

@@ -53,7 +53,7 @@ def _run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         max_width=args.max_width,
     )
-    lines = [f"wrote {result['index']} ({len(result['figures'])} pictures); open it in a browser"]
-    lines += [f"note: {n}" for n in result.get("notes", [])]
-    emit(args, lines, {k: result[k] for k in ("index", "reconstructions", "ground_truth", "notes")})
+    lines = [f"wrote {result.index} ({len(result.figures)} pictures); open it in a browser"]
+    lines += [f"note: {n}" for n in result.notes]
+    emit(args, lines, {k: getattr(result, k) for k in ("index", "reconstructions", "ground_truth", "notes")})
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from layoutmvs.cli.options import add_output_options, emit
 
@@ -35,10 +36,10 @@ def _run(args: argparse.Namespace) -> int:
     from layoutmvs.report.view3d import write_view
 
     result = write_view(args.recon_dir, args.out, scene_dir=args.scene, overwrite=args.overwrite)
-    how = " (fused for the page with fuse's defaults)" if result["fused_here"] else ""
+    how = " (fused for the page with fuse's defaults)" if result.fused_here else ""
     line = (
-        f"wrote {result['index']} ({result['bytes'] / 1e6:.1f} MB, self-contained): {len(result['rooms'])} room(s)"
-        f"{how}, {len(result['views'])} view(s), lengths in {result['units_note']}"
+        f"wrote {result.index} ({result.bytes / 1e6:.1f} MB, self-contained): {len(result.rooms)} room(s)"
+        f"{how}, {len(result.views)} view(s), lengths in {result.units_note}"
     )
-    emit(args, [line], result)
+    emit(args, [line], dataclasses.asdict(result))
     return 0

@@ -100,7 +100,7 @@ class TourInputs:
     poses: str | None
     source: str
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> dict[str, str | None]:
         return {"panos_dir": self.panos_dir, "poses": self.poses, "source": self.source}
 
 

@@ -26,6 +26,7 @@ swapped in whole, replaced only with ``overwrite`` and only when it is a report 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +55,24 @@ from .collect import (
 from .html import esc, figure, fmt, note, page, section, table
 from .room_plan import room_solve_section
 
-__all__ = ["REPORT_KIND", "write_report"]
+__all__ = ["REPORT_KIND", "ReportWritten", "write_report"]
+
+
+@dataclass(frozen=True)
+class ReportWritten:
+    """:func:`write_report`: the report folder and its ``index``, the ``figures`` written (relative paths), the
+    ``panoramas`` and ``reconstructions`` (labels) shown, whether the ``ground_truth`` and the ``room_solve``
+    are drawn, and the ``notes`` (what could not be shown, and why)."""
+
+    out: str
+    index: str
+    figures: list[str]
+    panoramas: list[str]
+    reconstructions: list[str]
+    ground_truth: bool
+    room_solve: bool
+    notes: list[str]
+
 
 #: The manifest kind of a report folder.
 REPORT_KIND = "report"
@@ -460,7 +478,7 @@ def write_report(
     compare: Sequence[str | Path] = (),
     overwrite: bool = False,
     max_width: int = 1024,
-) -> dict[str, Any]:
+) -> ReportWritten:
     """Write the report of ``recon_dir`` to ``out_dir`` (see the module docstring).
 
     Args:
@@ -473,8 +491,8 @@ def write_report(
         max_width: the widest panorama picture (columns; larger images are shrunk).
 
     Returns:
-        ``{"out", "index", "figures", "panoramas", "reconstructions", "ground_truth", "room_solve"`` (whether
-        the room solve is drawn), ``"notes"}``.
+        :class:`ReportWritten` (``out``, ``index``, ``figures``, ``panoramas``, ``reconstructions``,
+        ``ground_truth``, ``room_solve``: whether the room solve is drawn, ``notes``).
 
     Raises:
         FileNotFoundError, ValueError: not a reconstruction, a scene or a compared reconstruction that
@@ -550,13 +568,13 @@ def write_report(
         (tmp / "index.html").write_text(html_text, encoding="utf-8")
         written = sorted(p.relative_to(tmp).as_posix() for p in img.iterdir())
     out = Path(out_dir)
-    return {
-        "out": str(out),
-        "index": str(out / "index.html"),
-        "figures": written,
-        "panoramas": list(main.records),
-        "reconstructions": [r.label for r in recons],
-        "ground_truth": any(t.layout_range is not None for t in truths.values()),
-        "room_solve": solve is not None,
-        "notes": notes,
-    }
+    return ReportWritten(
+        out=str(out),
+        index=str(out / "index.html"),
+        figures=written,
+        panoramas=list(main.records),
+        reconstructions=[r.label for r in recons],
+        ground_truth=any(t.layout_range is not None for t in truths.values()),
+        room_solve=solve is not None,
+        notes=notes,
+    )

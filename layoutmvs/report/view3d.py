@@ -21,6 +21,7 @@ The scene's data is embedded as JSON (``<script type="application/json" id="layo
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
@@ -31,7 +32,23 @@ from layoutmvs.fusion.formats import FusedScene, read_fused, require, room_figur
 from layoutmvs.io.outdir import check_output, staged_output
 from layoutmvs.text import area, html_text, length, unit_name
 
-__all__ = ["VIEW_KIND", "VIEW_WRITTEN_BY", "view_data", "view_figure", "view_page", "write_view"]
+__all__ = ["VIEW_KIND", "VIEW_WRITTEN_BY", "ViewWritten", "view_data", "view_figure", "view_page", "write_view"]
+
+
+@dataclass(frozen=True)
+class ViewWritten:
+    """:func:`write_view`: the page's folder, ``index`` and size in ``bytes``, the rooms and views it shows,
+    its units (and their note), and whether the reconstruction was fused for the page (``fused_here``)."""
+
+    out: str
+    index: str
+    bytes: int
+    rooms: list[str]
+    views: list[str]
+    units: str
+    units_note: str
+    fused_here: bool
+
 
 #: The manifest kind of a ``layoutmvs view`` folder.
 VIEW_KIND = "view"
@@ -406,7 +423,7 @@ def write_view(
     out_dir: str | Path,
     scene_dir: str | Path | None = None,
     overwrite: bool = False,
-) -> dict[str, Any]:
+) -> ViewWritten:
     """Write ``out_dir/index.html`` (staged: the folder is complete or absent; manifest kind ``view``).
 
     Args:
@@ -415,7 +432,8 @@ def write_view(
         scene_dir: the scene, for its units (default: the folder the summary names).
 
     Returns:
-        ``{"out", "index", "bytes", "rooms", "views", "units", "units_note", "fused_here"}``.
+        :class:`ViewWritten` (``out``, ``index``, ``bytes``, ``rooms``, ``views``, ``units``, ``units_note``,
+        ``fused_here``).
     """
 
     require("plotly", "view", "layoutmvs view")
@@ -427,13 +445,13 @@ def write_view(
     with staged_output(out_dir, VIEW_KIND, overwrite, inputs=inputs) as tmp:
         (tmp / "index.html").write_text(text, encoding="utf-8")
     index = Path(out_dir) / "index.html"
-    return {
-        "out": str(out_dir),
-        "index": str(index),
-        "bytes": index.stat().st_size,
-        "rooms": [str(r["id"]) for r in fused.rooms],
-        "views": fused.recon.ids,
-        "units": fused.units,
-        "units_note": fused.units_note,
-        "fused_here": fused.fused_here,
-    }
+    return ViewWritten(
+        out=str(out_dir),
+        index=str(index),
+        bytes=index.stat().st_size,
+        rooms=[str(r["id"]) for r in fused.rooms],
+        views=list(fused.recon.ids),
+        units=fused.units,
+        units_note=fused.units_note,
+        fused_here=fused.fused_here,
+    )

@@ -264,14 +264,14 @@ class LayoutSystem(BaseSystem):
 
     def predict_step(
         self, batch: MVSBatch | torch.Tensor, batch_idx: int = 0, dataloader_idx: int = 0
-    ) -> dict[str, Any]:
+    ) -> dict[str, torch.Tensor]:
         """The network's outputs for the reference views ``batch.reference_images`` (or ``(B, 3, H, W)`` images)."""
         if isinstance(batch, MVSBatch):
-            return cast(dict[str, Any], self(batch.reference_images))
+            return cast(dict[str, torch.Tensor], self(batch.reference_images))
         if not isinstance(batch, torch.Tensor) or batch.ndim != 4:
             got = tuple(batch.shape) if isinstance(batch, torch.Tensor) else type(batch).__name__
             raise TypeError(f"predict_step: expected an MVSBatch or (B, 3, H, W) images, got {got}")
-        return cast(dict[str, Any], self(batch))
+        return cast(dict[str, torch.Tensor], self(batch))
 
     # ---------------------------------------------------------------- metrics
 

@@ -53,7 +53,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -442,7 +442,7 @@ class MVLayoutSystem(BaseSystem):
             metrics["depth_rmse"] = (torch.sqrt(((rng - gt)[mask] ** 2).mean()), B)
         return metrics
 
-    def predict_step(self, batch: MVSBatch, batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, Any]:
+    def predict_step(self, batch: MVSBatch, batch_idx: int = 0, dataloader_idx: int = 0) -> dict[str, torch.Tensor]:
         """The MVS outputs of an inference batch: an :class:`~layoutmvs.data.mvs_batch.MVSBatch` with ``images``,
         ``T_src_ref``, ``elements`` (their ``unit_distances`` are the 2D layout's distances at camera height 1,
         which a checkpoint with ``mvs.hypotheses="scale"`` needs) and, optionally, ``reference_labels`` (the
@@ -451,6 +451,6 @@ class MVLayoutSystem(BaseSystem):
             raise TypeError(f"predict_step: expected an MVSBatch, got {type(batch).__name__}")
         el = batch.require("elements", "predict_step")
         return cast(
-            dict[str, Any],
+            dict[str, torch.Tensor],
             self(batch.images, batch.T_src_ref, el.normals, el.index, batch.reference_labels, el.unit_distances),
         )

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from layoutmvs.bench.estimates_cache import read_estimates, write_estimates
+from layoutmvs.bench.estimates_cache import SavedEstimates, read_estimates, write_estimates
 from layoutmvs.bench.room_solve import bench_room_solve, wall_errors, wall_matches
 from layoutmvs.cli.main import main
 from layoutmvs.errors import InputError
@@ -158,23 +158,17 @@ def test_the_cache_round_trips_every_field(tmp_path: Path):
     E = len(planes)
     est = ViewEstimate(planes, np.arange(E) % 2 == 0, rng.random(E), "photometric", {"scale": None, "x": [1, 2.5]})
     est.evidence = {"curves": {0: (rng.random(7), rng.random(7)), 1: (rng.random(7), rng.random(7))}}
-    saved = {
-        "meta": {2: ("p2", "r0", T, layout)},
-        "estimates": {2: est},
-        "sizes": {2: (32, 64)},
-        "seconds": {2: 0.125},
-        "consensus_s": 0.5,
-    }
+    saved = SavedEstimates({2: ("p2", "r0", T, layout)}, {2: est}, {2: (32, 64)}, {2: 0.125}, 0.5)
     key = {"method": "photometric", "layouts": "true", "scene": "s", "seed": 1, "scene_json_sha256": "ab"}
     path = write_estimates(tmp_path / "c.safetensors", saved, key)
     back = read_estimates(path, key)
-    assert back["sizes"] == saved["sizes"] and back["seconds"] == saved["seconds"] and back["consensus_s"] == 0.5
-    pid, room, T2, lay2 = back["meta"][2]
+    assert back.sizes == saved.sizes and back.seconds == saved.seconds and back.consensus_s == 0.5
+    pid, room, T2, lay2 = back.meta[2]
     assert (pid, room) == ("p2", "r0") and np.array_equal(T2, T) and T2.dtype == np.float64
     for name in ("corners", "occluded", "floor_boundary"):
         assert np.array_equal(getattr(lay2, name), getattr(layout, name))
     assert lay2.ceiling_boundary is None and (lay2.height, lay2.width) == (32, 64)
-    e2 = back["estimates"][2]
+    e2 = back.estimates[2]
     for name in ("planes", "measured", "confidence"):
         assert (
             np.array_equal(getattr(e2, name), getattr(est, name))

@@ -200,10 +200,10 @@ def test_without_a_scene_the_page_says_so_and_still_draws(demo: Path, tmp_path: 
     summary["scene"] = str(tmp_path / "gone")
     (rec / "summary.json").write_text(json.dumps(summary))
     result = write_report(rec, tmp_path / "rep")
-    assert not result["ground_truth"]
+    assert not result.ground_truth and result.index == str(tmp_path / "rep" / "index.html")
     text = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
     assert "pass --scene" in text and "view_p0_layout.jpg" in text and "view_p0_error.png" not in text
-    assert result["panoramas"] == ["p0", "p1"]
+    assert result.panoramas == ["p0", "p1"] and "view_p0_layout.jpg" in " ".join(result.figures)
 
 
 @pytest.mark.slow

@@ -55,7 +55,7 @@ def test_the_section_draws_each_room_and_escapes_its_name(solved: tuple[Path, Pa
 
     scene_dir, rec = solved
     result = write_report(rec, tmp_path / "rep", scene_dir=scene_dir, max_width=128)
-    assert result["room_solve"] is True and "img/room_solve_0.png" in result["figures"]
+    assert result.room_solve is True and "img/room_solve_0.png" in result.figures
     html = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
     section = html[html.index('<section id="room-solve">') :]
     section = section[: section.index("</section>")]
