@@ -428,3 +428,18 @@ def test_the_exit_code_of_a_rerun_comes_from_the_folders_not_tour_json(tour, tmp
     (copy / "tour.json").write_text(json.dumps(data))
     assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-q", "-o", "height=64"]) == 0
     assert read_tour(copy)["steps"]["reconstruct"]["failed"] == []
+
+
+def test_a_step_entry_round_trips_through_its_type() -> None:
+    from layoutmvs.pipeline.tour_record import TourStep
+
+    entry = {"status": "done", "line": "wrote x", "fingerprint": "ab", "seconds": 1.25, "panoramas": 3, "scale": 0.5}
+    step = TourStep.from_json(entry)
+    assert (step.status, step.line, step.fingerprint, step.seconds) == ("done", "wrote x", "ab", 1.25)
+    assert dict(step.figures) == {"panoramas": 3, "scale": 0.5} and step.to_json() == entry
+    skipped = {"status": "skipped", "line": "POSES is a scene folder: s", "scene": "s"}  # no fingerprint, no time
+    assert TourStep.from_json(skipped).fingerprint is None and TourStep.from_json(skipped).to_json() == skipped
+    odd = {"status": "done", "line": "x", "fingerprint": "f", "seconds": None}  # kept as the file had it
+    assert TourStep.from_json(odd).seconds is None and TourStep.from_json(odd).to_json() == odd
+    with pytest.raises(TypeError):
+        step.figures["scale"] = 1.0  # type: ignore[index]  # read-only
