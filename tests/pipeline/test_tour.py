@@ -372,8 +372,8 @@ def test_the_scale_probe_always_measures(scene_dir: Path, monkeypatch, method: s
 
     monkeypatch.setattr(recon_mod, "reconstruct_scene", fake)
     cfg = TourConfig(reconstruct=ReconstructConfig(method=method), camera_height=1.5)
-    probe = metric_scale(scene_dir, cfg, wide=False)
-    assert probe.scale == pytest.approx(0.75) and probe.probe_camera_height == pytest.approx(2.0)
+    found = metric_scale(scene_dir, cfg, wide=False)
+    assert found.scale == pytest.approx(0.75) and found.probe_camera_height == pytest.approx(2.0)
     assert seen == [probe]
     # a held-out single-view method, registered by a user: never trusted to measure either
     register_method("my_single_view", make_mono, options=MonoOptions, needs_sources=False)
