@@ -203,7 +203,8 @@ def test_the_typed_registration_is_the_file_written(tmp_path, pair_scene):
     out = tmp_path / "scene"
     reg = lm.register(panos, out, layouts_dir=str(lays), camera_height=1.5)
     written = json.loads((out / "registration.json").read_text())
-    assert reg.to_json(scene=False) == written and reg.to_json() == {**written, "scene": str(out)}
+    assert json.loads(json.dumps(reg.to_json(scene=False))) == written  # the typed record is the file's
+    assert json.loads(json.dumps(reg.to_json())) == {**written, "scene": str(out)}
     assert reg.scene == out and reg.units == "m" and reg.camera_height == 1.5 and reg.unregistered == []
     assert [p.id for p in reg.panoramas] == ["a", "b"] and all(p.registered for p in reg.panoramas)
     assert reg.panoramas[1].x == written["panoramas"][1]["x"] and reg.components[0].offset_x is not None
