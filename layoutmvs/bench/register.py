@@ -58,7 +58,11 @@ def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, tr
     }
 
 
-def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
+def _storey(
+    folder: Path, layouts: str, height: int, seed: int, cross_room: bool
+) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """One storey's row of the payload, and its largest component's estimated and true positions and yaws
+    (``est_xy``, ``est_yaw``, ``true_xy``, ``true_yaw``: pooled over the storeys by :func:`bench_register`)."""
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
     from layoutmvs.pipeline.register import RegisterConfig, register_panoramas
@@ -77,32 +81,31 @@ def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool
     )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
         rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
-    rows = {r["id"]: r for r in rec["panoramas"]}
+    rows = {r.id: r for r in rec.panoramas}
     true_pose = {p.id: p.T_world_cam for p in truth.panoramas}
-    big = rec["components"][0]["panoramas"] if rec["components"] else []
-    est = np.array([[rows[i]["x"], rows[i]["y"]] for i in big]).reshape(-1, 2)
-    eyaw = np.radians([rows[i]["yaw_deg"] for i in big])
+    big = rec.components[0].panoramas if rec.components else ()
+    est = np.array([[rows[i].x, rows[i].y] for i in big], dtype=np.float64).reshape(-1, 2)
+    eyaw = np.radians(np.array([rows[i].yaw_deg for i in big], dtype=np.float64))
     txy = np.array([true_pose[i][:2, 3] / cam_h for i in big]).reshape(-1, 2)
     tyaw = np.array([math.atan2(true_pose[i][1, 0], true_pose[i][0, 0]) for i in big])
-    n = len(rec["panoramas"])
+    n = len(rec.panoramas)
     rooms = {p.room for p in truth.panoramas}
     big_rooms = {p.room for p in truth.panoramas if p.id in set(big)}
     return {
         "storey": folder.name,
         "panoramas": n,
         "rooms": len(rooms),
-        "components": len(rec["components"]),
-        "component_sizes": [len(c["panoramas"]) for c in rec["components"]],
-        "unregistered": len(rec["unregistered"]),
+        "components": len(rec.components),
+        "component_sizes": [len(c.panoramas) for c in rec.components],
+        "unregistered": len(rec.unregistered),
         "largest_component_fraction": round(len(big) / n, 4),
         "largest_component_rooms": len(big_rooms),
-        "pairs": len(rec["pairs"]),
-        "pairs_kept": sum(p["status"] == "kept" for p in rec["pairs"]),
-        "pairs_dropped": sum(p["status"] == "dropped" for p in rec["pairs"]),
+        "pairs": len(rec.pairs),
+        "pairs_kept": sum(p.status == "kept" for p in rec.pairs),
+        "pairs_dropped": sum(p.status == "dropped" for p in rec.pairs),
         "largest_component": pose_errors(est, eyaw, txy, tyaw),
-        "seconds_per_panorama": rec["seconds_per_panorama"],
-        "_errors": (est, eyaw, txy, tyaw),
-    }
+        "seconds_per_panorama": rec.seconds_per_panorama,
+    }, (est, eyaw, txy, tyaw)
 
 
 def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
@@ -124,8 +127,8 @@ def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[s
     out: dict[str, Any] = {
         "truth": {"x": round(float(truth_t[0]), 4), "y": round(float(truth_t[1]), 4), "yaw_deg": round(truth_yaw, 3)},
         "seconds_per_panorama": round((time.perf_counter() - t0) / 2, 3),
-        "pair": {k: rec["pairs"][0][k] for k in ("status", "why", "score", "margin", "ratio")}
-        if rec["pairs"]
+        "pair": {k: getattr(rec.pairs[0], k) for k in ("status", "why", "score", "margin", "ratio")}
+        if rec.pairs
         else None,
         "registered": bool(graph.component[0] >= 0 and graph.component[0] == graph.component[1]),
     }
@@ -175,8 +178,8 @@ def bench_register(
         folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
         if not folders:
             raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
-        per = [_storey(f, layouts, height, seed, cross_room) for f in folders]
-        parts = [p.pop("_errors") for p in per]
+        runs = [_storey(f, layouts, height, seed, cross_room) for f in folders]
+        per, parts = [row for row, _ in runs], [errors for _, errors in runs]
         n = sum(p["panoramas"] for p in per)
         big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
         pos, yaw = [], []
