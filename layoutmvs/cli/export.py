@@ -88,4 +88,4 @@ def _area(room: dict[str, Any]) -> float:
     # lazy: keeps this module free of PIL until it is needed
     from layoutmvs.fusion.formats import room_figures
 
-    return float(room_figures(room)["area"])
+    return room_figures(room).area

@@ -61,6 +61,8 @@ __all__ = [
     "scene_units",
     "room_solid",
     "room_figures",
+    "RoomFigures",
+    "WallFigure",
     "glb_bytes",
     "ply_bytes",
     "dxf_writer",
@@ -303,25 +305,41 @@ def room_solid(room: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndar
     return verts, tri, np.asarray(kinds, dtype=np.int64)
 
 
-def room_figures(room: Mapping[str, Any]) -> dict[str, Any]:
-    """A room's ``area``, ``perimeter``, ``floor_z``, ``ceiling_z``, ``ceiling_height`` and ``walls`` (per
-    outline edge ``{"start", "end", "length"}``, counter-clockwise), in the scene's units."""
+@dataclass(frozen=True)
+class WallFigure:
+    """One outline edge of a room: ``start`` and ``end`` ``(x, y)``, ``length``, in the scene's units."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    length: float
+
+
+@dataclass(frozen=True)
+class RoomFigures:
+    """A room's ``area``, ``perimeter``, ``floor_z``, ``ceiling_z``, ``ceiling_height`` and ``walls`` (per outline
+    edge, counter-clockwise), in the scene's units."""
+
+    area: float
+    perimeter: float
+    floor_z: float
+    ceiling_z: float
+    ceiling_height: float
+    walls: tuple[WallFigure, ...]
+
+
+def room_figures(room: Mapping[str, Any]) -> RoomFigures:
+    """A room's :class:`RoomFigures` from its ``scene_layout.json`` entry."""
     from shapely.geometry import Polygon
 
     ring = _ccw_ring(room["floor_polygon"])
     nxt = np.roll(ring, -1, axis=0)
     lengths = np.linalg.norm(nxt - ring, axis=1)
     z0, z1 = float(room["floor_z"]), float(room["ceiling_z"])
-    return {
-        "area": float(Polygon(ring).area),
-        "perimeter": float(lengths.sum()),
-        "floor_z": z0,
-        "ceiling_z": z1,
-        "ceiling_height": z1 - z0,
-        "walls": [
-            {"start": ring[k].tolist(), "end": nxt[k].tolist(), "length": float(lengths[k])} for k in range(len(ring))
-        ],
-    }
+    walls = tuple(
+        WallFigure((float(ring[k][0]), float(ring[k][1])), (float(nxt[k][0]), float(nxt[k][1])), float(lengths[k]))
+        for k in range(len(ring))
+    )
+    return RoomFigures(float(Polygon(ring).area), float(lengths.sum()), z0, z1, z1 - z0, walls)
 
 
 def _unit_words(units: str) -> str:
@@ -336,8 +354,11 @@ def _room_meta(rooms: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Per room its name, figures (:func:`room_figures` but the walls) and views."""
     out = []
     for room in rooms:
-        fig = {k: v for k, v in room_figures(room).items() if k != "walls"}
-        out.append({"name": str(room["id"]), **fig, "views": list(room.get("views", []))})
+        f = room_figures(room)
+        fig = {"area": f.area, "perimeter": f.perimeter, "floor_z": f.floor_z, "ceiling_z": f.ceiling_z}
+        out.append(
+            {"name": str(room["id"]), **fig, "ceiling_height": f.ceiling_height, "views": list(room.get("views", []))}
+        )
     return out
 
 
@@ -427,24 +448,24 @@ def dxf_writer(rooms: Sequence[Mapping[str, Any]], units: str = "m", name: str =
     for room in rooms:
         fig = room_figures(room)
         ring = _ccw_ring(room["floor_polygon"])
-        z = fig["floor_z"]
+        z = fig.floor_z
         msp.add_lwpolyline(ring.tolist(), close=True, dxfattribs={"layer": "ROOMS", "elevation": z})
-        for wall in fig["walls"]:
-            (x0, y0), (x1, y1) = wall["start"], wall["end"]
+        for wall in fig.walls:
+            (x0, y0), (x1, y1) = wall.start, wall.end
             msp.add_line((x0, y0, z), (x1, y1, z), dxfattribs={"layer": "WALLS"})
             angle = float(np.degrees(np.arctan2(y1 - y0, x1 - x0)))
-            inward = np.array([-(y1 - y0), x1 - x0]) / max(wall["length"], 1e-12)  # left of a ccw edge
+            inward = np.array([-(y1 - y0), x1 - x0]) / max(wall.length, 1e-12)  # left of a ccw edge
             mid = (np.array([x0, y0]) + [x1, y1]) / 2 + inward * size
             upright = angle - 180.0 if angle > 90.0 else angle + 180.0 if angle <= -90.0 else angle  # readable
             text = msp.add_text(
-                dxf_text(_length(wall["length"], units)),
+                dxf_text(_length(wall.length, units)),
                 height=size * 0.8,
                 rotation=upright,
                 dxfattribs={"layer": "LABELS"},
             )
             text.set_placement((float(mid[0]), float(mid[1]), z), align=TextEntityAlignment.MIDDLE_CENTER)
         at = polylabel(Polygon(ring), tolerance=size / 4)
-        figures = f"{area(fig['area'], units, short=True)}, ceiling {length(fig['ceiling_height'], units, short=True)}"
+        figures = f"{area(fig.area, units, short=True)}, ceiling {length(fig.ceiling_height, units, short=True)}"
         lines = [str(room["id"]), figures]
         for k, line in enumerate(lines):
             t = msp.add_text(dxf_text(line), height=size * (1.2 if k == 0 else 0.8), dxfattribs={"layer": "LABELS"})

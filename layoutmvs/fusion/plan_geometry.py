@@ -17,9 +17,12 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from shapely.geometry.base import BaseGeometry
 
 __all__ = ["DOOR_HEIGHT", "OpeningFrame", "plan_dict", "polygons", "wall_bands", "opening_frame", "wall_mass", "bounds"]
 
@@ -62,7 +65,7 @@ def _rooms_union(plan: Mapping[str, Any]) -> Any:
     return unary_union([Polygon(r["polygon"]).buffer(0) for r in plan["rooms"]])
 
 
-def wall_bands(plan: Mapping[str, Any]) -> dict[str, Any]:
+def wall_bands(plan: Mapping[str, Any]) -> dict[str, BaseGeometry]:
     """Per wall id its band (a shapely Polygon / MultiPolygon, possibly empty), disjoint from the rooms and
     from every other band (see the module docstring); openings not cut."""
     from shapely.geometry import LineString, MultiPolygon
@@ -70,7 +73,7 @@ def wall_bands(plan: Mapping[str, Any]) -> dict[str, Any]:
 
     rooms = _rooms_union(plan)
     taken = None
-    out: dict[str, Any] = {}
+    out: dict[str, BaseGeometry] = {}
     for wall in plan["walls"]:
         t = float(wall["thickness"])
         line = LineString([tuple(map(float, p)) for p in wall["line"]])

@@ -118,11 +118,11 @@ def view_data(fused: FusedScene) -> dict[str, Any]:
             {
                 "id": str(room["id"]),
                 "views": list(room.get("views", [])),
-                "floor_z": fig["floor_z"],
-                "ceiling_z": fig["ceiling_z"],
+                "floor_z": fig.floor_z,
+                "ceiling_z": fig.ceiling_z,
                 "floor_polygon": [[float(x), float(y)] for x, y in room["floor_polygon"]],
-                "area": fig["area"],
-                "ceiling_height": fig["ceiling_height"],
+                "area": fig.area,
+                "ceiling_height": fig.ceiling_height,
             }
         )
     views = []

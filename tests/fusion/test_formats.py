@@ -83,11 +83,14 @@ def test_a_repeated_corner_still_gives_a_closed_solid() -> None:
 
 def test_room_figures() -> None:
     fig = room_figures(ROOMS[1])
-    assert fig["area"] == pytest.approx(9.0) and fig["perimeter"] == pytest.approx(12.0)
-    assert fig["ceiling_height"] == pytest.approx(2.4)
-    assert sorted(round(w["length"], 9) for w in fig["walls"]) == [3.0] * 4
+    assert fig.area == pytest.approx(9.0) and fig.perimeter == pytest.approx(12.0)
+    assert fig.ceiling_height == pytest.approx(2.4)
+    assert sorted(round(w.length, 9) for w in fig.walls) == [3.0] * 4
     ell = room_figures(ROOMS[0])
-    assert [round(w["length"], 9) for w in ell["walls"]] == [5.0, 2.0, 3.0, 2.0, 2.0, 4.0]
+    assert [round(w.length, 9) for w in ell.walls] == [5.0, 2.0, 3.0, 2.0, 2.0, 4.0]
+    # each wall runs from its start to its end, the next wall's start (a closed outline)
+    for a, b in zip(ell.walls, ell.walls[1:] + ell.walls[:1], strict=True):
+        assert a.end == b.start and a.length == pytest.approx(float(np.hypot(*np.subtract(a.end, a.start))))
 
 
 # ----------------------------------------------------------------------------------------------- formats
