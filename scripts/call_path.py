@@ -10,7 +10,7 @@ writes it and its true 2D layouts (``layouts_dir``, so that no layout network ru
 runs :func:`layoutmvs.pipeline.reconstruct.reconstruct_scene` (what ``lm.reconstruct`` and ``layoutmvs
 reconstruct`` call; the floor consensus and the room solve on, their defaults) under :func:`sys.setprofile`.
 From the call of ``reconstruct_scene`` to its return (the written records) it keeps every Python call whose
-code lives in ``layoutmvs/`` (module bodies, i.e. imports, excluded) and prints JSON:
+code lives in ``layoutmvs/`` (imports excluded: module bodies and what they run) and prints JSON:
 
 * ``stops``: the kept calls with consecutive calls in the same file collapsed into one stop (the path is the
   sequence of the callees' files);
@@ -88,6 +88,8 @@ class Tracer:
             chain: list[tuple[str, str]] = []  # the layoutmvs frames between the call and the target, inner first
             f: FrameType | None = frame.f_back
             while f is not None and f is not self.frame:
+                if f.f_code.co_name == "<module>":
+                    return  # an import (a class body run by a module's code)
                 here = self._file(f)
                 if here is not None:
                     chain.append((here, f.f_code.co_qualname))
@@ -170,6 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--method", default="photometric")
     parser.add_argument("--path", action="store_true", help="print the stops too")
+    parser.add_argument("--stage-path", default=None, help="print the stops of this stage's first call")
     parser.add_argument(
         "--depth", type=int, default=None, help="keep the calls at most this deep (1: reconstruct_scene's)"
     )
@@ -212,6 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     if args.path:
         out["path"] = path
+    if args.stage_path:
+        k = next(k for k, c in enumerate(calls) if c.starts and c.stage == args.stage_path)
+        end = next((j for j in range(k + 1, len(calls)) if calls[j].starts), len(calls))
+        out["stage_path"] = figures(calls[k:end], heights)["path"]
     print(json.dumps(out, indent=1))
     return 0
 

@@ -140,8 +140,7 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
 def _ranges(states: dict[int, Any], layouts: dict[int, Any], poses: dict[int, np.ndarray]) -> dict[int, torch.Tensor]:
     """The views' layout ranges as ``reconstruct`` writes them."""
     # lazy: keeps this module free of PIL, kornia, shapely until it is needed
-    from layoutmvs.methods.record_builder import estimate_layout_range
-    from layoutmvs.pipeline.room_solve import solved_layout_range
+    from layoutmvs.methods.record_builder import estimate_layout_range, solved_layout_range
 
     out = {}
     for i, est in states.items():

@@ -5,19 +5,21 @@ records' rules are :mod:`layoutmvs.formats.record_rules`, their files :mod:`layo
 
 * :func:`view_record` lifts a method's camera-frame planes to the metric layout of a view: camera height,
   floor / ceiling z, the world floor polygon, the world element planes (the geometry is
-  :mod:`layoutmvs.layout.lift`'s);
-* :func:`add_record_fields` adds the room solve's :data:`RECORD_ELEMENT_FIELDS` to its elements;
-* :func:`reconstruction_record` is what ``reconstruct`` writes: both, plus the layout sanitizer's report
-  (``layout_sanitized`` / ``layout_repaired``).
+  :mod:`layoutmvs.layout.lift`'s); with ``room_fields``, the room solve's :data:`RECORD_ELEMENT_FIELDS` in
+  its elements' ``extra``, and the layout sanitizer's report (``layout_sanitized`` / ``layout_repaired``):
+  each typed record (the view's, its elements') is built once;
+* :func:`reconstruction_output` is what ``reconstruct`` writes for a view, in one call: that record and its
+  layout range (:func:`solved_layout_range`, the room solve's metric room, when it ran and rendered one; else
+  :func:`estimate_layout_range`).
 
 :func:`record_from_estimate` is :func:`view_record`'s JSON (``ViewRecord.to_json()``, for code that edits
-records as dicts); :func:`estimate_layout_range` renders a view's layout range. Writing and reading the files
-is :mod:`layoutmvs.formats.reconstruction_io`, which checks every record it writes.
+records as dicts); :func:`estimate_layout_range` renders a view's layout range from its 2D layout's element
+map. Writing and reading the files is :mod:`layoutmvs.formats.reconstruction_io`, which checks every record it
+writes.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -39,9 +41,9 @@ __all__ = [
     "record_from_estimate",
     "view_record",
     "RECORD_ELEMENT_FIELDS",
-    "add_record_fields",
-    "reconstruction_record",
+    "reconstruction_output",
     "estimate_layout_range",
+    "solved_layout_range",
 ]
 
 #: Pixels rendered at a time by :func:`estimate_layout_range` (2048 x 1024 in one go, larger images in strips).
@@ -127,6 +129,9 @@ def view_record(
     layout: Layout2D,
     source_ids: tuple[str, ...] | list[str] = (),
     layout_source: str | None = None,
+    *,
+    room_fields: bool = False,
+    layout_sanitized: Mapping[str, Any] | None = None,
 ) -> ViewRecord:
     """The ``OUT/views/<id>.json`` record (docs/design.md, "Reconstruction output") of camera-frame planes.
 
@@ -138,6 +143,9 @@ def view_record(
         layout: the 2D layout the planes belong to.
         source_ids: the source panoramas used.
         layout_source: ``"file"`` / ``"network"``, recorded when given.
+        room_fields: add the room solve's :data:`RECORD_ELEMENT_FIELDS` to every element (:func:`_room_fields`).
+        layout_sanitized: the layout sanitizer's report (when it changed the layout), recorded with its
+            ``repaired`` part as ``layout_repaired``.
 
     Returns:
         The :class:`~layoutmvs.formats.record_types.ViewRecord`: ``pano_id``, ``method``, ``camera_height``
@@ -180,6 +188,11 @@ def view_record(
     normals = torch.as_tensor(planes[None, :, :3])
     normals = normals / torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
     n_w, d_w = transform_plane(normals, torch.as_tensor(planes[None, :, 3]), T[None])
+    E = estimate.num_elements
+    method_info = plain_json(estimate.info, digits=None)
+    extra: list[dict[str, Any]] = [{} for _ in range(E)]
+    if room_fields:
+        method_info, extra = _room_fields(pano_id, method_info, estimate, layout)
     elements = tuple(
         ElementRecord(
             kind=ELEMENT_KINDS[e] if e < 2 else "wall",
@@ -188,8 +201,9 @@ def view_record(
             frame="world",
             measured=bool(estimate.measured[e]),
             confidence=float(estimate.confidence[e]),
+            extra=extra[e],
         )
-        for e in range(estimate.num_elements)
+        for e in range(E)
     )
     return ViewRecord(
         pano_id=pano_id,
@@ -204,48 +218,48 @@ def view_record(
         image_size=(int(image_size[0]), int(image_size[1])),
         T_world_cam=Tn,
         source_ids=tuple(source_ids),
-        method_info=plain_json(estimate.info, digits=None),
+        method_info=method_info,
         layout_source=layout_source,
+        layout_sanitized=layout_sanitized,
+        layout_repaired=None if layout_sanitized is None else layout_sanitized.get("repaired"),
     )
 
 
-def add_record_fields(record: ViewRecord, estimate: Any, layout: Any) -> ViewRecord:
-    """``record`` with :data:`RECORD_ELEMENT_FIELDS` in each element's ``extra`` (a new record).
+def _room_fields(
+    pano_id: str, method_info: dict[str, Any], estimate: ViewEstimate, layout: Layout2D
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``(method_info, per element its RECORD_ELEMENT_FIELDS)`` of a view's record.
 
     From the room solve's ``info["room_solve"]`` (moved out of ``method_info``, which keeps
-    ``{"applied": true}``); for a view the room solve did not change (off, or a group without evidence):
-    the prior is the 2D layout at the view's camera height, the measured distance its own, the views used
-    itself where the method measured the element, no sharpness, not moved, no room plane.
+    ``{"applied": true}``, written last); for a view the room solve did not change (off, or a group without
+    evidence): the prior is the 2D layout at the view's camera height, the measured distance its own, the views
+    used itself where the method measured the element, no sharpness, not moved, no room plane.
     """
     # lazy: keeps this module free of shapely until it is needed
     from layoutmvs.layout.lift import layout_element_planes
 
-    method_info = dict(record.method_info)
+    method_info = dict(method_info)
     info = method_info.pop("room_solve", None)
     if info is not None:
         method_info["room_solve"] = {"applied": True}  # written last, as the key moved
-        added = [{k: extra[k] for k in RECORD_ELEMENT_FIELDS} for extra in info["elements"]]
-    else:
-        h = float(estimate.planes[1, 3])
-        prior = layout_element_planes(layout, h)[:, 3]
-        added = [
-            {
-                "prior_distance": round(float(prior[e]), 6),
-                "measured_distance": round(float(estimate.planes[e, 3]), 6),
-                "views_used": [record.pano_id] if bool(estimate.measured[e]) else [],
-                "sharpness": None,
-                "moved": False,
-                "room_plane": None,
-            }
-            for e in range(len(record.elements))
-        ]
-    elements = tuple(
-        dataclasses.replace(el, extra={**el.extra, **more}) for el, more in zip(record.elements, added, strict=True)
-    )
-    return dataclasses.replace(record, elements=elements, method_info=method_info)
+        return method_info, [{k: extra[k] for k in RECORD_ELEMENT_FIELDS} for extra in info["elements"]]
+    h = float(estimate.planes[1, 3])
+    prior = layout_element_planes(layout, h)[:, 3]
+    added = [
+        {
+            "prior_distance": round(float(prior[e]), 6),
+            "measured_distance": round(float(estimate.planes[e, 3]), 6),
+            "views_used": [pano_id] if bool(estimate.measured[e]) else [],
+            "sharpness": None,
+            "moved": False,
+            "room_plane": None,
+        }
+        for e in range(estimate.num_elements)
+    ]
+    return method_info, added
 
 
-def reconstruction_record(
+def reconstruction_output(
     pano_id: str,
     T_world_cam: Any,
     image_size: tuple[int, int],
@@ -254,21 +268,31 @@ def reconstruction_record(
     source_ids: tuple[str, ...] | list[str] = (),
     layout_source: str | None = None,
     layout_sanitized: Mapping[str, Any] | None = None,
-) -> ViewRecord:
-    """The record ``reconstruct`` writes for a view (``views/<id>.json``): :func:`view_record`, then
-    :func:`add_record_fields`, then the sanitizer's report ``layout_sanitized`` (when it changed the layout)
-    and its ``repaired`` part as ``layout_repaired``.
+) -> tuple[ViewRecord, torch.Tensor]:
+    """What ``reconstruct`` writes for a view: ``(record, layout range (H, W) float64 m)``.
+
+    The record (``views/<id>.json``) is :func:`view_record` with the room solve's element fields and the
+    sanitizer's report (``layout_sanitized``, when it changed the layout, and its ``repaired`` part as
+    ``layout_repaired``), assembled once; the range (``views/<id>.layout_depth.png``) is
+    :func:`solved_layout_range` when the room solve rendered the view's metric room, else
+    :func:`estimate_layout_range` (``layout``'s size).
 
     Raises:
         ValueError: as :func:`view_record`.
     """
-    record = view_record(pano_id, T_world_cam, image_size, estimate, layout, source_ids, layout_source)
-    record = add_record_fields(record, estimate, layout)
-    if layout_sanitized is None:
-        return record
-    return dataclasses.replace(
-        record, layout_sanitized=layout_sanitized, layout_repaired=layout_sanitized.get("repaired")
+    record = view_record(
+        pano_id,
+        T_world_cam,
+        image_size,
+        estimate,
+        layout,
+        source_ids,
+        layout_source,
+        room_fields=True,
+        layout_sanitized=layout_sanitized,
     )
+    rng = solved_layout_range(estimate, T_world_cam, image_size)
+    return record, estimate_layout_range(estimate, layout) if rng is None else rng
 
 
 def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int | None = None) -> torch.Tensor:
@@ -295,4 +319,43 @@ def estimate_layout_range(estimate: ViewEstimate, layout: Layout2D, height: int 
         r1 = min(H, r0 + step)
         _, index = layout_maps(lay, 1.0, dtype=torch.float64, rows=(r0, r1))
         out[r0:r1] = range_from_planes(planes, index, rows=(r0, r1, H))
+    return out
+
+
+def solved_layout_range(estimate: ViewEstimate, T_world_cam: Any, size: tuple[int, int]) -> torch.Tensor | None:
+    """The layout range ``(H, W)`` float64 (m) of a view the room solve measured, ``None`` otherwise.
+
+    With ``render_room`` (:class:`~layoutmvs.pipeline.config.RoomSolveConfig`) the view's range map is its
+    metric room ray cast: the polygon of its solved walls (consecutive walls' intersections, as its record's
+    ``floor_polygon``) between the solved floor and ceiling, so that the pixels follow the walls where the
+    solve moved them (the 2D layout's element map keeps each wall's pixels where the layout put the wall).
+    ``None`` too when the walls make no simple polygon around the camera (:func:`reconstruction_output` then
+    renders the 2D layout's element map, :func:`estimate_layout_range`). Rendered in strips of
+    :data:`RANGE_STRIP_PIXELS` pixels.
+    """
+    import torch
+
+    from layoutmvs.layout.lift import metric_layout_from_distances
+    from layoutmvs.layout.room_layout import room_layout_range
+
+    info = estimate.info.get("room_solve")
+    if not isinstance(info, dict) or not info.get("render_room"):
+        return None
+    planes = estimate.planes
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    try:
+        room = metric_layout_from_distances(planes[:, :3], planes[:, 3])
+    except ValueError:
+        return None
+    poly = room.polygon_xy @ T[:2, :2].T + T[:2, 3]
+    floor_z, ceiling_z = float(T[2, 3] - planes[1, 3]), float(T[2, 3] + planes[0, 3])
+    H, W = int(size[0]), int(size[1])
+    out = torch.zeros(H, W, dtype=torch.float64)
+    step = max(1, RANGE_STRIP_PIXELS // W)
+    try:
+        for r0 in range(0, H, step):
+            r1 = min(H, r0 + step)
+            out[r0:r1], _ = room_layout_range(poly, floor_z, ceiling_z, T, H, W, rows=(r0, r1))
+    except ValueError:
+        return None
     return out

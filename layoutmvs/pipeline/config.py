@@ -177,7 +177,7 @@ class RoomSolveConfig:
         max_iterations: its largest number of function evaluations.
         render_room: a solved view's layout range is its metric room ray cast (the polygon of its solved
             walls), not the 2D layout's element map with the solved planes
-            (:func:`~layoutmvs.pipeline.room_solve.solved_layout_range`).
+            (:func:`~layoutmvs.methods.record_builder.solved_layout_range`).
         refine_poses: also refine each view's yaw and horizontal position from the planes (the first view
             of a room fixes the frame); ``yaw_sigma_deg`` / ``position_sigma`` (m) keep them near the
             given poses.

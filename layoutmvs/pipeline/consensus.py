@@ -70,7 +70,8 @@ def group_views(views: Sequence[Any]) -> list[list[int]]:
     """Indices of the views of each group: by room when every view has one, else by storey.
 
     ``views``: anything with ``room`` and ``cam_z`` (:class:`ConsensusView`, the room solve's
-    :class:`~layoutmvs.pipeline.room_walls.SolveView`), so that both stages group alike."""
+    :class:`~layoutmvs.pipeline.room_solve.SolveView`), so that both stages group alike (``reconstruct`` hands
+    the consensus's groups to the room solve; this is the room solve's default for other callers)."""
     if views and all(v.room is not None for v in views):
         rooms: dict[str, list[int]] = {}
         for i, v in enumerate(views):
@@ -359,6 +360,9 @@ def consensus_for_estimates(
     meta: dict[int, tuple[str, str | None, np.ndarray, Any]], estimates: dict[int, Any], tol: float = 0.05
 ) -> list[dict[str, Any]]:
     """Run the consensus over methods' estimates and apply it to them in place; returns the groups.
+
+    The floor consensus's one entry on ``reconstruct``'s path; the groups' ``views`` are the room solve's groups
+    (:func:`~layoutmvs.pipeline.room_solve.room_solve_for_estimates`).
 
     Args:
         meta: per view index ``(id, room, T_world_cam (4, 4), 2D layout)``.

@@ -9,17 +9,20 @@ Three stages, each its own function:
    panorama, the images (decoded one at a time and resized at once to the method's working height,
    so memory stays bounded on large panoramas) and the layout network when it is needed.
 2. :func:`estimate_view` runs the method on one panorama and :func:`record_view` builds its record, a
-   :class:`~layoutmvs.formats.record_types.ViewRecord`
-   (:func:`~layoutmvs.methods.record_builder.reconstruction_record`).
+   :class:`~layoutmvs.formats.record_types.ViewRecord`, and its layout range, in one call of the record builder
+   (:func:`~layoutmvs.methods.record_builder.reconstruction_output`).
    Sources closer to the reference than :data:`MIN_BASELINE` give no parallax and are dropped; a view
    left without a usable source (every source too near, or alone in its room) falls back to its 2D layout,
    lifted at the median camera height of the views that have sources (:func:`scale_fallbacks`; the fixed
    camera height when none has) and says so in its record.
-3. :func:`reconstruct_scene` loops over the panoramas, writes the folder (:mod:`layoutmvs.formats.reconstruction_io`)
-   atomically and returns it as a :class:`~layoutmvs.formats.record_types.Reconstruction` (the typed records
-   it wrote). A panorama that fails is recorded as failed (a :class:`~layoutmvs.formats.record_types.FailedView`:
-   ``summary.failed`` and ``views/<id>.json`` with ``"status": "failed"``) and the others are written;
-   ``strict=True`` makes the first failure abort the run with nothing written.
+3. :func:`reconstruct_scene` loops over the panoramas (the estimates, then the floor consensus and the room solve
+   over them, one call each of :func:`~layoutmvs.pipeline.consensus.consensus_for_estimates` and
+   :func:`~layoutmvs.pipeline.room_solve.room_solve_for_estimates`, then the records), writes the folder
+   (:mod:`layoutmvs.formats.reconstruction_io`) atomically and returns it as a
+   :class:`~layoutmvs.formats.record_types.Reconstruction` (the typed records it wrote). A panorama that fails is
+   recorded as failed (a :class:`~layoutmvs.formats.record_types.FailedView`: ``summary.failed`` and
+   ``views/<id>.json`` with ``"status": "failed"``) and the others are written; ``strict=True`` makes the first
+   failure abort the run with nothing written.
 
 **Layouts.** Without ``layouts_dir`` every 2D layout is predicted by
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`. With ``layouts_dir``, the panoramas that
@@ -58,11 +61,10 @@ from layoutmvs.io.progress import Progress
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.methods.base import Method, ViewEstimate, ViewInput
 from layoutmvs.methods.mono import FIXED_CAMERA_HEIGHT, layout_at_height
-from layoutmvs.methods.record_builder import estimate_layout_range, reconstruction_record
+from layoutmvs.methods.record_builder import reconstruction_output
 from layoutmvs.methods.registry import MethodSpec, make_method, method_spec
 
 from .config import ReconstructConfig
-from .room_output import solved_layout_range
 
 __all__ = [
     "MIN_BASELINE",
@@ -401,14 +403,12 @@ def record_view(
     """
     v = plan.views[index]
     assert v.layout is not None  # estimate_view refused a view without one
-    try:
-        record = reconstruction_record(  # with the room solve's fields and the sanitizer's report
+    try:  # the record with the room solve's fields and the sanitizer's report; the range of its solved room
+        return reconstruction_output(
             v.id, v.T_world_cam, v.size, estimate, v.layout, source_ids, v.layout_source, v.layout_sanitized
         )
     except ValueError as e:
         raise ViewFailed(str(e)) from e
-    rng = solved_layout_range(estimate, v.T_world_cam, v.size)  # the room solve's metric room, when it ran
-    return record, estimate_layout_range(estimate, v.layout) if rng is None else rng
 
 
 def scale_fallbacks(estimates: dict[int, ViewEstimate]) -> float | None:
@@ -428,22 +428,12 @@ def scale_fallbacks(estimates: dict[int, ViewEstimate]) -> float | None:
     return h
 
 
-def _consensus(
-    plan: ReconstructionPlan, estimates: dict[int, ViewEstimate], c: ReconstructConfig
-) -> tuple[list[Any], list[Any]]:
-    """The floor consensus, then the room solve, over the estimated views, applied to ``estimates`` in place."""
-    # lazy: keeps this module free of shapely until it is needed
-    from .consensus import consensus_for_estimates
-    from .room_solve import room_solve_for_estimates
-
-    meta = {
+def _stage_meta(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate]) -> dict[int, tuple[Any, ...]]:
+    """Per estimated view ``(id, room, T_world_cam, 2D layout)``: what the consensus and the room solve read."""
+    return {
         i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
         for i in estimates
     }
-    if not c.consensus.enabled:  # each view on its own: no room scale to put the walls' priors at
-        return [], []
-    groups = consensus_for_estimates(meta, estimates, c.consensus.tol)
-    return groups, room_solve_for_estimates(meta, estimates, c.room_solve) if c.room_solve.enabled else []
 
 
 def reconstruct_scene(
@@ -515,7 +505,17 @@ def reconstruct_scene(
             seconds[i] = time.perf_counter() - t0
         bar.close()
         scale_fallbacks(estimates)  # a view without a source view: the others' median camera height
-        groups, solved = _consensus(plan, estimates, c) if estimates else ([], [])
+        groups: list[Any] = []
+        solved: list[Any] = []
+        if estimates and c.consensus.enabled:  # else each view on its own: no room scale for the walls' priors
+            # lazy: keeps this module free of shapely until it is needed
+            from .consensus import consensus_for_estimates
+            from .room_solve import room_solve_for_estimates
+
+            meta = _stage_meta(plan, estimates)
+            groups = consensus_for_estimates(meta, estimates, c.consensus.tol)
+            if c.room_solve.enabled:  # on the consensus's groups of views
+                solved = room_solve_for_estimates(meta, estimates, c.room_solve, [g["views"] for g in groups])
         for i in sorted(estimates):
             pid = plan.views[i].id
             try:

@@ -5,22 +5,22 @@ each still keeps the walls its own 2D layout put there. The room solve turns the
 the room's planes and measures every view against them (docs/design.md, "Planes": a world plane
 ``(n_w, d_w)`` is ``(R^T n_w, d_w - n_w . t)`` in the camera frame of a view ``(R, t)``):
 
-1. **Association** (:mod:`layoutmvs.pipeline.room_walls`). Per group of views (the consensus's groups,
-   :func:`~layoutmvs.pipeline.consensus.group_views`): one floor, one ceiling, and the walls clustered
-   greedily, heaviest first: two views' walls are one world wall when their world normals agree within
-   ``angle_tol``, their offsets within ``offset_tol`` (plus ``offset_rel`` of the camera's distance) and
-   their stretches along the wall overlap by ``min_overlap`` of the shorter one; a view gives a world wall
-   at most one element.
-2. **One offset per wall from every view** (:func:`_initial_offsets`). On a grid of world offsets around
-   the members' own estimates, each member's photometric cost curve (camera-frame distances, re-indexed by
-   ``d_cam = d_w - n_w . t``), normalised per view (0 at its minimum, 1 at its median) and truncated at 1,
-   is summed with its quality (contrast and pixel support); each member's 2D layout at the room's scale
-   (the **prior**) adds a quadratic truncated at ``prior_cap``, of weight ``prior_weight`` and of a
-   relative width that is how much the room's views' layouts disagree on the walls they share
-   (:func:`prior_sigma`: nearly 0 for true layouts, a few per cent for a network's); a method without
-   curves (``learned``, ``mvsnet-pf``) adds a truncated quadratic around its measured distance, weighted
-   by its confidence. The minimum is the wall's first offset; the members whose own evidence agrees with
-   it are its views. The walls are then associated again where this put them (``association_passes``).
+1. **Association** (:func:`~layoutmvs.pipeline.room_walls.associate`). Per group of views (the consensus's
+   groups, given by ``reconstruct``; :func:`~layoutmvs.pipeline.consensus.group_views` otherwise): one floor,
+   one ceiling, and the walls clustered greedily, heaviest first: two views' walls are one world wall when
+   their world normals agree within ``angle_tol``, their offsets within ``offset_tol`` (plus ``offset_rel``
+   of the camera's distance) and their stretches along the wall overlap by ``min_overlap`` of the shorter
+   one; a view gives a world wall at most one element.
+2. **One offset per wall from every view** (:func:`~layoutmvs.pipeline.room_walls.first_estimate`). On a grid
+   of world offsets around the members' own estimates, each member's photometric cost curve (camera-frame
+   distances, re-indexed by ``d_cam = d_w - n_w . t``), normalised per view (0 at its minimum, 1 at its median)
+   and truncated at 1, is summed with its quality (contrast and pixel support); each member's 2D layout at the
+   room's scale (the **prior**) adds a quadratic truncated at ``prior_cap``, of weight ``prior_weight`` and of
+   a relative width that is how much the room's views' layouts disagree on the walls they share
+   (:func:`prior_sigma`: nearly 0 for true layouts, a few per cent for a network's); a method without curves
+   (``learned``, ``mvsnet-pf``) adds a truncated quadratic around its measured distance, weighted by its
+   confidence. The minimum is the wall's first offset; the members whose own evidence agrees with it are its
+   views. The walls are then associated again where this put them (``association_passes``).
 3. **Joint refinement** (:class:`_Problem`). A robust least squares (``scipy.optimize.least_squares``,
    loss ``loss``) over the offsets of floor, ceiling and walls: each used curve as a quadratic around its
    local minimum (weight: quality x the curve's sharpness, its second derivative in normalised cost per
@@ -39,6 +39,12 @@ the room's planes and measures every view against them (docs/design.md, "Planes"
 :func:`room_solve_for_estimates` runs it on the methods' estimates (in place) and returns the
 ``summary.json`` block ``"room_solve"``; each estimate's ``info["room_solve"]`` holds its elements'
 ``prior_distance``, ``measured_distance``, ``views_used``, ``sharpness`` and ``moved``.
+
+Steps 1 and 2 live in :mod:`layoutmvs.pipeline.room_walls`, this module's private helper (only this module
+imports it; it imports nothing of the pipeline but the config): the views' data, the association and the first
+estimate (:func:`~layoutmvs.pipeline.room_walls.first_estimate`, entered once per group). This module runs
+steps 3 and 4; the record fields and the layout range of a solved view are the record builder's
+(:mod:`layoutmvs.methods.record_builder`).
 """
 
 from __future__ import annotations
@@ -47,121 +53,33 @@ import dataclasses
 import math
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 
 from .config import RoomSolveConfig
-from .consensus import group_views
-from .room_output import RECORD_ELEMENT_FIELDS, add_record_fields, solved_layout_range
-from .room_walls import Member, SolvedView, SolveView, WorldPlane, associate, curve_local_min, solve_view
+from .room_walls import (
+    LAYOUT_SPREAD,
+    Member,
+    SolveView,
+    WorldPlane,
+    first_estimate,
+    floor_sigma,
+    prior_sigma,
+    solve_views,
+)
 
 __all__ = [
     "SolveView",
+    "SolvedView",
     "prior_sigma",
     "floor_sigma",
     "room_solve",
     "room_solve_for_estimates",
     "apply_room_solve",
-    "add_record_fields",
-    "solved_layout_range",
-    "RECORD_ELEMENT_FIELDS",
+    "solve_view",
 ]
-
-_GRID = 257
-_SPREAD = 2.0  # the views' layouts share their errors (one network, one room): their spread understates them
-
-
-def _member_terms(m: Member, d_grid_cam: np.ndarray, cfg: RoomSolveConfig) -> np.ndarray:
-    """The member's robust data cost (curve or estimate) on camera-frame distances ``d_grid_cam``."""
-    out = np.zeros_like(d_grid_cam)
-    if m.curve is not None and m.quality > 0:
-        d, c = m.curve
-        out += m.quality * np.interp(d_grid_cam, d, np.minimum(c, 1.0), left=1.0, right=1.0)
-    elif m.estimate_weight > 0:
-        z = (d_grid_cam - m.own_cam) / (cfg.estimate_sigma * max(m.own_cam, 1e-3))
-        out += m.estimate_weight * np.minimum(z * z, 1.0)
-    return out
-
-
-def prior_sigma(views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig) -> float:
-    """The relative width of the 2D layouts' priors in this room, from how much they disagree.
-
-    Every view puts a shared wall (and the ceiling) where its own 2D layout says at the room's scale; the
-    spread of those positions across views (1.4826 x the median absolute deviation from each plane's
-    median, relative to the camera's distance) is what a layout is worth here: nearly 0 for true
-    layouts, a few per cent for a network's. Clipped to ``[prior_sigma_min, prior_sigma]``; a room
-    without a plane that two views share gets ``prior_sigma``.
-    """
-    devs = []
-    for pl in planes:
-        ms = [m for m in pl.members if m.prior_weight > 0]
-        if pl.is_floor or len({m.view for m in ms}) < 2:
-            continue
-        vals = np.array([m.world_offset(m.prior_cam, pl.normal, views[m.view]) for m in ms])
-        dist = np.array([max(m.prior_cam, 0.1) for m in ms])
-        med = float(np.median(vals))
-        devs += list(np.abs(vals - med) / dist * (len(ms) / max(len(ms) - 1, 1)))
-    if not devs:
-        return cfg.prior_sigma
-    return float(np.clip(_SPREAD * 1.4826 * float(np.median(devs)), cfg.prior_sigma_min, cfg.prior_sigma))
-
-
-def floor_sigma(views: Sequence[SolveView], members: Sequence[int], cfg: RoomSolveConfig) -> float:
-    """The relative width of the floor's pull to the consensus: how far the views' own camera heights were from
-    it (1.4826 x their median absolute deviation, relative), clipped to ``[floor_sigma_min, floor_sigma]``;
-    ``floor_sigma`` when no view says what it measured on its own."""
-    devs = [
-        abs(v.height_before - float(v.planes[1, 3])) / max(float(v.planes[1, 3]), 1e-3)
-        for v in (views[i] for i in members)
-        if v.height_before is not None
-    ]
-    if not devs:
-        return cfg.floor_sigma
-    return float(np.clip(1.4826 * float(np.median(devs)), cfg.floor_sigma_min, cfg.floor_sigma))
-
-
-def _initial_offsets(
-    views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig, sigma: float, fsigma: float
-) -> tuple[np.ndarray, list[list[Member]]]:
-    """Step 2: each plane's offset from the summed curves and priors; the members that agree with it."""
-    x0 = np.zeros(len(planes))
-    used: list[list[Member]] = []
-    for p, pl in enumerate(planes):
-        offs = np.array([m.world_offset(m.own_cam, pl.normal, views[m.view]) for m in pl.members])
-        dist = np.array([max(m.own_cam, 0.1) for m in pl.members])
-        centre = float(np.median(offs))
-        span = max(cfg.search_abs, cfg.search_rel * float(np.median(dist)))
-        grid = np.linspace(centre - span, centre + span, _GRID)
-        total = np.zeros_like(grid)
-        for m in pl.members:
-            d_cam = m.cam_distance(grid, pl.normal, views[m.view])
-            total += _member_terms(m, d_cam, cfg)
-            if m.prior_weight > 0 and not pl.is_floor:
-                z = (d_cam - m.prior_cam) / (sigma * max(m.prior_cam, 1e-3))
-                total += cfg.prior_weight * m.prior_weight * np.minimum(z * z, cfg.prior_cap)
-        if pl.is_floor:
-            z = (grid - pl.start) / (fsigma * float(np.median(dist)))
-            total += cfg.floor_weight * z * z
-        j = int(np.argmin(total))
-        best = float(grid[j])
-        if 0 < j < len(grid) - 1:
-            a, b, c = total[j - 1], total[j], total[j + 1]
-            den = a - 2 * b + c
-            if den > 1e-12:
-                best += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[1] - grid[0])
-        x0[p] = best
-        agree = []
-        for m in pl.members:
-            d_cam = m.cam_distance(best, pl.normal, views[m.view])
-            if m.curve is not None and m.quality > 0:
-                lm = curve_local_min(m, d_cam, cfg.match_bins)
-                if lm is not None:
-                    agree.append(m)
-            elif m.estimate_weight > 0 and abs(d_cam - m.own_cam) <= 2 * cfg.estimate_sigma * max(m.own_cam, 1e-3):
-                agree.append(m)
-        used.append(agree)
-    return x0, used
 
 
 class _Problem:
@@ -190,7 +108,7 @@ class _Problem:
         self.N = np.stack([pl.normal for pl in planes])
         self.R0 = np.stack([views[i].T[:3, :3] for i in self.members])
         self.t0 = np.stack([views[i].T[:3, 3] for i in self.members])
-        self.floor = next(p for p, pl in enumerate(planes) if pl.is_floor)
+        self.floor = next(p for p, pl in enumerate(planes) if pl.kind == "floor")
         self.floor0 = float(planes[self.floor].start)
         self.pose_views = self.members[1:] if cfg.refine_poses else []
         self.pose_loc = np.array([loc[i] for i in self.pose_views], dtype=np.int64)
@@ -200,11 +118,10 @@ class _Problem:
         angles = np.arctan2(self.N[self.wall_idx, 1], self.N[self.wall_idx, 0])
         self.x0 = np.concatenate([x0, np.zeros(3 * len(self.pose_views)), angles])
         data: list[tuple[int, int, float, float, float]] = []  # plane, view (local), sign, target (m), sqrt weight
-        for p, pl in enumerate(planes):
+        for p in range(len(planes)):
             for m in used[p]:
-                d_cam = m.cam_distance(x0[p], pl.normal, views[m.view])
                 if m.curve is not None and m.quality > 0:
-                    lm = curve_local_min(m, d_cam, cfg.match_bins)
+                    lm = m.local_min  # the first estimate's, at x0[p]
                     if lm is None:
                         continue
                     target, sharp = lm
@@ -226,7 +143,7 @@ class _Problem:
             )
             for p, pl in enumerate(planes)
             for m in pl.members
-            if m.prior_weight > 0 and not pl.is_floor
+            if m.prior_weight > 0 and pl.kind != "floor"
         ]
         self.priors = _columns(priors, 5)
         h = float(np.median([views[i].planes[1, 3] for i in self.members]))
@@ -270,7 +187,7 @@ class _Problem:
         if not len(self.corners[0]):
             return hi
         ang = self._corner_angles(self.x0, *self.poses(self.x0))
-        return float(np.clip(_SPREAD * 1.4826 * float(np.median(np.abs(ang))), lo, hi))
+        return float(np.clip(LAYOUT_SPREAD * 1.4826 * float(np.median(np.abs(ang))), lo, hi))
 
     def _corner_angles(self, x: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Wrapped angle (rad) between each corner's column and the bearing of its two walls' intersection."""
@@ -374,10 +291,96 @@ def _loss_value(f: np.ndarray, loss: str) -> float:
     return 0.5 * float(np.sum(rho))
 
 
+def _keeps_rays(v: SolveView, e: int, n_new: np.ndarray) -> bool:
+    """Whether the rays of the view's wall ``e`` (its corner columns) still meet a plane of normal ``n_new``
+    well: at most 1.5 times farther than they meet the view's own plane of the same distance. Near a
+    close wall seen over a wide angle a few degrees of rotation put its outer pixels at grazing angles."""
+    N = len(v.lon)
+    k = e - 2
+    lon = v.lon[[k, (k + 1) % N]]
+    b = np.stack([np.cos(lon), np.sin(lon)], axis=1)
+    own = b @ v.planes[e, :2]
+    new = b @ n_new[:2]
+    return bool(np.all(new >= np.maximum(own, 0.0) / 1.5) and np.all(new > 0.02))
+
+
+@dataclass(frozen=True)
+class SolvedView:
+    """One view measured against its room's solved planes (:func:`solve_view`).
+
+    Attributes:
+        planes: ``(E, 4)`` camera-frame planes ``(n, d)``, the solved ones where they fit.
+        measured: ``(E,)`` bool, the element's plane was measured by some view.
+        confidence: ``(E,)`` the plane's confidence from the views that measured it.
+        info: the record's ``room_solve`` entry: ``elements`` (per element ``prior_distance``,
+            ``measured_distance``, ``views_used``, ``sharpness``, ``moved``, ``room_plane``) and ``render_room``.
+    """
+
+    planes: np.ndarray
+    measured: np.ndarray
+    confidence: np.ndarray
+    info: dict[str, Any]
+
+
+def solve_view(
+    views: Sequence[SolveView],
+    i: int,
+    planes: Sequence[WorldPlane],
+    x: np.ndarray,
+    used: Sequence[Sequence[Member]],
+    R: np.ndarray,
+    t: np.ndarray,
+    cfg: RoomSolveConfig,
+) -> SolvedView:
+    """View ``i`` measured against the solved planes: new planes, measured, confidence and per-element info."""
+    v = views[i]
+    E = len(v.planes)
+    new = v.planes.copy()
+    measured = v.measured.copy()
+    conf = v.confidence.copy()
+    elements = []
+    for e in range(E):
+        p = v.plane_of[e]
+        pl = planes[p]
+        mine = next(m for m in pl.members if m.view == i and m.element == e)
+        n_c = mine.sign * (R.T @ pl.normal)
+        n_c[2] = pl.normal[2]  # a gravity-aligned pose keeps the floor and the ceiling exact
+        n_c /= np.linalg.norm(n_c)
+        d_c = float(mine.sign * (x[p] - pl.normal @ t))
+        if e >= 2 and not _keeps_rays(v, e, n_c):
+            n_c = v.planes[e, :3].copy()  # the shared normal would graze the view's own wall: its distance only
+        ok = math.isfinite(d_c) and d_c > 1e-3
+        if ok:
+            new[e, :3], new[e, 3] = n_c, d_c
+            data = used[p]
+            measured[e] = bool(data)
+            qs = [min(m.quality if m.curve is not None else m.confidence, 1.0) for m in data]
+            conf[e] = float(1.0 - np.prod([1.0 - q for q in qs])) if qs else 0.0
+        moved = bool(
+            abs(float(new[e, 3]) - float(v.planes[e, 3])) > 1e-3 or float(new[e, :3] @ v.planes[e, :3]) < 1 - 1e-6
+        )
+        elements.append(
+            {
+                "prior_distance": round(mine.prior_cam, 6) if e != 1 else round(float(v.planes[1, 3]), 6),
+                "measured_distance": round(float(new[e, 3]), 6),
+                "views_used": sorted({views[m.view].id for m in used[p]}),
+                "sharpness": None if mine.sharpness is None else round(float(mine.sharpness), 4),
+                "moved": moved,
+                "room_plane": p,
+            }
+        )
+    info = {"elements": elements, "render_room": cfg.render_room}
+    return SolvedView(new, measured, conf, info)
+
+
 def room_solve(
-    views: Sequence[SolveView], config: RoomSolveConfig | None = None
+    views: Sequence[SolveView], config: RoomSolveConfig | None = None, groups: Sequence[Sequence[str]] | None = None
 ) -> tuple[list[dict[str, Any]], list[SolvedView | None]]:
     """Solve every group of ``views`` (see the module docstring).
+
+    ``groups``: the views' ids of each group, every view in one (``reconstruct`` gives the floor consensus's
+    groups, its entries' ``views``); default: :func:`~layoutmvs.pipeline.consensus.group_views`, as the
+    consensus groups them.
 
     Returns:
         ``(groups, results)``: per group the ``summary.json`` entry (``views``, ``solved``, ``walls``,
@@ -387,30 +390,23 @@ def room_solve(
         ``views_used``; a record's element ``room_plane`` indexes them), ``seconds``; with
         ``refine_poses`` ``pose_corrections`` (per view but the first: yaw (rad), x, y (m) added to its
         pose); unsolved: ``reason``); per view (in the order of ``views``) ``None`` when its group was left
-        alone, else its :class:`~layoutmvs.pipeline.room_walls.SolvedView`.
+        alone, else its :class:`SolvedView`.
+
+    Raises:
+        ValueError: ``groups`` that do not hold every view's id exactly once.
     """
     cfg = RoomSolveConfig() if config is None else config
     results: list[SolvedView | None] = [None] * len(views)
-    groups = []
-    for members in group_views(views):
+    out = []
+    for members in _group_indices(views, groups):
         t0 = time.perf_counter()
         entry: dict[str, Any] = {"views": [views[i].id for i in members], "solved": False}
-        if not any(views[i].has_evidence for i in members):
+        first = first_estimate(views, members, cfg)
+        if first is None:
             entry["reason"] = "no view measured anything"
-            groups.append(entry)
+            out.append(entry)
             continue
-        planes = associate(views, members, cfg)
-        sigma = prior_sigma(views, planes, cfg)
-        fsigma = floor_sigma(views, members, cfg)
-        x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
-        for _ in range(cfg.association_passes - 1):  # associate again where the first estimate put the walls
-            where = {
-                (m.view, m.element): float(m.cam_distance(x0[p], pl.normal, views[m.view]))
-                for p, pl in enumerate(planes)
-                for m in pl.members
-            }
-            planes = associate(views, members, cfg, where)
-            x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
+        planes, x0, used, sigma, fsigma = first.planes, first.offsets, first.used, first.sigma, first.fsigma
         prob = _Problem(views, members, planes, x0, used, cfg, sigma, fsigma)
         x, info = prob.solve()
         for p, n in enumerate(prob.normals_at(x)):
@@ -449,8 +445,23 @@ def room_solve(
                 for k, i in enumerate(prob.pose_views)
             }
         entry["seconds"] = round(time.perf_counter() - t0, 4)
-        groups.append(entry)
-    return groups, results
+        out.append(entry)
+    return out, results
+
+
+def _group_indices(views: Sequence[SolveView], groups: Sequence[Sequence[str]] | None) -> list[list[int]]:
+    """The indices into ``views`` of each group of ids (default: the consensus's grouping)."""
+    if groups is None:
+        from .consensus import group_views  # a caller without the consensus's groups: group as it does
+
+        return group_views(views)
+    index = {v.id: i for i, v in enumerate(views)}
+    out = [[index.get(pid, -1) for pid in g] for g in groups]
+    if sorted(i for g in out for i in g) != list(range(len(views))):
+        raise ValueError(
+            f"room solve: groups {[list(g) for g in groups]} must hold each view once ({[v.id for v in views]})"
+        )
+    return out
 
 
 def apply_room_solve(estimate: Any, result: SolvedView | None) -> Any:
@@ -470,18 +481,24 @@ def room_solve_for_estimates(
     meta: dict[int, tuple[str, str | None, np.ndarray, Any]],
     estimates: dict[int, Any],
     config: RoomSolveConfig | None = None,
+    groups: Sequence[Sequence[str]] | None = None,
 ) -> list[dict[str, Any]]:
     """Run the room solve over methods' estimates and apply it to them in place; returns the groups.
+
+    The room solve's one entry on ``reconstruct``'s path (it enters :mod:`layoutmvs.pipeline.room_walls`, its
+    helper, and nothing of the pipeline else).
 
     Args:
         meta: per view index ``(id, room, T_world_cam (4, 4), 2D layout)`` (as for the floor consensus).
         estimates: per view index its :class:`~layoutmvs.methods.base.ViewEstimate` (after the consensus),
             replaced by the one measured against the room's planes.
         config: :class:`~layoutmvs.pipeline.config.RoomSolveConfig`.
+        groups: the views' ids per group, as :func:`room_solve` (the consensus's ``[g["views"] for g in
+            consensus_for_estimates(...)]``; default: grouped as the consensus groups).
     """
     idx = sorted(estimates)
-    views = [SolveView.from_estimate(*meta[i], estimates[i]) for i in idx]
-    groups, results = room_solve(views, config)
+    views = solve_views(meta, estimates)
+    out, results = room_solve(views, config, groups)
     for i, res in zip(idx, results, strict=True):
         estimates[i] = apply_room_solve(estimates[i], res)
-    return groups
+    return out

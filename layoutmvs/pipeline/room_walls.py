@@ -1,8 +1,10 @@
-"""The room solve's data: views, their elements as members of world planes, and the association.
+"""The room solve's data and first estimate: views, their elements as members of world planes, the association.
 
-:class:`SolveView` is what the room solve (:mod:`layoutmvs.pipeline.room_solve`) needs of one view;
-:func:`associate` turns a group of views into world planes (one floor, one ceiling, the walls clustered
-across views); :func:`solve_view` expresses the solved planes in one view's camera frame.
+The private helper of :mod:`layoutmvs.pipeline.room_solve` (steps 1 and 2 of its docstring; only it imports this
+module): :class:`SolveView` is what the room solve needs of one view (:func:`solve_views` builds them from the
+methods' estimates); :func:`associate` turns a group of views into world planes (one floor, one ceiling, the
+walls clustered across views); :func:`first_estimate` gives each plane its first offset from the summed curves
+and priors (:func:`prior_sigma`, :func:`floor_sigma`), associating the walls again where that put them.
 """
 
 from __future__ import annotations
@@ -16,7 +18,19 @@ import numpy as np
 
 from .config import RoomSolveConfig
 
-__all__ = ["SolveView", "SolvedView", "Member", "WorldPlane", "associate", "curve_local_min", "solve_view"]
+__all__ = [
+    "LAYOUT_SPREAD",
+    "SolveView",
+    "Member",
+    "WorldPlane",
+    "FirstEstimate",
+    "associate",
+    "curve_local_min",
+    "prior_sigma",
+    "floor_sigma",
+    "first_estimate",
+    "solve_views",
+]
 
 #: The photometric method's own thresholds (``PhotometricConfig.min_contrast`` / ``min_pixels``), which
 #: turn a curve's contrast and pixel support into its quality in ``[0, 1)``.
@@ -117,6 +131,7 @@ class Member:
     segment: np.ndarray | None = None  # (2, 2) world xy, walls
     sharpness: float | None = None  # set by the solve: normalised cost per m^2 at the curve's minimum
     curve_bin: float = 0.0  # the curve's spacing near its minimum (m)
+    local_min: tuple[float, float] | None = None  # (distance, sharpness) near the plane's first offset
 
     sign: float = 1.0  # -1: the view sees the world plane from its back (an occluded wall of a non-convex room)
 
@@ -348,83 +363,145 @@ def curve_local_min(m: Member, d_cam: float, bins: int) -> tuple[float, float] |
     return float(d[j] + off * step), sharp
 
 
-def _keeps_rays(v: SolveView, e: int, n_new: np.ndarray) -> bool:
-    """Whether the rays of the view's wall ``e`` (its corner columns) still meet a plane of normal ``n_new``
-    well: at most 1.5 times farther than they meet the view's own plane of the same distance. Near a
-    close wall seen over a wide angle a few degrees of rotation put its outer pixels at grazing angles."""
-    N = len(v.lon)
-    k = e - 2
-    lon = v.lon[[k, (k + 1) % N]]
-    b = np.stack([np.cos(lon), np.sin(lon)], axis=1)
-    own = b @ v.planes[e, :2]
-    new = b @ n_new[:2]
-    return bool(np.all(new >= np.maximum(own, 0.0) / 1.5) and np.all(new > 0.02))
+_GRID = 257
+LAYOUT_SPREAD = 2.0  # the views' layouts share their errors (one network, one room): their spread understates them
 
 
-@dataclass(frozen=True)
-class SolvedView:
-    """One view measured against its room's solved planes (:func:`solve_view`).
+def _member_terms(m: Member, d_grid_cam: np.ndarray, cfg: RoomSolveConfig) -> np.ndarray:
+    """The member's robust data cost (curve or estimate) on camera-frame distances ``d_grid_cam``."""
+    out = np.zeros_like(d_grid_cam)
+    if m.curve is not None and m.quality > 0:
+        d, c = m.curve
+        out += m.quality * np.interp(d_grid_cam, d, np.minimum(c, 1.0), left=1.0, right=1.0)
+    elif m.estimate_weight > 0:
+        z = (d_grid_cam - m.own_cam) / (cfg.estimate_sigma * max(m.own_cam, 1e-3))
+        out += m.estimate_weight * np.minimum(z * z, 1.0)
+    return out
+
+
+def prior_sigma(views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig) -> float:
+    """The relative width of the 2D layouts' priors in this room, from how much they disagree.
+
+    Every view puts a shared wall (and the ceiling) where its own 2D layout says at the room's scale; the
+    spread of those positions across views (1.4826 x the median absolute deviation from each plane's
+    median, relative to the camera's distance) is what a layout is worth here: nearly 0 for true
+    layouts, a few per cent for a network's. Clipped to ``[prior_sigma_min, prior_sigma]``; a room
+    without a plane that two views share gets ``prior_sigma``.
+    """
+    devs = []
+    for pl in planes:
+        ms = [m for m in pl.members if m.prior_weight > 0]
+        if pl.is_floor or len({m.view for m in ms}) < 2:
+            continue
+        vals = np.array([m.world_offset(m.prior_cam, pl.normal, views[m.view]) for m in ms])
+        dist = np.array([max(m.prior_cam, 0.1) for m in ms])
+        med = float(np.median(vals))
+        devs += list(np.abs(vals - med) / dist * (len(ms) / max(len(ms) - 1, 1)))
+    if not devs:
+        return cfg.prior_sigma
+    return float(np.clip(LAYOUT_SPREAD * 1.4826 * float(np.median(devs)), cfg.prior_sigma_min, cfg.prior_sigma))
+
+
+def floor_sigma(views: Sequence[SolveView], members: Sequence[int], cfg: RoomSolveConfig) -> float:
+    """The relative width of the floor's pull to the consensus: how far the views' own camera heights were from
+    it (1.4826 x their median absolute deviation, relative), clipped to ``[floor_sigma_min, floor_sigma]``;
+    ``floor_sigma`` when no view says what it measured on its own."""
+    devs = [
+        abs(v.height_before - float(v.planes[1, 3])) / max(float(v.planes[1, 3]), 1e-3)
+        for v in (views[i] for i in members)
+        if v.height_before is not None
+    ]
+    if not devs:
+        return cfg.floor_sigma
+    return float(np.clip(1.4826 * float(np.median(devs)), cfg.floor_sigma_min, cfg.floor_sigma))
+
+
+def _initial_offsets(
+    views: Sequence[SolveView], planes: Sequence[WorldPlane], cfg: RoomSolveConfig, sigma: float, fsigma: float
+) -> tuple[np.ndarray, list[list[Member]]]:
+    """Step 2: each plane's offset from the summed curves and priors; the members that agree with it."""
+    x0 = np.zeros(len(planes))
+    used: list[list[Member]] = []
+    for p, pl in enumerate(planes):
+        offs = np.array([m.world_offset(m.own_cam, pl.normal, views[m.view]) for m in pl.members])
+        dist = np.array([max(m.own_cam, 0.1) for m in pl.members])
+        centre = float(np.median(offs))
+        span = max(cfg.search_abs, cfg.search_rel * float(np.median(dist)))
+        grid = np.linspace(centre - span, centre + span, _GRID)
+        total = np.zeros_like(grid)
+        for m in pl.members:
+            d_cam = m.cam_distance(grid, pl.normal, views[m.view])
+            total += _member_terms(m, d_cam, cfg)
+            if m.prior_weight > 0 and not pl.is_floor:
+                z = (d_cam - m.prior_cam) / (sigma * max(m.prior_cam, 1e-3))
+                total += cfg.prior_weight * m.prior_weight * np.minimum(z * z, cfg.prior_cap)
+        if pl.is_floor:
+            z = (grid - pl.start) / (fsigma * float(np.median(dist)))
+            total += cfg.floor_weight * z * z
+        j = int(np.argmin(total))
+        best = float(grid[j])
+        if 0 < j < len(grid) - 1:
+            a, b, c = total[j - 1], total[j], total[j + 1]
+            den = a - 2 * b + c
+            if den > 1e-12:
+                best += float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) * float(grid[1] - grid[0])
+        x0[p] = best
+        agree = []
+        for m in pl.members:
+            d_cam = m.cam_distance(best, pl.normal, views[m.view])
+            if m.curve is not None and m.quality > 0:
+                lm = curve_local_min(m, d_cam, cfg.match_bins)
+                m.local_min = lm  # the joint refinement's data term (at this offset: the plane's first one)
+                if lm is not None:
+                    agree.append(m)
+            elif m.estimate_weight > 0 and abs(d_cam - m.own_cam) <= 2 * cfg.estimate_sigma * max(m.own_cam, 1e-3):
+                agree.append(m)
+        used.append(agree)
+    return x0, used
+
+
+@dataclass
+class FirstEstimate:
+    """A group's world planes and their first offsets (:func:`first_estimate`).
 
     Attributes:
-        planes: ``(E, 4)`` camera-frame planes ``(n, d)``, the solved ones where they fit.
-        measured: ``(E,)`` bool, the element's plane was measured by some view.
-        confidence: ``(E,)`` the plane's confidence from the views that measured it.
-        info: the record's ``room_solve`` entry: ``elements`` (per element ``prior_distance``,
-            ``measured_distance``, ``views_used``, ``sharpness``, ``moved``, ``room_plane``) and ``render_room``.
+        planes: ``[floor, ceiling, walls...]`` (:func:`associate`).
+        offsets: ``(P,)`` each plane's first world offset (``normal . X = offset``).
+        used: per plane, the members whose own evidence agrees with its offset (their curves' local minima
+            near it are the members' ``local_min``).
+        sigma: the relative width of the 2D layouts' priors (:func:`prior_sigma`).
+        fsigma: the relative width of the floor's pull to the consensus (:func:`floor_sigma`).
     """
 
-    planes: np.ndarray
-    measured: np.ndarray
-    confidence: np.ndarray
-    info: dict[str, Any]
+    planes: list[WorldPlane]
+    offsets: np.ndarray
+    used: list[list[Member]]
+    sigma: float
+    fsigma: float
 
 
-def solve_view(
-    views: Sequence[SolveView],
-    i: int,
-    planes: Sequence[WorldPlane],
-    x: np.ndarray,
-    used: Sequence[Sequence[Member]],
-    R: np.ndarray,
-    t: np.ndarray,
-    cfg: RoomSolveConfig,
-) -> SolvedView:
-    """View ``i`` measured against the solved planes: new planes, measured, confidence and per-element info."""
-    v = views[i]
-    E = len(v.planes)
-    new = v.planes.copy()
-    measured = v.measured.copy()
-    conf = v.confidence.copy()
-    elements = []
-    for e in range(E):
-        p = v.plane_of[e]
-        pl = planes[p]
-        mine = next(m for m in pl.members if m.view == i and m.element == e)
-        n_c = mine.sign * (R.T @ pl.normal)
-        n_c[2] = pl.normal[2]  # a gravity-aligned pose keeps the floor and the ceiling exact
-        n_c /= np.linalg.norm(n_c)
-        d_c = float(mine.sign * (x[p] - pl.normal @ t))
-        if e >= 2 and not _keeps_rays(v, e, n_c):
-            n_c = v.planes[e, :3].copy()  # the shared normal would graze the view's own wall: its distance only
-        ok = math.isfinite(d_c) and d_c > 1e-3
-        if ok:
-            new[e, :3], new[e, 3] = n_c, d_c
-            data = used[p]
-            measured[e] = bool(data)
-            qs = [min(m.quality if m.curve is not None else m.confidence, 1.0) for m in data]
-            conf[e] = float(1.0 - np.prod([1.0 - q for q in qs])) if qs else 0.0
-        moved = bool(
-            abs(float(new[e, 3]) - float(v.planes[e, 3])) > 1e-3 or float(new[e, :3] @ v.planes[e, :3]) < 1 - 1e-6
-        )
-        elements.append(
-            {
-                "prior_distance": round(mine.prior_cam, 6) if e != 1 else round(float(v.planes[1, 3]), 6),
-                "measured_distance": round(float(new[e, 3]), 6),
-                "views_used": sorted({views[m.view].id for m in used[p]}),
-                "sharpness": None if mine.sharpness is None else round(float(mine.sharpness), 4),
-                "moved": moved,
-                "room_plane": p,
-            }
-        )
-    info = {"elements": elements, "render_room": cfg.render_room}
-    return SolvedView(new, measured, conf, info)
+def first_estimate(views: Sequence[SolveView], members: Sequence[int], cfg: RoomSolveConfig) -> FirstEstimate | None:
+    """Steps 1 and 2 of the room solve for the group ``members``: the world planes (:func:`associate`) and each
+    one's offset from the summed curves and priors, associated again where that put the walls
+    (``association_passes``). ``None`` when no view of the group has evidence (nothing measured, no curve)."""
+    if not any(views[i].has_evidence for i in members):
+        return None
+    planes = associate(views, members, cfg)
+    sigma = prior_sigma(views, planes, cfg)
+    fsigma = floor_sigma(views, members, cfg)
+    x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
+    for _ in range(cfg.association_passes - 1):  # associate again where the first estimate put the walls
+        where = {
+            (m.view, m.element): float(m.cam_distance(x0[p], pl.normal, views[m.view]))
+            for p, pl in enumerate(planes)
+            for m in pl.members
+        }
+        planes = associate(views, members, cfg, where)
+        x0, used = _initial_offsets(views, planes, cfg, sigma, fsigma)
+    return FirstEstimate(planes, x0, used, sigma, fsigma)
+
+
+def solve_views(meta: dict[int, tuple[str, str | None, np.ndarray, Any]], estimates: dict[int, Any]) -> list[SolveView]:
+    """The :class:`SolveView` of every estimate (:meth:`SolveView.from_estimate`), in the order of
+    ``sorted(estimates)``; ``meta``: per view index ``(id, room, T_world_cam, 2D layout)``."""
+    return [SolveView.from_estimate(*meta[i], estimates[i]) for i in sorted(estimates)]

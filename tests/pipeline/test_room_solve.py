@@ -18,16 +18,16 @@ from layoutmvs.cli.main import main
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_element_planes, room_to_layout2d
 from layoutmvs.methods.base import ViewEstimate
+from layoutmvs.methods.record_builder import RECORD_ELEMENT_FIELDS
 from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.pipeline.room_solve import (
-    RECORD_ELEMENT_FIELDS,
+    SolvedView,
     SolveView,
     prior_sigma,
     room_solve,
     room_solve_for_estimates,
 )
-from layoutmvs.pipeline.room_walls import SolvedView
 
 ELL = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 3.0], [3.0, 3.0], [3.0, 5.0], [0.0, 5.0]])  # counter-clockwise
 FLOOR, CEIL = 0.0, 2.7
