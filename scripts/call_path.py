@@ -2,7 +2,8 @@
 
 Usage (from the repository root; about half a minute on one core)::
 
-    PYTHONPATH=$PWD .venv/bin/python scripts/call_path.py [--method photometric] [--path]
+    PYTHONPATH=$PWD .venv/bin/python scripts/call_path.py [--method photometric] [--depth N] [--path]
+        [--stage-path STAGE]
 
 It generates a small synthetic scene (seed 0, scene 0 of ``GeneratorConfig(preset="textured", height=64,
 views_min=3, views_max=3)``: three panoramas of one room, 64 x 128; the tiny scene of tests/conftest.py),
@@ -23,13 +24,15 @@ code lives in ``layoutmvs/`` (imports excluded: module bodies and what they run)
 * ``callbacks``: calls into a file that has a frame on the stack other than the caller's own file, i.e. a
   module calling back into a module that (indirectly) called it -- the ping-pong between modules;
 * ``stages``: the same figures per direct callee of ``reconstruct_scene`` (``calls``: how many times it was
-  called; the figures are summed over its calls, ``files`` is their union) and ``entries``: per file, the
-  stops in it, summed over the stage's calls (a stage entered once per call has ``entries == calls`` for its
-  module).
+  called; the figures are summed over its calls, ``files`` is their union), ``entries``: per file, the
+  stops in it (a stop after a call into a lower module returned counts), and ``entered``: per file, the calls
+  into it from another file (a stage entered once per call has ``entered == calls`` for its module), both
+  summed over the stage's calls.
 
 ``by_depth`` gives the whole path's figures keeping only the calls at most 1, 2, 3 and 4 layoutmvs frames
 below ``reconstruct_scene`` (1: its own calls): the call tree read that many levels deep. ``--depth N`` applies
-that to every figure above; ``--path`` adds the stops themselves (file, layer height). The figures count the
+that to every figure above; ``--path`` adds the stops themselves (file, layer height), ``--stage-path STAGE``
+those of the first call of one stage (e.g. ``record_view``). The figures count the
 calls of one run, so the loops count (each view's record is one pass through the record builder); they do not
 depend on timing.
 """
@@ -80,7 +83,7 @@ class Tracer:
             if self.frame is None:
                 if frame.f_code is self.target:
                     self.frame = frame
-                    self.calls.append(Call(self._file(frame) or "?", "", True, False, 0))
+                    self.calls.append(Call(self._file(frame) or "?", "", True, False, 0, ""))
                 return
             name = self._file(frame)
             if name is None or frame.f_code.co_name == "<module>":
@@ -100,7 +103,7 @@ class Tracer:
             stage = chain[-1][1] if chain else frame.f_code.co_qualname
             caller = chain[0][0] if chain else top
             above = {file for file, _ in chain[1:]} | ({top} if chain else set())
-            self.calls.append(Call(name, stage, not chain, name != caller and name in above, len(chain) + 1))
+            self.calls.append(Call(name, stage, not chain, name != caller and name in above, len(chain) + 1, caller))
         elif event == "return" and frame is self.frame:
             self.frame = None
 
@@ -112,6 +115,7 @@ class Call:
     starts: bool  # a direct call of the target (a new call of ``stage``)
     callback: bool  # into a file with a frame further up the stack than the caller's
     depth: int  # layoutmvs frames from the target (1: a direct call of it)
+    caller: str  # the file of the nearest layoutmvs frame that called it
 
 
 def figures(calls: Sequence[Call], heights: dict[str, int]) -> dict[str, Any]:
@@ -156,13 +160,18 @@ def stage_figures(calls: Sequence[Call], heights: dict[str, int]) -> dict[str, A
     for run in runs:
         fig = figures(run, heights)
         keys = ("stops", "returns", "climbs", "callbacks")
-        entry = out.setdefault(run[0].stage, {"calls": 0, **dict.fromkeys(keys, 0), "files": set(), "entries": {}})
+        entry = out.setdefault(
+            run[0].stage, {"calls": 0, **dict.fromkeys(keys, 0), "files": set(), "entries": {}, "entered": {}}
+        )
         entry["calls"] += 1
         for k in keys:
             entry[k] += fig[k]
         entry["files"] |= {p[0] for p in fig["path"]}
         for file, _ in fig["path"]:
             entry["entries"][file] = entry["entries"].get(file, 0) + 1
+        for c in run:
+            if c.caller != c.file:
+                entry["entered"][c.file] = entry["entered"].get(c.file, 0) + 1
     for entry in out.values():
         entry["files"] = len(entry["files"])
     return out
