@@ -169,6 +169,26 @@ def test_the_prior_width_follows_the_layouts_disagreement():
     assert prior_sigma([], [], RoomSolveConfig()) == RoomSolveConfig().prior_sigma  # nothing shared
 
 
+def test_the_groups_given_are_the_groups_solved():
+    """``reconstruct`` hands the consensus's groups to the room solve: given, they are what is solved (two
+    groups here, each its own room), and groups that do not hold every view once are refused."""
+    estimates, meta, _ = _views(MOVES)
+    views = [SolveView.from_estimate(*meta[v], estimates[v]) for v in meta]
+    default, default_results = room_solve(views, RoomSolveConfig())
+    same, same_results = room_solve(views, RoomSolveConfig(), [["p0", "p1", "p2", "p3"]])
+    assert [g["views"] for g in same] == [g["views"] for g in default] == [["p0", "p1", "p2", "p3"]]
+    for a, b in zip(default_results, same_results, strict=True):
+        assert a is not None and b is not None and np.allclose(a.planes, b.planes, atol=1e-9)
+    split, results = room_solve(views, RoomSolveConfig(), [["p2", "p0"], ["p1", "p3"]])
+    assert [g["views"] for g in split] == [["p2", "p0"], ["p1", "p3"]] and all(g["solved"] for g in split)
+    assert all(r is not None for r in results)
+    for g in split:  # each group's planes are seen by its own views only
+        assert all(set(pl["views"]) <= set(g["views"]) for pl in g["planes"])
+    for bad in ([["p0", "p1"], ["p2"]], [["p0", "p1", "p2", "p3", "p0"]], [["p0", "p1", "p2", "p9"]]):
+        with pytest.raises(ValueError, match="must hold each view once"):
+            room_solve(views, RoomSolveConfig(), bad)
+
+
 def test_pose_refinement_recovers_a_perturbed_pose():
     """View 2's pose is given 2 degrees and 8 cm off; its layout and curves are what its camera saw."""
     estimates, meta, truth = _views({})
