@@ -428,7 +428,9 @@ def scale_fallbacks(estimates: dict[int, ViewEstimate]) -> float | None:
     return h
 
 
-def _stage_meta(plan: ReconstructionPlan, estimates: dict[int, ViewEstimate]) -> dict[int, tuple[Any, ...]]:
+def _stage_meta(
+    plan: ReconstructionPlan, estimates: dict[int, ViewEstimate]
+) -> dict[int, tuple[str, str | None, np.ndarray, Any]]:
     """Per estimated view ``(id, room, T_world_cam, 2D layout)``: what the consensus and the room solve read."""
     return {
         i: (plan.views[i].id, plan.scene.panoramas[i].room, plan.views[i].T_world_cam, plan.views[i].layout)
