@@ -18,16 +18,16 @@ from layoutmvs.cli.main import main
 from layoutmvs.layout.lift import layout_element_planes
 from layoutmvs.layout.room_layout import room_element_planes, room_to_layout2d
 from layoutmvs.methods.base import ViewEstimate
+from layoutmvs.methods.record_builder import RECORD_ELEMENT_FIELDS
 from layoutmvs.pipeline.config import ReconstructConfig, RoomSolveConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
 from layoutmvs.pipeline.room_solve import (
-    RECORD_ELEMENT_FIELDS,
+    SolvedView,
     SolveView,
     prior_sigma,
     room_solve,
     room_solve_for_estimates,
 )
-from layoutmvs.pipeline.room_walls import SolvedView
 
 ELL = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 3.0], [3.0, 3.0], [3.0, 5.0], [0.0, 5.0]])  # counter-clockwise
 FLOOR, CEIL = 0.0, 2.7
@@ -167,6 +167,26 @@ def test_the_prior_width_follows_the_layouts_disagreement():
     groups2, _ = room_solve(views2, RoomSolveConfig())
     assert groups2[0]["prior_sigma"] > 0.02
     assert prior_sigma([], [], RoomSolveConfig()) == RoomSolveConfig().prior_sigma  # nothing shared
+
+
+def test_the_groups_given_are_the_groups_solved():
+    """``reconstruct`` hands the consensus's groups to the room solve: given, they are what is solved (two
+    groups here, each its own room), and groups that do not hold every view once are refused."""
+    estimates, meta, _ = _views(MOVES)
+    views = [SolveView.from_estimate(*meta[v], estimates[v]) for v in meta]
+    default, default_results = room_solve(views, RoomSolveConfig())
+    same, same_results = room_solve(views, RoomSolveConfig(), [["p0", "p1", "p2", "p3"]])
+    assert [g["views"] for g in same] == [g["views"] for g in default] == [["p0", "p1", "p2", "p3"]]
+    for a, b in zip(default_results, same_results, strict=True):
+        assert a is not None and b is not None and np.allclose(a.planes, b.planes, atol=1e-9)
+    split, results = room_solve(views, RoomSolveConfig(), [["p2", "p0"], ["p1", "p3"]])
+    assert [g["views"] for g in split] == [["p2", "p0"], ["p1", "p3"]] and all(g["solved"] for g in split)
+    assert all(r is not None for r in results)
+    for g in split:  # each group's planes are seen by its own views only
+        assert all(set(pl["views"]) <= set(g["views"]) for pl in g["planes"])
+    for bad in ([["p0", "p1"], ["p2"]], [["p0", "p1", "p2", "p3", "p0"]], [["p0", "p1", "p2", "p9"]]):
+        with pytest.raises(ValueError, match="must hold each view once"):
+            room_solve(views, RoomSolveConfig(), bad)
 
 
 def test_pose_refinement_recovers_a_perturbed_pose():
