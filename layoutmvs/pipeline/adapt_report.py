@@ -1,6 +1,6 @@
 """``layoutmvs adapt``'s report, typed: what :func:`~layoutmvs.pipeline.adapt.adapt_layout` returns and
 writes beside the checkpoint (``<name>.adapt.json``, :meth:`AdaptReport.to_json`; docs/design.md,
-"Self-training")."""
+"Adapted layout checkpoints")."""
 
 from __future__ import annotations
 

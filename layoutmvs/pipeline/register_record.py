@@ -1,7 +1,7 @@
 """The registration's record, typed: what :func:`~layoutmvs.pipeline.register.register_views` found
 (:class:`RegistrationGraph`) and what :func:`~layoutmvs.pipeline.register.register_panoramas` wrote
-(:class:`Registration`, ``registration.json``; docs/design.md, "Registration"). Each ``to_json`` gives the
-file's fields, so the record written and the record returned are one."""
+(:class:`Registration`, ``registration.json``). Each ``to_json`` gives the file's fields, so the record written
+and the record returned are one. See docs/design.md, "Registration: poses from the panoramas alone"."""
 
 from __future__ import annotations
 
