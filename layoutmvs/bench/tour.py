@@ -10,6 +10,8 @@ reconstruct, fuse, report). The result (one JSON object):
 * ``total_seconds`` / ``seconds_per_panorama``: the whole tour (the rendering is not counted: ``render_seconds``);
 * ``peak_rss_mb``: the process's peak resident memory after the tour (``getrusage``; the rendering included);
 * ``threads``: torch's intra-op threads during the run;
+* ``accuracy``: the outputs against the storey's truth (:func:`tour_accuracy`): camera height errors, and the
+  plan's rooms against the true rooms (2D IoU);
 * ``profile``: with ``profile=True`` (cProfile, which slows Python-heavy code a little), the inclusive seconds of
   the functions where the time goes (:data:`PROFILE_POINTS`: the layout network, the cost volume and inside
   it the NCC, the refinement pass, the floor consensus, the room solve, image decoding, adapt's pseudo-labels
@@ -32,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PROFILE_POINTS", "bench_tour", "write_capture"]
+__all__ = ["PROFILE_POINTS", "bench_tour", "tour_accuracy", "write_capture"]
 
 #: Where the time goes: a name -> the ``(file suffix, function name)`` entry points it counts (inclusive time).
 PROFILE_POINTS: dict[str, tuple[tuple[str, str], ...]] = {
@@ -68,6 +70,41 @@ def write_capture(scene_dir: Path, panos: Path, poses: Path) -> int:
         rows.append({"image": name, "x": x, "y": y, "z": z, "yaw_deg": yaw, "room": p.room})
     poses.write_text(json.dumps({"units": "m", "panoramas": rows}, indent=1) + "\n", encoding="utf-8")
     return len(rows)
+
+
+def tour_accuracy(storey_dir: Path, tour_dir: Path) -> dict[str, Any]:
+    """The tour's outputs against the storey's truth: each reconstructed view's camera height (``|measured -
+    true|``, m, mean and max over the views) and each true room's floor polygon against the plan room that
+    overlaps it most (2D IoU, mean and min over the true rooms; no plan: ``None``)."""
+    # lazy: keeps this module free of PIL, kornia, shapely, torch, tqdm until it is needed
+    from shapely.geometry import Polygon
+
+    from layoutmvs.formats.folder import read_scene
+    from layoutmvs.formats.plan import read_plan
+    from layoutmvs.formats.reconstruction_io import read_reconstruction
+
+    scene = read_scene(storey_dir, load_images=False)
+    floor = {r.id: float(r.floor_z) for r in scene.rooms}
+    true_h = {p.id: float(np.asarray(p.T_world_cam)[2, 3]) - floor.get(p.room or "", 0.0) for p in scene.panoramas}
+    done = (tour_dir / "reconstruction" / "summary.json").is_file()
+    views = read_reconstruction(tour_dir / "reconstruction").views if done else []
+    errors = [abs(float(v.camera_height) - true_h[v.pano_id]) for v in views if v.pano_id in true_h]
+    out: dict[str, Any] = {
+        "views": len(errors),
+        "camera_height_error_mean": round(float(np.mean(errors)), 5) if errors else None,
+        "camera_height_error_max": round(float(np.max(errors)), 5) if errors else None,
+        "room_iou_mean": None,
+        "room_iou_min": None,
+    }
+    plan = read_plan(tour_dir / "fused") if (tour_dir / "fused" / "plan.json").is_file() else None
+    if plan is not None and plan.rooms:
+        mine = [Polygon(r.polygon).buffer(0) for r in plan.rooms]
+        ious = []
+        for room in scene.rooms:
+            truth = Polygon(room.floor_polygon).buffer(0)
+            ious.append(max(truth.intersection(m).area / max(truth.union(m).area, 1e-12) for m in mine))
+        out.update(room_iou_mean=round(float(np.mean(ious)), 4), room_iou_min=round(float(np.min(ious)), 4))
+    return out
 
 
 def _profile_summary(prof: cProfile.Profile) -> dict[str, dict[str, float]]:
@@ -168,6 +205,7 @@ def bench_tour(
             "steps": steps,
             "peak_rss_mb": round(peak, 1),
             "exit_code": summary.get("exit_code"),
+            "accuracy": tour_accuracy(root / "storey", root / "tour"),
         }
         if prof is not None:
             result["profile"] = _profile_summary(prof)

@@ -57,7 +57,15 @@ from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
 
-__all__ = ["WRITTEN_BY", "AdaptConfig", "ScenePseudoLabels", "report_path", "adapt_layout", "scene_pseudo_labels"]
+__all__ = [
+    "WRITTEN_BY",
+    "AdaptConfig",
+    "ScenePseudoLabels",
+    "report_path",
+    "adapt_layout",
+    "label_options",
+    "scene_pseudo_labels",
+]
 
 #: ``meta["written_by"]`` of the checkpoints (and ``"written_by"`` of the reports) adapt writes.
 WRITTEN_BY = "layoutmvs adapt"
@@ -272,6 +280,24 @@ class ScenePseudoLabels:
         }
 
 
+def label_options(method: str, options: Mapping[str, Any], height: int) -> dict[str, Any]:
+    """The labelling reconstruction's method options: ``options``, and for ``photometric`` without a ``height``
+    option the working height of the labels themselves, ``min(height, the method's default 256)``.
+
+    The labels are cast at the network's input height (``height x 2 height``, 128 rows for the shipped
+    network: 0.025 rad a row, half of :data:`~layoutmvs.fusion.pseudo_label.DEFAULT_TAU`); the metric
+    distances of a 128-row sweep move them by far less than a row, and the sweep costs about a quarter of a
+    256-row one (docs/benchmarks.md, issue 34). ``-o height=N`` still sets the labelling pass's height (and
+    the reconstruction's)."""
+    out = dict(options)
+    if method == "photometric" and "height" not in out:
+        # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
+        from layoutmvs.methods.photometric import PhotometricOptions
+
+        out["height"] = min(int(height), int(PhotometricOptions.height))
+    return out
+
+
 def scene_pseudo_labels(
     scene_dir: str | os.PathLike[str],
     layout_ckpt: str | os.PathLike[str] | None,
@@ -303,7 +329,7 @@ def scene_pseudo_labels(
         layout_ckpt=None if layout_ckpt is None else str(layout_ckpt),
         sources=c.sources,
         seed=c.seed,
-        options=dict(c.options),
+        options=label_options(c.method, c.options, height),
         device=c.device,
     )
     recon = reconstruct_scene(root, work_dir, rc, progress=False)  # the records it wrote
@@ -514,6 +540,7 @@ def _adapt_layout(
         "method": c.method,
         "sources": c.sources,
         "options": dict(c.options),
+        "label_height": label_options(c.method, c.options, h).get("height"),
         "device": device,
         "rounds": rounds,
         "min_gain": c.min_gain,

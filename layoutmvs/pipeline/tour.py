@@ -503,6 +503,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "sources": rc.sources,
         "device": rc.device,
+        "label_height": "labels",  # the labelling sweep at the labels' height (adapt.label_options), since issue 34
     }
     decision = adapt_decision(scene_dir, cfg)
     fp = digest({"scene": tour.steps["import"].get("fingerprint", listing(scene_dir)), "settings": settings,

@@ -76,6 +76,13 @@ def test_the_json_reports_each_step_and_the_profile(monkeypatch, capsys) -> None
     assert data["profile"]["consensus"]["calls"] == 1 and data["profile"]["ncc"]["calls"] == 0
     assert data["peak_rss_mb"] > 0 and data["total_seconds"] >= 0.05
     assert calls[0].adapt is False and calls[0].report is False
+    assert data["accuracy"] == {  # the stand-in wrote no reconstruction and no plan
+        "views": 0,
+        "camera_height_error_mean": None,
+        "camera_height_error_max": None,
+        "room_iou_mean": None,
+        "room_iou_min": None,
+    }
 
 
 @pytest.mark.parametrize(
@@ -96,3 +103,6 @@ def test_a_real_small_tour_runs_every_step(capsys) -> None:
     assert (
         data["profile"]["cost volume"]["calls"] > 0 and data["profile"]["layout network"]["calls"] == data["panoramas"]
     )
+    acc = data["accuracy"]  # against the storey's truth
+    assert acc["views"] == data["panoramas"] and 0 <= acc["camera_height_error_mean"] <= acc["camera_height_error_max"]
+    assert acc["camera_height_error_max"] < 0.5 and 0 < acc["room_iou_min"] <= acc["room_iou_mean"] <= 1

@@ -13,7 +13,7 @@ import torch
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import write_scene
-from layoutmvs.pipeline.adapt import WRITTEN_BY, adapt_layout, report_path
+from layoutmvs.pipeline.adapt import WRITTEN_BY, adapt_layout, label_options, report_path
 from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 from layoutmvs.systems.checkpoint import load_checkpoint, read_checkpoint, shipped_checkpoint
 from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout
@@ -54,6 +54,7 @@ def test_fast_run_writes_a_loadable_checkpoint_and_report(adapted: tuple[Path, d
     assert report["scenes"][0]["labelled"] == 2 and report["scenes"][0]["failed"] == []
     assert 0 < report["views"][0]["mean_weight"] <= 1
     assert report["loss_before"]["loss"] > 0 and report["finetune"]["loss_first"] is not None
+    assert report["settings"]["label_height"] == H  # the labelling sweep ran at the labels' height
     from layoutmvs.systems.layout_predict import LayoutPredictor
 
     pred = LayoutPredictor(out)
@@ -217,3 +218,12 @@ def test_adapt_config_checks_every_setting_when_built() -> None:
     assert AdaptConfig.from_settings(c, lr=1e-2) == dataclasses.replace(c, lr=1e-2)
     with pytest.raises(ValueError, match=r"unknown setting\(s\) \['stepz'\]"):
         adapt_layout([], "x.safetensors", stepz=2)
+
+
+def test_the_labelling_sweep_works_at_the_labels_height_unless_an_option_says_otherwise() -> None:
+    assert label_options("photometric", {}, 128) == {"height": 128}  # the shipped network's labels: 128 rows
+    assert label_options("photometric", {}, 512) == {"height": 256}  # never above the method's default
+    given = {"height": 512, "num_hypotheses": 32}
+    assert label_options("photometric", given, 128) == given  # -o height=N is the user's
+    assert label_options("learned", {"x": 1}, 128) == {"x": 1}  # other methods: their own options
+    assert given == {"height": 512, "num_hypotheses": 32}  # the caller's mapping is not changed
