@@ -5,7 +5,8 @@ For every scene folder:
 
 1. **reconstruct**: every view's 2D layout is predicted by the layout network to adapt and made metric by
    the training-free photometric MVS with the floor consensus
-   (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, in a temporary folder);
+   (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, in a temporary folder; the photometric sweep
+   at the labels' height unless ``options`` sets one, :func:`label_options`);
 2. **fuse and project**: the views are fused per room (:func:`~layoutmvs.fusion.fuse.fuse_records`, room
    mode, majority vote of the floor polygons) and every view gets a pseudo-label: its boundaries the
    distance-weighted median of the room's views' metric layouts cast into its columns (or, ``label="fused"``,
@@ -102,7 +103,8 @@ class AdaptConfig:
         label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
             (``room_vote`` the fusion's; ``votes="own"``: the control without multi-view information).
         method, sources, options: the reconstruction's method (default the training-free ``photometric``),
-            source views and method options (stored read-only).
+            source views and method options (stored read-only; :func:`label_options` adds the labels' working
+            height to a photometric sweep without one).
         overwrite: replace a checkpoint (and report) that adapt wrote.
         device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``,
             resolved when the config is built (:func:`~layoutmvs.pipeline.config.resolve_device`: a GPU asked
