@@ -595,7 +595,6 @@ def _report_step(tour: _Tour, scene_dir: Path) -> None:
     if tour.up_to_date("report", fp):
         tour.keep("report")
         return
-
     t0 = time.perf_counter()
     result = write_report(tour.path("fuse"), tour.path("report"), scene_dir=scene_dir, overwrite=True)
     tour.done("report", fp, "done", t0, f"wrote {result['index']}", index=str(result["index"]))
