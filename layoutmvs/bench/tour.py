@@ -8,7 +8,9 @@ reconstruct, fuse, report). The result (one JSON object):
 
 * ``steps``: per step its status, seconds and seconds per panorama (from ``tour.json``);
 * ``total_seconds`` / ``seconds_per_panorama``: the whole tour (the rendering is not counted: ``render_seconds``);
-* ``peak_rss_mb``: the process's peak resident memory after the tour (``getrusage``; the rendering included);
+* ``peak_rss_mb``: the process's peak resident memory after the tour (``getrusage``; the rendering included),
+  ``render_peak_rss_mb`` the same after the rendering (the rendered storey is dropped before the tour runs: a
+  ``peak_rss_mb`` above it is the tour's);
 * ``threads``: torch's intra-op threads during the run;
 * ``accuracy``: the outputs against the storey's truth (:func:`tour_accuracy`): camera height errors, and the
   plan's rooms against the true rooms (2D IoU);
@@ -171,8 +173,11 @@ def bench_tour(
         from layoutmvs.formats.folder import write_scene
 
         write_scene(scene, root / "storey")
+        n_rooms = len(scene.rooms)
+        del scene  # its images, depths and semantics (about 6 MB a panorama at 1024 x 512) are on disk now
         n = write_capture(root / "storey", root / "panos", root / "poses.json")
         render_s = time.perf_counter() - t0
+        render_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
         cfg = TourConfig(reconstruct=ReconstructConfig(device=resolved), adapt=adapt, report=report)
         prof = cProfile.Profile() if profile else None
         t1 = time.perf_counter()
@@ -195,7 +200,7 @@ def bench_tour(
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
         result: dict[str, Any] = {
             "panoramas": n,
-            "rooms": len(scene.rooms),
+            "rooms": n_rooms,
             "height": height,
             "device": resolved,
             "threads": torch.get_num_threads(),
@@ -204,6 +209,7 @@ def bench_tour(
             "seconds_per_panorama": round(total / n, 3),
             "steps": steps,
             "peak_rss_mb": round(peak, 1),
+            "render_peak_rss_mb": round(render_peak, 1),
             "exit_code": summary.get("exit_code"),
             "accuracy": tour_accuracy(root / "storey", root / "tour"),
         }

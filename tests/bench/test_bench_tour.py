@@ -74,7 +74,7 @@ def test_the_json_reports_each_step_and_the_profile(monkeypatch, capsys) -> None
     assert data["steps"]["adapt"]["status"] == "skipped"
     assert set(data["profile"]) == set(bench.PROFILE_POINTS)
     assert data["profile"]["consensus"]["calls"] == 1 and data["profile"]["ncc"]["calls"] == 0
-    assert data["peak_rss_mb"] > 0 and data["total_seconds"] >= 0.05
+    assert data["peak_rss_mb"] >= data["render_peak_rss_mb"] > 0 and data["total_seconds"] >= 0.05
     assert calls[0].adapt is False and calls[0].report is False
     assert data["accuracy"] == {  # the stand-in wrote no reconstruction and no plan
         "views": 0,
