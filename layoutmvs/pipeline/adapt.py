@@ -5,7 +5,8 @@ For every scene folder:
 
 1. **reconstruct**: every view's 2D layout is predicted by the layout network to adapt and made metric by
    the training-free photometric MVS with the floor consensus
-   (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, in a temporary folder);
+   (:func:`~layoutmvs.pipeline.reconstruct.reconstruct_scene`, in a temporary folder; the photometric sweep
+   at the labels' height unless ``options`` sets one, :func:`label_options`);
 2. **fuse and project**: the views are fused per room (:func:`~layoutmvs.fusion.fuse.fuse_records`, room
    mode, majority vote of the floor polygons) and every view gets a pseudo-label: its boundaries the
    distance-weighted median of the room's views' metric layouts cast into its columns (or, ``label="fused"``,
@@ -66,6 +67,7 @@ __all__ = [
     "ScenePseudoLabels",
     "report_path",
     "adapt_layout",
+    "label_options",
     "scene_pseudo_labels",
 ]
 
@@ -101,7 +103,8 @@ class AdaptConfig:
         label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
             (``room_vote`` the fusion's; ``votes="own"``: the control without multi-view information).
         method, sources, options: the reconstruction's method (default the training-free ``photometric``),
-            source views and method options (stored read-only).
+            source views and method options (stored read-only; :func:`label_options` adds the labels' working
+            height to a photometric sweep without one).
         overwrite: replace a checkpoint (and report) that adapt wrote.
         device: where the reconstruction and the fine-tuning run: ``cpu`` (default), ``cuda`` or ``auto``,
             resolved when the config is built (:func:`~layoutmvs.pipeline.config.resolve_device`: a GPU asked
@@ -279,6 +282,24 @@ class ScenePseudoLabels:
         }
 
 
+def label_options(method: str, options: Mapping[str, Any], height: int) -> dict[str, Any]:
+    """The labelling reconstruction's method options: ``options``, and for ``photometric`` without a ``height``
+    option the working height of the labels themselves, ``min(height, the method's default 256)``.
+
+    The labels are cast at the network's input height (``height x 2 height``, 128 rows for the shipped
+    network: 0.025 rad a row, half of :data:`~layoutmvs.fusion.pseudo_label.DEFAULT_TAU`); the metric
+    distances of a 128-row sweep move them by far less than a row, and the sweep costs about a quarter of a
+    256-row one (docs/benchmarks.md, issue 34). ``-o height=N`` still sets the labelling pass's height (and
+    the reconstruction's)."""
+    out = dict(options)
+    if method == "photometric" and "height" not in out:
+        # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
+        from layoutmvs.methods.photometric import PhotometricOptions
+
+        out["height"] = min(int(height), int(PhotometricOptions.height))
+    return out
+
+
 def scene_pseudo_labels(
     scene_dir: str | os.PathLike[str],
     layout_ckpt: str | os.PathLike[str] | None,
@@ -310,7 +331,7 @@ def scene_pseudo_labels(
         layout_ckpt=None if layout_ckpt is None else str(layout_ckpt),
         sources=c.sources,
         seed=c.seed,
-        options=dict(c.options),
+        options=label_options(c.method, c.options, height),
         device=c.device,
     )
     recon = reconstruct_scene(root, work_dir, rc, progress=False)  # the records it wrote
@@ -519,6 +540,7 @@ def _adapt_layout(
         "method": c.method,
         "sources": c.sources,
         "options": dict(c.options),
+        "label_height": label_options(c.method, c.options, h).get("height"),
         "device": device,
         "rounds": rounds,
         "min_gain": c.min_gain,

@@ -464,6 +464,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "sources": rc.sources,
         "device": rc.device,
+        "label_height": "labels",  # the labelling sweep at the labels' height (adapt.label_options), since issue 34
     }
     decision = adapt_decision(scene_dir, cfg)
     fp = digest({"scene": _import_fingerprint(tour, scene_dir), "settings": settings,
@@ -555,7 +556,6 @@ def _report_step(tour: _Tour, scene_dir: Path) -> None:
     if tour.up_to_date("report", fp):
         tour.keep("report")
         return
-
     t0 = time.perf_counter()
     result = write_report(tour.path("fuse"), tour.path("report"), scene_dir=scene_dir, overwrite=True)
     tour.done("report", fp, "done", t0, f"wrote {result.index}", index=result.index)
