@@ -30,9 +30,17 @@ def as_polygon(xy: Any) -> Any:
     """A valid shapely polygon of ``xy``, snapped to a 1 micrometre grid (GEOS overlays of nearly
     coincident edges, which fused views produce, are robust on a fixed grid)."""
     import shapely
+    from shapely.errors import GEOSException
     from shapely.geometry import Polygon
 
-    poly = shapely.set_precision(Polygon(np.asarray(xy, dtype=np.float64)), 1e-6)
+    raw = Polygon(np.asarray(xy, dtype=np.float64))
+    try:
+        poly = shapely.set_precision(raw, 1e-6)
+    except GEOSException:  # a self-crossing outline whose snapped rings leave a hole outside every shell
+        try:  # repaired first, then snapped
+            poly = shapely.set_precision(shapely.make_valid(raw), 1e-6)
+        except GEOSException:  # the vertices rounded alone (cannot fail), then repaired below
+            poly = shapely.set_precision(raw, 1e-6, mode="pointwise")
     if not poly.is_valid:
         poly = shapely.make_valid(poly)
     return largest_part(poly)
@@ -44,8 +52,16 @@ def largest_part(geom: Any) -> Any:
 
     if geom.geom_type == "Polygon":
         return geom
-    parts = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+    parts = _polygon_parts(geom)
     return max(parts, key=lambda g: g.area) if parts else Polygon()
+
+
+def _polygon_parts(geom: Any) -> list[Any]:
+    """The polygons of a geometry, through nested collections (``make_valid`` may give a collection holding a
+    MultiPolygon beside lines)."""
+    if geom.geom_type == "Polygon":
+        return [geom]
+    return [p for g in getattr(geom, "geoms", []) for p in _polygon_parts(g)]
 
 
 def voted_polygon(polys: Sequence[Any], weights: Sequence[float], vote: float) -> Any:
