@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 
 from .config import LAYOUT_SOURCES
-from .register_cross import CrossConfig, cross_pair, room_consensus, top_views
+from .register_cross import CrossConfig, cross_pair, top_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
+from .register_storey import storey_check
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -233,9 +234,9 @@ def _cross_room(
         if p.accepted is None and find(p.a) != find(p.b) and va and vb and ta and tb:
             tried[k] = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
     same = [p for p in pairs if p.accepted is not None]
-    checked = dict(
-        zip(tried, room_consensus(len(views), same, list(tried.values()), cfg.cross, cfg.graph), strict=True)
-    )
+    polygons = [None if v is None else v.polygon for v in views]
+    verdicts = storey_check(len(views), polygons, same, list(tried.values()), cfg.cross, cfg.graph)
+    checked = dict(zip(tried, verdicts, strict=True))
     out = []
     for k, p in enumerate(pairs):
         if k not in checked:

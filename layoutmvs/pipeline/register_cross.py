@@ -47,7 +47,6 @@ from scipy.fft import irfft2, next_fast_len, rfft2
 from shapely import contains_xy
 from shapely.geometry import Polygon
 
-from .register_graph import Edge, GraphConfig, solve_pose_graph
 from .register_pairs import (
     Hypothesis,
     PairResult,
@@ -59,7 +58,7 @@ from .register_pairs import (
     wrap_angle,
 )
 
-__all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair", "room_consensus"]
+__all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair"]
 
 
 #: The cross-room ratio test's default: the best hypothesis's doorway evidence over its best rival's.
@@ -83,6 +82,8 @@ class CrossConfig:
     ratio: float = RATIO
     alone_area: float = 0.9
     alone_ratio: float = 2.5
+    room_overlap: float = 0.1
+    shrink: float = 0.05
 
 
 @dataclass
@@ -307,63 +308,3 @@ def cross_pair(
         why = f"cross-room: ratio {ratio:.3f} < {cfg.ratio}: a rival is as good"
         return PairResult(ia, ib, hyps, None, margin, ratio, why)
     return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)")
-
-
-def _cluster_pose(h: Hypothesis, yi: float, pi: np.ndarray, yj: float, pj: np.ndarray) -> tuple[float, np.ndarray]:
-    """The frame of j's room cluster in i's, given the edge ``h`` (j in i's frame) and each view's pose in its
-    cluster's frame."""
-    yj2, pj2 = yi + h.yaw, pi + rot2(yi) @ h.t
-    theta = float(wrap_angle(yj2 - yj))
-    return theta, pj2 - rot2(theta) @ pj
-
-
-def room_consensus(
-    n: int, same: list[PairResult], cross: list[PairResult], cfg: CrossConfig, graph: GraphConfig
-) -> list[tuple[PairResult, str | None]]:
-    """Each accepted cross-room pair checked against the others that join the same two room clusters.
-
-    The clusters are the components of the accepted same-room pairs (``same``; a view in none is its own);
-    each cross-room pair gives the pose of one cluster in the other's frame. Per two clusters the pairs that
-    agree (within ``graph``'s cycle limits) with the most evidence are kept when there are at least two of
-    them; one pair alone is kept only when its evidence is at least ``alone_area`` and its ratio at least
-    ``alone_ratio``. Returns each of ``cross`` with ``None`` (kept) or the reason it is not.
-    """
-    edges = [Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, 1.0) for p in same if p.accepted is not None]
-    g = solve_pose_graph(n, edges, graph)
-    comp = [int(c) if c >= 0 else -1 - v for v, c in enumerate(g.component)]
-    pose = [(0.0, np.zeros(2)) if g.component[v] < 0 else (float(g.yaw[v]), g.position[v]) for v in range(n)]
-    groups: dict[tuple[int, int], list[tuple[int, float, np.ndarray]]] = {}
-    for k, p in enumerate(cross):
-        h = p.accepted
-        if h is None:
-            continue
-        theta, c = _cluster_pose(h, *pose[p.a], *pose[p.b])
-        key = (comp[p.a], comp[p.b])
-        if key[0] > key[1]:
-            key, theta, c = (key[1], key[0]), -theta, -(rot2(-theta) @ c)
-        groups.setdefault(key, []).append((k, theta, c))
-    verdict: list[str | None] = ["not accepted" if p.accepted is None else None for p in cross]
-    for members in groups.values():
-
-        def agree(x: tuple[int, float, np.ndarray], y: tuple[int, float, np.ndarray]) -> bool:
-            return (
-                abs(float(wrap_angle(x[1] - y[1]))) <= graph.cycle_yaw
-                and float(np.linalg.norm(x[2] - y[2])) <= graph.cycle_t
-            )
-
-        score = {y[0]: float(getattr(cross[y[0]].accepted, "score", 0.0)) for y in members}
-        support = [sum(score[y[0]] for y in members if agree(x, y)) for x in members]
-        best = members[int(np.argmax(support))]
-        keep = [x for x in members if agree(best, x)]
-        for x in members:
-            p = cross[x[0]]
-            h = p.accepted
-            assert h is not None
-            if x not in keep:
-                verdict[x[0]] = "cross-room: disagrees with the other pairs between these two rooms"
-            elif len(keep) < 2 and (h.score < cfg.alone_area or p.ratio < cfg.alone_ratio):
-                verdict[x[0]] = (
-                    f"cross-room: the only pair between these two rooms, evidence {h.score:.3f} (< {cfg.alone_area}) "
-                    f"or ratio {p.ratio:.2f} (< {cfg.alone_ratio}) too weak alone"
-                )
-    return list(zip(cross, verdict, strict=True))

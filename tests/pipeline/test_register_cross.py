@@ -9,9 +9,8 @@ import pytest
 from shapely import contains_xy
 
 from layoutmvs.pipeline.register import RegisterConfig, register_views
-from layoutmvs.pipeline.register_cross import CrossConfig, _grid, cross_pair, evidence, room_consensus, top_views
-from layoutmvs.pipeline.register_graph import GraphConfig
-from layoutmvs.pipeline.register_pairs import Hypothesis, PairResult, make_view, register_pair
+from layoutmvs.pipeline.register_cross import CrossConfig, _grid, cross_pair, evidence, top_views
+from layoutmvs.pipeline.register_pairs import make_view, register_pair
 from layoutmvs.synthetic.generate import GeneratorConfig
 from layoutmvs.synthetic.storey import StoreyConfig
 from layoutmvs.synthetic.storey_scene import generate_storey_scene
@@ -116,30 +115,3 @@ def test_an_ambiguous_cross_room_pair_is_refused_by_the_ratio_test(storey):
         RegisterConfig(cross_room=True, cross=CrossConfig(ratio=1e3)),
     )[0]
     assert off.component.tolist() == [-1, -1]  # the register step with the strict ratio links nothing
-
-
-def _pair(a: int, b: int, yaws, pos, score: float, ratio: float, kind: str, noise=(0.0, 0.0)) -> PairResult:
-    """An accepted pair of views a, b at their true relative pose (plus ``noise``: yaw, x)."""
-    c, s = math.cos(yaws[a]), math.sin(yaws[a])
-    t = np.array([[c, s], [-s, c]]) @ (pos[b] - pos[a])
-    h = Hypothesis(yaws[b] - yaws[a] + noise[0], t + [noise[1], 0.0], "test", score=score, kind=kind)
-    return PairResult(a, b, [h], h, 0.5, ratio, "accepted")
-
-
-def test_cross_room_pairs_are_kept_only_when_the_pairs_between_two_rooms_agree():
-    # rooms: {0, 1} (a same-room pair), {2, 3} (one), {4}, {5}
-    yaws = np.array([0.3, 1.0, -0.5, 2.0, 0.1, -1.2])
-    pos = np.array([[0.0, 0.0], [1.0, 0.5], [3.0, 0.0], [3.5, 1.2], [0.0, 3.0], [6.0, 0.0]])
-    same = [_pair(0, 1, yaws, pos, 0.8, 2.0, "same-room"), _pair(2, 3, yaws, pos, 0.8, 2.0, "same-room")]
-    cross = [
-        _pair(0, 2, yaws, pos, 0.5, 1.8, "cross-room"),  # two agreeing pairs between rooms {0, 1} and {2, 3}
-        _pair(1, 3, yaws, pos, 0.4, 1.7, "cross-room"),
-        _pair(0, 3, yaws, pos, 0.6, 1.9, "cross-room", noise=(0.0, 1.0)),  # a third, one camera height off
-        _pair(1, 4, yaws, pos, 1.2, 3.0, "cross-room"),  # alone, strong
-        _pair(3, 5, yaws, pos, 0.5, 1.8, "cross-room"),  # alone, weak
-    ]
-    verdicts = [v for _, v in room_consensus(6, same, cross, CrossConfig(), GraphConfig())]
-    assert verdicts[0] is None and verdicts[1] is None
-    assert verdicts[2] is not None and "disagrees" in verdicts[2]
-    assert verdicts[3] is None
-    assert verdicts[4] is not None and "only pair" in verdicts[4]
