@@ -5,7 +5,9 @@ storey's ``rgb/`` is registered (:func:`~layoutmvs.pipeline.register.register_pa
 ``layouts``: ``true`` (the storey's ``layout/``: the method's own error), ``network`` or ``line-prior``. Per
 storey and over all: the fraction of the panoramas in the largest component, and in it, after a 2D similarity
 alignment (Umeyama) of the estimated camera positions onto the true ones in camera heights, the median and
-90th-percentile position error (camera heights) and the median yaw error (degrees), and seconds per panorama.
+90th-percentile position error (camera heights) and the median yaw error (degrees), seconds per panorama,
+and the kept pairs per kind with how many of them are *wrong* (their relative pose more than ``WRONG_YAW``
+degrees or ``WRONG_T`` camera heights off the truth's).
 The real ZInD pair (``real``: a folder with ``pair.json``) is registered with the network's layouts and
 compared with its relative pose (camera heights, degrees): the best hypothesis, the nearest, and the best
 cross-room one (through a doorway); it is skipped when the folder is absent.
@@ -58,6 +60,19 @@ def pose_errors(est_xy: np.ndarray, est_yaw: np.ndarray, true_xy: np.ndarray, tr
     }
 
 
+#: a kept pair is *wrong* when its relative pose is off the truth's by more than these (degrees, camera heights)
+WRONG_YAW, WRONG_T = 5.0, 0.25
+
+
+def _right(h: dict[str, Any], ta: np.ndarray, tb: np.ndarray, cam_h: float) -> bool:
+    """Whether the hypothesis record ``h`` (B's pose in A's frame) is within ``WRONG_YAW``, ``WRONG_T`` of the
+    truth's (``ta``, ``tb``: the two cameras' true ``T_world_cam``)."""
+    rel = np.linalg.inv(ta) @ tb
+    dyaw = (h["yaw_deg"] - math.degrees(math.atan2(rel[1, 0], rel[0, 0])) + 180) % 360 - 180
+    dt = float(np.linalg.norm(np.asarray(h["t"], dtype=float) - rel[:2, 3] / cam_h))
+    return abs(dyaw) <= WRONG_YAW and dt <= WRONG_T
+
+
 def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.formats.folder import read_scene
@@ -85,6 +100,13 @@ def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool
     txy = np.array([true_pose[i][:2, 3] / cam_h for i in big]).reshape(-1, 2)
     tyaw = np.array([math.atan2(true_pose[i][1, 0], true_pose[i][0, 0]) for i in big])
     n = len(rec["panoramas"])
+    kept = {"same-room": 0, "cross-room": 0}
+    wrong = {"same-room": 0, "cross-room": 0}
+    for row in rec["pairs"]:
+        if row["status"] == "kept":
+            h = row["hypotheses"][0]  # a kept pair's accepted hypothesis (B in A's frame)
+            kept[row["kind"]] += 1
+            wrong[row["kind"]] += not _right(h, true_pose[row["a"]], true_pose[row["b"]], cam_h)
     rooms = {p.room for p in truth.panoramas}
     big_rooms = {p.room for p in truth.panoramas if p.id in set(big)}
     return {
@@ -99,6 +121,8 @@ def _storey(folder: Path, layouts: str, height: int, seed: int, cross_room: bool
         "pairs": len(rec["pairs"]),
         "pairs_kept": sum(p["status"] == "kept" for p in rec["pairs"]),
         "pairs_dropped": sum(p["status"] == "dropped" for p in rec["pairs"]),
+        "pairs_kept_by_kind": kept,
+        "wrong_pairs_kept": wrong,
         "largest_component": pose_errors(est, eyaw, txy, tyaw),
         "seconds_per_panorama": rec["seconds_per_panorama"],
         "_errors": (est, eyaw, txy, tyaw),
@@ -196,6 +220,7 @@ def bench_register(
             "p90_position_error": round(float(np.percentile(pe, 90)), 4) if len(pe) else None,
             "median_yaw_error_deg": round(float(np.median(ye)), 3) if len(ye) else None,
             "seconds_per_panorama": round(sum(p["seconds_per_panorama"] * p["panoramas"] for p in per) / n, 3),
+            "wrong_pairs_kept": {k: sum(p["wrong_pairs_kept"][k] for p in per) for k in ("same-room", "cross-room")},
         }
     if real is not None:
         folder = Path(real)
