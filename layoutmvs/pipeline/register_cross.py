@@ -82,6 +82,7 @@ class CrossConfig:
     ratio: float = RATIO
     alone_area: float = 0.9
     alone_ratio: float = 2.5
+    link_area: float = 0.9
     room_overlap: float = 0.1
     shrink: float = 0.05
 

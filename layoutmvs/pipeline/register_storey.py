@@ -11,17 +11,20 @@ and a pose is ``(yaw, t)`` as in :mod:`~layoutmvs.pipeline.register_pairs`.
    (the layouts' noise).
 2. **Links** (per two clusters). Each accepted cross-room pair places one cluster in the other's frame. The
    pairs that agree (the graph's cycle limits) with the most evidence make the link, its *support* the sum of
-   their evidence; the others are rejected. A link of one pair alone needs evidence ``alone_area`` and ratio
-   ``alone_ratio``; a link whose rival placement (the best support among the pairs that disagree with it) has
-   more than ``1 / ratio`` of its support is ambiguous and rejected whole. Its support over its rival's is
-   recorded (``link_ratio``).
-3. **The storey** (greedy, the strongest link first: links of two or more pairs, then by support). Each link
-   joins two groups of clusters already placed together. It is refused when it would make any room of one
-   group overlap any room of the other by more than ``room_overlap`` of the smaller room's area (two rooms of
-   one storey never share floor), and, when its two clusters are already placed together by stronger links
-   (a loop of rooms), when it disagrees with that placement by more than the cycle limits (the loop does not
-   close). A refused link is the weakest of the links that contradict each other: the stronger ones were
-   placed first. The pairs of the refused links are rejected, the reason recorded.
+   their evidence; the others are rejected. The pairs between two rooms all look through the same doorway,
+   so their agreement is not independent evidence (a symmetric room gives many weak pairs that agree on one
+   wrong placement): a link needs its strongest pair's evidence at least ``link_area``; a link of one pair
+   alone also needs ``alone_area`` and ratio ``alone_ratio``; a link whose rival placement (the support of
+   the pairs that disagree with it) has more than ``1 / ratio`` of its support is ambiguous and rejected
+   whole.
+3. **The storey** (greedy, the strongest link first: by its strongest pair's evidence, then by support).
+   Each link joins two groups of clusters already placed together. It is refused when it would make any room
+   of one group overlap any room of the other by more than ``room_overlap`` of the smaller room's area (two
+   rooms of one storey never share floor), and, when its two clusters are already placed together by
+   stronger links (a loop of rooms), when it disagrees with that placement by more than the cycle limits at
+   the room's centre (the loop does not close). A refused link is the weakest of the links that contradict
+   each other: the stronger ones were placed first. The pairs of the refused links are rejected, the reason
+   recorded.
 """
 
 from __future__ import annotations
@@ -71,6 +74,7 @@ class Link:
     place: Placement
     support: float
     pairs: list[int]
+    best: float = 0.0
     rival: float = 0.0
     why: str | None = None
 
@@ -146,13 +150,18 @@ def _links(
         )
         for m in others:
             verdict[m[0]] = "cross-room: disagrees with the other pairs between these two rooms"
-        link = Link(x, y, best[1], float(sum(m[2] for m in keep)), [m[0] for m in keep], float(rival))
         strongest = max(keep, key=lambda m: m[2])
+        link = Link(x, y, best[1], float(sum(m[2] for m in keep)), [m[0] for m in keep], strongest[2], float(rival))
         p = cross[strongest[0]]
         if len(keep) < 2 and (strongest[2] < cfg.alone_area or p.ratio < cfg.alone_ratio):
             link.why = (
                 f"cross-room: the only pair between these two rooms, evidence {strongest[2]:.3f} "
                 f"(< {cfg.alone_area}) or ratio {p.ratio:.2f} (< {cfg.alone_ratio}) too weak alone"
+            )
+        elif strongest[2] < cfg.link_area:
+            link.why = (
+                f"cross-room: the strongest of the {len(keep)} pairs between these two rooms has evidence "
+                f"{strongest[2]:.3f} (< {cfg.link_area})"
             )
         elif link.ratio < cfg.ratio:
             link.why = (
@@ -166,9 +175,7 @@ def _links(
 def _assemble(links: list[Link], rooms: dict[int, Any], clusters: set[int], cfg: Any, graph: GraphConfig) -> None:
     """Place the links greedily, the strongest first; a refused link gets its ``why`` (step 3)."""
     st = _Storey({c: c for c in clusters}, {c: (0.0, np.zeros(2)) for c in clusters}, {c: [c] for c in clusters})
-    order = sorted(
-        (lk for lk in links if lk.why is None), key=lambda lk: (len(lk.pairs) >= 2, lk.support), reverse=True
-    )
+    order = sorted((lk for lk in links if lk.why is None), key=lambda lk: (lk.best, lk.support), reverse=True)
     for lk in order:
         rx, ry = st.root[lk.x], st.root[lk.y]
         y_in_rx = compose(st.place[lk.x], lk.place)  # cluster y in rx's frame, through the link
@@ -218,8 +225,8 @@ def storey_check(
 
     ``polygons``: each view's floor polygon (camera frame; ``None``: no layout); ``same``: the accepted
     same-room pairs; ``cfg``: a :class:`~layoutmvs.pipeline.register_cross.CrossConfig` (``alone_area``,
-    ``alone_ratio``, ``ratio``, ``room_overlap``, ``shrink``). Returns each of ``cross`` with ``None`` (kept)
-    or the reason it is not.
+    ``alone_ratio``, ``link_area``, ``ratio``, ``room_overlap``, ``shrink``). Returns each of ``cross`` with
+    ``None`` (kept) or the reason it is not.
     """
     comp, pose, rooms = _clusters(n, polygons, same, graph, cfg.shrink)
     links, verdict = _links(comp, pose, cross, cfg, graph)

@@ -108,7 +108,7 @@ def test_cross_room_pairs_are_kept_only_when_the_pairs_between_two_rooms_agree()
     polys = _polygons(rooms, [0, 0, 1, 1, 2, 3], yaws, pos)
     same = [_pair(0, 1, yaws, pos, 0.8, 2.0, "same-room"), _pair(2, 3, yaws, pos, 0.8, 2.0, "same-room")]
     cross = [
-        _pair(0, 2, yaws, pos, 0.5, 1.8, "cross-room"),  # two agreeing pairs between rooms {0, 1} and {2, 3}
+        _pair(0, 2, yaws, pos, 1.0, 1.8, "cross-room"),  # two agreeing pairs between rooms {0, 1} and {2, 3}
         _pair(1, 3, yaws, pos, 0.4, 1.7, "cross-room"),
         _pair(0, 3, yaws, pos, 0.25, 1.9, "cross-room", noise=(0.0, 1.0)),  # a third, one camera height off
         _pair(1, 4, yaws, pos, 1.2, 3.0, "cross-room"),  # alone, strong
@@ -119,6 +119,11 @@ def test_cross_room_pairs_are_kept_only_when_the_pairs_between_two_rooms_agree()
     assert verdicts[2] is not None and "disagrees" in verdicts[2]
     assert verdicts[3] is None
     assert verdicts[4] is not None and "only pair" in verdicts[4]
+    # two agreeing pairs, neither strong (each below what a link needs of its strongest pair): both refused
+    weak = [_pair(0, 2, yaws, pos, 0.6, 1.8, "cross-room"), _pair(1, 3, yaws, pos, 0.5, 1.7, "cross-room")]
+    assert max(0.6, 0.5) < CrossConfig().link_area
+    verdicts = [v for _, v in storey_check(6, polys, same, weak, CrossConfig(), GraphConfig())]
+    assert all(v is not None and "strongest" in v for v in verdicts)
 
 
 def test_two_rival_placements_of_two_rooms_reject_both():
