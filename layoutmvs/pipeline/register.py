@@ -6,7 +6,9 @@ by name; ids from the file stems as ``import poses`` makes them) gets a 2D layou
 or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every pair is registered
 (:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
 test; then, for the pairs no same-room pair joins, :mod:`~layoutmvs.pipeline.register_cross`: two
-neighbouring rooms through their doorway, checked per two rooms), the verified pairs make a pose graph
+neighbouring rooms through their doorway, checked against the whole storey by
+:mod:`~layoutmvs.pipeline.register_storey`: no two rooms overlap, loops of rooms close), the verified pairs make
+a pose graph
 (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw averaging, a translation solve), and the
 result is a scene folder in the import format (``formats.folder.write_scene_files`` in
 ``io.outdir.staged_output``, as ``write_scene`` stages it; manifest kind ``scene``) holding
@@ -72,9 +74,10 @@ class RegisterConfig:
         layouts_dir: a folder of HorizonNet JSON ``<id>.json`` layouts, used where present.
         pair, graph: :class:`PairConfig`, :class:`GraphConfig`.
         cross_room: also try the cross-room hypotheses (:mod:`~layoutmvs.pipeline.register_cross`) on the
-            pairs whose views no same-room pair has joined (``--cross-room``; off by default: on the larger
-            synthetic storeys it joins rooms at wrong poses, docs/benchmarks.md); ``cross``: their
-            :class:`CrossConfig`.
+            pairs whose views no same-room pair has joined, checked against the storey
+            (:func:`~layoutmvs.pipeline.register_storey.storey_check`) (``--cross-room``; off by default: it
+            was not shown better on every synthetic storey with network layouts, docs/benchmarks.md);
+            ``cross``: their :class:`CrossConfig`.
     """
 
     camera_height: float | None = None
