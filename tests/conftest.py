@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -59,6 +59,23 @@ def tiny_data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     generate_scenes(root / "a", 2, seed=0, config=tiny, progress=False)
     generate_scenes(root / "b", 1, seed=9, config=tiny, progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def one_epoch_run(tiny_data_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``layoutmvs train experiment=layout trainer.max_epochs=1`` of the small network (``support.TRAIN_SMALL``)
+    on ``tiny_data_root``: its run folder (``checkpoints/last.ckpt``, ``best-*.ckpt``, ``csv/``), made once per
+    run and shared READ-ONLY (tests/cli/test_train.py's resume test, tests/cli/test_checkpoint_cli.py)."""
+    from support import TRAIN_SMALL
+
+    from layoutmvs.cli.main import main
+
+    run = tmp_path_factory.mktemp("one_epoch_run") / "run"
+    with pytest.MonkeyPatch.context() as mp:  # the child ignores the warning pyproject's filterwarnings ignore
+        mp.setenv("PYTHONWARNINGS", "ignore::FutureWarning:pytorch_lightning.utilities._pytree")
+        args = ["experiment=layout", f"data.root={tiny_data_root}", *TRAIN_SMALL, "trainer.max_epochs=1"]
+        assert main(["train", *args, f"hydra.run.dir={run}"]) == 0
+    return run
 
 
 @pytest.fixture()
@@ -150,3 +167,21 @@ def scene_seed1(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def mono_rec_copy(mono_rec: Path, tmp_path: Path) -> Path:
     """A copy of ``mono_rec`` that the test may change (``tmp_path / "out"``)."""
     return Path(shutil.copytree(mono_rec, tmp_path / "out", copy_function=shutil.copy2))
+
+
+@pytest.fixture(scope="session")
+def mono_fused(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., tuple[Path, Path, Path]]:
+    """``mono_fused(seed, *fuse_args)``: ``support.mono_fused_scene`` made once per run for each ``(seed,
+    fuse_args)`` (``<tmp>/mono_fusedN/{gen/scene_00000,rec,fused}``): the ``(scene, reconstruction, fused)``
+    folders are shared READ-ONLY by the modules that ask for the same seed (copy them to change them)."""
+    from support import mono_fused_scene
+
+    made: dict[tuple[int, tuple[str, ...]], tuple[Path, Path, Path]] = {}
+
+    def get(seed: int, *fuse_args: str) -> tuple[Path, Path, Path]:
+        key = (seed, fuse_args)
+        if key not in made:
+            made[key] = mono_fused_scene(tmp_path_factory.mktemp(f"mono_fused{seed}"), seed, *fuse_args)
+        return made[key]
+
+    return get

@@ -4,6 +4,7 @@ an independent polygon area."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,18 @@ def tiny_config(**changes: Any) -> Any:
     return GeneratorConfig(**{"preset": "textured", "height": 64, "views_min": 3, "views_max": 3, **changes})
 
 
+#: The small training network and data of the training tests (``layoutmvs train`` overrides).
+TRAIN_SMALL = [
+    "data.height=64",
+    "data.num_workers=0",
+    "data.batch_size=2",
+    "model.net.channels=[8,8,16,16]",
+    "model.net.hidden=16",
+    "model.net.sequence=conv",
+    "trainer.log_every_n_steps=1",
+]
+
+
 def write_pair_poses(path: Path) -> Path:
     """:data:`PAIR_POSES` as a JSON file at ``path``."""
     path.write_text(json.dumps(PAIR_POSES))
@@ -43,6 +56,10 @@ def shoelace_area(poly: Any) -> float:
     """The area of a simple polygon ``(N, 2)`` by the shoelace formula (independent of shapely)."""
     p = np.asarray(poly, dtype=np.float64)
     return 0.5 * abs(float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))))
+
+
+#: The type of tests/conftest.py's session fixture ``mono_fused``: ``(seed, *fuse_args) -> (scene, rec, fused)``.
+MonoFused = Callable[..., tuple[Path, Path, Path]]
 
 
 def mono_fused_scene(root: Path, seed: int, *fuse_args: str) -> tuple[Path, Path, Path]:

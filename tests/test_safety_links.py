@@ -10,7 +10,7 @@ import signal
 from pathlib import Path
 
 import pytest
-from support import mono_fused_scene
+from support import MonoFused
 
 from layoutmvs.cli.main import main
 from layoutmvs.io.filekind import NotRegularFileError, check_file, open_regular
@@ -19,10 +19,10 @@ from layoutmvs.io.jsonfile import read_json_file
 
 
 @pytest.fixture(scope="module")
-def made(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("links")
-    scene, rec, fused = mono_fused_scene(root, 6)
-    return {"root": root, "scene": scene, "rec": rec, "fused": fused}
+def made(mono_fused: MonoFused) -> dict[str, Path]:
+    """The session's seed-6 room (tests/conftest.py's ``mono_fused``), read-only: ``root / "gen"`` holds the scene."""
+    scene, rec, fused = mono_fused(6)
+    return {"root": scene.parents[1], "scene": scene, "rec": rec, "fused": fused}
 
 
 @pytest.fixture(autouse=True)

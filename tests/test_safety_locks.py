@@ -14,7 +14,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from support import mono_fused_scene
+from support import MonoFused
 
 from layoutmvs.cli.main import main
 from layoutmvs.io.lock import OutputBusyError, is_locked, lock_path, output_lock
@@ -50,10 +50,10 @@ def _kill(proc: subprocess.Popen) -> None:
 
 
 @pytest.fixture(scope="module")
-def made(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("locks")
-    scene, rec, fused = mono_fused_scene(root, 5)
-    return {"root": root, "scene": scene, "rec": rec, "fused": fused}
+def made(mono_fused: MonoFused) -> dict[str, Path]:
+    """The session's seed-5 room (tests/conftest.py's ``mono_fused``), read-only."""
+    scene, rec, fused = mono_fused(5)
+    return {"root": scene.parents[1], "scene": scene, "rec": rec, "fused": fused}
 
 
 def _tree(folder: Path) -> dict[str, bytes | None]:

@@ -15,15 +15,6 @@ from layoutmvs.cli.main import main
 from layoutmvs.systems.checkpoint import FORMAT, PICKLE_FORMAT, load_checkpoint, load_weights, write_checkpoint
 from layoutmvs.systems.layout import LayoutSystem
 
-TRAIN_SMALL = [
-    "data.height=64",
-    "data.num_workers=0",
-    "data.batch_size=2",
-    "model.net.channels=[8,8,16,16]",
-    "model.net.hidden=16",
-    "model.net.sequence=conv",
-    "trainer.log_every_n_steps=1",
-]
 MVS_CONFIG: dict[str, Any] = {
     "_target_": "layoutmvs.systems.mvlayout.MVLayoutSystem",
     "mvs": {
@@ -126,13 +117,11 @@ def test_reconstruct_malformed_checkpoints_exit_2_with_one_line(
 
 @pytest.mark.usefixtures("restore_global_state")
 def test_export_checkpoint_of_a_training_run(
-    tiny_data_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    one_epoch_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A short `layoutmvs train` run's last.ckpt (read with weights_only=True) exports and loads back."""
-    run = tmp_path / "run"
-    train = ["train", "experiment=layout", f"data.root={tiny_data_root}", f"hydra.run.dir={run}", *TRAIN_SMALL]
-    assert main([*train, "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1"]) == 0
-    last = run / "checkpoints" / "last.ckpt"
+    """A short `layoutmvs train` run's last.ckpt (read with weights_only=True) exports and loads back (the
+    session's one-epoch run, tests/conftest.py: read-only, the exports go to tmp_path)."""
+    last = one_epoch_run / "checkpoints" / "last.ckpt"
     lightning = torch.load(last, map_location="cpu", weights_only=True)  # only tensors and plain data
     capsys.readouterr()
     out = tmp_path / "model.safetensors"
@@ -164,7 +153,16 @@ def test_export_checkpoint_of_a_training_run(
     err = capsys.readouterr().err
     assert "expected a file name ending in .safetensors" in err and "Traceback" not in err
     assert (
-        main(["export-checkpoint", str(out), str(tmp_path / "again.safetensors"), "--config", str(run / "x.yaml")]) == 2
+        main(
+            [
+                "export-checkpoint",
+                str(out),
+                str(tmp_path / "again.safetensors"),
+                "--config",
+                str(tmp_path / "run" / "x.yaml"),
+            ]
+        )
+        == 2
     )
     assert "x.yaml" in capsys.readouterr().err
     with pytest.raises(SystemExit):

@@ -13,16 +13,18 @@ import ezdxf
 import pytest
 import trimesh
 from shapely.geometry import Polygon, shape
-from support import mono_fused_scene, shoelace_area, write_pair_poses
+from support import MonoFused, shoelace_area, write_pair_poses
 
 from layoutmvs.cli.main import main
 
 
 @pytest.fixture(scope="module")
-def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """One generated room, 3 panoramas at 64 x 128, reconstructed with `mono` on its true 2D layouts, fused."""
+def fused(mono_fused: MonoFused, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One generated room, 3 panoramas at 64 x 128, reconstructed with `mono` on its true 2D layouts, fused
+    (the session's seed-3 room, tests/conftest.py's ``mono_fused``; its fused folder copied to be changed)."""
     root = tmp_path_factory.mktemp("export")
-    scene, rec, out = mono_fused_scene(root, 3)
+    scene, rec, shared = mono_fused(3)
+    out = Path(shutil.copytree(shared, root / "fused"))
     # these tests export the fused rooms (scene_layout.json); a fused folder with its storey plan exports the plan
     # (tests/cli/test_export_plan_cli.py), so the plan fuse wrote is taken away here
     (out / "plan.json").unlink()

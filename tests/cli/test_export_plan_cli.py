@@ -9,15 +9,15 @@ from pathlib import Path
 
 import pytest
 from plan_fixtures import three_rooms
-from support import mono_fused_scene
+from support import MonoFused
 
 from layoutmvs.cli.main import main
 
 
 @pytest.fixture(scope="module")
-def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def planned(mono_fused: MonoFused, tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("export_plan")
-    _, _, out = mono_fused_scene(root, 3)
+    _, _, out = mono_fused(3)  # the session's seed-3 room (tests/conftest.py), read-only: copied below
     folder = root / "fused_with_plan"
     shutil.copytree(out, folder)
     plan = three_rooms()[0]

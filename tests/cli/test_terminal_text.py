@@ -9,7 +9,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from support import mono_fused_scene
+from support import MonoFused
 
 import layoutmvs.cli.view as view_cli
 from layoutmvs.cli.main import main
@@ -23,10 +23,10 @@ def _raw(text: str) -> set[str]:
 
 
 @pytest.fixture(scope="module")
-def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("terminal")
-    scene, rec, out = mono_fused_scene(root, 5)
-    return {"root": root, "scene": scene, "rec": rec, "fused": out}
+def fused(mono_fused: MonoFused) -> dict[str, Path]:
+    """The session's seed-5 room (tests/conftest.py's ``mono_fused``), read-only."""
+    scene, rec, out = mono_fused(5)
+    return {"root": scene.parents[1], "scene": scene, "rec": rec, "fused": out}
 
 
 @pytest.mark.parametrize("evil", HOSTILE)

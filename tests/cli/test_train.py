@@ -15,6 +15,7 @@ import pytest
 import torch
 import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from support import TRAIN_SMALL
 
 import layoutmvs
 from layoutmvs.cli.main import main
@@ -24,15 +25,7 @@ from layoutmvs.systems.layout import LayoutSystem
 from layoutmvs.train import CONF_ENV, DEBUG_ENV, compose_config, conf_dir
 
 REPO = Path(layoutmvs.__file__).resolve().parent.parent
-SMALL = [
-    "data.height=64",
-    "data.num_workers=0",
-    "data.batch_size=2",
-    "model.net.channels=[8,8,16,16]",
-    "model.net.hidden=16",
-    "model.net.sequence=conv",
-    "trainer.log_every_n_steps=1",
-]
+SMALL = TRAIN_SMALL
 QUIET = ["callbacks.progress_bar=null", "trainer.enable_progress_bar=false"]
 # Resuming into a new run folder (Hydra's default: a new folder per run) makes ModelCheckpoint say that it
 # cannot reload its best-k bookkeeping from the old folder; that is expected here and harmless.
@@ -109,10 +102,10 @@ def test_train_multirun_sweeps_two_values(data_root: Path, tmp_path: Path) -> No
 
 
 @pytest.mark.filterwarnings(DIRPATH_CHANGED)
-def test_resume_from_last_checkpoint_continues_the_epochs(data_root: Path, tmp_path: Path) -> None:
+def test_resume_from_last_checkpoint_continues_the_epochs(data_root: Path, one_epoch_run: Path, tmp_path: Path) -> None:
     common = ["experiment=layout", f"data.root={data_root}", *SMALL]
-    first, second = tmp_path / "first", tmp_path / "second"
-    assert _train(*common, "trainer.max_epochs=1", f"hydra.run.dir={first}") == 0
+    # the first run: the session's `trainer.max_epochs=1` of these settings (tests/conftest.py), read-only
+    first, second = one_epoch_run, tmp_path / "second"
     last = first / "checkpoints" / "last.ckpt"
     ckpt1 = torch.load(last, map_location="cpu", weights_only=True)
     assert ckpt1["epoch"] == 0 and ckpt1["global_step"] == 3  # 6 training panoramas, batches of 2

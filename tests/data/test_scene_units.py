@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import mono_fused_scene
+from support import MonoFused
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import SceneFormatError, read_scene, write_scene
@@ -125,10 +125,10 @@ def test_a_legacy_metadata_units_is_folded_into_the_one_field_on_write(tmp_path:
 
 
 @pytest.fixture(scope="module")
-def fused(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("fused_units")
-    scene, rec, fused = mono_fused_scene(root, 3)
-    return {"root": root, "scene": scene, "rec": rec, "fused": fused}
+def fused(mono_fused: MonoFused) -> dict[str, Path]:
+    """The session's seed-3 room (tests/conftest.py's ``mono_fused``), read-only."""
+    scene, rec, fused = mono_fused(3)
+    return {"root": scene.parents[1], "scene": scene, "rec": rec, "fused": fused}
 
 
 @pytest.mark.parametrize("bad", [5, {"m": 1}, "m<b>x</b>", "metres", "m\x1b[2J"], ids=repr)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser import chromium, load_page
-from support import mono_fused_scene
+from support import MonoFused
 
 from layoutmvs.cli.main import main
 
@@ -46,8 +46,8 @@ def test_a_small_page_has_its_picture_no_error_and_fits_the_window(tmp_path: Pat
     assert any("image not shown" in e for e in load_page(tmp_path / "index.html", width=W, full_page=False).errors)
 
 
-def test_the_3d_plot_fills_its_frame(tmp_path: Path) -> None:
-    _, _, fused = mono_fused_scene(tmp_path, 6)
+def test_the_3d_plot_fills_its_frame(mono_fused: MonoFused, tmp_path: Path) -> None:
+    _, _, fused = mono_fused(6)  # the session's seed-6 room (tests/conftest.py), read-only
     assert main(["view", str(fused), "--out", str(tmp_path / "page")]) == 0
     load = load_page(
         tmp_path / "page" / "index.html",

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import trimesh
 from browser import chromium, load_page
-from support import mono_fused_scene, shoelace_area
+from support import MonoFused, shoelace_area
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.reconstruction_io import read_reconstruction
@@ -29,10 +29,11 @@ from layoutmvs.io.outdir import read_manifest
 
 
 @pytest.fixture(scope="module")
-def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """One generated room, 3 panoramas at 64 x 128, `mono` on its true 2D layouts, fused; and its view page."""
+def folders(mono_fused: MonoFused, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One generated room, 3 panoramas at 64 x 128, `mono` on its true 2D layouts, fused (tests/conftest.py's
+    ``mono_fused``, read-only); and its view page."""
     root = tmp_path_factory.mktemp("view")
-    scene, rec, fused = mono_fused_scene(root, 4, "--tol", "0.3")
+    scene, rec, fused = mono_fused(4, "--tol", "0.3")
     assert main(["view", str(fused), "--out", str(root / "page")]) == 0
     return {"scene": scene, "rec": rec, "fused": fused, "page": root / "page"}
 
