@@ -72,12 +72,11 @@ _STAGING = re.compile(r"^\..+\.tmp-")
 class Valid:
     """The valid scene, layouts and reconstruction shared (read-only) by every example."""
 
-    def __init__(self, base: Path) -> None:
+    def __init__(self, base: Path, scene: Any) -> None:
+        """``scene``: the session's tiny scene (tests/conftest.py's ``scene_mem``: seed 0, textured 64 x 128)."""
         from layoutmvs.formats.folder import write_scene
         from layoutmvs.formats.layout_io import write_horizonnet_json
-        from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
-        scene = generate_scene(0, 0, GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3))
         self.root = Path(write_scene(scene, base / "scene"))
         self.layouts = base / "layouts"
         self.layouts.mkdir()
@@ -95,9 +94,9 @@ class Valid:
 
 
 @pytest.fixture(scope="module")
-def valid() -> Any:
+def valid(scene_mem: Any) -> Any:
     with tempfile.TemporaryDirectory(prefix="layoutmvs-fuzz-") as d:
-        v = Valid(Path(d))
+        v = Valid(Path(d), scene_mem)
         yield v
         assert snapshot(Path(d)) == v.snapshot, "the shared valid inputs were modified"
 

@@ -13,14 +13,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from support import tiny_config
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.pipeline.config import ReconstructConfig, resolve_device
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=2, views_max=2, supersample=1)
+TINY = tiny_config(views_min=2, views_max=2, supersample=1)  # textured, 64 x 128 (tests/support.py)
 
 
 class Reached(Exception):

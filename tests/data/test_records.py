@@ -32,9 +32,7 @@ from layoutmvs.formats.record_types import ElementRecord, FailedView, Reconstruc
 from layoutmvs.fusion.fuse import fuse_reconstruction, fuse_records
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
 
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3)
 #: Element keys the room solve adds (kept in ``ElementRecord.extra``).
 ROOM_SOLVE_KEYS = {"prior_distance": 1.5, "measured_distance": 1.52, "views_used": ["p0"], "sharpness": None}
 
@@ -44,10 +42,10 @@ def _dumps(obj: Any) -> str:
 
 
 @pytest.fixture(scope="module")
-def base(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def base(scene_mem: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``scene/``, ``layouts/``, ``pred/`` (reconstruct --method mono) and ``fused/`` (fuse --mode elements)."""
     root = tmp_path_factory.mktemp("records")
-    scene = generate_scene(0, 0, TINY)
+    scene = scene_mem  # the session's tiny scene (tests/conftest.py): seed 0, scene 0 of support.tiny_config()
     write_scene(scene, root / "scene")
     (root / "layouts").mkdir()
     for p in scene.panoramas:

@@ -8,16 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support import tiny_config
 
 from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.pipeline.config import ReconstructConfig
 from layoutmvs.pipeline.reconstruct import reconstruct_scene
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 from layoutmvs.systems.checkpoint import write_checkpoint
 
 SHIPPED = {"learned": "mvlayout.safetensors", "mvsnet-pf": "mvsnet.safetensors"}
-TINY = GeneratorConfig(preset="textured", height=64, supersample=1, views_min=3, views_max=3)
+TINY = tiny_config(supersample=1)  # textured, 64 x 128, 3 views (tests/support.py)
 
 
 def _export(path: Path, sweep: str, **mvs: object) -> Path:

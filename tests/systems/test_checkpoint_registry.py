@@ -20,13 +20,14 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from safetensors import safe_open
 from safetensors.torch import save_file
+from support import tiny_config
 from test_checkpoint import _tiny_config
 
 import layoutmvs.systems.checkpoint as checkpoint
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import write_scene
 from layoutmvs.formats.layout_io import write_horizonnet_json
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
+from layoutmvs.synthetic.generate import generate_scene
 from layoutmvs.systems import registry
 from layoutmvs.systems.checkpoint import (
     FORMAT,
@@ -46,7 +47,7 @@ from layoutmvs.systems.checkpoint import (
 from layoutmvs.train import conf_dir
 
 SHIPPED = ["layout_sp.safetensors", "mvlayout.safetensors", "mvlayout_sphere.safetensors", "mvsnet.safetensors"]
-TINY = GeneratorConfig(preset="textured", height=64, views_min=3, views_max=3, supersample=1)
+TINY = tiny_config(supersample=1)  # textured, 64 x 128, 3 views (tests/support.py)
 WRITE_JSON = "layoutmvs.formats.reconstruction_io.write_json"
 PRECIOUS = "precious user data\n"
 
