@@ -263,3 +263,37 @@ class TestSamplePaddedEquirect(BaseTester):
     def test_dynamo(self, device, dtype):
         padded = pad_equirect(torch.randn(2, 3, H, W, device=device, dtype=dtype))
         self.check_compiled(sample_padded_equirect, padded, torch.rand(2, 4, 5, 2, device=device, dtype=dtype) * 2 - 1)
+
+
+class TestPadEquirect(BaseTester):
+    op = staticmethod(pad_equirect)
+
+    def test_smoke(self, device, dtype):
+        x = torch.arange(W, device=device).to(dtype).repeat(1, 1, H, 1)
+        p = pad_equirect(x)  # bilinear: one column each side, the other edge's
+        assert p.shape == (1, 1, H, W + 2) and p.dtype == dtype
+        assert p[0, 0, 0, 0] == W - 1 and p[0, 0, 0, -1] == 0
+        q = pad_equirect(x, "bicubic")  # two each side
+        assert q.shape == (1, 1, H, W + 4) and q[0, 0, 0, :2].tolist() == [W - 2, W - 1]
+
+    @pytest.mark.parametrize("batch_size", BATCH_SIZES)
+    @pytest.mark.parametrize("mode", ["bilinear", "nearest", "bicubic"])
+    def test_cardinality(self, batch_size, mode, device, dtype):
+        x = torch.randn(batch_size, 3, H, W, device=device, dtype=dtype)
+        pad = 2 if mode == "bicubic" else 1
+        p = pad_equirect(x, mode)
+        assert p.shape == (batch_size, 3, H, W + 2 * pad) and torch.equal(p[..., pad:-pad], x)
+
+    def test_exception(self):
+        with pytest.raises(ValueError, match="mode"):
+            pad_equirect(torch.zeros(1, 1, H, W), "area")
+        with pytest.raises(ValueError):
+            pad_equirect(torch.zeros(1, 1, H, H))  # not 2:1
+        with pytest.raises(ValueError, match="image: expected shape"):
+            pad_equirect(torch.zeros(H, W))
+
+    def test_gradcheck(self, device):
+        self.gradcheck(pad_equirect, (torch.randn(1, 2, 3, 6, device=device),))
+
+    def test_dynamo(self, device, dtype):
+        self.check_compiled(pad_equirect, torch.randn(2, 3, H, W, device=device, dtype=dtype))
