@@ -52,6 +52,7 @@ from .register_pairs import (
     PairResult,
     RegView,
     local_ncc_map,
+    masked_box_means,
     project_pixels,
     rot2,
     sample_image,
@@ -107,21 +108,12 @@ def _grid(cfg: CrossConfig) -> np.ndarray:
     return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
 
 
-def _box(z: np.ndarray, window: int) -> np.ndarray:
-    out: np.ndarray = ndimage.uniform_filter(z, window, mode="constant")
-    return out
-
-
 def _normalise(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
-    m = valid.astype(np.float64)
-
-    def f(z: np.ndarray) -> np.ndarray:
-        return _box(z, window)
-
-    n = f(m)
-    nn = np.maximum(n, 1e-9)
-    mu = f(values * m) / nn
-    var = f(values * values * m) / nn - mu * mu
+    """``values`` standardised by their local mean and deviation over the ``valid`` pixels of each box (the
+    boxes of :func:`~layoutmvs.pipeline.register_pairs.masked_box_means`), clipped at 3; 0 where a box is
+    under 0.6 valid or flat."""
+    n, (mu, mvv) = masked_box_means(valid, window, values, values * values)
+    var = mvv - mu * mu
     ok = valid & (n > 0.6) & (var > 1e-4)
     z = np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0)
     return np.clip(z, -3.0, 3.0)

@@ -267,12 +267,9 @@ def sample_image(img: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int
     return out.reshape(rows.shape)
 
 
-def local_ncc_map(
-    x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The local NCC of ``x`` and ``y`` ``(h, w)`` over ``window`` x ``window`` boxes of the pixels in ``mask``:
-    ``(ncc, covered, textured)``, ``covered`` where more than 0.6 of a box lies in ``mask`` (and the pixel too),
-    ``textured`` where both variances also exceed 1e-4; ``ncc`` is 0 outside ``textured``."""
+def masked_box_means(mask: np.ndarray, window: int, *values: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """``(n, means)``: ``n`` ``(h, w)`` the share of each ``window`` x ``window`` box (zero-padded) inside ``mask``,
+    and per array of ``values`` ``(h, w)`` its mean over the box's pixels in ``mask`` (0 where none)."""
     m = mask.astype(np.float64)
 
     def f(z: np.ndarray) -> np.ndarray:
@@ -280,14 +277,23 @@ def local_ncc_map(
         return out
 
     n = f(m)
-    covered = (n > 0.6) & mask
     nn = np.maximum(n, 1e-9)
-    mx, my = f(x * m) / nn, f(y * m) / nn
-    vx = f(x * x * m) / nn - mx * mx
-    vy = f(y * y * m) / nn - my * my
+    return n, [f(v * m) / nn for v in values]
+
+
+def local_ncc_map(
+    x: np.ndarray, y: np.ndarray, mask: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The local NCC of ``x`` and ``y`` ``(h, w)`` over ``window`` x ``window`` boxes of the pixels in ``mask``:
+    ``(ncc, covered, textured)``, ``covered`` where more than 0.6 of a box lies in ``mask`` (and the pixel too),
+    ``textured`` where both variances also exceed 1e-4; ``ncc`` is 0 outside ``textured``."""
+    n, (mx, my, mxx, myy, mxy) = masked_box_means(mask, window, x, y, x * x, y * y, x * y)
+    covered = (n > 0.6) & mask
+    vx = mxx - mx * mx
+    vy = myy - my * my
     textured = (vx > 1e-4) & (vy > 1e-4) & covered
     ncc = np.zeros_like(x)
-    ncc[textured] = (f(x * y * m) / nn - mx * my)[textured] / np.sqrt(vx[textured] * vy[textured])
+    ncc[textured] = (mxy - mx * my)[textured] / np.sqrt(vx[textured] * vy[textured])
     return ncc, covered, textured
 
 
