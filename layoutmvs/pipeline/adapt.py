@@ -57,6 +57,7 @@ from layoutmvs.fusion.pseudo_label import (
 from layoutmvs.io.atomic import atomic_write
 from layoutmvs.io.lock import output_lock
 from layoutmvs.io.outdir import check_output_file
+from layoutmvs.methods.options import PhotometricOptions
 
 from .adapt_report import WRITTEN_BY, AdaptReport, AdaptRound
 
@@ -293,9 +294,6 @@ def label_options(method: str, options: Mapping[str, Any], height: int) -> dict[
     the reconstruction's)."""
     out = dict(options)
     if method == "photometric" and "height" not in out:
-        # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
-        from layoutmvs.methods.photometric import PhotometricOptions
-
         out["height"] = min(int(height), int(PhotometricOptions.height))
     return out
 
