@@ -196,15 +196,6 @@ def _patch_ncc(ref: np.ndarray, src: np.ndarray, valid: np.ndarray) -> np.ndarra
 # ----------------------------------------------------------------------------------------------- the test
 
 
-@dataclass(frozen=True)
-class _Side:
-    """One side of a shared wall as the test needs it: the near room ``i``, the far room ``j``."""
-
-    n_out: np.ndarray  # (2,) unit, from room i towards room j
-    near: float  # offset of room i's face along n_out
-    far: float  # offset of room j's face along n_out
-
-
 def _votes(
     sh: Any,
     side: int,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -69,8 +70,6 @@ def metric_scale(scene_dir: Path, cfg: TourConfig, wide: bool) -> ScaleProbe:
     elif not method_spec(rc.method).needs_sources:  # measures nothing: it would give its own height, H / 1.6
         options = {k: v for k, v in (rc.options or {}).items() if k == "height"}  # the others are its own
         probe_cfg = dataclasses.replace(probe_cfg, method="photometric", options=options, ckpt=None)
-    import tempfile
-
     with tempfile.TemporaryDirectory(prefix="layoutmvs-tour-scale-") as tmp:
         probe = reconstruct_scene(scene_dir, Path(tmp) / "probe", probe_cfg, progress=False)
     heights = [v.camera_height for v in probe.views]
