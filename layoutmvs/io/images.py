@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from layoutmvs.io.decode_cache import DecodeCache
 from layoutmvs.io.filekind import NotRegularFileError, open_regular
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     "FORMATS",
     "ImageHeader",
     "ImageSource",
+    "DECODED",
     "check_image_name",
     "check_max_width",
     "check_panorama_size",
@@ -56,6 +58,8 @@ _WINDOWS_ABSOLUTE = re.compile(r"[A-Za-z]:[\\/]")
 _ROW_BLOCK = 512
 #: Output pixels resized at a time (a strip of rows).
 _STRIP_PIXELS = 1 << 22
+#: The panoramas :func:`read_rgb_panorama` decoded last, for its next read of the same unchanged file.
+DECODED = DecodeCache()
 
 
 class _Refused(ValueError):
@@ -452,8 +456,12 @@ def read_rgb_panorama(
         FileNotFoundError: no such file.
         ValueError: ``"<file>: ..."``: not an image of ``formats``, too small, too large, not 2:1,
             truncated or corrupt, or of an unsupported colour mode.
+
+    An unchanged file read again in this process is not decoded again (:data:`DECODED`,
+    :mod:`~layoutmvs.io.decode_cache`); the array returned is the caller's own either way.
     """
-    return _decode(path, what, int(max_width), False, formats, name)[0]
+    width = int(max_width)
+    return DECODED.read(path, (width, tuple(formats)), lambda: _decode(path, what, width, False, formats, name)[0])
 
 
 def import_rgb_panorama(

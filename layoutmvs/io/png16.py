@@ -27,8 +27,10 @@ __all__ = [
     "read_range_png",
 ]
 
-#: zlib level of every PNG the project writes (fixed, so the bytes are deterministic).
-PNG_COMPRESS_LEVEL = 6
+#: zlib level of every PNG the project writes (fixed, so the bytes are deterministic). 1, not Pillow's default
+#: 6: a 1024 x 512 photograph encodes in 26 ms instead of 80 (5 % larger), a layout range map in 9 ms instead
+#: of 26 (its few KiB half as large again), and flat-coloured plots no larger (docs/benchmarks.md, issue 34).
+PNG_COMPRESS_LEVEL = 1
 #: The widest panorama read (width; height ``width / 2``): larger images are refused before decoding.
 MAX_PANORAMA_WIDTH = 8192
 MAX_PANORAMA_PIXELS = MAX_PANORAMA_WIDTH * MAX_PANORAMA_WIDTH // 2

@@ -32,6 +32,7 @@ from layoutmvs.formats.reconstruction_io import (
 from layoutmvs.formats.record_types import Reconstruction, ReconstructionSummary, ViewRecord
 from layoutmvs.formats.scene import Scene
 from layoutmvs.fusion.fuse import fuse_records
+from layoutmvs.io.images import read_rgb_panorama
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.layout.room_layout import room_to_layout2d
 
@@ -236,9 +237,9 @@ def load_image(scene: Scene | None, pano_id: str, max_width: int) -> np.ndarray 
     pano = next(p for p in scene.panoramas if p.id == pano_id)
     if pano.image is not None:
         im = Image.fromarray(pano.image)
-    else:
-        with Image.open(pano.image_path) as f:  # type: ignore[arg-type]
-            im = f.convert("RGB")
+    else:  # the scene folder's reader (its decode kept for this process: io.decode_cache)
+        assert pano.image_path is not None  # read_scene sets every panorama's path
+        im = Image.fromarray(read_rgb_panorama(pano.image_path, "image", formats=("PNG",)))
     if im.width > max_width:
         im = im.resize((max_width, max_width // 2), Image.Resampling.BOX)
     return np.asarray(im.convert("RGB"))

@@ -19,6 +19,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from layoutmvs.io.png16 import PNG_COMPRESS_LEVEL
 from layoutmvs.layout.draw import draw_layout
 from layoutmvs.layout.layout2d import Layout2D
 from layoutmvs.text import CAMERA_HEIGHTS, SHORT_UNIT_LEGEND, length, terminal, unit_name
@@ -101,9 +102,6 @@ def new_figure(width_in: float, height_in: float) -> Any:
     return fig
 
 
-#: zlib level of the PNG pictures: 1 encodes a plot several times faster than Pillow's default 6, and the
-#: files come out no larger (flat colours compress as well at the lowest level).
-PNG_COMPRESS_LEVEL = 1
 #: JPEG quality of the pictures drawn over a photograph (``.jpg``: the panoramas with their layouts);
 #: chroma kept at full resolution (4:4:4), so a thin coloured line keeps its colour.
 JPEG_QUALITY = 85
