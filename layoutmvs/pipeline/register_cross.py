@@ -47,6 +47,10 @@ from scipy.fft import irfft2, next_fast_len, rfft2
 from shapely import contains_xy
 from shapely.geometry import Polygon
 
+from .register_doorway import bbox as _bbox
+from .register_doorway import blob as _blob
+from .register_doorway import floor_evidence, free_space, wall_evidence
+from .register_doorway import window_of as _window
 from .register_pairs import (
     Hypothesis,
     PairResult,
@@ -79,11 +83,12 @@ class CrossConfig:
     peaks: int = 6
     candidates: int = 40
     level: float = 0.75
+    iso: float = 0.2
     min_area: float = 0.1
     ratio: float = RATIO
-    alone_area: float = 0.9
+    alone_area: float = 0.6
     alone_ratio: float = 2.5
-    link_area: float = 0.9
+    link_area: float = 0.6
     room_overlap: float = 0.1
     shrink: float = 0.05
 
@@ -146,32 +151,6 @@ def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
     return TopViews(view.alpha, inside, beyond, mask, values, seens, pasts)
 
 
-def _window(a: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-    """``a[r0:r1, c0:c1]``, zero where the window leaves ``a``."""
-    out = np.zeros((r1 - r0, c1 - c0), dtype=a.dtype)
-    n0, n1 = a.shape
-    i0, i1, j0, j1 = max(r0, 0), min(r1, n0), max(c0, 0), min(c1, n1)
-    if i0 < i1 and j0 < j1:
-        out[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0] = a[i0:i1, j0:j1]
-    return out
-
-
-def _bbox(m: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
-    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
-    if not len(rows):
-        return None
-    return rows[0] - pad, rows[-1] + 1 + pad, cols[0] - pad, cols[-1] + 1 + pad
-
-
-def _blob(ncc: np.ndarray, level: float) -> np.ndarray:
-    """``(rows, cols)`` of the cells of the largest 8-connected blob where ``ncc >= level`` (``(2, 0)``: none)."""
-    lab, count = ndimage.label(ncc >= level, structure=np.ones((3, 3)))
-    if not count:
-        return np.zeros((2, 0), dtype=np.int64)
-    big = 1 + int(np.bincount(lab.ravel())[1:].argmax())
-    return np.stack(np.nonzero(lab == big))
-
-
 def evidence(
     ta: TopViews, tb: TopViews, k: int, di: int, dj: int, cfg: CrossConfig, sight: Any = None
 ) -> tuple[float, float]:
@@ -211,12 +190,6 @@ def evidence(
     return out[0], out[1]
 
 
-def _free(a: Polygon, moved: Polygon, dist: float) -> Any:
-    """The two rooms and the band between their facing walls (where a doorway can be), slightly grown."""
-    band = a.buffer(dist + 0.03, join_style="mitre").intersection(moved.buffer(dist + 0.03, join_style="mitre"))
-    return shapely.union_all([a, moved, band]).buffer(0.02)
-
-
 def _correlate(fa: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """``out[s] = sum_q a[q + s - (n - 1)] b[q]`` for every shift (``fa``: rfft2 of ``a`` padded to ``shape``)."""
     fb = rfft2(b[::-1, ::-1], shape)
@@ -242,6 +215,29 @@ def _subcell(score: np.ndarray, i: int, j: int) -> tuple[float, float]:
     return i + di, j + dj
 
 
+def _verify(
+    a: RegView,
+    b: RegView,
+    ta: TopViews,
+    tb: TopViews,
+    h: Hypothesis,
+    k: int,
+    di: int,
+    dj: int,
+    free: Any,
+    cfg: CrossConfig,
+) -> Hypothesis:
+    """Fill ``h``'s doorway evidence (:mod:`~layoutmvs.pipeline.register_doorway`): the floor and the walls each
+    view sees through the doorway, each way; its score their sum."""
+    h.doorway = floor_evidence(ta, tb, k, di, dj, cfg, free, a.alpha, h.t)  # A into B's room, B into A's
+    inv_yaw = float(wrap_angle(-h.yaw))
+    inv_t = -(rot2(inv_yaw) @ h.t)
+    free_b = shapely.transform(free, lambda xy: (xy - h.t) @ rot2(h.yaw))  # B's frame: R^T (x - t)
+    h.walls = (wall_evidence(a, b, h.yaw, h.t, free, cfg), wall_evidence(b, a, inv_yaw, inv_t, free_b, cfg))
+    h.score = float(sum(h.doorway) + sum(h.walls))
+    return h
+
+
 def cross_pair(
     a: RegView, b: RegView, ta: TopViews, tb: TopViews, ia: int, ib: int, cfg: CrossConfig | None = None
 ) -> PairResult:
@@ -254,7 +250,7 @@ def cross_pair(
     fa_m, fa_d = rfft2(ta.mask[0], shape), rfft2(dil.astype(np.float64), shape)
     area = cfg.cell**2
     radius = max(1, int(round(cfg.distinct / cfg.cell)))
-    cands: list[Hypothesis] = []
+    cands: list[tuple[Hypothesis, int, int, int, Any]] = []
     for k in range(4):
         s = irfft2(_correlate(fa_out, tb.inside[k], shape) + _correlate(fa_in, tb.beyond[k], shape), shape)
         over = irfft2(_correlate(fa_m, tb.mask[k], shape), shape)
@@ -273,22 +269,22 @@ def cross_pair(
             if inter > cfg.max_overlap or not (cfg.gap[0] <= dist <= cfg.gap[1]):
                 continue
             h = Hypothesis(yaw, t, f"cross k={k}", 0, inter / max(min(a.shape.area, moved.area), 1e-9))
-            sight = (_free(a.shape, moved, dist), a.alpha, t)
-            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg, sight)
-            h.doorway = (e1, e2)  # A through the doorway onto B's room, B onto A's
-            h.score = e1 + e2
+            free = free_space(a.shape, moved, dist)
+            e1, e2 = evidence(ta, tb, k, i - (n - 1), j - (n - 1), cfg, (free, a.alpha, t))
+            h.score = e1 + e2  # the search's floor evidence: ranks the candidates
             h.kind = "cross-room"
             h.gap = dist
-            cands.append(h)
-    cands.sort(key=lambda h: -h.score)
-    distinct: list[Hypothesis] = []
-    for h in cands:
+            cands.append((h, k, i - (n - 1), j - (n - 1), free))
+    cands.sort(key=lambda c: -c[0].score)
+    distinct: list[tuple[Hypothesis, int, int, int, Any]] = []
+    for c in cands:
         if all(
-            abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.distinct
-            for g in distinct
+            abs(wrap_angle(c[0].yaw - g.yaw)) > math.radians(3) or np.linalg.norm(c[0].t - g.t) > cfg.distinct
+            for g, *_ in distinct
         ):
-            distinct.append(h)
-    hyps = distinct[: cfg.peaks]
+            distinct.append(c)
+    hyps = [_verify(a, b, ta, tb, *c, cfg) for c in distinct[: cfg.peaks]]
+    hyps.sort(key=lambda h: -h.score)
     if not hyps:
         return PairResult(ia, ib, [], None, 0.0, 0.0, "no cross-room hypothesis: the rooms never meet across a wall")
     best = hyps[0].score

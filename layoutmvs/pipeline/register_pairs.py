@@ -100,7 +100,8 @@ class Hypothesis:
     score: float = -1.0
     kind: str = "same-room"  # or "cross-room" (:mod:`~layoutmvs.pipeline.register_cross`)
     gap: float = float("nan")  # cross-room: the wall's thickness between the two floors
-    doorway: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the evidence each way
+    doorway: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the floor's evidence each way
+    walls: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the walls' evidence each way
 
     def as_json(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
@@ -118,6 +119,7 @@ class Hypothesis:
             "kind": self.kind,
             "wall_gap": r(self.gap),
             "doorway_evidence": [r(self.doorway[0]), r(self.doorway[1])],
+            "doorway_walls": [r(self.walls[0]), r(self.walls[1])],
         }
 
 

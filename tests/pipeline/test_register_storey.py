@@ -120,8 +120,8 @@ def test_cross_room_pairs_are_kept_only_when_the_pairs_between_two_rooms_agree()
     assert verdicts[3] is None
     assert verdicts[4] is not None and "only pair" in verdicts[4]
     # two agreeing pairs, neither strong (each below what a link needs of its strongest pair): both refused
-    weak = [_pair(0, 2, yaws, pos, 0.6, 1.8, "cross-room"), _pair(1, 3, yaws, pos, 0.5, 1.7, "cross-room")]
-    assert max(0.6, 0.5) < CrossConfig().link_area
+    weak = [_pair(0, 2, yaws, pos, 0.5, 1.8, "cross-room"), _pair(1, 3, yaws, pos, 0.4, 1.7, "cross-room")]
+    assert max(0.5, 0.4) < CrossConfig().link_area
     verdicts = [v for _, v in storey_check(6, polys, same, weak, CrossConfig(), GraphConfig())]
     assert all(v is not None and "strongest" in v for v in verdicts)
 
