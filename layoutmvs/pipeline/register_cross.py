@@ -25,13 +25,18 @@ wall's thickness (``gap``) of each other along one wall: the two faces of one wa
 The ``candidates`` best admissible local maxima of ``S`` per yaw are refined to a sub-cell peak (a parabola
 per axis) and checked exactly on the polygons (overlap at most ``max_overlap``, distance in ``gap``).
 
-**Verification** (:func:`evidence`). At each candidate the local NCC (``window + 2`` cells) of the two floors
-is computed each way on the cells where it is defined; the *doorway evidence* is the area (camera heights
-squared) of the largest connected blob where it is at least ``level``: the view cone through the doorway,
-one piece, where a wrong pose matches only in scattered cells. The score is the sum of both ways. The pair
-keeps the best distinct hypothesis (``distinct`` camera heights or 3 degrees apart) when its score is at
-least ``min_area`` and ``best / max(second, 0.05) >= ratio`` (the ratio test against its rivals, the next
-admissible hypotheses of all four yaws); the margin ``best - second`` is recorded.
+**Ranking** (:func:`evidence`). At each candidate the local NCC (``window + 2`` cells) of the two floors is
+computed each way on the cells where it is defined; the area (camera heights squared) of the largest connected
+blob where it is at least ``level``, the cells the looking camera sees counted (a subsample's line of sight),
+summed both ways, ranks the candidates.
+
+**Verification** (:func:`_verify`, :mod:`~layoutmvs.pipeline.register_doorway`). The ``peaks`` best distinct
+candidates (``distinct`` camera heights or 3 degrees apart) get the *doorway evidence*: the floor and the walls
+each view sees through the doorway matched with what the other sees in its room, each way, counted only where
+the texture of both pins a position (structure-tensor isotropy at least ``iso``); the score is the sum of the
+four areas. The pair keeps the best when its score is at least ``min_area`` and
+``best / max(second, 0.05) >= ratio`` (the ratio test against its rivals, of all four yaws); the margin
+``best - second`` is recorded.
 """
 
 from __future__ import annotations
@@ -72,7 +77,15 @@ RATIO = 1.6
 
 @dataclass(frozen=True)
 class CrossConfig:
-    """Settings of the cross-room step (lengths in camera heights, areas in camera heights squared)."""
+    """Settings of the cross-room step (lengths in camera heights, areas in camera heights squared).
+
+    ``cell``, ``extent``, ``window``: the top views' grid (the walls' strip shares ``cell``); ``gap``: the wall
+    thicknesses admitted; ``candidates`` per yaw ranked by the floor, ``peaks`` of them verified; ``level``: the
+    local NCC a matching cell needs; ``iso``: the structure-tensor isotropy both views' texture needs there
+    (:func:`~layoutmvs.pipeline.register_doorway.isotropy`); ``min_area``, ``ratio``: the pair's ratio test;
+    ``alone_area``, ``alone_ratio``, ``link_area``, ``room_overlap``, ``shrink``: the storey check's
+    (:mod:`~layoutmvs.pipeline.register_storey`).
+    """
 
     cell: float = 0.05
     extent: float = 5.0
