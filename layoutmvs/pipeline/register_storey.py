@@ -192,15 +192,15 @@ def _assemble(links: list[Link], rooms: dict[int, Any], clusters: set[int], cfg:
             continue
         ry_in_rx = compose(y_in_rx, invert(st.place[lk.y]))
         worst, pair = 0.0, (lk.x, lk.y)
+        placed = {cx: _moved(rooms[cx], st.place[cx]) for cx in st.members[rx] if cx in rooms}  # in rx's frame
         for cy in st.members[ry]:
             if cy not in rooms:
                 continue
             moved = _moved(rooms[cy], compose(ry_in_rx, st.place[cy]))
-            for cx in st.members[rx]:
-                if cx in rooms:
-                    f = room_overlap(rooms[cx], moved)
-                    if f > worst:
-                        worst, pair = f, (cx, cy)
+            for cx, room_x in placed.items():
+                f = room_overlap(room_x, moved)
+                if f > worst:
+                    worst, pair = f, (cx, cy)
         if worst > cfg.room_overlap:
             lk.why = (
                 f"cross-room: the link would make two rooms overlap ({100 * worst:.0f} % of the smaller, "

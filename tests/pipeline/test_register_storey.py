@@ -144,3 +144,27 @@ def test_two_rival_placements_of_two_rooms_reject_both():
     assert 0.9 / 0.18 >= CrossConfig().ratio
     verdicts = [v for _, v in storey_check(3, polys, same, cross, CrossConfig(), GraphConfig())]
     assert verdicts[0] is None and "disagrees" in str(verdicts[1])
+
+
+def test_a_link_onto_a_room_placed_by_an_earlier_link_is_rejected():
+    # A-B placed first (strong, right); then C-A, wrong, puts room C onto room B (not onto A): the check must
+    # compare C with B where the A-B link put B, not in B's own frame
+    yaws = np.array([0.2, 2.4, 1.9])
+    pos = np.array([[1.0, 1.0], [3.9, 1.7], [5.5, 1.2]])
+    polys = _polygons(ROW, [0, 1, 2], yaws, pos)
+    ab = _pair(0, 1, yaws, pos, 1.5, 3.0, "cross-room")
+    wrong_pos = pos.copy()
+    wrong_pos[2] -= [2.2, 0.0]  # room C exactly on room B
+    ac = _pair(0, 2, yaws, wrong_pos, 1.2, 3.0, "cross-room")
+    c_on = Polygon(polys[2] @ _rot(yaws[2]).T + wrong_pos[2])
+    assert room_overlap(c_on, ROW[1]) > 0.99 and room_overlap(c_on, ROW[0]) == 0.0
+    # B's room in B's own frame (where a check that forgot A-B's placement would look) is clear of C there
+    b_own = Polygon(polys[1]).buffer(-0.05)
+    c_in_a = Polygon((np.asarray(c_on.exterior.coords)[:-1] - pos[0]) @ _rot(-yaws[0]).T)
+    assert room_overlap(b_own, c_in_a) < 0.1
+    verdicts = [v for _, v in storey_check(3, polys, [], [ab, ac], CrossConfig(), GraphConfig())]
+    assert verdicts[0] is None
+    assert verdicts[1] is not None and "overlap" in verdicts[1]
+    # the same link at the truth is kept
+    ac_right = _pair(0, 2, yaws, pos, 1.2, 3.0, "cross-room")
+    assert [v for _, v in storey_check(3, polys, [], [ab, ac_right], CrossConfig(), GraphConfig())] == [None, None]
