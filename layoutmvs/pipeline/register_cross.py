@@ -52,10 +52,8 @@ from scipy.fft import irfft2, next_fast_len, rfft2
 from shapely import contains_xy
 from shapely.geometry import Polygon
 
-from .register_doorway import bbox as _bbox
 from .register_doorway import blob as _blob
-from .register_doorway import floor_evidence, free_space, wall_evidence
-from .register_doorway import window_of as _window
+from .register_doorway import floor_evidence, free_space, overlap_windows, wall_evidence
 from .register_pairs import (
     Hypothesis,
     PairResult,
@@ -176,19 +174,11 @@ def evidence(
     the looking camera sees it along a ray inside ``free`` (through the wall between the rooms, not another).
     """
     out = []
-    pad = cfg.window
-    for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
-        box = _bbox(tb.seen[k], pad) if room == "b" else _bbox(ta.seen[0], pad)
-        if box is None:
+    for room, mask, av, bv, (r0, c0) in overlap_windows(ta, tb, k, di, dj, cfg.window):
+        if mask is None:
             out.append(0.0)
             continue
-        r0, r1, c0, c1 = box
-        if room == "a":  # A's room in B's cells
-            r0, r1, c0, c1 = r0 - di, r1 - di, c0 - dj, c1 - dj
-        am = _window(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj)
-        mask = am & _window(b_mask, r0, r1, c0, c1)
-        av = _window(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
-        ncc = local_ncc_map(av, _window(tb.values[k], r0, r1, c0, c1), mask, cfg.window + 2)[0]
+        ncc = local_ncc_map(av, bv, mask, cfg.window + 2)[0]
         cells = _blob(ncc, cfg.level)
         count = float(cells.shape[1])
         if sight is not None and count:

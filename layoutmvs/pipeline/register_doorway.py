@@ -29,6 +29,7 @@ sum of the four (floor and walls, each way).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,9 @@ from scipy import ndimage
 
 from .register_pairs import RegView, local_ncc_map, masked_box_means, project_pixels, rot2, sample_image
 
-__all__ = ["isotropy", "textured_blob_area", "free_space", "perimeter", "wall_evidence", "floor_evidence"]
+__all__ = [
+    "isotropy", "textured_blob_area", "free_space", "perimeter", "wall_evidence", "floor_evidence", "overlap_windows",
+]  # fmt: skip
 
 
 def window_of(a: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
@@ -160,6 +163,28 @@ def wall_evidence(look: RegView, far: RegView, yaw: float, t: np.ndarray, free: 
     return textured_blob_area(vals[0], vals[1], ok, cfg.window + 2, cfg.level, cfg.iso, cell)
 
 
+def overlap_windows(
+    ta: Any, tb: Any, k: int, di: int, dj: int, pad: int
+) -> Iterator[tuple[str, Any, Any, Any, tuple[int, int]]]:
+    """The two ways of matching top views ``ta`` (A, quarter turn 0) and ``tb`` (B, quarter turn ``k``) at A's
+    cell shift ``(di, dj)`` (A's cell ``q + (di, dj)`` on B's cell ``q``): per way ``(room, mask, a_values,
+    b_values, (r0, c0))``, ``room`` ``"b"`` (A beyond its walls on B's room) then ``"a"`` (A's room on B beyond
+    its walls); ``mask`` the cells both cover (bool, a new array), the values A's and B's over the same window,
+    ``(r0, c0)`` the window's first cell in B's grid (A's is ``(r0 + di, c0 + dj)``). The window is the room's
+    seen cells grown by ``pad``; a room that sees no cell gives ``mask`` ``None``."""
+    for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
+        box = bbox(tb.seen[k] if room == "b" else ta.seen[0], pad)
+        if box is None:
+            yield room, None, None, None, (0, 0)
+            continue
+        r0, r1, c0, c1 = box
+        if room == "a":  # A's room in B's cells
+            r0, r1, c0, c1 = r0 - di, r1 - di, c0 - dj, c1 - dj
+        mask = window_of(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj) & window_of(b_mask, r0, r1, c0, c1)
+        av = window_of(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
+        yield room, mask, av, window_of(tb.values[k], r0, r1, c0, c1), (r0, c0)
+
+
 def floor_evidence(
     ta: Any, tb: Any, k: int, di: int, dj: int, cfg: Any, free: Any, alpha_a: float, t: np.ndarray
 ) -> tuple[float, float]:
@@ -168,20 +193,13 @@ def floor_evidence(
     cell ``q + (di, dj)`` on B's cell ``q``; ``free`` in A's camera frame, A's Manhattan direction ``alpha_a``,
     B's camera at ``t`` in A's frame."""
     out = []
-    for a_mask, b_mask, room in ((ta.past[0], tb.seen[k], "b"), (ta.seen[0], tb.past[k], "a")):
-        box = bbox(tb.seen[k] if room == "b" else ta.seen[0], cfg.window)
-        if box is None:
+    for room, mask, av, bv, (r0, c0) in overlap_windows(ta, tb, k, di, dj, cfg.window):
+        if mask is None:
             out.append(0.0)
             continue
-        r0, r1, c0, c1 = box
-        if room == "a":  # A's room in B's cells
-            r0, r1, c0, c1 = r0 - di, r1 - di, c0 - dj, c1 - dj
-        mask = window_of(a_mask, r0 + di, r1 + di, c0 + dj, c1 + dj) & window_of(b_mask, r0, r1, c0, c1)
         ii, jj = np.nonzero(mask)
         u = -cfg.extent + (np.stack([jj, ii], axis=1) + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame
         eye = np.zeros(2) if room == "b" else np.asarray(t, dtype=np.float64)
         mask[ii, jj] = _sees(eye, u @ rot2(alpha_a).T, free)
-        av = window_of(ta.values[0], r0 + di, r1 + di, c0 + dj, c1 + dj)
-        bv = window_of(tb.values[k], r0, r1, c0, c1)
         out.append(textured_blob_area(av, bv, mask, cfg.window + 2, cfg.level, cfg.iso, cfg.cell))
     return out[0], out[1]
