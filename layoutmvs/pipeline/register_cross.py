@@ -53,7 +53,7 @@ from shapely import contains_xy
 from shapely.geometry import Polygon
 
 from .register_doorway import blob as _blob
-from .register_doorway import floor_evidence, free_space, overlap_windows, wall_evidence
+from .register_doorway import floor_evidence, free_space, overlap_windows, sees, wall_evidence
 from .register_pairs import (
     Hypothesis,
     PairResult,
@@ -187,8 +187,7 @@ def evidence(
             u = -cfg.extent + (keep[::-1].T + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame (x, y)
             x = u @ rot2(alpha_a).T  # A's camera frame
             eye = np.zeros(2) if room == "b" else np.asarray(t)
-            lines = shapely.linestrings(np.stack([np.broadcast_to(eye, x.shape), x], axis=1))
-            count *= float(np.mean(shapely.covered_by(lines, free)))
+            count *= float(np.mean(sees(eye, x, free)))
         out.append(count * cfg.cell**2)
     return out[0], out[1]
 

@@ -40,6 +40,7 @@ from .register_pairs import RegView, local_ncc_map, masked_box_means, project_pi
 
 __all__ = [
     "isotropy", "textured_blob_area", "free_space", "perimeter", "wall_evidence", "floor_evidence", "overlap_windows",
+    "sees",
 ]  # fmt: skip
 
 
@@ -104,7 +105,7 @@ def textured_blob_area(
     return float(blob(ncc, level).shape[1]) * cell * cell
 
 
-def _sees(eye: np.ndarray, x: np.ndarray, free: Any) -> np.ndarray:
+def sees(eye: np.ndarray, x: np.ndarray, free: Any) -> np.ndarray:
     """Whether each segment ``eye`` -> ``x`` ``(m, 2)`` lies in ``free`` (``(m,)`` bool)."""
     if not len(x):
         return np.zeros(0, dtype=bool)
@@ -149,7 +150,7 @@ def wall_evidence(look: RegView, far: RegView, yaw: float, t: np.ndarray, free: 
         return 0.0
     xy_look = xy_far @ rot2(yaw).T + t
     z = np.broadcast_to((-1.0 + (np.arange(nz) + 0.5) * cell)[:, None, None], (nz, len(xy_far), 1))
-    ok = np.broadcast_to(_sees(np.zeros(2), xy_look, free)[None, :], z.shape[:2]).copy()
+    ok = np.broadcast_to(sees(np.zeros(2), xy_look, free)[None, :], z.shape[:2]).copy()
     vals = []
     for view, xy, through in ((look, xy_look, True), (far, xy_far, False)):
         pts = np.concatenate([np.broadcast_to(xy, (nz,) + xy.shape), z], axis=-1)
@@ -200,6 +201,6 @@ def floor_evidence(
         ii, jj = np.nonzero(mask)
         u = -cfg.extent + (np.stack([jj, ii], axis=1) + [c0 + dj, r0 + di] + 0.5) * cfg.cell  # A's Manhattan frame
         eye = np.zeros(2) if room == "b" else np.asarray(t, dtype=np.float64)
-        mask[ii, jj] = _sees(eye, u @ rot2(alpha_a).T, free)
+        mask[ii, jj] = sees(eye, u @ rot2(alpha_a).T, free)
         out.append(textured_blob_area(av, bv, mask, cfg.window + 2, cfg.level, cfg.iso, cfg.cell))
     return out[0], out[1]
