@@ -12,6 +12,7 @@ first), so a tour of large panoramas costs at most that much memory more.
 from __future__ import annotations
 
 import os
+import stat
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
@@ -34,7 +35,7 @@ def file_identity(path: str | os.PathLike[str]) -> tuple[str, int, int, int, int
         st = resolved.stat()
     except (OSError, RuntimeError):
         return None
-    if not resolved.is_file():
+    if not stat.S_ISREG(st.st_mode):
         return None
     return str(resolved), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
 
