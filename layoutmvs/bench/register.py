@@ -75,7 +75,7 @@ def _right(h: Mapping[str, Any], ta: np.ndarray, tb: np.ndarray, cam_h: float) -
 
 
 def _storey(
-    folder: Path, layouts: str, height: int, seed: int, cross_room: bool
+    folder: Path, layouts: str, height: int, seed: int, cross_room: bool, floor_search: bool = True
 ) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """One storey's row of the payload, and its largest component's estimated and true positions and yaws
     (``est_xy``, ``est_yaw``, ``true_xy``, ``true_yaw``: pooled over the storeys by :func:`bench_register`)."""
@@ -94,6 +94,7 @@ def _storey(
         layout_source=source,
         layouts_dir=str(folder / "layout") if layouts == "true" else None,
         cross_room=cross_room,
+        floor_search=floor_search,
     )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
         rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
@@ -133,7 +134,7 @@ def _storey(
     }, (est, eyaw, txy, tyaw)
 
 
-def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[str, Any]:
+def _real_pair(folder: Path, height: int, seed: int, cross_room: bool, floor_search: bool = True) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.io.images import import_rgb_panorama
     from layoutmvs.io.jsonfile import read_json_file
@@ -145,10 +146,11 @@ def _real_pair(folder: Path, height: int, seed: int, cross_room: bool) -> dict[s
     rot = math.radians(pair["pano2_rotation_relative_to_pano1"])
     truth_yaw = math.degrees(math.atan2(math.sin(rot), math.cos(rot)))
     ids = ["floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"]  # pano 1 (reference), pano 2
-    cfg = RegisterConfig(height=height, seed=seed, cross_room=cross_room)
+    cfg = RegisterConfig(height=height, seed=seed, cross_room=cross_room, floor_search=floor_search)
     images = [import_rgb_panorama(folder / f"{i}.jpg", "panorama", 2048)[0] for i in ids]
     t0 = time.perf_counter()
-    graph, pairs, rec = register_views(ids, images, predict_layouts(ids, images, cfg, lambda line: None), cfg)
+    layouts = predict_layouts(ids, images, cfg, lambda line: None)
+    graph, pairs, rec = register_views(ids, images, layouts, cfg, predicted=[True, True])
     out: dict[str, Any] = {
         "truth": {"x": round(float(truth_t[0]), 4), "y": round(float(truth_t[1]), 4), "yaw_deg": round(truth_yaw, 3)},
         "seconds_per_panorama": round((time.perf_counter() - t0) / 2, 3),
@@ -187,6 +189,7 @@ def bench_register(
     seed: int = 0,
     real: str | None = None,
     cross_room: bool = False,
+    floor_search: bool = True,
 ) -> dict[str, Any]:
     """The figures of the module docstring as one JSON-ready dict."""
     import torch
@@ -195,6 +198,7 @@ def bench_register(
         "bench": "register",
         "layouts": layouts,
         "cross_room": cross_room,
+        "floor_search": floor_search,
         "height": height,
         "threads": torch.get_num_threads(),
         "cpu": platform.processor() or platform.machine(),
@@ -203,7 +207,7 @@ def bench_register(
         folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
         if not folders:
             raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
-        runs = [_storey(f, layouts, height, seed, cross_room) for f in folders]
+        runs = [_storey(f, layouts, height, seed, cross_room, floor_search) for f in folders]
         per, parts = [row for row, _ in runs], [errors for _, errors in runs]
         n = sum(p["panoramas"] for p in per)
         big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
@@ -229,7 +233,7 @@ def bench_register(
     if real is not None:
         folder = Path(real)
         if (folder / "pair.json").is_file():
-            result["real_pair"] = _real_pair(folder, height, seed, cross_room)
+            result["real_pair"] = _real_pair(folder, height, seed, cross_room, floor_search)
         else:
             result["real_pair"] = {"skipped": f"{real!r} holds no pair.json (the shared fixtures are absent)"}
     return result

@@ -200,6 +200,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     rg.add_argument("--real", default=None, metavar="DIR", help="the real pair zind_pair_1050 (skipped when absent)")
     rg.add_argument("--seed", type=seed_type, default=0)
     rg.add_argument("--cross-room", action="store_true", help="register with the cross-room step (register's)")
+    rg.add_argument(
+        "--no-floor-search", dest="floor_search", action="store_false", help="register without the floor search"
+    )
     rg.set_defaults(func=_register)
 
 
@@ -381,7 +384,13 @@ def _register(args: argparse.Namespace) -> int:
     if args.storeys is None and args.real is None:
         raise ValueError("bench register: give --storeys DIR, --real DIR or both")
     result = bench_register(
-        args.storeys, args.layouts, args.height, args.seed, real=args.real, cross_room=args.cross_room
+        args.storeys,
+        args.layouts,
+        args.height,
+        args.seed,
+        real=args.real,
+        cross_room=args.cross_room,
+        floor_search=args.floor_search,
     )
     print(json.dumps(result, indent=2))
     return 0

@@ -55,6 +55,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="also link rooms through their doorways (experimental: joins more rooms, some at wrong poses)",
     )
+    p.add_argument(
+        "--no-floor-search",
+        dest="floor_search",
+        action="store_false",
+        help="register pairs with predicted layouts by the layouts alone, without the floor search",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace a scene folder that layoutmvs wrote")
     add_output_options(p, quiet=True)
     p.set_defaults(func=_run)
@@ -72,6 +78,7 @@ def _run(args: argparse.Namespace) -> int:
         layout_source=args.layout_source,
         layouts_dir=args.layouts,
         cross_room=args.cross_room,
+        floor_search=args.floor_search,
     )
     if args.layouts is not None:
         from layoutmvs.io.filekind import check_folder

@@ -38,6 +38,7 @@ import numpy as np
 
 from .config import LAYOUT_SOURCES
 from .register_cross import CrossConfig, cross_pair, top_views
+from .register_floor import FloorConfig, FloorViews, confirm_by_loops, floor_decide, floor_search, floor_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
 from .register_record import WRITTEN_BY, RegComponent, Registration, RegistrationGraph, RegPair, RegPanorama
@@ -79,6 +80,10 @@ class RegisterConfig:
             (:func:`~layoutmvs.pipeline.register_storey.storey_check`) (``--cross-room``; off by default: it
             was not shown better on every synthetic storey with network layouts, docs/benchmarks.md);
             ``cross``: their :class:`CrossConfig`.
+        floor_search: register the pairs of which a view's layout is *predicted* (not from ``layouts_dir``) by
+            the floor search (:mod:`~layoutmvs.pipeline.register_floor`: the two floors alone, checked against
+            the two layouts and the layouts' own pair step) instead of by the layouts' pair step alone
+            (``--no-floor-search`` turns it off); ``floor``: its :class:`FloorConfig`.
     """
 
     camera_height: float | None = None
@@ -92,6 +97,8 @@ class RegisterConfig:
     graph: GraphConfig = field(default_factory=GraphConfig)
     cross_room: bool = False
     cross: CrossConfig = field(default_factory=CrossConfig)
+    floor_search: bool = True
+    floor: FloorConfig = field(default_factory=FloorConfig)
 
     def __post_init__(self) -> None:
         h = self.camera_height
@@ -129,6 +136,11 @@ def find_panoramas(panos_dir: Path) -> list[tuple[str, Path]]:
             raise ValueError(f"PANOS_DIR: {p.name!r} and {seen[pid.lower()].name!r} give one panorama id {pid!r}")
         seen[pid.lower()] = p
     return [(sanitise_id(p.stem), p) for p in files]
+
+
+def predicted_layouts(ids: list[str], cfg: RegisterConfig) -> list[bool]:
+    """Per view, whether :func:`predict_layouts` predicts its layout (no ``<id>.json`` in ``layouts_dir``)."""
+    return [not (cfg.layouts_dir and (Path(cfg.layouts_dir) / f"{pid}.json").is_file()) for pid in ids]
 
 
 def predict_layouts(
@@ -172,8 +184,12 @@ def register_views(
     layouts: list[Any],
     config: RegisterConfig | None = None,
     log: Callable[[str], None] | None = None,
+    predicted: list[bool] | None = None,
 ) -> tuple[GraphResult, list[PairResult], RegistrationGraph]:
     """Register views given their images (uint8 ``(H, W, 3)``) and 2D layouts (``None``: no layout).
+
+    ``predicted``: per view, whether its layout was predicted (the floor search registers a pair with a
+    predicted layout, ``RegisterConfig.floor_search``); default: every layout is given (exact).
 
     Returns:
         The pose graph's result (yaws and positions in camera heights, per component), every pair's result
@@ -194,13 +210,21 @@ def register_views(
             why[k] = f"its 2D layout cannot be lifted: {str(err).splitlines()[0]}"
     pairs: list[PairResult] = []
     n = len(ids)
+    floor = (
+        _floor_hypotheses(images, views, predicted, cfg, say)
+        if cfg.floor_search and predicted and any(predicted)
+        else {}
+    )
     for i in range(n):
         for j in range(i + 1, n):
             vi, vj = views[i], views[j]
             if vi is None or vj is None:
                 continue
-            pairs.append(register_pair(vi, vj, i, j, cfg.pair))
+            res = register_pair(vi, vj, i, j, cfg.pair)
+            pairs.append(floor_decide(vi, vj, floor[(i, j)], res, cfg.floor) if (i, j) in floor else res)
         say(f"pairs of {ids[i]} ({i + 1}/{n})")
+    if floor:
+        pairs = confirm_by_loops(pairs, views, cfg.floor)
     if cfg.cross_room:
         pairs = _cross_room(views, pairs, cfg, say)
     edges = [
@@ -212,10 +236,35 @@ def register_views(
     return graph, pairs, _record(ids, views, why, graph, pairs, edges)
 
 
+def _floor_hypotheses(
+    images: list[np.ndarray],
+    views: list[RegView | None],
+    predicted: list[bool],
+    cfg: RegisterConfig,
+    say: Callable[[str], None],
+) -> dict[tuple[int, int], list[Any]]:
+    """The floor search's hypotheses of every pair ``(i, j)`` (``i < j``) of which a view's layout is predicted.
+    Each view's turned top views are made once and dropped after its pairs (only the reference ones are kept)."""
+    refs: list[FloorViews | None] = [None] * len(views)
+    out: dict[tuple[int, int], list[Any]] = {}
+    for j, vj in enumerate(views):
+        if vj is None:
+            continue
+        fv = floor_views(images[j], cfg.floor)
+        for i in range(j):
+            ref = refs[i]
+            if ref is not None and (predicted[i] or predicted[j]):
+                out[(i, j)] = floor_search(ref, fv, cfg.floor)
+        fv.turned = {}
+        refs[j] = fv
+        say(f"floor search of {vj.id} ({j + 1}/{len(views)})")
+    return out
+
+
 def _weight(h: Any, margin: float) -> float:
     """An edge's weight: a same-room pair's score plus margin; a cross-room one's evidence area, capped below
     the same-room pairs' (the spanning tree prefers them)."""
-    return h.score + margin if h.kind == "same-room" else 0.5 * min(1.0, h.score)
+    return max(h.score, 0.05) + margin if h.kind == "same-room" else 0.5 * min(1.0, h.score)
 
 
 def _cross_room(
@@ -384,7 +433,7 @@ def register_panoramas(
         sources[pid] = source.as_json()
         say(f"{k + 1}/{len(found)} {pid}: {path.name} ({image.shape[1]}x{image.shape[0]})")
     layouts = predict_layouts(ids, images, cfg, say)
-    graph, _pairs, found_graph = register_views(ids, images, layouts, cfg, say)
+    graph, _pairs, found_graph = register_views(ids, images, layouts, cfg, say, predicted_layouts(ids, cfg))
     panos, offsets = _scene(ids, paths, images, graph, cfg)
     if not panos:
         raise ValueError(
@@ -397,8 +446,8 @@ def register_panoramas(
         replace(comp, offset_x=_r(off * (cfg.camera_height or 1.0), 6))
         for comp, off in zip(found_graph.components, offsets, strict=True)
     ]
-    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph", "cross")}
-    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph), cross=asdict(cfg.cross))
+    settings = {k: v for k, v in asdict(cfg).items() if k not in ("pair", "graph", "cross", "floor")}
+    settings.update(pair=asdict(cfg.pair), graph=asdict(cfg.graph), cross=asdict(cfg.cross), floor=asdict(cfg.floor))
     result = Registration(
         tuple(comps),
         found_graph.panoramas,

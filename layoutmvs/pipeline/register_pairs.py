@@ -102,6 +102,7 @@ class Hypothesis:
     gap: float = float("nan")  # cross-room: the wall's thickness between the two floors
     doorway: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the floor's evidence each way
     walls: tuple[float, float] = (float("nan"), float("nan"))  # cross-room: the walls' evidence each way
+    floor: float = float("nan")  # the floor search's z-score (:mod:`~layoutmvs.pipeline.register_floor`)
 
     def as_json(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
@@ -120,6 +121,7 @@ class Hypothesis:
             "wall_gap": r(self.gap),
             "doorway_evidence": [r(self.doorway[0]), r(self.doorway[1])],
             "doorway_walls": [r(self.walls[0]), r(self.walls[1])],
+            "floor_z": r(self.floor),
         }
 
 
