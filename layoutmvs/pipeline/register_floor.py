@@ -97,14 +97,16 @@ class FloorConfig:
 @dataclass
 class FloorViews:
     """One view's floor top views: ``alpha`` its Manhattan direction (from its lines), ``ref`` the rfft2 of its
-    channels and mask in the unturned frame (``k = 0``, ``d = 0``; the view as *A*), and ``turned`` the
-    standardised channels ``(3, n, n)`` and masks ``(n, n)`` per ``(k, d)`` (the view as *B*)."""
+    channels and mask in the unturned frame (``k = 0``, ``d = 0``; the view as *A*), and ``turned`` per ``(k, d)``
+    the rfft2 of its channels and mask flipped in both axes (the view as *B*, ready to correlate; complex64,
+    about 70 MB a view at the defaults: :func:`~layoutmvs.pipeline.register._floor_hypotheses` keeps one view's
+    at a time)."""
 
     alpha: float
     n: int
     shape: tuple[int, int]
     ref: tuple[list[np.ndarray], np.ndarray]
-    turned: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(repr=False)
+    turned: dict[tuple[int, int], tuple[list[np.ndarray], np.ndarray]] = field(repr=False)
 
 
 def _channels(image: np.ndarray, height: int) -> list[np.ndarray]:
@@ -137,8 +139,9 @@ def floor_views(image: np.ndarray, cfg: FloorConfig | None = None) -> FloorViews
     grid = np.stack(np.meshgrid(c, c), axis=-1)  # [row, col] = (x = col, y = row)
     valid = np.hypot(grid[..., 0], grid[..., 1]) < cfg.radius
     shape = (next_fast_len(2 * m - 1, real=True),) * 2
-    turned: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    turned: dict[tuple[int, int], tuple[list[np.ndarray], np.ndarray]] = {}
     centre = min(range(len(cfg.offsets)), key=lambda i: abs(cfg.offsets[i]))
+    ref: tuple[list[np.ndarray], np.ndarray] | None = None
     for k in range(4):
         for d, off in enumerate(cfg.offsets):
             p = grid @ rot2(alpha - k * math.pi / 2 + off).T  # camera frame: X = R(phi) u
@@ -149,9 +152,12 @@ def floor_views(image: np.ndarray, cfg: FloorConfig | None = None) -> FloorViews
                 z, ok = _standardise(ndimage.gaussian_filter(sample_image(ch, rows, cols), cfg.blur), valid, cfg.window)
                 zs.append(z)
                 seen |= ok
-            turned[(k, d)] = (np.stack(zs).astype(np.float32), seen.astype(np.float32))
-    z0, m0 = turned[(0, centre)]
-    ref = ([rfft2(z.astype(np.float64), shape) for z in z0], rfft2(m0.astype(np.float64), shape))
+            mask = seen.astype(np.float32)
+            zs32 = [z.astype(np.float32) for z in zs]
+            turned[(k, d)] = ([rfft2(z[::-1, ::-1], shape) for z in zs32], rfft2(mask[::-1, ::-1], shape))
+            if k == 0 and d == centre:
+                ref = ([rfft2(z, shape) for z in zs32], rfft2(mask, shape))
+    assert ref is not None
     return FloorViews(alpha, m, shape, ref, turned)
 
 
@@ -167,10 +173,12 @@ def floor_search(fa: FloorViews, fb: FloorViews, cfg: FloorConfig | None = None)
     za, ma = fa.ref
     out: list[Hypothesis] = []
     size = max(3, int(round(0.28 / cfg.cell)) | 1)
+    if not fb.turned:
+        raise ValueError("floor_search: B's turned top views were dropped (floor_views makes them)")
     for (k, d), (zb, mb) in fb.turned.items():
-        prod = sum(a * rfft2(z[::-1, ::-1], shape) for a, z in zip(za, zb, strict=True))
-        s = irfft2(prod, shape)[: 2 * n - 1, : 2 * n - 1] / len(za)
-        c = irfft2(ma * rfft2(mb[::-1, ::-1], shape), shape)[: 2 * n - 1, : 2 * n - 1]
+        prod = sum(a * z for a, z in zip(za, zb, strict=True))
+        s = irfft2(prod, shape)[: 2 * n - 1, : 2 * n - 1].astype(np.float64) / len(za)
+        c = irfft2(ma * mb, shape)[: 2 * n - 1, : 2 * n - 1].astype(np.float64)
         score = np.where(c * cfg.cell**2 >= cfg.min_area, s / np.sqrt(np.maximum(c, 1.0)), -np.inf)
         top = ndimage.maximum_filter(score, size=size, mode="constant", cval=-np.inf)
         idx = np.argwhere((score == top) & np.isfinite(score))
