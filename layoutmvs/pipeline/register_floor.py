@@ -29,6 +29,11 @@ step (:func:`~layoutmvs.pipeline.register_pairs.register_pair`) accepted the sam
 camera heights and ``agree_yaw``): two independent kinds of evidence agreeing. The pose kept is the floor
 search's (the layouts' corners place it less well).
 
+An *open floor*: where the best hypothesis of all is **not** consistent with the layouts (the two views see one
+floor through a wide opening, or a predicted layout cut the room short), it is still kept when it is decisive
+on its own (as above: ``min_z``, ``ratio``) and the two cameras are at least ``open_baseline`` apart: at a
+baseline near 0 the walls smeared around each camera are alike whatever the place, and such a pose is refused.
+
 **Loops of three** (:func:`confirm_by_loops`). Where a texture repeats, the right pose's rival (one period
 off) scores nearly as well and the ratio test refuses the pair. A refused pair's best consistent hypothesis is
 still a *candidate* when its z-score is at least ``min_z`` and its ratio at least ``loop_ratio``; it is kept when
@@ -89,6 +94,7 @@ class FloorConfig:
     distinct: float = 0.3
     agree_t: float = 0.3
     agree_yaw: float = math.radians(3.0)
+    open_baseline: float = 0.3
     loop_ratio: float = 1.05
     loop_t: float = 0.05
     loop_yaw: float = math.radians(1.0)
@@ -215,12 +221,27 @@ def floor_decide(
 ) -> PairResult:
     """The pair's result from the floor search ``hyps`` and the layouts' own ``layouts`` (module docstring)."""
     cfg = cfg or FloorConfig()
+
+    def rival_of(h: Hypothesis) -> Hypothesis | None:
+        return next((g for g in hyps if not _near(g, h, cfg.distinct, math.radians(3.0))), None)
+
     ok = [h for h in hyps if consistent(a, b, h, cfg)]
+    top = hyps[0] if hyps else None
+    if top is not None and (not ok or ok[0] is not top) and float(np.linalg.norm(top.t)) >= cfg.open_baseline:
+        rival = rival_of(top)
+        second = rival.floor if rival is not None else 0.0
+        ratio = top.floor / max(second, 1e-6)
+        if top.floor >= cfg.min_z and ratio >= cfg.ratio:
+            verify(a, b, top)
+            margin = (top.floor - second) / max(top.floor, 1e-6)
+            shown = [top] + ([rival] if rival is not None else [])
+            why = "accepted (floor search, an open floor beyond the layouts)"
+            return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, top, margin, ratio, why)
     if not ok:
         why = f"floor search: no hypothesis agrees with the two layouts; layouts: {layouts.why}"
         return PairResult(layouts.a, layouts.b, layouts.hypotheses + hyps[:3], None, 0.0, 0.0, why)
     best = ok[0]
-    rival = next((h for h in hyps if not _near(h, best, cfg.distinct, math.radians(3.0))), None)
+    rival = rival_of(best)
     second = rival.floor if rival is not None else 0.0
     ratio = best.floor / max(second, 1e-6)
     margin = (best.floor - second) / max(best.floor, 1e-6)

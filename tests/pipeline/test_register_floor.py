@@ -205,3 +205,18 @@ def test_a_loop_of_three_confirms_its_candidates_and_not_a_rival_one_period_off(
     assert out[3].why.startswith(CANDIDATE) and out[4].why.startswith(CANDIDATE)
     # nothing to confirm: the same list back
     assert confirm_by_loops(pairs[:1], [None] * 4) == pairs[:1]
+
+
+def test_an_open_floor_beyond_the_layouts_is_kept_and_a_near_zero_baseline_is_not(floors):
+    # layouts that hold neither camera's partner (a room cut short around each camera): no consistent hypothesis
+    ia, ib = _render_floor(0.0, (0.0, 0.0)), _render_floor(TRUE_YAW, tuple(TRUE_T))
+    small = (_square(0.5, (0.0, 0.0), 0.0), _square(0.5, (0.0, 0.0), 0.0))  # each around its own camera
+    a, b = make_view("a", ia, small[0], 128), make_view("b", ib, small[1], 128)
+    hyps = floor_search(*floors)
+    assert not consistent(a, b, hyps[0], FloorConfig())
+    res = floor_decide(a, b, hyps, register_pair(a, b, 0, 1))
+    assert res.accepted is not None and res.why == "accepted (floor search, an open floor beyond the layouts)"
+    assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05 and _yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
+    # the same pose refused when the baseline it needs is longer than the cameras' distance
+    far = floor_decide(a, b, hyps, register_pair(a, b, 0, 1), FloorConfig(open_baseline=2.0))
+    assert far.accepted is None
