@@ -13,7 +13,8 @@ Manhattan direction ``alpha``, so that its walls run along the grid), once per q
 * *beyond*: the cells its layout says lie behind a wall. The pixel there shows the wall, except where there
   is a doorway: there it shows the floor of the next room, at that very place.
 
-Each is normalised by its local (``window`` cells) mean and deviation, so that a product summed over cells
+Each is standardised by its local (``window`` cells) mean and deviation
+(:func:`~layoutmvs.pipeline.register_pairs.standardise`), so that a product summed over cells
 approximates a local NCC summed over the area (untextured or barely seen cells count 0).
 
 **Hypotheses** (:func:`cross_pair`). Under the relative yaw ``alpha_A - alpha_B + k pi/2`` the translation
@@ -59,10 +60,10 @@ from .register_pairs import (
     PairResult,
     RegView,
     local_ncc_map,
-    masked_box_means,
     project_pixels,
     rot2,
     sample_image,
+    standardise,
     wrap_angle,
 )
 
@@ -124,17 +125,6 @@ def _grid(cfg: CrossConfig) -> np.ndarray:
     return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
 
 
-def _normalise(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
-    """``values`` standardised by their local mean and deviation over the ``valid`` pixels of each box (the
-    boxes of :func:`~layoutmvs.pipeline.register_pairs.masked_box_means`), clipped at 3; 0 where a box is
-    under 0.6 valid or flat."""
-    n, (mu, mvv) = masked_box_means(valid, window, values, values * values)
-    var = mvv - mu * mu
-    ok = valid & (n > 0.6) & (var > 1e-4)
-    z = np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0)
-    return np.clip(z, -3.0, 3.0)
-
-
 def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
     """The top views of ``view`` (module docstring)."""
     cfg = cfg or CrossConfig()
@@ -153,8 +143,8 @@ def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
         poly = contains_xy(view.shape, p[..., 0], p[..., 1])
         seen = poly & (r <= 1.03 * hide + 0.02)
         past = ~poly & (hide > 0) & (r > 1.02 * hide + 0.02)
-        inside.append(_normalise(vals, seen, cfg.window))
-        beyond.append(_normalise(vals, past, cfg.window))
+        inside.append(standardise(vals, seen, cfg.window)[0])
+        beyond.append(standardise(vals, past, cfg.window)[0])
         mask.append(poly.astype(np.float64))
         values.append(vals)
         seens.append(seen)

@@ -59,10 +59,10 @@ from .register_pairs import (
     PairResult,
     RegView,
     _overlap,
-    masked_box_means,
     project_pixels,
     rot2,
     sample_image,
+    standardise,
     verify,
     wrap_angle,
 )
@@ -122,13 +122,6 @@ def _channels(image: np.ndarray, height: int) -> list[np.ndarray]:
     return [grey, x[..., 0] - grey, x[..., 2] - grey]
 
 
-def _standardise(values: np.ndarray, valid: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    n, (mu, mvv) = masked_box_means(valid, window, values, values * values)
-    var = mvv - mu * mu
-    ok = valid & (n > 0.6) & (var > 1e-4)
-    return np.clip(np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0), -3.0, 3.0), ok
-
-
 def floor_views(image: np.ndarray, cfg: FloorConfig | None = None) -> FloorViews:
     """The top views of an RGB panorama (uint8 ``(H, W = 2H, 3)``, levelled) (module docstring)."""
     cfg = cfg or FloorConfig()
@@ -155,7 +148,7 @@ def floor_views(image: np.ndarray, cfg: FloorConfig | None = None) -> FloorViews
             rows, cols, _ = project_pixels(pts, h, w)
             zs, seen = [], np.zeros_like(valid)
             for ch in chans:
-                z, ok = _standardise(ndimage.gaussian_filter(sample_image(ch, rows, cols), cfg.blur), valid, cfg.window)
+                z, ok = standardise(ndimage.gaussian_filter(sample_image(ch, rows, cols), cfg.blur), valid, cfg.window)
                 zs.append(z)
                 seen |= ok
             mask = seen.astype(np.float32)

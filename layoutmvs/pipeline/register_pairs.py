@@ -54,6 +54,8 @@ __all__ = [
     "project_pixels",
     "sample_image",
     "local_ncc_map",
+    "masked_box_means",
+    "standardise",
 ]
 
 
@@ -283,6 +285,17 @@ def masked_box_means(mask: np.ndarray, window: int, *values: np.ndarray) -> tupl
     n = f(m)
     nn = np.maximum(n, 1e-9)
     return n, [f(v * m) / nn for v in values]
+
+
+def standardise(values: np.ndarray, valid: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(z, ok)``: ``values`` ``(h, w)`` standardised by their mean and deviation over the ``valid`` pixels of each
+    box (:func:`masked_box_means`), clipped at 3; ``ok`` where a box is at least 0.6 valid and not flat (variance
+    over 1e-4), ``z`` 0 elsewhere. Summed products of two such maps approximate a local NCC summed over the area."""
+    n, (mu, mvv) = masked_box_means(valid, window, values, values * values)
+    var = mvv - mu * mu
+    ok = valid & (n > 0.6) & (var > 1e-4)
+    z = np.where(ok, (values - mu) / np.sqrt(np.maximum(var, 1e-12)), 0.0)
+    return np.clip(z, -3.0, 3.0), ok
 
 
 def local_ncc_map(

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from register_fixtures import relative_truth, yaw_err
 
 from layoutmvs.cli.main import main
 from layoutmvs.formats.folder import read_scene
@@ -16,50 +17,25 @@ from layoutmvs.formats.layout_io import write_horizonnet_json
 from layoutmvs.pipeline.register import register_views
 from layoutmvs.pipeline.register_graph import Edge, solve_pose_graph
 from layoutmvs.pipeline.register_pairs import Hypothesis, PairConfig, make_view, register_pair, verify
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
-
-CFG = GeneratorConfig(preset="textured", height=128, views_min=2, views_max=2)
-
-
-@pytest.fixture(scope="module")
-def pair_scene():
-    return generate_scene(0, 0, CFG)
-
-
-@pytest.fixture(scope="module")
-def other_scene():
-    return generate_scene(0, 1, CFG)
-
-
-def _truth(scene, a: int = 0, b: int = 1) -> tuple[float, np.ndarray]:
-    """Yaw (rad) and position (camera heights) of view b in view a's frame."""
-    pa, pb = scene.panoramas[a], scene.panoramas[b]
-    h = pa.T_world_cam[2, 3] - scene.rooms[0].floor_z
-    T = np.linalg.inv(pa.T_world_cam) @ pb.T_world_cam
-    return math.atan2(T[1, 0], T[0, 0]), T[:2, 3] / h
 
 
 def _views(scene):
     return [make_view(p.id, p.image, p.layout) for p in scene.panoramas]
 
 
-def _yaw_err(a: float, b: float) -> float:
-    return abs(math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi))
-
-
 def test_a_two_view_pair_is_registered_at_its_true_relative_pose(pair_scene):
     a, b = _views(pair_scene)
     res = register_pair(a, b, 0, 1)
     assert res.accepted is not None, res.why
-    yaw, t = _truth(pair_scene)
-    assert _yaw_err(res.accepted.yaw, yaw) < 1.0
+    yaw, t = relative_truth(pair_scene)
+    assert yaw_err(res.accepted.yaw, yaw) < 1.0
     assert np.linalg.norm(res.accepted.t - t) < 0.05
     assert res.margin > 0.1 and res.ratio >= PairConfig().ratio
 
 
 def test_the_ratio_test_rejects_a_wrong_hypothesis_and_an_ambiguous_pair(pair_scene):
     a, b = _views(pair_scene)
-    yaw, t = _truth(pair_scene)
+    yaw, t = relative_truth(pair_scene)
     right = verify(a, b, Hypothesis(yaw, t.copy(), "truth"))
     flipped = verify(a, b, Hypothesis(yaw + math.pi, -t, "wrong"))  # the room turned half a turn
     shifted = verify(a, b, Hypothesis(yaw, t + [0.5, 0.0], "wrong"))
@@ -85,7 +61,7 @@ def test_a_consistent_three_view_graph_is_solved_and_a_bad_edge_dropped():
     assert np.isnan(res.position[3]).all()
     assert edges[3].dropped and not any(e.dropped for e in edges[:3])
     for k in range(3):
-        assert _yaw_err(res.yaw[k], yaws[k] - yaws[0]) < 1.0
+        assert yaw_err(res.yaw[k], yaws[k] - yaws[0]) < 1.0
         c, s = math.cos(-yaws[0]), math.sin(-yaws[0])
         expect = np.array([[c, -s], [s, c]]) @ (pos[k] - pos[0])
         assert np.linalg.norm(res.position[k] - expect) < 0.03
@@ -134,11 +110,11 @@ def test_the_cli_writes_a_scene_with_registration_json(tmp_path, pair_scene, oth
     assert scene.units == "m" and [p.id for p in scene.panoramas] == ["a", "b"]  # x gets no pose
     assert scene.metadata["pano_components"] == {"a": 0, "b": 0}
     assert scene.metadata["registration"]["unregistered"] == ["x"]
-    yaw, t = _truth(pair_scene)
+    yaw, t = relative_truth(pair_scene)
     Ta, Tb = (p.T_world_cam for p in scene.panoramas)
     assert Ta[2, 3] == pytest.approx(1.5)
     rel = np.linalg.inv(Ta) @ Tb
-    assert np.linalg.norm(rel[:2, 3] / 1.5 - t) < 0.05 and _yaw_err(math.atan2(rel[1, 0], rel[0, 0]), yaw) < 1.0
+    assert np.linalg.norm(rel[:2, 3] / 1.5 - t) < 0.05 and yaw_err(math.atan2(rel[1, 0], rel[0, 0]), yaw) < 1.0
 
 
 def test_register_is_deterministic(tmp_path, pair_scene):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from register_fixtures import relative_truth, yaw_err
 
 from layoutmvs.geometry.camera import bearing_grid
 from layoutmvs.layout.layout2d import Layout2D
@@ -21,31 +22,6 @@ from layoutmvs.pipeline.register_floor import (
     floor_views,
 )
 from layoutmvs.pipeline.register_pairs import Hypothesis, PairResult, make_view, register_pair
-from layoutmvs.synthetic.generate import GeneratorConfig, generate_scene
-
-CFG = GeneratorConfig(preset="textured", height=256, views_min=2, views_max=2)
-
-
-@pytest.fixture(scope="module")
-def pair_scene():
-    return generate_scene(0, 0, CFG)
-
-
-@pytest.fixture(scope="module")
-def other_scene():
-    return generate_scene(0, 1, CFG)
-
-
-def _truth(scene, a: int = 0, b: int = 1) -> tuple[float, np.ndarray]:
-    """Yaw (rad) and position (camera heights) of view b in view a's frame, from the generator's poses."""
-    pa, pb = scene.panoramas[a], scene.panoramas[b]
-    h = pa.T_world_cam[2, 3] - scene.rooms[0].floor_z
-    T = np.linalg.inv(pa.T_world_cam) @ pb.T_world_cam
-    return math.atan2(T[1, 0], T[0, 0]), T[:2, 3] / h
-
-
-def _yaw_err(a: float, b: float) -> float:
-    return abs(math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi))
 
 
 def _render_floor(yaw: float, t: tuple[float, float], h: int = 256) -> np.ndarray:
@@ -89,10 +65,10 @@ def test_the_floor_search_finds_the_rendered_pose(floors):
     assert hyps and all(math.isfinite(h.floor) for h in hyps)
     assert [h.floor for h in hyps] == sorted((h.floor for h in hyps), reverse=True)
     best = hyps[0]
-    assert _yaw_err(best.yaw, TRUE_YAW) < 1.0
+    assert yaw_err(best.yaw, TRUE_YAW) < 1.0
     assert np.linalg.norm(best.t - TRUE_T) < 0.05
     # the rivals are clearly weaker: the best distinct one (0.3 camera heights or 3 degrees away)
-    rival = next(h for h in hyps if np.linalg.norm(h.t - best.t) > 0.3 or _yaw_err(h.yaw, best.yaw) > 3)
+    rival = next(h for h in hyps if np.linalg.norm(h.t - best.t) > 0.3 or yaw_err(h.yaw, best.yaw) > 3)
     assert best.floor > FloorConfig().ratio * rival.floor
 
 
@@ -100,7 +76,7 @@ def test_a_search_from_b_finds_the_inverse_pose(floors):
     best = floor_search(floors[1], floors[0])[0]
     c, s = math.cos(-TRUE_YAW), math.sin(-TRUE_YAW)
     inverse = -(np.array([[c, -s], [s, c]]) @ TRUE_T)  # A's camera in B's frame
-    assert _yaw_err(best.yaw, -TRUE_YAW) < 1.0
+    assert yaw_err(best.yaw, -TRUE_YAW) < 1.0
     assert np.linalg.norm(best.t - inverse) < 0.05
 
 
@@ -132,13 +108,13 @@ def test_predicted_layouts_off_by_a_fifth_still_give_the_rendered_pose(floors):
     res = floor_decide(a, b, floor_search(*floors), register_pair(a, b, 0, 1))
     assert res.accepted is not None, res.why
     assert res.accepted.source.startswith("floor") and res.why.startswith("accepted (floor search")
-    assert _yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
+    assert yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
     assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05
 
 
 def test_a_pose_the_layouts_cannot_hold_is_not_consistent(pair_scene):
     a, b = (make_view(p.id, p.image, p.layout, 128) for p in pair_scene.panoramas)
-    yaw, t = _truth(pair_scene)
+    yaw, t = relative_truth(pair_scene)
     cfg = FloorConfig()
     assert consistent(a, b, Hypothesis(yaw, t.copy(), "truth"), cfg)
     far = Hypothesis(yaw, t + np.array([40.0, 0.0]), "far")  # the rooms do not overlap at all
@@ -165,7 +141,7 @@ def test_register_views_uses_the_floor_search_for_predicted_layouts_only():
     assert found is not None and found.source.startswith("floor")
     assert math.isfinite(found.floor) and found.as_json()["floor_z"] == pytest.approx(found.floor, abs=1e-4)
     assert graph.component.tolist() == [0, 0] and rec.pairs[0].status == "kept"
-    assert np.linalg.norm(graph.position[1] - TRUE_T) < 0.05 and _yaw_err(graph.yaw[1], TRUE_YAW) < 1.0
+    assert np.linalg.norm(graph.position[1] - TRUE_T) < 0.05 and yaw_err(graph.yaw[1], TRUE_YAW) < 1.0
 
 
 def test_a_panorama_that_is_not_two_to_one_is_refused_in_one_line():
@@ -216,7 +192,7 @@ def test_an_open_floor_beyond_the_layouts_is_kept_and_a_near_zero_baseline_is_no
     assert not consistent(a, b, hyps[0], FloorConfig())
     res = floor_decide(a, b, hyps, register_pair(a, b, 0, 1))
     assert res.accepted is not None and res.why == "accepted (floor search, an open floor beyond the layouts)"
-    assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05 and _yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
+    assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05 and yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
     # the same pose refused when the baseline it needs is longer than the cameras' distance
     far = floor_decide(a, b, hyps, register_pair(a, b, 0, 1), FloorConfig(open_baseline=2.0))
     assert far.accepted is None
