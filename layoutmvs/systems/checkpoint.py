@@ -2,13 +2,18 @@
 
 :func:`export_checkpoint` writes what inference needs of a ``layoutmvs train`` run (the resolved ``model``
 config and the weights) as one ``.safetensors`` file (format ``layoutmvs-checkpoint-v2``);
-:func:`load_checkpoint` rebuilds the system from it alone, :func:`load_from_run` from a run's ``.ckpt`` and
-config, :func:`convert_checkpoint` converts an old pickle file once. The format, what a file may build
+:func:`load_checkpoint` rebuilds the system from it alone (or, ``light=True``, the system's light class:
+a ``LayoutSystem`` file as the plain ``nn.Module`` :class:`~layoutmvs.systems.layout_model.LayoutModel`,
+without importing ``pytorch_lightning``), :func:`load_layout_model` the layout network of a ``LayoutSystem``
+file for inference and fine-tuning, :func:`load_from_run` a system from a run's ``.ckpt`` and config,
+:func:`convert_checkpoint` converts an old pickle file once. The format, what a file may build
 (:mod:`layoutmvs.systems.registry`: :func:`check_config` before anything is built, a config of
 ``MVLayoutSystem``'s earlier flat shape rewritten first), the bounds checked before anything is allocated
 (:data:`MAX_HEADER_BYTES`, :data:`MAX_ELEMENTS`, the plan on the meta device), old pickle checkpoints and
 Lightning's ``.ckpt`` (read with ``torch.load(weights_only=True)`` only) are docs/design.md's, section
 "Checkpoints: what a file may build". Each refusal is one ``ValueError`` naming the file.
+
+This module never imports ``pytorch_lightning`` itself: a system's module does when the registry builds it.
 """
 
 from __future__ import annotations
@@ -17,9 +22,8 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
-import pytorch_lightning as pl
 import torch
 
 from layoutmvs.io.atomic import atomic_write
@@ -29,6 +33,9 @@ from layoutmvs.io.safetensors_prefix import read_prefix
 
 from . import registry
 from .registry import check_config, upgrade_config
+
+if TYPE_CHECKING:
+    from .layout_model import LayoutModel
 
 __all__ = [
     "load_from_run",
@@ -42,6 +49,7 @@ __all__ = [
     "convert_checkpoint",
     "export_checkpoint",
     "load_checkpoint",
+    "load_layout_model",
     "load_weights",
     "plan_system",
     "read_checkpoint",
@@ -77,6 +85,8 @@ _DTYPES = {
 Spec = tuple[tuple[int, ...], Any]
 # Building from a file is for inference: no optimiser or scheduler factories.
 _INFERENCE = {"optimizer": None, "scheduler": None}
+#: The system :func:`load_layout_model` reads.
+LAYOUT_SYSTEM = "layoutmvs.systems.layout.LayoutSystem"
 
 
 def shipped_checkpoint(name: str = "layout_sp.safetensors") -> Path:
@@ -112,20 +122,22 @@ def _check_fits(own: Mapping[str, Spec], state: Mapping[str, Spec], what: str, p
         )
 
 
-def plan_system(model_cfg: dict[str, Any], source: str, inference: bool = True) -> dict[str, Spec]:
+def plan_system(model_cfg: dict[str, Any], source: str, inference: bool = True, light: bool = False) -> dict[str, Spec]:
     """The ``state_dict`` names, shapes and dtypes the config builds, found on the meta device (no allocation).
 
     Args:
         model_cfg: the model config (plain containers); checked against the registry first.
         source: what it came from (``"checkpoint: '<file>'"``), the start of every message.
         inference: build without the optimiser and scheduler factories (as from a checkpoint file).
+        light: build the system's light class where the registry has one (the same ``state_dict``; the
+            system's training keywords are left out and Lightning is not imported).
 
     Raises:
         ValueError: the config fails :func:`check_config`, does not build, creates more than
             :data:`~layoutmvs.systems.registry.MAX_BUILD_ELEMENTS` tensor elements while built, or its
             ``state_dict`` holds more than :data:`MAX_ELEMENTS`.
     """
-    model = registry.build_on_meta(model_cfg, source, _INFERENCE if inference else None)
+    model = registry.build_on_meta(model_cfg, source, _INFERENCE if inference else None, light=light)
     specs = _specs(model.state_dict())
     n = _elements(specs)
     if n > MAX_ELEMENTS:
@@ -144,22 +156,26 @@ def build_system(
     path: Path,
     inference: bool = True,
     plan: Mapping[str, Spec] | None = None,
-) -> pl.LightningModule:
+    light: bool = False,
+) -> torch.nn.Module:
     """Plan the config (:func:`plan_system`), check ``state`` against the plan, then build it for real and load.
 
     Args:
-        model_cfg, source, inference: as :func:`plan_system`.
+        model_cfg, source, inference, light: as :func:`plan_system`.
         state: the weights.
         what, path: the name and the file of the weights, for the messages.
         plan: the result of :func:`plan_system` when the caller has it.
 
+    Returns:
+        The system (a LightningModule), or with ``light`` its light class where it has one.
+
     Raises:
         ValueError: see :func:`plan_system`; or weights that do not fit (names, shapes, dtypes).
     """
-    plan = plan_system(model_cfg, source, inference) if plan is None else plan
+    plan = plan_system(model_cfg, source, inference, light) if plan is None else plan
     _check_fits(plan, _specs(state), what, path)
     try:
-        model: pl.LightningModule = registry.build(model_cfg, source, _INFERENCE if inference else None)
+        model: torch.nn.Module = registry.build(model_cfg, source, _INFERENCE if inference else None, light=light)
     except Exception as exc:  # a value the classes refuse (ValueError, TypeError, ...): planned, so unlikely
         raise ValueError(f"{source}: the model config does not build ({_library_message(exc)})") from exc
     _check_fits(_specs(model.state_dict()), _specs(state), what, path)
@@ -192,8 +208,12 @@ def _pickle_error(path: Path, what: str) -> ValueError:
     return ValueError(msg)
 
 
-def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Spec]]:
-    """The checked model config, the meta and the tensor table of a file, from its header alone (no data read)."""
+def _read_header(
+    path: Path, what: str, expect: str | None = None
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Spec]]:
+    """The checked model config, the meta and the tensor table of a file, from its header alone (no data read);
+    ``expect``: the system the file must hold (another registry system is refused before the config is checked,
+    which would import its module; a target outside the registry is the check's to name)."""
     from safetensors import SafetensorError, safe_open
 
     name = repr(str(path))
@@ -226,6 +246,9 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
     if not isinstance(model_cfg.get("_target_"), str):
         raise ValueError(f"{what}: {name}: header 'model' has no _target_")
     model_cfg = upgrade_config(model_cfg)  # the shipped files hold MVLayoutSystem's earlier flat shape
+    target = model_cfg["_target_"]
+    if expect is not None and target != expect and target in registry.REGISTRY:
+        raise ValueError(f"{where} is not a {expect.rpartition('.')[2]} checkpoint (its model is {target!r})")
     check_config(model_cfg, where)
     n = _elements(table)
     if n > MAX_ELEMENTS:
@@ -234,17 +257,18 @@ def _read_header(path: Path, what: str) -> tuple[dict[str, Any], dict[str, Any],
 
 
 def _read(
-    path: Path, what: str, device: str
+    path: Path, what: str, device: str, light: bool, expect: str | None = None
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, torch.Tensor], dict[str, Spec]]:
-    """:func:`read_checkpoint` and the plan of its config (see the module docstring for the order of checks)."""
+    """:func:`read_checkpoint` and the plan of its config (see the module docstring for the order of checks);
+    ``light``: planned as the system's light class; ``expect``: the system the file must hold (its target)."""
     from safetensors import SafetensorError, safe_open
 
     check_file(path, what, f"{what}: no file {str(path)!r}")  # a FIFO or device: refused before it is read
     if read_prefix(path).pickled:
         raise _pickle_error(path, what)
     name = repr(str(path))
-    model_cfg, meta, table = _read_header(path, what)
-    plan = plan_system(model_cfg, f"{what}: {name}")
+    model_cfg, meta, table = _read_header(path, what, expect)
+    plan = plan_system(model_cfg, f"{what}: {name}", light=light)
     _check_fits(plan, table, what, path)  # names, shapes and dtypes, before a byte of data is read
     try:
         with safe_open(str(path), framework="pt", device=device) as f:
@@ -260,8 +284,9 @@ def read_checkpoint(
     """The model config, meta and weights of a ``layoutmvs-checkpoint-v2`` file, checked; nothing real is built.
 
     The header is read alone first and checked (format, JSON, the registry, the size bounds), the config
-    is built on the meta device and its ``state_dict`` compared with the header's tensor table; only then
-    are the tensors read.
+    is built on the meta device (a system with a light class as that class: the same ``state_dict``, and
+    no Lightning imported) and its ``state_dict`` compared with the header's tensor table; only then are
+    the tensors read.
 
     Args:
         path: a file written by :func:`export_checkpoint` / :func:`write_checkpoint`.
@@ -278,7 +303,7 @@ def read_checkpoint(
             file, a malformed header (named field), a config outside the registry, sizes over the bounds,
             or tensors that do not fit the config's model; one line, naming the file.
     """
-    model_cfg, meta, state, _plan = _read(Path(path), what, device)
+    model_cfg, meta, state, _plan = _read(Path(path), what, device, light=True)
     return model_cfg, meta, state
 
 
@@ -379,20 +404,47 @@ def export_checkpoint(
     return write_checkpoint(out, model_cfg, model.state_dict(), meta)
 
 
-def load_checkpoint(path: str | Path, map_location: str = "cpu") -> pl.LightningModule:
+def load_checkpoint(path: str | Path, map_location: str = "cpu", light: bool = False) -> torch.nn.Module:
     """Rebuild a system (in eval mode) from a file written by :func:`export_checkpoint`.
 
     The header is checked (format, JSON, registry, size bounds) and the config's model planned on the
     meta device and compared with the header's tensors (names, shapes, dtypes) before anything is read or
     built (see :func:`read_checkpoint`); ``model.checkpoint_meta`` is the file's ``meta``.
 
+    Args:
+        path: the file.
+        map_location: where the weights are read to.
+        light: build the system's light class where the registry has one (a ``LayoutSystem`` file: a
+            :class:`~layoutmvs.systems.layout_model.LayoutModel`, the same weights, Lightning not imported);
+            a system without one (``MVLayoutSystem``) is built as it is.
+
     Raises:
         FileNotFoundError: no such file.
         ValueError: one line naming the file (see :func:`read_checkpoint`), or weights that do not fit.
     """
-    path = Path(path)
-    model_cfg, meta, state, plan = _read(path, "checkpoint", map_location)
-    model = build_system(model_cfg, state, f"checkpoint: {str(path)!r}", "checkpoint", path, plan=plan)
+    return _load(Path(path), "checkpoint", map_location, light)
+
+
+def load_layout_model(path: str | Path, map_location: str = "cpu", what: str = "checkpoint") -> LayoutModel:
+    """The layout network of a ``LayoutSystem`` file, for inference and fine-tuning (in eval mode).
+
+    :func:`load_checkpoint` with ``light=True`` for a file that must hold a
+    :class:`~layoutmvs.systems.layout.LayoutSystem`: a
+    :class:`~layoutmvs.systems.layout_model.LayoutModel` (a plain ``nn.Module``, the system's ``state_dict``
+    keys and forward) without importing ``pytorch_lightning``; ``model.checkpoint_meta`` is the file's
+    ``meta``. What it writes back (``model.state_dict()`` with the file's config) loads as the system.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: as :func:`load_checkpoint`; or a file of another system (named from its header, before
+            anything is built).
+    """
+    return cast("LayoutModel", _load(Path(path), what, map_location, True, LAYOUT_SYSTEM))  # the registry's light class
+
+
+def _load(path: Path, what: str, map_location: str, light: bool, expect: str | None = None) -> torch.nn.Module:
+    model_cfg, meta, state, plan = _read(path, what, map_location, light, expect)
+    model = build_system(model_cfg, state, f"{what}: {str(path)!r}", what, path, plan=plan, light=light)
     model.checkpoint_meta = meta  # type: ignore[assignment]  # a plain attribute; nn.Module types them as Tensor | Module
     return model.eval()
 
@@ -463,7 +515,7 @@ def convert_checkpoint(old: str | Path, new: str | Path) -> Path:
 
 def load_from_run(
     checkpoint: str | Path, config: str | Path | None = None, map_location: str = "cpu"
-) -> pl.LightningModule:
+) -> torch.nn.Module:
     """Rebuild a trained system from a checkpoint of ``layoutmvs train`` and the run's composed config.
 
     Args:
@@ -472,7 +524,8 @@ def load_from_run(
         map_location: where to load the weights.
 
     Returns:
-        the system built from the config's ``model`` entry with the checkpoint's weights, in eval mode.
+        the system (a LightningModule) built from the config's ``model`` entry with the checkpoint's weights,
+        in eval mode.
 
     The checkpoint is the user's own training output, read with ``torch.load(weights_only=True)``
     (tensors and plain data only). The config's ``model`` entry must pass the registry of

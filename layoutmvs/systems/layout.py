@@ -1,14 +1,17 @@
 """Training of the monocular 2D layout module (paper Sec. 3.2) and of the scale-prediction (SP) baseline.
 
 :class:`LayoutSystem` composes a layout network and, for the SP baseline, a scale head (built by Hydra from
-``conf/model/layout.yaml``), with the targets, losses, logging and validation metrics.
+``conf/model/layout.yaml``), with the targets, losses, logging and validation metrics. The network's
+inference part (``net``, ``scale_head``, ``forward``, ``predict_step``, the settings) is
+:class:`~layoutmvs.systems.layout_model.LayoutParts`, shared with the Lightning-free
+:class:`~layoutmvs.systems.layout_model.LayoutModel` that inference loads (the same ``state_dict`` keys).
 See docs/design.md, "The layout network's training".
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, cast
+from typing import cast
 
 import numpy as np
 import torch
@@ -24,11 +27,9 @@ from layoutmvs.metrics import corner_error, iou_2d, iou_3d, scale_error
 from layoutmvs.models.losses import layout_loss, scale_loss
 
 from .base import BaseSystem, OptimizerFactory, SchedulerFactory
+from .layout_model import LayoutParts, augmented_forward
 
-__all__ = ["LayoutSystem", "layout_targets", "reference_layouts"]
-
-
-_POSTPROCESS_MODES = ("manhattan", "general")
+__all__ = ["LayoutSystem", "augmented_forward", "layout_targets", "reference_layouts"]
 
 
 def reference_layouts(batch: MVSBatch) -> list[Layout2D | None]:
@@ -73,54 +74,7 @@ def layout_targets(
     }
 
 
-def augmented_forward(model: Any, images: torch.Tensor, flip: bool = True, shifts: int = 0) -> dict[str, torch.Tensor]:
-    """Test-time augmentation of a layout network (HorizonNet's ``--flip`` / ``--rotate``).
-
-    Runs ``model`` on the panoramas, their mirror images (``flip``) and ``shifts`` extra circular
-    shifts by ``k W / (shifts + 1)`` columns (yaw rotations), maps every output back to the original
-    columns and averages: boundaries (rad), corner probabilities (returned as the logit of the mean)
-    and ``room_height`` when the model has a scale head.
-
-    Args:
-        model: a callable ``images (B, 3, H, W) -> {"boundary" (B, 2, W), "corner" (B, 1, W), ...}``.
-        images: ``(B, 3, H, W)`` in ``[0, 1]``.
-        flip: also run the mirrored panoramas (column ``j`` <-> ``W - 1 - j``).
-        shifts: number of extra yaw shifts (0: none).
-
-    Returns:
-        The un-augmented pass's outputs with ``boundary``, ``corner`` (and ``room_height``) averaged.
-    """
-    if images.dim() != 4:
-        raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
-    if int(shifts) < 0:
-        raise ValueError(f"shifts: expected >= 0, got {shifts}")
-    W = int(images.shape[-1])
-    offsets = [round(k * W / (int(shifts) + 1)) for k in range(int(shifts) + 1)]
-    base, bounds, probs, heights = None, [], [], []
-    for mirrored in (False, True) if flip else (False,):
-        for s in offsets:
-            x = images.flip(-1) if mirrored else images
-            out = model(torch.roll(x, s, dims=-1) if s else x)
-            if base is None:
-                base = dict(out)
-            b = torch.roll(out["boundary"], -s, dims=-1) if s else out["boundary"]
-            c = torch.sigmoid(torch.roll(out["corner"], -s, dims=-1) if s else out["corner"])
-            if mirrored:
-                b, c = b.flip(-1), c.flip(-1)
-            bounds.append(b)
-            probs.append(c)
-            if "room_height" in out:
-                heights.append(out["room_height"])
-    assert base is not None
-    p = torch.stack(probs).mean(0).clamp(1e-6, 1 - 1e-6)
-    base["boundary"] = torch.stack(bounds).mean(0)
-    base["corner"] = torch.log(p) - torch.log1p(-p)
-    if heights:
-        base["room_height"] = torch.stack(heights).mean(0)
-    return base
-
-
-class LayoutSystem(BaseSystem):
+class LayoutSystem(LayoutParts, BaseSystem):
     """2D layout network (+ optional room-height head for the SP baseline): losses, metrics, optimiser.
 
     Args:
@@ -154,28 +108,10 @@ class LayoutSystem(BaseSystem):
         scheduler_monitor: str = "val/loss",
     ) -> None:
         super().__init__(optimizer, scheduler, scheduler_interval, scheduler_monitor, prog_bar=("loss", "iou_2d"))
-        if postprocess not in _POSTPROCESS_MODES:
-            raise ValueError(f"postprocess: expected one of {_POSTPROCESS_MODES}, got {postprocess!r}")
-        if not (math.isfinite(fixed_camera_height) and fixed_camera_height > 0):
-            raise ValueError(f"fixed_camera_height: expected a positive number, got {fixed_camera_height}")
+        self.setup_layout(net, scale_head, corner_weight, scale_weight, postprocess, fixed_camera_height)
         # The modules are checkpointed as weights and the factories are not serialisable: the Hydra config
         # (logged by `layoutmvs train`) is the record of what they were.
         self.save_hyperparameters(ignore=["net", "scale_head", "optimizer", "scheduler"], logger=False)
-        self.net = net
-        self.scale_head = scale_head
-        self.corner_weight = float(corner_weight)
-        self.scale_weight = float(scale_weight)
-        self.postprocess_mode = cast(Literal["manhattan", "general"], postprocess)  # checked above
-        self.fixed_camera_height = float(fixed_camera_height)
-
-    # ------------------------------------------------------------------ model
-
-    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``images (B, 3, H, W)`` in ``[0, 1]`` -> the net's outputs (+ ``room_height (B,)`` with a scale head)."""
-        out = dict(self.net(images))
-        if self.scale_head is not None:
-            out["room_height"] = self.scale_head(out["feature"])
-        return out
 
     # ---------------------------------------------------------------- targets
 
@@ -223,17 +159,6 @@ class LayoutSystem(BaseSystem):
         """Means of :meth:`layout_metrics` (2D / 3D IoU, corner error, scale errors), each over its samples."""
         metrics = self.layout_metrics(out, batch, layouts)
         return {name: (float(np.mean(values)), len(values)) for name, values in metrics.items() if values}
-
-    def predict_step(
-        self, batch: MVSBatch | torch.Tensor, batch_idx: int = 0, dataloader_idx: int = 0
-    ) -> dict[str, torch.Tensor]:
-        """The network's outputs for the reference views ``batch.reference_images`` (or ``(B, 3, H, W)`` images)."""
-        if isinstance(batch, MVSBatch):
-            return cast(dict[str, torch.Tensor], self(batch.reference_images))
-        if not isinstance(batch, torch.Tensor) or batch.ndim != 4:
-            got = tuple(batch.shape) if isinstance(batch, torch.Tensor) else type(batch).__name__
-            raise TypeError(f"predict_step: expected an MVSBatch or (B, 3, H, W) images, got {got}")
-        return cast(dict[str, torch.Tensor], self(batch))
 
     # ---------------------------------------------------------------- metrics
 

@@ -1,7 +1,8 @@
 """Fine-tuning a layout system on per-column weighted targets: the training loop of ``layoutmvs adapt``.
 
-:func:`finetune_layout` runs a bounded number of optimiser steps of a
-:class:`~layoutmvs.systems.layout.LayoutSystem` on a fixed set of panoramas and their targets
+:func:`finetune_layout` runs a bounded number of optimiser steps of a layout network (the
+:class:`~layoutmvs.systems.layout_model.LayoutModel` that ``adapt`` loads, or a
+:class:`~layoutmvs.systems.layout.LayoutSystem`: the same parts) on a fixed set of panoramas and their targets
 (``boundary (N, 2, W)`` rad, ``corner (N, 1, W)``, ``weight (N, W)``; e.g. the pseudo-labels of
 :mod:`layoutmvs.fusion.pseudo_label`), with
 
@@ -13,7 +14,8 @@
 * augmentation that keeps images and targets true to each other: a mirror (probability 1/2; columns
   ``j -> W - 1 - j``), a yaw roll by a uniform whole number of columns (the targets roll with the
   image) and per-image photometric jitter (:func:`~layoutmvs.data.augment.photometric_jitter`);
-* AdamW at a constant learning rate, gradients clipped to norm 1.
+* AdamW at a constant learning rate, gradients clipped to norm 1: a plain PyTorch loop (no Lightning
+  ``Trainer``; nothing here imports ``pytorch_lightning``).
 
 Randomness comes from one ``numpy.random.Generator`` seeded with ``seed`` (batches, augmentation), and
 torch's generator is seeded with it too (inside :func:`torch.random.fork_rng`, so the caller's state is
@@ -185,7 +187,8 @@ def finetune_layout(
     """Fine-tune ``model`` in place on ``images`` and their targets (see the module docstring).
 
     Args:
-        model: a :class:`~layoutmvs.systems.layout.LayoutSystem` (or any module ``images (B, 3, H, W)`` ->
+        model: a :class:`~layoutmvs.systems.layout_model.LayoutModel` or
+            :class:`~layoutmvs.systems.layout.LayoutSystem` (or any module ``images (B, 3, H, W)`` ->
             ``{"boundary" (B, 2, W), "corner" (B, 1, W)}`` with parameters).
         images: ``(N, 3, H, 2H)`` float in ``[0, 1]``, ``H`` a multiple of 32.
         targets: ``boundary (N, 2, W)`` rad, ``corner (N, 1, W)`` in ``[0, 1]``, ``weight (N, W)`` ``>= 0``.

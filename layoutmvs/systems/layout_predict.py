@@ -1,9 +1,12 @@
 """Layout inference: the monocular layout network of a checkpoint as ``image -> (2D layout, room height)``.
 
-:class:`LayoutPredictor` is what ``reconstruct`` (and ``adapt``) use for panoramas without a layout
-file; it runs a :class:`~layoutmvs.systems.layout.LayoutSystem` checkpoint, optionally with
-test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`), and post-processes
-like the layout evaluation (:mod:`layoutmvs.layout.postprocess`).
+:class:`LayoutPredictor` is what ``reconstruct`` (and ``adapt``, ``register``, ``tour``) use for panoramas
+without a layout file; it runs a :class:`~layoutmvs.systems.layout.LayoutSystem` checkpoint, loaded as the
+plain ``nn.Module`` :class:`~layoutmvs.systems.layout_model.LayoutModel`
+(:func:`~layoutmvs.systems.checkpoint.load_layout_model`: the same weights and forward, and
+``pytorch_lightning`` is never imported), optionally with test-time augmentation
+(:func:`~layoutmvs.systems.layout_model.augmented_forward`), and post-processes like the layout
+evaluation (:mod:`layoutmvs.layout.postprocess`).
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch
@@ -31,7 +34,7 @@ class LayoutPredictor:
             ``meta["input_height"]``, else 128.
         postprocess: ``"manhattan"`` / ``"general"`` (default: the checkpoint's).
         device: where the network runs.
-        tta: test-time augmentation (:func:`~layoutmvs.systems.layout.augmented_forward`: the mirror
+        tta: test-time augmentation (:func:`~layoutmvs.systems.layout_model.augmented_forward`: the mirror
             image and 3 yaw shifts, outputs averaged; 8 passes; its measured effect is in docs/training.md).
         line_prior: combine the network per column with the Manhattan line prior of the image
             (:mod:`layoutmvs.layout.line_prior`; ``True`` for its default settings or a
@@ -53,9 +56,9 @@ class LayoutPredictor:
         tta: bool = False,
         line_prior: bool | object = False,
     ) -> None:
-        # lazy: keeps this module free of PIL, kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
+        # lazy: keeps this module free of PIL, kornia, matplotlib, safetensors, scipy, shapely until it is needed
         from layoutmvs.layout.line_prior import LinePriorConfig
-        from layoutmvs.systems.checkpoint import load_checkpoint, shipped_checkpoint
+        from layoutmvs.systems.checkpoint import load_layout_model, shipped_checkpoint
 
         self.tta = bool(tta)
         if line_prior is True:
@@ -69,13 +72,11 @@ class LayoutPredictor:
         self.last_combination: dict[str, Any] | None = None
 
         self.path = shipped_checkpoint("layout_sp.safetensors") if ckpt is None else Path(ckpt)
-        model: Any = load_checkpoint(self.path, map_location=device)  # a LayoutSystem (checked below)
-        if not hasattr(model, "postprocess_mode"):
-            raise ValueError(f"layout checkpoint: {str(self.path)!r} is not a layout system (LayoutSystem)")
+        model = load_layout_model(self.path, map_location=device)  # refuses a file of another system
         if postprocess is not None:
             if postprocess not in ("manhattan", "general"):
                 raise ValueError(f"postprocess: expected 'manhattan' or 'general', got {postprocess!r}")
-            model.postprocess_mode = postprocess
+            model.postprocess_mode = cast(Literal["manhattan", "general"], postprocess)  # checked above
         meta = getattr(model, "checkpoint_meta", None) or {}
         self.height = int(height if height is not None else meta.get("input_height", 128))
         if self.height < 2 or self.height % 2:
@@ -109,7 +110,7 @@ class LayoutPredictor:
         x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div_(255.0).to(self.device)
         with torch.no_grad():
             if self.tta:
-                from layoutmvs.systems.layout import augmented_forward
+                from layoutmvs.systems.layout_model import augmented_forward
 
                 out = augmented_forward(self.model, x, flip=True, shifts=3)
             else:

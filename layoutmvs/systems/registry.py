@@ -10,6 +10,12 @@ on PyTorch's ``meta`` device, tallying the elements created (at most :data:`MAX_
 :func:`upgrade_config` rewrites ``MVLayoutSystem``'s earlier flat shape into its config nodes. The rules
 (nodes, plain values, ``layout_init`` never read) are docs/design.md's, section "Checkpoints: what a file
 may build".
+
+A system with a light class (:attr:`Entry.light`: ``LayoutSystem`` -> the plain ``nn.Module``
+:class:`~layoutmvs.systems.layout_model.LayoutModel`) is checked and, with ``light=True``, built without
+importing its own module or ``pytorch_lightning``: its keywords are the light class's and its training
+ones (:attr:`Entry.training`, which the light build leaves out). Each class is imported when a config
+first names it, never before.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import functools
 import importlib
 import inspect
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -70,6 +77,11 @@ class Entry:
         nodes: keyword -> the targets its value may be a node of (``null`` is always accepted).
         refused: ``__init__`` parameters a config may not set (the code supplies them).
         from_file: keywords set to ``None`` when building from a file or a run (they name files to read).
+        light: a system's light class (dotted name): a plain ``nn.Module`` (no Lightning in its bases or its
+            module's imports) with the system's ``state_dict``, built instead of it for inference
+            (:func:`build` with ``light=True``); it takes the system's keywords but ``training``.
+        training: the system's keywords its light class does not take (checked as any keyword, then left out
+            of a light build).
     """
 
     target: str
@@ -77,6 +89,8 @@ class Entry:
     nodes: Mapping[str, frozenset[str]] = field(default_factory=dict)
     refused: frozenset[str] = frozenset()
     from_file: frozenset[str] = frozenset()
+    light: str | None = None
+    training: frozenset[str] = frozenset()
 
     @property
     def partial(self) -> bool:
@@ -89,6 +103,8 @@ _ENTRIES = (
         "layoutmvs.systems.layout.LayoutSystem",
         "system",
         {"net": _LAYOUT_NET, "scale_head": frozenset({"layoutmvs.models.scale_head.ScaleHead"}), **_FACTORIES},
+        light="layoutmvs.systems.layout_model.LayoutModel",
+        training=frozenset({"optimizer", "scheduler", "scheduler_interval", "scheduler_monitor"}),
     ),
     Entry(
         "layoutmvs.systems.mvlayout.MVLayoutSystem",
@@ -127,40 +143,67 @@ _HYDRA_KEYS = ("_args_", "_recursive_", "_convert_")
 
 
 # ---------------------------------------------------------------------------------------------------
-# The classes (resolved once, from the fixed list above)
+# The classes (each resolved once, from the fixed list above, when a config first names it)
+
+
+def _from_lightning(cls: type) -> list[type]:
+    """The classes of ``cls.__mro__`` that are pytorch_lightning's (found by their module: nothing is imported)."""
+    return [c for c in getattr(cls, "__mro__", ()) if c.__module__.partition(".")[0] == "pytorch_lightning"]
+
+
+def _fits(cls: type, kind: str) -> bool:
+    if kind == "config":
+        return dataclasses.is_dataclass(cls)
+    if kind == "system":  # a LightningModule: the system's module has imported Lightning (this one never does)
+        lightning = sys.modules.get("pytorch_lightning")
+        return lightning is not None and issubclass(cls, lightning.LightningModule)
+    if kind == "optimizer":
+        return issubclass(cls, torch.optim.Optimizer)
+    if kind == "scheduler":
+        return issubclass(cls, torch.optim.lr_scheduler.LRScheduler | torch.optim.lr_scheduler.ReduceLROnPlateau)
+    return issubclass(cls, torch.nn.Module)
+
+
+def _import_class(name: str) -> Any:
+    module, _, attr = name.rpartition(".")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _init_keywords(cls: Any) -> set[str]:
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return {p.name for p in params if p.kind in named}
 
 
 @functools.cache
-def _resolved() -> dict[str, tuple[type, frozenset[str]]]:
-    """target -> (class, accepted keywords), importing the registry's own modules (never a config's)."""
-    from pytorch_lightning import LightningModule
+def _resolve(target: str) -> tuple[type, frozenset[str]]:
+    """A registry name's class and accepted keywords, importing the registry's own module (never a config's)."""
+    entry = REGISTRY[target]
+    cls = _import_class(target)
+    if not (inspect.isclass(cls) and _fits(cls, entry.kind)):  # a registry bug, not a file's
+        raise TypeError(f"registry: {target} is not a {entry.kind} class")
+    return cls, frozenset(_init_keywords(cls) - entry.refused)
 
-    bases = {
-        "system": (LightningModule,),
-        "module": (torch.nn.Module,),
-        "optimizer": (torch.optim.Optimizer,),
-        "scheduler": (torch.optim.lr_scheduler.LRScheduler, torch.optim.lr_scheduler.ReduceLROnPlateau),
-    }
-    out: dict[str, tuple[type, frozenset[str]]] = {}
-    for entry in _ENTRIES:
-        module, _, name = entry.target.rpartition(".")
-        cls = getattr(importlib.import_module(module), name)
-        fits = dataclasses.is_dataclass(cls) if entry.kind == "config" else issubclass(cls, bases[entry.kind])
-        if not (inspect.isclass(cls) and fits):  # a registry bug, not a file's
-            raise TypeError(f"registry: {entry.target} is not a {entry.kind} class")
-        params = inspect.signature(cls.__init__).parameters.values()
-        names = {
-            p.name
-            for p in list(params)[1:]
-            if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-        }
-        out[entry.target] = (cls, frozenset(names - entry.refused))
-    return out
+
+@functools.cache
+def _resolve_light(target: str) -> tuple[type, frozenset[str]]:
+    """A system's light class (:attr:`Entry.light`) and the system's keywords, read without importing the system."""
+    entry = REGISTRY[target]
+    assert entry.light is not None, target
+    cls = _import_class(entry.light)
+    if not (inspect.isclass(cls) and issubclass(cls, torch.nn.Module)) or _from_lightning(cls):  # a registry bug
+        raise TypeError(f"registry: {entry.light} (the light class of {target}) is not a plain nn.Module class")
+    return cls, frozenset((_init_keywords(cls) | entry.training) - entry.refused)
 
 
 def keywords(target: str) -> frozenset[str]:
-    """The keywords a node of ``target`` (a registry name) may hold, besides ``_target_`` / ``_partial_``."""
-    return _resolved()[target][1]
+    """The keywords a node of ``target`` (a registry name) may hold, besides ``_target_`` / ``_partial_``.
+
+    Those of a system with a light class are read from it and :attr:`Entry.training` (the system's module is
+    not imported; tests/systems/test_checkpoint_registry.py checks that they are the system's own)."""
+    if REGISTRY[target].light is not None:
+        return _resolve_light(target)[1]
+    return _resolve(target)[1]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -324,7 +367,7 @@ def _build_node(value: Any, from_file: bool) -> Any:
         return value
     target = value["_target_"]
     entry = REGISTRY[target]
-    cls = _resolved()[target][0]
+    cls = _resolve(target)[0]
     kwargs = {k: _build_node(v, from_file) for k, v in value.items() if k not in _NODE_KEYS}
     if from_file:
         kwargs.update(dict.fromkeys(entry.from_file & keywords(target)))
@@ -333,7 +376,13 @@ def _build_node(value: Any, from_file: bool) -> Any:
     return cls(**kwargs)
 
 
-def build(cfg: dict[str, Any], source: str, overrides: Mapping[str, Any] | None = None, from_file: bool = True) -> Any:
+def build(
+    cfg: dict[str, Any],
+    source: str,
+    overrides: Mapping[str, Any] | None = None,
+    from_file: bool = True,
+    light: bool = False,
+) -> Any:
     """Check ``cfg`` (:func:`check_config`) and build it: registry classes only, bottom-up.
 
     Args:
@@ -341,20 +390,27 @@ def build(cfg: dict[str, Any], source: str, overrides: Mapping[str, Any] | None 
         source: for the messages.
         overrides: keyword values of the top node that replace the config's (e.g. ``optimizer=None``).
         from_file: set the :attr:`Entry.from_file` keywords (``layout_init``) to ``None``.
+        light: build the system's light class (:attr:`Entry.light`) where it has one, without its
+            :attr:`Entry.training` keywords (nor importing Lightning); a system without one is built as it is.
 
     Returns:
-        The system (a LightningModule).
+        The system (a LightningModule), or with ``light`` its light class (a plain ``nn.Module``).
     """
     check_config(cfg, source)
     top = dict(cfg)
-    for key, value in (overrides or {}).items():
-        if key in keywords(top["_target_"]):
-            top[key] = value
-    kwargs = {k: _build_node(v, from_file) for k, v in top.items() if k not in _NODE_KEYS}
     target = top["_target_"]
+    entry = REGISTRY[target]
+    for key, value in (overrides or {}).items():
+        if key in keywords(target):
+            top[key] = value
+    light = light and entry.light is not None
+    if light:
+        top = {k: v for k, v in top.items() if k not in entry.training}
+    kwargs = {k: _build_node(v, from_file) for k, v in top.items() if k not in _NODE_KEYS}
     if from_file:
-        kwargs.update(dict.fromkeys(REGISTRY[target].from_file & keywords(target)))
-    return _resolved()[target][0](**kwargs)
+        kwargs.update(dict.fromkeys(entry.from_file & keywords(target) - (entry.training if light else frozenset())))
+    cls = _resolve_light(target)[0] if light else _resolve(target)[0]
+    return cls(**kwargs)
 
 
 # Tensor factories sent to the meta device while building on it. Those that copy Python data
@@ -378,6 +434,10 @@ _META_FACTORIES = frozenset(
         torch.scalar_tensor,
     }
 )
+# In-place random fills whose meta-device kernels are PyTorch's Python references, which import
+# torch._dynamo (1.3 s) when first run: a meta tensor has no data to fill, so it is returned as it is
+# (and counted as the call's output, as the fill's own return would be).
+_META_FILLS = frozenset({torch.nn.init.normal_, torch.nn.init.trunc_normal_, torch.Tensor.normal_})
 
 
 class _TooLarge(Exception):
@@ -403,6 +463,11 @@ class _MetaTally(TorchFunctionMode):
 
     def __torch_function__(self, func: Any, types: Any, args: tuple[Any, ...] = (), kwargs: Any = None) -> Any:
         kwargs = dict(kwargs or {})
+        if func in _META_FILLS:
+            tensor = kwargs.get("tensor", args[0] if args else None)
+            if isinstance(tensor, torch.Tensor) and tensor.device.type == "meta":
+                self._count(tensor)
+                return tensor
         if func in _META_FACTORIES and kwargs.get("device") is None:
             kwargs["device"] = "meta"
         out = func(*args, **kwargs)
@@ -411,7 +476,11 @@ class _MetaTally(TorchFunctionMode):
 
 
 def build_on_meta(
-    cfg: dict[str, Any], source: str, overrides: Mapping[str, Any] | None = None, from_file: bool = True
+    cfg: dict[str, Any],
+    source: str,
+    overrides: Mapping[str, Any] | None = None,
+    from_file: bool = True,
+    light: bool = False,
 ) -> Any:
     """:func:`build` with tensors on the meta device: the model's structure, shapes and dtypes, allocation-free.
 
@@ -423,7 +492,7 @@ def build_on_meta(
     tally = _MetaTally(MAX_BUILD_ELEMENTS)
     try:
         with tally:
-            return build(cfg, source, overrides, from_file)
+            return build(cfg, source, overrides, from_file, light)
     except _TooLarge:
         pass
     except (ValueError, TypeError, RuntimeError, NotImplementedError, OverflowError, IndexError, KeyError) as exc:

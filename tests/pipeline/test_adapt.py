@@ -67,6 +67,27 @@ def test_fast_run_writes_a_loadable_checkpoint_and_report(adapted: tuple[Path, d
     assert layout.height == H
 
 
+def test_the_adapted_checkpoint_loads_as_a_layout_system(adapted: tuple[Path, dict]) -> None:
+    """adapt fine-tunes the Lightning-free LayoutModel; what it writes is a LayoutSystem file all the same
+    (``layoutmvs train init_from=...``, ``layoutmvs eval``), with the same weights and outputs."""
+    from layoutmvs.systems.checkpoint import load_layout_model
+    from layoutmvs.systems.layout import LayoutSystem
+    from layoutmvs.systems.layout_model import LayoutModel
+
+    out, _ = adapted
+    state = _state(out)
+    system = load_checkpoint(out)
+    light = load_layout_model(out)
+    assert isinstance(system, LayoutSystem) and type(light) is LayoutModel
+    assert list(system.state_dict()) == list(light.state_dict()) and set(state) == set(light.state_dict())
+    assert all(torch.equal(v, state[k]) for k, v in system.state_dict().items())
+    x = torch.rand(1, 3, H, 2 * H, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        a, b = system(x), light(x)
+    for key in ("boundary", "corner", "room_height"):
+        torch.testing.assert_close(a[key], b[key], rtol=1e-6, atol=1e-6)
+
+
 def test_same_seed_same_weights_other_seed_other_weights(adapted: tuple[Path, dict], tour: Path, tmp_path: Path):
     out, _ = adapted
     again = tmp_path / "again.safetensors"

@@ -221,6 +221,38 @@ def test_adapt_runs_and_the_reconstruction_uses_its_checkpoint(scene_dir: Path, 
     assert ckpt.is_file()
 
 
+_TOUR_NO_LIGHTNING = """
+import json, sys
+from pathlib import Path
+import layoutmvs as lm
+from layoutmvs.pipeline.config import ReconstructConfig
+scene_dir, poses, out = (Path(a) for a in sys.argv[1:4])
+result = lm.tour(scene_dir, poses, out, reconstruct=ReconstructConfig(options={"height": 64}), adapt_steps=1,
+                 adapt_min_views=2, report=False)
+assert result.steps["adapt"].status == "done", result.steps["adapt"]
+rec = json.loads((out / "reconstruction" / "summary.json").read_text())
+assert rec["config"]["layout_ckpt"] == str(out / "adapt" / "layout.safetensors")
+print("LIGHTNING", sorted(m for m in sys.modules if m.split(".")[0] == "pytorch_lightning")[:3])
+"""
+
+
+def test_a_tour_that_adapts_imports_no_lightning(scene_dir: Path, tmp_path: Path) -> None:
+    """``lm.tour`` with adapt (the layout network predicted, fine-tuned, written and predicted again), in a fresh
+    interpreter: pytorch_lightning is never imported (issue 34; the layout network is systems.layout_model's)."""
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[2]
+    poses = _poses_file(scene_dir, tmp_path / "poses.json")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    res = subprocess.run(
+        [sys.executable, "-c", _TOUR_NO_LIGHTNING, str(scene_dir), str(poses), str(tmp_path / "t")],
+        cwd=repo, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.strip().splitlines()[-1] == "LIGHTNING []", res.stdout[-2000:]
+
+
 def _err_line(capsys) -> str:
     captured = capsys.readouterr()
     lines = [line for line in captured.err.splitlines() if line.strip()]
