@@ -58,7 +58,7 @@ from .register_pairs import (
     Hypothesis,
     PairResult,
     RegView,
-    _overlap,
+    polygon_overlap,
     project_pixels,
     rot2,
     sample_image,
@@ -203,7 +203,7 @@ def _near(h: Hypothesis, g: Hypothesis, dt: float, dyaw: float) -> bool:
 
 def consistent(a: RegView, b: RegView, h: Hypothesis, cfg: FloorConfig) -> bool:
     """Whether ``h`` agrees with the two (predicted) layouts coarsely (module docstring)."""
-    if _overlap(a, b, h.yaw, h.t) < cfg.min_overlap:
+    if polygon_overlap(a, b, h.yaw, h.t) < cfg.min_overlap:
         return False
     back = -(rot2(-h.yaw) @ h.t)  # A's camera in B's frame
     return bool(a.shape.buffer(cfg.inside).contains(Point(*h.t)) and b.shape.buffer(cfg.inside).contains(Point(*back)))

@@ -55,6 +55,7 @@ __all__ = [
     "sample_image",
     "local_ncc_map",
     "masked_box_means",
+    "polygon_overlap",
     "standardise",
 ]
 
@@ -189,7 +190,8 @@ def make_view(pid: str, image: np.ndarray, layout: Layout2D, height: int = 128, 
 # ----------------------------------------------------------------------------------------------
 
 
-def _overlap(a: RegView, b: RegView, yaw: float, t: np.ndarray) -> float:
+def polygon_overlap(a: RegView, b: RegView, yaw: float, t: np.ndarray) -> float:
+    """The area A's and B's floor polygons share with B at ``(yaw, t)``, over the smaller's area."""
     moved = Polygon(b.polygon @ rot2(yaw).T + t)
     if not moved.is_valid:
         moved = moved.buffer(0)
@@ -219,7 +221,8 @@ def _refine(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig) -> Hypothe
             y2 = hyp.yaw
             t2 = (a.corners[nn[ok]] - b.corners[ok] @ rot2(y2).T).mean(0)
         yaw, t = y2, t2
-    return Hypothesis(float(yaw), np.asarray(t, dtype=np.float64), "refined", hyp.matches, _overlap(a, b, yaw, t))
+    t = np.asarray(t, dtype=np.float64)
+    return Hypothesis(float(yaw), t, "refined", hyp.matches, polygon_overlap(a, b, yaw, t))
 
 
 def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> list[Hypothesis]:
@@ -244,7 +247,7 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
             abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol
             for g in distinct
         ):
-            h.overlap = _overlap(a, b, h.yaw, h.t)
+            h.overlap = polygon_overlap(a, b, h.yaw, h.t)
             distinct.append(h)
     good = [h for h in distinct if h.overlap >= cfg.min_overlap]
     good.sort(key=lambda h: (-(h.matches * h.overlap), -h.overlap))
