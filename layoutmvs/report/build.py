@@ -16,6 +16,8 @@ and loads nothing but those files, so it opens from disk anywhere. It shows
 * the room solve (:mod:`layoutmvs.report.room_plan`): per room each view's walls at the prior (dashed) and
   measured (solid) distances, the room's shared planes and the cameras, and a table of its planes; without a
   room solve, one note;
+* with a scene ``layoutmvs register`` wrote (``registration.json``): the registration
+  (:mod:`layoutmvs.report.registration`: the components, the pose graph over the plan, each kept pair's evidence);
 * with ``compare``: every reconstruction side by side per panorama, their metrics table, their error
   histogram (without truth: the difference to the first reconstruction) and their fused floor plans.
 
@@ -53,6 +55,7 @@ from .collect import (
     view_truth,
 )
 from .html import esc, figure, fmt, note, page, section, table
+from .registration import REGISTRATION_FILE, registration_section
 from .room_plan import room_solve_section
 
 __all__ = ["REPORT_KIND", "ReportWritten", "write_report"]
@@ -546,6 +549,12 @@ def write_report(
         rooms_of = {p.id: str(p.room) for p in scene.panoramas if p.room is not None} if scene is not None else {}
         sections.append(room_solve_section(solve, solve_why, img, rooms_of))
         toc.append(("room-solve", "Room solve"))
+        if scene_root is not None and (scene_root / REGISTRATION_FILE).exists():  # a scene `layoutmvs register` wrote
+            shown = _shown(scene_root / REGISTRATION_FILE, out_dir)
+            reg_html, reg_notes = registration_section(scene_root, scene, img, shown)
+            sections.append(reg_html)
+            toc.append(("registration", "Registration"))
+            notes += reg_notes
         if others:
             sections.append(_compare(recons, evals, truths, scene, img, int(max_width)))
             toc.append(("compare", "Side by side"))
