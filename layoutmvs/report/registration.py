@@ -306,15 +306,20 @@ def _evidence_figure(
     path: Path, image_a: np.ndarray, image_b: np.ndarray, warped: np.ndarray, pair: RegPairRow
 ) -> None:
     """A and B small side by side, below them B seen from A through the floor (at most 512 px wide)."""
-    w_in, gap = 5.12, 0.22
-    half = (w_in - 0.04) / 2
-    h_top, h_warp = half / 2, w_in / 2
-    total = gap + h_top + gap + h_warp
+    w_in, gap, m = 5.12, 0.22, 0.03  # inches: the figure's width, the titles' rows, the margin (frames never cut)
+    half = (w_in - 3 * m) / 2
+    h_top, h_warp = half / 2, (w_in - 2 * m) / 2
+    total = m + h_warp + gap + h_top + gap
     fig = F.new_figure(w_in, total)
+    low = (m + h_warp + gap) / total
     boxes = [
-        ((0.0, (h_warp + gap) / total, half / w_in, h_top / total), image_a, f"A: {pair.a}"),
-        ((1 - half / w_in, (h_warp + gap) / total, half / w_in, h_top / total), image_b, f"B: {pair.b}"),
-        ((0.0, 0.0, 1.0, h_warp / total), warped, f"B seen from A through the floor ({pair.a} <- {pair.b})"),
+        ((m / w_in, low, half / w_in, h_top / total), image_a, f"A: {pair.a}"),
+        ((1 - (m + half) / w_in, low, half / w_in, h_top / total), image_b, f"B: {pair.b}"),
+        (
+            (m / w_in, m / total, 1 - 2 * m / w_in, h_warp / total),
+            warped,
+            f"B seen from A through the floor ({pair.a} <- {pair.b})",
+        ),
     ]
     for box, im, title in boxes:
         ax = fig.add_axes(box)
