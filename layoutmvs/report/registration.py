@@ -318,7 +318,7 @@ def _evidence_figure(
         (
             (m / w_in, m / total, 1 - 2 * m / w_in, h_warp / total),
             warped,
-            f"B seen from A through the floor ({pair.a} <- {pair.b})",
+            "B seen from A through the floor plane",
         ),
     ]
     for box, im, title in boxes:
