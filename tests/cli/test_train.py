@@ -53,6 +53,10 @@ def _train(*args: str) -> int:
     return main(["train", *args])
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _env(*paths: Path, **extra: str) -> dict[str, str]:
     """The environment of a subprocess: this checkout (and ``paths``) first on PYTHONPATH."""
     env = {k: v for k, v in os.environ.items() if k not in ("HYDRA_FULL_ERROR", CONF_ENV, DEBUG_ENV)}
@@ -401,6 +405,9 @@ def test_a_signal_to_layoutmvs_train_ends_its_training_process(
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # as a terminal starts it: a suite started in the background runs with SIGINT ignored, which the command
+        # would inherit and keep ("ignored stays ignored", cli.main), and the signal would then do nothing
+        preexec_fn=_default_sigint,
     )
     try:
         for _ in range(600):  # the CSV logger's folder: the fit has started
