@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +171,22 @@ def test_a_tour_without_poses_registers_first_and_resumes(tmp_path, pair_scene):
     assert read_scene(out / "scene", load_images=False).units == "camera-heights"
     again = run_tour(panos, None, out, cfg)
     assert again.ran == () and again.steps["import"].fingerprint == imp.fingerprint
+
+
+def test_a_tour_registered_by_an_earlier_method_is_registered_again(tmp_path, pair_scene, monkeypatch):
+    from layoutmvs.pipeline import tour_register
+    from layoutmvs.pipeline.config import ReconstructConfig
+    from layoutmvs.pipeline.tour import TourConfig, run_tour
+
+    panos, lays = _folder(tmp_path, [("a", pair_scene.panoramas[0]), ("b", pair_scene.panoramas[1])])
+    cfg = TourConfig(reconstruct=ReconstructConfig(options={"height": 64}, layouts_dir=str(lays)), adapt=False)
+    cfg = replace(cfg, report=False)
+    out = tmp_path / "tour"
+    monkeypatch.setattr(tour_register, "REGISTRATION_METHOD", tour_register.REGISTRATION_METHOD - 1)
+    first = run_tour(panos, None, out, cfg).steps["import"]
+    monkeypatch.undo()
+    again = run_tour(panos, None, out, cfg)
+    assert "import" in again.ran and again.steps["import"].fingerprint != first.fingerprint
 
 
 def test_the_typed_registration_is_the_file_written(tmp_path, pair_scene):
