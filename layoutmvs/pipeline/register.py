@@ -152,12 +152,11 @@ def predict_layouts(
 
     out: list[Any] = [None] * len(ids)
     missing = []
-    for k, (pid, img) in enumerate(zip(ids, images, strict=True)):
-        path = Path(cfg.layouts_dir) / f"{pid}.json" if cfg.layouts_dir else None
-        if path is not None and path.is_file():
-            out[k] = read_horizonnet_json(path, img.shape[0], img.shape[1])[0]
-        else:
+    for k, (pid, img, predicted) in enumerate(zip(ids, images, predicted_layouts(ids, cfg), strict=True)):
+        if predicted:
             missing.append(k)
+        else:
+            out[k] = read_horizonnet_json(Path(str(cfg.layouts_dir)) / f"{pid}.json", img.shape[0], img.shape[1])[0]
     if not missing:
         return out
     if cfg.layout_source == "line-prior":

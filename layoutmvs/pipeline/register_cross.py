@@ -59,9 +59,11 @@ from .register_pairs import (
     Hypothesis,
     PairResult,
     RegView,
+    inverse_pose,
     local_ncc_map,
     project_pixels,
     rot2,
+    same_pose,
     sample_image,
     standardise,
     wrap_angle,
@@ -222,8 +224,7 @@ def _verify(
     """Fill ``h``'s doorway evidence (:mod:`~layoutmvs.pipeline.register_doorway`): the floor and the walls each
     view sees through the doorway, each way; its score their sum."""
     h.doorway = floor_evidence(ta, tb, k, di, dj, cfg, free, a.alpha, h.t)  # A into B's room, B into A's
-    inv_yaw = float(wrap_angle(-h.yaw))
-    inv_t = -(rot2(inv_yaw) @ h.t)
+    inv_yaw, inv_t = inverse_pose(h.yaw, h.t)
     free_b = shapely.transform(free, lambda xy: (xy - h.t) @ rot2(h.yaw))  # B's frame: R^T (x - t)
     h.walls = (wall_evidence(a, b, h.yaw, h.t, free, cfg), wall_evidence(b, a, inv_yaw, inv_t, free_b, cfg))
     h.score = float(sum(h.doorway) + sum(h.walls))
@@ -270,10 +271,7 @@ def cross_pair(
     cands.sort(key=lambda c: -c[0].score)
     distinct: list[tuple[Hypothesis, int, int, int, Any]] = []
     for c in cands:
-        if all(
-            abs(wrap_angle(c[0].yaw - g.yaw)) > math.radians(3) or np.linalg.norm(c[0].t - g.t) > cfg.distinct
-            for g, *_ in distinct
-        ):
+        if not any(same_pose(c[0], g, cfg.distinct, math.radians(3)) for g, *_ in distinct):
             distinct.append(c)
     hyps = [_verify(a, b, ta, tb, *c, cfg) for c in distinct[: cfg.peaks]]
     hyps.sort(key=lambda h: -h.score)

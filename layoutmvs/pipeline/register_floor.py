@@ -58,9 +58,11 @@ from .register_pairs import (
     Hypothesis,
     PairResult,
     RegView,
+    inverse_pose,
     polygon_overlap,
     project_pixels,
     rot2,
+    same_pose,
     sample_image,
     standardise,
     verify,
@@ -197,15 +199,11 @@ def floor_search(fa: FloorViews, fb: FloorViews, cfg: FloorConfig | None = None)
     return out
 
 
-def _near(h: Hypothesis, g: Hypothesis, dt: float, dyaw: float) -> bool:
-    return abs(float(wrap_angle(h.yaw - g.yaw))) <= dyaw and float(np.linalg.norm(h.t - g.t)) <= dt
-
-
 def consistent(a: RegView, b: RegView, h: Hypothesis, cfg: FloorConfig) -> bool:
     """Whether ``h`` agrees with the two (predicted) layouts coarsely (module docstring)."""
     if polygon_overlap(a, b, h.yaw, h.t) < cfg.min_overlap:
         return False
-    back = -(rot2(-h.yaw) @ h.t)  # A's camera in B's frame
+    back = inverse_pose(h.yaw, h.t)[1]  # A's camera in B's frame
     return bool(a.shape.buffer(cfg.inside).contains(Point(*h.t)) and b.shape.buffer(cfg.inside).contains(Point(*back)))
 
 
@@ -215,32 +213,28 @@ def floor_decide(
     """The pair's result from the floor search ``hyps`` and the layouts' own ``layouts`` (module docstring)."""
     cfg = cfg or FloorConfig()
 
-    def rival_of(h: Hypothesis) -> Hypothesis | None:
-        return next((g for g in hyps if not _near(g, h, cfg.distinct, math.radians(3.0))), None)
+    def against_rival(h: Hypothesis) -> tuple[list[Hypothesis], float, float]:
+        """``h`` and its best distinct rival (the hypotheses to record), the ratio and the relative margin."""
+        rival = next((g for g in hyps if not same_pose(g, h, cfg.distinct, math.radians(3.0))), None)
+        second = rival.floor if rival is not None else 0.0
+        shown = [h] + ([rival] if rival is not None else [])
+        return shown, h.floor / max(second, 1e-6), (h.floor - second) / max(h.floor, 1e-6)
 
     ok = [h for h in hyps if consistent(a, b, h, cfg)]
     top = hyps[0] if hyps else None
     if top is not None and (not ok or ok[0] is not top) and float(np.linalg.norm(top.t)) >= cfg.open_baseline:
-        rival = rival_of(top)
-        second = rival.floor if rival is not None else 0.0
-        ratio = top.floor / max(second, 1e-6)
+        shown, ratio, margin = against_rival(top)
         if top.floor >= cfg.min_z and ratio >= cfg.ratio:
             verify(a, b, top)
-            margin = (top.floor - second) / max(top.floor, 1e-6)
-            shown = [top] + ([rival] if rival is not None else [])
             why = "accepted (floor search, an open floor beyond the layouts)"
             return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, top, margin, ratio, why)
     if not ok:
         why = f"floor search: no hypothesis agrees with the two layouts; layouts: {layouts.why}"
         return PairResult(layouts.a, layouts.b, layouts.hypotheses + hyps[:3], None, 0.0, 0.0, why)
     best = ok[0]
-    rival = rival_of(best)
-    second = rival.floor if rival is not None else 0.0
-    ratio = best.floor / max(second, 1e-6)
-    margin = (best.floor - second) / max(best.floor, 1e-6)
-    agree = layouts.accepted is not None and _near(best, layouts.accepted, cfg.agree_t, cfg.agree_yaw)
+    shown, ratio, margin = against_rival(best)
+    agree = layouts.accepted is not None and same_pose(best, layouts.accepted, cfg.agree_t, cfg.agree_yaw)
     decisive = best.floor >= cfg.min_z and ratio >= cfg.ratio
-    shown = [best] + ([rival] if rival is not None else [])
     if not (agree or decisive):
         head = CANDIDATE if best.floor >= cfg.min_z and ratio >= cfg.loop_ratio else "floor search"
         why = (
@@ -278,8 +272,7 @@ def confirm_by_loops(
         if (i, j) in pose:
             return pose[(i, j)]
         if (j, i) in pose:
-            y, t = pose[(j, i)]
-            return float(wrap_angle(-y)), -(rot2(-y) @ t)
+            return inverse_pose(*pose[(j, i)])
         return None
 
     near: dict[int, set[int]] = {}

@@ -51,6 +51,8 @@ __all__ = [
     "register_pair",
     "rot2",
     "wrap_angle",
+    "same_pose",
+    "inverse_pose",
     "project_pixels",
     "sample_image",
     "local_ncc_map",
@@ -148,6 +150,17 @@ def wrap_angle(a: float | np.ndarray) -> Any:
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
+def same_pose(h: Hypothesis, g: Hypothesis, dt: float, dyaw: float) -> bool:
+    """Whether two hypotheses are within ``dyaw`` (rad) and ``dt`` (camera heights) of each other."""
+    return abs(float(wrap_angle(h.yaw - g.yaw))) <= dyaw and float(np.linalg.norm(h.t - g.t)) <= dt
+
+
+def inverse_pose(yaw: float, t: np.ndarray) -> tuple[float, np.ndarray]:
+    """A's pose in B's frame from B's in A's (``X_A = R(yaw) X_B + (t, 0)``)."""
+    inv = float(wrap_angle(-yaw))
+    return inv, -(rot2(inv) @ t)
+
+
 def manhattan_direction(polygon: np.ndarray) -> float:
     """Length-weighted four-fold circular mean of the polygon's edge directions, in ``[0, pi/2)``."""
     e = np.roll(polygon, -1, axis=0) - polygon
@@ -243,10 +256,7 @@ def pair_hypotheses(a: RegView, b: RegView, cfg: PairConfig | None = None) -> li
     # distinct (1 corner tolerance, 3 degrees), then the overlap of the floor polygons
     distinct: list[Hypothesis] = []
     for h in sorted(found, key=lambda h: -h.matches):
-        if all(
-            abs(wrap_angle(h.yaw - g.yaw)) > math.radians(3) or np.linalg.norm(h.t - g.t) > cfg.corner_tol
-            for g in distinct
-        ):
+        if not any(same_pose(h, g, cfg.corner_tol, math.radians(3)) for g in distinct):
             h.overlap = polygon_overlap(a, b, h.yaw, h.t)
             distinct.append(h)
     good = [h for h in distinct if h.overlap >= cfg.min_overlap]
