@@ -61,19 +61,31 @@ def box_filter(x: torch.Tensor, window: int) -> torch.Tensor:
 
 
 def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Gaussian blur of panorama maps ``(N, C, h, w)`` (``sigma`` in pixels; circular along the width)."""
+    """Gaussian blur of panorama maps ``(N, C, h, w)`` (``sigma`` in pixels; circular along the width,
+    replicating along the height).
+
+    Separable, by weighted shifted additions (``2 (2 r + 1)`` passes over the maps, ``r = ceil(3 sigma)``): on
+    the CPU far faster than a one-channel ``conv2d`` with a ``1 x (2 r + 1)`` kernel, the same sums to float
+    rounding. Differentiable.
+    """
     check_shape(x, ["N", "C", "h", "w"], "x")
     if sigma <= 0:
         return x
     r = max(1, int(math.ceil(3.0 * sigma)))
-    t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype)
+    t = torch.arange(-r, r + 1, dtype=torch.float64)
     k = torch.exp(-0.5 * (t / sigma) ** 2)
-    k = k / k.sum()
-    N, C, h, w = x.shape
-    y = pad_panorama(x.reshape(N * C, 1, h, w), r)
-    y = F.conv2d(y, k.reshape(1, 1, 1, -1))
-    y = F.conv2d(y, k.reshape(1, 1, -1, 1))
-    return y.reshape(N, C, h, w)
+    taps = (k / k.sum()).tolist()
+    h, w = x.shape[-2:]
+    y = pad_panorama(x, r)  # (N, C, h + 2 r, w + 2 r)
+    rows = y[..., r : r + w] * taps[r]
+    for i, c in enumerate(taps):
+        if i != r:
+            rows.add_(y[..., i : i + w], alpha=c)
+    out = rows[..., r : r + h, :] * taps[r]
+    for i, c in enumerate(taps):
+        if i != r:
+            out.add_(rows[..., i : i + h, :], alpha=c)
+    return out
 
 
 def patch_pure(index: torch.Tensor, window: int) -> torch.Tensor:

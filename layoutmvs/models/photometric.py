@@ -272,10 +272,10 @@ def photometric_element_distances(
         sigma = c.coarse_blur / f
     else:
         cref, csrc, cindex, cweight, sigma = ref, src, index, weight, c.coarse_blur
-    if sigma > 0:
+    if sigma > 0:  # the grey levels blurred (the mean over the colours and the blur are linear: they commute)
         hc = cref.shape[-2]
-        cref = gaussian_blur(cref, sigma)
-        csrc = gaussian_blur(csrc.reshape(B * K, 3, hc, 2 * hc), sigma).reshape(B, K, 3, hc, 2 * hc)
+        cref = gaussian_blur(cref.mean(1, keepdim=True), sigma)
+        csrc = gaussian_blur(csrc.mean(2).reshape(B * K, 1, hc, 2 * hc), sigma).reshape(B, K, 1, hc, 2 * hc)
     coarse_arg = coarse_h if c.scale_range is not None else hyps.expand(B, D)
     num, den = _element_curves(cref, csrc, T, normals, cindex, coarse_arg, cweight, window, chunk, ncc_eps, truncation)
     curve = torch.where(den > 0, num / den.clamp_min(eps), torch.ones_like(num))

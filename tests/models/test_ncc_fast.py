@@ -109,3 +109,28 @@ def test_weighted_rows_spans_the_weighted_rows_and_half_a_window():
     assert weighted_rows(weight, 1) == (6, 12)
     weight[0, 0, 0] = weight[0, 19, 0] = 1.0
     assert weighted_rows(weight, 5) == (0, 20)  # clipped to the map
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0])
+def test_gaussian_blur_equals_scipys_separable_filter(sigma):
+    """Circular along the width, the nearest row along the height, truncated at 3 sigma (scipy's radius
+    ``int(3 sigma + 0.5)`` equals ``ceil(3 sigma)`` for these sigmas), in float64."""
+    from scipy import ndimage
+
+    from layoutmvs.models.ncc import gaussian_blur
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(2, 3, 16, 32, generator=g, dtype=torch.float64)
+    want = ndimage.gaussian_filter1d(x.numpy(), sigma, axis=-1, mode="wrap", truncate=3.0)
+    want = ndimage.gaussian_filter1d(want, sigma, axis=-2, mode="nearest", truncate=3.0)
+    got = gaussian_blur(x, sigma)
+    assert got.shape == x.shape and got.dtype == x.dtype
+    np.testing.assert_allclose(got.numpy(), want, atol=1e-12)
+    assert gaussian_blur(x, 0.0) is x
+
+
+def test_gaussian_blur_is_differentiable():
+    from layoutmvs.models.ncc import gaussian_blur
+
+    x = torch.rand(1, 1, 8, 16, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda t: gaussian_blur(t, 1.0), (x,))
