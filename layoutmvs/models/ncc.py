@@ -77,11 +77,11 @@ def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
     taps = (k / k.sum()).tolist()
     h, w = x.shape[-2:]
     y = pad_panorama(x, r)  # (N, C, h + 2 r, w + 2 r)
-    rows = y[..., r : r + w] * taps[r]
+    rows: torch.Tensor = y[..., r : r + w] * taps[r]
     for i, c in enumerate(taps):
         if i != r:
             rows.add_(y[..., i : i + w], alpha=c)
-    out = rows[..., r : r + h, :] * taps[r]
+    out: torch.Tensor = rows[..., r : r + h, :] * taps[r]
     for i, c in enumerate(taps):
         if i != r:
             out.add_(rows[..., i : i + h, :], alpha=c)

@@ -14,7 +14,8 @@
 
 **Resumable, step by step.** Every step has a *fingerprint*: a SHA-256 of its settings and of what it
 reads (the pose file's bytes and the panorama folder's listing of names, sizes and modification times;
-the previous steps' fingerprints; the layouts folder's listing; the adapted checkpoint's bytes). A step
+the previous steps' fingerprints; the layouts folder's listing; the adapted checkpoint's bytes; the method's
+default options, :func:`method_defaults`, so that new defaults redo adapt and reconstruct). A step
 whose fingerprint equals the one ``tour.json`` recorded and whose output is complete (its manifest lists
 files that are all there) is not redone ("up to date"); any other step is redone, and so is every step
 after it. Each step writes its output complete or not at all (:mod:`layoutmvs.io.outdir`), and
@@ -80,6 +81,7 @@ __all__ = [
     "TourResult",
     "TourStep",
     "run_tour",
+    "method_defaults",
     "adapt_decision",
     "read_tour",
 ]
@@ -447,6 +449,19 @@ def _import_step(
     return path
 
 
+def method_defaults(method: str) -> dict[str, Any]:
+    """The default options of ``method`` (a registered method's options dataclass, as JSON-ready data): in the
+    adapt and reconstruct fingerprints, so that a release that changes a method's defaults redoes those steps
+    (the given options alone would not say that the method now runs otherwise). ``{}`` for a method unknown."""
+    from layoutmvs.methods.registry import method_spec  # lazy: light, but not needed before these steps
+
+    try:
+        out: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(method_spec(method).options()), default=repr))
+        return out
+    except (KeyError, ValueError, TypeError):
+        return {}
+
+
 def _import_fingerprint(tour: _Tour, scene_dir: Path) -> Any:
     """What the later steps' fingerprints take of the import: its fingerprint, else the scene folder's listing."""
     fp = tour.steps["import"].fingerprint
@@ -462,6 +477,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "base": rc.layout_ckpt,
         "base_sha256": file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None,
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
+        "defaults": method_defaults("photometric"),  # the labelling sweep's method
         "sources": rc.sources,
         "device": rc.device,
         "label_height": "labels",  # the labelling sweep at the labels' height (adapt.label_options), since issue 34
@@ -513,6 +529,7 @@ def _reconstruct_step(
             "ckpt_sha256": file_sha256(Path(rc.ckpt), "--ckpt") if rc.ckpt else None,
             "layouts": listing(layouts),
             "config": rc.to_json(),
+            "defaults": method_defaults(rc.method),
         }
     )
     if tour.up_to_date("reconstruct", fp):

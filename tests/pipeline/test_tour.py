@@ -126,6 +126,24 @@ def test_a_changed_setting_redoes_that_step_and_the_later_ones(tour: tuple[Path,
         os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
+def test_new_method_defaults_redo_reconstruct_and_the_later_steps(
+    tour: tuple[Path, Path, Path], tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """A release that changes the method's default options (not the given ones) redoes reconstruct."""
+    import layoutmvs.pipeline.tour as tour_module
+
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    assert tour_module.method_defaults("photometric")["num_hypotheses"] >= 3  # the options dataclass's defaults
+    assert tour_module.method_defaults("no-such-method") == {}
+    real = tour_module.method_defaults
+    monkeypatch.setattr(tour_module, "method_defaults", lambda m: {**real(m), "num_hypotheses": 7})
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64"]) == 0
+    err = capsys.readouterr().err
+    assert "import: up to date" in err and "reconstruct: wrote" in err and "fuse: wrote" in err, err
+
+
 def test_a_tour_killed_in_a_step_resumes_there(scene_dir: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     import layoutmvs.pipeline.reconstruct as rec_mod
 
