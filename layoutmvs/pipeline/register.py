@@ -297,7 +297,9 @@ def _cross_room(
             continue
         c, veto = checked[k]
         if c.accepted is not None and veto is None:
-            out.append(PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why))
+            out.append(
+                PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why, c.accepted_by)
+            )
         else:
             why = f"{p.why}; {c.why if c.accepted is None else veto}"
             out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
@@ -333,6 +335,7 @@ def _record(
                 margin=_r(p.margin),
                 ratio=_r(min(p.ratio, 1e6)),
                 hypotheses=tuple(h.as_json() for h in p.hypotheses),
+                accepted_by=None if p.accepted is None else p.accepted_by,
             )
         )
     rows = []

@@ -286,4 +286,4 @@ def cross_pair(
     if ratio < cfg.ratio:
         why = f"cross-room: ratio {ratio:.3f} < {cfg.ratio}: a rival is as good"
         return PairResult(ia, ib, hyps, None, margin, ratio, why)
-    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)")
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)", "cross-room")

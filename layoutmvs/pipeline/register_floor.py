@@ -227,7 +227,7 @@ def floor_decide(
         if top.floor >= cfg.min_z and ratio >= cfg.ratio:
             verify(a, b, top)
             why = "accepted (floor search, an open floor beyond the layouts)"
-            return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, top, margin, ratio, why)
+            return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, top, margin, ratio, why, "open-floor")
     if not ok:
         why = f"floor search: no hypothesis agrees with the two layouts; layouts: {layouts.why}"
         return PairResult(layouts.a, layouts.b, layouts.hypotheses + hyps[:3], None, 0.0, 0.0, why)
@@ -244,7 +244,8 @@ def floor_decide(
         return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, None, margin, ratio, why)
     verify(a, b, best)  # the photometric scores through the layouts, for the record and the edge's weight
     why = "accepted (floor search" + (", the layouts agree)" if agree else ")")
-    return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, best, margin, ratio, why)
+    by = "layouts-agree" if agree else "floor-search"
+    return PairResult(layouts.a, layouts.b, shown + layouts.hypotheses, best, margin, ratio, why, by)
 
 
 def _compose(y1: float, t1: np.ndarray, y2: float, t2: np.ndarray) -> tuple[float, np.ndarray]:
@@ -300,5 +301,5 @@ def confirm_by_loops(
             verify(a, b, best)
         names = "-".join(str(v) if views[v] is None else views[v].id for v in sorted(loop))  # type: ignore[union-attr]
         why = f"accepted (floor search, the loop {names} closes)"
-        out[candidate[e]] = PairResult(p.a, p.b, p.hypotheses, best, p.margin, p.ratio, why)
+        out[candidate[e]] = PairResult(p.a, p.b, p.hypotheses, best, p.margin, p.ratio, why, "loop")
     return out

@@ -139,6 +139,13 @@ class PairResult:
     margin: float
     ratio: float
     why: str
+    accepted_by: str | None = None  # how it was accepted (ACCEPTED_BY); None while rejected
+
+
+#: How a pair was accepted (``registration.json``'s ``accepted_by``): the layouts' own pair step, the floor search
+#: alone (decisive), the floor search with the layouts' pose agreeing, the floor search confirmed by a loop of three,
+#: an open floor beyond the layouts, or the cross-room step.
+ACCEPTED_BY = ("layouts", "floor-search", "layouts-agree", "loop", "open-floor", "cross-room")
 
 
 def rot2(yaw: float) -> np.ndarray:
@@ -414,4 +421,4 @@ def register_pair(a: RegView, b: RegView, ia: int, ib: int, cfg: PairConfig | No
         return PairResult(ia, ib, hyps, None, margin, ratio, f"best score {best:.3f} < {cfg.min_score}")
     if ratio < cfg.ratio:
         return PairResult(ia, ib, hyps, None, margin, ratio, f"ratio {ratio:.3f} < {cfg.ratio}: a rival is as good")
-    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted")
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted", "layouts")

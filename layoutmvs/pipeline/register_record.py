@@ -61,7 +61,9 @@ class RegPanorama:
 class RegPair:
     """One pair's row: ``status`` ``kept`` / ``dropped`` (by the cycle check) / ``rejected`` (by the
     verification), the accepted hypothesis's ``kind``, ``why``, the best ``score``, ``margin`` and ``ratio``,
-    and every hypothesis as ``registration.json`` lists it (``Hypothesis.as_json``'s fields)."""
+    every hypothesis as ``registration.json`` lists it (``Hypothesis.as_json``'s fields), and ``accepted_by``:
+    how it was accepted (one of :data:`~layoutmvs.pipeline.register_pairs.ACCEPTED_BY`; ``None`` when
+    rejected; a dropped pair keeps how it had been accepted)."""
 
     a: str
     b: str
@@ -72,6 +74,7 @@ class RegPair:
     margin: float | None
     ratio: float | None
     hypotheses: tuple[Mapping[str, Any], ...] = ()
+    accepted_by: str | None = None
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,7 @@ class RegPairRow:
     yaw_deg: float | None
     t: tuple[float, float] | None
     floor_z: float | None
+    accepted_by: str | None = None
 
 
 @dataclass(frozen=True)
@@ -186,17 +187,21 @@ def read_registration(path: str | Path) -> RegistrationRead:
             floor_z = _get(h, "floor_z", float, f"{where}.hypotheses[0]", optional=True)
         score, margin, ratio = (_get(q, key, float, where, optional=True) for key in ("score", "margin", "ratio"))
         a, b, status = (_get(q, key, str, where) for key in ("a", "b", "status"))
-        kind = _get(q, "kind", str, where, optional=True)
-        pairs.append(RegPairRow(a, b, status, kind, str(q.get("why") or ""), score, margin, ratio, yaw_deg, t, floor_z))
+        kind, by = (_get(q, key, str, where, optional=True) for key in ("kind", "accepted_by"))
+        row = RegPairRow(a, b, status, kind, str(q.get("why") or ""), score, margin, ratio, yaw_deg, t, floor_z, by)
+        pairs.append(row)
     spp = _get(data, "seconds_per_panorama", float, "the record", optional=True)
     return RegistrationRead(units, height, comps, cameras, unregistered, pairs, len(rows), spp)
 
 
 def acceptance(pair: RegPairRow) -> str:
-    """How a pair was accepted, a key of :data:`STYLES`, from its ``status``, ``kind`` and ``why`` (the texts of
-    ``pipeline.register_pairs`` / ``register_floor`` / ``register_cross``; anything else is ``"other"``)."""
+    """How a pair was accepted, a key of :data:`STYLES`: from its ``status`` and ``accepted_by``; in a file
+    written before ``accepted_by`` existed, from ``kind`` and ``why`` (the texts of ``pipeline.register_pairs`` /
+    ``register_floor`` / ``register_cross``); anything else is ``"other"``."""
     if pair.status == "dropped":
         return "dropped"
+    if pair.accepted_by is not None:
+        return pair.accepted_by if pair.accepted_by in STYLES else "other"
     if pair.kind == "cross-room":
         return "cross-room"
     why = " ".join(pair.why.lower().split())

@@ -32,6 +32,7 @@ def test_a_two_view_pair_is_registered_at_its_true_relative_pose(pair_scene):
     assert yaw_err(res.accepted.yaw, yaw) < 1.0
     assert np.linalg.norm(res.accepted.t - t) < 0.05
     assert res.margin > 0.1 and res.ratio >= PairConfig().ratio
+    assert res.accepted_by == "layouts"
 
 
 def test_the_ratio_test_rejects_a_wrong_hypothesis_and_an_ambiguous_pair(pair_scene):

@@ -55,6 +55,7 @@ def test_the_two_rooms_of_a_storey_are_linked_at_their_true_relative_pose(storey
     yaw, t, h = _truth(storey)
     acc = pairs[0].accepted
     assert acc is not None and acc.kind == "cross-room" and rec.pairs[0].kind == "cross-room"
+    assert pairs[0].accepted_by == rec.pairs[0].accepted_by == "cross-room"
     assert _yaw_err(acc.yaw, yaw) < 1.0 and np.linalg.norm(acc.t - t) < 0.05
     # the gap between the two floors is the wall's thickness (the storey's, in camera heights)
     thickness = storey.metadata["storey"]["thickness"] / h

@@ -108,6 +108,7 @@ def test_predicted_layouts_off_by_a_fifth_still_give_the_rendered_pose(floors):
     res = floor_decide(a, b, floor_search(*floors), register_pair(a, b, 0, 1))
     assert res.accepted is not None, res.why
     assert res.accepted.source.startswith("floor") and res.why.startswith("accepted (floor search")
+    assert res.accepted_by == ("layouts-agree" if "layouts agree" in res.why else "floor-search")
     assert yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
     assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05
 
@@ -125,7 +126,7 @@ def test_views_of_two_rooms_are_not_registered(pair_scene, other_scene):
     pa, px = pair_scene.panoramas[0], other_scene.panoramas[0]
     a, x = make_view("a", pa.image, pa.layout, 128), make_view("x", px.image, px.layout, 128)
     res = floor_decide(a, x, floor_search(floor_views(pa.image), floor_views(px.image)), register_pair(a, x, 0, 1))
-    assert res.accepted is None and res.why.startswith("floor search")
+    assert res.accepted is None and res.why.startswith("floor search") and res.accepted_by is None
 
 
 def test_register_views_uses_the_floor_search_for_predicted_layouts_only():
@@ -141,6 +142,8 @@ def test_register_views_uses_the_floor_search_for_predicted_layouts_only():
     assert found is not None and found.source.startswith("floor")
     assert math.isfinite(found.floor) and found.as_json()["floor_z"] == pytest.approx(found.floor, abs=1e-4)
     assert graph.component.tolist() == [0, 0] and rec.pairs[0].status == "kept"
+    assert rec.pairs[0].accepted_by == pairs[0].accepted_by in ("floor-search", "layouts-agree", "open-floor")
+    assert rec.to_json()["pairs"][0]["accepted_by"] == rec.pairs[0].accepted_by
     assert np.linalg.norm(graph.position[1] - TRUE_T) < 0.05 and yaw_err(graph.yaw[1], TRUE_YAW) < 1.0
 
 
@@ -178,6 +181,7 @@ def test_a_loop_of_three_confirms_its_candidates_and_not_a_rival_one_period_off(
     out = confirm_by_loops(pairs, [None] * 4)
     assert [p.accepted is not None for p in out] == [True, True, True, False, False, True]
     assert out[1].why == out[2].why == "accepted (floor search, the loop 0-1-2 closes)"
+    assert out[1].accepted_by == out[2].accepted_by == "loop" and out[3].accepted_by is None
     assert out[3].why.startswith(CANDIDATE) and out[4].why.startswith(CANDIDATE)
     # nothing to confirm: the same list back
     assert confirm_by_loops(pairs[:1], [None] * 4) == pairs[:1]
@@ -192,6 +196,7 @@ def test_an_open_floor_beyond_the_layouts_is_kept_and_a_near_zero_baseline_is_no
     assert not consistent(a, b, hyps[0], FloorConfig())
     res = floor_decide(a, b, hyps, register_pair(a, b, 0, 1))
     assert res.accepted is not None and res.why == "accepted (floor search, an open floor beyond the layouts)"
+    assert res.accepted_by == "open-floor"
     assert np.linalg.norm(res.accepted.t - TRUE_T) < 0.05 and yaw_err(res.accepted.yaw, TRUE_YAW) < 1.0
     # the same pose refused when the baseline it needs is longer than the cameras' distance
     far = floor_decide(a, b, hyps, register_pair(a, b, 0, 1), FloorConfig(open_baseline=2.0))

@@ -88,7 +88,7 @@ def test_the_report_shows_the_registration(registered, tmp_path: Path) -> None:
 def test_the_pose_graph_places_the_cameras_as_the_file_records_them(tmp_path: Path) -> None:
     """Two components laid along +x (``offset_x``), metres (``x``, ``y`` in camera heights times the height),
     a dropped pair dashed and an unregistered panorama listed; every acceptance drawn in its own style."""
-    from layoutmvs.report.registration import pose_graph_figure, read_registration, registration_section
+    from layoutmvs.report.registration import acceptance, pose_graph_figure, read_registration, registration_section
 
     def pano(pid, comp, x=None, y=None):
         if comp is None:
@@ -123,6 +123,15 @@ def test_the_pose_graph_places_the_cameras_as_the_file_records_them(tmp_path: Pa
     assert reg.unregistered == [("x", "no pair passed <the verification>")] and reg.total == 6
     drawn = pose_graph_figure(tmp_path / "graph.png", reg)
     assert drawn == ["layouts", "floor-search", "loop", "layouts-agree", "open-floor", "cross-room", "dropped"]
+    # a record with accepted_by: it decides, whatever the why text says (unknown values are "other")
+    rec2 = {**rec, "pairs": [{**rec["pairs"][1], "accepted_by": "loop"}, {**rec["pairs"][0], "accepted_by": "new"},
+                             {**rec["pairs"][6], "accepted_by": "floor-search"}]}  # fmt: skip
+    (tmp_path / "registration2.json").write_text(json.dumps(rec2))
+    assert [acceptance(p) for p in read_registration(tmp_path / "registration2.json").pairs] == [
+        "loop",
+        "other",
+        "dropped",
+    ]
     assert (tmp_path / "graph.png").is_file()
     img = tmp_path / "img"
     img.mkdir()
@@ -245,3 +254,11 @@ def test_a_garbage_registration_json_never_breaks_the_report(registered, tmp_pat
     assert sec.count('class="note"') == 1 and "registration.json" in sec and "<img" not in sec
     assert "view_p0_layout.jpg" in html and 'id="rooms"' in html  # the rest of the report is written
     assert not any("registration" in f for f in result.figures)
+
+
+def test_every_way_a_pair_is_accepted_has_its_style_in_the_pose_graph():
+    """The report cannot import the pipeline (the layers), so the two lists are held together here."""
+    from layoutmvs.pipeline.register_pairs import ACCEPTED_BY
+    from layoutmvs.report.registration import STYLES
+
+    assert set(ACCEPTED_BY) <= set(STYLES) and len(set(ACCEPTED_BY)) == len(ACCEPTED_BY)
