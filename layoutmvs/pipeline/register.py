@@ -5,9 +5,8 @@ by name; ids from the file stems as ``import poses`` makes them) gets a 2D layou
 :class:`~layoutmvs.systems.layout_predict.LayoutPredictor`; the line prior, ``layout_source="line-prior"``;
 or a folder of HorizonNet JSON ``<id>.json``), lifted at camera height 1. Every pair is registered
 (:mod:`~layoutmvs.pipeline.register_pairs`: hypotheses from the layouts, photometric verification, the ratio
-test; then, for the pairs no same-room pair joins, :mod:`~layoutmvs.pipeline.register_cross` (or, where a
-layout is predicted, :mod:`~layoutmvs.pipeline.register_cross_floor`): two neighbouring rooms through their
-doorway, checked against the whole storey by
+test; then, for the pairs no same-room pair joins, :mod:`~layoutmvs.pipeline.register_cross`: two
+neighbouring rooms through their doorway, checked against the whole storey by
 :mod:`~layoutmvs.pipeline.register_storey`: no two rooms overlap, loops of rooms close), the verified pairs make
 a pose graph
 (:mod:`~layoutmvs.pipeline.register_graph`: cycle checks, yaw averaging, a translation solve), and the
@@ -39,7 +38,6 @@ import numpy as np
 
 from .config import LAYOUT_SOURCES
 from .register_cross import CrossConfig, cross_pair, top_views
-from .register_cross_floor import CrossFloorConfig, cross_floor_pair, cross_floor_views
 from .register_floor import FloorConfig, FloorViews, confirm_by_loops, floor_decide, floor_search, floor_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
@@ -86,10 +84,6 @@ class RegisterConfig:
             the floor search (:mod:`~layoutmvs.pipeline.register_floor`: the two floors alone, checked against
             the two layouts and the layouts' own pair step) instead of by the layouts' pair step alone
             (``--no-floor-search`` turns it off); ``floor``: its :class:`FloorConfig`.
-        cross_floor: with ``cross_room``, the settings of the cross-room step of the pairs of which a view's
-            layout is predicted (:mod:`~layoutmvs.pipeline.register_cross_floor`: the floor seen through the
-            doorway, in the panoramas' own Manhattan frames, the predicted walls' uncertainty kept out), and of
-            the storey check when any such pair was tried.
     """
 
     camera_height: float | None = None
@@ -105,7 +99,6 @@ class RegisterConfig:
     cross: CrossConfig = field(default_factory=CrossConfig)
     floor_search: bool = True
     floor: FloorConfig = field(default_factory=FloorConfig)
-    cross_floor: CrossFloorConfig = field(default_factory=CrossFloorConfig)
 
     def __post_init__(self) -> None:
         h = self.camera_height
@@ -216,9 +209,8 @@ def register_views(
             why[k] = f"its 2D layout cannot be lifted: {str(err).splitlines()[0]}"
     pairs: list[PairResult] = []
     n = len(ids)
-    alphas: dict[int, float] = {}
     floor = (
-        _floor_hypotheses(images, views, predicted, cfg, say, alphas)
+        _floor_hypotheses(images, views, predicted, cfg, say)
         if cfg.floor_search and predicted and any(predicted)
         else {}
     )
@@ -233,7 +225,7 @@ def register_views(
     if floor:
         pairs = confirm_by_loops(pairs, views, cfg.floor)
     if cfg.cross_room:
-        pairs = _cross_room(views, pairs, cfg, say, images, predicted, alphas)
+        pairs = _cross_room(views, pairs, cfg, say)
     edges = [
         Edge(p.a, p.b, p.accepted.yaw, p.accepted.t, _weight(p.accepted, p.margin))
         for p in pairs
@@ -249,18 +241,15 @@ def _floor_hypotheses(
     predicted: list[bool],
     cfg: RegisterConfig,
     say: Callable[[str], None],
-    alphas: dict[int, float],
 ) -> dict[tuple[int, int], list[Any]]:
     """The floor search's hypotheses of every pair ``(i, j)`` (``i < j``) of which a view's layout is predicted.
-    Each view's turned top views are made once and dropped after its pairs (only the reference ones are kept).
-    ``alphas`` gets each view's Manhattan direction from its lines (``FloorViews.alpha``)."""
+    Each view's turned top views are made once and dropped after its pairs (only the reference ones are kept)."""
     refs: list[FloorViews | None] = [None] * len(views)
     out: dict[tuple[int, int], list[Any]] = {}
     for j, vj in enumerate(views):
         if vj is None:
             continue
         fv = floor_views(images[j], cfg.floor)
-        alphas[j] = fv.alpha
         for i in range(j):
             ref = refs[i]
             if ref is not None and (predicted[i] or predicted[j]):
@@ -278,18 +267,9 @@ def _weight(h: Any, margin: float) -> float:
 
 
 def _cross_room(
-    views: list[RegView | None],
-    pairs: list[PairResult],
-    cfg: RegisterConfig,
-    say: Callable[[str], None],
-    images: list[np.ndarray],
-    predicted: list[bool] | None,
-    alphas: dict[int, float],
+    views: list[RegView | None], pairs: list[PairResult], cfg: RegisterConfig, say: Callable[[str], None]
 ) -> list[PairResult]:
-    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses: of
-    :mod:`~layoutmvs.pipeline.register_cross` when both layouts are given, of
-    :mod:`~layoutmvs.pipeline.register_cross_floor` when one is predicted (in the Manhattan frames of the
-    panoramas' lines, ``alphas``, made here where the floor search did not)."""
+    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses."""
     parent = list(range(len(views)))
 
     def find(x: int) -> int:
@@ -300,39 +280,15 @@ def _cross_room(
     for p in pairs:
         if p.accepted is not None:
             parent[find(p.a)] = find(p.b)
-    guessed = predicted or [False] * len(views)
-    tops: dict[int, Any] = {}
-    floors: dict[int, Any] = {}
-
-    def top(i: int, v: RegView) -> Any:
-        if i not in tops:
-            tops[i] = top_views(v, cfg.cross)
-        return tops[i]
-
-    def floor_top(i: int, v: RegView) -> Any:
-        if i not in floors:
-            if i not in alphas:
-                from layoutmvs.io.resize import resize_image
-                from layoutmvs.layout.line_evidence import line_evidence  # lazy: kornia-free until needed
-
-                img = images[i]
-                alphas[i] = float(line_evidence(resize_image(img, 256) if img.shape[0] != 256 else img).yaw)
-            floors[i] = cross_floor_views(v, alphas[i], cfg.cross_floor)
-        return floors[i]
-
+    tops = [None if v is None else top_views(v, cfg.cross) for v in views]
     tried: dict[int, PairResult] = {}
     for k, p in enumerate(pairs):
-        va, vb = views[p.a], views[p.b]
-        if p.accepted is not None or find(p.a) == find(p.b) or va is None or vb is None:
-            continue
-        if guessed[p.a] or guessed[p.b]:
-            tried[k] = cross_floor_pair(va, vb, floor_top(p.a, va), floor_top(p.b, vb), p.a, p.b, cfg.cross_floor)
-        else:
-            tried[k] = cross_pair(va, vb, top(p.a, va), top(p.b, vb), p.a, p.b, cfg.cross)
+        va, vb, ta, tb = views[p.a], views[p.b], tops[p.a], tops[p.b]
+        if p.accepted is None and find(p.a) != find(p.b) and va and vb and ta and tb:
+            tried[k] = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
     same = [p for p in pairs if p.accepted is not None]
     polygons = [None if v is None else v.polygon for v in views]
-    check_cfg: Any = cfg.cross_floor if floors else cfg.cross  # the predicted layouts' evidence scale and rooms
-    verdicts = storey_check(len(views), polygons, same, list(tried.values()), check_cfg, cfg.graph)
+    verdicts = storey_check(len(views), polygons, same, list(tried.values()), cfg.cross, cfg.graph)
     checked = dict(zip(tried, verdicts, strict=True))
     out = []
     for k, p in enumerate(pairs):

@@ -69,9 +69,7 @@ from .register_pairs import (
     wrap_angle,
 )
 
-__all__ = [
-    "CrossConfig", "TopViews", "top_views", "cross_pair", "grid_peaks", "subcell", "floor_samples", "ratio_test",
-]  # fmt: skip
+__all__ = ["CrossConfig", "TopViews", "top_views", "cross_pair"]
 
 
 #: The cross-room ratio test's default: the best hypothesis's doorway evidence over its best rival's.
@@ -129,48 +127,21 @@ def _grid(cfg: CrossConfig) -> np.ndarray:
     return np.stack(np.meshgrid(c, c), axis=-1)  # (n, n, 2): [row, col] = (x = col, y = row)
 
 
-def floor_samples(view: RegView, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """At floor points ``p`` ``(..., 2)`` (camera frame, ``z = -1``): their range from the camera, the range of
-    the layout's surface along the same ray (``hide``; 0 where none) and the view's grey level there (from the
-    image at up to ``fine`` rows, lightly smoothed), each ``(...)``."""
-    pts = np.concatenate([p, -np.ones(p.shape[:-1] + (1,))], axis=-1)
-    rows, cols, r = project_pixels(pts, *view.gray.shape)
-    hide = sample_image(view.range_map, rows, cols, order=0)
-    fine = view.gray if view.fine is None else view.fine
-    if fine.shape != view.gray.shape:
-        rows, cols, _ = project_pixels(pts, *fine.shape)
-    return r, hide, ndimage.gaussian_filter(sample_image(fine, rows, cols), 0.7)
-
-
-def ratio_test(
-    ia: int, ib: int, hyps: list[Hypothesis], min_area: float, ratio_min: float, label: str, why: str
-) -> PairResult:
-    """The pair's result from its verified hypotheses (each ``score`` its evidence): the best kept when its score
-    is at least ``min_area`` and ``ratio_min`` times its best rival's (``max(second, 0.05)``); the margin
-    ``best - second`` recorded. ``label`` starts a refusal's reason, ``why`` is an acceptance's."""
-    hyps.sort(key=lambda h: -h.score)
-    if not hyps:
-        return PairResult(ia, ib, [], None, 0.0, 0.0, f"no {label} hypothesis: the rooms never meet across a wall")
-    best = hyps[0].score
-    second = hyps[1].score if len(hyps) > 1 else 0.0
-    ratio = best / max(second, 0.05)
-    margin = best - second
-    if best < min_area:
-        return PairResult(ia, ib, hyps, None, margin, ratio, f"{label}: evidence {best:.3f} < {min_area}")
-    if ratio < ratio_min:
-        why_not = f"{label}: ratio {ratio:.3f} < {ratio_min}: a rival is as good"
-        return PairResult(ia, ib, hyps, None, margin, ratio, why_not)
-    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, why, "cross-room")
-
-
 def top_views(view: RegView, cfg: CrossConfig | None = None) -> TopViews:
     """The top views of ``view`` (module docstring)."""
     cfg = cfg or CrossConfig()
     g = _grid(cfg)
+    h, w = view.gray.shape
     inside, beyond, mask, values, seens, pasts = [], [], [], [], [], []
     for k in range(4):
         p = g @ rot2(view.alpha - k * math.pi / 2).T  # camera frame: X = R(alpha - k pi/2) u'
-        r, hide, vals = floor_samples(view, p)
+        pts = np.concatenate([p, -np.ones(p.shape[:-1] + (1,))], axis=-1)
+        rows, cols, r = project_pixels(pts, h, w)
+        hide = sample_image(view.range_map, rows, cols, order=0)
+        fine = view.gray if view.fine is None else view.fine
+        if fine.shape != view.gray.shape:
+            rows, cols, _ = project_pixels(pts, *fine.shape)
+        vals = ndimage.gaussian_filter(sample_image(fine, rows, cols), 0.7)
         poly = contains_xy(view.shape, p[..., 0], p[..., 1])
         seen = poly & (r <= 1.03 * hide + 0.02)
         past = ~poly & (hide > 0) & (r > 1.02 * hide + 0.02)
@@ -219,9 +190,7 @@ def _correlate(fa: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> np.ndar
     return fa * fb  # type: ignore[no-any-return]
 
 
-def grid_peaks(score: np.ndarray, ok: np.ndarray, cells: int, count: int) -> list[tuple[int, int]]:
-    """The ``count`` best positive local maxima ``(row, col)`` of ``score`` ``(h, w)`` where ``ok`` (each the
-    largest within ``cells`` cells), best first."""
+def _peaks(score: np.ndarray, ok: np.ndarray, cells: int, count: int) -> list[tuple[int, int]]:
     s = np.where(ok, score, -np.inf)
     top = ndimage.maximum_filter(s, size=2 * cells + 1, mode="constant", cval=-np.inf)
     idx = np.argwhere((s == top) & np.isfinite(s) & (s > 0))
@@ -229,9 +198,7 @@ def grid_peaks(score: np.ndarray, ok: np.ndarray, cells: int, count: int) -> lis
     return [(int(i), int(j)) for i, j in idx[order[:count]]]
 
 
-def subcell(score: np.ndarray, i: int, j: int) -> tuple[float, float]:
-    """The sub-cell peak ``(row, col)`` near ``(i, j)`` of ``score``: a parabola through three cells per axis."""
-
+def _subcell(score: np.ndarray, i: int, j: int) -> tuple[float, float]:
     def para(m: float, c: float, p: float) -> float:
         den = m - 2 * c + p
         return float(np.clip(0.5 * (m - p) / den, -0.5, 0.5)) if den < 0 else 0.0
@@ -285,8 +252,8 @@ def cross_pair(
         ok = (over <= cfg.max_overlap + 4 * cfg.cell) & (near - over > 2 * area)
         yaw = float(wrap_angle(a.alpha - b.alpha + k * math.pi / 2))
         poly_b = b.polygon @ rot2(yaw).T
-        for i, j in grid_peaks(s, ok, max(1, radius // 3), cfg.candidates):
-            fi, fj = subcell(s, i, j)
+        for i, j in _peaks(s, ok, max(1, radius // 3), cfg.candidates):
+            fi, fj = _subcell(s, i, j)
             tau = np.array([(fj - (n - 1)) * cfg.cell, (fi - (n - 1)) * cfg.cell])  # (x: columns, y: rows)
             t = rot2(a.alpha) @ tau
             moved = Polygon(poly_b + t).buffer(0)
@@ -307,4 +274,16 @@ def cross_pair(
         if not any(same_pose(c[0], g, cfg.distinct, math.radians(3)) for g, *_ in distinct):
             distinct.append(c)
     hyps = [_verify(a, b, ta, tb, *c, cfg) for c in distinct[: cfg.peaks]]
-    return ratio_test(ia, ib, hyps, cfg.min_area, cfg.ratio, "cross-room", "accepted (cross-room)")
+    hyps.sort(key=lambda h: -h.score)
+    if not hyps:
+        return PairResult(ia, ib, [], None, 0.0, 0.0, "no cross-room hypothesis: the rooms never meet across a wall")
+    best = hyps[0].score
+    second = hyps[1].score if len(hyps) > 1 else 0.0
+    ratio = best / max(second, 0.05)
+    margin = best - second
+    if best < cfg.min_area:
+        return PairResult(ia, ib, hyps, None, margin, ratio, f"cross-room: evidence {best:.3f} < {cfg.min_area}")
+    if ratio < cfg.ratio:
+        why = f"cross-room: ratio {ratio:.3f} < {cfg.ratio}: a rival is as good"
+        return PairResult(ia, ib, hyps, None, margin, ratio, why)
+    return PairResult(ia, ib, hyps, hyps[0], margin, ratio, "accepted (cross-room)", "cross-room")
