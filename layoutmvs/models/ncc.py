@@ -222,7 +222,7 @@ def ncc_gray(
     mr: torch.Tensor,
     vr: torch.Tensor,
     s: torch.Tensor,
-    valid: torch.Tensor,
+    valid: torch.Tensor | None,
     window: int,
     eps: float,
     pix_ok: torch.Tensor | None = None,
@@ -233,7 +233,8 @@ def ncc_gray(
     Args:
         r, mr, vr: reference grey levels, patch mean and variance, each ``(B, 1, h, w)``.
         s: warped source grey levels ``(B, K, d, h, w)``.
-        valid: ``(B, K, d, h, w)`` validity of the warped samples.
+        valid: ``(B, K, d, h, w)`` validity of the warped samples; ``None``: exactly ``pix_ok`` for every source
+            and hypothesis (:meth:`GreyWarper.sample`; then ``pix_ok`` and ``patch_pix_ok`` are needed).
         pix_ok, patch_pix_ok: optional ``(B, h, w)``: a per-pixel part of ``valid`` shared by every
             source and hypothesis, and :func:`patch_all` of it. Where ``valid`` is exactly
             ``pix_ok`` everywhere, the patch test is ``patch_pix_ok`` (no box filter of ``valid``).
@@ -244,13 +245,19 @@ def ncc_gray(
     """
     B, K, d, h, w = s.shape
     rad = int(window) // 2
-    all_valid = bool(valid.all())
-    shared = (
-        not all_valid
-        and pix_ok is not None
-        and patch_pix_ok is not None
-        and bool((valid == pix_ok[:, None, None]).all())
-    )
+    if valid is None:  # GreyWarper.sample's "exactly pix_ok"
+        if pix_ok is None or patch_pix_ok is None:
+            raise ValueError("ncc_gray: valid None needs pix_ok and patch_pix_ok")
+        all_valid = bool(pix_ok.all())
+        shared = not all_valid
+    else:
+        all_valid = bool(valid.all())
+        shared = (
+            not all_valid
+            and pix_ok is not None
+            and patch_pix_ok is not None
+            and bool((valid == pix_ok[:, None, None]).all())
+        )
     n_maps = 3 if (all_valid or shared) else 4
     buf = s.new_empty(B, K * d, n_maps, h, w + 2 * rad)
     mid = buf[..., rad : rad + w]
@@ -259,6 +266,7 @@ def ncc_gray(
     torch.mul(sv, sv, out=mid[:, :, 1])
     torch.mul(sv, r.reshape(B, 1, h, w), out=mid[:, :, 2])
     if n_maps == 4:
+        assert valid is not None  # n_maps 4: neither all valid nor shared
         mid[:, :, 3] = valid.reshape(B, K * d, h, w)
     stats = box_sums(buf, window) if rad else buf
     stats = stats.mul_(1.0 / (int(window) ** 2)).reshape(B, K, d, n_maps, h, w)
@@ -330,8 +338,18 @@ class GreyWarper:
         self.padded = circular_pad_width(src.reshape(B * K, 1, hs, ws), 1)  # (B K, 1, hs, ws + 2)
 
     def __call__(self, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Warped grey levels ``(B, K, d, h, w)`` and validity ``(B, K, d, h, w)`` at hypotheses
+        """Warped grey levels ``(B, K, d, h, w)`` (0 where invalid) and validity ``(B, K, d, h, w)`` at hypotheses
         ``(B, d)`` shared or ``(B, E, d)`` per element."""
+        out, valid = self.sample(hyp)
+        if valid is None:
+            valid = self.pix_ok[:, None, None].expand(out.shape).clone()
+        return out.masked_fill_(~valid, 0.0), valid
+
+    def sample(self, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`__call__` without the zeros: the warped grey levels (any value where invalid: the NCC's patch
+        test drops every patch that holds an invalid sample) and the validity, ``None`` when it is exactly
+        :attr:`pix_ok` for every source and hypothesis (no hypothesis at or behind the camera, no point at a
+        source camera: the usual case, told apart by two reductions instead of the full mask)."""
         B, K, h, w = self.B, self.K, self.h, self.w
         if hyp.dim() == 3:
             dist = element_hypothesis_map(hyp, self.index)  # (B, d, h, w)
@@ -351,8 +369,12 @@ class GreyWarper:
         ws, pad = self.ws, 1
         theta = torch.atan2(y, x)
         del x, y
-        valid = (dist > 0)[:, None] & self.pix_ok[:, None, None]
-        valid = valid & (torch.addcmul(rho2, z, z) > self.min_range2)
+        far = torch.addcmul(rho2, z, z) > self.min_range2  # (B, K, d, h, w): no point at a source camera
+        ahead = dist > 0  # (B, d, h, w)
+        valid: torch.Tensor | None = None
+        if not (bool(far.all()) and bool(ahead.all())):
+            valid = ahead[:, None] & self.pix_ok[:, None, None] & far
+        del far
         phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
         del z, rho2
         scale_x = 2.0 / (ws + 2 * pad)
@@ -361,4 +383,4 @@ class GreyWarper:
         out = F.grid_sample(
             self.padded, grid.reshape(B * K, d * h, w, 2), mode="bilinear", padding_mode="border", align_corners=False
         ).reshape(B, K, d, h, w)
-        return out.masked_fill_(~valid, 0.0), valid
+        return out, valid

@@ -81,7 +81,7 @@ def _element_curves(
     patch_pix_ok = patch_all(warp.pix_ok, window)
     nums, dens = [], []
     for start in range(0, D, chunk_size):
-        warped, valid = warp(hypotheses[..., start : start + chunk_size])
+        warped, valid = warp.sample(hypotheses[..., start : start + chunk_size])
         cost, count = ncc_gray(r, mr, vr, warped, valid, window, ncc_eps, warp.pix_ok, patch_pix_ok)
         if truncation is not None:
             cost = cost.clamp_max(truncation)

@@ -419,6 +419,20 @@ def test_grey_warper_and_ncc_gray_match_the_reference_path():
     c3, n3 = ncc_gray(r, mr, vr, grey, everywhere, 5, 1e-4)
     c4, n4 = ncc_cost(imgs, warped, everywhere)
     assert torch.allclose(c3, c4, atol=1e-3) and torch.equal(n3, n4)
+    # sample(): no zeros written and the validity left out (None) where it is exactly pix_ok, with the same costs
+    raw, none = warper.sample(hyp)
+    assert none is None and torch.equal(valid2, warper.pix_ok[:, None, None].expand_as(valid2))
+    assert torch.equal(raw.masked_fill(~valid2, 0.0), grey)
+    pix = warper.pix_ok
+    c5, n5 = ncc_gray(r, mr, vr, raw, None, 5, 1e-4, pix, patch_all(pix, 5))
+    c6, n6 = ncc_gray(r, mr, vr, grey, valid2, 5, 1e-4, pix, patch_all(pix, 5))
+    assert torch.allclose(c5, c6, atol=1e-6) and torch.equal(n5, n6)
+    with pytest.raises(ValueError, match="pix_ok"):
+        ncc_gray(r, mr, vr, raw, None, 5, 1e-4)
+    # a hypothesis at the camera (distance 0) is invalid everywhere: the mask is given, not None
+    _, at_camera = warper.sample(torch.cat([hyp[..., :1], torch.zeros_like(hyp[..., :1])], -1))
+    assert at_camera is not None and not at_camera[:, :, 1].any()
+    assert torch.equal(at_camera[:, :, 0], warper.pix_ok[:, None].expand_as(at_camera[:, :, 0]))
 
 
 def test_downsample_index():
