@@ -370,10 +370,11 @@ class GreyWarper:
         theta = torch.atan2(y, x)
         del x, y
         far = torch.addcmul(rho2, z, z) > self.min_range2  # (B, K, d, h, w): no point at a source camera
-        ahead = dist > 0  # (B, d, h, w)
         valid: torch.Tensor | None = None
-        if not (bool(far.all()) and bool(ahead.all())):
-            valid = ahead[:, None] & self.pix_ok[:, None, None] & far
+        if not bool((hyp > 0).all()):  # a pixel of an element (all of pix_ok's) gets its element's hypothesis
+            valid = (dist > 0)[:, None] & self.pix_ok[:, None, None] & far
+        elif not bool(far.all()):
+            valid = self.pix_ok[:, None, None] & far
         del far
         phi = torch.atan2(z, rho2.add_(1e-24).sqrt_())
         del z, rho2

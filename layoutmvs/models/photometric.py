@@ -80,11 +80,21 @@ def _element_curves(
     index = warp.index
     patch_pix_ok = patch_all(warp.pix_ok, window)
     nums, dens = [], []
+    # where the validity is the pixel mask's (warp.sample's None), a pixel has a valid source for every
+    # hypothesis exactly where its patch is in the mask: its weight and the weights' sums are made once
+    w_mask = weight * (patch_pix_ok if not bool(warp.pix_ok.all()) else torch.ones_like(patch_pix_ok)).to(weight.dtype)
+    den_mask: torch.Tensor | None = None
     for start in range(0, D, chunk_size):
         warped, valid = warp.sample(hypotheses[..., start : start + chunk_size])
         cost, count = ncc_gray(r, mr, vr, warped, valid, window, ncc_eps, warp.pix_ok, patch_pix_ok)
         if truncation is not None:
             cost = cost.clamp_max(truncation)
+        if valid is None:
+            if den_mask is None:
+                den_mask = element_sum(w_mask[:, None], index, E)  # (B, E, 1)
+            nums.append(element_sum(w_mask[:, None] * cost, index, E))
+            dens.append(den_mask.expand(-1, -1, cost.shape[1]))
+            continue
         w = weight[:, None] * (count > 0).to(weight.dtype)
         nums.append(element_sum(w * cost, index, E))
         dens.append(element_sum(w, index, E))

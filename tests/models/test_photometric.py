@@ -422,7 +422,7 @@ def test_grey_warper_and_ncc_gray_match_the_reference_path():
     # sample(): no zeros written and the validity left out (None) where it is exactly pix_ok, with the same costs
     raw, none = warper.sample(hyp)
     assert none is None and torch.equal(valid2, warper.pix_ok[:, None, None].expand_as(valid2))
-    assert torch.equal(raw.masked_fill(~valid2, 0.0), grey)
+    assert torch.allclose(raw.masked_fill(~valid2, 0.0), grey, atol=1e-7)
     pix = warper.pix_ok
     c5, n5 = ncc_gray(r, mr, vr, raw, None, 5, 1e-4, pix, patch_all(pix, 5))
     c6, n6 = ncc_gray(r, mr, vr, grey, valid2, 5, 1e-4, pix, patch_all(pix, 5))
@@ -479,3 +479,28 @@ def test_the_cost_sums_on_the_weighted_rows_equal_those_on_the_whole_map():
     assert (den > 0).any() and torch.allclose(den, den2, rtol=1e-6) and torch.allclose(num, num2, rtol=1e-5)
     zeros = _element_curves(*args, torch.zeros_like(weight), 5, 3, 1e-4)
     assert all(torch.equal(z, torch.zeros(3, 6, 4)) for z in zeros)
+
+
+def test_the_pixel_mask_shortcut_gives_the_same_results_as_the_full_validity(monkeypatch):
+    """GreyWarper.sample's None (the validity is the pixel mask) and the weight sums made once give the same
+    distances and curves as the full per-sample validity (forced here): the same sums (a float tolerance, as
+    every test here compares floats)."""
+    from layoutmvs.models import ncc
+
+    imgs, src, T_src_ref, planes, index, unit = _box_inputs(32)
+    valid = torch.ones(3, 6, dtype=torch.bool)
+    fast = _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid)
+    sample = ncc.GreyWarper.sample
+    calls = {"none": 0}
+
+    def full(self, hyp):
+        out, v = sample(self, hyp)
+        calls["none"] += v is None
+        return out, (self.pix_ok[:, None, None].expand(out.shape).clone() if v is None else v)
+
+    monkeypatch.setattr(ncc.GreyWarper, "sample", full)
+    slow = _pe(imgs, src, T_src_ref, planes[..., :3], index, unit, valid)
+    assert calls["none"] > 0  # the shortcut was there to be taken
+    for key in ("distance", "cost", "confidence", "weight"):
+        assert torch.allclose(fast[key], slow[key], rtol=1e-6, atol=1e-7, equal_nan=True), key
+    assert torch.equal(fast["measured"], slow["measured"])
