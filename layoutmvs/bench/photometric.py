@@ -6,8 +6,9 @@ its ``K`` sources and its true 2D layout. As the reconstruction pipeline does
 ``working_height(height)`` (option ``height``, default 256) and the layout to that size; the timed
 call is the whole method on that :class:`~layoutmvs.methods.base.ViewInput` (element maps, pixel
 weights, coarse and fine pass, measured / inferred elements). Median of ``repeats`` after one
-warm-up call; the recovered camera height (the floor's distance) is reported next to the true one
-(panorama ``z`` minus the room's ``floor_z``).
+warm-up call (wall seconds, ``s_per_view``; and the process's CPU seconds over all its threads,
+``cpu_s_per_view``, which other jobs on the machine disturb less); the recovered camera height (the floor's
+distance) is reported next to the true one (panorama ``z`` minus the room's ``floor_z``).
 """
 
 from __future__ import annotations
@@ -103,11 +104,12 @@ def bench_photometric(
         h = int(fn.working_height(height))
         view, true_height = synthetic_view(scene, h, sources)
         estimate = fn(view)  # warm-up
-        times = []
+        times, cpu = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             estimate = fn(view)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         camera_height = float(estimate.planes[1, 3])
         return {
             "benchmark": "photometric",
@@ -115,6 +117,7 @@ def bench_photometric(
             "s_per_view_min": round(min(times), 4),
             "s_per_view_max": round(max(times), 4),
             "times_s": [round(t, 4) for t in times],
+            "cpu_s_per_view": round(statistics.median(cpu), 4),
             "camera_height": round(camera_height, 5),
             "true_camera_height": round(true_height, 5),
             "camera_height_error": round(abs(camera_height - true_height), 5),

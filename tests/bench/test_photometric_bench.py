@@ -13,7 +13,7 @@ def test_bench_photometric_keys_and_height():
     out = bench_photometric(height=64, repeats=1, num_hypotheses=16, refine_hypotheses=4)
     for key in ("s_per_view", "times_s", "camera_height", "true_camera_height", "camera_height_error", "config"):
         assert key in out, key
-    assert out["s_per_view"] > 0 and len(out["times_s"]) == 1
+    assert out["s_per_view"] > 0 and len(out["times_s"]) == 1 and out["cpu_s_per_view"] > 0
     assert math.isfinite(out["camera_height"]) and out["camera_height"] > 0
     assert out["config"]["working_height"] == 64 and out["config"]["sources"] == 3
     assert out["config"]["options"] == {"num_hypotheses": 16, "refine_hypotheses": 4}
