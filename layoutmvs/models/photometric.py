@@ -82,7 +82,7 @@ def _element_curves(
     nums, dens = [], []
     # where the validity is the pixel mask's (warp.sample's None), a pixel has a valid source for every
     # hypothesis exactly where its patch is in the mask: its weight and the weights' sums are made once
-    w_mask = weight * (patch_pix_ok if not bool(warp.pix_ok.all()) else torch.ones_like(patch_pix_ok)).to(weight.dtype)
+    w_mask = weight * patch_pix_ok.to(weight.dtype)  # (all true where every pixel is in the mask)
     den_mask: torch.Tensor | None = None
     for start in range(0, D, chunk_size):
         warped, valid = warp.sample(hypotheses[..., start : start + chunk_size])
