@@ -430,7 +430,7 @@ def _adapt_layout(
         ValueError / FileNotFoundError / FileExistsError: bad input (named), or no view got a pseudo-label.
     """
     # lazy: keeps this module free of kornia, matplotlib, pytorch_lightning, scipy, shapely until it is needed
-    from layoutmvs.systems.checkpoint import load_layout_model, read_checkpoint, shipped_checkpoint, write_checkpoint
+    from layoutmvs.systems.checkpoint import load_layout_model, shipped_checkpoint, write_checkpoint
     from layoutmvs.systems.layout_finetune import FinetuneConfig, finetune_layout, weighted_loss
 
     steps, seed, ckpt, height, overwrite, rounds, min_gain = (
@@ -453,8 +453,8 @@ def _adapt_layout(
     for root in roots:
         _check_scene_dir(root)
     config = FinetuneConfig(steps=steps, lr=c.lr, batch_size=c.batch_size, anchor_weight=c.anchor_weight, seed=seed)
-    model_cfg, base_meta, _state = read_checkpoint(base, "--ckpt")
     model = load_layout_model(base, what="--ckpt")  # a LayoutModel: fine-tuned without Lightning
+    model_cfg, base_meta = model.checkpoint_config, model.checkpoint_meta  # the file read once
     h = int(height if height is not None else base_meta.get("input_height", 128))
     if h < 32 or h % 32:
         raise ValueError(f"--height: expected a positive multiple of 32 (the network's stride), got {h}")

@@ -409,7 +409,8 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu", light: bool = F
 
     The header is checked (format, JSON, registry, size bounds) and the config's model planned on the
     meta device and compared with the header's tensors (names, shapes, dtypes) before anything is read or
-    built (see :func:`read_checkpoint`); ``model.checkpoint_meta`` is the file's ``meta``.
+    built (see :func:`read_checkpoint`); ``model.checkpoint_meta`` is the file's ``meta`` and
+    ``model.checkpoint_config`` its model config (checked and upgraded, as :func:`read_checkpoint` gives it).
 
     Args:
         path: the file.
@@ -431,8 +432,9 @@ def load_layout_model(path: str | Path, map_location: str = "cpu", what: str = "
     :func:`load_checkpoint` with ``light=True`` for a file that must hold a
     :class:`~layoutmvs.systems.layout.LayoutSystem`: a
     :class:`~layoutmvs.systems.layout_model.LayoutModel` (a plain ``nn.Module``, the system's ``state_dict``
-    keys and forward) without importing ``pytorch_lightning``; ``model.checkpoint_meta`` is the file's
-    ``meta``. What it writes back (``model.state_dict()`` with the file's config) loads as the system.
+    keys and forward) without importing ``pytorch_lightning``; ``model.checkpoint_meta`` and
+    ``model.checkpoint_config`` are the file's ``meta`` and model config. What it writes back
+    (``model.state_dict()`` with the file's config) loads as the system.
 
     Raises:
         FileNotFoundError: no such file.
@@ -446,6 +448,7 @@ def _load(path: Path, what: str, map_location: str, light: bool, expect: str | N
     model_cfg, meta, state, plan = _read(path, what, map_location, light, expect)
     model = build_system(model_cfg, state, f"{what}: {str(path)!r}", what, path, plan=plan, light=light)
     model.checkpoint_meta = meta  # type: ignore[assignment]  # a plain attribute; nn.Module types them as Tensor | Module
+    model.checkpoint_config = model_cfg  # type: ignore[assignment]  # the same: the file's checked model config
     return model.eval()
 
 

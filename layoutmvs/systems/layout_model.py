@@ -106,7 +106,13 @@ class LayoutModel(LayoutParts, nn.Module):
         scale_weight: weight of the room-height L1 (kept for the system's record).
         postprocess: post-processing mode of the predictions, ``"manhattan"`` or ``"general"``.
         fixed_camera_height: camera height (m) of the fixed-height scale baseline.
+
+    Loaded from a file (:func:`~layoutmvs.systems.checkpoint.load_layout_model`), it also holds the file's
+    ``checkpoint_meta`` and ``checkpoint_config`` (plain attributes).
     """
+
+    checkpoint_meta: dict[str, Any]
+    checkpoint_config: dict[str, Any]
 
     def __init__(
         self,

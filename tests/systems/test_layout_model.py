@@ -114,6 +114,7 @@ def test_what_the_light_model_writes_loads_as_the_system(tmp_path: Path) -> None
     """A checkpoint of the light model's weights (as adapt writes it) is a LayoutSystem file like the shipped one."""
     tuned = load_layout_model(shipped_checkpoint())
     cfg, meta, _state = read_checkpoint(shipped_checkpoint())
+    assert tuned.checkpoint_config == cfg and tuned.checkpoint_meta == meta  # what adapt writes back with
     with torch.no_grad():
         tuned.net.head.bias.add_(0.25)  # a fine-tuned weight
     out = write_checkpoint(tmp_path / "tuned.safetensors", cfg, tuned.state_dict(), meta)
