@@ -49,6 +49,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="weight of the pull towards the network's outputs before fine-tuning (default 0.5; 0 = off)",
     )
     p.add_argument(
+        "--frozen-blocks",
+        type=int,
+        default=0,
+        metavar="N",
+        help="hold the encoder's first N blocks fixed (1: the stem, 2: and its first stage, ... up to 5): fewer "
+        "gradients, about 1.3x faster steps at 2, a little less gain (docs/benchmarks.md); default 0",
+    )
+    p.add_argument(
         "--tau", type=float, default=None, help="spread (rad) at which a column's weight is 1/e (default 0.05)"
     )
     p.add_argument("--sources", type=int, default=3, metavar="K", help="source views per panorama (default 3)")
@@ -91,6 +99,7 @@ def _run(args: argparse.Namespace) -> int:
         lr=args.lr,
         batch_size=args.batch_size,
         anchor_weight=args.anchor_weight,
+        frozen_blocks=args.frozen_blocks,
         tau=DEFAULT_TAU if args.tau is None else args.tau,
         sources=args.sources,
         overwrite=args.overwrite,

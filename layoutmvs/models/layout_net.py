@@ -145,6 +145,16 @@ class _Encoder(nn.Module):
             c_in = c
         self.stages = nn.ModuleList(stages)
 
+    def leading_blocks(self, n: int) -> list[nn.Module]:
+        """The first ``n`` blocks in the order the input meets them: the stem, then the stages
+        (``0 <= n <= 1 + len(stages)``); what fine-tuning may hold fixed (``FinetuneConfig.frozen_blocks``)."""
+        blocks: list[nn.Module] = [self.stem, *self.stages]
+        if not 0 <= int(n) <= len(blocks):
+            raise ValueError(
+                f"frozen_blocks: expected 0 to {len(blocks)} (the stem and {len(self.stages)} stages), got {n}"
+            )
+        return blocks[: int(n)]
+
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         """``(B, 3, H, W)`` -> per-stage features, strides 4, 8, 16, 32."""
         x = self.stem(x)

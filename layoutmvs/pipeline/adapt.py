@@ -99,7 +99,7 @@ class AdaptConfig:
         height: the network's input height, a multiple of 32 (``None``: the checkpoint's ``input_height``,
             else 128); written as the new checkpoint's ``input_height``. The layouts reconstructed in step 1
             are predicted at the base checkpoint's own input height, as ``reconstruct`` does.
-        lr, batch_size, anchor_weight: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
+        lr, batch_size, anchor_weight, frozen_blocks: :class:`~layoutmvs.systems.layout_finetune.FinetuneConfig`'s.
         tau, single_weight: :func:`~layoutmvs.fusion.pseudo_label.agreement_weight`'s.
         label, distance_weighting, room_vote, votes: :func:`~layoutmvs.fusion.pseudo_label.pseudo_labels`'s
             (``room_vote`` the fusion's; ``votes="own"``: the control without multi-view information).
@@ -125,6 +125,7 @@ class AdaptConfig:
     lr: float = 3e-4
     batch_size: int = 4
     anchor_weight: float = 0.5
+    frozen_blocks: int = 0
     tau: float = DEFAULT_TAU
     single_weight: float = DEFAULT_SINGLE_WEIGHT
     method: str = "photometric"
@@ -156,6 +157,7 @@ class AdaptConfig:
         set_(self, "lr", _number("--lr", self.lr, lambda v: v > 0, "a positive number"))
         set_(self, "batch_size", _whole("--batch-size", self.batch_size, 1))
         set_(self, "anchor_weight", _number("--anchor-weight", self.anchor_weight, lambda v: v >= 0, "a number >= 0"))
+        set_(self, "frozen_blocks", _whole("--frozen-blocks", self.frozen_blocks, 0, 5))
         set_(self, "tau", _number("--tau", self.tau, lambda v: v > 0, "a positive number of radians"))
         set_(
             self,
@@ -452,7 +454,14 @@ def _adapt_layout(
     check_output_file(report_file, overwrite, _is_adapt_report, "adapt report", inputs, what="report")
     for root in roots:
         _check_scene_dir(root)
-    config = FinetuneConfig(steps=steps, lr=c.lr, batch_size=c.batch_size, anchor_weight=c.anchor_weight, seed=seed)
+    config = FinetuneConfig(
+        steps=steps,
+        lr=c.lr,
+        batch_size=c.batch_size,
+        anchor_weight=c.anchor_weight,
+        frozen_blocks=c.frozen_blocks,
+        seed=seed,
+    )
     model = load_layout_model(base, what="--ckpt")  # a LayoutModel: fine-tuned without Lightning
     model_cfg, base_meta = model.checkpoint_config, model.checkpoint_meta  # the file read once
     h = int(height if height is not None else base_meta.get("input_height", 128))
@@ -527,6 +536,7 @@ def _adapt_layout(
         "lr": config.lr,
         "batch_size": config.batch_size,
         "anchor_weight": config.anchor_weight,
+        "frozen_blocks": config.frozen_blocks,
         "tau": c.tau,
         "single_weight": c.single_weight,
         "label": c.label,

@@ -220,6 +220,36 @@ def test_cli_rounds_are_checked_before_anything_runs(tour: Path, tmp_path: Path,
     assert len(err) == 1 and "--rounds" in err[0] and not out.exists()
 
 
+def test_frozen_blocks_stay_fixed_and_trainable_again_afterwards() -> None:
+    from layoutmvs.systems.layout_finetune import frozen_parameters
+
+    model = load_checkpoint(shipped_checkpoint())
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(3, 3, H, 2 * H, generator=g)
+    targets = {
+        "boundary": torch.stack([torch.full((3, 2 * H), 0.4), torch.full((3, 2 * H), -0.6)], 1),
+        "corner": torch.rand(3, 1, 2 * H, generator=g),
+        "weight": torch.rand(3, 2 * H, generator=g),
+    }
+    names = {id(p): n for n, p in model.named_parameters()}
+    frozen = {names[id(p)] for p in frozen_parameters(model, 2)}
+    # the stem and the first stage, nothing else (an independent listing: the parameters' names)
+    assert frozen == {n for n in names.values() if n.startswith(("net.encoder.stem.", "net.encoder.stages.0."))}
+    assert frozen and frozen_parameters(model, 0) == []
+    start = {n: p.detach().clone() for n, p in model.named_parameters()}
+    finetune_layout(model, x, targets, FinetuneConfig(steps=2, lr=1e-2, batch_size=2, frozen_blocks=2))
+    moved = {n for n, p in model.named_parameters() if not torch.equal(p.detach(), start[n])}
+    assert moved and not (moved & frozen)  # the frozen blocks bit for bit, the rest trained
+    assert "net.encoder.stages.1.0.0.conv.weight" in moved
+    assert all(p.requires_grad for p in model.parameters())  # trainable again, as before
+    with pytest.raises(ValueError, match="frozen_blocks: expected 0 to 5"):
+        finetune_layout(model, x, targets, FinetuneConfig(steps=1, frozen_blocks=6))
+    with pytest.raises(ValueError, match="frozen_blocks"):
+        FinetuneConfig(frozen_blocks=-1)
+    with pytest.raises(ValueError, match="no layout encoder"):
+        frozen_parameters(torch.nn.Linear(2, 2), 1)
+
+
 def test_adapt_config_checks_every_setting_when_built() -> None:
     from layoutmvs.pipeline.adapt import AdaptConfig
 
@@ -239,6 +269,8 @@ def test_adapt_config_checks_every_setting_when_built() -> None:
         ({"room_vote": 1.0}, "room_vote"),
         ({"steps": True}, "--steps"),
         ({"device": "tpu"}, "device"),
+        ({"frozen_blocks": 6}, "--frozen-blocks"),
+        ({"frozen_blocks": 1.0}, "--frozen-blocks"),
     ):
         with pytest.raises(ValueError, match=match):
             AdaptConfig(**bad)
