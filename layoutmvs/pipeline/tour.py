@@ -462,6 +462,19 @@ def method_defaults(method: str) -> dict[str, Any]:
         return {}
 
 
+def adapt_defaults() -> dict[str, Any]:
+    """:class:`~layoutmvs.pipeline.adapt.AdaptConfig`'s defaults (JSON-ready, its method options left out: the
+    tour passes its own): in the adapt fingerprint, so that a release that changes how adapt labels or
+    fine-tunes (its learning rate, the blocks it holds fixed, ...) redoes that step and the later ones."""
+    from layoutmvs.pipeline.adapt import AdaptConfig  # lazy: imports torch, needed by this step anyway
+
+    c = AdaptConfig()
+    out: dict[str, Any] = json.loads(
+        json.dumps({f.name: getattr(c, f.name) for f in dataclasses.fields(c) if f.name != "options"}, default=repr)
+    )
+    return out
+
+
 def _import_fingerprint(tour: _Tour, scene_dir: Path) -> Any:
     """What the later steps' fingerprints take of the import: its fingerprint, else the scene folder's listing."""
     fp = tour.steps["import"].fingerprint
@@ -478,6 +491,7 @@ def _adapt_step(tour: _Tour, cfg: TourConfig, scene_dir: Path) -> Path | None:
         "base_sha256": file_sha256(Path(rc.layout_ckpt), "--layout-ckpt") if rc.layout_ckpt else None,
         "options": rc.to_json()["options"] if rc.method == "photometric" else {},
         "defaults": method_defaults("photometric"),  # the labelling sweep's method
+        "adapt_defaults": adapt_defaults(),
         "sources": rc.sources,
         "device": rc.device,
         "label_height": "labels",  # the labelling sweep at the labels' height (adapt.label_options), since issue 34

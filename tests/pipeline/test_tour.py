@@ -144,6 +144,25 @@ def test_new_method_defaults_redo_reconstruct_and_the_later_steps(
     assert "import: up to date" in err and "reconstruct: wrote" in err and "fuse: wrote" in err, err
 
 
+def test_new_adapt_defaults_redo_adapt_and_the_later_steps(
+    tour: tuple[Path, Path, Path], tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """A release that changes adapt's own defaults (here: the blocks its fine-tuning holds fixed) redoes adapt."""
+    import layoutmvs.pipeline.tour as tour_module
+
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    defaults = tour_module.adapt_defaults()
+    assert defaults["steps"] == 200 and "frozen_blocks" in defaults and "options" not in defaults
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64"]) == 0
+    assert "adapt: up to date" in capsys.readouterr().err  # unchanged: nothing redone
+    monkeypatch.setattr(tour_module, "adapt_defaults", lambda: {**defaults, "frozen_blocks": 9})
+    assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64"]) == 0
+    err = capsys.readouterr().err
+    assert "import: up to date" in err and "adapt: skipped" in err and "reconstruct: wrote" in err, err
+
+
 def test_a_tour_killed_in_a_step_resumes_there(scene_dir: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     import layoutmvs.pipeline.reconstruct as rec_mod
 
