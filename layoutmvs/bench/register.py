@@ -75,7 +75,13 @@ def _right(h: Mapping[str, Any], ta: np.ndarray, tb: np.ndarray, cam_h: float) -
 
 
 def _storey(
-    folder: Path, layouts: str, height: int, seed: int, cross_room: bool, floor_search: bool = True
+    folder: Path,
+    layouts: str,
+    height: int,
+    seed: int,
+    cross_room: bool,
+    floor_search: bool = True,
+    features: bool = False,
 ) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """One storey's row of the payload, and its largest component's estimated and true positions and yaws
     (``est_xy``, ``est_yaw``, ``true_xy``, ``true_yaw``: pooled over the storeys by :func:`bench_register`)."""
@@ -95,6 +101,7 @@ def _storey(
         layouts_dir=str(folder / "layout") if layouts == "true" else None,
         cross_room=cross_room,
         floor_search=floor_search,
+        features=features,
     )
     with tempfile.TemporaryDirectory(prefix="layoutmvs-bench-register-") as tmp:
         rec = register_panoramas(folder / "rgb", Path(tmp) / "scene", cfg)
@@ -134,7 +141,9 @@ def _storey(
     }, (est, eyaw, txy, tyaw)
 
 
-def _real_pair(folder: Path, height: int, seed: int, cross_room: bool, floor_search: bool = True) -> dict[str, Any]:
+def _real_pair(
+    folder: Path, height: int, seed: int, cross_room: bool, floor_search: bool = True, features: bool = False
+) -> dict[str, Any]:
     # lazy: keeps this module free of PIL, kornia, scipy, shapely, torch, tqdm until it is needed
     from layoutmvs.io.images import import_rgb_panorama
     from layoutmvs.io.jsonfile import read_json_file
@@ -146,7 +155,7 @@ def _real_pair(folder: Path, height: int, seed: int, cross_room: bool, floor_sea
     rot = math.radians(pair["pano2_rotation_relative_to_pano1"])
     truth_yaw = math.degrees(math.atan2(math.sin(rot), math.cos(rot)))
     ids = ["floor_01_partial_room_08_pano_18", "floor_01_partial_room_05_pano_12"]  # pano 1 (reference), pano 2
-    cfg = RegisterConfig(height=height, seed=seed, cross_room=cross_room, floor_search=floor_search)
+    cfg = RegisterConfig(height=height, seed=seed, cross_room=cross_room, floor_search=floor_search, features=features)
     images = [import_rgb_panorama(folder / f"{i}.jpg", "panorama", 2048)[0] for i in ids]
     t0 = time.perf_counter()
     layouts = predict_layouts(ids, images, cfg, lambda line: None)
@@ -190,8 +199,9 @@ def bench_register(
     real: str | None = None,
     cross_room: bool = False,
     floor_search: bool = True,
+    features: bool = False,
 ) -> dict[str, Any]:
-    """The figures of the module docstring as one JSON-ready dict."""
+    """The figures of the module docstring as one JSON-ready dict (``features``: ``register --features``)."""
     import torch
 
     result: dict[str, Any] = {
@@ -199,6 +209,7 @@ def bench_register(
         "layouts": layouts,
         "cross_room": cross_room,
         "floor_search": floor_search,
+        "features": features,
         "height": height,
         "threads": torch.get_num_threads(),
         "cpu": platform.processor() or platform.machine(),
@@ -207,7 +218,7 @@ def bench_register(
         folders = sorted(p for p in Path(storeys).iterdir() if (p / "scene.json").is_file())
         if not folders:
             raise ValueError(f"--storeys {storeys!r}: holds no scene folder (layoutmvs generate --storey --out DIR)")
-        runs = [_storey(f, layouts, height, seed, cross_room, floor_search) for f in folders]
+        runs = [_storey(f, layouts, height, seed, cross_room, floor_search, features) for f in folders]
         per, parts = [row for row, _ in runs], [errors for _, errors in runs]
         n = sum(p["panoramas"] for p in per)
         big = sum(round(p["largest_component_fraction"] * p["panoramas"]) for p in per)
@@ -233,7 +244,7 @@ def bench_register(
     if real is not None:
         folder = Path(real)
         if (folder / "pair.json").is_file():
-            result["real_pair"] = _real_pair(folder, height, seed, cross_room, floor_search)
+            result["real_pair"] = _real_pair(folder, height, seed, cross_room, floor_search, features)
         else:
             result["real_pair"] = {"skipped": f"{real!r} holds no pair.json (the shared fixtures are absent)"}
     return result

@@ -203,6 +203,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     rg.add_argument(
         "--no-floor-search", dest="floor_search", action="store_false", help="register without the floor search"
     )
+    rg.add_argument("--features", action="store_true", help="register with the feature-match hypotheses (register's)")
     rg.set_defaults(func=_register)
 
 
@@ -391,6 +392,7 @@ def _register(args: argparse.Namespace) -> int:
         real=args.real,
         cross_room=args.cross_room,
         floor_search=args.floor_search,
+        features=args.features,
     )
     print(json.dumps(result, indent=2))
     return 0

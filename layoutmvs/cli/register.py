@@ -56,6 +56,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="also link rooms through their doorways (experimental: joins more rooms, some at wrong poses)",
     )
     p.add_argument(
+        "--features",
+        action="store_true",
+        help="also try each pair's SIFT matches (an upright pose by RANSAC, scaled by the layouts; needs pycolmap)",
+    )
+    p.add_argument(
         "--no-floor-search",
         dest="floor_search",
         action="store_false",
@@ -79,6 +84,7 @@ def _run(args: argparse.Namespace) -> int:
         layouts_dir=args.layouts,
         cross_room=args.cross_room,
         floor_search=args.floor_search,
+        features=args.features,
     )
     if args.layouts is not None:
         from layoutmvs.io.filekind import check_folder

@@ -38,6 +38,7 @@ import numpy as np
 
 from .config import LAYOUT_SOURCES
 from .register_cross import CrossConfig, cross_pair, top_views
+from .register_features import FeatureConfig, extract_features, feature_hypotheses, feature_pair, features_available
 from .register_floor import FloorConfig, FloorViews, confirm_by_loops, floor_decide, floor_search, floor_views
 from .register_graph import Edge, GraphConfig, GraphResult, solve_pose_graph
 from .register_pairs import PairConfig, PairResult, RegView, make_view, register_pair
@@ -80,6 +81,9 @@ class RegisterConfig:
             (:func:`~layoutmvs.pipeline.register_storey.storey_check`) (``--cross-room``; off by default: it
             was not shown better on every synthetic storey with network layouts, docs/benchmarks.md);
             ``cross``: their :class:`CrossConfig`.
+        features: add each pair's feature-match hypothesis (:mod:`~layoutmvs.pipeline.register_features`: SIFT,
+            an upright essential matrix by RANSAC, the scale from the layouts) to the layouts' own before the
+            verification and the ratio test (``--features``; needs pycolmap); ``feature``: its :class:`FeatureConfig`.
         floor_search: register the pairs of which a view's layout is *predicted* (not from ``layouts_dir``) by
             the floor search (:mod:`~layoutmvs.pipeline.register_floor`: the two floors alone, checked against
             the two layouts and the layouts' own pair step) instead of by the layouts' pair step alone
@@ -99,6 +103,8 @@ class RegisterConfig:
     cross: CrossConfig = field(default_factory=CrossConfig)
     floor_search: bool = True
     floor: FloorConfig = field(default_factory=FloorConfig)
+    features: bool = False
+    feature: FeatureConfig = field(default_factory=FeatureConfig)
 
     def __post_init__(self) -> None:
         h = self.camera_height
@@ -208,22 +214,33 @@ def register_views(
             views.append(None)
             why[k] = f"its 2D layout cannot be lifted: {str(err).splitlines()[0]}"
     pairs: list[PairResult] = []
+    crossing: dict[tuple[int, int], Any] = {}  # the feature matches' cross-room hypotheses, for the storey check
     n = len(ids)
     floor = (
         _floor_hypotheses(images, views, predicted, cfg, say)
         if cfg.floor_search and predicted and any(predicted)
         else {}
     )
+    fcfg = replace(cfg.feature, seed=cfg.seed)
+    feats = _features(images, views, fcfg, say) if cfg.features else [None] * n
     for i in range(n):
         for j in range(i + 1, n):
             vi, vj = views[i], views[j]
             if vi is None or vj is None:
                 continue
-            res = register_pair(vi, vj, i, j, cfg.pair)
+            fi, fj = feats[i], feats[j]
+            extra = None
+            if fi is not None and fj is not None:
+                extra, across = feature_hypotheses(vi, vj, feature_pair(vi, vj, fi, fj, fcfg), fcfg, cfg.pair)
+                if across:
+                    crossing[(i, j)] = across[0]
+            res = register_pair(vi, vj, i, j, cfg.pair, extra)
             pairs.append(floor_decide(vi, vj, floor[(i, j)], res, cfg.floor) if (i, j) in floor else res)
         say(f"pairs of {ids[i]} ({i + 1}/{n})")
     if floor:
         pairs = confirm_by_loops(pairs, views, cfg.floor)
+    if crossing:
+        pairs = _feature_cross(views, pairs, crossing, cfg, say)
     if cfg.cross_room:
         pairs = _cross_room(views, pairs, cfg, say)
     edges = [
@@ -233,6 +250,18 @@ def register_views(
     ]
     graph = solve_pose_graph(n, edges, cfg.graph)
     return graph, pairs, _record(ids, views, why, graph, pairs, edges)
+
+
+def _features(
+    images: list[np.ndarray], views: list[RegView | None], cfg: FeatureConfig, say: Callable[[str], None]
+) -> list[Any]:
+    """Each view's SIFT keypoints (``None`` without a view); all ``None``, said once, without pycolmap."""
+    if not features_available():
+        say("features: pycolmap is not installed (pip install 'layoutmvs[colmap]'): no feature hypotheses")
+        return [None] * len(views)
+    out = [None if v is None else extract_features(img, cfg) for img, v in zip(images, views, strict=True)]
+    say(f"features: {sum(f is not None for f in out)} panoramas, SIFT at up to {cfg.height} rows")
+    return out
 
 
 def _floor_hypotheses(
@@ -266,11 +295,9 @@ def _weight(h: Any, margin: float) -> float:
     return max(h.score, 0.05) + margin if h.kind == "same-room" else 0.5 * min(1.0, h.score)
 
 
-def _cross_room(
-    views: list[RegView | None], pairs: list[PairResult], cfg: RegisterConfig, say: Callable[[str], None]
-) -> list[PairResult]:
-    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses."""
-    parent = list(range(len(views)))
+def _joined(n: int, pairs: list[PairResult]) -> Callable[[int], int]:
+    """The root of each view's component under the accepted pairs (union-find)."""
+    parent = list(range(n))
 
     def find(x: int) -> int:
         while parent[x] != x:
@@ -280,6 +307,56 @@ def _cross_room(
     for p in pairs:
         if p.accepted is not None:
             parent[find(p.a)] = find(p.b)
+    return find
+
+
+def _feature_cross(
+    views: list[RegView | None],
+    pairs: list[PairResult],
+    crossing: dict[tuple[int, int], Any],
+    cfg: RegisterConfig,
+    say: Callable[[str], None],
+) -> list[PairResult]:
+    """The feature matches' cross-room hypotheses of the pairs that the accepted pairs do not join, checked
+    against the storey (:func:`storey_check`, evidence in ``link_inliers`` units: ``link_area`` 1, a lone link
+    ``alone_inliers / link_inliers``, no ratio test: a pose from matches has no rival placement)."""
+    find = _joined(len(views), pairs)
+    tried = {
+        k: PairResult(p.a, p.b, [crossing[(p.a, p.b)]], crossing[(p.a, p.b)], 0.0, math.inf, "features", "features")
+        for k, p in enumerate(pairs)
+        if p.accepted is None and (p.a, p.b) in crossing and find(p.a) != find(p.b)
+    }
+    if not tried:
+        return pairs
+    f = cfg.feature
+    check = replace(cfg.cross, link_area=1.0, alone_area=f.alone_inliers / f.link_inliers, alone_ratio=1.0)
+    same = [p for p in pairs if p.accepted is not None]
+    polygons = [None if v is None else v.polygon for v in views]
+    verdicts = dict(
+        zip(tried, storey_check(len(views), polygons, same, list(tried.values()), check, cfg.graph), strict=True)
+    )
+    out = []
+    for k, p in enumerate(pairs):
+        if k not in verdicts:
+            out.append(p)
+            continue
+        c, veto = verdicts[k]
+        h = c.accepted
+        assert h is not None  # every tried pair carries its hypothesis
+        if veto is None:
+            why = f"accepted (features: {h.matches} inliers, cross-room, the storey check agrees)"
+            out.append(PairResult(p.a, p.b, [h, *p.hypotheses], h, p.margin, p.ratio, why, "features"))
+        else:
+            out.append(PairResult(p.a, p.b, [*p.hypotheses, h], None, p.margin, p.ratio, f"{p.why}; features: {veto}"))
+    say(f"feature cross-room pairs: {sum(p.accepted_by == 'features' for p in out)} kept of {len(tried)} tried")
+    return out
+
+
+def _cross_room(
+    views: list[RegView | None], pairs: list[PairResult], cfg: RegisterConfig, say: Callable[[str], None]
+) -> list[PairResult]:
+    """Every pair whose views the accepted same-room pairs do not join tries the cross-room hypotheses."""
+    find = _joined(len(views), pairs)
     tops = [None if v is None else top_views(v, cfg.cross) for v in views]
     tried: dict[int, PairResult] = {}
     for k, p in enumerate(pairs):

@@ -144,8 +144,9 @@ class PairResult:
 
 #: How a pair was accepted (``registration.json``'s ``accepted_by``): the layouts' own pair step, the floor search
 #: alone (decisive), the floor search with the layouts' pose agreeing, the floor search confirmed by a loop of three,
-#: an open floor beyond the layouts, or the cross-room step.
-ACCEPTED_BY = ("layouts", "floor-search", "layouts-agree", "loop", "open-floor", "cross-room")
+#: an open floor beyond the layouts, the cross-room step, or the feature matches' cross-room pose with the storey
+#: check agreeing (``register --features``).
+ACCEPTED_BY = ("layouts", "floor-search", "layouts-agree", "loop", "open-floor", "cross-room", "features")
 
 
 def rot2(yaw: float) -> np.ndarray:
@@ -404,10 +405,20 @@ def verify(a: RegView, b: RegView, hyp: Hypothesis, cfg: PairConfig | None = Non
     return hyp
 
 
-def register_pair(a: RegView, b: RegView, ia: int, ib: int, cfg: PairConfig | None = None) -> PairResult:
-    """Hypotheses of B in A's frame, each verified, and the ratio test (module docstring)."""
+def register_pair(
+    a: RegView, b: RegView, ia: int, ib: int, cfg: PairConfig | None = None, extra: list[Hypothesis] | None = None
+) -> PairResult:
+    """Hypotheses of B in A's frame, each verified, and the ratio test (module docstring).
+
+    ``extra``: more hypotheses, already verified (the feature matches'): one within a corner tolerance and 3
+    degrees of the layouts' hypotheses replaces them when it scores higher, else it is dropped (a pose is one
+    rival, whatever found it); a pose of its own joins them."""
     cfg = cfg or PairConfig()
     hyps = [verify(a, b, h, cfg) for h in pair_hypotheses(a, b, cfg)]
+    for e in extra or ():
+        twins = [h for h in hyps if same_pose(h, e, cfg.corner_tol, math.radians(3))]
+        if not twins or e.score > max(h.score for h in twins):
+            hyps = [h for h in hyps if not any(h is t for t in twins)] + [e]
     hyps.sort(key=lambda h: -h.score)
     if not hyps:
         return PairResult(

@@ -61,6 +61,7 @@ STYLES: dict[str, tuple[str, str, str, float]] = {
     "open-floor": ("floor search, an open floor", F.METHOD_COLOURS[4], "-", 2.0),
     "layouts": ("the layouts' own pair step", F.METHOD_COLOURS[0], "-", 2.0),
     "cross-room": ("cross-room (through a doorway)", F.METHOD_COLOURS[7], "-.", 2.0),
+    "features": ("feature matches, two rooms", F.METHOD_COLOURS[2], "-.", 2.0),
     "other": ("kept (other)", F.METHOD_COLOURS[5], "-", 1.5),
     "dropped": ("dropped by the cycle check", "0.6", "--", 1.2),
 }
