@@ -143,12 +143,14 @@ def _sift_extract(gray: np.ndarray, max_features: int) -> tuple[np.ndarray, np.n
     import pycolmap
 
     if max_features not in _SIFT:
-        opts = pycolmap.FeatureExtractionOptions()
-        opts.sift.max_num_features = int(max_features)
         if hasattr(pycolmap, "FeatureExtractor"):
+            opts = pycolmap.FeatureExtractionOptions()
+            opts.sift.max_num_features = int(max_features)
             opts.use_gpu = False
             _SIFT[max_features] = pycolmap.FeatureExtractor.create(opts, device=pycolmap.Device.cpu)
-        else:  # an older pycolmap
+        else:  # an older pycolmap (3.x): Sift and its own options
+            opts = pycolmap.SiftExtractionOptions()
+            opts.max_num_features = int(max_features)
             _SIFT[max_features] = pycolmap.Sift(opts, device=pycolmap.Device.cpu)
     ex = _SIFT[max_features]
     image = np.ascontiguousarray(gray, dtype=np.float32)
