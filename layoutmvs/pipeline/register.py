@@ -310,6 +310,36 @@ def _joined(n: int, pairs: list[PairResult]) -> Callable[[int], int]:
     return find
 
 
+def _storey_checked(
+    views: list[RegView | None],
+    pairs: list[PairResult],
+    tried: dict[int, PairResult],
+    check: CrossConfig,
+    graph: GraphConfig,
+    label: str,
+) -> list[PairResult]:
+    """``pairs`` with the cross-room results ``tried`` (by index into ``pairs``) that the storey check keeps in their
+    place (their hypotheses first), and the others rejected with the reason (``label`` names the step)."""
+    same = [p for p in pairs if p.accepted is not None]
+    polygons = [None if v is None else v.polygon for v in views]
+    verdicts = storey_check(len(views), polygons, same, list(tried.values()), check, graph)
+    checked = dict(zip(tried, verdicts, strict=True))
+    out = []
+    for k, p in enumerate(pairs):
+        if k not in checked:
+            out.append(p)
+            continue
+        c, veto = checked[k]
+        if c.accepted is not None and veto is None:
+            out.append(
+                PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why, c.accepted_by)
+            )
+        else:
+            why = f"{p.why}; {label}{c.why if c.accepted is None else veto}"
+            out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
+    return out
+
+
 def _feature_cross(
     views: list[RegView | None],
     pairs: list[PairResult],
@@ -321,33 +351,17 @@ def _feature_cross(
     against the storey (:func:`storey_check`, evidence in ``link_inliers`` units: ``link_area`` 1, a lone link
     ``alone_inliers / link_inliers``, no ratio test: a pose from matches has no rival placement)."""
     find = _joined(len(views), pairs)
-    tried = {
-        k: PairResult(p.a, p.b, [crossing[(p.a, p.b)]], crossing[(p.a, p.b)], 0.0, math.inf, "features", "features")
-        for k, p in enumerate(pairs)
-        if p.accepted is None and (p.a, p.b) in crossing and find(p.a) != find(p.b)
-    }
+    tried = {}
+    for k, p in enumerate(pairs):
+        h = crossing.get((p.a, p.b))
+        if h is not None and p.accepted is None and find(p.a) != find(p.b):
+            why = f"accepted (features: {h.matches} inliers, cross-room, the storey check agrees)"
+            tried[k] = PairResult(p.a, p.b, [h], h, 0.0, math.inf, why, "features")
     if not tried:
         return pairs
     f = cfg.feature
     check = replace(cfg.cross, link_area=1.0, alone_area=f.alone_inliers / f.link_inliers, alone_ratio=1.0)
-    same = [p for p in pairs if p.accepted is not None]
-    polygons = [None if v is None else v.polygon for v in views]
-    verdicts = dict(
-        zip(tried, storey_check(len(views), polygons, same, list(tried.values()), check, cfg.graph), strict=True)
-    )
-    out = []
-    for k, p in enumerate(pairs):
-        if k not in verdicts:
-            out.append(p)
-            continue
-        c, veto = verdicts[k]
-        h = c.accepted
-        assert h is not None  # every tried pair carries its hypothesis
-        if veto is None:
-            why = f"accepted (features: {h.matches} inliers, cross-room, the storey check agrees)"
-            out.append(PairResult(p.a, p.b, [h, *p.hypotheses], h, p.margin, p.ratio, why, "features"))
-        else:
-            out.append(PairResult(p.a, p.b, [*p.hypotheses, h], None, p.margin, p.ratio, f"{p.why}; features: {veto}"))
+    out = _storey_checked(views, pairs, tried, check, cfg.graph, "features: ")
     say(f"feature cross-room pairs: {sum(p.accepted_by == 'features' for p in out)} kept of {len(tried)} tried")
     return out
 
@@ -363,23 +377,7 @@ def _cross_room(
         va, vb, ta, tb = views[p.a], views[p.b], tops[p.a], tops[p.b]
         if p.accepted is None and find(p.a) != find(p.b) and va and vb and ta and tb:
             tried[k] = cross_pair(va, vb, ta, tb, p.a, p.b, cfg.cross)
-    same = [p for p in pairs if p.accepted is not None]
-    polygons = [None if v is None else v.polygon for v in views]
-    verdicts = storey_check(len(views), polygons, same, list(tried.values()), cfg.cross, cfg.graph)
-    checked = dict(zip(tried, verdicts, strict=True))
-    out = []
-    for k, p in enumerate(pairs):
-        if k not in checked:
-            out.append(p)
-            continue
-        c, veto = checked[k]
-        if c.accepted is not None and veto is None:
-            out.append(
-                PairResult(p.a, p.b, c.hypotheses + p.hypotheses, c.accepted, c.margin, c.ratio, c.why, c.accepted_by)
-            )
-        else:
-            why = f"{p.why}; {c.why if c.accepted is None else veto}"
-            out.append(PairResult(p.a, p.b, p.hypotheses + c.hypotheses, None, p.margin, p.ratio, why))
+    out = _storey_checked(views, pairs, tried, cfg.cross, cfg.graph, "")
     say(f"cross-room pairs: {sum(p.accepted is not None and p.accepted.kind == 'cross-room' for p in out)} kept")
     return out
 

@@ -133,16 +133,22 @@ def test_rounds_relabel_with_the_new_network_and_stop_when_the_labels_agree_no_b
         adapt_layout([tour], tmp_path / "x.safetensors", rounds=0)
 
 
-def test_finetune_is_seeded_and_leaves_the_global_generator_alone() -> None:
-    model = load_checkpoint(shipped_checkpoint())
-    start = {k: v.clone() for k, v in model.state_dict().items()}
-    g = torch.Generator().manual_seed(0)
+def _finetune_inputs(seed: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Three random panoramas and flat targets for the fine-tuning loop."""
+    g = torch.Generator().manual_seed(seed)
     x = torch.rand(3, 3, H, 2 * H, generator=g)
     targets = {
         "boundary": torch.stack([torch.full((3, 2 * H), 0.4), torch.full((3, 2 * H), -0.6)], 1),
         "corner": torch.rand(3, 1, 2 * H, generator=g),
         "weight": torch.rand(3, 2 * H, generator=g),
     }
+    return x, targets
+
+
+def test_finetune_is_seeded_and_leaves_the_global_generator_alone() -> None:
+    model = load_checkpoint(shipped_checkpoint())
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+    x, targets = _finetune_inputs(0)
     torch.manual_seed(123)
     before = torch.rand(1)
     torch.manual_seed(123)
@@ -224,13 +230,7 @@ def test_frozen_blocks_stay_fixed_and_trainable_again_afterwards() -> None:
     from layoutmvs.systems.layout_finetune import frozen_parameters
 
     model = load_checkpoint(shipped_checkpoint())
-    g = torch.Generator().manual_seed(1)
-    x = torch.rand(3, 3, H, 2 * H, generator=g)
-    targets = {
-        "boundary": torch.stack([torch.full((3, 2 * H), 0.4), torch.full((3, 2 * H), -0.6)], 1),
-        "corner": torch.rand(3, 1, 2 * H, generator=g),
-        "weight": torch.rand(3, 2 * H, generator=g),
-    }
+    x, targets = _finetune_inputs(1)
     names = {id(p): n for n, p in model.named_parameters()}
     frozen = {names[id(p)] for p in frozen_parameters(model, 2)}
     # the stem and the first stage, nothing else (an independent listing: the parameters' names)

@@ -204,3 +204,32 @@ def test_the_typed_registration_is_the_file_written(tmp_path, pair_scene):
     assert reg.panoramas[1].x == written["panoramas"][1]["x"] and reg.components[0].offset_x is not None
     assert reg.pairs[0].status == "kept" and reg.settings["camera_height"] == 1.5
     assert "2 of 2 panoramas in 1 component(s) [2]" in repr(reg)
+
+
+def test_features_join_the_pair_step_and_their_absence_is_said(pair_scene, monkeypatch):
+    """``features=True`` registers the pair as before or better (a feature hypothesis only joins the verified
+    rivals), is deterministic, records its settings; without pycolmap the run says so and is the plain one."""
+    import layoutmvs.pipeline.register as register_module
+    from layoutmvs.pipeline.register import RegisterConfig
+    from layoutmvs.pipeline.register_pairs import ACCEPTED_BY
+
+    ids = [p.id for p in pair_scene.panoramas]
+    images = [np.asarray(p.image) for p in pair_scene.panoramas]
+    layouts = [p.layout for p in pair_scene.panoramas]
+    lines: list[str] = []
+    plain = register_views(ids, images, layouts, RegisterConfig())
+    with_f = register_views(ids, images, layouts, RegisterConfig(features=True), log=lines.append)
+    again = register_views(ids, images, layouts, RegisterConfig(features=True))
+    assert [(p.a, p.b, p.why) for p in with_f[1]] == [(p.a, p.b, p.why) for p in again[1]]
+    kept = [p for p in with_f[1] if p.accepted is not None]
+    assert kept and all(p.accepted_by in ACCEPTED_BY for p in kept)
+    yaw, t = relative_truth(pair_scene)
+    h = kept[0].accepted
+    assert yaw_err(h.yaw, yaw) < 1.0 and np.linalg.norm(h.t - t) < 0.05
+    if register_module.features_available():
+        assert any(line.startswith("features: 2 panoramas") for line in lines)
+    monkeypatch.setattr(register_module, "features_available", lambda: False)
+    lines.clear()
+    absent = register_views(ids, images, layouts, RegisterConfig(features=True), log=lines.append)
+    assert any("pycolmap is not installed" in line for line in lines)
+    assert [(p.a, p.b, p.why) for p in absent[1]] == [(p.a, p.b, p.why) for p in plain[1]]

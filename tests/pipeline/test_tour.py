@@ -126,15 +126,21 @@ def test_a_changed_setting_redoes_that_step_and_the_later_ones(tour: tuple[Path,
         os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
+def _copied(tour: tuple[Path, Path, Path], tmp_path: Path) -> tuple[Path, Path, Path]:
+    """The finished tour's scene and poses, and a copy of its folder to resume."""
+    scene_dir, poses, out = tour
+    copy = tmp_path / "t"
+    shutil.copytree(out, copy)
+    return scene_dir, poses, copy
+
+
 def test_new_method_defaults_redo_reconstruct_and_the_later_steps(
     tour: tuple[Path, Path, Path], tmp_path: Path, monkeypatch, capsys
 ) -> None:
     """A release that changes the method's default options (not the given ones) redoes reconstruct."""
     import layoutmvs.pipeline.tour as tour_module
 
-    scene_dir, poses, out = tour
-    copy = tmp_path / "t"
-    shutil.copytree(out, copy)
+    scene_dir, poses, copy = _copied(tour, tmp_path)
     assert tour_module.method_defaults("photometric")["num_hypotheses"] >= 3  # the options dataclass's defaults
     assert tour_module.method_defaults("no-such-method") == {}
     real = tour_module.method_defaults
@@ -150,9 +156,7 @@ def test_new_adapt_defaults_redo_adapt_and_the_later_steps(
     """A release that changes adapt's own defaults (here: the blocks its fine-tuning holds fixed) redoes adapt."""
     import layoutmvs.pipeline.tour as tour_module
 
-    scene_dir, poses, out = tour
-    copy = tmp_path / "t"
-    shutil.copytree(out, copy)
+    scene_dir, poses, copy = _copied(tour, tmp_path)
     defaults = tour_module.adapt_defaults()
     assert defaults["steps"] == 200 and "frozen_blocks" in defaults and "options" not in defaults
     assert main(["tour", str(scene_dir), str(poses), "--out", str(copy), "-o", "height=64"]) == 0
