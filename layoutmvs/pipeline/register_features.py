@@ -149,9 +149,9 @@ def _sift_extract(gray: np.ndarray, max_features: int) -> tuple[np.ndarray, np.n
             opts.use_gpu = False
             _SIFT[max_features] = pycolmap.FeatureExtractor.create(opts, device=pycolmap.Device.cpu)
         else:  # an older pycolmap (3.x): Sift and its own options
-            opts = pycolmap.SiftExtractionOptions()
-            opts.max_num_features = int(max_features)
-            _SIFT[max_features] = pycolmap.Sift(opts, device=pycolmap.Device.cpu)
+            old: Any = pycolmap.SiftExtractionOptions()
+            old.max_num_features = int(max_features)
+            _SIFT[max_features] = pycolmap.Sift(old, device=pycolmap.Device.cpu)
     ex = _SIFT[max_features]
     image = np.ascontiguousarray(gray, dtype=np.float32)
     if hasattr(ex, "extract_from_float32_array"):
