@@ -69,7 +69,8 @@ class FeatureConfig:
 
     Attributes:
         height: rows of the panorama the keypoints are found at (width ``2 * height``; never upsampled).
-        max_features: SIFT keypoints per panorama, at most.
+        max_features: SIFT keypoints per panorama asked for (COLMAP keeps whole scale levels, so somewhat more
+            may come).
         ratio: Lowe's ratio (best over second-best descriptor distance), below which a mutual match is kept.
         threshold_px: RANSAC's inlier threshold, the angle of a bearing to its epipolar plane, in pixels of the
             keypoints' panorama (``threshold_px * 360 / (2 * height)`` degrees at the height they were found at).
@@ -84,7 +85,7 @@ class FeatureConfig:
         link_inliers, alone_inliers: a cross-room link of the storey check needs its strongest pair to have
             ``link_inliers`` inliers, a link of one pair alone ``alone_inliers`` (the evidence is the inlier count
             over ``link_inliers``, in the storey check's ``link_area`` units).
-        seed: RANSAC's seed.
+        seed: RANSAC's seed (``layoutmvs register`` uses its own ``--seed`` here, ``RegisterConfig.seed``).
     """
 
     height: int = 512
@@ -157,9 +158,11 @@ def _sift_extract(gray: np.ndarray, max_features: int) -> tuple[np.ndarray, np.n
     if hasattr(ex, "extract_from_float32_array"):
         kps, desc = ex.extract_from_float32_array(image)
         xy = np.array([[k.x, k.y] for k in kps], dtype=np.float64).reshape(-1, 2)
-        return xy, np.asarray(desc.data, dtype=np.float32).reshape(len(xy), -1)
+        data = np.asarray(desc.data, dtype=np.float32)
+        return xy, (data.reshape(len(xy), -1) if len(xy) else np.zeros((0, 128), np.float32))
     kp, d = ex.extract(image)
-    return np.asarray(kp, dtype=np.float64).reshape(-1, 4)[:, :2], np.asarray(d, dtype=np.float32)
+    xy = np.asarray(kp, dtype=np.float64).reshape(-1, 4)[:, :2]
+    return xy, (np.asarray(d, dtype=np.float32).reshape(len(xy), -1) if len(xy) else np.zeros((0, 128), np.float32))
 
 
 def extract_features(image: np.ndarray, cfg: FeatureConfig | None = None) -> ViewFeatures:
@@ -205,7 +208,7 @@ def _decompose(v: np.ndarray, eps: float = 1e-12) -> tuple[np.ndarray, np.ndarra
     n2 = a * a + b * b
     ok = n2 > eps
     n2s = np.where(ok, n2, 1.0)
-    # [p, q] = [[-a, -b], [-b, a]] [c, s]; the matrix's inverse is itself over -(a^2 + b^2)
+    # [p, q] = M [c, s] with M = [[-a, -b], [-b, a]]; M M = (a^2 + b^2) I, so M^-1 = M / (a^2 + b^2)
     c = (a * p + b * q) / -n2s
     s = (b * p - a * q) / -n2s
     yaw = np.arctan2(s, c)
@@ -261,7 +264,8 @@ def upright_ransac(
     h_px = int(cfg.height if height is None else height)
     thr = math.sin(float(cfg.threshold_px) * math.pi / h_px)  # one pixel is 2 pi / (2 rows) rad
     rng = np.random.default_rng(int(cfg.seed))
-    # 3 distinct matches per sample: a random permutation's first three
+    # 3 matches per sample: a random permutation's first three (distinct); beyond 512 matches drawn with
+    # replacement, so a few samples repeat a match: their system is degenerate, they find few inliers and lose
     idx = (
         np.argsort(rng.random((int(cfg.iterations), n)), axis=1)[:, :3]
         if n <= 512
@@ -305,8 +309,9 @@ def _ranges_at(view: RegView, feats: ViewFeatures, k: np.ndarray) -> np.ndarray:
 @dataclass
 class FeaturePair:
     """What the features of a pair found: the ``matches`` count, and with a pose its ``pose``
-    (:class:`UprightPose`; its inliers index ``ia`` / ``ib``), the per-inlier ``scales`` from both layouts
-    (``(2, n)``: A's ``r_A / lambda_A`` and B's ``r_B / lambda_B``), ``why`` there is none."""
+    (:class:`UprightPose`), the inliers' keypoint indices ``ka`` / ``kb`` into A's and B's features, the
+    per-inlier ``scales`` from both layouts (``(2, n)``: A's ``r_A / lambda_A`` and B's ``r_B / lambda_B``),
+    ``why`` there is none."""
 
     matches: int
     pose: UprightPose | None = None

@@ -142,7 +142,8 @@ class PairResult:
     accepted_by: str | None = None  # how it was accepted (ACCEPTED_BY); None while rejected
 
 
-#: How a pair was accepted (``registration.json``'s ``accepted_by``): the layouts' own pair step, the floor search
+#: How a pair was accepted (``registration.json``'s ``accepted_by``): the layouts' own pair step (its rivals may hold
+#: the feature matches' same-room hypothesis, whose ``source`` then says ``features``), the floor search
 #: alone (decisive), the floor search with the layouts' pose agreeing, the floor search confirmed by a loop of three,
 #: an open floor beyond the layouts, the cross-room step, or the feature matches' cross-room pose with the storey
 #: check agreeing (``register --features``).

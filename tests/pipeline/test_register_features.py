@@ -157,3 +157,13 @@ def test_a_pose_that_leaves_both_rooms_is_a_cross_room_hypothesis_at_the_larger_
     # a same-room hypothesis below min_score is dropped, not sent to the storey check
     assert feature_hypotheses(va, vb, fp_near, FeatureConfig(min_score=same[0].score + 0.01)) == ([], [])
     assert feature_hypotheses(va, vb, FeaturePair(3, why="fewer than 12 inliers")) == ([], [])
+
+
+@pytest.mark.skipif(not features_available(), reason="pycolmap (the colmap extra) is not installed")
+def test_a_blank_panorama_has_no_keypoints_and_no_hypothesis() -> None:
+    from layoutmvs.pipeline.register_features import extract_features
+
+    f = extract_features(np.zeros((64, 128, 3), np.uint8), FeatureConfig(height=64))
+    assert f.bearings.shape == (0, 3) and f.descriptors.shape == (0, 128) and len(f.rows) == 0
+    ia, ib = match_features(f, f)
+    assert len(ia) == len(ib) == 0
