@@ -44,7 +44,7 @@ from shapely.geometry import Point
 from layoutmvs.geometry.camera import pixel_to_bearing
 from layoutmvs.io.resize import resize_image
 
-from .register_pairs import Hypothesis, RegView, polygon_overlap, verify
+from .register_pairs import Hypothesis, RegView, inverse_pose, polygon_overlap, verify
 
 __all__ = [
     "FeatureConfig",
@@ -226,14 +226,19 @@ def upright_essential(fa: np.ndarray, fb: np.ndarray) -> tuple[float, np.ndarray
     return (float(yaw), d) if bool(ok) else None
 
 
+def _turned(f: np.ndarray, c: Any, s: Any) -> np.ndarray:
+    """Bearings ``f (..., 3)`` turned about +z by the yaw of cosine ``c`` and sine ``s`` (broadcast against
+    ``f``'s leading dimensions): ``R(yaw) f``."""
+    x, y = c * f[..., 0] - s * f[..., 1], s * f[..., 0] + c * f[..., 1]
+    return np.stack([x, y, np.broadcast_to(f[..., 2], x.shape)], -1)
+
+
 def _residuals(fa: np.ndarray, fb: np.ndarray, yaw: np.ndarray, d: np.ndarray) -> np.ndarray:
     """``|sin|`` of each bearing of A's angle to the epipolar plane of each model: ``(M, N)`` for ``M`` models."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    rb = np.stack([c * fb[None, :, 0] - s * fb[None, :, 1], s * fb[None, :, 0] + c * fb[None, :, 1]], -1)
-    rbz = np.broadcast_to(fb[None, :, 2], rb.shape[:2])
+    rb = _turned(fb[None], np.cos(yaw)[:, None], np.sin(yaw)[:, None])  # (M, N, 3)
     tx, ty = d[:, 0:1], d[:, 1:2]
     # n = t x (R fb), t = (tx, ty, 0)
-    nx, ny, nz = ty * rbz, -tx * rbz, tx * rb[..., 1] - ty * rb[..., 0]
+    nx, ny, nz = ty * rb[..., 2], -tx * rb[..., 2], tx * rb[..., 1] - ty * rb[..., 0]
     norm = np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-12
     out: np.ndarray = np.abs(fa[None, :, 0] * nx + fa[None, :, 1] * ny + fa[None, :, 2] * nz) / norm
     return out
@@ -241,8 +246,7 @@ def _residuals(fa: np.ndarray, fb: np.ndarray, yaw: np.ndarray, d: np.ndarray) -
 
 def triangulate(fa: np.ndarray, fb: np.ndarray, yaw: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ranges ``(lambda_a, lambda_b)`` along the bearings of the midpoint triangulation with B at ``(yaw, t)``."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    rb = np.stack([c * fb[:, 0] - s * fb[:, 1], s * fb[:, 0] + c * fb[:, 1], fb[:, 2]], -1)
+    rb = _turned(fb, math.cos(yaw), math.sin(yaw))
     t3 = np.array([t[0], t[1], 0.0])
     a11, a12, a22 = (fa * fa).sum(1), -(fa * rb).sum(1), (rb * rb).sum(1)
     b1, b2 = fa @ t3, -(rb @ t3)
@@ -378,7 +382,7 @@ def feature_hypotheses(
     if abs(off) > math.radians(cfg.manhattan_tol_deg):
         return [], []
     t_cross = cross_scale(fp) * d
-    back = -(np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]]) @ t_cross)  # A in B
+    back = inverse_pose(yaw, t_cross)[1]  # A's camera in B's frame
     if not (_inside(a, t_cross) or _inside(b, back)):
         h = Hypothesis(yaw, t_cross, f"features inliers={n}", n, kind="cross-room")
         h.score = n / float(cfg.link_inliers)
