@@ -251,13 +251,12 @@ def finetune_layout(
         b0, c0 = _outputs(model, images, bs) if config.anchor_weight > 0 else (boundary, corner)
         frozen = frozen_parameters(model, config.frozen_blocks)
         held = [(p, p.requires_grad) for p in frozen]
-        fixed = {id(p) for p in frozen}
-        params = [p for p in model.parameters() if p.requires_grad and id(p) not in fixed]
-        opt = _adamw(params, config)
         for p in frozen:
             p.requires_grad_(False)
-        model.train()
         try:
+            params = [p for p in model.parameters() if p.requires_grad]  # the frozen blocks left out
+            opt = _adamw(params, config)
+            model.train()
             _steps(
                 model, opt, params, images, (boundary, corner, weight, b0, c0), rng, config, bs, corner_weight, losses
             )
